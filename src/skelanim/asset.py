@@ -1,0 +1,146 @@
+"""The in-memory asset every importer produces and every command consumes."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import DataError
+from .skeleton import Skeleton
+
+__all__ = ["Skin", "Mesh", "Asset"]
+
+
+@dataclass(frozen=True, eq=False)
+class Mesh:
+    """Triangle mesh in the skeleton's model (bind) space."""
+    name: str
+    positions: np.ndarray           # (V, 3) float32
+    triangles: np.ndarray           # (T, 3) uint32
+    normals: np.ndarray | None = None   # (V, 3)
+    uvs: np.ndarray | None = None       # (V, 2)
+
+    def __post_init__(self):
+        p = np.ascontiguousarray(self.positions, np.float32)
+        t = np.ascontiguousarray(self.triangles, np.uint32).reshape(-1, 3)
+        if p.ndim != 2 or p.shape[1] != 3:
+            raise DataError(f"mesh {self.name!r}: positions have shape {p.shape}, expected (V, 3)")
+        if not np.isfinite(p).all():
+            raise DataError(f"mesh {self.name!r}: positions contain NaN or inf")
+        if t.size and t.max() >= len(p):
+            raise DataError(f"mesh {self.name!r}: triangle index {int(t.max())} out of range for {len(p)} vertices")
+        object.__setattr__(self, "positions", p)
+        object.__setattr__(self, "triangles", t)
+        n = self.normals
+        if n is None or len(n) != len(p):
+            n = vertex_normals(p, t)
+        object.__setattr__(self, "normals", np.ascontiguousarray(n, np.float32))
+        if self.uvs is not None:
+            object.__setattr__(self, "uvs", np.ascontiguousarray(self.uvs, np.float32))
+
+    @property
+    def num_vertices(self):
+        return len(self.positions)
+
+    def bbox_diagonal(self) -> float:
+        if not len(self.positions):
+            return 1.0
+        return float(np.linalg.norm(self.positions.max(0) - self.positions.min(0))) or 1.0
+
+
+def vertex_normals(p, tris):
+    n = np.zeros_like(p, dtype=np.float64)
+    if len(tris):
+        a, b, c = (p[tris[:, i]].astype(np.float64) for i in range(3))
+        fn = np.cross(b - a, c - a)
+        for i in range(3):
+            np.add.at(n, tris[:, i], fn)
+    ln = np.linalg.norm(n, axis=1, keepdims=True)
+    return (n / np.where(ln > 0, ln, 1)).astype(np.float32)
+
+
+@dataclass(frozen=True, eq=False)
+class Skin:
+    """Per-vertex influences of a mesh: 4 joint indices and 4 normalized weights."""
+    mesh: str
+    joints: np.ndarray   # (V, 4) uint16, indices into the skeleton
+    weights: np.ndarray  # (V, 4) float32, each row sums to 1, heaviest first
+
+    def __post_init__(self):
+        j = np.ascontiguousarray(self.joints, np.uint16)
+        w = np.ascontiguousarray(self.weights, np.float32)
+        if j.shape != w.shape or j.ndim != 2 or j.shape[1] != 4:
+            raise DataError(f"skin {self.mesh!r}: joints {j.shape} / weights {w.shape}, expected (V, 4)")
+        if not np.isfinite(w).all() or (w < 0).any():
+            raise DataError(f"skin {self.mesh!r}: weights contain NaN, inf or negative values")
+        object.__setattr__(self, "joints", j)
+        object.__setattr__(self, "weights", w)
+
+    @classmethod
+    def from_influences(cls, mesh, joints, weights, max_influences=4):
+        """Keep the heaviest ``max_influences`` per vertex and renormalize (rows with no weight go to joint 0)."""
+        return cls(mesh, *top_k_influences(joints, weights, max_influences))
+
+
+def top_k_influences(joints, weights, k=4):
+    joints = np.asarray(joints, np.int64)
+    weights = np.asarray(weights, np.float64)
+    if not np.isfinite(weights).all():
+        raise DataError("skin weights contain NaN or inf")
+    weights = np.maximum(weights, 0)
+    if joints.shape[1] < k:
+        pad = k - joints.shape[1]
+        joints = np.pad(joints, ((0, 0), (0, pad)))
+        weights = np.pad(weights, ((0, 0), (0, pad)))
+    order = np.argsort(-weights, axis=1, kind="stable")[:, :k]
+    w = np.take_along_axis(weights, order, 1)
+    j = np.take_along_axis(joints, order, 1)
+    s = w.sum(1, keepdims=True)
+    empty = s[:, 0] <= 0
+    w = np.where(s > 0, w / np.where(s > 0, s, 1), 0)
+    w[empty, 0] = 1
+    j = np.where(w > 0, j, 0)
+    return j.astype(np.uint16), w.astype(np.float32)
+
+
+@dataclass(eq=False)
+class Asset:
+    """Skeleton, clips, skins and meshes of one character, plus provenance."""
+    skeleton: Skeleton
+    clips: list = field(default_factory=list)
+    meshes: list = field(default_factory=list)
+    skins: list = field(default_factory=list)
+    source: str = ""
+    meta: dict = field(default_factory=dict)
+
+    def clip(self, name=None):
+        if not self.clips:
+            raise DataError("this asset has no clips", self.source or None)
+        if name is None:
+            return self.clips[0]
+        for c in self.clips:
+            if c.name == name:
+                return c
+        raise DataError(f"no clip named {name!r} (have: {', '.join(c.name for c in self.clips)})",
+                        self.source or None)
+
+    def skinned_meshes(self):
+        """Pairs (mesh, skin) in file order."""
+        by = {m.name: m for m in self.meshes}
+        return [(by[s.mesh], s) for s in self.skins if s.mesh in by]
+
+    def merged_skin(self):
+        """All skinned meshes concatenated in file order: (Mesh, Skin) or None."""
+        pairs = self.skinned_meshes()
+        if not pairs:
+            return None
+        if len(pairs) == 1:
+            return pairs[0]
+        pos, tri, nrm, jj, ww = [], [], [], [], []
+        base = 0
+        for m, s in pairs:
+            pos.append(m.positions); nrm.append(m.normals); tri.append(m.triangles + base)
+            jj.append(s.joints); ww.append(s.weights)
+            base += m.num_vertices
+        mesh = Mesh("merged", np.concatenate(pos), np.concatenate(tri), np.concatenate(nrm))
+        return mesh, Skin("merged", np.concatenate(jj), np.concatenate(ww))

@@ -1,0 +1,50 @@
+"""``bake``: world matrices and skinned vertices at given times, as the npz contract other tools read."""
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import UsageError
+from .runtime import pose_to_world, skinning_matrices, skin_lbs
+
+CONTRACT_KEYS = ("times", "joint_names", "parents", "world", "skinned", "clip", "source")
+
+
+def bake_times(clip, fps=None, times=None, duration=None):
+    if times is not None:
+        t = np.asarray(times, np.float64)
+        if t.ndim != 1 or not np.isfinite(t).all():
+            raise UsageError("--times must be a list of finite numbers")
+        return t
+    rate = clip.fps if fps is None else float(fps)
+    if not np.isfinite(rate) or rate <= 0:
+        raise UsageError(f"--fps must be a positive number, got {fps}")
+    d = clip.duration if duration is None else float(duration)
+    if not np.isfinite(d) or d < 0:
+        raise UsageError(f"--duration must be a finite number >= 0, got {duration}")
+    n = int(np.floor(d * rate + 1e-6)) + 1
+    return np.arange(n, dtype=np.float64) / rate
+
+
+def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", loop=False):
+    """Return the bake dict (see ``CONTRACT_KEYS``) for one clip of ``asset``."""
+    c = asset.clip(clip)
+    t = bake_times(c, fps, times, duration)
+    sk = asset.skeleton
+    if backend == "gpu":
+        from .gpu import GpuAnimator
+        world, skinned = GpuAnimator.for_asset(asset).bake(c, t, loop=loop)
+    elif backend == "cpu":
+        pose = c.sample(t, loop=loop)
+        world = pose_to_world(sk, pose)
+        skinned = None
+        ms = asset.merged_skin()
+        if ms is not None:
+            mesh, skin = ms
+            skinned = skin_lbs(skinning_matrices(sk, world), mesh.positions, skin.joints, skin.weights)
+    else:
+        raise UsageError(f"unknown backend {backend!r} (cpu, gpu)")
+    out = {"times": t, "joint_names": np.array(sk.names, dtype=str), "parents": sk.parents.astype(np.int64),
+           "world": np.asarray(world, np.float64), "clip": np.array(c.name), "source": np.array(asset.source)}
+    if skinned is not None:
+        out["skinned"] = np.asarray(skinned, np.float64)
+    return out

@@ -1,0 +1,162 @@
+"""``skelanim bench``: per-stage timings as a table or JSON rows.
+
+Rows: stage, backend, characters, joints, vertices, ms_per_frame, ns_per_joint, ns_per_vertex.
+Every number is the best of several repeats in this one run (min filters out scheduler noise).
+"""
+from __future__ import annotations
+
+import json
+import platform
+import time
+
+import numpy as np
+
+from .clip import Clip, ClipBank
+from .math import qnormalize
+from .runtime import sample_frames, blend2, pose_to_world, skinning_matrices, skin_lbs
+from .runtime.sampling import sample_blend_world
+from .skeleton import Skeleton
+
+
+def synthetic_skeleton(J=67, seed=0):
+    rng = np.random.default_rng(seed)
+    parents = [-1] + [int(rng.integers(max(0, j - 4), j)) for j in range(1, J)]
+    t = rng.normal(0, 0.1, (J, 3)).astype(np.float32)
+    r = qnormalize(rng.normal(size=(J, 4))).astype(np.float32)
+    sk, _ = Skeleton.build([f"j{j}" for j in range(J)], parents, t, r)
+    return sk
+
+
+def synthetic_clips(sk, n_clips=2, frames=40, seed=1):
+    rng = np.random.default_rng(seed)
+    J = sk.num_joints
+    out = []
+    for k in range(n_clips):
+        ph = np.linspace(0, 2 * np.pi, frames)[:, None, None]
+        r = sk.rest_rotations[None] + 0.2 * np.sin(ph + rng.uniform(0, 6, (1, J, 4)))
+        t = sk.rest_translations[None] + 0.01 * np.cos(ph + rng.uniform(0, 6, (1, J, 3)))
+        out.append(Clip(f"c{k}", 30.0, t, qnormalize(r), np.ones((frames, J, 3), np.float32)))
+    return out
+
+
+def _best(fn, budget_s=0.25, min_reps=3, max_reps=2000):
+    fn()  # warm up (JIT, caches)
+    times = []
+    t_end = time.perf_counter() + budget_s
+    while len(times) < min_reps or (time.perf_counter() < t_end and len(times) < max_reps):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def _row(stage, backend, n, J, V, sec):
+    ms = sec * 1e3
+    return {"stage": stage, "backend": backend, "characters": n, "joints": J, "vertices": V,
+            "ms_per_frame": round(ms, 4), "ns_per_joint": round(sec * 1e9 / (n * J), 2) if J else None,
+            "ns_per_vertex": round(sec * 1e9 / (n * V), 2) if V else None}
+
+
+def cpu_rows(sk, clips, ns, label, mesh=None, skin=None):
+    bank = ClipBank(clips[:2] if len(clips) >= 2 else clips * 2)
+    J = sk.num_joints
+    rows = []
+    for n in ns:
+        rng = np.random.default_rng(n)
+        ids_a = np.zeros(n, np.int64)
+        ids_b = np.ones(n, np.int64)
+        ta = rng.uniform(0, bank.durations[0], n)
+        tb = rng.uniform(0, bank.durations[1], n)
+        f = rng.uniform(0, 1, n).astype(np.float32)
+        ca = bank.frame_coords(ids_a, ta)
+        cb = bank.frame_coords(ids_b, tb)
+        A = bank.sample(ids_a, ta)
+        B = bank.sample(ids_b, tb)
+        out = bank.sample(ids_a, ta)
+        world = np.empty((n, J, 4, 4), np.float32)
+        arrs = (bank.translations, bank.rotations, bank.scales)
+
+        def sample():
+            sample_frames(*arrs, *ca, out=out)
+
+        def frame():
+            sample_blend_world(sk, bank, ca, cb, f, out_pose=out, out_world=world)
+
+        rows.append(_row("sample", "cpu", n, J, 0, _best(sample)))
+        rows.append(_row("blend", "cpu", n, J, 0, _best(lambda: blend2(A, B, f, out=out))))
+        rows.append(_row("local_to_world", "cpu", n, J, 0, _best(lambda: pose_to_world(sk, out, out=world))))
+        rows.append(_row("frame", "cpu", n, J, 0, _best(frame)))
+        if mesh is not None and n <= 100:
+            mats = skinning_matrices(sk, world)
+            rows.append(_row("skin", "cpu", n, J, mesh.num_vertices,
+                             _best(lambda: skin_lbs(mats, mesh.positions, skin.joints, skin.weights))))
+    for r in rows:
+        r["skeleton"] = label
+    return rows
+
+
+def run(backend="cpu", quick=False):
+    from .builtin import character
+    ch = character()
+    rows = []
+    ns = (1, 100) if quick else (1, 100, 1000)
+    if backend in ("cpu", "all"):
+        rows += cpu_rows(ch.skeleton, ch.clips[1:3], ns, "builtin", ch.meshes[0], ch.skins[0])
+        sk67 = synthetic_skeleton()
+        rows += cpu_rows(sk67, synthetic_clips(sk67), ns, "synthetic-67")
+        rows += io_rows(quick)
+    if backend in ("gpu", "all"):
+        from .gpu.bench import gpu_rows
+        rows += gpu_rows(quick=quick)
+    return rows
+
+
+def io_rows(quick=False):
+    """Import / convert / package-open times on a real BVH when the shared assets are present."""
+    from pathlib import Path
+    rows = []
+    for cand in (Path.cwd() / "../shared/assets/bvh/cmu_01_01_forward_jumps.bvh",
+                 Path(__file__).resolve().parents[3] / "../shared/assets/bvh/cmu_01_01_forward_jumps.bvh"):
+        if cand.exists():
+            break
+    else:
+        return rows
+    try:
+        from .offline.bvh import load_bvh
+        from .package.assets import save_package, load_package
+    except ImportError:
+        return rows
+    import tempfile
+    asset = load_bvh(cand)
+    J = asset.skeleton.num_joints
+    with tempfile.TemporaryDirectory() as d:
+        out = Path(d) / "x.spu"
+        rows.append(_row("import_bvh", "cpu", 1, J, 0, _best(lambda: load_bvh(cand), budget_s=0.5, min_reps=2)))
+        rows.append(_row("convert_bvh", "cpu", 1, J, 0,
+                         _best(lambda: save_package(load_bvh(cand), out), budget_s=0.5, min_reps=2)))
+        rows.append(_row("open_package", "cpu", 1, J, 0, _best(lambda: load_package(out), budget_s=0.3)))
+    for r in rows:
+        r["skeleton"] = cand.name
+    return rows
+
+
+def machine() -> str:
+    try:
+        import cpuinfo
+        name = cpuinfo.get_cpu_info().get("brand_raw", platform.processor())
+    except Exception:
+        name = platform.processor() or platform.machine()
+    return f"{name}, Python {platform.python_version()}, NumPy {np.__version__}"
+
+
+def format_table(rows) -> str:
+    cols = ["stage", "backend", "skeleton", "characters", "joints", "vertices", "ms_per_frame",
+            "ns_per_joint", "ns_per_vertex"]
+    cells = [[("" if r.get(c) is None else str(r.get(c, ""))) for c in cols] for r in rows]
+    w = [max(len(c), *(len(x[i]) for x in cells)) if cells else len(c) for i, c in enumerate(cols)]
+    line = lambda xs: "| " + " | ".join(x.ljust(w[i]) for i, x in enumerate(xs)) + " |"
+    return "\n".join([line(cols), "|" + "|".join("-" * (x + 2) for x in w) + "|"] + [line(x) for x in cells])
+
+
+def to_json(rows) -> str:
+    return json.dumps(rows, indent=1)

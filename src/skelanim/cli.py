@@ -1,0 +1,280 @@
+"""The ``skelanim`` command line. Every SkelanimError prints one line and exits 2 (``--debug``: traceback)."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import SkelanimError, UsageError
+
+
+def _floats(s):
+    try:
+        return [float(x) for x in s.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {s!r}")
+
+
+def _size(s):
+    try:
+        w, h = s.lower().split("x")
+        return int(w), int(h)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WxH, got {s!r}")
+
+
+def _say(msg):
+    print(msg, file=sys.stderr, flush=True)
+
+
+# ---------------------------------------------------------------------------------------- commands
+def cmd_info(a):
+    from .io import load
+    asset = load(a.input, fps=a.fps)
+    sk = asset.skeleton
+    info = {
+        "source": asset.source, "joints": sk.num_joints, "depth": sk.depth,
+        "roots": [sk.names[j] for j in np.nonzero(sk.parents < 0)[0]],
+        "clips": [{"name": c.name, "duration": round(c.duration, 6), "fps": c.fps, "frames": c.num_frames,
+                   "kind": type(c).__name__} for c in asset.clips],
+        "meshes": [{"name": m.name, "vertices": m.num_vertices, "triangles": len(m.triangles)} for m in asset.meshes],
+        "skins": [{"mesh": s.mesh, "vertices": len(s.weights),
+                   "max_influences": int((s.weights > 0).sum(1).max(initial=0))} for s in asset.skins],
+        "meta": asset.meta,
+    }
+    if a.json:
+        print(json.dumps(info, indent=1))
+        return
+    print(f"{info['source']}: {info['joints']} joints, depth {info['depth']}, roots {', '.join(info['roots'])}")
+    for c in info["clips"]:
+        print(f"  clip {c['name']!r}: {c['duration']:.3f} s, {c['fps']:g} fps, {c['frames']} frames ({c['kind']})")
+    for m in info["meshes"]:
+        print(f"  mesh {m['name']!r}: {m['vertices']} vertices, {m['triangles']} triangles")
+    for s in info["skins"]:
+        print(f"  skin of {s['mesh']!r}: {s['vertices']} vertices, up to {s['max_influences']} influences")
+    if a.tree:
+        depth = np.zeros(sk.num_joints, int)
+        for j, p in enumerate(sk.parents):
+            depth[j] = 0 if p < 0 else depth[p] + 1
+            print("  " + "  " * depth[j] + sk.names[j])
+
+
+def cmd_bake(a):
+    from .io import load, atomic_write
+    from .bake import bake
+    asset = load(a.input, fps=None)
+    d = bake(asset, clip=a.clip, fps=a.fps, times=a.times, duration=a.duration, backend=a.backend)
+    out = Path(a.out)
+    if out.suffix != ".npz":
+        raise UsageError("--out must end in .npz", out)
+    atomic_write(out, writer=lambda tmp: _save_npz(tmp, d))
+    _say(f"wrote {out}: {len(d['times'])} frames x {len(d['joint_names'])} joints"
+         + (f", {d['skinned'].shape[1]} skinned vertices" if "skinned" in d else ""))
+
+
+def _save_npz(tmp, d):
+    with open(tmp, "wb") as f:
+        np.savez(f, **d)
+
+
+def cmd_bench(a):
+    from . import bench
+    rows = bench.run(a.backend, quick=a.quick)
+    if a.json:
+        print(bench.to_json(rows))
+    else:
+        print(f"# skelanim bench, {time.strftime('%Y-%m-%d')}, {bench.machine()}")
+        print(bench.format_table(rows))
+
+
+def cmd_convert(a):
+    from .io import load
+    from .package.assets import save_package
+    t0 = time.perf_counter()
+    asset = load(a.input, fps=a.fps, clips=a.clip)
+    if a.t is not None or a.max_error is not None:
+        from .compress import CompressionSettings, compress_asset
+        settings = CompressionSettings.from_cli(a.t, a.max_error, a.unit_cm, asset)
+        asset, reports = compress_asset(asset, settings)
+        if a.report:
+            from .compress.report import print_reports
+            print_reports(reports)
+    save_package(asset, a.output)
+    _say(f"wrote {a.output}: {asset.skeleton.num_joints} joints, {len(asset.clips)} clips, "
+         f"{len(asset.meshes)} meshes in {time.perf_counter() - t0:.2f} s")
+
+
+def cmd_chunk(a):
+    from .package.format import make_chunk_file
+    from .io import atomic_write
+    src = Path(a.rawfile)
+    if not src.exists():
+        raise SkelanimError("no such file", src)
+    atomic_write(a.o, make_chunk_file(a.type, a.name, src.read_bytes()))
+    _say(f"wrote {a.o}")
+
+
+def cmd_pack(a):
+    from .package.format import pack_chunk_files
+    pack_chunk_files(a.chunks, a.o)
+    _say(f"wrote {a.o}: {len(a.chunks)} chunks")
+
+
+def cmd_extract(a):
+    from .package.format import Package
+    from .io import atomic_write
+    with Package.open(a.package) as pkg:
+        data = bytes(pkg.extract(a.type, a.name))
+    atomic_write(a.o, data)
+    _say(f"wrote {a.o}: {len(data)} bytes")
+
+
+def cmd_ls(a):
+    from .package.format import Package
+    with Package.open(a.package) as pkg:
+        rows = [{"type": e.type, "name": e.name, "size": e.length, "checksum": f"{e.checksum:08x}",
+                 "offset": e.offset} for e in pkg.entries]
+        ver = pkg.version
+    if a.json:
+        print(json.dumps(rows, indent=1))
+        return
+    print(f"{a.package}: .spu version {ver}, {len(rows)} chunks")
+    for r in rows:
+        print(f"  {r['type']:4}  {r['size']:>10}  {r['checksum']}  {r['name']}")
+
+
+def cmd_demo(a):
+    from .render.commands import demo
+    demo(a)
+
+
+def cmd_render(a):
+    from .render.commands import render
+    render(a)
+
+
+def cmd_view(a):
+    from .render.viewer import view
+    view(a)
+
+
+def cmd_compress(a):
+    from .compress.commands import compress_command
+    compress_command(a)
+
+
+# ---------------------------------------------------------------------------------------- parser
+def build_parser():
+    p = argparse.ArgumentParser(prog="skelanim", description="Skeletal animation: convert, sample, skin, compress, render.")
+    p.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def inp(sp):
+        sp.add_argument("input", nargs="?", default="builtin",
+                        help="builtin (default), or a .fbx, .gltf, .glb, .bvh or .spu file")
+
+    s = sub.add_parser("info", help="joints, hierarchy, clips and skin of a file")
+    inp(s); s.add_argument("--json", action="store_true"); s.add_argument("--tree", action="store_true")
+    s.add_argument("--fps", type=float)
+    s.set_defaults(fn=cmd_info)
+
+    s = sub.add_parser("bake", help="world matrices and skinned vertices of a clip to .npz")
+    inp(s); s.add_argument("--clip"); s.add_argument("--fps", type=float); s.add_argument("--times", type=_floats)
+    s.add_argument("--duration", type=float); s.add_argument("--backend", choices=["cpu", "gpu"], default="cpu")
+    s.add_argument("--out", "-o", required=True)
+    s.set_defaults(fn=cmd_bake)
+
+    s = sub.add_parser("bench", help="timings per stage (table or --json)")
+    s.add_argument("--json", action="store_true"); s.add_argument("--quick", action="store_true")
+    s.add_argument("--backend", choices=["cpu", "gpu", "all"], default="cpu")
+    s.set_defaults(fn=cmd_bench)
+
+    def comp_opts(sp):
+        sp.add_argument("-t", type=float, default=None, metavar="DEG",
+                        help="dropped-keyframe threshold in degrees (0 keeps every frame)")
+        sp.add_argument("--max-error", type=float, default=None, metavar="CM",
+                        help="error budget in cm: pick settings so the measured error stays under it")
+        sp.add_argument("--unit-cm", type=float, default=None, help="centimetres per file unit")
+        sp.add_argument("--report", action="store_true", help="print a table per clip")
+
+    s = sub.add_parser("convert", help="write skeleton, clips, skin and mesh into one .spu package")
+    s.add_argument("input"); s.add_argument("-o", "--output", required=True)
+    s.add_argument("--fps", type=float); s.add_argument("--clip", action="append")
+    comp_opts(s)
+    s.set_defaults(fn=cmd_convert)
+
+    s = sub.add_parser("compress", help="compress clips into a package and measure the error")
+    inp(s); s.add_argument("-o", "--output", required=True); comp_opts(s)
+    s.add_argument("--json", action="store_true"); s.add_argument("--plot")
+    s.set_defaults(fn=cmd_compress)
+
+    s = sub.add_parser("chunk", help="wrap a raw file into a typed chunk (VODKA)")
+    s.add_argument("rawfile"); s.add_argument("--type", required=True); s.add_argument("--name", required=True)
+    s.add_argument("-o", required=True)
+    s.set_defaults(fn=cmd_chunk)
+
+    s = sub.add_parser("pack", help="pack chunk files into one .spu package (LIU)")
+    s.add_argument("chunks", nargs="+"); s.add_argument("-o", required=True)
+    s.set_defaults(fn=cmd_pack)
+
+    s = sub.add_parser("extract", help="write one chunk's payload bytes (eat)")
+    s.add_argument("package"); s.add_argument("--type", required=True); s.add_argument("--name", required=True)
+    s.add_argument("-o", required=True)
+    s.set_defaults(fn=cmd_extract)
+
+    s = sub.add_parser("ls", help="list the chunks of a package")
+    s.add_argument("package"); s.add_argument("--json", action="store_true")
+    s.set_defaults(fn=cmd_ls)
+
+    def render_opts(sp, out_required=True):
+        sp.add_argument("--size", type=_size, default=(640, 480))
+        sp.add_argument("--fps", type=float, default=30.0)
+        sp.add_argument("--backend", choices=["cpu", "gpu"], default="cpu")
+        g = sp.add_mutually_exclusive_group()
+        g.add_argument("--bones", dest="show", action="store_const", const="bones")
+        g.add_argument("--skin", dest="show", action="store_const", const="skin")
+        g.add_argument("--both", dest="show", action="store_const", const="both")
+
+    s = sub.add_parser("demo", help="render the built-in character through its clips to a video")
+    s.add_argument("-o", "--output", default="skelanim-demo.mp4"); render_opts(s)
+    s.add_argument("input", nargs="?", default="builtin")
+    s.add_argument("--crossfade", type=float, default=0.5)
+    s.set_defaults(fn=cmd_demo)
+
+    s = sub.add_parser("render", help="render a file's clip(s) to .png, .gif or .mp4")
+    inp(s); s.add_argument("--clip"); s.add_argument("--then", action="append", default=[])
+    s.add_argument("--crossfade", type=float, default=0.5); s.add_argument("--smooth", action="store_true",
+                                                                           help="ordinary cross-fade (both clips play)")
+    s.add_argument("--time", type=float, default=0.0); s.add_argument("--duration", type=float)
+    s.add_argument("-o", "--output", required=True); render_opts(s)
+    s.set_defaults(fn=cmd_render)
+
+    s = sub.add_parser("view", help="interactive window: C next clip, Space pause, R reverse, +/- speed, B bones")
+    inp(s); s.add_argument("--size", type=_size, default=(960, 720))
+    s.add_argument("--backend", choices=["cpu", "gpu"], default="cpu")
+    s.set_defaults(fn=cmd_view)
+    return p
+
+
+def main(argv=None):
+    parser = build_parser()
+    a = parser.parse_args(argv)
+    try:
+        a.fn(a)
+    except SkelanimError as e:
+        if a.debug:
+            raise
+        print(f"skelanim: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("skelanim: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,160 @@
+"""Immutable animation clips and the clip bank that lets N characters sample N clips in one pass.
+
+A clip is a *track set* for every joint: translation (F, J, 3), rotation (F, J, 4) and scale
+(F, J, 3) at ``fps`` frames per second, clip-local time 0 at frame 0 and ``duration`` =
+(F - 1) / fps. Dense clips store every frame; compressed clips (``skelanim.compress``) implement
+the same :class:`Track`-style protocol (``sample``, ``to_dense``) from sparse keys.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from .errors import DataError
+from .math import qnormalize, hemisphere_align
+
+__all__ = ["Clip", "ClipLike", "ClipBank", "wrap_time"]
+
+
+@runtime_checkable
+class ClipLike(Protocol):
+    name: str
+    fps: float
+
+    @property
+    def duration(self) -> float: ...
+    @property
+    def num_frames(self) -> int: ...
+    @property
+    def num_joints(self) -> int: ...
+    def sample(self, times, loop: bool = True): ...
+    def to_dense(self) -> "Clip": ...
+
+
+def wrap_time(t, duration, loop=True):
+    """Map clip-local times onto [0, duration]: modulo when looping, clamp otherwise."""
+    t = np.asarray(t, np.float64)
+    d = np.asarray(duration, np.float64)
+    safe = np.where(d > 0, d, 1.0)
+    wrapped = np.where(d > 0, np.mod(t, safe), 0.0)
+    return np.where(loop, wrapped, np.clip(t, 0.0, np.maximum(d, 0.0)))
+
+
+@dataclass(frozen=True, eq=False)
+class Clip:
+    """Dense clip: every joint's TRS at every frame."""
+
+    name: str
+    fps: float
+    translations: np.ndarray
+    rotations: np.ndarray
+    scales: np.ndarray
+
+    def __post_init__(self):
+        t = np.ascontiguousarray(self.translations, np.float32)
+        r = np.ascontiguousarray(self.rotations, np.float32)
+        s = np.ascontiguousarray(self.scales, np.float32)
+        if t.ndim != 3 or t.shape[-1] != 3 or t.shape[0] < 1:
+            raise DataError(f"clip {self.name!r}: translations have shape {t.shape}, expected (F, J, 3)")
+        F, J = t.shape[:2]
+        if r.shape != (F, J, 4) or s.shape != (F, J, 3):
+            raise DataError(f"clip {self.name!r}: rotations {r.shape} / scales {s.shape} do not match ({F}, {J})")
+        for nm, a in (("translations", t), ("rotations", r), ("scales", s)):
+            if not np.isfinite(a).all():
+                raise DataError(f"clip {self.name!r}: {nm} contain NaN or inf")
+        if not (np.isfinite(self.fps) and self.fps > 0):
+            raise DataError(f"clip {self.name!r}: frame rate {self.fps!r} is not a positive number")
+        # unit quaternions, each frame in the hemisphere of the previous one (no long-way slerps)
+        r = qnormalize(r)
+        if F > 1:
+            sign = np.sign(np.sum(r[1:] * r[:-1], axis=-1))
+            sign[sign == 0] = 1
+            r[1:] *= np.cumprod(sign, axis=0)[..., None]
+        object.__setattr__(self, "translations", t)
+        object.__setattr__(self, "rotations", np.ascontiguousarray(r, np.float32))
+        object.__setattr__(self, "scales", s)
+        object.__setattr__(self, "fps", float(self.fps))
+
+    @property
+    def num_frames(self) -> int:
+        return self.translations.shape[0]
+
+    @property
+    def num_joints(self) -> int:
+        return self.translations.shape[1]
+
+    @property
+    def duration(self) -> float:
+        return (self.num_frames - 1) / self.fps
+
+    def frame_times(self) -> np.ndarray:
+        return np.arange(self.num_frames, dtype=np.float64) / self.fps
+
+    def sample(self, times, loop: bool = True):
+        """Sample at clip-local times (scalar or (N,)); returns T (N,J,3), R (N,J,4), S (N,J,3)."""
+        return ClipBank([self]).sample(np.zeros(np.size(times), np.int64), np.atleast_1d(times), loop)
+
+    def to_dense(self) -> "Clip":
+        return self
+
+    def nbytes(self) -> int:
+        return self.translations.nbytes + self.rotations.nbytes + self.scales.nbytes
+
+
+class ClipBank:
+    """Several clips of one skeleton concatenated frame-wise, sampled per character in one gather.
+
+    ``sample(clip_ids, times)`` gives every character its own clip and time. This is the CPU twin
+    of the GPU's shared clip storage buffers.
+    """
+
+    def __init__(self, clips):
+        clips = [c.to_dense() for c in clips]
+        if not clips:
+            raise DataError("a clip bank needs at least one clip")
+        J = {c.num_joints for c in clips}
+        if len(J) != 1:
+            raise DataError(f"clips have different joint counts {sorted(J)}")
+        self.clips = clips
+        self.names = [c.name for c in clips]
+        self.translations = np.concatenate([c.translations for c in clips])
+        self.rotations = np.concatenate([c.rotations for c in clips])
+        self.scales = np.concatenate([c.scales for c in clips])
+        self.frames = np.array([c.num_frames for c in clips], np.int64)
+        self.offsets = np.concatenate([[0], np.cumsum(self.frames)[:-1]]).astype(np.int64)
+        self.fps = np.array([c.fps for c in clips], np.float64)
+        self.durations = np.array([c.duration for c in clips], np.float64)
+
+    def __len__(self):
+        return len(self.clips)
+
+    def index(self, name):
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise DataError(f"no clip named {name!r} (have: {', '.join(self.names)})") from None
+
+    def frame_coords(self, clip_ids, times, loop=True):
+        """Global frame indices (N,), (N,) and blend factors (N,) for per-character clips and times."""
+        clip_ids = np.asarray(clip_ids, np.int64)
+        if clip_ids.size and (clip_ids.min() < 0 or clip_ids.max() >= len(self.clips)):
+            raise DataError(f"clip index out of range [0, {len(self.clips)})")
+        times = np.asarray(times, np.float64)
+        if not np.isfinite(times).all():
+            raise DataError("sample times contain NaN or inf")
+        t = wrap_time(times, self.durations[clip_ids], loop)
+        nf = self.frames[clip_ids]
+        u = t * self.fps[clip_ids]
+        i0 = np.clip(np.floor(u).astype(np.int64), 0, np.maximum(nf - 2, 0))
+        i1 = np.minimum(i0 + 1, nf - 1)
+        alpha = np.clip(u - i0, 0.0, 1.0)
+        alpha = np.where(nf == 1, 0.0, alpha)
+        base = self.offsets[clip_ids]
+        return base + i0, base + i1, alpha.astype(np.float32)
+
+    def sample(self, clip_ids, times, loop=True, out=None):
+        from .runtime.sampling import sample_frames
+        f0, f1, a = self.frame_coords(clip_ids, times, loop)
+        return sample_frames(self.translations, self.rotations, self.scales, f0, f1, a, out=out)

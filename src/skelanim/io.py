@@ -1,0 +1,71 @@
+"""Load any supported input into an :class:`~skelanim.asset.Asset`: builtin, .bvh, .gltf/.glb, .fbx, .spu."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from .errors import SkelanimError, FormatError, ImporterError
+
+SUFFIXES = (".bvh", ".gltf", ".glb", ".fbx", ".spu")
+
+
+def load(source=None, fps: float | None = None, clips=None):
+    """Load ``source`` (None or "builtin" for the built-in character).
+
+    ``fps`` resamples imported clips (FBX, glTF); ``clips`` keeps only the named clips.
+    """
+    if source is None or str(source) == "builtin":
+        from .builtin import character
+        asset = character()
+    else:
+        path = Path(source)
+        if not path.exists():
+            raise SkelanimError("no such file", path)
+        if path.is_dir():
+            raise SkelanimError("is a directory, expected a model file", path)
+        ext = path.suffix.lower()
+        try:
+            if ext == ".bvh":
+                from .offline.bvh import load_bvh
+                asset = load_bvh(path)
+            elif ext in (".gltf", ".glb"):
+                from .offline.gltf import load_gltf
+                asset = load_gltf(path, fps=fps)
+            elif ext == ".fbx":
+                from .offline.fbx import load_fbx
+                asset = load_fbx(path, fps=fps)
+            elif ext == ".spu":
+                from .package.assets import load_package
+                asset = load_package(path)
+            else:
+                raise FormatError(f"unsupported file type {ext!r} (supported: builtin, {', '.join(SUFFIXES)})", path)
+        except SkelanimError as e:
+            raise e.with_path(path)
+        except (MemoryError, RecursionError) as e:
+            raise ImporterError(f"could not import: {type(e).__name__}", path) from e
+    if clips:
+        from .asset import Asset
+        keep = [asset.clip(n) for n in clips]
+        asset = Asset(asset.skeleton, keep, asset.meshes, asset.skins, asset.source, dict(asset.meta))
+    return asset
+
+
+def atomic_write(path, data: bytes | None = None, writer=None):
+    """Write ``data`` (or call ``writer(tmp_path)``) to a temp file beside ``path``, then rename."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        if writer is not None:
+            writer(tmp)
+        else:
+            with open(tmp, "wb") as f:
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            tmp.unlink()
+        except FileNotFoundError:
+            pass
+        raise

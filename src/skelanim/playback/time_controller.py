@@ -1,0 +1,160 @@
+"""The design's Time Controller: holds the current time; play, pause, reverse, faster/slower, loop.
+
+Time is kept as an unbounded *phase* (seconds of playback) and mapped onto the clip by the loop
+mode, so reversing, ping-pong and wrapping are one formula shared by the scalar controller and the
+batched crowd (``advance_phase`` / ``phase_to_time`` take arrays).
+"""
+from __future__ import annotations
+
+import math
+from enum import IntEnum
+
+import numpy as np
+
+from ..errors import TimeError, DataError
+
+
+class LoopMode(IntEnum):
+    REPEAT = 0      # wrap to the start (three.js LoopRepeat)
+    ONCE = 1        # stop at the end and hold the last frame (LoopOnce + clampWhenFinished)
+    PING_PONG = 2   # play forward, then backward (LoopPingPong)
+
+    @classmethod
+    def parse(cls, v):
+        if isinstance(v, cls):
+            return v
+        try:
+            return cls[str(v).upper().replace("-", "_")]
+        except KeyError:
+            raise DataError(f"unknown loop mode {v!r} (repeat, once, ping_pong)") from None
+
+
+def advance_phase(phase, delta, duration, mode):
+    """Phase after adding ``delta``; ONCE clamps the phase itself so reversing acts at once."""
+    p = np.asarray(phase, np.float64) + delta
+    return np.where(np.asarray(mode) == LoopMode.ONCE, np.clip(p, 0.0, np.maximum(duration, 0.0)), p)
+
+
+def phase_to_time(phase, duration, mode):
+    """Clip-local time in [0, duration] for a phase under a loop mode (broadcasts)."""
+    p = np.asarray(phase, np.float64)
+    d = np.asarray(duration, np.float64)
+    mode = np.asarray(mode)
+    safe = np.where(d > 0, d, 1.0)
+    rep = np.mod(p, safe)
+    # the end of the clip is reached exactly at whole periods going forward: keep the last frame
+    m2 = np.mod(p, 2 * safe)
+    pp = np.where(m2 <= safe, m2, 2 * safe - m2)
+    once = np.clip(p, 0.0, np.maximum(d, 0.0))
+    t = np.where(mode == LoopMode.REPEAT, rep, np.where(mode == LoopMode.ONCE, once, pp))
+    return np.where(d > 0, t, 0.0)
+
+
+def _finite(x, what):
+    try:
+        xf = float(x)
+    except (TypeError, ValueError):
+        raise TimeError(f"{what} must be a number, got {x!r}") from None
+    if not math.isfinite(xf):
+        raise TimeError(f"{what} must be finite, got {xf}")
+    return xf
+
+
+class TimeController:
+    """Playback time of one clip instance.
+
+    ``speed`` is the user's value and survives pause; ``direction`` is +1 or -1 (reverse);
+    the effective rate is ``speed * direction`` while playing and 0 while paused.
+    """
+
+    SPEED_STEP = 1.5
+
+    def __init__(self, duration: float, loop=LoopMode.REPEAT, speed: float = 1.0, playing: bool = True,
+                 time: float = 0.0):
+        self.duration = _finite(duration, "duration")
+        if self.duration < 0:
+            raise TimeError(f"duration must be >= 0, got {self.duration}")
+        self.loop = LoopMode.parse(loop)
+        self.speed = _finite(speed, "speed")
+        self.direction = 1
+        self.playing = bool(playing)
+        self.phase = _finite(time, "time")
+
+    # -- state
+    @property
+    def time(self) -> float:
+        return float(phase_to_time(self.phase, self.duration, self.loop))
+
+    @property
+    def rate(self) -> float:
+        return self.speed * self.direction if self.playing else 0.0
+
+    @property
+    def finished(self) -> bool:
+        return self.loop == LoopMode.ONCE and (self.phase >= self.duration if self.direction > 0 else self.phase <= 0)
+
+    # -- controls (the design's keys)
+    def play(self):
+        self.playing = True
+
+    def pause(self):
+        self.playing = False
+
+    def toggle(self):
+        self.playing = not self.playing
+
+    def reverse(self):
+        self.direction = -self.direction
+
+    def faster(self, factor: float | None = None):
+        self.set_speed(self.speed * (factor or self.SPEED_STEP))
+
+    def slower(self, factor: float | None = None):
+        self.set_speed(self.speed / (factor or self.SPEED_STEP))
+
+    def set_speed(self, speed: float):
+        self.speed = _finite(speed, "speed")
+
+    def seek(self, t: float):
+        self.phase = float(advance_phase(0.0, _finite(t, "seek time"), self.duration, self.loop))
+
+    def update(self, dt: float) -> float:
+        """Advance by ``dt`` seconds of wall time; returns the new clip-local time."""
+        dt = _finite(dt, "time step dt")
+        self.phase = float(advance_phase(self.phase, dt * self.rate, self.duration, self.loop))
+        return self.time
+
+    def __repr__(self):
+        return (f"TimeController(time={self.time:.3f}, duration={self.duration:.3f}, speed={self.speed:g}, "
+                f"direction={self.direction:+d}, playing={self.playing}, loop={self.loop.name})")
+
+
+class Playlist:
+    """The design's linked list of clips: a current index with next / previous that wrap."""
+
+    def __init__(self, names):
+        self.names = list(names)
+        if not self.names:
+            raise DataError("a playlist needs at least one clip")
+        self.index = 0
+
+    @property
+    def current(self) -> str:
+        return self.names[self.index]
+
+    def peek_next(self) -> str:
+        return self.names[(self.index + 1) % len(self.names)]
+
+    def next(self) -> str:
+        self.index = (self.index + 1) % len(self.names)
+        return self.current
+
+    def previous(self) -> str:
+        self.index = (self.index - 1) % len(self.names)
+        return self.current
+
+    def select(self, name: str) -> str:
+        if name not in self.names:
+            raise DataError(f"no clip named {name!r} (have: {', '.join(self.names)})")
+        self.index = self.names.index(name)
+        return name

@@ -1,0 +1,30 @@
+"""Seam to the compiled (Numba) kernels; everything falls back to NumPy when Numba is missing.
+
+Set ``SKELANIM_NO_NUMBA=1`` to force the NumPy reference path.
+"""
+from __future__ import annotations
+
+import os
+
+_mod = None
+_tried = False
+
+
+def available() -> bool:
+    global _mod, _tried
+    if not _tried:
+        _tried = True
+        if os.environ.get("SKELANIM_NO_NUMBA", "") not in ("", "0"):
+            return False
+        try:
+            from . import _numba_kernels as m
+            _mod = m
+        except Exception:  # numba missing or broken: NumPy path
+            _mod = None
+    return _mod is not None
+
+
+def __getattr__(name):
+    if available():
+        return getattr(_mod, name)
+    raise AttributeError(name)

@@ -1,0 +1,191 @@
+"""Numba kernels for the hot paths: one pass per character, no temporaries, single thread.
+
+Slerp uses Eberly's polynomial form ("A Fast and Accurate Algorithm for Computing SLERP", 2011):
+the weights sin((1-t)θ)/sinθ and sin(tθ)/sinθ as a polynomial in cos θ, no trigonometry. For
+neighbouring keys (cos θ > 0.999) the five highest terms are below float32 precision and skipped.
+Tests compare every kernel with the NumPy reference (exact trigonometric slerp).
+"""
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+_jit = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False)
+_inline = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False, inline="always")
+
+_MU = 1.85298109240830
+_U = [np.float32(1.0 / (i * (2.0 * i + 1.0))) for i in range(1, 8)] + [np.float32(_MU / (8.0 * 17.0))]
+_V = [np.float32(i / (2.0 * i + 1.0)) for i in range(1, 8)] + [np.float32(_MU * 8.0 / 17.0)]
+u0, u1, u2, u3, u4, u5, u6, u7 = _U
+v0, v1, v2, v3, v4, v5, v6, v7 = _V
+ONE = np.float32(1.0)
+NEAR = np.float32(-1e-3)
+
+
+@_inline
+def _w(t, xm1):
+    tt = t * t
+    acc = ONE
+    if xm1 < NEAR:
+        acc = ONE + (u7 * tt - v7) * xm1 * acc
+        acc = ONE + (u6 * tt - v6) * xm1 * acc
+        acc = ONE + (u5 * tt - v5) * xm1 * acc
+        acc = ONE + (u4 * tt - v4) * xm1 * acc
+        acc = ONE + (u3 * tt - v3) * xm1 * acc
+    acc = ONE + (u2 * tt - v2) * xm1 * acc
+    acc = ONE + (u1 * tt - v1) * xm1 * acc
+    acc = ONE + (u0 * tt - v0) * xm1 * acc
+    return t * acc
+
+
+@_inline
+def _slerp(ax, ay, az, aw, bx, by, bz, bw, t):
+    d = ax * bx + ay * by + az * bz + aw * bw
+    if d < 0:
+        bx, by, bz, bw, d = -bx, -by, -bz, -bw, -d
+    xm1 = min(d, ONE) - ONE
+    wb = _w(t, xm1)
+    wa = _w(ONE - t, xm1)
+    x = wa * ax + wb * bx
+    y = wa * ay + wb * by
+    z = wa * az + wb * bz
+    w = wa * aw + wb * bw
+    inv = ONE / math.sqrt(x * x + y * y + z * z + w * w)
+    return x * inv, y * inv, z * inv, w * inv
+
+
+@_jit
+def slerp_array(a, b, t, out):
+    """(M,4) x (M,4) x (M,) -> (M,4); for tests of the polynomial slerp."""
+    for i in range(a.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = _slerp(a[i, 0], a[i, 1], a[i, 2], a[i, 3],
+                                                            b[i, 0], b[i, 1], b[i, 2], b[i, 3], t[i])
+
+
+@_jit
+def sample(T, R, S, f0, f1, alpha, oT, oR, oS):
+    N = f0.shape[0]
+    J = T.shape[1]
+    for n in range(N):
+        a = alpha[n]
+        i0 = f0[n]
+        i1 = f1[n]
+        for j in range(J):
+            for c in range(3):
+                t0 = T[i0, j, c]
+                oT[n, j, c] = t0 + (T[i1, j, c] - t0) * a
+                s0 = S[i0, j, c]
+                oS[n, j, c] = s0 + (S[i1, j, c] - s0) * a
+            oR[n, j, 0], oR[n, j, 1], oR[n, j, 2], oR[n, j, 3] = _slerp(
+                R[i0, j, 0], R[i0, j, 1], R[i0, j, 2], R[i0, j, 3],
+                R[i1, j, 0], R[i1, j, 1], R[i1, j, 2], R[i1, j, 3], a)
+
+
+@_jit
+def blend(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
+    N, J = aT.shape[0], aT.shape[1]
+    for n in range(N):
+        a = f[n]
+        for j in range(J):
+            for c in range(3):
+                oT[n, j, c] = aT[n, j, c] + (bT[n, j, c] - aT[n, j, c]) * a
+                oS[n, j, c] = aS[n, j, c] + (bS[n, j, c] - aS[n, j, c]) * a
+            oR[n, j, 0], oR[n, j, 1], oR[n, j, 2], oR[n, j, 3] = _slerp(
+                aR[n, j, 0], aR[n, j, 1], aR[n, j, 2], aR[n, j, 3],
+                bR[n, j, 0], bR[n, j, 1], bR[n, j, 2], bR[n, j, 3], a)
+
+
+@_inline
+def _compose(T, R, S, n, j, parents, out):
+    """out[n, j] = out[n, parent] @ TRS(T, R, S)[n, j] (or the local matrix for a root)."""
+    x, y, z, w = R[n, j, 0], R[n, j, 1], R[n, j, 2], R[n, j, 3]
+    sx, sy, sz = S[n, j, 0], S[n, j, 1], S[n, j, 2]
+    m00 = (ONE - 2 * (y * y + z * z)) * sx
+    m01 = 2 * (x * y - w * z) * sy
+    m02 = 2 * (x * z + w * y) * sz
+    m10 = 2 * (x * y + w * z) * sx
+    m11 = (ONE - 2 * (x * x + z * z)) * sy
+    m12 = 2 * (y * z - w * x) * sz
+    m20 = 2 * (x * z - w * y) * sx
+    m21 = 2 * (y * z + w * x) * sy
+    m22 = (ONE - 2 * (x * x + y * y)) * sz
+    tx, ty, tz = T[n, j, 0], T[n, j, 1], T[n, j, 2]
+    p = parents[j]
+    if p < 0:
+        out[n, j, 0, 0], out[n, j, 0, 1], out[n, j, 0, 2], out[n, j, 0, 3] = m00, m01, m02, tx
+        out[n, j, 1, 0], out[n, j, 1, 1], out[n, j, 1, 2], out[n, j, 1, 3] = m10, m11, m12, ty
+        out[n, j, 2, 0], out[n, j, 2, 1], out[n, j, 2, 2], out[n, j, 2, 3] = m20, m21, m22, tz
+    else:
+        for r in range(3):
+            a0, a1, a2, a3 = out[n, p, r, 0], out[n, p, r, 1], out[n, p, r, 2], out[n, p, r, 3]
+            out[n, j, r, 0] = a0 * m00 + a1 * m10 + a2 * m20
+            out[n, j, r, 1] = a0 * m01 + a1 * m11 + a2 * m21
+            out[n, j, r, 2] = a0 * m02 + a1 * m12 + a2 * m22
+            out[n, j, r, 3] = a0 * tx + a1 * ty + a2 * tz + a3
+    out[n, j, 3, 0] = 0
+    out[n, j, 3, 1] = 0
+    out[n, j, 3, 2] = 0
+    out[n, j, 3, 3] = 1
+
+
+@_jit
+def pose_to_world(T, R, S, parents, out):
+    N, J = T.shape[0], T.shape[1]
+    for n in range(N):
+        for j in range(J):
+            _compose(T, R, S, n, j, parents, out)
+
+
+@_jit
+def local_to_world(local, parents, out):
+    N, J = local.shape[0], local.shape[1]
+    for n in range(N):
+        for j in range(J):
+            p = parents[j]
+            if p < 0:
+                for r in range(4):
+                    for c in range(4):
+                        out[n, j, r, c] = local[n, j, r, c]
+            else:
+                for r in range(4):
+                    for c in range(4):
+                        acc = np.float32(0.0)
+                        for k in range(4):
+                            acc += out[n, p, r, k] * local[n, j, k, c]
+                        out[n, j, r, c] = acc
+
+
+@_jit
+def skin(mats, pos, nrm, joints, weights, opos, onrm, do_normals):
+    N = mats.shape[0]
+    V = pos.shape[0]
+    K = joints.shape[1]
+    for n in range(N):
+        for v in range(V):
+            b00 = b01 = b02 = b03 = b10 = b11 = b12 = b13 = b20 = b21 = b22 = b23 = np.float32(0.0)
+            for k in range(K):
+                w = weights[v, k]
+                if w == 0:
+                    continue
+                jj = joints[v, k]
+                b00 += w * mats[n, jj, 0, 0]; b01 += w * mats[n, jj, 0, 1]
+                b02 += w * mats[n, jj, 0, 2]; b03 += w * mats[n, jj, 0, 3]
+                b10 += w * mats[n, jj, 1, 0]; b11 += w * mats[n, jj, 1, 1]
+                b12 += w * mats[n, jj, 1, 2]; b13 += w * mats[n, jj, 1, 3]
+                b20 += w * mats[n, jj, 2, 0]; b21 += w * mats[n, jj, 2, 1]
+                b22 += w * mats[n, jj, 2, 2]; b23 += w * mats[n, jj, 2, 3]
+            px, py, pz = pos[v, 0], pos[v, 1], pos[v, 2]
+            opos[n, v, 0] = b00 * px + b01 * py + b02 * pz + b03
+            opos[n, v, 1] = b10 * px + b11 * py + b12 * pz + b13
+            opos[n, v, 2] = b20 * px + b21 * py + b22 * pz + b23
+            if do_normals:
+                nx, ny, nz = nrm[v, 0], nrm[v, 1], nrm[v, 2]
+                ox = b00 * nx + b01 * ny + b02 * nz
+                oy = b10 * nx + b11 * ny + b12 * nz
+                oz = b20 * nx + b21 * ny + b22 * nz
+                il = ONE / max(math.sqrt(ox * ox + oy * oy + oz * oz), np.float32(1e-20))
+                onrm[n, v, 0] = ox * il
+                onrm[n, v, 1] = oy * il
+                onrm[n, v, 2] = oz * il

@@ -1,0 +1,34 @@
+"""Local joint matrices -> world matrices, level by level over the whole batch."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..math import trs_to_mat
+from . import _kernels
+
+
+def local_to_world(skeleton, local, out=None, root=None, backend="auto"):
+    """World matrices (N, J, 4, 4) from local matrices (N, J, 4, 4); ``root`` (N,4,4) is optional."""
+    local = np.asarray(local)
+    if out is None:
+        out = np.empty_like(local)
+    if backend != "numpy" and _kernels.available() and root is None and local.dtype == np.float32:
+        _kernels.local_to_world(np.ascontiguousarray(local), skeleton.parents, out)
+        return out
+    p = skeleton.parents
+    lv0 = skeleton.levels[0]
+    out[:, lv0] = local[:, lv0] if root is None else np.asarray(root)[:, None] @ local[:, lv0]
+    for lv in skeleton.levels[1:]:
+        out[:, lv] = out[:, p[lv]] @ local[:, lv]
+    return out
+
+
+def pose_to_world(skeleton, pose, out=None, backend="auto"):
+    """World matrices (N, J, 4, 4) straight from a local TRS pose (fused on the fast path)."""
+    if backend != "numpy" and _kernels.available():
+        N, J = pose.translations.shape[:2]
+        if out is None:
+            out = np.empty((N, J, 4, 4), np.float32)
+        _kernels.pose_to_world(*pose, skeleton.parents, out)
+        return out
+    return local_to_world(skeleton, trs_to_mat(*pose), out=out, backend="numpy")

@@ -1,0 +1,165 @@
+"""Immutable skeleton: joint names, parent table (parent-first), bind pose and inverse bind matrices."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import HierarchyError, DataError
+from .math import trs_to_mat, invert_rigid
+
+__all__ = ["Skeleton", "sort_parent_first", "depth_levels"]
+
+
+def sort_parent_first(parents, names=None, path=None) -> np.ndarray:
+    """Return ``order`` (new index -> old index) listing every parent before its children.
+
+    Depth-first pre-order, children in their original order, so chains stay contiguous.
+    Raises HierarchyError on cycles and out-of-range parents.
+    """
+    parents = np.asarray(parents, dtype=np.int64)
+    n = len(parents)
+    label = (lambda j: repr(names[j]) if names is not None else f"#{j}")
+    bad = np.nonzero((parents < -1) | (parents >= n))[0]
+    if len(bad):
+        j = int(bad[0])
+        raise HierarchyError(f"joint {label(j)} has parent index {int(parents[j])}, out of range [-1, {n})", path)
+    children = [[] for _ in range(n)]
+    for j, p in enumerate(parents.tolist()):
+        if p == j:
+            raise HierarchyError(f"joint {label(j)} is its own parent (cycle)", path)
+        if p >= 0:
+            children[p].append(j)
+    order = []
+    stack = [j for j in range(n - 1, -1, -1) if parents[j] < 0]
+    while stack:
+        j = stack.pop()
+        order.append(j)
+        stack.extend(reversed(children[j]))
+    if len(order) != n:
+        missing = sorted(set(range(n)) - set(order))
+        raise HierarchyError(f"hierarchy has a cycle through joint {label(missing[0])} "
+                             f"({len(missing)} joints unreachable from any root)", path)
+    return np.asarray(order, dtype=np.int64)
+
+
+def depth_levels(parents) -> list[np.ndarray]:
+    """Group joints by depth; level k's parents all lie in level k-1 (roots in level 0)."""
+    parents = np.asarray(parents)
+    depth = np.zeros(len(parents), np.int64)
+    for j, p in enumerate(parents.tolist()):
+        depth[j] = 0 if p < 0 else depth[p] + 1
+    return [np.nonzero(depth == d)[0] for d in range(int(depth.max(initial=-1)) + 1)]
+
+
+@dataclass(frozen=True, eq=False)
+class Skeleton:
+    """A joint hierarchy sorted parent-first (``parents[j] < j``; -1 for roots).
+
+    ``rest_*`` hold the bind pose as local TRS; ``inverse_bind`` (J, 4, 4) maps model space to
+    each joint's bind space (Mᵢ⁻¹ of the design's skinning equation).
+    """
+
+    names: tuple
+    parents: np.ndarray
+    rest_translations: np.ndarray
+    rest_rotations: np.ndarray
+    rest_scales: np.ndarray
+    inverse_bind: np.ndarray
+    levels: list = field(init=False, repr=False)
+    first_child: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        J = len(self.names)
+        p = np.asarray(self.parents, np.int32)
+        if p.shape != (J,):
+            raise DataError(f"parents has shape {p.shape}, expected ({J},)")
+        if not all(-1 <= pj < j for j, pj in enumerate(p.tolist())):
+            raise HierarchyError("joints are not sorted parent-first (use Skeleton.build)")
+        if len(set(self.names)) != J:
+            dup = next(n for n in self.names if list(self.names).count(n) > 1)
+            raise HierarchyError(f"duplicate joint name {dup!r}")
+        for name, arr, shape in (("rest_translations", self.rest_translations, (J, 3)),
+                                 ("rest_rotations", self.rest_rotations, (J, 4)),
+                                 ("rest_scales", self.rest_scales, (J, 3)),
+                                 ("inverse_bind", self.inverse_bind, (J, 4, 4))):
+            a = np.ascontiguousarray(arr, np.float32)
+            if a.shape != shape:
+                raise DataError(f"{name} has shape {a.shape}, expected {shape}")
+            if not np.isfinite(a).all():
+                raise DataError(f"{name} contains NaN or inf")
+            object.__setattr__(self, name, a)
+        object.__setattr__(self, "names", tuple(str(n) for n in self.names))
+        object.__setattr__(self, "parents", p)
+        object.__setattr__(self, "levels", depth_levels(p))
+        fc = np.full(J, -1, np.int32)
+        for j in range(J - 1, -1, -1):
+            if p[j] >= 0:
+                fc[p[j]] = j
+        object.__setattr__(self, "first_child", fc)
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def build(cls, names, parents, translations, rotations, scales=None, inverse_bind=None, path=None):
+        """Build from an arbitrary hierarchy; returns ``(skeleton, order)`` with order[new] = old.
+
+        Missing inverse bind matrices are computed from the rest pose.
+        """
+        names = [str(n) if n else f"joint_{i}" for i, n in enumerate(names)]
+        seen = {}
+        for i, n in enumerate(names):
+            if n in seen:
+                raise HierarchyError(f"duplicate joint name {n!r} (joints {seen[n]} and {i})", path)
+            seen[n] = i
+        parents = np.asarray(parents, np.int64)
+        order = sort_parent_first(parents, names, path)
+        inv = np.empty(len(parents), np.int64)
+        inv[order] = np.arange(len(order))
+        new_parents = np.where(parents[order] < 0, -1, inv[np.maximum(parents[order], 0)])
+        t = np.asarray(translations, np.float32)[order]
+        r = np.asarray(rotations, np.float32)[order]
+        s = np.ones_like(t) if scales is None else np.asarray(scales, np.float32)[order]
+        for nm, a in (("translations", t), ("rotations", r), ("scales", s)):
+            if not np.isfinite(a).all():
+                raise DataError(f"rest {nm} contain NaN or inf", path)
+        if inverse_bind is None:
+            ib = None
+        else:
+            ib = np.asarray(inverse_bind, np.float32)[order]
+        sk = cls(tuple(names[i] for i in order), new_parents.astype(np.int32), t, r, s,
+                 np.zeros((len(order), 4, 4), np.float32) if ib is None else ib)
+        if ib is None:
+            object.__setattr__(sk, "inverse_bind", invert_rigid(sk.rest_world().astype(np.float64)).astype(np.float32))
+        return sk, order
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def num_joints(self) -> int:
+        return len(self.names)
+
+    @property
+    def depth(self) -> int:
+        return len(self.levels)
+
+    def index(self, name: str) -> int:
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise DataError(f"no joint named {name!r}") from None
+
+    def rest_local(self) -> np.ndarray:
+        return trs_to_mat(self.rest_translations, self.rest_rotations, self.rest_scales)
+
+    def rest_world(self) -> np.ndarray:
+        from .runtime.local_to_world import local_to_world
+        return local_to_world(self, self.rest_local()[None])[0]
+
+    def bind_world(self) -> np.ndarray:
+        """World bind matrices Mᵢ (inverse of ``inverse_bind``)."""
+        return invert_rigid(self.inverse_bind.astype(np.float64)).astype(np.float32)
+
+    def height(self) -> float:
+        """Size of the skeleton: the diagonal of its bind-pose joint bounding box (never 0)."""
+        p = self.bind_world()[:, :3, 3]
+        d = float(np.linalg.norm(p.max(0) - p.min(0))) if len(p) else 0.0
+        return d if d > 0 else 1.0

@@ -1,0 +1,134 @@
+import numpy as np
+import pytest
+
+from skelanim import Clip, ClipBank, blend2, blend_weighted, Pose
+from skelanim.errors import DataError
+from skelanim.math import qangle, slerp, qnormalize
+
+
+def test_sample_hits_frames_and_interpolates(builtin):
+    c = builtin.clip("walk")
+    ft = c.frame_times()
+    T, R, S = c.sample(ft[:5], loop=False)
+    np.testing.assert_allclose(T, c.translations[:5], atol=1e-6)
+    assert qangle(R, c.rotations[:5]).max() < 1e-3
+    mid = (ft[2] + ft[3]) / 2
+    T, R, S = c.sample([mid], loop=False)
+    np.testing.assert_allclose(T[0], (c.translations[2] + c.translations[3]) / 2, atol=1e-6)
+    ref = slerp(c.rotations[2].astype(np.float64), c.rotations[3].astype(np.float64), 0.5)
+    assert qangle(R[0], ref).max() < 1e-4
+
+
+def test_sample_numba_equals_numpy(builtin):
+    from skelanim.runtime import sample_frames
+    c = builtin.clip("run")
+    bank = ClipBank([c])
+    t = np.linspace(-1, 3, 97)
+    f0, f1, a = bank.frame_coords(np.zeros(97, int), t)
+    fast = sample_frames(bank.translations, bank.rotations, bank.scales, f0, f1, a)
+    ref = sample_frames(bank.translations, bank.rotations, bank.scales, f0, f1, a, backend="numpy")
+    np.testing.assert_allclose(fast.translations, ref.translations, atol=1e-6)
+    assert qangle(fast.rotations, ref.rotations).max() < 1e-4
+
+
+def test_loop_and_clamp(builtin):
+    c = builtin.clip("walk")
+    d = c.duration
+    a = c.sample([0.3], loop=True)
+    b = c.sample([0.3 + 2 * d], loop=True)
+    np.testing.assert_allclose(a.translations, b.translations, atol=1e-5)
+    e = c.sample([d + 5], loop=False)
+    np.testing.assert_allclose(e.translations[0], c.translations[-1], atol=1e-6)
+    e = c.sample([-5], loop=False)
+    np.testing.assert_allclose(e.translations[0], c.translations[0], atol=1e-6)
+
+
+def test_builtin_clips_loop_seamlessly(builtin):
+    for c in builtin.clips:
+        np.testing.assert_allclose(c.translations[0], c.translations[-1], atol=1e-5, err_msg=c.name)
+        assert qangle(c.rotations[0], c.rotations[-1]).max() < 1e-4, c.name
+
+
+def test_builtin_character_contract(builtin):
+    sk = builtin.skeleton
+    assert sk.num_joints >= 20
+    for n in ["hips", "spine1", "spine2", "spine3", "neck", "head", "clavicle_l", "upperarm_r", "forearm_l",
+              "hand_r", "thigh_l", "shin_r", "foot_l", "toe_r"]:
+        sk.index(n)
+    mesh, skin = builtin.meshes[0], builtin.skins[0]
+    assert mesh.num_vertices >= 5000
+    np.testing.assert_allclose(skin.weights.sum(1), 1, atol=1e-6)
+    assert (skin.weights >= 0).all() and skin.joints.max() < sk.num_joints
+    assert (skin.weights > 0).sum(1).max() >= 2     # smoothly blended
+    # closed mesh: every edge is shared by exactly two triangles
+    t = mesh.triangles.astype(np.int64)
+    e = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(e, axis=0, return_counts=True)
+    assert (counts == 2).all()
+    assert [c.name for c in builtin.clips] == ["idle", "walk", "run", "punch"]
+    assert all(c.fps == 30 for c in builtin.clips)
+
+
+def _joint_pos(asset, clip, times):
+    from skelanim import pose_to_world
+    w = pose_to_world(asset.skeleton, asset.clip(clip).sample(times))
+    return {n: w[:, i, :3, 3] for i, n in enumerate(asset.skeleton.names)}
+
+
+def test_builtin_clips_look_like_what_they_are(builtin):
+    t = np.linspace(0, 1, 31)
+    p = _joint_pos(builtin, "walk", t)
+    fl, fr = p["foot_l"][:, 2], p["foot_r"][:, 2]
+    assert np.corrcoef(fl, fr)[0, 1] < -0.8                # feet alternate
+    hl = p["hand_l"][:, 2]
+    assert np.corrcoef(hl, fl)[0, 1] < -0.5                # arms swing opposite the legs
+    assert np.ptp(fl) > 0.3
+    run = _joint_pos(builtin, "run", np.linspace(0, 2 / 3, 21))
+    assert np.ptp(run["foot_l"][:, 2]) > np.ptp(fl)        # run strides farther
+    pu = _joint_pos(builtin, "punch", np.linspace(0, 1, 31))
+    reach_r = pu["hand_r"][:, 2] - pu["spine3"][:, 2]
+    reach_l = pu["hand_l"][:, 2] - pu["spine3"][:, 2]
+    assert reach_r.max() > 0.45 and reach_r.max() - reach_r.min() > 0.3   # one arm extends
+    assert reach_r.max() > reach_l.max() + 0.2 and np.ptp(reach_l) < 0.6 * np.ptp(reach_r)  # guard arm stays
+    idle = _joint_pos(builtin, "idle", np.linspace(0, 2, 61))
+    assert np.ptp(idle["foot_l"], axis=0).max() < 0.02     # idle keeps its feet
+
+
+def _poses(seed, N=4, J=6):
+    rng = np.random.default_rng(seed)
+    return Pose(rng.normal(size=(N, J, 3)).astype(np.float32), qnormalize(rng.normal(size=(N, J, 4))).astype(np.float32),
+                rng.uniform(0.5, 2, (N, J, 3)).astype(np.float32))
+
+
+@pytest.mark.parametrize("backend", ["auto", "numpy"])
+def test_blend2_endpoints_and_mid(backend):
+    A, B = _poses(1), _poses(2)
+    r0 = blend2(A, B, 0.0, backend=backend)
+    r1 = blend2(A, B, 1.0, backend=backend)
+    np.testing.assert_allclose(r0.translations, A.translations, atol=1e-6)
+    np.testing.assert_allclose(r1.scales, B.scales, atol=1e-6)
+    assert qangle(r0.rotations, A.rotations).max() < 1e-3 and qangle(r1.rotations, B.rotations).max() < 1e-3
+    f = np.array([0.5, 0.25, 0.75, 0.1], np.float32)
+    m = blend2(A, B, f, backend=backend)
+    ref = slerp(A.rotations.astype(np.float64), B.rotations.astype(np.float64), f[:, None, None].astype(np.float64))
+    assert qangle(m.rotations, ref).max() < 1e-4
+    np.testing.assert_allclose(m.translations, A.translations + (B.translations - A.translations) * f[:, None, None], atol=1e-5)
+
+
+def test_blend_weighted_masks():
+    A, B = _poses(3), _poses(4)
+    masks = np.array([[1, 1, 1, 0, 0, 0], [0, 0, 0, 1, 1, 1]], np.float32)
+    r = blend_weighted([A, B], [1.0, 1.0], masks)
+    np.testing.assert_allclose(r.translations[:, :3], A.translations[:, :3], atol=1e-6)
+    np.testing.assert_allclose(r.translations[:, 3:], B.translations[:, 3:], atol=1e-6)
+    r = blend_weighted([A, B], [0.5, 0.5])
+    mid = blend2(A, B, 0.5)
+    np.testing.assert_allclose(r.translations, mid.translations, atol=1e-5)
+    assert qangle(r.rotations, mid.rotations).max() < 1e-3   # nlerp vs slerp at the midpoint: same
+    with pytest.raises(DataError):
+        blend_weighted([A, B], [np.nan, 1])
+
+
+def test_clip_rejects_nan():
+    with pytest.raises(DataError, match="NaN"):
+        Clip("x", 30, np.full((2, 1, 3), np.nan), np.tile([0, 0, 0, 1.0], (2, 1, 1)), np.ones((2, 1, 3)))
