@@ -19,6 +19,7 @@ class Mesh:
     triangles: np.ndarray           # (T, 3) uint32
     normals: np.ndarray | None = None   # (V, 3)
     uvs: np.ndarray | None = None       # (V, 2)
+    group: str = ""                     # the source mesh a primitive belongs to ("" = its own)
 
     def __post_init__(self):
         p = np.ascontiguousarray(self.positions, np.float32)
@@ -129,11 +130,17 @@ class Asset:
         by = {m.name: m for m in self.meshes}
         return [(by[s.mesh], s) for s in self.skins if s.mesh in by]
 
-    def merged_skin(self):
-        """All skinned meshes concatenated in file order: (Mesh, Skin) or None."""
+    def merged_skin(self, first_only=True):
+        """Skinned meshes concatenated in file order: (Mesh, Skin) or None.
+
+        ``first_only`` keeps the primitives of the first skinned source mesh (the bake contract).
+        """
         pairs = self.skinned_meshes()
         if not pairs:
             return None
+        if first_only:
+            g = pairs[0][0].group or pairs[0][0].name
+            pairs = [(m, s) for m, s in pairs if (m.group or m.name) == g]
         if len(pairs) == 1:
             return pairs[0]
         pos, tri, nrm, jj, ww = [], [], [], [], []

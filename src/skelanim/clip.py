@@ -67,7 +67,10 @@ class Clip:
         if not (np.isfinite(self.fps) and self.fps > 0):
             raise DataError(f"clip {self.name!r}: frame rate {self.fps!r} is not a positive number")
         # unit quaternions, each frame in the hemisphere of the previous one (no long-way slerps)
-        r = qnormalize(r)
+        n = np.linalg.norm(r, axis=-1, keepdims=True)
+        if (n < 1e-6).any():
+            raise DataError(f"clip {self.name!r}: a rotation quaternion has zero length")
+        r = np.where(np.abs(n - 1) > 1e-6, r / n, r)       # idempotent: stored clips load bit-exact
         if F > 1:
             sign = np.sign(np.sum(r[1:] * r[:-1], axis=-1))
             sign[sign == 0] = 1

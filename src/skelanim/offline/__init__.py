@@ -1,0 +1,1 @@
+"""Offline importers: each returns a validated :class:`~skelanim.asset.Asset` of plain arrays."""

@@ -1,0 +1,174 @@
+"""BVH (Biovision hierarchy) mocap: HIERARCHY of ROOT/JOINT/End Site with OFFSET and CHANNELS,
+then MOTION with one row of channel values per frame.
+
+Any rotation order per joint (the order of its rotation channels: R = R_c1 · R_c2 · R_c3), 3 or
+6 channels (position channels replace the OFFSET). End Sites are not joints (their offsets are kept
+in ``meta["end_sites"]``). A frame count that disagrees with the data rows is tolerated with a warning.
+"""
+from __future__ import annotations
+
+import re
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from ..asset import Asset
+from ..clip import Clip
+from ..errors import ImporterError
+from ..math import quat_from_euler
+from ..skeleton import Skeleton
+
+_ROT = {"xrotation": "X", "yrotation": "Y", "zrotation": "Z"}
+_POS = {"xposition": 0, "yposition": 1, "zposition": 2}
+
+
+def load_bvh(path) -> Asset:
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace")
+    except OSError as e:
+        raise ImporterError(f"cannot read: {e.strerror}", path) from None
+    return parse_bvh(text, path)
+
+
+def parse_bvh(text: str, path="<bvh>") -> Asset:
+    fail = lambda msg: ImporterError(msg, path)
+    m = re.search(r"^\s*MOTION\s*$", text, re.M)
+    if not text.lstrip().upper().startswith("HIERARCHY"):
+        raise fail("not a BVH file (no HIERARCHY at the start)")
+    if m is None:
+        raise fail("no MOTION section")
+    tokens = text[:m.start()].split()
+    names, parents, offsets, channels = [], [], [], []
+    end_sites = {}
+    stack = []
+    i = 1
+    pending = None
+    try:
+        while i < len(tokens):
+            tok = tokens[i]
+            up = tok.upper()
+            if up in ("ROOT", "JOINT"):
+                name = tokens[i + 1]
+                pending = ("joint", name)
+                i += 2
+            elif up == "END":
+                pending = ("end", None)
+                i += 2  # "End Site"
+            elif tok == "{":
+                if pending is None:
+                    raise fail("unexpected '{'")
+                kind, name = pending
+                pending = None
+                if kind == "joint":
+                    parents.append(stack[-1] if stack and stack[-1] >= 0 else (-1 if not stack else stack[-1]))
+                    if stack and stack[-1] == -2:
+                        raise fail("a joint inside an End Site")
+                    names.append(name)
+                    offsets.append(None)
+                    channels.append([])
+                    stack.append(len(names) - 1)
+                else:
+                    stack.append(-2)
+                i += 1
+            elif tok == "}":
+                if not stack:
+                    raise fail("unbalanced '}'")
+                stack.pop()
+                i += 1
+            elif up == "OFFSET":
+                vals = [float(x) for x in tokens[i + 1:i + 4]]
+                if stack and stack[-1] == -2:
+                    end_sites.setdefault(names[[s for s in stack if s >= 0][-1]], vals)
+                else:
+                    offsets[stack[-1]] = vals
+                i += 4
+            elif up == "CHANNELS":
+                n = int(tokens[i + 1])
+                ch = [c.lower() for c in tokens[i + 2:i + 2 + n]]
+                if len(ch) != n or any(c not in _ROT and c not in _POS for c in ch):
+                    raise fail(f"joint {names[stack[-1]]!r}: bad CHANNELS {' '.join(ch)}")
+                channels[stack[-1]] = ch
+                i += 2 + n
+            else:
+                raise fail(f"unexpected token {tok!r} in HIERARCHY")
+    except (IndexError, ValueError) as e:
+        if isinstance(e, ImporterError):
+            raise
+        raise fail("HIERARCHY is truncated or malformed") from None
+    if stack:
+        raise fail("HIERARCHY is truncated (unclosed '{')")
+    if not names:
+        raise fail("HIERARCHY has no joints")
+    if any(o is None for o in offsets):
+        raise fail(f"joint {names[offsets.index(None)]!r} has no OFFSET")
+    # parents: the stack held the enclosing joint index; roots have -1
+    parents = [p if p >= 0 else -1 for p in parents]
+
+    motion = text[m.end():].splitlines()
+    hdr = {}
+    rows_start = 0
+    for k, line in enumerate(motion):
+        s = line.strip()
+        if not s:
+            continue
+        low = s.lower()
+        if low.startswith("frames:"):
+            hdr["frames"] = s.split(":", 1)[1]
+        elif low.startswith("frame time:"):
+            hdr["frame_time"] = s.split(":", 1)[1]
+        else:
+            rows_start = k
+            break
+    else:
+        rows_start = len(motion)
+    try:
+        n_header = int(hdr["frames"])
+        frame_time = float(hdr["frame_time"])
+    except (KeyError, ValueError):
+        raise fail("MOTION lacks a valid 'Frames:' or 'Frame Time:' line") from None
+    if not np.isfinite(frame_time) or frame_time <= 0:
+        raise fail(f"frame time {frame_time} is not a positive number")
+    n_ch = sum(len(c) for c in channels)
+    rows = [ln for ln in motion[rows_start:] if ln.strip()]
+    try:
+        data = np.array([np.array(r.split(), np.float64) for r in rows], dtype=object)
+    except ValueError:
+        raise fail("MOTION has a non-numeric value") from None
+    good = [r for r in data if len(r) == n_ch]
+    if len(good) != len(data):
+        bad = len(data) - len(good)
+        if len(good) == 0:
+            raise fail(f"no MOTION row has the {n_ch} values the HIERARCHY declares")
+        warnings.warn(f"{path}: {bad} MOTION rows do not have {n_ch} values; skipped", stacklevel=2)
+    values = np.array(good, np.float64).reshape(-1, n_ch)
+    if len(values) != n_header:
+        warnings.warn(f"{path}: header says {n_header} frames, data has {len(values)}; using the data", stacklevel=2)
+    if not np.isfinite(values).all():
+        raise fail("MOTION contains NaN or inf")
+    F, J = len(values), len(names)
+    T = np.broadcast_to(np.asarray(offsets, np.float64), (F, J, 3)).copy()
+    R = np.zeros((F, J, 4))
+    col = 0
+    for j, ch in enumerate(channels):
+        rot_cols = [col + k for k, c in enumerate(ch) if c in _ROT]
+        order = "".join(_ROT[c] for c in ch if c in _ROT)
+        for k, c in enumerate(ch):
+            if c in _POS:
+                T[:, j, _POS[c]] = values[:, col + k]
+        if order:
+            R[:, j] = quat_from_euler(values[:, rot_cols], order)
+        else:
+            R[:, j, 3] = 1
+        col += len(ch)
+    rest_t = np.asarray(offsets, np.float32)
+    rest_r = np.tile(np.array([0, 0, 0, 1], np.float32), (J, 1))
+    sk, order = Skeleton.build(names, parents, rest_t, rest_r, path=path)
+    fps = 1.0 / frame_time
+    clip = Clip(Path(str(path)).stem, fps, T[:, order].astype(np.float32), R[:, order].astype(np.float32),
+                np.ones((F, J, 3), np.float32))
+    return Asset(sk, [clip], [], [], source=str(path),
+                 meta={"format": "bvh", "unit_cm": 1.0, "frame_time": frame_time,
+                       "rotation_orders": sorted({"".join(_ROT[c] for c in ch if c in _ROT) for ch in channels} - {""}),
+                       "end_sites": end_sites})

@@ -1,0 +1,132 @@
+"""Codecs between asset types and chunks, and whole-asset save / load of .spu packages."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from ..asset import Asset, Mesh, Skin
+from ..clip import Clip
+from ..errors import FormatError, SkelanimError
+from ..skeleton import Skeleton
+from . import arrays
+from .format import Package, write_package
+
+SKELETON_NAME = "skeleton"
+
+
+def skeleton_to_chunk(sk: Skeleton):
+    names = json.dumps(list(sk.names))
+    return "SKEL", SKELETON_NAME, arrays.encode("skeleton", {
+        "parents": sk.parents.astype(np.int32), "rest_translations": sk.rest_translations,
+        "rest_rotations": sk.rest_rotations, "rest_scales": sk.rest_scales, "inverse_bind": sk.inverse_bind,
+    }, {"names": json.loads(names)})
+
+
+def skeleton_from_payload(payload, where=None) -> Skeleton:
+    meta, a = arrays.decode(payload, "skeleton", where)
+    try:
+        return Skeleton(tuple(meta["names"]), a["parents"], a["rest_translations"], a["rest_rotations"],
+                        a["rest_scales"], a["inverse_bind"])
+    except KeyError as e:
+        raise FormatError(f"skeleton chunk lacks {e}", where) from None
+
+
+def clip_to_chunk(c):
+    if hasattr(c, "to_chunk"):           # compressed clips know their own chunk
+        return c.to_chunk()
+    return "CLIP", c.name, arrays.encode("clip", {"translations": c.translations, "rotations": c.rotations,
+                                                  "scales": c.scales}, {"fps": c.fps})
+
+
+def clip_from_payload(name, payload, where=None) -> Clip:
+    meta, a = arrays.decode(payload, "clip", where)
+    try:
+        return Clip(name, float(meta["fps"]), a["translations"], a["rotations"], a["scales"])
+    except KeyError as e:
+        raise FormatError(f"clip chunk {name!r} lacks {e}", where) from None
+
+
+def mesh_to_chunk(m: Mesh):
+    return "MESH", m.name, arrays.encode("mesh", {"positions": m.positions, "normals": m.normals, "uvs": m.uvs,
+                                                  "triangles": m.triangles}, {"group": m.group})
+
+
+def mesh_from_payload(name, payload, where=None) -> Mesh:
+    meta, a = arrays.decode(payload, "mesh", where)
+    try:
+        return Mesh(name, a["positions"], a["triangles"], a.get("normals"), a.get("uvs"), group=meta.get("group", ""))
+    except KeyError as e:
+        raise FormatError(f"mesh chunk {name!r} lacks {e}", where) from None
+
+
+def skin_to_chunk(s: Skin):
+    return "SKIN", s.mesh, arrays.encode("skin", {"joints": s.joints, "weights": s.weights})
+
+
+def skin_from_payload(name, payload, where=None) -> Skin:
+    meta, a = arrays.decode(payload, "skin", where)
+    try:
+        return Skin(name, a["joints"], a["weights"])
+    except KeyError as e:
+        raise FormatError(f"skin chunk {name!r} lacks {e}", where) from None
+
+
+def asset_chunks(asset: Asset):
+    yield "META", "asset", json.dumps({"source": asset.source, "meta": asset.meta,
+                                       "clips": [c.name for c in asset.clips]}).encode()
+    yield skeleton_to_chunk(asset.skeleton)
+    for c in asset.clips:
+        yield clip_to_chunk(c)
+    for m in asset.meshes:
+        yield mesh_to_chunk(m)
+    for s in asset.skins:
+        yield skin_to_chunk(s)
+
+
+def save_package(asset: Asset, path):
+    write_package(path, list(asset_chunks(asset)))
+
+
+def load_package(path) -> Asset:
+    pkg = Package.open(path)
+    try:
+        return asset_from_package(pkg)
+    except SkelanimError as e:
+        raise e.with_path(path)
+    except (ValueError, TypeError) as e:
+        raise FormatError(f"corrupt package data: {e}", path) from None
+
+
+def asset_from_package(pkg: Package) -> Asset:
+    where = pkg.path
+    try:
+        info = json.loads(bytes(pkg.extract("META", "asset")).decode("utf-8"))
+        if not isinstance(info, dict):
+            raise ValueError
+    except (ValueError, UnicodeDecodeError):
+        raise FormatError("META chunk is not valid JSON", where) from None
+    sk = skeleton_from_payload(pkg.extract("SKEL", SKELETON_NAME), where)
+    clips = []
+    order = info.get("clips") or []
+    kinds = {e.name: e.type for e in pkg.entries if e.type in ("CLIP", "CLPZ")}
+    for name in order + [n for n in kinds if n not in order]:
+        if name not in kinds:
+            continue
+        if kinds[name] == "CLIP":
+            clips.append(clip_from_payload(name, pkg.extract("CLIP", name), where))
+        else:
+            from ..compress.clip import CompressedClip
+            clips.append(CompressedClip.from_payload(name, pkg.extract("CLPZ", name), where))
+    for c in clips:
+        if c.num_joints != sk.num_joints:
+            raise FormatError(f"clip {c.name!r} has {c.num_joints} joints, skeleton has {sk.num_joints}", where)
+    meshes = [mesh_from_payload(n, pkg.extract("MESH", n), where) for n in pkg.names("MESH")]
+    skins = [skin_from_payload(n, pkg.extract("SKIN", n), where) for n in pkg.names("SKIN")]
+    for s in skins:
+        if s.joints.size and int(s.joints.max()) >= sk.num_joints:
+            raise FormatError(f"skin {s.mesh!r} references joint {int(s.joints.max())} of {sk.num_joints}", where)
+        m = next((m for m in meshes if m.name == s.mesh), None)
+        if m is not None and m.num_vertices != len(s.weights):
+            raise FormatError(f"skin {s.mesh!r} has {len(s.weights)} vertices, its mesh {m.num_vertices}", where)
+    return Asset(sk, clips, meshes, skins, source=str(info.get("source", "")), meta=dict(info.get("meta") or {}))

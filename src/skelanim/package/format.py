@@ -1,0 +1,251 @@
+"""Byte layout of .spu packages and .chunk files (see docs/format.md; all little-endian).
+
+Package::
+
+    header (32 B): magic "SKELSPU\\0" | u32 version | u32 chunk_count | u64 file_length
+                   | u32 toc_length | u32 toc_crc32
+    TOC (toc_length B), one entry per chunk:
+        char[4] type | u32 name_length | u64 offset | u64 length | u32 crc32 | u32 flags
+        | name (UTF-8), zero-padded to a multiple of 8
+    payloads, each starting at a 16-byte aligned offset
+
+Chunk file (the output of ``skelanim chunk``)::
+
+    magic "SKELCHK\\0" | u32 version | char[4] type | u64 length | u32 crc32 | u32 name_length
+    | name zero-padded to a multiple of 16 (header + name is a multiple of 16) | payload
+"""
+from __future__ import annotations
+
+import mmap
+import os
+import struct
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..errors import FormatError, ChecksumError, ChunkNotFoundError, UsageError
+
+MAGIC = b"SKELSPU\0"
+CHUNK_MAGIC = b"SKELCHK\0"
+
+
+class Version:
+    """Append-only format versions."""
+    INITIAL = 1          # header, TOC, aligned payloads, CRC-32 per payload
+    LATEST = 1
+
+
+VERSION = Version.LATEST
+ALIGN = 16
+_HEADER = struct.Struct("<8sIIQII")            # 32 bytes
+_ENTRY = struct.Struct("<4sIQQII")             # 32 bytes + name
+_CHUNK_HEADER = struct.Struct("<8sI4sQII")     # 32 bytes + name
+KNOWN_TYPES = ("SKEL", "CLIP", "CLPZ", "SKIN", "MESH", "META")
+
+
+def crc32(data) -> int:
+    return zlib.crc32(data) & 0xFFFFFFFF
+
+
+def _pad(n, a):
+    return (-n) % a
+
+
+def check_type(t: str) -> bytes:
+    b = t.encode("ascii", "replace") if isinstance(t, str) else bytes(t)
+    if len(b) != 4 or not all(32 < c < 127 for c in b):
+        raise UsageError(f"chunk type must be 4 printable ASCII characters, got {t!r}")
+    return b
+
+
+@dataclass(frozen=True)
+class ChunkEntry:
+    type: str
+    name: str
+    offset: int
+    length: int
+    checksum: int
+    flags: int = 0
+
+
+def write_package(path, chunks):
+    """Write ``chunks`` (iterable of (type, name, payload bytes-like)) atomically to ``path``."""
+    from ..io import atomic_write
+    chunks = [(check_type(t), str(n).encode("utf-8"), memoryview(p).cast("B")) for t, n, p in chunks]
+    seen = set()
+    for t, n, _ in chunks:
+        if (t, n) in seen:
+            raise UsageError(f"two chunks of type {t.decode()} named {n.decode()!r}")
+        seen.add((t, n))
+    toc_len = sum(_ENTRY.size + len(n) + _pad(len(n), 8) for _, n, _ in chunks)
+    off = _HEADER.size + toc_len
+    off += _pad(off, ALIGN)
+    entries, layout = [], []
+    for t, n, p in chunks:
+        entries.append(_ENTRY.pack(t, len(n), off, len(p), crc32(p), 0) + n + b"\0" * _pad(len(n), 8))
+        layout.append((off, p))
+        off += len(p)
+        off += _pad(off, ALIGN)
+    toc = b"".join(entries)
+    total = off
+
+    def writer(tmp):
+        with open(tmp, "wb") as f:
+            f.write(_HEADER.pack(MAGIC, VERSION, len(chunks), total, len(toc), crc32(toc)))
+            f.write(toc)
+            for o, p in layout:
+                f.write(b"\0" * (o - f.tell()))
+                f.write(p)
+            f.write(b"\0" * (total - f.tell()))
+            f.flush()
+            os.fsync(f.fileno())
+    atomic_write(path, writer=writer)
+
+
+class Package:
+    """A memory-mapped .spu package. Opening reads the header and TOC only; payloads are
+    checked against their CRC-32 when extracted."""
+
+    def __init__(self, path, data, owner=None):
+        self.path = os.fspath(path)
+        self._data = data
+        self._owner = owner
+        self._verified = set()
+        self._parse()
+
+    @classmethod
+    def open(cls, path) -> "Package":
+        p = Path(path)
+        try:
+            f = open(p, "rb")
+        except FileNotFoundError:
+            raise FormatError("no such file", p) from None
+        except IsADirectoryError:
+            raise FormatError("is a directory, expected a .spu package", p) from None
+        with f:
+            size = os.fstat(f.fileno()).st_size
+            if size < _HEADER.size:
+                raise FormatError(f"truncated: {size} bytes, a package header needs {_HEADER.size}", p)
+            m = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+        return cls(p, memoryview(m), owner=m)
+
+    @classmethod
+    def from_bytes(cls, data: bytes, path="<bytes>") -> "Package":
+        if len(data) < _HEADER.size:
+            raise FormatError(f"truncated: {len(data)} bytes, a package header needs {_HEADER.size}", path)
+        return cls(path, memoryview(data))
+
+    def close(self):
+        self._data.release() if hasattr(self._data, "release") else None
+        if self._owner is not None:
+            try:
+                self._owner.close()
+            except BufferError:  # arrays still view the map; it closes when they are gone
+                pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def _fail(self, problem):
+        raise FormatError(problem, self.path)
+
+    def _parse(self):
+        d = self._data
+        magic, version, count, total, toc_len, toc_crc = _HEADER.unpack_from(d, 0)
+        if magic != MAGIC:
+            self._fail(f"not a .spu package (magic {bytes(magic)!r}, expected {MAGIC!r})")
+        if version < 1 or version > VERSION:
+            self._fail(f"unsupported .spu version {version} (this skelanim reads 1..{VERSION})")
+        if total != len(d):
+            self._fail(f"truncated or padded: header says {total} bytes, file has {len(d)}")
+        if _HEADER.size + toc_len > len(d):
+            self._fail("table of contents runs past the end of the file")
+        toc = d[_HEADER.size:_HEADER.size + toc_len]
+        if crc32(toc) != toc_crc:
+            raise ChecksumError("table of contents is corrupt (checksum mismatch)", self.path)
+        self.version = version
+        entries, index, pos = [], {}, 0
+        for i in range(count):
+            if pos + _ENTRY.size > toc_len:
+                self._fail(f"table of contents is too short for {count} chunks")
+            t, nlen, off, length, crc, flags = _ENTRY.unpack_from(toc, pos)
+            pos += _ENTRY.size
+            if pos + nlen > toc_len:
+                self._fail(f"chunk {i}: name runs past the table of contents")
+            try:
+                name = bytes(toc[pos:pos + nlen]).decode("utf-8")
+                tname = t.decode("ascii")
+            except UnicodeDecodeError:
+                self._fail(f"chunk {i}: type or name is not valid text")
+            pos += nlen + _pad(nlen, 8)
+            if off % ALIGN or off < _HEADER.size + toc_len or off + length > len(d):
+                self._fail(f"chunk {tname} {name!r}: payload [{off}, {off + length}) lies outside the file")
+            e = ChunkEntry(tname, name, off, length, crc, flags)
+            entries.append(e)
+            index[(tname, name)] = e
+        self.entries = entries
+        self._index = index
+
+    def find(self, type: str, name: str | None = None) -> ChunkEntry:
+        if name is None:
+            for e in self.entries:
+                if e.type == type:
+                    return e
+            raise ChunkNotFoundError(f"no {type} chunk", self.path)
+        try:
+            return self._index[(type, name)]
+        except KeyError:
+            raise ChunkNotFoundError(f"no {type} chunk named {name!r}", self.path) from None
+
+    def names(self, type: str) -> list[str]:
+        return [e.name for e in self.entries if e.type == type]
+
+    def extract(self, type: str, name: str | None = None) -> memoryview:
+        """The payload of one chunk, zero-copy (a view into the map), checksum verified."""
+        e = self.find(type, name)
+        view = self._data[e.offset:e.offset + e.length]
+        if e not in self._verified:
+            if crc32(view) != e.checksum:
+                raise ChecksumError(f"chunk {e.type} {e.name!r} is corrupt (checksum mismatch)", self.path)
+            self._verified.add(e)
+        return view
+
+
+def make_chunk_file(type: str, name: str, payload: bytes) -> bytes:
+    t = check_type(type)
+    n = str(name).encode("utf-8")
+    head = _CHUNK_HEADER.pack(CHUNK_MAGIC, VERSION, t, len(payload), crc32(payload), len(n))
+    return head + n + b"\0" * _pad(len(head) + len(n), ALIGN) + bytes(payload)
+
+
+def read_chunk_file(path):
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except FileNotFoundError:
+        raise FormatError("no such file", p) from None
+    if len(data) < _CHUNK_HEADER.size:
+        raise FormatError("truncated chunk file", p)
+    magic, version, t, length, crc, nlen = _CHUNK_HEADER.unpack_from(data, 0)
+    if magic != CHUNK_MAGIC:
+        raise FormatError(f"not a chunk file (magic {magic!r}, expected {CHUNK_MAGIC!r})", p)
+    if version < 1 or version > VERSION:
+        raise FormatError(f"unsupported chunk version {version}", p)
+    start = _CHUNK_HEADER.size + nlen
+    start += _pad(start, ALIGN)
+    if start + length != len(data):
+        raise FormatError(f"truncated chunk: header says {length} payload bytes, file has {max(0, len(data) - start)}", p)
+    payload = data[start:]
+    if crc32(payload) != crc:
+        raise ChecksumError("chunk payload is corrupt (checksum mismatch)", p)
+    try:
+        return t.decode("ascii"), data[_CHUNK_HEADER.size:_CHUNK_HEADER.size + nlen].decode("utf-8"), payload
+    except UnicodeDecodeError:
+        raise FormatError("chunk type or name is not valid text", p) from None
+
+
+def pack_chunk_files(paths, out):
+    write_package(out, [read_chunk_file(p) for p in paths])
