@@ -1,0 +1,65 @@
+"""GPU rows for ``skelanim bench --backend gpu``: the crowd frame (sample 2 clips + blend +
+local-to-world + orient + skinning matrices) and compute skinning, with and without read-back."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+
+def _time(fn, reps):
+    fn()
+    best = float("inf")
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def gpu_rows(quick=False, ns=None):
+    from ..bench import synthetic_skeleton, synthetic_clips, _row
+    from ..builtin import character
+    from .context import create_context
+    from .pipeline import GpuPipeline
+    ctx = create_context()
+    device = ctx.info.get("GL_RENDERER", "gpu")
+    rows = []
+    sk = synthetic_skeleton()
+    clips = synthetic_clips(sk)
+    pipe = GpuPipeline(sk, clips)
+    ns = ns or ((1000,) if quick else (1000, 10000, 100000))
+    for n in ns:
+        rng = np.random.default_rng(n)
+        clip_b = rng.integers(0, 2, n)
+        tb = rng.uniform(0, 1, n)
+        ta = rng.uniform(0, 1, n)
+        f = rng.uniform(0, 1, n)
+
+        def frame():
+            pipe.upload_state(clip_b, tb, 1 - clip_b, ta, f)
+            pipe.dispatch(orient=True)
+            pipe.finish()
+
+        def frame_read():
+            frame()
+            pipe.read_world(); pipe.read_skinning(); pipe.read_bones()
+        reps = 3 if n >= 100000 else 10
+        rows.append(_row("crowd_frame", "gpu", n, sk.num_joints, 0, _time(frame, reps)))
+        rows.append(_row("crowd_frame+readback", "gpu", n, sk.num_joints, 0, _time(frame_read, reps)))
+    ch = character()
+    gp = GpuPipeline(ch.skeleton, ch.clips, ch.meshes[0], ch.skins[0])
+    for n in ((10,) if quick else (10, 100)):
+        gp.upload_state(np.zeros(n, int), np.linspace(0, 1, n))
+        gp.dispatch(orient=False)
+
+        def skin():
+            gp.dispatch(orient=False, skin=True)
+            gp.finish()
+        rows.append(_row("skin", "gpu", n, ch.skeleton.num_joints, ch.meshes[0].num_vertices, _time(skin, 5)))
+        rows.append(_row("skin+readback", "gpu", n, ch.skeleton.num_joints, ch.meshes[0].num_vertices,
+                         _time(lambda: (skin(), gp.read_skinned()), 5)))
+    for r in rows:
+        r["skeleton"] = "synthetic-67" if r["stage"].startswith("crowd") else "builtin"
+        r["device"] = device
+    return rows

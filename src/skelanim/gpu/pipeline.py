@@ -1,0 +1,182 @@
+"""The compute pipeline: animation -> blend_animations -> local_to_world -> orient_bones -> skin.
+
+Storage buffers follow the design's list: clip T / R / S for every frame of every clip (uploaded
+once, shared by all characters), clip A / clip B locals, locals, world, parent table, orientation;
+plus per-character state (clip A, clip B, times, blend factor, blending) written every frame.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..clip import ClipBank
+from ..errors import DataError
+from .context import create_context, shader_source
+
+_PROGRAMS = ("animation.comp.glsl", "blend_animations.comp.glsl", "local_to_world.comp.glsl",
+             "orient_bones.comp.glsl", "skin.comp.glsl")
+
+
+def _vec4(a, fill=0.0):
+    a = np.asarray(a, np.float32)
+    out = np.full(a.shape[:-1] + (4,), fill, np.float32)
+    out[..., :a.shape[-1]] = a
+    return out
+
+
+class GpuPipeline:
+    def __init__(self, skeleton, clips, mesh=None, skin=None, ctx=None):
+        self.ctx = ctx or create_context()
+        self.skeleton = skeleton
+        self.bank = clips if isinstance(clips, ClipBank) else ClipBank(clips)
+        self.J = skeleton.num_joints
+        c = self.ctx
+        self.programs = {name.split(".")[0]: c.compute_shader(shader_source(name)) for name in _PROGRAMS}
+        b = self.bank
+        self.buf = {
+            0: c.buffer(_vec4(b.translations).tobytes()), 1: c.buffer(np.ascontiguousarray(b.rotations).tobytes()),
+            2: c.buffer(_vec4(b.scales, 1.0).tobytes()),
+            3: c.buffer(np.stack([b.offsets, b.frames, b.fps, b.durations], 1).astype(np.float32).tobytes()),
+            9: c.buffer(skeleton.parents.astype(np.int32).tobytes()),
+            11: c.buffer(np.ascontiguousarray(skeleton.inverse_bind.transpose(0, 2, 1)).tobytes()),
+            13: c.buffer(skeleton.first_child.astype(np.int32).tobytes()),
+        }
+        self.V = 0
+        if mesh is not None and skin is not None:
+            self.V = mesh.num_vertices
+            self.buf[15] = c.buffer(_vec4(mesh.positions, 1.0).tobytes())
+            self.buf[16] = c.buffer(skin.joints.astype(np.int32).tobytes())
+            self.buf[17] = c.buffer(skin.weights.astype(np.float32).tobytes())
+        self.N = 0
+
+    def _ensure(self, n):
+        if n == self.N:
+            return
+        for k in (4, 5, 6, 7, 8, 10, 12, 14, 18):
+            if k in self.buf:
+                self.buf[k].release()
+        c, J = self.ctx, self.J
+        pose_bytes = n * J * 48
+        self.buf[4] = c.buffer(reserve=n * 16)
+        self.buf[5] = c.buffer(reserve=n * 16)
+        self.buf[6] = c.buffer(reserve=pose_bytes)
+        self.buf[7] = c.buffer(reserve=pose_bytes)
+        self.buf[8] = c.buffer(reserve=pose_bytes)
+        self.buf[10] = c.buffer(reserve=n * J * 64)
+        self.buf[12] = c.buffer(reserve=n * J * 64)
+        self.buf[14] = c.buffer(reserve=n * J * 64)
+        if self.V:
+            self.buf[18] = c.buffer(reserve=n * self.V * 16)
+        self.N = n
+
+    def _bind(self):
+        for k, b in self.buf.items():
+            b.bind_to_storage_buffer(k)
+
+    def _run(self, name, items, local=64, **uniforms):
+        prog = self.programs[name]
+        for k, v in uniforms.items():
+            if k in prog:
+                prog[k].value = v
+        groups = (items + local - 1) // local
+        gy = (groups + 65534) // 65535
+        prog.run(group_x=(groups + gy - 1) // gy, group_y=gy)
+
+    def upload_state(self, clip_b, time_b, clip_a=None, time_a=None, factor=None):
+        """Per-character state: current clip B at time B; blending characters also clip A / time A / factor."""
+        clip_b = np.asarray(clip_b, np.int32)
+        n = len(clip_b)
+        if clip_b.size and (clip_b.min() < 0 or clip_b.max() >= len(self.bank)):
+            raise DataError(f"clip index out of range [0, {len(self.bank)})")
+        self._ensure(n)
+        blending = np.zeros(n, np.int32) if factor is None else np.ones(n, np.int32)
+        if factor is not None and np.ndim(factor) and clip_a is not None:
+            blending = (np.asarray(clip_a) >= 0).astype(np.int32)
+        sf = np.zeros((n, 4), np.float32)
+        si = np.zeros((n, 4), np.int32)
+        sf[:, 1] = time_b
+        si[:, 1] = clip_b
+        if factor is not None:
+            sf[:, 0] = time_a
+            sf[:, 2] = factor
+            si[:, 0] = np.maximum(clip_a, 0)
+            si[:, 2] = blending
+        self.buf[4].write(sf.tobytes())
+        self.buf[5].write(si.tobytes())
+        self.blending = bool(blending.any())
+
+    def dispatch(self, orient=True, skin=False):
+        n, J = self.N, self.J
+        self._bind()
+        u = dict(num_joints=J, num_chars=n)
+        self._run("animation", n * J, **u)
+        self.ctx.memory_barrier()
+        if self.blending:
+            self._run("blend_animations", n * J, **u)
+            self.ctx.memory_barrier()
+        self._run("local_to_world", n, **u)
+        self.ctx.memory_barrier()
+        if orient:
+            self._run("orient_bones", n * J, leaf_fraction=0.25, leaf_length=0.05, **u)
+        if skin and self.V:
+            self._run("skin", n * self.V, local=128, num_vertices=self.V, **u)
+        self.ctx.memory_barrier()
+
+    def finish(self):
+        self.ctx.finish()
+
+    def _mats(self, k):
+        a = np.frombuffer(self.buf[k].read(), np.float32).reshape(self.N, self.J, 4, 4)
+        return a.transpose(0, 1, 3, 2)   # GLSL column-major -> (.., row, col)
+
+    def read_world(self):
+        return self._mats(10)
+
+    def read_skinning(self):
+        return self._mats(12)
+
+    def read_bones(self):
+        return self._mats(14)
+
+    def read_skinned(self):
+        return np.frombuffer(self.buf[18].read(), np.float32).reshape(self.N, self.V, 4)[..., :3]
+
+    def release(self):
+        for b in self.buf.values():
+            b.release()
+        for p in self.programs.values():
+            p.release()
+
+
+class GpuAnimator:
+    """GPU evaluation of one asset: ``bake`` samples many times of a clip as a batch of characters."""
+
+    def __init__(self, asset):
+        self.asset = asset
+        ms = asset.merged_skin()
+        self.mesh, self.skin = ms if ms is not None else (None, None)
+        self.pipeline = GpuPipeline(asset.skeleton, asset.clips, self.mesh, self.skin)
+
+    @classmethod
+    def for_asset(cls, asset):
+        return cls(asset)
+
+    def bake(self, clip, times, loop=False):
+        from ..clip import wrap_time
+        idx = self.pipeline.bank.index(clip.name)
+        t = wrap_time(np.asarray(times, np.float64), clip.duration, loop)
+        p = self.pipeline
+        p.upload_state(np.full(len(t), idx), t)
+        p.dispatch(orient=False, skin=self.mesh is not None)
+        world = p.read_world().copy()
+        skinned = p.read_skinned().copy() if self.mesh is not None else None
+        return world, skinned
+
+    def crowd(self, crowd, orient=True, skin=False):
+        """Evaluate a :class:`~skelanim.playback.Crowd`'s current state on the GPU (no time advance)."""
+        from ..playback.time_controller import phase_to_time
+        p = self.pipeline
+        ta = phase_to_time(crowd.fade_phase, crowd.bank.durations[crowd.fade_clip], crowd.loop)
+        clip_a = np.where(crowd.fading, crowd.fade_clip, -1)
+        p.upload_state(crowd.clip, crowd.times, clip_a, ta, crowd.blend_factor)
+        p.dispatch(orient=orient, skin=skin)
+        return p

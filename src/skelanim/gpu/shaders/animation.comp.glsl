@@ -1,0 +1,44 @@
+// animation.comp: sample each character's clip(s) at its time into local transforms.
+// One invocation per (character, joint). Blending characters fill clip A's and clip B's locals,
+// the others the local buffer directly.
+layout(local_size_x = 64) in;
+layout(std430, binding = 0) readonly buffer TransSSBO { vec4 trans[]; };   // all frames of all clips
+layout(std430, binding = 1) readonly buffer RotSSBO { vec4 rot[]; };
+layout(std430, binding = 2) readonly buffer ScaleSSBO { vec4 scl[]; };
+layout(std430, binding = 3) readonly buffer ClipSSBO { vec4 clips[]; };    // (first frame, frames, fps, duration)
+layout(std430, binding = 4) readonly buffer StateF { vec4 state_f[]; };   // (time A, time B, factor, -)
+layout(std430, binding = 5) readonly buffer StateI { ivec4 state_i[]; };  // (clip A, clip B, blending, -)
+layout(std430, binding = 6) writeonly buffer LocalSSBO { Pose local_pose[]; };
+layout(std430, binding = 7) writeonly buffer LocalA { Pose pose_a[]; };
+layout(std430, binding = 8) writeonly buffer LocalB { Pose pose_b[]; };
+uniform int num_joints;
+uniform int num_chars;
+
+Pose sample_clip(int clip, float t, int j) {
+    vec4 c = clips[clip];
+    int first = int(c.x), frames = int(c.y);
+    float u = clamp(t, 0.0, c.w) * c.z;
+    int i0 = clamp(int(floor(u)), 0, max(frames - 2, 0));
+    int i1 = min(i0 + 1, frames - 1);
+    float a = frames > 1 ? clamp(u - float(i0), 0.0, 1.0) : 0.0;
+    int k0 = (first + i0) * num_joints + j, k1 = (first + i1) * num_joints + j;
+    Pose p;
+    p.t = mix(trans[k0], trans[k1], a);
+    p.s = mix(scl[k0], scl[k1], a);
+    p.r = quat_slerp(rot[k0], rot[k1], a);
+    return p;
+}
+
+void main() {
+    uint gid = flat_id();
+    if (gid >= uint(num_chars * num_joints)) return;
+    int n = int(gid) / num_joints, j = int(gid) % num_joints;
+    ivec4 si = state_i[n];
+    vec4 sf = state_f[n];
+    if (si.z != 0) {
+        pose_a[gid] = sample_clip(si.x, sf.x, j);
+        pose_b[gid] = sample_clip(si.y, sf.y, j);
+    } else {
+        local_pose[gid] = sample_clip(si.y, sf.y, j);
+    }
+}

@@ -1,0 +1,21 @@
+// skin.comp: linear blend skinning for read-back / headless use. One invocation per (character, vertex).
+layout(local_size_x = 128) in;
+layout(std430, binding = 12) readonly buffer SkinMats { mat4 skin_mat[]; };
+layout(std430, binding = 15) readonly buffer Positions { vec4 positions[]; };
+layout(std430, binding = 16) readonly buffer Joints { ivec4 joints[]; };
+layout(std430, binding = 17) readonly buffer Weights { vec4 weights[]; };
+layout(std430, binding = 18) writeonly buffer Skinned { vec4 skinned[]; };
+uniform int num_joints;
+uniform int num_chars;
+uniform int num_vertices;
+
+void main() {
+    uint gid = flat_id();
+    if (gid >= uint(num_chars * num_vertices)) return;
+    int n = int(gid) / num_vertices, v = int(gid) % num_vertices, base = n * num_joints;
+    ivec4 jj = joints[v];
+    vec4 ww = weights[v];
+    mat4 m = ww.x * skin_mat[base + jj.x] + ww.y * skin_mat[base + jj.y]
+           + ww.z * skin_mat[base + jj.z] + ww.w * skin_mat[base + jj.w];
+    skinned[gid] = vec4((m * vec4(positions[v].xyz, 1.0)).xyz, 1.0);
+}

@@ -1,0 +1,62 @@
+import numpy as np
+import pytest
+
+from conftest import gl_context, asset
+from skelanim import Crowd
+from skelanim.bake import bake
+from skelanim.io import load
+
+
+@pytest.fixture(scope="module")
+def ctx():
+    return gl_context()
+
+
+@pytest.mark.parametrize("src", ["builtin", "gltf/Fox.glb", "gltf/CesiumMan.gltf"])
+def test_gpu_bake_matches_cpu(ctx, src):
+    a = load(None if src == "builtin" else asset(src))
+    h = a.skeleton.height()
+    for c in a.clips[:3]:
+        cpu = bake(a, clip=c.name, backend="cpu")
+        gpu = bake(a, clip=c.name, backend="gpu")
+        assert np.abs(cpu["world"] - gpu["world"]).max() < 1e-5 * max(h, 1)
+        if "skinned" in cpu:
+            diag = a.merged_skin()[0].bbox_diagonal()
+            assert np.abs(cpu["skinned"] - gpu["skinned"]).max() < 1e-4 * diag
+
+
+def test_gpu_crowd_of_1000_mixed_clips_and_blends(ctx, builtin):
+    from skelanim.gpu import GpuAnimator
+    n = 1000
+    rng = np.random.default_rng(0)
+    crowd = Crowd(builtin.skeleton, builtin.clips, n, clip=rng.integers(0, 4, n), time=rng.uniform(0, 2, n),
+                  speed=rng.uniform(0.5, 1.5, n))
+    crowd.update(0.1)
+    crowd.crossfade_to(rng.random(n) < 0.5, duration=rng.uniform(0.3, 1.0), frozen=True)
+    crowd.crossfade_to(rng.random(n) < 0.2, duration=0.8, frozen=False)
+    for _ in range(3):
+        crowd.update(0.07)
+    assert crowd.fading.any() and not crowd.fading.all()
+    g = GpuAnimator(builtin).crowd(crowd, orient=True, skin=True)
+    gw, gs, gb, gv = g.read_world().copy(), g.read_skinning().copy(), g.read_bones().copy(), g.read_skinned().copy()
+    f = crowd.evaluate(orient=True)
+    h = builtin.skeleton.height()
+    assert np.abs(gw - f.world).max() < 1e-5 * h
+    assert np.abs(gs - f.skinning).max() < 1e-5 * h
+    assert np.abs(gb - f.bones).max() < 1e-5 * h
+    from skelanim.runtime import skin_lbs
+    mesh, skin = builtin.meshes[0], builtin.skins[0]
+    cpu_v = skin_lbs(f.skinning[:50], mesh.positions, skin.joints, skin.weights)
+    assert np.abs(gv[:50] - cpu_v).max() < 1e-4 * mesh.bbox_diagonal()
+
+
+def test_gpu_backend_error_is_clear(monkeypatch):
+    import skelanim.gpu.context as c
+    from skelanim.errors import BackendError
+    monkeypatch.setattr(c, "_ctx", None)
+    import moderngl
+    def boom(**kw):
+        raise RuntimeError("no display")
+    monkeypatch.setattr(moderngl, "create_context", boom)
+    with pytest.raises(BackendError, match="--backend cpu"):
+        c.create_context()
