@@ -34,4 +34,7 @@ def shader_source(name: str) -> str:
     pkg = resources.files("skelanim.gpu") / "shaders"
     common = (pkg / "common.glsl").read_text()
     body = (pkg / name).read_text()
-    return "#version 430\n" + common + "\n" + body
+    lines = body.splitlines(keepends=True)
+    k = next(i for i, ln in enumerate(lines) if ln.startswith("layout(local_size"))
+    # common code comes after the work-group size so gl_WorkGroupSize is a constant there
+    return "#version 430\n" + "".join(lines[:k + 1]) + common + "\n" + "".join(lines[k + 1:])
