@@ -53,7 +53,7 @@ def load(source=None, fps: float | None = None, clips=None):
 def atomic_write(path, data: bytes | None = None, writer=None):
     """Write ``data`` (or call ``writer(tmp_path)``) to a temp file beside ``path``, then rename."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")  # keep the suffix: writers pick formats by it
     try:
         if writer is not None:
             writer(tmp)

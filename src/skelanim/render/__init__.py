@@ -1,0 +1,1 @@
+"""Offscreen rendering (moderngl on EGL), video writing and the interactive viewer."""

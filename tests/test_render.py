@@ -1,0 +1,107 @@
+import numpy as np
+import pytest
+
+from conftest import gl_context, asset
+from skelanim.cli import main
+from skelanim.io import load
+from skelanim.runtime import skin_lbs, skin_dqs, skinning_matrices, pose_to_world
+
+
+@pytest.fixture(scope="module")
+def ctx():
+    return gl_context()
+
+
+def _img(p):
+    from PIL import Image
+    return np.asarray(Image.open(p).convert("RGB")).astype(int)
+
+
+def test_rendered_frame_shows_character_and_walk_moves(ctx, tmp_path):
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    assert main(["render", "--clip", "walk", "--time", "0.1", "--skin", "-o", str(a)]) == 0
+    assert main(["render", "--clip", "walk", "--time", "0.6", "--skin", "-o", str(b)]) == 0
+    ia, ib = _img(a), _img(b)
+    bg = np.array([33, 36, 43])
+    body = (np.abs(ia - bg).sum(-1) > 60) & (ia[..., 0] > ia[..., 2] + 30)   # skin-coloured pixels
+    assert 0.02 < body.mean() < 0.6
+    assert np.abs(ia - ib).sum(-1).astype(bool).mean() > 0.005
+
+
+def test_demo_writes_video_of_expected_length(ctx, tmp_path):
+    out = tmp_path / "demo.mp4"
+    assert main(["demo", "-o", str(out), "--size", "320x240", "--fps", "15"]) == 0
+    import imageio.v2 as iio
+    r = iio.get_reader(str(out))
+    n = r.count_frames()
+    assert n == 4 * 2 * 15
+    assert abs(r.get_meta_data()["duration"] - 8.0) < 0.2
+    assert not list(tmp_path.glob(".*tmp*"))
+
+
+def test_render_gif_gpu_backend_and_file_inputs(ctx, tmp_path):
+    out = tmp_path / "w.gif"
+    assert main(["render", "--clip", "walk", "--then", "run", "--crossfade", "0.3", "--backend", "gpu",
+                 "--size", "160x120", "-o", str(out)]) == 0
+    assert out.stat().st_size > 1000
+    fox = asset("gltf/Fox.glb")
+    assert main(["render", str(fox), "--clip", "Run", "--bones", "-o", str(tmp_path / "f.png")]) == 0
+    assert main(["render", "--clip", "nope", "-o", str(tmp_path / "x.png")]) == 2
+    assert main(["render", "-o", str(tmp_path / "x.bmp")]) == 2
+
+
+@pytest.mark.parametrize("src", ["builtin", "gltf/Fox.glb", "gltf/CesiumMan.gltf"])
+def test_gpu_vertex_shader_skinning_matches_cpu(ctx, src):
+    """Read the vertex shader's output back with transform feedback."""
+    from skelanim.render.renderer import SKIN_VS
+    a = load(None if src == "builtin" else asset(src))
+    mesh, skin = a.merged_skin()
+    c = a.clips[0]
+    world = pose_to_world(a.skeleton, c.sample([c.duration * 0.37]))
+    mats = skinning_matrices(a.skeleton, world)[0]
+    prog = ctx.program(vertex_shader=SKIN_VS, varyings=["v_pos", "v_nrm"])
+    vbo = [ctx.buffer(mesh.positions.tobytes()), ctx.buffer(mesh.normals.tobytes()),
+           ctx.buffer(skin.joints.astype(np.int32).tobytes()), ctx.buffer(skin.weights.tobytes())]
+    vao = ctx.vertex_array(prog, [(vbo[0], "3f", "in_pos"), (vbo[1], "3f", "in_nrm"), (vbo[2], "4i", "in_joints"),
+                                  (vbo[3], "4f", "in_weights")])
+    ssbo = ctx.buffer(np.ascontiguousarray(mats.transpose(0, 2, 1)).astype(np.float32).tobytes())
+    ssbo.bind_to_storage_buffer(0)
+    prog["view_proj"].write(np.eye(4, dtype=np.float32).tobytes())
+    out = ctx.buffer(reserve=mesh.num_vertices * 24)
+    import moderngl
+    vao.transform(out, mode=moderngl.POINTS, vertices=mesh.num_vertices)
+    gpu = np.frombuffer(out.read(), np.float32).reshape(-1, 6)[:, :3]
+    cpu = skin_lbs(mats[None], mesh.positions, skin.joints, skin.weights)[0]
+    assert np.abs(gpu - cpu).max() < 1e-4 * mesh.bbox_diagonal()
+
+
+def test_lbs_numba_numpy_and_dqs(builtin):
+    a = builtin
+    mesh, skin = a.meshes[0], a.skins[0]
+    world = pose_to_world(a.skeleton, a.clip("run").sample([0.1, 0.3]))
+    mats = skinning_matrices(a.skeleton, world)
+    p1, n1 = skin_lbs(mats, mesh.positions, skin.joints, skin.weights, mesh.normals)
+    p2, n2 = skin_lbs(mats, mesh.positions, skin.joints, skin.weights, mesh.normals, backend="numpy")
+    np.testing.assert_allclose(p1, p2, atol=1e-5)
+    np.testing.assert_allclose(n1, n2, atol=1e-4)
+    # rigid bind pose: identity skinning matrices leave the mesh alone, for LBS and DQS
+    eye = np.broadcast_to(np.eye(4, dtype=np.float32), mats.shape[1:])[None]
+    np.testing.assert_allclose(skin_lbs(eye, mesh.positions, skin.joints, skin.weights)[0], mesh.positions, atol=1e-6)
+    np.testing.assert_allclose(skin_dqs(eye, mesh.positions, skin.joints, skin.weights)[0], mesh.positions, atol=1e-5)
+    # DQS and LBS agree where a vertex has a single influence
+    d = skin_dqs(mats, mesh.positions, skin.joints, skin.weights)
+    single = skin.weights[:, 0] > 0.999
+    np.testing.assert_allclose(d[:, single], p1[:, single], atol=1e-4)
+
+
+def test_dqs_keeps_volume_at_a_twist():
+    """A 180° twist collapses LBS (candy wrapper) but not DQS."""
+    from skelanim.math import trs_to_mat, quat_from_axis_angle
+    ang = np.pi * 0.999
+    m = np.stack([np.eye(4), trs_to_mat(np.zeros(3), quat_from_axis_angle([0, 1, 0], ang), np.ones(3))])[None].astype(np.float32)
+    p = np.array([[1.0, 0, 0]], np.float32)
+    j = np.array([[0, 1, 0, 0]])
+    w = np.array([[0.5, 0.5, 0, 0]], np.float32)
+    lbs = skin_lbs(m, p, j, w)[0, 0]
+    dqs = skin_dqs(m, p, j, w)[0, 0]
+    assert np.linalg.norm(lbs) < 0.01 and abs(np.linalg.norm(dqs) - 1) < 1e-3
