@@ -41,7 +41,7 @@ def _wait_window(env, proc, timeout=60):
 def test_viewer_reacts_to_keys(display):
     env = dict(os.environ, DISPLAY=display)
     proc = subprocess.Popen([sys.executable, "-m", "skelanim.cli", "view", "--size", "320x240"], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
         wid = _wait_window(env, proc)
         time.sleep(1.0)
@@ -58,8 +58,9 @@ def test_viewer_reacts_to_keys(display):
         subprocess.run(["xdotool", "key", "--window", wid, "b"], env=env, check=True)
         time.sleep(0.5)
         assert "| skin" in _title(env, wid)
-        subprocess.run(["xdotool", "key", "--window", wid, "q"], env=env, check=True)
-        proc.wait(timeout=10)
+        # q closes the window on key press, so the release may find no window: don't check
+        subprocess.run(["xdotool", "key", "--window", wid, "q"], env=env, stderr=subprocess.DEVNULL)
+        assert proc.wait(timeout=10) == 0
     finally:
         if proc.poll() is None:
             proc.kill()
