@@ -1,21 +1,43 @@
 import numpy as np
 import pytest
+from hypothesis import given, strategies as st
 
 from conftest import asset
+from skelanim import Clip
 from skelanim.cli import main
 from skelanim.compress import CompressionSettings, compress_clip, measure_error
-from skelanim.compress.clip import pack_bits, unpack_bits
+from skelanim.compress.bits import write_bits, read_bits, pack_bits, unpack_bits
 from skelanim.compress.codec import xiao_keys
-from skelanim.errors import CompressionError
+from skelanim.errors import CompressionError, SkelanimError
 from skelanim.io import load
-from skelanim.package.assets import load_package
+from skelanim.math import qnormalize, quat_from_axis_angle
+from skelanim.package.assets import load_package, save_package
 
 
-def test_bit_packing_roundtrip():
-    rng = np.random.default_rng(0)
-    for bits in (2, 7, 13, 16):
-        q = rng.integers(0, 1 << bits, 1001)
-        assert np.array_equal(unpack_bits(pack_bits(q, bits), bits, len(q)), q)
+@given(st.lists(st.tuples(st.integers(0, 24), st.integers(0, 2 ** 24 - 1)), max_size=300))
+def test_variable_bit_stream_roundtrip(pairs):
+    w = np.array([p[0] for p in pairs], np.int64)
+    v = np.array([p[1] for p in pairs], np.int64) & ((1 << w) - 1)
+    assert np.array_equal(read_bits(write_bits(v, w), w), v)
+    assert np.array_equal(unpack_bits(pack_bits(v & 3, 2), 2, len(v)), v & 3)
+
+
+def reference_error(skeleton, raw, lossy, unit_cm, shell_cm=3.0):
+    """Independent per-joint loop (test only): virtual vertices at shell_cm on each local axis."""
+    from skelanim.math import trs_to_mat
+    worst = 0.0
+    t = raw.frame_times()
+    for pose_r, pose_l in ((raw.sample(t, loop=False), lossy.sample(t, loop=False)),):
+        Lr = trs_to_mat(*[np.asarray(x, np.float64) for x in pose_r])
+        Ll = trs_to_mat(*[np.asarray(x, np.float64) for x in pose_l])
+        Wr, Wl = np.empty_like(Lr), np.empty_like(Ll)
+        for j, p in enumerate(skeleton.parents):
+            Wr[:, j] = Lr[:, j] if p < 0 else Wr[:, p] @ Lr[:, j]
+            Wl[:, j] = Ll[:, j] if p < 0 else Wl[:, p] @ Ll[:, j]
+        for ax in range(3):
+            v = np.zeros(4); v[ax] = shell_cm / unit_cm; v[3] = 1
+            worst = max(worst, float(np.linalg.norm((Wr @ v - Wl @ v)[..., :3], axis=-1).max()))
+    return worst * unit_cm
 
 
 def test_threshold_zero_keeps_every_frame_and_larger_drops(builtin):
@@ -23,53 +45,104 @@ def test_threshold_zero_keeps_every_frame_and_larger_drops(builtin):
     assert len(xiao_keys(builtin.skeleton, c, 0.0)) == c.num_frames
     k = xiao_keys(builtin.skeleton, c, 3.0)
     assert k[0] == 0 and k[-1] == c.num_frames - 1 and len(k) < c.num_frames
+    assert len(xiao_keys(builtin.skeleton, c, 10.0)) <= len(k)
 
 
-def test_compressed_clip_error_and_ratio(builtin):
-    c = builtin.clip("run")
-    cc, rep = compress_clip(builtin.skeleton, c, CompressionSettings(unit_cm=100.0))
-    assert rep["max_cm"] < 0.05 and rep["ratio"] > 1.5
-    # the metric is real: a bad clip has a large error
-    cc2, rep2 = compress_clip(builtin.skeleton, c, CompressionSettings(threshold_deg=20, bits=6, unit_cm=100.0))
-    assert rep2["max_cm"] > rep["max_cm"] and rep2["bytes"] < rep["bytes"]
+@pytest.mark.parametrize("packing", ["drop_w", "smallest_three", "segment_largest"])
+@pytest.mark.parametrize("budget", [0.01, 0.1])
+def test_budget_is_met_and_measured_independently(builtin, packing, budget):
+    for c in builtin.clips:
+        cc, rep = compress_clip(builtin.skeleton, c, CompressionSettings(max_error_cm=budget, unit_cm=100.0,
+                                                                         quat_packing=packing, refine=1))
+        assert rep["max_cm"] <= budget
+        assert reference_error(builtin.skeleton, c, cc, 100.0) == pytest.approx(rep["max_cm"], rel=1e-3, abs=1e-6)
+        assert rep["ratio"] > 2
+        assert rep["bytes"] == cc.nbytes()
 
 
-def test_drop_w_vs_smallest_three(builtin):
-    c = builtin.clip("punch")
-    e = {p: compress_clip(builtin.skeleton, c, CompressionSettings(bits=12, unit_cm=100, quat_packing=p))[1]["max_cm"]
-         for p in ("drop_w", "smallest_three")}
-    assert e["smallest_three"] <= e["drop_w"] * 1.01
+def test_looser_budget_is_smaller(builtin):
+    c = builtin.clip("idle")
+    reps = [compress_clip(builtin.skeleton, c, CompressionSettings(max_error_cm=b, unit_cm=100.0))[1]
+            for b in (0.001, 0.01, 0.1, 1.0)]
+    sizes = [r["bytes"] for r in reps]
+    assert sizes == sorted(sizes, reverse=True) and sizes[0] > 1.5 * sizes[-1]
+    assert reps[0]["mean_bits"] > reps[-1]["mean_bits"] + 4     # about 3.3 bits per decade of budget
 
 
-def test_max_error_budget_is_met():
-    a = load(asset("bvh/cmu_12_01_walk.bvh"))
-    cc, rep = compress_clip(a.skeleton, a.clips[0], CompressionSettings(max_error_cm=0.05, unit_cm=5.644))
-    assert rep["max_cm"] <= 0.05
-    err = measure_error(a.skeleton, a.clips[0], cc, unit_cm=5.644)
-    assert err["max_cm"] == pytest.approx(rep["max_cm"])
+def test_drop_w_suffers_where_w_is_small():
+    """Rotations near 180° (w ~ 0): the design's drop-w needs more bytes than the alternatives."""
+    from skelanim.skeleton import Skeleton
+    sk, _ = Skeleton.build(["a", "b"], [-1, 0], [[0, 0, 0], [0, 1, 0]], [[0, 0, 0, 1.0]] * 2)
+    F = 120
+    ang = np.pi * 0.98 + 0.1 * np.sin(np.linspace(0, 2 * np.pi, F))
+    r = np.stack([quat_from_axis_angle([0, 0, 1], ang), quat_from_axis_angle([1, 0, 0], ang * 0.5)], 1)
+    c = Clip("twist", 30, np.tile([[0, 0, 0], [0, 1, 0]], (F, 1, 1)), r, np.ones((F, 2, 3)))
+    size = {}
+    for p in ("drop_w", "smallest_three", "segment_largest"):
+        try:
+            size[p] = compress_clip(sk, c, CompressionSettings(max_error_cm=0.001, unit_cm=100, quat_packing=p,
+                                                               refine=0))[1]["bytes"]
+        except CompressionError:
+            size[p] = np.inf
+    assert min(size["smallest_three"], size["segment_largest"]) < size["drop_w"]
+    auto = compress_clip(sk, c, CompressionSettings(max_error_cm=0.001, unit_cm=100, refine=0))[1]
+    assert auto["bytes"] <= min(size.values()) and auto["packing"] != "drop_w"
+
+
+def test_acl_target_on_cmu_01_01(tmp_path):
+    """Issue 6's goal: >= 13.5:1 over the whole package at <= 0.018 cm with --max-error 0.01."""
+    src = asset("bvh/cmu_01_01_forward_jumps.bvh")
+    out = tmp_path / "z.spu"
+    assert main(["compress", str(src), "--unit-cm", "5.644", "--max-error", "0.01", "-o", str(out)]) == 0
+    raw = 40 * 31 * 2752
+    assert raw / out.stat().st_size >= 13.5
+    a, b = load(src), load_package(out)
+    assert measure_error(a.skeleton, a.clips[0], b.clips[0], unit_cm=5.644)["max_cm"] <= 0.018
 
 
 def test_compress_cli_package_is_usable(tmp_path):
     out = tmp_path / "z.spu"
-    assert main(["compress", "-t", "1", "-o", str(out), "--plot", str(tmp_path / "p.png")]) == 0
+    assert main(["compress", "-t", "1", "-o", str(out), "--plot", str(tmp_path / "p.png"), "--json"]) == 0
     a = load_package(out)
     assert type(a.clips[0]).__name__ == "CompressedClip"
     assert main(["bake", str(out), "--clip", "walk", "-o", str(tmp_path / "b.npz")]) == 0
+    assert main(["info", str(out)]) == 0
     assert (tmp_path / "p.png").stat().st_size > 0
-    assert main(["compress", "-t", "nan", "-o", str(tmp_path / "x.spu")]) == 2
-    assert main(["compress", "--max-error", "-1", "-o", str(tmp_path / "x.spu")]) == 2
+    assert main(["convert", "builtin", "-t", "0.5", "--max-error", "1", "-o", str(tmp_path / "c.spu")]) == 0
+    assert main(["convert", "builtin", "-t", "5", "--max-error", "0.01", "-o", str(tmp_path / "d.spu")]) == 2
+    for bad in (["-t", "nan"], ["-t", "-1"], ["--max-error", "-1"], ["--max-error", "inf"]):
+        assert main(["compress", *bad, "-o", str(tmp_path / "x.spu")]) == 2
+    assert not (tmp_path / "x.spu").exists()
+
+
+def test_compressed_package_roundtrip_is_bit_exact(tmp_path, builtin):
+    from skelanim.compress import compress_asset
+    ca, _ = compress_asset(builtin, CompressionSettings(unit_cm=100.0, refine=0))
+    p1, p2 = tmp_path / "a.spu", tmp_path / "b.spu"
+    save_package(ca, p1)
+    save_package(load_package(p1), p2)
+    assert p1.read_bytes() == p2.read_bytes()
+    x, y = ca.clips[1].sample([0.3]), load_package(p1).clips[1].sample([0.3])
+    assert np.array_equal(x.rotations, y.rotations)
 
 
 def test_damaged_compressed_track(tmp_path):
     out = tmp_path / "z.spu"
-    assert main(["compress", "-t", "1", "-o", str(out)]) == 0
+    assert main(["compress", "-o", str(out)]) == 0
     from skelanim.package import Package, write_package
+    from skelanim.package import arrays
     with Package.open(out) as pkg:
         chunks = [(e.type, e.name, bytes(pkg.extract(e.type, e.name))) for e in pkg.entries]
-    bad = []
-    for t, n, p in chunks:
-        if t == "CLPZ":
-            p = p[: len(p) // 2]   # a re-checksummed but damaged track
-        bad.append((t, n, p))
-    write_package(tmp_path / "bad.spu", bad)
-    assert main(["info", str(tmp_path / "bad.spu")]) == 2
+    for victim in ("r_stream", "r_bits", "seg_starts", "keys"):
+        bad = []
+        for t, n, p in chunks:
+            if t == "CLPZ":
+                meta, arrs = arrays.decode(p)
+                arrs = dict(arrs)
+                arrs[victim] = arrs[victim][: len(arrs[victim]) // 2] if len(arrs[victim]) else np.array([5], np.uint32)
+                p = arrays.encode("compressed_clip", arrs, meta)   # re-checksummed but damaged
+            bad.append((t, n, p))
+        write_package(tmp_path / "bad.spu", bad)
+        with pytest.raises(SkelanimError):
+            load_package(tmp_path / "bad.spu")
+        assert main(["info", str(tmp_path / "bad.spu")]) == 2

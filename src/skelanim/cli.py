@@ -99,7 +99,7 @@ def cmd_convert(a):
     if a.t is not None or a.max_error is not None:
         from .compress import CompressionSettings, compress_asset
         settings = CompressionSettings.from_cli(a.t, a.max_error, a.unit_cm, asset)
-        asset, reports = compress_asset(asset, settings)
+        asset, reports = compress_asset(asset, settings, progress=_say)
         if a.report:
             from .compress.report import print_reports
             print_reports(reports)

@@ -1,52 +1,67 @@
-"""CompressedClip: kept keys + constant tracks + range-reduced, bit-packed components.
+"""CompressedClip: the decoder and sampler of compressed clips (chunk type CLPZ).
 
-Sampling decodes the packed keys once into float arrays (cached), then interpolates between the
-kept keys around each time (binary search of the key times), like any other clip.
+Layout (all arrays of the CLPZ payload, see docs/format.md and docs/compression.md):
+
+- ``keys`` (K,): kept frame indices (dropped keyframes); ``seg_starts`` (G+1,): segments of kept keys.
+- per track kind ``t`` (translation), ``r`` (rotation), ``s`` (scale):
+  ``{k}_const_mask`` (J,) — 0 animated, 1 constant (stored once in ``{k}_const``, rotations as full
+  quaternions), 2 identity (stored nowhere);
+  for the Ja animated tracks: ``{k}_clip_min`` / ``{k}_clip_ext`` (Ja, 3) float32 clip ranges,
+  ``{k}_seg_range`` (G, Ja, 6) uint8 segment min / extent relative to the clip range,
+  ``{k}_bits`` (G, Ja) bits per component, ``{k}_stream`` the bit stream (segment, track, key, component).
+- rotations store three components; the fourth, non-negative, is rebuilt as √(1 − a² − b² − c²):
+  ``r_largest`` holds which one (per key for smallest-three, per segment, or always w for drop-w).
+
+Decoding is vectorized and done once per clip (cached); sampling then interpolates between the
+kept keys around each time (binary search), like a dense clip.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from ..clip import Clip, ClipBank
+from ..clip import Clip, wrap_time
 from ..errors import CompressionError, FormatError
 from ..package import arrays
+from .bits import read_bits, unpack_bits
 
-TRACKS = (("t", 3), ("r", 3), ("s", 3))   # rotations keep x, y, z with w >= 0 rebuilt as sqrt(1 - x² - y² - z²)
-
-
-def pack_bits(q: np.ndarray, bits: int) -> np.ndarray:
-    """Unsigned ints < 2**bits -> a dense little bit stream (uint8)."""
-    q = np.ascontiguousarray(q, np.uint32).ravel()
-    b = ((q[:, None] >> np.arange(bits, dtype=np.uint32)) & 1).astype(np.uint8)
-    return np.packbits(b.ravel(), bitorder="little")
+KINDS = ("t", "r", "s")
+IDENTITY = {"t": np.zeros(3, np.float32), "r": np.array([0, 0, 0, 1], np.float32), "s": np.ones(3, np.float32)}
+OTHERS = np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]])
 
 
-def unpack_bits(buf: np.ndarray, bits: int, count: int) -> np.ndarray:
-    need = (count * bits + 7) // 8
-    if len(buf) < need:
-        raise CompressionError(f"packed track is truncated: {len(buf)} of {need} bytes")
-    b = np.unpackbits(np.asarray(buf, np.uint8)[:need], bitorder="little")[:count * bits].reshape(count, bits)
-    return (b.astype(np.uint32) << np.arange(bits, dtype=np.uint32)).sum(1, dtype=np.uint32)
+def block_layout(seg_starts, na):
+    """Per value of the stream: (key index, track, component) and the block (segment, track) it is in."""
+    seg_starts = np.asarray(seg_starts, np.int64)
+    nf = np.diff(seg_starts)
+    G = len(nf)
+    counts = np.repeat(nf * 3, na)                     # values per block, g-major
+    block = np.repeat(np.arange(G * na), counts)
+    start = np.cumsum(counts) - counts
+    within = np.arange(int(counts.sum())) - np.repeat(start, counts)
+    g, a = block // max(na, 1), block % max(na, 1)
+    return seg_starts[g] + within // 3, a, within % 3, block
+
+
+def dequantize(q, bits, lo, ext):
+    levels = (1 << bits) - 1
+    return np.where(bits > 0, lo + ext * (q / np.maximum(levels, 1)), lo + 0.5 * ext)
 
 
 class CompressedClip:
-    def __init__(self, name, fps, num_frames, keys, tracks, bits, meta=None):
+    def __init__(self, name, fps, num_frames, num_joints, data: dict, meta=None):
         self.name = name
         self.fps = float(fps)
         self._num_frames = int(num_frames)
-        self.keys = np.asarray(keys, np.uint32)      # kept frame indices, increasing, first 0, last F-1
-        self.tracks = tracks                          # dict of arrays (see codec.encode)
-        self.bits = int(bits)
-        self.meta = meta or {}
+        self._num_joints = int(num_joints)
+        self.data = data
+        self.meta = dict(meta or {})
         self._decoded = None
-        self._validate()
-
-    def _validate(self):
-        k = self.keys.astype(np.int64)
-        if len(k) == 0 or k[0] != 0 or k[-1] != self._num_frames - 1 or (np.diff(k) <= 0).any():
-            raise CompressionError(f"compressed clip {self.name!r}: kept keys are damaged")
-        if not 1 <= self.bits <= 16:
-            raise CompressionError(f"compressed clip {self.name!r}: bit width {self.bits} out of range")
+        k = np.asarray(data["keys"], np.int64)
+        if len(k) == 0:              # every frame kept
+            k = np.arange(self._num_frames)
+        if k[0] != 0 or k[-1] != self._num_frames - 1 or (np.diff(k) <= 0).any():
+            raise CompressionError(f"compressed clip {name!r}: kept keys are damaged")
+        self.keys = k
 
     @property
     def num_frames(self):
@@ -54,7 +69,7 @@ class CompressedClip:
 
     @property
     def num_joints(self):
-        return int(self.tracks["t_const_mask"].shape[0])
+        return self._num_joints
 
     @property
     def duration(self):
@@ -63,70 +78,97 @@ class CompressedClip:
     def frame_times(self):
         return np.arange(self._num_frames) / self.fps
 
+    # -- decoding
+    def _track(self, kind, K, J, seg_starts):
+        d = self.data
+        state = np.asarray(d[f"{kind}_const_mask"])
+        if state.shape != (J,) or state.max(initial=0) > 2:
+            raise CompressionError(f"compressed clip {self.name!r}: {kind} track mask is damaged")
+        mask = state > 0
+        na = int((~mask).sum())
+        C = 4 if kind == "r" else 3
+        out = np.empty((K, J, C), np.float32)
+        const = np.asarray(d[f"{kind}_const"], np.float32)
+        if const.shape != (int((state == 1).sum()), C):
+            raise CompressionError(f"compressed clip {self.name!r}: constant {kind} tracks are damaged")
+        out[:, state == 1] = const[None]
+        out[:, state == 2] = IDENTITY[kind]
+        if not na:
+            return out
+        G = len(seg_starts) - 1
+        cmin = np.asarray(d[f"{kind}_clip_min"], np.float64)
+        cext = np.asarray(d[f"{kind}_clip_ext"], np.float64)
+        rng_ = np.asarray(d[f"{kind}_seg_range"], np.float64)
+        bits = self.bits(kind)
+        if cmin.shape != (na, 3) or cext.shape != (na, 3) or rng_.shape != (G, na, 6) or bits.shape != (G, na):
+            raise CompressionError(f"compressed clip {self.name!r}: {kind} ranges are damaged")
+        k, a, c, block = block_layout(seg_starts, na)
+        g = block // na
+        widths = bits.ravel()[block]
+        q = read_bits(d[f"{kind}_stream"], widths)
+        lo = cmin[a, c] + cext[a, c] * rng_[g, a, c] / 255.0
+        ext = cext[a, c] * rng_[g, a, 3 + c] / 255.0
+        vals = np.zeros((K, na, 3))
+        vals[k, a, c] = dequantize(q, widths, lo, ext)
+        if kind != "r":
+            out[:, ~mask] = vals
+            return out
+        largest = self._largest(K, na, seg_starts)
+        big = np.sqrt(np.maximum(0.0, 1.0 - np.sum(vals * vals, -1, keepdims=True)))
+        q4 = np.empty((K, na, 4))
+        np.put_along_axis(q4, OTHERS[largest], vals, -1)
+        np.put_along_axis(q4, largest[..., None], big, -1)
+        q4 /= np.linalg.norm(q4, axis=-1, keepdims=True)
+        out[:, ~mask] = q4
+        return out
+
+    def bits(self, kind):
+        """Bits per component of each (segment, animated track) of a track kind: (G, Ja)."""
+        G = len(self.data["seg_starts"]) - 1
+        na = int((np.asarray(self.data[f"{kind}_const_mask"]) == 0).sum())
+        return unpack_bits(self.data[f"{kind}_bits"], 5, G * na).reshape(G, na)
+
+    def _largest(self, K, na, seg_starts):
+        packing = self.meta.get("packing", "drop_w")
+        raw = np.asarray(self.data.get("r_largest", np.zeros(0, np.uint8)))
+        if packing == "drop_w":
+            return np.full((K, na), 3, np.int64)
+        if packing == "smallest_three":
+            return unpack_bits(raw, 2, K * na).reshape(K, na)
+        if packing == "segment_largest":
+            G = len(seg_starts) - 1
+            return np.repeat(unpack_bits(raw, 2, G * na).reshape(G, na), np.diff(seg_starts), axis=0)
+        raise CompressionError(f"compressed clip {self.name!r}: unknown rotation packing {packing!r}")
+
     def decode_keys(self):
-        """Float arrays at the kept keys: T (K,J,3), R (K,J,4), S (K,J,3)."""
-        if self._decoded is not None:
-            return self._decoded
-        K, J = len(self.keys), self.num_joints
-        out = []
-        for tr, C in TRACKS:
-            mask = self.tracks[f"{tr}_const_mask"].astype(bool)
-            vals = np.empty((K, J, C), np.float32)
-            const = self.tracks[f"{tr}_const"]
-            if const.shape != (int(mask.sum()), C):
-                raise CompressionError(f"compressed clip {self.name!r}: constant {tr} track is damaged")
-            vals[:, mask] = const[None]
-            na = int((~mask).sum())
-            if na:
-                lo, ext = self.tracks[f"{tr}_min"], self.tracks[f"{tr}_ext"]
-                if lo.shape != (na, C) or ext.shape != (na, C):
-                    raise CompressionError(f"compressed clip {self.name!r}: {tr} ranges are damaged")
-                q = unpack_bits(self.tracks[f"{tr}_packed"], self.bits, K * na * C).reshape(K, na, C)
-                vals[:, ~mask] = lo[None] + q.astype(np.float32) / np.float32((1 << self.bits) - 1) * ext[None]
-            out.append(vals)
-        t, r3, s = out
-        big_c = np.sqrt(np.maximum(0.0, 1.0 - np.sum(r3 * r3, -1, keepdims=True)))
-        if self.meta.get("packing", "drop_w") == "smallest_three":
-            mask = self.tracks["r_const_mask"].astype(bool)
-            big = np.empty((K, J), np.int64)
-            big[:, mask] = self.tracks["r_const_largest"][None]
-            na = int((~mask).sum())
-            if na:
-                big[:, ~mask] = unpack_bits(self.tracks["r_largest"], 2, K * na).reshape(K, na)
-            r = np.empty((K, J, 4), np.float32)
-            keep = np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]])[big]
-            np.put_along_axis(r, keep, r3, -1)
-            np.put_along_axis(r, big[..., None], big_c, -1)
-        else:
-            r = np.concatenate([r3, big_c], -1)
-        r /= np.linalg.norm(r, axis=-1, keepdims=True)
-        if not (np.isfinite(t).all() and np.isfinite(r).all() and np.isfinite(s).all()):
-            raise CompressionError(f"compressed clip {self.name!r}: decoded tracks contain NaN or inf")
-        self._decoded = (t, r.astype(np.float32), s)
+        """Float arrays at the kept keys: T (K,J,3), R (K,J,4), S (K,J,3), R hemisphere-continuous."""
+        if self._decoded is None:
+            K, J = len(self.keys), self._num_joints
+            seg = np.asarray(self.data["seg_starts"], np.int64)
+            if len(seg) < 2 or seg[0] != 0 or seg[-1] != K or (np.diff(seg) <= 0).any():
+                raise CompressionError(f"compressed clip {self.name!r}: segment table is damaged")
+            T, R, S = (self._track(kind, K, J, seg) for kind in KINDS)
+            if K > 1:
+                sign = np.sign(np.sum(R[1:] * R[:-1], -1))
+                sign[sign == 0] = 1
+                R[1:] *= np.cumprod(sign, 0)[..., None]
+            if not (np.isfinite(T).all() and np.isfinite(R).all() and np.isfinite(S).all()):
+                raise CompressionError(f"compressed clip {self.name!r}: decoded tracks contain NaN or inf")
+            self._decoded = (np.ascontiguousarray(T), np.ascontiguousarray(R), np.ascontiguousarray(S))
+            self._key_times = self.keys / self.fps
         return self._decoded
 
     def sample(self, times, loop=True):
         """Sparse key search + interpolation between the kept keys (lerp T/S, slerp R)."""
-        from ..clip import wrap_time
         from ..runtime.sampling import sample_frames
         T, R, S = self.decode_keys()
         t = wrap_time(np.atleast_1d(np.asarray(times, np.float64)), self.duration, loop)
-        kt = self.keys / self.fps
+        kt = self._key_times
         i0 = np.clip(np.searchsorted(kt, t, side="right") - 1, 0, max(len(kt) - 2, 0))
         i1 = np.minimum(i0 + 1, len(kt) - 1)
         span = np.where(kt[i1] > kt[i0], kt[i1] - kt[i0], 1.0)
         a = np.clip((t - kt[i0]) / span, 0, 1).astype(np.float32)
-        return sample_frames(T, self._hemi(R), S, i0, i1, a)
-
-    def _hemi(self, R):
-        if not hasattr(self, "_R"):
-            r = R.copy()
-            if len(r) > 1:
-                sign = np.sign(np.sum(r[1:] * r[:-1], -1))
-                sign[sign == 0] = 1
-                r[1:] *= np.cumprod(sign, 0)[..., None]
-            self._R = np.ascontiguousarray(r)
-        return self._R
+        return sample_frames(T, R, S, i0, i1, a)
 
     def to_dense(self) -> Clip:
         T, R, S = self.sample(self.frame_times(), loop=False)
@@ -134,9 +176,9 @@ class CompressedClip:
 
     # -- package chunk
     def to_chunk(self):
-        return "CLPZ", self.name, arrays.encode("compressed_clip", dict(self.tracks, keys=self.keys),
+        return "CLPZ", self.name, arrays.encode("compressed_clip", self.data,
                                                 {"fps": self.fps, "num_frames": self._num_frames,
-                                                 "bits": self.bits, **self.meta})
+                                                 "num_joints": self._num_joints, **self.meta})
 
     def nbytes(self) -> int:
         return len(self.to_chunk()[2])
@@ -145,13 +187,12 @@ class CompressedClip:
     def from_payload(cls, name, payload, where=None):
         meta, a = arrays.decode(payload, "compressed_clip", where)
         try:
-            keys = a.pop("keys")
             m = dict(meta)
-            fps, nf, bits = float(m.pop("fps")), int(m.pop("num_frames")), int(m.pop("bits"))
-            c = cls(name, fps, nf, keys, a, bits, m)
+            fps, nf, nj = float(m.pop("fps")), int(m.pop("num_frames")), int(m.pop("num_joints"))
+            c = cls(name, fps, nf, nj, dict(a), m)
             c.decode_keys()
             return c
         except KeyError as e:
             raise FormatError(f"compressed clip {name!r} lacks {e}", where) from None
-        except CompressionError as e:
-            raise FormatError(e.problem, where) from None
+        except (CompressionError, ValueError, IndexError) as e:
+            raise FormatError(getattr(e, "problem", None) or f"compressed clip {name!r} is damaged", where) from None

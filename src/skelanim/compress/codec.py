@@ -1,16 +1,32 @@
-"""Encoders: Xiao et al.'s dropped keyframes, constant-track removal, range-reduced quantization,
-and the error-budget search over them."""
+"""The encoder: dropped keyframes (Xiao et al. 2006), constant tracks, quaternion packing and
+range-reduced variable-bit-rate quantization driven by an object-space error budget.
+
+1. ``xiao_keys`` keeps a subset of frames (``-t`` degrees on bone angles; 0 keeps all).
+2. A track within ``constant_eps`` of its first value is stored once.
+3. Rotations keep three components; the non-negative fourth is rebuilt (drop-w, smallest-three
+   with a per-key index, or the largest component per segment).
+4. Animated tracks are range-reduced over the clip (float32) and over segments of 16 keys (8-bit
+   min / extent, as ACL does); each (segment, track) gets the fewest bits whose rounding error keeps
+   the object-space error under its share of the budget. A global scale on the shares is then
+   searched so the *measured* error (ACL's virtual-vertex metric) is just under the budget.
+5. ``max_error_cm`` also searches the Xiao threshold and the rotation packing, keeping the smallest.
+"""
 from __future__ import annotations
 
 import numpy as np
 
 from ..asset import Asset
 from ..errors import CompressionError
-from ..math import slerp, hemisphere_align
+from ..math import slerp
 from ..runtime import pose_to_world, Pose
-from .clip import CompressedClip, pack_bits, TRACKS
+from .bits import write_bits, pack_bits, MAX_BITS
+from .clip import CompressedClip, OTHERS, block_layout
 from .error import measure_error
 from .settings import CompressionSettings
+
+SEGMENT = 16
+IDENTITY = {"t": np.zeros(3), "r": np.array([0, 0, 0, 1.0]), "s": np.ones(3)}
+SQRT3 = np.sqrt(3.0)
 
 
 def _bone_vectors(skeleton, pose):
@@ -25,8 +41,8 @@ def xiao_keys(skeleton, clip, threshold_deg):
 
     From the reference frame r, the candidate c moves forward while every frame between them,
     interpolated from r and c, keeps every bone within ``threshold_deg`` of its real direction
-    (θᵢ = acos(Bᵢ·B'ᵢ / |Bᵢ||B'ᵢ|)). When a bone misses, the previous candidate is kept and becomes
-    the reference. The last frame is always kept; 0 keeps every frame.
+    (θᵢ = acos(Bᵢ·B'ᵢ / |Bᵢ||B'ᵢ|)). When a bone misses, the frame before the candidate is kept and
+    becomes the reference. The last frame is always kept; 0 keeps every frame.
     """
     F = clip.num_frames
     if threshold_deg <= 0 or F <= 2:
@@ -39,8 +55,8 @@ def xiao_keys(skeleton, clip, threshold_deg):
     def ok(r, c):
         k = np.arange(r + 1, c)
         a = ((k - r) / (c - r)).astype(np.float32)[:, None, None]
-        pose = Pose(T[r] + (T[c] - T[r]) * a, slerp(np.broadcast_to(R[r], (len(k),) + R.shape[1:]),
-                                                     np.broadcast_to(R[c], (len(k),) + R.shape[1:]), a),
+        shape = (len(k),) + R.shape[1:]
+        pose = Pose(T[r] + (T[c] - T[r]) * a, slerp(np.broadcast_to(R[r], shape), np.broadcast_to(R[c], shape), a),
                     S[r] + (S[c] - S[r]) * a)
         b = _bone_vectors(skeleton, pose)
         bn = np.linalg.norm(b, axis=-1)
@@ -62,89 +78,297 @@ def xiao_keys(skeleton, clip, threshold_deg):
     return np.asarray(keys)
 
 
-def encode(clip, keys, bits, constant_eps, packing="smallest_three"):
-    """Quaternion packing: "drop_w" (the design: keep x, y, z with w >= 0, rebuild w) or
-    "smallest_three" (keep the three smallest components and the index of the largest)."""
-    T, R, S = clip.translations, clip.rotations, clip.scales
-    tracks = {}
+def keyed_clip(clip, keys):
+    """The dense clip rebuilt from a subset of its frames (lerp T/S, slerp R between kept keys)."""
+    from ..clip import Clip
+    from ..runtime.sampling import sample_frames
+    keys = np.asarray(keys)
+    f = np.arange(clip.num_frames)
+    i0 = np.clip(np.searchsorted(keys, f, side="right") - 1, 0, max(len(keys) - 2, 0))
+    i1 = np.minimum(i0 + 1, len(keys) - 1)
+    span = np.where(keys[i1] > keys[i0], keys[i1] - keys[i0], 1)
+    a = np.clip((f - keys[i0]) / span, 0, 1).astype(np.float32)
+    T, R, S = (np.ascontiguousarray(x[keys]) for x in (clip.translations, clip.rotations, clip.scales))
+    p = sample_frames(T, R, S, i0, i1, a)
+    return Clip(clip.name, clip.fps, *p)
+
+
+class _Analysis:
+    """Per-joint lever arms and chain depths of a clip, for the error budget shares."""
+
+    def __init__(self, skeleton, clip, settings):
+        self.raw_world = pose_to_world(skeleton, Pose(clip.translations, clip.rotations, clip.scales)).astype(np.float64)
+        pos = self.raw_world[..., :3, 3]
+        J = skeleton.num_joints
+        p = skeleton.parents
+        shell = settings.shell_cm / settings.unit_cm
+        reach = np.full(J, shell)
+        for j in range(J - 1, -1, -1):            # offline: over joints, children before parents
+            k = j
+            while k >= 0:                          # every ancestor k of j (and j itself)
+                d = np.linalg.norm(pos[:, j] - pos[:, k], axis=-1).max() + shell
+                reach[k] = max(reach[k], d)
+                k = p[k]
+        self.reach = reach
+        self.skeleton = skeleton
+
+    def depth_share(self, animated):
+        """Largest number of animated tracks on any root-to-joint chain (>= 1)."""
+        p = self.skeleton.parents
+        n = np.zeros(len(p))
+        for j in range(len(p)):
+            n[j] = animated[j] + (n[p[j]] if p[j] >= 0 else 0)
+        return max(n.max(), 1.0)
+
+
+def _rotation_layout(R, keys, seg_starts, packing):
+    """Which component is rebuilt (per key), sign-flipped quaternions with that component >= 0."""
+    Rk = R[keys]
     if packing == "drop_w":
-        R = np.where(R[..., 3:4] < 0, -R, R)                 # w >= 0: the dropped component is +sqrt(...)
-        r3 = R[..., :3]
+        L = np.full(Rk.shape[:2], 3)
+        stored = None
     elif packing == "smallest_three":
-        big = np.argmax(np.abs(R), -1)                       # (F, J)
-        sgn = np.sign(np.take_along_axis(R, big[..., None], -1))
-        Rp = R * np.where(sgn == 0, 1, sgn)
-        keep = np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]])[big]   # (F, J, 3)
-        r3 = np.take_along_axis(Rp, keep, -1)
-        # the index only matters for animated rotation tracks; constant ones keep frame 0's
-        tracks["r_largest_full"] = big
+        L = np.argmax(np.abs(Rk), -1)
+        stored = L.astype(np.uint8)
+    elif packing == "segment_largest":
+        nf = np.diff(seg_starts)
+        g_of_k = np.repeat(np.arange(len(nf)), nf)
+        # per segment and joint: the component whose smallest magnitude is largest (best conditioned)
+        mins = np.full((len(nf),) + Rk.shape[1:], np.inf)
+        np.minimum.at(mins, g_of_k, np.abs(Rk))
+        Lg = np.argmax(mins, -1)
+        L = Lg[g_of_k]
+        stored = Lg.astype(np.uint8)
     else:
         raise CompressionError(f"unknown quaternion packing {packing!r}")
-    data = {"t": T, "r": r3, "s": S}
-    scale = np.float64((1 << bits) - 1)
-    for tr, C in TRACKS:
-        v = data[tr].astype(np.float64)
-        const = np.all(np.abs(v - v[:1]) <= constant_eps, axis=(0, 2))      # (J,)
-        tracks[f"{tr}_const_mask"] = const.astype(np.uint8)
-        tracks[f"{tr}_const"] = v[0, const].astype(np.float32)
-        if tr == "r" and "r_largest_full" in tracks:
-            big = tracks.pop("r_largest_full")
-            # a track whose largest component changes index is animated even if the values are close
-            const &= np.all(big == big[:1], axis=0)
-            tracks["r_const_mask"] = const.astype(np.uint8)
-            tracks["r_const"] = v[0, const].astype(np.float32)
-            tracks["r_const_largest"] = big[0, const].astype(np.uint8)
-            tracks["r_largest"] = pack_bits(big[keys][:, ~const], 2)
-        anim = v[keys][:, ~const]                                           # (K, Ja, C)
-        if anim.size:
-            lo = anim.min(0)
-            ext = anim.max(0) - lo
-            q = np.round((anim - lo) / np.where(ext > 0, ext, 1) * scale).astype(np.uint32)
-            tracks[f"{tr}_min"] = lo.astype(np.float32)
-            tracks[f"{tr}_ext"] = ext.astype(np.float32)
-            tracks[f"{tr}_packed"] = pack_bits(q, bits)
+    sgn = np.sign(np.take_along_axis(Rk, L[..., None], -1))
+    Rk = Rk * np.where(sgn == 0, 1, sgn)
+    return Rk, L, stored
+
+
+def _encode(skeleton, clip, keys, settings, analysis, scale, packing, adjust=None):
+    """One encoding at a given budget scale (per segment), with optional per-(segment, track) bit
+    adjustments ``adjust[kind]`` (G, Ja); returns a CompressedClip."""
+    K, J = len(keys), clip.num_joints
+    seg_starts = np.unique(np.concatenate([np.arange(0, K, SEGMENT), [K]]))
+    G = len(seg_starts) - 1
+    nf = np.diff(seg_starts)
+    g_of_k = np.repeat(np.arange(G), nf)
+    budget = settings.max_error_cm / settings.unit_cm
+    Rk, L, stored_L = _rotation_layout(clip.rotations, keys, seg_starts, packing)
+    full = {"t": clip.translations.astype(np.float64), "r": clip.rotations.astype(np.float64),
+            "s": clip.scales.astype(np.float64)}
+    eps = settings.constant_eps
+    masks = {k: np.all(np.abs(v - v[:1]) <= eps, axis=(0, 2)) for k, v in full.items()}
+    # a rotation is constant only up to sign; compare |dot| instead
+    dots = np.abs(np.sum(full["r"] * full["r"][:1], -1))
+    masks["r"] = np.all(dots >= 1 - eps * eps / 2 - 1e-12, axis=0) if eps > 0 else np.all(np.abs(full["r"] - full["r"][:1]) <= 0, axis=(0, 2))
+    animated = sum((~masks[k]).astype(int) for k in masks)
+    # scale: one factor per segment (the search below tunes each segment against its own frames)
+    share = (budget / analysis.depth_share(animated)) * np.broadcast_to(np.asarray(scale, float), (G,))[:, None]
+    # all frames kept: no key list is stored (the decoder uses 0..F-1)
+    data = {"keys": (keys if K != clip.num_frames else np.zeros(0)).astype(np.uint32),
+            "seg_starts": seg_starts.astype(np.uint32)}
+    for kind in ("t", "r", "s"):
+        mask = masks[kind]
+        # 0 animated, 1 constant (stored once), 2 identity (stored nowhere: ACL's default tracks)
+        ident = np.all(np.abs(np.abs(full[kind][0]) - IDENTITY[kind]) <= eps, -1) & mask
+        data[f"{kind}_const_mask"] = (mask.astype(np.uint8) + ident.astype(np.uint8))
+        data[f"{kind}_const"] = full[kind][0, mask & ~ident].astype(np.float32)
+        na = int((~mask).sum())
+        if kind == "r":
+            X = np.take_along_axis(Rk, OTHERS[L], -1)[:, ~mask]           # (K, na, 3)
+            data["r_largest"] = (pack_bits(stored_L[:, ~mask].ravel(), 2) if stored_L is not None
+                                 else np.zeros(0, np.uint8))
         else:
-            tracks[f"{tr}_min"] = np.zeros((0, C), np.float32)
-            tracks[f"{tr}_ext"] = np.zeros((0, C), np.float32)
-            tracks[f"{tr}_packed"] = np.zeros(0, np.uint8)
-    return tracks
+            X = full[kind][keys][:, ~mask]
+        if na == 0:
+            for nm, shp in (("clip_min", (0, 3)), ("clip_ext", (0, 3))):
+                data[f"{kind}_{nm}"] = np.zeros(shp, np.float32)
+            data[f"{kind}_seg_range"] = np.zeros((G, 0, 6), np.uint8)
+            data[f"{kind}_bits"] = np.zeros(0, np.uint8)
+            data[f"{kind}_stream"] = np.zeros(0, np.uint8)
+            continue
+        cmin = X.min(0).astype(np.float32).astype(np.float64)
+        cext = (X.max(0) - cmin)
+        cext = np.nextafter(cext.astype(np.float32), np.float32(np.inf)).astype(np.float64)   # float32 that encloses
+        safe = np.where(cext > 0, cext, 1.0)
+        u = (X - cmin) / safe
+        smin = np.full((G, na, 3), np.inf)
+        smax = np.full((G, na, 3), -np.inf)
+        np.minimum.at(smin, g_of_k, u)
+        np.maximum.at(smax, g_of_k, u)
+        q8min = np.clip(np.floor(smin * 255 + 1e-9), 0, 255)
+        q8max = np.clip(np.ceil(smax * 255 - 1e-9), 0, 255)
+        q8max = np.maximum(q8max, q8min)
+        lo = cmin + cext * q8min / 255.0                                      # (G, na, 3)
+        ext = cext * (q8max - q8min) / 255.0
+        # the rounding error each block may have, from its object-space share
+        joints = np.nonzero(~mask)[0]
+        reach = analysis.reach[joints][None, :]
+        if kind == "r":
+            kL = np.take_along_axis(Rk[:, ~mask], L[:, ~mask][..., None], -1)[..., 0]   # (K, na) rebuilt comp
+            cond = np.full((G, na), np.inf)
+            np.minimum.at(cond, g_of_k, kL)
+            sens = 2 * SQRT3 * reach / np.maximum(cond, 0.05)
+        elif kind == "t":
+            sens = np.full((G, na), SQRT3)
+        else:
+            sens = SQRT3 * reach * np.ones((G, 1))
+        emax = share / sens                                                   # (G, na)
+        e_need = ext.max(-1)                                                  # worst component
+        with np.errstate(divide="ignore", invalid="ignore"):
+            b = np.ceil(np.log2(e_need / (2 * emax) + 1))
+        b = np.where(e_need / 2 <= emax, 0, np.clip(b, 1, MAX_BITS)).astype(np.int64)
+        if adjust is not None and kind in adjust:
+            b = np.clip(b + adjust[kind], 0, MAX_BITS)
+        k, a, c, block = block_layout(seg_starts, na)
+        g = block // na
+        widths = b.ravel()[block]
+        levels = (1 << widths) - 1
+        val = X[k, a, c]
+        e = ext[g, a, c]
+        qv = np.where(widths > 0, np.round((val - lo[g, a, c]) / np.where(e > 0, e, 1) * levels), 0)
+        qv = np.clip(qv, 0, levels).astype(np.int64)
+        data[f"{kind}_clip_min"] = cmin.astype(np.float32)
+        data[f"{kind}_clip_ext"] = cext.astype(np.float32)
+        data[f"{kind}_seg_range"] = np.concatenate([q8min, q8max - q8min], -1).astype(np.uint8)
+        data[f"{kind}_bits"] = pack_bits(b.ravel(), 5)
+        data[f"{kind}_stream"] = write_bits(qv, widths)
+    meta = {"packing": packing, "threshold_deg": float(settings.threshold_deg), "segment": SEGMENT}
+    return CompressedClip(clip.name, clip.fps, clip.num_frames, J, data, meta)
+
+
+def _segment_of_frames(keys, seg_starts, F):
+    k = np.clip(np.searchsorted(keys, np.arange(F), side="right") - 1, 0, len(keys) - 1)
+    return np.searchsorted(seg_starts, k, side="right") - 1
+
+
+def _best_at_budget(skeleton, clip, keys, settings, analysis, packing, steps=14, refine=0):
+    """Per segment, the largest share scale whose measured error (on that segment's frames) stays
+    under the budget: a bisection in log space run for every segment at once."""
+    K = len(keys)
+    seg_starts = np.unique(np.concatenate([np.arange(0, K, SEGMENT), [K]]))
+    G = len(seg_starts) - 1
+    seg_of_f = _segment_of_frames(keys, seg_starts, clip.num_frames)
+    budget = settings.max_error_cm
+
+    def trial(s, adjust=None):
+        cc = _encode(skeleton, clip, keys, settings, analysis, s, packing, adjust)
+        err = measure_error(skeleton, clip, cc, settings.unit_cm, settings.shell_cm, analysis.raw_world)
+        seg_err = np.zeros(G)
+        np.maximum.at(seg_err, seg_of_f, err["per_frame"])
+        return cc, err, seg_err
+
+    lo = np.zeros(G)                  # log2 scale known to pass (or -inf)
+    lo[:] = -np.inf
+    hi = np.full(G, np.inf)           # log2 scale known to fail
+    cur = np.zeros(G)
+    best = None
+    for _ in range(steps):
+        cc, err, seg_err = trial(2.0 ** cur)
+        ok = seg_err <= budget
+        lo = np.where(ok, np.maximum(lo, cur), lo)
+        hi = np.where(ok, hi, np.minimum(hi, cur))
+        if err["max_cm"] <= budget and (best is None or cc.nbytes() < best[0].nbytes()):
+            best = (cc, err)
+        # next point: double / halve until bracketed, then bisect
+        cur = np.where(np.isinf(hi), cur + 1.0, np.where(np.isinf(lo), cur - 2.0, (lo + hi) / 2))
+        cur = np.clip(cur, -20, 12)
+    # the passing scales of every segment together (segments interact only through interpolation)
+    final = 2.0 ** np.where(np.isinf(lo), -20.0, lo)
+    cc, err, seg_err = trial(final)
+    if err["max_cm"] <= budget and (best is None or cc.nbytes() < best[0].nbytes()):
+        best = (cc, err)
+    if best is None or not refine:
+        return best
+    # greedy per track: take one bit off a track in every segment whose frames stay under budget
+    adjust = {kind: np.zeros((G, int((cc.data[f"{kind}_const_mask"] == 0).sum())), np.int64)
+              for kind in ("t", "r", "s")}
+    for _ in range(refine):
+        changed = False
+        for kind in ("r", "t", "s"):
+            for a in range(adjust[kind].shape[1]):
+                trial_adj = {k: v.copy() for k, v in adjust.items()}
+                trial_adj[kind][:, a] -= 1
+                cc2, err2, seg_err2 = trial(final, trial_adj)
+                ok = seg_err2 <= budget
+                if ok.any():
+                    adjust[kind][ok, a] -= 1
+                    changed = True
+        if not changed:
+            break
+    cc2, err2, _ = trial(final, adjust)
+    if err2["max_cm"] <= budget and cc2.nbytes() < best[0].nbytes():
+        best = (cc2, err2)
+    return best
 
 
 def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSettings()):
     """Returns (CompressedClip, report dict)."""
     clip = clip.to_dense()
-    if settings.max_error_cm is None:
-        cands = [(settings.threshold_deg, settings.bits)]
-    else:
-        cands = [(t, b) for t in (2.0, 1.0, 0.5, 0.25, 0.1, 0.05, 0.02, 0.0) for b in range(10, 17)]
-    best = None
-    key_cache = {}
-    for thr, bits in cands:
-        if thr not in key_cache:
-            key_cache[thr] = xiao_keys(skeleton, clip, thr)
-        keys = key_cache[thr]
-        cc = CompressedClip(clip.name, clip.fps, clip.num_frames, keys,
-                            encode(clip, keys, bits, settings.constant_eps, settings.quat_packing), bits,
-                            {"threshold_deg": thr, "packing": settings.quat_packing})
-        size = cc.nbytes()
-        if best is not None and size >= best[1]:
-            continue
-        err = measure_error(skeleton, clip, cc, settings.unit_cm, settings.shell_cm)
-        if settings.max_error_cm is None or err["max_cm"] <= settings.max_error_cm:
-            best = (cc, size, err, thr, bits)
-    if best is None:
-        raise CompressionError(f"clip {clip.name!r}: no setting meets the {settings.max_error_cm} cm budget")
-    cc, size, err, thr, bits = best
+    if clip.num_joints != skeleton.num_joints:
+        raise CompressionError(f"clip {clip.name!r} has {clip.num_joints} joints, skeleton {skeleton.num_joints}")
+    analysis = _Analysis(skeleton, clip, settings)
+    thresholds = [settings.threshold_deg] if not settings.search_threshold else \
+        sorted({settings.threshold_deg, 0.0, 0.05, 0.2})
+    packings = ["drop_w", "smallest_three", "segment_largest"] if settings.quat_packing == "auto" else [settings.quat_packing]
+    # every candidate gets the (cheap) per-segment scale search; only the smallest is refined
+    results, tried = [], []
+    for thr in thresholds:
+        keys = xiao_keys(skeleton, clip, thr)
+        # the budget bounds the total error, or (with -t alone) the quantization error on top of the
+        # dropped keyframes: then the target is the clip rebuilt from its kept keys
+        target, an = clip, analysis
+        if not settings.budget_includes_keys and len(keys) < clip.num_frames:
+            target = keyed_clip(clip, keys)
+            an = _Analysis(skeleton, target, settings)
+        for packing in packings:
+            r = _best_at_budget(skeleton, target, keys, settings, an, packing)
+            tried.append({"threshold_deg": thr, "packing": packing, "bytes": None if r is None else r[0].nbytes()})
+            if r is not None:
+                results.append((r[0].nbytes(), thr, packing, keys, target, an, r))
+    if not results:
+        msg = f"clip {clip.name!r}: no setting meets the {settings.max_error_cm} cm budget"
+        if settings.threshold_deg > 0 and not settings.search_threshold:
+            e = measure_error(skeleton, clip, keyed_clip(clip, xiao_keys(skeleton, clip, settings.threshold_deg)),
+                              settings.unit_cm, settings.shell_cm, analysis.raw_world)["max_cm"]
+            msg += f" (the dropped keyframes of -t {settings.threshold_deg:g} alone give {e:.4g} cm: lower -t or raise --max-error)"
+        raise CompressionError(msg)
+    size, thr, packing, keys, target, an, best = min(results, key=lambda x: x[0])
+    if settings.refine:
+        r = _best_at_budget(skeleton, target, keys, settings, an, packing, refine=settings.refine)
+        if r is not None and r[0].nbytes() < size:
+            best = r
+    best[0].meta["threshold_deg"] = float(thr)
+    cc, err = best
+    if target is not clip:      # report the error against the raw clip
+        err = measure_error(skeleton, clip, cc, settings.unit_cm, settings.shell_cm, analysis.raw_world)
+    size = cc.nbytes()
     raw = 40 * clip.num_joints * clip.num_frames
     report = {"clip": clip.name, "frames": clip.num_frames, "keys_kept": int(len(cc.keys)), "joints": clip.num_joints,
-              "threshold_deg": thr, "bits": bits, "packing": settings.quat_packing, "bytes": size, "raw_bytes": raw, "ratio": raw / size,
-              **{k: v for k, v in err.items() if k != "per_frame"}, "per_frame_error": err["per_frame"]}
+              "threshold_deg": cc.meta["threshold_deg"], "packing": cc.meta["packing"],
+              "mean_bits": _mean_bits(cc), "bytes": size, "raw_bytes": raw, "ratio": raw / size,
+              **{k: v for k, v in err.items() if k != "per_frame"}, "per_frame_error": err["per_frame"],
+              "tried": tried}
     return cc, report
 
 
-def compress_asset(asset: Asset, settings: CompressionSettings):
+def _mean_bits(cc):
+    bits, w = [], []
+    for kind in ("t", "r", "s"):
+        b = cc.bits(kind).astype(float)
+        if b.size:
+            nf = np.diff(np.asarray(cc.data["seg_starts"], np.int64))[:, None]
+            bits.append((b * nf).sum()); w.append((np.ones_like(b) * nf).sum())
+    return float(sum(bits) / sum(w)) if w else 0.0
+
+
+def compress_asset(asset: Asset, settings: CompressionSettings, progress=None):
     clips, reports = [], []
-    for c in asset.clips:
+    for i, c in enumerate(asset.clips):
+        if progress:
+            progress(f"compressing clip {i + 1}/{len(asset.clips)} {c.name!r} ({c.num_frames} frames)")
         cc, rep = compress_clip(asset.skeleton, c, settings)
         clips.append(cc)
         reports.append(rep)

@@ -15,15 +15,15 @@ def compress_command(a):
     from ..package.assets import save_package
     asset = load(None if a.input == "builtin" else a.input)
     settings = CompressionSettings.from_cli(a.t, a.max_error, a.unit_cm, asset)
-    out_asset, reports = compress_asset(asset, settings)
+    say = (lambda m: print(m, file=sys.stderr, flush=True))
+    out_asset, reports = compress_asset(asset, settings, progress=say)
     for r, c in zip(reports, out_asset.clips):
         r["keys"] = c.keys.tolist()
     save_package(out_asset, a.output)
     size = Path(a.output).stat().st_size
     raw = sum(r["raw_bytes"] for r in reports)
     if a.json:
-        print(json.dumps({"package_bytes": size, "package_ratio": raw / size,
-                          "clips": [{k: v for k, v in r.items() if k != "keys"} for r in rows(reports)]}, indent=1))
+        print(json.dumps({"package_bytes": size, "package_ratio": raw / size, "clips": rows(reports)}, indent=1))
     else:
         print_reports(reports)
         print(f"package {a.output}: {size} bytes (skeleton, meshes and metadata included), clip ratio over the whole file {raw / size:.2f}:1")

@@ -7,7 +7,8 @@ import numpy as np
 
 
 def rows(reports):
-    return [{k: v for k, v in r.items() if k != "per_frame_error"} for r in reports]
+    return [{k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in r.items() if k not in ("per_frame_error", "keys")}
+            for r in reports]
 
 
 def print_reports(reports):
@@ -15,7 +16,7 @@ def print_reports(reports):
     for r in reports:
         print(f"{r['clip'][:24]:24} {r['keys_kept']:>5}/{r['frames']:<5} {r['bytes']:>9} {r['ratio']:>7.2f} "
               f"{r['max_cm']:>9.4f} {r['mean_cm']:>9.4f} {r['p99_cm']:>9.4f}  -t {r['threshold_deg']:g}, "
-              f"{r['bits']} bits, {r['packing']}")
+              f"{r['mean_bits']:.2f} bits/component, {r['packing']}")
 
 
 def plot(reports, path, size=(900, 300)):

@@ -1,7 +1,7 @@
 """Typed payloads: a JSON header describing named arrays, followed by the 16-byte aligned arrays.
 
 Layout: u32 header_length | header (UTF-8 JSON) zero-padded so arrays start 16-aligned | arrays.
-Header: {"kind": ..., "meta": {...}, "arrays": {name: {"dtype": "<f4", "shape": [...], "offset": n}}}
+Header: {"kind": ..., "meta": {...}, "arrays": {name: [dtype, shape, offset]}}, e.g. ["<f4", [3, 4], 0]
 with offsets relative to the data block, which starts at the first 16-aligned byte after the header. Arrays come back as zero-copy NumPy views.
 """
 from __future__ import annotations
@@ -21,13 +21,13 @@ def encode(kind: str, arrays: dict, meta: dict | None = None) -> bytes:
     desc, off = {}, 0
     for k, a in arrs.items():
         dt = a.dtype.newbyteorder("<") if a.dtype.byteorder == ">" else a.dtype
-        desc[k] = {"dtype": dt.str, "shape": list(a.shape), "offset": off}
+        desc[k] = [dt.str, list(a.shape), off]
         off += a.nbytes + (-a.nbytes) % 16
     hb = json.dumps({"kind": kind, "meta": meta or {}, "arrays": desc}, separators=(",", ":")).encode()
     out = bytearray(struct.pack("<I", len(hb)) + hb)
     out += b"\0" * ((-len(out)) % 16)
     for k, a in arrs.items():
-        out += a.astype(desc[k]["dtype"], copy=False).tobytes()
+        out += a.astype(desc[k][0], copy=False).tobytes()
         out += b"\0" * ((-a.nbytes) % 16)
     return bytes(out)
 
@@ -53,9 +53,10 @@ def decode(payload, expect_kind: str | None = None, where=None):
     base = 4 + hl + (-(4 + hl)) % 16
     for k, d in desc.items():
         try:
-            dt = str(d["dtype"])
-            shape = tuple(int(s) for s in d["shape"])
-            off = base + int(d["offset"])
+            dt, shape, off = d
+            dt = str(dt)
+            shape = tuple(int(s) for s in shape)
+            off = base + int(off)
         except (KeyError, TypeError, ValueError):
             raise FormatError(f"array {k!r}: bad description", where) from None
         if dt not in _ALLOWED or any(s < 0 for s in shape) or off < 0:
