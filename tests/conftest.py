@@ -2,6 +2,11 @@ import os
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
+
+# first calls compile Numba kernels (seconds on a fresh checkout): no per-example deadline
+settings.register_profile("skelanim", deadline=None)
+settings.load_profile("skelanim")
 
 ASSETS = Path(__file__).resolve().parents[1] / ".." / "shared" / "assets"
 ASSETS = ASSETS.resolve()

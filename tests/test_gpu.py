@@ -60,3 +60,11 @@ def test_gpu_backend_error_is_clear(monkeypatch):
     monkeypatch.setattr(moderngl, "create_context", boom)
     with pytest.raises(BackendError, match="--backend cpu"):
         c.create_context()
+
+
+def test_gpu_segment_scale_compensation_matches_cpu(ctx):
+    a = load(asset("fbx/maya_game_sausage_7500_binary_combined.fbx"))
+    assert a.skeleton.compensates_scale
+    c = a.clip("deform")
+    cpu, gpu = bake(a, clip=c.name), bake(a, clip=c.name, backend="gpu")
+    assert np.abs(cpu["world"] - gpu["world"]).max() < 1e-5 * a.skeleton.height()

@@ -167,8 +167,6 @@ def test_fbx_bake_matches_ufbx_evaluation(rel):
     a = loaded(rel)
     h = a.skeleton.height()
     for ci, c in enumerate(a.clips):
-        if c.name in ("deform",) and a.meta.get("scale_compensated"):
-            continue  # Maya segment scale compensation with non-uniform scale: documented limitation
         d = bake(a, clip=c.name)
         t0 = a.meta["clip_starts"][ci]
         ref = reference_evaluate(asset(rel), ci, d["times"] + t0)

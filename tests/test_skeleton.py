@@ -95,3 +95,27 @@ def test_orient_bones_maps_pyramid_onto_bones(builtin):
     g = np.einsum("jab,jac->jbc", R, R)
     L2 = g[:, 1, 1]
     np.testing.assert_allclose(g, L2[:, None, None] * np.eye(3), atol=1e-5)
+
+
+@pytest.mark.parametrize("backend", ["auto", "numpy"])
+def test_segment_scale_compensation(backend):
+    """A joint that ignores its parent's scale: world = parent_world · T · S_parent⁻¹ · R · S."""
+    rng = np.random.default_rng(8)
+    J, N = 12, 3
+    parents = random_tree(rng, J)
+    ssc = rng.random(J) < 0.5
+    sk, order = Skeleton.build([f"j{i}" for i in range(J)], parents, rng.normal(size=(J, 3)),
+                               qnormalize(rng.normal(size=(J, 4))), scale_compensate=ssc)
+    pose = Pose(rng.normal(size=(N, J, 3)).astype(np.float32), qnormalize(rng.normal(size=(N, J, 4))).astype(np.float32),
+                rng.uniform(0.5, 2.0, (N, J, 3)).astype(np.float32))
+    local = trs_to_mat(*[np.asarray(x, np.float64) for x in pose])
+    ref = np.empty_like(local)
+    for n in range(N):
+        for j, p in enumerate(sk.parents):
+            m = local[n, j].copy()
+            if p >= 0 and sk.scale_compensate[j]:
+                m = np.diag(np.r_[1 / pose.scales[n, p], 1.0]) @ m
+                m[:3, 3] = local[n, j, :3, 3]        # translation stays in the parent's scaled space
+            ref[n, j] = m if p < 0 else ref[n, p] @ m
+    np.testing.assert_allclose(pose_to_world(sk, pose, backend=backend), ref, atol=1e-4)
+    assert sk.scale_compensate.sum() == (ssc[order] & (sk.parents >= 0)).sum()

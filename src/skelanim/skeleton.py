@@ -57,7 +57,9 @@ class Skeleton:
     """A joint hierarchy sorted parent-first (``parents[j] < j``; -1 for roots).
 
     ``rest_*`` hold the bind pose as local TRS; ``inverse_bind`` (J, 4, 4) maps model space to
-    each joint's bind space (Mᵢ⁻¹ of the design's skinning equation).
+    each joint's bind space (Mᵢ⁻¹ of the design's skinning equation). ``scale_compensate[j]`` marks
+    joints that ignore their parent's scale (Maya's segment scale compensation): their local matrix
+    is T · S_parent⁻¹ · R · S, with S_parent the parent's local scale.
     """
 
     names: tuple
@@ -66,6 +68,7 @@ class Skeleton:
     rest_rotations: np.ndarray
     rest_scales: np.ndarray
     inverse_bind: np.ndarray
+    scale_compensate: np.ndarray | None = None
     levels: list = field(init=False, repr=False)
     first_child: np.ndarray = field(init=False, repr=False)
 
@@ -89,6 +92,10 @@ class Skeleton:
             if not np.isfinite(a).all():
                 raise DataError(f"{name} contains NaN or inf")
             object.__setattr__(self, name, a)
+        ssc = np.zeros(J, np.uint8) if self.scale_compensate is None else np.asarray(self.scale_compensate, np.uint8)
+        if ssc.shape != (J,):
+            raise DataError(f"scale_compensate has shape {ssc.shape}, expected ({J},)")
+        object.__setattr__(self, "scale_compensate", np.ascontiguousarray((ssc != 0) & (p >= 0), np.uint8))
         object.__setattr__(self, "names", tuple(str(n) for n in self.names))
         object.__setattr__(self, "parents", p)
         object.__setattr__(self, "levels", depth_levels(p))
@@ -100,7 +107,8 @@ class Skeleton:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def build(cls, names, parents, translations, rotations, scales=None, inverse_bind=None, path=None):
+    def build(cls, names, parents, translations, rotations, scales=None, inverse_bind=None, path=None,
+              scale_compensate=None):
         """Build from an arbitrary hierarchy; returns ``(skeleton, order)`` with order[new] = old.
 
         Missing inverse bind matrices are computed from the rest pose.
@@ -126,8 +134,9 @@ class Skeleton:
             ib = None
         else:
             ib = np.asarray(inverse_bind, np.float32)[order]
+        ssc = None if scale_compensate is None else np.asarray(scale_compensate)[order]
         sk = cls(tuple(names[i] for i in order), new_parents.astype(np.int32), t, r, s,
-                 np.zeros((len(order), 4, 4), np.float32) if ib is None else ib)
+                 np.zeros((len(order), 4, 4), np.float32) if ib is None else ib, ssc)
         if ib is None:
             object.__setattr__(sk, "inverse_bind", invert_rigid(sk.rest_world().astype(np.float64)).astype(np.float32))
         return sk, order
@@ -150,9 +159,14 @@ class Skeleton:
     def rest_local(self) -> np.ndarray:
         return trs_to_mat(self.rest_translations, self.rest_rotations, self.rest_scales)
 
+    @property
+    def compensates_scale(self) -> bool:
+        return bool(self.scale_compensate.any())
+
     def rest_world(self) -> np.ndarray:
-        from .runtime.local_to_world import local_to_world
-        return local_to_world(self, self.rest_local()[None])[0]
+        from .runtime import pose_to_world, Pose
+        return pose_to_world(self, Pose(self.rest_translations[None], self.rest_rotations[None],
+                                        self.rest_scales[None]))[0]
 
     def bind_world(self) -> np.ndarray:
         """World bind matrices Mᵢ (inverse of ``inverse_bind``)."""

@@ -39,6 +39,7 @@ class GpuPipeline:
             9: c.buffer(skeleton.parents.astype(np.int32).tobytes()),
             11: c.buffer(np.ascontiguousarray(skeleton.inverse_bind.transpose(0, 2, 1)).tobytes()),
             13: c.buffer(skeleton.first_child.astype(np.int32).tobytes()),
+            19: c.buffer(skeleton.scale_compensate.astype(np.int32).tobytes()),
         }
         self.V = 0
         if mesh is not None and skin is not None:

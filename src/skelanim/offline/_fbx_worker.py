@@ -101,7 +101,7 @@ def do_import(path, out, fps):
         t = n.local_transform
         rt.append(v3(t.translation)); rr.append([t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w]); rs.append(v3(t.scale))
     J = len(sel)
-    compensated = [names[k] for k, i in enumerate(sel) if int(nodes[i].inherit_mode) != 0]
+    modes = [int(nodes[i].inherit_mode) for i in sel]   # 0 normal, 1 ignore parent scale, 2 componentwise
     # rest world for joints without a cluster
     from skelanim.math import trs_to_mat, invert_rigid
     local = trs_to_mat(np.array(rt), np.array(rr), np.array(rs))
@@ -120,7 +120,7 @@ def do_import(path, out, fps):
         b = keep(c.bone_node)
         if b is not None and ids[b.element_id] in pos:
             ibm[pos[ids[b.element_id]]] = np.linalg.inv(mat(c.bind_to_world))
-    arrays = {"parents": np.array(par, np.int64), "rest_t": np.array(rt), "rest_r": np.array(rr),
+    arrays = {"scale_compensate": np.array([m == 1 for m in modes], np.uint8), "parents": np.array(par, np.int64), "rest_t": np.array(rt), "rest_r": np.array(rr),
               "rest_s": np.array(rs), "inverse_bind": ibm}
     clips_info = []
     stacks = keep(list(scene.anim_stacks))
@@ -188,7 +188,7 @@ def do_import(path, out, fps):
     info = {"names": names, "clips": clips_info, "meshes": meshes_info, "scene_fps": scene_fps,
             "unit_meters": float(settings.unit_meters or 0.01),
             "axes": [axes.right.name, axes.up.name, axes.front.name], "max_influences": max_infl,
-            "scale_compensated": compensated}
+            "componentwise_scale": [names[k] for k, m in enumerate(modes) if m == 2]}
     arrays["info"] = np.array(json.dumps(info))
     with open(out, "wb") as f:
         np.savez(f, **arrays)

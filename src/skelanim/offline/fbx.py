@@ -59,14 +59,13 @@ def run_worker(mode, path, extra=(), timeout=TIMEOUT_S):
 def load_fbx(path, fps=None) -> Asset:
     z = run_worker("import", path, [fps or 0])
     info = json.loads(str(z["info"]))
-    if info.get("scale_compensated"):
+    if info.get("componentwise_scale"):
         import warnings
-        warnings.warn(f"{path}: joints {', '.join(info['scale_compensated'][:5])} ignore their parent's scale "
-                      "(Maya segment scale compensation); skelanim composes plain matrices, so clips that scale "
-                      "those parents differ from the source", stacklevel=2)
+        warnings.warn(f"{path}: joints {', '.join(info['componentwise_scale'][:5])} use componentwise scale "
+                      "inheritance, which skelanim composes as normal inheritance", stacklevel=2)
     J = len(info["names"])
     sk, order = Skeleton.build(info["names"], z["parents"], z["rest_t"], z["rest_r"], z["rest_s"],
-                               inverse_bind=z["inverse_bind"], path=path)
+                               inverse_bind=z["inverse_bind"], path=path, scale_compensate=z["scale_compensate"])
     new = np.empty(J, np.int64)
     new[order] = np.arange(J)
     clips = []
@@ -83,7 +82,8 @@ def load_fbx(path, fps=None) -> Asset:
         skins.append(Skin(m["name"], *top_k_influences(jj, z[f"mesh{k}_weights"], 4)))
     meta = {"format": "fbx", "unit_cm": info["unit_meters"] * 100.0, "fps": info["scene_fps"], "axes": info["axes"],
             "source_influences": info.get("max_influences", 0),
-            "scale_compensated": info.get("scale_compensated", []), "clip_starts": [c["start"] for c in info["clips"]]}
+            "scale_compensated": [info["names"][k] for k in np.nonzero(z["scale_compensate"])[0]],
+            "clip_starts": [c["start"] for c in info["clips"]]}
     return Asset(sk, clips, meshes, skins, source=str(path), meta=meta)
 
 

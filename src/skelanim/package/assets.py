@@ -20,6 +20,7 @@ def skeleton_to_chunk(sk: Skeleton):
     return "SKEL", SKELETON_NAME, arrays.encode("skeleton", {
         "parents": sk.parents.astype(np.int32), "rest_translations": sk.rest_translations,
         "rest_rotations": sk.rest_rotations, "rest_scales": sk.rest_scales, "inverse_bind": sk.inverse_bind,
+        "scale_compensate": sk.scale_compensate if sk.compensates_scale else None,
     }, {"names": json.loads(names)})
 
 
@@ -27,7 +28,7 @@ def skeleton_from_payload(payload, where=None) -> Skeleton:
     meta, a = arrays.decode(payload, "skeleton", where)
     try:
         return Skeleton(tuple(meta["names"]), a["parents"], a["rest_translations"], a["rest_rotations"],
-                        a["rest_scales"], a["inverse_bind"])
+                        a["rest_scales"], a["inverse_bind"], a.get("scale_compensate"))
     except KeyError as e:
         raise FormatError(f"skeleton chunk lacks {e}", where) from None
 

@@ -98,8 +98,9 @@ def blend(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
 
 
 @_inline
-def _compose(T, R, S, n, j, parents, out):
-    """out[n, j] = out[n, parent] @ TRS(T, R, S)[n, j] (or the local matrix for a root)."""
+def _compose(T, R, S, n, j, parents, ssc, out):
+    """out[n, j] = out[n, parent] @ TRS(T, R, S)[n, j] (or the local matrix for a root).
+    With ssc[j], the local 3x3 is premultiplied by the parent's inverse local scale."""
     x, y, z, w = R[n, j, 0], R[n, j, 1], R[n, j, 2], R[n, j, 3]
     sx, sy, sz = S[n, j, 0], S[n, j, 1], S[n, j, 2]
     m00 = (ONE - 2 * (y * y + z * z)) * sx
@@ -113,6 +114,11 @@ def _compose(T, R, S, n, j, parents, out):
     m22 = (ONE - 2 * (x * x + y * y)) * sz
     tx, ty, tz = T[n, j, 0], T[n, j, 1], T[n, j, 2]
     p = parents[j]
+    if p >= 0 and ssc[j]:
+        ix, iy, iz = ONE / S[n, p, 0], ONE / S[n, p, 1], ONE / S[n, p, 2]
+        m00 *= ix; m01 *= ix; m02 *= ix
+        m10 *= iy; m11 *= iy; m12 *= iy
+        m20 *= iz; m21 *= iz; m22 *= iz
     if p < 0:
         out[n, j, 0, 0], out[n, j, 0, 1], out[n, j, 0, 2], out[n, j, 0, 3] = m00, m01, m02, tx
         out[n, j, 1, 0], out[n, j, 1, 1], out[n, j, 1, 2], out[n, j, 1, 3] = m10, m11, m12, ty
@@ -131,11 +137,11 @@ def _compose(T, R, S, n, j, parents, out):
 
 
 @_jit
-def pose_to_world(T, R, S, parents, out):
+def pose_to_world(T, R, S, parents, ssc, out):
     N, J = T.shape[0], T.shape[1]
     for n in range(N):
         for j in range(J):
-            _compose(T, R, S, n, j, parents, out)
+            _compose(T, R, S, n, j, parents, ssc, out)
 
 
 @_jit

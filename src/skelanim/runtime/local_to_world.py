@@ -23,12 +23,22 @@ def local_to_world(skeleton, local, out=None, root=None, backend="auto"):
     return out
 
 
+def local_matrices(skeleton, pose):
+    """Local matrices (N, J, 4, 4) of a TRS pose, with segment scale compensation applied."""
+    local = trs_to_mat(*pose)
+    ssc = np.nonzero(skeleton.scale_compensate)[0]
+    if len(ssc):
+        local[:, ssc, :3, :3] /= np.asarray(pose.scales)[:, skeleton.parents[ssc], :, None]
+    return local
+
+
 def pose_to_world(skeleton, pose, out=None, backend="auto"):
     """World matrices (N, J, 4, 4) straight from a local TRS pose (fused on the fast path)."""
     if backend != "numpy" and _kernels.available():
         N, J = pose.translations.shape[:2]
         if out is None:
             out = np.empty((N, J, 4, 4), np.float32)
-        _kernels.pose_to_world(*pose, skeleton.parents, out)
+        _kernels.pose_to_world(*(np.ascontiguousarray(x, np.float32) for x in pose), skeleton.parents,
+                               skeleton.scale_compensate, out)
         return out
-    return local_to_world(skeleton, trs_to_mat(*pose), out=out, backend="numpy")
+    return local_to_world(skeleton, local_matrices(skeleton, pose), out=out, backend="numpy")

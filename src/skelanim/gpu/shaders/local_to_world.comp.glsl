@@ -6,6 +6,7 @@ layout(std430, binding = 9) readonly buffer ParentTable { int parent[]; };
 layout(std430, binding = 10) buffer WorldSSBO { mat4 world[]; };
 layout(std430, binding = 11) readonly buffer InvBind { mat4 inv_bind[]; };
 layout(std430, binding = 12) writeonly buffer SkinMats { mat4 skin_mat[]; };
+layout(std430, binding = 19) readonly buffer ScaleComp { int scale_comp[]; };   // segment scale compensation
 uniform int num_joints;
 uniform int num_chars;
 
@@ -17,6 +18,10 @@ void main() {
         Pose p = local_pose[base + j];
         mat4 m = trs_matrix(p.t.xyz, p.r, p.s.xyz);
         int pj = parent[j];
+        if (pj >= 0 && scale_comp[j] != 0) {
+            vec3 inv = 1.0 / local_pose[base + pj].s.xyz;
+            m[0].xyz *= inv; m[1].xyz *= inv; m[2].xyz *= inv;
+        }
         mat4 w = pj < 0 ? m : world[base + pj] * m;
         world[base + j] = w;
         skin_mat[base + j] = w * inv_bind[j];
