@@ -146,3 +146,16 @@ def test_damaged_compressed_track(tmp_path):
         with pytest.raises(SkelanimError):
             load_package(tmp_path / "bad.spu")
         assert main(["info", str(tmp_path / "bad.spu")]) == 2
+
+
+def test_mirrored_and_scaled_tracks_survive(builtin):
+    """Negative (mirror) and animated scales, constant offsets: all must decode (regression)."""
+    c = builtin.clip("walk")
+    S = c.scales.copy()
+    S[:, 3] = -1.0                                  # constant mirror
+    S[:, 5, 1] = 1 + 0.2 * np.sin(np.linspace(0, 2 * np.pi, c.num_frames))   # animated scale
+    c2 = Clip("scaled", c.fps, c.translations, c.rotations, S)
+    cc, rep = compress_clip(builtin.skeleton, c2, CompressionSettings(unit_cm=100.0, refine=0))
+    T, R, S2 = cc.decode_keys()
+    np.testing.assert_allclose(S2[:, 3], -1.0, atol=1e-6)
+    assert rep["max_cm"] <= 0.01

@@ -68,3 +68,20 @@ def test_gpu_segment_scale_compensation_matches_cpu(ctx):
     c = a.clip("deform")
     cpu, gpu = bake(a, clip=c.name), bake(a, clip=c.name, backend="gpu")
     assert np.abs(cpu["world"] - gpu["world"]).max() < 1e-5 * a.skeleton.height()
+
+
+def test_crowd_backend_gpu_equals_cpu(ctx, builtin):
+    n = 64
+    rng = np.random.default_rng(3)
+    kw = dict(clip=rng.integers(0, 4, n), time=rng.uniform(0, 2, n), speed=rng.uniform(0.5, 1.5, n))
+    cpu = Crowd(builtin.skeleton, builtin.clips, n, **kw)
+    gpu = Crowd(builtin.skeleton, builtin.clips, n, backend="gpu", **kw)
+    for k in range(6):
+        if k == 1:
+            for c in (cpu, gpu):
+                c.crossfade_to(np.arange(n) % 3 == 0, duration=0.25)
+        fc, fg = cpu.update(0.05, orient=True), gpu.update(0.05, orient=True)
+        assert np.abs(fc.world - fg.world).max() < 1e-5
+        assert np.abs(fc.bones - fg.bones).max() < 1e-5
+        np.testing.assert_allclose(fc.pose.translations, fg.pose.translations, atol=1e-5)
+        assert (cpu.fading == gpu.fading).all()

@@ -104,10 +104,28 @@ def run(backend="cpu", quick=False):
         rows += cpu_rows(ch.skeleton, ch.clips[1:3], ns, "builtin", ch.meshes[0], ch.skins[0])
         sk67 = synthetic_skeleton()
         rows += cpu_rows(sk67, synthetic_clips(sk67), ns, "synthetic-67")
+        rows += compressed_rows(ch, ns)
         rows += io_rows(quick)
     if backend in ("gpu", "all"):
         from .gpu.bench import gpu_rows
         rows += gpu_rows(quick=quick)
+    return rows
+
+
+def compressed_rows(asset, ns):
+    """Sampling a compressed clip vs the same clip dense (both including the key search)."""
+    from .compress import CompressionSettings, compress_clip
+    c = asset.clip("walk")
+    cc, _ = compress_clip(asset.skeleton, c, CompressionSettings(unit_cm=100.0, refine=0))
+    cc.decode_keys()
+    J = asset.skeleton.num_joints
+    rows = []
+    for n in ns:
+        t = np.random.default_rng(n).uniform(0, c.duration, n)
+        rows.append(_row("sample_dense_clip", "cpu", n, J, 0, _best(lambda: c.sample(t))))
+        rows.append(_row("sample_compressed_clip", "cpu", n, J, 0, _best(lambda: cc.sample(t))))
+    for r in rows:
+        r["skeleton"] = "builtin"
     return rows
 
 
@@ -134,9 +152,23 @@ def io_rows(quick=False):
         rows.append(_row("import_bvh", "cpu", 1, J, 0, _best(lambda: load_bvh(cand), budget_s=0.5, min_reps=2)))
         rows.append(_row("convert_bvh", "cpu", 1, J, 0,
                          _best(lambda: save_package(load_bvh(cand), out), budget_s=0.5, min_reps=2)))
-        rows.append(_row("open_package", "cpu", 1, J, 0, _best(lambda: load_package(out), budget_s=0.3)))
+        from .package import Package
+        from .builtin import character
+        small = Path(d) / "small.spu"
+        save_package(character(), small)
+
+        def open_toc(p):
+            with Package.open(p):
+                pass
+        rows.append(_row("open_package_toc", "cpu", 1, J, 0, _best(lambda: open_toc(out), budget_s=0.3)))
+        rows.append(_row("load_package", "cpu", 1, J, 0, _best(lambda: load_package(out), budget_s=0.3)))
+        rows.append(_row("open_package_toc", "cpu", 1, 22, 0, _best(lambda: open_toc(small), budget_s=0.3)))
+        rows.append(_row("load_package", "cpu", 1, 22, 0, _best(lambda: load_package(small), budget_s=0.3)))
+        sizes = {cand.name: out.stat().st_size, "builtin": small.stat().st_size}
     for r in rows:
-        r["skeleton"] = cand.name
+        r["skeleton"] = cand.name if r["joints"] == J else "builtin"
+        if r["stage"] in ("open_package_toc", "load_package"):
+            r["bytes"] = sizes[r["skeleton"]]
     return rows
 
 

@@ -97,7 +97,11 @@ class Clip:
 
     def sample(self, times, loop: bool = True):
         """Sample at clip-local times (scalar or (N,)); returns T (N,J,3), R (N,J,4), S (N,J,3)."""
-        return ClipBank([self]).sample(np.zeros(np.size(times), np.int64), np.atleast_1d(times), loop)
+        bank = self.__dict__.get("_bank")
+        if bank is None:                         # cached: a one-clip bank views this clip's arrays
+            bank = ClipBank([self])
+            object.__setattr__(self, "_bank", bank)
+        return bank.sample(np.zeros(np.size(times), np.int64), np.atleast_1d(times), loop)
 
     def to_dense(self) -> "Clip":
         return self
@@ -122,9 +126,10 @@ class ClipBank:
             raise DataError(f"clips have different joint counts {sorted(J)}")
         self.clips = clips
         self.names = [c.name for c in clips]
-        self.translations = np.concatenate([c.translations for c in clips])
-        self.rotations = np.concatenate([c.rotations for c in clips])
-        self.scales = np.concatenate([c.scales for c in clips])
+        one = len(clips) == 1
+        self.translations = clips[0].translations if one else np.concatenate([c.translations for c in clips])
+        self.rotations = clips[0].rotations if one else np.concatenate([c.rotations for c in clips])
+        self.scales = clips[0].scales if one else np.concatenate([c.scales for c in clips])
         self.frames = np.array([c.num_frames for c in clips], np.int64)
         self.offsets = np.concatenate([[0], np.cumsum(self.frames)[:-1]]).astype(np.int64)
         self.fps = np.array([c.fps for c in clips], np.float64)

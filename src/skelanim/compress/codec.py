@@ -172,7 +172,8 @@ def _encode(skeleton, clip, keys, settings, analysis, scale, packing, adjust=Non
     for kind in ("t", "r", "s"):
         mask = masks[kind]
         # 0 animated, 1 constant (stored once), 2 identity (stored nowhere: ACL's default tracks)
-        ident = np.all(np.abs(np.abs(full[kind][0]) - IDENTITY[kind]) <= eps, -1) & mask
+        first = np.abs(full[kind][0]) if kind == "r" else full[kind][0]     # q and -q are the same rotation
+        ident = np.all(np.abs(first - IDENTITY[kind]) <= eps, -1) & mask
         data[f"{kind}_const_mask"] = (mask.astype(np.uint8) + ident.astype(np.uint8))
         data[f"{kind}_const"] = full[kind][0, mask & ~ident].astype(np.float32)
         na = int((~mask).sum())

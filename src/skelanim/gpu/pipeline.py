@@ -138,6 +138,11 @@ class GpuPipeline:
     def read_bones(self):
         return self._mats(14)
 
+    def read_local(self):
+        from ..runtime import Pose
+        a = np.frombuffer(self.buf[6].read(), np.float32).reshape(self.N, self.J, 3, 4)
+        return Pose(a[..., 0, :3].copy(), a[..., 1, :].copy(), a[..., 2, :3].copy())
+
     def read_skinned(self):
         return np.frombuffer(self.buf[18].read(), np.float32).reshape(self.N, self.V, 4)[..., :3]
 
@@ -174,10 +179,14 @@ class GpuAnimator:
 
     def crowd(self, crowd, orient=True, skin=False):
         """Evaluate a :class:`~skelanim.playback.Crowd`'s current state on the GPU (no time advance)."""
-        from ..playback.time_controller import phase_to_time
-        p = self.pipeline
-        ta = phase_to_time(crowd.fade_phase, crowd.bank.durations[crowd.fade_clip], crowd.loop)
-        clip_a = np.where(crowd.fading, crowd.fade_clip, -1)
-        p.upload_state(crowd.clip, crowd.times, clip_a, ta, crowd.blend_factor)
-        p.dispatch(orient=orient, skin=skin)
-        return p
+        return run_crowd(self.pipeline, crowd, orient, skin)
+
+
+def run_crowd(p: GpuPipeline, crowd, orient=True, skin=False):
+    """Upload a crowd's per-character state and run the dispatch chain; returns the pipeline."""
+    from ..playback.time_controller import phase_to_time
+    ta = phase_to_time(crowd.fade_phase, crowd.bank.durations[crowd.fade_clip], crowd.loop)
+    clip_a = np.where(crowd.fading, crowd.fade_clip, -1)
+    p.upload_state(crowd.clip, crowd.times, clip_a, ta, crowd.blend_factor)
+    p.dispatch(orient=orient, skin=skin)
+    return p

@@ -16,7 +16,8 @@ from .time_controller import LoopMode, advance_phase, phase_to_time
 
 
 class Crowd:
-    def __init__(self, skeleton, clips, n: int, clip=0, time=0.0, speed=1.0, loop=LoopMode.REPEAT):
+    def __init__(self, skeleton, clips, n: int, clip=0, time=0.0, speed=1.0, loop=LoopMode.REPEAT, backend="cpu"):
+        """``backend="gpu"`` evaluates every frame with the compute-shader pipeline (and reads it back)."""
         self.skeleton = skeleton
         self.bank = clips if isinstance(clips, ClipBank) else ClipBank(clips)
         if n < 1:
@@ -37,6 +38,10 @@ class Crowd:
         self.fade_time = np.zeros(n, np.float64)
         self.fade_duration = np.ones(n, np.float64)
         self.fade_frozen = np.ones(n, bool)
+        if backend not in ("cpu", "gpu"):
+            raise DataError(f"unknown backend {backend!r} (cpu, gpu)")
+        self.backend = backend
+        self._gpu = None
 
     @property
     def times(self) -> np.ndarray:
@@ -76,6 +81,8 @@ class Crowd:
         return self.evaluate(orient)
 
     def evaluate(self, orient: bool = False) -> Frame:
+        if self.backend == "gpu":
+            return self._evaluate_gpu(orient)
         b = self.bank.sample(self.clip, self.times, loop=False)
         act = np.nonzero(self.fading)[0]
         if len(act):
@@ -88,3 +95,13 @@ class Crowd:
         world = pose_to_world(self.skeleton, b)
         return Frame(b, world, skinning_matrices(self.skeleton, world),
                      orient_bones(self.skeleton, world) if orient else None)
+
+    def _evaluate_gpu(self, orient):
+        from ..gpu.pipeline import GpuPipeline, run_crowd
+        if self._gpu is None:
+            self._gpu = GpuPipeline(self.skeleton, self.bank)
+        p = run_crowd(self._gpu, self, orient=orient)
+        frame = Frame(p.read_local(), p.read_world().copy(), p.read_skinning().copy(),
+                      p.read_bones().copy() if orient else None)
+        self.fading &= self.blend_factor < 1.0
+        return frame
