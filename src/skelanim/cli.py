@@ -255,7 +255,6 @@ def build_parser():
 
     s = sub.add_parser("view", help="interactive window: C next clip, Space pause, R reverse, +/- speed, B bones")
     inp(s); s.add_argument("--size", type=_size, default=(960, 720))
-    s.add_argument("--backend", choices=["cpu", "gpu"], default="cpu")
     s.set_defaults(fn=cmd_view)
     return p
 

@@ -183,26 +183,24 @@ class Renderer:
             self.line_prog["color"].value = (0.32, 0.34, 0.38)
             self.grid_vao.render(moderngl.LINES)
         if show in ("skin", "both") and self.skin_vao is not None:
-            self.skin_ssbo.write(np.ascontiguousarray(np.asarray(skinning, np.float32).transpose(0, 2, 1)).tobytes())
-            self.skin_ssbo.bind_to_storage_buffer(0)
-            p = self.skin_prog
-            p["view_proj"].write(vp_bytes)
-            p["color"].value = (0.78, 0.62, 0.48)
-            p["light_dir"].value = light
-            p["alpha"].value = 1.0
+            self._use(self.skin_prog, self.skin_ssbo, 0, skinning, vp_bytes, (0.78, 0.62, 0.48), light)
             self.skin_vao.render(moderngl.TRIANGLES)
         if show in ("bones", "both") or self.skin_vao is None:
             if show == "both" and self.skin_vao is not None:
                 c.disable(moderngl.DEPTH_TEST)   # bones show through the skin
-            self.bone_ssbo.write(np.ascontiguousarray(np.asarray(bones, np.float32).transpose(0, 2, 1)).tobytes())
-            self.bone_ssbo.bind_to_storage_buffer(1)
-            p = self.bone_prog
-            p["view_proj"].write(vp_bytes)
-            p["color"].value = (0.35, 0.75, 0.95)
-            p["light_dir"].value = light
-            p["alpha"].value = 1.0
+            self._use(self.bone_prog, self.bone_ssbo, 1, bones, vp_bytes, (0.35, 0.75, 0.95), light)
             self.pyr.render(moderngl.TRIANGLES, instances=len(bones))
             c.enable(moderngl.DEPTH_TEST)
+
+    @staticmethod
+    def _use(prog, ssbo, binding, mats, vp_bytes, color, light):
+        """Upload (J, 4, 4) matrices to a storage buffer (GLSL column-major) and set the lit uniforms."""
+        ssbo.write(np.ascontiguousarray(np.asarray(mats, np.float32).transpose(0, 2, 1)).tobytes())
+        ssbo.bind_to_storage_buffer(binding)
+        prog["view_proj"].write(vp_bytes)
+        prog["color"].value = color
+        prog["light_dir"].value = light
+        prog["alpha"].value = 1.0
 
     def read(self) -> np.ndarray:
         data = self.fbo.read(components=3)

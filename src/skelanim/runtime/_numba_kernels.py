@@ -98,27 +98,19 @@ def blend(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
 
 
 @_inline
-def _compose(T, R, S, n, j, parents, ssc, out):
-    """out[n, j] = out[n, parent] @ TRS(T, R, S)[n, j] (or the local matrix for a root).
-    With ssc[j], the local 3x3 is premultiplied by the parent's inverse local scale."""
+def _local3x4(T, R, S, n, j):
+    """Rows of the local matrix T · R · S of joint j (3x3 part and translation)."""
     x, y, z, w = R[n, j, 0], R[n, j, 1], R[n, j, 2], R[n, j, 3]
     sx, sy, sz = S[n, j, 0], S[n, j, 1], S[n, j, 2]
-    m00 = (ONE - 2 * (y * y + z * z)) * sx
-    m01 = 2 * (x * y - w * z) * sy
-    m02 = 2 * (x * z + w * y) * sz
-    m10 = 2 * (x * y + w * z) * sx
-    m11 = (ONE - 2 * (x * x + z * z)) * sy
-    m12 = 2 * (y * z - w * x) * sz
-    m20 = 2 * (x * z - w * y) * sx
-    m21 = 2 * (y * z + w * x) * sy
-    m22 = (ONE - 2 * (x * x + y * y)) * sz
-    tx, ty, tz = T[n, j, 0], T[n, j, 1], T[n, j, 2]
-    p = parents[j]
-    if p >= 0 and ssc[j]:
-        ix, iy, iz = ONE / S[n, p, 0], ONE / S[n, p, 1], ONE / S[n, p, 2]
-        m00 *= ix; m01 *= ix; m02 *= ix
-        m10 *= iy; m11 *= iy; m12 *= iy
-        m20 *= iz; m21 *= iz; m22 *= iz
+    return ((ONE - 2 * (y * y + z * z)) * sx, 2 * (x * y - w * z) * sy, 2 * (x * z + w * y) * sz,
+            2 * (x * y + w * z) * sx, (ONE - 2 * (x * x + z * z)) * sy, 2 * (y * z - w * x) * sz,
+            2 * (x * z - w * y) * sx, 2 * (y * z + w * x) * sy, (ONE - 2 * (x * x + y * y)) * sz,
+            T[n, j, 0], T[n, j, 1], T[n, j, 2])
+
+
+@_inline
+def _store(out, n, j, p, m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz):
+    """out[n, j] = out[n, p] @ local (or the local matrix itself for a root)."""
     if p < 0:
         out[n, j, 0, 0], out[n, j, 0, 1], out[n, j, 0, 2], out[n, j, 0, 3] = m00, m01, m02, tx
         out[n, j, 1, 0], out[n, j, 1, 1], out[n, j, 1, 2], out[n, j, 1, 3] = m10, m11, m12, ty
@@ -137,11 +129,29 @@ def _compose(T, R, S, n, j, parents, ssc, out):
 
 
 @_jit
-def pose_to_world(T, R, S, parents, ssc, out):
+def pose_to_world(T, R, S, parents, out):
     N, J = T.shape[0], T.shape[1]
     for n in range(N):
         for j in range(J):
-            _compose(T, R, S, n, j, parents, ssc, out)
+            m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz = _local3x4(T, R, S, n, j)
+            _store(out, n, j, parents[j], m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz)
+
+
+@_jit
+def pose_to_world_ssc(T, R, S, parents, ssc, out):
+    """As pose_to_world; joints with ssc[j] premultiply their local 3x3 by the parent's inverse local
+    scale (segment scale compensation). A separate kernel keeps the common path branch-free."""
+    N, J = T.shape[0], T.shape[1]
+    for n in range(N):
+        for j in range(J):
+            m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz = _local3x4(T, R, S, n, j)
+            p = parents[j]
+            if p >= 0 and ssc[j]:
+                ix, iy, iz = ONE / S[n, p, 0], ONE / S[n, p, 1], ONE / S[n, p, 2]
+                m00 *= ix; m01 *= ix; m02 *= ix
+                m10 *= iy; m11 *= iy; m12 *= iy
+                m20 *= iz; m21 *= iz; m22 *= iz
+            _store(out, n, j, p, m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz)
 
 
 @_jit

@@ -38,7 +38,10 @@ def pose_to_world(skeleton, pose, out=None, backend="auto"):
         N, J = pose.translations.shape[:2]
         if out is None:
             out = np.empty((N, J, 4, 4), np.float32)
-        _kernels.pose_to_world(*(np.ascontiguousarray(x, np.float32) for x in pose), skeleton.parents,
-                               skeleton.scale_compensate, out)
+        trs = [np.ascontiguousarray(x, np.float32) for x in pose]
+        if skeleton.compensates_scale:
+            _kernels.pose_to_world_ssc(*trs, skeleton.parents, skeleton.scale_compensate, out)
+        else:
+            _kernels.pose_to_world(*trs, skeleton.parents, out)
         return out
     return local_to_world(skeleton, local_matrices(skeleton, pose), out=out, backend="numpy")
