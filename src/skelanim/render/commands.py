@@ -61,9 +61,12 @@ def render_frames(asset, frames, size, show, backend="cpu"):
     r = Renderer(asset, size)
     r.frame_bounds(np.stack([f.world[0] for f, _ in frames]))
     imgs = []
-    for f, cap in frames:
+    step = max(len(frames) // 4, 1) if len(frames) >= 120 else 0
+    for i, (f, cap) in enumerate(frames):
         r.draw(f.skinning[0], f.bones[0], show=show)
         imgs.append(video.caption(r.read(), cap))
+        if step and (i + 1) % step == 0 and i + 1 < len(frames):
+            _say(f"  rendered {i + 1}/{len(frames)} frames")
     return imgs
 
 
