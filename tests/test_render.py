@@ -105,3 +105,31 @@ def test_dqs_keeps_volume_at_a_twist():
     lbs = skin_lbs(m, p, j, w)[0, 0]
     dqs = skin_dqs(m, p, j, w)[0, 0]
     assert np.linalg.norm(lbs) < 0.01 and abs(np.linalg.norm(dqs) - 1) < 1e-3
+
+
+def test_dqs_vertex_shader_matches_cpu(ctx, builtin):
+    import moderngl
+    from skelanim.render.renderer import DQS_VS
+    from skelanim.runtime.skinning import dual_quaternions
+    a = builtin
+    mesh, skin = a.meshes[0], a.skins[0]
+    world = pose_to_world(a.skeleton, a.clip("punch").sample([0.5]))
+    mats = skinning_matrices(a.skeleton, world)[0]
+    prog = ctx.program(vertex_shader=DQS_VS, varyings=["v_pos", "v_nrm"])
+    vbo = [ctx.buffer(mesh.positions.tobytes()), ctx.buffer(mesh.normals.tobytes()),
+           ctx.buffer(skin.joints.astype(np.int32).tobytes()), ctx.buffer(skin.weights.tobytes())]
+    vao = ctx.vertex_array(prog, [(vbo[0], "3f", "in_pos"), (vbo[1], "3f", "in_nrm"), (vbo[2], "4i", "in_joints"),
+                                  (vbo[3], "4f", "in_weights")])
+    ctx.buffer(dual_quaternions(mats).astype(np.float32).tobytes()).bind_to_storage_buffer(2)
+    prog["view_proj"].write(np.eye(4, dtype=np.float32).tobytes())
+    out = ctx.buffer(reserve=mesh.num_vertices * 24)
+    vao.transform(out, mode=moderngl.POINTS, vertices=mesh.num_vertices)
+    gpu = np.frombuffer(out.read(), np.float32).reshape(-1, 6)[:, :3]
+    cpu = skin_dqs(mats[None], mesh.positions, skin.joints, skin.weights)[0]
+    assert np.abs(gpu - cpu).max() < 1e-4 * mesh.bbox_diagonal()
+
+
+def test_bake_dqs_option(tmp_path):
+    assert main(["bake", "--skinning", "dqs", "-o", str(tmp_path / "d.npz")]) == 0
+    assert main(["bake", "--skinning", "dqs", "--backend", "gpu", "-o", str(tmp_path / "e.npz")]) == 2
+    assert main(["render", "--skinning", "dqs", "--skin", "-o", str(tmp_path / "d.png")]) == 0

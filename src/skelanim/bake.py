@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import UsageError
-from .runtime import pose_to_world, skinning_matrices, skin_lbs
+from .runtime import pose_to_world, skinning_matrices, skin_lbs, skin_dqs
 
 CONTRACT_KEYS = ("times", "joint_names", "parents", "world", "skinned", "clip", "source")
 
@@ -25,8 +25,14 @@ def bake_times(clip, fps=None, times=None, duration=None):
     return np.arange(n, dtype=np.float64) / rate
 
 
-def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", loop=False):
-    """Return the bake dict (see ``CONTRACT_KEYS``) for one clip of ``asset``."""
+def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", loop=False, skinning="lbs"):
+    """Return the bake dict (see ``CONTRACT_KEYS``) for one clip of ``asset``.
+
+    ``skinning="dqs"`` uses dual-quaternion skinning (CPU backend)."""
+    if skinning not in ("lbs", "dqs"):
+        raise UsageError(f"unknown skinning {skinning!r} (lbs, dqs)")
+    if skinning == "dqs" and backend != "cpu":
+        raise UsageError("dual-quaternion skinning runs on the CPU backend (and in the renderer); use --backend cpu")
     c = asset.clip(clip)
     t = bake_times(c, fps, times, duration)
     sk = asset.skeleton
@@ -40,7 +46,8 @@ def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", l
         ms = asset.merged_skin()
         if ms is not None:
             mesh, skin = ms
-            skinned = skin_lbs(skinning_matrices(sk, world), mesh.positions, skin.joints, skin.weights)
+            fn = skin_lbs if skinning == "lbs" else skin_dqs
+            skinned = fn(skinning_matrices(sk, world), mesh.positions, skin.joints, skin.weights)
     else:
         raise UsageError(f"unknown backend {backend!r} (cpu, gpu)")
     out = {"times": t, "joint_names": np.array(sk.names, dtype=str), "parents": sk.parents.astype(np.int64),

@@ -67,7 +67,8 @@ def cmd_bake(a):
     from .io import load, atomic_write
     from .bake import bake
     asset = load(a.input, fps=None)
-    d = bake(asset, clip=a.clip, fps=a.fps, times=a.times, duration=a.duration, backend=a.backend)
+    d = bake(asset, clip=a.clip, fps=a.fps, times=a.times, duration=a.duration, backend=a.backend,
+             skinning=a.skinning)
     out = Path(a.out)
     if out.suffix != ".npz":
         raise UsageError("--out must end in .npz", out)
@@ -185,6 +186,7 @@ def build_parser():
     s = sub.add_parser("bake", help="world matrices and skinned vertices of a clip to .npz")
     inp(s); s.add_argument("--clip"); s.add_argument("--fps", type=float); s.add_argument("--times", type=_floats)
     s.add_argument("--duration", type=float); s.add_argument("--backend", choices=["cpu", "gpu"], default="cpu")
+    s.add_argument("--skinning", choices=["lbs", "dqs"], default="lbs", help="linear blend or dual-quaternion")
     s.add_argument("--out", "-o", required=True)
     s.set_defaults(fn=cmd_bake)
 
@@ -233,7 +235,8 @@ def build_parser():
     def render_opts(sp, out_required=True):
         sp.add_argument("--size", type=_size, default=(640, 480))
         sp.add_argument("--fps", type=float, default=30.0)
-        sp.add_argument("--backend", choices=["cpu", "gpu"], default="cpu")
+        sp.add_argument("--backend", choices=["cpu", "gpu"], default="cpu", help="where poses are computed")
+        sp.add_argument("--skinning", choices=["lbs", "dqs"], default="lbs", help="vertex shader: linear blend or dual-quaternion")
         g = sp.add_mutually_exclusive_group()
         g.add_argument("--bones", dest="show", action="store_const", const="bones")
         g.add_argument("--skin", dest="show", action="store_const", const="skin")

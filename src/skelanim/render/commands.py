@@ -56,9 +56,9 @@ def simulate(asset, clips, crossfade=0.5, frozen=True, fps=30.0, durations=None,
     return out
 
 
-def render_frames(asset, frames, size, show, backend="cpu"):
+def render_frames(asset, frames, size, show, skinning="lbs"):
     from .renderer import Renderer
-    r = Renderer(asset, size)
+    r = Renderer(asset, size, skinning=skinning)
     r.frame_bounds(np.stack([f.world[0] for f, _ in frames]))
     imgs = []
     step = max(len(frames) // 4, 1) if len(frames) >= 120 else 0
@@ -88,7 +88,7 @@ def render(a):
             durs = [a.duration / len(names)] * len(names)
         frames = simulate(asset, names, a.crossfade, frozen=not a.smooth, fps=a.fps, durations=durs,
                           start_time=a.time, backend=a.backend)
-    imgs = render_frames(asset, frames, a.size, show, a.backend)
+    imgs = render_frames(asset, frames, a.size, show, a.skinning)
     video.write(out, imgs, a.fps)
     _say(f"wrote {out}: {len(imgs)} frame(s) {a.size[0]}x{a.size[1]} in {time.perf_counter() - t0:.1f} s")
 
@@ -104,7 +104,7 @@ def demo(a):
         names = ["idle", "walk", "run", "punch"]
     durs = [2.0] * len(names)
     frames = simulate(asset, names, a.crossfade, frozen=True, fps=a.fps, durations=durs, backend=a.backend)
-    imgs = render_frames(asset, frames, a.size, a.show or "both")
+    imgs = render_frames(asset, frames, a.size, a.show or "both", a.skinning)
     video.write(out, imgs, a.fps)
     secs = len(imgs) / a.fps
     _say(f"wrote {out.resolve()}: {secs:.1f} s of video ({' -> '.join(names)}, {a.crossfade:g} s frozen cross-fades), "

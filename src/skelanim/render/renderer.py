@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import BackendError
+from ..errors import BackendError, UsageError
 from .meshes import pyramid, grid
 
 SKIN_VS = """
@@ -23,6 +23,31 @@ void main() {
     v_pos = p.xyz;
     v_nrm = mat3(m) * in_nrm;
     gl_Position = view_proj * p;
+}
+"""
+DQS_VS = """
+#version 430
+in vec3 in_pos; in vec3 in_nrm; in ivec4 in_joints; in vec4 in_weights;
+layout(std430, binding = 2) readonly buffer DualQuats { vec4 dq[]; };   // per joint: real, dual
+uniform mat4 view_proj;
+out vec3 v_nrm; out vec3 v_pos;
+vec3 qrot(vec4 q, vec3 v) { return v + 2.0 * cross(q.xyz, cross(q.xyz, v) + q.w * v); }
+void main() {
+    vec4 r0 = dq[2 * in_joints.x];
+    vec4 br = vec4(0.0), bd = vec4(0.0);
+    for (int k = 0; k < 4; ++k) {
+        int j = in_joints[k];
+        vec4 r = dq[2 * j], d = dq[2 * j + 1];
+        float s = dot(r, r0) < 0.0 ? -1.0 : 1.0;        // blend in one hemisphere
+        br += in_weights[k] * s * r;
+        bd += in_weights[k] * s * d;
+    }
+    float n = length(br);
+    br /= n; bd /= n;
+    vec3 t = 2.0 * (br.w * bd.xyz - bd.w * br.xyz + cross(br.xyz, bd.xyz));
+    v_pos = qrot(br, in_pos) + t;
+    v_nrm = qrot(br, in_nrm);
+    gl_Position = view_proj * vec4(v_pos, 1.0);
 }
 """
 BONE_VS = """
@@ -110,7 +135,7 @@ class Camera:
 class Renderer:
     """Renders into an offscreen framebuffer (or the current window framebuffer when ``fbo`` is None)."""
 
-    def __init__(self, asset, size=(640, 480), ctx=None, offscreen=True):
+    def __init__(self, asset, size=(640, 480), ctx=None, offscreen=True, skinning="lbs"):
         import moderngl
         if ctx is None:
             from ..gpu.context import create_context
@@ -120,7 +145,10 @@ class Renderer:
         self.size = size
         self.up = "Z" if str(asset.meta.get("up", "Y")).upper().startswith("Z") or "Z" in str(asset.meta.get("axes", ["", "POSITIVE_Y"])[1]) else "Y"
         c = ctx
-        self.skin_prog = c.program(vertex_shader=SKIN_VS, fragment_shader=LIT_FS)
+        if skinning not in ("lbs", "dqs"):
+            raise UsageError(f"unknown skinning {skinning!r} (lbs, dqs)")
+        self.skinning = skinning
+        self.skin_prog = c.program(vertex_shader=SKIN_VS if skinning == "lbs" else DQS_VS, fragment_shader=LIT_FS)
         self.bone_prog = c.program(vertex_shader=BONE_VS, fragment_shader=LIT_FS)
         self.line_prog = c.program(vertex_shader=LINE_VS, fragment_shader=LINE_FS)
         ms = asset.merged_skin(first_only=False)
@@ -137,6 +165,7 @@ class Renderer:
         pp, pn = pyramid()
         self.pyr = c.vertex_array(self.bone_prog, [(c.buffer(pp.tobytes()), "3f", "in_pos"), (c.buffer(pn.tobytes()), "3f", "in_nrm")])
         self.skin_ssbo = c.buffer(reserve=J * 64)
+        self.dq_ssbo = c.buffer(reserve=J * 32)
         self.bone_ssbo = c.buffer(reserve=J * 64)
         self.grid_vao = None
         self.fbo = None
@@ -183,6 +212,10 @@ class Renderer:
             self.line_prog["color"].value = (0.32, 0.34, 0.38)
             self.grid_vao.render(moderngl.LINES)
         if show in ("skin", "both") and self.skin_vao is not None:
+            if self.skinning == "dqs":
+                from ..runtime.skinning import dual_quaternions
+                self.dq_ssbo.write(dual_quaternions(skinning).astype(np.float32).tobytes())
+                self.dq_ssbo.bind_to_storage_buffer(2)
             self._use(self.skin_prog, self.skin_ssbo, 0, skinning, vp_bytes, (0.78, 0.62, 0.48), light)
             self.skin_vao.render(moderngl.TRIANGLES)
         if show in ("bones", "both") or self.skin_vao is None:

@@ -52,6 +52,17 @@ def skin_lbs(mats, positions, joints, weights, normals=None, backend="auto"):
     return p, nn
 
 
+def dual_quaternions(mats):
+    """Unit dual quaternions (..., 2, 4) — real part, dual part — of the rigid part of (..., 4, 4)
+    skinning matrices (their scale is dropped)."""
+    mats = np.asarray(mats, np.float64)
+    a = mats[..., :3, :3]
+    a = a / np.linalg.norm(a, axis=-2, keepdims=True)
+    qr = mat3_to_quat(a)
+    t = np.concatenate([mats[..., :3, 3], np.zeros(mats.shape[:-2] + (1,))], -1)
+    return np.stack([qr, 0.5 * qmul(t, qr)], -2)
+
+
 def skin_dqs(mats, positions, joints, weights, normals=None):
     """Dual-quaternion skinning (Kavan et al.): no candy-wrapper collapse at twisted joints.
 
@@ -61,11 +72,8 @@ def skin_dqs(mats, positions, joints, weights, normals=None):
     joints = np.asarray(joints)
     weights = np.asarray(weights, np.float64)
     _check(mats, joints, weights)
-    a = mats[..., :3, :3]
-    a = a / np.linalg.norm(a, axis=-2, keepdims=True)
-    qr = mat3_to_quat(a)                                        # (N, J, 4)
-    t = np.concatenate([mats[..., :3, 3], np.zeros(mats.shape[:2] + (1,))], -1)
-    qd = 0.5 * qmul(t, qr)
+    dq = dual_quaternions(mats)
+    qr, qd = dq[..., 0, :], dq[..., 1, :]
     R = qr[:, joints]                                           # (N, V, K, 4)
     D = qd[:, joints]
     sign = np.sign(np.sum(R * R[:, :, :1], -1, keepdims=True))
