@@ -77,12 +77,6 @@ class Skin:
         object.__setattr__(self, "joints", j)
         object.__setattr__(self, "weights", w)
 
-    @classmethod
-    def from_influences(cls, mesh, joints, weights, max_influences=4):
-        """Keep the heaviest ``max_influences`` per vertex and renormalize (rows with no weight go to joint 0)."""
-        return cls(mesh, *top_k_influences(joints, weights, max_influences))
-
-
 def top_k_influences(joints, weights, k=4):
     joints = np.asarray(joints, np.int64)
     weights = np.asarray(weights, np.float64)

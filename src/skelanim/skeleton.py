@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import HierarchyError, DataError
-from .math import trs_to_mat, invert_rigid
+from .math import trs_to_mat, invert_affine
 
 __all__ = ["Skeleton", "sort_parent_first", "depth_levels"]
 
@@ -138,7 +138,7 @@ class Skeleton:
         sk = cls(tuple(names[i] for i in order), new_parents.astype(np.int32), t, r, s,
                  np.zeros((len(order), 4, 4), np.float32) if ib is None else ib, ssc)
         if ib is None:
-            object.__setattr__(sk, "inverse_bind", invert_rigid(sk.rest_world().astype(np.float64)).astype(np.float32))
+            object.__setattr__(sk, "inverse_bind", invert_affine(sk.rest_world().astype(np.float64)).astype(np.float32))
         return sk, order
 
     # ------------------------------------------------------------------ queries
@@ -156,9 +156,6 @@ class Skeleton:
         except ValueError:
             raise DataError(f"no joint named {name!r}") from None
 
-    def rest_local(self) -> np.ndarray:
-        return trs_to_mat(self.rest_translations, self.rest_rotations, self.rest_scales)
-
     @property
     def compensates_scale(self) -> bool:
         return bool(self.scale_compensate.any())
@@ -170,7 +167,7 @@ class Skeleton:
 
     def bind_world(self) -> np.ndarray:
         """World bind matrices Mᵢ (inverse of ``inverse_bind``)."""
-        return invert_rigid(self.inverse_bind.astype(np.float64)).astype(np.float32)
+        return invert_affine(self.inverse_bind.astype(np.float64)).astype(np.float32)
 
     def height(self) -> float:
         """Size of the skeleton: the diagonal of its bind-pose joint bounding box (never 0)."""

@@ -10,12 +10,6 @@ import numpy as np
 _SMALL_ANGLE_DOT = 0.9995  # above this cosine, slerp falls back to normalized lerp
 
 
-def identity_quat(shape=(), dtype=np.float32) -> np.ndarray:
-    q = np.zeros(tuple(np.atleast_1d(shape)) + (4,) if shape != () else (4,), dtype)
-    q[..., 3] = 1
-    return q
-
-
 def qmul(a, b):
     """Hamilton product a * b (rotate by b first, then by a)."""
     a = np.asarray(a)

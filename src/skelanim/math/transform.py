@@ -35,13 +35,7 @@ def mat_to_trs(m):
     return t, mat3_to_quat(rot), s
 
 
-def compose_trs(parent_t, parent_r, parent_s, t, r, s):
-    """Compose TRS transforms (uniform-scale exact; used for small helpers, not the hot path)."""
-    from .quat import qmul, qrotate
-    return parent_t + qrotate(parent_r, parent_s * t), qmul(parent_r, r), parent_s * s
-
-
-def invert_rigid(m):
+def invert_affine(m):
     """Inverse of affine matrices (...,4,4) (general 3x3 inverse, so scale is fine)."""
     m = np.asarray(m)
     out = np.zeros_like(m)

@@ -103,7 +103,7 @@ def do_import(path, out, fps):
     J = len(sel)
     modes = [int(nodes[i].inherit_mode) for i in sel]   # 0 normal, 1 ignore parent scale, 2 componentwise
     # rest world for joints without a cluster
-    from skelanim.math import trs_to_mat, invert_rigid
+    from skelanim.math import trs_to_mat, invert_affine
     local = trs_to_mat(np.array(rt), np.array(rr), np.array(rs))
     world = np.zeros_like(local)
     done = [False] * J
@@ -115,7 +115,7 @@ def do_import(path, out, fps):
         return world[k]
     for k in range(J):
         w(k)
-    ibm = invert_rigid(world)
+    ibm = invert_affine(world)
     for c in clusters:
         b = keep(c.bone_node)
         if b is not None and ids[b.element_id] in pos:

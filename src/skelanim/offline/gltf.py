@@ -17,7 +17,7 @@ import numpy as np
 from ..asset import Asset, Mesh, Skin, top_k_influences
 from ..clip import Clip
 from ..errors import ImporterError, MissingDependencyError
-from ..math import mat_to_trs, qnormalize, slerp, trs_to_mat, invert_rigid
+from ..math import mat_to_trs, qnormalize, slerp, trs_to_mat, invert_affine
 from ..skeleton import Skeleton
 
 _COMP = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
@@ -195,7 +195,7 @@ def load_gltf(path, fps=None) -> Asset:
     world = np.empty_like(local)
     for i in _topo(par):
         world[i] = local[i] if par[i] < 0 else world[par[i]] @ local[i]
-    ibm = invert_rigid(world)
+    ibm = invert_affine(world)
     if skin.inverseBindMatrices is not None:
         m = d.accessor(skin.inverseBindMatrices).astype(np.float64).reshape(-1, 4, 4).transpose(0, 2, 1)
         if len(m) != len(joints):

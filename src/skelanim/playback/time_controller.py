@@ -142,9 +142,6 @@ class Playlist:
     def current(self) -> str:
         return self.names[self.index]
 
-    def peek_next(self) -> str:
-        return self.names[(self.index + 1) % len(self.names)]
-
     def next(self) -> str:
         self.index = (self.index + 1) % len(self.names)
         return self.current
