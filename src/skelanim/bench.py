@@ -1,5 +1,8 @@
 """``skelanim bench``: per-stage timings as a table or JSON rows.
 
+``crowd_update`` is the whole per-frame API path of :class:`~skelanim.playback.Crowd`: time control,
+sampling, cross-fades of half the crowd, local-to-world and skinning matrices.
+
 Rows: stage, backend, characters, joints, vertices, ms_per_frame, ns_per_joint, ns_per_vertex.
 Every number is the best of several repeats in this one run (min filters out scheduler noise).
 """
@@ -15,6 +18,7 @@ from .clip import Clip, ClipBank
 from .math import qnormalize
 from .runtime import sample_frames, blend2, pose_to_world, skinning_matrices, skin_lbs
 from .runtime.sampling import sample_blend_world
+from .playback import Crowd
 from .skeleton import Skeleton
 
 
@@ -86,6 +90,9 @@ def cpu_rows(sk, clips, ns, label, mesh=None, skin=None):
         rows.append(_row("blend", "cpu", n, J, 0, _best(lambda: blend2(A, B, f, out=out))))
         rows.append(_row("local_to_world", "cpu", n, J, 0, _best(lambda: pose_to_world(sk, out, out=world))))
         rows.append(_row("frame", "cpu", n, J, 0, _best(frame)))
+        crowd = Crowd(sk, clips, n, clip=np.arange(n) % len(clips), time=ta)
+        crowd.crossfade_to(np.arange(n) % 2 == 0, duration=1e9)     # half the crowd stays mid-fade
+        rows.append(_row("crowd_update", "cpu", n, J, 0, _best(lambda: crowd.update(1 / 60))))
         if mesh is not None and n <= 100:
             mats = skinning_matrices(sk, world)
             rows.append(_row("skin", "cpu", n, J, mesh.num_vertices,

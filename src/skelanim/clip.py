@@ -37,9 +37,10 @@ def wrap_time(t, duration, loop=True):
     """Map clip-local times onto [0, duration]: modulo when looping, clamp otherwise."""
     t = np.asarray(t, np.float64)
     d = np.asarray(duration, np.float64)
+    if not loop:
+        return np.minimum(np.maximum(t, 0.0), np.maximum(d, 0.0))
     safe = np.where(d > 0, d, 1.0)
-    wrapped = np.where(d > 0, np.mod(t, safe), 0.0)
-    return np.where(loop, wrapped, np.clip(t, 0.0, np.maximum(d, 0.0)))
+    return np.where(d > 0, np.mod(t, safe), 0.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -155,10 +156,10 @@ class ClipBank:
         t = wrap_time(times, self.durations[clip_ids], loop)
         nf = self.frames[clip_ids]
         u = t * self.fps[clip_ids]
-        i0 = np.clip(np.floor(u).astype(np.int64), 0, np.maximum(nf - 2, 0))
+        i0 = np.minimum(np.maximum(u.astype(np.int64), 0), np.maximum(nf - 2, 0))   # u >= 0: floor
         i1 = np.minimum(i0 + 1, nf - 1)
-        alpha = np.clip(u - i0, 0.0, 1.0)
-        alpha = np.where(nf == 1, 0.0, alpha)
+        alpha = np.minimum(np.maximum(u - i0, 0.0), 1.0)
+        alpha[nf == 1] = 0.0
         base = self.offsets[clip_ids]
         return base + i0, base + i1, alpha.astype(np.float32)
 

@@ -42,6 +42,7 @@ class Crowd:
             raise DataError(f"unknown backend {backend!r} (cpu, gpu)")
         self.backend = backend
         self._gpu = None
+        self._buf = None
 
     @property
     def times(self) -> np.ndarray:
@@ -81,20 +82,37 @@ class Crowd:
         return self.evaluate(orient)
 
     def evaluate(self, orient: bool = False) -> Frame:
+        """Poses of the current state. The returned arrays are the crowd's own buffers, reused by the
+        next ``update`` / ``evaluate`` (no allocation per frame): copy what you keep."""
         if self.backend == "gpu":
             return self._evaluate_gpu(orient)
-        b = self.bank.sample(self.clip, self.times, loop=False)
+        buf = self._buffers()
+        b = self.bank.sample(self.clip, self.times, loop=False, out=buf["pose"])
         act = np.nonzero(self.fading)[0]
-        if len(act):
+        k = len(act)
+        if k:
             ta = phase_to_time(self.fade_phase[act], self.bank.durations[self.fade_clip[act]], self.loop)
-            a = self.bank.sample(self.fade_clip[act], ta, loop=False)
-            mixed = blend2(a, b.take(act), self.blend_factor[act])
+            a = self.bank.sample(self.fade_clip[act], ta, loop=False, out=_head(buf["a"], k))
+            bb = _head(buf["b"], k)
+            for dst, src in zip(bb, b):
+                np.take(src, act, axis=0, out=dst)
+            f = self.blend_factor[act]
+            mixed = blend2(a, bb, f, out=a)          # element-wise, so in place is safe
             for dst, src in zip(b, mixed):
                 dst[act] = src
-            self.fading[act] = self.blend_factor[act] < 1.0
-        world = pose_to_world(self.skeleton, b)
-        return Frame(b, world, skinning_matrices(self.skeleton, world),
+            self.fading[act] = f < 1.0
+        world = pose_to_world(self.skeleton, b, out=buf["world"])
+        return Frame(b, world, skinning_matrices(self.skeleton, world, out=buf["skinning"]),
                      orient_bones(self.skeleton, world) if orient else None)
+
+    def _buffers(self):
+        if self._buf is None:
+            N, J = self.n, self.skeleton.num_joints
+            pose = lambda: Pose(np.empty((N, J, 3), np.float32), np.empty((N, J, 4), np.float32),
+                                np.empty((N, J, 3), np.float32))
+            self._buf = {"pose": pose(), "a": pose(), "b": pose(), "world": np.empty((N, J, 4, 4), np.float32),
+                         "skinning": np.empty((N, J, 4, 4), np.float32)}
+        return self._buf
 
     def _evaluate_gpu(self, orient):
         from ..gpu.pipeline import GpuPipeline, run_crowd
@@ -105,3 +123,7 @@ class Crowd:
                       p.read_bones().copy() if orient else None)
         self.fading &= self.blend_factor < 1.0
         return frame
+
+
+def _head(pose, k):
+    return Pose(pose.translations[:k], pose.rotations[:k], pose.scales[:k])

@@ -29,24 +29,38 @@ class LoopMode(IntEnum):
             raise DataError(f"unknown loop mode {v!r} (repeat, once, ping_pong)") from None
 
 
+_REPEAT, _ONCE, _PING_PONG = 0, 1, 2     # LoopMode values, as plain ints for the per-frame path
+
+
 def advance_phase(phase, delta, duration, mode):
     """Phase after adding ``delta``; ONCE clamps the phase itself so reversing acts at once."""
     p = np.asarray(phase, np.float64) + delta
-    return np.where(np.asarray(mode) == LoopMode.ONCE, np.clip(p, 0.0, np.maximum(duration, 0.0)), p)
+    if np.ndim(mode) == 0:                     # one mode for all (the usual case): no per-item select
+        return np.minimum(np.maximum(p, 0.0), np.maximum(duration, 0.0)) if int(mode) == _ONCE else p
+    return np.where(np.asarray(mode) == _ONCE, np.minimum(np.maximum(p, 0.0), np.maximum(duration, 0.0)), p)
 
 
 def phase_to_time(phase, duration, mode):
     """Clip-local time in [0, duration] for a phase under a loop mode (broadcasts)."""
     p = np.asarray(phase, np.float64)
     d = np.asarray(duration, np.float64)
-    mode = np.asarray(mode)
     safe = np.where(d > 0, d, 1.0)
-    rep = np.mod(p, safe)
-    # the end of the clip is reached exactly at whole periods going forward: keep the last frame
-    m2 = np.mod(p, 2 * safe)
-    pp = np.where(m2 <= safe, m2, 2 * safe - m2)
-    once = np.clip(p, 0.0, np.maximum(d, 0.0))
-    t = np.where(mode == LoopMode.REPEAT, rep, np.where(mode == LoopMode.ONCE, once, pp))
+
+    def repeat():
+        return np.mod(p, safe)
+
+    def once():
+        return np.minimum(np.maximum(p, 0.0), np.maximum(d, 0.0))
+
+    def ping_pong():
+        m2 = np.mod(p, 2 * safe)
+        return np.where(m2 <= safe, m2, 2 * safe - m2)
+
+    if np.ndim(mode) == 0:
+        t = (repeat, once, ping_pong)[int(mode)]()
+    else:
+        mode = np.asarray(mode)
+        t = np.where(mode == _REPEAT, repeat(), np.where(mode == _ONCE, once(), ping_pong()))
     return np.where(d > 0, t, 0.0)
 
 

@@ -205,3 +205,20 @@ def skin(mats, pos, nrm, joints, weights, opos, onrm, do_normals):
                 onrm[n, v, 0] = ox * il
                 onrm[n, v, 1] = oy * il
                 onrm[n, v, 2] = oz * il
+
+
+@_jit
+def affine_mul(world, inv_bind, out):
+    """out[n, j] = world[n, j] @ inv_bind[j] for affine 4x4 matrices (skinning matrices)."""
+    N, J = world.shape[0], world.shape[1]
+    for n in range(N):
+        for j in range(J):
+            for r in range(3):
+                a0, a1, a2, a3 = world[n, j, r, 0], world[n, j, r, 1], world[n, j, r, 2], world[n, j, r, 3]
+                for c in range(4):
+                    out[n, j, r, c] = a0 * inv_bind[j, 0, c] + a1 * inv_bind[j, 1, c] + a2 * inv_bind[j, 2, c]
+                out[n, j, r, 3] += a3
+            out[n, j, 3, 0] = 0
+            out[n, j, 3, 1] = 0
+            out[n, j, 3, 2] = 0
+            out[n, j, 3, 3] = 1

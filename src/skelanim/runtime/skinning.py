@@ -8,8 +8,14 @@ from ..math import mat3_to_quat, qmul, qconj, qrotate
 from . import _kernels
 
 
-def skinning_matrices(skeleton, world, out=None):
-    """Bᵢ(t) · Mᵢ⁻¹ for world matrices (N, J, 4, 4)."""
+def skinning_matrices(skeleton, world, out=None, backend="auto"):
+    """Bᵢ(t) · Mᵢ⁻¹ for world matrices (N, J, 4, 4) (affine: the last rows stay [0 0 0 1])."""
+    world = np.asarray(world)
+    if backend != "numpy" and _kernels.available() and world.dtype == np.float32 and world.flags.c_contiguous:
+        if out is None:
+            out = np.empty_like(world)
+        _kernels.affine_mul(world, skeleton.inverse_bind, out)
+        return out
     return np.matmul(world, skeleton.inverse_bind, out=out)
 
 
