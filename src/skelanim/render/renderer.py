@@ -176,13 +176,18 @@ class Renderer:
 
     def frame_bounds(self, worlds):
         """Fit the camera and grid to world matrices over every frame to be drawn: (F, J, 4, 4)."""
-        p = np.asarray(worlds)[..., :3, 3].reshape(-1, 3)
-        lo, hi = p.min(0), p.max(0)
-        h = float(np.linalg.norm(hi - lo)) or 1.0
+        worlds = np.asarray(worlds, np.float32)
+        p = worlds[..., :3, 3].reshape(-1, 3)
         ms = self.asset.merged_skin(first_only=False)
-        if ms is not None:   # skin extends beyond the joints
-            pad = 0.15 * h
-            lo, hi = lo - pad, hi + pad
+        if ms is not None:   # the skin extends beyond the joints: bound a sample of skinned vertices
+            from ..runtime import skinning_matrices, skin_lbs
+            mesh, skin = ms
+            frames = worlds[np.linspace(0, len(worlds) - 1, min(len(worlds), 12)).astype(int)]
+            v = np.linspace(0, mesh.num_vertices - 1, min(mesh.num_vertices, 3000)).astype(int)
+            sk = skin_lbs(skinning_matrices(self.asset.skeleton, np.ascontiguousarray(frames)),
+                          mesh.positions[v], skin.joints[v], skin.weights[v])
+            p = np.concatenate([p, sk.reshape(-1, 3)])
+        lo, hi = p.min(0), p.max(0)
         self.camera = Camera(lo, hi, self.up)
         ax = 2 if self.up == "Z" else 1
         floor = float(p[:, ax].min())
