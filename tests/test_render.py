@@ -50,6 +50,21 @@ def test_render_gif_gpu_backend_and_file_inputs(ctx, tmp_path):
     assert main(["render", "-o", str(tmp_path / "x.bmp")]) == 2
 
 
+def _vertex_shader_output(ctx, vs, mesh, skin, ssbo_data, binding):
+    """Skinned positions written by a vertex shader, read back with transform feedback."""
+    import moderngl
+    prog = ctx.program(vertex_shader=vs, varyings=["v_pos", "v_nrm"])
+    vbo = [ctx.buffer(mesh.positions.tobytes()), ctx.buffer(mesh.normals.tobytes()),
+           ctx.buffer(skin.joints.astype(np.int32).tobytes()), ctx.buffer(skin.weights.tobytes())]
+    vao = ctx.vertex_array(prog, [(vbo[0], "3f", "in_pos"), (vbo[1], "3f", "in_nrm"), (vbo[2], "4i", "in_joints"),
+                                  (vbo[3], "4f", "in_weights")])
+    ctx.buffer(np.ascontiguousarray(ssbo_data).tobytes()).bind_to_storage_buffer(binding)
+    prog["view_proj"].write(np.eye(4, dtype=np.float32).tobytes())
+    out = ctx.buffer(reserve=mesh.num_vertices * 24)
+    vao.transform(out, mode=moderngl.POINTS, vertices=mesh.num_vertices)
+    return np.frombuffer(out.read(), np.float32).reshape(-1, 6)[:, :3]
+
+
 @pytest.mark.parametrize("src", ["builtin", "gltf/Fox.glb", "gltf/CesiumMan.gltf"])
 def test_gpu_vertex_shader_skinning_matches_cpu(ctx, src):
     """Read the vertex shader's output back with transform feedback."""
@@ -59,18 +74,8 @@ def test_gpu_vertex_shader_skinning_matches_cpu(ctx, src):
     c = a.clips[0]
     world = pose_to_world(a.skeleton, c.sample([c.duration * 0.37]))
     mats = skinning_matrices(a.skeleton, world)[0]
-    prog = ctx.program(vertex_shader=SKIN_VS, varyings=["v_pos", "v_nrm"])
-    vbo = [ctx.buffer(mesh.positions.tobytes()), ctx.buffer(mesh.normals.tobytes()),
-           ctx.buffer(skin.joints.astype(np.int32).tobytes()), ctx.buffer(skin.weights.tobytes())]
-    vao = ctx.vertex_array(prog, [(vbo[0], "3f", "in_pos"), (vbo[1], "3f", "in_nrm"), (vbo[2], "4i", "in_joints"),
-                                  (vbo[3], "4f", "in_weights")])
-    ssbo = ctx.buffer(np.ascontiguousarray(mats.transpose(0, 2, 1)).astype(np.float32).tobytes())
-    ssbo.bind_to_storage_buffer(0)
-    prog["view_proj"].write(np.eye(4, dtype=np.float32).tobytes())
-    out = ctx.buffer(reserve=mesh.num_vertices * 24)
-    import moderngl
-    vao.transform(out, mode=moderngl.POINTS, vertices=mesh.num_vertices)
-    gpu = np.frombuffer(out.read(), np.float32).reshape(-1, 6)[:, :3]
+    ssbo = np.ascontiguousarray(mats.transpose(0, 2, 1)).astype(np.float32)
+    gpu = _vertex_shader_output(ctx, SKIN_VS, mesh, skin, ssbo, 0)
     cpu = skin_lbs(mats[None], mesh.positions, skin.joints, skin.weights)[0]
     assert np.abs(gpu - cpu).max() < 1e-4 * mesh.bbox_diagonal()
 
@@ -115,16 +120,7 @@ def test_dqs_vertex_shader_matches_cpu(ctx, builtin):
     mesh, skin = a.meshes[0], a.skins[0]
     world = pose_to_world(a.skeleton, a.clip("punch").sample([0.5]))
     mats = skinning_matrices(a.skeleton, world)[0]
-    prog = ctx.program(vertex_shader=DQS_VS, varyings=["v_pos", "v_nrm"])
-    vbo = [ctx.buffer(mesh.positions.tobytes()), ctx.buffer(mesh.normals.tobytes()),
-           ctx.buffer(skin.joints.astype(np.int32).tobytes()), ctx.buffer(skin.weights.tobytes())]
-    vao = ctx.vertex_array(prog, [(vbo[0], "3f", "in_pos"), (vbo[1], "3f", "in_nrm"), (vbo[2], "4i", "in_joints"),
-                                  (vbo[3], "4f", "in_weights")])
-    ctx.buffer(dual_quaternions(mats).astype(np.float32).tobytes()).bind_to_storage_buffer(2)
-    prog["view_proj"].write(np.eye(4, dtype=np.float32).tobytes())
-    out = ctx.buffer(reserve=mesh.num_vertices * 24)
-    vao.transform(out, mode=moderngl.POINTS, vertices=mesh.num_vertices)
-    gpu = np.frombuffer(out.read(), np.float32).reshape(-1, 6)[:, :3]
+    gpu = _vertex_shader_output(ctx, DQS_VS, mesh, skin, dual_quaternions(mats).astype(np.float32), 2)
     cpu = skin_dqs(mats[None], mesh.positions, skin.joints, skin.weights)[0]
     assert np.abs(gpu - cpu).max() < 1e-4 * mesh.bbox_diagonal()
 

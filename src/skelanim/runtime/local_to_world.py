@@ -33,7 +33,8 @@ def local_matrices(skeleton, pose):
 
 
 def pose_to_world(skeleton, pose, out=None, backend="auto"):
-    """World matrices (N, J, 4, 4) straight from a local TRS pose (fused on the fast path)."""
+    """World matrices (N, J, 4, 4) straight from a local TRS pose (one kernel on the fast path:
+    TRS -> matrix -> parent product, no local-matrix array)."""
     if backend != "numpy" and _kernels.available():
         N, J = pose.translations.shape[:2]
         if out is None:

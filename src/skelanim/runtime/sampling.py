@@ -46,8 +46,9 @@ def sample_frames(T, R, S, f0, f1, alpha, out=None, backend="auto") -> Pose:
 
 
 def sample_blend_world(skeleton, bank, coords_a, coords_b, factor, out_pose=None, out_world=None):
-    """Fused frame: sample clip A and clip B (frame coords from ``ClipBank.frame_coords``), blend by
-    ``factor`` (N,), and compose world matrices. Returns (Pose, world)."""
+    """One frame of a two-layer crowd: sample clip A and clip B (frame coords from
+    ``ClipBank.frame_coords``), blend by ``factor`` (N,), and compose world matrices, reusing scratch
+    buffers. Returns (Pose, world). (Separate kernels measured faster than one fused kernel.)"""
     from .blending import blend2
     from .local_to_world import pose_to_world
     N, J = len(coords_a[0]), bank.translations.shape[1]
