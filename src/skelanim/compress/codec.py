@@ -321,9 +321,18 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
         # the budget bounds the total error, or (with -t alone) the quantization error on top of the
         # dropped keyframes: then the target is the clip rebuilt from its kept keys
         target, an = clip, analysis
-        if not settings.budget_includes_keys and len(keys) < clip.num_frames:
+        if len(keys) < clip.num_frames:
             target = keyed_clip(clip, keys)
-            an = _Analysis(skeleton, target, settings)
+            if settings.budget_includes_keys:
+                # the dropped keyframes alone must leave room for quantization: else skip this threshold
+                e = measure_error(skeleton, clip, target, settings.unit_cm, settings.shell_cm, analysis.raw_world)
+                if e["max_cm"] > 0.5 * settings.max_error_cm:
+                    tried.append({"threshold_deg": thr, "packing": None, "bytes": None,
+                                  "skipped": f"keyframes alone {e['max_cm']:.4g} cm"})
+                    continue
+                target = clip
+            else:
+                an = _Analysis(skeleton, target, settings)
         for packing in packings:
             r = _best_at_budget(skeleton, target, keys, settings, an, packing)
             tried.append({"threshold_deg": thr, "packing": packing, "bytes": None if r is None else r[0].nbytes()})
