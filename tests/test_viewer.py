@@ -5,7 +5,9 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
+from PIL import Image
 
 pytestmark = pytest.mark.skipif(not (shutil.which("Xvfb") and shutil.which("xdotool")),
                                 reason="Xvfb and xdotool are needed (apt-get install xvfb xdotool)")
@@ -38,10 +40,23 @@ def _wait_window(env, proc, timeout=60):
     pytest.fail("viewer window did not appear")
 
 
-def test_viewer_reacts_to_keys(display):
+def _key(env, wid, *keys):
+    subprocess.run(["xdotool", "key", "--window", wid, *keys], env=env, check=True)
+
+
+def _wait_file(path, timeout=10):
+    t_end = time.time() + timeout
+    while time.time() < t_end and not path.exists():
+        time.sleep(0.2)
+    assert path.exists(), f"{path} was not written"
+    time.sleep(0.2)
+    return np.asarray(Image.open(path).convert("RGB")).astype(int)
+
+
+def test_viewer_reacts_to_keys(display, tmp_path):
     env = dict(os.environ, DISPLAY=display)
     proc = subprocess.Popen([sys.executable, "-m", "skelanim.cli", "view", "--size", "320x240"], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                            cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
         wid = _wait_window(env, proc)
         time.sleep(1.0)
@@ -58,6 +73,28 @@ def test_viewer_reacts_to_keys(display):
         subprocess.run(["xdotool", "key", "--window", wid, "b"], env=env, check=True)
         time.sleep(0.5)
         assert "| skin" in _title(env, wid)
+        _key(env, wid, "shift+c")
+        time.sleep(0.5)
+        assert "clip idle" in _title(env, wid)          # Shift+C goes back to the previous clip
+        _key(env, wid, "l")
+        time.sleep(0.3)
+        assert "| once |" in _title(env, wid)
+        _key(env, wid, "f")
+        time.sleep(0.3)
+        assert "smooth fade" in _title(env, wid)
+        # the status line is drawn inside the window: P saves what the window shows
+        _key(env, wid, "p")
+        img = _wait_file(tmp_path / "skelanim-view-001.png")
+        assert img.shape == (240, 320, 3)
+        band, body = img[:16], img[40:]
+        assert (band.min(-1) > 180).sum() > 100          # light text on the dark status band
+        bg = body[2, 2]
+        assert (np.abs(body - bg).sum(-1) > 60).mean() > 0.03   # the character is in the picture
+        _key(env, wid, "h")                              # the help panel at the bottom
+        time.sleep(0.5)
+        _key(env, wid, "p")
+        img2 = _wait_file(tmp_path / "skelanim-view-002.png")
+        assert (img2[-60:].min(-1) > 180).sum() > (img[-60:].min(-1) > 180).sum() + 100
         # q closes the window on key press, so the release may find no window: don't check
         subprocess.run(["xdotool", "key", "--window", wid, "q"], env=env, stderr=subprocess.DEVNULL)
         assert proc.wait(timeout=10) == 0

@@ -256,7 +256,7 @@ def build_parser():
     s.add_argument("-o", "--output", required=True); render_opts(s)
     s.set_defaults(fn=cmd_render)
 
-    s = sub.add_parser("view", help="interactive window: C next clip, Space pause, R reverse, +/- speed, B bones")
+    s = sub.add_parser("view", help="interactive window: C next clip, Space pause, R reverse, +/- speed, B bones, H help")
     inp(s); s.add_argument("--size", type=_size, default=(960, 720))
     s.set_defaults(fn=cmd_view)
     return p

@@ -118,11 +118,12 @@ class Camera:
         self.lo, self.hi = np.asarray(lo, float), np.asarray(hi, float)
         self.up = np.array([0, 0, 1.0]) if up == "Z" else np.array([0, 1.0, 0])
         self.yaw, self.pitch = yaw, pitch
+        self.zoom = 1.0   # > 1 moves closer
 
     def matrix(self, aspect):
         c = (self.lo + self.hi) / 2
         r = max(np.linalg.norm(self.hi - self.lo) / 2, 1e-3)
-        dist = r / np.sin(np.radians(40 / 2)) * 1.05
+        dist = r / np.sin(np.radians(40 / 2)) * 1.05 / self.zoom
         y, p = np.radians(self.yaw), np.radians(self.pitch)
         if self.up[2]:
             d = np.array([np.sin(y) * np.cos(p), -np.cos(y) * np.cos(p), np.sin(p)])

@@ -1,35 +1,93 @@
 """``skelanim view``: an interactive window (GLFW) with the design's controls.
 
-C cross-fades to the next clip (0.5 s frozen transition), Space plays / pauses, R reverses,
-+ / - go faster / slower, B cycles bones / skin / both, arrow keys or a mouse drag orbit,
-Esc or Q quits. The status line (clip, time, speed, blend state) is the window title and is
-also printed whenever it changes.
+Keys (also shown in the window with H):
+
+====================  ==========================================================
+C / Shift+C           cross-fade to the next / previous clip (0.5 s)
+F                     frozen transition (the design's) or ordinary cross-fade
+Space                 play / pause
+R                     reverse
++ / -                 faster / slower
+L                     loop mode: repeat, once, ping-pong
+Home                  back to the start of the clip
+B                     show both / skin / bones
+arrows, mouse drag    orbit;  mouse wheel or PageUp / PageDown zoom
+P                     save a screenshot (skelanim-view-NNN.png in the current folder)
+H                     help panel
+Esc, Q                quit
+====================  ==========================================================
+
+The status line (clip, time, speed, loop mode, blend state) is drawn at the top of the window,
+mirrored in the window title, and printed whenever anything but the time changes.
 """
 from __future__ import annotations
 
 import os
-import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
 from ..errors import BackendError, MissingDependencyError
 
 SHOW = ("both", "skin", "bones")
+FADE_SECONDS = 0.5
+HELP = [   # key \t what it does
+    "C / Shift+C\tnext / previous clip (cross-fade)",
+    "F\tfrozen or ordinary cross-fade",
+    "Space\tplay / pause",
+    "R\treverse",
+    "+ / -\tfaster / slower",
+    "L\tloop mode: repeat, once, ping-pong",
+    "Home\tback to the start of the clip",
+    "B\tboth / skin / bones",
+    "arrows, drag\torbit",
+    "wheel, PgUp/PgDn\tzoom",
+    "P\tscreenshot",
+    "H\tthis help",
+    "Esc, Q\tquit",
+]
 
 
-def status_line(anim, show):
+def status_key(anim, show, frozen=True):
+    """What the status line says apart from the running numbers (time, blend factor)."""
+    st = anim.status()
+    return (st["clip"], st["speed"] * st["direction"], st["playing"], anim.controller.loop, show, frozen,
+            st["from_clip"])
+
+
+def status_line(anim, show, frozen=True):
     st = anim.status()
     s = (f"skelanim | clip {st['clip']} | t {st['time']:.2f}s | speed {st['speed'] * st['direction']:+.2f}x"
-         f" | {'playing' if st['playing'] else 'paused'} | {show}")
+         f" | {'playing' if st['playing'] else 'paused'} | {anim.controller.loop.name.lower()} | {show}"
+         f" | {'frozen' if frozen else 'smooth'} fade")
     if st["blending"]:
         s += f" | blend {st['from_clip']}->{st['clip']} {st['blend_factor']:.2f}"
     return s
 
 
+def next_screenshot_path(folder=".") -> Path:
+    folder = Path(folder)
+    n = 1
+    while (folder / f"skelanim-view-{n:03d}.png").exists():
+        n += 1
+    return folder / f"skelanim-view-{n:03d}.png"
+
+
+def save_screenshot(ctx, size, path):
+    """Read the window's framebuffer (bottom-up) and write it as a PNG, atomically."""
+    from PIL import Image
+    from ..io import atomic_write
+    w, h = size
+    img = np.frombuffer(ctx.screen.read(viewport=(0, 0, w, h), components=3), np.uint8).reshape(h, w, 3)[::-1]
+    atomic_write(path, writer=lambda tmp: Image.fromarray(np.ascontiguousarray(img)).save(tmp, format="PNG"))
+
+
 def view(a):
     from ..io import load
     from ..playback import Animator
+    from ..playback.time_controller import LoopMode
+    from .overlay import TextOverlay
     from .renderer import Renderer
     if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         raise BackendError("no display to open a window on; use `skelanim render ... -o out.mp4` to render headless")
@@ -53,18 +111,26 @@ def view(a):
         glfw.swap_interval(1)
         ctx = moderngl.create_context()
         r = Renderer(asset, (w, h), ctx=ctx, offscreen=False)
+        overlay, help_overlay = TextOverlay(ctx), TextOverlay(ctx)
         from ..runtime import pose_to_world
         worlds = [pose_to_world(asset.skeleton, c.sample(np.linspace(0, c.duration, 12), loop=False)) for c in asset.clips]
         r.frame_bounds(np.concatenate(worlds))
         anim = Animator(asset.skeleton, asset.clips)
-        state = {"show": 0, "drag": None}
+        state = {"show": 0, "drag": None, "frozen": True, "help": False, "shot": False}
+        loops = [LoopMode.REPEAT, LoopMode.ONCE, LoopMode.PING_PONG]
+
+        def zoom(f):
+            r.camera.zoom = float(np.clip(r.camera.zoom * f, 0.2, 8.0))
 
         def on_key(win_, key, sc, action, mods):
             if action not in (glfw.PRESS, glfw.REPEAT):
                 return
             c = anim.controller
             if key == glfw.KEY_C:
-                anim.crossfade_to(duration=0.5, frozen=True)
+                step = -1 if mods & glfw.MOD_SHIFT else 1
+                anim.crossfade_to(anim.clip_index + step, duration=FADE_SECONDS, frozen=state["frozen"])
+            elif key == glfw.KEY_F:
+                state["frozen"] = not state["frozen"]
             elif key == glfw.KEY_SPACE:
                 c.toggle()
                 if anim.fade:
@@ -75,8 +141,18 @@ def view(a):
                 c.faster()
             elif key in (glfw.KEY_MINUS, glfw.KEY_KP_SUBTRACT):
                 c.slower()
+            elif key == glfw.KEY_L:
+                t = c.time
+                anim.loop = c.loop = loops[(loops.index(c.loop) + 1) % len(loops)]
+                c.seek(t)
+            elif key == glfw.KEY_HOME:
+                c.seek(0.0)
             elif key == glfw.KEY_B:
                 state["show"] = (state["show"] + 1) % 3
+            elif key == glfw.KEY_H:
+                state["help"] = not state["help"]
+            elif key == glfw.KEY_P:
+                state["shot"] = True               # taken after the next frame is drawn
             elif key == glfw.KEY_LEFT:
                 r.camera.yaw -= 10
             elif key == glfw.KEY_RIGHT:
@@ -85,6 +161,10 @@ def view(a):
                 r.camera.pitch = min(r.camera.pitch + 5, 85)
             elif key == glfw.KEY_DOWN:
                 r.camera.pitch = max(r.camera.pitch - 5, -85)
+            elif key == glfw.KEY_PAGE_UP:
+                zoom(1.15)
+            elif key == glfw.KEY_PAGE_DOWN:
+                zoom(1 / 1.15)
             elif key in (glfw.KEY_ESCAPE, glfw.KEY_Q):
                 glfw.set_window_should_close(win_, True)
 
@@ -101,6 +181,7 @@ def view(a):
         glfw.set_key_callback(win, on_key)
         glfw.set_mouse_button_callback(win, on_button)
         glfw.set_cursor_pos_callback(win, on_move)
+        glfw.set_scroll_callback(win, lambda win_, dx, dy: zoom(1.15 ** dy))
         last = time.perf_counter()
         shown = None
         while not glfw.window_should_close(win):
@@ -108,11 +189,22 @@ def view(a):
             dt, last = min(now - last, 0.1), now
             fr = anim.update(dt)
             fw, fh = glfw.get_framebuffer_size(win)
-            r.draw(fr.skinning[0], fr.bones[0], show=SHOW[state["show"]], viewport=(max(fw, 1), max(fh, 1)))
+            vp = (max(fw, 1), max(fh, 1))
+            ctx.screen.use()
+            show = SHOW[state["show"]]
+            r.draw(fr.skinning[0], fr.bones[0], show=show, viewport=vp)
+            line = status_line(anim, show, state["frozen"])
+            overlay.draw([line.removeprefix("skelanim | ").replace(" | ", "  |  ")], vp)
+            if state["help"]:
+                help_overlay.draw(HELP, vp, bottom=True, width=340)
+            if state["shot"]:
+                state["shot"] = False
+                path = next_screenshot_path()
+                save_screenshot(ctx, vp, path)
+                print(f"saved {path}", flush=True)
             glfw.swap_buffers(win)
-            line = status_line(anim, SHOW[state["show"]])
             glfw.set_window_title(win, line)
-            coarse = line.split(" | t ")[0] + line.split("s |", 1)[-1]
+            coarse = status_key(anim, show, state["frozen"])
             if coarse != shown:
                 print(line, flush=True)
                 shown = coarse
