@@ -18,8 +18,20 @@ from skelanim.package.assets import load_package, save_package
 def test_variable_bit_stream_roundtrip(pairs):
     w = np.array([p[0] for p in pairs], np.int64)
     v = np.array([p[1] for p in pairs], np.int64) & ((1 << w) - 1)
-    assert np.array_equal(read_bits(write_bits(v, w), w), v)
+    stream = write_bits(v, w)
+    assert np.array_equal(read_bits(stream, w), v)
     assert np.array_equal(unpack_bits(pack_bits(v & 3, 2), 2, len(v)), v & 3)
+    # the layout docs/compression.md states, bit by bit (plain Python reference)
+    bits = [(int(x) >> k) & 1 for x, n in zip(v, w) for k in range(int(n))]
+    ref = bytes(sum(b << i for i, b in enumerate(bits[o:o + 8])) for o in range(0, len(bits), 8))
+    assert stream.tobytes() == ref
+
+
+def test_bit_stream_rejects_bad_input():
+    with pytest.raises(CompressionError, match="truncated"):
+        read_bits(np.zeros(1, np.uint8), np.full(3, 8))
+    with pytest.raises(CompressionError, match="0..24"):
+        read_bits(np.zeros(8, np.uint8), np.array([25]))
 
 
 def reference_error(skeleton, raw, lossy, unit_cm, shell_cm=3.0):
@@ -133,16 +145,31 @@ def test_damaged_compressed_track(tmp_path):
     from skelanim.package import arrays
     with Package.open(out) as pkg:
         chunks = [(e.type, e.name, bytes(pkg.extract(e.type, e.name))) for e in pkg.entries]
-    for victim in ("r_stream", "r_bits", "seg_starts", "keys"):
-        bad = []
+    from skelanim.compress.clip import pack_sections, unpack_sections
+
+    def damaged(victim):
+        """Every CLPZ payload with one section cut in half (or a stray key), re-checksummed."""
+        out = []
         for t, n, p in chunks:
             if t == "CLPZ":
                 meta, arrs = arrays.decode(p)
-                arrs = dict(arrs)
-                arrs[victim] = arrs[victim][: len(arrs[victim]) // 2] if len(arrs[victim]) else np.array([5], np.uint32)
-                p = arrays.encode("compressed_clip", arrs, meta)   # re-checksummed but damaged
-            bad.append((t, n, p))
-        write_package(tmp_path / "bad.spu", bad)
+                meta = dict(meta)
+                if victim == "sizes":
+                    meta["sizes"] = meta["sizes"][:-1]
+                elif victim == "blob":
+                    arrs = {"packed": arrs["packed"][:-8]}
+                else:
+                    data = dict(unpack_sections(arrs["packed"], meta["sizes"]))
+                    v = data[victim]
+                    data[victim] = v[: len(v) // 2] if len(v) else np.array([5], np.uint32)
+                    blob, meta["sizes"] = pack_sections(data)
+                    arrs = {"packed": blob}
+                p = arrays.encode("compressed_clip", arrs, meta)
+            out.append((t, n, p))
+        return out
+
+    for victim in ("r_stream", "r_bits", "seg_starts", "keys", "r_seg_range", "sizes", "blob"):
+        write_package(tmp_path / "bad.spu", damaged(victim))
         with pytest.raises(SkelanimError):
             load_package(tmp_path / "bad.spu")
         assert main(["info", str(tmp_path / "bad.spu")]) == 2
@@ -159,3 +186,19 @@ def test_mirrored_and_scaled_tracks_survive(builtin):
     T, R, S2 = cc.decode_keys()
     np.testing.assert_allclose(S2[:, 3], -1.0, atol=1e-6)
     assert rep["max_cm"] <= 0.01
+
+
+@pytest.mark.parametrize("packing", ["drop_w", "smallest_three", "segment_largest"])
+def test_encoder_keys_equal_a_decode_of_the_stored_bytes(builtin, packing):
+    """The budget search measures keys the encoder dequantizes itself; they must be exactly what a
+    reader decodes from the stored chunk, or the measured error would not be the file's."""
+    from skelanim.compress.clip import CompressedClip
+    c = builtin.clip("punch")
+    cc, rep = compress_clip(builtin.skeleton, c, CompressionSettings(unit_cm=100.0, threshold_deg=0.5, budget_includes_keys=False,
+                                                                    quat_packing=packing, refine=1))
+    mine = cc.decode_keys()
+    typ, name, payload = cc.to_chunk()
+    theirs = CompressedClip.from_payload(name, payload).decode_keys()
+    assert len(cc.keys) < c.num_frames
+    for x, y in zip(mine, theirs):
+        assert x.dtype == y.dtype and np.array_equal(x, y)

@@ -17,6 +17,8 @@ kept keys around each time (binary search), like a dense clip.
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from ..clip import Clip, wrap_time
@@ -30,8 +32,16 @@ OTHERS = np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]])
 
 
 def block_layout(seg_starts, na):
-    """Per value of the stream: (key index, track, component) and the block (segment, track) it is in."""
+    """Per value of the stream: (key index, track, component) and the block (segment, track) it is in.
+
+    Read-only arrays, cached: the encoder's search asks for the same layout many times."""
     seg_starts = np.asarray(seg_starts, np.int64)
+    return _block_layout(seg_starts.tobytes(), int(na))
+
+
+@functools.lru_cache(maxsize=8)
+def _block_layout(seg_bytes, na):
+    seg_starts = np.frombuffer(seg_bytes, np.int64)
     nf = np.diff(seg_starts)
     G = len(nf)
     counts = np.repeat(nf * 3, na)                     # values per block, g-major
@@ -39,12 +49,92 @@ def block_layout(seg_starts, na):
     start = np.cumsum(counts) - counts
     within = np.arange(int(counts.sum())) - np.repeat(start, counts)
     g, a = block // max(na, 1), block % max(na, 1)
-    return seg_starts[g] + within // 3, a, within % 3, block
+    out = (seg_starts[g] + within // 3, a, within % 3, block)
+    for x in out:
+        x.flags.writeable = False
+    return out
 
 
 def dequantize(q, bits, lo, ext):
     levels = (1 << bits) - 1
     return np.where(bits > 0, lo + ext * (q / np.maximum(levels, 1)), lo + 0.5 * ext)
+
+
+def assemble_track(kind, out, mask, vals, largest=None):
+    """Put the dequantized animated values (K, Ja, 3) into ``out`` (K, J, C) where ``mask`` is False;
+    rotations rebuild their fourth component (``largest``, (K, Ja)) as √(1 − a² − b² − c²)."""
+    if kind != "r":
+        out[:, ~mask] = vals
+        return out
+    big = np.sqrt(np.maximum(0.0, 1.0 - np.sum(vals * vals, -1, keepdims=True)))
+    q4 = np.empty(vals.shape[:2] + (4,))
+    np.put_along_axis(q4, OTHERS[largest], vals, -1)
+    np.put_along_axis(q4, largest[..., None], big, -1)
+    q4 /= np.linalg.norm(q4, axis=-1, keepdims=True)
+    out[:, ~mask] = q4
+    return out
+
+
+def finish_keys(name, T, R, S):
+    """Hemisphere-continuous rotations and a finiteness check over decoded keys."""
+    if len(R) > 1:
+        sign = np.sign(np.sum(R[1:] * R[:-1], -1))
+        sign[sign == 0] = 1
+        R[1:] *= np.cumprod(sign, 0)[..., None]
+    if not (np.isfinite(T).all() and np.isfinite(R).all() and np.isfinite(S).all()):
+        raise CompressionError(f"compressed clip {name!r}: decoded tracks contain NaN or inf")
+    return np.ascontiguousarray(T), np.ascontiguousarray(R), np.ascontiguousarray(S)
+
+
+# the sections of a CLPZ payload, in order: name, dtype, shape (-1: from the element count,
+# "G": the number of segments, len(seg_starts) - 1)
+SECTIONS = [("keys", "<u4", (-1,)), ("seg_starts", "<u4", (-1,))]
+for _k in KINDS:
+    SECTIONS += [(f"{_k}_const_mask", "|u1", (-1,)), (f"{_k}_const", "<f4", (-1, 4 if _k == "r" else 3))]
+    if _k == "r":
+        SECTIONS.append(("r_largest", "|u1", (-1,)))
+    SECTIONS += [(f"{_k}_clip_min", "<f4", (-1, 3)), (f"{_k}_clip_ext", "<f4", (-1, 3)),
+                 (f"{_k}_seg_range", "|u1", ("G", -1, 6)), (f"{_k}_bits", "|u1", (-1,)),
+                 (f"{_k}_stream", "|u1", (-1,))]
+
+
+def pack_sections(data) -> tuple[np.ndarray, list[int]]:
+    """The arrays of a compressed clip as one byte blob: every section in ``SECTIONS`` order, each
+    starting at a multiple of 4 bytes (zero padding); returns the blob and the element counts.
+
+    One blob instead of a typed array each saves ~25 array descriptions and their 16-byte alignment
+    (~0.8 KB per clip), which matters for short clips."""
+    parts, sizes, off = [], [], 0
+    for name, dt, _ in SECTIONS:
+        a = np.ascontiguousarray(data[name], dt)
+        raw = a.tobytes()
+        parts.append(raw + b"\0" * ((-len(raw)) % 4))
+        sizes.append(int(a.size))
+    return np.frombuffer(b"".join(parts), np.uint8), sizes
+
+
+def unpack_sections(blob, sizes) -> dict:
+    """Inverse of :func:`pack_sections`: read-only views into ``blob``; checks every length."""
+    blob = np.asarray(blob, np.uint8)
+    if not isinstance(sizes, list) or len(sizes) != len(SECTIONS) or not all(isinstance(n, int) and n >= 0 for n in sizes):
+        raise CompressionError("section table is damaged")
+    out, off, G = {}, 0, None
+    for (name, dt, shape), n in zip(SECTIONS, sizes):
+        nb = n * np.dtype(dt).itemsize
+        if off + nb > len(blob):
+            raise CompressionError(f"section {name} runs past the end of the payload")
+        a = blob[off:off + nb].view(dt)
+        if name == "seg_starts":
+            G = n - 1
+        shape = tuple(G if d == "G" else d for d in shape)
+        inner = -int(np.prod(shape, dtype=np.int64))          # the product of the known dimensions
+        if inner <= 0 or n % inner:
+            raise CompressionError(f"section {name} has {n} values, which do not fill shape {shape}")
+        out[name] = a.reshape(shape)
+        off += nb + (-nb) % 4
+    if off != len(blob):
+        raise CompressionError(f"payload holds {len(blob)} bytes of sections, the table says {off}")
+    return out
 
 
 class CompressedClip:
@@ -110,17 +200,7 @@ class CompressedClip:
         ext = cext[a, c] * rng_[g, a, 3 + c] / 255.0
         vals = np.zeros((K, na, 3))
         vals[k, a, c] = dequantize(q, widths, lo, ext)
-        if kind != "r":
-            out[:, ~mask] = vals
-            return out
-        largest = self._largest(K, na, seg_starts)
-        big = np.sqrt(np.maximum(0.0, 1.0 - np.sum(vals * vals, -1, keepdims=True)))
-        q4 = np.empty((K, na, 4))
-        np.put_along_axis(q4, OTHERS[largest], vals, -1)
-        np.put_along_axis(q4, largest[..., None], big, -1)
-        q4 /= np.linalg.norm(q4, axis=-1, keepdims=True)
-        out[:, ~mask] = q4
-        return out
+        return assemble_track(kind, out, mask, vals, self._largest(K, na, seg_starts) if kind == "r" else None)
 
     def bits(self, kind):
         """Bits per component of each (segment, animated track) of a track kind: (G, Ja)."""
@@ -147,16 +227,12 @@ class CompressedClip:
             seg = np.asarray(self.data["seg_starts"], np.int64)
             if len(seg) < 2 or seg[0] != 0 or seg[-1] != K or (np.diff(seg) <= 0).any():
                 raise CompressionError(f"compressed clip {self.name!r}: segment table is damaged")
-            T, R, S = (self._track(kind, K, J, seg) for kind in KINDS)
-            if K > 1:
-                sign = np.sign(np.sum(R[1:] * R[:-1], -1))
-                sign[sign == 0] = 1
-                R[1:] *= np.cumprod(sign, 0)[..., None]
-            if not (np.isfinite(T).all() and np.isfinite(R).all() and np.isfinite(S).all()):
-                raise CompressionError(f"compressed clip {self.name!r}: decoded tracks contain NaN or inf")
-            self._decoded = (np.ascontiguousarray(T), np.ascontiguousarray(R), np.ascontiguousarray(S))
-            self._key_times = self.keys / self.fps
+            self._set_decoded(*(self._track(kind, K, J, seg) for kind in KINDS))
         return self._decoded
+
+    def _set_decoded(self, T, R, S):
+        self._decoded = finish_keys(self.name, T, R, S)
+        self._key_times = self.keys / self.fps
 
     def sample(self, times, loop=True):
         """Sparse key search + interpolation between the kept keys (lerp T/S, slerp R)."""
@@ -176,9 +252,11 @@ class CompressedClip:
 
     # -- package chunk
     def to_chunk(self):
-        return "CLPZ", self.name, arrays.encode("compressed_clip", self.data,
+        """CLPZ payload: one ``packed`` byte array holding every section (see :func:`pack_sections`)."""
+        blob, sizes = pack_sections(self.data)
+        return "CLPZ", self.name, arrays.encode("compressed_clip", {"packed": blob},
                                                 {"fps": self.fps, "num_frames": self._num_frames,
-                                                 "num_joints": self._num_joints, **self.meta})
+                                                 "num_joints": self._num_joints, **self.meta, "sizes": sizes})
 
     def nbytes(self) -> int:
         return len(self.to_chunk()[2])
@@ -189,10 +267,11 @@ class CompressedClip:
         try:
             m = dict(meta)
             fps, nf, nj = float(m.pop("fps")), int(m.pop("num_frames")), int(m.pop("num_joints"))
-            c = cls(name, fps, nf, nj, dict(a), m)
+            data = unpack_sections(a["packed"], m.pop("sizes")) if "packed" in a else dict(a)
+            c = cls(name, fps, nf, nj, data, m)
             c.decode_keys()
             return c
         except KeyError as e:
             raise FormatError(f"compressed clip {name!r} lacks {e}", where) from None
-        except (CompressionError, ValueError, IndexError) as e:
+        except (CompressionError, ValueError, IndexError, TypeError) as e:
             raise FormatError(getattr(e, "problem", None) or f"compressed clip {name!r} is damaged", where) from None

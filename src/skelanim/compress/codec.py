@@ -20,7 +20,7 @@ from ..errors import CompressionError
 from ..math import slerp
 from ..runtime import pose_to_world, Pose
 from .bits import write_bits, pack_bits, MAX_BITS
-from .clip import CompressedClip, OTHERS, block_layout
+from .clip import CompressedClip, OTHERS, assemble_track, block_layout, dequantize
 from .error import measure_error
 from .settings import CompressionSettings
 
@@ -134,8 +134,7 @@ def _rotation_layout(R, keys, seg_starts, packing):
         nf = np.diff(seg_starts)
         g_of_k = np.repeat(np.arange(len(nf)), nf)
         # per segment and joint: the component whose smallest magnitude is largest (best conditioned)
-        mins = np.full((len(nf),) + Rk.shape[1:], np.inf)
-        np.minimum.at(mins, g_of_k, np.abs(Rk))
+        mins = np.minimum.reduceat(np.abs(Rk), seg_starts[:-1], axis=0)
         Lg = np.argmax(mins, -1)
         L = Lg[g_of_k]
         stored = Lg.astype(np.uint8)
@@ -146,98 +145,134 @@ def _rotation_layout(R, keys, seg_starts, packing):
     return Rk, L, stored
 
 
-def _encode(skeleton, clip, keys, settings, analysis, scale, packing, adjust=None):
-    """One encoding at a given budget scale (per segment), with optional per-(segment, track) bit
-    adjustments ``adjust[kind]`` (G, Ja); returns a CompressedClip."""
-    K, J = len(keys), clip.num_joints
-    seg_starts = np.unique(np.concatenate([np.arange(0, K, SEGMENT), [K]]))
-    G = len(seg_starts) - 1
-    nf = np.diff(seg_starts)
-    g_of_k = np.repeat(np.arange(G), nf)
-    budget = settings.max_error_cm / settings.unit_cm
-    Rk, L, stored_L = _rotation_layout(clip.rotations, keys, seg_starts, packing)
-    full = {"t": clip.translations.astype(np.float64), "r": clip.rotations.astype(np.float64),
-            "s": clip.scales.astype(np.float64)}
-    eps = settings.constant_eps
-    masks = {k: np.all(np.abs(v - v[:1]) <= eps, axis=(0, 2)) for k, v in full.items()}
-    # a rotation is constant only up to sign; compare |dot| instead
-    dots = np.abs(np.sum(full["r"] * full["r"][:1], -1))
-    masks["r"] = np.all(dots >= 1 - eps * eps / 2 - 1e-12, axis=0) if eps > 0 else np.all(np.abs(full["r"] - full["r"][:1]) <= 0, axis=(0, 2))
-    animated = sum((~masks[k]).astype(int) for k in masks)
-    # scale: one factor per segment (the search below tunes each segment against its own frames)
-    share = (budget / analysis.depth_share(animated)) * np.broadcast_to(np.asarray(scale, float), (G,))[:, None]
-    # all frames kept: no key list is stored (the decoder uses 0..F-1)
-    data = {"keys": (keys if K != clip.num_frames else np.zeros(0)).astype(np.uint32),
-            "seg_starts": seg_starts.astype(np.uint32)}
-    for kind in ("t", "r", "s"):
-        mask = masks[kind]
-        # 0 animated, 1 constant (stored once), 2 identity (stored nowhere: ACL's default tracks)
-        first = np.abs(full[kind][0]) if kind == "r" else full[kind][0]     # q and -q are the same rotation
-        ident = np.all(np.abs(first - IDENTITY[kind]) <= eps, -1) & mask
-        data[f"{kind}_const_mask"] = (mask.astype(np.uint8) + ident.astype(np.uint8))
-        data[f"{kind}_const"] = full[kind][0, mask & ~ident].astype(np.float32)
-        na = int((~mask).sum())
-        if kind == "r":
-            X = np.take_along_axis(Rk, OTHERS[L], -1)[:, ~mask]           # (K, na, 3)
-            data["r_largest"] = (pack_bits(stored_L[:, ~mask].ravel(), 2) if stored_L is not None
-                                 else np.zeros(0, np.uint8))
-        else:
-            X = full[kind][keys][:, ~mask]
-        if na == 0:
-            for nm, shp in (("clip_min", (0, 3)), ("clip_ext", (0, 3))):
-                data[f"{kind}_{nm}"] = np.zeros(shp, np.float32)
-            data[f"{kind}_seg_range"] = np.zeros((G, 0, 6), np.uint8)
-            data[f"{kind}_bits"] = np.zeros(0, np.uint8)
-            data[f"{kind}_stream"] = np.zeros(0, np.uint8)
-            continue
-        cmin = X.min(0).astype(np.float32).astype(np.float64)
-        cext = (X.max(0) - cmin)
-        cext = np.nextafter(cext.astype(np.float32), np.float32(np.inf)).astype(np.float64)   # float32 that encloses
-        safe = np.where(cext > 0, cext, 1.0)
-        u = (X - cmin) / safe
-        smin = np.full((G, na, 3), np.inf)
-        smax = np.full((G, na, 3), -np.inf)
-        np.minimum.at(smin, g_of_k, u)
-        np.maximum.at(smax, g_of_k, u)
-        q8min = np.clip(np.floor(smin * 255 + 1e-9), 0, 255)
-        q8max = np.clip(np.ceil(smax * 255 - 1e-9), 0, 255)
-        q8max = np.maximum(q8max, q8min)
-        lo = cmin + cext * q8min / 255.0                                      # (G, na, 3)
-        ext = cext * (q8max - q8min) / 255.0
-        # the rounding error each block may have, from its object-space share
-        joints = np.nonzero(~mask)[0]
-        reach = analysis.reach[joints][None, :]
-        if kind == "r":
-            kL = np.take_along_axis(Rk[:, ~mask], L[:, ~mask][..., None], -1)[..., 0]   # (K, na) rebuilt comp
-            cond = np.full((G, na), np.inf)
-            np.minimum.at(cond, g_of_k, kL)
-            sens = 2 * SQRT3 * reach / np.maximum(cond, 0.05)
-        elif kind == "t":
-            sens = np.full((G, na), SQRT3)
-        else:
-            sens = SQRT3 * reach * np.ones((G, 1))
-        emax = share / sens                                                   # (G, na)
-        e_need = ext.max(-1)                                                  # worst component
+class _Plan:
+    """Everything of an encoding that does not depend on the bit widths, for one (keys, packing):
+    constant tracks, rotation layout, clip and segment ranges, error sensitivities, the stream
+    layout and the values to quantize. The budget search then only picks widths and quantizes."""
+
+    def __init__(self, skeleton, clip, keys, settings, analysis, packing):
+        K, J = len(keys), clip.num_joints
+        self.clip, self.keys, self.settings, self.packing = clip, keys, settings, packing
+        self.seg_starts = seg_starts = np.unique(np.concatenate([np.arange(0, K, SEGMENT), [K]]))
+        self.G = G = len(seg_starts) - 1
+        starts = seg_starts[:-1]
+        Rk, L, stored_L = _rotation_layout(clip.rotations, keys, seg_starts, packing)
+        full = {"t": clip.translations.astype(np.float64), "r": clip.rotations.astype(np.float64),
+                "s": clip.scales.astype(np.float64)}
+        eps = settings.constant_eps
+        masks = {k: np.all(np.abs(v - v[:1]) <= eps, axis=(0, 2)) for k, v in full.items()}
+        # a rotation is constant only up to sign; compare |dot| instead
+        dots = np.abs(np.sum(full["r"] * full["r"][:1], -1))
+        masks["r"] = np.all(dots >= 1 - eps * eps / 2 - 1e-12, axis=0) if eps > 0 else np.all(np.abs(full["r"] - full["r"][:1]) <= 0, axis=(0, 2))
+        self.masks = masks
+        self.animated = sum((~masks[k]).astype(int) for k in masks)
+        self.share = (settings.max_error_cm / settings.unit_cm) / analysis.depth_share(self.animated)
+        # all frames kept: no key list is stored (the decoder uses 0..F-1)
+        data = {"keys": (keys if K != clip.num_frames else np.zeros(0)).astype(np.uint32),
+                "seg_starts": seg_starts.astype(np.uint32)}
+        self.tracks = {}
+        self.base = {}
+        for kind in ("t", "r", "s"):
+            mask = masks[kind]
+            # 0 animated, 1 constant (stored once), 2 identity (stored nowhere: ACL's default tracks)
+            first = np.abs(full[kind][0]) if kind == "r" else full[kind][0]     # q and -q are the same rotation
+            ident = np.all(np.abs(first - IDENTITY[kind]) <= eps, -1) & mask
+            state = mask.astype(np.uint8) + ident.astype(np.uint8)
+            data[f"{kind}_const_mask"] = state
+            data[f"{kind}_const"] = full[kind][0, mask & ~ident].astype(np.float32)
+            base = np.empty((K, J, 4 if kind == "r" else 3), np.float32)    # what the decoder fills in
+            base[:, state == 1] = data[f"{kind}_const"][None]
+            base[:, state == 2] = IDENTITY[kind]
+            self.base[kind] = base
+            na = int((~mask).sum())
+            if kind == "r":
+                X = np.take_along_axis(Rk, OTHERS[L], -1)[:, ~mask]           # (K, na, 3)
+                data["r_largest"] = (pack_bits(stored_L[:, ~mask].ravel(), 2) if stored_L is not None
+                                     else np.zeros(0, np.uint8))
+                self.largest = L[:, ~mask]
+            else:
+                X = full[kind][keys][:, ~mask]
+            if na == 0:
+                for nm, shp in (("clip_min", (0, 3)), ("clip_ext", (0, 3))):
+                    data[f"{kind}_{nm}"] = np.zeros(shp, np.float32)
+                data[f"{kind}_seg_range"] = np.zeros((G, 0, 6), np.uint8)
+                data[f"{kind}_bits"] = np.zeros(0, np.uint8)
+                data[f"{kind}_stream"] = np.zeros(0, np.uint8)
+                continue
+            cmin = X.min(0).astype(np.float32).astype(np.float64)
+            cext = (X.max(0) - cmin)
+            cext = np.nextafter(cext.astype(np.float32), np.float32(np.inf)).astype(np.float64)   # float32 that encloses
+            safe = np.where(cext > 0, cext, 1.0)
+            u = (X - cmin) / safe
+            smin = np.minimum.reduceat(u, starts, axis=0)                     # (G, na, 3)
+            smax = np.maximum.reduceat(u, starts, axis=0)
+            q8min = np.clip(np.floor(smin * 255 + 1e-9), 0, 255)
+            q8max = np.clip(np.ceil(smax * 255 - 1e-9), 0, 255)
+            q8max = np.maximum(q8max, q8min)
+            lo = cmin + cext * q8min / 255.0                                  # (G, na, 3), as the decoder
+            ext = cext * (q8max - q8min) / 255.0                              # computes them
+            # the rounding error each block may have per unit of share, from its lever arm
+            joints = np.nonzero(~mask)[0]
+            reach = analysis.reach[joints][None, :]
+            if kind == "r":
+                kL = np.take_along_axis(Rk[:, ~mask], L[:, ~mask][..., None], -1)[..., 0]   # rebuilt comp
+                cond = np.minimum.reduceat(kL, starts, axis=0)
+                sens = 2 * SQRT3 * reach / np.maximum(cond, 0.05)
+            elif kind == "t":
+                sens = np.full((G, na), SQRT3)
+            else:
+                sens = SQRT3 * reach * np.ones((G, 1))
+            k, a, c, block = block_layout(seg_starts, na)
+            g = block // na
+            e = ext[g, a, c]
+            self.tracks[kind] = dict(na=na, sens=sens, e_need=ext.max(-1), block=block, k=k, a=a, c=c,
+                                     val=X[k, a, c], lo=lo[g, a, c], ext=e, ext_safe=np.where(e > 0, e, 1))
+            data[f"{kind}_clip_min"] = cmin.astype(np.float32)
+            data[f"{kind}_clip_ext"] = cext.astype(np.float32)
+            data[f"{kind}_seg_range"] = np.concatenate([q8min, q8max - q8min], -1).astype(np.uint8)
+            data[f"{kind}_bits"] = data[f"{kind}_stream"] = None                 # per encoding
+        self.data = data
+        self.meta = {"packing": packing, "threshold_deg": float(settings.threshold_deg), "segment": SEGMENT}
+
+    def widths(self, kind, scale, adjust=None):
+        """Bits per (segment, animated track): the fewest whose rounding error fits the scaled share."""
+        tr = self.tracks[kind]
+        emax = self.share * np.broadcast_to(np.asarray(scale, float), (self.G,))[:, None] / tr["sens"]
+        e_need = tr["e_need"]
         with np.errstate(divide="ignore", invalid="ignore"):
             b = np.ceil(np.log2(e_need / (2 * emax) + 1))
         b = np.where(e_need / 2 <= emax, 0, np.clip(b, 1, MAX_BITS)).astype(np.int64)
         if adjust is not None and kind in adjust:
             b = np.clip(b + adjust[kind], 0, MAX_BITS)
-        k, a, c, block = block_layout(seg_starts, na)
-        g = block // na
-        widths = b.ravel()[block]
-        levels = (1 << widths) - 1
-        val = X[k, a, c]
-        e = ext[g, a, c]
-        qv = np.where(widths > 0, np.round((val - lo[g, a, c]) / np.where(e > 0, e, 1) * levels), 0)
-        qv = np.clip(qv, 0, levels).astype(np.int64)
-        data[f"{kind}_clip_min"] = cmin.astype(np.float32)
-        data[f"{kind}_clip_ext"] = cext.astype(np.float32)
-        data[f"{kind}_seg_range"] = np.concatenate([q8min, q8max - q8min], -1).astype(np.uint8)
-        data[f"{kind}_bits"] = pack_bits(b.ravel(), 5)
-        data[f"{kind}_stream"] = write_bits(qv, widths)
-    meta = {"packing": packing, "threshold_deg": float(settings.threshold_deg), "segment": SEGMENT}
-    return CompressedClip(clip.name, clip.fps, clip.num_frames, J, data, meta)
+        return b
+
+    def encode(self, scale, adjust=None):
+        """The CompressedClip at a budget scale (per segment), its keys already decoded (the same
+        arithmetic as the decoder's, without reading the stream back)."""
+        data = dict(self.data)
+        K = len(self.keys)
+        out = {kind: self.base[kind].copy() for kind in ("t", "r", "s")}
+        for kind, tr in self.tracks.items():
+            b = self.widths(kind, scale, adjust)
+            widths = b.ravel()[tr["block"]]
+            levels = (1 << widths) - 1
+            qv = np.where(widths > 0, np.round((tr["val"] - tr["lo"]) / tr["ext_safe"] * levels), 0)
+            qv = np.clip(qv, 0, levels).astype(np.int64)
+            data[f"{kind}_bits"] = pack_bits(b.ravel(), 5)
+            data[f"{kind}_stream"] = write_bits(qv, widths)
+            vals = np.zeros((K, tr["na"], 3))
+            vals[tr["k"], tr["a"], tr["c"]] = dequantize(qv, widths, tr["lo"], tr["ext"])
+            assemble_track(kind, out[kind], self.masks[kind], vals, self.largest if kind == "r" else None)
+        cc = CompressedClip(self.clip.name, self.clip.fps, self.clip.num_frames, self.clip.num_joints, data,
+                            dict(self.meta))
+        cc._set_decoded(out["t"], out["r"], out["s"])
+        return cc
+
+
+def _encode(skeleton, clip, keys, settings, analysis, scale, packing, adjust=None):
+    """One encoding at a given budget scale (per segment), with optional per-(segment, track) bit
+    adjustments ``adjust[kind]`` (G, Ja); returns a CompressedClip."""
+    return _Plan(skeleton, clip, keys, settings, analysis, packing).encode(scale, adjust)
 
 
 def _segment_of_frames(keys, seg_starts, F):
@@ -252,14 +287,15 @@ def _best_at_budget(skeleton, clip, keys, settings, analysis, packing, steps=14,
     seg_starts = np.unique(np.concatenate([np.arange(0, K, SEGMENT), [K]]))
     G = len(seg_starts) - 1
     seg_of_f = _segment_of_frames(keys, seg_starts, clip.num_frames)
+    first_frame = np.searchsorted(seg_of_f, np.arange(G))     # frames of a segment are contiguous
     budget = settings.max_error_cm
 
+    plan = _Plan(skeleton, clip, keys, settings, analysis, packing)
+
     def trial(s, adjust=None):
-        cc = _encode(skeleton, clip, keys, settings, analysis, s, packing, adjust)
+        cc = plan.encode(s, adjust)
         err = measure_error(skeleton, clip, cc, settings.unit_cm, settings.shell_cm, analysis.raw_world)
-        seg_err = np.zeros(G)
-        np.maximum.at(seg_err, seg_of_f, err["per_frame"])
-        return cc, err, seg_err
+        return cc, err, np.maximum.reduceat(err["per_frame"], first_frame)
 
     lo = np.zeros(G)                  # log2 scale known to pass (or -inf)
     lo[:] = -np.inf
@@ -274,8 +310,10 @@ def _best_at_budget(skeleton, clip, keys, settings, analysis, packing, steps=14,
         if err["max_cm"] <= budget and (best is None or cc.nbytes() < best[0].nbytes()):
             best = (cc, err)
         # next point: double / halve until bracketed, then bisect
-        cur = np.where(np.isinf(hi), cur + 1.0, np.where(np.isinf(lo), cur - 2.0, (lo + hi) / 2))
-        cur = np.clip(cur, -20, 12)
+        nxt = np.clip(np.where(np.isinf(hi), cur + 1.0, np.where(np.isinf(lo), cur - 2.0, (lo + hi) / 2)), -20, 12)
+        if np.array_equal(nxt, cur):    # at the ends of the range: the same trial again would change nothing
+            break
+        cur = nxt
     # the passing scales of every segment together (segments interact only through interpolation)
     final = 2.0 ** np.where(np.isinf(lo), -20.0, lo)
     cc, err, seg_err = trial(final)
@@ -316,8 +354,13 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
     packings = ["drop_w", "smallest_three", "segment_largest"] if settings.quat_packing == "auto" else [settings.quat_packing]
     # every candidate gets the (cheap) per-segment scale search; only the smallest is refined
     results, tried = [], []
+    seen = set()
     for thr in thresholds:
         keys = xiao_keys(skeleton, clip, thr)
+        if keys.tobytes() in seen:          # a threshold that keeps the same frames encodes the same
+            tried.append({"threshold_deg": thr, "packing": None, "bytes": None, "skipped": "same keys as a lower threshold"})
+            continue
+        seen.add(keys.tobytes())
         # the budget bounds the total error, or (with -t alone) the quantization error on top of the
         # dropped keyframes: then the target is the clip rebuilt from its kept keys
         target, an = clip, analysis

@@ -2,23 +2,38 @@
 taken to object space through the raw and the decompressed poses; distances in centimetres."""
 from __future__ import annotations
 
+import math
+
+import numba as nb
 import numpy as np
 
 from ..runtime import pose_to_world
 
 
+@nb.njit(cache=True, nogil=True, boundscheck=False)
+def _shell_error(wr, wl, d, out):
+    """out[f, j] = max over the axes a of |(Wr − Wl)[:3, a]·d + (Wr − Wl)[:3, 3]| (float64)."""
+    F, J = out.shape
+    for f in range(F):
+        for j in range(J):
+            worst = 0.0
+            for a in range(3):
+                s = 0.0
+                for r in range(3):
+                    x = (wr[f, j, r, a] - wl[f, j, r, a]) * d + (wr[f, j, r, 3] - wl[f, j, r, 3])
+                    s += x * x
+                worst = max(worst, s)
+            out[f, j] = math.sqrt(worst)
+
+
 def object_space_error(skeleton, raw_pose, lossy_pose, unit_cm=1.0, shell_cm=3.0, raw_world=None):
     """Per frame and joint, the largest virtual-vertex distance (cm): array (F, J)."""
     wr = pose_to_world(skeleton, raw_pose).astype(np.float64) if raw_world is None else raw_world
-    wl = pose_to_world(skeleton, lossy_pose).astype(np.float64)
-    d = shell_cm / unit_cm
-    err = np.zeros(wr.shape[:2])
-    for axis in range(3):       # over the three virtual vertices, not frames or joints
-        v = np.zeros(4); v[axis] = d; v[3] = 1
-        pr = wr @ v
-        pl = wl @ v
-        err = np.maximum(err, np.linalg.norm(pr[..., :3] - pl[..., :3], axis=-1))
-    return err * unit_cm
+    wl = pose_to_world(skeleton, lossy_pose)
+    # the vertex d·e_a goes to M[:3, a]·d + M[:3, 3]
+    out = np.empty(wr.shape[:2])
+    _shell_error(np.ascontiguousarray(wr, np.float64), np.ascontiguousarray(wl), float(shell_cm / unit_cm), out)
+    return out * unit_cm
 
 
 def measure_error(skeleton, raw_clip, lossy_clip, unit_cm=1.0, shell_cm=3.0, raw_world=None):
