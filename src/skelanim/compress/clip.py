@@ -267,7 +267,7 @@ class CompressedClip:
         try:
             m = dict(meta)
             fps, nf, nj = float(m.pop("fps")), int(m.pop("num_frames")), int(m.pop("num_joints"))
-            data = unpack_sections(a["packed"], m.pop("sizes")) if "packed" in a else dict(a)
+            data = unpack_sections(a["packed"], m.pop("sizes"))
             c = cls(name, fps, nf, nj, data, m)
             c.decode_keys()
             return c
