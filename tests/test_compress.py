@@ -188,17 +188,49 @@ def test_mirrored_and_scaled_tracks_survive(builtin):
     assert rep["max_cm"] <= 0.01
 
 
+def _same_pose(p, q, atol=1e-6):
+    np.testing.assert_allclose(p.translations, q.translations, atol=atol)
+    np.testing.assert_allclose(p.scales, q.scales, atol=atol)
+    d = np.minimum(np.abs(p.rotations - q.rotations).max(-1), np.abs(p.rotations + q.rotations).max(-1))
+    assert d.max() <= atol                               # q and -q are the same rotation
+
+
 @pytest.mark.parametrize("packing", ["drop_w", "smallest_three", "segment_largest"])
-def test_encoder_keys_equal_a_decode_of_the_stored_bytes(builtin, packing):
-    """The budget search measures keys the encoder dequantizes itself; they must be exactly what a
-    reader decodes from the stored chunk, or the measured error would not be the file's."""
+@pytest.mark.parametrize("threshold", [0.0, 0.5])
+def test_packed_sampling_equals_decoding_every_key(builtin, packing, threshold):
+    """The runtime samples straight from the packed streams; it must give what decoding every
+    kept key of the stored chunk and interpolating gives (any time, looped or clamped)."""
     from skelanim.compress.clip import CompressedClip
     c = builtin.clip("punch")
-    cc, rep = compress_clip(builtin.skeleton, c, CompressionSettings(unit_cm=100.0, threshold_deg=0.5, budget_includes_keys=False,
-                                                                    quat_packing=packing, refine=1))
-    mine = cc.decode_keys()
-    typ, name, payload = cc.to_chunk()
-    theirs = CompressedClip.from_payload(name, payload).decode_keys()
-    assert len(cc.keys) < c.num_frames
-    for x, y in zip(mine, theirs):
-        assert x.dtype == y.dtype and np.array_equal(x, y)
+    cc, _ = compress_clip(builtin.skeleton, c, CompressionSettings(
+        unit_cm=100.0, threshold_deg=threshold, budget_includes_keys=threshold == 0, quat_packing=packing, refine=0))
+    stored = CompressedClip.from_payload(cc.name, cc.to_chunk()[2])
+    assert stored._decoded is None                       # loading validates without decoding
+    assert (len(stored.keys) < c.num_frames) == (threshold > 0)
+    t = np.random.default_rng(1).uniform(-1.0, 3 * c.duration, 400)
+    for loop in (True, False):
+        _same_pose(stored.sample(t, loop), stored.sample_decoded(t, loop))
+    # playing forward and backward from a cached cursor, across every key and segment boundary
+    seq = np.concatenate([np.linspace(0, c.duration, 3 * c.num_frames), np.linspace(c.duration, 0, 97)])
+    cursor = np.zeros(1, np.int64)
+    got = [stored.sample([x], loop=False, cursor=cursor) for x in seq]
+    ref = stored.sample_decoded(seq, loop=False)
+    for k, g in enumerate(got):
+        _same_pose(g, type(ref)(*(x[k:k + 1] for x in ref)))
+    assert stored._decoded is not None                   # (the reference decoded; the runtime did not)
+
+
+def test_animator_plays_compressed_clips_from_their_streams(tmp_path, builtin):
+    from skelanim.playback import Animator
+    out = tmp_path / "z.spu"
+    assert main(["compress", "-o", str(out), "--max-error", "0.01"]) == 0
+    pkg = load_package(out)
+    a = Animator(pkg.skeleton, pkg.clips)
+    b = Animator(pkg.skeleton, [c.to_dense() for c in pkg.clips])
+    for step in range(40):
+        if step == 10:
+            a.crossfade_to(duration=0.5)
+            b.crossfade_to(duration=0.5)
+        fa, fb = a.update(1 / 30), b.update(1 / 30)
+        np.testing.assert_allclose(fa.world, fb.world, atol=1e-5)
+    assert all(c._decoded is None for c in pkg.clips)

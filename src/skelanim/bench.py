@@ -120,31 +120,47 @@ def run(backend="cpu", quick=False):
 
 
 def compressed_rows(asset, ns):
-    """Sampling a compressed clip vs the same clip dense (both including the key search)."""
+    """Sampling a compressed clip straight from its packed streams vs the same clip dense, both at
+    random times (key search included): every key kept, and with dropped keys (-t 0.5, cursor
+    search), on the built-in walk and, when the shared assets are present, cmu_01_01."""
     from .compress import CompressionSettings, compress_clip
-    c = asset.clip("walk")
-    cc, _ = compress_clip(asset.skeleton, c, CompressionSettings(unit_cm=100.0, refine=0))
-    cc.decode_keys()
-    J = asset.skeleton.num_joints
+    cases = [("builtin", asset.skeleton, asset.clip("walk"), 100.0)]
+    path = _shared_bvh()
+    if path is not None:
+        from .offline.bvh import load_bvh
+        a = load_bvh(path)
+        cases.append((path.name, a.skeleton, a.clips[0], 5.644))
     rows = []
-    for n in ns:
-        t = np.random.default_rng(n).uniform(0, c.duration, n)
-        rows.append(_row("sample_dense_clip", "cpu", n, J, 0, _best(lambda: c.sample(t))))
-        rows.append(_row("sample_compressed_clip", "cpu", n, J, 0, _best(lambda: cc.sample(t))))
-    for r in rows:
-        r["skeleton"] = "builtin"
+    for label, sk, c, unit in cases:
+        full, _ = compress_clip(sk, c, CompressionSettings(unit_cm=unit, refine=0))
+        keyed, _ = compress_clip(sk, c, CompressionSettings(unit_cm=unit, threshold_deg=0.5, budget_includes_keys=False,
+                                                            refine=0))
+        J = sk.num_joints
+        for n in ns:
+            t = np.random.default_rng(n).uniform(0, c.duration, n)
+            for stage, clip in (("sample_dense_clip", c), ("sample_compressed_clip", full),
+                                ("sample_compressed_clip_t0.5", keyed)):
+                r = _row(stage, "cpu", n, J, 0, _best(lambda: clip.sample(t)))
+                r["skeleton"] = label
+                rows.append(r)
     return rows
+
+
+def _shared_bvh():
+    from pathlib import Path
+    for cand in (Path.cwd() / "../shared/assets/bvh/cmu_01_01_forward_jumps.bvh",
+                 Path(__file__).resolve().parents[3] / "../shared/assets/bvh/cmu_01_01_forward_jumps.bvh"):
+        if cand.exists():
+            return cand
+    return None
 
 
 def io_rows(quick=False):
     """Import / convert / package-open times on a real BVH when the shared assets are present."""
     from pathlib import Path
     rows = []
-    for cand in (Path.cwd() / "../shared/assets/bvh/cmu_01_01_forward_jumps.bvh",
-                 Path(__file__).resolve().parents[3] / "../shared/assets/bvh/cmu_01_01_forward_jumps.bvh"):
-        if cand.exists():
-            break
-    else:
+    cand = _shared_bvh()
+    if cand is None:
         return rows
     try:
         from .offline.bvh import load_bvh

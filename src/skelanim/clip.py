@@ -115,10 +115,13 @@ class ClipBank:
     """Several clips of one skeleton concatenated frame-wise, sampled per character in one gather.
 
     ``sample(clip_ids, times)`` gives every character its own clip and time. This is the CPU twin
-    of the GPU's shared clip storage buffers.
+    of the GPU's shared clip storage buffers: compressed clips are decoded onto their frame grid
+    here (the crowd and GPU paths gather frames); ``sources`` keeps the clips as given, which the
+    single-character ``Animator`` samples directly.
     """
 
     def __init__(self, clips):
+        self.sources = list(clips)        # as given: compressed clips stay sampleable from their streams
         clips = [c.to_dense() for c in clips]
         if not clips:
             raise DataError("a clip bank needs at least one clip")

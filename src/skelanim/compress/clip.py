@@ -24,7 +24,7 @@ import numpy as np
 from ..clip import Clip, wrap_time
 from ..errors import CompressionError, FormatError
 from ..package import arrays
-from .bits import read_bits, unpack_bits
+from .bits import MAX_BITS, read_bits, unpack_bits
 
 KINDS = ("t", "r", "s")
 IDENTITY = {"t": np.zeros(3, np.float32), "r": np.array([0, 0, 0, 1], np.float32), "s": np.ones(3, np.float32)}
@@ -146,6 +146,8 @@ class CompressedClip:
         self.data = data
         self.meta = dict(meta or {})
         self._decoded = None
+        self._tables = None       # the packed sampler's tables, built on first sample
+        self._cursor = None
         k = np.asarray(data["keys"], np.int64)
         if len(k) == 0:              # every frame kept
             k = np.arange(self._num_frames)
@@ -234,8 +236,65 @@ class CompressedClip:
         self._decoded = finish_keys(self.name, T, R, S)
         self._key_times = self.keys / self.fps
 
-    def sample(self, times, loop=True):
-        """Sparse key search + interpolation between the kept keys (lerp T/S, slerp R)."""
+    def validate(self):
+        """Check every table against the others (shapes, bit widths, stream lengths, finiteness)
+        without decoding; raises CompressionError naming what is damaged."""
+        d, K, J = self.data, len(self.keys), self._num_joints
+        seg = np.asarray(d["seg_starts"], np.int64)
+        if len(seg) < 2 or seg[0] != 0 or seg[-1] != K or (np.diff(seg) <= 0).any():
+            raise CompressionError(f"compressed clip {self.name!r}: segment table is damaged")
+        G, nf = len(seg) - 1, np.diff(seg)
+        for kind in KINDS:
+            state = np.asarray(d[f"{kind}_const_mask"])
+            C = 4 if kind == "r" else 3
+            if state.shape != (J,) or state.max(initial=0) > 2:
+                raise CompressionError(f"compressed clip {self.name!r}: {kind} track mask is damaged")
+            na = int((state == 0).sum())
+            const = np.asarray(d[f"{kind}_const"])
+            if const.shape != (int((state == 1).sum()), C) or not np.isfinite(const).all():
+                raise CompressionError(f"compressed clip {self.name!r}: constant {kind} tracks are damaged")
+            cmin, cext = np.asarray(d[f"{kind}_clip_min"]), np.asarray(d[f"{kind}_clip_ext"])
+            rng_ = np.asarray(d[f"{kind}_seg_range"])
+            if (cmin.shape != (na, 3) or cext.shape != (na, 3) or rng_.shape != (G, na, 6)
+                    or not (np.isfinite(cmin).all() and np.isfinite(cext).all())):
+                raise CompressionError(f"compressed clip {self.name!r}: {kind} ranges are damaged")
+            bits = self.bits(kind).astype(np.int64)
+            if bits.size and bits.max() > MAX_BITS:
+                raise CompressionError(f"compressed clip {self.name!r}: {kind} bit width over {MAX_BITS}")
+            need = int((bits * 3 * nf[:, None]).sum())
+            have = 8 * len(d[f"{kind}_stream"])
+            if need > have:
+                raise CompressionError(f"compressed clip {self.name!r}: {kind} stream is truncated "
+                                       f"({have // 8} of {(need + 7) // 8} bytes)")
+        na = int((np.asarray(d["r_const_mask"]) == 0).sum())
+        packing = self.meta.get("packing", "drop_w")
+        want = {"drop_w": 0, "smallest_three": K * na, "segment_largest": G * na}.get(packing)
+        if want is None:
+            raise CompressionError(f"compressed clip {self.name!r}: unknown rotation packing {packing!r}")
+        if 8 * len(d.get("r_largest", ())) < 2 * want:
+            raise CompressionError(f"compressed clip {self.name!r}: rotation component indices are truncated")
+
+    def sample(self, times, loop=True, cursor=None):
+        """Sample straight from the packed streams: key search from a cached cursor, two keys
+        decoded per track, lerp T/S and slerp R (see ``_sampler``). ``cursor`` (N,) int64 may
+        carry each sample slot's key position between calls; by default the clip keeps one."""
+        from ..runtime import Pose
+        from ._sampler import PackedTables
+        t = np.ascontiguousarray(wrap_time(np.atleast_1d(np.asarray(times, np.float64)), self.duration, loop))
+        if not np.isfinite(t).all():
+            raise CompressionError(f"compressed clip {self.name!r}: sample times contain NaN or inf")
+        if self._tables is None:
+            self._tables = PackedTables(self)
+        N, J = len(t), self._num_joints
+        if cursor is None:
+            if self._cursor is None or len(self._cursor) != N:
+                self._cursor = np.zeros(N, np.int64)
+            cursor = self._cursor
+        out = Pose(np.empty((N, J, 3), np.float32), np.empty((N, J, 4), np.float32), np.empty((N, J, 3), np.float32))
+        return self._tables.sample(t, cursor, out)
+
+    def sample_decoded(self, times, loop=True):
+        """Reference path: decode every kept key (cached), then interpolate between them."""
         from ..runtime.sampling import sample_frames
         T, R, S = self.decode_keys()
         t = wrap_time(np.atleast_1d(np.asarray(times, np.float64)), self.duration, loop)
@@ -269,7 +328,7 @@ class CompressedClip:
             fps, nf, nj = float(m.pop("fps")), int(m.pop("num_frames")), int(m.pop("num_joints"))
             data = unpack_sections(a["packed"], m.pop("sizes"))
             c = cls(name, fps, nf, nj, data, m)
-            c.decode_keys()
+            c.validate()
             return c
         except KeyError as e:
             raise FormatError(f"compressed clip {name!r} lacks {e}", where) from None

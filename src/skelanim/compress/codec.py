@@ -20,7 +20,7 @@ from ..errors import CompressionError
 from ..math import slerp
 from ..runtime import pose_to_world, Pose
 from .bits import write_bits, pack_bits, MAX_BITS
-from .clip import CompressedClip, OTHERS, assemble_track, block_layout, dequantize
+from .clip import CompressedClip, OTHERS, block_layout
 from .error import measure_error
 from .settings import CompressionSettings
 
@@ -171,7 +171,6 @@ class _Plan:
         data = {"keys": (keys if K != clip.num_frames else np.zeros(0)).astype(np.uint32),
                 "seg_starts": seg_starts.astype(np.uint32)}
         self.tracks = {}
-        self.base = {}
         for kind in ("t", "r", "s"):
             mask = masks[kind]
             # 0 animated, 1 constant (stored once), 2 identity (stored nowhere: ACL's default tracks)
@@ -180,16 +179,11 @@ class _Plan:
             state = mask.astype(np.uint8) + ident.astype(np.uint8)
             data[f"{kind}_const_mask"] = state
             data[f"{kind}_const"] = full[kind][0, mask & ~ident].astype(np.float32)
-            base = np.empty((K, J, 4 if kind == "r" else 3), np.float32)    # what the decoder fills in
-            base[:, state == 1] = data[f"{kind}_const"][None]
-            base[:, state == 2] = IDENTITY[kind]
-            self.base[kind] = base
             na = int((~mask).sum())
             if kind == "r":
                 X = np.take_along_axis(Rk, OTHERS[L], -1)[:, ~mask]           # (K, na, 3)
                 data["r_largest"] = (pack_bits(stored_L[:, ~mask].ravel(), 2) if stored_L is not None
                                      else np.zeros(0, np.uint8))
-                self.largest = L[:, ~mask]
             else:
                 X = full[kind][keys][:, ~mask]
             if na == 0:
@@ -225,8 +219,8 @@ class _Plan:
             k, a, c, block = block_layout(seg_starts, na)
             g = block // na
             e = ext[g, a, c]
-            self.tracks[kind] = dict(na=na, sens=sens, e_need=ext.max(-1), block=block, k=k, a=a, c=c,
-                                     val=X[k, a, c], lo=lo[g, a, c], ext=e, ext_safe=np.where(e > 0, e, 1))
+            self.tracks[kind] = dict(sens=sens, e_need=ext.max(-1), block=block, val=X[k, a, c], lo=lo[g, a, c],
+                                     ext_safe=np.where(e > 0, e, 1))
             data[f"{kind}_clip_min"] = cmin.astype(np.float32)
             data[f"{kind}_clip_ext"] = cext.astype(np.float32)
             data[f"{kind}_seg_range"] = np.concatenate([q8min, q8max - q8min], -1).astype(np.uint8)
@@ -247,11 +241,8 @@ class _Plan:
         return b
 
     def encode(self, scale, adjust=None):
-        """The CompressedClip at a budget scale (per segment), its keys already decoded (the same
-        arithmetic as the decoder's, without reading the stream back)."""
+        """The CompressedClip at a budget scale (per segment) and optional bit adjustments."""
         data = dict(self.data)
-        K = len(self.keys)
-        out = {kind: self.base[kind].copy() for kind in ("t", "r", "s")}
         for kind, tr in self.tracks.items():
             b = self.widths(kind, scale, adjust)
             widths = b.ravel()[tr["block"]]
@@ -260,13 +251,8 @@ class _Plan:
             qv = np.clip(qv, 0, levels).astype(np.int64)
             data[f"{kind}_bits"] = pack_bits(b.ravel(), 5)
             data[f"{kind}_stream"] = write_bits(qv, widths)
-            vals = np.zeros((K, tr["na"], 3))
-            vals[tr["k"], tr["a"], tr["c"]] = dequantize(qv, widths, tr["lo"], tr["ext"])
-            assemble_track(kind, out[kind], self.masks[kind], vals, self.largest if kind == "r" else None)
-        cc = CompressedClip(self.clip.name, self.clip.fps, self.clip.num_frames, self.clip.num_joints, data,
-                            dict(self.meta))
-        cc._set_decoded(out["t"], out["r"], out["s"])
-        return cc
+        return CompressedClip(self.clip.name, self.clip.fps, self.clip.num_frames, self.clip.num_joints, data,
+                              dict(self.meta))
 
 
 def _encode(skeleton, clip, keys, settings, analysis, scale, packing, adjust=None):

@@ -65,6 +65,7 @@ class Animator:
             self.playlist.index = clip if isinstance(clip, int) else self.bank.index(clip)
         self.controller = self._controller(self.playlist.index)
         self.fade: CrossFade | None = None
+        self._cursors = (np.zeros(1, np.int64), np.zeros(1, np.int64))
 
     def _controller(self, idx, like: TimeController | None = None):
         c = TimeController(self.bank.durations[idx], loop=self.loop)
@@ -120,11 +121,19 @@ class Animator:
                 f.controller.update(dt)
         return self.evaluate(orient=orient)
 
+    def _sample(self, idx, t, slot):
+        """One clip at one time; a compressed clip is sampled from its packed streams, with a key
+        cursor per layer (slot 0 the current clip, 1 the one faded from)."""
+        src = self.bank.sources[idx]
+        if src is not self.bank.clips[idx]:
+            return src.sample([t], loop=False, cursor=self._cursors[slot])
+        return self.bank.sample([idx], [t], loop=False)
+
     def evaluate(self, orient: bool = True) -> Frame:
-        b = self.bank.sample([self.clip_index], [self.controller.time], loop=False)
+        b = self._sample(self.clip_index, self.controller.time, 0)
         if self.fade is not None:
             f = self.fade
-            a = self.bank.sample([f.from_clip], [f.from_controller.time], loop=False)
+            a = self._sample(f.from_clip, f.from_controller.time, 1)
             pose = blend2(a, b, f.factor)
             if f.done:
                 self.fade = None
