@@ -135,3 +135,44 @@ def test_nan_keys_rejected(tmp_path):
     (tmp_path / "data.bin").write_bytes(bytes(raw))
     with pytest.raises(ImporterError, match="NaN"):
         load(p)
+
+
+def _add_sparse(tmp_path, p, indices, values, base=True):
+    """Give the POSITION accessor a sparse substitution (and, with base=False, no buffer view)."""
+    doc = json.loads(p.read_text())
+    raw = bytearray((tmp_path / "data.bin").read_bytes())
+
+    def view(b):
+        off = len(raw)
+        raw.extend(b + b"\0" * ((-len(b)) % 4))
+        doc["bufferViews"].append({"buffer": 0, "byteOffset": off, "byteLength": len(b)})
+        return len(doc["bufferViews"]) - 1
+
+    acc = doc["accessors"][doc["meshes"][0]["primitives"][0]["attributes"]["POSITION"]]
+    acc["sparse"] = {"count": len(indices),
+                     "indices": {"bufferView": view(np.asarray(indices, np.uint16).tobytes()), "componentType": 5123},
+                     "values": {"bufferView": view(np.asarray(values, np.float32).tobytes())}}
+    if not base:
+        del acc["bufferView"]
+    acc["min"], acc["max"] = [-5.0, -5.0, -5.0], [5.0, 5.0, 5.0]
+    doc["buffers"][0]["byteLength"] = len(raw)
+    (tmp_path / "data.bin").write_bytes(bytes(raw))
+    p.write_text(json.dumps(doc))
+
+
+def test_sparse_accessor_substitutes_values(tmp_path):
+    p, _, _ = _write(tmp_path)
+    _add_sparse(tmp_path, p, [3, 1], [[2, 2, 0], [3, 0, 0]])
+    pos = load(p).meshes[0].positions
+    np.testing.assert_allclose(pos, [[0, 0, 0], [3, 0, 0], [0, 1, 0], [2, 2, 0]])
+    # no buffer view: the base is zeros
+    p, _, _ = _write(tmp_path)
+    _add_sparse(tmp_path, p, [2], [[1, 1, 1]], base=False)
+    np.testing.assert_allclose(load(p).meshes[0].positions, [[0, 0, 0], [0, 0, 0], [1, 1, 1], [0, 0, 0]])
+
+
+def test_sparse_index_out_of_range(tmp_path):
+    p, _, _ = _write(tmp_path)
+    _add_sparse(tmp_path, p, [4], [[2, 2, 0]])
+    with pytest.raises(ImporterError, match="sparse index 4 out of range"):
+        load(p)

@@ -95,14 +95,20 @@ class _Doc:
                 rows = np.lib.stride_tricks.as_strided(raw, (count, item), (stride, 1))
                 out = rows.copy().view(dt).reshape(count, nc)
         if a.sparse is not None and a.sparse.count:
+            # sparse substitution: out[indices[i]] = values[i] (glTF 2.0 §3.6.2.3)
             s = a.sparse
-            ib = self.g.bufferViews[s.indices.bufferView]
-            idt = _COMP[s.indices.componentType]
-            ind = np.frombuffer(self.buffer(ib.buffer), idt, count=s.count,
-                                offset=(ib.byteOffset or 0) + (s.indices.byteOffset or 0))
-            vb = self.g.bufferViews[s.values.bufferView]
-            val = np.frombuffer(self.buffer(vb.buffer), dt, count=s.count * nc,
-                                offset=(vb.byteOffset or 0) + (s.values.byteOffset or 0)).reshape(-1, nc)
+            try:
+                ib = self.g.bufferViews[s.indices.bufferView]
+                idt = _COMP[s.indices.componentType]
+                ind = np.frombuffer(self.buffer(ib.buffer), idt, count=s.count,
+                                    offset=(ib.byteOffset or 0) + (s.indices.byteOffset or 0)).astype(np.int64)
+                vb = self.g.bufferViews[s.values.bufferView]
+                val = np.frombuffer(self.buffer(vb.buffer), dt, count=s.count * nc,
+                                    offset=(vb.byteOffset or 0) + (s.values.byteOffset or 0)).reshape(-1, nc)
+            except (IndexError, KeyError, TypeError, ValueError):
+                raise self.fail(f"accessor {idx}: sparse indices or values are missing or run past their buffer") from None
+            if ind.size and (ind.min() < 0 or ind.max() >= count):
+                raise self.fail(f"accessor {idx}: sparse index {int(ind.max())} out of range [0, {count})")
             out = out.copy()
             out[ind] = val
         if a.normalized and dt in _NORM:
