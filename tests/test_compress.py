@@ -1,3 +1,5 @@
+import json
+
 import numpy as np
 import pytest
 from hypothesis import given, strategies as st
@@ -112,13 +114,16 @@ def test_acl_target_on_cmu_01_01(tmp_path):
     assert measure_error(a.skeleton, a.clips[0], b.clips[0], unit_cm=5.644)["max_cm"] <= 0.018
 
 
-def test_compress_cli_package_is_usable(tmp_path):
+def test_compress_cli_package_is_usable(tmp_path, capsys):
     out = tmp_path / "z.spu"
     assert main(["compress", "-t", "1", "-o", str(out), "--plot", str(tmp_path / "p.png"), "--json"]) == 0
     a = load_package(out)
     assert type(a.clips[0]).__name__ == "CompressedClip"
     assert main(["bake", str(out), "--clip", "walk", "-o", str(tmp_path / "b.npz")]) == 0
-    assert main(["info", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["info", str(out), "--json"]) == 0
+    z = json.loads(capsys.readouterr().out)["clips"][0]["compressed"]
+    assert z["keys"] == len(a.clips[0].keys) and z["bytes"] == a.clips[0].nbytes() and z["threshold_deg"] == 1
     assert (tmp_path / "p.png").stat().st_size > 0
     assert main(["convert", "builtin", "-t", "0.5", "--max-error", "1", "-o", str(tmp_path / "c.spu")]) == 0
     assert main(["convert", "builtin", "-t", "5", "--max-error", "0.01", "-o", str(tmp_path / "d.spu")]) == 2

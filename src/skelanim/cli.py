@@ -32,6 +32,16 @@ def _say(msg):
 
 
 # ---------------------------------------------------------------------------------------- commands
+def _clip_info(c):
+    d = {"name": c.name, "duration": round(c.duration, 6), "fps": c.fps, "frames": c.num_frames,
+         "kind": type(c).__name__}
+    if hasattr(c, "keys") and hasattr(c, "nbytes"):          # a compressed clip: what it keeps and costs
+        size = c.nbytes()
+        d["compressed"] = {"keys": int(len(c.keys)), "bytes": size, "ratio": round(40 * c.num_joints * c.num_frames / size, 3),
+                           "packing": c.meta.get("packing"), "threshold_deg": c.meta.get("threshold_deg")}
+    return d
+
+
 def cmd_info(a):
     from .io import load
     asset = load(a.input, fps=a.fps)
@@ -39,8 +49,7 @@ def cmd_info(a):
     info = {
         "source": asset.source, "joints": sk.num_joints, "depth": sk.depth,
         "roots": [sk.names[j] for j in np.nonzero(sk.parents < 0)[0]],
-        "clips": [{"name": c.name, "duration": round(c.duration, 6), "fps": c.fps, "frames": c.num_frames,
-                   "kind": type(c).__name__} for c in asset.clips],
+        "clips": [_clip_info(c) for c in asset.clips],
         "meshes": [{"name": m.name, "vertices": m.num_vertices, "triangles": len(m.triangles)} for m in asset.meshes],
         "skins": [{"mesh": s.mesh, "vertices": len(s.weights),
                    "max_influences": int((s.weights > 0).sum(1).max(initial=0))} for s in asset.skins],
@@ -51,7 +60,10 @@ def cmd_info(a):
         return
     print(f"{info['source']}: {info['joints']} joints, depth {info['depth']}, roots {', '.join(info['roots'])}")
     for c in info["clips"]:
-        print(f"  clip {c['name']!r}: {c['duration']:.3f} s, {c['fps']:g} fps, {c['frames']} frames ({c['kind']})")
+        z = c.get("compressed")
+        extra = (f"compressed: {z['keys']} keys, {z['bytes']:,} bytes, {z['ratio']:.2f}:1, {z['packing']}"
+                 if z else "dense")
+        print(f"  clip {c['name']!r}: {c['duration']:.3f} s, {c['fps']:g} fps, {c['frames']} frames ({extra})")
     for m in info["meshes"]:
         print(f"  mesh {m['name']!r}: {m['vertices']} vertices, {m['triangles']} triangles")
     for s in info["skins"]:
