@@ -62,22 +62,16 @@ def _find_key(kt, t, guess):
         return i
     if i < last and kt[i + 1] <= t and (i + 1 == last or t < kt[i + 2]):    # playing forward
         return i + 1
-    lo, hi = 0, last                      # binary search: largest i <= last with kt[i] <= t
-    while lo < hi:
-        mid = (lo + hi + 1) >> 1
-        if kt[mid] <= t:
-            lo = mid
-        else:
-            hi = mid - 1
-    return lo
+    return _last_at_most(kt, t, last)
 
 
 @_inline
-def _segment(seg_starts, k):
-    lo, hi = 0, seg_starts.shape[0] - 2
+def _last_at_most(a, x, hi):
+    """Largest i in [0, hi] with a[i] <= x (a increasing; 0 when none): a binary search."""
+    lo = 0
     while lo < hi:
         mid = (lo + hi + 1) >> 1
-        if seg_starts[mid] <= k:
+        if a[mid] <= x:
             lo = mid
         else:
             hi = mid - 1
@@ -186,7 +180,7 @@ def sample_packed(times, cursor, kt, fps, every_frame, seg_starts,
         if span > 0:
             alpha = min(max((t - kt[i0]) / span, 0.0), 1.0)
         a32 = np.float32(alpha)
-        g0 = _segment(seg_starts, i0)
+        g0 = _last_at_most(seg_starts, i0, seg_starts.shape[0] - 2)
         g1 = g0 if i1 < seg_starts[g0 + 1] else g0 + 1
         same = g1 == g0 and i1 == i0 + 1
         nt, ns = t_anim.shape[0], s_anim.shape[0]
