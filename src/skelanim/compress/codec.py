@@ -255,12 +255,6 @@ class _Plan:
                               dict(self.meta))
 
 
-def _encode(skeleton, clip, keys, settings, analysis, scale, packing, adjust=None):
-    """One encoding at a given budget scale (per segment), with optional per-(segment, track) bit
-    adjustments ``adjust[kind]`` (G, Ja); returns a CompressedClip."""
-    return _Plan(skeleton, clip, keys, settings, analysis, packing).encode(scale, adjust)
-
-
 def _segment_of_frames(keys, seg_starts, F):
     k = np.clip(np.searchsorted(keys, np.arange(F), side="right") - 1, 0, len(keys) - 1)
     return np.searchsorted(seg_starts, k, side="right") - 1
