@@ -23,6 +23,7 @@ _jit = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False)
 _inline = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False, inline="always")
 
 DROP_W, SMALLEST_THREE, SEGMENT_LARGEST = 0, 1, 2
+VECTOR = -1         # a translation or scale track: three components, nothing rebuilt
 
 
 @_inline
@@ -79,23 +80,19 @@ def _last_at_most(a, x, hi):
 
 
 @_inline
-def _decode3(stream, seg_off, seg_starts, bits, seg_range, cmin, cext, g, k0, k1, same, na, out0, out1, anim):
-    """The animated tracks of one kind (3 components) at keys k0 and k1 into out0/out1[anim[a]].
-    ``same``: k1 is in segment g too (the usual case), so both keys share the ranges."""
-    nf = seg_starts[g + 1] - seg_starts[g]
-    w0 = k0 - seg_starts[g]
-    off = seg_off[g]
-    for a in range(na):
-        w = np.int64(bits[g, a])
-        inv = INV_LEVELS[w]
-        base = off + w0 * 3 * w
-        j = anim[a]
-        for c in range(3):
-            lo, ext = _range(cmin[a, c], cext[a, c], np.float64(seg_range[g, a, c]), np.float64(seg_range[g, a, 3 + c]))
-            out0[j, c] = _value(stream, base + c * w, w, lo, ext, inv)
-            if same:
-                out1[j, c] = _value(stream, base + (3 + c) * w, w, lo, ext, inv)
-        off += 3 * w * nf
+def _ranges(seg_range, cmin, cext, g, a):
+    """(lo, ext) of the three components of track a in segment g, flattened to six values."""
+    lo0, e0 = _range(cmin[a, 0], cext[a, 0], np.float64(seg_range[g, a, 0]), np.float64(seg_range[g, a, 3]))
+    lo1, e1 = _range(cmin[a, 1], cext[a, 1], np.float64(seg_range[g, a, 1]), np.float64(seg_range[g, a, 4]))
+    lo2, e2 = _range(cmin[a, 2], cext[a, 2], np.float64(seg_range[g, a, 2]), np.float64(seg_range[g, a, 5]))
+    return lo0, e0, lo1, e1, lo2, e2
+
+
+@_inline
+def _key3(stream, base, w, inv, r):
+    """The three components of one key of a track, ``w`` bits each from bit ``base``."""
+    return (_value(stream, base, w, r[0], r[1], inv), _value(stream, base + w, w, r[2], r[3], inv),
+            _value(stream, base + 2 * w, w, r[4], r[5], inv))
 
 
 @_inline
@@ -113,9 +110,26 @@ def _rebuild(v0, v1, v2, L, out, j):
 
 
 @_inline
-def _decode_rot(stream, seg_off, seg_starts, bits, seg_range, cmin, cext, g, k0, k1, same, na, out0, out1,
-                anim, mode, largest_seg, largest_key):
-    """The animated rotations at keys k0 (and k1 when ``same``) of segment g into out0/out1[anim[a]]."""
+def _put(v0, v1, v2, mode, largest_seg, largest_key, g, a, k, na, out, j):
+    """Store one decoded key: a vector as is, a rotation rebuilt at the packing's index."""
+    if mode == VECTOR:
+        out[j, 0], out[j, 1], out[j, 2] = v0, v1, v2
+        return
+    if mode == DROP_W:
+        L = 3
+    elif mode == SEGMENT_LARGEST:
+        L = np.int64(largest_seg[g, a])
+    else:
+        L = np.int64(_read(largest_key, (k * na + a) * 2, 2))
+    _rebuild(v0, v1, v2, L, out, j)
+
+
+@_inline
+def _decode(stream, seg_off, seg_starts, bits, seg_range, cmin, cext, g, k0, k1, same, na, out0, out1, anim,
+            mode, largest_seg, largest_key):
+    """The animated tracks of one kind at key k0 of segment g into out0[anim[a]], and at k1 into out1
+    when ``same`` (k1 in segment g too, the usual case: both keys share the ranges). ``mode`` is
+    VECTOR for translations and scales, else the rotation packing."""
     nf = seg_starts[g + 1] - seg_starts[g]
     within = k0 - seg_starts[g]
     off = seg_off[g]
@@ -124,23 +138,13 @@ def _decode_rot(stream, seg_off, seg_starts, bits, seg_range, cmin, cext, g, k0,
         inv = INV_LEVELS[w]
         base = off + within * 3 * w
         off += 3 * w * nf
-        lo0, ext0 = _range(cmin[a, 0], cext[a, 0], np.float64(seg_range[g, a, 0]), np.float64(seg_range[g, a, 3]))
-        lo1, ext1 = _range(cmin[a, 1], cext[a, 1], np.float64(seg_range[g, a, 1]), np.float64(seg_range[g, a, 4]))
-        lo2, ext2 = _range(cmin[a, 2], cext[a, 2], np.float64(seg_range[g, a, 2]), np.float64(seg_range[g, a, 5]))
-        if mode == DROP_W:
-            L0 = L1 = 3
-        elif mode == SEGMENT_LARGEST:
-            L0 = L1 = np.int64(largest_seg[g, a])
-        else:
-            L0 = np.int64(_read(largest_key, (k0 * na + a) * 2, 2))
-            L1 = np.int64(_read(largest_key, (k1 * na + a) * 2, 2))
+        r = _ranges(seg_range, cmin, cext, g, a)
         j = anim[a]
-        _rebuild(_value(stream, base, w, lo0, ext0, inv), _value(stream, base + w, w, lo1, ext1, inv),
-                 _value(stream, base + 2 * w, w, lo2, ext2, inv), L0, out0, j)
+        v0, v1, v2 = _key3(stream, base, w, inv, r)
+        _put(v0, v1, v2, mode, largest_seg, largest_key, g, a, k0, na, out0, j)
         if same:
-            b1 = base + 3 * w
-            _rebuild(_value(stream, b1, w, lo0, ext0, inv), _value(stream, b1 + w, w, lo1, ext1, inv),
-                     _value(stream, b1 + 2 * w, w, lo2, ext2, inv), L1, out1, j)
+            v0, v1, v2 = _key3(stream, base + 3 * w, w, inv, r)
+            _put(v0, v1, v2, mode, largest_seg, largest_key, g, a, k1, na, out1, j)
 
 
 @_jit
@@ -183,18 +187,20 @@ def sample_packed(times, cursor, kt, fps, every_frame, seg_starts,
         g0 = _last_at_most(seg_starts, i0, seg_starts.shape[0] - 2)
         g1 = g0 if i1 < seg_starts[g0 + 1] else g0 + 1
         same = g1 == g0 and i1 == i0 + 1
-        nt, ns = t_anim.shape[0], s_anim.shape[0]
-        _decode3(t_stream, t_seg_off, seg_starts, t_bits, t_range, t_min, t_ext, g0, i0, i1, same, nt, T0, T1, t_anim)
-        _decode3(s_stream, s_seg_off, seg_starts, s_bits, s_range, s_min, s_ext, g0, i0, i1, same, ns, S0, S1, s_anim)
-        if not same:
-            _decode3(t_stream, t_seg_off, seg_starts, t_bits, t_range, t_min, t_ext, g1, i1, i1, False, nt, T1, T1, t_anim)
-            _decode3(s_stream, s_seg_off, seg_starts, s_bits, s_range, s_min, s_ext, g1, i1, i1, False, ns, S1, S1, s_anim)
-        nr = r_anim.shape[0]
-        _decode_rot(r_stream, r_seg_off, seg_starts, r_bits, r_range, r_min, r_ext, g0, i0, i1, same, nr, R0, R1,
+        nt, ns, nr = t_anim.shape[0], s_anim.shape[0], r_anim.shape[0]
+        _decode(t_stream, t_seg_off, seg_starts, t_bits, t_range, t_min, t_ext, g0, i0, i1, same, nt, T0, T1, t_anim,
+                VECTOR, largest_seg, largest_key)
+        _decode(s_stream, s_seg_off, seg_starts, s_bits, s_range, s_min, s_ext, g0, i0, i1, same, ns, S0, S1, s_anim,
+                VECTOR, largest_seg, largest_key)
+        _decode(r_stream, r_seg_off, seg_starts, r_bits, r_range, r_min, r_ext, g0, i0, i1, same, nr, R0, R1, r_anim,
+                mode, largest_seg, largest_key)
+        if not same:      # k1 starts the next segment
+            _decode(t_stream, t_seg_off, seg_starts, t_bits, t_range, t_min, t_ext, g1, i1, i1, False, nt, T1, T1,
+                    t_anim, VECTOR, largest_seg, largest_key)
+            _decode(s_stream, s_seg_off, seg_starts, s_bits, s_range, s_min, s_ext, g1, i1, i1, False, ns, S1, S1,
+                    s_anim, VECTOR, largest_seg, largest_key)
+            _decode(r_stream, r_seg_off, seg_starts, r_bits, r_range, r_min, r_ext, g1, i1, i1, False, nr, R1, R1,
                     r_anim, mode, largest_seg, largest_key)
-        if not same:
-            _decode_rot(r_stream, r_seg_off, seg_starts, r_bits, r_range, r_min, r_ext, g1, i1, i1, False, nr, R1, R1,
-                        r_anim, mode, largest_seg, largest_key)
         for j in range(J):
             for c in range(3):
                 t0 = T0[j, c]
