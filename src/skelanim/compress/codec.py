@@ -152,8 +152,8 @@ class _Plan:
 
     def __init__(self, skeleton, clip, keys, settings, analysis, packing):
         K, J = len(keys), clip.num_joints
-        self.clip, self.keys, self.settings, self.packing = clip, keys, settings, packing
-        self.seg_starts = seg_starts = np.unique(np.concatenate([np.arange(0, K, SEGMENT), [K]]))
+        self.clip = clip
+        seg_starts = np.unique(np.concatenate([np.arange(0, K, SEGMENT), [K]]))
         self.G = G = len(seg_starts) - 1
         starts = seg_starts[:-1]
         Rk, L, stored_L = _rotation_layout(clip.rotations, keys, seg_starts, packing)
@@ -164,9 +164,8 @@ class _Plan:
         # a rotation is constant only up to sign; compare |dot| instead
         dots = np.abs(np.sum(full["r"] * full["r"][:1], -1))
         masks["r"] = np.all(dots >= 1 - eps * eps / 2 - 1e-12, axis=0) if eps > 0 else np.all(np.abs(full["r"] - full["r"][:1]) <= 0, axis=(0, 2))
-        self.masks = masks
-        self.animated = sum((~masks[k]).astype(int) for k in masks)
-        self.share = (settings.max_error_cm / settings.unit_cm) / analysis.depth_share(self.animated)
+        animated = sum((~masks[k]).astype(int) for k in masks)
+        self.share = (settings.max_error_cm / settings.unit_cm) / analysis.depth_share(animated)
         # all frames kept: no key list is stored (the decoder uses 0..F-1)
         data = {"keys": (keys if K != clip.num_frames else np.zeros(0)).astype(np.uint32),
                 "seg_starts": seg_starts.astype(np.uint32)}
