@@ -1,9 +1,13 @@
 """Immutable animation clips and the clip bank that lets N characters sample N clips in one pass.
 
 A clip is a *track set* for every joint: translation (F, J, 3), rotation (F, J, 4) and scale
-(F, J, 3) at ``fps`` frames per second, clip-local time 0 at frame 0 and ``duration`` =
-(F - 1) / fps. Dense clips store every frame; compressed clips (``skelanim.compress``) implement
-the same :class:`Track`-style protocol (``sample``, ``to_dense``) from sparse keys.
+(F, J, 3) at F keys. Keys are either uniform, at ``fps`` keys per second (clip-local time 0 at key 0,
+``duration`` = (F - 1) / fps), or at explicit key ``times`` (F,), non-decreasing, first 0: the
+source file's own key times. Two keys at one time are a step (the value jumps there; sampling is
+right-continuous, the later key wins at that instant), which is how STEP / constant curves are
+kept exactly. Between keys, translation and scale are lerped and rotation slerped.
+Dense clips store every key; compressed clips (``skelanim.compress``) implement the same
+``ClipLike`` protocol (``sample``, ``to_dense``) from sparse keys.
 """
 from __future__ import annotations
 
@@ -52,6 +56,7 @@ class Clip:
     translations: np.ndarray
     rotations: np.ndarray
     scales: np.ndarray
+    times: np.ndarray | None = None     # (F,) float64 key times in seconds, or None for uniform keys
 
     def __post_init__(self):
         t = np.ascontiguousarray(self.translations, np.float32)
@@ -80,6 +85,21 @@ class Clip:
         object.__setattr__(self, "rotations", np.ascontiguousarray(r, np.float32))
         object.__setattr__(self, "scales", s)
         object.__setattr__(self, "fps", float(self.fps))
+        if self.times is not None:
+            k = np.ascontiguousarray(self.times, np.float64)
+            if k.shape != (F,):
+                raise DataError(f"clip {self.name!r}: key times have shape {k.shape}, expected ({F},)")
+            if not np.isfinite(k).all():
+                raise DataError(f"clip {self.name!r}: key times contain NaN or inf")
+            if k[0] != 0.0:
+                raise DataError(f"clip {self.name!r}: the first key time is {k[0]!r}, expected 0 (clip-local time)")
+            if F > 1 and (np.diff(k) < 0).any():
+                i = int(np.nonzero(np.diff(k) < 0)[0][0])
+                raise DataError(f"clip {self.name!r}: key times decrease at key {i + 1} ({k[i]!r} -> {k[i + 1]!r})")
+            if F > 2 and (k[2:] == k[:-2]).any():
+                raise DataError(f"clip {self.name!r}: more than two keys at one time")
+            k.flags.writeable = False
+            object.__setattr__(self, "times", k)
 
     @property
     def num_frames(self) -> int:
@@ -90,10 +110,20 @@ class Clip:
         return self.translations.shape[1]
 
     @property
+    def uniform(self) -> bool:
+        """True when keys lie on the ``fps`` grid (direct-index sampling, no key search)."""
+        return self.times is None
+
+    @property
     def duration(self) -> float:
+        if self.times is not None:
+            return float(self.times[-1])
         return (self.num_frames - 1) / self.fps
 
     def frame_times(self) -> np.ndarray:
+        """Key times in seconds (F,)."""
+        if self.times is not None:
+            return self.times.copy()
         return np.arange(self.num_frames, dtype=np.float64) / self.fps
 
     def sample(self, times, loop: bool = True):
@@ -108,7 +138,8 @@ class Clip:
         return self
 
     def nbytes(self) -> int:
-        return self.translations.nbytes + self.rotations.nbytes + self.scales.nbytes
+        return (self.translations.nbytes + self.rotations.nbytes + self.scales.nbytes
+                + (0 if self.times is None else self.times.nbytes))
 
 
 class ClipBank:
@@ -138,6 +169,13 @@ class ClipBank:
         self.offsets = np.concatenate([[0], np.cumsum(self.frames)[:-1]]).astype(np.int64)
         self.fps = np.array([c.fps for c in clips], np.float64)
         self.durations = np.array([c.duration for c in clips], np.float64)
+        # key times of every clip, concatenated (uniform clips too, for the GPU's key search), and
+        # the same shifted by a per-clip base so the whole array increases: one searchsorted finds
+        # every character's key whatever its clip
+        self.uniform = np.array([getattr(c, "uniform", True) for c in clips], bool)
+        self.key_times = np.concatenate([c.frame_times() for c in clips])
+        self._shift = np.concatenate([[0.0], np.cumsum(self.durations + 1.0)[:-1]])
+        self._shifted_times = self.key_times + np.repeat(self._shift, self.frames)
 
     def __len__(self):
         return len(self.clips)
@@ -158,12 +196,27 @@ class ClipBank:
             raise DataError("sample times contain NaN or inf")
         t = wrap_time(times, self.durations[clip_ids], loop)
         nf = self.frames[clip_ids]
-        u = t * self.fps[clip_ids]
-        i0 = np.minimum(np.maximum(u.astype(np.int64), 0), np.maximum(nf - 2, 0))   # u >= 0: floor
-        i1 = np.minimum(i0 + 1, nf - 1)
-        alpha = np.minimum(np.maximum(u - i0, 0.0), 1.0)
-        alpha[nf == 1] = 0.0
         base = self.offsets[clip_ids]
+        if self.uniform.all():
+            u = t * self.fps[clip_ids]
+            i0 = np.minimum(np.maximum(u.astype(np.int64), 0), np.maximum(nf - 2, 0))   # u >= 0: floor
+            alpha = u - i0
+        else:
+            # key search: the last key at or before t (right-continuous at a step), then lerp to the next
+            g = np.searchsorted(self._shifted_times, t + self._shift[clip_ids], side="right") - 1
+            i0 = np.minimum(np.maximum(g - base, 0), np.maximum(nf - 2, 0))
+            k0 = self.key_times[base + i0]
+            k1 = self.key_times[base + np.minimum(i0 + 1, nf - 1)]
+            span = k1 - k0
+            alpha = np.where(span > 0, (t - k0) / np.where(span > 0, span, 1.0), 1.0)
+            uni = self.uniform[clip_ids]
+            if uni.any():                  # uniform clips in a mixed bank: the direct index
+                u = t[uni] * self.fps[clip_ids[uni]]
+                i0[uni] = np.minimum(np.maximum(u.astype(np.int64), 0), np.maximum(nf[uni] - 2, 0))
+                alpha[uni] = u - i0[uni]
+        i1 = np.minimum(i0 + 1, nf - 1)
+        alpha = np.minimum(np.maximum(alpha, 0.0), 1.0)
+        alpha[nf == 1] = 0.0
         return base + i0, base + i1, alpha.astype(np.float32)
 
     def sample(self, clip_ids, times, loop=True, out=None):

@@ -37,13 +37,13 @@ def clip_to_chunk(c):
     if hasattr(c, "to_chunk"):           # compressed clips know their own chunk
         return c.to_chunk()
     return "CLIP", c.name, arrays.encode("clip", {"translations": c.translations, "rotations": c.rotations,
-                                                  "scales": c.scales}, {"fps": c.fps})
+                                                  "scales": c.scales, "times": c.times}, {"fps": c.fps})
 
 
 def clip_from_payload(name, payload, where=None) -> Clip:
     meta, a = arrays.decode(payload, "clip", where)
     try:
-        return Clip(name, float(meta["fps"]), a["translations"], a["rotations"], a["scales"])
+        return Clip(name, float(meta["fps"]), a["translations"], a["rotations"], a["scales"], a.get("times"))
     except KeyError as e:
         raise FormatError(f"clip chunk {name!r} lacks {e}", where) from None
 
