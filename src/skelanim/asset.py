@@ -20,6 +20,12 @@ class Mesh:
     normals: np.ndarray | None = None   # (V, 3)
     uvs: np.ndarray | None = None       # (V, 2)
     group: str = ""                     # the source mesh a primitive belongs to ("" = its own)
+    # blend shapes / morph targets: position (and optional normal) deltas in bind space, applied
+    # before skinning as p + sum_m w_m * delta_m; default weights where no clip animates them
+    morph_targets: np.ndarray | None = None    # (M, V, 3) float32
+    morph_normals: np.ndarray | None = None    # (M, V, 3) float32 or None
+    morph_names: tuple = ()                     # (M,) str
+    morph_defaults: np.ndarray | None = None   # (M,) float32, zeros when None
 
     def __post_init__(self):
         p = np.ascontiguousarray(self.positions, np.float32)
@@ -38,6 +44,32 @@ class Mesh:
         object.__setattr__(self, "normals", np.ascontiguousarray(n, np.float32))
         if self.uvs is not None:
             object.__setattr__(self, "uvs", np.ascontiguousarray(self.uvs, np.float32))
+        if self.morph_targets is None:
+            if self.morph_normals is not None or self.morph_names or self.morph_defaults is not None:
+                raise DataError(f"mesh {self.name!r}: morph normals, names or defaults without morph targets")
+            object.__setattr__(self, "morph_defaults", np.zeros(0, np.float32))
+            return
+        d = np.ascontiguousarray(self.morph_targets, np.float32)
+        if d.ndim != 3 or d.shape[1:] != p.shape:
+            raise DataError(f"mesh {self.name!r}: morph targets have shape {d.shape}, expected (M, {len(p)}, 3)")
+        M = d.shape[0]
+        names = tuple(str(x) for x in self.morph_names) or tuple(f"target_{i}" for i in range(M))
+        w = np.zeros(M, np.float32) if self.morph_defaults is None else np.ascontiguousarray(self.morph_defaults, np.float32)
+        dn = None if self.morph_normals is None else np.ascontiguousarray(self.morph_normals, np.float32)
+        if len(names) != M or w.shape != (M,) or (dn is not None and dn.shape != d.shape):
+            raise DataError(f"mesh {self.name!r}: {M} morph targets but {len(names)} names, "
+                            f"defaults {w.shape}, normals {None if dn is None else dn.shape}")
+        for nm, a in (("morph targets", d), ("morph normals", dn), ("morph defaults", w)):
+            if a is not None and not np.isfinite(a).all():
+                raise DataError(f"mesh {self.name!r}: {nm} contain NaN or inf")
+        object.__setattr__(self, "morph_targets", d)
+        object.__setattr__(self, "morph_normals", dn)
+        object.__setattr__(self, "morph_names", names)
+        object.__setattr__(self, "morph_defaults", w)
+
+    @property
+    def num_morphs(self) -> int:
+        return 0 if self.morph_targets is None else self.morph_targets.shape[0]
 
     @property
     def num_vertices(self):
@@ -107,6 +139,22 @@ class Asset:
     skins: list = field(default_factory=list)
     source: str = ""
     meta: dict = field(default_factory=dict)
+
+    def morph_slices(self) -> list:
+        """Each mesh's columns in a clip's ``morph_weights`` (F, W): meshes in order, W = all targets."""
+        out, k = [], 0
+        for m in self.meshes:
+            out.append(slice(k, k + m.num_morphs))
+            k += m.num_morphs
+        return out
+
+    @property
+    def num_morphs(self) -> int:
+        return sum(m.num_morphs for m in self.meshes)
+
+    def morph_defaults(self) -> np.ndarray:
+        """(W,) default weights of every morph target, in ``morph_weights`` column order."""
+        return np.concatenate([m.morph_defaults for m in self.meshes] + [np.zeros(0, np.float32)])
 
     def clip(self, name=None):
         if not self.clips:

@@ -57,6 +57,9 @@ class Clip:
     rotations: np.ndarray
     scales: np.ndarray
     times: np.ndarray | None = None     # (F,) float64 key times in seconds, or None for uniform keys
+    # morph target weights at the same keys (lerped): (F, W), columns in Asset.morph_slices() order;
+    # None when the clip does not animate them (the meshes' default weights hold)
+    morph_weights: np.ndarray | None = None
 
     def __post_init__(self):
         t = np.ascontiguousarray(self.translations, np.float32)
@@ -100,6 +103,13 @@ class Clip:
                 raise DataError(f"clip {self.name!r}: more than two keys at one time")
             k.flags.writeable = False
             object.__setattr__(self, "times", k)
+        if self.morph_weights is not None:
+            w = np.ascontiguousarray(self.morph_weights, np.float32)
+            if w.ndim != 2 or w.shape[0] != F:
+                raise DataError(f"clip {self.name!r}: morph weights have shape {w.shape}, expected ({F}, W)")
+            if not np.isfinite(w).all():
+                raise DataError(f"clip {self.name!r}: morph weights contain NaN or inf")
+            object.__setattr__(self, "morph_weights", w)
 
     @property
     def num_frames(self) -> int:
@@ -139,7 +149,8 @@ class Clip:
 
     def nbytes(self) -> int:
         return (self.translations.nbytes + self.rotations.nbytes + self.scales.nbytes
-                + (0 if self.times is None else self.times.nbytes))
+                + (0 if self.times is None else self.times.nbytes)
+                + (0 if self.morph_weights is None else self.morph_weights.nbytes))
 
 
 class ClipBank:

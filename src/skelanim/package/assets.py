@@ -37,26 +37,33 @@ def clip_to_chunk(c):
     if hasattr(c, "to_chunk"):           # compressed clips know their own chunk
         return c.to_chunk()
     return "CLIP", c.name, arrays.encode("clip", {"translations": c.translations, "rotations": c.rotations,
-                                                  "scales": c.scales, "times": c.times}, {"fps": c.fps})
+                                                  "scales": c.scales, "times": c.times,
+                                                  "morph_weights": c.morph_weights}, {"fps": c.fps})
 
 
 def clip_from_payload(name, payload, where=None) -> Clip:
     meta, a = arrays.decode(payload, "clip", where)
     try:
-        return Clip(name, float(meta["fps"]), a["translations"], a["rotations"], a["scales"], a.get("times"))
+        return Clip(name, float(meta["fps"]), a["translations"], a["rotations"], a["scales"], a.get("times"),
+                    a.get("morph_weights"))
     except KeyError as e:
         raise FormatError(f"clip chunk {name!r} lacks {e}", where) from None
 
 
 def mesh_to_chunk(m: Mesh):
-    return "MESH", m.name, arrays.encode("mesh", {"positions": m.positions, "normals": m.normals, "uvs": m.uvs,
-                                                  "triangles": m.triangles}, {"group": m.group})
+    return "MESH", m.name, arrays.encode("mesh", {
+        "positions": m.positions, "normals": m.normals, "uvs": m.uvs, "triangles": m.triangles,
+        "morph_targets": m.morph_targets, "morph_normals": m.morph_normals,
+        "morph_defaults": m.morph_defaults if m.num_morphs else None,
+    }, {"group": m.group, **({"morph_names": list(m.morph_names)} if m.num_morphs else {})})
 
 
 def mesh_from_payload(name, payload, where=None) -> Mesh:
     meta, a = arrays.decode(payload, "mesh", where)
     try:
-        return Mesh(name, a["positions"], a["triangles"], a.get("normals"), a.get("uvs"), group=meta.get("group", ""))
+        return Mesh(name, a["positions"], a["triangles"], a.get("normals"), a.get("uvs"), group=meta.get("group", ""),
+                    morph_targets=a.get("morph_targets"), morph_normals=a.get("morph_normals"),
+                    morph_names=tuple(meta.get("morph_names", ())), morph_defaults=a.get("morph_defaults"))
     except KeyError as e:
         raise FormatError(f"mesh chunk {name!r} lacks {e}", where) from None
 
