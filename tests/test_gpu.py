@@ -85,3 +85,48 @@ def test_crowd_backend_gpu_equals_cpu(ctx, builtin):
         assert np.abs(fc.bones - fg.bones).max() < 1e-5
         np.testing.assert_allclose(fc.pose.translations, fg.pose.translations, atol=1e-5)
         assert (cpu.fading == gpu.fading).all()
+
+
+def _retimed(clip, seed, name):
+    """The clip's keys at irregular times with steps (duplicate times) inside and at the end."""
+    from skelanim.clip import Clip
+    F = clip.num_frames
+    gaps = np.random.default_rng(seed).uniform(0.005, 0.12, F - 1)
+    gaps[[2, F // 2, F - 2]] = 0.0
+    return Clip(name, clip.fps, clip.translations, clip.rotations, clip.scales,
+                times=np.concatenate([[0.0], np.cumsum(gaps)]))
+
+
+def _nonuniform_asset(builtin):
+    from skelanim.asset import Asset
+    clips = [_retimed(builtin.clips[0], 1, "nu_a"), builtin.clips[1], _retimed(builtin.clips[2], 2, "nu_b")]
+    return Asset(builtin.skeleton, clips, builtin.meshes, builtin.skins, source="builtin-retimed")
+
+
+@pytest.mark.parametrize("loop", [False, True])
+def test_gpu_key_search_equals_cpu_on_stepped_non_uniform_clips(ctx, builtin, loop):
+    a = _nonuniform_asset(builtin)
+    h = a.skeleton.height()
+    for c in (a.clips[0], a.clips[2]):
+        k = c.frame_times()
+        t = np.concatenate([np.random.default_rng(4).uniform(-0.3, 2.2 * c.duration, 200), k,
+                            (k[1:] + k[:-1]) / 2, [0.0, c.duration]])
+        cpu = bake(a, clip=c.name, times=t, loop=loop)
+        gpu = bake(a, clip=c.name, times=t, loop=loop, backend="gpu")
+        assert np.abs(cpu["world"] - gpu["world"]).max() < 1e-4 * h
+        assert np.abs(cpu["skinned"] - gpu["skinned"]).max() < 1e-4 * a.meshes[0].bbox_diagonal()
+
+
+def test_gpu_crowd_with_non_uniform_clips_equals_cpu(ctx, builtin):
+    a = _nonuniform_asset(builtin)
+    n = 60
+    rng = np.random.default_rng(7)
+    kw = dict(clip=rng.integers(0, 3, n), time=rng.uniform(0, 2, n), speed=rng.uniform(0.5, 1.5, n))
+    cpu = Crowd(a.skeleton, a.clips, n, **kw)
+    gpu = Crowd(a.skeleton, a.clips, n, backend="gpu", **kw)
+    for k in range(5):
+        if k == 1:
+            for c in (cpu, gpu):
+                c.crossfade_to(np.arange(n) % 2 == 0, duration=0.3, frozen=False)
+        fc, fg = cpu.update(0.07), gpu.update(0.07)
+        assert np.abs(fc.world - fg.world).max() < 1e-4 * a.skeleton.height()

@@ -111,11 +111,34 @@ def run(backend="cpu", quick=False):
         rows += cpu_rows(ch.skeleton, ch.clips[1:3], ns, "builtin", ch.meshes[0], ch.skins[0])
         sk67 = synthetic_skeleton()
         rows += cpu_rows(sk67, synthetic_clips(sk67), ns, "synthetic-67")
+        rows += key_search_rows(sk67, ns)
         rows += compressed_rows(ch, ns)
         rows += io_rows(quick)
     if backend in ("gpu", "all"):
         from .gpu.bench import gpu_rows
         rows += gpu_rows(quick=quick)
+    return rows
+
+
+def key_search_rows(sk, ns, frames=240):
+    """Sampling at random times, key search included (``ClipBank.sample``): a dense uniform clip
+    (direct index) vs the same keys at non-uniform times with steps (binary search per character)."""
+    uni = synthetic_clips(sk, n_clips=1, frames=frames)[0]
+    gaps = np.random.default_rng(2).uniform(0.2, 1.8, frames - 1) / uni.fps
+    gaps[::17] = 0.0                                   # some steps (two keys at one time)
+    keyed = Clip("keyed", uni.fps, uni.translations, uni.rotations, uni.scales,
+                 times=np.concatenate([[0.0], np.cumsum(gaps)]))
+    rows = []
+    for n in ns:
+        for stage, clip in (("sample_uniform_keys", uni), ("sample_nonuniform_keys", keyed)):
+            bank = ClipBank([clip])
+            ids = np.zeros(n, np.int64)
+            t = np.random.default_rng(n).uniform(0, clip.duration, n)
+            out = bank.sample(ids, t)
+            r = _row(stage, "cpu", n, sk.num_joints, 0, _best(lambda: bank.sample(ids, t, out=out)))
+            r["skeleton"] = "synthetic-67"
+            r["keys"] = frames
+            rows.append(r)
     return rows
 
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from .errors import DataError
 from .math import qnormalize, hemisphere_align
+from .runtime import _kernels
 
 __all__ = ["Clip", "ClipLike", "ClipBank", "wrap_time"]
 
@@ -205,7 +206,17 @@ class ClipBank:
         times = np.asarray(times, np.float64)
         if not np.isfinite(times).all():
             raise DataError("sample times contain NaN or inf")
-        t = wrap_time(times, self.durations[clip_ids], loop)
+        t = np.ascontiguousarray(wrap_time(times, self.durations[clip_ids], loop))
+        if t.ndim == 1 and _kernels.available():       # one pass: direct index or binary search per character
+            n = len(t)
+            f0, f1, a = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.float32)
+            _kernels.frame_coords(np.ascontiguousarray(clip_ids), t, self.frames, self.offsets, self.fps,
+                                  self.uniform, self.key_times, f0, f1, a)
+            return f0, f1, a
+        return self._frame_coords_numpy(clip_ids, t)
+
+    def _frame_coords_numpy(self, clip_ids, t):
+        """NumPy twin of the Numba key search (reference, and the path without Numba)."""
         nf = self.frames[clip_ids]
         base = self.offsets[clip_ids]
         if self.uniform.all():

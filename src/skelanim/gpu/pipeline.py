@@ -35,7 +35,9 @@ class GpuPipeline:
         self.buf = {
             0: c.buffer(_vec4(b.translations).tobytes()), 1: c.buffer(np.ascontiguousarray(b.rotations).tobytes()),
             2: c.buffer(_vec4(b.scales, 1.0).tobytes()),
-            3: c.buffer(np.stack([b.offsets, b.frames, b.fps, b.durations], 1).astype(np.float32).tobytes()),
+            3: c.buffer(np.stack([b.offsets, b.frames, np.where(b.uniform, b.fps, -1.0), b.durations],
+                                 1).astype(np.float32).tobytes()),
+            24: c.buffer(b.key_times.astype(np.float32).tobytes()),   # key search of non-uniform clips
             9: c.buffer(skeleton.parents.astype(np.int32).tobytes()),
             11: c.buffer(np.ascontiguousarray(skeleton.inverse_bind.transpose(0, 2, 1)).tobytes()),
             13: c.buffer(skeleton.first_child.astype(np.int32).tobytes()),
