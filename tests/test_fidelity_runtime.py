@@ -121,3 +121,162 @@ def test_numba_key_search_equals_numpy_twin():
         want = bank._frame_coords_numpy(ids, wrap_time(t, bank.durations[ids], loop))
         for g, w in zip(got, want):
             assert np.array_equal(g, w)
+
+
+# -- morph targets -------------------------------------------------------------------------------
+
+def _submesh(mesh, skin, lo, hi, name, group, M, seed, normals=True):
+    from skelanim.asset import Mesh, Skin
+    tri = mesh.triangles[(mesh.triangles >= lo).all(1) & (mesh.triangles < hi).all(1)] - lo
+    V = hi - lo
+    rng = np.random.default_rng(seed)
+    d = rng.normal(0, 0.02, (M, V, 3)) if M else None
+    dn = rng.normal(0, 0.3, (M, V, 3)) if (M and normals) else None
+    m = Mesh(name, mesh.positions[lo:hi], tri, mesh.normals[lo:hi], group=group, morph_targets=d, morph_normals=dn,
+             morph_defaults=rng.uniform(0, 0.5, M) if M else None)
+    return m, Skin(name, skin.joints[lo:hi], skin.weights[lo:hi])
+
+
+@pytest.fixture(scope="module")
+def morph_asset():
+    """The built-in character split into three meshes with 2, 3 and 1 morph targets (W = 6); the
+    first two form the baked group. Clips: 'walk' retimed non-uniformly (with steps) and animating
+    the weights, 'run' uniform with weights, 'idle' without (the defaults hold)."""
+    from skelanim.asset import Asset
+    from skelanim.builtin import character
+    b = character()
+    mesh, skin = b.meshes[0], b.skins[0]
+    parts = [_submesh(mesh, skin, 0, 3000, "a", "body", 2, 1), _submesh(mesh, skin, 3000, 6000, "b", "body", 3, 2, False),
+             _submesh(mesh, skin, 6000, 8404, "c", "", 1, 3)]
+    walk, run, idle = b.clip("walk"), b.clip("run"), b.clip("idle")
+    rng = np.random.default_rng(9)
+    F = walk.num_frames
+    gaps = rng.uniform(0.01, 0.08, F - 1)
+    gaps[[4, 17, F - 2]] = 0.0
+    walk_nu = Clip("walk", walk.fps, walk.translations, walk.rotations, walk.scales,
+                   times=np.concatenate([[0.0], np.cumsum(gaps)]), morph_weights=rng.uniform(-0.2, 1.2, (F, 6)))
+    run_w = Clip("run", run.fps, run.translations, run.rotations, run.scales,
+                 morph_weights=rng.uniform(0, 1, (run.num_frames, 6)))
+    return Asset(b.skeleton, [walk_nu, run_w, idle], [m for m, _ in parts], [s for _, s in parts], source="morph-test")
+
+
+def ref_weights(asset, clip, t, loop=False):
+    """Weights by the definition: lerp of the clip's weight keys at the key pair around t."""
+    if clip.morph_weights is None:
+        return asset.morph_defaults().astype(np.float64)
+    i0, i1, a = ref_key(clip.times if clip.times is not None else clip.frame_times(), t, loop)
+    W = clip.morph_weights.astype(np.float64)
+    return W[i0] + (W[i1] - W[i0]) * a
+
+
+def ref_morph_lbs(asset, mats, weights, first_only=True):
+    """Morph then skin, per mesh, written from the formulas (p + Σ w·Δ, then Σ wᵢ Mᵢ p)."""
+    pairs = asset.skinned_meshes()
+    if first_only:
+        pairs = [(m, s) for m, s in pairs if m.group == pairs[0][0].group]
+    slices = asset.morph_slices()
+    out = []
+    for m, s in pairs:
+        sl = slices[[x is m for x in asset.meshes].index(True)]
+        p = m.positions.astype(np.float64)
+        if m.num_morphs:
+            p = p + np.einsum("m,mvc->vc", weights[sl], m.morph_targets.astype(np.float64))
+        M = np.einsum("vk,vkrc->vrc", s.weights.astype(np.float64), mats[s.joints.astype(int)].astype(np.float64))
+        out.append(np.einsum("vrc,vc->vr", M[:, :3, :3], p) + M[:, :3, 3])
+    return np.concatenate(out)
+
+
+def test_morph_weights_sample_at_keys_and_between(morph_asset):
+    a = morph_asset
+    bank = ClipBank(a.clips, a.morph_defaults())
+    for ci, c in enumerate(a.clips):
+        t = probe_times(c, n=100)
+        got = bank.sample_morph_weights(np.full(len(t), ci), t, loop=False)
+        want = np.stack([ref_weights(a, c, x) for x in t])
+        assert np.abs(got - want).max() < 1e-5, c.name
+
+
+@pytest.mark.parametrize("backend", ["auto", "numpy"])
+def test_morph_then_lbs_matches_reference(morph_asset, backend):
+    from skelanim.runtime import pose_to_world, skinning_matrices, skin_lbs
+    from skelanim.runtime.morph import apply_morphs, asset_layout, clip_weights
+    a = morph_asset
+    c = a.clip("walk")
+    t = np.array([0.013, c.times[4], c.duration * 0.61, c.duration])
+    mats = skinning_matrices(a.skeleton, pose_to_world(a.skeleton, c.sample(t, loop=False)))
+    w = clip_weights(c, t, False, a.morph_defaults())
+    mesh, skin = a.merged_skin()
+    lay = asset_layout(a)
+    pos, nrm = apply_morphs(mesh.positions, mesh.normals, lay, w, backend=backend)
+    got, gn = skin_lbs(mats, pos, skin.joints, skin.weights, nrm, backend=backend)
+    diag = mesh.bbox_diagonal()
+    for n in range(len(t)):
+        want = ref_morph_lbs(a, mats[n], ref_weights(a, c, t[n]))
+        assert np.abs(got[n] - want).max() < 1e-5 * diag
+    # normals: n + Σ w·Δn on mesh "a" (which has normal deltas), "b" keeps its normals
+    ma = a.meshes[0]
+    na = ma.normals + np.einsum("m,mvc->vc", w[1, :2], ma.morph_normals)
+    np.testing.assert_allclose(nrm[1, :3000], na, atol=1e-5)
+    np.testing.assert_allclose(nrm[1, 3000:6000], a.meshes[1].normals, atol=1e-6)
+
+
+def test_bake_applies_morphs_and_keeps_the_contract(morph_asset, tmp_path):
+    import subprocess, sys
+    from pathlib import Path
+    from skelanim.bake import bake
+    from skelanim.runtime import skinning_matrices
+    a = morph_asset
+    for name in ("walk", "idle"):
+        c = a.clip(name)
+        t = probe_times(c, n=5)[:12]
+        t = t[(t >= 0) & (t <= c.duration)]
+        for method in ("lbs", "dqs"):
+            d = bake(a, clip=name, times=t, skinning=method)
+            assert d["morph_weights"].shape == (len(t), 6) and d["morph_weights"].dtype == np.float64
+            mats = skinning_matrices(a.skeleton, d["world"].astype(np.float32))
+            diag = a.merged_skin()[0].bbox_diagonal()
+            for n in range(len(t)):
+                w = ref_weights(a, c, t[n])
+                assert np.abs(d["morph_weights"][n] - w).max() < 1e-5
+                if method == "lbs":
+                    assert np.abs(d["skinned"][n] - ref_morph_lbs(a, mats[n], w)).max() < 1e-5 * diag
+            if method == "dqs":        # morphing moved the DQS mesh: differs from the unmorphed DQS skin
+                from skelanim.runtime import skin_dqs
+                mesh, skin = a.merged_skin()
+                plain = skin_dqs(mats, mesh.positions, skin.joints, skin.weights)
+                assert np.abs(d["skinned"] - plain).max() > 1e-3 * diag
+    out = tmp_path / "m.npz"
+    np.savez(out, **bake(a, clip="walk"))
+    tool = Path("/work/shared/tools/check-bake")
+    if not tool.exists():
+        pytest.skip("check-bake not found")
+    r = subprocess.run([sys.executable, str(tool), str(out)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+@pytest.mark.parametrize("frozen", [True, False])
+def test_morph_weights_cross_fade_like_joints(morph_asset, frozen):
+    from skelanim import Crowd
+    from skelanim.playback import Animator
+    a = morph_asset
+    anim = Animator(a.skeleton, a.clips, clip="walk", morph_defaults=a.morph_defaults())
+    crowd = Crowd(a.skeleton, a.clips, 3, clip=[0, 1, 2], morph_defaults=a.morph_defaults())
+    anim.update(0.21)
+    crowd.update(0.21)
+    ta = anim.controller.time
+    anim.crossfade_to("idle", duration=0.5, frozen=frozen)
+    crowd.crossfade_to([0, 1], clip=[2, 0], duration=0.5, frozen=frozen)
+    for k in range(3):
+        fr = anim.update(0.1)
+        fc = crowd.update(0.1)
+    f = anim.fade.factor
+    wa = ref_weights(a, a.clip("walk"), ta if frozen else ta + 0.3, loop=True)
+    wb = ref_weights(a, a.clip("idle"), anim.controller.time)
+    assert 0 < f < 1
+    np.testing.assert_allclose(fr.morph_weights[0], wa + (wb - wa) * f, atol=1e-5)
+    # the crowd: character 0 walk -> idle, 1 run -> walk, 2 idle alone
+    np.testing.assert_allclose(fc.morph_weights[0], fr.morph_weights[0], atol=1e-5)
+    wa1 = ref_weights(a, a.clip("run"), 0.21 if frozen else 0.51, loop=True)
+    wb1 = ref_weights(a, a.clip("walk"), 0.3, loop=True)
+    np.testing.assert_allclose(fc.morph_weights[1], wa1 + (wb1 - wa1) * f, atol=1e-5)
+    np.testing.assert_allclose(fc.morph_weights[2], a.morph_defaults(), atol=1e-6)

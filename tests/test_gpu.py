@@ -130,3 +130,82 @@ def test_gpu_crowd_with_non_uniform_clips_equals_cpu(ctx, builtin):
                 c.crossfade_to(np.arange(n) % 2 == 0, duration=0.3, frozen=False)
         fc, fg = cpu.update(0.07), gpu.update(0.07)
         assert np.abs(fc.world - fg.world).max() < 1e-4 * a.skeleton.height()
+
+
+from test_fidelity_runtime import morph_asset, ref_weights  # noqa: E402,F401  (shared fixture)
+
+
+def test_gpu_bake_with_morphs_equals_cpu(ctx, morph_asset):
+    a = morph_asset
+    diag = a.merged_skin()[0].bbox_diagonal()
+    for name in ("walk", "run", "idle"):
+        c = a.clip(name)
+        t = np.concatenate([np.random.default_rng(2).uniform(0, c.duration, 20), c.frame_times()[:8], [c.duration]])
+        cpu, gpu = bake(a, clip=name, times=t), bake(a, clip=name, times=t, backend="gpu")
+        assert np.abs(cpu["morph_weights"] - gpu["morph_weights"]).max() < 1e-5
+        assert np.abs(cpu["skinned"] - gpu["skinned"]).max() < 1e-4 * diag
+        assert np.abs(cpu["world"] - gpu["world"]).max() < 1e-4 * a.skeleton.height()
+
+
+def test_gpu_crowd_morph_weights_cross_fade_equals_cpu(ctx, morph_asset):
+    a = morph_asset
+    n = 30
+    rng = np.random.default_rng(5)
+    kw = dict(clip=rng.integers(0, 3, n), time=rng.uniform(0, 1, n), morph_defaults=a.morph_defaults())
+    cpu = Crowd(a.skeleton, a.clips, n, **kw)
+    gpu = Crowd(a.skeleton, a.clips, n, backend="gpu", **kw)
+    for k in range(4):
+        if k == 1:
+            for c in (cpu, gpu):
+                c.crossfade_to(np.arange(n) % 3 == 0, duration=0.4, frozen=True)
+                c.crossfade_to(np.arange(n) % 3 == 1, duration=0.4, frozen=False)
+        fc, fg = cpu.update(0.06), gpu.update(0.06)
+        assert fc.morph_weights is not None and fc.morph_weights.shape == (n, 6)
+        np.testing.assert_allclose(fc.morph_weights, fg.morph_weights, atol=1e-5)
+
+
+@pytest.mark.parametrize("method", ["lbs", "dqs"])
+def test_render_vertex_shaders_apply_morphs(ctx, morph_asset, method):
+    """The renderer's LBS / DQS vertex shaders, read back with transform feedback, against the CPU
+    morph + skinning of the whole drawn mesh (every mesh, as the renderer draws it)."""
+    import moderngl
+    from skelanim.render.renderer import SKIN_VS, DQS_VS
+    from skelanim.runtime import pose_to_world, skinning_matrices, skin_lbs, skin_dqs
+    from skelanim.runtime.morph import apply_morphs, asset_layout
+    from skelanim.runtime.skinning import dual_quaternions
+    a = morph_asset
+    mesh, skin = a.merged_skin(first_only=False)
+    lay = asset_layout(a, first_only=False)
+    c = a.clip("walk")
+    t = [c.duration * 0.43]
+    mats = skinning_matrices(a.skeleton, pose_to_world(a.skeleton, c.sample(t)))
+    w = c.sample_morph_weights(t, loop=False)
+    prog = ctx.program(vertex_shader=SKIN_VS if method == "lbs" else DQS_VS, varyings=["v_pos", "v_nrm"])
+    vbo = [ctx.buffer(mesh.positions.tobytes()), ctx.buffer(mesh.normals.tobytes()),
+           ctx.buffer(skin.joints.astype(np.int32).tobytes()), ctx.buffer(skin.weights.tobytes())]
+    vao = ctx.vertex_array(prog, [(vbo[0], "3f", "in_pos"), (vbo[1], "3f", "in_nrm"), (vbo[2], "4i", "in_joints"),
+                                  (vbo[3], "4f", "in_weights")])
+    if method == "lbs":
+        ctx.buffer(np.ascontiguousarray(mats[0].transpose(0, 2, 1)).tobytes()).bind_to_storage_buffer(0)
+    else:
+        ctx.buffer(dual_quaternions(mats[0]).astype(np.float32).tobytes()).bind_to_storage_buffer(2)
+    v4 = lambda x: np.concatenate([x, np.zeros((len(x), 1), np.float32)], 1).astype(np.float32).tobytes()
+    bufs = [ctx.buffer(w[0].astype(np.float32).tobytes()), ctx.buffer(v4(lay.deltas)), ctx.buffer(v4(lay.normal_deltas)),
+            ctx.buffer(lay.vinfo.tobytes())]
+    for k, b in enumerate(bufs):
+        b.bind_to_storage_buffer(3 + k)
+    prog["num_weights"].value = lay.num_weights
+    prog["view_proj"].write(np.eye(4, dtype=np.float32).tobytes())
+    out = ctx.buffer(reserve=mesh.num_vertices * 24)
+    ctx.simple_framebuffer((4, 4)).use()         # Mesa drops draws, transform feedback too, without one
+    vao.transform(out, mode=moderngl.POINTS, vertices=mesh.num_vertices)
+    gpu = np.frombuffer(out.read(), np.float32).reshape(-1, 6)
+    pos, nrm = apply_morphs(mesh.positions, mesh.normals, lay, w)
+    fn = skin_lbs if method == "lbs" else skin_dqs
+    cpu_p, cpu_n = fn(mats, pos, skin.joints, skin.weights, nrm)
+    assert np.abs(gpu[:, :3] - cpu_p[0]).max() < 1e-4 * mesh.bbox_diagonal()
+    gn = gpu[:, 3:] / np.linalg.norm(gpu[:, 3:], axis=1, keepdims=True)
+    cn = cpu_n[0] / np.linalg.norm(cpu_n[0], axis=1, keepdims=True)
+    assert np.abs(gn - cn).max() < 1e-3
+    plain = fn(mats, mesh.positions, skin.joints, skin.weights)[0]
+    assert np.abs(plain - cpu_p[0]).max() > 1e-3 * mesh.bbox_diagonal()     # the morphs do move it

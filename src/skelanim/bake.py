@@ -5,8 +5,12 @@ import numpy as np
 
 from .errors import UsageError
 from .runtime import pose_to_world, skinning_matrices, skin_lbs, skin_dqs
+from .runtime.morph import apply_morphs, asset_layout, clip_weights
 
 CONTRACT_KEYS = ("times", "joint_names", "parents", "world", "skinned", "clip", "source")
+# written besides the contract when the asset has morph targets: (F, W) float64 weights in
+# Asset.morph_slices() column order, the ones ``skinned`` was morphed with
+EXTRA_KEYS = ("morph_weights",)
 
 
 def bake_times(clip, fps=None, times=None, duration=None):
@@ -28,7 +32,8 @@ def bake_times(clip, fps=None, times=None, duration=None):
 def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", loop=False, skinning="lbs"):
     """Return the bake dict (see ``CONTRACT_KEYS``) for one clip of ``asset``.
 
-    ``skinning="dqs"`` uses dual-quaternion skinning (CPU backend)."""
+    ``skinning="dqs"`` uses dual-quaternion skinning (CPU backend). Morph targets are applied before
+    skinning, with the clip's weights at each time (the meshes' defaults where it animates none)."""
     if skinning not in ("lbs", "dqs"):
         raise UsageError(f"unknown skinning {skinning!r} (lbs, dqs)")
     if skinning == "dqs" and backend != "cpu":
@@ -38,20 +43,26 @@ def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", l
     sk = asset.skeleton
     if backend == "gpu":
         from .gpu import GpuAnimator
-        world, skinned = GpuAnimator.for_asset(asset).bake(c, t, loop=loop)
+        world, skinned, weights = GpuAnimator.for_asset(asset).bake(c, t, loop=loop)
     elif backend == "cpu":
         pose = c.sample(t, loop=loop)
         world = pose_to_world(sk, pose)
         skinned = None
+        weights = clip_weights(c, t, loop, asset.morph_defaults()) if asset.num_morphs else None
         ms = asset.merged_skin()
         if ms is not None:
             mesh, skin = ms
+            pos, lay = mesh.positions, asset_layout(asset)
+            if lay is not None:
+                pos, _ = apply_morphs(mesh.positions, mesh.normals, lay, weights)
             fn = skin_lbs if skinning == "lbs" else skin_dqs
-            skinned = fn(skinning_matrices(sk, world), mesh.positions, skin.joints, skin.weights)
+            skinned = fn(skinning_matrices(sk, world), pos, skin.joints, skin.weights)
     else:
         raise UsageError(f"unknown backend {backend!r} (cpu, gpu)")
     out = {"times": t, "joint_names": np.array(sk.names, dtype=str), "parents": sk.parents.astype(np.int64),
            "world": np.asarray(world, np.float64), "clip": np.array(c.name), "source": np.array(asset.source)}
     if skinned is not None:
         out["skinned"] = np.asarray(skinned, np.float64)
+    if weights is not None:
+        out["morph_weights"] = np.asarray(weights, np.float64)
     return out

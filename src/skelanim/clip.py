@@ -145,6 +145,16 @@ class Clip:
             object.__setattr__(self, "_bank", bank)
         return bank.sample(np.zeros(np.size(times), np.int64), np.atleast_1d(times), loop)
 
+    def sample_morph_weights(self, times, loop: bool = True):
+        """Morph weights (N, W) at clip-local times (N,), lerped at the same keys as the joints; None
+        when the clip animates none (the meshes' default weights hold)."""
+        if self.morph_weights is None:
+            return None
+        self.sample(np.zeros(0), loop)               # builds the cached one-clip bank
+        bank = self.__dict__["_bank"]
+        t = np.atleast_1d(np.asarray(times, np.float64))
+        return bank.sample_morph_weights(np.zeros(len(t), np.int64), t, loop)
+
     def to_dense(self) -> "Clip":
         return self
 
@@ -163,7 +173,9 @@ class ClipBank:
     single-character ``Animator`` samples directly.
     """
 
-    def __init__(self, clips):
+    def __init__(self, clips, morph_defaults=None):
+        """``morph_defaults`` (W,): the meshes' default morph weights, used for the frames of clips
+        that animate none (``Asset.morph_defaults()``; None: zeros, W from the clips)."""
         self.sources = list(clips)        # as given: compressed clips stay sampleable from their streams
         clips = [c.to_dense() for c in clips]
         if not clips:
@@ -188,6 +200,20 @@ class ClipBank:
         self.key_times = np.concatenate([c.frame_times() for c in clips])
         self._shift = np.concatenate([[0.0], np.cumsum(self.durations + 1.0)[:-1]])
         self._shifted_times = self.key_times + np.repeat(self._shift, self.frames)
+        # morph weight tracks of every clip, concatenated like the joints: (total frames, W) or None
+        widths = {c.morph_weights.shape[1] for c in clips if getattr(c, "morph_weights", None) is not None}
+        if morph_defaults is not None:
+            d = np.ascontiguousarray(morph_defaults, np.float32).reshape(-1)
+        else:
+            d = np.zeros(max(widths, default=0), np.float32)
+        if widths - {len(d)}:
+            raise DataError(f"clips animate {sorted(widths)} morph weights, the meshes have {len(d)} targets")
+        self.morph_defaults = d
+        self.morph_weights = None
+        if len(d):
+            self.morph_weights = np.ascontiguousarray(np.concatenate(
+                [c.morph_weights if getattr(c, "morph_weights", None) is not None
+                 else np.repeat(d[None], c.num_frames, 0) for c in clips]), np.float32)
 
     def __len__(self):
         return len(self.clips)
@@ -240,6 +266,31 @@ class ClipBank:
         alpha = np.minimum(np.maximum(alpha, 0.0), 1.0)
         alpha[nf == 1] = 0.0
         return base + i0, base + i1, alpha.astype(np.float32)
+
+    @property
+    def num_morph_weights(self) -> int:
+        return len(self.morph_defaults)
+
+    def morph_weights_at(self, coords, out=None):
+        """Morph weights (N, W) at frame coords from :meth:`frame_coords` (lerp), or None when W = 0."""
+        if self.morph_weights is None:
+            return None
+        f0, f1, a = coords
+        if out is None:
+            out = np.empty((len(f0), self.morph_weights.shape[1]), np.float32)
+        if _kernels.available():
+            _kernels.lerp_rows(self.morph_weights, np.asarray(f0, np.int64), np.asarray(f1, np.int64),
+                               np.asarray(a, np.float32), out)
+        else:
+            W = self.morph_weights
+            out[...] = W[f0] + (W[f1] - W[f0]) * np.asarray(a, np.float32)[:, None]
+        return out
+
+    def sample_morph_weights(self, clip_ids, times, loop=True, out=None):
+        """Morph weights (N, W) of per-character clips and times, or None when W = 0."""
+        if self.morph_weights is None:
+            return None
+        return self.morph_weights_at(self.frame_coords(clip_ids, times, loop), out)
 
     def sample(self, clip_ids, times, loop=True, out=None):
         from .runtime.sampling import sample_frames

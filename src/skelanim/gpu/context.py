@@ -30,10 +30,12 @@ def create_context(require=430):
 
 
 def shader_source(name: str) -> str:
-    """A compute shader with the version line and common.glsl prepended (package data)."""
+    """A compute shader with the version line and common.glsl prepended (package data); a line
+    ``// #include other.glsl`` is replaced by that file."""
     pkg = resources.files("skelanim.gpu") / "shaders"
     common = (pkg / "common.glsl").read_text()
-    body = (pkg / name).read_text()
+    body = "".join((pkg / ln.split()[-1]).read_text() if ln.startswith("// #include ") else ln
+                   for ln in (pkg / name).read_text().splitlines(keepends=True))
     lines = body.splitlines(keepends=True)
     k = next(i for i, ln in enumerate(lines) if ln.startswith("layout(local_size"))
     # common code comes after the work-group size so gl_WorkGroupSize is a constant there

@@ -13,7 +13,7 @@ from ..errors import DataError
 from .context import create_context, shader_source
 
 _PROGRAMS = ("animation.comp.glsl", "blend_animations.comp.glsl", "local_to_world.comp.glsl",
-             "orient_bones.comp.glsl", "skin.comp.glsl")
+             "orient_bones.comp.glsl", "skin.comp.glsl", "morph_weights.comp.glsl")
 
 
 def _vec4(a, fill=0.0):
@@ -24,10 +24,12 @@ def _vec4(a, fill=0.0):
 
 
 class GpuPipeline:
-    def __init__(self, skeleton, clips, mesh=None, skin=None, ctx=None):
+    def __init__(self, skeleton, clips, mesh=None, skin=None, ctx=None, morphs=None, morph_defaults=None):
+        """``morphs``: the mesh's :class:`~skelanim.runtime.morph.MorphLayout` (applied before skinning);
+        ``morph_defaults`` (W,): weights of clips that animate none (ignored when ``clips`` is a bank)."""
         self.ctx = ctx or create_context()
         self.skeleton = skeleton
-        self.bank = clips if isinstance(clips, ClipBank) else ClipBank(clips)
+        self.bank = clips if isinstance(clips, ClipBank) else ClipBank(clips, morph_defaults)
         self.J = skeleton.num_joints
         c = self.ctx
         self.programs = {name.split(".")[0]: c.compute_shader(shader_source(name)) for name in _PROGRAMS}
@@ -43,6 +45,16 @@ class GpuPipeline:
             13: c.buffer(skeleton.first_child.astype(np.int32).tobytes()),
             19: c.buffer(skeleton.scale_compensate.astype(np.int32).tobytes()),
         }
+        # morph weights: every clip's tracks (frames, W), sampled and blended per character
+        self.W = self.bank.num_morph_weights
+        wt = self.bank.morph_weights if self.W else np.zeros(1, np.float32)
+        self.buf[25] = c.buffer(np.ascontiguousarray(wt, np.float32).tobytes())
+        self.morphs = morphs if (morphs is not None and mesh is not None and skin is not None) else None
+        if self.morphs is not None and self.morphs.num_weights != self.W:
+            raise DataError(f"the mesh has {self.morphs.num_weights} morph targets, the clips {self.W} weights")
+        lay = self.morphs
+        self.buf[27] = c.buffer(_vec4(lay.deltas).tobytes() if lay is not None else bytes(16))
+        self.buf[29] = c.buffer(lay.vinfo.tobytes() if lay is not None else bytes(16))
         self.V = 0
         if mesh is not None and skin is not None:
             self.V = mesh.num_vertices
@@ -54,7 +66,7 @@ class GpuPipeline:
     def _ensure(self, n):
         if n == self.N:
             return
-        for k in (4, 5, 6, 7, 8, 10, 12, 14, 18):
+        for k in (4, 5, 6, 7, 8, 10, 12, 14, 18, 26):
             if k in self.buf:
                 self.buf[k].release()
         c, J = self.ctx, self.J
@@ -69,6 +81,7 @@ class GpuPipeline:
         self.buf[14] = c.buffer(reserve=n * J * 64)
         if self.V:
             self.buf[18] = c.buffer(reserve=n * self.V * 16)
+        self.buf[26] = c.buffer(reserve=max(n * self.W, 1) * 4)
         self.N = n
 
     def _bind(self):
@@ -113,15 +126,18 @@ class GpuPipeline:
         u = dict(num_joints=J, num_chars=n)
         self._run("animation", n * J, **u)
         self.ctx.memory_barrier()
+        if self.W:
+            self._run("morph_weights", n * self.W, num_weights=self.W, **u)
         if self.blending:
             self._run("blend_animations", n * J, **u)
-            self.ctx.memory_barrier()
+        self.ctx.memory_barrier()
         self._run("local_to_world", n, **u)
         self.ctx.memory_barrier()
         if orient:
             self._run("orient_bones", n * J, leaf_fraction=0.25, leaf_length=0.05, **u)
         if skin and self.V:
-            self._run("skin", n * self.V, local=128, num_vertices=self.V, **u)
+            self._run("skin", n * self.V, local=128, num_vertices=self.V,
+                      num_weights=self.W if self.morphs is not None else 0, **u)
         self.ctx.memory_barrier()
 
     def finish(self):
@@ -145,6 +161,12 @@ class GpuPipeline:
         a = np.frombuffer(self.buf[6].read(), np.float32).reshape(self.N, self.J, 3, 4)
         return Pose(a[..., 0, :3].copy(), a[..., 1, :].copy(), a[..., 2, :3].copy())
 
+    def read_morph_weights(self):
+        """(N, W) morph weights of every character (None when the clips have none)."""
+        if not self.W:
+            return None
+        return np.frombuffer(self.buf[26].read(), np.float32).reshape(self.N, self.W)
+
     def read_skinned(self):
         return np.frombuffer(self.buf[18].read(), np.float32).reshape(self.N, self.V, 4)[..., :3]
 
@@ -160,15 +182,19 @@ class GpuAnimator:
 
     def __init__(self, asset):
         self.asset = asset
+        from ..runtime.morph import asset_layout
         ms = asset.merged_skin()
         self.mesh, self.skin = ms if ms is not None else (None, None)
-        self.pipeline = GpuPipeline(asset.skeleton, asset.clips, self.mesh, self.skin)
+        self.pipeline = GpuPipeline(asset.skeleton, asset.clips, self.mesh, self.skin,
+                                    morphs=asset_layout(asset), morph_defaults=asset.morph_defaults())
 
     @classmethod
     def for_asset(cls, asset):
         return cls(asset)
 
     def bake(self, clip, times, loop=False):
+        """World matrices (F, J, 4, 4), skinned vertices (F, V, 3) or None and morph weights (F, W)
+        or None of ``clip`` at ``times``."""
         from ..clip import wrap_time
         idx = self.pipeline.bank.index(clip.name)
         t = wrap_time(np.asarray(times, np.float64), clip.duration, loop)
@@ -177,7 +203,8 @@ class GpuAnimator:
         p.dispatch(orient=False, skin=self.mesh is not None)
         world = p.read_world().copy()
         skinned = p.read_skinned().copy() if self.mesh is not None else None
-        return world, skinned
+        w = p.read_morph_weights()
+        return world, skinned, (None if w is None else w.copy())
 
     def crowd(self, crowd, orient=True, skin=False):
         """Evaluate a :class:`~skelanim.playback.Crowd`'s current state on the GPU (no time advance)."""

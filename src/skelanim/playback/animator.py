@@ -21,6 +21,7 @@ class Frame:
     world: np.ndarray       # (N, J, 4, 4)
     skinning: np.ndarray    # (N, J, 4, 4) = world @ inverse bind
     bones: np.ndarray | None  # (N, J, 4, 4) pyramid transforms, or None when not asked
+    morph_weights: np.ndarray | None = None   # (N, W) morph target weights (cross-faded), or None
 
 
 class CrossFade:
@@ -56,9 +57,11 @@ class CrossFade:
 
 
 class Animator:
-    def __init__(self, skeleton, clips, loop=LoopMode.REPEAT, clip: str | int | None = None):
+    def __init__(self, skeleton, clips, loop=LoopMode.REPEAT, clip: str | int | None = None, morph_defaults=None):
+        """``morph_defaults`` (W,): the meshes' default morph weights (``Asset.morph_defaults()``),
+        for clips that animate none; frames carry the sampled, cross-faded weights."""
         self.skeleton = skeleton
-        self.bank = clips if isinstance(clips, ClipBank) else ClipBank(clips)
+        self.bank = clips if isinstance(clips, ClipBank) else ClipBank(clips, morph_defaults)
         self.loop = LoopMode.parse(loop)
         self.playlist = Playlist(self.bank.names)
         if clip is not None:
@@ -131,14 +134,18 @@ class Animator:
 
     def evaluate(self, orient: bool = True) -> Frame:
         b = self._sample(self.clip_index, self.controller.time, 0)
+        w = self.bank.sample_morph_weights([self.clip_index], [self.controller.time], loop=False)
         if self.fade is not None:
             f = self.fade
             a = self._sample(f.from_clip, f.from_controller.time, 1)
             pose = blend2(a, b, f.factor)
+            if w is not None:       # morph weights cross-fade like the joints' tracks (lerp)
+                wa = self.bank.sample_morph_weights([f.from_clip], [f.from_controller.time], loop=False)
+                w = wa + (w - wa) * np.float32(f.factor)
             if f.done:
                 self.fade = None
         else:
             pose = b
         world = pose_to_world(self.skeleton, pose)
         return Frame(pose, world, skinning_matrices(self.skeleton, world),
-                     orient_bones(self.skeleton, world) if orient else None)
+                     orient_bones(self.skeleton, world) if orient else None, w)

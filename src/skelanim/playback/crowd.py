@@ -16,10 +16,12 @@ from .time_controller import LoopMode, advance_phase, phase_to_time
 
 
 class Crowd:
-    def __init__(self, skeleton, clips, n: int, clip=0, time=0.0, speed=1.0, loop=LoopMode.REPEAT, backend="cpu"):
-        """``backend="gpu"`` evaluates every frame with the compute-shader pipeline (and reads it back)."""
+    def __init__(self, skeleton, clips, n: int, clip=0, time=0.0, speed=1.0, loop=LoopMode.REPEAT, backend="cpu",
+                 morph_defaults=None):
+        """``backend="gpu"`` evaluates every frame with the compute-shader pipeline (and reads it back).
+        ``morph_defaults`` (W,): the meshes' default morph weights, for clips that animate none."""
         self.skeleton = skeleton
-        self.bank = clips if isinstance(clips, ClipBank) else ClipBank(clips)
+        self.bank = clips if isinstance(clips, ClipBank) else ClipBank(clips, morph_defaults)
         if n < 1:
             raise DataError(f"a crowd needs at least one character, got {n}")
         self.n = n
@@ -88,6 +90,7 @@ class Crowd:
             return self._evaluate_gpu(orient)
         buf = self._buffers()
         b = self.bank.sample(self.clip, self.times, loop=False, out=buf["pose"])
+        w = self.bank.sample_morph_weights(self.clip, self.times, loop=False, out=buf["w"])
         act = np.nonzero(self.fading)[0]
         k = len(act)
         if k:
@@ -100,10 +103,13 @@ class Crowd:
             mixed = blend2(a, bb, f, out=a)          # element-wise, so in place is safe
             for dst, src in zip(b, mixed):
                 dst[act] = src
+            if w is not None:       # morph weights cross-fade like the joints' tracks (lerp)
+                wa = self.bank.sample_morph_weights(self.fade_clip[act], ta, loop=False)
+                w[act] = wa + (w[act] - wa) * f[:, None].astype(np.float32)
             self.fading[act] = f < 1.0
         world = pose_to_world(self.skeleton, b, out=buf["world"])
         return Frame(b, world, skinning_matrices(self.skeleton, world, out=buf["skinning"]),
-                     orient_bones(self.skeleton, world) if orient else None)
+                     orient_bones(self.skeleton, world) if orient else None, w)
 
     def _buffers(self):
         if self._buf is None:
@@ -111,7 +117,8 @@ class Crowd:
             pose = lambda: Pose(np.empty((N, J, 3), np.float32), np.empty((N, J, 4), np.float32),
                                 np.empty((N, J, 3), np.float32))
             self._buf = {"pose": pose(), "a": pose(), "b": pose(), "world": np.empty((N, J, 4, 4), np.float32),
-                         "skinning": np.empty((N, J, 4, 4), np.float32)}
+                         "skinning": np.empty((N, J, 4, 4), np.float32),
+                         "w": np.empty((N, self.bank.num_morph_weights), np.float32)}
         return self._buf
 
     def _evaluate_gpu(self, orient):
@@ -119,8 +126,9 @@ class Crowd:
         if self._gpu is None:
             self._gpu = GpuPipeline(self.skeleton, self.bank)
         p = run_crowd(self._gpu, self, orient=orient)
+        w = p.read_morph_weights()
         frame = Frame(p.read_local(), p.read_world().copy(), p.read_skinning().copy(),
-                      p.read_bones().copy() if orient else None)
+                      p.read_bones().copy() if orient else None, None if w is None else w.copy())
         self.fading &= self.blend_factor < 1.0
         return frame
 

@@ -19,7 +19,7 @@ def _say(msg):
 def simulate(asset, clips, crossfade=0.5, frozen=True, fps=30.0, durations=None, start_time=0.0,
              backend="cpu"):
     """Play ``clips`` in order with cross-fades; returns a list of (Frame, caption)."""
-    anim = Animator(asset.skeleton, asset.clips, clip=clips[0])
+    anim = Animator(asset.skeleton, asset.clips, clip=clips[0], morph_defaults=asset.morph_defaults())
     anim.controller.seek(start_time)
     dt = 1.0 / fps
     out = []
@@ -51,8 +51,9 @@ def simulate(asset, clips, crossfade=0.5, frozen=True, fps=30.0, durations=None,
         p = gpu.pipeline
         p.upload_state(cb, tb, ca, ta, fac)
         p.dispatch(orient=True)
-        world, skinning, bones = p.read_world(), p.read_skinning(), p.read_bones()
-        out = [(Frame(None, world[i:i + 1], skinning[i:i + 1], bones[i:i + 1]), cap) for i, (_, cap) in enumerate(out)]
+        world, skinning, bones, w = p.read_world(), p.read_skinning(), p.read_bones(), p.read_morph_weights()
+        out = [(Frame(None, world[i:i + 1], skinning[i:i + 1], bones[i:i + 1], None if w is None else w[i:i + 1]), cap)
+               for i, (_, cap) in enumerate(out)]
     return out
 
 
@@ -63,7 +64,8 @@ def render_frames(asset, frames, size, show, skinning="lbs"):
     imgs = []
     step = max(len(frames) // 4, 1) if len(frames) >= 120 else 0
     for i, (f, cap) in enumerate(frames):
-        r.draw(f.skinning[0], f.bones[0], show=show)
+        r.draw(f.skinning[0], f.bones[0], show=show,
+               morph_weights=None if f.morph_weights is None else f.morph_weights[0])
         imgs.append(video.caption(r.read(), cap))
         if step and (i + 1) % step == 0 and i + 1 < len(frames):
             _say(f"  rendered {i + 1}/{len(frames)} frames")

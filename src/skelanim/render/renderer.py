@@ -10,18 +10,42 @@ import numpy as np
 from ..errors import BackendError, UsageError
 from .meshes import pyramid, grid
 
+# morph targets before skinning (runtime/morph.py's layout): p + sum_k w[first + k] * delta[base + k * stride]
+MORPH_GLSL = """
+layout(std430, binding = 3) readonly buffer MorphWeights { float morph_w[]; };
+layout(std430, binding = 4) readonly buffer MorphDeltas { vec4 morph_d[]; };     // position delta
+layout(std430, binding = 5) readonly buffer MorphNormals { vec4 morph_n[]; };    // normal delta
+layout(std430, binding = 6) readonly buffer MorphInfo { ivec4 morph_v[]; };      // base, stride, first, count
+uniform int num_weights;
+void morphed(out vec3 p, out vec3 nn) {
+    p = in_pos;
+    nn = in_nrm;
+    if (num_weights == 0) return;
+    ivec4 mi = morph_v[gl_VertexID];
+    for (int k = 0; k < mi.w; ++k) {
+        float w = morph_w[mi.z + k];
+        if (w == 0.0) continue;
+        int d = mi.x + k * mi.y;
+        p += w * morph_d[d].xyz;
+        nn += w * morph_n[d].xyz;
+    }
+}
+"""
 SKIN_VS = """
 #version 430
 in vec3 in_pos; in vec3 in_nrm; in ivec4 in_joints; in vec4 in_weights;
 layout(std430, binding = 0) readonly buffer SkinMats { mat4 skin_mat[]; };
 uniform mat4 view_proj;
 out vec3 v_nrm; out vec3 v_pos;
+""" + MORPH_GLSL + """
 void main() {
+    vec3 pos, nrm;
+    morphed(pos, nrm);
     mat4 m = in_weights.x * skin_mat[in_joints.x] + in_weights.y * skin_mat[in_joints.y]
            + in_weights.z * skin_mat[in_joints.z] + in_weights.w * skin_mat[in_joints.w];
-    vec4 p = m * vec4(in_pos, 1.0);
+    vec4 p = m * vec4(pos, 1.0);
     v_pos = p.xyz;
-    v_nrm = mat3(m) * in_nrm;
+    v_nrm = mat3(m) * nrm;
     gl_Position = view_proj * p;
 }
 """
@@ -32,7 +56,10 @@ layout(std430, binding = 2) readonly buffer DualQuats { vec4 dq[]; };   // per j
 uniform mat4 view_proj;
 out vec3 v_nrm; out vec3 v_pos;
 vec3 qrot(vec4 q, vec3 v) { return v + 2.0 * cross(q.xyz, cross(q.xyz, v) + q.w * v); }
+""" + MORPH_GLSL + """
 void main() {
+    vec3 pos, nrm;
+    morphed(pos, nrm);
     vec4 r0 = dq[2 * in_joints.x];
     vec4 br = vec4(0.0), bd = vec4(0.0);
     for (int k = 0; k < 4; ++k) {
@@ -45,8 +72,8 @@ void main() {
     float n = length(br);
     br /= n; bd /= n;
     vec3 t = 2.0 * (br.w * bd.xyz - bd.w * br.xyz + cross(br.xyz, bd.xyz));
-    v_pos = qrot(br, in_pos) + t;
-    v_nrm = qrot(br, in_nrm);
+    v_pos = qrot(br, pos) + t;
+    v_nrm = qrot(br, nrm);
     gl_Position = view_proj * vec4(v_pos, 1.0);
 }
 """
@@ -154,12 +181,21 @@ class Renderer:
         self.line_prog = c.program(vertex_shader=LINE_VS, fragment_shader=LINE_FS)
         ms = asset.merged_skin(first_only=False)
         self.skin_vao = None
+        self.morphs = None
         J = asset.skeleton.num_joints
         if ms is not None:
             mesh, skin = ms
             self.vbo = [c.buffer(mesh.positions.tobytes()), c.buffer(mesh.normals.tobytes()),
                         c.buffer(skin.joints.astype(np.int32).tobytes()), c.buffer(skin.weights.tobytes())]
             self.ibo = c.buffer(mesh.triangles.astype(np.uint32).tobytes())
+            from ..runtime.morph import asset_layout
+            self.morphs = asset_layout(asset, first_only=False)
+            if self.morphs is not None:
+                lay = self.morphs
+                vec4 = lambda a: np.concatenate([a, np.zeros((len(a), 1), np.float32)], 1).astype(np.float32)
+                self.morph_ssbo = [c.buffer(reserve=max(lay.num_weights, 1) * 4), c.buffer(vec4(lay.deltas).tobytes()),
+                                   c.buffer(vec4(lay.normal_deltas).tobytes()), c.buffer(lay.vinfo.tobytes())]
+                self.morph_defaults = asset.morph_defaults()
             self.skin_vao = c.vertex_array(self.skin_prog, [(self.vbo[0], "3f", "in_pos"), (self.vbo[1], "3f", "in_nrm"),
                                                             (self.vbo[2], "4i", "in_joints"), (self.vbo[3], "4f", "in_weights")],
                                            index_buffer=self.ibo)
@@ -200,8 +236,9 @@ class Renderer:
             g = g[:, [0, 2, 1]]
         self.grid_vao = self.ctx.vertex_array(self.line_prog, [(self.ctx.buffer(g.tobytes()), "3f", "in_pos")])
 
-    def draw(self, skinning, bones, show="both", viewport=None):
-        """Draw one character: skinning matrices (J,4,4) and bone pyramid matrices (J,4,4)."""
+    def draw(self, skinning, bones, show="both", viewport=None, morph_weights=None):
+        """Draw one character: skinning matrices (J,4,4) and bone pyramid matrices (J,4,4);
+        ``morph_weights`` (W,) morph the mesh before skinning (default: the meshes' defaults)."""
         import moderngl
         c = self.ctx
         if self.fbo is not None:
@@ -222,6 +259,12 @@ class Renderer:
                 from ..runtime.skinning import dual_quaternions
                 self.dq_ssbo.write(dual_quaternions(skinning).astype(np.float32).tobytes())
                 self.dq_ssbo.bind_to_storage_buffer(2)
+            if self.morphs is not None:
+                w = self.morph_defaults if morph_weights is None else np.asarray(morph_weights, np.float32)
+                self.morph_ssbo[0].write(np.ascontiguousarray(w, np.float32).tobytes())
+                for k, b in enumerate(self.morph_ssbo):
+                    b.bind_to_storage_buffer(3 + k)
+                self.skin_prog["num_weights"].value = self.morphs.num_weights
             self._use(self.skin_prog, self.skin_ssbo, 0, skinning, vp_bytes, (0.78, 0.62, 0.48), light)
             self.skin_vao.render(moderngl.TRIANGLES)
         if show in ("bones", "both") or self.skin_vao is None:

@@ -115,7 +115,7 @@ def view(a):
         from ..runtime import pose_to_world
         worlds = [pose_to_world(asset.skeleton, c.sample(np.linspace(0, c.duration, 12), loop=False)) for c in asset.clips]
         r.frame_bounds(np.concatenate(worlds))
-        anim = Animator(asset.skeleton, asset.clips)
+        anim = Animator(asset.skeleton, asset.clips, morph_defaults=asset.morph_defaults())
         state = {"show": 0, "drag": None, "frozen": True, "help": False, "shot": False}
         loops = [LoopMode.REPEAT, LoopMode.ONCE, LoopMode.PING_PONG]
 
@@ -192,7 +192,8 @@ def view(a):
             vp = (max(fw, 1), max(fh, 1))
             ctx.screen.use()
             show = SHOW[state["show"]]
-            r.draw(fr.skinning[0], fr.bones[0], show=show, viewport=vp)
+            r.draw(fr.skinning[0], fr.bones[0], show=show, viewport=vp,
+                   morph_weights=None if fr.morph_weights is None else fr.morph_weights[0])
             line = status_line(anim, show, state["frozen"])
             overlay.draw([line.removeprefix("skelanim | ").replace(" | ", "  |  ")], vp)
             if state["help"]:

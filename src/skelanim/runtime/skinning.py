@@ -28,32 +28,39 @@ def _check(mats, joints, weights):
 def skin_lbs(mats, positions, joints, weights, normals=None, backend="auto"):
     """Linear blend skinning of V vertices for N characters.
 
-    mats (N, J, 4, 4) skinning matrices; positions (V, 3); joints (V, K) int; weights (V, K)
-    normalized. Returns positions (N, V, 3) and, if given, normals (N, V, 3) (transformed by the
-    blended matrix and renormalized: exact for rotation and uniform scale).
+    mats (N, J, 4, 4) skinning matrices; positions (V, 3), or (N, V, 3) per character (morphed
+    meshes, see ``runtime.morph``); joints (V, K) int; weights (V, K) normalized. Returns positions
+    (N, V, 3) and, if given ((V, 3) or (N, V, 3)), normals (N, V, 3) (transformed by the blended
+    matrix and renormalized: exact for rotation and uniform scale).
     """
     mats = np.asarray(mats, np.float32)
     positions = np.asarray(positions, np.float32)
     joints = np.asarray(joints)
     weights = np.asarray(weights, np.float32)
     _check(mats, joints, weights)
-    N, V = mats.shape[0], positions.shape[0]
+    each = positions.ndim == 3
+    N, V = mats.shape[0], positions.shape[-2]
+    if each and positions.shape[0] != N:
+        raise DataError(f"per-character positions for {positions.shape[0]} characters, matrices for {N}")
     if backend != "numpy" and _kernels.available():
         op = np.empty((N, V, 3), np.float32)
         on = np.empty((N, V, 3), np.float32) if normals is not None else np.empty((1, 1, 3), np.float32)
         nrm = np.asarray(normals, np.float32) if normals is not None else positions
-        _kernels.skin(np.ascontiguousarray(mats), np.ascontiguousarray(positions), np.ascontiguousarray(nrm),
-                      np.ascontiguousarray(joints, np.int32), np.ascontiguousarray(weights),
-                      op, on, normals is not None)
+        if each:
+            nrm = np.broadcast_to(nrm, positions.shape)
+        kern = _kernels.skin_each if each else _kernels.skin
+        kern(np.ascontiguousarray(mats), np.ascontiguousarray(positions), np.ascontiguousarray(nrm),
+             np.ascontiguousarray(joints, np.int32), np.ascontiguousarray(weights), op, on, normals is not None)
         return (op, on) if normals is not None else op
     m34 = mats[:, :, :3, :]
     blended = np.zeros((N, V, 3, 4), np.float32)
     for k in range(joints.shape[1]):  # over the (at most 4) influence slots, not vertices
         blended += weights[None, :, k, None, None] * m34[:, joints[:, k]]
-    p = np.einsum("nvij,vj->nvi", blended[..., :3], positions) + blended[..., 3]
+    pv = np.broadcast_to(positions, (N, V, 3))
+    p = np.einsum("nvij,nvj->nvi", blended[..., :3], pv) + blended[..., 3]
     if normals is None:
         return p
-    nn = np.einsum("nvij,vj->nvi", blended[..., :3], np.asarray(normals, np.float32))
+    nn = np.einsum("nvij,nvj->nvi", blended[..., :3], np.broadcast_to(np.asarray(normals, np.float32), (N, V, 3)))
     nn /= np.maximum(np.linalg.norm(nn, axis=-1, keepdims=True), 1e-20)
     return p, nn
 
@@ -72,7 +79,7 @@ def dual_quaternions(mats):
 def skin_dqs(mats, positions, joints, weights, normals=None):
     """Dual-quaternion skinning (Kavan et al.): no candy-wrapper collapse at twisted joints.
 
-    Uses the rigid part of each skinning matrix (scale is ignored).
+    positions / normals (V, 3) or per character (N, V, 3). Uses the rigid part of each skinning matrix (scale is ignored).
     """
     mats = np.asarray(mats, np.float64)
     joints = np.asarray(joints)
@@ -90,7 +97,9 @@ def skin_dqs(mats, positions, joints, weights, normals=None):
     n = np.linalg.norm(br, axis=-1, keepdims=True)
     br, bd = br / n, bd / n
     trans = 2 * qmul(bd, qconj(br))[..., :3]
-    p = qrotate(br, np.asarray(positions, np.float64)[None]) + trans
+    pos = np.asarray(positions, np.float64)
+    p = qrotate(br, pos if pos.ndim == 3 else pos[None]) + trans        # (V, 3) or per character (N, V, 3)
     if normals is None:
         return p.astype(np.float32)
-    return p.astype(np.float32), qrotate(br, np.asarray(normals, np.float64)[None]).astype(np.float32)
+    nrm = np.asarray(normals, np.float64)
+    return p.astype(np.float32), qrotate(br, nrm if nrm.ndim == 3 else nrm[None]).astype(np.float32)
