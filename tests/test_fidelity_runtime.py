@@ -280,3 +280,161 @@ def test_morph_weights_cross_fade_like_joints(morph_asset, frozen):
     wb1 = ref_weights(a, a.clip("walk"), 0.3, loop=True)
     np.testing.assert_allclose(fc.morph_weights[1], wa1 + (wb1 - wa1) * f, atol=1e-5)
     np.testing.assert_allclose(fc.morph_weights[2], a.morph_defaults(), atol=1e-6)
+
+
+# -- compression of non-uniform clips ------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def compressed_walk(morph_asset):
+    from skelanim.compress import CompressionSettings, compress_clip
+    a = morph_asset
+    c = a.clip("walk")
+    out = {}
+    for label, st in (("budget", CompressionSettings(unit_cm=100.0, max_error_cm=0.05, refine=0)),
+                      ("t0.5", CompressionSettings(unit_cm=100.0, threshold_deg=0.5, budget_includes_keys=False,
+                                                   refine=0))):
+        out[label] = compress_clip(a.skeleton, c, st)
+    return a, c, out
+
+
+def _shell_error_at(skeleton, raw, lossy, t):
+    from skelanim.compress.error import object_space_error
+    return object_space_error(skeleton, raw.sample(t, loop=False), lossy.sample(t, loop=False), unit_cm=100.0)
+
+
+def test_compressed_non_uniform_clip_keeps_times_steps_and_weights(compressed_walk):
+    from skelanim.package.assets import clip_to_chunk
+    from skelanim.compress.clip import CompressedClip
+    a, c, out = compressed_walk
+    steps = np.nonzero(c.times[1:] == c.times[:-1])[0]
+    for label, (cc, rep) in out.items():
+        assert cc.times is not None and np.array_equal(cc.times, c.times) and cc.duration == c.duration
+        np.testing.assert_array_equal(cc.morph_weights, c.morph_weights)       # stored raw
+        for i in steps:                                                         # both keys of a step kept
+            assert i in cc.keys and i + 1 in cc.keys
+        # the package round trip is bit-exact
+        typ, name, payload = clip_to_chunk(cc)
+        back = CompressedClip.from_payload(name, payload)
+        t = probe_times(c, n=50)
+        for x, y in zip(back.sample(t), cc.sample(t)):
+            np.testing.assert_array_equal(x, y)
+        np.testing.assert_array_equal(back.times, c.times)
+        np.testing.assert_allclose(back.sample_morph_weights(t, loop=False), c.sample_morph_weights(t, loop=False),
+                                   atol=1e-6)
+        # steps stay steps: the jump at each step time matches the faithful clip's
+        for i in steps[:-1]:
+            tt = np.array([c.times[i] - 1e-7, c.times[i]])
+            jr = np.diff(c.sample(tt, loop=False).translations, axis=0)
+            jc = np.diff(cc.sample(tt, loop=False).translations, axis=0)
+            assert np.abs(jr).max() > 1e-3 and np.abs(jr - jc).max() < 1e-3
+        # the clip end is right-continuous like the dense clip (the last step's later key)
+        e = [cc.sample([c.duration], loop=False).translations, c.sample([c.duration], loop=False).translations]
+        assert np.abs(e[0] - e[1]).max() < 1e-3
+
+
+def test_compressed_non_uniform_error_at_keys_and_between(compressed_walk):
+    a, c, out = compressed_walk
+    cc, rep = out["budget"]
+    k = c.frame_times()
+    at_keys = _shell_error_at(a.skeleton, c, cc, k).max()
+    mids = (k[1:] + k[:-1]) / 2
+    between = _shell_error_at(a.skeleton, c, cc, np.concatenate([mids, np.random.default_rng(3).uniform(0, c.duration, 100)]))
+    assert at_keys <= 0.05 + 1e-9 and abs(rep["max_cm"] - at_keys) < 1e-6
+    assert between.max() <= 0.05                      # measured: between keys too, for this clip
+    assert rep["max_cm_between_keys"] <= 0.05
+    # the dense clip the compressed one decodes to keeps every key time, step and weight
+    d = cc.to_dense()
+    np.testing.assert_array_equal(d.times, c.times)
+    assert _shell_error_at(a.skeleton, c, d, k).max() <= 0.05 + 1e-6
+
+
+def test_animator_plays_compressed_non_uniform_clip_like_dense(compressed_walk):
+    from skelanim.playback import Animator
+    a, c, out = compressed_walk
+    cc = out["t0.5"][0]
+    ad = Animator(a.skeleton, [c], morph_defaults=a.morph_defaults())
+    ac = Animator(a.skeleton, [cc], morph_defaults=a.morph_defaults())
+    for _ in range(12):
+        fd, fc = ad.update(0.037), ac.update(0.037)
+        np.testing.assert_allclose(fd.morph_weights, fc.morph_weights, atol=1e-6)
+        want = cc.sample([ad.controller.time], loop=False)
+        np.testing.assert_allclose(fc.pose.translations, want.translations, atol=1e-6)
+
+
+def test_dropped_keyframes_on_non_uniform_keys_keep_steps_and_use_times(builtin):
+    """A smooth motion keyed at irregular times, with two steps: Xiao's selection drops in-between
+    keys (interpolating at their times, so a straight-line segment drops whatever its spacing) and
+    keeps both keys of each step."""
+    from skelanim.compress.codec import xiao_keys, keyed_clip
+    sk = builtin.skeleton
+    rng = np.random.default_rng(4)
+    F, J = 60, sk.num_joints
+    t = np.concatenate([[0.0], np.cumsum(rng.uniform(0.005, 0.05, F - 1))])
+    t[20], t[41] = t[19], t[40]                        # steps at keys 19/20 and 40/41
+    t[21:] = np.maximum.accumulate(t[21:])
+    # linear in time, two jumps: a large one and one too small (0.29°) for the 0.5° threshold to see
+    ang = 0.8 * t / t[-1] + (t >= t[20]) * 0.3 - (t >= t[41]) * 0.005
+    ang[19], ang[40] = 0.8 * t[19] / t[-1], 0.8 * t[40] / t[-1] + 0.3
+    R = np.broadcast_to(sk.rest_rotations, (F, J, 4)).copy()
+    R[:, 1] = np.stack([np.zeros(F), np.zeros(F), np.sin(ang / 2), np.cos(ang / 2)], -1)
+    T = np.broadcast_to(sk.rest_translations, (F, J, 3))
+    c = Clip("steps", 30.0, T, R, np.ones((F, J, 3)), times=t)
+    keys = xiao_keys(sk, c, 0.5)
+    assert {19, 20, 40, 41} <= set(keys.tolist())
+    assert len(keys) <= 8                              # the linear stretches are dropped
+    d = keyed_clip(c, keys)
+    np.testing.assert_array_equal(d.times, c.times)
+    x = probe_times(c, n=100)
+    assert np.abs(d.sample(x, loop=False).rotations - c.sample(x, loop=False).rotations).max() < 1e-4
+    for i in (19, 40):                                 # the jumps are exact
+        np.testing.assert_allclose(d.sample([t[i] - 1e-9, t[i]], loop=False).rotations,
+                                   c.sample([t[i] - 1e-9, t[i]], loop=False).rotations, atol=1e-6)
+
+
+# -- package -------------------------------------------------------------------------------------
+
+def test_package_round_trip_is_bit_exact_with_key_times_and_morphs(morph_asset, compressed_walk, tmp_path):
+    import struct
+    from skelanim.asset import Asset
+    from skelanim.errors import FormatError
+    from skelanim.package import Package, VERSION
+    from skelanim.package.assets import save_package, load_package
+    a = morph_asset
+    cc = compressed_walk[2]["t0.5"][0]
+    cc.name = "walk_z"
+    src = Asset(a.skeleton, a.clips + [cc], a.meshes, a.skins, source="morph-test")
+    p, p2 = tmp_path / "m.spu", tmp_path / "m2.spu"
+    save_package(src, p)
+    with Package.open(p) as pkg:
+        assert pkg.version == VERSION == 2
+    b = load_package(p)
+    for x, y in zip(src.clips[:3], b.clips[:3]):
+        for k in ("translations", "rotations", "scales", "times", "morph_weights"):
+            u, v = getattr(x, k), getattr(y, k)
+            assert (u is None and v is None) or (u.dtype == v.dtype and np.array_equal(u, v)), (x.name, k)
+    np.testing.assert_array_equal(b.clips[3].times, cc.times)
+    np.testing.assert_array_equal(b.clips[3].morph_weights, cc.morph_weights)
+    t = probe_times(cc, n=30)
+    for u, v in zip(b.clips[3].sample(t), cc.sample(t)):
+        np.testing.assert_array_equal(u, v)
+    for m, n in zip(src.meshes, b.meshes):
+        for k in ("positions", "morph_targets", "morph_normals", "morph_defaults"):
+            u, v = getattr(m, k), getattr(n, k)
+            assert (u is None and v is None) or np.array_equal(u, v), (m.name, k)
+        assert m.morph_names == n.morph_names
+    save_package(b, p2)
+    assert p.read_bytes() == p2.read_bytes()
+    # a version 1 package (written before key times and morphs: none of their arrays) still loads
+    from skelanim.builtin import character
+    old = tmp_path / "old.spu"
+    save_package(character(), old)
+    raw = bytearray(old.read_bytes())
+    struct.pack_into("<I", raw, 8, 1)
+    old.write_bytes(bytes(raw))
+    o = load_package(old)
+    assert all(c.uniform and c.morph_weights is None for c in o.clips) and o.num_morphs == 0
+    np.testing.assert_array_equal(o.clip("walk").rotations, character().clip("walk").rotations)
+    struct.pack_into("<I", raw, 8, 3)
+    old.write_bytes(bytes(raw))
+    with pytest.raises(FormatError, match="re-convert"):
+        load_package(old)

@@ -180,7 +180,7 @@ def sample_packed(times, cursor, kt, fps, every_frame, seg_starts,
         cursor[n] = i0
         i1 = min(i0 + 1, K - 1)
         span = kt[i1] - kt[i0]
-        alpha = 0.0
+        alpha = 1.0 if K > 1 else 0.0     # two keys at one time (a step at the clip end): the later
         if span > 0:
             alpha = min(max((t - kt[i0]) / span, 0.0), 1.0)
         a32 = np.float32(alpha)
@@ -218,9 +218,10 @@ class PackedTables:
         from .bits import unpack_bits
         d = clip.data
         J = clip.num_joints
-        self.kt = clip.keys / clip.fps
+        self.kt = np.ascontiguousarray(clip.key_times(), np.float64)
         self.fps = float(clip.fps)
-        self.every_frame = len(clip.keys) == clip.num_frames
+        # every key kept on a uniform grid: the interval is arithmetic; else the cursor / binary search
+        self.every_frame = len(clip.keys) == clip.num_frames and clip.uniform
         self.seg_starts = np.asarray(d["seg_starts"], np.int64)
         G = len(self.seg_starts) - 1
         nf = np.diff(self.seg_starts)

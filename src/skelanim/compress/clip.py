@@ -96,6 +96,11 @@ for _k in KINDS:
     SECTIONS += [(f"{_k}_clip_min", "<f4", (-1, 3)), (f"{_k}_clip_ext", "<f4", (-1, 3)),
                  (f"{_k}_seg_range", "|u1", ("G", -1, 6)), (f"{_k}_bits", "|u1", (-1,)),
                  (f"{_k}_stream", "|u1", (-1,))]
+# optional, after the 24 above (a clip with uniform keys and no morph weights stores none, and its
+# section table keeps 24 entries): the source's key times (F,), as float32 when that is exact (glTF
+# times are float32) else float64, the other one empty (both empty: uniform keys at fps); and its
+# morph weight tracks (F · W,) float32, stored raw at every source key
+EXTRA_SECTIONS = [("frame_times_f4", "<f4", (-1,)), ("frame_times_f8", "<f8", (-1,)), ("morph_weights", "<f4", (-1,))]
 
 
 def pack_sections(data) -> tuple[np.ndarray, list[int]]:
@@ -105,8 +110,9 @@ def pack_sections(data) -> tuple[np.ndarray, list[int]]:
     One blob instead of a typed array each saves ~25 array descriptions and their 16-byte alignment
     (~0.8 KB per clip), which matters for short clips."""
     parts, sizes, off = [], [], 0
-    for name, dt, _ in SECTIONS:
-        a = np.ascontiguousarray(data[name], dt)
+    extra = any(data.get(name) is not None and np.size(data[name]) for name, _, _ in EXTRA_SECTIONS)
+    for name, dt, _ in SECTIONS + (EXTRA_SECTIONS if extra else []):
+        a = np.ascontiguousarray(data[name] if data.get(name) is not None else np.zeros(0), dt)
         raw = a.tobytes()
         parts.append(raw + b"\0" * ((-len(raw)) % 4))
         sizes.append(int(a.size))
@@ -116,10 +122,11 @@ def pack_sections(data) -> tuple[np.ndarray, list[int]]:
 def unpack_sections(blob, sizes) -> dict:
     """Inverse of :func:`pack_sections`: read-only views into ``blob``; checks every length."""
     blob = np.asarray(blob, np.uint8)
-    if not isinstance(sizes, list) or len(sizes) != len(SECTIONS) or not all(isinstance(n, int) and n >= 0 for n in sizes):
+    if (not isinstance(sizes, list) or len(sizes) not in (len(SECTIONS), len(SECTIONS) + len(EXTRA_SECTIONS))
+            or not all(isinstance(n, int) and n >= 0 for n in sizes)):
         raise CompressionError("section table is damaged")
     out, off, G = {}, 0, None
-    for (name, dt, shape), n in zip(SECTIONS, sizes):
+    for (name, dt, shape), n in zip(SECTIONS + EXTRA_SECTIONS, sizes):
         nb = n * np.dtype(dt).itemsize
         if off + nb > len(blob):
             raise CompressionError(f"section {name} runs past the end of the payload")
@@ -128,6 +135,10 @@ def unpack_sections(blob, sizes) -> dict:
             G = n - 1
         shape = tuple(G if d == "G" else d for d in shape)
         inner = -int(np.prod(shape, dtype=np.int64))          # the product of the known dimensions
+        if name in dict((e[0], 1) for e in EXTRA_SECTIONS):
+            out[name] = np.array(a) if n else None             # aligned copies (float64 in a 4-aligned blob)
+            off += nb + (-nb) % 4
+            continue
         if inner <= 0 or n % inner:
             raise CompressionError(f"section {name} has {n} values, which do not fill shape {shape}")
         out[name] = a.reshape(shape)
@@ -154,6 +165,25 @@ class CompressedClip:
         if k[0] != 0 or k[-1] != self._num_frames - 1 or (np.diff(k) <= 0).any():
             raise CompressionError(f"compressed clip {name!r}: kept keys are damaged")
         self.keys = k
+        F = self._num_frames
+        ft = data.get("frame_times")
+        if ft is None:
+            ft = data.get("frame_times_f4") if data.get("frame_times_f4") is not None else data.get("frame_times_f8")
+        self.times = None           # the source's key times (F,), or None: uniform keys at fps
+        if ft is not None:
+            ft = np.array(ft, np.float64).reshape(-1)
+            if (ft.shape != (F,) or not np.isfinite(ft).all() or ft[0] != 0 or (np.diff(ft) < 0).any()
+                    or (F > 2 and (ft[2:] == ft[:-2]).any())):
+                raise CompressionError(f"compressed clip {name!r}: key times are damaged")
+            ft.flags.writeable = False
+            self.times = ft
+        mw = data.get("morph_weights")
+        self.morph_weights = None   # (F, W) float32 raw, or None
+        if mw is not None:
+            mw = np.array(mw, np.float32).reshape(-1)
+            if mw.size % F or not np.isfinite(mw).all():
+                raise CompressionError(f"compressed clip {name!r}: morph weights are damaged")
+            self.morph_weights = mw.reshape(F, -1)
 
     @property
     def num_frames(self):
@@ -164,11 +194,23 @@ class CompressedClip:
         return self._num_joints
 
     @property
+    def uniform(self) -> bool:
+        return self.times is None
+
+    @property
     def duration(self):
+        if self.times is not None:
+            return float(self.times[-1])
         return (self._num_frames - 1) / self.fps
 
     def frame_times(self):
+        if self.times is not None:
+            return self.times.copy()
         return np.arange(self._num_frames) / self.fps
+
+    def key_times(self):
+        """Times (K,) of the kept keys, in seconds."""
+        return self.keys / self.fps if self.times is None else self.times[self.keys]
 
     # -- decoding
     def _track(self, kind, K, J, seg_starts):
@@ -234,7 +276,7 @@ class CompressedClip:
 
     def _set_decoded(self, T, R, S):
         self._decoded = finish_keys(self.name, T, R, S)
-        self._key_times = self.keys / self.fps
+        self._key_times = self.key_times()
 
     def validate(self):
         """Check every table against the others (shapes, bit widths, stream lengths, finiteness)
@@ -301,21 +343,61 @@ class CompressedClip:
         kt = self._key_times
         i0 = np.clip(np.searchsorted(kt, t, side="right") - 1, 0, max(len(kt) - 2, 0))
         i1 = np.minimum(i0 + 1, len(kt) - 1)
-        span = np.where(kt[i1] > kt[i0], kt[i1] - kt[i0], 1.0)
-        a = np.clip((t - kt[i0]) / span, 0, 1).astype(np.float32)
-        return sample_frames(T, R, S, i0, i1, a)
+        span = kt[i1] - kt[i0]
+        a = np.where(span > 0, np.clip((t - kt[i0]) / np.where(span > 0, span, 1.0), 0, 1), 1.0)   # step: later key
+        return sample_frames(T, R, S, i0, i1, a.astype(np.float32))
+
+    def sample_morph_weights(self, times, loop=True):
+        """Morph weights (N, W) at clip-local times, lerped between the source keys (stored raw),
+        or None when the clip animates none."""
+        if self.morph_weights is None:
+            return None
+        kt = self.frame_times()
+        t = wrap_time(np.atleast_1d(np.asarray(times, np.float64)), self.duration, loop)
+        F = len(kt)
+        i0 = np.clip(np.searchsorted(kt, t, side="right") - 1, 0, max(F - 2, 0))
+        i1 = np.minimum(i0 + 1, F - 1)
+        span = kt[i1] - kt[i0]
+        a = np.where(span > 0, np.clip((t - kt[i0]) / np.where(span > 0, span, 1.0), 0, 1), 1.0)
+        a = np.where(F > 1, a, 0.0).astype(np.float32)[:, None]
+        W = self.morph_weights
+        return W[i0] + (W[i1] - W[i0]) * a
 
     def to_dense(self) -> Clip:
-        T, R, S = self.sample(self.frame_times(), loop=False)
-        return Clip(self.name, self.fps, T, R, S)
+        if self.times is None:
+            T, R, S = self.sample(self.frame_times(), loop=False)
+        else:
+            # by frame index (a step's two keys are distinct frames at one time): kept keys as
+            # decoded, dropped frames interpolated at their time between the kept keys around them
+            from ..runtime.sampling import sample_frames
+            Tk, Rk, Sk = self.decode_keys()
+            f = np.arange(self._num_frames)
+            K = len(self.keys)
+            i0 = np.clip(np.searchsorted(self.keys, f, side="right") - 1, 0, max(K - 2, 0))
+            i1 = np.minimum(i0 + 1, K - 1)
+            kt = self.key_times()
+            span = kt[i1] - kt[i0]
+            a = np.where(span > 0, np.clip((self.times - kt[i0]) / np.where(span > 0, span, 1.0), 0, 1),
+                         (f >= self.keys[i1]).astype(float))
+            T, R, S = sample_frames(Tk, Rk, Sk, i0, i1, a.astype(np.float32))
+        return Clip(self.name, self.fps, T, R, S, times=self.times, morph_weights=self.morph_weights)
 
     # -- package chunk
     def to_chunk(self):
         """CLPZ payload: one ``packed`` byte array holding every section (see :func:`pack_sections`)."""
-        blob, sizes = pack_sections(self.data)
+        blob, sizes = pack_sections(self._stored())
         return "CLPZ", self.name, arrays.encode("compressed_clip", {"packed": blob},
                                                 {"fps": self.fps, "num_frames": self._num_frames,
                                                  "num_joints": self._num_joints, **self.meta, "sizes": sizes})
+
+    def _stored(self):
+        d = {k: v for k, v in self.data.items() if not k.startswith("frame_times")}
+        t = self.times
+        f4 = t is not None and np.array_equal(t.astype(np.float32).astype(np.float64), t)
+        d["frame_times_f4"] = t if f4 else None
+        d["frame_times_f8"] = t if (t is not None and not f4) else None
+        d["morph_weights"] = self.morph_weights
+        return d
 
     def nbytes(self) -> int:
         return len(self.to_chunk()[2])

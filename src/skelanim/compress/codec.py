@@ -43,10 +43,18 @@ def xiao_keys(skeleton, clip, threshold_deg):
     interpolated from r and c, keeps every bone within ``threshold_deg`` of its real direction
     (θᵢ = acos(Bᵢ·B'ᵢ / |Bᵢ||B'ᵢ|)). When a bone misses, the frame before the candidate is kept and
     becomes the reference. The last frame is always kept; 0 keeps every frame.
+
+    With explicit key times the in-between frames are interpolated at their times, and both keys of
+    every step (two keys at one time) are kept: the jump stays exact.
     """
     F = clip.num_frames
     if threshold_deg <= 0 or F <= 2:
         return np.arange(F)
+    kt = clip.frame_times()
+    forced = np.zeros(F, bool)
+    same = kt[1:] == kt[:-1]
+    forced[1:] |= same
+    forced[:-1] |= same
     T, R, S = clip.translations, clip.rotations, clip.scales
     real = _bone_vectors(skeleton, Pose(T, R, S))
     rn = np.linalg.norm(real, axis=-1)
@@ -54,7 +62,7 @@ def xiao_keys(skeleton, clip, threshold_deg):
 
     def ok(r, c):
         k = np.arange(r + 1, c)
-        a = ((k - r) / (c - r)).astype(np.float32)[:, None, None]
+        a = ((kt[k] - kt[r]) / (kt[c] - kt[r])).astype(np.float32)[:, None, None]
         shape = (len(k),) + R.shape[1:]
         pose = Pose(T[r] + (T[c] - T[r]) * a, slerp(np.broadcast_to(R[r], shape), np.broadcast_to(R[c], shape), a),
                     S[r] + (S[c] - S[r]) * a)
@@ -67,7 +75,11 @@ def xiao_keys(skeleton, clip, threshold_deg):
     keys = [0]
     r, c = 0, 2
     while c < F:
-        if ok(r, c):
+        if forced[c - 1]:               # a step's key would be dropped: keep it
+            r = c - 1
+            keys.append(r)
+            c = r + 2
+        elif ok(r, c):
             c += 1
         else:
             r = c - 1
@@ -79,25 +91,32 @@ def xiao_keys(skeleton, clip, threshold_deg):
 
 
 def keyed_clip(clip, keys):
-    """The dense clip rebuilt from a subset of its frames (lerp T/S, slerp R between kept keys)."""
+    """The dense clip rebuilt from a subset of its frames (lerp T/S, slerp R between kept keys, at
+    the frames' times; a clip's key times and morph weights are kept as they are)."""
     from ..clip import Clip
     from ..runtime.sampling import sample_frames
     keys = np.asarray(keys)
     f = np.arange(clip.num_frames)
+    kt = clip.frame_times()
     i0 = np.clip(np.searchsorted(keys, f, side="right") - 1, 0, max(len(keys) - 2, 0))
     i1 = np.minimum(i0 + 1, len(keys) - 1)
-    span = np.where(keys[i1] > keys[i0], keys[i1] - keys[i0], 1)
-    a = np.clip((f - keys[i0]) / span, 0, 1).astype(np.float32)
+    t0, t1 = kt[keys[i0]], kt[keys[i1]]
+    span = np.where(t1 > t0, t1 - t0, 1)
+    a = np.where(t1 > t0, np.clip((kt - t0) / span, 0, 1), (f >= keys[i1]).astype(float)).astype(np.float32)
     T, R, S = (np.ascontiguousarray(x[keys]) for x in (clip.translations, clip.rotations, clip.scales))
     p = sample_frames(T, R, S, i0, i1, a)
-    return Clip(clip.name, clip.fps, *p)
+    return Clip(clip.name, clip.fps, *p, times=clip.times, morph_weights=clip.morph_weights)
 
 
 class _Analysis:
     """Per-joint lever arms and chain depths of a clip, for the error budget shares."""
 
     def __init__(self, skeleton, clip, settings):
-        self.raw_world = pose_to_world(skeleton, Pose(clip.translations, clip.rotations, clip.scales)).astype(np.float64)
+        # the raw poses where the error is measured: the frames, or, with explicit key times, the clip
+        # sampled at them (right-continuous: at a step both keys' times give the later key's pose)
+        pose = (Pose(clip.translations, clip.rotations, clip.scales) if clip.uniform
+                else clip.sample(clip.frame_times(), loop=False))
+        self.raw_world = pose_to_world(skeleton, pose).astype(np.float64)
         pos = self.raw_world[..., :3, 3]
         J = skeleton.num_joints
         p = skeleton.parents
@@ -250,6 +269,9 @@ class _Plan:
             qv = np.clip(qv, 0, levels).astype(np.int64)
             data[f"{kind}_bits"] = pack_bits(b.ravel(), 5)
             data[f"{kind}_stream"] = write_bits(qv, widths)
+        # key times and morph weight tracks of the source, raw (float64 / float32, every source key)
+        data["frame_times"] = self.clip.times
+        data["morph_weights"] = self.clip.morph_weights
         return CompressedClip(self.clip.name, self.clip.fps, self.clip.num_frames, self.clip.num_joints, data,
                               dict(self.meta))
 
@@ -376,14 +398,57 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
     cc, err = best
     if target is not clip:      # report the error against the raw clip
         err = measure_error(skeleton, clip, cc, settings.unit_cm, settings.shell_cm, analysis.raw_world)
+    between = error_between_keys(skeleton, clip, cc, settings)
     size = cc.nbytes()
-    raw = 40 * clip.num_joints * clip.num_frames
+    raw = raw_bytes(clip)
     report = {"clip": clip.name, "frames": clip.num_frames, "keys_kept": int(len(cc.keys)), "joints": clip.num_joints,
               "threshold_deg": cc.meta["threshold_deg"], "packing": cc.meta["packing"],
               "mean_bits": _mean_bits(cc), "bytes": size, "raw_bytes": raw, "ratio": raw / size,
               **{k: v for k, v in err.items() if k != "per_frame"}, "per_frame_error": err["per_frame"],
+              "max_cm_between_keys": between["max_cm"],
               "tried": tried}
     return cc, report
+
+
+def raw_bytes(clip):
+    """Bytes of the clip stored dense: 40 per joint and key (T, R, S as float32), plus its key times
+    (float64) and morph weights (float32) when it has them."""
+    n = 40 * clip.num_joints * clip.num_frames
+    if getattr(clip, "times", None) is not None:
+        n += 8 * clip.num_frames
+    if getattr(clip, "morph_weights", None) is not None:
+        n += clip.morph_weights.nbytes
+    return n
+
+
+class _AtTimes:
+    """A clip seen at other times: ``measure_error`` measures at ``frame_times()``."""
+
+    def __init__(self, clip, times):
+        self.clip, self.times = clip, times
+
+    def frame_times(self):
+        return self.times
+
+    def sample(self, times, loop=False):
+        return self.clip.sample(times, loop=loop)
+
+
+def probe_times(clip, n_random=64, seed=0):
+    """Times between the source keys: every midpoint between two keys at different times, and
+    seeded random times over the clip."""
+    kt = clip.frame_times()
+    mid = ((kt[1:] + kt[:-1]) / 2)[kt[1:] > kt[:-1]]
+    rnd = np.random.default_rng(seed).uniform(0, clip.duration, n_random if clip.duration > 0 else 0)
+    return np.sort(np.concatenate([mid, rnd]))
+
+
+def error_between_keys(skeleton, raw_clip, lossy_clip, settings):
+    """The error metric at :func:`probe_times` (between the source keys) instead of at them."""
+    t = probe_times(raw_clip)
+    if not len(t):
+        return {"max_cm": 0.0}
+    return measure_error(skeleton, _AtTimes(raw_clip, t), _AtTimes(lossy_clip, t), settings.unit_cm, settings.shell_cm)
 
 
 def _mean_bits(cc):

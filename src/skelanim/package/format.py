@@ -30,9 +30,13 @@ CHUNK_MAGIC = b"SKELCHK\0"
 
 
 class Version:
-    """Append-only format versions."""
+    """Append-only format versions. A reader reads every version up to its own."""
     INITIAL = 1          # header, TOC, aligned payloads, CRC-32 per payload
-    LATEST = 1
+    # CLIP: optional `times` (explicit key times, steps) and `morph_weights`; MESH: optional morph
+    # targets; CLPZ: optional key-time and morph-weight sections. Version 1 files have none of these
+    # and load as they are (uniform keys, no morphs).
+    KEY_TIMES_AND_MORPHS = 2
+    LATEST = 2
 
 
 VERSION = Version.LATEST
@@ -158,7 +162,8 @@ class Package:
         if magic != MAGIC:
             self._fail(f"not a .spu package (magic {bytes(magic)!r}, expected {MAGIC!r})")
         if version < 1 or version > VERSION:
-            self._fail(f"unsupported .spu version {version} (this skelanim reads 1..{VERSION})")
+            self._fail(f"unsupported .spu version {version} (this skelanim reads 1..{VERSION}; "
+                       "a newer skelanim wrote it: upgrade, or re-convert the source file with this one)")
         if total != len(d):
             self._fail(f"truncated or padded: header says {total} bytes, file has {len(d)}")
         if _HEADER.size + toc_len > len(d):
