@@ -36,22 +36,42 @@ def test_bit_stream_rejects_bad_input():
         read_bits(np.zeros(8, np.uint8), np.array([25]))
 
 
-def reference_error(skeleton, raw, lossy, unit_cm, shell_cm=3.0):
-    """Independent per-joint loop (test only): virtual vertices at shell_cm on each local axis."""
+def _reference_worlds(skeleton, raw, lossy):
     from skelanim.math import trs_to_mat
-    worst = 0.0
     t = raw.frame_times()
-    for pose_r, pose_l in ((raw.sample(t, loop=False), lossy.sample(t, loop=False)),):
-        Lr = trs_to_mat(*[np.asarray(x, np.float64) for x in pose_r])
-        Ll = trs_to_mat(*[np.asarray(x, np.float64) for x in pose_l])
-        Wr, Wl = np.empty_like(Lr), np.empty_like(Ll)
-        for j, p in enumerate(skeleton.parents):
-            Wr[:, j] = Lr[:, j] if p < 0 else Wr[:, p] @ Lr[:, j]
-            Wl[:, j] = Ll[:, j] if p < 0 else Wl[:, p] @ Ll[:, j]
-        for ax in range(3):
-            v = np.zeros(4); v[ax] = shell_cm / unit_cm; v[3] = 1
-            worst = max(worst, float(np.linalg.norm((Wr @ v - Wl @ v)[..., :3], axis=-1).max()))
+    Lr = trs_to_mat(*[np.asarray(x, np.float64) for x in raw.sample(t, loop=False)])
+    Ll = trs_to_mat(*[np.asarray(x, np.float64) for x in lossy.sample(t, loop=False)])
+    Wr, Wl = np.empty_like(Lr), np.empty_like(Ll)
+    for j, p in enumerate(skeleton.parents):
+        Wr[:, j] = Lr[:, j] if p < 0 else Wr[:, p] @ Lr[:, j]
+        Wl[:, j] = Ll[:, j] if p < 0 else Wl[:, p] @ Ll[:, j]
+    return Wr, Wl
+
+
+def reference_error(skeleton, raw, lossy, unit_cm, shell_cm=3.0):
+    """Independent per-joint loop (test only): virtual vertices at shell_cm on each local axis (ACL)."""
+    Wr, Wl = _reference_worlds(skeleton, raw, lossy)
+    worst = 0.0
+    for ax in range(3):
+        v = np.zeros(4); v[ax] = shell_cm / unit_cm; v[3] = 1
+        worst = max(worst, float(np.linalg.norm((Wr @ v - Wl @ v)[..., :3], axis=-1).max()))
     return worst * unit_cm
+
+
+def reference_ball_bound(skeleton, raw, lossy, unit_cm, shell_cm=3.0):
+    """|Δt| + ‖ΔA‖₂·r with NumPy's SVD (test only), and the largest error at the joint origins and at
+    random points inside the shell ball (which the bound must cover)."""
+    Wr, Wl = _reference_worlds(skeleton, raw, lossy)
+    D = Wr - Wl
+    r = shell_cm / unit_cm
+    bound = np.linalg.norm(D[..., :3, 3], axis=-1) + np.linalg.svd(D[..., :3, :3], compute_uv=False)[..., 0] * r
+    origin = np.linalg.norm(D[..., :3, 3], axis=-1)
+    rng = np.random.default_rng(5)
+    p = rng.normal(size=(64, 3))
+    p *= (rng.random((64, 1)) ** (1 / 3)) * r / np.linalg.norm(p, axis=1, keepdims=True)   # uniform in the ball
+    pts = np.einsum("fjab,kb->fjka", D[..., :3, :3], p) + D[..., None, :3, 3]
+    inside = np.linalg.norm(pts, axis=-1).max(-1)
+    return bound.max() * unit_cm, origin * unit_cm, inside * unit_cm, bound * unit_cm
 
 
 def test_threshold_zero_keeps_every_frame_and_larger_drops(builtin):
@@ -69,7 +89,14 @@ def test_budget_is_met_and_measured_independently(builtin, packing, budget):
         cc, rep = compress_clip(builtin.skeleton, c, CompressionSettings(max_error_cm=budget, unit_cm=100.0,
                                                                          quat_packing=packing, refine=1))
         assert rep["max_cm"] <= budget
-        assert reference_error(builtin.skeleton, c, cc, 100.0) == pytest.approx(rep["max_cm"], rel=1e-3, abs=1e-6)
+        # the reported bound is the independent SVD bound; ACL's figure is reported beside it
+        bound, origin, inside, per = reference_ball_bound(builtin.skeleton, c, cc, 100.0)
+        assert bound == pytest.approx(rep["max_cm"], rel=1e-3, abs=1e-6)
+        assert reference_error(builtin.skeleton, c, cc, 100.0) == pytest.approx(rep["acl_max_cm"], rel=1e-3, abs=1e-6)
+        assert rep["acl_max_cm"] <= rep["max_cm"]
+        # a guarantee: the joint origin and every point inside the shell ball are within the bound
+        assert (origin <= per * (1 + 1e-9)).all() and (inside <= per * (1 + 1e-9)).all()
+        assert inside.max() <= budget and origin.max() <= budget
         assert rep["ratio"] > 2
         assert rep["bytes"] == cc.nbytes()
 

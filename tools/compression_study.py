@@ -39,8 +39,8 @@ def main(root):
     print()
     print("### Full codec, 0.01 cm budget (ACL's default precision), every BVH and FBX clip\n")
     print("Units: BVH 1 cm per unit unless said (CMU cgspeed files: 5.644), FBX from the file.\n")
-    print("| file | clip | frames × joints | unit cm | keys kept | bits / component | packing | bytes | ratio | max cm | p99 cm | seconds |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| file | clip | frames × joints | unit cm | keys kept | bits / component | packing | bytes | ratio | max cm (bound) | ACL max cm | p99 cm (bound) | seconds |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     files = sorted((root / "bvh").glob("*.bvh")) + sorted((root / "fbx").glob("*.fbx"))
     for f in files:
         with warnings.catch_warnings():
@@ -55,7 +55,7 @@ def main(root):
             cc, r = compress_clip(asset.skeleton, clip, CompressionSettings(unit_cm=unit, max_error_cm=0.01))
             dt = time.perf_counter() - t0
             print(f"| {f.name} | {clip.name} | {clip.num_frames} × {clip.num_joints} | {unit:g} | {r['keys_kept']} | "
-                  f"{r['mean_bits']:.2f} | {r['packing']} | {r['bytes']} | {r['ratio']:.2f} | {r['max_cm']:.4f} | "
+                  f"{r['mean_bits']:.2f} | {r['packing']} | {r['bytes']} | {r['ratio']:.2f} | {r['max_cm']:.4f} | {r['acl_max_cm']:.4f} | "
                   f"{r['p99_cm']:.4f} | {dt:.1f} |")
             sys.stdout.flush()
 

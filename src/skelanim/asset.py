@@ -140,6 +140,19 @@ class Asset:
     source: str = ""
     meta: dict = field(default_factory=dict)
 
+    def __post_init__(self):
+        # clips are stamped with the skeleton they belong to; a clip stamped by another skeleton
+        # (different joint names or parents, even with the same joint count) is refused
+        from .skeleton import signature_mismatch
+        sig = self.skeleton.signature
+        for c in self.clips:
+            own = getattr(c, "skeleton_signature", None)
+            why = signature_mismatch(own, sig)
+            if why:
+                raise DataError(f"clip {c.name!r} belongs to another skeleton ({why})", self.source or None)
+            if own is None:
+                object.__setattr__(c, "skeleton_signature", sig)
+
     def morph_slices(self) -> list:
         """Each mesh's columns in a clip's ``morph_weights`` (F, W): meshes in order, W = all targets."""
         out, k = [], 0

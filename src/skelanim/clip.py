@@ -153,6 +153,20 @@ class Clip:
                 + (0 if self.morph_weights is None else self.morph_weights.nbytes))
 
 
+def _check_skeleton(clips, skeleton=None):
+    """Refuse clips stamped with different skeletons (``clip.skeleton_signature``, set by Asset)."""
+    from .skeleton import signature_mismatch
+    ref = None if skeleton is None else skeleton.signature
+    for c in clips:
+        sig = getattr(c, "skeleton_signature", None)
+        if sig is None:
+            continue
+        why = signature_mismatch(sig, ref)
+        if why:
+            raise DataError(f"clip {c.name!r} belongs to another skeleton ({why})")
+        ref = sig
+
+
 class ClipBank:
     """Several clips of one skeleton concatenated frame-wise, sampled per character in one gather.
 
@@ -162,11 +176,14 @@ class ClipBank:
     single-character ``Animator`` samples directly.
     """
 
-    def __init__(self, clips):
+    def __init__(self, clips, skeleton=None):
         self.sources = list(clips)        # as given: compressed clips stay sampleable from their streams
-        clips = [c.to_dense() for c in clips]
-        if not clips:
+        if not self.sources:
             raise DataError("a clip bank needs at least one clip")
+        _check_skeleton(self.sources, skeleton)
+        clips = [c.to_dense() for c in clips]
+        if skeleton is not None and clips[0].num_joints != skeleton.num_joints:
+            raise DataError(f"clip {clips[0].name!r} has {clips[0].num_joints} joints, the skeleton {skeleton.num_joints}")
         J = {c.num_joints for c in clips}
         if len(J) != 1:
             raise DataError(f"clips have different joint counts {sorted(J)}")

@@ -9,11 +9,21 @@ from .errors import SkelanimError, FormatError, ImporterError
 SUFFIXES = (".bvh", ".gltf", ".glb", ".fbx", ".spu")
 
 
-def load(source=None, fps: float | None = None, clips=None):
+def load(source=None, fps: float | None = None, clips=None, end_sites: bool = False):
     """Load ``source`` (None or "builtin" for the built-in character).
 
-    ``fps`` resamples imported clips (FBX, glTF); ``clips`` keeps only the named clips.
+    ``fps`` resamples every clip to that uniform rate, whatever the format (FBX and glTF sample
+    their curves at it, BVH, packages and the built-in character resample their keys with
+    :func:`skelanim.resample.resample_clip`); ``clips`` keeps only the named clips;
+    ``end_sites=True`` (BVH only) adds the End Sites as joints.
     """
+    if fps is not None:
+        import math
+        if not (isinstance(fps, (int, float)) and math.isfinite(fps) and fps > 0):
+            raise SkelanimError(f"frame rate {fps!r} is not a positive number", source)
+    if end_sites and (source is None or Path(str(source)).suffix.lower() != ".bvh"):
+        raise SkelanimError("end_sites=True applies to BVH files only", source)
+    resampled = False
     if source is None or str(source) == "builtin":
         from .builtin import character
         asset = character()
@@ -27,13 +37,16 @@ def load(source=None, fps: float | None = None, clips=None):
         try:
             if ext == ".bvh":
                 from .offline.bvh import load_bvh
-                asset = load_bvh(path)
+                asset = load_bvh(path, fps=fps, end_sites=end_sites)
+                resampled = True
             elif ext in (".gltf", ".glb"):
                 from .offline.gltf import load_gltf
                 asset = load_gltf(path, fps=fps)
+                resampled = True
             elif ext == ".fbx":
                 from .offline.fbx import load_fbx
                 asset = load_fbx(path, fps=fps)
+                resampled = True
             elif ext == ".spu":
                 from .package.assets import load_package
                 asset = load_package(path)
@@ -43,6 +56,11 @@ def load(source=None, fps: float | None = None, clips=None):
             raise e.with_path(path)
         except (MemoryError, RecursionError) as e:
             raise ImporterError(f"could not import: {type(e).__name__}", path) from e
+    if fps is not None and not resampled:          # builtin and packages: resample the keys
+        from .asset import Asset
+        from .resample import resample_clip
+        asset = Asset(asset.skeleton, [resample_clip(c, fps) for c in asset.clips], asset.meshes, asset.skins,
+                      asset.source, dict(asset.meta))
     if clips:
         from .asset import Asset
         keep = [asset.clip(n) for n in clips]

@@ -8,7 +8,21 @@ import numpy as np
 from .errors import HierarchyError, DataError
 from .math import trs_to_mat, invert_affine
 
-__all__ = ["Skeleton", "sort_parent_first", "depth_levels"]
+__all__ = ["Skeleton", "sort_parent_first", "depth_levels", "signature_mismatch"]
+
+
+def signature_mismatch(a, b) -> str | None:
+    """Why two skeleton signatures (``Skeleton.signature``) differ, or None when they are equal."""
+    if a is None or b is None or a == b:
+        return None
+    (na, pa), (nb, pb) = a, b
+    if len(na) != len(nb):
+        return f"{len(na)} joints vs {len(nb)}"
+    for j, (x, y) in enumerate(zip(na, nb)):
+        if x != y:
+            return f"joint {j} is {x!r} vs {y!r}"
+    j = next(j for j, (x, y) in enumerate(zip(pa, pb)) if x != y)
+    return f"joint {na[j]!r} has parent {pa[j]} vs {pb[j]}"
 
 
 def sort_parent_first(parents, names=None, path=None) -> np.ndarray:
@@ -155,6 +169,17 @@ class Skeleton:
             return self.names.index(name)
         except ValueError:
             raise DataError(f"no joint named {name!r}") from None
+
+    @property
+    def signature(self) -> tuple:
+        """(names, parents) as tuples: what a clip must match to play on this skeleton. Clips are
+        stamped with it (``clip.skeleton_signature``) when an :class:`~skelanim.asset.Asset` takes
+        them, so a clip of another skeleton with the same joint count is refused."""
+        sig = self.__dict__.get("_signature")
+        if sig is None:
+            sig = (tuple(self.names), tuple(int(p) for p in self.parents))
+            object.__setattr__(self, "_signature", sig)
+        return sig
 
     @property
     def compensates_scale(self) -> bool:

@@ -27,7 +27,7 @@ class GpuPipeline:
     def __init__(self, skeleton, clips, mesh=None, skin=None, ctx=None):
         self.ctx = ctx or create_context()
         self.skeleton = skeleton
-        self.bank = clips if isinstance(clips, ClipBank) else ClipBank(clips)
+        self.bank = clips if isinstance(clips, ClipBank) else ClipBank(clips, skeleton)
         self.J = skeleton.num_joints
         c = self.ctx
         self.programs = {name.split(".")[0]: c.compute_shader(shader_source(name)) for name in _PROGRAMS}

@@ -2,8 +2,15 @@
 then MOTION with one row of channel values per frame.
 
 Any rotation order per joint (the order of its rotation channels: R = R_c1 · R_c2 · R_c3), 3 or
-6 channels (position channels replace the OFFSET). End Sites are not joints (their offsets are kept
-in ``meta["end_sites"]``). A frame count that disagrees with the data rows is tolerated with a warning.
+6 channels (position channels replace the OFFSET). End Sites are not joints by default (their offsets
+are kept in ``meta["end_sites"]``); ``end_sites=True`` adds each as a joint named ``<parent>_End``
+without channels (toe tips and head tops, for contact detection). A frame count that disagrees with
+the data rows is tolerated with a warning.
+
+Frame rate: the written ``Frame Time`` is rounded (``0.0083333`` is 120.00048 fps); the rate is
+snapped to the whole (or NTSC) rate whose frame time rounds to the written digits
+(:func:`skelanim.resample.snap_frame_rate`), and ``meta["frame_time"]`` keeps the written value.
+``fps`` resamples the clip to that rate (any ratio).
 """
 from __future__ import annotations
 
@@ -17,22 +24,23 @@ from ..asset import Asset
 from ..clip import Clip
 from ..errors import ImporterError
 from ..math import quat_from_euler
+from ..resample import resample_clip, snap_frame_rate
 from ..skeleton import Skeleton
 
 _ROT = {"xrotation": "X", "yrotation": "Y", "zrotation": "Z"}
 _POS = {"xposition": 0, "yposition": 1, "zposition": 2}
 
 
-def load_bvh(path) -> Asset:
+def load_bvh(path, fps=None, end_sites=False) -> Asset:
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8", errors="replace")
     except OSError as e:
         raise ImporterError(f"cannot read: {e.strerror}", path) from None
-    return parse_bvh(text, path)
+    return parse_bvh(text, path, fps=fps, end_sites=end_sites)
 
 
-def parse_bvh(text: str, path="<bvh>") -> Asset:
+def parse_bvh(text: str, path="<bvh>", fps=None, end_sites=False) -> Asset:
     fail = lambda msg: ImporterError(msg, path)
     m = re.search(r"^\s*MOTION\s*$", text, re.M)
     if not text.lstrip().upper().startswith("HIERARCHY"):
@@ -41,7 +49,8 @@ def parse_bvh(text: str, path="<bvh>") -> Asset:
         raise fail("no MOTION section")
     tokens = text[:m.start()].split()
     names, parents, offsets, channels = [], [], [], []
-    end_sites = {}
+    end_sites_meta = {}
+    end_list = []                  # (enclosing joint, offset) of every End Site, in file order
     stack = []
     i = 1
     pending = None
@@ -80,7 +89,9 @@ def parse_bvh(text: str, path="<bvh>") -> Asset:
             elif up == "OFFSET":
                 vals = [float(x) for x in tokens[i + 1:i + 4]]
                 if stack and stack[-1] == -2:
-                    end_sites.setdefault(names[[s for s in stack if s >= 0][-1]], vals)
+                    owner = [s for s in stack if s >= 0][-1]
+                    end_sites_meta.setdefault(names[owner], vals)
+                    end_list.append((owner, vals))
                 else:
                     offsets[stack[-1]] = vals
                 i += 4
@@ -105,6 +116,8 @@ def parse_bvh(text: str, path="<bvh>") -> Asset:
         raise fail(f"joint {names[offsets.index(None)]!r} has no OFFSET")
     # parents: the stack held the enclosing joint index; roots have -1
     parents = [p if p >= 0 else -1 for p in parents]
+    if end_sites:
+        _add_end_sites(names, parents, offsets, channels, end_list)
 
     motion = text[m.end():].splitlines()
     hdr = {}
@@ -165,10 +178,27 @@ def parse_bvh(text: str, path="<bvh>") -> Asset:
     rest_t = np.asarray(offsets, np.float32)
     rest_r = np.tile(np.array([0, 0, 0, 1], np.float32), (J, 1))
     sk, order = Skeleton.build(names, parents, rest_t, rest_r, path=path)
-    fps = 1.0 / frame_time
-    clip = Clip(Path(str(path)).stem, fps, T[:, order].astype(np.float32), R[:, order].astype(np.float32),
+    rate = snap_frame_rate(frame_time, hdr["frame_time"])
+    clip = Clip(Path(str(path)).stem, rate, T[:, order].astype(np.float32), R[:, order].astype(np.float32),
                 np.ones((F, J, 3), np.float32))
+    if fps is not None:
+        clip = resample_clip(clip, fps)
     return Asset(sk, [clip], [], [], source=str(path),
                  meta={"format": "bvh", "unit_cm": 1.0, "frame_time": frame_time,
                        "rotation_orders": sorted({"".join(_ROT[c] for c in ch if c in _ROT) for ch in channels} - {""}),
-                       "end_sites": end_sites})
+                       "end_sites": end_sites_meta, "end_site_joints": bool(end_sites)})
+
+
+def _add_end_sites(names, parents, offsets, channels, end_list):
+    """Append every End Site as a joint ``<parent>_End`` (``_End2``... on a clash), no channels."""
+    taken = set(names)
+    for owner, off in end_list:
+        base = f"{names[owner]}_End"
+        name, k = base, 2
+        while name in taken:
+            name, k = f"{base}{k}", k + 1
+        taken.add(name)
+        names.append(name)
+        parents.append(owner)
+        offsets.append(list(off))
+        channels.append([])

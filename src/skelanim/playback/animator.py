@@ -58,7 +58,7 @@ class CrossFade:
 class Animator:
     def __init__(self, skeleton, clips, loop=LoopMode.REPEAT, clip: str | int | None = None):
         self.skeleton = skeleton
-        self.bank = clips if isinstance(clips, ClipBank) else ClipBank(clips)
+        self.bank = clips if isinstance(clips, ClipBank) else ClipBank(clips, skeleton)
         self.loop = LoopMode.parse(loop)
         self.playlist = Playlist(self.bank.names)
         if clip is not None:

@@ -19,7 +19,7 @@ class Crowd:
     def __init__(self, skeleton, clips, n: int, clip=0, time=0.0, speed=1.0, loop=LoopMode.REPEAT, backend="cpu"):
         """``backend="gpu"`` evaluates every frame with the compute-shader pipeline (and reads it back)."""
         self.skeleton = skeleton
-        self.bank = clips if isinstance(clips, ClipBank) else ClipBank(clips)
+        self.bank = clips if isinstance(clips, ClipBank) else ClipBank(clips, skeleton)
         if n < 1:
             raise DataError(f"a crowd needs at least one character, got {n}")
         self.n = n

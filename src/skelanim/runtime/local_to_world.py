@@ -5,11 +5,21 @@ import numpy as np
 
 from ..math import trs_to_mat
 from . import _kernels
+from ._batch import check_mats, check_pose, flat
 
 
 def local_to_world(skeleton, local, out=None, root=None, backend="auto"):
-    """World matrices (N, J, 4, 4) from local matrices (N, J, 4, 4); ``root`` (N,4,4) is optional."""
+    """World matrices (..., J, 4, 4) from local matrices (..., J, 4, 4), any leading batch shape;
+    ``root`` (..., 4, 4) is optional."""
     local = np.asarray(local)
+    lead = check_mats(local, skeleton.num_joints, "local_to_world")
+    if local.ndim != 4:
+        res = local_to_world(skeleton, flat(local, 3), None, None if root is None else flat(root, 2), backend)
+        res = res.reshape(lead + res.shape[1:])
+        if out is not None:
+            out[...] = res
+            return out
+        return res
     if out is None:
         out = np.empty_like(local)
     if backend != "numpy" and _kernels.available() and root is None and local.dtype == np.float32:
@@ -33,8 +43,18 @@ def local_matrices(skeleton, pose):
 
 
 def pose_to_world(skeleton, pose, out=None, backend="auto"):
-    """World matrices (N, J, 4, 4) straight from a local TRS pose (one kernel on the fast path:
-    TRS -> matrix -> parent product, no local-matrix array)."""
+    """World matrices (..., J, 4, 4) straight from a local TRS pose with any leading batch shape
+    (translations (..., J, 3), rotations (..., J, 4), scales (..., J, 3); one kernel on the fast
+    path: TRS -> matrix -> parent product, no local-matrix array)."""
+    lead = check_pose(pose, skeleton.num_joints, "pose_to_world")
+    if len(lead) != 1:
+        from .sampling import Pose
+        res = pose_to_world(skeleton, Pose(*(flat(x, 2) for x in pose)), None, backend)
+        res = res.reshape(lead + res.shape[1:])
+        if out is not None:
+            out[...] = res
+            return out
+        return res
     if backend != "numpy" and _kernels.available():
         N, J = pose.translations.shape[:2]
         if out is None:

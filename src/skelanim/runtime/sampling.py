@@ -5,6 +5,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..errors import DataError
 from ..math import slerp
 from . import _kernels
 
@@ -24,7 +25,20 @@ class Pose(NamedTuple):
 
 
 def sample_frames(T, R, S, f0, f1, alpha, out=None, backend="auto") -> Pose:
-    """Interpolate frame rows f0 -> f1 (N,) of frame arrays (F, J, ...) by alpha (N,)."""
+    """Interpolate frame rows f0 -> f1 of frame arrays (F, J, ...) by alpha; f0, f1, alpha of any
+    one shape (...) give a pose of T (..., J, 3), R (..., J, 4), S (..., J, 3)."""
+    f0 = np.asarray(f0)
+    if f0.ndim != 1:
+        lead = f0.shape
+        if np.shape(f1) != lead or np.shape(alpha) != lead:
+            raise DataError(f"sample_frames: f0, f1 and alpha must share one shape, got {lead}, {np.shape(f1)}, {np.shape(alpha)}")
+        p = sample_frames(T, R, S, f0.reshape(-1), np.asarray(f1).reshape(-1), np.asarray(alpha).reshape(-1), None, backend)
+        p = Pose(*(x.reshape(lead + x.shape[1:]) for x in p))
+        if out is not None:
+            for dst, src in zip(out, p):
+                dst[...] = src
+            return out
+        return p
     if backend != "numpy" and _kernels.available():
         N, J = len(f0), T.shape[1]
         if out is None:

@@ -6,17 +6,34 @@ import numpy as np
 from ..errors import DataError
 from ..math import mat3_to_quat, qmul, qconj, qrotate
 from . import _kernels
+from ._batch import check_mats, flat
 
 
 def skinning_matrices(skeleton, world, out=None, backend="auto"):
-    """Bᵢ(t) · Mᵢ⁻¹ for world matrices (N, J, 4, 4) (affine: the last rows stay [0 0 0 1])."""
+    """Bᵢ(t) · Mᵢ⁻¹ for world matrices (..., J, 4, 4), any leading batch shape (affine: the last
+    rows stay [0 0 0 1])."""
     world = np.asarray(world)
+    lead = check_mats(world, skeleton.num_joints, "skinning_matrices")
+    if world.ndim != 4:
+        res = skinning_matrices(skeleton, flat(world, 3), None, backend).reshape(world.shape)
+        if out is not None:
+            out[...] = res
+            return out
+        return res
     if backend != "numpy" and _kernels.available() and world.dtype == np.float32 and world.flags.c_contiguous:
         if out is None:
             out = np.empty_like(world)
         _kernels.affine_mul(world, skeleton.inverse_bind, out)
         return out
     return np.matmul(world, skeleton.inverse_bind, out=out)
+
+
+def _check_shapes(mats, positions, joints, weights):
+    p, j, w = np.shape(positions), np.shape(joints), np.shape(weights)
+    if (len(mats.shape) != 4 or mats.shape[-2:] != (4, 4) or len(p) != 2 or p[1] != 3 or len(j) != 2
+            or j != w or j[0] != p[0]):
+        raise DataError(f"skinning: expected matrices (..., J, 4, 4), positions (V, 3), joints and weights "
+                        f"(V, K); got {mats.shape}, {p}, {j}, {w}")
 
 
 def _check(mats, joints, weights):
@@ -33,6 +50,12 @@ def skin_lbs(mats, positions, joints, weights, normals=None, backend="auto"):
     blended matrix and renormalized: exact for rotation and uniform scale).
     """
     mats = np.asarray(mats, np.float32)
+    if mats.ndim != 4 and mats.ndim >= 3 and mats.shape[-2:] == (4, 4):     # any leading batch shape
+        lead = mats.shape[:-3]
+        res = skin_lbs(flat(mats, 3), positions, joints, weights, normals, backend)
+        V = np.asarray(positions).shape[0]
+        return tuple(r.reshape(lead + (V, 3)) for r in res) if normals is not None else res.reshape(lead + (V, 3))
+    _check_shapes(mats, positions, joints, weights)
     positions = np.asarray(positions, np.float32)
     joints = np.asarray(joints)
     weights = np.asarray(weights, np.float32)
@@ -75,6 +98,12 @@ def skin_dqs(mats, positions, joints, weights, normals=None):
     Uses the rigid part of each skinning matrix (scale is ignored).
     """
     mats = np.asarray(mats, np.float64)
+    if mats.ndim != 4 and mats.ndim >= 3 and mats.shape[-2:] == (4, 4):     # any leading batch shape
+        lead = mats.shape[:-3]
+        res = skin_dqs(flat(mats, 3), positions, joints, weights, normals)
+        V = np.asarray(positions).shape[0]
+        return tuple(r.reshape(lead + (V, 3)) for r in res) if normals is not None else res.reshape(lead + (V, 3))
+    _check_shapes(mats, positions, joints, weights)
     joints = np.asarray(joints)
     weights = np.asarray(weights, np.float64)
     _check(mats, joints, weights)

@@ -1,0 +1,74 @@
+"""Frame-rate handling shared by every importer: resampling a clip to a new uniform rate, and
+snapping a frame rate read from a rounded frame time (BVH's ``Frame Time: 0.0083333``) to the rate
+it stands for."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .errors import DataError
+
+__all__ = ["resample_clip", "resample_times", "snap_frame_rate"]
+
+# rates a rounded frame time is snapped to: whole rates and the NTSC family (N * 1000 / 1001)
+_NTSC = (24000 / 1001, 30000 / 1001, 60000 / 1001, 120000 / 1001)
+
+
+def snap_frame_rate(frame_time: float, text: str | None = None, rel_tol: float = 1e-4) -> float:
+    """The frame rate (1/s) a frame time stands for.
+
+    ``text`` is the frame time as written in the file. A whole rate (or an NTSC rate, 29.97...) is
+    returned when its exact frame time rounds to the written one at the written number of decimals
+    (``0.0083333`` -> 120, not 120.00048; ``0.008333`` -> 120, not 120.0048), or, without ``text``,
+    when it is within ``rel_tol`` of 1 / frame_time. Otherwise 1 / frame_time unchanged.
+    """
+    raw = 1.0 / float(frame_time)
+    half = None
+    if text is not None:
+        s = text.strip().lower()
+        if "e" not in s and "." in s:
+            half = 0.5 * 10.0 ** -len(s.split(".", 1)[1])
+    for cand in sorted({float(round(raw))} | set(_NTSC), key=lambda c: abs(c - raw)):
+        if cand <= 0:
+            continue
+        if half is not None:
+            ok = abs(1.0 / cand - frame_time) <= half * (1 + 1e-9)
+        else:
+            ok = abs(cand - raw) <= rel_tol * cand
+        if ok and abs(cand - raw) <= 1e-3 * cand:     # never snap further than 0.1 %
+            return cand
+    return raw
+
+
+def resample_times(duration: float, fps: float) -> np.ndarray:
+    """Uniform key times 0, 1/fps, ... up to and including ``duration`` (to 1e-6 of a frame)."""
+    n = int(math.floor(duration * fps + 1e-6)) + 1
+    return np.arange(n, dtype=np.float64) / fps
+
+
+def resample_clip(clip, fps: float):
+    """A dense :class:`~skelanim.clip.Clip` with uniform keys at ``fps`` (any ratio, integer or
+    not), sampled from ``clip`` (dense, non-uniform or compressed): lerp T/S, slerp R, lerp morph
+    weights, exactly the clip's own interpolation. Key k lies at k / fps; the last key is the last
+    grid time at or before the clip's end, so the clip's poses are kept at every time both grids
+    share. ``fps`` equal to the clip's (uniform clip) returns it unchanged."""
+    from .clip import Clip
+    fps = float(fps)
+    if not (math.isfinite(fps) and fps > 0):
+        raise DataError(f"frame rate {fps!r} is not a positive number")
+    if getattr(clip, "uniform", True) and clip.fps == fps and not hasattr(clip, "data"):
+        return clip
+    t = resample_times(clip.duration, fps)
+    T, R, S = clip.sample(t, loop=False)
+    dense = clip.to_dense()
+    w = None
+    if getattr(dense, "morph_weights", None) is not None:
+        kt = dense.frame_times()
+        w = np.stack([np.interp(t, kt, dense.morph_weights[:, k]) for k in range(dense.morph_weights.shape[1])], 1) \
+            if dense.morph_weights.shape[1] else np.zeros((len(t), 0), np.float32)
+    out = Clip(clip.name, fps, np.array(T), np.array(R), np.array(S), morph_weights=w)
+    sig = getattr(clip, "__dict__", {}).get("skeleton_signature")
+    if sig is not None:
+        object.__setattr__(out, "skeleton_signature", sig)
+    return out
