@@ -183,10 +183,16 @@ class GpuAnimator:
 
 
 def run_crowd(p: GpuPipeline, crowd, orient=True, skin=False):
-    """Upload a crowd's per-character state and run the dispatch chain; returns the pipeline."""
-    from ..playback.time_controller import phase_to_time
-    ta = phase_to_time(crowd.fade_phase, crowd.bank.durations[crowd.fade_clip], crowd.loop)
-    clip_a = np.where(crowd.fading, crowd.fade_clip, -1)
-    p.upload_state(crowd.clip, crowd.times, clip_a, ta, crowd.blend_factor)
+    """Upload a crowd's per-character state (base clip and its cross-fade) and run the dispatch
+    chain; returns the pipeline. User layers (additive, masked) are evaluated on the CPU backend."""
+    from ..errors import BackendError
+    st = crowd.crossfade_state()
+    if st is None:
+        raise BackendError("the GPU pipeline evaluates a base clip and one cross-fade per character; "
+                           "crowds with user layers (additive, masked) run on --backend cpu")
+    clip_b, time_b, clip_a, time_a, factor, _ = st
+    if (crowd.masks[crowd.mask_idx[np.arange(crowd.n), crowd.primary]] < 1).any():
+        raise BackendError("the GPU pipeline has no joint masks; use --backend cpu")
+    p.upload_state(clip_b, time_b, clip_a, time_a, factor)
     p.dispatch(orient=orient, skin=skin)
     return p

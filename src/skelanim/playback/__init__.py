@@ -1,7 +1,8 @@
-"""Per-instance playback state: time controllers, cross-fades, the animator and the crowd."""
+"""Per-instance playback state: time controllers, the layer stack, the animator and the crowd."""
 from .time_controller import LoopMode, TimeController, Playlist, advance_phase, phase_to_time
-from .animator import Animator, Frame, CrossFade
+from .layers import LayerStack
+from .animator import Animator, Frame, CrossFade, LayerController
 from .crowd import Crowd
 
-__all__ = ["LoopMode", "TimeController", "Playlist", "advance_phase", "phase_to_time",
-           "Animator", "Frame", "CrossFade", "Crowd"]
+__all__ = ["LoopMode", "TimeController", "Playlist", "advance_phase", "phase_to_time", "LayerStack",
+           "Animator", "Frame", "CrossFade", "LayerController", "Crowd"]

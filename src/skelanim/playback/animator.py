@@ -1,7 +1,10 @@
-"""One character: skeleton + clips + time controllers, with the design's cross-fades.
+"""One character: a :class:`~skelanim.playback.layers.LayerStack` of one, with the scalar API.
 
 ``Animator.update(dt)`` advances time, evaluates the (possibly blending) pose and returns a
 :class:`Frame` with the local pose, world matrices, skinning matrices and bone orientations.
+``Animator.controller`` is the design's Time Controller of the character: its play / pause /
+reverse / speed act on every layer, the clip faded from included (as in :class:`Crowd`: one
+implementation). Compressed clips are sampled straight from their packed streams.
 """
 from __future__ import annotations
 
@@ -9,10 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..clip import ClipBank
 from ..errors import TimeError
-from ..runtime import blend2, pose_to_world, orient_bones, skinning_matrices, Pose
-from .time_controller import LoopMode, TimeController, Playlist
+from ..runtime import Pose
+from .layers import LayerStack, BASE
+from .time_controller import LoopMode, Playlist, TimeController, _finite, advance_phase, phase_to_time
 
 
 @dataclass
@@ -21,34 +24,134 @@ class Frame:
     world: np.ndarray       # (N, J, 4, 4)
     skinning: np.ndarray    # (N, J, 4, 4) = world @ inverse bind
     bones: np.ndarray | None  # (N, J, 4, 4) pyramid transforms, or None when not asked
+    root: np.ndarray | None = None   # (N, 4, 4) each character's world transform (root motion), if any
+
+
+class LayerController:
+    """A Time Controller view of one character's layer (default: its base clip) in a stack.
+
+    ``time`` / ``phase`` / ``duration`` / ``loop`` are the layer's; ``speed`` / ``direction`` /
+    ``playing`` and the controls are the character's and act on all of its layers."""
+
+    SPEED_STEP = TimeController.SPEED_STEP
+
+    def __init__(self, stack: LayerStack, char: int = 0, slot: int | None = None):
+        self._s, self._n, self._slot = stack, char, slot
+
+    @property
+    def slot(self) -> int:
+        return int(self._s.primary[self._n]) if self._slot is None else self._slot
+
+    # -- the layer
+    @property
+    def phase(self) -> float:
+        return float(self._s.phases[self._n, self.slot])
+
+    @property
+    def duration(self) -> float:
+        return float(self._s.bank.durations[max(self._s.clip_ids[self._n, self.slot], 0)])
+
+    @property
+    def loop(self) -> LoopMode:
+        return LoopMode(int(self._s.loops[self._n, self.slot]))
+
+    @loop.setter
+    def loop(self, mode):
+        self._s.loops[self._n, self.slot] = int(LoopMode.parse(mode))
+
+    @property
+    def time(self) -> float:
+        return float(phase_to_time(self.phase, self.duration, int(self.loop)))
+
+    def seek(self, t: float):
+        self._s.phases[self._n, self.slot] = float(advance_phase(0.0, _finite(t, "seek time"), self.duration, int(self.loop)))
+
+    @property
+    def finished(self) -> bool:
+        forward = self._s.speed[self._n] * self._s.direction[self._n] >= 0
+        return self.loop == LoopMode.ONCE and (self.phase >= self.duration if forward else self.phase <= 0)
+
+    # -- the character's controls
+    @property
+    def speed(self) -> float:
+        return float(self._s.speed[self._n])
+
+    @speed.setter
+    def speed(self, v):
+        self.set_speed(v)
+
+    @property
+    def direction(self) -> int:
+        return int(self._s.direction[self._n])
+
+    @direction.setter
+    def direction(self, v):
+        self._s.direction[self._n] = 1 if v >= 0 else -1
+
+    @property
+    def playing(self) -> bool:
+        return bool(self._s.playing[self._n])
+
+    @playing.setter
+    def playing(self, v):
+        self._s.playing[self._n] = bool(v)
+
+    @property
+    def rate(self) -> float:
+        return self.speed * self.direction if self.playing else 0.0
+
+    def play(self):
+        self.playing = True
+
+    def pause(self):
+        self.playing = False
+
+    def toggle(self):
+        self.playing = not self.playing
+
+    def reverse(self):
+        self._s.direction[self._n] = -self._s.direction[self._n]
+
+    def faster(self, factor: float | None = None):
+        self.set_speed(self.speed * (factor or self.SPEED_STEP))
+
+    def slower(self, factor: float | None = None):
+        self.set_speed(self.speed / (factor or self.SPEED_STEP))
+
+    def set_speed(self, speed: float):
+        self._s.speed[self._n] = _finite(speed, "speed")
+
+    def __repr__(self):
+        return (f"LayerController(time={self.time:.3f}, duration={self.duration:.3f}, speed={self.speed:g}, "
+                f"direction={self.direction:+d}, playing={self.playing}, loop={self.loop.name})")
 
 
 class CrossFade:
-    """A scheduled blend from clip A to clip B.
+    """A running cross-fade of an :class:`Animator` (a view of its two base layers).
 
     ``frozen=True`` is the design's frozen transition: A stops at its pose at the switch while B
-    plays from its start. ``frozen=False`` is the ordinary cross-fade: both keep playing. The factor
-    tₛ = (t − t_start) / (t_end − t_start) comes from its own time controller (default 0 → 1 s).
-    """
+    plays from its start. ``frozen=False`` is the ordinary cross-fade: both keep playing (at the
+    character's rate). ``factor`` is the fade's progress t = (fade clock) / duration in [0, 1]."""
 
-    def __init__(self, from_clip: int, from_controller: TimeController, to_clip: int,
-                 duration: float = 1.0, frozen: bool = True, t_start: float = 0.0):
-        if not np.isfinite(duration) or duration < 0:
-            raise TimeError(f"cross-fade duration must be finite and >= 0, got {duration}")
-        self.from_clip = from_clip
-        self.from_controller = from_controller
-        self.to_clip = to_clip
-        self.frozen = frozen
-        self.t_start = float(t_start)
-        self.t_end = float(t_start + duration)
-        self.controller = TimeController(self.t_end, loop=LoopMode.ONCE, time=t_start)
+    def __init__(self, stack: LayerStack, slot_from: int, slot_to: int):
+        self._s, self._from, self._to = stack, slot_from, slot_to
+        self.from_controller = LayerController(stack, 0, slot_from)
+
+    @property
+    def from_clip(self) -> int:
+        return int(self._s.clip_ids[0, self._from])
+
+    @property
+    def to_clip(self) -> int:
+        return int(self._s.clip_ids[0, self._to])
+
+    @property
+    def frozen(self) -> bool:
+        return bool(self._s.frozen[0, self._from])
 
     @property
     def factor(self) -> float:
-        span = self.t_end - self.t_start
-        if span <= 0:
-            return 1.0
-        return float(np.clip((self.controller.time - self.t_start) / span, 0.0, 1.0))
+        return float(self._s.progress[0, self._to])
 
     @property
     def done(self) -> bool:
@@ -57,88 +160,78 @@ class CrossFade:
 
 class Animator:
     def __init__(self, skeleton, clips, loop=LoopMode.REPEAT, clip: str | int | None = None):
+        self.stack = LayerStack(skeleton, clips, 1, loop=loop, streams=True)
         self.skeleton = skeleton
-        self.bank = clips if isinstance(clips, ClipBank) else ClipBank(clips)
-        self.loop = LoopMode.parse(loop)
+        self.bank = self.stack.bank
         self.playlist = Playlist(self.bank.names)
         if clip is not None:
             self.playlist.index = clip if isinstance(clip, int) else self.bank.index(clip)
-        self.controller = self._controller(self.playlist.index)
-        self.fade: CrossFade | None = None
-        self._cursors = (np.zeros(1, np.int64), np.zeros(1, np.int64))
+            self.stack.clip_ids[0, 0] = self.playlist.index
+        self.controller = LayerController(self.stack, 0)
 
-    def _controller(self, idx, like: TimeController | None = None):
-        c = TimeController(self.bank.durations[idx], loop=self.loop)
-        if like is not None:
-            c.speed, c.direction, c.playing = like.speed, like.direction, like.playing
-        return c
+    @property
+    def loop(self) -> LoopMode:
+        return self.stack.loop
+
+    @loop.setter
+    def loop(self, mode):
+        self.stack.loop = mode
 
     @property
     def clip_index(self) -> int:
-        return self.playlist.index
+        return int(self.stack.clip_ids[0, self.stack.primary[0]])
 
     @property
     def clip_name(self) -> str:
-        return self.playlist.current
+        return self.bank.names[self.clip_index]
+
+    @property
+    def fade(self) -> CrossFade | None:
+        """The running cross-fade, or None."""
+        s = self.stack
+        p = int(s.primary[0])
+        other = np.nonzero((s.role[0] == BASE) & (s.clip_ids[0] >= 0) & (np.arange(s.num_slots) != p))[0]
+        return CrossFade(s, int(other[0]), p) if len(other) else None
 
     # -- the design's keys
     def crossfade_to(self, clip: str | int | None = None, duration: float = 1.0, frozen: bool = True):
         """Start a cross-fade to ``clip`` (default: the next clip of the playlist)."""
-        if self.fade is not None:  # finish the running fade first: jump to its target
-            self.fade = None
-        src = self.playlist.index
         if clip is None:
             self.playlist.next()
-        elif isinstance(clip, int):
-            self.playlist.index = clip % len(self.bank)
+        elif isinstance(clip, (int, np.integer)):
+            self.playlist.index = int(clip) % len(self.bank)
         else:
             self.playlist.select(clip)
-        old = self.controller
-        self.controller = self._controller(self.playlist.index, like=old)
-        self.fade = CrossFade(src, old, self.playlist.index, duration, frozen)
-        if duration <= 0:
-            self.fade = None
+        self.stack.crossfade_to([0], self.playlist.index, duration, frozen)
         return self.clip_name
+
+    # -- layers (see LayerStack): slots of this one character
+    def add_layer(self, clip, weight=1.0, mode="override", mask=None, time=0.0, time_scale=1.0, loop=None,
+                  fade_in=0.0) -> int:
+        return int(self.stack.add_layer(clip, [0], weight, mode, mask, time, time_scale, loop, fade_in)[0])
+
+    def set_weight(self, slot: int, weight: float, duration: float = 0.0):
+        self.stack.set_weight(slot, weight, [0], duration)
+
+    def remove_layer(self, slot: int, fade_out: float = 0.0):
+        self.stack.remove_layer(slot, [0], fade_out)
+
+    def layer(self, slot: int) -> LayerController:
+        return LayerController(self.stack, 0, slot)
 
     def status(self) -> dict:
         c = self.controller
+        f = self.fade
         return {"clip": self.clip_name, "time": c.time, "speed": c.speed, "direction": c.direction,
-                "playing": c.playing, "blending": self.fade is not None,
-                "blend_factor": self.fade.factor if self.fade else None,
-                "from_clip": self.bank.names[self.fade.from_clip] if self.fade else None}
+                "playing": c.playing, "blending": f is not None,
+                "blend_factor": f.factor if f else None,
+                "from_clip": self.bank.names[f.from_clip] if f else None}
 
     # -- per frame
     def update(self, dt: float, orient: bool = True) -> Frame:
-        c = self.controller
-        if not np.isfinite(dt):
-            raise TimeError(f"time step dt must be finite, got {dt}")
-        c.update(dt)
-        if self.fade is not None:
-            f = self.fade
-            if not f.frozen:
-                f.from_controller.update(dt)
-            if c.playing:
-                f.controller.update(dt)
+        self.stack.advance(dt)
         return self.evaluate(orient=orient)
 
-    def _sample(self, idx, t, slot):
-        """One clip at one time; a compressed clip is sampled from its packed streams, with a key
-        cursor per layer (slot 0 the current clip, 1 the one faded from)."""
-        src = self.bank.sources[idx]
-        if src is not self.bank.clips[idx]:
-            return src.sample([t], loop=False, cursor=self._cursors[slot])
-        return self.bank.sample([idx], [t], loop=False)
-
     def evaluate(self, orient: bool = True) -> Frame:
-        b = self._sample(self.clip_index, self.controller.time, 0)
-        if self.fade is not None:
-            f = self.fade
-            a = self._sample(f.from_clip, f.from_controller.time, 1)
-            pose = blend2(a, b, f.factor)
-            if f.done:
-                self.fade = None
-        else:
-            pose = b
-        world = pose_to_world(self.skeleton, pose)
-        return Frame(pose, world, skinning_matrices(self.skeleton, world),
-                     orient_bones(self.skeleton, world) if orient else None)
+        f = self.stack.evaluate(orient)
+        return Frame(Pose(*(x.copy() for x in f.pose)), f.world.copy(), f.skinning.copy(), f.bones, f.root)

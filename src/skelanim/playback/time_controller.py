@@ -105,7 +105,10 @@ class TimeController:
 
     @property
     def finished(self) -> bool:
-        return self.loop == LoopMode.ONCE and (self.phase >= self.duration if self.direction > 0 else self.phase <= 0)
+        """A ``ONCE`` clip at its end in the direction it plays (the sign of speed × direction,
+        so a negative speed finishes at 0 as ``reverse()`` does; three.js's LoopOnce)."""
+        forward = self.speed * self.direction >= 0
+        return self.loop == LoopMode.ONCE and (self.phase >= self.duration if forward else self.phase <= 0)
 
     # -- controls (the design's keys)
     def play(self):

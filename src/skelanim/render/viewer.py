@@ -132,9 +132,7 @@ def view(a):
             elif key == glfw.KEY_F:
                 state["frozen"] = not state["frozen"]
             elif key == glfw.KEY_SPACE:
-                c.toggle()
-                if anim.fade:
-                    anim.fade.from_controller.playing = c.playing
+                c.toggle()                 # the character's control: every layer, the faded-from clip too
             elif key == glfw.KEY_R:
                 c.reverse()
             elif key in (glfw.KEY_EQUAL, glfw.KEY_KP_ADD):

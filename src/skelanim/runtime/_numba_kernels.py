@@ -222,3 +222,76 @@ def affine_mul(world, inv_bind, out):
             out[n, j, 3, 1] = 0
             out[n, j, 3, 2] = 0
             out[n, j, 3, 3] = 1
+
+
+@_inline
+def _qmul(ax, ay, az, aw, bx, by, bz, bw):
+    return (aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz)
+
+
+@_jit
+def blend_layers(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS, threshold,
+                 oT, oR, oS):
+    """Layer stack of N characters (see ``blending.blend_layers``): per joint, override layers in slot
+    order (running weighted mean: lerp T/S, slerp R by w / total so far), the rest pose where the
+    total is under ``threshold``, then additive layers on top."""
+    N, L = rows.shape[0], rows.shape[1]
+    J = restT.shape[0]
+    for n in range(N):
+        for j in range(J):
+            tx, ty, tz = restT[j, 0], restT[j, 1], restT[j, 2]
+            rx, ry, rz, rw = restR[j, 0], restR[j, 1], restR[j, 2], restR[j, 3]
+            sx, sy, sz = restS[j, 0], restS[j, 1], restS[j, 2]
+            tot = np.float32(0.0)
+            for l in range(L):
+                row = rows[n, l]
+                if row < 0 or modes[n, l] != 0:
+                    continue
+                w = weights[n, l] * masks[mask_idx[n, l], j]
+                if w <= 0:
+                    continue
+                if tot == 0:                 # the first layer: a copy
+                    tot = w
+                    tx, ty, tz = LT[l, row, j, 0], LT[l, row, j, 1], LT[l, row, j, 2]
+                    sx, sy, sz = LS[l, row, j, 0], LS[l, row, j, 1], LS[l, row, j, 2]
+                    rx, ry, rz, rw = LR[l, row, j, 0], LR[l, row, j, 1], LR[l, row, j, 2], LR[l, row, j, 3]
+                    continue
+                tot += w
+                f = w / tot
+                tx += (LT[l, row, j, 0] - tx) * f
+                ty += (LT[l, row, j, 1] - ty) * f
+                tz += (LT[l, row, j, 2] - tz) * f
+                sx += (LS[l, row, j, 0] - sx) * f
+                sy += (LS[l, row, j, 1] - sy) * f
+                sz += (LS[l, row, j, 2] - sz) * f
+                rx, ry, rz, rw = _slerp(rx, ry, rz, rw, LR[l, row, j, 0], LR[l, row, j, 1],
+                                        LR[l, row, j, 2], LR[l, row, j, 3], f)
+            if tot < threshold:              # ozz: the rest pose fills in up to the threshold
+                f = tot / threshold
+                tx = restT[j, 0] + (tx - restT[j, 0]) * f
+                ty = restT[j, 1] + (ty - restT[j, 1]) * f
+                tz = restT[j, 2] + (tz - restT[j, 2]) * f
+                sx = restS[j, 0] + (sx - restS[j, 0]) * f
+                sy = restS[j, 1] + (sy - restS[j, 1]) * f
+                sz = restS[j, 2] + (sz - restS[j, 2]) * f
+                rx, ry, rz, rw = _slerp(restR[j, 0], restR[j, 1], restR[j, 2], restR[j, 3], rx, ry, rz, rw, f)
+            for l in range(L):
+                row = rows[n, l]
+                if row < 0 or modes[n, l] != 1:
+                    continue
+                w = weights[n, l] * masks[mask_idx[n, l], j]
+                if w <= 0:
+                    continue
+                tx += LT[l, row, j, 0] * w
+                ty += LT[l, row, j, 1] * w
+                tz += LT[l, row, j, 2] * w
+                sx *= ONE + (LS[l, row, j, 0] - ONE) * w
+                sy *= ONE + (LS[l, row, j, 1] - ONE) * w
+                sz *= ONE + (LS[l, row, j, 2] - ONE) * w
+                dx, dy, dz, dw = _slerp(np.float32(0.0), np.float32(0.0), np.float32(0.0), ONE,
+                                        LR[l, row, j, 0], LR[l, row, j, 1], LR[l, row, j, 2], LR[l, row, j, 3], w)
+                rx, ry, rz, rw = _qmul(rx, ry, rz, rw, dx, dy, dz, dw)
+            oT[n, j, 0], oT[n, j, 1], oT[n, j, 2] = tx, ty, tz
+            oR[n, j, 0], oR[n, j, 1], oR[n, j, 2], oR[n, j, 3] = rx, ry, rz, rw
+            oS[n, j, 0], oS[n, j, 1], oS[n, j, 2] = sx, sy, sz

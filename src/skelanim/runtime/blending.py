@@ -66,3 +66,78 @@ def blend_weighted(poses, weights, masks=None, rest: Pose | None = None) -> Pose
     return Pose(np.where(zero, np.broadcast_to(fallback.translations, t.shape), t).astype(np.float32),
                 np.where(zero, np.broadcast_to(fallback.rotations, r.shape), r).astype(np.float32),
                 np.where(zero, np.broadcast_to(fallback.scales, s.shape), s).astype(np.float32))
+
+
+OVERRIDE, ADDITIVE = 0, 1        # layer modes
+
+
+def blend_layers(layers: Pose, rows, weights, masks, mask_idx, modes, rest: Pose, threshold=0.1,
+                 out: Pose | None = None, backend="auto") -> Pose:
+    """Evaluate a stack of L layers for N characters (ozz's BlendingJob, plus three.js's additive).
+
+    layers: Pose of (L, R, J, ...) sampled layer poses (R rows per layer slot); rows (N, L) int64:
+    the row of character n's layer l in ``layers`` or -1 when that layer is off; weights (N, L);
+    masks (M, J) per-joint weights in [0, 1] and mask_idx (N, L) into them; modes (N, L):
+    ``OVERRIDE`` (0) or ``ADDITIVE`` (1); rest: Pose (J, ...) (the skeleton's rest pose).
+
+    Per joint, the override layers in slot order give the weighted mean (w = weight × mask): T and
+    S lerped and R slerped by w / (total so far), which for two layers is exactly ``blend2``. Where
+    the total weight is under ``threshold``, the rest pose fills in with weight ``threshold -
+    total`` (all rest at total 0). Then each additive layer applies its delta with its weight:
+    ``t += w·Δt``, ``s *= 1 + w·(Δs − 1)``, ``r = r · slerp(identity, Δr, w)``. Returns (N, J) Pose.
+    """
+    LT, LR, LS = layers
+    rows = np.ascontiguousarray(rows, np.int64)
+    N, L = rows.shape
+    J = rest.translations.shape[-2]
+    w = np.ascontiguousarray(np.broadcast_to(np.asarray(weights, np.float32), (N, L)))
+    m = np.ascontiguousarray(masks, np.float32)
+    mi = np.ascontiguousarray(np.broadcast_to(np.asarray(mask_idx, np.int64), (N, L)))
+    md = np.ascontiguousarray(np.broadcast_to(np.asarray(modes, np.int8), (N, L)))
+    if not (np.isfinite(w).all() and np.isfinite(m).all()) or (w < 0).any() or (m < 0).any():
+        raise DataError("layer weights and masks must be finite and >= 0")
+    if m.ndim != 2 or m.shape[1] != J:
+        raise DataError(f"masks have shape {m.shape}, expected (M, {J})")
+    if mi.size and (mi.min() < 0 or mi.max() >= len(m)):
+        raise DataError(f"mask index out of range [0, {len(m)})")
+    thr = np.float32(max(float(threshold), 1e-6))
+    rT, rR, rS = (np.ascontiguousarray(np.reshape(x, (J, -1)), np.float32) for x in rest)
+    if out is None:
+        out = Pose(np.empty((N, J, 3), np.float32), np.empty((N, J, 4), np.float32), np.empty((N, J, 3), np.float32))
+    if backend != "numpy" and _kernels.available():
+        _kernels.blend_layers(LT, LR, LS, rows, w, m, mi, md, rT, rR, rS, thr, *out)
+        return out
+    from ..math import qmul
+    t = np.broadcast_to(rT, (N, J, 3)).copy()
+    r = np.broadcast_to(rR, (N, J, 4)).copy()
+    s = np.broadcast_to(rS, (N, J, 3)).copy()
+    tot = np.zeros((N, J), np.float32)
+    ident = np.array([0, 0, 0, 1], np.float32)
+    for mode in (OVERRIDE, ADDITIVE):
+        for l in range(L):
+            on = (rows[:, l] >= 0) & (md[:, l] == mode)
+            row = np.where(on, rows[:, l], 0)
+            wj = np.where(on[:, None], w[:, l, None] * m[mi[:, l]], 0.0).astype(np.float32)   # (N, J)
+            if not (wj > 0).any():
+                continue
+            lt, lr, ls = LT[l][row], LR[l][row], LS[l][row]
+            if mode == OVERRIDE:
+                tot = tot + wj
+                f = np.where(wj > 0, wj / np.where(tot > 0, tot, 1), 0)[..., None]
+                t = t + (lt - t) * f
+                s = s + (ls - s) * f
+                r = slerp(r, lr, f)
+            else:
+                wj = wj[..., None]
+                t = t + lt * wj
+                s = s * (1 + (ls - 1) * wj)
+                r = qmul(r, slerp(np.broadcast_to(ident, lr.shape), lr, wj))
+        if mode == OVERRIDE:
+            low = (tot < thr)[..., None]
+            f = (tot / thr)[..., None]
+            t = np.where(low, rT + (t - rT) * f, t)
+            s = np.where(low, rS + (s - rS) * f, s)
+            r = np.where(low, slerp(np.broadcast_to(rR, r.shape), r, f), r)
+    for dst, src in zip(out, (t, r, s)):
+        dst[...] = src
+    return out

@@ -1,0 +1,387 @@
+"""The one playback model: per character a small stack of layers, batched over N characters.
+
+A *layer* is a clip with its own time (an unbounded phase mapped onto the clip by its loop mode), a
+time scale, a weight that follows a schedule (from → to over a duration, on the character's fade
+clock), a joint mask and a mode (override or additive). A cross-fade is two scheduled weight
+changes: the layer faded from goes 1 → 0 (and is released at 0), the one faded to 0 → 1; the
+design's frozen transition is the same with the faded-from layer's time held. Every character also
+has the controls of the design's Time Controller, which act on all its layers at once: ``speed``,
+``direction`` (+1 / −1) and ``playing``.
+
+State is a struct of arrays, ``(N,)`` per character and ``(N, L)`` per layer slot; ``update(dt)``
+advances everything with array formulas and ``evaluate`` samples each layer slot in one gather and
+blends all layers with one kernel (:func:`skelanim.runtime.blend_layers`). :class:`Animator` is
+this with N = 1; :class:`Crowd` is this with N characters.
+
+Time semantics (compared with three.js r187 ``AnimationAction._updateTime`` / the mixer's fade
+interpolants): a layer's phase advances by ``dt · speed · direction · time_scale`` while playing
+(``ONCE`` clamps the phase, so a reversed clip at its start stays at 0 and is finished); the fade
+clock advances by ``dt`` while playing, negative ``dt`` included and unclamped (like the mixer's
+time: a fade rewound to before its start is at its start weight).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..clip import ClipBank
+from ..errors import DataError, TimeError
+from ..runtime import Pose, blend_layers, pose_to_world, orient_bones, skinning_matrices
+from ..runtime.blending import OVERRIDE, ADDITIVE
+from .time_controller import LoopMode, advance_phase, phase_to_time
+
+FREE, BASE, USER = 0, 1, 2          # slot roles: empty, a base clip (cross-faded), a user layer
+MODES = {"override": OVERRIDE, "additive": ADDITIVE}
+
+
+def _mode(m):
+    if isinstance(m, str):
+        if m.lower() not in MODES:
+            raise DataError(f"unknown layer mode {m!r} (override, additive)")
+        return MODES[m.lower()]
+    if int(m) not in (OVERRIDE, ADDITIVE):
+        raise DataError(f"unknown layer mode {m!r} (override, additive)")
+    return int(m)
+
+
+class LayerStack:
+    """N characters × L layer slots over one :class:`ClipBank` (see the module docstring).
+
+    ``streams=True`` samples compressed clips straight from their packed streams (one key cursor
+    per layer slot), as the single-character :class:`Animator` does; otherwise every clip is
+    sampled from the bank's dense frames in one gather (the crowd and GPU path).
+    """
+
+    def __init__(self, skeleton, clips, n: int, clip=0, time=0.0, speed=1.0, loop=LoopMode.REPEAT,
+                 streams=False, threshold=0.1):
+        self.skeleton = skeleton
+        self.bank = clips if isinstance(clips, ClipBank) else ClipBank(clips)
+        n = int(n)
+        if n < 1:
+            raise DataError(f"a crowd needs at least one character, got {n}")
+        if self.bank.clips[0].num_joints != skeleton.num_joints:
+            raise DataError(f"clips have {self.bank.clips[0].num_joints} joints, the skeleton {skeleton.num_joints}")
+        self.n = n
+        self._loop = LoopMode.parse(loop)
+        self.threshold = float(threshold)
+        clip = np.broadcast_to(np.asarray(clip, np.int64), (n,)).copy()
+        if clip.min() < 0 or clip.max() >= len(self.bank):
+            raise DataError(f"clip index out of range [0, {len(self.bank)})")
+        speed = np.broadcast_to(np.asarray(speed, np.float64), (n,)).copy()
+        phase = np.broadcast_to(np.asarray(time, np.float64), (n,)).copy()
+        if not (np.isfinite(speed).all() and np.isfinite(phase).all()):
+            raise TimeError("speed and time must be finite")
+        # per character: the Time Controller's controls, and which slot is the base clip
+        self.speed = speed
+        self.direction = np.ones(n, np.float64)
+        self.playing = np.ones(n, bool)
+        self.primary = np.zeros(n, np.int64)
+        # per layer slot
+        L = 2
+        self.clip_ids = np.full((n, L), -1, np.int64)
+        self.phases = np.zeros((n, L), np.float64)
+        self.loops = np.full((n, L), int(self._loop), np.int8)
+        self.time_scale = np.ones((n, L), np.float64)
+        self.frozen = np.zeros((n, L), bool)
+        self.role = np.zeros((n, L), np.int8)
+        self.modes = np.zeros((n, L), np.int8)
+        self.mask_idx = np.zeros((n, L), np.int64)
+        self.w_from = np.zeros((n, L), np.float64)
+        self.w_to = np.zeros((n, L), np.float64)
+        self.w_clock = np.zeros((n, L), np.float64)
+        self.w_span = np.zeros((n, L), np.float64)
+        self.release = np.zeros((n, L), bool)        # freed when its weight schedule ends at 0
+        self.clip_ids[:, 0] = clip
+        self.phases[:, 0] = phase
+        self.role[:, 0] = BASE
+        self.w_from[:, 0] = self.w_to[:, 0] = 1.0
+        self.masks = np.ones((1, skeleton.num_joints), np.float32)   # mask 0: every joint
+        self.streams = bool(streams)
+        self._compressed = np.array([s is not d for s, d in zip(self.bank.sources, self.bank.clips)], bool)
+        self._cursor = np.zeros((n, L), np.int64)
+        self._buf = None
+        self._rest = Pose(skeleton.rest_translations, skeleton.rest_rotations, skeleton.rest_scales)
+
+    # ------------------------------------------------------------------ slots
+    @property
+    def num_slots(self) -> int:
+        return self.clip_ids.shape[1]
+
+    def _grow(self):
+        extra = {"clip_ids": -1, "phases": 0.0, "loops": int(self._loop), "time_scale": 1.0, "frozen": False,
+                 "role": FREE, "modes": 0, "mask_idx": 0, "w_from": 0.0, "w_to": 0.0, "w_clock": 0.0,
+                 "w_span": 0.0, "release": False, "_cursor": 0}
+        for name, fill in extra.items():
+            a = getattr(self, name)
+            setattr(self, name, np.concatenate([a, np.full((self.n, 1), fill, a.dtype)], 1))
+        self._buf = None
+
+    def _free_slots(self, idx):
+        """One free slot per character of ``idx`` (grows the stack when a character has none)."""
+        while True:
+            free = self.clip_ids[idx] < 0
+            if free.any(1).all():
+                return np.argmax(free, 1)
+            self._grow()
+
+    def _clear(self, idx, slots):
+        self.clip_ids[idx, slots] = -1
+        self.role[idx, slots] = FREE
+        self.release[idx, slots] = False
+        self.frozen[idx, slots] = False
+        self.w_from[idx, slots] = self.w_to[idx, slots] = 0.0
+
+    def _which(self, which):
+        if which is None:
+            return np.arange(self.n)
+        return np.arange(self.n)[which]
+
+    def add_mask(self, weights) -> int:
+        """Register per-joint weights (J,) in [0, 1] (see :mod:`skelanim.runtime.masks`); returns its id."""
+        w = np.asarray(weights, np.float32)
+        if w.shape != (self.skeleton.num_joints,):
+            raise DataError(f"a mask has one weight per joint ({self.skeleton.num_joints}), got shape {w.shape}")
+        if not np.isfinite(w).all() or (w < 0).any() or (w > 1).any():
+            raise DataError("mask weights must lie in [0, 1]")
+        self.masks = np.concatenate([self.masks, w[None]])
+        return len(self.masks) - 1
+
+    def _mask_id(self, mask):
+        if mask is None:
+            return 0
+        if np.ndim(mask) == 0:
+            m = int(mask)
+            if not 0 <= m < len(self.masks):
+                raise DataError(f"no mask {m} (have {len(self.masks)})")
+            return m
+        return self.add_mask(mask)
+
+    def _clip_id(self, clip):
+        if isinstance(clip, str):
+            return self.bank.index(clip)
+        c = np.asarray(clip, np.int64)
+        if c.size and (c.min() < 0 or c.max() >= len(self.bank)):
+            raise DataError(f"clip index out of range [0, {len(self.bank)})")
+        return c
+
+    # ------------------------------------------------------------------ layer API
+    def add_layer(self, clip, which=None, weight=1.0, mode="override", mask=None, time=0.0, time_scale=1.0,
+                  loop=None, fade_in=0.0) -> np.ndarray:
+        """Add a user layer to characters ``which`` (default all): ``clip`` (name or index), its
+        start time (s), ``weight`` (reached over ``fade_in`` s), ``mode`` override / additive,
+        ``mask`` (per-joint weights (J,) or a mask id). Returns the slot of each character (k,)."""
+        idx = self._which(which)
+        cid = np.broadcast_to(self._clip_id(clip), idx.shape)
+        m = _mode(mode)
+        mk = self._mask_id(mask)
+        slots = self._free_slots(idx)
+        self.clip_ids[idx, slots] = cid
+        self.phases[idx, slots] = np.broadcast_to(np.asarray(time, np.float64), idx.shape)
+        self.loops[idx, slots] = int(self._loop if loop is None else LoopMode.parse(loop))
+        self.time_scale[idx, slots] = time_scale
+        self.frozen[idx, slots] = False
+        self.role[idx, slots] = USER
+        self.modes[idx, slots] = m
+        self.mask_idx[idx, slots] = mk
+        self.release[idx, slots] = False
+        self._cursor[idx, slots] = 0
+        self._schedule(idx, slots, 0.0 if fade_in > 0 else weight, weight, fade_in)
+        return slots
+
+    def _schedule(self, idx, slots, w0, w1, duration):
+        d = np.broadcast_to(np.asarray(duration, np.float64), np.shape(idx))
+        if not np.isfinite(d).all() or (d < 0).any():
+            raise TimeError("fade duration must be finite and >= 0")
+        w0 = np.broadcast_to(np.asarray(w0, np.float64), np.shape(idx))
+        w1 = np.broadcast_to(np.asarray(w1, np.float64), np.shape(idx))
+        if not (np.isfinite(w0).all() and np.isfinite(w1).all()) or (w0 < 0).any() or (w1 < 0).any():
+            raise DataError("layer weights must be finite and >= 0")
+        self.w_from[idx, slots] = np.where(d > 0, w0, w1)
+        self.w_to[idx, slots] = w1
+        self.w_clock[idx, slots] = 0.0
+        self.w_span[idx, slots] = d
+
+    def set_weight(self, slots, weight, which=None, duration=0.0):
+        """Schedule layer ``slots`` of characters ``which`` to reach ``weight`` in ``duration`` s
+        (from its current weight; the fade clock runs while the character plays)."""
+        idx = self._which(which)
+        sl = np.broadcast_to(np.asarray(slots, np.int64), idx.shape)
+        self._schedule(idx, sl, self.weights[idx, sl], weight, duration)
+
+    def remove_layer(self, slots, which=None, fade_out=0.0):
+        """Fade layer ``slots`` of ``which`` out over ``fade_out`` s and free it (at once for 0)."""
+        idx = self._which(which)
+        sl = np.broadcast_to(np.asarray(slots, np.int64), idx.shape)
+        if (self.role[idx, sl] == BASE).any() and (sl == self.primary[idx]).any():
+            raise DataError("the base layer is replaced with crossfade_to, not removed")
+        if np.all(np.asarray(fade_out) <= 0):
+            self._clear(idx, sl)
+            return
+        self._schedule(idx, sl, self.weights[idx, sl], 0.0, fade_out)
+        self.release[idx, sl] = True
+
+    def crossfade_to(self, which, clip=None, duration=1.0, frozen=True):
+        """Cross-fade characters ``which`` (mask or indices) from their base clip to ``clip``
+        (index or name; default: the next clip): a new base layer 0 → 1 and the old one 1 → 0 over
+        ``duration`` s; ``frozen`` holds the old clip's time (the design's frozen transition). A fade
+        still running jumps to its target first."""
+        idx = self._which(which)
+        if idx.size == 0:
+            return
+        d = np.broadcast_to(np.asarray(duration, np.float64), idx.shape)
+        if not np.isfinite(d).all() or (d < 0).any():
+            raise TimeError("cross-fade duration must be finite and >= 0")
+        old = self.primary[idx]
+        cur = self.clip_ids[idx, old]
+        new = (cur + 1) % len(self.bank) if clip is None else np.broadcast_to(self._clip_id(clip), idx.shape)
+        # a running fade jumps to its target: drop every base layer but the primary
+        stale = (self.role[idx] == BASE) & (np.arange(self.num_slots)[None] != old[:, None])
+        r, c = np.nonzero(stale)
+        self._clear(idx[r], c)
+        slots = self._free_slots(idx)
+        self.clip_ids[idx, slots] = new
+        self.phases[idx, slots] = 0.0
+        self.loops[idx, slots] = self.loops[idx, old]
+        self.time_scale[idx, slots] = 1.0
+        self.frozen[idx, slots] = False
+        self.role[idx, slots] = BASE
+        self.modes[idx, slots] = OVERRIDE
+        self.mask_idx[idx, slots] = self.mask_idx[idx, old]
+        self.release[idx, slots] = False
+        self._cursor[idx, slots] = 0
+        self._schedule(idx, slots, 0.0, 1.0, d)
+        fading = d > 0
+        self._schedule(idx, old, 1.0, 0.0, d)
+        self.release[idx, old] = True
+        self.frozen[idx, old] = frozen
+        self.primary[idx] = slots
+        done = ~fading
+        if done.any():
+            self._clear(idx[done], old[done])
+
+    # ------------------------------------------------------------------ state
+    @property
+    def loop(self) -> LoopMode:
+        return self._loop
+
+    @loop.setter
+    def loop(self, mode):
+        """Loop mode of every layer (and of layers added later); phases are kept."""
+        self._loop = LoopMode.parse(mode)
+        self.loops[...] = int(self._loop)
+
+    @property
+    def progress(self) -> np.ndarray:
+        """Weight schedule progress (N, L) in [0, 1]."""
+        span = self.w_span
+        return np.where(span > 0, np.clip(self.w_clock / np.where(span > 0, span, 1.0), 0.0, 1.0), 1.0)
+
+    @property
+    def weights(self) -> np.ndarray:
+        """Current layer weights (N, L) (0 for free slots)."""
+        w = self.w_from + (self.w_to - self.w_from) * self.progress
+        return np.where(self.clip_ids >= 0, w, 0.0)
+
+    def durations(self) -> np.ndarray:
+        return self.bank.durations[np.maximum(self.clip_ids, 0)]
+
+    def _loop_modes(self):
+        """The loop modes (N, L), or one int when every slot has the same (one formula, not three)."""
+        m = self.loops
+        first = int(m.flat[0])
+        return first if (m == first).all() else m
+
+    def layer_times(self) -> np.ndarray:
+        """Clip-local time of every layer slot (N, L), seconds."""
+        return phase_to_time(self.phases, self.durations(), self._loop_modes())
+
+    @property
+    def rate(self) -> np.ndarray:
+        """Effective playback rate per character (N,): speed × direction while playing, else 0."""
+        return np.where(self.playing, self.speed * self.direction, 0.0)
+
+    def advance(self, dt: float):
+        """Advance every layer's time and every weight schedule by ``dt`` seconds of wall time."""
+        try:
+            dt = float(dt)
+        except (TypeError, ValueError):
+            raise TimeError(f"time step dt must be a number, got {dt!r}") from None
+        if not np.isfinite(dt):
+            raise TimeError(f"time step dt must be finite, got {dt}")
+        live = self.clip_ids >= 0
+        step = np.where(live & ~self.frozen, dt * self.rate[:, None] * self.time_scale, 0.0)
+        self.phases = advance_phase(self.phases, step, self.durations(), self._loop_modes())
+        self.w_clock = np.where(live & self.playing[:, None], self.w_clock + dt, self.w_clock)
+        gone = self.release & (self.progress >= 1.0)
+        if gone.any():
+            r, c = np.nonzero(gone)
+            self._clear(r, c)
+
+    # ------------------------------------------------------------------ evaluation
+    def _buffers(self):
+        N, J, L = self.n, self.skeleton.num_joints, self.num_slots
+        if self._buf is None or self._buf["layers"].translations.shape[0] != L:
+            self._buf = {
+                "layers": Pose(np.empty((L, N, J, 3), np.float32), np.empty((L, N, J, 4), np.float32),
+                               np.empty((L, N, J, 3), np.float32)),
+                "pose": Pose(np.empty((N, J, 3), np.float32), np.empty((N, J, 4), np.float32),
+                             np.empty((N, J, 3), np.float32)),
+                "world": np.empty((N, J, 4, 4), np.float32), "skinning": np.empty((N, J, 4, 4), np.float32)}
+        return self._buf
+
+    def _sample_slot(self, l, idx, times, out: Pose):
+        ids = self.clip_ids[idx, l]
+        if not (self.streams and self._compressed[ids].any()):
+            self.bank.sample(ids, times, loop=False, out=out)
+            return
+        for cid in np.unique(ids):          # a loop over clips: compressed ones from their streams
+            sel = np.nonzero(ids == cid)[0]
+            if self._compressed[cid]:
+                cur = np.ascontiguousarray(self._cursor[idx[sel], l])
+                p = self.bank.sources[cid].sample(times[sel], loop=False, cursor=cur)
+                self._cursor[idx[sel], l] = cur
+            else:
+                p = self.bank.sample(np.full(len(sel), cid), times[sel], loop=False)
+            for dst, src in zip(out, p):
+                dst[sel] = src
+
+    def sample_pose(self) -> Pose:
+        """The blended local pose of every character (N, J) for the current state (own buffer)."""
+        buf = self._buffers()
+        w = self.weights
+        times = self.layer_times()
+        rows = np.full(self.clip_ids.shape, -1, np.int64)
+        LT, LR, LS = buf["layers"]
+        for l in range(self.num_slots):     # one gather per layer slot
+            idx = np.nonzero((self.clip_ids[:, l] >= 0) & (w[:, l] > 0))[0]
+            k = len(idx)
+            if k == 0:
+                continue
+            rows[idx, l] = np.arange(k)
+            self._sample_slot(l, idx, times[idx, l], Pose(LT[l, :k], LR[l, :k], LS[l, :k]))
+        return blend_layers(buf["layers"], rows, w, self.masks, self.mask_idx, self.modes, self._rest,
+                            self.threshold, out=buf["pose"])
+
+    def evaluate(self, orient=False):
+        """Pose, world and skinning matrices (and bone pyramids with ``orient``) of every character."""
+        from .animator import Frame
+        buf = self._buffers()
+        pose = self.sample_pose()
+        world = pose_to_world(self.skeleton, pose, out=buf["world"])
+        return Frame(pose, world, skinning_matrices(self.skeleton, world, out=buf["skinning"]),
+                     orient_bones(self.skeleton, world) if orient else None)
+
+    # ------------------------------------------------------------------ the two-layer view
+    def crossfade_state(self):
+        """(clip_b, time_b, clip_a, time_a, factor) per character: the base clip, the clip faded
+        from (-1 when none) and the blend factor, for paths that know one cross-fade (the GPU)."""
+        users = (self.role == USER) & (self.clip_ids >= 0)
+        if users.any():
+            return None
+        r = np.arange(self.n)
+        times = self.layer_times()
+        p = self.primary
+        out_slot = np.argmax((self.role == BASE) & (np.arange(self.num_slots)[None] != p[:, None]), 1)
+        fading = (self.role[r, out_slot] == BASE) & (out_slot != p)
+        clip_a = np.where(fading, self.clip_ids[r, out_slot], -1)
+        factor = np.where(fading, self.weights[r, p], 1.0)
+        return self.clip_ids[r, p], times[r, p], clip_a, np.where(fading, times[r, out_slot], 0.0), factor, out_slot

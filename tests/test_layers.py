@@ -1,0 +1,119 @@
+"""The layer model: ozz BlendingJob semantics, masks, additive layers, NumPy and Numba agree."""
+import numpy as np
+import pytest
+from hypothesis import given, strategies as st
+
+from skelanim import Animator, Crowd, Pose, blend2
+from skelanim.math import qmul, qconj, slerp, qnormalize, qangle
+from skelanim.runtime import blend_layers, pose_to_world
+from skelanim.runtime import masks
+from skelanim.errors import DataError
+
+
+def _rand_pose(rng, L, N, J):
+    return Pose(rng.normal(size=(L, N, J, 3)).astype(np.float32),
+                qnormalize(rng.normal(size=(L, N, J, 4))).astype(np.float32),
+                rng.uniform(0.5, 2, (L, N, J, 3)).astype(np.float32))
+
+
+def _rest(rng, J):
+    return Pose(rng.normal(size=(J, 3)).astype(np.float32), qnormalize(rng.normal(size=(J, 4))).astype(np.float32),
+                np.ones((J, 3), np.float32))
+
+
+@pytest.mark.parametrize("backend", ["auto", "numpy"])
+def test_blend_layers_two_layers_is_blend2_and_zero_weight_is_rest(backend):
+    rng = np.random.default_rng(0)
+    L, N, J = 2, 6, 5
+    lay = _rand_pose(rng, L, N, J)
+    rest = _rest(rng, J)
+    f = rng.uniform(0, 1, N)
+    rows = np.tile(np.arange(N)[:, None], (1, L))
+    w = np.stack([1 - f, f], 1)
+    out = blend_layers(lay, rows, w, np.ones((1, J)), 0, 0, rest, backend=backend)
+    ref = blend2(Pose(*(x[0] for x in lay)), Pose(*(x[1] for x in lay)), f, backend="numpy")
+    np.testing.assert_allclose(out.translations, ref.translations, atol=1e-5)
+    np.testing.assert_allclose(out.scales, ref.scales, atol=1e-5)
+    assert qangle(out.rotations, ref.rotations).max() < 1e-3
+    # total weight 0 on a joint -> the rest pose there (ozz)
+    m = np.ones((2, J), np.float32)
+    m[1, 2] = 0
+    out = blend_layers(lay, rows, np.stack([np.zeros(N), np.ones(N)], 1), m, np.array([[0, 1]]), 0, rest,
+                       backend=backend)
+    np.testing.assert_allclose(out.translations[:, 2], np.broadcast_to(rest.translations[2], (N, 3)), atol=1e-6)
+    np.testing.assert_allclose(out.translations[:, 3], lay.translations[1][:, 3], atol=1e-6)
+    # under the threshold the rest pose takes the remainder: weight 0.05 of 0.1 -> halfway
+    out = blend_layers(lay, rows, np.stack([np.zeros(N), np.full(N, 0.05)], 1), np.ones((1, J)), 0, 0, rest,
+                       threshold=0.1, backend=backend)
+    np.testing.assert_allclose(out.translations, 0.5 * (rest.translations + lay.translations[1]), atol=1e-5)
+
+
+@given(st.integers(0, 10_000))
+def test_blend_layers_numba_equals_numpy(seed):
+    rng = np.random.default_rng(seed)
+    L, N, J = 3, 4, 6
+    lay = _rand_pose(rng, L, N, J)
+    rest = _rest(rng, J)
+    rows = np.where(rng.random((N, L)) < 0.8, np.tile(np.arange(N)[:, None], (1, L)), -1)
+    w = rng.uniform(0, 1.2, (N, L))
+    m = rng.uniform(0, 1, (3, J)).astype(np.float32)
+    mi = rng.integers(0, 3, (N, L))
+    modes = rng.integers(0, 2, (N, L))
+    a = blend_layers(lay, rows, w, m, mi, modes, rest, backend="auto")
+    b = blend_layers(lay, rows, w, m, mi, modes, rest, backend="numpy")
+    np.testing.assert_allclose(a.translations, b.translations, atol=2e-4)
+    np.testing.assert_allclose(a.scales, b.scales, rtol=2e-4)
+    assert qangle(a.rotations, b.rotations).max() < 2e-3
+
+
+def test_masks_from_names(builtin):
+    sk = builtin.skeleton
+    up = masks.subtree(sk, "spine1")
+    names = [n for n, v in zip(sk.names, up) if v > 0]
+    assert "head" in names and "hand_r" in names and "thigh_l" not in names and "hips" not in names
+    assert set(np.array(sk.names)[masks.matching(sk, "*_l") > 0]) == {n for n in sk.names if n.endswith("_l")}
+    w = masks.from_weights(sk, {"spine1": 0.25, "spine2": 0.5})
+    assert w[sk.index("spine2")] == 0.5 and w.sum() == pytest.approx(0.75)
+    np.testing.assert_array_equal(masks.union(up, masks.invert(up)), np.ones(sk.num_joints))
+    with pytest.raises(DataError):
+        masks.subtree(sk, "tail")
+    with pytest.raises(DataError):
+        masks.matching(sk, "wing*")
+
+
+def test_masked_override_layer_upper_body(builtin):
+    """A punch layer masked to the spine subtree over a walk: masked joints equal the punch clip
+    sampled on its own, the rest equal the walk; partial mask weights blend per joint."""
+    sk = builtin.skeleton
+    up = masks.subtree(sk, "spine1")
+    anim = Animator(sk, builtin.clips, clip="walk")
+    base_mask = anim.stack.add_mask(masks.invert(up))
+    anim.stack.mask_idx[0, 0] = base_mask
+    anim.add_layer("punch", mask=up)
+    anim.update(0.37)
+    pose = anim.evaluate().pose
+    walk = builtin.clip("walk").sample([0.37])
+    punch = builtin.clip("punch").sample([0.37])
+    sel = up > 0
+    np.testing.assert_allclose(pose.translations[0, sel], punch.translations[0, sel], atol=1e-6)
+    np.testing.assert_allclose(pose.translations[0, ~sel], walk.translations[0, ~sel], atol=1e-6)
+    assert qangle(pose.rotations[0, sel], punch.rotations[0, sel]).max() < 1e-3
+    assert qangle(pose.rotations[0, ~sel], walk.rotations[0, ~sel]).max() < 1e-3
+
+
+def test_layer_weight_schedule_and_release(builtin):
+    anim = Animator(builtin.skeleton, builtin.clips, clip="walk")
+    slot = anim.add_layer("idle", weight=1.0, fade_in=0.5)
+    anim.update(0.25)
+    assert anim.stack.weights[0, slot] == pytest.approx(0.5)
+    walk = builtin.clip("walk").sample([0.25])
+    idle = builtin.clip("idle").sample([0.25])
+    ref = blend2(walk, idle, 1 / 3)                     # weights 1 and 0.5 -> 0.5 / 1.5 of idle
+    np.testing.assert_allclose(anim.evaluate().pose.translations, ref.translations, atol=1e-5)
+    anim.remove_layer(slot, fade_out=0.5)
+    anim.update(0.25)
+    assert anim.stack.weights[0, slot] == pytest.approx(0.25)
+    anim.update(0.3)
+    assert anim.stack.clip_ids[0, slot] == -1          # released at weight 0
+    np.testing.assert_allclose(anim.evaluate().pose.translations, builtin.clip("walk").sample([0.8]).translations,
+                               atol=1e-6)
