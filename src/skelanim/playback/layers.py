@@ -54,7 +54,7 @@ class LayerStack:
     def __init__(self, skeleton, clips, n: int, clip=0, time=0.0, speed=1.0, loop=LoopMode.REPEAT,
                  streams=False, threshold=0.1):
         self.skeleton = skeleton
-        self.bank = clips if isinstance(clips, ClipBank) else ClipBank(clips)
+        self.bank = clips if isinstance(clips, ClipBank) else ClipBank(clips, skeleton)
         n = int(n)
         if n < 1:
             raise DataError(f"a crowd needs at least one character, got {n}")
