@@ -188,7 +188,7 @@ def ref_morph_lbs(asset, mats, weights, first_only=True):
 
 def test_morph_weights_sample_at_keys_and_between(morph_asset):
     a = morph_asset
-    bank = ClipBank(a.clips, a.morph_defaults())
+    bank = ClipBank(a.clips, morph_defaults=a.morph_defaults())
     for ci, c in enumerate(a.clips):
         t = probe_times(c, n=100)
         got = bank.sample_morph_weights(np.full(len(t), ci), t, loop=False)
@@ -438,3 +438,26 @@ def test_package_round_trip_is_bit_exact_with_key_times_and_morphs(morph_asset, 
     old.write_bytes(bytes(raw))
     with pytest.raises(FormatError, match="re-convert"):
         load_package(old)
+
+
+def test_layer_stack_blends_morph_weights_like_joints(morph_asset):
+    """A user override layer at weight 0.05 over nothing (rest fill to the 0.1 threshold) and an
+    additive layer: the weights follow blend_layers' rules, written out here."""
+    from skelanim import Crowd
+    a = morph_asset
+    d = a.morph_defaults().astype(np.float64)
+    crowd = Crowd(a.skeleton, a.clips, 2, clip=[0, 1], morph_defaults=d)
+    crowd.add_layer("run", which=[0], weight=0.5, time=0.1)
+    crowd.add_layer("walk", which=[1], weight=0.7, mode="additive", time=0.2)
+    crowd.set_weight(0, 0.05, which=[0])                    # the base layer of character 0
+    f = crowd.evaluate()
+    w0 = ref_weights(a, a.clip("walk"), 0.0)
+    w1 = ref_weights(a, a.clip("run"), 0.1)
+    want0 = (0.05 * w0 + 0.5 * w1) / 0.55                   # total over the threshold: weighted mean
+    np.testing.assert_allclose(f.morph_weights[0], want0, atol=1e-5)
+    want1 = ref_weights(a, a.clip("run"), 0.0) + 0.7 * (ref_weights(a, a.clip("walk"), 0.2) - d)
+    np.testing.assert_allclose(f.morph_weights[1], want1, atol=1e-5)
+    crowd.set_weight(1, 0.02, which=[0])                    # 0.05 + 0.02 < 0.1: the defaults fill in
+    f = crowd.evaluate()
+    want0 = (0.05 * w0 + 0.02 * w1 + 0.03 * d) / 0.1
+    np.testing.assert_allclose(f.morph_weights[0], want0, atol=1e-5)

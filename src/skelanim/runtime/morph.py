@@ -89,6 +89,42 @@ def apply_morphs(positions, normals, lay: MorphLayout, weights, backend="auto"):
     return op, on
 
 
+def blend_morph_weights(layers, rows, weights, modes, defaults, threshold=0.1, out=None):
+    """Morph weights of N characters from L layers, as ``blend_layers`` blends joints (no joint mask:
+    weights are not joint tracks): override layers give the weighted mean, with the ``defaults``
+    (W,) filling in up to ``threshold`` total weight (as the rest pose does); each additive layer
+    then adds ``weight · (its weights − defaults)``.
+
+    layers (L, R, W) sampled weights; rows (N, L) row of each character's layer, -1 = off;
+    weights (N, L); modes (N, L) OVERRIDE / ADDITIVE. Returns (N, W) float32 (vectorized; a loop
+    over layer slots only)."""
+    from .blending import OVERRIDE, ADDITIVE
+    layers = np.asarray(layers, np.float32)
+    rows = np.asarray(rows, np.int64)
+    N, L = rows.shape
+    w = np.broadcast_to(np.asarray(weights, np.float32), (N, L))
+    md = np.broadcast_to(np.asarray(modes), (N, L))
+    d = np.asarray(defaults, np.float32)
+    acc = np.zeros((N, len(d)), np.float32)
+    tot = np.zeros(N, np.float32)
+    for l in range(L):
+        on = (rows[:, l] >= 0) & (md[:, l] == OVERRIDE)
+        wl = np.where(on, w[:, l], 0.0).astype(np.float32)
+        acc += wl[:, None] * layers[l, np.where(on, rows[:, l], 0)]
+        tot += wl
+    thr = np.float32(max(float(threshold), 1e-6))
+    res = (acc + np.maximum(thr - tot, 0)[:, None] * d) / np.maximum(tot, thr)[:, None]
+    for l in range(L):
+        on = (rows[:, l] >= 0) & (md[:, l] == ADDITIVE)
+        if on.any():
+            wl = np.where(on, w[:, l], 0.0).astype(np.float32)
+            res += wl[:, None] * (layers[l, np.where(on, rows[:, l], 0)] - d)
+    if out is None:
+        return res.astype(np.float32)
+    out[...] = res
+    return out
+
+
 def clip_weights(clip, times, loop=True, defaults=None):
     """Morph weights (N, W) of a clip at clip-local times (N,): lerped at the clip's keys (the same
     key search as its joints), or ``defaults`` (W,) repeated where the clip animates none."""
