@@ -37,7 +37,8 @@ def _plan(parents, device):
         inverse = np.empty_like(order)
         inverse[order] = np.arange(len(order))
         t = lambda a: torch.as_tensor(a, dtype=torch.long, device=device)
-        plan = ([t(lv) for lv in levels], [None] + [t(slot[parents[lv]]) for lv in levels[1:]], t(inverse))
+        bounds = np.concatenate([[0], np.cumsum([len(lv) for lv in levels])]).tolist()
+        plan = (t(order), bounds, [None] + [t(slot[parents[lv]]) for lv in levels[1:]], t(inverse))
         if len(_plans) > 64:
             _plans.clear()
         _plans[key] = plan
@@ -97,11 +98,13 @@ def fk(skeleton, rotations, translations=None, scales=None, rotation="auto", roo
     lead = torch.broadcast_shapes(A.shape[:-3], t.shape[:-2])
     A = A.expand(lead + (J, 3, 3))
     t = t.expand(lead + (J, 3))
-    levels, pslot, inverse = _plan(parents, dev)
+    order, bounds, pslot, inverse = _plan(parents, dev)
+    A = A.index_select(-3, order)              # joints in level order: each level is one slice
+    t = t.index_select(-2, order)
     wA, wt = [], []
-    for k, lv in enumerate(levels):
-        a = A.index_select(-3, lv)
-        b = t.index_select(-2, lv)
+    for k in range(len(bounds) - 1):
+        a = A[..., bounds[k]:bounds[k + 1], :, :]
+        b = t[..., bounds[k]:bounds[k + 1], :]
         if k == 0:
             if root is not None:
                 root = torch.as_tensor(root, dtype=dt, device=dev)
