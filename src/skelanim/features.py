@@ -1,0 +1,231 @@
+"""Motion features for research, on NumPy arrays with any leading batch shape and frames on the
+axis before the joints: positions (..., F, J, 3), rotations (..., F, J, 4) x, y, z, w.
+
+- :func:`world_positions` / :func:`world_rotations`: FK of a clip or pose (Numba path)
+- :func:`velocities` (units/s) and :func:`angular_velocities` (rad/s, world or local frame)
+- :func:`root_relative`: positions relative to the root joint
+- :func:`facing_yaw` / :func:`canonicalize_facing`: the body's heading from the hips and
+  shoulders, and positions rotated about the up axis so that it faces +Z at a frame (or every frame)
+- :func:`foot_contacts`: a joint is in contact when it is low (height threshold) and slow
+  (speed threshold)
+- :func:`find_joints`: the hips, shoulders and feet of common rigs by name
+"""
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from .errors import DataError
+from .math import mat3_to_quat, qmul, qconj
+
+__all__ = ["world_positions", "world_rotations", "velocities", "angular_velocities", "root_relative",
+           "facing_yaw", "canonicalize_facing", "foot_contacts", "find_joints", "UP_AXES"]
+
+UP_AXES = {"x": 0, "y": 1, "z": 2}
+
+
+def _pose_of(clip_or_pose):
+    from .runtime import Pose
+    if hasattr(clip_or_pose, "frame_times"):
+        c = clip_or_pose
+        return Pose(*c.sample(c.frame_times(), loop=False))
+    return Pose(*clip_or_pose)
+
+
+def world_positions(skeleton, clip_or_pose) -> np.ndarray:
+    """World joint positions (..., J, 3) of a clip (at its keys: (F, J, 3)) or a pose (..., J, ...)."""
+    from .runtime import pose_to_world
+    return pose_to_world(skeleton, _pose_of(clip_or_pose))[..., :3, 3]
+
+
+def world_rotations(skeleton, clip_or_pose) -> np.ndarray:
+    """World joint rotations (..., J, 4) (scale removed from the world matrices)."""
+    from .runtime import pose_to_world
+    w = pose_to_world(skeleton, _pose_of(clip_or_pose)).astype(np.float64)
+    a = w[..., :3, :3] / np.linalg.norm(w[..., :3, :3], axis=-2, keepdims=True)
+    return mat3_to_quat(a).astype(np.float32)
+
+
+def velocities(positions, fps, axis=-3) -> np.ndarray:
+    """Time derivative (units/s) along the frame axis (default: (..., F, J, 3) -> the F axis):
+    central differences inside, one-sided at the ends (``np.gradient``)."""
+    x = np.asarray(positions, np.float64)
+    if x.shape[axis] < 2:
+        return np.zeros_like(x, dtype=np.float32)
+    return (np.gradient(x, axis=axis) * float(fps)).astype(np.float32)
+
+
+def _log(q):
+    """Unit quaternions (..., 4) to rotation vectors (..., 3) (angle in [0, π])."""
+    q = np.where(q[..., 3:] < 0, -q, q)
+    v, w = q[..., :3], q[..., 3]
+    s = np.linalg.norm(v, axis=-1)
+    ang = 2 * np.arctan2(s, w)
+    k = np.where(s > 1e-12, ang / np.where(s > 1e-12, s, 1), 2.0)
+    return v * k[..., None]
+
+
+def angular_velocities(rotations, fps, frame="world") -> np.ndarray:
+    """Angular velocity (rad/s, a rotation vector per frame) of rotations (..., F, J, 4).
+
+    ``frame="world"``: ω with q(t+h) ≈ exp(ω h) q(t) (for world rotations, the world-space angular
+    velocity); ``"local"``: q(t+h) ≈ q(t) exp(ω h) (in the rotating frame). Central differences
+    (over two frames) inside, one-sided at the ends."""
+    q = np.asarray(rotations, np.float64)
+    F = q.shape[-3]
+    if F < 2:
+        return np.zeros(q.shape[:-1] + (3,), np.float32)
+    i1 = np.minimum(np.arange(F) + 1, F - 1)
+    i0 = np.maximum(np.arange(F) - 1, 0)
+    a, b = q[..., i0, :, :], q[..., i1, :, :]
+    d = qmul(b, qconj(a)) if frame == "world" else qmul(qconj(a), b)
+    if frame not in ("world", "local"):
+        raise DataError(f"frame must be 'world' or 'local', got {frame!r}")
+    span = (i1 - i0).astype(np.float64)[:, None, None]
+    return (_log(d) * float(fps) / span).astype(np.float32)
+
+
+def root_relative(positions, root=0) -> np.ndarray:
+    """Positions (..., J, 3) minus the root joint's (index ``root``)."""
+    p = np.asarray(positions)
+    return p - p[..., root:root + 1, :]
+
+
+_PATTERNS = {
+    "left_hip": [r"^left.?up.?leg$", r"^left.?(thigh|hip)$", r"^l.?(thigh|hip|upleg|up_leg)$", r"(^|_)l_?(thigh|hip)$",
+                 r"left.?(up.?leg|thigh|hip)",
+                 r"^(thigh|hip|up.?leg)[_.]l$"],
+    "left_shoulder": [r"^left.?arm$", r"^left.?shoulder$", r"^l.?(upperarm|upper_arm|arm|shoulder)$",
+                      r"(^|_)l_?(upperarm|shoulder)$", r"left.?(upper.?arm|arm|shoulder)",
+                      r"^(upper.?arm|arm)[_.]l$"],
+    "left_foot": [r"^left.?foot$", r"^left.?ankle$", r"^l.?(foot|ankle)$", r"(^|_)l_?(foot|ankle)$", r"left.?(foot|ankle)",
+                  r"^(foot|ankle)[_.]l$"],
+    "left_toe": [r"^left.?toe.?base$", r"^left.?toe", r"^l.?(toe|ball)", r"(^|_)l_?(toe|ball)", r"left.?(toe|ball)",
+                 r"^(toe|ball)[_.]l$"],
+}
+
+
+def _find(names, pats):
+    low = [n.lower() for n in names]
+    for p in pats:
+        rx = re.compile(p)
+        for i, n in enumerate(low):
+            if rx.search(n) and "end" not in n and "nub" not in n:
+                return i
+    return None
+
+
+def find_joints(skeleton_or_names) -> dict:
+    """Indices of the hips, shoulders, feet and toes of common rigs by name (CMU/cgspeed, Mixamo,
+    Character Creator, SMPL, the built-in character): ``{"left_hip": i, "right_hip": j, ...}``
+    (right = the left joint's mirror partner by :func:`skelanim.mirror.symmetry_pairs`). Joints
+    that are not found are left out."""
+    from .mirror import symmetry_pairs
+    names = list(getattr(skeleton_or_names, "names", skeleton_or_names))
+    pairs = symmetry_pairs(names)
+    out = {}
+    for key, pats in _PATTERNS.items():
+        i = _find(names, pats)
+        if i is None:
+            continue
+        out[key] = i
+        if pairs[i] != i:
+            out[key.replace("left", "right")] = int(pairs[i])
+    return out
+
+
+def _joints_or_find(skeleton, which, given):
+    if given is not None:
+        return [skeleton.index(n) if isinstance(n, str) else int(n) for n in given]
+    if skeleton is None:
+        raise DataError(f"give the {' / '.join(which)} joints or a skeleton to find them by name")
+    found = find_joints(skeleton)
+    miss = [w for w in which if w not in found]
+    if miss:
+        raise DataError(f"could not find the {', '.join(miss)} joint(s) by name; give them explicitly")
+    return [found[w] for w in which]
+
+
+def facing_yaw(positions, skeleton=None, joints=None, up="y") -> np.ndarray:
+    """Heading angle (..., F) in radians about the up axis: the body's forward direction is
+    across × up with across = (left hip − right hip) + (left shoulder − right shoulder) projected on
+    the ground plane. Yaw 0 = facing +Z when up is y (+X when up is z, +Y when up is x); positive
+    yaw is a positive rotation about the up axis.
+
+    ``joints``: (left_hip, right_hip, left_shoulder, right_shoulder) as names or indices; default
+    found by name from ``skeleton``."""
+    lh, rh, ls, rs = _joints_or_find(skeleton, ("left_hip", "right_hip", "left_shoulder", "right_shoulder"), joints)
+    p = np.asarray(positions, np.float64)
+    u = UP_AXES[up]
+    across = (p[..., lh, :] - p[..., rh, :]) + (p[..., ls, :] - p[..., rs, :])
+    e = np.zeros(3)
+    e[u] = 1
+    fwd = np.cross(across, e)
+    a, b = _ground_axes(u)
+    # yaw measured from the ground axis 'b' towards 'a' (up y: from +Z towards +X)
+    return np.arctan2(fwd[..., a], fwd[..., b])
+
+
+def _ground_axes(u):
+    """The two ground axes (a, b) such that rotating +b towards +a is a positive rotation about up."""
+    return {1: (0, 2), 2: (1, 0), 0: (2, 1)}[u]
+
+
+def canonicalize_facing(positions, skeleton=None, joints=None, up="y", frame=0, root=0):
+    """Positions (..., F, J, 3) rotated about the up axis and shifted on the ground plane so that the
+    root is above the origin and the body faces +Z (up y) at ``frame`` (an int), or at every frame
+    (``frame=None``: each frame in its own heading frame). Returns (positions, yaw (..., F) or (...),
+    offset (..., 3) or (..., F, 3))."""
+    p = np.asarray(positions, np.float64)
+    yaw = facing_yaw(p, skeleton, joints, up)
+    u = UP_AXES[up]
+    a, b = _ground_axes(u)
+    if frame is None:
+        y = yaw[..., None]                                      # (..., F, 1)
+        off = p[..., root, :].copy()
+        off[..., u] = 0
+        q = p - off[..., None, :]
+    else:
+        y = yaw[..., frame][..., None, None]                     # (..., 1, 1)
+        off = p[..., frame, root, :].copy()
+        off[..., u] = 0
+        q = p - off[..., None, None, :]
+    c, s = np.cos(-y), np.sin(-y)
+    out = q.copy()
+    out[..., a] = c * q[..., a] + s * q[..., b]
+    out[..., b] = -s * q[..., a] + c * q[..., b]
+    return out.astype(np.float32), (yaw if frame is None else yaw[..., frame]), off
+
+
+def foot_contacts(positions, fps, joints=None, skeleton=None, height=None, speed=None, up="y",
+                  ground=None) -> np.ndarray:
+    """Contact flags (..., F, K) bool for the joints ``joints`` (names or indices; default: the
+    left and right toes, else feet, found by name): height above ``ground`` (default: the lowest
+    of these joints over the frames) below ``height`` and speed below ``speed``.
+
+    Default thresholds scale with the skeleton: height = 2.5 % and speed = 15 % per second of the
+    bind-pose size (``skeleton.height()``), about 4.5 cm and 27 cm/s for a 1.8 m body.
+    """
+    p = np.asarray(positions, np.float64)
+    if joints is None:
+        found = find_joints(skeleton) if skeleton is not None else {}
+        for pair in (("left_toe", "right_toe"), ("left_foot", "right_foot")):
+            if all(k in found for k in pair):
+                joints = [found[k] for k in pair]
+                break
+        else:
+            raise DataError("could not find the feet by name; give joints=")
+    idx = [skeleton.index(n) if isinstance(n, str) else int(n) for n in joints]
+    size = skeleton.height() if skeleton is not None else None
+    if height is None or speed is None:
+        if size is None:
+            raise DataError("give height= and speed= thresholds, or a skeleton to scale them")
+        height = 0.025 * size if height is None else height
+        speed = 0.15 * size if speed is None else speed
+    u = UP_AXES[up]
+    f = p[..., idx, :]
+    h = f[..., u]
+    g = h.min(axis=(-2, -1), keepdims=True) if ground is None else ground
+    v = np.linalg.norm(velocities(f, fps), axis=-1)
+    return (h - g < height) & (v < speed)

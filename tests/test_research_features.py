@@ -1,0 +1,156 @@
+"""Features, mirroring and topology edits. References: closed forms (polynomial motion, constant
+angular velocity, a rotated body), the reflection of independently computed FK, and the unedited
+skeleton's FK."""
+import numpy as np
+import pytest
+
+import skelanim
+from conftest import asset
+from skelanim import Pose, pose_to_world
+from skelanim.features import (angular_velocities, canonicalize_facing, facing_yaw, find_joints, foot_contacts,
+                               root_relative, velocities, world_positions, world_rotations)
+from skelanim.math import qmul, quat_from_axis_angle, qrotate, qconj
+from skelanim.mirror import mirror_clip, symmetry_pairs
+from skelanim.topology import keep_joints, remove_joints
+
+
+def test_velocities_exact_for_quadratic_motion():
+    fps = 30.0
+    t = np.arange(20) / fps
+    a, b, c = np.array([1.0, 2, 3]), np.array([0.5, -1, 2]), np.array([3.0, 0, -1])
+    p = (a + b * t[:, None] + c * t[:, None] ** 2)[None, :, None, :].repeat(2, 0)     # (2, F, 1, 3)
+    v = velocities(p, fps)
+    np.testing.assert_allclose(v[:, 1:-1, 0], np.broadcast_to(b + 2 * c * t[1:-1, None], (2, 18, 3)), atol=1e-4)
+    assert v.shape == p.shape
+
+
+@pytest.mark.parametrize("frame", ["world", "local"])
+def test_angular_velocity_of_a_constant_spin(frame):
+    fps, F = 60.0, 30
+    w = np.array([0.3, -1.2, 2.0])                   # rad/s, world frame
+    t = np.arange(F) / fps
+    ang = np.linalg.norm(w)
+    spin = quat_from_axis_angle(np.broadcast_to(w / ang, (F, 3)), ang * t)
+    q0 = quat_from_axis_angle([1, 1, 0], 0.7)
+    q = qmul(spin, np.broadcast_to(q0, (F, 4)))[:, None]       # q(t) = exp(w t) q0
+    om = angular_velocities(q, fps, frame)
+    ref = w if frame == "world" else qrotate(qconj(q0), w)      # local: q0⁻¹ w q0
+    np.testing.assert_allclose(om[:, 0], np.broadcast_to(ref, (F, 3)), atol=1e-5)
+
+
+def test_root_relative_and_world_rotations(builtin):
+    c = builtin.clip("walk")
+    p = world_positions(builtin.skeleton, c)
+    r = root_relative(p)
+    assert np.abs(r[:, 0]).max() == 0 and np.allclose(r[:, 5], p[:, 5] - p[:, 0])
+    q = world_rotations(builtin.skeleton, c)
+    w = pose_to_world(builtin.skeleton, Pose(*c.sample(c.frame_times(), loop=False)))
+    np.testing.assert_allclose(qrotate(q, np.array([0.0, 1, 0])), w[..., :3, 1], atol=1e-5)
+
+
+def test_facing_yaw_of_a_rotated_body():
+    a = skelanim.load(asset("bvh/cmu_12_01_walk.bvh"))              # Y up
+    p = world_positions(a.skeleton, a.clip())[:50]
+    yaw0 = facing_yaw(p, a.skeleton)
+    for psi in (0.4, -2.0, 3.0):
+        rot = quat_from_axis_angle([0, 1, 0], psi)
+        pr = qrotate(np.broadcast_to(rot, p.shape[:-1] + (4,)), p.astype(np.float64))
+        d = facing_yaw(pr, a.skeleton) - yaw0
+        np.testing.assert_allclose(np.angle(np.exp(1j * (d - psi))), 0, atol=1e-5)
+        can, y, off = canonicalize_facing(pr, a.skeleton, frame=10)
+        assert abs(facing_yaw(can, a.skeleton)[10]) < 1e-5
+        assert np.abs(can[10, 0, [0, 2]]).max() < 1e-3 and abs(can[10, 0, 1] - pr[10, 0, 1]) < 1e-3
+        per, _, _ = canonicalize_facing(pr, a.skeleton, frame=None)
+        assert np.abs(facing_yaw(per, a.skeleton)).max() < 1e-4
+    # the walk goes forward: along the facing direction, the root moves ahead
+    can, _, _ = canonicalize_facing(p, a.skeleton, frame=0)
+    assert can[49, 0, 2] > can[0, 0, 2]
+
+
+def test_foot_contacts_thresholds():
+    fps = 30.0
+    F = 20
+    h = np.where(np.arange(F) < 10, 0.0, 10.0 * (np.arange(F) - 9))   # on the ground, then lifting
+    p = np.zeros((F, 2, 3))
+    p[:, 0, 1] = h
+    p[:, 1, 1] = 0.5
+    p[:, 1, 0] = np.arange(F) * 0.1          # sliding slowly at 3 units/s
+    c = foot_contacts(p, fps, joints=[0, 1], height=1.0, speed=5.0)
+    assert c[:9, 0].all() and not c[10:, 0].any()
+    assert c[:, 1].all()
+    assert not foot_contacts(p, fps, joints=[0, 1], height=1.0, speed=2.0)[:, 1].any()
+    a = skelanim.load(asset("bvh/cmu_12_01_walk.bvh"))
+    pw = world_positions(a.skeleton, a.clip())
+    cw = foot_contacts(pw, a.clip().fps, skeleton=a.skeleton)
+    assert cw.shape == (a.clip().num_frames, 2)
+    both, one = (cw.sum(1) == 2).mean(), (cw.sum(1) == 1).mean()
+    assert one > 0.3 and cw[:, 0].any() and cw[:, 1].any()           # walking: alternating support
+
+
+def test_symmetry_pairs_by_name():
+    names = ["Hips", "LHipJoint", "RHipJoint", "LeftUpLeg", "RightUpLeg", "CC_Base_L_Thigh", "CC_Base_R_Thigh",
+             "l_knee", "r_knee", "foot.L", "foot.R", "toe_l", "toe_r", "LowerBack", "Spine", "RThumb", "LThumb"]
+    p = symmetry_pairs(names)
+    pairs = {names[i]: names[j] for i, j in enumerate(p) if i != j}
+    assert pairs["LHipJoint"] == "RHipJoint" and pairs["LeftUpLeg"] == "RightUpLeg"
+    assert pairs["CC_Base_L_Thigh"] == "CC_Base_R_Thigh" and pairs["l_knee"] == "r_knee"
+    assert pairs["foot.L"] == "foot.R" and pairs["toe_l"] == "toe_r" and pairs["RThumb"] == "LThumb"
+    assert "LowerBack" not in pairs and "Hips" not in pairs and (p[p] == np.arange(len(names))).all()
+
+
+@pytest.mark.parametrize("src", ["bvh/cmu_01_01_forward_jumps.bvh", "bvh/cmu_02_03_run_jog_iclone.bvh", "builtin"])
+def test_mirroring_reflects_world_motion_and_twice_is_identity(src, builtin):
+    a = builtin if src == "builtin" else skelanim.load(asset(src))
+    sk = a.skeleton
+    c = a.clip()
+    if c.num_frames > 200:
+        c = skelanim.Clip(c.name, c.fps, c.translations[:200], c.rotations[:200], c.scales[:200])
+    m = mirror_clip(sk, c)
+    mm = mirror_clip(sk, m)
+    assert np.array_equal(mm.translations, c.translations) and np.array_equal(mm.scales, c.scales)
+    assert np.array_equal(np.abs(mm.rotations), np.abs(c.rotations))             # q and -q: the same rotation
+    assert (np.sum(mm.rotations * c.rotations, -1) > 0.999999).all()
+    pairs = symmetry_pairs(sk.names)
+    assert (pairs != np.arange(sk.num_joints)).sum() >= 8
+    w = pose_to_world(sk, Pose(c.translations, c.rotations, c.scales), backend="numpy")
+    wm = pose_to_world(sk, Pose(m.translations, m.rotations, m.scales))
+    M = np.diag([-1.0, 1, 1, 1])
+    ref = M @ w[:, pairs] @ M                                     # the reflected world, sides swapped
+    size = sk.height() if src == "builtin" else float(np.abs(w[..., :3, 3]).max())
+    assert np.abs(wm - ref).max() < 2e-5 * max(size, 1)
+
+
+def test_topology_cmu_31_to_24_keeps_world_motion():
+    a = skelanim.load(asset("bvh/cmu_01_01_forward_jumps.bvh"))
+    drop = ["LHipJoint", "RHipJoint", "LowerBack", "LFingers", "LThumb", "RFingers", "RThumb"]
+    b = remove_joints(a, drop)
+    assert b.skeleton.num_joints == 24 and not set(drop) & set(b.skeleton.names)
+    assert b.skeleton.names[b.skeleton.parents[b.skeleton.index("LeftUpLeg")]] == "Hips"
+    c, d = a.clip(), b.clip()
+    n = 300
+    wa = pose_to_world(a.skeleton, Pose(c.translations[:n], c.rotations[:n], c.scales[:n]), backend="numpy")
+    wb = pose_to_world(b.skeleton, Pose(d.translations[:n], d.rotations[:n], d.scales[:n]))
+    idx = [a.skeleton.index(x) for x in b.skeleton.names]
+    assert np.abs(wb - wa[:, idx]).max() < 1e-5 * np.abs(wa[..., :3, 3]).max()
+    np.testing.assert_allclose(b.skeleton.rest_world(), a.skeleton.rest_world()[idx], atol=1e-4)
+    k = keep_joints(a.skeleton, b.skeleton.names, [c])
+    assert k[0].names == b.skeleton.names and np.allclose(k[1][0].translations, d.translations)
+
+
+def test_topology_remaps_skin_influences(builtin):
+    b = remove_joints(builtin, ["toe_l", "hand_r"])
+    sk2 = b.skeleton
+    assert sk2.num_joints == builtin.skeleton.num_joints - 2
+    mesh, skin = builtin.merged_skin()
+    mesh2, skin2 = b.merged_skin()
+    assert skin2.joints.max() < sk2.num_joints
+    c, c2 = builtin.clip("walk"), b.clip("walk")
+    t = np.linspace(0, c.duration, 5)
+    w = skelanim.skinning_matrices(builtin.skeleton, pose_to_world(builtin.skeleton, Pose(*c.sample(t))))
+    w2 = skelanim.skinning_matrices(sk2, pose_to_world(sk2, Pose(*c2.sample(t))))
+    v = skelanim.skin_lbs(w, mesh.positions, skin.joints, skin.weights)
+    v2 = skelanim.skin_lbs(w2, mesh2.positions, skin2.joints, skin2.weights)
+    gone = {builtin.skeleton.index("toe_l"), builtin.skeleton.index("hand_r")}
+    untouched = ~np.isin(skin.joints, list(gone)).any(1) | (skin.weights[:, 0] == 1) & ~np.isin(skin.joints[:, 0], list(gone))
+    assert untouched.sum() > 0.5 * len(untouched)
+    assert np.abs(v[:, untouched] - v2[:, untouched]).max() < 1e-4 * mesh.bbox_diagonal()
