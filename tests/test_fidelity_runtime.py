@@ -461,3 +461,35 @@ def test_layer_stack_blends_morph_weights_like_joints(morph_asset):
     f = crowd.evaluate()
     want0 = (0.05 * w0 + 0.02 * w1 + 0.03 * d) / 0.1
     np.testing.assert_allclose(f.morph_weights[0], want0, atol=1e-5)
+
+
+@pytest.mark.parametrize("loop", [True, False])
+def test_dense_and_compressed_agree_at_steps_and_clip_ends(compressed_walk, loop):
+    """Right-continuous at every step and the same clip ends (wrap to key 0 / clamp to the last key)."""
+    a, c, out = compressed_walk
+    cc = out["budget"][0]
+    k = c.times
+    steps = np.nonzero(k[1:] == k[:-1])[0] + 1
+    t = np.concatenate([k[steps], k[steps] - 1e-6, [0.0, c.duration, -1e-6, c.duration + 1e-6, 3 * c.duration]])
+    d, z = c.sample(t, loop=loop), cc.sample(t, loop=loop)
+    assert np.abs(d.translations - z.translations).max() < 1e-3
+    # and both are the definition's values: the later key at a step
+    for x, got in zip(t, d.translations):
+        np.testing.assert_allclose(got, ref_sample(c, x, loop)[0], atol=1e-5)
+
+
+def test_render_shows_morphs(morph_asset, tmp_path):
+    """`render` goes through Animator -> Frame.morph_weights -> the renderer's vertex shader: the
+    same pose with the clip's weights and with every target's weight at 0 draws different pixels."""
+    from conftest import gl_context
+    gl_context()
+    from skelanim.render.commands import simulate, render_frames
+    a = morph_asset
+    frames = simulate(a, ["walk"], durations=[0.2], fps=10)
+    assert frames[0][0].morph_weights is not None and frames[0][0].morph_weights.shape == (1, 6)
+    f0, cap = frames[1]
+    img = render_frames(a, [(f0, cap)], (160, 120), "skin")[0]
+    from dataclasses import replace
+    flat = replace(f0, morph_weights=np.zeros_like(f0.morph_weights))
+    img0 = render_frames(a, [(flat, cap)], (160, 120), "skin")[0]
+    assert np.abs(img.astype(int) - img0.astype(int)).sum(-1).astype(bool).mean() > 0.002
