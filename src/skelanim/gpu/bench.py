@@ -47,6 +47,25 @@ def gpu_rows(quick=False, ns=None):
         reps = 3 if n >= 100000 else 10
         rows.append(_row("crowd_frame", "gpu", n, sk.num_joints, 0, _time(frame, reps)))
         rows.append(_row("crowd_frame+readback", "gpu", n, sk.num_joints, 0, _time(frame_read, reps)))
+    # the same crowd frame with the clips' keys at non-uniform times (binary search in the shader)
+    from ..clip import Clip
+    keyed = []
+    for k, c in enumerate(clips):
+        gaps = np.random.default_rng(k).uniform(0.2, 1.8, c.num_frames - 1) / c.fps
+        gaps[::17] = 0.0
+        keyed.append(Clip(c.name, c.fps, c.translations, c.rotations, c.scales,
+                          times=np.concatenate([[0.0], np.cumsum(gaps)])))
+    kpipe = GpuPipeline(sk, keyed)
+    for n in ns[:1]:
+        rng = np.random.default_rng(n)
+        clip_b = rng.integers(0, 2, n)
+        tb, ta, f = rng.uniform(0, 1, n), rng.uniform(0, 1, n), rng.uniform(0, 1, n)
+
+        def kframe():
+            kpipe.upload_state(clip_b, tb, 1 - clip_b, ta, f)
+            kpipe.dispatch(orient=True)
+            kpipe.finish()
+        rows.append(_row("crowd_frame_nonuniform_keys", "gpu", n, sk.num_joints, 0, _time(kframe, 10)))
     ch = character()
     gp = GpuPipeline(ch.skeleton, ch.clips, ch.meshes[0], ch.skins[0])
     for n in ((10,) if quick else (10, 100)):
