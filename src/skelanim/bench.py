@@ -112,6 +112,7 @@ def run(backend="cpu", quick=False):
         sk67 = synthetic_skeleton()
         rows += cpu_rows(sk67, synthetic_clips(sk67), ns, "synthetic-67")
         rows += key_search_rows(sk67, ns)
+        rows += morph_rows(ch, ns)
         rows += compressed_rows(ch, ns)
         rows += io_rows(quick)
         rows += dataset_fk_rows(quick)
@@ -139,6 +140,36 @@ def key_search_rows(sk, ns, frames=240):
             r = _row(stage, "cpu", n, sk.num_joints, 0, _best(lambda: bank.sample(ids, t, out=out)))
             r["skeleton"] = "synthetic-67"
             r["keys"] = frames
+            rows.append(r)
+    return rows
+
+
+def morph_rows(asset, ns, targets=8):
+    """Morph targets before skinning on the built-in skin (8,404 vertices) with ``targets`` dense
+    synthetic targets, every weight non-zero: ``morph`` (p + Σ w·Δp, normals too) and
+    ``morph+skin`` (then LBS), at up to 100 characters."""
+    from .asset import Mesh
+    from .runtime.morph import layout, apply_morphs
+    mesh, skin = asset.meshes[0], asset.skins[0]
+    rng = np.random.default_rng(3)
+    V = mesh.num_vertices
+    m = Mesh("m", mesh.positions, mesh.triangles, mesh.normals, morph_targets=rng.normal(0, 0.01, (targets, V, 3)),
+             morph_normals=rng.normal(0, 0.1, (targets, V, 3)))
+    lay = layout([m], [0], targets)
+    sk = asset.skeleton
+    J = sk.num_joints
+    rows = []
+    for n in (x for x in ns if x <= 100):
+        w = rng.uniform(0.1, 1, (n, targets)).astype(np.float32)
+        mats = skinning_matrices(sk, pose_to_world(sk, asset.clip("walk").sample(np.linspace(0, 1, n))))
+
+        def both():
+            p, nn = apply_morphs(m.positions, m.normals, lay, w)
+            skin_lbs(mats, p, skin.joints, skin.weights, nn)
+        for stage, fn in (("morph", lambda: apply_morphs(m.positions, m.normals, lay, w)), ("morph+skin", both)):
+            r = _row(stage, "cpu", n, J, V, _best(fn))
+            r["skeleton"] = "builtin"
+            r["morph_targets"] = targets
             rows.append(r)
     return rows
 
