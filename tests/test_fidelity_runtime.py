@@ -493,3 +493,18 @@ def test_render_shows_morphs(morph_asset, tmp_path):
     flat = replace(f0, morph_weights=np.zeros_like(f0.morph_weights))
     img0 = render_frames(a, [(flat, cap)], (160, 120), "skin")[0]
     assert np.abs(img.astype(int) - img0.astype(int)).sum(-1).astype(bool).mean() > 0.002
+
+
+def test_info_reports_key_times_and_morphs(morph_asset, tmp_path, capsys):
+    import json
+    from skelanim.cli import main
+    from skelanim.package.assets import save_package
+    p = tmp_path / "m.spu"
+    save_package(morph_asset, p)
+    assert main(["info", str(p), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    walk = next(c for c in d["clips"] if c["name"] == "walk")
+    assert walk["key_times"] == "explicit" and walk["steps"] == 3 and walk["morph_weights"] == 6
+    assert [m["morph_targets"] for m in d["meshes"]] == [2, 3, 1]
+    assert main(["info", str(p)]) == 0
+    assert "(3 steps), 6 morph weights" in capsys.readouterr().out

@@ -35,6 +35,12 @@ def _say(msg):
 def _clip_info(c):
     d = {"name": c.name, "duration": round(c.duration, 6), "fps": c.fps, "frames": c.num_frames,
          "kind": type(c).__name__}
+    times = getattr(c, "times", None)
+    d["key_times"] = "uniform" if times is None else "explicit"
+    if times is not None:
+        d["steps"] = int((np.diff(times) == 0).sum())
+    mw = getattr(c, "morph_weights", None)
+    d["morph_weights"] = 0 if mw is None else int(mw.shape[1])
     if hasattr(c, "keys") and hasattr(c, "nbytes"):          # a compressed clip: what it keeps and costs
         size = c.nbytes()
         d["compressed"] = {"keys": int(len(c.keys)), "bytes": size, "ratio": round(40 * c.num_joints * c.num_frames / size, 3),
@@ -50,7 +56,8 @@ def cmd_info(a):
         "source": asset.source, "joints": sk.num_joints, "depth": sk.depth,
         "roots": [sk.names[j] for j in np.nonzero(sk.parents < 0)[0]],
         "clips": [_clip_info(c) for c in asset.clips],
-        "meshes": [{"name": m.name, "vertices": m.num_vertices, "triangles": len(m.triangles)} for m in asset.meshes],
+        "meshes": [{"name": m.name, "vertices": m.num_vertices, "triangles": len(m.triangles),
+                    "morph_targets": m.num_morphs} for m in asset.meshes],
         "skins": [{"mesh": s.mesh, "vertices": len(s.weights),
                    "max_influences": int((s.weights > 0).sum(1).max(initial=0))} for s in asset.skins],
         "meta": asset.meta,
@@ -63,9 +70,12 @@ def cmd_info(a):
         z = c.get("compressed")
         extra = (f"compressed: {z['keys']} keys, {z['bytes']:,} bytes, {z['ratio']:.2f}:1, {z['packing']}"
                  if z else "dense")
-        print(f"  clip {c['name']!r}: {c['duration']:.3f} s, {c['fps']:g} fps, {c['frames']} frames ({extra})")
+        keys = "" if c["key_times"] == "uniform" else f", the source's own key times ({c['steps']} steps)"
+        keys += f", {c['morph_weights']} morph weights" if c["morph_weights"] else ""
+        print(f"  clip {c['name']!r}: {c['duration']:.3f} s, {c['fps']:g} fps, {c['frames']} frames ({extra}){keys}")
     for m in info["meshes"]:
-        print(f"  mesh {m['name']!r}: {m['vertices']} vertices, {m['triangles']} triangles")
+        mt = f", {m['morph_targets']} morph targets" if m["morph_targets"] else ""
+        print(f"  mesh {m['name']!r}: {m['vertices']} vertices, {m['triangles']} triangles{mt}")
     for s in info["skins"]:
         print(f"  skin of {s['mesh']!r}: {s['vertices']} vertices, up to {s['max_influences']} influences")
     if a.tree:
