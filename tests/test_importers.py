@@ -49,25 +49,39 @@ def test_imports_converts_and_roundtrips(rel, tmp_path):
         assert np.array_equal(d1["skinned"], d2["skinned"])
 
 
-EXPECTED = {  # from ../shared/assets/README.md
+EXPECTED = {  # (joints, frames of clip 0, fps of clip 0), from ../shared/assets/README.md
     "bvh/cmu_01_01_forward_jumps.bvh": (31, 2752, 120.0),
-    "bvh/cmu_02_03_run_jog_iclone.bvh": (101, 86, None),
-    "bvh/pybvh_bvh_test1.bvh": (24, 75, None),
-    "gltf/Fox.glb": (None, None, None),
+    "bvh/cmu_02_03_run_jog_iclone.bvh": (101, 86, 59.999),        # frame time 0.016667
+    "bvh/pybvh_bvh_test1.bvh": (24, 75, 30.0),                     # frame time 0.033333
+    # glTF joints = the union of skin.joints (the skeleton adds their ancestor nodes); the README's
+    # fps estimate is (max keys - 1) / duration, so Survey's 3.417 s at ~24 fps is 83 keys
+    "gltf/Fox.glb": (24, 83, 24.0),
     "fbx/ozz_pab_locomotions.fbx": (67, None, 30.0),
 }
+FOX_CLIPS = [("Survey", 3.417), ("Walk", 0.708), ("Run", 1.158)]      # README: name, duration (s)
 
 
 @pytest.mark.parametrize("rel", list(EXPECTED))
 def test_counts_match_readme(rel):
     a = loaded(rel)
     J, F, fps = EXPECTED[rel]
-    if J:
+    if rel.startswith("gltf/"):
+        from gltf_reference import GltfReference
+        skin_nodes = {j for s in GltfReference(asset(rel)).json["skins"] for j in s["joints"]}
+        assert sum(n in skin_nodes for n in a.meta["source_nodes"]) == J
+    elif J:
         assert a.skeleton.num_joints == J
     if F:
         assert a.clips[0].num_frames == F
     if fps:
         assert a.clips[0].fps == pytest.approx(fps, rel=1e-4)
+
+
+def test_fox_clips_and_vertices_match_readme():
+    a = loaded("gltf/Fox.glb")
+    assert [(c.name, round(c.duration, 3)) for c in a.clips] == FOX_CLIPS
+    assert sum(m.num_vertices for m in a.meshes) == 1728
+    assert a.meta["source_influences"] == 4
 
 
 def test_bvh_mixed_rotation_orders():
@@ -195,67 +209,47 @@ GLTF = ["gltf/CesiumMan.gltf", "gltf/Fox.glb", "gltf/RiggedSimple.gltf", "gltf/R
 
 
 @pytest.mark.parametrize("rel", GLTF)
-def test_gltf_matches_node_trs_forward_pass(rel):
-    """Our bake vs a plain forward pass over the file's nodes with its own channels at key times."""
-    import pygltflib
-    from skelanim.offline.gltf import _Doc
+def test_gltf_matches_independent_evaluation_at_every_key(rel):
+    """Every key time of every channel of every clip: full world matrices (positions, orientations,
+    scales) of every joint against tests/gltf_reference.py, a glTF evaluator written from the spec
+    that decodes the file itself (struct / NumPy, none of the importer's code)."""
+    from gltf_reference import GltfReference
     p = asset(rel)
     a = loaded(rel)
-    doc = _Doc(p)
-    g = doc.g
+    ref = GltfReference(p)
     h = a.skeleton.height()
-    for ai, anim in enumerate(g.animations[:3]):
-        keysets = {}
-        for ch in anim.channels:
-            smp = anim.samplers[ch.sampler]
-            keysets[(ch.target.node, ch.target.path)] = (doc.accessor(smp.input)[:, 0].astype(float),
-                                                          doc.accessor(smp.output).astype(float), smp.interpolation)
-        t_all = sorted({float(t) for k, (ts, _, _) in keysets.items() for t in ts})
-        t0 = t_all[0]
-        key_times = [t for t in t_all if all(np.isclose(ts, t).any() or len(ts) <= 2
-                                             for ts, _, it in keysets.values() if it == "LINEAR")][:6]
-        clip = a.clips[ai]
-        d = bake(a, clip=clip.name, times=np.array(key_times) - t0)
-        for fi, t in enumerate(key_times):
-            world = {}
-            def local(n):
-                node = g.nodes[n]
-                if node.matrix:
-                    m = np.array(node.matrix, float).reshape(4, 4).T
-                else:
-                    T = np.array(node.translation or [0, 0, 0], float)
-                    Rq = np.array(node.rotation or [0, 0, 0, 1], float)
-                    S = np.array(node.scale or [1, 1, 1], float)
-                    for path in ("translation", "rotation", "scale"):
-                        if (n, path) in keysets:
-                            ts, vs, interp = keysets[(n, path)]
-                            if interp == "CUBICSPLINE":
-                                vs = vs.reshape(len(ts), 3, -1)[:, 1]
-                            v = np.array([np.interp(t, ts, vs[:, c]) for c in range(vs.shape[1])])
-                            if path == "translation": T = v
-                            elif path == "rotation": Rq = v / np.linalg.norm(v)
-                            else: S = v
-                    m = trs_to_mat(T, Rq, S)
-                return m
-            parent = {c: i for i, n in enumerate(g.nodes) for c in (n.children or [])}
-            def w(n):
-                if n not in world:
-                    world[n] = local(n) if n not in parent else w(parent[n]) @ local(n)
-                return world[n]
-            chain = set()
-            for jn in g.skins[0].joints:
-                while jn is not None and jn not in chain:
-                    chain.add(jn)
-                    jn = parent.get(jn)
-            names = {}
-            for i in sorted(chain):
-                names.setdefault(g.nodes[i].name or f"node_{i}", i)
-            for j, nm in enumerate(a.skeleton.names):
-                n = names.get(nm)
-                if n is None:
-                    n = int(nm.rsplit("_", 1)[1])
-                ref = w(n)
-                assert np.abs(d["world"][fi, j, :3, 3] - ref[:3, 3]).max() < 1e-4 * h, (clip.name, t, nm)
+    nodes = a.meta["source_nodes"]
+    assert len(a.clips) == len(ref.json["animations"])
+    for ci, clip in enumerate(a.clips):
+        ai = a.meta["clip_animations"][ci]
+        an = ref.json["animations"][ai]
+        keys = np.unique(np.concatenate([ref.accessor(s["input"])[:, 0] for s in an["samplers"]]))
+        t0 = keys[0]
+        assert a.meta["clip_starts"][ci] == pytest.approx(t0, abs=1e-7)
+        assert clip.duration == pytest.approx(keys[-1] - t0, abs=2e-6)
+        d = bake(a, clip=clip.name, times=keys - t0)
+        for k, t in enumerate(keys):
+            R = ref.world_matrices(ai, t)[0][nodes]
+            ours = d["world"][k]
+            assert np.abs(ours[:, :3, 3] - R[:, :3, 3]).max() < 1e-4 * h, (clip.name, t)
+            assert np.abs(ours[:, :3, :3] - R[:, :3, :3]).max() < 1e-4, (clip.name, t)     # orientation, scale
+
+
+def test_gltf_reference_detects_a_w_first_quaternion_reading():
+    """The check above is not circular: reading the file's rotations w-first (the bug issue 12's
+    review planted) puts Fox's joints far from the reference."""
+    from gltf_reference import GltfReference
+    p = asset("gltf/Fox.glb")
+    a = loaded("gltf/Fox.glb")
+    ref = GltfReference(p)
+    c = a.clips[0]
+    bad = np.ascontiguousarray(c.rotations[..., [3, 0, 1, 2]])
+    from skelanim.clip import Clip
+    wrong = Clip(c.name, c.fps, c.translations, bad, c.scales, c.times)
+    from skelanim.runtime import pose_to_world
+    W = pose_to_world(a.skeleton, wrong.sample([0.5], loop=False))[0]
+    R = ref.world_matrices(a.meta["clip_animations"][0], a.meta["clip_starts"][0] + 0.5)[0][a.meta["source_nodes"]]
+    assert np.abs(W[:, :3, 3] - R[:, :3, 3]).max() > 1e-2 * a.skeleton.height()
 
 
 @pytest.mark.parametrize("text,err", [("not fbx at all", "FBX"), ("", "FBX")])

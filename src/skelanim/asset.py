@@ -156,6 +156,19 @@ class Asset:
         """(W,) default weights of every morph target, in ``morph_weights`` column order."""
         return np.concatenate([m.morph_defaults for m in self.meshes] + [np.zeros(0, np.float32)])
 
+    def with_rest_clip(self) -> "Asset":
+        """This asset, or for a static model (no clips) a copy with one 1-key clip ``"rest"`` holding
+        the skeleton's rest pose (and the meshes' default morph weights), so that commands that play
+        a clip (bake, render) show the model as it is authored."""
+        if self.clips:
+            return self
+        from .clip import Clip
+        sk = self.skeleton
+        w = self.morph_defaults()[None] if self.num_morphs else None
+        rest = Clip("rest", 30.0, sk.rest_translations[None], sk.rest_rotations[None], sk.rest_scales[None],
+                    morph_weights=w)
+        return Asset(sk, [rest], self.meshes, self.skins, self.source, dict(self.meta))
+
     def clip(self, name=None):
         if not self.clips:
             raise DataError("this asset has no clips", self.source or None)

@@ -33,6 +33,7 @@ def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", l
         raise UsageError(f"unknown skinning {skinning!r} (lbs, dqs)")
     if skinning == "dqs" and backend != "cpu":
         raise UsageError("dual-quaternion skinning runs on the CPU backend (and in the renderer); use --backend cpu")
+    asset = asset.with_rest_clip()          # a static model bakes its rest pose
     c = asset.clip(clip)
     t = bake_times(c, fps, times, duration)
     sk = asset.skeleton

@@ -1,303 +1,523 @@
-"""glTF 2.0 (.gltf with embedded or external buffers, .glb) through pygltflib.
+"""glTF 2.0 importer (.gltf with embedded or external buffers, .glb), faithful to the file's timing.
 
-The skeleton is the first skin's joints plus every ancestor node of them (so the joints' world
-matrices are scene-space, as glTF skinning defines them). Node ``matrix`` or TRS, samplers LINEAR,
-STEP and CUBICSPLINE, clips starting at any time (clip-local 0 at their first key), several
-primitives and several JOINTS_n / WEIGHTS_n sets. Clips are resampled on a uniform grid whose
-step is the clip's own key spacing unless ``fps`` is given.
+The skeleton is every node that matters to motion: the joints of every skin, every node an
+animation moves, every node that carries an unskinned mesh, and all their ancestors (so world
+matrices are scene-space, as glTF skinning defines them). Node ``matrix`` or TRS.
+
+- **Skins.** Each skinned primitive is bound to its own skin's joints (JOINTS_n index that
+  skin's ``joints``), with that skin's inverse bind matrices. A joint listed by two skins with
+  different inverse binds gets, for the second skin, a helper joint: a child with an identity
+  local transform (so the same world matrix) holding that skin's inverse bind; the second skin's
+  vertices use it. Skinning is exactly ``sum_i w_i * World(joint_i) * IBM_i``.
+- **Unskinned meshes** (a robot arm, a door, a prop) are bound rigidly to their node: one
+  influence of weight 1; their vertices are stored in that node's bind space.
+- **Clips** keep the source timing: one key row per distinct key time of any channel (shifted so
+  the clip starts at 0 at its earliest key; a channel holds its first value before its first key
+  and its last after its last), each channel evaluated exactly there; a row is doubled where a
+  channel steps. LINEAR and STEP are exact at every time; CUBICSPLINE is resampled adaptively to
+  within 1e-5 of the skeleton size (see :mod:`.gltf_sampling` and docs/fidelity.md). A clip whose
+  rows are uniform keeps the uniform fast path (``times=None``).
+- **Morph targets**: POSITION / NORMAL deltas (sparse too), default weights (node, then mesh),
+  ``extras.targetNames``, and animated ``weights`` channels into ``Clip.morph_weights``.
+- **Extensions**: KHR_draco_mesh_compression (DracoPy), KHR_mesh_quantization,
+  KHR_texture_transform; any other *required* extension is refused.
+A file without animations is a static asset (no clips: commands use the rest pose).
 """
 from __future__ import annotations
 
-import base64
-import struct
-from pathlib import Path
+import warnings
 
 import numpy as np
 
 from ..asset import Asset, Mesh, Skin, top_k_influences
 from ..clip import Clip
-from ..errors import ImporterError, MissingDependencyError
-from ..math import mat_to_trs, qnormalize, slerp, trs_to_mat, invert_affine
+from ..errors import ImporterError
+from ..math import mat_to_trs, qnormalize, trs_to_mat, invert_affine
 from ..skeleton import Skeleton
+from .gltf_document import GltfDocument
+from .gltf_sampling import Channel, clip_rows, evaluate, uniform_rate
 
-_COMP = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
-_NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
-_NORM = {np.int8: 127.0, np.uint8: 255.0, np.int16: 32767.0, np.uint16: 65535.0}
+__all__ = ["load_gltf", "CURVE_TOLERANCE"]
 
-
-class _Doc:
-    def __init__(self, path):
-        try:
-            import pygltflib
-        except ImportError:
-            raise MissingDependencyError("glTF import needs pygltflib: pip install pygltflib") from None
-        self.path = Path(path)
-        try:
-            self.g = pygltflib.GLTF2().load(str(path))
-        except Exception as e:  # pygltflib raises many types on bad input
-            raise ImporterError(f"not a valid glTF file ({type(e).__name__}: {e})", path) from None
-        if self.g is None:
-            raise ImporterError("not a valid glTF file", path)
-        self._buffers = {}
-
-    def fail(self, msg):
-        return ImporterError(msg, self.path)
-
-    def buffer(self, i):
-        if i not in self._buffers:
-            b = self.g.buffers[i]
-            uri = b.uri
-            if uri is None:
-                data = self.g.binary_blob()
-                if data is None:
-                    raise self.fail(f"buffer {i} has no data (GLB BIN chunk missing)")
-            elif uri.startswith("data:"):
-                try:
-                    data = base64.b64decode(uri.split(",", 1)[1])
-                except (ValueError, IndexError):
-                    raise self.fail(f"buffer {i}: bad data URI") from None
-            else:
-                p = self.path.parent / uri
-                try:
-                    data = p.read_bytes()
-                except OSError:
-                    raise self.fail(f"buffer {i}: cannot read external file {uri!r}") from None
-            if len(data) < b.byteLength:
-                raise self.fail(f"buffer {i} is truncated: {len(data)} of {b.byteLength} bytes")
-            self._buffers[i] = data
-        return self._buffers[i]
-
-    def accessor(self, idx):
-        try:
-            a = self.g.accessors[idx]
-        except (IndexError, TypeError):
-            raise self.fail(f"accessor {idx} does not exist") from None
-        dt = _COMP.get(a.componentType)
-        nc = _NCOMP.get(a.type)
-        if dt is None or nc is None:
-            raise self.fail(f"accessor {idx}: unsupported component type {a.componentType} / {a.type}")
-        count = a.count
-        if a.bufferView is None:
-            out = np.zeros((count, nc), dt)
-        else:
-            bv = self.g.bufferViews[a.bufferView]
-            data = self.buffer(bv.buffer)
-            item = np.dtype(dt).itemsize * nc
-            stride = bv.byteStride or item
-            start = (bv.byteOffset or 0) + (a.byteOffset or 0)
-            end = start + stride * (count - 1) + item if count else start
-            if end > len(data) or end > (bv.byteOffset or 0) + bv.byteLength + 0:
-                raise self.fail(f"accessor {idx} runs past its buffer view")
-            raw = np.frombuffer(data, np.uint8, count=end - start, offset=start) if count else np.zeros(0, np.uint8)
-            if stride == item:
-                out = raw.view(dt).reshape(count, nc).copy()
-            else:
-                rows = np.lib.stride_tricks.as_strided(raw, (count, item), (stride, 1))
-                out = rows.copy().view(dt).reshape(count, nc)
-        if a.sparse is not None and a.sparse.count:
-            # sparse substitution: out[indices[i]] = values[i] (glTF 2.0 §3.6.2.3)
-            s = a.sparse
-            try:
-                ib = self.g.bufferViews[s.indices.bufferView]
-                idt = _COMP[s.indices.componentType]
-                ind = np.frombuffer(self.buffer(ib.buffer), idt, count=s.count,
-                                    offset=(ib.byteOffset or 0) + (s.indices.byteOffset or 0)).astype(np.int64)
-                vb = self.g.bufferViews[s.values.bufferView]
-                val = np.frombuffer(self.buffer(vb.buffer), dt, count=s.count * nc,
-                                    offset=(vb.byteOffset or 0) + (s.values.byteOffset or 0)).reshape(-1, nc)
-            except (IndexError, KeyError, TypeError, ValueError):
-                raise self.fail(f"accessor {idx}: sparse indices or values are missing or run past their buffer") from None
-            if ind.size and (ind.min() < 0 or ind.max() >= count):
-                raise self.fail(f"accessor {idx}: sparse index {int(ind.max())} out of range [0, {count})")
-            out = out.copy()
-            out[ind] = val
-        if a.normalized and dt in _NORM:
-            out = np.maximum(out.astype(np.float64) / _NORM[dt], -1.0)
-        return out
+# CUBICSPLINE curves are resampled until the reconstruction is within this fraction of the
+# skeleton's size (joint positions, by a conservative local bound per channel)
+CURVE_TOLERANCE = 1e-5
+_TRS = ("translation", "rotation", "scale")
+_WIDTH = {"translation": 3, "rotation": 4, "scale": 3}
 
 
 def _node_trs(n):
-    if n.matrix is not None and len(n.matrix) == 16:
-        m = np.array(n.matrix, np.float64).reshape(4, 4).T
-        return mat_to_trs(m)
-    t = np.array(n.translation if n.translation is not None else [0, 0, 0], np.float64)
-    r = np.array(n.rotation if n.rotation is not None else [0, 0, 0, 1], np.float64)
-    s = np.array(n.scale if n.scale is not None else [1, 1, 1], np.float64)
+    m = n.get("matrix")
+    if m is not None and len(m) == 16:
+        return mat_to_trs(np.array(m, np.float64).reshape(4, 4).T)
+    t = np.array(n.get("translation", [0, 0, 0]), np.float64)
+    r = np.array(n.get("rotation", [0, 0, 0, 1]), np.float64)
+    s = np.array(n.get("scale", [1, 1, 1]), np.float64)
+    if t.shape != (3,) or r.shape != (4,) or s.shape != (3,):
+        raise ValueError("translation / rotation / scale have the wrong length")
+    if not np.isfinite(np.concatenate([t, r, s])).all() or np.linalg.norm(r) < 1e-12:
+        raise ValueError("translation / rotation / scale are not finite (or a zero rotation)")
     return t, qnormalize(r), s
 
 
-def _sample_channel(times_k, values, interp, t, path):
-    """Evaluate one sampler at times t (clamped outside the keys)."""
-    n = len(times_k)
-    if interp == "CUBICSPLINE":
-        v = values.reshape(n, 3, -1)
-        a_in, val, b_out = v[:, 0], v[:, 1], v[:, 2]
-    else:
-        val = values
-    if n == 1:
-        return np.repeat(val[:1], len(t), 0)
-    i = np.clip(np.searchsorted(times_k, t, side="right") - 1, 0, n - 2)
-    t0, t1 = times_k[i], times_k[i + 1]
-    dt = np.where(t1 > t0, t1 - t0, 1.0)
-    s = np.clip((t - t0) / dt, 0.0, 1.0)[:, None]
-    if interp == "STEP":
-        out = np.where(s >= 1.0, val[i + 1], val[i])
-    elif interp == "CUBICSPLINE":
-        s2, s3 = s * s, s * s * s
-        d = dt[:, None]
-        out = ((2 * s3 - 3 * s2 + 1) * val[i] + (s3 - 2 * s2 + s) * d * b_out[i]
-               + (-2 * s3 + 3 * s2) * val[i + 1] + (s3 - s2) * d * a_in[i + 1])
-    elif path == "rotation":
-        out = slerp(val[i], val[i + 1], s)
-    else:
-        out = val[i] + (val[i + 1] - val[i]) * s
-    if path == "rotation":
-        out = qnormalize(out)
-    return out
-
-
-def load_gltf(path, fps=None) -> Asset:
-    d = _Doc(path)
-    g = d.g
-    nodes = g.nodes or []
+def _hierarchy(d, nodes):
     parent = np.full(len(nodes), -1, np.int64)
     for i, n in enumerate(nodes):
-        for c in n.children or []:
-            if not 0 <= c < len(nodes):
-                raise d.fail(f"node {i} has child {c}, out of range")
+        for c in n.get("children") or []:
+            if not isinstance(c, int) or not 0 <= c < len(nodes):
+                raise d.fail(f"node {i} has child {c!r}, out of range")
             if parent[c] >= 0:
                 raise d.fail(f"node {c} has two parents")
             parent[c] = i
-    if not g.skins:
-        raise d.fail("has no skin: skelanim needs a skinned character (a glTF skin)")
-    skin = g.skins[0]
-    joints = list(skin.joints or [])
-    if not joints:
-        raise d.fail("skin 0 has no joints")
+    return parent
+
+
+def _with_ancestors(d, parent, seeds):
     used = set()
-    for j in joints:
+    for j in seeds:
         k, guard = j, 0
         while k >= 0 and k not in used:
             used.add(k)
-            k = parent[k]
+            k = int(parent[k])
             guard += 1
-            if guard > len(nodes):
+            if guard > len(parent):
                 raise d.fail("node hierarchy has a cycle")
-    sel = sorted(used)
-    pos = {n: i for i, n in enumerate(sel)}
-    names = [nodes[n].name or f"node_{n}" for n in sel]
-    # make names unique
-    seen = {}
-    for i, nm in enumerate(names):
+    return sorted(used)
+
+
+def _unique_names(raw):
+    names, seen = [], set()
+    for nm, key in raw:
         if nm in seen:
-            names[i] = f"{nm}_{sel[i]}"
-        seen[names[i]] = i
-    par = [pos[parent[n]] if parent[n] >= 0 else -1 for n in sel]
-    trs = [_node_trs(nodes[n]) for n in sel]
+            nm = f"{nm}_{key}"
+        k = 1
+        base = nm
+        while nm in seen:
+            nm = f"{base}#{k}"; k += 1
+        seen.add(nm)
+        names.append(nm)
+    return names
+
+
+def _triangles(d, mode, idx, where):
+    if mode == 4:
+        if len(idx) % 3:
+            raise d.fail(f"{where}: {len(idx)} indices is not a multiple of 3")
+        return idx.reshape(-1, 3)
+    if len(idx) < 3:
+        return np.zeros((0, 3), np.int64)
+    k = np.arange(len(idx) - 2)
+    if mode == 5:    # strip: (i, i+1, i+2), every second one flipped to keep the winding
+        even = k % 2 == 0
+        t = np.stack([idx[k], np.where(even, idx[k + 1], idx[k + 2]), np.where(even, idx[k + 2], idx[k + 1])], 1)
+    else:            # fan: (0, i+1, i+2)
+        t = np.stack([np.full(len(k), idx[0]), idx[k + 1], idx[k + 2]], 1)
+    return t
+
+
+def load_gltf(path, fps=None) -> Asset:
+    """Import a .gltf / .glb file into an :class:`~skelanim.asset.Asset` (see the module doc).
+
+    ``fps`` (optional) resamples every clip onto a uniform grid of that rate instead of keeping
+    the source's key times.
+    """
+    d = GltfDocument(path)
+    nodes = d.items("nodes")
+    if not all(isinstance(n, dict) for n in nodes):
+        raise d.fail("'nodes' holds a non-object")
+    parent = _hierarchy(d, nodes)
+    skins = d.items("skins")
+    anims = d.items("animations")
+
+    # ---------------------------------------------------------------- which nodes are joints
+    seeds = set()
+    skin_joints = []
+    for si, s in enumerate(skins):
+        js = s.get("joints") or []
+        if not js:
+            raise d.fail(f"skin {si} has no joints")
+        for j in js:
+            if not isinstance(j, int) or not 0 <= j < len(nodes):
+                raise d.fail(f"skin {si} lists joint node {j!r}, out of range")
+        if len(set(js)) != len(js):
+            raise d.fail(f"skin {si} lists a joint node twice")
+        skin_joints.append(list(js))
+        seeds.update(js)
+    for ai, an in enumerate(anims):
+        for ch in an.get("channels") or []:
+            tg = ch.get("target") or {}
+            n = tg.get("node")
+            if tg.get("path") in _TRS and isinstance(n, int) and 0 <= n < len(nodes):
+                seeds.add(n)
+    mesh_nodes = [i for i, n in enumerate(nodes) if n.get("mesh") is not None]
+    for i in mesh_nodes:
+        if nodes[i].get("skin") is None:
+            seeds.add(i)                            # rigidly bound to its node
+    if not seeds:
+        raise d.fail("has nothing to import: no skin, no mesh and no animated node")
+    sel = _with_ancestors(d, parent, seeds)
+    pos = {n: i for i, n in enumerate(sel)}
+    trs = []
+    for n in sel:
+        try:
+            trs.append(_node_trs(nodes[n]))
+        except ValueError as e:
+            raise d.fail(f"node {n}: {e}") from None
     rest_t = np.array([x[0] for x in trs]); rest_r = np.array([x[1] for x in trs]); rest_s = np.array([x[2] for x in trs])
-    # inverse bind matrices: from the skin for its joints, from the rest pose for ancestors
-    J = len(sel)
+    par = [pos[int(parent[n])] if parent[n] >= 0 else -1 for n in sel]
     local = trs_to_mat(rest_t, rest_r, rest_s)
     world = np.empty_like(local)
     for i in _topo(par):
         world[i] = local[i] if par[i] < 0 else world[par[i]] @ local[i]
-    ibm = invert_affine(world)
-    if skin.inverseBindMatrices is not None:
-        m = d.accessor(skin.inverseBindMatrices).astype(np.float64).reshape(-1, 4, 4).transpose(0, 2, 1)
-        if len(m) != len(joints):
-            raise d.fail(f"skin has {len(joints)} joints but {len(m)} inverse bind matrices")
-        for k, j in enumerate(joints):
-            ibm[pos[j]] = m[k]
-    sk, order = Skeleton.build(names, par, rest_t, rest_r, rest_s, inverse_bind=ibm, path=path)
-    new_of_sel = np.empty(J, np.int64)
-    new_of_sel[order] = np.arange(J)
-    skin_to_new = np.array([new_of_sel[pos[j]] for j in joints], np.int64)
-
-    clips = []
-    for ai, anim in enumerate(g.animations or []):
-        chans = []
-        for ch in anim.channels or []:
-            tgt = ch.target
-            if tgt is None or tgt.node is None or tgt.node not in pos or tgt.path not in ("translation", "rotation", "scale"):
-                continue
-            smp = anim.samplers[ch.sampler]
-            tk = d.accessor(smp.input)[:, 0].astype(np.float64)
-            vals = d.accessor(smp.output).astype(np.float64)
-            if not (np.isfinite(tk).all() and np.isfinite(vals).all()):
-                raise d.fail(f"animation {anim.name or ai!r} has NaN or inf keys")
-            chans.append((pos[tgt.node], tgt.path, tk, vals, smp.interpolation or "LINEAR"))
-        if not chans:
-            continue
-        t0 = min(c[2][0] for c in chans)
-        t1 = max(c[2][-1] for c in chans)
-        dur = t1 - t0
-        if fps is None:
-            # the clip's own key spacing (median interval of its densest channel), snapped to a whole fps
-            dense = max(chans, key=lambda c: len(c[2]))[2]
-            steps = np.diff(dense)
-            steps = steps[steps > 1e-6]
-            rate = 1.0 / float(np.median(steps)) if len(steps) else 30.0
-            if abs(rate - round(rate)) < 0.05 * rate / 24:
-                rate = float(round(rate))
+    ibm = list(invert_affine(world))               # rest-pose binds for nodes no skin lists
+    raw_names = [(nodes[n].get("name") or f"node_{n}", n) for n in sel]
+    src_nodes = list(sel)
+    owner = {}
+    skin_slot = []                                  # per skin: skin joint k -> pre-build joint index
+    for si, js in enumerate(skin_joints):
+        s = skins[si]
+        if s.get("inverseBindMatrices") is not None:
+            m = d.floats(s["inverseBindMatrices"], f"skin {si} inverse bind matrices")
+            if m.shape[1] != 16 or len(m) != len(js):
+                raise d.fail(f"skin {si} has {len(js)} joints but {len(m)} inverse bind matrices")
+            m = m.reshape(-1, 4, 4).transpose(0, 2, 1)
         else:
-            rate = float(fps)
-        if not np.isfinite(rate) or rate <= 0:
-            raise d.fail(f"animation {anim.name or ai!r}: cannot derive a frame rate")
-        # a uniform grid from the first key; the last frame may pass the last key by < 1 frame (held)
-        F = max(int(np.ceil(dur * rate - 1e-6)) + 1, 1)
-        times = t0 + np.arange(F) / rate if F > 1 else np.array([t0])
-        T = np.broadcast_to(rest_t, (F, J, 3)).copy()
-        R = np.broadcast_to(rest_r, (F, J, 4)).copy()
-        S = np.broadcast_to(rest_s, (F, J, 3)).copy()
-        for j, p, tk, vals, interp in chans:
-            v = _sample_channel(tk, vals, interp, times, p)
-            {"translation": T, "rotation": R, "scale": S}[p][:, j] = v
-        clips.append(Clip(anim.name or f"animation_{ai}", rate, T[:, order], R[:, order], S[:, order]))
+            m = np.broadcast_to(np.eye(4), (len(js), 4, 4))   # spec: identity when undefined
+        slots = []
+        for k, j in enumerate(js):
+            i = pos[j]
+            if i not in owner:
+                owner[i] = si
+                ibm[i] = m[k]
+                slots.append(i)
+            elif np.allclose(ibm[i], m[k], rtol=1e-6, atol=1e-6 * max(1.0, float(np.abs(m[k]).max()))):
+                slots.append(i)
+            else:                                   # another skin binds this joint differently
+                raw_names.append((f"{raw_names[i][0]}@skin{si}", j))
+                par.append(i)
+                rest_t = np.vstack([rest_t, [0, 0, 0]]); rest_r = np.vstack([rest_r, [0, 0, 0, 1]])
+                rest_s = np.vstack([rest_s, [1, 1, 1]])
+                ibm.append(m[k])
+                src_nodes.append(j)
+                slots.append(len(par) - 1)
+        skin_slot.append(np.array(slots, np.int64))
+    names = _unique_names(raw_names)
+    sk, order = Skeleton.build(names, par, rest_t, rest_r, rest_s, inverse_bind=np.array(ibm), path=path)
+    J = sk.num_joints
+    new_of = np.empty(J, np.int64)
+    new_of[order] = np.arange(J)
+    node_joint = {n: int(new_of[pos[n]]) for n in sel}
+    skin_to_new = [new_of[s] for s in skin_slot]
+    bind64 = invert_affine(sk.inverse_bind.astype(np.float64))
 
-    meshes, skins = [], []
-    for ni, n in enumerate(nodes):
-        if n.mesh is None or n.skin != 0:
-            continue
-        gm = g.meshes[n.mesh]
-        mname = gm.name or f"mesh_{n.mesh}"
-        for pi, prim in enumerate(gm.primitives):
-            at = prim.attributes
-            if at.POSITION is None:
+    # ---------------------------------------------------------------- meshes
+    meshes, skinned, src_meshes = [], [], []
+    node_cols = {}                                 # node -> [(first morph column, count)]
+    ncols = 0
+    skipped_modes = set()
+    gmeshes = d.items("meshes")
+    for ni in mesh_nodes:
+        n = nodes[ni]
+        mi = n["mesh"]
+        gm = d.get("meshes", mi, "mesh")
+        mname = gm.get("name") or f"mesh_{mi}"
+        prims = gm.get("primitives") or []
+        ntargets = {len(p.get("targets") or []) for p in prims}
+        if len(ntargets) > 1:
+            raise d.fail(f"mesh {mname!r}: its primitives have different numbers of morph targets {sorted(ntargets)}")
+        M = ntargets.pop() if ntargets else 0
+        defaults = n.get("weights", gm.get("weights"))
+        if M and defaults is not None and len(defaults) != M:
+            raise d.fail(f"mesh {mname!r}: {len(defaults)} default weights for {M} morph targets")
+        tnames = (gm.get("extras") or {}).get("targetNames") if isinstance(gm.get("extras"), dict) else None
+        if not (isinstance(tnames, list) and len(tnames) == M):
+            tnames = [f"target_{k}" for k in range(M)]
+        si = n.get("skin")
+        if si is not None and not (isinstance(si, int) and 0 <= si < len(skins)):
+            raise d.fail(f"node {ni} uses skin {si!r}, which does not exist")
+        for pi, prim in enumerate(prims):
+            where = f"mesh {mname!r} primitive {pi}"
+            at = prim.get("attributes") or {}
+            mode = prim.get("mode", 4)
+            if mode not in (4, 5, 6):
+                skipped_modes.add(mode)
                 continue
-            if prim.mode not in (None, 4):
-                continue  # only triangle lists
-            P = d.accessor(at.POSITION).astype(np.float32)
-            idx = (d.accessor(prim.indices)[:, 0].astype(np.uint32) if prim.indices is not None
-                   else np.arange(len(P), dtype=np.uint32))
-            if len(idx) % 3:
-                raise d.fail(f"mesh {mname!r} primitive {pi}: {len(idx)} indices is not a multiple of 3")
-            if len(idx) and idx.max() >= len(P):
-                raise d.fail(f"mesh {mname!r} primitive {pi}: index {int(idx.max())} out of range")
-            N = d.accessor(at.NORMAL).astype(np.float32) if at.NORMAL is not None else None
-            UV = d.accessor(at.TEXCOORD_0).astype(np.float32) if getattr(at, "TEXCOORD_0", None) is not None else None
+            ext = (prim.get("extensions") or {}).get("KHR_draco_mesh_compression")
+            if ext is not None:
+                dattrs, tris = d.draco(mi, pi, prim)
+
+                def attr(name, _da=dattrs, _at=at, _nv=len(dattrs["POSITION"])):
+                    if name in _da:
+                        return np.asarray(_da[name])
+                    if _at.get(name) is None:
+                        return None
+                    v = d.accessor(_at[name])
+                    if len(v) != _nv:
+                        raise d.fail(f"{where}: attribute {name} has {len(v)} elements, its Draco data {_nv} vertices")
+                    return v
+                P = attr("POSITION")
+            else:
+                if at.get("POSITION") is None:
+                    continue
+
+                def attr(name, _at=at):
+                    return None if _at.get(name) is None else d.accessor(_at[name])
+                P = attr("POSITION")
+                V = len(P)
+                idx = (d.accessor(prim["indices"])[:, 0].astype(np.int64) if prim.get("indices") is not None
+                       else np.arange(V, dtype=np.int64))
+                tris = _triangles(d, mode, idx, where)
+            P = np.asarray(P, np.float64)
+            V = len(P)
+            if P.shape[1] != 3 or not np.isfinite(P).all():
+                raise d.fail(f"{where}: POSITION is not finite VEC3 data")
+            if tris.size and (tris.min() < 0 or tris.max() >= V):
+                raise d.fail(f"{where}: index {int(tris.max())} out of range for {V} vertices")
+            N = attr("NORMAL")
+            UV = attr("TEXCOORD_0")
+            for nm, a in (("NORMAL", N), ("TEXCOORD_0", UV)):
+                if a is not None and len(a) != V:
+                    raise d.fail(f"{where}: {nm} has {len(a)} elements for {V} vertices")
+            dP = dN = None
+            if M:
+                dP = np.zeros((M, V, 3)); dN = None
+                for k, tg in enumerate(prim.get("targets") or []):
+                    for key in ("POSITION", "NORMAL"):
+                        if tg.get(key) is None:
+                            continue
+                        v = d.floats(tg[key], f"{where} morph target {k} {key}")
+                        if v.shape != (V, 3):
+                            raise d.fail(f"{where}: morph target {k} {key} has {v.shape[0]} elements for {V} vertices")
+                        if key == "POSITION":
+                            dP[k] = v
+                        else:
+                            if dN is None:
+                                dN = np.zeros((M, V, 3))
+                            dN[k] = v
             jsets, wsets = [], []
             for k in range(8):
-                ja, wa = getattr(at, f"JOINTS_{k}", None), getattr(at, f"WEIGHTS_{k}", None)
+                ja, wa = attr(f"JOINTS_{k}"), attr(f"WEIGHTS_{k}")
                 if ja is None or wa is None:
                     break
-                jsets.append(d.accessor(ja).astype(np.int64))
-                wsets.append(d.accessor(wa).astype(np.float64))
-            if not jsets:
-                continue
-            jj = np.concatenate(jsets, 1)
-            ww = np.concatenate(wsets, 1)
-            if (jj < 0).any() or (jj >= len(joints)).any():
-                bad = jj[(jj < 0) | (jj >= len(joints))][0]
-                raise d.fail(f"mesh {mname!r}: joint index {int(bad)} out of range for {len(joints)} skin joints")
-            name = mname if len(gm.primitives) == 1 else f"{mname}/{pi}"
+                jsets.append(np.asarray(ja).astype(np.int64))
+                wsets.append(np.asarray(wa, np.float64))
+            name = mname if len(prims) == 1 else f"{mname}/{pi}"
             base, k = name, 1
             while any(m.name == name for m in meshes):
                 name = f"{base}#{k}"; k += 1
-            meshes.append(Mesh(name, P, idx.reshape(-1, 3), N, UV, group=f"{mname}#{ni}"))
-            jn, wn = top_k_influences(skin_to_new[jj], ww, 4)
-            skins.append(Skin(name, jn, wn))
-    meta = {"format": "gltf", "unit_cm": 100.0, "up": "Y", "source_influences": int(max((len(s.weights[0]) for s in skins), default=0))}
-    return Asset(sk, clips, meshes, skins, source=str(path), meta=meta)
+            if si is not None and jsets:
+                js = skin_joints[si]
+                jj, ww = np.concatenate(jsets, 1), np.concatenate(wsets, 1)
+                if len(jj) != V or len(ww) != V:
+                    raise d.fail(f"{where}: JOINTS / WEIGHTS have {len(jj)} / {len(ww)} elements for {V} vertices")
+                if (jj < 0).any() or (jj >= len(js)).any():
+                    bad = jj[(jj < 0) | (jj >= len(js))][0]
+                    raise d.fail(f"mesh {mname!r}: joint index {int(bad)} out of range for {len(js)} skin joints")
+                jn, wn = top_k_influences(skin_to_new[si][jj], ww, 4)
+                Pm, Nm = P, N
+            else:                                   # rigid: one influence on the node, in its bind space
+                j = node_joint[ni]
+                B = bind64[j]
+                L = B[:3, :3]
+                Lit = np.linalg.inv(L).T
+                Pm = P @ L.T + B[:3, 3]
+                Nm = None if N is None else np.asarray(N, np.float64) @ Lit.T
+                if Nm is not None:
+                    Nm /= np.maximum(np.linalg.norm(Nm, axis=1, keepdims=True), 1e-30)
+                if dP is not None:
+                    dP = dP @ L.T
+                if dN is not None:
+                    dN = dN @ Lit.T
+                jn = np.zeros((V, 4), np.uint16); jn[:, 0] = j
+                wn = np.zeros((V, 4), np.float32); wn[:, 0] = 1
+            if M:
+                node_cols.setdefault(ni, []).append((ncols, M))
+                ncols += M
+            meshes.append(Mesh(name, Pm, tris, Nm, UV, group=f"{mname}#{ni}", morph_targets=dP, morph_normals=dN,
+                               morph_names=tuple(str(x) for x in tnames) if M else (),
+                               morph_defaults=(np.asarray(defaults, np.float64) if defaults is not None else None) if M else None))
+            skinned.append(Skin(name, jn, wn))
+            src_meshes.append([ni, mi, pi])
+    if skipped_modes:
+        warnings.warn(f"{d.path}: primitives with mode {sorted(skipped_modes)} (points / lines) are not imported",
+                      stacklevel=2)
+
+    # ---------------------------------------------------------------- clips
+    asset_defaults = np.concatenate([m.morph_defaults for m in meshes] + [np.zeros(0, np.float32)]).astype(np.float64)
+    tols = _CurveTolerances(sk, meshes, node_cols, bind64)
+    clips, starts, clip_anims, names_used = [], [], [], set()
+    for ai, an in enumerate(anims):
+        label = an.get("name") or f"animation_{ai}"
+        chans = _channels(d, an, label, node_joint, node_cols, tols)
+        if not chans:
+            continue
+        times, vals, ok = clip_rows(chans)
+        if not ok:
+            warnings.warn(f"{d.path}: clip {label!r}: a CUBICSPLINE curve did not reach the tolerance "
+                          f"{CURVE_TOLERANCE:g} of the skeleton size", stacklevel=2)
+        t0 = float(times[0])
+        if fps is not None:
+            rate = float(fps)
+            if not np.isfinite(rate) or rate <= 0:
+                raise d.fail(f"frame rate {fps!r} is not a positive number")
+            F = max(int(np.ceil((times[-1] - t0) * rate - 1e-6)) + 1, 1)
+            grid = t0 + np.arange(F) / rate
+            vals = [evaluate(c, grid) for c in chans]
+            key_times = None
+        else:
+            local_t = times - t0
+            rate = uniform_rate(local_t, t0)
+            if rate is not None:
+                key_times = None
+            else:
+                key_times = local_t
+                rate = _nominal_rate(local_t)
+        F = len(vals[0])
+        T = np.broadcast_to(sk.rest_translations, (F, J, 3)).copy()
+        R = np.broadcast_to(sk.rest_rotations, (F, J, 4)).copy()
+        S = np.broadcast_to(sk.rest_scales, (F, J, 3)).copy()
+        W = None
+        for c, v in zip(chans, vals):
+            kind, j = c.target
+            if kind == "weights":
+                if W is None:
+                    W = np.broadcast_to(asset_defaults, (F, ncols)).copy()
+                for c0, m in node_cols[j]:
+                    W[:, c0:c0 + m] = v
+            else:
+                {"translation": T, "rotation": R, "scale": S}[kind][:, j] = v
+        name, k = label, 1
+        while name in names_used:
+            name = f"{label}#{k}"; k += 1
+        names_used.add(name)
+        clips.append(Clip(name, rate, T, R, S, times=key_times, morph_weights=W))
+        starts.append(t0)
+        clip_anims.append(ai)
+    meta = {"format": "gltf", "unit_cm": 100.0, "up": "Y",
+            "source_influences": int(max((len(s.weights[0]) for s in skinned if len(s.weights)), default=0)),
+            "clip_starts": starts, "clip_animations": clip_anims, "source_nodes": [int(src_nodes[o]) for o in order],
+            "source_meshes": src_meshes}
+    return Asset(sk, clips, meshes, skinned, source=str(path), meta=meta)
+
+
+class _CurveTolerances:
+    """Per-channel tolerances (value units) that keep joints within CURVE_TOLERANCE of the skeleton size.
+
+    Translation error e moves the joint by e * (parent's world scale); rotation error a (radians)
+    and scale error e move what hangs below the joint by about a * reach and e * reach, where reach
+    is the farthest descendant joint (at least a tenth of the skeleton size, for skinned vertices
+    around leaf joints). Morph weight error e moves vertices by e * |delta|.
+    """
+
+    def __init__(self, sk, meshes, node_cols, bind64):
+        self.sk, self.meshes, self.node_cols, self.bind64 = sk, meshes, node_cols, bind64
+        self._reach = None
+
+    def _setup(self):
+        sk = self.sk
+        self.size = sk.height()
+        w = self.bind64
+        p = w[:, :3, 3]
+        scale = np.linalg.norm(w[:, :3, :3], axis=-2).max(-1)
+        par = sk.parents
+        self.parent_scale = np.where(par >= 0, scale[np.maximum(par, 0)], 1.0)
+        reach = np.zeros(sk.num_joints)
+        for j in range(sk.num_joints - 1, 0, -1):    # children after parents: accumulate upwards
+            q = par[j]
+            if q >= 0:
+                reach[q] = max(reach[q], reach[j] + float(np.linalg.norm(p[j] - p[q])))
+        self._reach = np.maximum(reach, 0.1 * self.size)
+        self.morph_span = [float(np.abs(m.morph_targets).max()) if m.num_morphs else 0.0 for m in self.meshes]
+        self.diag = [m.bbox_diagonal() for m in self.meshes]
+
+    def joint(self, j, path):
+        if self._reach is None:
+            self._setup()
+        e = 0.5 * CURVE_TOLERANCE * self.size       # half each: errors of a chain's curves add up
+        if path == "translation":
+            return e / max(self.parent_scale[j], 1e-12)
+        return e / self._reach[j]
+
+    def weights(self, cols):
+        if self._reach is None:
+            self._setup()
+        tol = np.inf
+        by_col = np.concatenate([[0], np.cumsum([m.num_morphs for m in self.meshes])])
+        for c0, _ in cols:
+            mi = int(np.searchsorted(by_col, c0, side="right") - 1)
+            span = self.morph_span[mi]
+            if span > 0:
+                tol = min(tol, CURVE_TOLERANCE * self.diag[mi] / span)
+        return tol if np.isfinite(tol) else 1e-5
+
+
+def _channels(d, an, label, node_joint, node_cols, tols):
+    samplers = an.get("samplers") or []
+    out = []
+    for ci, ch in enumerate(an.get("channels") or []):
+        tg = ch.get("target") or {}
+        node, path = tg.get("node"), tg.get("path")
+        if path in _TRS:
+            if node not in node_joint:
+                continue
+            target = (path, node_joint[node])
+            width = _WIDTH[path]
+        elif path == "weights":
+            if node not in node_cols:
+                continue                              # a node without morph targets: nothing to drive
+            width = sum(m for _, m in node_cols[node]) // len(node_cols[node])
+            target = ("weights", node)
+        else:
+            continue                                  # e.g. KHR_animation_pointer targets
+        where = f"animation {label!r} channel {ci}"
+        si = ch.get("sampler")
+        if not isinstance(si, int) or not 0 <= si < len(samplers):
+            raise d.fail(f"{where}: sampler {si!r} does not exist")
+        smp = samplers[si]
+        interp = smp.get("interpolation", "LINEAR")
+        if interp not in ("LINEAR", "STEP", "CUBICSPLINE"):
+            raise d.fail(f"{where}: unknown interpolation {interp!r}")
+        tk = d.floats(smp.get("input"), f"{where} key times")
+        if tk.shape[1] != 1 or not len(tk):
+            raise d.fail(f"{where}: key times must be a non-empty SCALAR accessor")
+        tk = tk[:, 0]
+        if (np.diff(tk) < 0).any():
+            i = int(np.nonzero(np.diff(tk) < 0)[0][0])
+            raise d.fail(f"{where}: key times decrease at key {i + 1} ({tk[i]:g} -> {tk[i + 1]:g} s)")
+        vals = d.floats(smp.get("output"), f"{where} key values")
+        n = len(tk)
+        per = 3 if interp == "CUBICSPLINE" else 1
+        if interp == "CUBICSPLINE" and n < 2:
+            raise d.fail(f"{where}: a CUBICSPLINE sampler needs at least 2 keys, has {n}")
+        if vals.size != n * per * width or (path != "weights" and vals.shape[1] != width):
+            raise d.fail(f"{where}: {n} key times need {n * per} output values of {width} components "
+                         f"({'in-tangent, value, out-tangent per key' if per == 3 else 'one per key'}), "
+                         f"the output accessor has {vals.shape[0]} x {vals.shape[1]}")
+        v = vals.reshape(n, per, width)
+        rot = path == "rotation"
+        key = v[:, 1] if per == 3 else v[:, 0]
+        if rot:
+            nrm = np.linalg.norm(key, axis=-1, keepdims=True)
+            if (nrm < 1e-12).any():
+                raise d.fail(f"{where}: a rotation key has zero length")
+            if per == 1:
+                key = key / nrm
+        c = Channel(tk.copy(), np.ascontiguousarray(key), interp, rotation=rot, target=target)
+        if per == 3:
+            c.in_tangents, c.out_tangents = np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 2])
+            c.tol = tols.weights(node_cols[node]) if path == "weights" else tols.joint(target[1], path)
+        out.append(c)
+    return out
+
+
+def _nominal_rate(times):
+    """A representative key rate for a non-uniform clip (its median key spacing, near-whole snapped)."""
+    steps = np.diff(times)
+    steps = steps[steps > 1e-6]
+    if not len(steps):
+        return 30.0
+    rate = 1.0 / float(np.median(steps))
+    return float(round(rate)) if abs(rate - round(rate)) < 0.05 * rate / 24 else rate
 
 
 def _topo(par):

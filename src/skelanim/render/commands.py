@@ -74,7 +74,7 @@ def render(a):
     from ..io import load
     out = Path(a.output)
     ext = video.check_output(out)
-    asset = load(a.input)
+    asset = load(a.input).with_rest_clip()     # a static model renders its rest pose
     names = [asset.clip(a.clip).name] + [asset.clip(n).name for n in a.then]
     show = a.show or "both"
     t0 = time.perf_counter()
