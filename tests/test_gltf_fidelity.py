@@ -152,13 +152,13 @@ def _rest_ibm(ts):
     return np.stack([np.linalg.inv(trs_to_mat(np.array(t, float), np.array([0, 0, 0, 1.0]), np.ones(3))) for t in ts])
 
 
-def _skinned_character(g, with_targets=False, sparse=False):
+def _skinned_character(g, ibm=True):
     js = _chain(g)
     P, idx = _strip()
     J, W = _skin_weights(P)
     attrs = {"POSITION": g.accessor(P), "JOINTS_0": g.accessor(J, 5123), "WEIGHTS_0": g.accessor(W)}
     prim = {"attributes": attrs, "indices": g.accessor(idx, 5123)}
-    ibm = _rest_ibm([[0, 0, 0], [0, 1, 0], [0, 2, 0]])
+    ibm = _rest_ibm([[0, 0, 0], [0, 1, 0], [0, 2, 0]]) if ibm else None    # None: identity (spec)
     sk = g.skin(js, ibm)
     return js, P, prim, sk
 
@@ -210,7 +210,8 @@ def test_step_is_exact_on_both_sides_of_each_key(tmp_path):
     g.animation("steps", [
         (js[1], "rotation", st, _q([0, 0, 1], [0, 50, -30, 10]), "STEP"),
         (js[0], "translation", st, [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 0, 1]], "STEP"),
-        (js[2], "rotation", [0.0, 1.0], _q([1, 0, 0], [0, 90]), "LINEAR"),
+        (js[2], "rotation", [0.0, 0.5, 0.9, 1.0], _q([1, 0, 0], [0, 40, 70, 90]), "LINEAR"),
+        (js[2], "translation", [0.0, 0.8], [[0, 1, 0], [0, 1.5, 0]], "STEP"),     # evaluated between its keys
     ])
     p = g.save(tmp_path / "step.gltf")
     a, worst = compare(p, n_random=30)
@@ -390,7 +391,7 @@ def test_node_animation_without_a_skin(tmp_path):
 def test_static_model_is_valid_and_bakes_its_rest_pose(tmp_path):
     g = GltfBuilder()
     _robot_arm(g, animate=False)
-    js, P, prim, sk = _skinned_character(g)
+    js, P, prim, sk = _skinned_character(g, ibm=False)
     g.node(name="body", mesh=g.mesh([prim]), skin=sk)
     p = g.save(tmp_path / "static.gltf")
     a, worst = compare(p)
