@@ -22,6 +22,10 @@ matrices are scene-space, as glTF skinning defines them). Node ``matrix`` or TRS
 - **Extensions**: KHR_draco_mesh_compression (DracoPy), KHR_mesh_quantization,
   KHR_texture_transform; any other *required* extension is refused.
 A file without animations is a static asset (no clips: commands use the rest pose).
+
+``asset.meta`` keeps the links to the source: ``clip_starts`` (source time of each clip's 0),
+``clip_animations`` (its glTF animation index), ``source_nodes`` (glTF node of each joint; a helper
+joint names its joint's node) and ``source_meshes`` ([node, mesh, primitive] of each Mesh).
 """
 from __future__ import annotations
 
@@ -31,7 +35,6 @@ import numpy as np
 
 from ..asset import Asset, Mesh, Skin, top_k_influences
 from ..clip import Clip
-from ..errors import ImporterError
 from ..math import mat_to_trs, qnormalize, trs_to_mat, invert_affine
 from ..skeleton import Skeleton
 from .gltf_document import GltfDocument
@@ -215,7 +218,6 @@ def load_gltf(path, fps=None) -> Asset:
     node_cols = {}                                 # node -> [(first morph column, count)]
     ncols = 0
     skipped_modes = set()
-    gmeshes = d.items("meshes")
     for ni in mesh_nodes:
         n = nodes[ni]
         mi = n["mesh"]
