@@ -215,6 +215,14 @@ def io_rows(quick=False):
         r["skeleton"] = cand.name if r["joints"] == J else "builtin"
         if r["stage"] in ("open_package_toc", "load_package"):
             r["bytes"] = sizes[r["skeleton"]]
+    glb = cand.parent.parent / "gltf" / "RobotExpressive_raylib.glb"      # start-up of a 1.6 MB GLB (issue 10)
+    if glb.exists():
+        from .offline.gltf import load_gltf
+        g = load_gltf(glb)
+        r = _row("import_gltf", "cpu", 1, g.skeleton.num_joints, sum(m.num_vertices for m in g.meshes),
+                 _best(lambda: load_gltf(glb), budget_s=0.5, min_reps=2))
+        r["skeleton"], r["bytes"] = glb.name, glb.stat().st_size
+        rows.append(r)
     return rows
 
 

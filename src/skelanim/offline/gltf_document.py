@@ -94,6 +94,7 @@ class GltfDocument:
         # skelanim.offline.gltf_checks once it is on main; call it here on (self.json, self.bin).
         self._buffers = {}
         self._accessors = {}
+        self._floats = {}
         self._draco = {}
         req = [str(e) for e in self.json.get("extensionsRequired") or []]
         bad = [e for e in req if e not in SUPPORTED_REQUIRED_EXTENSIONS]
@@ -217,10 +218,14 @@ class GltfDocument:
         return out
 
     def floats(self, idx, what="") -> np.ndarray:
-        """Accessor ``idx`` as float64 (count, components); NaN / inf are refused."""
-        v = self.accessor(idx).astype(np.float64)
-        if not np.isfinite(v).all():
-            raise self.fail(f"{what or f'accessor {idx}'} contains NaN or inf")
+        """Accessor ``idx`` as float64 (count, components), cached, read-only; NaN / inf are refused."""
+        v = self._floats.get(idx)
+        if v is None:
+            v = self.accessor(idx).astype(np.float64)
+            if not np.isfinite(v).all():
+                raise self.fail(f"{what or f'accessor {idx}'} contains NaN or inf")
+            v.flags.writeable = False
+            self._floats[idx] = v            # samplers share input accessors: decode and check once
         return v
 
     # ------------------------------------------------------------------ Draco
