@@ -35,11 +35,40 @@ def test_asset_package_roundtrip_bit_exact(tmp_path, builtin):
         assert np.array_equal(x.rotations, y.rotations) and np.array_equal(x.translations, y.translations)
     assert np.array_equal(a.meshes[0].positions, builtin.meshes[0].positions)
     assert np.array_equal(a.skins[0].weights, builtin.skins[0].weights)
-    # arrays are zero-copy views into the map
-    assert not a.clips[0].translations.flags.owndata or True
+    # the README's zero-copy claim: every array of the loaded asset is a view of the file's memory map
+    # (its .base chain ends in a memoryview of an mmap) at the very bytes the file holds there
+    _assert_views_of_map(a, p.read_bytes())
     p2 = tmp_path / "c.spu"
     save_package(a, p2)
     assert p.read_bytes() == p2.read_bytes()
+
+
+def _asset_arrays(a):
+    sk = a.skeleton
+    out = {f"skeleton.{f}": getattr(sk, f) for f in ("parents", "rest_translations", "rest_rotations",
+                                                      "rest_scales", "inverse_bind")}
+    for c in a.clips:
+        out.update({f"clip {c.name}.{f}": getattr(c, f) for f in ("translations", "rotations", "scales")})
+    for m in a.meshes:
+        out.update({f"mesh {m.name}.{f}": getattr(m, f) for f in ("positions", "normals", "uvs", "triangles")})
+    for s in a.skins:
+        out.update({f"skin {s.mesh}.{f}": getattr(s, f) for f in ("joints", "weights")})
+    return {k: v for k, v in out.items() if v is not None}
+
+
+def _assert_views_of_map(a, file_bytes):
+    import mmap
+    arrs = _asset_arrays(a)
+    assert len(arrs) >= 14
+    for k, x in arrs.items():
+        base = x
+        while isinstance(base, np.ndarray):
+            base = base.base
+        assert isinstance(base, memoryview) and isinstance(base.obj, mmap.mmap), f"{k} is a copy, not a view of the map"
+        start = np.frombuffer(base.obj, np.uint8).ctypes.data
+        off = x.ctypes.data - start
+        assert off % 16 == 0 and 0 < off and off + x.nbytes <= len(file_bytes), k
+        assert file_bytes[off:off + x.nbytes] == x.tobytes(), k
 
 
 @pytest.fixture
@@ -95,27 +124,65 @@ def test_error_names_the_file(tmp_path):
     assert str(p) in str(ei.value)
 
 
+def _layout(data):
+    """Checksummed byte ranges of a package, read with docs/format.md's layout (not the reader's code):
+    the 32-byte header (every field checked), the TOC (its CRC in the header), each payload (its CRC
+    in the TOC). Everything else is alignment padding."""
+    n, toc_len = struct.unpack_from("<I", data, 12)[0], struct.unpack_from("<I", data, 24)[0]
+    ranges, pos = [(0, 32), (32, 32 + toc_len)], 32
+    for _ in range(n):
+        _, nlen, off, length, _, _ = struct.unpack_from("<4sIQQII", data, pos)
+        ranges.append((off, off + length))
+        pos += 32 + nlen + (-nlen) % 8
+    assert pos == 32 + toc_len
+    covered = np.zeros(len(data), bool)
+    for a, b in ranges:
+        covered[a:b] = True
+    return ranges, covered
+
+
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data())
 def test_fuzz_package_reader(tmp_path, pkg_bytes, data):
+    """A load either fails with a SkelanimError or returns exactly the original data: every changed
+    byte inside a checksummed range (header, TOC, a payload) is rejected, a change in padding only
+    loads and saves back to the original bytes."""
+    ranges, covered = _layout(pkg_bytes)
+    gaps = np.nonzero(~covered)[0]
+    assert len(gaps) > 0
     b = bytearray(pkg_bytes)
-    mode = data.draw(st.sampled_from(["truncate", "flip", "flip_header"]))
+    mode = data.draw(st.sampled_from(["truncate", "header", "toc", "payload", "padding", "anywhere"]))
     if mode == "truncate":
         b = b[:data.draw(st.integers(0, len(b) - 1))]
     else:
-        hi = 600 if mode == "flip_header" else len(b) - 1
-        for _ in range(data.draw(st.integers(1, 8))):
-            i = data.draw(st.integers(0, min(hi, len(b) - 1)))
+        for _ in range(data.draw(st.integers(1, 4))):
+            if mode == "padding":
+                i = int(gaps[data.draw(st.integers(0, len(gaps) - 1))])
+            elif mode == "anywhere":
+                i = data.draw(st.integers(0, len(b) - 1))
+            else:
+                lo, hi = {"header": ranges[0], "toc": ranges[1]}.get(mode) or ranges[2 + data.draw(
+                    st.integers(0, len(ranges) - 3))]
+                i = data.draw(st.integers(lo, hi - 1))
             b[i] ^= 1 << data.draw(st.integers(0, 7))
+    b = bytes(b)
+    changed = np.zeros(0, int) if len(b) < len(pkg_bytes) else np.nonzero(
+        np.frombuffer(b, np.uint8) != np.frombuffer(pkg_bytes, np.uint8))[0]
+    must_fail = len(b) < len(pkg_bytes) or covered[changed].any()
+    p = tmp_path / f"fuzz{len(list(tmp_path.iterdir()))}.spu"
+    p.write_bytes(b)
     try:
-        a = _open(tmp_path, bytes(b))
-        # a flip that survived every check must be in padding: the data is still the same
-        assert a.skeleton.num_joints == 22
+        a = load_package(p)
     except SkelanimError:
-        pass
+        assert must_fail, f"a change in padding only {changed.tolist()} was rejected"
+        return
+    assert not must_fail, f"{mode}: changed bytes {changed.tolist()[:8]} in a checksummed range loaded"
+    out = tmp_path / "resaved.spu"
+    save_package(a, out)
+    assert out.read_bytes() == pkg_bytes          # the data is the original, bit for bit
 
 
-def test_chunk_pack_extract_cli(tmp_path):
+def test_chunk_pack_extract_cli(tmp_path, capsys):
     raw = tmp_path / "raw.bin"
     raw.write_bytes(b"\x00\x01payload" * 7)
     assert main(["chunk", str(raw), "--type", "USER", "--name", "my data", "-o", str(tmp_path / "a.chunk")]) == 0
@@ -123,7 +190,20 @@ def test_chunk_pack_extract_cli(tmp_path):
     assert main(["pack", str(tmp_path / "a.chunk"), "-o", str(tmp_path / "p.spu")]) == 0
     assert main(["extract", str(tmp_path / "p.spu"), "--type", "USER", "--name", "my data", "-o", str(tmp_path / "out.bin")]) == 0
     assert (tmp_path / "out.bin").read_bytes() == raw.read_bytes()
+    # ls: one row per chunk with its type, name, size and checksum (the TOC's, read here with struct)
+    import zlib
+    data = (tmp_path / "p.spu").read_bytes()
+    capsys.readouterr()
+    assert main(["ls", str(tmp_path / "p.spu"), "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    t, nlen, off, length, crc, _ = struct.unpack_from("<4sIQQII", data, 32)
+    assert rows == [{"type": "USER", "name": "my data", "size": len(raw.read_bytes()), "checksum": f"{crc:08x}",
+                     "offset": off}]
+    assert data[off:off + length] == raw.read_bytes() and crc == zlib.crc32(raw.read_bytes())
     assert main(["ls", str(tmp_path / "p.spu")]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == f"{tmp_path / 'p.spu'}: .spu version 1, 1 chunks"
+    assert out[1].split() == ["USER", str(length), f"{crc:08x}", "my", "data"]
     assert main(["extract", str(tmp_path / "p.spu"), "--type", "USER", "--name", "missing", "-o", str(tmp_path / "o2")]) == 2
     assert not (tmp_path / "o2").exists()
 
@@ -149,3 +229,63 @@ def test_interrupted_write_leaves_nothing(tmp_path, monkeypatch, builtin):
         save_package(builtin, out)
     monkeypatch.setattr(os, "replace", real)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_format_doc_hex_dump_is_what_write_package_writes(tmp_path):
+    """docs/format.md's hex dump is a golden: the call it shows must write exactly those bytes."""
+    import ast
+    import re
+    from pathlib import Path
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "format.md").read_text()
+    sec = doc[doc.index("## Hex dump"):]
+    call = re.search(r"`write_package\(p, (\[.*?\])\)`", sec).group(1)
+    chunks = ast.literal_eval(call)
+    dump = re.search(r"```\n(.*?)```", sec, re.S).group(1)
+    want, ascii_col = b"", ""
+    for line in dump.splitlines():
+        m = re.match(r"([0-9a-f]{8}): ((?:[0-9a-f]{4} ){7}[0-9a-f]{4})  (.{16})", line)
+        assert m, f"bad hex dump line {line!r}"
+        assert int(m.group(1), 16) == len(want)
+        want += bytes.fromhex(m.group(2).replace(" ", ""))
+        ascii_col += m.group(3)
+    # the dump's own ASCII column agrees with its hex (the golden is self-consistent)
+    assert ascii_col == "".join(chr(c) if 32 <= c < 127 else "." for c in want)
+    p = tmp_path / "small.spu"
+    write_package(p, chunks)
+    got = p.read_bytes()
+    assert len(got) == len(want) and got == want, "write_package no longer writes docs/format.md's bytes"
+    assert struct.unpack_from("<Q", want, 16)[0] == len(want)       # "file 144 B"
+
+
+def test_user_chunk_is_kept_and_skipped(tmp_path, builtin):
+    """README: "any user type; unknown types are kept and skipped": a package with a user chunk
+    loads (the chunk is not decoded) and saves back with the chunk unchanged, also through convert."""
+    from skelanim.package.assets import asset_chunks
+    payload = bytes(range(256)) * 3 + b"tail"
+    p = tmp_path / "u.spu"
+    write_package(p, list(asset_chunks(builtin)) + [("ZZZZ", "notes", payload)])
+    a = load_package(p)
+    assert a.skeleton.num_joints == builtin.skeleton.num_joints and len(a.clips) == len(builtin.clips)
+    save_package(a, tmp_path / "v.spu")
+    assert (tmp_path / "v.spu").read_bytes() == p.read_bytes()
+    assert main(["convert", str(p), "--clip", "walk", "-o", str(tmp_path / "w.spu")]) == 0
+    with Package.open(tmp_path / "w.spu") as pkg:
+        assert bytes(pkg.extract("ZZZZ", "notes")) == payload
+        assert pkg.names("CLIP") == ["walk"]
+
+
+def test_chunk_file_crc_and_layout(tmp_path):
+    """A .chunk file (docs/format.md, "Chunk files"): header+name a multiple of 16, payload CRC-32 checked."""
+    import zlib
+    payload = b"\x00\x01payload" * 7
+    data = make_chunk_file("USER", "my data", payload)
+    magic, ver, t, length, crc, nlen = struct.unpack_from("<8sI4sQII", data, 0)
+    assert (magic, ver, t, length, crc, nlen) == (b"SKELCHK\0", 1, b"USER", len(payload), zlib.crc32(payload), 7)
+    assert data[32:39] == b"my data" and len(data) - len(payload) == 48 and data[48:] == payload
+    bad = bytearray(data)
+    bad[-3] ^= 0x10
+    (tmp_path / "bad.chunk").write_bytes(bytes(bad))
+    with pytest.raises(ChecksumError, match="checksum"):
+        read_chunk_file(tmp_path / "bad.chunk")
+    assert main(["pack", str(tmp_path / "bad.chunk"), "-o", str(tmp_path / "p.spu")]) == 2
+    assert not (tmp_path / "p.spu").exists()

@@ -139,6 +139,9 @@ class Asset:
     skins: list = field(default_factory=list)
     source: str = ""
     meta: dict = field(default_factory=dict)
+    # chunks of types skelanim does not know, (type, name, payload bytes), kept from a package and
+    # written back by save_package (the format's "unknown types are kept and skipped")
+    user_chunks: list = field(default_factory=list)
 
     def morph_slices(self) -> list:
         """Each mesh's columns in a clip's ``morph_weights`` (F, W): meshes in order, W = all targets."""

@@ -79,11 +79,16 @@ class Clip:
         n = np.linalg.norm(r, axis=-1, keepdims=True)
         if (n < 1e-6).any():
             raise DataError(f"clip {self.name!r}: a rotation quaternion has zero length")
-        r = np.where(np.abs(n - 1) > 1e-6, r / n, r)       # idempotent: stored clips load bit-exact
+        # copies only where a value changes, so a clip read from a package stays a view of its map
+        if (np.abs(n - 1) > 1e-6).any():
+            r = np.where(np.abs(n - 1) > 1e-6, r / n, r)   # idempotent: stored clips load bit-exact
         if F > 1:
             sign = np.sign(np.sum(r[1:] * r[:-1], axis=-1))
             sign[sign == 0] = 1
-            r[1:] *= np.cumprod(sign, axis=0)[..., None]
+            flip = np.cumprod(sign, axis=0)
+            if (flip < 0).any():
+                r = np.array(r)
+                r[1:] *= flip[..., None]
         object.__setattr__(self, "translations", t)
         object.__setattr__(self, "rotations", np.ascontiguousarray(r, np.float32))
         object.__setattr__(self, "scales", s)

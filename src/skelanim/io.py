@@ -46,7 +46,8 @@ def load(source=None, fps: float | None = None, clips=None):
     if clips:
         from .asset import Asset
         keep = [asset.clip(n) for n in clips]
-        asset = Asset(asset.skeleton, keep, asset.meshes, asset.skins, asset.source, dict(asset.meta))
+        asset = Asset(asset.skeleton, keep, asset.meshes, asset.skins, asset.source, dict(asset.meta),
+                      user_chunks=list(asset.user_chunks))
     return asset
 
 

@@ -404,4 +404,5 @@ def compress_asset(asset: Asset, settings: CompressionSettings, progress=None):
         cc, rep = compress_clip(asset.skeleton, c, settings)
         clips.append(cc)
         reports.append(rep)
-    return Asset(asset.skeleton, clips, asset.meshes, asset.skins, asset.source, dict(asset.meta)), reports
+    return Asset(asset.skeleton, clips, asset.meshes, asset.skins, asset.source, dict(asset.meta),
+                 user_chunks=list(asset.user_chunks)), reports

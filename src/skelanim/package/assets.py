@@ -10,7 +10,7 @@ from ..clip import Clip
 from ..errors import FormatError, SkelanimError
 from ..skeleton import Skeleton
 from . import arrays
-from .format import Package, write_package
+from .format import KNOWN_TYPES, Package, write_package
 
 SKELETON_NAME = "skeleton"
 
@@ -90,6 +90,7 @@ def asset_chunks(asset: Asset):
         yield mesh_to_chunk(m)
     for s in asset.skins:
         yield skin_to_chunk(s)
+    yield from asset.user_chunks
 
 
 def save_package(asset: Asset, path):
@@ -137,4 +138,6 @@ def asset_from_package(pkg: Package) -> Asset:
         m = next((m for m in meshes if m.name == s.mesh), None)
         if m is not None and m.num_vertices != len(s.weights):
             raise FormatError(f"skin {s.mesh!r} has {len(s.weights)} vertices, its mesh {m.num_vertices}", where)
-    return Asset(sk, clips, meshes, skins, source=str(info.get("source", "")), meta=dict(info.get("meta") or {}))
+    user = [(e.type, e.name, pkg.extract(e.type, e.name)) for e in pkg.entries if e.type not in KNOWN_TYPES]
+    return Asset(sk, clips, meshes, skins, source=str(info.get("source", "")), meta=dict(info.get("meta") or {}),
+                 user_chunks=user)
