@@ -8,6 +8,34 @@ from hypothesis import settings
 settings.register_profile("skelanim", deadline=None)
 settings.load_profile("skelanim")
 
+def _ci() -> bool:
+    return os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
+
+
+# Under CI (CI=true, as .ci/run is run) a skip is a failure: a skip means something the suite needs
+# (a GL context, Xvfb, an asset, a package) is missing, and a broken install step must not hide as
+# "passed, N skipped". Generic: whatever the reason, the message names it.
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    rep = outcome.get_result()
+    if rep.skipped and not hasattr(rep, "wasxfail") and _ci():
+        reason = rep.longrepr[2] if isinstance(rep.longrepr, tuple) else str(rep.longrepr)
+        rep.outcome = "failed"
+        rep.longrepr = (f"skipped under CI={os.environ['CI']}, which counts as a failure: {reason}\n"
+                        f"(install what is missing in .ci/run or the test extra)")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_make_collect_report(collector):
+    outcome = yield
+    rep = outcome.get_result()
+    if rep.skipped and _ci():
+        reason = rep.longrepr[2] if isinstance(rep.longrepr, tuple) else str(rep.longrepr)
+        rep.outcome = "failed"
+        rep.longrepr = f"{collector.nodeid} skipped under CI={os.environ['CI']}, which counts as a failure: {reason}"
+
+
 ASSETS = Path(__file__).resolve().parents[1] / ".." / "shared" / "assets"
 ASSETS = ASSETS.resolve()
 

@@ -80,8 +80,7 @@ def test_slerp_float32_batch_keeps_dtype():
 
 def test_polynomial_slerp_kernel_matches_reference():
     from skelanim.runtime import _kernels
-    if not _kernels.available():
-        pytest.skip("numba not available")
+    assert _kernels.available(), "numba is a required dependency: the Numba kernels must load"
     rng = np.random.default_rng(1)
     a = qnormalize(rng.normal(size=(20000, 4))).astype(np.float32)
     b = qnormalize(rng.normal(size=(20000, 4))).astype(np.float32)
