@@ -80,3 +80,16 @@ def gl_context():
     if _gl["ctx"] is None:
         pytest.skip(f"no OpenGL 4.3 context: {_gl['why']}")
     return _gl["ctx"]
+
+
+def toc_entries(data: bytes) -> dict:
+    """{(type, name): (offset, length)} of a .spu package, read with plain struct from
+    docs/format.md's layout (independent of skelanim's reader)."""
+    import struct
+    n = struct.unpack_from("<I", data, 12)[0]
+    out, pos = {}, 32
+    for _ in range(n):
+        t, nlen, off, length, _, _ = struct.unpack_from("<4sIQQII", data, pos)
+        out[(t.decode(), data[pos + 32:pos + 32 + nlen].decode())] = (off, length)
+        pos += 32 + nlen + (-nlen) % 8
+    return out

@@ -91,16 +91,18 @@ def test_drop_w_suffers_where_w_is_small():
     ang = np.pi * 0.98 + 0.1 * np.sin(np.linspace(0, 2 * np.pi, F))
     r = np.stack([quat_from_axis_angle([0, 0, 1], ang), quat_from_axis_angle([1, 0, 0], ang * 0.5)], 1)
     c = Clip("twist", 30, np.tile([[0, 0, 0], [0, 1, 0]], (F, 1, 1)), r, np.ones((F, 2, 3)))
-    size = {}
-    for p in ("drop_w", "smallest_three", "segment_largest"):
-        try:
-            size[p] = compress_clip(sk, c, CompressionSettings(max_error_cm=0.001, unit_cm=100, quat_packing=p,
-                                                               refine=0))[1]["bytes"]
-        except CompressionError:
-            size[p] = np.inf
-    assert min(size["smallest_three"], size["segment_largest"]) < size["drop_w"]
-    auto = compress_clip(sk, c, CompressionSettings(max_error_cm=0.001, unit_cm=100, refine=0))[1]
+    settings = lambda budget, **kw: CompressionSettings(max_error_cm=budget, unit_cm=100, refine=0, **kw)
+    # at 0.001 cm drop-w cannot meet the budget at all (w is rebuilt from tiny values); the others can
+    with pytest.raises(CompressionError, match="budget"):
+        compress_clip(sk, c, settings(0.001, quat_packing="drop_w"))
+    size = {p: compress_clip(sk, c, settings(0.001, quat_packing=p))[1]["bytes"]
+            for p in ("smallest_three", "segment_largest")}
+    auto = compress_clip(sk, c, settings(0.001))[1]
     assert auto["bytes"] <= min(size.values()) and auto["packing"] != "drop_w"
+    # at a looser budget drop-w works, and needs more bytes than both alternatives
+    loose = {p: compress_clip(sk, c, settings(0.03, quat_packing=p))[1]["bytes"]
+             for p in ("drop_w", "smallest_three", "segment_largest")}
+    assert max(loose["smallest_three"], loose["segment_largest"]) < loose["drop_w"]
 
 
 def test_acl_target_on_cmu_01_01(tmp_path):
@@ -114,6 +116,24 @@ def test_acl_target_on_cmu_01_01(tmp_path):
     assert measure_error(a.skeleton, a.clips[0], b.clips[0], unit_cm=5.644)["max_cm"] <= 0.018
 
 
+def _check_error_plot(path):
+    """The --plot PNG: the error per frame as a red line across the plot box, its peak at the box's
+    top (the axis is scaled to the clip's max error), and blue ticks under the box at the kept keys."""
+    from PIL import Image
+    img = np.asarray(Image.open(path).convert("RGB")).astype(int)
+    red = (img[..., 0] > 150) & (img[..., 1] < 100) & (img[..., 2] < 100)
+    blue = (img[..., 2] > 150) & (img[..., 0] < 100) & (img[..., 1] < 100)
+    box = np.nonzero((img.sum(-1) == 0).sum(0) > img.shape[0] // 2)[0]      # the black frame's sides
+    left, right = box.min(), box.max()
+    rows = np.nonzero((img[:, left + 1:right].sum(-1) == 0).all(1))[0]      # its top and bottom
+    top, bottom = rows.min(), rows.max()
+    cols = red[:, left:right + 1].any(0)
+    assert cols.mean() > 0.95                                   # the line runs over every frame
+    assert np.nonzero(red.any(1))[0].min() <= top + 2           # the peak touches the top of the box
+    ticks = blue[bottom + 1:].any(0).sum()
+    assert ticks >= 3                                           # first, last and some kept keys between
+
+
 def test_compress_cli_package_is_usable(tmp_path, capsys):
     out = tmp_path / "z.spu"
     assert main(["compress", "-t", "1", "-o", str(out), "--plot", str(tmp_path / "p.png"), "--json"]) == 0
@@ -123,8 +143,10 @@ def test_compress_cli_package_is_usable(tmp_path, capsys):
     capsys.readouterr()
     assert main(["info", str(out), "--json"]) == 0
     z = json.loads(capsys.readouterr().out)["clips"][0]["compressed"]
-    assert z["keys"] == len(a.clips[0].keys) and z["bytes"] == a.clips[0].nbytes() and z["threshold_deg"] == 1
-    assert (tmp_path / "p.png").stat().st_size > 0
+    from conftest import toc_entries
+    clpz_len = toc_entries(out.read_bytes())[("CLPZ", a.clips[0].name)][1]
+    assert z["keys"] == len(a.clips[0].keys) and z["bytes"] == clpz_len and z["threshold_deg"] == 1
+    _check_error_plot(tmp_path / "p.png")
     assert main(["convert", "builtin", "-t", "0.5", "--max-error", "1", "-o", str(tmp_path / "c.spu")]) == 0
     assert main(["convert", "builtin", "-t", "5", "--max-error", "0.01", "-o", str(tmp_path / "d.spu")]) == 2
     for bad in (["-t", "nan"], ["-t", "-1"], ["--max-error", "-1"], ["--max-error", "inf"]):

@@ -1,0 +1,88 @@
+"""The README's compression claims, read from the README's own text (whoever changes the codec or
+its error metric updates the README, and this test follows), and byte counts checked against the
+package file's table of contents (not against the code that computes the report)."""
+import json
+import re
+import shlex
+from pathlib import Path
+
+import pytest
+
+from conftest import ASSETS, asset, toc_entries
+from skelanim.cli import main
+from skelanim.compress import measure_error
+from skelanim.io import load
+from skelanim.package.assets import load_package
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+RAW_BYTES_PER_JOINT_FRAME = 40     # dense float32 T (3) + R (4) + S (3): the ratio's denominator (README)
+
+
+def _readme_headline():
+    text = README.read_text()
+    sec = text[text.index("## Compression"):]
+    block = re.search(r"```\n\$ (skelanim compress [^\n]*)\n(.*?)```", sec, re.S)
+    cmd, out = block.group(1), block.group(2)
+    clip = re.search(r"^(\S+)\s+(\d+)/(\d+)\s+(\d+) B\s+(\d+\.\d+):1\s+max (\d+\.\d+) cm\s+mean (\d+\.\d+) cm"
+                     r"\s+p99 (\d+\.\d+) cm", out, re.M)
+    pkg = re.search(r"^package (\S+): (\d+) bytes .*clip ratio over the whole file (\d+\.\d+):1", out, re.M)
+    bold = re.search(r"\*\*(\d+\.\d+):1 over the whole package at (\d+\.\d+) cm max error\*\*", sec)
+    assert clip and pkg and bold, "README's compression section no longer has the headline this test reads"
+    return shlex.split(cmd), clip.groups(), pkg.groups(), bold.groups()
+
+
+def test_readme_compression_headline(tmp_path, capsys):
+    argv, (name, kept, frames, nbytes, ratio, mx, mean, p99), (_, pkg_bytes, pkg_ratio), (b_ratio, b_max) = \
+        _readme_headline()
+    assert (b_ratio, b_max) == (pkg_ratio, mx)          # the bold headline is the printed run
+    assert argv[:2] == ["skelanim", "compress"]
+    args = argv[2:]
+    src = args[0]
+    assert src.startswith("../shared/assets/")
+    src_path = asset(src[len("../shared/assets/"):])
+    out = tmp_path / "jumps.spu"
+    args = [str(src_path)] + args[1:]
+    args[args.index("-o") + 1] = str(out)
+    capsys.readouterr()
+    assert main(["compress", *args, "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    r = rep["clips"][0]
+    # the figures exactly as the README prints them
+    assert r["clip"] == name and (r["keys_kept"], r["frames"]) == (int(kept), int(frames))
+    assert (f"{r['ratio']:.2f}", f"{r['max_cm']:.4f}", f"{r['mean_cm']:.4f}", f"{r['p99_cm']:.4f}") == \
+        (ratio, mx, mean, p99)
+    assert r["bytes"] == int(nbytes) and rep["package_bytes"] == int(pkg_bytes)
+    assert f"{rep['package_ratio']:.2f}" == pkg_ratio
+    # ... and what the file holds: the CLPZ chunk's length in the TOC, the file's size
+    data = out.read_bytes()
+    toc = toc_entries(data)
+    assert toc[("CLPZ", name)][1] == int(nbytes) and len(data) == int(pkg_bytes)
+    a = load(src_path)
+    raw = RAW_BYTES_PER_JOINT_FRAME * a.skeleton.num_joints * a.clips[0].num_frames
+    assert f"{raw / int(nbytes):.2f}" == ratio and f"{raw / len(data):.2f}" == pkg_ratio
+    # the error of the clip read back from the file (not the encoder's report) is the README's max
+    unit = float(args[args.index("--unit-cm") + 1])
+    e = measure_error(a.skeleton, a.clips[0], load_package(out).clips[0], unit_cm=unit)
+    # (the budget with 1e-3 relative slack: measure_error recomputes the raw poses with float32 FK,
+    # the encoder measures against float64 raw world matrices; on this clip they differ by 5e-6 cm)
+    assert f"{e['max_cm']:.4f}" == mx and e["max_cm"] <= float(args[args.index("--max-error") + 1]) * (1 + 1e-3)
+
+
+def test_report_and_info_bytes_are_the_chunk_sizes(tmp_path, capsys):
+    """`compress --json` and `info --json` byte counts are the CLPZ chunks' lengths in the file."""
+    out = tmp_path / "z.spu"
+    capsys.readouterr()
+    assert main(["compress", "-t", "0.5", "--max-error", "1", "-o", str(out), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    data = out.read_bytes()
+    toc = toc_entries(data)
+    assert rep["package_bytes"] == len(data)
+    assert len(rep["clips"]) == 4
+    for r in rep["clips"]:
+        assert r["bytes"] == toc[("CLPZ", r["clip"])][1]
+    assert main(["info", str(out), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    for c in info["clips"]:
+        z = c["compressed"]
+        assert z["bytes"] == toc[("CLPZ", c["name"])][1]
+        assert z["ratio"] == pytest.approx(RAW_BYTES_PER_JOINT_FRAME * info["joints"] * c["frames"] / z["bytes"], abs=1e-3)
