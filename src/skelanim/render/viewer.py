@@ -184,6 +184,7 @@ def view(a):
         glfw.set_scroll_callback(win, lambda win_, dx, dy: zoom(1.15 ** dy))
         last = time.perf_counter()
         shown = None
+        test_hook = os.environ.get("SKELANIM_VIEW_TEST", "") not in ("", "0")
         while not glfw.window_should_close(win):
             now = time.perf_counter()
             dt, last = min(now - last, 0.1), now
@@ -203,6 +204,8 @@ def view(a):
                 save_screenshot(ctx, vp, path)
                 print(f"saved {path}", flush=True)
             glfw.swap_buffers(win)
+            if test_hook:     # tests read the camera from the title (SKELANIM_VIEW_TEST=1)
+                line += f" | camera yaw {r.camera.yaw:.1f} pitch {r.camera.pitch:.1f} zoom {r.camera.zoom:.4f}"
             glfw.set_window_title(win, line)
             coarse = status_key(anim, show, state["frozen"])
             if coarse != shown:
