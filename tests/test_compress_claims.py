@@ -24,15 +24,15 @@ def _readme_headline():
     block = re.search(r"```\n\$ (skelanim compress [^\n]*)\n(.*?)```", sec, re.S)
     cmd, out = block.group(1), block.group(2)
     clip = re.search(r"^(\S+)\s+(\d+)/(\d+)\s+(\d+) B\s+(\d+\.\d+):1\s+max (\d+\.\d+) cm\s+mean (\d+\.\d+) cm"
-                     r"\s+p99 (\d+\.\d+) cm", out, re.M)
+                     r"\s+p99 (\d+\.\d+) cm(?:\s+ACL (\d+\.\d+) cm)?", out, re.M)
     pkg = re.search(r"^package (\S+): (\d+) bytes .*clip ratio over the whole file (\d+\.\d+):1", out, re.M)
-    bold = re.search(r"\*\*(\d+\.\d+):1 over the whole package at (\d+\.\d+) cm max error\*\*", sec)
+    bold = re.search(r"\*\*(\d+\.\d+):1 over the whole package[^*]*?(\d+\.\d+) cm\*\*", sec, re.S)
     assert clip and pkg and bold, "README's compression section no longer has the headline this test reads"
     return shlex.split(cmd), clip.groups(), pkg.groups(), bold.groups()
 
 
 def test_readme_compression_headline(tmp_path, capsys):
-    argv, (name, kept, frames, nbytes, ratio, mx, mean, p99), (_, pkg_bytes, pkg_ratio), (b_ratio, b_max) = \
+    argv, (name, kept, frames, nbytes, ratio, mx, mean, p99, acl), (_, pkg_bytes, pkg_ratio), (b_ratio, b_max) = \
         _readme_headline()
     assert (b_ratio, b_max) == (pkg_ratio, mx)          # the bold headline is the printed run
     assert argv[:2] == ["skelanim", "compress"]
@@ -51,6 +51,8 @@ def test_readme_compression_headline(tmp_path, capsys):
     assert r["clip"] == name and (r["keys_kept"], r["frames"]) == (int(kept), int(frames))
     assert (f"{r['ratio']:.2f}", f"{r['max_cm']:.4f}", f"{r['mean_cm']:.4f}", f"{r['p99_cm']:.4f}") == \
         (ratio, mx, mean, p99)
+    if acl is not None:                                 # ACL's three-point figure, printed beside it
+        assert f"{r['acl_max_cm']:.4f}" == acl
     assert r["bytes"] == int(nbytes) and rep["package_bytes"] == int(pkg_bytes)
     assert f"{rep['package_ratio']:.2f}" == pkg_ratio
     # ... and what the file holds: the CLPZ chunk's length in the TOC, the file's size
