@@ -21,10 +21,13 @@ def test_rendered_frame_shows_character_and_walk_moves(ctx, tmp_path):
     a, b = tmp_path / "a.png", tmp_path / "b.png"
     assert main(["render", "--clip", "walk", "--time", "0.1", "--skin", "-o", str(a)]) == 0
     assert main(["render", "--clip", "walk", "--time", "0.6", "--skin", "-o", str(b)]) == 0
-    ia, ib = _img(a), _img(b)
-    bg = np.array([33, 36, 43])
-    body = (np.abs(ia - bg).sum(-1) > 60) & (ia[..., 0] > ia[..., 2] + 30)   # skin-coloured pixels
+    ia, ib = _img(a)[19:], _img(b)[19:]                 # below the caption band
+    bg = np.median(np.concatenate([ia[-3:, :3], ia[-3:, -3:]]).reshape(-1, 3), 0)   # the image's own corners
+    body = np.abs(ia - bg).sum(-1) > 60
+    # the camera fits the character's skinned bounds with a 1.6x margin (Renderer.frame_bounds), so a
+    # humanoid covers clearly more than a few pixels and far less than the whole frame
     assert 0.02 < body.mean() < 0.6
+    # between 0.1 s and 0.6 s of walk the legs swing: a visible share of the pixels change
     assert np.abs(ia - ib).sum(-1).astype(bool).mean() > 0.005
 
 
@@ -34,18 +37,25 @@ def test_demo_writes_video_of_expected_length(ctx, tmp_path):
     import imageio.v2 as iio
     r = iio.get_reader(str(out))
     n = r.count_frames()
+    # the demo is a showcase of fixed length, not derived from the clips: each of its four clips
+    # (README: idle -> walk -> run -> punch) plays for 2 s (render.commands.demo), so 8 s at --fps 15
     assert n == 4 * 2 * 15
     assert abs(r.get_meta_data()["duration"] - 8.0) < 0.2
     assert not list(tmp_path.glob(".*tmp*"))
 
 
 def test_render_gif_gpu_backend_and_file_inputs(ctx, tmp_path):
-    out = tmp_path / "w.gif"
-    assert main(["render", "--clip", "walk", "--then", "run", "--crossfade", "0.3", "--backend", "gpu",
-                 "--size", "160x120", "-o", str(out)]) == 0
-    assert out.stat().st_size > 1000
+    import imageio.v2 as iio
+    args = ["render", "--clip", "walk", "--then", "run", "--crossfade", "0.3", "--duration", "1", "--fps", "10",
+            "--size", "160x120"]
+    assert main([*args, "--backend", "gpu", "-o", str(tmp_path / "g.gif")]) == 0
+    assert main([*args, "-o", str(tmp_path / "c.gif")]) == 0
+    g, c = (np.stack(iio.mimread(str(tmp_path / f)))[..., :3].astype(int) for f in ("g.gif", "c.gif"))
+    assert g.shape == c.shape == (10, 120, 160, 3)                # 1 s at 10 fps, --size 160x120
+    # the GPU pipeline's poses draw the same pictures as the CPU's (up to GIF palette rounding)
+    assert (np.abs(g - c).sum(-1) > 60).mean() < 0.002
     fox = asset("gltf/Fox.glb")
-    assert main(["render", str(fox), "--clip", "Run", "--bones", "-o", str(tmp_path / "f.png")]) == 0
+    assert main(["render", str(fox), "--clip", "nope", "-o", str(tmp_path / "x.png")]) == 2
     assert main(["render", "--clip", "nope", "-o", str(tmp_path / "x.png")]) == 2
     assert main(["render", "-o", str(tmp_path / "x.bmp")]) == 2
 
@@ -123,9 +133,3 @@ def test_dqs_vertex_shader_matches_cpu(ctx, builtin):
     gpu = _vertex_shader_output(ctx, DQS_VS, mesh, skin, dual_quaternions(mats).astype(np.float32), 2)
     cpu = skin_dqs(mats[None], mesh.positions, skin.joints, skin.weights)[0]
     assert np.abs(gpu - cpu).max() < 1e-4 * mesh.bbox_diagonal()
-
-
-def test_bake_dqs_option(tmp_path):
-    assert main(["bake", "--skinning", "dqs", "-o", str(tmp_path / "d.npz")]) == 0
-    assert main(["bake", "--skinning", "dqs", "--backend", "gpu", "-o", str(tmp_path / "e.npz")]) == 2
-    assert main(["render", "--skinning", "dqs", "--skin", "-o", str(tmp_path / "d.png")]) == 0

@@ -1,0 +1,110 @@
+"""What `skelanim render` writes, checked in the pictures themselves: the show modes, the frame count
+and size of a GIF, --time, --duration, --fps, --smooth and --skinning. Colour-agnostic: the
+background is read from each image's own corners, and modes are compared with each other."""
+import numpy as np
+import pytest
+
+from conftest import asset, gl_context
+from skelanim.cli import main
+
+CAPTION = 19        # rows of the caption band at the top of every rendered frame (video.caption)
+
+
+@pytest.fixture(scope="module")
+def ctx():
+    return gl_context()
+
+
+def _png(p):
+    from PIL import Image
+    return np.asarray(Image.open(p).convert("RGB")).astype(int)[CAPTION:]
+
+
+def _gif(p):
+    import imageio.v2 as iio
+    return [np.asarray(f)[..., :3].astype(int) for f in iio.mimread(str(p))]
+
+
+def _fg(img, tol=40):
+    """Pixels that differ from the image's background (the colour of its bottom corners)."""
+    bg = np.median(np.concatenate([img[-3:, :3].reshape(-1, 3), img[-3:, -3:].reshape(-1, 3)]), 0)
+    return np.abs(img - bg).sum(-1) > tol
+
+
+def _diff(a, b, tol=40):
+    return np.abs(a - b).sum(-1) > tol
+
+
+def _render(tmp_path, name, *args):
+    out = tmp_path / name
+    assert main(["render", *args, "-o", str(out)]) == 0
+    return out
+
+
+def test_show_modes_bones_skin_both(ctx, tmp_path):
+    """--bones draws the skeleton only, --skin the mesh only, --both the mesh with the bones drawn
+    through it (README: --bones|--skin|--both)."""
+    common = ["--clip", "walk", "--time", "0.3", "--size", "200x150"]
+    bones, skin, both = (_png(_render(tmp_path, f"{m}.png", *common, f"--{m}")) for m in ("bones", "skin", "both"))
+    bone_px = _diff(both, skin)            # what --both adds to the skin: the bones
+    skin_px = _diff(skin, bones)           # where the mesh and the bones-only picture differ
+    assert bone_px.sum() > 20
+    assert (bone_px & _diff(bones, skin)).sum() >= 0.9 * bone_px.sum()   # ... where --bones has its bones
+    assert skin_px.sum() > 3 * bone_px.sum()                             # the mesh covers more than the bones
+    assert not _diff(both, skin)[~_diff(bones, skin)].any() or \
+        _diff(both, skin)[~_diff(bones, skin)].mean() < 0.01              # --both = --skin outside the bones
+    # a file input: the Fox, bones only, really draws bones only (less than its skin)
+    fox = str(asset("gltf/Fox.glb"))
+    fb = _png(_render(tmp_path, "fb.png", fox, "--clip", "Run", "--bones", "--size", "200x150"))
+    fs = _png(_render(tmp_path, "fs.png", fox, "--clip", "Run", "--skin", "--size", "200x150"))
+    assert 0 < _diff(fb, fs).sum() and _fg(fb).sum() < _fg(fs).sum()
+
+
+def test_gif_frames_duration_fps_then_and_smooth(ctx, tmp_path):
+    """--duration S at --fps F gives S*F frames, split between --clip and --then; the frames move;
+    --smooth (ordinary cross-fade): the caption of a frame in the fade no longer says "(frozen)"."""
+    args = ["--clip", "walk", "--then", "run", "--crossfade", "0.3", "--duration", "1.2", "--fps", "10",
+            "--size", "400x100"]
+    frozen = _gif(_render(tmp_path, "a.gif", *args))
+    smooth = _gif(_render(tmp_path, "b.gif", *args, "--smooth"))
+    assert len(frozen) == len(smooth) == 12                        # 1.2 s x 10 fps
+    assert all(f.shape == (100, 400, 3) for f in frozen)          # --size 400x100
+    body = [f[CAPTION:] for f in frozen]
+    assert all(_diff(body[i], body[i + 1]).mean() > 0.001 for i in range(len(body) - 1))   # it plays
+    # captions: the same for the first 0.6 s (walk alone), different in the 0.3 s fade to run
+    cap = lambda f: f[:CAPTION]
+    assert all(not _diff(cap(frozen[i]), cap(smooth[i])).any() for i in range(6))
+    assert all(_diff(cap(frozen[i]), cap(smooth[i])).any() for i in range(6, 8))   # 0.1, 0.2 s into it
+    assert (np.mean([_diff(a[CAPTION:], b[CAPTION:]).mean() for a, b in zip(frozen[6:8], smooth[6:8])]) >
+            np.mean([_diff(a[CAPTION:], b[CAPTION:]).mean() for a, b in zip(frozen[:6], smooth[:6])]))
+
+
+def test_time_option_and_loop(ctx, tmp_path):
+    """--time T renders the clip at T seconds: walk loops, so T and T + its duration are the same
+    picture, and T = 0 is a different one."""
+    from skelanim.builtin import character
+    dur = character().clip("walk").duration
+    at = lambda t: _png(_render(tmp_path, f"t{t}.png", "--clip", "walk", "--time", repr(t), "--skin",
+                                "--size", "200x150"))
+    a, b, c = at(0.4), at(0.4 + dur), at(0.0)
+    assert _diff(a, b).mean() < 0.002 and _diff(a, c).mean() > 0.01
+
+
+def test_render_and_bake_dqs(ctx, tmp_path, builtin):
+    """--skinning dqs: bake's vertices are skin_dqs of the bake's own world matrices (not LBS's), and
+    the renderer's DQS picture differs from its LBS picture where joints bend."""
+    from skelanim.runtime import skin_dqs, skin_lbs
+    assert main(["bake", "--clip", "punch", "--skinning", "dqs", "-o", str(tmp_path / "d.npz")]) == 0
+    assert main(["bake", "--clip", "punch", "-o", str(tmp_path / "l.npz")]) == 0
+    d, l = np.load(tmp_path / "d.npz"), np.load(tmp_path / "l.npz")
+    assert np.array_equal(d["world"], l["world"])
+    mesh, skin = builtin.meshes[0], builtin.skins[0]
+    mats = d["world"].astype(np.float32) @ builtin.skeleton.inverse_bind
+    np.testing.assert_allclose(d["skinned"], skin_dqs(mats, mesh.positions, skin.joints, skin.weights), atol=1e-4)
+    np.testing.assert_allclose(l["skinned"], skin_lbs(mats, mesh.positions, skin.joints, skin.weights), atol=1e-4)
+    assert np.abs(d["skinned"] - l["skinned"]).max() > 1e-3 * mesh.bbox_diagonal()
+    assert main(["bake", "--skinning", "dqs", "--backend", "gpu", "-o", str(tmp_path / "e.npz")]) == 2
+    args = ["--clip", "punch", "--time", "0.5", "--skin", "--size", "200x150"]
+    dq = _png(_render(tmp_path, "dq.png", *args, "--skinning", "dqs"))
+    lb = _png(_render(tmp_path, "lb.png", *args))
+    assert _fg(dq).mean() > 0.02 and _diff(dq, lb).sum() > 0
