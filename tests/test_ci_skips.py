@@ -15,13 +15,19 @@ def test_skips_fail_under_ci_and_name_the_reason(tmp_path):
         "def test_needs_gl():\n    pytest.skip('no OpenGL 4.3 context: frobnicated')\n"
         "@pytest.mark.skipif(True, reason='xdotool is needed')\ndef test_marked():\n    pass\n"
         "def test_fine():\n    pass\n")
-    run = lambda ci: subprocess.run(
+    r = subprocess.run(
         [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-o", "addopts=", str(tmp_path)],
         cwd=tmp_path, capture_output=True, text=True,
-        env={**{k: v for k, v in os.environ.items() if k != "CI"}, **({"CI": ci} if ci else {})})
-    r = run("true")
+        env={**os.environ, "CI": "true"})
     assert r.returncode == 1, r.stdout
     assert "no OpenGL 4.3 context: frobnicated" in r.stdout and "xdotool is needed" in r.stdout
     assert "1 failed, 1 passed, 1 error" in r.stdout
-    r = run(None)                                  # a developer's machine: skips stay skips
-    assert r.returncode == 0 and "1 passed, 2 skipped" in r.stdout, r.stdout
+
+
+def test_ci_flag_values(monkeypatch):
+    import conftest
+    for v, on in (("true", True), ("1", True), ("yes", True), ("", False), ("0", False), ("false", False)):
+        monkeypatch.setenv("CI", v)
+        assert conftest._ci() is on, v
+    monkeypatch.delenv("CI")
+    assert not conftest._ci()                      # a developer's machine: skips stay skips

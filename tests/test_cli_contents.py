@@ -52,23 +52,29 @@ def test_bench_quick_json_rows(monkeypatch, capsys, tmp_path, builtin):
         fn()
         return max(time.perf_counter() - t, 1e-9)
     monkeypatch.setattr(bench, "_best", once)
-    # the shared-BVH rows on a small file (the bench's own cmu_01_01 costs seconds to compress)
+    # the shared-BVH rows on a small file (the bench's own cmu_01_01 costs seconds to compress); the
+    # dataset FK rows (torch, their own units) are tested in test_research_data.py and left out here
     small = asset("bvh/pybvh_bvh_test1.bvh")
     monkeypatch.setattr(bench, "_shared_bvh", lambda: small)
+    monkeypatch.setattr(bench, "dataset_fk_rows", lambda quick=False: [])
     capsys.readouterr()
     assert main(["bench", "--quick", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
     stages = {r["stage"] for r in rows}
-    assert {"sample", "blend", "local_to_world", "frame", "crowd_update", "skin", "sample_dense_clip",
-            "sample_compressed_clip"} <= stages
+    core = ("sample", "blend", "local_to_world", "frame", "crowd_update", "skin", "sample_dense_clip",
+            "sample_compressed_clip", "sample_compressed_clip_t0.5")
     for r in rows:
-        assert r["backend"] == "cpu" and r["characters"] in (1, 100) and r["ms_per_frame"] > 0, r
+        if r["stage"] in core:           # the README's CPU stage rows (other rows have their own units)
+            assert r["backend"] == "cpu" and r["characters"] in (1, 100) and r["ms_per_frame"] > 0, r
+        if "ms_per_frame" not in r:
+            continue
         work = r["characters"] * r["joints"]
-        if r["ns_per_joint"] is not None:
+        if r.get("ns_per_joint") is not None:
             assert r["ns_per_joint"] == pytest.approx(r["ms_per_frame"] * 1e6 / work, rel=0.02, abs=0.02), r
-        if r["ns_per_vertex"] is not None:
+        if r.get("ns_per_vertex") is not None:
             assert r["ns_per_vertex"] == pytest.approx(r["ms_per_frame"] * 1e6 / (r["characters"] * r["vertices"]),
                                                        rel=0.02, abs=0.02), r
+    assert set(core) <= stages
     skin = [r for r in rows if r["stage"] == "skin"]
     assert skin and all(r["vertices"] == builtin.meshes[0].num_vertices for r in skin)
     assert {r["characters"] for r in rows if r["stage"] == "frame"} == {1, 100}

@@ -132,17 +132,6 @@ def test_drop_w_suffers_where_w_is_small():
     assert max(loose["smallest_three"], loose["segment_largest"]) < loose["drop_w"]
 
 
-def test_acl_target_on_cmu_01_01(tmp_path):
-    """Issue 6's goal: >= 13.5:1 over the whole package at <= 0.018 cm with --max-error 0.01."""
-    src = asset("bvh/cmu_01_01_forward_jumps.bvh")
-    out = tmp_path / "z.spu"
-    assert main(["compress", str(src), "--unit-cm", "5.644", "--max-error", "0.01", "-o", str(out)]) == 0
-    raw = 40 * 31 * 2752
-    assert raw / out.stat().st_size >= 13.5
-    a, b = load(src), load_package(out)
-    assert measure_error(a.skeleton, a.clips[0], b.clips[0], unit_cm=5.644)["max_cm"] <= 0.018
-
-
 def _check_error_plot(path):
     """The --plot PNG: the error per frame as a red line across the plot box, its peak at the box's
     top (the axis is scaled to the clip's max error), and blue ticks under the box at the kept keys."""

@@ -55,6 +55,9 @@ def test_readme_compression_headline(tmp_path, capsys):
         assert f"{r['acl_max_cm']:.4f}" == acl
     assert r["bytes"] == int(nbytes) and rep["package_bytes"] == int(pkg_bytes)
     assert f"{rep['package_ratio']:.2f}" == pkg_ratio
+    # issue 6's goal, the same run: at least ACL 2.1's 13.5:1 over the whole package, within ACL's
+    # own 0.018 cm by ACL's three-point figure
+    assert rep["package_ratio"] >= 13.5 and r.get("acl_max_cm", r["max_cm"]) <= 0.018
     # ... and what the file holds: the CLPZ chunk's length in the TOC, the file's size
     data = out.read_bytes()
     toc = toc_entries(data)
