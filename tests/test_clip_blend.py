@@ -76,22 +76,30 @@ def _joint_pos(asset, clip, times):
 
 
 def test_builtin_clips_look_like_what_they_are(builtin):
+    """Limits from the body's own proportions (rest pose), not from the clips' output: height h, arm
+    = upper arm + forearm (the rest offsets of forearm_r and hand_r)."""
+    sk = builtin.skeleton
+    h = sk.height()
+    arm = float(np.linalg.norm(sk.rest_translations[[sk.index("forearm_r"), sk.index("hand_r")]], axis=1).sum())
     t = np.linspace(0, 1, 31)
     p = _joint_pos(builtin, "walk", t)
     fl, fr = p["foot_l"][:, 2], p["foot_r"][:, 2]
     assert np.corrcoef(fl, fr)[0, 1] < -0.8                # feet alternate
     hl = p["hand_l"][:, 2]
     assert np.corrcoef(hl, fl)[0, 1] < -0.5                # arms swing opposite the legs
-    assert np.ptp(fl) > 0.3
+    # a walking foot swings fore-aft by about a step length, ~0.4 h in human gait: at least half that
+    assert np.ptp(fl) > 0.2 * h
     run = _joint_pos(builtin, "run", np.linspace(0, 2 / 3, 21))
     assert np.ptp(run["foot_l"][:, 2]) > np.ptp(fl)        # run strides farther
     pu = _joint_pos(builtin, "punch", np.linspace(0, 1, 31))
     reach_r = pu["hand_r"][:, 2] - pu["spine3"][:, 2]
     reach_l = pu["hand_l"][:, 2] - pu["spine3"][:, 2]
-    assert reach_r.max() > 0.45 and reach_r.max() - reach_r.min() > 0.3   # one arm extends
-    assert reach_r.max() > reach_l.max() + 0.2 and np.ptp(reach_l) < 0.6 * np.ptp(reach_r)  # guard arm stays
+    # the striking hand goes out to most of the arm's length in front of the chest and comes back
+    assert reach_r.max() > 0.8 * arm and np.ptp(reach_r) > 0.5 * arm
+    # the guard hand stays in: well short of the striking one, and moves far less
+    assert reach_r.max() > reach_l.max() + 0.3 * arm and np.ptp(reach_l) < 0.6 * np.ptp(reach_r)
     idle = _joint_pos(builtin, "idle", np.linspace(0, 2, 61))
-    assert np.ptp(idle["foot_l"], axis=0).max() < 0.02     # idle keeps its feet
+    assert np.ptp(idle["foot_l"], axis=0).max() < 0.01 * h   # idle keeps its feet planted (under 1% of h)
 
 
 def _poses(seed, N=4, J=6):
