@@ -25,6 +25,7 @@ class Frame:
     skinning: np.ndarray    # (N, J, 4, 4) = world @ inverse bind
     bones: np.ndarray | None  # (N, J, 4, 4) pyramid transforms, or None when not asked
     root: np.ndarray | None = None   # (N, 4, 4) each character's world transform (root motion), if any
+    morph_weights: np.ndarray | None = None   # (N, W) morph target weights (blended like the joints), or None
 
 
 class LayerController:
@@ -159,8 +160,9 @@ class CrossFade:
 
 
 class Animator:
-    def __init__(self, skeleton, clips, loop=LoopMode.REPEAT, clip: str | int | None = None):
-        self.stack = LayerStack(skeleton, clips, 1, loop=loop, streams=True)
+    def __init__(self, skeleton, clips, loop=LoopMode.REPEAT, clip: str | int | None = None, morph_defaults=None):
+        """``morph_defaults`` (W,): the meshes' default morph weights (``Asset.morph_defaults()``)."""
+        self.stack = LayerStack(skeleton, clips, 1, loop=loop, streams=True, morph_defaults=morph_defaults)
         self.skeleton = skeleton
         self.bank = self.stack.bank
         self.playlist = Playlist(self.bank.names)
@@ -234,4 +236,5 @@ class Animator:
 
     def evaluate(self, orient: bool = True) -> Frame:
         f = self.stack.evaluate(orient)
-        return Frame(Pose(*(x.copy() for x in f.pose)), f.world.copy(), f.skinning.copy(), f.bones, f.root)
+        return Frame(Pose(*(x.copy() for x in f.pose)), f.world.copy(), f.skinning.copy(), f.bones, f.root,
+                     None if f.morph_weights is None else f.morph_weights.copy())
