@@ -43,6 +43,14 @@ def test_asset_package_roundtrip_bit_exact(tmp_path, builtin):
     assert p.read_bytes() == p2.read_bytes()
 
 
+def _doc_version():
+    """The format version docs/format.md describes (its title), which writers write."""
+    import re
+    from pathlib import Path
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "format.md").read_text()
+    return int(re.search(r"format \(version (\d+)\)", doc).group(1))
+
+
 def _asset_arrays(a):
     sk = a.skeleton
     out = {f"skeleton.{f}": getattr(sk, f) for f in ("parents", "rest_translations", "rest_rotations",
@@ -202,7 +210,7 @@ def test_chunk_pack_extract_cli(tmp_path, capsys):
     assert data[off:off + length] == raw.read_bytes() and crc == zlib.crc32(raw.read_bytes())
     assert main(["ls", str(tmp_path / "p.spu")]) == 0
     out = capsys.readouterr().out.splitlines()
-    assert out[0] == f"{tmp_path / 'p.spu'}: .spu version 1, 1 chunks"
+    assert out[0] == f"{tmp_path / 'p.spu'}: .spu version {_doc_version()}, 1 chunks"
     assert out[1].split() == ["USER", str(length), f"{crc:08x}", "my", "data"]
     assert main(["extract", str(tmp_path / "p.spu"), "--type", "USER", "--name", "missing", "-o", str(tmp_path / "o2")]) == 2
     assert not (tmp_path / "o2").exists()
@@ -280,7 +288,8 @@ def test_chunk_file_crc_and_layout(tmp_path):
     payload = b"\x00\x01payload" * 7
     data = make_chunk_file("USER", "my data", payload)
     magic, ver, t, length, crc, nlen = struct.unpack_from("<8sI4sQII", data, 0)
-    assert (magic, ver, t, length, crc, nlen) == (b"SKELCHK\0", 1, b"USER", len(payload), zlib.crc32(payload), 7)
+    assert (magic, ver, t, length, crc, nlen) == (b"SKELCHK\0", _doc_version(), b"USER", len(payload),
+                                                  zlib.crc32(payload), 7)
     assert data[32:39] == b"my data" and len(data) - len(payload) == 48 and data[48:] == payload
     bad = bytearray(data)
     bad[-3] ^= 0x10
