@@ -161,33 +161,8 @@ SKINNED_FBX = ["fbx/assimp_animation_with_skeleton.fbx", "fbx/blender_279_sausag
                "fbx/ozz_pab_locomotions.fbx"]
 
 
-@pytest.mark.parametrize("rel", SKINNED_FBX)
-def test_fbx_bake_matches_ufbx_evaluation(rel):
-    from skelanim.offline.fbx import reference_evaluate
-    a = loaded(rel)
-    h = a.skeleton.height()
-    for ci, c in enumerate(a.clips):
-        d = bake(a, clip=c.name)
-        t0 = a.meta["clip_starts"][ci]
-        ref = reference_evaluate(asset(rel), ci, d["times"] + t0)
-        rw = ref["world"]
-        ours = d["world"]
-        perm = [list(ref["names"]).index(n) for n in a.skeleton.names]   # reference order -> ours
-        err = float(np.abs(ours - rw[:, perm]).max())
-        assert err < 1e-4 * h, f"{c.name}: joint error {err / h:.2e} of height"
-        if "skinned" in d and "skinned" in ref:
-            mesh, skin = a.merged_skin()
-            diag = mesh.bbox_diagonal()
-            untrunc = np.abs(d["skinned"] - ref["skinned"]).max() / diag
-            if a.meta.get("source_influences", 0) > 4:
-                # compare with the same top-4 truncation: skin the reference's own world matrices
-                mats = rw[:, perm] @ a.skeleton.inverse_bind.astype(np.float64)
-                ref4 = skin_lbs(mats, mesh.positions, skin.joints, skin.weights, backend="numpy")
-                err4 = np.abs(d["skinned"] - ref4).max() / diag
-                print(f"{rel} {c.name}: top-4 error {err4:.2e}, untruncated {untrunc:.2e} of the bbox diagonal")
-                assert err4 < 1e-3
-            else:
-                assert untrunc < 1e-3, f"{c.name}: skinned error {untrunc:.2e} of bbox diagonal"
+# FBX against ufbx's own evaluation (joints off the frame grid, skinned and morphed vertices, the
+# documented top-4 truncation bound): tests/test_fbx_fidelity.py
 
 
 GLTF = ["gltf/CesiumMan.gltf", "gltf/Fox.glb", "gltf/RiggedSimple.gltf", "gltf/RobotExpressive_raylib.glb",

@@ -8,7 +8,7 @@ import numpy as np
 from .errors import DataError
 from .skeleton import Skeleton
 
-__all__ = ["Skin", "Mesh", "Asset"]
+__all__ = ["Skin", "Mesh", "Asset", "SKINNING_METHODS"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -92,12 +92,22 @@ def vertex_normals(p, tris):
     return (n / np.where(ln > 0, ln, 1)).astype(np.float32)
 
 
+SKINNING_METHODS = ("linear", "dual_quaternion", "blended")
+
+
 @dataclass(frozen=True, eq=False)
 class Skin:
-    """Per-vertex influences of a mesh: 4 joint indices and 4 normalized weights."""
+    """Per-vertex influences of a mesh: 4 joint indices and 4 normalized weights.
+
+    ``method`` is how the source asks for the mesh to be skinned: ``"linear"`` (linear blend),
+    ``"dual_quaternion"``, or ``"blended"``: per vertex, (1 - b) · linear + b · dual quaternion with
+    b = ``dq_weights[v]`` (V,) in [0, 1] (Maya's "weight blended"; FBX skin deformer DQ weights).
+    """
     mesh: str
     joints: np.ndarray   # (V, 4) uint16, indices into the skeleton
     weights: np.ndarray  # (V, 4) float32, each row sums to 1, heaviest first
+    method: str = "linear"
+    dq_weights: np.ndarray | None = None   # (V,) float32, "blended" only
 
     def __post_init__(self):
         j = np.ascontiguousarray(self.joints, np.uint16)
@@ -106,8 +116,28 @@ class Skin:
             raise DataError(f"skin {self.mesh!r}: joints {j.shape} / weights {w.shape}, expected (V, 4)")
         if not np.isfinite(w).all() or (w < 0).any():
             raise DataError(f"skin {self.mesh!r}: weights contain NaN, inf or negative values")
+        if self.method not in SKINNING_METHODS:
+            raise DataError(f"skin {self.mesh!r}: unknown skinning method {self.method!r} "
+                            f"(expected one of {', '.join(SKINNING_METHODS)})")
+        b = None
+        if self.method == "blended":
+            if self.dq_weights is None:
+                raise DataError(f"skin {self.mesh!r}: blended skinning needs dq_weights (V,)")
+            b = np.ascontiguousarray(self.dq_weights, np.float32)
+            if b.shape != (len(w),) or not np.isfinite(b).all() or (b < 0).any() or (b > 1).any():
+                raise DataError(f"skin {self.mesh!r}: dq_weights must be ({len(w)},) values in [0, 1], got {b.shape}")
+        elif self.dq_weights is not None:
+            raise DataError(f"skin {self.mesh!r}: dq_weights are for the blended method only")
         object.__setattr__(self, "joints", j)
         object.__setattr__(self, "weights", w)
+        object.__setattr__(self, "dq_weights", b)
+
+    def dq_blend(self) -> np.ndarray:
+        """(V,) share of dual-quaternion skinning per vertex: 0 linear, 1 DQ, else the blend."""
+        if self.method == "blended":
+            return self.dq_weights
+        return np.full(len(self.weights), 1.0 if self.method == "dual_quaternion" else 0.0, np.float32)
+
 
 def top_k_influences(joints, weights, k=4):
     joints = np.asarray(joints, np.int64)
@@ -198,11 +228,14 @@ class Asset:
             pairs = [(m, s) for m, s in pairs if (m.group or m.name) == g]
         if len(pairs) == 1:
             return pairs[0]
-        pos, tri, nrm, jj, ww = [], [], [], [], []
+        pos, tri, nrm, jj, ww, bb = [], [], [], [], [], []
         base = 0
         for m, s in pairs:
             pos.append(m.positions); nrm.append(m.normals); tri.append(m.triangles + base)
-            jj.append(s.joints); ww.append(s.weights)
+            jj.append(s.joints); ww.append(s.weights); bb.append(s.dq_blend())
             base += m.num_vertices
         mesh = Mesh("merged", np.concatenate(pos), np.concatenate(tri), np.concatenate(nrm))
-        return mesh, Skin("merged", np.concatenate(jj), np.concatenate(ww))
+        methods = {s.method for _, s in pairs}
+        if len(methods) == 1 and methods != {"blended"}:
+            return mesh, Skin("merged", np.concatenate(jj), np.concatenate(ww), methods.pop())
+        return mesh, Skin("merged", np.concatenate(jj), np.concatenate(ww), "blended", np.concatenate(bb))

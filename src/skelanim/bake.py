@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import UsageError
-from .runtime import pose_to_world, skinning_matrices, skin_lbs, skin_dqs
+from .runtime import pose_to_world, skinning_matrices, skin_mesh
 
 CONTRACT_KEYS = ("times", "joint_names", "parents", "world", "skinned", "clip", "source")
 
@@ -25,29 +25,34 @@ def bake_times(clip, fps=None, times=None, duration=None):
     return np.arange(n, dtype=np.float64) / rate
 
 
-def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", loop=False, skinning="lbs"):
+def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", loop=False, skinning="auto"):
     """Return the bake dict (see ``CONTRACT_KEYS``) for one clip of ``asset``.
 
-    ``skinning="dqs"`` uses dual-quaternion skinning (CPU backend)."""
-    if skinning not in ("lbs", "dqs"):
-        raise UsageError(f"unknown skinning {skinning!r} (lbs, dqs)")
+    ``skinning="auto"`` skins as the source asks (``Skin.method``: linear, dual quaternion, or a
+    per-vertex blend of the two); ``"lbs"`` / ``"dqs"`` force linear / dual-quaternion skinning
+    (DQS on the CPU backend; with the GPU backend a non-linear skin is skinned on the CPU from the
+    GPU's world matrices)."""
+    if skinning not in ("auto", "lbs", "dqs"):
+        raise UsageError(f"unknown skinning {skinning!r} (auto, lbs, dqs)")
     if skinning == "dqs" and backend != "cpu":
         raise UsageError("dual-quaternion skinning runs on the CPU backend (and in the renderer); use --backend cpu")
     c = asset.clip(clip)
     t = bake_times(c, fps, times, duration)
     sk = asset.skeleton
+    method = {"lbs": "linear", "dqs": "dual_quaternion", "auto": None}[skinning]
+    ms = asset.merged_skin()
     if backend == "gpu":
         from .gpu import GpuAnimator
         world, skinned = GpuAnimator.for_asset(asset).bake(c, t, loop=loop)
+        if ms is not None and (method or ms[1].method) != "linear":
+            skinned = skin_mesh(skinning_matrices(sk, np.ascontiguousarray(world, np.float32)), ms[0].positions, ms[1])
     elif backend == "cpu":
         pose = c.sample(t, loop=loop)
         world = pose_to_world(sk, pose)
         skinned = None
-        ms = asset.merged_skin()
         if ms is not None:
             mesh, skin = ms
-            fn = skin_lbs if skinning == "lbs" else skin_dqs
-            skinned = fn(skinning_matrices(sk, world), mesh.positions, skin.joints, skin.weights)
+            skinned = skin_mesh(skinning_matrices(sk, world), mesh.positions, skin, method=method)
     else:
         raise UsageError(f"unknown backend {backend!r} (cpu, gpu)")
     out = {"times": t, "joint_names": np.array(sk.names, dtype=str), "parents": sk.parents.astype(np.int64),

@@ -198,7 +198,8 @@ def build_parser():
     s = sub.add_parser("bake", help="world matrices and skinned vertices of a clip to .npz")
     inp(s); s.add_argument("--clip"); s.add_argument("--fps", type=float); s.add_argument("--times", type=_floats)
     s.add_argument("--duration", type=float); s.add_argument("--backend", choices=["cpu", "gpu"], default="cpu")
-    s.add_argument("--skinning", choices=["lbs", "dqs"], default="lbs", help="linear blend or dual-quaternion")
+    s.add_argument("--skinning", choices=["auto", "lbs", "dqs"], default="auto",
+                   help="auto: as the source asks (linear, dual-quaternion or blended); or force linear blend / dual-quaternion")
     s.add_argument("--out", "-o", required=True)
     s.set_defaults(fn=cmd_bake)
 

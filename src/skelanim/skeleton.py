@@ -8,7 +8,8 @@ import numpy as np
 from .errors import HierarchyError, DataError
 from .math import trs_to_mat, invert_affine
 
-__all__ = ["Skeleton", "sort_parent_first", "depth_levels", "signature_mismatch"]
+__all__ = ["Skeleton", "sort_parent_first", "depth_levels", "signature_mismatch", "INHERIT_NORMAL",
+           "INHERIT_IGNORE_PARENT_SCALE", "INHERIT_COMPONENTWISE_SCALE"]
 
 
 def signature_mismatch(a, b) -> str | None:
@@ -23,6 +24,26 @@ def signature_mismatch(a, b) -> str | None:
             return f"joint {j} is {x!r} vs {y!r}"
     j = next(j for j, (x, y) in enumerate(zip(pa, pb)) if x != y)
     return f"joint {na[j]!r} has parent {pa[j]} vs {pb[j]}"
+
+# How a joint inherits its parent's transform (ufbx's ``ufbx_inherit_mode``, same numbers)
+INHERIT_NORMAL = 0                 # world = parent_world · T · R · S
+INHERIT_IGNORE_PARENT_SCALE = 1    # Maya segment scale compensation (FBX InheritType 2, "Rrs")
+INHERIT_COMPONENTWISE_SCALE = 2    # MotionBuilder / FBX InheritType 0 ("RrSs"): parent scale after child rotation
+
+
+def inherit_sources(parents, modes) -> np.ndarray:
+    """Per joint, the joint whose inherited scale multiplies its own (-1: none), as ufbx's
+    ``inherit_scale_node``: the parent for componentwise joints; for ignore-parent-scale joints the
+    parent's source when the parent is not normal, else none."""
+    src = np.full(len(parents), -1, np.int32)
+    for j, p in enumerate(np.asarray(parents).tolist()):
+        if p < 0:
+            continue
+        if modes[j] == INHERIT_COMPONENTWISE_SCALE:
+            src[j] = p
+        elif modes[j] == INHERIT_IGNORE_PARENT_SCALE and modes[p] != INHERIT_NORMAL:
+            src[j] = src[p]
+    return src
 
 
 def sort_parent_first(parents, names=None, path=None) -> np.ndarray:
@@ -71,9 +92,23 @@ class Skeleton:
     """A joint hierarchy sorted parent-first (``parents[j] < j``; -1 for roots).
 
     ``rest_*`` hold the bind pose as local TRS; ``inverse_bind`` (J, 4, 4) maps model space to
-    each joint's bind space (Mᵢ⁻¹ of the design's skinning equation). ``scale_compensate[j]`` marks
-    joints that ignore their parent's scale (Maya's segment scale compensation): their local matrix
-    is T · S_parent⁻¹ · R · S, with S_parent the parent's local scale.
+    each joint's bind space (Mᵢ⁻¹ of the design's skinning equation).
+
+    ``inherit_mode[j]`` (J,) uint8 says how joint j inherits its parent's transform, exactly as ufbx
+    composes FBX hierarchies. Every joint keeps an unscaled world matrix U and an inherited scale
+    s̃ (world = U · diag(s̃)); with the parent's U_p, s̃_p and the joint's local T, R, S:
+
+    - ``INHERIT_NORMAL`` (0): world = world_p · T · R · S  (U = world_p · T · R, s̃ = S)
+    - ``INHERIT_IGNORE_PARENT_SCALE`` (1, Maya segment scale compensation): U = U_p · T(s̃_p ⊙ t) · R,
+      s̃ = S ⊙ s̃_src (the parent's scale is dropped; with a normal parent this is
+      world_p · T · S_p⁻¹ · R · S)
+    - ``INHERIT_COMPONENTWISE_SCALE`` (2, MotionBuilder): U = U_p · T(s̃_p ⊙ t) · R, s̃ = S ⊙ s̃_p
+      (the parent's scale applies along the child's own axes, after its rotation)
+
+    ``inherit_source[j]`` (derived) is src above: the parent for componentwise joints, the parent's
+    source for an ignore-parent-scale joint under a non-normal parent, else -1 (s̃_src = 1). Roots
+    are normal. ``scale_compensate`` (the older name) is accepted as input and kept as the mask of
+    mode-1 joints.
     """
 
     names: tuple
@@ -83,8 +118,10 @@ class Skeleton:
     rest_scales: np.ndarray
     inverse_bind: np.ndarray
     scale_compensate: np.ndarray | None = None
+    inherit_mode: np.ndarray | None = None
     levels: list = field(init=False, repr=False)
     first_child: np.ndarray = field(init=False, repr=False)
+    inherit_source: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self):
         J = len(self.names)
@@ -106,10 +143,21 @@ class Skeleton:
             if not np.isfinite(a).all():
                 raise DataError(f"{name} contains NaN or inf")
             object.__setattr__(self, name, a)
-        ssc = np.zeros(J, np.uint8) if self.scale_compensate is None else np.asarray(self.scale_compensate, np.uint8)
-        if ssc.shape != (J,):
-            raise DataError(f"scale_compensate has shape {ssc.shape}, expected ({J},)")
-        object.__setattr__(self, "scale_compensate", np.ascontiguousarray((ssc != 0) & (p >= 0), np.uint8))
+        if self.inherit_mode is not None:
+            mode = np.asarray(self.inherit_mode)
+            if mode.shape != (J,):
+                raise DataError(f"inherit_mode has shape {mode.shape}, expected ({J},)")
+            if mode.size and (mode.min() < 0 or mode.max() > INHERIT_COMPONENTWISE_SCALE):
+                raise DataError(f"inherit_mode has value {int(mode.max())}, expected 0, 1 or 2")
+        else:
+            ssc = np.zeros(J, np.uint8) if self.scale_compensate is None else np.asarray(self.scale_compensate)
+            if ssc.shape != (J,):
+                raise DataError(f"scale_compensate has shape {ssc.shape}, expected ({J},)")
+            mode = np.where(ssc != 0, INHERIT_IGNORE_PARENT_SCALE, INHERIT_NORMAL)
+        mode = np.ascontiguousarray(np.where(p >= 0, mode, INHERIT_NORMAL), np.uint8)
+        object.__setattr__(self, "inherit_mode", mode)
+        object.__setattr__(self, "scale_compensate", (mode == INHERIT_IGNORE_PARENT_SCALE).astype(np.uint8))
+        object.__setattr__(self, "inherit_source", inherit_sources(p, mode))
         object.__setattr__(self, "names", tuple(str(n) for n in self.names))
         object.__setattr__(self, "parents", p)
         object.__setattr__(self, "levels", depth_levels(p))
@@ -122,10 +170,11 @@ class Skeleton:
     # ------------------------------------------------------------------ construction
     @classmethod
     def build(cls, names, parents, translations, rotations, scales=None, inverse_bind=None, path=None,
-              scale_compensate=None):
+              scale_compensate=None, inherit_mode=None):
         """Build from an arbitrary hierarchy; returns ``(skeleton, order)`` with order[new] = old.
 
-        Missing inverse bind matrices are computed from the rest pose.
+        Missing inverse bind matrices are computed from the rest pose. ``inherit_mode`` (J,) (or the
+        older ``scale_compensate`` mask) in the input order.
         """
         names = [str(n) if n else f"joint_{i}" for i, n in enumerate(names)]
         seen = {}
@@ -149,8 +198,9 @@ class Skeleton:
         else:
             ib = np.asarray(inverse_bind, np.float32)[order]
         ssc = None if scale_compensate is None else np.asarray(scale_compensate)[order]
+        mode = None if inherit_mode is None else np.asarray(inherit_mode)[order]
         sk = cls(tuple(names[i] for i in order), new_parents.astype(np.int32), t, r, s,
-                 np.zeros((len(order), 4, 4), np.float32) if ib is None else ib, ssc)
+                 np.zeros((len(order), 4, 4), np.float32) if ib is None else ib, ssc, mode)
         if ib is None:
             object.__setattr__(sk, "inverse_bind", invert_affine(sk.rest_world().astype(np.float64)).astype(np.float32))
         return sk, order
@@ -183,7 +233,8 @@ class Skeleton:
 
     @property
     def compensates_scale(self) -> bool:
-        return bool(self.scale_compensate.any())
+        """True when some joint does not inherit normally (the general local-to-world kernel runs)."""
+        return bool(self.inherit_mode.any())
 
     def rest_world(self) -> np.ndarray:
         from .runtime import pose_to_world, Pose

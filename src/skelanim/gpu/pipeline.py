@@ -41,7 +41,8 @@ class GpuPipeline:
             9: c.buffer(skeleton.parents.astype(np.int32).tobytes()),
             11: c.buffer(np.ascontiguousarray(skeleton.inverse_bind.transpose(0, 2, 1)).tobytes()),
             13: c.buffer(skeleton.first_child.astype(np.int32).tobytes()),
-            19: c.buffer(skeleton.scale_compensate.astype(np.int32).tobytes()),
+            19: c.buffer((skeleton.inherit_mode.astype(np.int32)
+                          | ((skeleton.inherit_source.astype(np.int32) + 1) << 2)).tobytes()),
         }
         self.V = 0
         if mesh is not None and skin is not None:
@@ -116,7 +117,7 @@ class GpuPipeline:
         if self.blending:
             self._run("blend_animations", n * J, **u)
             self.ctx.memory_barrier()
-        self._run("local_to_world", n, **u)
+        self._run("local_to_world", n, inherit_modes=int(self.skeleton.compensates_scale), **u)
         self.ctx.memory_barrier()
         if orient:
             self._run("orient_bones", n * J, leaf_fraction=0.25, leaf_length=0.05, **u)

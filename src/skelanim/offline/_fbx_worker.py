@@ -1,9 +1,13 @@
 """Child-process side of the FBX importer (see fbx.py). Usage:
 
-    python -m skelanim.offline._fbx_worker import PATH OUT.npz FPS
+    python -m skelanim.offline._fbx_worker import PATH OUT.npz TOL
     python -m skelanim.offline._fbx_worker reference PATH OUT.npz STACK T1,T2,...
 
 Prints ``ERROR: <problem>`` and exits 3 on a file it cannot use.
+
+Everything is read from ufbx's own model of the scene: its local TRS (``evaluate_transform``: curves,
+extrapolation, layers composed), its inheritance modes, its rest world matrices, its skin clusters and
+blend channels. Clips are resampled adaptively against that evaluation (see ``resample``).
 """
 from __future__ import annotations
 
@@ -14,6 +18,10 @@ import sys
 import numpy as np
 
 KEEP = []  # every ufbx wrapper we touch stays alive until os._exit
+STEP_EPS = 1e-7          # seconds: the left limit of a key is read this far before it
+MIN_SPAN = 1e-5          # seconds: intervals are not split below this
+MAX_ROUNDS = 40
+AXIS_REACH = 0.1         # joint axes are measured at this fraction of the length scale
 
 
 def keep(x):
@@ -45,37 +53,11 @@ def load(path):
         fail(f"not a valid FBX file ({type(e).__name__}: {e})")
 
 
-def skeleton_nodes(scene):
-    nodes = keep(list(scene.nodes))
-    ids = {keep(n).element_id: i for i, n in enumerate(nodes)}
-    parent = []
-    for n in nodes:
-        p = keep(n.parent)
-        parent.append(-1 if p is None else ids[p.element_id])
-    clusters = keep(list(scene.skin_clusters))
-    wanted = set()
-    for i, n in enumerate(nodes):
-        if keep(n.bone) is not None:
-            wanted.add(i)
-    for c in clusters:
-        b = keep(c.bone_node)
-        if b is not None:
-            wanted.add(ids[b.element_id])
-    root = ids[keep(scene.root_node).element_id]
-    sel = set()
-    for i in wanted:
-        k = i
-        while k >= 0 and k != root and k not in sel:
-            sel.add(k)
-            k = parent[k]
-    sel = sorted(sel)
-    return nodes, ids, parent, sel, clusters
-
-
-def joint_names(nodes, sel):
+def node_names(nodes):
+    """A unique name for every node (file order), shared by import and reference."""
     names, seen = [], set()
-    for i in sel:
-        nm = nodes[i].name or f"node_{i}"
+    for i, n in enumerate(nodes):
+        nm = n.name or f"node_{i}"
         if nm in seen:
             nm = f"{nm}_{i}"
         seen.add(nm)
@@ -83,71 +65,305 @@ def joint_names(nodes, sel):
     return names
 
 
-def do_import(path, out, fps):
+class SceneInfo:
+    """The scene's nodes, meshes, skins and which nodes become joints."""
+
+    def __init__(self, scene):
+        self.scene = scene
+        self.nodes = keep(list(scene.nodes))
+        for n in self.nodes:
+            keep(n)
+        self.ids = {n.element_id: i for i, n in enumerate(self.nodes)}
+        self.parent = []
+        for n in self.nodes:
+            p = keep(n.parent)
+            self.parent.append(-1 if p is None else self.ids[p.element_id])
+        self.root = self.ids[keep(scene.root_node).element_id]
+        self.names = node_names(self.nodes)
+        self.stacks = keep(list(scene.anim_stacks))
+        self.meshes = []          # (mesh index, mesh, instance node index, skin deformer or None)
+        for mi, m in enumerate(keep(list(scene.meshes))):
+            keep(m)
+            sd = keep(list(m.skin_deformers))
+            inst = keep(list(m.instances))
+            for k, node in enumerate(inst):
+                keep(node)
+                if sd and k > 0:
+                    continue  # a skinned mesh is deformed once, in world space
+                self.meshes.append((mi, m, self.ids[node.element_id], keep(sd[0]) if sd else None))
+        bones = {i for i, n in enumerate(self.nodes) if keep(n.bone) is not None}
+        cluster_nodes = set()
+        for c in keep(list(scene.skin_clusters)):
+            b = keep(keep(c).bone_node)
+            if b is not None:
+                cluster_nodes.add(self.ids[b.element_id])
+        wanted = bones | cluster_nodes
+        rigged = bool(wanted)
+        for mi, m, ni, sd in self.meshes:
+            if sd is None or self.unweighted(m, sd).any():
+                wanted.add(ni)      # plain meshes, and skinned meshes with unweighted vertices, ride their node
+        if not rigged:
+            wanted |= self.animated_nodes()
+        sel = set()
+        for i in wanted:
+            k = i
+            while k >= 0 and k not in sel and (k != self.root or k in cluster_nodes):
+                sel.add(k)
+                k = self.parent[k]
+        self.sel = sorted(sel)
+        self.pos = {n: k for k, n in enumerate(self.sel)}
+
+    def animated_nodes(self):
+        out = set()
+        for st in self.stacks:
+            for layer in keep(list(keep(keep(st).anim).layers)):
+                for ap in keep(list(keep(layer).anim_props)):
+                    el = keep(keep(ap).element)
+                    if el is not None and el.element_id in self.ids:
+                        out.add(self.ids[el.element_id])
+        return out
+
+    def unweighted(self, m, sd):
+        V = int(m.num_vertices)
+        w = np.zeros(V)
+        for c in keep(list(sd.clusters)):
+            vv = np.array(keep(keep(c).vertices), np.int64)
+            ww = np.array(keep(c.weights), np.float64)
+            if len(vv) and vv.max() >= V:
+                fail(f"skin cluster {c.name!r} references vertex {int(vv.max())} of {V}")
+            np.add.at(w, vv, np.abs(ww))
+        return w <= 0
+
+
+# ---------------------------------------------------------------------------------------- evaluation
+def eval_locals(ufbx, anim, nodes, times):
+    """ufbx's local TRS of ``nodes`` at ``times``: (n, J, 3), (n, J, 4), (n, J, 3) float64."""
+    n, J = len(times), len(nodes)
+    T = np.zeros((n, J, 3)); R = np.zeros((n, J, 4)); S = np.zeros((n, J, 3))
+    for f, t in enumerate(times):
+        for k, node in enumerate(nodes):
+            tr = ufbx.evaluate_transform(anim, node, float(t))
+            a, q, s = tr.translation, tr.rotation, tr.scale
+            T[f, k] = (a.x, a.y, a.z)
+            R[f, k] = (q.x, q.y, q.z, q.w)
+            S[f, k] = (s.x, s.y, s.z)
+    return T, R, S
+
+
+def eval_morphs(ufbx, scene, anim, channel_keys, times):
+    """Effective weight of every blend keyframe (in-between shapes included) at ``times``: (n, W)."""
+    W = np.zeros((len(times), len(channel_keys)))
+    if not channel_keys:
+        return W
+    for f, t in enumerate(times):
+        ev = keep(ufbx.evaluate_scene(scene, anim, float(t)))
+        chans = keep(list(ev.blend_channels))
+        for col, (ci, ki) in enumerate(channel_keys):
+            ks = keep(list(keep(chans[ci]).keyframes))
+            W[f, col] = keep(ks[ki]).effective_weight
+    return W
+
+
+def curve_times(si, stack, t0, t1):
+    """Key times of every curve in the stack's layers, and their repeats / mirrors where a curve
+    extrapolates cyclically into [t0, t1]."""
+    out = [t0, t1]
+    for layer in keep(list(keep(stack.anim).layers)):
+        for av in keep(list(keep(layer).anim_values)):
+            for c in keep(keep(av).curves):
+                if c is None:
+                    continue
+                keep(c)
+                kt = np.array([k.time for k in keep(c.keyframes)], np.float64)
+                if not len(kt):
+                    continue
+                out.extend(kt.tolist())
+                span = kt[-1] - kt[0]
+                cyclic = {int(keep(c.pre_extrapolation).mode), int(keep(c.post_extrapolation).mode)} & {1, 2, 4}
+                if cyclic and span > 0:
+                    lo = int(np.floor((t0 - kt[-1]) / span)) - 1
+                    hi = int(np.ceil((t1 - kt[0]) / span)) + 1
+                    if hi - lo <= 1000:
+                        for r in range(lo, hi + 1):
+                            out.extend((kt + r * span).tolist())
+                            out.extend((kt[0] + r * span + (kt[-1] - kt)).tolist())
+    t = np.unique(np.array(out))
+    t = t[(t > t0 + 1e-9) & (t < t1 - 1e-9)]
+    if len(t):
+        t = t[np.r_[True, np.diff(t) > 1e-9]]
+    return np.r_[t0, t, t1] if t1 > t0 else np.array([t0])
+
+
+class Evaluator:
+    """Local TRS (and morph weights) from ufbx, world matrices with skelanim's composition.
+    Nodes the stack does not animate are evaluated once."""
+
+    def __init__(self, ufbx, scene, anim, nodes, skeleton, order, channel_keys, size, animated, t0):
+        self.u, self.scene, self.anim, self.nodes = ufbx, scene, anim, nodes
+        self.sk, self.order, self.ck, self.size = skeleton, order, channel_keys, size
+        self.live = np.array(sorted(animated), np.int64)
+        self.rest = eval_locals(ufbx, anim, nodes, [t0])
+
+    def __call__(self, times):
+        n = len(times)
+        T, R, S = (np.repeat(x, n, 0) for x in self.rest)
+        if len(self.live):
+            t, r, s = eval_locals(self.u, self.anim, [self.nodes[k] for k in self.live], times)
+            T[:, self.live], R[:, self.live], S[:, self.live] = t, r, s
+        return T, R, S, eval_morphs(self.u, self.scene, self.anim, self.ck, times)
+
+    def world(self, T, R, S):
+        from skelanim.runtime.local_to_world import inherit_to_world
+        from skelanim.runtime import Pose
+        o = self.order
+        return inherit_to_world(self.sk, Pose(T[:, o], R[:, o], S[:, o]))
+
+    def error(self, a, b):
+        """Per sample, the largest deviation between two evaluations, in units of the length scale:
+        joint world positions, and the world axes of each joint at AXIS_REACH of the length scale
+        (the 3x3 part relative to its magnitude, times AXIS_REACH); morph weights as they are."""
+        wa, wb = self.world(*a[:3]), self.world(*b[:3])
+        ep = np.abs(wa[..., :3, 3] - wb[..., :3, 3]).max(axis=(1, 2), initial=0) / self.size
+        m = np.maximum(np.abs(wb[..., :3, :3]).max(axis=(2, 3)), 1.0)
+        er = AXIS_REACH * (np.abs(wa[..., :3, :3] - wb[..., :3, :3]).max(axis=(2, 3)) / m).max(axis=1, initial=0)
+        ew = np.abs(a[3] - b[3]).max(axis=1, initial=0)
+        return np.maximum(np.maximum(ep, er), ew)
+
+
+def interpolate(a, b, u):
+    """What the runtime reconstructs between two samples: lerp T, S, weights; slerp R (short way)."""
+    (Ta, Ra, Sa, Wa), (Tb, Rb, Sb, Wb) = a, b
+    u3 = u[:, None, None]
+    d = (Ra * Rb).sum(-1, keepdims=True)
+    Rb = np.where(d < 0, -Rb, Rb)
+    d = np.abs(d)
+    th = np.arccos(np.clip(d, -1, 1))
+    sn = np.sin(th)
+    small = sn < 1e-9
+    wa = np.where(small, 1 - u3, np.sin((1 - u3) * th) / np.where(small, 1, sn))
+    wb = np.where(small, u3, np.sin(u3 * th) / np.where(small, 1, sn))
+    R = wa * Ra + wb * Rb
+    R /= np.linalg.norm(R, axis=-1, keepdims=True)
+    return (Ta + (Tb - Ta) * u3, R, Sa + (Sb - Sa) * u3, Wa + (Wb - Wa) * u[:, None])
+
+
+def take(x, idx):
+    return tuple(a[idx] for a in x)
+
+
+def cat(parts):
+    return tuple(np.concatenate([p[k] for p in parts]) for k in range(4))
+
+
+def resample(ev, cand, tol):
+    """Keys that reproduce ufbx's evaluation within ``tol``.
+
+    Start from the candidate times (curve keys); where the evaluation jumps at one (constant keys,
+    either side of the key), keep a step: two keys at that time, the left and the right limit.
+    Then, while lerp / slerp between neighbouring keys deviates from ufbx at an interval's midpoint
+    by err > tol, split that interval evenly into ceil(1.2·sqrt(err / tol)) parts (the deviation of a
+    smooth curve from its chord falls with the square of the span), and finally check every interval
+    at 1/4, 1/2 and 3/4. Returns the key times, the (T, R, S, W) arrays at them, and the largest
+    deviation measured at the last check points."""
+    cand = np.asarray(cand, np.float64)
+    mid = ev(cand)
+    if len(cand) == 1:
+        return cand, mid, 0.0
+    left = ev(np.r_[cand[0], cand[1:] - STEP_EPS])
+    right = ev(np.r_[cand[:-1] + STEP_EPS, cand[-1]])
+    jl = ev.error(left, mid) > tol                    # jumps into the key
+    jr = ev.error(mid, right) > tol                   # jumps right after it (constant-next keys)
+    times, vals = [], []
+    for k in range(len(cand)):
+        if jl[k] or jr[k]:
+            times += [cand[k], cand[k]]
+            vals += [take(left if jl[k] else mid, slice(k, k + 1)), take(right if jr[k] else mid, slice(k, k + 1))]
+        else:
+            times.append(cand[k]); vals.append(take(mid, slice(k, k + 1)))
+    t = np.array(times)
+    v = cat(vals)
+    # per interval: 0 unchecked, 1 midpoint within tol, 2 also 1/4 and 3/4 within tol (done)
+    level = np.where(np.diff(t) > MIN_SPAN, 0, 2)
+    worst = 0.0
+    for _ in range(MAX_ROUNDS):
+        todo = np.nonzero(level == 0)[0]
+        final = not len(todo)
+        if final:
+            todo = np.nonzero(level == 1)[0]
+            if not len(todo):
+                break
+        ta, tb = t[todo], t[todo + 1]
+        us = np.array([0.25, 0.75]) if final else np.array([0.5])
+        tt = (ta[:, None] + (tb - ta)[:, None] * us).ravel()
+        rep = np.repeat(todo, len(us))
+        lin = interpolate(take(v, rep), take(v, rep + 1), np.tile(us, len(ta)))
+        err = ev.error(lin, ev(tt)).reshape(-1, len(us)).max(1)
+        bad = err > tol
+        if final:                              # intervals that pass their last check
+            worst = max(worst, float(err[~bad].max(initial=0)))
+        level[todo[~bad]] += 1
+        span = tb - ta
+        parts = np.clip(np.ceil(1.2 * np.sqrt(err / tol)), 2, 64).astype(np.int64)
+        parts = np.minimum(parts, (span / MIN_SPAN).astype(np.int64))
+        split = bad & (parts >= 2)
+        level[todo[bad & ~split]] = 2          # too short to split: keep (and report) its deviation
+        if (bad & ~split).any():
+            worst = max(worst, float(err[bad & ~split].max()))
+        if not split.any():
+            continue
+        todo, parts, ta, span = todo[split], parts[split], ta[split], span[split]
+        new_t = np.concatenate([ta[i] + span[i] * np.arange(1, parts[i]) / parts[i] for i in range(len(todo))])
+        where = np.repeat(todo + 1, parts - 1)
+        new_v = ev(new_t)
+        t = np.insert(t, where, new_t)
+        v = tuple(np.insert(x, where, y, axis=0) for x, y in zip(v, new_v))
+        # the split intervals and their new pieces start unchecked
+        lv = np.insert(level, where, 0)
+        lv[todo + np.arange(len(todo)) * 0 + np.concatenate([[0], np.cumsum(parts - 1)[:-1]])] = 0
+        level = lv
+    worst = max(worst, 0.0)
+    return t, v, worst
+
+
+# ---------------------------------------------------------------------------------------- import
+def do_import(path, out, tol):
     import ufbx
+    from skelanim.skeleton import Skeleton
     scene = load(path)
-    nodes, ids, parent, sel, clusters = skeleton_nodes(scene)
-    if not sel:
-        fail("has no skeleton (no bone nodes and no skin clusters)")
-    pos = {n: i for i, n in enumerate(sel)}
+    si = SceneInfo(scene)
+    if not si.sel:
+        fail("has no nodes to animate (no bones, skin clusters, meshes or animated nodes)")
+    sel, pos, nodes = si.sel, si.pos, si.nodes
+    sel_nodes = [nodes[i] for i in sel]
     settings = keep(scene.settings)
     scene_fps = float(settings.frames_per_second) or 30.0
-    rate = float(fps) if fps and float(fps) > 0 else scene_fps
-    names = joint_names(nodes, sel)
-    par, rt, rr, rs = [], [], [], []
-    for k, i in enumerate(sel):
-        n = nodes[i]
-        par.append(pos.get(parent[i], -1))
-        t = n.local_transform
+    names = [si.names[i] for i in sel]
+    par = [pos.get(si.parent[i], -1) for i in sel]
+    rt, rr, rs = [], [], []
+    for i in sel:
+        t = keep(nodes[i].local_transform)
         rt.append(v3(t.translation)); rr.append([t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w]); rs.append(v3(t.scale))
     J = len(sel)
-    modes = [int(nodes[i].inherit_mode) for i in sel]   # 0 normal, 1 ignore parent scale, 2 componentwise
-    # rest world for joints without a cluster
-    from skelanim.math import trs_to_mat, invert_affine
-    local = trs_to_mat(np.array(rt), np.array(rr), np.array(rs))
-    world = np.zeros_like(local)
-    done = [False] * J
-
-    def w(k):
-        if not done[k]:
-            world[k] = local[k] if par[k] < 0 else w(par[k]) @ local[k]
-            done[k] = True
-        return world[k]
-    for k in range(J):
-        w(k)
-    ibm = invert_affine(world)
-    for c in clusters:
+    modes = [int(nodes[i].inherit_mode) for i in sel]   # ufbx: 0 normal, 1 ignore parent scale, 2 componentwise
+    isn = []
+    for i in sel:
+        x = keep(nodes[i].inherit_scale_node)
+        isn.append(-1 if x is None else pos.get(si.ids[x.element_id], -2))
+    # bind pose: the cluster's bind matrix where a joint has one, else ufbx's own rest world
+    ibm = np.linalg.inv(np.array([mat(keep(nodes[i].node_to_world)) for i in sel]))
+    for c in keep(list(scene.skin_clusters)):
         b = keep(c.bone_node)
-        if b is not None and ids[b.element_id] in pos:
-            ibm[pos[ids[b.element_id]]] = np.linalg.inv(mat(c.bind_to_world))
-    arrays = {"scale_compensate": np.array([m == 1 for m in modes], np.uint8), "parents": np.array(par, np.int64), "rest_t": np.array(rt), "rest_r": np.array(rr),
+        if b is not None and si.ids[b.element_id] in pos:
+            ibm[pos[si.ids[b.element_id]]] = np.linalg.inv(mat(keep(c.bind_to_world)))
+    arrays = {"inherit_mode": np.array(modes, np.uint8), "ufbx_inherit_source": np.array(isn, np.int64),
+              "parents": np.array(par, np.int64), "rest_t": np.array(rt), "rest_r": np.array(rr),
               "rest_s": np.array(rs), "inverse_bind": ibm}
-    clips_info = []
-    stacks = keep(list(scene.anim_stacks))
-    sel_nodes = [nodes[i] for i in sel]
-    for si, st in enumerate(stacks):
-        anim = keep(st.anim)
-        t0, t1 = float(st.time_begin), float(st.time_end)
-        F = max(int(round((t1 - t0) * rate)) + 1, 1)
-        times = t0 + np.arange(F) / rate
-        T = np.zeros((F, J, 3)); R = np.zeros((F, J, 4)); S = np.zeros((F, J, 3))
-        for f, t in enumerate(times):
-            for k, n in enumerate(sel_nodes):
-                tr = ufbx.evaluate_transform(anim, n, float(t))
-                T[f, k] = v3(tr.translation)
-                q = tr.rotation
-                R[f, k] = [q.x, q.y, q.z, q.w]
-                S[f, k] = v3(tr.scale)
-        arrays[f"clip{si}_t"], arrays[f"clip{si}_r"], arrays[f"clip{si}_s"] = T, R, S
-        clips_info.append({"name": st.name or f"stack_{si}", "fps": rate, "start": t0, "end": t1})
-    meshes_info = []
-    max_infl = 0
-    for mi, m in enumerate(keep(list(scene.meshes))):
-        deformers = keep(list(m.skin_deformers))
-        if not deformers:
-            continue
-        sd = deformers[0]
-        cl = keep(list(sd.clusters))
+    sk, order = Skeleton.build(names, par, rt, rr, rs, inverse_bind=ibm, inherit_mode=modes)
+
+    # ------------------------------------------------------------------ meshes
+    meshes_info, channel_keys, max_infl = [], [], 0
+    chan_index = {keep(c).element_id: k for k, c in enumerate(keep(list(scene.blend_channels)))}
+    for mi, m, ni, sd in si.meshes:
         V = int(m.num_vertices)
         verts = np.array([v3(v) for v in keep(m.vertices)], np.float64).reshape(-1, 3)
         vidx = np.array(keep(m.vertex_indices), np.int64)
@@ -156,76 +372,154 @@ def do_import(path, out, fps):
             b, n = face.index_begin, face.num_indices
             for k in range(1, n - 1):
                 tris.append((vidx[b], vidx[b + k], vidx[b + k + 1]))
-        W = np.zeros((V, max(len(cl), 1)))
-        jmap = np.zeros(max(len(cl), 1), np.int64)
-        to_model = None
-        for ci, c in enumerate(cl):
-            b = keep(c.bone_node)
-            if b is None or ids[b.element_id] not in pos:
-                continue
-            jmap[ci] = pos[ids[b.element_id]]
-            vv = np.array(keep(c.vertices), np.int64)
-            ww = np.array(keep(c.weights), np.float64)
-            if len(vv) and vv.max() >= V:
-                fail(f"skin cluster {c.name!r} references vertex {int(vv.max())} of {V}")
-            np.add.at(W[:, ci], vv, ww)
-            if to_model is None and len(vv):
-                to_model = mat(c.bind_to_world) @ mat(c.geometry_to_bone)
-        if to_model is None:
-            continue
-        max_infl = max(max_infl, int((W > 0).sum(1).max(initial=0)))
-        P = (to_model[:3, :3] @ verts.T).T + to_model[:3, 3]
+        node = nodes[ni]
+        # rigid binding to the mesh's node: model = inverse(ibm) · geometry_to_node · v
+        rigid = None
+        if ni in pos:
+            rigid = np.linalg.inv(ibm[pos[ni]]) @ mat(keep(node.geometry_to_node))
+        A = np.repeat(np.eye(4)[None], V, 0)       # per vertex: geometry -> model space
+        method, dqw = 0, np.zeros(V)
+        if sd is None:
+            W = np.ones((V, 1)); jmap = np.array([pos[ni]])
+            A[:] = rigid
+        else:
+            cl = keep(list(sd.clusters))
+            W = np.zeros((V, len(cl) + 1))
+            jmap = np.zeros(len(cl) + 1, np.int64)
+            best = np.full(V, -1.0)
+            for ci, c in enumerate(cl):
+                keep(c)
+                b = keep(c.bone_node)
+                if b is None or si.ids[b.element_id] not in pos:
+                    continue
+                jmap[ci] = pos[si.ids[b.element_id]]
+                vv = np.array(keep(c.vertices), np.int64)
+                ww = np.array(keep(c.weights), np.float64)
+                np.add.at(W[:, ci], vv, ww)
+                # model = bind_to_world · geometry_to_bone · v, so ibm · model = geometry_to_bone · v exactly
+                G = mat(keep(c.bind_to_world)) @ mat(keep(c.geometry_to_bone))
+                heavier = ww > best[vv]
+                A[vv[heavier]] = G
+                best[vv[heavier]] = ww[heavier]
+            none = W[:, :-1].sum(1) <= 0
+            if none.any():               # ufbx leaves these at the mesh node's transform
+                W[none, -1] = 1.0
+                jmap[-1] = pos[ni]
+                A[none] = rigid
+            max_infl = max(max_infl, int((W > 0).sum(1).max(initial=0)))
+            method = int(sd.skinning_method)
+            if method == 3:
+                dqv = np.array(keep(sd.dq_vertices), np.int64)
+                dqw_vals = np.array(keep(sd.dq_weights), np.float64)
+                if len(dqv):
+                    dqw[dqv] = dqw_vals
+            elif method == 2:
+                dqw[:] = 1.0
+        P = np.einsum("vij,vj->vi", A[:, :3, :3], verts) + A[:, :3, 3]
         k = len(meshes_info)
-        order = np.argsort(-W, axis=1, kind="stable")[:, :8]
+        order_w = np.argsort(-W, axis=1, kind="stable")[:, :8]
         arrays[f"mesh{k}_p"] = P
         arrays[f"mesh{k}_tri"] = np.array(tris, np.int64).reshape(-1, 3)
-        arrays[f"mesh{k}_joints"] = jmap[order]
-        arrays[f"mesh{k}_weights"] = np.take_along_axis(W, order, 1)
-        inst = keep(list(m.instances))
-        meshes_info.append({"name": (inst[0].name if inst and inst[0].name else m.name) or f"mesh_{mi}",
-                            "mesh_index": mi})
+        arrays[f"mesh{k}_joints"] = jmap[order_w]
+        arrays[f"mesh{k}_weights"] = np.take_along_axis(W, order_w, 1)
+        arrays[f"mesh{k}_dq"] = dqw
+        # blend shapes: one morph target per blend keyframe (in-between shapes each get their own),
+        # deltas taken to model space by each vertex's linear map
+        deltas, mnames, defaults = [], [], []
+        for bd in keep(list(m.blend_deformers)):
+            for ch in keep(list(keep(bd).channels)):
+                keep(ch)
+                kfs = keep(list(ch.keyframes))
+                for kk, kf in enumerate(kfs):
+                    keep(kf)
+                    shape = keep(kf.shape)
+                    d = np.zeros((V, 3))
+                    ov = np.array(keep(shape.offset_vertices), np.int64)
+                    if len(ov):
+                        d[ov] = np.array([v3(x) for x in keep(shape.position_offsets)]).reshape(-1, 3)
+                    deltas.append(np.einsum("vij,vj->vi", A[:, :3, :3], d))
+                    mnames.append(ch.name if len(kfs) == 1 else f"{ch.name}@{kf.target_weight:g}")
+                    defaults.append(kf.effective_weight)
+                    channel_keys.append((chan_index[ch.element_id], kk))
+        if deltas:
+            arrays[f"mesh{k}_morph"] = np.array(deltas)
+            arrays[f"mesh{k}_morph_default"] = np.array(defaults)
+        meshes_info.append({"name": si.names[ni], "mesh_index": mi, "method": method, "morph_names": mnames,
+                            "node": si.names[ni]})
+
+    # ------------------------------------------------------------------ clips
+    from skelanim.offline.fbx import length_scale
+    size = length_scale(sk, [arrays[f"mesh{k}_p"] for k in range(len(meshes_info))])
+    clips_info = []
+    for sidx, st in enumerate(si.stacks):
+        keep(st)
+        anim = keep(st.anim)
+        t0, t1 = float(st.time_begin), float(st.time_end)
+        if not t1 >= t0:
+            t1 = t0
+        animated = set()
+        for layer in keep(list(anim.layers)):
+            for ap in keep(list(keep(layer).anim_props)):
+                el = keep(keep(ap).element)
+                if el is not None and si.ids.get(el.element_id) in pos:
+                    animated.add(pos[si.ids[el.element_id]])
+        ev = Evaluator(ufbx, scene, anim, sel_nodes, sk, order, channel_keys, size, animated, t0)
+        cand = curve_times(si, st, t0, t1)
+        times, (T, R, S, Wm), worst = resample(ev, cand, tol)
+        arrays[f"clip{sidx}_times"] = np.maximum(times - t0, 0.0)
+        arrays[f"clip{sidx}_t"], arrays[f"clip{sidx}_r"], arrays[f"clip{sidx}_s"] = T, R, S
+        if channel_keys:
+            arrays[f"clip{sidx}_w"] = Wm
+        clips_info.append({"name": st.name or f"stack_{sidx}", "fps": scene_fps, "start": t0, "end": t1,
+                           "keys": int(len(times)), "curve_keys": int(len(cand)), "max_error": worst})
     axes = settings.axes
     info = {"names": names, "clips": clips_info, "meshes": meshes_info, "scene_fps": scene_fps,
             "unit_meters": float(settings.unit_meters or 0.01),
-            "axes": [axes.right.name, axes.up.name, axes.front.name], "max_influences": max_infl,
-            "componentwise_scale": [names[k] for k, m in enumerate(modes) if m == 2]}
+            "axes": [axes.right.name, axes.up.name, axes.front.name], "max_influences": max_infl}
     arrays["info"] = np.array(json.dumps(info))
     with open(out, "wb") as f:
         np.savez(f, **arrays)
 
 
 def do_reference(path, out, stack, times):
+    """ufbx's own evaluation at absolute times: every node's world matrix (by unique node name) and,
+    for every mesh instance, its deformed vertices in world space (skinning and blend shapes on)."""
     import ufbx
     scene = load(path)
-    nodes, ids, parent, sel, clusters = skeleton_nodes(scene)
-    stacks = keep(list(scene.anim_stacks))
-    anim = keep(stacks[int(stack)].anim)
+    si = SceneInfo(scene)
+    stacks = si.stacks
+    anim = keep(keep(stacks[int(stack)]).anim)
     times = [float(t) for t in times.split(",") if t]
-    worlds, skinned = [], []
-    sel_ids = [nodes[i].element_id for i in sel]
-    mesh_index = None
-    for mi, m in enumerate(keep(list(scene.meshes))):
-        if keep(list(m.skin_deformers)):
-            mesh_index = mi
-            break
+    worlds, skinned = [], {k: [] for k in range(len(si.meshes))}
     for t in times:
         ev = keep(ufbx.evaluate_scene(scene, anim, t, evaluate_skinning=True))
         en = keep(list(ev.nodes))
-        by_id = {keep(n).element_id: n for n in en}
-        worlds.append([mat(by_id[e].node_to_world) for e in sel_ids])
-        if mesh_index is not None:
-            em = keep(list(ev.meshes))[mesh_index]
+        worlds.append([mat(keep(keep(n).node_to_world)) for n in en])
+        emeshes = keep(list(ev.meshes))
+        for k, (mi, m, ni, sd) in enumerate(si.meshes):
+            em = keep(emeshes[mi])
             sp = keep(em.skinned_position)
-            vals = np.array([v3(v) for v in keep(sp.values)])
+            vals = np.array([v3(v) for v in keep(sp.values)]).reshape(-1, 3)
             idx = np.array(keep(sp.indices), np.int64)
             vidx = np.array(keep(em.vertex_indices), np.int64)
-            V = int(em.num_vertices)
-            per_v = np.zeros((V, 3))
+            per_v = np.zeros((int(em.num_vertices), 3))
             per_v[vidx] = vals[idx]
-            skinned.append(per_v)
-    arr = {"world": np.array(worlds), "names": np.array(joint_names(nodes, sel))}
-    if skinned:
-        arr["skinned"] = np.array(skinned)
+            bds = keep(list(em.blend_deformers))
+            if bds and sd is None:
+                # ufbx does not deform a mesh without a skin here: add its blend offsets as ufbx
+                # evaluates them (ufbx_get_blend_vertex_offset at the evaluated channel weights)
+                per_v = np.array([v3(v) for v in keep(em.vertices)]).reshape(-1, 3)
+                for bd in bds:
+                    keep(bd)
+                    per_v += np.array([v3(bd.get_vertex_offset(v)) for v in range(len(per_v))]).reshape(-1, 3)
+            if em.skinned_is_local:
+                g = mat(keep(en[ni].geometry_to_world))
+                per_v = per_v @ g[:3, :3].T + g[:3, 3]
+            skinned[k].append(per_v)
+    arr = {"world": np.array(worlds), "names": np.array(si.names),
+           "mesh_names": np.array([si.names[ni] for _, _, ni, _ in si.meshes] or [""])}
+    for k, v in skinned.items():
+        arr[f"skinned{k}"] = np.array(v)
     with open(out, "wb") as f:
         np.savez(f, **arr)
 
@@ -234,7 +528,7 @@ def main(argv):
     try:
         mode, path, out = argv[:3]
         if mode == "import":
-            do_import(path, out, float(argv[3]) if len(argv) > 3 else 0)
+            do_import(path, out, float(argv[3]) if len(argv) > 3 else 1e-5)
         elif mode == "reference":
             do_reference(path, out, argv[3], argv[4])
         else:
@@ -242,6 +536,8 @@ def main(argv):
     except SystemExit:
         raise
     except BaseException as e:  # report, never hang or dump a traceback to the user
+        import traceback
+        traceback.print_exc()
         fail(f"import failed ({type(e).__name__}: {e})")
     sys.stdout.flush()
     sys.stderr.flush()

@@ -6,11 +6,29 @@ skelanim.offline._fbx_worker``: it keeps every wrapper it touches alive, copies 
 NumPy at once, writes an .npz and leaves with ``os._exit``. A native crash there becomes an
 ImporterError here, never a dead interpreter.
 
-What is imported: the skeleton (bone nodes, skin-cluster bone nodes and their ancestors below the
-scene root), every anim stack as a clip with clip-local 0 at the stack's start, sampled at the scene
-frame rate (or ``fps``); bind pose from the skin clusters (inverse bind = inverse of each cluster's
-bind_to_world, mesh vertices taken to model space through bind_to_world · geometry_to_bone, which
-includes geometry transforms and the mesh node's transform); the 4 heaviest influences per vertex.
+What is imported (ufbx's scene model is the reference for all of it):
+
+- joints: bone nodes, skin-cluster bone nodes (the scene root too, if a cluster uses it), the nodes
+  of plain meshes (bound rigidly: one influence, weight 1) and of skinned meshes with unweighted
+  vertices (ufbx leaves those at the mesh node's transform), and their ancestors; in a file without
+  bones or clusters, every animated node. Each joint keeps ufbx's inheritance mode (normal, ignore
+  parent scale, componentwise scale: ``Skeleton.inherit_mode``).
+- clips: one per anim stack, clip-local 0 at the stack's start, with explicit key times
+  (``Clip.times``): every curve key time (and its cyclic repeats where a curve extrapolates), a step
+  where ufbx's evaluation jumps (constant keys), and midpoints inserted until lerp / slerp of the
+  local TRS between keys is within ``tolerance`` of ``ufbx.evaluate_transform`` (layers, pre/post
+  extrapolation and cubic tangents included): joint world positions within tolerance × skeleton size,
+  world axes and morph weights within tolerance. ``asset.meta["resampling"]`` gives each clip's key
+  count and the largest deviation measured.
+- bind pose: inverse bind = inverse of each cluster's bind_to_world (ufbx's rest world for joints
+  without a cluster); skinned vertices in model space through bind_to_world · geometry_to_bone of
+  their heaviest cluster, so the skinned result is bone_world · geometry_to_bone · v as in ufbx;
+  the 4 heaviest influences per vertex, renormalized (ufbx normalizes too).
+- skinning method of the skin deformer (linear, dual quaternion, blended with per-vertex DQ
+  weights): ``Skin.method``, ``Skin.dq_weights``.
+- blend shapes: one morph target per blend keyframe (in-between shapes too), weights = ufbx's
+  effective keyframe weights, animated in ``Clip.morph_weights``. Normal offsets are not imported
+  (mesh normals are recomputed from positions).
 """
 from __future__ import annotations
 
@@ -29,6 +47,7 @@ from ..errors import ImporterError, MissingDependencyError
 from ..skeleton import Skeleton
 
 TIMEOUT_S = 300
+TOLERANCE = 1e-5
 
 
 def run_worker(mode, path, extra=(), timeout=TIMEOUT_S):
@@ -56,39 +75,91 @@ def run_worker(mode, path, extra=(), timeout=TIMEOUT_S):
             return {k: z[k] for k in z.files}
 
 
-def load_fbx(path, fps=None) -> Asset:
-    z = run_worker("import", path, [fps or 0])
+def length_scale(skeleton, mesh_positions=()):
+    """The length FBX tolerances are relative to: the skeleton's size (``Skeleton.height``), or,
+    for a skeleton whose joints all sit at one point (one animated node), the diagonal of its
+    meshes' bounding box (1 when there is none)."""
+    p = skeleton.bind_world()[:, :3, 3].astype(np.float64)
+    d = float(np.linalg.norm(p.max(0) - p.min(0))) if len(p) else 0.0
+    if d > 0:
+        return d
+    pts = [np.asarray(m, np.float64) for m in mesh_positions if len(m)]
+    if pts:
+        q = np.concatenate(pts)
+        d = float(np.linalg.norm(q.max(0) - q.min(0)))
+    return d if d > 0 else 1.0
+
+
+METHODS = {0: "linear", 1: "linear", 2: "dual_quaternion", 3: "blended"}   # ufbx skinning_method
+
+
+def load_fbx(path, fps=None, tolerance=TOLERANCE) -> Asset:
+    """Import an FBX file (see the module docstring). ``fps`` is kept as the clips' nominal rate
+    (the keys are the file's own); ``tolerance`` is the resampling bound in units of the skeleton's
+    size (joint positions) and of unit axes / weights."""
+    z = run_worker("import", path, [tolerance])
     info = json.loads(str(z["info"]))
-    if info.get("componentwise_scale"):
-        import warnings
-        warnings.warn(f"{path}: joints {', '.join(info['componentwise_scale'][:5])} use componentwise scale "
-                      "inheritance, which skelanim composes as normal inheritance", stacklevel=2)
     J = len(info["names"])
     sk, order = Skeleton.build(info["names"], z["parents"], z["rest_t"], z["rest_r"], z["rest_s"],
-                               inverse_bind=z["inverse_bind"], path=path, scale_compensate=z["scale_compensate"])
+                               inverse_bind=z["inverse_bind"], path=path, inherit_mode=z["inherit_mode"])
     new = np.empty(J, np.int64)
     new[order] = np.arange(J)
+    src = z["ufbx_inherit_source"][order]
+    ours = np.where(sk.inherit_source >= 0, order[np.maximum(sk.inherit_source, 0)], -1)
+    if not np.array_equal(np.where(src >= 0, src, -1), ours):
+        import warnings
+        warnings.warn(f"{path}: ufbx's scale inheritance chain (inherit_scale_node) differs from skelanim's; "
+                      "poses may differ from ufbx's", stacklevel=2)
+    meshes, skins = [], []
+    for k, m in enumerate(info["meshes"]):
+        morph = z.get(f"mesh{k}_morph")
+        mesh = Mesh(m["name"], z[f"mesh{k}_p"], z[f"mesh{k}_tri"], group=m["name"], morph_targets=morph,
+                    morph_names=tuple(m["morph_names"]) if morph is not None else (),
+                    morph_defaults=z.get(f"mesh{k}_morph_default"))
+        meshes.append(mesh)
+        jj = new[z[f"mesh{k}_joints"]]
+        method = METHODS.get(m["method"], "linear")
+        skins.append(Skin(m["name"], *top_k_influences(jj, z[f"mesh{k}_weights"], 4), method=method,
+                          dq_weights=np.clip(z[f"mesh{k}_dq"], 0, 1) if method == "blended" else None))
     clips = []
     for k, c in enumerate(info["clips"]):
         T, R, S = z[f"clip{k}_t"], z[f"clip{k}_r"], z[f"clip{k}_s"]
-        if not (np.isfinite(T).all() and np.isfinite(R).all() and np.isfinite(S).all()):
+        W = z.get(f"clip{k}_w")
+        if not (np.isfinite(T).all() and np.isfinite(R).all() and np.isfinite(S).all()
+                and (W is None or np.isfinite(W).all())):
             raise ImporterError(f"anim stack {c['name']!r} evaluates to NaN or inf", path)
-        clips.append(Clip(c["name"], c["fps"], T[:, order], R[:, order], S[:, order]))
-    meshes, skins = [], []
-    for k, m in enumerate(info["meshes"]):
-        mesh = Mesh(m["name"], z[f"mesh{k}_p"], z[f"mesh{k}_tri"], group=m["name"])
-        meshes.append(mesh)
-        jj = new[z[f"mesh{k}_joints"]]
-        skins.append(Skin(m["name"], *top_k_influences(jj, z[f"mesh{k}_weights"], 4)))
+        clip = Clip(c["name"], c["fps"], T[:, order], R[:, order], S[:, order], times=z[f"clip{k}_times"],
+                    morph_weights=W)
+        clips.append(clip if not fps else uniform_clip(clip, float(fps)))
     meta = {"format": "fbx", "unit_cm": info["unit_meters"] * 100.0, "fps": info["scene_fps"], "axes": info["axes"],
             "source_influences": info.get("max_influences", 0),
-            "scale_compensated": [info["names"][k] for k in np.nonzero(z["scale_compensate"])[0]],
-            "clip_starts": [c["start"] for c in info["clips"]]}
+            "scale_compensated": [sk.names[k] for k in np.nonzero(sk.inherit_mode == 1)[0]],
+            "componentwise_scale": [sk.names[k] for k in np.nonzero(sk.inherit_mode == 2)[0]],
+            "clip_starts": [c["start"] for c in info["clips"]],
+            "length_scale": length_scale(sk, [m.positions for m in meshes]),
+            "resampling": {"tolerance": tolerance,
+                           "clips": {c["name"]: {"keys": c["keys"], "curve_keys": c["curve_keys"],
+                                                 "max_error": c["max_error"]} for c in info["clips"]}}}
     return Asset(sk, clips, meshes, skins, source=str(path), meta=meta)
 
 
+def uniform_clip(clip, fps):
+    """``clip`` resampled onto a uniform grid at ``fps`` (what ``load(..., fps=...)`` asks for)."""
+    if not (np.isfinite(fps) and fps > 0):
+        raise ImporterError(f"fps must be a positive number, got {fps!r}")
+    n = int(np.floor(clip.duration * fps + 1e-6)) + 1
+    t = np.arange(n) / fps
+    T, R, S = clip.sample(t, loop=False)
+    W = None
+    if clip.morph_weights is not None:
+        k = clip.frame_times()
+        W = np.stack([np.interp(t, k, clip.morph_weights[:, i]) for i in range(clip.morph_weights.shape[1])], 1)
+    return Clip(clip.name, fps, T, R, S, morph_weights=W)
+
+
 def reference_evaluate(path, stack_index, times):
-    """ufbx's own evaluation (for tests): node world matrices of the imported joints (by name) and
-    ufbx's skinned positions of the first skinned mesh, at absolute scene times."""
+    """ufbx's own evaluation (for tests), at absolute scene times: ``world`` (n, nodes, 4, 4) of every
+    node, ``names`` (nodes,) the node names the importer gives joints, and ``skinned<k>`` (n, V, 3)
+    the deformed vertices (skinning, blend shapes) of the importer's mesh k, ``mesh_names``."""
     z = run_worker("reference", path, [stack_index, ",".join(repr(float(t)) for t in times)])
     return z

@@ -8,7 +8,7 @@ import numpy as np
 from ..asset import Asset, Mesh, Skin
 from ..clip import Clip
 from ..errors import FormatError, SkelanimError
-from ..skeleton import Skeleton
+from ..skeleton import Skeleton, INHERIT_COMPONENTWISE_SCALE
 from . import arrays
 from .format import Package, write_package
 
@@ -17,10 +17,14 @@ SKELETON_NAME = "skeleton"
 
 def skeleton_to_chunk(sk: Skeleton):
     names = json.dumps(list(sk.names))
+    componentwise = bool((sk.inherit_mode == INHERIT_COMPONENTWISE_SCALE).any())
     return "SKEL", SKELETON_NAME, arrays.encode("skeleton", {
         "parents": sk.parents.astype(np.int32), "rest_translations": sk.rest_translations,
         "rest_rotations": sk.rest_rotations, "rest_scales": sk.rest_scales, "inverse_bind": sk.inverse_bind,
-        "scale_compensate": sk.scale_compensate if sk.compensates_scale else None,
+        # segment scale compensation alone keeps the older array (readers before inherit_mode load it
+        # exactly); any componentwise joint stores the full per-joint mode table instead
+        "scale_compensate": sk.scale_compensate if sk.compensates_scale and not componentwise else None,
+        "inherit_mode": sk.inherit_mode if componentwise else None,
     }, {"names": json.loads(names)})
 
 
@@ -28,7 +32,7 @@ def skeleton_from_payload(payload, where=None) -> Skeleton:
     meta, a = arrays.decode(payload, "skeleton", where)
     try:
         return Skeleton(tuple(meta["names"]), a["parents"], a["rest_translations"], a["rest_rotations"],
-                        a["rest_scales"], a["inverse_bind"], a.get("scale_compensate"))
+                        a["rest_scales"], a["inverse_bind"], a.get("scale_compensate"), a.get("inherit_mode"))
     except KeyError as e:
         raise FormatError(f"skeleton chunk lacks {e}", where) from None
 

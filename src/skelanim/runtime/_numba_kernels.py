@@ -138,20 +138,44 @@ def pose_to_world(T, R, S, parents, out):
 
 
 @_jit
-def pose_to_world_ssc(T, R, S, parents, ssc, out):
-    """As pose_to_world; joints with ssc[j] premultiply their local 3x3 by the parent's inverse local
-    scale (segment scale compensation). A separate kernel keeps the common path branch-free."""
+def pose_to_world_inherit(T, R, S, parents, mode, src, out):
+    """As pose_to_world, with ufbx's inheritance modes (Skeleton.inherit_mode): the walk keeps each
+    joint's unscaled world U in out[n, j, :3] and its inherited scale s̃ in out[n, j, 3, :3], and a
+    second pass turns them into U · diag(s̃). A separate kernel keeps the common path branch-free."""
     N, J = T.shape[0], T.shape[1]
     for n in range(N):
         for j in range(J):
-            m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz = _local3x4(T, R, S, n, j)
+            x, y, z, w = R[n, j, 0], R[n, j, 1], R[n, j, 2], R[n, j, 3]
+            m00, m01, m02 = ONE - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+            m10, m11, m12 = 2 * (x * y + w * z), ONE - 2 * (x * x + z * z), 2 * (y * z - w * x)
+            m20, m21, m22 = 2 * (x * z - w * y), 2 * (y * z + w * x), ONE - 2 * (x * x + y * y)
+            tx, ty, tz = T[n, j, 0], T[n, j, 1], T[n, j, 2]
+            sx, sy, sz = S[n, j, 0], S[n, j, 1], S[n, j, 2]
             p = parents[j]
-            if p >= 0 and ssc[j]:
-                ix, iy, iz = ONE / S[n, p, 0], ONE / S[n, p, 1], ONE / S[n, p, 2]
-                m00 *= ix; m01 *= ix; m02 *= ix
-                m10 *= iy; m11 *= iy; m12 *= iy
-                m20 *= iz; m21 *= iz; m22 *= iz
+            if p >= 0:
+                px, py, pz = out[n, p, 3, 0], out[n, p, 3, 1], out[n, p, 3, 2]
+                tx *= px; ty *= py; tz *= pz
+                if mode[j] == 0:          # U = U_p · diag(s̃_p) · [R | t]
+                    m00 *= px; m01 *= px; m02 *= px
+                    m10 *= py; m11 *= py; m12 *= py
+                    m20 *= pz; m21 *= pz; m22 *= pz
+                else:                      # U = U_p · [R | s̃_p ⊙ t]; s̃ = S ⊙ s̃_src
+                    k = src[j]
+                    if k >= 0:
+                        sx *= out[n, k, 3, 0]; sy *= out[n, k, 3, 1]; sz *= out[n, k, 3, 2]
             _store(out, n, j, p, m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz)
+            out[n, j, 3, 0] = sx
+            out[n, j, 3, 1] = sy
+            out[n, j, 3, 2] = sz
+        for j in range(J):
+            sx, sy, sz = out[n, j, 3, 0], out[n, j, 3, 1], out[n, j, 3, 2]
+            for r in range(3):
+                out[n, j, r, 0] *= sx
+                out[n, j, r, 1] *= sy
+                out[n, j, r, 2] *= sz
+            out[n, j, 3, 0] = 0
+            out[n, j, 3, 1] = 0
+            out[n, j, 3, 2] = 0
 
 
 @_jit

@@ -10,7 +10,8 @@ from ._batch import check_mats, check_pose, flat
 
 def local_to_world(skeleton, local, out=None, root=None, backend="auto"):
     """World matrices (..., J, 4, 4) from local matrices (..., J, 4, 4), any leading batch shape;
-    ``root`` (..., 4, 4) is optional."""
+    ``root`` (..., 4, 4) is optional. Plain parent products: a skeleton with other inheritance
+    modes needs its TRS pose (``pose_to_world``)."""
     local = np.asarray(local)
     lead = check_mats(local, skeleton.num_joints, "local_to_world")
     if local.ndim != 4:
@@ -34,12 +35,35 @@ def local_to_world(skeleton, local, out=None, root=None, backend="auto"):
 
 
 def local_matrices(skeleton, pose):
-    """Local matrices (N, J, 4, 4) of a TRS pose, with segment scale compensation applied."""
-    local = trs_to_mat(*pose)
-    ssc = np.nonzero(skeleton.scale_compensate)[0]
-    if len(ssc):
-        local[:, ssc, :3, :3] /= np.asarray(pose.scales)[:, skeleton.parents[ssc], :, None]
-    return local
+    """Local matrices (N, J, 4, 4) T · R · S of a TRS pose (normal inheritance; see
+    ``inherit_to_world`` for the other modes)."""
+    return trs_to_mat(*pose)
+
+
+def inherit_to_world(skeleton, pose, out=None):
+    """NumPy reference of the inheritance modes (``Skeleton.inherit_mode``), level by level:
+    unscaled worlds U (N, J, 4, 4) and inherited scales s̃ (N, J, 3), world = U · diag(s̃)."""
+    T, R, S = (np.asarray(x) for x in pose)
+    N, J = T.shape[:2]
+    dt = np.result_type(T.dtype, np.float32)
+    U = trs_to_mat(T, R, np.ones_like(S)).astype(dt)
+    inh = np.asarray(S, dt).copy()
+    p, mode, src = skeleton.parents, skeleton.inherit_mode, skeleton.inherit_source
+    for lv in skeleton.levels[1:]:
+        sp = inh[:, p[lv]]                                       # (N, L, 3) parents' inherited scale
+        loc = U[:, lv].copy()                                    # [R | t]
+        loc[..., :3, 3] *= sp
+        normal = mode[lv] == 0
+        loc[:, normal, :3, :3] *= sp[:, normal, :, None]         # diag(s̃_p) · R
+        k = src[lv]
+        has = (~normal) & (k >= 0)
+        inh[:, lv[has]] *= inh[:, k[has]]
+        U[:, lv] = U[:, p[lv]] @ loc
+    if out is None:
+        out = np.empty((N, J, 4, 4), dt)
+    out[...] = U
+    out[..., :3, :3] *= inh[:, :, None, :]
+    return out
 
 
 def pose_to_world(skeleton, pose, out=None, backend="auto"):
@@ -61,8 +85,10 @@ def pose_to_world(skeleton, pose, out=None, backend="auto"):
             out = np.empty((N, J, 4, 4), np.float32)
         trs = [np.ascontiguousarray(x, np.float32) for x in pose]
         if skeleton.compensates_scale:
-            _kernels.pose_to_world_ssc(*trs, skeleton.parents, skeleton.scale_compensate, out)
+            _kernels.pose_to_world_inherit(*trs, skeleton.parents, skeleton.inherit_mode, skeleton.inherit_source, out)
         else:
             _kernels.pose_to_world(*trs, skeleton.parents, out)
         return out
+    if skeleton.compensates_scale:
+        return inherit_to_world(skeleton, pose, out=out)
     return local_to_world(skeleton, local_matrices(skeleton, pose), out=out, backend="numpy")

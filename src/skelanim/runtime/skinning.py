@@ -123,3 +123,28 @@ def skin_dqs(mats, positions, joints, weights, normals=None):
     if normals is None:
         return p.astype(np.float32)
     return p.astype(np.float32), qrotate(br, np.asarray(normals, np.float64)[None]).astype(np.float32)
+
+
+def skin_mesh(mats, positions, skin, normals=None, method=None):
+    """Skin V vertices of N characters the way ``skin`` asks (``Skin.method``), or with ``method``
+    ("linear", "dual_quaternion", "blended") when given.
+
+    mats (N, J, 4, 4) skinning matrices; positions (V, 3). "blended" is, per vertex,
+    (1 - b) · linear + b · dual quaternion with b = ``skin.dq_weights`` (as ufbx and Maya blend them).
+    Returns positions (N, V, 3) (and normals (N, V, 3), renormalized, when given).
+    """
+    method = method or skin.method
+    if method == "linear":
+        return skin_lbs(mats, positions, skin.joints, skin.weights, normals=normals)
+    if method == "dual_quaternion":
+        return skin_dqs(mats, positions, skin.joints, skin.weights, normals=normals)
+    if method != "blended":
+        raise DataError(f"unknown skinning method {method!r} (linear, dual_quaternion, blended)")
+    b = skin.dq_blend()[None, :, None]
+    lin = skin_lbs(mats, positions, skin.joints, skin.weights, normals=normals)
+    dq = skin_dqs(mats, positions, skin.joints, skin.weights, normals=normals)
+    if normals is None:
+        return (lin + (dq - lin) * b).astype(np.float32)
+    n = lin[1] + (dq[1] - lin[1]) * b
+    n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-20)
+    return (lin[0] + (dq[0] - lin[0]) * b).astype(np.float32), n.astype(np.float32)
