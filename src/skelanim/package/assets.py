@@ -73,13 +73,15 @@ def mesh_from_payload(name, payload, where=None) -> Mesh:
 
 
 def skin_to_chunk(s: Skin):
-    return "SKIN", s.mesh, arrays.encode("skin", {"joints": s.joints, "weights": s.weights})
+    # linear skins keep the original layout; other methods add meta "method" (and "dq_weights")
+    return "SKIN", s.mesh, arrays.encode("skin", {"joints": s.joints, "weights": s.weights, "dq_weights": s.dq_weights},
+                                         {"method": s.method} if s.method != "linear" else {})
 
 
 def skin_from_payload(name, payload, where=None) -> Skin:
     meta, a = arrays.decode(payload, "skin", where)
     try:
-        return Skin(name, a["joints"], a["weights"])
+        return Skin(name, a["joints"], a["weights"], meta.get("method", "linear"), a.get("dq_weights"))
     except KeyError as e:
         raise FormatError(f"skin chunk {name!r} lacks {e}", where) from None
 
