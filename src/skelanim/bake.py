@@ -5,8 +5,12 @@ import numpy as np
 
 from .errors import UsageError
 from .runtime import pose_to_world, skinning_matrices, skin_mesh
+from .runtime.morph import apply_morphs, asset_layout, clip_weights
 
 CONTRACT_KEYS = ("times", "joint_names", "parents", "world", "skinned", "clip", "source")
+# written besides the contract when the asset has morph targets: (F, W) float64 weights in
+# Asset.morph_slices() column order, the ones ``skinned`` was morphed with
+EXTRA_KEYS = ("morph_weights",)
 
 
 def bake_times(clip, fps=None, times=None, duration=None):
@@ -31,32 +35,41 @@ def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", l
     ``skinning="auto"`` skins as the source asks (``Skin.method``: linear, dual quaternion, or a
     per-vertex blend of the two); ``"lbs"`` / ``"dqs"`` force linear / dual-quaternion skinning
     (DQS on the CPU backend; with the GPU backend a non-linear skin is skinned on the CPU from the
-    GPU's world matrices)."""
+    GPU's world matrices and morph weights). Morph targets are applied before skinning, with the
+    clip's weights at each time (the meshes' defaults where it animates none)."""
     if skinning not in ("auto", "lbs", "dqs"):
         raise UsageError(f"unknown skinning {skinning!r} (auto, lbs, dqs)")
     if skinning == "dqs" and backend != "cpu":
         raise UsageError("dual-quaternion skinning runs on the CPU backend (and in the renderer); use --backend cpu")
+    method = {"lbs": "linear", "dqs": "dual_quaternion", "auto": None}[skinning]
     c = asset.clip(clip)
     t = bake_times(c, fps, times, duration)
     sk = asset.skeleton
-    method = {"lbs": "linear", "dqs": "dual_quaternion", "auto": None}[skinning]
     ms = asset.merged_skin()
+
+    def cpu_skin(world, weights):
+        mesh, skin = ms
+        pos, lay = mesh.positions, asset_layout(asset)
+        if lay is not None:
+            pos, _ = apply_morphs(mesh.positions, mesh.normals, lay, weights)
+        return skin_mesh(skinning_matrices(sk, np.ascontiguousarray(world, np.float32)), pos, skin, method=method)
+
     if backend == "gpu":
         from .gpu import GpuAnimator
-        world, skinned = GpuAnimator.for_asset(asset).bake(c, t, loop=loop)
+        world, skinned, weights = GpuAnimator.for_asset(asset).bake(c, t, loop=loop)
         if ms is not None and (method or ms[1].method) != "linear":
-            skinned = skin_mesh(skinning_matrices(sk, np.ascontiguousarray(world, np.float32)), ms[0].positions, ms[1])
+            skinned = cpu_skin(world, weights)
     elif backend == "cpu":
         pose = c.sample(t, loop=loop)
         world = pose_to_world(sk, pose)
-        skinned = None
-        if ms is not None:
-            mesh, skin = ms
-            skinned = skin_mesh(skinning_matrices(sk, world), mesh.positions, skin, method=method)
+        weights = clip_weights(c, t, loop, asset.morph_defaults()) if asset.num_morphs else None
+        skinned = cpu_skin(world, weights) if ms is not None else None
     else:
         raise UsageError(f"unknown backend {backend!r} (cpu, gpu)")
     out = {"times": t, "joint_names": np.array(sk.names, dtype=str), "parents": sk.parents.astype(np.int64),
            "world": np.asarray(world, np.float64), "clip": np.array(c.name), "source": np.array(asset.source)}
     if skinned is not None:
         out["skinned"] = np.asarray(skinned, np.float64)
+    if weights is not None:
+        out["morph_weights"] = np.asarray(weights, np.float64)
     return out
