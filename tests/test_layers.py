@@ -117,3 +117,47 @@ def test_layer_weight_schedule_and_release(builtin):
     assert anim.stack.clip_ids[0, slot] == -1          # released at weight 0
     np.testing.assert_allclose(anim.evaluate().pose.translations, builtin.clip("walk").sample([0.8]).translations,
                                atol=1e-6)
+
+
+def test_additive_of_b_over_a_reference_gives_back_b(builtin):
+    """make_additive(B, reference = A's pose at a key) applied at weight 1 in an additive layer over
+    A held at that key gives back B (sampled on its own) at random times, between keys too."""
+    from skelanim.runtime.additive import make_additive, reference_pose
+    sk = builtin.skeleton
+    A, B = builtin.clip("idle"), builtin.clip("punch")
+    ref = reference_pose(clip=A, frame=13)
+    add = make_additive(B, ref)
+    # A held at key 13: a ONCE layer of a one-key clip made from that key
+    from skelanim import Clip
+    held = Clip("held", 30.0, ref.translations[None], ref.rotations[None], ref.scales[None])
+    anim = Animator(sk, [held, add, B])
+    anim.add_layer(add.name, mode="additive")
+    rng = np.random.default_rng(1)
+    t = 0.0
+    for dt in rng.uniform(0.01, 0.3, 12):
+        t += dt
+        f = anim.update(dt)
+        want = B.sample([t % B.duration])
+        np.testing.assert_allclose(f.pose.translations, want.translations, atol=1e-5)
+        assert qangle(f.pose.rotations, want.rotations).max() < 1e-3
+        np.testing.assert_allclose(f.pose.scales, want.scales, atol=1e-5)
+
+
+def test_additive_weight_and_kernel_match_the_formula(builtin):
+    """Half an additive lean on a walk: t + w·Δt, r · slerp(1, Δr, w), s · (1 + w(Δs − 1)) by the
+    NumPy reference (apply_additive) on the clips' own samples; weight 0 is the walk itself."""
+    from skelanim.runtime.additive import make_additive, apply_additive
+    from skelanim.builtin import lean_clip
+    sk = builtin.skeleton
+    lean = make_additive(lean_clip(sk), reference=None)
+    walk = builtin.clip("walk")
+    anim = Animator(sk, [walk, lean])
+    slot = anim.add_layer(lean.name, mode="additive", weight=0.5)
+    f = anim.update(0.43)
+    want = apply_additive(walk.sample([0.43]), lean.sample([0.43]), 0.5)
+    np.testing.assert_allclose(f.pose.translations, want.translations, atol=1e-5)
+    assert qangle(f.pose.rotations, want.rotations).max() < 1e-3
+    assert qangle(f.pose.rotations, walk.sample([0.43]).rotations).max() > 0.05    # it does lean
+    anim.set_weight(slot, 0.0)
+    f = anim.update(0.0)
+    assert qangle(f.pose.rotations, walk.sample([0.43]).rotations).max() < 1e-3

@@ -25,22 +25,56 @@ def bake_times(clip, fps=None, times=None, duration=None):
     return np.arange(n, dtype=np.float64) / rate
 
 
-def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", loop=False, skinning="lbs"):
+def loop_mode(loop):
+    """``--loop``: once (hold the last frame; also False), repeat (also True), pingpong."""
+    from .playback.time_controller import LoopMode
+    if isinstance(loop, (bool, np.bool_)):
+        return LoopMode.REPEAT if loop else LoopMode.ONCE
+    key = str(loop).lower().replace("-", "").replace("_", "")
+    modes = {"once": LoopMode.ONCE, "repeat": LoopMode.REPEAT, "pingpong": LoopMode.PING_PONG}
+    if key not in modes:
+        raise UsageError(f"unknown loop mode {loop!r} (repeat, once, pingpong)")
+    return modes[key]
+
+
+def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", loop=False, skinning="lbs",
+         root_motion="keep", root=None):
     """Return the bake dict (see ``CONTRACT_KEYS``) for one clip of ``asset``.
 
-    ``skinning="dqs"`` uses dual-quaternion skinning (CPU backend)."""
+    ``skinning="dqs"`` uses dual-quaternion skinning (CPU backend). ``loop``: once (the default:
+    times past the end hold the last frame), repeat or pingpong. ``root_motion``: keep (the clip as
+    authored), extract (the root's horizontal travel and heading removed: in place) or apply (in
+    place, then placed by the integrated root motion, so a repeating walk travels on without a
+    snap back); ``root`` names the root-motion joint (default: detected)."""
+    from .playback.time_controller import phase_to_time
     if skinning not in ("lbs", "dqs"):
         raise UsageError(f"unknown skinning {skinning!r} (lbs, dqs)")
     if skinning == "dqs" and backend != "cpu":
         raise UsageError("dual-quaternion skinning runs on the CPU backend (and in the renderer); use --backend cpu")
+    if root_motion not in ("keep", "extract", "apply"):
+        raise UsageError(f"unknown root-motion mode {root_motion!r} (keep, extract, apply)")
+    mode = loop_mode(loop)
     c = asset.clip(clip)
     t = bake_times(c, fps, times, duration)
+    ct = phase_to_time(t, c.duration, int(mode))        # clip-local times under the loop mode
     sk = asset.skeleton
+    place = None
+    if root_motion != "keep":
+        from .asset import Asset
+        from .clip import ClipBank
+        from .runtime.root_motion import extract_root_motion, RootMotionBank, planar_matrix, asset_up
+        up = asset_up(asset)
+        c_in, rm = extract_root_motion(sk, c, root=root, up=up)
+        if root_motion == "apply":
+            y, off = RootMotionBank(ClipBank([c_in]), [rm]).unwrapped(np.zeros(len(t), np.int64), t, int(mode))
+            place = planar_matrix(y, off, up)                  # (T, 4, 4) each time's world transform
+        asset = Asset(sk, [c_in], asset.meshes, asset.skins, asset.source, asset.meta)
+        c = c_in
     if backend == "gpu":
         from .gpu import GpuAnimator
-        world, skinned = GpuAnimator.for_asset(asset).bake(c, t, loop=loop)
+        world, skinned = GpuAnimator.for_asset(asset).bake(c, ct, loop=False)
     elif backend == "cpu":
-        pose = c.sample(t, loop=loop)
+        pose = c.sample(ct, loop=False)
         world = pose_to_world(sk, pose)
         skinned = None
         ms = asset.merged_skin()
@@ -50,6 +84,11 @@ def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", l
             skinned = fn(skinning_matrices(sk, world), mesh.positions, skin.joints, skin.weights)
     else:
         raise UsageError(f"unknown backend {backend!r} (cpu, gpu)")
+    if place is not None:
+        world = place[:, None] @ np.asarray(world, np.float64)
+        if skinned is not None:
+            v = np.asarray(skinned, np.float64)
+            skinned = np.einsum("tij,tvj->tvi", place[:, :3, :3], v) + place[:, None, :3, 3]
     out = {"times": t, "joint_names": np.array(sk.names, dtype=str), "parents": sk.parents.astype(np.int64),
            "world": np.asarray(world, np.float64), "clip": np.array(c.name), "source": np.array(asset.source)}
     if skinned is not None:

@@ -217,6 +217,48 @@ def _punch(phi, e, t):
     t("hips")[:, 2] += 0.04 * env
 
 
+def _lean(phi, e, t):
+    s = np.sin(phi)
+    for j, amp in (("spine1", 6.0), ("spine2", 7.0), ("spine3", 7.0)):
+        e(j)[:, 2] = amp * s                     # sway sideways
+        e(j)[:, 0] = 0.4 * amp * (1 - np.cos(phi))   # and lean forward (a breath)
+    e("neck")[:, 2] = -8.0 * s
+    e("head")[:, 2] = -6.0 * s
+
+
+def lean_clip(sk: Skeleton | None = None) -> Clip:
+    """A 2 s sideways sway of the spine (head counter-rotating) that starts at the rest pose: the
+    built-in additive layer (``make_additive(lean_clip())`` on top of any clip)."""
+    return _clip(sk or skeleton(), "lean", 2.0, _lean)
+
+
+def _stance_speed(sk, clip):
+    """Forward speed (m/s) that keeps the built-in gait's feet planted: the mean of −dz/dt of both
+    feet while they are in their lowest 30 % (the stance phase)."""
+    from .runtime import pose_to_world
+    t = np.linspace(0, clip.duration, 301)
+    w = pose_to_world(sk, clip.sample(t))
+    v = []
+    for f in ("foot_l", "foot_r"):
+        j = sk.index(f)
+        y, z = w[:, j, 1, 3], w[:, j, 2, 3]
+        low = y < np.percentile(y, 30)
+        v.append(-np.gradient(z, t)[low].mean())
+    return float(np.mean(v))
+
+
+def root_motions(asset: Asset | None = None):
+    """Root-motion tracks for the built-in clips (authored in place): walk and run travel forward
+    (+Z) at the speed that plants their feet, idle and punch stay. Pass as ``motions=``."""
+    from .runtime.root_motion import RootMotion
+    a = asset or character()
+    out = []
+    for c in a.clips:
+        v = _stance_speed(a.skeleton, c) if c.name in ("walk", "run") else 0.0
+        out.append(RootMotion.constant(c, (0.0, 0.0, v)))
+    return out
+
+
 @functools.lru_cache(maxsize=1)
 def character() -> Asset:
     """The built-in character (cached; immutable)."""

@@ -80,7 +80,7 @@ def cmd_bake(a):
     from .bake import bake
     asset = load(a.input, fps=None)
     d = bake(asset, clip=a.clip, fps=a.fps, times=a.times, duration=a.duration, backend=a.backend,
-             skinning=a.skinning)
+             skinning=a.skinning, loop=a.loop, root_motion=a.root_motion, root=a.root)
     out = Path(a.out)
     if out.suffix != ".npz":
         raise UsageError("--out must end in .npz", out)
@@ -199,6 +199,12 @@ def build_parser():
     inp(s); s.add_argument("--clip"); s.add_argument("--fps", type=float); s.add_argument("--times", type=_floats)
     s.add_argument("--duration", type=float); s.add_argument("--backend", choices=["cpu", "gpu"], default="cpu")
     s.add_argument("--skinning", choices=["lbs", "dqs"], default="lbs", help="linear blend or dual-quaternion")
+    s.add_argument("--loop", choices=["once", "repeat", "pingpong"], default="once",
+                   help="past the clip's end: hold the last frame (once), play on (repeat) or back and forth")
+    s.add_argument("--root-motion", choices=["keep", "extract", "apply"], default="keep",
+                   help="the root's horizontal travel and heading: as authored (keep), removed (extract: in "
+                        "place), or integrated across loops (apply: walks on without snapping back)")
+    s.add_argument("--root", help="root-motion joint (default: detected)")
     s.add_argument("--out", "-o", required=True)
     s.set_defaults(fn=cmd_bake)
 

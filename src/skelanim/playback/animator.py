@@ -159,8 +159,12 @@ class CrossFade:
 
 
 class Animator:
-    def __init__(self, skeleton, clips, loop=LoopMode.REPEAT, clip: str | int | None = None):
-        self.stack = LayerStack(skeleton, clips, 1, loop=loop, streams=True)
+    def __init__(self, skeleton, clips, loop=LoopMode.REPEAT, clip: str | int | None = None, root_motion="keep",
+                 root=None, up="Y", motions=None):
+        """``root_motion``: keep / extract / apply (see :class:`Crowd`); ``motions``: root-motion
+        tracks for clips already in place (:class:`~skelanim.runtime.root_motion.RootMotion`)."""
+        self.stack = LayerStack(skeleton, clips, 1, loop=loop, streams=True, root_motion=root_motion, root=root,
+                                up=up, motions=motions)
         self.skeleton = skeleton
         self.bank = self.stack.bank
         self.playlist = Playlist(self.bank.names)

@@ -15,10 +15,13 @@ from .time_controller import LoopMode
 
 class Crowd(LayerStack):
     def __init__(self, skeleton, clips, n: int, clip=0, time=0.0, speed=1.0, loop=LoopMode.REPEAT, backend="cpu",
-                 threshold=0.1):
+                 threshold=0.1, root_motion="keep", root=None, up="Y", motions=None):
         """``backend="gpu"`` evaluates every frame with the compute-shader pipeline (and reads it back);
-        it knows base clips and one cross-fade per character (no user layers)."""
-        super().__init__(skeleton, clips, n, clip=clip, time=time, speed=speed, loop=loop, threshold=threshold)
+        it knows base clips and one cross-fade per character (no user layers). ``root_motion``: keep
+        (clips as authored), extract (in place), apply (in place, each character's world transform
+        integrates the root motion; see :mod:`skelanim.runtime.root_motion`)."""
+        super().__init__(skeleton, clips, n, clip=clip, time=time, speed=speed, loop=loop, threshold=threshold,
+                         root_motion=root_motion, root=root, up=up, motions=motions)
         if backend not in ("cpu", "gpu"):
             raise DataError(f"unknown backend {backend!r} (cpu, gpu)")
         self.backend = backend
@@ -84,5 +87,11 @@ class Crowd(LayerStack):
         if self._gpu is None:
             self._gpu = GpuPipeline(self.skeleton, self.bank)
         p = run_crowd(self._gpu, self, orient=orient)
-        return Frame(p.read_local(), p.read_world().copy(), p.read_skinning().copy(),
-                     p.read_bones().copy() if orient else None)
+        world, skinning = p.read_world().copy(), p.read_skinning().copy()
+        bones = p.read_bones().copy() if orient else None
+        root = None
+        if self.root_motion == "apply":          # the GPU poses in model space, placed here
+            root = self.root_transform
+            world, skinning = np.matmul(root[:, None], world), np.matmul(root[:, None], skinning)
+            bones = np.matmul(root[:, None], bones) if bones is not None else None
+        return Frame(p.read_local(), world, skinning, bones, root)

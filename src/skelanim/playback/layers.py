@@ -52,9 +52,16 @@ class LayerStack:
     """
 
     def __init__(self, skeleton, clips, n: int, clip=0, time=0.0, speed=1.0, loop=LoopMode.REPEAT,
-                 streams=False, threshold=0.1):
+                 streams=False, threshold=0.1, root_motion="keep", root=None, up="Y", motions=None):
         self.skeleton = skeleton
-        self.bank = clips if isinstance(clips, ClipBank) else ClipBank(clips, skeleton)
+        self._keep_bank = clips if isinstance(clips, ClipBank) else ClipBank(clips, skeleton)
+        self.bank = self._keep_bank
+        self._rm = None
+        self._rm_cache = None
+        self.root_joint = 0
+        self._rm_args = (root, str(up).upper(), motions)
+        self.root_motion = "keep"
+        self.set_root_motion(root_motion)
         n = int(n)
         if n < 1:
             raise DataError(f"a crowd needs at least one character, got {n}")
@@ -100,6 +107,9 @@ class LayerStack:
         self._cursor = np.zeros((n, L), np.int64)
         self._buf = None
         self._rest = Pose(skeleton.rest_translations, skeleton.rest_rotations, skeleton.rest_scales)
+        # each character's world transform (root motion): yaw about up, complex horizontal position
+        self.world_yaw = np.zeros(n, np.float64)
+        self.world_offset = np.zeros(n, np.complex128)
 
     # ------------------------------------------------------------------ slots
     @property
@@ -309,12 +319,77 @@ class LayerStack:
             raise TimeError(f"time step dt must be finite, got {dt}")
         live = self.clip_ids >= 0
         step = np.where(live & ~self.frozen, dt * self.rate[:, None] * self.time_scale, 0.0)
+        before = self._motion_phase() if self.root_motion == "apply" else None
         self.phases = advance_phase(self.phases, step, self.durations(), self._loop_modes())
         self.w_clock = np.where(live & self.playing[:, None], self.w_clock + dt, self.w_clock)
+        if before is not None:
+            self._integrate(before, self._motion_phase())
         gone = self.release & (self.progress >= 1.0)
         if gone.any():
             r, c = np.nonzero(gone)
             self._clear(r, c)
+
+    # ------------------------------------------------------------------ root motion
+    def set_root_motion(self, mode):
+        """keep (clips as authored), extract (in place) or apply (in place + each character's world
+        transform integrates the root motion). Switching keeps every time, weight and world transform."""
+        mode = str(mode).lower()
+        if mode not in ("keep", "extract", "apply"):
+            raise DataError(f"unknown root-motion mode {mode!r} (keep, extract, apply)")
+        if mode != "keep" and self._rm_cache is None:
+            from ..runtime.root_motion import extract_root_motion, RootMotionBank
+            root, up, motions = self._rm_args
+            srcs = self._keep_bank.sources
+            if motions is None:        # extract every clip's track; the clips play in place
+                pairs = [extract_root_motion(self.skeleton, c, root=root, up=up) for c in srcs]
+                bank = ClipBank([p[0] for p in pairs], self.skeleton)
+                motions = [p[1] for p in pairs]
+            else:                      # tracks given for clips already in place
+                bank = self._keep_bank
+            rm = RootMotionBank(bank, motions)
+            rm.up = up
+            roots = [m.root for m in motions if m is not None]
+            self._rm_cache = (bank, rm, int(roots[0]) if roots else 0)
+        if mode == "keep":
+            self.bank, self._rm = self._keep_bank, None
+        else:
+            self.bank, self._rm, self.root_joint = self._rm_cache
+        self._compressed = np.array([s is not d for s, d in zip(self.bank.sources, self.bank.clips)], bool)
+        self.root_motion = mode
+
+    def _motion_phase(self):
+        """P(phase) of every slot (N, L): the unwrapped root-motion track (yaw, complex)."""
+        ids = np.maximum(self.clip_ids, 0)
+        y, c = self._rm.unwrapped(ids.ravel(), self.phases.ravel(), np.broadcast_to(self.loops, ids.shape).ravel())
+        return y.reshape(ids.shape), c.reshape(ids.shape)
+
+    def _integrate(self, before, after):
+        """C ← C · Δ, Δ the weighted mean over override layers of P(old)⁻¹ · P(new) (weights at the
+        root joint; the rest pose's share, under the threshold, moves nothing)."""
+        from ..runtime.root_motion import compose, inverse
+        dy, dc = compose(inverse(before), after)
+        w = self.weights * self.masks[self.mask_idx, self.root_joint]
+        w = np.where((self.clip_ids >= 0) & (self.modes == OVERRIDE), w, 0.0)
+        tot = w.sum(1)
+        norm = np.where(tot > 0, 1.0 / np.where(tot > 0, tot, 1.0), 0.0) * np.minimum(1.0, tot / self.threshold)
+        self.world_yaw, self.world_offset = compose((self.world_yaw, self.world_offset),
+                                                    ((w * dy).sum(1) * norm, (w * dc).sum(1) * norm))
+
+    @property
+    def root_transform(self) -> np.ndarray:
+        """Each character's world transform (N, 4, 4) float32 (identity without root motion)."""
+        from ..runtime.root_motion import planar_matrix
+        up = self._rm.up if self._rm is not None else "Y"
+        return planar_matrix(self.world_yaw, self.world_offset, up).astype(np.float32)
+
+    def place(self, which=None, yaw=0.0, position=(0.0, 0.0, 0.0)):
+        """Set characters' world transforms: heading ``yaw`` (rad about up) and horizontal position."""
+        from ..runtime.root_motion import _axes
+        idx = self._which(which)
+        re, im, _ = _axes(self._rm.up if self._rm is not None else "Y")
+        p = np.asarray(position, np.float64)
+        self.world_yaw[idx] = yaw
+        self.world_offset[idx] = p[..., re] + 1j * p[..., im]
 
     # ------------------------------------------------------------------ evaluation
     def _buffers(self):
@@ -367,8 +442,12 @@ class LayerStack:
         buf = self._buffers()
         pose = self.sample_pose()
         world = pose_to_world(self.skeleton, pose, out=buf["world"])
+        root = None
+        if self.root_motion == "apply":          # place every character at its world transform
+            root = self.root_transform
+            world[...] = np.matmul(root[:, None], world)
         return Frame(pose, world, skinning_matrices(self.skeleton, world, out=buf["skinning"]),
-                     orient_bones(self.skeleton, world) if orient else None)
+                     orient_bones(self.skeleton, world) if orient else None, root)
 
     # ------------------------------------------------------------------ the two-layer view
     def crossfade_state(self):
