@@ -161,3 +161,12 @@ def test_additive_weight_and_kernel_match_the_formula(builtin):
     anim.set_weight(slot, 0.0)
     f = anim.update(0.0)
     assert qangle(f.pose.rotations, walk.sample([0.43]).rotations).max() < 1e-3
+
+
+def test_docs_playback_example_runs():
+    import re
+    from pathlib import Path
+    text = (Path(__file__).resolve().parents[1] / "docs" / "playback.md").read_text()
+    ns = {}
+    exec(compile(re.findall(r"```python\n(.*?)```", text, re.S)[0], "playback.md", "exec"), ns)
+    assert ns["frame"].world.shape == (1, 22, 4, 4) and ns["anim"].stack.modes[0, ns["sway"]] == 1

@@ -215,3 +215,24 @@ def test_bake_repeat_apply_walks_on_without_a_snap(tmp_path):
     steps = np.linalg.norm(np.diff(p, axis=0), axis=1)
     assert steps.max() < 1.5 * np.median(steps)
     assert np.linalg.norm(p[-1] - p[0]) > 2.5 * np.linalg.norm(L[:3, 3])
+
+
+def test_render_follows_the_walking_character(builtin):
+    """The built-in walk with root motion applied: the followed character stays where it was in the
+    frame while it travels 3 m; with the fixed camera it moves across the picture."""
+    from conftest import gl_context
+    gl_context()
+    from skelanim.render.commands import simulate, render_frames
+    frames = simulate(builtin, ["walk"], fps=10, durations=[3.0], root_motion="apply")
+    assert frames[-1][0].root[0, 2, 3] > 3.0                     # 1.1 m/s for 3 s, forward (+Z)
+
+    def centroid(img):
+        im = img.astype(int)
+        body = (im[..., 0] - im[..., 2] > 40) & (im[..., 0] > 90)   # the skin's warm colour
+        body[:20] = False                                          # the caption band
+        ys, xs = np.nonzero(body)
+        return np.array([xs.mean(), ys.mean()])
+    for follow, moves in ((True, False), (False, True)):
+        imgs = render_frames(builtin, [frames[0], frames[-1]], (160, 120), "skin", follow=follow)
+        shift = np.linalg.norm(centroid(imgs[1]) - centroid(imgs[0]))
+        assert (shift > 8) == moves, (follow, shift)

@@ -82,6 +82,13 @@ def test_viewer_reacts_to_keys(display, tmp_path):
         _key(env, wid, "f")
         time.sleep(0.3)
         assert "smooth fade" in _title(env, wid)
+        assert "root motion off" in _title(env, wid)
+        _key(env, wid, "m", "a")                         # root motion and the additive layer on
+        time.sleep(0.5)
+        assert "root motion on" in _title(env, wid) and "+lean" in _title(env, wid)
+        _key(env, wid, "m", "a")
+        time.sleep(0.5)
+        assert "root motion off" in _title(env, wid) and "+lean" not in _title(env, wid)
         # the status line is drawn inside the window: P saves what the window shows
         _key(env, wid, "p")
         img = _wait_file(tmp_path / "skelanim-view-001.png")

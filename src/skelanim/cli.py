@@ -255,6 +255,10 @@ def build_parser():
         sp.add_argument("--fps", type=float, default=30.0)
         sp.add_argument("--backend", choices=["cpu", "gpu"], default="cpu", help="where poses are computed")
         sp.add_argument("--skinning", choices=["lbs", "dqs"], default="lbs", help="vertex shader: linear blend or dual-quaternion")
+        sp.add_argument("--root-motion", choices=["keep", "extract", "apply"], default=None,
+                        help="the root's travel: as authored (keep), in place (extract) or integrated (apply: "
+                             "walks on, the camera follows); default keep (demo: apply)")
+        sp.add_argument("--fixed-camera", action="store_true", help="with root motion: a fixed camera, no follow")
         g = sp.add_mutually_exclusive_group()
         g.add_argument("--bones", dest="show", action="store_const", const="bones")
         g.add_argument("--skin", dest="show", action="store_const", const="skin")
@@ -276,6 +280,8 @@ def build_parser():
 
     s = sub.add_parser("view", help="interactive window: C next clip, Space pause, R reverse, +/- speed, B bones, H help")
     inp(s); s.add_argument("--size", type=_size, default=(960, 720))
+    s.add_argument("--root-motion", choices=["keep", "apply"], default="keep", help="start with root motion (M toggles)")
+    s.add_argument("--fixed-camera", action="store_true", help="do not follow the character (root motion)")
     s.set_defaults(fn=cmd_view)
     return p
 

@@ -160,18 +160,36 @@ class CrossFade:
 
 class Animator:
     def __init__(self, skeleton, clips, loop=LoopMode.REPEAT, clip: str | int | None = None, root_motion="keep",
-                 root=None, up="Y", motions=None):
+                 root=None, up="Y", motions=None, playlist=None):
         """``root_motion``: keep / extract / apply (see :class:`Crowd`); ``motions``: root-motion
-        tracks for clips already in place (:class:`~skelanim.runtime.root_motion.RootMotion`)."""
+        tracks for clips already in place (:class:`~skelanim.runtime.root_motion.RootMotion`);
+        ``playlist``: the clip names C / ``crossfade_to()`` cycle through (default all; other clips,
+        e.g. additive ones, are for layers)."""
         self.stack = LayerStack(skeleton, clips, 1, loop=loop, streams=True, root_motion=root_motion, root=root,
                                 up=up, motions=motions)
         self.skeleton = skeleton
-        self.bank = self.stack.bank
-        self.playlist = Playlist(self.bank.names)
+        self.playlist = Playlist(playlist or self.bank.names)
+        for nm in self.playlist.names:
+            self.bank.index(nm)
         if clip is not None:
-            self.playlist.index = clip if isinstance(clip, int) else self.bank.index(clip)
-            self.stack.clip_ids[0, 0] = self.playlist.index
+            if isinstance(clip, (int, np.integer)):
+                self.playlist.index = int(clip) % len(self.playlist.names)
+            else:
+                self.playlist.select(clip)
+        self.stack.clip_ids[0, 0] = self.bank.index(self.playlist.current)
         self.controller = LayerController(self.stack, 0)
+
+    @property
+    def bank(self):
+        return self.stack.bank
+
+    @property
+    def root_motion(self) -> str:
+        return self.stack.root_motion
+
+    def set_root_motion(self, mode):
+        """keep / extract / apply, switched on the fly (times and world transform kept)."""
+        self.stack.set_root_motion(mode)
 
     @property
     def loop(self) -> LoopMode:
@@ -203,10 +221,10 @@ class Animator:
         if clip is None:
             self.playlist.next()
         elif isinstance(clip, (int, np.integer)):
-            self.playlist.index = int(clip) % len(self.bank)
+            self.playlist.index = int(clip) % len(self.playlist.names)
         else:
             self.playlist.select(clip)
-        self.stack.crossfade_to([0], self.playlist.index, duration, frozen)
+        self.stack.crossfade_to([0], self.bank.index(self.playlist.current), duration, frozen)
         return self.clip_name
 
     # -- layers (see LayerStack): slots of this one character

@@ -16,18 +16,41 @@ def _say(msg):
     print(msg, file=sys.stderr, flush=True)
 
 
+def make_animator(asset, clip=None, root_motion="keep", extra_clips=()):
+    """An Animator for ``asset`` (its clips, plus ``extra_clips`` kept out of the playlist, e.g. an
+    additive layer); root motion: the built-in clips' own tracks, extracted for other files."""
+    from ..runtime.root_motion import asset_up
+    motions = None
+    if asset.source == "builtin" and root_motion != "keep":
+        from ..builtin import root_motions
+        motions = root_motions(asset) + [None] * len(extra_clips)
+    clips = list(asset.clips) + list(extra_clips)
+    return Animator(asset.skeleton, clips, clip=clip, root_motion=root_motion, up=asset_up(asset), motions=motions,
+                    playlist=[c.name for c in asset.clips])
+
+
 def simulate(asset, clips, crossfade=0.5, frozen=True, fps=30.0, durations=None, start_time=0.0,
-             backend="cpu"):
-    """Play ``clips`` in order with cross-fades; returns a list of (Frame, caption)."""
-    anim = Animator(asset.skeleton, asset.clips, clip=clips[0])
+             backend="cpu", root_motion="keep", events=(), extra_clips=()):
+    """Play ``clips`` in order with cross-fades; returns a list of (Frame, caption).
+
+    ``events``: (time in s, fn(animator)) called once when the simulation reaches that time (the
+    demo's layer toggles); ``fn`` may return a caption suffix kept from then on (or None)."""
+    anim = make_animator(asset, clips[0], root_motion, extra_clips)
     anim.controller.seek(start_time)
     dt = 1.0 / fps
     out = []
     gpu = None
     if backend == "gpu":
+        if len(extra_clips):
+            raise UsageError("layers (additive, masked) run on the CPU backend; use --backend cpu")
         from ..gpu import GpuAnimator
-        gpu = GpuAnimator(asset)
+        from ..asset import Asset
+        gpu = GpuAnimator(asset if root_motion == "keep" else
+                          Asset(asset.skeleton, anim.bank.clips, asset.meshes, asset.skins, asset.source, asset.meta))
     states = []
+    pending = sorted(events, key=lambda e: e[0])
+    notes = {}
+    clock = 0.0
     for k, name in enumerate(clips):
         c = asset.clip(name)
         d = durations[k] if durations else max(c.duration, 1.0)
@@ -35,12 +58,24 @@ def simulate(asset, clips, crossfade=0.5, frozen=True, fps=30.0, durations=None,
             anim.crossfade_to(name, duration=crossfade, frozen=frozen)
         steps = max(int(round(d * fps)), 1)
         for s in range(steps):
+            while pending and pending[0][0] <= clock + 1e-9:
+                t_ev, fn = pending.pop(0)
+                note = fn(anim)
+                if isinstance(note, tuple):
+                    notes[note[0]] = note[1]
             fr = anim.evaluate() if (k == 0 and s == 0) else anim.update(dt)
+            if not (k == 0 and s == 0):
+                clock += dt
             st = anim.status()
             cap = f"{st['clip']}  t={st['time']:.2f}s"
             if st["blending"]:
                 cap += f"  blend {st['from_clip']}->{st['clip']} {st['blend_factor']:.2f}"
                 cap += " (frozen)" if frozen else ""
+            if root_motion == "apply":
+                cap += "  | root motion"
+            for v in notes.values():
+                if v:
+                    cap += f"  | {v}"
             out.append((fr, cap))
             f = anim.fade
             states.append((anim.clip_index, anim.controller.time, f.from_clip if f else -1,
@@ -52,17 +87,35 @@ def simulate(asset, clips, crossfade=0.5, frozen=True, fps=30.0, durations=None,
         p.upload_state(cb, tb, ca, ta, fac)
         p.dispatch(orient=True)
         world, skinning, bones = p.read_world(), p.read_skinning(), p.read_bones()
-        out = [(Frame(None, world[i:i + 1], skinning[i:i + 1], bones[i:i + 1]), cap) for i, (_, cap) in enumerate(out)]
+        res = []
+        for i, (fr, cap) in enumerate(out):
+            w, sm, b = world[i:i + 1], skinning[i:i + 1], bones[i:i + 1]
+            if fr.root is not None:        # the GPU poses in model space, placed by the root motion
+                R = fr.root[:, None]
+                w, sm, b = R @ w, R @ sm, R @ b
+            res.append((Frame(None, w, sm, b, fr.root), cap))
+        out = res
     return out
 
 
-def render_frames(asset, frames, size, show, skinning="lbs"):
+def render_frames(asset, frames, size, show, skinning="lbs", follow=True):
+    """Draw the frames; with root motion the camera follows each frame's character transform (and
+    the grid stays under the feet) unless ``follow`` is False (a fixed camera framing the whole path)."""
     from .renderer import Renderer
+    from ..math import invert_affine
     r = Renderer(asset, size, skinning=skinning)
-    r.frame_bounds(np.stack([f.world[0] for f, _ in frames]))
+    roots = [f.root for f, _ in frames]
+    moving = follow and all(x is not None for x in roots)
+    worlds = np.stack([f.world[0] for f, _ in frames])
+    if moving:                       # frame the character in its own space; follow it per frame
+        inv = invert_affine(np.stack([x[0] for x in roots]).astype(np.float64))
+        worlds = (inv[:, None] @ worlds).astype(np.float32)
+    r.frame_bounds(worlds)
     imgs = []
     step = max(len(frames) // 4, 1) if len(frames) >= 120 else 0
     for i, (f, cap) in enumerate(frames):
+        if moving:
+            r.follow(f.root[0])
         r.draw(f.skinning[0], f.bones[0], show=show)
         imgs.append(video.caption(r.read(), cap))
         if step and (i + 1) % step == 0 and i + 1 < len(frames):
@@ -79,7 +132,8 @@ def render(a):
     show = a.show or "both"
     t0 = time.perf_counter()
     if ext == ".png":
-        frames = simulate(asset, names[:1], durations=[1.0 / a.fps], start_time=a.time, backend=a.backend)[:1]
+        frames = simulate(asset, names[:1], durations=[1.0 / a.fps], start_time=a.time, backend=a.backend,
+                          root_motion=getattr(a, "root_motion", None) or "keep")[:1]
     else:
         durs = None
         if a.duration is not None:
@@ -87,8 +141,8 @@ def render(a):
                 raise UsageError("--duration must be > 0")
             durs = [a.duration / len(names)] * len(names)
         frames = simulate(asset, names, a.crossfade, frozen=not a.smooth, fps=a.fps, durations=durs,
-                          start_time=a.time, backend=a.backend)
-    imgs = render_frames(asset, frames, a.size, show, a.skinning)
+                          start_time=a.time, backend=a.backend, root_motion=getattr(a, "root_motion", None) or "keep")
+    imgs = render_frames(asset, frames, a.size, show, a.skinning, follow=not getattr(a, "fixed_camera", False))
     video.write(out, imgs, a.fps)
     _say(f"wrote {out}: {len(imgs)} frame(s) {a.size[0]}x{a.size[1]} in {time.perf_counter() - t0:.1f} s")
 
@@ -103,9 +157,35 @@ def demo(a):
     if asset.source == "builtin":
         names = ["idle", "walk", "run", "punch"]
     durs = [2.0] * len(names)
-    frames = simulate(asset, names, a.crossfade, frozen=True, fps=a.fps, durations=durs, backend=a.backend)
-    imgs = render_frames(asset, frames, a.size, a.show or "both", a.skinning)
+    root_motion = getattr(a, "root_motion", None) or ("apply" if asset.source == "builtin" else "keep")
+    extra, events, shows = [], [], []
+    if asset.source == "builtin" and a.backend == "cpu":
+        extra, events, shows = demo_layers(asset)
+    frames = simulate(asset, names, a.crossfade, frozen=True, fps=a.fps, durations=durs, backend=a.backend,
+                      root_motion=root_motion, events=events, extra_clips=extra)
+    imgs = render_frames(asset, frames, a.size, a.show or "both", a.skinning, follow=not getattr(a, "fixed_camera", False))
     video.write(out, imgs, a.fps)
     secs = len(imgs) / a.fps
-    _say(f"wrote {out.resolve()}: {secs:.1f} s of video ({' -> '.join(names)}, {a.crossfade:g} s frozen cross-fades), "
+    what = ", ".join([f"{a.crossfade:g} s frozen cross-fades"] + (["root motion (camera follows)"] if root_motion == "apply" else [])
+                     + shows)
+    _say(f"wrote {out.resolve()}: {secs:.1f} s of video ({' -> '.join(names)}; {what}), "
          f"{len(imgs)} frames in {time.perf_counter() - t0:.1f} s")
+
+
+def demo_layers(asset):
+    """The built-in demo's layers: an additive spine sway (lean) fading in during the walk and out
+    in the punch. Returns (extra clips, events for :func:`simulate`, what they show)."""
+    from ..builtin import lean_clip
+    from ..runtime.additive import make_additive
+    lean = make_additive(lean_clip(asset.skeleton), name="lean")
+    slot = {}
+
+    def lean_on(anim):
+        slot["lean"] = anim.add_layer("lean", mode="additive", weight=1.0, fade_in=0.5)
+        return ("lean", "+ lean (additive layer)")
+
+    def lean_off(anim):
+        anim.remove_layer(slot["lean"], fade_out=0.5)
+        return ("lean", None)
+
+    return [lean], [(2.5, lean_on), (6.5, lean_off)], ["an additive lean layer (2.5-7 s)"]

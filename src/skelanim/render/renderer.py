@@ -119,9 +119,10 @@ class Camera:
         self.up = np.array([0, 0, 1.0]) if up == "Z" else np.array([0, 1.0, 0])
         self.yaw, self.pitch = yaw, pitch
         self.zoom = 1.0   # > 1 moves closer
+        self.offset = np.zeros(3)   # follow: the framed box moved with the character
 
     def matrix(self, aspect):
-        c = (self.lo + self.hi) / 2
+        c = (self.lo + self.hi) / 2 + self.offset
         r = max(np.linalg.norm(self.hi - self.lo) / 2, 1e-3)
         dist = r / np.sin(np.radians(40 / 2)) * 1.05 / self.zoom
         y, p = np.radians(self.yaw), np.radians(self.pitch)
@@ -199,6 +200,17 @@ class Renderer:
         if ax == 2:
             g = g[:, [0, 2, 1]]
         self.grid_vao = self.ctx.vertex_array(self.line_prog, [(self.ctx.buffer(g.tobytes()), "3f", "in_pos")])
+        self.grid_step = float(step)
+        self.grid_shift = np.zeros(3)
+
+    def follow(self, root):
+        """Track a character's world transform ``root`` (4, 4) (root motion): the camera moves with
+        its horizontal position and the grid follows in whole grid steps (so it stays under the
+        feet and its lines stay put in the world)."""
+        p = np.asarray(root, np.float64)[:3, 3].copy()
+        p[2 if self.up == "Z" else 1] = 0.0
+        self.camera.offset = p
+        self.grid_shift = np.round(p / self.grid_step) * self.grid_step
 
     def draw(self, skinning, bones, show="both", viewport=None):
         """Draw one character: skinning matrices (J,4,4) and bone pyramid matrices (J,4,4)."""
@@ -214,7 +226,9 @@ class Renderer:
         vp_bytes = np.ascontiguousarray(vp.T).tobytes()
         light = (0.4, 0.9, 0.6) if self.up == "Y" else (0.4, -0.6, 0.9)
         if self.grid_vao is not None:
-            self.line_prog["view_proj"].write(vp_bytes)
+            shift = np.eye(4)
+            shift[:3, 3] = getattr(self, "grid_shift", 0.0)
+            self.line_prog["view_proj"].write(np.ascontiguousarray((vp @ shift).astype(np.float32).T).tobytes())
             self.line_prog["color"].value = (0.32, 0.34, 0.38)
             self.grid_vao.render(moderngl.LINES)
         if show in ("skin", "both") and self.skin_vao is not None:

@@ -12,12 +12,14 @@ L                     loop mode: repeat, once, ping-pong
 Home                  back to the start of the clip
 B                     show both / skin / bones
 arrows, mouse drag    orbit;  mouse wheel or PageUp / PageDown zoom
+M                     root motion on / off (the character walks on; the camera follows)
+A                     additive layer on / off (built-in: a spine sway; files: the first clip, additive)
 P                     save a screenshot (skelanim-view-NNN.png in the current folder)
 H                     help panel
 Esc, Q                quit
 ====================  ==========================================================
 
-The status line (clip, time, speed, loop mode, blend state) is drawn at the top of the window,
+The status line (clip, time, speed, loop mode, blend state, root motion, layers) is drawn at the top of the window,
 mirrored in the window title, and printed whenever anything but the time changes.
 """
 from __future__ import annotations
@@ -41,6 +43,8 @@ HELP = [   # key \t what it does
     "L\tloop mode: repeat, once, ping-pong",
     "Home\tback to the start of the clip",
     "B\tboth / skin / bones",
+    "M\troot motion on / off",
+    "A\tadditive layer on / off",
     "arrows, drag\torbit",
     "wheel, PgUp/PgDn\tzoom",
     "P\tscreenshot",
@@ -49,21 +53,34 @@ HELP = [   # key \t what it does
 ]
 
 
-def status_key(anim, show, frozen=True):
+def status_key(anim, show, frozen=True, extras=()):
     """What the status line says apart from the running numbers (time, blend factor)."""
     st = anim.status()
     return (st["clip"], st["speed"] * st["direction"], st["playing"], anim.controller.loop, show, frozen,
-            st["from_clip"])
+            st["from_clip"], anim.root_motion, tuple(extras))
 
 
-def status_line(anim, show, frozen=True):
+def status_line(anim, show, frozen=True, extras=()):
+    """The status line; ``extras``: the layer toggles that are on (e.g. "+lean")."""
     st = anim.status()
     s = (f"skelanim | clip {st['clip']} | t {st['time']:.2f}s | speed {st['speed'] * st['direction']:+.2f}x"
          f" | {'playing' if st['playing'] else 'paused'} | {anim.controller.loop.name.lower()} | {show}"
-         f" | {'frozen' if frozen else 'smooth'} fade")
+         f" | {'frozen' if frozen else 'smooth'} fade | root motion {'on' if anim.root_motion == 'apply' else 'off'}")
+    for e in extras:
+        s += f" | {e}"
     if st["blending"]:
         s += f" | blend {st['from_clip']}->{st['clip']} {st['blend_factor']:.2f}"
     return s
+
+
+def additive_layer(asset):
+    """The viewer's additive layer: the built-in spine sway, or a file's first clip made additive
+    relative to its first key."""
+    from ..runtime.additive import make_additive
+    if asset.source == "builtin":
+        from ..builtin import lean_clip
+        return make_additive(lean_clip(asset.skeleton), name="lean"), "+lean"
+    return make_additive(asset.clips[0], name="additive"), "+additive"
 
 
 def next_screenshot_path(folder=".") -> Path:
@@ -85,7 +102,6 @@ def save_screenshot(ctx, size, path):
 
 def view(a):
     from ..io import load
-    from ..playback import Animator
     from ..playback.time_controller import LoopMode
     from .overlay import TextOverlay
     from .renderer import Renderer
@@ -115,8 +131,11 @@ def view(a):
         from ..runtime import pose_to_world
         worlds = [pose_to_world(asset.skeleton, c.sample(np.linspace(0, c.duration, 12), loop=False)) for c in asset.clips]
         r.frame_bounds(np.concatenate(worlds))
-        anim = Animator(asset.skeleton, asset.clips)
-        state = {"show": 0, "drag": None, "frozen": True, "help": False, "shot": False}
+        from .commands import make_animator
+        add_clip, add_label = additive_layer(asset)
+        anim = make_animator(asset, root_motion=getattr(a, "root_motion", "keep") or "keep", extra_clips=[add_clip])
+        state = {"show": 0, "drag": None, "frozen": True, "help": False, "shot": False, "add": None}
+        follow = not getattr(a, "fixed_camera", False)
         loops = [LoopMode.REPEAT, LoopMode.ONCE, LoopMode.PING_PONG]
 
         def zoom(f):
@@ -128,7 +147,7 @@ def view(a):
             c = anim.controller
             if key == glfw.KEY_C:
                 step = -1 if mods & glfw.MOD_SHIFT else 1
-                anim.crossfade_to(anim.clip_index + step, duration=FADE_SECONDS, frozen=state["frozen"])
+                anim.crossfade_to(anim.playlist.index + step, duration=FADE_SECONDS, frozen=state["frozen"])
             elif key == glfw.KEY_F:
                 state["frozen"] = not state["frozen"]
             elif key == glfw.KEY_SPACE:
@@ -147,6 +166,14 @@ def view(a):
                 c.seek(0.0)
             elif key == glfw.KEY_B:
                 state["show"] = (state["show"] + 1) % 3
+            elif key == glfw.KEY_M:
+                anim.set_root_motion("keep" if anim.root_motion == "apply" else "apply")
+            elif key == glfw.KEY_A:
+                if state["add"] is None:
+                    state["add"] = anim.add_layer(add_clip.name, mode="additive", fade_in=0.3)
+                else:
+                    anim.remove_layer(state["add"], fade_out=0.3)
+                    state["add"] = None
             elif key == glfw.KEY_H:
                 state["help"] = not state["help"]
             elif key == glfw.KEY_P:
@@ -186,12 +213,17 @@ def view(a):
             now = time.perf_counter()
             dt, last = min(now - last, 0.1), now
             fr = anim.update(dt)
+            if fr.root is not None and follow:
+                r.follow(fr.root[0])
+            elif fr.root is None:
+                r.follow(np.eye(4))
+            extras = [add_label] if state["add"] is not None else []
             fw, fh = glfw.get_framebuffer_size(win)
             vp = (max(fw, 1), max(fh, 1))
             ctx.screen.use()
             show = SHOW[state["show"]]
             r.draw(fr.skinning[0], fr.bones[0], show=show, viewport=vp)
-            line = status_line(anim, show, state["frozen"])
+            line = status_line(anim, show, state["frozen"], extras)
             overlay.draw([line.removeprefix("skelanim | ").replace(" | ", "  |  ")], vp)
             if state["help"]:
                 help_overlay.draw(HELP, vp, bottom=True, width=340)
@@ -202,7 +234,7 @@ def view(a):
                 print(f"saved {path}", flush=True)
             glfw.swap_buffers(win)
             glfw.set_window_title(win, line)
-            coarse = status_key(anim, show, state["frozen"])
+            coarse = status_key(anim, show, state["frozen"], extras)
             if coarse != shown:
                 print(line, flush=True)
                 shown = coarse
