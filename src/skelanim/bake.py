@@ -5,8 +5,12 @@ import numpy as np
 
 from .errors import UsageError
 from .runtime import pose_to_world, skinning_matrices, skin_lbs, skin_dqs
+from .runtime.morph import apply_morphs, asset_layout, clip_weights
 
 CONTRACT_KEYS = ("times", "joint_names", "parents", "world", "skinned", "clip", "source")
+# written besides the contract when the asset has morph targets: (F, W) float64 weights in
+# Asset.morph_slices() column order, the ones ``skinned`` was morphed with
+EXTRA_KEYS = ("morph_weights",)
 
 
 def bake_times(clip, fps=None, times=None, duration=None):
@@ -41,11 +45,12 @@ def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", l
          root_motion="keep", root=None):
     """Return the bake dict (see ``CONTRACT_KEYS``) for one clip of ``asset``.
 
-    ``skinning="dqs"`` uses dual-quaternion skinning (CPU backend). ``loop``: once (the default:
-    times past the end hold the last frame), repeat or pingpong. ``root_motion``: keep (the clip as
-    authored), extract (the root's horizontal travel and heading removed: in place) or apply (in
-    place, then placed by the integrated root motion, so a repeating walk travels on without a
-    snap back); ``root`` names the root-motion joint (default: detected)."""
+    ``skinning="dqs"`` uses dual-quaternion skinning (CPU backend). Morph targets are applied before
+    skinning, with the clip's weights at each time (the meshes' defaults where it animates none).
+    ``loop``: once (the default: times past the end hold the last frame), repeat or pingpong.
+    ``root_motion``: keep (the clip as authored), extract (the root's horizontal travel and heading
+    removed: in place) or apply (in place, then placed by the integrated root motion, so a
+    repeating walk travels on without a snap back); ``root`` names the root-motion joint."""
     from .playback.time_controller import phase_to_time
     if skinning not in ("lbs", "dqs"):
         raise UsageError(f"unknown skinning {skinning!r} (lbs, dqs)")
@@ -72,16 +77,20 @@ def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", l
         c = c_in
     if backend == "gpu":
         from .gpu import GpuAnimator
-        world, skinned = GpuAnimator.for_asset(asset).bake(c, ct, loop=False)
+        world, skinned, weights = GpuAnimator.for_asset(asset).bake(c, ct, loop=False)
     elif backend == "cpu":
         pose = c.sample(ct, loop=False)
         world = pose_to_world(sk, pose)
         skinned = None
+        weights = clip_weights(c, ct, False, asset.morph_defaults()) if asset.num_morphs else None
         ms = asset.merged_skin()
         if ms is not None:
             mesh, skin = ms
+            pos, lay = mesh.positions, asset_layout(asset)
+            if lay is not None:
+                pos, _ = apply_morphs(mesh.positions, mesh.normals, lay, weights)
             fn = skin_lbs if skinning == "lbs" else skin_dqs
-            skinned = fn(skinning_matrices(sk, world), mesh.positions, skin.joints, skin.weights)
+            skinned = fn(skinning_matrices(sk, world), pos, skin.joints, skin.weights)
     else:
         raise UsageError(f"unknown backend {backend!r} (cpu, gpu)")
     if place is not None:
@@ -93,4 +102,6 @@ def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", l
            "world": np.asarray(world, np.float64), "clip": np.array(c.name), "source": np.array(asset.source)}
     if skinned is not None:
         out["skinned"] = np.asarray(skinned, np.float64)
+    if weights is not None:
+        out["morph_weights"] = np.asarray(weights, np.float64)
     return out

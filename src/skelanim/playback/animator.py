@@ -25,6 +25,7 @@ class Frame:
     skinning: np.ndarray    # (N, J, 4, 4) = world @ inverse bind
     bones: np.ndarray | None  # (N, J, 4, 4) pyramid transforms, or None when not asked
     root: np.ndarray | None = None   # (N, 4, 4) each character's world transform (root motion), if any
+    morph_weights: np.ndarray | None = None   # (N, W) morph target weights (blended like the joints), or None
 
 
 class LayerController:
@@ -160,13 +161,14 @@ class CrossFade:
 
 class Animator:
     def __init__(self, skeleton, clips, loop=LoopMode.REPEAT, clip: str | int | None = None, root_motion="keep",
-                 root=None, up="Y", motions=None, playlist=None):
+                 root=None, up="Y", motions=None, playlist=None, morph_defaults=None):
         """``root_motion``: keep / extract / apply (see :class:`Crowd`); ``motions``: root-motion
         tracks for clips already in place (:class:`~skelanim.runtime.root_motion.RootMotion`);
         ``playlist``: the clip names C / ``crossfade_to()`` cycle through (default all; other clips,
-        e.g. additive ones, are for layers)."""
+        e.g. additive ones, are for layers); ``morph_defaults`` (W,): the meshes' default morph
+        weights (``Asset.morph_defaults()``)."""
         self.stack = LayerStack(skeleton, clips, 1, loop=loop, streams=True, root_motion=root_motion, root=root,
-                                up=up, motions=motions)
+                                up=up, motions=motions, morph_defaults=morph_defaults)
         self.skeleton = skeleton
         self.playlist = Playlist(playlist or self.bank.names)
         for nm in self.playlist.names:
@@ -256,4 +258,5 @@ class Animator:
 
     def evaluate(self, orient: bool = True) -> Frame:
         f = self.stack.evaluate(orient)
-        return Frame(Pose(*(x.copy() for x in f.pose)), f.world.copy(), f.skinning.copy(), f.bones, f.root)
+        return Frame(Pose(*(x.copy() for x in f.pose)), f.world.copy(), f.skinning.copy(), f.bones, f.root,
+                     None if f.morph_weights is None else f.morph_weights.copy())

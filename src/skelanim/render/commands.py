@@ -26,7 +26,7 @@ def make_animator(asset, clip=None, root_motion="keep", extra_clips=()):
         motions = root_motions(asset) + [None] * len(extra_clips)
     clips = list(asset.clips) + list(extra_clips)
     return Animator(asset.skeleton, clips, clip=clip, root_motion=root_motion, up=asset_up(asset), motions=motions,
-                    playlist=[c.name for c in asset.clips])
+                    playlist=[c.name for c in asset.clips], morph_defaults=asset.morph_defaults())
 
 
 def simulate(asset, clips, crossfade=0.5, frozen=True, fps=30.0, durations=None, start_time=0.0,
@@ -86,14 +86,14 @@ def simulate(asset, clips, crossfade=0.5, frozen=True, fps=30.0, durations=None,
         p = gpu.pipeline
         p.upload_state(cb, tb, ca, ta, fac)
         p.dispatch(orient=True)
-        world, skinning, bones = p.read_world(), p.read_skinning(), p.read_bones()
+        world, skinning, bones, mw = p.read_world(), p.read_skinning(), p.read_bones(), p.read_morph_weights()
         res = []
         for i, (fr, cap) in enumerate(out):
             w, sm, b = world[i:i + 1], skinning[i:i + 1], bones[i:i + 1]
             if fr.root is not None:        # the GPU poses in model space, placed by the root motion
                 R = fr.root[:, None]
                 w, sm, b = R @ w, R @ sm, R @ b
-            res.append((Frame(None, w, sm, b, fr.root), cap))
+            res.append((Frame(None, w, sm, b, fr.root, None if mw is None else mw[i:i + 1]), cap))
         out = res
     return out
 
@@ -116,7 +116,8 @@ def render_frames(asset, frames, size, show, skinning="lbs", follow=True):
     for i, (f, cap) in enumerate(frames):
         if moving:
             r.follow(f.root[0])
-        r.draw(f.skinning[0], f.bones[0], show=show)
+        r.draw(f.skinning[0], f.bones[0], show=show,
+               morph_weights=None if f.morph_weights is None else f.morph_weights[0])
         imgs.append(video.caption(r.read(), cap))
         if step and (i + 1) % step == 0 and i + 1 < len(frames):
             _say(f"  rendered {i + 1}/{len(frames)} frames")

@@ -222,7 +222,8 @@ def view(a):
             vp = (max(fw, 1), max(fh, 1))
             ctx.screen.use()
             show = SHOW[state["show"]]
-            r.draw(fr.skinning[0], fr.bones[0], show=show, viewport=vp)
+            r.draw(fr.skinning[0], fr.bones[0], show=show, viewport=vp,
+                   morph_weights=None if fr.morph_weights is None else fr.morph_weights[0])
             line = status_line(anim, show, state["frozen"], extras)
             overlay.draw([line.removeprefix("skelanim | ").replace(" | ", "  |  ")], vp)
             if state["help"]:
