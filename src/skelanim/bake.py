@@ -59,6 +59,7 @@ def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", l
     if root_motion not in ("keep", "extract", "apply"):
         raise UsageError(f"unknown root-motion mode {root_motion!r} (keep, extract, apply)")
     mode = loop_mode(loop)
+    asset = asset.with_rest_clip()          # a static model bakes its rest pose
     c = asset.clip(clip)
     t = bake_times(c, fps, times, duration)
     ct = phase_to_time(t, c.duration, int(mode))        # clip-local times under the loop mode
