@@ -167,7 +167,11 @@ class Renderer:
         self.pyr = c.vertex_array(self.bone_prog, [(c.buffer(pp.tobytes()), "3f", "in_pos"), (c.buffer(pn.tobytes()), "3f", "in_nrm")])
         self.skin_ssbo = c.buffer(reserve=J * 64)
         self.dq_ssbo = c.buffer(reserve=J * 32)
-        self.bone_ssbo = c.buffer(reserve=J * 64)
+        # orient_bones gives one pyramid per joint, to its first child; the other children's bones
+        # (branching joints: hips, chest, hands) are added as segment pyramids when drawing
+        from ..runtime.orient import branch_pairs
+        self.branch_pairs = branch_pairs(asset.skeleton)
+        self.bone_ssbo = c.buffer(reserve=(J + len(self.branch_pairs)) * 64)
         self.grid_vao = None
         self.fbo = None
         if offscreen:
@@ -227,6 +231,10 @@ class Renderer:
         if show in ("bones", "both") or self.skin_vao is None:
             if show == "both" and self.skin_vao is not None:
                 c.disable(moderngl.DEPTH_TEST)   # bones show through the skin
+            if len(self.branch_pairs):
+                from ..runtime.orient import segment_bones
+                b = np.asarray(bones, np.float32)
+                bones = np.concatenate([b, segment_bones(b[:, :3, 3], self.branch_pairs, b[:, :3, 0])])
             self._use(self.bone_prog, self.bone_ssbo, 1, bones, vp_bytes, (0.35, 0.75, 0.95), light)
             self.pyr.render(moderngl.TRIANGLES, instances=len(bones))
             c.enable(moderngl.DEPTH_TEST)

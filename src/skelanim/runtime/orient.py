@@ -50,3 +50,50 @@ def orient_bones(skeleton, world, leaf_fraction=0.25, leaf_length=0.05):
     out[..., :3, 3] = pos
     out[..., 3, 3] = 1
     return out
+
+
+def bone_pairs(parents) -> np.ndarray:
+    """Every parent -> child bone as (K, 2) int64 rows (parent, child), children in index order."""
+    p = np.asarray(getattr(parents, "parents", parents), np.int64)
+    c = np.nonzero(p >= 0)[0]
+    return np.stack([p[c], c], 1) if len(c) else np.zeros((0, 2), np.int64)
+
+
+def branch_pairs(skeleton) -> np.ndarray:
+    """The bones :func:`orient_bones` does not draw: (parent, child) for every child that is not its
+    parent's first child (a joint with several children, e.g. the hips, gets one pyramid per child
+    only with these added)."""
+    pairs = bone_pairs(skeleton)
+    if not len(pairs):
+        return pairs
+    return pairs[skeleton.first_child[pairs[:, 0]] != pairs[:, 1]]
+
+
+def segment_bones(positions, pairs, x_axes=None) -> np.ndarray:
+    """Pyramid matrices (..., K, 4, 4) for the segments pairs[k] = (a, b) between joint positions
+    (..., J, 3): base at a, apex at b, scaled uniformly by the length (as :func:`orient_bones`).
+    The pyramid's X axis follows ``x_axes[a]`` (..., J, 3) made perpendicular to the bone when
+    given, else any perpendicular."""
+    pos = np.asarray(positions, np.float32)
+    pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+    a, b = pos[..., pairs[:, 0], :], pos[..., pairs[:, 1], :]
+    d = b - a
+    length = np.linalg.norm(d, axis=-1, keepdims=True)
+    y = np.where(length > 1e-12, d / np.maximum(length, 1e-12), np.array([0, 1, 0], np.float32))
+    if x_axes is not None:
+        hint = np.asarray(x_axes, np.float32)[..., pairs[:, 0], :]
+    else:
+        hint = np.broadcast_to(np.array([1, 0, 0], np.float32), y.shape)
+    alt = np.broadcast_to(np.array([0, 0, 1], np.float32), y.shape)
+    xa = hint - np.sum(hint * y, -1, keepdims=True) * y
+    xb = alt - np.sum(alt * y, -1, keepdims=True) * y
+    na, nb = np.linalg.norm(xa, axis=-1, keepdims=True), np.linalg.norm(xb, axis=-1, keepdims=True)
+    x = np.where(na > 0.1, xa / np.maximum(na, 1e-12), xb / np.maximum(nb, 1e-12))
+    z = np.cross(x, y)
+    out = np.zeros(a.shape[:-1] + (4, 4), np.float32)
+    out[..., :3, 0] = x * length
+    out[..., :3, 1] = y * length
+    out[..., :3, 2] = z * length
+    out[..., :3, 3] = a
+    out[..., 3, 3] = 1
+    return out
