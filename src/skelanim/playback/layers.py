@@ -52,9 +52,12 @@ class LayerStack:
     """
 
     def __init__(self, skeleton, clips, n: int, clip=0, time=0.0, speed=1.0, loop=LoopMode.REPEAT,
-                 streams=False, threshold=0.1):
+                 streams=False, threshold=0.1, morph_defaults=None):
+        """``morph_defaults`` (W,): the meshes' default morph weights (``Asset.morph_defaults()``),
+        for clips that animate none; frames then carry blended ``morph_weights``."""
         self.skeleton = skeleton
-        self.bank = clips if isinstance(clips, ClipBank) else ClipBank(clips, skeleton)
+        self.bank = (clips if isinstance(clips, ClipBank)
+                     else ClipBank(clips, skeleton, morph_defaults=morph_defaults))
         n = int(n)
         if n < 1:
             raise DataError(f"a crowd needs at least one character, got {n}")
@@ -326,6 +329,9 @@ class LayerStack:
                 "pose": Pose(np.empty((N, J, 3), np.float32), np.empty((N, J, 4), np.float32),
                              np.empty((N, J, 3), np.float32)),
                 "world": np.empty((N, J, 4, 4), np.float32), "skinning": np.empty((N, J, 4, 4), np.float32)}
+            W = self.bank.num_morph_weights
+            self._buf["morph_layers"] = np.empty((L, N, W), np.float32)
+            self._buf["morph"] = np.empty((N, W), np.float32)
         return self._buf
 
     def _sample_slot(self, l, idx, times, out: Pose):
@@ -361,6 +367,24 @@ class LayerStack:
         return blend_layers(buf["layers"], rows, w, self.masks, self.mask_idx, self.modes, self._rest,
                             self.threshold, out=buf["pose"])
 
+    def sample_morph_weights(self):
+        """Morph target weights of every character (N, W) (own buffer), blended over the layers like
+        the joints (see :func:`skelanim.runtime.morph.blend_morph_weights`), or None when W = 0."""
+        from ..runtime.morph import blend_morph_weights
+        if not self.bank.num_morph_weights:
+            return None
+        buf = self._buffers()
+        w = self.weights
+        times = self.layer_times()
+        rows = np.full(self.clip_ids.shape, -1, np.int64)
+        lw = buf["morph_layers"]
+        for l in range(self.num_slots):     # one gather per layer slot
+            idx = np.nonzero((self.clip_ids[:, l] >= 0) & (w[:, l] > 0))[0]
+            if len(idx):
+                rows[idx, l] = np.arange(len(idx))
+                self.bank.sample_morph_weights(self.clip_ids[idx, l], times[idx, l], loop=False, out=lw[l, :len(idx)])
+        return blend_morph_weights(lw, rows, w, self.modes, self.bank.morph_defaults, self.threshold, out=buf["morph"])
+
     def evaluate(self, orient=False):
         """Pose, world and skinning matrices (and bone pyramids with ``orient``) of every character."""
         from .animator import Frame
@@ -368,7 +392,7 @@ class LayerStack:
         pose = self.sample_pose()
         world = pose_to_world(self.skeleton, pose, out=buf["world"])
         return Frame(pose, world, skinning_matrices(self.skeleton, world, out=buf["skinning"]),
-                     orient_bones(self.skeleton, world) if orient else None)
+                     orient_bones(self.skeleton, world) if orient else None, morph_weights=self.sample_morph_weights())
 
     # ------------------------------------------------------------------ the two-layer view
     def crossfade_state(self):
