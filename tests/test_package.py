@@ -176,18 +176,36 @@ def test_fuzz_package_reader(tmp_path, pkg_bytes, data):
     b = bytes(b)
     changed = np.zeros(0, int) if len(b) < len(pkg_bytes) else np.nonzero(
         np.frombuffer(b, np.uint8) != np.frombuffer(pkg_bytes, np.uint8))[0]
-    must_fail = len(b) < len(pkg_bytes) or covered[changed].any()
+    # the version field is checked (1..latest), not checksummed: another supported version may load,
+    # but then with the very same data
+    version = (changed >= 8) & (changed < 12)
+    must_fail = len(b) < len(pkg_bytes) or covered[changed[~version]].any()
+    may_fail = must_fail or version.any()
     p = tmp_path / f"fuzz{len(list(tmp_path.iterdir()))}.spu"
     p.write_bytes(b)
     try:
         a = load_package(p)
     except SkelanimError:
-        assert must_fail, f"a change in padding only {changed.tolist()} was rejected"
+        assert may_fail, f"a change in padding only {changed.tolist()} was rejected"
         return
     assert not must_fail, f"{mode}: changed bytes {changed.tolist()[:8]} in a checksummed range loaded"
     out = tmp_path / "resaved.spu"
     save_package(a, out)
     assert out.read_bytes() == pkg_bytes          # the data is the original, bit for bit
+
+
+def test_chunk_count_must_match_the_toc(tmp_path, builtin):
+    """A header whose chunk count is one short (bit 0 of 9 chunks flipped) would drop the last entry:
+    the TOC has bytes left after the counted entries, and the reader says so."""
+    from skelanim.package.assets import asset_chunks
+    p = tmp_path / "n.spu"
+    write_package(p, list(asset_chunks(builtin)) + [("ZZZZ", "notes", b"kept")])
+    b = bytearray(p.read_bytes())
+    n = struct.unpack_from("<I", b, 12)[0]
+    assert n % 2 == 1
+    struct.pack_into("<I", b, 12, n - 1)
+    with pytest.raises(FormatError, match="after its"):
+        _open(tmp_path, bytes(b))
 
 
 def test_chunk_pack_extract_cli(tmp_path, capsys):

@@ -191,6 +191,8 @@ class Package:
             e = ChunkEntry(tname, name, off, length, crc, flags)
             entries.append(e)
             index[(tname, name)] = e
+        if pos != toc_len:      # e.g. a corrupt chunk count: entries past it would be silently dropped
+            self._fail(f"table of contents holds {toc_len - pos} bytes after its {count} chunks")
         self.entries = entries
         self._index = index
 
