@@ -154,6 +154,11 @@ def test_viewer_reacts_to_keys(display, tmp_path):
         _wait(env, wid, lambda s: "| once |" in s["title"], "L: loop mode once")
         _key(env, wid, "f")
         _wait(env, wid, lambda s: "smooth fade" in s["title"], "F: ordinary cross-fade")
+        assert "root motion off" in _title(env, wid)
+        _key(env, wid, "m", "a")                         # root motion and the additive layer on
+        _wait(env, wid, lambda s: "root motion on" in s["title"] and "+lean" in s["title"], "M, A: root motion, layer")
+        _key(env, wid, "m", "a")
+        _wait(env, wid, lambda s: "root motion off" in s["title"] and "+lean" not in s["title"], "M, A again: off")
         # the status line is drawn inside the window: P saves what the window shows
         _key(env, wid, "p")
         img = _wait_file(tmp_path / "skelanim-view-001.png")
