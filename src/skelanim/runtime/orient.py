@@ -8,6 +8,9 @@ length so the pyramid keeps its proportions. The pyramid's X axis follows the jo
 axis projected off the bone, so the pyramid twists with the joint. A leaf gets a stub a quarter of
 its parent bone's length along the parent's direction; a lone root gets a stub of length
 ``leaf_length``.
+
+The other children of a branching joint get their own pyramids from :func:`branch_pairs` and
+:func:`segment_bones` (the renderer adds them); :func:`bone_pairs` lists every parent -> child bone.
 """
 from __future__ import annotations
 
