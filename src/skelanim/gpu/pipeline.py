@@ -218,7 +218,7 @@ def run_crowd(p: GpuPipeline, crowd, orient=True, skin=False):
     st = crowd.crossfade_state()
     if st is None:
         raise BackendError("the GPU pipeline evaluates a base clip and one cross-fade per character; "
-                           "crowds with user layers (additive, masked) run on --backend cpu")
+                           "crowds with user layers (additive, masked) or IK run on --backend cpu")
     clip_b, time_b, clip_a, time_a, factor, _ = st
     if (crowd.masks[crowd.mask_idx[np.arange(crowd.n), crowd.primary]] < 1).any():
         raise BackendError("the GPU pipeline has no joint masks; use --backend cpu")

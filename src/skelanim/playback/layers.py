@@ -112,6 +112,7 @@ class LayerStack:
         self._compressed = np.array([s is not d for s, d in zip(self.bank.sources, self.bank.clips)], bool)
         self._cursor = np.zeros((n, L), np.int64)
         self._buf = None
+        self._rig = None
         self._rest = Pose(skeleton.rest_translations, skeleton.rest_rotations, skeleton.rest_scales)
         # each character's world transform (root motion): yaw about up, complex horizontal position
         self.world_yaw = np.zeros(n, np.float64)
@@ -468,21 +469,32 @@ class LayerStack:
         from .animator import Frame
         buf = self._buffers()
         pose = self.sample_pose()
-        world = pose_to_world(self.skeleton, pose, out=buf["world"])
-        root = None
-        if self.root_motion == "apply":          # place every character at its world transform
-            root = self.root_transform
+        root = self.root_transform if self.root_motion == "apply" else None
+        if self._rig is not None and self._rig.active():      # IK after the pose, before skinning
+            world = buf["world"]
+            world[...] = self._rig.solve(pose, root, self.root_joint)
+        else:
+            world = pose_to_world(self.skeleton, pose, out=buf["world"])
+        if root is not None:                     # place every character at its world transform
             world[...] = np.matmul(root[:, None], world)
         return Frame(pose, world, skinning_matrices(self.skeleton, world, out=buf["skinning"]),
                      orient_bones(self.skeleton, world) if orient else None, root,
                      morph_weights=self.sample_morph_weights())
+
+    @property
+    def ik(self):
+        """The characters' IK jobs (:class:`~skelanim.playback.rig.IKRig`): two-bone, aim, feet."""
+        if self._rig is None:
+            from .rig import IKRig
+            self._rig = IKRig(self.skeleton, self.n)
+        return self._rig
 
     # ------------------------------------------------------------------ the two-layer view
     def crossfade_state(self):
         """(clip_b, time_b, clip_a, time_a, factor) per character: the base clip, the clip faded
         from (-1 when none) and the blend factor, for paths that know one cross-fade (the GPU)."""
         users = (self.role == USER) & (self.clip_ids >= 0)
-        if users.any():
+        if users.any() or (self._rig is not None and self._rig.active()):
             return None
         r = np.arange(self.n)
         times = self.layer_times()

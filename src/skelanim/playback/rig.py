@@ -1,0 +1,157 @@
+"""IK jobs of a layer stack, run after the blended pose and before skinning (batched over N).
+
+``IKRig`` holds two-bone and aim jobs with per-character targets, poles and weights in *world*
+space (the character's root-motion transform is undone first), and the feet-on-ground example:
+:meth:`IKRig.plant_feet` keeps each foot on a ground height field (ground alignment: the body is
+lowered to the lower foot's ground, each leg's two-bone IK puts its foot on its own) and locks a
+foot in the world while it is in contact (foot locking: no sliding during the stance).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import DataError
+from ..runtime import Pose, pose_to_world
+from ..runtime.ik import two_bone_ik, aim_ik, apply_corrections
+
+
+def _joint(skeleton, j):
+    return skeleton.index(j) if isinstance(j, str) else int(j)
+
+
+class IKRig:
+    def __init__(self, skeleton, n):
+        self.skeleton, self.n = skeleton, n
+        self.jobs = []
+        self.enabled = True
+        self.feet = None
+
+    # -- jobs
+    def add_two_bone(self, start, mid, end, target=None, pole=(0.0, 0.0, 1.0), weight=1.0, soft=1.0) -> int:
+        """A two-bone job (joint names or indices); target / pole (N, 3) or (3,) in world space."""
+        sk = self.skeleton
+        self.jobs.append({"kind": "two_bone", "joints": (_joint(sk, start), _joint(sk, mid), _joint(sk, end)),
+                          "target": None if target is None else np.broadcast_to(np.asarray(target, np.float64), (self.n, 3)).copy(),
+                          "pole": np.broadcast_to(np.asarray(pole, np.float64), (self.n, 3)).copy(),
+                          "weight": np.broadcast_to(np.asarray(weight, np.float64), (self.n,)).copy(), "soft": soft,
+                          "on": True})
+        return len(self.jobs) - 1
+
+    def add_aim(self, chain, weights=None, target=None, forward=(0.0, 0.0, 1.0), up=(0.0, 1.0, 0.0),
+                pole=(0.0, 1.0, 0.0), weight=1.0) -> int:
+        """An aim (look-at) job over ``chain`` (base → tip joint names), per-joint ``weights`` (K,)
+        (default: rising to 1 at the tip); forward / up are the tip's local axes."""
+        sk = self.skeleton
+        js = [_joint(sk, j) for j in chain]
+        w = np.linspace(1.0 / len(js), 1.0, len(js)) if weights is None else np.asarray(weights, np.float64)
+        if w.shape != (len(js),):
+            raise DataError(f"aim chain of {len(js)} joints needs {len(js)} weights, got {w.shape}")
+        self.jobs.append({"kind": "aim", "joints": tuple(js), "chain_weights": w,
+                          "target": None if target is None else np.broadcast_to(np.asarray(target, np.float64), (self.n, 3)).copy(),
+                          "forward": np.asarray(forward, np.float64), "up": np.asarray(up, np.float64),
+                          "pole": np.asarray(pole, np.float64),
+                          "weight": np.broadcast_to(np.asarray(weight, np.float64), (self.n,)).copy(), "on": True})
+        return len(self.jobs) - 1
+
+    def set(self, job, target=None, weight=None, pole=None, on=None):
+        j = self.jobs[job]
+        if target is not None:
+            j["target"] = np.broadcast_to(np.asarray(target, np.float64), (self.n, 3)).copy()
+        if weight is not None:
+            j["weight"] = np.broadcast_to(np.asarray(weight, np.float64), (self.n,)).copy()
+        if pole is not None:
+            j["pole"] = np.broadcast_to(np.asarray(pole, np.float64), (self.n, 3)).copy()
+        if on is not None:
+            j["on"] = bool(on)
+
+    def plant_feet(self, legs, ground=None, lock=True, contact=None, forward=(0.0, 0.0, 1.0), up="Y"):
+        """Feet on the ground: ``legs`` = [(hip, knee, ankle), ...]; ``ground(x, z) -> height`` (world,
+        arrays; default flat 0); ``lock`` holds a foot's world position while its animated height is
+        under ``contact`` (default: the rest pose's ankle height + 3 % of the skeleton's size)."""
+        sk = self.skeleton
+        ids = [self.add_two_bone(*leg, pole=forward) for leg in legs]
+        ankles = [self.jobs[i]["joints"][2] for i in ids]
+        u = 2 if str(up).upper() == "Z" else 1
+        rest = sk.rest_world()
+        h0 = np.array([rest[a, u, 3] for a in ankles], np.float64)
+        c = h0 + 0.03 * sk.height() if contact is None else np.broadcast_to(np.asarray(contact, np.float64), h0.shape)
+        self.feet = {"jobs": ids, "ankles": ankles, "ground": ground, "lock": lock, "contact": c, "up": u,
+                     "locked": np.zeros((self.n, len(ids)), bool), "where": np.zeros((self.n, len(ids), 3))}
+        return ids
+
+    # -- evaluation
+    def active(self):
+        return self.enabled and any(j["on"] for j in self.jobs)
+
+    def solve(self, pose: Pose, root=None, root_joint=0):
+        """Apply every job to ``pose`` (N, J) in place; ``root`` (N, 4, 4) the characters' world
+        transforms (targets are in world space). Returns the model-space world matrices."""
+        sk = self.skeleton
+        inv = None if root is None else np.linalg.inv(root.astype(np.float64))
+
+        def to_model(p):
+            if inv is None:
+                return p
+            return np.einsum("nij,nj->ni", inv[:, :3, :3], p) + inv[:, :3, 3]
+
+        def dir_model(v):
+            return v if inv is None else np.einsum("nij,nj->ni", inv[:, :3, :3], v)
+
+        world = pose_to_world(sk, pose)
+        if self.feet is not None:
+            self._feet_targets(pose, world, root, to_model, root_joint)
+            world = pose_to_world(sk, pose)
+        for j in self.jobs:
+            if not j["on"] or j["target"] is None:
+                continue
+            tgt = to_model(j["target"])
+            if j["kind"] == "two_bone":
+                s, m, e = j["joints"]
+                ks, km, _ = two_bone_ik(world, s, m, e, tgt, dir_model(j["pole"]), j["weight"], j["soft"])
+                apply_corrections(pose.rotations, s, ks)
+                apply_corrections(pose.rotations, m, km)
+                world = pose_to_world(sk, pose)
+            else:
+                js, cw = j["joints"], j["chain_weights"]
+                tip = js[-1]
+                pole = dir_model(np.broadcast_to(j["pole"], (self.n, 3)))
+                for k, jk in enumerate(js):
+                    if k < len(js) - 1:          # turn the tip's aim ray about this joint
+                        from ..math import mat3_to_quat, qrotate
+                        m3 = world[:, tip, :3, :3].astype(np.float64)
+                        q = mat3_to_quat(m3 / np.linalg.norm(m3, axis=-2, keepdims=True))
+                        f = qrotate(q, np.broadcast_to(j["forward"], (self.n, 3)))
+                        corr = aim_ik(world, jk, tgt, weight=cw[k] * j["weight"], pole=None,
+                                      aim_from=world[:, tip, :3, 3].astype(np.float64), aim_dir=f)
+                    else:
+                        corr = aim_ik(world, jk, tgt, j["forward"], j["up"], pole, weight=cw[k] * j["weight"])
+                    apply_corrections(pose.rotations, jk, corr)
+                    world = pose_to_world(sk, pose)
+        return world
+
+    def _feet_targets(self, pose, world, root, to_model, root_joint):
+        f = self.feet
+        u = f["up"]
+        N = self.n
+        ank = np.stack([world[:, a, :3, 3] for a in f["ankles"]], 1).astype(np.float64)    # (N, K, 3) model
+        anim_h = ank[..., u]
+        if root is not None:
+            ank_w = np.einsum("nij,nkj->nki", root[:, :3, :3].astype(np.float64), ank) + root[:, None, :3, 3]
+        else:
+            ank_w = ank.copy()
+        horiz = [i for i in range(3) if i != u]
+        tw = ank_w.copy()
+        contact = anim_h < f["contact"][None]
+        if f["lock"]:                       # a foot in contact stays where it touched down
+            start = contact & ~f["locked"]
+            f["where"][start] = tw[start]
+            f["locked"] = contact
+            tw = np.where(f["locked"][..., None], f["where"], tw)
+        # each foot at its animated height above the ground under its target
+        g = np.zeros(anim_h.shape) if f["ground"] is None else np.asarray(
+            f["ground"](tw[..., horiz[0]], tw[..., horiz[1]]), np.float64)
+        tw[..., u] = anim_h + g
+        # ground alignment: the body goes down (or up) to the lower foot's ground
+        pose.translations[:, root_joint, u] += g.min(1).astype(np.float32)
+        for k, job in enumerate(f["jobs"]):
+            self.jobs[job]["target"] = tw[:, k]
