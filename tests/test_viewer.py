@@ -159,6 +159,10 @@ def test_viewer_reacts_to_keys(display, tmp_path):
         _wait(env, wid, lambda s: "root motion on" in s["title"] and "+lean" in s["title"], "M, A: root motion, layer")
         _key(env, wid, "m", "a")
         _wait(env, wid, lambda s: "root motion off" in s["title"] and "+lean" not in s["title"], "M, A again: off")
+        _key(env, wid, "i")
+        _wait(env, wid, lambda s: "| IK" in s["title"], "I: IK on")
+        _key(env, wid, "i")
+        _wait(env, wid, lambda s: "| IK" not in s["title"], "I: IK off")
         # the status line is drawn inside the window: P saves what the window shows
         _key(env, wid, "p")
         img = _wait_file(tmp_path / "skelanim-view-001.png")

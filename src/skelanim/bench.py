@@ -113,6 +113,7 @@ def run(backend="cpu", quick=False):
         rows += cpu_rows(sk67, synthetic_clips(sk67), ns, "synthetic-67")
         rows += key_search_rows(sk67, ns)
         rows += compressed_rows(ch, ns)
+        rows += layer_rows(ch, ns)
         rows += io_rows(quick)
         rows += dataset_fk_rows(quick)
     if backend in ("gpu", "all"):
@@ -140,6 +141,40 @@ def key_search_rows(sk, ns, frames=240):
             r["skeleton"] = "synthetic-67"
             r["keys"] = frames
             rows.append(r)
+    return rows
+
+
+def layer_rows(asset, ns):
+    """The layer model on the built-in character: ``crowd_update_additive`` (walk + an additive
+    spine-sway layer at weight 0.5), ``crowd_update_ik`` (both feet planted by two-bone IK with foot
+    locking, plus a spine2 → neck → head look-at), and ``ik_two_bone`` / ``ik_aim`` alone (one leg,
+    one head; world matrices in, local corrections out)."""
+    from .builtin import lean_clip
+    from .runtime.additive import make_additive
+    from .runtime.ik import two_bone_ik, aim_ik
+    sk = asset.skeleton
+    lean = make_additive(lean_clip(sk), name="lean")
+    clips = list(asset.clips) + [lean]
+    walk = asset.clips.index(asset.clip("walk"))
+    J = sk.num_joints
+    rows = []
+    for n in ns:
+        t = np.random.default_rng(n).uniform(0, 1, n)
+        add = Crowd(sk, clips, n, clip=walk, time=t)
+        add.add_layer("lean", mode="additive", weight=0.5, time=t)
+        rows.append(_row("crowd_update_additive", "cpu", n, J, 0, _best(lambda: add.update(1 / 60))))
+        ik = Crowd(sk, asset.clips, n, clip=walk, time=t)
+        ik.ik.plant_feet([("thigh_l", "shin_l", "foot_l"), ("thigh_r", "shin_r", "foot_r")])
+        look = ik.ik.add_aim(["spine2", "neck", "head"], [0.2, 0.4, 1.0])
+        ik.ik.set(look, target=np.tile([0.5, 1.6, 2.0], (n, 1)))
+        rows.append(_row("crowd_update_ik", "cpu", n, J, 0, _best(lambda: ik.update(1 / 60))))
+        w = ik.update(1 / 60).world.copy()
+        tgt = w[:, sk.index("foot_l"), :3, 3] + [0.0, 0.05, 0.05]
+        ids = [sk.index(x) for x in ("thigh_l", "shin_l", "foot_l")]
+        rows.append(_row("ik_two_bone", "cpu", n, J, 0, _best(lambda: two_bone_ik(w, *ids, tgt, (0, 0, 1.0)))))
+        rows.append(_row("ik_aim", "cpu", n, J, 0, _best(lambda: aim_ik(w, sk.index("head"), tgt))))
+    for r in rows:
+        r["skeleton"] = "builtin"
     return rows
 
 

@@ -12,6 +12,7 @@ import numpy as np
 
 from ..errors import DataError
 from ..runtime import Pose, pose_to_world
+from ..math import mat3_to_quat, qrotate
 from ..runtime.ik import two_bone_ik, aim_ik, apply_corrections
 
 
@@ -64,10 +65,12 @@ class IKRig:
         if on is not None:
             j["on"] = bool(on)
 
-    def plant_feet(self, legs, ground=None, lock=True, contact=None, forward=(0.0, 0.0, 1.0), up="Y"):
+    def plant_feet(self, legs, ground=None, lock=True, contact=None, forward=(0.0, 0.0, 1.0), up="Y",
+                   max_slip=None):
         """Feet on the ground: ``legs`` = [(hip, knee, ankle), ...]; ``ground(x, z) -> height`` (world,
         arrays; default flat 0); ``lock`` holds a foot's world position while its animated height is
-        under ``contact`` (default: the rest pose's ankle height + 3 % of the skeleton's size)."""
+        under ``contact`` (default: the rest pose's ankle height + 3 % of the skeleton's size) and the
+        animated foot stays within ``max_slip`` of it (default 10 % of the size; beyond, it re-plants)."""
         sk = self.skeleton
         ids = [self.add_two_bone(*leg, pole=forward) for leg in legs]
         ankles = [self.jobs[i]["joints"][2] for i in ids]
@@ -76,7 +79,8 @@ class IKRig:
         h0 = np.array([rest[a, u, 3] for a in ankles], np.float64)
         c = h0 + 0.03 * sk.height() if contact is None else np.broadcast_to(np.asarray(contact, np.float64), h0.shape)
         self.feet = {"jobs": ids, "ankles": ankles, "ground": ground, "lock": lock, "contact": c, "up": u,
-                     "locked": np.zeros((self.n, len(ids)), bool), "where": np.zeros((self.n, len(ids), 3))}
+                     "locked": np.zeros((self.n, len(ids)), bool), "where": np.zeros((self.n, len(ids), 3)),
+                     "max_slip": 0.1 * sk.height() if max_slip is None else float(max_slip)}
         return ids
 
     # -- evaluation
@@ -101,32 +105,34 @@ class IKRig:
         if self.feet is not None:
             self._feet_targets(pose, world, root, to_model, root_joint)
             world = pose_to_world(sk, pose)
+        # two-bone jobs (disjoint chains, e.g. the legs) from one set of world matrices, then one
+        # recompute; aim chains after them, joint by joint
+        legs = [j for j in self.jobs if j["on"] and j["target"] is not None and j["kind"] == "two_bone"]
+        for j in legs:
+            s, m, e = j["joints"]
+            ks, km, _ = two_bone_ik(world, s, m, e, to_model(j["target"]), dir_model(j["pole"]), j["weight"], j["soft"])
+            apply_corrections(pose.rotations, s, ks)
+            apply_corrections(pose.rotations, m, km)
+        if legs:
+            world = pose_to_world(sk, pose)
         for j in self.jobs:
-            if not j["on"] or j["target"] is None:
+            if not j["on"] or j["target"] is None or j["kind"] == "two_bone":
                 continue
             tgt = to_model(j["target"])
-            if j["kind"] == "two_bone":
-                s, m, e = j["joints"]
-                ks, km, _ = two_bone_ik(world, s, m, e, tgt, dir_model(j["pole"]), j["weight"], j["soft"])
-                apply_corrections(pose.rotations, s, ks)
-                apply_corrections(pose.rotations, m, km)
+            js, cw = j["joints"], j["chain_weights"]
+            tip = js[-1]
+            pole = dir_model(np.broadcast_to(j["pole"], (self.n, 3)))
+            for k, jk in enumerate(js):
+                if k < len(js) - 1:          # turn the tip's aim ray about this joint
+                    m3 = world[:, tip, :3, :3].astype(np.float64)
+                    q = mat3_to_quat(m3 / np.linalg.norm(m3, axis=-2, keepdims=True))
+                    f = qrotate(q, np.broadcast_to(j["forward"], (self.n, 3)))
+                    corr = aim_ik(world, jk, tgt, weight=cw[k] * j["weight"], pole=None,
+                                  aim_from=world[:, tip, :3, 3].astype(np.float64), aim_dir=f)
+                else:
+                    corr = aim_ik(world, jk, tgt, j["forward"], j["up"], pole, weight=cw[k] * j["weight"])
+                apply_corrections(pose.rotations, jk, corr)
                 world = pose_to_world(sk, pose)
-            else:
-                js, cw = j["joints"], j["chain_weights"]
-                tip = js[-1]
-                pole = dir_model(np.broadcast_to(j["pole"], (self.n, 3)))
-                for k, jk in enumerate(js):
-                    if k < len(js) - 1:          # turn the tip's aim ray about this joint
-                        from ..math import mat3_to_quat, qrotate
-                        m3 = world[:, tip, :3, :3].astype(np.float64)
-                        q = mat3_to_quat(m3 / np.linalg.norm(m3, axis=-2, keepdims=True))
-                        f = qrotate(q, np.broadcast_to(j["forward"], (self.n, 3)))
-                        corr = aim_ik(world, jk, tgt, weight=cw[k] * j["weight"], pole=None,
-                                      aim_from=world[:, tip, :3, 3].astype(np.float64), aim_dir=f)
-                    else:
-                        corr = aim_ik(world, jk, tgt, j["forward"], j["up"], pole, weight=cw[k] * j["weight"])
-                    apply_corrections(pose.rotations, jk, corr)
-                    world = pose_to_world(sk, pose)
         return world
 
     def _feet_targets(self, pose, world, root, to_model, root_joint):
@@ -143,7 +149,8 @@ class IKRig:
         tw = ank_w.copy()
         contact = anim_h < f["contact"][None]
         if f["lock"]:                       # a foot in contact stays where it touched down
-            start = contact & ~f["locked"]
+            slip = np.linalg.norm((f["where"] - tw)[..., horiz], axis=-1) > f["max_slip"]
+            start = contact & (~f["locked"] | slip)
             f["where"][start] = tw[start]
             f["locked"] = contact
             tw = np.where(f["locked"][..., None], f["where"], tw)
@@ -155,3 +162,31 @@ class IKRig:
         pose.translations[:, root_joint, u] += g.min(1).astype(np.float32)
         for k, job in enumerate(f["jobs"]):
             self.jobs[job]["target"] = tw[:, k]
+
+
+_LEGS = [("thigh_{s}", "shin_{s}", "foot_{s}"), ("{S}UpLeg", "{S}Leg", "{S}Foot"),
+         ("{S}Thigh", "{S}Calf", "{S}Foot"), ("{S}_UpperLeg", "{S}_LowerLeg", "{S}_Foot")]
+_LOOK = [("spine2", "neck", "head"), ("Spine1", "Neck", "Head"), ("Spine", "Neck", "Head"), ("Chest", "Neck", "Head")]
+
+
+def find_legs_and_head(skeleton):
+    """Leg chains [(hip, knee, ankle), ...] and a look-at chain by common naming conventions
+    (built-in, Mixamo / CMU BVH, ...): (legs or None, chain or None)."""
+    names = set(skeleton.names)
+    lower = {n.lower(): n for n in skeleton.names}
+
+    def get(n):
+        return n if n in names else lower.get(n.lower())
+    legs = None
+    for pat in _LEGS:
+        cand = [tuple(get(p.format(s=s, S=S)) for p in pat) for s, S in (("l", "Left"), ("r", "Right"))]
+        if all(all(c) for c in cand):
+            legs = cand
+            break
+    look = None
+    for pat in _LOOK:
+        c = tuple(get(p) for p in pat)
+        if all(c):
+            look = c
+            break
+    return legs, look

@@ -189,4 +189,13 @@ def demo_layers(asset):
         anim.remove_layer(slot["lean"], fade_out=0.5)
         return ("lean", None)
 
-    return [lean], [(2.5, lean_on), (6.5, lean_off)], ["an additive lean layer (2.5-7 s)"]
+    def ik_on(anim):
+        rig = anim.stack.ik
+        rig.plant_feet([("thigh_l", "shin_l", "foot_l"), ("thigh_r", "shin_r", "foot_r")])
+        look = rig.add_aim(["spine2", "neck", "head"], [0.2, 0.4, 1.0])
+        rt = anim.stack.root_transform[0].astype(np.float64)         # a point ahead and to the left
+        rig.set(look, target=rt[:3, :3] @ np.array([1.6, 1.7, 2.5]) + rt[:3, 3])
+        return ("ik", "+ IK (feet planted, look-at)")
+
+    return ([lean], [(2.5, lean_on), (4.0, ik_on), (6.5, lean_off)],
+            ["an additive lean layer (2.5-7 s)", "IK from 4 s (feet planted with foot locking, the head looks at a point)"])

@@ -14,6 +14,7 @@ B                     show both / skin / bones
 arrows, mouse drag    orbit;  mouse wheel or PageUp / PageDown zoom
 M                     root motion on / off (the character walks on; the camera follows)
 A                     additive layer on / off (built-in: a spine sway; files: the first clip, additive)
+I                     IK on / off: feet planted (locked while in contact), the head looks at a moving target
 P                     save a screenshot (skelanim-view-NNN.png in the current folder)
 H                     help panel
 Esc, Q                quit
@@ -45,6 +46,7 @@ HELP = [   # key \t what it does
     "B\tboth / skin / bones",
     "M\troot motion on / off",
     "A\tadditive layer on / off",
+    "I\tIK: feet planted, look-at",
     "arrows, drag\torbit",
     "wheel, PgUp/PgDn\tzoom",
     "P\tscreenshot",
@@ -134,7 +136,21 @@ def view(a):
         from .commands import make_animator
         add_clip, add_label = additive_layer(asset)
         anim = make_animator(asset, root_motion=getattr(a, "root_motion", "keep") or "keep", extra_clips=[add_clip])
-        state = {"show": 0, "drag": None, "frozen": True, "help": False, "shot": False, "add": None}
+        state = {"show": 0, "drag": None, "frozen": True, "help": False, "shot": False, "add": None, "ik": False}
+        rig = {}
+
+        def ik_setup():
+            """Feet planted on the ground and a look-at job (once); False when no legs / head are found."""
+            if not rig:
+                from ..playback.rig import find_legs_and_head
+                legs, look = find_legs_and_head(asset.skeleton)
+                if legs is None and look is None:
+                    print("IK: no leg or head chain found by name", flush=True)
+                    return False
+                if legs is not None:
+                    anim.stack.ik.plant_feet(legs, up=r.up)
+                rig["look"] = anim.stack.ik.add_aim(look, [0.2, 0.4, 1.0]) if look is not None else None
+            return True
         follow = not getattr(a, "fixed_camera", False)
         loops = [LoopMode.REPEAT, LoopMode.ONCE, LoopMode.PING_PONG]
 
@@ -168,6 +184,9 @@ def view(a):
                 state["show"] = (state["show"] + 1) % 3
             elif key == glfw.KEY_M:
                 anim.set_root_motion("keep" if anim.root_motion == "apply" else "apply")
+            elif key == glfw.KEY_I:
+                state["ik"] = not state["ik"] and ik_setup()
+                anim.stack.ik.enabled = bool(state["ik"])
             elif key == glfw.KEY_A:
                 if state["add"] is None:
                     state["add"] = anim.add_layer(add_clip.name, mode="additive", fade_in=0.3)
@@ -213,12 +232,20 @@ def view(a):
         while not glfw.window_should_close(win):
             now = time.perf_counter()
             dt, last = min(now - last, 0.1), now
+            if state["ik"] and rig.get("look") is not None:        # a target circling in front of the head
+                tt = time.perf_counter()
+                rt = anim.stack.root_transform[0].astype(np.float64)
+                h = r.camera.hi - r.camera.lo
+                size = float(np.max(h))
+                local = np.array([np.sin(tt) * 0.6 * size, 0.85 * size, 0.8 * size]) if r.up == "Y" else \
+                    np.array([np.sin(tt) * 0.6 * size, -0.8 * size, 0.85 * size])
+                anim.stack.ik.set(rig["look"], target=rt[:3, :3] @ local + rt[:3, 3])
             fr = anim.update(dt)
             if fr.root is not None and follow:
                 r.follow(fr.root[0])
             elif fr.root is None:
                 r.follow(np.eye(4))
-            extras = [add_label] if state["add"] is not None else []
+            extras = ([add_label] if state["add"] is not None else []) + (["IK"] if state["ik"] else [])
             fw, fh = glfw.get_framebuffer_size(win)
             vp = (max(fw, 1), max(fh, 1))
             ctx.screen.use()

@@ -99,7 +99,9 @@ def two_bone_ik(world, start: int, mid: int, end: int, target, pole, weight=1.0,
     # soften the reach near full extension (ozz IKTwoBoneJob soft ratio)
     ds = soft * da
     span = np.maximum(da - ds, _EPS)
-    soft_d = np.where((soft < 1) & (d > ds), ds + (da - ds) * (1 - np.exp(-(d - ds) / span)), d)
+    on = (soft < 1) & (d > ds)
+    x = np.where(on, (d - ds) / span, 0.0)
+    soft_d = np.where(on, ds + (da - ds) * (1 - np.exp(-x)), d)
     lo, hi = np.abs(a - b) + 1e-7 * da, da * (1 - 1e-9)
     reached = (d >= np.abs(a - b) - 1e-6 * da) & (d <= da + 1e-6 * da)
     dd = np.clip(soft_d, lo, hi)
