@@ -175,15 +175,18 @@ def test_feet_follow_a_slope_and_lock_during_contact(builtin):
     plain.stack.place(position=(0.5, 0, 0))
     anim.stack.ik.plant_feet([("thigh_l", "shin_l", "foot_l"), ("thigh_r", "shin_r", "foot_r")], ground=slope)
     j = sk.index("foot_l")
-    locked_at, drift = None, []
+    feet = anim.stack.ik.feet
+    drift, held, run, last = [], [], 0, None
     for _ in range(40):
         f, g = anim.update(1 / 30), plain.update(1 / 30)
         p, q = f.world[0, j, :3, 3], g.world[0, j, :3, 3]
         assert p[1] == pytest.approx(q[1] + slope(p[0], p[2]), abs=2e-3)
-        if anim.stack.ik.feet["locked"][0, 0]:
-            if locked_at is None:
-                locked_at = p[[0, 2]].copy()
-            drift.append(np.linalg.norm(p[[0, 2]] - locked_at))
+        if feet["locked"][0, 0]:
+            w = feet["where"][0, 0, [0, 2]].copy()
+            drift.append(np.linalg.norm(p[[0, 2]] - w))      # the ankle is where it was planted
+            run = run + 1 if last is not None and np.allclose(w, last) else 1
+            last = w
+            held.append(run)
         else:
-            locked_at = None
-    assert len(drift) > 5 and max(drift) < 1e-3
+            last = None
+    assert max(held) >= 5 and max(drift) < 1e-3          # held still for several frames
