@@ -326,6 +326,15 @@ def test_morph_targets_and_animated_weights(tmp_path, interp):
     # the sparse target moved exactly its three vertices
     d = a.meshes[0].morph_targets[1]
     assert set(np.nonzero(np.abs(d).sum(1))[0]) == {1, 4, 7}
+    # and the runtime's own morph + skinning (bake) shows the same vertices as the reference
+    ref = GltfReference(p)
+    taus = np.array([0.0, 0.21, 0.5, 0.83, 1.0])
+    baked = bake(a, clip="morph", times=taus)
+    node = a.meta["source_meshes"][0][0]
+    for k, tau in enumerate(taus):
+        state = ref.world_matrices(0, tau)
+        rv = np.concatenate([ref.vertices(0, tau, node, pi, state=state) for pi in (0, 1)])
+        assert np.abs(baked["skinned"][k] - rv).max() < VERTEX_TOL * a.meshes[0].bbox_diagonal(), tau
 
 
 def test_two_skins_each_with_its_own_joints_and_binds(tmp_path):
