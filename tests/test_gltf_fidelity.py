@@ -498,3 +498,20 @@ def test_sampler_count_errors_are_clear(tmp_path):
         g.doc["animations"][0]["samplers"][0]["interpolation"] = "BEZIER"
     with pytest.raises(ImporterError, match="unknown interpolation 'BEZIER'"):
         load(_bad(tmp_path, unknown))
+
+
+def test_texture_transform_from_the_extension_readme(tmp_path):
+    """KHR_texture_transform's own example: offset [0, 1], rotation pi/2, scale [0.5, 0.5] "utilizes
+    only the lower left quadrant of the source image, rotated clockwise 90 degrees" (UV origin at the
+    top-left): the unit square's corners land on that quadrant's corners."""
+    g = GltfBuilder()
+    P = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], np.float32)
+    uv = np.array([[0, 0], [1, 0], [0, 1], [1, 1]], np.float32)
+    prim = {"attributes": {"POSITION": g.accessor(P), "TEXCOORD_1": g.accessor(uv)},
+            "indices": g.accessor(np.array([0, 1, 2, 1, 3, 2], np.uint16), 5123), "material": 0}
+    g.doc["materials"] = [{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0, "texCoord": 1, "extensions": {
+        "KHR_texture_transform": {"offset": [0, 1], "rotation": 1.57079632679, "scale": [0.5, 0.5]}}}}}]
+    g.doc["extensionsUsed"] = g.doc["extensionsRequired"] = ["KHR_texture_transform"]
+    g.node(name="quad", mesh=g.mesh([prim]))
+    a = load(g.save(tmp_path / "tt.gltf"))
+    np.testing.assert_allclose(a.meshes[0].uvs, [[0, 1], [0, 0.5], [0.5, 1], [0.5, 0.5]], atol=1e-6)

@@ -20,7 +20,8 @@ matrices are scene-space, as glTF skinning defines them). Node ``matrix`` or TRS
 - **Morph targets**: POSITION / NORMAL deltas (sparse too), default weights (node, then mesh),
   ``extras.targetNames``, and animated ``weights`` channels into ``Clip.morph_weights``.
 - **Extensions**: KHR_draco_mesh_compression (DracoPy), KHR_mesh_quantization,
-  KHR_texture_transform; any other *required* extension is refused.
+  KHR_texture_transform (``Mesh.uvs`` = the base colour texture's UV set, transformed); any other
+  *required* extension is refused.
 A file without animations is a static asset (no clips: commands use the rest pose).
 
 ``asset.meta`` keeps the links to the source: ``clip_starts`` (source time of each clip's 0),
@@ -276,7 +277,10 @@ def load_gltf(path, fps=None) -> Asset:
             if tris.size and (tris.min() < 0 or tris.max() >= V):
                 raise d.fail(f"{where}: index {int(tris.max())} out of range for {V} vertices")
             N = attr("NORMAL")
-            UV = attr("TEXCOORD_0")
+            uv_set, uv_xform = _base_color_uv(d, prim)
+            UV = attr(f"TEXCOORD_{uv_set}")
+            if UV is not None and uv_xform is not None:
+                UV = np.asarray(UV, np.float64) @ uv_xform[:, :2].T + uv_xform[:, 2]
             for nm, a in (("NORMAL", N), ("TEXCOORD_0", UV)):
                 if a is not None and len(a) != V:
                     raise d.fail(f"{where}: {nm} has {len(a)} elements for {V} vertices")
@@ -510,6 +514,35 @@ def _channels(d, an, label, node_joint, node_cols, tols):
             c.tol = tols.weights(node_cols[node]) if path == "weights" else tols.joint(target[1], path)
         out.append(c)
     return out
+
+
+def _base_color_uv(d, prim):
+    """(UV set, 2x3 transform or None) the base colour texture of ``prim`` is sampled with.
+
+    The set is the textureInfo's ``texCoord`` (default 0), overridden by its KHR_texture_transform
+    ``texCoord``; the transform is that extension's ``offset * rotation * scale`` (spec README: UV
+    (0, 0) is the image's top-left corner and a positive rotation turns the UVs counter-clockwise,
+    i.e. u' = cos*u + sin*v, v' = -sin*u + cos*v before the offset).
+    """
+    mi = prim.get("material")
+    mats = d.json.get("materials") or []
+    if not isinstance(mi, int) or not 0 <= mi < len(mats) or not isinstance(mats[mi], dict):
+        return 0, None
+    info = (mats[mi].get("pbrMetallicRoughness") or {}).get("baseColorTexture") or {}
+    uv_set = info.get("texCoord", 0)
+    tt = (info.get("extensions") or {}).get("KHR_texture_transform")
+    if not isinstance(tt, dict):
+        return (uv_set if isinstance(uv_set, int) else 0), None
+    uv_set = tt.get("texCoord", uv_set)
+    try:
+        ox, oy = (float(x) for x in tt.get("offset", (0.0, 0.0)))
+        sx, sy = (float(x) for x in tt.get("scale", (1.0, 1.0)))
+        r = float(tt.get("rotation", 0.0))
+    except (TypeError, ValueError):
+        raise d.fail(f"material {mi}: KHR_texture_transform offset / scale / rotation are not numbers") from None
+    c, sn = np.cos(r), np.sin(r)
+    m = np.array([[c * sx, sn * sy, ox], [-sn * sx, c * sy, oy]])
+    return (uv_set if isinstance(uv_set, int) else 0), m
 
 
 def _nominal_rate(times):

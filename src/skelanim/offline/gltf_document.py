@@ -28,8 +28,7 @@ _NORM = {np.int8: 127.0, np.uint8: 255.0, np.int16: 32767.0, np.uint16: 65535.0,
 #  - Draco-compressed primitives are decoded (DracoPy);
 #  - KHR_mesh_quantization only widens the accessor types allowed for attributes, which the
 #    accessor decoder reads generically (normalized or not) and node transforms dequantize;
-#  - KHR_texture_transform changes texture lookups only; skelanim's geometry and animation do not
-#    depend on it (textures, if a renderer reads them, are that renderer's concern).
+#  - KHR_texture_transform is applied to the UV set of the base colour texture (gltf._base_color_uv).
 SUPPORTED_REQUIRED_EXTENSIONS = ("KHR_draco_mesh_compression", "KHR_mesh_quantization", "KHR_texture_transform")
 
 _GLB_MAGIC = 0x46546C67
