@@ -3,6 +3,7 @@ joint world matrices at times off the file's frame grid, skinned / morphed verti
 three scale-inheritance modes in mixed hierarchies (synthesized from a feature file)."""
 import re
 import warnings
+import zlib
 
 import numpy as np
 import pytest
@@ -44,7 +45,7 @@ def sample_times(a, clip):
     d = clip.duration
     grid = np.arange(0, d + 1e-9, step)
     grid = grid[np.linspace(0, len(grid) - 1, min(len(grid), 5)).astype(int)]
-    rng = np.random.default_rng(abs(hash(clip.name)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(clip.name.encode()))
     return np.unique(np.r_[grid, rng.uniform(0, d, 3), 0.0, d])
 
 
@@ -269,3 +270,68 @@ def test_gpu_inheritance_matches_cpu():
     gp.finish()
     cpu = pose_to_world(sk, clip.sample(np.arange(F, dtype=np.float64), loop=False))
     assert np.abs(gp.read_world() - cpu).max() < 1e-4 * max(1.0, np.abs(cpu).max())
+
+
+# --------------------------------------------------------------------------- skin variants
+JOINT1, JOINT2, MESH_NODE = 2256094537568, 2256094532928, 2256094539888
+
+
+def skin_variant(tmp_path, name, unweighted=0, no_bind_pose=False, move_mesh=False, cluster_on_null=False,
+                 blended=False):
+    """The DQ feature file with: its first vertices taken out of every cluster, the BindPose object
+    removed, the mesh node moved after binding, joint2 made a plain (non-bone) node, or a
+    per-vertex blend of linear and DQ skinning (dq weights 0 .. 1 over the vertices)."""
+    txt = asset(SRC).read_text()
+    if unweighted:
+        def drop(m):
+            vals = m.group(2).split(",")[unweighted:]
+            return f"{m.group(1)}*{len(vals)} {{\n\t\t\ta: {','.join(vals)}"
+        txt = re.sub(r"(Indexes: |Weights: )\*44 \{\n\t\t\ta: ([^\n]*)", drop, txt)
+    if no_bind_pose:
+        i = txt.index('\tPose: 2256168414880')
+        e = txt.index("\n\t}\n", txt.index("NbPoseNodes", i)) + 4
+        while txt[e:].startswith("\t\t") or txt.count("{", i, e) != txt.count("}", i, e):
+            e = txt.index("\n\t}\n", e - 1) + 4
+        txt = txt[:i] + txt[e:]
+    if move_mesh:
+        txt = txt.replace('P: "Lcl Translation", "Lcl Translation", "", "AL7",0,0,0',
+                          'P: "Lcl Translation", "Lcl Translation", "", "AL7",0.7,-0.4,1.3', 1)
+    if cluster_on_null:
+        txt = txt.replace('C: "OO",2255454043840,2256094532928\n', "")     # joint2 loses its bone attribute
+    if blended:
+        b = np.linspace(0, 1, 44)
+        txt = txt.replace('SkinningType: "DualQuaternion"',
+                          'SkinningType: "Blend"\n\t\tIndexes: *44 {\n\t\t\ta: ' + ",".join(map(str, range(44)))
+                          + '\n\t\t}\n\t\tBlendWeights: *44 {\n\t\t\ta: '
+                          + ",".join(f"{x:.6f}" for x in b) + "\n\t\t}")
+    p = tmp_path / f"{name}.fbx"
+    p.write_text(txt)
+    return p
+
+
+SKIN_VARIANTS = {
+    "unweighted_moved": dict(unweighted=3, move_mesh=True),
+    "no_bind_pose_null_cluster": dict(no_bind_pose=True, cluster_on_null=True),
+    "blended": dict(blended=True),
+}
+
+
+@pytest.mark.parametrize("name", list(SKIN_VARIANTS))
+def test_skin_variants_match_ufbx(tmp_path, name):
+    p = skin_variant(tmp_path, name, **SKIN_VARIANTS[name])
+    a = load_fbx(p)
+    mesh, skin = a.meshes[0], a.skins[0]
+    opts = SKIN_VARIANTS[name]
+    if opts.get("unweighted"):
+        j = a.skeleton.index(mesh.name)                  # the mesh node became a joint
+        assert (skin.joints[:opts["unweighted"], 0] == j).all() and (skin.weights[:opts["unweighted"], 0] == 1).all()
+    if opts.get("cluster_on_null"):
+        assert "joint2" in a.skeleton.names and (skin.joints == a.skeleton.index("joint2")).any()
+    if opts.get("blended"):
+        assert skin.method == "blended" and np.ptp(skin.dq_weights) > 0.9
+    t = np.array([0.0, 2.5])
+    ref = reference_evaluate(p, 0, a.meta["clip_starts"][0] + t)
+    world = pose_to_world(a.skeleton, a.clips[0].sample(t, loop=False))
+    got = skin_mesh(skinning_matrices(a.skeleton, world), mesh.positions, skin)
+    e = np.abs(got - ref["skinned0"]).max() / mesh.bbox_diagonal()
+    assert e < SKIN_TOL, f"{name}: vertices off ufbx by {e:.2e} of the bbox diagonal"

@@ -408,11 +408,10 @@ def do_import(path, out, tol):
                 A[none] = rigid
             max_infl = max(max_infl, int((W > 0).sum(1).max(initial=0)))
             method = int(sd.skinning_method)
-            if method == 3:
-                dqv = np.array(keep(sd.dq_vertices), np.int64)
-                dqw_vals = np.array(keep(sd.dq_weights), np.float64)
-                if len(dqv):
-                    dqw[dqv] = dqw_vals
+            if method == 3:              # ufbx's per-vertex DQ share (SkinVertex.dq_weight)
+                sv = keep(list(sd.vertices))
+                if len(sv) == V:
+                    dqw[:] = [x.dq_weight for x in sv]
             elif method == 2:
                 dqw[:] = 1.0
         P = np.einsum("vij,vj->vi", A[:, :3, :3], verts) + A[:, :3, 3]
