@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from conftest import ASSETS, asset, gl_context
-from skelanim.io import load
 from skelanim.math import qnormalize
 from skelanim.offline.fbx import length_scale, load_fbx, reference_evaluate
 from skelanim.package.assets import load_package, save_package
@@ -26,15 +25,10 @@ SKIN_TOL = 1e-3         # of the mesh's bounding-box diagonal
 TRUNCATION_BOUND = 1e-2
 AXIS_REACH = 0.1
 
-_cache = {}
-
-
 def imported(rel):
-    if rel not in _cache:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            _cache[rel] = load(asset(rel))
-    return _cache[rel]
+    """The imported file, shared with test_importers (one import of each file per session)."""
+    from test_importers import loaded
+    return loaded(rel)
 
 
 def sample_times(a, clip):
