@@ -13,7 +13,7 @@ from gltf_build import GltfBuilder
 from gltf_reference import GltfReference
 from skelanim.bake import bake
 from skelanim.clip import ClipBank
-from skelanim.errors import ImporterError
+from skelanim.errors import ImporterError, SkelanimError
 from skelanim.io import load
 from skelanim.math import quat_from_axis_angle, trs_to_mat
 from skelanim.runtime import pose_to_world, skinning_matrices, skin_lbs
@@ -515,3 +515,11 @@ def test_texture_transform_from_the_extension_readme(tmp_path):
     g.node(name="quad", mesh=g.mesh([prim]))
     a = load(g.save(tmp_path / "tt.gltf"))
     np.testing.assert_allclose(a.meshes[0].uvs, [[0, 1], [0, 0.5], [0.5, 1], [0.5, 0.5]], atol=1e-6)
+
+
+def test_node_cycle_is_refused(tmp_path):
+    def cycle(g):
+        g.doc["nodes"][3].setdefault("children", []).append(1)     # tool -> arm1 -> arm2 -> tool
+        g.doc["nodes"][0]["children"].remove(1)
+    with pytest.raises(SkelanimError, match="cycle|two parents"):
+        load(_bad(tmp_path, cycle))

@@ -37,6 +37,7 @@ import numpy as np
 from ..asset import Asset, Mesh, Skin, top_k_influences
 from ..clip import Clip
 from ..math import mat_to_trs, qnormalize, trs_to_mat, invert_affine
+from ..errors import HierarchyError
 from ..skeleton import Skeleton
 from .gltf_document import GltfDocument
 from .gltf_sampling import Channel, clip_rows, evaluate, uniform_rate
@@ -563,6 +564,8 @@ def _topo(par):
         while k >= 0 and k not in done:
             chain.append(k)
             k = par[k]
+            if len(chain) > len(par):
+                raise HierarchyError("node hierarchy has a cycle")
         for c in reversed(chain):
             done.add(c)
             order.append(c)
