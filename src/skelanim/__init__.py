@@ -12,7 +12,10 @@ from .playback import Animator, Crowd, TimeController, LoopMode
 from .runtime import (Pose, blend2, blend_weighted, local_to_world, pose_to_world, orient_bones,
                       skinning_matrices, skin_lbs, skin_dqs)
 
+from .threads import set_threads, get_threads
+
 __version__ = "0.1.0"
 __all__ = ["SkelanimError", "Skeleton", "Clip", "ClipBank", "Asset", "Mesh", "Skin", "load",
            "Animator", "Crowd", "TimeController", "LoopMode", "Pose", "blend2", "blend_weighted",
-           "local_to_world", "pose_to_world", "orient_bones", "skinning_matrices", "skin_lbs", "skin_dqs"]
+           "local_to_world", "pose_to_world", "orient_bones", "skinning_matrices", "skin_lbs", "skin_dqs",
+           "set_threads", "get_threads"]

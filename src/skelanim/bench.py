@@ -20,6 +20,7 @@ from .runtime import sample_frames, blend2, pose_to_world, skinning_matrices, sk
 from .runtime.sampling import sample_blend_world
 from .playback import Crowd
 from .skeleton import Skeleton
+from .threads import get_threads, set_threads
 
 
 def synthetic_skeleton(J=67, seed=0):
@@ -54,11 +55,43 @@ def _best(fn, budget_s=0.25, min_reps=3, max_reps=2000):
     return min(times)
 
 
-def _row(stage, backend, n, J, V, sec):
+def _row(stage, backend, n, J, V, sec, threads=None):
     ms = sec * 1e3
     return {"stage": stage, "backend": backend, "characters": n, "joints": J, "vertices": V,
             "ms_per_frame": round(ms, 4), "ns_per_joint": round(sec * 1e9 / (n * J), 2) if J else None,
-            "ns_per_vertex": round(sec * 1e9 / (n * V), 2) if V else None}
+            "ns_per_vertex": round(sec * 1e9 / (n * V), 2) if V else None,
+            "threads": get_threads() if threads is None else threads}
+
+
+def _thread_counts():
+    """(1, all threads) — or (1,) on a one-core machine."""
+    from .threads import _cores
+    return (1,) if _cores() <= 1 else (1, _cores())
+
+
+def _interleaved(fn, counts, rounds=7, budget_s=0.3):
+    """Median seconds of fn at each thread count, the counts alternating call by call in one run
+    (so that load from other processes hits every count alike)."""
+    prev = get_threads()
+    try:
+        for c in counts:                       # warm up (JIT of the threaded and serial kernels)
+            set_threads(c)
+            fn()
+        times = {c: [] for c in counts}
+        t_end = time.perf_counter() + budget_s * len(counts)
+        while min(len(v) for v in times.values()) < rounds or (time.perf_counter() < t_end and len(times[counts[0]]) < 500):
+            for c in counts:
+                set_threads(c)
+                t0 = time.perf_counter()
+                fn()
+                times[c].append(time.perf_counter() - t0)
+    finally:
+        set_threads(prev)
+    return {c: float(np.median(v)) for c, v in times.items()}
+
+
+def _rows_threads(stage, n, J, V, fn, counts):
+    return [_row(stage, "cpu", n, J, V, sec, c) for c, sec in _interleaved(fn, counts).items()]
 
 
 def cpu_rows(sk, clips, ns, label, mesh=None, skin=None):
@@ -86,17 +119,21 @@ def cpu_rows(sk, clips, ns, label, mesh=None, skin=None):
         def frame():
             sample_blend_world(sk, bank, ca, cb, f, out_pose=out, out_world=world)
 
-        rows.append(_row("sample", "cpu", n, J, 0, _best(sample)))
-        rows.append(_row("blend", "cpu", n, J, 0, _best(lambda: blend2(A, B, f, out=out))))
-        rows.append(_row("local_to_world", "cpu", n, J, 0, _best(lambda: pose_to_world(sk, out, out=world))))
-        rows.append(_row("frame", "cpu", n, J, 0, _best(frame)))
+        counts = _thread_counts() if n >= 100 else (1,)
+        rows += _rows_threads("sample", n, J, 0, sample, counts)
+        rows += _rows_threads("blend", n, J, 0, lambda: blend2(A, B, f, out=out), counts)
+        rows += _rows_threads("blend_nlerp", n, J, 0, lambda: blend2(A, B, f, out=out, rotation="nlerp"), counts)
+        rows += _rows_threads("local_to_world", n, J, 0, lambda: pose_to_world(sk, out, out=world), counts)
+        rows += _rows_threads("frame", n, J, 0, frame, counts)
         crowd = Crowd(sk, clips, n, clip=np.arange(n) % len(clips), time=ta)
         crowd.crossfade_to(np.arange(n) % 2 == 0, duration=1e9)     # half the crowd stays mid-fade
-        rows.append(_row("crowd_update", "cpu", n, J, 0, _best(lambda: crowd.update(1 / 60))))
+        rows += _rows_threads("crowd_update", n, J, 0, lambda: crowd.update(1 / 60), counts)
         if mesh is not None and n <= 100:
             mats = skinning_matrices(sk, world)
-            rows.append(_row("skin", "cpu", n, J, mesh.num_vertices,
-                             _best(lambda: skin_lbs(mats, mesh.positions, skin.joints, skin.weights))))
+            sout = np.empty((n, mesh.num_vertices, 3), np.float32)
+            rows += _rows_threads("skin", n, J, mesh.num_vertices,
+                                  lambda: skin_lbs(mats, mesh.positions, skin.joints, skin.weights, out=sout),
+                                  _thread_counts())
     for r in rows:
         r["skeleton"] = label
     return rows
@@ -370,7 +407,7 @@ def machine() -> str:
 
 
 def format_table(rows) -> str:
-    cols = ["stage", "backend", "skeleton", "characters", "joints", "vertices", "ms_per_frame",
+    cols = ["stage", "backend", "skeleton", "characters", "joints", "vertices", "threads", "ms_per_frame",
             "ns_per_joint", "ns_per_vertex"]
     cells = [[("" if r.get(c) is None else str(r.get(c, ""))) for c in cols] for r in rows]
     w = [max(len(c), *(len(x[i]) for x in cells)) if cells else len(c) for i, c in enumerate(cols)]

@@ -24,7 +24,15 @@ def available() -> bool:
     return _mod is not None
 
 
+# kernels with a multi-threaded wrapper in _parallel_kernels (used when skelanim.threads > 1)
+_PARALLEL = frozenset({"sample", "blend", "blend_nlerp", "pose_to_world", "pose_to_world_inherit",
+                       "affine_mul", "blend_layers"})
+
+
 def __getattr__(name):
     if available():
+        if name in _PARALLEL:
+            from . import _parallel_kernels
+            return getattr(_parallel_kernels, name)
         return getattr(_mod, name)
     raise AttributeError(name)

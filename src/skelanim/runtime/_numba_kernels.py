@@ -97,6 +97,31 @@ def blend(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
                 bR[n, j, 0], bR[n, j, 1], bR[n, j, 2], bR[n, j, 3], a)
 
 
+@_jit
+def blend_nlerp(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
+    """As ``blend`` with normalized lerp for rotations (the shorter arc, then renormalized): no
+    polynomial, a little cheaper; the angle error it adds is documented in docs/performance.md."""
+    N, J = aT.shape[0], aT.shape[1]
+    for n in range(N):
+        a = f[n]
+        for j in range(J):
+            for c in range(3):
+                oT[n, j, c] = aT[n, j, c] + (bT[n, j, c] - aT[n, j, c]) * a
+                oS[n, j, c] = aS[n, j, c] + (bS[n, j, c] - aS[n, j, c]) * a
+            ax, ay, az, aw = aR[n, j, 0], aR[n, j, 1], aR[n, j, 2], aR[n, j, 3]
+            bx, by, bz, bw = bR[n, j, 0], bR[n, j, 1], bR[n, j, 2], bR[n, j, 3]
+            wb = a
+            if ax * bx + ay * by + az * bz + aw * bw < 0:
+                wb = -a
+            wa = ONE - a
+            x = wa * ax + wb * bx
+            y = wa * ay + wb * by
+            z = wa * az + wb * bz
+            w = wa * aw + wb * bw
+            inv = ONE / math.sqrt(x * x + y * y + z * z + w * w)
+            oR[n, j, 0], oR[n, j, 1], oR[n, j, 2], oR[n, j, 3] = x * inv, y * inv, z * inv, w * inv
+
+
 @_inline
 def _local3x4(T, R, S, n, j):
     """Rows of the local matrix T · R · S of joint j (3x3 part and translation)."""

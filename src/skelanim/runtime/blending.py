@@ -4,13 +4,19 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DataError
-from ..math import slerp, qnormalize, hemisphere_align
+from ..math import slerp, nlerp, qnormalize, hemisphere_align
 from .sampling import Pose
 from . import _kernels
 
 
-def blend2(a: Pose, b: Pose, factor, out=None, backend="auto") -> Pose:
-    """(1 - f) * A + f * B per character: lerp T and S (GLSL ``mix``), slerp R. factor: scalar or (N,)."""
+def blend2(a: Pose, b: Pose, factor, out=None, backend="auto", rotation="slerp") -> Pose:
+    """(1 - f) * A + f * B per character: lerp T and S (GLSL ``mix``), slerp R. factor: scalar or (N,).
+
+    ``rotation="nlerp"``: normalized lerp on the shorter arc instead of slerp (as ozz blends);
+    faster, with an angle error of at most 0.03° for keys 30° apart, 0.27° at 60°, 0.92° at 90°
+    (8.1° in the worst case, 180°): docs/performance.md."""
+    if rotation not in ("slerp", "nlerp"):
+        raise DataError(f"blend2: rotation must be 'slerp' or 'nlerp', got {rotation!r}")
     N = a.translations.shape[0]
     f = np.broadcast_to(np.asarray(factor, np.float32), (N,))
     if not np.isfinite(f).all():
@@ -18,12 +24,15 @@ def blend2(a: Pose, b: Pose, factor, out=None, backend="auto") -> Pose:
     if backend != "numpy" and _kernels.available():
         if out is None:
             out = Pose(np.empty_like(a.translations), np.empty_like(a.rotations), np.empty_like(a.scales))
-        _kernels.blend(*a, *b, np.ascontiguousarray(f), *out)
+        (_kernels.blend if rotation == "slerp" else _kernels.blend_nlerp)(*a, *b, np.ascontiguousarray(f), *out)
         return out
     fa = f[:, None, None]
     t = a.translations + (b.translations - a.translations) * fa
     s = a.scales + (b.scales - a.scales) * fa
-    r = slerp(a.rotations, b.rotations, fa)
+    if rotation == "slerp":
+        r = slerp(a.rotations, b.rotations, fa)
+    else:
+        r = nlerp(a.rotations, b.rotations, fa).astype(np.float32)
     if out is not None:
         for dst, src in zip(out, (t, r, s)):
             dst[...] = src

@@ -37,25 +37,54 @@ def _check_shapes(mats, positions, joints, weights):
                         f"weights (V, K); got {mats.shape}, {p}, {j}, {w}")
 
 
+def _assign(dst, src):
+    dst[...] = src
+    return dst
+
+
+def _skin_blocks(total):
+    """Blocks of the (character, vertex) range for the threaded kernel (0: one thread)."""
+    from .. import threads
+    t = threads.get_threads()
+    if t <= 1 or total < 4096:
+        return 0
+    return min(4 * t, total // 1024)
+
+
 def _check(mats, joints, weights):
     J = mats.shape[1]
     if joints.size and (joints.max() >= J or joints.min() < 0):
         raise DataError(f"skin joint index {int(joints.max())} out of range for {J} joints")
 
 
-def skin_lbs(mats, positions, joints, weights, normals=None, backend="auto"):
+def _out(out, shape, what):
+    if out is None:
+        return np.empty(shape, np.float32)
+    if not (isinstance(out, np.ndarray) and out.shape == shape and out.dtype == np.float32 and out.flags.c_contiguous
+            and out.flags.writeable):
+        raise DataError(f"skinning: {what} must be a writable C-contiguous float32 array of shape {shape}, got "
+                        f"{getattr(out, 'shape', None)} {getattr(out, 'dtype', type(out).__name__)}")
+    return out
+
+
+def skin_lbs(mats, positions, joints, weights, normals=None, backend="auto", out=None, out_normals=None):
     """Linear blend skinning of V vertices for N characters.
 
     mats (N, J, 4, 4) skinning matrices; positions (V, 3), or (N, V, 3) per character (morphed
     meshes, see ``runtime.morph``); joints (V, K) int; weights (V, K) normalized. Returns positions
     (N, V, 3) and, if given ((V, 3) or (N, V, 3)), normals (N, V, 3) (transformed by the blended
     matrix and renormalized: exact for rotation and uniform scale).
+
+    ``out`` / ``out_normals``: float32 (N, V, 3) arrays to write into (no allocation per frame).
+    The compiled kernel spreads characters × vertices over ``skelanim.threads`` threads.
     """
     mats = np.asarray(mats, np.float32)
     if mats.ndim != 4 and mats.ndim >= 3 and mats.shape[-2:] == (4, 4):     # any leading batch shape
         lead = mats.shape[:-3]
-        res = skin_lbs(flat(mats, 3), positions, joints, weights, normals, backend)
-        V = np.asarray(positions).shape[0]
+        V = np.asarray(positions).shape[-2]
+        flat_out = [None if o is None else _out(o, lead + (V, 3), name).reshape(-1, V, 3)
+                    for o, name in ((out, "out"), (out_normals, "out_normals"))]
+        res = skin_lbs(flat(mats, 3), positions, joints, weights, normals, backend, *flat_out)
         return tuple(r.reshape(lead + (V, 3)) for r in res) if normals is not None else res.reshape(lead + (V, 3))
     _check_shapes(mats, positions, joints, weights)
     positions = np.asarray(positions, np.float32)
@@ -67,14 +96,21 @@ def skin_lbs(mats, positions, joints, weights, normals=None, backend="auto"):
     if each and positions.shape[0] != N:
         raise DataError(f"per-character positions for {positions.shape[0]} characters, matrices for {N}")
     if backend != "numpy" and _kernels.available():
-        op = np.empty((N, V, 3), np.float32)
-        on = np.empty((N, V, 3), np.float32) if normals is not None else np.empty((1, 1, 3), np.float32)
+        op = _out(out, (N, V, 3), "out")
+        on = _out(out_normals, (N, V, 3), "out_normals") if normals is not None else np.empty((1, 1, 3), np.float32)
         nrm = np.asarray(normals, np.float32) if normals is not None else positions
         if each:
             nrm = np.broadcast_to(nrm, positions.shape)
-        kern = _kernels.skin_each if each else _kernels.skin
-        kern(np.ascontiguousarray(mats), np.ascontiguousarray(positions), np.ascontiguousarray(nrm),
-             np.ascontiguousarray(joints, np.int32), np.ascontiguousarray(weights), op, on, normals is not None)
+        args = (np.ascontiguousarray(mats), np.ascontiguousarray(positions), np.ascontiguousarray(nrm),
+                np.ascontiguousarray(joints, np.int32), np.ascontiguousarray(weights), op, on, normals is not None)
+        blocks = _skin_blocks(N * V)
+        if blocks:
+            from . import _parallel_kernels
+            p3 = args[1] if each else args[1][None]
+            n3 = args[2] if each else args[2][None]
+            _parallel_kernels.skin_lbs(args[0], p3, n3, *args[3:], int(each), blocks)
+        else:
+            (_kernels.skin_each if each else _kernels.skin)(*args)
         return (op, on) if normals is not None else op
     m34 = mats[:, :, :3, :]
     blended = np.zeros((N, V, 3, 4), np.float32)
@@ -82,10 +118,14 @@ def skin_lbs(mats, positions, joints, weights, normals=None, backend="auto"):
         blended += weights[None, :, k, None, None] * m34[:, joints[:, k]]
     pv = np.broadcast_to(positions, (N, V, 3))
     p = np.einsum("nvij,nvj->nvi", blended[..., :3], pv) + blended[..., 3]
+    if out is not None:
+        p = _assign(_out(out, (N, V, 3), "out"), p)
     if normals is None:
         return p
     nn = np.einsum("nvij,nvj->nvi", blended[..., :3], np.broadcast_to(np.asarray(normals, np.float32), (N, V, 3)))
     nn /= np.maximum(np.linalg.norm(nn, axis=-1, keepdims=True), 1e-20)
+    if out_normals is not None:
+        nn = _assign(_out(out_normals, (N, V, 3), "out_normals"), nn)
     return p, nn
 
 
@@ -100,11 +140,18 @@ def dual_quaternions(mats):
     return np.stack([qr, 0.5 * qmul(t, qr)], -2)
 
 
-def skin_dqs(mats, positions, joints, weights, normals=None):
+def skin_dqs(mats, positions, joints, weights, normals=None, out=None, out_normals=None):
     """Dual-quaternion skinning (Kavan et al.): no candy-wrapper collapse at twisted joints.
 
     positions / normals (V, 3) or per character (N, V, 3). Uses the rigid part of each skinning matrix (scale is ignored).
+    ``out`` / ``out_normals``: float32 (N, V, 3) arrays to write the result into.
     """
+    if out is not None or out_normals is not None:
+        res = skin_dqs(mats, positions, joints, weights, normals)
+        res = res if normals is not None else (res,)
+        done = tuple(_assign(_out(d, r.shape, name), r) if d is not None else r
+                     for d, r, name in zip((out, out_normals), res, ("out", "out_normals")))
+        return done if normals is not None else done[0]
     mats = np.asarray(mats, np.float64)
     if mats.ndim != 4 and mats.ndim >= 3 and mats.shape[-2:] == (4, 4):     # any leading batch shape
         lead = mats.shape[:-3]

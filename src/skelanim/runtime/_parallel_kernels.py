@@ -1,0 +1,197 @@
+"""Multi-threaded versions of the per-character kernels of ``_numba_kernels`` (see ``skelanim.threads``).
+
+Each wrapper splits the N characters of a call into contiguous blocks, one ``prange`` iteration per
+block, and runs the single-threaded kernel on each block's slices: the arithmetic per character is
+the very same code, so results match the one-thread path bit for bit. Skinning has its own kernel,
+split over characters × vertices (one character of 8,000 vertices still uses every core), with the
+zero-weight influences skipped as in the serial kernel.
+"""
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from . import _numba_kernels as _nk
+from .. import threads as _threads
+
+_par = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False, parallel=True)
+ONE = np.float32(1.0)
+_MIN_PER_THREAD = 8          # characters per thread below which one thread is faster (launch cost)
+
+
+def _blocks(N):
+    """Number of blocks for N characters (0: run the serial kernel)."""
+    t = _threads.get_threads()
+    if t <= 1 or N < 2 * _MIN_PER_THREAD:
+        return 0
+    return min(t, N // _MIN_PER_THREAD)
+
+
+@_par
+def _sample_par(T, R, S, f0, f1, alpha, oT, oR, oS, nb_):
+    N = f0.shape[0]
+    step = (N + nb_ - 1) // nb_
+    for b in nb.prange(nb_):
+        lo = b * step
+        hi = min(lo + step, N)
+        _nk.sample(T, R, S, f0[lo:hi], f1[lo:hi], alpha[lo:hi], oT[lo:hi], oR[lo:hi], oS[lo:hi])
+
+
+def sample(T, R, S, f0, f1, alpha, oT, oR, oS):
+    k = _blocks(f0.shape[0])
+    if k == 0:
+        return _nk.sample(T, R, S, f0, f1, alpha, oT, oR, oS)
+    _sample_par(T, R, S, f0, f1, alpha, oT, oR, oS, k)
+
+
+@_par
+def _blend_par(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nb_):
+    N = f.shape[0]
+    step = (N + nb_ - 1) // nb_
+    for b in nb.prange(nb_):
+        lo = b * step
+        hi = min(lo + step, N)
+        _nk.blend(aT[lo:hi], aR[lo:hi], aS[lo:hi], bT[lo:hi], bR[lo:hi], bS[lo:hi], f[lo:hi],
+                  oT[lo:hi], oR[lo:hi], oS[lo:hi])
+
+
+def blend(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
+    k = _blocks(f.shape[0])
+    if k == 0:
+        return _nk.blend(aT, aR, aS, bT, bR, bS, f, oT, oR, oS)
+    _blend_par(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, k)
+
+
+@_par
+def _blend_nlerp_par(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nb_):
+    N = f.shape[0]
+    step = (N + nb_ - 1) // nb_
+    for b in nb.prange(nb_):
+        lo = b * step
+        hi = min(lo + step, N)
+        _nk.blend_nlerp(aT[lo:hi], aR[lo:hi], aS[lo:hi], bT[lo:hi], bR[lo:hi], bS[lo:hi], f[lo:hi],
+                        oT[lo:hi], oR[lo:hi], oS[lo:hi])
+
+
+def blend_nlerp(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
+    k = _blocks(f.shape[0])
+    if k == 0:
+        return _nk.blend_nlerp(aT, aR, aS, bT, bR, bS, f, oT, oR, oS)
+    _blend_nlerp_par(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, k)
+
+
+@_par
+def _pose_to_world_par(T, R, S, parents, out, nb_):
+    N = T.shape[0]
+    step = (N + nb_ - 1) // nb_
+    for b in nb.prange(nb_):
+        lo = b * step
+        hi = min(lo + step, N)
+        _nk.pose_to_world(T[lo:hi], R[lo:hi], S[lo:hi], parents, out[lo:hi])
+
+
+def pose_to_world(T, R, S, parents, out):
+    k = _blocks(T.shape[0])
+    if k == 0:
+        return _nk.pose_to_world(T, R, S, parents, out)
+    _pose_to_world_par(T, R, S, parents, out, k)
+
+
+@_par
+def _pose_to_world_inherit_par(T, R, S, parents, mode, src, out, nb_):
+    N = T.shape[0]
+    step = (N + nb_ - 1) // nb_
+    for b in nb.prange(nb_):
+        lo = b * step
+        hi = min(lo + step, N)
+        _nk.pose_to_world_inherit(T[lo:hi], R[lo:hi], S[lo:hi], parents, mode, src, out[lo:hi])
+
+
+def pose_to_world_inherit(T, R, S, parents, mode, src, out):
+    k = _blocks(T.shape[0])
+    if k == 0:
+        return _nk.pose_to_world_inherit(T, R, S, parents, mode, src, out)
+    _pose_to_world_inherit_par(T, R, S, parents, mode, src, out, k)
+
+
+@_par
+def _affine_mul_par(world, inv_bind, out, nb_):
+    N = world.shape[0]
+    step = (N + nb_ - 1) // nb_
+    for b in nb.prange(nb_):
+        lo = b * step
+        hi = min(lo + step, N)
+        _nk.affine_mul(world[lo:hi], inv_bind, out[lo:hi])
+
+
+def affine_mul(world, inv_bind, out):
+    k = _blocks(world.shape[0])
+    if k == 0:
+        return _nk.affine_mul(world, inv_bind, out)
+    _affine_mul_par(world, inv_bind, out, k)
+
+
+@_par
+def _blend_layers_par(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS, threshold,
+                      oT, oR, oS, nb_):
+    N = rows.shape[0]
+    step = (N + nb_ - 1) // nb_
+    for b in nb.prange(nb_):
+        lo = b * step
+        hi = min(lo + step, N)
+        _nk.blend_layers(LT, LR, LS, rows[lo:hi], weights[lo:hi], masks, mask_idx[lo:hi], modes[lo:hi],
+                         restT, restR, restS, threshold, oT[lo:hi], oR[lo:hi], oS[lo:hi])
+
+
+def blend_layers(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS, threshold, oT, oR, oS):
+    k = _blocks(rows.shape[0])
+    if k == 0:
+        return _nk.blend_layers(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS, threshold,
+                                oT, oR, oS)
+    _blend_layers_par(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS, threshold,
+                      oT, oR, oS, k)
+
+
+@_par
+def skin_lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, each, nb_):
+    """LBS of N characters × V vertices split into nb_ blocks of the flattened (n, v) range.
+    pos, nrm (P, V, 3) with P = N (each = 1, per-character rest vertices) or P = 1 (each = 0)."""
+    N = mats.shape[0]
+    V = opos.shape[1]
+    K = joints.shape[1]
+    total = N * V
+    step = (total + nb_ - 1) // nb_
+    for b in nb.prange(nb_):
+        lo = b * step
+        hi = min(lo + step, total)
+        for i in range(lo, hi):
+            n = i // V
+            v = i - n * V
+            pn = n * each
+            b00 = b01 = b02 = b03 = b10 = b11 = b12 = b13 = b20 = b21 = b22 = b23 = np.float32(0.0)
+            for k in range(K):
+                w = weights[v, k]
+                if w == 0:
+                    continue
+                jj = joints[v, k]
+                b00 += w * mats[n, jj, 0, 0]; b01 += w * mats[n, jj, 0, 1]
+                b02 += w * mats[n, jj, 0, 2]; b03 += w * mats[n, jj, 0, 3]
+                b10 += w * mats[n, jj, 1, 0]; b11 += w * mats[n, jj, 1, 1]
+                b12 += w * mats[n, jj, 1, 2]; b13 += w * mats[n, jj, 1, 3]
+                b20 += w * mats[n, jj, 2, 0]; b21 += w * mats[n, jj, 2, 1]
+                b22 += w * mats[n, jj, 2, 2]; b23 += w * mats[n, jj, 2, 3]
+            px, py, pz = pos[pn, v, 0], pos[pn, v, 1], pos[pn, v, 2]
+            opos[n, v, 0] = b00 * px + b01 * py + b02 * pz + b03
+            opos[n, v, 1] = b10 * px + b11 * py + b12 * pz + b13
+            opos[n, v, 2] = b20 * px + b21 * py + b22 * pz + b23
+            if do_normals:
+                nx, ny, nz = nrm[pn, v, 0], nrm[pn, v, 1], nrm[pn, v, 2]
+                ox = b00 * nx + b01 * ny + b02 * nz
+                oy = b10 * nx + b11 * ny + b12 * nz
+                oz = b20 * nx + b21 * ny + b22 * nz
+                il = ONE / max(math.sqrt(ox * ox + oy * oy + oz * oz), np.float32(1e-20))
+                onrm[n, v, 0] = ox * il
+                onrm[n, v, 1] = oy * il
+                onrm[n, v, 2] = oz * il

@@ -1,0 +1,177 @@
+"""Thread count option and the multi-threaded kernels (issue 16).
+
+Every threaded kernel is checked against the NumPy reference path (independent code: vectorized
+trigonometric slerp, matmul chains, einsum skinning), with the block split forced to 3 blocks so the
+partition is exercised whatever the core count, and the public calls at 1 and at 2 threads.
+"""
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import skelanim
+from skelanim.errors import DataError
+from skelanim.bench import synthetic_skeleton, synthetic_clips
+from skelanim.clip import ClipBank
+from skelanim.runtime import blend2, pose_to_world, skinning_matrices, skin_lbs, skin_dqs, Pose
+from skelanim.runtime import _kernels
+from skelanim.runtime.blending import blend_layers
+from skelanim.skeleton import Skeleton
+
+pytestmark = pytest.mark.skipif(not _kernels.available(), reason="numba missing: only the NumPy path exists")
+N = 40          # > 2 * 8 characters: the threaded split is taken at 2 threads
+
+
+@pytest.fixture(scope="module")
+def crowd():
+    sk = synthetic_skeleton(J=13)
+    bank = ClipBank(synthetic_clips(sk, frames=12))
+    rng = np.random.default_rng(5)
+    ta, tb = rng.uniform(0, bank.durations[0], N), rng.uniform(0, bank.durations[1], N)
+    ca = bank.frame_coords(np.zeros(N, np.int64), ta)
+    A = bank.sample(np.zeros(N, np.int64), ta)
+    B = bank.sample(np.ones(N, np.int64), tb)
+    f = rng.uniform(0, 1, N).astype(np.float32)
+    return sk, bank, ca, A, B, f
+
+
+@pytest.fixture
+def threads2():
+    prev = skelanim.get_threads()
+    skelanim.set_threads(2)
+    yield
+    skelanim.set_threads(prev)
+
+
+def _close(a, b, tol=2e-6):
+    for x, y in zip(a, b):
+        np.testing.assert_allclose(x, y, atol=tol)
+
+
+def _qclose(a, b, tol=2e-6):
+    d = np.abs(np.sum(np.asarray(a, np.float64) * b, -1))      # q and -q: one rotation
+    assert (1 - d).max() < tol
+
+
+def test_forced_blocks_match_numpy_reference(crowd):
+    from skelanim.runtime import _parallel_kernels as P
+    sk, bank, (f0, f1, al), A, B, f = crowd
+    arrs = (bank.translations, bank.rotations, bank.scales)
+    out = [np.empty_like(x) for x in A]
+    P._sample_par(*arrs, f0, f1, al, *out, 3)
+    ref = skelanim.runtime.sample_frames(*arrs, f0, f1, al, backend="numpy")
+    _close((out[0], out[2]), (ref[0], ref[2]))
+    _qclose(out[1], ref[1])
+    P._blend_par(*A, *B, f, *out, 3)
+    ref = blend2(A, B, f, backend="numpy")
+    _close((out[0], out[2]), (ref[0], ref[2]))
+    _qclose(out[1], ref[1])
+    P._blend_nlerp_par(*A, *B, f, *out, 3)
+    ref = blend2(A, B, f, backend="numpy", rotation="nlerp")
+    _close(out, ref)
+    w = np.empty((N, sk.num_joints, 4, 4), np.float32)
+    P._pose_to_world_par(*A, sk.parents, w, 3)
+    np.testing.assert_allclose(w, pose_to_world(sk, A, backend="numpy"), atol=1e-5)
+    m = np.empty_like(w)
+    P._affine_mul_par(w, sk.inverse_bind, m, 3)
+    np.testing.assert_allclose(m, np.matmul(w, sk.inverse_bind), atol=1e-5)
+
+
+def test_threaded_calls_match_reference_and_one_thread(crowd, threads2):
+    sk, bank, ca, A, B, f = crowd
+    two = [bank.sample(np.zeros(N, np.int64), np.linspace(0, 0.3, N)), blend2(A, B, f),
+           blend2(A, B, f, rotation="nlerp"), pose_to_world(sk, A)]
+    skelanim.set_threads(1)
+    one = [bank.sample(np.zeros(N, np.int64), np.linspace(0, 0.3, N)), blend2(A, B, f),
+           blend2(A, B, f, rotation="nlerp"), pose_to_world(sk, A)]
+    for x, y in zip(two, one):                 # the same code per character: bit for bit
+        for a, b in zip(x if isinstance(x, tuple) else (x,), y if isinstance(y, tuple) else (y,)):
+            assert np.array_equal(a, b)
+    np.testing.assert_allclose(two[3], pose_to_world(sk, A, backend="numpy"), atol=1e-5)
+
+
+def test_threaded_inherit_and_layers_match_reference(crowd, threads2):
+    sk, bank, ca, A, B, f = crowd
+    J = sk.num_joints
+    mode = np.zeros(J, np.uint8)
+    mode[3::4] = 1                                   # ufbx "ignore parent scale" on some joints
+    sk2 = Skeleton.build(list(sk.names), sk.parents, sk.rest_translations, sk.rest_rotations,
+                         inherit_mode=mode)[0]
+    scaled = Pose(A.translations, A.rotations, np.random.default_rng(1).uniform(0.5, 2, A.scales.shape).astype(np.float32))
+    np.testing.assert_allclose(pose_to_world(sk2, scaled), pose_to_world(sk2, scaled, backend="numpy"), atol=2e-5)
+    layers = Pose(*(np.stack([a, b]) for a, b in zip(A, B)))
+    rows = np.tile(np.arange(N)[:, None], (1, 2))
+    w = np.stack([np.ones(N), f], 1).astype(np.float32)
+    masks = np.ones((1, J), np.float32)
+    rest = Pose(sk.rest_translations, sk.rest_rotations, np.ones((J, 3), np.float32))
+    args = (layers, rows, w, masks, np.zeros((N, 2), np.int64), np.zeros((N, 2), np.int8), rest)
+    got, ref = blend_layers(*args), blend_layers(*args, backend="numpy")
+    _close((got[0], got[2]), (ref[0], ref[2]), 1e-5)
+    _qclose(got[1], ref[1], 1e-5)
+
+
+@pytest.mark.parametrize("each", [False, True])
+def test_threaded_skinning_out_matches_reference(threads2, each):
+    from skelanim.builtin import character
+    ch = character()
+    sk, mesh, skin = ch.skeleton, ch.meshes[0], ch.skins[0]
+    n = 3
+    mats = skinning_matrices(sk, pose_to_world(sk, ch.clips[1].sample(np.linspace(0, 0.7, n))))
+    pos = mesh.positions if not each else mesh.positions[None] + np.random.default_rng(2).normal(0, 0.01, (n,) + mesh.positions.shape).astype(np.float32)
+    out, onrm = np.full((n, mesh.num_vertices, 3), np.nan, np.float32), np.empty((n, mesh.num_vertices, 3), np.float32)
+    p, nn = skin_lbs(mats, pos, skin.joints, skin.weights, mesh.normals, out=out, out_normals=onrm)
+    assert p is out and nn is onrm
+    rp, rn = skin_lbs(mats, pos, skin.joints, skin.weights, mesh.normals, backend="numpy")
+    np.testing.assert_allclose(out, rp, atol=2e-5)
+    np.testing.assert_allclose(onrm, rn, atol=2e-5)
+    dq = np.empty_like(out)
+    assert skin_dqs(mats, pos, skin.joints, skin.weights, out=dq) is dq
+    np.testing.assert_allclose(dq, skin_dqs(mats, pos, skin.joints, skin.weights), atol=1e-6)
+    with pytest.raises(DataError, match="out must be"):
+        skin_lbs(mats, pos, skin.joints, skin.weights, out=np.empty((n, 5, 3), np.float32))
+
+
+def test_nlerp_blend_is_the_closed_form_and_its_error_is_bounded():
+    """nlerp of rotations θ apart at factor f lies on the arc at angle atan2(f sinθ, 1 - f + f cosθ)
+    (closed form); its deviation from the exact slerp angle f·θ stays under 0.92° up to θ = 90°
+    (the figure documented in docs/performance.md)."""
+    th = np.radians(np.linspace(1, 90, 30))
+    fs = np.linspace(0, 1, 21)
+    TH, F = (x.ravel() for x in np.meshgrid(th, fs))
+    n = len(TH)
+    a = np.tile([0, 0, 0, 1.0], (n, 1)).astype(np.float32)
+    b = np.stack([np.zeros(n), np.zeros(n), np.sin(TH / 2), np.cos(TH / 2)], 1).astype(np.float32)
+    pa = Pose(np.zeros((n, 1, 3), np.float32), a[:, None], np.ones((n, 1, 3), np.float32))
+    pb = Pose(np.ones((n, 1, 3), np.float32), -b[:, None], np.ones((n, 1, 3), np.float32))   # other hemisphere
+    r = blend2(pa, pb, F, rotation="nlerp").rotations[:, 0]
+    got = 2 * np.arctan2(np.abs(r[:, 2]), np.abs(r[:, 3]))
+    half = np.arctan2(F * np.sin(TH / 2), 1 - F + F * np.cos(TH / 2))
+    np.testing.assert_allclose(got, 2 * half, atol=2e-6)
+    assert np.degrees(np.abs(2 * half - F * TH)).max() < 0.92
+
+
+def test_set_threads_and_env():
+    prev = skelanim.get_threads()
+    try:
+        assert skelanim.set_threads(1) == 1 and skelanim.get_threads() == 1
+        assert skelanim.set_threads() >= 1
+    finally:
+        skelanim.set_threads(prev)
+    for bad in (0, -1, 1.5, "2", True):
+        with pytest.raises(DataError, match="positive integer"):
+            skelanim.set_threads(bad)
+    code = "import skelanim; print(skelanim.get_threads())"
+    env = dict(os.environ, SKELANIM_THREADS="1")
+    assert subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True).stdout.strip() == "1"
+    env["SKELANIM_THREADS"] = "lots"
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert "SKELANIM_THREADS='lots'" in r.stderr
+
+
+def test_bench_rows_carry_threads():
+    from skelanim import bench
+    rows = bench._rows_threads("noop", 10, 5, 0, lambda: None, (1, 2))
+    assert [r["threads"] for r in rows] == [1, 2] and all(r["ms_per_frame"] >= 0 for r in rows)
+    assert "threads" in bench.format_table(rows).splitlines()[0]
