@@ -170,3 +170,47 @@ def test_docs_playback_example_runs():
     ns = {}
     exec(compile(re.findall(r"```python\n(.*?)```", text, re.S)[0], "playback.md", "exec"), ns)
     assert ns["frame"].world.shape == (1, 22, 4, 4) and ns["anim"].stack.modes[0, ns["sway"]] == 1
+
+
+def test_blend_space_weights_1d_and_2d():
+    from skelanim.playback import BlendSpace
+    b = BlendSpace(["a", "b", "c"], [0.0, 1.0, 3.0])
+    np.testing.assert_allclose(b.weights([-1, 0, 0.25, 1, 2, 5]),
+                               [[1, 0, 0], [1, 0, 0], [0.75, 0.25, 0], [0, 1, 0], [0, 0.5, 0.5], [0, 0, 1]])
+    sq = BlendSpace(["f", "b", "l", "r"], [[0, 1], [0, -1], [-1, 0], [1, 0]])
+    w = sq.weights([[0, 1], [1, 0], [0, 0], [0.5, 0.5]])
+    np.testing.assert_allclose(w[0], [1, 0, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(w[1], [0, 0, 0, 1], atol=1e-12)
+    np.testing.assert_allclose(w[2], [0.25] * 4)                 # the centre: all four alike
+    assert w[3, 0] == pytest.approx(w[3, 3]) and w[3, 1] == pytest.approx(w[3, 2]) and w[3, 0] > w[3, 1]
+    np.testing.assert_allclose(w.sum(1), 1)
+
+
+def test_walk_run_blend_is_phase_synchronized(builtin):
+    """The built-in walk (1 s) and run (0.67 s) at 0.5: one 0.83 s cycle, both clips at the same
+    normalized time (the pose is blend2 of walk(φ·1 s) and run(φ·0.67 s) by 0.5 from the clips
+    themselves), so the left thigh swings forward exactly once per cycle (no double step)."""
+    from skelanim.playback import BlendSpace
+    sk = builtin.skeleton
+    walk, run = builtin.clip("walk"), builtin.clip("run")
+    anim = Animator(sk, builtin.clips, clip="walk")
+    anim.set_weight(0, 0.0)
+    g = anim.add_blend_space(BlendSpace(["walk", "run"], [1.0, 2.0]), 1.5)
+    cycle = 0.5 * walk.duration + 0.5 * run.duration
+    dt, t = 1 / 90, 0.0
+    j = sk.index("thigh_l")
+    swing = []
+    for k in range(int(round(3 * cycle / dt))):
+        f = anim.update(dt)
+        t += dt
+        phi = t / cycle
+        ref = blend2(walk.sample([phi * walk.duration]), run.sample([phi * run.duration]), 0.5)
+        if k % 9 == 0:
+            np.testing.assert_allclose(f.pose.translations, ref.translations, atol=1e-5)
+            assert qangle(f.pose.rotations, ref.rotations).max() < 1e-3
+        q = f.pose.rotations[0, j]
+        swing.append(2 * np.arctan2(q[0], q[3]))
+    assert anim.stack.blend_phase(g)[0] == pytest.approx(3.0, abs=1e-6)
+    s = np.array(swing)
+    peaks = int(((s[1:-1] > s[:-2]) & (s[1:-1] >= s[2:])).sum())
+    assert peaks == 3

@@ -172,6 +172,8 @@ class Asset:
     # chunks of types skelanim does not know, (type, name, payload bytes), kept from a package and
     # written back by save_package (the format's "unknown types are kept and skipped")
     user_chunks: list = field(default_factory=list)
+    # timed events and float user curves per clip: {clip name: skelanim.tracks.ClipTracks} (TRAK chunks)
+    tracks: dict = field(default_factory=dict)
 
     def __post_init__(self):
         # clips are stamped with the skeleton they belong to; a clip stamped by another skeleton

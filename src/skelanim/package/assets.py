@@ -96,6 +96,10 @@ def asset_chunks(asset: Asset):
         yield mesh_to_chunk(m)
     for s in asset.skins:
         yield skin_to_chunk(s)
+    names = {c.name for c in asset.clips}
+    for name, tr in (asset.tracks or {}).items():
+        if name in names:
+            yield tr.to_chunk()
     yield from asset.user_chunks
 
 
@@ -145,5 +149,7 @@ def asset_from_package(pkg: Package) -> Asset:
         if m is not None and m.num_vertices != len(s.weights):
             raise FormatError(f"skin {s.mesh!r} has {len(s.weights)} vertices, its mesh {m.num_vertices}", where)
     user = [(e.type, e.name, pkg.extract(e.type, e.name)) for e in pkg.entries if e.type not in KNOWN_TYPES]
+    from ..tracks import ClipTracks
+    tracks = {n: ClipTracks.from_payload(n, pkg.extract("TRAK", n), where) for n in pkg.names("TRAK")}
     return Asset(sk, clips, meshes, skins, source=str(info.get("source", "")), meta=dict(info.get("meta") or {}),
-                 user_chunks=user)
+                 user_chunks=user, tracks=tracks)

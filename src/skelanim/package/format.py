@@ -44,7 +44,7 @@ ALIGN = 16
 _HEADER = struct.Struct("<8sIIQII")            # 32 bytes
 _ENTRY = struct.Struct("<4sIQQII")             # 32 bytes + name
 _CHUNK_HEADER = struct.Struct("<8sI4sQII")     # 32 bytes + name
-KNOWN_TYPES = ("SKEL", "CLIP", "CLPZ", "SKIN", "MESH", "META")
+KNOWN_TYPES = ("SKEL", "CLIP", "CLPZ", "SKIN", "MESH", "META", "TRAK")
 
 
 def crc32(data) -> int:

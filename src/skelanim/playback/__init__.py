@@ -3,6 +3,7 @@ from .time_controller import LoopMode, TimeController, Playlist, advance_phase, 
 from .layers import LayerStack
 from .animator import Animator, Frame, CrossFade, LayerController
 from .crowd import Crowd
+from .blend_space import BlendSpace
 
 __all__ = ["LoopMode", "TimeController", "Playlist", "advance_phase", "phase_to_time", "LayerStack",
-           "Animator", "Frame", "CrossFade", "LayerController", "Crowd"]
+           "Animator", "Frame", "CrossFade", "LayerController", "Crowd", "BlendSpace"]

@@ -234,6 +234,26 @@ class Animator:
                   fade_in=0.0) -> int:
         return int(self.stack.add_layer(clip, [0], weight, mode, mask, time, time_scale, loop, fade_in)[0])
 
+    def add_blend_space(self, space, param, weight=1.0, fade_in=0.0, mask=None) -> int:
+        """A phase-synchronized blend space (see :class:`~skelanim.playback.blend_space.BlendSpace`);
+        returns its group id for :meth:`set_blend_param`."""
+        return self.stack.add_blend_space(space, param, [0], weight, fade_in, mask)
+
+    def set_blend_param(self, group: int, param):
+        self.stack.set_blend_param(group, param, [0])
+
+    @property
+    def events(self):
+        """Events crossed by the last update: [(clip, event, times crossed)] (see ``set_tracks``)."""
+        return [(c, e, k) for _, _, c, e, k in self.stack.fired]
+
+    def set_tracks(self, tracks):
+        """{clip name: ClipTracks} (``asset.tracks``): events fire in ``events``, curves in ``curve``."""
+        self.stack.set_tracks(tracks)
+
+    def curve(self, name: str) -> float:
+        return float(self.stack.curve(name)[0])
+
     def set_weight(self, slot: int, weight: float, duration: float = 0.0):
         self.stack.set_weight(slot, weight, [0], duration)
 

@@ -103,6 +103,12 @@ class LayerStack:
         self.w_clock = np.zeros((n, L), np.float64)
         self.w_span = np.zeros((n, L), np.float64)
         self.release = np.zeros((n, L), bool)        # freed when its weight schedule ends at 0
+        self.sync = np.full((n, L), -1, np.int64)     # blend-space group of the slot (-1: none)
+        self.sync_k = np.zeros((n, L), np.int64)      # which clip of the group's space
+        self.w_scale = np.ones((n, L), np.float64)    # the blend space's weight of the slot
+        self._groups = []
+        self._tracks = {}                 # clip index -> ClipTracks (events, user curves)
+        self.fired = []                   # events crossed by the last update (see advance)
         self.clip_ids[:, 0] = clip
         self.phases[:, 0] = phase
         self.role[:, 0] = BASE
@@ -126,7 +132,7 @@ class LayerStack:
     def _grow(self):
         extra = {"clip_ids": -1, "phases": 0.0, "loops": int(self._loop), "time_scale": 1.0, "frozen": False,
                  "role": FREE, "modes": 0, "mask_idx": 0, "w_from": 0.0, "w_to": 0.0, "w_clock": 0.0,
-                 "w_span": 0.0, "release": False, "_cursor": 0}
+                 "w_span": 0.0, "release": False, "_cursor": 0, "sync": -1, "sync_k": 0, "w_scale": 1.0}
         for name, fill in extra.items():
             a = getattr(self, name)
             setattr(self, name, np.concatenate([a, np.full((self.n, 1), fill, a.dtype)], 1))
@@ -146,6 +152,8 @@ class LayerStack:
         self.release[idx, slots] = False
         self.frozen[idx, slots] = False
         self.w_from[idx, slots] = self.w_to[idx, slots] = 0.0
+        self.sync[idx, slots] = -1
+        self.w_scale[idx, slots] = 1.0
 
     def _which(self, which):
         if which is None:
@@ -275,6 +283,108 @@ class LayerStack:
         if done.any():
             self._clear(idx[done], old[done])
 
+    # ------------------------------------------------------------------ events and user curves
+    def set_tracks(self, tracks):
+        """Events and user curves per clip: {clip name: :class:`~skelanim.tracks.ClipTracks`}
+        (e.g. ``asset.tracks``)."""
+        self._tracks = {self.bank.index(name): t for name, t in dict(tracks).items() if name in self.bank.names}
+
+    def _fire(self, old):
+        """Events crossed between ``old`` and the new phases, for every live layer of weight > 0:
+        a list of (character, slot, clip name, event name, times crossed), in slot order."""
+        from ..tracks import crossings
+        out = []
+        live = (self.clip_ids >= 0) & (self.weights > 0)
+        for cid, tr in self._tracks.items():       # a loop over clips with events
+            if not len(tr.event_times):
+                continue
+            r, c = np.nonzero(live & (self.clip_ids == cid))
+            if not len(r):
+                continue
+            loops = self.loops[r, c]
+            for mode in np.unique(loops):
+                sel = loops == mode
+                cnt = crossings(tr.event_times, old[r[sel], c[sel]], self.phases[r[sel], c[sel]],
+                                self.bank.durations[cid], int(mode))
+                for i, e in zip(*np.nonzero(cnt)):
+                    out.append((int(r[sel][i]), int(c[sel][i]), self.bank.names[cid], tr.event_names[e], int(cnt[i, e])))
+        out.sort(key=lambda x: (x[0], x[1]))
+        return out
+
+    def curve(self, name: str) -> np.ndarray:
+        """User curve ``name`` per character (N,): the weighted mean over the override layers whose
+        clip has it (NaN where none has)."""
+        times = self.layer_times()
+        w = self.weights
+        acc, tot = np.zeros(self.n), np.zeros(self.n)
+        for cid, tr in self._tracks.items():
+            if name not in tr.curves:
+                continue
+            on = (self.clip_ids == cid) & (self.modes == OVERRIDE) & (w > 0)
+            r, c = np.nonzero(on)
+            np.add.at(acc, r, w[r, c] * tr.value(name, times[r, c]))
+            np.add.at(tot, r, w[r, c])
+        return np.where(tot > 0, acc / np.where(tot > 0, tot, 1), np.nan)
+
+    # ------------------------------------------------------------------ blend spaces
+    def add_blend_space(self, space, param, which=None, weight=1.0, fade_in=0.0, mask=None, phase=0.0) -> int:
+        """Add a :class:`~skelanim.playback.blend_space.BlendSpace` to characters ``which``: one slot
+        per clip, weights from ``param`` ((k,) or (k, 2), see :meth:`set_blend_param`), times phase
+        synchronized (normalized ``phase`` in cycles). Returns the group id."""
+        idx = self._which(which)
+        ids = np.array([self.bank.index(c) if isinstance(c, str) else int(c) for c in space.clips], np.int64)
+        d = self.bank.durations[ids]
+        if (d <= 0).any():
+            raise DataError("blend space clips must have a duration > 0")
+        g = len(self._groups)
+        N = self.n
+        grp = {"space": space, "clips": ids, "durations": d, "phase": np.zeros(N), "param": np.zeros((N, space.dims)),
+               "members": np.zeros(N, bool)}
+        self._groups.append(grp)
+        grp["members"][idx] = True
+        grp["phase"][idx] = phase
+        for k, cid in enumerate(ids):
+            sl = self.add_layer(int(cid), which=idx, weight=weight, mask=mask, fade_in=fade_in, loop=LoopMode.REPEAT)
+            self.sync[idx, sl] = g
+            self.sync_k[idx, sl] = k
+        self.set_blend_param(g, param, which=idx)
+        self._advance_group(g, 0.0)
+        return g
+
+    def remove_blend_space(self, group: int, which=None, fade_out=0.0):
+        """Fade blend-space ``group`` out of characters ``which`` (its slots are released at 0)."""
+        idx = self._which(which)
+        r, c = np.nonzero((self.sync[idx] == group) & (self.clip_ids[idx] >= 0))
+        if len(r):
+            self.remove_layer(c, which=idx[r], fade_out=fade_out)
+
+    def set_blend_param(self, group: int, param, which=None):
+        """The blend parameter of characters ``which`` in blend-space ``group`` ((k,) or (k, 2))."""
+        idx = self._which(which)
+        grp = self._groups[group]
+        p = np.asarray(param, np.float64).reshape(-1, grp["space"].dims)
+        if not np.isfinite(p).all():
+            raise DataError("blend parameter must be finite")
+        grp["param"][idx] = np.broadcast_to(p, (len(idx), grp["space"].dims))
+
+    def blend_phase(self, group: int) -> np.ndarray:
+        """Normalized time (cycles) of blend-space ``group`` per character (N,)."""
+        return self._groups[group]["phase"].copy()
+
+    def _advance_group(self, g, dt):
+        grp = self._groups[g]
+        on = (self.sync == g) & (self.clip_ids >= 0)
+        rows = on.any(1)
+        if not rows.any():
+            return
+        w = grp["space"].weights(grp["param"])                      # (N, K)
+        cycle = w @ grp["durations"]                                 # (N,) weighted cycle length
+        grp["phase"] = np.where(rows, grp["phase"] + dt * self.rate / np.maximum(cycle, 1e-9), grp["phase"])
+        r, c = np.nonzero(on)
+        k = self.sync_k[r, c]
+        self.phases[r, c] = grp["phase"][r] * grp["durations"][k]
+        self.w_scale[r, c] = w[r, k]
+
     # ------------------------------------------------------------------ state
     @property
     def loop(self) -> LoopMode:
@@ -295,7 +405,7 @@ class LayerStack:
     @property
     def weights(self) -> np.ndarray:
         """Current layer weights (N, L) (0 for free slots)."""
-        w = self.w_from + (self.w_to - self.w_from) * self.progress
+        w = (self.w_from + (self.w_to - self.w_from) * self.progress) * self.w_scale
         return np.where(self.clip_ids >= 0, w, 0.0)
 
     def durations(self) -> np.ndarray:
@@ -325,10 +435,14 @@ class LayerStack:
         if not np.isfinite(dt):
             raise TimeError(f"time step dt must be finite, got {dt}")
         live = self.clip_ids >= 0
-        step = np.where(live & ~self.frozen, dt * self.rate[:, None] * self.time_scale, 0.0)
+        step = np.where(live & ~self.frozen & (self.sync < 0), dt * self.rate[:, None] * self.time_scale, 0.0)
         before = self._motion_phase() if self.root_motion == "apply" else None
+        old = self.phases.copy() if self._tracks else None
         self.phases = advance_phase(self.phases, step, self.durations(), self._loop_modes())
         self.w_clock = np.where(live & self.playing[:, None], self.w_clock + dt, self.w_clock)
+        for g in range(len(self._groups)):       # blend spaces: one normalized time per group
+            self._advance_group(g, dt)
+        self.fired = self._fire(old) if old is not None else []
         if before is not None:
             self._integrate(before, self._motion_phase())
         gone = self.release & (self.progress >= 1.0)

@@ -1,0 +1,103 @@
+"""Events fire exactly once per crossing; user curves blend with the layers; TRAK chunks round-trip."""
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from skelanim import Animator
+from skelanim.tracks import ClipTracks, crossings
+from skelanim.errors import DataError, FormatError
+
+
+def _ref_count(te, old, new, d, mode):
+    """Reference: enumerate the crossing phases one by one."""
+    lo, hi = min(old, new), max(old, new)
+    fwd = new >= old
+    inside = (lambda p: lo < p <= hi) if fwd else (lambda p: lo <= p < hi)
+    if mode == 1:                                   # once: the phase is clamped to [0, d]
+        return int(inside(te))
+    period = d if mode == 0 else 2 * d
+    firsts = [te] if mode == 0 else ([te, 2 * d - te] if 0 < te < d else [te])
+    n = 0
+    for f in firsts:
+        k0 = math.floor((lo - f) / period) - 1
+        k1 = math.ceil((hi - f) / period) + 1
+        n += sum(inside(f + k * period) for k in range(k0, k1 + 1))
+    return n
+
+
+@settings(max_examples=300)
+@given(st.integers(0, 64), st.integers(-448, 448), st.integers(-448, 448), st.sampled_from([0, 1, 2]),
+       st.sampled_from([0.5, 1.0, 1.25]))
+def test_crossings_match_enumeration(frac, old, new, mode, d):
+    """On a dyadic grid (exact in binary, so landing exactly on an event is tested too)."""
+    te, old, new = frac / 64 * d, old / 64, new / 64
+    if mode == 1:
+        old, new = min(max(old, 0), d), min(max(new, 0), d)
+    got = crossings([te], [old], [new], d, mode)[0, 0]
+    assert got == _ref_count(te, old, new, d, mode)
+
+
+def test_footstep_fires_once_per_crossing_with_large_dt_wraps_and_reverse(builtin):
+    tr = {"walk": ClipTracks("walk", [(0.4, "step_l"), (0.9, "step_r")])}
+    small, big = Animator(builtin.skeleton, builtin.clips, clip="walk"), Animator(builtin.skeleton, builtin.clips, clip="walk")
+    for a in (small, big):
+        a.set_tracks(tr)
+    n_small = {}
+    for _ in range(10):
+        small.update(0.3)
+        for c, e, k in small.events:
+            n_small[e] = n_small.get(e, 0) + k
+    big.update(3.0)
+    assert n_small == {"step_l": 3, "step_r": 3}
+    assert sorted(big.events) == [("walk", "step_l", 3), ("walk", "step_r", 3)]
+    big.controller.reverse()
+    big.update(2.55)                                  # 3.0 -> 0.45 backwards: 2.4, 1.4 and 2.9, 1.9, 0.9
+    assert sorted(big.events) == [("walk", "step_l", 2), ("walk", "step_r", 3)]
+    exact = Animator(builtin.skeleton, builtin.clips, clip="walk")
+    exact.set_tracks(tr)
+    exact.update(0.4)
+    assert exact.events == [("walk", "step_l", 1)]    # landing on it fires it ...
+    exact.update(0.0)
+    exact.update(0.1)
+    assert exact.events == []                         # ... once
+
+
+def test_user_curve_blends_with_the_cross_fade(builtin):
+    tr = {"walk": ClipTracks("walk", curves={"speed": ([0, 1], [1.0, 2.0])}),
+          "run": ClipTracks("run", curves={"speed": ([0, 0.5], [4.0, 5.0])})}
+    a = Animator(builtin.skeleton, builtin.clips, clip="walk")
+    a.set_tracks(tr)
+    a.update(0.5)
+    assert a.curve("speed") == pytest.approx(1.5)
+    a.crossfade_to("run", duration=1.0, frozen=False)
+    a.update(0.25)                                    # walk at 0.75 (1.75), run at 0.25 (4.5), factor 0.25
+    assert a.curve("speed") == pytest.approx(0.75 * 1.75 + 0.25 * 4.5, abs=1e-6)
+    assert np.isnan(a.stack.curve("nothing")[0])
+
+
+def test_tracks_round_trip_through_the_package(tmp_path, builtin):
+    from skelanim.package.assets import save_package, load_package
+    from skelanim.asset import Asset
+    tr = ClipTracks("walk", [(0.4, "step_l"), (0.9, "step_r")], {"bounce": ([0, 0.5, 1], [0, 1, 0])})
+    tr.add_event(0.1, "breath")
+    a = Asset(builtin.skeleton, builtin.clips, builtin.meshes, builtin.skins, "builtin", dict(builtin.meta),
+              tracks={"walk": tr})
+    p = tmp_path / "t.spu"
+    save_package(a, p)
+    b = load_package(p)
+    got = b.tracks["walk"]
+    assert got.events == [(0.1, "breath"), (0.4, "step_l"), (0.9, "step_r")]
+    np.testing.assert_allclose(got.value("bounce", [0.25, 0.75, 2.0]), [0.5, 0.5, 0.0])
+    with pytest.raises(DataError):
+        tr.add_event(float("nan"), "x")
+    with pytest.raises(DataError):
+        tr.set_curve("bad", [0, 1], [1.0])
+    # a corrupt chunk names the problem
+    from skelanim.package import arrays
+    bad = arrays.encode("clip_tracks", {"event_times": np.zeros(2), "curve_counts": np.zeros(0, np.int64),
+                                        "curve_times": np.zeros(0), "curve_values": np.zeros(0, np.float32)},
+                        {"events": ["one"], "curves": []})
+    with pytest.raises(FormatError, match="counts"):
+        ClipTracks.from_payload("walk", bad)
