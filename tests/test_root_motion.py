@@ -236,3 +236,17 @@ def test_render_follows_the_walking_character(builtin):
         imgs = render_frames(builtin, [frames[0], frames[-1]], (160, 120), "skin", follow=follow)
         shift = np.linalg.norm(centroid(imgs[1]) - centroid(imgs[0]))
         assert (shift > 8) == moves, (follow, shift)
+
+
+def test_extraction_axes_and_yaw_are_configurable():
+    """Only x (sideways) extracted: the forward travel stays in the pose; yaw off: the heading stays."""
+    sk = _skeleton()
+    clip = _walker(turn=0.5)
+    inplace, rm = extract_root_motion(sk, clip, axes="x", yaw=False)
+    assert np.all(rm.yaw == 0)
+    np.testing.assert_allclose(rm.offset.real, 0, atol=1e-9)            # no z (forward) in the track
+    np.testing.assert_allclose(inplace.translations[:, 0, 2], clip.translations[:, 0, 2], atol=1e-5)
+    a = Animator(sk, [clip], root_motion="apply", root_axes="x", root_yaw=False)
+    k = Animator(sk, [clip])
+    for _ in range(10):
+        np.testing.assert_allclose(a.update(0.05).world, k.update(0.05).world, atol=2e-4)

@@ -161,14 +161,15 @@ class CrossFade:
 
 class Animator:
     def __init__(self, skeleton, clips, loop=LoopMode.REPEAT, clip: str | int | None = None, root_motion="keep",
-                 root=None, up="Y", motions=None, playlist=None, morph_defaults=None):
+                 root=None, up="Y", motions=None, playlist=None, morph_defaults=None, root_axes=None, root_yaw=True):
         """``root_motion``: keep / extract / apply (see :class:`Crowd`); ``motions``: root-motion
         tracks for clips already in place (:class:`~skelanim.runtime.root_motion.RootMotion`);
         ``playlist``: the clip names C / ``crossfade_to()`` cycle through (default all; other clips,
         e.g. additive ones, are for layers); ``morph_defaults`` (W,): the meshes' default morph
         weights (``Asset.morph_defaults()``)."""
         self.stack = LayerStack(skeleton, clips, 1, loop=loop, streams=True, root_motion=root_motion, root=root,
-                                up=up, motions=motions, morph_defaults=morph_defaults)
+                                up=up, motions=motions, morph_defaults=morph_defaults, root_axes=root_axes,
+                                root_yaw=root_yaw)
         self.skeleton = skeleton
         self.playlist = Playlist(playlist or self.bank.names)
         for nm in self.playlist.names:

@@ -53,10 +53,11 @@ class LayerStack:
 
     def __init__(self, skeleton, clips, n: int, clip=0, time=0.0, speed=1.0, loop=LoopMode.REPEAT,
                  streams=False, threshold=0.1, morph_defaults=None, root_motion="keep", root=None, up="Y",
-                 motions=None):
+                 motions=None, root_axes=None, root_yaw=True):
         """``morph_defaults`` (W,): the meshes' default morph weights (``Asset.morph_defaults()``),
         for clips that animate none; frames then carry blended ``morph_weights``. ``root_motion``:
-        keep / extract / apply (see :meth:`set_root_motion`)."""
+        keep / extract / apply (see :meth:`set_root_motion`), extracted from joint ``root`` (default
+        detected) along ``root_axes`` (default both horizontal axes) and with the yaw if ``root_yaw``."""
         self.skeleton = skeleton
         self._morph_defaults = morph_defaults
         self._keep_bank = (clips if isinstance(clips, ClipBank)
@@ -65,7 +66,7 @@ class LayerStack:
         self._rm = None
         self._rm_cache = None
         self.root_joint = 0
-        self._rm_args = (root, str(up).upper(), motions)
+        self._rm_args = (root, str(up).upper(), motions, root_axes, root_yaw)
         self.root_motion = "keep"
         self.set_root_motion(root_motion)
         n = int(n)
@@ -459,10 +460,10 @@ class LayerStack:
             raise DataError(f"unknown root-motion mode {mode!r} (keep, extract, apply)")
         if mode != "keep" and self._rm_cache is None:
             from ..runtime.root_motion import extract_root_motion, RootMotionBank
-            root, up, motions = self._rm_args
+            root, up, motions, axes, yaw = self._rm_args
             srcs = self._keep_bank.sources
             if motions is None:        # extract every clip's track; the clips play in place
-                pairs = [extract_root_motion(self.skeleton, c, root=root, up=up) for c in srcs]
+                pairs = [extract_root_motion(self.skeleton, c, root=root, up=up, axes=axes, yaw=yaw) for c in srcs]
                 bank = ClipBank([p[0] for p in pairs], self.skeleton, morph_defaults=self._morph_defaults)
                 motions = [p[1] for p in pairs]
             else:                      # tracks given for clips already in place

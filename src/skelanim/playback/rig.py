@@ -103,8 +103,11 @@ class IKRig:
 
         world = pose_to_world(sk, pose)
         if self.feet is not None:
-            self._feet_targets(pose, world, root, to_model, root_joint)
-            world = pose_to_world(sk, pose)
+            shift = self._feet_targets(pose, world, root, to_model, root_joint)
+            if sk.parents[root_joint] < 0:       # the body moved along up: every joint alike
+                world[:, :, self.feet["up"], 3] += shift[:, None].astype(world.dtype)
+            else:
+                world = pose_to_world(sk, pose)
         # two-bone jobs (disjoint chains, e.g. the legs) from one set of world matrices, then one
         # recompute; aim chains after them, joint by joint
         legs = [j for j in self.jobs if j["on"] and j["target"] is not None and j["kind"] == "two_bone"]
@@ -159,9 +162,11 @@ class IKRig:
             f["ground"](tw[..., horiz[0]], tw[..., horiz[1]]), np.float64)
         tw[..., u] = anim_h + g
         # ground alignment: the body goes down (or up) to the lower foot's ground
-        pose.translations[:, root_joint, u] += g.min(1).astype(np.float32)
+        shift = g.min(1)
+        pose.translations[:, root_joint, u] += shift.astype(np.float32)
         for k, job in enumerate(f["jobs"]):
             self.jobs[job]["target"] = tw[:, k]
+        return shift
 
 
 _LEGS = [("thigh_{s}", "shin_{s}", "foot_{s}"), ("{S}UpLeg", "{S}Leg", "{S}Foot"),
