@@ -78,20 +78,15 @@ def cmd_info(a):
 def cmd_bake(a):
     from .io import load, atomic_write
     from .bake import bake
-    asset = load(a.input, fps=None)
-    d = bake(asset, clip=a.clip, fps=a.fps, times=a.times, duration=a.duration, backend=a.backend,
-             skinning=a.skinning)
     out = Path(a.out)
     if out.suffix != ".npz":
         raise UsageError("--out must end in .npz", out)
-    atomic_write(out, writer=lambda tmp: _save_npz(tmp, d))
+    asset = load(a.input, fps=None)
+    d = bake(asset, clip=a.clip, fps=a.fps, times=a.times, duration=a.duration, backend=a.backend,
+             skinning=a.skinning)
+    atomic_write(out, file_writer=lambda f: np.savez(f, **d))
     _say(f"wrote {out}: {len(d['times'])} frames x {len(d['joint_names'])} joints"
          + (f", {d['skinned'].shape[1]} skinned vertices" if "skinned" in d else ""))
-
-
-def _save_npz(tmp, d):
-    with open(tmp, "wb") as f:
-        np.savez(f, **d)
 
 
 def cmd_bench(a):
@@ -123,11 +118,8 @@ def cmd_convert(a):
 
 def cmd_chunk(a):
     from .package.format import make_chunk_file
-    from .io import atomic_write
-    src = Path(a.rawfile)
-    if not src.exists():
-        raise SkelanimError("no such file", src)
-    atomic_write(a.o, make_chunk_file(a.type, a.name, src.read_bytes()))
+    from .io import atomic_write, read_input
+    atomic_write(a.o, make_chunk_file(a.type, a.name, read_input(a.rawfile)))
     _say(f"wrote {a.o}")
 
 
@@ -149,13 +141,15 @@ def cmd_extract(a):
 def cmd_ls(a):
     from .package.format import Package
     with Package.open(a.package) as pkg:
+        if a.verify:
+            pkg.verify()
         rows = [{"type": e.type, "name": e.name, "size": e.length, "checksum": f"{e.checksum:08x}",
                  "offset": e.offset} for e in pkg.entries]
         ver = pkg.version
     if a.json:
         print(json.dumps(rows, indent=1))
         return
-    print(f"{a.package}: .spu version {ver}, {len(rows)} chunks")
+    print(f"{a.package}: .spu version {ver}, {len(rows)} chunks" + (", checksums verified" if a.verify else ""))
     for r in rows:
         print(f"  {r['type']:4}  {r['size']:>10}  {r['checksum']}  {r['name']}")
 
@@ -184,6 +178,8 @@ def cmd_compress(a):
 def build_parser():
     p = argparse.ArgumentParser(prog="skelanim", description="Skeletal animation: convert, sample, skin, compress, render.")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
+    p.add_argument("--allow-dir", action="append", default=[], metavar="DIR",
+                   help="a folder besides the asset's own that glTF buffer/image URIs may point into (repeatable)")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def inp(sp):
@@ -242,6 +238,7 @@ def build_parser():
 
     s = sub.add_parser("ls", help="list the chunks of a package")
     s.add_argument("package"); s.add_argument("--json", action="store_true")
+    s.add_argument("--verify", action="store_true", help="also check every payload's CRC-32")
     s.set_defaults(fn=cmd_ls)
 
     def render_opts(sp, out_required=True):
@@ -274,11 +271,95 @@ def build_parser():
     return p
 
 
+# ---------------------------------------------------------------------------------------- errors
+_INPUT_ATTRS = ("input", "package", "rawfile", "chunks")
+_OUTPUT_ATTRS = ("output", "out", "o", "plot")
+# Python module -> what to install when it is missing
+_PIP_NAMES = {"moderngl": "moderngl", "glfw": "glfw", "imageio": "imageio imageio-ffmpeg",
+              "imageio_ffmpeg": "imageio-ffmpeg", "PIL": "pillow", "numba": "numba", "ufbx": "ufbx",
+              "pygltflib": "pygltflib", "numpy": "numpy", "glcontext": "glcontext"}
+
+
+class Terminated(BaseException):
+    """SIGTERM / SIGHUP: unwinds like Ctrl-C so atomic writes remove their temp files."""
+
+    def __init__(self, signum):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _on_signal(signum, frame):
+    raise Terminated(signum)
+
+
+def _install_signal_handlers():
+    import signal
+    for name in ("SIGTERM", "SIGHUP"):
+        sig = getattr(signal, name, None)
+        if sig is not None:
+            try:
+                if signal.getsignal(sig) in (signal.SIG_DFL, None):
+                    signal.signal(sig, _on_signal)
+            except (ValueError, OSError):   # not the main thread
+                pass
+
+
+def _precheck(a):
+    """Refuse bad inputs (missing, directory, FIFO, device) and outputs (directory, missing or
+    read-only folder, non-regular file) before any work is done."""
+    from .io import check_input, check_output
+    for attr in _INPUT_ATTRS:
+        v = getattr(a, attr, None)
+        for x in (v if isinstance(v, list) else [v]):
+            if isinstance(x, str) and x != "builtin":
+                check_input(x)
+    for attr in _OUTPUT_ATTRS:
+        v = getattr(a, attr, None)
+        if isinstance(v, str) and v:
+            check_output(v)
+
+
+def _subject(a):
+    for attr in _INPUT_ATTRS:
+        v = getattr(a, attr, None)
+        if isinstance(v, str):
+            return v
+    return f"skelanim {a.command}"
+
+
+def _missing_dependency(e: ImportError, a) -> str:
+    mod = (e.name or "").split(".")[0]
+    if mod:
+        pip = _PIP_NAMES.get(mod, mod)
+        return (f"skelanim {a.command}: needs the Python package {mod!r}, which is not installed: "
+                f"pip install {pip}")
+    # a Python package is there but its system library is not (glfw, moderngl's libGL / libEGL)
+    return (f"skelanim {a.command}: a system library is missing ({e}); on Debian: "
+            f"apt-get install libglfw3 libegl1 libgl1 libgl1-mesa-dri")
+
+
+def _quiet_stdout():
+    """After EPIPE: point stdout at /dev/null so that the flush at exit does not fail again."""
+    import os
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
 def main(argv=None):
     parser = build_parser()
     a = parser.parse_args(argv)
+    _install_signal_handlers()
+    if getattr(a, "allow_dir", None):
+        import os
+        from .offline.gltf_checks import ENV_ALLOW
+        os.environ[ENV_ALLOW] = os.pathsep.join([*a.allow_dir, os.environ.get(ENV_ALLOW, "")]).rstrip(os.pathsep)
     try:
+        _precheck(a)
         a.fn(a)
+        sys.stdout.flush()
     except SkelanimError as e:
         if a.debug:
             raise
@@ -287,6 +368,33 @@ def main(argv=None):
     except KeyboardInterrupt:
         print("skelanim: interrupted", file=sys.stderr)
         return 130
+    except Terminated as t:
+        return 128 + t.signum
+    except BrokenPipeError:                 # `skelanim info X --json | head -1`: stop quietly
+        _quiet_stdout()
+        return 141
+    except ImportError as e:
+        if a.debug:
+            raise
+        print(f"skelanim: error: {_missing_dependency(e, a)}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        if a.debug:
+            raise
+        print(f"skelanim: error: {_subject(a)}: out of memory", file=sys.stderr)
+        return 2
+    except OSError as e:
+        if a.debug:
+            raise
+        where = e.filename if e.filename is not None else _subject(a)
+        print(f"skelanim: error: {where}: {e.strerror or e}", file=sys.stderr)
+        return 2
+    except Exception as e:  # noqa: BLE001 - a bug: one line, a distinct exit code, --debug for the traceback
+        if a.debug:
+            raise
+        print(f"skelanim: error: {_subject(a)}: internal error ({type(e).__name__}: {str(e)[:200]}); "
+              f"this is a bug in skelanim, --debug shows the traceback", file=sys.stderr)
+        return 3
     return 0
 
 

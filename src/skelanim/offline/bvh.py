@@ -21,20 +21,33 @@ from ..skeleton import Skeleton
 
 _ROT = {"xrotation": "X", "yrotation": "Y", "zrotation": "Z"}
 _POS = {"xposition": 0, "yposition": 1, "zposition": 2}
+MAX_BVH_BYTES = 1 << 30          # documented cap (docs/reliability.md): larger files are refused unread
+
+
+# ---- validation (hostile input, docs/reliability.md): checked before anything is allocated
+def _check_channel_count(n, joint, fail):
+    """A joint has 0..6 channels (3 positions, 3 rotations); anything else is refused at once."""
+    if joint is None:
+        raise fail("CHANNELS outside a joint (or inside an End Site)")
+    if not 0 <= n <= 6:
+        raise fail(f"joint {joint!r}: CHANNELS {n}: a joint has 0 to 6 channels")
+
+
+def _check_channels(ch, joint, fail):
+    if len(set(ch)) != len(ch):
+        raise fail(f"joint {joint!r}: a channel is listed twice in CHANNELS {' '.join(ch)}")
 
 
 def load_bvh(path) -> Asset:
+    from ..io import read_input
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8", errors="replace")
-    except OSError as e:
-        raise ImporterError(f"cannot read: {e.strerror}", path) from None
+    text = read_input(path, MAX_BVH_BYTES).decode("utf-8", errors="replace")
     return parse_bvh(text, path)
 
 
 def parse_bvh(text: str, path="<bvh>") -> Asset:
     fail = lambda msg: ImporterError(msg, path)
-    m = re.search(r"^\s*MOTION\s*$", text, re.M)
+    m = re.search(r"^[ \t]*MOTION[ \t\r]*$", text, re.M)   # [ \t], not \s: linear in the text size
     if not text.lstrip().upper().startswith("HIERARCHY"):
         raise fail("not a BVH file (no HIERARCHY at the start)")
     if m is None:
@@ -86,9 +99,11 @@ def parse_bvh(text: str, path="<bvh>") -> Asset:
                 i += 4
             elif up == "CHANNELS":
                 n = int(tokens[i + 1])
+                _check_channel_count(n, names[stack[-1]] if stack and stack[-1] >= 0 else None, fail)
                 ch = [c.lower() for c in tokens[i + 2:i + 2 + n]]
                 if len(ch) != n or any(c not in _ROT and c not in _POS for c in ch):
                     raise fail(f"joint {names[stack[-1]]!r}: bad CHANNELS {' '.join(ch)}")
+                _check_channels(ch, names[stack[-1]], fail)
                 channels[stack[-1]] = ch
                 i += 2 + n
             else:
@@ -131,6 +146,8 @@ def parse_bvh(text: str, path="<bvh>") -> Asset:
     if not np.isfinite(frame_time) or frame_time <= 0:
         raise fail(f"frame time {frame_time} is not a positive number")
     n_ch = sum(len(c) for c in channels)
+    if n_ch == 0:
+        raise fail("HIERARCHY declares no CHANNELS: there is no motion to read")
     rows = [ln for ln in motion[rows_start:] if ln.strip()]
     try:
         data = np.array([np.array(r.split(), np.float64) for r in rows], dtype=object)

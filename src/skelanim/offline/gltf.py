@@ -32,6 +32,8 @@ class _Doc:
         except ImportError:
             raise MissingDependencyError("glTF import needs pygltflib: pip install pygltflib") from None
         self.path = Path(path)
+        from .gltf_checks import check_gltf
+        self.checked = check_gltf(path)      # hostile input: spec rules, safe URIs, buffer bytes (gltf_checks.py)
         try:
             self.g = pygltflib.GLTF2().load(str(path))
         except Exception as e:  # pygltflib raises many types on bad input
@@ -44,28 +46,7 @@ class _Doc:
         return ImporterError(msg, self.path)
 
     def buffer(self, i):
-        if i not in self._buffers:
-            b = self.g.buffers[i]
-            uri = b.uri
-            if uri is None:
-                data = self.g.binary_blob()
-                if data is None:
-                    raise self.fail(f"buffer {i} has no data (GLB BIN chunk missing)")
-            elif uri.startswith("data:"):
-                try:
-                    data = base64.b64decode(uri.split(",", 1)[1])
-                except (ValueError, IndexError):
-                    raise self.fail(f"buffer {i}: bad data URI") from None
-            else:
-                p = self.path.parent / uri
-                try:
-                    data = p.read_bytes()
-                except OSError:
-                    raise self.fail(f"buffer {i}: cannot read external file {uri!r}") from None
-            if len(data) < b.byteLength:
-                raise self.fail(f"buffer {i} is truncated: {len(data)} of {b.byteLength} bytes")
-            self._buffers[i] = data
-        return self._buffers[i]
+        return self.checked.buffers[i]       # loaded and length-checked by check_gltf, URIs resolved safely
 
     def accessor(self, idx):
         try:

@@ -18,12 +18,13 @@ from __future__ import annotations
 
 import mmap
 import os
+import stat
 import struct
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import FormatError, ChecksumError, ChunkNotFoundError, UsageError
+from ..errors import FormatError, ChecksumError, ChunkNotFoundError, SkelanimError, UsageError
 
 MAGIC = b"SKELSPU\0"
 CHUNK_MAGIC = b"SKELCHK\0"
@@ -89,17 +90,14 @@ def write_package(path, chunks):
     toc = b"".join(entries)
     total = off
 
-    def writer(tmp):
-        with open(tmp, "wb") as f:
-            f.write(_HEADER.pack(MAGIC, VERSION, len(chunks), total, len(toc), crc32(toc)))
-            f.write(toc)
-            for o, p in layout:
-                f.write(b"\0" * (o - f.tell()))
-                f.write(p)
-            f.write(b"\0" * (total - f.tell()))
-            f.flush()
-            os.fsync(f.fileno())
-    atomic_write(path, writer=writer)
+    def fill(f):
+        pos = f.write(_HEADER.pack(MAGIC, VERSION, len(chunks), total, len(toc), crc32(toc)))
+        pos += f.write(toc)
+        for o, p in layout:
+            pos += f.write(b"\0" * (o - pos))
+            pos += f.write(p)
+        f.write(b"\0" * (total - pos))
+    atomic_write(path, file_writer=fill)
 
 
 class Package:
@@ -115,15 +113,22 @@ class Package:
 
     @classmethod
     def open(cls, path) -> "Package":
+        from ..io import check_input
         p = Path(path)
         try:
-            f = open(p, "rb")
+            check_input(p, expected=".spu package")
+            fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
         except FileNotFoundError:
             raise FormatError("no such file", p) from None
-        except IsADirectoryError:
-            raise FormatError("is a directory, expected a .spu package", p) from None
-        with f:
-            size = os.fstat(f.fileno()).st_size
+        except OSError as e:
+            raise FormatError(f"cannot read: {e.strerror or e}", p) from None
+        except SkelanimError as e:
+            raise FormatError(e.problem, p) from None
+        with os.fdopen(fd, "rb") as f:
+            st = os.fstat(f.fileno())
+            if not stat.S_ISREG(st.st_mode):    # swapped for a FIFO or device after the check
+                raise FormatError("is not a regular file: refused", p)
+            size = st.st_size
             if size < _HEADER.size:
                 raise FormatError(f"truncated: {size} bytes, a package header needs {_HEADER.size}", p)
             m = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
@@ -167,6 +172,8 @@ class Package:
         if crc32(toc) != toc_crc:
             raise ChecksumError("table of contents is corrupt (checksum mismatch)", self.path)
         self.version = version
+        if count * _ENTRY.size > toc_len:
+            self._fail(f"table of contents ({toc_len} bytes) is too short for {count} chunks")
         entries, index, pos = [], {}, 0
         for i in range(count):
             if pos + _ENTRY.size > toc_len:
@@ -175,19 +182,34 @@ class Package:
             pos += _ENTRY.size
             if pos + nlen > toc_len:
                 self._fail(f"chunk {i}: name runs past the table of contents")
+            if not all(32 < c < 127 for c in bytes(t)):
+                self._fail(f"chunk {i}: type {bytes(t)!r} is not 4 printable ASCII characters")
             try:
                 name = bytes(toc[pos:pos + nlen]).decode("utf-8")
-                tname = t.decode("ascii")
             except UnicodeDecodeError:
-                self._fail(f"chunk {i}: type or name is not valid text")
+                self._fail(f"chunk {i}: name is not valid UTF-8")
+            tname = bytes(t).decode("ascii")
+            pad = bytes(toc[pos + nlen:pos + nlen + _pad(nlen, 8)])
             pos += nlen + _pad(nlen, 8)
+            if pos > toc_len or pad.strip(b"\0"):
+                self._fail(f"chunk {i}: name padding is missing or not zero")
             if off % ALIGN or off < _HEADER.size + toc_len or off + length > len(d):
                 self._fail(f"chunk {tname} {name!r}: payload [{off}, {off + length}) lies outside the file")
             e = ChunkEntry(tname, name, off, length, crc, flags)
+            if (tname, name) in index:
+                self._fail(f"chunk {i}: a second {tname} chunk named {name!r} (entries must be unique)")
             entries.append(e)
             index[(tname, name)] = e
+        if pos != toc_len:
+            self._fail(f"table of contents has {toc_len - pos} bytes after its {count} chunks "
+                       f"(chunk count too small?)")
         self.entries = entries
         self._index = index
+
+    def verify(self):
+        """Check every payload against its CRC-32 (ChecksumError naming the first bad chunk)."""
+        for e in self.entries:
+            self.extract(e.type, e.name)
 
     def find(self, type: str, name: str | None = None) -> ChunkEntry:
         if name is None:
@@ -222,11 +244,9 @@ def make_chunk_file(type: str, name: str, payload: bytes) -> bytes:
 
 
 def read_chunk_file(path):
+    from ..io import read_input
     p = Path(path)
-    try:
-        data = p.read_bytes()
-    except FileNotFoundError:
-        raise FormatError("no such file", p) from None
+    data = read_input(p, expected="chunk file")
     if len(data) < _CHUNK_HEADER.size:
         raise FormatError("truncated chunk file", p)
     magic, version, t, length, crc, nlen = _CHUNK_HEADER.unpack_from(data, 0)
@@ -241,10 +261,12 @@ def read_chunk_file(path):
     payload = data[start:]
     if crc32(payload) != crc:
         raise ChecksumError("chunk payload is corrupt (checksum mismatch)", p)
+    if not all(32 < c < 127 for c in t):
+        raise FormatError(f"chunk type {t!r} is not 4 printable ASCII characters", p)
     try:
         return t.decode("ascii"), data[_CHUNK_HEADER.size:_CHUNK_HEADER.size + nlen].decode("utf-8"), payload
     except UnicodeDecodeError:
-        raise FormatError("chunk type or name is not valid text", p) from None
+        raise FormatError("chunk name is not valid UTF-8", p) from None
 
 
 def pack_chunk_files(paths, out):
