@@ -21,7 +21,7 @@ import pytest
 from _hostile_files import tiny_gltf, gltf_bytes, glb_bytes, set_ptr, tiny_bvh
 from skelanim.cli import main
 from skelanim.errors import SkelanimError, ImporterError, FormatError, ChecksumError
-from skelanim.io import load, atomic_write, check_output
+from skelanim.io import load, atomic_write
 from skelanim.package.format import Package, write_package
 
 SRC = str(Path(__file__).resolve().parents[1] / "src")

@@ -430,7 +430,7 @@ def _check_accessor(doc, i, a, buffers):
     if not _is_int(ct) or ct not in COMPONENT_SIZE:
         raise _Fail(f"{p}/componentType", f"must be one of {sorted(COMPONENT_SIZE)}, got {_short(ct)}")
     typ = a.get("type")
-    if typ not in NUM_COMPONENTS:
+    if not isinstance(typ, str) or typ not in NUM_COMPONENTS:
         raise _Fail(f"{p}/type", f"must be one of {', '.join(NUM_COMPONENTS)}, got {_short(typ)}")
     count = _int(a, "count", p, required=True, minimum=1)
     off = _int(a, "byteOffset", p, default=0)
@@ -561,8 +561,8 @@ def _check_mesh(doc, i, m, nacc):
         if not isinstance(pr, dict):
             raise _Fail(q, "must be an object")
         at = pr.get("attributes")
-        if not isinstance(at, dict):
-            raise _Fail(f"{q}/attributes", "is required (an object)")
+        if not isinstance(at, dict) or not at:
+            raise _Fail(f"{q}/attributes", "is required (an object with at least one attribute)")
         counts = {}
         for name in at:
             acc = _index(at, name, f"{q}/attributes", nacc, "accessors")
