@@ -111,11 +111,35 @@ def run(backend="cpu", quick=False):
         rows += cpu_rows(ch.skeleton, ch.clips[1:3], ns, "builtin", ch.meshes[0], ch.skins[0])
         sk67 = synthetic_skeleton()
         rows += cpu_rows(sk67, synthetic_clips(sk67), ns, "synthetic-67")
+        rows += key_search_rows(sk67, ns)
         rows += compressed_rows(ch, ns)
         rows += io_rows(quick)
+        rows += dataset_fk_rows(quick)
     if backend in ("gpu", "all"):
         from .gpu.bench import gpu_rows
         rows += gpu_rows(quick=quick)
+    return rows
+
+
+def key_search_rows(sk, ns, frames=240):
+    """Sampling at random times, key search included (``ClipBank.sample``): a dense uniform clip
+    (direct index) vs the same keys at non-uniform times with steps (binary search per character)."""
+    uni = synthetic_clips(sk, n_clips=1, frames=frames)[0]
+    gaps = np.random.default_rng(2).uniform(0.2, 1.8, frames - 1) / uni.fps
+    gaps[::17] = 0.0                                   # some steps (two keys at one time)
+    keyed = Clip("keyed", uni.fps, uni.translations, uni.rotations, uni.scales,
+                 times=np.concatenate([[0.0], np.cumsum(gaps)]))
+    rows = []
+    for n in ns:
+        for stage, clip in (("sample_uniform_keys", uni), ("sample_nonuniform_keys", keyed)):
+            bank = ClipBank([clip])
+            ids = np.zeros(n, np.int64)
+            t = np.random.default_rng(n).uniform(0, clip.duration, n)
+            out = bank.sample(ids, t)
+            r = _row(stage, "cpu", n, sk.num_joints, 0, _best(lambda: bank.sample(ids, t, out=out)))
+            r["skeleton"] = "synthetic-67"
+            r["keys"] = frames
+            rows.append(r)
     return rows
 
 
@@ -193,6 +217,73 @@ def io_rows(quick=False):
         if r["stage"] in ("open_package_toc", "load_package"):
             r["bytes"] = sizes[r["skeleton"]]
     return rows
+
+
+def dataset_fk_rows(quick=False):
+    """FK over a padded dataset batch (clips, frames, joints): skelanim's NumPy reference, the Numba
+    kernel, and skelanim.tensor on torch CPU (and CUDA when present, synchronized), float32.
+    ``characters`` = frames in the batch; ``frames_per_s`` = frames / time. The batch is the real
+    cmu_01_01 clip cut into 8 clips when the shared assets are present, else synthetic-67."""
+    from .runtime import Pose
+    src = _shared_bvh()
+    if src is not None:
+        from .offline.bvh import load_bvh
+        a = load_bvh(src)
+        sk, c = a.skeleton, a.clip()
+        label = "cmu_01_01"
+    else:
+        sk = synthetic_skeleton()
+        c = synthetic_clips(sk, 1, 2752)[0]
+        label = "synthetic-67"
+    C, F = (2, 120) if quick else (8, 340)
+    n = C * F
+    T = c.translations[:n].reshape(C, F, -1, 3)
+    R = c.rotations[:n].reshape(C, F, -1, 4)
+    S = c.scales[:n].reshape(C, F, -1, 3)
+    pose = Pose(T, R, S)
+    J = sk.num_joints
+    rows = []
+
+    def add(backend, sec):
+        r = _row("dataset_fk", backend, n, J, 0, sec)
+        r["frames_per_s"] = round(n / sec)
+        r["source"] = f"{label}, {C} clips x {F} frames"
+        rows.append(r)
+
+    add("numba", _best(lambda: pose_to_world(sk, pose)))
+    add("numpy", _best(lambda: pose_to_world(sk, pose, backend="numpy")))
+    try:
+        import torch
+        from . import tensor as st
+    except Exception:
+        return rows
+    devs = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)                   # one thread, as the Numba kernel
+    try:
+        _torch_fk_rows(torch, st, sk, T, R, S, devs, add)
+    finally:
+        torch.set_num_threads(threads)
+    return rows
+
+
+def _torch_fk_rows(torch, st, sk, T, R, S, devs, add):
+    for dev in devs:
+        tT, tR, tS = (torch.as_tensor(x, device=dev) for x in (T, R, S))
+
+        def run_fk():
+            with torch.no_grad():
+                st.fk(sk, tR, tT, tS)
+            if dev == "cuda":
+                torch.cuda.synchronize()
+        add(f"torch-{dev}", _best(run_fk))
+
+        def run_grad():
+            r = tR.clone().requires_grad_(True)
+            st.fk_positions(sk, r, tT, tS).sum().backward()
+            if dev == "cuda":
+                torch.cuda.synchronize()
+        add(f"torch-{dev}+grad", _best(run_grad))
 
 
 def machine() -> str:

@@ -18,6 +18,7 @@ import numpy as np
 
 from .errors import DataError
 from .math import qnormalize, hemisphere_align
+from .runtime import _kernels
 
 __all__ = ["Clip", "ClipLike", "ClipBank", "wrap_time"]
 
@@ -153,6 +154,20 @@ class Clip:
                 + (0 if self.morph_weights is None else self.morph_weights.nbytes))
 
 
+def _check_skeleton(clips, skeleton=None):
+    """Refuse clips stamped with different skeletons (``clip.skeleton_signature``, set by Asset)."""
+    from .skeleton import signature_mismatch
+    ref = None if skeleton is None else skeleton.signature
+    for c in clips:
+        sig = getattr(c, "skeleton_signature", None)
+        if sig is None:
+            continue
+        why = signature_mismatch(sig, ref)
+        if why:
+            raise DataError(f"clip {c.name!r} belongs to another skeleton ({why})")
+        ref = sig
+
+
 class ClipBank:
     """Several clips of one skeleton concatenated frame-wise, sampled per character in one gather.
 
@@ -162,11 +177,14 @@ class ClipBank:
     single-character ``Animator`` samples directly.
     """
 
-    def __init__(self, clips):
+    def __init__(self, clips, skeleton=None):
         self.sources = list(clips)        # as given: compressed clips stay sampleable from their streams
-        clips = [c.to_dense() for c in clips]
-        if not clips:
+        if not self.sources:
             raise DataError("a clip bank needs at least one clip")
+        _check_skeleton(self.sources, skeleton)
+        clips = [c.to_dense() for c in clips]
+        if skeleton is not None and clips[0].num_joints != skeleton.num_joints:
+            raise DataError(f"clip {clips[0].name!r} has {clips[0].num_joints} joints, the skeleton {skeleton.num_joints}")
         J = {c.num_joints for c in clips}
         if len(J) != 1:
             raise DataError(f"clips have different joint counts {sorted(J)}")
@@ -205,7 +223,17 @@ class ClipBank:
         times = np.asarray(times, np.float64)
         if not np.isfinite(times).all():
             raise DataError("sample times contain NaN or inf")
-        t = wrap_time(times, self.durations[clip_ids], loop)
+        t = np.ascontiguousarray(wrap_time(times, self.durations[clip_ids], loop))
+        if t.ndim == 1 and _kernels.available():       # one pass: direct index or binary search per character
+            n = len(t)
+            f0, f1, a = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.float32)
+            _kernels.frame_coords(np.ascontiguousarray(clip_ids), t, self.frames, self.offsets, self.fps,
+                                  self.uniform, self.key_times, f0, f1, a)
+            return f0, f1, a
+        return self._frame_coords_numpy(clip_ids, t)
+
+    def _frame_coords_numpy(self, clip_ids, t):
+        """NumPy twin of the Numba key search (reference, and the path without Numba)."""
         nf = self.frames[clip_ids]
         base = self.offsets[clip_ids]
         if self.uniform.all():
