@@ -188,15 +188,15 @@ def mutate_json(doc, rnd, n=None):
     return doc
 
 
-def mutate_bytes(data: bytes, rnd, hot=64) -> bytes:
+def mutate_bytes(data: bytes, rnd, hot=64, keep_length=False) -> bytes:
     """Byte-level edits weighted toward the first ``hot`` bytes (headers): set, flip, insert,
-    delete, truncate, or a u32 set to an interesting value."""
+    delete, truncate, or a u32 set to an interesting value (``keep_length``: in place only)."""
     b = bytearray(data)
     for _ in range(rnd.randint(1, 4)):
         if not b:
             break
         i = rnd.randrange(min(hot, len(b))) if rnd.random() < 0.6 else rnd.randrange(len(b))
-        op = rnd.random()
+        op = rnd.random() * (0.7 if keep_length else 1.0)
         if op < 0.35:
             b[i] = rnd.randrange(256)
         elif op < 0.5:
@@ -268,11 +268,12 @@ def mutate_spu(data: bytes, rnd):
     (structure checks run) or not (then a changed CRC-covered byte must be refused)."""
     b = bytearray(data)
     toc_end = 32 + struct.unpack_from("<I", b, 24)[0] if len(b) >= 32 else 0
-    if rnd.random() < 0.5:
-        m = mutate_bytes(bytes(b), rnd, hot=max(toc_end, 32))
+    keep = rnd.random() < 0.8                # mostly in place: the file-length check would stop the rest
+    if rnd.random() < 0.4:
+        m = mutate_bytes(bytes(b), rnd, hot=max(toc_end, 32), keep_length=keep)
     else:                                    # inside a payload: its JSON header or its arrays
         i = rnd.randrange(toc_end, len(b)) if len(b) > toc_end else 0
-        m = bytes(b[:i]) + mutate_bytes(bytes(b[i:]), rnd, hot=48)
-    if rnd.random() < 0.7:
+        m = bytes(b[:i]) + mutate_bytes(bytes(b[i:]), rnd, hot=64, keep_length=keep)
+    if rnd.random() < 0.8:
         return fix_spu_crcs(m), False
     return m, False                          # may hit padding (not covered by a CRC): not must_fail

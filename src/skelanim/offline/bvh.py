@@ -41,7 +41,9 @@ def _check_channel_count(n, joint, fail):
         raise fail(f"joint {joint!r}: CHANNELS {n}: a joint has 0 to 6 channels")
 
 
-def _check_channels(ch, joint, fail):
+def _check_channels(ch, joint, fail, before=None):
+    if before:
+        raise fail(f"joint {joint!r} has a second CHANNELS line")
     if len(set(ch)) != len(ch):
         raise fail(f"joint {joint!r}: a channel is listed twice in CHANNELS {' '.join(ch)}")
 
@@ -106,6 +108,8 @@ def parse_bvh(text: str, path="<bvh>", fps=None, end_sites=False) -> Asset:
                     end_sites_meta.setdefault(names[owner], vals)
                     end_list.append((owner, vals))
                 else:
+                    if offsets[stack[-1]] is not None:
+                        raise fail(f"joint {names[stack[-1]]!r} has a second OFFSET")
                     offsets[stack[-1]] = vals
                 i += 4
             elif up == "CHANNELS":
@@ -114,7 +118,7 @@ def parse_bvh(text: str, path="<bvh>", fps=None, end_sites=False) -> Asset:
                 ch = [c.lower() for c in tokens[i + 2:i + 2 + n]]
                 if len(ch) != n or any(c not in _ROT and c not in _POS for c in ch):
                     raise fail(f"joint {names[stack[-1]]!r}: bad CHANNELS {' '.join(ch)}")
-                _check_channels(ch, names[stack[-1]], fail)
+                _check_channels(ch, names[stack[-1]], fail, channels[stack[-1]])
                 channels[stack[-1]] = ch
                 i += 2 + n
             else:
