@@ -301,7 +301,7 @@ MUTATIONS = [   # (pointer, value or DELETE, expected pointer in the message)
     ("/animations/0/channels", [], "/animations/0/channels"),
     ("/asset/version", "1.0", "/asset/version"),
     ("/asset", "DELETE", "/asset"),
-    ("/extensionsRequired", ["KHR_draco_mesh_compression"], "/extensionsRequired/0"),
+    ("/extensionsRequired", ["EXT_meshopt_compression"], "/extensionsRequired/0"),
     ("/scene", 4, "/scene"),
 ]
 

@@ -48,8 +48,8 @@ NUM_COMPONENTS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3
 INTERPOLATIONS = ("LINEAR", "STEP", "CUBICSPLINE")
 PATHS = ("translation", "rotation", "scale", "weights")
 # extensions that change how geometry, skins or animation must be read: skelanim cannot honour them
-UNSUPPORTED_REQUIRED = ("KHR_draco_mesh_compression", "EXT_meshopt_compression", "KHR_mesh_quantization",
-                        "EXT_mesh_gpu_instancing", "KHR_animation_pointer")
+# (the importer refuses any other required extension it does not implement)
+UNSUPPORTED_REQUIRED = ("EXT_meshopt_compression", "KHR_animation_pointer")
 
 _F = (5126,)
 _UNORM8_16 = ((5121, True), (5123, True))
@@ -61,6 +61,18 @@ ATTRIBUTE_FORMATS = {
     "TEXCOORD": ("VEC2", [(5126, False), (5121, True), (5123, True)]),
     "JOINTS": ("VEC4", [(5121, False), (5123, False)]),
     "WEIGHTS": ("VEC4", [(5126, False), (5121, True), (5123, True)]),
+}
+# KHR_mesh_quantization widens attribute and animation output types
+_B, _BN, _UB, _UBN, _S, _SN, _US, _USN, _FL = ((5120, False), (5120, True), (5121, False), (5121, True),
+                                               (5122, False), (5122, True), (5123, False), (5123, True),
+                                               (5126, False))
+QUANTIZED_FORMATS = {
+    "POSITION": [_B, _BN, _UB, _UBN, _S, _SN, _US, _USN, _FL],
+    "NORMAL": [_BN, _SN, _FL], "TANGENT": [_BN, _SN, _FL],
+    "TEXCOORD": [_B, _BN, _UB, _UBN, _S, _SN, _US, _USN, _FL],
+    "morph": [_B, _BN, _S, _SN, _FL],
+    "translation": [_B, _BN, _UB, _UBN, _S, _SN, _US, _USN, _FL],
+    "scale": [_B, _BN, _UB, _UBN, _S, _SN, _US, _USN, _FL],
 }
 OUTPUT_FORMATS = {
     "translation": ("VEC3", [(5126, False)]),
@@ -173,9 +185,6 @@ def _parse_json(raw: bytes) -> dict:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
         raise _Fail("", f"JSON: not valid UTF-8 (byte {e.start})") from None
-    depth = _max_depth(text)
-    if depth > MAX_JSON_DEPTH:
-        raise _Fail("", f"JSON: nested {depth} levels deep (at most {MAX_JSON_DEPTH})")
     try:
         doc = json.loads(text, parse_constant=_reject_constant)
     except json.JSONDecodeError as e:
@@ -184,26 +193,24 @@ def _parse_json(raw: bytes) -> dict:
         raise _Fail("", "JSON: too deeply nested or too large") from None
     if not isinstance(doc, dict):
         raise _Fail("", f"JSON: the top level must be an object, got {type(doc).__name__}")
+    if _too_deep(doc):
+        raise _Fail("", f"JSON: nested more than {MAX_JSON_DEPTH} levels deep")
     return doc
 
 
-_BRACKETS = re.compile(r'"(?:[^"\\]|\\.)*"|[\[\]{}]')
-
-
-def _max_depth(text: str) -> int:
-    """Nesting depth of the JSON text (strings skipped), without recursion."""
-    depth = best = 0
-    for m in _BRACKETS.finditer(text):
-        c = m.group()
-        if c in "[{":
-            depth += 1
-            if depth > best:
-                best = depth
-                if best > MAX_JSON_DEPTH:
-                    return best
-        elif c in "]}":
-            depth -= 1
-    return best
+def _too_deep(doc) -> bool:
+    """Whether containers nest deeper than MAX_JSON_DEPTH (iterative: no recursion)."""
+    level, d = [doc], 1
+    while level:                      # breadth-first, one level at a time
+        if d > MAX_JSON_DEPTH:
+            return True
+        nxt = []
+        for v in level:
+            for c in (v.values() if type(v) is dict else v):
+                if type(c) is dict or type(c) is list:
+                    nxt.append(c)
+        level, d = nxt, d + 1
+    return False
 
 
 # ---------------------------------------------------------------------------------------- helpers
@@ -521,9 +528,12 @@ def read_accessor(doc, buffers, i) -> np.ndarray:
         stride = v.get("byteStride", esize)
         start = v.get("byteOffset", 0) + a.get("byteOffset", 0)
         buf = buffers[v["buffer"]]
-        raw = np.frombuffer(buf, np.uint8, count=stride * (count - 1) + esize, offset=start)
-        rows = np.lib.stride_tricks.as_strided(raw, (count, esize), (stride, 1))
-        out = np.ascontiguousarray(rows).view(dt).reshape(count, nc).copy()
+        if stride == esize:
+            out = np.frombuffer(buf, dt, count=count * nc, offset=start).reshape(count, nc)
+        else:
+            raw = np.frombuffer(buf, np.uint8, count=stride * (count - 1) + esize, offset=start)
+            rows = np.lib.stride_tricks.as_strided(raw, (count, esize), (stride, 1), writeable=False)
+            out = np.ascontiguousarray(rows).view(dt).reshape(count, nc)
     else:
         out = np.zeros((count, nc), dt)
     sp = a.get("sparse")
@@ -535,12 +545,15 @@ def read_accessor(doc, buffers, i) -> np.ndarray:
         vv = doc["bufferViews"][sp["values"]["bufferView"]]
         vals = np.frombuffer(buffers[vv["buffer"]], dt, count=n * nc,
                              offset=vv.get("byteOffset", 0) + sp["values"].get("byteOffset", 0)).reshape(n, nc)
+        out = out.copy()
         out[idx.astype(np.int64)] = vals
     return out
 
 
-def _format(doc, acc, ptr, want, use):
+def _format(doc, acc, ptr, want, use, quant_key=None):
     typ, fmts = want
+    if quant_key in QUANTIZED_FORMATS and "KHR_mesh_quantization" in doc.get("extensionsUsed", []):
+        fmts = QUANTIZED_FORMATS[quant_key]
     a = doc["accessors"][acc]
     if a["type"] != typ or (a["componentType"], bool(a.get("normalized", False))) not in fmts:
         names = {5120: "BYTE", 5121: "UNSIGNED_BYTE", 5122: "SHORT", 5123: "UNSIGNED_SHORT", 5125: "UNSIGNED_INT",
@@ -568,7 +581,8 @@ def _check_mesh(doc, i, m, nacc):
             acc = _index(at, name, f"{q}/attributes", nacc, "accessors")
             base = name.split("_")[0] if name[:1] != "_" else None
             if name in ATTRIBUTE_FORMATS or base in ("TEXCOORD", "JOINTS", "WEIGHTS"):
-                _format(doc, acc, f"{q}/attributes/{name}", ATTRIBUTE_FORMATS.get(name, ATTRIBUTE_FORMATS.get(base)), name)
+                _format(doc, acc, f"{q}/attributes/{name}", ATTRIBUTE_FORMATS.get(name, ATTRIBUTE_FORMATS.get(base)), name,
+                        name if name in ATTRIBUTE_FORMATS else base)
             counts[name] = doc["accessors"][acc]["count"]
         if len(set(counts.values())) > 1:
             raise _Fail(f"{q}/attributes", f"attributes have different counts {counts} (must be equal)")
@@ -576,12 +590,20 @@ def _check_mesh(doc, i, m, nacc):
             if n.startswith("JOINTS_") and f"WEIGHTS_{n[7:]}" not in at:
                 raise _Fail(f"{q}/attributes/{n}", f"has no matching WEIGHTS_{n[7:]}")
         mode = _int(pr, "mode", q, minimum=0, maximum=6, default=4)
+        ext = pr.get("extensions", {})
+        has_draco = isinstance(ext, dict) and isinstance(ext.get("KHR_draco_mesh_compression"), dict)
+        if has_draco:
+            dr = ext["KHR_draco_mesh_compression"]
+            _index(dr, "bufferView", f"{q}/extensions/KHR_draco_mesh_compression", len(doc.get("bufferViews", [])),
+                   "bufferViews", required=True)
+            if not isinstance(dr.get("attributes"), dict):
+                raise _Fail(f"{q}/extensions/KHR_draco_mesh_compression/attributes", "is required (an object)")
         ind = _index(pr, "indices", q, nacc, "accessors")
         if ind is not None:
             a = doc["accessors"][ind]
             if a["type"] != "SCALAR" or a["componentType"] not in (5121, 5123, 5125):
                 raise _Fail(f"{q}/indices", f"accessor {ind} must be SCALAR of an unsigned integer type")
-            if "bufferView" not in a:
+            if "bufferView" not in a and not has_draco and not a.get("sparse"):
                 raise _Fail(f"{q}/indices", f"accessor {ind} must have a bufferView")
         tg = pr.get("targets", [])
         if not isinstance(tg, list):
@@ -598,7 +620,7 @@ def _check_mesh(doc, i, m, nacc):
             for name in tgt:
                 acc = _index(tgt, name, f"{q}/targets/{t}", nacc, "accessors")
                 if name in ("POSITION", "NORMAL", "TANGENT"):
-                    _format(doc, acc, f"{q}/targets/{t}/{name}", ("VEC3", [(5126, False)]), f"morph {name}")
+                    _format(doc, acc, f"{q}/targets/{t}/{name}", ("VEC3", [(5126, False)]), f"morph {name}", "morph")
                 if nverts is not None and doc["accessors"][acc]["count"] != nverts:
                     raise _Fail(f"{q}/targets/{t}/{name}", f"count {doc['accessors'][acc]['count']} differs from "
                                                           f"POSITION's {nverts}")
@@ -697,7 +719,7 @@ def _check_animation(doc, i, an, nnodes, nacc, buffers, ntargets):
         raise _Fail(f"{p}/channels", "is required (a non-empty array)")
     if not isinstance(smps, list) or not smps:
         raise _Fail(f"{p}/samplers", "is required (a non-empty array)")
-    checked = {}
+    checked, times_ok = {}, set()
     for k, sm in enumerate(smps):
         q = f"{p}/samplers/{k}"
         if not isinstance(sm, dict):
@@ -706,13 +728,16 @@ def _check_animation(doc, i, an, nnodes, nacc, buffers, ntargets):
         oa = _index(sm, "output", q, nacc, "accessors", required=True)
         interp = sm.get("interpolation", "LINEAR")
         if interp not in INTERPOLATIONS:
-            raise _Fail(f"{q}/interpolation", f"must be LINEAR, STEP or CUBICSPLINE, got {_short(interp)}")
+            raise _Fail(f"{q}/interpolation", f"unknown interpolation {_short(interp)} (must be LINEAR, STEP or CUBICSPLINE)")
         a = doc["accessors"][ia]
         if a["type"] != "SCALAR" or a["componentType"] != 5126:
             raise _Fail(f"{q}/input", f"accessor {ia} (key times) must be SCALAR FLOAT")
         n = a["count"]
         if interp == "CUBICSPLINE" and n < 2:
             raise _Fail(f"{q}/input", "CUBICSPLINE needs at least 2 keys")
+        if ia in times_ok:
+            checked[k] = (n, oa, interp)
+            continue
         t = read_accessor(doc, buffers, ia)[:, 0].astype(np.float64)
         if not np.isfinite(t).all():
             raise _Fail(f"{q}/input", f"accessor {ia}: a key time is NaN or infinite")
@@ -724,6 +749,7 @@ def _check_animation(doc, i, an, nnodes, nacc, buffers, ntargets):
                 j = int(bad[0])
                 raise _Fail(f"{q}/input", f"accessor {ia}: key times must strictly increase "
                                           f"(key {j + 1} at {t[j + 1]:g} s after key {j} at {t[j]:g} s)")
+        times_ok.add(ia)
         checked[k] = (n, oa, interp)
     targets = {}
     for k, ch in enumerate(chans):
@@ -746,7 +772,7 @@ def _check_animation(doc, i, an, nnodes, nacc, buffers, ntargets):
             raise _Fail(f"{q}/target", f"node {node} {path} is already animated by channel {targets[(node, path)]}")
         targets[(node, path)] = k
         n, oa, interp = checked[si]
-        _format(doc, oa, f"{p}/samplers/{si}/output", OUTPUT_FORMATS[path], f"{path} keys")
+        _format(doc, oa, f"{p}/samplers/{si}/output", OUTPUT_FORMATS[path], f"{path} keys", path)
         width = 1
         if path == "weights":
             nd = doc["nodes"][node]
@@ -756,6 +782,10 @@ def _check_animation(doc, i, an, nnodes, nacc, buffers, ntargets):
         want = n * width * (3 if interp == "CUBICSPLINE" else 1)
         got = doc["accessors"][oa]["count"]
         if got != want:
-            what = f"{n} keys" + (" x 3 (in-tangent, value, out-tangent)" if interp == "CUBICSPLINE" else "") + \
-                   (f" x {width} morph targets" if width > 1 else "")
-            raise _Fail(f"{p}/samplers/{si}/output", f"accessor {oa} has {got} values; {interp} with {what} needs {want}")
+            how = []
+            if interp == "CUBICSPLINE":
+                how.append("CUBICSPLINE: in-tangent, value, out-tangent per key")
+            if width > 1:
+                how.append(f"{width} morph target weights per key")
+            raise _Fail(f"{p}/samplers/{si}/output", f"accessor {oa} has {got} values; {n} key times need {want} "
+                                                     f"output values" + (f" ({'; '.join(how)})" if how else ""))
