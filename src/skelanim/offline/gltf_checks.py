@@ -179,8 +179,8 @@ def _reject_constant(name):
 
 
 def _parse_json(raw: bytes) -> dict:
-    if raw[:3] == b"\xef\xbb\xbf":
-        raise _Fail("", "JSON: starts with a byte order mark (glTF JSON must not)")
+    if raw[:3] == b"\xef\xbb\xbf":     # the spec forbids it; readers may ignore it, and skelanim does
+        raw = raw[3:]
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
