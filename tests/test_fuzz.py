@@ -104,3 +104,16 @@ def test_fuzz_package(tmp_path_factory, tiny_package, rnd):
     p = tmp_path_factory.mktemp("s") / "a.spu"
     p.write_bytes(data)
     _check(p)
+
+
+def test_fuzz_tool_runs_and_counts_outcomes(tmp_path):
+    """tools/fuzz.py (the long campaign) stays runnable: a few forked runs, a JSON summary."""
+    import subprocess
+    import sys
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run([sys.executable, str(root / "tools" / "fuzz.py"), "--runs", "4", "--seed", "3",
+                        "--out", str(tmp_path), "--json"], capture_output=True, text=True, timeout=600)
+    summary = json.loads(r.stdout)
+    assert summary["runs"] == 4 and sum(summary["outcomes"].values()) == 4, r.stderr
+    assert r.returncode == (1 if any(summary["outcomes"][k] for k in ("traceback", "crash", "hang", "memory",
+                                                                      "garbage accepted")) else 0)

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Fuzz every skelanim command on mutated files, under a memory cap and a timeout.
 
-    nice python tools/fuzz.py --minutes 30 [--seed 1] [--mem-mb 1024] [--timeout 60] [--out DIR] [--json]
+    nice python tools/fuzz.py --minutes 30 [--seed 1] [--mem-mb 1024] [--cpu 60] [--timeout 600] [--out DIR] [--json]
 
 Seeds: a tiny synthetic glTF / GLB / BVH / .spu (dense and compressed), plus small shared assets when
 present (SimpleSkin, RiggedSimple, Fox, pybvh test1, the FBX feature files). Each run picks a seed, a
@@ -9,13 +9,13 @@ mutation (structure-aware JSON edits for glTF / GLB, token edits for BVH, header
 for .spu with the CRCs fixed up or not, byte edits for GLB containers and FBX) and a command (info
 --json, convert, compress, bake, ls --verify, extract, render), and runs ``skelanim.cli.main`` in a
 forked child (the parent imported skelanim once: runs are cheap) with RLIMIT_AS = its current size +
---mem-mb. Outcomes:
+--mem-mb and RLIMIT_CPU = --cpu seconds (a wall --timeout catches runs that block). Outcomes:
 
   ok                exit 0 and the result checks out (outputs open, verify and load; --json parses)
   clean error       exit 2 and one ``skelanim: error: <file>: <problem>`` line
   traceback         any other exception (an uncaught one, or main's "internal error", exit 3)
   crash             killed by a signal (SIGSEGV, SIGABRT...)
-  hang              still running after --timeout seconds (killed)
+  hang              past --cpu CPU seconds or --timeout wall seconds (killed)
   memory            "out of memory" under the cap: a size from the file was not checked
   garbage accepted  exit 0 on a file that must be refused, or an output that does not check out
 
@@ -168,8 +168,8 @@ def _vm_bytes():
     return 0
 
 
-def run_child(args, d: Path, mem_bytes: int, timeout: float):
-    """Fork, run cli.main(args) with the memory cap; returns (how, code, stdout, stderr, seconds)."""
+def run_child(args, d: Path, mem_bytes: int, timeout: float, cpu_limit: float):
+    """Fork, run cli.main(args) with the memory and CPU-time caps; returns (how, code, stdout, stderr, seconds)."""
     out_f, err_f = d / "stdout", d / "stderr"
     t0 = time.monotonic()
     pid = os.fork()
@@ -178,6 +178,10 @@ def run_child(args, d: Path, mem_bytes: int, timeout: float):
         try:
             limit = _vm_bytes() + mem_bytes
             resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+            # a runaway loop is caught by CPU time (SIGXCPU), not wall time: the machine may be shared
+            used = resource.getrusage(resource.RUSAGE_SELF)
+            cpu = int(used.ru_utime + used.ru_stime + cpu_limit) + 1
+            resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu + 5))
             fo = os.open(out_f, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
             fe = os.open(err_f, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
             os.dup2(fo, 1)
@@ -205,6 +209,8 @@ def run_child(args, d: Path, mem_bytes: int, timeout: float):
         if wpid:
             if os.WIFSIGNALED(status):
                 how, code = "signal", os.WTERMSIG(status)
+                if code in (signal.SIGXCPU, signal.SIGKILL):       # past RLIMIT_CPU: a runaway
+                    how = "timeout"
             else:
                 how, code = "exit", os.WEXITSTATUS(status)
             break
@@ -277,7 +283,9 @@ def main():
     ap.add_argument("--runs", type=int, default=0, help="stop after this many runs (0: only the time limit)")
     ap.add_argument("--seed", type=int, default=int(time.time()))
     ap.add_argument("--mem-mb", type=int, default=1024, help="address space a run may add (RLIMIT_AS)")
-    ap.add_argument("--timeout", type=float, default=60.0, help="seconds before a run counts as a hang")
+    ap.add_argument("--cpu", type=float, default=60.0, help="CPU seconds before a run counts as a hang (RLIMIT_CPU)")
+    ap.add_argument("--timeout", type=float, default=600.0,
+                    help="wall seconds before a run counts as a hang (blocked, not computing)")
     ap.add_argument("--out", default=str(Path(tempfile.gettempdir()) / "skelanim-fuzz"))
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
@@ -300,7 +308,7 @@ def main():
         d.mkdir()
         p, mut, must_fail = make_case(seeds, rnd, d)
         args = pick_command(p, rnd, d)
-        how, code, so, se, secs = run_child(args, d, a.mem_mb << 20, a.timeout)
+        how, code, so, se, secs = run_child(args, d, a.mem_mb << 20, a.timeout, a.cpu)
         o = classify(args, how, code, so, se, must_fail, d)
         counts[o] += 1
         per[f"{args[0]} {mut.split(':')[0]}"][o] += 1
@@ -313,13 +321,14 @@ def main():
                 shutil.copy(p, case / p.name)
                 (case / "command").write_text(" ".join(["skelanim", *[x.replace(str(d), str(case)) for x in args]]) + "\n")
                 (case / "stderr").write_text(f"[{how} {code}, {secs:.1f} s, mutation {mut}]\n{se}")
-        if n % 200 == 0 and not a.json:
+        if n % 200 == 0:
             el = time.monotonic() - t0
             print(f"  {n} runs, {n / el:.1f}/s: " + ", ".join(f"{k} {counts[k]}" for k in OUTCOMES if counts[k]),
                   file=sys.stderr, flush=True)
     el = time.monotonic() - t0
     shutil.rmtree(work, ignore_errors=True)
-    summary = {"runs": n, "seconds": round(el, 1), "seed": a.seed, "mem_mb": a.mem_mb, "timeout_s": a.timeout,
+    summary = {"runs": n, "seconds": round(el, 1), "seed": a.seed, "mem_mb": a.mem_mb, "cpu_s": a.cpu,
+               "timeout_s": a.timeout,
                "outcomes": {k: counts[k] for k in OUTCOMES},
                "by_command_and_format": {k: dict(v) for k, v in sorted(per.items())},
                "findings": {f"{k[0]} | {k[1]} | {k[2]}": v for k, v in sorted(kept.items())},
@@ -327,7 +336,8 @@ def main():
     if a.json:
         print(json.dumps(summary, indent=1))
     else:
-        print(f"skelanim fuzz: {n} runs in {el / 60:.1f} min (seed {a.seed}, cap +{a.mem_mb} MiB, timeout {a.timeout:g} s)")
+        print(f"skelanim fuzz: {n} runs in {el / 60:.1f} min (seed {a.seed}, cap +{a.mem_mb} MiB, "
+              f"{a.cpu:g} CPU s, {a.timeout:g} wall s)")
         for k in OUTCOMES:
             print(f"  {k:17} {counts[k]:7d}")
         print("  by command and format:")

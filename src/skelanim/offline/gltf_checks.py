@@ -304,7 +304,8 @@ def _check_top(doc):
             raise _Fail(f"/extensionsRequired/{i}", f"requires extension {x}, which skelanim does not support")
     for key in ("accessors", "bufferViews", "buffers", "nodes", "meshes", "skins", "animations", "scenes",
                 "images", "textures", "materials", "samplers", "cameras"):
-        _arr(doc, key)
+        for i, x in enumerate(_arr(doc, key)):
+            _string(x, "name", f"/{key}/{i}")
 
 
 # ---------------------------------------------------------------------------------------- URIs
@@ -415,7 +416,7 @@ def check_document(doc: dict, buffers: list) -> None:
     ntargets = [_check_mesh(doc, i, m, nacc) for i, m in enumerate(meshes)]
     _check_nodes(doc, nodes, len(meshes), len(skins))
     for i, s in enumerate(skins):
-        _check_skin(doc, i, s, len(nodes), nacc)
+        _check_skin(doc, i, s, len(nodes), nacc, buffers)
     for i, an in enumerate(_arr(doc, "animations")):
         _check_animation(doc, i, an, len(nodes), nacc, buffers, ntargets)
     scenes = _arr(doc, "scenes")
@@ -655,6 +656,12 @@ def _check_nodes(doc, nodes, nmesh, nskin):
         skin = _index(nd, "skin", p, nskin, "skins")
         if skin is not None and mesh is None:
             raise _Fail(f"{p}/skin", "a node with a skin must have a mesh")
+        if skin is not None:
+            for k, pr in enumerate(doc["meshes"][mesh]["primitives"]):
+                if "JOINTS_0" not in pr["attributes"] or "WEIGHTS_0" not in pr["attributes"]:
+                    if not pr.get("extensions", {}).get("KHR_draco_mesh_compression"):
+                        raise _Fail(f"/meshes/{mesh}/primitives/{k}/attributes",
+                                    f"lacks JOINTS_0 / WEIGHTS_0, but node {i} skins this mesh (skin {skin})")
         _index(nd, "camera", p, len(doc.get("cameras", [])), "cameras")
         if "matrix" in nd:
             m = _numbers(nd, "matrix", p, 16)
@@ -692,7 +699,7 @@ def _check_nodes(doc, nodes, nmesh, nskin):
             state[c] = 2
 
 
-def _check_skin(doc, i, s, nnodes, nacc):
+def _check_skin(doc, i, s, nnodes, nacc, buffers):
     p = f"/skins/{i}"
     js = s.get("joints")
     if not isinstance(js, list) or not js:
@@ -710,6 +717,15 @@ def _check_skin(doc, i, s, nnodes, nacc):
         c = doc["accessors"][ibm]["count"]
         if c < len(js):
             raise _Fail(f"{p}/inverseBindMatrices", f"accessor {ibm} has {c} matrices for {len(js)} joints")
+        m = read_accessor(doc, buffers, ibm)[:len(js)].astype(np.float64).reshape(-1, 4, 4).transpose(0, 2, 1)
+        if not np.isfinite(m).all():
+            raise _Fail(f"{p}/inverseBindMatrices", f"accessor {ibm} has NaN or infinite values")
+        last = np.abs(m[:, 3] - [0, 0, 0, 1]).max(axis=1)
+        det = np.abs(np.linalg.det(m[:, :3, :3]))
+        bad = np.nonzero((last > 1e-3) | ~(det > 1e-12))[0]
+        if bad.size:
+            raise _Fail(f"{p}/inverseBindMatrices", f"matrix {int(bad[0])} (joint {js[int(bad[0])]}) is not an "
+                                                    f"invertible affine transform")
 
 
 def _check_animation(doc, i, an, nnodes, nacc, buffers, ntargets):
