@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import UsageError
-from .runtime import pose_to_world, skinning_matrices, skin_lbs, skin_dqs
+from .runtime import pose_to_world, skinning_matrices, skin_mesh
 from .runtime.morph import apply_morphs, asset_layout, clip_weights
 
 CONTRACT_KEYS = ("times", "joint_names", "parents", "world", "skinned", "clip", "source")
@@ -41,19 +41,23 @@ def loop_mode(loop):
     return modes[key]
 
 
-def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", loop=False, skinning="lbs",
+def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", loop=False, skinning="auto",
          root_motion="keep", root=None):
     """Return the bake dict (see ``CONTRACT_KEYS``) for one clip of ``asset``.
 
-    ``skinning="dqs"`` uses dual-quaternion skinning (CPU backend). Morph targets are applied before
+    ``skinning="auto"`` skins as the source asks (``Skin.method``: linear, dual quaternion, or a
+    per-vertex blend of the two); ``"lbs"`` / ``"dqs"`` force linear / dual-quaternion skinning
+    (DQS on the CPU backend; with the GPU backend a non-linear skin is skinned on the CPU from the
+    GPU's world matrices and morph weights). Morph targets are applied before
     skinning, with the clip's weights at each time (the meshes' defaults where it animates none).
     ``loop``: once (the default: times past the end hold the last frame), repeat or pingpong.
     ``root_motion``: keep (the clip as authored), extract (the root's horizontal travel and heading
     removed: in place) or apply (in place, then placed by the integrated root motion, so a
     repeating walk travels on without a snap back); ``root`` names the root-motion joint."""
     from .playback.time_controller import phase_to_time
-    if skinning not in ("lbs", "dqs"):
-        raise UsageError(f"unknown skinning {skinning!r} (lbs, dqs)")
+    if skinning not in ("auto", "lbs", "dqs"):
+        raise UsageError(f"unknown skinning {skinning!r} (auto, lbs, dqs)")
+    method = {"lbs": "linear", "dqs": "dual_quaternion", "auto": None}[skinning]
     if skinning == "dqs" and backend != "cpu":
         raise UsageError("dual-quaternion skinning runs on the CPU backend (and in the renderer); use --backend cpu")
     if root_motion not in ("keep", "extract", "apply"):
@@ -76,22 +80,25 @@ def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", l
             place = planar_matrix(y, off, up)                  # (T, 4, 4) each time's world transform
         asset = Asset(sk, [c_in], asset.meshes, asset.skins, asset.source, asset.meta)
         c = c_in
+    ms = asset.merged_skin()
+
+    def cpu_skin(world, weights):
+        mesh, skin = ms
+        pos, lay = mesh.positions, asset_layout(asset)
+        if lay is not None:
+            pos, _ = apply_morphs(mesh.positions, mesh.normals, lay, weights)
+        return skin_mesh(skinning_matrices(sk, np.ascontiguousarray(world, np.float32)), pos, skin, method=method)
+
     if backend == "gpu":
         from .gpu import GpuAnimator
         world, skinned, weights = GpuAnimator.for_asset(asset).bake(c, ct, loop=False)
+        if ms is not None and (method or ms[1].method) != "linear":
+            skinned = cpu_skin(world, weights)
     elif backend == "cpu":
         pose = c.sample(ct, loop=False)
         world = pose_to_world(sk, pose)
-        skinned = None
         weights = clip_weights(c, ct, False, asset.morph_defaults()) if asset.num_morphs else None
-        ms = asset.merged_skin()
-        if ms is not None:
-            mesh, skin = ms
-            pos, lay = mesh.positions, asset_layout(asset)
-            if lay is not None:
-                pos, _ = apply_morphs(mesh.positions, mesh.normals, lay, weights)
-            fn = skin_lbs if skinning == "lbs" else skin_dqs
-            skinned = fn(skinning_matrices(sk, world), pos, skin.joints, skin.weights)
+        skinned = cpu_skin(world, weights) if ms is not None else None
     else:
         raise UsageError(f"unknown backend {backend!r} (cpu, gpu)")
     if place is not None:
