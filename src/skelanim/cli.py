@@ -35,6 +35,12 @@ def _say(msg):
 def _clip_info(c):
     d = {"name": c.name, "duration": round(c.duration, 6), "fps": c.fps, "frames": c.num_frames,
          "kind": type(c).__name__}
+    times = getattr(c, "times", None)
+    d["key_times"] = "uniform" if times is None else "explicit"
+    if times is not None:
+        d["steps"] = int((np.diff(times) == 0).sum())
+    mw = getattr(c, "morph_weights", None)
+    d["morph_weights"] = 0 if mw is None else int(mw.shape[1])
     if hasattr(c, "keys") and hasattr(c, "nbytes"):          # a compressed clip: what it keeps and costs
         size = c.nbytes()
         d["compressed"] = {"keys": int(len(c.keys)), "bytes": size, "ratio": round(40 * c.num_joints * c.num_frames / size, 3),
@@ -50,7 +56,8 @@ def cmd_info(a):
         "source": asset.source, "joints": sk.num_joints, "depth": sk.depth,
         "roots": [sk.names[j] for j in np.nonzero(sk.parents < 0)[0]],
         "clips": [_clip_info(c) for c in asset.clips],
-        "meshes": [{"name": m.name, "vertices": m.num_vertices, "triangles": len(m.triangles)} for m in asset.meshes],
+        "meshes": [{"name": m.name, "vertices": m.num_vertices, "triangles": len(m.triangles),
+                    "morph_targets": m.num_morphs} for m in asset.meshes],
         "skins": [{"mesh": s.mesh, "vertices": len(s.weights),
                    "max_influences": int((s.weights > 0).sum(1).max(initial=0))} for s in asset.skins],
         "meta": asset.meta,
@@ -63,9 +70,12 @@ def cmd_info(a):
         z = c.get("compressed")
         extra = (f"compressed: {z['keys']} keys, {z['bytes']:,} bytes, {z['ratio']:.2f}:1, {z['packing']}"
                  if z else "dense")
-        print(f"  clip {c['name']!r}: {c['duration']:.3f} s, {c['fps']:g} fps, {c['frames']} frames ({extra})")
+        keys = "" if c["key_times"] == "uniform" else f", the source's own key times ({c['steps']} steps)"
+        keys += f", {c['morph_weights']} morph weights" if c["morph_weights"] else ""
+        print(f"  clip {c['name']!r}: {c['duration']:.3f} s, {c['fps']:g} fps, {c['frames']} frames ({extra}){keys}")
     for m in info["meshes"]:
-        print(f"  mesh {m['name']!r}: {m['vertices']} vertices, {m['triangles']} triangles")
+        mt = f", {m['morph_targets']} morph targets" if m["morph_targets"] else ""
+        print(f"  mesh {m['name']!r}: {m['vertices']} vertices, {m['triangles']} triangles{mt}")
     for s in info["skins"]:
         print(f"  skin of {s['mesh']!r}: {s['vertices']} vertices, up to {s['max_influences']} influences")
     if a.tree:
@@ -78,20 +88,15 @@ def cmd_info(a):
 def cmd_bake(a):
     from .io import load, atomic_write
     from .bake import bake
-    asset = load(a.input, fps=None)
-    d = bake(asset, clip=a.clip, fps=a.fps, times=a.times, duration=a.duration, backend=a.backend,
-             skinning=a.skinning, loop=a.loop, root_motion=a.root_motion, root=a.root)
     out = Path(a.out)
     if out.suffix != ".npz":
         raise UsageError("--out must end in .npz", out)
-    atomic_write(out, writer=lambda tmp: _save_npz(tmp, d))
+    asset = load(a.input, fps=None)
+    d = bake(asset, clip=a.clip, fps=a.fps, times=a.times, duration=a.duration, backend=a.backend,
+             skinning=a.skinning, loop=a.loop, root_motion=a.root_motion, root=a.root)
+    atomic_write(out, file_writer=lambda f: np.savez(f, **d))
     _say(f"wrote {out}: {len(d['times'])} frames x {len(d['joint_names'])} joints"
          + (f", {d['skinned'].shape[1]} skinned vertices" if "skinned" in d else ""))
-
-
-def _save_npz(tmp, d):
-    with open(tmp, "wb") as f:
-        np.savez(f, **d)
 
 
 def cmd_bench(a):
@@ -123,11 +128,8 @@ def cmd_convert(a):
 
 def cmd_chunk(a):
     from .package.format import make_chunk_file
-    from .io import atomic_write
-    src = Path(a.rawfile)
-    if not src.exists():
-        raise SkelanimError("no such file", src)
-    atomic_write(a.o, make_chunk_file(a.type, a.name, src.read_bytes()))
+    from .io import atomic_write, read_input
+    atomic_write(a.o, make_chunk_file(a.type, a.name, read_input(a.rawfile)))
     _say(f"wrote {a.o}")
 
 
@@ -149,13 +151,15 @@ def cmd_extract(a):
 def cmd_ls(a):
     from .package.format import Package
     with Package.open(a.package) as pkg:
+        if a.verify:
+            pkg.verify()
         rows = [{"type": e.type, "name": e.name, "size": e.length, "checksum": f"{e.checksum:08x}",
                  "offset": e.offset} for e in pkg.entries]
         ver = pkg.version
     if a.json:
         print(json.dumps(rows, indent=1))
         return
-    print(f"{a.package}: .spu version {ver}, {len(rows)} chunks")
+    print(f"{a.package}: .spu version {ver}, {len(rows)} chunks" + (", checksums verified" if a.verify else ""))
     for r in rows:
         print(f"  {r['type']:4}  {r['size']:>10}  {r['checksum']}  {r['name']}")
 
@@ -184,6 +188,8 @@ def cmd_compress(a):
 def build_parser():
     p = argparse.ArgumentParser(prog="skelanim", description="Skeletal animation: convert, sample, skin, compress, render.")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
+    p.add_argument("--allow-dir", action="append", default=[], metavar="DIR",
+                   help="a folder besides the asset's own that glTF buffer/image URIs may point into (repeatable)")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def inp(sp):
@@ -249,6 +255,7 @@ def build_parser():
 
     s = sub.add_parser("ls", help="list the chunks of a package")
     s.add_argument("package"); s.add_argument("--json", action="store_true")
+    s.add_argument("--verify", action="store_true", help="also check every payload's CRC-32")
     s.set_defaults(fn=cmd_ls)
 
     def render_opts(sp, out_required=True):
@@ -287,11 +294,95 @@ def build_parser():
     return p
 
 
+# ---------------------------------------------------------------------------------------- errors
+_INPUT_ATTRS = ("input", "package", "rawfile", "chunks")
+_OUTPUT_ATTRS = ("output", "out", "o", "plot")
+# Python module -> what to install when it is missing
+_PIP_NAMES = {"moderngl": "moderngl", "glfw": "glfw", "imageio": "imageio imageio-ffmpeg",
+              "imageio_ffmpeg": "imageio-ffmpeg", "PIL": "pillow", "numba": "numba", "ufbx": "ufbx",
+              "pygltflib": "pygltflib", "numpy": "numpy", "glcontext": "glcontext"}
+
+
+class Terminated(BaseException):
+    """SIGTERM / SIGHUP: unwinds like Ctrl-C so atomic writes remove their temp files."""
+
+    def __init__(self, signum):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _on_signal(signum, frame):
+    raise Terminated(signum)
+
+
+def _install_signal_handlers():
+    import signal
+    for name in ("SIGTERM", "SIGHUP"):
+        sig = getattr(signal, name, None)
+        if sig is not None:
+            try:
+                if signal.getsignal(sig) in (signal.SIG_DFL, None):
+                    signal.signal(sig, _on_signal)
+            except (ValueError, OSError):   # not the main thread
+                pass
+
+
+def _precheck(a):
+    """Refuse bad inputs (missing, directory, FIFO, device) and outputs (directory, missing or
+    read-only folder, non-regular file) before any work is done."""
+    from .io import check_input, check_output
+    for attr in _INPUT_ATTRS:
+        v = getattr(a, attr, None)
+        for x in (v if isinstance(v, list) else [v]):
+            if isinstance(x, str) and x != "builtin":
+                check_input(x)
+    for attr in _OUTPUT_ATTRS:
+        v = getattr(a, attr, None)
+        if isinstance(v, str) and v:
+            check_output(v)
+
+
+def _subject(a):
+    for attr in _INPUT_ATTRS:
+        v = getattr(a, attr, None)
+        if isinstance(v, str):
+            return v
+    return f"skelanim {a.command}"
+
+
+def _missing_dependency(e: ImportError, a) -> str:
+    mod = (e.name or "").split(".")[0]
+    if mod:
+        pip = _PIP_NAMES.get(mod, mod)
+        return (f"skelanim {a.command}: needs the Python package {mod!r}, which is not installed: "
+                f"pip install {pip}")
+    # a Python package is there but its system library is not (glfw, moderngl's libGL / libEGL)
+    return (f"skelanim {a.command}: a system library is missing ({e}); on Debian: "
+            f"apt-get install libglfw3 libegl1 libgl1 libgl1-mesa-dri")
+
+
+def _quiet_stdout():
+    """After EPIPE: point stdout at /dev/null so that the flush at exit does not fail again."""
+    import os
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
 def main(argv=None):
     parser = build_parser()
     a = parser.parse_args(argv)
+    _install_signal_handlers()
+    if getattr(a, "allow_dir", None):
+        import os
+        from .offline.gltf_checks import ENV_ALLOW
+        os.environ[ENV_ALLOW] = os.pathsep.join([*a.allow_dir, os.environ.get(ENV_ALLOW, "")]).rstrip(os.pathsep)
     try:
+        _precheck(a)
         a.fn(a)
+        sys.stdout.flush()
     except SkelanimError as e:
         if a.debug:
             raise
@@ -300,6 +391,33 @@ def main(argv=None):
     except KeyboardInterrupt:
         print("skelanim: interrupted", file=sys.stderr)
         return 130
+    except Terminated as t:
+        return 128 + t.signum
+    except BrokenPipeError:                 # `skelanim info X --json | head -1`: stop quietly
+        _quiet_stdout()
+        return 141
+    except ImportError as e:
+        if a.debug:
+            raise
+        print(f"skelanim: error: {_missing_dependency(e, a)}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        if a.debug:
+            raise
+        print(f"skelanim: error: {_subject(a)}: out of memory", file=sys.stderr)
+        return 2
+    except OSError as e:
+        if a.debug:
+            raise
+        where = e.filename if e.filename is not None else _subject(a)
+        print(f"skelanim: error: {where}: {e.strerror or e}", file=sys.stderr)
+        return 2
+    except Exception as e:  # noqa: BLE001 - a bug: one line, a distinct exit code, --debug for the traceback
+        if a.debug:
+            raise
+        print(f"skelanim: error: {_subject(a)}: internal error ({type(e).__name__}: {str(e)[:200]}); "
+              f"this is a bug in skelanim, --debug shows the traceback", file=sys.stderr)
+        return 3
     return 0
 
 
