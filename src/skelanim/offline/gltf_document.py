@@ -87,11 +87,10 @@ class GltfDocument:
 
     def __init__(self, path):
         self.path = Path(path)
-        self.json, self.bin = _read_container(self.path)
-        # VALIDATION HOOK (issue 9/hostile): the spec's "must" rules (GLB layout, accessor and
-        # buffer view bounds, indices, URIs confined to the asset folder) are checked by
-        # skelanim.offline.gltf_checks once it is on main; call it here on (self.json, self.bin).
-        self._buffers = {}
+        from .gltf_checks import check_gltf
+        checked = check_gltf(self.path)   # hostile input (gltf_checks.py): the spec's "must" rules, GLB layout,
+        self.json, self.bin = checked.doc, checked.bin            # URIs confined to the asset's folder
+        self._buffers = dict(enumerate(checked.buffers))          # loaded and length-checked: never re-read
         self._accessors = {}
         self._floats = {}
         self._draco = {}
