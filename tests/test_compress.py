@@ -188,26 +188,24 @@ def test_damaged_compressed_track(tmp_path):
     from skelanim.package import arrays
     with Package.open(out) as pkg:
         chunks = [(e.type, e.name, bytes(pkg.extract(e.type, e.name))) for e in pkg.entries]
-    from skelanim.compress.clip import pack_sections, unpack_sections
+    from skelanim.compress.clip import pack_sections, unpack_sections, pack_header, unpack_header
 
     def damaged(victim):
         """Every CLPZ payload with one section cut in half (or a stray key), re-checksummed."""
         out = []
         for t, n, p in chunks:
             if t == "CLPZ":
-                meta, arrs = arrays.decode(p)
-                meta = dict(meta)
+                fps, nf, nj, meta, sizes, blob = unpack_header(n, p)      # the compact header (version 2)
                 if victim == "sizes":
-                    meta["sizes"] = meta["sizes"][:-1]
+                    sizes = sizes[:-1]
                 elif victim == "blob":
-                    arrs = {"packed": arrs["packed"][:-8]}
+                    blob = blob[:-8]
                 else:
-                    data = dict(unpack_sections(arrs["packed"], meta["sizes"]))
+                    data = dict(unpack_sections(blob, sizes))
                     v = data[victim]
                     data[victim] = v[: len(v) // 2] if len(v) else np.array([5], np.uint32)
-                    blob, meta["sizes"] = pack_sections(data)
-                    arrs = {"packed": blob}
-                p = arrays.encode("compressed_clip", arrs, meta)
+                    blob, sizes = pack_sections(data)
+                p = pack_header(fps, nf, nj, meta, sizes) + bytes(blob)
             out.append((t, n, p))
         return out
 

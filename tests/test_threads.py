@@ -21,7 +21,7 @@ from skelanim.runtime.blending import blend_layers
 from skelanim.skeleton import Skeleton
 
 pytestmark = pytest.mark.skipif(not _kernels.available(), reason="numba missing: only the NumPy path exists")
-N = 40          # > 2 * 8 characters: the threaded split is taken at 2 threads
+N = 40          # characters: split into blocks by the threads2 fixture and the forced-block test
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +38,11 @@ def crowd():
 
 
 @pytest.fixture
-def threads2():
+def threads2(monkeypatch):
+    """Two threads, and the split taken even for these small calls."""
+    from skelanim.runtime import _parallel_kernels, skinning
+    monkeypatch.setattr(_parallel_kernels, "MIN_PER_THREAD", 4)
+    monkeypatch.setattr(skinning, "MIN_SKIN_VERTICES", 1024)
     prev = skelanim.get_threads()
     skelanim.set_threads(2)
     yield
@@ -175,3 +179,42 @@ def test_bench_rows_carry_threads():
     rows = bench._rows_threads("noop", 10, 5, 0, lambda: None, (1, 2))
     assert [r["threads"] for r in rows] == [1, 2] and all(r["ms_per_frame"] >= 0 for r in rows)
     assert "threads" in bench.format_table(rows).splitlines()[0]
+
+
+def _tiny_clip(J=2, F=40):
+    from skelanim.clip import Clip
+    from skelanim.math import qnormalize
+    rng = np.random.default_rng(J)
+    sk, _ = Skeleton.build([f"j{i}" for i in range(J)], [-1] + list(range(J - 1)),
+                           rng.normal(0, .1, (J, 3)).astype(np.float32), qnormalize(rng.normal(size=(J, 4))).astype(np.float32))
+    ph = np.linspace(0, 2 * np.pi, F)[:, None, None]
+    r = qnormalize(sk.rest_rotations[None] + 0.2 * np.sin(ph + rng.uniform(0, 6, (1, J, 4)))).astype(np.float32)
+    t = (sk.rest_translations[None] + 0.01 * np.cos(ph + np.zeros((1, J, 3)))).astype(np.float32)
+    return sk, Clip("tiny", 29.97, t, r, np.ones((F, J, 3), np.float32))
+
+
+def test_clpz_header_is_small_and_reads_version_1():
+    """Issue 16: a 2-joint clip's CLPZ header is ~50 bytes (was 256: a JSON description); payloads
+    written by version 1 (JSON header through package.arrays) still read, to the same clip."""
+    from skelanim.compress import CompressionSettings, compress_clip
+    from skelanim.compress.clip import CompressedClip, pack_sections
+    from skelanim.errors import FormatError
+    from skelanim.package import arrays
+    sk, c = _tiny_clip()
+    cc, _ = compress_clip(sk, c, CompressionSettings())
+    blob, sizes = pack_sections(cc._stored())
+    kind, name, pl = cc.to_chunk()
+    assert len(pl) - len(blob) <= 64
+    v1 = arrays.encode("compressed_clip", {"packed": blob}, {"fps": cc.fps, "num_frames": cc.num_frames,
+                                                              "num_joints": cc.num_joints, **cc.meta, "sizes": sizes})
+    assert len(v1) - len(blob) >= 240
+    t = np.random.default_rng(0).uniform(0, c.duration, 50)
+    ref = cc.sample(t)
+    for payload in (pl, v1):
+        back = CompressedClip.from_payload("tiny", payload)
+        assert back.fps == cc.fps == 29.97 and back.meta == cc.meta and back.num_frames == c.num_frames
+        for x, y in zip(back.sample(t), ref):
+            assert np.array_equal(x, y)
+    for bad in (pl[:7], pl[:14], pl[:-8], pl[:5] + b"\x80" + pl[6:]):
+        with pytest.raises(FormatError, match="tiny|section"):
+            CompressedClip.from_payload("tiny", bad)

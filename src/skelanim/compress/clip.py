@@ -18,6 +18,7 @@ kept keys around each time (binary search), like a dense clip.
 from __future__ import annotations
 
 import functools
+import json
 
 import numpy as np
 
@@ -146,6 +147,116 @@ def unpack_sections(blob, sizes) -> dict:
     if off != len(blob):
         raise CompressionError(f"payload holds {len(blob)} bytes of sections, the table says {off}")
     return out
+
+
+# -- the CLPZ header (version 2): proportional to what the clip needs, not a JSON description
+MAGIC_V2 = b"\xffCZ2"          # as version 1's u32 JSON length this reads 844 MB: never a valid v1 payload
+PACKINGS = ("drop_w", "smallest_three", "segment_largest")
+
+
+def _varint(n: int) -> bytes:
+    out = bytearray()
+    while True:
+        b = n & 0x7F
+        n >>= 7
+        out.append(b | (0x80 if n else 0))
+        if not n:
+            return bytes(out)
+
+
+def _read_varint(buf, off):
+    n = shift = 0
+    while True:
+        if off >= len(buf) or shift > 63:
+            raise CompressionError("header is truncated")
+        b = int(buf[off])
+        off += 1
+        n |= (b & 0x7F) << shift
+        shift += 7
+        if not b & 0x80:
+            return n, off
+
+
+def pack_header(fps, num_frames, num_joints, meta, sizes) -> bytes:
+    """``magic \\xffCZ2 | u8 packing | u8 flags | f32 or f64 fps | [f32 or f64 threshold_deg] |
+    varints: num_frames, num_joints, segment, section count, each section's element count, length of
+    a JSON object of any further meta (0: none) | that JSON | zero padding to a multiple of 4``.
+    flags: bit 0 fps is f64 (else f32, exact), bit 1 threshold_deg present, bit 2 it is f64."""
+    m = dict(meta)
+    packing = m.pop("packing", "segment_largest")
+    thr = m.pop("threshold_deg", None)
+    segment = int(m.pop("segment", 16))
+    fps = float(fps)
+    f64 = float(np.float32(fps)) != fps
+    flags = int(f64)
+    head = bytearray(MAGIC_V2) + bytes([PACKINGS.index(packing) if packing in PACKINGS else 255, 0])
+    head += np.float64(fps).tobytes() if f64 else np.float32(fps).tobytes()
+    if packing not in PACKINGS:
+        m["packing"] = packing
+    if thr is not None:
+        thr = float(thr)
+        t64 = float(np.float32(thr)) != thr
+        flags |= 2 | (4 * t64)
+        head += np.float64(thr).tobytes() if t64 else np.float32(thr).tobytes()
+    head[5] = flags
+    extra = json.dumps(m, separators=(",", ":")).encode() if m else b""
+    for n in (num_frames, num_joints, segment, len(sizes), *sizes, len(extra)):
+        head += _varint(int(n))
+    head += extra
+    head += b"\0" * ((-len(head)) % 4)
+    return bytes(head)
+
+
+def unpack_header(name, payload, where=None):
+    """Inverse of :func:`pack_header`: (fps, num_frames, num_joints, meta, sizes, blob) with blob a
+    read-only uint8 view of the sections."""
+    buf = np.frombuffer(payload, np.uint8)
+    try:
+        if len(buf) < 10:
+            raise CompressionError("header is truncated")
+        code, flags = int(buf[4]), int(buf[5])
+        if flags & ~7:
+            raise CompressionError(f"header flags {flags:#x} are unknown (written by a newer skelanim?)")
+        off = 6
+        fps = float(buf[off:off + 8].view("<f8")[0]) if flags & 1 else float(buf[off:off + 4].view("<f4")[0])
+        off += 8 if flags & 1 else 4
+        meta = {}
+        if flags & 2:
+            t64 = bool(flags & 4)
+            if off + (8 if t64 else 4) > len(buf):
+                raise CompressionError("header is truncated")
+            meta["threshold_deg"] = float(buf[off:off + 8].view("<f8")[0]) if t64 else float(buf[off:off + 4].view("<f4")[0])
+            off += 8 if t64 else 4
+        nf, off = _read_varint(buf, off)
+        nj, off = _read_varint(buf, off)
+        seg, off = _read_varint(buf, off)
+        ns, off = _read_varint(buf, off)
+        if ns not in (len(SECTIONS), len(SECTIONS) + len(EXTRA_SECTIONS)):
+            raise CompressionError("section table is damaged")
+        sizes = []
+        for _ in range(ns):
+            n, off = _read_varint(buf, off)
+            sizes.append(n)
+        ne, off = _read_varint(buf, off)
+        if off + ne > len(buf):
+            raise CompressionError("header is truncated")
+        if ne:
+            extra = json.loads(bytes(buf[off:off + ne]).decode("utf-8"))
+            if not isinstance(extra, dict):
+                raise CompressionError("header meta is damaged")
+            meta.update(extra)
+        off += ne
+        off += (-off) % 4
+        if code < len(PACKINGS):
+            meta["packing"] = PACKINGS[code]
+        elif "packing" not in meta:
+            raise CompressionError(f"unknown rotation packing {code}")
+        meta["segment"] = seg
+        return fps, nf, nj, meta, sizes, buf[off:]
+    except CompressionError as e:
+        raise FormatError(f"compressed clip {name!r}: {e.problem if hasattr(e, 'problem') else e}", where) from None
+    except (ValueError, UnicodeDecodeError):
+        raise FormatError(f"compressed clip {name!r}: header meta is damaged", where) from None
 
 
 class CompressedClip:
@@ -384,11 +495,11 @@ class CompressedClip:
 
     # -- package chunk
     def to_chunk(self):
-        """CLPZ payload: one ``packed`` byte array holding every section (see :func:`pack_sections`)."""
+        """CLPZ payload: a compact binary header (:func:`pack_header`, ~50 bytes) and one byte blob
+        holding every section (see :func:`pack_sections`)."""
         blob, sizes = pack_sections(self._stored())
-        return "CLPZ", self.name, arrays.encode("compressed_clip", {"packed": blob},
-                                                {"fps": self.fps, "num_frames": self._num_frames,
-                                                 "num_joints": self._num_joints, **self.meta, "sizes": sizes})
+        return "CLPZ", self.name, pack_header(self.fps, self._num_frames, self._num_joints, self.meta, sizes) + \
+            blob.tobytes()
 
     def _stored(self):
         d = {k: v for k, v in self.data.items() if not k.startswith("frame_times")}
@@ -404,11 +515,17 @@ class CompressedClip:
 
     @classmethod
     def from_payload(cls, name, payload, where=None):
-        meta, a = arrays.decode(payload, "compressed_clip", where)
+        """Read a CLPZ payload: the compact header (version 2) or the JSON-described one of version 1."""
+        if bytes(memoryview(payload).cast("B")[:4]) == MAGIC_V2:
+            fps, nf, nj, m, sizes, blob = unpack_header(name, payload, where)
+        else:
+            meta, a = arrays.decode(payload, "compressed_clip", where)
+            m, blob, sizes = dict(meta), a.get("packed"), None
         try:
-            m = dict(meta)
-            fps, nf, nj = float(m.pop("fps")), int(m.pop("num_frames")), int(m.pop("num_joints"))
-            data = unpack_sections(a["packed"], m.pop("sizes"))
+            if sizes is None:
+                fps, nf, nj = float(m.pop("fps")), int(m.pop("num_frames")), int(m.pop("num_joints"))
+                sizes = m.pop("sizes")
+            data = unpack_sections(blob, sizes)
             c = cls(name, fps, nf, nj, data, m)
             c.validate()
             return c

@@ -18,15 +18,16 @@ from .. import threads as _threads
 
 _par = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False, parallel=True)
 ONE = np.float32(1.0)
-_MIN_PER_THREAD = 8          # characters per thread below which one thread is faster (launch cost)
+MIN_PER_THREAD = 64          # characters per thread below which one thread is as fast (launch and wake-up
+                             # cost ~10 µs idle, ms on an oversubscribed machine; 64 × 67 joints ≈ 70 µs)
 
 
 def _blocks(N):
     """Number of blocks for N characters (0: run the serial kernel)."""
     t = _threads.get_threads()
-    if t <= 1 or N < 2 * _MIN_PER_THREAD:
+    if t <= 1 or N < 2 * MIN_PER_THREAD:
         return 0
-    return min(t, N // _MIN_PER_THREAD)
+    return min(t, N // MIN_PER_THREAD)
 
 
 @_par

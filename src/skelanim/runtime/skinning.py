@@ -42,13 +42,16 @@ def _assign(dst, src):
     return dst
 
 
+MIN_SKIN_VERTICES = 32768     # characters × vertices per call below which one thread is as fast
+
+
 def _skin_blocks(total):
     """Blocks of the (character, vertex) range for the threaded kernel (0: one thread)."""
     from .. import threads
     t = threads.get_threads()
-    if t <= 1 or total < 4096:
+    if t <= 1 or total < MIN_SKIN_VERTICES:
         return 0
-    return min(4 * t, total // 1024)
+    return min(4 * t, total // 4096)
 
 
 def _check(mats, joints, weights):
