@@ -69,9 +69,39 @@ def _thread_counts():
     return (1,) if _cores() <= 1 else (1, _cores())
 
 
-def _interleaved(fn, counts, rounds=7, budget_s=0.3):
+_ROUNDS = {"rounds": 7, "budget_s": 0.3}      # run(quick=True) lowers these
+
+# issue 16's table: ozz-animation 0.16 / ACL 2.1 on this machine class, one thread, SSE2 builds,
+# 1000 characters x 67 joints (skin: 100 x 8,404 vertices, ns/vertex; compressed: cmu_01_01, ns/joint;
+# compress: seconds). Rows at those sizes carry "anchor", "anchor_value" and "ratio" (skelanim / anchor).
+ANCHORS = {"sample": ("ozz 0.16", 15.5), "blend": ("ozz 0.16", 5.5), "blend_nlerp": ("ozz 0.16", 5.5),
+           "local_to_world": ("ozz 0.16", 7.5), "frame": ("ozz 0.16", 44.3), "skin": ("ozz 0.16", 4.4),
+           "sample_compressed_clip": ("ACL 2.1", 14.7), "compress": ("ACL 2.1", 0.17)}
+
+
+def _anchor(r):
+    a = ANCHORS.get(r["stage"])
+    if a is None:
+        return r
+    if r["stage"] == "skin":
+        ok, v = r["characters"] == 100, r.get("ns_per_vertex")
+    elif r["stage"] == "sample_compressed_clip":
+        ok, v = r["characters"] == 1000 and str(r.get("skeleton", "")).startswith("cmu_01_01"), r.get("ns_per_joint")
+    elif r["stage"] == "compress":
+        ok, v = True, r.get("seconds")
+    else:
+        ok, v = r["characters"] == 1000 and r.get("skeleton") == "synthetic-67", r.get("ns_per_joint")
+    if ok and v:
+        r["anchor"], r["anchor_value"] = a
+        r["ratio"] = round(v / a[1], 2)
+    return r
+
+
+def _interleaved(fn, counts, rounds=None, budget_s=None):
     """Median seconds of fn at each thread count, the counts alternating call by call in one run
     (so that load from other processes hits every count alike)."""
+    rounds = rounds or _ROUNDS["rounds"]
+    budget_s = _ROUNDS["budget_s"] if budget_s is None else budget_s
     prev = get_threads()
     try:
         for c in counts:                       # warm up (JIT of the threaded and serial kernels)
@@ -141,8 +171,9 @@ def cpu_rows(sk, clips, ns, label, mesh=None, skin=None):
 
 def run(backend="cpu", quick=False):
     from .builtin import character
+    _ROUNDS.update(rounds=3, budget_s=0.05) if quick else _ROUNDS.update(rounds=7, budget_s=0.3)
     ch = character()
-    rows = []
+    rows = cold_start_rows() if not quick else []
     ns = (1, 100) if quick else (1, 100, 1000)
     if backend in ("cpu", "all"):
         rows += cpu_rows(ch.skeleton, ch.clips[1:3], ns, "builtin", ch.meshes[0], ch.skins[0])
@@ -154,10 +185,94 @@ def run(backend="cpu", quick=False):
         rows += layer_rows(ch, ns)
         rows += io_rows(quick)
         rows += dataset_fk_rows(quick)
+        rows += memory_rows(ch)
+        if not quick:
+            rows += compress_rows()
     if backend in ("gpu", "all"):
         from .gpu.bench import gpu_rows
         rows += gpu_rows(quick=quick)
+    return [_anchor(r) for r in rows]
+
+
+_COLD = """
+import time, sys
+t0 = time.perf_counter()
+import numpy as np
+import skelanim
+from skelanim.bench import synthetic_skeleton, synthetic_clips
+sk = synthetic_skeleton()
+clips = synthetic_clips(sk)
+crowd = skelanim.Crowd(sk, clips, 1000, clip=np.arange(1000) % 2, time=np.linspace(0, 1, 1000))
+crowd.crossfade_to(np.arange(1000) % 2 == 0, duration=1e9)
+t1 = time.perf_counter()
+crowd.update(1 / 60)
+t2 = time.perf_counter()
+crowd.update(1 / 60)
+t3 = time.perf_counter()
+print(t1 - t0, t2 - t1, t3 - t2)
+"""
+
+
+def cold_start_rows():
+    """``cold_start``: the first ``Crowd.update`` (1000 characters, synthetic-67, half cross-fading) in
+    a fresh Python process, JIT included (Numba's on-disk cache as this install has it), with the
+    import + setup time and the second update beside it."""
+    import subprocess
+    import sys
+    try:
+        r = subprocess.run([sys.executable, "-c", _COLD], capture_output=True, text=True, timeout=600)
+        setup, first, second = (float(x) for x in r.stdout.split())
+    except Exception:
+        return []
+    row = _row("cold_start", "cpu", 1000, 67, 0, first)
+    row.update(skeleton="synthetic-67", import_setup_ms=round(setup * 1e3, 1), second_update_ms=round(second * 1e3, 3))
+    return [row]
+
+
+def memory_rows(asset):
+    """``memory``: bytes per joint per second of animation: a dense clip (float32 T, R, S at its fps),
+    the same clip compressed (the CLPZ chunk as stored, every key, 0.01 cm at the default unit), and
+    the in-memory state of sampling it (the packed sampler's tables and a 1000-character cursor), on
+    the built-in walk and, when the shared assets are present, cmu_01_01. ozz's runtime format:
+    79–167 B/joint/s on its samples."""
+    from .compress import CompressionSettings, compress_clip
+    cases = [("builtin", asset.skeleton, asset.clip("walk"), 100.0)]
+    path = _shared_bvh()
+    if path is not None:
+        from .offline.bvh import load_bvh
+        a = load_bvh(path)
+        cases.append((path.name, a.skeleton, a.clips[0], 5.644))
+    rows = []
+    for label, sk, c, unit in cases:
+        cc, _ = compress_clip(sk, c, CompressionSettings(unit_cm=unit, refine=0))
+        cc.sample(np.linspace(0, c.duration, 1000))
+        state = sum(v.nbytes for v in vars(cc._tables).values() if isinstance(v, np.ndarray)) if cc._tables else 0
+        state += cc._cursor.nbytes if cc._cursor is not None else 0
+        J, dur = sk.num_joints, max(c.duration, 1e-9)
+        dense = c.translations.nbytes + c.rotations.nbytes + c.scales.nbytes
+        for kind, nbytes in (("dense", dense), ("compressed", cc.nbytes()), ("sampler_state", state)):
+            rows.append({"stage": "memory", "backend": "cpu", "skeleton": label, "characters": 1, "joints": J,
+                         "vertices": 0, "kind": kind, "bytes": int(nbytes),
+                         "bytes_per_joint_second": round(nbytes / (J * dur), 1), "threads": get_threads()})
     return rows
+
+
+def compress_rows():
+    """``compress``: seconds to compress cmu_01_01 at the README's settings (0.01 cm, unit 5.644 cm),
+    when the shared assets are present (ACL 2.1: 0.17 s)."""
+    path = _shared_bvh()
+    if path is None:
+        return []
+    from .compress import CompressionSettings, compress_clip
+    from .offline.bvh import load_bvh
+    a = load_bvh(path)
+    st = CompressionSettings(unit_cm=5.644, max_error_cm=0.01)
+    t0 = time.perf_counter()
+    compress_clip(a.skeleton, a.clips[0], st)
+    sec = time.perf_counter() - t0
+    r = _row("compress", "cpu", 1, a.skeleton.num_joints, 0, sec)
+    r.update(skeleton=path.name, seconds=round(sec, 3))
+    return [r]
 
 
 def key_search_rows(sk, ns, frames=240):
