@@ -1,0 +1,129 @@
+"""BVH writer: a skeleton and one clip, any rotation order, any unit scale.
+
+BVH keeps per joint an OFFSET (rest translation) and per frame Euler angles; there is no rest
+rotation and no scale. So each joint's local rotation (rest rotation included) is written per frame
+as Euler angles in ``order`` (R = R_order[0] · R_order[1] · R_order[2], degrees, as the reader
+composes them), the root and every joint whose translation moves get position channels, and the
+OFFSET of the others is their (constant) clip translation: the world poses are the same, the rest
+pose becomes BVH's identity rest. Non-unit scales cannot be written (warning). BVH frames are
+uniform: a clip with explicit key times is resampled at its nominal ``fps`` (warning). Leaf joints
+get an End Site (the importer's ``meta["end_sites"]`` where known).
+"""
+from __future__ import annotations
+
+import re
+import warnings
+
+import numpy as np
+
+from ..errors import UsageError
+
+__all__ = ["write_bvh", "bvh_text", "quat_to_euler"]
+
+_AX = {"X": 0, "Y": 1, "Z": 2}
+
+
+def quat_to_euler(q, order: str) -> np.ndarray:
+    """Unit quaternions (..., 4) -> Euler angles (..., 3) in degrees with
+    R = R[order[0]](a0) · R[order[1]](a1) · R[order[2]](a2) (the BVH convention,
+    inverse of :func:`skelanim.math.quat_from_euler`)."""
+    from ..math import quat_to_mat3
+    order = order.upper()
+    if sorted(order) != ["X", "Y", "Z"]:
+        raise UsageError(f"rotation order {order!r} is not a permutation of XYZ")
+    i, j, k = (_AX[c] for c in order)
+    e = 1.0 if (i, j, k) in ((0, 1, 2), (1, 2, 0), (2, 0, 1)) else -1.0
+    R = quat_to_mat3(np.asarray(q, np.float64))
+    sj = np.clip(e * R[..., i, k], -1.0, 1.0)
+    aj = np.arcsin(sj)
+    ai = np.arctan2(-e * R[..., j, k], R[..., k, k])
+    ak = np.arctan2(-e * R[..., i, j], R[..., i, i])
+    lock = np.abs(sj) > 1 - 1e-12                        # gimbal lock: put the freedom on the first axis
+    if lock.any():
+        ai = np.where(lock, np.arctan2(e * R[..., k, j], R[..., j, j]), ai)
+        ak = np.where(lock, 0.0, ak)
+    return np.degrees(np.stack([ai, aj, ak], -1))
+
+
+def _name(n):
+    return re.sub(r"\s+", "_", str(n)) or "joint"
+
+
+def bvh_text(asset, clip=None, order: str = "ZXY", scale: float = 1.0, fps: float | None = None) -> str:
+    """The BVH text of ``asset``'s skeleton and one clip (``clip``: a name, a clip, or None for the
+    first; a static asset writes its rest pose as one frame). ``scale`` multiplies every length
+    (file units per asset unit); ``fps`` resamples (default: the clip's rate)."""
+    from ..clip import Clip
+    from ..resample import resample_clip
+    order = order.upper()
+    if sorted(order) != ["X", "Y", "Z"]:
+        raise UsageError(f"rotation order {order!r} is not a permutation of XYZ")
+    sk = asset.skeleton
+    J = sk.num_joints
+    src = asset.with_rest_clip()
+    c = clip if (clip is not None and not isinstance(clip, str)) else src.clip(clip)
+    d = c.to_dense()
+    if not d.uniform or fps is not None:
+        if not d.uniform and fps is None:
+            warnings.warn(f"clip {d.name!r} has explicit key times; BVH frames are uniform: resampled at "
+                          f"{d.fps:g} fps", stacklevel=2)
+        d = resample_clip(d, fps or d.fps)
+    if np.abs(d.scales - 1).max(initial=0) > 1e-5 or np.abs(sk.rest_scales - 1).max(initial=0) > 1e-5:
+        warnings.warn(f"{asset.source}: BVH has no scale channels; joint scales are dropped", stacklevel=2)
+    T = d.translations.astype(np.float64) * scale
+    tol = 1e-7 * max(sk.height() * scale, 1e-9)
+    moving = (np.abs(T - T[:1]).max(axis=(0, 2)) > tol) | (sk.parents < 0)
+    euler = quat_to_euler(d.rotations, order)            # (F, J, 3)
+    euler = np.degrees(np.unwrap(np.radians(euler), axis=0))
+    children = [[] for _ in range(J)]
+    for j, p in enumerate(sk.parents.tolist()):
+        if p >= 0:
+            children[p].append(j)
+    ends = (asset.meta or {}).get("end_sites") or {}
+    rot_ch = " ".join(f"{a}rotation" for a in order)
+    lines = ["HIERARCHY"]
+    fmt = lambda v: " ".join(f"{x:.9g}" for x in v)
+
+    def walk(j, depth):
+        ind = "\t" * depth
+        kind = "ROOT" if sk.parents[j] < 0 else "JOINT"
+        lines.append(f"{ind}{kind} {_name(sk.names[j])}")
+        lines.append(f"{ind}{{")
+        lines.append(f"{ind}\tOFFSET {fmt(T[0, j])}")
+        if moving[j]:
+            lines.append(f"{ind}\tCHANNELS 6 Xposition Yposition Zposition {rot_ch}")
+        else:
+            lines.append(f"{ind}\tCHANNELS 3 {rot_ch}")
+        for k in children[j]:
+            walk(k, depth + 1)
+        if not children[j]:
+            off = ends.get(sk.names[j])
+            off = np.asarray(off, np.float64) * scale if off is not None else T[0, j] * 0.25
+            lines.append(f"{ind}\tEnd Site")
+            lines.append(f"{ind}\t{{")
+            lines.append(f"{ind}\t\tOFFSET {fmt(off)}")
+            lines.append(f"{ind}\t}}")
+        lines.append(f"{ind}}}")
+
+    for r in np.nonzero(sk.parents < 0)[0]:
+        walk(int(r), 0)
+    # MOTION columns in the same depth-first order as the HIERARCHY
+    dfs = []
+    st = [int(r) for r in np.nonzero(sk.parents < 0)[0]][::-1]
+    while st:
+        j = st.pop(); dfs.append(j); st.extend(reversed(children[j]))
+    cols = []
+    for j in dfs:
+        if moving[j]:
+            cols.append(T[:, j])
+        cols.append(euler[:, j])
+    M = np.concatenate(cols, axis=1)
+    lines += ["MOTION", f"Frames: {len(M)}", f"Frame Time: {1.0 / d.fps:.8f}"]
+    lines += [fmt(row) for row in M]
+    return "\n".join(lines) + "\n"
+
+
+def write_bvh(asset, path, clip=None, order: str = "ZXY", scale: float = 1.0, fps: float | None = None):
+    """Write :func:`bvh_text` to ``path`` atomically."""
+    from ..io import atomic_write
+    atomic_write(path, bvh_text(asset, clip, order, scale, fps).encode("utf-8"))
