@@ -44,6 +44,7 @@ def _clip_info(c):
 
 def cmd_info(a):
     from .io import load
+    from .units import asset_units, describe_units
     asset = load(a.input, fps=a.fps)
     sk = asset.skeleton
     info = {
@@ -54,11 +55,13 @@ def cmd_info(a):
         "skins": [{"mesh": s.mesh, "vertices": len(s.weights),
                    "max_influences": int((s.weights > 0).sum(1).max(initial=0))} for s in asset.skins],
         "meta": asset.meta,
+        "units": asset_units(asset),
     }
     if a.json:
         print(json.dumps(info, indent=1))
         return
     print(f"{info['source']}: {info['joints']} joints, depth {info['depth']}, roots {', '.join(info['roots'])}")
+    print(f"  units: {describe_units(info['units'])}")
     for c in info["clips"]:
         z = c.get("compressed")
         extra = (f"compressed: {z['keys']} keys, {z['bytes']:,} bytes, {z['ratio']:.2f}:1, {z['packing']}"
@@ -104,14 +107,39 @@ def cmd_bench(a):
         print(bench.format_table(rows))
 
 
-def cmd_convert(a):
+def _check_output(inp, out, suffixes, what):
+    """Refuse an output path with the wrong suffix or equal to the input (it would be overwritten)."""
+    out = Path(out)
+    if out.suffix.lower() not in suffixes:
+        raise UsageError(f"{what} writes {' or '.join(suffixes)} files; the output must end in "
+                         f"{' or '.join(suffixes)} (use 'skelanim export' for .glb / .bvh)", out)
+    if inp not in (None, "builtin") and Path(inp).exists() and out.exists() and out.resolve() == Path(inp).resolve():
+        raise UsageError("the output is the input file; it would be overwritten", out)
+
+
+def _load_units(a):
+    """Load ``a.input`` and normalize it to ``a.units`` / ``a.up`` (skelanim.units)."""
+    import warnings
     from .io import load
+    from .units import normalize_asset
+    asset = load(a.input, fps=a.fps, clips=a.clip)
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        out = normalize_asset(asset, a.units, a.up, a.unit_cm)
+    for w in seen:
+        _say(f"skelanim: warning: {w.message}")
+    return out
+
+
+def cmd_convert(a):
     from .package.assets import save_package
     t0 = time.perf_counter()
-    asset = load(a.input, fps=a.fps, clips=a.clip)
+    _check_output(a.input, a.output, (".spu",), "convert")
+    asset = _load_units(a)
     if a.t is not None or a.max_error is not None:
         from .compress import CompressionSettings, compress_asset
-        settings = CompressionSettings.from_cli(a.t, a.max_error, a.unit_cm, asset)
+        # the asset now knows its unit (normalized above; --unit-cm told the file's): errors in real cm
+        settings = CompressionSettings.from_cli(a.t, a.max_error, None, asset)
         asset, reports = compress_asset(asset, settings, progress=_say)
         if a.report:
             from .compress.report import print_reports
@@ -119,6 +147,25 @@ def cmd_convert(a):
     save_package(asset, a.output)
     _say(f"wrote {a.output}: {asset.skeleton.num_joints} joints, {len(asset.clips)} clips, "
          f"{len(asset.meshes)} meshes in {time.perf_counter() - t0:.2f} s")
+
+
+def cmd_export(a):
+    from .export import write_glb, write_bvh
+    t0 = time.perf_counter()
+    out = Path(a.output)
+    _check_output(a.input, out, (".glb", ".bvh"), "export")
+    bvh = out.suffix.lower() == ".bvh"
+    if bvh and a.clip and len(a.clip) > 1:
+        raise UsageError("a BVH file holds one clip; give one --clip", out)
+    if a.units is None:
+        a.units = "cm" if bvh else "m"
+    asset = _load_units(a)
+    if bvh:
+        write_bvh(asset, out, clip=a.clip[0] if a.clip else None, order=a.order)
+    else:
+        write_glb(asset, out)
+    _say(f"wrote {out}: {asset.skeleton.num_joints} joints, {1 if bvh else len(asset.clips)} clips, "
+         f"{0 if bvh else len(asset.meshes)} meshes in {time.perf_counter() - t0:.2f} s")
 
 
 def cmd_chunk(a):
@@ -219,14 +266,31 @@ def build_parser():
                         help="dropped-keyframe threshold in degrees (0 keeps every frame)")
         sp.add_argument("--max-error", type=float, default=None, metavar="CM",
                         help="error budget in cm: pick settings so the measured error stays under it")
-        sp.add_argument("--unit-cm", type=float, default=None, help="centimetres per file unit")
+        sp.add_argument("--unit-cm", type=float, default=None,
+                        help="centimetres per unit of the input file (default: the file's own unit; BVH: cm)")
         sp.add_argument("--report", action="store_true", help="print a table per clip")
+
+    def unit_opts(sp, default_units="m", unit_cm=False):
+        sp.add_argument("--units", choices=["m", "cm", "mm", "file"], default=default_units,
+                        help="rescale the whole asset to this length unit (file: keep the file's)"
+                             + (f"; default {default_units}" if default_units else "; default m (.glb), cm (.bvh)"))
+        sp.add_argument("--up", choices=["y", "z", "file"], default="y", help="up axis of the result (default y)")
+        if unit_cm:
+            sp.add_argument("--unit-cm", type=float, default=None, metavar="CM",
+                            help="centimetres per unit of the input file (BVH has no unit field: cm assumed)")
 
     s = sub.add_parser("convert", help="write skeleton, clips, skin and mesh into one .spu package")
     s.add_argument("input"); s.add_argument("-o", "--output", required=True)
     s.add_argument("--fps", type=float); s.add_argument("--clip", action="append")
-    comp_opts(s)
+    comp_opts(s); unit_opts(s)
     s.set_defaults(fn=cmd_convert)
+
+    s = sub.add_parser("export", help="write a file as glTF 2.0 binary (.glb) or BVH (.bvh)")
+    inp(s); s.add_argument("-o", "--output", required=True)
+    s.add_argument("--fps", type=float); s.add_argument("--clip", action="append", help="keep only this clip (repeatable)")
+    s.add_argument("--order", default="ZXY", help="BVH rotation order (default ZXY)")
+    unit_opts(s, None, unit_cm=True)
+    s.set_defaults(fn=cmd_export)
 
     s = sub.add_parser("compress", help="compress clips into a package and measure the error")
     inp(s); s.add_argument("-o", "--output", required=True); comp_opts(s)

@@ -22,7 +22,7 @@ import numpy as np
 
 from .errors import UsageError
 
-__all__ = ["asset_units", "transform_asset", "normalize_asset", "up_change", "UNITS"]
+__all__ = ["asset_units", "describe_units", "transform_asset", "normalize_asset", "up_change", "UNITS"]
 
 UNITS = {"m": 100.0, "cm": 1.0, "mm": 0.1}       # centimetres per unit
 
@@ -43,8 +43,22 @@ def asset_units(asset) -> dict:
             up = None
     if up is None and m.get("format") == "bvh":
         up = "Y"
-    return {"unit_cm": None if unit is None else float(unit), "up": up,
-            "assumed": bool(m.get("unit_assumed", False))}
+    assumed = bool(m.get("unit_assumed", m.get("format") == "bvh" and "original_units" not in m))
+    return {"unit_cm": None if unit is None else float(unit), "up": up, "assumed": assumed}
+
+
+def describe_units(info: dict) -> str:
+    """One line for ``info``: "1 cm per unit (assumed), +Y up"."""
+    u = info.get("unit_cm")
+    if u is None:
+        unit = "unit unknown"
+    else:
+        name = {100.0: "m", 1.0: "cm", 0.1: "mm", 2.54: "inch"}.get(float(u))
+        unit = f"1 unit = {name}" if name else f"1 unit = {u:g} cm"
+    if info.get("assumed"):
+        unit += " (assumed: BVH has no unit field; --unit-cm to say)"
+    up = info.get("up")
+    return f"{unit}, {'+' + up + ' up' if up else 'up axis unknown'}"
 
 
 def up_change(src: str, dst: str) -> np.ndarray:
@@ -133,6 +147,9 @@ def normalize_asset(asset, units: str = "m", up: str = "y", unit_cm: float | Non
     unit). The result's meta has the new ``unit_cm`` / ``up`` and ``original_units`` (what the file
     had). An asset whose unit is unknown is kept in file units with a warning."""
     info = asset_units(asset)
+    if info["assumed"] and unit_cm is None and units != "file":
+        warnings.warn(f"{asset.source}: BVH has no unit; assuming {info['unit_cm']:g} cm per unit "
+                      "(pass --unit-cm to say otherwise)", stacklevel=2)
     src_cm = float(unit_cm) if unit_cm is not None else info["unit_cm"]
     src_up = info["up"]
     units = str(units).lower(); up = str(up).upper()
