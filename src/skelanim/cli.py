@@ -168,6 +168,31 @@ def cmd_export(a):
          f"{0 if bvh else len(asset.meshes)} meshes in {time.perf_counter() - t0:.2f} s")
 
 
+def cmd_retarget(a):
+    from .io import load
+    from .retarget import retarget, load_map
+    from .package.assets import save_package
+    from .export import write_glb
+    t0 = time.perf_counter()
+    out = Path(a.output)
+    _check_output(a.source, out, (".spu", ".glb"), "retarget")
+    mapping = load_map(a.map) if a.map else None
+    src = load(a.source, fps=a.fps)
+    tgt = load(a.to)
+    rows = []
+    res = retarget(src, tgt, mapping, clips=a.clip, report=rows)
+    if a.report or a.json:
+        if a.json:
+            print(json.dumps(rows, indent=1))
+        else:
+            for r in rows:
+                print(f"  {r['target']:<24} <- {r['source'] or '-':<24} {r['how'] or 'unmapped (rest pose)'}")
+    n = sum(r["source"] is not None for r in rows)
+    (write_glb if out.suffix.lower() == ".glb" else save_package)(res, out)
+    _say(f"wrote {out}: {len(res.clips)} clips on {res.skeleton.num_joints} joints "
+         f"({n} mapped, {res.skeleton.num_joints - n} at rest) in {time.perf_counter() - t0:.2f} s")
+
+
 def cmd_chunk(a):
     from .package.format import make_chunk_file
     from .io import atomic_write
@@ -296,6 +321,14 @@ def build_parser():
     inp(s); s.add_argument("-o", "--output", required=True); comp_opts(s)
     s.add_argument("--json", action="store_true"); s.add_argument("--plot")
     s.set_defaults(fn=cmd_compress)
+
+    s = sub.add_parser("retarget", help="put SOURCE's clips on the skeleton of --to TARGET (.spu or .glb)")
+    s.add_argument("source"); s.add_argument("--to", required=True, help="the target character (any input)")
+    s.add_argument("--map", help='JSON joint map {"target joint": "source joint"} (overrides the automatic map)')
+    s.add_argument("-o", "--output", required=True); s.add_argument("--clip", action="append")
+    s.add_argument("--fps", type=float); s.add_argument("--report", action="store_true", help="print the joint map")
+    s.add_argument("--json", action="store_true", help="print the joint map as JSON")
+    s.set_defaults(fn=cmd_retarget)
 
     s = sub.add_parser("chunk", help="wrap a raw file into a typed chunk (VODKA)")
     s.add_argument("rawfile"); s.add_argument("--type", required=True); s.add_argument("--name", required=True)

@@ -1,0 +1,330 @@
+"""Retargeting: put one character's clips on another character's skeleton.
+
+Method (see docs/retargeting.md):
+
+1. **Joint map** target joint -> source joint: an explicit map first (``{"target": "source"}``),
+   then identical names when the two rigs share most names, then *roles* (hips, spine, chest,
+   neck, head, and per side shoulder, upper arm, forearm, hand, upper leg, lower leg, foot, toe)
+   recognized from the common conventions (Mixamo ``mixamorig:*``, CMU/BVH ``Hips/LeftUpLeg``,
+   UE mannequin ``thigh_l/calf_l``, Rigify/Blender ``thigh.L``, Reallusion ``CC_Base_L_Thigh``,
+   the built-in character), then fuzzy name matching (difflib) of what is left, on the same side.
+   :func:`match_joints` returns the map and a report of how each pair matched.
+2. **Rest alignment**: both rigs are normalized to metres, +Y up. Per mapped joint, the source's
+   world rotation change from its rest, ``D = Q_src(t) · Q_src_rest⁻¹``, is applied to the target's
+   rest world rotation after *swinging* the target bone onto the source's rest bone direction (so a
+   T-pose source on an A-pose target drives the arms from where the source's are, not from the
+   target's A): ``Q_tgt(t) = A · D · A⁻¹ · swing · Q_tgt_rest``, ``A`` turning the source's facing
+   onto the target's about +Y. Unmapped target joints keep their rest local transform.
+3. **Root**: the target hips' world position is its rest position plus the source hips'
+   displacement, scaled by the ratio of hip heights (rest hips height over the lowest rest joint).
+
+Limits: no twist alignment around the bone (only the swing), no IK foot fix-up (no IK solver on
+main), joints that inherit scale in non-normal ways are treated as normal.
+"""
+from __future__ import annotations
+
+import difflib
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+
+from .errors import DataError, UsageError
+
+__all__ = ["match_joints", "retarget", "joint_role", "load_map"]
+
+_SIDES = ("l", "r")
+# role -> name keys (normalized: lowercase, no separators, side and prefixes removed)
+_ROLE_KEYS = {
+    "hips": ("hips", "hip", "pelvis"),
+    "spine": ("spine", "spine0", "spine01", "spine1", "lowerback", "abdomen", "waist", "spinelower"),
+    "chest": ("chest", "spine2", "spine02", "spine3", "spine03", "upperchest", "torso", "spineupper"),
+    "neck": ("neck", "neck01", "neck1", "necktwist01"),
+    "head": ("head",),
+    "shoulder": ("shoulder", "clavicle", "collar"),
+    "upperarm": ("arm", "upperarm", "uparm", "humerus", "upperarm01"),
+    "forearm": ("forearm", "lowerarm", "elbow", "forearm01"),
+    "hand": ("hand", "wrist"),
+    "upleg": ("upleg", "upperleg", "thigh", "leg01", "femur"),
+    "leg": ("leg", "lowerleg", "calf", "shin", "knee", "leg02"),
+    "foot": ("foot", "ankle", "foot01"),
+    "toe": ("toe", "toebase", "ball", "toes", "foot02"),
+}
+_SIDED = {"shoulder", "upperarm", "forearm", "hand", "upleg", "leg", "foot", "toe"}
+_KEY_ROLE = {k: r for r, ks in _ROLE_KEYS.items() for k in ks}
+
+
+def _split(name: str):
+    """(side 'l'/'r'/'', key) of a joint name."""
+    n = str(name)
+    n = re.split(r"[:|]", n)[-1]                               # namespaces: mixamorig:Hips, Armature|Hips
+    n = re.sub(r"(?i)^(mixamorig\d*|cc_base_|def[-_]|org[-_]|bip\d*[ _]?|b_|rl_)", "", n)
+    n = re.sub(r"_\d+$", "", n)                                # Fox: b_LeftLeg01_015
+    side = ""
+    m = re.match(r"(?i)^(left|right)(.*)$", n) or re.match(r"(?i)^(.*?)[_.\s-]?(left|right)$", n)
+    if m:
+        g = m.groups()
+        word = g[0] if g[0].lower() in ("left", "right") else g[1]
+        rest = g[1] if g[0].lower() in ("left", "right") else g[0]
+        side, n = word[0].lower(), rest
+    else:
+        m = re.match(r"^([LR])[_.\s-](.+)$", n) or re.match(r"^(.+?)[_.\s-]([LlRr])$", n)
+        if m:
+            a, b = m.groups()
+            side, n = ((a, b) if len(a) == 1 else (b, a))
+            side = side.lower()
+        else:
+            m = re.match(r"^([LR])([A-Z].*)$", n)               # CMU LHipJoint, LThumb
+            if m:
+                side, n = m.group(1).lower(), m.group(2)
+    key = re.sub(r"[^a-z0-9]", "", n.lower())
+    return side, key
+
+
+def joint_role(name: str) -> str | None:
+    """The role of a joint name ("hips", "l_upperarm", ...) or None."""
+    side, key = _split(name)
+    role = _KEY_ROLE.get(key)
+    if role is None:
+        return None
+    if role in _SIDED:
+        return f"{side}_{role}" if side else None
+    return None if side else role
+
+
+def _roles(sk):
+    """role -> joint index, the first (shallowest) joint of each role."""
+    depth = np.zeros(sk.num_joints, int)
+    for j, p in enumerate(sk.parents.tolist()):
+        depth[j] = 0 if p < 0 else depth[p] + 1
+    out = {}
+    for j in np.argsort(depth, kind="stable"):
+        r = joint_role(sk.names[j])
+        if r is not None and r not in out:
+            out[r] = int(j)
+    return out
+
+
+def load_map(path) -> dict:
+    """An explicit joint map from JSON: ``{"target joint": "source joint", ...}``."""
+    p = Path(path)
+    try:
+        d = json.loads(p.read_text())
+    except (OSError, ValueError) as e:
+        raise UsageError(f"cannot read the joint map: {e}", p) from None
+    if not isinstance(d, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in d.items()):
+        raise UsageError('the joint map must be a JSON object {"target joint": "source joint"}', p)
+    return d
+
+
+def match_joints(source, target, mapping=None, fuzzy=0.75):
+    """Map target joints to source joints (skeletons). Returns ``(pairs, report)``: ``pairs``
+    {target index: source index}; ``report`` rows ``{"target", "source", "how"}`` with how in
+    explicit / name / role / fuzzy, plus unmapped target joints (source None)."""
+    sn, tn = list(source.names), list(target.names)
+    pairs, how = {}, {}
+    for t, s in (mapping or {}).items():
+        if t not in tn:
+            raise UsageError(f"joint map: the target has no joint {t!r}")
+        if s not in sn:
+            raise UsageError(f"joint map: the source has no joint {s!r}")
+        pairs[tn.index(t)] = sn.index(s); how[tn.index(t)] = "explicit"
+    shared = set(sn) & set(tn)
+    if len(shared) >= 0.8 * min(len(sn), len(tn)):
+        for j, n in enumerate(tn):
+            if j not in pairs and n in shared and sn.index(n) not in pairs.values():
+                pairs[j] = sn.index(n); how[j] = "name"
+    rs, rt = _roles(source), _roles(target)
+    for r, j in rt.items():
+        if j not in pairs and r in rs and rs[r] not in pairs.values():
+            pairs[j] = rs[r]; how[j] = "role"
+    if fuzzy:
+        used = set(pairs.values())
+        left = {i: _split(n) for i, n in enumerate(sn) if i not in used}
+        for j, n in enumerate(tn):
+            if j in pairs:
+                continue
+            side, key = _split(n)
+            cands = {f"{k}": i for i, (sd, k) in left.items() if sd == side and k}
+            best = difflib.get_close_matches(key, list(cands), n=1, cutoff=fuzzy) if key else []
+            if best:
+                i = cands[best[0]]
+                pairs[j] = i; how[j] = "fuzzy"
+                left.pop(i)
+    report = [{"target": tn[j], "source": sn[pairs[j]] if j in pairs else None, "how": how.get(j)}
+              for j in range(len(tn))]
+    return pairs, report
+
+
+# ------------------------------------------------------------------------------- quaternion helpers
+def _qmul(a, b):
+    ax, ay, az, aw = np.moveaxis(a, -1, 0)
+    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    return np.stack([aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz], -1)
+
+
+def _qconj(q):
+    return q * np.array([-1.0, -1.0, -1.0, 1.0])
+
+
+def _swing(u, v):
+    """Shortest rotation (4,) taking direction u onto v."""
+    u = u / max(np.linalg.norm(u), 1e-12); v = v / max(np.linalg.norm(v), 1e-12)
+    c = float(np.dot(u, v))
+    if c < -1 + 1e-9:
+        ax = np.cross(u, [1.0, 0, 0])
+        if np.linalg.norm(ax) < 1e-6:
+            ax = np.cross(u, [0, 1.0, 0])
+        ax /= np.linalg.norm(ax)
+        return np.array([*ax, 0.0])
+    q = np.array([*np.cross(u, v), 1.0 + c])
+    return q / np.linalg.norm(q)
+
+
+def _yaw(u, v):
+    """Rotation about +Y taking horizontal direction u onto v."""
+    u = np.array([u[0], 0, u[2]]); v = np.array([v[0], 0, v[2]])
+    if np.linalg.norm(u) < 1e-9 or np.linalg.norm(v) < 1e-9:
+        return np.array([0, 0, 0, 1.0])
+    return _swing(u, v)
+
+
+def _world_rt(sk, T, R, S):
+    from .math import mat_to_trs
+    from .runtime import Pose, pose_to_world
+    W = pose_to_world(sk, Pose(T.astype(np.float32), R.astype(np.float32), S.astype(np.float32))).astype(np.float64)
+    _, q, _ = mat_to_trs(W)
+    return W[..., :3, 3], np.asarray(q, np.float64)
+
+
+def _facing(sk, pos):
+    r = _roles(sk)
+    for a, b in (("l_upleg", "r_upleg"), ("l_upperarm", "r_upperarm"), ("l_shoulder", "r_shoulder")):
+        if a in r and b in r:
+            right = pos[r[b]] - pos[r[a]]
+            return np.cross([0.0, 1.0, 0.0], right)
+    return None
+
+
+def _chain_child(sk, j, mapped):
+    """The nearest mapped descendant of j when it is unique along the first level that has one."""
+    kids = [k for k in range(sk.num_joints) if sk.parents[k] == j]
+    found = []
+    frontier = kids
+    while frontier and not found:
+        found = [k for k in frontier if k in mapped]
+        frontier = [k for f in frontier if f not in mapped for k in range(sk.num_joints) if sk.parents[k] == f]
+    return found[0] if len(found) == 1 else None
+
+
+def retarget(source, target, mapping=None, clips=None, report=None):
+    """A copy of ``target`` (an Asset, normalized to metres, +Y up) with ``source``'s clips
+    (all, or the names in ``clips``) retargeted onto its skeleton (see the module docstring).
+    ``mapping`` {target joint: source joint} overrides the automatic map; ``report`` (a list) is
+    filled with :func:`match_joints`' rows."""
+    import warnings
+    from .asset import Asset
+    from .clip import Clip
+    from .units import normalize_asset
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        src = normalize_asset(source, "m", "y")
+        tgt = normalize_asset(target, "m", "y")
+    ss, ts = src.skeleton, tgt.skeleton
+    pairs, rows = match_joints(ss, ts, mapping)
+    if report is not None:
+        report.extend(rows)
+    if not pairs:
+        raise DataError(f"no joint of {target.source or 'the target'} matches one of {source.source or 'the source'}; "
+                        "give a joint map (--map)")
+    # rest poses in world space
+    one = lambda a: a[None].astype(np.float64)
+    ps_rest, qs_rest = _world_rt(ss, one(ss.rest_translations), one(ss.rest_rotations), one(ss.rest_scales))
+    pt_rest, qt_rest = _world_rt(ts, one(ts.rest_translations), one(ts.rest_rotations), one(ts.rest_scales))
+    ps_rest, qs_rest, pt_rest, qt_rest = ps_rest[0], qs_rest[0], pt_rest[0], qt_rest[0]
+    fs, ft = _facing(ss, ps_rest), _facing(ts, pt_rest)
+    A = _yaw(fs, ft) if fs is not None and ft is not None else np.array([0, 0, 0, 1.0])
+    # per mapped target joint: the aligned target rest rotation (swing onto the source bone direction)
+    mapped = set(pairs)
+    align = {}
+    for tj, sj in pairs.items():
+        q = qt_rest[tj]
+        tc = _chain_child(ts, tj, mapped)
+        if tc is not None:
+            sc = _toward(ss, sj, pairs[tc])     # the source bone that sj's rotation turns
+            dt = pt_rest[tc] - pt_rest[tj]
+            ds = _qrot(A, ps_rest[sc] - ps_rest[sj])
+            if np.linalg.norm(dt) > 1e-9 and np.linalg.norm(ds) > 1e-9:
+                q = _qmul(_swing(dt, ds), q)
+        align[tj] = q
+    roots_t = [j for j in pairs if not any(p in pairs for p in _ancestors(ts, j))]
+    hip_t = _roles(ts).get("hips", roots_t[0] if roots_t else None)
+    if hip_t not in pairs:
+        hip_t = min(pairs)
+    hip_s = pairs[hip_t]
+    ground_s = ps_rest[:, 1].min(); ground_t = pt_rest[:, 1].min()
+    hs, ht = ps_rest[hip_s, 1] - ground_s, pt_rest[hip_t, 1] - ground_t
+    ratio = ht / hs if hs > 1e-9 and ht > 1e-9 else ts.height() / ss.height()
+    out_clips = []
+    for c in src.clips:
+        if clips and c.name not in clips:
+            continue
+        d = c.to_dense()
+        ps, qs = _world_rt(ss, d.translations, d.rotations, d.scales)
+        F = d.num_frames
+        J = ts.num_joints
+        T = np.broadcast_to(ts.rest_translations, (F, J, 3)).astype(np.float64).copy()
+        R = np.broadcast_to(ts.rest_rotations, (F, J, 4)).astype(np.float64).copy()
+        S = np.broadcast_to(ts.rest_scales, (F, J, 3)).astype(np.float64).copy()
+        Wq = np.zeros((F, J, 4)); Wm = np.zeros((F, J, 4, 4))
+        from .math import trs_to_mat
+        for level in ts.levels:
+            for j in level.tolist():
+                p = int(ts.parents[j])
+                pq = Wq[:, p] if p >= 0 else np.array([0, 0, 0, 1.0])
+                pm = Wm[:, p] if p >= 0 else np.eye(4)
+                if j in pairs:
+                    sj = pairs[j]
+                    D = _qmul(qs[:, sj], _qconj(qs_rest[sj]))
+                    D = _qmul(_qmul(A, D), _qconj(A))
+                    qw = _qmul(D, align[j])
+                    R[:, j] = _qmul(_qconj(np.broadcast_to(pq, qw.shape)), qw)
+                    if j == hip_t:
+                        pos = pt_rest[j] + _qrot(A, ps[:, sj] - ps_rest[sj]) * ratio
+                        inv = np.linalg.inv(pm) if p >= 0 else np.eye(4)
+                        T[:, j] = (inv[..., :3, :3] @ pos[..., None])[..., 0] + inv[..., :3, 3]
+                    Wq[:, j] = _qmul(np.broadcast_to(pq, qw.shape), R[:, j])
+                else:
+                    Wq[:, j] = _qmul(np.broadcast_to(pq, (F, 4)), R[:, j])
+                Wm[:, j] = pm @ trs_to_mat(T[:, j], R[:, j], S[:, j])
+        out_clips.append(Clip(d.name, d.fps, T, R, S, d.times))
+    if not out_clips:
+        raise DataError(f"no clip named {', '.join(clips)} in the source", source.source or None)
+    meta = dict(tgt.meta)
+    meta["retargeted_from"] = source.source
+    return Asset(ts, out_clips, tgt.meshes, tgt.skins, tgt.source, meta)
+
+
+def _toward(sk, a, d):
+    """The child of joint a on the path to its descendant d (d itself if not a descendant)."""
+    k = d
+    while k >= 0 and int(sk.parents[k]) != a:
+        k = int(sk.parents[k])
+    return k if k >= 0 else d
+
+
+def _ancestors(sk, j):
+    out = []
+    p = int(sk.parents[j])
+    while p >= 0:
+        out.append(p); p = int(sk.parents[p])
+    return out
+
+
+def _qrot(q, v):
+    v = np.asarray(v, np.float64)
+    qv = np.concatenate([v, np.zeros(v.shape[:-1] + (1,))], -1)
+    q = np.broadcast_to(q, qv.shape)
+    return _qmul(_qmul(q, qv), _qconj(q))[..., :3]
