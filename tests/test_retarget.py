@@ -126,3 +126,26 @@ def test_explicit_map_and_unmapped_rest(builtin, tmp_path):
     bad = tmp_path / "bad.json"; bad.write_text('{"nope": "Hips"}')
     assert main(["retarget", str(shared_asset("bvh/cmu_12_01_walk.bvh")), "--to", "builtin", "--map", str(bad),
                  "-o", str(tmp_path / "x.spu")]) == 2
+
+
+def test_readme_three_commands(tmp_path, monkeypatch):
+    """The README's "CMU BVH -> built-in character -> .glb" commands run as written."""
+    import re
+    import shlex
+    from pathlib import Path
+    from skelanim.cli import main
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "README.md").read_text()
+    block = re.search(r"## Export, units and retargeting.*?```sh\n(.*?)```", text, re.S).group(1)
+    lines = [ln for ln in block.splitlines() if ln.strip()]
+    assert len(lines) == 3
+    src = shared_asset("bvh/cmu_12_01_walk.bvh")
+    monkeypatch.chdir(tmp_path)
+    for ln in lines:
+        args = shlex.split(ln.replace("../shared/assets/bvh/cmu_12_01_walk.bvh", str(src)))
+        assert args[0] == "skelanim"
+        assert main(args[1:]) == 0, ln
+    from test_export import validate
+    validate(tmp_path / "walk.glb")
+    g = skelanim.load(tmp_path / "walk.glb")
+    assert g.skeleton.num_joints == 22 and g.clips[0].num_frames == 524

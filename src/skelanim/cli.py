@@ -295,11 +295,12 @@ def build_parser():
                         help="centimetres per unit of the input file (default: the file's own unit; BVH: cm)")
         sp.add_argument("--report", action="store_true", help="print a table per clip")
 
-    def unit_opts(sp, default_units="m", unit_cm=False):
+    def unit_opts(sp, default_units="m", unit_cm=False, default_up="y"):
         sp.add_argument("--units", choices=["m", "cm", "mm", "file"], default=default_units,
                         help="rescale the whole asset to this length unit (file: keep the file's)"
                              + (f"; default {default_units}" if default_units else "; default m (.glb), cm (.bvh)"))
-        sp.add_argument("--up", choices=["y", "z", "file"], default="y", help="up axis of the result (default y)")
+        sp.add_argument("--up", choices=["y", "z", "file"], default=default_up,
+                        help=f"up axis of the result (default {default_up})")
         if unit_cm:
             sp.add_argument("--unit-cm", type=float, default=None, metavar="CM",
                             help="centimetres per unit of the input file (BVH has no unit field: cm assumed)")
@@ -307,7 +308,8 @@ def build_parser():
     s = sub.add_parser("convert", help="write skeleton, clips, skin and mesh into one .spu package")
     s.add_argument("input"); s.add_argument("-o", "--output", required=True)
     s.add_argument("--fps", type=float); s.add_argument("--clip", action="append")
-    comp_opts(s); unit_opts(s)
+    # packages keep the file's units unless asked (datasets mix .bvh and .spu of the same takes)
+    comp_opts(s); unit_opts(s, "file", default_up="file")
     s.set_defaults(fn=cmd_convert)
 
     s = sub.add_parser("export", help="write a file as glTF 2.0 binary (.glb) or BVH (.bvh)")
