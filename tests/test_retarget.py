@@ -106,7 +106,8 @@ def test_cmu_map_report_and_root_scaling(builtin):
     ht = _pos(out, out.clips[0], t)[:, builtin.skeleton.index("hips")]
     travel_s, travel_t = np.linalg.norm(hs[1] - hs[0]), np.linalg.norm(ht[1] - ht[0])
     sw = cmu.skeleton.rest_world()[:, :3, 3] / 100.0; bw = builtin.skeleton.rest_world()[:, :3, 3]
-    ratio = (bw[0, 1] - bw[:, 1].min()) / (sw[0, 1] - sw[:, 1].min())
+    mapped = [cmu.skeleton.index(s) for s in got.values()]
+    ratio = (bw[0, 1] - bw[:, 1].min()) / (sw[0, 1] - sw[mapped, 1].min())
     np.testing.assert_allclose(travel_t, travel_s * ratio, rtol=1e-4)
 
 

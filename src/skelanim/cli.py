@@ -386,6 +386,7 @@ def build_parser():
                                                                            help="ordinary cross-fade (both clips play)")
     s.add_argument("--time", type=float, default=0.0); s.add_argument("--duration", type=float)
     s.add_argument("-o", "--output", required=True); render_opts(s)
+    s.add_argument("--beside", metavar="TARGET", help="draw TARGET (e.g. a retargeted result) to the right, same clip and times")
     s.set_defaults(fn=cmd_render)
 
     s = sub.add_parser("view", help="interactive window: C next clip, Space pause, R reverse, +/- speed, B bones, H help")

@@ -16,7 +16,10 @@ Method (see docs/retargeting.md):
    target's A): ``Q_tgt(t) = A · D · A⁻¹ · swing · Q_tgt_rest``, ``A`` turning the source's facing
    onto the target's about +Y. Unmapped target joints keep their rest local transform.
 3. **Root**: the target hips' world position is its rest position plus the source hips'
-   displacement, scaled by the ratio of hip heights (rest hips height over the lowest rest joint).
+   horizontal displacement, and its height over the floor (y = 0) the source's, both scaled by the
+   ratio of hip heights (rest hips height over the lowest mapped rest joint); then one height shift
+   per clip puts the target's lowest foot/toe over the clip where the source's is (scaled), so the
+   feet touch the floor whatever the leg proportions (no per-frame IK: feet may slide a little).
 
 Limits: no twist alignment around the bone (only the swing), no IK foot fix-up (no IK solver on
 main), joints that inherit scale in non-normal ways are treated as normal.
@@ -98,11 +101,17 @@ def _roles(sk):
     depth = np.zeros(sk.num_joints, int)
     for j, p in enumerate(sk.parents.tolist()):
         depth[j] = 0 if p < 0 else depth[p] + 1
-    out = {}
+    out, chain = {}, []
     for j in np.argsort(depth, kind="stable"):
         r = joint_role(sk.names[j])
-        if r is not None and r not in out:
+        if r in ("spine", "chest"):
+            chain.append(int(j))
+        elif r is not None and r not in out:
             out[r] = int(j)
+    if chain:                    # the spine chain: its first joint is the spine, its last the chest
+        out["spine"] = chain[0]
+        if len(chain) > 1:
+            out["chest"] = chain[-1]
     return out
 
 
@@ -264,7 +273,8 @@ def retarget(source, target, mapping=None, clips=None, report=None):
     if hip_t not in pairs:
         hip_t = min(pairs)
     hip_s = pairs[hip_t]
-    ground_s = ps_rest[:, 1].min(); ground_t = pt_rest[:, 1].min()
+    # ground: the lowest mapped rest joint (control rigs and end sites elsewhere do not count)
+    ground_s = ps_rest[list(pairs.values()), 1].min(); ground_t = pt_rest[list(pairs), 1].min()
     hs, ht = ps_rest[hip_s, 1] - ground_s, pt_rest[hip_t, 1] - ground_t
     ratio = ht / hs if hs > 1e-9 and ht > 1e-9 else ts.height() / ss.height()
     out_clips = []
@@ -293,12 +303,22 @@ def retarget(source, target, mapping=None, clips=None, report=None):
                     R[:, j] = _qmul(_qconj(np.broadcast_to(pq, qw.shape)), qw)
                     if j == hip_t:
                         pos = pt_rest[j] + _qrot(A, ps[:, sj] - ps_rest[sj]) * ratio
-                        inv = np.linalg.inv(pm) if p >= 0 else np.eye(4)
+                        # height over the floor (y = 0 in both), scaled: a BVH rest pose has its
+                        # hips at 0 and its feet below, so rest heights are no reference
+                        pos[:, 1] = ps[:, sj, 1] * ratio
+                        inv = np.linalg.inv(pm) if p >= 0 else np.broadcast_to(np.eye(4), (F, 4, 4))
+                        hip_inv = inv
                         T[:, j] = (inv[..., :3, :3] @ pos[..., None])[..., 0] + inv[..., :3, 3]
                     Wq[:, j] = _qmul(np.broadcast_to(pq, qw.shape), R[:, j])
                 else:
                     Wq[:, j] = _qmul(np.broadcast_to(pq, (F, 4)), R[:, j])
                 Wm[:, j] = pm @ trs_to_mat(T[:, j], R[:, j], S[:, j])
+        # floor contact: shift the hips (one height for the whole clip) so that the target's
+        # lowest foot / toe height over the clip is the source's, scaled (leg proportions differ)
+        feet = [j for r, j in _roles(ts).items() if r.split("_")[-1] in ("foot", "toe") and j in pairs]
+        if feet and hip_t is not None:
+            delta = ps[:, [pairs[j] for j in feet], 1].min() * ratio - Wm[:, feet, 1, 3].min()
+            T[:, hip_t] += (hip_inv[..., :3, :3] @ np.array([0.0, delta, 0.0]))
         out_clips.append(Clip(d.name, d.fps, T, R, S, d.times))
     if not out_clips:
         raise DataError(f"no clip named {', '.join(clips)} in the source", source.source or None)

@@ -144,8 +144,30 @@ def render(a):
         frames = simulate(asset, names, a.crossfade, frozen=not a.smooth, fps=a.fps, durations=durs,
                           start_time=a.time, backend=a.backend, root_motion=getattr(a, "root_motion", None) or "keep")
     imgs = render_frames(asset, frames, a.size, show, a.skinning, follow=not getattr(a, "fixed_camera", False))
+    if getattr(a, "beside", None):
+        imgs = _beside(a, names, imgs, show)
     video.write(out, imgs, a.fps)
     _say(f"wrote {out}: {len(imgs)} frame(s) {a.size[0]}x{a.size[1]} in {time.perf_counter() - t0:.1f} s")
+
+
+def _beside(a, names, imgs, show):
+    """``render SOURCE --beside TARGET``: TARGET's clips of the same names (else its first) drawn at
+    the same times, to the right of each SOURCE frame (e.g. a clip and its retargeted result)."""
+    from ..io import load
+    other = load(a.beside).with_rest_clip()
+    have = {c.name for c in other.clips}
+    onames = [n if n in have else other.clips[0].name for n in names]
+    rm = getattr(a, "root_motion", None) or "keep"
+    if Path(a.output).suffix.lower() == ".png":
+        frames = simulate(other, onames[:1], durations=[1.0 / a.fps], start_time=a.time, backend=a.backend,
+                          root_motion=rm)[:1]
+    else:
+        durs = None if a.duration is None else [a.duration / len(onames)] * len(onames)
+        frames = simulate(other, onames, a.crossfade, frozen=not a.smooth, fps=a.fps, durations=durs,
+                          start_time=a.time, backend=a.backend, root_motion=rm)
+    right = render_frames(other, frames, a.size, show, a.skinning, follow=not getattr(a, "fixed_camera", False))
+    n = min(len(imgs), len(right))
+    return [np.concatenate([imgs[i], right[i]], axis=1) for i in range(n)]
 
 
 def demo(a):
