@@ -150,3 +150,55 @@ def test_readme_three_commands(tmp_path, monkeypatch):
     validate(tmp_path / "walk.glb")
     g = skelanim.load(tmp_path / "walk.glb")
     assert g.skeleton.num_joints == 22 and g.clips[0].num_frames == 524
+
+
+def test_ik_feet_puts_ankles_on_the_scaled_source_ankles(builtin):
+    cmu = skelanim.load(shared_asset("bvh/cmu_12_01_walk.bvh"))
+    from skelanim.units import normalize_asset
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        src = normalize_asset(cmu, "m", "y")
+    plain = retarget(cmu, builtin)
+    out = retarget(cmu, builtin, ik_feet=True)
+    c, c0, cs = out.clips[0], plain.clips[0], src.clips[0]
+    t = c.frame_times()[::25]                                   # IK holds at the keys
+    P, P0, Ps = _pos(out, c, t), _pos(plain, c0, t), _pos(src, cs, t)
+    names, sn = builtin.skeleton.names, src.skeleton.names
+    sw = src.skeleton.rest_world()[:, :3, 3]; bw = builtin.skeleton.rest_world()[:, :3, 3]
+    mapped = [sn.index(r["source"]) for r in match_joints(src.skeleton, builtin.skeleton)[1]]
+    ratio = (bw[0, 1] - bw[:, 1].min()) / (sw[0, 1] - sw[mapped, 1].min())
+    for tj, sj, th in (("foot_l", "LeftFoot", "thigh_l"), ("foot_r", "RightFoot", "thigh_r")):
+        goal = P[:, names.index("hips")] + (Ps[:, sn.index(sj)] - Ps[:, sn.index("Hips")]) * ratio
+        e_ik = np.linalg.norm(P[:, names.index(tj)] - goal, axis=-1)
+        e_plain = np.linalg.norm(P0[:, names.index(tj)] - goal, axis=-1)
+        reach = np.linalg.norm(P[:, names.index(th)] - goal, axis=-1) < 0.98 * (
+            np.linalg.norm(bw[15] - bw[14]) + np.linalg.norm(bw[16] - bw[15]))
+        assert reach.any()
+        assert e_ik[reach].max() < 1e-4 and e_ik.max() <= e_plain.max() + 1e-6
+    same = retarget(builtin, builtin, ik_feet=True)             # own ankles are reached already
+    for a, b in zip(builtin.clips, same.clips):
+        tt = np.linspace(0, a.duration, 5)
+        assert np.abs(_pos(builtin, a, tt) - _pos(same, b, tt)).max() <= 1e-5 * builtin.skeleton.height()
+
+
+def test_render_beside_draws_source_left_and_result_right(tmp_path):
+    """``render SOURCE --beside TARGET``: one picture, SOURCE's frame on the left, TARGET's (same
+    clip time) on the right; each half is the picture ``render`` draws of that file alone."""
+    from conftest import gl_context
+    gl_context()
+    from PIL import Image
+    from skelanim.cli import main
+    src = shared_asset("bvh/cmu_12_01_walk.bvh")
+    res = tmp_path / "w.spu"
+    assert main(["retarget", str(src), "--to", "builtin", "-o", str(res)]) == 0
+    common = ["--time", "0.7", "--size", "160x120"]
+    assert main(["render", str(src), "--beside", str(res), "-o", str(tmp_path / "b.png"), *common]) == 0
+    assert main(["render", str(src), "-o", str(tmp_path / "s.png"), *common]) == 0
+    assert main(["render", str(res), "-o", str(tmp_path / "r.png"), *common]) == 0
+    b = np.asarray(Image.open(tmp_path / "b.png").convert("RGB")).astype(int)
+    s = np.asarray(Image.open(tmp_path / "s.png").convert("RGB")).astype(int)
+    r = np.asarray(Image.open(tmp_path / "r.png").convert("RGB")).astype(int)
+    assert b.shape == (120, 320, 3)
+    assert np.abs(b[:, :160] - s).mean() < 1 and np.abs(b[:, 160:] - r).mean() < 1
+    assert np.abs(s - r).mean() > 3                              # two different pictures

@@ -185,7 +185,7 @@ def cmd_retarget(a):
     src = load(a.source, fps=a.fps)
     tgt = load(a.to)
     rows = []
-    res = retarget(src, tgt, mapping, clips=a.clip, report=rows)
+    res = retarget(src, tgt, mapping, clips=a.clip, report=rows, ik_feet=a.ik_feet)
     if a.report or a.json:
         if a.json:
             print(json.dumps(rows, indent=1))
@@ -336,6 +336,8 @@ def build_parser():
     s.add_argument("-o", "--output", required=True); s.add_argument("--clip", action="append")
     s.add_argument("--fps", type=float); s.add_argument("--report", action="store_true", help="print the joint map")
     s.add_argument("--json", action="store_true", help="print the joint map as JSON")
+    s.add_argument("--ik-feet", action="store_true",
+                   help="two-bone IK on the legs: ankles where the source's are relative to the hips (scaled)")
     s.set_defaults(fn=cmd_retarget)
 
     s = sub.add_parser("chunk", help="wrap a raw file into a typed chunk (VODKA)")

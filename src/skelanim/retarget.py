@@ -228,11 +228,13 @@ def _chain_child(sk, j, mapped):
     return found[0] if len(found) == 1 else None
 
 
-def retarget(source, target, mapping=None, clips=None, report=None):
+def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=False):
     """A copy of ``target`` (an Asset, normalized to metres, +Y up) with ``source``'s clips
     (all, or the names in ``clips``) retargeted onto its skeleton (see the module docstring).
     ``mapping`` {target joint: source joint} overrides the automatic map; ``report`` (a list) is
-    filled with :func:`match_joints`' rows."""
+    filled with :func:`match_joints`' rows. ``ik_feet``: afterwards, two-bone IK
+    (:func:`skelanim.runtime.ik.two_bone_ik`) on each leg puts the target's ankle where the source's
+    is relative to the hips (scaled), the knee kept in its plane and the foot's world rotation kept."""
     import warnings
     from .asset import Asset
     from .clip import Clip
@@ -319,12 +321,38 @@ def retarget(source, target, mapping=None, clips=None, report=None):
         if feet and hip_t is not None:
             delta = ps[:, [pairs[j] for j in feet], 1].min() * ratio - Wm[:, feet, 1, 3].min()
             T[:, hip_t] += (hip_inv[..., :3, :3] @ np.array([0.0, delta, 0.0]))
+        if ik_feet:
+            _fix_feet(ts, T, R, S, Wq, pairs, ps, hip_t, A, ratio)
         out_clips.append(Clip(d.name, d.fps, T, R, S, d.times))
     if not out_clips:
         raise DataError(f"no clip named {', '.join(clips)} in the source", source.source or None)
     meta = dict(tgt.meta)
     meta["retargeted_from"] = source.source
     return Asset(ts, out_clips, tgt.meshes, tgt.skins, tgt.source, meta)
+
+
+def _fix_feet(ts, T, R, S, Wq, pairs, ps, hip_t, A, ratio):
+    """Two-bone IK per leg, in place on the target clip arrays (F, J, ...)."""
+    from .runtime import Pose, pose_to_world
+    from .runtime.ik import two_bone_ik
+    roles = _roles(ts)
+    f32 = lambda x: np.ascontiguousarray(x, np.float32)
+    for side in ("l", "r"):
+        js = [roles.get(f"{side}_{r}") for r in ("upleg", "leg", "foot")]
+        if any(j is None or j not in pairs for j in js) or hip_t is None:
+            continue
+        up, knee, foot = js
+        W = pose_to_world(ts, Pose(f32(T), f32(R), f32(S))).astype(np.float64)
+        goal = W[:, hip_t, :3, 3] + _qrot(A, ps[:, pairs[foot]] - ps[:, pairs[hip_t]]) * ratio
+        s, m, e = W[:, up, :3, 3], W[:, knee, :3, 3], W[:, foot, :3, 3]
+        pole = m - (s + e) / 2
+        k_s, k_m, _ = two_bone_ik(W, up, knee, foot, goal, pole)
+        R[:, up] = _qmul(R[:, up], k_s)
+        R[:, knee] = _qmul(R[:, knee], k_m)
+        W = pose_to_world(ts, Pose(f32(T), f32(R), f32(S))).astype(np.float64)
+        from .math import mat_to_trs
+        _, kq, _ = mat_to_trs(W[:, knee])
+        R[:, foot] = _qmul(_qconj(np.asarray(kq, np.float64)), Wq[:, foot])   # the foot keeps its world rotation
 
 
 def _toward(sk, a, d):
