@@ -201,6 +201,11 @@ def test_missing_dependency_says_what_to_install(tmp_path):
                            timeout=300)
         line = one_error_line(r.stderr)
         assert r.returncode == 2 and mod in line and "install" in line, (mod, r.stderr)
+    # the glfw package without its system library (libglfw): say which library and how to get it
+    r = subprocess.run([sys.executable, "-m", "skelanim.cli", "view", "builtin"], capture_output=True, text=True,
+                       env=dict(env, DISPLAY=":99", PYGLFW_LIBRARY="/nonexistent/libglfw.so.3"), timeout=300)
+    line = one_error_line(r.stderr)
+    assert r.returncode == 2 and "GLFW system library" in line and "apt-get install" in line, r.stderr
 
 
 # ============================================================================ inputs: FIFOs, sizes

@@ -112,8 +112,11 @@ def view(a):
     try:
         import glfw
         import moderngl
-    except ImportError:
-        raise MissingDependencyError("the viewer needs glfw and moderngl: pip install 'skelanim[view]'") from None
+    except ImportError as e:
+        if e.name is None:      # the Python package is there, its system library is not (libglfw)
+            raise MissingDependencyError(f"the viewer needs the GLFW system library ({e}): "
+                                         f"apt-get install libglfw3, or pip install glfw (bundles it)") from None
+        raise MissingDependencyError(f"the viewer needs {e.name}: pip install glfw moderngl") from None
     asset = load(a.input)
     if not glfw.init():
         raise BackendError("GLFW could not initialise the display; use `skelanim render` instead")
