@@ -328,7 +328,9 @@ def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=Fals
         raise DataError(f"no clip named {', '.join(clips)} in the source", source.source or None)
     meta = dict(tgt.meta)
     meta["retargeted_from"] = source.source
-    return Asset(ts, out_clips, tgt.meshes, tgt.skins, tgt.source, meta)
+    names = {c.name for c in out_clips}          # timed events / user curves follow their clips
+    tracks = {n: tr for n, tr in (getattr(source, "tracks", None) or {}).items() if n in names}
+    return Asset(ts, out_clips, tgt.meshes, tgt.skins, tgt.source, meta, tracks=tracks)
 
 
 def _fix_feet(ts, T, R, S, Wq, pairs, ps, hip_t, A, ratio):

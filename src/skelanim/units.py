@@ -138,7 +138,8 @@ def transform_asset(asset, scale: float = 1.0, rotation=None):
     for k in ("length_scale",):
         if isinstance(meta.get(k), (int, float)):
             meta[k] = float(meta[k]) * s
-    return Asset(sk2, clips, meshes, list(asset.skins), asset.source, meta, user_chunks=list(asset.user_chunks))
+    return Asset(sk2, clips, meshes, list(asset.skins), asset.source, meta, user_chunks=list(asset.user_chunks),
+                 tracks=dict(getattr(asset, "tracks", None) or {}))
 
 
 def normalize_asset(asset, units: str = "m", up: str = "y", unit_cm: float | None = None):
@@ -177,7 +178,8 @@ def normalize_asset(asset, units: str = "m", up: str = "y", unit_cm: float | Non
     if out is asset:
         from .asset import Asset
         out = Asset(asset.skeleton, list(asset.clips), list(asset.meshes), list(asset.skins), asset.source,
-                    dict(asset.meta), user_chunks=list(asset.user_chunks))
+                    dict(asset.meta), user_chunks=list(asset.user_chunks),
+                    tracks=dict(getattr(asset, "tracks", None) or {}))
     meta = out.meta
     meta.setdefault("original_units", {"unit_cm": info["unit_cm"] if unit_cm is None else float(unit_cm),
                                        "up": src_up, **({"axes": asset.meta["axes"]} if "axes" in asset.meta else {})})
