@@ -121,6 +121,7 @@ class LayerStack:
         self._buf = None
         self._rig = None
         self._rest = Pose(skeleton.rest_translations, skeleton.rest_rotations, skeleton.rest_scales)
+        self._rest32 = Pose(*(np.ascontiguousarray(x, np.float32) for x in self._rest))
         # each character's world transform (root motion): yaw about up, complex horizontal position
         self.world_yaw = np.zeros(n, np.float64)
         self.world_offset = np.zeros(n, np.complex128)
@@ -558,8 +559,8 @@ class LayerStack:
                 continue
             rows[idx, l] = np.arange(k)
             self._sample_slot(l, idx, times[idx, l], Pose(LT[l, :k], LR[l, :k], LS[l, :k]))
-        return blend_layers(buf["layers"], rows, w, self.masks, self.mask_idx, self.modes, self._rest,
-                            self.threshold, out=buf["pose"])
+        return blend_layers(buf["layers"], rows, w.astype(np.float32), self.masks, self.mask_idx, self.modes,
+                            self._rest32, max(self.threshold, 1e-6), out=buf["pose"], check=False)
 
     def sample_morph_weights(self):
         """Morph target weights of every character (N, W) (own buffer), blended over the layers like

@@ -72,7 +72,7 @@ OVERRIDE, ADDITIVE = 0, 1        # layer modes
 
 
 def blend_layers(layers: Pose, rows, weights, masks, mask_idx, modes, rest: Pose, threshold=0.1,
-                 out: Pose | None = None, backend="auto") -> Pose:
+                 out: Pose | None = None, backend="auto", check=True) -> Pose:
     """Evaluate a stack of L layers for N characters (ozz's BlendingJob, plus three.js's additive).
 
     layers: Pose of (L, R, J, ...) sampled layer poses (R rows per layer slot); rows (N, L) int64:
