@@ -329,3 +329,19 @@ def test_skin_variants_match_ufbx(tmp_path, name):
     got = skin_mesh(skinning_matrices(a.skeleton, world), mesh.positions, skin)
     e = np.abs(got - ref["skinned0"]).max() / mesh.bbox_diagonal()
     assert e < SKIN_TOL, f"{name}: vertices off ufbx by {e:.2e} of the bbox diagonal"
+
+
+@pytest.mark.parametrize("name", ["dq", "blended"])
+def test_gpu_skins_dq_and_blended_as_cpu(tmp_path, name):
+    """The GPU skin shader honours Skin.method (DQ, per-vertex blend) and matches the CPU."""
+    gl_context()
+    from skelanim.bake import bake
+    p = asset(SRC) if name == "dq" else skin_variant(tmp_path, name, blended=True)
+    a = load_fbx(p)
+    assert a.skins[0].method == {"dq": "dual_quaternion", "blended": "blended"}[name]
+    t = np.array([0.0, 1.0, 2.5])
+    cpu, gpu = bake(a, times=t), bake(a, times=t, backend="gpu")
+    ref = reference_evaluate(p, 0, a.meta["clip_starts"][0] + t)["skinned0"]
+    d = a.meshes[0].bbox_diagonal()
+    assert np.abs(gpu["skinned"] - cpu["skinned"]).max() < 1e-5 * d
+    assert np.abs(gpu["skinned"] - ref).max() < SKIN_TOL * d

@@ -47,8 +47,8 @@ def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", l
 
     ``skinning="auto"`` skins as the source asks (``Skin.method``: linear, dual quaternion, or a
     per-vertex blend of the two); ``"lbs"`` / ``"dqs"`` force linear / dual-quaternion skinning
-    (DQS on the CPU backend; with the GPU backend a non-linear skin is skinned on the CPU from the
-    GPU's world matrices and morph weights). Morph targets are applied before
+    (the GPU skin shader does linear, DQ and blended skins as ``Skin.method`` asks; a forced method
+    other than the skin's is skinned on the CPU there). Morph targets are applied before
     skinning, with the clip's weights at each time (the meshes' defaults where it animates none).
     ``loop``: once (the default: times past the end hold the last frame), repeat or pingpong.
     ``root_motion``: keep (the clip as authored), extract (the root's horizontal travel and heading
@@ -92,8 +92,8 @@ def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", l
     if backend == "gpu":
         from .gpu import GpuAnimator
         world, skinned, weights = GpuAnimator.for_asset(asset).bake(c, ct, loop=False)
-        if ms is not None and (method or ms[1].method) != "linear":
-            skinned = cpu_skin(world, weights)
+        if ms is not None and method is not None and method != ms[1].method:
+            skinned = cpu_skin(world, weights)     # a forced method the GPU skin shader was not set up for
     elif backend == "cpu":
         pose = c.sample(ct, loop=False)
         world = pose_to_world(sk, pose)

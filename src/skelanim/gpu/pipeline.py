@@ -56,12 +56,14 @@ class GpuPipeline:
         lay = self.morphs
         self.buf[27] = c.buffer(_vec4(lay.deltas).tobytes() if lay is not None else bytes(16))
         self.buf[29] = c.buffer(lay.vinfo.tobytes() if lay is not None else bytes(16))
-        self.V = 0
+        self.V, self.skin_dq = 0, 0
         if mesh is not None and skin is not None:
             self.V = mesh.num_vertices
             self.buf[15] = c.buffer(_vec4(mesh.positions, 1.0).tobytes())
             self.buf[16] = c.buffer(skin.joints.astype(np.int32).tobytes())
             self.buf[17] = c.buffer(skin.weights.astype(np.float32).tobytes())
+            self.skin_dq = int(skin.method != "linear")          # Skin.method: DQ share per vertex
+            self.buf[30] = c.buffer(np.ascontiguousarray(skin.dq_blend(), np.float32).tobytes())
         self.N = 0
 
     def _ensure(self, n):
@@ -137,7 +139,7 @@ class GpuPipeline:
         if orient:
             self._run("orient_bones", n * J, leaf_fraction=0.25, leaf_length=0.05, **u)
         if skin and self.V:
-            self._run("skin", n * self.V, local=128, num_vertices=self.V,
+            self._run("skin", n * self.V, local=128, num_vertices=self.V, skin_dq=self.skin_dq,
                       num_weights=self.W if self.morphs is not None else 0, **u)
         self.ctx.memory_barrier()
 
