@@ -161,14 +161,15 @@ class CrossFade:
 
 class Animator:
     def __init__(self, skeleton, clips, loop=LoopMode.REPEAT, clip: str | int | None = None, root_motion="keep",
-                 root=None, up="Y", motions=None, playlist=None, morph_defaults=None):
+                 root=None, up="Y", motions=None, playlist=None, morph_defaults=None, root_axes=None, root_yaw=True):
         """``root_motion``: keep / extract / apply (see :class:`Crowd`); ``motions``: root-motion
         tracks for clips already in place (:class:`~skelanim.runtime.root_motion.RootMotion`);
         ``playlist``: the clip names C / ``crossfade_to()`` cycle through (default all; other clips,
         e.g. additive ones, are for layers); ``morph_defaults`` (W,): the meshes' default morph
         weights (``Asset.morph_defaults()``)."""
         self.stack = LayerStack(skeleton, clips, 1, loop=loop, streams=True, root_motion=root_motion, root=root,
-                                up=up, motions=motions, morph_defaults=morph_defaults)
+                                up=up, motions=motions, morph_defaults=morph_defaults, root_axes=root_axes,
+                                root_yaw=root_yaw)
         self.skeleton = skeleton
         self.playlist = Playlist(playlist or self.bank.names)
         for nm in self.playlist.names:
@@ -233,6 +234,26 @@ class Animator:
     def add_layer(self, clip, weight=1.0, mode="override", mask=None, time=0.0, time_scale=1.0, loop=None,
                   fade_in=0.0) -> int:
         return int(self.stack.add_layer(clip, [0], weight, mode, mask, time, time_scale, loop, fade_in)[0])
+
+    def add_blend_space(self, space, param, weight=1.0, fade_in=0.0, mask=None) -> int:
+        """A phase-synchronized blend space (see :class:`~skelanim.playback.blend_space.BlendSpace`);
+        returns its group id for :meth:`set_blend_param`."""
+        return self.stack.add_blend_space(space, param, [0], weight, fade_in, mask)
+
+    def set_blend_param(self, group: int, param):
+        self.stack.set_blend_param(group, param, [0])
+
+    @property
+    def events(self):
+        """Events crossed by the last update: [(clip, event, times crossed)] (see ``set_tracks``)."""
+        return [(c, e, k) for _, _, c, e, k in self.stack.fired]
+
+    def set_tracks(self, tracks):
+        """{clip name: ClipTracks} (``asset.tracks``): events fire in ``events``, curves in ``curve``."""
+        self.stack.set_tracks(tracks)
+
+    def curve(self, name: str) -> float:
+        return float(self.stack.curve(name)[0])
 
     def set_weight(self, slot: int, weight: float, duration: float = 0.0):
         self.stack.set_weight(slot, weight, [0], duration)
