@@ -270,3 +270,23 @@ def test_cli_export_and_convert_refusals(tmp_path, capsys):
     assert _cli("convert", spu, "-o", spu) == 2
     assert "overwritten" in capsys.readouterr().err
     assert _cli("export", bvh, "-o", tmp_path / "x.bvh", "--clip", "a", "--clip", "b") == 2
+
+
+def test_cli_export_root_motion_extract_is_in_place(tmp_path):
+    from skelanim.runtime.root_motion import find_root
+    from skelanim.units import normalize_asset
+    src = shared_asset("bvh/cmu_12_01_walk.bvh")
+    out = tmp_path / "w.glb"
+    assert _cli("export", src, "--root-motion", "extract", "-o", out) == 0
+    validate(out)
+    b = skelanim.load(out)
+    with pytest.warns(UserWarning):
+        a = normalize_asset(skelanim.load(src), "m", "y")
+    c, c0 = b.clips[0], a.clips[0]
+    t = test_times(c0)
+    r = find_root(a.skeleton, c0)
+    p, p0 = world_positions(b.skeleton, c, t)[:, r], world_positions(a.skeleton, c0, t)[:, r]
+    h = a.skeleton.height()
+    assert np.linalg.norm(p0[-1, [0, 2]] - p0[0, [0, 2]]) > 2 * h      # the walk travels ...
+    assert np.linalg.norm(p[:, [0, 2]] - p[:1, [0, 2]], axis=-1).max() < 0.2 * h   # ... exported in place
+    np.testing.assert_allclose(p[:, 1], p0[:, 1], atol=1e-5 * h)       # at its own height

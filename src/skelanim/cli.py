@@ -165,6 +165,12 @@ def cmd_export(a):
     if a.units is None:
         a.units = "cm" if bvh else "m"
     asset = _load_units(a)
+    if a.root_motion == "extract":                 # in place: the root's travel and heading removed
+        from .asset import Asset
+        from .runtime.root_motion import extract_root_motion, asset_up
+        clips = [extract_root_motion(asset.skeleton, c, up=asset_up(asset))[0] for c in asset.clips]
+        asset = Asset(asset.skeleton, clips, asset.meshes, asset.skins, asset.source, dict(asset.meta),
+                      user_chunks=list(asset.user_chunks), tracks=dict(asset.tracks or {}))
     if bvh:
         write_bvh(asset, out, clip=a.clip[0] if a.clip else None, order=a.order)
     else:
@@ -322,6 +328,8 @@ def build_parser():
     inp(s); s.add_argument("-o", "--output", required=True)
     s.add_argument("--fps", type=float); s.add_argument("--clip", action="append", help="keep only this clip (repeatable)")
     s.add_argument("--order", default="ZXY", help="BVH rotation order (default ZXY)")
+    s.add_argument("--root-motion", choices=["keep", "extract"], default="keep",
+                   help="the root's travel as authored (keep) or removed, in place (extract), for engines that drive it")
     unit_opts(s, None, unit_cm=True)
     s.set_defaults(fn=cmd_export)
 
