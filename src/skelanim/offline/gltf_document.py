@@ -1,15 +1,14 @@
 """Reading a glTF 2.0 document: the .gltf JSON or .glb container, buffers, accessors, Draco.
 
-Plain ``json`` + ``struct`` + NumPy (no pygltflib: its object model cost 1.5 s of the start-up of
-a 1.6 MB GLB). :class:`GltfDocument` holds the JSON as dicts and decodes accessors on demand
+No pygltflib (its object model cost 1.5 s of the start-up of a 1.6 MB GLB): the container, JSON and
+buffers come from :func:`.gltf_checks.check_gltf` (which validates them), and
+:class:`GltfDocument` holds the JSON as dicts and decodes accessors on demand
 (cached): strides, normalized integers, sparse substitution, and ``KHR_draco_mesh_compression``
 primitives through ``DracoPy``.
 """
 from __future__ import annotations
 
 import base64
-import json
-import struct
 from pathlib import Path
 from urllib.parse import unquote
 
@@ -31,51 +30,6 @@ _NORM = {np.int8: 127.0, np.uint8: 255.0, np.int16: 32767.0, np.uint16: 65535.0,
 #  - KHR_texture_transform is applied to the UV set of the base colour texture (gltf._base_color_uv).
 SUPPORTED_REQUIRED_EXTENSIONS = ("KHR_draco_mesh_compression", "KHR_mesh_quantization", "KHR_texture_transform")
 
-_GLB_MAGIC = 0x46546C67
-_CHUNK_JSON = 0x4E4F534A
-_CHUNK_BIN = 0x004E4942
-
-
-def _read_container(path: Path):
-    """(json dict, GLB BIN chunk or None) of a .gltf or .glb file."""
-    try:
-        raw = path.read_bytes()
-    except OSError as e:
-        raise ImporterError(f"cannot read the file ({e.strerror or e})", path) from None
-    binary = None
-    if raw[:4] == b"glTF":
-        if len(raw) < 20:
-            raise ImporterError("not a valid glTF file (GLB header truncated)", path)
-        magic, version, length = struct.unpack_from("<III", raw, 0)
-        if version != 2:
-            raise ImporterError(f"not a valid glTF file (GLB version {version}, expected 2)", path)
-        if length > len(raw):
-            raise ImporterError(f"not a valid glTF file (GLB truncated: header says {length} bytes, file has {len(raw)})", path)
-        off, text = 12, None
-        while off + 8 <= length:
-            clen, ctype = struct.unpack_from("<II", raw, off)
-            body = raw[off + 8: off + 8 + clen]
-            if len(body) != clen:
-                raise ImporterError("not a valid glTF file (GLB chunk runs past the end of the file)", path)
-            if ctype == _CHUNK_JSON and text is None:
-                text = body
-            elif ctype == _CHUNK_BIN and binary is None and text is not None:
-                binary = body
-            off += 8 + clen            # chunk lengths include their padding
-        if text is None:
-            raise ImporterError("not a valid glTF file (GLB has no JSON chunk)", path)
-    else:
-        text = raw
-    try:
-        doc = json.loads(text.decode("utf-8-sig") if isinstance(text, (bytes, bytearray)) else text)
-    except (UnicodeDecodeError, ValueError) as e:
-        raise ImporterError(f"not a valid glTF file (bad JSON: {e})", path) from None
-    if not isinstance(doc, dict):
-        raise ImporterError("not a valid glTF file (the JSON is not an object)", path)
-    ver = str((doc.get("asset") or {}).get("version", ""))
-    if not ver.startswith("2"):
-        raise ImporterError(f"not a glTF 2.0 file (asset.version {ver or 'missing'!r})", path)
-    return doc, binary
 
 
 class GltfDocument:
