@@ -50,6 +50,7 @@ def _clip_info(c):
 
 def cmd_info(a):
     from .io import load
+    from .units import asset_units, describe_units
     asset = load(a.input, fps=a.fps)
     sk = asset.skeleton
     info = {
@@ -61,11 +62,13 @@ def cmd_info(a):
         "skins": [{"mesh": s.mesh, "vertices": len(s.weights),
                    "max_influences": int((s.weights > 0).sum(1).max(initial=0))} for s in asset.skins],
         "meta": asset.meta,
+        "units": asset_units(asset),
     }
     if a.json:
         print(json.dumps(info, indent=1))
         return
     print(f"{info['source']}: {info['joints']} joints, depth {info['depth']}, roots {', '.join(info['roots'])}")
+    print(f"  units: {describe_units(info['units'])}")
     for c in info["clips"]:
         z = c.get("compressed")
         extra = (f"compressed: {z['keys']} keys, {z['bytes']:,} bytes, {z['ratio']:.2f}:1, {z['packing']}"
@@ -109,14 +112,39 @@ def cmd_bench(a):
         print(bench.format_table(rows))
 
 
-def cmd_convert(a):
+def _check_output(inp, out, suffixes, what):
+    """Refuse an output path with the wrong suffix or equal to the input (it would be overwritten)."""
+    out = Path(out)
+    if out.suffix.lower() not in suffixes:
+        raise UsageError(f"{what} writes {' or '.join(suffixes)} files; the output must end in "
+                         f"{' or '.join(suffixes)} (use 'skelanim export' for .glb / .bvh)", out)
+    if inp not in (None, "builtin") and Path(inp).exists() and out.exists() and out.resolve() == Path(inp).resolve():
+        raise UsageError("the output is the input file; it would be overwritten", out)
+
+
+def _load_units(a):
+    """Load ``a.input`` and normalize it to ``a.units`` / ``a.up`` (skelanim.units)."""
+    import warnings
     from .io import load
+    from .units import normalize_asset
+    asset = load(a.input, fps=a.fps, clips=a.clip)
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        out = normalize_asset(asset, a.units, a.up, a.unit_cm)
+    for w in seen:
+        _say(f"skelanim: warning: {w.message}")
+    return out
+
+
+def cmd_convert(a):
     from .package.assets import save_package
     t0 = time.perf_counter()
-    asset = load(a.input, fps=a.fps, clips=a.clip)
+    _check_output(a.input, a.output, (".spu",), "convert")
+    asset = _load_units(a)
     if a.t is not None or a.max_error is not None:
         from .compress import CompressionSettings, compress_asset
-        settings = CompressionSettings.from_cli(a.t, a.max_error, a.unit_cm, asset)
+        # the asset now knows its unit (normalized above; --unit-cm told the file's): errors in real cm
+        settings = CompressionSettings.from_cli(a.t, a.max_error, None, asset)
         asset, reports = compress_asset(asset, settings, progress=_say)
         if a.report:
             from .compress.report import print_reports
@@ -124,6 +152,50 @@ def cmd_convert(a):
     save_package(asset, a.output)
     _say(f"wrote {a.output}: {asset.skeleton.num_joints} joints, {len(asset.clips)} clips, "
          f"{len(asset.meshes)} meshes in {time.perf_counter() - t0:.2f} s")
+
+
+def cmd_export(a):
+    from .export import write_glb, write_bvh
+    t0 = time.perf_counter()
+    out = Path(a.output)
+    _check_output(a.input, out, (".glb", ".bvh"), "export")
+    bvh = out.suffix.lower() == ".bvh"
+    if bvh and a.clip and len(a.clip) > 1:
+        raise UsageError("a BVH file holds one clip; give one --clip", out)
+    if a.units is None:
+        a.units = "cm" if bvh else "m"
+    asset = _load_units(a)
+    if bvh:
+        write_bvh(asset, out, clip=a.clip[0] if a.clip else None, order=a.order)
+    else:
+        write_glb(asset, out)
+    _say(f"wrote {out}: {asset.skeleton.num_joints} joints, {1 if bvh else len(asset.clips)} clips, "
+         f"{0 if bvh else len(asset.meshes)} meshes in {time.perf_counter() - t0:.2f} s")
+
+
+def cmd_retarget(a):
+    from .io import load
+    from .retarget import retarget, load_map
+    from .package.assets import save_package
+    from .export import write_glb
+    t0 = time.perf_counter()
+    out = Path(a.output)
+    _check_output(a.source, out, (".spu", ".glb"), "retarget")
+    mapping = load_map(a.map) if a.map else None
+    src = load(a.source, fps=a.fps)
+    tgt = load(a.to)
+    rows = []
+    res = retarget(src, tgt, mapping, clips=a.clip, report=rows, ik_feet=a.ik_feet)
+    if a.report or a.json:
+        if a.json:
+            print(json.dumps(rows, indent=1))
+        else:
+            for r in rows:
+                print(f"  {r['target']:<24} <- {r['source'] or '-':<24} {r['how'] or 'unmapped (rest pose)'}")
+    n = sum(r["source"] is not None for r in rows)
+    (write_glb if out.suffix.lower() == ".glb" else save_package)(res, out)
+    _say(f"wrote {out}: {len(res.clips)} clips on {res.skeleton.num_joints} joints "
+         f"({n} mapped, {res.skeleton.num_joints - n} at rest) in {time.perf_counter() - t0:.2f} s")
 
 
 def cmd_chunk(a):
@@ -225,19 +297,48 @@ def build_parser():
                         help="dropped-keyframe threshold in degrees (0 keeps every frame)")
         sp.add_argument("--max-error", type=float, default=None, metavar="CM",
                         help="error budget in cm: pick settings so the measured error stays under it")
-        sp.add_argument("--unit-cm", type=float, default=None, help="centimetres per file unit")
+        sp.add_argument("--unit-cm", type=float, default=None,
+                        help="centimetres per unit of the input file (default: the file's own unit; BVH: cm)")
         sp.add_argument("--report", action="store_true", help="print a table per clip")
+
+    def unit_opts(sp, default_units="m", unit_cm=False, default_up="y"):
+        sp.add_argument("--units", choices=["m", "cm", "mm", "file"], default=default_units,
+                        help="rescale the whole asset to this length unit (file: keep the file's)"
+                             + (f"; default {default_units}" if default_units else "; default m (.glb), cm (.bvh)"))
+        sp.add_argument("--up", choices=["y", "z", "file"], default=default_up,
+                        help=f"up axis of the result (default {default_up})")
+        if unit_cm:
+            sp.add_argument("--unit-cm", type=float, default=None, metavar="CM",
+                            help="centimetres per unit of the input file (BVH has no unit field: cm assumed)")
 
     s = sub.add_parser("convert", help="write skeleton, clips, skin and mesh into one .spu package")
     s.add_argument("input"); s.add_argument("-o", "--output", required=True)
     s.add_argument("--fps", type=float); s.add_argument("--clip", action="append")
-    comp_opts(s)
+    # packages keep the file's units unless asked (datasets mix .bvh and .spu of the same takes)
+    comp_opts(s); unit_opts(s, "file", default_up="file")
     s.set_defaults(fn=cmd_convert)
+
+    s = sub.add_parser("export", help="write a file as glTF 2.0 binary (.glb) or BVH (.bvh)")
+    inp(s); s.add_argument("-o", "--output", required=True)
+    s.add_argument("--fps", type=float); s.add_argument("--clip", action="append", help="keep only this clip (repeatable)")
+    s.add_argument("--order", default="ZXY", help="BVH rotation order (default ZXY)")
+    unit_opts(s, None, unit_cm=True)
+    s.set_defaults(fn=cmd_export)
 
     s = sub.add_parser("compress", help="compress clips into a package and measure the error")
     inp(s); s.add_argument("-o", "--output", required=True); comp_opts(s)
     s.add_argument("--json", action="store_true"); s.add_argument("--plot")
     s.set_defaults(fn=cmd_compress)
+
+    s = sub.add_parser("retarget", help="put SOURCE's clips on the skeleton of --to TARGET (.spu or .glb)")
+    s.add_argument("source"); s.add_argument("--to", required=True, help="the target character (any input)")
+    s.add_argument("--map", help='JSON joint map {"target joint": "source joint"} (overrides the automatic map)')
+    s.add_argument("-o", "--output", required=True); s.add_argument("--clip", action="append")
+    s.add_argument("--fps", type=float); s.add_argument("--report", action="store_true", help="print the joint map")
+    s.add_argument("--json", action="store_true", help="print the joint map as JSON")
+    s.add_argument("--ik-feet", action="store_true",
+                   help="two-bone IK on the legs: ankles where the source's are relative to the hips (scaled)")
+    s.set_defaults(fn=cmd_retarget)
 
     s = sub.add_parser("chunk", help="wrap a raw file into a typed chunk (VODKA)")
     s.add_argument("rawfile"); s.add_argument("--type", required=True); s.add_argument("--name", required=True)
@@ -284,6 +385,7 @@ def build_parser():
                                                                            help="ordinary cross-fade (both clips play)")
     s.add_argument("--time", type=float, default=0.0); s.add_argument("--duration", type=float)
     s.add_argument("-o", "--output", required=True); render_opts(s)
+    s.add_argument("--beside", metavar="TARGET", help="draw TARGET (e.g. a retargeted result) to the right, same clip and times")
     s.set_defaults(fn=cmd_render)
 
     s = sub.add_parser("view", help="interactive window: C next clip, Space pause, R reverse, +/- speed, B bones, H help")
