@@ -167,9 +167,12 @@ def skin_lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, each, nb_)
     for b in nb.prange(nb_):
         lo = b * step
         hi = min(lo + step, total)
-        for i in range(lo, hi):
-            n = i // V
-            v = i - n * V
+        n = lo // V
+        v = lo - n * V
+        for _i in range(lo, hi):
+            if v == V:                   # next character (no division per vertex)
+                v = 0
+                n += 1
             pn = n * each
             b00 = b01 = b02 = b03 = b10 = b11 = b12 = b13 = b20 = b21 = b22 = b23 = np.float32(0.0)
             for k in range(K):
@@ -196,3 +199,4 @@ def skin_lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, each, nb_)
                 onrm[n, v, 0] = ox * il
                 onrm[n, v, 1] = oy * il
                 onrm[n, v, 2] = oz * il
+            v += 1
