@@ -157,15 +157,13 @@ class Asset:
         return np.concatenate([m.morph_defaults for m in self.meshes] + [np.zeros(0, np.float32)])
 
     def clip(self, name=None):
+        """The clip chosen by name or index (``None``: the first); unknown names suggest close ones."""
         if not self.clips:
             raise DataError("this asset has no clips", self.source or None)
         if name is None:
             return self.clips[0]
-        for c in self.clips:
-            if c.name == name:
-                return c
-        raise DataError(f"no clip named {name!r} (have: {', '.join(c.name for c in self.clips)})",
-                        self.source or None)
+        from .clip import clip_index
+        return self.clips[clip_index([c.name for c in self.clips], name, self.source or None)]
 
     def skinned_meshes(self):
         """Pairs (mesh, skin) in file order."""

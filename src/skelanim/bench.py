@@ -113,6 +113,7 @@ def run(backend="cpu", quick=False):
         rows += cpu_rows(sk67, synthetic_clips(sk67), ns, "synthetic-67")
         rows += compressed_rows(ch, ns)
         rows += io_rows(quick)
+        rows += startup_rows(quick)
     if backend in ("gpu", "all"):
         from .gpu.bench import gpu_rows
         rows += gpu_rows(quick=quick)
@@ -193,6 +194,68 @@ def io_rows(quick=False):
         if r["stage"] in ("open_package_toc", "load_package"):
             r["bytes"] = sizes[r["skeleton"]]
     return rows
+
+
+_FIRST_UPDATE = """
+import sys, time
+t0 = time.perf_counter()
+import skelanim
+asset = skelanim.load(sys.argv[1] if len(sys.argv) > 1 else None)
+crowd = skelanim.Crowd(asset.skeleton, asset.clips, n=1000)
+t1 = time.perf_counter()
+crowd.update(1 / 30)
+t2 = time.perf_counter()
+from skelanim.runtime import _kernels
+_kernels.wait()
+print(t2 - t1, time.perf_counter() - t1, t1 - t0, asset.skeleton.num_joints)
+"""
+
+
+def _small_bvh():
+    from pathlib import Path
+    for base in (Path.cwd() / "../shared/assets/bvh", Path(__file__).resolve().parents[3] / "../shared/assets/bvh"):
+        if (base / "pybvh_bvh_test1.bvh").exists():
+            return base / "pybvh_bvh_test1.bvh"
+    return None
+
+
+def startup_rows(quick=False):
+    """Start-up, each in a fresh process (what a user waits for): ``skelanim info`` on a small BVH
+    (58 kB, 24 joints; the built-in character when the shared assets are missing) from process start
+    to exit, and the first ``Crowd.update`` of 1000 characters after ``import skelanim`` and load
+    (Numba's kernels load in the background meanwhile: ``numba_ready_ms`` says when they were ready).
+    ``cpu_ms``: user + system CPU time of the info process (robust to a busy machine).
+    Best of 3 runs (1 with ``quick``); the first run of a fresh install also compiles the kernels."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+    env = dict(os.environ)
+    src = str(Path(__file__).resolve().parents[1])
+    env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    bvh = _small_bvh()
+    inp = [str(bvh)] if bvh is not None else ["builtin"]
+    reps = 1 if quick else 3
+    import resource
+    walls, cpus, first = [], [], []
+    for _ in range(reps):
+        u0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "skelanim.cli", "info", *inp], env=env, check=True,
+                       stdout=subprocess.DEVNULL)
+        walls.append(time.perf_counter() - t0)
+        u1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpus.append(u1.ru_utime - u0.ru_utime + u1.ru_stime - u0.ru_stime)
+        out = subprocess.run([sys.executable, "-c", _FIRST_UPDATE], env=env, check=True, capture_output=True,
+                             text=True).stdout.split()
+        first.append([float(x) for x in out])
+    label = bvh.name if bvh is not None else "builtin"
+    r1 = _row("startup_info", "cpu", 1, 0, 0, min(walls))
+    r1.update(skeleton=label, ns_per_joint=None, cpu_ms=round(min(cpus) * 1e3, 1))
+    best = min(first)
+    r2 = _row("first_crowd_update", "cpu", 1000, int(best[3]), 0, best[0])
+    r2.update(skeleton="builtin", numba_ready_ms=round(best[1] * 1e3, 1), import_and_load_ms=round(best[2] * 1e3, 1))
+    return [r1, r2]
 
 
 def machine() -> str:

@@ -22,13 +22,17 @@ def _floats(s):
 def _size(s):
     try:
         w, h = s.lower().split("x")
-        return int(w), int(h)
+        w, h = int(w), int(h)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected WxH, got {s!r}")
+    if not (0 < w <= 16384 and 0 < h <= 16384):
+        raise argparse.ArgumentTypeError(f"expected a width and height in 1..16384 pixels, got {s!r}")
+    return w, h
 
 
 def _say(msg):
-    print(msg, file=sys.stderr, flush=True)
+    from .console import say
+    say(msg)
 
 
 # ---------------------------------------------------------------------------------------- commands
@@ -55,10 +59,22 @@ def cmd_info(a):
                    "max_influences": int((s.weights > 0).sum(1).max(initial=0))} for s in asset.skins],
         "meta": asset.meta,
     }
+    pkg = None
+    if str(a.input).lower().endswith(".spu"):
+        from .package.format import Package
+        with Package.open(a.input) as p:
+            pkg = {"path": str(a.input), "version": p.version, "chunks": len(p.entries),
+                   "bytes": Path(a.input).stat().st_size}
+        info["package"] = pkg
     if a.json:
         print(json.dumps(info, indent=1))
         return
-    print(f"{info['source']}: {info['joints']} joints, depth {info['depth']}, roots {', '.join(info['roots'])}")
+    if pkg is not None:
+        print(f"{pkg['path']}: .spu package (version {pkg['version']}, {pkg['chunks']} chunks, {pkg['bytes']:,} bytes) "
+              f"from {info['source'] or 'an unknown source'}")
+        print(f"  {info['joints']} joints, depth {info['depth']}, roots {', '.join(info['roots'])}")
+    else:
+        print(f"{info['source']}: {info['joints']} joints, depth {info['depth']}, roots {', '.join(info['roots'])}")
     for c in info["clips"]:
         z = c.get("compressed")
         extra = (f"compressed: {z['keys']} keys, {z['bytes']:,} bytes, {z['ratio']:.2f}:1, {z['packing']}"
@@ -81,9 +97,9 @@ def cmd_bake(a):
     asset = load(a.input, fps=None)
     d = bake(asset, clip=a.clip, fps=a.fps, times=a.times, duration=a.duration, backend=a.backend,
              skinning=a.skinning)
-    out = Path(a.out)
+    out = Path(a.output)
     if out.suffix != ".npz":
-        raise UsageError("--out must end in .npz", out)
+        raise UsageError("-o/--output must end in .npz", out)
     atomic_write(out, writer=lambda tmp: _save_npz(tmp, d))
     _say(f"wrote {out}: {len(d['times'])} frames x {len(d['joint_names'])} joints"
          + (f", {d['skinned'].shape[1]} skinned vertices" if "skinned" in d else ""))
@@ -127,14 +143,14 @@ def cmd_chunk(a):
     src = Path(a.rawfile)
     if not src.exists():
         raise SkelanimError("no such file", src)
-    atomic_write(a.o, make_chunk_file(a.type, a.name, src.read_bytes()))
-    _say(f"wrote {a.o}")
+    atomic_write(a.output, make_chunk_file(a.type, a.name, src.read_bytes()))
+    _say(f"wrote {a.output}")
 
 
 def cmd_pack(a):
     from .package.format import pack_chunk_files
-    pack_chunk_files(a.chunks, a.o)
-    _say(f"wrote {a.o}: {len(a.chunks)} chunks")
+    pack_chunk_files(a.chunks, a.output)
+    _say(f"wrote {a.output}: {len(a.chunks)} chunks")
 
 
 def cmd_extract(a):
@@ -142,8 +158,8 @@ def cmd_extract(a):
     from .io import atomic_write
     with Package.open(a.package) as pkg:
         data = bytes(pkg.extract(a.type, a.name))
-    atomic_write(a.o, data)
-    _say(f"wrote {a.o}: {len(data)} bytes")
+    atomic_write(a.output, data)
+    _say(f"wrote {a.output}: {len(data)} bytes")
 
 
 def cmd_ls(a):
@@ -181,102 +197,190 @@ def cmd_compress(a):
 
 
 # ---------------------------------------------------------------------------------------- parser
+def _positive(s):
+    v = _number(s)
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {s}")
+    return v
+
+
+def _nonneg(s):
+    v = _number(s)
+    if not v >= 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {s}")
+    return v
+
+
+def _number(s):
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {s!r}")
+    if not np.isfinite(v):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {s!r}")
+    return v
+
+
+class _BonesAction(argparse.Action):
+    def __call__(self, parser, namespace, values, option_string=None):
+        if values not in (None, "all"):
+            parser.error(f"argument --bones: expected nothing or 'all', got {values!r} (put INPUT before --bones)")
+        namespace.show = "bones"
+        namespace.all_bones = values == "all"
+
+
+def _global_options(parser, top):
+    """--debug, -q, -v: accepted before or after the command (SUPPRESS: a later spelling does not
+    reset an earlier one)."""
+    d = (lambda v: v) if top else (lambda v: argparse.SUPPRESS)
+    parser.add_argument("--debug", action="store_true", default=d(False),
+                        help="show the full traceback of an error")
+    parser.add_argument("-q", "--quiet", action="store_true", default=d(False),
+                        help="no status lines or progress bars on stderr (results and --json still print)")
+    parser.add_argument("-v", "--verbose", action="count", default=d(0), help="more detail on stderr")
+
+
 def build_parser():
+    from . import __version__
     p = argparse.ArgumentParser(prog="skelanim", description="Skeletal animation: convert, sample, skin, compress, render.")
-    p.add_argument("--debug", action="store_true", help="show tracebacks")
+    p.add_argument("--version", action="version", version=f"skelanim {__version__}",
+                   help="print the version and exit")
+    _global_options(p, top=True)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _sub = sub.add_parser
+
+    def add(name, **kw):
+        sp = _sub(name, **kw)
+        _global_options(sp, top=False)
+        return sp
 
     def inp(sp):
         sp.add_argument("input", nargs="?", default="builtin",
                         help="builtin (default), or a .fbx, .gltf, .glb, .bvh or .spu file")
 
-    s = sub.add_parser("info", help="joints, hierarchy, clips and skin of a file")
-    inp(s); s.add_argument("--json", action="store_true"); s.add_argument("--tree", action="store_true")
-    s.add_argument("--fps", type=float)
+    def output(sp, required=True, default=None, what="output file", alias=()):
+        sp.add_argument("-o", "--output", *alias, dest="output", required=required, default=default,
+                        metavar="FILE", help=what + (f" (default {default})" if default else ""))
+
+    CLIP = "a clip by name or index (0 = the first; default: the first clip)"
+
+    s = add("info", help="joints, hierarchy, clips and skin of a file")
+    inp(s); s.add_argument("--json", action="store_true", help="print the information as JSON on stdout")
+    s.add_argument("--tree", action="store_true", help="print the joint hierarchy, indented")
+    s.add_argument("--fps", type=_positive, help="resample FBX / glTF clips at this rate (frames per second)")
     s.set_defaults(fn=cmd_info)
 
-    s = sub.add_parser("bake", help="world matrices and skinned vertices of a clip to .npz")
-    inp(s); s.add_argument("--clip"); s.add_argument("--fps", type=float); s.add_argument("--times", type=_floats)
-    s.add_argument("--duration", type=float); s.add_argument("--backend", choices=["cpu", "gpu"], default="cpu")
+    s = add("bake", help="world matrices and skinned vertices of a clip to .npz")
+    inp(s); s.add_argument("--clip", metavar="NAME|INDEX", help=CLIP)
+    s.add_argument("--fps", type=_positive, help="sample at this rate (default: the clip's own key times)")
+    s.add_argument("--times", type=_floats, metavar="T1,T2,...", help="sample at these times in seconds")
+    s.add_argument("--duration", type=_nonneg, metavar="SECONDS", help="sample this long (default: the clip's duration)")
+    s.add_argument("--backend", choices=["cpu", "gpu"], default="cpu", help="where poses and vertices are computed")
     s.add_argument("--skinning", choices=["lbs", "dqs"], default="lbs", help="linear blend or dual-quaternion")
-    s.add_argument("--out", "-o", required=True)
+    output(s, what="the .npz file to write", alias=("--out",))
     s.set_defaults(fn=cmd_bake)
 
-    s = sub.add_parser("bench", help="timings per stage (table or --json)")
-    s.add_argument("--json", action="store_true"); s.add_argument("--quick", action="store_true")
-    s.add_argument("--backend", choices=["cpu", "gpu", "all"], default="cpu")
+    s = add("bench", help="timings per stage (table or --json)")
+    s.add_argument("--json", action="store_true", help="print the rows as JSON")
+    s.add_argument("--quick", action="store_true", help="fewer repeats and smaller sizes (a smoke run)")
+    s.add_argument("--backend", choices=["cpu", "gpu", "all"], default="cpu", help="which rows to run")
     s.set_defaults(fn=cmd_bench)
 
     def comp_opts(sp):
-        sp.add_argument("-t", type=float, default=None, metavar="DEG",
+        sp.add_argument("-t", type=_nonneg, default=None, metavar="DEG",
                         help="dropped-keyframe threshold in degrees (0 keeps every frame)")
-        sp.add_argument("--max-error", type=float, default=None, metavar="CM",
+        sp.add_argument("--max-error", type=_positive, default=None, metavar="CM",
                         help="error budget in cm: pick settings so the measured error stays under it")
-        sp.add_argument("--unit-cm", type=float, default=None, help="centimetres per file unit")
+        sp.add_argument("--unit-cm", type=_positive, default=None, metavar="CM",
+                        help="centimetres per file unit (default: from the file's unit, else 1)")
         sp.add_argument("--report", action="store_true", help="print a table per clip")
 
-    s = sub.add_parser("convert", help="write skeleton, clips, skin and mesh into one .spu package")
-    s.add_argument("input"); s.add_argument("-o", "--output", required=True)
-    s.add_argument("--fps", type=float); s.add_argument("--clip", action="append")
+    s = add("convert", help="write skeleton, clips, skin and mesh into one .spu package")
+    s.add_argument("input", help="a .fbx, .gltf, .glb, .bvh or .spu file, or builtin")
+    output(s, what="the .spu package to write")
+    s.add_argument("--fps", type=_positive, help="resample FBX / glTF clips at this rate (frames per second)")
+    s.add_argument("--clip", action="append", metavar="NAME|INDEX",
+                   help="keep only this clip (by name or index; repeat for several)")
     comp_opts(s)
     s.set_defaults(fn=cmd_convert)
 
-    s = sub.add_parser("compress", help="compress clips into a package and measure the error")
-    inp(s); s.add_argument("-o", "--output", required=True); comp_opts(s)
-    s.add_argument("--json", action="store_true"); s.add_argument("--plot")
+    s = add("compress", help="compress clips into a package and measure the error")
+    inp(s); output(s, what="the .spu package to write"); comp_opts(s)
+    s.add_argument("--json", action="store_true", help="print the per-clip results as JSON on stdout")
+    s.add_argument("--plot", metavar="PNG", help="draw the error per frame and the kept keys to this PNG")
     s.set_defaults(fn=cmd_compress)
 
-    s = sub.add_parser("chunk", help="wrap a raw file into a typed chunk (VODKA)")
-    s.add_argument("rawfile"); s.add_argument("--type", required=True); s.add_argument("--name", required=True)
-    s.add_argument("-o", required=True)
+    s = add("chunk", help="wrap a raw file into a typed chunk (VODKA)")
+    s.add_argument("rawfile", help="the file whose bytes become the payload")
+    s.add_argument("--type", required=True, help="chunk type, up to 4 characters (e.g. SKEL, USER)")
+    s.add_argument("--name", required=True, help="chunk name")
+    output(s, what="the .chunk file to write")
     s.set_defaults(fn=cmd_chunk)
 
-    s = sub.add_parser("pack", help="pack chunk files into one .spu package (LIU)")
-    s.add_argument("chunks", nargs="+"); s.add_argument("-o", required=True)
+    s = add("pack", help="pack chunk files into one .spu package (LIU)")
+    s.add_argument("chunks", nargs="+", help="the .chunk files, in order")
+    output(s, what="the .spu package to write")
     s.set_defaults(fn=cmd_pack)
 
-    s = sub.add_parser("extract", help="write one chunk's payload bytes (eat)")
-    s.add_argument("package"); s.add_argument("--type", required=True); s.add_argument("--name", required=True)
-    s.add_argument("-o", required=True)
+    s = add("extract", help="write one chunk's payload bytes (eat)")
+    s.add_argument("package", help="a .spu package")
+    s.add_argument("--type", required=True, help="chunk type (e.g. SKEL, CLIP)")
+    s.add_argument("--name", required=True, help="chunk name")
+    output(s, what="where to write the payload bytes")
     s.set_defaults(fn=cmd_extract)
 
-    s = sub.add_parser("ls", help="list the chunks of a package")
-    s.add_argument("package"); s.add_argument("--json", action="store_true")
+    s = add("ls", help="list the chunks of a package")
+    s.add_argument("package", help="a .spu package"); s.add_argument("--json", action="store_true", help="print the chunks as JSON")
     s.set_defaults(fn=cmd_ls)
 
-    def render_opts(sp, out_required=True):
-        sp.add_argument("--size", type=_size, default=(640, 480))
-        sp.add_argument("--fps", type=float, default=30.0)
+    def render_opts(sp):
+        sp.add_argument("--size", type=_size, default=(640, 480), metavar="WxH", help="image size in pixels (default 640x480)")
+        sp.add_argument("--fps", type=_positive, default=None,
+                        help="frames per second of a GIF/MP4 (default: the clip's own key times, 30 for the demo)")
         sp.add_argument("--backend", choices=["cpu", "gpu"], default="cpu", help="where poses are computed")
         sp.add_argument("--skinning", choices=["lbs", "dqs"], default="lbs", help="vertex shader: linear blend or dual-quaternion")
         g = sp.add_mutually_exclusive_group()
-        g.add_argument("--bones", dest="show", action="store_const", const="bones")
-        g.add_argument("--skin", dest="show", action="store_const", const="skin")
-        g.add_argument("--both", dest="show", action="store_const", const="both")
+        g.add_argument("--bones", dest="show", nargs="?", action=_BonesAction, metavar="all",
+                       help="draw the bones only (--bones all: also helper and leaf joints no vertex uses)")
+        sp.set_defaults(all_bones=False)
+        g.add_argument("--skin", dest="show", action="store_const", const="skin", help="draw the skin only")
+        g.add_argument("--both", dest="show", action="store_const", const="both", help="skin and bones (the default)")
 
-    s = sub.add_parser("demo", help="render the built-in character through its clips to a video")
-    s.add_argument("-o", "--output", default="skelanim-demo.mp4"); render_opts(s)
-    s.add_argument("input", nargs="?", default="builtin")
-    s.add_argument("--crossfade", type=float, default=0.5)
+    s = add("demo", help="render the built-in character through its clips to a video")
+    output(s, required=False, default="skelanim-demo.mp4", what="the video to write (.mp4 or .gif)"); render_opts(s)
+    s.add_argument("input", nargs="?", default="builtin", help="builtin (default), or a file whose clips to play")
+    s.add_argument("--crossfade", type=_nonneg, default=0.5, metavar="SECONDS", help="cross-fade length (default 0.5)")
     s.set_defaults(fn=cmd_demo)
 
-    s = sub.add_parser("render", help="render a file's clip(s) to .png, .gif or .mp4")
-    inp(s); s.add_argument("--clip"); s.add_argument("--then", action="append", default=[])
-    s.add_argument("--crossfade", type=float, default=0.5); s.add_argument("--smooth", action="store_true",
-                                                                           help="ordinary cross-fade (both clips play)")
-    s.add_argument("--time", type=float, default=0.0); s.add_argument("--duration", type=float)
-    s.add_argument("-o", "--output", required=True); render_opts(s)
+    s = add("render", help="render a file's clip(s) to .png, .gif or .mp4")
+    inp(s); s.add_argument("--clip", metavar="NAME|INDEX", help=CLIP)
+    s.add_argument("--then", action="append", default=[], metavar="NAME|INDEX",
+                   help="cross-fade to this clip next (repeat for several)")
+    s.add_argument("--crossfade", type=_nonneg, default=0.5, metavar="SECONDS",
+                   help="cross-fade length between clips (default 0.5)")
+    s.add_argument("--smooth", action="store_true", help="ordinary cross-fade (both clips play)")
+    s.add_argument("--time", type=_number, default=0.0, metavar="SECONDS",
+                   help="start time in the first clip (a PNG shows this instant), within [0, duration]")
+    s.add_argument("--duration", type=_positive, metavar="SECONDS",
+                   help="length of the video (default: one cycle of each clip, times --loops)")
+    s.add_argument("--loops", type=int, default=1, metavar="N", help="cycles of a looping clip in a GIF/MP4 (default 1)")
+    output(s, what="the image or video to write (.png, .gif or .mp4)"); render_opts(s)
     s.set_defaults(fn=cmd_render)
 
-    s = sub.add_parser("view", help="interactive window: C next clip, Space pause, R reverse, +/- speed, B bones, H help")
-    inp(s); s.add_argument("--size", type=_size, default=(960, 720))
+    s = add("view", help="interactive window: C next clip, Space pause, R reverse, +/- speed, B bones, H help")
+    inp(s); s.add_argument("--size", type=_size, default=(960, 720), metavar="WxH", help="window size in pixels (default 960x720)")
     s.set_defaults(fn=cmd_view)
     return p
 
 
 def main(argv=None):
     parser = build_parser()
-    a = parser.parse_args(argv)
+    try:
+        a = parser.parse_args(argv)
+    except SystemExit as e:               # --help, --version (0) and usage errors (2): return the code
+        return e.code if isinstance(e.code, int) else 2
+    from . import console
+    console.set_level(a.quiet, a.verbose)
     try:
         a.fn(a)
     except SkelanimError as e:

@@ -153,6 +153,62 @@ class Clip:
                 + (0 if self.morph_weights is None else self.morph_weights.nbytes))
 
 
+def clip_index(names, which, path=None) -> int:
+    """Index of a clip chosen by name or by index, among ``names`` (the clips in file order).
+
+    ``which``: an int (negative counts from the end), a name, or a string of digits ("1"), which is
+    an index unless a clip has that very name. A name that matches one clip but for case selects it.
+    An unknown name raises :class:`DataError` naming the
+    closest names (case-insensitive), e.g. ``no clip named 'wlak'; did you mean 'Walk'?``.
+    """
+    names = list(names)
+    n = len(names)
+    if isinstance(which, (bool, np.bool_)):
+        raise DataError(f"a clip is chosen by name or index, got {which!r}", path)
+    if isinstance(which, (int, np.integer)):
+        i = int(which)
+        if not -n <= i < n:
+            raise DataError(f"clip index {i} out of range: {n} clip(s) (0..{n - 1}: {_listing(names)})", path)
+        return i % n
+    if not isinstance(which, str):
+        raise DataError(f"a clip is chosen by name or index, got {type(which).__name__} {which!r}", path)
+    if which in names:
+        return names.index(which)
+    s = which.strip()
+    if s.lstrip("+-").isdigit():
+        return clip_index(names, int(s), path)
+    low = [x.lower() for x in names]
+    if low.count(s.lower()) == 1:          # the one clip whose name differs only in case
+        return low.index(s.lower())
+    import difflib
+    close = [names[low.index(m)] for m in difflib.get_close_matches(s.lower(), low, n=3, cutoff=0.6)]
+    close += [x for x in names if s.lower() in x.lower() and x not in close][:3 - len(close)] if len(close) < 3 else []
+    hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+    raise DataError(f"no clip named {which!r}{hint} (have: {_listing(names)})", path)
+
+
+def _listing(names, k=12):
+    shown = ", ".join(f"{i}:{x}" for i, x in enumerate(names[:k]))
+    return shown + (f", ... {len(names) - k} more" if len(names) > k else "")
+
+
+def clip_indices(names, which, path=None) -> np.ndarray:
+    """Like :func:`clip_index` for one selection or an array-like of them (names or ints) -> int64 array."""
+    if isinstance(which, (str, int, np.integer)):
+        return np.asarray(clip_index(names, which, path), np.int64)
+    a = np.asarray(which)
+    if a.dtype.kind in "iu":
+        n = len(names)
+        if a.size and (a.min() < -n or a.max() >= n):
+            bad = int(a.max() if a.max() >= n else a.min())
+            raise DataError(f"clip index {bad} out of range: {n} clip(s) (0..{n - 1}: {_listing(names)})", path)
+        return np.asarray(a % max(n, 1), np.int64)
+    if a.dtype.kind in "UO":
+        return np.array([clip_index(names, x.item() if hasattr(x, "item") else x, path) for x in a.ravel()],
+                        np.int64).reshape(a.shape)
+    raise DataError(f"a clip is chosen by name or index, got an array of {a.dtype}", path)
+
+
 class ClipBank:
     """Several clips of one skeleton concatenated frame-wise, sampled per character in one gather.
 
@@ -191,11 +247,9 @@ class ClipBank:
     def __len__(self):
         return len(self.clips)
 
-    def index(self, name):
-        try:
-            return self.names.index(name)
-        except ValueError:
-            raise DataError(f"no clip named {name!r} (have: {', '.join(self.names)})") from None
+    def index(self, which) -> int:
+        """Index of a clip chosen by name or index (see :func:`clip_index`)."""
+        return clip_index(self.names, which)
 
     def frame_coords(self, clip_ids, times, loop=True):
         """Global frame indices (N,), (N,) and blend factors (N,) for per-character clips and times."""

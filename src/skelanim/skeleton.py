@@ -162,8 +162,9 @@ class Skeleton:
 
     def rest_world(self) -> np.ndarray:
         from .runtime import pose_to_world, Pose
+        # one pose: the NumPy path (no Numba import, so `skelanim info` starts fast)
         return pose_to_world(self, Pose(self.rest_translations[None], self.rest_rotations[None],
-                                        self.rest_scales[None]))[0]
+                                        self.rest_scales[None]), backend="numpy")[0]
 
     def bind_world(self) -> np.ndarray:
         """World bind matrices Mᵢ (inverse of ``inverse_bind``)."""

@@ -60,9 +60,11 @@ class Animator:
         self.skeleton = skeleton
         self.bank = clips if isinstance(clips, ClipBank) else ClipBank(clips)
         self.loop = LoopMode.parse(loop)
+        from ..runtime import _kernels
+        _kernels.warm_async()      # Numba loads in the background; the first updates use NumPy meanwhile
         self.playlist = Playlist(self.bank.names)
         if clip is not None:
-            self.playlist.index = clip if isinstance(clip, int) else self.bank.index(clip)
+            self.playlist.index = self.bank.index(clip)
         self.controller = self._controller(self.playlist.index)
         self.fade: CrossFade | None = None
         self._cursors = (np.zeros(1, np.int64), np.zeros(1, np.int64))
@@ -83,16 +85,18 @@ class Animator:
 
     # -- the design's keys
     def crossfade_to(self, clip: str | int | None = None, duration: float = 1.0, frozen: bool = True):
-        """Start a cross-fade to ``clip`` (default: the next clip of the playlist)."""
+        """Start a cross-fade to ``clip`` (a name, or an index that wraps; default: the next clip of the
+        playlist) lasting ``duration`` seconds; ``frozen=True`` holds the old clip at its current pose.
+        Returns the new clip's name."""
         if self.fade is not None:  # finish the running fade first: jump to its target
             self.fade = None
         src = self.playlist.index
         if clip is None:
             self.playlist.next()
-        elif isinstance(clip, int):
-            self.playlist.index = clip % len(self.bank)
+        elif isinstance(clip, (int, np.integer)) and not isinstance(clip, bool):
+            self.playlist.index = int(clip) % len(self.bank)      # an index wraps (the viewer's next/previous)
         else:
-            self.playlist.select(clip)
+            self.playlist.index = self.bank.index(clip)
         old = self.controller
         self.controller = self._controller(self.playlist.index, like=old)
         self.fade = CrossFade(src, old, self.playlist.index, duration, frozen)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..clip import ClipBank
+from ..clip import ClipBank, clip_indices
 from ..errors import TimeError, DataError
 from ..runtime import blend2, pose_to_world, orient_bones, skinning_matrices, sample_frames, Pose
 from .animator import Frame
@@ -24,9 +24,7 @@ class Crowd:
             raise DataError(f"a crowd needs at least one character, got {n}")
         self.n = n
         self.loop = LoopMode.parse(loop)
-        self.clip = np.broadcast_to(np.asarray(clip, np.int64), (n,)).copy()
-        if self.clip.min() < 0 or self.clip.max() >= len(self.bank):
-            raise DataError(f"clip index out of range [0, {len(self.bank)})")
+        self.clip = np.broadcast_to(clip_indices(self.bank.names, clip), (n,)).copy()
         self.phase = np.broadcast_to(np.asarray(time, np.float64), (n,)).copy()
         self.speed = np.broadcast_to(np.asarray(speed, np.float64), (n,)).copy()
         self.direction = np.ones(n, np.float64)
@@ -41,6 +39,8 @@ class Crowd:
         if backend not in ("cpu", "gpu"):
             raise DataError(f"unknown backend {backend!r} (cpu, gpu)")
         self.backend = backend
+        from ..runtime import _kernels
+        _kernels.warm_async()      # Numba loads in the background; the first updates use NumPy meanwhile
         self._gpu = None
         self._buf = None
 
@@ -56,7 +56,8 @@ class Crowd:
     def crossfade_to(self, which, clip=None, duration=1.0, frozen=True):
         """Start cross-fades for characters ``which`` (mask or indices) to ``clip`` (default: next)."""
         idx = np.arange(self.n)[which]
-        new = (self.clip[idx] + 1) % len(self.bank) if clip is None else np.broadcast_to(clip, idx.shape)
+        new = ((self.clip[idx] + 1) % len(self.bank) if clip is None
+               else np.broadcast_to(clip_indices(self.bank.names, clip), idx.shape))
         d = np.broadcast_to(np.asarray(duration, np.float64), idx.shape)
         if not np.isfinite(d).all() or (d < 0).any():
             raise TimeError("cross-fade duration must be finite and >= 0")

@@ -164,8 +164,8 @@ class Playlist:
         self.index = (self.index - 1) % len(self.names)
         return self.current
 
-    def select(self, name: str) -> str:
-        if name not in self.names:
-            raise DataError(f"no clip named {name!r} (have: {', '.join(self.names)})")
-        self.index = self.names.index(name)
-        return name
+    def select(self, name) -> str:
+        """Make the clip chosen by name or index current (see :func:`skelanim.clip.clip_index`)."""
+        from ..clip import clip_index
+        self.index = clip_index(self.names, name)
+        return self.current

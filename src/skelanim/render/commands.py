@@ -13,7 +13,8 @@ from . import video
 
 
 def _say(msg):
-    print(msg, file=sys.stderr, flush=True)
+    from ..console import say
+    say(msg)
 
 
 def simulate(asset, clips, crossfade=0.5, frozen=True, fps=30.0, durations=None, start_time=0.0,
@@ -56,18 +57,31 @@ def simulate(asset, clips, crossfade=0.5, frozen=True, fps=30.0, durations=None,
     return out
 
 
-def render_frames(asset, frames, size, show, skinning="lbs"):
+def render_frames(asset, frames, size, show, skinning="lbs", all_bones=False):
+    from ..console import Progress
     from .renderer import Renderer
-    r = Renderer(asset, size, skinning=skinning)
+    r = Renderer(asset, size, skinning=skinning, all_bones=all_bones)
     r.frame_bounds(np.stack([f.world[0] for f, _ in frames]))
     imgs = []
-    step = max(len(frames) // 4, 1) if len(frames) >= 120 else 0
-    for i, (f, cap) in enumerate(frames):
-        r.draw(f.skinning[0], f.bones[0], show=show)
-        imgs.append(video.caption(r.read(), cap))
-        if step and (i + 1) % step == 0 and i + 1 < len(frames):
-            _say(f"  rendered {i + 1}/{len(frames)} frames")
+    with Progress(len(frames), "render", unit="frame") as bar:
+        for f, cap in frames:
+            r.draw(f.skinning[0], f.bones[0], show=show)
+            imgs.append(video.caption(r.read(), cap))
+            bar.update()
     return imgs
+
+
+def cycle_frames(duration, fps=None, clip_fps=30.0, loops=1):
+    """Frames and frame rate of a video holding exactly ``loops`` cycles of a ``duration`` s clip.
+
+    ``fps=None``: the clip's own key rate. The frame count per cycle is round(duration * rate) (at
+    least 1) and the rate is adjusted to count / duration when ``fps`` is not given, so the last
+    frame is one step before the loop point and the video repeats seamlessly."""
+    rate = float(clip_fps if fps is None else fps)
+    n = max(int(round(duration * rate)), 1)
+    if fps is None and duration > 0:
+        rate = n / duration
+    return n * max(int(loops), 1), rate
 
 
 def render(a):
@@ -75,22 +89,36 @@ def render(a):
     out = Path(a.output)
     ext = video.check_output(out)
     asset = load(a.input)
-    names = [asset.clip(a.clip).name] + [asset.clip(n).name for n in a.then]
+    first = asset.clip(a.clip)
+    names = [first.name] + [asset.clip(n).name for n in a.then]
     show = a.show or "both"
+    if not 0.0 <= a.time <= first.duration + 1e-9:
+        raise UsageError(f"--time {a.time:g} is outside clip {first.name!r}, which lasts {first.duration:.3f} s "
+                         f"(give 0 .. {first.duration:.3f})", asset.source or None)
+    loops = getattr(a, "loops", 1)
+    if loops < 1:
+        raise UsageError(f"--loops must be >= 1, got {loops}")
     t0 = time.perf_counter()
+    fps = a.fps
     if ext == ".png":
-        frames = simulate(asset, names[:1], durations=[1.0 / a.fps], start_time=a.time, backend=a.backend)[:1]
-    else:
-        durs = None
-        if a.duration is not None:
-            if a.duration <= 0:
-                raise UsageError("--duration must be > 0")
-            durs = [a.duration / len(names)] * len(names)
-        frames = simulate(asset, names, a.crossfade, frozen=not a.smooth, fps=a.fps, durations=durs,
+        frames = simulate(asset, names[:1], durations=[1.0 / 30], fps=30.0, start_time=a.time, backend=a.backend)[:1]
+        fps = fps or 30.0
+    elif a.duration is not None:
+        fps = fps or first.fps
+        durs = [a.duration / len(names)] * len(names)
+        frames = simulate(asset, names, a.crossfade, frozen=not a.smooth, fps=fps, durations=durs,
                           start_time=a.time, backend=a.backend)
-    imgs = render_frames(asset, frames, a.size, show, a.skinning)
-    video.write(out, imgs, a.fps)
-    _say(f"wrote {out}: {len(imgs)} frame(s) {a.size[0]}x{a.size[1]} in {time.perf_counter() - t0:.1f} s")
+    else:   # one cycle of each clip (--loops N: N cycles), at the clip's own key rate unless --fps
+        clips = [asset.clip(n) for n in names]
+        n, fps = cycle_frames(first.duration, a.fps, first.fps, loops)
+        durs = [n / fps] + [c.duration * loops for c in clips[1:]]
+        frames = simulate(asset, names, a.crossfade, frozen=not a.smooth, fps=fps, durations=durs,
+                          start_time=a.time, backend=a.backend)
+    imgs = render_frames(asset, frames, a.size, show, a.skinning, getattr(a, "all_bones", False))
+    video.write(out, imgs, fps)
+    _say(f"wrote {out}: {len(imgs)} frame(s) {a.size[0]}x{a.size[1]}"
+         + ("" if ext == ".png" else f", {len(imgs) / fps:.3f} s at {fps:.4g} fps")
+         + f" in {time.perf_counter() - t0:.1f} s")
 
 
 def demo(a):
@@ -103,9 +131,10 @@ def demo(a):
     if asset.source == "builtin":
         names = ["idle", "walk", "run", "punch"]
     durs = [2.0] * len(names)
-    frames = simulate(asset, names, a.crossfade, frozen=True, fps=a.fps, durations=durs, backend=a.backend)
-    imgs = render_frames(asset, frames, a.size, a.show or "both", a.skinning)
-    video.write(out, imgs, a.fps)
-    secs = len(imgs) / a.fps
+    fps = a.fps or 30.0
+    frames = simulate(asset, names, a.crossfade, frozen=True, fps=fps, durations=durs, backend=a.backend)
+    imgs = render_frames(asset, frames, a.size, a.show or "both", a.skinning, getattr(a, "all_bones", False))
+    video.write(out, imgs, fps)
+    secs = len(imgs) / fps
     _say(f"wrote {out.resolve()}: {secs:.1f} s of video ({' -> '.join(names)}, {a.crossfade:g} s frozen cross-fades), "
          f"{len(imgs)} frames in {time.perf_counter() - t0:.1f} s")

@@ -136,7 +136,7 @@ class Camera:
 class Renderer:
     """Renders into an offscreen framebuffer (or the current window framebuffer when ``fbo`` is None)."""
 
-    def __init__(self, asset, size=(640, 480), ctx=None, offscreen=True, skinning="lbs"):
+    def __init__(self, asset, size=(640, 480), ctx=None, offscreen=True, skinning="lbs", all_bones=False):
         import moderngl
         if ctx is None:
             from ..gpu.context import create_context
@@ -144,6 +144,7 @@ class Renderer:
         self.ctx = ctx
         self.asset = asset
         self.size = size
+        self.all_bones = all_bones
         self.up = "Z" if str(asset.meta.get("up", "Y")).upper().startswith("Z") or "Z" in str(asset.meta.get("axes", ["", "POSITIVE_Y"])[1]) else "Y"
         c = ctx
         if skinning not in ("lbs", "dqs"):

@@ -7,10 +7,14 @@ from ..errors import DataError
 from ..math import slerp, qnormalize, hemisphere_align
 from .sampling import Pose
 from . import _kernels
+from . import checks
 
 
 def blend2(a: Pose, b: Pose, factor, out=None, backend="auto") -> Pose:
     """(1 - f) * A + f * B per character: lerp T and S (GLSL ``mix``), slerp R. factor: scalar or (N,)."""
+    na, nb = checks.pose("pose a", a), checks.pose("pose b", b)
+    if na != nb:
+        raise DataError(f"poses a {na} and b {nb} differ in (N, J)")
     N = a.translations.shape[0]
     f = np.broadcast_to(np.asarray(factor, np.float32), (N,))
     if not np.isfinite(f).all():

@@ -5,11 +5,12 @@ import numpy as np
 
 from ..math import trs_to_mat
 from . import _kernels
+from . import checks
 
 
 def local_to_world(skeleton, local, out=None, root=None, backend="auto"):
     """World matrices (N, J, 4, 4) from local matrices (N, J, 4, 4); ``root`` (N,4,4) is optional."""
-    local = np.asarray(local)
+    local = checks.matrices("local matrices", local, skeleton.num_joints)
     if out is None:
         out = np.empty_like(local)
     if backend != "numpy" and _kernels.available() and root is None and local.dtype == np.float32:
@@ -34,7 +35,11 @@ def local_matrices(skeleton, pose):
 
 def pose_to_world(skeleton, pose, out=None, backend="auto"):
     """World matrices (N, J, 4, 4) straight from a local TRS pose (one kernel on the fast path:
-    TRS -> matrix -> parent product, no local-matrix array)."""
+    TRS -> matrix -> parent product, no local-matrix array).
+
+    ``pose``: a :class:`Pose` of N characters, translations (N, J, 3) in file units, rotations
+    (N, J, 4) unit quaternions x, y, z, w, scales (N, J, 3); J = ``skeleton.num_joints``."""
+    checks.pose("pose", pose, skeleton.num_joints)
     if backend != "numpy" and _kernels.available():
         N, J = pose.translations.shape[:2]
         if out is None:

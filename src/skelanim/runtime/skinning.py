@@ -6,11 +6,13 @@ import numpy as np
 from ..errors import DataError
 from ..math import mat3_to_quat, qmul, qconj, qrotate
 from . import _kernels
+from . import checks
 
 
 def skinning_matrices(skeleton, world, out=None, backend="auto"):
-    """Bᵢ(t) · Mᵢ⁻¹ for world matrices (N, J, 4, 4) (affine: the last rows stay [0 0 0 1])."""
-    world = np.asarray(world)
+    """Skinning matrices Bᵢ(t) · Mᵢ⁻¹ (N, J, 4, 4) for world matrices ``world`` (N, J, 4, 4) of
+    ``skeleton`` (affine: the last rows stay [0 0 0 1]); ``out`` (N, J, 4, 4) is reused if given."""
+    world = checks.matrices("world matrices", world, skeleton.num_joints)
     if backend != "numpy" and _kernels.available() and world.dtype == np.float32 and world.flags.c_contiguous:
         if out is None:
             out = np.empty_like(world)
@@ -19,24 +21,18 @@ def skinning_matrices(skeleton, world, out=None, backend="auto"):
     return np.matmul(world, skeleton.inverse_bind, out=out)
 
 
-def _check(mats, joints, weights):
-    J = mats.shape[1]
-    if joints.size and (joints.max() >= J or joints.min() < 0):
-        raise DataError(f"skin joint index {int(joints.max())} out of range for {J} joints")
-
-
 def skin_lbs(mats, positions, joints, weights, normals=None, backend="auto"):
     """Linear blend skinning of V vertices for N characters.
 
-    mats (N, J, 4, 4) skinning matrices; positions (V, 3); joints (V, K) int; weights (V, K)
-    normalized. Returns positions (N, V, 3) and, if given, normals (N, V, 3) (transformed by the
-    blended matrix and renormalized: exact for rotation and uniform scale).
+    mats (N, J, 4, 4) skinning matrices; positions (V, 3) in bind space (file units); joints (V, K)
+    int in [0, J); weights (V, K) normalized. Returns positions (N, V, 3) and, if ``normals`` (V, 3)
+    is given, normals (N, V, 3) (transformed by the blended matrix and renormalized: exact for
+    rotation and uniform scale). Shapes and joint indices are checked (DataError) before any kernel runs.
     """
+    mats, positions, joints, weights, normals = checks.skin_inputs(mats, positions, joints, weights, normals)
     mats = np.asarray(mats, np.float32)
     positions = np.asarray(positions, np.float32)
-    joints = np.asarray(joints)
     weights = np.asarray(weights, np.float32)
-    _check(mats, joints, weights)
     N, V = mats.shape[0], positions.shape[0]
     if backend != "numpy" and _kernels.available():
         op = np.empty((N, V, 3), np.float32)
@@ -72,12 +68,13 @@ def dual_quaternions(mats):
 def skin_dqs(mats, positions, joints, weights, normals=None):
     """Dual-quaternion skinning (Kavan et al.): no candy-wrapper collapse at twisted joints.
 
-    Uses the rigid part of each skinning matrix (scale is ignored).
+    Same inputs and outputs as :func:`skin_lbs`: mats (N, J, 4, 4), positions (V, 3), joints (V, K),
+    weights (V, K), normals (V, 3) or None -> (N, V, 3). Uses the rigid part of each skinning matrix
+    (scale is ignored).
     """
+    mats, positions, joints, weights, normals = checks.skin_inputs(mats, positions, joints, weights, normals)
     mats = np.asarray(mats, np.float64)
-    joints = np.asarray(joints)
     weights = np.asarray(weights, np.float64)
-    _check(mats, joints, weights)
     dq = dual_quaternions(mats)
     qr, qd = dq[..., 0, :], dq[..., 1, :]
     R = qr[:, joints]                                           # (N, V, K, 4)
