@@ -118,15 +118,15 @@ def test_skinning_checks_shapes_and_dtypes(builtin):
     frame = Crowd(builtin.skeleton, builtin.clips, 2).update(0.1)
     m, p, j, w = frame.skinning, mesh.positions, skin.joints, skin.weights
     for fn in (skin_lbs, skin_dqs):
-        for args, msg in [((m, p[:, :2], j, w), r"positions: shape \(8404, 2\), expected \(\?, 3\)"),
-                          ((m, p, j[:10], w), "sizes disagree"),
-                          ((m, p, w, w), "joints: expected an integer array"),
+        for args, msg in [((m, p[:, :2], j, w), r"positions \(V, 3\).*\(8404, 2\)"),
+                          ((m, p, j[:10], w), r"joints and weights \(V, K\)"),
+                          ((m, p, w, w), "joints must be integer indices"),
                           ((m[:, :3], p, j, w), "joint index 21 out of range for 3 joints"),
-                          ((m[0], p, j, w), r"skinning matrices: shape \(22, 4, 4\)"),
-                          ((m, p, j, w[:, :3]), "different influence counts")]:
+                          ((m[0, 0], p, j, w), r"got \(4, 4\)"),
+                          ((m, p, j, w[:, :3]), r"joints and weights \(V, K\)")]:
             with pytest.raises(DataError, match=msg):
                 fn(*args)
-    with pytest.raises(DataError, match="the skeleton has 22"):
+    with pytest.raises(DataError, match="22-joint skeleton"):
         skinning_matrices(builtin.skeleton, frame.world[:, :5])
     # well-formed input still agrees with a per-vertex loop (the definition of LBS)
     v = skin_lbs(m[:1], p[:50], j[:50], w[:50])[0]
