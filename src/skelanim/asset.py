@@ -26,8 +26,15 @@ class Mesh:
     morph_normals: np.ndarray | None = None    # (M, V, 3) float32 or None
     morph_names: tuple = ()                     # (M,) str
     morph_defaults: np.ndarray | None = None   # (M,) float32, zeros when None
+    # material, for display: base colour factor (RGBA in 0..1, display/sRGB values), per-vertex
+    # colours (V, 4) in 0..1, and a base colour texture (H, W, 4) uint8 RGBA sampled at ``uvs``
+    # (row 0 = the image's top, UV (0, 0) = its top-left corner, as glTF and FBX store it)
+    color: np.ndarray | None = None           # (4,) float32
+    vertex_colors: np.ndarray | None = None   # (V, 4) float32
+    texture: np.ndarray | None = None         # (H, W, 4) uint8
 
     def __post_init__(self):
+        self._check_material()
         p = np.ascontiguousarray(self.positions, np.float32)
         t = np.ascontiguousarray(self.triangles, np.uint32).reshape(-1, 3)
         if p.ndim != 2 or p.shape[1] != 3:
@@ -66,6 +73,26 @@ class Mesh:
         object.__setattr__(self, "morph_normals", dn)
         object.__setattr__(self, "morph_names", names)
         object.__setattr__(self, "morph_defaults", w)
+
+    def _check_material(self):
+        if self.color is not None:
+            c = np.asarray(self.color, np.float32).ravel()
+            if c.shape not in ((3,), (4,)) or not np.isfinite(c).all():
+                raise DataError(f"mesh {self.name!r}: colour {c.tolist()} is not 3 or 4 finite numbers")
+            object.__setattr__(self, "color", np.clip(np.append(c, 1.0)[:4] if len(c) == 3 else c, 0, 1))
+        if self.vertex_colors is not None:
+            v = np.asarray(self.vertex_colors, np.float32)
+            if v.ndim != 2 or v.shape[1] not in (3, 4) or len(v) != len(self.positions) or not np.isfinite(v).all():
+                raise DataError(f"mesh {self.name!r}: vertex colours have shape {v.shape}, expected "
+                                f"({len(self.positions)}, 4)")
+            if v.shape[1] == 3:
+                v = np.concatenate([v, np.ones((len(v), 1), np.float32)], 1)
+            object.__setattr__(self, "vertex_colors", np.ascontiguousarray(np.clip(v, 0, 1)))
+        if self.texture is not None:
+            t = np.asarray(self.texture)
+            if t.ndim != 3 or t.shape[2] != 4 or t.dtype != np.uint8 or not t.size:
+                raise DataError(f"mesh {self.name!r}: texture {t.shape} {t.dtype}, expected (H, W, 4) uint8")
+            object.__setattr__(self, "texture", np.ascontiguousarray(t))
 
     @property
     def num_morphs(self) -> int:
@@ -160,6 +187,26 @@ class Asset:
             out.append(slice(k, k + m.num_morphs))
             k += m.num_morphs
         return out
+
+    def _check_material(self):
+        if self.color is not None:
+            c = np.asarray(self.color, np.float32).ravel()
+            if c.shape not in ((3,), (4,)) or not np.isfinite(c).all():
+                raise DataError(f"mesh {self.name!r}: colour {c.tolist()} is not 3 or 4 finite numbers")
+            object.__setattr__(self, "color", np.clip(np.append(c, 1.0)[:4] if len(c) == 3 else c, 0, 1))
+        if self.vertex_colors is not None:
+            v = np.asarray(self.vertex_colors, np.float32)
+            if v.ndim != 2 or v.shape[1] not in (3, 4) or len(v) != len(self.positions) or not np.isfinite(v).all():
+                raise DataError(f"mesh {self.name!r}: vertex colours have shape {v.shape}, expected "
+                                f"({len(self.positions)}, 4)")
+            if v.shape[1] == 3:
+                v = np.concatenate([v, np.ones((len(v), 1), np.float32)], 1)
+            object.__setattr__(self, "vertex_colors", np.ascontiguousarray(np.clip(v, 0, 1)))
+        if self.texture is not None:
+            t = np.asarray(self.texture)
+            if t.ndim != 3 or t.shape[2] != 4 or t.dtype != np.uint8 or not t.size:
+                raise DataError(f"mesh {self.name!r}: texture {t.shape} {t.dtype}, expected (H, W, 4) uint8")
+            object.__setattr__(self, "texture", np.ascontiguousarray(t))
 
     @property
     def num_morphs(self) -> int:

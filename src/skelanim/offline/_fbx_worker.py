@@ -83,6 +83,52 @@ def joint_names(nodes, sel):
     return names
 
 
+def _diffuse(mt):
+    """Diffuse colour x factor of an FBX material (RGBA), or None when the file sets neither."""
+    f = keep(mt.fbx)
+    dc, df = keep(f.diffuse_color), keep(f.diffuse_factor)
+    if not dc.has_value and not df.has_value:
+        return None
+    v = keep(dc.value_vec4)
+    c = [float(v.x), float(v.y), float(v.z)] if dc.has_value else [1.0, 1.0, 1.0]
+    k = float(keep(df.value_vec4).x) if df.has_value else 1.0
+    return [min(max(x * k, 0.0), 1.0) for x in c] + [1.0]
+
+
+def mesh_material(m, V, vidx, arrays, k):
+    """Display colours of a mesh: one material's diffuse colour (returned), several materials' colours
+    per vertex (from the faces using it), and colour set 0 as vertex colours (corners averaged per
+    control point). Vertex colours go to ``arrays[f"mesh{k}_vcol"]`` (V, 4)."""
+    mats = keep(list(m.materials))
+    cols = [_diffuse(mt) for mt in mats]
+    vcol = None
+    sets = keep(list(m.color_sets))
+    if sets:
+        vc = keep(sets[0].vertex_color)
+        vals = np.array([[c.x, c.y, c.z, c.w] for c in keep(list(vc.values))], np.float64).reshape(-1, 4)
+        ind = np.array(keep(list(vc.indices)), np.int64)
+        if len(ind) == len(vidx) and len(vals) and ind.max(initial=0) < len(vals):
+            acc = np.zeros((V, 4))
+            np.add.at(acc, vidx, vals[ind])
+            n = np.bincount(vidx, minlength=V)[:, None]
+            vcol = np.where(n > 0, acc / np.maximum(n, 1), 1.0)
+    if len(mats) > 1 and all(c is not None for c in cols):
+        fm = np.array(keep(list(m.face_material)), np.int64) if m.face_material is not None else np.zeros(0, np.int64)
+        faces = keep(m.faces)
+        if len(fm) == len(faces):
+            per = np.ones((V, 4))
+            table = np.array(cols, np.float64)
+            for fi, face in enumerate(faces):          # offline import, not a hot path
+                b, n = face.index_begin, face.num_indices
+                if 0 <= fm[fi] < len(table):
+                    per[vidx[b:b + n]] = table[fm[fi]]
+            vcol = per if vcol is None else vcol * per
+            cols = [None]
+    if vcol is not None:
+        arrays[f"mesh{k}_vcol"] = np.clip(vcol, 0, 1)
+    return cols[0] if len(cols) == 1 else None
+
+
 def do_import(path, out, fps):
     import ufbx
     scene = load(path)
@@ -182,8 +228,9 @@ def do_import(path, out, fps):
         arrays[f"mesh{k}_joints"] = jmap[order]
         arrays[f"mesh{k}_weights"] = np.take_along_axis(W, order, 1)
         inst = keep(list(m.instances))
+        color = mesh_material(m, V, vidx, arrays, k)
         meshes_info.append({"name": (inst[0].name if inst and inst[0].name else m.name) or f"mesh_{mi}",
-                            "mesh_index": mi})
+                            "mesh_index": mi, **({"color": color} if color is not None else {})})
     axes = settings.axes
     info = {"names": names, "clips": clips_info, "meshes": meshes_info, "scene_fps": scene_fps,
             "unit_meters": float(settings.unit_meters or 0.01),

@@ -76,7 +76,8 @@ def load_fbx(path, fps=None) -> Asset:
         clips.append(Clip(c["name"], c["fps"], T[:, order], R[:, order], S[:, order]))
     meshes, skins = [], []
     for k, m in enumerate(info["meshes"]):
-        mesh = Mesh(m["name"], z[f"mesh{k}_p"], z[f"mesh{k}_tri"], group=m["name"])
+        mesh = Mesh(m["name"], z[f"mesh{k}_p"], z[f"mesh{k}_tri"], group=m["name"], color=m.get("color"),
+                    vertex_colors=z[f"mesh{k}_vcol"] if f"mesh{k}_vcol" in z else None)
         meshes.append(mesh)
         jj = new[z[f"mesh{k}_joints"]]
         skins.append(Skin(m["name"], *top_k_influences(jj, z[f"mesh{k}_weights"], 4)))

@@ -293,7 +293,7 @@ def load_gltf(path, fps=None) -> Asset:
             base, k = name, 1
             while any(m.name == name for m in meshes):
                 name = f"{base}#{k}"; k += 1
-            meshes.append(Mesh(name, P, idx.reshape(-1, 3), N, UV, group=f"{mname}#{ni}"))
+            meshes.append(Mesh(name, P, idx.reshape(-1, 3), N, UV, group=f"{mname}#{ni}", **_material(d, prim, len(P))))
             jn, wn = top_k_influences(skin_to_new[jj], ww, 4)
             skins.append(Skin(name, jn, wn))
     meta = {"format": "gltf", "unit_cm": 100.0, "up": "Y", "source_influences": int(max((len(s.weights[0]) for s in skins), default=0))}
@@ -312,3 +312,63 @@ def _topo(par):
             done.add(c)
             order.append(c)
     return order
+
+
+TEXTURE_MAX = 1024      # display textures are kept at most this size (pixels per side)
+
+
+def _material(d, prim, V):
+    """Display material of a primitive (glTF 2.0 §3.9): pbrMetallicRoughness.baseColorFactor (linear,
+    given as display sRGB), baseColorTexture (an image in a buffer view, a data URI or a file next
+    to the glTF) and COLOR_0 vertex colours (linear -> sRGB). Unreadable images are skipped."""
+    out = {}
+    g = d.g
+    col = getattr(prim.attributes, "COLOR_0", None)
+    if col is not None:
+        c = d.accessor(col).astype(np.float64)
+        if c.ndim == 2 and c.shape[1] in (3, 4) and len(c) == V:
+            c[:, :3] = np.clip(c[:, :3], 0, 1) ** (1 / 2.2)
+            out["vertex_colors"] = c.astype(np.float32)
+    if prim.material is None or not g.materials or not 0 <= prim.material < len(g.materials):
+        return out
+    pbr = g.materials[prim.material].pbrMetallicRoughness
+    if pbr is None:
+        return out
+    f = pbr.baseColorFactor
+    if f is not None and len(f) == 4:
+        f = np.clip(np.asarray(f, np.float64), 0, 1)
+        out["color"] = np.append(f[:3] ** (1 / 2.2), f[3]).astype(np.float32)
+    ti = pbr.baseColorTexture
+    if ti is not None and getattr(ti, "index", None) is not None and getattr(ti, "texCoord", 0) in (0, None):
+        img = _image(d, ti.index)
+        if img is not None:
+            out["texture"] = img
+    return out
+
+
+def _image(d, tex_index):
+    import io
+    import warnings
+    g = d.g
+    try:
+        src = g.textures[tex_index].source
+        im = g.images[src]
+        if im.bufferView is not None:
+            bv = g.bufferViews[im.bufferView]
+            off = bv.byteOffset or 0
+            data = d.buffer(bv.buffer)[off:off + bv.byteLength]
+        elif im.uri and im.uri.startswith("data:"):
+            data = base64.b64decode(im.uri.split(",", 1)[1])
+        elif im.uri:
+            from urllib.parse import unquote
+            data = (d.path.parent / unquote(im.uri)).read_bytes()
+        else:
+            return None
+        from PIL import Image
+        pic = Image.open(io.BytesIO(bytes(data))).convert("RGBA")
+        if max(pic.size) > TEXTURE_MAX:
+            pic.thumbnail((TEXTURE_MAX, TEXTURE_MAX))
+        return np.asarray(pic, np.uint8)
+    except Exception as e:          # a missing or broken image only costs the texture
+        warnings.warn(f"{d.path}: texture {tex_index} not loaded ({type(e).__name__}: {e})")
+        return None

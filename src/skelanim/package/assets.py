@@ -50,11 +50,34 @@ def clip_from_payload(name, payload, where=None) -> Clip:
         raise FormatError(f"clip chunk {name!r} lacks {e}", where) from None
 
 
+def _png(img):
+    """A texture kept in a MESH chunk as PNG bytes (uint8 array): lossless and small."""
+    if img is None:
+        return None
+    import io
+    from PIL import Image
+    b = io.BytesIO()
+    Image.fromarray(np.asarray(img, np.uint8), "RGBA").save(b, format="PNG")
+    return np.frombuffer(b.getvalue(), np.uint8)
+
+
+def _unpng(data, name, where):
+    if data is None:
+        return None
+    import io
+    from PIL import Image
+    try:
+        return np.asarray(Image.open(io.BytesIO(bytes(data))).convert("RGBA"))
+    except Exception:
+        raise FormatError(f"mesh chunk {name!r}: its texture is not a valid PNG", where) from None
+
+
 def mesh_to_chunk(m: Mesh):
     return "MESH", m.name, arrays.encode("mesh", {
         "positions": m.positions, "normals": m.normals, "uvs": m.uvs, "triangles": m.triangles,
         "morph_targets": m.morph_targets, "morph_normals": m.morph_normals,
         "morph_defaults": m.morph_defaults if m.num_morphs else None,
+        "color": m.color, "vertex_colors": m.vertex_colors, "texture_png": _png(m.texture),
     }, {"group": m.group, **({"morph_names": list(m.morph_names)} if m.num_morphs else {})})
 
 
@@ -63,7 +86,9 @@ def mesh_from_payload(name, payload, where=None) -> Mesh:
     try:
         return Mesh(name, a["positions"], a["triangles"], a.get("normals"), a.get("uvs"), group=meta.get("group", ""),
                     morph_targets=a.get("morph_targets"), morph_normals=a.get("morph_normals"),
-                    morph_names=tuple(meta.get("morph_names", ())), morph_defaults=a.get("morph_defaults"))
+                    morph_names=tuple(meta.get("morph_names", ())), morph_defaults=a.get("morph_defaults"),
+                    color=a.get("color"), vertex_colors=a.get("vertex_colors"),
+                    texture=_unpng(a.get("texture_png"), name, where))
     except KeyError as e:
         raise FormatError(f"mesh chunk {name!r} lacks {e}", where) from None
 

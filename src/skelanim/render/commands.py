@@ -57,11 +57,23 @@ def simulate(asset, clips, crossfade=0.5, frozen=True, fps=30.0, durations=None,
     return out
 
 
-def render_frames(asset, frames, size, show, skinning="lbs", all_bones=False):
+def clip_worlds(asset, names, samples=32):
+    """World matrices (len(names) * samples, J, 4, 4) over the whole of each named clip (the floor)."""
+    from ..runtime import pose_to_world
+    out = []
+    for n in names:
+        c = asset.clip(n)
+        out.append(pose_to_world(asset.skeleton, c.sample(np.linspace(0.0, c.duration, samples), loop=False)))
+    return np.concatenate(out)
+
+
+def render_frames(asset, frames, size, show, skinning="lbs", all_bones=False, names=None):
     from ..console import Progress
     from .renderer import Renderer
     r = Renderer(asset, size, skinning=skinning, all_bones=all_bones)
-    r.frame_bounds(np.stack([f.world[0] for f, _ in frames]))
+    worlds = np.stack([f.world[0] for f, _ in frames])
+    ground = np.concatenate([worlds, clip_worlds(asset, names)]) if names else None
+    r.frame_bounds(worlds, ground)
     imgs = []
     with Progress(len(frames), "render", unit="frame") as bar:
         for f, cap in frames:
@@ -114,7 +126,7 @@ def render(a):
         durs = [n / fps] + [c.duration * loops for c in clips[1:]]
         frames = simulate(asset, names, a.crossfade, frozen=not a.smooth, fps=fps, durations=durs,
                           start_time=a.time, backend=a.backend)
-    imgs = render_frames(asset, frames, a.size, show, a.skinning, getattr(a, "all_bones", False))
+    imgs = render_frames(asset, frames, a.size, show, a.skinning, getattr(a, "all_bones", False), names)
     video.write(out, imgs, fps)
     _say(f"wrote {out}: {len(imgs)} frame(s) {a.size[0]}x{a.size[1]}"
          + ("" if ext == ".png" else f", {len(imgs) / fps:.3f} s at {fps:.4g} fps")
@@ -133,7 +145,7 @@ def demo(a):
     durs = [2.0] * len(names)
     fps = a.fps or 30.0
     frames = simulate(asset, names, a.crossfade, frozen=True, fps=fps, durations=durs, backend=a.backend)
-    imgs = render_frames(asset, frames, a.size, a.show or "both", a.skinning, getattr(a, "all_bones", False))
+    imgs = render_frames(asset, frames, a.size, a.show or "both", a.skinning, getattr(a, "all_bones", False), names)
     video.write(out, imgs, fps)
     secs = len(imgs) / fps
     _say(f"wrote {out.resolve()}: {secs:.1f} s of video ({' -> '.join(names)}, {a.crossfade:g} s frozen cross-fades), "

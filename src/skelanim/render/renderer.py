@@ -12,11 +12,12 @@ from .meshes import pyramid, grid
 
 SKIN_VS = """
 #version 430
-in vec3 in_pos; in vec3 in_nrm; in ivec4 in_joints; in vec4 in_weights;
+in vec3 in_pos; in vec3 in_nrm; in ivec4 in_joints; in vec4 in_weights; in vec2 in_uv; in vec4 in_col;
 layout(std430, binding = 0) readonly buffer SkinMats { mat4 skin_mat[]; };
 uniform mat4 view_proj;
-out vec3 v_nrm; out vec3 v_pos;
+out vec3 v_nrm; out vec3 v_pos; out vec2 v_uv; out vec4 v_col;
 void main() {
+    v_uv = in_uv; v_col = in_col;
     mat4 m = in_weights.x * skin_mat[in_joints.x] + in_weights.y * skin_mat[in_joints.y]
            + in_weights.z * skin_mat[in_joints.z] + in_weights.w * skin_mat[in_joints.w];
     vec4 p = m * vec4(in_pos, 1.0);
@@ -27,12 +28,13 @@ void main() {
 """
 DQS_VS = """
 #version 430
-in vec3 in_pos; in vec3 in_nrm; in ivec4 in_joints; in vec4 in_weights;
+in vec3 in_pos; in vec3 in_nrm; in ivec4 in_joints; in vec4 in_weights; in vec2 in_uv; in vec4 in_col;
 layout(std430, binding = 2) readonly buffer DualQuats { vec4 dq[]; };   // per joint: real, dual
 uniform mat4 view_proj;
-out vec3 v_nrm; out vec3 v_pos;
+out vec3 v_nrm; out vec3 v_pos; out vec2 v_uv; out vec4 v_col;
 vec3 qrot(vec4 q, vec3 v) { return v + 2.0 * cross(q.xyz, cross(q.xyz, v) + q.w * v); }
 void main() {
+    v_uv = in_uv; v_col = in_col;
     vec4 r0 = dq[2 * in_joints.x];
     vec4 br = vec4(0.0), bd = vec4(0.0);
     for (int k = 0; k < 4; ++k) {
@@ -77,6 +79,41 @@ void main() {
     f_color = vec4(color * (0.35 + 0.65 * d) + rim, alpha);
 }
 """
+SKIN_FS = """
+#version 430
+in vec3 v_nrm; in vec3 v_pos; in vec2 v_uv; in vec4 v_col;
+uniform vec3 color; uniform vec3 light_dir; uniform float alpha;
+uniform bool use_tex; uniform sampler2D tex;
+out vec4 f_color;
+void main() {
+    vec3 n = normalize(v_nrm);
+    if (!gl_FrontFacing) n = -n;
+    float d = max(dot(n, normalize(light_dir)), 0.0);
+    float rim = pow(1.0 - abs(n.z), 2.0) * 0.15;
+    vec3 base = color * v_col.rgb;          // base colour factor x vertex colour (display values)
+    if (use_tex) base *= texture(tex, v_uv).rgb;
+    f_color = vec4(base * (0.35 + 0.65 * d) + rim, alpha);
+}
+"""
+SHADOW_VS = """
+#version 430
+in vec2 in_pos;                      // (-1..1)^2
+uniform mat4 view_proj; uniform vec3 center; uniform vec3 axis_a; uniform vec3 axis_b;
+out vec2 v_q;
+void main() {
+    v_q = in_pos;
+    gl_Position = view_proj * vec4(center + in_pos.x * axis_a + in_pos.y * axis_b, 1.0);
+}
+"""
+SHADOW_FS = """
+#version 430
+in vec2 v_q; uniform float strength; uniform vec3 tint; uniform float falloff; out vec4 f_color;
+void main() {
+    float r2 = dot(v_q, v_q);
+    float a = strength * exp(-falloff * r2) * (1.0 - smoothstep(0.7, 1.0, r2));   // soft, no hard rim
+    f_color = vec4(tint, a);
+}
+"""
 LINE_VS = """
 #version 430
 in vec3 in_pos; uniform mat4 view_proj;
@@ -109,6 +146,9 @@ def perspective(fovy_deg, aspect, near, far):
     m[2, 3] = 2 * far * near / (near - far)
     m[3, 2] = -1
     return m
+
+
+DEFAULT_SKIN = (0.78, 0.62, 0.48)     # tan, only where a file gives no colour, texture or vertex colours
 
 
 class Camera:
@@ -150,20 +190,24 @@ class Renderer:
         if skinning not in ("lbs", "dqs"):
             raise UsageError(f"unknown skinning {skinning!r} (lbs, dqs)")
         self.skinning = skinning
-        self.skin_prog = c.program(vertex_shader=SKIN_VS if skinning == "lbs" else DQS_VS, fragment_shader=LIT_FS)
         self.bone_prog = c.program(vertex_shader=BONE_VS, fragment_shader=LIT_FS)
         self.line_prog = c.program(vertex_shader=LINE_VS, fragment_shader=LINE_FS)
-        ms = asset.merged_skin(first_only=False)
-        self.skin_vao = None
+        self.skin_prog = c.program(vertex_shader=SKIN_VS if skinning == "lbs" else DQS_VS, fragment_shader=SKIN_FS)
+        self.shadow_prog = c.program(vertex_shader=SHADOW_VS, fragment_shader=SHADOW_FS)
+        quad = np.array([-1, -1, 1, -1, -1, 1, 1, 1], np.float32)
+        self.shadow_vao = c.vertex_array(self.shadow_prog, [(c.buffer(quad.tobytes()), "2f", "in_pos")])
         J = asset.skeleton.num_joints
-        if ms is not None:
-            mesh, skin = ms
-            self.vbo = [c.buffer(mesh.positions.tobytes()), c.buffer(mesh.normals.tobytes()),
-                        c.buffer(skin.joints.astype(np.int32).tobytes()), c.buffer(skin.weights.tobytes())]
-            self.ibo = c.buffer(mesh.triangles.astype(np.uint32).tobytes())
-            self.skin_vao = c.vertex_array(self.skin_prog, [(self.vbo[0], "3f", "in_pos"), (self.vbo[1], "3f", "in_nrm"),
-                                                            (self.vbo[2], "4i", "in_joints"), (self.vbo[3], "4f", "in_weights")],
-                                           index_buffer=self.ibo)
+        self.parts = [self._part(m, sk) for m, sk in asset.skinned_meshes()]   # one draw per mesh: its material
+        self.skin_vao = self.parts[0]["vao"] if self.parts else None
+        # bones drawn: joints some vertex is weighted to (no scene-root cone, no unused helpers or
+        # end sites), every joint with all_bones or when nothing is skinned
+        used = np.zeros(J, bool)
+        for _, sk in asset.skinned_meshes():
+            used[sk.joints[sk.weights > 0].astype(np.int64)] = True
+        self.bone_ids = np.arange(J) if all_bones or not used.any() else np.nonzero(used)[0]
+        self._bind = asset.skeleton.bind_world().astype(np.float32)
+        self.floor = None
+        self.height = 1.0
         pp, pn = pyramid()
         self.pyr = c.vertex_array(self.bone_prog, [(c.buffer(pp.tobytes()), "3f", "in_pos"), (c.buffer(pn.tobytes()), "3f", "in_nrm")])
         self.skin_ssbo = c.buffer(reserve=J * 64)
@@ -176,23 +220,67 @@ class Renderer:
                                      depth_attachment=c.depth_renderbuffer(size))
         self.camera = None
 
-    def frame_bounds(self, worlds):
-        """Fit the camera and grid to world matrices over every frame to be drawn: (F, J, 4, 4)."""
+    def _part(self, mesh, skin):
+        """GPU buffers and material of one skinned mesh: base colour factor, vertex colours, texture."""
+        c = self.ctx
+        V = mesh.num_vertices
+        uv = mesh.uvs if mesh.uvs is not None and len(mesh.uvs) == V else np.zeros((V, 2), np.float32)
+        vc = getattr(mesh, "vertex_colors", None)
+        vcol = np.ones((V, 4), np.float32) if vc is None else np.ascontiguousarray(vc, np.float32)
+        tex_img = getattr(mesh, "texture", None)
+        if mesh.uvs is None:
+            tex_img = None
+        color = getattr(mesh, "color", None)
+        if color is None:      # the tan default only where the file gives no colour at all
+            color = (1.0, 1.0, 1.0) if (tex_img is not None or vc is not None) else DEFAULT_SKIN
+        bufs = [c.buffer(mesh.positions.tobytes()), c.buffer(mesh.normals.tobytes()),
+                c.buffer(skin.joints.astype(np.int32).tobytes()), c.buffer(skin.weights.tobytes()),
+                c.buffer(np.ascontiguousarray(uv, np.float32).tobytes()), c.buffer(vcol.tobytes())]
+        ibo = c.buffer(mesh.triangles.astype(np.uint32).tobytes())
+        vao = c.vertex_array(self.skin_prog, [(bufs[0], "3f", "in_pos"), (bufs[1], "3f", "in_nrm"),
+                                              (bufs[2], "4i", "in_joints"), (bufs[3], "4f", "in_weights"),
+                                              (bufs[4], "2f", "in_uv"), (bufs[5], "4f", "in_col")],
+                             index_buffer=ibo)
+        tex = None
+        if tex_img is not None:
+            import moderngl
+            img = np.ascontiguousarray(np.asarray(tex_img, np.uint8))   # row 0 = top = UV v 0 = GL t 0: no flip
+            tex = c.texture((img.shape[1], img.shape[0]), img.shape[2], img.tobytes())
+            tex.build_mipmaps()
+            tex.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+            tex.repeat_x = tex.repeat_y = True
+        return {"vao": vao, "color": tuple(float(x) for x in np.asarray(color, float)[:3]), "tex": tex,
+                "bufs": bufs, "ibo": ibo}
+
+    def frame_bounds(self, worlds, ground=None):
+        """Fit the camera and grid to world matrices over every frame to be drawn: (F, J, 4, 4).
+
+        The grid is placed at the lowest skinned vertex over ``ground`` (G, J, 4, 4): world matrices
+        over the whole clip(s), default ``worlds``; so feet touch the grid when a foot is down."""
+        from ..runtime import skinning_matrices, skin_lbs
         worlds = np.asarray(worlds, np.float32)
+        ground = worlds if ground is None else np.asarray(ground, np.float32)
         p = worlds[..., :3, 3].reshape(-1, 3)
-        ms = self.asset.merged_skin(first_only=False)
-        if ms is not None:   # the skin extends beyond the joints: bound a sample of skinned vertices
-            from ..runtime import skinning_matrices, skin_lbs
-            mesh, skin = ms
+        ax = 2 if self.up == "Z" else 1
+        pairs = self.asset.skinned_meshes()
+        floor = None
+        if pairs:   # the skin extends beyond the joints: bound skinned vertices
             frames = worlds[np.linspace(0, len(worlds) - 1, min(len(worlds), 12)).astype(int)]
-            v = np.linspace(0, mesh.num_vertices - 1, min(mesh.num_vertices, 3000)).astype(int)
-            sk = skin_lbs(skinning_matrices(self.asset.skeleton, np.ascontiguousarray(frames)),
-                          mesh.positions[v], skin.joints[v], skin.weights[v])
-            p = np.concatenate([p, sk.reshape(-1, 3)])
+            gframes = ground[np.linspace(0, len(ground) - 1, min(len(ground), 32)).astype(int)]
+            for mesh, skin in pairs:
+                v = np.linspace(0, mesh.num_vertices - 1, min(mesh.num_vertices, 3000)).astype(int)
+                sk = skin_lbs(skinning_matrices(self.asset.skeleton, np.ascontiguousarray(frames)),
+                              mesh.positions[v], skin.joints[v], skin.weights[v])
+                p = np.concatenate([p, sk.reshape(-1, 3)])
+                low = skin_lbs(skinning_matrices(self.asset.skeleton, np.ascontiguousarray(gframes)),
+                               mesh.positions, skin.joints, skin.weights)[..., ax].min()   # every vertex
+                floor = float(low) if floor is None else min(floor, float(low))
+        if floor is None:
+            floor = float(min(p[:, ax].min(), ground[..., ax, 3].min()))
         lo, hi = p.min(0), p.max(0)
         self.camera = Camera(lo, hi, self.up)
-        ax = 2 if self.up == "Z" else 1
-        floor = float(p[:, ax].min())
+        self.floor = floor
+        self.height = max(float(np.max(hi - lo)), 1e-6)
         c = (lo + hi) / 2
         size = max(float(np.max(hi - lo)) * 1.6, 1e-3)
         step = 10 ** np.floor(np.log10(size / 4)) if size > 0 else 1.0
@@ -218,19 +306,79 @@ class Renderer:
             self.line_prog["view_proj"].write(vp_bytes)
             self.line_prog["color"].value = (0.32, 0.34, 0.38)
             self.grid_vao.render(moderngl.LINES)
+        if self.floor is not None:
+            self._draw_shadow(skinning, vp_bytes)
         if show in ("skin", "both") and self.skin_vao is not None:
             if self.skinning == "dqs":
                 from ..runtime.skinning import dual_quaternions
                 self.dq_ssbo.write(dual_quaternions(skinning).astype(np.float32).tobytes())
                 self.dq_ssbo.bind_to_storage_buffer(2)
-            self._use(self.skin_prog, self.skin_ssbo, 0, skinning, vp_bytes, (0.78, 0.62, 0.48), light)
-            self.skin_vao.render(moderngl.TRIANGLES)
+            for part in self.parts:
+                self._use(self.skin_prog, self.skin_ssbo, 0, skinning, vp_bytes, part["color"], light)
+                self.skin_prog["use_tex"].value = part["tex"] is not None
+                if part["tex"] is not None:
+                    part["tex"].use(0)
+                    self.skin_prog["tex"].value = 0
+                part["vao"].render(moderngl.TRIANGLES)
         if show in ("bones", "both") or self.skin_vao is None:
             if show == "both" and self.skin_vao is not None:
                 c.disable(moderngl.DEPTH_TEST)   # bones show through the skin
-            self._use(self.bone_prog, self.bone_ssbo, 1, bones, vp_bytes, (0.35, 0.75, 0.95), light)
-            self.pyr.render(moderngl.TRIANGLES, instances=len(bones))
+            shown = np.asarray(bones)[self.bone_ids]
+            self._use(self.bone_prog, self.bone_ssbo, 1, shown, vp_bytes, (0.35, 0.75, 0.95), light)
+            self.pyr.render(moderngl.TRIANGLES, instances=len(shown))
             c.enable(moderngl.DEPTH_TEST)
+
+    def _draw_shadow(self, skinning, vp_bytes):
+        """A soft contact shadow: a Gaussian ellipse on the floor under the drawn joints, stretched
+        along their horizontal spread and fading as the lowest joint rises off the floor."""
+        import moderngl
+        ax = 2 if self.up == "Z" else 1
+        hz = [0, 1] if ax == 2 else [0, 2]
+        world = np.asarray(skinning, np.float32) @ self._bind            # skinning = world . inverse bind
+        pts = world[self.bone_ids, :3, 3]
+        if not len(pts) or not np.isfinite(pts).all():
+            return
+        h = self.height
+        lift = pts[:, ax] - self.floor
+        w = np.exp(-np.maximum(lift, 0) / (0.25 * h))                      # low joints count most
+        xy = pts[:, hz]
+        cen = (w[:, None] * xy).sum(0) / max(w.sum(), 1e-12)
+        d = xy - cen
+        cov = (w[:, None, None] * d[:, :, None] * d[:, None, :]).sum(0) / max(w.sum(), 1e-12)
+        ev, evec = np.linalg.eigh(cov + np.eye(2) * 1e-12)
+        radii = 2.2 * np.sqrt(np.maximum(ev, 0)) + 0.12 * h
+        strength = 0.7 * float(np.exp(-max(float(lift.min()), 0.0) / (0.3 * h)))
+        center, a3, b3 = np.zeros(3), np.zeros(3), np.zeros(3)
+        center[hz] = cen
+        center[ax] = self.floor + 1e-4 * h
+        a3[hz] = evec[:, 1] * radii[1]
+        b3[hz] = evec[:, 0] * radii[0]
+        # a faint lit floor patch first, so the shadow reads on the dark background
+        floor_r = 0.9 * h
+        fa, fb = np.zeros(3), np.zeros(3)
+        fa[hz[0]], fb[hz[1]] = floor_r, floor_r
+        fc = center.copy()
+        fc[ax] = self.floor + 0.5e-4 * h
+        self._blob(vp_bytes, fc, fa, fb, 0.10, (1.0, 1.0, 1.0), 1.5)
+        self._blob(vp_bytes, center, a3, b3, strength, (0.0, 0.0, 0.0), 3.0)
+
+    def _blob(self, vp_bytes, center, a3, b3, strength, tint, falloff):
+        import moderngl
+        c = self.ctx
+        prog = self.shadow_prog
+        prog["view_proj"].write(vp_bytes)
+        prog["center"].value = tuple(float(x) for x in center)
+        prog["axis_a"].value = tuple(float(x) for x in a3)
+        prog["axis_b"].value = tuple(float(x) for x in b3)
+        prog["strength"].value = float(strength)
+        prog["tint"].value = tint
+        prog["falloff"].value = float(falloff)
+        c.enable(moderngl.BLEND)
+        c.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
+        c.depth_mask = False
+        self.shadow_vao.render(moderngl.TRIANGLE_STRIP)
+        c.depth_mask = True
+        c.disable(moderngl.BLEND)
 
     @staticmethod
     def _use(prog, ssbo, binding, mats, vp_bytes, color, light):
