@@ -40,7 +40,9 @@ def write(path, frames, fps):
             from PIL import Image
             Image.fromarray(frames[0]).save(tmp, format="PNG")
         elif ext == ".gif":
-            imageio.mimsave(tmp, frames, format="GIF", duration=1000 / fps, loop=0)
+            # GIF delays are in 10 ms steps: round the running total, so the whole loop keeps its length
+            edges = np.round(np.arange(len(frames) + 1) * (100.0 / fps)) * 10
+            imageio.mimsave(tmp, frames, format="GIF", duration=np.diff(edges).tolist(), loop=0)
         else:
             w = imageio.get_writer(tmp, format="FFMPEG", fps=fps, codec="libx264", quality=7,
                                    macro_block_size=8, pixelformat="yuv420p")
