@@ -120,7 +120,27 @@ def cmd_bench(a):
         print(bench.format_table(rows))
 
 
+def cmd_batch(a, compress):
+    from . import batch
+    s = batch.run_batch(a.input, a.output, compress=compress, t=a.t, max_error=a.max_error, unit_cm=a.unit_cm,
+                        fps=getattr(a, "fps", None), jobs=a.jobs, scheduler=a.scheduler, force=a.force)
+    if a.json:
+        print(json.dumps(s, indent=1))
+    else:
+        batch.print_summary(s)
+    if a.plot:
+        batch.plot_summary(s, a.plot)
+        _say(f"wrote plot {Path(a.plot).resolve()}")
+    if s["failed"]:           # every other file was done; the exit status still says something failed
+        raise SkelanimError(f"{len(s['failed'])} of {s['files']} file(s) failed (each named above)", a.input)
+    return s
+
+
 def cmd_convert(a):
+    from .batch import is_batch_input
+    if is_batch_input(a.input):
+        cmd_batch(a, compress=False)
+        return
     from .io import load
     from .package.assets import save_package
     t0 = time.perf_counter()
@@ -192,6 +212,10 @@ def cmd_view(a):
 
 
 def cmd_compress(a):
+    from .batch import is_batch_input
+    if a.input != "builtin" and is_batch_input(a.input):
+        cmd_batch(a, compress=True)
+        return
     from .compress.commands import compress_command
     compress_command(a)
 
@@ -295,19 +319,31 @@ def build_parser():
                         help="centimetres per file unit (default: from the file's unit, else 1)")
         sp.add_argument("--report", action="store_true", help="print a table per clip")
 
-    s = add("convert", help="write skeleton, clips, skin and mesh into one .spu package")
-    s.add_argument("input", help="a .fbx, .gltf, .glb, .bvh or .spu file, or builtin")
-    output(s, what="the .spu package to write")
+    def batch_opts(sp):
+        sp.add_argument("--jobs", "-j", type=int, default=None, metavar="N",
+                        help="folders: files converted at once, in a process pool (default: every core)")
+        sp.add_argument("--scheduler", metavar="ADDRESS",
+                        help="folders: run on this dask.distributed scheduler (tcp://host:8786; pip install 'skelanim[dask]')")
+        sp.add_argument("--force", action="store_true", help="folders: redo outputs that are newer than their inputs")
+
+    s = add("convert", help="write skeleton, clips, skin and mesh into one .spu package (or a folder of them)")
+    s.add_argument("input", help="a .fbx, .gltf, .glb, .bvh or .spu file, builtin, or a folder / glob of them")
+    output(s, what="the .spu package to write (a folder for a folder or glob input)")
     s.add_argument("--fps", type=_positive, help="resample FBX / glTF clips at this rate (frames per second)")
     s.add_argument("--clip", action="append", metavar="NAME|INDEX",
                    help="keep only this clip (by name or index; repeat for several)")
-    comp_opts(s)
+    comp_opts(s); batch_opts(s)
+    s.add_argument("--json", action="store_true", help="folders: print the summary as JSON on stdout")
+    s.add_argument("--plot", metavar="PNG", help="folders: histograms of the clips' ratios and errors")
     s.set_defaults(fn=cmd_convert)
 
-    s = add("compress", help="compress clips into a package and measure the error")
-    inp(s); output(s, what="the .spu package to write"); comp_opts(s)
-    s.add_argument("--json", action="store_true", help="print the per-clip results as JSON on stdout")
-    s.add_argument("--plot", metavar="PNG", help="draw the error per frame and the kept keys to this PNG")
+    s = add("compress", help="compress clips into a package and measure the error (or a folder of files)")
+    s.add_argument("input", nargs="?", default="builtin",
+                   help="builtin (default), a .fbx, .gltf, .glb, .bvh or .spu file, or a folder / glob of them")
+    output(s, what="the .spu package to write (a folder for a folder or glob input)"); comp_opts(s); batch_opts(s)
+    s.add_argument("--json", action="store_true", help="print the per-clip results (folders: the summary) as JSON on stdout")
+    s.add_argument("--plot", metavar="PNG",
+                   help="draw the error per frame and the kept keys (folders: histograms of ratios and errors) to this PNG")
     s.set_defaults(fn=cmd_compress)
 
     s = add("chunk", help="wrap a raw file into a typed chunk (VODKA)")

@@ -37,7 +37,7 @@ class Progress:
 
     def __init__(self, total: int, desc: str = "", unit: str = "it"):
         self._bar = None
-        if bar_enabled():
+        if total and bar_enabled():
             from tqdm import tqdm
             self._bar = tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, leave=False,
                              dynamic_ncols=True)

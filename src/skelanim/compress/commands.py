@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from .codec import compress_asset
-from .report import print_reports, rows, plot
+from .report import print_reports, rows, plot, print_package, package_breakdown
 from .settings import CompressionSettings
 
 
@@ -15,17 +15,21 @@ def compress_command(a):
     from ..package.assets import save_package
     asset = load(None if a.input == "builtin" else a.input)
     settings = CompressionSettings.from_cli(a.t, a.max_error, a.unit_cm, asset)
-    say = (lambda m: print(m, file=sys.stderr, flush=True))
+    from ..console import say
     out_asset, reports = compress_asset(asset, settings, progress=say)
     for r, c in zip(reports, out_asset.clips):
         r["keys"] = c.keys.tolist()
     save_package(out_asset, a.output)
     size = Path(a.output).stat().st_size
     raw = sum(r["raw_bytes"] for r in reports)
+    comp = sum(r["bytes"] for r in reports)
     if a.json:
-        print(json.dumps({"package_bytes": size, "package_ratio": raw / size, "clips": rows(reports)}, indent=1))
+        print(json.dumps({"package_bytes": size, "package_ratio": raw / size, "clips_ratio": raw / max(comp, 1),
+                          "clips_raw_bytes": raw, "clips_bytes": comp, "chunks": package_breakdown(a.output),
+                          "clips": rows(reports)}, indent=1))
     else:
         print_reports(reports)
-        print(f"package {a.output}: {size} bytes (skeleton, meshes and metadata included), clip ratio over the whole file {raw / size:.2f}:1")
+        print_package(a.output, reports)
     if a.plot:
-        plot(reports, a.plot)
+        plot(reports, a.plot, durations=[c.duration for c in out_asset.clips])
+        say(f"wrote plot {Path(a.plot).resolve()}")

@@ -1,0 +1,262 @@
+"""Whole folders at once: ``skelanim convert|compress DIR_OR_GLOB -o OUTDIR``.
+
+Every input file becomes ``OUTDIR/<its path relative to the folder>.spu`` (compressed clips with
+``compress`` or with ``-t`` / ``--max-error``). Files run in a process pool (``jobs``, default every
+core) or on a ``dask.distributed`` cluster (``scheduler``: its address); a failed file is reported and
+skipped, the others go on; an output newer than its input is kept (re-runs redo only what changed;
+``force`` redoes everything). The summary counts files and clips, gives the clips' compression
+ratios and the worst errors, and the throughput in clips per second per core.
+"""
+from __future__ import annotations
+
+import glob
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import SkelanimError, UsageError
+from .io import SUFFIXES
+
+__all__ = ["BatchJob", "find_inputs", "plan", "process_one", "run_batch", "summarize", "plot_summary",
+           "is_batch_input"]
+
+
+def is_batch_input(spec) -> bool:
+    """A folder or a glob pattern (``*``, ``?``, ``[``) rather than one file."""
+    s = str(spec)
+    return Path(s).is_dir() or any(ch in s for ch in "*?[")
+
+
+def find_inputs(spec) -> tuple[list[Path], Path]:
+    """(files, root): the model files of a folder (recursively) or matching a glob (``**`` recursive),
+    sorted, and the folder their output paths are relative to."""
+    s = str(spec)
+    if Path(s).is_dir():
+        root = Path(s)
+        files = [p for p in root.rglob("*") if p.is_file() and p.suffix.lower() in SUFFIXES]
+    else:
+        files = [Path(p) for p in glob.glob(s, recursive=True)]
+        files = [p for p in files if p.is_file() and p.suffix.lower() in SUFFIXES]
+        head = []
+        for part in Path(s).parts:
+            if any(ch in part for ch in "*?["):
+                break
+            head.append(part)
+        root = Path(*head) if head else Path(".")
+    if not files:
+        raise UsageError(f"no {', '.join(SUFFIXES)} files found", s)
+    return sorted(files), root
+
+
+@dataclass
+class BatchJob:
+    """One file of a batch: where it comes from and goes, and what to do with it."""
+    src: str
+    out: str
+    compress: bool = False
+    t: float | None = None
+    max_error: float | None = None
+    unit_cm: float | None = None
+    fps: float | None = None
+    options: dict = field(default_factory=dict)
+
+
+def plan(spec, outdir, compress=False, t=None, max_error=None, unit_cm=None, fps=None, force=False):
+    """(jobs to run, outputs skipped because they are newer than their inputs)."""
+    files, root = find_inputs(spec)
+    outdir = Path(outdir)
+    if outdir.exists() and not outdir.is_dir():
+        raise UsageError("-o/--output must be a folder when the input is a folder or a glob", outdir)
+    todo, skipped = [], []
+    seen = {}
+    for f in files:
+        try:
+            rel = f.relative_to(root)
+        except ValueError:
+            rel = Path(f.name)
+        out = outdir / rel.with_suffix(".spu")
+        if out in seen:                                  # walk.bvh and walk.fbx side by side
+            out = outdir / rel.with_name(rel.name + ".spu")
+        seen[out] = f
+        if not force and out.exists() and out.stat().st_mtime >= f.stat().st_mtime:
+            skipped.append({"input": str(f), "output": str(out), "status": "skipped"})
+            continue
+        todo.append(BatchJob(str(f), str(out), compress or t is not None or max_error is not None, t, max_error,
+                             unit_cm, fps))
+    return todo, skipped
+
+
+def process_one(job: BatchJob) -> dict:
+    """Convert (and compress) one file; never raises: a failure is a result with ``status: failed``."""
+    t0 = time.perf_counter()
+    res = {"input": job.src, "output": job.out, "status": "ok"}
+    try:
+        from .io import load
+        from .package.assets import save_package
+        asset = load(job.src, fps=job.fps)
+        clips = []
+        if job.compress:
+            from .compress import CompressionSettings, compress_asset
+            settings = CompressionSettings.from_cli(job.t, job.max_error, job.unit_cm, asset)
+            asset, reports = compress_asset(asset, settings)
+            clips = [{"clip": r["clip"], "frames": r["frames"], "raw_bytes": int(r["raw_bytes"]), "bytes": int(r["bytes"]),
+                      "ratio": float(r["ratio"]), "max_cm": float(r["max_cm"]), "mean_cm": float(r["mean_cm"])}
+                     for r in reports]
+        else:
+            clips = [{"clip": c.name, "frames": c.num_frames} for c in asset.clips]
+        Path(job.out).parent.mkdir(parents=True, exist_ok=True)
+        save_package(asset, job.out)                      # atomic: never a half-written package
+        res.update(joints=asset.skeleton.num_joints, clips=clips, bytes=Path(job.out).stat().st_size)
+    except SkelanimError as e:
+        res.update(status="failed", error=str(e))
+    except Exception as e:                                # a bug or an unexpected file: this file only
+        res.update(status="failed", error=f"{job.src}: {type(e).__name__}: {e}")
+    res["seconds"] = time.perf_counter() - t0
+    return res
+
+
+def _pool_results(jobs, n_jobs):
+    if n_jobs <= 1 or len(jobs) <= 1:
+        for j in jobs:
+            yield process_one(j)
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    # spawn: workers start clean (no inherited threads or GL state); each imports skelanim once
+    with ProcessPoolExecutor(max_workers=n_jobs, mp_context=mp.get_context("spawn")) as ex:
+        futs = [ex.submit(process_one, j) for j in jobs]
+        for f in as_completed(futs):
+            yield f.result()
+
+
+def _dask_results(jobs, address):
+    try:
+        from dask.distributed import Client, as_completed
+    except ImportError:
+        from .errors import MissingDependencyError
+        raise MissingDependencyError("--scheduler needs dask.distributed: pip install 'skelanim[dask]'") from None
+    try:
+        client = Client(address, timeout=30)
+    except (OSError, TimeoutError) as e:
+        raise UsageError(f"cannot reach the dask scheduler at {address!r}: {e}") from None
+    try:
+        futs = client.map(process_one, jobs, pure=False)
+        for f in as_completed(futs):
+            yield f.result()
+    finally:
+        client.close()
+
+
+def run_batch(spec, outdir, compress=False, t=None, max_error=None, unit_cm=None, fps=None, jobs=None,
+              scheduler=None, force=False, progress=True) -> dict:
+    """Run a folder or glob; returns the summary (see :func:`summarize`), with every file's result."""
+    from .console import Progress, say
+    todo, skipped = plan(spec, outdir, compress, t, max_error, unit_cm, fps, force)
+    n_jobs = int(jobs) if jobs else (os.cpu_count() or 1)
+    if n_jobs < 1:
+        raise UsageError(f"--jobs must be >= 1, got {jobs}")
+    n_jobs = min(n_jobs, max(len(todo), 1))
+    if scheduler is None:
+        say(f"{len(todo)} file(s) to do, {len(skipped)} up to date, {n_jobs} process(es)")
+    else:
+        say(f"{len(todo)} file(s) to do, {len(skipped)} up to date, on the dask cluster at {scheduler}")
+    results = []
+    t0 = time.perf_counter()
+    it = _dask_results(todo, scheduler) if scheduler else _pool_results(todo, n_jobs)
+    with Progress(len(todo) if progress else 0, "files", unit="file") as bar:
+        for r in it:
+            results.append(r)
+            if r["status"] == "failed":
+                bar.write(f"skelanim: error: {r['error']} (skipped)")
+            bar.update()
+    wall = time.perf_counter() - t0
+    cores = _cluster_cores(scheduler) if scheduler else n_jobs
+    return summarize(results + skipped, wall, cores)
+
+
+def _cluster_cores(address):
+    try:
+        from dask.distributed import Client
+        with Client(address, timeout=10) as c:
+            return max(sum(c.nthreads().values()), 1)
+    except Exception:
+        return 1
+
+
+def summarize(results, wall_s=0.0, cores=1) -> dict:
+    """Files (ok, skipped, failed), clips, ratio statistics, the worst errors and the throughput."""
+    import numpy as np
+    ok = [r for r in results if r["status"] == "ok"]
+    clips = [c for r in ok for c in r.get("clips", [])]
+    ratios = np.array([c["ratio"] for c in clips if "ratio" in c], float)
+    worst = sorted((dict(c, input=r["input"]) for r in ok for c in r.get("clips", []) if "max_cm" in c),
+                   key=lambda c: -c["max_cm"])[:5]
+    raw = sum(c.get("raw_bytes", 0) for c in clips)
+    comp = sum(c.get("bytes", 0) for c in clips)
+    s = {
+        "files": len(results), "ok": len(ok),
+        "skipped": sum(r["status"] == "skipped" for r in results),
+        "failed": [{"input": r["input"], "error": r["error"]} for r in results if r["status"] == "failed"],
+        "clips": len(clips),
+        "wall_s": round(wall_s, 3), "cores": int(cores),
+        "clips_per_s": round(len(clips) / wall_s, 3) if wall_s > 0 else None,
+        "clips_per_s_per_core": round(len(clips) / wall_s / max(cores, 1), 3) if wall_s > 0 else None,
+        "results": results,
+    }
+    if len(ratios):
+        s["ratio"] = {"overall": round(raw / max(comp, 1), 3), "median": round(float(np.median(ratios)), 3),
+                      "min": round(float(ratios.min()), 3), "max": round(float(ratios.max()), 3)}
+        errs = np.array([c["max_cm"] for c in clips if "max_cm" in c], float)
+        s["max_error_cm"] = {"max": round(float(errs.max()), 5), "median": round(float(np.median(errs)), 5)}
+        s["worst"] = [{"input": c["input"], "clip": c["clip"], "max_cm": round(c["max_cm"], 5),
+                       "ratio": round(c["ratio"], 3)} for c in worst]
+    return s
+
+
+def print_summary(s, out=None):
+    import sys
+    out = out or sys.stdout
+    w = lambda m: print(m, file=out)
+    w(f"{s['files']} file(s): {s['ok']} converted, {s['skipped']} up to date, {len(s['failed'])} failed; "
+      f"{s['clips']} clip(s) in {s['wall_s']:.1f} s"
+      + (f" ({s['clips_per_s']:.2f} clips/s, {s['clips_per_s_per_core']:.2f} per core on {s['cores']})"
+         if s.get("clips_per_s") else ""))
+    if "ratio" in s:
+        r, e = s["ratio"], s["max_error_cm"]
+        w(f"compression: {r['overall']:.2f}:1 over every clip (median {r['median']:.2f}, {r['min']:.2f} .. {r['max']:.2f}); "
+          f"max error {e['max']:.4f} cm (median {e['median']:.4f} cm)")
+        for c in s["worst"]:
+            w(f"  worst: {c['max_cm']:.4f} cm  {c['ratio']:.2f}:1  {c['clip']!r} in {c['input']}")
+    for f in s["failed"]:
+        w(f"  failed: {f['error']}")
+
+
+def plot_summary(s, path, size=(960, 360)):
+    """Two histograms as a PNG: the clips' compression ratios and their max errors (cm)."""
+    import numpy as np
+    from PIL import Image, ImageDraw
+    from .compress.report import Axes, COLORS
+    from .io import atomic_write
+    clips = [c for r in s["results"] if r["status"] == "ok" for c in r.get("clips", []) if "ratio" in c]
+    if not clips:
+        raise UsageError("--plot: no compressed clips to plot (use compress, -t or --max-error)", path)
+    W, H = size
+    im = Image.new("RGB", size, (255, 255, 255))
+    d = ImageDraw.Draw(im)
+    half = W // 2
+    for k, (key, label, unit) in enumerate((("ratio", "compression ratio (raw : compressed)", ":1"),
+                                            ("max_cm", "max error per clip (cm)", "cm"))):
+        v = np.array([c[key] for c in clips], float)
+        lo, hi = float(v.min()), float(v.max())
+        if hi <= lo:
+            lo, hi = lo - 0.5 * max(abs(lo), 1e-3), hi + 0.5 * max(abs(hi), 1e-3)
+        edges = np.linspace(lo, hi, min(20, max(len(v), 2)) + 1)
+        counts, _ = np.histogram(v, edges)
+        box = (k * half + 60, 40, (k + 1) * half - 20, H - 46)
+        ax = Axes(d, box, (edges[0], edges[-1]), (0, max(int(counts.max()), 1) * 1.15), label, "clips",
+                  f"{len(v)} clips from {s['ok']} file(s)" if k == 0 else "")
+        ax.bars(edges, counts, COLORS[k], label=f"median {np.median(v):.3g} {unit}, max {v.max():.3g} {unit}")
+        ax.legend()
+    atomic_write(path, writer=lambda tmp: im.save(tmp, format="PNG"))
+    return path

@@ -1,0 +1,106 @@
+"""Whole folders: convert / compress DIR_OR_GLOB -o OUTDIR, a process pool or a dask cluster, failures
+reported and skipped, re-runs that skip up-to-date outputs, a summary (text, JSON, plot)."""
+import json
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from skelanim import batch
+from skelanim.io import load
+from skelanim.runtime import pose_to_world
+
+
+def _bvh(path, frames=24, phase=0.0):
+    """A 3-joint BVH (hips -> spine -> head) with a swaying spine: the file's own numbers are the reference."""
+    t = np.arange(frames) / 30.0
+    lines = ["HIERARCHY", "ROOT Hips", "{", " OFFSET 0 0 0", " CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation",
+             " JOINT Spine", " {", "  OFFSET 0 10 0", "  CHANNELS 3 Zrotation Xrotation Yrotation",
+             "  JOINT Head", "  {", "   OFFSET 0 10 0", "   CHANNELS 3 Zrotation Xrotation Yrotation",
+             "   End Site", "   {", "    OFFSET 0 5 0", "   }", "  }", " }", "}",
+             "MOTION", f"Frames: {frames}", "Frame Time: 0.0333333"]
+    for x in t:
+        a = 30 * np.sin(2 * np.pi * x + phase)
+        lines.append(f"{x * 10:.4f} 90 0 0 0 0 {a:.4f} 0 0 {a / 2:.4f} 0 {a / 3:.4f}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+@pytest.fixture()
+def library(tmp_path):
+    lib = tmp_path / "lib"
+    _bvh(lib / "a.bvh")
+    _bvh(lib / "deep" / "b.bvh", frames=40, phase=1.0)
+    (lib / "deep" / "broken.bvh").write_text("HIERARCHY\nROOT Hips\n{\n OFFSET 0 0\n")
+    (lib / "notes.txt").write_text("not a model")
+    return lib
+
+
+def test_compress_folder_pool_json_failures_and_reruns(library, tmp_path):
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "skelanim.cli", "compress", str(library), "-o", str(out), "--max-error", "0.05",
+           "--jobs", "2", "--json"]
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    assert r.returncode == 2, r.stderr                      # one file failed: said, and the others were done
+    s = json.loads(r.stdout)                                # stdout: the JSON summary only
+    assert (s["files"], s["ok"], s["skipped"], s["clips"]) == (3, 2, 0, 2)
+    assert [f["input"] for f in s["failed"]] == [str(library / "deep" / "broken.bvh")]
+    assert "broken.bvh" in r.stderr and "skipped" in r.stderr and "\r" not in r.stderr   # no bar in a pipe
+    assert s["clips_per_s_per_core"] > 0 and s["cores"] == 2
+    pa, pb = out / "a.spu", out / "deep" / "b.spu"
+    assert pa.exists() and pb.exists() and not (out / "deep" / "broken.spu").exists()
+    assert not list(out.rglob(".*tmp*"))
+    # each package against its source file: joint positions within the reported error bound
+    for src, pkg in ((library / "a.bvh", pa), (library / "deep" / "b.bvh", pb)):
+        ref, got = load(src), load(pkg)
+        rep = next(c for res in s["results"] if res["input"] == str(src) for c in res["clips"])
+        c0, c1 = ref.clips[0], got.clips[0].to_dense()
+        t = np.random.default_rng(0).uniform(0, c0.duration, 50)
+        w0 = pose_to_world(ref.skeleton, c0.sample(t))[..., :3, 3]
+        w1 = pose_to_world(got.skeleton, c1.sample(t))[..., :3, 3]
+        err_cm = float(np.linalg.norm(w0 - w1, axis=-1).max()) * ref.meta.get("unit_cm", 1.0)
+        assert err_cm <= rep["max_cm"] * 1.05 + 1e-4, (err_cm, rep["max_cm"])
+        assert rep["ratio"] > 1
+    # a re-run skips both up-to-date outputs; a touched input is redone (in-process, one job)
+    kw = dict(compress=True, max_error=0.05, jobs=1, progress=False)
+    s = batch.run_batch(str(library), out, **kw)
+    assert (s["ok"], s["skipped"], len(s["failed"])) == (0, 2, 1)
+    later = time.time() + 5
+    os.utime(library / "a.bvh", (later, later))
+    s = batch.run_batch(str(library), out, **kw)
+    assert (s["ok"], s["skipped"]) == (1, 1) and s["results"][0]["input"] == str(library / "a.bvh")
+    assert batch.run_batch(str(library), out, force=True, **kw)["ok"] == 2
+
+
+def test_convert_glob_and_plot(library, tmp_path, capsys):
+    from skelanim.cli import main
+    out = tmp_path / "o"
+    assert main(["-q", "convert", str(library / "**" / "?.bvh"), "-o", str(out), "--jobs", "1"]) == 0
+    assert (out / "a.spu").exists() and (out / "deep" / "b.spu").exists()
+    text = capsys.readouterr().out
+    assert "2 file(s): 2 converted" in text
+    png = tmp_path / "dist.png"
+    assert main(["compress", str(library / "*.bvh"), "-o", str(tmp_path / "z"), "-t", "1", "--plot", str(png)]) == 0
+    assert f"wrote plot {png}" in capsys.readouterr().err
+    from PIL import Image
+    assert Image.open(png).size == (960, 360)
+    with pytest.raises(Exception):
+        batch.find_inputs(str(tmp_path / "nothing" / "*.bvh"))
+
+
+def test_dask_local_cluster(library, tmp_path):
+    distributed = pytest.importorskip("dask.distributed", reason="dask[distributed] is in the test extra")
+    # an in-process worker (processes=False) keeps the test short; the job goes through the scheduler,
+    # Client.map and as_completed exactly as on a remote cluster
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cl:
+        s = batch.run_batch(str(library), tmp_path / "d", compress=True, t=1.0, scheduler=cl.scheduler_address)
+    assert (s["files"], s["ok"], len(s["failed"])) == (3, 2, 1)
+    ref = batch.run_batch(str(library), tmp_path / "p", compress=True, t=1.0, jobs=1)
+    key = lambda s: sorted((os.path.basename(r["input"]), tuple(c["bytes"] for c in r["clips"]))
+                           for r in s["results"] if r["status"] == "ok")
+    assert key(s) == key(ref)                         # same packages as the local pool
+    assert (tmp_path / "d" / "deep" / "b.spu").exists()
