@@ -214,3 +214,41 @@ def test_startup_bench_rows():
     assert rows["startup_info"]["ms_per_frame"] > 0 and rows["startup_info"]["cpu_ms"] > 0
     r = rows["first_crowd_update"]
     assert r["characters"] == 1000 and r["ms_per_frame"] > 0 and r["numba_ready_ms"] >= r["ms_per_frame"] * 0
+
+
+# ------------------------------------------------------------------ docstrings and the API reference
+def test_public_api_has_docstrings_with_shapes():
+    import inspect
+    import skelanim
+    from skelanim.package.format import Package
+    from skelanim.offline.bvh import load_bvh
+    from skelanim.offline.gltf import load_gltf
+    from skelanim.offline.fbx import load_fbx
+    from skelanim import runtime
+    for obj in (skelanim.Animator, skelanim.Crowd, skelanim.TimeController, Package):
+        assert inspect.getdoc(obj), obj
+        for name, f in inspect.getmembers(obj, inspect.isfunction):
+            if not name.startswith("_") and f.__module__.startswith("skelanim"):
+                assert inspect.getdoc(f), f"{obj.__name__}.{name} has no docstring"
+    for fn in (load_bvh, load_gltf, load_fbx):
+        assert "unit" in inspect.getdoc(fn).lower(), fn
+    for name in ("pose_to_world", "local_to_world", "skinning_matrices", "skin_lbs", "skin_dqs", "blend2",
+                 "sample_frames", "orient_bones"):
+        doc = inspect.getdoc(getattr(runtime, name))
+        assert doc and "(" in doc and ("J" in doc or "V" in doc), name
+    assert "(1, J" in inspect.getdoc(skelanim.Animator.update)
+
+
+def test_api_reference_builds(tmp_path):
+    pytest.importorskip("pdoc", reason="pdoc is in the test extra")
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run([sys.executable, str(root / "tools" / "build_api_docs.py"), "-o", str(tmp_path)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    top = (tmp_path / "skelanim.html").read_text()
+    for name in ("Animator", "Crowd", "TimeController", "skin_lbs", "load"):
+        assert name in top, name
+    rt = (tmp_path / "skelanim" / "runtime.html").read_text()
+    assert "(N, V, 3)" in rt and "skin_lbs" in rt
+    assert (tmp_path / "skelanim" / "batch.html").exists()

@@ -32,6 +32,10 @@ _POS = {"xposition": 0, "yposition": 1, "zposition": 2}
 
 
 def load_bvh(path, fps=None, end_sites=False) -> Asset:
+    """Import a BVH file: one clip, joints parent-first, offsets in the file's unit (``meta['unit_cm']``).
+
+    ``fps`` resamples the clip (frames per second); ``end_sites`` keeps End Sites as leaf joints.
+    Rotations follow each joint's channel order; raises ImporterError naming the file."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8", errors="replace")

@@ -57,6 +57,9 @@ def run_worker(mode, path, extra=(), timeout=TIMEOUT_S):
 
 
 def load_fbx(path, fps=None) -> Asset:
+    """Import an FBX file through ufbx in a child process (a crash there is an ImporterError, not
+    a crash here): skeleton nodes, every anim stack as a clip sampled at the scene rate (or ``fps``),
+    skinned meshes with 4 influences, diffuse colours. Units: the file's (``meta['unit_cm']``)."""
     z = run_worker("import", path, [fps or 0])
     info = json.loads(str(z["info"]))
     if info.get("componentwise_scale"):

@@ -157,6 +157,10 @@ def _sample_channel(times_k, values, interp, t, path):
 
 
 def load_gltf(path, fps=None) -> Asset:
+    """Import a glTF 2.0 file (.gltf with embedded or adjacent buffers, or .glb): the first skin's
+    joints, every animation as a clip, skinned primitives as meshes with 4 influences, morph
+    targets, and display materials (base colour factor and texture, COLOR_0). Units: metres
+    (``meta['unit_cm'] = 100``), Y up. ``fps`` resamples the clips (frames per second)."""
     d = _Doc(path)
     g = d.g
     nodes = g.nodes or []

@@ -115,6 +115,7 @@ class Package:
 
     @classmethod
     def open(cls, path) -> "Package":
+        """Memory-map the package at ``path`` and read its header and table of contents (checked)."""
         p = Path(path)
         try:
             f = open(p, "rb")
@@ -131,11 +132,13 @@ class Package:
 
     @classmethod
     def from_bytes(cls, data: bytes, path="<bytes>") -> "Package":
+        """A package over bytes already in memory (``path`` names it in errors)."""
         if len(data) < _HEADER.size:
             raise FormatError(f"truncated: {len(data)} bytes, a package header needs {_HEADER.size}", path)
         return cls(path, memoryview(data))
 
     def close(self):
+        """Release the memory map (views from :meth:`extract` must not be used afterwards)."""
         self._data.release() if hasattr(self._data, "release") else None
         if self._owner is not None:
             try:
@@ -190,6 +193,7 @@ class Package:
         self._index = index
 
     def find(self, type: str, name: str | None = None) -> ChunkEntry:
+        """The table-of-contents entry of chunk ``type`` (4 characters) and ``name`` (default: the first of that type)."""
         if name is None:
             for e in self.entries:
                 if e.type == type:
@@ -201,6 +205,7 @@ class Package:
             raise ChunkNotFoundError(f"no {type} chunk named {name!r}", self.path) from None
 
     def names(self, type: str) -> list[str]:
+        """Names of the chunks of ``type``, in file order."""
         return [e.name for e in self.entries if e.type == type]
 
     def extract(self, type: str, name: str | None = None) -> memoryview:

@@ -159,6 +159,12 @@ class CrossFade:
 
 
 class Animator:
+    """One character: a skeleton, its clips and a time controller, with the design's cross-fades
+    and optional user layers (a one-character :class:`LayerStack`).
+
+    ``clips``: Clip objects (or a ClipBank) of ``skeleton``; ``clip``: the first clip, by name or index;
+    ``loop``: a :class:`LoopMode`. ``update(dt)`` advances time by ``dt`` seconds and returns a
+    :class:`Frame` whose arrays have N = 1: pose (1, J) TRS, world and skinning matrices (1, J, 4, 4)."""
     def __init__(self, skeleton, clips, loop=LoopMode.REPEAT, clip: str | int | None = None):
         self.stack = LayerStack(skeleton, clips, 1, loop=loop, streams=True)
         self.skeleton = skeleton
@@ -208,18 +214,25 @@ class Animator:
     # -- layers (see LayerStack): slots of this one character
     def add_layer(self, clip, weight=1.0, mode="override", mask=None, time=0.0, time_scale=1.0, loop=None,
                   fade_in=0.0) -> int:
+        """Add a user layer (see :meth:`LayerStack.add_layer`): ``clip`` by name or index, ``weight``
+        in [0, 1], ``mode`` "override" or "additive", ``mask`` (J,) joint weights, ``time`` and
+        ``fade_in`` in seconds. Returns the layer's slot."""
         return int(self.stack.add_layer(clip, [0], weight, mode, mask, time, time_scale, loop, fade_in)[0])
 
     def set_weight(self, slot: int, weight: float, duration: float = 0.0):
+        """Move layer ``slot``'s weight to ``weight`` over ``duration`` seconds."""
         self.stack.set_weight(slot, weight, [0], duration)
 
     def remove_layer(self, slot: int, fade_out: float = 0.0):
+        """Remove layer ``slot`` after fading it out over ``fade_out`` seconds."""
         self.stack.remove_layer(slot, [0], fade_out)
 
     def layer(self, slot: int) -> LayerController:
+        """The time controls (seek, speed, play/pause, loop) of layer ``slot``."""
         return LayerController(self.stack, 0, slot)
 
     def status(self) -> dict:
+        """Clip name, time (s), speed, direction, playing, and the running cross-fade (factor, from clip)."""
         c = self.controller
         f = self.fade
         return {"clip": self.clip_name, "time": c.time, "speed": c.speed, "direction": c.direction,
@@ -229,9 +242,12 @@ class Animator:
 
     # -- per frame
     def update(self, dt: float, orient: bool = True) -> Frame:
+        """Advance by ``dt`` seconds (finite; negative plays back) and evaluate: a :class:`Frame`
+        with pose (1, J), world, skinning and (``orient``) bone matrices (1, J, 4, 4)."""
         self.stack.advance(dt)
         return self.evaluate(orient=orient)
 
     def evaluate(self, orient: bool = True) -> Frame:
+        """The :class:`Frame` of the current state, without advancing time."""
         f = self.stack.evaluate(orient)
         return Frame(Pose(*(x.copy() for x in f.pose)), f.world.copy(), f.skinning.copy(), f.bones, f.root)

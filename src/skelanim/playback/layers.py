@@ -280,6 +280,7 @@ class LayerStack:
         return np.where(self.clip_ids >= 0, w, 0.0)
 
     def durations(self) -> np.ndarray:
+        """Duration in seconds of each slot's clip, (N, L) (a free slot reads clip 0's)."""
         return self.bank.durations[np.maximum(self.clip_ids, 0)]
 
     def _loop_modes(self):

@@ -112,27 +112,35 @@ class TimeController:
 
     # -- controls (the design's keys)
     def play(self):
+        """Resume playback at the current speed."""
         self.playing = True
 
     def pause(self):
+        """Stop advancing (the speed is kept)."""
         self.playing = False
 
     def toggle(self):
+        """Play if paused, pause if playing."""
         self.playing = not self.playing
 
     def reverse(self):
+        """Flip the playback direction."""
         self.direction = -self.direction
 
     def faster(self, factor: float | None = None):
+        """Multiply the speed by ``factor`` (default the controller's speed step)."""
         self.set_speed(self.speed * (factor or self.SPEED_STEP))
 
     def slower(self, factor: float | None = None):
+        """Divide the speed by ``factor`` (default the controller's speed step)."""
         self.set_speed(self.speed / (factor or self.SPEED_STEP))
 
     def set_speed(self, speed: float):
+        """Set the speed (a finite factor: 1 = real time, 0 stands still)."""
         self.speed = _finite(speed, "speed")
 
     def seek(self, t: float):
+        """Jump to clip time ``t`` in seconds (mapped into the clip by the loop mode)."""
         self.phase = float(advance_phase(0.0, _finite(t, "seek time"), self.duration, self.loop))
 
     def update(self, dt: float) -> float:

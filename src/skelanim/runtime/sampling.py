@@ -21,6 +21,7 @@ class Pose(NamedTuple):
         return self.translations.shape[:2]
 
     def take(self, idx) -> "Pose":
+        """The characters ``idx`` (an index, slice or mask over N) of this pose."""
         return Pose(self.translations[idx], self.rotations[idx], self.scales[idx])
 
 
