@@ -10,7 +10,9 @@ from . import _kernels
 
 
 def blend2(a: Pose, b: Pose, factor, out=None, backend="auto") -> Pose:
-    """(1 - f) * A + f * B per character: lerp T and S (GLSL ``mix``), slerp R. factor: scalar or (N,)."""
+    """(1 - f) * A + f * B per character: lerp T and S (GLSL ``mix``), slerp R.
+
+    ``a``, ``b``: poses of N characters, T (N, J, 3), R (N, J, 4), S (N, J, 3); factor: scalar or (N,)."""
     N = a.translations.shape[0]
     f = np.broadcast_to(np.asarray(factor, np.float32), (N,))
     if not np.isfinite(f).all():

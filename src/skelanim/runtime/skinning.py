@@ -97,6 +97,8 @@ def dual_quaternions(mats):
 def skin_dqs(mats, positions, joints, weights, normals=None):
     """Dual-quaternion skinning (Kavan et al.): no candy-wrapper collapse at twisted joints.
 
+    Same inputs and outputs as :func:`skin_lbs`: mats (N, J, 4, 4), positions (V, 3), joints (V, K),
+    weights (V, K), normals (V, 3) or None -> positions (N, V, 3) (and normals (N, V, 3)).
     Uses the rigid part of each skinning matrix (scale is ignored).
     """
     mats = np.asarray(mats, np.float64)
