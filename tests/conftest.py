@@ -8,6 +8,34 @@ from hypothesis import settings
 settings.register_profile("skelanim", deadline=None)
 settings.load_profile("skelanim")
 
+def _ci() -> bool:
+    return os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
+
+
+# Under CI (CI=true, as .ci/run is run) a skip is a failure: a skip means something the suite needs
+# (a GL context, Xvfb, an asset, a package) is missing, and a broken install step must not hide as
+# "passed, N skipped". Generic: whatever the reason, the message names it.
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    rep = outcome.get_result()
+    if rep.skipped and not hasattr(rep, "wasxfail") and _ci():
+        reason = rep.longrepr[2] if isinstance(rep.longrepr, tuple) else str(rep.longrepr)
+        rep.outcome = "failed"
+        rep.longrepr = (f"skipped under CI={os.environ['CI']}, which counts as a failure: {reason}\n"
+                        f"(install what is missing in .ci/run or the test extra)")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_make_collect_report(collector):
+    outcome = yield
+    rep = outcome.get_result()
+    if rep.skipped and _ci():
+        reason = rep.longrepr[2] if isinstance(rep.longrepr, tuple) else str(rep.longrepr)
+        rep.outcome = "failed"
+        rep.longrepr = f"{collector.nodeid} skipped under CI={os.environ['CI']}, which counts as a failure: {reason}"
+
+
 ASSETS = Path(__file__).resolve().parents[1] / ".." / "shared" / "assets"
 ASSETS = ASSETS.resolve()
 
@@ -52,3 +80,16 @@ def gl_context():
     if _gl["ctx"] is None:
         pytest.skip(f"no OpenGL 4.3 context: {_gl['why']}")
     return _gl["ctx"]
+
+
+def toc_entries(data: bytes) -> dict:
+    """{(type, name): (offset, length)} of a .spu package, read with plain struct from
+    docs/format.md's layout (independent of skelanim's reader)."""
+    import struct
+    n = struct.unpack_from("<I", data, 12)[0]
+    out, pos = {}, 32
+    for _ in range(n):
+        t, nlen, off, length, _, _ = struct.unpack_from("<4sIQQII", data, pos)
+        out[(t.decode(), data[pos + 32:pos + 32 + nlen].decode())] = (off, length)
+        pos += 32 + nlen + (-nlen) % 8
+    return out

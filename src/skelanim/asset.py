@@ -166,6 +166,9 @@ class Asset:
     skins: list = field(default_factory=list)
     source: str = ""
     meta: dict = field(default_factory=dict)
+    # chunks of types skelanim does not know, (type, name, payload bytes), kept from a package and
+    # written back by save_package (the format's "unknown types are kept and skipped")
+    user_chunks: list = field(default_factory=list)
 
     def __post_init__(self):
         # clips are stamped with the skeleton they belong to; a clip stamped by another skeleton

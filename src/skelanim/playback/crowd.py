@@ -15,10 +15,12 @@ from .time_controller import LoopMode
 
 class Crowd(LayerStack):
     def __init__(self, skeleton, clips, n: int, clip=0, time=0.0, speed=1.0, loop=LoopMode.REPEAT, backend="cpu",
-                 threshold=0.1):
+                 threshold=0.1, morph_defaults=None):
         """``backend="gpu"`` evaluates every frame with the compute-shader pipeline (and reads it back);
-        it knows base clips and one cross-fade per character (no user layers)."""
-        super().__init__(skeleton, clips, n, clip=clip, time=time, speed=speed, loop=loop, threshold=threshold)
+        it knows base clips and one cross-fade per character (no user layers). ``morph_defaults``
+        (W,): the meshes' default morph weights, for clips that animate none."""
+        super().__init__(skeleton, clips, n, clip=clip, time=time, speed=speed, loop=loop, threshold=threshold,
+                         morph_defaults=morph_defaults)
         if backend not in ("cpu", "gpu"):
             raise DataError(f"unknown backend {backend!r} (cpu, gpu)")
         self.backend = backend
@@ -84,5 +86,6 @@ class Crowd(LayerStack):
         if self._gpu is None:
             self._gpu = GpuPipeline(self.skeleton, self.bank)
         p = run_crowd(self._gpu, self, orient=orient)
+        w = p.read_morph_weights()
         return Frame(p.read_local(), p.read_world().copy(), p.read_skinning().copy(),
-                     p.read_bones().copy() if orient else None)
+                     p.read_bones().copy() if orient else None, morph_weights=None if w is None else w.copy())

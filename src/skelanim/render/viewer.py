@@ -115,7 +115,7 @@ def view(a):
         from ..runtime import pose_to_world
         worlds = [pose_to_world(asset.skeleton, c.sample(np.linspace(0, c.duration, 12), loop=False)) for c in asset.clips]
         r.frame_bounds(np.concatenate(worlds))
-        anim = Animator(asset.skeleton, asset.clips)
+        anim = Animator(asset.skeleton, asset.clips, morph_defaults=asset.morph_defaults())
         state = {"show": 0, "drag": None, "frozen": True, "help": False, "shot": False}
         loops = [LoopMode.REPEAT, LoopMode.ONCE, LoopMode.PING_PONG]
 
@@ -182,6 +182,7 @@ def view(a):
         glfw.set_scroll_callback(win, lambda win_, dx, dy: zoom(1.15 ** dy))
         last = time.perf_counter()
         shown = None
+        test_hook = os.environ.get("SKELANIM_VIEW_TEST", "") not in ("", "0")
         while not glfw.window_should_close(win):
             now = time.perf_counter()
             dt, last = min(now - last, 0.1), now
@@ -190,7 +191,8 @@ def view(a):
             vp = (max(fw, 1), max(fh, 1))
             ctx.screen.use()
             show = SHOW[state["show"]]
-            r.draw(fr.skinning[0], fr.bones[0], show=show, viewport=vp)
+            r.draw(fr.skinning[0], fr.bones[0], show=show, viewport=vp,
+                   morph_weights=None if fr.morph_weights is None else fr.morph_weights[0])
             line = status_line(anim, show, state["frozen"])
             overlay.draw([line.removeprefix("skelanim | ").replace(" | ", "  |  ")], vp)
             if state["help"]:
@@ -201,6 +203,8 @@ def view(a):
                 save_screenshot(ctx, vp, path)
                 print(f"saved {path}", flush=True)
             glfw.swap_buffers(win)
+            if test_hook:     # tests read the camera from the title (SKELANIM_VIEW_TEST=1)
+                line += f" | camera yaw {r.camera.yaw:.1f} pitch {r.camera.pitch:.1f} zoom {r.camera.zoom:.4f}"
             glfw.set_window_title(win, line)
             coarse = status_key(anim, show, state["frozen"])
             if coarse != shown:
