@@ -132,27 +132,32 @@ def test_drop_w_suffers_where_w_is_small():
     assert max(loose["smallest_three"], loose["segment_largest"]) < loose["drop_w"]
 
 
-def _check_error_plot(path):
-    """The --plot PNG: the error per frame as a red line across the plot box, its peak at the box's
-    top (the axis is scaled to the clip's max error), and blue ticks under the box at the kept keys."""
+def _check_error_plot(path, reports):
+    """The --plot PNG (skelanim.compress.report.plot): one line per clip in its colour inside the black
+    plot box, the first clip's across its whole duration, the largest error at the box's top (the
+    axis is scaled to it), and kept-key ticks in each clip's lane under the box."""
     from PIL import Image
+    from skelanim.compress.report import COLORS
     img = np.asarray(Image.open(path).convert("RGB")).astype(int)
-    red = (img[..., 0] > 150) & (img[..., 1] < 100) & (img[..., 2] < 100)
-    blue = (img[..., 2] > 150) & (img[..., 0] < 100) & (img[..., 1] < 100)
+    near = lambda c: np.abs(img - np.array(c)).sum(-1) < 40
     box = np.nonzero((img.sum(-1) == 0).sum(0) > img.shape[0] // 2)[0]      # the black frame's sides
     left, right = box.min(), box.max()
     rows = np.nonzero((img[:, left + 1:right].sum(-1) == 0).all(1))[0]      # its top and bottom
     top, bottom = rows.min(), rows.max()
-    cols = red[:, left:right + 1].any(0)
-    assert cols.mean() > 0.95                                   # the line runs over every frame
-    assert np.nonzero(red.any(1))[0].min() <= top + 2           # the peak touches the top of the box
-    ticks = blue[bottom + 1:].any(0).sum()
+    first = near(COLORS[0])
+    assert first[top:bottom, left:right + 1].any(0).mean() > 0.95          # idle (the longest) spans the box
+    worst = int(np.argmax([r["max_cm"] for r in reports]))
+    assert np.nonzero(near(COLORS[worst])[top:bottom + 1].any(1))[0].min() <= 2    # its peak at the top
+    for i in range(len(reports)):
+        assert near(COLORS[i])[top:bottom, left:right].any()                 # every clip has its line
+    ticks = (img[bottom + 30:, left:right + 1].sum(-1) < 600).any(0).sum()
     assert ticks >= 3                                           # first, last and some kept keys between
 
 
 def test_compress_cli_package_is_usable(tmp_path, capsys):
     out = tmp_path / "z.spu"
     assert main(["compress", "-t", "1", "-o", str(out), "--plot", str(tmp_path / "p.png"), "--json"]) == 0
+    reports = json.loads(capsys.readouterr().out)["clips"]
     a = load_package(out)
     assert type(a.clips[0]).__name__ == "CompressedClip"
     assert main(["bake", str(out), "--clip", "walk", "-o", str(tmp_path / "b.npz")]) == 0
@@ -162,7 +167,7 @@ def test_compress_cli_package_is_usable(tmp_path, capsys):
     from conftest import toc_entries
     clpz_len = toc_entries(out.read_bytes())[("CLPZ", a.clips[0].name)][1]
     assert z["keys"] == len(a.clips[0].keys) and z["bytes"] == clpz_len and z["threshold_deg"] == 1
-    _check_error_plot(tmp_path / "p.png")
+    _check_error_plot(tmp_path / "p.png", reports)
     assert main(["convert", "builtin", "-t", "0.5", "--max-error", "1", "-o", str(tmp_path / "c.spu")]) == 0
     assert main(["convert", "builtin", "-t", "5", "--max-error", "0.01", "-o", str(tmp_path / "d.spu")]) == 2
     for bad in (["-t", "nan"], ["-t", "-1"], ["--max-error", "-1"], ["--max-error", "inf"]):

@@ -101,6 +101,8 @@ class Axes:
             self.legend_items.append((label, color, "box"))
 
     def legend(self, extra=()):
+        """Redraw the frame over the data, then a legend box in the top right corner."""
+        self.d.rectangle(self.box, outline=(0, 0, 0))
         items = self.legend_items + list(extra)
         if not items:
             return
@@ -120,9 +122,10 @@ class Axes:
 
 
 def plot(reports, path, size=(960, 420), durations=None):
-    """Error per frame of every clip (one line each, over its own time in seconds, error in cm) and
-    each clip's kept keys (ticks under the curves), with axes, tick labels and a legend, as a PNG.
-    Returns the path written."""
+    """Error per frame of every clip (one line each, colour ``COLORS[i]``, over its own time in
+    seconds; error in cm, the axis topped at the largest error) and each clip's kept keys (ticks in a
+    lane per clip under the axis), with tick labels, axis titles and a legend, as a PNG. Returns the
+    path written."""
     from PIL import Image, ImageDraw
     from ..io import atomic_write
     W, H = size
@@ -134,7 +137,7 @@ def plot(reports, path, size=(960, 420), durations=None):
     emax = max([float(e.max()) for e in errs if len(e)] + [1e-6])
     lanes = len(reports)
     box = (70, 34, W - 20, H - 50 - 8 * lanes)
-    ax = Axes(d, box, (0.0, tmax), (0.0, emax * 1.08), "time in the clip (s)", "error (cm)",
+    ax = Axes(d, box, (0.0, tmax), (0.0, emax), "time in the clip (s)", "error (cm)",
               f"compression error per frame: {len(reports)} clip(s), max {emax:.4f} cm")
     for i, (r, e, dur) in enumerate(zip(reports, errs, durs)):
         col = COLORS[i % len(COLORS)]
