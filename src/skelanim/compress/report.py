@@ -174,4 +174,4 @@ def print_package(path, reports):
     total = sum(br.values())
     parts = ", ".join(f"{k} {v:,}" for k, v in sorted(br.items(), key=lambda kv: -kv[1]) if v)
     print(f"clips: {raw:,} bytes raw -> {comp:,} bytes compressed, ratio {raw / max(comp, 1):.2f}:1")
-    print(f"package {path}: {total:,} bytes = {parts}")
+    print(f"package {path}: {total:,} bytes = {parts}; raw clips / whole package {raw / max(total, 1):.2f}:1")
