@@ -96,7 +96,7 @@ def cmd_bake(a):
     from .bake import bake
     asset = load(a.input, fps=None)
     d = bake(asset, clip=a.clip, fps=a.fps, times=a.times, duration=a.duration, backend=a.backend,
-             skinning=a.skinning)
+             skinning=a.skinning, loop=a.loop, root_motion=a.root_motion, root=a.root)
     out = Path(a.output)
     if out.suffix != ".npz":
         raise UsageError("-o/--output must end in .npz", out)
@@ -301,6 +301,12 @@ def build_parser():
     s.add_argument("--duration", type=_nonneg, metavar="SECONDS", help="sample this long (default: the clip's duration)")
     s.add_argument("--backend", choices=["cpu", "gpu"], default="cpu", help="where poses and vertices are computed")
     s.add_argument("--skinning", choices=["lbs", "dqs"], default="lbs", help="linear blend or dual-quaternion")
+    s.add_argument("--loop", choices=["once", "repeat", "pingpong"], default="once",
+                   help="past the clip's end: hold the last frame (once), play on (repeat) or back and forth")
+    s.add_argument("--root-motion", choices=["keep", "extract", "apply"], default="keep",
+                   help="the root's horizontal travel and heading: as authored (keep), removed (extract: in "
+                        "place), or integrated across loops (apply: walks on without snapping back)")
+    s.add_argument("--root", help="root-motion joint (default: detected)")
     output(s, what="the .npz file to write", alias=("--out",))
     s.set_defaults(fn=cmd_bake)
 
@@ -375,6 +381,10 @@ def build_parser():
                         help="frames per second of a GIF/MP4 (default: the clip's own key times, 30 for the demo)")
         sp.add_argument("--backend", choices=["cpu", "gpu"], default="cpu", help="where poses are computed")
         sp.add_argument("--skinning", choices=["lbs", "dqs"], default="lbs", help="vertex shader: linear blend or dual-quaternion")
+        sp.add_argument("--root-motion", choices=["keep", "extract", "apply"], default=None,
+                        help="the root's travel: as authored (keep), in place (extract) or integrated (apply: "
+                             "walks on, the camera follows); default keep (demo: apply)")
+        sp.add_argument("--fixed-camera", action="store_true", help="with root motion: a fixed camera, no follow")
         g = sp.add_mutually_exclusive_group()
         g.add_argument("--bones", dest="show", nargs="?", action=_BonesAction, metavar="all",
                        help="draw the bones only (--bones all: also helper and leaf joints no vertex uses)")
@@ -405,6 +415,8 @@ def build_parser():
 
     s = add("view", help="interactive window: C next clip, Space pause, R reverse, +/- speed, B bones, H help")
     inp(s); s.add_argument("--size", type=_size, default=(960, 720), metavar="WxH", help="window size in pixels (default 960x720)")
+    s.add_argument("--root-motion", choices=["keep", "apply"], default="keep", help="start with root motion (M toggles)")
+    s.add_argument("--fixed-camera", action="store_true", help="do not follow the character (root motion)")
     s.set_defaults(fn=cmd_view)
     return p
 
