@@ -205,6 +205,7 @@ print("DIFF", float(np.abs(again.world - w1).max()))
     assert r.returncode == 0, r.stderr
     lines = dict(l.split(" ", 1) for l in r.stdout.splitlines() if l.split(" ", 1)[0] in ("HEAVY", "WARMING", "DIFF"))
     assert lines["HEAVY"] == "[]"
+    assert lines["WARMING"] == "True"       # the first update did not wait: Numba takes >= 0.2 s to load
     assert float(lines["DIFF"]) < 1e-5
 
 
