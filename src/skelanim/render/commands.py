@@ -123,8 +123,13 @@ def render_frames(asset, frames, size, show, skinning="lbs", follow=True, all_bo
     if moving:                       # frame the character in its own space; follow it per frame
         inv = invert_affine(np.stack([x[0] for x in roots]).astype(np.float64))
         worlds = (inv[:, None] @ worlds).astype(np.float32)
-    ground = np.concatenate([worlds, clip_worlds(asset, names)]) if names else None   # heights only
-    r.frame_bounds(worlds, ground)
+    # the floor: the clips' own poses over their whole length (not the blend of this one video, so
+    # the same clips always stand on the same floor); heights only, so root motion does not matter
+    ground = clip_worlds(asset, names) if names else None
+    # a video's camera frames its clips' whole poses too, so that videos of the same clips (a frozen
+    # and an ordinary fade, say) share one camera and grid; a still or a followed character: itself
+    fit = worlds if (moving or ground is None or len(frames) == 1) else np.concatenate([worlds, ground])
+    r.frame_bounds(fit, ground)
     imgs = []
     with Progress(len(frames), "render", unit="frame") as bar:
         for f, cap in frames:
@@ -158,9 +163,13 @@ def render(a):
     first = asset.clip(a.clip)
     names = [first.name] + [asset.clip(n).name for n in a.then]
     show = a.show or "both"
-    if not 0.0 <= a.time <= first.duration + 1e-9:
-        raise UsageError(f"--time {a.time:g} is outside clip {first.name!r}, which lasts {first.duration:.3f} s "
-                         f"(give 0 .. {first.duration:.3f})", asset.source or None)
+    if a.time < 0:
+        raise UsageError(f"--time {a.time:g} is before the start of clip {first.name!r} "
+                         f"(give 0 .. {first.duration:.3f} s)", asset.source or None)
+    if a.time > first.duration + 1e-9:      # said, then used: the clip loops
+        wrapped = a.time % first.duration if first.duration > 0 else 0.0
+        _say(f"skelanim: warning: --time {a.time:g} is past the end of clip {first.name!r} "
+             f"({first.duration:.3f} s); it loops, so that is {wrapped:.3f} s into it")
     loops = getattr(a, "loops", 1)
     if loops < 1:
         raise UsageError(f"--loops must be >= 1, got {loops}")
