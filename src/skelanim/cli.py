@@ -300,7 +300,8 @@ def build_parser():
     s.add_argument("--times", type=_floats, metavar="T1,T2,...", help="sample at these times in seconds")
     s.add_argument("--duration", type=_nonneg, metavar="SECONDS", help="sample this long (default: the clip's duration)")
     s.add_argument("--backend", choices=["cpu", "gpu"], default="cpu", help="where poses and vertices are computed")
-    s.add_argument("--skinning", choices=["lbs", "dqs"], default="lbs", help="linear blend or dual-quaternion")
+    s.add_argument("--skinning", choices=["auto", "lbs", "dqs"], default="auto",
+                   help="auto: as the source asks (linear, dual-quaternion or blended); or force linear blend / dual-quaternion")
     s.add_argument("--loop", choices=["once", "repeat", "pingpong"], default="once",
                    help="past the clip's end: hold the last frame (once), play on (repeat) or back and forth")
     s.add_argument("--root-motion", choices=["keep", "extract", "apply"], default="keep",

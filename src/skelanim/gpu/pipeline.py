@@ -43,7 +43,8 @@ class GpuPipeline:
             9: c.buffer(skeleton.parents.astype(np.int32).tobytes()),
             11: c.buffer(np.ascontiguousarray(skeleton.inverse_bind.transpose(0, 2, 1)).tobytes()),
             13: c.buffer(skeleton.first_child.astype(np.int32).tobytes()),
-            19: c.buffer(skeleton.scale_compensate.astype(np.int32).tobytes()),
+            19: c.buffer((skeleton.inherit_mode.astype(np.int32)
+                          | ((skeleton.inherit_source.astype(np.int32) + 1) << 2)).tobytes()),
         }
         # morph weights: every clip's tracks (frames, W), sampled and blended per character
         self.W = self.bank.num_morph_weights
@@ -131,7 +132,7 @@ class GpuPipeline:
         if self.blending:
             self._run("blend_animations", n * J, **u)
         self.ctx.memory_barrier()
-        self._run("local_to_world", n, **u)
+        self._run("local_to_world", n, inherit_modes=int(self.skeleton.compensates_scale), **u)
         self.ctx.memory_barrier()
         if orient:
             self._run("orient_bones", n * J, leaf_fraction=0.25, leaf_length=0.05, **u)
@@ -218,7 +219,7 @@ def run_crowd(p: GpuPipeline, crowd, orient=True, skin=False):
     st = crowd.crossfade_state()
     if st is None:
         raise BackendError("the GPU pipeline evaluates a base clip and one cross-fade per character; "
-                           "crowds with user layers (additive, masked) run on --backend cpu")
+                           "crowds with user layers (additive, masked) or IK run on --backend cpu")
     clip_b, time_b, clip_a, time_a, factor, _ = st
     if (crowd.masks[crowd.mask_idx[np.arange(crowd.n), crowd.primary]] < 1).any():
         raise BackendError("the GPU pipeline has no joint masks; use --backend cpu")

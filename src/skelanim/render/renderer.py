@@ -255,7 +255,15 @@ class Renderer:
         self.pyr = c.vertex_array(self.bone_prog, [(c.buffer(pp.tobytes()), "3f", "in_pos"), (c.buffer(pn.tobytes()), "3f", "in_nrm")])
         self.skin_ssbo = c.buffer(reserve=J * 64)
         self.dq_ssbo = c.buffer(reserve=J * 32)
-        self.bone_ssbo = c.buffer(reserve=J * 64)
+        # orient_bones gives one pyramid per joint, to its first child; the other children's bones
+        # (branching joints: hips, chest, hands) are added as segment pyramids when drawing
+        from ..runtime.orient import branch_pairs
+        self.branch_pairs = branch_pairs(asset.skeleton)
+        vis = np.zeros(J, bool)
+        vis[self.bone_ids] = True
+        bp = np.asarray(self.branch_pairs, np.int64).reshape(-1, 2)
+        self.shown_pairs = bp[vis[bp[:, 0]] & vis[bp[:, 1]]]
+        self.bone_ssbo = c.buffer(reserve=(J + len(self.branch_pairs)) * 64)
         self.grid_vao = None
         self.fbo = None
         if offscreen:
@@ -389,7 +397,12 @@ class Renderer:
         if show in ("bones", "both") or self.skin_vao is None:
             if show == "both" and self.skin_vao is not None:
                 c.disable(moderngl.DEPTH_TEST)   # bones show through the skin
-            shown = np.asarray(bones)[self.bone_ids]
+            b = np.asarray(bones, np.float32)
+            shown = b[self.bone_ids]
+            pairs = self.shown_pairs
+            if len(pairs):         # extra segments to a joint's other children (both ends shown)
+                from ..runtime.orient import segment_bones
+                shown = np.concatenate([shown, segment_bones(b[:, :3, 3], pairs, b[:, :3, 0])])
             self._use(self.bone_prog, self.bone_ssbo, 1, shown, vp_bytes, (0.35, 0.75, 0.95), light)
             self.pyr.render(moderngl.TRIANGLES, instances=len(shown))
             c.enable(moderngl.DEPTH_TEST)
