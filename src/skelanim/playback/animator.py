@@ -167,14 +167,15 @@ class Animator:
     ``loop``: a :class:`LoopMode`. ``update(dt)`` advances time by ``dt`` seconds and returns a
     :class:`Frame` whose arrays have N = 1: pose (1, J) TRS, world and skinning matrices (1, J, 4, 4)."""
     def __init__(self, skeleton, clips, loop=LoopMode.REPEAT, clip: str | int | None = None, root_motion="keep",
-                 root=None, up="Y", motions=None, playlist=None, morph_defaults=None):
+                 root=None, up="Y", motions=None, playlist=None, morph_defaults=None, root_axes=None, root_yaw=True):
         """``root_motion``: keep / extract / apply (see :class:`Crowd`); ``motions``: root-motion
         tracks for clips already in place (:class:`~skelanim.runtime.root_motion.RootMotion`);
         ``playlist``: the clip names C / ``crossfade_to()`` cycle through (default all; other clips,
         e.g. additive ones, are for layers); ``morph_defaults`` (W,): the meshes' default morph
         weights (``Asset.morph_defaults()``)."""
         self.stack = LayerStack(skeleton, clips, 1, loop=loop, streams=True, root_motion=root_motion, root=root,
-                                up=up, motions=motions, morph_defaults=morph_defaults)
+                                up=up, motions=motions, morph_defaults=morph_defaults, root_axes=root_axes,
+                                root_yaw=root_yaw)
         self.skeleton = skeleton
         self.playlist = Playlist(playlist or self.bank.names)
         for nm in self.playlist.names:
@@ -242,6 +243,26 @@ class Animator:
         in [0, 1], ``mode`` "override" or "additive", ``mask`` (J,) joint weights, ``time`` and
         ``fade_in`` in seconds. Returns the layer's slot."""
         return int(self.stack.add_layer(clip, [0], weight, mode, mask, time, time_scale, loop, fade_in)[0])
+
+    def add_blend_space(self, space, param, weight=1.0, fade_in=0.0, mask=None) -> int:
+        """A phase-synchronized blend space (see :class:`~skelanim.playback.blend_space.BlendSpace`);
+        returns its group id for :meth:`set_blend_param`."""
+        return self.stack.add_blend_space(space, param, [0], weight, fade_in, mask)
+
+    def set_blend_param(self, group: int, param):
+        self.stack.set_blend_param(group, param, [0])
+
+    @property
+    def events(self):
+        """Events crossed by the last update: [(clip, event, times crossed)] (see ``set_tracks``)."""
+        return [(c, e, k) for _, _, c, e, k in self.stack.fired]
+
+    def set_tracks(self, tracks):
+        """{clip name: ClipTracks} (``asset.tracks``): events fire in ``events``, curves in ``curve``."""
+        self.stack.set_tracks(tracks)
+
+    def curve(self, name: str) -> float:
+        return float(self.stack.curve(name)[0])
 
     def set_weight(self, slot: int, weight: float, duration: float = 0.0):
         """Move layer ``slot``'s weight to ``weight`` over ``duration`` seconds."""
