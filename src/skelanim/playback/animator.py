@@ -250,6 +250,7 @@ class Animator:
         return self.stack.add_blend_space(space, param, [0], weight, fade_in, mask)
 
     def set_blend_param(self, group: int, param):
+        """The blend parameter of blend-space ``group`` for this character (a scalar or a 2-vector)."""
         self.stack.set_blend_param(group, param, [0])
 
     @property
@@ -262,6 +263,7 @@ class Animator:
         self.stack.set_tracks(tracks)
 
     def curve(self, name: str) -> float:
+        """User curve ``name`` of this character (see :meth:`LayerStack.curve`; NaN where no layer has it)."""
         return float(self.stack.curve(name)[0])
 
     def set_weight(self, slot: int, weight: float, duration: float = 0.0):
