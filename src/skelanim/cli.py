@@ -66,6 +66,8 @@ def cmd_info(a):
                    "max_influences": int((s.weights > 0).sum(1).max(initial=0))} for s in asset.skins],
         "meta": asset.meta,
     }
+    from .units import asset_units, describe_units
+    info["units"] = asset_units(asset)
     pkg = None
     if str(a.input).lower().endswith(".spu"):
         from .package.format import Package
@@ -82,6 +84,7 @@ def cmd_info(a):
         print(f"  {info['joints']} joints, depth {info['depth']}, roots {', '.join(info['roots'])}")
     else:
         print(f"{info['source']}: {info['joints']} joints, depth {info['depth']}, roots {', '.join(info['roots'])}")
+    print(f"  units: {describe_units(info['units'])}")
     for c in info["clips"]:
         z = c.get("compressed")
         extra = (f"compressed: {z['keys']} keys, {z['bytes']:,} bytes, {z['ratio']:.2f}:1, {z['packing']}"
@@ -125,6 +128,30 @@ def cmd_bench(a):
         print(bench.format_table(rows))
 
 
+def _check_output(inp, out, suffixes, what):
+    """Refuse an output path with the wrong suffix or equal to the input (it would be overwritten)."""
+    out = Path(out)
+    if out.suffix.lower() not in suffixes:
+        raise UsageError(f"{what} writes {' or '.join(suffixes)} files; the output must end in "
+                         f"{' or '.join(suffixes)} (use 'skelanim export' for .glb / .bvh)", out)
+    if inp not in (None, "builtin") and Path(inp).exists() and out.exists() and out.resolve() == Path(inp).resolve():
+        raise UsageError("the output is the input file; it would be overwritten", out)
+
+
+def _load_units(a):
+    """Load ``a.input`` and normalize it to ``a.units`` / ``a.up`` (skelanim.units)."""
+    import warnings
+    from .io import load
+    from .units import normalize_asset
+    asset = load(a.input, fps=a.fps, clips=a.clip)
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        out = normalize_asset(asset, a.units, a.up, a.unit_cm)
+    for w in seen:
+        _say(f"skelanim: warning: {w.message}")
+    return out
+
+
 def cmd_batch(a, compress):
     from . import batch
     s = batch.run_batch(a.input, a.output, compress=compress, t=a.t, max_error=a.max_error, unit_cm=a.unit_cm,
@@ -149,10 +176,12 @@ def cmd_convert(a):
     from .io import load
     from .package.assets import save_package
     t0 = time.perf_counter()
-    asset = load(a.input, fps=a.fps, clips=a.clip)
+    _check_output(a.input, a.output, (".spu",), "convert")
+    asset = _load_units(a)
     if a.t is not None or a.max_error is not None:
         from .compress import CompressionSettings, compress_asset
-        settings = CompressionSettings.from_cli(a.t, a.max_error, a.unit_cm, asset)
+        # the asset now knows its unit (normalized above; --unit-cm told the file's): errors in real cm
+        settings = CompressionSettings.from_cli(a.t, a.max_error, None, asset)
         asset, reports = compress_asset(asset, settings, progress=_say)
         if a.report:
             from .compress.report import print_reports
@@ -160,6 +189,56 @@ def cmd_convert(a):
     save_package(asset, a.output)
     _say(f"wrote {a.output}: {asset.skeleton.num_joints} joints, {len(asset.clips)} clips, "
          f"{len(asset.meshes)} meshes in {time.perf_counter() - t0:.2f} s")
+
+
+def cmd_export(a):
+    from .export import write_glb, write_bvh
+    t0 = time.perf_counter()
+    out = Path(a.output)
+    _check_output(a.input, out, (".glb", ".bvh"), "export")
+    bvh = out.suffix.lower() == ".bvh"
+    if bvh and a.clip and len(a.clip) > 1:
+        raise UsageError("a BVH file holds one clip; give one --clip", out)
+    if a.units is None:
+        a.units = "cm" if bvh else "m"
+    asset = _load_units(a)
+    if a.root_motion == "extract":                 # in place: the root's travel and heading removed
+        from .asset import Asset
+        from .runtime.root_motion import extract_root_motion, asset_up
+        clips = [extract_root_motion(asset.skeleton, c, up=asset_up(asset))[0] for c in asset.clips]
+        asset = Asset(asset.skeleton, clips, asset.meshes, asset.skins, asset.source, dict(asset.meta),
+                      user_chunks=list(asset.user_chunks), tracks=dict(asset.tracks or {}))
+    if bvh:
+        write_bvh(asset, out, clip=a.clip[0] if a.clip else None, order=a.order)
+    else:
+        write_glb(asset, out)
+    _say(f"wrote {out}: {asset.skeleton.num_joints} joints, {1 if bvh else len(asset.clips)} clips, "
+         f"{0 if bvh else len(asset.meshes)} meshes in {time.perf_counter() - t0:.2f} s")
+
+
+def cmd_retarget(a):
+    from .io import load
+    from .retarget import retarget, load_map
+    from .package.assets import save_package
+    from .export import write_glb
+    t0 = time.perf_counter()
+    out = Path(a.output)
+    _check_output(a.source, out, (".spu", ".glb"), "retarget")
+    mapping = load_map(a.map) if a.map else None
+    src = load(a.source, fps=a.fps)
+    tgt = load(a.to)
+    rows = []
+    res = retarget(src, tgt, mapping, clips=a.clip, report=rows, ik_feet=a.ik_feet)
+    if a.report or a.json:
+        if a.json:
+            print(json.dumps(rows, indent=1))
+        else:
+            for r in rows:
+                print(f"  {r['target']:<24} <- {r['source'] or '-':<24} {r['how'] or 'unmapped (rest pose)'}")
+    n = sum(r["source"] is not None for r in rows)
+    (write_glb if out.suffix.lower() == ".glb" else save_package)(res, out)
+    _say(f"wrote {out}: {len(res.clips)} clips on {res.skeleton.num_joints} joints "
+         f"({n} mapped, {res.skeleton.num_joints - n} at rest) in {time.perf_counter() - t0:.2f} s")
 
 
 def cmd_chunk(a):
@@ -329,8 +408,18 @@ def build_parser():
         sp.add_argument("--max-error", type=_positive, default=None, metavar="CM",
                         help="error budget in cm: pick settings so the measured error stays under it")
         sp.add_argument("--unit-cm", type=_positive, default=None, metavar="CM",
-                        help="centimetres per file unit (default: from the file's unit, else 1)")
+                        help="centimetres per unit of the input file (default: the file's own unit; BVH: cm)")
         sp.add_argument("--report", action="store_true", help="print a table per clip")
+
+    def unit_opts(sp, default_units="m", unit_cm=False, default_up="y"):
+        sp.add_argument("--units", choices=["m", "cm", "mm", "file"], default=default_units,
+                        help="rescale the whole asset to this length unit (file: keep the file's)"
+                             + (f"; default {default_units}" if default_units else "; default m (.glb), cm (.bvh)"))
+        sp.add_argument("--up", choices=["y", "z", "file"], default=default_up,
+                        help=f"up axis of the result (default {default_up})")
+        if unit_cm:
+            sp.add_argument("--unit-cm", type=_positive, default=None, metavar="CM",
+                            help="centimetres per unit of the input file (BVH has no unit field: cm assumed)")
 
     def batch_opts(sp):
         sp.add_argument("--jobs", "-j", type=int, default=None, metavar="N",
@@ -345,10 +434,21 @@ def build_parser():
     s.add_argument("--fps", type=_positive, help="resample FBX / glTF clips at this rate (frames per second)")
     s.add_argument("--clip", action="append", metavar="NAME|INDEX",
                    help="keep only this clip (by name or index; repeat for several)")
-    comp_opts(s); batch_opts(s)
+    # packages keep the file's units unless asked (datasets mix .bvh and .spu of the same takes)
+    comp_opts(s); unit_opts(s, "file", default_up="file"); batch_opts(s)
     s.add_argument("--json", action="store_true", help="folders: print the summary as JSON on stdout")
     s.add_argument("--plot", metavar="PNG", help="folders: histograms of the clips' ratios and errors")
     s.set_defaults(fn=cmd_convert)
+
+    s = add("export", help="write a file as glTF 2.0 binary (.glb) or BVH (.bvh)")
+    inp(s); output(s, what="the .glb or .bvh file to write")
+    s.add_argument("--fps", type=_positive, help="resample FBX / glTF clips at this rate (frames per second)")
+    s.add_argument("--clip", action="append", metavar="NAME|INDEX", help="keep only this clip (repeatable)")
+    s.add_argument("--order", default="ZXY", help="BVH rotation order (default ZXY)")
+    s.add_argument("--root-motion", choices=["keep", "extract"], default="keep",
+                   help="the root's travel as authored (keep) or removed, in place (extract), for engines that drive it")
+    unit_opts(s, None, unit_cm=True)
+    s.set_defaults(fn=cmd_export)
 
     s = add("compress", help="compress clips into a package and measure the error (or a folder of files)")
     s.add_argument("input", nargs="?", default="builtin",
@@ -358,6 +458,19 @@ def build_parser():
     s.add_argument("--plot", metavar="PNG",
                    help="draw the error per frame and the kept keys (folders: histograms of ratios and errors) to this PNG")
     s.set_defaults(fn=cmd_compress)
+
+    s = add("retarget", help="put SOURCE's clips on the skeleton of --to TARGET (.spu or .glb)")
+    s.add_argument("source", help="the file whose clips are retargeted (any input)")
+    s.add_argument("--to", required=True, help="the target character (any input)")
+    s.add_argument("--map", help='JSON joint map {"target joint": "source joint"} (overrides the automatic map)')
+    output(s, what="the .spu or .glb file to write")
+    s.add_argument("--clip", action="append", metavar="NAME|INDEX", help="retarget only this clip (repeatable)")
+    s.add_argument("--fps", type=_positive, help="resample the source's clips at this rate (frames per second)")
+    s.add_argument("--report", action="store_true", help="print the joint map")
+    s.add_argument("--json", action="store_true", help="print the joint map as JSON")
+    s.add_argument("--ik-feet", action="store_true",
+                   help="two-bone IK on the legs: ankles where the source's are relative to the hips (scaled)")
+    s.set_defaults(fn=cmd_retarget)
 
     s = add("chunk", help="wrap a raw file into a typed chunk (VODKA)")
     s.add_argument("rawfile", help="the file whose bytes become the payload")
@@ -419,6 +532,7 @@ def build_parser():
                    help="length of the video (default: one cycle of each clip, times --loops)")
     s.add_argument("--loops", type=int, default=1, metavar="N", help="cycles of a looping clip in a GIF/MP4 (default 1)")
     output(s, what="the image or video to write (.png, .gif or .mp4)"); render_opts(s)
+    s.add_argument("--beside", metavar="TARGET", help="draw TARGET (e.g. a retargeted result) to the right, same clip and times")
     s.set_defaults(fn=cmd_render)
 
     s = add("view", help="interactive window: C next clip, Space pause, R reverse, +/- speed, B bones, H help")

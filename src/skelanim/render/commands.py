@@ -177,7 +177,8 @@ def render(a):
     t0 = time.perf_counter()
     fps = a.fps
     if ext == ".png":
-        frames = simulate(asset, names[:1], durations=[1.0 / 30], fps=30.0, start_time=a.time, backend=a.backend,
+        durs = [1.0 / 30]
+        frames = simulate(asset, names[:1], durations=durs, fps=30.0, start_time=a.time, backend=a.backend,
                           root_motion=root_motion)[:1]
         fps = fps or 30.0
     elif a.duration is not None:
@@ -193,10 +194,32 @@ def render(a):
                           start_time=a.time, backend=a.backend, root_motion=root_motion)
     imgs = render_frames(asset, frames, a.size, show, a.skinning, follow=not getattr(a, "fixed_camera", False),
                          all_bones=getattr(a, "all_bones", False), names=names)
+    if getattr(a, "beside", None):
+        imgs = _beside(a, names, imgs, show, 30.0 if ext == ".png" else fps, durs, root_motion)
     video.write(out, imgs, fps)
     _say(f"wrote {out}: {len(imgs)} frame(s) {a.size[0]}x{a.size[1]}"
          + ("" if ext == ".png" else f", {len(imgs) / fps:.3f} s at {fps:.4g} fps")
          + f" in {time.perf_counter() - t0:.1f} s")
+
+
+def _beside(a, names, imgs, show, fps, durs, root_motion):
+    """``render SOURCE --beside TARGET``: TARGET's clips of the same names (else its first) drawn at
+    the same times (the same frame rate and lengths), to the right of each SOURCE frame (e.g. a clip
+    and its retargeted result)."""
+    from ..io import load
+    other = load(a.beside).with_rest_clip()
+    have = {c.name for c in other.clips}
+    onames = [n if n in have else other.clips[0].name for n in names]
+    if Path(a.output).suffix.lower() == ".png":
+        frames = simulate(other, onames[:1], durations=durs[:1], fps=fps, start_time=a.time, backend=a.backend,
+                          root_motion=root_motion)[:1]
+    else:
+        frames = simulate(other, onames, a.crossfade, frozen=not a.smooth, fps=fps, durations=durs,
+                          start_time=a.time, backend=a.backend, root_motion=root_motion)
+    right = render_frames(other, frames, a.size, show, a.skinning, follow=not getattr(a, "fixed_camera", False),
+                          all_bones=getattr(a, "all_bones", False), names=onames)
+    n = min(len(imgs), len(right))
+    return [np.concatenate([imgs[i], right[i]], axis=1) for i in range(n)]
 
 
 def demo(a):
