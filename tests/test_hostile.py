@@ -470,3 +470,13 @@ def test_kill_during_convert_and_concurrent_writers(tmp_path):
     ps = [subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for _ in range(2)]
     assert [p.wait(timeout=300) for p in ps] == [0, 0]
     assert out.read_bytes() == good and [q.name for q in tmp_path.iterdir()] == ["o.spu"]
+
+
+def test_a_quaternion_too_long_to_normalize_is_refused():
+    """Found by tools/fuzz.py: a float32 rotation of 1e20 is finite, but |q|^2 overflows and it
+    normalized to (0, 0, 0, 0); convert then wrote a package skelanim itself refuses."""
+    from skelanim.clip import Clip
+    from skelanim.errors import DataError
+    r = np.array([[[0, 0, 0, 1], [1e20, 0, 0, 1]]] * 2, np.float32)
+    with pytest.raises(DataError, match="too long to normalize"):
+        Clip("c", 30.0, np.zeros((2, 2, 3), np.float32), r, np.ones((2, 2, 3), np.float32))

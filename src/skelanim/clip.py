@@ -77,9 +77,12 @@ class Clip:
         if not (np.isfinite(self.fps) and self.fps > 0):
             raise DataError(f"clip {self.name!r}: frame rate {self.fps!r} is not a positive number")
         # unit quaternions, each frame in the hemisphere of the previous one (no long-way slerps)
-        n = np.linalg.norm(r, axis=-1, keepdims=True)
+        with np.errstate(over="ignore"):
+            n = np.linalg.norm(r, axis=-1, keepdims=True)
         if (n < 1e-6).any():
             raise DataError(f"clip {self.name!r}: a rotation quaternion has zero length")
+        if not np.isfinite(n).all():        # |q|^2 overflows float32: it would normalize to zero
+            raise DataError(f"clip {self.name!r}: a rotation quaternion is too long to normalize")
         # copies only where a value changes, so a clip read from a package stays a view of its map
         if (np.abs(n - 1) > 1e-6).any():
             r = np.where(np.abs(n - 1) > 1e-6, r / n, r)   # idempotent: stored clips load bit-exact
