@@ -102,7 +102,15 @@ def _warm():
         pass
 
 
+# kernels with a multi-threaded wrapper in _parallel_kernels (used when skelanim.threads > 1)
+_PARALLEL = frozenset({"sample", "blend", "blend_nlerp", "pose_to_world", "pose_to_world_inherit",
+                       "affine_mul", "blend_layers"})
+
+
 def __getattr__(name):
     if available():
+        if name in _PARALLEL:
+            from . import _parallel_kernels
+            return getattr(_parallel_kernels, name)
         return getattr(_mod, name)
     raise AttributeError(name)
