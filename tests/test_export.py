@@ -175,7 +175,9 @@ def test_builtin_character_round_trip(tmp_path, builtin):
 
 
 @pytest.mark.parametrize("rel", ["gltf/Fox.glb", "fbx/maya_kenney_character_7700_binary.fbx",
-                                 "features/fbx/blender440_shape_weight_anim_7400_binary.fbx"])
+                                 "features/fbx/blender440_shape_weight_anim_7400_binary.fbx",
+                                 # segment scale compensation: helper nodes <joint>.ssc
+                                 "fbx/maya_game_sausage_7500_binary_combined.fbx"])
 def test_imported_assets_round_trip(tmp_path, rel):
     a = skelanim.load(shared_asset(rel))
     b = _roundtrip(a, rel, tmp_path)
@@ -290,3 +292,10 @@ def test_cli_export_root_motion_extract_is_in_place(tmp_path):
     assert np.linalg.norm(p0[-1, [0, 2]] - p0[0, [0, 2]]) > 2 * h      # the walk travels ...
     assert np.linalg.norm(p[:, [0, 2]] - p[:1, [0, 2]], axis=-1).max() < 0.2 * h   # ... exported in place
     np.testing.assert_allclose(p[:, 1], p0[:, 1], atol=1e-5 * h)       # at its own height
+
+
+def test_componentwise_scale_is_refused_with_a_warning(tmp_path):
+    a = skelanim.load(shared_asset("features/fbx/motionbuilder_sausage_rrss_7700_binary.fbx"))
+    with pytest.warns(UserWarning, match="componentwise"):
+        write_glb(a, tmp_path / "m.glb")
+    validate(tmp_path / "m.glb")

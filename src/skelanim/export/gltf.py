@@ -16,8 +16,12 @@ and any other channel that jumps is written LINEAR with the key before the jump 
 step earlier (right-continuous at the key time, as skelanim samples). Morph weights are a
 ``weights`` channel on each mesh's node.
 
-Joints that do not inherit scale normally (FBX segment scale compensation) cannot be expressed in
-glTF: they are written as normal joints with a warning.
+Segment scale compensation (FBX/Maya, ``INHERIT_IGNORE_PARENT_SCALE``) with no inherited scale
+source (``Skeleton.inherit_source`` -1) under a normal or such a parent is
+written exactly with a helper node ``<joint>.ssc`` between parent and joint, carrying the joint's
+translation and the inverse of the parent's scale (animated where the parent's scale is); the
+joint's node keeps its rotation and scale. Componentwise scale inheritance (MotionBuilder) cannot be
+expressed in glTF: such joints are written as normal joints with a warning.
 """
 from __future__ import annotations
 
@@ -109,15 +113,53 @@ def _constant_between(values, step_pairs):
     return True
 
 
+_SUB = 8      # extra keys per key interval of an inverse-scale helper channel
+
+
+def _emit_inverse_scale(b, samplers, channels, node, times32, sp):
+    """The helper's LINEAR scale channel 1 / s_p(t): s_p is lerped between keys, its inverse is not
+    linear, so each interval where s_p changes gets _SUB - 1 interior keys (error ~ 1/_SUB² of the
+    curvature); steps (two keys at one time) stay steps (the earlier key one float32 step back)."""
+    t64 = times32.astype(np.float64)
+    ts, vs = [], []
+    F = len(t64)
+    for i in range(F):
+        if i + 1 < F and t64[i + 1] == t64[i]:            # pre-step key: one float32 step earlier
+            ts.append(float(np.nextafter(times32[i], np.float32(-np.inf)))); vs.append(sp[i])
+            continue
+        ts.append(t64[i]); vs.append(sp[i])
+        if i + 1 < F and t64[i + 1] > t64[i] and not np.array_equal(sp[i], sp[i + 1]):
+            for k in range(1, _SUB):
+                u = k / _SUB
+                ts.append(t64[i] + u * (t64[i + 1] - t64[i])); vs.append((1 - u) * sp[i] + u * sp[i + 1])
+    t = np.asarray(ts, np.float32)
+    v = 1.0 / np.asarray(vs, np.float64)
+    keep = np.concatenate([np.diff(t) > 0, [True]])
+    t, v = t[keep], v[keep]
+    samplers.append({"input": b.add(t, _FLOAT, 1, minmax=True), "interpolation": "LINEAR",
+                     "output": b.add(v.astype(np.float32).reshape(-1), _FLOAT, 3)})
+    channels.append({"sampler": len(samplers) - 1, "target": {"node": int(node), "path": "scale"}})
+
+
 def gltf_document(asset, *, generator="skelanim"):
     """(json dict, binary blob) of ``asset`` as glTF 2.0 (see the module docstring)."""
     from .. import __version__
     sk = asset.skeleton
     J = sk.num_joints
-    if sk.compensates_scale:
-        bad = [sk.names[j] for j in np.nonzero(sk.inherit_mode)[0]][:5]
-        warnings.warn(f"{asset.source}: glTF has no segment-scale-compensation / componentwise scale; "
+    mode = sk.inherit_mode
+    # segment scale compensation under a normal parent p is exact with a helper node h between p
+    # and j: h = T(t_j) · S(1 / s_p), j = R_j · S_j  (world_p · T(t) · S_p⁻¹ = U_p · T(s_p ⊙ t))
+    src = sk.inherit_source
+    exact_scale = lambda k: mode[k] == 0 or (mode[k] == 1 and src[k] < 0)   # world_k = U_k · diag(S_k)
+    ssc = [j for j in range(J) if mode[j] == 1 and src[j] < 0 and exact_scale(sk.parents[j])
+           and (sk.rest_scales[sk.parents[j]] != 0).all()
+           and all((c.to_dense().scales[:, sk.parents[j]] != 0).all() for c in asset.clips)]
+    other = [j for j in np.nonzero(mode)[0] if j not in ssc]
+    if other:
+        bad = [sk.names[j] for j in other][:5]
+        warnings.warn(f"{asset.source}: glTF has no componentwise scale inheritance; "
                       f"joints {', '.join(bad)} are written as normal joints", stacklevel=3)
+    helper = {j: J + k for k, j in enumerate(ssc)}         # joint -> its helper node
     b = _Builder()
     nodes = []
     children = [[] for _ in range(J)]
@@ -134,9 +176,20 @@ def gltf_document(asset, *, generator="skelanim"):
             n["rotation"] = [float(x) for x in r]
         if np.any(s != 1):
             n["scale"] = [float(x) for x in s]
-        if children[j]:
-            n["children"] = children[j]
+        if j in helper:
+            n.pop("translation", None)
+        kids = [helper.get(k, k) for k in children[j]]
+        if kids:
+            n["children"] = kids
         nodes.append(n)
+    for j in ssc:
+        ps = sk.rest_scales[sk.parents[j]].astype(np.float64)
+        h = {"name": f"{sk.names[j]}.ssc", "children": [j]}
+        if np.any(sk.rest_translations[j] != 0):
+            h["translation"] = [float(x) for x in sk.rest_translations[j]]
+        if np.any(ps != 1):
+            h["scale"] = [float(x) for x in 1.0 / ps]
+        nodes.append(h)
     roots = [int(j) for j in np.nonzero(sk.parents < 0)[0]]
     ib = np.array(sk.inverse_bind, np.float32)
     ib[:, 3, :] = (0, 0, 0, 1)
@@ -212,7 +265,12 @@ def gltf_document(asset, *, generator="skelanim"):
             else:
                 same = (arr == rest[None]).all(-1).all(0)
             for j in np.nonzero(~same)[0]:
-                emit(j, path, arr[:, j])
+                emit(helper.get(j, j) if path == "translation" else j, path, arr[:, j])
+        for j in ssc:                       # the helper's scale undoes the parent's, per key
+            p = sk.parents[j]
+            sp = d.scales[:, p].astype(np.float64)
+            if not (sp == sk.rest_scales[p]).all():
+                _emit_inverse_scale(b, samplers, channels, helper[j], times32, sp)
         if d.morph_weights is not None:
             for m, sl, ni in zip(asset.meshes, slices, mesh_nodes):
                 if m.num_morphs:
