@@ -49,6 +49,10 @@ def _check_channels(ch, joint, fail, before=None):
 
 
 def load_bvh(path, fps=None, end_sites=False) -> Asset:
+    """Import a BVH file: one clip, joints parent-first, offsets in the file's unit (``meta['unit_cm']``).
+
+    ``fps`` resamples the clip (frames per second); ``end_sites`` keeps End Sites as leaf joints.
+    Rotations follow each joint's channel order; raises ImporterError naming the file."""
     from ..io import read_input
     path = Path(path)
     text = read_input(path, MAX_BVH_BYTES).decode("utf-8", errors="replace")

@@ -115,7 +115,8 @@ def load_fbx(path, fps=None, tolerance=TOLERANCE) -> Asset:
         morph = z.get(f"mesh{k}_morph")
         mesh = Mesh(m["name"], z[f"mesh{k}_p"], z[f"mesh{k}_tri"], group=m["name"], morph_targets=morph,
                     morph_names=tuple(m["morph_names"]) if morph is not None else (),
-                    morph_defaults=z.get(f"mesh{k}_morph_default"))
+                    morph_defaults=z.get(f"mesh{k}_morph_default"), color=m.get("color"),
+                    vertex_colors=z.get(f"mesh{k}_vcol"))
         meshes.append(mesh)
         jj = new[z[f"mesh{k}_joints"]]
         method = METHODS.get(m["method"], "linear")

@@ -124,7 +124,8 @@ def load_gltf(path, fps=None) -> Asset:
     """Import a .gltf / .glb file into an :class:`~skelanim.asset.Asset` (see the module doc).
 
     ``fps`` (optional) resamples every clip onto a uniform grid of that rate instead of keeping
-    the source's key times.
+    the source's key times. Units: metres (``meta['unit_cm'] = 100``), Y up; meshes carry their
+    display material (base colour factor and texture, COLOR_0).
     """
     d = GltfDocument(path)
     nodes = d.items("nodes")
@@ -341,6 +342,7 @@ def load_gltf(path, fps=None) -> Asset:
                 node_cols.setdefault(ni, []).append((ncols, M))
                 ncols += M
             meshes.append(Mesh(name, Pm, tris, Nm, UV, group=f"{mname}#{ni}", morph_targets=dP, morph_normals=dN,
+                               **_material(d, prim, attr("COLOR_0"), V),
                                morph_names=tuple(str(x) for x in tnames) if M else (),
                                morph_defaults=(np.asarray(defaults, np.float64) if defaults is not None else None) if M else None))
             skinned.append(Skin(name, jn, wn))
@@ -570,3 +572,63 @@ def _topo(par):
             done.add(c)
             order.append(c)
     return order
+
+
+TEXTURE_MAX = 1024      # display textures are kept at most this size (pixels per side)
+
+
+def _material(d, prim, colors, V):
+    """Display material of a primitive (glTF 2.0 §3.9): pbrMetallicRoughness.baseColorFactor (linear,
+    kept as display sRGB values), baseColorTexture (an image in a buffer view, a data URI or a file
+    next to the glTF) and COLOR_0 vertex colours (linear -> sRGB). Unreadable images are skipped."""
+    out = {}
+    if colors is not None:
+        c = np.asarray(colors, np.float64)
+        if c.ndim == 2 and c.shape[1] in (3, 4) and len(c) == V and np.isfinite(c).all():
+            c = c.copy()
+            c[:, :3] = np.clip(c[:, :3], 0, 1) ** (1 / 2.2)
+            out["vertex_colors"] = c.astype(np.float32)
+    mi = prim.get("material")
+    mats = d.json.get("materials") or []
+    if not isinstance(mi, int) or not isinstance(mats, list) or not 0 <= mi < len(mats) or not isinstance(mats[mi], dict):
+        return out
+    pbr = mats[mi].get("pbrMetallicRoughness") or {}
+    f = pbr.get("baseColorFactor")
+    if isinstance(f, list) and len(f) == 4:
+        try:
+            f = np.clip(np.asarray(f, np.float64), 0, 1)
+            if np.isfinite(f).all():
+                out["color"] = np.append(f[:3] ** (1 / 2.2), f[3]).astype(np.float32)
+        except (TypeError, ValueError):
+            pass
+    ti = pbr.get("baseColorTexture")
+    if isinstance(ti, dict) and ti.get("index") is not None and ti.get("texCoord", 0) == 0:
+        img = _image(d, ti["index"])
+        if img is not None:
+            out["texture"] = img
+    return out
+
+
+def _image(d, tex_index):
+    import base64
+    import io
+    from urllib.parse import unquote
+    try:
+        im = d.get("images", d.get("textures", tex_index, "texture").get("source"), "image")
+        if im.get("bufferView") is not None:
+            data, off, n, _ = d.view_bytes(im["bufferView"])
+            data = data[off:off + n]
+        elif str(im.get("uri", "")).startswith("data:"):
+            data = base64.b64decode(im["uri"].split(",", 1)[1])
+        elif im.get("uri"):
+            data = (d.path.parent / unquote(im["uri"])).read_bytes()
+        else:
+            return None
+        from PIL import Image
+        pic = Image.open(io.BytesIO(bytes(data))).convert("RGBA")
+        if max(pic.size) > TEXTURE_MAX:
+            pic.thumbnail((TEXTURE_MAX, TEXTURE_MAX))
+        return np.asarray(pic, np.uint8)
+    except Exception as e:          # a missing or broken image only costs the texture
+        warnings.warn(f"{d.path}: texture {tex_index} not loaded ({type(e).__name__}: {e})")
+        return None

@@ -77,9 +77,9 @@ class LayerStack:
         self.n = n
         self._loop = LoopMode.parse(loop)
         self.threshold = float(threshold)
-        clip = np.broadcast_to(np.asarray(clip, np.int64), (n,)).copy()
-        if clip.min() < 0 or clip.max() >= len(self.bank):
-            raise DataError(f"clip index out of range [0, {len(self.bank)})")
+        clip = np.broadcast_to(self._clip_id(clip), (n,)).copy()
+        from ..runtime import _kernels
+        _kernels.warm_async()      # Numba loads in the background; the first updates use NumPy meanwhile
         speed = np.broadcast_to(np.asarray(speed, np.float64), (n,)).copy()
         phase = np.broadcast_to(np.asarray(time, np.float64), (n,)).copy()
         if not (np.isfinite(speed).all() and np.isfinite(phase).all()):
@@ -183,12 +183,10 @@ class LayerStack:
         return self.add_mask(mask)
 
     def _clip_id(self, clip):
-        if isinstance(clip, str):
-            return self.bank.index(clip)
-        c = np.asarray(clip, np.int64)
-        if c.size and (c.min() < 0 or c.max() >= len(self.bank)):
-            raise DataError(f"clip index out of range [0, {len(self.bank)})")
-        return c
+        """Clip ids (int64) from a name, an index, or an array of names / indices; unknown names
+        suggest the closest ones (:func:`skelanim.clip.clip_index`)."""
+        from ..clip import clip_indices
+        return clip_indices(self.bank.names, clip)
 
     # ------------------------------------------------------------------ layer API
     def add_layer(self, clip, which=None, weight=1.0, mode="override", mask=None, time=0.0, time_scale=1.0,
@@ -411,6 +409,7 @@ class LayerStack:
         return np.where(self.clip_ids >= 0, w, 0.0)
 
     def durations(self) -> np.ndarray:
+        """Duration in seconds of each slot's clip, (N, L) (a free slot reads clip 0's)."""
         return self.bank.durations[np.maximum(self.clip_ids, 0)]
 
     def _loop_modes(self):

@@ -13,7 +13,8 @@ from . import video
 
 
 def _say(msg):
-    print(msg, file=sys.stderr, flush=True)
+    from ..console import say
+    say(msg)
 
 
 def make_animator(asset, clip=None, root_motion="keep", extra_clips=()):
@@ -98,30 +99,60 @@ def simulate(asset, clips, crossfade=0.5, frozen=True, fps=30.0, durations=None,
     return out
 
 
-def render_frames(asset, frames, size, show, skinning="lbs", follow=True):
+def clip_worlds(asset, names, samples=32):
+    """World matrices (len(names) * samples, J, 4, 4) over the whole of each named clip (the floor)."""
+    from ..runtime import pose_to_world
+    out = []
+    for n in names:
+        c = asset.clip(n)
+        out.append(pose_to_world(asset.skeleton, c.sample(np.linspace(0.0, c.duration, samples), loop=False)))
+    return np.concatenate(out)
+
+
+def render_frames(asset, frames, size, show, skinning="lbs", follow=True, all_bones=False, names=None):
     """Draw the frames; with root motion the camera follows each frame's character transform (and
-    the grid stays under the feet) unless ``follow`` is False (a fixed camera framing the whole path)."""
+    the grid stays under the feet) unless ``follow`` is False (a fixed camera framing the whole path).
+    The grid lies at the lowest skinned vertex over the frames and the whole of the clips ``names``."""
+    from ..console import Progress
     from .renderer import Renderer
     from ..math import invert_affine
-    r = Renderer(asset, size, skinning=skinning)
+    r = Renderer(asset, size, skinning=skinning, all_bones=all_bones)
     roots = [f.root for f, _ in frames]
     moving = follow and all(x is not None for x in roots)
     worlds = np.stack([f.world[0] for f, _ in frames])
     if moving:                       # frame the character in its own space; follow it per frame
         inv = invert_affine(np.stack([x[0] for x in roots]).astype(np.float64))
         worlds = (inv[:, None] @ worlds).astype(np.float32)
-    r.frame_bounds(worlds)
+    # the floor: the clips' own poses over their whole length (not the blend of this one video, so
+    # the same clips always stand on the same floor); heights only, so root motion does not matter
+    ground = clip_worlds(asset, names) if names else None
+    # a video's camera frames its clips' whole poses too, so that videos of the same clips (a frozen
+    # and an ordinary fade, say) share one camera and grid; a still or a followed character: itself
+    fit = worlds if (moving or ground is None or len(frames) == 1) else np.concatenate([worlds, ground])
+    r.frame_bounds(fit, ground)
     imgs = []
-    step = max(len(frames) // 4, 1) if len(frames) >= 120 else 0
-    for i, (f, cap) in enumerate(frames):
-        if moving:
-            r.follow(f.root[0])
-        r.draw(f.skinning[0], f.bones[0], show=show,
-               morph_weights=None if f.morph_weights is None else f.morph_weights[0])
-        imgs.append(video.caption(r.read(), cap))
-        if step and (i + 1) % step == 0 and i + 1 < len(frames):
-            _say(f"  rendered {i + 1}/{len(frames)} frames")
+    with Progress(len(frames), "render", unit="frame") as bar:
+        for f, cap in frames:
+            if moving:
+                r.follow(f.root[0])
+            r.draw(f.skinning[0], f.bones[0], show=show,
+                   morph_weights=None if f.morph_weights is None else f.morph_weights[0])
+            imgs.append(video.caption(r.read(), cap))
+            bar.update()
     return imgs
+
+
+def cycle_frames(duration, fps=None, clip_fps=30.0, loops=1):
+    """Frames and frame rate of a video holding exactly ``loops`` cycles of a ``duration`` s clip.
+
+    ``fps=None``: the clip's own key rate. The frame count per cycle is round(duration * rate) (at
+    least 1) and the rate is adjusted to count / duration when ``fps`` is not given, so the last
+    frame is one step before the loop point and the video repeats seamlessly."""
+    rate = float(clip_fps if fps is None else fps)
+    n = max(int(round(duration * rate)), 1)
+    if fps is None and duration > 0:
+        rate = n / duration
+    return n * max(int(loops), 1), rate
 
 
 def render(a):
@@ -129,43 +160,64 @@ def render(a):
     out = Path(a.output)
     ext = video.check_output(out)
     asset = load(a.input).with_rest_clip()     # a static model renders its rest pose
-    names = [asset.clip(a.clip).name] + [asset.clip(n).name for n in a.then]
+    first = asset.clip(a.clip)
+    names = [first.name] + [asset.clip(n).name for n in a.then]
     show = a.show or "both"
+    if a.time < 0:
+        raise UsageError(f"--time {a.time:g} is before the start of clip {first.name!r} "
+                         f"(give 0 .. {first.duration:.3f} s)", asset.source or None)
+    if a.time > first.duration + 1e-9:      # said, then used: the clip loops
+        wrapped = a.time % first.duration if first.duration > 0 else 0.0
+        _say(f"skelanim: warning: --time {a.time:g} is past the end of clip {first.name!r} "
+             f"({first.duration:.3f} s); it loops, so that is {wrapped:.3f} s into it")
+    loops = getattr(a, "loops", 1)
+    if loops < 1:
+        raise UsageError(f"--loops must be >= 1, got {loops}")
+    root_motion = getattr(a, "root_motion", None) or "keep"
     t0 = time.perf_counter()
+    fps = a.fps
     if ext == ".png":
-        frames = simulate(asset, names[:1], durations=[1.0 / a.fps], start_time=a.time, backend=a.backend,
-                          root_motion=getattr(a, "root_motion", None) or "keep")[:1]
-    else:
-        durs = None
-        if a.duration is not None:
-            if a.duration <= 0:
-                raise UsageError("--duration must be > 0")
-            durs = [a.duration / len(names)] * len(names)
-        frames = simulate(asset, names, a.crossfade, frozen=not a.smooth, fps=a.fps, durations=durs,
-                          start_time=a.time, backend=a.backend, root_motion=getattr(a, "root_motion", None) or "keep")
-    imgs = render_frames(asset, frames, a.size, show, a.skinning, follow=not getattr(a, "fixed_camera", False))
+        durs = [1.0 / 30]
+        frames = simulate(asset, names[:1], durations=durs, fps=30.0, start_time=a.time, backend=a.backend,
+                          root_motion=root_motion)[:1]
+        fps = fps or 30.0
+    elif a.duration is not None:
+        fps = fps or first.fps
+        durs = [a.duration / len(names)] * len(names)
+        frames = simulate(asset, names, a.crossfade, frozen=not a.smooth, fps=fps, durations=durs,
+                          start_time=a.time, backend=a.backend, root_motion=root_motion)
+    else:   # one cycle of each clip (--loops N: N cycles), at the clip's own key rate unless --fps
+        clips = [asset.clip(n) for n in names]
+        n, fps = cycle_frames(first.duration, a.fps, first.fps, loops)
+        durs = [n / fps] + [c.duration * loops for c in clips[1:]]
+        frames = simulate(asset, names, a.crossfade, frozen=not a.smooth, fps=fps, durations=durs,
+                          start_time=a.time, backend=a.backend, root_motion=root_motion)
+    imgs = render_frames(asset, frames, a.size, show, a.skinning, follow=not getattr(a, "fixed_camera", False),
+                         all_bones=getattr(a, "all_bones", False), names=names)
     if getattr(a, "beside", None):
-        imgs = _beside(a, names, imgs, show)
-    video.write(out, imgs, a.fps)
-    _say(f"wrote {out}: {len(imgs)} frame(s) {a.size[0]}x{a.size[1]} in {time.perf_counter() - t0:.1f} s")
+        imgs = _beside(a, names, imgs, show, 30.0 if ext == ".png" else fps, durs, root_motion)
+    video.write(out, imgs, fps)
+    _say(f"wrote {out}: {len(imgs)} frame(s) {a.size[0]}x{a.size[1]}"
+         + ("" if ext == ".png" else f", {len(imgs) / fps:.3f} s at {fps:.4g} fps")
+         + f" in {time.perf_counter() - t0:.1f} s")
 
 
-def _beside(a, names, imgs, show):
+def _beside(a, names, imgs, show, fps, durs, root_motion):
     """``render SOURCE --beside TARGET``: TARGET's clips of the same names (else its first) drawn at
-    the same times, to the right of each SOURCE frame (e.g. a clip and its retargeted result)."""
+    the same times (the same frame rate and lengths), to the right of each SOURCE frame (e.g. a clip
+    and its retargeted result)."""
     from ..io import load
     other = load(a.beside).with_rest_clip()
     have = {c.name for c in other.clips}
     onames = [n if n in have else other.clips[0].name for n in names]
-    rm = getattr(a, "root_motion", None) or "keep"
     if Path(a.output).suffix.lower() == ".png":
-        frames = simulate(other, onames[:1], durations=[1.0 / a.fps], start_time=a.time, backend=a.backend,
-                          root_motion=rm)[:1]
+        frames = simulate(other, onames[:1], durations=durs[:1], fps=fps, start_time=a.time, backend=a.backend,
+                          root_motion=root_motion)[:1]
     else:
-        durs = None if a.duration is None else [a.duration / len(onames)] * len(onames)
-        frames = simulate(other, onames, a.crossfade, frozen=not a.smooth, fps=a.fps, durations=durs,
-                          start_time=a.time, backend=a.backend, root_motion=rm)
-    right = render_frames(other, frames, a.size, show, a.skinning, follow=not getattr(a, "fixed_camera", False))
+        frames = simulate(other, onames, a.crossfade, frozen=not a.smooth, fps=fps, durations=durs,
+                          start_time=a.time, backend=a.backend, root_motion=root_motion)
+    right = render_frames(other, frames, a.size, show, a.skinning, follow=not getattr(a, "fixed_camera", False),
+                          all_bones=getattr(a, "all_bones", False), names=onames)
     n = min(len(imgs), len(right))
     return [np.concatenate([imgs[i], right[i]], axis=1) for i in range(n)]
 
@@ -184,11 +236,13 @@ def demo(a):
     extra, events, shows = [], [], []
     if asset.source == "builtin" and a.backend == "cpu":
         extra, events, shows = demo_layers(asset)
-    frames = simulate(asset, names, a.crossfade, frozen=True, fps=a.fps, durations=durs, backend=a.backend,
+    fps = a.fps or 30.0
+    frames = simulate(asset, names, a.crossfade, frozen=True, fps=fps, durations=durs, backend=a.backend,
                       root_motion=root_motion, events=events, extra_clips=extra)
-    imgs = render_frames(asset, frames, a.size, a.show or "both", a.skinning, follow=not getattr(a, "fixed_camera", False))
-    video.write(out, imgs, a.fps)
-    secs = len(imgs) / a.fps
+    imgs = render_frames(asset, frames, a.size, a.show or "both", a.skinning, follow=not getattr(a, "fixed_camera", False),
+                         all_bones=getattr(a, "all_bones", False), names=names)
+    video.write(out, imgs, fps)
+    secs = len(imgs) / fps
     what = ", ".join([f"{a.crossfade:g} s frozen cross-fades"] + (["root motion (camera follows)"] if root_motion == "apply" else [])
                      + shows)
     _say(f"wrote {out.resolve()}: {secs:.1f} s of video ({' -> '.join(names)}; {what}), "

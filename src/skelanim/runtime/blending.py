@@ -11,6 +11,7 @@ from . import _kernels
 
 def blend2(a: Pose, b: Pose, factor, out=None, backend="auto", rotation="slerp") -> Pose:
     """(1 - f) * A + f * B per character: lerp T and S (GLSL ``mix``), slerp R. factor: scalar or (N,).
+    ``a``, ``b``: poses of N characters, T (N, J, 3), R (N, J, 4), S (N, J, 3).
 
     ``rotation="nlerp"``: normalized lerp on the shorter arc instead of slerp (as ozz blends);
     faster, with an angle error of at most 0.03° for keys 30° apart, 0.27° at 60°, 0.92° at 90°

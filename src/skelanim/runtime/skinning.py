@@ -35,6 +35,8 @@ def _check_shapes(mats, positions, joints, weights):
             or len(j) != 2 or j != w or j[0] != p[-2]):
         raise DataError(f"skinning: expected matrices (..., J, 4, 4), positions (V, 3) or (N, V, 3), joints and "
                         f"weights (V, K); got {mats.shape}, {p}, {j}, {w}")
+    if np.asarray(joints).dtype.kind not in "iu":
+        raise DataError(f"skinning: joints must be integer indices, got dtype {np.asarray(joints).dtype}")
 
 
 def _assign(dst, src):
@@ -146,7 +148,9 @@ def dual_quaternions(mats):
 def skin_dqs(mats, positions, joints, weights, normals=None, out=None, out_normals=None):
     """Dual-quaternion skinning (Kavan et al.): no candy-wrapper collapse at twisted joints.
 
-    positions / normals (V, 3) or per character (N, V, 3). Uses the rigid part of each skinning matrix (scale is ignored).
+    Same inputs and outputs as :func:`skin_lbs`: mats (N, J, 4, 4), joints (V, K), weights (V, K),
+    positions / normals (V, 3) or per character (N, V, 3) -> positions (N, V, 3) (and normals).
+    Uses the rigid part of each skinning matrix (scale is ignored).
     ``out`` / ``out_normals``: float32 (N, V, 3) arrays to write the result into.
     """
     if out is not None or out_normals is not None:
