@@ -223,26 +223,6 @@ class Asset:
             k += m.num_morphs
         return out
 
-    def _check_material(self):
-        if self.color is not None:
-            c = np.asarray(self.color, np.float32).ravel()
-            if c.shape not in ((3,), (4,)) or not np.isfinite(c).all():
-                raise DataError(f"mesh {self.name!r}: colour {c.tolist()} is not 3 or 4 finite numbers")
-            object.__setattr__(self, "color", np.clip(np.append(c, 1.0)[:4] if len(c) == 3 else c, 0, 1))
-        if self.vertex_colors is not None:
-            v = np.asarray(self.vertex_colors, np.float32)
-            if v.ndim != 2 or v.shape[1] not in (3, 4) or len(v) != len(self.positions) or not np.isfinite(v).all():
-                raise DataError(f"mesh {self.name!r}: vertex colours have shape {v.shape}, expected "
-                                f"({len(self.positions)}, 4)")
-            if v.shape[1] == 3:
-                v = np.concatenate([v, np.ones((len(v), 1), np.float32)], 1)
-            object.__setattr__(self, "vertex_colors", np.ascontiguousarray(np.clip(v, 0, 1)))
-        if self.texture is not None:
-            t = np.asarray(self.texture)
-            if t.ndim != 3 or t.shape[2] != 4 or t.dtype != np.uint8 or not t.size:
-                raise DataError(f"mesh {self.name!r}: texture {t.shape} {t.dtype}, expected (H, W, 4) uint8")
-            object.__setattr__(self, "texture", np.ascontiguousarray(t))
-
     @property
     def num_morphs(self) -> int:
         return sum(m.num_morphs for m in self.meshes)
