@@ -237,13 +237,19 @@ def atomic_write(path, data: bytes | None = None, writer=None, file_writer=None)
         writer(tmp)
         os.replace(tmp, path)
     except BaseException as e:
+        _discard(tmp)
+        if isinstance(e, OSError):
+            raise _os_error(e, path) from None
+        raise
+
+
+def _discard(tmp):
+    """Remove the temporary file tmp (a Path, or None: nothing to remove) after a failed write, if it is there."""
+    if tmp is not None:
         try:
             tmp.unlink()
         except OSError:
             pass
-        if isinstance(e, OSError):
-            raise _os_error(e, path) from None
-        raise
 
 
 def _fill_named(tmp, fill):
@@ -288,11 +294,7 @@ def _write_unnamed(path: Path, fill) -> bool:
         os.replace(tmp, path)
         tmp = None
     except BaseException as e:
-        if tmp is not None:
-            try:
-                tmp.unlink()
-            except OSError:
-                pass
+        _discard(tmp)
         if isinstance(e, OSError):
             raise _os_error(e, path) from None
         raise
