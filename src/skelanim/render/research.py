@@ -18,6 +18,7 @@ import numpy as np
 
 from ..errors import DataError, UsageError
 from ..runtime.orient import bone_pairs, segment_bones
+from .renderer import LINE_VS, LINE_FS
 
 __all__ = ["Sequence", "render_sequences", "PALETTE"]
 
@@ -46,16 +47,6 @@ void main() {
     float d = max(dot(n, normalize(light_dir)), 0.0);
     f_color = vec4(color * (0.45 + 0.55 * d), 1.0);
 }
-"""
-LINE_VS = """
-#version 430
-in vec3 in_pos; uniform mat4 view_proj;
-void main() { gl_Position = view_proj * vec4(in_pos, 1.0); }
-"""
-LINE_FS = """
-#version 430
-uniform vec3 color; out vec4 f_color;
-void main() { f_color = vec4(color, 1.0); }
 """
 BACKGROUND = (0.13, 0.14, 0.17)
 
