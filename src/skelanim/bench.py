@@ -230,6 +230,18 @@ def cold_start_rows():
     return [row]
 
 
+def _walk_cases(asset):
+    """(label, skeleton, clip, cm per unit) of the built-in walk and, when the shared assets are
+    present, the first clip of cmu_01_01 (whose unit is 5.644 cm)."""
+    cases = [("builtin", asset.skeleton, asset.clip("walk"), 100.0)]
+    path = _shared_bvh()
+    if path is not None:
+        from .offline.bvh import load_bvh
+        a = load_bvh(path)
+        cases.append((path.name, a.skeleton, a.clips[0], 5.644))
+    return cases
+
+
 def memory_rows(asset):
     """``memory``: bytes per joint per second of animation: a dense clip (float32 T, R, S at its fps),
     the same clip compressed (the CLPZ chunk as stored, every key, 0.01 cm at the default unit), and
@@ -237,12 +249,7 @@ def memory_rows(asset):
     the built-in walk and, when the shared assets are present, cmu_01_01. ozz's runtime format:
     79–167 B/joint/s on its samples."""
     from .compress import CompressionSettings, compress_clip
-    cases = [("builtin", asset.skeleton, asset.clip("walk"), 100.0)]
-    path = _shared_bvh()
-    if path is not None:
-        from .offline.bvh import load_bvh
-        a = load_bvh(path)
-        cases.append((path.name, a.skeleton, a.clips[0], 5.644))
+    cases = _walk_cases(asset)
     rows = []
     for label, sk, c, unit in cases:
         cc, _ = compress_clip(sk, c, CompressionSettings(unit_cm=unit, refine=0))
@@ -367,12 +374,7 @@ def compressed_rows(asset, ns):
     random times (key search included): every key kept, and with dropped keys (-t 0.5, cursor
     search), on the built-in walk and, when the shared assets are present, cmu_01_01."""
     from .compress import CompressionSettings, compress_clip
-    cases = [("builtin", asset.skeleton, asset.clip("walk"), 100.0)]
-    path = _shared_bvh()
-    if path is not None:
-        from .offline.bvh import load_bvh
-        a = load_bvh(path)
-        cases.append((path.name, a.skeleton, a.clips[0], 5.644))
+    cases = _walk_cases(asset)
     rows = []
     for label, sk, c, unit in cases:
         full, _ = compress_clip(sk, c, CompressionSettings(unit_cm=unit, refine=0))
