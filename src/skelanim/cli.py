@@ -2,14 +2,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-import time
-from pathlib import Path
 
 import numpy as np
 
-from .errors import SkelanimError, UsageError
+from .errors import SkelanimError
 
 
 def _floats(s):
@@ -30,274 +27,38 @@ def _size(s):
     return w, h
 
 
-def _say(msg):
-    from .console import say
-    say(msg)
-
-
 # ---------------------------------------------------------------------------------------- commands
-def _clip_info(c):
-    d = {"name": c.name, "duration": round(c.duration, 6), "fps": c.fps, "frames": c.num_frames,
-         "kind": type(c).__name__}
-    times = getattr(c, "times", None)
-    d["key_times"] = "uniform" if times is None else "explicit"
-    if times is not None:
-        d["steps"] = int((np.diff(times) == 0).sum())
-    mw = getattr(c, "morph_weights", None)
-    d["morph_weights"] = 0 if mw is None else int(mw.shape[1])
-    if hasattr(c, "keys") and hasattr(c, "nbytes"):          # a compressed clip: what it keeps and costs
-        size = c.nbytes()
-        d["compressed"] = {"keys": int(len(c.keys)), "bytes": size, "ratio": round(40 * c.num_joints * c.num_frames / size, 3),
-                           "packing": c.meta.get("packing"), "threshold_deg": c.meta.get("threshold_deg")}
-    return d
+
+def _lazy(module, name):
+    """A command handler that imports ``module`` (relative to skelanim) only when the command runs,
+    so that ``skelanim info`` does not pay for the renderer, the compressor or the exporters."""
+    def run(a):
+        from importlib import import_module
+        return getattr(import_module(module, __package__), name)(a)
+    run.__name__ = run.__qualname__ = name
+    return run
 
 
-def cmd_info(a):
-    from .io import load
-    asset = load(a.input, fps=a.fps)
-    sk = asset.skeleton
-    info = {
-        "source": asset.source, "joints": sk.num_joints, "depth": sk.depth,
-        "roots": [sk.names[j] for j in np.nonzero(sk.parents < 0)[0]],
-        "clips": [_clip_info(c) for c in asset.clips],
-        "meshes": [{"name": m.name, "vertices": m.num_vertices, "triangles": len(m.triangles),
-                    "morph_targets": m.num_morphs} for m in asset.meshes],
-        "skins": [{"mesh": s.mesh, "vertices": len(s.weights),
-                   "max_influences": int((s.weights > 0).sum(1).max(initial=0))} for s in asset.skins],
-        "meta": asset.meta,
-    }
-    from .units import asset_units, describe_units
-    info["units"] = asset_units(asset)
-    pkg = None
-    if str(a.input).lower().endswith(".spu"):
-        from .package.format import Package
-        with Package.open(a.input) as p:
-            pkg = {"path": str(a.input), "version": p.version, "chunks": len(p.entries),
-                   "bytes": Path(a.input).stat().st_size}
-        info["package"] = pkg
-    if a.json:
-        print(json.dumps(info, indent=1))
-        return
-    if pkg is not None:
-        print(f"{pkg['path']}: .spu package (version {pkg['version']}, {pkg['chunks']} chunks, {pkg['bytes']:,} bytes) "
-              f"from {info['source'] or 'an unknown source'}")
-        print(f"  {info['joints']} joints, depth {info['depth']}, roots {', '.join(info['roots'])}")
-    else:
-        print(f"{info['source']}: {info['joints']} joints, depth {info['depth']}, roots {', '.join(info['roots'])}")
-    print(f"  units: {describe_units(info['units'])}")
-    for c in info["clips"]:
-        z = c.get("compressed")
-        extra = (f"compressed: {z['keys']} keys, {z['bytes']:,} bytes, {z['ratio']:.2f}:1, {z['packing']}"
-                 if z else "dense")
-        keys = "" if c["key_times"] == "uniform" else f", the source's own key times ({c['steps']} steps)"
-        keys += f", {c['morph_weights']} morph weights" if c["morph_weights"] else ""
-        print(f"  clip {c['name']!r}: {c['duration']:.3f} s, {c['fps']:g} fps, {c['frames']} frames ({extra}){keys}")
-    for m in info["meshes"]:
-        mt = f", {m['morph_targets']} morph targets" if m["morph_targets"] else ""
-        print(f"  mesh {m['name']!r}: {m['vertices']} vertices, {m['triangles']} triangles{mt}")
-    for s in info["skins"]:
-        print(f"  skin of {s['mesh']!r}: {s['vertices']} vertices, up to {s['max_influences']} influences")
-    if a.tree:
-        depth = np.zeros(sk.num_joints, int)
-        for j, p in enumerate(sk.parents):
-            depth[j] = 0 if p < 0 else depth[p] + 1
-            print("  " + "  " * depth[j] + sk.names[j])
-
-
-def cmd_bake(a):
-    from .io import load, atomic_write
-    from .bake import bake
-    out = Path(a.output)
-    if out.suffix != ".npz":
-        raise UsageError("-o/--output must end in .npz", out)
-    asset = load(a.input, fps=None)
-    d = bake(asset, clip=a.clip, fps=a.fps, times=a.times, duration=a.duration, backend=a.backend,
-             skinning=a.skinning, loop=a.loop, root_motion=a.root_motion, root=a.root)
-    atomic_write(out, file_writer=lambda f: np.savez(f, **d))
-    _say(f"wrote {out}: {len(d['times'])} frames x {len(d['joint_names'])} joints"
-         + (f", {d['skinned'].shape[1]} skinned vertices" if "skinned" in d else ""))
-
-
-def cmd_bench(a):
-    from . import bench
-    rows = bench.run(a.backend, quick=a.quick)
-    if a.json:
-        print(bench.to_json(rows))
-    else:
-        print(f"# skelanim bench, {time.strftime('%Y-%m-%d')}, {bench.machine()}")
-        print(bench.format_table(rows))
-
-
-def _check_output(inp, out, suffixes, what):
-    """Refuse an output path with the wrong suffix or equal to the input (it would be overwritten)."""
-    out = Path(out)
-    if out.suffix.lower() not in suffixes:
-        raise UsageError(f"{what} writes {' or '.join(suffixes)} files; the output must end in "
-                         f"{' or '.join(suffixes)} (use 'skelanim export' for .glb / .bvh)", out)
-    if inp not in (None, "builtin") and Path(inp).exists() and out.exists() and out.resolve() == Path(inp).resolve():
-        raise UsageError("the output is the input file; it would be overwritten", out)
-
-
-def _load_units(a):
-    """Load ``a.input`` and normalize it to ``a.units`` / ``a.up`` (skelanim.units)."""
-    import warnings
-    from .io import load
-    from .units import normalize_asset
-    asset = load(a.input, fps=a.fps, clips=a.clip)
-    with warnings.catch_warnings(record=True) as seen:
-        warnings.simplefilter("always")
-        out = normalize_asset(asset, a.units, a.up, a.unit_cm)
-    for w in seen:
-        _say(f"skelanim: warning: {w.message}")
-    return out
-
-
-def cmd_batch(a, compress):
-    from . import batch
-    s = batch.run_batch(a.input, a.output, compress=compress, t=a.t, max_error=a.max_error, unit_cm=a.unit_cm,
-                        fps=getattr(a, "fps", None), jobs=a.jobs, scheduler=a.scheduler, force=a.force)
-    if a.json:
-        print(json.dumps(s, indent=1))
-    else:
-        batch.print_summary(s)
-    if a.plot:
-        batch.plot_summary(s, a.plot)
-        _say(f"wrote plot {Path(a.plot).resolve()}")
-    if s["failed"]:           # every other file was done; the exit status still says something failed
-        raise SkelanimError(f"{len(s['failed'])} of {s['files']} file(s) failed (each named above)", a.input)
-    return s
-
-
-def cmd_convert(a):
-    from .batch import is_batch_input
-    if is_batch_input(a.input):
-        cmd_batch(a, compress=False)
-        return
-    from .io import load
-    from .package.assets import save_package
-    t0 = time.perf_counter()
-    _check_output(a.input, a.output, (".spu",), "convert")
-    asset = _load_units(a)
-    if a.t is not None or a.max_error is not None:
-        from .compress import CompressionSettings, compress_asset
-        # the asset now knows its unit (normalized above; --unit-cm told the file's): errors in real cm
-        settings = CompressionSettings.from_cli(a.t, a.max_error, None, asset)
-        asset, reports = compress_asset(asset, settings, progress=_say)
-        if a.report:
-            from .compress.report import print_reports
-            print_reports(reports)
-    save_package(asset, a.output)
-    _say(f"wrote {a.output}: {asset.skeleton.num_joints} joints, {len(asset.clips)} clips, "
-         f"{len(asset.meshes)} meshes in {time.perf_counter() - t0:.2f} s")
-
-
-def cmd_export(a):
-    from .export import write_glb, write_bvh
-    t0 = time.perf_counter()
-    out = Path(a.output)
-    _check_output(a.input, out, (".glb", ".bvh"), "export")
-    bvh = out.suffix.lower() == ".bvh"
-    if bvh and a.clip and len(a.clip) > 1:
-        raise UsageError("a BVH file holds one clip; give one --clip", out)
-    if a.units is None:
-        a.units = "cm" if bvh else "m"
-    asset = _load_units(a)
-    if a.root_motion == "extract":                 # in place: the root's travel and heading removed
-        from .asset import Asset
-        from .runtime.root_motion import extract_root_motion, asset_up
-        clips = [extract_root_motion(asset.skeleton, c, up=asset_up(asset))[0] for c in asset.clips]
-        asset = Asset(asset.skeleton, clips, asset.meshes, asset.skins, asset.source, dict(asset.meta),
-                      user_chunks=list(asset.user_chunks), tracks=dict(asset.tracks or {}))
-    if bvh:
-        write_bvh(asset, out, clip=a.clip[0] if a.clip else None, order=a.order)
-    else:
-        write_glb(asset, out)
-    _say(f"wrote {out}: {asset.skeleton.num_joints} joints, {1 if bvh else len(asset.clips)} clips, "
-         f"{0 if bvh else len(asset.meshes)} meshes in {time.perf_counter() - t0:.2f} s")
-
-
-def cmd_retarget(a):
-    from .io import load
-    from .retarget import retarget, load_map
-    from .package.assets import save_package
-    from .export import write_glb
-    t0 = time.perf_counter()
-    out = Path(a.output)
-    _check_output(a.source, out, (".spu", ".glb"), "retarget")
-    mapping = load_map(a.map) if a.map else None
-    src = load(a.source, fps=a.fps)
-    tgt = load(a.to)
-    rows = []
-    res = retarget(src, tgt, mapping, clips=a.clip, report=rows, ik_feet=a.ik_feet)
-    if a.report or a.json:
-        if a.json:
-            print(json.dumps(rows, indent=1))
-        else:
-            for r in rows:
-                print(f"  {r['target']:<24} <- {r['source'] or '-':<24} {r['how'] or 'unmapped (rest pose)'}")
-    n = sum(r["source"] is not None for r in rows)
-    (write_glb if out.suffix.lower() == ".glb" else save_package)(res, out)
-    _say(f"wrote {out}: {len(res.clips)} clips on {res.skeleton.num_joints} joints "
-         f"({n} mapped, {res.skeleton.num_joints - n} at rest) in {time.perf_counter() - t0:.2f} s")
-
-
-def cmd_chunk(a):
-    from .package.format import make_chunk_file
-    from .io import atomic_write, read_input
-    atomic_write(a.output, make_chunk_file(a.type, a.name, read_input(a.rawfile)))
-    _say(f"wrote {a.output}")
-
-
-def cmd_pack(a):
-    from .package.format import pack_chunk_files
-    pack_chunk_files(a.chunks, a.output)
-    _say(f"wrote {a.output}: {len(a.chunks)} chunks")
-
-
-def cmd_extract(a):
-    from .package.format import Package
-    from .io import atomic_write
-    with Package.open(a.package) as pkg:
-        data = bytes(pkg.extract(a.type, a.name))
-    atomic_write(a.output, data)
-    _say(f"wrote {a.output}: {len(data)} bytes")
-
-
-def cmd_ls(a):
-    from .package.format import Package
-    with Package.open(a.package) as pkg:
-        if a.verify:
-            pkg.verify()
-        rows = [{"type": e.type, "name": e.name, "size": e.length, "checksum": f"{e.checksum:08x}",
-                 "offset": e.offset} for e in pkg.entries]
-        ver = pkg.version
-    if a.json:
-        print(json.dumps(rows, indent=1))
-        return
-    print(f"{a.package}: .spu version {ver}, {len(rows)} chunks" + (", checksums verified" if a.verify else ""))
-    for r in rows:
-        print(f"  {r['type']:4}  {r['size']:>10}  {r['checksum']}  {r['name']}")
-
-
-def cmd_demo(a):
-    from .render.commands import demo
-    demo(a)
-
-
-def cmd_render(a):
-    from .render.commands import render
-    render(a)
-
-
-def cmd_view(a):
-    from .render.viewer import view
-    view(a)
+cmd_info = _lazy(".info", "info_command")
+cmd_bake = _lazy(".commands", "bake_command")
+cmd_bench = _lazy(".commands", "bench_command")
+cmd_convert = _lazy(".commands", "convert_command")
+cmd_export = _lazy(".commands", "export_command")
+cmd_retarget = _lazy(".commands", "retarget_command")
+cmd_chunk = _lazy(".package.commands", "chunk_command")
+cmd_pack = _lazy(".package.commands", "pack_command")
+cmd_extract = _lazy(".package.commands", "extract_command")
+cmd_ls = _lazy(".package.commands", "ls_command")
+cmd_demo = _lazy(".render.commands", "demo")
+cmd_render = _lazy(".render.commands", "render")
+cmd_view = _lazy(".render.viewer", "view")
 
 
 def cmd_compress(a):
     from .batch import is_batch_input
     if a.input != "builtin" and is_batch_input(a.input):
-        cmd_batch(a, compress=True)
+        from .commands import batch_command
+        batch_command(a, compress=True)
         return
     from .compress.commands import compress_command
     compress_command(a)

@@ -1,0 +1,152 @@
+"""The commands that read one file and write another: ``convert``, ``export``, ``retarget`` and
+``bake`` (with ``convert`` / ``compress`` on a folder or glob: ``skelanim.batch``), and ``bench``."""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .console import say
+from .errors import SkelanimError, UsageError
+
+
+def bake_command(a):
+    from .io import load, atomic_write
+    from .bake import bake
+    out = Path(a.output)
+    if out.suffix != ".npz":
+        raise UsageError("-o/--output must end in .npz", out)
+    asset = load(a.input, fps=None)
+    d = bake(asset, clip=a.clip, fps=a.fps, times=a.times, duration=a.duration, backend=a.backend,
+             skinning=a.skinning, loop=a.loop, root_motion=a.root_motion, root=a.root)
+    atomic_write(out, file_writer=lambda f: np.savez(f, **d))
+    say(f"wrote {out}: {len(d['times'])} frames x {len(d['joint_names'])} joints"
+         + (f", {d['skinned'].shape[1]} skinned vertices" if "skinned" in d else ""))
+
+
+def bench_command(a):
+    from . import bench
+    rows = bench.run(a.backend, quick=a.quick)
+    if a.json:
+        print(bench.to_json(rows))
+    else:
+        print(f"# skelanim bench, {time.strftime('%Y-%m-%d')}, {bench.machine()}")
+        print(bench.format_table(rows))
+
+
+def _check_output(inp, out, suffixes, what):
+    """Refuse an output path with the wrong suffix or equal to the input (it would be overwritten)."""
+    out = Path(out)
+    if out.suffix.lower() not in suffixes:
+        raise UsageError(f"{what} writes {' or '.join(suffixes)} files; the output must end in "
+                         f"{' or '.join(suffixes)} (use 'skelanim export' for .glb / .bvh)", out)
+    if inp not in (None, "builtin") and Path(inp).exists() and out.exists() and out.resolve() == Path(inp).resolve():
+        raise UsageError("the output is the input file; it would be overwritten", out)
+
+
+def _load_units(a):
+    """Load ``a.input`` and normalize it to ``a.units`` / ``a.up`` (skelanim.units)."""
+    import warnings
+    from .io import load
+    from .units import normalize_asset
+    asset = load(a.input, fps=a.fps, clips=a.clip)
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        out = normalize_asset(asset, a.units, a.up, a.unit_cm)
+    for w in seen:
+        say(f"skelanim: warning: {w.message}")
+    return out
+
+
+def _wrote(out, joints, clips, meshes, t0):
+    """The status line of a written file: its contents and the seconds since ``t0`` (perf_counter)."""
+    say(f"wrote {out}: {joints} joints, {clips} clips, {meshes} meshes in {time.perf_counter() - t0:.2f} s")
+
+
+def batch_command(a, compress):
+    from . import batch
+    s = batch.run_batch(a.input, a.output, compress=compress, t=a.t, max_error=a.max_error, unit_cm=a.unit_cm,
+                        fps=getattr(a, "fps", None), jobs=a.jobs, scheduler=a.scheduler, force=a.force)
+    if a.json:
+        print(json.dumps(s, indent=1))
+    else:
+        batch.print_summary(s)
+    if a.plot:
+        batch.plot_summary(s, a.plot)
+        say(f"wrote plot {Path(a.plot).resolve()}")
+    if s["failed"]:           # every other file was done; the exit status still says something failed
+        raise SkelanimError(f"{len(s['failed'])} of {s['files']} file(s) failed (each named above)", a.input)
+    return s
+
+
+def convert_command(a):
+    from .batch import is_batch_input
+    if is_batch_input(a.input):
+        batch_command(a, compress=False)
+        return
+    from .io import load
+    from .package.assets import save_package
+    t0 = time.perf_counter()
+    _check_output(a.input, a.output, (".spu",), "convert")
+    asset = _load_units(a)
+    if a.t is not None or a.max_error is not None:
+        from .compress import CompressionSettings, compress_asset
+        # the asset now knows its unit (normalized above; --unit-cm told the file's): errors in real cm
+        settings = CompressionSettings.from_cli(a.t, a.max_error, None, asset)
+        asset, reports = compress_asset(asset, settings, progress=say)
+        if a.report:
+            from .compress.report import print_reports
+            print_reports(reports)
+    save_package(asset, a.output)
+    _wrote(a.output, asset.skeleton.num_joints, len(asset.clips), len(asset.meshes), t0)
+
+
+def export_command(a):
+    from .export import write_glb, write_bvh
+    t0 = time.perf_counter()
+    out = Path(a.output)
+    _check_output(a.input, out, (".glb", ".bvh"), "export")
+    bvh = out.suffix.lower() == ".bvh"
+    if bvh and a.clip and len(a.clip) > 1:
+        raise UsageError("a BVH file holds one clip; give one --clip", out)
+    if a.units is None:
+        a.units = "cm" if bvh else "m"
+    asset = _load_units(a)
+    if a.root_motion == "extract":                 # in place: the root's travel and heading removed
+        from .asset import Asset
+        from .runtime.root_motion import extract_root_motion, asset_up
+        clips = [extract_root_motion(asset.skeleton, c, up=asset_up(asset))[0] for c in asset.clips]
+        asset = Asset(asset.skeleton, clips, asset.meshes, asset.skins, asset.source, dict(asset.meta),
+                      user_chunks=list(asset.user_chunks), tracks=dict(asset.tracks or {}))
+    if bvh:
+        write_bvh(asset, out, clip=a.clip[0] if a.clip else None, order=a.order)
+    else:
+        write_glb(asset, out)
+    _wrote(out, asset.skeleton.num_joints, 1 if bvh else len(asset.clips), 0 if bvh else len(asset.meshes), t0)
+
+
+def retarget_command(a):
+    from .io import load
+    from .retarget import retarget, load_map
+    from .package.assets import save_package
+    from .export import write_glb
+    t0 = time.perf_counter()
+    out = Path(a.output)
+    _check_output(a.source, out, (".spu", ".glb"), "retarget")
+    mapping = load_map(a.map) if a.map else None
+    src = load(a.source, fps=a.fps)
+    tgt = load(a.to)
+    rows = []
+    res = retarget(src, tgt, mapping, clips=a.clip, report=rows, ik_feet=a.ik_feet)
+    if a.report or a.json:
+        if a.json:
+            print(json.dumps(rows, indent=1))
+        else:
+            for r in rows:
+                print(f"  {r['target']:<24} <- {r['source'] or '-':<24} {r['how'] or 'unmapped (rest pose)'}")
+    n = sum(r["source"] is not None for r in rows)
+    (write_glb if out.suffix.lower() == ".glb" else save_package)(res, out)
+    say(f"wrote {out}: {len(res.clips)} clips on {res.skeleton.num_joints} joints "
+         f"({n} mapped, {res.skeleton.num_joints - n} at rest) in {time.perf_counter() - t0:.2f} s")

@@ -1,0 +1,48 @@
+"""``skelanim chunk``, ``pack``, ``extract`` and ``ls``: the .spu package's chunks by hand."""
+from __future__ import annotations
+
+import json
+
+from ..console import say
+
+
+def chunk_command(a):
+    """Wrap the bytes of ``a.rawfile`` into one typed chunk file ``a.output``."""
+    from .format import make_chunk_file
+    from ..io import atomic_write, read_input
+    atomic_write(a.output, make_chunk_file(a.type, a.name, read_input(a.rawfile)))
+    say(f"wrote {a.output}")
+
+
+def pack_command(a):
+    """Pack the chunk files ``a.chunks``, in order, into the package ``a.output``."""
+    from .format import pack_chunk_files
+    pack_chunk_files(a.chunks, a.output)
+    say(f"wrote {a.output}: {len(a.chunks)} chunks")
+
+
+def extract_command(a):
+    """Write the payload of chunk (``a.type``, ``a.name``) of ``a.package`` to ``a.output``."""
+    from .format import Package
+    from ..io import atomic_write
+    with Package.open(a.package) as pkg:
+        data = bytes(pkg.extract(a.type, a.name))
+    atomic_write(a.output, data)
+    say(f"wrote {a.output}: {len(data)} bytes")
+
+
+def ls_command(a):
+    """List the chunks of ``a.package`` (``a.verify``: check every CRC-32 first)."""
+    from .format import Package
+    with Package.open(a.package) as pkg:
+        if a.verify:
+            pkg.verify()
+        rows = [{"type": e.type, "name": e.name, "size": e.length, "checksum": f"{e.checksum:08x}",
+                 "offset": e.offset} for e in pkg.entries]
+        ver = pkg.version
+    if a.json:
+        print(json.dumps(rows, indent=1))
+        return
+    print(f"{a.package}: .spu version {ver}, {len(rows)} chunks" + (", checksums verified" if a.verify else ""))
+    for r in rows:
+        print(f"  {r['type']:4}  {r['size']:>10}  {r['checksum']}  {r['name']}")
