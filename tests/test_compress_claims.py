@@ -23,8 +23,9 @@ def _readme_headline():
     sec = text[text.index("## Compression"):]
     block = re.search(r"```\n\$ (skelanim compress [^\n]*)\n(.*?)```", sec, re.S)
     cmd, out = block.group(1), block.group(2)
-    clip = re.search(r"^(\S+)\s+(\d+)/(\d+)\s+(\d+) B\s+(\d+\.\d+):1\s+max (\d+\.\d+) cm\s+mean (\d+\.\d+) cm"
-                     r"\s+p99 (\d+\.\d+) cm(?:\s+ACL (\d+\.\d+) cm)?", out, re.M)
+    # the table row as `skelanim compress` prints it: clip, keys/frames, bytes, ratio, max, mean, p99, ACL
+    clip = re.search(r"^(\S+)\s+(\d+)/(\d+)\s+(\d+)\s+(\d+\.\d+)\s+(\d+\.\d+)\s+(\d+\.\d+)"
+                     r"\s+(\d+\.\d+)(?:\s+(\d+\.\d+))?", out, re.M)
     pkg = re.search(r"^package (\S+): (\d+) bytes .*clip ratio over the whole file (\d+\.\d+):1", out, re.M)
     bold = re.search(r"\*\*(\d+\.\d+):1 over the whole package[^*]*?(\d+\.\d+) cm\*\*", sec, re.S)
     assert clip and pkg and bold, "README's compression section no longer has the headline this test reads"

@@ -316,3 +316,21 @@ def test_chunk_file_crc_and_layout(tmp_path):
         read_chunk_file(tmp_path / "bad.chunk")
     assert main(["pack", str(tmp_path / "bad.chunk"), "-o", str(tmp_path / "p.spu")]) == 2
     assert not (tmp_path / "p.spu").exists()
+
+
+def test_package_bytes_do_not_depend_on_where_the_source_lies(tmp_path):
+    # CI converts from another folder than a developer does: the same source gives the same bytes,
+    # and the package records the source's file name, never the converting machine's path
+    from conftest import asset
+    src = asset("bvh/cmu_01_01_forward_jumps.bvh")
+    outs = []
+    for sub in ("a", "deeper/folder/b"):
+        d = tmp_path / sub
+        d.mkdir(parents=True)
+        (d / src.name).write_bytes(src.read_bytes())
+        out = d / "out.spu"
+        assert main(["convert", str(d / src.name), "-o", str(out), "-q"]) == 0
+        outs.append(out.read_bytes())
+    assert outs[0] == outs[1]
+    assert str(tmp_path).encode() not in outs[0]
+    assert load_package(tmp_path / "a" / "out.spu").source == src.name

@@ -111,8 +111,14 @@ def skin_from_payload(name, payload, where=None) -> Skin:
         raise FormatError(f"skin chunk {name!r} lacks {e}", where) from None
 
 
+def source_name(source: str) -> str:
+    """What a package records of its source: the file name only, so that the same source converted
+    on two machines (or from two folders) gives the same bytes, and no local path leaks into it."""
+    return source.replace("\\", "/").rsplit("/", 1)[-1] if source else ""
+
+
 def asset_chunks(asset: Asset):
-    yield "META", "asset", json.dumps({"source": asset.source, "meta": asset.meta,
+    yield "META", "asset", json.dumps({"source": source_name(asset.source), "meta": asset.meta,
                                        "clips": [c.name for c in asset.clips]}).encode()
     yield skeleton_to_chunk(asset.skeleton)
     for c in asset.clips:
