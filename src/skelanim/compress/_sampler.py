@@ -1,14 +1,16 @@
 """Sampling a compressed clip straight from its packed bit streams (no decoded copy of the keys).
 
-For each sample: find the two kept keys around its time (from a cursor cached per sample slot, then
-a binary search), find their segments, and for every animated track read the two keys' components
-out of the bit stream, dequantize them (clip range, then the segment's 8-bit range), rebuild each
-rotation's fourth component, and interpolate (lerp T/S, slerp R). Constant and identity tracks are
-copied. The arithmetic is the decoder's (``CompressedClip.decode_keys``), so both paths agree.
+For each sample: the key interval around its time (arithmetic when every frame is kept, else the
+slot's cursor, then a branch-free binary search), its segment (a shift: segments are 16 keys), and
+for every animated track the two keys' components, read with one unaligned 64-bit load per key
+(three components of up to 19 bits each; wider ones one load each), dequantized through the clip
+and segment ranges, the rotation's rebuilt component put back, and the pair interpolated (lerp
+T/S, slerp R) straight into the output. Constant and identity tracks are copied. The arithmetic is
+the decoder's (``CompressedClip.decode_keys``), so both paths agree.
 
-Memory kept beside the file's own arrays: per track kind the segments' bit offsets (G + 1 int64),
-the bit widths unpacked to bytes (G × Ja) and, for per-segment packings, the rebuilt-component
-indices (G × Ja bytes).
+Memory kept beside the file's own arrays: per track kind a zero-padded copy of the bit stream
+(8 bytes more than the file's), the segments' bit offsets (G + 1 int64), the bit widths and
+rebuilt-component indices unpacked to bytes (G × Ja × 2), and the constant tracks as float32.
 """
 from __future__ import annotations
 
@@ -16,199 +18,462 @@ import math
 
 import numba as nb
 import numpy as np
+from llvmlite import ir
+from numba.core import types
+from numba.extending import intrinsic
 
+from ..runtime import _numba_kernels as _nk
 from ..runtime._numba_kernels import _slerp
 
-_jit = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False)
-_inline = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False, inline="always")
+_jit = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False, error_model="numpy")
+_inline = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False, error_model="numpy", inline="always")
 
 DROP_W, SMALLEST_THREE, SEGMENT_LARGEST = 0, 1, 2
-VECTOR = -1         # a translation or scale track: three components, nothing rebuilt
+LANES = 32          # rotation tracks per block of the vector loops
+WIDE = 19           # up to this many bits per component, one 64-bit load gives a key's three
+PAD = 8             # zero bytes after every stream, so that the last 64-bit load stays inside
 
 
-@_inline
-def _read(words, off, w):
-    """``w`` bits at bit ``off`` of a little-bit-order stream held as little-endian uint32 words
-    (with one zero word of padding): two aligned loads, one shift."""
-    i = off >> 5
-    pair = np.uint64(words[i]) | (np.uint64(words[i + 1]) << np.uint64(32))
-    return (pair >> np.uint64(off & 31)) & ((np.uint64(1) << np.uint64(w)) - np.uint64(1))
+@intrinsic
+def _load_u64(typingctx, arr, byte):
+    """The 8 bytes at ``arr[byte:byte + 8]`` of a uint8 array as one little-endian uint64 (an
+    unaligned load; x86 is little-endian, as the stream's bit order is)."""
+    if not (isinstance(arr, types.Array) and arr.dtype == types.uint8 and isinstance(byte, types.Integer)):
+        return None
+    sig = types.uint64(arr, byte)
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        idx = context.cast(builder, args[1], signature.args[1], types.intp)
+        ptr = builder.bitcast(builder.gep(ary.data, [idx]), ir.IntType(64).as_pointer())
+        return builder.load(ptr, align=1)
+    return sig, codegen
+
+
+@intrinsic
+def _get(typingctx, arr, i):
+    """``arr[i]`` of a contiguous 1-D array without the negative-index fix-up (i >= 0 here)."""
+    if not (isinstance(arr, types.Array) and arr.ndim == 1 and isinstance(i, types.Integer)):
+        return None
+    sig = arr.dtype(arr, i)
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        idx = context.cast(builder, args[1], signature.args[1], types.intp)
+        return builder.load(builder.gep(ary.data, [idx]))
+    return sig, codegen
+
+
+@intrinsic
+def _set(typingctx, arr, i, v):
+    """``arr[i] = v`` of a contiguous 1-D array without the negative-index fix-up."""
+    if not (isinstance(arr, types.Array) and arr.ndim == 1 and isinstance(i, types.Integer)):
+        return None
+    sig = types.void(arr, i, v)
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        idx = context.cast(builder, args[1], signature.args[1], types.intp)
+        val = context.cast(builder, args[2], signature.args[2], signature.args[0].dtype)
+        builder.store(val, builder.gep(ary.data, [idx]))
+    return sig, codegen
 
 
 INV255 = 1.0 / 255.0
-OTHERS = np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]], np.int64)
 INV_LEVELS = np.array([0.0] + [1.0 / ((1 << w) - 1) for w in range(1, 25)])    # 1 / (2^w - 1)
+HALF = np.array([0.5] + [0.0] * 24)       # a 0-bit component sits at the middle of its range
 
 
 @_inline
-def _range(cmin, cext, smin, sext):
-    """Segment range of one component: (lo, ext) from the clip range and the segment's 8-bit range."""
-    return cmin + cext * (smin * INV255), cext * (sext * INV255)
+def _bits(stream, off, w):
+    """``w`` (<= 57) bits at bit ``off`` of a little-bit-order byte stream."""
+    x = _load_u64(stream, off >> 3) >> np.uint64(off & 7)
+    return x & ((np.uint64(1) << np.uint64(w)) - np.uint64(1))
 
 
 @_inline
-def _value(stream, off, w, lo, ext, inv_levels):
-    if w == 0:
-        return lo + 0.5 * ext
-    return lo + ext * (np.float64(_read(stream, off, w)) * inv_levels)
+def _q3(stream, off, w):
+    """The three quantized components of one key, ``w`` bits each from bit ``off`` (int64)."""
+    if w <= WIDE:
+        x = _load_u64(stream, off >> 3) >> np.uint64(off & 7)
+        m = (np.uint64(1) << np.uint64(w)) - np.uint64(1)
+        return np.int64(x & m), np.int64((x >> np.uint64(w)) & m), np.int64((x >> np.uint64(2 * w)) & m)
+    return np.int64(_bits(stream, off, w)), np.int64(_bits(stream, off + w, w)), np.int64(_bits(stream, off + 2 * w, w))
 
 
 @_inline
-def _find_key(kt, t, guess):
-    """Index i of the key interval [kt[i], kt[i+1]] holding t, starting from a cached guess."""
+def _ranges(seg_range, cr, p, a):
+    """(lo, ext) of the three components of track a in a segment (its 8-bit min and extent at
+    seg_range[p:p + 6]): the clip range (cr[6a:6a + 6], min then extent) narrowed."""
+    c = 6 * a
+    e0, e1, e2 = _get(cr, c + 3), _get(cr, c + 4), _get(cr, c + 5)
+    return (_get(cr, c) + e0 * (np.float64(_get(seg_range, p)) * INV255), e0 * (np.float64(_get(seg_range, p + 3)) * INV255),
+            _get(cr, c + 1) + e1 * (np.float64(_get(seg_range, p + 1)) * INV255), e1 * (np.float64(_get(seg_range, p + 4)) * INV255),
+            _get(cr, c + 2) + e2 * (np.float64(_get(seg_range, p + 2)) * INV255), e2 * (np.float64(_get(seg_range, p + 5)) * INV255))
+
+
+@_inline
+def _key(stream, off, w, r):
+    """One key's three dequantized components (float64): lo + ext · q / (2^w − 1), or the middle
+    of the range for 0 bits."""
+    inv, h = _get(INV_LEVELS, w), _get(HALF, w)
+    q0, q1, q2 = _q3(stream, off, w)
+    return (r[0] + r[1] * (np.float64(q0) * inv + h), r[2] + r[3] * (np.float64(q1) * inv + h),
+            r[4] + r[5] * (np.float64(q2) * inv + h))
+
+
+@_inline
+def _quat(v0, v1, v2):
+    """A key's rotation in its packed order (float32): the three stored components, then the
+    rebuilt one √(1 − a² − b² − c²)."""
+    ss = v0 * v0 + v1 * v1 + v2 * v2
+    big = math.sqrt(max(0.0, 1.0 - ss))
+    # unit length by construction unless rounding pushed a² + b² + c² past 1
+    inv_n = 1.0 / math.sqrt(ss) if ss > 1.0 else 1.0
+    return np.float32(v0 * inv_n), np.float32(v1 * inv_n), np.float32(v2 * inv_n), np.float32(big * inv_n)
+
+
+OTHERS = np.array([1, 2, 3, 0, 2, 3, 0, 1, 3, 0, 1, 2], np.int64)    # the stored slots for each rebuilt one
+
+
+@_inline
+def _largest(mode, wl, largest_key, q, k, a, na):
+    """Index of the rebuilt rotation component of track a at key k (q: the track's entry in wl)."""
+    if mode == DROP_W:
+        return 3
+    if mode == SEGMENT_LARGEST:
+        return np.int64(_get(wl, q + 1))
+    return np.int64(_bits(largest_key, (k * na + a) * 2, 2))
+
+
+@_inline
+def _vectors(stream, seg_off, wl, seg_range, cr, anim, nf, g0, w0, g1, w1, same, a32, oV, row):
+    """Every animated translation (or scale) track, lerped between key w0 of segment g0 and key w1
+    of segment g1 (``same``: g1 == g0 and w1 == w0 + 1, the usual case) into the flat output oV
+    from index ``row`` (n · J · 3)."""
+    na = anim.shape[0]
+    off0, off1 = _get(seg_off, g0), _get(seg_off, g1)
+    nf0, nf1 = _get(nf, g0), _get(nf, g1)
+    for a in range(na):
+        q = 2 * (g0 * na + a)
+        w = np.int64(_get(wl, q))
+        r = _ranges(seg_range, cr, 6 * (g0 * na + a), a)
+        b0 = off0 + w0 * 3 * w
+        x0, y0, z0 = _key(stream, b0, w, r)
+        if same:
+            x1, y1, z1 = _key(stream, b0 + 3 * w, w, r)
+        else:
+            v = np.int64(_get(wl, 2 * (g1 * na + a)))
+            x1, y1, z1 = _key(stream, off1 + w1 * 3 * v, v, _ranges(seg_range, cr, 6 * (g1 * na + a), a))
+            off1 += 3 * v * nf1
+        off0 += 3 * w * nf0
+        o = row + 3 * _get(anim, a)
+        t0 = np.float32(x0)
+        _set(oV, o, t0 + (np.float32(x1) - t0) * a32)
+        t0 = np.float32(y0)
+        _set(oV, o + 1, t0 + (np.float32(y1) - t0) * a32)
+        t0 = np.float32(z0)
+        _set(oV, o + 2, t0 + (np.float32(z1) - t0) * a32)
+
+
+ONE, NEAR = _nk.ONE, _nk.NEAR
+_U, _V = _nk._U, _nk._V
+U0, U1, U2, U3, U4, U5, U6, U7 = _U
+V0, V1, V2, V3, V4, V5, V6, V7 = _V
+
+
+@_inline
+def _w_sel(t, xm1):
+    """The runtime's slerp weight (``_numba_kernels._w``, Eberly's polynomial) with its near/far
+    cut as a select instead of a branch, so that a loop over tracks vectorizes; same arithmetic."""
+    tt = t * t
+    far = ONE + (U7 * tt - V7) * xm1
+    far = ONE + (U6 * tt - V6) * xm1 * far
+    far = ONE + (U5 * tt - V5) * xm1 * far
+    far = ONE + (U4 * tt - V4) * xm1 * far
+    far = ONE + (U3 * tt - V3) * xm1 * far
+    acc = far if xm1 < NEAR else ONE
+    acc = ONE + (U2 * tt - V2) * xm1 * acc
+    acc = ONE + (U1 * tt - V1) * xm1 * acc
+    acc = ONE + (U0 * tt - V0) * xm1 * acc
+    return t * acc
+
+
+@_inline
+def _keys_vec(seg, p, clip, c, Q, q, AB, o, normalize):
+    """Dequantize and rebuild both keys of a block of LANES rotation tracks of one segment,
+    several tracks per vector instruction: ``seg[p:p + 8 LANES]`` the block's rows in the segment
+    (min and extent bytes of the three components, bit widths, rebuilt-component indices),
+    ``clip[c:c + 6 LANES]`` its clip ranges, ``Q[q:q + 6 LANES]`` the quantized components (key 0,
+    then key 1). ``AB[o:o + 9 LANES]`` gets the two keys' rotations in packed order (rows x, y, z,
+    w of key 0, then of key 1 on key 0's hemisphere) and cos θ − 1 between them. Returns whether
+    any pair is far apart (cos θ ≤ 0.999) and whether rounding pushed any a² + b² + c² past 1,
+    in which case the block is to be redone with ``normalize`` (rare: so the usual pass has no
+    square root and division for it). The rebuilt component's square root is taken in float32
+    (the key is float32; within one float32 rounding of the decoder's). Rows LANES apart (a constant) let LLVM prove the
+    loop's loads and stores apart with a few checks, so that it vectorizes."""
+    far = 0
+    over = 0
+    for a in range(LANES):
+        w = np.int64(_get(seg, p + 6 * LANES + a))
+        inv = 1.0 / np.float64((1 << w) - 1) if w > 0 else 0.0     # = INV_LEVELS[w]
+        h = 0.5 if w == 0 else 0.0
+        e0, e1, e2 = _get(clip, c + 3 * LANES + a), _get(clip, c + 4 * LANES + a), _get(clip, c + 5 * LANES + a)
+        lo0 = _get(clip, c + a) + e0 * (np.float64(_get(seg, p + a)) * INV255)
+        lo1 = _get(clip, c + LANES + a) + e1 * (np.float64(_get(seg, p + LANES + a)) * INV255)
+        lo2 = _get(clip, c + 2 * LANES + a) + e2 * (np.float64(_get(seg, p + 2 * LANES + a)) * INV255)
+        x0 = e0 * (np.float64(_get(seg, p + 3 * LANES + a)) * INV255)
+        x1 = e1 * (np.float64(_get(seg, p + 4 * LANES + a)) * INV255)
+        x2 = e2 * (np.float64(_get(seg, p + 5 * LANES + a)) * INV255)
+        u0 = lo0 + x0 * (np.float64(_get(Q, q + a)) * inv + h)
+        u1 = lo1 + x1 * (np.float64(_get(Q, q + LANES + a)) * inv + h)
+        u2 = lo2 + x2 * (np.float64(_get(Q, q + 2 * LANES + a)) * inv + h)
+        v0 = lo0 + x0 * (np.float64(_get(Q, q + 3 * LANES + a)) * inv + h)
+        v1 = lo1 + x1 * (np.float64(_get(Q, q + 4 * LANES + a)) * inv + h)
+        v2 = lo2 + x2 * (np.float64(_get(Q, q + 5 * LANES + a)) * inv + h)
+        su = u0 * u0 + u1 * u1 + u2 * u2
+        sv = v0 * v0 + v1 * v1 + v2 * v2
+        bu = math.sqrt(np.float32(max(0.0, 1.0 - su)))
+        bv = math.sqrt(np.float32(max(0.0, 1.0 - sv)))
+        over |= np.int64(su > 1.0) | np.int64(sv > 1.0)
+        if normalize:
+            iu = 1.0 / math.sqrt(su) if su > 1.0 else 1.0
+            iv = 1.0 / math.sqrt(sv) if sv > 1.0 else 1.0
+            ax, ay, az, aw = np.float32(u0 * iu), np.float32(u1 * iu), np.float32(u2 * iu), np.float32(bu * iu)
+            bx, by, bz, bw = np.float32(v0 * iv), np.float32(v1 * iv), np.float32(v2 * iv), np.float32(bv * iv)
+        else:
+            ax, ay, az, aw = np.float32(u0), np.float32(u1), np.float32(u2), np.float32(bu)
+            bx, by, bz, bw = np.float32(v0), np.float32(v1), np.float32(v2), np.float32(bv)
+        d = ax * bx + ay * by + az * bz + aw * bw
+        sg = np.float32(-1.0) if d < 0 else ONE
+        _set(AB, o + a, ax)
+        _set(AB, o + LANES + a, ay)
+        _set(AB, o + 2 * LANES + a, az)
+        _set(AB, o + 3 * LANES + a, aw)
+        _set(AB, o + 4 * LANES + a, bx * sg)
+        _set(AB, o + 5 * LANES + a, by * sg)
+        _set(AB, o + 6 * LANES + a, bz * sg)
+        _set(AB, o + 7 * LANES + a, bw * sg)
+        xm1 = min(d * sg, ONE) - ONE
+        _set(AB, o + 8 * LANES + a, xm1)
+        far |= np.int64(xm1 < NEAR)
+    return far, over
+
+
+@_inline
+def _slerp_vec(AB, o, t, near, R, r):
+    """Slerp key 0 to key 1 of a block of tracks (``AB[o:]`` from :func:`_keys_vec`) at t into
+    ``R[r:r + 4 LANES]`` (rows x, y, z, w):
+    the runtime's polynomial slerp (``_numba_kernels._slerp``), the hemisphere flip applied.
+    ``near``: every pair has cos θ > 0.999, so the five highest terms are skipped for all."""
+    s = ONE - t
+    tt, ss = t * t, s * s
+    for a in range(LANES):
+        xm1 = _get(AB, o + 8 * LANES + a)
+        if near:
+            ca = ONE
+            cb = ONE
+        else:
+            fa = ONE + (U7 * ss - V7) * xm1
+            fa = ONE + (U6 * ss - V6) * xm1 * fa
+            fa = ONE + (U5 * ss - V5) * xm1 * fa
+            fa = ONE + (U4 * ss - V4) * xm1 * fa
+            fa = ONE + (U3 * ss - V3) * xm1 * fa
+            fb = ONE + (U7 * tt - V7) * xm1
+            fb = ONE + (U6 * tt - V6) * xm1 * fb
+            fb = ONE + (U5 * tt - V5) * xm1 * fb
+            fb = ONE + (U4 * tt - V4) * xm1 * fb
+            fb = ONE + (U3 * tt - V3) * xm1 * fb
+            ca = fa if xm1 < NEAR else ONE
+            cb = fb if xm1 < NEAR else ONE
+        ca = ONE + (U2 * ss - V2) * xm1 * ca
+        ca = ONE + (U1 * ss - V1) * xm1 * ca
+        ca = ONE + (U0 * ss - V0) * xm1 * ca
+        cb = ONE + (U2 * tt - V2) * xm1 * cb
+        cb = ONE + (U1 * tt - V1) * xm1 * cb
+        cb = ONE + (U0 * tt - V0) * xm1 * cb
+        wa, wb = s * ca, t * cb
+        x = wa * _get(AB, o + a) + wb * _get(AB, o + 4 * LANES + a)
+        y = wa * _get(AB, o + LANES + a) + wb * _get(AB, o + 5 * LANES + a)
+        z = wa * _get(AB, o + 2 * LANES + a) + wb * _get(AB, o + 6 * LANES + a)
+        w = wa * _get(AB, o + 3 * LANES + a) + wb * _get(AB, o + 7 * LANES + a)
+        inv = ONE / math.sqrt(x * x + y * y + z * z + w * w)
+        _set(R, r + a, x * inv)
+        _set(R, r + LANES + a, y * inv)
+        _set(R, r + 2 * LANES + a, z * inv)
+        _set(R, r + 3 * LANES + a, w * inv)
+
+
+@_inline
+def _rotations_general(r_stream, r_seg_off, r_wl, r_range, r_cr, r_anim, r_nf, mode, largest_key,
+                       g0, w0, i0, g1, w1, i1, same, a32, oR, row, tmp):
+    """Every animated rotation track, one at a time: for keys in two segments or packed two ways."""
+    nr = r_anim.shape[0]
+    off0, off1 = _get(r_seg_off, g0), _get(r_seg_off, g1)
+    nf0, nf1 = _get(r_nf, g0), _get(r_nf, g1)
+    for a in range(nr):
+        q = 2 * (g0 * nr + a)
+        w = np.int64(_get(r_wl, q))
+        r = _ranges(r_range, r_cr, 6 * (g0 * nr + a), a)
+        b0 = off0 + w0 * 3 * w
+        u0, u1, u2 = _key(r_stream, b0, w, r)
+        L0 = _largest(mode, r_wl, largest_key, q, i0, a, nr)
+        if same:
+            v0, v1, v2 = _key(r_stream, b0 + 3 * w, w, r)
+            L1 = L0 if mode != SMALLEST_THREE else _largest(mode, r_wl, largest_key, q, i1, a, nr)
+        else:
+            p = 2 * (g1 * nr + a)
+            v = np.int64(_get(r_wl, p))
+            v0, v1, v2 = _key(r_stream, off1 + w1 * 3 * v, v, _ranges(r_range, r_cr, 6 * (g1 * nr + a), a))
+            L1 = _largest(mode, r_wl, largest_key, p, i1, a, nr)
+            off1 += 3 * v * nf1
+        off0 += 3 * w * nf0
+        # slerp is the same in any component order: interpolate in key 0's packed order, then
+        # put the components in their slots (no branch on which one was rebuilt)
+        ax, ay, az, aw = _quat(u0, u1, u2)
+        bx, by, bz, bw = _quat(v0, v1, v2)
+        if L1 != L0:                  # key 1 packed another way: bring it into key 0's order
+            _set(tmp, _get(OTHERS, 3 * L1), bx)
+            _set(tmp, _get(OTHERS, 3 * L1 + 1), by)
+            _set(tmp, _get(OTHERS, 3 * L1 + 2), bz)
+            _set(tmp, L1, bw)
+            bx, by, bz, bw = (_get(tmp, _get(OTHERS, 3 * L0)), _get(tmp, _get(OTHERS, 3 * L0 + 1)),
+                              _get(tmp, _get(OTHERS, 3 * L0 + 2)), _get(tmp, L0))
+        x, y, z, w4 = _slerp(ax, ay, az, aw, bx, by, bz, bw, a32)
+        o = row + 4 * _get(r_anim, a)
+        _set(oR, o + _get(OTHERS, 3 * L0), x)
+        _set(oR, o + _get(OTHERS, 3 * L0 + 1), y)
+        _set(oR, o + _get(OTHERS, 3 * L0 + 2), z)
+        _set(oR, o + L0, w4)
+
+
+@_jit
+def sample_packed(times, cursor, kt, fps, every_frame, seg_starts, seg_shift,
+                  t_fixed_j, t_fixed, t_anim, t_stream, t_seg_off, t_wl, t_range, t_cr, t_nf,
+                  r_fixed_j, r_fixed, r_anim, r_stream, r_seg_off, r_wl, r_range, r_cr, r_nf,
+                  mode, largest_key, r_seg_t, r_clip_t,
+                  s_fixed_j, s_fixed, s_anim, s_stream, s_seg_off, s_wl, s_range, s_cr, s_nf,
+                  oT, oR, oS):
+    """Sample N times (clip-local seconds, already wrapped or clamped) into oT, oR, oS: flat views
+    of (N, J, 3), (N, J, 4), (N, J, 3) float32 arrays. ``cursor`` (N,) holds each slot's last key
+    interval and is updated (playing forward finds the next interval without a search)."""
+    N = times.shape[0]
     K = kt.shape[0]
+    G = seg_starts.shape[0] - 1
+    J = oT.shape[0] // max(N, 1) // 3
     last = max(K - 2, 0)
+    nr = r_anim.shape[0]
+    tmp = np.empty(4, np.float32)
+    nb_ = r_clip_t.shape[0] // (6 * LANES)   # blocks of LANES rotation tracks (the last one padded)
+    Q = np.zeros(6 * LANES * nb_, np.int64)
+    AB = np.zeros(9 * LANES * nb_, np.float32)
+    Rb = np.zeros(4 * LANES * nb_, np.float32)
+    for n in range(N):
+        t = times[n]
+        if every_frame:                  # no key dropped: the interval is arithmetic
+            i0 = min(max(np.int64(t * fps), 0), last)
+        else:
+            i0 = _find_key(kt, t, cursor[n], last)
+        cursor[n] = i0
+        i1 = min(i0 + 1, K - 1)
+        k0, k1 = _get(kt, i0), _get(kt, i1)
+        alpha = 1.0 if K > 1 else 0.0     # two keys at one time (a step): the later key
+        if k1 > k0:
+            alpha = min(max((t - k0) / (k1 - k0), 0.0), 1.0)
+        a32 = np.float32(alpha)
+        if seg_shift >= 0:               # segments of 2^shift keys (the last one may be shorter)
+            g0 = min(i0 >> seg_shift, G - 1)
+        else:
+            g0 = _last_at_most(seg_starts, i0, G - 1)
+        g1 = g0 if i1 < _get(seg_starts, g0 + 1) else g0 + 1
+        same = g1 == g0 and i1 == i0 + 1
+        w0, w1 = i0 - _get(seg_starts, g0), i1 - _get(seg_starts, g1)
+        _vectors(t_stream, t_seg_off, t_wl, t_range, t_cr, t_anim, t_nf, g0, w0, g1, w1, same, a32, oT, n * J * 3)
+        _vectors(s_stream, s_seg_off, s_wl, s_range, s_cr, s_anim, s_nf, g0, w0, g1, w1, same, a32, oS, n * J * 3)
+        row = n * J * 4
+        if same and mode != SMALLEST_THREE:
+            # both keys in one segment, packed alike (the usual case): read every track's
+            # quantized components (scalar: a running bit offset), then dequantize, rebuild and
+            # slerp them all in vector loops, and put each in its slots
+            off0 = _get(r_seg_off, g0)
+            nf0 = _get(r_nf, g0)
+            for a in range(nr):
+                w = np.int64(_get(r_seg_t, (g0 * nb_ + (a >> 5)) * 8 * LANES + 6 * LANES + (a & 31)))
+                q0, q1, q2 = _q3(r_stream, off0 + w0 * 3 * w, w)
+                q3, q4, q5 = _q3(r_stream, off0 + (w0 + 1) * 3 * w, w)
+                q = (a >> 5) * 6 * LANES + (a & 31)
+                _set(Q, q, q0)
+                _set(Q, q + LANES, q1)
+                _set(Q, q + 2 * LANES, q2)
+                _set(Q, q + 3 * LANES, q3)
+                _set(Q, q + 4 * LANES, q4)
+                _set(Q, q + 5 * LANES, q5)
+                off0 += 3 * w * nf0
+            far = 0
+            for blk in range(nb_):
+                ps, pc, pq = (g0 * nb_ + blk) * 8 * LANES, blk * 6 * LANES, blk * 9 * LANES
+                f, over = _keys_vec(r_seg_t, ps, r_clip_t, pc, Q, pc, AB, pq, False)
+                if over:
+                    f, over = _keys_vec(r_seg_t, ps, r_clip_t, pc, Q, pc, AB, pq, True)
+                far |= f
+            for blk in range(nb_):
+                _slerp_vec(AB, blk * 9 * LANES, a32, far == 0, Rb, blk * 4 * LANES)
+            for a in range(nr):
+                o = row + 4 * _get(r_anim, a)
+                L = np.int64(_get(r_seg_t, (g0 * nb_ + (a >> 5)) * 8 * LANES + 7 * LANES + (a & 31)))
+                r = (a >> 5) * 4 * LANES + (a & 31)
+                _set(oR, o + _get(OTHERS, 3 * L), _get(Rb, r))
+                _set(oR, o + _get(OTHERS, 3 * L + 1), _get(Rb, r + LANES))
+                _set(oR, o + _get(OTHERS, 3 * L + 2), _get(Rb, r + 2 * LANES))
+                _set(oR, o + L, _get(Rb, r + 3 * LANES))
+        else:
+            _rotations_general(r_stream, r_seg_off, r_wl, r_range, r_cr, r_anim, r_nf, mode, largest_key,
+                               g0, w0, i0, g1, w1, i1, same, a32, oR, row, tmp)
+        _fixed(t_fixed_j, t_fixed, oT, n * J * 3, 3)       # constant and identity tracks
+        _fixed(s_fixed_j, s_fixed, oS, n * J * 3, 3)
+        _fixed(r_fixed_j, r_fixed, oR, row, 4)
+
+
+@_inline
+def _fixed(fixed_j, fixed, out, row, C):
+    for i in range(fixed_j.shape[0]):
+        o = row + C * _get(fixed_j, i)
+        for c in range(C):
+            _set(out, o + c, _get(fixed, C * i + c))
+
+
+@_inline
+def _find_key(kt, t, guess, last):
+    """Index i of the key interval [kt[i], kt[i+1]) holding t (the last one ends at the clip end),
+    starting from a cached guess: that interval, or the next one when playing forward, else a
+    binary search."""
     i = min(max(guess, 0), last)
     if kt[i] <= t and (i == last or t < kt[i + 1]):
         return i
-    if i < last and kt[i + 1] <= t and (i + 1 == last or t < kt[i + 2]):    # playing forward
+    if i < last and kt[i + 1] <= t and (i + 1 == last or t < kt[i + 2]):
         return i + 1
     return _last_at_most(kt, t, last)
 
 
 @_inline
 def _last_at_most(a, x, hi):
-    """Largest i in [0, hi] with a[i] <= x (a increasing; 0 when none): a binary search."""
-    lo = 0
-    while lo < hi:
-        mid = (lo + hi + 1) >> 1
-        if a[mid] <= x:
-            lo = mid
-        else:
-            hi = mid - 1
-    return lo
+    """Largest i in [0, hi] with a[i] <= x (a non-decreasing; 0 when none): a binary search whose
+    steps compile to conditional moves (no branch to mispredict at random times)."""
+    base = 0
+    n = hi + 1
+    while n > 1:
+        half = n >> 1
+        base = base + half if _get(a, base + half) <= x else base
+        n -= half
+    return base
 
 
-@_inline
-def _ranges(seg_range, cmin, cext, g, a):
-    """(lo, ext) of the three components of track a in segment g, flattened to six values."""
-    lo0, e0 = _range(cmin[a, 0], cext[a, 0], np.float64(seg_range[g, a, 0]), np.float64(seg_range[g, a, 3]))
-    lo1, e1 = _range(cmin[a, 1], cext[a, 1], np.float64(seg_range[g, a, 1]), np.float64(seg_range[g, a, 4]))
-    lo2, e2 = _range(cmin[a, 2], cext[a, 2], np.float64(seg_range[g, a, 2]), np.float64(seg_range[g, a, 5]))
-    return lo0, e0, lo1, e1, lo2, e2
-
-
-@_inline
-def _key3(stream, base, w, inv, r):
-    """The three components of one key of a track, ``w`` bits each from bit ``base``."""
-    return (_value(stream, base, w, r[0], r[1], inv), _value(stream, base + w, w, r[2], r[3], inv),
-            _value(stream, base + 2 * w, w, r[4], r[5], inv))
-
-
-@_inline
-def _rebuild(v0, v1, v2, L, out, j):
-    """Quaternion from three stored components and the index L of the rebuilt one, normalized."""
-    ss = v0 * v0 + v1 * v1 + v2 * v2
-    big = math.sqrt(max(0.0, 1.0 - ss))
-    # unit length by construction unless rounding pushed a² + b² + c² past 1 (the slerp renormalizes)
-    inv_n = 1.0 / math.sqrt(ss) if ss > 1.0 else 1.0
-    # the stored components fill the other three slots in order (no branch on L)
-    out[j, OTHERS[L, 0]] = v0 * inv_n
-    out[j, OTHERS[L, 1]] = v1 * inv_n
-    out[j, OTHERS[L, 2]] = v2 * inv_n
-    out[j, L] = big * inv_n
-
-
-@_inline
-def _put(v0, v1, v2, mode, largest_seg, largest_key, g, a, k, na, out, j):
-    """Store one decoded key: a vector as is, a rotation rebuilt at the packing's index."""
-    if mode == VECTOR:
-        out[j, 0], out[j, 1], out[j, 2] = v0, v1, v2
-        return
-    if mode == DROP_W:
-        L = 3
-    elif mode == SEGMENT_LARGEST:
-        L = np.int64(largest_seg[g, a])
-    else:
-        L = np.int64(_read(largest_key, (k * na + a) * 2, 2))
-    _rebuild(v0, v1, v2, L, out, j)
-
-
-@_inline
-def _decode(stream, seg_off, seg_starts, bits, seg_range, cmin, cext, g, k0, k1, same, na, out0, out1, anim,
-            mode, largest_seg, largest_key):
-    """The animated tracks of one kind at key k0 of segment g into out0[anim[a]], and at k1 into out1
-    when ``same`` (k1 in segment g too, the usual case: both keys share the ranges). ``mode`` is
-    VECTOR for translations and scales, else the rotation packing."""
-    nf = seg_starts[g + 1] - seg_starts[g]
-    within = k0 - seg_starts[g]
-    off = seg_off[g]
-    for a in range(na):
-        w = np.int64(bits[g, a])
-        inv = INV_LEVELS[w]
-        base = off + within * 3 * w
-        off += 3 * w * nf
-        r = _ranges(seg_range, cmin, cext, g, a)
-        j = anim[a]
-        v0, v1, v2 = _key3(stream, base, w, inv, r)
-        _put(v0, v1, v2, mode, largest_seg, largest_key, g, a, k0, na, out0, j)
-        if same:
-            v0, v1, v2 = _key3(stream, base + 3 * w, w, inv, r)
-            _put(v0, v1, v2, mode, largest_seg, largest_key, g, a, k1, na, out1, j)
-
-
-@_jit
-def sample_packed(times, cursor, kt, fps, every_frame, seg_starts,
-                  t_fixed, t_anim, t_stream, t_seg_off, t_bits, t_range, t_min, t_ext,
-                  r_fixed, r_anim, r_stream, r_seg_off, r_bits, r_range, r_min, r_ext,
-                  mode, largest_seg, largest_key,
-                  s_fixed, s_anim, s_stream, s_seg_off, s_bits, s_range, s_min, s_ext,
-                  oT, oR, oS):
-    """Sample N times (clip-local seconds, already wrapped or clamped) into oT, oR, oS (N, J, ...).
-    ``cursor`` (N,) holds each slot's last key interval and is updated."""
-    N = times.shape[0]
-    J = t_fixed.shape[0]
-    K = kt.shape[0]
-    T0 = np.empty((J, 3), np.float32)
-    T1 = np.empty((J, 3), np.float32)
-    R0 = np.empty((J, 4), np.float32)
-    R1 = np.empty((J, 4), np.float32)
-    S0 = np.empty((J, 3), np.float32)
-    S1 = np.empty((J, 3), np.float32)
-    for j in range(J):             # constant and identity tracks once; animated ones overwritten
-        for c in range(3):
-            T0[j, c] = T1[j, c] = t_fixed[j, c]
-            S0[j, c] = S1[j, c] = s_fixed[j, c]
-        for c in range(4):
-            R0[j, c] = R1[j, c] = r_fixed[j, c]
-    for n in range(N):
-        t = times[n]
-        if every_frame:                  # no key dropped: the interval is arithmetic
-            i0 = min(max(np.int64(t * fps), 0), max(K - 2, 0))
-        else:
-            i0 = _find_key(kt, t, cursor[n])
-        cursor[n] = i0
-        i1 = min(i0 + 1, K - 1)
-        span = kt[i1] - kt[i0]
-        alpha = 1.0 if K > 1 else 0.0     # two keys at one time (a step at the clip end): the later
-        if span > 0:
-            alpha = min(max((t - kt[i0]) / span, 0.0), 1.0)
-        a32 = np.float32(alpha)
-        g0 = _last_at_most(seg_starts, i0, seg_starts.shape[0] - 2)
-        g1 = g0 if i1 < seg_starts[g0 + 1] else g0 + 1
-        same = g1 == g0 and i1 == i0 + 1
-        nt, ns, nr = t_anim.shape[0], s_anim.shape[0], r_anim.shape[0]
-        _decode(t_stream, t_seg_off, seg_starts, t_bits, t_range, t_min, t_ext, g0, i0, i1, same, nt, T0, T1, t_anim,
-                VECTOR, largest_seg, largest_key)
-        _decode(s_stream, s_seg_off, seg_starts, s_bits, s_range, s_min, s_ext, g0, i0, i1, same, ns, S0, S1, s_anim,
-                VECTOR, largest_seg, largest_key)
-        _decode(r_stream, r_seg_off, seg_starts, r_bits, r_range, r_min, r_ext, g0, i0, i1, same, nr, R0, R1, r_anim,
-                mode, largest_seg, largest_key)
-        if not same:      # k1 starts the next segment
-            _decode(t_stream, t_seg_off, seg_starts, t_bits, t_range, t_min, t_ext, g1, i1, i1, False, nt, T1, T1,
-                    t_anim, VECTOR, largest_seg, largest_key)
-            _decode(s_stream, s_seg_off, seg_starts, s_bits, s_range, s_min, s_ext, g1, i1, i1, False, ns, S1, S1,
-                    s_anim, VECTOR, largest_seg, largest_key)
-            _decode(r_stream, r_seg_off, seg_starts, r_bits, r_range, r_min, r_ext, g1, i1, i1, False, nr, R1, R1,
-                    r_anim, mode, largest_seg, largest_key)
-        for j in range(J):
-            for c in range(3):
-                t0 = T0[j, c]
-                oT[n, j, c] = t0 + (T1[j, c] - t0) * a32
-                s0 = S0[j, c]
-                oS[n, j, c] = s0 + (S1[j, c] - s0) * a32
-            oR[n, j, 0], oR[n, j, 1], oR[n, j, 2], oR[n, j, 3] = _slerp(
-                R0[j, 0], R0[j, 1], R0[j, 2], R0[j, 3], R1[j, 0], R1[j, 1], R1[j, 2], R1[j, 3], a32)
+def _padded(raw, nbytes=0):
+    """A uint8 copy of ``raw`` with PAD zero bytes after it (and at least ``nbytes`` before them)."""
+    raw = np.asarray(raw, np.uint8).ravel()
+    out = np.zeros(max(len(raw), nbytes) + PAD, np.uint8)
+    out[:len(raw)] = raw
+    return out
 
 
 class PackedTables:
@@ -225,39 +490,58 @@ class PackedTables:
         self.seg_starts = np.asarray(d["seg_starts"], np.int64)
         G = len(self.seg_starts) - 1
         nf = np.diff(self.seg_starts)
+        S = int(nf[0]) if G else 1
+        regular = S > 0 and S & (S - 1) == 0 and np.array_equal(self.seg_starts[:-1], np.arange(G) * S)
+        self.seg_shift = S.bit_length() - 1 if regular else -1
         identity = {"t": (0, 0, 0), "r": (0, 0, 0, 1), "s": (1, 1, 1)}
+        packing = clip.meta.get("packing", "drop_w")
+        self.mode = {"drop_w": DROP_W, "smallest_three": SMALLEST_THREE, "segment_largest": SEGMENT_LARGEST}[packing]
+        raw_largest = np.asarray(d.get("r_largest", np.zeros(0, np.uint8)), np.uint8)
         self.kinds = {}
         for kind in ("t", "r", "s"):
             state = np.asarray(d[f"{kind}_const_mask"])
             C = 4 if kind == "r" else 3
-            fixed = np.zeros((J, C))
-            fixed[state == 1] = np.asarray(d[f"{kind}_const"], np.float64)
+            fixed = np.zeros((J, C), np.float32)
+            fixed[state == 1] = np.asarray(d[f"{kind}_const"], np.float32)
             fixed[state == 2] = identity[kind]
+            fixed_j = np.nonzero(state != 0)[0].astype(np.int64)
             anim = np.nonzero(state == 0)[0].astype(np.int64)
-            bits = clip.bits(kind).astype(np.uint8)                       # (G, Ja)
-            seg_bits = (bits.astype(np.int64) * 3 * nf[:, None]).sum(1)
+            na = len(anim)
+            wl = np.zeros((G, na, 2), np.uint8)          # bits per component, rebuilt component
+            wl[..., 0] = clip.bits(kind)
+            if kind == "r" and self.mode == SEGMENT_LARGEST:
+                wl[..., 1] = unpack_bits(raw_largest, 2, G * na).reshape(G, na)
+            elif kind == "r":
+                wl[..., 1] = 3             # drop_w: always w (smallest_three: per key, not read from here)
+            seg_bits = (wl[..., 0].astype(np.int64) * 3 * nf[:, None]).sum(1)
             seg_off = np.concatenate([[0], np.cumsum(seg_bits)]).astype(np.int64)
-            raw = np.asarray(d[f"{kind}_stream"], np.uint8)
-            stream = np.zeros(((len(raw) + 3) // 4 + 1) * 4, np.uint8)       # whole words + a zero word
-            stream[:len(raw)] = raw
-            stream = stream.view("<u4")
-            self.kinds[kind] = (fixed, anim, stream, seg_off, bits,
-                                np.ascontiguousarray(d[f"{kind}_seg_range"], np.uint8),
-                                np.ascontiguousarray(d[f"{kind}_clip_min"], np.float64),
-                                np.ascontiguousarray(d[f"{kind}_clip_ext"], np.float64))
-        packing = clip.meta.get("packing", "drop_w")
-        na = len(self.kinds["r"][1])
-        raw = np.asarray(d.get("r_largest", np.zeros(0, np.uint8)), np.uint8)
-        self.mode = {"drop_w": DROP_W, "smallest_three": SMALLEST_THREE, "segment_largest": SEGMENT_LARGEST}[packing]
-        self.largest_seg = (unpack_bits(raw, 2, G * na).reshape(G, na).astype(np.uint8)
-                            if self.mode == SEGMENT_LARGEST else np.zeros((1, 1), np.uint8))
-        words = np.zeros(((len(raw) + 3) // 4 + 1) * 4, np.uint8)
-        if self.mode == SMALLEST_THREE:
-            words[:len(raw)] = raw
-        self.largest_key = words.view("<u4")
+            cr = np.concatenate([np.asarray(d[f"{kind}_clip_min"], np.float64).reshape(na, 3),
+                                 np.asarray(d[f"{kind}_clip_ext"], np.float64).reshape(na, 3)], 1)
+            self.kinds[kind] = (fixed_j, np.ascontiguousarray(fixed[fixed_j]).ravel(), anim,
+                                _padded(d[f"{kind}_stream"]), seg_off, wl.ravel(),
+                                np.ascontiguousarray(d[f"{kind}_seg_range"], np.uint8).ravel(), cr.ravel(), nf)
+        self.largest_key = _padded(raw_largest if self.mode == SMALLEST_THREE else np.zeros(0, np.uint8))
+        # rotations, per segment and block of LANES tracks (the last block padded), as rows: the
+        # 8-bit min and extent of the three components, the bit width, the rebuilt component
+        # (G, blocks, 8, LANES); and the clip ranges (blocks, 6, LANES): what the vector loops read
+        _, _, anim, _, _, wl, rng_, cr, _ = self.kinds["r"]
+        na = len(anim)
+        nb_ = max((na + LANES - 1) // LANES, 1)
+        seg_t = np.zeros((G, 8, nb_ * LANES), np.uint8)
+        seg_t[:, :6, :na] = rng_.reshape(G, na, 6).transpose(0, 2, 1)
+        seg_t[:, 6:, :na] = wl.reshape(G, na, 2).transpose(0, 2, 1)
+        clip_t = np.zeros((6, nb_ * LANES))
+        clip_t[:, :na] = cr.reshape(na, 6).T
+        self.r_seg_t = np.ascontiguousarray(seg_t.reshape(G, 8, nb_, LANES).transpose(0, 2, 1, 3)).ravel()
+        self.r_clip_t = np.ascontiguousarray(clip_t.reshape(6, nb_, LANES).transpose(1, 0, 2)).ravel()
+
+    def nbytes(self) -> int:
+        """Bytes held by these tables (the sampler's in-memory state beside the clip's arrays)."""
+        arrays = [self.kt, self.seg_starts, self.largest_key, self.r_seg_t, self.r_clip_t] + [a for k in self.kinds.values() for a in k]
+        return int(sum(a.nbytes for a in arrays))
 
     def sample(self, times, cursor, out):
         t, r, s = self.kinds["t"], self.kinds["r"], self.kinds["s"]
-        sample_packed(times, cursor, self.kt, self.fps, self.every_frame, self.seg_starts, *t, *r, self.mode, self.largest_seg,
-                      self.largest_key, *s, *out)
+        sample_packed(times, cursor, self.kt, self.fps, self.every_frame, self.seg_starts, self.seg_shift,
+                      *t, *r, self.mode, self.largest_key, self.r_seg_t, self.r_clip_t, *s, *(x.reshape(-1) for x in out))
         return out
