@@ -427,10 +427,12 @@ class CompressedClip:
         if 8 * len(d.get("r_largest", ())) < 2 * want:
             raise CompressionError(f"compressed clip {self.name!r}: rotation component indices are truncated")
 
-    def sample(self, times, loop=True, cursor=None):
+    def sample(self, times, loop=True, cursor=None, out=None):
         """Sample straight from the packed streams: key search from a cached cursor, two keys
         decoded per track, lerp T/S and slerp R (see ``_sampler``). ``cursor`` (N,) int64 may
-        carry each sample slot's key position between calls; by default the clip keeps one."""
+        carry each sample slot's key position between calls; by default the clip keeps one.
+        ``out``: a Pose of C-contiguous float32 arrays (N, J, 3), (N, J, 4), (N, J, 3) to fill
+        (no allocation per call); returns it, or a new Pose."""
         from ..runtime import Pose
         from ._sampler import PackedTables
         t = np.ascontiguousarray(wrap_time(np.atleast_1d(np.asarray(times, np.float64)), self.duration, loop))
@@ -443,7 +445,15 @@ class CompressedClip:
             if self._cursor is None or len(self._cursor) != N:
                 self._cursor = np.zeros(N, np.int64)
             cursor = self._cursor
-        out = Pose(np.empty((N, J, 3), np.float32), np.empty((N, J, 4), np.float32), np.empty((N, J, 3), np.float32))
+        elif not (isinstance(cursor, np.ndarray) and cursor.dtype == np.int64 and cursor.shape == (N,)
+                  and cursor.flags.c_contiguous and cursor.flags.writeable):
+            raise CompressionError(f"compressed clip {self.name!r}: cursor must be a writeable int64 array of {N}")
+        if out is None:
+            out = Pose(np.empty((N, J, 3), np.float32), np.empty((N, J, 4), np.float32), np.empty((N, J, 3), np.float32))
+        elif not all(isinstance(a, np.ndarray) and a.dtype == np.float32 and a.shape == (N, J, k) and a.flags.c_contiguous
+                     and a.flags.writeable for a, k in zip(out, (3, 4, 3))):
+            raise CompressionError(f"compressed clip {self.name!r}: out must hold writeable C-contiguous float32 "
+                                   f"arrays ({N}, {J}, 3 / 4 / 3)")
         return self._tables.sample(t, cursor, out)
 
     def sample_decoded(self, times, loop=True):

@@ -24,9 +24,12 @@ def _vec4(a, fill=0.0):
 
 
 class GpuPipeline:
-    def __init__(self, skeleton, clips, mesh=None, skin=None, ctx=None, morphs=None, morph_defaults=None):
+    def __init__(self, skeleton, clips, mesh=None, skin=None, ctx=None, morphs=None, morph_defaults=None,
+                 packed=True):
         """``morphs``: the mesh's :class:`~skelanim.runtime.morph.MorphLayout` (applied before skinning);
-        ``morph_defaults`` (W,): weights of clips that animate none (ignored when ``clips`` is a bank)."""
+        ``morph_defaults`` (W,): weights of clips that animate none (ignored when ``clips`` is a bank).
+        ``packed``: compressed clips (CLPZ) are uploaded as their bit streams and sampled from them
+        in the shader (``shaders/packed.glsl``); False: decoded to dense frames like the others."""
         self.ctx = ctx or create_context()
         self.skeleton = skeleton
         self.bank = clips if isinstance(clips, ClipBank) else ClipBank(clips, skeleton, morph_defaults=morph_defaults)
@@ -34,9 +37,20 @@ class GpuPipeline:
         c = self.ctx
         self.programs = {name.split(".")[0]: c.compute_shader(shader_source(name)) for name in _PROGRAMS}
         b = self.bank
+        from .packed import packed_buffer
+        # which clips the shader samples from their packed streams; the others' frames go to the
+        # dense T / R / S buffers (rows shifted past the packed clips' frames)
+        self.packed = np.array([bool(packed) and s is not d for s, d in zip(b.sources, b.clips)], bool)
+        dense = [i for i in range(len(b)) if not self.packed[i]]
+        first = np.zeros(len(b), np.int64)
+        first[dense] = np.concatenate([[0], np.cumsum(b.frames[dense])[:-1]]) if dense else []
+        rows = np.concatenate([np.arange(b.offsets[i], b.offsets[i] + b.frames[i]) for i in dense]) if dense \
+            else np.zeros(0, np.int64)
+        T, R, S = b.translations[rows], b.rotations[rows], b.scales[rows]
+        pk = packed_buffer([s if self.packed[i] else None for i, s in enumerate(b.sources)], first - b.offsets)
         self.buf = {
-            0: c.buffer(_vec4(b.translations).tobytes()), 1: c.buffer(np.ascontiguousarray(b.rotations).tobytes()),
-            2: c.buffer(_vec4(b.scales, 1.0).tobytes()),
+            0: c.buffer(_vec4(T).tobytes() or bytes(16)), 1: c.buffer(np.ascontiguousarray(R).tobytes() or bytes(16)),
+            2: c.buffer(_vec4(S, 1.0).tobytes() or bytes(16)), 31: c.buffer(pk.tobytes()),
             3: c.buffer(np.stack([b.offsets, b.frames, np.where(b.uniform, b.fps, -1.0), b.durations],
                                  1).astype(np.float32).tobytes()),
             24: c.buffer(b.key_times.astype(np.float32).tobytes()),   # key search of non-uniform clips
@@ -65,6 +79,11 @@ class GpuPipeline:
             self.skin_dq = int(skin.method != "linear")          # Skin.method: DQ share per vertex
             self.buf[30] = c.buffer(np.ascontiguousarray(skin.dq_blend(), np.float32).tobytes())
         self.N = 0
+
+    def clip_nbytes(self) -> int:
+        """Bytes of the GPU buffers holding the clips' poses: the dense frames plus the packed streams
+        and their tables (morph weights and key times apart)."""
+        return sum(self.buf[k].size for k in (0, 1, 2, 31))
 
     def _ensure(self, n):
         if n == self.N:

@@ -16,15 +16,17 @@ from .time_controller import LoopMode
 class Crowd(LayerStack):
     def __init__(self, skeleton, clips, n: int, clip=0, time=0.0, speed=1.0, loop=LoopMode.REPEAT, backend="cpu",
                  threshold=0.1, morph_defaults=None, root_motion="keep", root=None, up="Y", motions=None,
-                 root_axes=None, root_yaw=True):
+                 root_axes=None, root_yaw=True, streams=False):
         """``backend="gpu"`` evaluates every frame with the compute-shader pipeline (and reads it back);
         it knows base clips and one cross-fade per character (no user layers). ``morph_defaults``
         (W,): the meshes' default morph weights, for clips that animate none. ``root_motion``: keep
         (clips as authored), extract (in place), apply (in place, each character's world transform
-        integrates the root motion; see :mod:`skelanim.runtime.root_motion`)."""
+        integrates the root motion; see :mod:`skelanim.runtime.root_motion`). ``streams=True``: the CPU
+        backend samples compressed clips from their packed streams (a key cursor per layer slot)
+        instead of the bank's decoded frames; the GPU backend always samples them from their streams."""
         super().__init__(skeleton, clips, n, clip=clip, time=time, speed=speed, loop=loop, threshold=threshold,
                          morph_defaults=morph_defaults, root_motion=root_motion, root=root, up=up, motions=motions,
-                         root_axes=root_axes, root_yaw=root_yaw)
+                         root_axes=root_axes, root_yaw=root_yaw, streams=streams)
         if backend not in ("cpu", "gpu"):
             raise DataError(f"unknown backend {backend!r} (cpu, gpu)")
         self.backend = backend

@@ -2,10 +2,11 @@
 // One invocation per (character, joint). Blending characters fill clip A's and clip B's locals,
 // the others the local buffer directly.
 layout(local_size_x = 64) in;
-layout(std430, binding = 0) readonly buffer TransSSBO { vec4 trans[]; };   // all frames of all clips
+layout(std430, binding = 0) readonly buffer TransSSBO { vec4 trans[]; };   // all frames of the dense clips
 layout(std430, binding = 1) readonly buffer RotSSBO { vec4 rot[]; };
 layout(std430, binding = 2) readonly buffer ScaleSSBO { vec4 scl[]; };
 // #include keys.glsl
+// #include packed.glsl
 layout(std430, binding = 4) readonly buffer StateF { vec4 state_f[]; };   // (time A, time B, factor, -)
 layout(std430, binding = 5) readonly buffer StateI { ivec4 state_i[]; };  // (clip A, clip B, blending, -)
 layout(std430, binding = 6) writeonly buffer LocalSSBO { Pose local_pose[]; };
@@ -15,10 +16,11 @@ uniform int num_joints;
 uniform int num_chars;
 
 Pose sample_clip(int clip, float t, int j) {
+    if (pk_is_packed(clip)) return sample_packed(clip, t, clips[clip].w, j);   // compressed: its streams
     int f0, f1;
     float a;
     clip_coords(clip, t, f0, f1, a);
-    int k0 = f0 * num_joints + j, k1 = f1 * num_joints + j;
+    int k0 = pk_dense_row(clip, f0) * num_joints + j, k1 = pk_dense_row(clip, f1) * num_joints + j;
     Pose p;
     p.t = mix(trans[k0], trans[k1], a);
     p.s = mix(scl[k0], scl[k1], a);
