@@ -133,7 +133,8 @@ def transform_asset(asset, scale: float = 1.0, rotation=None):
         meshes.append(Mesh(m.name, tr(m.positions), m.triangles, np.asarray(m.normals, np.float64) @ Q.T, m.uvs,
                            m.group, None if m.morph_targets is None else tr(m.morph_targets),
                            None if m.morph_normals is None else np.asarray(m.morph_normals, np.float64) @ Q.T,
-                           m.morph_names, None if m.morph_targets is None else m.morph_defaults))
+                           m.morph_names, None if m.morph_targets is None else m.morph_defaults,
+                           color=m.color, vertex_colors=m.vertex_colors, texture=m.texture))
     meta = dict(asset.meta)
     for k in ("length_scale",):
         if isinstance(meta.get(k), (int, float)):

@@ -3,8 +3,10 @@
 Layout: one node per joint (local rest TRS, parent-first hierarchy), one skin listing every joint
 in skeleton order with the skeleton's inverse bind matrices, and one node per mesh at the scene
 root (identity transform; a skinned mesh node's transform is ignored by glTF skinning anyway) with
-POSITION, NORMAL, TEXCOORD_0, JOINTS_0 / WEIGHTS_0 and morph targets (POSITION / NORMAL deltas,
-default ``weights``, ``extras.targetNames``). The file is in the asset's own units: convert first
+POSITION, NORMAL, TEXCOORD_0, COLOR_0 (vertex colours), JOINTS_0 / WEIGHTS_0 and morph targets
+(POSITION / NORMAL deltas, default ``weights``, ``extras.targetNames``), and its material where the
+asset has one: ``baseColorFactor`` (Mesh.color, written as linear values) and ``baseColorTexture``
+(Mesh.texture, an embedded PNG sampled at TEXCOORD_0). The file is in the asset's own units: convert first
 (:func:`skelanim.units.normalize_asset`) for metres, +Y up as glTF expects.
 
 Every clip becomes one animation (compressed clips through ``to_dense``), keyed at the clip's own
@@ -25,6 +27,7 @@ expressed in glTF: such joints are written as normal joints with a warning.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import struct
 import warnings
@@ -141,6 +144,70 @@ def _emit_inverse_scale(b, samplers, channels, node, times32, sp):
     channels.append({"sampler": len(samplers) - 1, "target": {"node": int(node), "path": "scale"}})
 
 
+def _linear(display):
+    """Display (sRGB-like) colours (..., 4) as glTF's linear values: RGB ** 2.2 (the inverse of the
+    importer's ** (1 / 2.2)), alpha unchanged."""
+    c = np.clip(np.asarray(display, np.float64), 0, 1)
+    out = c.copy()
+    out[..., :3] = c[..., :3] ** 2.2
+    return out.astype(np.float32)
+
+
+def _png_bytes(img):
+    import io
+    from PIL import Image
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(img, np.uint8), "RGBA").save(buf, format="PNG")
+    return buf.getvalue()
+
+
+class _Materials:
+    """One glTF material per distinct (colour, texture) of the meshes (glTF 2.0 §3.9.2):
+    ``baseColorFactor`` = Mesh.color in linear values, ``baseColorTexture`` = Mesh.texture as an
+    embedded PNG (TEXCOORD_0 = Mesh.uvs), metallic 0 and roughness 1 (skelanim's materials are
+    diffuse colours). A mesh with neither gets no material."""
+
+    def __init__(self, b):
+        self.b, self.materials, self.images, self.keys, self.tex_keys = b, [], [], {}, {}
+
+    def _texture(self, img):
+        key = (img.shape, hashlib.sha256(img.tobytes()).digest())
+        if key not in self.tex_keys:
+            view = len(self.b.views)
+            data = _png_bytes(img)
+            while len(self.b.blob) % 4:
+                self.b.blob.append(0)
+            self.b.views.append({"buffer": 0, "byteOffset": len(self.b.blob), "byteLength": len(data)})
+            self.b.blob += data
+            self.images.append({"bufferView": view, "mimeType": "image/png"})
+            self.tex_keys[key] = len(self.images) - 1
+        return self.tex_keys[key]
+
+    def add(self, m, has_uv):
+        tex = m.texture if (m.texture is not None and has_uv) else None
+        if m.color is None and tex is None:
+            return None
+        pbr = {"metallicFactor": 0.0, "roughnessFactor": 1.0}
+        if m.color is not None:
+            pbr["baseColorFactor"] = [float(x) for x in _linear(m.color)]
+        t = self._texture(tex) if tex is not None else None
+        if t is not None:
+            pbr["baseColorTexture"] = {"index": t}
+        key = (tuple(pbr.get("baseColorFactor", ())), t)
+        if key not in self.keys:
+            self.materials.append({"name": m.name, "pbrMetallicRoughness": pbr})
+            self.keys[key] = len(self.materials) - 1
+        return self.keys[key]
+
+    def write(self, doc):
+        if self.materials:
+            doc["materials"] = self.materials
+        if self.images:
+            doc["images"] = self.images
+            doc["samplers"] = [{"magFilter": 9729, "minFilter": 9987, "wrapS": 10497, "wrapT": 10497}]
+            doc["textures"] = [{"sampler": 0, "source": i} for i in range(len(self.images))]
+
+
 def gltf_document(asset, *, generator="skelanim"):
     """(json dict, binary blob) of ``asset`` as glTF 2.0 (see the module docstring)."""
     from .. import __version__
@@ -199,12 +266,15 @@ def gltf_document(asset, *, generator="skelanim"):
         skin["skeleton"] = roots[0]
     skins = {s.mesh: s for s in asset.skins}
     meshes, mesh_nodes = [], []
+    materials = _Materials(b)
     joint_type = _UBYTE if J <= 256 else _USHORT
     for m in asset.meshes:
         attrs = {"POSITION": b.add(m.positions.astype(np.float32), _FLOAT, 3, _ARRAY, minmax=True),
                  "NORMAL": b.add(_unit(m.normals, np.array([0, 0, 1.0])), _FLOAT, 3, _ARRAY)}
         if m.uvs is not None and len(m.uvs) == m.num_vertices:
             attrs["TEXCOORD_0"] = b.add(m.uvs.astype(np.float32), _FLOAT, 2, _ARRAY)
+        if m.vertex_colors is not None:
+            attrs["COLOR_0"] = b.add(_linear(m.vertex_colors), _FLOAT, 4, _ARRAY)
         sw = skins.get(m.name)
         if sw is not None:
             w = np.asarray(sw.weights, np.float64)
@@ -214,6 +284,9 @@ def gltf_document(asset, *, generator="skelanim"):
             attrs["JOINTS_0"] = b.add(jj.astype(np.uint8 if joint_type == _UBYTE else np.uint16), joint_type, 4, _ARRAY)
             attrs["WEIGHTS_0"] = b.add(w.astype(np.float32), _FLOAT, 4, _ARRAY)
         prim = {"attributes": attrs, "mode": 4}
+        mat = materials.add(m, "TEXCOORD_0" in attrs)
+        if mat is not None:
+            prim["material"] = mat
         if len(m.triangles):
             prim["indices"] = b.add(m.triangles.astype(np.uint32).reshape(-1), _UINT, 1, _ELEMENTS)
         mesh = {"name": m.name, "primitives": [prim]}
@@ -282,6 +355,7 @@ def gltf_document(asset, *, generator="skelanim"):
            "scene": 0, "scenes": [{"nodes": roots + mesh_nodes}], "nodes": nodes, "skins": [skin]}
     if meshes:
         doc["meshes"] = meshes
+    materials.write(doc)
     if animations:
         doc["animations"] = animations
     while len(b.blob) % 4:

@@ -326,24 +326,102 @@ def resample(ev, cand, tol):
 
 
 # ---------------------------------------------------------------------------------------- import
-def _diffuse(mt):
-    """Diffuse colour x factor of an FBX material (RGBA), or None when the file sets neither."""
+def _diffuse(mt, textured=False):
+    """Display colour of an FBX material (RGBA): diffuse colour x diffuse factor (a diffuse texture
+    replaces the colour, so only the factor remains), else ufbx's PBR base colour x base factor
+    (Maya standardSurface, Blender principled); None when the file sets none of them."""
     f = keep(mt.fbx)
     dc, df = keep(f.diffuse_color), keep(f.diffuse_factor)
-    if not dc.has_value and not df.has_value:
-        return None
-    v = keep(dc.value_vec4)
-    c = [float(v.x), float(v.y), float(v.z)] if dc.has_value else [1.0, 1.0, 1.0]
-    k = float(keep(df.value_vec4).x) if df.has_value else 1.0
+    if dc.has_value or df.has_value:
+        v = keep(dc.value_vec4)
+        c = [float(v.x), float(v.y), float(v.z)] if dc.has_value and not textured else [1.0, 1.0, 1.0]
+        k = float(keep(df.value_vec4).x) if df.has_value else 1.0
+    else:
+        pb = keep(mt.pbr)
+        bc, bf = keep(pb.base_color), keep(pb.base_factor)
+        if not bc.has_value:
+            return None
+        v = keep(bc.value_vec4)
+        c = [float(v.x), float(v.y), float(v.z)] if not textured else [1.0, 1.0, 1.0]
+        k = float(keep(bf.value_vec4).x) if bf.has_value else 1.0
     return [min(max(x * k, 0.0), 1.0) for x in c] + [1.0]
 
 
-def mesh_material(m, V, vidx, arrays, k):
+def material_texture(mt):
+    """The file texture on a material's diffuse colour (else its PBR base colour), or None. Layered
+    and shader textures give their first file texture."""
+    tex = keep(keep(keep(mt.fbx).diffuse_color).texture)
+    if tex is None:
+        tex = keep(keep(keep(mt.pbr).base_color).texture)
+    if tex is not None and int(tex.type) != 0:
+        files = keep(list(tex.file_textures))
+        tex = keep(files[0]) if files else None
+    return tex
+
+
+def mesh_uvs(m, tex):
+    """Per polygon-vertex UVs (N, 2) float64 of the UV set ``tex`` names (else set 0), V flipped to
+    point down (FBX stores V up, origin at the image's bottom-left; skelanim and glTF: top-left);
+    None when the mesh has none."""
+    vu = None
+    want = tex.uv_set if tex is not None else ""
+    for us in keep(list(m.uv_sets)):
+        keep(us)
+        if want and us.name == want:
+            vu = keep(us.vertex_uv)
+    if vu is None:
+        vu = keep(m.vertex_uv)
+    if not vu.exists:
+        return None
+    vals = np.array([[c.x, c.y] for c in keep(list(vu.values))], np.float64).reshape(-1, 2)
+    ind = np.array(keep(list(vu.indices)), np.int64)
+    if not len(vals) or ind.max(initial=0) >= len(vals) or ind.min(initial=0) < 0:
+        return None
+    uv = vals[ind]
+    uv[:, 1] = 1.0 - uv[:, 1]
+    return uv
+
+
+def split_vertices(vidx, uv, V):
+    """Vertices for per-corner UVs: one per distinct (control point, UV) pair.
+
+    ``vidx`` (N,) the control point of each polygon corner, ``uv`` (N, 2) its UV. The first pair
+    met for a control point keeps the control point's index, so vertices 0 .. V-1 are the control
+    points in their own order; every further pair (a UV seam) is a new vertex V, V+1, ... in the
+    order its first corner comes. Returns (src (V',) the control point each vertex copies,
+    corner (N,) the vertex of each corner, uvs (V', 2); control points no corner uses get UV 0)."""
+    if not len(vidx):
+        return np.arange(V), vidx.copy(), np.zeros((V, 2))
+    key = np.column_stack([vidx, np.ascontiguousarray(uv).view(np.int64).reshape(-1, 2)])
+    pairs, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    inv = inv.ravel()
+    order = np.argsort(first, kind="stable")          # pairs in the order their first corner comes
+    cp = pairs[order, 0]
+    _, lead = np.unique(cp, return_index=True)        # the first pair of each control point
+    primary = np.zeros(len(order), bool)
+    primary[lead] = True
+    vid = np.empty(len(order), np.int64)
+    vid[primary] = cp[primary]
+    vid[~primary] = V + np.arange(int((~primary).sum()))
+    pair_vertex = np.empty(len(pairs), np.int64)
+    pair_vertex[order] = vid
+    corner = pair_vertex[inv]
+    src = np.concatenate([np.arange(V), cp[~primary]])
+    uvs = np.zeros((len(src), 2))
+    uvs[corner] = uv
+    return src, corner, uvs
+
+
+def mesh_material(m, V, vidx, corner, src, arrays, k):
     """Display colours of a mesh: one material's diffuse colour (returned), several materials' colours
     per vertex (from the faces using it), and colour set 0 as vertex colours (corners averaged per
-    control point). Vertex colours go to ``arrays[f"mesh{k}_vcol"]`` (V, 4)."""
+    control point). ``corner`` (N,) is the vertex of each polygon corner, ``src`` (V',) the control
+    point of each vertex (the identity unless UV seams split vertices). Vertex colours go to
+    ``arrays[f"mesh{k}_vcol"]`` (V', 4). Returns (colour or None, the texture element or None)."""
     mats = keep(list(m.materials))
-    cols = [_diffuse(mt) for mt in mats]
+    texs = [material_texture(mt) for mt in mats]
+    tex = next((t for t in texs if t is not None), None)
+    cols = [_diffuse(mt, t is not None) for mt, t in zip(mats, texs)]
     vcol = None
     sets = keep(list(m.color_sets))
     if sets:
@@ -354,22 +432,51 @@ def mesh_material(m, V, vidx, arrays, k):
             acc = np.zeros((V, 4))
             np.add.at(acc, vidx, vals[ind])
             n = np.bincount(vidx, minlength=V)[:, None]
-            vcol = np.where(n > 0, acc / np.maximum(n, 1), 1.0)
+            vcol = np.where(n > 0, acc / np.maximum(n, 1), 1.0)[src]
     if len(mats) > 1 and all(c is not None for c in cols):
         fm = np.array(keep(list(m.face_material)), np.int64) if m.face_material is not None else np.zeros(0, np.int64)
         faces = keep(m.faces)
         if len(fm) == len(faces):
-            per = np.ones((V, 4))
+            per = np.ones((len(src), 4))
             table = np.array(cols, np.float64)
             for fi, face in enumerate(faces):          # offline import, not a hot path
                 b, n = face.index_begin, face.num_indices
                 if 0 <= fm[fi] < len(table):
-                    per[vidx[b:b + n]] = table[fm[fi]]
+                    per[corner[b:b + n]] = table[fm[fi]]
             vcol = per if vcol is None else vcol * per
             cols = [None]
     if vcol is not None:
         arrays[f"mesh{k}_vcol"] = np.clip(vcol, 0, 1)
-    return cols[0] if len(cols) == 1 else None
+    return (cols[0] if len(cols) == 1 else None), tex
+
+
+def fan_corners(m):
+    """(T, 3) polygon-corner indices of the mesh's triangles: each face fanned from its first corner."""
+    out = []
+    for face in keep(m.faces):
+        b, n = face.index_begin, face.num_indices
+        for k in range(1, n - 1):
+            out.append((b, b + k, b + k + 1))
+    return np.array(out, np.int64).reshape(-1, 3)
+
+
+def texture_entry(tex, table, arrays):
+    """Index of ``tex`` in the import's texture table (added once): its file names and, when the
+    FBX embeds the image, its bytes in ``arrays[f"tex{i}"]``."""
+    if tex.element_id in table["ids"]:
+        return table["ids"][tex.element_id]
+    i = len(table["list"])
+    table["ids"][tex.element_id] = i
+    content = bytes(tex.content or b"")
+    if not content:
+        video = keep(tex.video)
+        if video is not None:
+            content = bytes(video.content or b"")
+    if content:
+        arrays[f"tex{i}"] = np.frombuffer(content, np.uint8)
+    table["list"].append({"name": tex.name, "relative": tex.relative_filename, "filename": tex.filename,
+                          "absolute": tex.absolute_filename, "embedded": bool(content)})
+    return i
 
 
 def do_import(path, out, tol):
@@ -408,16 +515,13 @@ def do_import(path, out, tol):
 
     # ------------------------------------------------------------------ meshes
     meshes_info, channel_keys, max_infl = [], [], 0
+    textures = {"ids": {}, "list": []}
     chan_index = {keep(c).element_id: k for k, c in enumerate(keep(list(scene.blend_channels)))}
     for mi, m, ni, sd in si.meshes:
         V = int(m.num_vertices)
         verts = np.array([v3(v) for v in keep(m.vertices)], np.float64).reshape(-1, 3)
         vidx = np.array(keep(m.vertex_indices), np.int64)
-        tris = []
-        for face in keep(m.faces):
-            b, n = face.index_begin, face.num_indices
-            for k in range(1, n - 1):
-                tris.append((vidx[b], vidx[b + k], vidx[b + k + 1]))
+        ctri = fan_corners(m)
         node = nodes[ni]
         # rigid binding to the mesh's node: model = inverse(ibm) · geometry_to_node · v
         rigid = None
@@ -462,12 +566,23 @@ def do_import(path, out, tol):
                 dqw[:] = 1.0
         P = np.einsum("vij,vj->vi", A[:, :3, :3], verts) + A[:, :3, 3]
         k = len(meshes_info)
+        # a textured mesh gets one vertex per (control point, UV) pair: split at UV seams, every
+        # per-vertex array copied from the control point, normals those of the unsplit mesh
+        src, corner = np.arange(V), vidx
+        mats = keep(list(m.materials))
+        tex = next((t for t in (material_texture(mt) for mt in mats) if t is not None), None)
+        uv = mesh_uvs(m, tex) if tex is not None else None
+        if uv is not None and len(uv) == len(vidx):
+            src, corner, uvs = split_vertices(vidx, uv, V)
+            from skelanim.asset import vertex_normals
+            arrays[f"mesh{k}_n"] = vertex_normals(P, vidx[ctri])[src]
+            arrays[f"mesh{k}_uv"] = uvs
         order_w = np.argsort(-W, axis=1, kind="stable")[:, :8]
-        arrays[f"mesh{k}_p"] = P
-        arrays[f"mesh{k}_tri"] = np.array(tris, np.int64).reshape(-1, 3)
-        arrays[f"mesh{k}_joints"] = jmap[order_w]
-        arrays[f"mesh{k}_weights"] = np.take_along_axis(W, order_w, 1)
-        arrays[f"mesh{k}_dq"] = dqw
+        arrays[f"mesh{k}_p"] = P[src]
+        arrays[f"mesh{k}_tri"] = corner[ctri].reshape(-1, 3)
+        arrays[f"mesh{k}_joints"] = jmap[order_w][src]
+        arrays[f"mesh{k}_weights"] = np.take_along_axis(W, order_w, 1)[src]
+        arrays[f"mesh{k}_dq"] = dqw[src]
         # blend shapes: one morph target per blend keyframe (in-between shapes each get their own),
         # deltas taken to model space by each vertex's linear map
         deltas, mnames, defaults = [], [], []
@@ -482,16 +597,19 @@ def do_import(path, out, tol):
                     ov = np.array(keep(shape.offset_vertices), np.int64)
                     if len(ov):
                         d[ov] = np.array([v3(x) for x in keep(shape.position_offsets)]).reshape(-1, 3)
-                    deltas.append(np.einsum("vij,vj->vi", A[:, :3, :3], d))
+                    deltas.append(np.einsum("vij,vj->vi", A[:, :3, :3], d)[src])
                     mnames.append(ch.name if len(kfs) == 1 else f"{ch.name}@{kf.target_weight:g}")
                     defaults.append(kf.effective_weight)
                     channel_keys.append((chan_index[ch.element_id], kk))
         if deltas:
             arrays[f"mesh{k}_morph"] = np.array(deltas)
             arrays[f"mesh{k}_morph_default"] = np.array(defaults)
-        color = mesh_material(m, V, vidx, arrays, k)
+        color, tex = mesh_material(m, V, vidx, corner, src, arrays, k)
+        extra = {"color": color} if color is not None else {}
+        if tex is not None and f"mesh{k}_uv" in arrays:
+            extra["texture"] = texture_entry(tex, textures, arrays)
         meshes_info.append({"name": si.names[ni], "mesh_index": mi, "method": method, "morph_names": mnames,
-                            "node": si.names[ni], **({"color": color} if color is not None else {})})
+                            "node": si.names[ni], "control_points": V, **extra})
 
     # ------------------------------------------------------------------ clips
     from skelanim.offline.fbx import length_scale
@@ -521,7 +639,8 @@ def do_import(path, out, tol):
     axes = settings.axes
     info = {"names": names, "clips": clips_info, "meshes": meshes_info, "scene_fps": scene_fps,
             "unit_meters": float(settings.unit_meters or 0.01),
-            "axes": [axes.right.name, axes.up.name, axes.front.name], "max_influences": max_infl}
+            "axes": [axes.right.name, axes.up.name, axes.front.name], "max_influences": max_infl,
+            "textures": textures["list"]}
     arrays["info"] = np.array(json.dumps(info))
     with open(out, "wb") as f:
         np.savez(f, **arrays)
@@ -564,6 +683,8 @@ def do_reference(path, out, stack, times):
             skinned[k].append(per_v)
     arr = {"world": np.array(worlds), "names": np.array(si.names),
            "mesh_names": np.array([si.names[ni] for _, _, ni, _ in si.meshes] or [""])}
+    for k, (mi, m, ni, sd) in enumerate(si.meshes):     # the control point of each triangle corner
+        arr[f"corner_cp{k}"] = np.array(keep(m.vertex_indices), np.int64)[fan_corners(m)]
     for k, v in skinned.items():
         arr[f"skinned{k}"] = np.array(v)
     with open(out, "wb") as f:

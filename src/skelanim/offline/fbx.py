@@ -111,12 +111,18 @@ def load_fbx(path, fps=None, tolerance=TOLERANCE) -> Asset:
         warnings.warn(f"{path}: ufbx's scale inheritance chain (inherit_scale_node) differs from skelanim's; "
                       "poses may differ from ufbx's", stacklevel=2)
     meshes, skins = [], []
+    images = {}
     for k, m in enumerate(info["meshes"]):
         morph = z.get(f"mesh{k}_morph")
-        mesh = Mesh(m["name"], z[f"mesh{k}_p"], z[f"mesh{k}_tri"], group=m["name"], morph_targets=morph,
+        ti = m.get("texture")
+        if ti is not None and ti not in images:
+            images[ti] = _texture(path, info["textures"][ti], z.get(f"tex{ti}"))
+        img = images.get(ti)
+        mesh = Mesh(m["name"], z[f"mesh{k}_p"], z[f"mesh{k}_tri"], z.get(f"mesh{k}_n"),
+                    z.get(f"mesh{k}_uv") if img is not None else None, group=m["name"], morph_targets=morph,
                     morph_names=tuple(m["morph_names"]) if morph is not None else (),
                     morph_defaults=z.get(f"mesh{k}_morph_default"), color=m.get("color"),
-                    vertex_colors=z.get(f"mesh{k}_vcol"))
+                    vertex_colors=z.get(f"mesh{k}_vcol"), texture=img)
         meshes.append(mesh)
         jj = new[z[f"mesh{k}_joints"]]
         method = METHODS.get(m["method"], "linear")
@@ -142,6 +148,39 @@ def load_fbx(path, fps=None, tolerance=TOLERANCE) -> Asset:
                            "clips": {c["name"]: {"keys": c["keys"], "curve_keys": c["curve_keys"],
                                                  "max_error": c["max_error"]} for c in info["clips"]}}}
     return Asset(sk, clips, meshes, skins, source=str(path), meta=meta)
+
+
+def _texture(path, entry, content):
+    """Pixels (H, W, 4) uint8 of an FBX texture: the image embedded in the file, else the file it
+    names inside the asset's folder (see :func:`skelanim.offline.textures.find_texture_file`);
+    None, with a warning, when neither can be read."""
+    import warnings
+    from ..io import read_input
+    from ..errors import SkelanimError
+    from .gltf_checks import allowed_dirs
+    from .textures import MAX_TEXTURE_BYTES, decode_image, find_texture_file
+    label = entry.get("name") or "texture"
+    data, where = None, "embedded"
+    if content is not None and len(content):
+        data = content.tobytes()
+    else:
+        f, why = find_texture_file([entry.get("relative"), entry.get("filename"), entry.get("absolute")],
+                                   Path(path).parent, allowed_dirs())
+        if f is None:
+            warnings.warn(f"{path}: texture {label!r} not loaded: {why}", stacklevel=3)
+            return None
+        where = f.name
+        try:
+            data = read_input(f, MAX_TEXTURE_BYTES, expected="texture file")
+        except SkelanimError as e:
+            warnings.warn(f"{path}: texture {label!r} not loaded: {f.name}: {e.problem}", stacklevel=3)
+            return None
+    try:
+        return decode_image(data)
+    except Exception as e:          # a broken image only costs the texture
+        warnings.warn(f"{path}: texture {label!r} ({where}) not loaded: not a readable image "
+                      f"({type(e).__name__})", stacklevel=3)
+        return None
 
 
 def uniform_clip(clip, fps):
