@@ -417,11 +417,12 @@ def mesh_material(m, V, vidx, corner, src, arrays, k):
     per vertex (from the faces using it), and colour set 0 as vertex colours (corners averaged per
     control point). ``corner`` (N,) is the vertex of each polygon corner, ``src`` (V',) the control
     point of each vertex (the identity unless UV seams split vertices). Vertex colours go to
-    ``arrays[f"mesh{k}_vcol"]`` (V', 4). Returns (colour or None, the texture element or None)."""
+    ``arrays[f"mesh{k}_vcol"]`` (V', 4). Returns (colour or None, the texture element or None,
+    the colour to use when that texture is shown)."""
     mats = keep(list(m.materials))
     texs = [material_texture(mt) for mt in mats]
     tex = next((t for t in texs if t is not None), None)
-    cols = [_diffuse(mt, t is not None) for mt, t in zip(mats, texs)]
+    cols = [_diffuse(mt) for mt in mats]
     vcol = None
     sets = keep(list(m.color_sets))
     if sets:
@@ -447,7 +448,8 @@ def mesh_material(m, V, vidx, corner, src, arrays, k):
             cols = [None]
     if vcol is not None:
         arrays[f"mesh{k}_vcol"] = np.clip(vcol, 0, 1)
-    return (cols[0] if len(cols) == 1 else None), tex
+    one = len(cols) == 1
+    return (cols[0] if one else None), tex, (_diffuse(mats[0], True) if one and tex is not None else None)
 
 
 def fan_corners(m):
@@ -604,10 +606,12 @@ def do_import(path, out, tol):
         if deltas:
             arrays[f"mesh{k}_morph"] = np.array(deltas)
             arrays[f"mesh{k}_morph_default"] = np.array(defaults)
-        color, tex = mesh_material(m, V, vidx, corner, src, arrays, k)
+        color, tex, tex_color = mesh_material(m, V, vidx, corner, src, arrays, k)
         extra = {"color": color} if color is not None else {}
         if tex is not None and f"mesh{k}_uv" in arrays:
             extra["texture"] = texture_entry(tex, textures, arrays)
+            if tex_color is not None:
+                extra["texture_color"] = tex_color
         meshes_info.append({"name": si.names[ni], "mesh_index": mi, "method": method, "morph_names": mnames,
                             "node": si.names[ni], "control_points": V, **extra})
 

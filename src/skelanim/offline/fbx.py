@@ -121,7 +121,8 @@ def load_fbx(path, fps=None, tolerance=TOLERANCE) -> Asset:
         mesh = Mesh(m["name"], z[f"mesh{k}_p"], z[f"mesh{k}_tri"], z.get(f"mesh{k}_n"),
                     z.get(f"mesh{k}_uv") if img is not None else None, group=m["name"], morph_targets=morph,
                     morph_names=tuple(m["morph_names"]) if morph is not None else (),
-                    morph_defaults=z.get(f"mesh{k}_morph_default"), color=m.get("color"),
+                    morph_defaults=z.get(f"mesh{k}_morph_default"),
+                    color=m.get("texture_color", m.get("color")) if img is not None else m.get("color"),
                     vertex_colors=z.get(f"mesh{k}_vcol"), texture=img)
         meshes.append(mesh)
         jj = new[z[f"mesh{k}_joints"]]
