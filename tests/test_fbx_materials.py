@@ -23,9 +23,12 @@ import json, os, sys, ufbx
 K = []
 def k(x):
     K.append(x); return x
-s = k(ufbx.load_file(sys.argv[1]))
-out = []
-for m in k(list(s.meshes)):
+everything = []
+for path in sys.argv[1:]:
+  s = k(ufbx.load_file(path))
+  out = []
+  everything.append(out)
+  for m in k(list(s.meshes)):
     k(m)
     mats = []
     for mt in k(list(m.materials)):
@@ -39,15 +42,18 @@ for m in k(list(s.meshes)):
                      "bf": k(bf.value_vec4).x if bf.has_value else None,
                      "tex": k(dc.texture) is not None})
     out.append(mats)
-print(json.dumps(out)); sys.stdout.flush(); os._exit(0)
+print(json.dumps(everything)); sys.stdout.flush(); os._exit(0)
 """
 
 
-def ufbx_materials(path):
-    """Per mesh, ufbx's values of each material: diffuse colour / factor, PBR base colour / factor."""
-    r = subprocess.run([sys.executable, "-c", UFBX_MATERIALS, str(path)], capture_output=True, text=True, timeout=120)
+def ufbx_materials(*paths):
+    """Per file, per mesh, ufbx's values of each material: diffuse colour / factor, PBR base colour /
+    factor, whether a texture sits on the diffuse colour (one child process for all the files)."""
+    r = subprocess.run([sys.executable, "-c", UFBX_MATERIALS, *map(str, paths)], capture_output=True, text=True,
+                       timeout=300)
     assert r.returncode == 0, r.stderr
-    return json.loads(r.stdout)
+    got = json.loads(r.stdout)
+    return got[0] if len(paths) == 1 else got
 
 
 def expected_colour(mats, textured=False):
@@ -168,9 +174,9 @@ FBX_FILES = sorted(str(p.relative_to(ASSETS)) for sub in ("fbx", "features/fbx")
 def test_shared_fbx_colours_are_ufbx_material_values():
     from test_importers import loaded
     seen = 0
-    for rel in FBX_FILES:
+    every = ufbx_materials(*[asset(rel) for rel in FBX_FILES])
+    for rel, mats in zip(FBX_FILES, every):
         a = loaded(rel)
-        mats = ufbx_materials(asset(rel))
         for m, ms in zip(a.meshes, mats):
             want = expected_colour(ms)
             if want is None:

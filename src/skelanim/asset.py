@@ -28,7 +28,8 @@ class Mesh:
     morph_defaults: np.ndarray | None = None   # (M,) float32, zeros when None
     # material, for display: base colour factor (RGBA in 0..1, display/sRGB values), per-vertex
     # colours (V, 4) in 0..1, and a base colour texture (H, W, 4) uint8 RGBA sampled at ``uvs``
-    # (row 0 = the image's top, UV (0, 0) = its top-left corner, as glTF and FBX store it)
+    # (row 0 = the image's top, UV (0, 0) = its top-left corner, as glTF stores it; the FBX importer
+    # flips FBX's bottom-left V)
     color: np.ndarray | None = None           # (4,) float32
     vertex_colors: np.ndarray | None = None   # (V, 4) float32
     texture: np.ndarray | None = None         # (H, W, 4) uint8

@@ -115,7 +115,8 @@ def build_parser():
                    help="print the version and exit")
     _global_options(p, top=True)
     p.add_argument("--allow-dir", action="append", default=[], metavar="DIR",
-                   help="a folder besides the asset's own that glTF buffer/image URIs may point into (repeatable)")
+                   help="a folder besides the asset's own that glTF buffer/image URIs and FBX texture "
+                        "file names may point into (repeatable)")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _sub = sub.add_parser
 

@@ -652,7 +652,8 @@ def do_import(path, out, tol):
 
 def do_reference(path, out, stack, times):
     """ufbx's own evaluation at absolute times: every node's world matrix (by unique node name) and,
-    for every mesh instance, its deformed vertices in world space (skinning and blend shapes on)."""
+    for every mesh instance, its deformed control points in world space (skinning and blend shapes
+    on) and the control point of each fanned triangle corner (``corner_cp<k>``)."""
     import ufbx
     scene = load(path)
     si = SceneInfo(scene)

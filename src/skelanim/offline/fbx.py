@@ -29,6 +29,12 @@ What is imported (ufbx's scene model is the reference for all of it):
 - blend shapes: one morph target per blend keyframe (in-between shapes too), weights = ufbx's
   effective keyframe weights, animated in ``Clip.morph_weights``. Normal offsets are not imported
   (mesh normals are recomputed from positions).
+- materials: the diffuse colour × factor (else ufbx's PBR base colour), per-material vertex colours,
+  colour set 0; the diffuse (else base colour) file texture, embedded in the FBX or a file inside its
+  folder (:func:`skelanim.offline.textures.find_texture_file`; ``--allow-dir`` for others), with its
+  UVs (V flipped to a top-left origin). A textured mesh has one vertex per (control point, UV) pair:
+  vertices 0..V-1 are the control points, UV seams add copies after them carrying the same weights,
+  morph deltas, colours and (unsplit-mesh) normals. See docs/fidelity.md.
 """
 from __future__ import annotations
 
@@ -200,7 +206,9 @@ def uniform_clip(clip, fps):
 
 def reference_evaluate(path, stack_index, times):
     """ufbx's own evaluation (for tests), at absolute scene times: ``world`` (n, nodes, 4, 4) of every
-    node, ``names`` (nodes,) the node names the importer gives joints, and ``skinned<k>`` (n, V, 3)
-    the deformed vertices (skinning, blend shapes) of the importer's mesh k, ``mesh_names``."""
+    node, ``names`` (nodes,) the node names the importer gives joints, ``skinned<k>`` (n, V, 3)
+    the deformed control points (skinning, blend shapes) of the importer's mesh k, ``mesh_names``,
+    and ``corner_cp<k>`` (T, 3) the control point of each triangle corner (faces fanned from their
+    first corner, the importer's triangle order)."""
     z = run_worker("reference", path, [stack_index, ",".join(repr(float(t)) for t in times)])
     return z

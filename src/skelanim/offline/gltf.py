@@ -574,9 +574,6 @@ def _topo(par):
     return order
 
 
-TEXTURE_MAX = 1024      # display textures are kept at most this size (pixels per side)
-
-
 def _material(d, prim, colors, V):
     """Display material of a primitive (glTF 2.0 §3.9): pbrMetallicRoughness.baseColorFactor (linear,
     kept as display sRGB values), baseColorTexture (an image in a buffer view, a data URI or a file
@@ -611,7 +608,6 @@ def _material(d, prim, colors, V):
 
 def _image(d, tex_index):
     import base64
-    import io
     from urllib.parse import unquote
     try:
         im = d.get("images", d.get("textures", tex_index, "texture").get("source"), "image")
@@ -624,11 +620,8 @@ def _image(d, tex_index):
             data = (d.path.parent / unquote(im["uri"])).read_bytes()
         else:
             return None
-        from PIL import Image
-        pic = Image.open(io.BytesIO(bytes(data))).convert("RGBA")
-        if max(pic.size) > TEXTURE_MAX:
-            pic.thumbnail((TEXTURE_MAX, TEXTURE_MAX))
-        return np.asarray(pic, np.uint8)
+        from .textures import decode_image
+        return decode_image(data)
     except Exception as e:          # a missing or broken image only costs the texture
         warnings.warn(f"{d.path}: texture {tex_index} not loaded ({type(e).__name__}: {e})")
         return None
