@@ -508,3 +508,18 @@ def test_info_reports_key_times_and_morphs(morph_asset, tmp_path, capsys):
     assert [m["morph_targets"] for m in d["meshes"]] == [2, 3, 1]
     assert main(["info", str(p)]) == 0
     assert "(3 steps), 6 morph weights" in capsys.readouterr().out
+
+
+def test_morph_weights_ignore_what_an_off_layer_holds():
+    # an off layer's buffer (rows -1) or a layer of another mode may hold anything, NaN included:
+    # it must not reach the characters that do not use it (0 * NaN is NaN)
+    from skelanim.runtime.blending import OVERRIDE, ADDITIVE
+    from skelanim.runtime.morph import blend_morph_weights
+    layers = np.full((2, 3, 2), np.nan, np.float32)
+    layers[0, 1] = [0.2, 0.4]
+    rows = np.array([[1, -1], [-1, -1], [1, 2]])
+    modes = np.array([[OVERRIDE, ADDITIVE]] * 3)
+    layers[1, 2] = [0.5, 0.5]
+    with np.errstate(invalid="raise"):
+        out = blend_morph_weights(layers, rows, np.ones((3, 2), np.float32), modes, [0.1, 0.0])
+    np.testing.assert_allclose(out, [[0.2, 0.4], [0.1, 0.0], [0.2 + 0.4, 0.4 + 0.5]], atol=1e-6)

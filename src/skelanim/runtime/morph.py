@@ -108,17 +108,16 @@ def blend_morph_weights(layers, rows, weights, modes, defaults, threshold=0.1, o
     acc = np.zeros((N, len(d)), np.float32)
     tot = np.zeros(N, np.float32)
     for l in range(L):
-        on = (rows[:, l] >= 0) & (md[:, l] == OVERRIDE)
-        wl = np.where(on, w[:, l], 0.0).astype(np.float32)
-        acc += wl[:, None] * layers[l, np.where(on, rows[:, l], 0)]
-        tot += wl
+        # only the characters whose layer is on read a row: an off layer's buffer may hold anything
+        # (NaN included), and 0 * NaN would poison the sum
+        on = np.flatnonzero((rows[:, l] >= 0) & (md[:, l] == OVERRIDE))
+        acc[on] += w[on, l, None] * layers[l, rows[on, l]]
+        tot[on] += w[on, l]
     thr = np.float32(max(float(threshold), 1e-6))
     res = (acc + np.maximum(thr - tot, 0)[:, None] * d) / np.maximum(tot, thr)[:, None]
     for l in range(L):
-        on = (rows[:, l] >= 0) & (md[:, l] == ADDITIVE)
-        if on.any():
-            wl = np.where(on, w[:, l], 0.0).astype(np.float32)
-            res += wl[:, None] * (layers[l, np.where(on, rows[:, l], 0)] - d)
+        on = np.flatnonzero((rows[:, l] >= 0) & (md[:, l] == ADDITIVE))
+        res[on] += w[on, l, None] * (layers[l, rows[on, l]] - d)
     if out is None:
         return res.astype(np.float32)
     out[...] = res
