@@ -21,7 +21,8 @@ import pytest
 from _hostile_files import tiny_gltf, gltf_bytes, glb_bytes, set_ptr, tiny_bvh
 from skelanim.cli import main
 from skelanim.errors import SkelanimError, ImporterError, FormatError, ChecksumError
-from skelanim.io import load, atomic_write
+from skelanim.io import load
+from skelanim.files import atomic_write
 from skelanim.package.format import Package, write_package
 
 SRC = str(Path(__file__).resolve().parents[1] / "src")
@@ -413,7 +414,7 @@ def test_ls_verify_checks_payload_crcs(tmp_path, capsys):
 _KILLER = textwrap.dedent("""
     import os, signal, sys
     from skelanim import cli
-    from skelanim.io import atomic_write
+    from skelanim.files import atomic_write
     out, how, mode = sys.argv[1], sys.argv[2], sys.argv[3]
     cli._install_signal_handlers()
     def fill(f):

@@ -237,7 +237,7 @@ def plot_summary(s, path, size=(960, 360)):
     import numpy as np
     from PIL import Image, ImageDraw
     from .compress.report import Axes, COLORS
-    from .io import atomic_write
+    from .files import atomic_write
     clips = [c for r in s["results"] if r["status"] == "ok" for c in r.get("clips", []) if "ratio" in c]
     if not clips:
         raise UsageError("--plot: no compressed clips to plot (use compress, -t or --max-error)", path)

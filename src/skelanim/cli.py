@@ -340,7 +340,7 @@ def _install_signal_handlers():
 def _precheck(a):
     """Refuse bad inputs (missing, directory, FIFO, device) and outputs (directory, missing or
     read-only folder, non-regular file) before any work is done."""
-    from .io import check_input, check_output
+    from .files import check_input, check_output
     if a.command in ("convert", "compress"):
         from .batch import is_batch_input
         if a.input != "builtin" and is_batch_input(a.input):

@@ -13,7 +13,8 @@ from .errors import SkelanimError, UsageError
 
 
 def bake_command(a):
-    from .io import load, atomic_write
+    from .io import load
+    from .files import atomic_write
     from .bake import bake
     out = Path(a.output)
     if out.suffix != ".npz":

@@ -127,7 +127,7 @@ def plot(reports, path, size=(960, 420), durations=None):
     lane per clip under the axis), with tick labels, axis titles and a legend, as a PNG. Returns the
     path written."""
     from PIL import Image, ImageDraw
-    from ..io import atomic_write
+    from ..files import atomic_write
     W, H = size
     im = Image.new("RGB", size, (255, 255, 255))
     d = ImageDraw.Draw(im)

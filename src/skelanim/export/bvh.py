@@ -125,5 +125,5 @@ def bvh_text(asset, clip=None, order: str = "ZXY", scale: float = 1.0, fps: floa
 
 def write_bvh(asset, path, clip=None, order: str = "ZXY", scale: float = 1.0, fps: float | None = None):
     """Write :func:`bvh_text` to ``path`` atomically."""
-    from ..io import atomic_write
+    from ..files import atomic_write
     atomic_write(path, bvh_text(asset, clip, order, scale, fps).encode("utf-8"))

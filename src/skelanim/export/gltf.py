@@ -304,5 +304,5 @@ def glb_bytes(asset) -> bytes:
 
 def write_glb(asset, path):
     """Write ``asset`` to ``path`` (.glb) atomically."""
-    from ..io import atomic_write
+    from ..files import atomic_write
     atomic_write(path, glb_bytes(asset))

@@ -53,7 +53,7 @@ def load_bvh(path, fps=None, end_sites=False) -> Asset:
 
     ``fps`` resamples the clip (frames per second); ``end_sites`` keeps End Sites as leaf joints.
     Rotations follow each joint's channel order; raises ImporterError naming the file."""
-    from ..io import read_input
+    from ..files import read_input
     path = Path(path)
     text = read_input(path, MAX_BVH_BYTES).decode("utf-8", errors="replace")
     return parse_bvh(text, path, fps=fps, end_sites=end_sites)

@@ -118,7 +118,7 @@ def check_gltf(path, allow_dirs=(), max_bytes: int = MAX_FILE_BYTES) -> GltfFile
     Returns a :class:`GltfFile` whose ``buffers`` the importer should use (never re-resolve URIs).
     Raises ImporterError naming the file and the JSON pointer of the first problem found.
     """
-    from ..io import read_input
+    from ..files import read_input
     path = Path(path)
     data = read_input(path, max_bytes)
     try:
@@ -352,7 +352,7 @@ def _data_uri(uri, pointer) -> bytes:
 
 
 def _load_buffers(doc, gf: GltfFile, allow) -> list:
-    from ..io import read_input
+    from ..files import read_input
     out = []
     base_dir = gf.path.parent
     for i, b in enumerate(doc.get("buffers", [])):

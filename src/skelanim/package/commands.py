@@ -9,7 +9,7 @@ from ..console import say
 def chunk_command(a):
     """Wrap the bytes of ``a.rawfile`` into one typed chunk file ``a.output``."""
     from .format import make_chunk_file
-    from ..io import atomic_write, read_input
+    from ..files import atomic_write, read_input
     atomic_write(a.output, make_chunk_file(a.type, a.name, read_input(a.rawfile)))
     say(f"wrote {a.output}")
 
@@ -24,7 +24,7 @@ def pack_command(a):
 def extract_command(a):
     """Write the payload of chunk (``a.type``, ``a.name``) of ``a.package`` to ``a.output``."""
     from .format import Package
-    from ..io import atomic_write
+    from ..files import atomic_write
     with Package.open(a.package) as pkg:
         data = bytes(pkg.extract(a.type, a.name))
     atomic_write(a.output, data)

@@ -75,7 +75,7 @@ class ChunkEntry:
 
 def write_package(path, chunks):
     """Write ``chunks`` (iterable of (type, name, payload bytes-like)) atomically to ``path``."""
-    from ..io import atomic_write
+    from ..files import atomic_write
     chunks = [(check_type(t), str(n).encode("utf-8"), memoryview(p).cast("B")) for t, n, p in chunks]
     seen = set()
     for t, n, _ in chunks:
@@ -118,7 +118,7 @@ class Package:
     @classmethod
     def open(cls, path) -> "Package":
         """Memory-map the package at ``path`` and read its header and table of contents (checked)."""
-        from ..io import check_input
+        from ..files import check_input
         p = Path(path)
         try:
             check_input(p, expected=".spu package")
@@ -254,7 +254,7 @@ def make_chunk_file(type: str, name: str, payload: bytes) -> bytes:
 
 
 def read_chunk_file(path):
-    from ..io import read_input
+    from ..files import read_input
     p = Path(path)
     data = read_input(p, expected="chunk file")
     if len(data) < _CHUNK_HEADER.size:

@@ -27,7 +27,7 @@ def caption(img: np.ndarray, text: str) -> np.ndarray:
 
 
 def write(path, frames, fps):
-    from ..io import atomic_write
+    from ..files import atomic_write
     ext = check_output(path)
     frames = list(frames)
     try:

@@ -96,7 +96,7 @@ def next_screenshot_path(folder=".") -> Path:
 def save_screenshot(ctx, size, path):
     """Read the window's framebuffer (bottom-up) and write it as a PNG, atomically."""
     from PIL import Image
-    from ..io import atomic_write
+    from ..files import atomic_write
     w, h = size
     img = np.frombuffer(ctx.screen.read(viewport=(0, 0, w, h), components=3), np.uint8).reshape(h, w, 3)[::-1]
     atomic_write(path, writer=lambda tmp: Image.fromarray(np.ascontiguousarray(img)).save(tmp, format="PNG"))
