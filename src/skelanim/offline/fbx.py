@@ -162,7 +162,7 @@ def _texture(path, entry, content):
     names inside the asset's folder (see :func:`skelanim.offline.textures.find_texture_file`);
     None, with a warning, when neither can be read."""
     import warnings
-    from ..io import read_input
+    from ..files import read_input
     from ..errors import SkelanimError
     from .gltf_checks import allowed_dirs
     from .textures import MAX_TEXTURE_BYTES, decode_image, find_texture_file
