@@ -70,11 +70,13 @@ def _matrix(t):
 
 
 def write_tower(path, texture=None, png=None, rel_name="tower_skin.png", diffuse=(0.9, 0.8, 0.7), factor=1.0,
-                filename=None, unit_scale=100):
+                filename=None, unit_scale=100, caps_png=None):
     """Write the scene to ``path``. ``texture``: None, ``"adjacent"`` (a Texture + Video naming
     ``rel_name``; write the PNG yourself) or ``"embedded"`` (the PNG bytes ``png`` in the Video's
     Content). ``filename`` overrides the absolute FileName written (default: rel_name);
-    ``unit_scale`` is the file's UnitScaleFactor (centimetres per unit)."""
+    ``unit_scale`` is the file's UnitScaleFactor (centimetres per unit). ``caps_png``: the two caps
+    get a second material ("capMat", faces 8 and 9, ``LayerElementMaterial`` ByPolygon) whose
+    texture is these PNG bytes, embedded."""
     P, faces, uv, uvi = POSITIONS, FACES, UV, UV_INDEX
     pvi = [v for f in faces for v in f[:-1] + [-f[-1] - 1]]
     o = ["; FBX 7.4.0 project file\n", "FBXHeaderExtension:  {\n\tFBXHeaderVersion: 1003\n\tFBXVersion: 7400\n",
@@ -92,8 +94,9 @@ def write_tower(path, texture=None, png=None, rel_name="tower_skin.png", diffuse
              + _arr("UV", uv.ravel(), indent="\t\t\t") + _arr("UVIndex", [i for f in uvi for i in f], "{:d}", "\t\t\t")
              + "\t\t}\n"
              '\t\tLayerElementMaterial: 0 {\n\t\t\tVersion: 101\n\t\t\tName: ""\n'
-             '\t\t\tMappingInformationType: "AllSame"\n\t\t\tReferenceInformationType: "IndexToDirect"\n'
-             + _arr("Materials", [0], "{:d}", "\t\t\t") + "\t\t}\n"
+             f'\t\t\tMappingInformationType: "{"ByPolygon" if caps_png else "AllSame"}"\n'
+             '\t\t\tReferenceInformationType: "IndexToDirect"\n'
+             + _arr("Materials", [0] * 8 + [1] * 2 if caps_png else [0], "{:d}", "\t\t\t") + "\t\t}\n"
              '\t\tLayer: 0 {\n\t\t\tVersion: 100\n'
              '\t\t\tLayerElement:  {\n\t\t\t\tType: "LayerElementUV"\n\t\t\t\tTypedIndex: 0\n\t\t\t}\n'
              '\t\t\tLayerElement:  {\n\t\t\t\tType: "LayerElementMaterial"\n\t\t\t\tTypedIndex: 0\n\t\t\t}\n'
@@ -131,6 +134,13 @@ def write_tower(path, texture=None, png=None, rel_name="tower_skin.png", diffuse
                  f'\t\tTextureName: "Texture::towerTex"\n\t\tMedia: "Video::towerTex"\n'
                  f'\t\tFileName: "{fn}"\n\t\tRelativeFilename: "{rel_name}"\n'
                  f'\t\tModelUVTranslation: 0,0\n\t\tModelUVScaling: 1,1\n\t}}\n')
+    if caps_png:
+        o.append('\tMaterial: 610, "Material::capMat", "" {\n\t\tVersion: 102\n\t\tShadingModel: "lambert"\n'
+                 '\t\tProperties70:  {\n\t\t\tP: "DiffuseColor", "Color", "", "A",0.1,0.1,0.1\n\t\t}\n\t}\n')
+        o.append(f'\tVideo: 710, "Video::capTex", "Clip" {{\n\t\tType: "Clip"\n\t\tRelativeFilename: "caps.png"\n'
+                 f'\t\tContent: , "{base64.b64encode(caps_png).decode()}"\n\t}}\n')
+        o.append('\tTexture: 711, "Texture::capTex", "" {\n\t\tType: "TextureVideoClip"\n\t\tVersion: 202\n'
+                 '\t\tMedia: "Video::capTex"\n\t\tRelativeFilename: "caps.png"\n\t}\n')
     o.append('\tAnimationStack: 800, "AnimStack::Take 001", "" {\n\t\tProperties70:  {\n'
              f'\t\t\tP: "LocalStart", "KTime", "Time", "",0\n\t\t\tP: "LocalStop", "KTime", "Time", "",{KTIME}\n'
              f'\t\t\tP: "ReferenceStart", "KTime", "Time", "",0\n\t\t\tP: "ReferenceStop", "KTime", "Time", "",{KTIME}\n'
@@ -156,6 +166,8 @@ def write_tower(path, texture=None, png=None, rel_name="tower_skin.png", diffuse
           '\tC: "OP",822,812, "d|DeformPercent"\n']
     if texture:
         o += ['\tC: "OO",700,701\n', '\tC: "OP",701,600, "DiffuseColor"\n']
+    if caps_png:
+        o += ['\tC: "OO",610,200\n', '\tC: "OO",710,711\n', '\tC: "OP",711,610, "DiffuseColor"\n']
     o.append("}\n")
     with open(path, "w") as f:
         f.write("".join(o))

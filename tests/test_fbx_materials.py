@@ -340,3 +340,55 @@ def test_fox_and_textured_fbx_keep_their_look_in_a_glb(tmp_path, towers):
     cp, uvi = corner_table()
     np.testing.assert_allclose(m.uvs[m.triangles.astype(np.int64)], UV[uvi] * [1, -1] + [0, 1], atol=1e-6)
     np.testing.assert_allclose(m.positions[m.triangles.astype(np.int64)], POSITIONS[cp] / 100, atol=1e-6)
+
+
+def test_materials_with_different_textures_become_one_mesh_each(tmp_path, towers):
+    """Sides (towerMat, the stripes, adjacent) and caps (capMat, a second image, embedded): one Mesh
+    per material, each with its own texture and only the vertices its faces use, together in the
+    source mesh's group; corners, UVs and skinned poses as the file and ufbx give them."""
+    import io
+    from PIL import Image
+    from gltf_reference import GltfReference
+    from test_export import validate
+    from skelanim.export import write_glb
+    cap = np.zeros((4, 4, 4), np.uint8)
+    cap[..., 1] = cap[..., 3] = 255
+    cap[::2, ::2, 0] = 255
+    buf = io.BytesIO()
+    Image.fromarray(cap, "RGBA").save(buf, format="PNG")
+    (tmp_path / "tower_skin.png").write_bytes(towers["png"])
+    p = write_tower(tmp_path / "two.fbx", "adjacent", caps_png=buf.getvalue(), factor=0.9)
+    a = load_quiet(p)
+    assert [m.name for m in a.meshes] == ["Tower:towerMat", "Tower:capMat"]
+    assert {m.group for m in a.meshes} == {"Tower"} and [s.mesh for s in a.skins] == [m.name for m in a.meshes]
+    sides, caps = a.meshes
+    np.testing.assert_array_equal(sides.texture, towers["img"])
+    np.testing.assert_array_equal(caps.texture, cap)
+    np.testing.assert_allclose(sides.color, [0.9, 0.9, 0.9, 1], atol=1e-6)
+    cp, uvi = corner_table()
+    per_face = np.repeat(np.arange(len(FACES)), [len(f) - 2 for f in FACES])
+    t = np.array([0.0, 0.37, 0.9])
+    ref = reference_evaluate(p, 0, a.meta["clip_starts"][0] + t)
+    world = pose_to_world(a.skeleton, a.clips[0].sample(t, loop=False))
+    mats = skinning_matrices(a.skeleton, world)
+    wts = a.clips[0].sample_morph_weights(t, loop=False)
+    for m, skin, faces, sl in zip(a.meshes, a.skins, (per_face < 8, per_face >= 8), a.morph_slices()):
+        tri = m.triangles.astype(np.int64)
+        assert tri.shape == cp[faces].shape
+        assert m.num_vertices == len({(int(c), int(u)) for c, u in zip(cp[faces].ravel(), uvi[faces].ravel())})
+        np.testing.assert_allclose(m.positions[tri], POSITIONS[cp[faces]], atol=1e-6)
+        np.testing.assert_allclose(m.uvs[tri], UV[uvi[faces]] * [1, -1] + [0, 1], atol=1e-6)
+        for i in range(len(t)):
+            q = m.positions + np.einsum("m,mvc->vc", wts[i, sl], m.morph_targets)
+            got = skin_mesh(mats[i:i + 1], q.astype(np.float32), skin)[0]
+            e = np.abs(got[tri] - ref["skinned0"][i][cp[faces]]).max() / sides.bbox_diagonal()
+            assert e < 1e-5, (m.name, t[i], e)
+    # both looks survive a .glb: two materials, each with its own image
+    out = tmp_path / "two.glb"
+    write_glb(a, out)
+    validate(out)
+    ref = GltfReference(out)
+    imgs = [_image_pixels(ref, ref.json["textures"][_material_of(ref, k)[1]["pbrMetallicRoughness"]
+                                                    ["baseColorTexture"]["index"]]["source"]) for k in range(2)]
+    np.testing.assert_array_equal(imgs[0], towers["img"])
+    np.testing.assert_array_equal(imgs[1], cap)

@@ -412,15 +412,14 @@ def split_vertices(vidx, uv, V):
     return src, corner, uvs
 
 
-def mesh_material(m, V, vidx, corner, src, arrays, k):
-    """Display colours of a mesh: one material's diffuse colour (returned), several materials' colours
-    per vertex (from the faces using it), and colour set 0 as vertex colours (corners averaged per
+def mesh_material(m, mats, texs, V, vidx, corner, src, arrays, k):
+    """Display colours of a mesh (or of one material's part of it: ``mats``, ``texs`` its materials
+    and their textures): one material's diffuse colour (returned), several materials' colours per
+    vertex (from the faces using it), and colour set 0 as vertex colours (corners averaged per
     control point). ``corner`` (N,) is the vertex of each polygon corner, ``src`` (V',) the control
     point of each vertex (the identity unless UV seams split vertices). Vertex colours go to
     ``arrays[f"mesh{k}_vcol"]`` (V', 4). Returns (colour or None, the texture element or None,
     the colour to use when that texture is shown)."""
-    mats = keep(list(m.materials))
-    texs = [material_texture(mt) for mt in mats]
     tex = next((t for t in texs if t is not None), None)
     cols = [_diffuse(mt) for mt in mats]
     vcol = None
@@ -452,14 +451,44 @@ def mesh_material(m, V, vidx, corner, src, arrays, k):
     return (cols[0] if one else None), tex, (_diffuse(mats[0], True) if one and tex is not None else None)
 
 
-def fan_corners(m):
-    """(T, 3) polygon-corner indices of the mesh's triangles: each face fanned from its first corner."""
-    out = []
-    for face in keep(m.faces):
+def fan_corners(m, faces_too=False):
+    """(T, 3) polygon-corner indices of the mesh's triangles: each face fanned from its first corner
+    (and, with ``faces_too``, the (T,) face of each triangle)."""
+    out, face_of = [], []
+    for fi, face in enumerate(keep(m.faces)):
         b, n = face.index_begin, face.num_indices
         for k in range(1, n - 1):
             out.append((b, b + k, b + k + 1))
-    return np.array(out, np.int64).reshape(-1, 3)
+            face_of.append(fi)
+    tri = np.array(out, np.int64).reshape(-1, 3)
+    return (tri, np.array(face_of, np.int64)) if faces_too else tri
+
+
+def mesh_parts(m, mats, texs, tri_face):
+    """How a mesh is cut for display: [(None, every material)] (one Mesh; several untextured
+    materials become per-vertex colours), or, when its materials show different textures, one
+    part per material its faces use: [(triangle mask, [material]), ...] in material order."""
+    if len(mats) < 2 or all(t is None for t in texs):
+        return [(None, list(range(len(mats))))]
+    fm = np.array(keep(list(m.face_material)), np.int64) if m.face_material is not None else np.zeros(0, np.int64)
+    if len(fm) != int(m.num_faces):
+        return [(None, list(range(len(mats))))]
+    fm = np.clip(fm, 0, len(mats) - 1)[tri_face]
+    used = np.unique(fm)
+    if len({None if texs[u] is None else texs[u].element_id for u in used}) < 2:
+        return [(None, list(range(len(mats))))]
+    return [(fm == u, [int(u)]) for u in used]
+
+
+def compact(src, corner, uvs, ptri):
+    """Keep only the vertices the corner triangles ``ptri`` use (in the order their first corner
+    comes): (src, corner, uvs) renumbered."""
+    flat = corner[ptri].ravel()
+    _, first = np.unique(flat, return_index=True)
+    used = flat[np.sort(first)]
+    remap = np.full(len(src), -1, np.int64)
+    remap[used] = np.arange(len(used))
+    return src[used], remap[corner], None if uvs is None else uvs[used]
 
 
 def texture_entry(tex, table, arrays):
@@ -523,7 +552,7 @@ def do_import(path, out, tol):
         V = int(m.num_vertices)
         verts = np.array([v3(v) for v in keep(m.vertices)], np.float64).reshape(-1, 3)
         vidx = np.array(keep(m.vertex_indices), np.int64)
-        ctri = fan_corners(m)
+        ctri, tri_face = fan_corners(m, faces_too=True)
         node = nodes[ni]
         # rigid binding to the mesh's node: model = inverse(ibm) · geometry_to_node · v
         rigid = None
@@ -567,27 +596,11 @@ def do_import(path, out, tol):
             elif method == 2:
                 dqw[:] = 1.0
         P = np.einsum("vij,vj->vi", A[:, :3, :3], verts) + A[:, :3, 3]
-        k = len(meshes_info)
-        # a textured mesh gets one vertex per (control point, UV) pair: split at UV seams, every
-        # per-vertex array copied from the control point, normals those of the unsplit mesh
-        src, corner = np.arange(V), vidx
-        mats = keep(list(m.materials))
-        tex = next((t for t in (material_texture(mt) for mt in mats) if t is not None), None)
-        uv = mesh_uvs(m, tex) if tex is not None else None
-        if uv is not None and len(uv) == len(vidx):
-            src, corner, uvs = split_vertices(vidx, uv, V)
-            from skelanim.asset import vertex_normals
-            arrays[f"mesh{k}_n"] = vertex_normals(P, vidx[ctri])[src]
-            arrays[f"mesh{k}_uv"] = uvs
         order_w = np.argsort(-W, axis=1, kind="stable")[:, :8]
-        arrays[f"mesh{k}_p"] = P[src]
-        arrays[f"mesh{k}_tri"] = corner[ctri].reshape(-1, 3)
-        arrays[f"mesh{k}_joints"] = jmap[order_w][src]
-        arrays[f"mesh{k}_weights"] = np.take_along_axis(W, order_w, 1)[src]
-        arrays[f"mesh{k}_dq"] = dqw[src]
+        joints_cp, weights_cp = jmap[order_w], np.take_along_axis(W, order_w, 1)
         # blend shapes: one morph target per blend keyframe (in-between shapes each get their own),
         # deltas taken to model space by each vertex's linear map
-        deltas, mnames, defaults = [], [], []
+        morphs = []         # (deltas (V, 3), name, default weight, channel key)
         for bd in keep(list(m.blend_deformers)):
             for ch in keep(list(keep(bd).channels)):
                 keep(ch)
@@ -599,21 +612,55 @@ def do_import(path, out, tol):
                     ov = np.array(keep(shape.offset_vertices), np.int64)
                     if len(ov):
                         d[ov] = np.array([v3(x) for x in keep(shape.position_offsets)]).reshape(-1, 3)
-                    deltas.append(np.einsum("vij,vj->vi", A[:, :3, :3], d)[src])
-                    mnames.append(ch.name if len(kfs) == 1 else f"{ch.name}@{kf.target_weight:g}")
-                    defaults.append(kf.effective_weight)
-                    channel_keys.append((chan_index[ch.element_id], kk))
-        if deltas:
-            arrays[f"mesh{k}_morph"] = np.array(deltas)
-            arrays[f"mesh{k}_morph_default"] = np.array(defaults)
-        color, tex, tex_color = mesh_material(m, V, vidx, corner, src, arrays, k)
-        extra = {"color": color} if color is not None else {}
-        if tex is not None and f"mesh{k}_uv" in arrays:
-            extra["texture"] = texture_entry(tex, textures, arrays)
-            if tex_color is not None:
-                extra["texture_color"] = tex_color
-        meshes_info.append({"name": si.names[ni], "mesh_index": mi, "method": method, "morph_names": mnames,
-                            "node": si.names[ni], "control_points": V, **extra})
+                    morphs.append((np.einsum("vij,vj->vi", A[:, :3, :3], d),
+                                   ch.name if len(kfs) == 1 else f"{ch.name}@{kf.target_weight:g}",
+                                   kf.effective_weight, (chan_index[ch.element_id], kk)))
+        mats = keep(list(m.materials))
+        texs = [material_texture(mt) for mt in mats]
+        parts = mesh_parts(m, mats, texs, tri_face)
+        names_used = {x["name"] for x in meshes_info}
+        for sel, mat_ids in parts:
+            k = len(meshes_info)
+            pm, pt = [mats[i] for i in mat_ids], [texs[i] for i in mat_ids]
+            ptri = ctri if sel is None else ctri[sel]
+            # a textured mesh gets one vertex per (control point, UV) pair: split at UV seams, every
+            # per-vertex array copied from the control point, normals those of the unsplit mesh
+            src, corner, uvs = np.arange(V), vidx, None
+            tex = next((t for t in pt if t is not None), None)
+            uv = mesh_uvs(m, tex) if tex is not None else None
+            if uv is not None and len(uv) == len(vidx):
+                src, corner, uvs = split_vertices(vidx, uv, V)
+            if sel is not None:           # one material's faces: only the vertices they use
+                src, corner, uvs = compact(src, corner, uvs, ptri)
+            if uvs is not None or sel is not None:
+                from skelanim.asset import vertex_normals
+                arrays[f"mesh{k}_n"] = vertex_normals(P, vidx[ctri])[src]
+            if uvs is not None:
+                arrays[f"mesh{k}_uv"] = uvs
+            arrays[f"mesh{k}_p"] = P[src]
+            arrays[f"mesh{k}_tri"] = corner[ptri].reshape(-1, 3)
+            arrays[f"mesh{k}_joints"] = joints_cp[src]
+            arrays[f"mesh{k}_weights"] = weights_cp[src]
+            arrays[f"mesh{k}_dq"] = dqw[src]
+            if morphs:
+                arrays[f"mesh{k}_morph"] = np.array([d[src] for d, _, _, _ in morphs])
+                arrays[f"mesh{k}_morph_default"] = np.array([w for _, _, w, _ in morphs])
+                channel_keys.extend(key for _, _, _, key in morphs)
+            color, tex, tex_color = mesh_material(m, pm, pt, V, vidx, corner, src, arrays, k)
+            extra = {"color": color} if color is not None else {}
+            if tex is not None and uvs is not None:
+                extra["texture"] = texture_entry(tex, textures, arrays)
+                if tex_color is not None:
+                    extra["texture_color"] = tex_color
+            name = si.names[ni]
+            if sel is not None:           # "<node>:<material>", unique among the meshes
+                name = f"{name}:{pm[0].name or mat_ids[0]}"
+                while name in names_used:
+                    name += f"_{mat_ids[0]}"
+            names_used.add(name)
+            meshes_info.append({"name": name, "group": si.names[ni], "mesh_index": mi, "method": method,
+                                "morph_names": [nm for _, nm, _, _ in morphs], "node": si.names[ni],
+                                "control_points": V, "materials": [int(i) for i in mat_ids], **extra})
 
     # ------------------------------------------------------------------ clips
     from skelanim.offline.fbx import length_scale

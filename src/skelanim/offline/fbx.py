@@ -34,7 +34,9 @@ What is imported (ufbx's scene model is the reference for all of it):
   folder (:func:`skelanim.offline.textures.find_texture_file`; ``--allow-dir`` for others), with its
   UVs (V flipped to a top-left origin). A textured mesh has one vertex per (control point, UV) pair:
   vertices 0..V-1 are the control points, UV seams add copies after them carrying the same weights,
-  morph deltas, colours and (unsplit-mesh) normals. See docs/fidelity.md.
+  morph deltas, colours and (unsplit-mesh) normals. A mesh whose materials show different
+  textures becomes one Mesh per material (``<node>:<material>``, group = the node). See
+  docs/fidelity.md.
 """
 from __future__ import annotations
 
@@ -125,7 +127,8 @@ def load_fbx(path, fps=None, tolerance=TOLERANCE) -> Asset:
             images[ti] = _texture(path, info["textures"][ti], z.get(f"tex{ti}"))
         img = images.get(ti)
         mesh = Mesh(m["name"], z[f"mesh{k}_p"], z[f"mesh{k}_tri"], z.get(f"mesh{k}_n"),
-                    z.get(f"mesh{k}_uv") if img is not None else None, group=m["name"], morph_targets=morph,
+                    z.get(f"mesh{k}_uv") if img is not None else None, group=m.get("group", m["name"]),
+                    morph_targets=morph,
                     morph_names=tuple(m["morph_names"]) if morph is not None else (),
                     morph_defaults=z.get(f"mesh{k}_morph_default"),
                     color=m.get("texture_color", m.get("color")) if img is not None else m.get("color"),
