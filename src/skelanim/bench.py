@@ -16,7 +16,7 @@ import numpy as np
 
 from .clip import Clip, ClipBank
 from .math import qnormalize
-from .runtime import sample_frames, blend2, pose_to_world, skinning_matrices, skin_lbs
+from .runtime import Pose, sample_frames, blend2, pose_to_world, skinning_matrices, skin_lbs
 from .runtime.sampling import sample_blend_world
 from .playback import Crowd
 from .skeleton import Skeleton
@@ -81,7 +81,7 @@ ANCHORS = {"sample": ("ozz 0.16", 15.5), "blend": ("ozz 0.16", 5.5), "blend_nler
 
 def _anchor(r):
     a = ANCHORS.get(r["stage"])
-    if a is None:
+    if a is None or r.get("backend") != "cpu":       # the anchors are one-thread CPU figures
         return r
     if r["stage"] == "skin":
         ok, v = r["characters"] == 100, r.get("ns_per_vertex")
@@ -254,8 +254,7 @@ def memory_rows(asset):
     for label, sk, c, unit in cases:
         cc, _ = compress_clip(sk, c, CompressionSettings(unit_cm=unit, refine=0))
         cc.sample(np.linspace(0, c.duration, 1000))
-        state = sum(v.nbytes for v in vars(cc._tables).values() if isinstance(v, np.ndarray)) if cc._tables else 0
-        state += cc._cursor.nbytes if cc._cursor is not None else 0
+        state = cc._tables.nbytes() + cc._cursor.nbytes
         J, dur = sk.num_joints, max(c.duration, 1e-9)
         dense = c.translations.nbytes + c.rotations.nbytes + c.scales.nbytes
         for kind, nbytes in (("dense", dense), ("compressed", cc.nbytes()), ("sampler_state", state)):
@@ -371,7 +370,8 @@ def layer_rows(asset, ns):
 
 def compressed_rows(asset, ns):
     """Sampling a compressed clip straight from its packed streams vs the same clip dense, both at
-    random times (key search included): every key kept, and with dropped keys (-t 0.5, cursor
+    random times (key search included) into caller-owned output arrays (as a game's pose buffer;
+    ACL's figure writes into one too): every key kept, and with dropped keys (-t 0.5, cursor
     search), on the built-in walk and, when the shared assets are present, cmu_01_01."""
     from .compress import CompressionSettings, compress_clip
     cases = _walk_cases(asset)
@@ -381,11 +381,15 @@ def compressed_rows(asset, ns):
         keyed, _ = compress_clip(sk, c, CompressionSettings(unit_cm=unit, threshold_deg=0.5, budget_includes_keys=False,
                                                             refine=0))
         J = sk.num_joints
+        bank = ClipBank([c])
         for n in ns:
             t = np.random.default_rng(n).uniform(0, c.duration, n)
-            for stage, clip in (("sample_dense_clip", c), ("sample_compressed_clip", full),
-                                ("sample_compressed_clip_t0.5", keyed)):
-                r = _row(stage, "cpu", n, J, 0, _best(lambda: clip.sample(t)))
+            ids = np.zeros(n, np.int64)
+            out = Pose(np.empty((n, J, 3), np.float32), np.empty((n, J, 4), np.float32), np.empty((n, J, 3), np.float32))
+            for stage, fn in (("sample_dense_clip", lambda: bank.sample(ids, t, out=out)),
+                              ("sample_compressed_clip", lambda: full.sample(t, out=out)),
+                              ("sample_compressed_clip_t0.5", lambda: keyed.sample(t, out=out))):
+                r = _row(stage, "cpu", n, J, 0, _best(fn))
                 r["skeleton"] = label
                 rows.append(r)
     return rows

@@ -1,16 +1,23 @@
 """Sampling a compressed clip straight from its packed bit streams (no decoded copy of the keys).
 
 For each sample: the key interval around its time (arithmetic when every frame is kept, else the
-slot's cursor, then a branch-free binary search), its segment (a shift: segments are 16 keys), and
-for every animated track the two keys' components, read with one unaligned 64-bit load per key
-(three components of up to 19 bits each; wider ones one load each), dequantized through the clip
-and segment ranges, the rotation's rebuilt component put back, and the pair interpolated (lerp
-T/S, slerp R) straight into the output. Constant and identity tracks are copied. The arithmetic is
-the decoder's (``CompressedClip.decode_keys``), so both paths agree.
+slot's cursor, then a branch-free binary search) and its segment (a shift: segments are 16 keys).
+Rotation tracks, when both keys lie in one segment and are packed alike (the usual case), go in
+blocks of LANES: a scalar pass reads every track's quantized components (one unaligned 64-bit load
+per key: three components of up to 19 bits; wider ones one load each), then one branch-free loop
+over the block dequantizes them (float64, through the clip and segment ranges), rebuilds the fourth
+component and slerps (the runtime's polynomial slerp, in the packed component order: slerp does
+not care), several tracks per vector instruction, and a last pass puts each result in its slots.
+Keys in two segments, smallest-three packing (a packing per key) and the translation and scale
+tracks go one track at a time. Constant and identity tracks are copied. The arithmetic is the
+decoder's (``CompressedClip.decode_keys``) but for the rebuilt component's square root (float32)
+and the slerp's order of terms: rotations agree within 2e-7, translations and scales exactly.
 
-Memory kept beside the file's own arrays: per track kind a zero-padded copy of the bit stream
-(8 bytes more than the file's), the segments' bit offsets (G + 1 int64), the bit widths and
-rebuilt-component indices unpacked to bytes (G × Ja × 2), and the constant tracks as float32.
+Memory kept beside the file's own arrays (the streams and ranges are read where they are): per
+track kind the segments' bit offsets (G + 1 int64), the bit widths and
+rebuilt-component indices unpacked to bytes (G × Ja × 2), the constant tracks as float32, and for
+the rotation blocks the segment ranges, widths and packings as rows (G × 8 bytes per track, the last
+block padded to LANES tracks). The unaligned loads read the stream as little-endian words (x86, ARM).
 """
 from __future__ import annotations
 
@@ -29,9 +36,10 @@ _jit = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False, error_m
 _inline = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False, error_model="numpy", inline="always")
 
 DROP_W, SMALLEST_THREE, SEGMENT_LARGEST = 0, 1, 2
-LANES = 32          # rotation tracks per block of the vector loops
+LANE_BITS = 5
+LANES = 1 << LANE_BITS   # rotation tracks per block of the vector loops
 WIDE = 19           # up to this many bits per component, one 64-bit load gives a key's three
-PAD = 8             # zero bytes after every stream, so that the last 64-bit load stays inside
+PAD = 8             # zero bytes after the smallest-three index stream (its 64-bit loads stay inside)
 
 
 @intrinsic
@@ -85,9 +93,22 @@ HALF = np.array([0.5] + [0.0] * 24)       # a 0-bit component sits at the middle
 
 
 @_inline
+def _word(stream, byte):
+    """The 8 bytes of the stream from ``byte`` as a little-endian uint64; near the end, the bytes
+    that are there (the stream is the file's own array: no padded copy)."""
+    n = stream.shape[0]
+    if byte + 8 <= n:
+        return _load_u64(stream, byte)
+    x = np.uint64(0)
+    for i in range(max(n - byte, 0)):
+        x |= np.uint64(_get(stream, byte + i)) << np.uint64(8 * i)
+    return x
+
+
+@_inline
 def _bits(stream, off, w):
     """``w`` (<= 57) bits at bit ``off`` of a little-bit-order byte stream."""
-    x = _load_u64(stream, off >> 3) >> np.uint64(off & 7)
+    x = _word(stream, off >> 3) >> np.uint64(off & 7)
     return x & ((np.uint64(1) << np.uint64(w)) - np.uint64(1))
 
 
@@ -95,7 +116,7 @@ def _bits(stream, off, w):
 def _q3(stream, off, w):
     """The three quantized components of one key, ``w`` bits each from bit ``off`` (int64)."""
     if w <= WIDE:
-        x = _load_u64(stream, off >> 3) >> np.uint64(off & 7)
+        x = _word(stream, off >> 3) >> np.uint64(off & 7)
         m = (np.uint64(1) << np.uint64(w)) - np.uint64(1)
         return np.int64(x & m), np.int64((x >> np.uint64(w)) & m), np.int64((x >> np.uint64(2 * w)) & m)
     return np.int64(_bits(stream, off, w)), np.int64(_bits(stream, off + w, w)), np.int64(_bits(stream, off + 2 * w, w))
@@ -180,23 +201,6 @@ ONE, NEAR = _nk.ONE, _nk.NEAR
 _U, _V = _nk._U, _nk._V
 U0, U1, U2, U3, U4, U5, U6, U7 = _U
 V0, V1, V2, V3, V4, V5, V6, V7 = _V
-
-
-@_inline
-def _w_sel(t, xm1):
-    """The runtime's slerp weight (``_numba_kernels._w``, Eberly's polynomial) with its near/far
-    cut as a select instead of a branch, so that a loop over tracks vectorizes; same arithmetic."""
-    tt = t * t
-    far = ONE + (U7 * tt - V7) * xm1
-    far = ONE + (U6 * tt - V6) * xm1 * far
-    far = ONE + (U5 * tt - V5) * xm1 * far
-    far = ONE + (U4 * tt - V4) * xm1 * far
-    far = ONE + (U3 * tt - V3) * xm1 * far
-    acc = far if xm1 < NEAR else ONE
-    acc = ONE + (U2 * tt - V2) * xm1 * acc
-    acc = ONE + (U1 * tt - V1) * xm1 * acc
-    acc = ONE + (U0 * tt - V0) * xm1 * acc
-    return t * acc
 
 
 @_inline
@@ -398,10 +402,10 @@ def sample_packed(times, cursor, kt, fps, every_frame, seg_starts, seg_shift,
             off0 = _get(r_seg_off, g0)
             nf0 = _get(r_nf, g0)
             for a in range(nr):
-                w = np.int64(_get(r_seg_t, (g0 * nb_ + (a >> 5)) * 8 * LANES + 6 * LANES + (a & 31)))
+                w = np.int64(_get(r_seg_t, (g0 * nb_ + (a >> LANE_BITS)) * 8 * LANES + 6 * LANES + (a & (LANES - 1))))
                 q0, q1, q2 = _q3(r_stream, off0 + w0 * 3 * w, w)
                 q3, q4, q5 = _q3(r_stream, off0 + (w0 + 1) * 3 * w, w)
-                q = (a >> 5) * 6 * LANES + (a & 31)
+                q = (a >> LANE_BITS) * 6 * LANES + (a & (LANES - 1))
                 _set(Q, q, q0)
                 _set(Q, q + LANES, q1)
                 _set(Q, q + 2 * LANES, q2)
@@ -420,8 +424,8 @@ def sample_packed(times, cursor, kt, fps, every_frame, seg_starts, seg_shift,
                 _slerp_vec(AB, blk * 9 * LANES, a32, far == 0, Rb, blk * 4 * LANES)
             for a in range(nr):
                 o = row + 4 * _get(r_anim, a)
-                L = np.int64(_get(r_seg_t, (g0 * nb_ + (a >> 5)) * 8 * LANES + 7 * LANES + (a & 31)))
-                r = (a >> 5) * 4 * LANES + (a & 31)
+                L = np.int64(_get(r_seg_t, (g0 * nb_ + (a >> LANE_BITS)) * 8 * LANES + 7 * LANES + (a & (LANES - 1))))
+                r = (a >> LANE_BITS) * 4 * LANES + (a & (LANES - 1))
                 _set(oR, o + _get(OTHERS, 3 * L), _get(Rb, r))
                 _set(oR, o + _get(OTHERS, 3 * L + 1), _get(Rb, r + LANES))
                 _set(oR, o + _get(OTHERS, 3 * L + 2), _get(Rb, r + 2 * LANES))
@@ -518,7 +522,7 @@ class PackedTables:
             cr = np.concatenate([np.asarray(d[f"{kind}_clip_min"], np.float64).reshape(na, 3),
                                  np.asarray(d[f"{kind}_clip_ext"], np.float64).reshape(na, 3)], 1)
             self.kinds[kind] = (fixed_j, np.ascontiguousarray(fixed[fixed_j]).ravel(), anim,
-                                _padded(d[f"{kind}_stream"]), seg_off, wl.ravel(),
+                                np.ascontiguousarray(d[f"{kind}_stream"], np.uint8).ravel(), seg_off, wl.ravel(),
                                 np.ascontiguousarray(d[f"{kind}_seg_range"], np.uint8).ravel(), cr.ravel(), nf)
         self.largest_key = _padded(raw_largest if self.mode == SMALLEST_THREE else np.zeros(0, np.uint8))
         # rotations, per segment and block of LANES tracks (the last block padded), as rows: the
@@ -534,11 +538,14 @@ class PackedTables:
         clip_t[:, :na] = cr.reshape(na, 6).T
         self.r_seg_t = np.ascontiguousarray(seg_t.reshape(G, 8, nb_, LANES).transpose(0, 2, 1, 3)).ravel()
         self.r_clip_t = np.ascontiguousarray(clip_t.reshape(6, nb_, LANES).transpose(1, 0, 2)).ravel()
+        stored = [np.asarray(v) for v in d.values() if isinstance(v, np.ndarray)]
+        mine = [self.kt, self.seg_starts, self.largest_key, self.r_seg_t, self.r_clip_t] + \
+            [a for k in self.kinds.values() for a in k]
+        self._nbytes = int(sum(a.nbytes for a in mine if not any(np.shares_memory(a, b) for b in stored)))
 
     def nbytes(self) -> int:
-        """Bytes held by these tables (the sampler's in-memory state beside the clip's arrays)."""
-        arrays = [self.kt, self.seg_starts, self.largest_key, self.r_seg_t, self.r_clip_t] + [a for k in self.kinds.values() for a in k]
-        return int(sum(a.nbytes for a in arrays))
+        """Bytes held by these tables beside the clip's stored arrays (which they read in place)."""
+        return self._nbytes
 
     def sample(self, times, cursor, out):
         t, r, s = self.kinds["t"], self.kinds["r"], self.kinds["s"]

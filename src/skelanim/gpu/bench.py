@@ -80,5 +80,37 @@ def gpu_rows(quick=False, ns=None):
                          _time(lambda: (skin(), gp.read_skinned()), 5)))
     for r in rows:
         r["skeleton"] = "synthetic-67" if r["stage"].startswith("crowd") else "builtin"
+    rows += compressed_gpu_rows(ch, quick)
+    for r in rows:
         r["device"] = device
+    return rows
+
+
+def compressed_gpu_rows(asset, quick=False):
+    """``sample_compressed_clip`` on the GPU: the animation pass alone (per character and joint: key
+    search, two keys decoded from the packed streams, lerp / slerp) at random times, beside the
+    same clip uploaded dense (``sample_dense_clip``), with the bytes of the clip buffers each way
+    (``gpu_clip_bytes``). cmu_01_01 when the shared assets are present (as the CPU rows), else the
+    built-in walk."""
+    from ..bench import _row, _walk_cases
+    from ..compress import CompressionSettings, compress_clip
+    from .pipeline import GpuPipeline
+    label, sk, c, unit = _walk_cases(asset)[-1]
+    cc, _ = compress_clip(sk, c, CompressionSettings(unit_cm=unit, refine=0))
+    J = sk.num_joints
+    rows = []
+    for stage, clip, packed in (("sample_compressed_clip", cc, True), ("sample_dense_clip", cc, False)):
+        pipe = GpuPipeline(sk, [clip], packed=packed)
+        for n in ((1000,) if quick else (1000, 10000)):
+            t = np.random.default_rng(n).uniform(0, c.duration, n)
+            pipe.upload_state(np.zeros(n, np.int64), t)
+
+            def sample():
+                pipe._bind()
+                pipe._run("animation", n * J, num_joints=J, num_chars=n)
+                pipe.finish()
+            r = _row(stage, "gpu", n, J, 0, _time(sample, 5 if quick else 10))
+            r.update(skeleton=label, gpu_clip_bytes=pipe.clip_nbytes())
+            rows.append(r)
+        pipe.release()
     return rows
