@@ -60,9 +60,14 @@ def test_compress_folder_pool_json_failures_and_reruns(library, tmp_path):
         rep = next(c for res in s["results"] if res["input"] == str(src) for c in res["clips"])
         c0, c1 = ref.clips[0], got.clips[0].to_dense()
         t = np.random.default_rng(0).uniform(0, c0.duration, 50)
+        # packages are in metres (BVH: 1 cm per unit assumed, with a warning): the file's own joint
+        # positions, in cm, against the package's, in m
+        assert got.meta["unit_cm"] == 100.0 and ref.meta["unit_cm"] == 1.0
+        res = next(res for res in s["results"] if res["input"] == str(src))
+        assert any("assuming 1 cm per unit" in w for w in res.get("warnings", [])), res
         w0 = pose_to_world(ref.skeleton, c0.sample(t))[..., :3, 3]
-        w1 = pose_to_world(got.skeleton, c1.sample(t))[..., :3, 3]
-        err_cm = float(np.linalg.norm(w0 - w1, axis=-1).max()) * ref.meta.get("unit_cm", 1.0)
+        w1 = pose_to_world(got.skeleton, c1.sample(t))[..., :3, 3] * 100.0
+        err_cm = float(np.linalg.norm(w0 - w1, axis=-1).max())
         assert err_cm <= rep["max_cm"] * 1.05 + 1e-4, (err_cm, rep["max_cm"])
         assert rep["ratio"] > 1
     # a re-run skips both up-to-date outputs; a touched input is redone (in-process, one job)

@@ -13,6 +13,8 @@ from skelanim.cli import main
 from skelanim.compress import measure_error
 from skelanim.io import load
 from skelanim.package.assets import load_package
+from skelanim.clip import Clip
+from skelanim.skeleton import Skeleton
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 RAW_BYTES_PER_JOINT_FRAME = 40     # dense float32 T (3) + R (4) + S (3): the ratio's denominator (README)
@@ -66,9 +68,18 @@ def test_readme_compression_headline(tmp_path, capsys):
     a = load(src_path)
     raw = RAW_BYTES_PER_JOINT_FRAME * a.skeleton.num_joints * a.clips[0].num_frames
     assert f"{raw / int(nbytes):.2f}" == ratio and f"{raw / len(data):.2f}" == pkg_ratio
-    # the error of the clip read back from the file (not the encoder's report) is the README's max
+    # the error of the clip read back from the file (not the encoder's report) is the README's max;
+    # the package is in metres (compress normalizes, --unit-cm tells the file's unit), so the reference
+    # is the file's own numbers times unit / 100 (BVH is +Y up: a scale only)
     unit = float(args[args.index("--unit-cm") + 1])
-    e = measure_error(a.skeleton, a.clips[0], load_package(out).clips[0], unit_cm=unit)
+    pkg = load_package(out)
+    assert pkg.meta["unit_cm"] == 100.0 and pkg.meta["original_units"]["unit_cm"] == unit
+    k = unit / 100.0
+    sk, c = a.skeleton, a.clips[0]
+    ref_sk = Skeleton(sk.names, sk.parents, sk.rest_translations * k, sk.rest_rotations, sk.rest_scales,
+                      sk.inverse_bind)
+    ref = Clip(c.name, c.fps, c.translations * k, c.rotations, c.scales, c.times)
+    e = measure_error(ref_sk, ref, pkg.clips[0], unit_cm=100.0)
     # (the budget with 1e-3 relative slack: measure_error recomputes the raw poses with float32 FK,
     # the encoder measures against float64 raw world matrices; on this clip they differ by 5e-6 cm)
     assert f"{e['max_cm']:.4f}" == mx and e["max_cm"] <= float(args[args.index("--max-error") + 1]) * (1 + 1e-3)

@@ -118,8 +118,11 @@ def test_compressed_packages_decode_on_access(motion_dir, tmp_path):
     T, R, S = c.sample(c.frame_times(), loop=False)
     w = pose_to_world(g.skeleton, Pose(T, R, S))
     np.testing.assert_allclose(a["positions"][0, :c.num_frames], w[:, :, :3, 3], atol=1e-6)
+    # the packages are in metres (convert's default; the BVH's 1 cm per unit assumed): the file's own
+    # positions, in cm, against the package's times 100
+    assert skelanim.load(pk / "a.spu").meta["unit_cm"] == 100.0
     ref = load_dir(d, "a.bvh").largest().arrays()
-    assert np.abs(a["positions"][0, :c.num_frames] - ref["positions"][0]).max() < 0.05   # within the budget (cm)
+    assert np.abs(a["positions"][0, :c.num_frames] * 100.0 - ref["positions"][0]).max() < 0.05   # within the budget (cm)
 
 
 def test_bench_has_dataset_fk_rows():

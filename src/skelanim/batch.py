@@ -59,10 +59,13 @@ class BatchJob:
     max_error: float | None = None
     unit_cm: float | None = None
     fps: float | None = None
+    units: str = "m"          # skelanim.units.normalize_asset: the package's length unit and up axis
+    up: str = "y"
     options: dict = field(default_factory=dict)
 
 
-def plan(spec, outdir, compress=False, t=None, max_error=None, unit_cm=None, fps=None, force=False):
+def plan(spec, outdir, compress=False, t=None, max_error=None, unit_cm=None, fps=None, force=False,
+         units="m", up="y"):
     """(jobs to run, outputs skipped because they are newer than their inputs)."""
     files, root = find_inputs(spec)
     outdir = Path(outdir)
@@ -83,7 +86,7 @@ def plan(spec, outdir, compress=False, t=None, max_error=None, unit_cm=None, fps
             skipped.append({"input": str(f), "output": str(out), "status": "skipped"})
             continue
         todo.append(BatchJob(str(f), str(out), compress or t is not None or max_error is not None, t, max_error,
-                             unit_cm, fps))
+                             unit_cm, fps, units, up))
     return todo, skipped
 
 
@@ -94,11 +97,18 @@ def process_one(job: BatchJob) -> dict:
     try:
         from .io import load
         from .package.assets import save_package
-        asset = load(job.src, fps=job.fps)
+        import warnings
+        from .units import normalize_asset
+        with warnings.catch_warnings(record=True) as seen:
+            warnings.simplefilter("always")
+            asset = normalize_asset(load(job.src, fps=job.fps), job.units, job.up, job.unit_cm)
+        if seen:
+            res["warnings"] = [str(w.message) for w in seen]
         clips = []
         if job.compress:
             from .compress import CompressionSettings, compress_asset
-            settings = CompressionSettings.from_cli(job.t, job.max_error, job.unit_cm, asset)
+            # normalized above (--unit-cm told the file's unit): the asset knows its unit, errors in cm
+            settings = CompressionSettings.from_cli(job.t, job.max_error, None, asset)
             asset, reports = compress_asset(asset, settings)
             clips = [{"clip": r["clip"], "frames": r["frames"], "raw_bytes": int(r["raw_bytes"]), "bytes": int(r["bytes"]),
                       "ratio": float(r["ratio"]), "max_cm": float(r["max_cm"]), "mean_cm": float(r["mean_cm"])}
@@ -149,10 +159,12 @@ def _dask_results(jobs, address):
 
 
 def run_batch(spec, outdir, compress=False, t=None, max_error=None, unit_cm=None, fps=None, jobs=None,
-              scheduler=None, force=False, progress=True) -> dict:
-    """Run a folder or glob; returns the summary (see :func:`summarize`), with every file's result."""
+              scheduler=None, force=False, progress=True, units="m", up="y") -> dict:
+    """Run a folder or glob; returns the summary (see :func:`summarize`), with every file's result.
+    Each package is normalized to ``units`` / ``up`` (:func:`skelanim.units.normalize_asset`;
+    "file" keeps the file's)."""
     from .console import Progress, say
-    todo, skipped = plan(spec, outdir, compress, t, max_error, unit_cm, fps, force)
+    todo, skipped = plan(spec, outdir, compress, t, max_error, unit_cm, fps, force, units, up)
     n_jobs = int(jobs) if jobs else (os.cpu_count() or 1)
     if n_jobs < 1:
         raise UsageError(f"--jobs must be >= 1, got {jobs}")

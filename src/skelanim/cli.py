@@ -169,7 +169,8 @@ def build_parser():
         sp.add_argument("--max-error", type=_positive, default=None, metavar="CM",
                         help="error budget in cm: pick settings so the measured error stays under it")
         sp.add_argument("--unit-cm", type=_positive, default=None, metavar="CM",
-                        help="centimetres per unit of the input file (default: the file's own unit; BVH: cm)")
+                        help="centimetres per unit of the input file (default: the file's own unit; BVH has none: "
+                             "1 cm assumed, with a warning)")
         sp.add_argument("--report", action="store_true", help="print a table per clip")
 
     def unit_opts(sp, default_units="m", unit_cm=False, default_up="y"):
@@ -180,7 +181,7 @@ def build_parser():
                         help=f"up axis of the result (default {default_up})")
         if unit_cm:
             sp.add_argument("--unit-cm", type=_positive, default=None, metavar="CM",
-                            help="centimetres per unit of the input file (BVH has no unit field: cm assumed)")
+                            help="centimetres per unit of the input file (BVH has no unit field: 1 cm assumed, with a warning)")
 
     def batch_opts(sp):
         sp.add_argument("--jobs", "-j", type=int, default=None, metavar="N",
@@ -195,8 +196,8 @@ def build_parser():
     s.add_argument("--fps", type=_positive, help="resample FBX / glTF clips at this rate (frames per second)")
     s.add_argument("--clip", action="append", metavar="NAME|INDEX",
                    help="keep only this clip (by name or index; repeat for several)")
-    # packages keep the file's units unless asked (datasets mix .bvh and .spu of the same takes)
-    comp_opts(s); unit_opts(s, "file", default_up="file"); batch_opts(s)
+    # packages are in metres, +Y up unless asked (glTF's convention; the file's own units kept in META)
+    comp_opts(s); unit_opts(s); batch_opts(s)
     s.add_argument("--json", action="store_true", help="folders: print the summary as JSON on stdout")
     s.add_argument("--plot", metavar="PNG", help="folders: histograms of the clips' ratios and errors")
     s.set_defaults(fn=cmd_convert)
@@ -215,6 +216,7 @@ def build_parser():
     s.add_argument("input", nargs="?", default="builtin",
                    help="builtin (default), a .fbx, .gltf, .glb, .bvh or .spu file, or a folder / glob of them")
     output(s, what="the .spu package to write (a folder for a folder or glob input)"); comp_opts(s); batch_opts(s)
+    unit_opts(s)
     s.add_argument("--json", action="store_true", help="print the per-clip results (folders: the summary) as JSON on stdout")
     s.add_argument("--plot", metavar="PNG",
                    help="draw the error per frame and the kept keys (folders: histograms of ratios and errors) to this PNG")

@@ -48,13 +48,18 @@ def _check_output(inp, out, suffixes, what):
 
 def _load_units(a):
     """Load ``a.input`` and normalize it to ``a.units`` / ``a.up`` (skelanim.units)."""
-    import warnings
     from .io import load
+    return normalize_cli(load(a.input, fps=a.fps, clips=a.clip), a.units, a.up, a.unit_cm)
+
+
+def normalize_cli(asset, units, up, unit_cm=None):
+    """``skelanim.units.normalize_asset`` with its warnings (unknown or assumed unit) printed as
+    ``skelanim: warning: ...`` lines."""
+    import warnings
     from .units import normalize_asset
-    asset = load(a.input, fps=a.fps, clips=a.clip)
     with warnings.catch_warnings(record=True) as seen:
         warnings.simplefilter("always")
-        out = normalize_asset(asset, a.units, a.up, a.unit_cm)
+        out = normalize_asset(asset, units, up, unit_cm)
     for w in seen:
         say(f"skelanim: warning: {w.message}")
     return out
@@ -68,7 +73,8 @@ def _wrote(out, joints, clips, meshes, t0):
 def batch_command(a, compress):
     from . import batch
     s = batch.run_batch(a.input, a.output, compress=compress, t=a.t, max_error=a.max_error, unit_cm=a.unit_cm,
-                        fps=getattr(a, "fps", None), jobs=a.jobs, scheduler=a.scheduler, force=a.force)
+                        fps=getattr(a, "fps", None), jobs=a.jobs, scheduler=a.scheduler, force=a.force,
+                        units=a.units, up=a.up)
     if a.json:
         print(json.dumps(s, indent=1))
     else:

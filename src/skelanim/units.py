@@ -138,6 +138,8 @@ def transform_asset(asset, scale: float = 1.0, rotation=None):
     for k in ("length_scale",):
         if isinstance(meta.get(k), (int, float)):
             meta[k] = float(meta[k]) * s
+    if isinstance(meta.get("end_sites"), dict):         # BVH End Sites: offsets in their joint's frame
+        meta["end_sites"] = {n: (s * np.asarray(o, np.float64) @ Q.T).tolist() for n, o in meta["end_sites"].items()}
     return Asset(sk2, clips, meshes, list(asset.skins), asset.source, meta, user_chunks=list(asset.user_chunks),
                  tracks=dict(getattr(asset, "tracks", None) or {}))
 

@@ -13,8 +13,11 @@ from .settings import CompressionSettings
 def compress_command(a):
     from ..io import load
     from ..package.assets import save_package
-    asset = load(None if a.input == "builtin" else a.input)
-    settings = CompressionSettings.from_cli(a.t, a.max_error, a.unit_cm, asset)
+    from ..commands import normalize_cli
+    # metres, +Y up unless --units / --up say (as convert); --unit-cm tells the file's unit, so the
+    # normalized asset knows it and errors are in real centimetres
+    asset = normalize_cli(load(None if a.input == "builtin" else a.input), a.units, a.up, a.unit_cm)
+    settings = CompressionSettings.from_cli(a.t, a.max_error, None, asset)
     from ..console import say
     out_asset, reports = compress_asset(asset, settings, progress=say)
     for r, c in zip(reports, out_asset.clips):
