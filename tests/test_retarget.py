@@ -98,7 +98,10 @@ def test_cmu_map_report_and_root_scaling(builtin):
     got = {r["target"]: r["source"] for r in rep}
     assert got["thigh_l"] == "LeftUpLeg" and got["shin_r"] == "RightLeg" and got["hips"] == "Hips"
     assert got["upperarm_l"] == "LeftArm" and got["clavicle_r"] == "RightShoulder"
-    assert len(pairs) == builtin.skeleton.num_joints
+    # every joint: 21 matched, spine2 inside the spine chain paired in order with the CMU Spine
+    assert len(pairs) == builtin.skeleton.num_joints - 1
+    row = next(r for r in rep if r["target"] == "spine2")
+    assert row["how"] == "chain" and row["source"] == "Spine" and row["chain"][:2] == ["LowerBack", "Spine1"]
     out = retarget(cmu, builtin)
     c = cmu.clips[0]
     t = np.array([0.0, c.duration])
@@ -202,3 +205,114 @@ def test_render_beside_draws_source_left_and_result_right(tmp_path):
     assert b.shape == (120, 320, 3)
     assert np.abs(b[:, :160] - s).mean() < 1 and np.abs(b[:, 160:] - r).mean() < 1
     assert np.abs(s - r).mean() > 3                              # two different pictures
+
+
+# ------------------------------------------------------------------ twist alignment, chains of other lengths
+def _aa(axis, deg):
+    from skelanim.math import quat_from_axis_angle
+    axis = np.asarray(axis, np.float64)
+    return np.asarray(quat_from_axis_angle(axis / np.linalg.norm(axis), np.radians(deg)), np.float64)
+
+
+def _qm(a, b):
+    from skelanim.retarget import _qmul
+    return _qmul(np.asarray(a, np.float64), np.asarray(b, np.float64))
+
+
+def _world(a, c, t):
+    return pose_to_world(a.skeleton, Pose(*c.sample(np.asarray(t, float), loop=False))).astype(np.float64)
+
+
+def _elbows_bent(builtin):
+    """The built-in character with both elbows bent 35 degrees in the rest pose (its clips as they are)."""
+    sk = builtin.skeleton
+    R = sk.rest_rotations.astype(np.float64).copy()
+    for n in ("forearm_l", "forearm_r"):
+        R[sk.index(n)] = _qm(R[sk.index(n)], _aa([1, 0, 0], -35))
+    sk2, _ = Skeleton.build(sk.names, sk.parents, sk.rest_translations, R, sk.rest_scales)
+    return Asset(sk2, list(builtin.clips), [], [], "bent", {"unit_cm": 100.0, "up": "Y"})
+
+
+def test_twist_rolled_rest_bones_are_driven_from_the_source_roll(builtin):
+    """B is A with each upper arm's rest rolled 90 degrees about the bone (the elbow bends another
+    way in B's rest): retargeting A onto B must give A's poses, frames included (the roll aligned
+    from the elbow's bend plane), not A's motion on top of B's roll."""
+    a = _elbows_bent(builtin)
+    sk = a.skeleton
+    R = sk.rest_rotations.astype(np.float64).copy()
+    for n, child in (("upperarm_l", "forearm_l"), ("upperarm_r", "forearm_r")):
+        R[sk.index(n)] = _qm(R[sk.index(n)], _aa(sk.rest_translations[sk.index(child)], 90))
+    skb, _ = Skeleton.build(sk.names, sk.parents, sk.rest_translations, R, sk.rest_scales)
+    b = Asset(skb, [], [], [], "rolled", {"unit_cm": 100.0, "up": "Y"})
+    hand = sk.index("hand_l")
+    assert np.linalg.norm(skb.rest_world()[hand, :3, 3] - sk.rest_world()[hand, :3, 3]) > 0.05   # rests differ
+    out = retarget(a, b, clips=["walk", "punch"])
+    h = sk.height()
+    for c in out.clips:
+        src = a.clip(c.name)
+        t = np.concatenate([np.random.default_rng(1).uniform(0, src.duration, 7), [src.duration]])
+        wa, wb = _world(a, src, t), _world(out, c, t)
+        assert np.abs(wa[..., :3, :3] - wb[..., :3, :3]).max() < 1e-5, c.name       # frames: rolls aligned
+        assert np.abs(wa[..., :3, 3] - wb[..., :3, 3]).max() < 1e-5 * h, c.name
+
+
+def _five_spine(builtin):
+    """The built-in character with a 5-joint spine (a joint added halfway along each spine bone,
+    named UE-style spine_01..05) and rest frames rolled about the bone on six joints (world rest
+    positions unchanged): a rig with another spine length and other rest orientations."""
+    sk = builtin.skeleton
+    names = list(sk.names); par = [int(p) for p in sk.parents]
+    T = sk.rest_translations.astype(np.float64).copy(); R = sk.rest_rotations.astype(np.float64).copy()
+    T, R = list(T), list(R)
+    for lo, hi in (("spine1", "spine2"), ("spine2", "spine3")):     # a joint halfway along lo -> hi
+        i, k = names.index(lo), names.index(hi)
+        names.append(f"mid_{lo}"); par.append(i); T.append(T[k] / 2); R.append(np.array([0, 0, 0, 1.0]))
+        T[k] = T[k] / 2; par[k] = len(names) - 1
+    ren = {"spine1": "spine_01", "mid_spine1": "spine_02", "spine2": "spine_03", "mid_spine2": "spine_04",
+           "spine3": "spine_05"}
+    names = [ren.get(n, n) for n in names]
+    T, R = np.array(T), np.array(R)
+    kids = {j: [k for k, p in enumerate(par) if p == j] for j in range(len(names))}
+    for n, deg in (("thigh_l", 70), ("shin_r", -50), ("upperarm_l", 80), ("forearm_r", 120), ("spine_03", 60),
+                   ("neck", -40)):
+        j = names.index(n)
+        r = _aa(T[kids[j][0]], deg)                                  # about the bone (towards the child)
+        R[j] = _qm(R[j], r)
+        ri = r * np.array([-1, -1, -1, 1.0])
+        for k in kids[j]:                                            # children where they were
+            from skelanim.retarget import _qrot
+            T[k] = _qrot(ri, T[k]); R[k] = _qm(ri, R[k])
+    sk2, _ = Skeleton.build(names, par, T, R, np.ones((len(names), 3)))
+    return Asset(sk2, [], [], [], "five-spine", {"unit_cm": 100.0, "up": "Y"})
+
+
+def test_chain_of_other_length_spreads_the_rotation_and_keeps_the_end(builtin):
+    b = _five_spine(builtin)
+    bs, sk = b.skeleton, builtin.skeleton
+    np.testing.assert_allclose(bs.rest_world()[bs.index("spine_05"), :3, 3], sk.rest_world()[3, :3, 3], atol=1e-6)
+    pairs, rep = match_joints(sk, bs)
+    how = {r["target"]: (r["source"], r["how"]) for r in rep}
+    assert how["spine_01"] == ("spine1", "role") and how["spine_05"] == ("spine3", "role")
+    assert how["spine_02"][1] == how["spine_04"][1] == "chain"
+    there = retarget(builtin, b)
+    for c in builtin.clips:
+        t = np.concatenate([np.random.default_rng(2).uniform(0, c.duration, 6), [c.duration]])
+        wa, wb = _world(builtin, c, t)[..., :3, :3], _world(there, there.clip(c.name), t)[..., :3, :3]
+        ra, rb = sk.rest_world()[:, :3, :3].astype(np.float64), bs.rest_world()[:, :3, :3].astype(np.float64)
+        D = lambda w, r, j: w[:, j] @ r[j].T                         # world rotation change from rest
+        Da = {n: D(wa, ra, sk.index(n)) for n in ("spine1", "spine2", "spine3")}
+        Db = {n: D(wb, rb, bs.index(n)) for n in ("spine_01", "spine_02", "spine_03", "spine_04", "spine_05")}
+        # the ends and the joint at spine2's place turn as the source's (the end orientation kept) ...
+        for na, nb in (("spine1", "spine_01"), ("spine2", "spine_03"), ("spine3", "spine_05")):
+            assert np.abs(Da[na] - Db[nb]).max() < 1e-5, (c.name, nb)
+        # ... and the joints halfway turn halfway between: (Da_lo^T Db_mid)^2 = Da_lo^T Da_hi
+        for lo, mid, hi in (("spine1", "spine_02", "spine2"), ("spine2", "spine_04", "spine3")):
+            half = np.swapaxes(Da[lo], -1, -2) @ Db[mid]
+            assert np.abs(half @ half - np.swapaxes(Da[lo], -1, -2) @ Da[hi]).max() < 1e-5, (c.name, mid)
+    back = retarget(there, builtin)                      # A -> B -> A: A's bone directions
+    for c in builtin.clips:
+        t = np.linspace(0, c.duration, 11) + 0.013
+        d0 = _dirs(_pos(builtin, c, t), sk.names, BONES + [("spine2", "spine3"), ("neck", "head")])
+        d1 = _dirs(_pos(back, back.clip(c.name), t), sk.names, BONES + [("spine2", "spine3"), ("neck", "head")])
+        ang = np.arccos(np.clip(np.sum(d0 * d1, -1), -1, 1))
+        assert ang.max() <= 1e-3, (c.name, ang.max())

@@ -9,20 +9,33 @@ Method (see docs/retargeting.md):
    UE mannequin ``thigh_l/calf_l``, Rigify/Blender ``thigh.L``, Reallusion ``CC_Base_L_Thigh``,
    the built-in character), then fuzzy name matching (difflib) of what is left, on the same side.
    :func:`match_joints` returns the map and a report of how each pair matched.
-2. **Rest alignment**: both rigs are normalized to metres, +Y up. Per mapped joint, the source's
+2. **Chains**: an unmapped target joint between a mapped joint and its one mapped descendant (the
+   spine chain's inner joints, which are never name-matched, a second neck joint, a hip helper) is
+   driven from the source path between the two: one to one in order when both chains have as many
+   joints, otherwise from the point at the same fraction of the chain's rest length, its world
+   rotation change slerped between the two source joints around it (:func:`chain_joints`). So a
+   3-joint spine on a 5-joint one spreads the rotation along it and the chest keeps the source's.
+3. **Rest alignment**: both rigs are normalized to metres, +Y up. Per driven joint, the source's
    world rotation change from its rest, ``D = Q_src(t) · Q_src_rest⁻¹``, is applied to the target's
-   rest world rotation after *swinging* the target bone onto the source's rest bone direction (so a
-   T-pose source on an A-pose target drives the arms from where the source's are, not from the
-   target's A): ``Q_tgt(t) = A · D · A⁻¹ · swing · Q_tgt_rest``, ``A`` turning the source's facing
-   onto the target's about +Y. Unmapped target joints keep their rest local transform.
-3. **Root**: the target hips' world position is its rest position plus the source hips'
+   rest world rotation after aligning it to the source's rest bone: ``Q_tgt(t) = A · D · A⁻¹ · C ·
+   Q_tgt_rest``, ``A`` turning the source's facing onto the target's about +Y. ``C`` (see
+   :func:`_alignments`) swings the target bone (joint -> its mapped child) onto the source's bone
+   direction (so a T-pose source on an A-pose target drives the arms from where the source's are)
+   and twists it about the bone so that the bend plane at the child (or at the joint) matches the
+   source's, where both rests bend there by 15 degrees or more (rolled rest bones: arm twist); a
+   joint with no mapped descendant (hand, head, toe) takes its parent's ``C``; hips and chest
+   (several mapped children) keep their rest orientation. Unmapped target joints keep their rest
+   local transform.
+4. **Root**: the target hips' world position is its rest position plus the source hips'
    horizontal displacement, and its height over the floor (y = 0) the source's, both scaled by the
    ratio of hip heights (rest hips height over the lowest mapped rest joint); then one height shift
    per clip puts the target's lowest foot/toe over the clip where the source's is (scaled), so the
-   feet touch the floor whatever the leg proportions (no per-frame IK: feet may slide a little).
+   feet touch the floor whatever the leg proportions. ``ik_feet`` adds two-bone IK per leg
+   (:mod:`skelanim.runtime.ik`): the ankles where the source's are relative to the hips, scaled.
 
-Limits: no twist alignment around the bone (only the swing), no IK foot fix-up (no IK solver on
-main), joints that inherit scale in non-normal ways are treated as normal.
+Limits: a roll is only aligned where a bend shows it (straight limbs in both rests: swing only);
+joints that inherit scale in non-normal ways are treated as normal; scale animation and morph
+weights are not carried over.
 """
 from __future__ import annotations
 
@@ -35,7 +48,7 @@ import numpy as np
 
 from .errors import DataError, UsageError
 
-__all__ = ["match_joints", "retarget", "joint_role", "load_map"]
+__all__ = ["match_joints", "retarget", "joint_role", "load_map", "chain_joints"]
 
 _SIDES = ("l", "r")
 # role -> name keys (normalized: lowercase, no separators, side and prefixes removed)
@@ -96,8 +109,9 @@ def joint_role(name: str) -> str | None:
     return None if side else role
 
 
-def _roles(sk):
-    """role -> joint index, the first (shallowest) joint of each role."""
+def _roles(sk, with_chain=False):
+    """role -> joint index, the first (shallowest) joint of each role; ``with_chain``: also the
+    spine chain's joints between its first (spine) and last (chest) joint."""
     depth = np.zeros(sk.num_joints, int)
     for j, p in enumerate(sk.parents.tolist()):
         depth[j] = 0 if p < 0 else depth[p] + 1
@@ -112,7 +126,7 @@ def _roles(sk):
         out["spine"] = chain[0]
         if len(chain) > 1:
             out["chest"] = chain[-1]
-    return out
+    return (out, chain[1:-1]) if with_chain else out
 
 
 def load_map(path) -> dict:
@@ -144,15 +158,15 @@ def match_joints(source, target, mapping=None, fuzzy=0.75):
         for j, n in enumerate(tn):
             if j not in pairs and n in shared and sn.index(n) not in pairs.values():
                 pairs[j] = sn.index(n); how[j] = "name"
-    rs, rt = _roles(source), _roles(target)
+    (rs, mid_s), (rt, mid_t) = _roles(source, True), _roles(target, True)
     for r, j in rt.items():
         if j not in pairs and r in rs and rs[r] not in pairs.values():
             pairs[j] = rs[r]; how[j] = "role"
-    if fuzzy:
-        used = set(pairs.values())
+    if fuzzy:                    # (the spine chains' inner joints are interpolated, not matched)
+        used = set(pairs.values()) | set(mid_s)
         left = {i: _split(n) for i, n in enumerate(sn) if i not in used}
         for j, n in enumerate(tn):
-            if j in pairs:
+            if j in pairs or j in mid_t:
                 continue
             side, key = _split(n)
             cands = {f"{k}": i for i, (sd, k) in left.items() if sd == side and k}
@@ -163,7 +177,59 @@ def match_joints(source, target, mapping=None, fuzzy=0.75):
                 left.pop(i)
     report = [{"target": tn[j], "source": sn[pairs[j]] if j in pairs else None, "how": how.get(j)}
               for j in range(len(tn))]
+    for j, (path, i, f) in chain_joints(source, target, pairs).items():
+        report[j].update(source=sn[path[i + (f >= 0.5)]], how="chain",
+                         chain=[sn[path[0]], sn[path[-1]], round(float(f + i), 4)])
     return pairs, report
+
+
+def _kids(sk):
+    out = [[] for _ in range(sk.num_joints)]
+    for j, p in enumerate(sk.parents.tolist()):
+        if p >= 0:
+            out[p].append(j)
+    return out
+
+
+def chain_joints(source, target, pairs):
+    """Unmapped target joints on a chain between two mapped joints: ``{target joint: (source path,
+    i, f)}``. A target joint k qualifies when it has a mapped ancestor a and a unique nearest mapped
+    descendant b whose source joint lies below a's; the source path runs from ``pairs[a]`` down to
+    ``pairs[b]``. k sits at the fraction u of the target chain a -> b by rest bone length and is
+    driven from the point at the same fraction of the source path: between path[i] and path[i+1]
+    at the fraction f (a 3-joint spine onto a 5-joint spine and back). Chains with as many joints
+    pair them in order (f = 0)."""
+    ts, ss = target, source
+    pt, ps = ts.rest_world()[:, :3, 3].astype(np.float64), ss.rest_world()[:, :3, 3].astype(np.float64)
+    mapped = set(pairs)
+    out = {}
+    for k in range(ts.num_joints):
+        if k in mapped:
+            continue
+        up = [a for a in _ancestors(ts, k) if a in mapped]
+        b = _chain_child(ts, k, mapped)
+        if not up or b is None:
+            continue
+        a = up[0]
+        sa, sb = pairs[a], pairs[b]
+        if sa not in _ancestors(ss, sb):
+            continue
+        tpath = [b] + [x for x in _ancestors(ts, b) if x not in _ancestors(ts, a) and x != a] + [a]
+        tpath = tpath[::-1]                                  # a ... k ... b
+        spath = ([sb] + [x for x in _ancestors(ss, sb) if x not in _ancestors(ss, sa) and x != sa] + [sa])[::-1]
+        lt = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pt[tpath], axis=0), axis=-1))])
+        ls = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(ps[spath], axis=0), axis=-1))])
+        ut = lt / lt[-1] if lt[-1] > 1e-9 else np.linspace(0, 1, len(tpath))
+        us = ls / ls[-1] if ls[-1] > 1e-9 else np.linspace(0, 1, len(spath))
+        if len(tpath) == len(spath):                 # as many joints: one to one, in order
+            out[k] = (spath, tpath.index(k), 0.0)
+            continue
+        u = float(ut[tpath.index(k)])
+        i = int(np.clip(np.searchsorted(us, u, side="right") - 1, 0, len(spath) - 2))
+        seg = us[i + 1] - us[i]
+        f = float(np.clip((u - us[i]) / seg, 0.0, 1.0)) if seg > 1e-12 else 0.0
+        out[k] = (spath, i, f)
+    return out
 
 
 # ------------------------------------------------------------------------------- quaternion helpers
@@ -257,19 +323,9 @@ def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=Fals
     ps_rest, qs_rest, pt_rest, qt_rest = ps_rest[0], qs_rest[0], pt_rest[0], qt_rest[0]
     fs, ft = _facing(ss, ps_rest), _facing(ts, pt_rest)
     A = _yaw(fs, ft) if fs is not None and ft is not None else np.array([0, 0, 0, 1.0])
-    # per mapped target joint: the aligned target rest rotation (swing onto the source bone direction)
-    mapped = set(pairs)
-    align = {}
-    for tj, sj in pairs.items():
-        q = qt_rest[tj]
-        tc = _chain_child(ts, tj, mapped)
-        if tc is not None:
-            sc = _toward(ss, sj, pairs[tc])     # the source bone that sj's rotation turns
-            dt = pt_rest[tc] - pt_rest[tj]
-            ds = _qrot(A, ps_rest[sc] - ps_rest[sj])
-            if np.linalg.norm(dt) > 1e-9 and np.linalg.norm(ds) > 1e-9:
-                q = _qmul(_swing(dt, ds), q)
-        align[tj] = q
+    chain = chain_joints(ss, ts, pairs)           # unmapped joints inside a chain: interpolated
+    corr = _alignments(ss, ts, pairs, chain, ps_rest, pt_rest, A)
+    align = {j: _qmul(q, qt_rest[j]) for j, q in corr.items()}
     roots_t = [j for j in pairs if not any(p in pairs for p in _ancestors(ts, j))]
     hip_t = _roles(ts).get("hips", roots_t[0] if roots_t else None)
     if hip_t not in pairs:
@@ -291,15 +347,20 @@ def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=Fals
         R = np.broadcast_to(ts.rest_rotations, (F, J, 4)).astype(np.float64).copy()
         S = np.broadcast_to(ts.rest_scales, (F, J, 3)).astype(np.float64).copy()
         Wq = np.zeros((F, J, 4)); Wm = np.zeros((F, J, 4, 4))
-        from .math import trs_to_mat
+        from .math import trs_to_mat, slerp
+        Ds = _qmul(qs, _qconj(qs_rest)[None])      # (F, Js, 4) each source joint's world change from rest
         for level in ts.levels:
             for j in level.tolist():
                 p = int(ts.parents[j])
                 pq = Wq[:, p] if p >= 0 else np.array([0, 0, 0, 1.0])
                 pm = Wm[:, p] if p >= 0 else np.eye(4)
-                if j in pairs:
-                    sj = pairs[j]
-                    D = _qmul(qs[:, sj], _qconj(qs_rest[sj]))
+                if j in align:
+                    if j in pairs:
+                        sj = pairs[j]
+                        D = Ds[:, sj]
+                    else:                          # inside a chain: the rotation spread along it
+                        path, i, f = chain[j]
+                        D = np.asarray(slerp(Ds[:, path[i]], Ds[:, path[i + 1]], np.full((F, 1), f)), np.float64)
                     D = _qmul(_qmul(A, D), _qconj(A))
                     qw = _qmul(D, align[j])
                     R[:, j] = _qmul(_qconj(np.broadcast_to(pq, qw.shape)), qw)
@@ -355,6 +416,83 @@ def _fix_feet(ts, T, R, S, Wq, pairs, ps, hip_t, A, ratio):
         from .math import mat_to_trs
         _, kq, _ = mat_to_trs(W[:, knee])
         R[:, foot] = _qmul(_qconj(np.asarray(kq, np.float64)), Wq[:, foot])   # the foot keeps its world rotation
+
+
+_BENT = np.sin(np.radians(15.0))      # a bend defines a roll reference when it is at least 15 degrees
+
+
+def _bent(u, v):
+    nu, nv = np.linalg.norm(u), np.linalg.norm(v)
+    return nu > 1e-12 and nv > 1e-12 and np.linalg.norm(np.cross(u, v)) >= _BENT * nu * nv
+
+
+def _twist(axis, a, b):
+    """Rotation about ``axis`` taking the plane (axis, a) onto the plane (axis, b)."""
+    ax = axis / np.linalg.norm(axis)
+    a = a - np.dot(a, ax) * ax; b = b - np.dot(b, ax) * ax
+    th = np.arctan2(np.dot(ax, np.cross(a, b)), np.dot(a, b))
+    return np.array([*(ax * np.sin(th / 2)), np.cos(th / 2)])
+
+
+def _alignments(ss, ts, pairs, chain, ps_rest, pt_rest, A):
+    """Per driven target joint, the world rotation C that poses the target's rest bone as the
+    source's rest bone (both rest poses in world space; the source's turned by the facing ``A``):
+
+    - swing: the bone j -> its mapped child onto the source's bone direction;
+    - twist about it: when the bend at the child (j, child, grandchild: the elbow for an upper arm,
+      the ankle for a shin) or at j itself (parent bone, j, child: the elbow for a forearm) is at
+      least 15 degrees in both rests, the bend's plane is turned onto the source's, so a rig whose
+      rest bones are rolled differently (arm twist) is driven from the source's roll;
+    - a joint with no mapped descendant (a hand, a head, a toe) takes its parent's C; a joint with
+      several mapped children (hips, chest) keeps its rest orientation (C = identity).
+    """
+    driven = set(pairs) | set(chain)
+    size = max(float(np.linalg.norm(ps_rest.max(0) - ps_rest.min(0))), 1e-9)
+
+    def point(k):                                   # the source rest point that drives target joint k
+        if k in pairs:
+            return ps_rest[pairs[k]]
+        path, i, f = chain[k]
+        return (1 - f) * ps_rest[path[i]] + f * ps_rest[path[i + 1]]
+
+    def sdir(j, c):                                 # the source's rest direction of the target bone j -> c
+        if j in pairs and c in pairs:               # the bone that the source joint's rotation turns
+            v = ps_rest[_toward(ss, pairs[j], pairs[c])] - ps_rest[pairs[j]]
+            if np.linalg.norm(v) > 1e-7 * size:
+                return _qrot(A, v)
+        return _qrot(A, point(c) - point(j))
+
+    kids = _kids(ts)
+    below = np.zeros(ts.num_joints, bool)            # has a driven descendant
+    for j in range(ts.num_joints - 1, -1, -1):
+        below[j] = any(below[k] or k in driven for k in kids[j])
+    ident = np.array([0, 0, 0, 1.0])
+    C = {}
+    for j in range(ts.num_joints):                  # parent-first
+        if j not in driven:
+            continue
+        anc = next((a for a in _ancestors(ts, j) if a in driven), None)
+        tc = _chain_child(ts, j, driven)
+        dt = None if tc is None else pt_rest[tc] - pt_rest[j]
+        ds = None if tc is None else sdir(j, tc)
+        if tc is None or np.linalg.norm(dt) < 1e-7 * size or np.linalg.norm(ds) < 1e-7 * size:
+            C[j] = C[anc] if (not below[j] and anc is not None) else ident
+            continue
+        q = _swing(dt, ds)
+        nt = ns = None
+        gc = _chain_child(ts, tc, driven)
+        if gc is not None:
+            vt, vs = pt_rest[gc] - pt_rest[tc], sdir(tc, gc)
+            if _bent(dt, vt) and _bent(ds, vs):
+                nt, ns = np.cross(dt, vt), np.cross(ds, vs)
+        if nt is None and anc is not None and _chain_child(ts, anc, driven) == j:
+            vt, vs = pt_rest[j] - pt_rest[anc], sdir(anc, j)
+            if _bent(vt, dt) and _bent(vs, ds):
+                nt, ns = np.cross(vt, dt), np.cross(vs, ds)
+        if nt is not None:
+            q = _qmul(_twist(ds, _qrot(q, nt), ns), q)
+        C[j] = q
+    return C
 
 
 def _toward(sk, a, d):
