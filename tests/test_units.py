@@ -88,3 +88,28 @@ def test_convert_normalizes_to_metres_and_compression_reports_real_cm(tmp_path, 
     from skelanim.compress import CompressionSettings
     # settings derive cm per unit from the package's meta: metres -> 100 cm per unit
     assert CompressionSettings.from_cli(None, 0.1, None, p).unit_cm == 100.0
+
+
+def test_convert_defaults_to_metres_y_up_and_file_opts_out(tmp_path):
+    """``convert`` with no unit option writes metres, +Y up: a Z-up centimetre FBX's joints and
+    skinned vertices land at (x, z, -y) / 100 of the file's own; ``--units file --up file`` keeps
+    the file's numbers."""
+    from skelanim.cli import main
+    src = shared_asset("fbx/max_transformed_skin_6100_ascii.fbx")
+    raw = skelanim.load(src)
+    assert asset_units(raw)["unit_cm"] == 1.0 and asset_units(raw)["up"] == "Z"
+    assert main(["-q", "convert", str(src), "-o", str(tmp_path / "m.spu")]) == 0
+    assert main(["-q", "convert", str(src), "--units", "file", "--up", "file", "-o", str(tmp_path / "f.spu")]) == 0
+    m, f = skelanim.load(tmp_path / "m.spu"), skelanim.load(tmp_path / "f.spu")
+    assert (m.meta["unit_cm"], m.meta["up"]) == (100.0, "Y")
+    assert m.meta["original_units"]["unit_cm"] == 1.0 and m.meta["original_units"]["up"] == "Z"
+    assert (f.meta["unit_cm"], asset_units(f)["up"]) == (1.0, "Z")
+    C = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]]) / 100.0         # Z up, cm -> Y up, m
+    c0 = raw.clips[0]
+    t = np.concatenate([np.random.default_rng(3).uniform(0, c0.duration, 5), [c0.duration]])
+    w0 = _world(raw, c0, t)
+    h = raw.skeleton.height()
+    np.testing.assert_allclose(_world(m, m.clips[0], t)[..., :3, 3], w0[..., :3, 3] @ C.T, atol=1e-5 * h / 100)
+    np.testing.assert_allclose(_world(f, f.clips[0], t)[..., :3, 3], w0[..., :3, 3], atol=1e-5 * h)
+    v0 = _skinned(raw, w0[:1])
+    np.testing.assert_allclose(_skinned(m, _world(m, m.clips[0], t[:1])), v0 @ C.T, atol=1e-5 * h / 100)
