@@ -90,9 +90,10 @@ def test_readme_compression_headline(tmp_path, capsys):
     # the shell-ball bound from its definition (docs/compression.md): |Δt| + ‖ΔA‖₂ · 3 cm, in cm
     d = wr - wl
     bound = (np.linalg.norm(d[..., :3, 3], axis=-1) + np.linalg.norm(d[..., :3, :3], ord=2, axis=(-2, -1)) * 0.03) * 100
-    # within the budget up to the float32 arithmetic the encoder measures with: two float32 steps of the
-    # largest world coordinate (the root's ~5 m of travel: 6e-5 cm; the old 1e-3 relative slack, 1e-5 cm,
-    # was below one step; this float64 evaluation finds 1.06e-5 cm over it in file units too)
+    # within the budget up to the float32 arithmetic the encoder measures with: two float32 steps of
+    # the largest world coordinate (2.8 m from the origin on this clip: 6.7e-5 cm; the old 1e-3
+    # relative slack, 1e-5 cm, was below one step: this float64 evaluation finds the file-unit
+    # package 1.06e-5 cm over it too, the metre one 3.1e-5 cm)
     ulp_cm = 2 * np.finfo(np.float32).eps * np.abs(wr[..., :3, 3]).max() * 100
     assert f"{bound.max():.4f}" == mx and bound.max() <= float(args[args.index("--max-error") + 1]) + ulp_cm
 
