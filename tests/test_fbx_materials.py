@@ -392,3 +392,33 @@ def test_materials_with_different_textures_become_one_mesh_each(tmp_path, towers
                                                     ["baseColorTexture"]["index"]]["source"]) for k in range(2)]
     np.testing.assert_array_equal(imgs[0], towers["img"])
     np.testing.assert_array_equal(imgs[1], cap)
+
+
+def test_fox_exported_to_glb_renders_like_the_original(tmp_path):
+    """The look survives export: Fox.glb and its re-export, rendered the same way, differ by less
+    than 0.5 of 255 on average (identical on this machine), where the same Fox without its texture
+    differs by more than 1 (2.7 here: the fox covers a fifth of the image)."""
+    ctx = gl_context()
+    from skelanim.export import write_glb
+    from skelanim.render.renderer import Renderer
+    src = skelanim.load(asset("gltf/Fox.glb"))
+    write_glb(src, tmp_path / "fox.glb")
+    imgs = []
+    for a in (src, skelanim.load(tmp_path / "fox.glb")):
+        r = Renderer(a, (96, 72), ctx=ctx)
+        world = pose_to_world(a.skeleton, a.clips[0].sample(np.array([0.4])))
+        r.frame_bounds(world)
+        r.draw(skinning_matrices(a.skeleton, world)[0], orient_bones(a.skeleton, world)[0], show="skin")
+        imgs.append(r.read().astype(float))
+    diff = np.abs(imgs[0] - imgs[1]).mean()
+    assert diff < 0.5, diff
+    plain = [m for m in src.meshes]
+    from skelanim.asset import Asset, Mesh
+    bare = Asset(src.skeleton, src.clips, [Mesh(m.name, m.positions, m.triangles, m.normals) for m in plain],
+                 src.skins, source="bare")
+    r = Renderer(bare, (96, 72), ctx=ctx)
+    world = pose_to_world(bare.skeleton, bare.clips[0].sample(np.array([0.4])))
+    r.frame_bounds(world)
+    r.draw(skinning_matrices(bare.skeleton, world)[0], orient_bones(bare.skeleton, world)[0], show="skin")
+    tan_diff = np.abs(r.read().astype(float) - imgs[1]).mean()
+    assert tan_diff > 1.0, tan_diff
