@@ -377,7 +377,7 @@ def mesh_uvs(m, tex):
     ind = np.array(keep(list(vu.indices)), np.int64)
     if not len(vals) or ind.max(initial=0) >= len(vals) or ind.min(initial=0) < 0:
         return None
-    uv = vals[ind]
+    uv = np.where(np.isfinite(vals[ind]), vals[ind], 0.0)     # a NaN / inf UV samples the corner
     uv[:, 1] = 1.0 - uv[:, 1]
     return uv
 
