@@ -344,7 +344,7 @@ def _diffuse(mt, textured=False):
         v = keep(bc.value_vec4)
         c = [float(v.x), float(v.y), float(v.z)] if not textured else [1.0, 1.0, 1.0]
         k = float(keep(bf.value_vec4).x) if bf.has_value else 1.0
-    return [min(max(x * k, 0.0), 1.0) for x in c] + [1.0]
+    return [min(max(x * k, 0.0), 1.0) if np.isfinite(x * k) else 1.0 for x in c] + [1.0]
 
 
 def material_texture(mt):
@@ -446,7 +446,7 @@ def mesh_material(m, mats, texs, V, vidx, corner, src, arrays, k):
             vcol = per if vcol is None else vcol * per
             cols = [None]
     if vcol is not None:
-        arrays[f"mesh{k}_vcol"] = np.clip(vcol, 0, 1)
+        arrays[f"mesh{k}_vcol"] = np.clip(np.where(np.isfinite(vcol), vcol, 1.0), 0, 1)
     one = len(cols) == 1
     return (cols[0] if one else None), tex, (_diffuse(mats[0], True) if one and tex is not None else None)
 
