@@ -3,6 +3,8 @@
 Convert FBX / glTF / BVH characters into ``.spu`` packages, sample and blend clips for crowds of
 characters, skin them on the CPU or the GPU, compress clips, and render the result.
 """
+__version__ = "0.1.0"      # first: skelanim._jit keys its kernel cache on it
+
 from .errors import SkelanimError
 from .skeleton import Skeleton
 from .clip import Clip, ClipBank
@@ -14,7 +16,6 @@ from .runtime import (Pose, blend2, blend_weighted, local_to_world, pose_to_worl
 
 from .threads import set_threads, get_threads
 
-__version__ = "0.1.0"
 __all__ = ["SkelanimError", "Skeleton", "Clip", "ClipBank", "Asset", "Mesh", "Skin", "load",
            "Animator", "Crowd", "TimeController", "LoopMode", "Pose", "blend2", "blend_weighted",
            "local_to_world", "pose_to_world", "orient_bones", "skinning_matrices", "skin_lbs", "skin_dqs",

@@ -42,6 +42,7 @@ def _lazy(module, name):
 cmd_info = _lazy(".info", "info_command")
 cmd_bake = _lazy(".commands", "bake_command")
 cmd_bench = _lazy(".commands", "bench_command")
+cmd_warmup = _lazy(".commands", "warmup_command")
 cmd_convert = _lazy(".commands", "convert_command")
 cmd_export = _lazy(".commands", "export_command")
 cmd_retarget = _lazy(".commands", "retarget_command")
@@ -162,6 +163,10 @@ def build_parser():
     s.add_argument("--quick", action="store_true", help="fewer repeats and smaller sizes (a smoke run)")
     s.add_argument("--backend", choices=["cpu", "gpu", "all"], default="cpu", help="which rows to run")
     s.set_defaults(fn=cmd_bench)
+
+    s = add("warmup", help="compile the Numba kernels into the on-disk cache now (e.g. after installing)")
+    s.add_argument("--json", action="store_true", help="print what was loaded and compiled as JSON")
+    s.set_defaults(fn=cmd_warmup)
 
     def comp_opts(sp):
         sp.add_argument("-t", type=_nonneg, default=None, metavar="DEG",

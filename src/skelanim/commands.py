@@ -36,6 +36,19 @@ def bench_command(a):
         print(bench.format_table(rows))
 
 
+def warmup_command(a):
+    from .warmup import warmup
+    try:
+        r = warmup()
+    except RuntimeError as e:
+        raise SkelanimError(str(e)) from None
+    if a.json:
+        print(json.dumps(r))
+    else:
+        print(f"skelanim warmup: {r['compiled']} kernel signatures compiled, {r['loaded']} loaded from "
+              f"{r['cache_dir']} in {r['seconds']:.1f} s")
+
+
 def _check_output(inp, out, suffixes, what):
     """Refuse an output path with the wrong suffix or equal to the input (it would be overwritten)."""
     out = Path(out)

@@ -17,10 +17,11 @@ import math
 import numba as nb
 import numpy as np
 
+from .._jit import njit
 from ..runtime._numba_kernels import _slerp
 
-_jit = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False)
-_inline = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False, inline="always")
+_jit = njit(fastmath=True, nogil=True, boundscheck=False)        # skelanim._jit: cached in the user cache folder
+_inline = njit(fastmath=True, nogil=True, boundscheck=False, inline="always")
 
 DROP_W, SMALLEST_THREE, SEGMENT_LARGEST = 0, 1, 2
 VECTOR = -1         # a translation or scale track: three components, nothing rebuilt

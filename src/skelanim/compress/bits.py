@@ -7,14 +7,14 @@ Python reference.
 """
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
+from .._jit import njit
 from ..errors import CompressionError
 
 MAX_BITS = 24   # a value plus its bit offset (< 8) always fits the 32-bit word read_bits gathers
 
-_jit = nb.njit(cache=True, nogil=True, boundscheck=False)
+_jit = njit(nogil=True, boundscheck=False)        # skelanim._jit: cached in the user cache folder
 
 
 @_jit

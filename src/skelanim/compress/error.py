@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 
+from .._jit import njit
 from ..runtime import pose_to_world
 
 
-@nb.njit(cache=True, nogil=True, boundscheck=False)
+@njit(nogil=True, boundscheck=False)
 def _largest_eig_sym3(a00, a01, a02, a11, a12, a22):
     """Largest eigenvalue of a symmetric 3x3 matrix (trigonometric closed form, Smith 1961)."""
     p1 = a01 * a01 + a02 * a02 + a12 * a12
@@ -43,7 +43,7 @@ def _largest_eig_sym3(a00, a01, a02, a11, a12, a22):
     return max(q + 2.0 * p * math.cos(phi), top)   # the largest eigenvalue is >= every diagonal entry
 
 
-@nb.njit(cache=True, nogil=True, boundscheck=False)
+@njit(nogil=True, boundscheck=False)
 def _shell_error(wr, wl, d, ball, acl):
     """ball[f, j] = |Δt| + ‖ΔA‖₂·d; acl[f, j] = max over the axes a of |ΔA[:, a]·d + Δt| (float64)."""
     F, J = ball.shape

@@ -79,7 +79,7 @@ class LayerStack:
         self.threshold = float(threshold)
         clip = np.broadcast_to(self._clip_id(clip), (n,)).copy()
         from ..runtime import _kernels
-        _kernels.warm_async()      # Numba loads in the background; the first updates use NumPy meanwhile
+        _kernels.warm_async(n)     # Numba loads (or compiles) in the background; the first updates use NumPy meanwhile
         speed = np.broadcast_to(np.asarray(speed, np.float64), (n,)).copy()
         phase = np.broadcast_to(np.asarray(time, np.float64), (n,)).copy()
         if not (np.isfinite(speed).all() and np.isfinite(phase).all()):

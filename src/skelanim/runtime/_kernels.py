@@ -3,11 +3,13 @@
 Set ``SKELANIM_NO_NUMBA=1`` to force the NumPy reference path.
 
 Loading Numba and its cached kernels costs a few tenths of a second per process (Numba's own
-start-up; the kernels themselves come from the on-disk cache, ``cache=True``). ``warm_async()``
-(called by ``Crowd`` and ``Animator``) does that in a background thread; until it has finished,
-:func:`available` answers False and callers take the NumPy reference path (same results to float32
-rounding), so a first ``update`` does not wait for Numba. Without a warm-up the first call loads
-the kernels synchronously, as before.
+start-up; the kernels come from the on-disk cache of :mod:`skelanim._jit`, in the user's cache
+folder). ``warm_async(n)`` (called by ``Crowd`` and ``Animator``) does that in a background thread:
+it loads every cached kernel and, on a cold cache, compiles what a crowd of ``n`` characters takes
+(:func:`skelanim.warmup.exercise_crowd`). Until it has finished, :func:`available` answers False
+outside that thread and callers take the NumPy reference path (same results to float32 rounding),
+so a first ``update`` waits neither for Numba nor for a compile. Without a warm-up the first call
+loads the kernels synchronously. ``skelanim warmup`` compiles everything ahead of time.
 """
 from __future__ import annotations
 
@@ -20,6 +22,7 @@ _tried = False
 _thread = None
 _here = threading.local()
 _lock = threading.Lock()
+_warm_n = 2
 
 
 def _disabled() -> bool:
@@ -32,6 +35,8 @@ def _load():
         if not _tried:
             try:
                 from . import _numba_kernels as m
+                from .._jit import prepare_numba
+                prepare_numba()      # Numba's target set up without importing scipy.linalg (0.5 s)
                 mod = m
             except Exception:  # numba missing or broken: NumPy path
                 mod = None
@@ -41,24 +46,26 @@ def _load():
 
 
 def available() -> bool:
+    t = _thread
+    if t is not None and t.is_alive() and not getattr(_here, "warming", False):
+        return False          # kernels loading (or compiling) in the background: the NumPy path meanwhile
     if _mod is not None:
         return True
     if _tried or _disabled():
         return False
-    t = _thread
-    if t is not None and t.is_alive() and not getattr(_here, "warming", False):
-        return False          # kernels loading in the background: the NumPy path meanwhile
     return _load() is not None
 
 
-def warm_async() -> None:
-    """Load Numba and the kernels' cached machine code in a background thread (once per process)."""
-    global _thread
+def warm_async(n: int = 2) -> None:
+    """Load Numba and the kernels' cached machine code in a background thread (once per process);
+    on a cold cache, compile there what the update of a crowd of ``n`` characters takes."""
+    global _thread, _warm_n
     if _tried or _thread is not None or _disabled():
         return
+    _warm_n = int(n)
     _thread = threading.Thread(target=_warm, name="skelanim-numba-warmup", daemon=True)
     _thread.start()
-    atexit.register(_thread.join, 60)   # never stop the interpreter while LLVM is mid-load
+    atexit.register(_thread.join, 600)  # never stop the interpreter while LLVM is mid-compile
 
 
 def wait() -> bool:
@@ -72,32 +79,16 @@ def wait() -> bool:
 def _warm():
     _here.warming = True
     try:
-        m = _load()
-        if m is None:
+        if _load() is None:
             return
-        # one call per kernel with the argument types the wrappers pass: each loads its cached
-        # overload (or compiles it once, then caches it on disk)
-        import numpy as np
-        f32, i64 = np.float32, np.int64
-        N, J, V = 1, 2, 3
-        T, S = np.zeros((N, J, 3), f32), np.ones((N, J, 3), f32)
-        R = np.zeros((N, J, 4), f32); R[..., 3] = 1
-        idx, a = np.zeros(N, i64), np.zeros(N, f32)
-        oT, oR, oS = np.empty_like(T), np.empty_like(R), np.empty_like(S)
-        m.sample(T, R, S, idx, idx, a, oT, oR, oS)
-        m.blend(T, R, S, T, R, S, a, oT, oR, oS)
-        parents = np.array([-1, 0], i64)
-        world = np.empty((N, J, 4, 4), f32)
-        m.pose_to_world(T, R, S, parents, world)
-        m.pose_to_world_ssc(T, R, S, parents, np.zeros(J, bool), world)
-        m.local_to_world(world.copy(), parents, world)
-        out = np.empty_like(world)
-        m.affine_mul(world, np.zeros((J, 4, 4), f32), out)
-        pos = np.zeros((V, 3), f32)
-        m.skin(out, pos, pos, np.zeros((V, 4), np.int32), np.zeros((V, 4), f32),
-               np.empty((N, V, 3), f32), np.empty((N, V, 3), f32), True)
-        m.skin(out, pos, pos, np.zeros((V, 4), np.int32), np.zeros((V, 4), f32),
-               np.empty((N, V, 3), f32), np.empty((1, 1, 3), f32), False)
+        # every signature compiled by an earlier process, from the on-disk cache (skelanim._jit);
+        # on a cold cache (first run, new version) compile what a crowd's update takes, by running
+        # one on a tiny crowd of the same size class (the real code path: nothing to keep in sync)
+        from .. import _jit
+        from . import _parallel_kernels  # noqa: F401  (registers its kernels)
+        _jit.load_cached(_jit.registered("skelanim.runtime."))
+        from ..warmup import exercise_crowd
+        exercise_crowd(_warm_n)
     except Exception:   # a warm-up must never break the caller: the first real call reports problems
         pass
 

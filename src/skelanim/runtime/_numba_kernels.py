@@ -12,8 +12,10 @@ import math
 import numba as nb
 import numpy as np
 
-_jit = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False)
-_inline = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False, inline="always")
+from .._jit import njit
+
+_jit = njit(fastmath=True, nogil=True, boundscheck=False)        # skelanim._jit: cached in the user cache folder
+_inline = njit(fastmath=True, nogil=True, boundscheck=False, inline="always")
 
 _MU = 1.85298109240830
 _U = [np.float32(1.0 / (i * (2.0 * i + 1.0))) for i in range(1, 8)] + [np.float32(_MU / (8.0 * 17.0))]

@@ -15,8 +15,9 @@ import numpy as np
 
 from . import _numba_kernels as _nk
 from .. import threads as _threads
+from .._jit import njit
 
-_par = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False, parallel=True)
+_par = njit(fastmath=True, nogil=True, boundscheck=False, parallel=True)   # skelanim._jit: cached in the user cache folder
 ONE = np.float32(1.0)
 MIN_PER_THREAD = 64          # characters per thread below which one thread is as fast (launch and wake-up
                              # cost ~10 µs idle, ms on an oversubscribed machine; 64 × 67 joints ≈ 70 µs)

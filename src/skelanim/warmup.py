@@ -1,0 +1,111 @@
+"""Compiling the Numba kernels ahead of use: the background warm-up and ``skelanim warmup``.
+
+A kernel is compiled the first time it is called with new argument types (seconds each), then kept
+in the on-disk cache (:mod:`skelanim._jit`) and loaded in milliseconds by every later process.
+:func:`exercise_crowd` compiles what a ``Crowd.update`` needs by running one on a tiny synthetic
+crowd (the real code path, so the set of kernels and argument types cannot drift from what
+playback calls); :func:`warmup` (``skelanim warmup``, e.g. right after installing) does that for
+small and large crowds and adds skinning, morph targets and compressed clips.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+
+def _tiny_rig(J=3, frames=4):
+    from .clip import Clip
+    from .math import qnormalize
+    from .skeleton import Skeleton
+    rng = np.random.default_rng(0)
+    sk, _ = Skeleton.build([f"j{j}" for j in range(J)], [-1] + list(range(J - 1)),
+                           rng.normal(0, 0.1, (J, 3)).astype(np.float32),
+                           qnormalize(rng.normal(size=(J, 4))).astype(np.float32))
+    clips = []
+    for k in range(2):
+        r = qnormalize(rng.normal(size=(frames, J, 4))).astype(np.float32)
+        t = rng.normal(0, 0.1, (frames, J, 3)).astype(np.float32)
+        clips.append(Clip(f"c{k}", 30.0, t, r, np.ones((frames, J, 3), np.float32)))
+    return sk, clips
+
+
+def crowd_size_class(n: int) -> int:
+    """The size of tiny crowd whose update takes the same kernels as a crowd of ``n`` characters
+    (the multi-threaded wrappers from ``2 * MIN_PER_THREAD`` characters when threads > 1)."""
+    from .runtime import _parallel_kernels as P
+    from .threads import get_threads
+    big = 2 * P.MIN_PER_THREAD
+    return big if (n >= big and get_threads() > 1) else 2
+
+
+def exercise_crowd(n: int = 2) -> None:
+    """One cross-fading ``Crowd.update`` of ``crowd_size_class(n)`` characters (compiles or loads
+    every kernel it takes)."""
+    from .playback import Crowd
+    sk, clips = _tiny_rig()
+    m = crowd_size_class(n)
+    crowd = Crowd(sk, clips, m, clip=np.arange(m) % 2, time=np.linspace(0, 0.1, m))
+    crowd.crossfade_to(np.arange(m) % 2 == 0, duration=1.0)
+    crowd.update(1 / 60)
+
+
+def _counts(dispatchers):
+    hits = sum(sum(d.stats.cache_hits.values()) for d in dispatchers)
+    misses = sum(sum(d.stats.cache_misses.values()) for d in dispatchers)
+    return hits, misses
+
+
+def warmup(full: bool = True) -> dict:
+    """Load every cached kernel and compile what playback, skinning, morph targets and compressed
+    clips need (``full=False``: a crowd's update only). Returns ``{"loaded", "compiled", "seconds",
+    "cache_dir"}``: overloads loaded from the cache, compiled now, wall seconds."""
+    t0 = time.perf_counter()
+    from .runtime import _kernels
+    if not _kernels.wait():
+        raise RuntimeError("Numba is not available (or SKELANIM_NO_NUMBA is set): nothing to compile")
+    from . import _jit
+    from .runtime import _parallel_kernels  # noqa: F401  (registers its kernels)
+    if full:
+        from .compress import _sampler, bits, error  # noqa: F401
+    ds = _jit.registered("skelanim.")
+    h0, m0 = _counts(ds)
+    _jit.load_cached(ds)
+    exercise_crowd(2)
+    exercise_crowd(10 ** 6)
+    if full:
+        _exercise_rest()
+    ds = _jit.registered("skelanim.")
+    h1, m1 = _counts(ds)
+    return {"loaded": h1 - h0, "compiled": m1 - m0, "seconds": round(time.perf_counter() - t0, 3),
+            "cache_dir": str(_jit.cache_dir())}
+
+
+def _exercise_rest():
+    from .compress import CompressionSettings, compress_clip
+    from .runtime import skin_lbs, skinning_matrices
+    from .asset import Mesh
+    from .runtime.morph import apply_morphs, layout
+    sk, clips = _tiny_rig()
+    J = sk.num_joints
+    V = 8
+    rng = np.random.default_rng(1)
+    pos = rng.normal(size=(V, 3)).astype(np.float32)
+    nrm = pos / np.linalg.norm(pos, axis=1, keepdims=True)
+    joints = rng.integers(0, J, (V, 4)).astype(np.uint16)
+    weights = rng.uniform(0, 1, (V, 4)).astype(np.float32)
+    weights /= weights.sum(1, keepdims=True)
+    mesh = Mesh("m", pos, np.array([[0, 1, 2]], np.int64), normals=nrm,
+                morph_targets=rng.normal(size=(2, V, 3)).astype(np.float32))
+    lay = layout([mesh], [0], 2)
+    from .runtime import pose_to_world, Pose
+    c = clips[0]
+    for n in (1, 300):
+        pose = Pose(np.repeat(c.translations[:1], n, 0), np.repeat(c.rotations[:1], n, 0),
+                    np.repeat(c.scales[:1], n, 0))
+        mats = skinning_matrices(sk, pose_to_world(sk, pose))
+        skin_lbs(mats, pos, joints, weights)
+        skin_lbs(mats, pos, joints, weights, normals=nrm)
+        apply_morphs(pos, nrm, lay, rng.uniform(size=(n, 2)).astype(np.float32))
+    cc, _ = compress_clip(sk, c, CompressionSettings(refine=0))
+    cc.sample(np.linspace(0, c.duration, 5))

@@ -1,0 +1,133 @@
+"""Start-up, structurally (no timing asserts; timings are `skelanim bench` rows): what `info` imports,
+where the compiled kernels are cached, that a second process or a reinstalled copy of the package
+compiles nothing, that an edit in a kernel's dependency recompiles it, that Numba's set-up skips
+SciPy, and that the background warm-up compiles everything a crowd's update then takes.
+
+Every subprocess that compiles uses its own empty cache folder (SKELANIM_CACHE_DIR) and one small
+kernel, so nothing here depends on the state of the user's cache.
+"""
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from conftest import asset
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+
+numba = pytest.importorskip("numba")
+
+HEAVY = ("numba", "llvmlite", "scipy", "moderngl", "glfw", "tqdm", "ufbx", "PIL", "imageio", "torch")
+
+
+def _run(code, pythonpath, cache=None, args=()):
+    env = {k: v for k, v in os.environ.items() if k not in ("SKELANIM_CACHE_DIR", "NUMBA_CACHE_DIR")}
+    env["PYTHONPATH"] = str(pythonpath)
+    if cache is not None:
+        env["SKELANIM_CACHE_DIR"] = str(cache)
+    r = subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return r.stdout
+
+
+def _copy_package(dst):
+    shutil.copytree(SRC / "skelanim", dst / "skelanim", ignore=shutil.ignore_patterns("__pycache__"))
+    return dst
+
+
+@pytest.mark.parametrize("rel", ["bvh/pybvh_bvh_test1.bvh", "gltf/RobotExpressive_raylib.glb"])
+def test_info_imports_no_heavy_module(rel):
+    path = asset(rel)
+    out = _run("import sys, io, contextlib\n"
+               "from skelanim.cli import main\n"
+               "with contextlib.redirect_stdout(io.StringIO()) as f:\n"
+               "    rc = main(['info', sys.argv[1]])\n"
+               "assert rc == 0 and 'joints' in f.getvalue(), (rc, f.getvalue())\n"
+               f"print([m for m in {HEAVY!r} if m in sys.modules])", SRC, args=[path])
+    assert out.strip() == "[]", out
+
+
+KERNEL = r"""
+import json, sys, numpy as np
+from skelanim import _jit
+from skelanim.runtime import _numba_kernels as k
+W = np.arange(12, dtype=np.float32).reshape(4, 3)
+out = np.empty((2, 3), np.float32)
+k.lerp_rows(W, np.array([0, 1]), np.array([1, 3]), np.array([0.5, 0.25], np.float32), out)
+assert np.allclose(out, [[1.5, 2.5, 3.5], [4.5, 5.5, 6.5]]), out
+import skelanim.runtime._parallel_kernels, skelanim.compress._sampler, skelanim.compress.bits
+keys = {m: _jit._key(m) for m in ("skelanim.runtime._numba_kernels", "skelanim.runtime._parallel_kernels",
+                                  "skelanim.compress._sampler", "skelanim.compress.bits")}
+st = k.lerp_rows.stats
+print(json.dumps({"hits": sum(st.cache_hits.values()), "misses": sum(st.cache_misses.values()),
+                  "cache": k.lerp_rows._cache.cache_path, "keys": keys}))
+"""
+
+
+def test_kernel_cache_is_outside_the_package_and_survives_a_reinstall(tmp_path):
+    cache = tmp_path / "cache"
+    a = _copy_package(tmp_path / "install_a")
+    first = json.loads(_run(KERNEL, a, cache))
+    assert first["misses"] >= 1 and first["hits"] == 0          # an empty cache: compiled
+    assert Path(first["cache"]).is_relative_to(cache / "numba")
+    assert list(Path(first["cache"]).glob("_numba_kernels.lerp_rows-*.nbi"))
+    assert not list(a.rglob("*.nbi")) and not list(a.rglob("*.nbc"))   # nothing next to the sources
+    second = json.loads(_run(KERNEL, a, cache))
+    assert second["hits"] >= 1 and second["misses"] == 0        # a second process compiles nothing
+    # the same sources installed at another path (a reinstall, another venv): still nothing to compile
+    b = _copy_package(tmp_path / "install_b")
+    moved = json.loads(_run(KERNEL, b, cache))
+    assert moved["hits"] >= 1 and moved["misses"] == 0 and moved["keys"] == first["keys"]
+    # an edit in _numba_kernels.py: its kernels and every kernel file using them (the multi-threaded
+    # wrappers call them, the compressed sampler inlines its slerp) get a new key; others keep theirs
+    nk = b / "skelanim" / "runtime" / "_numba_kernels.py"
+    nk.write_text(nk.read_text() + "\n# edited\n")
+    edited = json.loads(_run(KERNEL, b, cache))
+    assert edited["misses"] >= 1 and edited["hits"] == 0
+    k0, k1 = first["keys"], edited["keys"]
+    for m in ("skelanim.runtime._numba_kernels", "skelanim.runtime._parallel_kernels", "skelanim.compress._sampler"):
+        assert k0[m] != k1[m], m
+    assert k0["skelanim.compress.bits"] == k1["skelanim.compress.bits"]
+
+
+def test_numba_setup_skips_scipy_and_keeps_blas_flag(tmp_path):
+    out = _run(r"""
+import importlib.util, sys, numpy as np
+from skelanim.runtime import _kernels
+assert _kernels.available()
+W = np.ones((2, 2), np.float32); o = np.empty((1, 2), np.float32)
+_kernels.lerp_rows(W, np.array([0]), np.array([1]), np.array([0.5], np.float32), o)
+from numba.np import arraymath, linalg
+print("scipy.linalg" in sys.modules, arraymath._HAVE_BLAS == (importlib.util.find_spec("scipy.linalg") is not None),
+      arraymath.ensure_blas is linalg.ensure_blas)
+""", SRC, tmp_path / "cache")
+    assert out.split() == ["False", "True", "True"], out
+
+
+def test_background_warmup_compiles_what_the_update_takes(tmp_path):
+    """On an empty cache, the warm-up of a crowd compiles what its updates on the compiled path then
+    take (it ran the same code path, at the same size class): they compile nothing more."""
+    out = _run(r"""
+import json, numpy as np, skelanim
+from skelanim import _jit
+from skelanim.runtime import _kernels
+from skelanim.bench import synthetic_skeleton, synthetic_clips
+sk = synthetic_skeleton(12)
+clips = synthetic_clips(sk, 2, 10)
+crowd = skelanim.Crowd(sk, clips, 40, clip=np.arange(40) % 2)
+crowd.crossfade_to(np.arange(40) % 2 == 0, duration=1.0)
+w0 = crowd.update(1 / 60).world.copy()           # the NumPy path while the kernels load
+assert _kernels.wait()
+ds = _jit.registered("skelanim.runtime.")
+before = sum(sum(d.stats.cache_misses.values()) for d in ds)
+crowd.update(0.0)
+w1 = crowd.evaluate().world
+after = sum(sum(d.stats.cache_misses.values()) for d in ds)
+print(json.dumps({"new_compiles": after - before, "warm_compiles": before, "diff": float(np.abs(w1 - w0).max())}))
+""", SRC, tmp_path / "cache")
+    d = json.loads(out)
+    assert d["warm_compiles"] >= 3 and d["new_compiles"] == 0 and d["diff"] < 1e-4, d
