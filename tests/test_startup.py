@@ -59,6 +59,9 @@ W = np.arange(12, dtype=np.float32).reshape(4, 3)
 out = np.empty((2, 3), np.float32)
 k.lerp_rows(W, np.array([0, 1]), np.array([1, 3]), np.array([0.5, 0.25], np.float32), out)
 assert np.allclose(out, [[1.5, 2.5, 3.5], [4.5, 5.5, 6.5]]), out
+W.flags.writeable = False                        # asset data is read-only: the same specialization
+k.lerp_rows(W, np.array([0, 1]), np.array([1, 3]), np.array([0.5, 0.25], np.float32), out)
+assert len(k.lerp_rows.signatures) == 1, k.lerp_rows.signatures
 import skelanim.runtime._parallel_kernels, skelanim.compress._sampler, skelanim.compress.bits
 keys = {m: _jit._key(m) for m in ("skelanim.runtime._numba_kernels", "skelanim.runtime._parallel_kernels",
                                   "skelanim.compress._sampler", "skelanim.compress.bits")}
@@ -131,3 +134,28 @@ print(json.dumps({"new_compiles": after - before, "warm_compiles": before, "diff
 """, SRC, tmp_path / "cache")
     d = json.loads(out)
     assert d["warm_compiles"] >= 3 and d["new_compiles"] == 0 and d["diff"] < 1e-4, d
+
+
+def test_cold_start_rows_use_a_fresh_cache_then_the_same_one(monkeypatch):
+    """The cold_start row's process gets an empty SKELANIM_CACHE_DIR, the warm_start row's the one
+    the cold run filled, and the folder is removed after (the real script compiles for minutes:
+    stood in for by one that reports what it finds in the folder, then adds a file)."""
+    from skelanim import bench
+    monkeypatch.setattr(bench, "_CROWD_START", r"""
+import os
+d = os.environ["SKELANIM_CACHE_DIR"]
+n = len(os.listdir(d))
+open(os.path.join(d, "entry"), "w").close()
+print(n, 0.001, 0.002, 0.003, 0.004)
+""")
+    import tempfile
+    made = []
+    real = tempfile.mkdtemp
+    monkeypatch.setattr(tempfile, "mkdtemp", lambda **kw: made.append(real(**kw)) or made[-1])
+    rows = bench.cold_start_rows()
+    assert len(made) == 1 and not os.path.exists(made[0])
+    assert [r["stage"] for r in rows] == ["cold_start", "warm_start"]
+    assert rows[0]["import_setup_ms"] == 0 and rows[1]["import_setup_ms"] == 1000
+    for r in rows:
+        assert r["ms_per_frame"] == 1.0 and r["numba_ready_ms"] == 3.0 and r["process_ms"] > 0
+        assert r["process_cpu_ms"] > 0

@@ -2,21 +2,48 @@
 
 Convert FBX / glTF / BVH characters into ``.spu`` packages, sample and blend clips for crowds of
 characters, skin them on the CPU or the GPU, compress clips, and render the result.
+
+The names below are imported on first use (PEP 562), so ``import skelanim`` and a command such
+as ``skelanim info`` load only the modules they need.
 """
 __version__ = "0.1.0"      # first: skelanim._jit keys its kernel cache on it
 
 from .errors import SkelanimError
-from .skeleton import Skeleton
-from .clip import Clip, ClipBank
-from .asset import Asset, Mesh, Skin
-from .io import load
-from .playback import Animator, Crowd, TimeController, LoopMode
-from .runtime import (Pose, blend2, blend_weighted, local_to_world, pose_to_world, orient_bones,
-                      skinning_matrices, skin_lbs, skin_dqs)
 
-from .threads import set_threads, get_threads
+# public name -> the module that defines it
+_LAZY = {
+    "Skeleton": ".skeleton", "Clip": ".clip", "ClipBank": ".clip", "Asset": ".asset", "Mesh": ".asset",
+    "Skin": ".asset", "load": ".io",
+    "Animator": ".playback", "Crowd": ".playback", "TimeController": ".playback", "LoopMode": ".playback",
+    "Pose": ".runtime", "blend2": ".runtime", "blend_weighted": ".runtime", "local_to_world": ".runtime",
+    "pose_to_world": ".runtime", "orient_bones": ".runtime", "skinning_matrices": ".runtime",
+    "skin_lbs": ".runtime", "skin_dqs": ".runtime",
+    "set_threads": ".threads", "get_threads": ".threads",
+}
 
 __all__ = ["SkelanimError", "Skeleton", "Clip", "ClipBank", "Asset", "Mesh", "Skin", "load",
            "Animator", "Crowd", "TimeController", "LoopMode", "Pose", "blend2", "blend_weighted",
            "local_to_world", "pose_to_world", "orient_bones", "skinning_matrices", "skin_lbs", "skin_dqs",
            "set_threads", "get_threads"]
+
+
+def __getattr__(name):
+    from importlib import import_module
+    mod = _LAZY.get(name)
+    if mod is not None:
+        value = getattr(import_module(mod, __name__), name)
+    elif name.isidentifier() and not name.startswith("__"):
+        try:                                   # a subpackage, as after an eager import: skelanim.runtime
+            value = import_module("." + name, __name__)
+        except ModuleNotFoundError as e:
+            if e.name != f"{__name__}.{name}":
+                raise
+            raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

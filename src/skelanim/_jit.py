@@ -145,8 +145,25 @@ def _enable_cache(disp):
         disp.enable_caching()
 
 
+def _writable_typeof(typeof_pyval):
+    """Type read-only arrays as writable ones: one specialization per kernel instead of one per
+    combination of read-only inputs (asset data is read-only, scratch arrays are not: that doubled
+    the compiled signatures of most kernels). skelanim's kernels write only to their output
+    arguments, which callers allocate writable."""
+    from numba.core import types
+
+    def typeof(val):
+        ty = typeof_pyval(val)
+        if isinstance(ty, types.Array) and not ty.mutable:
+            ty = ty.copy(readonly=False)
+        return ty
+    return typeof
+
+
 def njit(*signatures, cache=True, **options):
-    """``numba.njit(*signatures, **options)`` whose machine code is cached as the module describes.
+    """``numba.njit(*signatures, **options)`` whose machine code is cached as the module describes,
+    and which takes read-only arrays as writable ones (one compiled signature for both; a kernel
+    must not write into its inputs).
 
     Use as ``_jit = njit(fastmath=True, nogil=True)`` then ``@_jit``. With explicit signatures the
     kernel is compiled (or loaded from the cache) for exactly those at decoration time.
@@ -155,6 +172,7 @@ def njit(*signatures, cache=True, **options):
         disp = nb.njit(**options)(fn)
         if not isinstance(disp, nb.core.dispatcher.Dispatcher):   # NUMBA_DISABLE_JIT: the plain function
             return disp
+        disp.typeof_pyval = _writable_typeof(disp.typeof_pyval)
         if cache:
             _enable_cache(disp)
         _REGISTRY.append(disp)

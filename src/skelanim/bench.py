@@ -195,12 +195,13 @@ def run(backend="cpu", quick=False):
     return [_anchor(r) for r in rows]
 
 
-_COLD = """
+_CROWD_START = """
 import time, sys
 t0 = time.perf_counter()
 import numpy as np
 import skelanim
 from skelanim.bench import synthetic_skeleton, synthetic_clips
+from skelanim.runtime import _kernels
 sk = synthetic_skeleton()
 clips = synthetic_clips(sk)
 crowd = skelanim.Crowd(sk, clips, 1000, clip=np.arange(1000) % 2, time=np.linspace(0, 1, 1000))
@@ -210,24 +211,43 @@ crowd.update(1 / 60)
 t2 = time.perf_counter()
 crowd.update(1 / 60)
 t3 = time.perf_counter()
-print(t1 - t0, t2 - t1, t3 - t2)
+_kernels.wait()
+t4 = time.perf_counter()
+crowd.update(1 / 60)
+t5 = time.perf_counter()
+print(t1 - t0, t2 - t1, t3 - t2, t4 - t1, t5 - t4)
 """
 
 
 def cold_start_rows():
-    """``cold_start``: the first ``Crowd.update`` (1000 characters, synthetic-67, half cross-fading) in
-    a fresh Python process, JIT included (Numba's on-disk cache as this install has it), with the
-    import + setup time and the second update beside it."""
-    import subprocess
+    """``cold_start`` / ``warm_start``: a fresh Python process that imports skelanim, builds a crowd
+    (1000 characters, synthetic-67, half cross-fading) and updates it, first with an empty kernel
+    cache (a new ``SKELANIM_CACHE_DIR``: every kernel the update takes is compiled), then again with
+    the cache that run filled. ``ms_per_frame``: the first update (the NumPy path while the kernels
+    load or compile in the background); ``numba_ready_ms``: from the first update until the compiled
+    kernels are ready; ``process_ms`` / ``process_cpu_ms``: the whole process, start to exit, wall and
+    user + system CPU; ``compiled_update_ms``: the first update on the compiled kernels."""
+    import shutil
     import sys
+    import tempfile
+    cache = tempfile.mkdtemp(prefix="skelanim-cold-cache-")
+    rows = []
     try:
-        r = subprocess.run([sys.executable, "-c", _COLD], capture_output=True, text=True, timeout=600)
-        setup, first, second = (float(x) for x in r.stdout.split())
+        env = _child_env(SKELANIM_CACHE_DIR=cache)
+        for stage in ("cold_start", "warm_start"):
+            wall, cpu, out = _timed_process([sys.executable, "-c", _CROWD_START], env, timeout=1200)
+            setup, first, second, ready, compiled = (float(x) for x in out.split())
+            row = _row(stage, "cpu", 1000, 67, 0, first)
+            row.update(skeleton="synthetic-67", import_setup_ms=round(setup * 1e3, 1),
+                       second_update_ms=round(second * 1e3, 3), numba_ready_ms=round(ready * 1e3, 1),
+                       compiled_update_ms=round(compiled * 1e3, 3), process_ms=round(wall * 1e3, 1),
+                       process_cpu_ms=round(cpu * 1e3, 1), load_avg=_load_avg())
+            rows.append(row)
     except Exception:
-        return []
-    row = _row("cold_start", "cpu", 1000, 67, 0, first)
-    row.update(skeleton="synthetic-67", import_setup_ms=round(setup * 1e3, 1), second_update_ms=round(second * 1e3, 3))
-    return [row]
+        return rows
+    finally:
+        shutil.rmtree(cache, ignore_errors=True)
+    return rows
 
 
 def _walk_cases(asset):
@@ -394,7 +414,7 @@ def compressed_rows(asset, ns):
 def _shared_bvh():
     from pathlib import Path
     for cand in (Path.cwd() / "../shared/assets/bvh/cmu_01_01_forward_jumps.bvh",
-                 Path(__file__).resolve().parents[3] / "../shared/assets/bvh/cmu_01_01_forward_jumps.bvh"):
+                 Path(__file__).resolve().parents[2] / "../shared/assets/bvh/cmu_01_01_forward_jumps.bvh"):
         if cand.exists():
             return cand
     return None
@@ -452,62 +472,105 @@ _FIRST_UPDATE = """
 import sys, time
 t0 = time.perf_counter()
 import skelanim
+from skelanim.runtime import _kernels
 asset = skelanim.load(sys.argv[1] if len(sys.argv) > 1 else None)
 crowd = skelanim.Crowd(asset.skeleton, asset.clips, n=1000)
 t1 = time.perf_counter()
 crowd.update(1 / 30)
 t2 = time.perf_counter()
-from skelanim.runtime import _kernels
 _kernels.wait()
 print(t2 - t1, time.perf_counter() - t1, t1 - t0, asset.skeleton.num_joints)
 """
 
 
-def _small_bvh():
+def _shared_asset(rel):
+    """``../shared/assets/<rel>`` beside this checkout (or the current folder), or None."""
     from pathlib import Path
-    for base in (Path.cwd() / "../shared/assets/bvh", Path(__file__).resolve().parents[3] / "../shared/assets/bvh"):
-        if (base / "pybvh_bvh_test1.bvh").exists():
-            return base / "pybvh_bvh_test1.bvh"
+    for base in (Path(__file__).resolve().parents[2], Path.cwd()):
+        p = base / ".." / "shared" / "assets" / rel
+        if p.exists():
+            return p.resolve()
     return None
 
 
-def startup_rows(quick=False):
-    """Start-up, each in a fresh process (what a user waits for): ``skelanim info`` on a small BVH
-    (58 kB, 24 joints; the built-in character when the shared assets are missing) from process start
-    to exit, and the first ``Crowd.update`` of 1000 characters after ``import skelanim`` and load
-    (Numba's kernels load in the background meanwhile: ``numba_ready_ms`` says when they were ready).
-    ``cpu_ms``: user + system CPU time of the info process (robust to a busy machine).
-    Best of 3 runs (1 with ``quick``); the first run of a fresh install also compiles the kernels."""
+def _child_env(**extra):
+    """The environment of a measured child process: this skelanim first on PYTHONPATH."""
     import os
-    import subprocess
-    import sys
     from pathlib import Path
     env = dict(os.environ)
     src = str(Path(__file__).resolve().parents[1])
     env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    bvh = _small_bvh()
-    inp = [str(bvh)] if bvh is not None else ["builtin"]
-    reps = 1 if quick else 3
+    env.update(extra)
+    return env
+
+
+def _timed_process(args, env, timeout=300):
+    """Run ``args`` to its exit: (wall s, user + system CPU s of it and its children, stdout)."""
     import resource
-    walls, cpus, first = [], [], []
+    import subprocess
+    u0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    r = subprocess.run(args, env=env, check=True, capture_output=True, text=True, timeout=timeout)
+    wall = time.perf_counter() - t0
+    u1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, u1.ru_utime - u0.ru_utime + u1.ru_stime - u0.ru_stime, r.stdout
+
+
+def _load_avg():
+    import os
+    try:
+        return round(os.getloadavg()[0], 2)
+    except (AttributeError, OSError):
+        return None
+
+
+def startup_rows(quick=False):
+    """Start-up, each a fresh process timed from start to exit (what a user waits for), median of 5
+    runs (1 with ``quick``): ``ms_per_frame`` the median wall time, ``cpu_ms`` the median user +
+    system CPU (robust to a busy machine), ``wall_min_ms``, ``load_avg`` (1-minute load average).
+
+    ``startup_python`` (``python -c pass``) and ``startup_numpy`` (``import numpy``) are the floor
+    under every command; ``startup_info`` is ``skelanim info`` on a small BVH (58 kB, 24 joints; the
+    built-in character when the shared assets are missing), ``startup_info_glb`` on
+    RobotExpressive (1.6 MB GLB, 14 clips, morph targets). ``first_crowd_update``: the first
+    ``Crowd.update`` of 1000 built-in characters after ``import skelanim`` and load (the kernels
+    load from the cache in the background meanwhile: ``numba_ready_ms`` says when they were ready;
+    ``process_ms`` / ``process_cpu_ms`` the whole process)."""
+    import statistics
+    import sys
+    env = _child_env()
+    reps = 1 if quick else 5
+    med = statistics.median
+
+    def measure(stage, args, **fields):
+        runs = [_timed_process(args, env) for _ in range(reps)]
+        r = _row(stage, "cpu", 1, 0, 0, med(w for w, _, _ in runs))
+        r.update(ns_per_joint=None, cpu_ms=round(med(c for _, c, _ in runs) * 1e3, 1),
+                 wall_min_ms=round(min(w for w, _, _ in runs) * 1e3, 1), runs=reps, load_avg=_load_avg(), **fields)
+        return r
+
+    py = sys.executable
+    rows = [measure("startup_python", [py, "-c", "pass"], skeleton=None),
+            measure("startup_numpy", [py, "-c", "import numpy"], skeleton=None)]
+    bvh = _shared_asset("bvh/pybvh_bvh_test1.bvh")
+    rows.append(measure("startup_info", [py, "-m", "skelanim.cli", "info", str(bvh or "builtin")],
+                        skeleton=bvh.name if bvh is not None else "builtin"))
+    glb = _shared_asset("gltf/RobotExpressive_raylib.glb")
+    if glb is not None:
+        rows.append(measure("startup_info_glb", [py, "-m", "skelanim.cli", "info", str(glb)],
+                            skeleton=glb.name, bytes=glb.stat().st_size))
+    first = []
     for _ in range(reps):
-        u0 = resource.getrusage(resource.RUSAGE_CHILDREN)
-        t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "skelanim.cli", "info", *inp], env=env, check=True,
-                       stdout=subprocess.DEVNULL)
-        walls.append(time.perf_counter() - t0)
-        u1 = resource.getrusage(resource.RUSAGE_CHILDREN)
-        cpus.append(u1.ru_utime - u0.ru_utime + u1.ru_stime - u0.ru_stime)
-        out = subprocess.run([sys.executable, "-c", _FIRST_UPDATE], env=env, check=True, capture_output=True,
-                             text=True).stdout.split()
-        first.append([float(x) for x in out])
-    label = bvh.name if bvh is not None else "builtin"
-    r1 = _row("startup_info", "cpu", 1, 0, 0, min(walls))
-    r1.update(skeleton=label, ns_per_joint=None, cpu_ms=round(min(cpus) * 1e3, 1))
-    best = min(first)
-    r2 = _row("first_crowd_update", "cpu", 1000, int(best[3]), 0, best[0])
-    r2.update(skeleton="builtin", numba_ready_ms=round(best[1] * 1e3, 1), import_and_load_ms=round(best[2] * 1e3, 1))
-    return [r1, r2]
+        wall, cpu, out = _timed_process([py, "-c", _FIRST_UPDATE], env)
+        first.append([float(x) for x in out.split()] + [wall, cpu])
+    update, ready, load, J, wall, cpu = (med(col) for col in zip(*first))
+    r = _row("first_crowd_update", "cpu", 1000, int(J), 0, update)
+    r.update(skeleton="builtin", numba_ready_ms=round(ready * 1e3, 1), import_and_load_ms=round(load * 1e3, 1),
+             process_ms=round(wall * 1e3, 1), process_cpu_ms=round(cpu * 1e3, 1), runs=reps, load_avg=_load_avg())
+    rows.append(r)
+    return rows
+
+
 def dataset_fk_rows(quick=False):
     """FK over a padded dataset batch (clips, frames, joints): skelanim's NumPy reference, the Numba
     kernel, and skelanim.tensor on torch CPU (and CUDA when present, synchronized), float32.

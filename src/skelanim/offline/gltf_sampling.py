@@ -91,7 +91,8 @@ def snap_times(channels, tol=None):
     the last bits; merged, they make one key row instead of two rows 1e-7 s apart. Modifies the
     channels' ``times`` in place; returns the sorted distinct key times.
     """
-    allt = np.unique(np.concatenate([c.times for c in channels]))
+    allt = np.sort(np.concatenate([c.times for c in channels]))
+    allt = allt[np.concatenate([[True], allt[1:] != allt[:-1]])]    # np.unique, without importing numpy.ma (40 ms)
     if tol is None:
         tol = 1e-6 + 2.5e-7 * np.abs(allt[1:])
     new = np.concatenate([[True], np.diff(allt) > tol])
