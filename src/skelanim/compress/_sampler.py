@@ -29,11 +29,14 @@ from llvmlite import ir
 from numba.core import types
 from numba.extending import intrinsic
 
+from .._jit import njit
 from ..runtime import _numba_kernels as _nk
 from ..runtime._numba_kernels import _slerp
 
-_jit = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False, error_model="numpy")
-_inline = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False, error_model="numpy", inline="always")
+# skelanim._jit: cached in the user cache folder; error_model="numpy": no ZeroDivisionError branch
+# (the vector loops vectorize only without it)
+_jit = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy")
+_inline = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy", inline="always")
 
 DROP_W, SMALLEST_THREE, SEGMENT_LARGEST = 0, 1, 2
 LANE_BITS = 5
