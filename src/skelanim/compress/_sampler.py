@@ -97,15 +97,11 @@ HALF = np.array([0.5] + [0.0] * 24)       # a 0-bit component sits at the middle
 
 @_inline
 def _word(stream, byte):
-    """The 8 bytes of the stream from ``byte`` as a little-endian uint64; near the end, the bytes
-    that are there (the stream is the file's own array: no padded copy)."""
-    n = stream.shape[0]
-    if byte + 8 <= n:
-        return _load_u64(stream, byte)
-    x = np.uint64(0)
-    for i in range(max(n - byte, 0)):
-        x |= np.uint64(_get(stream, byte + i)) << np.uint64(8 * i)
-    return x
+    """The 8 bytes of the stream from ``byte`` as a little-endian uint64, zeros past its end: the
+    load moves back to stay inside (the stream is the file's own array, at least 8 bytes; no
+    padded copy) and the shift puts the bytes where they belong. Branch-free."""
+    b = min(byte, stream.shape[0] - 8)
+    return _load_u64(stream, b) >> np.uint64(min(8 * (byte - b), 56))   # (past the end: 0 bits wanted)
 
 
 @_inline
@@ -475,6 +471,13 @@ def _last_at_most(a, x, hi):
     return base
 
 
+def _stream(raw):
+    """A bit stream as the sampler reads it: the file's own bytes, or a zero-padded copy of a stream
+    under 8 bytes (``_word`` loads 8)."""
+    raw = np.ascontiguousarray(raw, np.uint8).ravel()
+    return raw if len(raw) >= 8 else _padded(raw, 8)
+
+
 def _padded(raw, nbytes=0):
     """A uint8 copy of ``raw`` with PAD zero bytes after it (and at least ``nbytes`` before them)."""
     raw = np.asarray(raw, np.uint8).ravel()
@@ -525,7 +528,7 @@ class PackedTables:
             cr = np.concatenate([np.asarray(d[f"{kind}_clip_min"], np.float64).reshape(na, 3),
                                  np.asarray(d[f"{kind}_clip_ext"], np.float64).reshape(na, 3)], 1)
             self.kinds[kind] = (fixed_j, np.ascontiguousarray(fixed[fixed_j]).ravel(), anim,
-                                np.ascontiguousarray(d[f"{kind}_stream"], np.uint8).ravel(), seg_off, wl.ravel(),
+                                _stream(d[f"{kind}_stream"]), seg_off, wl.ravel(),
                                 np.ascontiguousarray(d[f"{kind}_seg_range"], np.uint8).ravel(), cr.ravel(), nf)
         self.largest_key = _padded(raw_largest if self.mode == SMALLEST_THREE else np.zeros(0, np.uint8))
         # rotations, per segment and block of LANES tracks (the last block padded), as rows: the
