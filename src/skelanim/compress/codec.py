@@ -20,7 +20,7 @@ from ..errors import CompressionError
 from ..math import slerp
 from ..runtime import pose_to_world, Pose
 from .bits import write_bits, pack_bits, MAX_BITS
-from .clip import CompressedClip, OTHERS, block_layout
+from .clip import CompressedClip, OTHERS, SECTIONS, block_layout, pack_header, pack_sections
 from .error import measure_error
 from .settings import CompressionSettings
 
@@ -38,6 +38,37 @@ def _bone_vectors(skeleton, pose):
 
 def xiao_keys(skeleton, clip, threshold_deg):
     """Kept frame indices (Xiao et al. 2006, as the design describes it).
+
+    From the reference frame r, the candidate c moves forward while every frame between them,
+    interpolated from r and c, keeps every bone within ``threshold_deg`` of its real direction
+    (θᵢ = acos(Bᵢ·B'ᵢ / |Bᵢ||B'ᵢ|)). When a bone misses, the frame before the candidate is kept and
+    becomes the reference. The last frame is always kept; 0 keeps every frame.
+
+    With explicit key times the in-between frames are interpolated at their times, and both keys of
+    every step (two keys at one time) are kept: the jump stays exact.
+
+    One Numba kernel (``_xiao``); :func:`xiao_keys_reference` is the same scan in NumPy.
+    """
+    F = clip.num_frames
+    if threshold_deg <= 0 or F <= 2:
+        return np.arange(F)
+    if skeleton.compensates_scale:
+        return xiao_keys_reference(skeleton, clip, threshold_deg)
+    from ._xiao import xiao_scan
+    kt = np.ascontiguousarray(clip.frame_times(), np.float64)
+    forced = np.zeros(F, np.bool_)
+    same = kt[1:] == kt[:-1]
+    forced[1:] |= same
+    forced[:-1] |= same
+    T, R, S = (np.ascontiguousarray(x, np.float32) for x in (clip.translations, clip.rotations, clip.scales))
+    real = np.ascontiguousarray(_bone_vectors(skeleton, Pose(T, R, S)))
+    rn = np.ascontiguousarray(np.linalg.norm(real, axis=-1))
+    return xiao_scan(T, R, S, np.asarray(skeleton.parents, np.int64), real, rn, kt, forced,
+                     float(np.cos(np.radians(threshold_deg))))
+
+
+def xiao_keys_reference(skeleton, clip, threshold_deg):
+    """:func:`xiao_keys` in NumPy, one candidate interval at a time (the tests' reference).
 
     From the reference frame r, the candidate c moves forward while every frame between them,
     interpolated from r and c, keeps every bone within ``threshold_deg`` of its real direction
@@ -238,13 +269,43 @@ class _Plan:
             g = block // na
             e = ext[g, a, c]
             self.tracks[kind] = dict(sens=sens, e_need=ext.max(-1), block=block, val=X[k, a, c], lo=lo[g, a, c],
-                                     ext_safe=np.where(e > 0, e, 1))
+                                     ext_safe=np.where(e > 0, e, 1),
+                                     # the same per (key, track, component) / (segment, track, component),
+                                     # for the search's evaluator
+                                     X=X, lo3=lo, es3=np.where(ext > 0, ext, 1),
+                                     L=L[:, ~mask] if kind == "r" else np.full((K, na), -1))
             data[f"{kind}_clip_min"] = cmin.astype(np.float32)
             data[f"{kind}_clip_ext"] = cext.astype(np.float32)
             data[f"{kind}_seg_range"] = np.concatenate([q8min, q8max - q8min], -1).astype(np.uint8)
             data[f"{kind}_bits"] = data[f"{kind}_stream"] = None                 # per encoding
         self.data = data
         self.meta = {"packing": packing, "threshold_deg": float(settings.threshold_deg), "segment": SEGMENT}
+        self._size = None
+
+    def nbytes(self, widths):
+        """``encode(...).nbytes()`` of the encoding with bit widths {kind: (G, Ja)}, without encoding:
+        only the stream lengths (and the header's varints of them) depend on the widths."""
+        if self._size is None:
+            data = dict(self.data)
+            for kind, tr in self.tracks.items():
+                data[f"{kind}_bits"] = pack_bits(np.zeros(tr["sens"].size, np.int64), 5)
+                data[f"{kind}_stream"] = np.zeros(0, np.uint8)
+            data["frame_times"] = self.clip.times
+            data["morph_weights"] = self.clip.morph_weights
+            cc = CompressedClip(self.clip.name, self.clip.fps, self.clip.num_frames, self.clip.num_joints, data,
+                                dict(self.meta))
+            blob, sizes = pack_sections(cc._stored())
+            names = [n for n, _, _ in SECTIONS]
+            self._size = (len(blob), sizes, {k: names.index(f"{k}_stream") for k in self.tracks})
+        fixed, sizes, where = self._size
+        sizes = list(sizes)
+        nf = np.diff(np.asarray(self.data["seg_starts"], np.int64))[:, None]
+        n = fixed
+        for kind, i in where.items():
+            nb_ = (int((np.asarray(widths[kind], np.int64) * 3 * nf).sum()) + 7) // 8
+            sizes[i] = nb_
+            n += nb_ + (-nb_) % 4
+        return n + len(pack_header(self.clip.fps, self.clip.num_frames, self.clip.num_joints, self.meta, sizes))
 
     def widths(self, kind, scale, adjust=None):
         """Bits per (segment, animated track): the fewest whose rounding error fits the scaled share."""
@@ -281,71 +342,129 @@ def _segment_of_frames(keys, seg_starts, F):
     return np.searchsorted(seg_starts, k, side="right") - 1
 
 
-def _best_at_budget(skeleton, clip, keys, settings, analysis, packing, steps=14, refine=0):
-    """Per segment, the largest share scale whose measured error (on that segment's frames) stays
-    under the budget: a bisection in log space run for every segment at once."""
-    K = len(keys)
-    seg_starts = np.unique(np.concatenate([np.arange(0, K, SEGMENT), [K]]))
-    G = len(seg_starts) - 1
-    seg_of_f = _segment_of_frames(keys, seg_starts, clip.num_frames)
-    first_frame = np.searchsorted(seg_of_f, np.arange(G))     # frames of a segment are contiguous
-    budget = settings.max_error_cm
+class _Search:
+    """The budget search of one (keys, packing): per segment, the largest share scale whose measured
+    error (on that segment's frames) stays under the budget, a bisection in log space run for every
+    segment at once (:meth:`bisect`); then greedy passes taking one bit off a track in every segment
+    whose frames stay under budget (:meth:`refine`).
 
-    plan = _Plan(skeleton, clip, keys, settings, analysis, packing)
+    ``fast`` answers each trial with the incremental Numba evaluator (``_search``: no bit stream,
+    only the segments and joints a trial changes, every core); the reference mode encodes and
+    measures the whole clip through the real sampler for every trial (the original search, kept
+    for skeletons with scale compensation and as the tests' oracle). Both take the same decisions."""
 
-    def trial(s, adjust=None):
-        cc = plan.encode(s, adjust)
-        err = measure_error(skeleton, clip, cc, settings.unit_cm, settings.shell_cm, analysis.raw_world)
-        return cc, err, np.maximum.reduceat(err["per_frame"], first_frame)
+    def __init__(self, skeleton, clip, keys, settings, analysis, packing, fast=True):
+        K = len(keys)
+        seg_starts = np.unique(np.concatenate([np.arange(0, K, SEGMENT), [K]]))
+        self.G = G = len(seg_starts) - 1
+        seg_of_f = _segment_of_frames(keys, seg_starts, clip.num_frames)
+        self.first_frame = np.searchsorted(seg_of_f, np.arange(G))     # frames of a segment are contiguous
+        self.budget = settings.max_error_cm
+        self.skeleton, self.clip, self.settings, self.analysis = skeleton, clip, settings, analysis
+        self.plan = plan = _Plan(skeleton, clip, keys, settings, analysis, packing)
+        self.kinds = tuple(plan.tracks)
+        self.ev = None
+        if fast and not skeleton.compensates_scale:
+            from ._search import Evaluator
+            kt = (keys / clip.fps) if clip.times is None else clip.times[keys]
+            self.ev = Evaluator(plan, skeleton, clip.frame_times(), kt, clip.fps, K == clip.num_frames and clip.uniform,
+                                analysis.raw_world, seg_of_f, settings)
+        self.best = None          # (nbytes, scale, adjust) of the smallest encoding that passed
+        self.trials = 0
 
-    lo = np.zeros(G)                  # log2 scale known to pass (or -inf)
-    lo[:] = -np.inf
-    hi = np.full(G, np.inf)           # log2 scale known to fail
-    cur = np.zeros(G)
-    best = None
-    for _ in range(steps):
-        cc, err, seg_err = trial(2.0 ** cur)
-        ok = seg_err <= budget
-        lo = np.where(ok, np.maximum(lo, cur), lo)
-        hi = np.where(ok, hi, np.minimum(hi, cur))
-        if err["max_cm"] <= budget and (best is None or cc.nbytes() < best[0].nbytes()):
-            best = (cc, err)
-        # next point: double / halve until bracketed, then bisect
-        nxt = np.clip(np.where(np.isinf(hi), cur + 1.0, np.where(np.isinf(lo), cur - 2.0, (lo + hi) / 2)), -20, 12)
-        if np.array_equal(nxt, cur):    # at the ends of the range: the same trial again would change nothing
-            break
-        cur = nxt
-    # the passing scales of every segment together (segments interact only through interpolation)
-    final = 2.0 ** np.where(np.isinf(lo), -20.0, lo)
-    cc, err, seg_err = trial(final)
-    if err["max_cm"] <= budget and (best is None or cc.nbytes() < best[0].nbytes()):
-        best = (cc, err)
-    if best is None or not refine:
-        return best
-    # greedy per track: take one bit off a track in every segment whose frames stay under budget
-    adjust = {kind: np.zeros((G, int((cc.data[f"{kind}_const_mask"] == 0).sum())), np.int64)
-              for kind in ("t", "r", "s")}
-    for _ in range(refine):
-        changed = False
-        for kind in ("r", "t", "s"):
-            for a in range(adjust[kind].shape[1]):
-                trial_adj = {k: v.copy() for k, v in adjust.items()}
-                trial_adj[kind][:, a] -= 1
-                cc2, err2, seg_err2 = trial(final, trial_adj)
-                ok = seg_err2 <= budget
-                if ok.any():
-                    adjust[kind][ok, a] -= 1
-                    changed = True
-        if not changed:
-            break
-    cc2, err2, _ = trial(final, adjust)
-    if err2["max_cm"] <= budget and cc2.nbytes() < best[0].nbytes():
-        best = (cc2, err2)
-    return best
+    def _widths(self, scale, adjust=None):
+        return {kind: self.plan.widths(kind, scale, adjust) for kind in self.kinds}
+
+    def trial(self, scale, adjust=None):
+        """(pass per segment (G,), every segment passes, nbytes) of the encoding at a scale per
+        segment and bit adjustments."""
+        self.trials += 1
+        if self.ev is not None:
+            w = self._widths(scale, adjust)
+            ok = self.ev.trial(w)
+            return ok, bool(ok.all()), self.plan.nbytes(w)
+        cc, err = self.materialize(scale, adjust)
+        ok = np.maximum.reduceat(err["per_frame"], self.first_frame) <= self.budget
+        return ok, err["max_cm"] <= self.budget, cc.nbytes()
+
+    def materialize(self, scale, adjust=None):
+        """(CompressedClip, measured error) of an encoding, through the real sampler."""
+        cc = self.plan.encode(scale, adjust)
+        s = self.settings
+        return cc, measure_error(self.skeleton, self.clip, cc, s.unit_cm, s.shell_cm, self.analysis.raw_world)
+
+    def _keep(self, passed, nbytes, scale, adjust=None):
+        if passed and (self.best is None or nbytes < self.best[0]):
+            self.best = (nbytes, np.array(scale), None if adjust is None else {k: v.copy() for k, v in adjust.items()})
+
+    def bisect(self, steps=14):
+        G, budget = self.G, self.budget
+        lo = np.full(G, -np.inf)          # log2 scale known to pass (or -inf)
+        hi = np.full(G, np.inf)           # log2 scale known to fail
+        cur = np.zeros(G)
+        for _ in range(steps):
+            ok, passed, nbytes = self.trial(2.0 ** cur)
+            lo = np.where(ok, np.maximum(lo, cur), lo)
+            hi = np.where(ok, hi, np.minimum(hi, cur))
+            self._keep(passed, nbytes, 2.0 ** cur)
+            # next point: double / halve until bracketed, then bisect
+            nxt = np.clip(np.where(np.isinf(hi), cur + 1.0, np.where(np.isinf(lo), cur - 2.0, (lo + hi) / 2)), -20, 12)
+            if np.array_equal(nxt, cur):    # at the ends of the range: the same trial again would change nothing
+                break
+            cur = nxt
+        # the passing scales of every segment together (segments interact only through interpolation)
+        self.final = final = 2.0 ** np.where(np.isinf(lo), -20.0, lo)
+        ok, passed, nbytes = self.trial(final)
+        self._keep(passed, nbytes, final)
+        return self.best
+
+    def refine(self, passes):
+        """Greedy per track: take one bit off a track in every segment whose frames stay under budget."""
+        if self.best is None or not passes:
+            return self.best
+        final, G = self.final, self.G
+        adjust = {kind: np.zeros((G, int((self.plan.data[f"{kind}_const_mask"] == 0).sum())), np.int64)
+                  for kind in ("t", "r", "s")}
+        ev = self.ev
+        if ev is not None:
+            ev.set_state(self._widths(final, adjust))
+        for _ in range(passes):
+            changed = False
+            for kind in ("r", "t", "s"):
+                for a in range(adjust[kind].shape[1]):
+                    trial_adj = dict(adjust)
+                    trial_adj[kind] = adjust[kind].copy()
+                    trial_adj[kind][:, a] -= 1
+                    if ev is not None:
+                        self.trials += 1
+                        col = self.plan.widths(kind, final, trial_adj)[:, a]
+                        ok, moved = ev.trial_track(kind, a, col)
+                        ev.commit_track(kind, a, col, ok, moved)
+                    else:
+                        ok = self.trial(final, trial_adj)[0]
+                    if ok.any():
+                        adjust[kind][ok, a] -= 1
+                        changed = True
+            if not changed:
+                break
+        if ev is not None:
+            self.trials += 1
+            passed, nbytes = bool(ev.seg_pass.all()), self.plan.nbytes(self._widths(final, adjust))
+        else:
+            _, passed, nbytes = self.trial(final, adjust)
+        self._keep(passed, nbytes, final, adjust)
+        return self.best
+
+    def result(self):
+        """(CompressedClip, measured error) of the best encoding found, or None."""
+        if self.best is None:
+            return None
+        return self.materialize(self.best[1], self.best[2])
 
 
-def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSettings()):
-    """Returns (CompressedClip, report dict)."""
+def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSettings(), fast=True):
+    """Returns (CompressedClip, report dict). ``fast=False`` runs the reference search (every trial
+    encoded and measured through the real sampler: the same result, many times slower)."""
     clip = clip.to_dense()
     if clip.num_joints != skeleton.num_joints:
         raise CompressionError(f"clip {clip.name!r} has {clip.num_joints} joints, skeleton {skeleton.num_joints}")
@@ -378,10 +497,11 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
             else:
                 an = _Analysis(skeleton, target, settings)
         for packing in packings:
-            r = _best_at_budget(skeleton, target, keys, settings, an, packing)
-            tried.append({"threshold_deg": thr, "packing": packing, "bytes": None if r is None else r[0].nbytes()})
+            search = _Search(skeleton, target, keys, settings, an, packing, fast)
+            r = search.bisect()
+            tried.append({"threshold_deg": thr, "packing": packing, "bytes": None if r is None else r[0]})
             if r is not None:
-                results.append((r[0].nbytes(), thr, packing, keys, target, an, r))
+                results.append((r[0], thr, packing, keys, target, an, search))
     if not results:
         msg = f"clip {clip.name!r}: no setting meets the {settings.max_error_cm} cm budget"
         if settings.threshold_deg > 0 and not settings.search_threshold:
@@ -389,13 +509,17 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
                               settings.unit_cm, settings.shell_cm, analysis.raw_world)["max_cm"]
             msg += f" (the dropped keyframes of -t {settings.threshold_deg:g} alone give {e:.4g} cm: lower -t or raise --max-error)"
         raise CompressionError(msg)
-    size, thr, packing, keys, target, an, best = min(results, key=lambda x: x[0])
-    if settings.refine:
-        r = _best_at_budget(skeleton, target, keys, settings, an, packing, refine=settings.refine)
-        if r is not None and r[0].nbytes() < size:
-            best = r
-    best[0].meta["threshold_deg"] = float(thr)
-    cc, err = best
+    size, thr, packing, keys, target, an, search = min(results, key=lambda x: x[0])
+    search.refine(settings.refine)
+    cc, err = search.result()
+    if err["max_cm"] > settings.max_error_cm and search.ev is not None:
+        # the fast evaluator and the real sampler disagreed at the budget's edge: the reference search
+        search = _Search(skeleton, target, keys, settings, an, packing, fast=False)
+        search.bisect()
+        search.refine(settings.refine)
+        cc, err = search.result()
+        fast = False
+    cc.meta["threshold_deg"] = float(thr)
     if target is not clip:      # report the error against the raw clip
         err = measure_error(skeleton, clip, cc, settings.unit_cm, settings.shell_cm, analysis.raw_world)
     between = error_between_keys(skeleton, clip, cc, settings)
@@ -406,7 +530,7 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
               "mean_bits": _mean_bits(cc), "bytes": size, "raw_bytes": raw, "ratio": raw / size,
               **{k: v for k, v in err.items() if k != "per_frame"}, "per_frame_error": err["per_frame"],
               "max_cm_between_keys": between["max_cm"],
-              "tried": tried}
+              "tried": tried, "search": "fast" if fast else "reference", "trials": search.trials}
     return cc, report
 
 

@@ -44,33 +44,40 @@ def _largest_eig_sym3(a00, a01, a02, a11, a12, a22):
 
 
 @nb.njit(cache=True, nogil=True, boundscheck=False)
+def joint_error(wr, wl, f, j, d):
+    """(ball, acl) of joint j at frame f: ball = |Δt| + ‖ΔA‖₂·d, acl = max over the axes a of
+    |ΔA[:, a]·d + Δt| (float64; wr, wl (F, J, 4, 4), Δ = wr − wl). The encoder's search calls it too."""
+    worst = 0.0
+    dt2 = 0.0
+    for r in range(3):
+        x = wr[f, j, r, 3] - wl[f, j, r, 3]
+        dt2 += x * x
+    g00 = g01 = g02 = g11 = g12 = g22 = 0.0
+    for r in range(3):
+        e0 = wr[f, j, r, 0] - wl[f, j, r, 0]
+        e1 = wr[f, j, r, 1] - wl[f, j, r, 1]
+        e2 = wr[f, j, r, 2] - wl[f, j, r, 2]
+        g00 += e0 * e0; g01 += e0 * e1; g02 += e0 * e2
+        g11 += e1 * e1; g12 += e1 * e2; g22 += e2 * e2
+    for a in range(3):
+        s = 0.0
+        for r in range(3):
+            x = (wr[f, j, r, a] - wl[f, j, r, a]) * d + (wr[f, j, r, 3] - wl[f, j, r, 3])
+            s += x * x
+        worst = max(worst, s)
+    acl = math.sqrt(worst)
+    sigma = math.sqrt(max(_largest_eig_sym3(g00, g01, g02, g11, g12, g22), 0.0))
+    # the bound can never be below a point it bounds (rounding of the closed form)
+    return max(math.sqrt(dt2) + sigma * d, acl), acl
+
+
+@nb.njit(cache=True, nogil=True, boundscheck=False)
 def _shell_error(wr, wl, d, ball, acl):
     """ball[f, j] = |Δt| + ‖ΔA‖₂·d; acl[f, j] = max over the axes a of |ΔA[:, a]·d + Δt| (float64)."""
     F, J = ball.shape
     for f in range(F):
         for j in range(J):
-            worst = 0.0
-            dt2 = 0.0
-            for r in range(3):
-                x = wr[f, j, r, 3] - wl[f, j, r, 3]
-                dt2 += x * x
-            g00 = g01 = g02 = g11 = g12 = g22 = 0.0
-            for r in range(3):
-                e0 = wr[f, j, r, 0] - wl[f, j, r, 0]
-                e1 = wr[f, j, r, 1] - wl[f, j, r, 1]
-                e2 = wr[f, j, r, 2] - wl[f, j, r, 2]
-                g00 += e0 * e0; g01 += e0 * e1; g02 += e0 * e2
-                g11 += e1 * e1; g12 += e1 * e2; g22 += e2 * e2
-            for a in range(3):
-                s = 0.0
-                for r in range(3):
-                    x = (wr[f, j, r, a] - wl[f, j, r, a]) * d + (wr[f, j, r, 3] - wl[f, j, r, 3])
-                    s += x * x
-                worst = max(worst, s)
-            acl[f, j] = math.sqrt(worst)
-            sigma = math.sqrt(max(_largest_eig_sym3(g00, g01, g02, g11, g12, g22), 0.0))
-            # the bound can never be below a point it bounds (rounding of the closed form)
-            ball[f, j] = max(math.sqrt(dt2) + sigma * d, acl[f, j])
+            ball[f, j], acl[f, j] = joint_error(wr, wl, f, j, d)
 
 
 def object_space_errors(skeleton, raw_pose, lossy_pose, unit_cm=1.0, shell_cm=3.0, raw_world=None):

@@ -1,0 +1,438 @@
+"""The encoder's budget search, evaluated in Numba, incrementally and over every core.
+
+A trial of the search asks: with these bit widths, which segments keep every frame's error under the
+budget? The reference answer (``codec._Search`` in reference mode) encodes the whole clip, samples it
+through the packed sampler, runs forward kinematics and measures every joint at every frame. This
+module answers the same question without the bit stream and with only the work that can change:
+
+* keys are quantized and dequantized straight from the plan's values (the encoder's rounding, the
+  decoder's arithmetic), only in the segments a trial reads;
+* a segment's frames read the keys of at most its two neighbouring segments, so a segment whose
+  widths (and its neighbours') were already evaluated reuses that answer (the bisection's memo);
+* a single track's trial (the greedy refinement) changes only that joint and its descendants: their
+  world matrices are recomputed from the parent's (kept), everything else is the committed state's
+  per-(frame, joint) pass flag;
+* a segment stops at its first frame over the budget; a joint whose Frobenius bound
+  |Δt| + ‖ΔA‖_F·r is under the budget skips the exact spectral norm;
+* segments run in parallel (``prange``), one thread each.
+
+The arithmetic mirrors the runtime path the guarantee is measured on (``_sampler.sample_packed``'s
+dequantization and interpolation, ``pose_to_world``'s float32 forward kinematics, ``error``'s bound),
+so the answers agree with it; the encoder still measures its final choice through that real path
+(``measure_error``) and falls back to the reference search if they ever disagree.
+"""
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from ..runtime._numba_kernels import _slerp
+from .error import joint_error
+
+_exact = nb.njit(cache=True, nogil=True, boundscheck=False)                    # IEEE, as NumPy's encoder
+_fast = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False)      # as the sampler and FK
+_par = nb.njit(cache=True, nogil=True, boundscheck=False, parallel=True)
+
+INV255 = 1.0 / 255.0
+INV_LEVELS = np.array([0.0] + [1.0 / ((1 << w) - 1) for w in range(1, 25)])
+OTHERS = np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]], np.int64)
+ONE = np.float32(1.0)
+
+
+@_exact
+def _quantize(x, lo, es, w):
+    """The encoder's integer for one value (``_Plan.encode``: round half to even, clipped)."""
+    if w == 0:
+        return 0
+    levels = (1 << w) - 1
+    q = np.rint((x - lo) / es * levels)
+    return np.int64(min(max(q, 0.0), float(levels)))
+
+
+@_fast
+def _dequant(q, w, cmin, cext, smin, sext):
+    """The decoder's value (``_sampler._range`` and ``_value``)."""
+    lo = cmin + cext * (smin * INV255)
+    ext = cext * (sext * INV255)
+    if w == 0:
+        return lo + 0.5 * ext
+    return lo + ext * (np.float64(q) * INV_LEVELS[w])
+
+
+@_fast
+def _decode_key(X, lo_q, es_q, cmin, cext, srange, L, g, k, a, w, out, kk, j):
+    """Key k of animated track a (segment g, ``w`` bits) into out[kk, j]: three components, or a
+    rotation rebuilt at component L[k, a] (L < 0: a vector track)."""
+    q0 = _quantize(X[k, a, 0], lo_q[g, a, 0], es_q[g, a, 0], w)
+    q1 = _quantize(X[k, a, 1], lo_q[g, a, 1], es_q[g, a, 1], w)
+    q2 = _quantize(X[k, a, 2], lo_q[g, a, 2], es_q[g, a, 2], w)
+    v0 = _dequant(q0, w, cmin[a, 0], cext[a, 0], np.float64(srange[g, a, 0]), np.float64(srange[g, a, 3]))
+    v1 = _dequant(q1, w, cmin[a, 1], cext[a, 1], np.float64(srange[g, a, 1]), np.float64(srange[g, a, 4]))
+    v2 = _dequant(q2, w, cmin[a, 2], cext[a, 2], np.float64(srange[g, a, 2]), np.float64(srange[g, a, 5]))
+    m = L[k, a]
+    if m < 0:
+        out[kk, j, 0], out[kk, j, 1], out[kk, j, 2] = v0, v1, v2
+        return
+    ss = v0 * v0 + v1 * v1 + v2 * v2          # _sampler._rebuild
+    big = math.sqrt(max(0.0, 1.0 - ss))
+    inv_n = 1.0 / math.sqrt(ss) if ss > 1.0 else 1.0
+    out[kk, j, OTHERS[m, 0]] = v0 * inv_n
+    out[kk, j, OTHERS[m, 1]] = v1 * inv_n
+    out[kk, j, OTHERS[m, 2]] = v2 * inv_n
+    out[kk, j, m] = big * inv_n
+
+
+@_par
+def decode_segments(todo, seg_starts, X, lo_q, es_q, cmin, cext, srange, L, widths, anim, out):
+    """Every key of every animated track of one kind, in the segments with ``todo``, into out (K, J, C)."""
+    G = seg_starts.shape[0] - 1
+    na = anim.shape[0]
+    for g in nb.prange(G):
+        if not todo[g]:
+            continue
+        for k in range(seg_starts[g], seg_starts[g + 1]):
+            for a in range(na):
+                _decode_key(X, lo_q, es_q, cmin, cext, srange, L, g, k, a, np.int64(widths[g, a]), out, k, anim[a])
+
+
+@_par
+def decode_track(todo, seg_starts, X, lo_q, es_q, cmin, cext, srange, L, col, a, out, j):
+    """The keys of one animated track a (joint j) at widths ``col`` (G,), in the segments with ``todo``."""
+    G = seg_starts.shape[0] - 1
+    for g in nb.prange(G):
+        if not todo[g]:
+            continue
+        for k in range(seg_starts[g], seg_starts[g + 1]):
+            _decode_key(X, lo_q, es_q, cmin, cext, srange, L, g, k, a, np.int64(col[g]), out, k, j)
+
+
+@_fast
+def frame_coords(times, kt, fps, every_frame, i0, i1, alpha):
+    """The sampler's key interval and factor at each time (``sample_packed``'s first lines)."""
+    K = kt.shape[0]
+    last = max(K - 2, 0)
+    for n in range(times.shape[0]):
+        t = times[n]
+        if every_frame:
+            a0 = min(max(np.int64(t * fps), 0), last)
+        else:
+            lo, hi = 0, last
+            while lo < hi:
+                mid = (lo + hi + 1) >> 1
+                if kt[mid] <= t:
+                    lo = mid
+                else:
+                    hi = mid - 1
+            a0 = lo
+        a1 = min(a0 + 1, K - 1)
+        span = kt[a1] - kt[a0]
+        al = 1.0 if K > 1 else 0.0
+        if span > 0:
+            al = min(max((t - kt[a0]) / span, 0.0), 1.0)
+        i0[n], i1[n], alpha[n] = a0, a1, np.float32(al)
+
+
+@_fast
+def _world(Tk, Rk, Sk, k0, k1, a32, j, parent, psrc, f, dst):
+    """dst[f, j] = psrc[f, parent] @ local (T, R, S of joint j sampled between keys k0 and k1 at a32,
+    as ``sample_packed`` interpolates; the product as ``pose_to_world``'s kernel)."""
+    tx = Tk[k0, j, 0] + (Tk[k1, j, 0] - Tk[k0, j, 0]) * a32
+    ty = Tk[k0, j, 1] + (Tk[k1, j, 1] - Tk[k0, j, 1]) * a32
+    tz = Tk[k0, j, 2] + (Tk[k1, j, 2] - Tk[k0, j, 2]) * a32
+    sx = Sk[k0, j, 0] + (Sk[k1, j, 0] - Sk[k0, j, 0]) * a32
+    sy = Sk[k0, j, 1] + (Sk[k1, j, 1] - Sk[k0, j, 1]) * a32
+    sz = Sk[k0, j, 2] + (Sk[k1, j, 2] - Sk[k0, j, 2]) * a32
+    x, y, z, w = _slerp(Rk[k0, j, 0], Rk[k0, j, 1], Rk[k0, j, 2], Rk[k0, j, 3],
+                        Rk[k1, j, 0], Rk[k1, j, 1], Rk[k1, j, 2], Rk[k1, j, 3], a32)
+    compose(x, y, z, w, tx, ty, tz, sx, sy, sz, j, parent, psrc, f, dst)
+
+
+@_fast
+def compose(x, y, z, w, tx, ty, tz, sx, sy, sz, j, parent, psrc, f, dst):
+    """dst[f, j] = psrc[f, parent] @ T·R·S (float32, ``pose_to_world``'s kernel arithmetic)."""
+    m00, m01, m02 = (ONE - 2 * (y * y + z * z)) * sx, 2 * (x * y - w * z) * sy, 2 * (x * z + w * y) * sz
+    m10, m11, m12 = 2 * (x * y + w * z) * sx, (ONE - 2 * (x * x + z * z)) * sy, 2 * (y * z - w * x) * sz
+    m20, m21, m22 = 2 * (x * z - w * y) * sx, 2 * (y * z + w * x) * sy, (ONE - 2 * (x * x + y * y)) * sz
+    if parent < 0:
+        dst[f, j, 0, 0], dst[f, j, 0, 1], dst[f, j, 0, 2], dst[f, j, 0, 3] = m00, m01, m02, tx
+        dst[f, j, 1, 0], dst[f, j, 1, 1], dst[f, j, 1, 2], dst[f, j, 1, 3] = m10, m11, m12, ty
+        dst[f, j, 2, 0], dst[f, j, 2, 1], dst[f, j, 2, 2], dst[f, j, 2, 3] = m20, m21, m22, tz
+    else:
+        for r in range(3):
+            a0, a1, a2, a3 = psrc[f, parent, r, 0], psrc[f, parent, r, 1], psrc[f, parent, r, 2], psrc[f, parent, r, 3]
+            dst[f, j, r, 0] = a0 * m00 + a1 * m10 + a2 * m20
+            dst[f, j, r, 1] = a0 * m01 + a1 * m11 + a2 * m21
+            dst[f, j, r, 2] = a0 * m02 + a1 * m12 + a2 * m22
+            dst[f, j, r, 3] = a0 * tx + a1 * ty + a2 * tz + a3
+    dst[f, j, 3, 0] = 0
+    dst[f, j, 3, 1] = 0
+    dst[f, j, 3, 2] = 0
+    dst[f, j, 3, 3] = 1
+
+
+@_exact
+def _passes(wr, wl, f, j, d, unit, budget):
+    """Whether joint j at frame f is within the budget (cm) by the shell-ball bound, as
+    ``measure_error`` computes it (ball · unit ≤ budget); the Frobenius bound first (it is ≥ the
+    spectral one and ≥ ACL's points, so under the budget it settles the question)."""
+    dt2 = 0.0
+    fr = 0.0
+    for r in range(3):
+        x = wr[f, j, r, 3] - wl[f, j, r, 3]
+        dt2 += x * x
+        for c in range(3):
+            e = wr[f, j, r, c] - wl[f, j, r, c]
+            fr += e * e
+    if (math.sqrt(dt2) + math.sqrt(fr) * d) * unit * (1.0 + 1e-9) <= budget:
+        return True
+    return joint_error(wr, wl, f, j, d)[0] * unit <= budget
+
+
+@_par
+def eval_all(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d, unit, budget, full, seg_ok):
+    """Every joint of the frames of each segment with ``todo``: world matrices into W, pass flags
+    into P (all of them when ``full``; else the segment stops at its first failure), seg_ok[g]."""
+    G = first_frame.shape[0] - 1
+    J = parents.shape[0]
+    for g in nb.prange(G):
+        if not todo[g]:
+            continue
+        ok = True
+        for f in range(first_frame[g], first_frame[g + 1]):
+            for j in range(J):
+                _world(Tk, Rk, Sk, i0[f], i1[f], alpha[f], j, parents[j], W, f, W)
+                p = _passes(wr, W, f, j, d, unit, budget)
+                P[f, j] = p
+                if not p:
+                    ok = False
+                    if not full:
+                        break
+            if not ok and not full:
+                break
+        seg_ok[g] = ok
+
+
+@_par
+def eval_subtree(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, insub, wr, W, Wt, P, d, unit,
+                 budget, seg_ok):
+    """A trial changing one joint's track: the joints of ``sub`` (that joint and its descendants,
+    parent-first) get world matrices in Wt from the committed W of the first one's parent, and are
+    checked; every other joint keeps its committed pass flag P. seg_ok[g] for segments with todo."""
+    G = first_frame.shape[0] - 1
+    J = parents.shape[0]
+    for g in nb.prange(G):
+        if not todo[g]:
+            continue
+        ok = True
+        for f in range(first_frame[g], first_frame[g + 1]):
+            for j in range(J):
+                if not insub[j] and not P[f, j]:
+                    ok = False
+                    break
+            if not ok:
+                break
+            for n in range(sub.shape[0]):
+                j = sub[n]
+                p = parents[j]
+                if p >= 0 and insub[p]:
+                    _world(Tk, Rk, Sk, i0[f], i1[f], alpha[f], j, p, Wt, f, Wt)
+                else:
+                    _world(Tk, Rk, Sk, i0[f], i1[f], alpha[f], j, p, W, f, Wt)
+                if not _passes(wr, Wt, f, j, d, unit, budget):
+                    ok = False
+                    break
+            if not ok:
+                break
+        seg_ok[g] = ok
+
+
+@_par
+def refresh(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, wr, W, P, d, unit, budget, seg_pass):
+    """Recompute the committed world matrices and pass flags of the joints of ``sub`` at the frames
+    of the segments with ``todo``, and those segments' pass (every joint, every frame)."""
+    G = first_frame.shape[0] - 1
+    J = parents.shape[0]
+    for g in nb.prange(G):
+        if not todo[g]:
+            continue
+        for f in range(first_frame[g], first_frame[g + 1]):
+            for n in range(sub.shape[0]):
+                j = sub[n]
+                _world(Tk, Rk, Sk, i0[f], i1[f], alpha[f], j, parents[j], W, f, W)
+                P[f, j] = _passes(wr, W, f, j, d, unit, budget)
+        ok = True
+        for f in range(first_frame[g], first_frame[g + 1]):
+            for j in range(J):
+                ok = ok and P[f, j]
+        seg_pass[g] = ok
+
+
+class Evaluator:
+    """Pass / fail per segment of a plan's encodings, as the real path would measure them.
+
+    ``plan`` is a ``codec._Plan``; ``times`` the frame times the error is measured at, ``raw_world``
+    (F, J, 4, 4) float64 the raw world matrices there, ``seg_of_frame`` (F,) the segment each frame
+    counts for (frames of a segment contiguous)."""
+
+    def __init__(self, plan, skeleton, times, kt, fps, every_frame, raw_world, seg_of_frame, settings):
+        self.plan = plan
+        self.parents = np.ascontiguousarray(skeleton.parents, np.int64)
+        J = len(self.parents)
+        self.seg_starts = np.asarray(plan.data["seg_starts"], np.int64)
+        G = self.G = len(self.seg_starts) - 1
+        K = self.seg_starts[-1]
+        F = len(times)
+        self.i0 = np.empty(F, np.int64)
+        self.i1 = np.empty(F, np.int64)
+        self.alpha = np.empty(F, np.float32)
+        frame_coords(np.ascontiguousarray(times, np.float64), np.ascontiguousarray(kt, np.float64), float(fps),
+                     bool(every_frame), self.i0, self.i1, self.alpha)
+        self.first_frame = np.searchsorted(seg_of_frame, np.arange(G + 1)).astype(np.int64)
+        # the segments whose keys each segment's frames read (itself and at most its neighbours)
+        key_seg = np.searchsorted(self.seg_starts, np.arange(K), side="right") - 1
+        lo = np.full(G, G, np.int64)
+        hi = np.full(G, -1, np.int64)
+        for arr in (self.i0, self.i1):
+            s = key_seg[arr]
+            np.minimum.at(lo, seg_of_frame, s)
+            np.maximum.at(hi, seg_of_frame, s)
+        self.dep_lo, self.dep_hi = lo, hi                  # segment g reads segments dep_lo[g]..dep_hi[g]
+        self.wr = np.ascontiguousarray(raw_world, np.float64)
+        self.d = float(settings.shell_cm / settings.unit_cm)
+        self.unit = float(settings.unit_cm)
+        self.budget = float(settings.max_error_cm)
+        # keys: the fixed tracks once, the animated ones per trial
+        data = plan.data
+        self.keys = {}
+        self.kinds = {}
+        ident = {"t": (0, 0, 0), "r": (0, 0, 0, 1), "s": (1, 1, 1)}
+        for kind in ("t", "r", "s"):
+            state = np.asarray(data[f"{kind}_const_mask"])
+            C = 4 if kind == "r" else 3
+            arr = np.zeros((K, J, C), np.float32)
+            arr[:, state == 1] = np.asarray(data[f"{kind}_const"], np.float32)
+            arr[:, state == 2] = np.asarray(ident[kind], np.float32)
+            self.keys[kind] = arr
+            anim = np.nonzero(state == 0)[0].astype(np.int64)
+            if len(anim):
+                tr = plan.tracks[kind]
+                self.kinds[kind] = (np.ascontiguousarray(tr["X"], np.float64), np.ascontiguousarray(tr["lo3"], np.float64),
+                                    np.ascontiguousarray(tr["es3"], np.float64),
+                                    np.ascontiguousarray(data[f"{kind}_clip_min"], np.float64),
+                                    np.ascontiguousarray(data[f"{kind}_clip_ext"], np.float64),
+                                    np.ascontiguousarray(data[f"{kind}_seg_range"], np.uint8),
+                                    np.ascontiguousarray(tr["L"], np.int64), anim)
+        self.trial_keys = {k: v.copy() for k, v in self.keys.items()}     # committed + one track's trial
+        self.scratch_keys = {k: v.copy() for k, v in self.keys.items()}   # the bisection's trials
+        self.W = np.zeros((F, J, 4, 4), np.float32)
+        self.Wt = np.zeros((F, J, 4, 4), np.float32)
+        self.P = np.zeros((F, J), np.bool_)
+        self.Pt = np.zeros((F, J), np.bool_)
+        self.seg_pass = np.zeros(G, np.bool_)
+        self.widths = None
+        self._memo = {}
+        children = [[] for _ in range(J)]
+        for j, p in enumerate(self.parents):
+            if p >= 0:
+                children[p].append(j)
+        self.subtree = []
+        for j in range(J):
+            m = np.zeros(J, np.bool_)
+            stack = [j]
+            while stack:
+                k = stack.pop()
+                m[k] = True
+                stack.extend(children[k])
+            self.subtree.append((np.nonzero(m)[0].astype(np.int64), m))
+
+    def _reads(self, changed):
+        """Segments whose frames read a segment in ``changed`` (G,) bool."""
+        c = np.concatenate([[0], np.cumsum(changed)])
+        return c[self.dep_hi + 1] - c[self.dep_lo] > 0
+
+    def _decode_all(self, keys, widths, todo):
+        for kind, (X, lo3, es3, cmin, cext, srange, L, anim) in self.kinds.items():
+            decode_segments(todo, self.seg_starts, X, lo3, es3, cmin, cext, srange, L, widths[kind], anim, keys[kind])
+
+    def _args(self):
+        return self.first_frame, self.i0, self.i1, self.alpha
+
+    def trial(self, widths):
+        """Pass per segment (G,) bool at bit widths {kind: (G, Ja)}; segments already evaluated at the
+        same widths (theirs and their neighbours') are answered from a memo."""
+        G = self.G
+        rows = np.concatenate([widths[k].reshape(G, -1) for k in ("t", "r", "s") if k in widths]
+                              + [np.zeros((G, 0), np.int64)], 1).astype(np.int8)
+        memo_keys = [rows[self.dep_lo[g]:self.dep_hi[g] + 1].tobytes() + bytes((self.dep_hi[g] - self.dep_lo[g],))
+                     + g.to_bytes(4, "little") for g in range(G)]
+        ok = np.zeros(G, np.bool_)
+        todo = np.zeros(G, np.bool_)
+        for g, key in enumerate(memo_keys):
+            r = self._memo.get(key)
+            if r is None:
+                todo[g] = True
+            else:
+                ok[g] = r
+        if todo.any():
+            need = np.zeros(G, np.bool_)
+            for g in np.nonzero(todo)[0]:
+                need[self.dep_lo[g]:self.dep_hi[g] + 1] = True
+            keys = self.scratch_keys
+            self._decode_all(keys, widths, need)
+            res = np.zeros(G, np.bool_)
+            eval_all(todo, *self._args(), keys["t"], keys["r"], keys["s"], self.parents, self.wr, self.Wt,
+                     self.Pt, self.d, self.unit, self.budget, False, res)
+            for g in np.nonzero(todo)[0]:
+                self._memo[memo_keys[g]] = bool(res[g])
+                ok[g] = res[g]
+        return ok
+
+    def set_state(self, widths):
+        """Commit an encoding: keys, world matrices and pass flags of every frame; returns seg pass."""
+        self.widths = {k: np.array(v, np.int64) for k, v in widths.items()}
+        allg = np.ones(self.G, np.bool_)
+        self._decode_all(self.keys, self.widths, allg)
+        for k in self.keys:
+            self.trial_keys[k][...] = self.keys[k]
+        eval_all(allg, *self._args(), self.keys["t"], self.keys["r"], self.keys["s"], self.parents, self.wr, self.W,
+                 self.P, self.d, self.unit, self.budget, True, self.seg_pass)
+        return self.seg_pass.copy()
+
+    def trial_track(self, kind, a, col):
+        """Pass per segment with animated track a of ``kind`` at widths ``col`` (G,), every other
+        track as committed. Leaves the trial's keys ready for :meth:`commit_track`."""
+        X, lo3, es3, cmin, cext, srange, L, anim = self.kinds[kind]
+        j = int(anim[a])
+        col = np.asarray(col, np.int64)
+        changed = col != self.widths[kind][:, a]
+        ok = self.seg_pass.copy()
+        if not changed.any():
+            return ok, changed
+        keys = self.trial_keys
+        decode_track(changed, self.seg_starts, X, lo3, es3, cmin, cext, srange, L, col, a, keys[kind], j)
+        todo = self._reads(changed)
+        sub, insub = self.subtree[j]
+        res = np.zeros(self.G, np.bool_)
+        eval_subtree(todo, *self._args(), keys["t"], keys["r"], keys["s"], self.parents, sub, insub, self.wr, self.W,
+                     self.Wt, self.P, self.d, self.unit, self.budget, res)
+        ok[todo] = res[todo]
+        return ok, changed
+
+    def commit_track(self, kind, a, col, accept, changed):
+        """Keep the trial's widths of track a in the segments ``accept`` (G,) bool; the rest go back."""
+        X, lo3, es3, cmin, cext, srange, L, anim = self.kinds[kind]
+        j = int(anim[a])
+        take = accept & changed
+        if changed.any():
+            rows = np.repeat(take, np.diff(self.seg_starts))          # keys of the accepted segments
+            back = np.repeat(changed & ~take, np.diff(self.seg_starts))
+            self.keys[kind][rows, j] = self.trial_keys[kind][rows, j]
+            self.trial_keys[kind][back, j] = self.keys[kind][back, j]
+        if take.any():
+            self.widths[kind][take, a] = np.asarray(col, np.int64)[take]
+            todo = self._reads(take)
+            sub, _ = self.subtree[j]
+            refresh(todo, *self._args(), self.keys["t"], self.keys["r"], self.keys["s"], self.parents, sub, self.wr,
+                    self.W, self.P, self.d, self.unit, self.budget, self.seg_pass)
