@@ -31,9 +31,9 @@ import numpy as np
 from ..runtime._numba_kernels import _slerp
 from .error import joint_error
 
-_exact = nb.njit(cache=True, nogil=True, boundscheck=False)                    # IEEE, as NumPy's encoder
-_fast = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False)      # as the sampler and FK
-_par = nb.njit(cache=True, nogil=True, boundscheck=False, parallel=True)
+_exact = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False)
+_fast = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False, inline="always")
+_par = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False, parallel=True)
 
 INV255 = 1.0 / 255.0
 INV_LEVELS = np.array([0.0] + [1.0 / ((1 << w) - 1) for w in range(1, 25)])
@@ -41,7 +41,7 @@ OTHERS = np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]], np.int64)
 ONE = np.float32(1.0)
 
 
-@_exact
+@_fast
 def _quantize(x, lo, es, w):
     """The encoder's integer for one value (``_Plan.encode``: round half to even, clipped)."""
     if w == 0:
@@ -84,31 +84,58 @@ def _decode_key(X, lo_q, es_q, cmin, cext, srange, L, g, k, a, w, out, kk, j):
     out[kk, j, m] = big * inv_n
 
 
+@_exact
+def _decode_segment(g, seg_starts, X, lo_q, es_q, cmin, cext, srange, L, widths, anim, out, have):
+    """The tracks of segment g whose keys in ``out`` are not already at their width (``have``)."""
+    for a in range(anim.shape[0]):
+        w = np.int64(widths[g, a])
+        if have[g, a] == w:
+            continue
+        have[g, a] = w
+        for k in range(seg_starts[g], seg_starts[g + 1]):
+            _decode_key(X, lo_q, es_q, cmin, cext, srange, L, g, k, a, w, out, k, anim[a])
+
+
+@_exact
+def _decode_track_segment(g, seg_starts, X, lo_q, es_q, cmin, cext, srange, L, col, a, out, j):
+    for k in range(seg_starts[g], seg_starts[g + 1]):
+        _decode_key(X, lo_q, es_q, cmin, cext, srange, L, g, k, a, np.int64(col[g]), out, k, j)
+
+
+# Each kernel below runs over the segments with ``todo``: ``*_par`` spreads them over the threads,
+# ``*_one`` runs them in the calling thread (small trials: a parallel launch costs more than them).
+
 @_par
-def decode_segments(todo, seg_starts, X, lo_q, es_q, cmin, cext, srange, L, widths, anim, out):
+def decode_segments_par(todo, seg_starts, X, lo_q, es_q, cmin, cext, srange, L, widths, anim, out, have):
     """Every key of every animated track of one kind, in the segments with ``todo``, into out (K, J, C)."""
-    G = seg_starts.shape[0] - 1
-    na = anim.shape[0]
-    for g in nb.prange(G):
-        if not todo[g]:
-            continue
-        for k in range(seg_starts[g], seg_starts[g + 1]):
-            for a in range(na):
-                _decode_key(X, lo_q, es_q, cmin, cext, srange, L, g, k, a, np.int64(widths[g, a]), out, k, anim[a])
+    for g in nb.prange(todo.shape[0]):
+        if todo[g]:
+            _decode_segment(g, seg_starts, X, lo_q, es_q, cmin, cext, srange, L, widths, anim, out, have)
+
+
+@_exact
+def decode_segments_one(todo, seg_starts, X, lo_q, es_q, cmin, cext, srange, L, widths, anim, out, have):
+    for g in range(todo.shape[0]):
+        if todo[g]:
+            _decode_segment(g, seg_starts, X, lo_q, es_q, cmin, cext, srange, L, widths, anim, out, have)
 
 
 @_par
-def decode_track(todo, seg_starts, X, lo_q, es_q, cmin, cext, srange, L, col, a, out, j):
+def decode_track_par(todo, seg_starts, X, lo_q, es_q, cmin, cext, srange, L, col, a, out, j):
     """The keys of one animated track a (joint j) at widths ``col`` (G,), in the segments with ``todo``."""
-    G = seg_starts.shape[0] - 1
-    for g in nb.prange(G):
-        if not todo[g]:
-            continue
-        for k in range(seg_starts[g], seg_starts[g + 1]):
-            _decode_key(X, lo_q, es_q, cmin, cext, srange, L, g, k, a, np.int64(col[g]), out, k, j)
+    for g in nb.prange(todo.shape[0]):
+        if todo[g]:
+            _decode_track_segment(g, seg_starts, X, lo_q, es_q, cmin, cext, srange, L, col, a, out, j)
 
 
-@_fast
+@_exact
+def decode_track_one(todo, seg_starts, X, lo_q, es_q, cmin, cext, srange, L, col, a, out, j):
+    for g in range(todo.shape[0]):
+        if todo[g]:
+            _decode_track_segment(g, seg_starts, X, lo_q, es_q, cmin, cext, srange, L, col, a, out, j)
+
+
+@_exact
 def frame_coords(times, kt, fps, every_frame, i0, i1, alpha):
     """The sampler's key interval and factor at each time (``sample_packed``'s first lines)."""
     K = kt.shape[0]
@@ -172,7 +199,7 @@ def compose(x, y, z, w, tx, ty, tz, sx, sy, sz, j, parent, psrc, f, dst):
     dst[f, j, 3, 3] = 1
 
 
-@_exact
+@_fast
 def _passes(wr, wl, f, j, d, unit, budget):
     """Whether joint j at frame f is within the budget (cm) by the shell-ball bound, as
     ``measure_error`` computes it (ball · unit ≤ budget); the Frobenius bound first (it is ≥ the
@@ -190,83 +217,184 @@ def _passes(wr, wl, f, j, d, unit, budget):
     return joint_error(wr, wl, f, j, d)[0] * unit <= budget
 
 
-@_par
-def eval_all(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d, unit, budget, full, seg_ok):
-    """Every joint of the frames of each segment with ``todo``: world matrices into W, pass flags
-    into P (all of them when ``full``; else the segment stops at its first failure), seg_ok[g]."""
-    G = first_frame.shape[0] - 1
-    J = parents.shape[0]
-    for g in nb.prange(G):
-        if not todo[g]:
+@_exact
+def _segment_all(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d, unit, budget, full, hot):
+    """Every joint of the frames of segment g: world matrices into W, pass flags into P (all of them
+    when ``full``; else it stops at the first failure, trying first the frame where the segment
+    failed last, hot[g], and remembering the new one); whether all pass."""
+    ok = True
+    f0, f1 = first_frame[g], first_frame[g + 1]
+    h = min(f0 + hot[g], f1 - 1)
+    for n in range(f0 - 1, f1):
+        f = h if n < f0 else n
+        if n == h:
             continue
-        ok = True
-        for f in range(first_frame[g], first_frame[g + 1]):
-            for j in range(J):
-                _world(Tk, Rk, Sk, i0[f], i1[f], alpha[f], j, parents[j], W, f, W)
-                p = _passes(wr, W, f, j, d, unit, budget)
-                P[f, j] = p
-                if not p:
-                    ok = False
-                    if not full:
-                        break
-            if not ok and not full:
-                break
-        seg_ok[g] = ok
+        for j in range(parents.shape[0]):
+            _world(Tk, Rk, Sk, i0[f], i1[f], alpha[f], j, parents[j], W, f, W)
+            p = _passes(wr, W, f, j, d, unit, budget)
+            P[f, j] = p
+            if not p:
+                ok = False
+                if not full:
+                    hot[g] = f - f0
+                    return False
+    return ok
 
 
-@_par
-def eval_subtree(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, insub, wr, W, Wt, P, d, unit,
-                 budget, seg_ok):
-    """A trial changing one joint's track: the joints of ``sub`` (that joint and its descendants,
-    parent-first) get world matrices in Wt from the committed W of the first one's parent, and are
-    checked; every other joint keeps its committed pass flag P. seg_ok[g] for segments with todo."""
-    G = first_frame.shape[0] - 1
+@_exact
+def _segment_inc(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d, unit, budget, hot,
+                 rows, last, complete, dep_lo, dep_hi, track_joint):
+    """As :func:`_segment_all` (stopping at the first failure), recomputing only the joints whose
+    chain has a track whose width changed (in the segments g reads) since W and P were last
+    computed for g's frames: ``rows`` (G, NT) the new widths per track, ``last`` (G, D, NT) the
+    widths of g's dependencies then, ``complete[g]`` whether that evaluation finished."""
     J = parents.shape[0]
-    for g in nb.prange(G):
-        if not todo[g]:
+    NT = rows.shape[1]
+    lo, hi = dep_lo[g], dep_hi[g]
+    dirty = np.ones(J, np.bool_)
+    if complete[g]:
+        dirty[:] = False
+        for s in range(lo, hi + 1):
+            for t in range(NT):
+                if rows[s, t] != last[g, s - lo, t]:
+                    dirty[track_joint[t]] = True
+        for j in range(J):
+            if parents[j] >= 0 and dirty[parents[j]]:
+                dirty[j] = True
+    for s in range(lo, hi + 1):
+        for t in range(NT):
+            last[g, s - lo, t] = rows[s, t]
+    complete[g] = False
+    f0, f1 = first_frame[g], first_frame[g + 1]
+    h = min(f0 + hot[g], f1 - 1)
+    for n in range(f0 - 1, f1):
+        f = h if n < f0 else n
+        if n == h:
             continue
-        ok = True
-        for f in range(first_frame[g], first_frame[g + 1]):
-            for j in range(J):
-                if not insub[j] and not P[f, j]:
-                    ok = False
-                    break
-            if not ok:
-                break
-            for n in range(sub.shape[0]):
-                j = sub[n]
-                p = parents[j]
-                if p >= 0 and insub[p]:
-                    _world(Tk, Rk, Sk, i0[f], i1[f], alpha[f], j, p, Wt, f, Wt)
-                else:
-                    _world(Tk, Rk, Sk, i0[f], i1[f], alpha[f], j, p, W, f, Wt)
-                if not _passes(wr, Wt, f, j, d, unit, budget):
-                    ok = False
-                    break
-            if not ok:
-                break
-        seg_ok[g] = ok
+        for j in range(J):
+            if not dirty[j]:
+                continue
+            _world(Tk, Rk, Sk, i0[f], i1[f], alpha[f], j, parents[j], W, f, W)
+            p = _passes(wr, W, f, j, d, unit, budget)
+            P[f, j] = p
+            if not p:
+                hot[g] = f - f0
+                return False
+    complete[g] = True
+    return True
 
 
 @_par
-def refresh(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, wr, W, P, d, unit, budget, seg_pass):
+def eval_inc_par(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d, unit, budget, hot, rows, last,
+                 complete, dep_lo, dep_hi, track_joint, seg_ok):
+    for g in nb.prange(todo.shape[0]):
+        if todo[g]:
+            seg_ok[g] = _segment_inc(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d, unit, budget,
+                                     hot, rows, last, complete, dep_lo, dep_hi, track_joint)
+
+
+@_exact
+def eval_inc_one(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d, unit, budget, hot, rows, last,
+                 complete, dep_lo, dep_hi, track_joint, seg_ok):
+    for g in range(todo.shape[0]):
+        if todo[g]:
+            seg_ok[g] = _segment_inc(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d, unit, budget,
+                                     hot, rows, last, complete, dep_lo, dep_hi, track_joint)
+
+
+@_exact
+def _segment_sub(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, insub, wr, W, Wt, P, d, unit, budget):
+    """A trial changing one joint's track in segment g: the joints of ``sub`` (that joint and its
+    descendants, parent-first) get world matrices in Wt from the committed W of the first one's
+    parent and are checked; every other joint keeps its committed pass flag P."""
+    for f in range(first_frame[g], first_frame[g + 1]):
+        for j in range(parents.shape[0]):
+            if not insub[j] and not P[f, j]:
+                return False
+        for n in range(sub.shape[0]):
+            j = sub[n]
+            p = parents[j]
+            if p >= 0 and insub[p]:
+                _world(Tk, Rk, Sk, i0[f], i1[f], alpha[f], j, p, Wt, f, Wt)
+            else:
+                _world(Tk, Rk, Sk, i0[f], i1[f], alpha[f], j, p, W, f, Wt)
+            if not _passes(wr, Wt, f, j, d, unit, budget):
+                return False
+    return True
+
+
+@_exact
+def _segment_refresh(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, wr, W, P, d, unit, budget):
     """Recompute the committed world matrices and pass flags of the joints of ``sub`` at the frames
-    of the segments with ``todo``, and those segments' pass (every joint, every frame)."""
-    G = first_frame.shape[0] - 1
-    J = parents.shape[0]
-    for g in nb.prange(G):
-        if not todo[g]:
-            continue
-        for f in range(first_frame[g], first_frame[g + 1]):
-            for n in range(sub.shape[0]):
-                j = sub[n]
-                _world(Tk, Rk, Sk, i0[f], i1[f], alpha[f], j, parents[j], W, f, W)
-                P[f, j] = _passes(wr, W, f, j, d, unit, budget)
-        ok = True
-        for f in range(first_frame[g], first_frame[g + 1]):
-            for j in range(J):
-                ok = ok and P[f, j]
-        seg_pass[g] = ok
+    of segment g; whether every joint passes at every frame of it."""
+    for f in range(first_frame[g], first_frame[g + 1]):
+        for n in range(sub.shape[0]):
+            j = sub[n]
+            _world(Tk, Rk, Sk, i0[f], i1[f], alpha[f], j, parents[j], W, f, W)
+            P[f, j] = _passes(wr, W, f, j, d, unit, budget)
+    ok = True
+    for f in range(first_frame[g], first_frame[g + 1]):
+        for j in range(parents.shape[0]):
+            ok = ok and P[f, j]
+    return ok
+
+
+@_par
+def eval_all_par(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d, unit, budget, full, hot, seg_ok):
+    for g in nb.prange(todo.shape[0]):
+        if todo[g]:
+            seg_ok[g] = _segment_all(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d, unit, budget, full,
+                                     hot)
+
+
+@_exact
+def eval_all_one(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d, unit, budget, full, hot, seg_ok):
+    for g in range(todo.shape[0]):
+        if todo[g]:
+            seg_ok[g] = _segment_all(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d, unit, budget, full,
+                                     hot)
+
+
+@_par
+def eval_subtree_par(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, insub, wr, W, Wt, P, d, unit,
+                     budget, seg_ok):
+    for g in nb.prange(todo.shape[0]):
+        if todo[g]:
+            seg_ok[g] = _segment_sub(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, insub, wr, W, Wt, P,
+                                     d, unit, budget)
+
+
+@_exact
+def eval_subtree_one(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, insub, wr, W, Wt, P, d, unit,
+                     budget, seg_ok):
+    for g in range(todo.shape[0]):
+        if todo[g]:
+            seg_ok[g] = _segment_sub(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, insub, wr, W, Wt, P,
+                                     d, unit, budget)
+
+
+@_par
+def refresh_par(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, wr, W, P, d, unit, budget, seg_pass):
+    for g in nb.prange(todo.shape[0]):
+        if todo[g]:
+            seg_pass[g] = _segment_refresh(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, wr, W, P, d, unit,
+                                           budget)
+
+
+@_exact
+def refresh_one(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, wr, W, P, d, unit, budget, seg_pass):
+    for g in range(todo.shape[0]):
+        if todo[g]:
+            seg_pass[g] = _segment_refresh(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, wr, W, P, d, unit,
+                                           budget)
+
+
+PARALLEL_WORK = 8192     # joint-frames (or track-keys) of a call below which one thread is faster
+
+
+def _pick(par, one, work):
+    from ..threads import get_threads
+    return par if work >= PARALLEL_WORK and get_threads() > 1 else one
 
 
 class Evaluator:
@@ -290,6 +418,7 @@ class Evaluator:
         frame_coords(np.ascontiguousarray(times, np.float64), np.ascontiguousarray(kt, np.float64), float(fps),
                      bool(every_frame), self.i0, self.i1, self.alpha)
         self.first_frame = np.searchsorted(seg_of_frame, np.arange(G + 1)).astype(np.int64)
+        self.frames_per_segment = max(1, F // max(G, 1))
         # the segments whose keys each segment's frames read (itself and at most its neighbours)
         key_seg = np.searchsorted(self.seg_starts, np.arange(K), side="right") - 1
         lo = np.full(G, G, np.int64)
@@ -326,10 +455,17 @@ class Evaluator:
                                     np.ascontiguousarray(tr["L"], np.int64), anim)
         self.trial_keys = {k: v.copy() for k, v in self.keys.items()}     # committed + one track's trial
         self.scratch_keys = {k: v.copy() for k, v in self.keys.items()}   # the bisection's trials
+        self.scratch_have = {k: np.full((G, len(v[-1])), -1, np.int64) for k, v in self.kinds.items()}
         self.W = np.zeros((F, J, 4, 4), np.float32)
         self.Wt = np.zeros((F, J, 4, 4), np.float32)
         self.P = np.zeros((F, J), np.bool_)
         self.Pt = np.zeros((F, J), np.bool_)
+        self.hot = np.zeros(G, np.int64)       # per segment, the frame (from its first) where it failed last
+        # the bisection's scratch Wt / Pt: per segment, the widths its frames were computed at
+        self.track_joint = np.concatenate([v[-1] for v in self.kinds.values()] + [np.zeros(0, np.int64)])
+        D = int((self.dep_hi - self.dep_lo).max(initial=0)) + 1
+        self.last = np.full((G, D, len(self.track_joint)), -1, np.int64)
+        self.complete = np.zeros(G, np.bool_)
         self.seg_pass = np.zeros(G, np.bool_)
         self.widths = None
         self._memo = {}
@@ -352,9 +488,15 @@ class Evaluator:
         c = np.concatenate([[0], np.cumsum(changed)])
         return c[self.dep_hi + 1] - c[self.dep_lo] > 0
 
-    def _decode_all(self, keys, widths, todo):
+    def _work(self, todo, per):
+        """Joint-frames of a call over the segments ``todo`` with ``per`` joints each."""
+        return int(todo.sum()) * self.frames_per_segment * per
+
+    def _decode_all(self, keys, widths, todo, have=None):
         for kind, (X, lo3, es3, cmin, cext, srange, L, anim) in self.kinds.items():
-            decode_segments(todo, self.seg_starts, X, lo3, es3, cmin, cext, srange, L, widths[kind], anim, keys[kind])
+            run = _pick(decode_segments_par, decode_segments_one, self._work(todo, len(anim)))
+            h = np.full((self.G, len(anim)), -1, np.int64) if have is None else have[kind]
+            run(todo, self.seg_starts, X, lo3, es3, cmin, cext, srange, L, widths[kind], anim, keys[kind], h)
 
     def _args(self):
         return self.first_frame, self.i0, self.i1, self.alpha
@@ -363,10 +505,18 @@ class Evaluator:
         """Pass per segment (G,) bool at bit widths {kind: (G, Ja)}; segments already evaluated at the
         same widths (theirs and their neighbours') are answered from a memo."""
         G = self.G
-        rows = np.concatenate([widths[k].reshape(G, -1) for k in ("t", "r", "s") if k in widths]
-                              + [np.zeros((G, 0), np.int64)], 1).astype(np.int8)
-        memo_keys = [rows[self.dep_lo[g]:self.dep_hi[g] + 1].tobytes() + bytes((self.dep_hi[g] - self.dep_lo[g],))
-                     + g.to_bytes(4, "little") for g in range(G)]
+        rows = np.ascontiguousarray(np.concatenate([np.asarray(widths[k], np.int64).reshape(G, -1) for k in self.kinds]
+                                                   + [np.zeros((G, 0), np.int64)], 1))
+        # memo key of segment g: its index and the widths of the segments it reads (-1 past them)
+        D, NT = self.last.shape[1], rows.shape[1]
+        win = np.full((G, 1 + D * NT), -1, np.int32)
+        win[:, 0] = np.arange(G)
+        for o in range(D):
+            s = np.minimum(self.dep_lo + o, G - 1)
+            win[:, 1 + o * NT:1 + (o + 1) * NT] = np.where((self.dep_lo + o <= self.dep_hi)[:, None], rows[s], -1)
+        raw = win.tobytes()
+        n = win.shape[1] * 4
+        memo_keys = [raw[g * n:(g + 1) * n] for g in range(G)]
         ok = np.zeros(G, np.bool_)
         todo = np.zeros(G, np.bool_)
         for g, key in enumerate(memo_keys):
@@ -380,10 +530,12 @@ class Evaluator:
             for g in np.nonzero(todo)[0]:
                 need[self.dep_lo[g]:self.dep_hi[g] + 1] = True
             keys = self.scratch_keys
-            self._decode_all(keys, widths, need)
+            self._decode_all(keys, widths, need, self.scratch_have)
             res = np.zeros(G, np.bool_)
-            eval_all(todo, *self._args(), keys["t"], keys["r"], keys["s"], self.parents, self.wr, self.Wt,
-                     self.Pt, self.d, self.unit, self.budget, False, res)
+            run = _pick(eval_inc_par, eval_inc_one, self._work(todo, len(self.parents)))
+            run(todo, *self._args(), keys["t"], keys["r"], keys["s"], self.parents, self.wr, self.Wt,
+                self.Pt, self.d, self.unit, self.budget, self.hot, rows, self.last, self.complete, self.dep_lo,
+                self.dep_hi, self.track_joint, res)
             for g in np.nonzero(todo)[0]:
                 self._memo[memo_keys[g]] = bool(res[g])
                 ok[g] = res[g]
@@ -396,8 +548,9 @@ class Evaluator:
         self._decode_all(self.keys, self.widths, allg)
         for k in self.keys:
             self.trial_keys[k][...] = self.keys[k]
-        eval_all(allg, *self._args(), self.keys["t"], self.keys["r"], self.keys["s"], self.parents, self.wr, self.W,
-                 self.P, self.d, self.unit, self.budget, True, self.seg_pass)
+        run = _pick(eval_all_par, eval_all_one, self._work(allg, len(self.parents)))
+        run(allg, *self._args(), self.keys["t"], self.keys["r"], self.keys["s"], self.parents, self.wr, self.W,
+            self.P, self.d, self.unit, self.budget, True, self.hot, self.seg_pass)
         return self.seg_pass.copy()
 
     def trial_track(self, kind, a, col):
@@ -411,12 +564,14 @@ class Evaluator:
         if not changed.any():
             return ok, changed
         keys = self.trial_keys
-        decode_track(changed, self.seg_starts, X, lo3, es3, cmin, cext, srange, L, col, a, keys[kind], j)
+        _pick(decode_track_par, decode_track_one, self._work(changed, 1))(
+            changed, self.seg_starts, X, lo3, es3, cmin, cext, srange, L, col, a, keys[kind], j)
         todo = self._reads(changed)
         sub, insub = self.subtree[j]
         res = np.zeros(self.G, np.bool_)
-        eval_subtree(todo, *self._args(), keys["t"], keys["r"], keys["s"], self.parents, sub, insub, self.wr, self.W,
-                     self.Wt, self.P, self.d, self.unit, self.budget, res)
+        run = _pick(eval_subtree_par, eval_subtree_one, self._work(todo, len(sub)))
+        run(todo, *self._args(), keys["t"], keys["r"], keys["s"], self.parents, sub, insub, self.wr, self.W,
+            self.Wt, self.P, self.d, self.unit, self.budget, res)
         ok[todo] = res[todo]
         return ok, changed
 
@@ -434,5 +589,6 @@ class Evaluator:
             self.widths[kind][take, a] = np.asarray(col, np.int64)[take]
             todo = self._reads(take)
             sub, _ = self.subtree[j]
-            refresh(todo, *self._args(), self.keys["t"], self.keys["r"], self.keys["s"], self.parents, sub, self.wr,
-                    self.W, self.P, self.d, self.unit, self.budget, self.seg_pass)
+            run = _pick(refresh_par, refresh_one, self._work(todo, len(sub)))
+            run(todo, *self._args(), self.keys["t"], self.keys["r"], self.keys["s"], self.parents, sub, self.wr,
+                self.W, self.P, self.d, self.unit, self.budget, self.seg_pass)

@@ -153,14 +153,20 @@ class _Analysis:
         p = skeleton.parents
         shell = settings.shell_cm / settings.unit_cm
         reach = np.full(J, shell)
-        for j in range(J - 1, -1, -1):            # offline: over joints, children before parents
+        pj, pk = [], []                            # every (joint, ancestor or itself) pair
+        for j in range(J):
             k = j
-            while k >= 0:                          # every ancestor k of j (and j itself)
-                d = np.linalg.norm(pos[:, j] - pos[:, k], axis=-1).max() + shell
-                reach[k] = max(reach[k], d)
+            while k >= 0:
+                pj.append(j)
+                pk.append(k)
                 k = p[k]
+        pj, pk = np.asarray(pj), np.asarray(pk)
+        for c in range(0, len(pj), 64):           # the farthest each joint gets from each ancestor
+            d = np.linalg.norm(pos[:, pj[c:c + 64]] - pos[:, pk[c:c + 64]], axis=-1).max(0) + shell
+            np.maximum.at(reach, pk[c:c + 64], d)
         self.reach = reach
         self.skeleton = skeleton
+        self.plans = {}         # what _Plan computes once per kept-key set (every packing shares it)
 
     def depth_share(self, animated):
         """Largest number of animated tracks on any root-to-joint chain (>= 1)."""
@@ -207,80 +213,98 @@ class _Plan:
         self.G = G = len(seg_starts) - 1
         starts = seg_starts[:-1]
         Rk, L, stored_L = _rotation_layout(clip.rotations, keys, seg_starts, packing)
-        full = {"t": clip.translations.astype(np.float64), "r": clip.rotations.astype(np.float64),
-                "s": clip.scales.astype(np.float64)}
         eps = settings.constant_eps
-        masks = {k: np.all(np.abs(v - v[:1]) <= eps, axis=(0, 2)) for k, v in full.items()}
-        # a rotation is constant only up to sign; compare |dot| instead
-        dots = np.abs(np.sum(full["r"] * full["r"][:1], -1))
-        masks["r"] = np.all(dots >= 1 - eps * eps / 2 - 1e-12, axis=0) if eps > 0 else np.all(np.abs(full["r"] - full["r"][:1]) <= 0, axis=(0, 2))
-        animated = sum((~masks[k]).astype(int) for k in masks)
-        self.share = (settings.max_error_cm / settings.unit_cm) / analysis.depth_share(animated)
+        shared = analysis.plans.get(keys.tobytes())
+        if shared is None:
+            full = {"t": clip.translations.astype(np.float64), "r": clip.rotations.astype(np.float64),
+                    "s": clip.scales.astype(np.float64)}
+            masks = {k: np.all(np.abs(v - v[:1]) <= eps, axis=(0, 2)) for k, v in full.items()}
+            # a rotation is constant only up to sign; compare |dot| instead
+            dots = np.abs(np.sum(full["r"] * full["r"][:1], -1))
+            masks["r"] = np.all(dots >= 1 - eps * eps / 2 - 1e-12, axis=0) if eps > 0 else np.all(np.abs(full["r"] - full["r"][:1]) <= 0, axis=(0, 2))
+            animated = sum((~masks[k]).astype(int) for k in masks)
+            shared = analysis.plans[keys.tobytes()] = {"full": full, "masks": masks, "animated": animated}
+        full, masks = shared["full"], shared["masks"]
+        self.share = (settings.max_error_cm / settings.unit_cm) / analysis.depth_share(shared["animated"])
         # all frames kept: no key list is stored (the decoder uses 0..F-1)
         data = {"keys": (keys if K != clip.num_frames else np.zeros(0)).astype(np.uint32),
                 "seg_starts": seg_starts.astype(np.uint32)}
         self.tracks = {}
         for kind in ("t", "r", "s"):
-            mask = masks[kind]
-            # 0 animated, 1 constant (stored once), 2 identity (stored nowhere: ACL's default tracks)
-            first = np.abs(full[kind][0]) if kind == "r" else full[kind][0]     # q and -q are the same rotation
-            ident = np.all(np.abs(first - IDENTITY[kind]) <= eps, -1) & mask
-            state = mask.astype(np.uint8) + ident.astype(np.uint8)
-            data[f"{kind}_const_mask"] = state
-            data[f"{kind}_const"] = full[kind][0, mask & ~ident].astype(np.float32)
-            na = int((~mask).sum())
-            if kind == "r":
-                X = np.take_along_axis(Rk, OTHERS[L], -1)[:, ~mask]           # (K, na, 3)
-                data["r_largest"] = (pack_bits(stored_L[:, ~mask].ravel(), 2) if stored_L is not None
-                                     else np.zeros(0, np.uint8))
-            else:
-                X = full[kind][keys][:, ~mask]
-            if na == 0:
-                for nm, shp in (("clip_min", (0, 3)), ("clip_ext", (0, 3))):
-                    data[f"{kind}_{nm}"] = np.zeros(shp, np.float32)
-                data[f"{kind}_seg_range"] = np.zeros((G, 0, 6), np.uint8)
-                data[f"{kind}_bits"] = np.zeros(0, np.uint8)
-                data[f"{kind}_stream"] = np.zeros(0, np.uint8)
+            if kind != "r" and kind in shared:       # translations and scales do not depend on the packing
+                entries, track = shared[kind]
+                data.update(entries)
+                if track is not None:
+                    self.tracks[kind] = track
                 continue
-            cmin = X.min(0).astype(np.float32).astype(np.float64)
-            cext = (X.max(0) - cmin)
-            cext = np.nextafter(cext.astype(np.float32), np.float32(np.inf)).astype(np.float64)   # float32 that encloses
-            safe = np.where(cext > 0, cext, 1.0)
-            u = (X - cmin) / safe
-            smin = np.minimum.reduceat(u, starts, axis=0)                     # (G, na, 3)
-            smax = np.maximum.reduceat(u, starts, axis=0)
-            q8min = np.clip(np.floor(smin * 255 + 1e-9), 0, 255)
-            q8max = np.clip(np.ceil(smax * 255 - 1e-9), 0, 255)
-            q8max = np.maximum(q8max, q8min)
-            lo = cmin + cext * q8min / 255.0                                  # (G, na, 3), as the decoder
-            ext = cext * (q8max - q8min) / 255.0                              # computes them
-            # the rounding error each block may have per unit of share, from its lever arm
-            joints = np.nonzero(~mask)[0]
-            reach = analysis.reach[joints][None, :]
-            if kind == "r":
-                kL = np.take_along_axis(Rk[:, ~mask], L[:, ~mask][..., None], -1)[..., 0]   # rebuilt comp
-                cond = np.minimum.reduceat(kL, starts, axis=0)
-                sens = 2 * SQRT3 * reach / np.maximum(cond, 0.05)
-            elif kind == "t":
-                sens = np.full((G, na), SQRT3)
-            else:
-                sens = SQRT3 * reach * np.ones((G, 1))
-            k, a, c, block = block_layout(seg_starts, na)
-            g = block // na
-            e = ext[g, a, c]
-            self.tracks[kind] = dict(sens=sens, e_need=ext.max(-1), block=block, val=X[k, a, c], lo=lo[g, a, c],
-                                     ext_safe=np.where(e > 0, e, 1),
-                                     # the same per (key, track, component) / (segment, track, component),
-                                     # for the search's evaluator
-                                     X=X, lo3=lo, es3=np.where(ext > 0, ext, 1),
-                                     L=L[:, ~mask] if kind == "r" else np.full((K, na), -1))
-            data[f"{kind}_clip_min"] = cmin.astype(np.float32)
-            data[f"{kind}_clip_ext"] = cext.astype(np.float32)
-            data[f"{kind}_seg_range"] = np.concatenate([q8min, q8max - q8min], -1).astype(np.uint8)
-            data[f"{kind}_bits"] = data[f"{kind}_stream"] = None                 # per encoding
+            before = set(data)
+            self._kind(kind, data, shared, masks, full, keys, seg_starts, starts, Rk, L, stored_L, analysis, eps)
+            if kind != "r":
+                shared[kind] = ({k: data[k] for k in data if k not in before}, self.tracks.get(kind))
         self.data = data
         self.meta = {"packing": packing, "threshold_deg": float(settings.threshold_deg), "segment": SEGMENT}
         self._size = None
+
+    def _kind(self, kind, data, shared, masks, full, keys, seg_starts, starts, Rk, L, stored_L, analysis, eps):
+        """The tables of one track kind into ``data`` and, when it has animated tracks, self.tracks."""
+        K, G = len(keys), self.G
+        mask = masks[kind]
+        # 0 animated, 1 constant (stored once), 2 identity (stored nowhere: ACL's default tracks)
+        first = np.abs(full[kind][0]) if kind == "r" else full[kind][0]     # q and -q are the same rotation
+        ident = np.all(np.abs(first - IDENTITY[kind]) <= eps, -1) & mask
+        state = mask.astype(np.uint8) + ident.astype(np.uint8)
+        data[f"{kind}_const_mask"] = state
+        data[f"{kind}_const"] = full[kind][0, mask & ~ident].astype(np.float32)
+        na = int((~mask).sum())
+        if kind == "r":
+            X = np.take_along_axis(Rk, OTHERS[L], -1)[:, ~mask]           # (K, na, 3)
+            data["r_largest"] = (pack_bits(stored_L[:, ~mask].ravel(), 2) if stored_L is not None
+                                 else np.zeros(0, np.uint8))
+        else:
+            X = full[kind][keys][:, ~mask]
+        if na == 0:
+            for nm, shp in (("clip_min", (0, 3)), ("clip_ext", (0, 3))):
+                data[f"{kind}_{nm}"] = np.zeros(shp, np.float32)
+            data[f"{kind}_seg_range"] = np.zeros((G, 0, 6), np.uint8)
+            data[f"{kind}_bits"] = np.zeros(0, np.uint8)
+            data[f"{kind}_stream"] = np.zeros(0, np.uint8)
+            return
+        cmin = X.min(0).astype(np.float32).astype(np.float64)
+        cext = (X.max(0) - cmin)
+        cext = np.nextafter(cext.astype(np.float32), np.float32(np.inf)).astype(np.float64)   # float32 that encloses
+        safe = np.where(cext > 0, cext, 1.0)
+        u = (X - cmin) / safe
+        smin = np.minimum.reduceat(u, starts, axis=0)                     # (G, na, 3)
+        smax = np.maximum.reduceat(u, starts, axis=0)
+        q8min = np.clip(np.floor(smin * 255 + 1e-9), 0, 255)
+        q8max = np.clip(np.ceil(smax * 255 - 1e-9), 0, 255)
+        q8max = np.maximum(q8max, q8min)
+        lo = cmin + cext * q8min / 255.0                                  # (G, na, 3), as the decoder
+        ext = cext * (q8max - q8min) / 255.0                              # computes them
+        # the rounding error each block may have per unit of share, from its lever arm
+        joints = np.nonzero(~mask)[0]
+        reach = analysis.reach[joints][None, :]
+        if kind == "r":
+            kL = np.take_along_axis(Rk[:, ~mask], L[:, ~mask][..., None], -1)[..., 0]   # rebuilt comp
+            cond = np.minimum.reduceat(kL, starts, axis=0)
+            sens = 2 * SQRT3 * reach / np.maximum(cond, 0.05)
+        elif kind == "t":
+            sens = np.full((G, na), SQRT3)
+        else:
+            sens = SQRT3 * reach * np.ones((G, 1))
+        k, a, c, block = block_layout(seg_starts, na)
+        g = block // na
+        e = ext[g, a, c]
+        self.tracks[kind] = dict(sens=sens, e_need=ext.max(-1), block=block, val=X[k, a, c], lo=lo[g, a, c],
+                                 ext_safe=np.where(e > 0, e, 1),
+                                 # the same per (key, track, component) / (segment, track, component),
+                                 # for the search's evaluator
+                                 X=X, lo3=lo, es3=np.where(ext > 0, ext, 1),
+                                 L=L[:, ~mask] if kind == "r" else np.full((K, na), -1))
+        data[f"{kind}_clip_min"] = cmin.astype(np.float32)
+        data[f"{kind}_clip_ext"] = cext.astype(np.float32)
+        data[f"{kind}_seg_range"] = np.concatenate([q8min, q8max - q8min], -1).astype(np.uint8)
+        data[f"{kind}_bits"] = data[f"{kind}_stream"] = None                 # per encoding
 
     def nbytes(self, widths):
         """``encode(...).nbytes()`` of the encoding with bit widths {kind: (G, Ja)}, without encoding:
