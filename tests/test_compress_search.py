@@ -1,0 +1,156 @@
+"""The encoder's fast budget search (``compress._search``) against the reference search, which
+encodes every trial to a bit stream and measures it through the real sampler and error kernel;
+and the Numba Xiao scan against its NumPy reference."""
+import numpy as np
+import pytest
+
+from skelanim.clip import Clip
+from skelanim.compress import CompressionSettings, compress_clip, measure_error
+from skelanim.compress import codec
+from skelanim.compress.codec import _Analysis, _Search, xiao_keys, xiao_keys_reference
+
+
+def _wobbly(builtin, F=70, times=False, morphs=False, seed=0):
+    """The built-in walk, resampled to F frames with noise (so widths vary by segment), optionally
+    at irregular key times with a step, and with morph weight tracks."""
+    sk = builtin.skeleton
+    base = builtin.clip("walk")
+    rng = np.random.default_rng(seed)
+    idx = np.linspace(0, base.num_frames - 1, F)
+    f0 = np.floor(idx).astype(int)
+    f1 = np.minimum(f0 + 1, base.num_frames - 1)
+    a = (idx - f0)[:, None, None]
+    T = base.translations[f0] * (1 - a) + base.translations[f1] * a + rng.normal(0, 1e-3, (F, sk.num_joints, 3))
+    R = base.rotations[f0] * (1 - a) + base.rotations[f1] * a + rng.normal(0, 2e-3, (F, sk.num_joints, 4))
+    R /= np.linalg.norm(R, axis=-1, keepdims=True)
+    S = np.ones((F, sk.num_joints, 3))
+    S[:, 3] += 0.05 * np.sin(np.arange(F) / 5)[:, None]          # one animated scale track
+    t = None
+    if times:
+        t = np.concatenate([[0.0], np.cumsum(rng.uniform(0.01, 0.05, F - 1))])
+        t[31] = t[30]                                               # a step
+        t[32:] = np.maximum.accumulate(t[32:])
+    W = rng.random((F, 2)).astype(np.float32) if morphs else None
+    return Clip("wobbly", 30.0, T.astype(np.float32), R.astype(np.float32), S.astype(np.float32), times=t,
+                morph_weights=W)
+
+
+CASES = [  # (clip kwargs, settings kwargs)
+    ({}, dict(max_error_cm=0.01, unit_cm=100.0)),
+    ({}, dict(max_error_cm=0.1, unit_cm=100.0, search_threshold=True)),
+    ({"times": True}, dict(max_error_cm=0.05, unit_cm=100.0)),
+    ({}, dict(max_error_cm=0.5, unit_cm=100.0, threshold_deg=2.0, budget_includes_keys=False)),
+    ({"morphs": True}, dict(max_error_cm=0.02, unit_cm=100.0, threshold_deg=0.5, search_threshold=False)),
+]
+
+
+@pytest.mark.parametrize("clip_kw,st_kw", CASES)
+def test_fast_search_takes_the_reference_searchs_decisions(builtin, clip_kw, st_kw):
+    """Same encoding, byte for byte, as the search that measures every trial through the real
+    sampler; and the error read back from the chunk is within the budget."""
+    c = _wobbly(builtin, **clip_kw)
+    st = CompressionSettings(**st_kw)
+    fast, rf = compress_clip(builtin.skeleton, c, st)
+    ref, rr = compress_clip(builtin.skeleton, c, st, fast=False)
+    assert rf["search"] == "fast" and rr["search"] == "reference"
+    assert fast.to_chunk() == ref.to_chunk()
+    assert [t["bytes"] for t in rf["tried"]] == [t["bytes"] for t in rr["tried"]]
+    e = measure_error(builtin.skeleton, c, fast, unit_cm=st.unit_cm)
+    bound = st.max_error_cm if st.budget_includes_keys else np.inf
+    assert e["max_cm"] <= bound
+
+
+def test_segment_answers_match_the_real_path(builtin):
+    """Per segment, at many budget scales (the bisection's trials and the refinement's single-track
+    trials), pass / fail as the real sampler + forward kinematics + error bound measure it."""
+    c = _wobbly(builtin, F=90, seed=3)
+    st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
+    an = _Analysis(builtin.skeleton, c, st)
+    keys = np.arange(c.num_frames)
+    for packing in ("drop_w", "segment_largest", "smallest_three"):
+        fast = _Search(builtin.skeleton, c, keys, st, an, packing)
+        ref = _Search(builtin.skeleton, c, keys, st, an, packing, fast=False)
+        G = fast.G
+        rng = np.random.default_rng(1)
+        n_pass = n_fail = 0
+        for log_s in np.linspace(-3, 4, 15):
+            s = 2.0 ** (log_s + rng.uniform(-0.3, 0.3, G))
+            ok_f, all_f, nb_f = fast.trial(s)
+            ok_r, all_r, nb_r = ref.trial(s)
+            np.testing.assert_array_equal(ok_f, ok_r)
+            assert (all_f, nb_f) == (all_r, nb_r)
+            n_pass += ok_r.sum()
+            n_fail += (~ok_r).sum()
+        assert n_pass > 5 and n_fail > 5                 # both answers were exercised
+        # single-track trials from a committed state (the refinement's path)
+        s = np.full(G, 2.0)
+        fast.ev.set_state(fast._widths(s))
+        adj = {k: np.zeros((G, len(fast.ev.kinds[k][-1])), np.int64) for k in fast.kinds}
+        for kind in fast.kinds:
+            for a in range(adj[kind].shape[1]):
+                trial = dict(adj)
+                trial[kind] = adj[kind].copy()
+                trial[kind][:, a] -= 2
+                col = fast.plan.widths(kind, s, trial)[:, a]
+                ok, moved = fast.ev.trial_track(kind, a, col)
+                np.testing.assert_array_equal(ok, ref.trial(s, trial)[0])
+                fast.ev.commit_track(kind, a, col, ok, moved)
+                adj[kind][ok, a] -= 2
+                np.testing.assert_array_equal(fast.ev.seg_pass, ref.trial(s, adj)[0])
+
+
+def test_size_model_is_the_chunk_size(builtin):
+    """``_Plan.nbytes`` (no encoding) is ``len`` of the CLPZ payload, with key times and morphs too."""
+    for kw in ({}, {"times": True, "morphs": True}):
+        c = _wobbly(builtin, **kw)
+        st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
+        an = _Analysis(builtin.skeleton, c, st)
+        plan = codec._Plan(builtin.skeleton, c, np.arange(c.num_frames), st, an, "segment_largest")
+        for scale in (1e-3, 0.3, 1.0, 7.0, 1e3):
+            s = np.full(plan.G, scale)
+            w = {k: plan.widths(k, s) for k in plan.tracks}
+            assert plan.nbytes(w) == plan.encode(s).nbytes()
+
+
+def test_a_disagreeing_fast_answer_falls_back_to_the_reference(builtin, monkeypatch):
+    """If the fast evaluator passed an encoding the real path measures over the budget, the result
+    comes from the reference search: the budget holds whatever the evaluator says."""
+    from skelanim.compress import _search
+    c = _wobbly(builtin)
+    st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
+    monkeypatch.setattr(_search.Evaluator, "trial", lambda self, w: np.ones(self.G, bool))
+    cc, rep = compress_clip(builtin.skeleton, c, st)
+    assert rep["search"] == "reference"
+    assert measure_error(builtin.skeleton, c, cc, unit_cm=100.0)["max_cm"] <= 0.01
+
+
+@pytest.mark.parametrize("thr", [0.3, 2.0, 8.0])
+def test_xiao_scan_equals_the_numpy_reference(builtin, thr):
+    for clip in (builtin.clip("walk"), _wobbly(builtin, times=True), _wobbly(builtin, seed=5)):
+        np.testing.assert_array_equal(xiao_keys(builtin.skeleton, clip, thr),
+                                      xiao_keys_reference(builtin.skeleton, clip, thr))
+
+
+def test_segments_see_their_neighbours_keys(builtin):
+    """With dropped keys the frames after a segment's last key interpolate towards the next
+    segment's first key: changing only the neighbours' widths must change a segment's answer as
+    the real path measures it (no stale memo or kept world matrices)."""
+    c = _wobbly(builtin, F=200, seed=7)
+    keys = np.unique(np.concatenate([np.arange(0, c.num_frames, 3), [c.num_frames - 1]]))   # two of three dropped
+    st = CompressionSettings(max_error_cm=2.75, unit_cm=100.0)      # the dropped keys alone: 1.9-2.8 cm
+    an = _Analysis(builtin.skeleton, c, st)
+    fast = _Search(builtin.skeleton, c, keys, st, an, "segment_largest")
+    ref = _Search(builtin.skeleton, c, keys, st, an, "segment_largest", fast=False)
+    G = fast.G
+    assert G >= 4
+    rng = np.random.default_rng(2)
+    odd = np.arange(G) % 2 == 1
+    differ = 0
+    for _ in range(12):
+        s = 2.0 ** rng.uniform(0, 6, G)
+        for part in (odd, ~odd, odd):                      # only every other segment changes
+            s = np.where(part, 2.0 ** rng.uniform(0, 6, G), s)
+            ok_f, ok_r = fast.trial(s)[0], ref.trial(s)[0]
+            np.testing.assert_array_equal(ok_f, ok_r)
+            differ += ok_r.sum() not in (0, G)
+    assert differ > 3
