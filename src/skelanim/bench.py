@@ -266,21 +266,30 @@ def memory_rows(asset):
 
 
 def compress_rows():
-    """``compress``: seconds to compress cmu_01_01 at the README's settings (0.01 cm, unit 5.644 cm),
-    when the shared assets are present (ACL 2.1: 0.17 s)."""
+    """``compress``: seconds to compress cmu_01_01 with the README command's settings (0.01 cm, unit
+    5.644 cm, the Xiao thresholds searched too), at one thread and at all, interleaved, medians of
+    3 after a warm-up (compile time excluded: the kernels are cached), when the shared assets are
+    present (ACL 2.1: 0.17 s). ``cpu_seconds`` is the process CPU time of the median run."""
     path = _shared_bvh()
     if path is None:
         return []
     from .compress import CompressionSettings, compress_clip
     from .offline.bvh import load_bvh
     a = load_bvh(path)
-    st = CompressionSettings(unit_cm=5.644, max_error_cm=0.01)
-    t0 = time.perf_counter()
-    compress_clip(a.skeleton, a.clips[0], st)
-    sec = time.perf_counter() - t0
-    r = _row("compress", "cpu", 1, a.skeleton.num_joints, 0, sec)
-    r.update(skeleton=path.name, seconds=round(sec, 3))
-    return [r]
+    st = CompressionSettings.from_cli(None, 0.01, 5.644, a)
+    cpu = {}
+
+    def run():
+        c0 = time.process_time()
+        compress_clip(a.skeleton, a.clips[0], st)
+        cpu.setdefault(get_threads(), []).append(time.process_time() - c0)
+
+    rows = []
+    for c, sec in _interleaved(run, _thread_counts(), rounds=3, budget_s=0).items():
+        r = _row("compress", "cpu", 1, a.skeleton.num_joints, 0, sec, c)
+        r.update(skeleton=path.name, seconds=round(sec, 3), cpu_seconds=round(float(np.median(cpu[c][1:])), 3))
+        rows.append(r)
+    return rows
 
 
 def key_search_rows(sk, ns, frames=240):

@@ -103,7 +103,8 @@ def _decode_track_segment(g, seg_starts, X, lo_q, es_q, cmin, cext, srange, L, c
 
 
 # Each kernel below runs over the segments with ``todo``: ``*_par`` spreads them over the threads,
-# ``*_one`` runs them in the calling thread (small trials: a parallel launch costs more than them).
+# ``*_one`` runs them in the calling thread (small trials: a parallel launch costs more than them;
+# the kernels run once per search, or on a single segment's keys, have only the one-thread form).
 
 @_par
 def decode_segments_par(todo, seg_starts, X, lo_q, es_q, cmin, cext, srange, L, widths, anim, out, have):
@@ -118,14 +119,6 @@ def decode_segments_one(todo, seg_starts, X, lo_q, es_q, cmin, cext, srange, L, 
     for g in range(todo.shape[0]):
         if todo[g]:
             _decode_segment(g, seg_starts, X, lo_q, es_q, cmin, cext, srange, L, widths, anim, out, have)
-
-
-@_par
-def decode_track_par(todo, seg_starts, X, lo_q, es_q, cmin, cext, srange, L, col, a, out, j):
-    """The keys of one animated track a (joint j) at widths ``col`` (G,), in the segments with ``todo``."""
-    for g in nb.prange(todo.shape[0]):
-        if todo[g]:
-            _decode_track_segment(g, seg_starts, X, lo_q, es_q, cmin, cext, srange, L, col, a, out, j)
 
 
 @_exact
@@ -212,6 +205,9 @@ def _passes(wr, wl, f, j, d, unit, budget):
         for c in range(3):
             e = wr[f, j, r, c] - wl[f, j, r, c]
             fr += e * e
+    b2 = budget * budget / (unit * unit * (1.0 + 1e-9))
+    if 2.0 * (dt2 + fr * d * d) <= b2:                 # (x + y)² ≤ 2(x² + y²): no square root
+        return True
     if (math.sqrt(dt2) + math.sqrt(fr) * d) * unit * (1.0 + 1e-9) <= budget:
         return True
     return joint_error(wr, wl, f, j, d)[0] * unit <= budget
@@ -339,14 +335,6 @@ def _segment_refresh(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, wr
     return ok
 
 
-@_par
-def eval_all_par(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d, unit, budget, full, hot, seg_ok):
-    for g in nb.prange(todo.shape[0]):
-        if todo[g]:
-            seg_ok[g] = _segment_all(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d, unit, budget, full,
-                                     hot)
-
-
 @_exact
 def eval_all_one(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d, unit, budget, full, hot, seg_ok):
     for g in range(todo.shape[0]):
@@ -371,14 +359,6 @@ def eval_subtree_one(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub,
         if todo[g]:
             seg_ok[g] = _segment_sub(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, insub, wr, W, Wt, P,
                                      d, unit, budget)
-
-
-@_par
-def refresh_par(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, wr, W, P, d, unit, budget, seg_pass):
-    for g in nb.prange(todo.shape[0]):
-        if todo[g]:
-            seg_pass[g] = _segment_refresh(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, wr, W, P, d, unit,
-                                           budget)
 
 
 @_exact
@@ -548,9 +528,8 @@ class Evaluator:
         self._decode_all(self.keys, self.widths, allg)
         for k in self.keys:
             self.trial_keys[k][...] = self.keys[k]
-        run = _pick(eval_all_par, eval_all_one, self._work(allg, len(self.parents)))
-        run(allg, *self._args(), self.keys["t"], self.keys["r"], self.keys["s"], self.parents, self.wr, self.W,
-            self.P, self.d, self.unit, self.budget, True, self.hot, self.seg_pass)
+        eval_all_one(allg, *self._args(), self.keys["t"], self.keys["r"], self.keys["s"], self.parents, self.wr,
+                     self.W, self.P, self.d, self.unit, self.budget, True, self.hot, self.seg_pass)
         return self.seg_pass.copy()
 
     def trial_track(self, kind, a, col):
@@ -564,8 +543,7 @@ class Evaluator:
         if not changed.any():
             return ok, changed
         keys = self.trial_keys
-        _pick(decode_track_par, decode_track_one, self._work(changed, 1))(
-            changed, self.seg_starts, X, lo3, es3, cmin, cext, srange, L, col, a, keys[kind], j)
+        decode_track_one(changed, self.seg_starts, X, lo3, es3, cmin, cext, srange, L, col, a, keys[kind], j)
         todo = self._reads(changed)
         sub, insub = self.subtree[j]
         res = np.zeros(self.G, np.bool_)
@@ -589,6 +567,5 @@ class Evaluator:
             self.widths[kind][take, a] = np.asarray(col, np.int64)[take]
             todo = self._reads(take)
             sub, _ = self.subtree[j]
-            run = _pick(refresh_par, refresh_one, self._work(todo, len(sub)))
-            run(todo, *self._args(), self.keys["t"], self.keys["r"], self.keys["s"], self.parents, sub, self.wr,
-                self.W, self.P, self.d, self.unit, self.budget, self.seg_pass)
+            refresh_one(todo, *self._args(), self.keys["t"], self.keys["r"], self.keys["s"], self.parents, sub,
+                        self.wr, self.W, self.P, self.d, self.unit, self.budget, self.seg_pass)

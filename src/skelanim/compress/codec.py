@@ -431,6 +431,9 @@ class _Search:
             lo = np.where(ok, np.maximum(lo, cur), lo)
             hi = np.where(ok, hi, np.minimum(hi, cur))
             self._keep(passed, nbytes, 2.0 ** cur)
+            if self.best is None and (hi <= -20).any():
+                # a segment fails even at the most bits: no later trial (nor the final one) can pass
+                return None
             # next point: double / halve until bracketed, then bisect
             nxt = np.clip(np.where(np.isinf(hi), cur + 1.0, np.where(np.isinf(lo), cur - 2.0, (lo + hi) / 2)), -20, 12)
             if np.array_equal(nxt, cur):    # at the ends of the range: the same trial again would change nothing
