@@ -29,6 +29,14 @@ What is imported (ufbx's scene model is the reference for all of it):
 - blend shapes: one morph target per blend keyframe (in-between shapes too), weights = ufbx's
   effective keyframe weights, animated in ``Clip.morph_weights``. Normal offsets are not imported
   (mesh normals are recomputed from positions).
+- materials: the diffuse colour × factor (else ufbx's PBR base colour), per-material vertex colours,
+  colour set 0; the diffuse (else base colour) file texture, embedded in the FBX or a file inside its
+  folder (:func:`skelanim.offline.textures.find_texture_file`; ``--allow-dir`` for others), with its
+  UVs (V flipped to a top-left origin). A textured mesh has one vertex per (control point, UV) pair:
+  vertices 0..V-1 are the control points, UV seams add copies after them carrying the same weights,
+  morph deltas, colours and (unsplit-mesh) normals. A mesh whose materials show different
+  textures becomes one Mesh per material (``<node>:<material>``, group = the node). See
+  docs/fidelity.md.
 """
 from __future__ import annotations
 
@@ -111,12 +119,20 @@ def load_fbx(path, fps=None, tolerance=TOLERANCE) -> Asset:
         warnings.warn(f"{path}: ufbx's scale inheritance chain (inherit_scale_node) differs from skelanim's; "
                       "poses may differ from ufbx's", stacklevel=2)
     meshes, skins = [], []
+    images = {}
     for k, m in enumerate(info["meshes"]):
         morph = z.get(f"mesh{k}_morph")
-        mesh = Mesh(m["name"], z[f"mesh{k}_p"], z[f"mesh{k}_tri"], group=m["name"], morph_targets=morph,
+        ti = m.get("texture")
+        if ti is not None and ti not in images:
+            images[ti] = _texture(path, info["textures"][ti], z.get(f"tex{ti}"))
+        img = images.get(ti)
+        mesh = Mesh(m["name"], z[f"mesh{k}_p"], z[f"mesh{k}_tri"], z.get(f"mesh{k}_n"),
+                    z.get(f"mesh{k}_uv") if img is not None else None, group=m.get("group", m["name"]),
+                    morph_targets=morph,
                     morph_names=tuple(m["morph_names"]) if morph is not None else (),
-                    morph_defaults=z.get(f"mesh{k}_morph_default"), color=m.get("color"),
-                    vertex_colors=z.get(f"mesh{k}_vcol"))
+                    morph_defaults=z.get(f"mesh{k}_morph_default"),
+                    color=m.get("texture_color", m.get("color")) if img is not None else m.get("color"),
+                    vertex_colors=z.get(f"mesh{k}_vcol"), texture=img)
         meshes.append(mesh)
         jj = new[z[f"mesh{k}_joints"]]
         method = METHODS.get(m["method"], "linear")
@@ -144,6 +160,39 @@ def load_fbx(path, fps=None, tolerance=TOLERANCE) -> Asset:
     return Asset(sk, clips, meshes, skins, source=str(path), meta=meta)
 
 
+def _texture(path, entry, content):
+    """Pixels (H, W, 4) uint8 of an FBX texture: the image embedded in the file, else the file it
+    names inside the asset's folder (see :func:`skelanim.offline.textures.find_texture_file`);
+    None, with a warning, when neither can be read."""
+    import warnings
+    from ..files import read_input
+    from ..errors import SkelanimError
+    from .gltf_checks import allowed_dirs
+    from .textures import MAX_TEXTURE_BYTES, decode_image, find_texture_file
+    label = entry.get("name") or "texture"
+    data, where = None, "embedded"
+    if content is not None and len(content):
+        data = content.tobytes()
+    else:
+        f, why = find_texture_file([entry.get("relative"), entry.get("filename"), entry.get("absolute")],
+                                   Path(path).parent, allowed_dirs())
+        if f is None:
+            warnings.warn(f"{path}: texture {label!r} not loaded: {why}", stacklevel=3)
+            return None
+        where = f.name
+        try:
+            data = read_input(f, MAX_TEXTURE_BYTES, expected="texture file")
+        except SkelanimError as e:
+            warnings.warn(f"{path}: texture {label!r} not loaded: {f.name}: {e.problem}", stacklevel=3)
+            return None
+    try:
+        return decode_image(data)
+    except Exception as e:          # a broken image only costs the texture
+        warnings.warn(f"{path}: texture {label!r} ({where}) not loaded: not a readable image "
+                      f"({type(e).__name__})", stacklevel=3)
+        return None
+
+
 def uniform_clip(clip, fps):
     """``clip`` resampled onto a uniform grid at ``fps`` (what ``load(..., fps=...)`` asks for)."""
     if not (np.isfinite(fps) and fps > 0):
@@ -160,7 +209,9 @@ def uniform_clip(clip, fps):
 
 def reference_evaluate(path, stack_index, times):
     """ufbx's own evaluation (for tests), at absolute scene times: ``world`` (n, nodes, 4, 4) of every
-    node, ``names`` (nodes,) the node names the importer gives joints, and ``skinned<k>`` (n, V, 3)
-    the deformed vertices (skinning, blend shapes) of the importer's mesh k, ``mesh_names``."""
+    node, ``names`` (nodes,) the node names the importer gives joints, ``skinned<k>`` (n, V, 3)
+    the deformed control points (skinning, blend shapes) of the importer's mesh k, ``mesh_names``,
+    and ``corner_cp<k>`` (T, 3) the control point of each triangle corner (faces fanned from their
+    first corner, the importer's triangle order)."""
     z = run_worker("reference", path, [stack_index, ",".join(repr(float(t)) for t in times)])
     return z
