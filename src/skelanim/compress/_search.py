@@ -28,12 +28,13 @@ import math
 import numba as nb
 import numpy as np
 
+from .._jit import njit
 from ..runtime._numba_kernels import _slerp
 from .error import joint_error
 
-_exact = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False)
-_fast = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False, inline="always")
-_par = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False, parallel=True)
+_exact = njit(fastmath=True, nogil=True, boundscheck=False)
+_fast = njit(fastmath=True, nogil=True, boundscheck=False, inline="always")
+_par = njit(fastmath=True, nogil=True, boundscheck=False, parallel=True)
 
 INV255 = 1.0 / 255.0
 INV_LEVELS = np.array([0.0] + [1.0 / ((1 << w) - 1) for w in range(1, 25)])

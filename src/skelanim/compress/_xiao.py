@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 
+from .._jit import njit
 from ._search import compose
 
-_exact = nb.njit(cache=True, nogil=True, boundscheck=False)
+_exact = njit(nogil=True, boundscheck=False)
 SMALL_ANGLE_DOT = np.float32(0.9995)     # skelanim.math.quat._SMALL_ANGLE_DOT
 F32_ONE = np.float32(1.0)
 

@@ -493,6 +493,11 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
     """Returns (CompressedClip, report dict). ``fast=False`` runs the reference search (every trial
     encoded and measured through the real sampler: the same result, many times slower)."""
     clip = clip.to_dense()
+    if fast:
+        from ..runtime import _kernels
+        # the evaluator mirrors the Numba forward kinematics measure_error uses; wait for a background
+        # warm-up rather than have it measure with the NumPy path meanwhile
+        fast = _kernels.wait()
     if clip.num_joints != skeleton.num_joints:
         raise CompressionError(f"clip {clip.name!r} has {clip.num_joints} joints, skeleton {skeleton.num_joints}")
     analysis = _Analysis(skeleton, clip, settings)
