@@ -14,7 +14,8 @@ from the rest value is left out (glTF then holds the node's rest value, as skela
 strictly increase — so a channel that is piecewise constant is written as a STEP sampler (exact),
 and any other channel that jumps is written LINEAR with the key before the jump moved one float32
 step earlier (right-continuous at the key time, as skelanim samples). Morph weights are a
-``weights`` channel on each mesh's node.
+``weights`` channel on each mesh's node. A clip's events and user curves (``asset.tracks``) go in
+its animation's ``extras`` (the convention of :mod:`skelanim.offline.gltf_tracks`).
 
 Segment scale compensation (FBX/Maya, ``INHERIT_IGNORE_PARENT_SCALE``) with no inherited scale
 source (``Skeleton.inherit_source`` -1) under a normal or such a parent is
@@ -277,7 +278,7 @@ def gltf_document(asset, *, generator="skelanim"):
                     emit(ni, "weights", d.morph_weights[:, sl])
         if not channels:                    # a rest clip: glTF needs at least one channel
             emit(roots[0], "rotation", np.repeat(rest_r[roots[0]][None], max(len(times32), 1), 0))
-        animations.append({"name": d.name, "samplers": samplers, "channels": channels})
+        animations.append({"name": d.name, "samplers": samplers, "channels": channels, **_track_extras(asset, d.name)})
     doc = {"asset": {"version": "2.0", "generator": f"{generator} {__version__}"},
            "scene": 0, "scenes": [{"nodes": roots + mesh_nodes}], "nodes": nodes, "skins": [skin]}
     if meshes:
@@ -290,6 +291,14 @@ def gltf_document(asset, *, generator="skelanim"):
     doc["bufferViews"] = b.views
     doc["accessors"] = b.accessors
     return doc, bytes(b.blob)
+
+
+def _track_extras(asset, clip_name):
+    """{"extras": ...} with the clip's events and user curves (see :mod:`skelanim.offline.gltf_tracks`), or {}."""
+    from ..offline.gltf_tracks import tracks_extras
+    tr = (getattr(asset, "tracks", None) or {}).get(clip_name)
+    ex = tracks_extras(tr) if tr is not None else {}
+    return {"extras": ex} if ex else {}
 
 
 def glb_bytes(asset) -> bytes:

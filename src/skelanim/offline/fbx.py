@@ -26,6 +26,11 @@ What is imported (ufbx's scene model is the reference for all of it):
   the 4 heaviest influences per vertex, renormalized (ufbx normalizes too).
 - skinning method of the skin deformer (linear, dual quaternion, blended with per-vertex DQ
   weights): ``Skin.method``, ``Skin.dq_weights``.
+- user curves: every animated user-defined node property (custom attributes) becomes a float
+  curve ``<node>.<property>`` of its clip's :class:`~skelanim.tracks.ClipTracks` (``asset.tracks``),
+  resampled like the joints against ufbx's own evaluation (within ``tolerance`` × max(1, the
+  curve's value range)); ``meta["resampling"]`` lists them. ufbx exposes no timeline markers, so
+  no events come from FBX.
 - blend shapes: one morph target per blend keyframe (in-between shapes too), weights = ufbx's
   effective keyframe weights, animated in ``Clip.morph_weights``. Normal offsets are not imported
   (mesh normals are recomputed from positions).
@@ -132,6 +137,7 @@ def load_fbx(path, fps=None, tolerance=TOLERANCE) -> Asset:
         clip = Clip(c["name"], c["fps"], T[:, order], R[:, order], S[:, order], times=z[f"clip{k}_times"],
                     morph_weights=W)
         clips.append(clip if not fps else uniform_clip(clip, float(fps)))
+    tracks = user_tracks(z, info, path)
     meta = {"format": "fbx", "unit_cm": info["unit_meters"] * 100.0, "fps": info["scene_fps"], "axes": info["axes"],
             "source_influences": info.get("max_influences", 0),
             "scale_compensated": [sk.names[k] for k in np.nonzero(sk.inherit_mode == 1)[0]],
@@ -140,8 +146,31 @@ def load_fbx(path, fps=None, tolerance=TOLERANCE) -> Asset:
             "length_scale": length_scale(sk, [m.positions for m in meshes]),
             "resampling": {"tolerance": tolerance,
                            "clips": {c["name"]: {"keys": c["keys"], "curve_keys": c["curve_keys"],
-                                                 "max_error": c["max_error"]} for c in info["clips"]}}}
-    return Asset(sk, clips, meshes, skins, source=str(path), meta=meta)
+                                                 "max_error": c["max_error"],
+                                                 **({"user_curves": c["user_curves"]} if c.get("user_curves") else {})}
+                                     for c in info["clips"]}}}
+    return Asset(sk, clips, meshes, skins, source=str(path), meta=meta, tracks=tracks)
+
+
+def user_tracks(z, info, path):
+    """{clip name: ClipTracks} of the float curves the worker read from animated user-defined
+    properties (``<node>.<property>``, see ``_fbx_worker.user_curves``). ufbx exposes no take markers
+    or timeline events, so FBX clips import no events."""
+    from ..tracks import ClipTracks
+    from ..errors import DataError
+    out = {}
+    for k, c in enumerate(info["clips"]):
+        curves = c.get("user_curves") or []
+        if not curves:
+            continue
+        tr = ClipTracks(c["name"])
+        for i, uc in enumerate(curves):
+            try:
+                tr.set_curve(uc["name"], z[f"clip{k}_ucurve{i}_t"], z[f"clip{k}_ucurve{i}_v"])
+            except DataError as e:
+                raise ImporterError(f"anim stack {c['name']!r}: {e}", path) from None
+        out[c["name"]] = tr
+    return out
 
 
 def uniform_clip(clip, fps):

@@ -41,6 +41,7 @@ from ..errors import HierarchyError
 from ..skeleton import Skeleton
 from .gltf_document import GltfDocument
 from .gltf_sampling import Channel, clip_rows, evaluate, uniform_rate
+from .gltf_tracks import read_tracks
 
 __all__ = ["load_gltf", "CURVE_TOLERANCE"]
 
@@ -355,6 +356,7 @@ def load_gltf(path, fps=None) -> Asset:
     asset_defaults = np.concatenate([m.morph_defaults for m in meshes] + [np.zeros(0, np.float32)]).astype(np.float64)
     tols = _CurveTolerances(sk, meshes, node_cols, bind64)
     clips, starts, clip_anims, names_used = [], [], [], set()
+    tracks = {}
     for ai, an in enumerate(anims):
         label = an.get("name") or f"animation_{ai}"
         chans = _channels(d, an, label, node_joint, node_cols, tols)
@@ -400,13 +402,28 @@ def load_gltf(path, fps=None) -> Asset:
             name = f"{label}#{k}"; k += 1
         names_used.add(name)
         clips.append(Clip(name, rate, T, R, S, times=key_times, morph_weights=W))
+        tr = read_tracks(d, ai, label, name, t0, clips[-1].duration, _targets_and_ancestors(an, nodes, parent))
+        if tr is not None:
+            tracks[name] = tr
         starts.append(t0)
         clip_anims.append(ai)
     meta = {"format": "gltf", "unit_cm": 100.0, "up": "Y",
             "source_influences": int(max((len(s.weights[0]) for s in skinned if len(s.weights)), default=0)),
             "clip_starts": starts, "clip_animations": clip_anims, "source_nodes": [int(src_nodes[o]) for o in order],
             "source_meshes": src_meshes}
-    return Asset(sk, clips, meshes, skinned, source=str(path), meta=meta)
+    return Asset(sk, clips, meshes, skinned, source=str(path), meta=meta, tracks=tracks)
+
+
+def _targets_and_ancestors(an, nodes, parent):
+    """{node: name} of the nodes animation ``an`` targets and their ancestors (whose ``extras`` may
+    hold the clip's events and curves, see :mod:`.gltf_tracks`)."""
+    out = {}
+    for ch in an.get("channels") or []:
+        n = (ch.get("target") or {}).get("node") if isinstance(ch, dict) else None
+        while isinstance(n, int) and 0 <= n < len(nodes) and n not in out:
+            out[n] = nodes[n].get("name") or f"node_{n}"
+            n = int(parent[n])
+    return out
 
 
 class _CurveTolerances:
