@@ -190,3 +190,67 @@ def test_feet_follow_a_slope_and_lock_during_contact(builtin):
         else:
             last = None
     assert max(held) >= 5 and max(drift) < 1e-3          # held still for several frames
+
+
+def _kernels_or_skip():
+    from skelanim.runtime import _kernels
+    if not _kernels.wait():
+        pytest.skip("Numba kernels unavailable (SKELANIM_NO_NUMBA or no numba)")
+
+
+@settings(max_examples=15)
+@given(st.integers(0, 2 ** 31 - 1))
+def test_compiled_two_bone_and_aim_agree_with_the_numpy_reference(seed):
+    """Random chains, reachable and unreachable targets, soft, twist, weights, and the degenerate
+    cases (target on the start joint, pole along the axis): the kernels give the reference's
+    corrections (as rotations: q and -q alike)."""
+    _kernels_or_skip()
+    rng = np.random.default_rng(seed)
+    n = 24
+    sk, pose = _chain(rng, n)
+    w = pose_to_world(sk, pose)
+    s = w[:, 1, :3, 3].astype(np.float64)
+    target = s + rng.normal(0, 1.5, (n, 3))
+    target[0] = s[0]                                           # on the start joint
+    pole = rng.normal(size=(n, 3))
+    pole[1] = target[1] - s[1]                                 # along the start -> target axis
+    kw = dict(weight=rng.uniform(0, 1, n), soft=rng.uniform(0.5, 1, n), twist=rng.uniform(-1, 1, n))
+    ref = two_bone_ik(w, 1, 2, 3, target, pole, backend="numpy", **kw)
+    got = two_bone_ik(w, 1, 2, 3, target, pole, backend="numba", **kw)
+    for a, b in zip(ref[:2], got[:2]):
+        assert qangle(a, b).max() < 1e-6
+    np.testing.assert_array_equal(ref[2], got[2])
+    f, u = rng.normal(size=3), rng.normal(size=3)
+    for kwargs in (dict(pole=rng.normal(size=(n, 3))), dict(pole=None),
+                   dict(pole=None, aim_from=w[:, 3, :3, 3], aim_dir=rng.normal(size=(n, 3)))):
+        a = aim_ik(w, 2, target, forward=f, up=u, weight=kw["weight"], backend="numpy", **kwargs)
+        b = aim_ik(w, 2, target, forward=f, up=u, weight=kw["weight"], backend="numba", **kwargs)
+        assert qangle(a, b).max() < 1e-6
+
+
+def test_compiled_rig_agrees_with_the_numpy_reference(builtin):
+    """A crowd with planted feet, a knee-bending leg target and a spine2 → neck → head look-at, stepped
+    with the kernels and with the NumPy reference (a full local-to-world per aim joint): same poses."""
+    _kernels_or_skip()
+    from skelanim import Crowd
+    sk = builtin.skeleton
+    rng = np.random.default_rng(7)
+    n = 150                                       # above the threaded block size
+    t = rng.uniform(0, 1, n)
+    crowds = []
+    for backend in ("numpy", "auto"):
+        c = Crowd(sk, builtin.clips, n, clip="walk", time=t)
+        c.ik.plant_feet([("thigh_l", "shin_l", "foot_l"), ("thigh_r", "shin_r", "foot_r")])
+        look = c.ik.add_aim(["spine2", "neck", "head"], [0.2, 0.4, 1.0])
+        c.ik.set(look, target=rng.normal([0, 1.6, 2.0], 0.5, (n, 3)) if backend == "numpy" else crowds[0].ik.jobs[look]["target"])
+        c.ik.backend = backend
+        crowds.append(c)
+    for _ in range(4):
+        a, b = (c.update(1 / 30).world.copy() for c in crowds)
+        np.testing.assert_allclose(b, a, atol=2e-5)
+    # with the look-at off, the feet alone; with everything off, the animated pose
+    for c in crowds:
+        for j in range(len(c.ik.jobs)):
+            c.ik.set(j, weight=0.0)
+    a, b = (c.update(1 / 30).world.copy() for c in crowds)
+    np.testing.assert_allclose(b, a, atol=2e-5)

@@ -587,7 +587,9 @@ class LayerStack:
         root = self.root_transform if self.root_motion == "apply" else None
         if self._rig is not None and self._rig.active():      # IK after the pose, before skinning
             world = buf["world"]
-            world[...] = self._rig.solve(pose, root, self.root_joint)
+            w = self._rig.solve(pose, root, self.root_joint, out=world)
+            if w is not world:
+                world[...] = w
         else:
             world = pose_to_world(self.skeleton, pose, out=buf["world"])
         if root is not None:                     # place every character at its world transform

@@ -12,8 +12,7 @@ import numpy as np
 
 from ..errors import DataError
 from ..runtime import Pose, pose_to_world
-from ..math import mat3_to_quat, qrotate
-from ..runtime.ik import two_bone_ik, aim_ik, apply_corrections
+from ..runtime.ik import two_bone_apply, aim_chain
 
 
 def _joint(skeleton, j):
@@ -26,6 +25,7 @@ class IKRig:
         self.jobs = []
         self.enabled = True
         self.feet = None
+        self.backend = "auto"          # "numpy": the NumPy reference solvers (tests compare the two)
 
     # -- jobs
     def add_two_bone(self, start, mid, end, target=None, pole=(0.0, 0.0, 1.0), weight=1.0, soft=1.0) -> int:
@@ -87,9 +87,13 @@ class IKRig:
     def active(self):
         return self.enabled and any(j["on"] for j in self.jobs)
 
-    def solve(self, pose: Pose, root=None, root_joint=0):
+    def solve(self, pose: Pose, root=None, root_joint=0, out=None):
         """Apply every job to ``pose`` (N, J) in place; ``root`` (N, 4, 4) the characters' world
-        transforms (targets are in world space). Returns the model-space world matrices."""
+        transforms (targets are in world space). Returns the model-space world matrices (in ``out``
+        when given). Two-bone jobs (disjoint chains, e.g. the legs) run from one set of world
+        matrices, then the aim chains, each in one kernel (:func:`~skelanim.runtime.ik.aim_chain`);
+        world matrices are recomputed only where a correction made them stale, and once at the end.
+        ``backend`` ("auto" / "numpy"): the compiled kernels or the NumPy reference."""
         sk = self.skeleton
         inv = None if root is None else np.linalg.inv(root.astype(np.float64))
 
@@ -101,42 +105,48 @@ class IKRig:
         def dir_model(v):
             return v if inv is None else np.einsum("nij,nj->ni", inv[:, :3, :3], v)
 
-        world = pose_to_world(sk, pose)
+        be = self.backend
+        world = pose_to_world(sk, pose, out=out, backend="numpy" if be == "numpy" else "auto")
         if self.feet is not None:
             shift = self._feet_targets(pose, world, root, to_model, root_joint)
             if sk.parents[root_joint] < 0:       # the body moved along up: every joint alike
                 world[:, :, self.feet["up"], 3] += shift[:, None].astype(world.dtype)
             else:
-                world = pose_to_world(sk, pose)
-        # two-bone jobs (disjoint chains, e.g. the legs) from one set of world matrices, then one
-        # recompute; aim chains after them, joint by joint
+                world = pose_to_world(sk, pose, out=out, backend="numpy" if be == "numpy" else "auto")
+        stale = set()                        # joints corrected since ``world`` was computed
         legs = [j for j in self.jobs if j["on"] and j["target"] is not None and j["kind"] == "two_bone"]
         for j in legs:
             s, m, e = j["joints"]
-            ks, km, _ = two_bone_ik(world, s, m, e, to_model(j["target"]), dir_model(j["pole"]), j["weight"], j["soft"])
-            apply_corrections(pose.rotations, s, ks)
-            apply_corrections(pose.rotations, m, km)
-        if legs:
-            world = pose_to_world(sk, pose)
+            two_bone_apply(world, pose.rotations, s, m, e, to_model(j["target"]), dir_model(j["pole"]), j["weight"],
+                           j["soft"], backend=be)
+            stale.update((s, m))
         for j in self.jobs:
             if not j["on"] or j["target"] is None or j["kind"] == "two_bone":
                 continue
-            tgt = to_model(j["target"])
-            js, cw = j["joints"], j["chain_weights"]
-            tip = js[-1]
-            pole = dir_model(np.broadcast_to(j["pole"], (self.n, 3)))
-            for k, jk in enumerate(js):
-                if k < len(js) - 1:          # turn the tip's aim ray about this joint
-                    m3 = world[:, tip, :3, :3].astype(np.float64)
-                    q = mat3_to_quat(m3 / np.linalg.norm(m3, axis=-2, keepdims=True))
-                    f = qrotate(q, np.broadcast_to(j["forward"], (self.n, 3)))
-                    corr = aim_ik(world, jk, tgt, weight=cw[k] * j["weight"], pole=None,
-                                  aim_from=world[:, tip, :3, 3].astype(np.float64), aim_dir=f)
-                else:
-                    corr = aim_ik(world, jk, tgt, j["forward"], j["up"], pole, weight=cw[k] * j["weight"])
-                apply_corrections(pose.rotations, jk, corr)
-                world = pose_to_world(sk, pose)
+            if stale & self._upstream(j):
+                world = pose_to_world(sk, pose, out=out, backend="numpy" if be == "numpy" else "auto")
+                stale.clear()
+            aim_chain(sk, world, pose, j["joints"], to_model(j["target"]), j["chain_weights"],
+                      j["forward"], j["up"], dir_model(np.broadcast_to(j["pole"], (self.n, 3))), j["weight"],
+                      backend=be)
+            stale.update(j["joints"])
+        if stale:
+            world = pose_to_world(sk, pose, out=out, backend="numpy" if be == "numpy" else "auto")
         return world
+
+    def _upstream(self, job):
+        """The joints whose correction would make an aim job's inputs stale: every ancestor of (and
+        every joint on) its chain's path."""
+        if "upstream" not in job:
+            par = self.skeleton.parents
+            up = set()
+            for j in job["joints"]:
+                k = int(j)
+                while k >= 0 and k not in up:
+                    up.add(k)
+                    k = int(par[k])
+            job["upstream"] = frozenset(up)
+        return job["upstream"]
 
     def _feet_targets(self, pose, world, root, to_model, root_joint):
         f = self.feet
