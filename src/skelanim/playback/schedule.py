@@ -1,0 +1,417 @@
+"""Time and fade scheduling of the layer stack: the per-slot state, the layer API, weights and times.
+
+A *layer* is a clip with its own time (an unbounded phase mapped onto the clip by its loop mode), a
+time scale, a weight that follows a schedule (from → to over a duration, on the character's fade
+clock), a joint mask and a mode (override or additive). A cross-fade is two scheduled weight
+changes: the layer faded from goes 1 → 0 (and is released at 0), the one faded to 0 → 1; the
+design's frozen transition is the same with the faded-from layer's time held. Every character also
+has the controls of the design's Time Controller, which act on all its layers at once: ``speed``,
+``direction`` (+1 / −1) and ``playing``. Blend spaces (phase-synchronized groups of slots) and the
+events / user curves of the layers' clips are scheduled here too.
+
+State is a struct of arrays, ``(N,)`` per character and ``(N, L)`` per layer slot; :meth:`advance`
+moves everything with array formulas. :class:`~skelanim.playback.layers.LayerStack` adds the pose
+evaluation (sampling, blending, root motion, IK) on top.
+
+Time semantics (compared with three.js r187 ``AnimationAction._updateTime`` / the mixer's fade
+interpolants): a layer's phase advances by ``dt · speed · direction · time_scale`` while playing
+(``ONCE`` clamps the phase, so a reversed clip at its start stays at 0 and is finished); the fade
+clock advances by ``dt`` while playing, negative ``dt`` included and unclamped (like the mixer's
+time: a fade rewound to before its start is at its start weight).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import DataError, TimeError
+from ..runtime.blending import OVERRIDE, ADDITIVE
+from .time_controller import LoopMode, advance_phase, phase_to_time
+
+FREE, BASE, USER = 0, 1, 2          # slot roles: empty, a base clip (cross-faded), a user layer
+MODES = {"override": OVERRIDE, "additive": ADDITIVE}
+
+
+def _mode(m):
+    if isinstance(m, str):
+        if m.lower() not in MODES:
+            raise DataError(f"unknown layer mode {m!r} (override, additive)")
+        return MODES[m.lower()]
+    if int(m) not in (OVERRIDE, ADDITIVE):
+        raise DataError(f"unknown layer mode {m!r} (override, additive)")
+    return int(m)
+
+
+class LayerSchedule:
+    """The slots of N characters × L layers over ``self.bank`` (a :class:`~skelanim.clip.ClipBank`
+    set by the subclass before :meth:`_init_slots`)."""
+
+    def _init_slots(self, skeleton, n, clip, time, speed, loop, threshold):
+        n = int(n)
+        if n < 1:
+            raise DataError(f"a crowd needs at least one character, got {n}")
+        if self.bank.clips[0].num_joints != skeleton.num_joints:
+            raise DataError(f"clips have {self.bank.clips[0].num_joints} joints, the skeleton {skeleton.num_joints}")
+        self.n = n
+        self._loop = LoopMode.parse(loop)
+        self.threshold = float(threshold)
+        clip = np.broadcast_to(self._clip_id(clip), (n,)).copy()
+        speed = np.broadcast_to(np.asarray(speed, np.float64), (n,)).copy()
+        phase = np.broadcast_to(np.asarray(time, np.float64), (n,)).copy()
+        if not (np.isfinite(speed).all() and np.isfinite(phase).all()):
+            raise TimeError("speed and time must be finite")
+        # per character: the Time Controller's controls, and which slot is the base clip
+        self.speed = speed
+        self.direction = np.ones(n, np.float64)
+        self.playing = np.ones(n, bool)
+        self.primary = np.zeros(n, np.int64)
+        # per layer slot
+        L = 2
+        self.clip_ids = np.full((n, L), -1, np.int64)
+        self.phases = np.zeros((n, L), np.float64)
+        self.loops = np.full((n, L), int(self._loop), np.int8)
+        self.time_scale = np.ones((n, L), np.float64)
+        self.frozen = np.zeros((n, L), bool)
+        self.role = np.zeros((n, L), np.int8)
+        self.modes = np.zeros((n, L), np.int8)
+        self.mask_idx = np.zeros((n, L), np.int64)
+        self.w_from = np.zeros((n, L), np.float64)
+        self.w_to = np.zeros((n, L), np.float64)
+        self.w_clock = np.zeros((n, L), np.float64)
+        self.w_span = np.zeros((n, L), np.float64)
+        self.release = np.zeros((n, L), bool)        # freed when its weight schedule ends at 0
+        self.sync = np.full((n, L), -1, np.int64)     # blend-space group of the slot (-1: none)
+        self.sync_k = np.zeros((n, L), np.int64)      # which clip of the group's space
+        self.w_scale = np.ones((n, L), np.float64)    # the blend space's weight of the slot
+        self._groups = []
+        self._tracks = {}                 # clip index -> ClipTracks (events, user curves)
+        self.fired = []                   # events crossed by the last update (see advance)
+        self.clip_ids[:, 0] = clip
+        self.phases[:, 0] = phase
+        self.role[:, 0] = BASE
+        self.w_from[:, 0] = self.w_to[:, 0] = 1.0
+        self.masks = np.ones((1, skeleton.num_joints), np.float32)   # mask 0: every joint
+        self._cursor = np.zeros((n, L), np.int64)
+        self._buf = None
+
+    # ------------------------------------------------------------------ slots
+    @property
+    def num_slots(self) -> int:
+        return self.clip_ids.shape[1]
+
+    def _grow(self):
+        extra = {"clip_ids": -1, "phases": 0.0, "loops": int(self._loop), "time_scale": 1.0, "frozen": False,
+                 "role": FREE, "modes": 0, "mask_idx": 0, "w_from": 0.0, "w_to": 0.0, "w_clock": 0.0,
+                 "w_span": 0.0, "release": False, "_cursor": 0, "sync": -1, "sync_k": 0, "w_scale": 1.0}
+        for name, fill in extra.items():
+            a = getattr(self, name)
+            setattr(self, name, np.concatenate([a, np.full((self.n, 1), fill, a.dtype)], 1))
+        self._buf = None
+
+    def _free_slots(self, idx):
+        """One free slot per character of ``idx`` (grows the stack when a character has none)."""
+        while True:
+            free = self.clip_ids[idx] < 0
+            if free.any(1).all():
+                return np.argmax(free, 1)
+            self._grow()
+
+    def _clear(self, idx, slots):
+        self.clip_ids[idx, slots] = -1
+        self.role[idx, slots] = FREE
+        self.release[idx, slots] = False
+        self.frozen[idx, slots] = False
+        self.w_from[idx, slots] = self.w_to[idx, slots] = 0.0
+        self.sync[idx, slots] = -1
+        self.w_scale[idx, slots] = 1.0
+
+    def _which(self, which):
+        if which is None:
+            return np.arange(self.n)
+        return np.arange(self.n)[which]
+
+    def add_mask(self, weights) -> int:
+        """Register per-joint weights (J,) in [0, 1] (see :mod:`skelanim.runtime.masks`); returns its id."""
+        w = np.asarray(weights, np.float32)
+        if w.shape != (self.skeleton.num_joints,):
+            raise DataError(f"a mask has one weight per joint ({self.skeleton.num_joints}), got shape {w.shape}")
+        if not np.isfinite(w).all() or (w < 0).any() or (w > 1).any():
+            raise DataError("mask weights must lie in [0, 1]")
+        self.masks = np.concatenate([self.masks, w[None]])
+        return len(self.masks) - 1
+
+    def _mask_id(self, mask):
+        if mask is None:
+            return 0
+        if np.ndim(mask) == 0:
+            m = int(mask)
+            if not 0 <= m < len(self.masks):
+                raise DataError(f"no mask {m} (have {len(self.masks)})")
+            return m
+        return self.add_mask(mask)
+
+    def _clip_id(self, clip):
+        """Clip ids (int64) from a name, an index, or an array of names / indices; unknown names
+        suggest the closest ones (:func:`skelanim.clip.clip_index`)."""
+        from ..clip import clip_indices
+        return clip_indices(self.bank.names, clip)
+
+    # ------------------------------------------------------------------ layer API
+    def add_layer(self, clip, which=None, weight=1.0, mode="override", mask=None, time=0.0, time_scale=1.0,
+                  loop=None, fade_in=0.0) -> np.ndarray:
+        """Add a user layer to characters ``which`` (default all): ``clip`` (name or index), its
+        start time (s), ``weight`` (reached over ``fade_in`` s), ``mode`` override / additive,
+        ``mask`` (per-joint weights (J,) or a mask id). Returns the slot of each character (k,)."""
+        idx = self._which(which)
+        cid = np.broadcast_to(self._clip_id(clip), idx.shape)
+        m = _mode(mode)
+        mk = self._mask_id(mask)
+        slots = self._free_slots(idx)
+        self.clip_ids[idx, slots] = cid
+        self.phases[idx, slots] = np.broadcast_to(np.asarray(time, np.float64), idx.shape)
+        self.loops[idx, slots] = int(self._loop if loop is None else LoopMode.parse(loop))
+        self.time_scale[idx, slots] = time_scale
+        self.frozen[idx, slots] = False
+        self.role[idx, slots] = USER
+        self.modes[idx, slots] = m
+        self.mask_idx[idx, slots] = mk
+        self.release[idx, slots] = False
+        self._cursor[idx, slots] = 0
+        self._schedule(idx, slots, 0.0 if fade_in > 0 else weight, weight, fade_in)
+        return slots
+
+    def _schedule(self, idx, slots, w0, w1, duration):
+        d = np.broadcast_to(np.asarray(duration, np.float64), np.shape(idx))
+        if not np.isfinite(d).all() or (d < 0).any():
+            raise TimeError("fade duration must be finite and >= 0")
+        w0 = np.broadcast_to(np.asarray(w0, np.float64), np.shape(idx))
+        w1 = np.broadcast_to(np.asarray(w1, np.float64), np.shape(idx))
+        if not (np.isfinite(w0).all() and np.isfinite(w1).all()) or (w0 < 0).any() or (w1 < 0).any():
+            raise DataError("layer weights must be finite and >= 0")
+        self.w_from[idx, slots] = np.where(d > 0, w0, w1)
+        self.w_to[idx, slots] = w1
+        self.w_clock[idx, slots] = 0.0
+        self.w_span[idx, slots] = d
+
+    def set_weight(self, slots, weight, which=None, duration=0.0):
+        """Schedule layer ``slots`` of characters ``which`` to reach ``weight`` in ``duration`` s
+        (from its current weight; the fade clock runs while the character plays)."""
+        idx = self._which(which)
+        sl = np.broadcast_to(np.asarray(slots, np.int64), idx.shape)
+        self._schedule(idx, sl, self.weights[idx, sl], weight, duration)
+
+    def remove_layer(self, slots, which=None, fade_out=0.0):
+        """Fade layer ``slots`` of ``which`` out over ``fade_out`` s and free it (at once for 0)."""
+        idx = self._which(which)
+        sl = np.broadcast_to(np.asarray(slots, np.int64), idx.shape)
+        if (self.role[idx, sl] == BASE).any() and (sl == self.primary[idx]).any():
+            raise DataError("the base layer is replaced with crossfade_to, not removed")
+        if np.all(np.asarray(fade_out) <= 0):
+            self._clear(idx, sl)
+            return
+        self._schedule(idx, sl, self.weights[idx, sl], 0.0, fade_out)
+        self.release[idx, sl] = True
+
+    def crossfade_to(self, which, clip=None, duration=1.0, frozen=True):
+        """Cross-fade characters ``which`` (mask or indices) from their base clip to ``clip``
+        (index or name; default: the next clip): a new base layer 0 → 1 and the old one 1 → 0 over
+        ``duration`` s; ``frozen`` holds the old clip's time (the design's frozen transition). A fade
+        still running jumps to its target first."""
+        idx = self._which(which)
+        if idx.size == 0:
+            return
+        d = np.broadcast_to(np.asarray(duration, np.float64), idx.shape)
+        if not np.isfinite(d).all() or (d < 0).any():
+            raise TimeError("cross-fade duration must be finite and >= 0")
+        old = self.primary[idx]
+        cur = self.clip_ids[idx, old]
+        new = (cur + 1) % len(self.bank) if clip is None else np.broadcast_to(self._clip_id(clip), idx.shape)
+        # a running fade jumps to its target: drop every base layer but the primary
+        stale = (self.role[idx] == BASE) & (np.arange(self.num_slots)[None] != old[:, None])
+        r, c = np.nonzero(stale)
+        self._clear(idx[r], c)
+        slots = self._free_slots(idx)
+        self.clip_ids[idx, slots] = new
+        self.phases[idx, slots] = 0.0
+        self.loops[idx, slots] = self.loops[idx, old]
+        self.time_scale[idx, slots] = 1.0
+        self.frozen[idx, slots] = False
+        self.role[idx, slots] = BASE
+        self.modes[idx, slots] = OVERRIDE
+        self.mask_idx[idx, slots] = self.mask_idx[idx, old]
+        self.release[idx, slots] = False
+        self._cursor[idx, slots] = 0
+        self._schedule(idx, slots, 0.0, 1.0, d)
+        fading = d > 0
+        self._schedule(idx, old, 1.0, 0.0, d)
+        self.release[idx, old] = True
+        self.frozen[idx, old] = frozen
+        self.primary[idx] = slots
+        done = ~fading
+        if done.any():
+            self._clear(idx[done], old[done])
+
+    # ------------------------------------------------------------------ events and user curves
+    def set_tracks(self, tracks):
+        """Events and user curves per clip: {clip name: :class:`~skelanim.tracks.ClipTracks`}
+        (e.g. ``asset.tracks``)."""
+        self._tracks = {self.bank.index(name): t for name, t in dict(tracks).items() if name in self.bank.names}
+
+    def _fire(self, old):
+        """Events crossed between ``old`` and the new phases, for every live layer of weight > 0:
+        a list of (character, slot, clip name, event name, times crossed), in slot order."""
+        from ..tracks import crossings
+        out = []
+        live = (self.clip_ids >= 0) & (self.weights > 0)
+        for cid, tr in self._tracks.items():       # a loop over clips with events
+            if not len(tr.event_times):
+                continue
+            r, c = np.nonzero(live & (self.clip_ids == cid))
+            if not len(r):
+                continue
+            loops = self.loops[r, c]
+            for mode in np.unique(loops):
+                sel = loops == mode
+                cnt = crossings(tr.event_times, old[r[sel], c[sel]], self.phases[r[sel], c[sel]],
+                                self.bank.durations[cid], int(mode))
+                for i, e in zip(*np.nonzero(cnt)):
+                    out.append((int(r[sel][i]), int(c[sel][i]), self.bank.names[cid], tr.event_names[e], int(cnt[i, e])))
+        out.sort(key=lambda x: (x[0], x[1]))
+        return out
+
+    def curve(self, name: str) -> np.ndarray:
+        """User curve ``name`` per character (N,): the weighted mean over the override layers whose
+        clip has it (NaN where none has)."""
+        times = self.layer_times()
+        w = self.weights
+        acc, tot = np.zeros(self.n), np.zeros(self.n)
+        for cid, tr in self._tracks.items():
+            if name not in tr.curves:
+                continue
+            on = (self.clip_ids == cid) & (self.modes == OVERRIDE) & (w > 0)
+            r, c = np.nonzero(on)
+            np.add.at(acc, r, w[r, c] * tr.value(name, times[r, c]))
+            np.add.at(tot, r, w[r, c])
+        return np.where(tot > 0, acc / np.where(tot > 0, tot, 1), np.nan)
+
+    # ------------------------------------------------------------------ blend spaces
+    def add_blend_space(self, space, param, which=None, weight=1.0, fade_in=0.0, mask=None, phase=0.0) -> int:
+        """Add a :class:`~skelanim.playback.blend_space.BlendSpace` to characters ``which``: one slot
+        per clip, weights from ``param`` ((k,) or (k, 2), see :meth:`set_blend_param`), times phase
+        synchronized (normalized ``phase`` in cycles). Returns the group id."""
+        idx = self._which(which)
+        ids = np.array([self.bank.index(c) if isinstance(c, str) else int(c) for c in space.clips], np.int64)
+        d = self.bank.durations[ids]
+        if (d <= 0).any():
+            raise DataError("blend space clips must have a duration > 0")
+        g = len(self._groups)
+        N = self.n
+        grp = {"space": space, "clips": ids, "durations": d, "phase": np.zeros(N), "param": np.zeros((N, space.dims)),
+               "members": np.zeros(N, bool)}
+        self._groups.append(grp)
+        grp["members"][idx] = True
+        grp["phase"][idx] = phase
+        for k, cid in enumerate(ids):
+            sl = self.add_layer(int(cid), which=idx, weight=weight, mask=mask, fade_in=fade_in, loop=LoopMode.REPEAT)
+            self.sync[idx, sl] = g
+            self.sync_k[idx, sl] = k
+        self.set_blend_param(g, param, which=idx)
+        self._advance_group(g, 0.0)
+        return g
+
+    def remove_blend_space(self, group: int, which=None, fade_out=0.0):
+        """Fade blend-space ``group`` out of characters ``which`` (its slots are released at 0)."""
+        idx = self._which(which)
+        r, c = np.nonzero((self.sync[idx] == group) & (self.clip_ids[idx] >= 0))
+        if len(r):
+            self.remove_layer(c, which=idx[r], fade_out=fade_out)
+
+    def set_blend_param(self, group: int, param, which=None):
+        """The blend parameter of characters ``which`` in blend-space ``group`` ((k,) or (k, 2))."""
+        idx = self._which(which)
+        grp = self._groups[group]
+        p = np.asarray(param, np.float64).reshape(-1, grp["space"].dims)
+        if not np.isfinite(p).all():
+            raise DataError("blend parameter must be finite")
+        grp["param"][idx] = np.broadcast_to(p, (len(idx), grp["space"].dims))
+
+    def blend_phase(self, group: int) -> np.ndarray:
+        """Normalized time (cycles) of blend-space ``group`` per character (N,)."""
+        return self._groups[group]["phase"].copy()
+
+    def _advance_group(self, g, dt):
+        grp = self._groups[g]
+        on = (self.sync == g) & (self.clip_ids >= 0)
+        rows = on.any(1)
+        if not rows.any():
+            return
+        w = grp["space"].weights(grp["param"])                      # (N, K)
+        cycle = w @ grp["durations"]                                 # (N,) weighted cycle length
+        grp["phase"] = np.where(rows, grp["phase"] + dt * self.rate / np.maximum(cycle, 1e-9), grp["phase"])
+        r, c = np.nonzero(on)
+        k = self.sync_k[r, c]
+        self.phases[r, c] = grp["phase"][r] * grp["durations"][k]
+        self.w_scale[r, c] = w[r, k]
+
+    # ------------------------------------------------------------------ state
+    @property
+    def loop(self) -> LoopMode:
+        return self._loop
+
+    @loop.setter
+    def loop(self, mode):
+        """Loop mode of every layer (and of layers added later); phases are kept."""
+        self._loop = LoopMode.parse(mode)
+        self.loops[...] = int(self._loop)
+
+    @property
+    def progress(self) -> np.ndarray:
+        """Weight schedule progress (N, L) in [0, 1]."""
+        span = self.w_span
+        return np.where(span > 0, np.clip(self.w_clock / np.where(span > 0, span, 1.0), 0.0, 1.0), 1.0)
+
+    @property
+    def weights(self) -> np.ndarray:
+        """Current layer weights (N, L) (0 for free slots)."""
+        w = (self.w_from + (self.w_to - self.w_from) * self.progress) * self.w_scale
+        return np.where(self.clip_ids >= 0, w, 0.0)
+
+    def durations(self) -> np.ndarray:
+        """Duration in seconds of each slot's clip, (N, L) (a free slot reads clip 0's)."""
+        return self.bank.durations[np.maximum(self.clip_ids, 0)]
+
+    def _loop_modes(self):
+        """The loop modes (N, L), or one int when every slot has the same (one formula, not three)."""
+        m = self.loops
+        first = int(m.flat[0])
+        return first if (m == first).all() else m
+
+    def layer_times(self) -> np.ndarray:
+        """Clip-local time of every layer slot (N, L), seconds."""
+        return phase_to_time(self.phases, self.durations(), self._loop_modes())
+
+    @property
+    def rate(self) -> np.ndarray:
+        """Effective playback rate per character (N,): speed × direction while playing, else 0."""
+        return np.where(self.playing, self.speed * self.direction, 0.0)
+
+    def advance(self, dt: float):
+        """Advance every layer's time and every weight schedule by ``dt`` seconds of wall time."""
+        try:
+            dt = float(dt)
+        except (TypeError, ValueError):
+            raise TimeError(f"time step dt must be a number, got {dt!r}") from None
+        if not np.isfinite(dt):
+            raise TimeError(f"time step dt must be finite, got {dt}")
+        live = self.clip_ids >= 0
+        step = np.where(live & ~self.frozen & (self.sync < 0), dt * self.rate[:, None] * self.time_scale, 0.0)
+        old = self.phases.copy() if self._tracks else None
+        self.phases = advance_phase(self.phases, step, self.durations(), self._loop_modes())
+        self.w_clock = np.where(live & self.playing[:, None], self.w_clock + dt, self.w_clock)
+        for g in range(len(self._groups)):       # blend spaces: one normalized time per group
+            self._advance_group(g, dt)
+        self.fired = self._fire(old) if old is not None else []
+        gone = self.release & (self.progress >= 1.0)
+        if gone.any():
+            r, c = np.nonzero(gone)
+            self._clear(r, c)
+
