@@ -157,11 +157,11 @@ class LayerStack(LayerSchedule):
             for dst, src in zip(out, p):
                 dst[sel] = src
 
-    def sample_pose(self) -> Pose:
-        """The blended local pose of every character (N, J) for the current state (own buffer)."""
+    def sample_pose(self, snapshot=None) -> Pose:
+        """The blended local pose of every character (N, J) for the current state (own buffer);
+        ``snapshot``: (weights, times) of that state when the caller has them (:meth:`_snapshot`)."""
         buf = self._buffers()
-        w = self.weights
-        times = self.layer_times()
+        w, times = self._snapshot() if snapshot is None else snapshot
         rows = np.full(self.clip_ids.shape, -1, np.int64)
         LT, LR, LS = buf["layers"]
         for l in range(self.num_slots):     # one gather per layer slot
@@ -171,18 +171,18 @@ class LayerStack(LayerSchedule):
                 continue
             rows[idx, l] = np.arange(k)
             self._sample_slot(l, idx, times[idx, l], Pose(LT[l, :k], LR[l, :k], LS[l, :k]))
+        # the stack's own schedule validated weights, masks and mask ids when they were set
         return blend_layers(buf["layers"], rows, w.astype(np.float32), self.masks, self.mask_idx, self.modes,
                             self._rest32, max(self.threshold, 1e-6), out=buf["pose"], check=False)
 
-    def sample_morph_weights(self):
+    def sample_morph_weights(self, snapshot=None):
         """Morph target weights of every character (N, W) (own buffer), blended over the layers like
         the joints (see :func:`skelanim.runtime.morph.blend_morph_weights`), or None when W = 0."""
-        from ..runtime.morph import blend_morph_weights
         if not self.bank.num_morph_weights:
             return None
+        from ..runtime.morph import blend_morph_weights
         buf = self._buffers()
-        w = self.weights
-        times = self.layer_times()
+        w, times = self._snapshot() if snapshot is None else snapshot
         rows = np.full(self.clip_ids.shape, -1, np.int64)
         lw = buf["morph_layers"]
         for l in range(self.num_slots):     # one gather per layer slot
@@ -196,7 +196,8 @@ class LayerStack(LayerSchedule):
         """Pose, world and skinning matrices (and bone pyramids with ``orient``) of every character."""
         from .animator import Frame
         buf = self._buffers()
-        pose = self.sample_pose()
+        snap = self._snapshot()
+        pose = self.sample_pose(snap)
         root = self.root_transform if self.root_motion == "apply" else None
         if self._rig is not None and self._rig.active():      # IK after the pose, before skinning
             world = buf["world"]
@@ -209,7 +210,7 @@ class LayerStack(LayerSchedule):
             world[...] = np.matmul(root[:, None], world)
         return Frame(pose, world, skinning_matrices(self.skeleton, world, out=buf["skinning"]),
                      orient_bones(self.skeleton, world) if orient else None, root,
-                     morph_weights=self.sample_morph_weights())
+                     morph_weights=self.sample_morph_weights(snap))
 
     @property
     def ik(self):

@@ -394,6 +394,11 @@ class LayerSchedule:
         """Effective playback rate per character (N,): speed × direction while playing, else 0."""
         return np.where(self.playing, self.speed * self.direction, 0.0)
 
+    def _snapshot(self):
+        """(weights (N, L), clip-local times (N, L)) of the current state, computed together (one
+        evaluation reads both)."""
+        return self.weights, self.layer_times()
+
     def advance(self, dt: float):
         """Advance every layer's time and every weight schedule by ``dt`` seconds of wall time."""
         try:
@@ -403,15 +408,18 @@ class LayerSchedule:
         if not np.isfinite(dt):
             raise TimeError(f"time step dt must be finite, got {dt}")
         live = self.clip_ids >= 0
-        step = np.where(live & ~self.frozen & (self.sync < 0), dt * self.rate[:, None] * self.time_scale, 0.0)
+        moving = live & ~self.frozen
+        if self._groups:
+            moving &= self.sync < 0
+        step = np.where(moving, (dt * self.rate)[:, None] * self.time_scale, 0.0)
         old = self.phases.copy() if self._tracks else None
         self.phases = advance_phase(self.phases, step, self.durations(), self._loop_modes())
         self.w_clock = np.where(live & self.playing[:, None], self.w_clock + dt, self.w_clock)
         for g in range(len(self._groups)):       # blend spaces: one normalized time per group
             self._advance_group(g, dt)
         self.fired = self._fire(old) if old is not None else []
-        gone = self.release & (self.progress >= 1.0)
-        if gone.any():
-            r, c = np.nonzero(gone)
-            self._clear(r, c)
-
+        if self.release.any():                   # slots faded out to 0 are freed
+            gone = self.release & (self.progress >= 1.0)
+            if gone.any():
+                r, c = np.nonzero(gone)
+                self._clear(r, c)

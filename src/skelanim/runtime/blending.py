@@ -81,6 +81,15 @@ def blend_weighted(poses, weights, masks=None, rest: Pose | None = None) -> Pose
 OVERRIDE, ADDITIVE = 0, 1        # layer modes
 
 
+def _ready(x, dtype, shape):
+    return isinstance(x, np.ndarray) and x.dtype == dtype and x.shape == shape and x.flags.c_contiguous
+
+
+def _as(x, dtype, shape):
+    """x as a C-contiguous array of dtype and shape (broadcast), without a copy when it is one."""
+    return x if _ready(x, dtype, shape) else np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype), shape))
+
+
 def blend_layers(layers: Pose, rows, weights, masks, mask_idx, modes, rest: Pose, threshold=0.1,
                  out: Pose | None = None, backend="auto", check=True) -> Pose:
     """Evaluate a stack of L layers for N characters (ozz's BlendingJob, plus three.js's additive).
@@ -100,18 +109,20 @@ def blend_layers(layers: Pose, rows, weights, masks, mask_idx, modes, rest: Pose
     rows = np.ascontiguousarray(rows, np.int64)
     N, L = rows.shape
     J = rest.translations.shape[-2]
-    w = np.ascontiguousarray(np.broadcast_to(np.asarray(weights, np.float32), (N, L)))
+    w = _as(weights, np.float32, (N, L))
     m = np.ascontiguousarray(masks, np.float32)
-    mi = np.ascontiguousarray(np.broadcast_to(np.asarray(mask_idx, np.int64), (N, L)))
-    md = np.ascontiguousarray(np.broadcast_to(np.asarray(modes, np.int8), (N, L)))
-    if not (np.isfinite(w).all() and np.isfinite(m).all()) or (w < 0).any() or (m < 0).any():
-        raise DataError("layer weights and masks must be finite and >= 0")
-    if m.ndim != 2 or m.shape[1] != J:
-        raise DataError(f"masks have shape {m.shape}, expected (M, {J})")
-    if mi.size and (mi.min() < 0 or mi.max() >= len(m)):
-        raise DataError(f"mask index out of range [0, {len(m)})")
+    mi = _as(mask_idx, np.int64, (N, L))
+    md = _as(modes, np.int8, (N, L))
+    if check:           # (``check=False``: a caller that validated its weights, masks and ids itself)
+        if not (np.isfinite(w).all() and np.isfinite(m).all()) or (w < 0).any() or (m < 0).any():
+            raise DataError("layer weights and masks must be finite and >= 0")
+        if m.ndim != 2 or m.shape[1] != J:
+            raise DataError(f"masks have shape {m.shape}, expected (M, {J})")
+        if mi.size and (mi.min() < 0 or mi.max() >= len(m)):
+            raise DataError(f"mask index out of range [0, {len(m)})")
     thr = np.float32(max(float(threshold), 1e-6))
-    rT, rR, rS = (np.ascontiguousarray(np.reshape(x, (J, -1)), np.float32) for x in rest)
+    rT, rR, rS = (x if _ready(x, np.float32, x.shape) and x.ndim == 2 else
+                  np.ascontiguousarray(np.reshape(x, (J, -1)), np.float32) for x in rest)
     if out is None:
         out = Pose(np.empty((N, J, 3), np.float32), np.empty((N, J, 4), np.float32), np.empty((N, J, 3), np.float32))
     if backend != "numpy" and _kernels.available():
