@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from gltf_build import GltfBuilder
-from fbx_build import write_fbx_curves, smoothstep_reference
+from fbx_props_build import write_fbx_curves, smoothstep_reference
 
 from skelanim import load
 
