@@ -209,3 +209,62 @@ def test_render_vertex_shaders_apply_morphs(ctx, morph_asset, method):
     assert np.abs(gn - cn).max() < 1e-3
     plain = fn(mats, mesh.positions, skin.joints, skin.weights)[0]
     assert np.abs(plain - cpu_p[0]).max() > 1e-3 * mesh.bbox_diagonal()     # the morphs do move it
+
+
+def test_gpu_layer_stack_equals_cpu(ctx, builtin):
+    """User layers on the GPU (layers.comp): an additive sway at weight 0.5 on a third of the crowd, a
+    masked upper-body override on another third, a walk/run blend space, a cross-fade, and a base
+    faded to 0.04 (under the rest-pose threshold) on a few; poses and world matrices as the CPU's."""
+    from skelanim.builtin import lean_clip
+    from skelanim.playback import BlendSpace
+    from skelanim.runtime import masks
+    from skelanim.runtime.additive import make_additive
+    sk = builtin.skeleton
+    clips = list(builtin.clips) + [make_additive(lean_clip(sk), name="lean")]
+    n = 60
+    rng = np.random.default_rng(11)
+    kw = dict(clip=rng.integers(0, 4, n), time=rng.uniform(0, 2, n), speed=rng.uniform(0.5, 1.5, n))
+    crowds = [Crowd(sk, clips, n, **kw), Crowd(sk, clips, n, backend="gpu", **kw)]
+    upper = masks.subtree(sk, "spine1")
+    speed = rng.uniform(0, 1, 10)
+    for c in crowds:
+        c.add_layer("lean", which=np.arange(n) % 3 == 0, mode="additive", weight=0.5, time=0.3)
+        c.add_layer("punch", which=np.arange(n) % 3 == 1, mask=upper, weight=1.0, fade_in=0.2)
+        c.add_blend_space(BlendSpace(["walk", "run"], [0.0, 1.0]), speed, which=np.arange(10))
+        c.set_weight(0, 0.04, which=np.arange(50, 55))
+    for k in range(5):
+        if k == 2:
+            for c in crowds:
+                c.crossfade_to(np.arange(n) % 4 == 0, duration=0.3, frozen=False)
+        fc, fg = (c.update(0.07) for c in crowds)
+        np.testing.assert_allclose(fg.pose.translations, fc.pose.translations, atol=1e-5)
+        assert np.abs(fc.world - fg.world).max() < 1e-5
+        assert np.abs(fc.skinning - fg.skinning).max() < 1e-5
+
+
+def test_gpu_layer_stack_morph_weights_equal_cpu(ctx, morph_asset):
+    from skelanim.runtime import masks
+    a = morph_asset
+    n = 20
+    kw = dict(clip=np.arange(n) % 3, time=np.linspace(0, 1, n), morph_defaults=a.morph_defaults())
+    crowds = [Crowd(a.skeleton, a.clips, n, **kw), Crowd(a.skeleton, a.clips, n, backend="gpu", **kw)]
+    for c in crowds:
+        c.add_layer("run", which=np.arange(n) % 2 == 0, mask=masks.subtree(a.skeleton, "spine1"), weight=0.7)
+    for _ in range(3):
+        fc, fg = (c.update(0.05) for c in crowds)
+        np.testing.assert_allclose(fg.morph_weights, fc.morph_weights, atol=1e-6)
+        assert np.abs(fc.world - fg.world).max() < 1e-5
+
+
+def test_gpu_reweighted_base_without_user_layers_equals_cpu(ctx, builtin):
+    """No user layers, but base weights under 1 (under the rest threshold too): the two-clip shaders
+    would drop the weight, so such crowds take the layer-stack shader."""
+    n = 12
+    kw = dict(clip=np.arange(n) % 4, time=np.linspace(0, 1, n))
+    crowds = [Crowd(builtin.skeleton, builtin.clips, n, **kw), Crowd(builtin.skeleton, builtin.clips, n, backend="gpu", **kw)]
+    for c in crowds:
+        c.set_weight(0, 0.04, which=np.arange(4))
+        c.set_weight(0, 0.6, which=np.arange(4, 8), duration=0.2)
+    for _ in range(3):
+        fc, fg = (c.update(0.05) for c in crowds)
+        assert np.abs(fc.world - fg.world).max() < 1e-5

@@ -217,15 +217,17 @@ def test_compiled_two_bone_and_aim_agree_with_the_numpy_reference(seed):
     kw = dict(weight=rng.uniform(0, 1, n), soft=rng.uniform(0.5, 1, n), twist=rng.uniform(-1, 1, n))
     ref = two_bone_ik(w, 1, 2, 3, target, pole, backend="numpy", **kw)
     got = two_bone_ik(w, 1, 2, 3, target, pole, backend="numba", **kw)
+    # 1e-5 rad: float64 rounding differences are amplified where a shortest arc is near 180°
+    # (worst of 400 seeds 1.6e-6, aim; a wrong formula is off by far more)
     for a, b in zip(ref[:2], got[:2]):
-        assert qangle(a, b).max() < 1e-6
+        assert qangle(a, b).max() < 1e-5
     np.testing.assert_array_equal(ref[2], got[2])
     f, u = rng.normal(size=3), rng.normal(size=3)
     for kwargs in (dict(pole=rng.normal(size=(n, 3))), dict(pole=None),
                    dict(pole=None, aim_from=w[:, 3, :3, 3], aim_dir=rng.normal(size=(n, 3)))):
         a = aim_ik(w, 2, target, forward=f, up=u, weight=kw["weight"], backend="numpy", **kwargs)
         b = aim_ik(w, 2, target, forward=f, up=u, weight=kw["weight"], backend="numba", **kwargs)
-        assert qangle(a, b).max() < 1e-6
+        assert qangle(a, b).max() < 1e-5
 
 
 def test_compiled_rig_agrees_with_the_numpy_reference(builtin):

@@ -2,7 +2,9 @@
 
 Storage buffers follow the design's list: clip T / R / S for every frame of every clip (uploaded
 once, shared by all characters), clip A / clip B locals, locals, world, parent table, orientation;
-plus per-character state (clip A, clip B, times, blend factor, blending) written every frame.
+plus per-character state (clip A, clip B, times, blend factor, blending) written every frame. A
+layer stack (:meth:`GpuPipeline.upload_layers`: per slot clip, time, weight, mask, mode; bindings
+40-43 with the masks and the rest pose) replaces animation + blend_animations by ``layers.comp``.
 """
 from __future__ import annotations
 
@@ -13,7 +15,7 @@ from ..errors import DataError
 from .context import create_context, shader_source
 
 _PROGRAMS = ("animation.comp.glsl", "blend_animations.comp.glsl", "local_to_world.comp.glsl",
-             "orient_bones.comp.glsl", "skin.comp.glsl", "morph_weights.comp.glsl")
+             "orient_bones.comp.glsl", "skin.comp.glsl", "morph_weights.comp.glsl", "layers.comp.glsl")
 
 
 def _vec4(a, fill=0.0):
@@ -65,6 +67,14 @@ class GpuPipeline:
             self.skin_dq = int(skin.method != "linear")          # Skin.method: DQ share per vertex
             self.buf[30] = c.buffer(np.ascontiguousarray(skin.dq_blend(), np.float32).tobytes())
         self.N = 0
+        self.layered = False
+        self._layer_bufs = {}
+        rest = np.zeros((self.J, 3, 4), np.float32)     # the rest pose as Pose records (layers.comp)
+        rest[:, 0, :3] = skeleton.rest_translations
+        rest[:, 1] = skeleton.rest_rotations
+        rest[:, 2, :3] = skeleton.rest_scales
+        rest[:, 2, 3] = 1.0
+        self.buf[43] = c.buffer(rest.tobytes())
 
     def _ensure(self, n):
         if n == self.N:
@@ -122,17 +132,59 @@ class GpuPipeline:
         self.buf[4].write(sf.tobytes())
         self.buf[5].write(si.tobytes())
         self.blending = bool(blending.any())
+        self.layered = False
+
+    def upload_layers(self, clip_ids, times, weights, mask_idx, modes, masks, threshold=0.1, morph_weights=None):
+        """Per-character layer stacks (see :func:`skelanim.runtime.blend_layers`): clip_ids (N, L) (−1 =
+        off), clip-local times (N, L) s, weights (N, L), mask_idx (N, L) into masks (M, J), modes (N, L)
+        (0 override, 1 additive), the rest-pose threshold; morph_weights (N, W) already blended (the
+        CPU's), or None. The next :meth:`dispatch` evaluates them with ``layers.comp``."""
+        ids = np.asarray(clip_ids, np.int64)
+        n, L = ids.shape
+        w = np.asarray(weights, np.float32)
+        on = (ids >= 0) & (w > 0)
+        if on.any() and ids[on].max() >= len(self.bank):
+            raise DataError(f"clip index out of range [0, {len(self.bank)})")
+        m = np.ascontiguousarray(masks, np.float32)
+        if m.ndim != 2 or m.shape[1] != self.J:
+            raise DataError(f"masks have shape {m.shape}, expected (M, {self.J})")
+        self._ensure(n)
+        lf = np.zeros((n, L, 4), np.float32)
+        lf[..., 0] = times
+        lf[..., 1] = np.where(on, w, 0.0)
+        li = np.zeros((n, L, 4), np.int32)
+        li[..., 0] = np.where(on, ids, -1)
+        li[..., 1] = mask_idx
+        li[..., 2] = modes
+        for k, data in ((40, lf.tobytes()), (41, li.tobytes()), (42, m.tobytes())):
+            b = self._layer_bufs.get(k)
+            if b is None or b.size != len(data):
+                if b is not None:
+                    b.release()
+                b = self._layer_bufs[k] = self.ctx.buffer(reserve=len(data))
+            b.write(data)
+        if self.W:
+            if morph_weights is None:
+                raise DataError("the clips have morph weights: pass the blended morph_weights (N, W)")
+            self.buf[26].write(np.ascontiguousarray(morph_weights, np.float32).tobytes())
+        self.num_layers, self.threshold = L, float(max(threshold, 1e-6))
+        self.layered = True
 
     def dispatch(self, orient=True, skin=False):
         n, J = self.N, self.J
         self._bind()
         u = dict(num_joints=J, num_chars=n)
-        self._run("animation", n * J, **u)
-        self.ctx.memory_barrier()
-        if self.W:
-            self._run("morph_weights", n * self.W, num_weights=self.W, **u)
-        if self.blending:
-            self._run("blend_animations", n * J, **u)
+        if self.layered:                    # a layer stack per character (morph weights uploaded)
+            for k, b in self._layer_bufs.items():
+                b.bind_to_storage_buffer(k)
+            self._run("layers", n * J, num_layers=self.num_layers, threshold=self.threshold, **u)
+        else:
+            self._run("animation", n * J, **u)
+            self.ctx.memory_barrier()
+            if self.W:
+                self._run("morph_weights", n * self.W, num_weights=self.W, **u)
+            if self.blending:
+                self._run("blend_animations", n * J, **u)
         self.ctx.memory_barrier()
         self._run("local_to_world", n, inherit_modes=int(self.skeleton.compensates_scale), **u)
         self.ctx.memory_barrier()
@@ -174,7 +226,7 @@ class GpuPipeline:
         return np.frombuffer(self.buf[18].read(), np.float32).reshape(self.N, self.V, 4)[..., :3]
 
     def release(self):
-        for b in self.buf.values():
+        for b in list(self.buf.values()) + list(self._layer_bufs.values()):
             b.release()
         for p in self.programs.values():
             p.release()
@@ -215,16 +267,22 @@ class GpuAnimator:
 
 
 def run_crowd(p: GpuPipeline, crowd, orient=True, skin=False):
-    """Upload a crowd's per-character state (base clip and its cross-fade) and run the dispatch
-    chain; returns the pipeline. User layers (additive, masked) are evaluated on the CPU backend."""
+    """Upload a crowd's per-character state and run the dispatch chain; returns the pipeline. A base
+    clip with at most one cross-fade uses the two-clip shaders; user layers (override / additive,
+    masked, blend spaces) the layer-stack shader (``layers.comp``), with the morph weights blended on
+    the CPU. IK runs after the pose on the CPU only."""
     from ..errors import BackendError
+    if crowd._rig is not None and crowd._rig.active():
+        raise BackendError("IK runs on the CPU: crowds with IK jobs use --backend cpu")
     st = crowd.crossfade_state()
-    if st is None:
-        raise BackendError("the GPU pipeline evaluates a base clip and one cross-fade per character; "
-                           "crowds with user layers (additive, masked) or IK run on --backend cpu")
-    clip_b, time_b, clip_a, time_a, factor, _ = st
-    if (crowd.masks[crowd.mask_idx[np.arange(crowd.n), crowd.primary]] < 1).any():
-        raise BackendError("the GPU pipeline has no joint masks; use --backend cpu")
-    p.upload_state(clip_b, time_b, clip_a, time_a, factor)
+    w, times = crowd._snapshot()
+    # the two-clip shaders are exact for a base clip (and the one faded from) of total weight 1, unmasked
+    if st is None or (crowd.masks[crowd.mask_idx[np.arange(crowd.n), crowd.primary]] < 1).any() \
+            or (np.abs(w.sum(1) - 1.0) > 1e-6).any():
+        p.upload_layers(crowd.clip_ids, times, w, crowd.mask_idx, crowd.modes, crowd.masks, crowd.threshold,
+                        morph_weights=crowd.sample_morph_weights((w, times)) if p.W else None)
+    else:
+        clip_b, time_b, clip_a, time_a, factor, _ = st
+        p.upload_state(clip_b, time_b, clip_a, time_a, factor)
     p.dispatch(orient=orient, skin=skin)
     return p

@@ -18,7 +18,8 @@ class Crowd(LayerStack):
                  threshold=0.1, morph_defaults=None, root_motion="keep", root=None, up="Y", motions=None,
                  root_axes=None, root_yaw=True):
         """``backend="gpu"`` evaluates every frame with the compute-shader pipeline (and reads it back);
-        it knows base clips and one cross-fade per character (no user layers). ``morph_defaults``
+        its shaders evaluate the whole layer stack (override / additive layers, masks, blend spaces;
+        IK only on the CPU). ``morph_defaults``
         (W,): the meshes' default morph weights, for clips that animate none. ``root_motion``: keep
         (clips as authored), extract (in place), apply (in place, each character's world transform
         integrates the root motion; see :mod:`skelanim.runtime.root_motion`)."""
