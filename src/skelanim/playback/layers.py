@@ -45,7 +45,7 @@ class LayerStack(LayerSchedule):
         self.root_motion = "keep"
         self.set_root_motion(root_motion)
         from ..runtime import _kernels
-        _kernels.warm_async()      # Numba loads in the background; the first updates use NumPy meanwhile
+        _kernels.warm_async(n)     # Numba loads (or compiles) in the background; the first updates use NumPy meanwhile
         self._init_slots(skeleton, n, clip, time, speed, loop, threshold)
         self.streams = bool(streams)
         self._compressed = np.array([s is not d for s, d in zip(self.bank.sources, self.bank.clips)], bool)

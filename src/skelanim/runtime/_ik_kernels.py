@@ -17,10 +17,11 @@ import numba as nb
 import numpy as np
 
 from .. import threads as _threads
+from .._jit import njit
 
-_jit = nb.njit(cache=True, nogil=True, boundscheck=False)
-_inline = nb.njit(cache=True, nogil=True, boundscheck=False)
-_par = nb.njit(cache=True, nogil=True, boundscheck=False, parallel=True)
+_jit = njit(nogil=True, boundscheck=False)          # skelanim._jit: cached in the user cache folder
+_inline = njit(nogil=True, boundscheck=False)
+_par = njit(nogil=True, boundscheck=False, parallel=True)
 EPS = 1e-9
 MIN_PER_THREAD = 64
 
