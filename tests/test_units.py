@@ -90,7 +90,7 @@ def test_convert_normalizes_to_metres_and_compression_reports_real_cm(tmp_path, 
     assert CompressionSettings.from_cli(None, 0.1, None, p).unit_cm == 100.0
 
 
-def test_convert_defaults_to_metres_y_up_and_file_opts_out(tmp_path):
+def test_convert_defaults_to_metres_y_up_and_file_opts_out(tmp_path, capsys):
     """``convert`` with no unit option writes metres, +Y up: a Z-up centimetre FBX's joints and
     skinned vertices land at (x, z, -y) / 100 of the file's own; ``--units file --up file`` keeps
     the file's numbers."""
@@ -104,6 +104,8 @@ def test_convert_defaults_to_metres_y_up_and_file_opts_out(tmp_path):
     assert (m.meta["unit_cm"], m.meta["up"]) == (100.0, "Y")
     assert m.meta["original_units"]["unit_cm"] == 1.0 and m.meta["original_units"]["up"] == "Z"
     assert (f.meta["unit_cm"], asset_units(f)["up"]) == (1.0, "Z")
+    assert main(["info", str(tmp_path / "m.spu")]) == 0          # info says what the file had
+    assert "units: 1 unit = m, +Y up (converted from 1 unit = cm, +Z up)" in capsys.readouterr().out
     C = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]]) / 100.0         # Z up, cm -> Y up, m
     c0 = raw.clips[0]
     t = np.concatenate([np.random.default_rng(3).uniform(0, c0.duration, 5), [c0.duration]])

@@ -32,7 +32,8 @@ _Z_TO_Y = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]], np.float64)
 
 def asset_units(asset) -> dict:
     """What is known of an asset's units: ``{"unit_cm": float | None, "up": "Y" | "Z" | None,
-    "assumed": bool}`` (``unit_cm`` None: not known)."""
+    "assumed": bool}`` (``unit_cm`` None: not known), and ``"original"`` (the file's ``unit_cm`` and
+    ``up``) for a normalized asset (a package written by ``convert``)."""
     m = asset.meta or {}
     unit = m.get("unit_cm")
     up = m.get("up")
@@ -44,7 +45,12 @@ def asset_units(asset) -> dict:
     if up is None and m.get("format") == "bvh":
         up = "Y"
     assumed = bool(m.get("unit_assumed", m.get("format") == "bvh" and "original_units" not in m))
-    return {"unit_cm": None if unit is None else float(unit), "up": up, "assumed": assumed}
+    out = {"unit_cm": None if unit is None else float(unit), "up": up, "assumed": assumed}
+    orig = m.get("original_units")
+    if isinstance(orig, dict) and (orig.get("unit_cm") is not None or orig.get("up")):
+        out["original"] = {"unit_cm": None if orig.get("unit_cm") is None else float(orig["unit_cm"]),
+                           "up": orig.get("up")}
+    return out
 
 
 def describe_units(info: dict) -> str:
@@ -58,7 +64,11 @@ def describe_units(info: dict) -> str:
     if info.get("assumed"):
         unit += " (assumed: BVH has no unit field; --unit-cm to say)"
     up = info.get("up")
-    return f"{unit}, {'+' + up + ' up' if up else 'up axis unknown'}"
+    text = f"{unit}, {'+' + up + ' up' if up else 'up axis unknown'}"
+    o = info.get("original")
+    if o and (o.get("unit_cm") != info.get("unit_cm") or o.get("up") != up):
+        text += f" (converted from {describe_units({'unit_cm': o.get('unit_cm'), 'up': o.get('up')})})"
+    return text
 
 
 def up_change(src: str, dst: str) -> np.ndarray:
