@@ -523,3 +523,16 @@ def test_node_cycle_is_refused(tmp_path):
         g.doc["nodes"][0]["children"].remove(1)
     with pytest.raises(SkelanimError, match="cycle|two parents"):
         load(_bad(tmp_path, cycle))
+
+
+def test_fps_resampling_never_runs_past_the_clip_end():
+    # --fps gives uniform keys at that rate; the last key is the last frame at or before the clip's
+    # end (as for BVH and FBX), never a pose held past the end (a 0.708 s walk at 10 fps was 0.8 s)
+    a = load(asset("gltf/Fox.glb"))
+    r = load(asset("gltf/Fox.glb"), fps=10)
+    for c, d in zip(a.clips, r.clips):
+        assert d.uniform and d.fps == 10
+        assert c.duration - 0.1 < d.duration <= c.duration + 1e-9
+        t = d.frame_times()
+        for x, y in zip(c.sample(t, loop=False), d.sample(t, loop=False)):
+            np.testing.assert_allclose(y, x, atol=1e-6)

@@ -18,6 +18,12 @@ def bake_times(clip, fps=None, times=None, duration=None):
         t = np.asarray(times, np.float64)
         if t.ndim != 1 or not np.isfinite(t).all():
             raise UsageError("--times must be a list of finite numbers")
+        if fps is not None:
+            raise UsageError("give --fps or --times, not both")
+        if len(t) > 1 and not np.all(np.diff(t) >= 0):
+            k = int(np.argmax(np.diff(t) < 0))
+            raise UsageError(f"--times must be in increasing order (the bake contract), but {t[k + 1]:g} "
+                             f"follows {t[k]:g}")
         return t
     rate = clip.fps if fps is None else float(fps)
     if not np.isfinite(rate) or rate <= 0:

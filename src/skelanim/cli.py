@@ -139,13 +139,14 @@ def build_parser():
     s = add("info", help="joints, hierarchy, clips and skin of a file")
     inp(s); s.add_argument("--json", action="store_true", help="print the information as JSON on stdout")
     s.add_argument("--tree", action="store_true", help="print the joint hierarchy, indented")
-    s.add_argument("--fps", type=_positive, help="resample FBX / glTF clips at this rate (frames per second)")
+    s.add_argument("--fps", type=_positive, help="resample every clip to uniform keys at this rate (frames per second; the last key is the last frame at or before the clip's end)")
     s.set_defaults(fn=cmd_info)
 
     s = add("bake", help="world matrices and skinned vertices of a clip to .npz")
     inp(s); s.add_argument("--clip", metavar="NAME|INDEX", help=CLIP)
     s.add_argument("--fps", type=_positive, help="sample at this rate (default: the clip's own key times)")
-    s.add_argument("--times", type=_floats, metavar="T1,T2,...", help="sample at these times in seconds")
+    s.add_argument("--times", type=_floats, metavar="T1,T2,...",
+                   help="sample at these times in seconds, in increasing order (negative ones as --times=-1,0)")
     s.add_argument("--duration", type=_nonneg, metavar="SECONDS", help="sample this long (default: the clip's duration)")
     s.add_argument("--backend", choices=["cpu", "gpu"], default="cpu", help="where poses and vertices are computed")
     s.add_argument("--skinning", choices=["auto", "lbs", "dqs"], default="auto",
@@ -177,7 +178,7 @@ def build_parser():
         sp.add_argument("--unit-cm", type=_positive, default=None, metavar="CM",
                         help="centimetres per unit of the input file (default: the file's own unit; BVH has none: "
                              "1 cm assumed, with a warning)")
-        sp.add_argument("--report", action="store_true", help="print a table per clip")
+        sp.add_argument("--report", action="store_true", help="print a table per compressed clip and the package's bytes by chunk")
 
     def unit_opts(sp, default_units="m", unit_cm=False, default_up="y"):
         sp.add_argument("--units", choices=["m", "cm", "mm", "file"], default=default_units,
@@ -199,7 +200,7 @@ def build_parser():
     s = add("convert", help="write skeleton, clips, skin and mesh into one .spu package (or a folder of them)")
     s.add_argument("input", help="a .fbx, .gltf, .glb, .bvh or .spu file, builtin, or a folder / glob of them")
     output(s, what="the .spu package to write (a folder for a folder or glob input)")
-    s.add_argument("--fps", type=_positive, help="resample FBX / glTF clips at this rate (frames per second)")
+    s.add_argument("--fps", type=_positive, help="resample every clip to uniform keys at this rate (frames per second; the last key is the last frame at or before the clip's end)")
     s.add_argument("--clip", action="append", metavar="NAME|INDEX",
                    help="keep only this clip (by name or index; repeat for several)")
     # packages are in metres, +Y up unless asked (glTF's convention; the file's own units kept in META)
@@ -210,7 +211,7 @@ def build_parser():
 
     s = add("export", help="write a file as glTF 2.0 binary (.glb) or BVH (.bvh)")
     inp(s); output(s, what="the .glb or .bvh file to write")
-    s.add_argument("--fps", type=_positive, help="resample FBX / glTF clips at this rate (frames per second)")
+    s.add_argument("--fps", type=_positive, help="resample every clip to uniform keys at this rate (frames per second; the last key is the last frame at or before the clip's end)")
     s.add_argument("--clip", action="append", metavar="NAME|INDEX", help="keep only this clip (repeatable)")
     s.add_argument("--order", default="ZXY", help="BVH rotation order (default ZXY)")
     s.add_argument("--root-motion", choices=["keep", "extract"], default="keep",

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .console import say
+from .console import say, plural
 from .errors import SkelanimError, UsageError
 
 
@@ -54,8 +54,10 @@ def _check_output(inp, out, suffixes, what):
     """Refuse an output path with the wrong suffix or equal to the input (it would be overwritten)."""
     out = Path(out)
     if out.suffix.lower() not in suffixes:
+        others = {"convert": " (.glb / .bvh: 'skelanim export')", "retarget": " (.bvh: retarget to .spu, then "
+                  "'skelanim export')"}.get(what, "")
         raise UsageError(f"{what} writes {' or '.join(suffixes)} files; the output must end in "
-                         f"{' or '.join(suffixes)} (use 'skelanim export' for .glb / .bvh)", out)
+                         f"{' or '.join(suffixes)}{others}", out)
     if inp not in (None, "builtin") and Path(inp).exists() and out.exists() and out.resolve() == Path(inp).resolve():
         raise UsageError("the output is the input file; it would be overwritten", out)
 
@@ -81,7 +83,8 @@ def normalize_cli(asset, units, up, unit_cm=None):
 
 def _wrote(out, joints, clips, meshes, t0):
     """The status line of a written file: its contents and the seconds since ``t0`` (perf_counter)."""
-    say(f"wrote {out}: {joints} joints, {clips} clips, {meshes} meshes in {time.perf_counter() - t0:.2f} s")
+    say(f"wrote {out}: {plural(joints, 'joint')}, {plural(clips, 'clip')}, {plural(meshes, 'mesh', 'meshes')} "
+        f"in {time.perf_counter() - t0:.2f} s")
 
 
 def batch_command(a, compress):
@@ -120,6 +123,9 @@ def convert_command(a):
             from .compress.report import print_reports
             print_reports(reports)
     save_package(asset, a.output)
+    if a.report and a.t is None and a.max_error is None:
+        from .compress.report import print_package
+        print_package(a.output, [])
     _wrote(a.output, asset.skeleton.num_joints, len(asset.clips), len(asset.meshes), t0)
 
 
@@ -141,6 +147,9 @@ def export_command(a):
         asset = Asset(asset.skeleton, clips, asset.meshes, asset.skins, asset.source, dict(asset.meta),
                       user_chunks=list(asset.user_chunks), tracks=dict(asset.tracks or {}))
     if bvh:
+        if not a.clip and len(asset.clips) > 1:      # said, not silently chosen
+            say(f"skelanim: note: {a.input} has {len(asset.clips)} clips and a BVH file holds one: writing "
+                f"{asset.clips[0].name!r} (--clip NAME|INDEX to choose another)")
         write_bvh(asset, out, clip=a.clip[0] if a.clip else None, order=a.order)
     else:
         write_glb(asset, out)

@@ -28,6 +28,11 @@ def detail(msg: str) -> None:
         print(msg, file=sys.stderr, flush=True)
 
 
+def plural(n: int, word: str, words: str | None = None) -> str:
+    """``1 clip``, ``2 clips`` (``words`` for an irregular plural: ``plural(2, "mesh", "meshes")``)."""
+    return f"{n} {word if n == 1 else (words or word + 's')}"
+
+
 def bar_enabled() -> bool:
     return level >= NORMAL and hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
 

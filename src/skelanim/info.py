@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .console import plural
+
 
 def clip_info(c):
     """A JSON-able summary of one clip: duration (s), fps, frames, key times, morph weights, compression."""
@@ -62,14 +64,20 @@ def info_command(a):
         z = c.get("compressed")
         extra = (f"compressed: {z['keys']} keys, {z['bytes']:,} bytes, {z['ratio']:.2f}:1, {z['packing']}"
                  if z else "dense")
-        keys = "" if c["key_times"] == "uniform" else f", the source's own key times ({c['steps']} steps)"
-        keys += f", {c['morph_weights']} morph weights" if c["morph_weights"] else ""
-        print(f"  clip {c['name']!r}: {c['duration']:.3f} s, {c['fps']:g} fps, {c['frames']} frames ({extra}){keys}")
+        # a clip with the source's own (non-uniform) key times has no frame rate worth printing
+        if c["key_times"] == "uniform":
+            timing = f"{c['fps']:g} fps, {plural(c['frames'], 'frame')}"
+        else:
+            timing = f"{plural(c['frames'], 'key')} at the source's own times"
+            timing += f" ({plural(c['steps'], 'step')})" if c["steps"] else ""
+        mw = f", {c['morph_weights']} morph weights" if c["morph_weights"] else ""
+        print(f"  clip {c['name']!r}: {c['duration']:.3f} s, {timing} ({extra}){mw}")
     for m in info["meshes"]:
         mt = f", {m['morph_targets']} morph targets" if m["morph_targets"] else ""
         print(f"  mesh {m['name']!r}: {m['vertices']} vertices, {m['triangles']} triangles{mt}")
     for s in info["skins"]:
-        print(f"  skin of {s['mesh']!r}: {s['vertices']} vertices, up to {s['max_influences']} influences")
+        print(f"  skin of {s['mesh']!r}: {plural(s['vertices'], 'vertex', 'vertices')}, up to "
+              f"{plural(s['max_influences'], 'influence')}")
     if a.tree:
         depth = np.zeros(sk.num_joints, int)
         for j, p in enumerate(sk.parents):

@@ -173,5 +173,13 @@ def print_package(path, reports):
     br = package_breakdown(path)
     total = sum(br.values())
     parts = ", ".join(f"{k} {v}" for k, v in sorted(br.items(), key=lambda kv: -kv[1]) if v)
+    if not reports:                          # convert --report without compression: the bytes by chunk
+        print(f"package {path}: {total} bytes = {parts} (clips stored dense: -t or --max-error compresses them)")
+        return
     print(f"clips: {raw} bytes raw -> {comp} bytes compressed, ratio {raw / max(comp, 1):.2f}:1")
-    print(f"package {path}: {total} bytes = {parts}; clip ratio over the whole file {raw / max(total, 1):.2f}:1")
+    other = sum(v for k, v in br.items() if k in ("MESH", "SKIN"))
+    if other:           # a ratio over a file that is mostly mesh reads as growth: say what the rest is
+        print(f"package {path}: {total} bytes = {parts}; meshes and skins ({other} bytes) are stored as "
+              f"they are, the clips' ratio is the line above")
+    else:
+        print(f"package {path}: {total} bytes = {parts}; clip ratio over the whole file {raw / max(total, 1):.2f}:1")

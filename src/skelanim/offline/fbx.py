@@ -57,6 +57,7 @@ import numpy as np
 from ..asset import Asset, Mesh, Skin, top_k_influences
 from ..clip import Clip
 from ..errors import ImporterError, MissingDependencyError
+from ..resample import resample_clip
 from ..skeleton import Skeleton
 
 TIMEOUT_S = 300
@@ -152,7 +153,7 @@ def load_fbx(path, fps=None, tolerance=TOLERANCE) -> Asset:
             raise ImporterError(f"anim stack {c['name']!r} evaluates to NaN or inf", path)
         clip = Clip(c["name"], c["fps"], T[:, order], R[:, order], S[:, order], times=z[f"clip{k}_times"],
                     morph_weights=W)
-        clips.append(clip if not fps else uniform_clip(clip, float(fps)))
+        clips.append(clip if not fps else resample_clip(clip, float(fps)))
     tracks = user_tracks(z, info, path)
     meta = {"format": "fbx", "unit_cm": info["unit_meters"] * 100.0, "fps": info["scene_fps"], "axes": info["axes"],
             "source_influences": info.get("max_influences", 0),
@@ -220,20 +221,6 @@ def _texture(path, entry, content):
         warnings.warn(f"{path}: texture {label!r} ({where}) not loaded: not a readable image "
                       f"({type(e).__name__})", stacklevel=3)
         return None
-
-
-def uniform_clip(clip, fps):
-    """``clip`` resampled onto a uniform grid at ``fps`` (what ``load(..., fps=...)`` asks for)."""
-    if not (np.isfinite(fps) and fps > 0):
-        raise ImporterError(f"fps must be a positive number, got {fps!r}")
-    n = int(np.floor(clip.duration * fps + 1e-6)) + 1
-    t = np.arange(n) / fps
-    T, R, S = clip.sample(t, loop=False)
-    W = None
-    if clip.morph_weights is not None:
-        k = clip.frame_times()
-        W = np.stack([np.interp(t, k, clip.morph_weights[:, i]) for i in range(clip.morph_weights.shape[1])], 1)
-    return Clip(clip.name, fps, T, R, S, morph_weights=W)
 
 
 def reference_evaluate(path, stack_index, times):

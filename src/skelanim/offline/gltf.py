@@ -38,6 +38,7 @@ from ..asset import Asset, Mesh, Skin, top_k_influences
 from ..clip import Clip
 from ..math import mat_to_trs, qnormalize, trs_to_mat, invert_affine
 from ..errors import HierarchyError
+from ..resample import resample_times
 from ..skeleton import Skeleton
 from .gltf_document import GltfDocument
 from .gltf_sampling import Channel, clip_rows, evaluate, uniform_rate
@@ -371,8 +372,9 @@ def load_gltf(path, fps=None) -> Asset:
             rate = float(fps)
             if not np.isfinite(rate) or rate <= 0:
                 raise d.fail(f"frame rate {fps!r} is not a positive number")
-            F = max(int(np.ceil((times[-1] - t0) * rate - 1e-6)) + 1, 1)
-            grid = t0 + np.arange(F) / rate
+            # the same grid as every importer's --fps (skelanim.resample): the last key is the last
+            # grid time at or before the clip's end, never a held pose past it
+            grid = t0 + resample_times(float(times[-1] - t0), rate)
             vals = [evaluate(c, grid) for c in chans]
             key_times = None
         else:

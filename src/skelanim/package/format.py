@@ -225,11 +225,19 @@ class Package:
             for e in self.entries:
                 if e.type == type:
                     return e
-            raise ChunkNotFoundError(f"no {type} chunk", self.path)
+            raise ChunkNotFoundError(f"no {type} chunk{self._what_there_is(type)}", self.path)
         try:
             return self._index[(type, name)]
         except KeyError:
-            raise ChunkNotFoundError(f"no {type} chunk named {name!r}", self.path) from None
+            raise ChunkNotFoundError(f"no {type} chunk named {name!r}{self._what_there_is(type)}", self.path) from None
+
+    def _what_there_is(self, type) -> str:
+        """The chunks a failed lookup could have meant: the names of that type, else the types."""
+        names = [e.name for e in self.entries if e.type == type]
+        if names:
+            return f" (its {type} chunks: {', '.join(repr(n) for n in names[:12])}{', ...' if len(names) > 12 else ''})"
+        types = sorted({e.type for e in self.entries})
+        return f" (its chunk types: {', '.join(types)})" if types else " (the package is empty)"
 
     def names(self, type: str) -> list[str]:
         """Names of the chunks of ``type``, in file order."""
