@@ -258,3 +258,58 @@ def test_api_reference_builds(tmp_path):
     rt = (tmp_path / "skelanim" / "runtime.html").read_text()
     assert "(N, V, 3)" in rt and "skin_lbs" in rt
     assert (tmp_path / "skelanim" / "batch.html").exists()
+
+
+# -- what a new user ran into (the CLI trial of 2026-12-16) ---------------------------------------
+
+def test_bake_refuses_unsorted_times_and_fps_with_times(tmp_path, capsys):
+    out = tmp_path / "b.npz"
+    assert main(["bake", "--clip", "walk", "--times", "0.5,0.1", "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "increasing order" in err and "0.1 follows 0.5" in err and not out.exists()
+    assert main(["bake", "--clip", "walk", "--fps", "30", "--times", "0.1,0.5", "-o", str(out)]) == 2
+    assert "not both" in capsys.readouterr().err and not out.exists()
+    assert main(["bake", "--clip", "walk", "--times=-0.5,0.1,0.1", "-o", str(out)]) == 0   # ties are sorted
+
+
+def test_export_bvh_of_several_clips_says_which_it_writes(tmp_path, capsys):
+    from skelanim.io import load
+    out = tmp_path / "b.bvh"
+    assert main(["export", "builtin", "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    first = load("builtin").clips[0].name
+    assert f"has 4 clips and a BVH file holds one: writing {first!r}" in err and "1 clip," in err
+
+
+def test_wrong_output_suffix_names_the_command_that_writes_it(tmp_path, capsys):
+    assert main(["export", "builtin", "-o", str(tmp_path / "x.fbx")]) == 2
+    err = capsys.readouterr().err
+    assert "export writes .glb or .bvh" in err and "use 'skelanim export'" not in err
+    assert main(["convert", "builtin", "-o", str(tmp_path / "x.glb")]) == 2
+    assert "'skelanim export'" in capsys.readouterr().err
+
+
+def test_extract_of_a_missing_chunk_lists_what_the_package_has(tmp_path, capsys):
+    pkg = tmp_path / "b.spu"
+    assert main(["convert", "builtin", "-o", str(pkg), "-q"]) == 0
+    assert main(["extract", str(pkg), "--type", "META", "--name", "meta", "-o", str(tmp_path / "m")]) == 2
+    assert "its META chunks: 'asset'" in capsys.readouterr().err
+    assert main(["extract", str(pkg), "--type", "ZZZZ", "--name", "x", "-o", str(tmp_path / "m")]) == 2
+    assert "its chunk types: CLIP, MESH, META, SKEL, SKIN" in capsys.readouterr().err
+
+
+def test_info_of_a_non_uniform_clip_prints_keys_not_a_frame_rate(tmp_path, capsys):
+    from skelanim.asset import Asset
+    from skelanim.clip import Clip
+    from skelanim.io import load
+    from skelanim.package.assets import save_package
+    a = load("builtin")
+    c = a.clips[0]
+    t = np.cumsum(np.r_[0.0, np.linspace(0.5, 1.5, c.num_frames - 1)]) / c.fps
+    t[3] = t[2]                                              # one step
+    nu = Clip("keyed", c.fps, c.translations, c.rotations, c.scales, times=t)
+    save_package(Asset(a.skeleton, [nu], [], [], "x"), tmp_path / "k.spu")
+    capsys.readouterr()
+    assert main(["info", str(tmp_path / "k.spu")]) == 0
+    line = next(l for l in capsys.readouterr().out.splitlines() if "clip 'keyed'" in l)
+    assert f"{c.num_frames} keys at the source's own times (1 step)" in line and "fps" not in line
