@@ -312,4 +312,4 @@ def test_info_of_a_non_uniform_clip_prints_keys_not_a_frame_rate(tmp_path, capsy
     capsys.readouterr()
     assert main(["info", str(tmp_path / "k.spu")]) == 0
     line = next(l for l in capsys.readouterr().out.splitlines() if "clip 'keyed'" in l)
-    assert f"{c.num_frames} keys at the source's own times (1 step)" in line and "fps" not in line
+    assert f"{c.num_frames} keys at the source's own times (dense, 1 step)" in line and "fps" not in line

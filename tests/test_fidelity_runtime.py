@@ -247,7 +247,8 @@ def test_bake_applies_morphs_and_keeps_the_contract(morph_asset, tmp_path):
                 assert np.abs(d["skinned"] - plain).max() > 1e-3 * diag
     out = tmp_path / "m.npz"
     np.savez(out, **bake(a, clip="walk"))
-    tool = Path("/work/shared/tools/check-bake")
+    from conftest import ASSETS
+    tool = ASSETS.parent / "tools" / "check-bake"
     if not tool.exists():
         pytest.skip("check-bake not found")
     r = subprocess.run([sys.executable, str(tool), str(out)], capture_output=True, text=True)
@@ -507,7 +508,7 @@ def test_info_reports_key_times_and_morphs(morph_asset, tmp_path, capsys):
     assert walk["key_times"] == "explicit" and walk["steps"] == 3 and walk["morph_weights"] == 6
     assert [m["morph_targets"] for m in d["meshes"]] == [2, 3, 1]
     assert main(["info", str(p)]) == 0
-    assert "(3 steps), 6 morph weights" in capsys.readouterr().out
+    assert "keys at the source's own times (dense, 3 steps), 6 morph weights" in capsys.readouterr().out
 
 
 def test_morph_weights_ignore_what_an_off_layer_holds():

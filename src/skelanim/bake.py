@@ -18,12 +18,6 @@ def bake_times(clip, fps=None, times=None, duration=None):
         t = np.asarray(times, np.float64)
         if t.ndim != 1 or not np.isfinite(t).all():
             raise UsageError("--times must be a list of finite numbers")
-        if fps is not None:
-            raise UsageError("give --fps or --times, not both")
-        if len(t) > 1 and not np.all(np.diff(t) >= 0):
-            k = int(np.argmax(np.diff(t) < 0))
-            raise UsageError(f"--times must be in increasing order (the bake contract), but {t[k + 1]:g} "
-                             f"follows {t[k]:g}")
         return t
     rate = clip.fps if fps is None else float(fps)
     if not np.isfinite(rate) or rate <= 0:
@@ -33,6 +27,20 @@ def bake_times(clip, fps=None, times=None, duration=None):
         raise UsageError(f"--duration must be a finite number >= 0, got {duration}")
     n = int(np.floor(d * rate + 1e-6)) + 1
     return np.arange(n, dtype=np.float64) / rate
+
+
+def check_cli_times(fps, times):
+    """What ``skelanim bake`` refuses of ``--fps`` / ``--times`` (the file it writes must keep the bake
+    contract: times in increasing order); the Python :func:`bake` samples any times, in any order."""
+    if times is None:
+        return
+    if fps is not None:
+        raise UsageError("give --fps or --times, not both")
+    t = np.asarray(times, np.float64)
+    if len(t) > 1 and not np.all(np.diff(t) >= 0):
+        k = int(np.argmax(np.diff(t) < 0))
+        raise UsageError(f"--times must be in increasing order (the bake contract), but {t[k + 1]:g} "
+                         f"follows {t[k]:g}")
 
 
 def loop_mode(loop):

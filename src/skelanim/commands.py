@@ -15,10 +15,11 @@ from .errors import SkelanimError, UsageError
 def bake_command(a):
     from .io import load
     from .files import atomic_write
-    from .bake import bake
+    from .bake import bake, check_cli_times
     out = Path(a.output)
     if out.suffix != ".npz":
         raise UsageError("-o/--output must end in .npz", out)
+    check_cli_times(a.fps, a.times)
     asset = load(a.input, fps=None)
     d = bake(asset, clip=a.clip, fps=a.fps, times=a.times, duration=a.duration, backend=a.backend,
              skinning=a.skinning, loop=a.loop, root_motion=a.root_motion, root=a.root)

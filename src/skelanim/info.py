@@ -69,7 +69,7 @@ def info_command(a):
             timing = f"{c['fps']:g} fps, {plural(c['frames'], 'frame')}"
         else:
             timing = f"{plural(c['frames'], 'key')} at the source's own times"
-            timing += f" ({plural(c['steps'], 'step')})" if c["steps"] else ""
+            extra += f", {plural(c['steps'], 'step')}" if c["steps"] else ""
         mw = f", {c['morph_weights']} morph weights" if c["morph_weights"] else ""
         print(f"  clip {c['name']!r}: {c['duration']:.3f} s, {timing} ({extra}){mw}")
     for m in info["meshes"]:
