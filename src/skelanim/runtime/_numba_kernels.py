@@ -1,9 +1,17 @@
 """Numba kernels for the hot paths: one pass per character, no temporaries, single thread.
 
 Slerp uses Eberly's polynomial form ("A Fast and Accurate Algorithm for Computing SLERP", 2011):
-the weights sin((1-t)θ)/sinθ and sin(tθ)/sinθ as a polynomial in cos θ, no trigonometry. For
-neighbouring keys (cos θ > 0.999) the five highest terms are below float32 precision and skipped.
+the weights sin((1-t)θ)/sinθ and sin(tθ)/sinθ as a polynomial in cos θ, no trigonometry, no
+branch (the hemisphere flip is a sign), so that LLVM vectorizes it over joints.
 Tests compare every kernel with the NumPy reference (exact trigonometric slerp).
+
+Layout (docs/performance.md): the pose kernels walk one character at a time over 1-D views of
+that character's rows (``x.reshape(-1)[n*J*3:(n+1)*J*3]``) indexed ``3*j + c`` / ``4*j + c`` /
+``16*j + c`` from 0. With the component count a literal and the index provably non-negative,
+LLVM's loop vectorizer turns the x, y, z, w interleaved (AoS) loads and stores into shuffled
+AVX vectors (8 or 16 joints per instruction); indexing the 3-D arrays ``R[n, j, c]`` instead
+leaves the inner stride a run-time value and every joint scalar. ``error_model="numpy"`` keeps
+float division free of Python's zero check (a branch per joint that blocks vectorization).
 """
 from __future__ import annotations
 
@@ -14,6 +22,10 @@ import numpy as np
 
 _jit = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False)
 _inline = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False, inline="always")
+# pose kernels: no ZeroDivisionError check (see the module docstring)
+_vjit = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False, error_model="numpy")
+_vinline = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False, error_model="numpy",
+                   inline="always")
 
 _MU = 1.85298109240830
 _U = [np.float32(1.0 / (i * (2.0 * i + 1.0))) for i in range(1, 8)] + [np.float32(_MU / (8.0 * 17.0))]
@@ -21,32 +33,32 @@ _V = [np.float32(i / (2.0 * i + 1.0)) for i in range(1, 8)] + [np.float32(_MU * 
 u0, u1, u2, u3, u4, u5, u6, u7 = _U
 v0, v1, v2, v3, v4, v5, v6, v7 = _V
 ONE = np.float32(1.0)
-NEAR = np.float32(-1e-3)
+ZERO = np.float32(0.0)
+TWO = np.float32(2.0)   # a Python int 2 would promote float32 arithmetic to float64
 
 
-@_inline
+@_vinline
 def _w(t, xm1):
+    """Eberly's weight sin(tθ)/sinθ for xm1 = cos θ - 1 ∈ [-1, 0]: all eight terms, no branch."""
     tt = t * t
-    acc = ONE
-    if xm1 < NEAR:
-        acc = ONE + (u7 * tt - v7) * xm1 * acc
-        acc = ONE + (u6 * tt - v6) * xm1 * acc
-        acc = ONE + (u5 * tt - v5) * xm1 * acc
-        acc = ONE + (u4 * tt - v4) * xm1 * acc
-        acc = ONE + (u3 * tt - v3) * xm1 * acc
+    acc = ONE + (u7 * tt - v7) * xm1
+    acc = ONE + (u6 * tt - v6) * xm1 * acc
+    acc = ONE + (u5 * tt - v5) * xm1 * acc
+    acc = ONE + (u4 * tt - v4) * xm1 * acc
+    acc = ONE + (u3 * tt - v3) * xm1 * acc
     acc = ONE + (u2 * tt - v2) * xm1 * acc
     acc = ONE + (u1 * tt - v1) * xm1 * acc
     acc = ONE + (u0 * tt - v0) * xm1 * acc
     return t * acc
 
 
-@_inline
+@_vinline
 def _slerp(ax, ay, az, aw, bx, by, bz, bw, t):
+    """Slerp of quaternions a -> b by t on the shorter arc, renormalized (float32, branch-free)."""
     d = ax * bx + ay * by + az * bz + aw * bw
-    if d < 0:
-        bx, by, bz, bw, d = -bx, -by, -bz, -bw, -d
-    xm1 = min(d, ONE) - ONE
-    wb = _w(t, xm1)
+    sg = ONE if d >= ZERO else -ONE
+    xm1 = min(d * sg, ONE) - ONE
+    wb = _w(t, xm1) * sg
     wa = _w(ONE - t, xm1)
     x = wa * ax + wb * bx
     y = wa * ay + wb * by
@@ -56,7 +68,20 @@ def _slerp(ax, ay, az, aw, bx, by, bz, bw, t):
     return x * inv, y * inv, z * inv, w * inv
 
 
-@_jit
+@_vinline
+def _nlerp(ax, ay, az, aw, bx, by, bz, bw, t):
+    """Normalized lerp a -> b by t on the shorter arc (ozz's blend; error in docs/performance.md)."""
+    wb = t if ax * bx + ay * by + az * bz + aw * bw >= ZERO else -t
+    wa = ONE - t
+    x = wa * ax + wb * bx
+    y = wa * ay + wb * by
+    z = wa * az + wb * bz
+    w = wa * aw + wb * bw
+    inv = ONE / math.sqrt(x * x + y * y + z * z + w * w)
+    return x * inv, y * inv, z * inv, w * inv
+
+
+@_vjit
 def slerp_array(a, b, t, out):
     """(M,4) x (M,4) x (M,) -> (M,4); for tests of the polynomial slerp."""
     for i in range(a.shape[0]):
@@ -64,73 +89,205 @@ def slerp_array(a, b, t, out):
                                                             b[i, 0], b[i, 1], b[i, 2], b[i, 3], t[i])
 
 
-@_jit
+# -- per-character row kernels on 1-D views (vectorized over joints) ------------------------------
+
+@_vinline
+def _lerp_rows(a, b, t, out):
+    """out[k] = a[k] + (b[k] - a[k]) · t over one character's flat T or S row."""
+    for k in range(out.shape[0]):
+        out[k] = a[k] + (b[k] - a[k]) * t
+
+
+@_vinline
+def _slerp_rows(a, b, t, out):
+    """Quaternion rows a, b (4J,) -> out (4J,): slerp by t (one factor for the character)."""
+    for j in range(out.shape[0] // 4):
+        i = 4 * j
+        x, y, z, w = _slerp(a[i], a[i + 1], a[i + 2], a[i + 3], b[i], b[i + 1], b[i + 2], b[i + 3], t)
+        out[i] = x
+        out[i + 1] = y
+        out[i + 2] = z
+        out[i + 3] = w
+
+
+@_vinline
+def _nlerp_rows(a, b, t, out):
+    for j in range(out.shape[0] // 4):
+        i = 4 * j
+        x, y, z, w = _nlerp(a[i], a[i + 1], a[i + 2], a[i + 3], b[i], b[i + 1], b[i + 2], b[i + 3], t)
+        out[i] = x
+        out[i + 1] = y
+        out[i + 2] = z
+        out[i + 3] = w
+
+
+@_vinline
+def _lerp2_rows(a0, a1, ta, b0, b1, tb, f, out):
+    """Two samples and their blend in one pass: lerp(lerp(a0, a1, ta), lerp(b0, b1, tb), f)."""
+    for k in range(out.shape[0]):
+        x = a0[k] + (a1[k] - a0[k]) * ta
+        y = b0[k] + (b1[k] - b0[k]) * tb
+        out[k] = x + (y - x) * f
+
+
+@_vinline
+def _slerp2_rows(a0, a1, ta, b0, b1, tb, f, out):
+    """slerp(slerp(a0, a1, ta), slerp(b0, b1, tb), f) per joint: sample two clips, blend."""
+    for j in range(out.shape[0] // 4):
+        i = 4 * j
+        ax, ay, az, aw = _slerp(a0[i], a0[i + 1], a0[i + 2], a0[i + 3], a1[i], a1[i + 1], a1[i + 2], a1[i + 3], ta)
+        bx, by, bz, bw = _slerp(b0[i], b0[i + 1], b0[i + 2], b0[i + 3], b1[i], b1[i + 1], b1[i + 2], b1[i + 3], tb)
+        x, y, z, w = _slerp(ax, ay, az, aw, bx, by, bz, bw, f)
+        out[i] = x
+        out[i + 1] = y
+        out[i + 2] = z
+        out[i + 3] = w
+
+
+@_vinline
+def _world_rows(t, r, s, parents, wm):
+    """World matrices wm (16J,) of one character from its T (3J,), R (4J,), S (3J,) rows: first every
+    joint's local T · R · S (vectorized over joints), written in place, then the parent products in
+    joint order (parents first), each reading its local and its parent's world from wm (in L1)."""
+    J = wm.shape[0] // 16
+    for j in range(J):
+        i3 = 3 * j
+        i4 = 4 * j
+        o = 16 * j
+        x, y, z, w = r[i4], r[i4 + 1], r[i4 + 2], r[i4 + 3]
+        sx, sy, sz = s[i3], s[i3 + 1], s[i3 + 2]
+        x2, y2, z2 = x + x, y + y, z + z
+        xx, yy, zz = x * x2, y * y2, z * z2
+        xy, xz, yz = x * y2, x * z2, y * z2
+        wx, wy, wz = w * x2, w * y2, w * z2
+        wm[o] = (ONE - (yy + zz)) * sx
+        wm[o + 1] = (xy - wz) * sy
+        wm[o + 2] = (xz + wy) * sz
+        wm[o + 3] = t[i3]
+        wm[o + 4] = (xy + wz) * sx
+        wm[o + 5] = (ONE - (xx + zz)) * sy
+        wm[o + 6] = (yz - wx) * sz
+        wm[o + 7] = t[i3 + 1]
+        wm[o + 8] = (xz - wy) * sx
+        wm[o + 9] = (yz + wx) * sy
+        wm[o + 10] = (ONE - (xx + yy)) * sz
+        wm[o + 11] = t[i3 + 2]
+        wm[o + 12] = ZERO
+        wm[o + 13] = ZERO
+        wm[o + 14] = ZERO
+        wm[o + 15] = ONE
+    for j in range(J):
+        p = parents[j]
+        if p < 0:
+            continue
+        o = 16 * j
+        q = 16 * p
+        l00, l01, l02, l03 = wm[o], wm[o + 1], wm[o + 2], wm[o + 3]
+        l10, l11, l12, l13 = wm[o + 4], wm[o + 5], wm[o + 6], wm[o + 7]
+        l20, l21, l22, l23 = wm[o + 8], wm[o + 9], wm[o + 10], wm[o + 11]
+        a00, a01, a02, a03 = wm[q], wm[q + 1], wm[q + 2], wm[q + 3]
+        a10, a11, a12, a13 = wm[q + 4], wm[q + 5], wm[q + 6], wm[q + 7]
+        a20, a21, a22, a23 = wm[q + 8], wm[q + 9], wm[q + 10], wm[q + 11]
+        wm[o] = a00 * l00 + a01 * l10 + a02 * l20
+        wm[o + 1] = a00 * l01 + a01 * l11 + a02 * l21
+        wm[o + 2] = a00 * l02 + a01 * l12 + a02 * l22
+        wm[o + 3] = a00 * l03 + a01 * l13 + a02 * l23 + a03
+        wm[o + 4] = a10 * l00 + a11 * l10 + a12 * l20
+        wm[o + 5] = a10 * l01 + a11 * l11 + a12 * l21
+        wm[o + 6] = a10 * l02 + a11 * l12 + a12 * l22
+        wm[o + 7] = a10 * l03 + a11 * l13 + a12 * l23 + a13
+        wm[o + 8] = a20 * l00 + a21 * l10 + a22 * l20
+        wm[o + 9] = a20 * l01 + a21 * l11 + a22 * l21
+        wm[o + 10] = a20 * l02 + a21 * l12 + a22 * l22
+        wm[o + 11] = a20 * l03 + a21 * l13 + a22 * l23 + a23
+
+
+@_vjit
 def sample(T, R, S, f0, f1, alpha, oT, oR, oS):
+    """Pose rows of N characters between key rows f0 -> f1 (N,) of T (F, J, 3), R (F, J, 4),
+    S (F, J, 3) by alpha (N,): lerp T / S, slerp R; writes oT, oR, oS (N, J, ...)."""
     N = f0.shape[0]
     J = T.shape[1]
+    J3, J4 = 3 * J, 4 * J
+    T1, R1, S1 = T.reshape(-1), R.reshape(-1), S.reshape(-1)
+    oT1, oR1, oS1 = oT.reshape(-1), oR.reshape(-1), oS.reshape(-1)
     for n in range(N):
         a = alpha[n]
         i0 = f0[n]
         i1 = f1[n]
-        for j in range(J):
-            for c in range(3):
-                t0 = T[i0, j, c]
-                oT[n, j, c] = t0 + (T[i1, j, c] - t0) * a
-                s0 = S[i0, j, c]
-                oS[n, j, c] = s0 + (S[i1, j, c] - s0) * a
-            oR[n, j, 0], oR[n, j, 1], oR[n, j, 2], oR[n, j, 3] = _slerp(
-                R[i0, j, 0], R[i0, j, 1], R[i0, j, 2], R[i0, j, 3],
-                R[i1, j, 0], R[i1, j, 1], R[i1, j, 2], R[i1, j, 3], a)
+        _lerp_rows(T1[i0 * J3:(i0 + 1) * J3], T1[i1 * J3:(i1 + 1) * J3], a, oT1[n * J3:(n + 1) * J3])
+        _lerp_rows(S1[i0 * J3:(i0 + 1) * J3], S1[i1 * J3:(i1 + 1) * J3], a, oS1[n * J3:(n + 1) * J3])
+        _slerp_rows(R1[i0 * J4:(i0 + 1) * J4], R1[i1 * J4:(i1 + 1) * J4], a, oR1[n * J4:(n + 1) * J4])
 
 
-@_jit
+@_vjit
 def blend(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
+    """(1 - f) A + f B per character n (f (N,)): lerp T / S, slerp R; all arrays (N, J, ...)."""
     N, J = aT.shape[0], aT.shape[1]
+    J3, J4 = 3 * J, 4 * J
+    aT1, aR1, aS1 = aT.reshape(-1), aR.reshape(-1), aS.reshape(-1)
+    bT1, bR1, bS1 = bT.reshape(-1), bR.reshape(-1), bS.reshape(-1)
+    oT1, oR1, oS1 = oT.reshape(-1), oR.reshape(-1), oS.reshape(-1)
     for n in range(N):
         a = f[n]
-        for j in range(J):
-            for c in range(3):
-                oT[n, j, c] = aT[n, j, c] + (bT[n, j, c] - aT[n, j, c]) * a
-                oS[n, j, c] = aS[n, j, c] + (bS[n, j, c] - aS[n, j, c]) * a
-            oR[n, j, 0], oR[n, j, 1], oR[n, j, 2], oR[n, j, 3] = _slerp(
-                aR[n, j, 0], aR[n, j, 1], aR[n, j, 2], aR[n, j, 3],
-                bR[n, j, 0], bR[n, j, 1], bR[n, j, 2], bR[n, j, 3], a)
+        k3, e3, k4, e4 = n * J3, (n + 1) * J3, n * J4, (n + 1) * J4
+        _lerp_rows(aT1[k3:e3], bT1[k3:e3], a, oT1[k3:e3])
+        _lerp_rows(aS1[k3:e3], bS1[k3:e3], a, oS1[k3:e3])
+        _slerp_rows(aR1[k4:e4], bR1[k4:e4], a, oR1[k4:e4])
 
 
-@_jit
+@_vjit
 def blend_nlerp(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
     """As ``blend`` with normalized lerp for rotations (the shorter arc, then renormalized): no
     polynomial, a little cheaper; the angle error it adds is documented in docs/performance.md."""
     N, J = aT.shape[0], aT.shape[1]
+    J3, J4 = 3 * J, 4 * J
+    aT1, aR1, aS1 = aT.reshape(-1), aR.reshape(-1), aS.reshape(-1)
+    bT1, bR1, bS1 = bT.reshape(-1), bR.reshape(-1), bS.reshape(-1)
+    oT1, oR1, oS1 = oT.reshape(-1), oR.reshape(-1), oS.reshape(-1)
     for n in range(N):
         a = f[n]
-        for j in range(J):
-            for c in range(3):
-                oT[n, j, c] = aT[n, j, c] + (bT[n, j, c] - aT[n, j, c]) * a
-                oS[n, j, c] = aS[n, j, c] + (bS[n, j, c] - aS[n, j, c]) * a
-            ax, ay, az, aw = aR[n, j, 0], aR[n, j, 1], aR[n, j, 2], aR[n, j, 3]
-            bx, by, bz, bw = bR[n, j, 0], bR[n, j, 1], bR[n, j, 2], bR[n, j, 3]
-            wb = a
-            if ax * bx + ay * by + az * bz + aw * bw < 0:
-                wb = -a
-            wa = ONE - a
-            x = wa * ax + wb * bx
-            y = wa * ay + wb * by
-            z = wa * az + wb * bz
-            w = wa * aw + wb * bw
-            inv = ONE / math.sqrt(x * x + y * y + z * z + w * w)
-            oR[n, j, 0], oR[n, j, 1], oR[n, j, 2], oR[n, j, 3] = x * inv, y * inv, z * inv, w * inv
+        k3, e3, k4, e4 = n * J3, (n + 1) * J3, n * J4, (n + 1) * J4
+        _lerp_rows(aT1[k3:e3], bT1[k3:e3], a, oT1[k3:e3])
+        _lerp_rows(aS1[k3:e3], bS1[k3:e3], a, oS1[k3:e3])
+        _nlerp_rows(aR1[k4:e4], bR1[k4:e4], a, oR1[k4:e4])
 
 
-@_inline
-def _local3x4(T, R, S, n, j):
-    """Rows of the local matrix T · R · S of joint j (3x3 part and translation)."""
-    x, y, z, w = R[n, j, 0], R[n, j, 1], R[n, j, 2], R[n, j, 3]
-    sx, sy, sz = S[n, j, 0], S[n, j, 1], S[n, j, 2]
-    return ((ONE - 2 * (y * y + z * z)) * sx, 2 * (x * y - w * z) * sy, 2 * (x * z + w * y) * sz,
-            2 * (x * y + w * z) * sx, (ONE - 2 * (x * x + z * z)) * sy, 2 * (y * z - w * x) * sz,
-            2 * (x * z - w * y) * sx, 2 * (y * z + w * x) * sy, (ONE - 2 * (x * x + y * y)) * sz,
-            T[n, j, 0], T[n, j, 1], T[n, j, 2])
+@_vjit
+def pose_to_world(T, R, S, parents, out):
+    """World matrices out (N, J, 4, 4) of TRS poses (N, J, ...) with plain parent products."""
+    N, J = T.shape[0], T.shape[1]
+    J3, J4, J16 = 3 * J, 4 * J, 16 * J
+    T1, R1, S1, W1 = T.reshape(-1), R.reshape(-1), S.reshape(-1), out.reshape(-1)
+    for n in range(N):
+        _world_rows(T1[n * J3:(n + 1) * J3], R1[n * J4:(n + 1) * J4], S1[n * J3:(n + 1) * J3], parents,
+                    W1[n * J16:(n + 1) * J16])
+
+
+@_vjit
+def frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out):
+    """The fused frame of a two-clip crowd, one character at a time: sample key rows fa0 -> fa1 by
+    aa and fb0 -> fb1 by ab (N,) of T (F, J, 3), R (F, J, 4), S (F, J, 3), blend the two by f (N,)
+    into the pose oT, oR, oS (N, J, ...), and compose its world matrices out (N, J, 4, 4) while the
+    character's rows are in L1. The same arithmetic as sample + blend + pose_to_world."""
+    N = f.shape[0]
+    J = T.shape[1]
+    J3, J4, J16 = 3 * J, 4 * J, 16 * J
+    T1, R1, S1 = T.reshape(-1), R.reshape(-1), S.reshape(-1)
+    oT1, oR1, oS1, W1 = oT.reshape(-1), oR.reshape(-1), oS.reshape(-1), out.reshape(-1)
+    for n in range(N):
+        a0, a1, b0, b1 = fa0[n], fa1[n], fb0[n], fb1[n]
+        ta, tb, fn = aa[n], ab[n], f[n]
+        t = oT1[n * J3:(n + 1) * J3]
+        r = oR1[n * J4:(n + 1) * J4]
+        s = oS1[n * J3:(n + 1) * J3]
+        _lerp2_rows(T1[a0 * J3:(a0 + 1) * J3], T1[a1 * J3:(a1 + 1) * J3], ta,
+                    T1[b0 * J3:(b0 + 1) * J3], T1[b1 * J3:(b1 + 1) * J3], tb, fn, t)
+        _lerp2_rows(S1[a0 * J3:(a0 + 1) * J3], S1[a1 * J3:(a1 + 1) * J3], ta,
+                    S1[b0 * J3:(b0 + 1) * J3], S1[b1 * J3:(b1 + 1) * J3], tb, fn, s)
+        _slerp2_rows(R1[a0 * J4:(a0 + 1) * J4], R1[a1 * J4:(a1 + 1) * J4], ta,
+                     R1[b0 * J4:(b0 + 1) * J4], R1[b1 * J4:(b1 + 1) * J4], tb, fn, r)
+        _world_rows(t, r, s, parents, W1[n * J16:(n + 1) * J16])
 
 
 @_inline
@@ -154,15 +311,6 @@ def _store(out, n, j, p, m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz
 
 
 @_jit
-def pose_to_world(T, R, S, parents, out):
-    N, J = T.shape[0], T.shape[1]
-    for n in range(N):
-        for j in range(J):
-            m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz = _local3x4(T, R, S, n, j)
-            _store(out, n, j, parents[j], m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz)
-
-
-@_jit
 def pose_to_world_inherit(T, R, S, parents, mode, src, out):
     """As pose_to_world, with ufbx's inheritance modes (Skeleton.inherit_mode): the walk keeps each
     joint's unscaled world U in out[n, j, :3] and its inherited scale s̃ in out[n, j, 3, :3], and a
@@ -171,9 +319,9 @@ def pose_to_world_inherit(T, R, S, parents, mode, src, out):
     for n in range(N):
         for j in range(J):
             x, y, z, w = R[n, j, 0], R[n, j, 1], R[n, j, 2], R[n, j, 3]
-            m00, m01, m02 = ONE - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
-            m10, m11, m12 = 2 * (x * y + w * z), ONE - 2 * (x * x + z * z), 2 * (y * z - w * x)
-            m20, m21, m22 = 2 * (x * z - w * y), 2 * (y * z + w * x), ONE - 2 * (x * x + y * y)
+            m00, m01, m02 = ONE - TWO * (y * y + z * z), TWO * (x * y - w * z), TWO * (x * z + w * y)
+            m10, m11, m12 = TWO * (x * y + w * z), ONE - TWO * (x * x + z * z), TWO * (y * z - w * x)
+            m20, m21, m22 = TWO * (x * z - w * y), TWO * (y * z + w * x), ONE - TWO * (x * x + y * y)
             tx, ty, tz = T[n, j, 0], T[n, j, 1], T[n, j, 2]
             sx, sy, sz = S[n, j, 0], S[n, j, 1], S[n, j, 2]
             p = parents[j]

@@ -30,6 +30,20 @@ def _blocks(N):
     return min(t, N // MIN_PER_THREAD)
 
 
+def _c(x):
+    """C-contiguous float32 input (the pose kernels walk 1-D views of each character's rows)."""
+    return x if x.dtype == np.float32 and x.flags.c_contiguous else np.ascontiguousarray(x, np.float32)
+
+
+def _outs(fn, outs):
+    """Run fn on C-contiguous stand-ins for any strided output arrays, then copy them back."""
+    tmp = [o if o.flags.c_contiguous else np.empty(o.shape, np.float32) for o in outs]
+    fn(*tmp)
+    for o, t in zip(outs, tmp):
+        if t is not o:
+            o[...] = t
+
+
 @_par
 def _sample_par(T, R, S, f0, f1, alpha, oT, oR, oS, nb_):
     N = f0.shape[0]
@@ -41,10 +55,14 @@ def _sample_par(T, R, S, f0, f1, alpha, oT, oR, oS, nb_):
 
 
 def sample(T, R, S, f0, f1, alpha, oT, oR, oS):
-    k = _blocks(f0.shape[0])
-    if k == 0:
-        return _nk.sample(T, R, S, f0, f1, alpha, oT, oR, oS)
-    _sample_par(T, R, S, f0, f1, alpha, oT, oR, oS, k)
+    T, R, S = _c(T), _c(R), _c(S)
+
+    def run(oT, oR, oS):
+        k = _blocks(f0.shape[0])
+        if k == 0:
+            return _nk.sample(T, R, S, f0, f1, alpha, oT, oR, oS)
+        _sample_par(T, R, S, f0, f1, alpha, oT, oR, oS, k)
+    _outs(run, (oT, oR, oS))
 
 
 @_par
@@ -58,13 +76,6 @@ def _blend_par(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nb_):
                   oT[lo:hi], oR[lo:hi], oS[lo:hi])
 
 
-def blend(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
-    k = _blocks(f.shape[0])
-    if k == 0:
-        return _nk.blend(aT, aR, aS, bT, bR, bS, f, oT, oR, oS)
-    _blend_par(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, k)
-
-
 @_par
 def _blend_nlerp_par(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nb_):
     N = f.shape[0]
@@ -76,11 +87,23 @@ def _blend_nlerp_par(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nb_):
                         oT[lo:hi], oR[lo:hi], oS[lo:hi])
 
 
+def _blend2(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nlerp):
+    ins = [_c(x) for x in (aT, aR, aS, bT, bR, bS)]
+
+    def run(oT, oR, oS):
+        k = _blocks(f.shape[0])
+        if k == 0:
+            return (_nk.blend_nlerp if nlerp else _nk.blend)(*ins, f, oT, oR, oS)
+        (_blend_nlerp_par if nlerp else _blend_par)(*ins, f, oT, oR, oS, k)
+    _outs(run, (oT, oR, oS))
+
+
+def blend(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
+    _blend2(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, False)
+
+
 def blend_nlerp(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
-    k = _blocks(f.shape[0])
-    if k == 0:
-        return _nk.blend_nlerp(aT, aR, aS, bT, bR, bS, f, oT, oR, oS)
-    _blend_nlerp_par(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, k)
+    _blend2(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, True)
 
 
 @_par
@@ -94,10 +117,36 @@ def _pose_to_world_par(T, R, S, parents, out, nb_):
 
 
 def pose_to_world(T, R, S, parents, out):
-    k = _blocks(T.shape[0])
-    if k == 0:
-        return _nk.pose_to_world(T, R, S, parents, out)
-    _pose_to_world_par(T, R, S, parents, out, k)
+    T, R, S = _c(T), _c(R), _c(S)
+
+    def run(out):
+        k = _blocks(T.shape[0])
+        if k == 0:
+            return _nk.pose_to_world(T, R, S, parents, out)
+        _pose_to_world_par(T, R, S, parents, out, k)
+    _outs(run, (out,))
+
+
+@_par
+def _frame_par(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out, nb_):
+    N = f.shape[0]
+    step = (N + nb_ - 1) // nb_
+    for b in nb.prange(nb_):
+        lo = b * step
+        hi = min(lo + step, N)
+        _nk.frame(T, R, S, fa0[lo:hi], fa1[lo:hi], aa[lo:hi], fb0[lo:hi], fb1[lo:hi], ab[lo:hi], f[lo:hi],
+                  parents, oT[lo:hi], oR[lo:hi], oS[lo:hi], out[lo:hi])
+
+
+def frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out):
+    T, R, S = _c(T), _c(R), _c(S)
+
+    def run(oT, oR, oS, out):
+        k = _blocks(f.shape[0])
+        if k == 0:
+            return _nk.frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out)
+        _frame_par(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out, k)
+    _outs(run, (oT, oR, oS, out))
 
 
 @_par
