@@ -131,31 +131,19 @@ def _lerp2_rows(a0, a1, ta, b0, b1, tb, f, out):
 
 
 @_vinline
-def _slerp2_rows(a0, a1, ta, b0, b1, tb, f, out):
-    """slerp(slerp(a0, a1, ta), slerp(b0, b1, tb), f) per joint: sample two clips, blend."""
-    for j in range(out.shape[0] // 4):
-        i = 4 * j
-        ax, ay, az, aw = _slerp(a0[i], a0[i + 1], a0[i + 2], a0[i + 3], a1[i], a1[i + 1], a1[i + 2], a1[i + 3], ta)
-        bx, by, bz, bw = _slerp(b0[i], b0[i + 1], b0[i + 2], b0[i + 3], b1[i], b1[i + 1], b1[i + 2], b1[i + 3], tb)
-        x, y, z, w = _slerp(ax, ay, az, aw, bx, by, bz, bw, f)
-        out[i] = x
-        out[i + 1] = y
-        out[i + 2] = z
-        out[i + 3] = w
-
-
-@_vinline
-def _world_rows(t, r, s, parents, wm):
+def _world_rows(t, r, s, parents, wm, J):
     """World matrices wm (16J,) of one character from its T (3J,), R (4J,), S (3J,) rows: first every
     joint's local T · R · S (vectorized over joints), written in place, then the parent products in
-    joint order (parents first), each reading its local and its parent's world from wm (in L1)."""
-    J = wm.shape[0] // 16
+    joint order (parents first), each reading its local and its parent's world from wm (in L1).
+    Each loop loads everything before it stores (LLVM cannot tell that wm does not alias the
+    inputs, and a store between two loads of one x, y, z group keeps that group scalar)."""
     for j in range(J):
         i3 = 3 * j
         i4 = 4 * j
         o = 16 * j
         x, y, z, w = r[i4], r[i4 + 1], r[i4 + 2], r[i4 + 3]
         sx, sy, sz = s[i3], s[i3 + 1], s[i3 + 2]
+        tx, ty, tz = t[i3], t[i3 + 1], t[i3 + 2]
         x2, y2, z2 = x + x, y + y, z + z
         xx, yy, zz = x * x2, y * y2, z * z2
         xy, xz, yz = x * y2, x * z2, y * z2
@@ -163,43 +151,47 @@ def _world_rows(t, r, s, parents, wm):
         wm[o] = (ONE - (yy + zz)) * sx
         wm[o + 1] = (xy - wz) * sy
         wm[o + 2] = (xz + wy) * sz
-        wm[o + 3] = t[i3]
+        wm[o + 3] = tx
         wm[o + 4] = (xy + wz) * sx
         wm[o + 5] = (ONE - (xx + zz)) * sy
         wm[o + 6] = (yz - wx) * sz
-        wm[o + 7] = t[i3 + 1]
+        wm[o + 7] = ty
         wm[o + 8] = (xz - wy) * sx
         wm[o + 9] = (yz + wx) * sy
         wm[o + 10] = (ONE - (xx + yy)) * sz
-        wm[o + 11] = t[i3 + 2]
+        wm[o + 11] = tz
         wm[o + 12] = ZERO
         wm[o + 13] = ZERO
         wm[o + 14] = ZERO
         wm[o + 15] = ONE
     for j in range(J):
         p = parents[j]
-        if p < 0:
-            continue
-        o = 16 * j
-        q = 16 * p
-        l00, l01, l02, l03 = wm[o], wm[o + 1], wm[o + 2], wm[o + 3]
-        l10, l11, l12, l13 = wm[o + 4], wm[o + 5], wm[o + 6], wm[o + 7]
-        l20, l21, l22, l23 = wm[o + 8], wm[o + 9], wm[o + 10], wm[o + 11]
-        a00, a01, a02, a03 = wm[q], wm[q + 1], wm[q + 2], wm[q + 3]
-        a10, a11, a12, a13 = wm[q + 4], wm[q + 5], wm[q + 6], wm[q + 7]
-        a20, a21, a22, a23 = wm[q + 8], wm[q + 9], wm[q + 10], wm[q + 11]
-        wm[o] = a00 * l00 + a01 * l10 + a02 * l20
-        wm[o + 1] = a00 * l01 + a01 * l11 + a02 * l21
-        wm[o + 2] = a00 * l02 + a01 * l12 + a02 * l22
-        wm[o + 3] = a00 * l03 + a01 * l13 + a02 * l23 + a03
-        wm[o + 4] = a10 * l00 + a11 * l10 + a12 * l20
-        wm[o + 5] = a10 * l01 + a11 * l11 + a12 * l21
-        wm[o + 6] = a10 * l02 + a11 * l12 + a12 * l22
-        wm[o + 7] = a10 * l03 + a11 * l13 + a12 * l23 + a13
-        wm[o + 8] = a20 * l00 + a21 * l10 + a22 * l20
-        wm[o + 9] = a20 * l01 + a21 * l11 + a22 * l21
-        wm[o + 10] = a20 * l02 + a21 * l12 + a22 * l22
-        wm[o + 11] = a20 * l03 + a21 * l13 + a22 * l23 + a23
+        if p >= 0:
+            _compose(wm, 16 * j, 16 * p)
+
+
+@_vinline
+def _compose(wm, o, q):
+    """wm[o:o+12] = (wm[q:q+16] @ wm[o:o+16])[:3]: a joint's world from its parent's world and its
+    local matrix (rows 0-2; row 3 stays 0, 0, 0, 1)."""
+    l00, l01, l02, l03 = wm[o], wm[o + 1], wm[o + 2], wm[o + 3]
+    l10, l11, l12, l13 = wm[o + 4], wm[o + 5], wm[o + 6], wm[o + 7]
+    l20, l21, l22, l23 = wm[o + 8], wm[o + 9], wm[o + 10], wm[o + 11]
+    a00, a01, a02, a03 = wm[q], wm[q + 1], wm[q + 2], wm[q + 3]
+    a10, a11, a12, a13 = wm[q + 4], wm[q + 5], wm[q + 6], wm[q + 7]
+    a20, a21, a22, a23 = wm[q + 8], wm[q + 9], wm[q + 10], wm[q + 11]
+    wm[o] = a00 * l00 + a01 * l10 + a02 * l20
+    wm[o + 1] = a00 * l01 + a01 * l11 + a02 * l21
+    wm[o + 2] = a00 * l02 + a01 * l12 + a02 * l22
+    wm[o + 3] = a00 * l03 + a01 * l13 + a02 * l23 + a03
+    wm[o + 4] = a10 * l00 + a11 * l10 + a12 * l20
+    wm[o + 5] = a10 * l01 + a11 * l11 + a12 * l21
+    wm[o + 6] = a10 * l02 + a11 * l12 + a12 * l22
+    wm[o + 7] = a10 * l03 + a11 * l13 + a12 * l23 + a13
+    wm[o + 8] = a20 * l00 + a21 * l10 + a22 * l20
+    wm[o + 9] = a20 * l01 + a21 * l11 + a22 * l21
+    wm[o + 10] = a20 * l02 + a21 * l12 + a22 * l22
+    wm[o + 11] = a20 * l03 + a21 * l13 + a22 * l23 + a23
 
 
 @_vjit
@@ -261,7 +253,7 @@ def pose_to_world(T, R, S, parents, out):
     T1, R1, S1, W1 = T.reshape(-1), R.reshape(-1), S.reshape(-1), out.reshape(-1)
     for n in range(N):
         _world_rows(T1[n * J3:(n + 1) * J3], R1[n * J4:(n + 1) * J4], S1[n * J3:(n + 1) * J3], parents,
-                    W1[n * J16:(n + 1) * J16])
+                    W1[n * J16:(n + 1) * J16], J)
 
 
 @_vjit
@@ -275,6 +267,8 @@ def frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out):
     J3, J4, J16 = 3 * J, 4 * J, 16 * J
     T1, R1, S1 = T.reshape(-1), R.reshape(-1), S.reshape(-1)
     oT1, oR1, oS1, W1 = oT.reshape(-1), oR.reshape(-1), oS.reshape(-1), out.reshape(-1)
+    q = np.empty(8 * J, np.float32)          # the two sampled rotation rows (L1-resident)
+    qa, qb = q[:J4], q[J4:]
     for n in range(N):
         a0, a1, b0, b1 = fa0[n], fa1[n], fb0[n], fb1[n]
         ta, tb, fn = aa[n], ab[n], f[n]
@@ -285,9 +279,11 @@ def frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out):
                     T1[b0 * J3:(b0 + 1) * J3], T1[b1 * J3:(b1 + 1) * J3], tb, fn, t)
         _lerp2_rows(S1[a0 * J3:(a0 + 1) * J3], S1[a1 * J3:(a1 + 1) * J3], ta,
                     S1[b0 * J3:(b0 + 1) * J3], S1[b1 * J3:(b1 + 1) * J3], tb, fn, s)
-        _slerp2_rows(R1[a0 * J4:(a0 + 1) * J4], R1[a1 * J4:(a1 + 1) * J4], ta,
-                     R1[b0 * J4:(b0 + 1) * J4], R1[b1 * J4:(b1 + 1) * J4], tb, fn, r)
-        _world_rows(t, r, s, parents, W1[n * J16:(n + 1) * J16])
+        # three separate loops: each vectorizes (one loop with three slerps stays scalar)
+        _slerp_rows(R1[a0 * J4:(a0 + 1) * J4], R1[a1 * J4:(a1 + 1) * J4], ta, qa)
+        _slerp_rows(R1[b0 * J4:(b0 + 1) * J4], R1[b1 * J4:(b1 + 1) * J4], tb, qb)
+        _slerp_rows(qa, qb, fn, r)
+        _world_rows(t, r, s, parents, W1[n * J16:(n + 1) * J16], J)
 
 
 @_inline
