@@ -179,3 +179,48 @@ def test_inherit_skeleton_takes_the_inherit_kernel():
     _wclose(world, pose_to_world(sk2, ref_pose, backend="numpy"))
     with pytest.raises(skelanim.SkelanimError, match="NaN or inf"):
         sample_blend_world(sk, bank, ca, cb, np.full(12, np.nan, np.float32))
+
+
+def test_layer_stack_kernel_matches_reference_with_masked_joints():
+    """blend_layers' vectorized passes: joints a mask zeroes keep exactly what they had, the first
+    override layer is an exact copy, the rest pose fills in under the threshold, additive on top;
+    all against the NumPy reference at 1 and at 2 threads (forced blocks)."""
+    from skelanim.runtime.blending import blend_layers
+    rng = np.random.default_rng(21)
+    L, N, J = 3, 30, 19
+    lay = Pose(rng.normal(0, 0.3, (L, N, J, 3)).astype(np.float32),
+               qnormalize(rng.normal(size=(L, N, J, 4))).astype(np.float32),
+               rng.uniform(0.5, 1.5, (L, N, J, 3)).astype(np.float32))
+    rest = Pose(rng.normal(0, 0.3, (J, 3)).astype(np.float32), qnormalize(rng.normal(size=(J, 4))).astype(np.float32),
+                np.ones((J, 3), np.float32))
+    rows = np.where(rng.random((N, L)) < 0.8, np.arange(N)[:, None], -1)
+    w = rng.uniform(0, 1, (N, L)).astype(np.float32)
+    w[::5, 0] = 0.0
+    w[1::7, 1] = 0.03                                   # under the 0.1 threshold: the rest pose fills in
+    masks = rng.uniform(0, 1, (3, J)).astype(np.float32)
+    masks[:, ::3] = 0.0                                  # joints these layers never touch
+    masks[2] = 1.0
+    mi = rng.integers(0, 3, (N, L))
+    modes = np.zeros((N, L), np.int8)
+    modes[:, 2] = 1                                      # the last slot additive
+    args = (lay, rows, w, masks, mi, modes, rest)
+    ref = blend_layers(*args, backend="numpy")
+    from skelanim.runtime import _parallel_kernels
+    for threads in (1, 2):
+        prev = skelanim.get_threads()
+        skelanim.set_threads(threads)
+        old = _parallel_kernels.MIN_PER_THREAD
+        _parallel_kernels.MIN_PER_THREAD = 4
+        try:
+            got = blend_layers(*args)
+        finally:
+            _parallel_kernels.MIN_PER_THREAD = old
+            skelanim.set_threads(prev)
+        np.testing.assert_allclose(got.translations, ref.translations, atol=2e-6)
+        np.testing.assert_allclose(got.scales, ref.scales, atol=2e-6)
+        _qclose(got.rotations, ref.rotations)
+    # exact bits: one override layer at full weight on all joints and no other layer = a copy of it
+    solo = blend_layers(lay, np.where(np.arange(L) == 0, np.arange(N)[:, None], -1), np.ones((N, L), np.float32),
+                        np.ones((1, J), np.float32), 0, 0, rest)
+    for a, b in zip(solo, (x[0] for x in lay)):
+        assert np.array_equal(a, b)

@@ -423,71 +423,136 @@ def _qmul(ax, ay, az, aw, bx, by, bz, bw):
             aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz)
 
 
-@_jit
+@_vinline
+def _mix_rows(x, y, f, out):
+    """out[k] = x[k] (1 - f[k // 3]) + y[k] f[k // 3] over a T or S row (3J,), factor per joint: exactly
+    x where f = 0 and exactly y where f = 1 (a joint a layer does not touch keeps its bits)."""
+    for j in range(f.shape[0]):
+        i = 3 * j
+        fj = f[j]
+        x0, x1, x2 = x[i], x[i + 1], x[i + 2]
+        y0, y1, y2 = y[i], y[i + 1], y[i + 2]
+        g = ONE - fj
+        out[i] = x0 * g + y0 * fj
+        out[i + 1] = x1 * g + y1 * fj
+        out[i + 2] = x2 * g + y2 * fj
+
+
+@_vinline
+def _slerp_sel_rows(x, y, f, out):
+    """out = slerp(x, y, f[j]) per joint over rotation rows (4J,); exactly x where f = 0, y where f = 1."""
+    for j in range(f.shape[0]):
+        i = 4 * j
+        fj = f[j]
+        x0, x1, x2, x3 = x[i], x[i + 1], x[i + 2], x[i + 3]
+        y0, y1, y2, y3 = y[i], y[i + 1], y[i + 2], y[i + 3]
+        q0, q1, q2, q3 = _slerp(x0, x1, x2, x3, y0, y1, y2, y3, fj)
+        keep = fj == ZERO
+        take = fj == ONE
+        out[i] = x0 if keep else (y0 if take else q0)
+        out[i + 1] = x1 if keep else (y1 if take else q1)
+        out[i + 2] = x2 if keep else (y2 if take else q2)
+        out[i + 3] = x3 if keep else (y3 if take else q3)
+
+
+@_vjit
 def blend_layers(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS, threshold,
                  oT, oR, oS):
     """Layer stack of N characters (see ``blending.blend_layers``): per joint, override layers in slot
     order (running weighted mean: lerp T/S, slerp R by w / total so far), the rest pose where the
-    total is under ``threshold``, then additive layers on top."""
+    total is under ``threshold``, then additive layers on top.
+
+    One character at a time, one layer at a time, each pass a loop over joints on 1-D row views (the
+    per-joint factor in a J-long scratch row, so every pass vectorizes); the pose rows of the
+    character are the accumulator."""
     N, L = rows.shape[0], rows.shape[1]
+    RR = LT.shape[1]
     J = restT.shape[0]
+    J3, J4 = 3 * J, 4 * J
+    LT1, LR1, LS1 = LT.reshape(-1), LR.reshape(-1), LS.reshape(-1)
+    rT, rR, rS = restT.reshape(-1), restR.reshape(-1), restS.reshape(-1)
+    oT1, oR1, oS1 = oT.reshape(-1), oR.reshape(-1), oS.reshape(-1)
+    scratch = np.empty(2 * J, np.float32)
+    tot = scratch[:J]
+    fac = scratch[J:]
     for n in range(N):
+        t = oT1[n * J3:(n + 1) * J3]
+        r = oR1[n * J4:(n + 1) * J4]
+        s = oS1[n * J3:(n + 1) * J3]
+        for k in range(J3):
+            t[k] = rT[k]
+            s[k] = rS[k]
+        for k in range(J4):
+            r[k] = rR[k]
         for j in range(J):
-            tx, ty, tz = restT[j, 0], restT[j, 1], restT[j, 2]
-            rx, ry, rz, rw = restR[j, 0], restR[j, 1], restR[j, 2], restR[j, 3]
-            sx, sy, sz = restS[j, 0], restS[j, 1], restS[j, 2]
-            tot = np.float32(0.0)
-            for l in range(L):
-                row = rows[n, l]
-                if row < 0 or modes[n, l] != 0:
-                    continue
-                w = weights[n, l] * masks[mask_idx[n, l], j]
-                if w <= 0:
-                    continue
-                if tot == 0:                 # the first layer: a copy
-                    tot = w
-                    tx, ty, tz = LT[l, row, j, 0], LT[l, row, j, 1], LT[l, row, j, 2]
-                    sx, sy, sz = LS[l, row, j, 0], LS[l, row, j, 1], LS[l, row, j, 2]
-                    rx, ry, rz, rw = LR[l, row, j, 0], LR[l, row, j, 1], LR[l, row, j, 2], LR[l, row, j, 3]
-                    continue
-                tot += w
-                f = w / tot
-                tx += (LT[l, row, j, 0] - tx) * f
-                ty += (LT[l, row, j, 1] - ty) * f
-                tz += (LT[l, row, j, 2] - tz) * f
-                sx += (LS[l, row, j, 0] - sx) * f
-                sy += (LS[l, row, j, 1] - sy) * f
-                sz += (LS[l, row, j, 2] - sz) * f
-                rx, ry, rz, rw = _slerp(rx, ry, rz, rw, LR[l, row, j, 0], LR[l, row, j, 1],
-                                        LR[l, row, j, 2], LR[l, row, j, 3], f)
-            if tot < threshold:              # ozz: the rest pose fills in up to the threshold
-                f = tot / threshold
-                tx = restT[j, 0] + (tx - restT[j, 0]) * f
-                ty = restT[j, 1] + (ty - restT[j, 1]) * f
-                tz = restT[j, 2] + (tz - restT[j, 2]) * f
-                sx = restS[j, 0] + (sx - restS[j, 0]) * f
-                sy = restS[j, 1] + (sy - restS[j, 1]) * f
-                sz = restS[j, 2] + (sz - restS[j, 2]) * f
-                rx, ry, rz, rw = _slerp(restR[j, 0], restR[j, 1], restR[j, 2], restR[j, 3], rx, ry, rz, rw, f)
-            for l in range(L):
-                row = rows[n, l]
-                if row < 0 or modes[n, l] != 1:
-                    continue
-                w = weights[n, l] * masks[mask_idx[n, l], j]
-                if w <= 0:
-                    continue
-                tx += LT[l, row, j, 0] * w
-                ty += LT[l, row, j, 1] * w
-                tz += LT[l, row, j, 2] * w
-                sx *= ONE + (LS[l, row, j, 0] - ONE) * w
-                sy *= ONE + (LS[l, row, j, 1] - ONE) * w
-                sz *= ONE + (LS[l, row, j, 2] - ONE) * w
-                dx, dy, dz, dw = _slerp(np.float32(0.0), np.float32(0.0), np.float32(0.0), ONE,
-                                        LR[l, row, j, 0], LR[l, row, j, 1], LR[l, row, j, 2], LR[l, row, j, 3], w)
-                rx, ry, rz, rw = _qmul(rx, ry, rz, rw, dx, dy, dz, dw)
-            oT[n, j, 0], oT[n, j, 1], oT[n, j, 2] = tx, ty, tz
-            oR[n, j, 0], oR[n, j, 1], oR[n, j, 2], oR[n, j, 3] = rx, ry, rz, rw
-            oS[n, j, 0], oS[n, j, 1], oS[n, j, 2] = sx, sy, sz
+            tot[j] = ZERO
+        for l in range(L):
+            row = rows[n, l]
+            wl = weights[n, l]
+            if row < 0 or modes[n, l] != 0 or not wl > 0:
+                continue
+            m = masks[mask_idx[n, l]]
+            for j in range(J):                  # f = w / total so far; 1 for the first layer (a copy)
+                w = wl * m[j]
+                tp = tot[j]
+                on = w > ZERO
+                tn = tp + w if on else tp
+                fac[j] = (ONE if tp == ZERO else w / tn) if on else ZERO
+                tot[j] = tn
+            b = l * RR + row
+            _mix_rows(t, LT1[b * J3:(b + 1) * J3], fac, t)
+            _mix_rows(s, LS1[b * J3:(b + 1) * J3], fac, s)
+            _slerp_sel_rows(r, LR1[b * J4:(b + 1) * J4], fac, r)
+        low = False
+        for j in range(J):                      # ozz: the rest pose fills in up to the threshold
+            tj = tot[j]
+            fac[j] = tj / threshold if tj < threshold else ONE
+            low |= tj < threshold
+        if low:
+            _mix_rows(rT, t, fac, t)
+            _mix_rows(rS, s, fac, s)
+            _slerp_sel_rows(rR, r, fac, r)
+        for l in range(L):
+            row = rows[n, l]
+            wl = weights[n, l]
+            if row < 0 or modes[n, l] != 1 or not wl > 0:
+                continue
+            m = masks[mask_idx[n, l]]
+            b = l * RR + row
+            _additive_rows(LT1[b * J3:(b + 1) * J3], LR1[b * J4:(b + 1) * J4], LS1[b * J3:(b + 1) * J3],
+                           m, wl, t, r, s)
+
+
+@_vinline
+def _additive_rows(dt, dr, ds, m, wl, t, r, s):
+    """t += w·Δt, s *= 1 + w·(Δs − 1), r = r · slerp(identity, Δr, w) with w = wl · m[j] per joint
+    (w ≤ 0: the joint is left as it is)."""
+    J = m.shape[0]
+    for j in range(J):
+        i = 3 * j
+        w = wl * m[j]
+        w = w if w > ZERO else ZERO
+        t0, t1, t2 = t[i], t[i + 1], t[i + 2]
+        s0, s1, s2 = s[i], s[i + 1], s[i + 2]
+        d0, d1, d2 = dt[i], dt[i + 1], dt[i + 2]
+        e0, e1, e2 = ds[i], ds[i + 1], ds[i + 2]
+        t[i] = t0 + d0 * w
+        t[i + 1] = t1 + d1 * w
+        t[i + 2] = t2 + d2 * w
+        s[i] = s0 * (ONE + (e0 - ONE) * w)
+        s[i + 1] = s1 * (ONE + (e1 - ONE) * w)
+        s[i + 2] = s2 * (ONE + (e2 - ONE) * w)
+    for j in range(J):
+        i = 4 * j
+        w = wl * m[j]
+        rx, ry, rz, rw = r[i], r[i + 1], r[i + 2], r[i + 3]
+        dx, dy, dz, dw = _slerp(ZERO, ZERO, ZERO, ONE, dr[i], dr[i + 1], dr[i + 2], dr[i + 3], w)
+        qx, qy, qz, qw = _qmul(rx, ry, rz, rw, dx, dy, dz, dw)
+        on = w > ZERO
+        r[i] = qx if on else rx
+        r[i + 1] = qy if on else ry
+        r[i + 2] = qz if on else rz
+        r[i + 3] = qw if on else rw
 
 
 # -- key search and morph targets (sampling side) -------------------------------------------------

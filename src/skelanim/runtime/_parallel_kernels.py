@@ -196,12 +196,17 @@ def _blend_layers_par(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, 
 
 
 def blend_layers(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS, threshold, oT, oR, oS):
-    k = _blocks(rows.shape[0])
-    if k == 0:
-        return _nk.blend_layers(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS, threshold,
-                                oT, oR, oS)
-    _blend_layers_par(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS, threshold,
-                      oT, oR, oS, k)
+    LT, LR, LS, restT, restR, restS = (_c(x) for x in (LT, LR, LS, restT, restR, restS))
+    masks = _c(masks)
+
+    def run(oT, oR, oS):
+        k = _blocks(rows.shape[0])
+        if k == 0:
+            return _nk.blend_layers(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS,
+                                    threshold, oT, oR, oS)
+        _blend_layers_par(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS, threshold,
+                          oT, oR, oS, k)
+    _outs(run, (oT, oR, oS))
 
 
 @_par
