@@ -115,7 +115,8 @@ def build_parser():
                    help="print the version and exit")
     _global_options(p, top=True)
     p.add_argument("--allow-dir", action="append", default=[], metavar="DIR",
-                   help="a folder besides the asset's own that glTF buffer/image URIs may point into (repeatable)")
+                   help="a folder besides the asset's own that glTF buffer/image URIs and FBX texture "
+                        "file names may point into (repeatable)")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _sub = sub.add_parser
 
@@ -340,7 +341,7 @@ def _install_signal_handlers():
 def _precheck(a):
     """Refuse bad inputs (missing, directory, FIFO, device) and outputs (directory, missing or
     read-only folder, non-regular file) before any work is done."""
-    from .io import check_input, check_output
+    from .files import check_input, check_output
     if a.command in ("convert", "compress"):
         from .batch import is_batch_input
         if a.input != "builtin" and is_batch_input(a.input):
