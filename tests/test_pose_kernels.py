@@ -81,6 +81,13 @@ def test_fused_frame_matches_numpy_reference(J, N):
     pose, world = sample_blend_world(sk, bank, ca, cb, f)
     _pose_close(pose, ref_pose)
     _wclose(world, ref_world)
+    # the fused kernel runs the separate kernels' loops: the pose is theirs bit for bit; its world
+    # chain is float32 (pose_to_world keeps float64 3x3 products): equal to float32 rounding
+    arrs = (bank.translations, bank.rotations, bank.scales)
+    sep = blend2(sample_frames(*arrs, *ca), sample_frames(*arrs, *cb), f)
+    for a, b in zip(pose, sep):
+        assert np.array_equal(a, b)
+    np.testing.assert_allclose(world, pose_to_world(sk, sep), rtol=0, atol=3e-7 * max(1.0, float(np.abs(world).max())))
 
 
 @pytest.mark.parametrize("J,N", [(13, 37), (67, 5)])

@@ -34,18 +34,21 @@ u0, u1, u2, u3, u4, u5, u6, u7 = _U
 v0, v1, v2, v3, v4, v5, v6, v7 = _V
 ONE = np.float32(1.0)
 ZERO = np.float32(0.0)
-TWO = np.float32(2.0)   # a Python int 2 would promote float32 arithmetic to float64
+NEAR = np.float32(-1e-3)
 
 
 @_vinline
 def _w(t, xm1):
-    """Eberly's weight sin(tθ)/sinθ for xm1 = cos θ - 1 ∈ [-1, 0]: all eight terms, no branch."""
+    """Eberly's weight sin(tθ)/sinθ for xm1 = cos θ - 1 ∈ [-1, 0]. For neighbouring keys (cos θ > 0.999)
+    the five highest terms are below float32 precision and left out: both sums are computed and one
+    selected (no branch, so loops over joints vectorize; the same values as a branch would give)."""
     tt = t * t
-    acc = ONE + (u7 * tt - v7) * xm1
-    acc = ONE + (u6 * tt - v6) * xm1 * acc
-    acc = ONE + (u5 * tt - v5) * xm1 * acc
-    acc = ONE + (u4 * tt - v4) * xm1 * acc
-    acc = ONE + (u3 * tt - v3) * xm1 * acc
+    hi = ONE + (u7 * tt - v7) * xm1
+    hi = ONE + (u6 * tt - v6) * xm1 * hi
+    hi = ONE + (u5 * tt - v5) * xm1 * hi
+    hi = ONE + (u4 * tt - v4) * xm1 * hi
+    hi = ONE + (u3 * tt - v3) * xm1 * hi
+    acc = hi if xm1 < NEAR else ONE
     acc = ONE + (u2 * tt - v2) * xm1 * acc
     acc = ONE + (u1 * tt - v1) * xm1 * acc
     acc = ONE + (u0 * tt - v0) * xm1 * acc
@@ -56,9 +59,14 @@ def _w(t, xm1):
 def _slerp(ax, ay, az, aw, bx, by, bz, bw, t):
     """Slerp of quaternions a -> b by t on the shorter arc, renormalized (float32, branch-free)."""
     d = ax * bx + ay * by + az * bz + aw * bw
-    sg = ONE if d >= ZERO else -ONE
-    xm1 = min(d * sg, ONE) - ONE
-    wb = _w(t, xm1) * sg
+    neg = d < 0
+    bx = -bx if neg else bx
+    by = -by if neg else by
+    bz = -bz if neg else bz
+    bw = -bw if neg else bw
+    d = -d if neg else d
+    xm1 = min(d, ONE) - ONE
+    wb = _w(t, xm1)
     wa = _w(ONE - t, xm1)
     x = wa * ax + wb * bx
     y = wa * ay + wb * by
@@ -122,19 +130,13 @@ def _nlerp_rows(a, b, t, out):
 
 
 @_vinline
-def _lerp2_rows(a0, a1, ta, b0, b1, tb, f, out):
-    """Two samples and their blend in one pass: lerp(lerp(a0, a1, ta), lerp(b0, b1, tb), f)."""
-    for k in range(out.shape[0]):
-        x = a0[k] + (a1[k] - a0[k]) * ta
-        y = b0[k] + (b1[k] - b0[k]) * tb
-        out[k] = x + (y - x) * f
-
-
-@_vinline
 def _world_rows(t, r, s, parents, wm, J):
-    """World matrices wm (16J,) of one character from its T (3J,), R (4J,), S (3J,) rows: first every
-    joint's local T · R · S (vectorized over joints), written in place, then the parent products in
-    joint order (parents first), each reading its local and its parent's world from wm (in L1).
+    """World matrices wm (16J,) of one character from its T (3J,), R (4J,), S (3J,) rows, in float32
+    (the fused frame kernel): first every joint's local T · R · S (vectorized over joints), written in
+    place, then the parent products in joint order (parents first), each reading its local and its
+    parent's world from wm (in L1). ``pose_to_world`` keeps the scalar kernel below, whose 3x3
+    products run in float64: compression's error measures need its sub-ulp worlds (this float32
+    chain is within 1e-6 relative of it, but moved their 4-decimal reports and README byte counts).
     Each loop loads everything before it stores (LLVM cannot tell that wm does not alias the
     inputs, and a store between two loads of one x, y, z group keeps that group scalar)."""
     for j in range(J):
@@ -245,15 +247,27 @@ def blend_nlerp(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
         _nlerp_rows(aR1[k4:e4], bR1[k4:e4], a, oR1[k4:e4])
 
 
-@_vjit
+@_inline
+def _local3x4(T, R, S, n, j):
+    """Rows of the local matrix T · R · S of joint j (3x3 part and translation)."""
+    x, y, z, w = R[n, j, 0], R[n, j, 1], R[n, j, 2], R[n, j, 3]
+    sx, sy, sz = S[n, j, 0], S[n, j, 1], S[n, j, 2]
+    return ((ONE - 2 * (y * y + z * z)) * sx, 2 * (x * y - w * z) * sy, 2 * (x * z + w * y) * sz,
+            2 * (x * y + w * z) * sx, (ONE - 2 * (x * x + z * z)) * sy, 2 * (y * z - w * x) * sz,
+            2 * (x * z - w * y) * sx, 2 * (y * z + w * x) * sy, (ONE - 2 * (x * x + y * y)) * sz,
+            T[n, j, 0], T[n, j, 1], T[n, j, 2])
+
+
+@_jit
 def pose_to_world(T, R, S, parents, out):
-    """World matrices out (N, J, 4, 4) of TRS poses (N, J, ...) with plain parent products."""
+    """World matrices out (N, J, 4, 4) of TRS poses (N, J, ...), plain parent products, one joint at
+    a time: the local 3x3 and the products in float64 from float32 operands (``2 *`` promotes), the
+    translation column in float32. Kept scalar and exact on purpose (see ``_world_rows``)."""
     N, J = T.shape[0], T.shape[1]
-    J3, J4, J16 = 3 * J, 4 * J, 16 * J
-    T1, R1, S1, W1 = T.reshape(-1), R.reshape(-1), S.reshape(-1), out.reshape(-1)
     for n in range(N):
-        _world_rows(T1[n * J3:(n + 1) * J3], R1[n * J4:(n + 1) * J4], S1[n * J3:(n + 1) * J3], parents,
-                    W1[n * J16:(n + 1) * J16], J)
+        for j in range(J):
+            m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz = _local3x4(T, R, S, n, j)
+            _store(out, n, j, parents[j], m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz)
 
 
 @_vjit
@@ -261,25 +275,30 @@ def frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out):
     """The fused frame of a two-clip crowd, one character at a time: sample key rows fa0 -> fa1 by
     aa and fb0 -> fb1 by ab (N,) of T (F, J, 3), R (F, J, 4), S (F, J, 3), blend the two by f (N,)
     into the pose oT, oR, oS (N, J, ...), and compose its world matrices out (N, J, 4, 4) while the
-    character's rows are in L1. The same arithmetic as sample + blend + pose_to_world."""
+    character's rows are in L1. The pose is that of sample + blend bit for bit; the world matrices come
+    from the float32 chain ``_world_rows`` (within float32 rounding of ``pose_to_world``)."""
     N = f.shape[0]
     J = T.shape[1]
     J3, J4, J16 = 3 * J, 4 * J, 16 * J
     T1, R1, S1 = T.reshape(-1), R.reshape(-1), S.reshape(-1)
     oT1, oR1, oS1, W1 = oT.reshape(-1), oR.reshape(-1), oS.reshape(-1), out.reshape(-1)
-    q = np.empty(8 * J, np.float32)          # the two sampled rotation rows (L1-resident)
-    qa, qb = q[:J4], q[J4:]
+    q = np.empty(14 * J, np.float32)         # the two sampled poses' rows (L1-resident)
+    qa, qb = q[:J4], q[J4:2 * J4]
+    pa, pb = q[2 * J4:2 * J4 + J3], q[2 * J4 + J3:]
     for n in range(N):
         a0, a1, b0, b1 = fa0[n], fa1[n], fb0[n], fb1[n]
         ta, tb, fn = aa[n], ab[n], f[n]
         t = oT1[n * J3:(n + 1) * J3]
         r = oR1[n * J4:(n + 1) * J4]
         s = oS1[n * J3:(n + 1) * J3]
-        _lerp2_rows(T1[a0 * J3:(a0 + 1) * J3], T1[a1 * J3:(a1 + 1) * J3], ta,
-                    T1[b0 * J3:(b0 + 1) * J3], T1[b1 * J3:(b1 + 1) * J3], tb, fn, t)
-        _lerp2_rows(S1[a0 * J3:(a0 + 1) * J3], S1[a1 * J3:(a1 + 1) * J3], ta,
-                    S1[b0 * J3:(b0 + 1) * J3], S1[b1 * J3:(b1 + 1) * J3], tb, fn, s)
-        # three separate loops: each vectorizes (one loop with three slerps stays scalar)
+        # one loop per sample and per blend, as the separate kernels run them: each vectorizes (one
+        # loop with three slerps stays scalar) and the results are theirs bit for bit
+        _lerp_rows(T1[a0 * J3:(a0 + 1) * J3], T1[a1 * J3:(a1 + 1) * J3], ta, pa)
+        _lerp_rows(T1[b0 * J3:(b0 + 1) * J3], T1[b1 * J3:(b1 + 1) * J3], tb, pb)
+        _lerp_rows(pa, pb, fn, t)
+        _lerp_rows(S1[a0 * J3:(a0 + 1) * J3], S1[a1 * J3:(a1 + 1) * J3], ta, pa)
+        _lerp_rows(S1[b0 * J3:(b0 + 1) * J3], S1[b1 * J3:(b1 + 1) * J3], tb, pb)
+        _lerp_rows(pa, pb, fn, s)
         _slerp_rows(R1[a0 * J4:(a0 + 1) * J4], R1[a1 * J4:(a1 + 1) * J4], ta, qa)
         _slerp_rows(R1[b0 * J4:(b0 + 1) * J4], R1[b1 * J4:(b1 + 1) * J4], tb, qb)
         _slerp_rows(qa, qb, fn, r)
@@ -315,9 +334,9 @@ def pose_to_world_inherit(T, R, S, parents, mode, src, out):
     for n in range(N):
         for j in range(J):
             x, y, z, w = R[n, j, 0], R[n, j, 1], R[n, j, 2], R[n, j, 3]
-            m00, m01, m02 = ONE - TWO * (y * y + z * z), TWO * (x * y - w * z), TWO * (x * z + w * y)
-            m10, m11, m12 = TWO * (x * y + w * z), ONE - TWO * (x * x + z * z), TWO * (y * z - w * x)
-            m20, m21, m22 = TWO * (x * z - w * y), TWO * (y * z + w * x), ONE - TWO * (x * x + y * y)
+            m00, m01, m02 = ONE - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+            m10, m11, m12 = 2 * (x * y + w * z), ONE - 2 * (x * x + z * z), 2 * (y * z - w * x)
+            m20, m21, m22 = 2 * (x * z - w * y), 2 * (y * z + w * x), ONE - 2 * (x * x + y * y)
             tx, ty, tz = T[n, j, 0], T[n, j, 1], T[n, j, 2]
             sx, sy, sz = S[n, j, 0], S[n, j, 1], S[n, j, 2]
             p = parents[j]
@@ -425,17 +444,18 @@ def _qmul(ax, ay, az, aw, bx, by, bz, bw):
 
 @_vinline
 def _mix_rows(x, y, f, out):
-    """out[k] = x[k] (1 - f[k // 3]) + y[k] f[k // 3] over a T or S row (3J,), factor per joint: exactly
-    x where f = 0 and exactly y where f = 1 (a joint a layer does not touch keeps its bits)."""
+    """out[k] = x[k] + (y[k] - x[k]) f[k // 3] over a T or S row (3J,), factor per joint: exactly x where
+    f = 0 and exactly y where f = 1 (selects, so the loop vectorizes)."""
     for j in range(f.shape[0]):
         i = 3 * j
         fj = f[j]
         x0, x1, x2 = x[i], x[i + 1], x[i + 2]
         y0, y1, y2 = y[i], y[i + 1], y[i + 2]
-        g = ONE - fj
-        out[i] = x0 * g + y0 * fj
-        out[i + 1] = x1 * g + y1 * fj
-        out[i + 2] = x2 * g + y2 * fj
+        keep = fj == ZERO
+        take = fj == ONE
+        out[i] = x0 if keep else (y0 if take else x0 + (y0 - x0) * fj)
+        out[i + 1] = x1 if keep else (y1 if take else x1 + (y1 - x1) * fj)
+        out[i + 2] = x2 if keep else (y2 if take else x2 + (y2 - x2) * fj)
 
 
 @_vinline

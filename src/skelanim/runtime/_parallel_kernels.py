@@ -31,13 +31,14 @@ def _blocks(N):
 
 
 def _c(x):
-    """C-contiguous float32 input (the pose kernels walk 1-D views of each character's rows)."""
-    return x if x.dtype == np.float32 and x.flags.c_contiguous else np.ascontiguousarray(x, np.float32)
+    """C-contiguous input, dtype kept (the pose kernels walk 1-D views of each character's rows;
+    float64 frames get the kernel's float64 specialization, as before)."""
+    return x if x.flags.c_contiguous else np.ascontiguousarray(x)
 
 
 def _outs(fn, outs):
     """Run fn on C-contiguous stand-ins for any strided output arrays, then copy them back."""
-    tmp = [o if o.flags.c_contiguous else np.empty(o.shape, np.float32) for o in outs]
+    tmp = [o if o.flags.c_contiguous else np.empty(o.shape, o.dtype) for o in outs]
     fn(*tmp)
     for o, t in zip(outs, tmp):
         if t is not o:
