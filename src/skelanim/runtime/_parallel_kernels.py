@@ -37,8 +37,15 @@ def _c(x):
     return x if x.flags.c_contiguous else np.ascontiguousarray(x)
 
 
+def _strided(*outs):
+    for o in outs:
+        if not o.flags.c_contiguous:
+            return True
+    return False
+
+
 def _outs(fn, outs):
-    """Run fn on C-contiguous stand-ins for any strided output arrays, then copy them back."""
+    """Run fn on C-contiguous stand-ins for the strided output arrays, then copy them back."""
     tmp = [o if o.flags.c_contiguous else np.empty(o.shape, o.dtype) for o in outs]
     fn(*tmp)
     for o, t in zip(outs, tmp):
@@ -58,13 +65,12 @@ def _sample_par(T, R, S, f0, f1, alpha, oT, oR, oS, nb_):
 
 def sample(T, R, S, f0, f1, alpha, oT, oR, oS):
     T, R, S = _c(T), _c(R), _c(S)
-
-    def run(oT, oR, oS):
-        k = _blocks(f0.shape[0])
-        if k == 0:
-            return _nk.sample(T, R, S, f0, f1, alpha, oT, oR, oS)
-        _sample_par(T, R, S, f0, f1, alpha, oT, oR, oS, k)
-    _outs(run, (oT, oR, oS))
+    if _strided(oT, oR, oS):
+        return _outs(lambda *o: sample(T, R, S, f0, f1, alpha, *o), (oT, oR, oS))
+    k = _blocks(f0.shape[0])
+    if k == 0:
+        return _nk.sample(T, R, S, f0, f1, alpha, oT, oR, oS)
+    _sample_par(T, R, S, f0, f1, alpha, oT, oR, oS, k)
 
 
 @_par
@@ -90,14 +96,13 @@ def _blend_nlerp_par(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nb_):
 
 
 def _blend2(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nlerp):
-    ins = [_c(x) for x in (aT, aR, aS, bT, bR, bS)]
-
-    def run(oT, oR, oS):
-        k = _blocks(f.shape[0])
-        if k == 0:
-            return (_nk.blend_nlerp if nlerp else _nk.blend)(*ins, f, oT, oR, oS)
-        (_blend_nlerp_par if nlerp else _blend_par)(*ins, f, oT, oR, oS, k)
-    _outs(run, (oT, oR, oS))
+    ins = (_c(aT), _c(aR), _c(aS), _c(bT), _c(bR), _c(bS))
+    if _strided(oT, oR, oS):
+        return _outs(lambda *o: _blend2(*ins, f, *o, nlerp), (oT, oR, oS))
+    k = _blocks(f.shape[0])
+    if k == 0:
+        return (_nk.blend_nlerp if nlerp else _nk.blend)(*ins, f, oT, oR, oS)
+    (_blend_nlerp_par if nlerp else _blend_par)(*ins, f, oT, oR, oS, k)
 
 
 def blend(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
@@ -119,14 +124,10 @@ def _pose_to_world_par(T, R, S, parents, out, nb_):
 
 
 def pose_to_world(T, R, S, parents, out):
-    T, R, S = _c(T), _c(R), _c(S)
-
-    def run(out):
-        k = _blocks(T.shape[0])
-        if k == 0:
-            return _nk.pose_to_world(T, R, S, parents, out)
-        _pose_to_world_par(T, R, S, parents, out, k)
-    _outs(run, (out,))
+    k = _blocks(T.shape[0])
+    if k == 0:
+        return _nk.pose_to_world(T, R, S, parents, out)
+    _pose_to_world_par(T, R, S, parents, out, k)
 
 
 @_par
@@ -142,13 +143,12 @@ def _frame_par(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out,
 
 def frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out):
     T, R, S = _c(T), _c(R), _c(S)
-
-    def run(oT, oR, oS, out):
-        k = _blocks(f.shape[0])
-        if k == 0:
-            return _nk.frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out)
-        _frame_par(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out, k)
-    _outs(run, (oT, oR, oS, out))
+    if _strided(oT, oR, oS, out):
+        return _outs(lambda *o: frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, *o), (oT, oR, oS, out))
+    k = _blocks(f.shape[0])
+    if k == 0:
+        return _nk.frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out)
+    _frame_par(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out, k)
 
 
 @_par
@@ -198,17 +198,16 @@ def _blend_layers_par(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, 
 
 
 def blend_layers(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS, threshold, oT, oR, oS):
-    LT, LR, LS, restT, restR, restS = (_c(x) for x in (LT, LR, LS, restT, restR, restS))
-    masks = _c(masks)
-
-    def run(oT, oR, oS):
-        k = _blocks(rows.shape[0])
-        if k == 0:
-            return _nk.blend_layers(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS,
-                                    threshold, oT, oR, oS)
-        _blend_layers_par(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS, threshold,
-                          oT, oR, oS, k)
-    _outs(run, (oT, oR, oS))
+    LT, LR, LS, restT, restR, restS, masks = (_c(LT), _c(LR), _c(LS), _c(restT), _c(restR), _c(restS), _c(masks))
+    if _strided(oT, oR, oS):
+        return _outs(lambda *o: blend_layers(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS,
+                                             threshold, *o), (oT, oR, oS))
+    k = _blocks(rows.shape[0])
+    if k == 0:
+        return _nk.blend_layers(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS, threshold,
+                                oT, oR, oS)
+    _blend_layers_par(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS, threshold,
+                      oT, oR, oS, k)
 
 
 @_par
