@@ -1,9 +1,17 @@
 """Numba kernels for the hot paths: one pass per character, no temporaries, single thread.
 
 Slerp uses Eberly's polynomial form ("A Fast and Accurate Algorithm for Computing SLERP", 2011):
-the weights sin((1-t)θ)/sinθ and sin(tθ)/sinθ as a polynomial in cos θ, no trigonometry. For
-neighbouring keys (cos θ > 0.999) the five highest terms are below float32 precision and skipped.
+the weights sin((1-t)θ)/sinθ and sin(tθ)/sinθ as a polynomial in cos θ, no trigonometry, no
+branch (the hemisphere flip is a sign), so that LLVM vectorizes it over joints.
 Tests compare every kernel with the NumPy reference (exact trigonometric slerp).
+
+Layout (docs/performance.md): the pose kernels walk one character at a time over 1-D views of
+that character's rows (``x.reshape(-1)[n*J*3:(n+1)*J*3]``) indexed ``3*j + c`` / ``4*j + c`` /
+``16*j + c`` from 0. With the component count a literal and the index provably non-negative,
+LLVM's loop vectorizer turns the x, y, z, w interleaved (AoS) loads and stores into shuffled
+AVX vectors (8 or 16 joints per instruction); indexing the 3-D arrays ``R[n, j, c]`` instead
+leaves the inner stride a run-time value and every joint scalar. ``error_model="numpy"`` keeps
+float division free of Python's zero check (a branch per joint that blocks vectorization).
 """
 from __future__ import annotations
 
@@ -16,6 +24,9 @@ from .._jit import njit
 
 _jit = njit(fastmath=True, nogil=True, boundscheck=False)        # skelanim._jit: cached in the user cache folder
 _inline = njit(fastmath=True, nogil=True, boundscheck=False, inline="always")
+# pose kernels: no ZeroDivisionError check (see the module docstring)
+_vjit = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy")
+_vinline = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy", inline="always")
 
 _MU = 1.85298109240830
 _U = [np.float32(1.0 / (i * (2.0 * i + 1.0))) for i in range(1, 8)] + [np.float32(_MU / (8.0 * 17.0))]
@@ -23,30 +34,38 @@ _V = [np.float32(i / (2.0 * i + 1.0)) for i in range(1, 8)] + [np.float32(_MU * 
 u0, u1, u2, u3, u4, u5, u6, u7 = _U
 v0, v1, v2, v3, v4, v5, v6, v7 = _V
 ONE = np.float32(1.0)
+ZERO = np.float32(0.0)
 NEAR = np.float32(-1e-3)
 
 
-@_inline
+@_vinline
 def _w(t, xm1):
+    """Eberly's weight sin(tθ)/sinθ for xm1 = cos θ - 1 ∈ [-1, 0]. For neighbouring keys (cos θ > 0.999)
+    the five highest terms are below float32 precision and left out: both sums are computed and one
+    selected (no branch, so loops over joints vectorize; the same values as a branch would give)."""
     tt = t * t
-    acc = ONE
-    if xm1 < NEAR:
-        acc = ONE + (u7 * tt - v7) * xm1 * acc
-        acc = ONE + (u6 * tt - v6) * xm1 * acc
-        acc = ONE + (u5 * tt - v5) * xm1 * acc
-        acc = ONE + (u4 * tt - v4) * xm1 * acc
-        acc = ONE + (u3 * tt - v3) * xm1 * acc
+    hi = ONE + (u7 * tt - v7) * xm1
+    hi = ONE + (u6 * tt - v6) * xm1 * hi
+    hi = ONE + (u5 * tt - v5) * xm1 * hi
+    hi = ONE + (u4 * tt - v4) * xm1 * hi
+    hi = ONE + (u3 * tt - v3) * xm1 * hi
+    acc = hi if xm1 < NEAR else ONE
     acc = ONE + (u2 * tt - v2) * xm1 * acc
     acc = ONE + (u1 * tt - v1) * xm1 * acc
     acc = ONE + (u0 * tt - v0) * xm1 * acc
     return t * acc
 
 
-@_inline
+@_vinline
 def _slerp(ax, ay, az, aw, bx, by, bz, bw, t):
+    """Slerp of quaternions a -> b by t on the shorter arc, renormalized (float32, branch-free)."""
     d = ax * bx + ay * by + az * bz + aw * bw
-    if d < 0:
-        bx, by, bz, bw, d = -bx, -by, -bz, -bw, -d
+    neg = d < 0
+    bx = -bx if neg else bx
+    by = -by if neg else by
+    bz = -bz if neg else bz
+    bw = -bw if neg else bw
+    d = -d if neg else d
     xm1 = min(d, ONE) - ONE
     wb = _w(t, xm1)
     wa = _w(ONE - t, xm1)
@@ -58,7 +77,20 @@ def _slerp(ax, ay, az, aw, bx, by, bz, bw, t):
     return x * inv, y * inv, z * inv, w * inv
 
 
-@_jit
+@_vinline
+def _nlerp(ax, ay, az, aw, bx, by, bz, bw, t):
+    """Normalized lerp a -> b by t on the shorter arc (ozz's blend; error in docs/performance.md)."""
+    wb = t if ax * bx + ay * by + az * bz + aw * bw >= ZERO else -t
+    wa = ONE - t
+    x = wa * ax + wb * bx
+    y = wa * ay + wb * by
+    z = wa * az + wb * bz
+    w = wa * aw + wb * bw
+    inv = ONE / math.sqrt(x * x + y * y + z * z + w * w)
+    return x * inv, y * inv, z * inv, w * inv
+
+
+@_vjit
 def slerp_array(a, b, t, out):
     """(M,4) x (M,4) x (M,) -> (M,4); for tests of the polynomial slerp."""
     for i in range(a.shape[0]):
@@ -66,62 +98,154 @@ def slerp_array(a, b, t, out):
                                                             b[i, 0], b[i, 1], b[i, 2], b[i, 3], t[i])
 
 
-@_jit
+# -- per-character row kernels on 1-D views (vectorized over joints) ------------------------------
+
+@_vinline
+def _lerp_rows(a, b, t, out):
+    """out[k] = a[k] + (b[k] - a[k]) · t over one character's flat T or S row."""
+    for k in range(out.shape[0]):
+        out[k] = a[k] + (b[k] - a[k]) * t
+
+
+@_vinline
+def _slerp_rows(a, b, t, out):
+    """Quaternion rows a, b (4J,) -> out (4J,): slerp by t (one factor for the character)."""
+    for j in range(out.shape[0] // 4):
+        i = 4 * j
+        x, y, z, w = _slerp(a[i], a[i + 1], a[i + 2], a[i + 3], b[i], b[i + 1], b[i + 2], b[i + 3], t)
+        out[i] = x
+        out[i + 1] = y
+        out[i + 2] = z
+        out[i + 3] = w
+
+
+@_vinline
+def _nlerp_rows(a, b, t, out):
+    for j in range(out.shape[0] // 4):
+        i = 4 * j
+        x, y, z, w = _nlerp(a[i], a[i + 1], a[i + 2], a[i + 3], b[i], b[i + 1], b[i + 2], b[i + 3], t)
+        out[i] = x
+        out[i + 1] = y
+        out[i + 2] = z
+        out[i + 3] = w
+
+
+@_vinline
+def _world_rows(t, r, s, parents, wm, J):
+    """World matrices wm (16J,) of one character from its T (3J,), R (4J,), S (3J,) rows, in float32
+    (the fused frame kernel): first every joint's local T · R · S (vectorized over joints), written in
+    place, then the parent products in joint order (parents first), each reading its local and its
+    parent's world from wm (in L1). ``pose_to_world`` keeps the scalar kernel below, whose 3x3
+    products run in float64: compression's error measures need its sub-ulp worlds (this float32
+    chain is within 1e-6 relative of it, but moved their 4-decimal reports and README byte counts).
+    Each loop loads everything before it stores (LLVM cannot tell that wm does not alias the
+    inputs, and a store between two loads of one x, y, z group keeps that group scalar)."""
+    for j in range(J):
+        i3 = 3 * j
+        i4 = 4 * j
+        o = 16 * j
+        x, y, z, w = r[i4], r[i4 + 1], r[i4 + 2], r[i4 + 3]
+        sx, sy, sz = s[i3], s[i3 + 1], s[i3 + 2]
+        tx, ty, tz = t[i3], t[i3 + 1], t[i3 + 2]
+        x2, y2, z2 = x + x, y + y, z + z
+        xx, yy, zz = x * x2, y * y2, z * z2
+        xy, xz, yz = x * y2, x * z2, y * z2
+        wx, wy, wz = w * x2, w * y2, w * z2
+        wm[o] = (ONE - (yy + zz)) * sx
+        wm[o + 1] = (xy - wz) * sy
+        wm[o + 2] = (xz + wy) * sz
+        wm[o + 3] = tx
+        wm[o + 4] = (xy + wz) * sx
+        wm[o + 5] = (ONE - (xx + zz)) * sy
+        wm[o + 6] = (yz - wx) * sz
+        wm[o + 7] = ty
+        wm[o + 8] = (xz - wy) * sx
+        wm[o + 9] = (yz + wx) * sy
+        wm[o + 10] = (ONE - (xx + yy)) * sz
+        wm[o + 11] = tz
+        wm[o + 12] = ZERO
+        wm[o + 13] = ZERO
+        wm[o + 14] = ZERO
+        wm[o + 15] = ONE
+    for j in range(J):
+        p = parents[j]
+        if p >= 0:
+            _compose(wm, 16 * j, 16 * p)
+
+
+@_vinline
+def _compose(wm, o, q):
+    """wm[o:o+12] = (wm[q:q+16] @ wm[o:o+16])[:3]: a joint's world from its parent's world and its
+    local matrix (rows 0-2; row 3 stays 0, 0, 0, 1)."""
+    l00, l01, l02, l03 = wm[o], wm[o + 1], wm[o + 2], wm[o + 3]
+    l10, l11, l12, l13 = wm[o + 4], wm[o + 5], wm[o + 6], wm[o + 7]
+    l20, l21, l22, l23 = wm[o + 8], wm[o + 9], wm[o + 10], wm[o + 11]
+    a00, a01, a02, a03 = wm[q], wm[q + 1], wm[q + 2], wm[q + 3]
+    a10, a11, a12, a13 = wm[q + 4], wm[q + 5], wm[q + 6], wm[q + 7]
+    a20, a21, a22, a23 = wm[q + 8], wm[q + 9], wm[q + 10], wm[q + 11]
+    wm[o] = a00 * l00 + a01 * l10 + a02 * l20
+    wm[o + 1] = a00 * l01 + a01 * l11 + a02 * l21
+    wm[o + 2] = a00 * l02 + a01 * l12 + a02 * l22
+    wm[o + 3] = a00 * l03 + a01 * l13 + a02 * l23 + a03
+    wm[o + 4] = a10 * l00 + a11 * l10 + a12 * l20
+    wm[o + 5] = a10 * l01 + a11 * l11 + a12 * l21
+    wm[o + 6] = a10 * l02 + a11 * l12 + a12 * l22
+    wm[o + 7] = a10 * l03 + a11 * l13 + a12 * l23 + a13
+    wm[o + 8] = a20 * l00 + a21 * l10 + a22 * l20
+    wm[o + 9] = a20 * l01 + a21 * l11 + a22 * l21
+    wm[o + 10] = a20 * l02 + a21 * l12 + a22 * l22
+    wm[o + 11] = a20 * l03 + a21 * l13 + a22 * l23 + a23
+
+
+@_vjit
 def sample(T, R, S, f0, f1, alpha, oT, oR, oS):
+    """Pose rows of N characters between key rows f0 -> f1 (N,) of T (F, J, 3), R (F, J, 4),
+    S (F, J, 3) by alpha (N,): lerp T / S, slerp R; writes oT, oR, oS (N, J, ...)."""
     N = f0.shape[0]
     J = T.shape[1]
+    J3, J4 = 3 * J, 4 * J
+    T1, R1, S1 = T.reshape(-1), R.reshape(-1), S.reshape(-1)
+    oT1, oR1, oS1 = oT.reshape(-1), oR.reshape(-1), oS.reshape(-1)
     for n in range(N):
         a = alpha[n]
         i0 = f0[n]
         i1 = f1[n]
-        for j in range(J):
-            for c in range(3):
-                t0 = T[i0, j, c]
-                oT[n, j, c] = t0 + (T[i1, j, c] - t0) * a
-                s0 = S[i0, j, c]
-                oS[n, j, c] = s0 + (S[i1, j, c] - s0) * a
-            oR[n, j, 0], oR[n, j, 1], oR[n, j, 2], oR[n, j, 3] = _slerp(
-                R[i0, j, 0], R[i0, j, 1], R[i0, j, 2], R[i0, j, 3],
-                R[i1, j, 0], R[i1, j, 1], R[i1, j, 2], R[i1, j, 3], a)
+        _lerp_rows(T1[i0 * J3:(i0 + 1) * J3], T1[i1 * J3:(i1 + 1) * J3], a, oT1[n * J3:(n + 1) * J3])
+        _lerp_rows(S1[i0 * J3:(i0 + 1) * J3], S1[i1 * J3:(i1 + 1) * J3], a, oS1[n * J3:(n + 1) * J3])
+        _slerp_rows(R1[i0 * J4:(i0 + 1) * J4], R1[i1 * J4:(i1 + 1) * J4], a, oR1[n * J4:(n + 1) * J4])
 
 
-@_jit
+@_vjit
 def blend(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
+    """(1 - f) A + f B per character n (f (N,)): lerp T / S, slerp R; all arrays (N, J, ...)."""
     N, J = aT.shape[0], aT.shape[1]
+    J3, J4 = 3 * J, 4 * J
+    aT1, aR1, aS1 = aT.reshape(-1), aR.reshape(-1), aS.reshape(-1)
+    bT1, bR1, bS1 = bT.reshape(-1), bR.reshape(-1), bS.reshape(-1)
+    oT1, oR1, oS1 = oT.reshape(-1), oR.reshape(-1), oS.reshape(-1)
     for n in range(N):
         a = f[n]
-        for j in range(J):
-            for c in range(3):
-                oT[n, j, c] = aT[n, j, c] + (bT[n, j, c] - aT[n, j, c]) * a
-                oS[n, j, c] = aS[n, j, c] + (bS[n, j, c] - aS[n, j, c]) * a
-            oR[n, j, 0], oR[n, j, 1], oR[n, j, 2], oR[n, j, 3] = _slerp(
-                aR[n, j, 0], aR[n, j, 1], aR[n, j, 2], aR[n, j, 3],
-                bR[n, j, 0], bR[n, j, 1], bR[n, j, 2], bR[n, j, 3], a)
+        k3, e3, k4, e4 = n * J3, (n + 1) * J3, n * J4, (n + 1) * J4
+        _lerp_rows(aT1[k3:e3], bT1[k3:e3], a, oT1[k3:e3])
+        _lerp_rows(aS1[k3:e3], bS1[k3:e3], a, oS1[k3:e3])
+        _slerp_rows(aR1[k4:e4], bR1[k4:e4], a, oR1[k4:e4])
 
 
-@_jit
+@_vjit
 def blend_nlerp(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
     """As ``blend`` with normalized lerp for rotations (the shorter arc, then renormalized): no
     polynomial, a little cheaper; the angle error it adds is documented in docs/performance.md."""
     N, J = aT.shape[0], aT.shape[1]
+    J3, J4 = 3 * J, 4 * J
+    aT1, aR1, aS1 = aT.reshape(-1), aR.reshape(-1), aS.reshape(-1)
+    bT1, bR1, bS1 = bT.reshape(-1), bR.reshape(-1), bS.reshape(-1)
+    oT1, oR1, oS1 = oT.reshape(-1), oR.reshape(-1), oS.reshape(-1)
     for n in range(N):
         a = f[n]
-        for j in range(J):
-            for c in range(3):
-                oT[n, j, c] = aT[n, j, c] + (bT[n, j, c] - aT[n, j, c]) * a
-                oS[n, j, c] = aS[n, j, c] + (bS[n, j, c] - aS[n, j, c]) * a
-            ax, ay, az, aw = aR[n, j, 0], aR[n, j, 1], aR[n, j, 2], aR[n, j, 3]
-            bx, by, bz, bw = bR[n, j, 0], bR[n, j, 1], bR[n, j, 2], bR[n, j, 3]
-            wb = a
-            if ax * bx + ay * by + az * bz + aw * bw < 0:
-                wb = -a
-            wa = ONE - a
-            x = wa * ax + wb * bx
-            y = wa * ay + wb * by
-            z = wa * az + wb * bz
-            w = wa * aw + wb * bw
-            inv = ONE / math.sqrt(x * x + y * y + z * z + w * w)
-            oR[n, j, 0], oR[n, j, 1], oR[n, j, 2], oR[n, j, 3] = x * inv, y * inv, z * inv, w * inv
+        k3, e3, k4, e4 = n * J3, (n + 1) * J3, n * J4, (n + 1) * J4
+        _lerp_rows(aT1[k3:e3], bT1[k3:e3], a, oT1[k3:e3])
+        _lerp_rows(aS1[k3:e3], bS1[k3:e3], a, oS1[k3:e3])
+        _nlerp_rows(aR1[k4:e4], bR1[k4:e4], a, oR1[k4:e4])
 
 
 @_inline
@@ -133,6 +257,53 @@ def _local3x4(T, R, S, n, j):
             2 * (x * y + w * z) * sx, (ONE - 2 * (x * x + z * z)) * sy, 2 * (y * z - w * x) * sz,
             2 * (x * z - w * y) * sx, 2 * (y * z + w * x) * sy, (ONE - 2 * (x * x + y * y)) * sz,
             T[n, j, 0], T[n, j, 1], T[n, j, 2])
+
+
+@_jit
+def pose_to_world(T, R, S, parents, out):
+    """World matrices out (N, J, 4, 4) of TRS poses (N, J, ...), plain parent products, one joint at
+    a time: the local 3x3 and the products in float64 from float32 operands (``2 *`` promotes), the
+    translation column in float32. Kept scalar and exact on purpose (see ``_world_rows``)."""
+    N, J = T.shape[0], T.shape[1]
+    for n in range(N):
+        for j in range(J):
+            m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz = _local3x4(T, R, S, n, j)
+            _store(out, n, j, parents[j], m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz)
+
+
+@_vjit
+def frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out):
+    """The fused frame of a two-clip crowd, one character at a time: sample key rows fa0 -> fa1 by
+    aa and fb0 -> fb1 by ab (N,) of T (F, J, 3), R (F, J, 4), S (F, J, 3), blend the two by f (N,)
+    into the pose oT, oR, oS (N, J, ...), and compose its world matrices out (N, J, 4, 4) while the
+    character's rows are in L1. The pose is that of sample + blend bit for bit; the world matrices come
+    from the float32 chain ``_world_rows`` (within float32 rounding of ``pose_to_world``)."""
+    N = f.shape[0]
+    J = T.shape[1]
+    J3, J4, J16 = 3 * J, 4 * J, 16 * J
+    T1, R1, S1 = T.reshape(-1), R.reshape(-1), S.reshape(-1)
+    oT1, oR1, oS1, W1 = oT.reshape(-1), oR.reshape(-1), oS.reshape(-1), out.reshape(-1)
+    q = np.empty(14 * J, np.float32)         # the two sampled poses' rows (L1-resident)
+    qa, qb = q[:J4], q[J4:2 * J4]
+    pa, pb = q[2 * J4:2 * J4 + J3], q[2 * J4 + J3:]
+    for n in range(N):
+        a0, a1, b0, b1 = fa0[n], fa1[n], fb0[n], fb1[n]
+        ta, tb, fn = aa[n], ab[n], f[n]
+        t = oT1[n * J3:(n + 1) * J3]
+        r = oR1[n * J4:(n + 1) * J4]
+        s = oS1[n * J3:(n + 1) * J3]
+        # one loop per sample and per blend, as the separate kernels run them: each vectorizes (one
+        # loop with three slerps stays scalar) and the results are theirs bit for bit
+        _lerp_rows(T1[a0 * J3:(a0 + 1) * J3], T1[a1 * J3:(a1 + 1) * J3], ta, pa)
+        _lerp_rows(T1[b0 * J3:(b0 + 1) * J3], T1[b1 * J3:(b1 + 1) * J3], tb, pb)
+        _lerp_rows(pa, pb, fn, t)
+        _lerp_rows(S1[a0 * J3:(a0 + 1) * J3], S1[a1 * J3:(a1 + 1) * J3], ta, pa)
+        _lerp_rows(S1[b0 * J3:(b0 + 1) * J3], S1[b1 * J3:(b1 + 1) * J3], tb, pb)
+        _lerp_rows(pa, pb, fn, s)
+        _slerp_rows(R1[a0 * J4:(a0 + 1) * J4], R1[a1 * J4:(a1 + 1) * J4], ta, qa)
+        _slerp_rows(R1[b0 * J4:(b0 + 1) * J4], R1[b1 * J4:(b1 + 1) * J4], tb, qb)
+        _slerp_rows(qa, qb, fn, r)
+        _world_rows(t, r, s, parents, W1[n * J16:(n + 1) * J16], J)
 
 
 @_inline
@@ -153,15 +324,6 @@ def _store(out, n, j, p, m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz
     out[n, j, 3, 1] = 0
     out[n, j, 3, 2] = 0
     out[n, j, 3, 3] = 1
-
-
-@_jit
-def pose_to_world(T, R, S, parents, out):
-    N, J = T.shape[0], T.shape[1]
-    for n in range(N):
-        for j in range(J):
-            m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz = _local3x4(T, R, S, n, j)
-            _store(out, n, j, parents[j], m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz)
 
 
 @_jit
@@ -281,71 +443,137 @@ def _qmul(ax, ay, az, aw, bx, by, bz, bw):
             aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz)
 
 
-@_jit
+@_vinline
+def _mix_rows(x, y, f, out):
+    """out[k] = x[k] + (y[k] - x[k]) f[k // 3] over a T or S row (3J,), factor per joint: exactly x where
+    f = 0 and exactly y where f = 1 (selects, so the loop vectorizes)."""
+    for j in range(f.shape[0]):
+        i = 3 * j
+        fj = f[j]
+        x0, x1, x2 = x[i], x[i + 1], x[i + 2]
+        y0, y1, y2 = y[i], y[i + 1], y[i + 2]
+        keep = fj == ZERO
+        take = fj == ONE
+        out[i] = x0 if keep else (y0 if take else x0 + (y0 - x0) * fj)
+        out[i + 1] = x1 if keep else (y1 if take else x1 + (y1 - x1) * fj)
+        out[i + 2] = x2 if keep else (y2 if take else x2 + (y2 - x2) * fj)
+
+
+@_vinline
+def _slerp_sel_rows(x, y, f, out):
+    """out = slerp(x, y, f[j]) per joint over rotation rows (4J,); exactly x where f = 0, y where f = 1."""
+    for j in range(f.shape[0]):
+        i = 4 * j
+        fj = f[j]
+        x0, x1, x2, x3 = x[i], x[i + 1], x[i + 2], x[i + 3]
+        y0, y1, y2, y3 = y[i], y[i + 1], y[i + 2], y[i + 3]
+        q0, q1, q2, q3 = _slerp(x0, x1, x2, x3, y0, y1, y2, y3, fj)
+        keep = fj == ZERO
+        take = fj == ONE
+        out[i] = x0 if keep else (y0 if take else q0)
+        out[i + 1] = x1 if keep else (y1 if take else q1)
+        out[i + 2] = x2 if keep else (y2 if take else q2)
+        out[i + 3] = x3 if keep else (y3 if take else q3)
+
+
+@_vjit
 def blend_layers(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS, threshold,
                  oT, oR, oS):
     """Layer stack of N characters (see ``blending.blend_layers``): per joint, override layers in slot
     order (running weighted mean: lerp T/S, slerp R by w / total so far), the rest pose where the
-    total is under ``threshold``, then additive layers on top."""
+    total is under ``threshold``, then additive layers on top.
+
+    One character at a time, one layer at a time, each pass a loop over joints on 1-D row views (the
+    per-joint factor in a J-long scratch row, so every pass vectorizes); the pose rows of the
+    character are the accumulator."""
     N, L = rows.shape[0], rows.shape[1]
+    RR = LT.shape[1]
     J = restT.shape[0]
+    J3, J4 = 3 * J, 4 * J
+    LT1, LR1, LS1 = LT.reshape(-1), LR.reshape(-1), LS.reshape(-1)
+    rT, rR, rS = restT.reshape(-1), restR.reshape(-1), restS.reshape(-1)
+    oT1, oR1, oS1 = oT.reshape(-1), oR.reshape(-1), oS.reshape(-1)
+    scratch = np.empty(2 * J, np.float32)
+    tot = scratch[:J]
+    fac = scratch[J:]
     for n in range(N):
+        t = oT1[n * J3:(n + 1) * J3]
+        r = oR1[n * J4:(n + 1) * J4]
+        s = oS1[n * J3:(n + 1) * J3]
+        for k in range(J3):
+            t[k] = rT[k]
+            s[k] = rS[k]
+        for k in range(J4):
+            r[k] = rR[k]
         for j in range(J):
-            tx, ty, tz = restT[j, 0], restT[j, 1], restT[j, 2]
-            rx, ry, rz, rw = restR[j, 0], restR[j, 1], restR[j, 2], restR[j, 3]
-            sx, sy, sz = restS[j, 0], restS[j, 1], restS[j, 2]
-            tot = np.float32(0.0)
-            for l in range(L):
-                row = rows[n, l]
-                if row < 0 or modes[n, l] != 0:
-                    continue
-                w = weights[n, l] * masks[mask_idx[n, l], j]
-                if w <= 0:
-                    continue
-                if tot == 0:                 # the first layer: a copy
-                    tot = w
-                    tx, ty, tz = LT[l, row, j, 0], LT[l, row, j, 1], LT[l, row, j, 2]
-                    sx, sy, sz = LS[l, row, j, 0], LS[l, row, j, 1], LS[l, row, j, 2]
-                    rx, ry, rz, rw = LR[l, row, j, 0], LR[l, row, j, 1], LR[l, row, j, 2], LR[l, row, j, 3]
-                    continue
-                tot += w
-                f = w / tot
-                tx += (LT[l, row, j, 0] - tx) * f
-                ty += (LT[l, row, j, 1] - ty) * f
-                tz += (LT[l, row, j, 2] - tz) * f
-                sx += (LS[l, row, j, 0] - sx) * f
-                sy += (LS[l, row, j, 1] - sy) * f
-                sz += (LS[l, row, j, 2] - sz) * f
-                rx, ry, rz, rw = _slerp(rx, ry, rz, rw, LR[l, row, j, 0], LR[l, row, j, 1],
-                                        LR[l, row, j, 2], LR[l, row, j, 3], f)
-            if tot < threshold:              # ozz: the rest pose fills in up to the threshold
-                f = tot / threshold
-                tx = restT[j, 0] + (tx - restT[j, 0]) * f
-                ty = restT[j, 1] + (ty - restT[j, 1]) * f
-                tz = restT[j, 2] + (tz - restT[j, 2]) * f
-                sx = restS[j, 0] + (sx - restS[j, 0]) * f
-                sy = restS[j, 1] + (sy - restS[j, 1]) * f
-                sz = restS[j, 2] + (sz - restS[j, 2]) * f
-                rx, ry, rz, rw = _slerp(restR[j, 0], restR[j, 1], restR[j, 2], restR[j, 3], rx, ry, rz, rw, f)
-            for l in range(L):
-                row = rows[n, l]
-                if row < 0 or modes[n, l] != 1:
-                    continue
-                w = weights[n, l] * masks[mask_idx[n, l], j]
-                if w <= 0:
-                    continue
-                tx += LT[l, row, j, 0] * w
-                ty += LT[l, row, j, 1] * w
-                tz += LT[l, row, j, 2] * w
-                sx *= ONE + (LS[l, row, j, 0] - ONE) * w
-                sy *= ONE + (LS[l, row, j, 1] - ONE) * w
-                sz *= ONE + (LS[l, row, j, 2] - ONE) * w
-                dx, dy, dz, dw = _slerp(np.float32(0.0), np.float32(0.0), np.float32(0.0), ONE,
-                                        LR[l, row, j, 0], LR[l, row, j, 1], LR[l, row, j, 2], LR[l, row, j, 3], w)
-                rx, ry, rz, rw = _qmul(rx, ry, rz, rw, dx, dy, dz, dw)
-            oT[n, j, 0], oT[n, j, 1], oT[n, j, 2] = tx, ty, tz
-            oR[n, j, 0], oR[n, j, 1], oR[n, j, 2], oR[n, j, 3] = rx, ry, rz, rw
-            oS[n, j, 0], oS[n, j, 1], oS[n, j, 2] = sx, sy, sz
+            tot[j] = ZERO
+        for l in range(L):
+            row = rows[n, l]
+            wl = weights[n, l]
+            if row < 0 or modes[n, l] != 0 or not wl > 0:
+                continue
+            m = masks[mask_idx[n, l]]
+            for j in range(J):                  # f = w / total so far; 1 for the first layer (a copy)
+                w = wl * m[j]
+                tp = tot[j]
+                on = w > ZERO
+                tn = tp + w if on else tp
+                fac[j] = (ONE if tp == ZERO else w / tn) if on else ZERO
+                tot[j] = tn
+            b = l * RR + row
+            _mix_rows(t, LT1[b * J3:(b + 1) * J3], fac, t)
+            _mix_rows(s, LS1[b * J3:(b + 1) * J3], fac, s)
+            _slerp_sel_rows(r, LR1[b * J4:(b + 1) * J4], fac, r)
+        low = False
+        for j in range(J):                      # ozz: the rest pose fills in up to the threshold
+            tj = tot[j]
+            fac[j] = tj / threshold if tj < threshold else ONE
+            low |= tj < threshold
+        if low:
+            _mix_rows(rT, t, fac, t)
+            _mix_rows(rS, s, fac, s)
+            _slerp_sel_rows(rR, r, fac, r)
+        for l in range(L):
+            row = rows[n, l]
+            wl = weights[n, l]
+            if row < 0 or modes[n, l] != 1 or not wl > 0:
+                continue
+            m = masks[mask_idx[n, l]]
+            b = l * RR + row
+            _additive_rows(LT1[b * J3:(b + 1) * J3], LR1[b * J4:(b + 1) * J4], LS1[b * J3:(b + 1) * J3],
+                           m, wl, t, r, s)
+
+
+@_vinline
+def _additive_rows(dt, dr, ds, m, wl, t, r, s):
+    """t += w·Δt, s *= 1 + w·(Δs − 1), r = r · slerp(identity, Δr, w) with w = wl · m[j] per joint
+    (w ≤ 0: the joint is left as it is)."""
+    J = m.shape[0]
+    for j in range(J):
+        i = 3 * j
+        w = wl * m[j]
+        w = w if w > ZERO else ZERO
+        t0, t1, t2 = t[i], t[i + 1], t[i + 2]
+        s0, s1, s2 = s[i], s[i + 1], s[i + 2]
+        d0, d1, d2 = dt[i], dt[i + 1], dt[i + 2]
+        e0, e1, e2 = ds[i], ds[i + 1], ds[i + 2]
+        t[i] = t0 + d0 * w
+        t[i + 1] = t1 + d1 * w
+        t[i + 2] = t2 + d2 * w
+        s[i] = s0 * (ONE + (e0 - ONE) * w)
+        s[i + 1] = s1 * (ONE + (e1 - ONE) * w)
+        s[i + 2] = s2 * (ONE + (e2 - ONE) * w)
+    for j in range(J):
+        i = 4 * j
+        w = wl * m[j]
+        rx, ry, rz, rw = r[i], r[i + 1], r[i + 2], r[i + 3]
+        dx, dy, dz, dw = _slerp(ZERO, ZERO, ZERO, ONE, dr[i], dr[i + 1], dr[i + 2], dr[i + 3], w)
+        qx, qy, qz, qw = _qmul(rx, ry, rz, rw, dx, dy, dz, dw)
+        on = w > ZERO
+        r[i] = qx if on else rx
+        r[i + 1] = qy if on else ry
+        r[i + 2] = qz if on else rz
+        r[i + 3] = qw if on else rw
 
 
 # -- key search and morph targets (sampling side) -------------------------------------------------
