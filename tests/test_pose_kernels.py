@@ -11,7 +11,7 @@ from skelanim.bench import synthetic_skeleton, synthetic_clips
 from skelanim.clip import Clip, ClipBank
 from skelanim.math import qnormalize, qangle
 from skelanim.runtime import Pose, blend2, pose_to_world, sample_frames, _kernels
-from skelanim.runtime.sampling import sample_blend_world
+from skelanim.runtime.frame import sample_blend_world
 from skelanim.skeleton import Skeleton
 
 pytestmark = pytest.mark.skipif(not _kernels.available(), reason="numba missing: only the NumPy path exists")

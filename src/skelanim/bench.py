@@ -17,7 +17,7 @@ import numpy as np
 from .clip import Clip, ClipBank
 from .math import qnormalize
 from .runtime import sample_frames, blend2, pose_to_world, skinning_matrices, skin_lbs
-from .runtime.sampling import sample_blend_world
+from .runtime.frame import sample_blend_world
 from .playback import Crowd
 from .skeleton import Skeleton
 from .threads import get_threads, set_threads

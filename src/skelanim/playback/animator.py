@@ -8,24 +8,13 @@ implementation). Compressed clips are sampled straight from their packed streams
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from ..errors import TimeError
 from ..runtime import Pose
+from .frame import Frame  # noqa: F401  (playback.animator.Frame, as before)
 from .layers import LayerStack, BASE
 from .time_controller import LoopMode, Playlist, TimeController, _finite, advance_phase, phase_to_time
-
-
-@dataclass
-class Frame:
-    pose: Pose              # (N, J) local TRS
-    world: np.ndarray       # (N, J, 4, 4)
-    skinning: np.ndarray    # (N, J, 4, 4) = world @ inverse bind
-    bones: np.ndarray | None  # (N, J, 4, 4) pyramid transforms, or None when not asked
-    root: np.ndarray | None = None   # (N, 4, 4) each character's world transform (root motion), if any
-    morph_weights: np.ndarray | None = None   # (N, W) morph target weights (blended like the joints), or None
 
 
 class LayerController:

@@ -87,7 +87,7 @@ class Crowd(LayerStack):
 
     def _evaluate_gpu(self, orient):
         from ..gpu.pipeline import GpuPipeline, run_crowd
-        from .animator import Frame
+        from .frame import Frame
         if self._gpu is None or self._gpu.bank is not self.bank:     # (root motion switches banks)
             self._gpu = GpuPipeline(self.skeleton, self.bank)
         p = run_crowd(self._gpu, self, orient=orient)

@@ -194,7 +194,7 @@ class LayerStack(LayerSchedule):
 
     def evaluate(self, orient=False):
         """Pose, world and skinning matrices (and bone pyramids with ``orient``) of every character."""
-        from .animator import Frame
+        from .frame import Frame
         buf = self._buffers()
         snap = self._snapshot()
         pose = self.sample_pose(snap)

@@ -82,7 +82,7 @@ def simulate(asset, clips, crossfade=0.5, frozen=True, fps=30.0, durations=None,
             states.append((anim.clip_index, anim.controller.time, f.from_clip if f else -1,
                            f.from_controller.time if f else 0.0, f.factor if f else 1.0))
     if gpu is not None:  # the same poses from the GPU pipeline: every frame is one character of a batch
-        from ..playback.animator import Frame
+        from ..playback.frame import Frame
         cb, tb, ca, ta, fac = (np.array(x) for x in zip(*states))
         p = gpu.pipeline
         p.upload_state(cb, tb, ca, ta, fac)

@@ -6,7 +6,7 @@ The names are imported on first use (PEP 562): ``from skelanim.runtime import _k
 # the function shares its submodule's name: bound now, or importing the submodule would shadow it
 from .local_to_world import local_to_world, pose_to_world
 
-_LAZY = {"Pose": ".sampling", "sample_frames": ".sampling",
+_LAZY = {"Pose": ".pose", "sample_frames": ".sampling",
          "blend2": ".blending", "blend_weighted": ".blending", "blend_layers": ".blending",
          "OVERRIDE": ".blending", "ADDITIVE": ".blending",
          "orient_bones": ".orient",

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..errors import DataError
 from ..math import qmul, qconj, qnormalize, slerp
-from .sampling import Pose
+from .pose import Pose
 
 __all__ = ["make_additive", "apply_additive", "reference_pose"]
 

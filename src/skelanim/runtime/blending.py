@@ -5,7 +5,7 @@ import numpy as np
 
 from ..errors import DataError
 from ..math import slerp, nlerp, qnormalize, hemisphere_align
-from .sampling import Pose
+from .pose import Pose
 from . import _kernels
 
 

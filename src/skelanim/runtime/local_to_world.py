@@ -72,7 +72,7 @@ def pose_to_world(skeleton, pose, out=None, backend="auto"):
     path: TRS -> matrix -> parent product, no local-matrix array)."""
     lead = check_pose(pose, skeleton.num_joints, "pose_to_world")
     if len(lead) != 1:
-        from .sampling import Pose
+        from .pose import Pose
         res = pose_to_world(skeleton, Pose(*(flat(x, 2) for x in pose)), None, backend)
         res = res.reshape(lead + res.shape[1:])
         if out is not None:

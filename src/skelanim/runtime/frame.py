@@ -1,0 +1,56 @@
+"""One frame of a two-layer crowd, fused: sample clips A and B, blend, compose world matrices."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import DataError
+from . import _kernels
+from .blending import blend2
+from .local_to_world import pose_to_world
+from .pose import Pose
+from .sampling import sample_frames
+
+
+def sample_blend_world(skeleton, bank, coords_a, coords_b, factor, out_pose=None, out_world=None):
+    """One frame of a two-layer crowd: sample clip A and clip B (frame coords (f0, f1, alpha) of N
+    characters from ``ClipBank.frame_coords``), blend by ``factor`` (scalar or (N,)), and compose
+    world matrices. Returns (Pose (N, J), world (N, J, 4, 4) float32), written into ``out_pose`` /
+    ``out_world`` when given. On the compiled path one fused kernel does all of it a character at a
+    time (the two sampled poses never leave L1); skeletons with other inheritance modes, and the
+    NumPy path, run sample_frames, blend2 and pose_to_world."""
+    N, J = len(coords_a[0]), bank.translations.shape[1]
+    if out_pose is None:
+        out_pose = Pose(np.empty((N, J, 3), np.float32), np.empty((N, J, 4), np.float32),
+                        np.empty((N, J, 3), np.float32))
+    if out_world is None:
+        out_world = np.empty((N, J, 4, 4), np.float32)
+    f = np.ascontiguousarray(np.broadcast_to(np.asarray(factor, np.float32), (N,)))
+    if not np.isfinite(f).all():
+        raise DataError("blend factor is NaN or inf")
+    arrs = (bank.translations, bank.rotations, bank.scales)
+    if _kernels.available() and not skeleton.compensates_scale:
+        ca = _coords(coords_a)
+        cb = _coords(coords_b)
+        _kernels.frame(*arrs, *ca, *cb, f, skeleton.parents, *out_pose, out_world)
+        return out_pose, out_world
+    a = sample_frames(*arrs, *coords_a, out=_scratch(bank, N, 0))
+    b = sample_frames(*arrs, *coords_b, out=_scratch(bank, N, 1))
+    pose = blend2(a, b, f, out=out_pose)
+    return pose, pose_to_world(skeleton, pose, out=out_world)
+
+
+def _coords(c):
+    f0, f1, a = c
+    return (np.ascontiguousarray(f0, np.int64), np.ascontiguousarray(f1, np.int64),
+            np.ascontiguousarray(a, np.float32))
+
+
+def _scratch(bank, N, k):
+    """Per-bank reusable buffers for the two sampled layers (no allocation per frame)."""
+    cache = bank.__dict__.setdefault("_scratch", {})
+    key = (N, k)
+    if key not in cache:
+        J = bank.translations.shape[1]
+        cache[key] = Pose(np.empty((N, J, 3), np.float32), np.empty((N, J, 4), np.float32),
+                          np.empty((N, J, 3), np.float32))
+    return cache[key]
