@@ -5,7 +5,7 @@ Set ``SKELANIM_NO_NUMBA=1`` to force the NumPy reference path.
 Loading Numba and its cached kernels costs a few tenths of a second per process (Numba's own
 start-up; the kernels come from the on-disk cache of :mod:`skelanim._jit`, in the user's cache
 folder). ``warm_async(n)`` (called by ``Crowd`` and ``Animator``) does that in a background thread:
-it loads every cached kernel and, on a cold cache, compiles what a crowd of ``n`` characters takes
+it loads the kernels a crowd of ``n`` characters takes or, on a cold cache, compiles them
 (:func:`skelanim.warmup.exercise_crowd`). Until it has finished, :func:`available` answers False
 outside that thread and callers take the NumPy reference path (same results to float32 rounding),
 so a first ``update`` waits neither for Numba nor for a compile. Without a warm-up the first call
@@ -81,12 +81,9 @@ def _warm():
     try:
         if _load() is None:
             return
-        # every signature compiled by an earlier process, from the on-disk cache (skelanim._jit);
-        # on a cold cache (first run, new version) compile what a crowd's update takes, by running
-        # one on a tiny crowd of the same size class (the real code path: nothing to keep in sync)
-        from .. import _jit
-        from . import _parallel_kernels  # noqa: F401  (registers its kernels)
-        _jit.load_cached(_jit.registered("skelanim.runtime."))
+        # one update of a tiny crowd of the same size class: loads from the on-disk cache
+        # (skelanim._jit) exactly the kernels and signatures a crowd's update takes, or compiles
+        # them on a cold cache (the real code path: no list of kernels to keep in sync)
         from ..warmup import exercise_crowd
         exercise_crowd(_warm_n)
     except Exception:   # a warm-up must never break the caller: the first real call reports problems
