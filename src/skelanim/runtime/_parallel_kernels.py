@@ -31,6 +31,28 @@ def _blocks(N):
     return min(t, N // MIN_PER_THREAD)
 
 
+def _c(x):
+    """C-contiguous input, dtype kept (the pose kernels walk 1-D views of each character's rows;
+    float64 frames get the kernel's float64 specialization, as before)."""
+    return x if x.flags.c_contiguous else np.ascontiguousarray(x)
+
+
+def _strided(*outs):
+    for o in outs:
+        if not o.flags.c_contiguous:
+            return True
+    return False
+
+
+def _outs(fn, outs):
+    """Run fn on C-contiguous stand-ins for the strided output arrays, then copy them back."""
+    tmp = [o if o.flags.c_contiguous else np.empty(o.shape, o.dtype) for o in outs]
+    fn(*tmp)
+    for o, t in zip(outs, tmp):
+        if t is not o:
+            o[...] = t
+
+
 @_par
 def _sample_par(T, R, S, f0, f1, alpha, oT, oR, oS, nb_):
     N = f0.shape[0]
@@ -42,6 +64,9 @@ def _sample_par(T, R, S, f0, f1, alpha, oT, oR, oS, nb_):
 
 
 def sample(T, R, S, f0, f1, alpha, oT, oR, oS):
+    T, R, S = _c(T), _c(R), _c(S)
+    if _strided(oT, oR, oS):
+        return _outs(lambda *o: sample(T, R, S, f0, f1, alpha, *o), (oT, oR, oS))
     k = _blocks(f0.shape[0])
     if k == 0:
         return _nk.sample(T, R, S, f0, f1, alpha, oT, oR, oS)
@@ -59,13 +84,6 @@ def _blend_par(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nb_):
                   oT[lo:hi], oR[lo:hi], oS[lo:hi])
 
 
-def blend(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
-    k = _blocks(f.shape[0])
-    if k == 0:
-        return _nk.blend(aT, aR, aS, bT, bR, bS, f, oT, oR, oS)
-    _blend_par(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, k)
-
-
 @_par
 def _blend_nlerp_par(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nb_):
     N = f.shape[0]
@@ -77,11 +95,22 @@ def _blend_nlerp_par(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nb_):
                         oT[lo:hi], oR[lo:hi], oS[lo:hi])
 
 
-def blend_nlerp(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
+def _blend2(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nlerp):
+    ins = (_c(aT), _c(aR), _c(aS), _c(bT), _c(bR), _c(bS))
+    if _strided(oT, oR, oS):
+        return _outs(lambda *o: _blend2(*ins, f, *o, nlerp), (oT, oR, oS))
     k = _blocks(f.shape[0])
     if k == 0:
-        return _nk.blend_nlerp(aT, aR, aS, bT, bR, bS, f, oT, oR, oS)
-    _blend_nlerp_par(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, k)
+        return (_nk.blend_nlerp if nlerp else _nk.blend)(*ins, f, oT, oR, oS)
+    (_blend_nlerp_par if nlerp else _blend_par)(*ins, f, oT, oR, oS, k)
+
+
+def blend(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
+    _blend2(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, False)
+
+
+def blend_nlerp(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
+    _blend2(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, True)
 
 
 @_par
@@ -99,6 +128,27 @@ def pose_to_world(T, R, S, parents, out):
     if k == 0:
         return _nk.pose_to_world(T, R, S, parents, out)
     _pose_to_world_par(T, R, S, parents, out, k)
+
+
+@_par
+def _frame_par(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out, nb_):
+    N = f.shape[0]
+    step = (N + nb_ - 1) // nb_
+    for b in nb.prange(nb_):
+        lo = b * step
+        hi = min(lo + step, N)
+        _nk.frame(T, R, S, fa0[lo:hi], fa1[lo:hi], aa[lo:hi], fb0[lo:hi], fb1[lo:hi], ab[lo:hi], f[lo:hi],
+                  parents, oT[lo:hi], oR[lo:hi], oS[lo:hi], out[lo:hi])
+
+
+def frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out):
+    T, R, S = _c(T), _c(R), _c(S)
+    if _strided(oT, oR, oS, out):
+        return _outs(lambda *o: frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, *o), (oT, oR, oS, out))
+    k = _blocks(f.shape[0])
+    if k == 0:
+        return _nk.frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out)
+    _frame_par(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out, k)
 
 
 @_par
@@ -148,6 +198,10 @@ def _blend_layers_par(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, 
 
 
 def blend_layers(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS, threshold, oT, oR, oS):
+    LT, LR, LS, restT, restR, restS, masks = (_c(LT), _c(LR), _c(LS), _c(restT), _c(restR), _c(restS), _c(masks))
+    if _strided(oT, oR, oS):
+        return _outs(lambda *o: blend_layers(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS,
+                                             threshold, *o), (oT, oR, oS))
     k = _blocks(rows.shape[0])
     if k == 0:
         return _nk.blend_layers(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS, threshold,
