@@ -30,9 +30,9 @@ assert _kernels.wait()
 c.update(1 / 30)
 m, s = a.merged_skin()
 skelanim.skin_lbs(c.evaluate().skinning, m.positions, s.joints, s.weights)
-from skelanim.runtime import _numba_kernels as k
-hits = sum(sum(f.stats.cache_hits.values()) for f in (k.sample, k.pose_to_world, k.affine_mul, k.skin))
-misses = sum(sum(f.stats.cache_misses.values()) for f in (k.sample, k.pose_to_world, k.affine_mul, k.skin))
+from skelanim.runtime import _numba_kernels as k, _skin_kernels as sk
+hits = sum(sum(f.stats.cache_hits.values()) for f in (k.sample, k.pose_to_world, k.affine_mul, sk.lbs))
+misses = sum(sum(f.stats.cache_misses.values()) for f in (k.sample, k.pose_to_world, k.affine_mul, sk.lbs))
 print("CACHE", hits, misses)
 """
 

@@ -93,11 +93,10 @@ def _warm():
         m.local_to_world(world.copy(), parents, world)
         out = np.empty_like(world)
         m.affine_mul(world, np.zeros((J, 4, 4), f32), out)
-        pos = np.zeros((V, 3), f32)
-        m.skin(out, pos, pos, np.zeros((V, 4), np.int32), np.zeros((V, 4), f32),
-               np.empty((N, V, 3), f32), np.empty((N, V, 3), f32), True)
-        m.skin(out, pos, pos, np.zeros((V, 4), np.int32), np.zeros((V, 4), f32),
-               np.empty((N, V, 3), f32), np.empty((1, 1, 3), f32), False)
+        from . import _skin_kernels as sk
+        pos = np.zeros((1, V, 3), f32)
+        sk.lbs(out, pos, pos, np.zeros((V, 4), np.uint16), np.zeros((V, 4), f32),
+               np.empty((N, V, 3), f32), np.empty((N, V, 3), f32), True, 0, N * V)
     except Exception:   # a warm-up must never break the caller: the first real call reports problems
         pass
 

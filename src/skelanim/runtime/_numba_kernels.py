@@ -223,40 +223,6 @@ def local_to_world(local, parents, out):
 
 
 @_jit
-def skin(mats, pos, nrm, joints, weights, opos, onrm, do_normals):
-    N = mats.shape[0]
-    V = pos.shape[0]
-    K = joints.shape[1]
-    for n in range(N):
-        for v in range(V):
-            b00 = b01 = b02 = b03 = b10 = b11 = b12 = b13 = b20 = b21 = b22 = b23 = np.float32(0.0)
-            for k in range(K):
-                w = weights[v, k]
-                if w == 0:
-                    continue
-                jj = joints[v, k]
-                b00 += w * mats[n, jj, 0, 0]; b01 += w * mats[n, jj, 0, 1]
-                b02 += w * mats[n, jj, 0, 2]; b03 += w * mats[n, jj, 0, 3]
-                b10 += w * mats[n, jj, 1, 0]; b11 += w * mats[n, jj, 1, 1]
-                b12 += w * mats[n, jj, 1, 2]; b13 += w * mats[n, jj, 1, 3]
-                b20 += w * mats[n, jj, 2, 0]; b21 += w * mats[n, jj, 2, 1]
-                b22 += w * mats[n, jj, 2, 2]; b23 += w * mats[n, jj, 2, 3]
-            px, py, pz = pos[v, 0], pos[v, 1], pos[v, 2]
-            opos[n, v, 0] = b00 * px + b01 * py + b02 * pz + b03
-            opos[n, v, 1] = b10 * px + b11 * py + b12 * pz + b13
-            opos[n, v, 2] = b20 * px + b21 * py + b22 * pz + b23
-            if do_normals:
-                nx, ny, nz = nrm[v, 0], nrm[v, 1], nrm[v, 2]
-                ox = b00 * nx + b01 * ny + b02 * nz
-                oy = b10 * nx + b11 * ny + b12 * nz
-                oz = b20 * nx + b21 * ny + b22 * nz
-                il = ONE / max(math.sqrt(ox * ox + oy * oy + oz * oz), np.float32(1e-20))
-                onrm[n, v, 0] = ox * il
-                onrm[n, v, 1] = oy * il
-                onrm[n, v, 2] = oz * il
-
-
-@_jit
 def affine_mul(world, inv_bind, out):
     """out[n, j] = world[n, j] @ inv_bind[j] for affine 4x4 matrices (skinning matrices)."""
     N, J = world.shape[0], world.shape[1]
@@ -346,7 +312,7 @@ def blend_layers(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR
             oS[n, j, 0], oS[n, j, 1], oS[n, j, 2] = sx, sy, sz
 
 
-# -- key search and morph targets (sampling side) -------------------------------------------------
+# -- key search and morph weights (sampling side) -------------------------------------------------
 
 @_inline
 def _upper_bound(keys, base, n, t):
@@ -402,68 +368,3 @@ def lerp_rows(W, f0, f1, alpha, out):
         for m in range(M):
             w0 = W[i0, m]
             out[n, m] = w0 + (W[i1, m] - w0) * a
-
-
-@_jit
-def morph(pos, nrm, dpos, dnrm, vinfo, weights, opos, onrm, do_normals):
-    """Morphed vertices of N characters: p + Σₖ w[first + k] · Δp[base + k · stride] (normals too).
-
-    pos, nrm (V, 3); dpos, dnrm (D, 3) deltas of every target, each mesh's block target-major;
-    vinfo (V, 4) int32 per vertex: (base, stride, first weight column, target count);
-    weights (N, W). Writes opos, onrm (N, V, 3)."""
-    N = weights.shape[0]
-    V = pos.shape[0]
-    for n in range(N):
-        for v in range(V):
-            px, py, pz = pos[v, 0], pos[v, 1], pos[v, 2]
-            nx, ny, nz = nrm[v, 0], nrm[v, 1], nrm[v, 2]
-            b, st, first, cnt = vinfo[v, 0], vinfo[v, 1], vinfo[v, 2], vinfo[v, 3]
-            for k in range(cnt):
-                w = weights[n, first + k]
-                if w == 0:
-                    continue
-                d = b + k * st
-                px += w * dpos[d, 0]
-                py += w * dpos[d, 1]
-                pz += w * dpos[d, 2]
-                if do_normals:
-                    nx += w * dnrm[d, 0]
-                    ny += w * dnrm[d, 1]
-                    nz += w * dnrm[d, 2]
-            opos[n, v, 0], opos[n, v, 1], opos[n, v, 2] = px, py, pz
-            onrm[n, v, 0], onrm[n, v, 1], onrm[n, v, 2] = nx, ny, nz
-
-
-@_jit
-def skin_each(mats, pos, nrm, joints, weights, opos, onrm, do_normals):
-    """As ``skin`` with per-character rest vertices pos, nrm (N, V, 3) (morphed meshes)."""
-    N = mats.shape[0]
-    V = pos.shape[1]
-    K = joints.shape[1]
-    for n in range(N):
-        for v in range(V):
-            b00 = b01 = b02 = b03 = b10 = b11 = b12 = b13 = b20 = b21 = b22 = b23 = np.float32(0.0)
-            for k in range(K):
-                w = weights[v, k]
-                if w == 0:
-                    continue
-                jj = joints[v, k]
-                b00 += w * mats[n, jj, 0, 0]; b01 += w * mats[n, jj, 0, 1]
-                b02 += w * mats[n, jj, 0, 2]; b03 += w * mats[n, jj, 0, 3]
-                b10 += w * mats[n, jj, 1, 0]; b11 += w * mats[n, jj, 1, 1]
-                b12 += w * mats[n, jj, 1, 2]; b13 += w * mats[n, jj, 1, 3]
-                b20 += w * mats[n, jj, 2, 0]; b21 += w * mats[n, jj, 2, 1]
-                b22 += w * mats[n, jj, 2, 2]; b23 += w * mats[n, jj, 2, 3]
-            px, py, pz = pos[n, v, 0], pos[n, v, 1], pos[n, v, 2]
-            opos[n, v, 0] = b00 * px + b01 * py + b02 * pz + b03
-            opos[n, v, 1] = b10 * px + b11 * py + b12 * pz + b13
-            opos[n, v, 2] = b20 * px + b21 * py + b22 * pz + b23
-            if do_normals:
-                nx, ny, nz = nrm[n, v, 0], nrm[n, v, 1], nrm[n, v, 2]
-                ox = b00 * nx + b01 * ny + b02 * nz
-                oy = b10 * nx + b11 * ny + b12 * nz
-                oz = b20 * nx + b21 * ny + b22 * nz
-                il = ONE / max(math.sqrt(ox * ox + oy * oy + oz * oz), np.float32(1e-20))
-                onrm[n, v, 0] = ox * il
-                onrm[n, v, 1] = oy * il
-                onrm[n, v, 2] = oz * il

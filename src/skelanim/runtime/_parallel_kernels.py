@@ -2,9 +2,8 @@
 
 Each wrapper splits the N characters of a call into contiguous blocks, one ``prange`` iteration per
 block, and runs the single-threaded kernel on each block's slices: the arithmetic per character is
-the very same code, so results match the one-thread path bit for bit. Skinning has its own kernel,
-split over characters × vertices (one character of 8,000 vertices still uses every core), with the
-zero-weight influences skipped as in the serial kernel.
+the very same code, so results match the one-thread path bit for bit. Skinning and morph
+targets have their own kernels (``_skin_kernels``), split over characters × vertices.
 """
 from __future__ import annotations
 
@@ -153,50 +152,3 @@ def blend_layers(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR
                                 oT, oR, oS)
     _blend_layers_par(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS, threshold,
                       oT, oR, oS, k)
-
-
-@_par
-def skin_lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, each, nb_):
-    """LBS of N characters × V vertices split into nb_ blocks of the flattened (n, v) range.
-    pos, nrm (P, V, 3) with P = N (each = 1, per-character rest vertices) or P = 1 (each = 0)."""
-    N = mats.shape[0]
-    V = opos.shape[1]
-    K = joints.shape[1]
-    total = N * V
-    step = (total + nb_ - 1) // nb_
-    for b in nb.prange(nb_):
-        lo = b * step
-        hi = min(lo + step, total)
-        n = lo // V
-        v = lo - n * V
-        for _i in range(lo, hi):
-            if v == V:                   # next character (no division per vertex)
-                v = 0
-                n += 1
-            pn = n * each
-            b00 = b01 = b02 = b03 = b10 = b11 = b12 = b13 = b20 = b21 = b22 = b23 = np.float32(0.0)
-            for k in range(K):
-                w = weights[v, k]
-                if w == 0:
-                    continue
-                jj = joints[v, k]
-                b00 += w * mats[n, jj, 0, 0]; b01 += w * mats[n, jj, 0, 1]
-                b02 += w * mats[n, jj, 0, 2]; b03 += w * mats[n, jj, 0, 3]
-                b10 += w * mats[n, jj, 1, 0]; b11 += w * mats[n, jj, 1, 1]
-                b12 += w * mats[n, jj, 1, 2]; b13 += w * mats[n, jj, 1, 3]
-                b20 += w * mats[n, jj, 2, 0]; b21 += w * mats[n, jj, 2, 1]
-                b22 += w * mats[n, jj, 2, 2]; b23 += w * mats[n, jj, 2, 3]
-            px, py, pz = pos[pn, v, 0], pos[pn, v, 1], pos[pn, v, 2]
-            opos[n, v, 0] = b00 * px + b01 * py + b02 * pz + b03
-            opos[n, v, 1] = b10 * px + b11 * py + b12 * pz + b13
-            opos[n, v, 2] = b20 * px + b21 * py + b22 * pz + b23
-            if do_normals:
-                nx, ny, nz = nrm[pn, v, 0], nrm[pn, v, 1], nrm[pn, v, 2]
-                ox = b00 * nx + b01 * ny + b02 * nz
-                oy = b10 * nx + b11 * ny + b12 * nz
-                oz = b20 * nx + b21 * ny + b22 * nz
-                il = ONE / max(math.sqrt(ox * ox + oy * oy + oz * oz), np.float32(1e-20))
-                onrm[n, v, 0] = ox * il
-                onrm[n, v, 1] = oy * il
-                onrm[n, v, 2] = oz * il
-            v += 1

@@ -61,32 +61,93 @@ def asset_layout(asset, first_only=True) -> MorphLayout | None:
     return layout(meshes, [slices[index[id(m)]].start for m in meshes], asset.num_morphs)
 
 
-def apply_morphs(positions, normals, lay: MorphLayout, weights, backend="auto"):
-    """Morphed rest vertices of N characters: positions, normals (V, 3), weights (N, W) ->
-    positions (N, V, 3), normals (N, V, 3) (unnormalized: skinning renormalizes)."""
+def _morph_inputs(positions, normals, lay, weights):
     pos = np.ascontiguousarray(positions, np.float32)
-    nrm = np.ascontiguousarray(normals, np.float32)
+    nrm = pos if normals is None else np.ascontiguousarray(normals, np.float32)
     w = np.ascontiguousarray(np.atleast_2d(weights), np.float32)
-    if w.shape[1] != lay.num_weights:
-        raise DataError(f"morph weights have {w.shape[1]} columns, the meshes have {lay.num_weights} targets")
+    if w.ndim != 2 or w.shape[1] != lay.num_weights:
+        raise DataError(f"morph weights have {w.shape[-1]} columns, the meshes have {lay.num_weights} targets")
+    if pos.ndim != 2 or pos.shape[1] != 3 or nrm.shape != pos.shape:
+        raise DataError(f"morphs: expected positions and normals (V, 3), got {pos.shape} and {nrm.shape}")
     if len(lay.vinfo) != len(pos):
         raise DataError(f"morph layout is for {len(lay.vinfo)} vertices, got {len(pos)}")
+    return pos, nrm, w
+
+
+def apply_morphs(positions, normals, lay: MorphLayout, weights, backend="auto", out=None, out_normals=None):
+    """Morphed rest vertices of N characters: positions, normals (V, 3), weights (N, W) ->
+    positions (N, V, 3), normals (N, V, 3) (unnormalized: skinning renormalizes; None when
+    ``normals`` is None).
+
+    ``out`` / ``out_normals``: float32 (N, V, 3) arrays to write into. The compiled kernel spreads
+    characters × vertices over ``skelanim.threads`` threads. To skin the result with linear blend
+    skinning, :func:`morph_skin_lbs` does both in one pass."""
+    from .skinning import _compiled, _out, _skin_blocks
+    pos, nrm, w = _morph_inputs(positions, normals, lay, weights)
     N, V = w.shape[0], pos.shape[0]
-    if backend != "numpy" and _kernels.available():
-        op, on = np.empty((N, V, 3), np.float32), np.empty((N, V, 3), np.float32)
-        _kernels.morph(pos, nrm, lay.deltas, lay.normal_deltas, lay.vinfo, w, op, on, lay.has_normals)
-        return op, on
+    op = _out(out, (N, V, 3), "out")
+    on = _out(out_normals if normals is not None else None, (N, V, 3), "out_normals")
+    k = _compiled(backend)
+    if k is not None:
+        args = (pos, nrm, lay.deltas, lay.normal_deltas, lay.vinfo, w, op, on, lay.has_normals and normals is not None)
+        blocks = _skin_blocks(N * V)
+        if blocks:
+            k.morph_par(*args, blocks)
+        elif N * V:
+            k.morph(*args, 0, N * V)
+        return op, (on if normals is not None else None)
     base, stride, first, count = (lay.vinfo[:, i].astype(np.int64) for i in range(4))
-    op = np.repeat(pos[None], N, 0)
-    on = np.repeat(nrm[None], N, 0)
+    rp = np.repeat(pos[None], N, 0)
+    rn = np.repeat(nrm[None], N, 0)
     for k in range(int(count.max(initial=0))):         # over target slots, not vertices
         has = k < count
         d = np.where(has, base + k * stride, 0)
         wk = np.where(has[None], w[:, np.where(has, first + k, 0)], 0.0)[..., None]
-        op += wk * lay.deltas[d][None]
+        rp += wk * lay.deltas[d][None]
         if lay.has_normals:
-            on += wk * lay.normal_deltas[d][None]
+            rn += wk * lay.normal_deltas[d][None]
+    op[...] = rp
+    if normals is None:
+        return op, None
+    on[...] = rn
     return op, on
+
+
+def morph_skin_lbs(mats, positions, normals, lay: MorphLayout, morph_weights, joints, weights, backend="auto",
+                   out=None, out_normals=None):
+    """Morph targets, then linear blend skinning, for N characters in one pass: the same result as
+    ``skin_lbs(mats, *apply_morphs(positions, normals, lay, morph_weights), joints, weights)`` without
+    the morphed (N, V, 3) intermediates (the compiled kernel morphs each vertex in registers).
+
+    mats (N, J, 4, 4) skinning matrices; positions (V, 3); normals (V, 3) or None; lay the vertex
+    set's :class:`MorphLayout`; morph_weights (N, W); joints, weights (V, K). Returns positions
+    (N, V, 3) and, when normals are given, unit normals (N, V, 3). ``out`` / ``out_normals``: float32
+    (N, V, 3) arrays to write into."""
+    from .skinning import (_check, _check_shapes, _compiled, _joint_indices, _out, _skin_blocks, skin_lbs,
+                           _NO_NORMALS)
+    pos, nrm, w = _morph_inputs(positions, normals, lay, morph_weights)
+    mats = np.asarray(mats, np.float32)
+    _check_shapes(mats, pos, joints, weights)
+    joints = np.asarray(joints)
+    _check(mats, joints, weights)
+    N, V = mats.shape[0], pos.shape[0]
+    if w.shape[0] != N:
+        raise DataError(f"morph weights for {w.shape[0]} characters, matrices for {N}")
+    k = _compiled(backend)
+    if k is None:
+        p, n = apply_morphs(pos, nrm, lay, w, backend="numpy")
+        return skin_lbs(mats, p, joints, weights, None if normals is None else n, backend="numpy", out=out,
+                        out_normals=out_normals)
+    op = _out(out, (N, V, 3), "out")
+    on = _out(out_normals, (N, V, 3), "out_normals") if normals is not None else _NO_NORMALS
+    args = (np.ascontiguousarray(mats), pos, nrm, lay.deltas, lay.normal_deltas, lay.vinfo, w, _joint_indices(joints),
+            np.ascontiguousarray(weights, np.float32), op, on, normals is not None, lay.has_normals)
+    blocks = _skin_blocks(N * V)
+    if blocks:
+        k.morph_lbs_par(*args, blocks)
+    elif N * V:
+        k.morph_lbs(*args, 0, N * V)
+    return (op, on) if normals is not None else op
 
 
 def blend_morph_weights(layers, rows, weights, modes, defaults, threshold=0.1, out=None):

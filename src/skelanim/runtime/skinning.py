@@ -39,6 +39,12 @@ def _check_shapes(mats, positions, joints, weights):
         raise DataError(f"skinning: joints must be integer indices, got dtype {np.asarray(joints).dtype}")
 
 
+def _check_normals(normals, N, V):
+    s = np.shape(normals)
+    if s != (V, 3) and s != (N, V, 3):
+        raise DataError(f"skinning: normals must be ({V}, 3) or ({N}, {V}, 3) like the positions, got {s}")
+
+
 def _assign(dst, src):
     dst[...] = src
     return dst
@@ -72,54 +78,84 @@ def _out(out, shape, what):
     return out
 
 
+def _compiled(backend):
+    """The compiled skinning kernels (``_skin_kernels``), or None for the NumPy reference path."""
+    if backend == "numpy" or not _kernels.available():
+        return None
+    from . import _skin_kernels
+    return _skin_kernels
+
+
+def _joint_indices(joints):
+    """Joints as the kernels take them: the ``Skin`` layout (uint16) as it is, other integers as int32."""
+    if joints.dtype == np.uint16 and joints.flags.c_contiguous:
+        return joints
+    return np.ascontiguousarray(joints, np.int32)
+
+
+def _rest3(a):
+    """(V, 3) or (N, V, 3) float32 -> a C-contiguous (P, V, 3) view or copy (P = 1 or N)."""
+    a = np.ascontiguousarray(a, np.float32)
+    return a[None] if a.ndim == 2 else a
+
+
+_NO_NORMALS = np.empty((1, 1, 3), np.float32)
+
+
+def _leading(fn, mats, positions, joints, weights, normals, out, out_normals, **kw):
+    """Run ``fn`` on matrices with any leading batch shape (..., J, 4, 4), flattened to (N, J, 4, 4)."""
+    lead = mats.shape[:-3]
+    V = np.asarray(positions).shape[-2]
+    flat_out = [None if o is None else _out(o, lead + (V, 3), name).reshape(-1, V, 3)
+                for o, name in ((out, "out"), (out_normals, "out_normals"))]
+    res = fn(flat(mats, 3), positions, joints, weights, normals, *flat_out, **kw)
+    return tuple(r.reshape(lead + (V, 3)) for r in res) if normals is not None else res.reshape(lead + (V, 3))
+
+
 def skin_lbs(mats, positions, joints, weights, normals=None, backend="auto", out=None, out_normals=None):
     """Linear blend skinning of V vertices for N characters.
 
-    mats (N, J, 4, 4) skinning matrices; positions (V, 3), or (N, V, 3) per character (morphed
-    meshes, see ``runtime.morph``); joints (V, K) int; weights (V, K) normalized. Returns positions
-    (N, V, 3) and, if given ((V, 3) or (N, V, 3)), normals (N, V, 3) (transformed by the blended
-    matrix and renormalized: exact for rotation and uniform scale).
+    mats (N, J, 4, 4) skinning matrices (any leading batch shape); positions (V, 3), or (N, V, 3)
+    per character (morphed meshes, see ``runtime.morph``); joints (V, K) int; weights (V, K)
+    normalized. Returns positions (N, V, 3) and, if given ((V, 3) or (N, V, 3)), normals (N, V, 3)
+    (transformed by the blended matrix and renormalized: exact for rotation and uniform scale).
+    Influences of weight 0 cost nothing.
 
     ``out`` / ``out_normals``: float32 (N, V, 3) arrays to write into (no allocation per frame).
     The compiled kernel spreads characters × vertices over ``skelanim.threads`` threads.
+    ``backend="numpy"``: the NumPy reference path.
     """
     mats = np.asarray(mats, np.float32)
     if mats.ndim != 4 and mats.ndim >= 3 and mats.shape[-2:] == (4, 4):     # any leading batch shape
-        lead = mats.shape[:-3]
-        V = np.asarray(positions).shape[-2]
-        flat_out = [None if o is None else _out(o, lead + (V, 3), name).reshape(-1, V, 3)
-                    for o, name in ((out, "out"), (out_normals, "out_normals"))]
-        res = skin_lbs(flat(mats, 3), positions, joints, weights, normals, backend, *flat_out)
-        return tuple(r.reshape(lead + (V, 3)) for r in res) if normals is not None else res.reshape(lead + (V, 3))
+        return _leading(lambda m, p, j, w, nn, o, on: skin_lbs(m, p, j, w, nn, backend, o, on),
+                        mats, positions, joints, weights, normals, out, out_normals)
     _check_shapes(mats, positions, joints, weights)
     positions = np.asarray(positions, np.float32)
     joints = np.asarray(joints)
     weights = np.asarray(weights, np.float32)
     _check(mats, joints, weights)
-    each = positions.ndim == 3
     N, V = mats.shape[0], positions.shape[-2]
-    if each and positions.shape[0] != N:
+    if positions.ndim == 3 and positions.shape[0] != N:
         raise DataError(f"per-character positions for {positions.shape[0]} characters, matrices for {N}")
-    if backend != "numpy" and _kernels.available():
+    if normals is not None:
+        _check_normals(normals, N, V)
+    k = _compiled(backend)
+    if k is not None:
         op = _out(out, (N, V, 3), "out")
-        on = _out(out_normals, (N, V, 3), "out_normals") if normals is not None else np.empty((1, 1, 3), np.float32)
-        nrm = np.asarray(normals, np.float32) if normals is not None else positions
-        if each:
-            nrm = np.broadcast_to(nrm, positions.shape)
-        args = (np.ascontiguousarray(mats), np.ascontiguousarray(positions), np.ascontiguousarray(nrm),
-                np.ascontiguousarray(joints, np.int32), np.ascontiguousarray(weights), op, on, normals is not None)
-        blocks = _skin_blocks(N * V)
-        if blocks:
-            from . import _parallel_kernels
-            p3 = args[1] if each else args[1][None]
-            n3 = args[2] if each else args[2][None]
-            _parallel_kernels.skin_lbs(args[0], p3, n3, *args[3:], int(each), blocks)
-        else:
-            (_kernels.skin_each if each else _kernels.skin)(*args)
+        on = _out(out_normals, (N, V, 3), "out_normals") if normals is not None else _NO_NORMALS
+        if N * V:
+            p3 = _rest3(positions)
+            args = (np.ascontiguousarray(mats), p3, p3 if normals is None else _rest3(normals),
+                    _joint_indices(joints), np.ascontiguousarray(weights), op, on, normals is not None)
+            blocks = _skin_blocks(N * V)
+            if blocks:
+                k.lbs_par(*args, blocks)
+            else:
+                k.lbs(*args, 0, N * V)
         return (op, on) if normals is not None else op
     m34 = mats[:, :, :3, :]
     blended = np.zeros((N, V, 3, 4), np.float32)
-    for k in range(joints.shape[1]):  # over the (at most 4) influence slots, not vertices
+    for k in range(joints.shape[1]):  # over the influence slots, not vertices
         blended += weights[None, :, k, None, None] * m34[:, joints[:, k]]
     pv = np.broadcast_to(positions, (N, V, 3))
     p = np.einsum("nvij,nvj->nvi", blended[..., :3], pv) + blended[..., 3]
@@ -145,30 +181,53 @@ def dual_quaternions(mats):
     return np.stack([qr, 0.5 * qmul(t, qr)], -2)
 
 
-def skin_dqs(mats, positions, joints, weights, normals=None, out=None, out_normals=None):
+def skin_dqs(mats, positions, joints, weights, normals=None, out=None, out_normals=None, backend="auto"):
     """Dual-quaternion skinning (Kavan et al.): no candy-wrapper collapse at twisted joints.
 
-    Same inputs and outputs as :func:`skin_lbs`: mats (N, J, 4, 4), joints (V, K), weights (V, K),
-    positions / normals (V, 3) or per character (N, V, 3) -> positions (N, V, 3) (and normals).
-    Uses the rigid part of each skinning matrix (scale is ignored).
-    ``out`` / ``out_normals``: float32 (N, V, 3) arrays to write the result into.
+    Same inputs and outputs as :func:`skin_lbs`: mats (N, J, 4, 4) (any leading batch shape),
+    joints (V, K), weights (V, K), positions / normals (V, 3) or per character (N, V, 3) ->
+    positions (N, V, 3) (and normals, rotated). Uses the rigid part of each skinning matrix (scale
+    is ignored). ``out`` / ``out_normals``: float32 (N, V, 3) arrays to write the result into.
+    The compiled kernel blends in float32 from dual quaternions computed in float64 per joint;
+    ``backend="numpy"`` is the float64 NumPy reference.
     """
-    if out is not None or out_normals is not None:
-        res = skin_dqs(mats, positions, joints, weights, normals)
-        res = res if normals is not None else (res,)
-        done = tuple(_assign(_out(d, r.shape, name), r) if d is not None else r
-                     for d, r, name in zip((out, out_normals), res, ("out", "out_normals")))
-        return done if normals is not None else done[0]
-    mats = np.asarray(mats, np.float64)
+    mats = np.asarray(mats)
     if mats.ndim != 4 and mats.ndim >= 3 and mats.shape[-2:] == (4, 4):     # any leading batch shape
-        lead = mats.shape[:-3]
-        res = skin_dqs(flat(mats, 3), positions, joints, weights, normals)
-        V = np.asarray(positions).shape[0]
-        return tuple(r.reshape(lead + (V, 3)) for r in res) if normals is not None else res.reshape(lead + (V, 3))
+        return _leading(lambda m, p, j, w, nn, o, on: skin_dqs(m, p, j, w, nn, o, on, backend),
+                        mats, positions, joints, weights, normals, out, out_normals)
     _check_shapes(mats, positions, joints, weights)
     joints = np.asarray(joints)
-    weights = np.asarray(weights, np.float64)
     _check(mats, joints, weights)
+    N, V = mats.shape[0], np.shape(positions)[-2]
+    if np.ndim(positions) == 3 and np.shape(positions)[0] != N:
+        raise DataError(f"per-character positions for {np.shape(positions)[0]} characters, matrices for {N}")
+    if normals is not None:
+        _check_normals(normals, N, V)
+    k = _compiled(backend)
+    if k is not None:
+        op = _out(out, (N, V, 3), "out")
+        on = _out(out_normals, (N, V, 3), "out_normals") if normals is not None else _NO_NORMALS
+        if N * V:
+            dq = np.ascontiguousarray(dual_quaternions(mats).reshape(N, mats.shape[1], 8), np.float32)
+            p3 = _rest3(positions)
+            args = (dq, p3, p3 if normals is None else _rest3(normals), _joint_indices(joints),
+                    np.ascontiguousarray(weights, np.float32), op, on, normals is not None)
+            blocks = _skin_blocks(N * V)
+            if blocks:
+                k.dqs_par(*args, blocks)
+            else:
+                k.dqs(*args, 0, N * V)
+        return (op, on) if normals is not None else op
+    res = _dqs_numpy(mats, positions, joints, weights, normals)
+    res = res if normals is not None else (res,)
+    done = tuple(_assign(_out(d, r.shape, name), r) if d is not None else r
+                 for d, r, name in zip((out, out_normals), res, ("out", "out_normals")))
+    return done if normals is not None else done[0]
+
+
+def _dqs_numpy(mats, positions, joints, weights, normals):
+    """The float64 NumPy reference of :func:`skin_dqs` for (N, J, 4, 4) matrices."""
+    weights = np.asarray(weights, np.float64)
     dq = dual_quaternions(mats)
     qr, qd = dq[..., 0, :], dq[..., 1, :]
     R = qr[:, joints]                                           # (N, V, K, 4)

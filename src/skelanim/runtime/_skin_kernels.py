@@ -1,0 +1,265 @@
+"""Numba kernels for skinning and morph targets (linear blend, dual quaternion, morph, morph + skin).
+
+Every kernel works on a range [lo, hi) of the flattened (character, vertex) index, so the one-thread
+call (the whole range) and the threaded call (``prange`` over blocks of it, :func:`run_blocks`
+style wrappers below) run the very same code. Per character a kernel first lays out that
+character's matrices as a palette: for linear blend skinning the 4x4 transposed into 16 consecutive
+floats (see ``_simd``), for dual quaternions 8 floats (real, dual) per joint.
+
+Per vertex, influences whose weight is zero are skipped. With 4 slots (the ``Skin`` layout) the
+slots are unrolled as a chain (slot 0 always, then slot k while weight k is non-zero); a vertex
+whose zeros are not all at the end takes a per-slot loop instead, so any order is exact.
+"""
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from ._simd import zeros16, mul16, fma16, store_point, store_unit
+
+_jit = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False)
+_inline = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False, inline="always")
+_par = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False, parallel=True)
+
+ONE = np.float32(1.0)
+ZERO = np.float32(0.0)
+TINY = np.float32(1e-30)
+
+
+@_inline
+def _palette(mats, n, pal):
+    """pal[j] = mats[n, j] as 16 floats, column-major."""
+    for j in range(mats.shape[1]):
+        for c in range(4):
+            for r in range(4):
+                pal[j, 4 * c + r] = mats[n, j, r, c]
+
+
+@_inline
+def _blend(pal, joints, weights, v):
+    """Σ wₖ · pal[jₖ] over the non-zero weights of vertex v."""
+    K = joints.shape[1]
+    if K == 4:
+        w1, w2, w3 = weights[v, 1], weights[v, 2], weights[v, 3]
+        if (w1 != 0 or (w2 == 0 and w3 == 0)) and (w2 != 0 or w3 == 0):     # zeros only at the end
+            b = mul16(pal, np.intp(joints[v, 0]) * 16, weights[v, 0])
+            if w1 != 0:
+                b = fma16(b, pal, np.intp(joints[v, 1]) * 16, w1)
+                if w2 != 0:
+                    b = fma16(b, pal, np.intp(joints[v, 2]) * 16, w2)
+                    if w3 != 0:
+                        b = fma16(b, pal, np.intp(joints[v, 3]) * 16, w3)
+            return b
+    b = zeros16()
+    for k in range(K):
+        w = weights[v, k]
+        if w != 0:
+            b = fma16(b, pal, np.intp(joints[v, k]) * 16, w)
+    return b
+
+
+@_jit
+def lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, lo, hi):
+    """Linear blend skinning of the flattened (character, vertex) range [lo, hi).
+
+    mats (N, J, 4, 4) float32; pos, nrm (P, V, 3) rest vertices, each with P = N (per character) or 1;
+    joints (V, K) integer; weights (V, K) float32; writes opos, onrm (N, V, 3) (normals transformed
+    by the blended 3x3, renormalized) when do_normals."""
+    V = opos.shape[1]
+    if V == 0 or lo >= hi:
+        return
+    pal = np.empty((mats.shape[1], 16), np.float32)
+    n = lo // V
+    while n * V < hi:
+        _palette(mats, n, pal)
+        pn = n if pos.shape[0] > 1 else 0
+        qn = n if nrm.shape[0] > 1 else 0
+        v0 = max(lo - n * V, 0)
+        v1 = min(hi - n * V, V)
+        o = n * V * 3
+        if do_normals:
+            for v in range(v0, v1):
+                b = _blend(pal, joints, weights, v)
+                store_point(b, pos[pn, v, 0], pos[pn, v, 1], pos[pn, v, 2], opos, o + 3 * v)
+                store_unit(b, nrm[qn, v, 0], nrm[qn, v, 1], nrm[qn, v, 2], onrm, o + 3 * v)
+        else:
+            for v in range(v0, v1):
+                b = _blend(pal, joints, weights, v)
+                store_point(b, pos[pn, v, 0], pos[pn, v, 1], pos[pn, v, 2], opos, o + 3 * v)
+        n += 1
+
+
+@_jit
+def morph_lbs(mats, pos, nrm, dpos, dnrm, vinfo, mw, joints, weights, opos, onrm, do_normals, morph_normals, lo, hi):
+    """Morph targets then linear blend skinning in one pass (no morphed intermediate): per vertex
+    p = pos + Σₖ mw[n, first + k] · dpos[base + k · stride] (the ``MorphLayout`` of ``runtime.morph``),
+    normals likewise when morph_normals, then as :func:`lbs`. pos, nrm (V, 3); mw (N, W)."""
+    V = opos.shape[1]
+    if V == 0 or lo >= hi:
+        return
+    pal = np.empty((mats.shape[1], 16), np.float32)
+    n = lo // V
+    while n * V < hi:
+        _palette(mats, n, pal)
+        v0 = max(lo - n * V, 0)
+        v1 = min(hi - n * V, V)
+        o = n * V * 3
+        for v in range(v0, v1):
+            px, py, pz = pos[v, 0], pos[v, 1], pos[v, 2]
+            nx, ny, nz = nrm[v, 0], nrm[v, 1], nrm[v, 2]
+            base, st, first, cnt = vinfo[v, 0], vinfo[v, 1], vinfo[v, 2], vinfo[v, 3]
+            for k in range(cnt):
+                w = mw[n, first + k]
+                if w != 0:
+                    d = base + k * st
+                    px += w * dpos[d, 0]
+                    py += w * dpos[d, 1]
+                    pz += w * dpos[d, 2]
+                    if morph_normals:
+                        nx += w * dnrm[d, 0]
+                        ny += w * dnrm[d, 1]
+                        nz += w * dnrm[d, 2]
+            b = _blend(pal, joints, weights, v)
+            store_point(b, px, py, pz, opos, o + 3 * v)
+            if do_normals:
+                store_unit(b, nx, ny, nz, onrm, o + 3 * v)
+        n += 1
+
+
+@_jit
+def morph(pos, nrm, dpos, dnrm, vinfo, weights, opos, onrm, do_normals, lo, hi):
+    """Morphed vertices of the flattened (character, vertex) range [lo, hi):
+    p + Σₖ w[first + k] · Δp[base + k · stride] (normals too when do_normals, else copied).
+
+    pos, nrm (V, 3); dpos, dnrm (D, 3) deltas of every target, each mesh's block target-major;
+    vinfo (V, 4) int32 per vertex: (base, stride, first weight column, target count);
+    weights (N, W). Writes opos, onrm (N, V, 3)."""
+    V = pos.shape[0]
+    if V == 0 or lo >= hi:
+        return
+    n = lo // V
+    while n * V < hi:
+        v0 = max(lo - n * V, 0)
+        v1 = min(hi - n * V, V)
+        for v in range(v0, v1):
+            px, py, pz = pos[v, 0], pos[v, 1], pos[v, 2]
+            nx, ny, nz = nrm[v, 0], nrm[v, 1], nrm[v, 2]
+            b, st, first, cnt = vinfo[v, 0], vinfo[v, 1], vinfo[v, 2], vinfo[v, 3]
+            for k in range(cnt):
+                w = weights[n, first + k]
+                if w == 0:
+                    continue
+                d = b + k * st
+                px += w * dpos[d, 0]
+                py += w * dpos[d, 1]
+                pz += w * dpos[d, 2]
+                if do_normals:
+                    nx += w * dnrm[d, 0]
+                    ny += w * dnrm[d, 1]
+                    nz += w * dnrm[d, 2]
+            opos[n, v, 0], opos[n, v, 1], opos[n, v, 2] = px, py, pz
+            onrm[n, v, 0], onrm[n, v, 1], onrm[n, v, 2] = nx, ny, nz
+        n += 1
+
+
+@_inline
+def _qrot(qx, qy, qz, qw, vx, vy, vz):
+    """v rotated by the unit quaternion q: v + w·t + u × t with t = 2 u × v."""
+    tx = 2 * (qy * vz - qz * vy)
+    ty = 2 * (qz * vx - qx * vz)
+    tz = 2 * (qx * vy - qy * vx)
+    return (vx + qw * tx + (qy * tz - qz * ty), vy + qw * ty + (qz * tx - qx * tz),
+            vz + qw * tz + (qx * ty - qy * tx))
+
+
+@_jit
+def dqs(dq, pos, nrm, joints, weights, opos, onrm, do_normals, lo, hi):
+    """Dual-quaternion skinning (Kavan et al.) of the flattened (character, vertex) range [lo, hi).
+
+    dq (N, J, 8) float32 unit dual quaternions (real x y z w, dual x y z w) of the skinning
+    matrices' rigid parts; pos, nrm (P, V, 3), P = N or 1; joints, weights (V, K). Each influence is
+    taken on the hemisphere of slot 0's real part; the blend is normalized by its real part's norm.
+    Writes opos (and onrm: rotated, not renormalized) (N, V, 3)."""
+    V = opos.shape[1]
+    K = joints.shape[1]
+    if V == 0 or lo >= hi:
+        return
+    n = lo // V
+    while n * V < hi:
+        pn = n if pos.shape[0] > 1 else 0
+        qn = n if nrm.shape[0] > 1 else 0
+        v0 = max(lo - n * V, 0)
+        v1 = min(hi - n * V, V)
+        for v in range(v0, v1):
+            j0 = joints[v, 0]
+            ax, ay, az, aw = dq[n, j0, 0], dq[n, j0, 1], dq[n, j0, 2], dq[n, j0, 3]
+            rx = ry = rz = rw = dx = dy = dz = dw = ZERO
+            for k in range(K):
+                w = weights[v, k]
+                if w == 0:
+                    continue
+                j = joints[v, k]
+                qx, qy, qz, qw = dq[n, j, 0], dq[n, j, 1], dq[n, j, 2], dq[n, j, 3]
+                if qx * ax + qy * ay + qz * az + qw * aw < 0:
+                    w = -w
+                rx += w * qx
+                ry += w * qy
+                rz += w * qz
+                rw += w * qw
+                dx += w * dq[n, j, 4]
+                dy += w * dq[n, j, 5]
+                dz += w * dq[n, j, 6]
+                dw += w * dq[n, j, 7]
+            il = ONE / math.sqrt(max(rx * rx + ry * ry + rz * rz + rw * rw, TINY))
+            rx, ry, rz, rw = rx * il, ry * il, rz * il, rw * il
+            dx, dy, dz, dw = dx * il, dy * il, dz * il, dw * il
+            # translation 2 · (d · conj(r)).xyz
+            tx = 2 * (-dw * rx + dx * rw - dy * rz + dz * ry)
+            ty = 2 * (-dw * ry + dy * rw - dz * rx + dx * rz)
+            tz = 2 * (-dw * rz + dz * rw - dx * ry + dy * rx)
+            x, y, z = _qrot(rx, ry, rz, rw, pos[pn, v, 0], pos[pn, v, 1], pos[pn, v, 2])
+            opos[n, v, 0] = x + tx
+            opos[n, v, 1] = y + ty
+            opos[n, v, 2] = z + tz
+            if do_normals:
+                onrm[n, v, 0], onrm[n, v, 1], onrm[n, v, 2] = _qrot(rx, ry, rz, rw, nrm[qn, v, 0], nrm[qn, v, 1],
+                                                                    nrm[qn, v, 2])
+        n += 1
+
+
+# -- threaded: blocks of the flattened range, one prange iteration each ----------------------------
+
+@_par
+def lbs_par(mats, pos, nrm, joints, weights, opos, onrm, do_normals, nblocks):
+    total = opos.shape[0] * opos.shape[1]
+    step = (total + nblocks - 1) // nblocks
+    for b in nb.prange(nblocks):
+        lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, b * step, min(b * step + step, total))
+
+
+@_par
+def morph_lbs_par(mats, pos, nrm, dpos, dnrm, vinfo, mw, joints, weights, opos, onrm, do_normals, morph_normals,
+                  nblocks):
+    total = opos.shape[0] * opos.shape[1]
+    step = (total + nblocks - 1) // nblocks
+    for b in nb.prange(nblocks):
+        morph_lbs(mats, pos, nrm, dpos, dnrm, vinfo, mw, joints, weights, opos, onrm, do_normals, morph_normals,
+                  b * step, min(b * step + step, total))
+
+
+@_par
+def morph_par(pos, nrm, dpos, dnrm, vinfo, weights, opos, onrm, do_normals, nblocks):
+    total = opos.shape[0] * opos.shape[1]
+    step = (total + nblocks - 1) // nblocks
+    for b in nb.prange(nblocks):
+        morph(pos, nrm, dpos, dnrm, vinfo, weights, opos, onrm, do_normals, b * step, min(b * step + step, total))
+
+
+@_par
+def dqs_par(dq, pos, nrm, joints, weights, opos, onrm, do_normals, nblocks):
+    total = opos.shape[0] * opos.shape[1]
+    step = (total + nblocks - 1) // nblocks
+    for b in nb.prange(nblocks):
+        dqs(dq, pos, nrm, joints, weights, opos, onrm, do_normals, b * step, min(b * step + step, total))
