@@ -159,13 +159,31 @@ def cpu_rows(sk, clips, ns, label, mesh=None, skin=None):
         crowd.crossfade_to(np.arange(n) % 2 == 0, duration=1e9)     # half the crowd stays mid-fade
         rows += _rows_threads("crowd_update", n, J, 0, lambda: crowd.update(1 / 60), counts)
         if mesh is not None and n <= 100:
-            mats = skinning_matrices(sk, world)
-            sout = np.empty((n, mesh.num_vertices, 3), np.float32)
-            rows += _rows_threads("skin", n, J, mesh.num_vertices,
-                                  lambda: skin_lbs(mats, mesh.positions, skin.joints, skin.weights, out=sout),
-                                  _thread_counts())
+            rows += skin_rows(sk, world, mesh, skin)
     for r in rows:
         r["skeleton"] = label
+    return rows
+
+
+def skin_rows(sk, world, mesh, skin):
+    """``skin`` (linear blend) and ``skin_dqs`` (dual quaternion) of the mesh for the characters of
+    ``world`` (N, J, 4, 4), positions and normals into ``out=`` arrays, at 1 and all threads.
+    ``influences``: the mean count of non-zero weights per vertex (the kernels skip the zero ones),
+    ``influence_slots``: K of the (V, K) joints / weights."""
+    from .runtime import skin_dqs
+    n, V = world.shape[0], mesh.num_vertices
+    mats = skinning_matrices(sk, world)
+    op, on = np.empty((n, V, 3), np.float32), np.empty((n, V, 3), np.float32)
+    nrm = mesh.normals if mesh.normals is not None else np.tile(np.float32([0, 0, 1]), (V, 1))
+    real = round(float((np.asarray(skin.weights) != 0).sum(1).mean()), 2)
+    rows = _rows_threads("skin", n, sk.num_joints, V,
+                         lambda: skin_lbs(mats, mesh.positions, skin.joints, skin.weights, nrm, out=op, out_normals=on),
+                         _thread_counts())
+    rows += _rows_threads("skin_dqs", n, sk.num_joints, V,
+                          lambda: skin_dqs(mats, mesh.positions, skin.joints, skin.weights, nrm, out=op, out_normals=on),
+                          _thread_counts())
+    for r in rows:
+        r.update(normals=True, influences=real, influence_slots=int(np.shape(skin.weights)[1]))
     return rows
 
 
@@ -307,10 +325,11 @@ def key_search_rows(sk, ns, frames=240):
 
 def morph_rows(asset, ns, targets=8):
     """Morph targets before skinning on the built-in skin (8,404 vertices) with ``targets`` dense
-    synthetic targets, every weight non-zero: ``morph`` (p + Σ w·Δp, normals too) and
-    ``morph+skin`` (then LBS), at up to 100 characters."""
+    synthetic targets, every weight non-zero, positions and normals into ``out=`` arrays: ``morph``
+    (p + Σ w·Δp, normals too) and ``morph+skin`` (then LBS, one fused pass: ``morph_skin_lbs``), at
+    up to 100 characters, at 1 and all threads."""
     from .asset import Mesh
-    from .runtime.morph import layout, apply_morphs
+    from .runtime.morph import layout, apply_morphs, morph_skin_lbs
     mesh, skin = asset.meshes[0], asset.skins[0]
     rng = np.random.default_rng(3)
     V = mesh.num_vertices
@@ -323,15 +342,15 @@ def morph_rows(asset, ns, targets=8):
     for n in (x for x in ns if x <= 100):
         w = rng.uniform(0.1, 1, (n, targets)).astype(np.float32)
         mats = skinning_matrices(sk, pose_to_world(sk, asset.clip("walk").sample(np.linspace(0, 1, n))))
-
-        def both():
-            p, nn = apply_morphs(m.positions, m.normals, lay, w)
-            skin_lbs(mats, p, skin.joints, skin.weights, nn)
-        for stage, fn in (("morph", lambda: apply_morphs(m.positions, m.normals, lay, w)), ("morph+skin", both)):
-            r = _row(stage, "cpu", n, J, V, _best(fn))
-            r["skeleton"] = "builtin"
-            r["morph_targets"] = targets
-            rows.append(r)
+        op, on = np.empty((n, V, 3), np.float32), np.empty((n, V, 3), np.float32)
+        counts = _thread_counts() if n >= 100 else (1,)
+        for stage, fn in (("morph", lambda: apply_morphs(m.positions, m.normals, lay, w, out=op, out_normals=on)),
+                          ("morph+skin", lambda: morph_skin_lbs(mats, m.positions, m.normals, lay, w, skin.joints,
+                                                                skin.weights, out=op, out_normals=on))):
+            for r in _rows_threads(stage, n, J, V, fn, counts):
+                r["skeleton"] = "builtin"
+                r["morph_targets"] = targets
+                rows.append(r)
     return rows
 
 

@@ -7,8 +7,9 @@ character's matrices as a palette: for linear blend skinning the 4x4 transposed 
 floats (see ``_simd``), for dual quaternions 8 floats (real, dual) per joint.
 
 Per vertex, influences whose weight is zero are skipped. With 4 slots (the ``Skin`` layout) the
-slots are unrolled as a chain (slot 0 always, then slot k while weight k is non-zero); a vertex
-whose zeros are not all at the end takes a per-slot loop instead, so any order is exact.
+slots are unrolled as a chain (slot 0, then slot k while weight k is non-zero); a vertex whose
+zeros are not all at the end (slot 0 included) takes a per-slot loop instead, so a zero-weight
+influence is never read, whatever the order of the slots.
 """
 from __future__ import annotations
 
@@ -42,9 +43,9 @@ def _blend(pal, joints, weights, v):
     """Σ wₖ · pal[jₖ] over the non-zero weights of vertex v."""
     K = joints.shape[1]
     if K == 4:
-        w1, w2, w3 = weights[v, 1], weights[v, 2], weights[v, 3]
-        if (w1 != 0 or (w2 == 0 and w3 == 0)) and (w2 != 0 or w3 == 0):     # zeros only at the end
-            b = mul16(pal, np.intp(joints[v, 0]) * 16, weights[v, 0])
+        w0, w1, w2, w3 = weights[v, 0], weights[v, 1], weights[v, 2], weights[v, 3]
+        if w0 != 0 and (w1 != 0 or (w2 == 0 and w3 == 0)) and (w2 != 0 or w3 == 0):    # zeros only at the end
+            b = mul16(pal, np.intp(joints[v, 0]) * 16, w0)
             if w1 != 0:
                 b = fma16(b, pal, np.intp(joints[v, 1]) * 16, w1)
                 if w2 != 0:
