@@ -95,8 +95,9 @@ def _warm():
         m.affine_mul(world, np.zeros((J, 4, 4), f32), out)
         from . import _skin_kernels as sk
         pos = np.zeros((1, V, 3), f32)
-        sk.lbs(out, pos, pos, np.zeros((V, 4), np.uint16), np.zeros((V, 4), f32),
-               np.empty((N, V, 3), f32), np.empty((N, V, 3), f32), True, 0, N * V)
+        w = np.zeros((V, 4), f32)
+        sk.lbs(out, pos, pos, np.zeros((V, 4), np.uint16), w, np.empty((N, V, 3), f32), np.empty((N, V, 3), f32),
+               True, sk.trailing_zeros(w), 0, N * V)
     except Exception:   # a warm-up must never break the caller: the first real call reports problems
         pass
 

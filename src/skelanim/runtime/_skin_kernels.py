@@ -6,10 +6,10 @@ style wrappers below) run the very same code. Per character a kernel first lays 
 character's matrices as a palette: for linear blend skinning the 4x4 transposed into 16 consecutive
 floats (see ``_simd``), for dual quaternions 8 floats (real, dual) per joint.
 
-Per vertex, influences whose weight is zero are skipped. With 4 slots (the ``Skin`` layout) the
-slots are unrolled as a chain (slot 0, then slot k while weight k is non-zero); a vertex whose
-zeros are not all at the end (slot 0 included) takes a per-slot loop instead, so a zero-weight
-influence is never read, whatever the order of the slots.
+Per vertex, influences whose weight is zero are skipped. With 4 slots whose zero weights all come
+last (``Skin`` keeps them heaviest first; :func:`trailing_zeros` checks it once per call) the slots
+are unrolled as a chain (slot 0, then slot k while weight k is non-zero); any other layout takes a
+loop over the slots, so a zero-weight influence is never read, whatever the order of the slots.
 """
 from __future__ import annotations
 
@@ -29,85 +29,94 @@ ZERO = np.float32(0.0)
 TINY = np.float32(1e-30)
 
 
-@_inline
-def _palette(mats, n, pal):
-    """pal[j] = mats[n, j] as 16 floats, column-major."""
-    for j in range(mats.shape[1]):
-        for c in range(4):
-            for r in range(4):
-                pal[j, 4 * c + r] = mats[n, j, r, c]
-
-
-@_inline
-def _blend(pal, joints, weights, v):
-    """Σ wₖ · pal[jₖ] over the non-zero weights of vertex v."""
-    K = joints.shape[1]
-    if K == 4:
+@_jit
+def trailing_zeros(weights):
+    """True when every vertex of weights (V, 4) has its zero weights after its non-zero ones, slot 0
+    non-zero (``Skin`` keeps them heaviest first): the kernels then take the unrolled chain."""
+    ok = weights.shape[1] == 4
+    for v in range(weights.shape[0] if ok else 0):
         w0, w1, w2, w3 = weights[v, 0], weights[v, 1], weights[v, 2], weights[v, 3]
-        if w0 != 0 and (w1 != 0 or (w2 == 0 and w3 == 0)) and (w2 != 0 or w3 == 0):    # zeros only at the end
-            b = mul16(pal, np.intp(joints[v, 0]) * 16, w0)
-            if w1 != 0:
-                b = fma16(b, pal, np.intp(joints[v, 1]) * 16, w1)
-                if w2 != 0:
-                    b = fma16(b, pal, np.intp(joints[v, 2]) * 16, w2)
-                    if w3 != 0:
-                        b = fma16(b, pal, np.intp(joints[v, 3]) * 16, w3)
-            return b
-    b = zeros16()
-    for k in range(K):
-        w = weights[v, k]
-        if w != 0:
-            b = fma16(b, pal, np.intp(joints[v, k]) * 16, w)
-    return b
+        ok &= w0 != 0 and (w1 != 0 or (w2 == 0 and w3 == 0)) and (w2 != 0 or w3 == 0)
+    return ok
 
 
 @_jit
-def lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, lo, hi):
+def lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, chain, lo, hi):
     """Linear blend skinning of the flattened (character, vertex) range [lo, hi).
 
     mats (N, J, 4, 4) float32; pos, nrm (P, V, 3) rest vertices, each with P = N (per character) or 1;
     joints (V, K) integer; weights (V, K) float32; writes opos, onrm (N, V, 3) (normals transformed
-    by the blended 3x3, renormalized) when do_normals."""
+    by the blended 3x3, renormalized) when do_normals. ``chain``: :func:`trailing_zeros` (weights).
+
+    (The blend is written out in the loops rather than in a helper: a helper taking the arrays costs
+    Numba reference counting per vertex, 8x the whole kernel.)"""
     V = opos.shape[1]
     if V == 0 or lo >= hi:
         return
-    pal = np.empty((mats.shape[1], 16), np.float32)
-    n = lo // V
-    while n * V < hi:
-        _palette(mats, n, pal)
-        pn = n if pos.shape[0] > 1 else 0
-        qn = n if nrm.shape[0] > 1 else 0
-        v0 = max(lo - n * V, 0)
-        v1 = min(hi - n * V, V)
+    J, K = mats.shape[1], joints.shape[1]
+    pal = np.empty((J, 16), np.float32)
+    for n in range(lo // V, (hi - 1) // V + 1):
+        for j in range(J):                      # the palette: each matrix column-major
+            for c in range(4):
+                for r in range(4):
+                    pal[j, 4 * c + r] = mats[n, j, r, c]
+        p = pos[n if pos.shape[0] > 1 else 0]
+        q = nrm[n if nrm.shape[0] > 1 else 0]
         o = n * V * 3
-        if do_normals:
+        v0, v1 = max(lo - n * V, 0), min(hi - n * V, V)
+        if chain and do_normals:
             for v in range(v0, v1):
-                b = _blend(pal, joints, weights, v)
-                store_point(b, pos[pn, v, 0], pos[pn, v, 1], pos[pn, v, 2], opos, o + 3 * v)
-                store_unit(b, nrm[qn, v, 0], nrm[qn, v, 1], nrm[qn, v, 2], onrm, o + 3 * v)
-        else:
+                w1, w2, w3 = weights[v, 1], weights[v, 2], weights[v, 3]
+                b = mul16(pal, np.intp(joints[v, 0]) * 16, weights[v, 0])
+                if w1 != 0:
+                    b = fma16(b, pal, np.intp(joints[v, 1]) * 16, w1)
+                    if w2 != 0:
+                        b = fma16(b, pal, np.intp(joints[v, 2]) * 16, w2)
+                        if w3 != 0:
+                            b = fma16(b, pal, np.intp(joints[v, 3]) * 16, w3)
+                store_point(b, p[v, 0], p[v, 1], p[v, 2], opos, o + 3 * v)
+                store_unit(b, q[v, 0], q[v, 1], q[v, 2], onrm, o + 3 * v)
+        elif chain:
             for v in range(v0, v1):
-                b = _blend(pal, joints, weights, v)
-                store_point(b, pos[pn, v, 0], pos[pn, v, 1], pos[pn, v, 2], opos, o + 3 * v)
-        n += 1
+                w1, w2, w3 = weights[v, 1], weights[v, 2], weights[v, 3]
+                b = mul16(pal, np.intp(joints[v, 0]) * 16, weights[v, 0])
+                if w1 != 0:
+                    b = fma16(b, pal, np.intp(joints[v, 1]) * 16, w1)
+                    if w2 != 0:
+                        b = fma16(b, pal, np.intp(joints[v, 2]) * 16, w2)
+                        if w3 != 0:
+                            b = fma16(b, pal, np.intp(joints[v, 3]) * 16, w3)
+                store_point(b, p[v, 0], p[v, 1], p[v, 2], opos, o + 3 * v)
+        else:                                   # any slot order, any K: a loop over the slots
+            for v in range(v0, v1):
+                b = zeros16()
+                for k in range(K):
+                    w = weights[v, k]
+                    if w != 0:
+                        b = fma16(b, pal, np.intp(joints[v, k]) * 16, w)
+                store_point(b, p[v, 0], p[v, 1], p[v, 2], opos, o + 3 * v)
+                if do_normals:
+                    store_unit(b, q[v, 0], q[v, 1], q[v, 2], onrm, o + 3 * v)
 
 
 @_jit
-def morph_lbs(mats, pos, nrm, dpos, dnrm, vinfo, mw, joints, weights, opos, onrm, do_normals, morph_normals, lo, hi):
+def morph_lbs(mats, pos, nrm, dpos, dnrm, vinfo, mw, joints, weights, opos, onrm, do_normals, morph_normals, chain,
+              lo, hi):
     """Morph targets then linear blend skinning in one pass (no morphed intermediate): per vertex
     p = pos + Σₖ mw[n, first + k] · dpos[base + k · stride] (the ``MorphLayout`` of ``runtime.morph``),
     normals likewise when morph_normals, then as :func:`lbs`. pos, nrm (V, 3); mw (N, W)."""
     V = opos.shape[1]
     if V == 0 or lo >= hi:
         return
-    pal = np.empty((mats.shape[1], 16), np.float32)
-    n = lo // V
-    while n * V < hi:
-        _palette(mats, n, pal)
-        v0 = max(lo - n * V, 0)
-        v1 = min(hi - n * V, V)
+    J, K = mats.shape[1], joints.shape[1]
+    pal = np.empty((J, 16), np.float32)
+    for n in range(lo // V, (hi - 1) // V + 1):
+        for j in range(J):
+            for c in range(4):
+                for r in range(4):
+                    pal[j, 4 * c + r] = mats[n, j, r, c]
         o = n * V * 3
-        for v in range(v0, v1):
+        for v in range(max(lo - n * V, 0), min(hi - n * V, V)):
             px, py, pz = pos[v, 0], pos[v, 1], pos[v, 2]
             nx, ny, nz = nrm[v, 0], nrm[v, 1], nrm[v, 2]
             base, st, first, cnt = vinfo[v, 0], vinfo[v, 1], vinfo[v, 2], vinfo[v, 3]
@@ -122,11 +131,24 @@ def morph_lbs(mats, pos, nrm, dpos, dnrm, vinfo, mw, joints, weights, opos, onrm
                         nx += w * dnrm[d, 0]
                         ny += w * dnrm[d, 1]
                         nz += w * dnrm[d, 2]
-            b = _blend(pal, joints, weights, v)
+            if chain:
+                w1, w2, w3 = weights[v, 1], weights[v, 2], weights[v, 3]
+                b = mul16(pal, np.intp(joints[v, 0]) * 16, weights[v, 0])
+                if w1 != 0:
+                    b = fma16(b, pal, np.intp(joints[v, 1]) * 16, w1)
+                    if w2 != 0:
+                        b = fma16(b, pal, np.intp(joints[v, 2]) * 16, w2)
+                        if w3 != 0:
+                            b = fma16(b, pal, np.intp(joints[v, 3]) * 16, w3)
+            else:
+                b = zeros16()
+                for k in range(K):
+                    w = weights[v, k]
+                    if w != 0:
+                        b = fma16(b, pal, np.intp(joints[v, k]) * 16, w)
             store_point(b, px, py, pz, opos, o + 3 * v)
             if do_normals:
                 store_unit(b, nx, ny, nz, onrm, o + 3 * v)
-        n += 1
 
 
 @_jit
@@ -233,21 +255,21 @@ def dqs(dq, pos, nrm, joints, weights, opos, onrm, do_normals, lo, hi):
 # -- threaded: blocks of the flattened range, one prange iteration each ----------------------------
 
 @_par
-def lbs_par(mats, pos, nrm, joints, weights, opos, onrm, do_normals, nblocks):
+def lbs_par(mats, pos, nrm, joints, weights, opos, onrm, do_normals, chain, nblocks):
     total = opos.shape[0] * opos.shape[1]
     step = (total + nblocks - 1) // nblocks
     for b in nb.prange(nblocks):
-        lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, b * step, min(b * step + step, total))
+        lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, chain, b * step, min(b * step + step, total))
 
 
 @_par
 def morph_lbs_par(mats, pos, nrm, dpos, dnrm, vinfo, mw, joints, weights, opos, onrm, do_normals, morph_normals,
-                  nblocks):
+                  chain, nblocks):
     total = opos.shape[0] * opos.shape[1]
     step = (total + nblocks - 1) // nblocks
     for b in nb.prange(nblocks):
         morph_lbs(mats, pos, nrm, dpos, dnrm, vinfo, mw, joints, weights, opos, onrm, do_normals, morph_normals,
-                  b * step, min(b * step + step, total))
+                  chain, b * step, min(b * step + step, total))
 
 
 @_par
