@@ -65,7 +65,9 @@ def lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, chain, lo, hi):
         o = n * V * 3
         v0, v1 = max(lo - n * V, 0), min(hi - n * V, V)
         if chain and do_normals:
-            for v in range(v0, v1):
+            for i in range(v1 - v0):
+                v = np.uint64(v0 + i)           # unsigned: no negative-index fix-up per access
+                oi = o + 3 * (v0 + i)
                 w1, w2, w3 = weights[v, 1], weights[v, 2], weights[v, 3]
                 b = mul16(pal, np.intp(joints[v, 0]) * 16, weights[v, 0])
                 if w1 != 0:
@@ -74,10 +76,12 @@ def lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, chain, lo, hi):
                         b = fma16(b, pal, np.intp(joints[v, 2]) * 16, w2)
                         if w3 != 0:
                             b = fma16(b, pal, np.intp(joints[v, 3]) * 16, w3)
-                store_point(b, p[v, 0], p[v, 1], p[v, 2], opos, o + 3 * v)
-                store_unit(b, q[v, 0], q[v, 1], q[v, 2], onrm, o + 3 * v)
+                store_point(b, p[v, 0], p[v, 1], p[v, 2], opos, oi)
+                store_unit(b, q[v, 0], q[v, 1], q[v, 2], onrm, oi)
         elif chain:
-            for v in range(v0, v1):
+            for i in range(v1 - v0):
+                v = np.uint64(v0 + i)           # unsigned: no negative-index fix-up per access
+                oi = o + 3 * (v0 + i)
                 w1, w2, w3 = weights[v, 1], weights[v, 2], weights[v, 3]
                 b = mul16(pal, np.intp(joints[v, 0]) * 16, weights[v, 0])
                 if w1 != 0:
@@ -86,17 +90,19 @@ def lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, chain, lo, hi):
                         b = fma16(b, pal, np.intp(joints[v, 2]) * 16, w2)
                         if w3 != 0:
                             b = fma16(b, pal, np.intp(joints[v, 3]) * 16, w3)
-                store_point(b, p[v, 0], p[v, 1], p[v, 2], opos, o + 3 * v)
+                store_point(b, p[v, 0], p[v, 1], p[v, 2], opos, oi)
         else:                                   # any slot order, any K: a loop over the slots
-            for v in range(v0, v1):
+            for i in range(v1 - v0):
+                v = np.uint64(v0 + i)           # unsigned: no negative-index fix-up per access
+                oi = o + 3 * (v0 + i)
                 b = zeros16()
                 for k in range(K):
                     w = weights[v, k]
                     if w != 0:
                         b = fma16(b, pal, np.intp(joints[v, k]) * 16, w)
-                store_point(b, p[v, 0], p[v, 1], p[v, 2], opos, o + 3 * v)
+                store_point(b, p[v, 0], p[v, 1], p[v, 2], opos, oi)
                 if do_normals:
-                    store_unit(b, q[v, 0], q[v, 1], q[v, 2], onrm, o + 3 * v)
+                    store_unit(b, q[v, 0], q[v, 1], q[v, 2], onrm, oi)
 
 
 @_jit
@@ -116,7 +122,10 @@ def morph_lbs(mats, pos, nrm, dpos, dnrm, vinfo, mw, joints, weights, opos, onrm
                 for r in range(4):
                     pal[j, 4 * c + r] = mats[n, j, r, c]
         o = n * V * 3
-        for v in range(max(lo - n * V, 0), min(hi - n * V, V)):
+        v0 = max(lo - n * V, 0)
+        for i in range(min(hi - n * V, V) - v0):
+            v = np.uint64(v0 + i)
+            oi = o + 3 * (v0 + i)
             px, py, pz = pos[v, 0], pos[v, 1], pos[v, 2]
             nx, ny, nz = nrm[v, 0], nrm[v, 1], nrm[v, 2]
             base, st, first, cnt = vinfo[v, 0], vinfo[v, 1], vinfo[v, 2], vinfo[v, 3]
@@ -146,9 +155,9 @@ def morph_lbs(mats, pos, nrm, dpos, dnrm, vinfo, mw, joints, weights, opos, onrm
                     w = weights[v, k]
                     if w != 0:
                         b = fma16(b, pal, np.intp(joints[v, k]) * 16, w)
-            store_point(b, px, py, pz, opos, o + 3 * v)
+            store_point(b, px, py, pz, opos, oi)
             if do_normals:
-                store_unit(b, nx, ny, nz, onrm, o + 3 * v)
+                store_unit(b, nx, ny, nz, onrm, oi)
 
 
 @_jit
@@ -166,7 +175,8 @@ def morph(pos, nrm, dpos, dnrm, vinfo, weights, opos, onrm, do_normals, lo, hi):
     while n * V < hi:
         v0 = max(lo - n * V, 0)
         v1 = min(hi - n * V, V)
-        for v in range(v0, v1):
+        for i in range(v1 - v0):
+            v = np.uint64(v0 + i)
             px, py, pz = pos[v, 0], pos[v, 1], pos[v, 2]
             nx, ny, nz = nrm[v, 0], nrm[v, 1], nrm[v, 2]
             b, st, first, cnt = vinfo[v, 0], vinfo[v, 1], vinfo[v, 2], vinfo[v, 3]
@@ -215,7 +225,8 @@ def dqs(dq, pos, nrm, joints, weights, opos, onrm, do_normals, lo, hi):
         qn = n if nrm.shape[0] > 1 else 0
         v0 = max(lo - n * V, 0)
         v1 = min(hi - n * V, V)
-        for v in range(v0, v1):
+        for i in range(v1 - v0):
+            v = np.uint64(v0 + i)
             j0 = joints[v, 0]
             ax, ay, az, aw = dq[n, j0, 0], dq[n, j0, 1], dq[n, j0, 2], dq[n, j0, 3]
             rx = ry = rz = rw = dx = dy = dz = dw = ZERO
