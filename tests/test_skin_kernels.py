@@ -241,3 +241,26 @@ def test_bad_normals_and_out_are_refused():
         skin_lbs(m.astype(f), pos.astype(f), joints, w.astype(f), nrm[:5].astype(f))
     with pytest.raises(DataError, match="out must be"):
         skin_dqs(m.astype(f), pos.astype(f), joints, w.astype(f), out=np.empty((N, V, 3), np.float64))
+
+
+def test_threaded_morph_blocks_equal_one_thread_and_the_formula(monkeypatch):
+    """apply_morphs and morph_skin_lbs split into 7 blocks that cut characters (and the layout's
+    vertex runs) in the middle agree exactly with one thread, and with p + Σ w·Δp."""
+    from skelanim.runtime import skinning
+    m, joints, w, pos, nrm, mesh, dp, dn, mw = _morph_case(11)
+    lay = layout([mesh], [0], 3)
+    f = np.float32
+    one = apply_morphs(mesh.positions, mesh.normals, lay, mw)
+    fused = morph_skin_lbs(m.astype(f), mesh.positions, mesh.normals, lay, mw.astype(f), joints, w.astype(f))
+    monkeypatch.setattr(skinning, "_skin_blocks", lambda total: 7)
+    prev = skelanim.get_threads()
+    skelanim.set_threads(2)
+    try:
+        par = apply_morphs(mesh.positions, mesh.normals, lay, mw)
+        pfused = morph_skin_lbs(m.astype(f), mesh.positions, mesh.normals, lay, mw.astype(f), joints, w.astype(f))
+    finally:
+        skelanim.set_threads(prev)
+    for a, b in zip(par + pfused, one + fused):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_allclose(par[0], pos[None] + np.einsum("nm,mvc->nvc", mw, dp), atol=2e-5)
+    np.testing.assert_allclose(par[1], nrm[None] + np.einsum("nm,mvc->nvc", mw, dn), atol=2e-5)

@@ -106,95 +106,84 @@ def lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, chain, lo, hi):
 
 
 @_jit
-def morph_lbs(mats, pos, nrm, dpos, dnrm, vinfo, mw, joints, weights, opos, onrm, do_normals, morph_normals, chain,
-              lo, hi):
-    """Morph targets then linear blend skinning in one pass (no morphed intermediate): per vertex
-    p = pos + Σₖ mw[n, first + k] · dpos[base + k · stride] (the ``MorphLayout`` of ``runtime.morph``),
-    normals likewise when morph_normals, then as :func:`lbs`. pos, nrm (V, 3); mw (N, W)."""
-    V = opos.shape[1]
-    if V == 0 or lo >= hi:
-        return
-    J, K = mats.shape[1], joints.shape[1]
-    pal = np.empty((J, 16), np.float32)
-    for n in range(lo // V, (hi - 1) // V + 1):
-        for j in range(J):
-            for c in range(4):
-                for r in range(4):
-                    pal[j, 4 * c + r] = mats[n, j, r, c]
-        o = n * V * 3
-        v0 = max(lo - n * V, 0)
-        for i in range(min(hi - n * V, V) - v0):
-            v = np.uint64(v0 + i)
-            oi = o + 3 * (v0 + i)
-            px, py, pz = pos[v, 0], pos[v, 1], pos[v, 2]
-            nx, ny, nz = nrm[v, 0], nrm[v, 1], nrm[v, 2]
-            base, st, first, cnt = vinfo[v, 0], vinfo[v, 1], vinfo[v, 2], vinfo[v, 3]
-            for k in range(cnt):
-                w = mw[n, first + k]
-                if w != 0:
-                    d = base + k * st
-                    px += w * dpos[d, 0]
-                    py += w * dpos[d, 1]
-                    pz += w * dpos[d, 2]
-                    if morph_normals:
-                        nx += w * dnrm[d, 0]
-                        ny += w * dnrm[d, 1]
-                        nz += w * dnrm[d, 2]
-            if chain:
-                w1, w2, w3 = weights[v, 1], weights[v, 2], weights[v, 3]
-                b = mul16(pal, np.intp(joints[v, 0]) * 16, weights[v, 0])
-                if w1 != 0:
-                    b = fma16(b, pal, np.intp(joints[v, 1]) * 16, w1)
-                    if w2 != 0:
-                        b = fma16(b, pal, np.intp(joints[v, 2]) * 16, w2)
-                        if w3 != 0:
-                            b = fma16(b, pal, np.intp(joints[v, 3]) * 16, w3)
-            else:
-                b = zeros16()
-                for k in range(K):
-                    w = weights[v, k]
-                    if w != 0:
-                        b = fma16(b, pal, np.intp(joints[v, k]) * 16, w)
-            store_point(b, px, py, pz, opos, oi)
-            if do_normals:
-                store_unit(b, nx, ny, nz, onrm, oi)
+def morph_runs(vinfo):
+    """Runs of a ``MorphLayout``'s vinfo (V, 4): (v_start, v_end, base, stride, first, count) (R, 6)
+    int64 for each stretch of vertices whose deltas are consecutive rows (one mesh's vertices), so
+    the morph kernels add each target to a whole stretch as one contiguous, vectorized pass."""
+    V = vinfo.shape[0]
+    out = np.empty((V, 6), np.int64)
+    R = 0
+    v = 0
+    while v < V:
+        base, st, first, cnt = vinfo[v, 0], vinfo[v, 1], vinfo[v, 2], vinfo[v, 3]
+        e = v + 1
+        while (e < V and vinfo[e, 0] == base + (e - v) and vinfo[e, 1] == st and vinfo[e, 2] == first
+               and vinfo[e, 3] == cnt):
+            e += 1
+        out[R, 0], out[R, 1], out[R, 2], out[R, 3], out[R, 4], out[R, 5] = v, e, base, st, first, cnt
+        R += 1
+        v = e
+    return out[:R].copy()
 
 
 @_jit
-def morph(pos, nrm, dpos, dnrm, vinfo, weights, opos, onrm, do_normals, lo, hi):
+def _morph_into(pos, nrm, dpos, dnrm, runs, mw, n, v0, v1, op, on, do_normals):
+    """op[v0:v1] = pos + Σₖ mw[n, first + k] · Δp (on likewise, or a copy of nrm), (V, 3) arrays."""
+    fp, fn, fo, fq = pos.reshape(-1), nrm.reshape(-1), op.reshape(-1), on.reshape(-1)
+    dp, dn = dpos.reshape(-1), dnrm.reshape(-1)
+    for i in range(3 * (v1 - v0)):              # unsigned indices: no negative-index fix-up, so it vectorizes
+        u = np.uint64(3 * v0 + i)
+        fo[u] = fp[u]
+        fq[u] = fn[u]
+    for r in range(runs.shape[0]):
+        a, e = max(runs[r, 0], v0), min(runs[r, 1], v1)
+        if a >= e:
+            continue
+        base, st, first, cnt = runs[r, 2], runs[r, 3], runs[r, 4], runs[r, 5]
+        for k in range(cnt):
+            w = mw[n, first + k]
+            if w == 0:
+                continue
+            d = 3 * (base + k * st + a - runs[r, 0])      # delta row of vertex u: base + k·stride + (u - start)
+            for i in range(3 * (e - a)):
+                fo[np.uint64(3 * a + i)] += w * dp[np.uint64(d + i)]
+            if do_normals:
+                for i in range(3 * (e - a)):
+                    fq[np.uint64(3 * a + i)] += w * dn[np.uint64(d + i)]
+
+
+@_jit
+def morph_lbs(mats, pos, nrm, dpos, dnrm, runs, mw, joints, weights, opos, onrm, do_normals, morph_normals, chain,
+              lo, hi):
+    """Morph targets then linear blend skinning (no morphed (N, V, 3) intermediate): per character
+    p = pos + Σₖ mw[n, first + k] · Δp (normals likewise when morph_normals) into a (V, 3) scratch
+    that stays in cache, then :func:`lbs` of that character's part of [lo, hi). pos, nrm (V, 3);
+    runs from :func:`morph_runs`; mw (N, W)."""
+    V = opos.shape[1]
+    if V == 0 or lo >= hi:
+        return
+    sp = np.empty((1, V, 3), np.float32)
+    sn = np.empty((1, V, 3), np.float32)
+    for n in range(lo // V, (hi - 1) // V + 1):
+        v0, v1 = max(lo - n * V, 0), min(hi - n * V, V)
+        _morph_into(pos, nrm, dpos, dnrm, runs, mw, n, v0, v1, sp[0], sn[0], morph_normals)
+        lbs(mats, sp, sn, joints, weights, opos, onrm, do_normals, chain, n * V + v0, n * V + v1)
+
+
+@_jit
+def morph(pos, nrm, dpos, dnrm, runs, weights, opos, onrm, do_normals, lo, hi):
     """Morphed vertices of the flattened (character, vertex) range [lo, hi):
     p + Σₖ w[first + k] · Δp[base + k · stride] (normals too when do_normals, else copied).
 
     pos, nrm (V, 3); dpos, dnrm (D, 3) deltas of every target, each mesh's block target-major;
-    vinfo (V, 4) int32 per vertex: (base, stride, first weight column, target count);
-    weights (N, W). Writes opos, onrm (N, V, 3)."""
+    runs from :func:`morph_runs` of the layout's vinfo (V, 4) (base, stride, first weight column,
+    target count per vertex); weights (N, W). Writes opos, onrm (N, V, 3)."""
     V = pos.shape[0]
     if V == 0 or lo >= hi:
         return
-    n = lo // V
-    while n * V < hi:
-        v0 = max(lo - n * V, 0)
-        v1 = min(hi - n * V, V)
-        for i in range(v1 - v0):
-            v = np.uint64(v0 + i)
-            px, py, pz = pos[v, 0], pos[v, 1], pos[v, 2]
-            nx, ny, nz = nrm[v, 0], nrm[v, 1], nrm[v, 2]
-            b, st, first, cnt = vinfo[v, 0], vinfo[v, 1], vinfo[v, 2], vinfo[v, 3]
-            for k in range(cnt):
-                w = weights[n, first + k]
-                if w == 0:
-                    continue
-                d = b + k * st
-                px += w * dpos[d, 0]
-                py += w * dpos[d, 1]
-                pz += w * dpos[d, 2]
-                if do_normals:
-                    nx += w * dnrm[d, 0]
-                    ny += w * dnrm[d, 1]
-                    nz += w * dnrm[d, 2]
-            opos[n, v, 0], opos[n, v, 1], opos[n, v, 2] = px, py, pz
-            onrm[n, v, 0], onrm[n, v, 1], onrm[n, v, 2] = nx, ny, nz
-        n += 1
+    for n in range(lo // V, (hi - 1) // V + 1):
+        _morph_into(pos, nrm, dpos, dnrm, runs, weights, n, max(lo - n * V, 0), min(hi - n * V, V), opos[n], onrm[n],
+                    do_normals)
 
 
 @_inline
@@ -274,21 +263,21 @@ def lbs_par(mats, pos, nrm, joints, weights, opos, onrm, do_normals, chain, nblo
 
 
 @_par
-def morph_lbs_par(mats, pos, nrm, dpos, dnrm, vinfo, mw, joints, weights, opos, onrm, do_normals, morph_normals,
+def morph_lbs_par(mats, pos, nrm, dpos, dnrm, runs, mw, joints, weights, opos, onrm, do_normals, morph_normals,
                   chain, nblocks):
     total = opos.shape[0] * opos.shape[1]
     step = (total + nblocks - 1) // nblocks
     for b in nb.prange(nblocks):
-        morph_lbs(mats, pos, nrm, dpos, dnrm, vinfo, mw, joints, weights, opos, onrm, do_normals, morph_normals,
+        morph_lbs(mats, pos, nrm, dpos, dnrm, runs, mw, joints, weights, opos, onrm, do_normals, morph_normals,
                   chain, b * step, min(b * step + step, total))
 
 
 @_par
-def morph_par(pos, nrm, dpos, dnrm, vinfo, weights, opos, onrm, do_normals, nblocks):
+def morph_par(pos, nrm, dpos, dnrm, runs, weights, opos, onrm, do_normals, nblocks):
     total = opos.shape[0] * opos.shape[1]
     step = (total + nblocks - 1) // nblocks
     for b in nb.prange(nblocks):
-        morph(pos, nrm, dpos, dnrm, vinfo, weights, opos, onrm, do_normals, b * step, min(b * step + step, total))
+        morph(pos, nrm, dpos, dnrm, runs, weights, opos, onrm, do_normals, b * step, min(b * step + step, total))
 
 
 @_par

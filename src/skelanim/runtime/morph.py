@@ -74,6 +74,22 @@ def _morph_inputs(positions, normals, lay, weights):
     return pos, nrm, w
 
 
+_RUNS = {}     # id(vinfo) -> (vinfo, runs): a layout's vertex runs, computed once
+
+
+def _runs(k, lay):
+    """``_skin_kernels.morph_runs`` of a layout's vinfo, kept while the layout lives (layouts are
+    immutable asset data)."""
+    hit = _RUNS.get(id(lay.vinfo))
+    if hit is not None and hit[0] is lay.vinfo:
+        return hit[1]
+    if len(_RUNS) > 64:
+        _RUNS.clear()
+    runs = k.morph_runs(lay.vinfo)
+    _RUNS[id(lay.vinfo)] = (lay.vinfo, runs)
+    return runs
+
+
 def apply_morphs(positions, normals, lay: MorphLayout, weights, backend="auto", out=None, out_normals=None):
     """Morphed rest vertices of N characters: positions, normals (V, 3), weights (N, W) ->
     positions (N, V, 3), normals (N, V, 3) (unnormalized: skinning renormalizes; None when
@@ -89,7 +105,8 @@ def apply_morphs(positions, normals, lay: MorphLayout, weights, backend="auto", 
     on = _out(out_normals if normals is not None else None, (N, V, 3), "out_normals")
     k = _compiled(backend)
     if k is not None:
-        args = (pos, nrm, lay.deltas, lay.normal_deltas, lay.vinfo, w, op, on, lay.has_normals and normals is not None)
+        args = (pos, nrm, lay.deltas, lay.normal_deltas, _runs(k, lay), w, op, on,
+                lay.has_normals and normals is not None)
         blocks = _skin_blocks(N * V)
         if blocks:
             k.morph_par(*args, blocks)
@@ -141,8 +158,8 @@ def morph_skin_lbs(mats, positions, normals, lay: MorphLayout, morph_weights, jo
     op = _out(out, (N, V, 3), "out")
     on = _out(out_normals, (N, V, 3), "out_normals") if normals is not None else _NO_NORMALS
     sw = np.ascontiguousarray(weights, np.float32)
-    args = (np.ascontiguousarray(mats), pos, nrm, lay.deltas, lay.normal_deltas, lay.vinfo, w, _joint_indices(joints),
-            sw, op, on, normals is not None, lay.has_normals, k.trailing_zeros(sw))
+    args = (np.ascontiguousarray(mats), pos, nrm, lay.deltas, lay.normal_deltas, _runs(k, lay), w,
+            _joint_indices(joints), sw, op, on, normals is not None, lay.has_normals, k.trailing_zeros(sw))
     blocks = _skin_blocks(N * V)
     if blocks:
         k.morph_lbs_par(*args, blocks)
