@@ -26,6 +26,7 @@ _par = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False, paralle
 
 ONE = np.float32(1.0)
 ZERO = np.float32(0.0)
+TWO = np.float32(2.0)
 TINY = np.float32(1e-30)
 
 
@@ -189,9 +190,9 @@ def morph(pos, nrm, dpos, dnrm, runs, weights, opos, onrm, do_normals, lo, hi):
 @_inline
 def _qrot(qx, qy, qz, qw, vx, vy, vz):
     """v rotated by the unit quaternion q: v + w·t + u × t with t = 2 u × v."""
-    tx = 2 * (qy * vz - qz * vy)
-    ty = 2 * (qz * vx - qx * vz)
-    tz = 2 * (qx * vy - qy * vx)
+    tx = TWO * (qy * vz - qz * vy)             # float32 constants: an int 2 would promote to float64
+    ty = TWO * (qz * vx - qx * vz)
+    tz = TWO * (qx * vy - qy * vx)
     return (vx + qw * tx + (qy * tz - qz * ty), vy + qw * ty + (qz * tx - qx * tz),
             vz + qw * tz + (qx * ty - qy * tx))
 
@@ -225,8 +226,7 @@ def dqs(dq, pos, nrm, joints, weights, opos, onrm, do_normals, lo, hi):
                     continue
                 j = joints[v, k]
                 qx, qy, qz, qw = dq[n, j, 0], dq[n, j, 1], dq[n, j, 2], dq[n, j, 3]
-                if qx * ax + qy * ay + qz * az + qw * aw < 0:
-                    w = -w
+                w = -w if qx * ax + qy * ay + qz * az + qw * aw < 0 else w     # the hemisphere of slot 0
                 rx += w * qx
                 ry += w * qy
                 rz += w * qz
@@ -239,9 +239,9 @@ def dqs(dq, pos, nrm, joints, weights, opos, onrm, do_normals, lo, hi):
             rx, ry, rz, rw = rx * il, ry * il, rz * il, rw * il
             dx, dy, dz, dw = dx * il, dy * il, dz * il, dw * il
             # translation 2 · (d · conj(r)).xyz
-            tx = 2 * (-dw * rx + dx * rw - dy * rz + dz * ry)
-            ty = 2 * (-dw * ry + dy * rw - dz * rx + dx * rz)
-            tz = 2 * (-dw * rz + dz * rw - dx * ry + dy * rx)
+            tx = TWO * (-dw * rx + dx * rw - dy * rz + dz * ry)
+            ty = TWO * (-dw * ry + dy * rw - dz * rx + dx * rz)
+            tz = TWO * (-dw * rz + dz * rw - dx * ry + dy * rx)
             x, y, z = _qrot(rx, ry, rz, rw, pos[pn, v, 0], pos[pn, v, 1], pos[pn, v, 2])
             opos[n, v, 0] = x + tx
             opos[n, v, 1] = y + ty
