@@ -18,11 +18,13 @@ import math
 import numba as nb
 import numpy as np
 
+from .._jit import njit
+from . import _simd  # noqa: F401  (in the cache key: an edit of the intrinsics recompiles these kernels)
 from ._simd import zeros16, mul16, fma16, store_point, store_unit
 
-_jit = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False)
-_inline = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False, inline="always")
-_par = nb.njit(cache=True, fastmath=True, nogil=True, boundscheck=False, parallel=True)
+_jit = njit(fastmath=True, nogil=True, boundscheck=False)        # skelanim._jit: cached in the user cache folder
+_inline = njit(fastmath=True, nogil=True, boundscheck=False, inline="always")
+_par = njit(fastmath=True, nogil=True, boundscheck=False, parallel=True)
 
 ONE = np.float32(1.0)
 ZERO = np.float32(0.0)
