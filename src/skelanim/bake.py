@@ -29,6 +29,20 @@ def bake_times(clip, fps=None, times=None, duration=None):
     return np.arange(n, dtype=np.float64) / rate
 
 
+def check_cli_times(fps, times):
+    """What ``skelanim bake`` refuses of ``--fps`` / ``--times`` (the file it writes must keep the bake
+    contract: times in increasing order); the Python :func:`bake` samples any times, in any order."""
+    if times is None:
+        return
+    if fps is not None:
+        raise UsageError("give --fps or --times, not both")
+    t = np.asarray(times, np.float64)
+    if len(t) > 1 and not np.all(np.diff(t) >= 0):
+        k = int(np.argmax(np.diff(t) < 0))
+        raise UsageError(f"--times must be in increasing order (the bake contract), but {t[k + 1]:g} "
+                         f"follows {t[k]:g}")
+
+
 def loop_mode(loop):
     """``--loop``: once (hold the last frame; also False), repeat (also True), pingpong."""
     from .playback.time_controller import LoopMode
