@@ -65,7 +65,7 @@ def warmup(full: bool = True) -> dict:
     if not _kernels.wait():
         raise RuntimeError("Numba is not available (or SKELANIM_NO_NUMBA is set): nothing to compile")
     from . import _jit
-    from .runtime import _parallel_kernels  # noqa: F401  (registers its kernels)
+    from .runtime import _parallel_kernels, _skin_kernels  # noqa: F401  (registers their kernels)
     if full:
         from .compress import _sampler, bits, error  # noqa: F401
     ds = _jit.registered("skelanim.")
@@ -83,9 +83,9 @@ def warmup(full: bool = True) -> dict:
 
 def _exercise_rest():
     from .compress import CompressionSettings, compress_clip
-    from .runtime import skin_lbs, skinning_matrices
+    from .runtime import skin_dqs, skin_lbs, skinning_matrices
     from .asset import Mesh
-    from .runtime.morph import apply_morphs, layout
+    from .runtime.morph import apply_morphs, layout, morph_skin_lbs
     sk, clips = _tiny_rig()
     J = sk.num_joints
     V = 8
@@ -106,6 +106,9 @@ def _exercise_rest():
         mats = skinning_matrices(sk, pose_to_world(sk, pose))
         skin_lbs(mats, pos, joints, weights)
         skin_lbs(mats, pos, joints, weights, normals=nrm)
-        apply_morphs(pos, nrm, lay, rng.uniform(size=(n, 2)).astype(np.float32))
+        skin_dqs(mats, pos, joints, weights, normals=nrm)
+        mw = rng.uniform(size=(n, 2)).astype(np.float32)
+        apply_morphs(pos, nrm, lay, mw)
+        morph_skin_lbs(mats, pos, nrm, lay, mw, joints, weights)
     cc, _ = compress_clip(sk, c, CompressionSettings(refine=0))
     cc.sample(np.linspace(0, c.duration, 5))

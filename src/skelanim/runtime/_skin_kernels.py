@@ -1,0 +1,290 @@
+"""Numba kernels for skinning and morph targets (linear blend, dual quaternion, morph, morph + skin).
+
+Every kernel works on a range [lo, hi) of the flattened (character, vertex) index, so the one-thread
+call (the whole range) and the threaded call (``prange`` over blocks of it, :func:`run_blocks`
+style wrappers below) run the very same code. Per character a kernel first lays out that
+character's matrices as a palette: for linear blend skinning the 4x4 transposed into 16 consecutive
+floats (see ``_simd``), for dual quaternions 8 floats (real, dual) per joint.
+
+Per vertex, influences whose weight is zero are skipped. With 4 slots whose zero weights all come
+last (``Skin`` keeps them heaviest first; :func:`trailing_zeros` checks it once per call) the slots
+are unrolled as a chain (slot 0, then slot k while weight k is non-zero); any other layout takes a
+loop over the slots, so a zero-weight influence is never read, whatever the order of the slots.
+"""
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from .._jit import njit
+from . import _simd  # noqa: F401  (in the cache key: an edit of the intrinsics recompiles these kernels)
+from ._simd import zeros16, mul16, fma16, store_point, store_unit
+
+_jit = njit(fastmath=True, nogil=True, boundscheck=False)        # skelanim._jit: cached in the user cache folder
+_inline = njit(fastmath=True, nogil=True, boundscheck=False, inline="always")
+_par = njit(fastmath=True, nogil=True, boundscheck=False, parallel=True)
+
+ONE = np.float32(1.0)
+ZERO = np.float32(0.0)
+TWO = np.float32(2.0)
+TINY = np.float32(1e-30)
+
+
+@_jit
+def trailing_zeros(weights):
+    """True when every vertex of weights (V, 4) has its zero weights after its non-zero ones, slot 0
+    non-zero (``Skin`` keeps them heaviest first): the kernels then take the unrolled chain."""
+    ok = weights.shape[1] == 4
+    for v in range(weights.shape[0] if ok else 0):
+        w0, w1, w2, w3 = weights[v, 0], weights[v, 1], weights[v, 2], weights[v, 3]
+        ok &= w0 != 0 and (w1 != 0 or (w2 == 0 and w3 == 0)) and (w2 != 0 or w3 == 0)
+    return ok
+
+
+@_jit
+def lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, chain, lo, hi):
+    """Linear blend skinning of the flattened (character, vertex) range [lo, hi).
+
+    mats (N, J, 4, 4) float32; pos, nrm (P, V, 3) rest vertices, each with P = N (per character) or 1;
+    joints (V, K) integer; weights (V, K) float32; writes opos, onrm (N, V, 3) (normals transformed
+    by the blended 3x3, renormalized) when do_normals. ``chain``: :func:`trailing_zeros` (weights).
+
+    (The blend is written out in the loops rather than in a helper: a helper taking the arrays costs
+    Numba reference counting per vertex, 8x the whole kernel.)"""
+    V = opos.shape[1]
+    if V == 0 or lo >= hi:
+        return
+    J, K = mats.shape[1], joints.shape[1]
+    pal = np.empty((J, 16), np.float32)
+    for n in range(lo // V, (hi - 1) // V + 1):
+        for j in range(J):                      # the palette: each matrix column-major
+            for c in range(4):
+                for r in range(4):
+                    pal[j, 4 * c + r] = mats[n, j, r, c]
+        p = pos[n if pos.shape[0] > 1 else 0]
+        q = nrm[n if nrm.shape[0] > 1 else 0]
+        o = n * V * 3
+        v0, v1 = max(lo - n * V, 0), min(hi - n * V, V)
+        if chain and do_normals:
+            for i in range(v1 - v0):
+                v = np.uint64(v0 + i)           # unsigned: no negative-index fix-up per access
+                oi = o + 3 * (v0 + i)
+                w1, w2, w3 = weights[v, 1], weights[v, 2], weights[v, 3]
+                b = mul16(pal, np.intp(joints[v, 0]) * 16, weights[v, 0])
+                if w1 != 0:
+                    b = fma16(b, pal, np.intp(joints[v, 1]) * 16, w1)
+                    if w2 != 0:
+                        b = fma16(b, pal, np.intp(joints[v, 2]) * 16, w2)
+                        if w3 != 0:
+                            b = fma16(b, pal, np.intp(joints[v, 3]) * 16, w3)
+                store_point(b, p[v, 0], p[v, 1], p[v, 2], opos, oi)
+                store_unit(b, q[v, 0], q[v, 1], q[v, 2], onrm, oi)
+        elif chain:
+            for i in range(v1 - v0):
+                v = np.uint64(v0 + i)           # unsigned: no negative-index fix-up per access
+                oi = o + 3 * (v0 + i)
+                w1, w2, w3 = weights[v, 1], weights[v, 2], weights[v, 3]
+                b = mul16(pal, np.intp(joints[v, 0]) * 16, weights[v, 0])
+                if w1 != 0:
+                    b = fma16(b, pal, np.intp(joints[v, 1]) * 16, w1)
+                    if w2 != 0:
+                        b = fma16(b, pal, np.intp(joints[v, 2]) * 16, w2)
+                        if w3 != 0:
+                            b = fma16(b, pal, np.intp(joints[v, 3]) * 16, w3)
+                store_point(b, p[v, 0], p[v, 1], p[v, 2], opos, oi)
+        else:                                   # any slot order, any K: a loop over the slots
+            for i in range(v1 - v0):
+                v = np.uint64(v0 + i)           # unsigned: no negative-index fix-up per access
+                oi = o + 3 * (v0 + i)
+                b = zeros16()
+                for k in range(K):
+                    w = weights[v, k]
+                    if w != 0:
+                        b = fma16(b, pal, np.intp(joints[v, k]) * 16, w)
+                store_point(b, p[v, 0], p[v, 1], p[v, 2], opos, oi)
+                if do_normals:
+                    store_unit(b, q[v, 0], q[v, 1], q[v, 2], onrm, oi)
+
+
+@_jit
+def morph_runs(vinfo):
+    """Runs of a ``MorphLayout``'s vinfo (V, 4): (v_start, v_end, base, stride, first, count) (R, 6)
+    int64 for each stretch of vertices whose deltas are consecutive rows (one mesh's vertices), so
+    the morph kernels add each target to a whole stretch as one contiguous, vectorized pass."""
+    V = vinfo.shape[0]
+    out = np.empty((V, 6), np.int64)
+    R = 0
+    v = 0
+    while v < V:
+        base, st, first, cnt = vinfo[v, 0], vinfo[v, 1], vinfo[v, 2], vinfo[v, 3]
+        e = v + 1
+        while (e < V and vinfo[e, 0] == base + (e - v) and vinfo[e, 1] == st and vinfo[e, 2] == first
+               and vinfo[e, 3] == cnt):
+            e += 1
+        out[R, 0], out[R, 1], out[R, 2], out[R, 3], out[R, 4], out[R, 5] = v, e, base, st, first, cnt
+        R += 1
+        v = e
+    return out[:R].copy()
+
+
+@_jit
+def _morph_into(pos, nrm, dpos, dnrm, runs, mw, n, v0, v1, op, on, do_normals):
+    """op[v0:v1] = pos + Σₖ mw[n, first + k] · Δp (on likewise, or a copy of nrm), (V, 3) arrays."""
+    fp, fn, fo, fq = pos.reshape(-1), nrm.reshape(-1), op.reshape(-1), on.reshape(-1)
+    dp, dn = dpos.reshape(-1), dnrm.reshape(-1)
+    for i in range(3 * (v1 - v0)):              # unsigned indices: no negative-index fix-up, so it vectorizes
+        u = np.uint64(3 * v0 + i)
+        fo[u] = fp[u]
+        fq[u] = fn[u]
+    for r in range(runs.shape[0]):
+        a, e = max(runs[r, 0], v0), min(runs[r, 1], v1)
+        if a >= e:
+            continue
+        base, st, first, cnt = runs[r, 2], runs[r, 3], runs[r, 4], runs[r, 5]
+        for k in range(cnt):
+            w = mw[n, first + k]
+            if w == 0:
+                continue
+            d = 3 * (base + k * st + a - runs[r, 0])      # delta row of vertex u: base + k·stride + (u - start)
+            for i in range(3 * (e - a)):
+                fo[np.uint64(3 * a + i)] += w * dp[np.uint64(d + i)]
+            if do_normals:
+                for i in range(3 * (e - a)):
+                    fq[np.uint64(3 * a + i)] += w * dn[np.uint64(d + i)]
+
+
+@_jit
+def morph_lbs(mats, pos, nrm, dpos, dnrm, runs, mw, joints, weights, opos, onrm, do_normals, morph_normals, chain,
+              lo, hi):
+    """Morph targets then linear blend skinning (no morphed (N, V, 3) intermediate): per character
+    p = pos + Σₖ mw[n, first + k] · Δp (normals likewise when morph_normals) into a (V, 3) scratch
+    that stays in cache, then :func:`lbs` of that character's part of [lo, hi). pos, nrm (V, 3);
+    runs from :func:`morph_runs`; mw (N, W)."""
+    V = opos.shape[1]
+    if V == 0 or lo >= hi:
+        return
+    sp = np.empty((1, V, 3), np.float32)
+    sn = np.empty((1, V, 3), np.float32)
+    for n in range(lo // V, (hi - 1) // V + 1):
+        v0, v1 = max(lo - n * V, 0), min(hi - n * V, V)
+        _morph_into(pos, nrm, dpos, dnrm, runs, mw, n, v0, v1, sp[0], sn[0], morph_normals)
+        lbs(mats, sp, sn, joints, weights, opos, onrm, do_normals, chain, n * V + v0, n * V + v1)
+
+
+@_jit
+def morph(pos, nrm, dpos, dnrm, runs, weights, opos, onrm, do_normals, lo, hi):
+    """Morphed vertices of the flattened (character, vertex) range [lo, hi):
+    p + Σₖ w[first + k] · Δp[base + k · stride] (normals too when do_normals, else copied).
+
+    pos, nrm (V, 3); dpos, dnrm (D, 3) deltas of every target, each mesh's block target-major;
+    runs from :func:`morph_runs` of the layout's vinfo (V, 4) (base, stride, first weight column,
+    target count per vertex); weights (N, W). Writes opos, onrm (N, V, 3)."""
+    V = pos.shape[0]
+    if V == 0 or lo >= hi:
+        return
+    for n in range(lo // V, (hi - 1) // V + 1):
+        _morph_into(pos, nrm, dpos, dnrm, runs, weights, n, max(lo - n * V, 0), min(hi - n * V, V), opos[n], onrm[n],
+                    do_normals)
+
+
+@_inline
+def _qrot(qx, qy, qz, qw, vx, vy, vz):
+    """v rotated by the unit quaternion q: v + w·t + u × t with t = 2 u × v."""
+    tx = TWO * (qy * vz - qz * vy)             # float32 constants: an int 2 would promote to float64
+    ty = TWO * (qz * vx - qx * vz)
+    tz = TWO * (qx * vy - qy * vx)
+    return (vx + qw * tx + (qy * tz - qz * ty), vy + qw * ty + (qz * tx - qx * tz),
+            vz + qw * tz + (qx * ty - qy * tx))
+
+
+@_jit
+def dqs(dq, pos, nrm, joints, weights, opos, onrm, do_normals, lo, hi):
+    """Dual-quaternion skinning (Kavan et al.) of the flattened (character, vertex) range [lo, hi).
+
+    dq (N, J, 8) float32 unit dual quaternions (real x y z w, dual x y z w) of the skinning
+    matrices' rigid parts; pos, nrm (P, V, 3), P = N or 1; joints, weights (V, K). Each influence is
+    taken on the hemisphere of slot 0's real part; the blend is normalized by its real part's norm.
+    Writes opos (and onrm: rotated, not renormalized) (N, V, 3)."""
+    V = opos.shape[1]
+    K = joints.shape[1]
+    if V == 0 or lo >= hi:
+        return
+    n = lo // V
+    while n * V < hi:
+        pn = n if pos.shape[0] > 1 else 0
+        qn = n if nrm.shape[0] > 1 else 0
+        v0 = max(lo - n * V, 0)
+        v1 = min(hi - n * V, V)
+        for i in range(v1 - v0):
+            v = np.uint64(v0 + i)
+            j0 = joints[v, 0]
+            ax, ay, az, aw = dq[n, j0, 0], dq[n, j0, 1], dq[n, j0, 2], dq[n, j0, 3]
+            rx = ry = rz = rw = dx = dy = dz = dw = ZERO
+            for k in range(K):
+                w = weights[v, k]
+                if w == 0:
+                    continue
+                j = joints[v, k]
+                qx, qy, qz, qw = dq[n, j, 0], dq[n, j, 1], dq[n, j, 2], dq[n, j, 3]
+                w = -w if qx * ax + qy * ay + qz * az + qw * aw < 0 else w     # the hemisphere of slot 0
+                rx += w * qx
+                ry += w * qy
+                rz += w * qz
+                rw += w * qw
+                dx += w * dq[n, j, 4]
+                dy += w * dq[n, j, 5]
+                dz += w * dq[n, j, 6]
+                dw += w * dq[n, j, 7]
+            il = ONE / math.sqrt(max(rx * rx + ry * ry + rz * rz + rw * rw, TINY))
+            rx, ry, rz, rw = rx * il, ry * il, rz * il, rw * il
+            dx, dy, dz, dw = dx * il, dy * il, dz * il, dw * il
+            # translation 2 · (d · conj(r)).xyz
+            tx = TWO * (-dw * rx + dx * rw - dy * rz + dz * ry)
+            ty = TWO * (-dw * ry + dy * rw - dz * rx + dx * rz)
+            tz = TWO * (-dw * rz + dz * rw - dx * ry + dy * rx)
+            x, y, z = _qrot(rx, ry, rz, rw, pos[pn, v, 0], pos[pn, v, 1], pos[pn, v, 2])
+            opos[n, v, 0] = x + tx
+            opos[n, v, 1] = y + ty
+            opos[n, v, 2] = z + tz
+            if do_normals:
+                onrm[n, v, 0], onrm[n, v, 1], onrm[n, v, 2] = _qrot(rx, ry, rz, rw, nrm[qn, v, 0], nrm[qn, v, 1],
+                                                                    nrm[qn, v, 2])
+        n += 1
+
+
+# -- threaded: blocks of the flattened range, one prange iteration each ----------------------------
+
+@_par
+def lbs_par(mats, pos, nrm, joints, weights, opos, onrm, do_normals, chain, nblocks):
+    total = opos.shape[0] * opos.shape[1]
+    step = (total + nblocks - 1) // nblocks
+    for b in nb.prange(nblocks):
+        lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, chain, b * step, min(b * step + step, total))
+
+
+@_par
+def morph_lbs_par(mats, pos, nrm, dpos, dnrm, runs, mw, joints, weights, opos, onrm, do_normals, morph_normals,
+                  chain, nblocks):
+    total = opos.shape[0] * opos.shape[1]
+    step = (total + nblocks - 1) // nblocks
+    for b in nb.prange(nblocks):
+        morph_lbs(mats, pos, nrm, dpos, dnrm, runs, mw, joints, weights, opos, onrm, do_normals, morph_normals,
+                  chain, b * step, min(b * step + step, total))
+
+
+@_par
+def morph_par(pos, nrm, dpos, dnrm, runs, weights, opos, onrm, do_normals, nblocks):
+    total = opos.shape[0] * opos.shape[1]
+    step = (total + nblocks - 1) // nblocks
+    for b in nb.prange(nblocks):
+        morph(pos, nrm, dpos, dnrm, runs, weights, opos, onrm, do_normals, b * step, min(b * step + step, total))
+
+
+@_par
+def dqs_par(dq, pos, nrm, joints, weights, opos, onrm, do_normals, nblocks):
+    total = opos.shape[0] * opos.shape[1]
+    step = (total + nblocks - 1) // nblocks
+    for b in nb.prange(nblocks):
+        dqs(dq, pos, nrm, joints, weights, opos, onrm, do_normals, b * step, min(b * step + step, total))
