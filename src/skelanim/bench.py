@@ -19,29 +19,8 @@ from .math import qnormalize
 from .runtime import sample_frames, blend2, pose_to_world, skinning_matrices, skin_lbs
 from .runtime.frame import sample_blend_world
 from .playback import Crowd
-from .skeleton import Skeleton
+from .synthetic import synthetic_skeleton, synthetic_clips  # noqa: F401  (skelanim.bench.synthetic_*, as before)
 from .threads import get_threads, set_threads
-
-
-def synthetic_skeleton(J=67, seed=0):
-    rng = np.random.default_rng(seed)
-    parents = [-1] + [int(rng.integers(max(0, j - 4), j)) for j in range(1, J)]
-    t = rng.normal(0, 0.1, (J, 3)).astype(np.float32)
-    r = qnormalize(rng.normal(size=(J, 4))).astype(np.float32)
-    sk, _ = Skeleton.build([f"j{j}" for j in range(J)], parents, t, r)
-    return sk
-
-
-def synthetic_clips(sk, n_clips=2, frames=40, seed=1):
-    rng = np.random.default_rng(seed)
-    J = sk.num_joints
-    out = []
-    for k in range(n_clips):
-        ph = np.linspace(0, 2 * np.pi, frames)[:, None, None]
-        r = sk.rest_rotations[None] + 0.2 * np.sin(ph + rng.uniform(0, 6, (1, J, 4)))
-        t = sk.rest_translations[None] + 0.01 * np.cos(ph + rng.uniform(0, 6, (1, J, 3)))
-        out.append(Clip(f"c{k}", 30.0, t, qnormalize(r), np.ones((frames, J, 3), np.float32)))
-    return out
 
 
 def _best(fn, budget_s=0.25, min_reps=3, max_reps=2000):
@@ -191,7 +170,7 @@ def run(backend="cpu", quick=False):
             rows += compress_rows()
     if backend in ("gpu", "all"):
         from .gpu.bench import gpu_rows
-        rows += gpu_rows(quick=quick)
+        rows += gpu_rows(_row, quick=quick)
     return [_anchor(r) for r in rows]
 
 

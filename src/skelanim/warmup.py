@@ -2,8 +2,8 @@
 
 A kernel is compiled the first time it is called with new argument types (seconds each), then kept
 in the on-disk cache (:mod:`skelanim._jit`) and loaded in milliseconds by every later process.
-:func:`exercise_crowd` compiles what a ``Crowd.update`` needs by running one on a tiny synthetic
-crowd (the real code path, so the set of kernels and argument types cannot drift from what
+:func:`skelanim.playback.layers.exercise_crowd` compiles what a ``Crowd.update`` needs by running
+one on a tiny synthetic crowd (the real code path, so the set of kernels and argument types cannot drift from what
 playback calls); :func:`warmup` (``skelanim warmup``, e.g. right after installing) does that for
 small and large crowds and adds skinning, morph targets and compressed clips.
 """
@@ -12,42 +12,6 @@ from __future__ import annotations
 import time
 
 import numpy as np
-
-
-def _tiny_rig(J=3, frames=4):
-    from .clip import Clip
-    from .math import qnormalize
-    from .skeleton import Skeleton
-    rng = np.random.default_rng(0)
-    sk, _ = Skeleton.build([f"j{j}" for j in range(J)], [-1] + list(range(J - 1)),
-                           rng.normal(0, 0.1, (J, 3)).astype(np.float32),
-                           qnormalize(rng.normal(size=(J, 4))).astype(np.float32))
-    clips = []
-    for k in range(2):
-        r = qnormalize(rng.normal(size=(frames, J, 4))).astype(np.float32)
-        t = rng.normal(0, 0.1, (frames, J, 3)).astype(np.float32)
-        clips.append(Clip(f"c{k}", 30.0, t, r, np.ones((frames, J, 3), np.float32)))
-    return sk, clips
-
-
-def crowd_size_class(n: int) -> int:
-    """The size of tiny crowd whose update takes the same kernels as a crowd of ``n`` characters
-    (the multi-threaded wrappers from ``2 * MIN_PER_THREAD`` characters when threads > 1)."""
-    from .runtime import _parallel_kernels as P
-    from .threads import get_threads
-    big = 2 * P.MIN_PER_THREAD
-    return big if (n >= big and get_threads() > 1) else 2
-
-
-def exercise_crowd(n: int = 2) -> None:
-    """One cross-fading ``Crowd.update`` of ``crowd_size_class(n)`` characters (compiles or loads
-    every kernel it takes)."""
-    from .playback import Crowd
-    sk, clips = _tiny_rig()
-    m = crowd_size_class(n)
-    crowd = Crowd(sk, clips, m, clip=np.arange(m) % 2, time=np.linspace(0, 0.1, m))
-    crowd.crossfade_to(np.arange(m) % 2 == 0, duration=1.0)
-    crowd.update(1 / 60)
 
 
 def _counts(dispatchers):
@@ -71,6 +35,7 @@ def warmup(full: bool = True) -> dict:
     ds = _jit.registered("skelanim.")
     h0, m0 = _counts(ds)
     _jit.load_cached(ds)
+    from .playback.layers import exercise_crowd
     exercise_crowd(2)
     exercise_crowd(10 ** 6)
     if full:
@@ -83,10 +48,11 @@ def warmup(full: bool = True) -> dict:
 
 def _exercise_rest():
     from .compress import CompressionSettings, compress_clip
+    from .synthetic import tiny_rig
     from .runtime import skin_lbs, skinning_matrices
     from .asset import Mesh
     from .runtime.morph import apply_morphs, layout
-    sk, clips = _tiny_rig()
+    sk, clips = tiny_rig()
     J = sk.num_joints
     V = 8
     rng = np.random.default_rng(1)

@@ -17,8 +17,11 @@ def _time(fn, reps):
     return best
 
 
-def gpu_rows(quick=False, ns=None):
-    from ..bench import synthetic_skeleton, synthetic_clips, _row
+def gpu_rows(row, quick=False, ns=None):
+    """The GPU rows, each made by ``row(stage, backend, n, J, V, seconds)`` (the CPU bench's row
+    format, passed in so that this module does not import the CPU bench)."""
+    from ..synthetic import synthetic_skeleton, synthetic_clips
+    _row = row
     from ..builtin import character
     from .context import create_context
     from .pipeline import GpuPipeline

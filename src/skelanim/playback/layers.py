@@ -45,7 +45,8 @@ class LayerStack(LayerSchedule):
         self.root_motion = "keep"
         self.set_root_motion(root_motion)
         from ..runtime import _kernels
-        _kernels.warm_async(n)     # Numba loads (or compiles) in the background; the first updates use NumPy meanwhile
+        # Numba loads (or compiles) in the background, through exercise_crowd; NumPy meanwhile
+        _kernels.warm_async(n, exercise_crowd)
         self._init_slots(skeleton, n, clip, time, speed, loop, threshold)
         self.streams = bool(streams)
         self._compressed = np.array([s is not d for s, d in zip(self.bank.sources, self.bank.clips)], bool)
@@ -235,3 +236,25 @@ class LayerStack(LayerSchedule):
         clip_a = np.where(fading, self.clip_ids[r, out_slot], -1)
         factor = np.where(fading, self.weights[r, p], 1.0)
         return self.clip_ids[r, p], times[r, p], clip_a, np.where(fading, times[r, out_slot], 0.0), factor, out_slot
+
+
+def crowd_size_class(n: int) -> int:
+    """The size of tiny crowd whose update takes the same kernels as a crowd of ``n`` characters
+    (the multi-threaded wrappers from ``2 * MIN_PER_THREAD`` characters when threads > 1)."""
+    from ..runtime import _parallel_kernels as P
+    from ..threads import get_threads
+    big = 2 * P.MIN_PER_THREAD
+    return big if (n >= big and get_threads() > 1) else 2
+
+
+def exercise_crowd(n: int = 2) -> None:
+    """One cross-fading update of a tiny synthetic stack of ``crowd_size_class(n)`` characters:
+    compiles (or loads from the cache) every kernel a ``Crowd.update`` of ``n`` takes, through the
+    real code path (the background warm-up and ``skelanim warmup`` run it)."""
+    from ..synthetic import tiny_rig
+    sk, clips = tiny_rig()
+    m = crowd_size_class(n)
+    stack = LayerStack(sk, clips, m, clip=np.arange(m) % 2, time=np.linspace(0, 0.1, m))
+    stack.crossfade_to(np.arange(m) % 2 == 0, duration=1.0)
+    stack.advance(1 / 60)
+    stack.evaluate()

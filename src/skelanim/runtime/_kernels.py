@@ -6,7 +6,8 @@ Loading Numba and its cached kernels costs a few tenths of a second per process 
 start-up; the kernels come from the on-disk cache of :mod:`skelanim._jit`, in the user's cache
 folder). ``warm_async(n)`` (called by ``Crowd`` and ``Animator``) does that in a background thread:
 it loads the kernels a crowd of ``n`` characters takes or, on a cold cache, compiles them
-(:func:`skelanim.warmup.exercise_crowd`). Until it has finished, :func:`available` answers False
+(the caller passes what to run: the layer stack passes :func:`skelanim.playback.layers.exercise_crowd`, so this
+seam never imports the layers above it). Until it has finished, :func:`available` answers False
 outside that thread and callers take the NumPy reference path (same results to float32 rounding),
 so a first ``update`` waits neither for Numba nor for a compile. Without a warm-up the first call
 loads the kernels synchronously. ``skelanim warmup`` compiles everything ahead of time.
@@ -23,6 +24,7 @@ _thread = None
 _here = threading.local()
 _lock = threading.Lock()
 _warm_n = 2
+_exercise = None
 
 
 def _disabled() -> bool:
@@ -56,13 +58,14 @@ def available() -> bool:
     return _load() is not None
 
 
-def warm_async(n: int = 2) -> None:
+def warm_async(n: int = 2, exercise=None) -> None:
     """Load Numba and the kernels' cached machine code in a background thread (once per process);
-    on a cold cache, compile there what the update of a crowd of ``n`` characters takes."""
-    global _thread, _warm_n
+    on a cold cache, compile there what ``exercise(n)`` runs (the update of a crowd of ``n``
+    characters, for ``Crowd``), through the real code path."""
+    global _thread, _warm_n, _exercise
     if _tried or _thread is not None or _disabled():
         return
-    _warm_n = int(n)
+    _warm_n, _exercise = int(n), exercise
     _thread = threading.Thread(target=_warm, name="skelanim-numba-warmup", daemon=True)
     _thread.start()
     atexit.register(_thread.join, 600)  # never stop the interpreter while LLVM is mid-compile
@@ -84,8 +87,8 @@ def _warm():
         # one update of a tiny crowd of the same size class: loads from the on-disk cache
         # (skelanim._jit) exactly the kernels and signatures a crowd's update takes, or compiles
         # them on a cold cache (the real code path: no list of kernels to keep in sync)
-        from ..warmup import exercise_crowd
-        exercise_crowd(_warm_n)
+        if _exercise is not None:
+            _exercise(_warm_n)
     except Exception:   # a warm-up must never break the caller: the first real call reports problems
         pass
 
