@@ -188,7 +188,8 @@ def run(backend="cpu", quick=False):
             rows += compress_rows()
     if backend in ("gpu", "all"):
         from .gpu.bench import gpu_rows
-        rows += gpu_rows(_row, quick=quick)
+        from .builtin import character
+        rows += gpu_rows(_row, quick=quick, compressed_case=_walk_cases(character())[-1])
     return [_anchor(r) for r in rows]
 
 

@@ -17,9 +17,10 @@ def _time(fn, reps):
     return best
 
 
-def gpu_rows(row, quick=False, ns=None):
+def gpu_rows(row, quick=False, ns=None, compressed_case=None):
     """The GPU rows, each made by ``row(stage, backend, n, J, V, seconds)`` (the CPU bench's row
-    format, passed in so that this module does not import the CPU bench)."""
+    format, passed in so that this module does not import the CPU bench); ``compressed_case``
+    (label, skeleton, clip, cm per unit): the clip of the compressed-sampling rows."""
     from ..synthetic import synthetic_skeleton, synthetic_clips
     _row = row
     from ..builtin import character
@@ -83,22 +84,23 @@ def gpu_rows(row, quick=False, ns=None):
                          _time(lambda: (skin(), gp.read_skinned()), 5)))
     for r in rows:
         r["skeleton"] = "synthetic-67" if r["stage"].startswith("crowd") else "builtin"
-    rows += compressed_gpu_rows(ch, quick)
+    if compressed_case is not None:
+        rows += compressed_gpu_rows(row, compressed_case, quick)
     for r in rows:
         r["device"] = device
     return rows
 
 
-def compressed_gpu_rows(asset, quick=False):
+def compressed_gpu_rows(row, case, quick=False):
     """``sample_compressed_clip`` on the GPU: the animation pass alone (per character and joint: key
     search, two keys decoded from the packed streams, lerp / slerp) at random times, beside the
     same clip uploaded dense (``sample_dense_clip``), with the bytes of the clip buffers each way
     (``gpu_clip_bytes``). cmu_01_01 when the shared assets are present (as the CPU rows), else the
-    built-in walk."""
-    from ..bench import _row, _walk_cases
+    built-in walk; ``case`` = (label, skeleton, clip, cm per unit), ``row`` the bench's row format."""
+    _row = row
     from ..compress import CompressionSettings, compress_clip
     from .pipeline import GpuPipeline
-    label, sk, c, unit = _walk_cases(asset)[-1]
+    label, sk, c, unit = case
     cc, _ = compress_clip(sk, c, CompressionSettings(unit_cm=unit, refine=0))
     J = sk.num_joints
     rows = []
