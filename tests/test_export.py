@@ -299,3 +299,12 @@ def test_componentwise_scale_is_refused_with_a_warning(tmp_path):
     with pytest.warns(UserWarning, match="componentwise"):
         write_glb(a, tmp_path / "m.glb")
     validate(tmp_path / "m.glb")
+
+
+def test_bvh_numbers_are_written_as_float32_holds_them(tmp_path):
+    # a new user saw motion lines full of -0 and 20.9999999 for the source's 21
+    from skelanim.cli import main
+    out = tmp_path / "w.bvh"
+    assert main(["export", "builtin", "--clip", "walk", "-o", str(out), "-q"]) == 0
+    nums = out.read_text().split("MOTION", 1)[1].split()[5:]
+    assert "-0" not in nums and not any("99999" in n or "00000" in n for n in nums)

@@ -82,7 +82,9 @@ def bvh_text(asset, clip=None, order: str = "ZXY", scale: float = 1.0, fps: floa
     ends = (asset.meta or {}).get("end_sites") or {}
     rot_ch = " ".join(f"{a}rotation" for a in order)
     lines = ["HIERARCHY"]
-    fmt = lambda v: " ".join(f"{x:.9g}" for x in v)
+    # 7 significant digits: what float32 holds (so a file's 21 is written 21, not 20.9999999);
+    # + 0.0 writes -0.0 as 0
+    fmt = lambda v: " ".join(f"{x + 0.0:.7g}" for x in v)
 
     def walk(j, depth):
         ind = "\t" * depth
