@@ -112,6 +112,20 @@ def _leading(fn, mats, positions, joints, weights, normals, out, out_normals, **
     return tuple(r.reshape(lead + (V, 3)) for r in res) if normals is not None else res.reshape(lead + (V, 3))
 
 
+def _check_inputs(mats, positions, joints, weights, normals):
+    """The checks skin_lbs and skin_dqs share: shapes, joint indices and weights, per-character
+    positions, normals. Returns (joints as an array, N characters, V vertices)."""
+    _check_shapes(mats, positions, joints, weights)
+    joints = np.asarray(joints)
+    _check(mats, joints, weights)
+    N, V = mats.shape[0], np.shape(positions)[-2]
+    if np.ndim(positions) == 3 and np.shape(positions)[0] != N:
+        raise DataError(f"per-character positions for {np.shape(positions)[0]} characters, matrices for {N}")
+    if normals is not None:
+        _check_normals(normals, N, V)
+    return joints, N, V
+
+
 def skin_lbs(mats, positions, joints, weights, normals=None, backend="auto", out=None, out_normals=None):
     """Linear blend skinning of V vertices for N characters.
 
@@ -129,16 +143,9 @@ def skin_lbs(mats, positions, joints, weights, normals=None, backend="auto", out
     if mats.ndim != 4 and mats.ndim >= 3 and mats.shape[-2:] == (4, 4):     # any leading batch shape
         return _leading(lambda m, p, j, w, nn, o, on: skin_lbs(m, p, j, w, nn, backend, o, on),
                         mats, positions, joints, weights, normals, out, out_normals)
-    _check_shapes(mats, positions, joints, weights)
+    joints, N, V = _check_inputs(mats, positions, joints, weights, normals)
     positions = np.asarray(positions, np.float32)
-    joints = np.asarray(joints)
     weights = np.asarray(weights, np.float32)
-    _check(mats, joints, weights)
-    N, V = mats.shape[0], positions.shape[-2]
-    if positions.ndim == 3 and positions.shape[0] != N:
-        raise DataError(f"per-character positions for {positions.shape[0]} characters, matrices for {N}")
-    if normals is not None:
-        _check_normals(normals, N, V)
     k = _compiled(backend)
     if k is not None:
         op = _out(out, (N, V, 3), "out")
@@ -196,14 +203,7 @@ def skin_dqs(mats, positions, joints, weights, normals=None, out=None, out_norma
     if mats.ndim != 4 and mats.ndim >= 3 and mats.shape[-2:] == (4, 4):     # any leading batch shape
         return _leading(lambda m, p, j, w, nn, o, on: skin_dqs(m, p, j, w, nn, o, on, backend),
                         mats, positions, joints, weights, normals, out, out_normals)
-    _check_shapes(mats, positions, joints, weights)
-    joints = np.asarray(joints)
-    _check(mats, joints, weights)
-    N, V = mats.shape[0], np.shape(positions)[-2]
-    if np.ndim(positions) == 3 and np.shape(positions)[0] != N:
-        raise DataError(f"per-character positions for {np.shape(positions)[0]} characters, matrices for {N}")
-    if normals is not None:
-        _check_normals(normals, N, V)
+    joints, N, V = _check_inputs(mats, positions, joints, weights, normals)
     k = _compiled(backend)
     if k is not None:
         op = _out(out, (N, V, 3), "out")
