@@ -159,3 +159,79 @@ def test_gpu_crowd_on_compressed_clips_equals_cpu(ctx, cases, builtin):
         fc, fg = cpu.update(0.07), gpu.update(0.07)
         assert np.abs(fc.world - fg.world).max() < 1e-5 * builtin.skeleton.height()
     assert gpu._gpu.packed.all()
+
+
+def test_sample_rows_and_bad_input(cases):
+    """Two clips filling one pose buffer by rows (the crowd's several-clips case); NaN times, rows
+    out of range and an out of the wrong size are refused before anything is written."""
+    from skelanim.errors import CompressionError
+    from skelanim.runtime import Pose
+    (_, a), (_, b) = cases[0], cases[4]
+    ta, tb = _times(a, 3, 50), _times(b, 4, 50)
+    n = len(ta) + len(tb)
+    rows = np.random.default_rng(0).permutation(n)
+    ra, rb = np.ascontiguousarray(rows[:len(ta)]), np.ascontiguousarray(rows[len(ta):])
+    out = Pose(*(np.full((n, a.num_joints, k), np.nan, np.float32) for k in (3, 4, 3)))
+    a.sample(ta, loop=True, out=out, rows=ra)
+    b.sample(tb, loop=False, out=out, rows=rb)
+    _agree(Pose(*(x[ra] for x in out)), a.sample_decoded(ta, True))
+    _agree(Pose(*(x[rb] for x in out)), b.sample_decoded(tb, False))
+    keep = [x.copy() for x in out]
+    for bad, kw in ((np.array([0.1, np.nan]), {}), (np.array([0.1, -np.inf]), {}),
+                    (np.array([0.1, 0.2]), {"rows": np.array([0, n])}),
+                    (np.array([0.1, 0.2]), {"rows": np.array([-1, 0])}),
+                    (np.zeros(n + 1), {})):
+        with pytest.raises(CompressionError):
+            a.sample(bad, out=out, **kw)
+    assert all(np.array_equal(k, x, equal_nan=True) for k, x in zip(keep, out))
+
+
+def _decoded_clip(c):
+    """A dense clip of the decoder's keys (every key kept: one per frame, steps included)."""
+    assert len(c.keys) == c.num_frames
+    return Clip(c.name, c.fps, *c.decode_keys(), times=c.times)
+
+
+def test_crowd_plays_compressed_clips_from_their_streams_by_default(cases, builtin):
+    """A crowd (up to STREAMS_MAX_CHARACTERS) of compressed and dense clips, several clips per
+    layer slot, cross-fading: sampled from the packed streams (the bank never builds its decoded
+    frames, no clip decodes) and equal to a crowd of the decoder's reference frames; a larger crowd
+    decodes the frames once instead (faster there)."""
+    from skelanim import Crowd
+    from skelanim.playback.crowd import STREAMS_MAX_CHARACTERS
+    every = [c for label, c in cases if "t0.5" not in label]        # every key kept
+    clips = [_stored(c) for c in every]
+    dense = builtin.clip("run")
+    n = 30
+    rng = np.random.default_rng(5)
+    kw = dict(clip=rng.integers(0, len(clips) + 1, n), time=rng.uniform(0, 1, n), speed=rng.uniform(0.5, 1.5, n))
+    crowd = Crowd(builtin.skeleton, clips + [dense], n, **kw)
+    ref = Crowd(builtin.skeleton, [_decoded_clip(c) for c in every] + [dense], n, **kw)
+    assert crowd.streams and not ref.bank.compressed.any()
+    for k in range(5):
+        if k == 2:
+            for c in (crowd, ref):
+                c.crossfade_to(np.arange(n) % 3, duration=0.3, frozen=False)
+        fc, fr = crowd.update(0.07), ref.update(0.07)
+        assert np.abs(fc.world - fr.world).max() < 1e-5 * builtin.skeleton.height()
+    assert crowd.bank._dense is None and all(c._decoded is None for c in clips)
+    big = Crowd(builtin.skeleton, clips, STREAMS_MAX_CHARACTERS + 1)
+    assert not big.streams
+    big.update(0.1)
+    assert big.bank._dense is not None
+
+
+def test_animator_and_gpu_keep_compressed_clips_packed(ctx, cases, builtin):
+    """Neither the single-character Animator nor the GPU pipeline builds the bank's decoded frames."""
+    from skelanim.gpu.pipeline import GpuPipeline
+    from skelanim.playback import Animator
+    clips = [_stored(c) for _, c in cases]
+    a = Animator(builtin.skeleton, clips)
+    for _ in range(3):
+        a.update(0.1)
+    p = GpuPipeline(builtin.skeleton, clips)
+    p.upload_state(np.zeros(4, np.int64), np.linspace(0, 0.5, 4))
+    p.dispatch(orient=False)
+    _agree(p.read_local(), clips[0].sample(np.linspace(0, 0.5, 4).astype(np.float32).astype(np.float64), loop=False))
+    p.release()
+    assert a.stack.bank._dense is None and p.bank._dense is None and all(c._decoded is None for c in clips)

@@ -414,12 +414,60 @@ def compressed_rows(asset, ns):
             t = np.random.default_rng(n).uniform(0, c.duration, n)
             ids = np.zeros(n, np.int64)
             out = Pose(np.empty((n, J, 3), np.float32), np.empty((n, J, 4), np.float32), np.empty((n, J, 3), np.float32))
+            # a game's frames: each character at its own phase, 1/60 s later every call (64
+            # frames, cycled), the clips keeping each character's key cursor between calls
+            frames = [np.ascontiguousarray((t + k / 60.0) % c.duration) for k in range(64)]
+            step = _Frames(frames)
             for stage, fn in (("sample_dense_clip", lambda: bank.sample(ids, t, out=out)),
                               ("sample_compressed_clip", lambda: full.sample(t, out=out)),
-                              ("sample_compressed_clip_t0.5", lambda: keyed.sample(t, out=out))):
+                              ("sample_compressed_clip_t0.5", lambda: keyed.sample(t, out=out)),
+                              ("sample_dense_clip_advancing", lambda: bank.sample(ids, step(), out=out)),
+                              ("sample_compressed_clip_advancing", lambda: full.sample(step(), out=out)),
+                              ("sample_compressed_clip_t0.5_advancing", lambda: keyed.sample(step(), out=out))):
                 r = _row(stage, "cpu", n, J, 0, _best(fn))
                 r["skeleton"] = label
                 rows.append(r)
+            rows += _crowd_compressed_rows(label, sk, full, n)
+    return rows
+
+
+class _Frames:
+    """The next of a cycle of time arrays, one per call."""
+
+    def __init__(self, frames):
+        self.frames, self.k = frames, 0
+
+    def __call__(self):
+        self.k = (self.k + 1) % len(self.frames)
+        return self.frames[self.k]
+
+
+def _crowd_compressed_rows(label, sk, cc, n):
+    """``crowd_update_compressed``: ``Crowd.update`` (1/60 s) of n characters playing one
+    compressed clip at random phases, sampled from its packed streams (``streams`` True) and from
+    frames decoded once (False; the default above ``STREAMS_MAX_CHARACTERS``), the two crowds
+    alternated call by call: medians of wall and of the thread's CPU time."""
+    from .playback.crowd import STREAMS_MAX_CHARACTERS
+    from .runtime import _kernels
+    phase = np.random.default_rng(n + 1).uniform(0, cc.duration, n)
+    crowds = {s: Crowd(sk, [cc], n, time=phase, streams=s) for s in (True, False)}
+    for c in crowds.values():
+        c.update(1 / 60)
+    _kernels.wait()
+    wall, cpu = {s: [] for s in crowds}, {s: [] for s in crowds}
+    t_end = time.perf_counter() + 2 * _ROUNDS["budget_s"]
+    while len(wall[True]) < _ROUNDS["rounds"] or (time.perf_counter() < t_end and len(wall[True]) < 500):
+        for s, c in crowds.items():
+            w0, c0 = time.perf_counter(), time.thread_time()
+            c.update(1 / 60)
+            cpu[s].append(time.thread_time() - c0)
+            wall[s].append(time.perf_counter() - w0)
+    rows = []
+    for s in crowds:
+        r = _row("crowd_update_compressed", "cpu", n, sk.num_joints, 0, float(np.median(wall[s])))
+        r.update(skeleton=label, streams=s, default=s == (n <= STREAMS_MAX_CHARACTERS),
+                 cpu_ms=round(float(np.median(cpu[s])) * 1e3, 4))
+        rows.append(r)
     return rows
 
 

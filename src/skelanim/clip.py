@@ -246,9 +246,11 @@ class ClipBank:
     """Several clips of one skeleton concatenated frame-wise, sampled per character in one gather.
 
     ``sample(clip_ids, times)`` gives every character its own clip and time. This is the CPU twin
-    of the GPU's shared clip storage buffers: compressed clips are decoded onto their frame grid
-    here (the crowd and GPU paths gather frames); ``sources`` keeps the clips as given, which the
-    single-character ``Animator`` samples directly.
+    of the GPU's shared clip storage buffers. ``sources`` keeps the clips as given
+    (``compressed``: which are not dense); the playback paths sample compressed ones from their
+    packed streams. The dense frames (``translations``, ``rotations``, ``scales``, ``clips``), with
+    compressed clips decoded onto their frame grid, are built on first use only: a bank of
+    compressed clips played from their streams never holds them.
     """
 
     def __init__(self, clips, skeleton=None, morph_defaults=None):
@@ -258,18 +260,16 @@ class ClipBank:
         if not self.sources:
             raise DataError("a clip bank needs at least one clip")
         _check_skeleton(self.sources, skeleton)
-        clips = [c.to_dense() for c in clips]
+        clips = self.sources
         if skeleton is not None and clips[0].num_joints != skeleton.num_joints:
             raise DataError(f"clip {clips[0].name!r} has {clips[0].num_joints} joints, the skeleton {skeleton.num_joints}")
         J = {c.num_joints for c in clips}
         if len(J) != 1:
             raise DataError(f"clips have different joint counts {sorted(J)}")
-        self.clips = clips
+        self.num_joints = clips[0].num_joints
+        self.compressed = np.array([not isinstance(c, Clip) for c in clips], bool)
+        self._dense = None
         self.names = [c.name for c in clips]
-        one = len(clips) == 1
-        self.translations = clips[0].translations if one else np.concatenate([c.translations for c in clips])
-        self.rotations = clips[0].rotations if one else np.concatenate([c.rotations for c in clips])
-        self.scales = clips[0].scales if one else np.concatenate([c.scales for c in clips])
         self.frames = np.array([c.num_frames for c in clips], np.int64)
         self.offsets = np.concatenate([[0], np.cumsum(self.frames)[:-1]]).astype(np.int64)
         self.fps = np.array([c.fps for c in clips], np.float64)
@@ -297,7 +297,33 @@ class ClipBank:
                  else np.repeat(d[None], c.num_frames, 0) for c in clips]), np.float32)
 
     def __len__(self):
-        return len(self.clips)
+        return len(self.sources)
+
+    def _frames(self):
+        if self._dense is None:
+            clips = [c if isinstance(c, Clip) else c.to_dense() for c in self.sources]
+            one = len(clips) == 1
+            self._dense = (clips,) + tuple(getattr(clips[0], k) if one else np.concatenate([getattr(c, k) for c in clips])
+                                           for k in ("translations", "rotations", "scales"))
+        return self._dense
+
+    @property
+    def clips(self) -> list:
+        """The clips as dense :class:`Clip` (compressed ones decoded; built on first use)."""
+        return self._frames()[0]
+
+    @property
+    def translations(self) -> np.ndarray:
+        """Every clip's frames concatenated (total frames, J, 3) float32 (built on first use)."""
+        return self._frames()[1]
+
+    @property
+    def rotations(self) -> np.ndarray:
+        return self._frames()[2]
+
+    @property
+    def scales(self) -> np.ndarray:
+        return self._frames()[3]
 
     def index(self, which) -> int:
         """Index of a clip chosen by name or index (see :func:`clip_index`)."""
@@ -306,8 +332,8 @@ class ClipBank:
     def frame_coords(self, clip_ids, times, loop=True):
         """Global frame indices (N,), (N,) and blend factors (N,) for per-character clips and times."""
         clip_ids = np.asarray(clip_ids, np.int64)
-        if clip_ids.size and (clip_ids.min() < 0 or clip_ids.max() >= len(self.clips)):
-            raise DataError(f"clip index out of range [0, {len(self.clips)})")
+        if clip_ids.size and (clip_ids.min() < 0 or clip_ids.max() >= len(self.sources)):
+            raise DataError(f"clip index out of range [0, {len(self.sources)})")
         times = np.asarray(times, np.float64)
         if not np.isfinite(times).all():
             raise DataError("sample times contain NaN or inf")

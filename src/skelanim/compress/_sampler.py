@@ -351,19 +351,31 @@ def _rotations_general(r_stream, r_seg_off, r_wl, r_range, r_cr, r_anim, r_nf, m
 
 
 @_jit
-def sample_packed(times, cursor, kt, fps, every_frame, seg_starts, seg_shift,
+def sample_packed(times, time_bits, loop, duration, cursor, rows, J, kt, fps, every_frame, seg_starts, seg_shift,
                   t_fixed_j, t_fixed, t_anim, t_stream, t_seg_off, t_wl, t_range, t_cr, t_nf,
                   r_fixed_j, r_fixed, r_anim, r_stream, r_seg_off, r_wl, r_range, r_cr, r_nf,
                   mode, largest_key, r_seg_t, r_clip_t,
                   s_fixed_j, s_fixed, s_anim, s_stream, s_seg_off, s_wl, s_range, s_cr, s_nf,
                   oT, oR, oS):
-    """Sample N times (clip-local seconds, already wrapped or clamped) into oT, oR, oS: flat views
-    of (N, J, 3), (N, J, 4), (N, J, 3) float32 arrays. ``cursor`` (N,) holds each slot's last key
-    interval and is updated (playing forward finds the next interval without a search)."""
+    """Sample N clip-local times (seconds; wrapped into [0, duration] when ``loop``, else clamped,
+    as ``clip.wrap_time``) into oT, oR, oS: flat views of (M, J, 3), (M, J, 4), (M, J, 3) float32
+    arrays, sample n into row ``rows[n]`` (``rows`` empty: row n). ``cursor`` (N,) holds each
+    slot's last key interval and is updated (playing forward finds the next interval without a
+    search). Returns 0, or before writing anything 1 when a time is NaN or inf (``time_bits``:
+    the times' bits as int64, a check fast-math cannot drop), 2 when a row is out of range."""
     N = times.shape[0]
     K = kt.shape[0]
     G = seg_starts.shape[0] - 1
-    J = oT.shape[0] // max(N, 1) // 3
+    M = oT.shape[0] // max(3 * J, 1)
+    by_row = rows.shape[0] > 0
+    for n in range(N):
+        if (_get(time_bits, n) >> 52) & 0x7FF == 0x7FF:
+            return 1
+        if by_row and (_get(rows, n) < 0 or _get(rows, n) >= M):
+            return 2
+    if not by_row and N > M:
+        return 2
+    span = max(duration, 0.0)
     last = max(K - 2, 0)
     nr = r_anim.shape[0]
     tmp = np.empty(4, np.float32)
@@ -371,13 +383,18 @@ def sample_packed(times, cursor, kt, fps, every_frame, seg_starts, seg_shift,
     Q = np.zeros(6 * LANES * nb_, np.int64)
     AB = np.zeros(9 * LANES * nb_, np.float32)
     Rb = np.zeros(4 * LANES * nb_, np.float32)
-    for n in range(N):
-        t = times[n]
+    for m in range(N):
+        t = _get(times, m)
+        if loop:
+            t = t % duration if duration > 0 else 0.0
+        else:
+            t = min(max(t, 0.0), span)
+        n = _get(rows, m) if by_row else m          # the output row
         if every_frame:                  # no key dropped: the interval is arithmetic
             i0 = min(max(np.int64(t * fps), 0), last)
         else:
-            i0 = _find_key(kt, t, cursor[n], last)
-        cursor[n] = i0
+            i0 = _find_key(kt, t, cursor[m], last)
+        cursor[m] = i0
         i1 = min(i0 + 1, K - 1)
         k0, k1 = _get(kt, i0), _get(kt, i1)
         alpha = 1.0 if K > 1 else 0.0     # two keys at one time (a step): the later key
@@ -435,6 +452,7 @@ def sample_packed(times, cursor, kt, fps, every_frame, seg_starts, seg_shift,
         _fixed(t_fixed_j, t_fixed, oT, n * J * 3, 3)       # constant and identity tracks
         _fixed(s_fixed_j, s_fixed, oS, n * J * 3, 3)
         _fixed(r_fixed_j, r_fixed, oR, row, 4)
+    return 0
 
 
 @_inline
@@ -553,8 +571,11 @@ class PackedTables:
         """Bytes held by these tables beside the clip's stored arrays (which they read in place)."""
         return self._nbytes
 
-    def sample(self, times, cursor, out):
+    def sample(self, times, loop, duration, cursor, rows, out):
+        """See :func:`sample_packed` (``times`` float64 C-contiguous (N,), ``rows`` int64 (N,) or
+        empty, ``out`` three C-contiguous float32 arrays); returns its code."""
         t, r, s = self.kinds["t"], self.kinds["r"], self.kinds["s"]
-        sample_packed(times, cursor, self.kt, self.fps, self.every_frame, self.seg_starts, self.seg_shift,
-                      *t, *r, self.mode, self.largest_key, self.r_seg_t, self.r_clip_t, *s, *(x.reshape(-1) for x in out))
-        return out
+        return sample_packed(times, times.view(np.int64), bool(loop), float(duration), cursor, rows,
+                             out[0].shape[1], self.kt, self.fps, self.every_frame, self.seg_starts, self.seg_shift,
+                             *t, *r, self.mode, self.largest_key, self.r_seg_t, self.r_clip_t, *s,
+                             out[0].reshape(-1), out[1].reshape(-1), out[2].reshape(-1))

@@ -259,6 +259,9 @@ def unpack_header(name, payload, where=None):
         raise FormatError(f"compressed clip {name!r}: header meta is damaged", where) from None
 
 
+_NO_ROWS = np.zeros(0, np.int64)
+
+
 class CompressedClip:
     def __init__(self, name, fps, num_frames, num_joints, data: dict, meta=None):
         self.name = name
@@ -427,18 +430,19 @@ class CompressedClip:
         if 8 * len(d.get("r_largest", ())) < 2 * want:
             raise CompressionError(f"compressed clip {self.name!r}: rotation component indices are truncated")
 
-    def sample(self, times, loop=True, cursor=None, out=None):
+    def sample(self, times, loop=True, cursor=None, out=None, rows=None):
         """Sample straight from the packed streams: key search from a cached cursor, two keys
-        decoded per track, lerp T/S and slerp R (see ``_sampler``). ``cursor`` (N,) int64 may
+        decoded per track, lerp T/S and slerp R (see ``_sampler``). ``times`` (N,) clip-local
+        seconds, wrapped into the clip (``loop``) or clamped in the kernel. ``cursor`` (N,) int64 may
         carry each sample slot's key position between calls; by default the clip keeps one.
-        ``out``: a Pose of C-contiguous float32 arrays (N, J, 3), (N, J, 4), (N, J, 3) to fill
-        (no allocation per call); returns it, or a new Pose."""
+        ``out``: a Pose of C-contiguous float32 arrays (M, J, 3), (M, J, 4), (M, J, 3) to fill
+        (no allocation per call; M = N unless ``rows``); returns it, or a new Pose. ``rows`` (N,)
+        int64: sample n goes to row ``rows[n]`` of ``out`` (several clips filling one pose buffer)."""
         from ..runtime import Pose
-        from ._sampler import PackedTables
-        t = np.ascontiguousarray(wrap_time(np.atleast_1d(np.asarray(times, np.float64)), self.duration, loop))
-        if not np.isfinite(t).all():
-            raise CompressionError(f"compressed clip {self.name!r}: sample times contain NaN or inf")
+        t = np.asarray(times, np.float64)
+        t = np.ascontiguousarray(t if t.ndim == 1 else np.atleast_1d(t))
         if self._tables is None:
+            from ._sampler import PackedTables
             self._tables = PackedTables(self)
         N, J = len(t), self._num_joints
         if cursor is None:
@@ -448,13 +452,27 @@ class CompressedClip:
         elif not (isinstance(cursor, np.ndarray) and cursor.dtype == np.int64 and cursor.shape == (N,)
                   and cursor.flags.c_contiguous and cursor.flags.writeable):
             raise CompressionError(f"compressed clip {self.name!r}: cursor must be a writeable int64 array of {N}")
+        if rows is None:
+            rows = _NO_ROWS
+        elif not (isinstance(rows, np.ndarray) and rows.dtype == np.int64 and rows.shape == (N,)
+                  and rows.flags.c_contiguous) or out is None:
+            raise CompressionError(f"compressed clip {self.name!r}: rows must be a C-contiguous int64 array of {N} "
+                                   f"beside out")
         if out is None:
             out = Pose(np.empty((N, J, 3), np.float32), np.empty((N, J, 4), np.float32), np.empty((N, J, 3), np.float32))
-        elif not all(isinstance(a, np.ndarray) and a.dtype == np.float32 and a.shape == (N, J, k) and a.flags.c_contiguous
-                     and a.flags.writeable for a, k in zip(out, (3, 4, 3))):
+        elif not (all(isinstance(a, np.ndarray) and a.dtype == np.float32 and a.ndim == 3 and a.shape[1:] == (J, k)
+                      and a.flags.c_contiguous and a.flags.writeable for a, k in zip(out, (3, 4, 3)))
+                  and out[0].shape[0] == out[1].shape[0] == out[2].shape[0]):
             raise CompressionError(f"compressed clip {self.name!r}: out must hold writeable C-contiguous float32 "
                                    f"arrays ({N}, {J}, 3 / 4 / 3)")
-        return self._tables.sample(t, cursor, out)
+        code = self._tables.sample(t, loop, self.duration, cursor, rows, out)
+        if code == 1:
+            raise CompressionError(f"compressed clip {self.name!r}: sample times contain NaN or inf")
+        if code:
+            raise CompressionError(f"compressed clip {self.name!r}: rows out of range for out of "
+                                   f"{out[0].shape[0]} rows" if len(rows) else
+                                   f"compressed clip {self.name!r}: out has {out[0].shape[0]} rows, not {N}")
+        return out
 
     def sample_decoded(self, times, loop=True):
         """Reference path: decode every kept key (cached), then interpolate between them."""

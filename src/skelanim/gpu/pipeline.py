@@ -42,13 +42,16 @@ class GpuPipeline:
         from .packed import packed_buffer
         # which clips the shader samples from their packed streams; the others' frames go to the
         # dense T / R / S buffers (rows shifted past the packed clips' frames)
-        self.packed = np.array([bool(packed) and s is not d for s, d in zip(b.sources, b.clips)], bool)
+        self.packed = bool(packed) & b.compressed
         dense = [i for i in range(len(b)) if not self.packed[i]]
         first = np.zeros(len(b), np.int64)
         first[dense] = np.concatenate([[0], np.cumsum(b.frames[dense])[:-1]]) if dense else []
         rows = np.concatenate([np.arange(b.offsets[i], b.offsets[i] + b.frames[i]) for i in dense]) if dense \
             else np.zeros(0, np.int64)
-        T, R, S = b.translations[rows], b.rotations[rows], b.scales[rows]
+        if dense:
+            T, R, S = b.translations[rows], b.rotations[rows], b.scales[rows]
+        else:                 # every clip packed: the bank's dense frames are never built
+            T, R, S = (np.zeros((0, self.J, k), np.float32) for k in (3, 4, 3))
         pk = packed_buffer([s if self.packed[i] else None for i, s in enumerate(b.sources)], first - b.offsets)
         self.buf = {
             0: c.buffer(_vec4(T).tobytes() or bytes(16)), 1: c.buffer(np.ascontiguousarray(R).tobytes() or bytes(16)),

@@ -49,7 +49,6 @@ class LayerStack(LayerSchedule):
         _kernels.warm_async(n, exercise_crowd)
         self._init_slots(skeleton, n, clip, time, speed, loop, threshold)
         self.streams = bool(streams)
-        self._compressed = np.array([s is not d for s, d in zip(self.bank.sources, self.bank.clips)], bool)
         self._rig = None
         self._rest = Pose(skeleton.rest_translations, skeleton.rest_rotations, skeleton.rest_scales)
         self._rest32 = Pose(*(np.ascontiguousarray(x, np.float32) for x in self._rest))
@@ -90,7 +89,6 @@ class LayerStack(LayerSchedule):
             self.bank, self._rm = self._keep_bank, None
         else:
             self.bank, self._rm, self.root_joint = self._rm_cache
-        self._compressed = np.array([s is not d for s, d in zip(self.bank.sources, self.bank.clips)], bool)
         self.root_motion = mode
 
     def _motion_phase(self):
@@ -144,19 +142,24 @@ class LayerStack(LayerSchedule):
 
     def _sample_slot(self, l, idx, times, out: Pose):
         ids = self.clip_ids[idx, l]
-        if not (self.streams and self._compressed[ids].any()):
+        comp = self.bank.compressed
+        if not (self.streams and comp[ids].any()):
             self.bank.sample(ids, times, loop=False, out=out)
             return
-        for cid in np.unique(ids):          # a loop over clips: compressed ones from their streams
-            sel = np.nonzero(ids == cid)[0]
-            if self._compressed[cid]:
-                cur = np.ascontiguousarray(self._cursor[idx[sel], l])
-                p = self.bank.sources[cid].sample(times[sel], loop=False, cursor=cur)
-                self._cursor[idx[sel], l] = cur
-            else:
-                p = self.bank.sample(np.full(len(sel), cid), times[sel], loop=False)
-            for dst, src in zip(out, p):
-                dst[sel] = src
+        cur = self._cursor[idx, l]          # the slots' key cursors (a copy: a column)
+        if ids[0] == ids[-1] and (ids == ids[0]).all():   # one clip: straight into the layer buffer
+            self.bank.sources[ids[0]].sample(times, loop=False, cursor=cur, out=out)
+        else:
+            for cid in np.unique(ids):          # a loop over clips, each into its rows of the buffer
+                sel = np.nonzero(ids == cid)[0]
+                if comp[cid]:
+                    c = np.ascontiguousarray(cur[sel])
+                    self.bank.sources[cid].sample(times[sel], loop=False, cursor=c, out=out, rows=sel)
+                    cur[sel] = c
+                else:                           # a dense clip from its own frames (the bank's
+                    for dst, src in zip(out, self.bank.sources[cid].sample(times[sel], loop=False)):
+                        dst[sel] = src          # would decode the compressed ones)
+        self._cursor[idx, l] = cur
 
     def sample_pose(self, snapshot=None) -> Pose:
         """The blended local pose of every character (N, J) for the current state (own buffer);

@@ -49,8 +49,8 @@ class LayerSchedule:
         n = int(n)
         if n < 1:
             raise DataError(f"a crowd needs at least one character, got {n}")
-        if self.bank.clips[0].num_joints != skeleton.num_joints:
-            raise DataError(f"clips have {self.bank.clips[0].num_joints} joints, the skeleton {skeleton.num_joints}")
+        if self.bank.num_joints != skeleton.num_joints:
+            raise DataError(f"clips have {self.bank.num_joints} joints, the skeleton {skeleton.num_joints}")
         self.n = n
         self._loop = LoopMode.parse(loop)
         self.threshold = float(threshold)
