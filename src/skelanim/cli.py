@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 
 import numpy as np
@@ -109,9 +110,44 @@ def _global_options(parser, top):
     parser.add_argument("-v", "--verbose", action="count", default=d(0), help="more detail on stderr")
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with the project's error format: ``skelanim: error: <problem>`` and a one-line hint
+    naming the ``--help`` of the command that was given (exit 2, no usage block, no traceback).
+    Sub-command parsers are of this class too (``add_parser`` takes the parent's class)."""
+
+    def parse_known_args(self, args=None, namespace=None):
+        a, extras = super().parse_known_args(args, namespace)
+        if extras and self._subparsers is not None:
+            # an option the sub-command does not know: said by the sub-command's parser, so the hint
+            # names `skelanim <command> --help` rather than the top-level one
+            sp = _subparsers_of(self).get(getattr(a, "command", None), self)
+            sp.error(f"unrecognized argument{'s' if len(extras) > 1 else ''}: {' '.join(extras)}")
+        return a, extras
+
+    def error(self, message):
+        choices = _subparsers_of(self)
+        if choices and message.startswith("argument COMMAND: invalid choice:"):
+            import difflib
+            m = re.match(r"argument COMMAND: invalid choice: '([^']*)'", message)
+            close = difflib.get_close_matches(m.group(1), list(choices), n=2) if m else []
+            message = (f"unknown command {m.group(1)!r}" if m else message.split(" (choose")[0]) + \
+                (f"; did you mean {' or '.join(map(repr, close))}?" if close else "") + \
+                f" (commands: {', '.join(choices)})"
+        elif message == "the following arguments are required: COMMAND":
+            message = f"no command given (commands: {', '.join(choices)})"
+        self.exit(2, f"skelanim: error: {message}\nskelanim: try '{self.prog} --help' for the options\n")
+
+
+def _subparsers_of(parser):
+    for act in parser._actions:
+        if isinstance(act, argparse._SubParsersAction):
+            return act.choices
+    return {}
+
+
 def build_parser():
     from . import __version__
-    p = argparse.ArgumentParser(prog="skelanim", description="Skeletal animation: convert, sample, skin, compress, render.")
+    p = _Parser(prog="skelanim", description="Skeletal animation: convert, sample, skin, compress, render.")
     p.add_argument("--version", action="version", version=f"skelanim {__version__}",
                    help="print the version and exit")
     _global_options(p, top=True)
