@@ -64,3 +64,59 @@ def test_bake_same_from_package_and_compressed_package(tmp_path):
     c = np.load(tmp_path / "c.npz")
     # 0.01 cm budget on a glTF (metres): joint positions within 1e-4 m
     assert np.abs(c["world"][..., :3, 3] - a["world"][..., :3, 3]).max() < 1e-4
+
+
+def test_bake_times_past_the_end_hold_the_last_pose_and_say_so(tmp_path, capsys, builtin):
+    out = tmp_path / "b.npz"
+    walk = builtin.clip("walk")
+    assert walk.duration == pytest.approx(1.0)              # the numbers below are about this clip
+    assert main(["bake", "--clip", "walk", "--times", "0,0.5,1,1.5,7", "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    warn = [ln for ln in err.splitlines() if "warning" in ln]
+    assert warn == ["skelanim: warning: 2 of 5 times are past the end of clip 'walk' (1.000 s); they hold its "
+                    "last pose (--loop repeat or pingpong plays on)"], err
+    w = np.load(out)["world"]
+    np.testing.assert_array_equal(w[3], w[2])               # held: the pose at the end, as documented
+    np.testing.assert_array_equal(w[4], w[2])
+    for quiet in (["--times", "0,0.5,1"], ["--times", "0,1.5", "--loop", "repeat"],
+                  ["--times", "0,1.5", "--loop", "pingpong"], ["--times", "0,1.5", "-q"]):
+        assert main(["bake", "--clip", "walk", *quiet, "-o", str(out)]) == 0
+        assert "warning" not in capsys.readouterr().err, quiet
+    assert main(["bake", "--clip", "walk", "--duration", "2", "-o", str(out)]) == 0   # a duration past it too
+    n = len(np.load(out)["times"])
+    assert f"{n - walk.num_frames} of {n} times are past the end of clip 'walk'" in capsys.readouterr().err
+
+
+def test_a_bake_too_big_for_memory_is_refused_before_it_runs(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "b.npz"
+    # 1e11 times: refused at once (nothing of that size is made), with the estimate and the way out
+    assert main(["bake", "--clip", "walk", "--fps", "1e6", "--duration", "1e5", "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("skelanim: error: builtin: baking 100,000,000,001 times x 22 joints x 8,404 skinned "
+                          "vertices of clip 'walk' would need about "), err
+    assert "--max-memory SIZE or $SKELANIM_MAX_MEMORY" in err and "Traceback" not in err
+    assert not out.exists()
+    # a small bake over an explicit limit, by flag or by environment; none lifts it
+    assert main(["bake", "--clip", "walk", "--max-memory", "1M", "-o", str(out)]) == 2
+    assert "over the limit of 1 MiB (--max-memory)" in capsys.readouterr().err
+    monkeypatch.setenv("SKELANIM_MAX_MEMORY", "1M")
+    assert main(["bake", "--clip", "walk", "-o", str(out)]) == 2
+    assert "over the limit of 1 MiB ($SKELANIM_MAX_MEMORY)" in capsys.readouterr().err
+    assert not out.exists()
+    assert main(["bake", "--clip", "walk", "--max-memory", "none", "-o", str(out)]) == 0
+    assert main(["bake", "--max-memory", "lots", "-o", str(out)]) == 2
+    assert "argument --max-memory: expected a size such as 512M" in capsys.readouterr().err
+
+
+def test_bake_memory_estimate_is_close_to_the_measured_peak(builtin):
+    import tracemalloc
+    from skelanim.bake import bake, bake_bytes
+    bake(builtin, clip="walk", fps=5)                        # kernels compiled, caches made
+    tracemalloc.start()
+    try:
+        d = bake(builtin, clip="walk", fps=120)
+        peak = tracemalloc.get_traced_memory()[1]           # the independent measure: every NumPy buffer
+    finally:
+        tracemalloc.stop()
+    est = bake_bytes(len(d["times"]), builtin.skeleton.num_joints, d["skinned"].shape[1], builtin.num_morphs)
+    assert 0.9 * peak <= est <= 1.5 * peak, (est, peak)

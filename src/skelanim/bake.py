@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import UsageError
+from .memory import check_fits
 from .runtime import pose_to_world, skinning_matrices, skin_mesh
 from .runtime.morph import apply_morphs, asset_layout, clip_weights
 
@@ -19,14 +20,46 @@ def bake_times(clip, fps=None, times=None, duration=None):
         if t.ndim != 1 or not np.isfinite(t).all():
             raise UsageError("--times must be a list of finite numbers")
         return t
+    rate = _rate(clip, fps)
+    return np.arange(bake_count(clip, fps, times, duration), dtype=np.float64) / rate
+
+
+def _rate(clip, fps):
     rate = clip.fps if fps is None else float(fps)
     if not np.isfinite(rate) or rate <= 0:
         raise UsageError(f"--fps must be a positive number, got {fps}")
+    return rate
+
+
+def bake_count(clip, fps=None, times=None, duration=None) -> int:
+    """How many times :func:`bake_times` returns, without making them (a huge count is refused
+    before anything that size is allocated)."""
+    if times is not None:
+        return int(np.size(times))
+    rate = _rate(clip, fps)
     d = clip.duration if duration is None else float(duration)
     if not np.isfinite(d) or d < 0:
         raise UsageError(f"--duration must be a finite number >= 0, got {duration}")
-    n = int(np.floor(d * rate + 1e-6)) + 1
-    return np.arange(n, dtype=np.float64) / rate
+    n = np.floor(d * rate + 1e-6) + 1
+    return int(min(n, 2 ** 62))
+
+
+def bake_bytes(num_times, num_joints, num_vertices=0, num_morphs=0) -> int:
+    """Estimated peak bytes of a bake: its output (``world`` (T, J, 4, 4) and ``skinned`` (T, V, 3)
+    float64, ``morph_weights`` (T, W)) plus the float32 working arrays it is made from (the sampled
+    pose, world and skinning matrices, morphed and skinned vertices)."""
+    per_time = num_joints * (16 * 8 + 16 * 4 + 16 * 4 + 10 * 4) + num_morphs * (8 + 4)
+    if num_vertices:
+        per_time += num_vertices * (3 * 8 + 3 * 4 + (3 * 4 if num_morphs else 0))
+    return int(num_times) * per_time
+
+
+def times_past_end(clip, t, loop) -> int:
+    """How many of the bake times ``t`` (seconds) lie past the end of ``clip`` when ``loop`` is once
+    (they hold its last pose); 0 for repeat and pingpong, which play on."""
+    if loop_mode(loop) != loop_mode("once"):
+        return 0
+    return int(np.count_nonzero(np.asarray(t, np.float64) > clip.duration + 1e-6))
 
 
 def check_cli_times(fps, times):
@@ -56,7 +89,7 @@ def loop_mode(loop):
 
 
 def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", loop=False, skinning="auto",
-         root_motion="keep", root=None):
+         root_motion="keep", root=None, max_memory=None):
     """Return the bake dict (see ``CONTRACT_KEYS``) for one clip of ``asset``.
 
     ``skinning="auto"`` skins as the source asks (``Skin.method``: linear, dual quaternion, or a
@@ -67,7 +100,10 @@ def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", l
     ``loop``: once (the default: times past the end hold the last frame), repeat or pingpong.
     ``root_motion``: keep (the clip as authored), extract (the root's horizontal travel and heading
     removed: in place) or apply (in place, then placed by the integrated root motion, so a
-    repeating walk travels on without a snap back); ``root`` names the root-motion joint."""
+    repeating walk travels on without a snap back); ``root`` names the root-motion joint.
+    A bake whose estimate (:func:`bake_bytes`) is over ``max_memory`` (bytes or ``"8G"``; default
+    ``$SKELANIM_MAX_MEMORY``, else half of the available memory: ``skelanim.memory``) is refused
+    with a UsageError before anything is sampled."""
     from .playback.time_controller import phase_to_time
     if skinning not in ("auto", "lbs", "dqs"):
         raise UsageError(f"unknown skinning {skinning!r} (auto, lbs, dqs)")
@@ -79,6 +115,13 @@ def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", l
     mode = loop_mode(loop)
     asset = asset.with_rest_clip()          # a static model bakes its rest pose
     c = asset.clip(clip)
+    ms = asset.merged_skin()
+    n = bake_count(c, fps, times, duration)
+    nv = ms[0].num_vertices if ms is not None else 0
+    check_fits(bake_bytes(n, asset.skeleton.num_joints, nv, asset.num_morphs),
+               f"baking {n:,} times x {asset.skeleton.num_joints} joints"
+               + (f" x {nv:,} skinned vertices" if nv else "") + f" of clip {c.name!r}",
+               "sample fewer times (--fps, --duration, --times)", max_memory, asset.source or None)
     t = bake_times(c, fps, times, duration)
     ct = phase_to_time(t, c.duration, int(mode))        # clip-local times under the loop mode
     sk = asset.skeleton
@@ -92,9 +135,8 @@ def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", l
         if root_motion == "apply":
             y, off = RootMotionBank(ClipBank([c_in]), [rm]).unwrapped(np.zeros(len(t), np.int64), t, int(mode))
             place = planar_matrix(y, off, up)                  # (T, 4, 4) each time's world transform
-        asset = Asset(sk, [c_in], asset.meshes, asset.skins, asset.source, asset.meta)
+        asset = Asset(sk, [c_in], asset.meshes, asset.skins, asset.source, asset.meta)   # same skins: ms holds
         c = c_in
-    ms = asset.merged_skin()
 
     def cpu_skin(world, weights):
         mesh, skin = ms

@@ -28,6 +28,14 @@ def _size(s):
     return w, h
 
 
+def _bytes(s):
+    from .memory import parse_size
+    try:
+        return parse_size(s)
+    except SkelanimError as e:
+        raise argparse.ArgumentTypeError(e.problem)
+
+
 # ---------------------------------------------------------------------------------------- commands
 
 def _lazy(module, name):
@@ -193,6 +201,9 @@ def build_parser():
                    help="the root's horizontal travel and heading: as authored (keep), removed (extract: in "
                         "place), or integrated across loops (apply: walks on without snapping back)")
     s.add_argument("--root", help="root-motion joint (default: detected)")
+    s.add_argument("--max-memory", type=_bytes, metavar="SIZE",
+                   help="refuse a bake estimated to need more memory than this (e.g. 4G, 500M; none: no limit; "
+                        "default $SKELANIM_MAX_MEMORY, else half of the available memory)")
     output(s, what="the .npz file to write", alias=("--out",))
     s.set_defaults(fn=cmd_bake)
 

@@ -15,14 +15,19 @@ from .errors import SkelanimError, UsageError
 def bake_command(a):
     from .io import load
     from .files import atomic_write
-    from .bake import bake, check_cli_times
+    from .bake import bake, check_cli_times, times_past_end
     out = Path(a.output)
     if out.suffix != ".npz":
         raise UsageError("-o/--output must end in .npz", out)
     check_cli_times(a.fps, a.times)
     asset = load(a.input, fps=None)
     d = bake(asset, clip=a.clip, fps=a.fps, times=a.times, duration=a.duration, backend=a.backend,
-             skinning=a.skinning, loop=a.loop, root_motion=a.root_motion, root=a.root)
+             skinning=a.skinning, loop=a.loop, root_motion=a.root_motion, root=a.root, max_memory=a.max_memory)
+    clip = asset.with_rest_clip().clip(str(d["clip"]))
+    late = times_past_end(clip, d["times"], a.loop)
+    if late:            # held, as --loop once documents: said, so a typo in --times is not silent
+        say(f"skelanim: warning: {late} of {len(d['times'])} times are past the end of clip {clip.name!r} "
+            f"({clip.duration:.3f} s); they hold its last pose (--loop repeat or pingpong plays on)")
     atomic_write(out, file_writer=lambda f: np.savez(f, **d))
     say(f"wrote {out}: {len(d['times'])} frames x {len(d['joint_names'])} joints"
          + (f", {d['skinned'].shape[1]} skinned vertices" if "skinned" in d else ""))
