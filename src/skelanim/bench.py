@@ -467,6 +467,7 @@ def io_rows(quick=False):
         sizes = {cand.name: out.stat().st_size, "builtin": small.stat().st_size}
     for r in rows:
         r["skeleton"] = cand.name if r["joints"] == J else "builtin"
+        r["ns_per_joint"] = None          # a whole file read or written: per joint it means nothing
         if r["stage"] in ("open_package_toc", "load_package"):
             r["bytes"] = sizes[r["skeleton"]]
     glb = cand.parent.parent / "gltf" / "RobotExpressive_raylib.glb"      # start-up of a 1.6 MB GLB (issue 10)
@@ -476,6 +477,7 @@ def io_rows(quick=False):
         r = _row("import_gltf", "cpu", 1, g.skeleton.num_joints, sum(m.num_vertices for m in g.meshes),
                  _best(lambda: load_gltf(glb), budget_s=0.5, min_reps=2))
         r["skeleton"], r["bytes"] = glb.name, glb.stat().st_size
+        r["ns_per_joint"] = r["ns_per_vertex"] = None
         rows.append(r)
     return rows
 
@@ -660,9 +662,13 @@ def machine() -> str:
 
 
 def format_table(rows) -> str:
+    """The rows as a Markdown table; a memory row shows its kind and bytes per joint per second."""
     cols = ["stage", "backend", "skeleton", "characters", "joints", "vertices", "threads", "ms_per_frame",
-            "ns_per_joint", "ns_per_vertex"]
+            "ns_per_joint", "ns_per_vertex", "bytes_per_joint_second"]
     cells = [[("" if r.get(c) is None else str(r.get(c, ""))) for c in cols] for r in rows]
+    for x, r in zip(cells, rows):
+        if r.get("kind"):
+            x[0] += f" ({r['kind']})"
     w = [max(len(c), *(len(x[i]) for x in cells)) if cells else len(c) for i, c in enumerate(cols)]
     line = lambda xs: "| " + " | ".join(x.ljust(w[i]) for i, x in enumerate(xs)) + " |"
     return "\n".join([line(cols), "|" + "|".join("-" * (x + 2) for x in w) + "|"] + [line(x) for x in cells])

@@ -1,0 +1,45 @@
+"""``skelanim bench``'s table: memory rows show what they measured (kind, bytes per joint per
+second), and rows where a time per joint means nothing (reading or writing a whole file) print none,
+their JSON field null."""
+import json
+
+import numpy as np
+import pytest
+
+from skelanim import bench
+
+
+def _table(rows):
+    lines = bench.format_table(rows).splitlines()
+    head = [c.strip() for c in lines[0].strip("|").split("|")]
+    return [dict(zip(head, (c.strip() for c in ln.strip("|").split("|")))) for ln in lines[2:]]
+
+
+def test_memory_rows_are_filled_in_the_table(builtin, monkeypatch):
+    monkeypatch.setattr(bench, "_shared_bvh", lambda: None)        # the built-in walk only: fast
+    rows = bench.memory_rows(builtin)
+    walk = builtin.clip("walk")
+    J = builtin.skeleton.num_joints
+    dense = (walk.translations.nbytes + walk.rotations.nbytes + walk.scales.nbytes) / (J * walk.duration)
+    table = _table(rows)
+    assert [t["stage"] for t in table] == ["memory (dense)", "memory (compressed)", "memory (sampler_state)"]
+    for t in table:
+        assert float(t["bytes_per_joint_second"]) > 0, t
+    assert float(table[0]["bytes_per_joint_second"]) == round(dense, 1)   # the clip's own float32 arrays
+    assert float(table[1]["bytes_per_joint_second"]) < float(table[0]["bytes_per_joint_second"])
+
+
+def test_file_rows_print_no_time_per_joint(monkeypatch, tmp_path):
+    monkeypatch.setattr(bench, "_best", lambda fn, **kw: (fn(), 0.002)[1])   # one run each, 2 ms
+    rows = bench.io_rows(quick=True)
+    if not rows:
+        pytest.skip("the shared BVH asset is missing")
+    table = _table(rows)
+    assert {t["stage"] for t in table} >= {"import_bvh", "convert_bvh", "load_package", "open_package_toc"}
+    for t in table:
+        assert t["ms_per_frame"] == "2.0" and t["ns_per_joint"] == "" and t["ns_per_vertex"] == "", t
+    for r in json.loads(bench.to_json(rows)):
+        assert "ns_per_joint" in r and r["ns_per_joint"] is None, r
+    # a stage where it does mean something keeps it
+    r = bench._row("sample", "cpu", 10, 20, 0, 1e-3)
+    assert _table([r])[0]["ns_per_joint"] == str(np.round(1e-3 * 1e9 / 200, 2))
