@@ -11,6 +11,8 @@ from .console import plural
 
 def clip_info(c):
     """A JSON-able summary of one clip: duration (s), fps, frames, key times, morph weights, compression."""
+    if hasattr(c, "info"):                 # a compressed clip read from its header (package.clip_summary)
+        return dict(c.info)
     d = {"name": c.name, "duration": round(c.duration, 6), "fps": c.fps, "frames": c.num_frames,
          "kind": type(c).__name__}
     times = getattr(c, "times", None)
@@ -29,7 +31,14 @@ def clip_info(c):
 def info_command(a):
     """Print what ``a.input`` holds (``a.json``: as JSON on stdout; ``a.tree``: the joint hierarchy)."""
     from .io import load
-    asset = load(a.input, fps=a.fps)
+    if str(a.input).lower().endswith(".spu") and a.fps is None:
+        # what is printed needs no decoding: compressed clips are read from their headers
+        from .files import check_input
+        from .package.assets import load_package
+        check_input(a.input)
+        asset = load_package(a.input, summarize_compressed=True)
+    else:
+        asset = load(a.input, fps=a.fps)
     sk = asset.skeleton
     info = {
         "source": asset.source, "joints": sk.num_joints, "depth": sk.depth,

@@ -138,17 +138,21 @@ def save_package(asset: Asset, path):
     write_package(path, list(asset_chunks(asset)))
 
 
-def load_package(path) -> Asset:
+def load_package(path, summarize_compressed=False) -> Asset:
+    """The asset of the .spu package at ``path`` (``summarize_compressed``: see :func:`asset_from_package`)."""
     pkg = Package.open(path)
     try:
-        return asset_from_package(pkg)
+        return asset_from_package(pkg, summarize_compressed)
     except SkelanimError as e:
         raise e.with_path(path)
     except (ValueError, TypeError) as e:
         raise FormatError(f"corrupt package data: {e}", path) from None
 
 
-def asset_from_package(pkg: Package) -> Asset:
+def asset_from_package(pkg: Package, summarize_compressed=False) -> Asset:
+    """The asset a package holds. ``summarize_compressed``: compressed clips whose header tells
+    enough become :class:`~skelanim.package.clip_summary.ClipSummary` stand-ins (nothing decoded,
+    no Numba: for ``skelanim info``), the others are loaded in full."""
     where = pkg.path
     try:
         info = json.loads(bytes(pkg.extract("META", "asset")).decode("utf-8"))
@@ -166,8 +170,15 @@ def asset_from_package(pkg: Package) -> Asset:
         if kinds[name] == "CLIP":
             clips.append(clip_from_payload(name, pkg.extract("CLIP", name), where))
         else:
-            from ..compress.clip import CompressedClip
-            clips.append(CompressedClip.from_payload(name, pkg.extract("CLPZ", name), where))
+            payload = pkg.extract("CLPZ", name)
+            summary = None
+            if summarize_compressed:
+                from .clip_summary import summarize_compressed as summarize
+                summary = summarize(name, payload)
+            if summary is None:
+                from ..compress.clip import CompressedClip
+                summary = CompressedClip.from_payload(name, payload, where)
+            clips.append(summary)
     for c in clips:
         if c.num_joints != sk.num_joints:
             raise FormatError(f"clip {c.name!r} has {c.num_joints} joints, skeleton has {sk.num_joints}", where)
