@@ -4,10 +4,12 @@
 :class:`~skelanim.compress.CompressedClip` for that validates every bit-width table with a Numba
 kernel (~1 s of import and cache load in a fresh process); this reads the version-2 header
 (``compress.clip.pack_header``: magic, packing, flags, fps, threshold, varint counts, section sizes)
-and, when the clip has them, its key-time section. Anything else (a version-1 payload, a header
-this reader does not know) returns None and the caller loads the clip in full, so a newer header
-costs time, never a wrong line. ``tests/test_info_fast.py`` checks every field against the
-decoded clip.
+and, when the clip has them, its key-time section; it checks the tables against each other in
+NumPy as strictly as ``CompressedClip.validate`` does (section lengths, key and segment tables,
+track masks, bit widths against stream lengths). Anything else (a version-1 payload, a header this
+reader does not know, any inconsistency) returns None and the caller loads the clip in full, which
+reports the damage in its own words: a newer header costs time, never a wrong line.
+``tests/test_info_fast.py`` checks every field against the decoded clip.
 """
 from __future__ import annotations
 
@@ -17,12 +19,19 @@ import numpy as np
 
 MAGIC_V2 = b"\xffCZ2"                              # compress.clip.MAGIC_V2
 PACKINGS = ("drop_w", "smallest_three", "segment_largest")
-# bytes per element of each section of the blob after the header (compress.clip.SECTIONS, then
-# EXTRA_SECTIONS): keys, seg_starts, then per track kind t / r / s: const_mask, const,
-# (r_largest), clip_min, clip_ext, seg_range, bits, stream; then frame_times_f4, _f8, morph_weights
-_KIND = [1, 4, 4, 4, 1, 1, 1]
-ITEMSIZES = [4, 4] + _KIND + [1, 4, 1, 4, 4, 1, 1, 1] + _KIND
-EXTRA_ITEMSIZES = [4, 8, 4]
+MAX_BITS = 24                                      # compress.bits.MAX_BITS
+# the sections of the blob after the header, as compress.clip.SECTIONS then EXTRA_SECTIONS:
+# (name, dtype, shape; -1 from the count, "G" the number of segments)
+SECTIONS = [("keys", "<u4", (-1,)), ("seg_starts", "<u4", (-1,))]
+for _k in "trs":
+    SECTIONS += [(f"{_k}_const_mask", "|u1", (-1,)), (f"{_k}_const", "<f4", (-1, 4 if _k == "r" else 3))]
+    if _k == "r":
+        SECTIONS.append(("r_largest", "|u1", (-1,)))
+    SECTIONS += [(f"{_k}_clip_min", "<f4", (-1, 3)), (f"{_k}_clip_ext", "<f4", (-1, 3)),
+                 (f"{_k}_seg_range", "|u1", ("G", -1, 6)), (f"{_k}_bits", "|u1", (-1,)), (f"{_k}_stream", "|u1", (-1,))]
+EXTRA_SECTIONS = [("frame_times_f4", "<f4", (-1,)), ("frame_times_f8", "<f8", (-1,)), ("morph_weights", "<f4", (-1,))]
+ITEMSIZES = [np.dtype(dt).itemsize for _, dt, _ in SECTIONS]
+EXTRA_ITEMSIZES = [np.dtype(dt).itemsize for _, dt, _ in EXTRA_SECTIONS]
 
 
 class ClipSummary:
@@ -79,25 +88,18 @@ def summarize_compressed(name, payload) -> ClipSummary | None:
         extra = json.loads(bytes(buf[off:off + ne]).decode("utf-8")) if ne else {}
         off += ne
         off += (-off) % 4
+        if not isinstance(extra, dict):
+            return None
         packing = PACKINGS[code] if code < len(PACKINGS) else extra.get("packing")
-        if not isinstance(extra, dict) or packing is None or nf < 1 or not fps > 0:
+        if packing is None or nf < 1 or not fps > 0:
             return None
-        starts, pos = [], off                          # where each section begins (4-byte aligned)
-        for n, size in zip(sizes, ITEMSIZES + EXTRA_ITEMSIZES):
-            starts.append(pos)
-            pos += n * size + (-(n * size)) % 4
-        if pos > len(buf):
+        d = _sections(buf[off:], sizes)
+        if d is None or not _consistent(d, nf, nj, packing):
             return None
-        times = None
-        if ns > len(ITEMSIZES):
-            k = len(ITEMSIZES)
-            for j, dt in ((k, "<f4"), (k + 1, "<f8")):
-                if sizes[j]:
-                    times = buf[starts[j]:starts[j] + sizes[j] * np.dtype(dt).itemsize].view(dt).astype(np.float64)
-            if times is not None and len(times) != nf:
-                return None
-        mw = sizes[len(ITEMSIZES) + 2] if ns > len(ITEMSIZES) else 0
-    except (ValueError, IndexError, UnicodeDecodeError):
+        ft = d.get("frame_times_f4") if d.get("frame_times_f4") is not None else d.get("frame_times_f8")
+        times = None if ft is None else np.asarray(ft, np.float64)
+        mw = 0 if d.get("morph_weights") is None else d["morph_weights"].size
+    except (ValueError, IndexError, TypeError, UnicodeDecodeError):
         return None
     keys = sizes[0] or nf                              # no key table: every frame kept
     d = {"name": name, "duration": round(float(times[-1]) if times is not None else (nf - 1) / fps, 6),
@@ -110,3 +112,81 @@ def summarize_compressed(name, payload) -> ClipSummary | None:
     d["compressed"] = {"keys": int(keys), "bytes": size, "ratio": round(40 * nj * nf / size, 3),
                        "packing": packing, "threshold_deg": thr if thr is not None else extra.get("threshold_deg")}
     return ClipSummary(name, nj, d)
+
+
+def _sections(blob, sizes):
+    """The section arrays of the blob (as ``compress.clip.unpack_sections``), or None when the
+    lengths do not add up."""
+    out, off, G = {}, 0, None
+    for (name, dt, shape), n in zip(SECTIONS + EXTRA_SECTIONS, sizes):
+        nb = n * np.dtype(dt).itemsize
+        if off + nb > len(blob):
+            return None
+        a = blob[off:off + nb].view(dt)
+        off += nb + (-nb) % 4
+        if name == "seg_starts":
+            G = n - 1
+        if name in ("frame_times_f4", "frame_times_f8", "morph_weights"):
+            out[name] = a if n else None
+            continue
+        shape = tuple(G if x == "G" else x for x in shape)
+        inner = -int(np.prod(shape, dtype=np.int64))
+        if inner <= 0 or n % inner:
+            return None
+        out[name] = a.reshape(shape)
+    return out if off == len(blob) else None
+
+
+def _unpack(stream, width, count):
+    """``count`` fixed-width little-bit-order values (compress.bits.unpack_bits), or None when the
+    stream is too short."""
+    if len(stream) * 8 < width * count:
+        return None
+    bits = np.unpackbits(np.asarray(stream, np.uint8), bitorder="little")[:width * count]
+    return bits.reshape(count, width).astype(np.int64) @ (1 << np.arange(width))
+
+
+def _consistent(d, F, J, packing) -> bool:
+    """Whether the tables agree with each other: every check of the CompressedClip constructor and
+    ``validate`` (keys, key times, morph weights, segments, masks, constants, ranges, bit widths,
+    stream lengths, rotation component indices)."""
+    k = np.asarray(d["keys"], np.int64)
+    if len(k) == 0:
+        k = np.arange(F)
+    if F < 1 or k[0] != 0 or k[-1] != F - 1 or (np.diff(k) <= 0).any():
+        return False
+    for key in ("frame_times_f4", "frame_times_f8"):
+        ft = d.get(key)
+        if ft is not None:
+            ft = np.asarray(ft, np.float64)
+            if (ft.shape != (F,) or not np.isfinite(ft).all() or ft[0] != 0 or (np.diff(ft) < 0).any()
+                    or (F > 2 and (ft[2:] == ft[:-2]).any())):
+                return False
+    mw = d.get("morph_weights")
+    if mw is not None and (mw.size % F or not np.isfinite(mw).all()):
+        return False
+    K = len(k)
+    seg = np.asarray(d["seg_starts"], np.int64)
+    if len(seg) < 2 or seg[0] != 0 or seg[-1] != K or (np.diff(seg) <= 0).any():
+        return False
+    G, nf = len(seg) - 1, np.diff(seg)
+    for kind in "trs":
+        state = np.asarray(d[f"{kind}_const_mask"])
+        if state.shape != (J,) or state.max(initial=0) > 2:
+            return False
+        na = int((state == 0).sum())
+        const = np.asarray(d[f"{kind}_const"])
+        if const.shape != (int((state == 1).sum()), 4 if kind == "r" else 3) or not np.isfinite(const).all():
+            return False
+        cmin, cext = np.asarray(d[f"{kind}_clip_min"]), np.asarray(d[f"{kind}_clip_ext"])
+        if (cmin.shape != (na, 3) or cext.shape != (na, 3) or np.asarray(d[f"{kind}_seg_range"]).shape != (G, na, 6)
+                or not (np.isfinite(cmin).all() and np.isfinite(cext).all())):
+            return False
+        bits = _unpack(d[f"{kind}_bits"], 5, G * na)
+        if bits is None or (bits.size and bits.max() > MAX_BITS):
+            return False
+        if int((bits.reshape(G, na) * 3 * nf[:, None]).sum()) > 8 * len(d[f"{kind}_stream"]):
+            return False
+    na = int((np.asarray(d["r_const_mask"]) == 0).sum())
+    want = {"drop_w": 0, "smallest_three": K * na, "segment_largest": G * na}.get(packing)
+    return want is not None and 8 * len(d["r_largest"]) >= 2 * want
