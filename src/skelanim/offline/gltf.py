@@ -27,6 +27,11 @@ A file without animations is a static asset (no clips: commands use the rest pos
 ``asset.meta`` keeps the links to the source: ``clip_starts`` (source time of each clip's 0),
 ``clip_animations`` (its glTF animation index), ``source_nodes`` (glTF node of each joint; a helper
 joint names its joint's node) and ``source_meshes`` ([node, mesh, primitive] of each Mesh).
+
+Its parts: :mod:`.gltf_document` (the checked file, accessors, Draco), :mod:`.gltf_hierarchy`
+(the node forest), :mod:`.gltf_meshes` (primitives, materials), :mod:`.gltf_channels` (animation
+channels and their tolerances), :mod:`.gltf_sampling` (evaluating them), :mod:`.gltf_tracks`
+(events and user curves); :func:`load_gltf` puts them together.
 """
 from __future__ import annotations
 
@@ -36,90 +41,19 @@ import numpy as np
 
 from ..asset import Asset, Mesh, Skin, top_k_influences
 from ..clip import Clip
-from ..math import mat_to_trs, qnormalize, trs_to_mat, invert_affine
-from ..errors import HierarchyError
+from ..math import trs_to_mat, invert_affine
 from ..resample import resample_times
 from ..skeleton import Skeleton
+# the importer's parts, one idea each; their names stay importable from here
+from .gltf_channels import CURVE_TOLERANCE, _CurveTolerances, _TRS, _WIDTH, _channels, _nominal_rate  # noqa: F401
 from .gltf_document import GltfDocument
-from .gltf_sampling import Channel, clip_rows, evaluate, uniform_rate
+from .gltf_hierarchy import (_hierarchy, _node_trs, _targets_and_ancestors, _topo, _unique_names,
+                             _with_ancestors)
+from .gltf_meshes import _base_color_uv, _image, _material, _triangles  # noqa: F401
+from .gltf_sampling import clip_rows, evaluate, uniform_rate
 from .gltf_tracks import read_tracks
 
 __all__ = ["load_gltf", "CURVE_TOLERANCE"]
-
-# CUBICSPLINE curves are resampled until the reconstruction is within this fraction of the
-# skeleton's size (joint positions, by a conservative local bound per channel)
-CURVE_TOLERANCE = 1e-5
-_TRS = ("translation", "rotation", "scale")
-_WIDTH = {"translation": 3, "rotation": 4, "scale": 3}
-
-
-def _node_trs(n):
-    m = n.get("matrix")
-    if m is not None and len(m) == 16:
-        return mat_to_trs(np.array(m, np.float64).reshape(4, 4).T)
-    t = np.array(n.get("translation", [0, 0, 0]), np.float64)
-    r = np.array(n.get("rotation", [0, 0, 0, 1]), np.float64)
-    s = np.array(n.get("scale", [1, 1, 1]), np.float64)
-    if t.shape != (3,) or r.shape != (4,) or s.shape != (3,):
-        raise ValueError("translation / rotation / scale have the wrong length")
-    if not np.isfinite(np.concatenate([t, r, s])).all() or np.linalg.norm(r) < 1e-12:
-        raise ValueError("translation / rotation / scale are not finite (or a zero rotation)")
-    return t, qnormalize(r), s
-
-
-def _hierarchy(d, nodes):
-    parent = np.full(len(nodes), -1, np.int64)
-    for i, n in enumerate(nodes):
-        for c in n.get("children") or []:
-            if not isinstance(c, int) or not 0 <= c < len(nodes):
-                raise d.fail(f"node {i} has child {c!r}, out of range")
-            if parent[c] >= 0:
-                raise d.fail(f"node {c} has two parents")
-            parent[c] = i
-    return parent
-
-
-def _with_ancestors(d, parent, seeds):
-    used = set()
-    for j in seeds:
-        k, guard = j, 0
-        while k >= 0 and k not in used:
-            used.add(k)
-            k = int(parent[k])
-            guard += 1
-            if guard > len(parent):
-                raise d.fail("node hierarchy has a cycle")
-    return sorted(used)
-
-
-def _unique_names(raw):
-    names, seen = [], set()
-    for nm, key in raw:
-        if nm in seen:
-            nm = f"{nm}_{key}"
-        k = 1
-        base = nm
-        while nm in seen:
-            nm = f"{base}#{k}"; k += 1
-        seen.add(nm)
-        names.append(nm)
-    return names
-
-
-def _triangles(d, mode, idx, where):
-    if mode == 4:
-        if len(idx) % 3:
-            raise d.fail(f"{where}: {len(idx)} indices is not a multiple of 3")
-        return idx.reshape(-1, 3)
-    if len(idx) < 3:
-        return np.zeros((0, 3), np.int64)
-    k = np.arange(len(idx) - 2)
-    if mode == 5:    # strip: (i, i+1, i+2), every second one flipped to keep the winding
-        even = k % 2 == 0
-        t = np.stack([idx[k], np.where(even, idx[k + 1], idx[k + 2]), np.where(even, idx[k + 2], idx[k + 1])], 1)
-    else:            # fan: (0, i+1, i+2)
-        t = np.stack([np.full(len(k), idx[0]), idx[k + 1], idx[k + 2]], 1)
-    return t
 
 
 def load_gltf(path, fps=None) -> Asset:
@@ -414,233 +348,3 @@ def load_gltf(path, fps=None) -> Asset:
             "clip_starts": starts, "clip_animations": clip_anims, "source_nodes": [int(src_nodes[o]) for o in order],
             "source_meshes": src_meshes}
     return Asset(sk, clips, meshes, skinned, source=str(path), meta=meta, tracks=tracks)
-
-
-def _targets_and_ancestors(an, nodes, parent):
-    """{node: name} of the nodes animation ``an`` targets and their ancestors (whose ``extras`` may
-    hold the clip's events and curves, see :mod:`.gltf_tracks`)."""
-    out = {}
-    for ch in an.get("channels") or []:
-        n = (ch.get("target") or {}).get("node") if isinstance(ch, dict) else None
-        while isinstance(n, int) and 0 <= n < len(nodes) and n not in out:
-            out[n] = nodes[n].get("name") or f"node_{n}"
-            n = int(parent[n])
-    return out
-
-
-class _CurveTolerances:
-    """Per-channel tolerances (value units) that keep joints within CURVE_TOLERANCE of the skeleton size.
-
-    Translation error e moves the joint by e * (parent's world scale); rotation error a (radians)
-    and scale error e move what hangs below the joint by about a * reach and e * reach, where reach
-    is the farthest descendant joint (at least a tenth of the skeleton size, for skinned vertices
-    around leaf joints). Morph weight error e moves vertices by e * |delta|.
-    """
-
-    def __init__(self, sk, meshes, node_cols, bind64):
-        self.sk, self.meshes, self.node_cols, self.bind64 = sk, meshes, node_cols, bind64
-        self._reach = None
-
-    def _setup(self):
-        sk = self.sk
-        self.size = sk.height()
-        w = self.bind64
-        p = w[:, :3, 3]
-        scale = np.linalg.norm(w[:, :3, :3], axis=-2).max(-1)
-        par = sk.parents
-        self.parent_scale = np.where(par >= 0, scale[np.maximum(par, 0)], 1.0)
-        reach = np.zeros(sk.num_joints)
-        for j in range(sk.num_joints - 1, 0, -1):    # children after parents: accumulate upwards
-            q = par[j]
-            if q >= 0:
-                reach[q] = max(reach[q], reach[j] + float(np.linalg.norm(p[j] - p[q])))
-        self._reach = np.maximum(reach, 0.1 * self.size)
-        self.morph_span = [float(np.abs(m.morph_targets).max()) if m.num_morphs else 0.0 for m in self.meshes]
-        self.diag = [m.bbox_diagonal() for m in self.meshes]
-
-    def joint(self, j, path):
-        if self._reach is None:
-            self._setup()
-        e = 0.5 * CURVE_TOLERANCE * self.size       # half each: errors of a chain's curves add up
-        if path == "translation":
-            return e / max(self.parent_scale[j], 1e-12)
-        return e / self._reach[j]
-
-    def weights(self, cols):
-        if self._reach is None:
-            self._setup()
-        tol = np.inf
-        by_col = np.concatenate([[0], np.cumsum([m.num_morphs for m in self.meshes])])
-        for c0, _ in cols:
-            mi = int(np.searchsorted(by_col, c0, side="right") - 1)
-            span = self.morph_span[mi]
-            if span > 0:
-                tol = min(tol, CURVE_TOLERANCE * self.diag[mi] / span)
-        return tol if np.isfinite(tol) else 1e-5
-
-
-def _channels(d, an, label, node_joint, node_cols, tols):
-    samplers = an.get("samplers") or []
-    out = []
-    for ci, ch in enumerate(an.get("channels") or []):
-        tg = ch.get("target") or {}
-        node, path = tg.get("node"), tg.get("path")
-        if path in _TRS:
-            if node not in node_joint:
-                continue
-            target = (path, node_joint[node])
-            width = _WIDTH[path]
-        elif path == "weights":
-            if node not in node_cols:
-                continue                              # a node without morph targets: nothing to drive
-            width = sum(m for _, m in node_cols[node]) // len(node_cols[node])
-            target = ("weights", node)
-        else:
-            continue                                  # e.g. KHR_animation_pointer targets
-        where = f"animation {label!r} channel {ci}"
-        si = ch.get("sampler")
-        if not isinstance(si, int) or not 0 <= si < len(samplers):
-            raise d.fail(f"{where}: sampler {si!r} does not exist")
-        smp = samplers[si]
-        interp = smp.get("interpolation", "LINEAR")
-        if interp not in ("LINEAR", "STEP", "CUBICSPLINE"):
-            raise d.fail(f"{where}: unknown interpolation {interp!r}")
-        tk = d.floats(smp.get("input"), f"{where} key times")
-        if tk.shape[1] != 1 or not len(tk):
-            raise d.fail(f"{where}: key times must be a non-empty SCALAR accessor")
-        tk = tk[:, 0]
-        if (np.diff(tk) < 0).any():
-            i = int(np.nonzero(np.diff(tk) < 0)[0][0])
-            raise d.fail(f"{where}: key times decrease at key {i + 1} ({tk[i]:g} -> {tk[i + 1]:g} s)")
-        vals = d.floats(smp.get("output"), f"{where} key values")
-        n = len(tk)
-        per = 3 if interp == "CUBICSPLINE" else 1
-        if interp == "CUBICSPLINE" and n < 2:
-            raise d.fail(f"{where}: a CUBICSPLINE sampler needs at least 2 keys, has {n}")
-        if vals.size != n * per * width or (path != "weights" and vals.shape[1] != width):
-            raise d.fail(f"{where}: {n} key times need {n * per} output values of {width} components "
-                         f"({'in-tangent, value, out-tangent per key' if per == 3 else 'one per key'}), "
-                         f"the output accessor has {vals.shape[0]} x {vals.shape[1]}")
-        v = vals.reshape(n, per, width)
-        rot = path == "rotation"
-        key = v[:, 1] if per == 3 else v[:, 0]
-        if rot:
-            nrm = np.linalg.norm(key, axis=-1, keepdims=True)
-            if (nrm < 1e-12).any():
-                raise d.fail(f"{where}: a rotation key has zero length")
-            if per == 1:
-                key = key / nrm
-        c = Channel(tk.copy(), np.ascontiguousarray(key), interp, rotation=rot, target=target)
-        if per == 3:
-            c.in_tangents, c.out_tangents = np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 2])
-            c.tol = tols.weights(node_cols[node]) if path == "weights" else tols.joint(target[1], path)
-        out.append(c)
-    return out
-
-
-def _base_color_uv(d, prim):
-    """(UV set, 2x3 transform or None) the base colour texture of ``prim`` is sampled with.
-
-    The set is the textureInfo's ``texCoord`` (default 0), overridden by its KHR_texture_transform
-    ``texCoord``; the transform is that extension's ``offset * rotation * scale`` (spec README: UV
-    (0, 0) is the image's top-left corner and a positive rotation turns the UVs counter-clockwise,
-    i.e. u' = cos*u + sin*v, v' = -sin*u + cos*v before the offset).
-    """
-    mi = prim.get("material")
-    mats = d.json.get("materials") or []
-    if not isinstance(mi, int) or not 0 <= mi < len(mats) or not isinstance(mats[mi], dict):
-        return 0, None
-    info = (mats[mi].get("pbrMetallicRoughness") or {}).get("baseColorTexture") or {}
-    uv_set = info.get("texCoord", 0)
-    tt = (info.get("extensions") or {}).get("KHR_texture_transform")
-    if not isinstance(tt, dict):
-        return (uv_set if isinstance(uv_set, int) else 0), None
-    uv_set = tt.get("texCoord", uv_set)
-    try:
-        ox, oy = (float(x) for x in tt.get("offset", (0.0, 0.0)))
-        sx, sy = (float(x) for x in tt.get("scale", (1.0, 1.0)))
-        r = float(tt.get("rotation", 0.0))
-    except (TypeError, ValueError):
-        raise d.fail(f"material {mi}: KHR_texture_transform offset / scale / rotation are not numbers") from None
-    c, sn = np.cos(r), np.sin(r)
-    m = np.array([[c * sx, sn * sy, ox], [-sn * sx, c * sy, oy]])
-    return (uv_set if isinstance(uv_set, int) else 0), m
-
-
-def _nominal_rate(times):
-    """A representative key rate for a non-uniform clip (its median key spacing, near-whole snapped)."""
-    steps = np.diff(times)
-    steps = steps[steps > 1e-6]
-    if not len(steps):
-        return 30.0
-    rate = 1.0 / float(np.median(steps))
-    return float(round(rate)) if abs(rate - round(rate)) < 0.05 * rate / 24 else rate
-
-
-def _topo(par):
-    order, done = [], set()
-    for i in range(len(par)):
-        chain = []
-        k = i
-        while k >= 0 and k not in done:
-            chain.append(k)
-            k = par[k]
-            if len(chain) > len(par):
-                raise HierarchyError("node hierarchy has a cycle")
-        for c in reversed(chain):
-            done.add(c)
-            order.append(c)
-    return order
-
-
-def _material(d, prim, colors, V):
-    """Display material of a primitive (glTF 2.0 §3.9): pbrMetallicRoughness.baseColorFactor (linear,
-    kept as display sRGB values), baseColorTexture (an image in a buffer view, a data URI or a file
-    next to the glTF) and COLOR_0 vertex colours (linear -> sRGB). Unreadable images are skipped."""
-    out = {}
-    if colors is not None:
-        c = np.asarray(colors, np.float64)
-        if c.ndim == 2 and c.shape[1] in (3, 4) and len(c) == V and np.isfinite(c).all():
-            c = c.copy()
-            c[:, :3] = np.clip(c[:, :3], 0, 1) ** (1 / 2.2)
-            out["vertex_colors"] = c.astype(np.float32)
-    mi = prim.get("material")
-    mats = d.json.get("materials") or []
-    if not isinstance(mi, int) or not isinstance(mats, list) or not 0 <= mi < len(mats) or not isinstance(mats[mi], dict):
-        return out
-    pbr = mats[mi].get("pbrMetallicRoughness") or {}
-    f = pbr.get("baseColorFactor")
-    if isinstance(f, list) and len(f) == 4:
-        try:
-            f = np.clip(np.asarray(f, np.float64), 0, 1)
-            if np.isfinite(f).all():
-                out["color"] = np.append(f[:3] ** (1 / 2.2), f[3]).astype(np.float32)
-        except (TypeError, ValueError):
-            pass
-    ti = pbr.get("baseColorTexture")
-    if isinstance(ti, dict) and ti.get("index") is not None and ti.get("texCoord", 0) == 0:
-        img = _image(d, ti["index"])
-        if img is not None:
-            out["texture"] = img
-    return out
-
-
-def _image(d, tex_index):
-    import base64
-    from urllib.parse import unquote
-    try:
-        im = d.get("images", d.get("textures", tex_index, "texture").get("source"), "image")
-        if im.get("bufferView") is not None:
-            data, off, n, _ = d.view_bytes(im["bufferView"])
-            data = data[off:off + n]
-        elif str(im.get("uri", "")).startswith("data:"):
-            data = base64.b64decode(im["uri"].split(",", 1)[1])
-        elif im.get("uri"):
-            data = (d.path.parent / unquote(im["uri"])).read_bytes()
-        else:
-            return None
-        from .textures import decode_image
-        return decode_image(data)
-    except Exception as e:          # a missing or broken image only costs the texture
-        warnings.warn(f"{d.path}: texture {tex_index} not loaded ({type(e).__name__}: {e})")
-        return None

@@ -12,6 +12,10 @@ e.g. ``/accessors/3/count: must be an integer >= 1, got -5``. No file bytes are 
 Usage (one call, early in a loader)::
 
     checked = check_gltf(path)          # GltfFile: .doc (dict), .buffers (list of bytes), .glb
+
+Its parts: :mod:`.gltf_container` (GLB chunks, the JSON text), :mod:`.gltf_uris` (URIs, buffers),
+:mod:`.gltf_accessors` (accessor layout and formats), :mod:`.gltf_fields` (typed field reads);
+this module holds the document's rules and :func:`check_gltf`.
 """
 from __future__ import annotations
 

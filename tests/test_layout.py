@@ -1,0 +1,92 @@
+"""Code layout, structurally: no import cycles among skelanim's modules, the offline importers in
+modules one can read in one sitting, and every name that moved when the long ones were split still
+importable from where it was."""
+import ast
+import importlib
+from pathlib import Path
+
+import pytest
+
+PKG = Path(__file__).resolve().parents[1] / "src" / "skelanim"
+MAX_OFFLINE_LINES = 450
+
+
+def _modules():
+    mods = {}
+    for p in PKG.rglob("*.py"):
+        rel = p.relative_to(PKG.parent).with_suffix("")
+        name = ".".join(rel.parts)
+        mods[name[:-len(".__init__")] if name.endswith(".__init__") else name] = p
+    assert len(mods) > 50, f"{PKG}: the package's modules were not found"
+    return mods
+
+
+def _imports(name, path, mods):
+    """skelanim modules ``name`` imports anywhere in its file (lazy imports in functions too)."""
+    pkg = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
+    out = set()
+    for n in ast.walk(ast.parse(path.read_text())):
+        if isinstance(n, ast.ImportFrom):
+            base = n.module or ""
+            if n.level:
+                parts = pkg.split(".")
+                base = ".".join(parts[:len(parts) - (n.level - 1)] + ([n.module] if n.module else []))
+            for a in n.names:
+                if f"{base}.{a.name}" in mods:
+                    out.add(f"{base}.{a.name}")
+                elif base in mods and base != name:
+                    out.add(base)
+        elif isinstance(n, ast.Import):
+            out.update(a.name for a in n.names if a.name in mods)
+    return out
+
+
+def test_no_import_cycles():
+    mods = _modules()
+    graph = {m: _imports(m, p, mods) for m, p in mods.items()}
+    # a package imports its own submodules (re-exports); a submodule importing its package's
+    # __init__ is the cycle that breaks at import time, so edges into a parent package count too
+    state, cycles = {}, []
+
+    def visit(m, stack):
+        state[m] = 1
+        stack.append(m)
+        for d in sorted(graph[m]):
+            if state.get(d) == 1:
+                cycles.append(stack[stack.index(d):] + [d])
+            elif d not in state:
+                visit(d, stack)
+        stack.pop()
+        state[m] = 2
+
+    for m in sorted(graph):
+        if m not in state:
+            visit(m, [])
+    assert not cycles, cycles[:5]
+
+
+def test_offline_modules_are_readable_in_one_sitting():
+    files = list((PKG / "offline").glob("*.py"))
+    assert len(files) > 10, PKG
+    long = {p.name: n for p in files if (n := len(p.read_text().splitlines())) > MAX_OFFLINE_LINES}
+    assert not long, long
+
+
+MOVED = {
+    "skelanim.offline.gltf_checks": ["GltfFile", "check_gltf", "check_document", "parse_glb", "resolve_uri",
+                                     "allowed_dirs", "read_accessor", "MAX_FILE_BYTES", "MAX_ZERO_ACCESSOR_BYTES",
+                                     "ENV_ALLOW", "COMPONENT_DTYPE", "NUM_COMPONENTS", "ATTRIBUTE_FORMATS",
+                                     "OUTPUT_FORMATS", "GLB_MAGIC", "_Fail", "_load_buffers", "_parse_json"],
+    "skelanim.offline.gltf": ["load_gltf", "CURVE_TOLERANCE", "_CurveTolerances", "_channels", "_hierarchy",
+                              "_node_trs", "_material", "_image", "_triangles", "_topo"],
+    "skelanim.offline._fbx_worker": ["main", "do_import", "do_reference", "SceneInfo", "keep", "KEEP", "resample",
+                                     "Evaluator", "user_curves", "mesh_parts", "fan_corners", "texture_entry",
+                                     "STEP_EPS", "node_names"],
+}
+
+
+@pytest.mark.parametrize("module", sorted(MOVED))
+def test_moved_names_are_still_importable_from_where_they_were(module):
+    m = importlib.import_module(module)
+    missing = [n for n in MOVED[module] if not hasattr(m, n)]
+    assert not missing, missing
