@@ -139,3 +139,216 @@ def store_unit(typingctx, b, x, y, z, out, i):
         return context.get_dummy_value()
     f = types.float32
     return types.none(b, f, f, f, out, i), codegen
+
+
+# -- four vertices at a time ----------------------------------------------------------------------
+# The blended matrices b0..b3 of four vertices are transposed by 128-bit blocks (cols4) into
+# C0..C3 = [column c of b0, b1, b2, b3], so that one 16-lane FMA transforms four vertices; their
+# rest positions come in with one masked 12-lane load spread into X = [x0 x0 x0 x0 x1 ... x3], Y, Z,
+# the results go out with one 12-lane masked store. Each lane does what the 4-lane store_point /
+# store_unit do for one vertex, in the same order, so a vertex's result does not depend on its
+# place in a group.
+
+class Cols4(types.Type):
+    """The four columns C0..C3 of four blended matrices, each 16 float32 lanes."""
+
+    def __init__(self):
+        super().__init__(name="skelanim.Cols4f")
+
+
+cols4_type = Cols4()
+
+
+@register_model(Cols4)
+class _Cols4Model(models.PrimitiveModel):
+    def __init__(self, dmm, fe_type):
+        super().__init__(dmm, fe_type, ir.LiteralStructType([_V16] * 4))
+
+
+def _lanes_below(builder, n):
+    """<16 x i1>: lane < n (n an i64 value)."""
+    n32 = builder.trunc(n, _I32)
+    splat = _splat(builder, n32, ir.VectorType(_I32, 16))
+    return builder.icmp_unsigned("<", ir.Constant(ir.VectorType(_I32, 16), list(range(16))), splat)
+
+
+def _load3m(context, builder, aty, aval, ity, idx, m):
+    """The 3·m floats at arr.flat[idx:], the other lanes 0 (never read past them)."""
+    p = _ptr(context, builder, aty, aval, ity, idx)
+    mask = _lanes_below(builder, builder.mul(m, ir.Constant(_I64, 3)))
+    m1 = ir.VectorType(ir.IntType(1), 16)
+    fn = _fn(builder, "llvm.masked.load.v16f32.p0", _V16, [p.type, _I32, m1, _V16])
+    return builder.call(fn, [p, ir.Constant(_I32, 4), mask, ir.Constant(_V16, [0.0] * 16)])
+
+
+def _store3m(context, builder, vec, aty, aval, ity, idx, m):
+    """arr.flat[idx : idx + 3·m] = the x, y, z lanes of four 4-lane blocks."""
+    und = ir.Constant(_V16, ir.Undefined)
+    packed = builder.shuffle_vector(vec, und, _mask(0, 1, 2, 4, 5, 6, 8, 9, 10, 12, 13, 14, 3, 7, 11, 15))
+    p = _ptr(context, builder, aty, aval, ity, idx)
+    mask = _lanes_below(builder, builder.mul(m, ir.Constant(_I64, 3)))
+    m1 = ir.VectorType(ir.IntType(1), 16)
+    fn = _fn(builder, "llvm.masked.store.v16f32.p0", ir.VoidType(), [_V16, p.type, _I32, m1])
+    builder.call(fn, [packed, p, ir.Constant(_I32, 4), mask])
+
+
+def _spread(builder, a):
+    """[x0 y0 z0 x1 y1 z1 ...] -> X = [x0 x0 x0 x0 x1 ...], Y, Z."""
+    und = ir.Constant(_V16, ir.Undefined)
+    return [builder.shuffle_vector(a, und, _mask(*[3 * (i // 4) + c for i in range(16)])) for c in range(3)]
+
+
+@intrinsic
+def cols4(typingctx, b0, b1, b2, b3):
+    """The columns C0..C3 of four blended matrices (Vec16 each): Cc = [bᵥ's column c for v = 0..3]."""
+    def codegen(context, builder, sig, args):
+        b = list(args)
+        lo = [builder.shuffle_vector(b[i], b[i + 1], _mask(0, 1, 2, 3, 16, 17, 18, 19, 4, 5, 6, 7, 20, 21, 22, 23))
+              for i in (0, 2)]
+        hi = [builder.shuffle_vector(b[i], b[i + 1], _mask(8, 9, 10, 11, 24, 25, 26, 27, 12, 13, 14, 15, 28, 29, 30,
+                                                           31)) for i in (0, 2)]
+        first, second = _mask(*range(8), *range(16, 24)), _mask(*range(8, 16), *range(24, 32))
+        cols = [builder.shuffle_vector(lo[0], lo[1], first), builder.shuffle_vector(lo[0], lo[1], second),
+                builder.shuffle_vector(hi[0], hi[1], first), builder.shuffle_vector(hi[0], hi[1], second)]
+        st = ir.Constant(ir.LiteralStructType([_V16] * 4), ir.Undefined)
+        for c in range(4):
+            st = builder.insert_value(st, cols[c], c)
+        return st
+    return cols4_type(b0, b1, b2, b3), codegen
+
+
+def _unpack(builder, cols):
+    return [builder.extract_value(cols, c) for c in range(4)]
+
+
+@intrinsic
+def store_points4(typingctx, cols, src, si, out, oi, m):
+    """out.flat[oi : oi + 3m] = the m (1..4) points src.flat[si : si + 3m] transformed by their
+    matrices (``cols4``): C0·x + C1·y + C2·z + C3."""
+    def codegen(context, builder, sig, args):
+        c0, c1, c2, c3 = _unpack(builder, args[0])
+        m = context.cast(builder, args[5], sig.args[5], types.int64)
+        x, y, z = _spread(builder, _load3m(context, builder, sig.args[1], args[1], sig.args[2], args[2], m))
+        p = _fma(builder, c0, x, _fma(builder, c1, y, _fma(builder, c2, z, c3)))
+        _store3m(context, builder, p, sig.args[3], args[3], sig.args[4], args[4], m)
+        return context.get_dummy_value()
+    return types.none(cols, src, si, out, oi, m), codegen
+
+
+@intrinsic
+def store_units4(typingctx, cols, src, si, out, oi, m):
+    """out.flat[oi : oi + 3m] = normalize(3x3 · direction) for the m directions at src.flat[si:]
+    (zero stays zero)."""
+    def codegen(context, builder, sig, args):
+        c0, c1, c2, _ = _unpack(builder, args[0])
+        m = context.cast(builder, args[5], sig.args[5], types.int64)
+        x, y, z = _spread(builder, _load3m(context, builder, sig.args[1], args[1], sig.args[2], args[2], m))
+        q = _fma(builder, c0, x, _fma(builder, c1, y, builder.fmul(c2, z, flags=_FAST)))
+        q = builder.shuffle_vector(q, ir.Constant(_V16, [0.0] * 16),
+                                   _mask(*[16 if i % 4 == 3 else i for i in range(16)]))
+        d = builder.fmul(q, q, flags=_FAST)
+        d = builder.fadd(d, builder.shuffle_vector(d, d, _mask(*[i ^ 1 for i in range(16)])), flags=_FAST)
+        d = builder.fadd(d, builder.shuffle_vector(d, d, _mask(*[i ^ 2 for i in range(16)])), flags=_FAST)
+        d = builder.call(_fn(builder, "llvm.maxnum.v16f32", _V16, [_V16, _V16]), [d, ir.Constant(_V16, [1e-30] * 16)])
+        r = builder.call(_fn(builder, "llvm.sqrt.v16f32", _V16, [_V16]), [d], fastmath=_FAST)
+        u = builder.fmul(q, builder.fdiv(ir.Constant(_V16, [1.0] * 16), r, flags=_FAST), flags=_FAST)
+        _store3m(context, builder, u, sig.args[3], args[3], sig.args[4], args[4], m)
+        return context.get_dummy_value()
+    return types.none(cols, src, si, out, oi, m), codegen
+
+
+@intrinsic
+def blend_chain(typingctx, pal, joints, weights, v):
+    """Σₖ wₖ · pal.flat[16 jₖ : 16 jₖ + 16] of vertex v for joints, weights (V, 4) whose zero
+    weights come last, slot 0 non-zero: slot k + 1 is read only while weight k + 1 is non-zero."""
+    def codegen(context, builder, sig, args):
+        pa, ja, wa = (context.make_array(t)(context, builder, a) for t, a in zip(sig.args[:3], args[:3]))
+        base = builder.mul(context.cast(builder, args[3], sig.args[3], types.intp), ir.Constant(_I64, 4))
+        jt = sig.args[1].dtype
+
+        def weight(k):
+            return builder.load(builder.gep(wa.data, [builder.add(base, ir.Constant(_I64, k))]))
+
+        def row(k):
+            j = builder.load(builder.gep(ja.data, [builder.add(base, ir.Constant(_I64, k))]))
+            j = context.cast(builder, j, jt, types.intp)
+            return builder.load(builder.gep(pa.data, [builder.mul(j, ir.Constant(_I64, 16))]), typ=_V16, align=4)
+
+        acc = builder.fmul(row(0), _splat(builder, weight(0), _V16))
+        done = builder.append_basic_block("blend.done")
+        incoming = []
+        for k in (1, 2, 3):
+            wk = weight(k)
+            nxt = builder.append_basic_block("blend.slot%d" % k)
+            incoming.append((acc, builder.block))
+            builder.cbranch(builder.fcmp_unordered("!=", wk, ir.Constant(_F32, 0.0)), nxt, done)
+            builder.position_at_end(nxt)
+            acc = _fma(builder, row(k), _splat(builder, wk, _V16), acc)
+        incoming.append((acc, builder.block))
+        builder.branch(done)
+        builder.position_at_end(done)
+        phi = builder.phi(_V16)
+        for val, blk in incoming:
+            phi.add_incoming(val, blk)
+        return phi
+    return vec16(pal, joints, weights, v), codegen
+
+
+def _transpose(builder, b):
+    """Four Vec16 matrices (column-major) -> the struct of C0..C3 (``cols4``)."""
+    lo = [builder.shuffle_vector(b[i], b[i + 1], _mask(0, 1, 2, 3, 16, 17, 18, 19, 4, 5, 6, 7, 20, 21, 22, 23))
+          for i in (0, 2)]
+    hi = [builder.shuffle_vector(b[i], b[i + 1], _mask(8, 9, 10, 11, 24, 25, 26, 27, 12, 13, 14, 15, 28, 29, 30, 31))
+          for i in (0, 2)]
+    first, second = _mask(*range(8), *range(16, 24)), _mask(*range(8, 16), *range(24, 32))
+    cols = [builder.shuffle_vector(lo[0], lo[1], first), builder.shuffle_vector(lo[0], lo[1], second),
+            builder.shuffle_vector(hi[0], hi[1], first), builder.shuffle_vector(hi[0], hi[1], second)]
+    st = ir.Constant(ir.LiteralStructType([_V16] * 4), ir.Undefined)
+    for c in range(4):
+        st = builder.insert_value(st, cols[c], c)
+    return st
+
+
+@intrinsic
+def blend_cols4(typingctx, pal, joints, weights, v, m, count):
+    """The columns (as ``cols4``) of the blended matrices Σₖ wₖ · pal.flat[16 jₖ:][:16], k < count,
+    of the m (1..4) vertices v .. v + m - 1 of joints (V, 4) (integers) and weights (V, 4) (lanes
+    past m repeat vertex v). count (1..4): the number of leading non-zero
+    weights every one of these vertices has (the slots after them are not read). Straight-line code
+    for each count, no test per slot."""
+    def codegen(context, builder, sig, args):
+        pa, ja, wa = (context.make_array(t)(context, builder, a) for t, a in zip(sig.args[:3], args[:3]))
+        jt = sig.args[1].dtype
+        v, m, c = (context.cast(builder, a, t, types.intp) for a, t in zip(args[3:], sig.args[3:]))
+        rows = [builder.mul(builder.select(builder.icmp_signed("<", ir.Constant(_I64, i), m),
+                                           builder.add(v, ir.Constant(_I64, i)), v), ir.Constant(_I64, 4))
+                for i in range(4)]             # vertex v + i, or v where i >= m
+        done = builder.append_basic_block("blend4.done")
+        cases = [builder.append_basic_block("blend4.count%d" % n) for n in (1, 2, 3, 4)]
+        sw = builder.switch(c, cases[3])
+        for n in (1, 2, 3):
+            sw.add_case(ir.Constant(_I64, n), cases[n - 1])
+        phis = []
+        for n, blk in zip((1, 2, 3, 4), cases):
+            builder.position_at_end(blk)
+            out = []
+            for i in range(4):
+                acc = None
+                for k in range(n):
+                    ix = builder.add(rows[i], ir.Constant(_I64, k))
+                    w = _splat(builder, builder.load(builder.gep(wa.data, [ix])), _V16)
+                    j = context.cast(builder, builder.load(builder.gep(ja.data, [ix])), jt, types.intp)
+                    r = builder.load(builder.gep(pa.data, [builder.mul(j, ir.Constant(_I64, 16))]), typ=_V16, align=4)
+                    acc = builder.fmul(r, w) if acc is None else _fma(builder, r, w, acc)
+                out.append(acc)
+            phis.append((out, builder.block))
+            builder.branch(done)
+        builder.position_at_end(done)
+        b = []
+        for i in range(4):
+            phi = builder.phi(_V16)
+            for out, blk in phis:
+                phi.add_incoming(out[i], blk)
+            b.append(phi)
+        return _transpose(builder, b)
+    return cols4_type(pal, joints, weights, v, m, count), codegen

@@ -7,9 +7,10 @@ character's matrices as a palette: for linear blend skinning the 4x4 transposed 
 floats (see ``_simd``), for dual quaternions 8 floats (real, dual) per joint.
 
 Per vertex, influences whose weight is zero are skipped. With 4 slots whose zero weights all come
-last (``Skin`` keeps them heaviest first; :func:`trailing_zeros` checks it once per call) the slots
-are unrolled as a chain (slot 0, then slot k while weight k is non-zero); any other layout takes a
-loop over the slots, so a zero-weight influence is never read, whatever the order of the slots.
+last (``Skin`` keeps them heaviest first) :func:`influence_runs` (once per call, O(V)) cuts the
+vertices into runs of one influence count, and linear blend skinning takes four vertices at a time
+with straight-line code for that count (``_simd.blend_cols4``); any other layout takes a loop over
+the slots, so a zero-weight influence is never read, whatever the order of the slots.
 """
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ import numpy as np
 
 from .._jit import njit
 from . import _simd  # noqa: F401  (in the cache key: an edit of the intrinsics recompiles these kernels)
-from ._simd import zeros16, mul16, fma16, store_point, store_unit
+from ._simd import zeros16, fma16, store_point, store_unit, blend_cols4, store_points4, store_units4
 
 _jit = njit(fastmath=True, nogil=True, boundscheck=False)        # skelanim._jit: cached in the user cache folder
 _inline = njit(fastmath=True, nogil=True, boundscheck=False, inline="always")
@@ -33,23 +34,45 @@ TINY = np.float32(1e-30)
 
 
 @_jit
-def trailing_zeros(weights):
-    """True when every vertex of weights (V, 4) has its zero weights after its non-zero ones, slot 0
-    non-zero (``Skin`` keeps them heaviest first): the kernels then take the unrolled chain."""
-    ok = weights.shape[1] == 4
-    for v in range(weights.shape[0] if ok else 0):
-        w0, w1, w2, w3 = weights[v, 0], weights[v, 1], weights[v, 2], weights[v, 3]
-        ok &= w0 != 0 and (w1 != 0 or (w2 == 0 and w3 == 0)) and (w2 != 0 or w3 == 0)
-    return ok
+def influence_runs(weights):
+    """Runs (R, 3) int64 (start, end, count) of consecutive vertices of weights (V, 4) with the same
+    count of non-zero weights, when every vertex has its zero weights after its non-zero ones and
+    slot 0 non-zero (``Skin`` keeps them heaviest first); else (0, 3): the kernels then take the loop
+    over the slots. Within a run linear blend skinning blends straight-line code of that count."""
+    V = weights.shape[0]
+    if weights.shape[1] != 4:
+        return np.empty((0, 3), np.int64)
+    cnt = np.empty(V, np.int8)
+    ok = True
+    for v in range(V):                          # branch-free: vectorizes
+        n1, n2, n3 = weights[v, 1] != 0, weights[v, 2] != 0, weights[v, 3] != 0
+        ok &= (weights[v, 0] != 0) & (n1 | ~(n2 | n3)) & (n2 | ~n3)
+        cnt[v] = 1 + np.int8(n1) + np.int8(n2) + np.int8(n3)
+    if not ok:
+        return np.empty((0, 3), np.int64)
+    R = 1 if V else 0
+    for v in range(1, V):
+        R += cnt[v] != cnt[v - 1]
+    runs = np.empty((R, 3), np.int64)
+    r = 0
+    for v in range(V):
+        if v == 0 or cnt[v] != cnt[v - 1]:
+            if v:
+                runs[r, 1] = v
+                r += 1
+            runs[r, 0], runs[r, 2] = v, cnt[v]
+    if V:
+        runs[r, 1] = V
+    return runs
 
 
 @_jit
-def lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, chain, lo, hi):
+def lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, iruns, lo, hi):
     """Linear blend skinning of the flattened (character, vertex) range [lo, hi).
 
     mats (N, J, 4, 4) float32; pos, nrm (P, V, 3) rest vertices, each with P = N (per character) or 1;
     joints (V, K) integer; weights (V, K) float32; writes opos, onrm (N, V, 3) (normals transformed
-    by the blended 3x3, renormalized) when do_normals. ``chain``: :func:`trailing_zeros` (weights).
+    by the blended 3x3, renormalized) when do_normals. ``iruns``: :func:`influence_runs` (weights).
 
     (The blend is written out in the loops rather than in a helper: a helper taking the arrays costs
     Numba reference counting per vertex, 8x the whole kernel.)"""
@@ -67,33 +90,24 @@ def lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, chain, lo, hi):
         q = nrm[n if nrm.shape[0] > 1 else 0]
         o = n * V * 3
         v0, v1 = max(lo - n * V, 0), min(hi - n * V, V)
-        if chain and do_normals:
-            for i in range(v1 - v0):
-                v = np.uint64(v0 + i)           # unsigned: no negative-index fix-up per access
-                oi = o + 3 * (v0 + i)
-                w1, w2, w3 = weights[v, 1], weights[v, 2], weights[v, 3]
-                b = mul16(pal, np.intp(joints[v, 0]) * 16, weights[v, 0])
-                if w1 != 0:
-                    b = fma16(b, pal, np.intp(joints[v, 1]) * 16, w1)
-                    if w2 != 0:
-                        b = fma16(b, pal, np.intp(joints[v, 2]) * 16, w2)
-                        if w3 != 0:
-                            b = fma16(b, pal, np.intp(joints[v, 3]) * 16, w3)
-                store_point(b, p[v, 0], p[v, 1], p[v, 2], opos, oi)
-                store_unit(b, q[v, 0], q[v, 1], q[v, 2], onrm, oi)
-        elif chain:
-            for i in range(v1 - v0):
-                v = np.uint64(v0 + i)           # unsigned: no negative-index fix-up per access
-                oi = o + 3 * (v0 + i)
-                w1, w2, w3 = weights[v, 1], weights[v, 2], weights[v, 3]
-                b = mul16(pal, np.intp(joints[v, 0]) * 16, weights[v, 0])
-                if w1 != 0:
-                    b = fma16(b, pal, np.intp(joints[v, 1]) * 16, w1)
-                    if w2 != 0:
-                        b = fma16(b, pal, np.intp(joints[v, 2]) * 16, w2)
-                        if w3 != 0:
-                            b = fma16(b, pal, np.intp(joints[v, 3]) * 16, w3)
-                store_point(b, p[v, 0], p[v, 1], p[v, 2], opos, oi)
+        if iruns.shape[0]:                      # four vertices at a time, one influence count per run
+            for r in range(iruns.shape[0]):
+                a, e, cnt = max(iruns[r, 0], v0), min(iruns[r, 1], v1), iruns[r, 2]
+                if a >= e:
+                    continue
+                for g in range((e - a) // 4):   # (the intrinsics index without a negative-index fix-up)
+                    v = a + 4 * g
+                    c = blend_cols4(pal, joints, weights, v, 4, cnt)
+                    store_points4(c, p, 3 * v, opos, o + 3 * v, 4)
+                    if do_normals:
+                        store_units4(c, q, 3 * v, onrm, o + 3 * v, 4)
+                m = (e - a) % 4
+                if m:
+                    v = e - m
+                    c = blend_cols4(pal, joints, weights, v, m, cnt)
+                    store_points4(c, p, 3 * v, opos, o + 3 * v, m)
+                    if do_normals:
+                        store_units4(c, q, 3 * v, onrm, o + 3 * v, m)
         else:                                   # any slot order, any K: a loop over the slots
             for i in range(v1 - v0):
                 v = np.uint64(v0 + i)           # unsigned: no negative-index fix-up per access
@@ -156,7 +170,7 @@ def _morph_into(pos, nrm, dpos, dnrm, runs, mw, n, v0, v1, op, on, do_normals):
 
 
 @_jit
-def morph_lbs(mats, pos, nrm, dpos, dnrm, runs, mw, joints, weights, opos, onrm, do_normals, morph_normals, chain,
+def morph_lbs(mats, pos, nrm, dpos, dnrm, runs, mw, joints, weights, opos, onrm, do_normals, morph_normals, iruns,
               lo, hi):
     """Morph targets then linear blend skinning (no morphed (N, V, 3) intermediate): per character
     p = pos + Σₖ mw[n, first + k] · Δp (normals likewise when morph_normals) into a (V, 3) scratch
@@ -170,7 +184,7 @@ def morph_lbs(mats, pos, nrm, dpos, dnrm, runs, mw, joints, weights, opos, onrm,
     for n in range(lo // V, (hi - 1) // V + 1):
         v0, v1 = max(lo - n * V, 0), min(hi - n * V, V)
         _morph_into(pos, nrm, dpos, dnrm, runs, mw, n, v0, v1, sp[0], sn[0], morph_normals)
-        lbs(mats, sp, sn, joints, weights, opos, onrm, do_normals, chain, n * V + v0, n * V + v1)
+        lbs(mats, sp, sn, joints, weights, opos, onrm, do_normals, iruns, n * V + v0, n * V + v1)
 
 
 @_jit
@@ -257,21 +271,21 @@ def dqs(dq, pos, nrm, joints, weights, opos, onrm, do_normals, lo, hi):
 # -- threaded: blocks of the flattened range, one prange iteration each ----------------------------
 
 @_par
-def lbs_par(mats, pos, nrm, joints, weights, opos, onrm, do_normals, chain, nblocks):
+def lbs_par(mats, pos, nrm, joints, weights, opos, onrm, do_normals, iruns, nblocks):
     total = opos.shape[0] * opos.shape[1]
     step = (total + nblocks - 1) // nblocks
     for b in nb.prange(nblocks):
-        lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, chain, b * step, min(b * step + step, total))
+        lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, iruns, b * step, min(b * step + step, total))
 
 
 @_par
 def morph_lbs_par(mats, pos, nrm, dpos, dnrm, runs, mw, joints, weights, opos, onrm, do_normals, morph_normals,
-                  chain, nblocks):
+                  iruns, nblocks):
     total = opos.shape[0] * opos.shape[1]
     step = (total + nblocks - 1) // nblocks
     for b in nb.prange(nblocks):
         morph_lbs(mats, pos, nrm, dpos, dnrm, runs, mw, joints, weights, opos, onrm, do_normals, morph_normals,
-                  chain, b * step, min(b * step + step, total))
+                  iruns, b * step, min(b * step + step, total))
 
 
 @_par

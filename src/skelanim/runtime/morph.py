@@ -157,9 +157,9 @@ def morph_skin_lbs(mats, positions, normals, lay: MorphLayout, morph_weights, jo
                         out_normals=out_normals)
     op = _out(out, (N, V, 3), "out")
     on = _out(out_normals, (N, V, 3), "out_normals") if normals is not None else _NO_NORMALS
-    sw = np.ascontiguousarray(weights, np.float32)
-    args = (np.ascontiguousarray(mats), pos, nrm, lay.deltas, lay.normal_deltas, _runs(k, lay), w,
-            _joint_indices(joints), sw, op, on, normals is not None, lay.has_normals, k.trailing_zeros(sw))
+    sw, ji = np.ascontiguousarray(weights, np.float32), _joint_indices(joints)
+    args = (np.ascontiguousarray(mats), pos, nrm, lay.deltas, lay.normal_deltas, _runs(k, lay), w, ji, sw, op, on,
+            normals is not None, lay.has_normals, k.influence_runs(sw))
     blocks = _skin_blocks(N * V)
     if blocks:
         k.morph_lbs_par(*args, blocks)

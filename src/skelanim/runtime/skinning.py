@@ -152,9 +152,9 @@ def skin_lbs(mats, positions, joints, weights, normals=None, backend="auto", out
         on = _out(out_normals, (N, V, 3), "out_normals") if normals is not None else _NO_NORMALS
         if N * V:
             p3 = _rest3(positions)
-            w = np.ascontiguousarray(weights)
-            args = (np.ascontiguousarray(mats), p3, p3 if normals is None else _rest3(normals),
-                    _joint_indices(joints), w, op, on, normals is not None, k.trailing_zeros(w))
+            w, ji = np.ascontiguousarray(weights), _joint_indices(joints)
+            args = (np.ascontiguousarray(mats), p3, p3 if normals is None else _rest3(normals), ji, w, op, on,
+                    normals is not None, k.influence_runs(w))
             blocks = _skin_blocks(N * V)
             if blocks:
                 k.lbs_par(*args, blocks)
