@@ -165,6 +165,50 @@ def test_threaded_lbs_blocks_across_characters_equal_one_thread(monkeypatch):
     np.testing.assert_allclose(dq[0], skin_dqs(m.astype(f), each, joints, w.astype(f), backend="numpy"), atol=2e-5)
 
 
+def _heaviest_first(joints, w):
+    """The ``Skin`` layout: each vertex's slots sorted by weight, heaviest first (zeros last)."""
+    order = np.argsort(-w, axis=1, kind="stable")
+    return np.take_along_axis(joints, order, 1), np.take_along_axis(w, order, 1)
+
+
+def test_lbs_runs_of_equal_influence_count_four_vertices_at_a_time(monkeypatch):
+    """The Skin layout (zero weights last) takes the four-vertices-at-a-time path, one run per
+    influence count: runs of 1..4 influences whose lengths are not multiples of 4, cut by 7 thread
+    blocks inside characters and groups, give the formula's result, the same bits at any split, and
+    a NaN matrix behind a zero weight stays unread."""
+    from skelanim.runtime import skinning, _skin_kernels
+    q, t, m, joints, w, pos, nrm = _rig(12)
+    joints, w = _heaviest_first(joints, w)
+    lens = np.random.default_rng(3).integers(1, 11, 60)
+    count = np.repeat(np.arange(60) % 4 + 1, lens)[:V]                 # runs of 1..10 vertices
+    w = np.where(np.arange(4) < count[:, None], np.maximum(w, 0.05), 0.0)
+    w /= w.sum(1, keepdims=True)
+    runs = _skin_kernels.influence_runs(w.astype(np.float32))
+    assert len(runs) > 30 and set(runs[:, 2]) == {1, 2, 3, 4} and runs[-1, 1] == V
+    f = np.float32
+    m32 = m.astype(f)
+    bad = J - 1
+    joints = np.where((w == 0) & (np.arange(V)[:, None] % 3 == 0), bad, joints).astype(np.uint16)
+    joints = np.where((w > 0) & (joints == bad), 0, joints).astype(np.uint16)
+    rp, rn = _ref_lbs(m, joints, w, pos, nrm)
+    m32[:, bad] = np.nan                                               # only ever behind a zero weight
+    op, on = np.full((N, V, 3), np.nan, f), np.full((N, V, 3), np.nan, f)
+    one = skin_lbs(m32, pos.astype(f), joints, w.astype(f), nrm.astype(f), out=op, out_normals=on)
+    np.testing.assert_allclose(one[0], rp, atol=2e-5)
+    np.testing.assert_allclose(one[1], rn, atol=2e-5)
+    np.testing.assert_allclose(skin_lbs(m32, pos.astype(f), joints, w.astype(f)), rp, atol=2e-5)
+    monkeypatch.setattr(skinning, "MIN_SKIN_VERTICES", 1)
+    monkeypatch.setattr(skinning, "_skin_blocks", lambda total: 7)
+    prev = skelanim.get_threads()
+    skelanim.set_threads(2)
+    try:
+        par = skin_lbs(m32, pos.astype(f), joints, w.astype(f), nrm.astype(f))
+    finally:
+        skelanim.set_threads(prev)
+    np.testing.assert_array_equal(par[0], one[0])
+    np.testing.assert_array_equal(par[1], one[1])
+
+
 def test_dqs_kernel_matches_kavan_from_the_quaternions():
     q, t, m, joints, w, pos, nrm = _rig(5, scale=False)
     rp, rn = _ref_dqs(q, t, joints, w, pos, nrm)
