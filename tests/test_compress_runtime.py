@@ -235,3 +235,37 @@ def test_animator_and_gpu_keep_compressed_clips_packed(ctx, cases, builtin):
     _agree(p.read_local(), clips[0].sample(np.linspace(0, 0.5, 4).astype(np.float32).astype(np.float64), loop=False))
     p.release()
     assert a.stack.bank._dense is None and p.bank._dense is None and all(c._decoded is None for c in clips)
+
+
+def test_packed_sampler_threads_give_the_same_poses(cases):
+    """Over several threads (blocks of characters, each the one-thread code) the poses are bit
+    for bit those of one thread, with and without rows; a bad time is refused before any write."""
+    from skelanim.errors import CompressionError
+    from skelanim.runtime import Pose
+    from skelanim.threads import get_threads, set_threads
+    c = cases[3][1]
+    n = 600
+    t = np.random.default_rng(9).uniform(-1, 2 * c.duration, n)
+    rows = np.random.default_rng(8).permutation(n)
+    prev = get_threads()
+    got = []
+    try:
+        for k in (1, 2):
+            set_threads(k)
+            a = Pose(*(np.full((n, c.num_joints, m), np.nan, np.float32) for m in (3, 4, 3)))
+            b = Pose(*(np.full((n, c.num_joints, m), np.nan, np.float32) for m in (3, 4, 3)))
+            c.sample(t, out=a, cursor=np.zeros(n, np.int64))
+            c.sample(t, out=b, cursor=np.zeros(n, np.int64), rows=rows)
+            got.append((a, b))
+            bad = t.copy()
+            bad[-1] = np.nan
+            keep = [x.copy() for x in a]
+            with pytest.raises(CompressionError):
+                c.sample(bad, out=a)
+            assert all(np.array_equal(x, y) for x, y in zip(keep, a))
+    finally:
+        set_threads(prev)
+    (a1, b1), (a2, b2) = got
+    for x1, y1, x2, y2 in zip(a1, b1, a2, b2):
+        assert np.array_equal(x1, x2) and np.array_equal(y1, y2) and np.array_equal(x1, y1[rows])
+    _agree(a1, c.sample_decoded(t))

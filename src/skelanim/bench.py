@@ -398,9 +398,12 @@ def layer_rows(asset, ns):
 
 def compressed_rows(asset, ns):
     """Sampling a compressed clip straight from its packed streams vs the same clip dense, both at
-    random times (key search included) into caller-owned output arrays (as a game's pose buffer;
+    random times (key search included) and at advancing times (``_advancing``: a game's frames,
+    the key cursors kept between calls) into caller-owned output arrays (as a game's pose buffer;
     ACL's figure writes into one too): every key kept, and with dropped keys (-t 0.5, cursor
-    search), on the built-in walk and, when the shared assets are present, cmu_01_01."""
+    search), on the built-in walk and, when the shared assets are present, cmu_01_01. Medians of
+    calls alternated between one thread and all (from 100 characters), as ``cpu_rows``; then
+    ``crowd_update_compressed``."""
     from .compress import CompressionSettings, compress_clip
     cases = _walk_cases(asset)
     rows = []
@@ -424,9 +427,9 @@ def compressed_rows(asset, ns):
                               ("sample_dense_clip_advancing", lambda: bank.sample(ids, step(), out=out)),
                               ("sample_compressed_clip_advancing", lambda: full.sample(step(), out=out)),
                               ("sample_compressed_clip_t0.5_advancing", lambda: keyed.sample(step(), out=out))):
-                r = _row(stage, "cpu", n, J, 0, _best(fn))
-                r["skeleton"] = label
-                rows.append(r)
+                for r in _rows_threads(stage, n, J, 0, fn, _thread_counts() if n >= 100 else (1,)):
+                    r["skeleton"] = label
+                    rows.append(r)
             rows += _crowd_compressed_rows(label, sk, full, n)
     return rows
 

@@ -7,7 +7,8 @@ blocks of LANES: a scalar pass reads every track's quantized components (one una
 per key: three components of up to 19 bits; wider ones one load each), then one branch-free loop
 over the block dequantizes them (float64, through the clip and segment ranges), rebuilds the fourth
 component and slerps (the runtime's polynomial slerp, in the packed component order: slerp does
-not care), several tracks per vector instruction, and a last pass puts each result in its slots.
+not care), several tracks per vector instruction, ending with the components moved to their slots
+by selects; a last pass copies each track's quaternion to its joint (one 16-byte move).
 Keys in two segments, smallest-three packing (a packing per key) and the translation and scale
 tracks go one track at a time. Constant and identity tracks are copied. The arithmetic is the
 decoder's (``CompressedClip.decode_keys``) but for the rebuilt component's square root (float32)
@@ -18,9 +19,13 @@ track kind the segments' bit offsets (G + 1 int64), the bit widths and
 rebuilt-component indices unpacked to bytes (G × Ja × 2), the constant tracks as float32, and for
 the rotation blocks the segment ranges, widths and packings as rows (G × 8 bytes per track, the last
 block padded to LANES tracks). The unaligned loads read the stream as little-endian words (x86, ARM).
+
+With ``skelanim.threads`` > 1 and enough samples (``_parallel_kernels._blocks``), contiguous blocks
+of the samples go to the threads, each through the one-thread kernel: the same poses bit for bit.
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numba as nb
@@ -87,6 +92,25 @@ def _set(typingctx, arr, i, v):
         idx = context.cast(builder, args[1], signature.args[1], types.intp)
         val = context.cast(builder, args[2], signature.args[2], signature.args[0].dtype)
         builder.store(val, builder.gep(ary.data, [idx]))
+    return sig, codegen
+
+
+@intrinsic
+def _copy4(typingctx, dst, di, src, si):
+    """``dst[di:di + 4] = src[si:si + 4]`` (float32, contiguous 1-D) as one 16-byte load and store."""
+    if not (isinstance(dst, types.Array) and isinstance(src, types.Array) and dst.dtype == types.float32
+            and src.dtype == types.float32):
+        return None
+    sig = types.void(dst, di, src, si)
+
+    def codegen(context, builder, signature, args):
+        d = context.make_array(signature.args[0])(context, builder, args[0])
+        s = context.make_array(signature.args[2])(context, builder, args[2])
+        i = context.cast(builder, args[1], signature.args[1], types.intp)
+        j = context.cast(builder, args[3], signature.args[3], types.intp)
+        vt = ir.VectorType(ir.FloatType(), 4).as_pointer()
+        v = builder.load(builder.bitcast(builder.gep(s.data, [j]), vt), align=4)
+        builder.store(v, builder.bitcast(builder.gep(d.data, [i]), vt), align=4)
     return sig, codegen
 
 
@@ -264,7 +288,7 @@ def _keys_vec(seg, p, clip, c, Q, q, AB, o, normalize):
 
 
 @_inline
-def _slerp_vec(AB, o, t, near, R, r):
+def _slerp_vec(AB, o, t, near, R, r, seg, p):
     """Slerp key 0 to key 1 of a block of tracks (``AB[o:]`` from :func:`_keys_vec`) at t into
     ``R[r:r + 4 LANES]`` (rows x, y, z, w):
     the runtime's polynomial slerp (``_numba_kernels._slerp``), the hemisphere flip applied.
@@ -301,10 +325,13 @@ def _slerp_vec(AB, o, t, near, R, r):
         z = wa * _get(AB, o + 2 * LANES + a) + wb * _get(AB, o + 6 * LANES + a)
         w = wa * _get(AB, o + 3 * LANES + a) + wb * _get(AB, o + 7 * LANES + a)
         inv = ONE / math.sqrt(x * x + y * y + z * z + w * w)
-        _set(R, r + a, x * inv)
-        _set(R, r + LANES + a, y * inv)
-        _set(R, r + 2 * LANES + a, z * inv)
-        _set(R, r + 3 * LANES + a, w * inv)
+        x, y, z, w = x * inv, y * inv, z * inv, w * inv
+        # from packed order to the slots: slot L is the rebuilt one, the others in order
+        L = _get(seg, p + 7 * LANES + a)
+        _set(R, r + 4 * a, w if L == 0 else x)
+        _set(R, r + 4 * a + 1, w if L == 1 else (y if L > 1 else x))
+        _set(R, r + 4 * a + 2, w if L == 2 else (z if L > 2 else y))
+        _set(R, r + 4 * a + 3, w if L == 3 else z)
 
 
 @_inline
@@ -437,21 +464,57 @@ def sample_packed(times, time_bits, loop, duration, cursor, rows, J, kt, fps, ev
                     f, over = _keys_vec(r_seg_t, ps, r_clip_t, pc, Q, pc, AB, pq, True)
                 far |= f
             for blk in range(nb_):
-                _slerp_vec(AB, blk * 9 * LANES, a32, far == 0, Rb, blk * 4 * LANES)
-            for a in range(nr):
-                o = row + 4 * _get(r_anim, a)
-                L = np.int64(_get(r_seg_t, (g0 * nb_ + (a >> LANE_BITS)) * 8 * LANES + 7 * LANES + (a & (LANES - 1))))
-                r = (a >> LANE_BITS) * 4 * LANES + (a & (LANES - 1))
-                _set(oR, o + _get(OTHERS, 3 * L), _get(Rb, r))
-                _set(oR, o + _get(OTHERS, 3 * L + 1), _get(Rb, r + LANES))
-                _set(oR, o + _get(OTHERS, 3 * L + 2), _get(Rb, r + 2 * LANES))
-                _set(oR, o + L, _get(Rb, r + 3 * LANES))
+                _slerp_vec(AB, blk * 9 * LANES, a32, far == 0, Rb, blk * 4 * LANES, r_seg_t, (g0 * nb_ + blk) * 8 * LANES)
+            for a in range(nr):                 # each track's slot-ordered quaternion to its joint
+                _copy4(oR, row + 4 * _get(r_anim, a), Rb, 4 * a)
         else:
             _rotations_general(r_stream, r_seg_off, r_wl, r_range, r_cr, r_anim, r_nf, mode, largest_key,
                                g0, w0, i0, g1, w1, i1, same, a32, oR, row, tmp)
         _fixed(t_fixed_j, t_fixed, oT, n * J * 3, 3)       # constant and identity tracks
         _fixed(s_fixed_j, s_fixed, oS, n * J * 3, 3)
         _fixed(r_fixed_j, r_fixed, oR, row, 4)
+    return 0
+
+
+_par = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy", parallel=True)
+
+
+@_par
+def sample_packed_par(nb_, times, time_bits, loop, duration, cursor, rows, J, kt, fps, every_frame, seg_starts,
+                      seg_shift, t_fixed_j, t_fixed, t_anim, t_stream, t_seg_off, t_wl, t_range, t_cr, t_nf,
+                      r_fixed_j, r_fixed, r_anim, r_stream, r_seg_off, r_wl, r_range, r_cr, r_nf,
+                      mode, largest_key, r_seg_t, r_clip_t,
+                      s_fixed_j, s_fixed, s_anim, s_stream, s_seg_off, s_wl, s_range, s_cr, s_nf,
+                      oT, oR, oS):
+    """:func:`sample_packed` over ``nb_`` blocks of the samples, one thread each (the same code per
+    sample, so the same results); the inputs are checked first, nothing is written on an error."""
+    N = times.shape[0]
+    M = oT.shape[0] // max(3 * J, 1)
+    by_row = rows.shape[0] > 0
+    for n in range(N):
+        if (_get(time_bits, n) >> 52) & 0x7FF == 0x7FF:
+            return 1
+        if by_row and (_get(rows, n) < 0 or _get(rows, n) >= M):
+            return 2
+    if not by_row and N > M:
+        return 2
+    step = (N + nb_ - 1) // nb_
+    for b in nb.prange(nb_):
+        lo = b * step
+        hi = min(lo + step, N)
+        if by_row:        # each block's rows of the whole output
+            sample_packed(times[lo:hi], time_bits[lo:hi], loop, duration, cursor[lo:hi], rows[lo:hi], J, kt, fps,
+                          every_frame, seg_starts, seg_shift, t_fixed_j, t_fixed, t_anim, t_stream, t_seg_off, t_wl,
+                          t_range, t_cr, t_nf, r_fixed_j, r_fixed, r_anim, r_stream, r_seg_off, r_wl, r_range, r_cr,
+                          r_nf, mode, largest_key, r_seg_t, r_clip_t, s_fixed_j, s_fixed, s_anim, s_stream, s_seg_off,
+                          s_wl, s_range, s_cr, s_nf, oT, oR, oS)
+        else:             # each block's slice of the output
+            sample_packed(times[lo:hi], time_bits[lo:hi], loop, duration, cursor[lo:hi], rows, J, kt, fps,
+                          every_frame, seg_starts, seg_shift, t_fixed_j, t_fixed, t_anim, t_stream, t_seg_off, t_wl,
+                          t_range, t_cr, t_nf, r_fixed_j, r_fixed, r_anim, r_stream, r_seg_off, r_wl, r_range, r_cr,
+                          r_nf, mode, largest_key, r_seg_t, r_clip_t, s_fixed_j, s_fixed, s_anim, s_stream, s_seg_off,
+                          s_wl, s_range, s_cr, s_nf, oT[lo * 3 * J:hi * 3 * J], oR[lo * 4 * J:hi * 4 * J],
+                          oS[lo * 3 * J:hi * 3 * J])
     return 0
 
 
@@ -574,8 +637,11 @@ class PackedTables:
     def sample(self, times, loop, duration, cursor, rows, out):
         """See :func:`sample_packed` (``times`` float64 C-contiguous (N,), ``rows`` int64 (N,) or
         empty, ``out`` three C-contiguous float32 arrays); returns its code."""
+        from ..runtime._parallel_kernels import _blocks
         t, r, s = self.kinds["t"], self.kinds["r"], self.kinds["s"]
-        return sample_packed(times, times.view(np.int64), bool(loop), float(duration), cursor, rows,
+        k = _blocks(len(times))
+        fn = sample_packed if k == 0 else functools.partial(sample_packed_par, k)
+        return fn(times, times.view(np.int64), bool(loop), float(duration), cursor, rows,
                              out[0].shape[1], self.kt, self.fps, self.every_frame, self.seg_starts, self.seg_shift,
                              *t, *r, self.mode, self.largest_key, self.r_seg_t, self.r_clip_t, *s,
                              out[0].reshape(-1), out[1].reshape(-1), out[2].reshape(-1))
