@@ -29,7 +29,7 @@ def warmup(full: bool = True) -> dict:
     if not _kernels.wait():
         raise RuntimeError("Numba is not available (or SKELANIM_NO_NUMBA is set): nothing to compile")
     from . import _jit
-    from .runtime import _parallel_kernels, _skin_kernels  # noqa: F401  (registers their kernels)
+    from .runtime import _parallel_kernels, _skin_kernels, _stack_kernels  # noqa: F401  (registers their kernels)
     if full:
         from .compress import _sampler, bits, error  # noqa: F401
     ds = _jit.registered("skelanim.")

@@ -12,6 +12,7 @@ import numpy as np
 
 from ..clip import ClipBank
 from ..errors import DataError
+from ..runtime import _kernels
 from ..runtime import Pose, blend_layers, pose_to_world, orient_bones, skinning_matrices
 from ..runtime.blending import OVERRIDE
 from .schedule import LayerSchedule, FREE, BASE, USER, MODES   # noqa: F401  (re-exported)
@@ -44,13 +45,13 @@ class LayerStack(LayerSchedule):
         self._rm_args = (root, str(up).upper(), motions, root_axes, root_yaw)
         self.root_motion = "keep"
         self.set_root_motion(root_motion)
-        from ..runtime import _kernels
         # Numba loads (or compiles) in the background, through exercise_crowd; NumPy meanwhile
         _kernels.warm_async(n, exercise_crowd)
         self._init_slots(skeleton, n, clip, time, speed, loop, threshold)
         self.streams = bool(streams)
         self._compressed = np.array([s is not d for s, d in zip(self.bank.sources, self.bank.clips)], bool)
         self._rig = None
+        self._static = None          # (bank, masks, the fused frame's constant arguments)
         self._rest = Pose(skeleton.rest_translations, skeleton.rest_rotations, skeleton.rest_scales)
         self._rest32 = Pose(*(np.ascontiguousarray(x, np.float32) for x in self._rest))
         # each character's world transform (root motion): yaw about up, complex horizontal position
@@ -197,9 +198,14 @@ class LayerStack(LayerSchedule):
         """Pose, world and skinning matrices (and bone pyramids with ``orient``) of every character."""
         from .frame import Frame
         buf = self._buffers()
-        snap = self._snapshot()
-        pose = self.sample_pose(snap)
+        w, times, w32 = self._snapshot3()
+        snap = w, times
         root = self.root_transform if self.root_motion == "apply" else None
+        if self._fused(times, w32, root, buf):       # one kernel: every slot sampled, blended, world, skinning
+            world = buf["world"]
+            return Frame(buf["pose"], world, buf["skinning"], orient_bones(self.skeleton, world) if orient else None,
+                         root, morph_weights=self.sample_morph_weights(snap))
+        pose = self.sample_pose(snap)
         if self._rig is not None and self._rig.active():      # IK after the pose, before skinning
             world = buf["world"]
             w = self._rig.solve(pose, root, self.root_joint, out=world)
@@ -212,6 +218,24 @@ class LayerStack(LayerSchedule):
         return Frame(pose, world, skinning_matrices(self.skeleton, world, out=buf["skinning"]),
                      orient_bones(self.skeleton, world) if orient else None, root,
                      morph_weights=self.sample_morph_weights(snap))
+
+    def _fused(self, times, w32, root, buf) -> bool:
+        """The fused frame (:func:`skelanim.runtime.frame.stack_frame`) where it gives what
+        :meth:`sample_pose`, ``pose_to_world`` and ``skinning_matrices`` give (same pose, world and
+        skinning matrices within float32 rounding): no IK, no compressed clip sampled from its
+        streams. False: nothing written, the general path runs."""
+        if ((self._rig is not None and self._rig.active()) or (self.streams and self._compressed.any())
+                or not _kernels.available()):
+            return False
+        from ..runtime import frame as F
+        st = self._static
+        if st is None or st[0] is not self.bank or st[1] is not self.masks:
+            st = self._static = (self.bank, self.masks, F.stack_static(self.skeleton, self.bank, self.masks, self._rest32))
+        if st[2] is None:
+            return False
+        F.stack_frame(st[2], self.clip_ids, times, w32, self.mask_idx, self.modes, self.threshold, root,
+                      buf["pose"], buf["world"], buf["skinning"])
+        return True
 
     @property
     def ik(self):

@@ -24,8 +24,23 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DataError, TimeError
+from ..runtime import _kernels
 from ..runtime.blending import OVERRIDE, ADDITIVE
 from .time_controller import LoopMode, advance_phase, phase_to_time
+
+def _compiled():
+    """The compiled schedule formulas (:mod:`skelanim.runtime._stack_kernels`), or None (NumPy)."""
+    global _stack_kernels
+    if not _kernels.available():
+        return None
+    if _stack_kernels is None:
+        from ..runtime import _stack_kernels as K
+        _stack_kernels = K
+    return _stack_kernels
+
+
+_stack_kernels = None
+
 
 FREE, BASE, USER = 0, 1, 2          # slot roles: empty, a base clip (cross-faded), a user layer
 MODES = {"override": OVERRIDE, "additive": ADDITIVE}
@@ -397,7 +412,20 @@ class LayerSchedule:
     def _snapshot(self):
         """(weights (N, L), clip-local times (N, L)) of the current state, computed together (one
         evaluation reads both)."""
-        return self.weights, self.layer_times()
+        return self._snapshot3()[:2]
+
+    def _snapshot3(self):
+        """(weights (N, L) float64, times (N, L), weights as float32): one compiled pass (the
+        formulas of :attr:`weights` and :meth:`layer_times`, same bits) or those properties."""
+        K = _compiled()
+        if K is None:
+            w = self.weights
+            return w, self.layer_times(), w.astype(np.float32)
+        shape = self.phases.shape
+        w, t, w32 = np.empty(shape), np.empty(shape), np.empty(shape, np.float32)
+        K.snapshot(self.phases, self.clip_ids, self.loops, self.bank.durations, self.w_from, self.w_to, self.w_clock,
+                   self.w_span, self.w_scale, w, t, w32)
+        return w, t, w32
 
     def advance(self, dt: float):
         """Advance every layer's time and every weight schedule by ``dt`` seconds of wall time."""
@@ -407,6 +435,19 @@ class LayerSchedule:
             raise TimeError(f"time step dt must be a number, got {dt!r}") from None
         if not np.isfinite(dt):
             raise TimeError(f"time step dt must be finite, got {dt}")
+        K = None if self._groups else _compiled()
+        if K is not None:                        # one compiled pass: the formulas below, same bits
+            old = self.phases.copy() if self._tracks else None
+            phases, clock = np.empty_like(self.phases), np.empty_like(self.w_clock)
+            gone = K.advance_slots(dt, self.phases, self.w_clock, self.clip_ids, self.frozen, self.playing, self.speed,
+                                   self.direction, self.time_scale, self.loops, self.bank.durations, self.release,
+                                   self.w_span, phases, clock)
+            self.phases, self.w_clock = phases, clock
+            self.fired = self._fire(old) if old is not None else []
+            if gone:
+                r, c = np.nonzero(self.release & (self.progress >= 1.0))
+                self._clear(r, c)
+            return
         live = self.clip_ids >= 0
         moving = live & ~self.frozen
         if self._groups:

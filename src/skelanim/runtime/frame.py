@@ -54,3 +54,42 @@ def _scratch(bank, N, k):
         cache[key] = Pose(np.empty((N, J, 3), np.float32), np.empty((N, J, 4), np.float32),
                           np.empty((N, J, 3), np.float32))
     return cache[key]
+
+
+
+def stack_static(skeleton, bank, masks, rest):
+    """The per-stack constant arguments of :func:`stack_frame` (build once, pass every frame while
+    ``_kernels.available()``): None where the fused frame does not apply (inheritance modes
+    (``compensates_scale``), clip data that is not float32): the caller takes the general path."""
+    if (skeleton.compensates_scale or bank.translations.dtype != np.float32 or bank.rotations.dtype != np.float32
+            or bank.scales.dtype != np.float32):
+        return None
+    from . import _stack_kernels as K
+    c = np.ascontiguousarray
+    head = (c(bank.translations), c(bank.rotations), c(bank.scales))
+    tables = (c(bank.frames, np.int64), c(bank.offsets, np.int64), c(bank.fps, np.float64), c(bank.uniform, np.bool_),
+              c(bank.key_times, np.float64), c(bank.durations, np.float64),
+              *(c(x, np.float32) for x in rest))
+    return K, head, c(masks, np.float32), tables, c(skeleton.parents), c(skeleton.inverse_bind, np.float32)
+
+
+def stack_frame(static, ids, times, weights, mask_idx, modes, threshold, root, out_pose, out_world, out_skinning):
+    """One frame of a layer stack, fused (:mod:`._stack_kernels`): N characters × L slots, ``ids``
+    (N, L) int64 clip ids (-1: free), ``times`` (N, L) float64 clip-local seconds, ``weights``
+    (N, L) float32, ``mask_idx`` (N, L) int64, ``modes`` (N, L) int8, ``root`` (N, 4, 4) float32
+    placements or None; ``static`` from :func:`stack_static` (the bank, masks, rest pose and
+    skeleton). Writes the blended pose ``out_pose`` (N, J, ...), ``out_world`` and
+    ``out_skinning`` (N, J, 4, 4) float32, all C-contiguous."""
+    from ._parallel_kernels import _blocks
+    K, head, masks, tables, parents, inv_bind = static
+    has_root = root is not None
+    args = (*head, ids, times, weights, masks, mask_idx, modes, *tables, np.float32(max(float(threshold), 1e-6)),
+            parents, inv_bind, root if has_root else _NO_ROOT, has_root, *out_pose, out_world, out_skinning)
+    k = _blocks(ids.shape[0])
+    if k == 0:
+        K.stack_frame(*args)
+    else:
+        K.stack_frame_par(*args, k)
+
+
+_NO_ROOT = np.zeros((1, 4, 4), np.float32)

@@ -1,0 +1,307 @@
+"""The fused frame of a layer stack: per character, sample every live layer slot, blend the stack,
+compose world and skinning matrices, all while the character's rows are in L1 (one kernel call
+per update instead of a gather per slot, ``blend_layers``, ``pose_to_world`` and ``affine_mul``).
+
+The pose is that of ``ClipBank.frame_coords`` + ``sample`` + ``blend_layers`` bit for bit (the same
+row helpers in the same order: the first override layer of a full mask is sampled straight into
+the pose, which is what ``blend_layers`` does with a factor of exactly 1); the world matrices come
+from the float32 chain of the two-clip ``frame`` kernel (``_world_rows``, within float32 rounding
+of ``pose_to_world``). ``stack_frame_par`` splits the characters in contiguous blocks over the
+thread pool, each running ``stack_frame`` on its slices (results independent of the thread count).
+"""
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from .._jit import njit
+from . import _numba_kernels as _nk
+
+_vjit = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy")
+_vinline = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy", inline="always")
+_par = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy", parallel=True)
+ONE = np.float32(1.0)
+ZERO = np.float32(0.0)
+
+
+@_vinline
+def _coords(c, tt, frames, offsets, fps, uniform, key_times, durations):
+    """(f0, f1, alpha) of clip c at clip-local time tt, clamped onto [0, duration] first
+    (``wrap_time(loop=False)``): the formulas of ``_numba_kernels.frame_coords``, one item."""
+    d = durations[c]
+    tt = min(max(tt, 0.0), max(d, 0.0))
+    nf = frames[c]
+    base = offsets[c]
+    last = max(nf - 2, 0)
+    if uniform[c]:
+        u = tt * fps[c]
+        i0 = min(max(np.int64(u), 0), last)
+        a = u - i0
+    else:
+        i0 = min(max(_nk._upper_bound(key_times, base, nf, tt) - 1, 0), last)
+        k0 = key_times[base + i0]
+        span = key_times[base + min(i0 + 1, nf - 1)] - k0
+        a = (tt - k0) / span if span > 0 else 1.0
+    a = min(max(a, 0.0), 1.0)
+    if nf == 1:
+        a = 0.0
+    return base + i0, base + min(i0 + 1, nf - 1), np.float32(a)
+
+
+@_vinline
+def _sample_rows(T1, R1, S1, i0, i1, a, J3, J4, t, r, s):
+    _nk._lerp_rows(T1[i0 * J3:(i0 + 1) * J3], T1[i1 * J3:(i1 + 1) * J3], a, t)
+    _nk._lerp_rows(S1[i0 * J3:(i0 + 1) * J3], S1[i1 * J3:(i1 + 1) * J3], a, s)
+    _nk._slerp_rows(R1[i0 * J4:(i0 + 1) * J4], R1[i1 * J4:(i1 + 1) * J4], a, r)
+
+
+@_vjit
+def stack_frame(T, R, S, ids, times, weights, masks, mask_idx, modes, frames, offsets, fps, uniform, key_times,
+                durations, restT, restR, restS, threshold, parents, inv_bind, root, has_root,
+                oT, oR, oS, world, skin):
+    """N characters × L layer slots: ``ids`` (N, L) clip ids (-1: free), ``times`` (N, L) clip-local
+    seconds, ``weights`` (N, L) float32 (slots of weight ≤ 0 are skipped), ``masks`` (M, J),
+    ``mask_idx`` / ``modes`` (N, L) (0 override, 1 additive); bank rows T (F, J, 3), R (F, J, 4),
+    S (F, J, 3) with the bank's key tables; rest pose rows (J, ...); ``inv_bind`` (J, 4, 4);
+    ``root`` (N, 4, 4) each character's placement when ``has_root``. Writes the pose oT, oR, oS
+    (N, J, ...), world and skinning matrices (N, J, 4, 4)."""
+    N, L = ids.shape[0], ids.shape[1]
+    J = restT.shape[0]
+    J3, J4, J16 = 3 * J, 4 * J, 16 * J
+    T1, R1, S1 = T.reshape(-1), R.reshape(-1), S.reshape(-1)
+    rT, rR, rS = restT.reshape(-1), restR.reshape(-1), restS.reshape(-1)
+    IB = inv_bind.reshape(-1)
+    oT1, oR1, oS1, W1, K1 = oT.reshape(-1), oR.reshape(-1), oS.reshape(-1), world.reshape(-1), skin.reshape(-1)
+    scratch = np.empty(12 * J, np.float32)     # one sampled layer's rows, the running totals and factors
+    lt, ls, lr = scratch[:J3], scratch[J3:2 * J3], scratch[2 * J3:2 * J3 + J4]
+    tot, fac = scratch[2 * J3 + J4:2 * J3 + J4 + J], scratch[2 * J3 + J4 + J:]
+    for n in range(N):
+        t = oT1[n * J3:(n + 1) * J3]
+        r = oR1[n * J4:(n + 1) * J4]
+        s = oS1[n * J3:(n + 1) * J3]
+        first = True
+        for l in range(L):                      # override layers in slot order (blend_layers)
+            c = ids[n, l]
+            wl = weights[n, l]
+            if c < 0 or modes[n, l] != 0 or not wl > 0:
+                continue
+            i0, i1, a = _coords(c, times[n, l], frames, offsets, fps, uniform, key_times, durations)
+            m = masks[mask_idx[n, l]]
+            full = True
+            for j in range(J):
+                full &= wl * m[j] > ZERO
+            if first and full:                  # factor 1 on every joint: the sample itself
+                _sample_rows(T1, R1, S1, i0, i1, a, J3, J4, t, r, s)
+                for j in range(J):
+                    tot[j] = wl * m[j]
+                first = False
+                continue
+            if first:
+                for k in range(J3):
+                    t[k] = rT[k]
+                    s[k] = rS[k]
+                for k in range(J4):
+                    r[k] = rR[k]
+                for j in range(J):
+                    tot[j] = ZERO
+                first = False
+            _sample_rows(T1, R1, S1, i0, i1, a, J3, J4, lt, lr, ls)
+            for j in range(J):                  # f = w / total so far; 1 for the first layer (a copy)
+                w = wl * m[j]
+                tp = tot[j]
+                on = w > ZERO
+                tn = tp + w if on else tp
+                fac[j] = (ONE if tp == ZERO else w / tn) if on else ZERO
+                tot[j] = tn
+            _nk._mix_rows(t, lt, fac, t)
+            _nk._mix_rows(s, ls, fac, s)
+            _nk._slerp_sel_rows(r, lr, fac, r)
+        if first:                               # no override layer: the rest pose
+            for k in range(J3):
+                t[k] = rT[k]
+                s[k] = rS[k]
+            for k in range(J4):
+                r[k] = rR[k]
+            for j in range(J):
+                tot[j] = ZERO
+        low = False
+        for j in range(J):                      # ozz: the rest pose fills in up to the threshold
+            tj = tot[j]
+            fac[j] = tj / threshold if tj < threshold else ONE
+            low |= tj < threshold
+        if low:
+            _nk._mix_rows(rT, t, fac, t)
+            _nk._mix_rows(rS, s, fac, s)
+            _nk._slerp_sel_rows(rR, r, fac, r)
+        for l in range(L):                      # then the additive layers on top
+            c = ids[n, l]
+            wl = weights[n, l]
+            if c < 0 or modes[n, l] != 1 or not wl > 0:
+                continue
+            i0, i1, a = _coords(c, times[n, l], frames, offsets, fps, uniform, key_times, durations)
+            _sample_rows(T1, R1, S1, i0, i1, a, J3, J4, lt, lr, ls)
+            _nk._additive_rows(lt, lr, ls, masks[mask_idx[n, l]], wl, t, r, s)
+        wm = W1[n * J16:(n + 1) * J16]
+        _nk._world_rows(t, r, s, parents, wm, J)
+        if has_root:
+            _place(root, n, wm, J)
+        _skin_rows(wm, IB, K1[n * J16:(n + 1) * J16], J)
+
+
+@_vinline
+def _place(root, n, wm, J):
+    """wm[j] = root[n] @ wm[j] for every joint (rows 0-2; affine, row 3 stays 0, 0, 0, 1)."""
+    b00, b01, b02, b03 = root[n, 0, 0], root[n, 0, 1], root[n, 0, 2], root[n, 0, 3]
+    b10, b11, b12, b13 = root[n, 1, 0], root[n, 1, 1], root[n, 1, 2], root[n, 1, 3]
+    b20, b21, b22, b23 = root[n, 2, 0], root[n, 2, 1], root[n, 2, 2], root[n, 2, 3]
+    for j in range(J):
+        o = 16 * j
+        l00, l01, l02, l03 = wm[o], wm[o + 1], wm[o + 2], wm[o + 3]
+        l10, l11, l12, l13 = wm[o + 4], wm[o + 5], wm[o + 6], wm[o + 7]
+        l20, l21, l22, l23 = wm[o + 8], wm[o + 9], wm[o + 10], wm[o + 11]
+        wm[o] = b00 * l00 + b01 * l10 + b02 * l20
+        wm[o + 1] = b00 * l01 + b01 * l11 + b02 * l21
+        wm[o + 2] = b00 * l02 + b01 * l12 + b02 * l22
+        wm[o + 3] = b00 * l03 + b01 * l13 + b02 * l23 + b03
+        wm[o + 4] = b10 * l00 + b11 * l10 + b12 * l20
+        wm[o + 5] = b10 * l01 + b11 * l11 + b12 * l21
+        wm[o + 6] = b10 * l02 + b11 * l12 + b12 * l22
+        wm[o + 7] = b10 * l03 + b11 * l13 + b12 * l23 + b13
+        wm[o + 8] = b20 * l00 + b21 * l10 + b22 * l20
+        wm[o + 9] = b20 * l01 + b21 * l11 + b22 * l21
+        wm[o + 10] = b20 * l02 + b21 * l12 + b22 * l22
+        wm[o + 11] = b20 * l03 + b21 * l13 + b22 * l23 + b23
+
+
+@_vinline
+def _skin_rows(wm, ib, out, J):
+    """out[j] = wm[j] @ inv_bind[j] (affine 4x4, flat rows of 16 per joint; row 3 = 0, 0, 0, 1)."""
+    for j in range(J):
+        o = 16 * j
+        a00, a01, a02, a03 = wm[o], wm[o + 1], wm[o + 2], wm[o + 3]
+        a10, a11, a12, a13 = wm[o + 4], wm[o + 5], wm[o + 6], wm[o + 7]
+        a20, a21, a22, a23 = wm[o + 8], wm[o + 9], wm[o + 10], wm[o + 11]
+        m00, m01, m02, m03 = ib[o], ib[o + 1], ib[o + 2], ib[o + 3]
+        m10, m11, m12, m13 = ib[o + 4], ib[o + 5], ib[o + 6], ib[o + 7]
+        m20, m21, m22, m23 = ib[o + 8], ib[o + 9], ib[o + 10], ib[o + 11]
+        out[o] = a00 * m00 + a01 * m10 + a02 * m20
+        out[o + 1] = a00 * m01 + a01 * m11 + a02 * m21
+        out[o + 2] = a00 * m02 + a01 * m12 + a02 * m22
+        out[o + 3] = a00 * m03 + a01 * m13 + a02 * m23 + a03
+        out[o + 4] = a10 * m00 + a11 * m10 + a12 * m20
+        out[o + 5] = a10 * m01 + a11 * m11 + a12 * m21
+        out[o + 6] = a10 * m02 + a11 * m12 + a12 * m22
+        out[o + 7] = a10 * m03 + a11 * m13 + a12 * m23 + a13
+        out[o + 8] = a20 * m00 + a21 * m10 + a22 * m20
+        out[o + 9] = a20 * m01 + a21 * m11 + a22 * m21
+        out[o + 10] = a20 * m02 + a21 * m12 + a22 * m22
+        out[o + 11] = a20 * m03 + a21 * m13 + a22 * m23 + a23
+        out[o + 12] = ZERO
+        out[o + 13] = ZERO
+        out[o + 14] = ZERO
+        out[o + 15] = ONE
+
+
+@_par
+def stack_frame_par(T, R, S, ids, times, weights, masks, mask_idx, modes, frames, offsets, fps, uniform, key_times,
+                    durations, restT, restR, restS, threshold, parents, inv_bind, root, has_root,
+                    oT, oR, oS, world, skin, nb_):
+    """``stack_frame`` over ``nb_`` contiguous blocks of characters, one thread each."""
+    N = ids.shape[0]
+    step = (N + nb_ - 1) // nb_
+    for b in nb.prange(nb_):
+        lo = b * step
+        hi = min(lo + step, N)
+        stack_frame(T, R, S, ids[lo:hi], times[lo:hi], weights[lo:hi], masks, mask_idx[lo:hi], modes[lo:hi],
+                    frames, offsets, fps, uniform, key_times, durations, restT, restR, restS, threshold, parents,
+                    inv_bind, root[lo:hi], has_root, oT[lo:hi], oR[lo:hi], oS[lo:hi], world[lo:hi], skin[lo:hi])
+
+
+# -- the layer schedule's per-frame formulas (float64, no fastmath: the bits of the NumPy formulas
+#    in playback.schedule / time_controller, one pass over the (N, L) slots instead of ~40 array ops)
+
+_exact = njit(nogil=True, boundscheck=False)
+_exact_inline = njit(nogil=True, boundscheck=False, inline="always")
+
+
+@_exact_inline
+def _max(a, b):
+    return a if a >= b else b           # np.maximum's choice (-0.0 vs 0.0 included)
+
+
+@_exact_inline
+def _min(a, b):
+    return a if a <= b else b           # np.minimum's
+
+
+@_exact_inline
+def _mod(a, b):
+    """np.mod for floats (sign of the divisor)."""
+    m = np.fmod(a, b)
+    if m != 0.0:
+        if (b < 0.0) != (m < 0.0):
+            m += b
+    else:
+        m = np.copysign(0.0, b)
+    return m
+
+
+@_exact_inline
+def _time(p, d, mode):
+    """``time_controller.phase_to_time`` of one slot."""
+    if not d > 0.0:
+        return 0.0
+    if mode == 0:
+        return _mod(p, d)
+    if mode == 1:
+        return _min(_max(p, 0.0), _max(d, 0.0))
+    m2 = _mod(p, 2 * d)
+    return m2 if m2 <= d else 2 * d - m2
+
+
+@_exact_inline
+def _progress(clock, span):
+    if span > 0.0:
+        return _min(_max(clock / span, 0.0), 1.0)
+    return 1.0
+
+
+@_exact
+def advance_slots(dt, phases, w_clock, clip_ids, frozen, playing, speed, direction, time_scale, loops, durations,
+                  release, w_span, out_phases, out_clock):
+    """``LayerSchedule.advance`` without blend spaces: new phases and fade clocks (N, L) into
+    ``out_phases`` / ``out_clock``; returns the number of ``release`` slots whose fade has ended."""
+    N, L = phases.shape[0], phases.shape[1]
+    gone = 0
+    for n in range(N):
+        rate = speed[n] * direction[n] if playing[n] else 0.0
+        dr = dt * rate
+        for l in range(L):
+            c = clip_ids[n, l]
+            live = c >= 0
+            step = dr * time_scale[n, l] if (live and not frozen[n, l]) else 0.0
+            p = phases[n, l] + step
+            if loops[n, l] == 1:
+                p = _min(_max(p, 0.0), _max(durations[max(c, 0)], 0.0))
+            out_phases[n, l] = p
+            k = w_clock[n, l] + dt if (live and playing[n]) else w_clock[n, l]
+            out_clock[n, l] = k
+            if release[n, l] and _progress(k, w_span[n, l]) >= 1.0:
+                gone += 1
+    return gone
+
+
+@_exact
+def snapshot(phases, clip_ids, loops, durations, w_from, w_to, w_clock, w_span, w_scale, weights, times, w32):
+    """``LayerSchedule._snapshot``: layer weights (N, L) (float64 and float32) and clip-local times."""
+    N, L = phases.shape[0], phases.shape[1]
+    for n in range(N):
+        for l in range(L):
+            c = clip_ids[n, l]
+            d = durations[max(c, 0)]
+            times[n, l] = _time(phases[n, l], d, loops[n, l])
+            a = w_from[n, l]
+            w = (a + (w_to[n, l] - a) * _progress(w_clock[n, l], w_span[n, l])) * w_scale[n, l]
+            w = w if c >= 0 else 0.0
+            weights[n, l] = w
+            w32[n, l] = np.float32(w)

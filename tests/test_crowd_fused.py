@@ -1,0 +1,120 @@
+"""The crowd's fast paths against its general path: the fused layer-stack frame (every slot sampled,
+blended, world and skinning matrices in one kernel) against sample_pose + pose_to_world +
+skinning_matrices of the NumPy reference, and the compiled schedule formulas (advance, weights,
+times) against the NumPy formulas of playback.schedule, bit for bit: random times, clip ends,
+mid-fade, masks, additive layers, every loop mode, non-uniform keys, root motion, 1 and 2 threads."""
+import numpy as np
+import pytest
+
+from skelanim import Crowd
+from skelanim.clip import Clip
+from skelanim.math import qnormalize, qangle
+from skelanim.playback import schedule
+from skelanim.runtime import _kernels, pose_to_world, skinning_matrices
+from skelanim.synthetic import synthetic_skeleton, synthetic_clips
+from skelanim.threads import get_threads, set_threads
+
+pytestmark = pytest.mark.skipif(not _kernels.wait(), reason="needs the compiled kernels (Numba)")
+
+
+def _clips(sk, rng):
+    """Two uniform clips and a non-uniform one (uneven keys and a step: two keys at one time)."""
+    clips = synthetic_clips(sk, n_clips=2, frames=12, seed=3)
+    F, J = 9, sk.num_joints
+    times = np.array([0, .05, .2, .2, .31, .5, .52, .8, 1.1])
+    r = qnormalize(sk.rest_rotations[None] + rng.normal(0, .3, (F, J, 4))).astype(np.float32)
+    t = (sk.rest_translations[None] + rng.normal(0, .05, (F, J, 3))).astype(np.float32)
+    s = rng.uniform(.8, 1.2, (F, J, 3)).astype(np.float32)
+    return clips + [Clip("uneven", 30.0, t, r, s, times=times)]
+
+
+def _crowd(sk, clips, n, rng, root_motion="keep"):
+    c = Crowd(sk, clips, n, clip=rng.integers(0, 3, n), time=rng.uniform(-2, 2, n), speed=rng.uniform(-1.5, 2, n),
+              root_motion=root_motion)
+    c.loops[...] = rng.integers(0, 3, c.loops.shape)
+    sel = rng.uniform(size=n) < .6
+    c.crossfade_to(sel, duration=rng.uniform(0, .3, sel.sum()))
+    m = c.add_mask(rng.uniform(0, 1, sk.num_joints) * (rng.uniform(size=sk.num_joints) < .7))
+    c.add_layer(2, which=np.arange(0, n, 3), weight=0.6, mask=m, loop="ping_pong", time_scale=1.3)
+    c.add_layer(1, which=np.arange(1, n, 4), weight=0.4, mode="additive", loop="once", fade_in=0.2)
+    c.add_layer(0, which=np.arange(2, n, 5), weight=0.05)
+    low = np.arange(4, n, 10)                                     # total under the threshold: the rest pose fills in
+    c.set_weight(c.primary[low], 0.03, which=low)
+    c.playing[::7] = False
+    return c
+
+
+def _general(c):
+    """The general path, NumPy reference world and skinning matrices."""
+    pose = c.sample_pose()
+    world = pose_to_world(c.skeleton, pose, backend="numpy")
+    if c.root_motion == "apply":
+        world = np.matmul(c.root_transform[:, None], world)
+    return pose, world, skinning_matrices(c.skeleton, world, backend="numpy")
+
+
+@pytest.mark.parametrize("threads,root_motion", [(1, "keep"), (2, "keep"), (1, "apply")])
+def test_fused_frame_equals_general_path(threads, root_motion):
+    rng = np.random.default_rng(threads)
+    sk = synthetic_skeleton(J=23, seed=2)
+    clips = _clips(sk, rng)
+    n = 300 if threads > 1 else 40                 # 300: the multi-threaded wrapper (>= 2 blocks)
+    prev = get_threads()
+    set_threads(threads)
+    try:
+        c = _crowd(sk, clips, n, rng, root_motion)
+        dts = [0.0, 0.07, 0.11, 0.5, -0.3, 1 / 60, 2.0]       # mid-fade, fades ending, reversing, clip ends
+        for k, dt in enumerate(dts):
+            if k == 3:
+                c.crossfade_to(rng.uniform(size=n) < .5, duration=0.4, frozen=bool(k % 2))
+            if k == 5:                                        # clip ends exactly: ONCE clamps, REPEAT wraps
+                c.phases[:, 0] = c.durations()[:, 0] * rng.integers(-2, 3, n)
+            f = c.update(dt)
+            assert c._static is not None and c._static[2] is not None      # the fused path ran
+            got = [x.copy() for x in (*f.pose, f.world, f.skinning)]
+            pose, world, skin = _general(c)
+            np.testing.assert_allclose(got[0], pose.translations, atol=1e-6)
+            np.testing.assert_allclose(got[2], pose.scales, atol=1e-6)
+            assert qangle(got[1], pose.rotations).max() < 1e-5
+            np.testing.assert_allclose(got[3], world, atol=2e-5)
+            np.testing.assert_allclose(got[4], skin, atol=2e-5)
+    finally:
+        set_threads(prev)
+
+
+def _pair(seed):
+    from skelanim.tracks import ClipTracks
+    rng = np.random.default_rng(seed)
+    sk = synthetic_skeleton(J=5, seed=1)
+    clips = _clips(sk, rng)
+    tracks = {"c0": ClipTracks("c0", [(0.0, "start"), (0.2, "step")]), "uneven": ClipTracks("uneven", [(1.1, "end")])}
+    pair = _crowd(sk, clips, 50, np.random.default_rng(seed)), _crowd(sk, clips, 50, np.random.default_rng(seed))
+    for c in pair:
+        c.set_tracks(tracks)
+    return pair
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_compiled_schedule_equals_numpy_formulas(seed, monkeypatch):
+    fast, ref = _pair(seed)
+    real = schedule._compiled
+    fired = 0
+    for k, dt in enumerate([1 / 60, 0.0, -0.25, 0.4, 0.13, 3.0, -5.0, 0.05]):
+        if k == 4:
+            for c in (fast, ref):
+                c.direction[::3] = -1
+                idx = np.arange(2, 50, 5)
+                c.remove_layer(np.argmax(c.role[idx] == schedule.USER, 1), which=idx, fade_out=0.2)
+        fast.advance(dt)
+        monkeypatch.setattr(schedule, "_compiled", lambda: None)
+        ref.advance(dt)
+        wr, tr, w32r = ref._snapshot3()
+        monkeypatch.setattr(schedule, "_compiled", real)
+        wf, tf, w32f = fast._snapshot3()
+        for name in ("phases", "w_clock", "clip_ids", "role", "release", "w_from", "w_to"):
+            assert np.array_equal(getattr(fast, name), getattr(ref, name)), name
+        assert np.array_equal(wf, wr) and np.array_equal(tf, tr) and np.array_equal(w32f, w32r)
+        assert np.array_equal(wf, ref.weights) and np.array_equal(tf, ref.layer_times())
+        assert fast.fired == ref.fired
+        fired += len(fast.fired)
+    assert fired > 0                    # events were crossed (and fired alike)
