@@ -24,7 +24,7 @@ ONE = np.float32(1.0)
 ZERO = np.float32(0.0)
 
 
-@_vinline
+@_vjit
 def _coords(c, tt, frames, offsets, fps, uniform, key_times, durations):
     """(f0, f1, alpha) of clip c at clip-local time tt, clamped onto [0, duration] first
     (``wrap_time(loop=False)``): the formulas of ``_numba_kernels.frame_coords``, one item."""
@@ -113,9 +113,7 @@ def stack_frame(T, R, S, ids, times, weights, masks, mask_idx, modes, frames, of
                 tn = tp + w if on else tp
                 fac[j] = (ONE if tp == ZERO else w / tn) if on else ZERO
                 tot[j] = tn
-            _nk._mix_rows(t, lt, fac, t)
-            _nk._mix_rows(s, ls, fac, s)
-            _nk._slerp_sel_rows(r, lr, fac, r)
+            _mix3(t, r, s, lt, lr, ls, fac, t, r, s)
         if first:                               # no override layer: the rest pose
             for k in range(J3):
                 t[k] = rT[k]
@@ -130,9 +128,7 @@ def stack_frame(T, R, S, ids, times, weights, masks, mask_idx, modes, frames, of
             fac[j] = tj / threshold if tj < threshold else ONE
             low |= tj < threshold
         if low:
-            _nk._mix_rows(rT, t, fac, t)
-            _nk._mix_rows(rS, s, fac, s)
-            _nk._slerp_sel_rows(rR, r, fac, r)
+            _mix3(rT, rR, rS, t, r, s, fac, t, r, s)
         for l in range(L):                      # then the additive layers on top
             c = ids[n, l]
             wl = weights[n, l]
@@ -140,7 +136,7 @@ def stack_frame(T, R, S, ids, times, weights, masks, mask_idx, modes, frames, of
                 continue
             i0, i1, a = _coords(c, times[n, l], frames, offsets, fps, uniform, key_times, durations)
             _sample_rows(T1, R1, S1, i0, i1, a, J3, J4, lt, lr, ls)
-            _nk._additive_rows(lt, lr, ls, masks[mask_idx[n, l]], wl, t, r, s)
+            _additive(lt, lr, ls, masks[mask_idx[n, l]], wl, t, r, s)
         wm = W1[n * J16:(n + 1) * J16]
         _nk._world_rows(t, r, s, parents, wm, J)
         if has_root:
@@ -148,7 +144,20 @@ def stack_frame(T, R, S, ids, times, weights, masks, mask_idx, modes, frames, of
         _skin_rows(wm, IB, K1[n * J16:(n + 1) * J16], J)
 
 
+@_vjit
+def _additive(dt, dr, ds, m, wl, t, r, s):
+    _nk._additive_rows(dt, dr, ds, m, wl, t, r, s)
+
+
 @_vinline
+def _mix3(xT, xR, xS, yT, yR, yS, fac, oT, oR, oS):
+    """o = x + (y - x) · fac per joint (T, S lerped, R slerped; exactly x at 0 and y at 1)."""
+    _nk._mix_rows(xT, yT, fac, oT)
+    _nk._mix_rows(xS, yS, fac, oS)
+    _nk._slerp_sel_rows(xR, yR, fac, oR)
+
+
+@_vjit
 def _place(root, n, wm, J):
     """wm[j] = root[n] @ wm[j] for every joint (rows 0-2; affine, row 3 stays 0, 0, 0, 1)."""
     b00, b01, b02, b03 = root[n, 0, 0], root[n, 0, 1], root[n, 0, 2], root[n, 0, 3]
@@ -173,7 +182,7 @@ def _place(root, n, wm, J):
         wm[o + 11] = b20 * l03 + b21 * l13 + b22 * l23 + b23
 
 
-@_vinline
+@_vjit
 def _skin_rows(wm, ib, out, J):
     """out[j] = wm[j] @ inv_bind[j] (affine 4x4, flat rows of 16 per joint; row 3 = 0, 0, 0, 1)."""
     for j in range(J):
