@@ -192,20 +192,19 @@ def _decoded_clip(c):
     return Clip(c.name, c.fps, *c.decode_keys(), times=c.times)
 
 
-def test_crowd_plays_compressed_clips_from_their_streams_by_default(cases, builtin):
-    """A crowd (up to STREAMS_MAX_CHARACTERS) of compressed and dense clips, several clips per
-    layer slot, cross-fading: sampled from the packed streams (the bank never builds its decoded
-    frames, no clip decodes) and equal to a crowd of the decoder's reference frames; a larger crowd
-    decodes the frames once instead (faster there)."""
+def test_crowd_plays_compressed_clips_from_their_streams(cases, builtin):
+    """A crowd with ``streams=True`` of compressed and dense clips, several clips per layer slot,
+    cross-fading: sampled from the packed streams (the bank never builds its decoded frames, no
+    clip decodes) and equal to a crowd of the decoder's reference frames; by default a crowd
+    decodes the frames once instead (for the fused frame kernel, faster)."""
     from skelanim import Crowd
-    from skelanim.playback.crowd import STREAMS_MAX_CHARACTERS
     every = [c for label, c in cases if "t0.5" not in label]        # every key kept
     clips = [_stored(c) for c in every]
     dense = builtin.clip("run")
     n = 30
     rng = np.random.default_rng(5)
     kw = dict(clip=rng.integers(0, len(clips) + 1, n), time=rng.uniform(0, 1, n), speed=rng.uniform(0.5, 1.5, n))
-    crowd = Crowd(builtin.skeleton, clips + [dense], n, **kw)
+    crowd = Crowd(builtin.skeleton, clips + [dense], n, streams=True, **kw)
     ref = Crowd(builtin.skeleton, [_decoded_clip(c) for c in every] + [dense], n, **kw)
     assert crowd.streams and not ref.bank.compressed.any()
     for k in range(5):
@@ -215,10 +214,10 @@ def test_crowd_plays_compressed_clips_from_their_streams_by_default(cases, built
         fc, fr = crowd.update(0.07), ref.update(0.07)
         assert np.abs(fc.world - fr.world).max() < 1e-5 * builtin.skeleton.height()
     assert crowd.bank._dense is None and all(c._decoded is None for c in clips)
-    big = Crowd(builtin.skeleton, clips, STREAMS_MAX_CHARACTERS + 1)
-    assert not big.streams
-    big.update(0.1)
-    assert big.bank._dense is not None
+    other = Crowd(builtin.skeleton, clips, 4)
+    assert not other.streams
+    other.update(0.1)
+    assert other.bank._dense is not None
 
 
 def test_animator_and_gpu_keep_compressed_clips_packed(ctx, cases, builtin):

@@ -448,9 +448,8 @@ class _Frames:
 def _crowd_compressed_rows(label, sk, cc, n):
     """``crowd_update_compressed``: ``Crowd.update`` (1/60 s) of n characters playing one
     compressed clip at random phases, sampled from its packed streams (``streams`` True) and from
-    frames decoded once (False; the default above ``STREAMS_MAX_CHARACTERS``), the two crowds
-    alternated call by call: medians of wall and of the thread's CPU time."""
-    from .playback.crowd import STREAMS_MAX_CHARACTERS
+    frames decoded once (False, the default: the fused frame kernel), the two crowds alternated
+    call by call: medians of wall and of the thread's CPU time."""
     from .runtime import _kernels
     phase = np.random.default_rng(n + 1).uniform(0, cc.duration, n)
     crowds = {s: Crowd(sk, [cc], n, time=phase, streams=s) for s in (True, False)}
@@ -468,7 +467,7 @@ def _crowd_compressed_rows(label, sk, cc, n):
     rows = []
     for s in crowds:
         r = _row("crowd_update_compressed", "cpu", n, sk.num_joints, 0, float(np.median(wall[s])))
-        r.update(skeleton=label, streams=s, default=s == (n <= STREAMS_MAX_CHARACTERS),
+        r.update(skeleton=label, streams=s, default=not s,
                  cpu_ms=round(float(np.median(cpu[s])) * 1e3, 4))
         rows.append(r)
     return rows

@@ -13,18 +13,10 @@ from .layers import LayerStack, BASE
 from .time_controller import LoopMode
 
 
-# Crowds up to this many characters sample compressed clips from their packed streams by default:
-# there a Crowd.update takes the time it takes with decoded frames (within 3 % at 1, 10 and 100
-# characters, cmu_01_01 and the built-in walk, thread CPU time); beyond, the dense gather is up to 2x
-# faster than decoding and the whole update 5-8 % (250) to 12-15 % (1000) faster, so larger crowds
-# decode each compressed clip once, on the first update (docs/performance.md#compressed-clips)
-STREAMS_MAX_CHARACTERS = 128
-
-
 class Crowd(LayerStack):
     def __init__(self, skeleton, clips, n: int, clip=0, time=0.0, speed=1.0, loop=LoopMode.REPEAT, backend="cpu",
                  threshold=0.1, morph_defaults=None, root_motion="keep", root=None, up="Y", motions=None,
-                 root_axes=None, root_yaw=True, streams=None):
+                 root_axes=None, root_yaw=True, streams=False):
         """``backend="gpu"`` evaluates every frame with the compute-shader pipeline (and reads it back);
         its shaders evaluate the whole layer stack (override / additive layers, masks, blend spaces;
         IK only on the CPU). ``morph_defaults``
@@ -32,15 +24,10 @@ class Crowd(LayerStack):
         (clips as authored), extract (in place), apply (in place, each character's world transform
         integrates the root motion; see :mod:`skelanim.runtime.root_motion`). ``streams=True``: the CPU
         backend samples compressed clips from their packed streams (a key cursor per layer slot;
-        the clips are never decoded, the memory stays the compressed size), ``False``: from
-        frames decoded once on the first update (faster for large crowds); default (None): streams
-        up to ``STREAMS_MAX_CHARACTERS`` characters, where they cost no time. The GPU backend
-        always samples compressed clips from their streams."""
-        if streams is None:
-            try:
-                streams = int(n) <= STREAMS_MAX_CHARACTERS
-            except (TypeError, ValueError):   # (the stack reports a bad n)
-                streams = False
+        the clips are never decoded: the memory stays the compressed size); by default their
+        frames are decoded once, on the first update, for the fused frame kernel (2-3.5x faster
+        per update, docs/performance.md#compressed-clips). The GPU backend always samples
+        compressed clips from their streams."""
         super().__init__(skeleton, clips, n, clip=clip, time=time, speed=speed, loop=loop, threshold=threshold,
                          morph_defaults=morph_defaults, root_motion=root_motion, root=root, up=up, motions=motions,
                          root_axes=root_axes, root_yaw=root_yaw, streams=streams)

@@ -227,7 +227,7 @@ class LayerStack(LayerSchedule):
         :meth:`sample_pose`, ``pose_to_world`` and ``skinning_matrices`` give (same pose, world and
         skinning matrices within float32 rounding): no IK, no compressed clip sampled from its
         streams. False: nothing written, the general path runs."""
-        if ((self._rig is not None and self._rig.active()) or (self.streams and self._compressed.any())
+        if ((self._rig is not None and self._rig.active()) or (self.streams and self.bank.compressed.any())
                 or not _kernels.available()):
             return False
         from ..runtime import frame as F
