@@ -238,17 +238,16 @@ def store_points4(typingctx, cols, src, si, out, oi, m):
 @intrinsic
 def store_units4(typingctx, cols, src, si, out, oi, m):
     """out.flat[oi : oi + 3m] = normalize(3x3 · direction) for the m directions at src.flat[si:]
-    (zero stays zero)."""
+    (zero stays zero; lane 3, the matrix's 4th row, is never summed in)."""
     def codegen(context, builder, sig, args):
         c0, c1, c2, _ = _unpack(builder, args[0])
         m = context.cast(builder, args[5], sig.args[5], types.int64)
         x, y, z = _spread(builder, _load3m(context, builder, sig.args[1], args[1], sig.args[2], args[2], m))
         q = _fma(builder, c0, x, _fma(builder, c1, y, builder.fmul(c2, z, flags=_FAST)))
-        q = builder.shuffle_vector(q, ir.Constant(_V16, [0.0] * 16),
-                                   _mask(*[16 if i % 4 == 3 else i for i in range(16)]))
-        d = builder.fmul(q, q, flags=_FAST)
-        d = builder.fadd(d, builder.shuffle_vector(d, d, _mask(*[i ^ 1 for i in range(16)])), flags=_FAST)
-        d = builder.fadd(d, builder.shuffle_vector(d, d, _mask(*[i ^ 2 for i in range(16)])), flags=_FAST)
+        d = builder.fmul(q, q, flags=_FAST)     # |q|² in lanes 0..2 of each vertex: d + two rotations of xyz
+        r1, r2 = (builder.shuffle_vector(d, d, _mask(*[4 * (i // 4) + (i % 4 + k) % 3 if i % 4 < 3 else i
+                                                        for i in range(16)])) for k in (1, 2))
+        d = builder.fadd(builder.fadd(d, r1, flags=_FAST), r2, flags=_FAST)
         d = builder.call(_fn(builder, "llvm.maxnum.v16f32", _V16, [_V16, _V16]), [d, ir.Constant(_V16, [1e-30] * 16)])
         r = builder.call(_fn(builder, "llvm.sqrt.v16f32", _V16, [_V16]), [d], fastmath=_FAST)
         u = builder.fmul(q, builder.fdiv(ir.Constant(_V16, [1.0] * 16), r, flags=_FAST), flags=_FAST)

@@ -80,7 +80,9 @@ def lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, iruns, lo, hi):
     if V == 0 or lo >= hi:
         return
     J, K = mats.shape[1], joints.shape[1]
-    pal = np.empty((J, 16), np.float32)
+    buf = np.empty(J * 16 + 16, np.float32)   # the palette 64-byte aligned: no matrix load splits a cache line
+    sh = (64 - buf.ctypes.data % 64) % 64 // 4
+    pal = buf[sh:sh + J * 16].reshape((J, 16))
     for n in range(lo // V, (hi - 1) // V + 1):
         for j in range(J):                      # the palette: each matrix column-major
             for c in range(4):
