@@ -173,18 +173,21 @@ def _heaviest_first(joints, w):
 
 def test_lbs_runs_of_equal_influence_count_four_vertices_at_a_time(monkeypatch):
     """The Skin layout (zero weights last) takes the four-vertices-at-a-time path, one run per
-    influence count: runs of 1..4 influences whose lengths are not multiples of 4, cut by 7 thread
-    blocks inside characters and groups, give the formula's result, the same bits at any split, and
-    a NaN matrix behind a zero weight stays unread."""
+    influence count: runs of 1..4 influences whose lengths are not multiples of 4 (short ones, and
+    long ones whose normals go 16 at a time), cut by 7 thread blocks inside characters and groups,
+    give the formula's result, the same bits at any split, and a NaN matrix behind a zero weight
+    stays unread."""
     from skelanim.runtime import skinning, _skin_kernels
     q, t, m, joints, w, pos, nrm = _rig(12)
     joints, w = _heaviest_first(joints, w)
-    lens = np.random.default_rng(3).integers(1, 11, 60)
-    count = np.repeat(np.arange(60) % 4 + 1, lens)[:V]                 # runs of 1..10 vertices
+    short = np.random.default_rng(3).integers(1, 11, 24)
+    lens = np.r_[short[:12], 37, short[12:], 50, 3, 21]
+    count = np.repeat(np.arange(len(lens)) % 4 + 1, lens)[:V]          # runs of 1..10 vertices and of 21..50
     w = np.where(np.arange(4) < count[:, None], np.maximum(w, 0.05), 0.0)
     w /= w.sum(1, keepdims=True)
     runs = _skin_kernels.influence_runs(w.astype(np.float32))
-    assert len(runs) > 30 and set(runs[:, 2]) == {1, 2, 3, 4} and runs[-1, 1] == V
+    assert len(runs) > 20 and set(runs[:, 2]) == {1, 2, 3, 4} and runs[-1, 1] == V
+    assert (runs[:, 1] - runs[:, 0] >= 32).sum() >= 2                   # 16 vertices normalized together, twice
     f = np.float32
     m32 = m.astype(f)
     bad = J - 1

@@ -235,25 +235,75 @@ def store_points4(typingctx, cols, src, si, out, oi, m):
     return types.none(cols, src, si, out, oi, m), codegen
 
 
+def _direction(context, builder, sig, args, m):
+    """(3x3 of cols4) · the m directions at src.flat[si:] (args: cols, src, si), block layout."""
+    c0, c1, c2, _ = _unpack(builder, args[0])
+    x, y, z = _spread(builder, _load3m(context, builder, sig.args[1], args[1], sig.args[2], args[2], m))
+    return _fma(builder, c0, x, _fma(builder, c1, y, builder.fmul(c2, z, flags=_FAST)))
+
+
+def _inv_length(builder, s):
+    """1 / sqrt(max(s, 1e-30)), lane by lane (rsqrt and a Newton step)."""
+    s = builder.call(_fn(builder, "llvm.maxnum.v16f32", _V16, [_V16, _V16]), [s, ir.Constant(_V16, [1e-30] * 16)])
+    r = builder.call(_fn(builder, "llvm.sqrt.v16f32", _V16, [_V16]), [s], fastmath=_FAST)
+    return builder.fdiv(ir.Constant(_V16, [1.0] * 16), r, flags=_FAST)
+
+
+# The squared length of a direction is (x² + y²) + z² (no fast-math flags: never contracted or
+# reordered), and its 1/length is moved between lanes before the direction is scaled by it (so LLVM
+# never folds that product into the rsqrt's Newton step): a normal gets the same bits whether its
+# group is normalized alone or with three others.
+
 @intrinsic
 def store_units4(typingctx, cols, src, si, out, oi, m):
     """out.flat[oi : oi + 3m] = normalize(3x3 · direction) for the m directions at src.flat[si:]
     (zero stays zero; lane 3, the matrix's 4th row, is never summed in)."""
     def codegen(context, builder, sig, args):
-        c0, c1, c2, _ = _unpack(builder, args[0])
         m = context.cast(builder, args[5], sig.args[5], types.int64)
-        x, y, z = _spread(builder, _load3m(context, builder, sig.args[1], args[1], sig.args[2], args[2], m))
-        q = _fma(builder, c0, x, _fma(builder, c1, y, builder.fmul(c2, z, flags=_FAST)))
-        d = builder.fmul(q, q, flags=_FAST)     # |q|² in lanes 0..2 of each vertex: d + two rotations of xyz
-        r1, r2 = (builder.shuffle_vector(d, d, _mask(*[4 * (i // 4) + (i % 4 + k) % 3 if i % 4 < 3 else i
-                                                        for i in range(16)])) for k in (1, 2))
-        d = builder.fadd(builder.fadd(d, r1, flags=_FAST), r2, flags=_FAST)
-        d = builder.call(_fn(builder, "llvm.maxnum.v16f32", _V16, [_V16, _V16]), [d, ir.Constant(_V16, [1e-30] * 16)])
-        r = builder.call(_fn(builder, "llvm.sqrt.v16f32", _V16, [_V16]), [d], fastmath=_FAST)
-        u = builder.fmul(q, builder.fdiv(ir.Constant(_V16, [1.0] * 16), r, flags=_FAST), flags=_FAST)
+        q = _direction(context, builder, sig, args, m)
+        d = builder.fmul(q, q)
+        y, z = (builder.shuffle_vector(d, d, _mask(*[4 * (i // 4) + k for i in range(16)])) for k in (1, 2))
+        r = _inv_length(builder, builder.fadd(builder.fadd(d, y), z))    # lane 4b: vertex b
+        r = builder.shuffle_vector(r, r, _mask(*[4 * (i // 4) for i in range(16)]))
+        u = builder.fmul(q, r)
         _store3m(context, builder, u, sig.args[3], args[3], sig.args[4], args[4], m)
         return context.get_dummy_value()
     return types.none(cols, src, si, out, oi, m), codegen
+
+
+@intrinsic
+def direction4(typingctx, cols, src, si):
+    """(3x3 of cols4) · the four directions at src.flat[si : si + 12], not normalized (block layout,
+    for :func:`store_units16`)."""
+    def codegen(context, builder, sig, args):
+        return _direction(context, builder, sig, args, ir.Constant(_I64, 4))
+    return vec16(cols, src, si), codegen
+
+
+@intrinsic
+def store_units16(typingctx, q0, q1, q2, q3, out, oi):
+    """out.flat[oi : oi + 48] = the 16 directions q0..q3 (``direction4``) normalized: their squared
+    lengths transposed into one vector first, so that one rsqrt and Newton step serve all 16."""
+    def codegen(context, builder, sig, args):
+        q = list(args[:4])
+        d = [builder.fmul(v, v) for v in q]
+        blk = lambda f: _mask(*[f(i // 4, i % 4) for i in range(16)])      # noqa: E731
+        lo = [builder.shuffle_vector(d[i], d[i + 1], blk(lambda b, l: 4 * b + l // 2 + 16 * (l % 2))) for i in (0, 2)]
+        hi = [builder.shuffle_vector(d[i], d[i + 1], blk(lambda b, l: 4 * b + 2 + l // 2 + 16 * (l % 2)))
+              for i in (0, 2)]
+        x = builder.shuffle_vector(lo[0], lo[1], blk(lambda b, l: 4 * b + l % 2 + 16 * (l // 2)))
+        y = builder.shuffle_vector(lo[0], lo[1], blk(lambda b, l: 4 * b + 2 + l % 2 + 16 * (l // 2)))
+        z = builder.shuffle_vector(hi[0], hi[1], blk(lambda b, l: 4 * b + l % 2 + 16 * (l // 2)))
+        r = _inv_length(builder, builder.fadd(builder.fadd(x, y), z))      # lane 4b + g: vertex b of group g
+        und = ir.Constant(_V16, ir.Undefined)
+        four = ir.Constant(_I64, 4)
+        for g in range(4):
+            rg = builder.shuffle_vector(r, und, blk(lambda b, l: 4 * b + g))
+            u = builder.fmul(q[g], rg)
+            idx = builder.add(context.cast(builder, args[5], sig.args[5], types.int64), ir.Constant(_I64, 12 * g))
+            _store3m(context, builder, u, sig.args[4], args[4], types.int64, idx, four)
+        return context.get_dummy_value()
+    return types.none(q0, q1, q2, q3, out, oi), codegen
 
 
 @intrinsic

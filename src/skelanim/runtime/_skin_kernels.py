@@ -21,7 +21,8 @@ import numpy as np
 
 from .._jit import njit
 from . import _simd  # noqa: F401  (in the cache key: an edit of the intrinsics recompiles these kernels)
-from ._simd import zeros16, fma16, store_point, store_unit, blend_cols4, store_points4, store_units4
+from ._simd import (zeros16, fma16, store_point, store_unit, blend_cols4, store_points4, store_units4, direction4,
+                    store_units16)
 
 _jit = njit(fastmath=True, nogil=True, boundscheck=False)        # skelanim._jit: cached in the user cache folder
 _inline = njit(fastmath=True, nogil=True, boundscheck=False, inline="always")
@@ -97,7 +98,24 @@ def lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, iruns, lo, hi):
                 a, e, cnt = max(iruns[r, 0], v0), min(iruns[r, 1], v1), iruns[r, 2]
                 if a >= e:
                     continue
-                for g in range((e - a) // 4):   # (the intrinsics index without a negative-index fix-up)
+                full = (e - a) // 4
+                quads = full // 4 if do_normals else 0
+                for h in range(quads):          # 16 vertices: normals normalized together (store_units16)
+                    v = a + 16 * h
+                    c = blend_cols4(pal, joints, weights, v, 4, cnt)
+                    store_points4(c, p, 3 * v, opos, o + 3 * v, 4)
+                    n0 = direction4(c, q, 3 * v)
+                    c = blend_cols4(pal, joints, weights, v + 4, 4, cnt)
+                    store_points4(c, p, 3 * v + 12, opos, o + 3 * v + 12, 4)
+                    n1 = direction4(c, q, 3 * v + 12)
+                    c = blend_cols4(pal, joints, weights, v + 8, 4, cnt)
+                    store_points4(c, p, 3 * v + 24, opos, o + 3 * v + 24, 4)
+                    n2 = direction4(c, q, 3 * v + 24)
+                    c = blend_cols4(pal, joints, weights, v + 12, 4, cnt)
+                    store_points4(c, p, 3 * v + 36, opos, o + 3 * v + 36, 4)
+                    n3 = direction4(c, q, 3 * v + 36)
+                    store_units16(n0, n1, n2, n3, onrm, o + 3 * v)
+                for g in range(4 * quads, full):  # (the intrinsics index without a negative-index fix-up)
                     v = a + 4 * g
                     c = blend_cols4(pal, joints, weights, v, 4, cnt)
                     store_points4(c, p, 3 * v, opos, o + 3 * v, 4)
