@@ -17,7 +17,7 @@ module answers the same question without the bit stream and with only the work t
 * segments run in parallel (``prange``), one thread each.
 
 The arithmetic mirrors the runtime path the guarantee is measured on (``_sampler.sample_packed``'s
-dequantization and interpolation, ``pose_to_world``'s float32 forward kinematics, ``error``'s bound),
+dequantization and interpolation, ``pose_to_world_f64``'s forward kinematics, ``error``'s bound),
 so the answers agree with it; the encoder still measures its final choice through that real path
 (``measure_error``) and falls back to the reference search if they ever disagree.
 """
@@ -158,7 +158,7 @@ def frame_coords(times, kt, fps, every_frame, i0, i1, alpha):
 @_fast
 def _world(Tk, Rk, Sk, k0, k1, a32, j, parent, psrc, f, dst):
     """dst[f, j] = psrc[f, parent] @ local (T, R, S of joint j sampled between keys k0 and k1 at a32,
-    as ``sample_packed`` interpolates; the product as ``pose_to_world``'s kernel)."""
+    as ``sample_packed`` interpolates; the product as ``pose_to_world_f64``'s kernel)."""
     tx = Tk[k0, j, 0] + (Tk[k1, j, 0] - Tk[k0, j, 0]) * a32
     ty = Tk[k0, j, 1] + (Tk[k1, j, 1] - Tk[k0, j, 1]) * a32
     tz = Tk[k0, j, 2] + (Tk[k1, j, 2] - Tk[k0, j, 2]) * a32
@@ -172,7 +172,7 @@ def _world(Tk, Rk, Sk, k0, k1, a32, j, parent, psrc, f, dst):
 
 @_fast
 def compose(x, y, z, w, tx, ty, tz, sx, sy, sz, j, parent, psrc, f, dst):
-    """dst[f, j] = psrc[f, parent] @ T·R·S (float32, ``pose_to_world``'s kernel arithmetic)."""
+    """dst[f, j] = psrc[f, parent] @ T·R·S (``pose_to_world_f64``'s kernel arithmetic)."""
     m00, m01, m02 = (ONE - 2 * (y * y + z * z)) * sx, 2 * (x * y - w * z) * sy, 2 * (x * z + w * y) * sz
     m10, m11, m12 = 2 * (x * y + w * z) * sx, (ONE - 2 * (x * x + z * z)) * sy, 2 * (y * z - w * x) * sz
     m20, m21, m22 = 2 * (x * z - w * y) * sx, 2 * (y * z + w * x) * sy, (ONE - 2 * (x * x + y * y)) * sz

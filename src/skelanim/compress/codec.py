@@ -18,7 +18,8 @@ import numpy as np
 from ..asset import Asset
 from ..errors import CompressionError
 from ..math import slerp
-from ..runtime import pose_to_world, Pose
+from ..runtime import Pose
+from ..runtime.local_to_world import pose_to_world_f64
 from .bits import write_bits, pack_bits, MAX_BITS
 from .clip import CompressedClip, OTHERS, SECTIONS, block_layout, pack_header, pack_sections
 from .error import measure_error
@@ -30,7 +31,7 @@ SQRT3 = np.sqrt(3.0)
 
 
 def _bone_vectors(skeleton, pose):
-    w = pose_to_world(skeleton, pose)[..., :3, 3].astype(np.float64)
+    w = pose_to_world_f64(skeleton, pose)[..., :3, 3].astype(np.float64)
     p = skeleton.parents
     has = p >= 0
     return w[:, has] - w[:, p[has]]
@@ -147,7 +148,7 @@ class _Analysis:
         # sampled at them (right-continuous: at a step both keys' times give the later key's pose)
         pose = (Pose(clip.translations, clip.rotations, clip.scales) if clip.uniform
                 else clip.sample(clip.frame_times(), loop=False))
-        self.raw_world = pose_to_world(skeleton, pose).astype(np.float64)
+        self.raw_world = pose_to_world_f64(skeleton, pose).astype(np.float64)
         pos = self.raw_world[..., :3, 3]
         J = skeleton.num_joints
         p = skeleton.parents

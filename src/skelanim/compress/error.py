@@ -19,7 +19,7 @@ import math
 import numpy as np
 
 from .._jit import njit
-from ..runtime import pose_to_world
+from ..runtime.local_to_world import pose_to_world_f64
 
 
 @njit(nogil=True, boundscheck=False)
@@ -82,8 +82,8 @@ def _shell_error(wr, wl, d, ball, acl):
 
 def object_space_errors(skeleton, raw_pose, lossy_pose, unit_cm=1.0, shell_cm=3.0, raw_world=None):
     """Per frame and joint (cm): the shell-ball bound (F, J) and ACL's three-axis figure (F, J)."""
-    wr = pose_to_world(skeleton, raw_pose).astype(np.float64) if raw_world is None else raw_world
-    wl = pose_to_world(skeleton, lossy_pose)
+    wr = pose_to_world_f64(skeleton, raw_pose).astype(np.float64) if raw_world is None else raw_world
+    wl = pose_to_world_f64(skeleton, lossy_pose)
     ball = np.empty(wr.shape[:2])
     acl = np.empty(wr.shape[:2])
     _shell_error(np.ascontiguousarray(wr, np.float64), np.ascontiguousarray(wl), float(shell_cm / unit_cm), ball, acl)

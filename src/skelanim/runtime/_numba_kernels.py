@@ -21,6 +21,7 @@ import numba as nb
 import numpy as np
 
 from .._jit import njit
+from ._world_simd import compose16
 
 _jit = njit(fastmath=True, nogil=True, boundscheck=False)        # skelanim._jit: cached in the user cache folder
 _inline = njit(fastmath=True, nogil=True, boundscheck=False, inline="always")
@@ -131,15 +132,11 @@ def _nlerp_rows(a, b, t, out):
 
 
 @_vinline
-def _world_rows(t, r, s, parents, wm, J):
-    """World matrices wm (16J,) of one character from its T (3J,), R (4J,), S (3J,) rows, in float32
-    (the fused frame kernel): first every joint's local T · R · S (vectorized over joints), written in
-    place, then the parent products in joint order (parents first), each reading its local and its
-    parent's world from wm (in L1). ``pose_to_world`` keeps the scalar kernel below, whose 3x3
-    products run in float64: compression's error measures need its sub-ulp worlds (this float32
-    chain is within 1e-6 relative of it, but moved their 4-decimal reports and README byte counts).
-    Each loop loads everything before it stores (LLVM cannot tell that wm does not alias the
-    inputs, and a store between two loads of one x, y, z group keeps that group scalar)."""
+def _local_rows(t, r, s, wm, J):
+    """Local matrices T · R · S (row-major 4x4) of one character into wm (16J,), from its T (3J,),
+    R (4J,), S (3J,) rows, float32, vectorized over joints (the loop loads everything before it
+    stores: LLVM cannot tell that wm does not alias the inputs, and a store between two loads of
+    one x, y, z group keeps that group scalar)."""
     for j in range(J):
         i3 = 3 * j
         i4 = 4 * j
@@ -167,34 +164,19 @@ def _world_rows(t, r, s, parents, wm, J):
         wm[o + 13] = ZERO
         wm[o + 14] = ZERO
         wm[o + 15] = ONE
-    for j in range(J):
-        p = parents[j]
-        if p >= 0:
-            _compose(wm, 16 * j, 16 * p)
 
 
 @_vinline
-def _compose(wm, o, q):
-    """wm[o:o+12] = (wm[q:q+16] @ wm[o:o+16])[:3]: a joint's world from its parent's world and its
-    local matrix (rows 0-2; row 3 stays 0, 0, 0, 1)."""
-    l00, l01, l02, l03 = wm[o], wm[o + 1], wm[o + 2], wm[o + 3]
-    l10, l11, l12, l13 = wm[o + 4], wm[o + 5], wm[o + 6], wm[o + 7]
-    l20, l21, l22, l23 = wm[o + 8], wm[o + 9], wm[o + 10], wm[o + 11]
-    a00, a01, a02, a03 = wm[q], wm[q + 1], wm[q + 2], wm[q + 3]
-    a10, a11, a12, a13 = wm[q + 4], wm[q + 5], wm[q + 6], wm[q + 7]
-    a20, a21, a22, a23 = wm[q + 8], wm[q + 9], wm[q + 10], wm[q + 11]
-    wm[o] = a00 * l00 + a01 * l10 + a02 * l20
-    wm[o + 1] = a00 * l01 + a01 * l11 + a02 * l21
-    wm[o + 2] = a00 * l02 + a01 * l12 + a02 * l22
-    wm[o + 3] = a00 * l03 + a01 * l13 + a02 * l23 + a03
-    wm[o + 4] = a10 * l00 + a11 * l10 + a12 * l20
-    wm[o + 5] = a10 * l01 + a11 * l11 + a12 * l21
-    wm[o + 6] = a10 * l02 + a11 * l12 + a12 * l22
-    wm[o + 7] = a10 * l03 + a11 * l13 + a12 * l23 + a13
-    wm[o + 8] = a20 * l00 + a21 * l10 + a22 * l20
-    wm[o + 9] = a20 * l01 + a21 * l11 + a22 * l21
-    wm[o + 10] = a20 * l02 + a21 * l12 + a22 * l22
-    wm[o + 11] = a20 * l03 + a21 * l13 + a22 * l23 + a23
+def _world_rows(t, r, s, parents, wm, J):
+    """World matrices wm (16J,) of one character from its T (3J,), R (4J,), S (3J,) rows, in float32:
+    the local matrices (``_local_rows``), then the parent products in joint order (parents first),
+    each one 16-lane product (``compose16``) reading its local and its parent's world from wm (in L1).
+    ``pose_to_world_f64`` keeps the float64 products compression's error measures were made with."""
+    _local_rows(t, r, s, wm, J)
+    for j in range(J):
+        p = parents[j]
+        if p >= 0:
+            compose16(wm, 16 * j, 16 * p)
 
 
 @_vjit
@@ -259,11 +241,44 @@ def _local3x4(T, R, S, n, j):
             T[n, j, 0], T[n, j, 1], T[n, j, 2])
 
 
-@_jit
+WORLD_GROUP = 8     # characters whose parent chains run interleaved (8 × 67 joints × 64 B = 34 KB: L1)
+
+
+@_vjit
 def pose_to_world(T, R, S, parents, out):
+    """World matrices out (N, J, 4, 4) float32, C-contiguous, of TRS poses T (N, J, 3), R (N, J, 4),
+    S (N, J, 3) float32, plain parent products, all float32. Characters go in groups of up to
+    ``WORLD_GROUP``: their local matrices first (``_local_rows``, vectorized over joints, written
+    in place), then one walk over the joints that composes each joint of every character of the
+    group (``compose16``): the chain is a dependent walk 30 joints deep on the synthetic-67
+    skeleton, and interleaving the group's independent chains keeps the FMA units busy instead of
+    waiting on each product's latency. Results do not depend on the grouping."""
+    N, J = T.shape[0], T.shape[1]
+    J3, J4, J16 = 3 * J, 4 * J, 16 * J
+    T1, R1, S1, W1 = T.reshape(-1), R.reshape(-1), S.reshape(-1), out.reshape(-1)
+    G = max(1, min(WORLD_GROUP, 600 // max(J, 1)))
+    n = 0
+    while n < N:
+        g = min(G, N - n)
+        for m in range(n, n + g):
+            _local_rows(T1[m * J3:(m + 1) * J3], R1[m * J4:(m + 1) * J4], S1[m * J3:(m + 1) * J3],
+                        W1[m * J16:(m + 1) * J16], J)
+        wg = W1[n * J16:(n + g) * J16]
+        for j in range(J):
+            p = parents[j]
+            if p >= 0:
+                for c in range(g):
+                    compose16(wg, c * J16 + 16 * j, c * J16 + 16 * p)
+        n += g
+
+
+@_jit
+def pose_to_world_f64(T, R, S, parents, out):
     """World matrices out (N, J, 4, 4) of TRS poses (N, J, ...), plain parent products, one joint at
     a time: the local 3x3 and the products in float64 from float32 operands (``2 *`` promotes), the
-    translation column in float32. Kept scalar and exact on purpose (see ``_world_rows``)."""
+    translation column in float32, each product rounded to out's dtype. Compression's error
+    measures (``compress.error``, ``codec``) use it: their figures and the encoder's choices were
+    made with these worlds, and its search (``compress._search.compose``) mirrors this arithmetic."""
     N, J = T.shape[0], T.shape[1]
     for n in range(N):
         for j in range(J):
@@ -276,8 +291,8 @@ def frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out):
     """The fused frame of a two-clip crowd, one character at a time: sample key rows fa0 -> fa1 by
     aa and fb0 -> fb1 by ab (N,) of T (F, J, 3), R (F, J, 4), S (F, J, 3), blend the two by f (N,)
     into the pose oT, oR, oS (N, J, ...), and compose its world matrices out (N, J, 4, 4) while the
-    character's rows are in L1. The pose is that of sample + blend bit for bit; the world matrices come
-    from the float32 chain ``_world_rows`` (within float32 rounding of ``pose_to_world``)."""
+    character's rows are in L1. The pose is that of sample + blend bit for bit, and so are the world
+    matrices of ``pose_to_world`` (the same float32 chain, ``_world_rows``)."""
     N = f.shape[0]
     J = T.shape[1]
     J3, J4, J16 = 3 * J, 4 * J, 16 * J

@@ -123,10 +123,33 @@ def _pose_to_world_par(T, R, S, parents, out, nb_):
 
 
 def pose_to_world(T, R, S, parents, out):
+    T, R, S = _c(T), _c(R), _c(S)
+    if _strided(out) or out.dtype != np.float32:
+        tmp = np.empty(out.shape, np.float32)
+        pose_to_world(T, R, S, parents, tmp)
+        out[...] = tmp
+        return
     k = _blocks(T.shape[0])
     if k == 0:
         return _nk.pose_to_world(T, R, S, parents, out)
     _pose_to_world_par(T, R, S, parents, out, k)
+
+
+@_par
+def _pose_to_world_f64_par(T, R, S, parents, out, nb_):
+    N = T.shape[0]
+    step = (N + nb_ - 1) // nb_
+    for b in nb.prange(nb_):
+        lo = b * step
+        hi = min(lo + step, N)
+        _nk.pose_to_world_f64(T[lo:hi], R[lo:hi], S[lo:hi], parents, out[lo:hi])
+
+
+def pose_to_world_f64(T, R, S, parents, out):
+    k = _blocks(T.shape[0])
+    if k == 0:
+        return _nk.pose_to_world_f64(T, R, S, parents, out)
+    _pose_to_world_f64_par(T, R, S, parents, out, k)
 
 
 @_par

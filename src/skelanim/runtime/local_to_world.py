@@ -67,13 +67,26 @@ def inherit_to_world(skeleton, pose, out=None):
 
 
 def pose_to_world(skeleton, pose, out=None, backend="auto"):
-    """World matrices (..., J, 4, 4) straight from a local TRS pose with any leading batch shape
-    (translations (..., J, 3), rotations (..., J, 4), scales (..., J, 3); one kernel on the fast
-    path: TRS -> matrix -> parent product, no local-matrix array)."""
+    """World matrices (..., J, 4, 4) float32 straight from a local TRS pose with any leading batch
+    shape (translations (..., J, 3), rotations (..., J, 4), scales (..., J, 3); one kernel on the
+    fast path: TRS -> matrix -> parent product in float32, no local-matrix array)."""
+    return _pose_to_world(skeleton, pose, out, backend, "pose_to_world")
+
+
+def pose_to_world_f64(skeleton, pose, out=None, backend="auto"):
+    """As ``pose_to_world``, with each joint's local 3x3 and its parent product evaluated in float64
+    (rounded to float32 per joint): the worlds compression measures its error on (``compress.error``,
+    the encoder's search mirrors this arithmetic), kept apart so that its figures and encoded bytes
+    do not move with the float32 kernel's rounding. Inheritance modes and the NumPy path are
+    ``pose_to_world``'s."""
+    return _pose_to_world(skeleton, pose, out, backend, "pose_to_world_f64")
+
+
+def _pose_to_world(skeleton, pose, out, backend, kernel):
     lead = check_pose(pose, skeleton.num_joints, "pose_to_world")
     if len(lead) != 1:
         from .pose import Pose
-        res = pose_to_world(skeleton, Pose(*(flat(x, 2) for x in pose)), None, backend)
+        res = _pose_to_world(skeleton, Pose(*(flat(x, 2) for x in pose)), None, backend, kernel)
         res = res.reshape(lead + res.shape[1:])
         if out is not None:
             out[...] = res
@@ -87,7 +100,7 @@ def pose_to_world(skeleton, pose, out=None, backend="auto"):
         if skeleton.compensates_scale:
             _kernels.pose_to_world_inherit(*trs, skeleton.parents, skeleton.inherit_mode, skeleton.inherit_source, out)
         else:
-            _kernels.pose_to_world(*trs, skeleton.parents, out)
+            getattr(_kernels, kernel)(*trs, skeleton.parents, out)
         return out
     if skeleton.compensates_scale:
         return inherit_to_world(skeleton, pose, out=out)
