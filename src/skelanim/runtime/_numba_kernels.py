@@ -21,7 +21,7 @@ import numba as nb
 import numpy as np
 
 from .._jit import njit
-from ._world_simd import compose16
+from ._world_simd import affine16, compose16
 
 _jit = njit(fastmath=True, nogil=True, boundscheck=False)        # skelanim._jit: cached in the user cache folder
 _inline = njit(fastmath=True, nogil=True, boundscheck=False, inline="always")
@@ -401,21 +401,16 @@ def local_to_world(local, parents, out):
                         out[n, j, r, c] = acc
 
 
-@_jit
+@_vjit
 def affine_mul(world, inv_bind, out):
-    """out[n, j] = world[n, j] @ inv_bind[j] for affine 4x4 matrices (skinning matrices)."""
+    """out[n, j] = world[n, j] @ inv_bind[j] for affine 4x4 matrices (skinning matrices), all
+    C-contiguous float32, row 3 = 0 0 0 1: one 16-lane product per matrix (``affine16``)."""
     N, J = world.shape[0], world.shape[1]
+    W1, B1, O1 = world.reshape(-1), inv_bind.reshape(-1), out.reshape(-1)
     for n in range(N):
         for j in range(J):
-            for r in range(3):
-                a0, a1, a2, a3 = world[n, j, r, 0], world[n, j, r, 1], world[n, j, r, 2], world[n, j, r, 3]
-                for c in range(4):
-                    out[n, j, r, c] = a0 * inv_bind[j, 0, c] + a1 * inv_bind[j, 1, c] + a2 * inv_bind[j, 2, c]
-                out[n, j, r, 3] += a3
-            out[n, j, 3, 0] = 0
-            out[n, j, 3, 1] = 0
-            out[n, j, 3, 2] = 0
-            out[n, j, 3, 3] = 1
+            i = 16 * (n * J + j)
+            affine16(W1, i, B1, 16 * j, O1, i)
 
 
 @_inline

@@ -201,6 +201,12 @@ def _affine_mul_par(world, inv_bind, out, nb_):
 
 
 def affine_mul(world, inv_bind, out):
+    world, inv_bind = np.ascontiguousarray(world, np.float32), np.ascontiguousarray(inv_bind, np.float32)
+    if _strided(out) or out.dtype != np.float32:
+        tmp = np.empty(out.shape, np.float32)
+        affine_mul(world, inv_bind, tmp)
+        out[...] = tmp
+        return
     k = _blocks(world.shape[0])
     if k == 0:
         return _nk.affine_mul(world, inv_bind, out)
