@@ -21,6 +21,7 @@ import numba as nb
 import numpy as np
 
 from .._jit import njit
+from . import _world_simd  # noqa: F401  (in the cache key: an edit of the intrinsics recompiles these kernels)
 from ._world_simd import affine16, compose16
 
 _jit = njit(fastmath=True, nogil=True, boundscheck=False)        # skelanim._jit: cached in the user cache folder
