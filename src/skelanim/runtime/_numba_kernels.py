@@ -167,17 +167,36 @@ def _local_rows(t, r, s, wm, J):
         wm[o + 15] = ONE
 
 
+WORLD_GROUP = 8     # characters whose parent chains run interleaved (8 × 67 joints × 64 B = 34 KB: L1)
+
+
 @_vinline
-def _world_rows(t, r, s, parents, wm, J):
-    """World matrices wm (16J,) of one character from its T (3J,), R (4J,), S (3J,) rows, in float32:
-    the local matrices (``_local_rows``), then the parent products in joint order (parents first),
-    each one 16-lane product (``compose16``) reading its local and its parent's world from wm (in L1).
-    ``pose_to_world_f64`` keeps the float64 products compression's error measures were made with."""
-    _local_rows(t, r, s, wm, J)
+def _world_group(J):
+    """Characters per group for J joints: up to WORLD_GROUP, the group's worlds within ~38 KB."""
+    return max(1, min(WORLD_GROUP, 600 // max(J, 1)))
+
+
+@_vinline
+def _chain(wg, parents, J, g):
+    """Parent products of g characters whose local matrices are in wg (16J floats each), in place:
+    one walk over the joints (parents first) that composes that joint of every character of the
+    group (``compose16``: one 16-lane product). The chain is a dependent walk (30 joints deep on the
+    synthetic-67 skeleton); interleaving the group's independent chains keeps the FMA units busy
+    instead of waiting on each product's latency. Each character's result is that of g = 1."""
+    J16 = 16 * J
     for j in range(J):
         p = parents[j]
         if p >= 0:
-            compose16(wm, 16 * j, 16 * p)
+            for c in range(g):
+                compose16(wg, c * J16 + 16 * j, c * J16 + 16 * p)
+
+
+@_vinline
+def _world_rows(t, r, s, parents, wm, J):
+    """World matrices wm (16J,) of one character from its T (3J,), R (4J,), S (3J,) rows (the fused
+    frame): ``_local_rows`` then ``_chain`` with a group of one."""
+    _local_rows(t, r, s, wm, J)
+    _chain(wm, parents, J, 1)
 
 
 @_vjit
@@ -242,35 +261,22 @@ def _local3x4(T, R, S, n, j):
             T[n, j, 0], T[n, j, 1], T[n, j, 2])
 
 
-WORLD_GROUP = 8     # characters whose parent chains run interleaved (8 × 67 joints × 64 B = 34 KB: L1)
-
-
 @_vjit
 def pose_to_world(T, R, S, parents, out):
     """World matrices out (N, J, 4, 4) float32, C-contiguous, of TRS poses T (N, J, 3), R (N, J, 4),
-    S (N, J, 3) float32, plain parent products, all float32. Characters go in groups of up to
-    ``WORLD_GROUP``: their local matrices first (``_local_rows``, vectorized over joints, written
-    in place), then one walk over the joints that composes each joint of every character of the
-    group (``compose16``): the chain is a dependent walk 30 joints deep on the synthetic-67
-    skeleton, and interleaving the group's independent chains keeps the FMA units busy instead of
-    waiting on each product's latency. Results do not depend on the grouping."""
+    S (N, J, 3) float32, plain parent products, all float32. Characters go in groups
+    (``_world_group``): their local matrices first (``_local_rows``, vectorized over joints, written
+    in place), then the group's interleaved parent chains (``_chain``)."""
     N, J = T.shape[0], T.shape[1]
     J3, J4, J16 = 3 * J, 4 * J, 16 * J
     T1, R1, S1, W1 = T.reshape(-1), R.reshape(-1), S.reshape(-1), out.reshape(-1)
-    G = max(1, min(WORLD_GROUP, 600 // max(J, 1)))
-    n = 0
-    while n < N:
+    G = _world_group(J)
+    for n in range(0, N, G):
         g = min(G, N - n)
         for m in range(n, n + g):
             _local_rows(T1[m * J3:(m + 1) * J3], R1[m * J4:(m + 1) * J4], S1[m * J3:(m + 1) * J3],
                         W1[m * J16:(m + 1) * J16], J)
-        wg = W1[n * J16:(n + g) * J16]
-        for j in range(J):
-            p = parents[j]
-            if p >= 0:
-                for c in range(g):
-                    compose16(wg, c * J16 + 16 * j, c * J16 + 16 * p)
-        n += g
+        _chain(W1[n * J16:(n + g) * J16], parents, J, g)
 
 
 @_jit
@@ -293,7 +299,9 @@ def frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out):
     aa and fb0 -> fb1 by ab (N,) of T (F, J, 3), R (F, J, 4), S (F, J, 3), blend the two by f (N,)
     into the pose oT, oR, oS (N, J, ...), and compose its world matrices out (N, J, 4, 4) while the
     character's rows are in L1. The pose is that of sample + blend bit for bit, and so are the world
-    matrices of ``pose_to_world`` (the same float32 chain, ``_world_rows``)."""
+    matrices of ``pose_to_world`` (the same float32 arithmetic, ``_world_rows``; grouping characters
+    as ``pose_to_world`` does measured no faster here: the sampling of 8 characters pushes the
+    first one's matrices out of L1)."""
     N = f.shape[0]
     J = T.shape[1]
     J3, J4, J16 = 3 * J, 4 * J, 16 * J
