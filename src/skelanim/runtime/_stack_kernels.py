@@ -16,6 +16,7 @@ import numpy as np
 
 from .._jit import njit
 from . import _numba_kernels as _nk
+from ._parallel_kernels import _blocks as blocks      # noqa: F401  (how many blocks a call of N characters takes)
 
 _vjit = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy")
 _vinline = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy", inline="always")

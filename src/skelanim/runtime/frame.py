@@ -80,12 +80,11 @@ def stack_frame(static, ids, times, weights, mask_idx, modes, threshold, root, o
     placements or None; ``static`` from :func:`stack_static` (the bank, masks, rest pose and
     skeleton). Writes the blended pose ``out_pose`` (N, J, ...), ``out_world`` and
     ``out_skinning`` (N, J, 4, 4) float32, all C-contiguous."""
-    from ._parallel_kernels import _blocks
     K, head, masks, tables, parents, inv_bind = static
     has_root = root is not None
     args = (*head, ids, times, weights, masks, mask_idx, modes, *tables, np.float32(max(float(threshold), 1e-6)),
             parents, inv_bind, root if has_root else _NO_ROOT, has_root, *out_pose, out_world, out_skinning)
-    k = _blocks(ids.shape[0])
+    k = K.blocks(ids.shape[0])
     if k == 0:
         K.stack_frame(*args)
     else:
