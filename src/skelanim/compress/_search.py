@@ -321,19 +321,35 @@ def _segment_sub(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, insub,
 
 
 @_exact
-def _segment_refresh(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, wr, W, P, d, unit, budget):
-    """Recompute the committed world matrices and pass flags of the joints of ``sub`` at the frames
-    of segment g; whether every joint passes at every frame of it."""
-    for f in range(first_frame[g], first_frame[g + 1]):
-        for n in range(sub.shape[0]):
-            j = sub[n]
-            _world(Tk, Rk, Sk, i0[f], i1[f], alpha[f], j, parents[j], W, f, W)
-            P[f, j] = _passes(wr, W, f, j, d, unit, budget)
-    ok = True
-    for f in range(first_frame[g], first_frame[g + 1]):
-        for j in range(parents.shape[0]):
-            ok = ok and P[f, j]
-    return ok
+def commit_subtree_one(todo, passed, key_same, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, wr, Wt, W, P, d,
+                       unit, budget, seg_pass):
+    """Commit a single-track trial for the joints of ``sub`` at the frames of the segments with
+    ``todo``: a frame of a segment that ``passed`` the trial whose two keys are as now committed
+    (``key_same`` (K,) bool: not in a segment whose change was refused) takes the trial's matrices
+    (what recomputing would give, bit for bit: the same arithmetic on the same keys and parent
+    matrices) and passes; any other frame is recomputed and measured. seg_pass[g]: whether every
+    joint passes at every frame of g."""
+    for g in range(todo.shape[0]):
+        if not todo[g]:
+            continue
+        for f in range(first_frame[g], first_frame[g + 1]):
+            if passed[g] and key_same[i0[f]] and key_same[i1[f]]:
+                for n in range(sub.shape[0]):
+                    j = sub[n]
+                    for r in range(4):
+                        for c in range(4):
+                            W[f, j, r, c] = Wt[f, j, r, c]
+                    P[f, j] = True
+            else:
+                for n in range(sub.shape[0]):
+                    j = sub[n]
+                    _world(Tk, Rk, Sk, i0[f], i1[f], alpha[f], j, parents[j], W, f, W)
+                    P[f, j] = _passes(wr, W, f, j, d, unit, budget)
+        ok = True
+        for f in range(first_frame[g], first_frame[g + 1]):
+            for j in range(parents.shape[0]):
+                ok = ok and P[f, j]
+        seg_pass[g] = ok
 
 
 @_exact
@@ -362,12 +378,23 @@ def eval_subtree_one(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub,
                                      d, unit, budget)
 
 
-@_exact
-def refresh_one(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, wr, W, P, d, unit, budget, seg_pass):
-    for g in range(todo.shape[0]):
-        if todo[g]:
-            seg_pass[g] = _segment_refresh(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, wr, W, P, d, unit,
-                                           budget)
+@njit(nogil=True, boundscheck=False)
+def max_reach(pos, parents, shell, reach):
+    """reach[k] = max(reach[k], max over frames and over the joints j at or below k of |pos[f, j] -
+    pos[f, k]| + shell), pos (F, J, 3) float64 (the encoder's lever arms; not fastmath: the same
+    rounding as NumPy's norm, x² + y² + z² in order, then the square root)."""
+    F, J = pos.shape[0], pos.shape[1]
+    for j in range(J):
+        k = j
+        while k >= 0:
+            m = 0.0
+            for f in range(F):
+                x = pos[f, j, 0] - pos[f, k, 0]
+                y = pos[f, j, 1] - pos[f, k, 1]
+                z = pos[f, j, 2] - pos[f, k, 2]
+                m = max(m, math.sqrt(x * x + y * y + z * z))
+            reach[k] = max(reach[k], m + shell)
+            k = parents[k]
 
 
 PARALLEL_WORK = 8192     # joint-frames (or track-keys) of a call below which one thread is faster
@@ -552,6 +579,7 @@ class Evaluator:
         run(todo, *self._args(), keys["t"], keys["r"], keys["s"], self.parents, sub, insub, self.wr, self.W,
             self.Wt, self.P, self.d, self.unit, self.budget, res)
         ok[todo] = res[todo]
+        self._trial = (todo, res)
         return ok, changed
 
     def commit_track(self, kind, a, col, accept, changed):
@@ -568,5 +596,10 @@ class Evaluator:
             self.widths[kind][take, a] = np.asarray(col, np.int64)[take]
             todo = self._reads(take)
             sub, _ = self.subtree[j]
-            refresh_one(todo, *self._args(), self.keys["t"], self.keys["r"], self.keys["s"], self.parents, sub,
-                        self.wr, self.W, self.P, self.d, self.unit, self.budget, self.seg_pass)
+            # segments that passed the trial reading only keys as now committed (none of a segment
+            # whose change was refused) take the trial's matrices; the others are recomputed
+            tried, res = self._trial
+            key_same = ~back
+            commit_subtree_one(todo, tried & res, key_same, *self._args(), self.keys["t"], self.keys["r"],
+                               self.keys["s"], self.parents, sub, self.wr, self.Wt, self.W, self.P, self.d,
+                               self.unit, self.budget, self.seg_pass)

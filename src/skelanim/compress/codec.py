@@ -36,7 +36,7 @@ def _bone_vectors(skeleton, pose):
     return w[:, has] - w[:, p[has]]
 
 
-def xiao_keys(skeleton, clip, threshold_deg):
+def xiao_keys(skeleton, clip, threshold_deg, cache=None):
     """Kept frame indices (Xiao et al. 2006, as the design describes it).
 
     From the reference frame r, the candidate c moves forward while every frame between them,
@@ -47,7 +47,9 @@ def xiao_keys(skeleton, clip, threshold_deg):
     With explicit key times the in-between frames are interpolated at their times, and both keys of
     every step (two keys at one time) are kept: the jump stays exact.
 
-    One Numba kernel (``_xiao``); :func:`xiao_keys_reference` is the same scan in NumPy.
+    One Numba kernel (``_xiao``); :func:`xiao_keys_reference` is the same scan in NumPy. ``cache``: a
+    dict kept across calls on the same skeleton and clip (the thresholds of one search), which holds
+    the clip's real bone vectors after the first.
     """
     F = clip.num_frames
     if threshold_deg <= 0 or F <= 2:
@@ -61,8 +63,11 @@ def xiao_keys(skeleton, clip, threshold_deg):
     forced[1:] |= same
     forced[:-1] |= same
     T, R, S = (np.ascontiguousarray(x, np.float32) for x in (clip.translations, clip.rotations, clip.scales))
-    real = np.ascontiguousarray(_bone_vectors(skeleton, Pose(T, R, S)))
-    rn = np.ascontiguousarray(np.linalg.norm(real, axis=-1))
+    cache = {} if cache is None else cache
+    if "real" not in cache:
+        cache["real"] = np.ascontiguousarray(_bone_vectors(skeleton, Pose(T, R, S)))
+        cache["rn"] = np.ascontiguousarray(np.linalg.norm(cache["real"], axis=-1))
+    real, rn = cache["real"], cache["rn"]
     return xiao_scan(T, R, S, np.asarray(skeleton.parents, np.int64), real, rn, kt, forced,
                      float(np.cos(np.radians(threshold_deg))))
 
@@ -153,17 +158,9 @@ class _Analysis:
         p = skeleton.parents
         shell = settings.shell_cm / settings.unit_cm
         reach = np.full(J, shell)
-        pj, pk = [], []                            # every (joint, ancestor or itself) pair
-        for j in range(J):
-            k = j
-            while k >= 0:
-                pj.append(j)
-                pk.append(k)
-                k = p[k]
-        pj, pk = np.asarray(pj), np.asarray(pk)
-        for c in range(0, len(pj), 64):           # the farthest each joint gets from each ancestor
-            d = np.linalg.norm(pos[:, pj[c:c + 64]] - pos[:, pk[c:c + 64]], axis=-1).max(0) + shell
-            np.maximum.at(reach, pk[c:c + 64], d)
+        # the farthest each joint gets from each of its ancestors (and itself), plus the shell
+        from ._search import max_reach
+        max_reach(np.ascontiguousarray(pos), np.asarray(p, np.int64), float(shell), reach)
         self.reach = reach
         self.skeleton = skeleton
         self.plans = {}         # what _Plan computes once per kept-key set (every packing shares it)
@@ -292,14 +289,12 @@ class _Plan:
             sens = np.full((G, na), SQRT3)
         else:
             sens = SQRT3 * reach * np.ones((G, 1))
-        k, a, c, block = block_layout(seg_starts, na)
-        g = block // na
-        e = ext[g, a, c]
-        self.tracks[kind] = dict(sens=sens, e_need=ext.max(-1), block=block, val=X[k, a, c], lo=lo[g, a, c],
-                                 ext_safe=np.where(e > 0, e, 1),
-                                 # the same per (key, track, component) / (segment, track, component),
-                                 # for the search's evaluator
-                                 X=X, lo3=lo, es3=np.where(ext > 0, ext, 1),
+        # the stream order of the values (block, val, lo, ext_safe) is built by :meth:`_stream` when an
+        # encoding is written: most plans of a search are only evaluated, never written
+        self.tracks[kind] = dict(sens=sens, e_need=ext.max(-1), seg_starts=seg_starts, na=na,
+                                 # per (key, track, component) / (segment, track, component),
+                                 # for the search's evaluator and the stream
+                                 X=X, lo3=lo, ext3=ext, es3=np.where(ext > 0, ext, 1),
                                  L=L[:, ~mask] if kind == "r" else np.full((K, na), -1))
         data[f"{kind}_clip_min"] = cmin.astype(np.float32)
         data[f"{kind}_clip_ext"] = cext.astype(np.float32)
@@ -343,11 +338,24 @@ class _Plan:
             b = np.clip(b + adjust[kind], 0, MAX_BITS)
         return b
 
+    @staticmethod
+    def _stream(tr):
+        """The values of a track kind in stream order (``block_layout``): their block (segment, track),
+        value, segment minimum and extent (1 where 0), into ``tr`` once."""
+        if "block" in tr:
+            return
+        na, X, lo, ext = tr["na"], tr["X"], tr["lo3"], tr["ext3"]
+        k, a, c, block = block_layout(tr["seg_starts"], na)
+        g = block // na
+        e = ext[g, a, c]
+        tr.update(block=block, val=X[k, a, c], lo=lo[g, a, c], ext_safe=np.where(e > 0, e, 1))
+
     def encode(self, scale, adjust=None):
         """The CompressedClip at a budget scale (per segment) and optional bit adjustments."""
         data = dict(self.data)
         for kind, tr in self.tracks.items():
             b = self.widths(kind, scale, adjust)
+            self._stream(tr)
             widths = b.ravel()[tr["block"]]
             levels = (1 << widths) - 1
             qv = np.where(widths > 0, np.round((tr["val"] - tr["lo"]) / tr["ext_safe"] * levels), 0)
@@ -507,8 +515,9 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
     # every candidate gets the (cheap) per-segment scale search; only the smallest is refined
     results, tried = [], []
     seen = set()
+    bones = {}
     for thr in thresholds:
-        keys = xiao_keys(skeleton, clip, thr)
+        keys = xiao_keys(skeleton, clip, thr, bones)
         if keys.tobytes() in seen:          # a threshold that keeps the same frames encodes the same
             tried.append({"threshold_deg": thr, "packing": None, "bytes": None, "skipped": "same keys as a lower threshold"})
             continue
