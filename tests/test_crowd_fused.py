@@ -118,3 +118,19 @@ def test_compiled_schedule_equals_numpy_formulas(seed, monkeypatch):
         assert fast.fired == ref.fired
         fired += len(fast.fired)
     assert fired > 0                    # events were crossed (and fired alike)
+
+
+def test_fused_frame_leaves_bad_slots_to_the_general_path_errors():
+    """A clip id past the bank or a NaN phase written into the state directly: the general path's
+    error (the fused kernel, which does not check bounds, must not read such a slot)."""
+    from skelanim.errors import SkelanimError
+    sk = synthetic_skeleton(J=4, seed=1)
+    for bad in ("clip", "phase"):
+        c = Crowd(sk, synthetic_clips(sk, n_clips=2, frames=5), 3)
+        c.update(0.1)
+        if bad == "clip":
+            c.clip_ids[1, 0] = 7
+        else:
+            c.phases[2, 0] = np.nan
+        with pytest.raises(SkelanimError, match="out of range|NaN"):
+            c.update(0.1)

@@ -225,8 +225,8 @@ class LayerStack(LayerSchedule):
         skinning matrices within float32 rounding): no IK, no compressed clip sampled from its
         streams. False: nothing written, the general path runs."""
         if ((self._rig is not None and self._rig.active()) or (self.streams and self._compressed.any())
-                or not _kernels.available()):
-            return False
+                or not (self._snap_ok and _kernels.available())):      # (a bad clip id or time: the general
+            return False                                                # path reports it)
         from ..runtime import frame as F
         st = self._static
         if st is None or st[0] is not self.bank or st[1] is not self.masks:

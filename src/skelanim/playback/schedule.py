@@ -416,15 +416,17 @@ class LayerSchedule:
 
     def _snapshot3(self):
         """(weights (N, L) float64, times (N, L), weights as float32): one compiled pass (the
-        formulas of :attr:`weights` and :meth:`layer_times`, same bits) or those properties."""
+        formulas of :attr:`weights` and :meth:`layer_times`, same bits) or those properties.
+        ``self._snap_ok``: False where a slot's clip id or time would make sampling fail."""
         K = _compiled()
         if K is None:
+            self._snap_ok = False
             w = self.weights
             return w, self.layer_times(), w.astype(np.float32)
         shape = self.phases.shape
         w, t, w32 = np.empty(shape), np.empty(shape), np.empty(shape, np.float32)
-        K.snapshot(self.phases, self.clip_ids, self.loops, self.bank.durations, self.w_from, self.w_to, self.w_clock,
-                   self.w_span, self.w_scale, w, t, w32)
+        self._snap_ok = K.snapshot(self.phases, self.clip_ids, self.loops, self.bank.durations, self.w_from, self.w_to,
+                                   self.w_clock, self.w_span, self.w_scale, w, t, w32)
         return w, t, w32
 
     def advance(self, dt: float):

@@ -282,6 +282,7 @@ def advance_slots(dt, phases, w_clock, clip_ids, frozen, playing, speed, directi
     """``LayerSchedule.advance`` without blend spaces: new phases and fade clocks (N, L) into
     ``out_phases`` / ``out_clock``; returns the number of ``release`` slots whose fade has ended."""
     N, L = phases.shape[0], phases.shape[1]
+    C = durations.shape[0]
     gone = 0
     for n in range(N):
         rate = speed[n] * direction[n] if playing[n] else 0.0
@@ -292,7 +293,7 @@ def advance_slots(dt, phases, w_clock, clip_ids, frozen, playing, speed, directi
             step = dr * time_scale[n, l] if (live and not frozen[n, l]) else 0.0
             p = phases[n, l] + step
             if loops[n, l] == 1:
-                p = _min(_max(p, 0.0), _max(durations[max(c, 0)], 0.0))
+                p = _min(_max(p, 0.0), _max(durations[min(max(c, 0), C - 1)], 0.0))
             out_phases[n, l] = p
             k = w_clock[n, l] + dt if (live and playing[n]) else w_clock[n, l]
             out_clock[n, l] = k
@@ -303,15 +304,24 @@ def advance_slots(dt, phases, w_clock, clip_ids, frozen, playing, speed, directi
 
 @_exact
 def snapshot(phases, clip_ids, loops, durations, w_from, w_to, w_clock, w_span, w_scale, weights, times, w32):
-    """``LayerSchedule._snapshot``: layer weights (N, L) (float64 and float32) and clip-local times."""
+    """``LayerSchedule._snapshot``: layer weights (N, L) (float64 and float32) and clip-local times.
+    Returns False where a slot holds a clip id past the bank or a time that is not finite (what
+    the general path's sampling reports as an error; the fused frame must not read such a slot)."""
     N, L = phases.shape[0], phases.shape[1]
+    C = durations.shape[0]
+    ok = True
     for n in range(N):
         for l in range(L):
             c = clip_ids[n, l]
-            d = durations[max(c, 0)]
-            times[n, l] = _time(phases[n, l], d, loops[n, l])
+            if c >= C:
+                ok = False
+            d = durations[min(max(c, 0), C - 1)]
+            tt = _time(phases[n, l], d, loops[n, l])
+            ok &= np.isfinite(tt)
+            times[n, l] = tt
             a = w_from[n, l]
             w = (a + (w_to[n, l] - a) * _progress(w_clock[n, l], w_span[n, l])) * w_scale[n, l]
             w = w if c >= 0 else 0.0
             weights[n, l] = w
             w32[n, l] = np.float32(w)
+    return ok
