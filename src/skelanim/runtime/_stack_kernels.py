@@ -2,11 +2,12 @@
 compose world and skinning matrices, all while the character's rows are in L1 (one kernel call
 per update instead of a gather per slot, ``blend_layers``, ``pose_to_world`` and ``affine_mul``).
 
-The pose is that of ``ClipBank.frame_coords`` + ``sample`` + ``blend_layers`` bit for bit (the same
-row helpers in the same order: the first override layer of a full mask is sampled straight into
-the pose, which is what ``blend_layers`` does with a factor of exactly 1); the world matrices come
-from the float32 chain of the two-clip ``frame`` kernel (``_world_rows``, within float32 rounding
-of ``pose_to_world``). ``stack_frame_par`` splits the characters in contiguous blocks over the
+The pose is that of ``ClipBank.frame_coords`` + ``sample`` + ``blend_layers`` (the same row
+helpers in the same order: the first override layer of a full mask is sampled straight into the
+pose, which is what ``blend_layers`` does with a factor of exactly 1; equal to float32 rounding,
+bit for bit where LLVM vectorizes both alike); the world matrices come from the float32 chain of
+the two-clip ``frame`` kernel (``_world_rows``) and the skinning matrices from ``affine16``, as
+``pose_to_world`` and ``affine_mul`` compute them. ``stack_frame_par`` splits the characters in contiguous blocks over the
 thread pool, each running ``stack_frame`` on its slices (results independent of the thread count).
 """
 from __future__ import annotations
@@ -185,31 +186,11 @@ def _place(root, n, wm, J):
 
 @_vjit
 def _skin_rows(wm, ib, out, J):
-    """out[j] = wm[j] @ inv_bind[j] (affine 4x4, flat rows of 16 per joint; row 3 = 0, 0, 0, 1)."""
+    """out[j] = wm[j] @ inv_bind[j] (affine 4x4, flat rows of 16 per joint; row 3 = 0, 0, 0, 1):
+    one 16-lane product per matrix (``affine16``, as ``affine_mul``)."""
     for j in range(J):
         o = 16 * j
-        a00, a01, a02, a03 = wm[o], wm[o + 1], wm[o + 2], wm[o + 3]
-        a10, a11, a12, a13 = wm[o + 4], wm[o + 5], wm[o + 6], wm[o + 7]
-        a20, a21, a22, a23 = wm[o + 8], wm[o + 9], wm[o + 10], wm[o + 11]
-        m00, m01, m02, m03 = ib[o], ib[o + 1], ib[o + 2], ib[o + 3]
-        m10, m11, m12, m13 = ib[o + 4], ib[o + 5], ib[o + 6], ib[o + 7]
-        m20, m21, m22, m23 = ib[o + 8], ib[o + 9], ib[o + 10], ib[o + 11]
-        out[o] = a00 * m00 + a01 * m10 + a02 * m20
-        out[o + 1] = a00 * m01 + a01 * m11 + a02 * m21
-        out[o + 2] = a00 * m02 + a01 * m12 + a02 * m22
-        out[o + 3] = a00 * m03 + a01 * m13 + a02 * m23 + a03
-        out[o + 4] = a10 * m00 + a11 * m10 + a12 * m20
-        out[o + 5] = a10 * m01 + a11 * m11 + a12 * m21
-        out[o + 6] = a10 * m02 + a11 * m12 + a12 * m22
-        out[o + 7] = a10 * m03 + a11 * m13 + a12 * m23 + a13
-        out[o + 8] = a20 * m00 + a21 * m10 + a22 * m20
-        out[o + 9] = a20 * m01 + a21 * m11 + a22 * m21
-        out[o + 10] = a20 * m02 + a21 * m12 + a22 * m22
-        out[o + 11] = a20 * m03 + a21 * m13 + a22 * m23 + a23
-        out[o + 12] = ZERO
-        out[o + 13] = ZERO
-        out[o + 14] = ZERO
-        out[o + 15] = ONE
+        _nk.affine16(wm, o, ib, o, out, o)
 
 
 @_par
