@@ -154,3 +154,33 @@ def test_segments_see_their_neighbours_keys(builtin):
             np.testing.assert_array_equal(ok_f, ok_r)
             differ += ok_r.sum() not in (0, G)
     assert differ > 3
+
+
+def test_lever_arms_are_the_farthest_distance_to_every_descendant(builtin):
+    """_Analysis.reach (the Numba kernel) against a plain loop over every (joint, ancestor) pair and
+    frame: the farthest the joint's origin gets from the ancestor's, plus the shell; bit for bit, as
+    the NumPy norm rounds (the widths, so the bytes, are read from these)."""
+    sk = builtin.skeleton
+    c = _wobbly(builtin, F=23, seed=3)
+    st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
+    an = _Analysis(sk, c, st)
+    pos = an.raw_world[..., :3, 3]
+    shell = st.shell_cm / st.unit_cm
+    want = np.full(sk.num_joints, shell)
+    for j in range(sk.num_joints):
+        k = j
+        while k >= 0:
+            want[k] = max(want[k], np.linalg.norm(pos[:, j] - pos[:, k], axis=-1).max() + shell)
+            k = sk.parents[k]
+    assert np.array_equal(an.reach, want)
+    assert (an.reach[sk.parents[sk.parents >= 0]] > shell).all()      # every parent reaches a child
+
+
+def test_xiao_bone_cache_gives_the_same_keys(builtin):
+    """The real bone vectors kept across thresholds (``cache``, as one search does) give each
+    threshold the keys of the NumPy reference scan."""
+    c = _wobbly(builtin, F=60, seed=1)
+    cache = {}
+    for thr in (0.05, 0.5, 2.0):
+        assert np.array_equal(xiao_keys(builtin.skeleton, c, thr, cache), xiao_keys_reference(builtin.skeleton, c, thr))
+    assert "real" in cache
