@@ -94,7 +94,7 @@ def _warm():
 
 
 # kernels with a multi-threaded wrapper in _parallel_kernels (used when skelanim.threads > 1)
-_PARALLEL = frozenset({"sample", "blend", "blend_nlerp", "pose_to_world", "pose_to_world_inherit",
+_PARALLEL = frozenset({"sample", "blend", "blend_nlerp", "blend2", "pose_to_world", "pose_to_world_inherit",
                        "affine_mul", "blend_layers", "frame"})
 
 

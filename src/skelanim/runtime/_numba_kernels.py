@@ -215,9 +215,23 @@ def sample(T, R, S, f0, f1, alpha, oT, oR, oS):
         _slerp_rows(R1[i0 * J4:(i0 + 1) * J4], R1[i1 * J4:(i1 + 1) * J4], a, oR1[n * J4:(n + 1) * J4])
 
 
+@_vinline
+def factors_ok(f):
+    """True when every factor of f (N,) float32 is finite. Read as bits (exponent all ones = NaN or
+    inf): under fastmath LLVM may assume no NaN and fold ``math.isfinite`` to True."""
+    bits = f.view(np.uint32)
+    bad = 0
+    for n in range(bits.shape[0]):
+        bad |= (bits[n] & np.uint32(0x7F800000)) == np.uint32(0x7F800000)
+    return bad == 0
+
+
 @_vjit
 def blend(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
-    """(1 - f) A + f B per character n (f (N,)): lerp T / S, slerp R; all arrays (N, J, ...)."""
+    """(1 - f) A + f B per character n (f (N,)): lerp T / S, slerp R; all arrays (N, J, ...).
+    Returns False, writing nothing, when a factor is NaN or inf (the caller raises)."""
+    if not factors_ok(f):
+        return False
     N, J = aT.shape[0], aT.shape[1]
     J3, J4 = 3 * J, 4 * J
     aT1, aR1, aS1 = aT.reshape(-1), aR.reshape(-1), aS.reshape(-1)
@@ -229,12 +243,15 @@ def blend(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
         _lerp_rows(aT1[k3:e3], bT1[k3:e3], a, oT1[k3:e3])
         _lerp_rows(aS1[k3:e3], bS1[k3:e3], a, oS1[k3:e3])
         _slerp_rows(aR1[k4:e4], bR1[k4:e4], a, oR1[k4:e4])
+    return True
 
 
 @_vjit
 def blend_nlerp(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
     """As ``blend`` with normalized lerp for rotations (the shorter arc, then renormalized): no
     polynomial, a little cheaper; the angle error it adds is documented in docs/performance.md."""
+    if not factors_ok(f):
+        return False
     N, J = aT.shape[0], aT.shape[1]
     J3, J4 = 3 * J, 4 * J
     aT1, aR1, aS1 = aT.reshape(-1), aR.reshape(-1), aS.reshape(-1)
@@ -246,6 +263,7 @@ def blend_nlerp(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
         _lerp_rows(aT1[k3:e3], bT1[k3:e3], a, oT1[k3:e3])
         _lerp_rows(aS1[k3:e3], bS1[k3:e3], a, oS1[k3:e3])
         _nlerp_rows(aR1[k4:e4], bR1[k4:e4], a, oR1[k4:e4])
+    return True
 
 
 @_inline

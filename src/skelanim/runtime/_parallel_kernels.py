@@ -11,6 +11,8 @@ import math
 
 import numba as nb
 import numpy as np
+from numba.core import types
+from numba.core.extending import intrinsic
 
 from . import _numba_kernels as _nk
 from .. import threads as _threads
@@ -72,44 +74,92 @@ def sample(T, R, S, f0, f1, alpha, oT, oR, oS):
     _sample_par(T, R, S, f0, f1, alpha, oT, oR, oS, k)
 
 
+@intrinsic
+def _claim(typingctx, counter):
+    """Atomically ``counter[0] += 1`` (int64 (1,) array); returns the value before: the index of
+    the next chunk of work for the calling thread (dynamic scheduling: a thread that starts late,
+    or loses its core to another process, takes fewer chunks instead of finishing last)."""
+    if not (isinstance(counter, types.Array) and counter.dtype == types.int64 and counter.ndim == 1):
+        return None
+    sig = types.int64(counter)
+
+    def codegen(context, builder, sig, args):
+        ary = context.make_array(sig.args[0])(context, builder, args[0])
+        return builder.atomic_rmw("add", ary.data, context.get_constant(types.int64, 1), "monotonic")
+    return sig, codegen
+
+
+CHUNKS_PER_THREAD = 16       # dynamic chunks per thread (1000 characters x 67 joints: ~10 µs each)
+
+
 @_par
 def _blend_par(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nb_):
+    """``_nk.blend`` over nb_ threads taking chunks of characters dynamically. False: a factor is
+    not finite (nothing written)."""
+    if not _nk.factors_ok(f):
+        return False
     N = f.shape[0]
-    step = (N + nb_ - 1) // nb_
+    step = max(8, (N + CHUNKS_PER_THREAD * nb_ - 1) // (CHUNKS_PER_THREAD * nb_))
+    chunks = (N + step - 1) // step
+    counter = np.zeros(1, np.int64)
     for b in nb.prange(nb_):
-        lo = b * step
-        hi = min(lo + step, N)
-        _nk.blend(aT[lo:hi], aR[lo:hi], aS[lo:hi], bT[lo:hi], bR[lo:hi], bS[lo:hi], f[lo:hi],
-                  oT[lo:hi], oR[lo:hi], oS[lo:hi])
+        c = _claim(counter)
+        while c < chunks:
+            lo = c * step
+            hi = min(lo + step, N)
+            _nk.blend(aT[lo:hi], aR[lo:hi], aS[lo:hi], bT[lo:hi], bR[lo:hi], bS[lo:hi], f[lo:hi],
+                      oT[lo:hi], oR[lo:hi], oS[lo:hi])
+            c = _claim(counter)
+    return True
 
 
 @_par
 def _blend_nlerp_par(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nb_):
+    if not _nk.factors_ok(f):
+        return False
     N = f.shape[0]
-    step = (N + nb_ - 1) // nb_
+    step = max(8, (N + CHUNKS_PER_THREAD * nb_ - 1) // (CHUNKS_PER_THREAD * nb_))
+    chunks = (N + step - 1) // step
+    counter = np.zeros(1, np.int64)
     for b in nb.prange(nb_):
-        lo = b * step
-        hi = min(lo + step, N)
-        _nk.blend_nlerp(aT[lo:hi], aR[lo:hi], aS[lo:hi], bT[lo:hi], bR[lo:hi], bS[lo:hi], f[lo:hi],
-                        oT[lo:hi], oR[lo:hi], oS[lo:hi])
+        c = _claim(counter)
+        while c < chunks:
+            lo = c * step
+            hi = min(lo + step, N)
+            _nk.blend_nlerp(aT[lo:hi], aR[lo:hi], aS[lo:hi], bT[lo:hi], bR[lo:hi], bS[lo:hi], f[lo:hi],
+                            oT[lo:hi], oR[lo:hi], oS[lo:hi])
+            c = _claim(counter)
+    return True
 
 
-def _blend2(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nlerp):
-    ins = (_c(aT), _c(aR), _c(aS), _c(bT), _c(bR), _c(bS))
-    if _strided(oT, oR, oS):
-        return _outs(lambda *o: _blend2(*ins, f, *o, nlerp), (oT, oR, oS))
+def blend2(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nlerp):
+    """Two-pose blend, one factor per character (f (N,) float32, C-contiguous): slerp (nlerp when
+    ``nlerp``). Returns False when a factor is NaN or inf (nothing written). One Python call and one
+    compiled call on the common path (C-contiguous arrays): its overhead is part of every frame."""
+    if not (aT.flags.c_contiguous and aR.flags.c_contiguous and aS.flags.c_contiguous and bT.flags.c_contiguous
+            and bR.flags.c_contiguous and bS.flags.c_contiguous):
+        aT, aR, aS, bT, bR, bS = _c(aT), _c(aR), _c(aS), _c(bT), _c(bR), _c(bS)
+    if not (oT.flags.c_contiguous and oR.flags.c_contiguous and oS.flags.c_contiguous):
+        outs = (oT, oR, oS)
+        tmp = [o if o.flags.c_contiguous else np.empty(o.shape, o.dtype) for o in outs]
+        if not blend2(aT, aR, aS, bT, bR, bS, f, *tmp, nlerp):
+            return False                     # nothing written
+        for o, t in zip(outs, tmp):
+            if t is not o:
+                o[...] = t
+        return True
     k = _blocks(f.shape[0])
     if k == 0:
-        return (_nk.blend_nlerp if nlerp else _nk.blend)(*ins, f, oT, oR, oS)
-    (_blend_nlerp_par if nlerp else _blend_par)(*ins, f, oT, oR, oS, k)
+        return (_nk.blend_nlerp if nlerp else _nk.blend)(aT, aR, aS, bT, bR, bS, f, oT, oR, oS)
+    return (_blend_nlerp_par if nlerp else _blend_par)(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, k)
 
 
 def blend(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
-    _blend2(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, False)
+    return blend2(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, False)
 
 
 def blend_nlerp(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
-    _blend2(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, True)
+    return blend2(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, True)
 
 
 @_par

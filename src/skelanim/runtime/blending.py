@@ -19,14 +19,19 @@ def blend2(a: Pose, b: Pose, factor, out=None, backend="auto", rotation="slerp")
     if rotation not in ("slerp", "nlerp"):
         raise DataError(f"blend2: rotation must be 'slerp' or 'nlerp', got {rotation!r}")
     N = a.translations.shape[0]
-    f = np.broadcast_to(np.asarray(factor, np.float32), (N,))
-    if not np.isfinite(f).all():
-        raise DataError("blend factor is NaN or inf")
+    f = factor
+    if not (type(f) is np.ndarray and f.dtype == np.float32 and f.shape == (N,) and f.flags.c_contiguous):
+        f = np.ascontiguousarray(np.broadcast_to(np.asarray(factor, np.float32), (N,)))
     if backend != "numpy" and _kernels.available():
+        # the common case (a 1000-character crowd) takes one Python wrapper and one compiled call,
+        # which checks the factors itself: this call's overhead is part of every frame
         if out is None:
             out = Pose(np.empty_like(a.translations), np.empty_like(a.rotations), np.empty_like(a.scales))
-        (_kernels.blend if rotation == "slerp" else _kernels.blend_nlerp)(*a, *b, np.ascontiguousarray(f), *out)
+        if not _kernels.blend2(*a, *b, f, *out, rotation == "nlerp"):
+            raise DataError("blend factor is NaN or inf")
         return out
+    if not np.isfinite(f).all():
+        raise DataError("blend factor is NaN or inf")
     fa = f[:, None, None]
     t = a.translations + (b.translations - a.translations) * fa
     s = a.scales + (b.scales - a.scales) * fa
