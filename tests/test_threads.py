@@ -96,6 +96,51 @@ def test_threaded_calls_match_reference_and_one_thread(crowd, threads2):
     np.testing.assert_allclose(two[3], pose_to_world(sk, A, backend="numpy"), atol=1e-5)
 
 
+@pytest.mark.parametrize("rotation", ["slerp", "nlerp"])
+def test_dynamic_chunks_cover_every_character_once(crowd, rotation):
+    """The threaded blend hands out chunks of characters from an atomic counter: with more chunks
+    than threads (here 40 characters in chunks of 8 over 1, 2 and 3 blocks) every character is
+    written, and exactly as the one-thread kernel writes it (outputs start as NaN, so a skipped
+    chunk shows)."""
+    from skelanim.runtime import _parallel_kernels as P
+    from skelanim.runtime import _numba_kernels as K
+    sk, bank, ca, A, B, f = crowd
+    serial = [np.full_like(x, np.nan) for x in A]
+    assert (K.blend if rotation == "slerp" else K.blend_nlerp)(*A, *B, f, *serial)
+    ref = blend2(A, B, f, backend="numpy", rotation=rotation)
+    _close((serial[0], serial[2]), (ref[0], ref[2]))
+    _qclose(serial[1], ref[1])
+    par = P._blend_par if rotation == "slerp" else P._blend_nlerp_par
+    for blocks in (1, 2, 3):
+        out = [np.full_like(x, np.nan) for x in A]
+        assert par(*A, *B, f, *out, blocks)
+        for x, y in zip(out, serial):
+            assert np.array_equal(x, y)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_blend_rejects_non_finite_factors_and_writes_nothing(crowd, threads2, threads):
+    """A NaN or inf factor raises DataError on the compiled path too (checked inside the kernel, as
+    bits, since fastmath code may assume no NaN) and leaves ``out`` as it was, strided or not."""
+    sk, bank, ca, A, B, f = crowd
+    skelanim.set_threads(threads)
+    for bad in (np.nan, np.inf, -np.inf):
+        g = f.copy()
+        g[N // 2 + 3] = bad
+        for strided in (False, True):
+            out = Pose(*(np.full(x.shape + (2,), 7.0, np.float32)[..., 0] if strided else np.full_like(x, 7.0) for x in A))
+            for rotation in ("slerp", "nlerp"):
+                with pytest.raises(DataError, match="NaN or inf"):
+                    blend2(A, B, g, out=out, rotation=rotation)
+                assert all((x == 7.0).all() for x in out)
+        with pytest.raises(DataError, match="NaN or inf"):
+            blend2(A, B, bad)                                     # a scalar factor
+    # a scalar, a float64 list and a strided factor take the same kernel as the (N,) float32 array
+    full = blend2(A, B, np.full(N, 0.25, np.float32))
+    for fac in (0.25, [0.25] * N, np.full(2 * N, 0.25, np.float32)[::2]):
+        assert all(np.array_equal(x, y) for x, y in zip(blend2(A, B, fac), full))
+
+
 def test_threaded_inherit_and_layers_match_reference(crowd, threads2):
     sk, bank, ca, A, B, f = crowd
     J = sk.num_joints
