@@ -184,3 +184,52 @@ def test_xiao_bone_cache_gives_the_same_keys(builtin):
     for thr in (0.05, 0.5, 2.0):
         assert np.array_equal(xiao_keys(builtin.skeleton, c, thr, cache), xiao_keys_reference(builtin.skeleton, c, thr))
     assert "real" in cache
+
+
+def test_refinement_commits_reuse_only_matrices_that_are_still_right(builtin):
+    """A single-track commit takes the trial's world matrices only for frames of segments that
+    passed the trial and read no key whose change was refused; every other frame is recomputed.
+    With two keys of three dropped, a segment's frames interpolate towards its neighbours' keys, so
+    accepted and refused segments sit side by side; after each commit the committed world matrices
+    and pass flags equal a fresh evaluation of the committed widths, and the pass per segment is the
+    real path's (the reference search's) answer. Reusing stale trial matrices fails this."""
+    from skelanim.compress import _search
+    c = _wobbly(builtin, F=300, seed=11)
+    keys = np.unique(np.concatenate([np.arange(0, c.num_frames, 3), [c.num_frames - 1]]))
+    st = CompressionSettings(max_error_cm=2.75, unit_cm=100.0)
+    an = _Analysis(builtin.skeleton, c, st)
+    fast = _Search(builtin.skeleton, c, keys, st, an, "segment_largest")
+    ref = _Search(builtin.skeleton, c, keys, st, an, "segment_largest", fast=False)
+    ev, G = fast.ev, fast.G
+    s = np.full(G, 1.0)
+    adj = {k: np.zeros((G, len(ev.kinds[k][-1])), np.int64) for k in fast.kinds}
+    ev.set_state(fast._widths(s, adj))
+    rng = np.random.default_rng(4)
+    stale = 0
+    for kind in ("r", "t"):
+        for a in range(adj[kind].shape[1]):
+            trial = dict(adj)
+            trial[kind] = adj[kind].copy()
+            trial[kind][:, a] -= rng.integers(0, 9, G)               # some segments pass, some fail
+            col = fast.plan.widths(kind, s, trial)[:, a]
+            ok, moved = ev.trial_track(kind, a, col)
+            take = ok & moved
+            tried, res = ev._trial
+            redo = ev._reads(take) & ~(tried & res)                   # segments a stale reuse would hit
+            redo |= ev._reads(take) & ev._reads(moved & ~take)
+            stale += int(redo.sum())
+            ev.commit_track(kind, a, col, ok, moved)
+            adj[kind][ok, a] = trial[kind][ok, a]
+            fresh = _search.Evaluator(fast.plan, builtin.skeleton, c.frame_times(), keys / c.fps, c.fps, False,
+                                      an.raw_world, _search_seg_of_frames(fast, c, keys), st)
+            want_pass = fresh.set_state(fast._widths(s, adj))
+            np.testing.assert_array_equal(ev.W, fresh.W)
+            np.testing.assert_array_equal(ev.P, fresh.P)
+            np.testing.assert_array_equal(ev.seg_pass, want_pass)
+            np.testing.assert_array_equal(ev.seg_pass, ref.trial(s, adj)[0])
+    assert stale > 5                  # the case under test (a commit next to a refused segment) occurred
+
+
+def _search_seg_of_frames(search, clip, keys):
+    seg_starts = np.unique(np.concatenate([np.arange(0, len(keys), codec.SEGMENT), [len(keys)]]))
+    return codec._segment_of_frames(keys, seg_starts, clip.num_frames)
