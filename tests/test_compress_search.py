@@ -233,3 +233,26 @@ def test_refinement_commits_reuse_only_matrices_that_are_still_right(builtin):
 def _search_seg_of_frames(search, clip, keys):
     seg_starts = np.unique(np.concatenate([np.arange(0, len(keys), codec.SEGMENT), [len(keys)]]))
     return codec._segment_of_frames(keys, seg_starts, clip.num_frames)
+
+
+def test_seeded_bisection_brackets_every_segment_from_another_search(builtin):
+    """A bisection seeded with another packing's answers ends with every segment's passing scale
+    within ``SEEDED_TOL`` (log2) of one that failed, in fewer trials than the unseeded schedule, and
+    its answer passes as the real path measures it (the reference search's trial of those scales)."""
+    c = _wobbly(builtin, F=160, seed=9)
+    st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
+    an = _Analysis(builtin.skeleton, c, st)
+    keys = np.arange(c.num_frames)
+    first = _Search(builtin.skeleton, c, keys, st, an, "smallest_three")
+    assert first.bisect() is not None
+    seeded = _Search(builtin.skeleton, c, keys, st, an, "segment_largest")
+    ref = _Search(builtin.skeleton, c, keys, st, an, "segment_largest", fast=False)
+    seed = seeded.seed_from(first)
+    assert seed.shape == (seeded.G,) and np.isfinite(seed).all()
+    assert seeded.bisect(seed=seed, tol=codec.SEEDED_TOL) is not None
+    lo, hi = seeded.bracket
+    assert (hi - lo <= codec.SEEDED_TOL).all()
+    assert seeded.trials < first.trials
+    ok, passed, nbytes = ref.trial(seeded.final)
+    assert passed and ok.all()
+    assert seeded.best[0] <= nbytes

@@ -375,6 +375,10 @@ def _segment_of_frames(keys, seg_starts, F):
     return np.searchsorted(seg_starts, k, side="right") - 1
 
 
+SEED_STEP = 0.125     # the first step from a seeded start (log2 scale)
+SEEDED, SEEDED_STEPS, SEEDED_TOL = True, 14, 1 / 64   # seeded bisection (False: the old schedule), its trials and bracket
+
+
 class _Search:
     """The budget search of one (keys, packing): per segment, the largest share scale whose measured
     error (on that segment's frames) stays under the budget, a bisection in log space run for every
@@ -430,11 +434,25 @@ class _Search:
         if passed and (self.best is None or nbytes < self.best[0]):
             self.best = (nbytes, np.array(scale), None if adjust is None else {k: v.copy() for k, v in adjust.items()})
 
-    def bisect(self, steps=14):
+    def seed_from(self, other):
+        """log2 scale per segment to start :meth:`bisect` from: the answer of ``other`` (a finished
+        search of the same clip) at each segment's first frame."""
+        prev = np.log2(other.final)
+        return prev[np.searchsorted(other.first_frame, self.first_frame, side="right") - 1]
+
+    def bisect(self, steps=14, seed=None, tol=None):
+        """Per segment, the largest log2 scale found to pass. From 0 (scale 1: every track at its share
+        of the linear bound) by steps of +1 / -2 until bracketed, then halving, ``steps`` trials; or,
+        with ``seed`` (G,), from there by steps of ±``SEED_STEP`` doubling until bracketed, then halving
+        until the bracket is under ``tol`` in every segment (a segment already there stays at its
+        passing end, so it is still checked against its neighbours' new widths)."""
         G, budget = self.G, self.budget
         lo = np.full(G, -np.inf)          # log2 scale known to pass (or -inf)
         hi = np.full(G, np.inf)           # log2 scale known to fail
-        cur = np.zeros(G)
+        cur = np.zeros(G) if seed is None else np.clip(np.asarray(seed, float), -20, 12)
+        up = np.full(G, 1.0 if seed is None else SEED_STEP)
+        down = np.full(G, 2.0 if seed is None else SEED_STEP)
+        first = True
         for _ in range(steps):
             ok, passed, nbytes = self.trial(2.0 ** cur)
             lo = np.where(ok, np.maximum(lo, cur), lo)
@@ -444,10 +462,25 @@ class _Search:
                 # a segment fails even at the most bits: no later trial (nor the final one) can pass
                 return None
             # next point: double / halve until bracketed, then bisect
-            nxt = np.clip(np.where(np.isinf(hi), cur + 1.0, np.where(np.isinf(lo), cur - 2.0, (lo + hi) / 2)), -20, 12)
+            nxt = np.where(np.isinf(hi), cur + up, np.where(np.isinf(lo), cur - down, (lo + hi) / 2))
+            if seed is not None:
+                up = np.where(np.isinf(hi), 2 * up, up)
+                down = np.where(np.isinf(lo), 2 * down, down)
+            elif tol is not None and first:
+                # failing at scale 1 (the linear bound's own widths) is a packing that cannot hold
+                # the budget there (drop-w near w = 0): try the most bits at once
+                nxt = np.where(ok, nxt, -20.0)
+            first = False
+            if tol is not None:
+                done = hi - lo <= tol
+                if done.all():
+                    break
+                nxt = np.where(done, lo, nxt)
+            nxt = np.clip(nxt, -20, 12)
             if np.array_equal(nxt, cur):    # at the ends of the range: the same trial again would change nothing
                 break
             cur = nxt
+        self.bracket = (lo, hi)
         # the passing scales of every segment together (segments interact only through interpolation)
         self.final = final = 2.0 ** np.where(np.isinf(lo), -20.0, lo)
         ok, passed, nbytes = self.trial(final)
@@ -517,6 +550,7 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
     results, tried = [], []
     seen = set()
     bones = {}
+    prev = None             # the last finished search: its answers seed the next one's bisection
     for thr in thresholds:
         keys = xiao_keys(skeleton, clip, thr, bones)
         if keys.tobytes() in seen:          # a threshold that keeps the same frames encodes the same
@@ -540,7 +574,12 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
                 an = _Analysis(skeleton, target, settings)
         for packing in packings:
             search = _Search(skeleton, target, keys, settings, an, packing, fast)
-            r = search.bisect()
+            if SEEDED and prev is not None:
+                r = search.bisect(steps=SEEDED_STEPS, seed=search.seed_from(prev), tol=SEEDED_TOL)
+            else:
+                r = search.bisect(tol=SEEDED_TOL if SEEDED else None)
+            if hasattr(search, "final"):
+                prev = search
             tried.append({"threshold_deg": thr, "packing": packing, "bytes": None if r is None else r[0]})
             if r is not None:
                 results.append((r[0], thr, packing, keys, target, an, search))
