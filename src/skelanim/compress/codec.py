@@ -455,6 +455,10 @@ class _Search:
         first = True
         for _ in range(steps):
             ok, passed, nbytes = self.trial(2.0 ** cur)
+            if tol is not None:
+                # a finished segment kept at its passing end that now fails (its neighbours' widths
+                # moved): its end no longer passes, search down again
+                lo = np.where(~ok & (cur == lo), -np.inf, lo)
             lo = np.where(ok, np.maximum(lo, cur), lo)
             hi = np.where(ok, hi, np.minimum(hi, cur))
             self._keep(passed, nbytes, 2.0 ** cur)
