@@ -237,7 +237,8 @@ def _search_seg_of_frames(search, clip, keys):
 
 def test_seeded_bisection_brackets_every_segment_from_another_search(builtin):
     """A bisection seeded with another packing's answers ends with every segment's passing scale
-    within ``SEEDED_TOL`` (log2) of one that failed, in fewer trials than the unseeded schedule, and
+    within ``SEEDED_TOL`` (log2) of one that failed, in fewer trials than the unseeded schedule or a
+    start from scale 1 at the same tolerance, and
     its answer passes as the real path measures it (the reference search's trial of those scales)."""
     c = _wobbly(builtin, F=160, seed=9)
     st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
@@ -252,7 +253,9 @@ def test_seeded_bisection_brackets_every_segment_from_another_search(builtin):
     assert seeded.bisect(seed=seed, tol=codec.SEEDED_TOL) is not None
     lo, hi = seeded.bracket
     assert (hi - lo <= codec.SEEDED_TOL).all()
-    assert seeded.trials < first.trials
+    from_one = _Search(builtin.skeleton, c, keys, st, an, "segment_largest")
+    from_one.bisect(tol=codec.SEEDED_TOL)                          # the same tolerance from scale 1
+    assert seeded.trials < min(first.trials, from_one.trials)
     ok, passed, nbytes = ref.trial(seeded.final)
     assert passed and ok.all()
     assert seeded.best[0] <= nbytes
