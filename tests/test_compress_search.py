@@ -184,3 +184,78 @@ def test_xiao_bone_cache_gives_the_same_keys(builtin):
     for thr in (0.05, 0.5, 2.0):
         assert np.array_equal(xiao_keys(builtin.skeleton, c, thr, cache), xiao_keys_reference(builtin.skeleton, c, thr))
     assert "real" in cache
+
+
+def test_refinement_commits_reuse_only_matrices_that_are_still_right(builtin):
+    """A single-track commit takes the trial's world matrices only for frames of segments that
+    passed the trial and read no key whose change was refused; every other frame is recomputed.
+    With two keys of three dropped, a segment's frames interpolate towards its neighbours' keys, so
+    accepted and refused segments sit side by side; after each commit the committed world matrices
+    and pass flags equal a fresh evaluation of the committed widths, and the pass per segment is the
+    real path's (the reference search's) answer. Reusing stale trial matrices fails this."""
+    from skelanim.compress import _search
+    c = _wobbly(builtin, F=300, seed=11)
+    keys = np.unique(np.concatenate([np.arange(0, c.num_frames, 3), [c.num_frames - 1]]))
+    st = CompressionSettings(max_error_cm=2.75, unit_cm=100.0)
+    an = _Analysis(builtin.skeleton, c, st)
+    fast = _Search(builtin.skeleton, c, keys, st, an, "segment_largest")
+    ref = _Search(builtin.skeleton, c, keys, st, an, "segment_largest", fast=False)
+    ev, G = fast.ev, fast.G
+    s = np.full(G, 1.0)
+    adj = {k: np.zeros((G, len(ev.kinds[k][-1])), np.int64) for k in fast.kinds}
+    ev.set_state(fast._widths(s, adj))
+    rng = np.random.default_rng(4)
+    stale = 0
+    for kind in ("r", "t"):
+        for a in range(adj[kind].shape[1]):
+            trial = dict(adj)
+            trial[kind] = adj[kind].copy()
+            trial[kind][:, a] -= rng.integers(0, 9, G)               # some segments pass, some fail
+            col = fast.plan.widths(kind, s, trial)[:, a]
+            ok, moved = ev.trial_track(kind, a, col)
+            take = ok & moved
+            tried, res = ev._trial
+            redo = ev._reads(take) & ~(tried & res)                   # segments a stale reuse would hit
+            redo |= ev._reads(take) & ev._reads(moved & ~take)
+            stale += int(redo.sum())
+            ev.commit_track(kind, a, col, ok, moved)
+            adj[kind][ok, a] = trial[kind][ok, a]
+            fresh = _search.Evaluator(fast.plan, builtin.skeleton, c.frame_times(), keys / c.fps, c.fps, False,
+                                      an.raw_world, _search_seg_of_frames(fast, c, keys), st)
+            want_pass = fresh.set_state(fast._widths(s, adj))
+            np.testing.assert_array_equal(ev.W, fresh.W)
+            np.testing.assert_array_equal(ev.P, fresh.P)
+            np.testing.assert_array_equal(ev.seg_pass, want_pass)
+            np.testing.assert_array_equal(ev.seg_pass, ref.trial(s, adj)[0])
+    assert stale > 5                  # the case under test (a commit next to a refused segment) occurred
+
+
+def _search_seg_of_frames(search, clip, keys):
+    seg_starts = np.unique(np.concatenate([np.arange(0, len(keys), codec.SEGMENT), [len(keys)]]))
+    return codec._segment_of_frames(keys, seg_starts, clip.num_frames)
+
+
+def test_seeded_bisection_brackets_every_segment_from_another_search(builtin):
+    """A bisection seeded with another packing's answers ends with every segment's passing scale
+    within ``SEEDED_TOL`` (log2) of one that failed, in fewer trials than the unseeded schedule or a
+    start from scale 1 at the same tolerance, and
+    its answer passes as the real path measures it (the reference search's trial of those scales)."""
+    c = _wobbly(builtin, F=160, seed=9)
+    st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
+    an = _Analysis(builtin.skeleton, c, st)
+    keys = np.arange(c.num_frames)
+    first = _Search(builtin.skeleton, c, keys, st, an, "smallest_three")
+    assert first.bisect() is not None
+    seeded = _Search(builtin.skeleton, c, keys, st, an, "segment_largest")
+    ref = _Search(builtin.skeleton, c, keys, st, an, "segment_largest", fast=False)
+    seed = seeded.seed_from(first)
+    assert seed.shape == (seeded.G,) and np.isfinite(seed).all()
+    assert seeded.bisect(seed=seed, tol=codec.SEEDED_TOL) is not None
+    lo, hi = seeded.bracket
+    assert (hi - lo <= codec.SEEDED_TOL).all()
+    from_one = _Search(builtin.skeleton, c, keys, st, an, "segment_largest")
+    from_one.bisect(tol=codec.SEEDED_TOL)                          # the same tolerance from scale 1
+    assert seeded.trials < min(first.trials, from_one.trials)
+    ok, passed, nbytes = ref.trial(seeded.final)
+    assert passed and ok.all()
+    assert seeded.best[0] <= nbytes
