@@ -288,6 +288,11 @@ def test_bad_normals_and_out_are_refused():
         skin_lbs(m.astype(f), pos.astype(f), joints, w.astype(f), nrm[:5].astype(f))
     with pytest.raises(DataError, match="out must be"):
         skin_dqs(m.astype(f), pos.astype(f), joints, w.astype(f), out=np.empty((N, V, 3), np.float64))
+    for bad in (-1, J, 2 ** 32 + 1):                  # one compiled pass checks the range (int64 not cut to int32)
+        j = joints.astype(np.int64)
+        j[V // 2, 1] = bad
+        with pytest.raises(DataError, match=f"joint index {max(bad, int(joints.max()))} out of range for {J}"):
+            skin_lbs(m.astype(f), pos.astype(f), j, w.astype(f))
 
 
 def test_threaded_morph_blocks_equal_one_thread_and_the_formula(monkeypatch):

@@ -35,6 +35,21 @@ TINY = np.float32(1e-30)
 
 
 @_jit
+def joint_range(joints):
+    """(smallest, largest) joint index of joints (V, K) ((0, -1) when empty): the range check as one
+    pass in the kernels' own module (two NumPy reductions cost twice the cold cache misses)."""
+    lo, hi = np.int64(0), np.int64(-1)
+    if joints.size:
+        lo = hi = np.int64(joints[0, 0])
+    for v in range(joints.shape[0]):
+        for k in range(joints.shape[1]):
+            j = np.int64(joints[v, k])
+            lo = min(lo, j)
+            hi = max(hi, j)
+    return lo, hi
+
+
+@_jit
 def influence_runs(weights):
     """Runs (R, 3) int64 (start, end, count) of consecutive vertices of weights (V, 4) with the same
     count of non-zero weights, when every vertex has its zero weights after its non-zero ones and

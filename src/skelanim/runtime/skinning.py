@@ -62,10 +62,14 @@ def _skin_blocks(total):
     return min(4 * t, total // 4096)
 
 
-def _check(mats, joints, weights):
+def _check(mats, joints, weights, k=None):
+    """Joint indices within the J joints of mats (one compiled pass when ``k``, the kernels, is given)."""
     J = mats.shape[1]
-    if joints.size and (joints.max() >= J or joints.min() < 0):
-        raise DataError(f"skin joint index {int(joints.max())} out of range for {J} joints")
+    if not joints.size:
+        return
+    lo, hi = k.joint_range(joints) if k is not None else (joints.min(), joints.max())
+    if hi >= J or lo < 0:
+        raise DataError(f"skin joint index {int(hi)} out of range for {J} joints")
 
 
 def _out(out, shape, what):
@@ -112,12 +116,13 @@ def _leading(fn, mats, positions, joints, weights, normals, out, out_normals, **
     return tuple(r.reshape(lead + (V, 3)) for r in res) if normals is not None else res.reshape(lead + (V, 3))
 
 
-def _check_inputs(mats, positions, joints, weights, normals):
+def _check_inputs(mats, positions, joints, weights, normals, k=None):
     """The checks skin_lbs and skin_dqs share: shapes, joint indices and weights, per-character
-    positions, normals. Returns (joints as an array, N characters, V vertices)."""
+    positions, normals (``k``: the compiled kernels, for the joint range). Returns (joints as an
+    array, N characters, V vertices)."""
     _check_shapes(mats, positions, joints, weights)
     joints = np.asarray(joints)
-    _check(mats, joints, weights)
+    _check(mats, joints, weights, k)
     N, V = mats.shape[0], np.shape(positions)[-2]
     if np.ndim(positions) == 3 and np.shape(positions)[0] != N:
         raise DataError(f"per-character positions for {np.shape(positions)[0]} characters, matrices for {N}")
@@ -143,10 +148,10 @@ def skin_lbs(mats, positions, joints, weights, normals=None, backend="auto", out
     if mats.ndim != 4 and mats.ndim >= 3 and mats.shape[-2:] == (4, 4):     # any leading batch shape
         return _leading(lambda m, p, j, w, nn, o, on: skin_lbs(m, p, j, w, nn, backend, o, on),
                         mats, positions, joints, weights, normals, out, out_normals)
-    joints, N, V = _check_inputs(mats, positions, joints, weights, normals)
+    k = _compiled(backend)
+    joints, N, V = _check_inputs(mats, positions, joints, weights, normals, k)
     positions = np.asarray(positions, np.float32)
     weights = np.asarray(weights, np.float32)
-    k = _compiled(backend)
     if k is not None:
         op = _out(out, (N, V, 3), "out")
         on = _out(out_normals, (N, V, 3), "out_normals") if normals is not None else _NO_NORMALS
