@@ -17,7 +17,7 @@ module answers the same question without the bit stream and with only the work t
 * segments run in parallel (``prange``), one thread each.
 
 The arithmetic mirrors the runtime path the guarantee is measured on (``_sampler.sample_packed``'s
-dequantization and interpolation, ``pose_to_world``'s float32 forward kinematics, ``error``'s bound),
+dequantization and interpolation, ``pose_to_world_f64``'s forward kinematics, ``error``'s bound),
 so the answers agree with it; the encoder still measures its final choice through that real path
 (``measure_error``) and falls back to the reference search if they ever disagree.
 """
@@ -158,7 +158,7 @@ def frame_coords(times, kt, fps, every_frame, i0, i1, alpha):
 @_fast
 def _world(Tk, Rk, Sk, k0, k1, a32, j, parent, psrc, f, dst):
     """dst[f, j] = psrc[f, parent] @ local (T, R, S of joint j sampled between keys k0 and k1 at a32,
-    as ``sample_packed`` interpolates; the product as ``pose_to_world``'s kernel)."""
+    as ``sample_packed`` interpolates; the product as ``pose_to_world_f64``'s kernel)."""
     tx = Tk[k0, j, 0] + (Tk[k1, j, 0] - Tk[k0, j, 0]) * a32
     ty = Tk[k0, j, 1] + (Tk[k1, j, 1] - Tk[k0, j, 1]) * a32
     tz = Tk[k0, j, 2] + (Tk[k1, j, 2] - Tk[k0, j, 2]) * a32
@@ -172,7 +172,7 @@ def _world(Tk, Rk, Sk, k0, k1, a32, j, parent, psrc, f, dst):
 
 @_fast
 def compose(x, y, z, w, tx, ty, tz, sx, sy, sz, j, parent, psrc, f, dst):
-    """dst[f, j] = psrc[f, parent] @ T·R·S (float32, ``pose_to_world``'s kernel arithmetic)."""
+    """dst[f, j] = psrc[f, parent] @ T·R·S (``pose_to_world_f64``'s kernel arithmetic)."""
     m00, m01, m02 = (ONE - 2 * (y * y + z * z)) * sx, 2 * (x * y - w * z) * sy, 2 * (x * z + w * y) * sz
     m10, m11, m12 = 2 * (x * y + w * z) * sx, (ONE - 2 * (x * x + z * z)) * sy, 2 * (y * z - w * x) * sz
     m20, m21, m22 = 2 * (x * z - w * y) * sx, 2 * (y * z + w * x) * sy, (ONE - 2 * (x * x + y * y)) * sz
@@ -321,19 +321,35 @@ def _segment_sub(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, insub,
 
 
 @_exact
-def _segment_refresh(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, wr, W, P, d, unit, budget):
-    """Recompute the committed world matrices and pass flags of the joints of ``sub`` at the frames
-    of segment g; whether every joint passes at every frame of it."""
-    for f in range(first_frame[g], first_frame[g + 1]):
-        for n in range(sub.shape[0]):
-            j = sub[n]
-            _world(Tk, Rk, Sk, i0[f], i1[f], alpha[f], j, parents[j], W, f, W)
-            P[f, j] = _passes(wr, W, f, j, d, unit, budget)
-    ok = True
-    for f in range(first_frame[g], first_frame[g + 1]):
-        for j in range(parents.shape[0]):
-            ok = ok and P[f, j]
-    return ok
+def commit_subtree_one(todo, passed, key_same, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, wr, Wt, W, P, d,
+                       unit, budget, seg_pass):
+    """Commit a single-track trial for the joints of ``sub`` at the frames of the segments with
+    ``todo``: a frame of a segment that ``passed`` the trial whose two keys are as now committed
+    (``key_same`` (K,) bool: not in a segment whose change was refused) takes the trial's matrices
+    (what recomputing would give, bit for bit: the same arithmetic on the same keys and parent
+    matrices) and passes; any other frame is recomputed and measured. seg_pass[g]: whether every
+    joint passes at every frame of g."""
+    for g in range(todo.shape[0]):
+        if not todo[g]:
+            continue
+        for f in range(first_frame[g], first_frame[g + 1]):
+            if passed[g] and key_same[i0[f]] and key_same[i1[f]]:
+                for n in range(sub.shape[0]):
+                    j = sub[n]
+                    for r in range(4):
+                        for c in range(4):
+                            W[f, j, r, c] = Wt[f, j, r, c]
+                    P[f, j] = True
+            else:
+                for n in range(sub.shape[0]):
+                    j = sub[n]
+                    _world(Tk, Rk, Sk, i0[f], i1[f], alpha[f], j, parents[j], W, f, W)
+                    P[f, j] = _passes(wr, W, f, j, d, unit, budget)
+        ok = True
+        for f in range(first_frame[g], first_frame[g + 1]):
+            for j in range(parents.shape[0]):
+                ok = ok and P[f, j]
+        seg_pass[g] = ok
 
 
 @_exact
@@ -362,12 +378,23 @@ def eval_subtree_one(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub,
                                      d, unit, budget)
 
 
-@_exact
-def refresh_one(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, wr, W, P, d, unit, budget, seg_pass):
-    for g in range(todo.shape[0]):
-        if todo[g]:
-            seg_pass[g] = _segment_refresh(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, wr, W, P, d, unit,
-                                           budget)
+@njit(nogil=True, boundscheck=False)
+def max_reach(pos, parents, shell, reach):
+    """reach[k] = max(reach[k], max over frames and over the joints j at or below k of |pos[f, j] -
+    pos[f, k]| + shell), pos (F, J, 3) float64 (the encoder's lever arms; not fastmath: the same
+    rounding as NumPy's norm, x² + y² + z² in order, then the square root)."""
+    F, J = pos.shape[0], pos.shape[1]
+    for j in range(J):
+        k = j
+        while k >= 0:
+            m = 0.0
+            for f in range(F):
+                x = pos[f, j, 0] - pos[f, k, 0]
+                y = pos[f, j, 1] - pos[f, k, 1]
+                z = pos[f, j, 2] - pos[f, k, 2]
+                m = max(m, math.sqrt(x * x + y * y + z * z))
+            reach[k] = max(reach[k], m + shell)
+            k = parents[k]
 
 
 PARALLEL_WORK = 8192     # joint-frames (or track-keys) of a call below which one thread is faster
@@ -552,6 +579,7 @@ class Evaluator:
         run(todo, *self._args(), keys["t"], keys["r"], keys["s"], self.parents, sub, insub, self.wr, self.W,
             self.Wt, self.P, self.d, self.unit, self.budget, res)
         ok[todo] = res[todo]
+        self._trial = (todo, res)
         return ok, changed
 
     def commit_track(self, kind, a, col, accept, changed):
@@ -568,5 +596,10 @@ class Evaluator:
             self.widths[kind][take, a] = np.asarray(col, np.int64)[take]
             todo = self._reads(take)
             sub, _ = self.subtree[j]
-            refresh_one(todo, *self._args(), self.keys["t"], self.keys["r"], self.keys["s"], self.parents, sub,
-                        self.wr, self.W, self.P, self.d, self.unit, self.budget, self.seg_pass)
+            # segments that passed the trial reading only keys as now committed (none of a segment
+            # whose change was refused) take the trial's matrices; the others are recomputed
+            tried, res = self._trial
+            key_same = ~back
+            commit_subtree_one(todo, tried & res, key_same, *self._args(), self.keys["t"], self.keys["r"],
+                               self.keys["s"], self.parents, sub, self.wr, self.Wt, self.W, self.P, self.d,
+                               self.unit, self.budget, self.seg_pass)
