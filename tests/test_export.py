@@ -235,8 +235,11 @@ def test_bvh_of_a_bvh_round_trip(tmp_path):
 
 def test_bvh_of_non_uniform_clip_resamples_with_a_warning(tmp_path):
     a = synthetic_asset()
-    with pytest.warns(UserWarning, match="resampled"):
+    with pytest.warns(UserWarning) as record:
         write_bvh(a, tmp_path / "s.bvh", clip="steps")
+    said = [str(w.message) for w in record]
+    assert any("resampled" in m for m in said), said
+    assert any("no scale channels" in m for m in said), said     # the synthetic rig has scales: both are said
     b = skelanim.load(tmp_path / "s.bvh")
     assert b.clips[0].uniform and b.clips[0].fps == 30.0
 

@@ -128,7 +128,12 @@ assert _kernels.wait()
 ds = _jit.registered("skelanim.runtime.")
 before = sum(sum(d.stats.cache_misses.values()) for d in ds)
 crowd.update(0.0)
-w1 = crowd.evaluate().world
+f1 = crowd.evaluate()
+w1 = f1.world
+# the general path's world and skinning kernels: an update that begins while the warm-up is still
+# loading takes that path, and compiled them uncached once the warm-up ended mid-update
+from skelanim.runtime import pose_to_world, skinning_matrices
+skinning_matrices(sk, pose_to_world(sk, f1.pose))
 after = sum(sum(d.stats.cache_misses.values()) for d in ds)
 print(json.dumps({"new_compiles": after - before, "warm_compiles": before, "diff": float(np.abs(w1 - w0).max())}))
 """, SRC, tmp_path / "cache")

@@ -285,3 +285,7 @@ def exercise_crowd(n: int = 2) -> None:
     stack.crossfade_to(np.arange(m) % 2 == 0, duration=1.0)
     stack.advance(1 / 60)
     stack.evaluate()
+    # the general path's kernels too: an update that starts while the warm-up is still loading takes
+    # it (the fused kernel is not ready for it yet) and, once the warm-up ends mid-update, would
+    # compile pose_to_world / skinning matrices there, uncached, on every first run
+    skinning_matrices(sk, pose_to_world(sk, stack.sample_pose()))
