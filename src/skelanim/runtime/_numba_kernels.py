@@ -596,32 +596,35 @@ def _upper_bound(keys, base, n, t):
     return lo
 
 
+@_vinline
+def coord1(c, tt, frames, offsets, fps, uniform, key_times):
+    """(f0, f1, alpha): the global key rows and blend factor (float32) of clip c at clip-local time
+    tt already on [0, duration]. Uniform clips index directly (u = t · fps); the others
+    binary-search their key times (right-continuous: at a step the later key wins)."""
+    nf = frames[c]
+    base = offsets[c]
+    last = max(nf - 2, 0)
+    if uniform[c]:
+        u = tt * fps[c]
+        i0 = min(max(np.int64(u), 0), last)
+        a = u - i0
+    else:
+        i0 = min(max(_upper_bound(key_times, base, nf, tt) - 1, 0), last)
+        k0 = key_times[base + i0]
+        span = key_times[base + min(i0 + 1, nf - 1)] - k0
+        a = (tt - k0) / span if span > 0 else 1.0
+    a = min(max(a, 0.0), 1.0)
+    if nf == 1:
+        a = 0.0
+    return base + i0, base + min(i0 + 1, nf - 1), np.float32(a)
+
+
 @_jit
 def frame_coords(clip_ids, t, frames, offsets, fps, uniform, key_times, f0, f1, alpha):
     """Global key rows f0, f1 (N,) and blend factors alpha (N,) float32 for clip-local times t (N,)
-    already wrapped onto [0, duration]. Uniform clips index directly (u = t · fps); the others
-    binary-search their key times (right-continuous: at a step the later key wins)."""
+    already wrapped onto [0, duration] (``coord1`` per character)."""
     for n in range(clip_ids.shape[0]):
-        c = clip_ids[n]
-        nf = frames[c]
-        base = offsets[c]
-        tt = t[n]
-        last = max(nf - 2, 0)
-        if uniform[c]:
-            u = tt * fps[c]
-            i0 = min(max(np.int64(u), 0), last)
-            a = u - i0
-        else:
-            i0 = min(max(_upper_bound(key_times, base, nf, tt) - 1, 0), last)
-            k0 = key_times[base + i0]
-            span = key_times[base + min(i0 + 1, nf - 1)] - k0
-            a = (tt - k0) / span if span > 0 else 1.0
-        a = min(max(a, 0.0), 1.0)
-        if nf == 1:
-            a = 0.0
-        f0[n] = base + i0
-        f1[n] = base + min(i0 + 1, nf - 1)
-        alpha[n] = np.float32(a)
+        f0[n], f1[n], alpha[n] = coord1(clip_ids[n], t[n], frames, offsets, fps, uniform, key_times)
 
 
 @_jit

@@ -26,28 +26,24 @@ ONE = np.float32(1.0)
 ZERO = np.float32(0.0)
 
 
+@_vinline
+def _rest(rT, rR, rS, t, r, s, tot, J3, J4, J):
+    """The rest pose into a character's rows t, r, s, and no weight yet (tot = 0)."""
+    for k in range(J3):
+        t[k] = rT[k]
+        s[k] = rS[k]
+    for k in range(J4):
+        r[k] = rR[k]
+    for j in range(J):
+        tot[j] = ZERO
+
+
 @_vjit
 def _coords(c, tt, frames, offsets, fps, uniform, key_times, durations):
     """(f0, f1, alpha) of clip c at clip-local time tt, clamped onto [0, duration] first
-    (``wrap_time(loop=False)``): the formulas of ``_numba_kernels.frame_coords``, one item."""
-    d = durations[c]
-    tt = min(max(tt, 0.0), max(d, 0.0))
-    nf = frames[c]
-    base = offsets[c]
-    last = max(nf - 2, 0)
-    if uniform[c]:
-        u = tt * fps[c]
-        i0 = min(max(np.int64(u), 0), last)
-        a = u - i0
-    else:
-        i0 = min(max(_nk._upper_bound(key_times, base, nf, tt) - 1, 0), last)
-        k0 = key_times[base + i0]
-        span = key_times[base + min(i0 + 1, nf - 1)] - k0
-        a = (tt - k0) / span if span > 0 else 1.0
-    a = min(max(a, 0.0), 1.0)
-    if nf == 1:
-        a = 0.0
-    return base + i0, base + min(i0 + 1, nf - 1), np.float32(a)
+    (``wrap_time(loop=False)``), then ``_numba_kernels.coord1`` (what ``frame_coords`` runs)."""
+    tt = min(max(tt, 0.0), max(durations[c], 0.0))
+    return _nk.coord1(c, tt, frames, offsets, fps, uniform, key_times)
 
 
 @_vinline
@@ -99,13 +95,7 @@ def stack_frame(T, R, S, ids, times, weights, masks, mask_idx, modes, frames, of
                 first = False
                 continue
             if first:
-                for k in range(J3):
-                    t[k] = rT[k]
-                    s[k] = rS[k]
-                for k in range(J4):
-                    r[k] = rR[k]
-                for j in range(J):
-                    tot[j] = ZERO
+                _rest(rT, rR, rS, t, r, s, tot, J3, J4, J)
                 first = False
             _sample_rows(T1, R1, S1, i0, i1, a, J3, J4, lt, lr, ls)
             for j in range(J):                  # f = w / total so far; 1 for the first layer (a copy)
@@ -117,13 +107,7 @@ def stack_frame(T, R, S, ids, times, weights, masks, mask_idx, modes, frames, of
                 tot[j] = tn
             _mix3(t, r, s, lt, lr, ls, fac, t, r, s)
         if first:                               # no override layer: the rest pose
-            for k in range(J3):
-                t[k] = rT[k]
-                s[k] = rS[k]
-            for k in range(J4):
-                r[k] = rR[k]
-            for j in range(J):
-                tot[j] = ZERO
+            _rest(rT, rR, rS, t, r, s, tot, J3, J4, J)
         low = False
         for j in range(J):                      # ozz: the rest pose fills in up to the threshold
             tj = tot[j]
