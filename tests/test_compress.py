@@ -193,7 +193,7 @@ def test_damaged_compressed_track(tmp_path):
     from skelanim.package import arrays
     with Package.open(out) as pkg:
         chunks = [(e.type, e.name, bytes(pkg.extract(e.type, e.name))) for e in pkg.entries]
-    from skelanim.compress.clip import pack_sections, unpack_sections, pack_header, unpack_header
+    from skelanim.compress.layout import pack_sections, unpack_sections, pack_header, unpack_header
 
     def damaged(victim):
         """Every CLPZ payload with one section cut in half (or a stray key), re-checksummed."""

@@ -242,7 +242,8 @@ def test_clpz_header_is_small_and_reads_version_1():
     """Issue 16: a 2-joint clip's CLPZ header is ~50 bytes (was 256: a JSON description); payloads
     written by version 1 (JSON header through package.arrays) still read, to the same clip."""
     from skelanim.compress import CompressionSettings, compress_clip
-    from skelanim.compress.clip import CompressedClip, pack_sections
+    from skelanim.compress.clip import CompressedClip
+    from skelanim.compress.layout import pack_sections
     from skelanim.errors import FormatError
     from skelanim.package import arrays
     sk, c = _tiny_clip()

@@ -18,7 +18,6 @@ kept keys around each time (binary search), like a dense clip.
 from __future__ import annotations
 
 import functools
-import json
 
 import numpy as np
 
@@ -26,6 +25,7 @@ from ..clip import Clip, wrap_time
 from ..errors import CompressionError, FormatError
 from ..package import arrays
 from .bits import MAX_BITS, read_bits, unpack_bits
+from .layout import MAGIC_V2, pack_header, pack_sections, unpack_header, unpack_sections
 
 KINDS = ("t", "r", "s")
 IDENTITY = {"t": np.zeros(3, np.float32), "r": np.array([0, 0, 0, 1], np.float32), "s": np.ones(3, np.float32)}
@@ -87,176 +87,6 @@ def finish_keys(name, T, R, S):
     return np.ascontiguousarray(T), np.ascontiguousarray(R), np.ascontiguousarray(S)
 
 
-# the sections of a CLPZ payload, in order: name, dtype, shape (-1: from the element count,
-# "G": the number of segments, len(seg_starts) - 1)
-SECTIONS = [("keys", "<u4", (-1,)), ("seg_starts", "<u4", (-1,))]
-for _k in KINDS:
-    SECTIONS += [(f"{_k}_const_mask", "|u1", (-1,)), (f"{_k}_const", "<f4", (-1, 4 if _k == "r" else 3))]
-    if _k == "r":
-        SECTIONS.append(("r_largest", "|u1", (-1,)))
-    SECTIONS += [(f"{_k}_clip_min", "<f4", (-1, 3)), (f"{_k}_clip_ext", "<f4", (-1, 3)),
-                 (f"{_k}_seg_range", "|u1", ("G", -1, 6)), (f"{_k}_bits", "|u1", (-1,)),
-                 (f"{_k}_stream", "|u1", (-1,))]
-# optional, after the 24 above (a clip with uniform keys and no morph weights stores none, and its
-# section table keeps 24 entries): the source's key times (F,), as float32 when that is exact (glTF
-# times are float32) else float64, the other one empty (both empty: uniform keys at fps); and its
-# morph weight tracks (F · W,) float32, stored raw at every source key
-EXTRA_SECTIONS = [("frame_times_f4", "<f4", (-1,)), ("frame_times_f8", "<f8", (-1,)), ("morph_weights", "<f4", (-1,))]
-
-
-def pack_sections(data) -> tuple[np.ndarray, list[int]]:
-    """The arrays of a compressed clip as one byte blob: every section in ``SECTIONS`` order, each
-    starting at a multiple of 4 bytes (zero padding); returns the blob and the element counts.
-
-    One blob instead of a typed array each saves ~25 array descriptions and their 16-byte alignment
-    (~0.8 KB per clip), which matters for short clips."""
-    parts, sizes, off = [], [], 0
-    extra = any(data.get(name) is not None and np.size(data[name]) for name, _, _ in EXTRA_SECTIONS)
-    for name, dt, _ in SECTIONS + (EXTRA_SECTIONS if extra else []):
-        a = np.ascontiguousarray(data[name] if data.get(name) is not None else np.zeros(0), dt)
-        raw = a.tobytes()
-        parts.append(raw + b"\0" * ((-len(raw)) % 4))
-        sizes.append(int(a.size))
-    return np.frombuffer(b"".join(parts), np.uint8), sizes
-
-
-def unpack_sections(blob, sizes) -> dict:
-    """Inverse of :func:`pack_sections`: read-only views into ``blob``; checks every length."""
-    blob = np.asarray(blob, np.uint8)
-    if (not isinstance(sizes, list) or len(sizes) not in (len(SECTIONS), len(SECTIONS) + len(EXTRA_SECTIONS))
-            or not all(isinstance(n, int) and n >= 0 for n in sizes)):
-        raise CompressionError("section table is damaged")
-    out, off, G = {}, 0, None
-    for (name, dt, shape), n in zip(SECTIONS + EXTRA_SECTIONS, sizes):
-        nb = n * np.dtype(dt).itemsize
-        if off + nb > len(blob):
-            raise CompressionError(f"section {name} runs past the end of the payload")
-        a = blob[off:off + nb].view(dt)
-        if name == "seg_starts":
-            G = n - 1
-        shape = tuple(G if d == "G" else d for d in shape)
-        inner = -int(np.prod(shape, dtype=np.int64))          # the product of the known dimensions
-        if name in dict((e[0], 1) for e in EXTRA_SECTIONS):
-            out[name] = np.array(a) if n else None             # aligned copies (float64 in a 4-aligned blob)
-            off += nb + (-nb) % 4
-            continue
-        if inner <= 0 or n % inner:
-            raise CompressionError(f"section {name} has {n} values, which do not fill shape {shape}")
-        out[name] = a.reshape(shape)
-        off += nb + (-nb) % 4
-    if off != len(blob):
-        raise CompressionError(f"payload holds {len(blob)} bytes of sections, the table says {off}")
-    return out
-
-
-# -- the CLPZ header (version 2): proportional to what the clip needs, not a JSON description
-MAGIC_V2 = b"\xffCZ2"          # as version 1's u32 JSON length this reads 844 MB: never a valid v1 payload
-PACKINGS = ("drop_w", "smallest_three", "segment_largest")
-
-
-def _varint(n: int) -> bytes:
-    out = bytearray()
-    while True:
-        b = n & 0x7F
-        n >>= 7
-        out.append(b | (0x80 if n else 0))
-        if not n:
-            return bytes(out)
-
-
-def _read_varint(buf, off):
-    n = shift = 0
-    while True:
-        if off >= len(buf) or shift > 63:
-            raise CompressionError("header is truncated")
-        b = int(buf[off])
-        off += 1
-        n |= (b & 0x7F) << shift
-        shift += 7
-        if not b & 0x80:
-            return n, off
-
-
-def pack_header(fps, num_frames, num_joints, meta, sizes) -> bytes:
-    """``magic \\xffCZ2 | u8 packing | u8 flags | f32 or f64 fps | [f32 or f64 threshold_deg] |
-    varints: num_frames, num_joints, segment, section count, each section's element count, length of
-    a JSON object of any further meta (0: none) | that JSON | zero padding to a multiple of 4``.
-    flags: bit 0 fps is f64 (else f32, exact), bit 1 threshold_deg present, bit 2 it is f64."""
-    m = dict(meta)
-    packing = m.pop("packing", "segment_largest")
-    thr = m.pop("threshold_deg", None)
-    segment = int(m.pop("segment", 16))
-    fps = float(fps)
-    f64 = float(np.float32(fps)) != fps
-    flags = int(f64)
-    head = bytearray(MAGIC_V2) + bytes([PACKINGS.index(packing) if packing in PACKINGS else 255, 0])
-    head += np.float64(fps).tobytes() if f64 else np.float32(fps).tobytes()
-    if packing not in PACKINGS:
-        m["packing"] = packing
-    if thr is not None:
-        thr = float(thr)
-        t64 = float(np.float32(thr)) != thr
-        flags |= 2 | (4 * t64)
-        head += np.float64(thr).tobytes() if t64 else np.float32(thr).tobytes()
-    head[5] = flags
-    extra = json.dumps(m, separators=(",", ":")).encode() if m else b""
-    for n in (num_frames, num_joints, segment, len(sizes), *sizes, len(extra)):
-        head += _varint(int(n))
-    head += extra
-    head += b"\0" * ((-len(head)) % 4)
-    return bytes(head)
-
-
-def unpack_header(name, payload, where=None):
-    """Inverse of :func:`pack_header`: (fps, num_frames, num_joints, meta, sizes, blob) with blob a
-    read-only uint8 view of the sections."""
-    buf = np.frombuffer(payload, np.uint8)
-    try:
-        if len(buf) < 10:
-            raise CompressionError("header is truncated")
-        code, flags = int(buf[4]), int(buf[5])
-        if flags & ~7:
-            raise CompressionError(f"header flags {flags:#x} are unknown (written by a newer skelanim?)")
-        off = 6
-        fps = float(buf[off:off + 8].view("<f8")[0]) if flags & 1 else float(buf[off:off + 4].view("<f4")[0])
-        off += 8 if flags & 1 else 4
-        meta = {}
-        if flags & 2:
-            t64 = bool(flags & 4)
-            if off + (8 if t64 else 4) > len(buf):
-                raise CompressionError("header is truncated")
-            meta["threshold_deg"] = float(buf[off:off + 8].view("<f8")[0]) if t64 else float(buf[off:off + 4].view("<f4")[0])
-            off += 8 if t64 else 4
-        nf, off = _read_varint(buf, off)
-        nj, off = _read_varint(buf, off)
-        seg, off = _read_varint(buf, off)
-        ns, off = _read_varint(buf, off)
-        if ns not in (len(SECTIONS), len(SECTIONS) + len(EXTRA_SECTIONS)):
-            raise CompressionError("section table is damaged")
-        sizes = []
-        for _ in range(ns):
-            n, off = _read_varint(buf, off)
-            sizes.append(n)
-        ne, off = _read_varint(buf, off)
-        if off + ne > len(buf):
-            raise CompressionError("header is truncated")
-        if ne:
-            extra = json.loads(bytes(buf[off:off + ne]).decode("utf-8"))
-            if not isinstance(extra, dict):
-                raise CompressionError("header meta is damaged")
-            meta.update(extra)
-        off += ne
-        off += (-off) % 4
-        if code < len(PACKINGS):
-            meta["packing"] = PACKINGS[code]
-        elif "packing" not in meta:
-            raise CompressionError(f"unknown rotation packing {code}")
-        meta["segment"] = seg
-        return fps, nf, nj, meta, sizes, buf[off:]
-    except CompressionError as e:
-        raise FormatError(f"compressed clip {name!r}: {e.problem if hasattr(e, 'problem') else e}", where) from None
-    except (ValueError, UnicodeDecodeError):
-        raise FormatError(f"compressed clip {name!r}: header meta is damaged", where) from None
 
 
 _NO_ROWS = np.zeros(0, np.int64)

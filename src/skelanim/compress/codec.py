@@ -21,7 +21,8 @@ from ..math import slerp
 from ..runtime import Pose
 from ..runtime.local_to_world import pose_to_world_f64
 from .bits import write_bits, pack_bits, MAX_BITS
-from .clip import CompressedClip, OTHERS, SECTIONS, block_layout, pack_header, pack_sections
+from .clip import CompressedClip, OTHERS, block_layout
+from .layout import SECTIONS, pack_header, pack_sections
 from .error import measure_error
 from .settings import CompressionSettings
 
