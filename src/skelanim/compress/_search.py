@@ -29,7 +29,7 @@ import numba as nb
 import numpy as np
 
 from .._jit import njit
-from ..runtime._numba_kernels import _slerp
+from ..runtime._numba_kernels import _slerp, rot_scale3x3, store_world
 from .error import joint_error
 
 _exact = njit(fastmath=True, nogil=True, boundscheck=False)
@@ -172,25 +172,9 @@ def _world(Tk, Rk, Sk, k0, k1, a32, j, parent, psrc, f, dst):
 
 @_fast
 def compose(x, y, z, w, tx, ty, tz, sx, sy, sz, j, parent, psrc, f, dst):
-    """dst[f, j] = psrc[f, parent] @ T·R·S (``pose_to_world_f64``'s kernel arithmetic)."""
-    m00, m01, m02 = (ONE - 2 * (y * y + z * z)) * sx, 2 * (x * y - w * z) * sy, 2 * (x * z + w * y) * sz
-    m10, m11, m12 = 2 * (x * y + w * z) * sx, (ONE - 2 * (x * x + z * z)) * sy, 2 * (y * z - w * x) * sz
-    m20, m21, m22 = 2 * (x * z - w * y) * sx, 2 * (y * z + w * x) * sy, (ONE - 2 * (x * x + y * y)) * sz
-    if parent < 0:
-        dst[f, j, 0, 0], dst[f, j, 0, 1], dst[f, j, 0, 2], dst[f, j, 0, 3] = m00, m01, m02, tx
-        dst[f, j, 1, 0], dst[f, j, 1, 1], dst[f, j, 1, 2], dst[f, j, 1, 3] = m10, m11, m12, ty
-        dst[f, j, 2, 0], dst[f, j, 2, 1], dst[f, j, 2, 2], dst[f, j, 2, 3] = m20, m21, m22, tz
-    else:
-        for r in range(3):
-            a0, a1, a2, a3 = psrc[f, parent, r, 0], psrc[f, parent, r, 1], psrc[f, parent, r, 2], psrc[f, parent, r, 3]
-            dst[f, j, r, 0] = a0 * m00 + a1 * m10 + a2 * m20
-            dst[f, j, r, 1] = a0 * m01 + a1 * m11 + a2 * m21
-            dst[f, j, r, 2] = a0 * m02 + a1 * m12 + a2 * m22
-            dst[f, j, r, 3] = a0 * tx + a1 * ty + a2 * tz + a3
-    dst[f, j, 3, 0] = 0
-    dst[f, j, 3, 1] = 0
-    dst[f, j, 3, 2] = 0
-    dst[f, j, 3, 3] = 1
+    """dst[f, j] = psrc[f, parent] @ T·R·S (``pose_to_world_f64``'s own arithmetic)."""
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = rot_scale3x3(x, y, z, w, sx, sy, sz)
+    store_world(psrc, dst, f, j, parent, m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz)
 
 
 @_fast

@@ -269,14 +269,20 @@ def blend_nlerp(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
 
 
 @_inline
-def _local3x4(T, R, S, n, j):
-    """Rows of the local matrix T · R · S of joint j (3x3 part and translation)."""
-    x, y, z, w = R[n, j, 0], R[n, j, 1], R[n, j, 2], R[n, j, 3]
-    sx, sy, sz = S[n, j, 0], S[n, j, 1], S[n, j, 2]
+def rot_scale3x3(x, y, z, w, sx, sy, sz):
+    """The 3x3 part R · S of a local matrix, row by row (float64 products from float32 operands:
+    ``2 *`` promotes)."""
     return ((ONE - 2 * (y * y + z * z)) * sx, 2 * (x * y - w * z) * sy, 2 * (x * z + w * y) * sz,
             2 * (x * y + w * z) * sx, (ONE - 2 * (x * x + z * z)) * sy, 2 * (y * z - w * x) * sz,
-            2 * (x * z - w * y) * sx, 2 * (y * z + w * x) * sy, (ONE - 2 * (x * x + y * y)) * sz,
-            T[n, j, 0], T[n, j, 1], T[n, j, 2])
+            2 * (x * z - w * y) * sx, 2 * (y * z + w * x) * sy, (ONE - 2 * (x * x + y * y)) * sz)
+
+
+@_inline
+def _local3x4(T, R, S, n, j):
+    """Rows of the local matrix T · R · S of joint j (3x3 part and translation)."""
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = rot_scale3x3(R[n, j, 0], R[n, j, 1], R[n, j, 2], R[n, j, 3],
+                                                               S[n, j, 0], S[n, j, 1], S[n, j, 2])
+    return m00, m01, m02, m10, m11, m12, m20, m21, m22, T[n, j, 0], T[n, j, 1], T[n, j, 2]
 
 
 @_vjit
@@ -308,7 +314,7 @@ def pose_to_world_f64(T, R, S, parents, out):
     for n in range(N):
         for j in range(J):
             m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz = _local3x4(T, R, S, n, j)
-            _store(out, n, j, parents[j], m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz)
+            store_world(out, out, n, j, parents[j], m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz)
 
 
 @_vjit
@@ -349,23 +355,23 @@ def frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out):
 
 
 @_inline
-def _store(out, n, j, p, m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz):
-    """out[n, j] = out[n, p] @ local (or the local matrix itself for a root)."""
+def store_world(src, dst, n, j, p, m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz):
+    """dst[n, j] = src[n, p] @ local (or the local matrix itself for a root, p < 0)."""
     if p < 0:
-        out[n, j, 0, 0], out[n, j, 0, 1], out[n, j, 0, 2], out[n, j, 0, 3] = m00, m01, m02, tx
-        out[n, j, 1, 0], out[n, j, 1, 1], out[n, j, 1, 2], out[n, j, 1, 3] = m10, m11, m12, ty
-        out[n, j, 2, 0], out[n, j, 2, 1], out[n, j, 2, 2], out[n, j, 2, 3] = m20, m21, m22, tz
+        dst[n, j, 0, 0], dst[n, j, 0, 1], dst[n, j, 0, 2], dst[n, j, 0, 3] = m00, m01, m02, tx
+        dst[n, j, 1, 0], dst[n, j, 1, 1], dst[n, j, 1, 2], dst[n, j, 1, 3] = m10, m11, m12, ty
+        dst[n, j, 2, 0], dst[n, j, 2, 1], dst[n, j, 2, 2], dst[n, j, 2, 3] = m20, m21, m22, tz
     else:
         for r in range(3):
-            a0, a1, a2, a3 = out[n, p, r, 0], out[n, p, r, 1], out[n, p, r, 2], out[n, p, r, 3]
-            out[n, j, r, 0] = a0 * m00 + a1 * m10 + a2 * m20
-            out[n, j, r, 1] = a0 * m01 + a1 * m11 + a2 * m21
-            out[n, j, r, 2] = a0 * m02 + a1 * m12 + a2 * m22
-            out[n, j, r, 3] = a0 * tx + a1 * ty + a2 * tz + a3
-    out[n, j, 3, 0] = 0
-    out[n, j, 3, 1] = 0
-    out[n, j, 3, 2] = 0
-    out[n, j, 3, 3] = 1
+            a0, a1, a2, a3 = src[n, p, r, 0], src[n, p, r, 1], src[n, p, r, 2], src[n, p, r, 3]
+            dst[n, j, r, 0] = a0 * m00 + a1 * m10 + a2 * m20
+            dst[n, j, r, 1] = a0 * m01 + a1 * m11 + a2 * m21
+            dst[n, j, r, 2] = a0 * m02 + a1 * m12 + a2 * m22
+            dst[n, j, r, 3] = a0 * tx + a1 * ty + a2 * tz + a3
+    dst[n, j, 3, 0] = 0
+    dst[n, j, 3, 1] = 0
+    dst[n, j, 3, 2] = 0
+    dst[n, j, 3, 3] = 1
 
 
 @_jit
@@ -394,7 +400,7 @@ def pose_to_world_inherit(T, R, S, parents, mode, src, out):
                     k = src[j]
                     if k >= 0:
                         sx *= out[n, k, 3, 0]; sy *= out[n, k, 3, 1]; sz *= out[n, k, 3, 2]
-            _store(out, n, j, p, m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz)
+            store_world(out, out, n, j, p, m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz)
             out[n, j, 3, 0] = sx
             out[n, j, 3, 1] = sy
             out[n, j, 3, 2] = sz
