@@ -264,3 +264,78 @@ def test_clpz_header_is_small_and_reads_version_1():
     for bad in (pl[:7], pl[:14], pl[:-8], pl[:5] + b"\x80" + pl[6:]):
         with pytest.raises(FormatError, match="tiny|section"):
             CompressedClip.from_payload("tiny", bad)
+
+
+_WAIT_PROBE = r"""
+import os, sys, numpy as np, skelanim
+from skelanim.bench import synthetic_skeleton, synthetic_clips
+from skelanim.clip import ClipBank
+from skelanim.runtime import pose_to_world
+mask = sorted(os.sched_getaffinity(0))
+skelanim.set_threads(2)
+sk = synthetic_skeleton(J=9)
+bank = ClipBank(synthetic_clips(sk, frames=8))
+n = 400                                           # above the one-thread cut-off: the pool starts
+pose = bank.sample(np.zeros(n, np.int64), np.linspace(0, bank.durations[0], n))
+w = pose_to_world(sk, pose)
+def allowed(t):
+    return open(f"/proc/self/task/{t}/status").read().split("Cpus_allowed_list:")[1].split()[0]
+tasks = [allowed(t) for t in os.listdir("/proc/self/task")]
+left = [k for k in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT", "OMP_PROC_BIND") if k in os.environ]
+print(skelanim.thread_wait(), sorted(os.sched_getaffinity(0)) == mask, ",".join(tasks), ",".join(left))
+np.save(sys.argv[1], w)
+"""
+
+
+def _probe(tmp_path, name, **env):
+    e = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT", "OMP_PROC_BIND",
+                                                          "OMP_PLACES", "SKELANIM_THREAD_WAIT", "SKELANIM_THREADS")}
+    e.update(env)
+    out = tmp_path / f"{name}.npy"
+    r = subprocess.run([sys.executable, "-c", _WAIT_PROBE, str(out)], env=e, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    mode, mask_kept, tasks, left = (r.stdout.strip().split(" ") + [""])[:4]
+    return mode, mask_kept == "True", tasks.split(","), left, np.load(out)
+
+
+def test_thread_wait_modes_bind_workers_only_and_leave_the_environment(tmp_path):
+    """spin binds each OpenMP worker to one core but gives the calling thread its CPU mask back and
+    leaves no OpenMP variable behind; sleep binds nothing; the user's OpenMP settings win. (One
+    core, or no OpenMP layer: there is nothing to bind, and the rest still holds.)"""
+    binds = _omp_available() and len(os.sched_getaffinity(0)) >= 2 and sys.platform.startswith("linux")
+    spin, kept, tasks, left, w_spin = _probe(tmp_path, "spin", SKELANIM_THREAD_WAIT="spin")
+    assert spin == "spin" and kept, "the calling thread must keep its CPU mask"
+    assert left == "", f"OpenMP variables left in the environment: {left}"
+    if binds:
+        assert any("-" not in t and "," not in t for t in tasks), f"no worker bound to one core: {tasks}"
+    sleep, kept, tasks, left, w_sleep = _probe(tmp_path, "sleep")
+    assert sleep == "sleep" and kept and left == ""
+    if binds:
+        assert all("-" in t or "," in t for t in tasks), f"sleep mode binds no thread: {tasks}"
+    np.testing.assert_array_equal(w_spin, w_sleep)          # same kernels, same bits
+    user, *_ = _probe(tmp_path, "user", OMP_WAIT_POLICY="active", SKELANIM_THREAD_WAIT="spin")
+    assert user == "user"                                     # the user's OpenMP settings win
+
+
+def _omp_available():
+    try:
+        from numba.np.ufunc import omppool  # noqa: F401
+        return True
+    except Exception:
+        return False
+
+
+def test_thread_wait_rejects_bad_modes_and_late_changes():
+    with pytest.raises(DataError, match="'sleep' or 'spin'"):
+        skelanim.set_thread_wait("fast")
+    code = "import skelanim; skelanim.set_threads(2); print(skelanim.thread_wait())"
+    env = dict(os.environ, SKELANIM_THREAD_WAIT="nap")
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert r.returncode != 0 and "SKELANIM_THREAD_WAIT='nap'" in r.stderr
+    code = ("import skelanim, numpy as np\nskelanim.set_threads(2)\nfrom skelanim.threads import _configure_layer\n"
+            "_configure_layer()\nm = skelanim.thread_wait()\nother = 'spin' if m == 'sleep' else 'sleep'\n"
+            "assert skelanim.set_thread_wait(m) == m\n"
+            "try:\n    skelanim.set_thread_wait(other)\nexcept skelanim.SkelanimError as e:\n    print('refused', e)\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "SKELANIM_THREAD_WAIT")}
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert r.returncode == 0 and "refused" in r.stdout and "before the first threaded call" in r.stdout, r.stdout + r.stderr

@@ -20,7 +20,7 @@ from .runtime import Pose, sample_frames, blend2, pose_to_world, skinning_matric
 from .runtime.frame import sample_blend_world
 from .playback import Crowd
 from .synthetic import synthetic_skeleton, synthetic_clips  # noqa: F401  (skelanim.bench.synthetic_*, as before)
-from .threads import get_threads, set_threads
+from .threads import get_threads, set_threads, thread_wait
 
 
 def _best(fn, budget_s=0.25, min_reps=3, max_reps=2000):
@@ -190,6 +190,10 @@ def run(backend="cpu", quick=False):
         from .gpu.bench import gpu_rows
         from .builtin import character
         rows += gpu_rows(_row, quick=quick, compressed_case=_walk_cases(character())[-1])
+    wait = thread_wait()
+    for r in rows:                  # how the idle threads of the multi-threaded rows waited (threads.py)
+        if (r.get("threads") or 1) > 1:
+            r["thread_wait"] = wait
     return [_anchor(r) for r in rows]
 
 
@@ -708,7 +712,7 @@ def machine() -> str:
         name = cpuinfo.get_cpu_info().get("brand_raw", platform.processor())
     except Exception:
         name = platform.processor() or platform.machine()
-    return f"{name}, Python {platform.python_version()}, NumPy {np.__version__}"
+    return f"{name}, Python {platform.python_version()}, NumPy {np.__version__}, thread wait {thread_wait()}"
 
 
 def format_table(rows) -> str:

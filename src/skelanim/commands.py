@@ -35,6 +35,9 @@ def bake_command(a):
 
 def bench_command(a):
     from . import bench
+    if getattr(a, "thread_wait", None):
+        from .threads import set_thread_wait
+        set_thread_wait(a.thread_wait)
     rows = bench.run(a.backend, quick=a.quick)
     if a.json:
         print(bench.to_json(rows))

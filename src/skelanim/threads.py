@@ -29,20 +29,92 @@ def _pool_max() -> int:
         return 1
 
 
+# How idle worker threads wait between kernel calls (OpenMP layer; measured on a 2-core KVM guest,
+# docs/performance.md "Threads"):
+#   "sleep" (default): a worker sleeps as soon as a call ends. Safe on a shared or oversubscribed
+#     machine, but a VM wakes a sleeping core slowly (55-90 us per call here), so short calls
+#     (blend, 0.3 ms for 1000 characters) gain nothing from a second core.
+#   "spin": a worker spins ~0.3-1 ms before it sleeps, and each worker is bound to its own core (else
+#     the wake-up after a frame's sleep may put it on the caller's core and the call runs serially).
+#     Best on a machine the program has to itself (a game, a workstation): 2-thread scaling 1.5-2.1x
+#     instead of 0.85-1.9x; but when other processes compete for the cores, a bound worker waits for
+#     its core and a call can take 6x as long as on one thread.
+# The calling thread is unbound again at once (libgomp binds it to place 0), so threads the program
+# starts later keep its full CPU mask. OpenMP variables the user set win over both modes.
+_OMP_KEYS = ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT", "OMP_PROC_BIND", "OMP_PLACES")
+_WAIT_MODES = {"sleep": {"OMP_WAIT_POLICY": "passive"},
+               "spin": {"GOMP_SPINCOUNT": "30000", "OMP_PROC_BIND": "spread"}}
+_wait: str | None = None          # the mode the loaded OpenMP runtime was configured with
+_layer_done = False
+
+
+def thread_wait() -> str:
+    """How idle kernel threads wait: ``"sleep"`` (default) or ``"spin"`` (``SKELANIM_THREAD_WAIT``,
+    :func:`set_thread_wait`); ``"user"`` when the OpenMP environment variables were set by hand,
+    ``"default"`` when OpenMP was loaded by other code before skelanim configured it."""
+    if _wait is not None:
+        return _wait
+    if any(os.environ.get(k) for k in _OMP_KEYS):
+        return "user"
+    mode = os.environ.get("SKELANIM_THREAD_WAIT", "").strip().lower() or "sleep"
+    if mode not in _WAIT_MODES:
+        raise DataError(f"SKELANIM_THREAD_WAIT={mode!r}: expected 'sleep' or 'spin'")
+    return mode
+
+
+def set_thread_wait(mode: str) -> str:
+    """Choose how idle kernel threads wait: ``"sleep"`` (default: safe when other processes share
+    the cores) or ``"spin"`` (faster on a machine the program has to itself; workers are bound one
+    per core). The OpenMP runtime reads this once, so call it before the first threaded kernel runs
+    (or set ``SKELANIM_THREAD_WAIT``); later calls with another mode raise :class:`DataError`."""
+    global _wait
+    if mode not in _WAIT_MODES:
+        raise DataError(f"set_thread_wait: expected 'sleep' or 'spin', got {mode!r}")
+    if _layer_done or _omp_loaded():
+        if thread_wait() != mode:
+            raise DataError(f"set_thread_wait({mode!r}): the thread pool already runs with {thread_wait()!r}; "
+                            f"set SKELANIM_THREAD_WAIT={mode} before the first threaded call")
+        return mode
+    os.environ["SKELANIM_THREAD_WAIT"] = mode
+    return mode
+
+
+def _omp_loaded() -> bool:
+    import sys
+    return "numba.np.ufunc.omppool" in sys.modules
+
+
 def _configure_layer():
     """Prefer a thread-safe layer (OpenMP, TBB) so that kernels called from several Python threads
-    at once stay safe; NUMBA_THREADING_LAYER set by the user wins."""
+    at once stay safe, configured for the wait mode; NUMBA_THREADING_LAYER set by the user wins."""
+    global _wait, _layer_done
+    if _layer_done:
+        return
+    _layer_done = True
     if os.environ.get("NUMBA_THREADING_LAYER"):
         return
-    # Waiting threads sleep instead of spinning: on a shared or oversubscribed machine a spinning
-    # OpenMP barrier costs a whole scheduler slice per kernel call (measured 30 ms vs 7 ms).
-    os.environ.setdefault("OMP_WAIT_POLICY", "passive")
+    mode = thread_wait()
+    ours = {} if mode == "user" or _omp_loaded() else dict(_WAIT_MODES[mode])
+    try:
+        mask = os.sched_getaffinity(0)
+    except (AttributeError, OSError):
+        mask = None
+    os.environ.update(ours)            # read once, when libgomp loads (the import below)
     try:
         import numba
         from numba.np.ufunc import omppool  # noqa: F401  (raises when OpenMP is missing)
         numba.config.THREADING_LAYER = "threadsafe"
     except Exception:
         pass
+    finally:
+        for k in ours:                 # libraries loaded later see the user's environment
+            os.environ.pop(k, None)
+        if mask is not None and "OMP_PROC_BIND" in ours:
+            try:
+                os.sched_setaffinity(0, mask)     # libgomp bound the calling thread to place 0
+            except OSError:
+                pass
+        _wait = mode if ours or mode == "user" else "default"   # OpenMP was loaded before us: its own defaults
 
 
 def get_threads() -> int:
