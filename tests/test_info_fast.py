@@ -84,3 +84,36 @@ def test_info_of_a_compressed_package_imports_no_numba_and_prints_what_the_decod
     assert heavy == []
     assert info["clips"] == [clip_info(c) for c in compressed]
     assert info["joints"] == builtin.skeleton.num_joints and info["package"]["chunks"] >= 6
+
+
+def test_info_and_the_decoder_refuse_the_same_damaged_tables(compressed):
+    """One checker (compress.layout) serves the decoder and info: each damage below is refused by
+    CompressedClip with its words, and info's summary falls back (None) on it too."""
+    from skelanim.compress.layout import pack_header, pack_sections, unpack_header, unpack_sections
+    from skelanim.errors import SkelanimError
+    cc = compressed[2]                                          # explicit key times, segment_largest
+    kind, name, payload = cc.to_chunk()
+    fps, nf, nj, meta, sizes, blob = unpack_header(name, payload)
+    base = dict(unpack_sections(blob, sizes))
+    keys = np.arange(nf, dtype=base["keys"].dtype) if len(base["keys"]) == 0 else base["keys"]
+
+    def with_(**changes):
+        d = dict(base, **changes)
+        blob2, sizes2 = pack_sections(d)
+        return pack_header(fps, nf, nj, meta, sizes2) + bytes(blob2)
+
+    swapped = keys.copy()
+    swapped[[1, 2]] = swapped[[2, 1]]
+    tkey = "frame_times_f4" if base.get("frame_times_f4") is not None else "frame_times_f8"
+    t = np.asarray(base[tkey]).copy()
+    t[3] = t[2] - 0.05                                          # time runs backwards
+    mask = base["t_const_mask"].copy()
+    mask[0] = 3
+    cases = {"kept keys": dict(keys=swapped), "key times": {tkey: t},
+             "t track mask": dict(t_const_mask=mask), "r stream is truncated": dict(r_stream=base["r_stream"][:1])}
+    for words, change in cases.items():
+        bad = with_(**change)
+        with pytest.raises(SkelanimError, match=words):
+            CompressedClip.from_payload(name, bad).validate()
+        assert summarize_compressed(name, bad) is None, words
+    assert summarize_compressed(name, with_()) is not None                   # the untouched tables pass

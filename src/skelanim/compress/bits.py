@@ -11,8 +11,7 @@ import numpy as np
 
 from .._jit import njit
 from ..errors import CompressionError
-
-MAX_BITS = 24   # a value plus its bit offset (< 8) always fits the 32-bit word read_bits gathers
+from .layout import MAX_BITS  # noqa: F401  (a value plus its bit offset (< 8) fits the 32-bit word read_bits gathers)
 
 _jit = njit(nogil=True, boundscheck=False)        # skelanim._jit: cached in the user cache folder
 

@@ -24,8 +24,9 @@ import numpy as np
 from ..clip import Clip, wrap_time
 from ..errors import CompressionError, FormatError
 from ..package import arrays
-from .bits import MAX_BITS, read_bits, unpack_bits
-from .layout import MAGIC_V2, pack_header, pack_sections, unpack_header, unpack_sections
+from .bits import read_bits, unpack_bits
+from .layout import (MAGIC_V2, frame_table_problem, pack_header, pack_sections, track_table_problem,
+                     unpack_header, unpack_sections)
 
 KINDS = ("t", "r", "s")
 IDENTITY = {"t": np.zeros(3, np.float32), "r": np.array([0, 0, 0, 1], np.float32), "s": np.ones(3, np.float32)}
@@ -103,31 +104,23 @@ class CompressedClip:
         self._decoded = None
         self._tables = None       # the packed sampler's tables, built on first sample
         self._cursor = None
+        problem = frame_table_problem(data, self._num_frames)
+        if problem:
+            raise CompressionError(f"compressed clip {name!r}: {problem}")
         k = np.asarray(data["keys"], np.int64)
-        if len(k) == 0:              # every frame kept
-            k = np.arange(self._num_frames)
-        if k[0] != 0 or k[-1] != self._num_frames - 1 or (np.diff(k) <= 0).any():
-            raise CompressionError(f"compressed clip {name!r}: kept keys are damaged")
-        self.keys = k
-        F = self._num_frames
+        self.keys = k if len(k) else np.arange(self._num_frames)      # empty: every frame kept
         ft = data.get("frame_times")
         if ft is None:
             ft = data.get("frame_times_f4") if data.get("frame_times_f4") is not None else data.get("frame_times_f8")
         self.times = None           # the source's key times (F,), or None: uniform keys at fps
         if ft is not None:
             ft = np.array(ft, np.float64).reshape(-1)
-            if (ft.shape != (F,) or not np.isfinite(ft).all() or ft[0] != 0 or (np.diff(ft) < 0).any()
-                    or (F > 2 and (ft[2:] == ft[:-2]).any())):
-                raise CompressionError(f"compressed clip {name!r}: key times are damaged")
             ft.flags.writeable = False
             self.times = ft
         mw = data.get("morph_weights")
         self.morph_weights = None   # (F, W) float32 raw, or None
         if mw is not None:
-            mw = np.array(mw, np.float32).reshape(-1)
-            if mw.size % F or not np.isfinite(mw).all():
-                raise CompressionError(f"compressed clip {name!r}: morph weights are damaged")
-            self.morph_weights = mw.reshape(F, -1)
+            self.morph_weights = np.array(mw, np.float32).reshape(self._num_frames, -1)
 
     @property
     def num_frames(self):
@@ -158,28 +151,21 @@ class CompressedClip:
 
     # -- decoding
     def _track(self, kind, K, J, seg_starts):
+        """One track kind decoded at the kept keys (tables checked by ``validate`` first)."""
         d = self.data
         state = np.asarray(d[f"{kind}_const_mask"])
-        if state.shape != (J,) or state.max(initial=0) > 2:
-            raise CompressionError(f"compressed clip {self.name!r}: {kind} track mask is damaged")
         mask = state > 0
         na = int((~mask).sum())
         C = 4 if kind == "r" else 3
         out = np.empty((K, J, C), np.float32)
-        const = np.asarray(d[f"{kind}_const"], np.float32)
-        if const.shape != (int((state == 1).sum()), C):
-            raise CompressionError(f"compressed clip {self.name!r}: constant {kind} tracks are damaged")
-        out[:, state == 1] = const[None]
+        out[:, state == 1] = np.asarray(d[f"{kind}_const"], np.float32)[None]
         out[:, state == 2] = IDENTITY[kind]
         if not na:
             return out
-        G = len(seg_starts) - 1
         cmin = np.asarray(d[f"{kind}_clip_min"], np.float64)
         cext = np.asarray(d[f"{kind}_clip_ext"], np.float64)
         rng_ = np.asarray(d[f"{kind}_seg_range"], np.float64)
         bits = self.bits(kind)
-        if cmin.shape != (na, 3) or cext.shape != (na, 3) or rng_.shape != (G, na, 6) or bits.shape != (G, na):
-            raise CompressionError(f"compressed clip {self.name!r}: {kind} ranges are damaged")
         k, a, c, block = block_layout(seg_starts, na)
         g = block // na
         widths = bits.ravel()[block]
@@ -212,9 +198,8 @@ class CompressedClip:
         """Float arrays at the kept keys: T (K,J,3), R (K,J,4), S (K,J,3), R hemisphere-continuous."""
         if self._decoded is None:
             K, J = len(self.keys), self._num_joints
+            self.validate()
             seg = np.asarray(self.data["seg_starts"], np.int64)
-            if len(seg) < 2 or seg[0] != 0 or seg[-1] != K or (np.diff(seg) <= 0).any():
-                raise CompressionError(f"compressed clip {self.name!r}: segment table is damaged")
             self._set_decoded(*(self._track(kind, K, J, seg) for kind in KINDS))
         return self._decoded
 
@@ -224,41 +209,11 @@ class CompressedClip:
 
     def validate(self):
         """Check every table against the others (shapes, bit widths, stream lengths, finiteness)
-        without decoding; raises CompressionError naming what is damaged."""
-        d, K, J = self.data, len(self.keys), self._num_joints
-        seg = np.asarray(d["seg_starts"], np.int64)
-        if len(seg) < 2 or seg[0] != 0 or seg[-1] != K or (np.diff(seg) <= 0).any():
-            raise CompressionError(f"compressed clip {self.name!r}: segment table is damaged")
-        G, nf = len(seg) - 1, np.diff(seg)
-        for kind in KINDS:
-            state = np.asarray(d[f"{kind}_const_mask"])
-            C = 4 if kind == "r" else 3
-            if state.shape != (J,) or state.max(initial=0) > 2:
-                raise CompressionError(f"compressed clip {self.name!r}: {kind} track mask is damaged")
-            na = int((state == 0).sum())
-            const = np.asarray(d[f"{kind}_const"])
-            if const.shape != (int((state == 1).sum()), C) or not np.isfinite(const).all():
-                raise CompressionError(f"compressed clip {self.name!r}: constant {kind} tracks are damaged")
-            cmin, cext = np.asarray(d[f"{kind}_clip_min"]), np.asarray(d[f"{kind}_clip_ext"])
-            rng_ = np.asarray(d[f"{kind}_seg_range"])
-            if (cmin.shape != (na, 3) or cext.shape != (na, 3) or rng_.shape != (G, na, 6)
-                    or not (np.isfinite(cmin).all() and np.isfinite(cext).all())):
-                raise CompressionError(f"compressed clip {self.name!r}: {kind} ranges are damaged")
-            bits = self.bits(kind).astype(np.int64)
-            if bits.size and bits.max() > MAX_BITS:
-                raise CompressionError(f"compressed clip {self.name!r}: {kind} bit width over {MAX_BITS}")
-            need = int((bits * 3 * nf[:, None]).sum())
-            have = 8 * len(d[f"{kind}_stream"])
-            if need > have:
-                raise CompressionError(f"compressed clip {self.name!r}: {kind} stream is truncated "
-                                       f"({have // 8} of {(need + 7) // 8} bytes)")
-        na = int((np.asarray(d["r_const_mask"]) == 0).sum())
-        packing = self.meta.get("packing", "drop_w")
-        want = {"drop_w": 0, "smallest_three": K * na, "segment_largest": G * na}.get(packing)
-        if want is None:
-            raise CompressionError(f"compressed clip {self.name!r}: unknown rotation packing {packing!r}")
-        if 8 * len(d.get("r_largest", ())) < 2 * want:
-            raise CompressionError(f"compressed clip {self.name!r}: rotation component indices are truncated")
+        without decoding; raises CompressionError naming what is damaged
+        (:func:`~skelanim.compress.layout.track_table_problem`, which ``info`` uses too)."""
+        problem = track_table_problem(self.data, len(self.keys), self._num_joints, self.meta.get("packing", "drop_w"))
+        if problem:
+            raise CompressionError(f"compressed clip {self.name!r}: {problem}")
 
     def sample(self, times, loop=True, cursor=None, out=None, rows=None):
         """Sample straight from the packed streams: key search from a cached cursor, two keys

@@ -179,3 +179,76 @@ def unpack_header(name, payload, where=None):
         raise FormatError(f"compressed clip {name!r}: {e.problem if hasattr(e, 'problem') else e}", where) from None
     except (ValueError, UnicodeDecodeError):
         raise FormatError(f"compressed clip {name!r}: header meta is damaged", where) from None
+
+
+# -- consistency of the tables (NumPy only: ``info`` checks with it without loading Numba)
+
+MAX_BITS = 24   # a value plus its bit offset (< 8) always fits the 32-bit word compress.bits reads
+
+
+def unpack_fixed(stream, width, count):
+    """``count`` values of ``width`` bits (little bit order, as compress.bits writes them) as int64,
+    or None when the stream is too short."""
+    if len(stream) * 8 < width * count:
+        return None
+    bits = np.unpackbits(np.asarray(stream, np.uint8), bitorder="little")[:width * count]
+    return bits.reshape(count, width).astype(np.int64) @ (1 << np.arange(width, dtype=np.int64))
+
+
+def frame_table_problem(d, F):
+    """The first damage of the per-frame tables (kept keys, key times, morph weights) of a CLPZ
+    payload ``d`` of ``F`` frames, as the words of a CompressionError, or None."""
+    k = np.asarray(d["keys"], np.int64)
+    if len(k) == 0:                                    # every frame kept
+        k = np.arange(F)
+    if F < 1 or k[0] != 0 or k[-1] != F - 1 or (np.diff(k) <= 0).any():
+        return "kept keys are damaged"
+    for key in ("frame_times", "frame_times_f4", "frame_times_f8"):
+        ft = d.get(key)
+        if ft is not None:
+            ft = np.asarray(ft, np.float64).reshape(-1)
+            if (ft.shape != (F,) or not np.isfinite(ft).all() or ft[0] != 0 or (np.diff(ft) < 0).any()
+                    or (F > 2 and (ft[2:] == ft[:-2]).any())):
+                return "key times are damaged"
+            break
+    mw = d.get("morph_weights")
+    if mw is not None and (np.asarray(mw).size % F or not np.isfinite(np.asarray(mw, np.float32)).all()):
+        return "morph weights are damaged"
+    return None
+
+
+def track_table_problem(d, K, J, packing):
+    """The first damage of the track tables of a CLPZ payload ``d`` with ``K`` kept keys and ``J``
+    joints (segments, track masks, constants, ranges, bit widths against stream lengths, rotation
+    component indices), as the words of a CompressionError, or None. Decodes nothing."""
+    seg = np.asarray(d["seg_starts"], np.int64)
+    if len(seg) < 2 or seg[0] != 0 or seg[-1] != K or (np.diff(seg) <= 0).any():
+        return "segment table is damaged"
+    G, nf = len(seg) - 1, np.diff(seg)
+    for kind in "trs":
+        state = np.asarray(d[f"{kind}_const_mask"])
+        if state.shape != (J,) or state.max(initial=0) > 2:
+            return f"{kind} track mask is damaged"
+        na = int((state == 0).sum())
+        const = np.asarray(d[f"{kind}_const"])
+        if const.shape != (int((state == 1).sum()), 4 if kind == "r" else 3) or not np.isfinite(const).all():
+            return f"constant {kind} tracks are damaged"
+        cmin, cext = np.asarray(d[f"{kind}_clip_min"]), np.asarray(d[f"{kind}_clip_ext"])
+        if (cmin.shape != (na, 3) or cext.shape != (na, 3) or np.asarray(d[f"{kind}_seg_range"]).shape != (G, na, 6)
+                or not (np.isfinite(cmin).all() and np.isfinite(cext).all())):
+            return f"{kind} ranges are damaged"
+        bits = unpack_fixed(d[f"{kind}_bits"], 5, G * na)
+        if bits is None:
+            return f"{kind} bit widths are truncated"
+        if bits.size and bits.max() > MAX_BITS:
+            return f"{kind} bit width over {MAX_BITS}"
+        need, have = int((bits.reshape(G, na) * 3 * nf[:, None]).sum()), 8 * len(d[f"{kind}_stream"])
+        if need > have:
+            return f"{kind} stream is truncated ({have // 8} of {(need + 7) // 8} bytes)"
+    na = int((np.asarray(d["r_const_mask"]) == 0).sum())
+    want = {"drop_w": 0, "smallest_three": K * na, "segment_largest": G * na}.get(packing)
+    if want is None:
+        return f"unknown rotation packing {packing!r}"
+    if 8 * len(d.get("r_largest", ())) < 2 * want:
+        return "rotation component indices are truncated"
+    return None

@@ -15,10 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..compress.layout import MAGIC_V2, unpack_header, unpack_sections
+from ..compress.layout import MAGIC_V2, frame_table_problem, track_table_problem, unpack_header, unpack_sections
 from ..errors import CompressionError, FormatError
-
-MAX_BITS = 24                                      # compress.bits.MAX_BITS (that module loads Numba)
 
 
 class ClipSummary:
@@ -63,56 +61,10 @@ def summarize_compressed(name, payload) -> ClipSummary | None:
     return ClipSummary(name, nj, d)
 
 
-def _unpack(stream, width, count):
-    """``count`` fixed-width little-bit-order values (compress.bits.unpack_bits), or None when the
-    stream is too short."""
-    if len(stream) * 8 < width * count:
-        return None
-    bits = np.unpackbits(np.asarray(stream, np.uint8), bitorder="little")[:width * count]
-    return bits.reshape(count, width).astype(np.int64) @ (1 << np.arange(width))
-
-
 def _consistent(d, F, J, packing) -> bool:
-    """Whether the tables agree with each other: every check of the CompressedClip constructor and
-    ``validate`` (keys, key times, morph weights, segments, masks, constants, ranges, bit widths,
-    stream lengths, rotation component indices)."""
-    k = np.asarray(d["keys"], np.int64)
-    if len(k) == 0:
-        k = np.arange(F)
-    if F < 1 or k[0] != 0 or k[-1] != F - 1 or (np.diff(k) <= 0).any():
+    """Whether the tables agree with each other: the very checks of the CompressedClip constructor
+    and ``validate`` (compress.layout's frame and track table checks)."""
+    if frame_table_problem(d, F):
         return False
-    for key in ("frame_times_f4", "frame_times_f8"):
-        ft = d.get(key)
-        if ft is not None:
-            ft = np.asarray(ft, np.float64)
-            if (ft.shape != (F,) or not np.isfinite(ft).all() or ft[0] != 0 or (np.diff(ft) < 0).any()
-                    or (F > 2 and (ft[2:] == ft[:-2]).any())):
-                return False
-    mw = d.get("morph_weights")
-    if mw is not None and (mw.size % F or not np.isfinite(mw).all()):
-        return False
-    K = len(k)
-    seg = np.asarray(d["seg_starts"], np.int64)
-    if len(seg) < 2 or seg[0] != 0 or seg[-1] != K or (np.diff(seg) <= 0).any():
-        return False
-    G, nf = len(seg) - 1, np.diff(seg)
-    for kind in "trs":
-        state = np.asarray(d[f"{kind}_const_mask"])
-        if state.shape != (J,) or state.max(initial=0) > 2:
-            return False
-        na = int((state == 0).sum())
-        const = np.asarray(d[f"{kind}_const"])
-        if const.shape != (int((state == 1).sum()), 4 if kind == "r" else 3) or not np.isfinite(const).all():
-            return False
-        cmin, cext = np.asarray(d[f"{kind}_clip_min"]), np.asarray(d[f"{kind}_clip_ext"])
-        if (cmin.shape != (na, 3) or cext.shape != (na, 3) or np.asarray(d[f"{kind}_seg_range"]).shape != (G, na, 6)
-                or not (np.isfinite(cmin).all() and np.isfinite(cext).all())):
-            return False
-        bits = _unpack(d[f"{kind}_bits"], 5, G * na)
-        if bits is None or (bits.size and bits.max() > MAX_BITS):
-            return False
-        if int((bits.reshape(G, na) * 3 * nf[:, None]).sum()) > 8 * len(d[f"{kind}_stream"]):
-            return False
-    na = int((np.asarray(d["r_const_mask"]) == 0).sum())
-    want = {"drop_w": 0, "smallest_three": K * na, "segment_largest": G * na}.get(packing)
-    return want is not None and 8 * len(d["r_largest"]) >= 2 * want
+    K = len(d["keys"]) or F
+    return track_table_problem(d, K, J, packing) is None
