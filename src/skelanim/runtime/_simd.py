@@ -23,20 +23,21 @@ _V4 = ir.VectorType(_F32, 4)
 _FAST = ("fast",)
 
 
-class Vec16(types.Type):
-    """16 float32 lanes: a blended skinning matrix, column-major."""
+def _register_value_type(name, doc, llvm_type):
+    """A Numba type held in registers as one LLVM value (a vector or a struct of vectors)."""
+    cls = type(name, (types.Type,), {"__doc__": doc, "__module__": __name__, "__qualname__": name,
+                                     "__init__": lambda self: types.Type.__init__(self, name=f"skelanim.{name}f")})
 
-    def __init__(self):
-        super().__init__(name="skelanim.Vec16f")
+    @register_model(cls)
+    class _Model(models.PrimitiveModel):
+        def __init__(self, dmm, fe_type):
+            super().__init__(dmm, fe_type, llvm_type)
+
+    return cls()
 
 
-vec16 = Vec16()
-
-
-@register_model(Vec16)
-class _Vec16Model(models.PrimitiveModel):
-    def __init__(self, dmm, fe_type):
-        super().__init__(dmm, fe_type, _V16)
+vec16 = _register_value_type("Vec16", "16 float32 lanes: a blended skinning matrix, column-major.", _V16)
+Vec16 = type(vec16)          # module-level names: the kernel cache pickles types by reference
 
 
 def _mask(*ix):
@@ -149,20 +150,9 @@ def store_unit(typingctx, b, x, y, z, out, i):
 # store_unit do for one vertex, in the same order, so a vertex's result does not depend on its
 # place in a group.
 
-class Cols4(types.Type):
-    """The four columns C0..C3 of four blended matrices, each 16 float32 lanes."""
-
-    def __init__(self):
-        super().__init__(name="skelanim.Cols4f")
-
-
-cols4_type = Cols4()
-
-
-@register_model(Cols4)
-class _Cols4Model(models.PrimitiveModel):
-    def __init__(self, dmm, fe_type):
-        super().__init__(dmm, fe_type, ir.LiteralStructType([_V16] * 4))
+cols4_type = _register_value_type("Cols4", "The four columns C0..C3 of four blended matrices, each 16 float32 lanes.",
+                                  ir.LiteralStructType([_V16] * 4))
+Cols4 = type(cols4_type)
 
 
 def _lanes_below(builder, n):
