@@ -14,16 +14,15 @@ from ..errors import TimeError
 from ..runtime import Pose
 from .frame import Frame  # noqa: F401  (playback.animator.Frame, as before)
 from .layers import LayerStack, BASE
-from .time_controller import LoopMode, Playlist, TimeController, _finite, advance_phase, phase_to_time
+from .time_controller import (LoopMode, PlaybackControls, Playlist, TimeController, _finite, advance_phase,
+                              phase_to_time)
 
 
-class LayerController:
+class LayerController(PlaybackControls):
     """A Time Controller view of one character's layer (default: its base clip) in a stack.
 
     ``time`` / ``phase`` / ``duration`` / ``loop`` are the layer's; ``speed`` / ``direction`` /
     ``playing`` and the controls are the character's and act on all of its layers."""
-
-    SPEED_STEP = TimeController.SPEED_STEP
 
     def __init__(self, stack: LayerStack, char: int = 0, slot: int | None = None):
         self._s, self._n, self._slot = stack, char, slot
@@ -89,24 +88,6 @@ class LayerController:
     @property
     def rate(self) -> float:
         return self.speed * self.direction if self.playing else 0.0
-
-    def play(self):
-        self.playing = True
-
-    def pause(self):
-        self.playing = False
-
-    def toggle(self):
-        self.playing = not self.playing
-
-    def reverse(self):
-        self._s.direction[self._n] = -self._s.direction[self._n]
-
-    def faster(self, factor: float | None = None):
-        self.set_speed(self.speed * (factor or self.SPEED_STEP))
-
-    def slower(self, factor: float | None = None):
-        self.set_speed(self.speed / (factor or self.SPEED_STEP))
 
     def set_speed(self, speed: float):
         self._s.speed[self._n] = _finite(speed, "speed")

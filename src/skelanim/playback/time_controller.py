@@ -74,14 +74,43 @@ def _finite(x, what):
     return xf
 
 
-class TimeController:
+class PlaybackControls:
+    """The design's keys, over a controller's ``playing``, ``direction`` (+1 / -1), ``speed`` and
+    ``set_speed``: shared by :class:`TimeController` and the animator's layer controllers."""
+
+    SPEED_STEP = 1.5
+
+    def play(self):
+        """Resume playback at the current speed."""
+        self.playing = True
+
+    def pause(self):
+        """Stop advancing (the speed is kept)."""
+        self.playing = False
+
+    def toggle(self):
+        """Play if paused, pause if playing."""
+        self.playing = not self.playing
+
+    def reverse(self):
+        """Flip the playback direction."""
+        self.direction = -self.direction
+
+    def faster(self, factor: float | None = None):
+        """Multiply the speed by ``factor`` (default the controller's speed step)."""
+        self.set_speed(self.speed * (factor or self.SPEED_STEP))
+
+    def slower(self, factor: float | None = None):
+        """Divide the speed by ``factor`` (default the controller's speed step)."""
+        self.set_speed(self.speed / (factor or self.SPEED_STEP))
+
+
+class TimeController(PlaybackControls):
     """Playback time of one clip instance.
 
     ``speed`` is the user's value and survives pause; ``direction`` is +1 or -1 (reverse);
     the effective rate is ``speed * direction`` while playing and 0 while paused.
     """
-
-    SPEED_STEP = 1.5
 
     def __init__(self, duration: float, loop=LoopMode.REPEAT, speed: float = 1.0, playing: bool = True,
                  time: float = 0.0):
@@ -109,31 +138,6 @@ class TimeController:
         so a negative speed finishes at 0 as ``reverse()`` does; three.js's LoopOnce)."""
         forward = self.speed * self.direction >= 0
         return self.loop == LoopMode.ONCE and (self.phase >= self.duration if forward else self.phase <= 0)
-
-    # -- controls (the design's keys)
-    def play(self):
-        """Resume playback at the current speed."""
-        self.playing = True
-
-    def pause(self):
-        """Stop advancing (the speed is kept)."""
-        self.playing = False
-
-    def toggle(self):
-        """Play if paused, pause if playing."""
-        self.playing = not self.playing
-
-    def reverse(self):
-        """Flip the playback direction."""
-        self.direction = -self.direction
-
-    def faster(self, factor: float | None = None):
-        """Multiply the speed by ``factor`` (default the controller's speed step)."""
-        self.set_speed(self.speed * (factor or self.SPEED_STEP))
-
-    def slower(self, factor: float | None = None):
-        """Divide the speed by ``factor`` (default the controller's speed step)."""
-        self.set_speed(self.speed / (factor or self.SPEED_STEP))
 
     def set_speed(self, speed: float):
         """Set the speed (a finite factor: 1 = real time, 0 stands still)."""
