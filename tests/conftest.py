@@ -93,3 +93,16 @@ def toc_entries(data: bytes) -> dict:
         out[(t.decode(), data[pos + 32:pos + 32 + nlen].decode())] = (off, length)
         pos += 32 + nlen + (-nlen) % 8
     return out
+
+
+def patch_bench(monkeypatch, name, value):
+    """Set ``name`` in every module of the ``skelanim.bench`` package that holds it (its modules
+    import their helpers by name, so a stub must replace each binding)."""
+    import importlib
+    import pkgutil
+    import skelanim.bench as b
+    mods = [b] + [importlib.import_module(f"skelanim.bench.{m.name}") for m in pkgutil.iter_modules(b.__path__)]
+    hit = [m for m in mods if hasattr(m, name)]
+    assert hit, f"skelanim.bench has no {name}"
+    for m in hit:
+        monkeypatch.setattr(m, name, value)

@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 
+from conftest import patch_bench
 from skelanim import bench
 
 
@@ -16,7 +17,7 @@ def _table(rows):
 
 
 def test_memory_rows_are_filled_in_the_table(builtin, monkeypatch):
-    monkeypatch.setattr(bench, "_shared_bvh", lambda: None)        # the built-in walk only: fast
+    patch_bench(monkeypatch, "_shared_bvh", lambda: None)        # the built-in walk only: fast
     rows = bench.memory_rows(builtin)
     walk = builtin.clip("walk")
     J = builtin.skeleton.num_joints
@@ -30,7 +31,7 @@ def test_memory_rows_are_filled_in_the_table(builtin, monkeypatch):
 
 
 def test_file_rows_print_no_time_per_joint(monkeypatch, tmp_path):
-    monkeypatch.setattr(bench, "_best", lambda fn, **kw: (fn(), 0.002)[1])   # one run each, 2 ms
+    patch_bench(monkeypatch, "_best", lambda fn, **kw: (fn(), 0.002)[1])   # one run each, 2 ms
     rows = bench.io_rows(quick=True)
     if not rows:
         pytest.skip("the shared BVH asset is missing")

@@ -6,7 +6,7 @@ import re
 import numpy as np
 import pytest
 
-from conftest import asset, toc_entries
+from conftest import asset, patch_bench, toc_entries
 from skelanim.cli import main
 from skelanim.package.assets import load_package, save_package
 
@@ -51,11 +51,11 @@ def test_bench_quick_json_rows(monkeypatch, capsys, tmp_path, builtin):
         t = time.perf_counter()
         fn()
         return max(time.perf_counter() - t, 1e-9)
-    monkeypatch.setattr(bench, "_best", once)
+    patch_bench(monkeypatch, "_best", once)
     # the shared-BVH rows on a small file (the bench's own cmu_01_01 costs seconds to compress); the
     # dataset FK rows (torch, their own units) are tested in test_research_data.py and left out here
     small = asset("bvh/pybvh_bvh_test1.bvh")
-    monkeypatch.setattr(bench, "_shared_bvh", lambda: small)
+    patch_bench(monkeypatch, "_shared_bvh", lambda: small)
     monkeypatch.setattr(bench, "dataset_fk_rows", lambda quick=False: [])
     capsys.readouterr()
     assert main(["bench", "--quick", "--json"]) == 0

@@ -66,8 +66,8 @@ def test_no_import_cycles():
 
 
 def test_offline_modules_are_readable_in_one_sitting():
-    files = list((PKG / "offline").glob("*.py"))
-    assert len(files) > 10, PKG
+    files = list((PKG / "offline").glob("*.py")) + list((PKG / "bench").glob("*.py"))
+    assert len(files) > 18, PKG
     long = {p.name: n for p in files if (n := len(p.read_text().splitlines())) > MAX_OFFLINE_LINES}
     assert not long, long
 
@@ -82,6 +82,11 @@ MOVED = {
     "skelanim.offline._fbx_worker": ["main", "do_import", "do_reference", "SceneInfo", "keep", "KEEP", "resample",
                                      "Evaluator", "user_curves", "mesh_parts", "fan_corners", "texture_entry",
                                      "STEP_EPS", "node_names"],
+    "skelanim.bench": ["run", "cpu_rows", "skin_rows", "key_search_rows", "morph_rows", "layer_rows", "compressed_rows",
+                       "compress_rows", "memory_rows", "cold_start_rows", "startup_rows", "io_rows", "dataset_fk_rows",
+                       "format_table", "to_json", "machine", "ANCHORS", "synthetic_skeleton", "synthetic_clips",
+                       "_row", "_rows_threads", "_interleaved", "_best", "_ROUNDS", "_thread_counts", "_anchor",
+                       "_shared_bvh", "_walk_cases"],
 }
 
 

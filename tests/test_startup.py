@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import asset
+from conftest import asset, patch_bench
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 
@@ -146,7 +146,7 @@ def test_cold_start_rows_use_a_fresh_cache_then_the_same_one(monkeypatch):
     the cold run filled, and the folder is removed after (the real script compiles for minutes:
     stood in for by one that reports what it finds in the folder, then adds a file)."""
     from skelanim import bench
-    monkeypatch.setattr(bench, "_CROWD_START", r"""
+    patch_bench(monkeypatch, "_CROWD_START", r"""
 import os
 d = os.environ["SKELANIM_CACHE_DIR"]
 n = len(os.listdir(d))
