@@ -15,13 +15,23 @@ EXTRA_KEYS = ("morph_weights",)
 
 
 def bake_times(clip, fps=None, times=None, duration=None):
+    """The bake's sample times in seconds (T,) float64: ``times`` as given; else a uniform grid at
+    ``fps`` (default the clip's rate) over ``duration`` (default the clip's); with neither ``fps``
+    nor ``duration``, the clip's own key times (its keys, first to last, where they are not a
+    uniform grid: a grid at its nominal rate would miss keys and the last pose)."""
     if times is not None:
         t = np.asarray(times, np.float64)
         if t.ndim != 1 or not np.isfinite(t).all():
             raise UsageError("--times must be a list of finite numbers")
         return t
+    if _own_keys(clip, fps, duration):
+        return np.asarray(clip.frame_times(), np.float64)
     rate = _rate(clip, fps)
     return np.arange(bake_count(clip, fps, times, duration), dtype=np.float64) / rate
+
+
+def _own_keys(clip, fps, duration):
+    return fps is None and duration is None and not clip.uniform
 
 
 def _rate(clip, fps):
@@ -36,6 +46,8 @@ def bake_count(clip, fps=None, times=None, duration=None) -> int:
     before anything that size is allocated)."""
     if times is not None:
         return int(np.size(times))
+    if _own_keys(clip, fps, duration):
+        return clip.num_frames
     rate = _rate(clip, fps)
     d = clip.duration if duration is None else float(duration)
     if not np.isfinite(d) or d < 0:

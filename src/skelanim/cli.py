@@ -89,6 +89,40 @@ def _nonneg(s):
     return v
 
 
+def _degrees(s):
+    """``-t DEG``: a rotation threshold, 0..180 degrees (no two rotations are further apart)."""
+    v = _number(s)
+    if not 0 <= v <= 180:
+        raise argparse.ArgumentTypeError(f"must be in 0..180 degrees, got {s}")
+    return v
+
+
+def _png(s):
+    """``--plot F.png``: the plots are PNG images; another suffix would name a PNG wrongly."""
+    from pathlib import Path
+    if Path(s).suffix.lower() != ".png":
+        raise argparse.ArgumentTypeError(f"the plot is a PNG image: the file name must end in .png, got {s!r}")
+    return s
+
+
+def _order(s):
+    """``--order``: a BVH rotation order, a permutation of XYZ (any case)."""
+    v = s.upper()
+    if sorted(v) != ["X", "Y", "Z"]:
+        raise argparse.ArgumentTypeError(f"expected a permutation of XYZ (e.g. ZXY, XYZ), got {s!r}")
+    return v
+
+
+def _jobs(s):
+    try:
+        v = int(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {s!r}")
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {s}")
+    return v
+
+
 def _number(s):
     try:
         v = float(s)
@@ -188,7 +222,7 @@ def build_parser():
 
     s = add("bake", help="world matrices and skinned vertices of a clip to .npz")
     inp(s); s.add_argument("--clip", metavar="NAME|INDEX", help=CLIP)
-    s.add_argument("--fps", type=_positive, help="sample at this rate (default: the clip's own key times)")
+    s.add_argument("--fps", type=_positive, help="sample at this rate (default: the clip's own key times; with --duration, its key rate)")
     s.add_argument("--times", type=_floats, metavar="T1,T2,...",
                    help="sample at these times in seconds, in increasing order (negative ones as --times=-1,0)")
     s.add_argument("--duration", type=_nonneg, metavar="SECONDS", help="sample this long (default: the clip's duration)")
@@ -221,8 +255,8 @@ def build_parser():
     s.set_defaults(fn=cmd_warmup)
 
     def comp_opts(sp):
-        sp.add_argument("-t", type=_nonneg, default=None, metavar="DEG",
-                        help="dropped-keyframe threshold in degrees (0 keeps every frame)")
+        sp.add_argument("-t", type=_degrees, default=None, metavar="DEG",
+                        help="dropped-keyframe threshold in degrees, 0..180 (0 keeps every frame)")
         sp.add_argument("--max-error", type=_positive, default=None, metavar="CM",
                         help="error budget in cm: pick settings so the measured error stays under it")
         sp.add_argument("--unit-cm", type=_positive, default=None, metavar="CM",
@@ -241,7 +275,7 @@ def build_parser():
                             help="centimetres per unit of the input file (BVH has no unit field: 1 cm assumed, with a warning)")
 
     def batch_opts(sp):
-        sp.add_argument("--jobs", "-j", type=int, default=None, metavar="N",
+        sp.add_argument("--jobs", "-j", type=_jobs, default=None, metavar="N",
                         help="folders: files converted at once, in a process pool (default: every core)")
         sp.add_argument("--scheduler", metavar="ADDRESS",
                         help="folders: run on this dask.distributed scheduler (tcp://host:8786; pip install 'skelanim[dask]')")
@@ -256,14 +290,14 @@ def build_parser():
     # packages are in metres, +Y up unless asked (glTF's convention; the file's own units kept in META)
     comp_opts(s); unit_opts(s); batch_opts(s)
     s.add_argument("--json", action="store_true", help="folders: print the summary as JSON on stdout")
-    s.add_argument("--plot", metavar="PNG", help="folders: histograms of the clips' ratios and errors")
+    s.add_argument("--plot", metavar="PNG", type=_png, help="folders: histograms of the clips' ratios and errors")
     s.set_defaults(fn=cmd_convert)
 
     s = add("export", help="write a file as glTF 2.0 binary (.glb) or BVH (.bvh)")
     inp(s); output(s, what="the .glb or .bvh file to write")
     s.add_argument("--fps", type=_positive, help="resample every clip to uniform keys at this rate (frames per second; the last key is the last frame at or before the clip's end)")
     s.add_argument("--clip", action="append", metavar="NAME|INDEX", help="keep only this clip (repeatable)")
-    s.add_argument("--order", default="ZXY", help="BVH rotation order (default ZXY)")
+    s.add_argument("--order", type=_order, default="ZXY", help="BVH rotation order, a permutation of XYZ (default ZXY)")
     s.add_argument("--root-motion", choices=["keep", "extract"], default="keep",
                    help="the root's travel as authored (keep) or removed, in place (extract), for engines that drive it")
     unit_opts(s, None, unit_cm=True)
@@ -275,7 +309,7 @@ def build_parser():
     output(s, what="the .spu package to write (a folder for a folder or glob input)"); comp_opts(s); batch_opts(s)
     unit_opts(s)
     s.add_argument("--json", action="store_true", help="print the per-clip results (folders: the summary) as JSON on stdout")
-    s.add_argument("--plot", metavar="PNG",
+    s.add_argument("--plot", metavar="PNG", type=_png,
                    help="draw the error per frame and the kept keys (folders: histograms of ratios and errors) to this PNG")
     s.set_defaults(fn=cmd_compress)
 
@@ -353,6 +387,9 @@ def build_parser():
     s.add_argument("--loops", type=int, default=1, metavar="N", help="cycles of a looping clip in a GIF/MP4 (default 1)")
     output(s, what="the image or video to write (.png, .gif or .mp4)"); render_opts(s)
     s.add_argument("--beside", metavar="TARGET", help="draw TARGET (e.g. a retargeted result) to the right, same clip and times")
+    s.add_argument("--max-memory", type=_bytes, metavar="SIZE",
+                   help="refuse a GIF/MP4 estimated to need more memory than this (its frames are held until "
+                        "written; e.g. 4G; none: no limit; default $SKELANIM_MAX_MEMORY, else half of the available memory)")
     s.set_defaults(fn=cmd_render)
 
     s = add("view", help="interactive window: C next clip, Space pause, R reverse, +/- speed, B bones, H help")
@@ -457,6 +494,23 @@ def main(argv=None):
         import os
         from .offline.gltf_checks import ENV_ALLOW
         os.environ[ENV_ALLOW] = os.pathsep.join([*a.allow_dir, os.environ.get(ENV_ALLOW, "")]).rstrip(os.pathsep)
+    import warnings
+    with warnings.catch_warnings():         # restores Python's own display when main returns
+        if not a.debug:
+            warnings.showwarning = _show_warning
+        return _run(a)
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """A Python warning raised while a command runs, said as ``skelanim: warning: <message>`` (the
+    messages name their file) rather than Python's ``path.py:59: UserWarning: ...`` and source line;
+    silent with ``-q``, like the other status lines; ``--debug`` keeps Python's display."""
+    from .console import say
+    kind = "" if issubclass(category, UserWarning) else f"{category.__name__}: "
+    say(f"skelanim: warning: {kind}{message}")
+
+
+def _run(a):
     try:
         _precheck(a)
         a.fn(a)

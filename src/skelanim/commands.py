@@ -177,7 +177,12 @@ def retarget_command(a):
     src = load(a.source, fps=a.fps)
     tgt = load(a.to)
     rows = []
-    res = retarget(src, tgt, mapping, clips=a.clip, report=rows, ik_feet=a.ik_feet)
+    try:
+        res = retarget(src, tgt, mapping, clips=a.clip, report=rows, ik_feet=a.ik_feet)
+    except UsageError as e:             # a joint the --map names that a skeleton lacks: the map's fault
+        if a.map and e.path is None and e.problem.startswith("joint map: "):
+            raise UsageError(e.problem[len("joint map: "):], a.map) from None
+        raise
     if a.report or a.json:
         if a.json:
             print(json.dumps(rows, indent=1))
@@ -186,5 +191,5 @@ def retarget_command(a):
                 print(f"  {r['target']:<24} <- {r['source'] or '-':<24} {r['how'] or 'unmapped (rest pose)'}")
     n = sum(r["source"] is not None for r in rows)
     (write_glb if out.suffix.lower() == ".glb" else save_package)(res, out)
-    say(f"wrote {out}: {len(res.clips)} clips on {res.skeleton.num_joints} joints "
+    say(f"wrote {out}: {plural(len(res.clips), 'clip')} on {res.skeleton.num_joints} joints "
          f"({n} mapped, {res.skeleton.num_joints - n} at rest) in {time.perf_counter() - t0:.2f} s")

@@ -132,10 +132,16 @@ def _roles(sk, with_chain=False):
 def load_map(path) -> dict:
     """An explicit joint map from JSON: ``{"target joint": "source joint", ...}``."""
     p = Path(path)
+    if not p.exists():
+        raise UsageError("no such file (the --map joint map)", p)
+    if p.is_dir():
+        raise UsageError("is a directory, expected a JSON joint map", p)
     try:
         d = json.loads(p.read_text())
-    except (OSError, ValueError) as e:
-        raise UsageError(f"cannot read the joint map: {e}", p) from None
+    except OSError as e:
+        raise UsageError(f"cannot read the joint map: {e.strerror or e}", p) from None
+    except ValueError as e:
+        raise UsageError(f"the joint map is not valid JSON: {e}", p) from None
     if not isinstance(d, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in d.items()):
         raise UsageError('the joint map must be a JSON object {"target joint": "source joint"}', p)
     return d
@@ -335,9 +341,11 @@ def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=Fals
     ground_s = ps_rest[list(pairs.values()), 1].min(); ground_t = pt_rest[list(pairs), 1].min()
     hs, ht = ps_rest[hip_s, 1] - ground_s, pt_rest[hip_t, 1] - ground_t
     ratio = ht / hs if hs > 1e-9 and ht > 1e-9 else ts.height() / ss.height()
+    # names or indices (``--clip 1``), as everywhere; an unknown name is refused, naming the closest
+    wanted = {src.clip(n).name for n in clips} if clips else None
     out_clips = []
     for c in src.clips:
-        if clips and c.name not in clips:
+        if wanted is not None and c.name not in wanted:
             continue
         d = c.to_dense()
         ps, qs = _world_rt(ss, d.translations, d.rotations, d.scales)

@@ -170,10 +170,22 @@ def parse_bvh(text: str, path="<bvh>", fps=None, end_sites=False) -> Asset:
     if n_ch == 0:
         raise fail("HIERARCHY declares no CHANNELS: there is no motion to read")
     rows = [ln for ln in motion[rows_start:] if ln.strip()]
-    try:
-        data = np.array([np.array(r.split(), np.float64) for r in rows], dtype=object)
-    except ValueError:
-        raise fail("MOTION has a non-numeric value") from None
+    parsed = []
+    for k, r in enumerate(rows):
+        try:
+            parsed.append(np.array(r.split(), np.float64))
+        except ValueError:
+            if k == len(rows) - 1 and k > 0:    # the last line cut short mid-number ("... -21.9 -")
+                parsed.append(np.zeros(sum(map(_is_number, r.split()))))   # the values before the cut
+                break
+            bad = next(x for x in r.split() if not _is_number(x))
+            raise fail(f"MOTION row {k + 1} has a non-numeric value {bad!r}") from None
+    if len(parsed) > 1 and len(parsed[-1]) != n_ch and len(parsed) <= n_header:
+        # the file ends inside a row, short of the frames its header counts: a truncated copy (a
+        # cut download, a full disk), not a header typo (complete rows short of the count: a warning)
+        raise fail(f"truncated: the header says {n_header} frames, the file ends inside frame "
+                   f"{len(parsed)} (row {len(parsed)} has {len(parsed[-1])} of the {n_ch} values)")
+    data = np.array(parsed, dtype=object)
     good = [r for r in data if len(r) == n_ch]
     if len(good) != len(data):
         bad = len(data) - len(good)
@@ -227,3 +239,11 @@ def _add_end_sites(names, parents, offsets, channels, end_list):
         parents.append(owner)
         offsets.append(list(off))
         channels.append([])
+
+
+def _is_number(text) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True

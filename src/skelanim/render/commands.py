@@ -155,6 +155,24 @@ def cycle_frames(duration, fps=None, clip_fps=30.0, loops=1):
     return n * max(int(loops), 1), rate
 
 
+def video_bytes(num_frames, size, beside=False) -> int:
+    """Estimated peak bytes of a GIF/MP4 render: every frame is held as an RGB image (W x H x 3 bytes)
+    until the file is written, and the GIF writer makes one more copy; ``beside`` draws a second
+    character and joins the two (three images a frame)."""
+    w, h = size
+    return int(num_frames) * w * h * 3 * (2 + (2 if beside else 0))
+
+
+def check_video_fits(num_frames, size, beside=False, path=None, max_memory=None):
+    """Refuse a video that would not fit in memory (``render --fps 100000``), before it is drawn:
+    the memory limit of ``bake`` (``$SKELANIM_MAX_MEMORY``, else half of the available memory)."""
+    from ..memory import check_fits
+    check_fits(video_bytes(num_frames, size, beside),
+               f"rendering {num_frames:,} frames of {size[0]}x{size[1]}" + (" (two characters)" if beside else ""),
+               "render fewer frames (a lower --fps, a shorter --duration, fewer --loops) or a smaller --size",
+               max_memory, path)
+
+
 def render(a):
     from ..io import load
     out = Path(a.output)
@@ -181,15 +199,16 @@ def render(a):
         frames = simulate(asset, names[:1], durations=durs, fps=30.0, start_time=a.time, backend=a.backend,
                           root_motion=root_motion)[:1]
         fps = fps or 30.0
-    elif a.duration is not None:
-        fps = fps or first.fps
-        durs = [a.duration / len(names)] * len(names)
-        frames = simulate(asset, names, a.crossfade, frozen=not a.smooth, fps=fps, durations=durs,
-                          start_time=a.time, backend=a.backend, root_motion=root_motion)
-    else:   # one cycle of each clip (--loops N: N cycles), at the clip's own key rate unless --fps
-        clips = [asset.clip(n) for n in names]
-        n, fps = cycle_frames(first.duration, a.fps, first.fps, loops)
-        durs = [n / fps] + [c.duration * loops for c in clips[1:]]
+    else:
+        if a.duration is not None:
+            fps = fps or first.fps
+            durs = [a.duration / len(names)] * len(names)
+        else:   # one cycle of each clip (--loops N: N cycles), at the clip's own key rate unless --fps
+            clips = [asset.clip(n) for n in names]
+            n, fps = cycle_frames(first.duration, a.fps, first.fps, loops)
+            durs = [n / fps] + [c.duration * loops for c in clips[1:]]
+        check_video_fits(sum(max(int(round(d * fps)), 1) for d in durs), a.size, bool(getattr(a, "beside", None)),
+                         asset.source or None, getattr(a, "max_memory", None))
         frames = simulate(asset, names, a.crossfade, frozen=not a.smooth, fps=fps, durations=durs,
                           start_time=a.time, backend=a.backend, root_motion=root_motion)
     imgs = render_frames(asset, frames, a.size, show, a.skinning, follow=not getattr(a, "fixed_camera", False),
