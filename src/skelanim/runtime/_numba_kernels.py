@@ -22,7 +22,7 @@ import numpy as np
 
 from .._jit import njit
 from . import _world_simd  # noqa: F401  (in the cache key: an edit of the intrinsics recompiles these kernels)
-from ._world_simd import affine16, compose16
+from ._world_simd import affine16, compose_rows, local_rows16, root_rows
 
 _jit = njit(fastmath=True, nogil=True, boundscheck=False)        # skelanim._jit: cached in the user cache folder
 _inline = njit(fastmath=True, nogil=True, boundscheck=False, inline="always")
@@ -132,71 +132,60 @@ def _nlerp_rows(a, b, t, out):
         out[i + 3] = w
 
 
+QUADS = 192        # floats of local rows per block of 16 joints (``_world_simd.local_rows16``)
+WORLD_GROUP = 4    # characters whose parent chains run interleaved
+
+
 @_vinline
-def _local_rows(t, r, s, wm, J):
-    """Local matrices T · R · S (row-major 4x4) of one character into wm (16J,), from its T (3J,),
-    R (4J,), S (3J,) rows, float32, vectorized over joints (the loop loads everything before it
-    stores: LLVM cannot tell that wm does not alias the inputs, and a store between two loads of
-    one x, y, z group keeps that group scalar)."""
-    for j in range(J):
-        i3 = 3 * j
-        i4 = 4 * j
-        o = 16 * j
-        x, y, z, w = r[i4], r[i4 + 1], r[i4 + 2], r[i4 + 3]
-        sx, sy, sz = s[i3], s[i3 + 1], s[i3 + 2]
-        tx, ty, tz = t[i3], t[i3 + 1], t[i3 + 2]
-        x2, y2, z2 = x + x, y + y, z + z
-        xx, yy, zz = x * x2, y * y2, z * z2
-        xy, xz, yz = x * y2, x * z2, y * z2
-        wx, wy, wz = w * x2, w * y2, w * z2
-        wm[o] = (ONE - (yy + zz)) * sx
-        wm[o + 1] = (xy - wz) * sy
-        wm[o + 2] = (xz + wy) * sz
-        wm[o + 3] = tx
-        wm[o + 4] = (xy + wz) * sx
-        wm[o + 5] = (ONE - (xx + zz)) * sy
-        wm[o + 6] = (yz - wx) * sz
-        wm[o + 7] = ty
-        wm[o + 8] = (xz - wy) * sx
-        wm[o + 9] = (yz + wx) * sy
-        wm[o + 10] = (ONE - (xx + yy)) * sz
-        wm[o + 11] = tz
-        wm[o + 12] = ZERO
-        wm[o + 13] = ZERO
-        wm[o + 14] = ZERO
-        wm[o + 15] = ONE
+def _quad_floats(J):
+    """Floats of one character's local rows (``_local_quads``): 192 per block of 16 joints."""
+    return QUADS * ((J + 15) // 16)
 
 
-WORLD_GROUP = 8     # characters whose parent chains run interleaved (8 × 67 joints × 64 B = 34 KB: L1)
+@_vinline
+def _local_quads(t, r, s, lq, J):
+    """Rows 0-2 of the local matrices T · R · S of one character's J joints from its T (3J,), R (4J,),
+    S (3J,) rows into lq (``_quad_floats(J)``,), 16 joints per ``local_rows16``: row k of joint j is
+    the quad at ``192 (j // 16) + 64 k + 4 (j % 16)``, float32 (no contraction: the same bits in every
+    kernel)."""
+    for b in range((J + 15) // 16):
+        local_rows16(t, r, s, 16 * b, J, lq, QUADS * b)
 
 
 @_vinline
 def _world_group(J):
-    """Characters per group for J joints: up to WORLD_GROUP, the group's worlds within ~38 KB."""
-    return max(1, min(WORLD_GROUP, 600 // max(J, 1)))
+    """Characters per group for J joints: up to WORLD_GROUP, their worlds and local rows within
+    ~32 KB (L1)."""
+    return max(1, min(WORLD_GROUP, 300 // max(J, 1)))
 
 
 @_vinline
-def _chain(wg, parents, J, g):
-    """Parent products of g characters whose local matrices are in wg (16J floats each), in place:
-    one walk over the joints (parents first) that composes that joint of every character of the
-    group (``compose16``: one 16-lane product). The chain is a dependent walk (30 joints deep on the
-    synthetic-67 skeleton); interleaving the group's independent chains keeps the FMA units busy
-    instead of waiting on each product's latency. Each character's result is that of g = 1."""
+def _chain(lq, LQ, wm, parents, J, g):
+    """World matrices of g characters into wm (16J floats each) from their local rows in lq (LQ floats
+    each, ``_local_quads``): one walk over the joints (parents first) that composes that joint of
+    every character of the group (``compose_rows``: one 16-lane product; ``root_rows`` for a root).
+    The chain is a dependent walk (30 joints deep on the synthetic-67 skeleton); interleaving the
+    group's independent chains keeps the FMA units busy instead of waiting on each product's
+    latency. Each character's result is that of g = 1."""
     J16 = 16 * J
     for j in range(J):
         p = parents[j]
+        q = QUADS * (j // 16) + 4 * (j % 16)
         if p >= 0:
             for c in range(g):
-                compose16(wg, c * J16 + 16 * j, c * J16 + 16 * p)
+                compose_rows(wm, c * J16 + 16 * j, wm, c * J16 + 16 * p, lq, c * LQ + q, 64)
+        else:
+            for c in range(g):
+                root_rows(wm, c * J16 + 16 * j, lq, c * LQ + q, 64)
 
 
 @_vinline
-def _world_rows(t, r, s, parents, wm, J):
+def _world_rows(t, r, s, parents, wm, J, lq):
     """World matrices wm (16J,) of one character from its T (3J,), R (4J,), S (3J,) rows (the fused
-    frame): ``_local_rows`` then ``_chain`` with a group of one."""
-    _local_rows(t, r, s, wm, J)
-    _chain(wm, parents, J, 1)
+    frame): ``_local_quads`` into the scratch lq (``_quad_floats(J)``,), then ``_chain`` with a group
+    of one."""
+    _local_quads(t, r, s, lq, J)
+    _chain(lq, lq.shape[0], wm, parents, J, 1)
 
 
 @_vjit
@@ -289,18 +278,22 @@ def _local3x4(T, R, S, n, j):
 def pose_to_world(T, R, S, parents, out):
     """World matrices out (N, J, 4, 4) float32, C-contiguous, of TRS poses T (N, J, 3), R (N, J, 4),
     S (N, J, 3) float32, plain parent products, all float32. Characters go in groups
-    (``_world_group``): their local matrices first (``_local_rows``, vectorized over joints, written
-    in place), then the group's interleaved parent chains (``_chain``)."""
+    (``_world_group``): the local rows of the group's characters first (``_local_quads``, 16 joints
+    per vector step, into an L1 scratch), then the group's interleaved parent chains (``_chain``),
+    each world written once, straight into out."""
     N, J = T.shape[0], T.shape[1]
     J3, J4, J16 = 3 * J, 4 * J, 16 * J
     T1, R1, S1, W1 = T.reshape(-1), R.reshape(-1), S.reshape(-1), out.reshape(-1)
     G = _world_group(J)
+    LQ = _quad_floats(J)
+    lq = np.empty(G * LQ, np.float32)
     for n in range(0, N, G):
         g = min(G, N - n)
-        for m in range(n, n + g):
-            _local_rows(T1[m * J3:(m + 1) * J3], R1[m * J4:(m + 1) * J4], S1[m * J3:(m + 1) * J3],
-                        W1[m * J16:(m + 1) * J16], J)
-        _chain(W1[n * J16:(n + g) * J16], parents, J, g)
+        for c in range(g):
+            m = n + c
+            _local_quads(T1[m * J3:(m + 1) * J3], R1[m * J4:(m + 1) * J4], S1[m * J3:(m + 1) * J3],
+                         lq[c * LQ:(c + 1) * LQ], J)
+        _chain(lq, LQ, W1[n * J16:(n + g) * J16], parents, J, g)
 
 
 @_jit
@@ -332,6 +325,7 @@ def frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out):
     T1, R1, S1 = T.reshape(-1), R.reshape(-1), S.reshape(-1)
     oT1, oR1, oS1, W1 = oT.reshape(-1), oR.reshape(-1), oS.reshape(-1), out.reshape(-1)
     q = np.empty(14 * J, np.float32)         # the two sampled poses' rows (L1-resident)
+    lq = np.empty(_quad_floats(J), np.float32)   # the character's local rows
     qa, qb = q[:J4], q[J4:2 * J4]
     pa, pb = q[2 * J4:2 * J4 + J3], q[2 * J4 + J3:]
     for n in range(N):
@@ -351,7 +345,7 @@ def frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out):
         _slerp_rows(R1[a0 * J4:(a0 + 1) * J4], R1[a1 * J4:(a1 + 1) * J4], ta, qa)
         _slerp_rows(R1[b0 * J4:(b0 + 1) * J4], R1[b1 * J4:(b1 + 1) * J4], tb, qb)
         _slerp_rows(qa, qb, fn, r)
-        _world_rows(t, r, s, parents, W1[n * J16:(n + 1) * J16], J)
+        _world_rows(t, r, s, parents, W1[n * J16:(n + 1) * J16], J, lq)
 
 
 @_inline

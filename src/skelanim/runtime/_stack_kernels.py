@@ -73,6 +73,7 @@ def stack_frame(T, R, S, ids, times, weights, masks, mask_idx, modes, frames, of
     scratch = np.empty(12 * J, np.float32)     # one sampled layer's rows, the running totals and factors
     lt, ls, lr = scratch[:J3], scratch[J3:2 * J3], scratch[2 * J3:2 * J3 + J4]
     tot, fac = scratch[2 * J3 + J4:2 * J3 + J4 + J], scratch[2 * J3 + J4 + J:]
+    lq = np.empty(_nk._quad_floats(J), np.float32)     # the character's local rows (``_world_rows``)
     for n in range(N):
         t = oT1[n * J3:(n + 1) * J3]
         r = oR1[n * J4:(n + 1) * J4]
@@ -124,7 +125,7 @@ def stack_frame(T, R, S, ids, times, weights, masks, mask_idx, modes, frames, of
             _sample_rows(T1, R1, S1, i0, i1, a, J3, J4, lt, lr, ls)
             _additive(lt, lr, ls, masks[mask_idx[n, l]], wl, t, r, s)
         wm = W1[n * J16:(n + 1) * J16]
-        _nk._world_rows(t, r, s, parents, wm, J)
+        _nk._world_rows(t, r, s, parents, wm, J, lq)
         if has_root:
             _place(root, n, wm, J)
         _skin_rows(wm, IB, K1[n * J16:(n + 1) * J16], J)
