@@ -1,8 +1,14 @@
-"""The world-matrix kernels (issue 16's local_to_world row): ``pose_to_world``'s float32 kernel (16-lane
-parent products, characters in interleaved groups), ``pose_to_world_f64`` (compression's error worlds)
-and the skinning matrices (``affine_mul``), each against forward kinematics written here in float64
-from the formulas (quaternion -> rotation matrix, T · R · S, parent product), on random trees with
-several roots, joint counts that change the group size and character counts that leave a remainder."""
+"""The world-matrix kernels (issue 16's local_to_world row): ``pose_to_world``'s float32 kernel (local
+matrices 16 joints per vector step, 16-lane parent products, characters in interleaved groups),
+``pose_to_world_f64`` (compression's error worlds) and the skinning matrices (``affine_mul``), each
+against forward kinematics written here in float64 from the formulas (quaternion -> rotation matrix,
+T · R · S, parent product), on random trees with several roots, joint counts that change the group
+size or end a 16-joint block early and character counts that leave a remainder; the last
+character's rows ending at an unreadable page (the masked loads read nothing past J)."""
+import subprocess
+import sys
+import textwrap
+
 import numpy as np
 import pytest
 
@@ -55,8 +61,9 @@ def _close(got, ref, rel):
     np.testing.assert_allclose(got, ref, rtol=0, atol=rel * max(1.0, float(np.abs(ref).max())))
 
 
-# J = 67 (group of 8), 150 (4), 700 (1); N leaves remainders of the group
-@pytest.mark.parametrize("J,N", [(1, 3), (13, 9), (67, 17), (150, 7), (700, 2)])
+# groups of 4 characters up to J = 75, 150 -> 2, 700 -> 1; N leaves remainders of the group; J = 1, 13,
+# 16, 17, 67: a 16-joint block of 1, 13, 16 (full), 1 and 3 joints at the end
+@pytest.mark.parametrize("J,N", [(1, 3), (13, 9), (16, 5), (17, 6), (67, 17), (150, 7), (700, 2)])
 def test_pose_to_world_matches_float64_fk(J, N):
     rng = np.random.default_rng(J + N)
     sk = synthetic_skeleton(J=J, seed=J) if J == 67 else _random_tree(J, rng)
@@ -88,6 +95,50 @@ def test_grouping_and_threads_do_not_change_the_result(monkeypatch):
     finally:
         skelanim.set_threads(prev)
     assert np.array_equal(two, w)
+
+
+_GUARDED = textwrap.dedent("""
+    import ctypes, mmap
+    import numpy as np
+    from skelanim.math import qnormalize
+    from skelanim.runtime import Pose, pose_to_world
+    from skelanim.synthetic import synthetic_skeleton
+
+    keep = []
+    def guarded(shape, values):
+        # an array whose last byte is the last byte before a PROT_NONE page
+        n = int(np.prod(shape)) * 4
+        page = mmap.PAGESIZE
+        size = -(-n // page) * page
+        m = mmap.mmap(-1, size + page)
+        base = ctypes.addressof(ctypes.c_char.from_buffer(m))
+        assert ctypes.CDLL(None).mprotect(ctypes.c_void_p(base + size), ctypes.c_size_t(page), 0) == 0
+        a = np.frombuffer(m, np.float32, count=n // 4, offset=size - n).reshape(shape)
+        a[...] = values
+        keep.append(m)
+        return a
+
+    rng = np.random.default_rng(3)
+    for J in (13, 17):
+        sk = synthetic_skeleton(J=J, seed=J)
+        N = 5
+        pose = Pose(guarded((N, J, 3), rng.normal(0, .5, (N, J, 3))),
+                    guarded((N, J, 4), qnormalize(rng.normal(size=(N, J, 4)))),
+                    guarded((N, J, 3), rng.uniform(.6, 1.4, (N, J, 3))))
+        got = pose_to_world(sk, pose)
+        ref = pose_to_world(sk, pose, backend="numpy")
+        assert np.abs(got - ref).max() < 1e-5
+    print("ok")
+""")
+
+
+def test_local_rows_read_nothing_past_the_last_joint():
+    """T, R, S ending right before an unreadable page: a load of the last 16-joint block that is not
+    masked at J would fault (run in a child process)."""
+    if sys.platform != "linux":
+        pytest.skip("mprotect guard pages: Linux only")
+    r = subprocess.run([sys.executable, "-c", _GUARDED], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and r.stdout.strip() == "ok", (r.returncode, r.stdout, r.stderr[-2000:])
 
 
 def test_outputs_strided_float64_and_batched():
