@@ -143,11 +143,20 @@ def _quad_floats(J):
 
 
 @_vinline
+def empty64(n):
+    """An uninitialized float32 array (n,) starting on a 64-byte line (the scratch that ``local_rows16``
+    fills with 64-byte stores: on a 32-byte boundary, as Numba may place a fresh array, every one of
+    them would split across two lines)."""
+    a = np.empty(n + 16, np.float32)
+    s = (16 - (a.ctypes.data // 4) % 16) % 16
+    return a[s:s + n]
+
+
+@_vinline
 def _local_quads(t, r, s, lq, J):
     """Rows 0-2 of the local matrices T · R · S of one character's J joints from its T (3J,), R (4J,),
-    S (3J,) rows into lq (``_quad_floats(J)``,), 16 joints per ``local_rows16``: row k of joint j is
-    the quad at ``192 (j // 16) + 64 k + 4 (j % 16)``, float32 (no contraction: the same bits in every
-    kernel)."""
+    S (3J,) rows into lq (``_quad_floats(J)``,, 64-byte aligned: ``empty64``), 16 joints per
+    ``local_rows16``: row k of joint j is the quad at ``192 (j // 16) + 64 k + 4 (j % 16)``, float32."""
     for b in range((J + 15) // 16):
         local_rows16(t, r, s, 16 * b, J, lq, QUADS * b)
 
@@ -286,7 +295,7 @@ def pose_to_world(T, R, S, parents, out):
     T1, R1, S1, W1 = T.reshape(-1), R.reshape(-1), S.reshape(-1), out.reshape(-1)
     G = _world_group(J)
     LQ = _quad_floats(J)
-    lq = np.empty(G * LQ, np.float32)
+    lq = empty64(G * LQ)
     for n in range(0, N, G):
         g = min(G, N - n)
         for c in range(g):
@@ -325,7 +334,7 @@ def frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out):
     T1, R1, S1 = T.reshape(-1), R.reshape(-1), S.reshape(-1)
     oT1, oR1, oS1, W1 = oT.reshape(-1), oR.reshape(-1), oS.reshape(-1), out.reshape(-1)
     q = np.empty(14 * J, np.float32)         # the two sampled poses' rows (L1-resident)
-    lq = np.empty(_quad_floats(J), np.float32)   # the character's local rows
+    lq = empty64(_quad_floats(J))            # the character's local rows
     qa, qb = q[:J4], q[J4:2 * J4]
     pa, pb = q[2 * J4:2 * J4 + J3], q[2 * J4 + J3:]
     for n in range(N):

@@ -19,8 +19,10 @@ three broadcast loads, three FMAs and one store per joint. ``root_rows`` writes 
 matrix (its three quads and 0 0 0 1). The IR is target-neutral: AVX-512 keeps a matrix in one
 register, AVX2 / SSE split it.
 
-Rounding: the locals are plain IEEE float32 products and sums in the order of the formula (no
-contraction), so every kernel that uses these helpers gets the same matrices bit for bit.
+Rounding: the locals are the scalar formula's float32 products and sums, vectorized (the calling
+kernels' fastmath flags apply to them as to the rest of the kernel); ``pose_to_world``, the fused
+frame and the fused layer stack all compose through these helpers, so their matrices agree bit for
+bit (tested), and results never depend on how characters are grouped or split over threads.
 """
 from __future__ import annotations
 
