@@ -137,12 +137,6 @@ WORLD_GROUP = 4    # characters whose parent chains run interleaved
 
 
 @_vinline
-def _quad_floats(J):
-    """Floats of one character's local rows (``_local_quads``): 192 per block of 16 joints."""
-    return QUADS * ((J + 15) // 16)
-
-
-@_vinline
 def empty64(n):
     """An uninitialized float32 array (n,) starting on a 64-byte line (the scratch that ``local_rows16``
     fills with 64-byte stores: on a 32-byte boundary, as Numba may place a fresh array, every one of
@@ -153,48 +147,41 @@ def empty64(n):
 
 
 @_vinline
-def _local_quads(t, r, s, lq, J):
-    """Rows 0-2 of the local matrices T · R · S of one character's J joints from its T (3J,), R (4J,),
-    S (3J,) rows into lq (``_quad_floats(J)``,, 64-byte aligned: ``empty64``), 16 joints per
-    ``local_rows16``: row k of joint j is the quad at ``192 (j // 16) + 64 k + 4 (j % 16)``, float32."""
-    for b in range((J + 15) // 16):
-        local_rows16(t, r, s, 16 * b, J, lq, QUADS * b)
-
-
-@_vinline
 def _world_group(J):
-    """Characters per group for J joints: up to WORLD_GROUP, their worlds and local rows within
-    ~32 KB (L1)."""
+    """Characters per group for J joints: up to WORLD_GROUP, their worlds within ~20 KB (L1)."""
     return max(1, min(WORLD_GROUP, 300 // max(J, 1)))
 
 
 @_vinline
-def _chain(lq, LQ, wm, parents, J, g):
-    """World matrices of g characters into wm (16J floats each) from their local rows in lq (LQ floats
-    each, ``_local_quads``): one walk over the joints (parents first) that composes that joint of
-    every character of the group (``compose_rows``: one 16-lane product; ``root_rows`` for a root).
-    The chain is a dependent walk (30 joints deep on the synthetic-67 skeleton); interleaving the
-    group's independent chains keeps the FMA units busy instead of waiting on each product's
-    latency. Each character's result is that of g = 1."""
+def _chain(lq, wm, parents, j0, J, g):
+    """World matrices of joints j0 .. j0 + 15 (those < J) of g characters into wm (16J floats each)
+    from their local rows in lq (``QUADS`` floats per character: ``local_rows16``'s block; row k of
+    joint j0 + i at ``64 k + 4 i``), the worlds of earlier joints already in wm: one walk over the
+    joints (parents first) that composes that joint of every character of the group
+    (``compose_rows``: one 16-lane product; ``root_rows`` for a root). The chain is a dependent
+    walk (30 joints deep on the synthetic-67 skeleton); interleaving the group's independent chains
+    keeps the FMA units busy instead of waiting on each product's latency. Each character's result
+    is that of g = 1."""
     J16 = 16 * J
-    for j in range(J):
+    for j in range(j0, min(j0 + 16, J)):
         p = parents[j]
-        q = QUADS * (j // 16) + 4 * (j % 16)
+        q = 4 * (j - j0)
         if p >= 0:
             for c in range(g):
-                compose_rows(wm, c * J16 + 16 * j, wm, c * J16 + 16 * p, lq, c * LQ + q, 64)
+                compose_rows(wm, c * J16 + 16 * j, wm, c * J16 + 16 * p, lq, c * QUADS + q, 64)
         else:
             for c in range(g):
-                root_rows(wm, c * J16 + 16 * j, lq, c * LQ + q, 64)
+                root_rows(wm, c * J16 + 16 * j, lq, c * QUADS + q, 64)
 
 
 @_vinline
 def _world_rows(t, r, s, parents, wm, J, lq):
     """World matrices wm (16J,) of one character from its T (3J,), R (4J,), S (3J,) rows (the fused
-    frame): ``_local_quads`` into the scratch lq (``_quad_floats(J)``,), then ``_chain`` with a group
-    of one."""
-    _local_quads(t, r, s, lq, J)
-    _chain(lq, lq.shape[0], wm, parents, J, 1)
+    frame), 16 joints at a time: their local rows (``local_rows16``) into the scratch lq
+    (``QUADS`` floats, ``empty64``), then ``_chain`` with a group of one."""
+    for j0 in range(0, J, 16):
+        local_rows16(t, r, s, j0, J, lq, 0)
+        _chain(lq, wm, parents, j0, J, 1)
 
 
 @_vjit
@@ -287,22 +274,23 @@ def _local3x4(T, R, S, n, j):
 def pose_to_world(T, R, S, parents, out):
     """World matrices out (N, J, 4, 4) float32, C-contiguous, of TRS poses T (N, J, 3), R (N, J, 4),
     S (N, J, 3) float32, plain parent products, all float32. Characters go in groups
-    (``_world_group``): the local rows of the group's characters first (``_local_quads``, 16 joints
-    per vector step, into an L1 scratch), then the group's interleaved parent chains (``_chain``),
-    each world written once, straight into out."""
+    (``_world_group``), 16 joints at a time: the local rows of those joints of the group's
+    characters (``local_rows16``, one vector step each, into a 64-byte-aligned L1 scratch), then
+    their interleaved parent products (``_chain``), each world written once, straight into out."""
     N, J = T.shape[0], T.shape[1]
     J3, J4, J16 = 3 * J, 4 * J, 16 * J
     T1, R1, S1, W1 = T.reshape(-1), R.reshape(-1), S.reshape(-1), out.reshape(-1)
     G = _world_group(J)
-    LQ = _quad_floats(J)
-    lq = empty64(G * LQ)
+    lq = empty64(G * QUADS)
     for n in range(0, N, G):
         g = min(G, N - n)
-        for c in range(g):
-            m = n + c
-            _local_quads(T1[m * J3:(m + 1) * J3], R1[m * J4:(m + 1) * J4], S1[m * J3:(m + 1) * J3],
-                         lq[c * LQ:(c + 1) * LQ], J)
-        _chain(lq, LQ, W1[n * J16:(n + g) * J16], parents, J, g)
+        wm = W1[n * J16:(n + g) * J16]
+        for j0 in range(0, J, 16):
+            for c in range(g):
+                m = n + c
+                local_rows16(T1[m * J3:(m + 1) * J3], R1[m * J4:(m + 1) * J4], S1[m * J3:(m + 1) * J3],
+                             j0, J, lq, QUADS * c)
+            _chain(lq, wm, parents, j0, J, g)
 
 
 @_jit
@@ -334,7 +322,7 @@ def frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out):
     T1, R1, S1 = T.reshape(-1), R.reshape(-1), S.reshape(-1)
     oT1, oR1, oS1, W1 = oT.reshape(-1), oR.reshape(-1), oS.reshape(-1), out.reshape(-1)
     q = np.empty(14 * J, np.float32)         # the two sampled poses' rows (L1-resident)
-    lq = empty64(_quad_floats(J))            # the character's local rows
+    lq = empty64(QUADS)                      # local rows of 16 joints (``_world_rows``)
     qa, qb = q[:J4], q[J4:2 * J4]
     pa, pb = q[2 * J4:2 * J4 + J3], q[2 * J4 + J3:]
     for n in range(N):

@@ -73,7 +73,7 @@ def stack_frame(T, R, S, ids, times, weights, masks, mask_idx, modes, frames, of
     scratch = np.empty(12 * J, np.float32)     # one sampled layer's rows, the running totals and factors
     lt, ls, lr = scratch[:J3], scratch[J3:2 * J3], scratch[2 * J3:2 * J3 + J4]
     tot, fac = scratch[2 * J3 + J4:2 * J3 + J4 + J], scratch[2 * J3 + J4 + J:]
-    lq = _nk.empty64(_nk._quad_floats(J))      # the character's local rows (``_world_rows``)
+    lq = _nk.empty64(_nk.QUADS)                 # local rows of 16 joints (``_world_rows``)
     for n in range(N):
         t = oT1[n * J3:(n + 1) * J3]
         r = oR1[n * J4:(n + 1) * J4]
