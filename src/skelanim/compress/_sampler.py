@@ -227,7 +227,7 @@ V0, V1, V2, V3, V4, V5, V6, V7 = _V
 
 
 @_inline
-def _keys_vec(seg, p, clip, c, Q, q, AB, o, normalize):
+def _keys_vec(seg, p, clip, c, Q, q, INV, v, AB, o, normalize):
     """Dequantize and rebuild both keys of a block of LANES rotation tracks of one segment,
     several tracks per vector instruction: ``seg[p:p + 8 LANES]`` the block's rows in the segment
     (min and extent bytes of the three components, bit widths, rebuilt-component indices),
@@ -242,9 +242,8 @@ def _keys_vec(seg, p, clip, c, Q, q, AB, o, normalize):
     far = 0
     over = 0
     for a in range(LANES):
-        w = np.int64(_get(seg, p + 6 * LANES + a))
-        inv = 1.0 / np.float64((1 << w) - 1) if w > 0 else 0.0     # = INV_LEVELS[w]
-        h = 0.5 if w == 0 else 0.0
+        inv = _get(INV, v + a)       # INV_LEVELS[w], looked up by the read pass (no division here)
+        h = 0.5 if _get(seg, p + 6 * LANES + a) == 0 else 0.0
         e0, e1, e2 = _get(clip, c + 3 * LANES + a), _get(clip, c + 4 * LANES + a), _get(clip, c + 5 * LANES + a)
         lo0 = _get(clip, c + a) + e0 * (np.float64(_get(seg, p + a)) * INV255)
         lo1 = _get(clip, c + LANES + a) + e1 * (np.float64(_get(seg, p + LANES + a)) * INV255)
@@ -377,6 +376,51 @@ def _rotations_general(r_stream, r_seg_off, r_wl, r_range, r_cr, r_anim, r_nf, m
         _set(oR, o + L0, w4)
 
 
+@_inline
+def _read_keys(stream, seg_off, nf, seg_t, g0, w0, nr, nb_, Q, INV, safe):
+    """The quantized components of keys w0 and w0 + 1 of every rotation track in segment g0 into
+    ``Q`` (per block of LANES tracks: rows of the three components of key 0, then of key 1), and
+    each track's 1 / (2^w - 1) into ``INV``: two 64-bit loads per track (one per key; wider than
+    WIDE bits, one per component). ``safe``: every load of the segment lies inside the stream
+    (all but the last few bytes' segments), so none needs ``_word``'s clamp."""
+    off = _get(seg_off, g0)
+    step = 3 * _get(nf, g0)         # a track's bits in the segment per bit of width
+    k0 = 3 * w0
+    for blk in range(nb_):
+        ps = (g0 * nb_ + blk) * 8 * LANES + 6 * LANES
+        q = blk * 6 * LANES
+        for a in range(min(LANES, nr - blk * LANES)):
+            w = np.int64(_get(seg_t, ps + a))
+            b = off + k0 * w
+            if w <= WIDE:
+                b1 = b + 3 * w
+                if safe:
+                    x = _load_u64(stream, b >> 3) >> np.uint64(b & 7)
+                    y = _load_u64(stream, b1 >> 3) >> np.uint64(b1 & 7)
+                else:
+                    x = _word(stream, b >> 3) >> np.uint64(b & 7)
+                    y = _word(stream, b1 >> 3) >> np.uint64(b1 & 7)
+                m = (np.uint64(1) << np.uint64(w)) - np.uint64(1)
+                uw = np.uint64(w)
+                _set(Q, q + a, x & m)
+                _set(Q, q + LANES + a, (x >> uw) & m)
+                _set(Q, q + 2 * LANES + a, (x >> (uw + uw)) & m)
+                _set(Q, q + 3 * LANES + a, y & m)
+                _set(Q, q + 4 * LANES + a, (y >> uw) & m)
+                _set(Q, q + 5 * LANES + a, (y >> (uw + uw)) & m)
+            else:
+                q0, q1, q2 = _q3(stream, b, w)
+                q3, q4, q5 = _q3(stream, b + 3 * w, w)
+                _set(Q, q + a, q0)
+                _set(Q, q + LANES + a, q1)
+                _set(Q, q + 2 * LANES + a, q2)
+                _set(Q, q + 3 * LANES + a, q3)
+                _set(Q, q + 4 * LANES + a, q4)
+                _set(Q, q + 5 * LANES + a, q5)
+            _set(INV, blk * LANES + a, _get(INV_LEVELS, w))
+            off += step * w
+
+
 @_jit
 def sample_packed(times, time_bits, loop, duration, cursor, rows, J, kt, fps, every_frame, seg_starts, seg_shift,
                   t_fixed_j, t_fixed, t_anim, t_stream, t_seg_off, t_wl, t_range, t_cr, t_nf,
@@ -407,13 +451,15 @@ def sample_packed(times, time_bits, loop, duration, cursor, rows, J, kt, fps, ev
     nr = r_anim.shape[0]
     tmp = np.empty(4, np.float32)
     nb_ = r_clip_t.shape[0] // (6 * LANES)   # blocks of LANES rotation tracks (the last one padded)
-    Q = np.zeros(6 * LANES * nb_, np.int64)
+    Q = np.zeros(6 * LANES * nb_, np.int32)
+    INV = np.zeros(LANES * nb_)
     AB = np.zeros(9 * LANES * nb_, np.float32)
     Rb = np.zeros(4 * LANES * nb_, np.float32)
     for m in range(N):
         t = _get(times, m)
         if loop:
-            t = t % duration if duration > 0 else 0.0
+            if not (0.0 < t < duration):        # (inside: t % duration is t; no fmod call)
+                t = t % duration if duration > 0 else 0.0
         else:
             t = min(max(t, 0.0), span)
         n = _get(rows, m) if by_row else m          # the output row
@@ -442,26 +488,16 @@ def sample_packed(times, time_bits, loop, duration, cursor, rows, J, kt, fps, ev
             # both keys in one segment, packed alike (the usual case): read every track's
             # quantized components (scalar: a running bit offset), then dequantize, rebuild and
             # slerp them all in vector loops, and put each in its slots
-            off0 = _get(r_seg_off, g0)
-            nf0 = _get(r_nf, g0)
-            for a in range(nr):
-                w = np.int64(_get(r_seg_t, (g0 * nb_ + (a >> LANE_BITS)) * 8 * LANES + 6 * LANES + (a & (LANES - 1))))
-                q0, q1, q2 = _q3(r_stream, off0 + w0 * 3 * w, w)
-                q3, q4, q5 = _q3(r_stream, off0 + (w0 + 1) * 3 * w, w)
-                q = (a >> LANE_BITS) * 6 * LANES + (a & (LANES - 1))
-                _set(Q, q, q0)
-                _set(Q, q + LANES, q1)
-                _set(Q, q + 2 * LANES, q2)
-                _set(Q, q + 3 * LANES, q3)
-                _set(Q, q + 4 * LANES, q4)
-                _set(Q, q + 5 * LANES, q5)
-                off0 += 3 * w * nf0
+            if (_get(r_seg_off, g0 + 1) >> 3) + 8 <= r_stream.shape[0]:      # no load past the end
+                _read_keys(r_stream, r_seg_off, r_nf, r_seg_t, g0, w0, nr, nb_, Q, INV, True)
+            else:
+                _read_keys(r_stream, r_seg_off, r_nf, r_seg_t, g0, w0, nr, nb_, Q, INV, False)
             far = 0
             for blk in range(nb_):
                 ps, pc, pq = (g0 * nb_ + blk) * 8 * LANES, blk * 6 * LANES, blk * 9 * LANES
-                f, over = _keys_vec(r_seg_t, ps, r_clip_t, pc, Q, pc, AB, pq, False)
+                f, over = _keys_vec(r_seg_t, ps, r_clip_t, pc, Q, pc, INV, blk * LANES, AB, pq, False)
                 if over:
-                    f, over = _keys_vec(r_seg_t, ps, r_clip_t, pc, Q, pc, AB, pq, True)
+                    f, over = _keys_vec(r_seg_t, ps, r_clip_t, pc, Q, pc, INV, blk * LANES, AB, pq, True)
                 far |= f
             for blk in range(nb_):
                 _slerp_vec(AB, blk * 9 * LANES, a32, far == 0, Rb, blk * 4 * LANES, r_seg_t, (g0 * nb_ + blk) * 8 * LANES)
