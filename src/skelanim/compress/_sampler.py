@@ -481,9 +481,12 @@ def sample_packed(times, time_bits, loop, duration, cursor, rows, J, kt, fps, ev
         g1 = g0 if i1 < _get(seg_starts, g0 + 1) else g0 + 1
         same = g1 == g0 and i1 == i0 + 1
         w0, w1 = i0 - _get(seg_starts, g0), i1 - _get(seg_starts, g1)
+        row = n * J * 4
+        _fixed(t_fixed_j, t_fixed, oT, n * J * 3)       # constant and identity tracks first
+        _fixed(s_fixed_j, s_fixed, oS, n * J * 3)
+        _fixed(r_fixed_j, r_fixed, oR, row)
         _vectors(t_stream, t_seg_off, t_wl, t_range, t_cr, t_anim, t_nf, g0, w0, g1, w1, same, a32, oT, n * J * 3)
         _vectors(s_stream, s_seg_off, s_wl, s_range, s_cr, s_anim, s_nf, g0, w0, g1, w1, same, a32, oS, n * J * 3)
-        row = n * J * 4
         if same and mode != SMALLEST_THREE:
             # both keys in one segment, packed alike (the usual case): read every track's
             # quantized components (scalar: a running bit offset), then dequantize, rebuild and
@@ -506,9 +509,6 @@ def sample_packed(times, time_bits, loop, duration, cursor, rows, J, kt, fps, ev
         else:
             _rotations_general(r_stream, r_seg_off, r_wl, r_range, r_cr, r_anim, r_nf, mode, largest_key,
                                g0, w0, i0, g1, w1, i1, same, a32, oR, row, tmp)
-        _fixed(t_fixed_j, t_fixed, oT, n * J * 3, 3)       # constant and identity tracks
-        _fixed(s_fixed_j, s_fixed, oS, n * J * 3, 3)
-        _fixed(r_fixed_j, r_fixed, oR, row, 4)
     return 0
 
 
@@ -555,11 +555,13 @@ def sample_packed_par(nb_, times, time_bits, loop, duration, cursor, rows, J, kt
 
 
 @_inline
-def _fixed(fixed_j, fixed, out, row, C):
-    for i in range(fixed_j.shape[0]):
-        o = row + C * _get(fixed_j, i)
-        for c in range(C):
-            _set(out, o + c, _get(fixed, C * i + c))
+def _fixed(fixed_j, template, out, row):
+    """The constant and identity tracks of one sample: its whole row from ``template`` (every
+    joint's value, the animated ones overwritten after), one vector copy instead of a store per
+    component; nothing when every track is animated."""
+    if fixed_j.shape[0] > 0:
+        for i in range(template.shape[0]):
+            _set(out, row + i, _get(template, i))
 
 
 @_inline
@@ -625,6 +627,7 @@ class PackedTables:
         self.mode = {"drop_w": DROP_W, "smallest_three": SMALLEST_THREE, "segment_largest": SEGMENT_LARGEST}[packing]
         raw_largest = np.asarray(d.get("r_largest", np.zeros(0, np.uint8)), np.uint8)
         self.kinds = {}
+        self.templates = {}        # per kind (J C,): the constant tracks' values, 0 elsewhere
         for kind in ("t", "r", "s"):
             state = np.asarray(d[f"{kind}_const_mask"])
             C = 4 if kind == "r" else 3
@@ -632,6 +635,7 @@ class PackedTables:
             fixed[state == 1] = np.asarray(d[f"{kind}_const"], np.float32)
             fixed[state == 2] = identity[kind]
             fixed_j = np.nonzero(state != 0)[0].astype(np.int64)
+            self.templates[kind] = np.where((state != 0)[:, None], fixed, np.float32(0)).astype(np.float32).ravel()
             anim = np.nonzero(state == 0)[0].astype(np.int64)
             na = len(anim)
             wl = np.zeros((G, na, 2), np.uint8)          # bits per component, rebuilt component
@@ -661,8 +665,10 @@ class PackedTables:
         clip_t[:, :na] = cr.reshape(na, 6).T
         self.r_seg_t = np.ascontiguousarray(seg_t.reshape(G, 8, nb_, LANES).transpose(0, 2, 1, 3)).ravel()
         self.r_clip_t = np.ascontiguousarray(clip_t.reshape(6, nb_, LANES).transpose(1, 0, 2)).ravel()
+        # the kernel's arguments per kind: the constant tracks' joints, the template, the rest
+        self._t, self._r, self._s = (self.kinds[k][:1] + (self.templates[k],) + self.kinds[k][2:] for k in "trs")
         stored = [np.asarray(v) for v in d.values() if isinstance(v, np.ndarray)]
-        mine = [self.kt, self.seg_starts, self.largest_key, self.r_seg_t, self.r_clip_t] + \
+        mine = [self.kt, self.seg_starts, self.largest_key, self.r_seg_t, self.r_clip_t, *self.templates.values()] + \
             [a for k in self.kinds.values() for a in k]
         self._nbytes = int(sum(a.nbytes for a in mine if not any(np.shares_memory(a, b) for b in stored)))
 
@@ -674,10 +680,9 @@ class PackedTables:
         """See :func:`sample_packed` (``times`` float64 C-contiguous (N,), ``rows`` int64 (N,) or
         empty, ``out`` three C-contiguous float32 arrays); returns its code."""
         from ..runtime._parallel_kernels import _blocks
-        t, r, s = self.kinds["t"], self.kinds["r"], self.kinds["s"]
         k = _blocks(len(times))
         fn = sample_packed if k == 0 else functools.partial(sample_packed_par, k)
         return fn(times, times.view(np.int64), bool(loop), float(duration), cursor, rows,
                              out[0].shape[1], self.kt, self.fps, self.every_frame, self.seg_starts, self.seg_shift,
-                             *t, *r, self.mode, self.largest_key, self.r_seg_t, self.r_clip_t, *s,
+                             *self._t, *self._r, self.mode, self.largest_key, self.r_seg_t, self.r_clip_t, *self._s,
                              out[0].reshape(-1), out[1].reshape(-1), out[2].reshape(-1))
