@@ -287,6 +287,83 @@ def _keys_vec(seg, p, clip, c, Q, q, INV, v, AB, o, normalize):
 
 
 @_inline
+def _sel(k, L, b0, b1, b2, bw):
+    """Slot k of a rotation in packed order (b0, b1, b2 its stored slots in order, bw rebuilt at slot L)."""
+    i = k - np.uint8(k > L)
+    return bw if k == L else (b0 if i == 0 else (b1 if i == 1 else b2))
+
+
+@_inline
+def _keys_vec_cross(seg, p, p1, clip, c, Q, q, INV, v, AB, o, normalize):
+    """:func:`_keys_vec` for keys in two segments (key 0 the last of segment g0, rows at
+    ``seg[p:]``; key 1 the first of g1, rows at ``seg[p1:]``; 1 / (2^w - 1) at ``INV[v]`` and
+    ``INV[v + LANES]``), with the per-track path's arithmetic (``_rotations_general``: the rebuilt
+    component's square root in float64, as ``_quat``) and key 1 brought into key 0's packed order
+    when the two segments rebuild different components. Not bit for bit that path's poses: LLVM
+    orders and fuses the vector loop's sums differently (up to 1.8e-7 per component, 4e-5 cm in
+    world space on cmu_01_01; see docs/compression.md)."""
+    far = 0
+    over = 0
+    for a in range(LANES):
+        inv, inv1 = _get(INV, v + a), _get(INV, v + LANES + a)
+        h = 0.5 if _get(seg, p + 6 * LANES + a) == 0 else 0.0
+        h1 = 0.5 if _get(seg, p1 + 6 * LANES + a) == 0 else 0.0
+        e0, e1, e2 = _get(clip, c + 3 * LANES + a), _get(clip, c + 4 * LANES + a), _get(clip, c + 5 * LANES + a)
+        m0, m1, m2 = _get(clip, c + a), _get(clip, c + LANES + a), _get(clip, c + 2 * LANES + a)
+        lo0 = m0 + e0 * (np.float64(_get(seg, p + a)) * INV255)
+        lo1 = m1 + e1 * (np.float64(_get(seg, p + LANES + a)) * INV255)
+        lo2 = m2 + e2 * (np.float64(_get(seg, p + 2 * LANES + a)) * INV255)
+        x0 = e0 * (np.float64(_get(seg, p + 3 * LANES + a)) * INV255)
+        x1 = e1 * (np.float64(_get(seg, p + 4 * LANES + a)) * INV255)
+        x2 = e2 * (np.float64(_get(seg, p + 5 * LANES + a)) * INV255)
+        lo0b = m0 + e0 * (np.float64(_get(seg, p1 + a)) * INV255)
+        lo1b = m1 + e1 * (np.float64(_get(seg, p1 + LANES + a)) * INV255)
+        lo2b = m2 + e2 * (np.float64(_get(seg, p1 + 2 * LANES + a)) * INV255)
+        x0b = e0 * (np.float64(_get(seg, p1 + 3 * LANES + a)) * INV255)
+        x1b = e1 * (np.float64(_get(seg, p1 + 4 * LANES + a)) * INV255)
+        x2b = e2 * (np.float64(_get(seg, p1 + 5 * LANES + a)) * INV255)
+        u0 = lo0 + x0 * (np.float64(_get(Q, q + a)) * inv + h)
+        u1 = lo1 + x1 * (np.float64(_get(Q, q + LANES + a)) * inv + h)
+        u2 = lo2 + x2 * (np.float64(_get(Q, q + 2 * LANES + a)) * inv + h)
+        v0 = lo0b + x0b * (np.float64(_get(Q, q + 3 * LANES + a)) * inv1 + h1)
+        v1 = lo1b + x1b * (np.float64(_get(Q, q + 4 * LANES + a)) * inv1 + h1)
+        v2 = lo2b + x2b * (np.float64(_get(Q, q + 5 * LANES + a)) * inv1 + h1)
+        su = u0 * u0 + u1 * u1 + u2 * u2
+        sv = v0 * v0 + v1 * v1 + v2 * v2
+        bu = math.sqrt(max(0.0, 1.0 - su))
+        bv = math.sqrt(max(0.0, 1.0 - sv))
+        over |= np.int64(su > 1.0) | np.int64(sv > 1.0)
+        if normalize:
+            iu = 1.0 / math.sqrt(su) if su > 1.0 else 1.0
+            iv = 1.0 / math.sqrt(sv) if sv > 1.0 else 1.0
+            ax, ay, az, aw = np.float32(u0 * iu), np.float32(u1 * iu), np.float32(u2 * iu), np.float32(bu * iu)
+            bx, by, bz, bw = np.float32(v0 * iv), np.float32(v1 * iv), np.float32(v2 * iv), np.float32(bv * iv)
+        else:
+            ax, ay, az, aw = np.float32(u0), np.float32(u1), np.float32(u2), np.float32(bu)
+            bx, by, bz, bw = np.float32(v0), np.float32(v1), np.float32(v2), np.float32(bv)
+        L0, L1 = _get(seg, p + 7 * LANES + a), _get(seg, p1 + 7 * LANES + a)
+        # key 0's packed order: its stored slots in order (slot k + (k >= L0)), then slot L0
+        cx = _sel(np.uint8(0) + (L0 <= 0), L1, bx, by, bz, bw)
+        cy = _sel(np.uint8(1) + (L0 <= 1), L1, bx, by, bz, bw)
+        cz = _sel(np.uint8(2) + (L0 <= 2), L1, bx, by, bz, bw)
+        cw = _sel(L0, L1, bx, by, bz, bw)
+        d = ax * cx + ay * cy + az * cz + aw * cw
+        sg = np.float32(-1.0) if d < 0 else ONE
+        _set(AB, o + a, ax)
+        _set(AB, o + LANES + a, ay)
+        _set(AB, o + 2 * LANES + a, az)
+        _set(AB, o + 3 * LANES + a, aw)
+        _set(AB, o + 4 * LANES + a, cx * sg)
+        _set(AB, o + 5 * LANES + a, cy * sg)
+        _set(AB, o + 6 * LANES + a, cz * sg)
+        _set(AB, o + 7 * LANES + a, cw * sg)
+        xm1 = min(d * sg, ONE) - ONE
+        _set(AB, o + 8 * LANES + a, xm1)
+        far |= np.int64(xm1 < NEAR)
+    return far, over
+
+
+@_inline
 def _slerp_vec(AB, o, t, near, R, r, seg, p):
     """Slerp key 0 to key 1 of a block of tracks (``AB[o:]`` from :func:`_keys_vec`) at t into
     ``R[r:r + 4 LANES]`` (rows x, y, z, w):
@@ -417,8 +494,35 @@ def _read_keys(stream, seg_off, nf, seg_t, g0, w0, nr, nb_, Q, INV, safe):
                 _set(Q, q + 3 * LANES + a, q3)
                 _set(Q, q + 4 * LANES + a, q4)
                 _set(Q, q + 5 * LANES + a, q5)
-            _set(INV, blk * LANES + a, _get(INV_LEVELS, w))
+            _set(INV, 2 * blk * LANES + a, _get(INV_LEVELS, w))
             off += step * w
+
+
+@_inline
+def _read_keys_cross(stream, seg_off, nf, seg_t, g0, w0, g1, w1, nr, nb_, Q, INV):
+    """:func:`_read_keys` for key 0 in segment g0 (key w0) and key 1 in g1 (key w1), each read
+    with its segment's widths; 1 / (2^w - 1) of key 0 at ``INV[blk 2 LANES + a]``, of key 1
+    LANES further."""
+    off0, off1 = _get(seg_off, g0), _get(seg_off, g1)
+    step0, step1 = 3 * _get(nf, g0), 3 * _get(nf, g1)
+    for blk in range(nb_):
+        ps0 = (g0 * nb_ + blk) * 8 * LANES + 6 * LANES
+        ps1 = (g1 * nb_ + blk) * 8 * LANES + 6 * LANES
+        q = blk * 6 * LANES
+        for a in range(min(LANES, nr - blk * LANES)):
+            w, v = np.int64(_get(seg_t, ps0 + a)), np.int64(_get(seg_t, ps1 + a))
+            q0, q1, q2 = _q3(stream, off0 + 3 * w0 * w, w)
+            q3, q4, q5 = _q3(stream, off1 + 3 * w1 * v, v)
+            _set(Q, q + a, q0)
+            _set(Q, q + LANES + a, q1)
+            _set(Q, q + 2 * LANES + a, q2)
+            _set(Q, q + 3 * LANES + a, q3)
+            _set(Q, q + 4 * LANES + a, q4)
+            _set(Q, q + 5 * LANES + a, q5)
+            _set(INV, 2 * blk * LANES + a, _get(INV_LEVELS, w))
+            _set(INV, 2 * blk * LANES + LANES + a, _get(INV_LEVELS, v))
+            off0 += step0 * w
+            off1 += step1 * v
 
 
 @_jit
@@ -452,7 +556,7 @@ def sample_packed(times, time_bits, loop, duration, cursor, rows, J, kt, fps, ev
     tmp = np.empty(4, np.float32)
     nb_ = r_clip_t.shape[0] // (6 * LANES)   # blocks of LANES rotation tracks (the last one padded)
     Q = np.zeros(6 * LANES * nb_, np.int32)
-    INV = np.zeros(LANES * nb_)
+    INV = np.zeros(2 * LANES * nb_)
     AB = np.zeros(9 * LANES * nb_, np.float32)
     Rb = np.zeros(4 * LANES * nb_, np.float32)
     for m in range(N):
@@ -498,13 +602,29 @@ def sample_packed(times, time_bits, loop, duration, cursor, rows, J, kt, fps, ev
             far = 0
             for blk in range(nb_):
                 ps, pc, pq = (g0 * nb_ + blk) * 8 * LANES, blk * 6 * LANES, blk * 9 * LANES
-                f, over = _keys_vec(r_seg_t, ps, r_clip_t, pc, Q, pc, INV, blk * LANES, AB, pq, False)
+                f, over = _keys_vec(r_seg_t, ps, r_clip_t, pc, Q, pc, INV, 2 * blk * LANES, AB, pq, False)
                 if over:
-                    f, over = _keys_vec(r_seg_t, ps, r_clip_t, pc, Q, pc, INV, blk * LANES, AB, pq, True)
+                    f, over = _keys_vec(r_seg_t, ps, r_clip_t, pc, Q, pc, INV, 2 * blk * LANES, AB, pq, True)
                 far |= f
             for blk in range(nb_):
                 _slerp_vec(AB, blk * 9 * LANES, a32, far == 0, Rb, blk * 4 * LANES, r_seg_t, (g0 * nb_ + blk) * 8 * LANES)
             for a in range(nr):                 # each track's slot-ordered quaternion to its joint
+                _copy4(oR, row + 4 * _get(r_anim, a), Rb, 4 * a)
+        elif g1 == g0 + 1 and mode != SMALLEST_THREE:
+            # keys in two segments (one interval in 16): the same vector loops, each key read and
+            # dequantized with its own segment's widths and ranges
+            _read_keys_cross(r_stream, r_seg_off, r_nf, r_seg_t, g0, w0, g1, w1, nr, nb_, Q, INV)
+            far = 0
+            for blk in range(nb_):
+                ps, pc, pq = (g0 * nb_ + blk) * 8 * LANES, blk * 6 * LANES, blk * 9 * LANES
+                p1 = (g1 * nb_ + blk) * 8 * LANES
+                f, over = _keys_vec_cross(r_seg_t, ps, p1, r_clip_t, pc, Q, pc, INV, 2 * blk * LANES, AB, pq, False)
+                if over:
+                    f, over = _keys_vec_cross(r_seg_t, ps, p1, r_clip_t, pc, Q, pc, INV, 2 * blk * LANES, AB, pq, True)
+                far |= f
+            for blk in range(nb_):
+                _slerp_vec(AB, blk * 9 * LANES, a32, far == 0, Rb, blk * 4 * LANES, r_seg_t, (g0 * nb_ + blk) * 8 * LANES)
+            for a in range(nr):
                 _copy4(oR, row + 4 * _get(r_anim, a), Rb, 4 * a)
         else:
             _rotations_general(r_stream, r_seg_off, r_wl, r_range, r_cr, r_anim, r_nf, mode, largest_key,
