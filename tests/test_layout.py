@@ -72,6 +72,17 @@ def test_offline_modules_are_readable_in_one_sitting():
     assert not long, long
 
 
+SAMPLER_MODULES = ("_sampler", "_intrinsics", "_bit_reads", "_dequantize", "_key_search", "_per_track",
+                   "_rotation_blocks", "_packed_kernel")
+
+
+def test_packed_sampler_modules_are_readable_in_one_sitting():
+    files = [PKG / "compress" / f"{m}.py" for m in SAMPLER_MODULES]
+    assert all(p.exists() for p in files), [p.name for p in files if not p.exists()]
+    long = {p.name: n for p in files if (n := len(p.read_text().splitlines())) > MAX_OFFLINE_LINES}
+    assert not long, long
+
+
 MOVED = {
     "skelanim.offline.gltf_checks": ["GltfFile", "check_gltf", "check_document", "parse_glb", "resolve_uri",
                                      "allowed_dirs", "read_accessor", "MAX_FILE_BYTES", "MAX_ZERO_ACCESSOR_BYTES",
@@ -82,6 +93,14 @@ MOVED = {
     "skelanim.offline._fbx_worker": ["main", "do_import", "do_reference", "SceneInfo", "keep", "KEEP", "resample",
                                      "Evaluator", "user_curves", "mesh_parts", "fan_corners", "texture_entry",
                                      "STEP_EPS", "node_names"],
+    # the packed sampler, split by concept (_intrinsics, _bit_reads, _dequantize, _key_search,
+    # _per_track, _rotation_blocks, _packed_kernel)
+    "skelanim.compress._sampler": ["PackedTables", "sample_packed", "sample_packed_par", "DROP_W", "SMALLEST_THREE",
+                                   "SEGMENT_LARGEST", "LANE_BITS", "LANES", "WIDE", "PAD", "INV255", "INV_LEVELS",
+                                   "HALF", "OTHERS", "ONE", "NEAR", "_load_u64", "_get", "_set", "_copy4", "_word",
+                                   "_bits", "_q3", "_ranges", "_key", "_quat", "_largest", "_vectors", "_keys_vec",
+                                   "_keys_vec_cross", "_sel", "_slerp_vec", "_rotations_general", "_read_keys",
+                                   "_read_keys_cross", "_fixed", "_find_key", "_last_at_most", "_stream", "_padded"],
 }
 
 
