@@ -66,8 +66,8 @@ def test_no_import_cycles():
 
 
 def test_offline_modules_are_readable_in_one_sitting():
-    files = list((PKG / "offline").glob("*.py"))
-    assert len(files) > 10, PKG
+    files = list((PKG / "offline").glob("*.py")) + list((PKG / "bench").glob("*.py"))
+    assert len(files) > 18, PKG
     long = {p.name: n for p in files if (n := len(p.read_text().splitlines())) > MAX_OFFLINE_LINES}
     assert not long, long
 
@@ -101,6 +101,11 @@ MOVED = {
                                    "_bits", "_q3", "_ranges", "_key", "_quat", "_largest", "_vectors", "_keys_vec",
                                    "_keys_vec_cross", "_sel", "_slerp_vec", "_rotations_general", "_read_keys",
                                    "_read_keys_cross", "_fixed", "_find_key", "_last_at_most", "_stream", "_padded"],
+    "skelanim.bench": ["run", "cpu_rows", "skin_rows", "key_search_rows", "morph_rows", "layer_rows", "compressed_rows",
+                       "compress_rows", "memory_rows", "cold_start_rows", "startup_rows", "io_rows", "dataset_fk_rows",
+                       "format_table", "to_json", "machine", "ANCHORS", "synthetic_skeleton", "synthetic_clips",
+                       "_row", "_rows_threads", "_interleaved", "_best", "_ROUNDS", "_thread_counts", "_anchor",
+                       "_shared_bvh", "_walk_cases"],
 }
 
 
