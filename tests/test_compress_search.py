@@ -259,3 +259,63 @@ def test_seeded_bisection_brackets_every_segment_from_another_search(builtin):
     ok, passed, nbytes = ref.trial(seeded.final)
     assert passed and ok.all()
     assert seeded.best[0] <= nbytes
+
+
+def test_single_track_trials_from_a_failing_state_see_the_other_joints(builtin):
+    """From a committed encoding where some segments fail (a joint outside the trial's subtree over
+    the budget), a single-track trial of that segment fails too; where every joint passed the
+    trial skips that check. Each trial is compared with the reference search's full measurement,
+    and run twice (the second starts at the frame where the first failed)."""
+    c = _wobbly(builtin, F=90, seed=3)
+    st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
+    an = _Analysis(builtin.skeleton, c, st)
+    keys = np.arange(c.num_frames)
+    fast = _Search(builtin.skeleton, c, keys, st, an, "segment_largest")
+    ref = _Search(builtin.skeleton, c, keys, st, an, "segment_largest", fast=False)
+    G, ev = fast.G, fast.ev
+    s = 2.0 ** np.linspace(0.0, 5.0, G)                      # the later segments fail
+    adj = {k: np.zeros((G, len(ev.kinds[k][-1])), np.int64) for k in fast.kinds}
+    base = ev.set_state(fast._widths(s, adj))
+    assert base.any() and not base.all()
+    leaves = [a for a, j in enumerate(ev.kinds["r"][-1]) if len(ev.subtree[int(j)][0]) == 1]
+    seen_other = 0
+    for a in leaves:
+        for step in (-1, 1, 1):
+            trial = dict(adj)
+            trial["r"] = adj["r"].copy()
+            trial["r"][:, a] += step
+            col = fast.plan.widths("r", s, trial)[:, a]
+            ok, moved = ev.trial_track("r", a, col)
+            want = ref.trial(s, trial)[0]
+            np.testing.assert_array_equal(ok, want)
+            # a failing segment whose trial joint alone passes: only the other joints fail it
+            tried, res = ev._trial
+            seen_other += int((tried & ~base & ~res).sum())
+            ev.commit_track("r", a, col, np.zeros(G, bool), moved)  # refuse: back to the state
+    assert seen_other > 0
+
+
+def test_a_packing_failing_at_scale_one_is_searched_as_the_reference_does(builtin):
+    """Drop-w near w = 0 fails at scale 1 and is sent to the most bits, where the fast search first
+    evaluates only those segments (stopping the search if one fails) and then the rest of the
+    trial from its memo: the same answers and trial count as the reference search."""
+    from skelanim.clip import Clip
+    c = _wobbly(builtin, F=64, seed=2)
+    R = c.rotations.copy()
+    w = 0.004 * np.cos(np.arange(c.num_frames) / 3.0)                 # w crosses 0: near 180 degrees
+    for j in (5, 9):
+        R[:, j] = np.concatenate([np.sqrt(1 - w * w)[:, None] * [0.6, 0.0, 0.8], w[:, None]], 1)
+    c = Clip("flip", c.fps, c.translations, R.astype(np.float32), c.scales)
+    st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
+    an = _Analysis(builtin.skeleton, c, st)
+    keys = np.arange(c.num_frames)
+    fast = _Search(builtin.skeleton, c, keys, st, an, "drop_w")
+    ref = _Search(builtin.skeleton, c, keys, st, an, "drop_w", fast=False)
+    ok1 = ref.trial(np.ones(ref.G))[0]
+    assert not ok1.all() and ok1.any()                                 # the case under test
+    ref.trials = 0
+    rf, rr = fast.bisect(tol=codec.SEEDED_TOL), ref.bisect(tol=codec.SEEDED_TOL)
+    assert rf is not None and rf[0] == rr[0]
+    np.testing.assert_array_equal(rf[1], rr[1])
+    np.testing.assert_array_equal(fast.final, ref.final)
+    assert fast.trials == ref.trials

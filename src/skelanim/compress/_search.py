@@ -284,35 +284,49 @@ def eval_inc_one(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P
 
 
 @_exact
-def _segment_sub(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, insub, wr, W, Wt, P, d, unit, budget):
+def _segment_sub(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, insub, wr, W, Wt, P, d, unit, budget,
+                 seg_pass, hot):
     """A trial changing one joint's track in segment g: the joints of ``sub`` (that joint and its
     descendants, parent-first) get world matrices in Wt from the committed W of the first one's
-    parent and are checked; every other joint keeps its committed pass flag P."""
-    for f in range(first_frame[g], first_frame[g + 1]):
-        for j in range(parents.shape[0]):
-            if not insub[j] and not P[f, j]:
-                return False
-        for n in range(sub.shape[0]):
-            j = sub[n]
+    parent and are checked; every other joint keeps its committed pass flag P (all true when
+    ``seg_pass[g]``: then not read). It stops at the first failure, trying first the frame where
+    this track's trial failed last in g (``hot[g]``, from the segment's first frame), and
+    remembers the new one."""
+    f0, f1 = first_frame[g], first_frame[g + 1]
+    others = not seg_pass[g]
+    h = min(f0 + hot[g], f1 - 1)
+    for n in range(f0 - 1, f1):
+        f = h if n < f0 else n
+        if n == h:
+            continue
+        if others:
+            for j in range(parents.shape[0]):
+                if not insub[j] and not P[f, j]:
+                    return False
+        for m in range(sub.shape[0]):
+            j = sub[m]
             p = parents[j]
             if p >= 0 and insub[p]:
                 _world(Tk, Rk, Sk, i0[f], i1[f], alpha[f], j, p, Wt, f, Wt)
             else:
                 _world(Tk, Rk, Sk, i0[f], i1[f], alpha[f], j, p, W, f, Wt)
             if not _passes(wr, Wt, f, j, d, unit, budget):
+                hot[g] = f - f0
                 return False
     return True
 
 
 @_exact
-def commit_subtree_one(todo, passed, key_same, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, wr, Wt, W, P, d,
-                       unit, budget, seg_pass):
+def commit_subtree_one(todo, passed, key_same, key_new, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, wr, Wt,
+                       W, P, d, unit, budget, seg_pass):
     """Commit a single-track trial for the joints of ``sub`` at the frames of the segments with
     ``todo``: a frame of a segment that ``passed`` the trial whose two keys are as now committed
     (``key_same`` (K,) bool: not in a segment whose change was refused) takes the trial's matrices
     (what recomputing would give, bit for bit: the same arithmetic on the same keys and parent
-    matrices) and passes; any other frame is recomputed and measured. seg_pass[g]: whether every
-    joint passes at every frame of g."""
+    matrices) and passes; a frame reading no key the commit changed (``key_new`` (K,) bool: the
+    keys of the accepted segments) keeps its matrices and flags (the same keys and parent
+    matrices as when they were computed); any other frame is recomputed and measured.
+    seg_pass[g]: whether every joint passes at every frame of g."""
     for g in range(todo.shape[0]):
         if not todo[g]:
             continue
@@ -324,7 +338,7 @@ def commit_subtree_one(todo, passed, key_same, first_frame, i0, i1, alpha, Tk, R
                         for c in range(4):
                             W[f, j, r, c] = Wt[f, j, r, c]
                     P[f, j] = True
-            else:
+            elif key_new[i0[f]] or key_new[i1[f]]:
                 for n in range(sub.shape[0]):
                     j = sub[n]
                     _world(Tk, Rk, Sk, i0[f], i1[f], alpha[f], j, parents[j], W, f, W)
@@ -346,20 +360,20 @@ def eval_all_one(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P
 
 @_par
 def eval_subtree_par(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, insub, wr, W, Wt, P, d, unit,
-                     budget, seg_ok):
+                     budget, seg_pass, hot, seg_ok):
     for g in nb.prange(todo.shape[0]):
         if todo[g]:
             seg_ok[g] = _segment_sub(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, insub, wr, W, Wt, P,
-                                     d, unit, budget)
+                                     d, unit, budget, seg_pass, hot)
 
 
 @_exact
 def eval_subtree_one(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, insub, wr, W, Wt, P, d, unit,
-                     budget, seg_ok):
+                     budget, seg_pass, hot, seg_ok):
     for g in range(todo.shape[0]):
         if todo[g]:
             seg_ok[g] = _segment_sub(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, insub, wr, W, Wt, P,
-                                     d, unit, budget)
+                                     d, unit, budget, seg_pass, hot)
 
 
 @njit(nogil=True, boundscheck=False)
@@ -453,6 +467,7 @@ class Evaluator:
         self.P = np.zeros((F, J), np.bool_)
         self.Pt = np.zeros((F, J), np.bool_)
         self.hot = np.zeros(G, np.int64)       # per segment, the frame (from its first) where it failed last
+        self.hot_track = {}                    # the same per (kind, track) for the single-track trials
         # the bisection's scratch Wt / Pt: per segment, the widths its frames were computed at
         self.track_joint = np.concatenate([v[-1] for v in self.kinds.values()] + [np.zeros(0, np.int64)])
         D = int((self.dep_hi - self.dep_lo).max(initial=0)) + 1
@@ -493,9 +508,11 @@ class Evaluator:
     def _args(self):
         return self.first_frame, self.i0, self.i1, self.alpha
 
-    def trial(self, widths):
+    def trial(self, widths, only=None):
         """Pass per segment (G,) bool at bit widths {kind: (G, Ja)}; segments already evaluated at the
-        same widths (theirs and their neighbours') are answered from a memo."""
+        same widths (theirs and their neighbours') are answered from a memo. ``only`` (G,) bool:
+        evaluate just those segments (the others answer False; a later call at the same widths
+        takes their answers from the memo)."""
         G = self.G
         rows = np.ascontiguousarray(np.concatenate([np.asarray(widths[k], np.int64).reshape(G, -1) for k in self.kinds]
                                                    + [np.zeros((G, 0), np.int64)], 1))
@@ -517,6 +534,8 @@ class Evaluator:
                 todo[g] = True
             else:
                 ok[g] = r
+        if only is not None:
+            todo &= only
         if todo.any():
             need = np.zeros(G, np.bool_)
             for g in np.nonzero(todo)[0]:
@@ -560,8 +579,9 @@ class Evaluator:
         sub, insub = self.subtree[j]
         res = np.zeros(self.G, np.bool_)
         run = _pick(eval_subtree_par, eval_subtree_one, self._work(todo, len(sub)))
+        hot = self.hot_track.setdefault((kind, a), np.zeros(self.G, np.int64))
         run(todo, *self._args(), keys["t"], keys["r"], keys["s"], self.parents, sub, insub, self.wr, self.W,
-            self.Wt, self.P, self.d, self.unit, self.budget, res)
+            self.Wt, self.P, self.d, self.unit, self.budget, self.seg_pass, hot, res)
         ok[todo] = res[todo]
         self._trial = (todo, res)
         return ok, changed
@@ -584,6 +604,6 @@ class Evaluator:
             # whose change was refused) take the trial's matrices; the others are recomputed
             tried, res = self._trial
             key_same = ~back
-            commit_subtree_one(todo, tried & res, key_same, *self._args(), self.keys["t"], self.keys["r"],
+            commit_subtree_one(todo, tried & res, key_same, rows, *self._args(), self.keys["t"], self.keys["r"],
                                self.keys["s"], self.parents, sub, self.wr, self.Wt, self.W, self.P, self.d,
                                self.unit, self.budget, self.seg_pass)

@@ -455,6 +455,14 @@ class _Search:
         down = np.full(G, 2.0 if seed is None else SEED_STEP)
         first = True
         for _ in range(steps):
+            at_most = cur <= -20
+            if self.ev is not None and self.best is None and at_most.any():
+                # a segment at the most bits that fails ends the search whatever the others do:
+                # evaluate those first (the trial's other segments only if they all pass)
+                self.trials += 1
+                if not self.ev.trial(self._widths(2.0 ** cur), only=at_most)[at_most].all():
+                    return None
+                self.trials -= 1
             ok, passed, nbytes = self.trial(2.0 ** cur)
             if tol is not None:
                 # a finished segment kept at its passing end that now fails (its neighbours' widths
