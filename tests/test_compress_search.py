@@ -319,3 +319,52 @@ def test_a_packing_failing_at_scale_one_is_searched_as_the_reference_does(builti
     np.testing.assert_array_equal(rf[1], rr[1])
     np.testing.assert_array_equal(fast.final, ref.final)
     assert fast.trials == ref.trials
+
+
+def test_plan_range_kernels_are_the_numpy_expressions():
+    """The plan's Numba tables (``compress._ranges``) equal the NumPy expressions they replace, bit
+    for bit, signs of zero included (a zero minimum is stored in the chunk): ties of 0.0 and -0.0,
+    rotation keys flipped to a non-negative rebuilt component, segments of 16 keys and a short last."""
+    from skelanim.compress import _ranges
+    rng = np.random.default_rng(7)
+    K, J = 53, 9
+    seg = np.unique(np.concatenate([np.arange(0, K, 16), [K]])).astype(np.int64)
+    for dt in (np.float32, np.float64):
+        X = rng.choice(np.array([0.0, -0.0, 0.25, -0.5, 1.0], dt), size=(K, J, 3)).astype(dt)
+        X[:, :4] = rng.choice(np.array([0.0, -0.0, 0.25], dt), size=(K, 4, 3))   # zero minima, mixed signs
+        lo, hi = np.empty((J, 3)), np.empty((J, 3))
+        _ranges.clip_range(X, lo, hi)
+        for got, want in ((lo, X.min(0)), (hi, X.max(0))):
+            np.testing.assert_array_equal(got, want)
+            np.testing.assert_array_equal(np.signbit(got), np.signbit(want))
+        safe = np.where(hi - lo > 0, hi - lo, 1.0)
+        smin, smax = np.empty((len(seg) - 1, J, 3)), np.empty((len(seg) - 1, J, 3))
+        _ranges.segment_range(X, lo, safe, seg, smin, smax)
+        u = (X - lo) / safe
+        np.testing.assert_array_equal(smin, np.minimum.reduceat(u, seg[:-1], axis=0))
+        np.testing.assert_array_equal(smax, np.maximum.reduceat(u, seg[:-1], axis=0))
+        m = np.empty(J, np.bool_)
+        v = X.astype(np.float64)
+        v[:, 3] = 0.5 + 1e-7 * rng.random((K, 3))
+        _ranges.constant_within(v, 1e-6, m)
+        np.testing.assert_array_equal(m, np.all(np.abs(v - v[:1]) <= 1e-6, axis=(0, 2)))
+        assert m[3] and not m.all()
+    R = rng.normal(size=(K, J, 4)).astype(np.float32)
+    R[0, 2] = [0.0, -0.0, 0.6, -0.8]                               # zero rebuilt components
+    R[1, 2] = [-0.0, 0.6, 0.0, -0.8]
+    R[2, 2] = [0.0, -0.0, 0.6, -0.8]                               # flipped, with signed zeros
+    L = np.argmax(np.abs(R), -1).astype(np.int64)
+    L[:3, 2] = [0, 0, 3]
+    anim = np.array([0, 2, 5, 8], np.int64)
+    Xr, kL = np.empty((K, 4, 3), np.float32), np.empty((K, 4), np.float32)
+    _ranges.rotation_values(R, L, anim, Xr, kL)
+    s = np.sign(np.take_along_axis(R, L[..., None], -1))
+    Rf = R * np.where(s == 0, 1, s)
+    want_X = np.take_along_axis(Rf, _ranges.OTHERS[L], -1)[:, anim]
+    want_k = np.take_along_axis(Rf[:, anim], L[:, anim][..., None], -1)[..., 0]
+    for got, want in ((Xr, want_X), (kL, want_k)):
+        np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(np.signbit(got), np.signbit(want))
+    lo = np.empty((len(seg) - 1, 4), np.float32)
+    _ranges.segment_min(kL, seg, lo)
+    np.testing.assert_array_equal(lo, np.minimum.reduceat(kL, seg[:-1], axis=0))

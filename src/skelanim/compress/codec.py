@@ -24,6 +24,7 @@ from .bits import write_bits, pack_bits, MAX_BITS
 from .clip import CompressedClip, OTHERS, block_layout
 from .layout import SECTIONS, pack_header, pack_sections
 from .error import measure_error
+from ._ranges import clip_range, constant_within, rotation_values, segment_min, segment_range
 from .settings import CompressionSettings
 
 SEGMENT = 16
@@ -177,7 +178,9 @@ class _Analysis:
 
 
 def _rotation_layout(R, keys, seg_starts, packing):
-    """Which component is rebuilt (per key), sign-flipped quaternions with that component >= 0."""
+    """The kept keys' quaternions (K, J, 4), which component is rebuilt (K, J) and what is stored of
+    that choice (per key, per segment or nothing); :func:`_ranges.rotation_values` flips each key's
+    sign so that its rebuilt component is >= 0."""
     Rk = R[keys]
     if packing == "drop_w":
         L = np.full(Rk.shape[:2], 3)
@@ -195,9 +198,7 @@ def _rotation_layout(R, keys, seg_starts, packing):
         stored = Lg.astype(np.uint8)
     else:
         raise CompressionError(f"unknown quaternion packing {packing!r}")
-    sgn = np.sign(np.take_along_axis(Rk, L[..., None], -1))
-    Rk = Rk * np.where(sgn == 0, 1, sgn)
-    return Rk, L, stored
+    return np.ascontiguousarray(Rk, np.float32), np.ascontiguousarray(L, np.int64), stored
 
 
 class _Plan:
@@ -217,7 +218,10 @@ class _Plan:
         if shared is None:
             full = {"t": clip.translations.astype(np.float64), "r": clip.rotations.astype(np.float64),
                     "s": clip.scales.astype(np.float64)}
-            masks = {k: np.all(np.abs(v - v[:1]) <= eps, axis=(0, 2)) for k, v in full.items()}
+            masks = {}
+            for k in ("t", "s"):
+                masks[k] = np.empty(J, np.bool_)
+                constant_within(full[k], float(eps), masks[k])
             # a rotation is constant only up to sign; compare |dot| instead
             dots = np.abs(np.sum(full["r"] * full["r"][:1], -1))
             masks["r"] = np.all(dots >= 1 - eps * eps / 2 - 1e-12, axis=0) if eps > 0 else np.all(np.abs(full["r"] - full["r"][:1]) <= 0, axis=(0, 2))
@@ -255,8 +259,11 @@ class _Plan:
         data[f"{kind}_const_mask"] = state
         data[f"{kind}_const"] = full[kind][0, mask & ~ident].astype(np.float32)
         na = int((~mask).sum())
+        joints = np.nonzero(~mask)[0]
         if kind == "r":
-            X = np.take_along_axis(Rk, OTHERS[L], -1)[:, ~mask]           # (K, na, 3)
+            X = np.empty((K, na, 3), np.float32)                           # the stored components
+            kL = np.empty((K, na), np.float32)                             # the rebuilt one (>= 0)
+            rotation_values(Rk, L, joints, X, kL)
             data["r_largest"] = (pack_bits(stored_L[:, ~mask].ravel(), 2) if stored_L is not None
                                  else np.zeros(0, np.uint8))
         else:
@@ -268,24 +275,25 @@ class _Plan:
             data[f"{kind}_bits"] = np.zeros(0, np.uint8)
             data[f"{kind}_stream"] = np.zeros(0, np.uint8)
             return
-        cmin = X.min(0).astype(np.float32).astype(np.float64)
-        cext = (X.max(0) - cmin)
+        X = np.ascontiguousarray(X)
+        cmin, cmax = np.empty((na, 3)), np.empty((na, 3))
+        clip_range(X, cmin, cmax)                                         # X.min(0), X.max(0)
+        cmin = cmin.astype(np.float32).astype(np.float64)
+        cext = (cmax - cmin)
         cext = np.nextafter(cext.astype(np.float32), np.float32(np.inf)).astype(np.float64)   # float32 that encloses
         safe = np.where(cext > 0, cext, 1.0)
-        u = (X - cmin) / safe
-        smin = np.minimum.reduceat(u, starts, axis=0)                     # (G, na, 3)
-        smax = np.maximum.reduceat(u, starts, axis=0)
+        smin, smax = np.empty((G, na, 3)), np.empty((G, na, 3))          # of u = (X - cmin) / safe
+        segment_range(X, cmin, safe, np.asarray(seg_starts, np.int64), smin, smax)
         q8min = np.clip(np.floor(smin * 255 + 1e-9), 0, 255)
         q8max = np.clip(np.ceil(smax * 255 - 1e-9), 0, 255)
         q8max = np.maximum(q8max, q8min)
         lo = cmin + cext * q8min / 255.0                                  # (G, na, 3), as the decoder
         ext = cext * (q8max - q8min) / 255.0                              # computes them
         # the rounding error each block may have per unit of share, from its lever arm
-        joints = np.nonzero(~mask)[0]
         reach = analysis.reach[joints][None, :]
         if kind == "r":
-            kL = np.take_along_axis(Rk[:, ~mask], L[:, ~mask][..., None], -1)[..., 0]   # rebuilt comp
-            cond = np.minimum.reduceat(kL, starts, axis=0)
+            cond = np.empty((G, na), np.float32)
+            segment_min(kL, np.asarray(seg_starts, np.int64), cond)
             sens = 2 * SQRT3 * reach / np.maximum(cond, 0.05)
         elif kind == "t":
             sens = np.full((G, na), SQRT3)
