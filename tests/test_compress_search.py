@@ -368,3 +368,23 @@ def test_plan_range_kernels_are_the_numpy_expressions():
     lo = np.empty((len(seg) - 1, 4), np.float32)
     _ranges.segment_min(kL, seg, lo)
     np.testing.assert_array_equal(lo, np.minimum.reduceat(kL, seg[:-1], axis=0))
+
+
+@pytest.mark.parametrize("times", [False, True])
+def test_dropped_keyframes_gate_measures_a_sample_as_the_full_measurement(builtin, times):
+    """The threshold gate (the kept keys alone over half the budget) first measures every 8th
+    dropped frame: those per-frame errors are the full measurement's at the same frames, bit for
+    bit, so a sample over the limit means the full clip is over it too."""
+    c = _wobbly(builtin, F=200, times=times, seed=4)
+    st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
+    keys = xiao_keys(builtin.skeleton, c, 8.0)
+    assert 4 < len(keys) < c.num_frames - 40
+    keyed = codec.keyed_clip(c, keys)
+    an = _Analysis(builtin.skeleton, c, st)
+    full = measure_error(builtin.skeleton, c, keyed, st.unit_cm, st.shell_cm, an.raw_world)
+    e, every = codec._keys_alone_error(builtin.skeleton, c, keyed, keys, st, an.raw_world, 0.0)
+    dropped = np.setdiff1d(np.arange(c.num_frames), keys)[::8]
+    assert not every and 0 < e["max_cm"] <= full["max_cm"]
+    np.testing.assert_array_equal(e["per_frame"], full["per_frame"][dropped])
+    e, every = codec._keys_alone_error(builtin.skeleton, c, keyed, keys, st, an.raw_world, np.inf)
+    assert every and e["max_cm"] == full["max_cm"]

@@ -32,8 +32,10 @@ IDENTITY = {"t": np.zeros(3), "r": np.array([0, 0, 0, 1.0]), "s": np.ones(3)}
 SQRT3 = np.sqrt(3.0)
 
 
-def _bone_vectors(skeleton, pose):
-    w = pose_to_world_f64(skeleton, pose)[..., :3, 3].astype(np.float64)
+def _bone_vectors(skeleton, pose, world=None):
+    """(F, bones, 3) float64: each joint's world position minus its parent's, of ``pose`` or read
+    from its world matrices ``world`` (F, J, 4, 4) when given (the same numbers)."""
+    w = (pose_to_world_f64(skeleton, pose) if world is None else world)[..., :3, 3].astype(np.float64)
     p = skeleton.parents
     has = p >= 0
     return w[:, has] - w[:, p[has]]
@@ -52,7 +54,8 @@ def xiao_keys(skeleton, clip, threshold_deg, cache=None):
 
     One Numba kernel (``_xiao``); :func:`xiao_keys_reference` is the same scan in NumPy. ``cache``: a
     dict kept across calls on the same skeleton and clip (the thresholds of one search), which holds
-    the clip's real bone vectors after the first.
+    the clip's real bone vectors after the first; a ``"world"`` entry there (the clip's own frames'
+    ``pose_to_world_f64``, as the encoder's analysis has them) spares computing them.
     """
     F = clip.num_frames
     if threshold_deg <= 0 or F <= 2:
@@ -68,7 +71,7 @@ def xiao_keys(skeleton, clip, threshold_deg, cache=None):
     T, R, S = (np.ascontiguousarray(x, np.float32) for x in (clip.translations, clip.rotations, clip.scales))
     cache = {} if cache is None else cache
     if "real" not in cache:
-        cache["real"] = np.ascontiguousarray(_bone_vectors(skeleton, Pose(T, R, S)))
+        cache["real"] = np.ascontiguousarray(_bone_vectors(skeleton, Pose(T, R, S), cache.get("world")))
         cache["rn"] = np.ascontiguousarray(np.linalg.norm(cache["real"], axis=-1))
     real, rn = cache["real"], cache["rn"]
     return xiao_scan(T, R, S, np.asarray(skeleton.parents, np.int64), real, rn, kt, forced,
@@ -570,7 +573,8 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
     # every candidate gets the (cheap) per-segment scale search; only the smallest is refined
     results, tried = [], []
     seen = set()
-    bones = {}
+    # a uniform clip's analysis measured at its own frames: the Xiao scan's real bones from those
+    bones = {"world": analysis.raw_world} if clip.uniform else {}
     prev = None             # the last finished search: its answers seed the next one's bisection
     for thr in thresholds:
         keys = xiao_keys(skeleton, clip, thr, bones)
@@ -585,10 +589,11 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
             target = keyed_clip(clip, keys)
             if settings.budget_includes_keys:
                 # the dropped keyframes alone must leave room for quantization: else skip this threshold
-                e = measure_error(skeleton, clip, target, settings.unit_cm, settings.shell_cm, analysis.raw_world)
+                e, every = _keys_alone_error(skeleton, clip, target, keys, settings, analysis.raw_world,
+                                             0.5 * settings.max_error_cm)
                 if e["max_cm"] > 0.5 * settings.max_error_cm:
                     tried.append({"threshold_deg": thr, "packing": None, "bytes": None,
-                                  "skipped": f"keyframes alone {e['max_cm']:.4g} cm"})
+                                  "skipped": f"keyframes alone {'' if every else '>= '}{e['max_cm']:.4g} cm"})
                     continue
                 target = clip
             else:
@@ -634,6 +639,21 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
               "max_cm_between_keys": between["max_cm"],
               "tried": tried, "search": "fast" if fast else "reference", "trials": search.trials}
     return cc, report
+
+
+def _keys_alone_error(skeleton, clip, keyed, keys, settings, raw_world, limit):
+    """(``measure_error`` of the clip rebuilt from its kept keys, True), or, when a sample of its
+    dropped frames (every 8th) is already over ``limit`` cm, (the error at those frames, False): the
+    full measurement's at those frames (each frame is sampled and measured alone), so its maximum is
+    at most the full one's."""
+    dropped = np.setdiff1d(np.arange(clip.num_frames), keys)[::8]
+    if len(dropped) and len(dropped) * 4 < clip.num_frames:
+        t = clip.frame_times()[dropped]
+        e = measure_error(skeleton, _AtTimes(clip, t), _AtTimes(keyed, t), settings.unit_cm, settings.shell_cm,
+                          raw_world[dropped])
+        if e["max_cm"] > limit:
+            return e, False
+    return measure_error(skeleton, clip, keyed, settings.unit_cm, settings.shell_cm, raw_world), True
 
 
 def raw_bytes(clip):
