@@ -24,6 +24,7 @@ from .bits import write_bits, pack_bits, MAX_BITS
 from .clip import CompressedClip, OTHERS, block_layout
 from .layout import SECTIONS, pack_header, pack_sections
 from .error import measure_error
+from ._ranges import clip_range, constant_within, rotation_values, segment_min, segment_range
 from .settings import CompressionSettings
 
 SEGMENT = 16
@@ -31,8 +32,10 @@ IDENTITY = {"t": np.zeros(3), "r": np.array([0, 0, 0, 1.0]), "s": np.ones(3)}
 SQRT3 = np.sqrt(3.0)
 
 
-def _bone_vectors(skeleton, pose):
-    w = pose_to_world_f64(skeleton, pose)[..., :3, 3].astype(np.float64)
+def _bone_vectors(skeleton, pose, world=None):
+    """(F, bones, 3) float64: each joint's world position minus its parent's, of ``pose`` or read
+    from its world matrices ``world`` (F, J, 4, 4) when given (the same numbers)."""
+    w = (pose_to_world_f64(skeleton, pose) if world is None else world)[..., :3, 3].astype(np.float64)
     p = skeleton.parents
     has = p >= 0
     return w[:, has] - w[:, p[has]]
@@ -51,7 +54,8 @@ def xiao_keys(skeleton, clip, threshold_deg, cache=None):
 
     One Numba kernel (``_xiao``); :func:`xiao_keys_reference` is the same scan in NumPy. ``cache``: a
     dict kept across calls on the same skeleton and clip (the thresholds of one search), which holds
-    the clip's real bone vectors after the first.
+    the clip's real bone vectors after the first; a ``"world"`` entry there (the clip's own frames'
+    ``pose_to_world_f64``, as the encoder's analysis has them) spares computing them.
     """
     F = clip.num_frames
     if threshold_deg <= 0 or F <= 2:
@@ -67,7 +71,7 @@ def xiao_keys(skeleton, clip, threshold_deg, cache=None):
     T, R, S = (np.ascontiguousarray(x, np.float32) for x in (clip.translations, clip.rotations, clip.scales))
     cache = {} if cache is None else cache
     if "real" not in cache:
-        cache["real"] = np.ascontiguousarray(_bone_vectors(skeleton, Pose(T, R, S)))
+        cache["real"] = np.ascontiguousarray(_bone_vectors(skeleton, Pose(T, R, S), cache.get("world")))
         cache["rn"] = np.ascontiguousarray(np.linalg.norm(cache["real"], axis=-1))
     real, rn = cache["real"], cache["rn"]
     return xiao_scan(T, R, S, np.asarray(skeleton.parents, np.int64), real, rn, kt, forced,
@@ -177,7 +181,9 @@ class _Analysis:
 
 
 def _rotation_layout(R, keys, seg_starts, packing):
-    """Which component is rebuilt (per key), sign-flipped quaternions with that component >= 0."""
+    """The kept keys' quaternions (K, J, 4), which component is rebuilt (K, J) and what is stored of
+    that choice (per key, per segment or nothing); :func:`_ranges.rotation_values` flips each key's
+    sign so that its rebuilt component is >= 0."""
     Rk = R[keys]
     if packing == "drop_w":
         L = np.full(Rk.shape[:2], 3)
@@ -195,9 +201,7 @@ def _rotation_layout(R, keys, seg_starts, packing):
         stored = Lg.astype(np.uint8)
     else:
         raise CompressionError(f"unknown quaternion packing {packing!r}")
-    sgn = np.sign(np.take_along_axis(Rk, L[..., None], -1))
-    Rk = Rk * np.where(sgn == 0, 1, sgn)
-    return Rk, L, stored
+    return np.ascontiguousarray(Rk, np.float32), np.ascontiguousarray(L, np.int64), stored
 
 
 class _Plan:
@@ -217,7 +221,10 @@ class _Plan:
         if shared is None:
             full = {"t": clip.translations.astype(np.float64), "r": clip.rotations.astype(np.float64),
                     "s": clip.scales.astype(np.float64)}
-            masks = {k: np.all(np.abs(v - v[:1]) <= eps, axis=(0, 2)) for k, v in full.items()}
+            masks = {}
+            for k in ("t", "s"):
+                masks[k] = np.empty(J, np.bool_)
+                constant_within(full[k], float(eps), masks[k])
             # a rotation is constant only up to sign; compare |dot| instead
             dots = np.abs(np.sum(full["r"] * full["r"][:1], -1))
             masks["r"] = np.all(dots >= 1 - eps * eps / 2 - 1e-12, axis=0) if eps > 0 else np.all(np.abs(full["r"] - full["r"][:1]) <= 0, axis=(0, 2))
@@ -255,8 +262,11 @@ class _Plan:
         data[f"{kind}_const_mask"] = state
         data[f"{kind}_const"] = full[kind][0, mask & ~ident].astype(np.float32)
         na = int((~mask).sum())
+        joints = np.nonzero(~mask)[0]
         if kind == "r":
-            X = np.take_along_axis(Rk, OTHERS[L], -1)[:, ~mask]           # (K, na, 3)
+            X = np.empty((K, na, 3), np.float32)                           # the stored components
+            kL = np.empty((K, na), np.float32)                             # the rebuilt one (>= 0)
+            rotation_values(Rk, L, joints, X, kL)
             data["r_largest"] = (pack_bits(stored_L[:, ~mask].ravel(), 2) if stored_L is not None
                                  else np.zeros(0, np.uint8))
         else:
@@ -268,24 +278,25 @@ class _Plan:
             data[f"{kind}_bits"] = np.zeros(0, np.uint8)
             data[f"{kind}_stream"] = np.zeros(0, np.uint8)
             return
-        cmin = X.min(0).astype(np.float32).astype(np.float64)
-        cext = (X.max(0) - cmin)
+        X = np.ascontiguousarray(X)
+        cmin, cmax = np.empty((na, 3)), np.empty((na, 3))
+        clip_range(X, cmin, cmax)                                         # X.min(0), X.max(0)
+        cmin = cmin.astype(np.float32).astype(np.float64)
+        cext = (cmax - cmin)
         cext = np.nextafter(cext.astype(np.float32), np.float32(np.inf)).astype(np.float64)   # float32 that encloses
         safe = np.where(cext > 0, cext, 1.0)
-        u = (X - cmin) / safe
-        smin = np.minimum.reduceat(u, starts, axis=0)                     # (G, na, 3)
-        smax = np.maximum.reduceat(u, starts, axis=0)
+        smin, smax = np.empty((G, na, 3)), np.empty((G, na, 3))          # of u = (X - cmin) / safe
+        segment_range(X, cmin, safe, np.asarray(seg_starts, np.int64), smin, smax)
         q8min = np.clip(np.floor(smin * 255 + 1e-9), 0, 255)
         q8max = np.clip(np.ceil(smax * 255 - 1e-9), 0, 255)
         q8max = np.maximum(q8max, q8min)
         lo = cmin + cext * q8min / 255.0                                  # (G, na, 3), as the decoder
         ext = cext * (q8max - q8min) / 255.0                              # computes them
         # the rounding error each block may have per unit of share, from its lever arm
-        joints = np.nonzero(~mask)[0]
         reach = analysis.reach[joints][None, :]
         if kind == "r":
-            kL = np.take_along_axis(Rk[:, ~mask], L[:, ~mask][..., None], -1)[..., 0]   # rebuilt comp
-            cond = np.minimum.reduceat(kL, starts, axis=0)
+            cond = np.empty((G, na), np.float32)
+            segment_min(kL, np.asarray(seg_starts, np.int64), cond)
             sens = 2 * SQRT3 * reach / np.maximum(cond, 0.05)
         elif kind == "t":
             sens = np.full((G, na), SQRT3)
@@ -455,6 +466,14 @@ class _Search:
         down = np.full(G, 2.0 if seed is None else SEED_STEP)
         first = True
         for _ in range(steps):
+            at_most = cur <= -20
+            if self.ev is not None and self.best is None and at_most.any():
+                # a segment at the most bits that fails ends the search whatever the others do:
+                # evaluate those first (the trial's other segments only if they all pass)
+                self.trials += 1
+                if not self.ev.trial(self._widths(2.0 ** cur), only=at_most)[at_most].all():
+                    return None
+                self.trials -= 1
             ok, passed, nbytes = self.trial(2.0 ** cur)
             if tol is not None:
                 # a finished segment kept at its passing end that now fails (its neighbours' widths
@@ -554,7 +573,8 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
     # every candidate gets the (cheap) per-segment scale search; only the smallest is refined
     results, tried = [], []
     seen = set()
-    bones = {}
+    # a uniform clip's analysis measured at its own frames: the Xiao scan's real bones from those
+    bones = {"world": analysis.raw_world} if clip.uniform else {}
     prev = None             # the last finished search: its answers seed the next one's bisection
     for thr in thresholds:
         keys = xiao_keys(skeleton, clip, thr, bones)
@@ -569,10 +589,11 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
             target = keyed_clip(clip, keys)
             if settings.budget_includes_keys:
                 # the dropped keyframes alone must leave room for quantization: else skip this threshold
-                e = measure_error(skeleton, clip, target, settings.unit_cm, settings.shell_cm, analysis.raw_world)
+                e, every = _keys_alone_error(skeleton, clip, target, keys, settings, analysis.raw_world,
+                                             0.5 * settings.max_error_cm)
                 if e["max_cm"] > 0.5 * settings.max_error_cm:
                     tried.append({"threshold_deg": thr, "packing": None, "bytes": None,
-                                  "skipped": f"keyframes alone {e['max_cm']:.4g} cm"})
+                                  "skipped": f"keyframes alone {'' if every else '>= '}{e['max_cm']:.4g} cm"})
                     continue
                 target = clip
             else:
@@ -618,6 +639,21 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
               "max_cm_between_keys": between["max_cm"],
               "tried": tried, "search": "fast" if fast else "reference", "trials": search.trials}
     return cc, report
+
+
+def _keys_alone_error(skeleton, clip, keyed, keys, settings, raw_world, limit):
+    """(``measure_error`` of the clip rebuilt from its kept keys, True), or, when a sample of its
+    dropped frames (every 8th) is already over ``limit`` cm, (the error at those frames, False): the
+    full measurement's at those frames (each frame is sampled and measured alone), so its maximum is
+    at most the full one's."""
+    dropped = np.setdiff1d(np.arange(clip.num_frames), keys)[::8]
+    if len(dropped) and len(dropped) * 4 < clip.num_frames:
+        t = clip.frame_times()[dropped]
+        e = measure_error(skeleton, _AtTimes(clip, t), _AtTimes(keyed, t), settings.unit_cm, settings.shell_cm,
+                          raw_world[dropped])
+        if e["max_cm"] > limit:
+            return e, False
+    return measure_error(skeleton, clip, keyed, settings.unit_cm, settings.shell_cm, raw_world), True
 
 
 def raw_bytes(clip):
