@@ -83,6 +83,16 @@ def test_packed_sampler_modules_are_readable_in_one_sitting():
     assert not long, long
 
 
+ENCODER_MODULES = ("codec", "keyframes", "plan", "budget_search", "_search", "_trial_kernels", "_ranges")
+
+
+def test_encoder_modules_are_readable_in_one_sitting():
+    files = [PKG / "compress" / f"{m}.py" for m in ENCODER_MODULES]
+    assert all(p.exists() for p in files), [p.name for p in files if not p.exists()]
+    long = {p.name: n for p in files if (n := len(p.read_text().splitlines())) > MAX_OFFLINE_LINES}
+    assert not long, long
+
+
 MOVED = {
     "skelanim.offline.gltf_checks": ["GltfFile", "check_gltf", "check_document", "parse_glb", "resolve_uri",
                                      "allowed_dirs", "read_accessor", "MAX_FILE_BYTES", "MAX_ZERO_ACCESSOR_BYTES",
@@ -101,6 +111,17 @@ MOVED = {
                                    "_bits", "_q3", "_ranges", "_key", "_quat", "_largest", "_vectors", "_keys_vec",
                                    "_keys_vec_cross", "_sel", "_slerp_vec", "_rotations_general", "_read_keys",
                                    "_read_keys_cross", "_fixed", "_find_key", "_last_at_most", "_stream", "_padded"],
+    # the encoder, split by concept (keyframes, plan, budget_search; the evaluator's _trial_kernels)
+    "skelanim.compress.codec": ["compress_clip", "compress_asset", "raw_bytes", "probe_times", "error_between_keys",
+                                "xiao_keys", "xiao_keys_reference", "keyed_clip", "_bone_vectors", "_Analysis",
+                                "_Plan", "_rotation_layout", "_Search", "_segment_of_frames", "SEGMENT", "IDENTITY",
+                                "SQRT3", "SEED_STEP", "SEEDED", "SEEDED_STEPS", "SEEDED_TOL", "OTHERS"],
+    "skelanim.compress._search": ["Evaluator", "PARALLEL_WORK", "_pick", "INV255", "INV_LEVELS", "OTHERS", "ONE",
+                                  "_quantize", "_dequant", "_decode_key", "_decode_segment", "_decode_track_segment",
+                                  "decode_segments_par", "decode_segments_one", "decode_track_one", "frame_coords",
+                                  "_world", "compose", "_passes", "_segment_all", "_segment_inc", "eval_inc_par",
+                                  "eval_inc_one", "_segment_sub", "commit_subtree_one", "eval_all_one",
+                                  "eval_subtree_par", "eval_subtree_one", "max_reach"],
     "skelanim.bench": ["run", "cpu_rows", "skin_rows", "key_search_rows", "morph_rows", "layer_rows", "compressed_rows",
                        "compress_rows", "memory_rows", "cold_start_rows", "startup_rows", "io_rows", "dataset_fk_rows",
                        "format_table", "to_json", "machine", "ANCHORS", "synthetic_skeleton", "synthetic_clips",

@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from .._jit import njit
-from ._search import compose
+from ._trial_kernels import compose
 
 _exact = njit(nogil=True, boundscheck=False)
 SMALL_ANGLE_DOT = np.float32(0.9995)     # skelanim.math.quat._SMALL_ANGLE_DOT

@@ -1,0 +1,183 @@
+"""The encoder's budget search of one plan: per segment the largest share scale that keeps every
+frame under the error budget (a bisection over every segment at once, optionally seeded from another
+search), then greedy passes taking bits off single tracks. Trials are answered by the incremental
+evaluator (``_search``) or, in reference mode, by encoding and measuring through the real sampler."""
+from __future__ import annotations
+
+import numpy as np
+
+from .error import measure_error
+from .plan import SEGMENT, _Plan
+
+
+def _segment_of_frames(keys, seg_starts, F):
+    k = np.clip(np.searchsorted(keys, np.arange(F), side="right") - 1, 0, len(keys) - 1)
+    return np.searchsorted(seg_starts, k, side="right") - 1
+
+
+SEED_STEP = 0.125     # the first step from a seeded start (log2 scale)
+SEEDED, SEEDED_STEPS, SEEDED_TOL = True, 14, 1 / 64   # seeded bisection (False: the old schedule), its trials and bracket
+
+
+class _Search:
+    """The budget search of one (keys, packing): per segment, the largest share scale whose measured
+    error (on that segment's frames) stays under the budget, a bisection in log space run for every
+    segment at once (:meth:`bisect`); then greedy passes taking one bit off a track in every segment
+    whose frames stay under budget (:meth:`refine`).
+
+    ``fast`` answers each trial with the incremental Numba evaluator (``_search``: no bit stream,
+    only the segments and joints a trial changes, every core); the reference mode encodes and
+    measures the whole clip through the real sampler for every trial (the original search, kept
+    for skeletons with scale compensation and as the tests' oracle). Both take the same decisions."""
+
+    def __init__(self, skeleton, clip, keys, settings, analysis, packing, fast=True):
+        K = len(keys)
+        seg_starts = np.unique(np.concatenate([np.arange(0, K, SEGMENT), [K]]))
+        self.G = G = len(seg_starts) - 1
+        seg_of_f = _segment_of_frames(keys, seg_starts, clip.num_frames)
+        self.first_frame = np.searchsorted(seg_of_f, np.arange(G))     # frames of a segment are contiguous
+        self.budget = settings.max_error_cm
+        self.skeleton, self.clip, self.settings, self.analysis = skeleton, clip, settings, analysis
+        self.plan = plan = _Plan(skeleton, clip, keys, settings, analysis, packing)
+        self.kinds = tuple(plan.tracks)
+        self.ev = None
+        if fast and not skeleton.compensates_scale:
+            from ._search import Evaluator
+            kt = (keys / clip.fps) if clip.times is None else clip.times[keys]
+            self.ev = Evaluator(plan, skeleton, clip.frame_times(), kt, clip.fps, K == clip.num_frames and clip.uniform,
+                                analysis.raw_world, seg_of_f, settings)
+        self.best = None          # (nbytes, scale, adjust) of the smallest encoding that passed
+        self.trials = 0
+
+    def _widths(self, scale, adjust=None):
+        return {kind: self.plan.widths(kind, scale, adjust) for kind in self.kinds}
+
+    def trial(self, scale, adjust=None):
+        """(pass per segment (G,), every segment passes, nbytes) of the encoding at a scale per
+        segment and bit adjustments."""
+        self.trials += 1
+        if self.ev is not None:
+            w = self._widths(scale, adjust)
+            ok = self.ev.trial(w)
+            return ok, bool(ok.all()), self.plan.nbytes(w)
+        cc, err = self.materialize(scale, adjust)
+        ok = np.maximum.reduceat(err["per_frame"], self.first_frame) <= self.budget
+        return ok, err["max_cm"] <= self.budget, cc.nbytes()
+
+    def materialize(self, scale, adjust=None):
+        """(CompressedClip, measured error) of an encoding, through the real sampler."""
+        cc = self.plan.encode(scale, adjust)
+        s = self.settings
+        return cc, measure_error(self.skeleton, self.clip, cc, s.unit_cm, s.shell_cm, self.analysis.raw_world)
+
+    def _keep(self, passed, nbytes, scale, adjust=None):
+        if passed and (self.best is None or nbytes < self.best[0]):
+            self.best = (nbytes, np.array(scale), None if adjust is None else {k: v.copy() for k, v in adjust.items()})
+
+    def seed_from(self, other):
+        """log2 scale per segment to start :meth:`bisect` from: the answer of ``other`` (a finished
+        search of the same clip) at each segment's first frame."""
+        prev = np.log2(other.final)
+        return prev[np.searchsorted(other.first_frame, self.first_frame, side="right") - 1]
+
+    def bisect(self, steps=14, seed=None, tol=None):
+        """Per segment, the largest log2 scale found to pass. From 0 (scale 1: every track at its share
+        of the linear bound) by steps of +1 / -2 until bracketed, then halving, ``steps`` trials; or,
+        with ``seed`` (G,), from there by steps of ±``SEED_STEP`` doubling until bracketed, then halving
+        until the bracket is under ``tol`` in every segment (a segment already there stays at its
+        passing end, so it is still checked against its neighbours' new widths)."""
+        G, budget = self.G, self.budget
+        lo = np.full(G, -np.inf)          # log2 scale known to pass (or -inf)
+        hi = np.full(G, np.inf)           # log2 scale known to fail
+        cur = np.zeros(G) if seed is None else np.clip(np.asarray(seed, float), -20, 12)
+        up = np.full(G, 1.0 if seed is None else SEED_STEP)
+        down = np.full(G, 2.0 if seed is None else SEED_STEP)
+        first = True
+        for _ in range(steps):
+            at_most = cur <= -20
+            if self.ev is not None and self.best is None and at_most.any():
+                # a segment at the most bits that fails ends the search whatever the others do:
+                # evaluate those first (the trial's other segments only if they all pass)
+                self.trials += 1
+                if not self.ev.trial(self._widths(2.0 ** cur), only=at_most)[at_most].all():
+                    return None
+                self.trials -= 1
+            ok, passed, nbytes = self.trial(2.0 ** cur)
+            if tol is not None:
+                # a finished segment kept at its passing end that now fails (its neighbours' widths
+                # moved): its end no longer passes, search down again
+                lo = np.where(~ok & (cur == lo), -np.inf, lo)
+            lo = np.where(ok, np.maximum(lo, cur), lo)
+            hi = np.where(ok, hi, np.minimum(hi, cur))
+            self._keep(passed, nbytes, 2.0 ** cur)
+            if self.best is None and (hi <= -20).any():
+                # a segment fails even at the most bits: no later trial (nor the final one) can pass
+                return None
+            # next point: double / halve until bracketed, then bisect
+            nxt = np.where(np.isinf(hi), cur + up, np.where(np.isinf(lo), cur - down, (lo + hi) / 2))
+            if seed is not None:
+                up = np.where(np.isinf(hi), 2 * up, up)
+                down = np.where(np.isinf(lo), 2 * down, down)
+            elif tol is not None and first:
+                # failing at scale 1 (the linear bound's own widths) is a packing that cannot hold
+                # the budget there (drop-w near w = 0): try the most bits at once
+                nxt = np.where(ok, nxt, -20.0)
+            first = False
+            if tol is not None:
+                done = hi - lo <= tol
+                if done.all():
+                    break
+                nxt = np.where(done, lo, nxt)
+            nxt = np.clip(nxt, -20, 12)
+            if np.array_equal(nxt, cur):    # at the ends of the range: the same trial again would change nothing
+                break
+            cur = nxt
+        self.bracket = (lo, hi)
+        # the passing scales of every segment together (segments interact only through interpolation)
+        self.final = final = 2.0 ** np.where(np.isinf(lo), -20.0, lo)
+        ok, passed, nbytes = self.trial(final)
+        self._keep(passed, nbytes, final)
+        return self.best
+
+    def refine(self, passes):
+        """Greedy per track: take one bit off a track in every segment whose frames stay under budget."""
+        if self.best is None or not passes:
+            return self.best
+        final, G = self.final, self.G
+        adjust = {kind: np.zeros((G, int((self.plan.data[f"{kind}_const_mask"] == 0).sum())), np.int64)
+                  for kind in ("t", "r", "s")}
+        ev = self.ev
+        if ev is not None:
+            ev.set_state(self._widths(final, adjust))
+        for _ in range(passes):
+            changed = False
+            for kind in ("r", "t", "s"):
+                for a in range(adjust[kind].shape[1]):
+                    trial_adj = dict(adjust)
+                    trial_adj[kind] = adjust[kind].copy()
+                    trial_adj[kind][:, a] -= 1
+                    if ev is not None:
+                        self.trials += 1
+                        col = self.plan.widths(kind, final, trial_adj)[:, a]
+                        ok, moved = ev.trial_track(kind, a, col)
+                        ev.commit_track(kind, a, col, ok, moved)
+                    else:
+                        ok = self.trial(final, trial_adj)[0]
+                    if ok.any():
+                        adjust[kind][ok, a] -= 1
+                        changed = True
+            if not changed:
+                break
+        if ev is not None:
+            self.trials += 1
+            passed, nbytes = bool(ev.seg_pass.all()), self.plan.nbytes(self._widths(final, adjust))
+        else:
+            _, passed, nbytes = self.trial(final, adjust)
+        self._keep(passed, nbytes, final, adjust)
+        return self.best
+
+    def result(self):
+        """(CompressedClip, measured error) of the best encoding found, or None."""
+        if self.best is None:
+            return None
+        return self.materialize(self.best[1], self.best[2])
