@@ -388,3 +388,18 @@ def test_dropped_keyframes_gate_measures_a_sample_as_the_full_measurement(builti
     np.testing.assert_array_equal(e["per_frame"], full["per_frame"][dropped])
     e, every = codec._keys_alone_error(builtin.skeleton, c, keyed, keys, st, an.raw_world, np.inf)
     assert every and e["max_cm"] == full["max_cm"]
+
+
+def test_one_tracks_widths_are_its_column(builtin):
+    """``_Plan.widths(track=a)`` (the refinement's single-track trials) is column a of the widths."""
+    c = _wobbly(builtin)
+    st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
+    an = _Analysis(builtin.skeleton, c, st)
+    plan = codec._Plan(builtin.skeleton, c, np.arange(c.num_frames), st, an, "segment_largest")
+    rng = np.random.default_rng(3)
+    for scale in (2.0 ** rng.uniform(-4, 6, plan.G), np.full(plan.G, 1e3)):
+        adj = {k: rng.integers(-3, 2, (plan.G, plan.tracks[k]["na"])) for k in plan.tracks}
+        for kind in plan.tracks:
+            for a in range(plan.tracks[kind]["na"]):
+                for ad in (None, adj):
+                    np.testing.assert_array_equal(plan.widths(kind, scale, ad, track=a), plan.widths(kind, scale, ad)[:, a])

@@ -158,7 +158,7 @@ class _Search:
                     trial_adj[kind][:, a] -= 1
                     if ev is not None:
                         self.trials += 1
-                        col = self.plan.widths(kind, final, trial_adj)[:, a]
+                        col = self.plan.widths(kind, final, trial_adj, track=a)
                         ok, moved = ev.trial_track(kind, a, col)
                         ev.commit_track(kind, a, col, ok, moved)
                     else:

@@ -208,17 +208,23 @@ class _Plan:
             n += nb_ + (-nb_) % 4
         return n + len(pack_header(self.clip.fps, self.clip.num_frames, self.clip.num_joints, self.meta, sizes))
 
-    def widths(self, kind, scale, adjust=None):
-        """Bits per (segment, animated track): the fewest whose rounding error fits the scaled share."""
+    def widths(self, kind, scale, adjust=None, track=None):
+        """Bits per (segment, animated track) (G, Ja): the fewest whose rounding error fits the scaled
+        share, plus ``adjust[kind]`` (G, Ja); with ``track``, only that track's column (G,) (the same
+        values, computed for it alone)."""
         tr = self.tracks[kind]
-        emax = self.share * np.broadcast_to(np.asarray(scale, float), (self.G,))[:, None] / tr["sens"]
-        e_need = tr["e_need"]
+        sens, e_need = tr["sens"], tr["e_need"]
+        adj = None if adjust is None else adjust.get(kind)
+        if track is not None:
+            sl = slice(track, track + 1)
+            sens, e_need, adj = sens[:, sl], e_need[:, sl], (None if adj is None else adj[:, sl])
+        emax = self.share * np.broadcast_to(np.asarray(scale, float), (self.G,))[:, None] / sens
         with np.errstate(divide="ignore", invalid="ignore"):
             b = np.ceil(np.log2(e_need / (2 * emax) + 1))
         b = np.where(e_need / 2 <= emax, 0, np.clip(b, 1, MAX_BITS)).astype(np.int64)
-        if adjust is not None and kind in adjust:
-            b = np.clip(b + adjust[kind], 0, MAX_BITS)
-        return b
+        if adj is not None:
+            b = np.clip(b + adj, 0, MAX_BITS)
+        return b if track is None else b[:, 0]
 
     @staticmethod
     def _stream(tr):
