@@ -1,24 +1,29 @@
 """Sampling a compressed clip straight from its packed bit streams (no decoded copy of the keys).
 
 For each sample: the key interval around its time (arithmetic when every frame is kept, else the
-slot's cursor, then a branch-free binary search) and its segment (a shift: segments are 16 keys).
-Rotation tracks, when both keys lie in one segment and are packed alike (the usual case), go in
-blocks of LANES: a scalar pass reads every track's quantized components (one unaligned 64-bit load
-per key: three components of up to 19 bits; wider ones one load each), then one branch-free loop
-over the block dequantizes them (float64, through the clip and segment ranges), rebuilds the fourth
-component and slerps (the runtime's polynomial slerp, in the packed component order: slerp does
-not care), several tracks per vector instruction, ending with the components moved to their slots
-by selects; a last pass copies each track's quaternion to its joint (one 16-byte move).
-Keys in two segments, smallest-three packing (a packing per key) and the translation and scale
-tracks go one track at a time. Constant and identity tracks are copied. The arithmetic is the
-decoder's (``CompressedClip.decode_keys``) but for the rebuilt component's square root (float32)
-and the slerp's order of terms: rotations agree within 2e-7, translations and scales exactly.
+slot's cursor, then a branch-free binary search: ``_key_search``) and its segment (a shift:
+segments are 16 keys). Constant and identity tracks come first, the sample's whole row copied from
+a template. Rotation tracks go in blocks of LANES (``_rotation_blocks``): a scalar pass reads every
+track's two keys (one unaligned 64-bit load per key: three components of up to 19 bits; wider ones
+one load each, ``_bit_reads``) and looks up 1 / (2^w − 1), then branch-free loops over the block
+dequantize them (float64, through the clip and segment ranges), rebuild the fourth component and
+slerp (the runtime's polynomial slerp, in the packed component order: slerp does not care),
+several tracks per vector instruction, ending with the components moved to their slots by selects;
+a last pass copies each track's quaternion to its joint (one 16-byte move). Keys in two segments
+take the same loops, each key with its own segment's widths and ranges. Smallest-three packing (a
+packing per key) and the translation and scale tracks go one track at a time (``_per_track``,
+``_dequantize``). The arithmetic is the decoder's (``CompressedClip.decode_keys``) but for the
+rebuilt component's square root (float32 within a segment) and the order of sums: rotations agree
+within 2e-7, translations and scales exactly. The kernels: ``_packed_kernel``; raw array access:
+``_intrinsics``. This module keeps the tables and the entry point (every name above is importable
+from here, as before the split).
 
 Memory kept beside the file's own arrays (the streams and ranges are read where they are): per
 track kind the segments' bit offsets (G + 1 int64), the bit widths and
-rebuilt-component indices unpacked to bytes (G × Ja × 2), the constant tracks as float32, and for
-the rotation blocks the segment ranges, widths and packings as rows (G × 8 bytes per track, the last
-block padded to LANES tracks). The unaligned loads read the stream as little-endian words (x86, ARM).
+rebuilt-component indices unpacked to bytes (G × Ja × 2), the constant tracks as float32 (and as a
+row template, J × 3 or 4 floats), and for the rotation blocks the segment ranges, widths and
+packings as rows (G × 8 bytes per track, the last block padded to LANES tracks). The unaligned
+loads read the stream as little-endian words (x86, ARM).
 
 With ``skelanim.threads`` > 1 and enough samples (``_parallel_kernels._blocks``), contiguous blocks
 of the samples go to the threads, each through the one-thread kernel: the same poses bit for bit.
@@ -26,545 +31,19 @@ of the samples go to the threads, each through the one-thread kernel: the same p
 from __future__ import annotations
 
 import functools
-import math
 
-import numba as nb
 import numpy as np
-from llvmlite import ir
-from numba.core import types
-from numba.extending import intrinsic
 
-from .._jit import njit
-from ..runtime import _numba_kernels as _nk
-from ..runtime._numba_kernels import _slerp
-
-# skelanim._jit: cached in the user cache folder; error_model="numpy": no ZeroDivisionError branch
-# (the vector loops vectorize only without it)
-_jit = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy")
-_inline = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy", inline="always")
-
-DROP_W, SMALLEST_THREE, SEGMENT_LARGEST = 0, 1, 2
-LANE_BITS = 5
-LANES = 1 << LANE_BITS   # rotation tracks per block of the vector loops
-WIDE = 19           # up to this many bits per component, one 64-bit load gives a key's three
-PAD = 8             # zero bytes after the smallest-three index stream (its 64-bit loads stay inside)
-
-
-@intrinsic
-def _load_u64(typingctx, arr, byte):
-    """The 8 bytes at ``arr[byte:byte + 8]`` of a uint8 array as one little-endian uint64 (an
-    unaligned load; x86 is little-endian, as the stream's bit order is)."""
-    if not (isinstance(arr, types.Array) and arr.dtype == types.uint8 and isinstance(byte, types.Integer)):
-        return None
-    sig = types.uint64(arr, byte)
-
-    def codegen(context, builder, signature, args):
-        ary = context.make_array(signature.args[0])(context, builder, args[0])
-        idx = context.cast(builder, args[1], signature.args[1], types.intp)
-        ptr = builder.bitcast(builder.gep(ary.data, [idx]), ir.IntType(64).as_pointer())
-        return builder.load(ptr, align=1)
-    return sig, codegen
-
-
-@intrinsic
-def _get(typingctx, arr, i):
-    """``arr[i]`` of a contiguous 1-D array without the negative-index fix-up (i >= 0 here)."""
-    if not (isinstance(arr, types.Array) and arr.ndim == 1 and isinstance(i, types.Integer)):
-        return None
-    sig = arr.dtype(arr, i)
-
-    def codegen(context, builder, signature, args):
-        ary = context.make_array(signature.args[0])(context, builder, args[0])
-        idx = context.cast(builder, args[1], signature.args[1], types.intp)
-        return builder.load(builder.gep(ary.data, [idx]))
-    return sig, codegen
-
-
-@intrinsic
-def _set(typingctx, arr, i, v):
-    """``arr[i] = v`` of a contiguous 1-D array without the negative-index fix-up."""
-    if not (isinstance(arr, types.Array) and arr.ndim == 1 and isinstance(i, types.Integer)):
-        return None
-    sig = types.void(arr, i, v)
-
-    def codegen(context, builder, signature, args):
-        ary = context.make_array(signature.args[0])(context, builder, args[0])
-        idx = context.cast(builder, args[1], signature.args[1], types.intp)
-        val = context.cast(builder, args[2], signature.args[2], signature.args[0].dtype)
-        builder.store(val, builder.gep(ary.data, [idx]))
-    return sig, codegen
-
-
-@intrinsic
-def _copy4(typingctx, dst, di, src, si):
-    """``dst[di:di + 4] = src[si:si + 4]`` (float32, contiguous 1-D) as one 16-byte load and store."""
-    if not (isinstance(dst, types.Array) and isinstance(src, types.Array) and dst.dtype == types.float32
-            and src.dtype == types.float32):
-        return None
-    sig = types.void(dst, di, src, si)
-
-    def codegen(context, builder, signature, args):
-        d = context.make_array(signature.args[0])(context, builder, args[0])
-        s = context.make_array(signature.args[2])(context, builder, args[2])
-        i = context.cast(builder, args[1], signature.args[1], types.intp)
-        j = context.cast(builder, args[3], signature.args[3], types.intp)
-        vt = ir.VectorType(ir.FloatType(), 4).as_pointer()
-        v = builder.load(builder.bitcast(builder.gep(s.data, [j]), vt), align=4)
-        builder.store(v, builder.bitcast(builder.gep(d.data, [i]), vt), align=4)
-    return sig, codegen
-
-
-INV255 = 1.0 / 255.0
-INV_LEVELS = np.array([0.0] + [1.0 / ((1 << w) - 1) for w in range(1, 25)])    # 1 / (2^w - 1)
-HALF = np.array([0.5] + [0.0] * 24)       # a 0-bit component sits at the middle of its range
-
-
-@_inline
-def _word(stream, byte):
-    """The 8 bytes of the stream from ``byte`` as a little-endian uint64, zeros past its end: the
-    load moves back to stay inside (the stream is the file's own array, at least 8 bytes; no
-    padded copy) and the shift puts the bytes where they belong. Branch-free."""
-    b = min(byte, stream.shape[0] - 8)
-    return _load_u64(stream, b) >> np.uint64(min(8 * (byte - b), 56))   # (past the end: 0 bits wanted)
-
-
-@_inline
-def _bits(stream, off, w):
-    """``w`` (<= 57) bits at bit ``off`` of a little-bit-order byte stream."""
-    x = _word(stream, off >> 3) >> np.uint64(off & 7)
-    return x & ((np.uint64(1) << np.uint64(w)) - np.uint64(1))
-
-
-@_inline
-def _q3(stream, off, w):
-    """The three quantized components of one key, ``w`` bits each from bit ``off`` (int64)."""
-    if w <= WIDE:
-        x = _word(stream, off >> 3) >> np.uint64(off & 7)
-        m = (np.uint64(1) << np.uint64(w)) - np.uint64(1)
-        return np.int64(x & m), np.int64((x >> np.uint64(w)) & m), np.int64((x >> np.uint64(2 * w)) & m)
-    return np.int64(_bits(stream, off, w)), np.int64(_bits(stream, off + w, w)), np.int64(_bits(stream, off + 2 * w, w))
-
-
-@_inline
-def _ranges(seg_range, cr, p, a):
-    """(lo, ext) of the three components of track a in a segment (its 8-bit min and extent at
-    seg_range[p:p + 6]): the clip range (cr[6a:6a + 6], min then extent) narrowed."""
-    c = 6 * a
-    e0, e1, e2 = _get(cr, c + 3), _get(cr, c + 4), _get(cr, c + 5)
-    return (_get(cr, c) + e0 * (np.float64(_get(seg_range, p)) * INV255), e0 * (np.float64(_get(seg_range, p + 3)) * INV255),
-            _get(cr, c + 1) + e1 * (np.float64(_get(seg_range, p + 1)) * INV255), e1 * (np.float64(_get(seg_range, p + 4)) * INV255),
-            _get(cr, c + 2) + e2 * (np.float64(_get(seg_range, p + 2)) * INV255), e2 * (np.float64(_get(seg_range, p + 5)) * INV255))
-
-
-@_inline
-def _key(stream, off, w, r):
-    """One key's three dequantized components (float64): lo + ext · q / (2^w − 1), or the middle
-    of the range for 0 bits."""
-    inv, h = _get(INV_LEVELS, w), _get(HALF, w)
-    q0, q1, q2 = _q3(stream, off, w)
-    return (r[0] + r[1] * (np.float64(q0) * inv + h), r[2] + r[3] * (np.float64(q1) * inv + h),
-            r[4] + r[5] * (np.float64(q2) * inv + h))
-
-
-@_inline
-def _quat(v0, v1, v2):
-    """A key's rotation in its packed order (float32): the three stored components, then the
-    rebuilt one √(1 − a² − b² − c²)."""
-    ss = v0 * v0 + v1 * v1 + v2 * v2
-    big = math.sqrt(max(0.0, 1.0 - ss))
-    # unit length by construction unless rounding pushed a² + b² + c² past 1
-    inv_n = 1.0 / math.sqrt(ss) if ss > 1.0 else 1.0
-    return np.float32(v0 * inv_n), np.float32(v1 * inv_n), np.float32(v2 * inv_n), np.float32(big * inv_n)
-
-
-OTHERS = np.array([1, 2, 3, 0, 2, 3, 0, 1, 3, 0, 1, 2], np.int64)    # the stored slots for each rebuilt one
-
-
-@_inline
-def _largest(mode, wl, largest_key, q, k, a, na):
-    """Index of the rebuilt rotation component of track a at key k (q: the track's entry in wl)."""
-    if mode == DROP_W:
-        return 3
-    if mode == SEGMENT_LARGEST:
-        return np.int64(_get(wl, q + 1))
-    return np.int64(_bits(largest_key, (k * na + a) * 2, 2))
-
-
-@_inline
-def _vectors(stream, seg_off, wl, seg_range, cr, anim, nf, g0, w0, g1, w1, same, a32, oV, row):
-    """Every animated translation (or scale) track, lerped between key w0 of segment g0 and key w1
-    of segment g1 (``same``: g1 == g0 and w1 == w0 + 1, the usual case) into the flat output oV
-    from index ``row`` (n · J · 3)."""
-    na = anim.shape[0]
-    off0, off1 = _get(seg_off, g0), _get(seg_off, g1)
-    nf0, nf1 = _get(nf, g0), _get(nf, g1)
-    for a in range(na):
-        q = 2 * (g0 * na + a)
-        w = np.int64(_get(wl, q))
-        r = _ranges(seg_range, cr, 6 * (g0 * na + a), a)
-        b0 = off0 + w0 * 3 * w
-        x0, y0, z0 = _key(stream, b0, w, r)
-        if same:
-            x1, y1, z1 = _key(stream, b0 + 3 * w, w, r)
-        else:
-            v = np.int64(_get(wl, 2 * (g1 * na + a)))
-            x1, y1, z1 = _key(stream, off1 + w1 * 3 * v, v, _ranges(seg_range, cr, 6 * (g1 * na + a), a))
-            off1 += 3 * v * nf1
-        off0 += 3 * w * nf0
-        o = row + 3 * _get(anim, a)
-        t0 = np.float32(x0)
-        _set(oV, o, t0 + (np.float32(x1) - t0) * a32)
-        t0 = np.float32(y0)
-        _set(oV, o + 1, t0 + (np.float32(y1) - t0) * a32)
-        t0 = np.float32(z0)
-        _set(oV, o + 2, t0 + (np.float32(z1) - t0) * a32)
-
-
-ONE, NEAR = _nk.ONE, _nk.NEAR
-_U, _V = _nk._U, _nk._V
-U0, U1, U2, U3, U4, U5, U6, U7 = _U
-V0, V1, V2, V3, V4, V5, V6, V7 = _V
-
-
-@_inline
-def _keys_vec(seg, p, clip, c, Q, q, AB, o, normalize):
-    """Dequantize and rebuild both keys of a block of LANES rotation tracks of one segment,
-    several tracks per vector instruction: ``seg[p:p + 8 LANES]`` the block's rows in the segment
-    (min and extent bytes of the three components, bit widths, rebuilt-component indices),
-    ``clip[c:c + 6 LANES]`` its clip ranges, ``Q[q:q + 6 LANES]`` the quantized components (key 0,
-    then key 1). ``AB[o:o + 9 LANES]`` gets the two keys' rotations in packed order (rows x, y, z,
-    w of key 0, then of key 1 on key 0's hemisphere) and cos θ − 1 between them. Returns whether
-    any pair is far apart (cos θ ≤ 0.999) and whether rounding pushed any a² + b² + c² past 1,
-    in which case the block is to be redone with ``normalize`` (rare: so the usual pass has no
-    square root and division for it). The rebuilt component's square root is taken in float32
-    (the key is float32; within one float32 rounding of the decoder's). Rows LANES apart (a constant) let LLVM prove the
-    loop's loads and stores apart with a few checks, so that it vectorizes."""
-    far = 0
-    over = 0
-    for a in range(LANES):
-        w = np.int64(_get(seg, p + 6 * LANES + a))
-        inv = 1.0 / np.float64((1 << w) - 1) if w > 0 else 0.0     # = INV_LEVELS[w]
-        h = 0.5 if w == 0 else 0.0
-        e0, e1, e2 = _get(clip, c + 3 * LANES + a), _get(clip, c + 4 * LANES + a), _get(clip, c + 5 * LANES + a)
-        lo0 = _get(clip, c + a) + e0 * (np.float64(_get(seg, p + a)) * INV255)
-        lo1 = _get(clip, c + LANES + a) + e1 * (np.float64(_get(seg, p + LANES + a)) * INV255)
-        lo2 = _get(clip, c + 2 * LANES + a) + e2 * (np.float64(_get(seg, p + 2 * LANES + a)) * INV255)
-        x0 = e0 * (np.float64(_get(seg, p + 3 * LANES + a)) * INV255)
-        x1 = e1 * (np.float64(_get(seg, p + 4 * LANES + a)) * INV255)
-        x2 = e2 * (np.float64(_get(seg, p + 5 * LANES + a)) * INV255)
-        u0 = lo0 + x0 * (np.float64(_get(Q, q + a)) * inv + h)
-        u1 = lo1 + x1 * (np.float64(_get(Q, q + LANES + a)) * inv + h)
-        u2 = lo2 + x2 * (np.float64(_get(Q, q + 2 * LANES + a)) * inv + h)
-        v0 = lo0 + x0 * (np.float64(_get(Q, q + 3 * LANES + a)) * inv + h)
-        v1 = lo1 + x1 * (np.float64(_get(Q, q + 4 * LANES + a)) * inv + h)
-        v2 = lo2 + x2 * (np.float64(_get(Q, q + 5 * LANES + a)) * inv + h)
-        su = u0 * u0 + u1 * u1 + u2 * u2
-        sv = v0 * v0 + v1 * v1 + v2 * v2
-        bu = math.sqrt(np.float32(max(0.0, 1.0 - su)))
-        bv = math.sqrt(np.float32(max(0.0, 1.0 - sv)))
-        over |= np.int64(su > 1.0) | np.int64(sv > 1.0)
-        if normalize:
-            iu = 1.0 / math.sqrt(su) if su > 1.0 else 1.0
-            iv = 1.0 / math.sqrt(sv) if sv > 1.0 else 1.0
-            ax, ay, az, aw = np.float32(u0 * iu), np.float32(u1 * iu), np.float32(u2 * iu), np.float32(bu * iu)
-            bx, by, bz, bw = np.float32(v0 * iv), np.float32(v1 * iv), np.float32(v2 * iv), np.float32(bv * iv)
-        else:
-            ax, ay, az, aw = np.float32(u0), np.float32(u1), np.float32(u2), np.float32(bu)
-            bx, by, bz, bw = np.float32(v0), np.float32(v1), np.float32(v2), np.float32(bv)
-        d = ax * bx + ay * by + az * bz + aw * bw
-        sg = np.float32(-1.0) if d < 0 else ONE
-        _set(AB, o + a, ax)
-        _set(AB, o + LANES + a, ay)
-        _set(AB, o + 2 * LANES + a, az)
-        _set(AB, o + 3 * LANES + a, aw)
-        _set(AB, o + 4 * LANES + a, bx * sg)
-        _set(AB, o + 5 * LANES + a, by * sg)
-        _set(AB, o + 6 * LANES + a, bz * sg)
-        _set(AB, o + 7 * LANES + a, bw * sg)
-        xm1 = min(d * sg, ONE) - ONE
-        _set(AB, o + 8 * LANES + a, xm1)
-        far |= np.int64(xm1 < NEAR)
-    return far, over
-
-
-@_inline
-def _slerp_vec(AB, o, t, near, R, r, seg, p):
-    """Slerp key 0 to key 1 of a block of tracks (``AB[o:]`` from :func:`_keys_vec`) at t into
-    ``R[r:r + 4 LANES]`` (rows x, y, z, w):
-    the runtime's polynomial slerp (``_numba_kernels._slerp``), the hemisphere flip applied.
-    ``near``: every pair has cos θ > 0.999, so the five highest terms are skipped for all."""
-    s = ONE - t
-    tt, ss = t * t, s * s
-    for a in range(LANES):
-        xm1 = _get(AB, o + 8 * LANES + a)
-        if near:
-            ca = ONE
-            cb = ONE
-        else:
-            fa = ONE + (U7 * ss - V7) * xm1
-            fa = ONE + (U6 * ss - V6) * xm1 * fa
-            fa = ONE + (U5 * ss - V5) * xm1 * fa
-            fa = ONE + (U4 * ss - V4) * xm1 * fa
-            fa = ONE + (U3 * ss - V3) * xm1 * fa
-            fb = ONE + (U7 * tt - V7) * xm1
-            fb = ONE + (U6 * tt - V6) * xm1 * fb
-            fb = ONE + (U5 * tt - V5) * xm1 * fb
-            fb = ONE + (U4 * tt - V4) * xm1 * fb
-            fb = ONE + (U3 * tt - V3) * xm1 * fb
-            ca = fa if xm1 < NEAR else ONE
-            cb = fb if xm1 < NEAR else ONE
-        ca = ONE + (U2 * ss - V2) * xm1 * ca
-        ca = ONE + (U1 * ss - V1) * xm1 * ca
-        ca = ONE + (U0 * ss - V0) * xm1 * ca
-        cb = ONE + (U2 * tt - V2) * xm1 * cb
-        cb = ONE + (U1 * tt - V1) * xm1 * cb
-        cb = ONE + (U0 * tt - V0) * xm1 * cb
-        wa, wb = s * ca, t * cb
-        x = wa * _get(AB, o + a) + wb * _get(AB, o + 4 * LANES + a)
-        y = wa * _get(AB, o + LANES + a) + wb * _get(AB, o + 5 * LANES + a)
-        z = wa * _get(AB, o + 2 * LANES + a) + wb * _get(AB, o + 6 * LANES + a)
-        w = wa * _get(AB, o + 3 * LANES + a) + wb * _get(AB, o + 7 * LANES + a)
-        inv = ONE / math.sqrt(x * x + y * y + z * z + w * w)
-        x, y, z, w = x * inv, y * inv, z * inv, w * inv
-        # from packed order to the slots: slot L is the rebuilt one, the others in order
-        L = _get(seg, p + 7 * LANES + a)
-        _set(R, r + 4 * a, w if L == 0 else x)
-        _set(R, r + 4 * a + 1, w if L == 1 else (y if L > 1 else x))
-        _set(R, r + 4 * a + 2, w if L == 2 else (z if L > 2 else y))
-        _set(R, r + 4 * a + 3, w if L == 3 else z)
-
-
-@_inline
-def _rotations_general(r_stream, r_seg_off, r_wl, r_range, r_cr, r_anim, r_nf, mode, largest_key,
-                       g0, w0, i0, g1, w1, i1, same, a32, oR, row, tmp):
-    """Every animated rotation track, one at a time: for keys in two segments or packed two ways."""
-    nr = r_anim.shape[0]
-    off0, off1 = _get(r_seg_off, g0), _get(r_seg_off, g1)
-    nf0, nf1 = _get(r_nf, g0), _get(r_nf, g1)
-    for a in range(nr):
-        q = 2 * (g0 * nr + a)
-        w = np.int64(_get(r_wl, q))
-        r = _ranges(r_range, r_cr, 6 * (g0 * nr + a), a)
-        b0 = off0 + w0 * 3 * w
-        u0, u1, u2 = _key(r_stream, b0, w, r)
-        L0 = _largest(mode, r_wl, largest_key, q, i0, a, nr)
-        if same:
-            v0, v1, v2 = _key(r_stream, b0 + 3 * w, w, r)
-            L1 = L0 if mode != SMALLEST_THREE else _largest(mode, r_wl, largest_key, q, i1, a, nr)
-        else:
-            p = 2 * (g1 * nr + a)
-            v = np.int64(_get(r_wl, p))
-            v0, v1, v2 = _key(r_stream, off1 + w1 * 3 * v, v, _ranges(r_range, r_cr, 6 * (g1 * nr + a), a))
-            L1 = _largest(mode, r_wl, largest_key, p, i1, a, nr)
-            off1 += 3 * v * nf1
-        off0 += 3 * w * nf0
-        # slerp is the same in any component order: interpolate in key 0's packed order, then
-        # put the components in their slots (no branch on which one was rebuilt)
-        ax, ay, az, aw = _quat(u0, u1, u2)
-        bx, by, bz, bw = _quat(v0, v1, v2)
-        if L1 != L0:                  # key 1 packed another way: bring it into key 0's order
-            _set(tmp, _get(OTHERS, 3 * L1), bx)
-            _set(tmp, _get(OTHERS, 3 * L1 + 1), by)
-            _set(tmp, _get(OTHERS, 3 * L1 + 2), bz)
-            _set(tmp, L1, bw)
-            bx, by, bz, bw = (_get(tmp, _get(OTHERS, 3 * L0)), _get(tmp, _get(OTHERS, 3 * L0 + 1)),
-                              _get(tmp, _get(OTHERS, 3 * L0 + 2)), _get(tmp, L0))
-        x, y, z, w4 = _slerp(ax, ay, az, aw, bx, by, bz, bw, a32)
-        o = row + 4 * _get(r_anim, a)
-        _set(oR, o + _get(OTHERS, 3 * L0), x)
-        _set(oR, o + _get(OTHERS, 3 * L0 + 1), y)
-        _set(oR, o + _get(OTHERS, 3 * L0 + 2), z)
-        _set(oR, o + L0, w4)
-
-
-@_jit
-def sample_packed(times, time_bits, loop, duration, cursor, rows, J, kt, fps, every_frame, seg_starts, seg_shift,
-                  t_fixed_j, t_fixed, t_anim, t_stream, t_seg_off, t_wl, t_range, t_cr, t_nf,
-                  r_fixed_j, r_fixed, r_anim, r_stream, r_seg_off, r_wl, r_range, r_cr, r_nf,
-                  mode, largest_key, r_seg_t, r_clip_t,
-                  s_fixed_j, s_fixed, s_anim, s_stream, s_seg_off, s_wl, s_range, s_cr, s_nf,
-                  oT, oR, oS):
-    """Sample N clip-local times (seconds; wrapped into [0, duration] when ``loop``, else clamped,
-    as ``clip.wrap_time``) into oT, oR, oS: flat views of (M, J, 3), (M, J, 4), (M, J, 3) float32
-    arrays, sample n into row ``rows[n]`` (``rows`` empty: row n). ``cursor`` (N,) holds each
-    slot's last key interval and is updated (playing forward finds the next interval without a
-    search). Returns 0, or before writing anything 1 when a time is NaN or inf (``time_bits``:
-    the times' bits as int64, a check fast-math cannot drop), 2 when a row is out of range."""
-    N = times.shape[0]
-    K = kt.shape[0]
-    G = seg_starts.shape[0] - 1
-    M = oT.shape[0] // max(3 * J, 1)
-    by_row = rows.shape[0] > 0
-    for n in range(N):
-        if (_get(time_bits, n) >> 52) & 0x7FF == 0x7FF:
-            return 1
-        if by_row and (_get(rows, n) < 0 or _get(rows, n) >= M):
-            return 2
-    if not by_row and N > M:
-        return 2
-    span = max(duration, 0.0)
-    last = max(K - 2, 0)
-    nr = r_anim.shape[0]
-    tmp = np.empty(4, np.float32)
-    nb_ = r_clip_t.shape[0] // (6 * LANES)   # blocks of LANES rotation tracks (the last one padded)
-    Q = np.zeros(6 * LANES * nb_, np.int64)
-    AB = np.zeros(9 * LANES * nb_, np.float32)
-    Rb = np.zeros(4 * LANES * nb_, np.float32)
-    for m in range(N):
-        t = _get(times, m)
-        if loop:
-            t = t % duration if duration > 0 else 0.0
-        else:
-            t = min(max(t, 0.0), span)
-        n = _get(rows, m) if by_row else m          # the output row
-        if every_frame:                  # no key dropped: the interval is arithmetic
-            i0 = min(max(np.int64(t * fps), 0), last)
-        else:
-            i0 = _find_key(kt, t, cursor[m], last)
-        cursor[m] = i0
-        i1 = min(i0 + 1, K - 1)
-        k0, k1 = _get(kt, i0), _get(kt, i1)
-        alpha = 1.0 if K > 1 else 0.0     # two keys at one time (a step): the later key
-        if k1 > k0:
-            alpha = min(max((t - k0) / (k1 - k0), 0.0), 1.0)
-        a32 = np.float32(alpha)
-        if seg_shift >= 0:               # segments of 2^shift keys (the last one may be shorter)
-            g0 = min(i0 >> seg_shift, G - 1)
-        else:
-            g0 = _last_at_most(seg_starts, i0, G - 1)
-        g1 = g0 if i1 < _get(seg_starts, g0 + 1) else g0 + 1
-        same = g1 == g0 and i1 == i0 + 1
-        w0, w1 = i0 - _get(seg_starts, g0), i1 - _get(seg_starts, g1)
-        _vectors(t_stream, t_seg_off, t_wl, t_range, t_cr, t_anim, t_nf, g0, w0, g1, w1, same, a32, oT, n * J * 3)
-        _vectors(s_stream, s_seg_off, s_wl, s_range, s_cr, s_anim, s_nf, g0, w0, g1, w1, same, a32, oS, n * J * 3)
-        row = n * J * 4
-        if same and mode != SMALLEST_THREE:
-            # both keys in one segment, packed alike (the usual case): read every track's
-            # quantized components (scalar: a running bit offset), then dequantize, rebuild and
-            # slerp them all in vector loops, and put each in its slots
-            off0 = _get(r_seg_off, g0)
-            nf0 = _get(r_nf, g0)
-            for a in range(nr):
-                w = np.int64(_get(r_seg_t, (g0 * nb_ + (a >> LANE_BITS)) * 8 * LANES + 6 * LANES + (a & (LANES - 1))))
-                q0, q1, q2 = _q3(r_stream, off0 + w0 * 3 * w, w)
-                q3, q4, q5 = _q3(r_stream, off0 + (w0 + 1) * 3 * w, w)
-                q = (a >> LANE_BITS) * 6 * LANES + (a & (LANES - 1))
-                _set(Q, q, q0)
-                _set(Q, q + LANES, q1)
-                _set(Q, q + 2 * LANES, q2)
-                _set(Q, q + 3 * LANES, q3)
-                _set(Q, q + 4 * LANES, q4)
-                _set(Q, q + 5 * LANES, q5)
-                off0 += 3 * w * nf0
-            far = 0
-            for blk in range(nb_):
-                ps, pc, pq = (g0 * nb_ + blk) * 8 * LANES, blk * 6 * LANES, blk * 9 * LANES
-                f, over = _keys_vec(r_seg_t, ps, r_clip_t, pc, Q, pc, AB, pq, False)
-                if over:
-                    f, over = _keys_vec(r_seg_t, ps, r_clip_t, pc, Q, pc, AB, pq, True)
-                far |= f
-            for blk in range(nb_):
-                _slerp_vec(AB, blk * 9 * LANES, a32, far == 0, Rb, blk * 4 * LANES, r_seg_t, (g0 * nb_ + blk) * 8 * LANES)
-            for a in range(nr):                 # each track's slot-ordered quaternion to its joint
-                _copy4(oR, row + 4 * _get(r_anim, a), Rb, 4 * a)
-        else:
-            _rotations_general(r_stream, r_seg_off, r_wl, r_range, r_cr, r_anim, r_nf, mode, largest_key,
-                               g0, w0, i0, g1, w1, i1, same, a32, oR, row, tmp)
-        _fixed(t_fixed_j, t_fixed, oT, n * J * 3, 3)       # constant and identity tracks
-        _fixed(s_fixed_j, s_fixed, oS, n * J * 3, 3)
-        _fixed(r_fixed_j, r_fixed, oR, row, 4)
-    return 0
-
-
-_par = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy", parallel=True)
-
-
-@_par
-def sample_packed_par(nb_, times, time_bits, loop, duration, cursor, rows, J, kt, fps, every_frame, seg_starts,
-                      seg_shift, t_fixed_j, t_fixed, t_anim, t_stream, t_seg_off, t_wl, t_range, t_cr, t_nf,
-                      r_fixed_j, r_fixed, r_anim, r_stream, r_seg_off, r_wl, r_range, r_cr, r_nf,
-                      mode, largest_key, r_seg_t, r_clip_t,
-                      s_fixed_j, s_fixed, s_anim, s_stream, s_seg_off, s_wl, s_range, s_cr, s_nf,
-                      oT, oR, oS):
-    """:func:`sample_packed` over ``nb_`` blocks of the samples, one thread each (the same code per
-    sample, so the same results); the inputs are checked first, nothing is written on an error."""
-    N = times.shape[0]
-    M = oT.shape[0] // max(3 * J, 1)
-    by_row = rows.shape[0] > 0
-    for n in range(N):
-        if (_get(time_bits, n) >> 52) & 0x7FF == 0x7FF:
-            return 1
-        if by_row and (_get(rows, n) < 0 or _get(rows, n) >= M):
-            return 2
-    if not by_row and N > M:
-        return 2
-    step = (N + nb_ - 1) // nb_
-    for b in nb.prange(nb_):
-        lo = b * step
-        hi = min(lo + step, N)
-        if by_row:        # each block's rows of the whole output
-            sample_packed(times[lo:hi], time_bits[lo:hi], loop, duration, cursor[lo:hi], rows[lo:hi], J, kt, fps,
-                          every_frame, seg_starts, seg_shift, t_fixed_j, t_fixed, t_anim, t_stream, t_seg_off, t_wl,
-                          t_range, t_cr, t_nf, r_fixed_j, r_fixed, r_anim, r_stream, r_seg_off, r_wl, r_range, r_cr,
-                          r_nf, mode, largest_key, r_seg_t, r_clip_t, s_fixed_j, s_fixed, s_anim, s_stream, s_seg_off,
-                          s_wl, s_range, s_cr, s_nf, oT, oR, oS)
-        else:             # each block's slice of the output
-            sample_packed(times[lo:hi], time_bits[lo:hi], loop, duration, cursor[lo:hi], rows, J, kt, fps,
-                          every_frame, seg_starts, seg_shift, t_fixed_j, t_fixed, t_anim, t_stream, t_seg_off, t_wl,
-                          t_range, t_cr, t_nf, r_fixed_j, r_fixed, r_anim, r_stream, r_seg_off, r_wl, r_range, r_cr,
-                          r_nf, mode, largest_key, r_seg_t, r_clip_t, s_fixed_j, s_fixed, s_anim, s_stream, s_seg_off,
-                          s_wl, s_range, s_cr, s_nf, oT[lo * 3 * J:hi * 3 * J], oR[lo * 4 * J:hi * 4 * J],
-                          oS[lo * 3 * J:hi * 3 * J])
-    return 0
-
-
-@_inline
-def _fixed(fixed_j, fixed, out, row, C):
-    for i in range(fixed_j.shape[0]):
-        o = row + C * _get(fixed_j, i)
-        for c in range(C):
-            _set(out, o + c, _get(fixed, C * i + c))
-
-
-@_inline
-def _find_key(kt, t, guess, last):
-    """Index i of the key interval [kt[i], kt[i+1]) holding t (the last one ends at the clip end),
-    starting from a cached guess: that interval, or the next one when playing forward, else a
-    binary search."""
-    i = min(max(guess, 0), last)
-    if kt[i] <= t and (i == last or t < kt[i + 1]):
-        return i
-    if i < last and kt[i + 1] <= t and (i + 1 == last or t < kt[i + 2]):
-        return i + 1
-    return _last_at_most(kt, t, last)
-
-
-@_inline
-def _last_at_most(a, x, hi):
-    """Largest i in [0, hi] with a[i] <= x (a non-decreasing; 0 when none): a binary search whose
-    steps compile to conditional moves (no branch to mispredict at random times)."""
-    base = 0
-    n = hi + 1
-    while n > 1:
-        half = n >> 1
-        base = base + half if _get(a, base + half) <= x else base
-        n -= half
-    return base
-
-
-def _stream(raw):
-    """A bit stream as the sampler reads it: the file's own bytes, or a zero-padded copy of a stream
-    under 8 bytes (``_word`` loads 8)."""
-    raw = np.ascontiguousarray(raw, np.uint8).ravel()
-    return raw if len(raw) >= 8 else _padded(raw, 8)
-
-
-def _padded(raw, nbytes=0):
-    """A uint8 copy of ``raw`` with PAD zero bytes after it (and at least ``nbytes`` before them)."""
-    raw = np.asarray(raw, np.uint8).ravel()
-    out = np.zeros(max(len(raw), nbytes) + PAD, np.uint8)
-    out[:len(raw)] = raw
-    return out
+# the sampler's pieces, one concept per module (every name is still importable from here)
+from ._bit_reads import PAD, WIDE, _bits, _padded, _q3, _stream, _word  # noqa: F401
+from ._dequantize import (DROP_W, HALF, INV255, INV_LEVELS, OTHERS, SEGMENT_LARGEST, SMALLEST_THREE,  # noqa: F401
+                          _key, _largest, _quat, _ranges)
+from ._intrinsics import _copy4, _get, _load_u64, _set  # noqa: F401
+from ._key_search import _find_key, _last_at_most  # noqa: F401
+from ._packed_kernel import _fixed, sample_packed, sample_packed_par  # noqa: F401
+from ._per_track import _rotations_general, _vectors  # noqa: F401
+from ._rotation_blocks import (LANE_BITS, LANES, NEAR, ONE, _keys_vec, _keys_vec_cross, _read_keys,  # noqa: F401
+                               _read_keys_cross, _sel, _slerp_vec)
 
 
 class PackedTables:
@@ -589,6 +68,7 @@ class PackedTables:
         self.mode = {"drop_w": DROP_W, "smallest_three": SMALLEST_THREE, "segment_largest": SEGMENT_LARGEST}[packing]
         raw_largest = np.asarray(d.get("r_largest", np.zeros(0, np.uint8)), np.uint8)
         self.kinds = {}
+        self.templates = {}        # per kind (J C,): the constant tracks' values, 0 elsewhere
         for kind in ("t", "r", "s"):
             state = np.asarray(d[f"{kind}_const_mask"])
             C = 4 if kind == "r" else 3
@@ -596,6 +76,7 @@ class PackedTables:
             fixed[state == 1] = np.asarray(d[f"{kind}_const"], np.float32)
             fixed[state == 2] = identity[kind]
             fixed_j = np.nonzero(state != 0)[0].astype(np.int64)
+            self.templates[kind] = np.where((state != 0)[:, None], fixed, np.float32(0)).astype(np.float32).ravel()
             anim = np.nonzero(state == 0)[0].astype(np.int64)
             na = len(anim)
             wl = np.zeros((G, na, 2), np.uint8)          # bits per component, rebuilt component
@@ -625,8 +106,10 @@ class PackedTables:
         clip_t[:, :na] = cr.reshape(na, 6).T
         self.r_seg_t = np.ascontiguousarray(seg_t.reshape(G, 8, nb_, LANES).transpose(0, 2, 1, 3)).ravel()
         self.r_clip_t = np.ascontiguousarray(clip_t.reshape(6, nb_, LANES).transpose(1, 0, 2)).ravel()
+        # the kernel's arguments per kind: the constant tracks' joints, the template, the rest
+        self._t, self._r, self._s = (self.kinds[k][:1] + (self.templates[k],) + self.kinds[k][2:] for k in "trs")
         stored = [np.asarray(v) for v in d.values() if isinstance(v, np.ndarray)]
-        mine = [self.kt, self.seg_starts, self.largest_key, self.r_seg_t, self.r_clip_t] + \
+        mine = [self.kt, self.seg_starts, self.largest_key, self.r_seg_t, self.r_clip_t, *self.templates.values()] + \
             [a for k in self.kinds.values() for a in k]
         self._nbytes = int(sum(a.nbytes for a in mine if not any(np.shares_memory(a, b) for b in stored)))
 
@@ -638,10 +121,9 @@ class PackedTables:
         """See :func:`sample_packed` (``times`` float64 C-contiguous (N,), ``rows`` int64 (N,) or
         empty, ``out`` three C-contiguous float32 arrays); returns its code."""
         from ..runtime._parallel_kernels import _blocks
-        t, r, s = self.kinds["t"], self.kinds["r"], self.kinds["s"]
         k = _blocks(len(times))
         fn = sample_packed if k == 0 else functools.partial(sample_packed_par, k)
         return fn(times, times.view(np.int64), bool(loop), float(duration), cursor, rows,
                              out[0].shape[1], self.kt, self.fps, self.every_frame, self.seg_starts, self.seg_shift,
-                             *t, *r, self.mode, self.largest_key, self.r_seg_t, self.r_clip_t, *s,
+                             *self._t, *self._r, self.mode, self.largest_key, self.r_seg_t, self.r_clip_t, *self._s,
                              out[0].reshape(-1), out[1].reshape(-1), out[2].reshape(-1))
