@@ -127,11 +127,8 @@ def sample_packed(times, time_bits, loop, duration, cursor, rows, J, kt, fps, ev
             far = 0
             for blk in range(nb_):
                 ps, pc, pq = (g0 * nb_ + blk) * 8 * LANES, blk * 6 * LANES, blk * 9 * LANES
-                p1 = (g1 * nb_ + blk) * 8 * LANES
-                f, over = _keys_vec_cross(r_seg_t, ps, p1, r_clip_t, pc, Q, pc, INV, 2 * blk * LANES, AB, pq, False)
-                if over:
-                    f, over = _keys_vec_cross(r_seg_t, ps, p1, r_clip_t, pc, Q, pc, INV, 2 * blk * LANES, AB, pq, True)
-                far |= f
+                far |= _keys_vec_cross(r_seg_t, ps, (g1 * nb_ + blk) * 8 * LANES, r_clip_t, pc, Q, pc, INV,
+                                       2 * blk * LANES, AB, pq)
             for blk in range(nb_):
                 _slerp_vec(AB, blk * 9 * LANES, a32, far == 0, Rb, blk * 4 * LANES, r_seg_t, (g0 * nb_ + blk) * 8 * LANES)
             for a in range(nr):

@@ -171,16 +171,16 @@ def _sel(k, L, b0, b1, b2, bw):
 
 
 @_inline
-def _keys_vec_cross(seg, p, p1, clip, c, Q, q, INV, v, AB, o, normalize):
+def _keys_vec_cross(seg, p, p1, clip, c, Q, q, INV, v, AB, o):
     """:func:`_keys_vec` for keys in two segments (key 0 the last of segment g0, rows at
     ``seg[p:]``; key 1 the first of g1, rows at ``seg[p1:]``; 1 / (2^w - 1) at ``INV[v]`` and
     ``INV[v + LANES]``), with the per-track path's arithmetic (``_rotations_general``: the rebuilt
     component's square root in float64, as ``_quat``) and key 1 brought into key 0's packed order
     when the two segments rebuild different components. Not bit for bit that path's poses: LLVM
     orders and fuses the vector loop's sums differently (up to 1.8e-7 per component, 4e-5 cm in
-    world space on cmu_01_01; see docs/compression.md)."""
+    world space on cmu_01_01; see docs/compression.md). Keys whose a² + b² + c² rounded past 1
+    are renormalized in the same pass. Returns whether any pair is far apart."""
     far = 0
-    over = 0
     for a in range(LANES):
         inv, inv1 = _get(INV, v + a), _get(INV, v + LANES + a)
         h = 0.5 if _get(seg, p + 6 * LANES + a) == 0 else 0.0
@@ -209,15 +209,12 @@ def _keys_vec_cross(seg, p, p1, clip, c, Q, q, INV, v, AB, o, normalize):
         sv = v0 * v0 + v1 * v1 + v2 * v2
         bu = math.sqrt(max(0.0, 1.0 - su))
         bv = math.sqrt(max(0.0, 1.0 - sv))
-        over |= np.int64(su > 1.0) | np.int64(sv > 1.0)
-        if normalize:
-            iu = 1.0 / math.sqrt(su) if su > 1.0 else 1.0
-            iv = 1.0 / math.sqrt(sv) if sv > 1.0 else 1.0
-            ax, ay, az, aw = np.float32(u0 * iu), np.float32(u1 * iu), np.float32(u2 * iu), np.float32(bu * iu)
-            bx, by, bz, bw = np.float32(v0 * iv), np.float32(v1 * iv), np.float32(v2 * iv), np.float32(bv * iv)
-        else:
-            ax, ay, az, aw = np.float32(u0), np.float32(u1), np.float32(u2), np.float32(bu)
-            bx, by, bz, bw = np.float32(v0), np.float32(v1), np.float32(v2), np.float32(bv)
+        # renormalized in this pass (a select: the rare samples in two segments take one copy of
+        # the loop, not a second pass; each vectorized copy costs seconds of compile time)
+        iu = 1.0 / math.sqrt(su) if su > 1.0 else 1.0
+        iv = 1.0 / math.sqrt(sv) if sv > 1.0 else 1.0
+        ax, ay, az, aw = np.float32(u0 * iu), np.float32(u1 * iu), np.float32(u2 * iu), np.float32(bu * iu)
+        bx, by, bz, bw = np.float32(v0 * iv), np.float32(v1 * iv), np.float32(v2 * iv), np.float32(bv * iv)
         L0, L1 = _get(seg, p + 7 * LANES + a), _get(seg, p1 + 7 * LANES + a)
         # key 0's packed order: its stored slots in order (slot k + (k >= L0)), then slot L0
         cx = _sel(np.uint8(0) + (L0 <= 0), L1, bx, by, bz, bw)
@@ -237,7 +234,7 @@ def _keys_vec_cross(seg, p, p1, clip, c, Q, q, INV, v, AB, o, normalize):
         xm1 = min(d * sg, ONE) - ONE
         _set(AB, o + 8 * LANES + a, xm1)
         far |= np.int64(xm1 < NEAR)
-    return far, over
+    return far
 
 
 @_inline
