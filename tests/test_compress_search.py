@@ -259,3 +259,147 @@ def test_seeded_bisection_brackets_every_segment_from_another_search(builtin):
     ok, passed, nbytes = ref.trial(seeded.final)
     assert passed and ok.all()
     assert seeded.best[0] <= nbytes
+
+
+def test_single_track_trials_from_a_failing_state_see_the_other_joints(builtin):
+    """From a committed encoding where some segments fail (a joint outside the trial's subtree over
+    the budget), a single-track trial of that segment fails too; where every joint passed the
+    trial skips that check. Each trial is compared with the reference search's full measurement,
+    and run twice (the second starts at the frame where the first failed)."""
+    c = _wobbly(builtin, F=90, seed=3)
+    st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
+    an = _Analysis(builtin.skeleton, c, st)
+    keys = np.arange(c.num_frames)
+    fast = _Search(builtin.skeleton, c, keys, st, an, "segment_largest")
+    ref = _Search(builtin.skeleton, c, keys, st, an, "segment_largest", fast=False)
+    G, ev = fast.G, fast.ev
+    s = 2.0 ** np.linspace(0.0, 5.0, G)                      # the later segments fail
+    adj = {k: np.zeros((G, len(ev.kinds[k][-1])), np.int64) for k in fast.kinds}
+    base = ev.set_state(fast._widths(s, adj))
+    assert base.any() and not base.all()
+    leaves = [a for a, j in enumerate(ev.kinds["r"][-1]) if len(ev.subtree[int(j)][0]) == 1]
+    seen_other = 0
+    for a in leaves:
+        for step in (-1, 1, 1):
+            trial = dict(adj)
+            trial["r"] = adj["r"].copy()
+            trial["r"][:, a] += step
+            col = fast.plan.widths("r", s, trial)[:, a]
+            ok, moved = ev.trial_track("r", a, col)
+            want = ref.trial(s, trial)[0]
+            np.testing.assert_array_equal(ok, want)
+            # a failing segment whose trial joint alone passes: only the other joints fail it
+            tried, res = ev._trial
+            seen_other += int((tried & ~base & ~res).sum())
+            ev.commit_track("r", a, col, np.zeros(G, bool), moved)  # refuse: back to the state
+    assert seen_other > 0
+
+
+def test_a_packing_failing_at_scale_one_is_searched_as_the_reference_does(builtin):
+    """Drop-w near w = 0 fails at scale 1 and is sent to the most bits, where the fast search first
+    evaluates only those segments (stopping the search if one fails) and then the rest of the
+    trial from its memo: the same answers and trial count as the reference search."""
+    from skelanim.clip import Clip
+    c = _wobbly(builtin, F=64, seed=2)
+    R = c.rotations.copy()
+    w = 0.004 * np.cos(np.arange(c.num_frames) / 3.0)                 # w crosses 0: near 180 degrees
+    for j in (5, 9):
+        R[:, j] = np.concatenate([np.sqrt(1 - w * w)[:, None] * [0.6, 0.0, 0.8], w[:, None]], 1)
+    c = Clip("flip", c.fps, c.translations, R.astype(np.float32), c.scales)
+    st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
+    an = _Analysis(builtin.skeleton, c, st)
+    keys = np.arange(c.num_frames)
+    fast = _Search(builtin.skeleton, c, keys, st, an, "drop_w")
+    ref = _Search(builtin.skeleton, c, keys, st, an, "drop_w", fast=False)
+    ok1 = ref.trial(np.ones(ref.G))[0]
+    assert not ok1.all() and ok1.any()                                 # the case under test
+    ref.trials = 0
+    rf, rr = fast.bisect(tol=codec.SEEDED_TOL), ref.bisect(tol=codec.SEEDED_TOL)
+    assert rf is not None and rf[0] == rr[0]
+    np.testing.assert_array_equal(rf[1], rr[1])
+    np.testing.assert_array_equal(fast.final, ref.final)
+    assert fast.trials == ref.trials
+
+
+def test_plan_range_kernels_are_the_numpy_expressions():
+    """The plan's Numba tables (``compress._ranges``) equal the NumPy expressions they replace, bit
+    for bit, signs of zero included (a zero minimum is stored in the chunk): ties of 0.0 and -0.0,
+    rotation keys flipped to a non-negative rebuilt component, segments of 16 keys and a short last."""
+    from skelanim.compress import _ranges
+    rng = np.random.default_rng(7)
+    K, J = 53, 9
+    seg = np.unique(np.concatenate([np.arange(0, K, 16), [K]])).astype(np.int64)
+    for dt in (np.float32, np.float64):
+        X = rng.choice(np.array([0.0, -0.0, 0.25, -0.5, 1.0], dt), size=(K, J, 3)).astype(dt)
+        X[:, :4] = rng.choice(np.array([0.0, -0.0, 0.25], dt), size=(K, 4, 3))   # zero minima, mixed signs
+        lo, hi = np.empty((J, 3)), np.empty((J, 3))
+        _ranges.clip_range(X, lo, hi)
+        for got, want in ((lo, X.min(0)), (hi, X.max(0))):
+            np.testing.assert_array_equal(got, want)
+            np.testing.assert_array_equal(np.signbit(got), np.signbit(want))
+        safe = np.where(hi - lo > 0, hi - lo, 1.0)
+        smin, smax = np.empty((len(seg) - 1, J, 3)), np.empty((len(seg) - 1, J, 3))
+        _ranges.segment_range(X, lo, safe, seg, smin, smax)
+        u = (X - lo) / safe
+        np.testing.assert_array_equal(smin, np.minimum.reduceat(u, seg[:-1], axis=0))
+        np.testing.assert_array_equal(smax, np.maximum.reduceat(u, seg[:-1], axis=0))
+        m = np.empty(J, np.bool_)
+        v = X.astype(np.float64)
+        v[:, 3] = 0.5 + 1e-7 * rng.random((K, 3))
+        _ranges.constant_within(v, 1e-6, m)
+        np.testing.assert_array_equal(m, np.all(np.abs(v - v[:1]) <= 1e-6, axis=(0, 2)))
+        assert m[3] and not m.all()
+    R = rng.normal(size=(K, J, 4)).astype(np.float32)
+    R[0, 2] = [0.0, -0.0, 0.6, -0.8]                               # zero rebuilt components
+    R[1, 2] = [-0.0, 0.6, 0.0, -0.8]
+    R[2, 2] = [0.0, -0.0, 0.6, -0.8]                               # flipped, with signed zeros
+    L = np.argmax(np.abs(R), -1).astype(np.int64)
+    L[:3, 2] = [0, 0, 3]
+    anim = np.array([0, 2, 5, 8], np.int64)
+    Xr, kL = np.empty((K, 4, 3), np.float32), np.empty((K, 4), np.float32)
+    _ranges.rotation_values(R, L, anim, Xr, kL)
+    s = np.sign(np.take_along_axis(R, L[..., None], -1))
+    Rf = R * np.where(s == 0, 1, s)
+    want_X = np.take_along_axis(Rf, _ranges.OTHERS[L], -1)[:, anim]
+    want_k = np.take_along_axis(Rf[:, anim], L[:, anim][..., None], -1)[..., 0]
+    for got, want in ((Xr, want_X), (kL, want_k)):
+        np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(np.signbit(got), np.signbit(want))
+    lo = np.empty((len(seg) - 1, 4), np.float32)
+    _ranges.segment_min(kL, seg, lo)
+    np.testing.assert_array_equal(lo, np.minimum.reduceat(kL, seg[:-1], axis=0))
+
+
+@pytest.mark.parametrize("times", [False, True])
+def test_dropped_keyframes_gate_measures_a_sample_as_the_full_measurement(builtin, times):
+    """The threshold gate (the kept keys alone over half the budget) first measures every 8th
+    dropped frame: those per-frame errors are the full measurement's at the same frames, bit for
+    bit, so a sample over the limit means the full clip is over it too."""
+    c = _wobbly(builtin, F=200, times=times, seed=4)
+    st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
+    keys = xiao_keys(builtin.skeleton, c, 8.0)
+    assert 4 < len(keys) < c.num_frames - 40
+    keyed = codec.keyed_clip(c, keys)
+    an = _Analysis(builtin.skeleton, c, st)
+    full = measure_error(builtin.skeleton, c, keyed, st.unit_cm, st.shell_cm, an.raw_world)
+    e, every = codec._keys_alone_error(builtin.skeleton, c, keyed, keys, st, an.raw_world, 0.0)
+    dropped = np.setdiff1d(np.arange(c.num_frames), keys)[::8]
+    assert not every and 0 < e["max_cm"] <= full["max_cm"]
+    np.testing.assert_array_equal(e["per_frame"], full["per_frame"][dropped])
+    e, every = codec._keys_alone_error(builtin.skeleton, c, keyed, keys, st, an.raw_world, np.inf)
+    assert every and e["max_cm"] == full["max_cm"]
+
+
+def test_one_tracks_widths_are_its_column(builtin):
+    """``_Plan.widths(track=a)`` (the refinement's single-track trials) is column a of the widths."""
+    c = _wobbly(builtin)
+    st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
+    an = _Analysis(builtin.skeleton, c, st)
+    plan = codec._Plan(builtin.skeleton, c, np.arange(c.num_frames), st, an, "segment_largest")
+    rng = np.random.default_rng(3)
+    for scale in (2.0 ** rng.uniform(-4, 6, plan.G), np.full(plan.G, 1e3)):
+        adj = {k: rng.integers(-3, 2, (plan.G, plan.tracks[k]["na"])) for k in plan.tracks}
+        for kind in plan.tracks:
+            for a in range(plan.tracks[kind]["na"]):
+                for ad in (None, adj):
+                    np.testing.assert_array_equal(plan.widths(kind, scale, ad, track=a), plan.widths(kind, scale, ad)[:, a])
