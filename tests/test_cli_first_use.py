@@ -153,3 +153,24 @@ def test_a_video_too_big_for_memory_is_refused_before_it_is_drawn(capsys, tmp_pa
     monkeypatch.setenv("SKELANIM_MAX_MEMORY", "10M")             # 30 frames of 640x480 are ~53 MiB
     assert "over the limit of 10 MiB ($SKELANIM_MAX_MEMORY)" in _error(capsys, ["render", "--clip", "walk", "-o", str(out)])
     assert not out.exists()
+
+
+def test_hand_packed_chunks_errors_name_the_file(capsys, tmp_path):
+    raw = tmp_path / "raw.txt"
+    raw.write_text("hi\n")
+    c = tmp_path / "a.chunk"
+    pkg = tmp_path / "p.spu"
+    assert main(["chunk", str(raw), "--type", "USER", "--name", "x", "-o", str(c)]) == 0
+    assert main(["pack", str(c), "-o", str(pkg)]) == 0
+    assert capsys.readouterr().err.splitlines()[-1] == f"wrote {pkg}: 1 chunk"
+    assert _error(capsys, ["pack", str(raw), "-o", str(tmp_path / "q.spu")]).startswith(
+        f"skelanim: error: {raw}: not a chunk file (it does not begin with ")     # was "truncated chunk file"
+    c2 = tmp_path / "b.chunk"
+    c2.write_bytes(c.read_bytes())
+    assert _error(capsys, ["pack", str(c), str(c2), "-o", str(tmp_path / "q.spu")]) == \
+        f"skelanim: error: {c2}: a second chunk of type USER named 'x' (the first is {c})"
+    assert not (tmp_path / "q.spu").exists()
+    for cmd in (["info", str(pkg)], ["bake", str(pkg), "-o", str(tmp_path / "b.npz")]):
+        assert _error(capsys, cmd) == (f"skelanim: error: {pkg}: this package holds no asset (no META chunk named "
+                                       "'asset'; its chunk types: USER): 'skelanim ls' lists its chunks, "
+                                       "'skelanim extract' reads one")

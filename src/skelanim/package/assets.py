@@ -7,7 +7,7 @@ import numpy as np
 
 from ..asset import Asset, Mesh, Skin
 from ..clip import Clip
-from ..errors import FormatError, SkelanimError
+from ..errors import ChunkNotFoundError, FormatError, SkelanimError
 from ..skeleton import Skeleton, INHERIT_COMPONENTWISE_SCALE
 from . import arrays
 from .format import KNOWN_TYPES, Package, write_package
@@ -154,6 +154,12 @@ def asset_from_package(pkg: Package, summarize_compressed=False) -> Asset:
     enough become :class:`~skelanim.package.clip_summary.ClipSummary` stand-ins (nothing decoded,
     no Numba: for ``skelanim info``), the others are loaded in full."""
     where = pkg.path
+    if not any(e.type == "META" and e.name == "asset" for e in pkg.entries):
+        # a package of hand-packed chunks (``skelanim pack``) is valid but holds no character
+        types = sorted({e.type for e in pkg.entries})
+        raise ChunkNotFoundError(
+            "this package holds no asset (no META chunk named 'asset'; its chunk types: "
+            f"{', '.join(types) or 'none'}): 'skelanim ls' lists its chunks, 'skelanim extract' reads one", where)
     try:
         info = json.loads(bytes(pkg.extract("META", "asset")).decode("utf-8"))
         if not isinstance(info, dict):

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import json
 
-from ..console import say
+from ..console import plural, say
 
 
 def chunk_command(a):
@@ -18,7 +18,7 @@ def pack_command(a):
     """Pack the chunk files ``a.chunks``, in order, into the package ``a.output``."""
     from .format import pack_chunk_files
     pack_chunk_files(a.chunks, a.output)
-    say(f"wrote {a.output}: {len(a.chunks)} chunks")
+    say(f"wrote {a.output}: {plural(len(a.chunks), 'chunk')}")
 
 
 def extract_command(a):

@@ -266,6 +266,9 @@ def read_chunk_file(path):
     p = Path(path)
     data = read_input(p, expected="chunk file")
     if len(data) < _CHUNK_HEADER.size:
+        if not CHUNK_MAGIC.startswith(bytes(data[:len(CHUNK_MAGIC)])):      # a short file of other bytes
+            raise FormatError(f"not a chunk file (it does not begin with {CHUNK_MAGIC!r}; "
+                              "'skelanim chunk' makes one)", p)
         raise FormatError("truncated chunk file", p)
     magic, version, t, length, crc, nlen = _CHUNK_HEADER.unpack_from(data, 0)
     if magic != CHUNK_MAGIC:
@@ -288,4 +291,11 @@ def read_chunk_file(path):
 
 
 def pack_chunk_files(paths, out):
-    write_package(out, [read_chunk_file(p) for p in paths])
+    chunks, first = [], {}
+    for p in paths:
+        t, n, payload = read_chunk_file(p)
+        if (t, n) in first:            # said here, naming both files (write_package cannot)
+            raise UsageError(f"a second chunk of type {t} named {n!r} (the first is {first[t, n]})", p)
+        first[t, n] = p
+        chunks.append((t, n, payload))
+    write_package(out, chunks)
