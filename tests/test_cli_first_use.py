@@ -174,3 +174,13 @@ def test_hand_packed_chunks_errors_name_the_file(capsys, tmp_path):
         assert _error(capsys, cmd) == (f"skelanim: error: {pkg}: this package holds no asset (no META chunk named "
                                        "'asset'; its chunk types: USER): 'skelanim ls' lists its chunks, "
                                        "'skelanim extract' reads one")
+
+
+def test_compress_table_columns_line_up_with_their_headings(capsys):
+    from skelanim.compress.report import print_reports
+    row = {"clip": "Survey", "keys_kept": 17, "frames": 83, "bytes": 3080, "ratio": 26.95, "max_cm": 1.5,
+           "mean_cm": 0.1, "p99_cm": 1.0, "acl_max_cm": 1.4, "threshold_deg": 0.5, "mean_bits": 9.9, "packing": "x"}
+    print_reports([row])
+    head, line = capsys.readouterr().out.splitlines()
+    for title, value in (("keys", "17/83"), ("bytes", "3080"), ("ratio", "26.95")):
+        assert head.index(title) + len(title) == line.index(value) + len(value), (title, head, line)

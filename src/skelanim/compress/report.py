@@ -17,7 +17,7 @@ def print_reports(reports):
     virtual-vertex figure, comparable with ACL's published numbers (never above the bound)."""
     print(f"{'clip':24} {'keys':>11} {'bytes':>9} {'ratio':>7} {'max cm':>9} {'mean cm':>9} {'p99 cm':>9} {'ACL cm':>9}  settings")
     for r in reports:
-        print(f"{r['clip'][:24]:24} {r['keys_kept']:>5}/{r['frames']:<5} {r['bytes']:>9} {r['ratio']:>7.2f} "
+        print(f"{r['clip'][:24]:24} {str(r['keys_kept']) + '/' + str(r['frames']):>11} {r['bytes']:>9} {r['ratio']:>7.2f} "
               f"{r['max_cm']:>9.4f} {r['mean_cm']:>9.4f} {r['p99_cm']:>9.4f} {r.get('acl_max_cm', float('nan')):>9.4f}  -t {r['threshold_deg']:g}, "
               f"{r['mean_bits']:.2f} bits/component, {r['packing']}")
 
