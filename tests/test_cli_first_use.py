@@ -184,3 +184,13 @@ def test_compress_table_columns_line_up_with_their_headings(capsys):
     head, line = capsys.readouterr().out.splitlines()
     for title, value in (("keys", "17/83"), ("bytes", "3080"), ("ratio", "26.95")):
         assert head.index(title) + len(title) == line.index(value) + len(value), (title, head, line)
+
+
+def test_render_beside_says_the_size_of_the_image_it_wrote(capsys, tmp_path):
+    from conftest import gl_context
+    gl_context()
+    from PIL import Image
+    out = tmp_path / "side.png"
+    assert main(["render", "--clip", "walk", "--beside", "builtin", "--size", "64x48", "-o", str(out)]) == 0
+    assert Image.open(out).size == (128, 48)                        # the file's own size: two 64x48 views
+    assert f"wrote {out}: 1 frame 128x48 in " in capsys.readouterr().err

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..console import plural
 from ..errors import UsageError
 from ..playback import Animator
 from . import video
@@ -216,7 +217,8 @@ def render(a):
     if getattr(a, "beside", None):
         imgs = _beside(a, names, imgs, show, 30.0 if ext == ".png" else fps, durs, root_motion)
     video.write(out, imgs, fps)
-    _say(f"wrote {out}: {len(imgs)} frame(s) {a.size[0]}x{a.size[1]}"
+    h, w = imgs[0].shape[:2] if imgs else (a.size[1], a.size[0])      # --beside: two side by side
+    _say(f"wrote {out}: {plural(len(imgs), 'frame')} {w}x{h}"
          + ("" if ext == ".png" else f", {len(imgs) / fps:.3f} s at {fps:.4g} fps")
          + f" in {time.perf_counter() - t0:.1f} s")
 
