@@ -180,7 +180,10 @@ def _world_rows(t, r, s, parents, wm, J, lq):
     frame), 16 joints at a time: their local rows (``local_rows16``) into the scratch lq
     (``QUADS`` floats, ``empty64``), then ``_chain`` with a group of one."""
     for j0 in range(0, J, 16):
-        local_rows16(t, r, s, j0, J, lq, 0)
+        if j0 + 16 <= J:
+            local_rows16(t, r, s, j0, J, lq, 0, True)
+        else:
+            local_rows16(t, r, s, j0, J, lq, 0, False)
         _chain(lq, wm, parents, j0, J, 1)
 
 
@@ -286,10 +289,15 @@ def pose_to_world(T, R, S, parents, out):
         g = min(G, N - n)
         wm = W1[n * J16:(n + g) * J16]
         for j0 in range(0, J, 16):
+            full = j0 + 16 <= J
             for c in range(g):
                 m = n + c
-                local_rows16(T1[m * J3:(m + 1) * J3], R1[m * J4:(m + 1) * J4], S1[m * J3:(m + 1) * J3],
-                             j0, J, lq, QUADS * c)
+                if full:        # no masks (the last block's loads stop at J)
+                    local_rows16(T1[m * J3:(m + 1) * J3], R1[m * J4:(m + 1) * J4], S1[m * J3:(m + 1) * J3],
+                                 j0, J, lq, QUADS * c, True)
+                else:
+                    local_rows16(T1[m * J3:(m + 1) * J3], R1[m * J4:(m + 1) * J4], S1[m * J3:(m + 1) * J3],
+                                 j0, J, lq, QUADS * c, False)
             _chain(lq, wm, parents, j0, J, g)
 
 

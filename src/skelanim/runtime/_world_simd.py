@@ -3,8 +3,8 @@ product as 16-lane vector IR (Numba leaves LLVM's SLP vectorizer off, and its lo
 on the local-matrix loop: "too many SCEV assumptions").
 
 **Locals** (``local_rows16``): the T · R · S of 16 joints of one character, structure of arrays. The
-joints' R (4 floats each), S and T (3 each) rows are loaded as 4 + 3 + 3 masked 16-lane vectors
-(joints past J read nothing) and deinterleaved into x, y, z, w, sx, ... vectors (two levels of
+joints' R (4 floats each), S and T (3 each) rows are loaded as 4 + 3 + 3 16-lane vectors (masked
+in a skeleton's last, partial block: joints past J read nothing) and deinterleaved into x, y, z, w, sx, ... vectors (two levels of
 two-source shuffles; lane ``4L + i`` holds joint ``4i + L``), the 9 rotation-scale entries are
 computed once for all 16 lanes, and each row k = (m_k0, m_k1, m_k2, t_k) is turned back into one
 4-float quad per joint by an in-lane 4x4 transpose; the lane order above makes each transposed
@@ -19,10 +19,12 @@ three broadcast loads, three FMAs and one store per joint. ``root_rows`` writes 
 matrix (its three quads and 0 0 0 1). The IR is target-neutral: AVX-512 keeps a matrix in one
 register, AVX2 / SSE split it.
 
-Rounding: the locals are the scalar formula's float32 products and sums, vectorized (the calling
-kernels' fastmath flags apply to them as to the rest of the kernel); ``pose_to_world``, the fused
-frame and the fused layer stack all compose through these helpers, so their matrices agree bit for
-bit (tested), and results never depend on how characters are grouped or split over threads.
+Rounding: each of the locals' products and sums sits behind an ``llvm.arithmetic.fence``, so they
+are IEEE float32 operations in the formula's order whatever fastmath flags the calling kernel has
+(without the fences LLVM rewrote them differently in the fused frame than in ``pose_to_world``).
+``pose_to_world``, the fused frame and the fused layer stack all compose through these helpers, so
+their matrices agree bit for bit (tested), and results never depend on how characters are grouped
+or split over threads.
 """
 from __future__ import annotations
 
@@ -176,11 +178,15 @@ def _store_quads(builder, cols, ptr):
 
 
 @intrinsic
-def local_rows16(typingctx, t, r, s, j0, J, lq, lo):
+def local_rows16(typingctx, t, r, s, j0, J, lq, lo, full):
     """Rows 0-2 of the local matrices T · R · S of joints j0 .. j0 + 15 (those < J) of one character
     from its T (3J,), R (4J,), S (3J,) rows: lq[lo + 64 k + 4 jj : +4] = (m_k0, m_k1, m_k2, t_k) of
-    joint j0 + jj (64 floats per row; the quads of joints past J hold zeros' arithmetic)."""
+    joint j0 + jj (64 floats per row; the quads of joints past J hold zeros' arithmetic). ``full``
+    (a literal bool): the caller knows j0 + 16 <= J, the loads need no mask."""
     _f32_contiguous(t, r, s, lq)
+    if not isinstance(full, types.BooleanLiteral):
+        return None
+    plain = full.literal_value
 
     def codegen(context, builder, sig, args):
         j0_ = context.cast(builder, args[3], sig.args[3], types.intp)
@@ -190,14 +196,21 @@ def local_rows16(typingctx, t, r, s, j0, J, lq, lo):
         def rows(i, ncomp):
             data = context.make_array(sig.args[i])(context, builder, args[i]).data
             base = builder.mul(j0_, ir.Constant(_I64, ncomp))
+            ptrs = [builder.gep(data, [builder.add(base, ir.Constant(_I64, 16 * k))]) for k in range(ncomp)]
+            if plain:
+                return [builder.load(builder.bitcast(p, _V16.as_pointer()), align=4) for p in ptrs]
             left = builder.sub(builder.mul(J_, ir.Constant(_I64, ncomp)), base)
-            return [_masked_load(builder, builder.gep(data, [builder.add(base, ir.Constant(_I64, 16 * k))]),
-                                 builder.sub(left, ir.Constant(_I64, 16 * k))) for k in range(ncomp)]
+            return [_masked_load(builder, p, builder.sub(left, ir.Constant(_I64, 16 * k))) for k, p in enumerate(ptrs)]
+        fence = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_V16, [_V16]),
+                                               "llvm.arithmetic.fence.v16f32")
+
+        def fenced(op):     # each result behind a fence: no reassociation or contraction across it
+            return lambda a, b: builder.call(fence, [op(a, b)])
+        add, sub, mul = fenced(builder.fadd), fenced(builder.fsub), fenced(builder.fmul)
         x, y, z, w = _soa4(builder, rows(1, 4))
         sx, sy, sz = _soa3(builder, rows(2, 3))
         tx, ty, tz = _soa3(builder, rows(0, 3))
         one = ir.Constant(_V16, [1.0] * 16)
-        add, sub, mul = builder.fadd, builder.fsub, builder.fmul
         x2, y2, z2 = add(x, x), add(y, y), add(z, z)
         xx, yy, zz = mul(x, x2), mul(y, y2), mul(z, z2)
         xy, xz, yz = mul(x, y2), mul(x, z2), mul(y, z2)
@@ -208,7 +221,7 @@ def local_rows16(typingctx, t, r, s, j0, J, lq, lo):
         for k, row in enumerate((row0, row1, row2)):
             _store_quads(builder, row, builder.gep(pl, [ir.Constant(_I64, 64 * k)]))
         return context.get_dummy_value()
-    return types.none(t, r, s, j0, J, lq, lo), codegen
+    return types.none(t, r, s, j0, J, lq, lo, full), codegen
 
 
 @intrinsic
