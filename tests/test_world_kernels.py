@@ -119,7 +119,7 @@ _GUARDED = textwrap.dedent("""
         return a
 
     rng = np.random.default_rng(3)
-    for J in (13, 17):
+    for J in (13, 16, 17):
         sk = synthetic_skeleton(J=J, seed=J)
         N = 5
         pose = Pose(guarded((N, J, 3), rng.normal(0, .5, (N, J, 3))),
