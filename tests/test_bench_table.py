@@ -44,3 +44,19 @@ def test_file_rows_print_no_time_per_joint(monkeypatch, tmp_path):
     # a stage where it does mean something keeps it
     r = bench._row("sample", "cpu", 10, 20, 0, 1e-3)
     assert _table([r])[0]["ns_per_joint"] == str(np.round(1e-3 * 1e9 / 200, 2))
+
+
+def test_interleaved_thread_counts_come_in_settled_blocks():
+    """Each timed call follows a call at its own thread count (the data in that count's caches):
+    after the warm-up, the counts come in runs of 1 settling call + ``block`` timed calls."""
+    from skelanim.bench import timing
+    from skelanim.threads import get_threads
+    seen = []
+    res = timing._interleaved(lambda: seen.append(get_threads()), (1, 2), rounds=2, budget_s=0, block=3)
+    assert set(res) == {1, 2}
+    body = seen[2:]                                    # after one warm-up call per count
+    runs = [len(list(g)) for _, g in __import__("itertools").groupby(body)]
+    assert runs and all(r == 4 for r in runs), runs
+    seen.clear()
+    timing._interleaved(lambda: seen.append(get_threads()), (1, 2), rounds=2, budget_s=0, block=1)
+    assert seen[2:6] == [1, 2, 1, 2]                   # block=1: call by call, nothing untimed

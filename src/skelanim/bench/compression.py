@@ -67,7 +67,7 @@ def compress_rows():
         cpu.setdefault(get_threads(), []).append(time.process_time() - c0)
 
     rows = []
-    for c, sec in _interleaved(run, _thread_counts(), rounds=3, budget_s=0).items():
+    for c, sec in _interleaved(run, _thread_counts(), rounds=3, budget_s=0, block=1).items():
         r = _row("compress", "cpu", 1, a.skeleton.num_joints, 0, sec, c)
         r.update(skeleton=path.name, seconds=round(sec, 3), cpu_seconds=round(float(np.median(cpu[c][1:])), 3))
         rows.append(r)

@@ -36,9 +36,14 @@ def _thread_counts():
 _ROUNDS = {"rounds": 7, "budget_s": 0.3}      # run(quick=True) lowers these
 
 
-def _interleaved(fn, counts, rounds=None, budget_s=None):
-    """Median seconds of fn at each thread count, the counts alternating call by call in one run
-    (so that load from other processes hits every count alike)."""
+def _interleaved(fn, counts, rounds=None, budget_s=None, block=4):
+    """Median seconds of fn at each thread count, the counts alternating in one run (so that load
+    from other processes hits every count alike) in blocks of ``block`` timed calls, each block
+    after one untimed call at its count. A call right after one at another thread count finds its
+    data in the other core's cache (a 1-thread call after a 2-thread one pulls half its inputs
+    and outputs across: measured 13.5-19.4 instead of 10.6 ns/joint on compressed sampling), which a
+    program that keeps its thread count never pays; ``block=1`` alternates call by call, untimed
+    calls left out (for calls of a second, where the cache does not matter)."""
     rounds = rounds or _ROUNDS["rounds"]
     budget_s = _ROUNDS["budget_s"] if budget_s is None else budget_s
     prev = get_threads()
@@ -48,12 +53,16 @@ def _interleaved(fn, counts, rounds=None, budget_s=None):
             fn()
         times = {c: [] for c in counts}
         t_end = time.perf_counter() + budget_s * len(counts)
-        while min(len(v) for v in times.values()) < rounds or (time.perf_counter() < t_end and len(times[counts[0]]) < 500):
+        while (min(len(v) for v in times.values()) < rounds * block
+               or (time.perf_counter() < t_end and len(times[counts[0]]) < 500)):
             for c in counts:
                 set_threads(c)
-                t0 = time.perf_counter()
-                fn()
-                times[c].append(time.perf_counter() - t0)
+                if block > 1 and len(counts) > 1:
+                    fn()                       # settle: this count's threads own the data again
+                for _ in range(block):
+                    t0 = time.perf_counter()
+                    fn()
+                    times[c].append(time.perf_counter() - t0)
     finally:
         set_threads(prev)
     return {c: float(np.median(v)) for c, v in times.items()}
