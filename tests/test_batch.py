@@ -87,7 +87,7 @@ def test_convert_glob_and_plot(library, tmp_path, capsys):
     assert main(["-q", "convert", str(library / "**" / "?.bvh"), "-o", str(out), "--jobs", "1"]) == 0
     assert (out / "a.spu").exists() and (out / "deep" / "b.spu").exists()
     text = capsys.readouterr().out
-    assert "2 file(s): 2 converted" in text
+    assert "2 files: 2 converted" in text and "(s)" not in text
     png = tmp_path / "dist.png"
     assert main(["compress", str(library / "*.bvh"), "-o", str(tmp_path / "z"), "-t", "1", "--plot", str(png)]) == 0
     assert f"wrote plot {png}" in capsys.readouterr().err

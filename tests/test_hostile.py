@@ -481,3 +481,18 @@ def test_a_quaternion_too_long_to_normalize_is_refused():
     r = np.array([[[0, 0, 0, 1], [1e20, 0, 0, 1]]] * 2, np.float32)
     with pytest.raises(DataError, match="too long to normalize"):
         Clip("c", 30.0, np.zeros((2, 2, 3), np.float32), r, np.ones((2, 2, 3), np.float32))
+
+
+def test_damaged_fbx_is_called_damaged_and_other_bytes_not_fbx(tmp_path, capsys):
+    """A real FBX cut short (binary and ASCII) is 'truncated or corrupt', bytes with no FBX header
+    are 'not an FBX file'; ufbx's own words follow, the CLI exits 2 with one line."""
+    from conftest import asset
+    binary, ascii_ = asset("fbx/maya_kenney_character_7700_binary.fbx"), asset("fbx/blender_279_sausage_6100_ascii.fbx")
+    cases = {"bin.fbx": (binary.read_bytes()[:60000], "truncated or corrupt FBX file"),
+             "asc.fbx": (ascii_.read_bytes()[:3000], "truncated or corrupt FBX file"),
+             "junk.fbx": (bytes(range(256)) * 20, "not an FBX file")}
+    for name, (data, words) in cases.items():
+        f = write(tmp_path / name, data)
+        rc, _, err = run_cli(capsys, "info", str(f))
+        line = one_error_line(err)
+        assert rc == 2 and words in line and str(f) in line and "ufbx:" in line, (name, line)

@@ -108,3 +108,14 @@ def test_render_and_bake_dqs(ctx, tmp_path, builtin):
     dq = _png(_render(tmp_path, "dq.png", *args, "--skinning", "dqs"))
     lb = _png(_render(tmp_path, "lb.png", *args))
     assert _fg(dq).mean() > 0.02 and _diff(dq, lb).sum() > 0
+
+
+def test_png_with_then_says_it_shows_one_clip(ctx, tmp_path, capsys):
+    """A .png is one frame of the first clip: --then is said to need a video (it was ignored
+    silently); without --then nothing is said."""
+    capsys.readouterr()
+    a = _png(_render(tmp_path, "a.png", "--clip", "walk", "--then", "run", "--size", "160x120"))
+    err = capsys.readouterr().err
+    assert a.size and "--then run needs a .gif or .mp4" in err and "'walk'" in err, err
+    _render(tmp_path, "b.png", "--clip", "walk", "--size", "160x120")
+    assert "--then" not in capsys.readouterr().err

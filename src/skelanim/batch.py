@@ -15,6 +15,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .console import plural
 from .errors import SkelanimError, UsageError
 from .io import SUFFIXES
 
@@ -170,9 +171,9 @@ def run_batch(spec, outdir, compress=False, t=None, max_error=None, unit_cm=None
         raise UsageError(f"--jobs must be >= 1, got {jobs}")
     n_jobs = min(n_jobs, max(len(todo), 1))
     if scheduler is None:
-        say(f"{len(todo)} file(s) to do, {len(skipped)} up to date, {n_jobs} process(es)")
+        say(f"{plural(len(todo), 'file')} to do, {len(skipped)} up to date, {plural(n_jobs, 'process', 'processes')}")
     else:
-        say(f"{len(todo)} file(s) to do, {len(skipped)} up to date, on the dask cluster at {scheduler}")
+        say(f"{plural(len(todo), 'file')} to do, {len(skipped)} up to date, on the dask cluster at {scheduler}")
     results = []
     t0 = time.perf_counter()
     it = _dask_results(todo, scheduler) if scheduler else _pool_results(todo, n_jobs)
@@ -230,8 +231,8 @@ def print_summary(s, out=None):
     import sys
     out = out or sys.stdout
     w = lambda m: print(m, file=out)
-    w(f"{s['files']} file(s): {s['ok']} converted, {s['skipped']} up to date, {len(s['failed'])} failed; "
-      f"{s['clips']} clip(s) in {s['wall_s']:.1f} s"
+    w(f"{plural(s['files'], 'file')}: {s['ok']} converted, {s['skipped']} up to date, {len(s['failed'])} failed; "
+      f"{plural(s['clips'], 'clip')} in {s['wall_s']:.1f} s"
       + (f" ({s['clips_per_s']:.2f} clips/s, {s['clips_per_s_per_core']:.2f} per core on {s['cores']})"
          if s.get("clips_per_s") else ""))
     if "ratio" in s:
@@ -267,7 +268,7 @@ def plot_summary(s, path, size=(960, 360)):
         counts, _ = np.histogram(v, edges)
         box = (k * half + 60, 40, (k + 1) * half - 20, H - 46)
         ax = Axes(d, box, (edges[0], edges[-1]), (0, max(int(counts.max()), 1) * 1.15), label, "clips",
-                  f"{len(v)} clips from {s['ok']} file(s)" if k == 0 else "")
+                  f"{plural(len(v), 'clip')} from {plural(s['ok'], 'file')}" if k == 0 else "")
         ax.bars(edges, counts, COLORS[k], label=f"median {np.median(v):.3g} {unit}, max {v.max():.3g} {unit}")
         ax.legend()
     atomic_write(path, writer=lambda tmp: im.save(tmp, format="PNG"))

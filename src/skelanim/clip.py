@@ -16,6 +16,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from .console import plural
 from .errors import DataError
 from .math import qnormalize, hemisphere_align
 from .runtime import _kernels
@@ -187,7 +188,7 @@ def clip_index(names, which, path=None) -> int:
     if isinstance(which, (int, np.integer)):
         i = int(which)
         if not -n <= i < n:
-            raise DataError(f"clip index {i} out of range: {n} clip(s) (0..{n - 1}: {_listing(names)})", path)
+            raise DataError(f"clip index {i} out of range: {plural(n, 'clip')} (0..{n - 1}: {_listing(names)})", path)
         return i % n
     if not isinstance(which, str):
         raise DataError(f"a clip is chosen by name or index, got {type(which).__name__} {which!r}", path)
@@ -220,7 +221,7 @@ def clip_indices(names, which, path=None) -> np.ndarray:
         n = len(names)
         if a.size and (a.min() < -n or a.max() >= n):
             bad = int(a.max() if a.max() >= n else a.min())
-            raise DataError(f"clip index {bad} out of range: {n} clip(s) (0..{n - 1}: {_listing(names)})", path)
+            raise DataError(f"clip index {bad} out of range: {plural(n, 'clip')} (0..{n - 1}: {_listing(names)})", path)
         return np.asarray(a % max(n, 1), np.int64)
     if a.dtype.kind in "UO":
         return np.array([clip_index(names, x.item() if hasattr(x, "item") else x, path) for x in a.ravel()],

@@ -109,7 +109,7 @@ def batch_command(a, compress):
         batch.plot_summary(s, a.plot)
         say(f"wrote plot {Path(a.plot).resolve()}")
     if s["failed"]:           # every other file was done; the exit status still says something failed
-        raise SkelanimError(f"{len(s['failed'])} of {s['files']} file(s) failed (each named above)", a.input)
+        raise SkelanimError(f"{len(s['failed'])} of {plural(s['files'], 'file')} failed (each named above)", a.input)
     return s
 
 

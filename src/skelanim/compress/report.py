@@ -5,6 +5,8 @@ import json
 
 import numpy as np
 
+from ..console import plural
+
 
 def rows(reports):
     return [{k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in r.items() if k not in ("per_frame_error", "keys")}
@@ -138,7 +140,7 @@ def plot(reports, path, size=(960, 420), durations=None):
     lanes = len(reports)
     box = (70, 34, W - 20, H - 50 - 8 * lanes)
     ax = Axes(d, box, (0.0, tmax), (0.0, emax), "time in the clip (s)", "error (cm)",
-              f"compression error per frame: {len(reports)} clip(s), max {emax:.4f} cm")
+              f"compression error per frame: {plural(len(reports), 'clip')}, max {emax:.4f} cm")
     for i, (r, e, dur) in enumerate(zip(reports, errs, durs)):
         col = COLORS[i % len(COLORS)]
         t = np.linspace(0.0, dur, len(e)) if len(e) > 1 else np.zeros(len(e))

@@ -41,7 +41,20 @@ def load(path):
     try:
         return keep(ufbx.load_file(path))
     except Exception as e:  # ufbx.Error and friends
-        fail(f"not a valid FBX file ({type(e).__name__}: {e})")
+        fail(f"{_what_failed(path)} (ufbx: {e})")
+
+
+def _what_failed(path):
+    """An FBX header (binary or ASCII) whose body ufbx cannot read is a damaged FBX file; anything
+    else is not an FBX file at all."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(64)
+    except OSError:
+        return "not a valid FBX file"
+    if head.startswith(b"Kaydara FBX Binary") or head.lstrip(b"\xef\xbb\xbf \t\r\n").startswith(b"; FBX"):
+        return "truncated or corrupt FBX file"
+    return "not an FBX file (no FBX header)"
 
 
 def node_names(nodes):

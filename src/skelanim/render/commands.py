@@ -196,6 +196,9 @@ def render(a):
     t0 = time.perf_counter()
     fps = a.fps
     if ext == ".png":
+        if a.then:                            # a still shows one pose: say what is left out
+            _say(f"skelanim: warning: a .png is one frame of {first.name!r}; --then "
+                 f"{', '.join(names[1:])} needs a .gif or .mp4 output")
         durs = [1.0 / 30]
         frames = simulate(asset, names[:1], durations=durs, fps=30.0, start_time=a.time, backend=a.backend,
                           root_motion=root_motion)[:1]
