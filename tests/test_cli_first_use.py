@@ -194,3 +194,16 @@ def test_render_beside_says_the_size_of_the_image_it_wrote(capsys, tmp_path):
     assert main(["render", "--clip", "walk", "--beside", "builtin", "--size", "64x48", "-o", str(out)]) == 0
     assert Image.open(out).size == (128, 48)                        # the file's own size: two 64x48 views
     assert f"wrote {out}: 1 frame 128x48 in " in capsys.readouterr().err
+
+
+def test_resampling_that_would_not_fit_is_refused_before_allocating(tmp_path, capsys, monkeypatch):
+    """--fps on import is checked against the memory limit before the grid is built: a BVH and a
+    glTF (own resampling paths) at 1e8 fps fail at once, naming the frames and the variable that
+    raises the limit (convert has no --max-memory flag); a sane rate under a small limit passes."""
+    from conftest import asset
+    monkeypatch.setenv("SKELANIM_MAX_MEMORY", "200M")
+    for src in (asset("bvh/pybvh_bvh_test1.bvh"), asset("gltf/Fox.glb")):
+        line = _error(capsys, ["convert", str(src), "-o", str(tmp_path / "x.spu"), "--fps", "1e8"])
+        assert "at 1e+08 fps" in line and "frames) would need about" in line and "$SKELANIM_MAX_MEMORY=SIZE" in line, line
+        assert "--max-memory" not in line and not (tmp_path / "x.spu").exists()
+    assert main(["-q", "convert", str(asset("bvh/pybvh_bvh_test1.bvh")), "-o", str(tmp_path / "ok.spu"), "--fps", "60"]) == 0

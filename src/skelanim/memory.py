@@ -76,12 +76,14 @@ def format_bytes(n: float) -> str:
     return f"{int(n)} B"
 
 
-def check_fits(nbytes: float, what: str, fix: str, max_memory=None, path=None) -> None:
+def check_fits(nbytes: float, what: str, fix: str, max_memory=None, path=None, option: bool = True) -> None:
     """Raise UsageError when a job estimated to hold ``nbytes`` is over :func:`memory_limit`.
     ``what`` describes the job's size (``"2,000,000 times x 67 joints"``), ``fix`` how to make it
-    smaller; the message also says how to raise the limit."""
+    smaller; the message also says how to raise the limit (``option``: the command has
+    ``--max-memory``; else only the environment variable is named)."""
     limit, source = memory_limit(max_memory)
     if nbytes > limit:
+        how = f"--max-memory SIZE or ${ENV_MAX_MEMORY}" if option else f"${ENV_MAX_MEMORY}=SIZE"
         raise UsageError(f"{what} would need about {format_bytes(nbytes)} of memory, over the limit of "
-                         f"{format_bytes(limit)} ({source}); {fix}, or raise the limit with --max-memory SIZE "
-                         f"or ${ENV_MAX_MEMORY} (e.g. 16G; none: no limit)", path)
+                         f"{format_bytes(limit)} ({source}); {fix}, or raise the limit with {how} "
+                         f"(e.g. 16G; none: no limit)", path)

@@ -41,10 +41,17 @@ def snap_frame_rate(frame_time: float, text: str | None = None, rel_tol: float =
     return raw
 
 
-def resample_times(duration: float, fps: float) -> np.ndarray:
-    """Uniform key times 0, 1/fps, ... up to and including ``duration`` (to 1e-6 of a frame)."""
-    n = int(math.floor(duration * fps + 1e-6)) + 1
-    return np.arange(n, dtype=np.float64) / fps
+def resample_times(duration: float, fps: float, bytes_per_frame: float = 0.0) -> np.ndarray:
+    """Uniform key times 0, 1/fps, ... up to and including ``duration`` (to 1e-6 of a frame).
+    ``bytes_per_frame``: what the caller will hold per resampled frame; a grid whose frames would
+    not fit in memory (:func:`skelanim.memory.check_fits`, ``--max-memory``) is refused before
+    anything is allocated (``convert --fps 100000`` once ran for minutes towards 500 MB+)."""
+    frames = math.floor(duration * fps + 1e-6) + 1
+    if bytes_per_frame:
+        from .memory import check_fits
+        check_fits(frames * bytes_per_frame, f"resampling a {duration:.3f} s clip at {fps:g} fps ({frames:,} frames)",
+                   "give a lower --fps", option=False)
+    return np.arange(int(frames), dtype=np.float64) / fps
 
 
 def resample_clip(clip, fps: float):
@@ -59,7 +66,8 @@ def resample_clip(clip, fps: float):
         raise DataError(f"frame rate {fps!r} is not a positive number")
     if getattr(clip, "uniform", True) and clip.fps == fps and not hasattr(clip, "data"):
         return clip
-    t = resample_times(clip.duration, fps)
+    # the sampled float32 T, R, S (40 B per joint and frame), their copies and the Clip's own
+    t = resample_times(clip.duration, fps, bytes_per_frame=3 * 40 * clip.num_joints)
     T, R, S = clip.sample(t, loop=False)
     dense = clip.to_dense()
     w = None

@@ -308,7 +308,7 @@ def load_gltf(path, fps=None) -> Asset:
                 raise d.fail(f"frame rate {fps!r} is not a positive number")
             # the same grid as every importer's --fps (skelanim.resample): the last key is the last
             # grid time at or before the clip's end, never a held pose past it
-            grid = t0 + resample_times(float(times[-1] - t0), rate)
+            grid = t0 + resample_times(float(times[-1] - t0), rate, bytes_per_frame=2 * 32 * len(chans))
             vals = [evaluate(c, grid) for c in chans]
             key_times = None
         else:
