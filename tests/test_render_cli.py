@@ -119,3 +119,14 @@ def test_png_with_then_says_it_shows_one_clip(ctx, tmp_path, capsys):
     assert a.size and "--then run needs a .gif or .mp4" in err and "'walk'" in err, err
     _render(tmp_path, "b.png", "--clip", "walk", "--size", "160x120")
     assert "--then" not in capsys.readouterr().err
+
+
+def test_skin_on_a_file_without_a_mesh_says_it_draws_bones(ctx, tmp_path, capsys):
+    """--skin of a skeleton-only file (BVH) cannot draw a skin: it says so and draws the bones."""
+    from conftest import asset
+    capsys.readouterr()
+    img = _png(_render(tmp_path, "s.png", str(asset("bvh/pybvh_bvh_test1.bvh")), "--skin", "--size", "160x120"))
+    err = capsys.readouterr().err
+    assert "no mesh to skin" in err and "drawing its bones" in err and _fg(img).mean() > 0.001, err
+    _render(tmp_path, "b.png", "--skin", "--size", "160x120")          # the built-in character has a skin
+    assert "no mesh" not in capsys.readouterr().err

@@ -212,7 +212,7 @@ def build_parser():
         sp.add_argument("-o", "--output", *alias, dest="output", required=required, default=default,
                         metavar="FILE", help=what + (f" (default {default})" if default else ""))
 
-    CLIP = "a clip by name or index (0 = the first; default: the first clip)"
+    CLIP = "a clip by name or index (0 = the first, -1 = the last; default: the first clip)"
 
     s = add("info", help="joints, hierarchy, clips and skin of a file")
     inp(s); s.add_argument("--json", action="store_true", help="print the information as JSON on stdout")

@@ -182,6 +182,8 @@ def render(a):
     first = asset.clip(a.clip)
     names = [first.name] + [asset.clip(n).name for n in a.then]
     show = a.show or "both"
+    if show == "skin" and not asset.meshes:     # nothing to draw but the bones: say so
+        _say(f"skelanim: warning: {a.input}: no mesh to skin (a skeleton-only file); drawing its bones")
     if a.time < 0:
         raise UsageError(f"--time {a.time:g} is before the start of clip {first.name!r} "
                          f"(give 0 .. {first.duration:.3f} s)", asset.source or None)
