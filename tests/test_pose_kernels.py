@@ -231,3 +231,26 @@ def test_layer_stack_kernel_matches_reference_with_masked_joints():
                         np.ones((1, J), np.float32), 0, 0, rest)
     for a, b in zip(solo, (x[0] for x in lay)):
         assert np.array_equal(a, b)
+
+
+def test_world_and_skinning_outputs_start_on_a_cache_line():
+    """The arrays the library allocates for world and skinning matrices (and the Crowd's own
+    buffers) start on 64-byte lines, so each (4, 4) float32 matrix is one line; they are ordinary
+    writeable C-contiguous float32 arrays."""
+    from skelanim.runtime import skinning_matrices
+    from skelanim.runtime.buffers import empty_aligned
+    from skelanim.playback import Crowd
+    for shape, dt in (((3, 5, 4, 4), np.float32), ((7,), np.float64), ((0, 4), np.float32)):
+        a = empty_aligned(shape, dt)
+        assert a.shape == shape and a.dtype == dt and a.flags.c_contiguous and a.flags.writeable
+        assert a.size == 0 or a.ctypes.data % 64 == 0
+    sk = synthetic_skeleton(J=9)
+    bank_clips = synthetic_clips(sk, frames=6)
+    pose = bank_clips[0].sample(np.linspace(0, 0.1, 300))
+    w = pose_to_world(sk, pose)
+    m = skinning_matrices(sk, w)
+    assert w.ctypes.data % 64 == 0 and m.ctypes.data % 64 == 0 and w.dtype == np.float32
+    np.testing.assert_allclose(m, w @ sk.inverse_bind, atol=1e-5)
+    c = Crowd(sk, bank_clips, 130)
+    f = c.update(1 / 60)
+    assert f.world.ctypes.data % 64 == 0 and f.skinning.ctypes.data % 64 == 0

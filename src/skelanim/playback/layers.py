@@ -13,6 +13,7 @@ import numpy as np
 from ..clip import ClipBank
 from ..errors import DataError
 from ..runtime import _kernels
+from ..runtime.buffers import empty_aligned
 from ..runtime import Pose, blend_layers, pose_to_world, orient_bones, skinning_matrices
 from ..runtime.blending import OVERRIDE
 from .schedule import LayerSchedule, FREE, BASE, USER, MODES   # noqa: F401  (re-exported)
@@ -135,7 +136,7 @@ class LayerStack(LayerSchedule):
                                np.empty((L, N, J, 3), np.float32)),
                 "pose": Pose(np.empty((N, J, 3), np.float32), np.empty((N, J, 4), np.float32),
                              np.empty((N, J, 3), np.float32)),
-                "world": np.empty((N, J, 4, 4), np.float32), "skinning": np.empty((N, J, 4, 4), np.float32)}
+                "world": empty_aligned((N, J, 4, 4)), "skinning": empty_aligned((N, J, 4, 4))}   # a matrix per line
             W = self.bank.num_morph_weights
             self._buf["morph_layers"] = np.empty((L, N, W), np.float32)
             self._buf["morph"] = np.empty((N, W), np.float32)

@@ -6,6 +6,7 @@ import numpy as np
 from ..math import trs_to_mat
 from . import _kernels
 from ._batch import check_mats, check_pose, flat
+from .buffers import empty_aligned
 
 
 def local_to_world(skeleton, local, out=None, root=None, backend="auto"):
@@ -95,7 +96,7 @@ def _pose_to_world(skeleton, pose, out, backend, kernel):
     if backend != "numpy" and _kernels.available():
         N, J = pose.translations.shape[:2]
         if out is None:
-            out = np.empty((N, J, 4, 4), np.float32)
+            out = empty_aligned((N, J, 4, 4))          # one matrix per cache line
         trs = [np.ascontiguousarray(x, np.float32) for x in pose]
         if skeleton.compensates_scale:
             _kernels.pose_to_world_inherit(*trs, skeleton.parents, skeleton.inherit_mode, skeleton.inherit_source, out)

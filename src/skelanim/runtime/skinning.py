@@ -7,6 +7,7 @@ from ..errors import DataError
 from ..math import mat3_to_quat, qmul, qconj, qrotate
 from . import _kernels
 from ._batch import check_mats, flat
+from .buffers import empty_aligned
 
 
 def skinning_matrices(skeleton, world, out=None, backend="auto"):
@@ -22,7 +23,7 @@ def skinning_matrices(skeleton, world, out=None, backend="auto"):
         return res
     if backend != "numpy" and _kernels.available() and world.dtype == np.float32 and world.flags.c_contiguous:
         if out is None:
-            out = np.empty_like(world)
+            out = empty_aligned(world.shape)           # one matrix per cache line
         _kernels.affine_mul(world, skeleton.inverse_bind, out)
         return out
     return np.matmul(world, skeleton.inverse_bind, out=out)
