@@ -278,11 +278,20 @@ bank = ClipBank(synthetic_clips(sk, frames=8))
 n = 400                                           # above the one-thread cut-off: the pool starts
 pose = bank.sample(np.zeros(n, np.int64), np.linspace(0, bank.durations[0], n))
 w = pose_to_world(sk, pose)
+import threading
+other = []                         # a second Python thread's first threaded call (libgomp binds it)
+def run_other():
+    pose_to_world(sk, pose)
+    other.append(sorted(os.sched_getaffinity(0)) == mask)
+th = threading.Thread(target=run_other); th.start(); th.join()
+late = []                          # a thread started afterwards inherits the caller's mask
+th = threading.Thread(target=lambda: late.append(sorted(os.sched_getaffinity(0)) == mask)); th.start(); th.join()
+kept = sorted(os.sched_getaffinity(0)) == mask and other[0] and late[0]
 def allowed(t):
     return open(f"/proc/self/task/{t}/status").read().split("Cpus_allowed_list:")[1].split()[0]
 tasks = [allowed(t) for t in os.listdir("/proc/self/task")]
 left = [k for k in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT", "OMP_PROC_BIND") if k in os.environ]
-print(skelanim.thread_wait(), sorted(os.sched_getaffinity(0)) == mask, ",".join(tasks), ",".join(left))
+print(skelanim.thread_wait(), kept, ",".join(tasks), ",".join(left))
 np.save(sys.argv[1], w)
 """
 
@@ -304,7 +313,7 @@ def test_thread_wait_modes_bind_workers_only_and_leave_the_environment(tmp_path)
     core, or no OpenMP layer: there is nothing to bind, and the rest still holds.)"""
     binds = _omp_available() and len(os.sched_getaffinity(0)) >= 2 and sys.platform.startswith("linux")
     spin, kept, tasks, left, w_spin = _probe(tmp_path, "spin", SKELANIM_THREAD_WAIT="spin")
-    assert spin == "spin" and kept, "the calling thread must keep its CPU mask"
+    assert spin == "spin" and kept, "every calling thread (and the threads started later) must keep its CPU mask"
     assert left == "", f"OpenMP variables left in the environment: {left}"
     if binds:
         assert any("-" not in t and "," not in t for t in tasks), f"no worker bound to one core: {tasks}"

@@ -8,6 +8,7 @@ character is computed by exactly the same code in one thread; skinning agrees to
 from __future__ import annotations
 
 import os
+import threading
 
 from .errors import DataError
 
@@ -46,6 +47,8 @@ _WAIT_MODES = {"sleep": {"OMP_WAIT_POLICY": "passive"},
                "spin": {"GOMP_SPINCOUNT": "30000", "OMP_PROC_BIND": "spread"}}
 _wait: str | None = None          # the mode the loaded OpenMP runtime was configured with
 _layer_done = False
+_unbind_mask = None               # spin: the CPU mask every calling thread gets back (libgomp binds
+_bound = threading.local()        # each thread that starts a parallel region to place 0 the first time)
 
 
 def thread_wait() -> str:
@@ -112,6 +115,9 @@ def _configure_layer():
         if mask is not None and "OMP_PROC_BIND" in ours:
             try:
                 os.sched_setaffinity(0, mask)     # libgomp bound the calling thread to place 0
+                global _unbind_mask
+                _unbind_mask = mask
+                _bound.done = True                # libgomp's initial thread: bound once, at load
             except OSError:
                 pass
         _wait = mode if ours or mode == "user" else "default"   # OpenMP was loaded before us: its own defaults
@@ -131,7 +137,39 @@ def get_threads() -> int:
             if n < 1:
                 raise DataError(f"SKELANIM_THREADS={env!r}: expected a positive integer")
         _apply(n)
+    if _unbind_mask is not None and _threads > 1 and not getattr(_bound, "done", False):
+        _unbind_this_thread()
     return _threads
+
+
+def _unbind_this_thread():
+    """spin mode: libgomp binds a thread to place 0 at its first parallel region (and never again).
+    Start that region here, on a tiny kernel, then give the thread its CPU mask back, so that the
+    threads of a program stay free (and the threads they start are not confined to one core)."""
+    _bound.done = True
+    try:
+        import numpy as np
+        _touch_pool()(np.zeros(2))
+        os.sched_setaffinity(0, _unbind_mask)
+    except Exception:
+        pass
+
+
+_touch = None
+
+
+def _touch_pool():
+    global _touch
+    if _touch is None:
+        import numba as nb
+        from ._jit import njit
+
+        @njit(parallel=True, nogil=True)
+        def touch(x):
+            for i in nb.prange(x.shape[0]):
+                x[i] += 1.0
+        _touch = touch
+    return _touch
 
 
 def set_threads(n: int | None = None) -> int:
