@@ -288,8 +288,11 @@ late = []                          # a thread started afterwards inherits the ca
 th = threading.Thread(target=lambda: late.append(sorted(os.sched_getaffinity(0)) == mask)); th.start(); th.join()
 kept = sorted(os.sched_getaffinity(0)) == mask and other[0] and late[0]
 def allowed(t):
-    return open(f"/proc/self/task/{t}/status").read().split("Cpus_allowed_list:")[1].split()[0]
-tasks = [allowed(t) for t in os.listdir("/proc/self/task")]
+    try:
+        return open(f"/proc/self/task/{t}/status").read().split("Cpus_allowed_list:")[1].split()[0]
+    except FileNotFoundError:      # the thread ended meanwhile (e.g. the background warm-up)
+        return None
+tasks = [a for a in map(allowed, os.listdir("/proc/self/task")) if a is not None]
 left = [k for k in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT", "OMP_PROC_BIND") if k in os.environ]
 print(skelanim.thread_wait(), kept, ",".join(tasks), ",".join(left))
 np.save(sys.argv[1], w)
