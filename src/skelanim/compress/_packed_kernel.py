@@ -26,6 +26,22 @@ _jit = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy")
 
 
 @_inline
+def _bad_inputs(time_bits, rows, N, M):
+    """1 when a time is NaN or inf (``time_bits``: the times' bits as int64, a check fast-math
+    cannot drop), 2 when a row of ``rows`` (empty: row n for sample n) is outside the M output
+    rows, else 0: what both samplers check before writing anything."""
+    by_row = rows.shape[0] > 0
+    for n in range(N):
+        if (_get(time_bits, n) >> 52) & 0x7FF == 0x7FF:
+            return 1
+        if by_row and (_get(rows, n) < 0 or _get(rows, n) >= M):
+            return 2
+    if not by_row and N > M:
+        return 2
+    return 0
+
+
+@_inline
 def _fixed(fixed_j, template, out, row):
     """The constant and identity tracks of one sample: its whole row from ``template`` (every
     joint's value, the animated ones overwritten after), one vector copy instead of a store per
@@ -53,13 +69,9 @@ def sample_packed(times, time_bits, loop, duration, cursor, rows, J, kt, fps, ev
     G = seg_starts.shape[0] - 1
     M = oT.shape[0] // max(3 * J, 1)
     by_row = rows.shape[0] > 0
-    for n in range(N):
-        if (_get(time_bits, n) >> 52) & 0x7FF == 0x7FF:
-            return 1
-        if by_row and (_get(rows, n) < 0 or _get(rows, n) >= M):
-            return 2
-    if not by_row and N > M:
-        return 2
+    bad = _bad_inputs(time_bits, rows, N, M)
+    if bad:
+        return bad
     span = max(duration, 0.0)
     last = max(K - 2, 0)
     nr = r_anim.shape[0]
@@ -154,13 +166,9 @@ def sample_packed_par(nb_, times, time_bits, loop, duration, cursor, rows, J, kt
     N = times.shape[0]
     M = oT.shape[0] // max(3 * J, 1)
     by_row = rows.shape[0] > 0
-    for n in range(N):
-        if (_get(time_bits, n) >> 52) & 0x7FF == 0x7FF:
-            return 1
-        if by_row and (_get(rows, n) < 0 or _get(rows, n) >= M):
-            return 2
-    if not by_row and N > M:
-        return 2
+    bad = _bad_inputs(time_bits, rows, N, M)
+    if bad:
+        return bad
     step = (N + nb_ - 1) // nb_
     for b in nb.prange(nb_):
         lo = b * step
