@@ -40,8 +40,9 @@ def _pool_max() -> int:
 #     Best on a machine the program has to itself (a game, a workstation): 2-thread scaling 1.5-2.1x
 #     instead of 0.85-1.9x; but when other processes compete for the cores, a bound worker waits for
 #     its core and a call can take 6x as long as on one thread.
-# The calling thread is unbound again at once (libgomp binds it to place 0), so threads the program
-# starts later keep its full CPU mask. OpenMP variables the user set win over both modes.
+# libgomp binds each thread that starts a parallel region (the first time it does) to place 0: every
+# such thread gets its CPU mask back at once, so threads the program starts later keep the full mask.
+# OpenMP variables the user set win over both modes.
 _OMP_KEYS = ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT", "OMP_PROC_BIND", "OMP_PLACES")
 _WAIT_MODES = {"sleep": {"OMP_WAIT_POLICY": "passive"},
                "spin": {"GOMP_SPINCOUNT": "30000", "OMP_PROC_BIND": "spread"}}
@@ -70,7 +71,6 @@ def set_thread_wait(mode: str) -> str:
     the cores) or ``"spin"`` (faster on a machine the program has to itself; workers are bound one
     per core). The OpenMP runtime reads this once, so call it before the first threaded kernel runs
     (or set ``SKELANIM_THREAD_WAIT``); later calls with another mode raise :class:`DataError`."""
-    global _wait
     if mode not in _WAIT_MODES:
         raise DataError(f"set_thread_wait: expected 'sleep' or 'spin', got {mode!r}")
     if _layer_done or _omp_loaded():
@@ -90,7 +90,7 @@ def _omp_loaded() -> bool:
 def _configure_layer():
     """Prefer a thread-safe layer (OpenMP, TBB) so that kernels called from several Python threads
     at once stay safe, configured for the wait mode; NUMBA_THREADING_LAYER set by the user wins."""
-    global _wait, _layer_done
+    global _wait, _layer_done, _unbind_mask
     if _layer_done:
         return
     _layer_done = True
@@ -115,7 +115,6 @@ def _configure_layer():
         if mask is not None and "OMP_PROC_BIND" in ours:
             try:
                 os.sched_setaffinity(0, mask)     # libgomp bound the calling thread to place 0
-                global _unbind_mask
                 _unbind_mask = mask
                 _bound.done = True                # libgomp's initial thread: bound once, at load
             except OSError:
