@@ -5,6 +5,7 @@ trigonometric slerp, matmul chains, einsum skinning), with the block split force
 partition is exercised whatever the core count, and the public calls at 1 and at 2 threads.
 """
 import os
+import re
 import subprocess
 import sys
 
@@ -325,8 +326,37 @@ def test_thread_wait_modes_bind_workers_only_and_leave_the_environment(tmp_path)
     if binds:
         assert all("-" in t or "," in t for t in tasks), f"sleep mode binds no thread: {tasks}"
     np.testing.assert_array_equal(w_spin, w_sleep)          # same kernels, same bits
+    brief, kept, tasks, left, w_brief = _probe(tmp_path, "brief", SKELANIM_THREAD_WAIT="brief")
+    assert brief == "brief" and kept and left == ""
+    if binds:
+        assert all("-" in t or "," in t for t in tasks), f"brief mode binds no thread: {tasks}"
+    np.testing.assert_array_equal(w_brief, w_sleep)
     user, *_ = _probe(tmp_path, "user", OMP_WAIT_POLICY="active", SKELANIM_THREAD_WAIT="spin")
     assert user == "user"                                     # the user's OpenMP settings win
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="libgomp's OMP_DISPLAY_ENV output (Linux)")
+def test_thread_wait_modes_reach_the_openmp_runtime():
+    """What libgomp itself says it runs with (OMP_DISPLAY_ENV, printed when it loads): sleep never
+    spins, brief spins 10,000 times (~0.13 ms here) unbound, spin 30,000 times bound one per core,
+    and the default is DEFAULT_WAIT's."""
+    if not _omp_available():
+        pytest.skip("no OpenMP threading layer in this Numba")
+    from skelanim.threads import DEFAULT_WAIT
+    code = "import skelanim; skelanim.set_threads(2); print(skelanim.thread_wait())"
+    base = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT", "OMP_PROC_BIND",
+                                                             "OMP_PLACES", "SKELANIM_THREAD_WAIT", "NUMBA_THREADING_LAYER")}
+    seen = {}
+    for mode in ("sleep", "brief", "spin", None):
+        env = dict(base, OMP_DISPLAY_ENV="VERBOSE", **({"SKELANIM_THREAD_WAIT": mode} if mode else {}))
+        r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr[-2000:]
+        icv = dict(re.findall(r"^\s*(GOMP_SPINCOUNT|OMP_PROC_BIND) = '([^']*)'", r.stderr, re.M))
+        seen[mode] = (r.stdout.strip(), icv.get("GOMP_SPINCOUNT"), icv.get("OMP_PROC_BIND"))
+    assert seen["sleep"] == ("sleep", "0", "FALSE")
+    assert seen["brief"] == ("brief", "10000", "FALSE")
+    assert seen["spin"] == ("spin", "30000", "SPREAD")
+    assert seen[None] == seen[DEFAULT_WAIT], seen
 
 
 def _omp_available():
@@ -338,7 +368,7 @@ def _omp_available():
 
 
 def test_thread_wait_rejects_bad_modes_and_late_changes():
-    with pytest.raises(DataError, match="'sleep' or 'spin'"):
+    with pytest.raises(DataError, match="'sleep', 'brief' or 'spin'"):
         skelanim.set_thread_wait("fast")
     code = "import skelanim; skelanim.set_threads(2); print(skelanim.thread_wait())"
     env = dict(os.environ, SKELANIM_THREAD_WAIT="nap")

@@ -245,7 +245,7 @@ def build_parser():
     s.add_argument("--json", action="store_true", help="print the rows as JSON")
     s.add_argument("--quick", action="store_true", help="fewer repeats and smaller sizes (a smoke run)")
     s.add_argument("--backend", choices=["cpu", "gpu", "all"], default="cpu", help="which rows to run")
-    s.add_argument("--thread-wait", choices=["sleep", "spin"], default=None,
+    s.add_argument("--thread-wait", choices=["sleep", "brief", "spin"], default=None,
                    help="how idle kernel threads wait (default $SKELANIM_THREAD_WAIT, else sleep; spin is faster "
                         "on a machine the program has to itself, see docs/performance.md)")
     s.set_defaults(fn=cmd_bench)

@@ -32,20 +32,25 @@ def _pool_max() -> int:
 
 # How idle worker threads wait between kernel calls (OpenMP layer; measured on a 2-core KVM guest,
 # docs/performance.md "Threads"):
-#   "sleep" (default): a worker sleeps as soon as a call ends. Safe on a shared or oversubscribed
-#     machine, but a VM wakes a sleeping core slowly (55-90 us per call here), so short calls
-#     (blend, 0.3 ms for 1000 characters) gain nothing from a second core.
-#   "spin": a worker spins ~0.3-1 ms before it sleeps, and each worker is bound to its own core (else
+#   "sleep": a worker sleeps as soon as a call ends. Safe on a shared or oversubscribed machine, but
+#     a VM wakes a sleeping core slowly (55-90 us per call here), so short calls (blend, 0.3 ms for
+#     1000 characters) gain little or nothing from a second core.
+#   "brief": a worker spins ~0.13 ms (GOMP_SPINCOUNT 10000, ~13 ns a spin here) and then sleeps:
+#     the calls of one frame (sample, blend, local-to-world, skinning) follow each other within that
+#     window and find the workers awake, while between frames they sleep; no thread is bound.
+#   "spin": a worker spins ~0.4 ms before it sleeps, and each worker is bound to its own core (else
 #     the wake-up after a frame's sleep may put it on the caller's core and the call runs serially).
-#     Best on a machine the program has to itself (a game, a workstation): 2-thread scaling 1.5-2.1x
-#     instead of 0.85-1.9x; but when other processes compete for the cores, a bound worker waits for
-#     its core and a call can take 6x as long as on one thread.
+#     For a machine the program has to itself (a game, a workstation); when other processes compete
+#     for the cores, a bound worker waits for its core and a call can take 6x as long as on one thread.
 # libgomp binds each thread that starts a parallel region (the first time it does) to place 0: every
 # such thread gets its CPU mask back at once, so threads the program starts later keep the full mask.
-# OpenMP variables the user set win over both modes.
+# OpenMP variables the user set win over every mode.
 _OMP_KEYS = ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT", "OMP_PROC_BIND", "OMP_PLACES")
 _WAIT_MODES = {"sleep": {"OMP_WAIT_POLICY": "passive"},
+               "brief": {"GOMP_SPINCOUNT": "10000"},
                "spin": {"GOMP_SPINCOUNT": "30000", "OMP_PROC_BIND": "spread"}}
+DEFAULT_WAIT = "sleep"
+_MODES_TEXT = "'sleep', 'brief' or 'spin'"
 _wait: str | None = None          # the mode the loaded OpenMP runtime was configured with
 _layer_done = False
 _unbind_mask = None               # spin: the CPU mask every calling thread gets back (libgomp binds
@@ -53,26 +58,27 @@ _bound = threading.local()        # each thread that starts a parallel region to
 
 
 def thread_wait() -> str:
-    """How idle kernel threads wait: ``"sleep"`` (default) or ``"spin"`` (``SKELANIM_THREAD_WAIT``,
-    :func:`set_thread_wait`); ``"user"`` when the OpenMP environment variables were set by hand,
+    """How idle kernel threads wait: ``"sleep"``, ``"brief"`` or ``"spin"`` (``SKELANIM_THREAD_WAIT``,
+    :func:`set_thread_wait`, default :data:`DEFAULT_WAIT`); ``"user"`` when the OpenMP environment variables were set by hand,
     ``"default"`` when OpenMP was loaded by other code before skelanim configured it."""
     if _wait is not None:
         return _wait
     if any(os.environ.get(k) for k in _OMP_KEYS):
         return "user"
-    mode = os.environ.get("SKELANIM_THREAD_WAIT", "").strip().lower() or "sleep"
+    mode = os.environ.get("SKELANIM_THREAD_WAIT", "").strip().lower() or DEFAULT_WAIT
     if mode not in _WAIT_MODES:
-        raise DataError(f"SKELANIM_THREAD_WAIT={mode!r}: expected 'sleep' or 'spin'")
+        raise DataError(f"SKELANIM_THREAD_WAIT={mode!r}: expected {_MODES_TEXT}")
     return mode
 
 
 def set_thread_wait(mode: str) -> str:
-    """Choose how idle kernel threads wait: ``"sleep"`` (default: safe when other processes share
-    the cores) or ``"spin"`` (faster on a machine the program has to itself; workers are bound one
-    per core). The OpenMP runtime reads this once, so call it before the first threaded kernel runs
+    """Choose how idle kernel threads wait: ``"sleep"`` (safe when other processes share the cores),
+    ``"brief"`` (workers spin ~0.1 ms after a call, then sleep: the calls of one frame find them
+    awake) or ``"spin"`` (fastest on a machine the program has to itself; workers are bound one per
+    core). The OpenMP runtime reads this once, so call it before the first threaded kernel runs
     (or set ``SKELANIM_THREAD_WAIT``); later calls with another mode raise :class:`DataError`."""
     if mode not in _WAIT_MODES:
-        raise DataError(f"set_thread_wait: expected 'sleep' or 'spin', got {mode!r}")
+        raise DataError(f"set_thread_wait: expected {_MODES_TEXT}, got {mode!r}")
     if _layer_done or _omp_loaded():
         if thread_wait() != mode:
             raise DataError(f"set_thread_wait({mode!r}): the thread pool already runs with {thread_wait()!r}; "
