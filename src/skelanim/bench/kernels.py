@@ -3,6 +3,7 @@ key search, morph targets and the layer model (IK, additive)."""
 from __future__ import annotations
 
 
+import numba as nb
 import numpy as np
 
 from ..clip import Clip, ClipBank
@@ -11,6 +12,7 @@ from ..runtime.frame import sample_blend_world
 from ..playback import Crowd
 from ..synthetic import synthetic_clips
 from .timing import _best, _row, _thread_counts, _rows_threads
+from .._jit import njit
 
 
 def cpu_rows(sk, clips, ns, label, mesh=None, skin=None):
@@ -44,6 +46,8 @@ def cpu_rows(sk, clips, ns, label, mesh=None, skin=None):
         rows += _rows_threads("blend_nlerp", n, J, 0, lambda: blend2(A, B, f, out=out, rotation="nlerp"), counts)
         rows += _rows_threads("local_to_world", n, J, 0, lambda: pose_to_world(sk, out, out=world), counts)
         rows += _rows_threads("frame", n, J, 0, frame, counts)
+        if n >= 100:
+            rows += stream_rows(n, J, counts)
         crowd = Crowd(sk, clips, n, clip=np.arange(n) % len(clips), time=ta)
         crowd.crossfade_to(np.arange(n) % 2 == 0, duration=1e9)     # half the crowd stays mid-fade
         rows += _rows_threads("crowd_update", n, J, 0, lambda: crowd.update(1 / 60), counts)
@@ -51,6 +55,43 @@ def cpu_rows(sk, clips, ns, label, mesh=None, skin=None):
             rows += skin_rows(sk, world, mesh, skin)
     for r in rows:
         r["skeleton"] = label
+    return rows
+
+
+@njit(fastmath=True, nogil=True, boundscheck=False)
+def _lerp_serial(a, b, f, out):
+    for i in range(a.shape[0]):
+        out[i] = a[i] + f * (b[i] - a[i])
+
+
+@njit(fastmath=True, nogil=True, boundscheck=False, parallel=True)
+def _lerp_par(a, b, f, out, nb_):
+    step = (a.shape[0] + nb_ - 1) // nb_       # the serial kernel on each block, as _parallel_kernels does
+    for k in nb.prange(nb_):
+        lo, hi = k * step, min((k + 1) * step, a.shape[0])
+        _lerp_serial(a[lo:hi], b[lo:hi], f, out[lo:hi])
+
+
+def stream_rows(n, J, counts):
+    """``stream_lerp``: the memory traffic of ``blend`` without its arithmetic: two poses' worth of
+    float32 (n × J × 10 values each: translation, rotation, scale) read and one written, as one
+    flat lerp, in contiguous blocks, one per thread. What the machine's memory path allows a
+    2-pose kernel at 1 and at all threads (the ceiling of ``blend``'s scaling); ``gb_per_s``
+    counts the bytes read and written."""
+    from ..threads import get_threads
+    size = n * J * 10
+    a, b, out = (np.random.default_rng(k).random(size, dtype=np.float32) for k in range(3))
+    f = np.float32(0.3)
+
+    def run():
+        t = get_threads()
+        if t > 1:
+            _lerp_par(a, b, f, out, t)
+        else:
+            _lerp_serial(a, b, f, out)
+    rows = _rows_threads("stream_lerp", n, J, 0, run, counts)
+    for r in rows:
+        r["gb_per_s"] = round(3 * size * 4 / (r["ms_per_frame"] * 1e6), 1)
     return rows
 
 
