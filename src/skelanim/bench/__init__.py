@@ -1,7 +1,10 @@
 """``skelanim bench``: per-stage timings as a table or JSON rows.
 
 ``crowd_update`` is the whole per-frame API path of :class:`~skelanim.playback.Crowd`: time control,
-sampling, cross-fades of half the crowd, local-to-world and skinning matrices.
+sampling, cross-fades of half the crowd, local-to-world and skinning matrices, called back to
+back; ``crowd_update_paced`` is the same call once per 16 ms (a game's frame: the thread pool's
+workers go idle between calls, and each call pays for waking them). ``stream_lerp`` is the memory
+traffic of ``blend`` alone (the ceiling of its scaling).
 
 Rows: stage, backend, characters, joints, vertices, ms_per_frame, ns_per_joint, ns_per_vertex.
 Every number is the best of several repeats in this one run (min filters out scheduler noise).

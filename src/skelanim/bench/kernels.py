@@ -51,6 +51,9 @@ def cpu_rows(sk, clips, ns, label, mesh=None, skin=None):
         crowd = Crowd(sk, clips, n, clip=np.arange(n) % len(clips), time=ta)
         crowd.crossfade_to(np.arange(n) % 2 == 0, duration=1e9)     # half the crowd stays mid-fade
         rows += _rows_threads("crowd_update", n, J, 0, lambda: crowd.update(1 / 60), counts)
+        if n >= 1000:                  # a game's loop: one update per 16 ms frame, the workers idle between
+            rows += _rows_threads("crowd_update_paced", n, J, 0, lambda: crowd.update(1 / 60), counts,
+                                  rounds=5, budget_s=0, pause_s=0.016)
         if mesh is not None and n <= 100:
             rows += skin_rows(sk, world, mesh, skin)
     for r in rows:

@@ -36,14 +36,15 @@ def _thread_counts():
 _ROUNDS = {"rounds": 7, "budget_s": 0.3}      # run(quick=True) lowers these
 
 
-def _interleaved(fn, counts, rounds=None, budget_s=None, block=4):
+def _interleaved(fn, counts, rounds=None, budget_s=None, block=4, pause_s=0.0):
     """Median seconds of fn at each thread count, the counts alternating in one run (so that load
     from other processes hits every count alike) in blocks of ``block`` timed calls, each block
     after one untimed call at its count. A call right after one at another thread count finds its
     data in the other core's cache (a 1-thread call after a 2-thread one pulls half its inputs
     and outputs across: measured 13.5-19.4 instead of 10.6 ns/joint on compressed sampling), which a
     program that keeps its thread count never pays; ``block=1`` alternates call by call, untimed
-    calls left out (for calls of a second, where the cache does not matter)."""
+    calls left out (for calls of a second, where the cache does not matter). ``pause_s``: an
+    untimed sleep before each call (a game's frame: the workers go idle between calls)."""
     rounds = rounds or _ROUNDS["rounds"]
     budget_s = _ROUNDS["budget_s"] if budget_s is None else budget_s
     prev = get_threads()
@@ -60,6 +61,8 @@ def _interleaved(fn, counts, rounds=None, budget_s=None, block=4):
                 if block > 1 and len(counts) > 1:
                     fn()                       # settle: this count's threads own the data again
                 for _ in range(block):
+                    if pause_s:
+                        time.sleep(pause_s)
                     t0 = time.perf_counter()
                     fn()
                     times[c].append(time.perf_counter() - t0)
@@ -68,8 +71,8 @@ def _interleaved(fn, counts, rounds=None, budget_s=None, block=4):
     return {c: float(np.median(v)) for c, v in times.items()}
 
 
-def _rows_threads(stage, n, J, V, fn, counts):
-    return [_row(stage, "cpu", n, J, V, sec, c) for c, sec in _interleaved(fn, counts).items()]
+def _rows_threads(stage, n, J, V, fn, counts, **kw):
+    return [_row(stage, "cpu", n, J, V, sec, c) for c, sec in _interleaved(fn, counts, **kw).items()]
 
 
 class _Frames:
