@@ -251,7 +251,9 @@ def _beside(a, names, imgs, show, fps, durs, root_motion):
 def demo(a):
     from ..io import load
     out = Path(a.output)
-    video.check_output(out)
+    if video.check_output(out) == ".png":       # 240 frames drawn, then one kept: refused first
+        raise UsageError("demo writes a video; the output must end in .mp4 or .gif (one still: "
+                         "'skelanim render --time T -o X.png')", out)
     t0 = time.perf_counter()
     asset = load(None if a.input == "builtin" else a.input)
     names = [c.name for c in asset.clips]

@@ -36,19 +36,46 @@ def write(path, frames, fps):
         raise MissingDependencyError("writing images needs imageio: pip install 'skelanim[render]'") from None
 
     def writer(tmp):
+        from PIL import Image
         if ext == ".png":
-            from PIL import Image
             Image.fromarray(frames[0]).save(tmp, format="PNG")
         elif ext == ".gif":
             # GIF delays are in 10 ms steps: round the running total, so the whole loop keeps its length
             edges = np.round(np.arange(len(frames) + 1) * (100.0 / fps)) * 10
-            imageio.mimsave(tmp, frames, format="GIF", duration=np.diff(edges).tolist(), loop=0)
+            delays = np.diff(edges).tolist()
+            # PIL itself (as imageio's pillow plugin calls it, the same bytes): imageio retries a
+            # failed save (a full disk) when the plugin is collected, printing a second traceback
+            ims = [Image.fromarray(f) for f in frames]
+            more = dict(save_all=True, append_images=ims[1:]) if len(ims) > 1 else {}
+            ims[0].save(tmp, format="GIF", duration=delays if len(ims) > 1 else delays[0], loop=0, **more)
         else:
             w = imageio.get_writer(tmp, format="FFMPEG", fps=fps, codec="libx264", quality=7,
-                                   macro_block_size=8, pixelformat="yuv420p")
+                                   macro_block_size=8, pixelformat="yuv420p", ffmpeg_log_level="quiet")
+            broken = False
             try:
                 for f in frames:
                     w.append_data(f)
+            except OSError:         # ffmpeg quit (its pipe broke): said below, in one line
+                broken = True
             finally:
                 w.close()
+            _check_video(tmp, path, broken)
     atomic_write(path, writer=writer)
+
+
+def _check_video(tmp, path, broken=False):
+    """ffmpeg's exit status is not checked by imageio: a video it could not finish (a full disk) would
+    be renamed over the output as if whole. Its container must read back (the index, written last)."""
+    import shutil
+    import subprocess
+    from imageio_ffmpeg import get_ffmpeg_exe
+    from ..errors import SkelanimError
+    r = subprocess.run([get_ffmpeg_exe(), "-v", "error", "-i", str(tmp), "-map", "0:v:0", "-c", "copy", "-f", "null", "-"],
+                       stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    if r.returncode != 0 or broken:
+        try:
+            full = shutil.disk_usage(Path(tmp).parent).free < (1 << 20)
+        except OSError:
+            full = False
+        raise SkelanimError("cannot write: " + ("No space left on device" if full else
+                            "the video encoder (ffmpeg) could not finish the file (a file size limit, or the disk filling up?)"), path)

@@ -118,8 +118,16 @@ def view(a):
                                          f"apt-get install libglfw3, or pip install glfw (bundles it)") from None
         raise MissingDependencyError(f"the viewer needs {e.name}: pip install glfw moderngl") from None
     asset = load(a.input)
-    if not glfw.init():
-        raise BackendError("GLFW could not initialise the display; use `skelanim render` instead")
+    glfw.ERROR_REPORTING = "ignore"      # a failed init is said in the error line, not as a warning of bytes
+    try:
+        ok = glfw.init()
+    finally:
+        glfw.ERROR_REPORTING = "warn"
+    if not ok:
+        why = glfw.get_error()[1] if hasattr(glfw, "get_error") else None
+        why = why.decode("utf-8", "replace") if isinstance(why, bytes) else why
+        raise BackendError("GLFW could not initialise the display" + (f" ({why})" if why else "")
+                           + "; use `skelanim render` instead")
     try:
         glfw.window_hint(glfw.CONTEXT_VERSION_MAJOR, 4)
         glfw.window_hint(glfw.CONTEXT_VERSION_MINOR, 3)
@@ -166,7 +174,7 @@ def view(a):
             c = anim.controller
             if key == glfw.KEY_C:
                 step = -1 if mods & glfw.MOD_SHIFT else 1
-                anim.crossfade_to(anim.playlist.index + step, duration=FADE_SECONDS, frozen=state["frozen"])
+                anim.crossfade_to((anim.playlist.index + step) % len(anim.playlist.names), duration=FADE_SECONDS, frozen=state["frozen"])
             elif key == glfw.KEY_F:
                 state["frozen"] = not state["frozen"]
             elif key == glfw.KEY_SPACE:
