@@ -29,6 +29,7 @@ from ..skeleton import Skeleton
 
 _ROT = {"xrotation": "X", "yrotation": "Y", "zrotation": "Z"}
 _POS = {"xposition": 0, "yposition": 1, "zposition": 2}
+_F32_MAX = float(np.finfo(np.float32).max)
 MAX_BVH_BYTES = 1 << 30          # documented cap (docs/reliability.md): larger files are refused unread
 
 
@@ -59,8 +60,28 @@ def load_bvh(path, fps=None, end_sites=False) -> Asset:
     return parse_bvh(text, path, fps=fps, end_sites=end_sites)
 
 
+def _word(tok) -> str:
+    """A token of the file as a message quotes it: repr, at most 24 characters."""
+    return repr(tok if len(tok) <= 24 else tok[:21] + "...")
+
+
+def _channel_problem(joint, n, raw):
+    """Why ``CHANNELS n raw...`` is refused: a name that is no channel (a keyword where the count
+    said more names: the count is wrong)."""
+    known = "Xposition, Yposition, Zposition, Xrotation, Yrotation, Zrotation"
+    k = next((k for k, t in enumerate(raw) if t.lower() not in _ROT and t.lower() not in _POS), None)
+    if k is None:
+        return f"joint {joint!r}: HIERARCHY ends inside CHANNELS {n}"
+    bad = raw[k]
+    if bad.upper() in ("JOINT", "END", "OFFSET", "CHANNELS", "ROOT", "{", "}", "MOTION"):
+        return f"joint {joint!r}: CHANNELS {n} is followed by {k} channel names, then {_word(bad)}"
+    return f"joint {joint!r}: unknown channel {_word(bad)} in CHANNELS (expected {known})"
+
+
 def parse_bvh(text: str, path="<bvh>", fps=None, end_sites=False) -> Asset:
     fail = lambda msg: ImporterError(msg, path)
+    if text.startswith("\ufeff"):        # a UTF-8 byte-order mark (Windows editors write one)
+        text = text[1:]
     m = re.search(r"^[ \t]*MOTION[ \t\r]*$", text, re.M)   # [ \t], not \s: linear in the text size
     if not text.lstrip().upper().startswith("HIERARCHY"):
         raise fail("not a BVH file (no HIERARCHY at the start)")
@@ -86,7 +107,7 @@ def parse_bvh(text: str, path="<bvh>", fps=None, end_sites=False) -> Asset:
                 i += 2  # "End Site"
             elif tok == "{":
                 if pending is None:
-                    raise fail("unexpected '{'")
+                    raise fail("unexpected '{' (not after ROOT name, JOINT name or End Site)")
                 kind, name = pending
                 pending = None
                 if kind == "joint":
@@ -106,7 +127,13 @@ def parse_bvh(text: str, path="<bvh>", fps=None, end_sites=False) -> Asset:
                 stack.pop()
                 i += 1
             elif up == "OFFSET":
-                vals = [float(x) for x in tokens[i + 1:i + 4]]
+                raw = tokens[i + 1:i + 4]
+                if len(raw) < 3 or not all(map(_is_number, raw)):
+                    who = (f"joint {names[stack[-1]]!r}" if stack and stack[-1] >= 0 else
+                           f"the End Site of {names[[x for x in stack if x >= 0][-1]]!r}" if stack else "HIERARCHY")
+                    bad = next((x for x in raw if not _is_number(x)), None)
+                    raise fail(f"{who}: OFFSET needs 3 numbers" + (f", got {_word(bad)}" if bad else ""))
+                vals = [float(x) for x in raw]
                 if stack and stack[-1] == -2:
                     owner = [s for s in stack if s >= 0][-1]
                     end_sites_meta.setdefault(names[owner], vals)
@@ -119,9 +146,10 @@ def parse_bvh(text: str, path="<bvh>", fps=None, end_sites=False) -> Asset:
             elif up == "CHANNELS":
                 n = int(tokens[i + 1])
                 _check_channel_count(n, names[stack[-1]] if stack and stack[-1] >= 0 else None, fail)
-                ch = [c.lower() for c in tokens[i + 2:i + 2 + n]]
+                raw = tokens[i + 2:i + 2 + n]
+                ch = [c.lower() for c in raw]
                 if len(ch) != n or any(c not in _ROT and c not in _POS for c in ch):
-                    raise fail(f"joint {names[stack[-1]]!r}: bad CHANNELS {' '.join(ch)}")
+                    raise fail(_channel_problem(names[stack[-1]], n, raw))
                 _check_channels(ch, names[stack[-1]], fail, channels[stack[-1]])
                 channels[stack[-1]] = ch
                 i += 2 + n
@@ -137,6 +165,10 @@ def parse_bvh(text: str, path="<bvh>", fps=None, end_sites=False) -> Asset:
         raise fail("HIERARCHY has no joints")
     if any(o is None for o in offsets):
         raise fail(f"joint {names[offsets.index(None)]!r} has no OFFSET")
+    for j, o in enumerate(offsets):                  # said here, by joint (float32 holds the rest pose)
+        if not all(abs(v) <= _F32_MAX for v in o):
+            raise fail(f"joint {names[j]!r}: OFFSET {' '.join(f'{v:g}' for v in o)} is not finite or "
+                       "beyond the float32 range")
     # parents: the stack held the enclosing joint index; roots have -1
     parents = [p if p >= 0 else -1 for p in parents]
     if end_sites:
@@ -170,6 +202,8 @@ def parse_bvh(text: str, path="<bvh>", fps=None, end_sites=False) -> Asset:
     if n_ch == 0:
         raise fail("HIERARCHY declares no CHANNELS: there is no motion to read")
     rows = [ln for ln in motion[rows_start:] if ln.strip()]
+    if not rows:
+        raise fail(f"MOTION has no frames (the header says {n_header})")
     parsed = []
     for k, r in enumerate(rows):
         try:
@@ -180,7 +214,7 @@ def parse_bvh(text: str, path="<bvh>", fps=None, end_sites=False) -> Asset:
                 break
             bad = next(x for x in r.split() if not _is_number(x))
             raise fail(f"MOTION row {k + 1} has a non-numeric value {bad!r}") from None
-    if len(parsed) > 1 and len(parsed[-1]) != n_ch and len(parsed) <= n_header:
+    if len(parsed) > 1 and len(parsed[-1]) < n_ch and len(parsed) <= n_header:
         # the file ends inside a row, short of the frames its header counts: a truncated copy (a
         # cut download, a full disk), not a header typo (complete rows short of the count: a warning)
         raise fail(f"truncated: the header says {n_header} frames, the file ends inside frame "
@@ -191,12 +225,19 @@ def parse_bvh(text: str, path="<bvh>", fps=None, end_sites=False) -> Asset:
         bad = len(data) - len(good)
         if len(good) == 0:
             raise fail(f"no MOTION row has the {n_ch} values the HIERARCHY declares")
-        warnings.warn(f"{path}: {bad} MOTION rows do not have {n_ch} values; skipped", stacklevel=2)
+        which = [k + 1 for k, r in enumerate(data) if len(r) != n_ch]
+        where = ", ".join(map(str, which[:5])) + (", ..." if len(which) > 5 else "")
+        warnings.warn(f"{path}: {bad} MOTION row{'s do' if bad > 1 else ' does'} not have {n_ch} values "
+                      f"(row{'s' if bad > 1 else ''} {where}); skipped", stacklevel=2)
     values = np.array(good, np.float64).reshape(-1, n_ch)
     if len(values) != n_header:
         warnings.warn(f"{path}: header says {n_header} frames, data has {len(values)}; using the data", stacklevel=2)
     if not np.isfinite(values).all():
-        raise fail("MOTION contains NaN or inf")
+        r, c = np.argwhere(~np.isfinite(values))[0]
+        raise fail(f"MOTION contains NaN or inf (row {r + 1}, value {c + 1}: {values[r, c]})")
+    if (np.abs(values) > _F32_MAX).any():            # finite here, inf once stored as float32
+        r, c = np.argwhere(np.abs(values) > _F32_MAX)[0]
+        raise fail(f"MOTION row {r + 1}, value {c + 1}: {values[r, c]:g} is beyond the float32 range")
     F, J = len(values), len(names)
     T = np.broadcast_to(np.asarray(offsets, np.float64), (F, J, 3)).copy()
     R = np.zeros((F, J, 4))
