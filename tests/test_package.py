@@ -97,7 +97,7 @@ def test_bad_inputs(tmp_path, pkg_bytes):
         _open(tmp_path, pkg_bytes[:20])
     with pytest.raises(FormatError, match="truncated"):
         _open(tmp_path, pkg_bytes[:-100])
-    with pytest.raises(FormatError, match="magic"):
+    with pytest.raises(FormatError, match=r"not a \.spu package \(it does not begin with SKELSPU\)"):
         _open(tmp_path, b"XXXXXXXX" + pkg_bytes[8:])
     bad = bytearray(pkg_bytes)
     struct.pack_into("<I", bad, 8, 99)

@@ -68,6 +68,54 @@ def read_input(path, max_bytes: int | None = None, expected="file") -> bytes:
             raise SkelanimError(f"cannot read: {e.strerror or e}", p) from None
 
 
+# (kind, suffix) of the formats skelanim reads, told by their first bytes (text ones after a BOM / blanks)
+_MAGICS = ((b"SKELSPU\0", ("a .spu package", ".spu")), (b"SKELCHK\0", ("a chunk file", ".chunk")),
+           (b"glTF", ("a GLB (binary glTF) file", ".glb")), (b"Kaydara FBX Binary", ("a binary FBX file", ".fbx")))
+_TEXT_STARTS = ((b"HIERARCHY", ("a BVH file", ".bvh")), (b"; FBX", ("an ASCII FBX file", ".fbx")),
+                (b"{", ("a glTF (JSON) file", ".gltf")))
+
+
+def sniff(head: bytes):
+    """(kind, suffix) of the file whose first bytes are ``head``, e.g. ``("a BVH file", ".bvh")``, or
+    None when they are none of skelanim's formats. Only for messages: importers go by the suffix."""
+    for magic, kind in _MAGICS:
+        if head.startswith(magic):
+            return kind
+    text = head[3:] if head.startswith(b"\xef\xbb\xbf") else head
+    text = text.lstrip(b" \t\r\n")
+    for start, kind in _TEXT_STARTS:
+        if text[:len(start)].upper() == start:
+            return kind
+    return None
+
+
+def read_head(path, n: int = 64) -> bytes:
+    """The first ``n`` bytes of the regular file ``path`` (b"" when it cannot be read; never blocks)."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    except OSError:
+        return b""
+    try:
+        return os.read(fd, n) if stat.S_ISREG(os.fstat(fd).st_mode) else b""
+    except OSError:
+        return b""
+    finally:
+        os.close(fd)
+
+
+def wrong_suffix(path, head: bytes | None = None, same=()) -> str | None:
+    """The problem to say when ``path`` failed to import and its first bytes are another format's:
+    ``"this is a BVH file (by its first bytes), not .glb: rename it x.bvh"``; None when they are not
+    (or are a format in ``same``, suffixes its importer also reads)."""
+    p = Path(path)
+    kind = sniff(read_head(p) if head is None else head)
+    ext = p.suffix.lower()
+    if kind is None or kind[1] == ext or kind[1] in same:
+        return None
+    named = f"not {ext}" if ext else "named without a suffix"
+    return f"this is {kind[0]} (by its first bytes), {named}: rename it {p.stem}{kind[1]}"
+
+
 # ---------------------------------------------------------------------------------------- outputs
 def check_output(path) -> Path:
     """Refuse ``path`` as an output unless it can be written atomically: its folder exists and is
@@ -105,11 +153,21 @@ _counter = itertools.count()
 _lock = threading.Lock()
 
 
+def _temp_stem(path: Path) -> str:
+    """The output's stem as its temp files spell it: a long one (the temp name adds ~30 bytes, and a
+    file name has at most 255) is cut and tagged with a hash of the whole, so any valid name can be written."""
+    stem = path.stem
+    if len(os.fsencode(stem)) <= 180:
+        return stem
+    import hashlib
+    return stem[:60] + "~" + hashlib.sha1(os.fsencode(stem)).hexdigest()[:12]
+
+
 def _temp_path(path: Path) -> Path:
     with _lock:
         n = next(_counter)
     # keep the suffix: writers pick formats by it; pid + counter: unique per process and thread
-    return path.with_name(f".{path.stem}.{os.getpid()}-{n}.tmp{path.suffix}")
+    return path.with_name(f".{_temp_stem(path)}.{os.getpid()}-{n}.tmp{path.suffix}")
 
 
 def _pid_alive(pid: int) -> bool:
@@ -129,7 +187,7 @@ def remove_stale_temps(path) -> list[Path]:
     (``.<stem>.<pid>[-n].tmp<suffix>`` beside it, whose process no longer runs). Returns them."""
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
-    pat = re.compile(r"^\." + re.escape(path.stem) + r"\.(\d+)(?:-\d+)?\.tmp" + re.escape(path.suffix) + "$")
+    pat = re.compile(r"^\." + re.escape(_temp_stem(path)) + r"\.(\d+)(?:-\d+)?\.tmp" + re.escape(path.suffix) + "$")
     removed = []
     try:
         names = os.listdir(folder)

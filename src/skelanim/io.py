@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .errors import SkelanimError, FormatError, ImporterError
+from .errors import SkelanimError, FormatError, ImporterError, UsageError
 from .files import check_input
 
 SUFFIXES = (".bvh", ".gltf", ".glb", ".fbx", ".spu")
@@ -19,10 +19,20 @@ def load(source=None, fps: float | None = None, clips=None, end_sites: bool = Fa
     :func:`skelanim.resample.resample_clip`); ``clips`` keeps only the named clips;
     ``end_sites=True`` (BVH only) adds the End Sites as joints.
     """
+    import os
+    if isinstance(source, bytes):
+        source = os.fsdecode(source)
+    if source is not None and not isinstance(source, (str, os.PathLike)):
+        raise UsageError(f"load: expected a file path, 'builtin' or None, got {type(source).__name__}")
     if fps is not None:
         import math
-        if not (isinstance(fps, (int, float)) and math.isfinite(fps) and fps > 0):
-            raise SkelanimError(f"frame rate {fps!r} is not a positive number", source)
+        import numbers
+        # numbers.Real: NumPy scalars too (np.float32(30)); not bool, not a string
+        if isinstance(fps, bool) or not (isinstance(fps, numbers.Real) and math.isfinite(fps) and fps > 0):
+            raise UsageError(f"frame rate {fps!r} is not a positive number", source)
+        fps = float(fps)
+    if isinstance(clips, (str, int)):           # one clip: clips="Walk" (not the clips 'W', 'a', 'l', 'k')
+        clips = [clips]
     if end_sites and (source is None or Path(str(source)).suffix.lower() != ".bvh"):
         raise SkelanimError("end_sites=True applies to BVH files only", source)
     resampled = False
@@ -31,8 +41,10 @@ def load(source=None, fps: float | None = None, clips=None, end_sites: bool = Fa
         asset = character()
     else:
         path = Path(source)
-        check_input(path)
+        st = check_input(path)
         ext = path.suffix.lower()
+        if st.st_size == 0 and ext in SUFFIXES:        # said as such, not as each parser's first complaint
+            raise FormatError("empty file (0 bytes)", path)
         try:
             if ext == ".bvh":
                 from .offline.bvh import load_bvh
@@ -50,7 +62,14 @@ def load(source=None, fps: float | None = None, clips=None, end_sites: bool = Fa
                 from .package.assets import load_package
                 asset = load_package(path)
             else:
-                raise FormatError(f"unsupported file type {ext!r} (supported: builtin, {', '.join(SUFFIXES)})", path)
+                what = f"unsupported file type {ext!r}" if ext else "no file suffix to tell its format by"
+                raise FormatError(f"{what} (supported: builtin, {', '.join(SUFFIXES)})", path)
+        except (FormatError, ImporterError) as e:      # said as the format it is, when it is another one
+            from .files import wrong_suffix
+            other = wrong_suffix(path, same=(".gltf", ".glb") if ext in (".gltf", ".glb") else ())
+            if other is not None:
+                raise FormatError(other, path) from None
+            raise e.with_path(path)
         except SkelanimError as e:
             raise e.with_path(path)
         except (MemoryError, RecursionError) as e:

@@ -10,6 +10,11 @@ def chunk_command(a):
     """Wrap the bytes of ``a.rawfile`` into one typed chunk file ``a.output``."""
     from .format import make_chunk_file
     from ..files import atomic_write, read_input
+    from pathlib import Path
+    if Path(a.output).suffix.lower() == ".spu":      # a chunk file is not a package: say so, not at `info`
+        from ..errors import UsageError
+        raise UsageError("chunk writes one chunk file, not a package: name it .chunk, then "
+                         "'skelanim pack X.chunk ... -o P.spu'", a.output)
     atomic_write(a.output, make_chunk_file(a.type, a.name, read_input(a.rawfile)))
     say(f"wrote {a.output}")
 
@@ -17,6 +22,8 @@ def chunk_command(a):
 def pack_command(a):
     """Pack the chunk files ``a.chunks``, in order, into the package ``a.output``."""
     from .format import pack_chunk_files
+    from ..commands import _check_output
+    _check_output(None, a.output, (".spu",), "pack")
     pack_chunk_files(a.chunks, a.output)
     say(f"wrote {a.output}: {plural(len(a.chunks), 'chunk')}")
 

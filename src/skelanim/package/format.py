@@ -167,8 +167,8 @@ class Package:
     def _parse(self):
         d = self._data
         magic, version, count, total, toc_len, toc_crc = _HEADER.unpack_from(d, 0)
-        if magic != MAGIC:
-            self._fail(f"not a .spu package (magic {bytes(magic)!r}, expected {MAGIC!r})")
+        if magic != MAGIC:              # the file's own bytes are not echoed (docs/reliability.md)
+            self._fail(_not_this(bytes(d[:64]), "a .spu package", "SKELSPU"))
         if version < 1 or version > VERSION:
             self._fail(f"unsupported .spu version {version} (this skelanim reads 1..{VERSION}; "
                        "a newer skelanim wrote it: upgrade, or re-convert the source file with this one)")
@@ -261,6 +261,14 @@ def make_chunk_file(type: str, name: str, payload: bytes) -> bytes:
     return head + n + b"\0" * _pad(len(head) + len(n), ALIGN) + bytes(payload)
 
 
+def _not_this(head, what, magic, more=""):
+    """``not a .spu package (it does not begin with SKELSPU; it is a GLB (binary glTF) file, by its
+    first bytes)``: what a file of another format is said to be, without echoing its bytes."""
+    from ..files import sniff
+    kind = sniff(head)
+    return f"not {what} (it does not begin with {magic}" + (f"; it is {kind[0]}, by its first bytes" if kind else "") + f"{more})"
+
+
 def read_chunk_file(path):
     from ..files import read_input
     p = Path(path)
@@ -272,7 +280,7 @@ def read_chunk_file(path):
         raise FormatError("truncated chunk file", p)
     magic, version, t, length, crc, nlen = _CHUNK_HEADER.unpack_from(data, 0)
     if magic != CHUNK_MAGIC:
-        raise FormatError(f"not a chunk file (magic {magic!r}, expected {CHUNK_MAGIC!r})", p)
+        raise FormatError(_not_this(bytes(data[:64]), "a chunk file", "SKELCHK", "; 'skelanim chunk' makes one"), p)
     if version < 1 or version > VERSION:
         raise FormatError(f"unsupported chunk version {version}", p)
     start = _CHUNK_HEADER.size + nlen
