@@ -135,10 +135,26 @@ def _pool_results(jobs, n_jobs):
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
     # spawn: workers start clean (no inherited threads or GL state); each imports skelanim once
-    with ProcessPoolExecutor(max_workers=n_jobs, mp_context=mp.get_context("spawn")) as ex:
+    ex = ProcessPoolExecutor(max_workers=n_jobs, mp_context=mp.get_context("spawn"))
+    try:
         futs = [ex.submit(process_one, j) for j in jobs]
         for f in as_completed(futs):
             yield f.result()
+    except BaseException:
+        # Ctrl-C, SIGTERM or an error: stop now rather than finish every file first (`with` waits
+        # for all of them). Files not started are cancelled; running workers are ended (a package
+        # is written atomically, so an ended worker leaves no file behind)
+        procs = list((getattr(ex, "_processes", None) or {}).values())     # (shutdown forgets them)
+        ex.shutdown(wait=False, cancel_futures=True)
+        for proc in procs:
+            try:
+                proc.terminate()
+            except (OSError, ValueError):
+                pass
+        for proc in procs:
+            proc.join(5)
+        raise
+    ex.shutdown(wait=True)
 
 
 def _dask_results(jobs, address):

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import re
 import sys
 
@@ -11,10 +12,18 @@ from .errors import SkelanimError
 
 
 def _floats(s):
+    """``--times 0,0.5,1``: at least one finite number; an empty item (``1,,2``, ``""``) is refused,
+    not skipped (a bake of no times, or of fewer than were typed, would be written without a word)."""
+    items = s.split(",")
+    if items and not items[-1].strip() and len(items) > 1:       # one trailing comma: "0,1,"
+        items = items[:-1]
     try:
-        return [float(x) for x in s.split(",") if x.strip()]
+        v = [float(x) for x in items]
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {s!r}")
+    if not all(np.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"expected finite numbers, got {s!r}")
+    return v
 
 
 def _size(s):
@@ -114,6 +123,7 @@ def _order(s):
 
 
 def _jobs(s):
+    """A whole number >= 1 (`--jobs`, `--loops`)."""
     try:
         v = int(s)
     except ValueError:
@@ -315,7 +325,7 @@ def build_parser():
 
     s = add("retarget", help="put SOURCE's clips on the skeleton of --to TARGET (.spu or .glb)")
     s.add_argument("source", help="the file whose clips are retargeted (any input)")
-    s.add_argument("--to", required=True, help="the target character (any input)")
+    s.add_argument("--to", required=True, metavar="TARGET", help="the target character (any input)")
     s.add_argument("--map", help='JSON joint map {"target joint": "source joint"} (overrides the automatic map)')
     output(s, what="the .spu or .glb file to write")
     s.add_argument("--clip", action="append", metavar="NAME|INDEX", help="retarget only this clip (repeatable)")
@@ -355,7 +365,8 @@ def build_parser():
         sp.add_argument("--fps", type=_positive, default=None,
                         help="frames per second of a GIF/MP4 (default: the clip's own key times, 30 for the demo)")
         sp.add_argument("--backend", choices=["cpu", "gpu"], default="cpu", help="where poses are computed")
-        sp.add_argument("--skinning", choices=["lbs", "dqs"], default="lbs", help="vertex shader: linear blend or dual-quaternion")
+        sp.add_argument("--skinning", choices=["lbs", "dqs"], default="lbs", help="vertex shader: linear blend (the default, also for a skin that asks for "
+                        "dual quaternions, which bake --skinning auto follows) or dual-quaternion")
         sp.add_argument("--root-motion", choices=["keep", "extract", "apply"], default=None,
                         help="the root's travel: as authored (keep), in place (extract) or integrated (apply: "
                              "walks on, the camera follows); default keep (demo: apply)")
@@ -384,7 +395,7 @@ def build_parser():
                    help="start time in the first clip (a PNG shows this instant), within [0, duration]")
     s.add_argument("--duration", type=_positive, metavar="SECONDS",
                    help="length of the video (default: one cycle of each clip, times --loops)")
-    s.add_argument("--loops", type=int, default=1, metavar="N", help="cycles of a looping clip in a GIF/MP4 (default 1)")
+    s.add_argument("--loops", type=_jobs, default=1, metavar="N", help="cycles of a looping clip in a GIF/MP4 (default 1)")
     output(s, what="the image or video to write (.png, .gif or .mp4)"); render_opts(s)
     s.add_argument("--beside", metavar="TARGET", help="draw TARGET (e.g. a retargeted result) to the right, same clip and times")
     s.add_argument("--max-memory", type=_bytes, metavar="SIZE",
@@ -401,7 +412,7 @@ def build_parser():
 
 
 # ---------------------------------------------------------------------------------------- errors
-_INPUT_ATTRS = ("input", "package", "rawfile", "chunks")
+_INPUT_ATTRS = ("input", "package", "rawfile", "chunks", "source", "to", "beside")     # the first one set is the subject
 _OUTPUT_ATTRS = ("output", "out", "o", "plot")
 # Python module -> what to install when it is missing
 _PIP_NAMES = {"moderngl": "moderngl", "glfw": "glfw", "imageio": "imageio imageio-ffmpeg",
@@ -510,6 +521,9 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
     say(f"skelanim: warning: {kind}{message}")
 
 
+_STDOUT_ERRNOS = {getattr(errno, n) for n in ("ENOSPC", "EDQUOT", "EFBIG", "EIO") if hasattr(errno, n)}
+
+
 def _run(a):
     try:
         _precheck(a)
@@ -518,7 +532,8 @@ def _run(a):
     except SkelanimError as e:
         if a.debug:
             raise
-        print(f"skelanim: error: {e}", file=sys.stderr)
+        # an error about no one file (a joint, a clip, an option's value) is about the command's input
+        print(f"skelanim: error: {e if e.path else f'{_subject(a)}: {e.problem}'}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("skelanim: interrupted", file=sys.stderr)
@@ -541,8 +556,11 @@ def _run(a):
     except OSError as e:
         if a.debug:
             raise
-        where = e.filename if e.filename is not None else _subject(a)
-        print(f"skelanim: error: {where}: {e.strerror or e}", file=sys.stderr)
+        where, what = (e.filename if e.filename is not None else _subject(a)), (e.strerror or e)
+        if e.filename is None and e.errno in _STDOUT_ERRNOS:     # files are written through atomic_write,
+            _quiet_stdout()                  # which names them: this is `info --json > full-disk/x.json`
+            where, what = "<stdout>", f"cannot write: {what}"
+        print(f"skelanim: error: {where}: {what}", file=sys.stderr)
         return 2
     except Exception as e:  # noqa: BLE001 - a bug: one line, a distinct exit code, --debug for the traceback
         if a.debug:

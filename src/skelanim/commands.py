@@ -17,8 +17,8 @@ def bake_command(a):
     from .files import atomic_write
     from .bake import bake, check_cli_times, times_past_end
     out = Path(a.output)
-    if out.suffix != ".npz":
-        raise UsageError("-o/--output must end in .npz", out)
+    if out.suffix.lower() != ".npz":             # (as every writer: .NPZ too)
+        raise UsageError("bake writes .npz files; the output must end in .npz", out)
     check_cli_times(a.fps, a.times)
     asset = load(a.input, fps=None)
     d = bake(asset, clip=a.clip, fps=a.fps, times=a.times, duration=a.duration, backend=a.backend,
@@ -29,7 +29,7 @@ def bake_command(a):
         say(f"skelanim: warning: {late} of {len(d['times'])} times are past the end of clip {clip.name!r} "
             f"({clip.duration:.3f} s); they hold its last pose (--loop repeat or pingpong plays on)")
     atomic_write(out, file_writer=lambda f: np.savez(f, **d))
-    say(f"wrote {out}: {len(d['times'])} frames x {len(d['joint_names'])} joints"
+    say(f"wrote {out}: {plural(len(d['times']), 'frame')} x {len(d['joint_names'])} joints"
          + (f", {d['skinned'].shape[1]} skinned vertices" if "skinned" in d else ""))
 
 
@@ -59,7 +59,7 @@ def warmup_command(a):
               f"{r['cache_dir']} in {r['seconds']:.1f} s")
 
 
-def _check_output(inp, out, suffixes, what):
+def _check_output(inp, out, suffixes, what, which="the input file"):
     """Refuse an output path with the wrong suffix or equal to the input (it would be overwritten)."""
     out = Path(out)
     if out.suffix.lower() not in suffixes:
@@ -68,7 +68,7 @@ def _check_output(inp, out, suffixes, what):
         raise UsageError(f"{what} writes {' or '.join(suffixes)} files; the output must end in "
                          f"{' or '.join(suffixes)}{others}", out)
     if inp not in (None, "builtin") and Path(inp).exists() and out.exists() and out.resolve() == Path(inp).resolve():
-        raise UsageError("the output is the input file; it would be overwritten", out)
+        raise UsageError(f"the output is {which}; it would be overwritten", out)
 
 
 def _load_units(a):
@@ -173,6 +173,7 @@ def retarget_command(a):
     t0 = time.perf_counter()
     out = Path(a.output)
     _check_output(a.source, out, (".spu", ".glb"), "retarget")
+    _check_output(a.to, out, (".spu", ".glb"), "retarget", "the --to target")
     mapping = load_map(a.map) if a.map else None
     src = load(a.source, fps=a.fps)
     tgt = load(a.to)

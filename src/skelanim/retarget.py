@@ -311,6 +311,9 @@ def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=Fals
     from .asset import Asset
     from .clip import Clip
     from .units import normalize_asset
+    for what, x in (("source", source), ("target", target)):
+        if not isinstance(x, Asset):
+            raise UsageError(f"retarget: the {what} must be an Asset (skelanim.load(path)), got {type(x).__name__}")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         src = normalize_asset(source, "m", "y")
@@ -320,8 +323,10 @@ def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=Fals
     if report is not None:
         report.extend(rows)
     if not pairs:
-        raise DataError(f"no joint of {target.source or 'the target'} matches one of {source.source or 'the source'}; "
-                        "give a joint map (--map)")
+        names = ", ".join(repr(n) for n in ss.names[:3]) + (", ..." if ss.num_joints > 3 else "")
+        raise DataError(f"none of its {ss.num_joints} joints ({names}) matches a joint of "
+                        f"{target.source or 'the target'} by name or rig convention; give a joint map: "
+                        "--map MAP.json, {\"target joint\": \"source joint\", ...}", source.source or None)
     # rest poses in world space
     one = lambda a: a[None].astype(np.float64)
     ps_rest, qs_rest = _world_rt(ss, one(ss.rest_translations), one(ss.rest_rotations), one(ss.rest_scales))

@@ -13,7 +13,8 @@ from .settings import CompressionSettings
 def compress_command(a):
     from ..io import load
     from ..package.assets import save_package
-    from ..commands import normalize_cli
+    from ..commands import normalize_cli, _check_output
+    _check_output(a.input, a.output, (".spu",), "compress")      # as convert: a .spu, not its own input
     # metres, +Y up unless --units / --up say (as convert); --unit-cm tells the file's unit, so the
     # normalized asset knows it and errors are in real centimetres
     asset = normalize_cli(load(None if a.input == "builtin" else a.input), a.units, a.up, a.unit_cm)
@@ -30,6 +31,9 @@ def compress_command(a):
         print(json.dumps({"package_bytes": size, "package_ratio": raw / size, "clips_ratio": raw / max(comp, 1),
                           "clips_raw_bytes": raw, "clips_bytes": comp, "chunks": package_breakdown(a.output),
                           "clips": rows(reports)}, indent=1))
+    elif not reports:                  # a static model: no table of no clips, no "stored dense" advice
+        say(f"skelanim: warning: {a.input}: no clips to compress (a model without animation); "
+            f"{a.output} holds its skeleton and meshes")
     else:
         print_reports(reports)
         print_package(a.output, reports)
