@@ -291,7 +291,8 @@ def test_bad_normals_and_out_are_refused():
     for bad in (-1, J, 2 ** 32 + 1):                  # one compiled pass checks the range (int64 not cut to int32)
         j = joints.astype(np.int64)
         j[V // 2, 1] = bad
-        with pytest.raises(DataError, match=f"joint index {max(bad, int(joints.max()))} out of range for {J}"):
+        said = bad if bad < 0 else max(bad, int(joints.max()))      # a negative index is the one named
+        with pytest.raises(DataError, match=f"joint index {said} out of range for {J}"):
             skin_lbs(m.astype(f), pos.astype(f), j, w.astype(f))
 
 

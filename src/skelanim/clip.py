@@ -39,6 +39,17 @@ class ClipLike(Protocol):
     def to_dense(self) -> "Clip": ...
 
 
+def sample_times(times) -> np.ndarray:
+    """``times`` (a number or (N,) numbers, seconds) as a float64 array, or a DataError saying what it is."""
+    try:
+        t = np.asarray(times, np.float64)
+    except (TypeError, ValueError):
+        raise DataError(f"sample times must be numbers (a scalar or (N,) seconds), got {type(times).__name__}") from None
+    if t.ndim > 1:
+        raise DataError(f"sample times must be a scalar or (N,) seconds, got shape {t.shape}")
+    return t
+
+
 def wrap_time(t, duration, loop=True):
     """Map clip-local times onto [0, duration]: modulo when looping, clamp otherwise."""
     t = np.asarray(t, np.float64)
@@ -105,10 +116,10 @@ class Clip:
             if not np.isfinite(k).all():
                 raise DataError(f"clip {self.name!r}: key times contain NaN or inf")
             if k[0] != 0.0:
-                raise DataError(f"clip {self.name!r}: the first key time is {k[0]!r}, expected 0 (clip-local time)")
+                raise DataError(f"clip {self.name!r}: the first key time is {k[0]:g}, expected 0 (clip-local time)")
             if F > 1 and (np.diff(k) < 0).any():
                 i = int(np.nonzero(np.diff(k) < 0)[0][0])
-                raise DataError(f"clip {self.name!r}: key times decrease at key {i + 1} ({k[i]!r} -> {k[i + 1]!r})")
+                raise DataError(f"clip {self.name!r}: key times decrease at key {i + 1} ({k[i]:g} -> {k[i + 1]:g})")
             if F > 2 and (k[2:] == k[:-2]).any():
                 raise DataError(f"clip {self.name!r}: more than two keys at one time")
             k.flags.writeable = False
@@ -148,6 +159,7 @@ class Clip:
 
     def sample(self, times, loop: bool = True):
         """Sample at clip-local times (scalar or (N,)); returns T (N,J,3), R (N,J,4), S (N,J,3)."""
+        times = sample_times(times)
         bank = self.__dict__.get("_bank")
         if bank is None:                         # cached: a one-clip bank views this clip's arrays
             bank = ClipBank([self])

@@ -20,6 +20,7 @@ clips decoded only when sampled.
 from __future__ import annotations
 
 import math
+import numbers
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
@@ -266,7 +267,13 @@ def load_dir(path, pattern="*.bvh", fps=None, units=None, unit_cm=None, group_by
         raise DataError(f"unit_cm must be a positive number, got {unit_cm!r}")
     if group_by not in ("skeleton", "topology", None):
         raise DataError(f"group_by must be 'skeleton', 'topology' or None, got {group_by!r}")
+    if fps is not None and (isinstance(fps, bool) or not isinstance(fps, numbers.Real)
+                            or not (math.isfinite(fps) and fps > 0)):     # said once, not as the first file's
+        raise DataError(f"fps must be a positive number, got {fps!r}")
     files = sorted(p for p in root.glob(pattern) if p.is_file())
+    if not files:                    # a typo in the pattern: said now, not as "no clips" later
+        import warnings
+        warnings.warn(f"{root}: no file matches {pattern!r}; the dataset is empty", stacklevel=2)
     ds = MotionDataset([], files, fps, units, unit_cm, end_sites, cache, [])
     by_key = {}
     for f in files:

@@ -183,6 +183,13 @@ class Skeleton:
                 raise HierarchyError(f"duplicate joint name {n!r} (joints {seen[n]} and {i})", path)
             seen[n] = i
         parents = np.asarray(parents, np.int64)
+        if parents.shape != (len(names),):               # (a shorter list silently dropped joints)
+            raise DataError(f"{len(names)} joint names but parents of shape {parents.shape}; one parent per joint", path)
+        for nm, a, tail in (("translations", translations, (3,)), ("rotations", rotations, (4,)),
+                            ("scales", scales, (3,)), ("inverse_bind", inverse_bind, (4, 4))):
+            if a is not None and np.shape(a) != (len(names), *tail):
+                raise DataError(f"rest {nm} have shape {np.shape(a)}, expected {(len(names), *tail)} "
+                                f"for {len(names)} joints", path)
         order = sort_parent_first(parents, names, path)
         inv = np.empty(len(parents), np.int64)
         inv[order] = np.arange(len(order))

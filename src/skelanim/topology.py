@@ -52,7 +52,7 @@ def remove_joints(asset_or_skeleton, names, clips=None):
     is_asset = isinstance(asset_or_skeleton, Asset)
     sk = asset_or_skeleton.skeleton if is_asset else asset_or_skeleton
     clips = list(asset_or_skeleton.clips if is_asset else (clips or []))
-    drop = set(names)
+    drop = {names} if isinstance(names, str) else set(names)      # one name, not its letters
     missing = drop - set(sk.names)
     if missing:
         raise DataError(f"no joint named {sorted(missing)[0]!r} to remove")
@@ -91,7 +91,7 @@ def keep_joints(asset_or_skeleton, names, clips=None):
     """Keep only the joints ``names`` (and fold every other joint into its kept descendants); see
     :func:`remove_joints`."""
     sk = getattr(asset_or_skeleton, "skeleton", asset_or_skeleton)
-    want = set(names)
+    want = {names} if isinstance(names, str) else set(names)
     missing = want - set(sk.names)
     if missing:
         raise DataError(f"no joint named {sorted(missing)[0]!r} to keep")

@@ -199,10 +199,8 @@ class Animator:
         """Start a cross-fade to ``clip`` (default: the next clip of the playlist)."""
         if clip is None:
             self.playlist.next()
-        elif isinstance(clip, (int, np.integer)):
-            self.playlist.index = int(clip) % len(self.playlist.names)
-        else:
-            self.playlist.select(clip)
+        else:              # a name or an index (out of range is said, as everywhere; -1 = the last)
+            self.playlist.select(int(clip) if isinstance(clip, (int, np.integer)) else clip)
         self.stack.crossfade_to([0], self.bank.index(self.playlist.current), duration, frozen)
         return self.clip_name
 

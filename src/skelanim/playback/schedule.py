@@ -42,6 +42,14 @@ def _compiled():
 _stack_kernels = None
 
 
+def _per_character(value, shape, what):
+    """``value`` broadcast to ``shape`` (one per character), or a DataError naming ``what``."""
+    try:
+        return np.broadcast_to(value, shape).copy()
+    except ValueError:
+        raise DataError(f"{what}: one value or one per character ({shape[0]}), got shape {np.shape(value)}") from None
+
+
 FREE, BASE, USER = 0, 1, 2          # slot roles: empty, a base clip (cross-faded), a user layer
 MODES = {"override": OVERRIDE, "additive": ADDITIVE}
 
@@ -61,6 +69,9 @@ class LayerSchedule:
     set by the subclass before :meth:`_init_slots`)."""
 
     def _init_slots(self, skeleton, n, clip, time, speed, loop, threshold):
+        import numbers
+        if isinstance(n, bool) or not isinstance(n, numbers.Integral):
+            raise DataError(f"n, the number of characters, must be a whole number, got {n!r}")
         n = int(n)
         if n < 1:
             raise DataError(f"a crowd needs at least one character, got {n}")
@@ -69,9 +80,9 @@ class LayerSchedule:
         self.n = n
         self._loop = LoopMode.parse(loop)
         self.threshold = float(threshold)
-        clip = np.broadcast_to(self._clip_id(clip), (n,)).copy()
-        speed = np.broadcast_to(np.asarray(speed, np.float64), (n,)).copy()
-        phase = np.broadcast_to(np.asarray(time, np.float64), (n,)).copy()
+        clip = _per_character(self._clip_id(clip), (n,), "clip")
+        speed = _per_character(np.asarray(speed, np.float64), (n,), "speed")
+        phase = _per_character(np.asarray(time, np.float64), (n,), "time")
         if not (np.isfinite(speed).all() and np.isfinite(phase).all()):
             raise TimeError("speed and time must be finite")
         # per character: the Time Controller's controls, and which slot is the base clip
@@ -142,7 +153,15 @@ class LayerSchedule:
     def _which(self, which):
         if which is None:
             return np.arange(self.n)
-        return np.arange(self.n)[which]
+        w = np.asarray(which)
+        if w.size == 0 and w.dtype != bool:       # [] : nobody
+            return np.arange(0)
+        if w.dtype == bool and w.shape != (self.n,):
+            raise DataError(f"a mask of characters has one boolean per character ({self.n}), got shape {w.shape}")
+        if w.dtype != bool and (w.dtype.kind not in "iu" or (w.size and not (-self.n <= w.min() and w.max() < self.n))):
+            raise DataError(f"characters are chosen by a mask of {self.n} booleans or indices in 0..{self.n - 1}, "
+                            f"got {'indices out of range' if w.dtype.kind in 'iu' else f'an array of {w.dtype}'}")
+        return np.arange(self.n)[w]
 
     def add_mask(self, weights) -> int:
         """Register per-joint weights (J,) in [0, 1] (see :mod:`skelanim.runtime.masks`); returns its id."""
@@ -239,7 +258,7 @@ class LayerSchedule:
             raise TimeError("cross-fade duration must be finite and >= 0")
         old = self.primary[idx]
         cur = self.clip_ids[idx, old]
-        new = (cur + 1) % len(self.bank) if clip is None else np.broadcast_to(self._clip_id(clip), idx.shape)
+        new = (cur + 1) % len(self.bank) if clip is None else _per_character(self._clip_id(clip), idx.shape, "clip")
         # a running fade jumps to its target: drop every base layer but the primary
         stale = (self.role[idx] == BASE) & (np.arange(self.num_slots)[None] != old[:, None])
         r, c = np.nonzero(stale)

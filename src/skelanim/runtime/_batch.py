@@ -10,7 +10,12 @@ from ..errors import DataError
 
 def check_pose(pose, J, what="pose"):
     """Validate T (..., J, 3), R (..., J, 4), S (..., J, 3); return the leading shape."""
-    T, R, S = (np.asarray(x) for x in pose)
+    try:
+        T, R, S = (np.asarray(x) for x in pose)
+    except (TypeError, ValueError):           # None, one array, a 2-tuple...
+        got = f"an array of shape {np.shape(pose)}" if isinstance(pose, np.ndarray) else type(pose).__name__
+        raise DataError(f"{what}: expected a pose (translations, rotations, scales): a skelanim.runtime.Pose or "
+                        f"a 3-tuple of arrays, got {got}") from None
     lead = T.shape[:-2]
     if (T.ndim < 2 or T.shape[-2:] != (J, 3) or R.shape != lead + (J, 4) or S.shape != lead + (J, 3)):
         raise DataError(f"{what}: expected translations (..., {J}, 3), rotations (..., {J}, 4) and scales "

@@ -85,8 +85,10 @@ def pose_to_world_f64(skeleton, pose, out=None, backend="auto"):
 
 def _pose_to_world(skeleton, pose, out, backend, kernel):
     lead = check_pose(pose, skeleton.num_joints, "pose_to_world")
+    from .pose import Pose
+    if not isinstance(pose, Pose):                  # a (T, R, S) tuple or list
+        pose = Pose(*pose)
     if len(lead) != 1:
-        from .pose import Pose
         res = _pose_to_world(skeleton, Pose(*(flat(x, 2) for x in pose)), None, backend, kernel)
         res = res.reshape(lead + res.shape[1:])
         if out is not None:

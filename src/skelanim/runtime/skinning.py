@@ -70,7 +70,7 @@ def _check(mats, joints, weights, k=None):
         return
     lo, hi = k.joint_range(joints) if k is not None else (joints.min(), joints.max())
     if hi >= J or lo < 0:
-        raise DataError(f"skin joint index {int(hi)} out of range for {J} joints")
+        raise DataError(f"skin joint index {int(lo if lo < 0 else hi)} out of range for {J} joints")
 
 
 def _out(out, shape, what):

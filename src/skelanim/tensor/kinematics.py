@@ -49,8 +49,10 @@ def to_matrix(rotations, rotation="auto"):
     """Rotation matrices (..., 3, 3) from rotations in any representation: ``"quat"`` (..., 4)
     x, y, z, w; ``"6d"`` (..., 6); ``"matrix"`` (..., 3, 3); ``"axis_angle"`` (..., 3); or
     ``"euler:ORDER"`` (..., 3) radians (e.g. ``"euler:ZYX"``). ``"auto"`` tells quat / 6d / matrix
-    apart by shape (a 3-vector is ambiguous: name it)."""
-    r = rotations
+    apart by shape (a 3-vector is ambiguous: name it). NumPy arrays are taken as tensors."""
+    r = rotations if isinstance(rotations, torch.Tensor) else torch.as_tensor(np.asarray(rotations))
+    if not (r.is_floating_point() and r.ndim >= 1):
+        raise DataError(f"rotations must be floating point (..., R), got {r.dtype} of shape {tuple(r.shape)}")
     if rotation == "auto":
         if r.shape[-2:] == (3, 3):
             rotation = "matrix"
