@@ -474,3 +474,25 @@ def test_animator_crossfade_to_an_index_out_of_range_is_refused(builtin):
     with pytest.raises(DataError, match=r"clip index 99 out of range: 4 clips \(0..3: 0:idle, 1:walk, 2:run, 3:punch\)"):
         an.crossfade_to(99)
     assert an.crossfade_to(-1) == "punch" and an.crossfade_to(np.int64(2)) == "run"
+
+
+def test_convert_report_and_folder_options_on_one_file(capsys, tmp_path):
+    """``convert X -t 1 --report`` printed the clip table but not the package's bytes by chunk
+    (``--report``: both); ``--json``, ``--jobs``... on one file were ignored without a word."""
+    out = tmp_path / "x.spu"
+    assert main(["convert", "builtin", "-o", str(out), "-t", "1", "--report", "-j", "2", "--json"]) == 0
+    cap = capsys.readouterr()
+    assert f"package {out}: " in cap.out and "CLPZ" in cap.out, cap.out
+    assert "skelanim: warning: --jobs, --json apply to a folder or glob input; ignored for the one file builtin" in cap.err
+    assert main(["compress", "builtin", "-o", str(out), "-t", "1", "--force"]) == 0
+    assert "skelanim: warning: --force applies to a folder or glob input" in capsys.readouterr().err
+
+
+def test_help_as_a_command(capsys):
+    """``skelanim help`` / ``skelanim help render`` (git's and pip's spelling) were 'unknown command'."""
+    assert main(["help"]) == 0
+    assert capsys.readouterr().out.startswith("usage: skelanim [-h]")
+    assert main(["help", "render"]) == 0
+    assert capsys.readouterr().out.startswith("usage: skelanim render ")
+    assert main(["help", "rendr"]) == 2
+    assert "unknown command 'rendr'; did you mean 'render'?" in capsys.readouterr().err

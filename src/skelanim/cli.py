@@ -494,6 +494,9 @@ def _quiet_stdout():
 
 def main(argv=None):
     parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["help"]:                   # `skelanim help [COMMAND]`, as git and pip have it
+        argv = [*argv[1:2], "--help"]
     try:
         a = parser.parse_args(argv)
     except SystemExit as e:               # --help, --version (0) and usage errors (2): return the code

@@ -96,6 +96,14 @@ def _wrote(out, joints, clips, meshes, t0):
         f"in {time.perf_counter() - t0:.2f} s")
 
 
+def folder_only(a, names):
+    """Say that folder options given for one file do nothing (``convert x.bvh --json`` was silent)."""
+    given = [f"--{n}" for n in names if getattr(a, n, None) not in (None, False)]
+    if given:
+        say(f"skelanim: warning: {', '.join(given)} {'applies' if len(given) == 1 else 'apply'} to a folder or "
+            f"glob input; ignored for the one file {a.input}")
+
+
 def batch_command(a, compress):
     from . import batch
     s = batch.run_batch(a.input, a.output, compress=compress, t=a.t, max_error=a.max_error, unit_cm=a.unit_cm,
@@ -122,6 +130,7 @@ def convert_command(a):
     from .package.assets import save_package
     t0 = time.perf_counter()
     _check_output(a.input, a.output, (".spu",), "convert")
+    folder_only(a, ("jobs", "scheduler", "force", "json", "plot"))
     asset = _load_units(a)
     if a.t is not None or a.max_error is not None:
         from .compress import CompressionSettings, compress_asset
@@ -131,10 +140,12 @@ def convert_command(a):
         if a.report:
             from .compress.report import print_reports
             print_reports(reports)
+    else:
+        reports = []
     save_package(asset, a.output)
-    if a.report and a.t is None and a.max_error is None:
+    if a.report:                      # the bytes by chunk, compressed or not (--help says both)
         from .compress.report import print_package
-        print_package(a.output, [])
+        print_package(a.output, reports)
     _wrote(a.output, asset.skeleton.num_joints, len(asset.clips), len(asset.meshes), t0)
 
 

@@ -13,8 +13,9 @@ from .settings import CompressionSettings
 def compress_command(a):
     from ..io import load
     from ..package.assets import save_package
-    from ..commands import normalize_cli, _check_output
+    from ..commands import normalize_cli, _check_output, folder_only
     _check_output(a.input, a.output, (".spu",), "compress")      # as convert: a .spu, not its own input
+    folder_only(a, ("jobs", "scheduler", "force"))
     # metres, +Y up unless --units / --up say (as convert); --unit-cm tells the file's unit, so the
     # normalized asset knows it and errors are in real centimetres
     asset = normalize_cli(load(None if a.input == "builtin" else a.input), a.units, a.up, a.unit_cm)
