@@ -36,21 +36,36 @@ NEAR = np.float32(-1e-3)
 
 
 @_vinline
-def _w(t, xm1):
+def _w(t, xm1, full=True):
     """Eberly's weight sin(tθ)/sinθ for xm1 = cos θ - 1 ∈ [-1, 0]. For neighbouring keys (cos θ > 0.999)
     the five highest terms are below float32 precision and left out: both sums are computed and one
-    selected (no branch, so loops over joints vectorize; the same values as a branch would give)."""
+    selected (no branch, so loops over joints vectorize; the same values as a branch would give).
+    ``full=False`` leaves them out without computing them (the compressed sampler's blocks whose
+    pairs are all neighbours; its loop tests the flag, as it tested its own copy of the series)."""
     tt = t * t
-    hi = ONE + (u7 * tt - v7) * xm1
-    hi = ONE + (u6 * tt - v6) * xm1 * hi
-    hi = ONE + (u5 * tt - v5) * xm1 * hi
-    hi = ONE + (u4 * tt - v4) * xm1 * hi
-    hi = ONE + (u3 * tt - v3) * xm1 * hi
-    acc = hi if xm1 < NEAR else ONE
+    acc = ONE
+    if full:
+        hi = ONE + (u7 * tt - v7) * xm1
+        hi = ONE + (u6 * tt - v6) * xm1 * hi
+        hi = ONE + (u5 * tt - v5) * xm1 * hi
+        hi = ONE + (u4 * tt - v4) * xm1 * hi
+        hi = ONE + (u3 * tt - v3) * xm1 * hi
+        acc = hi if xm1 < NEAR else ONE
     acc = ONE + (u2 * tt - v2) * xm1 * acc
     acc = ONE + (u1 * tt - v1) * xm1 * acc
     acc = ONE + (u0 * tt - v0) * xm1 * acc
     return t * acc
+
+
+@_vinline
+def _unit_mix(ax, ay, az, aw, bx, by, bz, bw, wa, wb):
+    """wa · a + wb · b of quaternions a, b, renormalized."""
+    x = wa * ax + wb * bx
+    y = wa * ay + wb * by
+    z = wa * az + wb * bz
+    w = wa * aw + wb * bw
+    inv = ONE / math.sqrt(x * x + y * y + z * z + w * w)
+    return x * inv, y * inv, z * inv, w * inv
 
 
 @_vinline
@@ -64,27 +79,14 @@ def _slerp(ax, ay, az, aw, bx, by, bz, bw, t):
     bw = -bw if neg else bw
     d = -d if neg else d
     xm1 = min(d, ONE) - ONE
-    wb = _w(t, xm1)
-    wa = _w(ONE - t, xm1)
-    x = wa * ax + wb * bx
-    y = wa * ay + wb * by
-    z = wa * az + wb * bz
-    w = wa * aw + wb * bw
-    inv = ONE / math.sqrt(x * x + y * y + z * z + w * w)
-    return x * inv, y * inv, z * inv, w * inv
+    return _unit_mix(ax, ay, az, aw, bx, by, bz, bw, _w(ONE - t, xm1), _w(t, xm1))
 
 
 @_vinline
 def _nlerp(ax, ay, az, aw, bx, by, bz, bw, t):
     """Normalized lerp a -> b by t on the shorter arc (ozz's blend; error in docs/performance.md)."""
     wb = t if ax * bx + ay * by + az * bz + aw * bw >= ZERO else -t
-    wa = ONE - t
-    x = wa * ax + wb * bx
-    y = wa * ay + wb * by
-    z = wa * az + wb * bz
-    w = wa * aw + wb * bw
-    inv = ONE / math.sqrt(x * x + y * y + z * z + w * w)
-    return x * inv, y * inv, z * inv, w * inv
+    return _unit_mix(ax, ay, az, aw, bx, by, bz, bw, ONE - t, wb)
 
 
 @_vjit
@@ -105,11 +107,15 @@ def _lerp_rows(a, b, t, out):
 
 
 @_vinline
-def _slerp_rows(a, b, t, out):
-    """Quaternion rows a, b (4J,) -> out (4J,): slerp by t (one factor for the character)."""
+def _quat_rows(a, b, t, out, nlerp):
+    """Quaternion rows a, b (4J,) -> out (4J,): slerp by t (one factor for the character), or nlerp
+    (``nlerp``: a constant at each call site, so the branch folds and the loop vectorizes)."""
     for j in range(out.shape[0] // 4):
         i = 4 * j
-        x, y, z, w = _slerp(a[i], a[i + 1], a[i + 2], a[i + 3], b[i], b[i + 1], b[i + 2], b[i + 3], t)
+        if nlerp:
+            x, y, z, w = _nlerp(a[i], a[i + 1], a[i + 2], a[i + 3], b[i], b[i + 1], b[i + 2], b[i + 3], t)
+        else:
+            x, y, z, w = _slerp(a[i], a[i + 1], a[i + 2], a[i + 3], b[i], b[i + 1], b[i + 2], b[i + 3], t)
         out[i] = x
         out[i + 1] = y
         out[i + 2] = z
@@ -117,14 +123,9 @@ def _slerp_rows(a, b, t, out):
 
 
 @_vinline
-def _nlerp_rows(a, b, t, out):
-    for j in range(out.shape[0] // 4):
-        i = 4 * j
-        x, y, z, w = _nlerp(a[i], a[i + 1], a[i + 2], a[i + 3], b[i], b[i + 1], b[i + 2], b[i + 3], t)
-        out[i] = x
-        out[i + 1] = y
-        out[i + 2] = z
-        out[i + 3] = w
+def _slerp_rows(a, b, t, out):
+    """Quaternion rows a, b (4J,) -> out (4J,): slerp by t (one factor for the character)."""
+    _quat_rows(a, b, t, out, False)
 
 
 
@@ -157,10 +158,10 @@ def factors_ok(f):
     return bad == 0
 
 
-@_vjit
-def blend(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
-    """(1 - f) A + f B per character n (f (N,)): lerp T / S, slerp R; all arrays (N, J, ...).
-    Returns False, writing nothing, when a factor is NaN or inf (the caller raises)."""
+@_vinline
+def _blend2(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nlerp):
+    """``blend`` (slerp) or ``blend_nlerp`` (``nlerp``: a constant at each call site, so the branch
+    folds away and each kernel keeps its own vectorized rotation loop)."""
     if not factors_ok(f):
         return False
     N, J = aT.shape[0], aT.shape[1]
@@ -173,29 +174,22 @@ def blend(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
         k3, e3, k4, e4 = n * J3, (n + 1) * J3, n * J4, (n + 1) * J4
         _lerp_rows(aT1[k3:e3], bT1[k3:e3], a, oT1[k3:e3])
         _lerp_rows(aS1[k3:e3], bS1[k3:e3], a, oS1[k3:e3])
-        _slerp_rows(aR1[k4:e4], bR1[k4:e4], a, oR1[k4:e4])
+        _quat_rows(aR1[k4:e4], bR1[k4:e4], a, oR1[k4:e4], nlerp)
     return True
+
+
+@_vjit
+def blend(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
+    """(1 - f) A + f B per character n (f (N,)): lerp T / S, slerp R; all arrays (N, J, ...).
+    Returns False, writing nothing, when a factor is NaN or inf (the caller raises)."""
+    return _blend2(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, False)
 
 
 @_vjit
 def blend_nlerp(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
     """As ``blend`` with normalized lerp for rotations (the shorter arc, then renormalized): no
     polynomial, a little cheaper; the angle error it adds is documented in docs/performance.md."""
-    if not factors_ok(f):
-        return False
-    N, J = aT.shape[0], aT.shape[1]
-    J3, J4 = 3 * J, 4 * J
-    aT1, aR1, aS1 = aT.reshape(-1), aR.reshape(-1), aS.reshape(-1)
-    bT1, bR1, bS1 = bT.reshape(-1), bR.reshape(-1), bS.reshape(-1)
-    oT1, oR1, oS1 = oT.reshape(-1), oR.reshape(-1), oS.reshape(-1)
-    for n in range(N):
-        a = f[n]
-        k3, e3, k4, e4 = n * J3, (n + 1) * J3, n * J4, (n + 1) * J4
-        _lerp_rows(aT1[k3:e3], bT1[k3:e3], a, oT1[k3:e3])
-        _lerp_rows(aS1[k3:e3], bS1[k3:e3], a, oS1[k3:e3])
-        _nlerp_rows(aR1[k4:e4], bR1[k4:e4], a, oR1[k4:e4])
-    return True
-
+    return _blend2(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, True)
 
 
 @_vjit
@@ -276,6 +270,51 @@ def _slerp_sel_rows(x, y, f, out):
         out[i + 3] = x3 if keep else (y3 if take else q3)
 
 
+@_vinline
+def _mix3(xT, xR, xS, yT, yR, yS, fac, oT, oR, oS):
+    """o = x + (y - x) · fac per joint (T, S lerped, R slerped; exactly x at 0 and y at 1)."""
+    _mix_rows(xT, yT, fac, oT)
+    _mix_rows(xS, yS, fac, oS)
+    _slerp_sel_rows(xR, yR, fac, oR)
+
+
+@_vinline
+def _rest(rT, rR, rS, t, r, s, tot, J3, J4, J):
+    """The rest pose into a character's rows t, r, s, and no weight yet (tot = 0)."""
+    for k in range(J3):
+        t[k] = rT[k]
+        s[k] = rS[k]
+    for k in range(J4):
+        r[k] = rR[k]
+    for j in range(J):
+        tot[j] = ZERO
+
+
+@_vinline
+def _override_factors(wl, m, tot, fac, J):
+    """An override layer of weight wl and mask m (J,) joins the running totals tot (J,): fac (J,) gets
+    each joint's factor w / (total so far) (1 for the joint's first layer: a copy; 0 where w = 0)."""
+    for j in range(J):
+        w = wl * m[j]
+        tp = tot[j]
+        on = w > ZERO
+        tn = tp + w if on else tp
+        fac[j] = (ONE if tp == ZERO else w / tn) if on else ZERO
+        tot[j] = tn
+
+
+@_vinline
+def _threshold_factors(tot, threshold, fac, J):
+    """ozz: the rest pose fills in up to the threshold. fac (J,) gets total / threshold where the total
+    is under it, else 1; returns whether any joint is under it (else the rest pose is not mixed in)."""
+    low = False
+    for j in range(J):
+        tj = tot[j]
+        fac[j] = tj / threshold if tj < threshold else ONE
+        low |= tj < threshold
+    return low
+
+
 @_vjit
 def blend_layers(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS, threshold,
                  oT, oR, oS):
@@ -300,39 +339,17 @@ def blend_layers(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR
         t = oT1[n * J3:(n + 1) * J3]
         r = oR1[n * J4:(n + 1) * J4]
         s = oS1[n * J3:(n + 1) * J3]
-        for k in range(J3):
-            t[k] = rT[k]
-            s[k] = rS[k]
-        for k in range(J4):
-            r[k] = rR[k]
-        for j in range(J):
-            tot[j] = ZERO
+        _rest(rT, rR, rS, t, r, s, tot, J3, J4, J)
         for l in range(L):
             row = rows[n, l]
             wl = weights[n, l]
             if row < 0 or modes[n, l] != 0 or not wl > 0:
                 continue
-            m = masks[mask_idx[n, l]]
-            for j in range(J):                  # f = w / total so far; 1 for the first layer (a copy)
-                w = wl * m[j]
-                tp = tot[j]
-                on = w > ZERO
-                tn = tp + w if on else tp
-                fac[j] = (ONE if tp == ZERO else w / tn) if on else ZERO
-                tot[j] = tn
+            _override_factors(wl, masks[mask_idx[n, l]], tot, fac, J)
             b = l * RR + row
-            _mix_rows(t, LT1[b * J3:(b + 1) * J3], fac, t)
-            _mix_rows(s, LS1[b * J3:(b + 1) * J3], fac, s)
-            _slerp_sel_rows(r, LR1[b * J4:(b + 1) * J4], fac, r)
-        low = False
-        for j in range(J):                      # ozz: the rest pose fills in up to the threshold
-            tj = tot[j]
-            fac[j] = tj / threshold if tj < threshold else ONE
-            low |= tj < threshold
-        if low:
-            _mix_rows(rT, t, fac, t)
-            _mix_rows(rS, s, fac, s)
-            _slerp_sel_rows(rR, r, fac, r)
+            _mix3(t, r, s, LT1[b * J3:(b + 1) * J3], LR1[b * J4:(b + 1) * J4], LS1[b * J3:(b + 1) * J3], fac, t, r, s)
+        if _threshold_factors(tot, threshold, fac, J):
+            _mix3(rT, rR, rS, t, r, s, fac, t, r, s)
         for l in range(L):
             row = rows[n, l]
             wl = weights[n, l]

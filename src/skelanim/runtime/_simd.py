@@ -192,18 +192,7 @@ def _spread(builder, a):
 def cols4(typingctx, b0, b1, b2, b3):
     """The columns C0..C3 of four blended matrices (Vec16 each): Cc = [bᵥ's column c for v = 0..3]."""
     def codegen(context, builder, sig, args):
-        b = list(args)
-        lo = [builder.shuffle_vector(b[i], b[i + 1], _mask(0, 1, 2, 3, 16, 17, 18, 19, 4, 5, 6, 7, 20, 21, 22, 23))
-              for i in (0, 2)]
-        hi = [builder.shuffle_vector(b[i], b[i + 1], _mask(8, 9, 10, 11, 24, 25, 26, 27, 12, 13, 14, 15, 28, 29, 30,
-                                                           31)) for i in (0, 2)]
-        first, second = _mask(*range(8), *range(16, 24)), _mask(*range(8, 16), *range(24, 32))
-        cols = [builder.shuffle_vector(lo[0], lo[1], first), builder.shuffle_vector(lo[0], lo[1], second),
-                builder.shuffle_vector(hi[0], hi[1], first), builder.shuffle_vector(hi[0], hi[1], second)]
-        st = ir.Constant(ir.LiteralStructType([_V16] * 4), ir.Undefined)
-        for c in range(4):
-            st = builder.insert_value(st, cols[c], c)
-        return st
+        return _transpose(builder, list(args))
     return cols4_type(b0, b1, b2, b3), codegen
 
 

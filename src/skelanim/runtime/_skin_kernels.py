@@ -24,12 +24,10 @@ from . import _simd  # noqa: F401  (in the cache key: an edit of the intrinsics 
 from ._simd import (zeros16, fma16, store_point, store_unit, blend_cols4, store_points4, store_units4, direction4,
                     store_units16)
 
-_jit = njit(fastmath=True, nogil=True, boundscheck=False)        # skelanim._jit: cached in the user cache folder
-_inline = njit(fastmath=True, nogil=True, boundscheck=False, inline="always")
+from ._kernel_jit import ONE, ZERO, _inline, _jit, empty64
+
 _par = njit(fastmath=True, nogil=True, boundscheck=False, parallel=True)
 
-ONE = np.float32(1.0)
-ZERO = np.float32(0.0)
 TWO = np.float32(2.0)
 TINY = np.float32(1e-30)
 
@@ -96,9 +94,7 @@ def lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, iruns, lo, hi):
     if V == 0 or lo >= hi:
         return
     J, K = mats.shape[1], joints.shape[1]
-    buf = np.empty(J * 16 + 16, np.float32)   # the palette 64-byte aligned: no matrix load splits a cache line
-    sh = (64 - buf.ctypes.data % 64) % 64 // 4
-    pal = buf[sh:sh + J * 16].reshape((J, 16))
+    pal = empty64(J * 16).reshape((J, 16))     # the palette 64-byte aligned: no matrix load splits a cache line
     for n in range(lo // V, (hi - 1) // V + 1):
         for j in range(J):                      # the palette: each matrix column-major
             for c in range(4):

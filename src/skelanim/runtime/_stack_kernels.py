@@ -17,26 +17,12 @@ import numpy as np
 
 from .._jit import njit
 from . import _numba_kernels as _nk
+from ._kernel_jit import ZERO, _vinline, _vjit
 from ._parallel_kernels import _blocks as blocks      # noqa: F401  (how many blocks a call of N characters takes)
 
-_vjit = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy")
-_vinline = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy", inline="always")
 _par = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy", parallel=True)
-ONE = np.float32(1.0)
-ZERO = np.float32(0.0)
-
-
-@_vinline
-def _rest(rT, rR, rS, t, r, s, tot, J3, J4, J):
-    """The rest pose into a character's rows t, r, s, and no weight yet (tot = 0)."""
-    for k in range(J3):
-        t[k] = rT[k]
-        s[k] = rS[k]
-    for k in range(J4):
-        r[k] = rR[k]
-    for j in range(J):
-        tot[j] = ZERO
-
+# the layer-stack row helpers, shared with ``blend_layers``
+_mix3, _rest, _override_factors, _threshold_factors = _nk._mix3, _nk._rest, _nk._override_factors, _nk._threshold_factors
 
 @_vjit
 def _coords(c, tt, frames, offsets, fps, uniform, key_times, durations):
@@ -99,22 +85,11 @@ def stack_frame(T, R, S, ids, times, weights, masks, mask_idx, modes, frames, of
                 _rest(rT, rR, rS, t, r, s, tot, J3, J4, J)
                 first = False
             _sample_rows(T1, R1, S1, i0, i1, a, J3, J4, lt, lr, ls)
-            for j in range(J):                  # f = w / total so far; 1 for the first layer (a copy)
-                w = wl * m[j]
-                tp = tot[j]
-                on = w > ZERO
-                tn = tp + w if on else tp
-                fac[j] = (ONE if tp == ZERO else w / tn) if on else ZERO
-                tot[j] = tn
+            _override_factors(wl, m, tot, fac, J)
             _mix3(t, r, s, lt, lr, ls, fac, t, r, s)
         if first:                               # no override layer: the rest pose
             _rest(rT, rR, rS, t, r, s, tot, J3, J4, J)
-        low = False
-        for j in range(J):                      # ozz: the rest pose fills in up to the threshold
-            tj = tot[j]
-            fac[j] = tj / threshold if tj < threshold else ONE
-            low |= tj < threshold
-        if low:
+        if _threshold_factors(tot, threshold, fac, J):
             _mix3(rT, rR, rS, t, r, s, fac, t, r, s)
         for l in range(L):                      # then the additive layers on top
             c = ids[n, l]
@@ -134,14 +109,6 @@ def stack_frame(T, R, S, ids, times, weights, masks, mask_idx, modes, frames, of
 @_vjit
 def _additive(dt, dr, ds, m, wl, t, r, s):
     _nk._additive_rows(dt, dr, ds, m, wl, t, r, s)
-
-
-@_vinline
-def _mix3(xT, xR, xS, yT, yR, yS, fac, oT, oR, oS):
-    """o = x + (y - x) · fac per joint (T, S lerped, R slerped; exactly x at 0 and y at 1)."""
-    _nk._mix_rows(xT, yT, fac, oT)
-    _nk._mix_rows(xS, yS, fac, oS)
-    _nk._slerp_sel_rows(xR, yR, fac, oR)
 
 
 @_vjit

@@ -10,22 +10,12 @@ from __future__ import annotations
 import numpy as np
 
 from . import _world_simd  # noqa: F401  (in the cache key: an edit of the intrinsics recompiles these kernels)
-from ._kernel_jit import ONE, _inline, _jit, _vinline, _vjit
+from ._kernel_jit import ONE, _inline, _jit, _vinline, _vjit, empty64  # noqa: F401  (empty64: still importable here)
 from ._world_simd import affine16, compose_rows, local_rows16, root_rows
 
 
 QUADS = 192        # floats of local rows per block of 16 joints (``_world_simd.local_rows16``)
 WORLD_GROUP = 4    # characters whose parent chains run interleaved
-
-
-@_vinline
-def empty64(n):
-    """An uninitialized float32 array (n,) starting on a 64-byte line (the scratch that ``local_rows16``
-    fills with 64-byte stores: on a 32-byte boundary, as Numba may place a fresh array, every one of
-    them would split across two lines)."""
-    a = np.empty(n + 16, np.float32)
-    s = (16 - (a.ctypes.data // 4) % 16) % 16
-    return a[s:s + n]
 
 
 @_vinline
