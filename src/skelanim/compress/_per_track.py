@@ -19,6 +19,24 @@ _inline = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy"
 
 
 @_inline
+def _keys(stream, wl, seg_range, cr, na, a, g0, w0, off0, g1, w1, off1, same):
+    """Track a's (of na) two keys, dequantized (float64): key w0 of segment g0, whose tracks start at
+    bit off0, and key w0 + 1 (``same``) or key w1 of segment g1 (tracks from bit off1). Returns
+    their six components and the track's bit widths w (segment g0) and v (g1; w when ``same``)."""
+    w = np.int64(_get(wl, 2 * (g0 * na + a)))
+    r = _ranges(seg_range, cr, 6 * (g0 * na + a), a)
+    b0 = off0 + w0 * 3 * w
+    x0, y0, z0 = _key(stream, b0, w, r)
+    if same:
+        v = w
+        x1, y1, z1 = _key(stream, b0 + 3 * w, w, r)
+    else:
+        v = np.int64(_get(wl, 2 * (g1 * na + a)))
+        x1, y1, z1 = _key(stream, off1 + w1 * 3 * v, v, _ranges(seg_range, cr, 6 * (g1 * na + a), a))
+    return x0, y0, z0, x1, y1, z1, w, v
+
+
+@_inline
 def _vectors(stream, seg_off, wl, seg_range, cr, anim, nf, g0, w0, g1, w1, same, a32, oV, row):
     """Every animated translation (or scale) track, lerped between key w0 of segment g0 and key w1
     of segment g1 (``same``: g1 == g0 and w1 == w0 + 1, the usual case) into the flat output oV
@@ -27,16 +45,8 @@ def _vectors(stream, seg_off, wl, seg_range, cr, anim, nf, g0, w0, g1, w1, same,
     off0, off1 = _get(seg_off, g0), _get(seg_off, g1)
     nf0, nf1 = _get(nf, g0), _get(nf, g1)
     for a in range(na):
-        q = 2 * (g0 * na + a)
-        w = np.int64(_get(wl, q))
-        r = _ranges(seg_range, cr, 6 * (g0 * na + a), a)
-        b0 = off0 + w0 * 3 * w
-        x0, y0, z0 = _key(stream, b0, w, r)
-        if same:
-            x1, y1, z1 = _key(stream, b0 + 3 * w, w, r)
-        else:
-            v = np.int64(_get(wl, 2 * (g1 * na + a)))
-            x1, y1, z1 = _key(stream, off1 + w1 * 3 * v, v, _ranges(seg_range, cr, 6 * (g1 * na + a), a))
+        x0, y0, z0, x1, y1, z1, w, v = _keys(stream, wl, seg_range, cr, na, a, g0, w0, off0, g1, w1, off1, same)
+        if not same:
             off1 += 3 * v * nf1
         off0 += 3 * w * nf0
         o = row + 3 * _get(anim, a)
@@ -56,20 +66,13 @@ def _rotations_general(r_stream, r_seg_off, r_wl, r_range, r_cr, r_anim, r_nf, m
     off0, off1 = _get(r_seg_off, g0), _get(r_seg_off, g1)
     nf0, nf1 = _get(r_nf, g0), _get(r_nf, g1)
     for a in range(nr):
+        u0, u1, u2, v0, v1, v2, w, v = _keys(r_stream, r_wl, r_range, r_cr, nr, a, g0, w0, off0, g1, w1, off1, same)
         q = 2 * (g0 * nr + a)
-        w = np.int64(_get(r_wl, q))
-        r = _ranges(r_range, r_cr, 6 * (g0 * nr + a), a)
-        b0 = off0 + w0 * 3 * w
-        u0, u1, u2 = _key(r_stream, b0, w, r)
         L0 = _largest(mode, r_wl, largest_key, q, i0, a, nr)
         if same:
-            v0, v1, v2 = _key(r_stream, b0 + 3 * w, w, r)
             L1 = L0 if mode != SMALLEST_THREE else _largest(mode, r_wl, largest_key, q, i1, a, nr)
         else:
-            p = 2 * (g1 * nr + a)
-            v = np.int64(_get(r_wl, p))
-            v0, v1, v2 = _key(r_stream, off1 + w1 * 3 * v, v, _ranges(r_range, r_cr, 6 * (g1 * nr + a), a))
-            L1 = _largest(mode, r_wl, largest_key, p, i1, a, nr)
+            L1 = _largest(mode, r_wl, largest_key, 2 * (g1 * nr + a), i1, a, nr)
             off1 += 3 * v * nf1
         off0 += 3 * w * nf0
         # slerp is the same in any component order: interpolate in key 0's packed order, then

@@ -26,9 +26,19 @@ _inline = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy"
 LANE_BITS = 5
 LANES = 1 << LANE_BITS   # rotation tracks per block of the vector loops
 ONE, NEAR = _nk.ONE, _nk.NEAR
-_U, _V = _nk._U, _nk._V
-U0, U1, U2, U3, U4, U5, U6, U7 = _U
-V0, V1, V2, V3, V4, V5, V6, V7 = _V
+_w = _nk._w                # the runtime's slerp weight
+
+
+@_inline
+def _put_q6(Q, i, q0, q1, q2, q3, q4, q5):
+    """One track's quantized components of key 0 (q0, q1, q2) and key 1 (q3, q4, q5) into its lane
+    ``i`` of a block's six rows of ``Q`` (LANES apart)."""
+    _set(Q, i, q0)
+    _set(Q, i + LANES, q1)
+    _set(Q, i + 2 * LANES, q2)
+    _set(Q, i + 3 * LANES, q3)
+    _set(Q, i + 4 * LANES, q4)
+    _set(Q, i + 5 * LANES, q5)
 
 
 @_inline
@@ -57,21 +67,12 @@ def _read_keys(stream, seg_off, nf, seg_t, g0, w0, nr, nb_, Q, INV, safe):
                     y = _word(stream, b1 >> 3) >> np.uint64(b1 & 7)
                 m = (np.uint64(1) << np.uint64(w)) - np.uint64(1)
                 uw = np.uint64(w)
-                _set(Q, q + a, x & m)
-                _set(Q, q + LANES + a, (x >> uw) & m)
-                _set(Q, q + 2 * LANES + a, (x >> (uw + uw)) & m)
-                _set(Q, q + 3 * LANES + a, y & m)
-                _set(Q, q + 4 * LANES + a, (y >> uw) & m)
-                _set(Q, q + 5 * LANES + a, (y >> (uw + uw)) & m)
+                _put_q6(Q, q + a, x & m, (x >> uw) & m, (x >> (uw + uw)) & m, y & m, (y >> uw) & m,
+                        (y >> (uw + uw)) & m)
             else:
                 q0, q1, q2 = _q3(stream, b, w)
                 q3, q4, q5 = _q3(stream, b + 3 * w, w)
-                _set(Q, q + a, q0)
-                _set(Q, q + LANES + a, q1)
-                _set(Q, q + 2 * LANES + a, q2)
-                _set(Q, q + 3 * LANES + a, q3)
-                _set(Q, q + 4 * LANES + a, q4)
-                _set(Q, q + 5 * LANES + a, q5)
+                _put_q6(Q, q + a, q0, q1, q2, q3, q4, q5)
             _set(INV, 2 * blk * LANES + a, _get(INV_LEVELS, w))
             off += step * w
 
@@ -91,16 +92,28 @@ def _read_keys_cross(stream, seg_off, nf, seg_t, g0, w0, g1, w1, nr, nb_, Q, INV
             w, v = np.int64(_get(seg_t, ps0 + a)), np.int64(_get(seg_t, ps1 + a))
             q0, q1, q2 = _q3(stream, off0 + 3 * w0 * w, w)
             q3, q4, q5 = _q3(stream, off1 + 3 * w1 * v, v)
-            _set(Q, q + a, q0)
-            _set(Q, q + LANES + a, q1)
-            _set(Q, q + 2 * LANES + a, q2)
-            _set(Q, q + 3 * LANES + a, q3)
-            _set(Q, q + 4 * LANES + a, q4)
-            _set(Q, q + 5 * LANES + a, q5)
+            _put_q6(Q, q + a, q0, q1, q2, q3, q4, q5)
             _set(INV, 2 * blk * LANES + a, _get(INV_LEVELS, w))
             _set(INV, 2 * blk * LANES + LANES + a, _get(INV_LEVELS, v))
             off0 += step0 * w
             off1 += step1 * v
+
+
+@_inline
+def _seg_ranges(seg, i, m0, m1, m2, e0, e1, e2):
+    """(lo0, lo1, lo2, ext0, ext1, ext2) of a track's three components in a segment: the clip range
+    (min m, extent e) narrowed by the segment's 8-bit min and extent in lane ``i`` of its rows."""
+    return (m0 + e0 * (np.float64(_get(seg, i)) * INV255), m1 + e1 * (np.float64(_get(seg, i + LANES)) * INV255),
+            m2 + e2 * (np.float64(_get(seg, i + 2 * LANES)) * INV255), e0 * (np.float64(_get(seg, i + 3 * LANES)) * INV255),
+            e1 * (np.float64(_get(seg, i + 4 * LANES)) * INV255), e2 * (np.float64(_get(seg, i + 5 * LANES)) * INV255))
+
+
+@_inline
+def _dq3(Q, i, inv, h, lo0, lo1, lo2, x0, x1, x2):
+    """A key's three dequantized components (float64), lo + ext · (q / (2^w − 1) + h), from lane
+    ``i`` of three rows of ``Q`` (inv = 1 / (2^w − 1); h = 0.5 for a 0-bit component, else 0)."""
+    return (lo0 + x0 * (np.float64(_get(Q, i)) * inv + h), lo1 + x1 * (np.float64(_get(Q, i + LANES)) * inv + h),
+            lo2 + x2 * (np.float64(_get(Q, i + 2 * LANES)) * inv + h))
 
 
 @_inline
@@ -122,18 +135,10 @@ def _keys_vec(seg, p, clip, c, Q, q, INV, v, AB, o, normalize):
         inv = _get(INV, v + a)       # INV_LEVELS[w], looked up by the read pass (no division here)
         h = 0.5 if _get(seg, p + 6 * LANES + a) == 0 else 0.0
         e0, e1, e2 = _get(clip, c + 3 * LANES + a), _get(clip, c + 4 * LANES + a), _get(clip, c + 5 * LANES + a)
-        lo0 = _get(clip, c + a) + e0 * (np.float64(_get(seg, p + a)) * INV255)
-        lo1 = _get(clip, c + LANES + a) + e1 * (np.float64(_get(seg, p + LANES + a)) * INV255)
-        lo2 = _get(clip, c + 2 * LANES + a) + e2 * (np.float64(_get(seg, p + 2 * LANES + a)) * INV255)
-        x0 = e0 * (np.float64(_get(seg, p + 3 * LANES + a)) * INV255)
-        x1 = e1 * (np.float64(_get(seg, p + 4 * LANES + a)) * INV255)
-        x2 = e2 * (np.float64(_get(seg, p + 5 * LANES + a)) * INV255)
-        u0 = lo0 + x0 * (np.float64(_get(Q, q + a)) * inv + h)
-        u1 = lo1 + x1 * (np.float64(_get(Q, q + LANES + a)) * inv + h)
-        u2 = lo2 + x2 * (np.float64(_get(Q, q + 2 * LANES + a)) * inv + h)
-        v0 = lo0 + x0 * (np.float64(_get(Q, q + 3 * LANES + a)) * inv + h)
-        v1 = lo1 + x1 * (np.float64(_get(Q, q + 4 * LANES + a)) * inv + h)
-        v2 = lo2 + x2 * (np.float64(_get(Q, q + 5 * LANES + a)) * inv + h)
+        m0, m1, m2 = _get(clip, c + a), _get(clip, c + LANES + a), _get(clip, c + 2 * LANES + a)
+        lo0, lo1, lo2, x0, x1, x2 = _seg_ranges(seg, p + a, m0, m1, m2, e0, e1, e2)
+        u0, u1, u2 = _dq3(Q, q + a, inv, h, lo0, lo1, lo2, x0, x1, x2)
+        v0, v1, v2 = _dq3(Q, q + 3 * LANES + a, inv, h, lo0, lo1, lo2, x0, x1, x2)
         su = u0 * u0 + u1 * u1 + u2 * u2
         sv = v0 * v0 + v1 * v1 + v2 * v2
         bu = math.sqrt(np.float32(max(0.0, 1.0 - su)))
@@ -187,24 +192,10 @@ def _keys_vec_cross(seg, p, p1, clip, c, Q, q, INV, v, AB, o):
         h1 = 0.5 if _get(seg, p1 + 6 * LANES + a) == 0 else 0.0
         e0, e1, e2 = _get(clip, c + 3 * LANES + a), _get(clip, c + 4 * LANES + a), _get(clip, c + 5 * LANES + a)
         m0, m1, m2 = _get(clip, c + a), _get(clip, c + LANES + a), _get(clip, c + 2 * LANES + a)
-        lo0 = m0 + e0 * (np.float64(_get(seg, p + a)) * INV255)
-        lo1 = m1 + e1 * (np.float64(_get(seg, p + LANES + a)) * INV255)
-        lo2 = m2 + e2 * (np.float64(_get(seg, p + 2 * LANES + a)) * INV255)
-        x0 = e0 * (np.float64(_get(seg, p + 3 * LANES + a)) * INV255)
-        x1 = e1 * (np.float64(_get(seg, p + 4 * LANES + a)) * INV255)
-        x2 = e2 * (np.float64(_get(seg, p + 5 * LANES + a)) * INV255)
-        lo0b = m0 + e0 * (np.float64(_get(seg, p1 + a)) * INV255)
-        lo1b = m1 + e1 * (np.float64(_get(seg, p1 + LANES + a)) * INV255)
-        lo2b = m2 + e2 * (np.float64(_get(seg, p1 + 2 * LANES + a)) * INV255)
-        x0b = e0 * (np.float64(_get(seg, p1 + 3 * LANES + a)) * INV255)
-        x1b = e1 * (np.float64(_get(seg, p1 + 4 * LANES + a)) * INV255)
-        x2b = e2 * (np.float64(_get(seg, p1 + 5 * LANES + a)) * INV255)
-        u0 = lo0 + x0 * (np.float64(_get(Q, q + a)) * inv + h)
-        u1 = lo1 + x1 * (np.float64(_get(Q, q + LANES + a)) * inv + h)
-        u2 = lo2 + x2 * (np.float64(_get(Q, q + 2 * LANES + a)) * inv + h)
-        v0 = lo0b + x0b * (np.float64(_get(Q, q + 3 * LANES + a)) * inv1 + h1)
-        v1 = lo1b + x1b * (np.float64(_get(Q, q + 4 * LANES + a)) * inv1 + h1)
-        v2 = lo2b + x2b * (np.float64(_get(Q, q + 5 * LANES + a)) * inv1 + h1)
+        lo0, lo1, lo2, x0, x1, x2 = _seg_ranges(seg, p + a, m0, m1, m2, e0, e1, e2)
+        lo0b, lo1b, lo2b, x0b, x1b, x2b = _seg_ranges(seg, p1 + a, m0, m1, m2, e0, e1, e2)
+        u0, u1, u2 = _dq3(Q, q + a, inv, h, lo0, lo1, lo2, x0, x1, x2)
+        v0, v1, v2 = _dq3(Q, q + 3 * LANES + a, inv1, h1, lo0b, lo1b, lo2b, x0b, x1b, x2b)
         su = u0 * u0 + u1 * u1 + u2 * u2
         sv = v0 * v0 + v1 * v1 + v2 * v2
         bu = math.sqrt(max(0.0, 1.0 - su))
@@ -221,6 +212,8 @@ def _keys_vec_cross(seg, p, p1, clip, c, Q, q, INV, v, AB, o):
         cy = _sel(np.uint8(1) + (L0 <= 1), L1, bx, by, bz, bw)
         cz = _sel(np.uint8(2) + (L0 <= 2), L1, bx, by, bz, bw)
         cw = _sel(L0, L1, bx, by, bz, bw)
+        # the hemisphere flip and the stores are _keys_vec's, written out in both: as one inline
+        # helper (the select in it) LLVM no longer vectorized the loops (cmu_01_01: 10 -> 19 ns/joint)
         d = ax * cx + ay * cy + az * cz + aw * cw
         sg = np.float32(-1.0) if d < 0 else ONE
         _set(AB, o + a, ax)
@@ -244,32 +237,9 @@ def _slerp_vec(AB, o, t, near, R, r, seg, p):
     the runtime's polynomial slerp (``_numba_kernels._slerp``), the hemisphere flip applied.
     ``near``: every pair has cos θ > 0.999, so the five highest terms are skipped for all."""
     s = ONE - t
-    tt, ss = t * t, s * s
     for a in range(LANES):
         xm1 = _get(AB, o + 8 * LANES + a)
-        if near:
-            ca = ONE
-            cb = ONE
-        else:
-            fa = ONE + (U7 * ss - V7) * xm1
-            fa = ONE + (U6 * ss - V6) * xm1 * fa
-            fa = ONE + (U5 * ss - V5) * xm1 * fa
-            fa = ONE + (U4 * ss - V4) * xm1 * fa
-            fa = ONE + (U3 * ss - V3) * xm1 * fa
-            fb = ONE + (U7 * tt - V7) * xm1
-            fb = ONE + (U6 * tt - V6) * xm1 * fb
-            fb = ONE + (U5 * tt - V5) * xm1 * fb
-            fb = ONE + (U4 * tt - V4) * xm1 * fb
-            fb = ONE + (U3 * tt - V3) * xm1 * fb
-            ca = fa if xm1 < NEAR else ONE
-            cb = fb if xm1 < NEAR else ONE
-        ca = ONE + (U2 * ss - V2) * xm1 * ca
-        ca = ONE + (U1 * ss - V1) * xm1 * ca
-        ca = ONE + (U0 * ss - V0) * xm1 * ca
-        cb = ONE + (U2 * tt - V2) * xm1 * cb
-        cb = ONE + (U1 * tt - V1) * xm1 * cb
-        cb = ONE + (U0 * tt - V0) * xm1 * cb
-        wa, wb = s * ca, t * cb
+        wa, wb = _w(s, xm1, not near), _w(t, xm1, not near)
         x = wa * _get(AB, o + a) + wb * _get(AB, o + 4 * LANES + a)
         y = wa * _get(AB, o + LANES + a) + wb * _get(AB, o + 5 * LANES + a)
         z = wa * _get(AB, o + 2 * LANES + a) + wb * _get(AB, o + 6 * LANES + a)
