@@ -70,12 +70,16 @@ def test_gpu_segment_scale_compensation_matches_cpu(ctx):
     assert np.abs(cpu["world"] - gpu["world"]).max() < 1e-5 * a.skeleton.height()
 
 
+def _crowds(asset, n, seed, n_clips):
+    """The same random crowd (clips, times and speeds) on the CPU and on the GPU."""
+    rng = np.random.default_rng(seed)
+    kw = dict(clip=rng.integers(0, n_clips, n), time=rng.uniform(0, 2, n), speed=rng.uniform(0.5, 1.5, n))
+    return Crowd(asset.skeleton, asset.clips, n, **kw), Crowd(asset.skeleton, asset.clips, n, backend="gpu", **kw)
+
+
 def test_crowd_backend_gpu_equals_cpu(ctx, builtin):
     n = 64
-    rng = np.random.default_rng(3)
-    kw = dict(clip=rng.integers(0, 4, n), time=rng.uniform(0, 2, n), speed=rng.uniform(0.5, 1.5, n))
-    cpu = Crowd(builtin.skeleton, builtin.clips, n, **kw)
-    gpu = Crowd(builtin.skeleton, builtin.clips, n, backend="gpu", **kw)
+    cpu, gpu = _crowds(builtin, n, 3, 4)
     for k in range(6):
         if k == 1:
             for c in (cpu, gpu):
@@ -120,10 +124,7 @@ def test_gpu_key_search_equals_cpu_on_stepped_non_uniform_clips(ctx, builtin, lo
 def test_gpu_crowd_with_non_uniform_clips_equals_cpu(ctx, builtin):
     a = _nonuniform_asset(builtin)
     n = 60
-    rng = np.random.default_rng(7)
-    kw = dict(clip=rng.integers(0, 3, n), time=rng.uniform(0, 2, n), speed=rng.uniform(0.5, 1.5, n))
-    cpu = Crowd(a.skeleton, a.clips, n, **kw)
-    gpu = Crowd(a.skeleton, a.clips, n, backend="gpu", **kw)
+    cpu, gpu = _crowds(a, n, 7, 3)
     for k in range(5):
         if k == 1:
             for c in (cpu, gpu):

@@ -22,6 +22,13 @@ def _chain(rng, n):
     return sk, Pose(T.astype(np.float32), R.astype(np.float32), S.astype(np.float32))
 
 
+def _case(seed, n=8):
+    """A generator, n random chains (``_chain``), their world matrices and n random targets."""
+    rng = np.random.default_rng(seed)
+    sk, pose = _chain(rng, n)
+    return rng, sk, pose, pose_to_world(sk, pose), rng.normal(0, 3, (n, 3))
+
+
 def _solve(sk, pose, target, pole, weight=1.0, soft=1.0):
     w = pose_to_world(sk, pose)
     ks, km, reached = two_bone_ik(w, 1, 2, 3, target, pole, weight=weight, soft=soft)
@@ -67,10 +74,7 @@ def test_two_bone_reaches_every_reachable_target(seed):
 @settings(max_examples=20)
 @given(st.integers(0, 2 ** 31 - 1))
 def test_two_bone_weight_zero_is_identity_and_unreachable_points_at_target(seed):
-    rng = np.random.default_rng(seed)
-    sk, pose = _chain(rng, 8)
-    w = pose_to_world(sk, pose)
-    target = rng.normal(0, 3, (8, 3))
+    rng, sk, pose, w, target = _case(seed)
     w0, w1, _ = _solve(sk, pose, target, rng.normal(size=(8, 3)), weight=0.0)
     np.testing.assert_allclose(w1, w0, atol=1e-5)
     s = w[:, 1, :3, 3]
@@ -105,10 +109,7 @@ def test_soft_ik_slows_down_near_full_extension():
 @settings(max_examples=20)
 @given(st.integers(0, 2 ** 31 - 1))
 def test_aim_points_the_forward_axis_at_the_target_with_up_towards_pole(seed):
-    rng = np.random.default_rng(seed)
-    sk, pose = _chain(rng, 8)
-    w = pose_to_world(sk, pose)
-    target = rng.normal(0, 3, (8, 3))
+    rng, sk, pose, w, target = _case(seed)
     fwd, up = np.array([0, 0, 1.0]), np.array([0, 1.0, 0])
     pole = np.array([0, 1.0, 0])
     k = aim_ik(w, 3, target, forward=fwd, up=up, pole=pole)

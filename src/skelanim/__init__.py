@@ -8,6 +8,7 @@ as ``skelanim info`` load only the modules they need.
 """
 __version__ = "0.1.0"      # first: skelanim._jit keys its kernel cache on it
 
+from ._lazy import lazy_names
 from .errors import SkelanimError
 
 # public name -> the module that defines it
@@ -27,24 +28,4 @@ __all__ = ["SkelanimError", "Skeleton", "Clip", "ClipBank", "Asset", "Mesh", "Sk
            "local_to_world", "pose_to_world", "orient_bones", "skinning_matrices", "skin_lbs", "skin_dqs",
            "set_threads", "get_threads", "set_thread_wait", "thread_wait"]
 
-
-def __getattr__(name):
-    from importlib import import_module
-    mod = _LAZY.get(name)
-    if mod is not None:
-        value = getattr(import_module(mod, __name__), name)
-    elif name.isidentifier() and not name.startswith("__"):
-        try:                                   # a subpackage, as after an eager import: skelanim.runtime
-            value = import_module("." + name, __name__)
-        except ModuleNotFoundError as e:
-            if e.name != f"{__name__}.{name}":
-                raise
-            raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
-    else:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_names(__name__, _LAZY, __all__, subpackages=True)   # a subpackage too: skelanim.runtime

@@ -94,33 +94,37 @@ void main() {
     gl_Position = view_proj * p;
 }
 """
-LIT_FS = """
-#version 430
-in vec3 v_nrm; in vec3 v_pos;
-uniform vec3 color; uniform vec3 light_dir; uniform float alpha;
-out vec4 f_color;
-void main() {
-    vec3 n = normalize(v_nrm);
+_SHADE = """
+uniform vec3 light_dir;
+vec3 shade(vec3 base, vec3 nrm) {           // two-sided diffuse with ambient, plus a rim
+    vec3 n = normalize(nrm);
     if (!gl_FrontFacing) n = -n;
     float d = max(dot(n, normalize(light_dir)), 0.0);
     float rim = pow(1.0 - abs(n.z), 2.0) * 0.15;
-    f_color = vec4(color * (0.35 + 0.65 * d) + rim, alpha);
+    return base * (0.35 + 0.65 * d) + rim;
+}
+"""
+LIT_FS = """
+#version 430
+in vec3 v_nrm; in vec3 v_pos;
+uniform vec3 color; uniform float alpha;
+out vec4 f_color;
+""" + _SHADE + """
+void main() {
+    f_color = vec4(shade(color, v_nrm), alpha);
 }
 """
 SKIN_FS = """
 #version 430
 in vec3 v_nrm; in vec3 v_pos; in vec2 v_uv; in vec4 v_col;
-uniform vec3 color; uniform vec3 light_dir; uniform float alpha;
+uniform vec3 color; uniform float alpha;
 uniform bool use_tex; uniform sampler2D tex;
 out vec4 f_color;
+""" + _SHADE + """
 void main() {
-    vec3 n = normalize(v_nrm);
-    if (!gl_FrontFacing) n = -n;
-    float d = max(dot(n, normalize(light_dir)), 0.0);
-    float rim = pow(1.0 - abs(n.z), 2.0) * 0.15;
     vec3 base = color * v_col.rgb;          // base colour factor x vertex colour (display values)
     if (use_tex) base *= texture(tex, v_uv).rgb;
-    f_color = vec4(base * (0.35 + 0.65 * d) + rim, alpha);
+    f_color = vec4(shade(base, v_nrm), alpha);
 }
 """
 SHADOW_VS = """

@@ -5,6 +5,7 @@ The names are imported on first use (PEP 562): ``from skelanim.runtime import _k
 """
 # the function shares its submodule's name: bound now, or importing the submodule would shadow it
 from .local_to_world import local_to_world, pose_to_world
+from .._lazy import lazy_names
 
 _LAZY = {"Pose": ".pose", "sample_frames": ".sampling",
          "blend2": ".blending", "blend_weighted": ".blending", "blend_layers": ".blending",
@@ -15,16 +16,4 @@ _LAZY = {"Pose": ".pose", "sample_frames": ".sampling",
 __all__ = ["Pose", "sample_frames", "blend2", "blend_weighted", "blend_layers", "OVERRIDE", "ADDITIVE", "local_to_world", "pose_to_world",
            "orient_bones", "skinning_matrices", "skin_lbs", "skin_dqs", "skin_mesh"]
 
-
-def __getattr__(name):
-    mod = _LAZY.get(name)
-    if mod is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    from importlib import import_module
-    value = getattr(import_module(mod, __name__), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_names(__name__, _LAZY, __all__)

@@ -404,33 +404,28 @@ def _blocks(N):
     return min(t, N // MIN_PER_THREAD)
 
 
-def two_bone(world, s, m, e, tgt, pol, w, soft, tw, ks, km, reached):
-    k = _blocks(world.shape[0])
+def _run(rows, par, world, *args):
+    """``rows(world, *args, 0, N)`` over the N characters of world, or ``par(world, *args, blocks)``
+    splitting them over ``skelanim.threads``."""
+    N = world.shape[0]
+    k = _blocks(N)
     if k == 0:
-        two_bone_rows(world, s, m, e, tgt, pol, w, soft, tw, ks, km, reached, 0, world.shape[0])
+        rows(world, *args, 0, N)
     else:
-        _two_bone_par(world, s, m, e, tgt, pol, w, soft, tw, ks, km, reached, k)
+        par(world, *args, k)
+
+
+def two_bone(world, s, m, e, tgt, pol, w, soft, tw, ks, km, reached):
+    _run(two_bone_rows, _two_bone_par, world, s, m, e, tgt, pol, w, soft, tw, ks, km, reached)
 
 
 def two_bone_apply(world, R, s, m, e, tgt, pol, w, soft, tw, reached):
-    k = _blocks(world.shape[0])
-    if k == 0:
-        two_bone_apply_rows(world, R, s, m, e, tgt, pol, w, soft, tw, reached, 0, world.shape[0])
-    else:
-        _two_bone_apply_par(world, R, s, m, e, tgt, pol, w, soft, tw, reached, k)
+    _run(two_bone_apply_rows, _two_bone_apply_par, world, R, s, m, e, tgt, pol, w, soft, tw, reached)
 
 
 def aim(world, j, tgt, fwd, up, pol, has_pole, w, use_ray, org, ray, out):
-    k = _blocks(world.shape[0])
-    if k == 0:
-        aim_rows(world, j, tgt, fwd, up, pol, has_pole, w, use_ray, org, ray, out, 0, world.shape[0])
-    else:
-        _aim_par(world, j, tgt, fwd, up, pol, has_pole, w, use_ray, org, ray, out, k)
+    _run(aim_rows, _aim_par, world, j, tgt, fwd, up, pol, has_pole, w, use_ray, org, ray, out)
 
 
 def aim_chain(world, T, R, S, path, base_parent, chain, cw, w, tgt, fwd, up, pol, has_pole):
-    k = _blocks(world.shape[0])
-    if k == 0:
-        aim_chain_rows(world, T, R, S, path, base_parent, chain, cw, w, tgt, fwd, up, pol, has_pole, 0, world.shape[0])
-    else:
-        _aim_chain_par(world, T, R, S, path, base_parent, chain, cw, w, tgt, fwd, up, pol, has_pole, k)
+    _run(aim_chain_rows, _aim_chain_par, world, T, R, S, path, base_parent, chain, cw, w, tgt, fwd, up, pol, has_pole)

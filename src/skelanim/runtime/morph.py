@@ -98,7 +98,7 @@ def apply_morphs(positions, normals, lay: MorphLayout, weights, backend="auto", 
     ``out`` / ``out_normals``: float32 (N, V, 3) arrays to write into. The compiled kernel spreads
     characters × vertices over ``skelanim.threads`` threads. To skin the result with linear blend
     skinning, :func:`morph_skin_lbs` does both in one pass."""
-    from .skinning import _compiled, _out, _skin_blocks
+    from .skinning import _compiled, _out, _run_blocks
     pos, nrm, w = _morph_inputs(positions, normals, lay, weights)
     N, V = w.shape[0], pos.shape[0]
     op = _out(out, (N, V, 3), "out")
@@ -107,11 +107,7 @@ def apply_morphs(positions, normals, lay: MorphLayout, weights, backend="auto", 
     if k is not None:
         args = (pos, nrm, lay.deltas, lay.normal_deltas, _runs(k, lay), w, op, on,
                 lay.has_normals and normals is not None)
-        blocks = _skin_blocks(N * V)
-        if blocks:
-            k.morph_par(*args, blocks)
-        elif N * V:
-            k.morph(*args, 0, N * V)
+        _run_blocks(k.morph, k.morph_par, args, N * V)
         return op, (on if normals is not None else None)
     base, stride, first, count = (lay.vinfo[:, i].astype(np.int64) for i in range(4))
     rp = np.repeat(pos[None], N, 0)
@@ -140,7 +136,7 @@ def morph_skin_lbs(mats, positions, normals, lay: MorphLayout, morph_weights, jo
     set's :class:`MorphLayout`; morph_weights (N, W); joints, weights (V, K). Returns positions
     (N, V, 3) and, when normals are given, unit normals (N, V, 3). ``out`` / ``out_normals``: float32
     (N, V, 3) arrays to write into."""
-    from .skinning import (_check, _check_shapes, _compiled, _joint_indices, _out, _skin_blocks, skin_lbs,
+    from .skinning import (_check, _check_shapes, _compiled, _joint_indices, _out, _run_blocks, skin_lbs,
                            _NO_NORMALS)
     pos, nrm, w = _morph_inputs(positions, normals, lay, morph_weights)
     mats = np.asarray(mats, np.float32)
@@ -160,11 +156,7 @@ def morph_skin_lbs(mats, positions, normals, lay: MorphLayout, morph_weights, jo
     sw, ji = np.ascontiguousarray(weights, np.float32), _joint_indices(joints)
     args = (np.ascontiguousarray(mats), pos, nrm, lay.deltas, lay.normal_deltas, _runs(k, lay), w, ji, sw, op, on,
             normals is not None, lay.has_normals, k.influence_runs(sw))
-    blocks = _skin_blocks(N * V)
-    if blocks:
-        k.morph_lbs_par(*args, blocks)
-    elif N * V:
-        k.morph_lbs(*args, 0, N * V)
+    _run_blocks(k.morph_lbs, k.morph_lbs_par, args, N * V)
     return (op, on) if normals is not None else op
 
 

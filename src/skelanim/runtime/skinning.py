@@ -63,6 +63,16 @@ def _skin_blocks(total):
     return min(4 * t, total // 4096)
 
 
+def _run_blocks(serial, par, args, total):
+    """``serial(*args, 0, total)`` over the flattened (character, vertex) range, or ``par(*args,
+    blocks)`` splitting it over ``skelanim.threads`` (:func:`_skin_blocks`); nothing when it is empty."""
+    blocks = _skin_blocks(total)
+    if blocks:
+        par(*args, blocks)
+    elif total:
+        serial(*args, 0, total)
+
+
 def _check(mats, joints, weights, k=None):
     """Joint indices within the J joints of mats (one compiled pass when ``k``, the kernels, is given)."""
     J = mats.shape[1]
@@ -161,11 +171,7 @@ def skin_lbs(mats, positions, joints, weights, normals=None, backend="auto", out
             w, ji = np.ascontiguousarray(weights), _joint_indices(joints)
             args = (np.ascontiguousarray(mats), p3, p3 if normals is None else _rest3(normals), ji, w, op, on,
                     normals is not None, k.influence_runs(w))
-            blocks = _skin_blocks(N * V)
-            if blocks:
-                k.lbs_par(*args, blocks)
-            else:
-                k.lbs(*args, 0, N * V)
+            _run_blocks(k.lbs, k.lbs_par, args, N * V)
         return (op, on) if normals is not None else op
     m34 = mats[:, :, :3, :]
     blended = np.zeros((N, V, 3, 4), np.float32)
@@ -219,11 +225,7 @@ def skin_dqs(mats, positions, joints, weights, normals=None, out=None, out_norma
             p3 = _rest3(positions)
             args = (dq, p3, p3 if normals is None else _rest3(normals), _joint_indices(joints),
                     np.ascontiguousarray(weights, np.float32), op, on, normals is not None)
-            blocks = _skin_blocks(N * V)
-            if blocks:
-                k.dqs_par(*args, blocks)
-            else:
-                k.dqs(*args, 0, N * V)
+            _run_blocks(k.dqs, k.dqs_par, args, N * V)
         return (op, on) if normals is not None else op
     res = _dqs_numpy(mats, positions, joints, weights, normals)
     res = res if normals is not None else (res,)
