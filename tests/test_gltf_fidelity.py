@@ -525,14 +525,16 @@ def test_node_cycle_is_refused(tmp_path):
         load(_bad(tmp_path, cycle))
 
 
-def test_fps_resampling_never_runs_past_the_clip_end():
-    # --fps gives uniform keys at that rate; the last key is the last frame at or before the clip's
-    # end (as for BVH and FBX), never a pose held past the end (a 0.708 s walk at 10 fps was 0.8 s)
+def test_fps_resampling_keeps_the_clip_end():
+    # --fps gives keys every 1/fps and a last key at the clip's end (as for BVH and FBX): never a
+    # pose held past the end (a 0.708 s walk at 10 fps was 0.8 s) nor a clip cut short (it was 0.7 s)
     a = load(asset("gltf/Fox.glb"))
     r = load(asset("gltf/Fox.glb"), fps=10)
     for c, d in zip(a.clips, r.clips):
-        assert d.uniform and d.fps == 10
-        assert c.duration - 0.1 < d.duration <= c.duration + 1e-9
+        assert d.fps == 10 and d.duration == pytest.approx(c.duration, abs=1e-6)
         t = d.frame_times()
+        n = int(np.floor(c.duration * 10 + 1e-6))
+        np.testing.assert_allclose(t[:n + 1], np.arange(n + 1) / 10, atol=1e-9)
+        assert d.uniform == (len(t) == n + 1)
         for x, y in zip(c.sample(t, loop=False), d.sample(t, loop=False)):
             np.testing.assert_allclose(y, x, atol=1e-6)

@@ -45,9 +45,12 @@ def test_bvh_fps_resamples_and_keeps_poses_at_common_times(tmp_path):
     p.write_text(_bvh_text(ang))
     for fps in (30, 50, 47.3):                                   # integer and non-integer ratios
         c = skelanim.load(p, fps=fps).clip()
-        assert c.fps == fps and c.uniform
-        t = np.arange(c.num_frames) / fps
-        assert c.num_frames == int(np.floor(1.0 * fps + 1e-6)) + 1
+        # keys every 1/fps and one at the clip's end (1 s): uniform when 1 s is a whole number of frames
+        n = int(np.floor(1.0 * fps + 1e-6))
+        want = np.arange(n + 1) / fps if n == fps else np.r_[np.arange(n + 1) / fps, 1.0]
+        assert c.fps == fps and c.uniform == (n == fps) and c.duration == pytest.approx(1.0, abs=1e-12)
+        t = c.frame_times()
+        np.testing.assert_allclose(t, want, rtol=0, atol=1e-12)
         # the file's own numbers: a Z rotation lerped in angle between the two neighbouring rows
         # (slerp about one axis), and the root x = 0.5 * row
         u = t * 120.0
@@ -82,7 +85,9 @@ def test_convert_bvh_fps(tmp_path):
     out = tmp_path / "w.spu"
     assert main(["convert", str(asset("bvh/cmu_12_01_walk.bvh")), "--fps", "30", "-o", str(out)]) == 0
     c = skelanim.load(out).clip()
-    assert c.fps == 30.0 and c.num_frames == int(np.floor(523 / 120 * 30 + 1e-6)) + 1
+    d = 523 / 120                    # 4.358 s: 130.75 frames at 30 fps, so a last key at the end
+    assert c.fps == 30.0 and c.num_frames == int(np.floor(d * 30 + 1e-6)) + 2
+    assert c.duration == pytest.approx(d, abs=1e-6) and c.frame_times()[-2] == pytest.approx(130 / 30)
 
 
 def test_end_sites_as_joints(tmp_path):

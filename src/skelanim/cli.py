@@ -217,7 +217,7 @@ def build_parser():
     s = add("info", help="joints, hierarchy, clips and skin of a file")
     inp(s); s.add_argument("--json", action="store_true", help="print the information as JSON on stdout")
     s.add_argument("--tree", action="store_true", help="print the joint hierarchy, indented")
-    s.add_argument("--fps", type=_positive, help="resample every clip to uniform keys at this rate (frames per second; the last key is the last frame at or before the clip's end)")
+    s.add_argument("--fps", type=_positive, help="resample every clip at this rate (frames per second): keys every 1/fps and a last key at the clip's end, so durations and loops are kept")
     s.set_defaults(fn=cmd_info)
 
     s = add("bake", help="world matrices and skinned vertices of a clip to .npz")
@@ -284,7 +284,7 @@ def build_parser():
     s = add("convert", help="write skeleton, clips, skin and mesh into one .spu package (or a folder of them)")
     s.add_argument("input", help="a .fbx, .gltf, .glb, .bvh or .spu file, builtin, or a folder / glob of them")
     output(s, what="the .spu package to write (a folder for a folder or glob input)")
-    s.add_argument("--fps", type=_positive, help="resample every clip to uniform keys at this rate (frames per second; the last key is the last frame at or before the clip's end)")
+    s.add_argument("--fps", type=_positive, help="resample every clip at this rate (frames per second): keys every 1/fps and a last key at the clip's end, so durations and loops are kept")
     s.add_argument("--clip", action="append", metavar="NAME|INDEX",
                    help="keep only this clip (by name or index; repeat for several)")
     # packages are in metres, +Y up unless asked (glTF's convention; the file's own units kept in META)
@@ -295,7 +295,7 @@ def build_parser():
 
     s = add("export", help="write a file as glTF 2.0 binary (.glb) or BVH (.bvh)")
     inp(s); output(s, what="the .glb or .bvh file to write")
-    s.add_argument("--fps", type=_positive, help="resample every clip to uniform keys at this rate (frames per second; the last key is the last frame at or before the clip's end)")
+    s.add_argument("--fps", type=_positive, help="resample every clip at this rate (frames per second): keys every 1/fps and a last key at the clip's end, so durations and loops are kept")
     s.add_argument("--clip", action="append", metavar="NAME|INDEX", help="keep only this clip (repeatable)")
     s.add_argument("--order", type=_order, default="ZXY", help="BVH rotation order, a permutation of XYZ (default ZXY)")
     s.add_argument("--root-motion", choices=["keep", "extract"], default="keep",

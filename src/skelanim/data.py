@@ -7,7 +7,7 @@ arrays for training (rotations as quaternions or 6D, root trajectory, FK positio
     for batch in g.batches(64): ...        # streaming: decode/FK a batch at a time
     mm = g.to_memmap("cache/")             # .npy memory maps for sets larger than memory
 
-Files are loaded with :func:`skelanim.load` (so ``fps`` resamples every format, any ratio) and
+Files are loaded with :func:`skelanim.load` (``fps`` resamples every format, any ratio) and
 grouped by skeleton: identical joint names and parent table (``group_by="skeleton"``), the parent
 table only (``"topology"``: same hierarchy, names may differ), or everything in one group
 (``None``: the skeletons must then agree in names and parents). Bone offsets may differ inside a
@@ -211,7 +211,12 @@ class MotionDataset:
         if a is not None:
             self._lru.move_to_end(path)
             return a
-        a = load(path, fps=self.fps, end_sites=self.end_sites if path.suffix.lower() == ".bvh" else False)
+        a = load(path, end_sites=self.end_sites if path.suffix.lower() == ".bvh" else False)
+        if self.fps is not None:        # frames 1/fps apart (no shorter last interval to the clip's end)
+            from .asset import Asset
+            from .resample import resample_clip
+            a = Asset(a.skeleton, [resample_clip(c, self.fps, keep_end=False) for c in a.clips], a.meshes,
+                      a.skins, a.source, dict(a.meta))
         a = _scaled(a, self._scale(a))
         self._lru[path] = a
         keep = 1 << 30 if self.cache else 4
@@ -246,8 +251,10 @@ def load_dir(path, pattern="*.bvh", fps=None, units=None, unit_cm=None, group_by
     """Load every file under ``path`` matching ``pattern`` (a glob; ``"**/*.bvh"`` recurses; any
     format :func:`skelanim.load` reads, ``.spu`` packages included) into a :class:`MotionDataset`.
 
-    - ``fps``: resample every clip to this uniform rate (any ratio; None keeps each clip's rate, BVH
-      rates snapped as :func:`skelanim.resample.snap_frame_rate` says).
+    - ``fps``: resample every clip to this uniform rate (any ratio; frames exactly 1/fps apart, so
+      the last is the last grid time at or before the clip's end, unlike ``load(fps=)``, which adds
+      a key at the end; None keeps each clip's rate, BVH rates snapped as
+      :func:`skelanim.resample.snap_frame_rate` says).
     - ``units``: ``"m"``, ``"cm"``, ``"mm"``, ``"in"`` or ``"ft"`` to convert every length into;
       None keeps the files' units. The source unit is ``unit_cm`` (centimetres per file unit, e.g.
       5.644 for CMU's cgspeed BVH) or each file's own (``asset.meta["unit_cm"]``: BVH 1, glTF 100,

@@ -14,9 +14,10 @@ SUFFIXES = (".bvh", ".gltf", ".glb", ".fbx", ".spu")
 def load(source=None, fps: float | None = None, clips=None, end_sites: bool = False):
     """Load ``source`` (None or "builtin" for the built-in character).
 
-    ``fps`` resamples every clip to that uniform rate, whatever the format (FBX and glTF sample
-    their curves at it, BVH, packages and the built-in character resample their keys with
-    :func:`skelanim.resample.resample_clip`); ``clips`` keeps only the named clips;
+    ``fps`` resamples every clip at that rate, whatever the format (glTF samples its curves at it;
+    FBX, BVH, packages and the built-in character resample their keys with
+    :func:`skelanim.resample.resample_clip`): keys every 1/fps and a last key at the clip's end
+    (:func:`skelanim.resample.resample_times`); ``clips`` keeps only the named clips;
     ``end_sites=True`` (BVH only) adds the End Sites as joints.
     """
     if fps is not None:

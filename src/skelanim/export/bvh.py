@@ -67,7 +67,7 @@ def bvh_text(asset, clip=None, order: str = "ZXY", scale: float = 1.0, fps: floa
         if not d.uniform and fps is None:
             warnings.warn(f"clip {d.name!r} has explicit key times; BVH frames are uniform: resampled at "
                           f"{d.fps:g} fps", stacklevel=2)
-        d = resample_clip(d, fps or d.fps)
+        d = resample_clip(d, fps or d.fps, keep_end=False)     # BVH frames are 1/fps apart
     if np.abs(d.scales - 1).max(initial=0) > 1e-5 or np.abs(sk.rest_scales - 1).max(initial=0) > 1e-5:
         warnings.warn(f"{asset.source}: BVH has no scale channels; joint scales are dropped", stacklevel=2)
     T = d.translations.astype(np.float64) * scale

@@ -42,7 +42,7 @@ import numpy as np
 from ..asset import Asset, Mesh, Skin, top_k_influences
 from ..clip import Clip
 from ..math import trs_to_mat, invert_affine
-from ..resample import resample_times
+from ..resample import resample_times, uniform_on
 from ..skeleton import Skeleton
 # the importer's parts, one idea each; their names stay importable from here
 from .gltf_channels import CURVE_TOLERANCE, _CurveTolerances, _TRS, _WIDTH, _channels, _nominal_rate  # noqa: F401
@@ -306,11 +306,11 @@ def load_gltf(path, fps=None) -> Asset:
             rate = float(fps)
             if not np.isfinite(rate) or rate <= 0:
                 raise d.fail(f"frame rate {fps!r} is not a positive number")
-            # the same grid as every importer's --fps (skelanim.resample): the last key is the last
-            # grid time at or before the clip's end, never a held pose past it
-            grid = t0 + resample_times(float(times[-1] - t0), rate, bytes_per_frame=2 * 32 * len(chans))
-            vals = [evaluate(c, grid) for c in chans]
-            key_times = None
+            # the same keys as every importer's --fps (skelanim.resample): every 1/fps, and a last
+            # key at the clip's end (a shorter last interval, explicit key times) when it is off the grid
+            local = resample_times(float(times[-1] - t0), rate, bytes_per_frame=2 * 32 * len(chans))
+            vals = [evaluate(c, t0 + local) for c in chans]
+            key_times = None if uniform_on(local, rate) else local
         else:
             local_t = times - t0
             rate = uniform_rate(local_t, t0)

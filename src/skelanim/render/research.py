@@ -81,7 +81,7 @@ class Sequence:
         """World positions of a clip at its keys (or resampled at ``fps``)."""
         from ..features import world_positions
         from ..resample import resample_clip
-        c = resample_clip(clip, fps) if fps else clip
+        c = resample_clip(clip, fps, keep_end=False) if fps else clip    # frames 1/fps apart
         return cls(world_positions(skeleton, c), skeleton.parents, label or c.name, color)
 
     @property
