@@ -102,7 +102,8 @@ def test_fbx_user_property_curves_match_the_files_keys(tmp_path):
     t = np.r_[rng.uniform(0, 1.75, 200), 0.0, 0.5, 1.0, 1.25, 1.2499, 1.75]     # clip-local
     ref_step, ref_blend = smoothstep_reference(t + 0.25)
     scale = 1.0                                                                  # the curve's range
-    np.testing.assert_allclose(tr.value("Root.Footstep", t), ref_step, atol=2e-5 * scale)
+    from skelanim.offline.fbx import TOLERANCE               # the importer's bound, × the range
+    np.testing.assert_allclose(tr.value("Root.Footstep", t), ref_step, atol=1.5 * TOLERANCE * scale)
     np.testing.assert_allclose(tr.value("Bone.Blend", t), ref_blend, atol=1e-6)
     # the step at 1.25 s (file time 1.5) is exact: right-continuous like clip keys
     assert tr.value("Root.Footstep", [1.25])[0] == pytest.approx(0.8, abs=1e-6)

@@ -1,6 +1,6 @@
 """FBX worker (child process): ufbx's own evaluation of a take (local TRS of the joints, blend
-channel weights) and the adaptive resampling of it into key rows within a tolerance of the scene's
-length scale (see :func:`resample`)."""
+channel weights) and the key rows that follow it within a tolerance of the scene's length scale:
+the curves' own key times plus what lerp / slerp needs between them (see :func:`resample`)."""
 from __future__ import annotations
 
 import numpy as np
@@ -99,13 +99,18 @@ class Evaluator:
 
     def error(self, a, b):
         """Per sample, the largest deviation between two evaluations, in units of the length scale:
-        joint world positions, and the world axes of each joint at AXIS_REACH of the length scale
-        (the 3x3 part relative to its magnitude, times AXIS_REACH); morph weights as they are."""
-        wa, wb = self.world(*a[:3]), self.world(*b[:3])
-        ep = np.abs(wa[..., :3, 3] - wb[..., :3, 3]).max(axis=(1, 2), initial=0) / self.size
-        m = np.maximum(np.abs(wb[..., :3, :3]).max(axis=(2, 3)), 1.0)
-        er = AXIS_REACH * (np.abs(wa[..., :3, :3] - wb[..., :3, :3]).max(axis=(2, 3)) / m).max(axis=1, initial=0)
-        ew = np.abs(a[3] - b[3]).max(axis=1, initial=0)
+        the distance between joint world positions, and how far a point at AXIS_REACH of the length
+        scale along each world axis of a joint moves (the 3x3 columns' difference relative to their
+        length, times AXIS_REACH); morph weights as they are."""
+        return self.compare(self.world(*a[:3]), a[3], self.world(*b[:3]), b[3])
+
+    def compare(self, wa, ma, wb, mb):
+        """:meth:`error` from world matrices (n, J, 4, 4) and morph weights (n, W) already computed."""
+        ep = np.linalg.norm(wa[..., :3, 3] - wb[..., :3, 3], axis=-1).max(axis=1, initial=0) / self.size
+        m = np.maximum(np.linalg.norm(wb[..., :3, :3], axis=-2).max(axis=-1), 1.0)
+        dc = np.linalg.norm(wa[..., :3, :3] - wb[..., :3, :3], axis=-2).max(axis=-1)
+        er = AXIS_REACH * (dc / m).max(axis=1, initial=0)
+        ew = np.abs(ma - mb).max(axis=1, initial=0)
         return np.maximum(np.maximum(ep, er), ew)
 
 
@@ -135,15 +140,21 @@ def cat(parts):
 
 
 def resample(ev, cand, tol):
-    """Keys that reproduce ufbx's evaluation within ``tol``.
+    """Keys that reproduce ufbx's evaluation within ``tol``: the curves' own key times, and between
+    them only the keys that lerp / slerp needs to follow the curves within ``tol``.
 
-    Start from the candidate times (curve keys); where the evaluation jumps at one (constant keys,
-    either side of the key), keep a step: two keys at that time, the left and the right limit.
-    Then, while lerp / slerp between neighbouring keys deviates from ufbx at an interval's midpoint
-    by err > tol, split that interval evenly into ceil(1.2·sqrt(err / tol)) parts (the deviation of a
-    smooth curve from its chord falls with the square of the span), and finally check every interval
-    at 1/4, 1/2 and 3/4. Returns the key times, the (T, R, S, W) arrays at them, and the largest
-    deviation measured at the last check points."""
+    1. The candidate times (every curve key of the stack, the clip's ends) are keys; where ufbx's
+       evaluation jumps at one (constant keys, either side of the key), a step: two keys at that
+       time, the left and the right limit.
+    2. Between neighbouring candidates (:func:`place_keys`): ufbx is sampled on a grid of about
+       GRID points per key interval the span needs, and keys are placed greedily, each as far from
+       the previous one as lerp / slerp stays within SAFETY × ``tol`` at every grid point between them.
+    3. Every interval is then checked against ufbx at 1/4, 1/2 and 3/4 (:func:`refine`); in one that
+       misses ``tol`` (a deviation between grid points, or a grid too coarse for the curve) keys are
+       placed again on a finer grid, until every check passes.
+
+    Returns the key times, the (T, R, S, W) arrays at them, and the largest deviation measured at
+    the check points of step 3."""
     cand = np.asarray(cand, np.float64)
     mid = ev(cand)
     if len(cand) == 1:
@@ -152,53 +163,128 @@ def resample(ev, cand, tol):
     right = ev(np.r_[cand[:-1] + STEP_EPS, cand[-1]])
     jl = ev.error(left, mid) > tol                    # jumps into the key
     jr = ev.error(mid, right) > tol                   # jumps right after it (constant-next keys)
-    times, vals = [], []
-    for k in range(len(cand)):
-        if jl[k] or jr[k]:
-            times += [cand[k], cand[k]]
-            vals += [take(left if jl[k] else mid, slice(k, k + 1)), take(right if jr[k] else mid, slice(k, k + 1))]
-        else:
-            times.append(cand[k]); vals.append(take(mid, slice(k, k + 1)))
-    t = np.array(times)
-    v = cat(vals)
-    # per interval: 0 unchecked, 1 midpoint within tol, 2 also 1/4 and 3/4 within tol (done)
-    level = np.where(np.diff(t) > MIN_SPAN, 0, 2)
+    rows = np.r_[0, np.cumsum(1 + (jl | jr))[:-1]]   # each candidate's first key row
+    n = int(rows[-1] + 1 + (jl[-1] | jr[-1]))
+    t = np.repeat(cand, 1 + (jl | jr))
+    v = tuple(np.empty((n,) + x.shape[1:]) for x in mid)
+    for dst, a, b, c in zip(v, left, mid, right):
+        dst[rows] = np.where(jl.reshape((-1,) + (1,) * (b.ndim - 1)), a, b)
+        two = np.nonzero(jl | jr)[0]
+        dst[rows[two] + 1] = np.where(jr[two].reshape((-1,) + (1,) * (b.ndim - 1)), c[two], b[two])
+    t, v = place_keys(ev, t, v, SAFETY * tol)
+    return refine(ev, t, v, tol)
+
+
+GRID = 8            # grid points per key interval a span is expected to need (place_keys)
+SAFETY = 0.9        # place_keys aims at this fraction of the tolerance; refine checks all of it
+MAX_GRID = 4096     # grid points per span at most
+
+
+def probe(ev, t, v, seg):
+    """The deviation of lerp / slerp from ufbx at 1/4, 1/2 and 3/4 of the intervals ``seg``: (S,)."""
+    us = np.array([0.25, 0.5, 0.75])
+    ta, tb = t[seg], t[seg + 1]
+    rep = np.repeat(seg, len(us))
+    lin = interpolate(take(v, rep), take(v, rep + 1), np.tile(us, len(seg)))
+    tt = (ta[:, None] + (tb - ta)[:, None] * us).ravel()
+    return ev.error(lin, ev(tt)).reshape(-1, len(us)).max(1)
+
+
+def place_keys(ev, t, v, tol, seg=None, err=None):
+    """Keys between the given ones (``t`` (n,), ``v`` the (T, R, S, W) rows at them), placed greedily
+    in the intervals ``seg`` (default: every one of more than MIN_SPAN): on a grid of ufbx samples
+    (about GRID points per key interval its deviation ``err`` at 1/4, 1/2, 3/4 suggests, sqrt(err /
+    tol) of them), each new key is the farthest grid point from the previous key such that lerp /
+    slerp between the two stays within ``tol`` of ufbx at every grid point between them (an
+    exponential then a binary search, all intervals in lock-step). Returns the merged (times, rows)."""
+    if seg is None:
+        seg = np.nonzero(np.diff(t) > MIN_SPAN)[0]
+    if not len(seg):
+        return t, v
+    a, span = t[seg], t[seg + 1] - t[seg]
+    need = np.sqrt((probe(ev, t, v, seg) if err is None else err) / tol)
+    M = np.clip(np.ceil(GRID * need), 2, MAX_GRID).astype(np.int64)
+    M = np.maximum(np.minimum(M, (span / MIN_SPAN).astype(np.int64)), 1)
+    base = np.r_[0, np.cumsum(M + 1)[:-1]]          # span s: grid points base[s] .. base[s] + M[s]
+    N = int(base[-1] + M[-1] + 1)
+    sid = np.repeat(np.arange(len(seg)), M + 1)
+    g = np.arange(N) - base[sid]
+    inner = (g > 0) & (g < M[sid])
+    gt = a[sid] + span[sid] * g / M[sid]
+    G = tuple(np.empty((N,) + x.shape[1:]) for x in v)
+    vals = ev(gt[inner])
+    for dst, x, y in zip(G, v, vals):
+        dst[inner] = y
+        dst[base] = x[seg]                           # the span's ends: its keys (limits at steps)
+        dst[base + M] = x[seg + 1]
+    GW = ev.world(*G[:3])
+    S = len(seg)
+    i = np.zeros(S, np.int64)                         # the last key placed (grid index)
+    lo = np.ones(S, np.int64)                         # the farthest grid point known to pass
+    hi = np.full(S, -1, np.int64)                     # the nearest known to fail (-1: none yet)
+    r = np.full(S, 2, np.int64)                       # the exponential search's next reach
+    keys = []
+    active = lo < M
+    while active.any():
+        s = np.nonzero(active)[0]
+        j = np.where(hi[s] < 0, np.minimum(i[s] + r[s], M[s]), (lo[s] + hi[s]) // 2)
+        cnt = j - i[s] - 1                            # grid points strictly between i and j (>= 1)
+        own = np.repeat(np.arange(len(s)), cnt)
+        k = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt) + 1
+        u = k / (j - i[s])[own]
+        ia, ib, ik = base[s][own] + i[s][own], base[s][own] + j[own], base[s][own] + i[s][own] + k
+        lv = interpolate(take(G, ia), take(G, ib), u)
+        e = ev.compare(ev.world(*lv[:3]), lv[3], GW[ik], G[3][ik])
+        ok = np.maximum.reduceat(e, np.cumsum(cnt) - cnt) <= tol
+        exp = hi[s] < 0
+        lo[s[ok]] = j[ok]
+        hi[s[~ok]] = j[~ok]
+        r[s[exp & ok]] *= 2
+        # a span whose end passes from its last key is done; a bracket of one step places a key
+        done = exp & ok & (j == M[s])
+        put = (hi[s] >= 0) & (hi[s] - lo[s] <= 1) & ~done
+        p = s[put]
+        keys.append(np.stack([p, lo[p]], 1))
+        i[p] = lo[p]
+        lo[p] = i[p] + 1
+        hi[p] = -1
+        r[p] = 2
+        active[s[done]] = False
+        active[p[lo[p] >= M[p]]] = False
+    keys = np.concatenate(keys) if keys else np.zeros((0, 2), np.int64)
+    if not len(keys):
+        return t, v
+    keys = keys[np.lexsort((keys[:, 1], keys[:, 0]))]
+    idx = base[keys[:, 0]] + keys[:, 1]
+    where = seg[keys[:, 0]] + 1
+    return np.insert(t, where, gt[idx]), tuple(np.insert(x, where, y[idx], axis=0) for x, y in zip(v, G))
+
+
+def refine(ev, t, v, tol):
+    """Check every interval of more than MIN_SPAN against ufbx at 1/4, 1/2 and 3/4; keys are placed
+    again (:func:`place_keys`, its grid as fine as the interval's deviation asks) in each one that
+    deviates by more than ``tol``, and its pieces are checked again. Returns (times, rows, the largest
+    deviation at the check points that passed, or of an interval too short to split)."""
+    seg = np.nonzero(np.diff(t) > MIN_SPAN)[0]
     worst = 0.0
     for _ in range(MAX_ROUNDS):
-        todo = np.nonzero(level == 0)[0]
-        final = not len(todo)
-        if final:
-            todo = np.nonzero(level == 1)[0]
-            if not len(todo):
-                break
-        ta, tb = t[todo], t[todo + 1]
-        us = np.array([0.25, 0.75]) if final else np.array([0.5])
-        tt = (ta[:, None] + (tb - ta)[:, None] * us).ravel()
-        rep = np.repeat(todo, len(us))
-        lin = interpolate(take(v, rep), take(v, rep + 1), np.tile(us, len(ta)))
-        err = ev.error(lin, ev(tt)).reshape(-1, len(us)).max(1)
+        if not len(seg):
+            break
+        err = probe(ev, t, v, seg)
         bad = err > tol
-        if final:                              # intervals that pass their last check
-            worst = max(worst, float(err[~bad].max(initial=0)))
-        level[todo[~bad]] += 1
-        span = tb - ta
-        parts = np.clip(np.ceil(1.2 * np.sqrt(err / tol)), 2, 64).astype(np.int64)
-        parts = np.minimum(parts, (span / MIN_SPAN).astype(np.int64))
-        split = bad & (parts >= 2)
-        level[todo[bad & ~split]] = 2          # too short to split: keep (and report) its deviation
-        if (bad & ~split).any():
-            worst = max(worst, float(err[bad & ~split].max()))
-        if not split.any():
-            continue
-        todo, parts, ta, span = todo[split], parts[split], ta[split], span[split]
-        new_t = np.concatenate([ta[i] + span[i] * np.arange(1, parts[i]) / parts[i] for i in range(len(todo))])
-        where = np.repeat(todo + 1, parts - 1)
-        new_v = ev(new_t)
-        t = np.insert(t, where, new_t)
-        v = tuple(np.insert(x, where, y, axis=0) for x, y in zip(v, new_v))
-        # the split intervals and their new pieces start unchecked
-        lv = np.insert(level, where, 0)
-        lv[todo + np.arange(len(todo)) * 0 + np.concatenate([[0], np.cumsum(parts - 1)[:-1]])] = 0
-        level = lv
-    worst = max(worst, 0.0)
+        worst = max(worst, float(err[~bad].max(initial=0)))
+        short = bad & (t[seg + 1] - t[seg] <= 2 * MIN_SPAN)
+        if short.any():                        # too short to split: keep (and report) its deviation
+            worst = max(worst, float(err[short].max()))
+        bad &= ~short
+        if not bad.any():
+            break
+        lo, hi = t[seg[bad]], t[seg[bad] + 1]
+        t, v = place_keys(ev, t, v, SAFETY * tol, seg[bad], err[bad])
+        # the pieces of the intervals that failed are checked again
+        k = np.arange(len(t) - 1)
+        inside = np.searchsorted(lo, t[:-1], side="right") - 1
+        ok = inside >= 0
+        ok[ok] = (t[1:][ok] <= hi[inside[ok]]) & (t[:-1][ok] >= lo[inside[ok]])
+        seg = k[ok & (np.diff(t) > MIN_SPAN)]
     return t, v, worst

@@ -2,6 +2,7 @@
 
     python -m skelanim.offline._fbx_worker import PATH OUT.npz TOL
     python -m skelanim.offline._fbx_worker reference PATH OUT.npz STACK T1,T2,...
+    python -m skelanim.offline._fbx_worker joints PATH OUT.npz STACK T1,T2,...
 
 Prints ``ERROR: <problem>`` and exits 3 on a file it cannot use.
 
@@ -12,7 +13,8 @@ blend channels. Clips are resampled adaptively against that evaluation (see ``re
 Its parts: ``_fbx_scene`` (loading, the scene's joints, keeping ufbx wrappers alive),
 ``_fbx_resample`` (ufbx's evaluation and the adaptive key rows), ``_fbx_curves`` (user property
 curves), ``_fbx_meshes`` (materials, UVs, mesh parts); this module turns them into the npz the
-parent reads (``do_import``) and ufbx's reference evaluation for tests (``do_reference``).
+parent reads (``do_import``) and ufbx's reference evaluation for tests (``do_reference``; ``do_joints``
+for the joints alone, world and local).
 """
 from __future__ import annotations
 
@@ -265,13 +267,38 @@ def do_reference(path, out, stack, times):
         np.savez(f, **arr)
 
 
+def do_joints(path, out, stack, times):
+    """ufbx's own evaluation of the joints alone (no skinning), at absolute times: every node's
+    world matrix (``world`` (n, nodes, 4, 4)) and local TRS (``local_t`` (n, nodes, 3), ``local_r``
+    (n, nodes, 4) x, y, z, w, ``local_s`` (n, nodes, 3)), from ``ufbx.evaluate_scene``; ``names``."""
+    import ufbx
+    scene = load(path)
+    si = SceneInfo(scene)
+    anim = keep(keep(si.stacks[int(stack)]).anim)
+    times = [float(t) for t in times.split(",") if t]
+    W, T, R, S = [], [], [], []
+    for t in times:
+        ev = keep(ufbx.evaluate_scene(scene, anim, t))
+        en = [keep(n) for n in keep(list(ev.nodes))]
+        W.append([mat(keep(n.node_to_world)) for n in en])
+        loc = [keep(n.local_transform) for n in en]
+        T.append([v3(keep(x.translation)) for x in loc])
+        R.append([[q.x, q.y, q.z, q.w] for q in (keep(x.rotation) for x in loc)])
+        S.append([v3(keep(x.scale)) for x in loc])
+    with open(out, "wb") as f:
+        np.savez(f, world=np.array(W), local_t=np.array(T), local_r=np.array(R), local_s=np.array(S),
+                 names=np.array(si.names))
+
+
 def main(argv):
     try:
         mode, path, out = argv[:3]
         if mode == "import":
-            do_import(path, out, float(argv[3]) if len(argv) > 3 else 1e-5)
+            do_import(path, out, float(argv[3]) if len(argv) > 3 else 1e-4)
         elif mode == "reference":
             do_reference(path, out, argv[3], argv[4])
+        elif mode == "joints":
+            do_joints(path, out, argv[3], argv[4])
         else:
             fail(f"unknown mode {mode}")
     except SystemExit:

@@ -61,7 +61,7 @@ from ..resample import resample_clip
 from ..skeleton import Skeleton
 
 TIMEOUT_S = 300
-TOLERANCE = 1e-5
+TOLERANCE = 1e-4        # of the length scale: 0.19 mm on a 1.86 m character (docs/fidelity.md)
 
 
 def run_worker(mode, path, extra=(), timeout=TIMEOUT_S):
@@ -231,3 +231,10 @@ def reference_evaluate(path, stack_index, times):
     first corner, the importer's triangle order)."""
     z = run_worker("reference", path, [stack_index, ",".join(repr(float(t)) for t in times)])
     return z
+
+
+def reference_joints(path, stack_index, times):
+    """ufbx's own evaluation of every node at absolute scene times, without skinning (faster than
+    :func:`reference_evaluate`; for tests and tools): ``world`` (n, nodes, 4, 4), ``local_t`` (n,
+    nodes, 3), ``local_r`` (n, nodes, 4) x, y, z, w, ``local_s`` (n, nodes, 3), ``names`` (nodes,)."""
+    return run_worker("joints", path, [stack_index, ",".join(repr(float(t)) for t in times)])
