@@ -114,3 +114,5 @@ def test_convert_fps_keeps_a_loop_closed(tmp_path):
     c = skelanim.load(out).clip("loop")
     _check(skelanim.load(p).clip("loop"), c, 30.0)
     assert c.num_frames == 23 and c.frame_times()[-1] == pytest.approx(d)
+    from skelanim.info import clip_info
+    assert clip_info(c)["key_times"] == "fps_then_end" and clip_info(c)["fps"] == 30.0

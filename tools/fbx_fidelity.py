@@ -92,6 +92,14 @@ def measure(path, seed=0):
     return {"file": str(path), "load_s": load_s, "clips": rows}
 
 
+def label(f):
+    p = Path(f).resolve()
+    try:
+        return str(p.relative_to(ASSETS.resolve()).with_suffix(""))
+    except ValueError:
+        return p.stem
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("files", nargs="*")
@@ -107,7 +115,7 @@ def main(argv=None):
         out.append(r)
         for c in r["clips"]:
             kps = c["keys"] / c["duration"] if c["duration"] > 0 else 0
-            print(f"| {Path(f).parent.name}/{Path(f).stem} | {c['clip']} | {c['duration']:.3f} | {c['curve_keys']} | "
+            print(f"| {label(f)} | {c['clip']} | {c['duration']:.3f} | {c['curve_keys']} | "
                   f"{c['keys']} | {kps:.0f} | {c['world_cm_keys']:.1e} | {c['world_cm_between']:.1e} | "
                   f"{c['world_cm_ends']:.1e} | {c['world_rel']:.1e} | {c['local_t_cm']:.1e} | "
                   f"{c['local_r_deg']:.1e} | {c['local_s']:.1e} |", flush=True)

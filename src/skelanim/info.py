@@ -10,13 +10,19 @@ from .console import plural
 
 
 def clip_info(c):
-    """A JSON-able summary of one clip: duration (s), fps, frames, key times, morph weights, compression."""
+    """A JSON-able summary of one clip: duration (s), fps, frames, key times (``key_times``: "uniform",
+    "fps_then_end" (every 1/fps and a last key at the end: resampled, ``skelanim.resample``) or
+    "explicit"), morph weights, compression."""
     if hasattr(c, "info"):                 # a compressed clip read from its header (package.clip_summary)
         return dict(c.info)
     d = {"name": c.name, "duration": round(c.duration, 6), "fps": c.fps, "frames": c.num_frames,
          "kind": type(c).__name__}
     times = getattr(c, "times", None)
     d["key_times"] = "uniform" if times is None else "explicit"
+    if times is not None and len(times) > 2 and c.fps > 0:
+        grid = np.arange(len(times) - 1) / c.fps          # resampled at fps, the last key at the end
+        if np.abs(times[:-1] - grid).max() <= 1e-6 / c.fps and 0 < times[-1] - times[-2] < 1 / c.fps:
+            d["key_times"] = "fps_then_end"
     if times is not None:
         d["steps"] = int((np.diff(times) == 0).sum())
     mw = getattr(c, "morph_weights", None)
@@ -76,6 +82,8 @@ def info_command(a):
         # a clip with the source's own (non-uniform) key times has no frame rate worth printing
         if c["key_times"] == "uniform":
             timing = f"{c['fps']:g} fps, {plural(c['frames'], 'frame')}"
+        elif c["key_times"] == "fps_then_end":
+            timing = f"{c['fps']:g} fps, {plural(c['frames'], 'key')}, the last at the clip's end"
         else:
             timing = f"{plural(c['frames'], 'key')} at the source's own times"
             extra += f", {plural(c['steps'], 'step')}" if c["steps"] else ""
