@@ -18,15 +18,16 @@ AXIS_REACH = 0.1         # joint axes are measured at this fraction of the lengt
 def eval_locals(ufbx, anim, nodes, times):
     """ufbx's local TRS of ``nodes`` at ``times``: (n, J, 3), (n, J, 4), (n, J, 3) float64."""
     n, J = len(times), len(nodes)
-    T = np.zeros((n, J, 3)); R = np.zeros((n, J, 4)); S = np.zeros((n, J, 3))
-    for f, t in enumerate(times):
-        for k, node in enumerate(nodes):
-            tr = ufbx.evaluate_transform(anim, node, float(t))
+    evaluate = ufbx.evaluate_transform
+    out = []                                   # per (time, node): the 10 numbers, one flat list
+    put = out.extend
+    for t in map(float, times):
+        for node in nodes:
+            tr = evaluate(anim, node, t)
             a, q, s = tr.translation, tr.rotation, tr.scale
-            T[f, k] = (a.x, a.y, a.z)
-            R[f, k] = (q.x, q.y, q.z, q.w)
-            S[f, k] = (s.x, s.y, s.z)
-    return T, R, S
+            put((a.x, a.y, a.z, q.x, q.y, q.z, q.w, s.x, s.y, s.z))
+    x = np.array(out, np.float64).reshape(n, J, 10)
+    return x[..., :3].copy(), x[..., 3:7].copy(), x[..., 7:].copy()
 
 
 def eval_morphs(ufbx, scene, anim, channel_keys, times):

@@ -15,11 +15,12 @@ What is imported (ufbx's scene model is the reference for all of it):
   parent scale, componentwise scale: ``Skeleton.inherit_mode``).
 - clips: one per anim stack, clip-local 0 at the stack's start, with explicit key times
   (``Clip.times``): every curve key time (and its cyclic repeats where a curve extrapolates), a step
-  where ufbx's evaluation jumps (constant keys), and midpoints inserted until lerp / slerp of the
-  local TRS between keys is within ``tolerance`` of ``ufbx.evaluate_transform`` (layers, pre/post
-  extrapolation and cubic tangents included): joint world positions within tolerance × skeleton size,
-  world axes and morph weights within tolerance. ``asset.meta["resampling"]`` gives each clip's key
-  count and the largest deviation measured.
+  where ufbx's evaluation jumps (constant keys), and between them only the keys lerp / slerp of the
+  local TRS needs to stay within ``tolerance`` (default :data:`TOLERANCE`, 1e-4) of
+  ``ufbx.evaluate_transform`` (layers, pre/post extrapolation and cubic tangents included), placed
+  greedily: joint world positions within tolerance × the length scale, world axes and morph weights
+  within tolerance. ``asset.meta["resampling"]`` gives each clip's key count and the largest
+  deviation measured.
 - bind pose: inverse bind = inverse of each cluster's bind_to_world (ufbx's rest world for joints
   without a cluster); skinned vertices in model space through bind_to_world · geometry_to_bone of
   their heaviest cluster, so the skinned result is bone_world · geometry_to_bone · v as in ufbx;
