@@ -248,8 +248,10 @@ def test_packed_sampling_equals_decoding_every_key(builtin, packing, threshold):
     kept key of the stored chunk and interpolating gives (any time, looped or clamped)."""
     from skelanim.compress.clip import CompressedClip
     c = builtin.clip("punch")
+    # dropped keys whatever their size (every frame kept can be smaller on this short clip)
     cc, _ = compress_clip(builtin.skeleton, c, CompressionSettings(
-        unit_cm=100.0, threshold_deg=threshold, budget_includes_keys=threshold == 0, quat_packing=packing, refine=0))
+        unit_cm=100.0, threshold_deg=threshold, budget_includes_keys=threshold == 0, quat_packing=packing, refine=0,
+        keep_all_if_smaller=False))
     stored = CompressedClip.from_payload(cc.name, cc.to_chunk()[2])
     assert stored._decoded is None                       # loading validates without decoding
     assert (len(stored.keys) < c.num_frames) == (threshold > 0)

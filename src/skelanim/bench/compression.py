@@ -49,28 +49,36 @@ def memory_rows(asset):
 
 def compress_rows():
     """``compress``: seconds to compress cmu_01_01 with the README command's settings (0.01 cm, unit
-    5.644 cm, the Xiao thresholds searched too), at one thread and at all, interleaved, medians of
-    3 after a warm-up (compile time excluded: the kernels are cached), when the shared assets are
-    present (ACL 2.1: 0.17 s). ``cpu_seconds`` is the process CPU time of the median run."""
+    5.644 cm, the Xiao thresholds searched too, the three rotation packings tried), at one thread
+    and at all, interleaved, medians of 3 after a warm-up (compile time excluded: the kernels are
+    cached), when the shared assets are present (ACL 2.1: 0.17 s). ``cpu_seconds`` is the process
+    CPU time of the median run. ``compress_acl_scope``: the same clip and budget within ACL's own
+    scope, for an apples-to-apples figure: one rotation format (segment-largest: drop-w, ACL's, does
+    not hold 0.01 cm on this clip within 24 bits), every frame kept, no threshold searched."""
     path = _shared_bvh()
     if path is None:
         return []
     from ..compress import CompressionSettings, compress_clip
     from ..offline.bvh import load_bvh
     a = load_bvh(path)
-    st = CompressionSettings.from_cli(None, 0.01, 5.644, a)
-    cpu = {}
-
-    def run():
-        c0 = time.process_time()
-        compress_clip(a.skeleton, a.clips[0], st)
-        cpu.setdefault(get_threads(), []).append(time.process_time() - c0)
-
+    readme = CompressionSettings.from_cli(None, 0.01, 5.644, a)
+    acl = CompressionSettings(max_error_cm=0.01, unit_cm=5.644, quat_packing="segment_largest")
     rows = []
-    for c, sec in _interleaved(run, _thread_counts(), rounds=3, budget_s=0, block=1).items():
-        r = _row("compress", "cpu", 1, a.skeleton.num_joints, 0, sec, c)
-        r.update(skeleton=path.name, seconds=round(sec, 3), cpu_seconds=round(float(np.median(cpu[c][1:])), 3))
-        rows.append(r)
+    for stage, st, scope in (("compress", readme, "readme: thresholds 0/0.05/0.2 searched, 3 packings"),
+                             ("compress_acl_scope", acl, "acl: -t 0, segment_largest only")):
+        cpu, size = {}, {}
+
+        def run():
+            c0 = time.process_time()
+            cc, rep = compress_clip(a.skeleton, a.clips[0], st)
+            cpu.setdefault(get_threads(), []).append(time.process_time() - c0)
+            size[get_threads()] = rep["bytes"]
+
+        for c, sec in _interleaved(run, _thread_counts(), rounds=3, budget_s=0, block=1).items():
+            r = _row(stage, "cpu", 1, a.skeleton.num_joints, 0, sec, c)
+            r.update(skeleton=path.name, seconds=round(sec, 3), cpu_seconds=round(float(np.median(cpu[c][1:])), 3),
+                     bytes=size[c], max_error_cm=st.max_error_cm, scope=scope)
+            rows.append(r)
     return rows
 
 

@@ -27,7 +27,7 @@ import numpy as np
 
 from ._trial_kernels import (  # noqa: F401  (importable from here as before the split)
     INV255, INV_LEVELS, OTHERS, ONE, _quantize, _dequant, _decode_key, _decode_segment, _decode_track_segment,
-    decode_segments_par, decode_segments_one, decode_track_one, frame_coords, _world, compose, _passes,
+    decode_segments_par, decode_segments_one, decode_track_one, commit_keys, frame_coords, _world, compose, _passes,
     _segment_all, _segment_inc, eval_inc_par, eval_inc_one, _segment_sub, commit_subtree_one, eval_all_one,
     eval_subtree_par, eval_subtree_one, max_reach,
 )
@@ -110,6 +110,8 @@ class Evaluator:
         self.track_joint = np.concatenate([v[-1] for v in self.kinds.values()] + [np.zeros(0, np.int64)])
         D = int((self.dep_hi - self.dep_lo).max(initial=0)) + 1
         self.last = np.full((G, D, len(self.track_joint)), -1, np.int64)
+        self._key_new = np.zeros(K, np.bool_)        # commit_track's scratch: keys taken, keys not sent back
+        self._key_same = np.zeros(K, np.bool_)
         self.complete = np.zeros(G, np.bool_)
         self.seg_pass = np.zeros(G, np.bool_)
         self.widths = None
@@ -152,8 +154,7 @@ class Evaluator:
         evaluate just those segments (the others answer False; a later call at the same widths
         takes their answers from the memo)."""
         G = self.G
-        rows = np.ascontiguousarray(np.concatenate([np.asarray(widths[k], np.int64).reshape(G, -1) for k in self.kinds]
-                                                   + [np.zeros((G, 0), np.int64)], 1))
+        rows = self._rows(widths)
         # memo key of segment g: its index and the widths of the segments it reads (-1 past them)
         D, NT = self.last.shape[1], rows.shape[1]
         win = np.full((G, 1 + D * NT), -1, np.int32)
@@ -190,14 +191,40 @@ class Evaluator:
                 ok[g] = res[g]
         return ok
 
+    def _rows(self, widths):
+        """The widths of every track per segment, (G, NT) int64 in ``track_joint`` order."""
+        G = self.G
+        return np.ascontiguousarray(np.concatenate([np.asarray(widths[k], np.int64).reshape(G, -1) for k in self.kinds]
+                                                   + [np.zeros((G, 0), np.int64)], 1))
+
+    def _current(self, rows):
+        """Segments whose bisection scratch (Wt, Pt) holds every frame at widths ``rows`` (G, NT):
+        their last evaluation read these widths in every segment it depends on and passed."""
+        G = self.G
+        same = self.complete.copy()
+        for o in range(self.last.shape[1]):
+            s = self.dep_lo + o
+            read = s <= self.dep_hi
+            same &= ~read | np.all(self.last[:, o, :] == rows[np.minimum(s, G - 1)], axis=1)
+        return same
+
     def set_state(self, widths):
-        """Commit an encoding: keys, world matrices and pass flags of every frame; returns seg pass."""
+        """Commit an encoding: keys, world matrices and pass flags of every frame; returns seg pass.
+        What the bisection's scratch already holds at these widths is taken from it (the same
+        arithmetic on the same keys), the rest computed; the scratch is then no longer current."""
         self.widths = {k: np.array(v, np.int64) for k, v in widths.items()}
-        allg = np.ones(self.G, np.bool_)
-        self._decode_all(self.keys, self.widths, allg)
+        todo = ~self._current(self._rows(self.widths))
+        for k in self.keys:                 # keys already decoded at their width, then the others
+            self.keys[k][...] = self.scratch_keys[k]
+        have = {k: v.copy() for k, v in self.scratch_have.items()}
+        self._decode_all(self.keys, self.widths, np.ones(self.G, np.bool_), have)
         for k in self.keys:
             self.trial_keys[k][...] = self.keys[k]
-        eval_all_one(allg, *self._args(), self.keys["t"], self.keys["r"], self.keys["s"], self.parents, self.wr,
+        self.W, self.Wt = self.Wt, self.W
+        self.P, self.Pt = self.Pt, self.P
+        self.complete[:] = False
+        self.seg_pass[:] = True
+        eval_all_one(todo, *self._args(), self.keys["t"], self.keys["r"], self.keys["s"], self.parents, self.wr,
                      self.W, self.P, self.d, self.unit, self.budget, True, self.hot, self.seg_pass)
         return self.seg_pass.copy()
 
@@ -230,10 +257,9 @@ class Evaluator:
         j = int(anim[a])
         take = accept & changed
         if changed.any():
-            rows = np.repeat(take, np.diff(self.seg_starts))          # keys of the accepted segments
-            back = np.repeat(changed & ~take, np.diff(self.seg_starts))
-            self.keys[kind][rows, j] = self.trial_keys[kind][rows, j]
-            self.trial_keys[kind][back, j] = self.keys[kind][back, j]
+            # the keys of the accepted segments (rows) become committed, the refused ones go back
+            rows, same = self._key_new, self._key_same
+            commit_keys(take, changed & ~take, self.seg_starts, self.keys[kind], self.trial_keys[kind], j, rows, same)
         if take.any():
             self.widths[kind][take, a] = np.asarray(col, np.int64)[take]
             todo = self._reads(take)
@@ -241,7 +267,6 @@ class Evaluator:
             # segments that passed the trial reading only keys as now committed (none of a segment
             # whose change was refused) take the trial's matrices; the others are recomputed
             tried, res = self._trial
-            key_same = ~back
-            commit_subtree_one(todo, tried & res, key_same, rows, *self._args(), self.keys["t"], self.keys["r"],
+            commit_subtree_one(todo, tried & res, same, rows, *self._args(), self.keys["t"], self.keys["r"],
                                self.keys["s"], self.parents, sub, self.wr, self.Wt, self.W, self.P, self.d,
                                self.unit, self.budget, self.seg_pass)

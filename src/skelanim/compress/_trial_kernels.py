@@ -138,15 +138,28 @@ def frame_coords(times, kt, fps, every_frame, i0, i1, alpha):
 
 
 @_fast
+def lerp3(A, k0, k1, j, a):
+    """A[k0, j] + (A[k1, j] - A[k0, j]) · a, three components (the samplers' lerp)."""
+    return (A[k0, j, 0] + (A[k1, j, 0] - A[k0, j, 0]) * a, A[k0, j, 1] + (A[k1, j, 1] - A[k0, j, 1]) * a,
+            A[k0, j, 2] + (A[k1, j, 2] - A[k0, j, 2]) * a)
+
+
+@_fast
+def _hot_first(m, f0, h):
+    """The m-th frame a segment from frame f0 is evaluated at: the frame where it failed last, h,
+    first (m = 0), then the others in order."""
+    if m == 0:
+        return h
+    f = f0 + m - 1
+    return f if f < h else f + 1
+
+
+@_fast
 def _world(Tk, Rk, Sk, k0, k1, a32, j, parent, psrc, f, dst):
     """dst[f, j] = psrc[f, parent] @ local (T, R, S of joint j sampled between keys k0 and k1 at a32,
     as ``sample_packed`` interpolates; the product as ``pose_to_world_f64``'s kernel)."""
-    tx = Tk[k0, j, 0] + (Tk[k1, j, 0] - Tk[k0, j, 0]) * a32
-    ty = Tk[k0, j, 1] + (Tk[k1, j, 1] - Tk[k0, j, 1]) * a32
-    tz = Tk[k0, j, 2] + (Tk[k1, j, 2] - Tk[k0, j, 2]) * a32
-    sx = Sk[k0, j, 0] + (Sk[k1, j, 0] - Sk[k0, j, 0]) * a32
-    sy = Sk[k0, j, 1] + (Sk[k1, j, 1] - Sk[k0, j, 1]) * a32
-    sz = Sk[k0, j, 2] + (Sk[k1, j, 2] - Sk[k0, j, 2]) * a32
+    tx, ty, tz = lerp3(Tk, k0, k1, j, a32)
+    sx, sy, sz = lerp3(Sk, k0, k1, j, a32)
     x, y, z, w = _slerp(Rk[k0, j, 0], Rk[k0, j, 1], Rk[k0, j, 2], Rk[k0, j, 3],
                         Rk[k1, j, 0], Rk[k1, j, 1], Rk[k1, j, 2], Rk[k1, j, 3], a32)
     compose(x, y, z, w, tx, ty, tz, sx, sy, sz, j, parent, psrc, f, dst)
@@ -188,10 +201,8 @@ def _segment_all(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d
     ok = True
     f0, f1 = first_frame[g], first_frame[g + 1]
     h = min(f0 + hot[g], f1 - 1)
-    for n in range(f0 - 1, f1):
-        f = h if n < f0 else n
-        if n == h:
-            continue
+    for m in range(f1 - f0):
+        f = _hot_first(m, f0, h)
         for j in range(parents.shape[0]):
             _world(Tk, Rk, Sk, i0[f], i1[f], alpha[f], j, parents[j], W, f, W)
             p = _passes(wr, W, f, j, d, unit, budget)
@@ -230,10 +241,8 @@ def _segment_inc(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d
     complete[g] = False
     f0, f1 = first_frame[g], first_frame[g + 1]
     h = min(f0 + hot[g], f1 - 1)
-    for n in range(f0 - 1, f1):
-        f = h if n < f0 else n
-        if n == h:
-            continue
+    for m in range(f1 - f0):
+        f = _hot_first(m, f0, h)
         for j in range(J):
             if not dirty[j]:
                 continue
@@ -277,10 +286,8 @@ def _segment_sub(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, insub,
     f0, f1 = first_frame[g], first_frame[g + 1]
     others = not seg_pass[g]
     h = min(f0 + hot[g], f1 - 1)
-    for n in range(f0 - 1, f1):
-        f = h if n < f0 else n
-        if n == h:
-            continue
+    for m in range(f1 - f0):
+        f = _hot_first(m, f0, h)
         if others:
             for j in range(parents.shape[0]):
                 if not insub[j] and not P[f, j]:
@@ -296,6 +303,23 @@ def _segment_sub(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, insub,
                 hot[g] = f - f0
                 return False
     return True
+
+
+@_exact
+def commit_keys(take, back, seg_starts, keys, trial_keys, j, key_new, key_same):
+    """A single-track trial's keys of joint j: those of the segments ``take`` (G,) bool become
+    committed (``keys``), those of the segments ``back`` go back to the committed ones in
+    ``trial_keys``; key_new (K,) bool: the keys taken, key_same (K,): those not sent back."""
+    for g in range(take.shape[0]):
+        for k in range(seg_starts[g], seg_starts[g + 1]):
+            key_new[k] = take[g]
+            key_same[k] = not back[g]
+            if take[g]:
+                for c in range(keys.shape[2]):
+                    keys[k, j, c] = trial_keys[k, j, c]
+            elif back[g]:
+                for c in range(keys.shape[2]):
+                    trial_keys[k, j, c] = keys[k, j, c]
 
 
 @_exact

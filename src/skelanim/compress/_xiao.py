@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from .._jit import njit
-from ._trial_kernels import compose
+from ._trial_kernels import compose, lerp3
 
 _exact = njit(nogil=True, boundscheck=False)
 SMALL_ANGLE_DOT = np.float32(0.9995)     # skelanim.math.quat._SMALL_ANGLE_DOT
@@ -46,12 +46,8 @@ def _interval_ok(T, R, S, parents, bone, real, rn, kt, r, c, cos_thr, W):
     for k in range(r + 1, c):
         a = np.float32((kt[k] - kt[r]) / (kt[c] - kt[r]))
         for j in range(J):
-            tx = T[r, j, 0] + (T[c, j, 0] - T[r, j, 0]) * a
-            ty = T[r, j, 1] + (T[c, j, 1] - T[r, j, 1]) * a
-            tz = T[r, j, 2] + (T[c, j, 2] - T[r, j, 2]) * a
-            sx = S[r, j, 0] + (S[c, j, 0] - S[r, j, 0]) * a
-            sy = S[r, j, 1] + (S[c, j, 1] - S[r, j, 1]) * a
-            sz = S[r, j, 2] + (S[c, j, 2] - S[r, j, 2]) * a
+            tx, ty, tz = lerp3(T, r, c, j, a)
+            sx, sy, sz = lerp3(S, r, c, j, a)
             x, y, z, w = _slerp_np(R[r, j, 0], R[r, j, 1], R[r, j, 2], R[r, j, 3],
                                    R[c, j, 0], R[c, j, 1], R[c, j, 2], R[c, j, 3], a)
             p = parents[j]

@@ -80,13 +80,24 @@ class _Search:
         prev = np.log2(other.final)
         return prev[np.searchsorted(other.first_frame, self.first_frame, side="right") - 1]
 
-    def bisect(self, steps=14, seed=None, tol=None):
+    def size_floor(self, hi):
+        """Bytes that no trial of the bisection from here on can go under: every later trial's scale
+        is at most ``hi`` (G,) log2 in each segment (the failing end of its bracket; the top of the
+        range, 12, where none failed yet), and the widths and the size grow as the scale shrinks."""
+        return self.plan.nbytes(self._widths(2.0 ** np.minimum(hi, 12.0)))
+
+    def bisect(self, steps=14, seed=None, tol=None, bound=None):
         """Per segment, the largest log2 scale found to pass. From 0 (scale 1: every track at its share
         of the linear bound) by steps of +1 / -2 until bracketed, then halving, ``steps`` trials; or,
         with ``seed`` (G,), from there by steps of ±``SEED_STEP`` doubling until bracketed, then halving
         until the bracket is under ``tol`` in every segment (a segment already there stays at its
-        passing end, so it is still checked against its neighbours' new widths)."""
+        passing end, so it is still checked against its neighbours' new widths).
+
+        ``bound``: bytes another candidate already reached. Once neither a passing trial so far nor
+        any later one (:meth:`size_floor`) can be at most that, the search stops and returns None
+        (``self.stopped`` holds the floor): this packing cannot be the smallest."""
         G, budget = self.G, self.budget
+        self.stopped = None
         lo = np.full(G, -np.inf)          # log2 scale known to pass (or -inf)
         hi = np.full(G, np.inf)           # log2 scale known to fail
         cur = np.zeros(G) if seed is None else np.clip(np.asarray(seed, float), -20, 12)
@@ -113,6 +124,11 @@ class _Search:
             if self.best is None and (hi <= -20).any():
                 # a segment fails even at the most bits: no later trial (nor the final one) can pass
                 return None
+            if bound is not None and (self.best is None or self.best[0] > bound):
+                floor = self.size_floor(hi)
+                if floor > bound:
+                    self.stopped = floor
+                    return None
             # next point: double / halve until bracketed, then bisect
             nxt = np.where(np.isinf(hi), cur + up, np.where(np.isinf(lo), cur - down, (lo + hi) / 2))
             if seed is not None:

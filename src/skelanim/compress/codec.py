@@ -30,6 +30,10 @@ from .plan import IDENTITY, SEGMENT, SQRT3, _Analysis, _Plan, _rotation_layout  
 from .budget_search import SEED_STEP, SEEDED, SEEDED_STEPS, SEEDED_TOL, _Search, _segment_of_frames  # noqa: F401
 
 
+AUTO_ORDER = ("drop_w", "segment_largest", "smallest_three")   # the packings ``auto`` tries, in order
+STOP_LOSERS = True      # stop a candidate's bisection once it cannot be the smallest (False: run each in full)
+
+
 def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSettings(), fast=True):
     """Returns (CompressedClip, report dict). ``fast=False`` runs the reference search (every trial
     encoded and measured through the real sampler: the same result, many times slower)."""
@@ -44,14 +48,23 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
     analysis = _Analysis(skeleton, clip, settings)
     thresholds = [settings.threshold_deg] if not settings.search_threshold else \
         sorted({settings.threshold_deg, 0.0, 0.05, 0.2})
-    packings = ["drop_w", "smallest_three", "segment_largest"] if settings.quat_packing == "auto" else [settings.quat_packing]
+    if thresholds == [settings.threshold_deg] and settings.threshold_deg > 0 and settings.keep_all_if_smaller:
+        # -t never makes a clip larger: every frame kept (within the budget whichever it bounds) is
+        # tried after it and wins only when smaller (a tiny clip's key table can cost more than the
+        # frames it drops)
+        thresholds.append(0.0)
+    # smallest-three last: its 2 bits per key and track rarely win, and from the others' answers a
+    # bisection soon knows when it cannot (``bound``: the smallest encoding so far)
+    packings = list(AUTO_ORDER) if settings.quat_packing == "auto" else [settings.quat_packing]
     # every candidate gets the (cheap) per-segment scale search; only the smallest is refined
     results, tried = [], []
     seen = set()
     # a uniform clip's analysis measured at its own frames: the Xiao scan's real bones from those
     bones = {"world": analysis.raw_world} if clip.uniform else {}
     prev = None             # the last finished search: its answers seed the next one's bisection
-    for thr in thresholds:
+    for i, thr in enumerate(thresholds):
+        if i and not settings.search_threshold and not results:
+            break               # the requested -t has no encoding within the budget: say so below
         keys = xiao_keys(skeleton, clip, thr, bones)
         if keys.tobytes() in seen:          # a threshold that keeps the same frames encodes the same
             tried.append({"threshold_deg": thr, "packing": None, "bytes": None, "skipped": "same keys as a lower threshold"})
@@ -75,13 +88,16 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
                 an = _Analysis(skeleton, target, settings)
         for packing in packings:
             search = _Search(skeleton, target, keys, settings, an, packing, fast)
+            bound = min(x[0] for x in results) if results and STOP_LOSERS else None
             if SEEDED and prev is not None:
-                r = search.bisect(steps=SEEDED_STEPS, seed=search.seed_from(prev), tol=SEEDED_TOL)
+                r = search.bisect(steps=SEEDED_STEPS, seed=search.seed_from(prev), tol=SEEDED_TOL, bound=bound)
             else:
-                r = search.bisect(tol=SEEDED_TOL if SEEDED else None)
+                r = search.bisect(tol=SEEDED_TOL if SEEDED else None, bound=bound)
             if hasattr(search, "final"):
                 prev = search
             tried.append({"threshold_deg": thr, "packing": packing, "bytes": None if r is None else r[0]})
+            if search.stopped is not None:
+                tried[-1]["skipped"] = f"at least {search.stopped} bytes after {search.trials} trials"
             if r is not None:
                 results.append((r[0], thr, packing, keys, target, an, search))
     if not results:
@@ -102,6 +118,12 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
         cc, err = search.result()
         fast = False
     cc.meta["threshold_deg"] = float(thr)
+    note = {}
+    if thr != settings.threshold_deg and not settings.search_threshold:
+        dropped = [t["bytes"] for t in tried if t["threshold_deg"] == settings.threshold_deg and t["bytes"]]
+        note = {"threshold_requested": float(settings.threshold_deg),
+                "threshold_note": f"every frame kept: {size} bytes against "
+                                  + (f"{min(dropped)}" if dropped else "more") + " (budget search, before refining)"}
     if target is not clip:      # report the error against the raw clip
         err = measure_error(skeleton, clip, cc, settings.unit_cm, settings.shell_cm, analysis.raw_world)
     between = error_between_keys(skeleton, clip, cc, settings)
@@ -112,7 +134,7 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
               "mean_bits": _mean_bits(cc), "bytes": size, "raw_bytes": raw, "ratio": raw / size,
               **{k: v for k, v in err.items() if k != "per_frame"}, "per_frame_error": err["per_frame"],
               "max_cm_between_keys": between["max_cm"],
-              "tried": tried, "search": "fast" if fast else "reference", "trials": search.trials}
+              "tried": tried, "search": "fast" if fast else "reference", "trials": search.trials, **note}
     return cc, report
 
 

@@ -57,16 +57,8 @@ def xiao_keys(skeleton, clip, threshold_deg, cache=None):
 
 
 def xiao_keys_reference(skeleton, clip, threshold_deg):
-    """:func:`xiao_keys` in NumPy, one candidate interval at a time (the tests' reference).
-
-    From the reference frame r, the candidate c moves forward while every frame between them,
-    interpolated from r and c, keeps every bone within ``threshold_deg`` of its real direction
-    (θᵢ = acos(Bᵢ·B'ᵢ / |Bᵢ||B'ᵢ|)). When a bone misses, the frame before the candidate is kept and
-    becomes the reference. The last frame is always kept; 0 keeps every frame.
-
-    With explicit key times the in-between frames are interpolated at their times, and both keys of
-    every step (two keys at one time) are kept: the jump stays exact.
-    """
+    """:func:`xiao_keys` in NumPy, one candidate interval at a time (the tests' reference): the
+    same selection, the same kept frames."""
     F = clip.num_frames
     if threshold_deg <= 0 or F <= 2:
         return np.arange(F)

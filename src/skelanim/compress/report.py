@@ -22,6 +22,8 @@ def print_reports(reports):
         print(f"{r['clip'][:24]:24} {str(r['keys_kept']) + '/' + str(r['frames']):>11} {r['bytes']:>9} {r['ratio']:>7.2f} "
               f"{r['max_cm']:>9.4f} {r['mean_cm']:>9.4f} {r['p99_cm']:>9.4f} {r.get('acl_max_cm', float('nan')):>9.4f}  -t {r['threshold_deg']:g}, "
               f"{r['mean_bits']:.2f} bits/component, {r['packing']}")
+        if r.get("threshold_note"):
+            print(f"  {r['clip'][:24]}: -t {r['threshold_requested']:g} asked, {r['threshold_note']}")
 
 
 COLORS = [(214, 39, 40), (31, 119, 180), (44, 160, 44), (255, 127, 14), (148, 103, 189), (140, 86, 75),

@@ -20,6 +20,7 @@ class CompressionSettings:
     quat_packing: str = "auto"          # drop_w (the design's), smallest_three, segment_largest, or auto (smallest wins)
     budget_includes_keys: bool = True   # False: the budget bounds quantization on top of dropped keyframes
     refine: int = 2                     # greedy passes taking bits off single tracks (0: scale search only)
+    keep_all_if_smaller: bool = True    # with threshold_deg > 0 (not searched): keep every frame when that is smaller
 
     def __post_init__(self):
         for name in ("threshold_deg", "constant_eps", "unit_cm", "shell_cm", "max_error_cm"):
