@@ -282,3 +282,25 @@ def test_animator_plays_compressed_clips_from_their_streams(tmp_path, builtin):
         fa, fb = a.update(1 / 30), b.update(1 / 30)
         np.testing.assert_allclose(fa.world, fb.world, atol=1e-5)
     assert all(c._decoded is None for c in pkg.clips)
+
+
+def test_t_never_makes_a_tiny_clip_larger(tmp_path, capsys):
+    """SimpleSkin's 12 frames: -t 180 keeps 2 keys, whose key table costs more than the frames it
+    drops (180 bytes against 156 with every frame, measured 2026-12-16); -t then keeps every frame,
+    within the same budget, and says so. Sizes read from the packages' tables of contents."""
+    from conftest import asset, toc_entries
+    src = asset("gltf/SimpleSkin.gltf")
+    got = {}
+    for t in ("0", "180"):
+        out = tmp_path / f"t{t}.spu"
+        capsys.readouterr()
+        assert main(["compress", str(src), "-t", t, "-o", str(out), "--json"]) == 0
+        r = json.loads(capsys.readouterr().out)["clips"][0]
+        got[t] = ([v[1] for k, v in toc_entries(out.read_bytes()).items() if k[0] == "CLPZ"][0], r)
+    (n0, r0), (n180, r180) = got["0"], got["180"]
+    assert n180 == n0 == r180["bytes"] == 156
+    assert r180["keys_kept"] == r180["frames"] == 12 and r180["threshold_deg"] == 0
+    assert r180["threshold_requested"] == 180 and "every frame kept" in r180["threshold_note"]
+    dropped = [t for t in r180["tried"] if t["threshold_deg"] == 180 and t["bytes"]]
+    assert dropped and min(t["bytes"] for t in dropped) > 156          # what -t 180 alone gave
+    assert r180["max_cm"] <= 0.01 and r180["max_cm"] == r0["max_cm"]

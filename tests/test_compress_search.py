@@ -403,3 +403,21 @@ def test_one_tracks_widths_are_its_column(builtin):
             for a in range(plan.tracks[kind]["na"]):
                 for ad in (None, adj):
                     np.testing.assert_array_equal(plan.widths(kind, scale, ad, track=a), plan.widths(kind, scale, ad)[:, a])
+
+
+def test_a_stopped_bisection_could_not_have_won(builtin, monkeypatch):
+    """A packing whose bisection stops once its size floor passes the smallest encoding so far
+    (smallest-three here: its 2 bits per key and track), run in full instead, ends at or above
+    that floor, so above the winner: the chunk is the one every search run in full gives."""
+    c = _wobbly(builtin)
+    st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
+    cc, rep = compress_clip(builtin.skeleton, c, st)
+    stopped = [t for t in rep["tried"] if "floor_bytes" in t]
+    assert stopped and all(t["bytes"] is None for t in stopped)
+    monkeypatch.setattr(codec, "STOP_LOSERS", False)
+    full, rfull = compress_clip(builtin.skeleton, c, st)
+    assert full.to_chunk() == cc.to_chunk()
+    sizes = {(t["threshold_deg"], t["packing"]): t["bytes"] for t in rfull["tried"]}
+    best = min(b for b in sizes.values() if b is not None)
+    for t in stopped:
+        assert sizes[(t["threshold_deg"], t["packing"])] >= t["floor_bytes"] > best

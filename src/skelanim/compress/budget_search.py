@@ -67,8 +67,12 @@ class _Search:
     def materialize(self, scale, adjust=None):
         """(CompressedClip, measured error) of an encoding, through the real sampler."""
         cc = self.plan.encode(scale, adjust)
+        return cc, self.measure(cc)
+
+    def measure(self, cc):
+        """``measure_error`` of an encoding of this search's clip, through the real sampler."""
         s = self.settings
-        return cc, measure_error(self.skeleton, self.clip, cc, s.unit_cm, s.shell_cm, self.analysis.raw_world)
+        return measure_error(self.skeleton, self.clip, cc, s.unit_cm, s.shell_cm, self.analysis.raw_world)
 
     def _keep(self, passed, nbytes, scale, adjust=None):
         if passed and (self.best is None or nbytes < self.best[0]):

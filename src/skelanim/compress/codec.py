@@ -21,9 +21,10 @@ import numpy as np
 
 from ..asset import Asset
 from ..errors import CompressionError
+from ..threads import get_threads
 from .error import measure_error
 from .settings import CompressionSettings
-from .clip import OTHERS  # noqa: F401
+from .clip import OTHERS, CompressedClip  # noqa: F401
 # the encoder's parts, importable from here as before the split
 from .keyframes import _bone_vectors, keyed_clip, xiao_keys, xiao_keys_reference  # noqa: F401
 from .plan import IDENTITY, SEGMENT, SQRT3, _Analysis, _Plan, _rotation_layout  # noqa: F401
@@ -57,17 +58,94 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
     # bisection soon knows when it cannot (``bound``: the smallest encoding so far)
     packings = list(AUTO_ORDER) if settings.quat_packing == "auto" else [settings.quat_packing]
     # every candidate gets the (cheap) per-segment scale search; only the smallest is refined
+    jobs = []               # (threshold's index, its tried entry) or (index, thr, keys, target, analysis, packing)
+    for i, (thr, cand) in enumerate(_key_sets(skeleton, clip, thresholds, settings, analysis)):
+        jobs += [(i, cand)] if isinstance(cand, dict) else [(i, thr, *cand, p) for p in packings]
     results, tried = [], []
+    prev = None             # the last finished search: its answers seed the next one's bisection
+    refined = None          # a search refined while the last candidate ran (threads)
+    for n, job in enumerate(jobs):
+        if len(job) == 2:
+            tried.append(job[1])
+            continue
+        i, thr, keys, target, an, packing = job
+        if i and not settings.search_threshold and not results:
+            break               # the requested -t has no encoding within the budget: say so below
+        bound = min(x[0] for x in results) if results and STOP_LOSERS else None
+        args = (skeleton, target, keys, settings, an, packing, fast, prev, bound)
+        if results and settings.refine and get_threads() > 1 and all(len(j) == 2 for j in jobs[n + 1:]):
+            # the last candidate beside the refinement of the smallest so far (which stays the
+            # smallest unless that candidate is smaller: then it is refined instead)
+            pending = _beside(_bisect, *args)
+            refined = min(results, key=lambda x: x[0])[-1]
+            refined.refine(settings.refine)
+            search, r = pending.result()
+        else:
+            search, r = _bisect(*args)
+        if hasattr(search, "final"):
+            prev = search
+        tried.append({"threshold_deg": thr, "packing": packing, "bytes": None if r is None else r[0]})
+        if search.stopped is not None:
+            tried[-1].update(skipped=f"at least {search.stopped} bytes after {search.trials} trials",
+                             floor_bytes=int(search.stopped))
+        if r is not None:
+            results.append((r[0], thr, packing, keys, target, an, search))
+    if not results:
+        msg = f"clip {clip.name!r}: no setting meets the {settings.max_error_cm} cm budget"
+        if settings.threshold_deg > 0 and not settings.search_threshold:
+            e = measure_error(skeleton, clip, keyed_clip(clip, xiao_keys(skeleton, clip, settings.threshold_deg)),
+                              settings.unit_cm, settings.shell_cm, analysis.raw_world)["max_cm"]
+            msg += f" (the dropped keyframes of -t {settings.threshold_deg:g} alone give {e:.4g} cm: lower -t or raise --max-error)"
+        raise CompressionError(msg)
+    size, thr, packing, keys, target, an, search = min(results, key=lambda x: x[0])
+    if search is not refined:
+        search.refine(settings.refine)
+    cc = search.plan.encode(search.best[1], search.best[2])
+    cc.sample(np.zeros(1), loop=False, cursor=np.zeros(1, np.int64))    # its sampler's tables, built once here
+    # the error between keys (a report figure) beside the measurement that decides, when threads allow
+    between = _beside(error_between_keys, skeleton, clip, cc, settings)
+    err = search.measure(cc)
+    if err["max_cm"] > settings.max_error_cm and search.ev is not None:
+        # the fast evaluator and the real sampler disagreed at the budget's edge: the reference search
+        search = _Search(skeleton, target, keys, settings, an, packing, fast=False)
+        search.bisect()
+        search.refine(settings.refine)
+        cc, err = search.result()
+        fast = False
+        between.result()
+        between = _Done(error_between_keys(skeleton, clip, cc, settings))
+    cc.meta["threshold_deg"] = float(thr)
+    note = {}
+    if thr != settings.threshold_deg and not settings.search_threshold:
+        dropped = [t["bytes"] for t in tried if t["threshold_deg"] == settings.threshold_deg and t["bytes"]]
+        note = {"threshold_requested": float(settings.threshold_deg),
+                "threshold_note": f"every frame kept: {size} bytes against "
+                                  + (f"{min(dropped)}" if dropped else "more") + " (budget search, before refining)"}
+    if target is not clip:      # report the error against the raw clip
+        err = measure_error(skeleton, clip, cc, settings.unit_cm, settings.shell_cm, analysis.raw_world)
+    between = between.result()
+    size = cc.nbytes()
+    raw = raw_bytes(clip)
+    report = {"clip": clip.name, "frames": clip.num_frames, "keys_kept": int(len(cc.keys)), "joints": clip.num_joints,
+              "threshold_deg": cc.meta["threshold_deg"], "packing": cc.meta["packing"],
+              "mean_bits": _mean_bits(cc), "bytes": size, "raw_bytes": raw, "ratio": raw / size,
+              **{k: v for k, v in err.items() if k != "per_frame"}, "per_frame_error": err["per_frame"],
+              "max_cm_between_keys": between["max_cm"],
+              "tried": tried, "search": "fast" if fast else "reference", "trials": search.trials, **note}
+    return cc, report
+
+
+def _key_sets(skeleton, clip, thresholds, settings, analysis):
+    """Per threshold, (thr, (keys, the clip the budget search encodes, its analysis)), or (thr, the
+    report's entry) when the threshold is skipped: it keeps the frames of a lower one, or its
+    dropped keyframes alone leave no room for quantization."""
     seen = set()
     # a uniform clip's analysis measured at its own frames: the Xiao scan's real bones from those
     bones = {"world": analysis.raw_world} if clip.uniform else {}
-    prev = None             # the last finished search: its answers seed the next one's bisection
-    for i, thr in enumerate(thresholds):
-        if i and not settings.search_threshold and not results:
-            break               # the requested -t has no encoding within the budget: say so below
+    for thr in thresholds:
         keys = xiao_keys(skeleton, clip, thr, bones)
         if keys.tobytes() in seen:          # a threshold that keeps the same frames encodes the same
-            tried.append({"threshold_deg": thr, "packing": None, "bytes": None, "skipped": "same keys as a lower threshold"})
+            yield thr, {"threshold_deg": thr, "packing": None, "bytes": None, "skipped": "same keys as a lower threshold"}
             continue
         seen.add(keys.tobytes())
         # the budget bounds the total error, or (with -t alone) the quantization error on top of the
@@ -80,62 +158,42 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
                 e, every = _keys_alone_error(skeleton, clip, target, keys, settings, analysis.raw_world,
                                              0.5 * settings.max_error_cm)
                 if e["max_cm"] > 0.5 * settings.max_error_cm:
-                    tried.append({"threshold_deg": thr, "packing": None, "bytes": None,
-                                  "skipped": f"keyframes alone {'' if every else '>= '}{e['max_cm']:.4g} cm"})
+                    yield thr, {"threshold_deg": thr, "packing": None, "bytes": None,
+                                "skipped": f"keyframes alone {'' if every else '>= '}{e['max_cm']:.4g} cm"}
                     continue
                 target = clip
             else:
                 an = _Analysis(skeleton, target, settings)
-        for packing in packings:
-            search = _Search(skeleton, target, keys, settings, an, packing, fast)
-            bound = min(x[0] for x in results) if results and STOP_LOSERS else None
-            if SEEDED and prev is not None:
-                r = search.bisect(steps=SEEDED_STEPS, seed=search.seed_from(prev), tol=SEEDED_TOL, bound=bound)
-            else:
-                r = search.bisect(tol=SEEDED_TOL if SEEDED else None, bound=bound)
-            if hasattr(search, "final"):
-                prev = search
-            tried.append({"threshold_deg": thr, "packing": packing, "bytes": None if r is None else r[0]})
-            if search.stopped is not None:
-                tried[-1]["skipped"] = f"at least {search.stopped} bytes after {search.trials} trials"
-            if r is not None:
-                results.append((r[0], thr, packing, keys, target, an, search))
-    if not results:
-        msg = f"clip {clip.name!r}: no setting meets the {settings.max_error_cm} cm budget"
-        if settings.threshold_deg > 0 and not settings.search_threshold:
-            e = measure_error(skeleton, clip, keyed_clip(clip, xiao_keys(skeleton, clip, settings.threshold_deg)),
-                              settings.unit_cm, settings.shell_cm, analysis.raw_world)["max_cm"]
-            msg += f" (the dropped keyframes of -t {settings.threshold_deg:g} alone give {e:.4g} cm: lower -t or raise --max-error)"
-        raise CompressionError(msg)
-    size, thr, packing, keys, target, an, search = min(results, key=lambda x: x[0])
-    search.refine(settings.refine)
-    cc, err = search.result()
-    if err["max_cm"] > settings.max_error_cm and search.ev is not None:
-        # the fast evaluator and the real sampler disagreed at the budget's edge: the reference search
-        search = _Search(skeleton, target, keys, settings, an, packing, fast=False)
-        search.bisect()
-        search.refine(settings.refine)
-        cc, err = search.result()
-        fast = False
-    cc.meta["threshold_deg"] = float(thr)
-    note = {}
-    if thr != settings.threshold_deg and not settings.search_threshold:
-        dropped = [t["bytes"] for t in tried if t["threshold_deg"] == settings.threshold_deg and t["bytes"]]
-        note = {"threshold_requested": float(settings.threshold_deg),
-                "threshold_note": f"every frame kept: {size} bytes against "
-                                  + (f"{min(dropped)}" if dropped else "more") + " (budget search, before refining)"}
-    if target is not clip:      # report the error against the raw clip
-        err = measure_error(skeleton, clip, cc, settings.unit_cm, settings.shell_cm, analysis.raw_world)
-    between = error_between_keys(skeleton, clip, cc, settings)
-    size = cc.nbytes()
-    raw = raw_bytes(clip)
-    report = {"clip": clip.name, "frames": clip.num_frames, "keys_kept": int(len(cc.keys)), "joints": clip.num_joints,
-              "threshold_deg": cc.meta["threshold_deg"], "packing": cc.meta["packing"],
-              "mean_bits": _mean_bits(cc), "bytes": size, "raw_bytes": raw, "ratio": raw / size,
-              **{k: v for k, v in err.items() if k != "per_frame"}, "per_frame_error": err["per_frame"],
-              "max_cm_between_keys": between["max_cm"],
-              "tried": tried, "search": "fast" if fast else "reference", "trials": search.trials, **note}
-    return cc, report
+        yield thr, (keys, target, an)
+
+
+def _bisect(skeleton, target, keys, settings, an, packing, fast, prev, bound):
+    """(search, its bisection's best or None) of one candidate, seeded from ``prev`` (a finished
+    search) when there is one, stopped once it cannot reach ``bound`` bytes."""
+    search = _Search(skeleton, target, keys, settings, an, packing, fast)
+    if SEEDED and prev is not None:
+        return search, search.bisect(steps=SEEDED_STEPS, seed=search.seed_from(prev), tol=SEEDED_TOL, bound=bound)
+    return search, search.bisect(tol=SEEDED_TOL if SEEDED else None, bound=bound)
+
+
+class _Done:
+    def __init__(self, value):
+        self.value = value
+
+    def result(self):
+        return self.value
+
+
+def _beside(fn, *args):
+    """fn(*args) in a thread of its own when the kernels may use more than one (its Numba kernels
+    release the GIL), else now; ``.result()`` gives its value."""
+    if get_threads() < 2:
+        return _Done(fn(*args))
+    from concurrent.futures import ThreadPoolExecutor
+    pool = ThreadPoolExecutor(1)
+    fut = pool.submit(fn, *args)
+    pool.shutdown(wait=False)
+    return fut
 
 
 def _keys_alone_error(skeleton, clip, keyed, keys, settings, raw_world, limit):
@@ -165,7 +223,8 @@ def raw_bytes(clip):
 
 
 class _AtTimes:
-    """A clip seen at other times: ``measure_error`` measures at ``frame_times()``."""
+    """A clip seen at other times: ``measure_error`` measures at ``frame_times()``. A compressed
+    clip is sampled with a cursor of its own (not the clip's: another thread may sample it too)."""
 
     def __init__(self, clip, times):
         self.clip, self.times = clip, times
@@ -174,6 +233,8 @@ class _AtTimes:
         return self.times
 
     def sample(self, times, loop=False):
+        if isinstance(self.clip, CompressedClip):
+            return self.clip.sample(times, loop=loop, cursor=np.zeros(len(times), np.int64))
         return self.clip.sample(times, loop=loop)
 
 
