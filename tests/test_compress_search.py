@@ -421,3 +421,22 @@ def test_a_stopped_bisection_could_not_have_won(builtin, monkeypatch):
     best = min(b for b in sizes.values() if b is not None)
     for t in stopped:
         assert sizes[(t["threshold_deg"], t["packing"])] >= t["floor_bytes"] > best
+
+
+@pytest.mark.parametrize("clip_kw,st_kw", [CASES[1], CASES[4]])
+def test_one_thread_and_two_give_the_same_chunk(builtin, clip_kw, st_kw):
+    """With two threads the search builds plans, finds the other thresholds' keys and bisects the
+    last candidate beside other work; the decisions and the chunk are those of one thread."""
+    from skelanim.threads import get_threads, set_threads
+    c = _wobbly(builtin, **clip_kw)
+    st = CompressionSettings(**st_kw)
+    before = get_threads()
+    try:
+        out = {}
+        for n in (1, 2):
+            set_threads(n)
+            cc, rep = compress_clip(builtin.skeleton, c, st)
+            out[n] = (cc.to_chunk(), [(t["threshold_deg"], t["packing"], t["bytes"]) for t in rep["tried"]])
+    finally:
+        set_threads(before)
+    assert out[1] == out[2]

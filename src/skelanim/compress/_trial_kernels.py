@@ -292,8 +292,8 @@ def _segment_sub(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, insub,
             for j in range(parents.shape[0]):
                 if not insub[j] and not P[f, j]:
                     return False
-        for m in range(sub.shape[0]):
-            j = sub[m]
+        for i in range(sub.shape[0]):
+            j = sub[i]
             p = parents[j]
             if p >= 0 and insub[p]:
                 _world(Tk, Rk, Sk, i0[f], i1[f], alpha[f], j, p, Wt, f, Wt)

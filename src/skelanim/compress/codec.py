@@ -57,14 +57,28 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
     # smallest-three last: its 2 bits per key and track rarely win, and from the others' answers a
     # bisection soon knows when it cannot (``bound``: the smallest encoding so far)
     packings = list(AUTO_ORDER) if settings.quat_packing == "auto" else [settings.quat_packing]
-    # every candidate gets the (cheap) per-segment scale search; only the smallest is refined
-    jobs = []               # (threshold's index, its tried entry) or (index, thr, keys, target, analysis, packing)
-    for i, (thr, cand) in enumerate(_key_sets(skeleton, clip, thresholds, settings, analysis)):
-        jobs += [(i, cand)] if isinstance(cand, dict) else [(i, thr, *cand, p) for p in packings]
+    # every candidate gets the (cheap) per-segment scale search; only the smallest is refined. With
+    # more than one thread, the other thresholds' key sets are found beside the first's searches,
+    # each search's plan is built beside the bisection before it, and the last candidate's bisection
+    # runs beside the refinement of the smallest so far (which stays the smallest unless that
+    # candidate is smaller: then it is refined instead). The same work and results on one thread.
+    sets = _key_sets(skeleton, clip, thresholds, settings, analysis)
+    jobs = _jobs(0, next(sets), packings)   # (threshold's index, its tried entry) or (index, thr, keys, target, an, packing)
+    rest = _beside(lambda: [x for i, ks in enumerate(sets, 1) for x in _jobs(i, ks, packings)])
+    threads = get_threads() > 1
     results, tried = [], []
     prev = None             # the last finished search: its answers seed the next one's bisection
-    refined = None          # a search refined while the last candidate ran (threads)
-    for n, job in enumerate(jobs):
+    refined = None          # the search refined beside the last candidate's bisection
+    built = {}              # job index -> its search, built ahead
+    n = -1
+    while True:
+        n += 1
+        if rest is not None and all(len(j) == 2 for j in jobs[n + 1:]):     # is this the last? the rest says
+            jobs += rest.result()
+            rest = None
+        if n == len(jobs):
+            break
+        job = jobs[n]
         if len(job) == 2:
             tried.append(job[1])
             continue
@@ -72,16 +86,18 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
         if i and not settings.search_threshold and not results:
             break               # the requested -t has no encoding within the budget: say so below
         bound = min(x[0] for x in results) if results and STOP_LOSERS else None
-        args = (skeleton, target, keys, settings, an, packing, fast, prev, bound)
-        if results and settings.refine and get_threads() > 1 and all(len(j) == 2 for j in jobs[n + 1:]):
-            # the last candidate beside the refinement of the smallest so far (which stays the
-            # smallest unless that candidate is smaller: then it is refined instead)
-            pending = _beside(_bisect, *args)
+        search = built.pop(n).result() if n in built else _Search(skeleton, target, keys, settings, an, packing, fast)
+        nxt = next((m for m in range(n + 1, len(jobs)) if len(jobs[m]) > 2), None)
+        if threads and nxt is not None:
+            _, _, k2, t2, a2, p2 = jobs[nxt]
+            built[nxt] = _beside(_Search, skeleton, t2, k2, settings, a2, p2, fast)
+        if results and settings.refine and threads and nxt is None and rest is None:
+            pending = _beside(_bisect, search, prev, bound)
             refined = min(results, key=lambda x: x[0])[-1]
             refined.refine(settings.refine)
-            search, r = pending.result()
+            r = pending.result()
         else:
-            search, r = _bisect(*args)
+            r = _bisect(search, prev, bound)
         if hasattr(search, "final"):
             prev = search
         tried.append({"threshold_deg": thr, "packing": packing, "bytes": None if r is None else r[0]})
@@ -90,6 +106,8 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
                              floor_bytes=int(search.stopped))
         if r is not None:
             results.append((r[0], thr, packing, keys, target, an, search))
+    for b in built.values():        # a plan built ahead for a candidate not searched: let it finish
+        getattr(b, "exception", lambda: None)()
     if not results:
         msg = f"clip {clip.name!r}: no setting meets the {settings.max_error_cm} cm budget"
         if settings.threshold_deg > 0 and not settings.search_threshold:
@@ -167,13 +185,19 @@ def _key_sets(skeleton, clip, thresholds, settings, analysis):
         yield thr, (keys, target, an)
 
 
-def _bisect(skeleton, target, keys, settings, an, packing, fast, prev, bound):
-    """(search, its bisection's best or None) of one candidate, seeded from ``prev`` (a finished
-    search) when there is one, stopped once it cannot reach ``bound`` bytes."""
-    search = _Search(skeleton, target, keys, settings, an, packing, fast)
+def _jobs(i, key_set, packings):
+    """The candidates of threshold i: (i, its tried entry) when skipped, else (i, thr, keys, target,
+    analysis, packing) per packing."""
+    thr, cand = key_set
+    return [(i, cand)] if isinstance(cand, dict) else [(i, thr, *cand, p) for p in packings]
+
+
+def _bisect(search, prev, bound):
+    """The bisection's best (or None) of one candidate, seeded from ``prev`` (a finished search)
+    when there is one, stopped once it cannot reach ``bound`` bytes."""
     if SEEDED and prev is not None:
-        return search, search.bisect(steps=SEEDED_STEPS, seed=search.seed_from(prev), tol=SEEDED_TOL, bound=bound)
-    return search, search.bisect(tol=SEEDED_TOL if SEEDED else None, bound=bound)
+        return search.bisect(steps=SEEDED_STEPS, seed=search.seed_from(prev), tol=SEEDED_TOL, bound=bound)
+    return search.bisect(tol=SEEDED_TOL if SEEDED else None, bound=bound)
 
 
 class _Done:
