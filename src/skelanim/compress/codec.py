@@ -63,7 +63,8 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
     # runs beside the refinement of the smallest so far (which stays the smallest unless that
     # candidate is smaller: then it is refined instead). The same work and results on one thread.
     sets = _key_sets(skeleton, clip, thresholds, settings, analysis)
-    jobs = _jobs(0, next(sets), packings)   # (threshold's index, its tried entry) or (index, thr, keys, target, an, packing)
+    # (threshold's index, its tried entry), or (index, thr, keys, target, analysis, packing)
+    jobs = _jobs(0, next(sets), packings)
     rest = _beside(lambda: [x for i, ks in enumerate(sets, 1) for x in _jobs(i, ks, packings)])
     threads = get_threads() > 1
     results, tried = [], []
