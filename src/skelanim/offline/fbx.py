@@ -15,11 +15,12 @@ What is imported (ufbx's scene model is the reference for all of it):
   parent scale, componentwise scale: ``Skeleton.inherit_mode``).
 - clips: one per anim stack, clip-local 0 at the stack's start, with explicit key times
   (``Clip.times``): every curve key time (and its cyclic repeats where a curve extrapolates), a step
-  where ufbx's evaluation jumps (constant keys), and midpoints inserted until lerp / slerp of the
-  local TRS between keys is within ``tolerance`` of ``ufbx.evaluate_transform`` (layers, pre/post
-  extrapolation and cubic tangents included): joint world positions within tolerance × skeleton size,
-  world axes and morph weights within tolerance. ``asset.meta["resampling"]`` gives each clip's key
-  count and the largest deviation measured.
+  where ufbx's evaluation jumps (constant keys), and between them only the keys lerp / slerp of the
+  local TRS needs to stay within ``tolerance`` (default :data:`TOLERANCE`, 1e-4) of
+  ``ufbx.evaluate_transform`` (layers, pre/post extrapolation and cubic tangents included), placed
+  greedily: joint world positions within tolerance × the length scale, world axes and morph weights
+  within tolerance. ``asset.meta["resampling"]`` gives each clip's key count and the largest
+  deviation measured.
 - bind pose: inverse bind = inverse of each cluster's bind_to_world (ufbx's rest world for joints
   without a cluster); skinned vertices in model space through bind_to_world · geometry_to_bone of
   their heaviest cluster, so the skinned result is bone_world · geometry_to_bone · v as in ufbx;
@@ -61,7 +62,7 @@ from ..resample import resample_clip
 from ..skeleton import Skeleton
 
 TIMEOUT_S = 300
-TOLERANCE = 1e-5
+TOLERANCE = 1e-4        # of the length scale: 0.19 mm on a 1.86 m character (docs/fidelity.md)
 
 
 def run_worker(mode, path, extra=(), timeout=TIMEOUT_S):
@@ -231,3 +232,10 @@ def reference_evaluate(path, stack_index, times):
     first corner, the importer's triangle order)."""
     z = run_worker("reference", path, [stack_index, ",".join(repr(float(t)) for t in times)])
     return z
+
+
+def reference_joints(path, stack_index, times):
+    """ufbx's own evaluation of every node at absolute scene times, without skinning (faster than
+    :func:`reference_evaluate`; for tests and tools): ``world`` (n, nodes, 4, 4), ``local_t`` (n,
+    nodes, 3), ``local_r`` (n, nodes, 4) x, y, z, w, ``local_s`` (n, nodes, 3), ``names`` (nodes,)."""
+    return run_worker("joints", path, [stack_index, ",".join(repr(float(t)) for t in times)])
