@@ -8,7 +8,8 @@ imported clip (sampled as the runtime does: ``clip.sample`` then ``pose_to_world
 (1 µs either side of a step's instant), at one seeded random time inside every key interval, and
 at the clip's two ends: joint world
 positions in cm (and in units of the length scale), and per channel the local translation (cm),
-rotation (degrees) and scale. Run it with another checkout's ``src`` on PYTHONPATH to measure that
+rotation (degrees) and scale; for files with blend shapes, the skinned and morphed vertices (cm)
+against ufbx's. Run it with another checkout's ``src`` on PYTHONPATH to measure that
 checkout's importer against the same reference. Default files: every FBX of ../shared/assets/fbx and
 ../shared/assets/features/fbx."""
 from __future__ import annotations
@@ -50,6 +51,26 @@ def angle_deg(a, b):
     return np.degrees(2 * np.arctan2(np.linalg.norm(v, axis=-1), np.abs(w)))
 
 
+def morphed_vertex_error(path, a, ci, clip, times, world):
+    """The largest distance (file units) of skinned, morphed vertices from ufbx's
+    (``reference_evaluate``: ``evaluate_scene`` with skinning, its blend offsets added), with the
+    clip's morph weights (``sample_morph_weights``) and its world matrices."""
+    from skelanim.offline.fbx import reference_evaluate
+    from skelanim.runtime import skin_mesh, skinning_matrices
+    ref = reference_evaluate(path, ci, a.meta["clip_starts"][ci] + times)
+    w = clip.sample_morph_weights(times, loop=False)
+    w = np.repeat(a.morph_defaults()[None], len(times), 0) if w is None else w
+    mats, sl, worst = skinning_matrices(a.skeleton, world.astype(np.float32)), a.morph_slices(), 0.0
+    for k, (mesh, skin) in enumerate(zip(a.meshes, a.skins)):
+        for i in range(len(times)):
+            p = mesh.positions.astype(np.float64)
+            if mesh.num_morphs:
+                p = p + np.einsum("m,mvc->vc", w[i, sl[k]], mesh.morph_targets)
+            got = skin_mesh(mats[i:i + 1], p.astype(np.float32), skin)[0]
+            worst = max(worst, float(np.linalg.norm(got - ref[f"skinned{k}"][i], axis=-1).max(initial=0)))
+    return worst
+
+
 def measure(path, seed=0):
     import skelanim
     from skelanim.runtime import pose_to_world
@@ -88,6 +109,8 @@ def measure(path, seed=0):
         row["local_t_cm"] = float(np.abs(T - ref["local_t"][:, col]).max(initial=0) * unit_cm)
         row["local_r_deg"] = float(angle_deg(R, ref["local_r"][:, col]).max(initial=0))
         row["local_s"] = float(np.abs(S - ref["local_s"][:, col]).max(initial=0))
+        if a.num_morphs:
+            row["morph_vertices_cm"] = morphed_vertex_error(path, a, ci, clip, times, world) * unit_cm
         rows.append(row)
     return {"file": str(path), "load_s": load_s, "clips": rows}
 
@@ -119,6 +142,9 @@ def main(argv=None):
                   f"{c['keys']} | {kps:.0f} | {c['world_cm_keys']:.1e} | {c['world_cm_between']:.1e} | "
                   f"{c['world_cm_ends']:.1e} | {c['world_rel']:.1e} | {c['local_t_cm']:.1e} | "
                   f"{c['local_r_deg']:.1e} | {c['local_s']:.1e} |", flush=True)
+        for c in r["clips"]:
+            if "morph_vertices_cm" in c:
+                print(f"|   morphed vertices, {c['clip']}: {c['morph_vertices_cm']:.1e} cm |")
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=1))
 
