@@ -116,3 +116,22 @@ def test_convert_fps_keeps_a_loop_closed(tmp_path):
     assert c.num_frames == 23 and c.frame_times()[-1] == pytest.approx(d)
     from skelanim.info import clip_info
     assert clip_info(c)["key_times"] == "fps_then_end" and clip_info(c)["fps"] == 30.0
+
+
+def test_info_says_resampled_with_a_last_key_at_the_end(tmp_path, capsys):
+    """``info`` (dense and compressed, the latter read from its header) names the rate and the end key."""
+    import json
+    b = skelanim.load()
+    src, _ = _loop_clip()
+    p = tmp_path / "loop.spu"
+    save_package(Asset(b.skeleton, [src], [], [], source="loop"), p)
+    for extra in ([], ["--max-error", "0.01"]):
+        out = tmp_path / f"loop30{len(extra)}.spu"
+        assert main(["convert", str(p), "--fps", "30", *extra, "-o", str(out)]) == 0
+        capsys.readouterr()
+        assert main(["info", str(out), "--json"]) == 0
+        c = json.loads(capsys.readouterr().out)["clips"][0]
+        assert c["key_times"] == "fps_then_end" and c["frames"] == 23 and c["duration"] == pytest.approx(17 / 24)
+        assert ("compressed" in c) == bool(extra)
+        assert main(["info", str(out)]) == 0
+        assert "30 fps, 23 keys, the last at the clip's end" in capsys.readouterr().out

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from .console import plural
+from .resample import key_times_kind
 
 
 def clip_info(c):
@@ -18,11 +19,7 @@ def clip_info(c):
     d = {"name": c.name, "duration": round(c.duration, 6), "fps": c.fps, "frames": c.num_frames,
          "kind": type(c).__name__}
     times = getattr(c, "times", None)
-    d["key_times"] = "uniform" if times is None else "explicit"
-    if times is not None and len(times) > 2 and c.fps > 0:
-        grid = np.arange(len(times) - 1) / c.fps          # resampled at fps, the last key at the end
-        if np.abs(times[:-1] - grid).max() <= 1e-6 / c.fps and 0 < times[-1] - times[-2] < 1 / c.fps:
-            d["key_times"] = "fps_then_end"
+    d["key_times"] = key_times_kind(times, c.fps)
     if times is not None:
         d["steps"] = int((np.diff(times) == 0).sum())
     mw = getattr(c, "morph_weights", None)

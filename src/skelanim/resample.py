@@ -10,7 +10,7 @@ import numpy as np
 
 from .errors import DataError
 
-__all__ = ["resample_clip", "resample_times", "snap_frame_rate", "uniform_on"]
+__all__ = ["key_times_kind", "resample_clip", "resample_times", "snap_frame_rate", "uniform_on"]
 
 # rates a rounded frame time is snapped to: whole rates and the NTSC family (N * 1000 / 1001)
 _NTSC = (24000 / 1001, 30000 / 1001, 60000 / 1001, 120000 / 1001)
@@ -73,6 +73,20 @@ def resample_times(duration: float, fps: float, bytes_per_frame: float = 0.0, ke
 def uniform_on(times: np.ndarray, fps: float) -> bool:
     """True when ``times`` (from :func:`resample_times`) are every 1/fps (no shorter last interval)."""
     return len(times) < 2 or abs((times[-1] - times[-2]) * fps - 1.0) <= 1e-6
+
+
+def key_times_kind(times, fps: float) -> str:
+    """How a clip's keys are timed: "uniform" (``times`` None: every 1/fps), "fps_then_end" (every
+    1/fps and a last key at the end, closer than 1/fps: :func:`resample_times`; float32 key times
+    allowed) or "explicit" (the source's own times)."""
+    if times is None:
+        return "uniform"
+    t = np.asarray(times, np.float64)
+    if len(t) > 2 and fps > 0:
+        grid = np.arange(len(t) - 1) / fps
+        if np.all(np.abs(t[:-1] - grid) <= 1e-6 / fps + 2.4e-7 * grid) and 0 < t[-1] - t[-2] < 1 / fps:
+            return "fps_then_end"
+    return "explicit"
 
 
 def resample_clip(clip, fps: float, keep_end: bool = True):

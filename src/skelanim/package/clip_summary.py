@@ -17,6 +17,7 @@ import numpy as np
 
 from ..compress.layout import MAGIC_V2, frame_table_problem, track_table_problem, unpack_header, unpack_sections
 from ..errors import CompressionError, FormatError
+from ..resample import key_times_kind
 
 
 class ClipSummary:
@@ -51,7 +52,7 @@ def summarize_compressed(name, payload) -> ClipSummary | None:
     keys = sizes[0] or nf                              # no key table: every frame kept
     d = {"name": name, "duration": round(float(times[-1]) if times is not None else (nf - 1) / fps, 6),
          "fps": fps, "frames": nf, "kind": "CompressedClip",
-         "key_times": "uniform" if times is None else "explicit"}
+         "key_times": key_times_kind(times, fps)}
     if times is not None:
         d["steps"] = int((np.diff(times) == 0).sum())
     d["morph_weights"] = mw // nf
