@@ -204,7 +204,9 @@ def place_keys(ev, t, v, tol, seg=None, err=None):
         return t, v
     a, span = t[seg], t[seg + 1] - t[seg]
     need = np.sqrt((probe(ev, t, v, seg) if err is None else err) / tol)
-    M = np.clip(np.ceil(GRID * need), 2, MAX_GRID).astype(np.int64)
+    # a multiple of 4, so the grid holds the 1/4, 1/2, 3/4 points refine checks (an interval that
+    # fails there always gets a key)
+    M = 4 * np.clip(np.ceil(GRID * need / 4), 1, MAX_GRID // 4).astype(np.int64)
     M = np.maximum(np.minimum(M, (span / MIN_SPAN).astype(np.int64)), 1)
     base = np.r_[0, np.cumsum(M + 1)[:-1]]          # span s: grid points base[s] .. base[s] + M[s]
     N = int(base[-1] + M[-1] + 1)
@@ -268,19 +270,22 @@ def refine(ev, t, v, tol):
     deviation at the check points that passed, or of an interval too short to split)."""
     seg = np.nonzero(np.diff(t) > MIN_SPAN)[0]
     worst = 0.0
-    for _ in range(MAX_ROUNDS):
+    for rnd in range(MAX_ROUNDS):
         if not len(seg):
             break
         err = probe(ev, t, v, seg)
         bad = err > tol
         worst = max(worst, float(err[~bad].max(initial=0)))
-        short = bad & (t[seg + 1] - t[seg] <= 2 * MIN_SPAN)
+        short = bad & (t[seg + 1] - t[seg] < 4 * MIN_SPAN)
         if short.any():                        # too short to split: keep (and report) its deviation
             worst = max(worst, float(err[short].max()))
         bad &= ~short
         if not bad.any():
             break
         lo, hi = t[seg[bad]], t[seg[bad] + 1]
+        if rnd == MAX_ROUNDS - 1:                # out of rounds: report what still misses
+            worst = max(worst, float(err[bad].max()))
+            break
         t, v = place_keys(ev, t, v, SAFETY * tol, seg[bad], err[bad])
         # the pieces of the intervals that failed are checked again
         k = np.arange(len(t) - 1)
