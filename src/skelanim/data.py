@@ -7,7 +7,7 @@ arrays for training (rotations as quaternions or 6D, root trajectory, FK positio
     for batch in g.batches(64): ...        # streaming: decode/FK a batch at a time
     mm = g.to_memmap("cache/")             # .npy memory maps for sets larger than memory
 
-Files are loaded with :func:`skelanim.load` (so ``fps`` resamples every format, any ratio) and
+Files are loaded with :func:`skelanim.load` (``fps`` resamples every format, any ratio) and
 grouped by skeleton: identical joint names and parent table (``group_by="skeleton"``), the parent
 table only (``"topology"``: same hierarchy, names may differ), or everything in one group
 (``None``: the skeletons must then agree in names and parents). Bone offsets may differ inside a
@@ -20,6 +20,7 @@ clips decoded only when sampled.
 from __future__ import annotations
 
 import math
+import numbers
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
@@ -211,7 +212,12 @@ class MotionDataset:
         if a is not None:
             self._lru.move_to_end(path)
             return a
-        a = load(path, fps=self.fps, end_sites=self.end_sites if path.suffix.lower() == ".bvh" else False)
+        a = load(path, end_sites=self.end_sites if path.suffix.lower() == ".bvh" else False)
+        if self.fps is not None:        # frames 1/fps apart (no shorter last interval to the clip's end)
+            from .asset import Asset
+            from .resample import resample_clip
+            a = Asset(a.skeleton, [resample_clip(c, self.fps, keep_end=False) for c in a.clips], a.meshes,
+                      a.skins, a.source, dict(a.meta))
         a = _scaled(a, self._scale(a))
         self._lru[path] = a
         keep = 1 << 30 if self.cache else 4
@@ -246,8 +252,10 @@ def load_dir(path, pattern="*.bvh", fps=None, units=None, unit_cm=None, group_by
     """Load every file under ``path`` matching ``pattern`` (a glob; ``"**/*.bvh"`` recurses; any
     format :func:`skelanim.load` reads, ``.spu`` packages included) into a :class:`MotionDataset`.
 
-    - ``fps``: resample every clip to this uniform rate (any ratio; None keeps each clip's rate, BVH
-      rates snapped as :func:`skelanim.resample.snap_frame_rate` says).
+    - ``fps``: resample every clip to this uniform rate (any ratio; frames exactly 1/fps apart, so
+      the last is the last grid time at or before the clip's end, unlike ``load(fps=)``, which adds
+      a key at the end; None keeps each clip's rate, BVH rates snapped as
+      :func:`skelanim.resample.snap_frame_rate` says).
     - ``units``: ``"m"``, ``"cm"``, ``"mm"``, ``"in"`` or ``"ft"`` to convert every length into;
       None keeps the files' units. The source unit is ``unit_cm`` (centimetres per file unit, e.g.
       5.644 for CMU's cgspeed BVH) or each file's own (``asset.meta["unit_cm"]``: BVH 1, glTF 100,
@@ -266,7 +274,13 @@ def load_dir(path, pattern="*.bvh", fps=None, units=None, unit_cm=None, group_by
         raise DataError(f"unit_cm must be a positive number, got {unit_cm!r}")
     if group_by not in ("skeleton", "topology", None):
         raise DataError(f"group_by must be 'skeleton', 'topology' or None, got {group_by!r}")
+    if fps is not None and (isinstance(fps, bool) or not isinstance(fps, numbers.Real)
+                            or not (math.isfinite(fps) and fps > 0)):     # said once, not as the first file's
+        raise DataError(f"fps must be a positive number, got {fps!r}")
     files = sorted(p for p in root.glob(pattern) if p.is_file())
+    if not files:                    # a typo in the pattern: said now, not as "no clips" later
+        import warnings
+        warnings.warn(f"{root}: no file matches {pattern!r}; the dataset is empty", stacklevel=2)
     ds = MotionDataset([], files, fps, units, unit_cm, end_sites, cache, [])
     by_key = {}
     for f in files:

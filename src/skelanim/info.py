@@ -7,16 +7,19 @@ from pathlib import Path
 import numpy as np
 
 from .console import plural
+from .resample import key_times_kind
 
 
 def clip_info(c):
-    """A JSON-able summary of one clip: duration (s), fps, frames, key times, morph weights, compression."""
+    """A JSON-able summary of one clip: duration (s), fps, frames, key times (``key_times``: "uniform",
+    "fps_then_end" (every 1/fps and a last key at the end: resampled, ``skelanim.resample``) or
+    "explicit"), morph weights, compression."""
     if hasattr(c, "info"):                 # a compressed clip read from its header (package.clip_summary)
         return dict(c.info)
     d = {"name": c.name, "duration": round(c.duration, 6), "fps": c.fps, "frames": c.num_frames,
          "kind": type(c).__name__}
     times = getattr(c, "times", None)
-    d["key_times"] = "uniform" if times is None else "explicit"
+    d["key_times"] = key_times_kind(times, c.fps)
     if times is not None:
         d["steps"] = int((np.diff(times) == 0).sum())
     mw = getattr(c, "morph_weights", None)
@@ -76,6 +79,8 @@ def info_command(a):
         # a clip with the source's own (non-uniform) key times has no frame rate worth printing
         if c["key_times"] == "uniform":
             timing = f"{c['fps']:g} fps, {plural(c['frames'], 'frame')}"
+        elif c["key_times"] == "fps_then_end":
+            timing = f"{c['fps']:g} fps, {plural(c['frames'], 'key')}, the last at the clip's end"
         else:
             timing = f"{plural(c['frames'], 'key')} at the source's own times"
             extra += f", {plural(c['steps'], 'step')}" if c["steps"] else ""
