@@ -133,3 +133,55 @@ def test_dqs_vertex_shader_matches_cpu(ctx, builtin):
     gpu = _vertex_shader_output(ctx, DQS_VS, mesh, skin, dual_quaternions(mats).astype(np.float32), 2)
     cpu = skin_dqs(mats[None], mesh.positions, skin.joints, skin.weights)[0]
     assert np.abs(gpu - cpu).max() < 1e-4 * mesh.bbox_diagonal()
+
+
+def test_blended_vertex_shader_matches_cpu(ctx, builtin):
+    """A "blended" skin (Maya's weight-blended: (1 - b) linear + b dual quaternion per vertex): the
+    renderer's vertex shader, read back with transform feedback, against the CPU's skin_mesh (itself
+    checked against ufbx's DQ and blended skinning), with b = 0, 1 and values between."""
+    import moderngl
+    from skelanim.asset import Skin
+    from skelanim.render.renderer import BLEND_VS
+    from skelanim.runtime.skinning import dual_quaternions, skin_mesh
+    a = builtin
+    mesh, skin = a.meshes[0], a.skins[0]
+    b = np.random.default_rng(3).uniform(0, 1, mesh.num_vertices).astype(np.float32)
+    b[::5], b[1::5] = 0.0, 1.0
+    blended = Skin(skin.mesh, skin.joints, skin.weights, method="blended", dq_weights=b)
+    world = pose_to_world(a.skeleton, a.clip("punch").sample([0.5]))
+    mats = skinning_matrices(a.skeleton, world)[0]
+    prog = ctx.program(vertex_shader=BLEND_VS, varyings=["v_pos", "v_nrm"])
+    vbo = [(mesh.positions, "3f", "in_pos"), (mesh.normals, "3f", "in_nrm"), (skin.joints.astype(np.int32), "4i", "in_joints"),
+           (skin.weights, "4f", "in_weights"), (b, "f", "in_dqw")]
+    vao = ctx.vertex_array(prog, [(ctx.buffer(np.ascontiguousarray(x).tobytes()), f, n) for x, f, n in vbo])
+    ctx.buffer(np.ascontiguousarray(mats.transpose(0, 2, 1)).astype(np.float32).tobytes()).bind_to_storage_buffer(0)
+    ctx.buffer(dual_quaternions(mats).astype(np.float32).tobytes()).bind_to_storage_buffer(2)
+    prog["view_proj"].write(np.eye(4, dtype=np.float32).tobytes())
+    out = ctx.buffer(reserve=mesh.num_vertices * 24)
+    vao.transform(out, mode=moderngl.POINTS, vertices=mesh.num_vertices)
+    gpu = np.frombuffer(out.read(), np.float32).reshape(-1, 6)
+    cpu_p, cpu_n = skin_mesh(mats[None], mesh.positions, blended, normals=mesh.normals)
+    lin = skin_lbs(mats[None], mesh.positions, skin.joints, skin.weights)[0]
+    assert np.abs(cpu_p[0] - lin).max() > 1e-3 * mesh.bbox_diagonal()      # the pose tells the methods apart
+    assert np.abs(gpu[:, :3] - cpu_p[0]).max() < 1e-4 * mesh.bbox_diagonal()
+    n = gpu[:, 3:] / np.linalg.norm(gpu[:, 3:], axis=1, keepdims=True)
+    assert np.abs(n - cpu_n[0]).max() < 1e-3
+
+
+def test_render_skins_as_the_file_asks(ctx, tmp_path):
+    """render's default --skinning auto draws a skin that asks for dual quaternions (ufbx
+    skinning_method 2) with the DQ shader: the same picture as --skinning dqs; lbs forces linear."""
+    from skelanim.render.renderer import Renderer
+    src = asset("features/fbx/maya_dual_quaternion_7500_ascii.fbx")
+    a = load(src)
+    assert {s.method for s in a.skins} == {"dual_quaternion"}
+    assert [p["kind"] for p in Renderer(a, (64, 48), ctx=ctx).parts] == ["dqs"] * len(a.skins)
+    assert [p["kind"] for p in Renderer(a, (64, 48), ctx=ctx, skinning="lbs").parts] == ["lbs"] * len(a.skins)
+    imgs = {}
+    for mode in ("auto", "dqs", "lbs"):
+        out = tmp_path / f"{mode}.png"
+        args = ["render", str(src), "--time", "2.5", "--skin", "--size", "160x120", "-o", str(out)]
+        assert main(args + ([] if mode == "auto" else ["--skinning", mode])) == 0
+        imgs[mode] = _img(out)
+    assert np.array_equal(imgs["auto"], imgs["dqs"])
+    assert (np.abs(imgs["lbs"] - imgs["dqs"]).sum(-1) > 30).mean() > 0.005     # the methods differ here (3 %)

@@ -365,8 +365,9 @@ def build_parser():
         sp.add_argument("--fps", type=_positive, default=None,
                         help="frames per second of a GIF/MP4 (default: the clip's own key times, 30 for the demo)")
         sp.add_argument("--backend", choices=["cpu", "gpu"], default="cpu", help="where poses are computed")
-        sp.add_argument("--skinning", choices=["lbs", "dqs"], default="lbs", help="vertex shader: linear blend (the default, also for a skin that asks for "
-                        "dual quaternions, which bake --skinning auto follows) or dual-quaternion")
+        sp.add_argument("--skinning", choices=["auto", "lbs", "dqs"], default="auto",
+                        help="vertex shader: auto (the default) skins as each skin asks (linear, dual-quaternion, or "
+                             "Maya's per-vertex blend of the two), as bake does; lbs / dqs force linear blend / dual-quaternion")
         sp.add_argument("--root-motion", choices=["keep", "extract", "apply"], default=None,
                         help="the root's travel: as authored (keep), in place (extract) or integrated (apply: "
                              "walks on, the camera follows); default keep (demo: apply)")

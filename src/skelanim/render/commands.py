@@ -110,7 +110,7 @@ def clip_worlds(asset, names, samples=32):
     return np.concatenate(out)
 
 
-def render_frames(asset, frames, size, show, skinning="lbs", follow=True, all_bones=False, names=None):
+def render_frames(asset, frames, size, show, skinning="auto", follow=True, all_bones=False, names=None):
     """Draw the frames; with root motion the camera follows each frame's character transform (and
     the grid stays under the feet) unless ``follow`` is False (a fixed camera framing the whole path).
     The grid lies at the lowest skinned vertex over the frames and the whole of the clips ``names``."""

@@ -32,37 +32,25 @@ void morphed(out vec3 p, out vec3 nn) {
     }
 }
 """
-SKIN_VS = """
+_SKIN_HEAD = """
 #version 430
 in vec3 in_pos; in vec3 in_nrm; in ivec4 in_joints; in vec4 in_weights; in vec2 in_uv; in vec4 in_col;
-layout(std430, binding = 0) readonly buffer SkinMats { mat4 skin_mat[]; };
 uniform mat4 view_proj;
 out vec3 v_nrm; out vec3 v_pos; out vec2 v_uv; out vec4 v_col;
-""" + MORPH_GLSL + """
-void main() {
-    v_uv = in_uv; v_col = in_col;
-    vec3 pos, nrm;
-    morphed(pos, nrm);
+""" + MORPH_GLSL
+_LBS_GLSL = """
+layout(std430, binding = 0) readonly buffer SkinMats { mat4 skin_mat[]; };
+void lbs(vec3 pos, vec3 nrm, out vec3 p, out vec3 n) {       // linear blend of the skinning matrices
     mat4 m = in_weights.x * skin_mat[in_joints.x] + in_weights.y * skin_mat[in_joints.y]
            + in_weights.z * skin_mat[in_joints.z] + in_weights.w * skin_mat[in_joints.w];
-    vec4 p = m * vec4(pos, 1.0);
-    v_pos = p.xyz;
-    v_nrm = mat3(m) * nrm;
-    gl_Position = view_proj * p;
+    p = (m * vec4(pos, 1.0)).xyz;
+    n = mat3(m) * nrm;
 }
 """
-DQS_VS = """
-#version 430
-in vec3 in_pos; in vec3 in_nrm; in ivec4 in_joints; in vec4 in_weights; in vec2 in_uv; in vec4 in_col;
+_DQS_GLSL = """
 layout(std430, binding = 2) readonly buffer DualQuats { vec4 dq[]; };   // per joint: real, dual
-uniform mat4 view_proj;
-out vec3 v_nrm; out vec3 v_pos; out vec2 v_uv; out vec4 v_col;
 vec3 qrot(vec4 q, vec3 v) { return v + 2.0 * cross(q.xyz, cross(q.xyz, v) + q.w * v); }
-""" + MORPH_GLSL + """
-void main() {
-    v_uv = in_uv; v_col = in_col;
-    vec3 pos, nrm;
-    morphed(pos, nrm);
+void dqs(vec3 pos, vec3 nrm, out vec3 p, out vec3 n) {       // blended unit dual quaternion
     vec4 r0 = dq[2 * in_joints.x];
     vec4 br = vec4(0.0), bd = vec4(0.0);
     for (int k = 0; k < 4; ++k) {
@@ -72,14 +60,35 @@ void main() {
         br += in_weights[k] * s * r;
         bd += in_weights[k] * s * d;
     }
-    float n = length(br);
-    br /= n; bd /= n;
+    float len = length(br);
+    br /= len; bd /= len;
     vec3 t = 2.0 * (br.w * bd.xyz - bd.w * br.xyz + cross(br.xyz, bd.xyz));
-    v_pos = qrot(br, pos) + t;
-    v_nrm = qrot(br, nrm);
+    p = qrot(br, pos) + t;
+    n = qrot(br, nrm);
+}
+"""
+_SKIN_MAIN = """
+void main() {
+    v_uv = in_uv; v_col = in_col;
+    vec3 pos, nrm;
+    morphed(pos, nrm);
+    %s
     gl_Position = view_proj * vec4(v_pos, 1.0);
 }
 """
+SKIN_VS = _SKIN_HEAD + _LBS_GLSL + _SKIN_MAIN % "lbs(pos, nrm, v_pos, v_nrm);"
+DQS_VS = _SKIN_HEAD + _DQS_GLSL + _SKIN_MAIN % "dqs(pos, nrm, v_pos, v_nrm);"
+# a skin whose method is "blended" (Maya's weight-blended: per vertex (1 - b) linear + b dual quaternion)
+BLEND_VS = _SKIN_HEAD.replace("in vec4 in_col;", "in vec4 in_col; in float in_dqw;") + _LBS_GLSL + _DQS_GLSL + _SKIN_MAIN % """lbs(pos, nrm, v_pos, v_nrm);
+    if (in_dqw > 0.0) {                  // as skinning.skin_mesh: positions and unit normals mixed
+        vec3 p2, n2;
+        dqs(pos, nrm, p2, n2);
+        v_pos += (p2 - v_pos) * in_dqw;
+        vec3 n1 = normalize(v_nrm);
+        v_nrm = n1 + (normalize(n2) - n1) * in_dqw;
+    }"""
+_SKIN_SHADERS = {"lbs": SKIN_VS, "dqs": DQS_VS, "blended": BLEND_VS}
+_BY_METHOD = {"linear": "lbs", "dual_quaternion": "dqs", "blended": "blended"}
 BONE_VS = """
 #version 430
 in vec3 in_pos; in vec3 in_nrm;
@@ -209,7 +218,9 @@ class Camera:
 class Renderer:
     """Renders into an offscreen framebuffer (or the current window framebuffer when ``fbo`` is None)."""
 
-    def __init__(self, asset, size=(640, 480), ctx=None, offscreen=True, skinning="lbs", all_bones=False):
+    def __init__(self, asset, size=(640, 480), ctx=None, offscreen=True, skinning="auto", all_bones=False):
+        """``skinning``: "auto" draws each skin as it asks (``Skin.method``: linear, dual quaternion,
+        or the per-vertex blend of the two), "lbs" / "dqs" force linear / dual-quaternion skinning."""
         import moderngl
         if ctx is None:
             from ..gpu.context import create_context
@@ -220,12 +231,12 @@ class Renderer:
         self.all_bones = all_bones
         self.up = "Z" if str(asset.meta.get("up", "Y")).upper().startswith("Z") or "Z" in str(asset.meta.get("axes", ["", "POSITIVE_Y"])[1]) else "Y"
         c = ctx
-        if skinning not in ("lbs", "dqs"):
-            raise UsageError(f"unknown skinning {skinning!r} (lbs, dqs)")
+        if skinning not in ("auto", "lbs", "dqs"):
+            raise UsageError(f"unknown skinning {skinning!r} (auto, lbs, dqs)")
         self.skinning = skinning
+        self._skin_progs = {}
         self.bone_prog = c.program(vertex_shader=BONE_VS, fragment_shader=LIT_FS)
         self.line_prog = c.program(vertex_shader=LINE_VS, fragment_shader=LINE_FS)
-        self.skin_prog = c.program(vertex_shader=SKIN_VS if skinning == "lbs" else DQS_VS, fragment_shader=SKIN_FS)
         self.shadow_prog = c.program(vertex_shader=SHADOW_VS, fragment_shader=SHADOW_FS)
         quad = np.array([-1, -1, 1, -1, -1, 1, 1, 1], np.float32)
         self.shadow_vao = c.vertex_array(self.shadow_prog, [(c.buffer(quad.tobytes()), "2f", "in_pos")])
@@ -236,6 +247,7 @@ class Renderer:
             part["base"] = base
             base += m.num_vertices
         self.skin_vao = self.parts[0]["vao"] if self.parts else None
+        self.needs_dq = any(p["kind"] != "lbs" for p in self.parts)
         # bones drawn: joints some vertex is weighted to (no scene-root cone, no unused helpers or
         # end sites), every joint with all_bones or when nothing is skinned
         used = np.zeros(J, bool)
@@ -292,10 +304,14 @@ class Renderer:
                 c.buffer(skin.joints.astype(np.int32).tobytes()), c.buffer(skin.weights.tobytes()),
                 c.buffer(np.ascontiguousarray(uv, np.float32).tobytes()), c.buffer(vcol.tobytes())]
         ibo = c.buffer(mesh.triangles.astype(np.uint32).tobytes())
-        vao = c.vertex_array(self.skin_prog, [(bufs[0], "3f", "in_pos"), (bufs[1], "3f", "in_nrm"),
-                                              (bufs[2], "4i", "in_joints"), (bufs[3], "4f", "in_weights"),
-                                              (bufs[4], "2f", "in_uv"), (bufs[5], "4f", "in_col")],
-                             index_buffer=ibo)
+        kind = self.skinning if self.skinning != "auto" else _BY_METHOD[skin.method]
+        prog = self._skin_prog(kind)
+        attrs = [(bufs[0], "3f", "in_pos"), (bufs[1], "3f", "in_nrm"), (bufs[2], "4i", "in_joints"),
+                 (bufs[3], "4f", "in_weights"), (bufs[4], "2f", "in_uv"), (bufs[5], "4f", "in_col")]
+        if kind == "blended":
+            bufs.append(c.buffer(np.ascontiguousarray(skin.dq_blend(), np.float32).tobytes()))
+            attrs.append((bufs[6], "f", "in_dqw"))
+        vao = c.vertex_array(prog, attrs, index_buffer=ibo)
         tex = None
         if tex_img is not None:
             import moderngl
@@ -304,8 +320,14 @@ class Renderer:
             tex.build_mipmaps()
             tex.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
             tex.repeat_x = tex.repeat_y = True
-        return {"vao": vao, "color": tuple(float(x) for x in np.asarray(color, float)[:3]), "tex": tex,
-                "bufs": bufs, "ibo": ibo}
+        return {"vao": vao, "prog": prog, "kind": kind, "color": tuple(float(x) for x in np.asarray(color, float)[:3]),
+                "tex": tex, "bufs": bufs, "ibo": ibo}
+
+    def _skin_prog(self, kind):
+        """The skin program of one kind ("lbs", "dqs", "blended"), compiled once per renderer."""
+        if kind not in self._skin_progs:
+            self._skin_progs[kind] = self.ctx.program(vertex_shader=_SKIN_SHADERS[kind], fragment_shader=SKIN_FS)
+        return self._skin_progs[kind]
 
     def frame_bounds(self, worlds, ground=None):
         """Fit the camera and grid to world matrices over every frame to be drawn: (F, J, 4, 4).
@@ -378,7 +400,7 @@ class Renderer:
         if self.floor is not None:
             self._draw_shadow(skinning, vp_bytes)
         if show in ("skin", "both") and self.skin_vao is not None:
-            if self.skinning == "dqs":
+            if self.needs_dq:
                 from ..runtime.skinning import dual_quaternions
                 self.dq_ssbo.write(dual_quaternions(skinning).astype(np.float32).tobytes())
                 self.dq_ssbo.bind_to_storage_buffer(2)
@@ -389,14 +411,15 @@ class Renderer:
                 for k, b in enumerate(self.morph_ssbo):
                     b.bind_to_storage_buffer(3 + k)
                 nw = self.morphs.num_weights
-            self.skin_prog["num_weights"].value = nw
             for part in self.parts:
-                self._use(self.skin_prog, self.skin_ssbo, 0, skinning, vp_bytes, part["color"], light)
-                self.skin_prog["vertex_base"].value = part["base"]
-                self.skin_prog["use_tex"].value = part["tex"] is not None
+                prog = part["prog"]
+                prog["num_weights"].value = nw
+                self._use(prog, self.skin_ssbo, 0, skinning, vp_bytes, part["color"], light)
+                prog["vertex_base"].value = part["base"]
+                prog["use_tex"].value = part["tex"] is not None
                 if part["tex"] is not None:
                     part["tex"].use(0)
-                    self.skin_prog["tex"].value = 0
+                    prog["tex"].value = 0
                 part["vao"].render(moderngl.TRIANGLES)
         if show in ("bones", "both") or self.skin_vao is None:
             if show == "both" and self.skin_vao is not None:

@@ -139,7 +139,7 @@ def view(a):
         glfw.make_context_current(win)
         glfw.swap_interval(1)
         ctx = moderngl.create_context()
-        r = Renderer(asset, (w, h), ctx=ctx, offscreen=False)
+        r = Renderer(asset, (w, h), ctx=ctx, offscreen=False, skinning=getattr(a, "skinning", None) or "auto")
         overlay, help_overlay = TextOverlay(ctx), TextOverlay(ctx)
         from ..runtime import pose_to_world
         worlds = [pose_to_world(asset.skeleton, c.sample(np.linspace(0, c.duration, 12), loop=False)) for c in asset.clips]
