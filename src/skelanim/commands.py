@@ -17,8 +17,8 @@ def bake_command(a):
     from .files import atomic_write
     from .bake import bake, check_cli_times, times_past_end
     out = Path(a.output)
-    if out.suffix != ".npz":
-        raise UsageError("-o/--output must end in .npz", out)
+    if out.suffix.lower() != ".npz":             # (as every writer: .NPZ too)
+        raise UsageError("bake writes .npz files; the output must end in .npz", out)
     check_cli_times(a.fps, a.times)
     asset = load(a.input, fps=None)
     d = bake(asset, clip=a.clip, fps=a.fps, times=a.times, duration=a.duration, backend=a.backend,
@@ -29,7 +29,7 @@ def bake_command(a):
         say(f"skelanim: warning: {late} of {len(d['times'])} times are past the end of clip {clip.name!r} "
             f"({clip.duration:.3f} s); they hold its last pose (--loop repeat or pingpong plays on)")
     atomic_write(out, file_writer=lambda f: np.savez(f, **d))
-    say(f"wrote {out}: {len(d['times'])} frames x {len(d['joint_names'])} joints"
+    say(f"wrote {out}: {plural(len(d['times']), 'frame')} x {len(d['joint_names'])} joints"
          + (f", {d['skinned'].shape[1]} skinned vertices" if "skinned" in d else ""))
 
 
@@ -59,7 +59,7 @@ def warmup_command(a):
               f"{r['cache_dir']} in {r['seconds']:.1f} s")
 
 
-def _check_output(inp, out, suffixes, what):
+def _check_output(inp, out, suffixes, what, which="the input file"):
     """Refuse an output path with the wrong suffix or equal to the input (it would be overwritten)."""
     out = Path(out)
     if out.suffix.lower() not in suffixes:
@@ -68,7 +68,7 @@ def _check_output(inp, out, suffixes, what):
         raise UsageError(f"{what} writes {' or '.join(suffixes)} files; the output must end in "
                          f"{' or '.join(suffixes)}{others}", out)
     if inp not in (None, "builtin") and Path(inp).exists() and out.exists() and out.resolve() == Path(inp).resolve():
-        raise UsageError("the output is the input file; it would be overwritten", out)
+        raise UsageError(f"the output is {which}; it would be overwritten", out)
 
 
 def _load_units(a):
@@ -94,6 +94,14 @@ def _wrote(out, joints, clips, meshes, t0):
     """The status line of a written file: its contents and the seconds since ``t0`` (perf_counter)."""
     say(f"wrote {out}: {plural(joints, 'joint')}, {plural(clips, 'clip')}, {plural(meshes, 'mesh', 'meshes')} "
         f"in {time.perf_counter() - t0:.2f} s")
+
+
+def folder_only(a, names):
+    """Say that folder options given for one file do nothing (``convert x.bvh --json`` was silent)."""
+    given = [f"--{n}" for n in names if getattr(a, n, None) not in (None, False)]
+    if given:
+        say(f"skelanim: warning: {', '.join(given)} {'applies' if len(given) == 1 else 'apply'} to a folder or "
+            f"glob input; ignored for the one file {a.input}")
 
 
 def batch_command(a, compress):
@@ -122,6 +130,7 @@ def convert_command(a):
     from .package.assets import save_package
     t0 = time.perf_counter()
     _check_output(a.input, a.output, (".spu",), "convert")
+    folder_only(a, ("jobs", "scheduler", "force", "json", "plot"))
     asset = _load_units(a)
     if a.t is not None or a.max_error is not None:
         from .compress import CompressionSettings, compress_asset
@@ -131,10 +140,12 @@ def convert_command(a):
         if a.report:
             from .compress.report import print_reports
             print_reports(reports)
+    else:
+        reports = []
     save_package(asset, a.output)
-    if a.report and a.t is None and a.max_error is None:
+    if a.report:                      # the bytes by chunk, compressed or not (--help says both)
         from .compress.report import print_package
-        print_package(a.output, [])
+        print_package(a.output, reports)
     _wrote(a.output, asset.skeleton.num_joints, len(asset.clips), len(asset.meshes), t0)
 
 
@@ -173,6 +184,7 @@ def retarget_command(a):
     t0 = time.perf_counter()
     out = Path(a.output)
     _check_output(a.source, out, (".spu", ".glb"), "retarget")
+    _check_output(a.to, out, (".spu", ".glb"), "retarget", "the --to target")
     mapping = load_map(a.map) if a.map else None
     src = load(a.source, fps=a.fps)
     tgt = load(a.to)
