@@ -74,6 +74,11 @@ def test_top_level_usage_errors(capsys):
     assert "bench" in line                              # the commands are listed
     assert _said(capsys, [], "skelanim").startswith("skelanim: error: no command given (commands: info, ")
     assert _said(capsys, ["--allow-dir"], "skelanim") == "skelanim: error: argument --allow-dir: expected one argument"
+    # a folder that is not there (or a file) is said, not silently allowed
+    assert _said(capsys, ["--allow-dir", "/no/such/dir", "info"], "skelanim") == \
+        "skelanim: error: argument --allow-dir: /no/such/dir: no such folder"
+    assert _said(capsys, ["--allow-dir", __file__, "info"], "skelanim") == \
+        f"skelanim: error: argument --allow-dir: {__file__}: not a folder"
     # an option the command does not take: the hint names that command's --help
     assert _said(capsys, ["info", "x.glb", "--frobnicate"], "skelanim info") == \
         "skelanim: error: unrecognized argument: --frobnicate"

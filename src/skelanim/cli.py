@@ -37,6 +37,13 @@ def _size(s):
     return w, h
 
 
+def _folder(s):
+    import os
+    if not os.path.isdir(s):
+        raise argparse.ArgumentTypeError(f"{s}: {'not a folder' if os.path.exists(s) else 'no such folder'}")
+    return s
+
+
 def _bytes(s):
     from .memory import parse_size
     try:
@@ -203,7 +210,7 @@ def build_parser():
     p.add_argument("--version", action="version", version=f"skelanim {__version__}",
                    help="print the version and exit")
     _global_options(p, top=True)
-    p.add_argument("--allow-dir", action="append", default=[], metavar="DIR",
+    p.add_argument("--allow-dir", action="append", default=[], metavar="DIR", type=_folder,
                    help="a folder besides the asset's own that glTF buffer/image URIs and FBX texture "
                         "file names may point into (repeatable)")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -246,7 +253,7 @@ def build_parser():
                         "place), or integrated across loops (apply: walks on without snapping back)")
     s.add_argument("--root", help="root-motion joint (default: detected)")
     s.add_argument("--max-memory", type=_bytes, metavar="SIZE",
-                   help="refuse a bake estimated to need more memory than this (e.g. 4G, 500M; none: no limit; "
+                   help="refuse a bake estimated to need more memory than this (e.g. 4G, 500M; none or 0: no limit; "
                         "default $SKELANIM_MAX_MEMORY, else half of the available memory)")
     output(s, what="the .npz file to write", alias=("--out",))
     s.set_defaults(fn=cmd_bake)
@@ -401,7 +408,7 @@ def build_parser():
     s.add_argument("--beside", metavar="TARGET", help="draw TARGET (e.g. a retargeted result) to the right, same clip and times")
     s.add_argument("--max-memory", type=_bytes, metavar="SIZE",
                    help="refuse a GIF/MP4 estimated to need more memory than this (its frames are held until "
-                        "written; e.g. 4G; none: no limit; default $SKELANIM_MAX_MEMORY, else half of the available memory)")
+                        "written; e.g. 4G; none or 0: no limit; default $SKELANIM_MAX_MEMORY, else half of the available memory)")
     s.set_defaults(fn=cmd_render)
 
     s = add("view", help="interactive window: C next clip, Space pause, R reverse, +/- speed, B bones, H help")
