@@ -321,12 +321,12 @@ def test_thread_wait_modes_bind_workers_only_and_leave_the_environment(tmp_path)
     assert left == "", f"OpenMP variables left in the environment: {left}"
     if binds:
         assert any("-" not in t and "," not in t for t in tasks), f"no worker bound to one core: {tasks}"
-    sleep, kept, tasks, left, w_sleep = _probe(tmp_path, "sleep")
+    sleep, kept, tasks, left, w_sleep = _probe(tmp_path, "sleep", SKELANIM_THREAD_WAIT="sleep")
     assert sleep == "sleep" and kept and left == ""
     if binds:
         assert all("-" in t or "," in t for t in tasks), f"sleep mode binds no thread: {tasks}"
     np.testing.assert_array_equal(w_spin, w_sleep)          # same kernels, same bits
-    brief, kept, tasks, left, w_brief = _probe(tmp_path, "brief", SKELANIM_THREAD_WAIT="brief")
+    brief, kept, tasks, left, w_brief = _probe(tmp_path, "brief")                   # the default
     assert brief == "brief" and kept and left == ""
     if binds:
         assert all("-" in t or "," in t for t in tasks), f"brief mode binds no thread: {tasks}"

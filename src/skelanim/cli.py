@@ -263,8 +263,9 @@ def build_parser():
     s.add_argument("--quick", action="store_true", help="fewer repeats and smaller sizes (a smoke run)")
     s.add_argument("--backend", choices=["cpu", "gpu", "all"], default="cpu", help="which rows to run")
     s.add_argument("--thread-wait", choices=["sleep", "brief", "spin"], default=None,
-                   help="how idle kernel threads wait (default $SKELANIM_THREAD_WAIT, else sleep; spin is faster "
-                        "on a machine the program has to itself, see docs/performance.md)")
+                   help="how idle kernel threads wait (default $SKELANIM_THREAD_WAIT, else brief: a short spin, then "
+                        "sleep; sleep is the safest on a busy shared machine, spin the fastest on one the program has "
+                        "to itself; see docs/performance.md)")
     s.set_defaults(fn=cmd_bench)
 
     s = add("warmup", help="compile the Numba kernels into the on-disk cache now (e.g. after installing)")

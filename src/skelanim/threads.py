@@ -32,12 +32,14 @@ def _pool_max() -> int:
 
 # How idle worker threads wait between kernel calls (OpenMP layer; measured on a 2-core KVM guest,
 # docs/performance.md "Threads"):
-#   "sleep": a worker sleeps as soon as a call ends. Safe on a shared or oversubscribed machine, but
-#     a VM wakes a sleeping core slowly (55-90 us per call here), so short calls (blend, 0.3 ms for
-#     1000 characters) gain little or nothing from a second core.
-#   "brief": a worker spins ~0.13 ms (GOMP_SPINCOUNT 10000, ~13 ns a spin here) and then sleeps:
-#     the calls of one frame (sample, blend, local-to-world, skinning) follow each other within that
-#     window and find the workers awake, while between frames they sleep; no thread is bound.
+#   "sleep": a worker sleeps as soon as a call ends. The safest on a shared or oversubscribed
+#     machine, but a VM wakes a sleeping core slowly (55-90 us per call here), so short calls
+#     (blend, 0.3 ms for 1000 characters) gain little or nothing from a second core.
+#   "brief" (default): a worker spins ~0.13 ms (GOMP_SPINCOUNT 10000, ~13 ns a spin here) and then
+#     sleeps: the calls of one frame (sample, blend, local-to-world, skinning) follow each other
+#     within that window and find the workers awake (back-to-back scaling as with "spin"), while
+#     between frames they sleep; no thread is bound. Beside busy processes a call can take up to
+#     ~3x as long as on one thread (a worker spinning on a core another thread needs).
 #   "spin": a worker spins ~0.4 ms before it sleeps, and each worker is bound to its own core (else
 #     the wake-up after a frame's sleep may put it on the caller's core and the call runs serially).
 #     For a machine the program has to itself (a game, a workstation); when other processes compete
@@ -49,7 +51,7 @@ _OMP_KEYS = ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT", "OMP_PROC_BIND", "OMP_PLACES")
 _WAIT_MODES = {"sleep": {"OMP_WAIT_POLICY": "passive"},
                "brief": {"GOMP_SPINCOUNT": "10000"},
                "spin": {"GOMP_SPINCOUNT": "30000", "OMP_PROC_BIND": "spread"}}
-DEFAULT_WAIT = "sleep"
+DEFAULT_WAIT = "brief"      # measured on the quiet 2-core guest: docs/performance.md "Threads"
 _MODES_TEXT = "'sleep', 'brief' or 'spin'"
 _wait: str | None = None          # the mode the loaded OpenMP runtime was configured with
 _layer_done = False
@@ -72,9 +74,9 @@ def thread_wait() -> str:
 
 
 def set_thread_wait(mode: str) -> str:
-    """Choose how idle kernel threads wait: ``"sleep"`` (safe when other processes share the cores),
-    ``"brief"`` (workers spin ~0.1 ms after a call, then sleep: the calls of one frame find them
-    awake) or ``"spin"`` (fastest on a machine the program has to itself; workers are bound one per
+    """Choose how idle kernel threads wait: ``"sleep"`` (the safest when other processes share the
+    cores), ``"brief"`` (the default: workers spin ~0.1 ms after a call, then sleep; the calls of one
+    frame find them awake) or ``"spin"`` (fastest on a machine the program has to itself; workers are bound one per
     core). The OpenMP runtime reads this once, so call it before the first threaded kernel runs
     (or set ``SKELANIM_THREAD_WAIT``); later calls with another mode raise :class:`DataError`."""
     if mode not in _WAIT_MODES:
