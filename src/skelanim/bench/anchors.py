@@ -6,7 +6,8 @@ from __future__ import annotations
 # compress: seconds). Rows at those sizes carry "anchor", "anchor_value" and "ratio" (skelanim / anchor).
 ANCHORS = {"sample": ("ozz 0.16", 15.5), "blend": ("ozz 0.16", 5.5), "blend_nlerp": ("ozz 0.16", 5.5),
            "local_to_world": ("ozz 0.16", 7.5), "frame": ("ozz 0.16", 44.3), "skin": ("ozz 0.16", 4.4),
-           "sample_compressed_clip": ("ACL 2.1", 14.7), "compress": ("ACL 2.1", 0.17)}
+           "sample_compressed_clip": ("ACL 2.1", 14.7), "compress": ("ACL 2.1", 0.17),
+           "compress_acl_scope": ("ACL 2.1", 0.17)}    # the same clip and error in ACL's own scope
 
 
 def _anchor(r):
@@ -17,7 +18,7 @@ def _anchor(r):
         ok, v = r["characters"] == 100, r.get("ns_per_vertex")
     elif r["stage"] == "sample_compressed_clip":
         ok, v = r["characters"] == 1000 and str(r.get("skeleton", "")).startswith("cmu_01_01"), r.get("ns_per_joint")
-    elif r["stage"] == "compress":
+    elif r["stage"] in ("compress", "compress_acl_scope"):
         ok, v = True, r.get("seconds")
     else:
         ok, v = r["characters"] == 1000 and r.get("skeleton") == "synthetic-67", r.get("ns_per_joint")
