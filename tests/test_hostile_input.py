@@ -496,3 +496,13 @@ def test_help_as_a_command(capsys):
     assert capsys.readouterr().out.startswith("usage: skelanim render ")
     assert main(["help", "rendr"]) == 2
     assert "unknown command 'rendr'; did you mean 'render'?" in capsys.readouterr().err
+
+
+def test_a_time_step_given_as_a_string_is_refused(builtin):
+    """Crowd.update("0.1") advanced time by float("0.1"); a string time step is a caller's mistake."""
+    from skelanim.errors import TimeError
+    c = skelanim.Crowd(builtin.skeleton, builtin.clips, n=2)
+    for dt in ("0.1", b"0.1"):
+        with pytest.raises(TimeError, match="time step dt must be a number"):
+            c.update(dt)
+    c.update(np.float32(0.1))                  # NumPy scalars stay welcome

@@ -451,6 +451,8 @@ class LayerSchedule:
     def advance(self, dt: float):
         """Advance every layer's time and every weight schedule by ``dt`` seconds of wall time."""
         try:
+            if isinstance(dt, (str, bytes)):       # float("0.1") would take it: a string is a caller's mistake
+                raise TypeError
             dt = float(dt)
         except (TypeError, ValueError):
             raise TimeError(f"time step dt must be a number, got {dt!r}") from None
