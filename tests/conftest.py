@@ -40,6 +40,29 @@ ASSETS = Path(__file__).resolve().parents[1] / ".." / "shared" / "assets"
 ASSETS = ASSETS.resolve()
 
 
+# a 2-joint BVH for tests that write one: 3 channels + 3 rotations on the root, 3 rotations on the
+# child; FRAMES is the frame count to fill in, the rows follow
+TWO_JOINT_BVH_HEAD = """HIERARCHY
+ROOT Hips
+{
+  OFFSET 0 0 0
+  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
+  JOINT Spine
+  {
+    OFFSET 0 10 0
+    CHANNELS 3 Zrotation Xrotation Yrotation
+    End Site
+    {
+      OFFSET 0 10 0
+    }
+  }
+}
+MOTION
+Frames: FRAMES
+Frame Time: 0.033333
+"""
+
+
 def asset(rel):
     p = ASSETS / rel
     if not p.exists():

@@ -7,6 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
+from conftest import TWO_JOINT_BVH_HEAD
 from skelanim.cli import build_parser, main
 
 
@@ -20,32 +21,10 @@ def _error(capsys, argv):
     return lines[0]
 
 
-# a 2-joint BVH written here: 3 channels + 3 rotations on the root, 3 rotations on the child
-_HEAD = """HIERARCHY
-ROOT Hips
-{
-  OFFSET 0 0 0
-  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
-  JOINT Spine
-  {
-    OFFSET 0 10 0
-    CHANNELS 3 Zrotation Xrotation Yrotation
-    End Site
-    {
-      OFFSET 0 10 0
-    }
-  }
-}
-MOTION
-Frames: FRAMES
-Frame Time: 0.033333
-"""
-
-
 def _bvh(tmp_path, rows, frames=None, name="m.bvh"):
     p = tmp_path / name
     body = "".join(" ".join(f"{v:.4f}" for v in r) + "\n" for r in rows)
-    p.write_text(_HEAD.replace("FRAMES", str(len(rows) if frames is None else frames)) + body)
+    p.write_text(TWO_JOINT_BVH_HEAD.replace("FRAMES", str(len(rows) if frames is None else frames)) + body)
     return p
 
 

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import skelanim
+from conftest import TWO_JOINT_BVH_HEAD
 from skelanim.cli import main
 from skelanim.errors import DataError, SkelanimError, UsageError
 
@@ -31,25 +32,7 @@ def _cli(*args, timeout=120, **kw):
                           timeout=timeout, env=env, **kw)
 
 
-_BVH = """HIERARCHY
-ROOT Hips
-{
-  OFFSET 0 0 0
-  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
-  JOINT Spine
-  {
-    OFFSET 0 10 0
-    CHANNELS 3 Zrotation Xrotation Yrotation
-    End Site
-    {
-      OFFSET 0 10 0
-    }
-  }
-}
-MOTION
-Frames: 3
-Frame Time: 0.033333
-0 0 0 0 0 0 0 0 0
+_BVH = TWO_JOINT_BVH_HEAD.replace("FRAMES", "3") + """0 0 0 0 0 0 0 0 0
 1 0 0 5 2 1 3 0 -4
 2 0 0 10 4 2 6 0 -8
 """
