@@ -8,25 +8,10 @@ import pytest
 
 import skelanim
 from skelanim import Asset, Clip
+from test_fidelity_runtime import ref_slerp        # the textbook slerp, float64
 from skelanim.cli import main
 from skelanim.package.assets import save_package
 from skelanim.resample import resample_clip, resample_times
-
-
-def _slerp(a, b, u):
-    """Shortest-arc slerp of unit quaternions (..., 4) by u (...,): the definition, in float64."""
-    a, b = a.astype(np.float64), b.astype(np.float64)
-    d = (a * b).sum(-1, keepdims=True)
-    b = np.where(d < 0, -b, b)
-    d = np.abs(d)
-    th = np.arccos(np.clip(d, -1, 1))
-    u = u[..., None]
-    s = np.sin(th)
-    small = s < 1e-8
-    wa = np.where(small, 1 - u, np.sin((1 - u) * th) / np.where(small, 1, s))
-    wb = np.where(small, u, np.sin(u * th) / np.where(small, 1, s))
-    q = wa * a + wb * b
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
 def _loop_clip():
@@ -75,7 +60,7 @@ def _check(src, out, fps):
     T, R, S = out.sample(tr, loop=False)
     np.testing.assert_allclose(T, T0 + (T1 - T0) * u[:, None, None], atol=2e-5)
     np.testing.assert_allclose(S, S0 + (S1 - S0) * u[:, None, None], atol=2e-6)
-    _same_rotation(R, _slerp(R0, R1, np.broadcast_to(u[:, None], R.shape[:2])), 1e-6)
+    _same_rotation(R, ref_slerp(R0, R1, np.broadcast_to(u[:, None], R.shape[:2])[..., None]), 1e-6)
 
 
 @pytest.mark.parametrize("fps", [30.0, 10.0, 7.3, 48.0])
