@@ -44,6 +44,28 @@ def _curve(cid, keys):
 """
 
 
+def ascii_head(creator=""):
+    """The header and global settings of a test FBX (ASCII 7.4, Y up, centimetres, 30 fps);
+    ``creator``: an optional header line such as '\\tCreator: "..."\\n'."""
+    return HEAD.format(creator=creator)
+
+
+HEAD = """; FBX 7.4.0 project file
+FBXHeaderExtension:  {{
+	FBXHeaderVersion: 1003
+	FBXVersion: 7400
+{creator}}}
+GlobalSettings:  {{
+	Version: 1000
+	Properties70:  {{
+		P: "UpAxis", "int", "Integer", "",1
+		P: "UnitScaleFactor", "double", "Number", "",1
+		P: "TimeMode", "enum", "", "",6
+	}}
+}}
+"""
+
+
 def write_fbx_curves(path):
     """Root (user props Footstep keyed, Static with a curve node but no curve) > Bone (Blend keyed)."""
     def model(mid, name, tx, props):
@@ -67,21 +89,7 @@ def write_fbx_curves(path):
 		}}
 	}}
 """
-    text = f"""; FBX 7.4.0 project file
-FBXHeaderExtension:  {{
-	FBXHeaderVersion: 1003
-	FBXVersion: 7400
-	Creator: "skelanim tests"
-}}
-GlobalSettings:  {{
-	Version: 1000
-	Properties70:  {{
-		P: "UpAxis", "int", "Integer", "",1
-		P: "UnitScaleFactor", "double", "Number", "",1
-		P: "TimeMode", "enum", "", "",6
-	}}
-}}
-Objects:  {{
+    text = ascii_head('\tCreator: "skelanim tests"\n') + f"""Objects:  {{
 {model(100, "Root", 0, ["Footstep", "Static"])}{model(200, "Bone", 1, ["Blend"])}	AnimationStack: 300, "AnimStack::Take 001", "" {{
 		Properties70:  {{
 			P: "LocalStart", "KTime", "Time", "",{int(START * KTIME)}

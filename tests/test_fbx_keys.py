@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from conftest import ASSETS, asset
+from fbx_props_build import ascii_head
 from skelanim import Clip
 from skelanim.offline.fbx import TOLERANCE, load_fbx, reference_joints
 from skelanim.runtime import pose_to_world
@@ -86,20 +87,7 @@ def fewest_keys(f, tol, n=400):
 def _cubic_fbx(path):
     """Root at the origin > Bone at x = 1; Bone's Lcl Translation y one cubic segment (flags cubic +
     user tangent, slopes 0) from 0 at 0 s to RISE at 1 s."""
-    text = f"""; FBX 7.4.0 project file
-FBXHeaderExtension:  {{
-	FBXHeaderVersion: 1003
-	FBXVersion: 7400
-}}
-GlobalSettings:  {{
-	Version: 1000
-	Properties70:  {{
-		P: "UpAxis", "int", "Integer", "",1
-		P: "UnitScaleFactor", "double", "Number", "",1
-		P: "TimeMode", "enum", "", "",6
-	}}
-}}
-Objects:  {{
+    text = ascii_head() + f"""Objects:  {{
 	Model: 100, "Model::Root", "LimbNode" {{
 		Version: 232
 	}}
