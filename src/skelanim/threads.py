@@ -52,7 +52,7 @@ _WAIT_MODES = {"sleep": {"OMP_WAIT_POLICY": "passive"},
                "brief": {"GOMP_SPINCOUNT": "10000"},
                "spin": {"GOMP_SPINCOUNT": "30000", "OMP_PROC_BIND": "spread"}}
 DEFAULT_WAIT = "brief"      # measured on the quiet 2-core guest: docs/performance.md "Threads"
-_MODES_TEXT = "'sleep', 'brief' or 'spin'"
+_MODES_TEXT = ", ".join(map(repr, list(_WAIT_MODES)[:-1])) + f" or {list(_WAIT_MODES)[-1]!r}"   # 'sleep', 'brief' or 'spin'
 _wait: str | None = None          # the mode the loaded OpenMP runtime was configured with
 _layer_done = False
 _unbind_mask = None               # spin: the CPU mask every calling thread gets back (libgomp binds
