@@ -160,14 +160,25 @@ def _writable_typeof(typeof_pyval):
     return typeof
 
 
-def njit(*signatures, cache=True, **options):
+def njit(*signatures, cache=True, refcounts=True, **options):
     """``numba.njit(*signatures, **options)`` whose machine code is cached as the module describes,
     and which takes read-only arrays as writable ones (one compiled signature for both; a kernel
     must not write into its inputs).
 
     Use as ``_jit = njit(fastmath=True, nogil=True)`` then ``@_jit``. With explicit signatures the
     kernel is compiled (or loaded from the cache) for exactly those at decoration time.
+
+    ``refcounts=False`` compiles the kernel without Numba's reference counting (its ``_nrt=False``),
+    for kernels that allocate no array. With reference counting, every array handed to an inlined
+    helper (``inline="always"``) inside a loop can keep an atomic increment and decrement per call
+    that Numba's pruning does not remove (``pose_to_world_f64``: 2 per joint, 25 of its 42 ns per
+    joint; in a parallel kernel the threads also contend for the array's counter). A kernel that
+    allocates (``np.empty``, ``np.ones``, a returned array) does not compile without it: Numba says
+    so at its first call. Machine code without atomics is what this buys, nothing else changes.
     """
+    if not refcounts:
+        options["_nrt"] = False
+
     def decorate(fn):
         disp = nb.njit(**options)(fn)
         if not isinstance(disp, nb.core.dispatcher.Dispatcher):   # NUMBA_DISABLE_JIT: the plain function
