@@ -135,7 +135,8 @@ def test_fused_frame_in_blocks_matches_one_thread(monkeypatch):
     N, J = len(f), sk.num_joints
     out = [np.empty((N, J, 3), np.float32), np.empty((N, J, 4), np.float32), np.empty((N, J, 3), np.float32),
            np.empty((N, J, 4, 4), np.float32)]
-    _parallel_kernels._frame_par(*arrs, *ca, *cb, f, sk.parents, *out, 3)      # 3 blocks, whatever the cores
+    q = np.empty((3, 14 * J + 16), np.float32)                                  # each block's scratch rows
+    _parallel_kernels._frame_par(*arrs, *ca, *cb, f, sk.parents, *out, q, 3)   # 3 blocks, whatever the cores
     for a, b in zip(out, (*one[0], one[1])):
         assert np.array_equal(a, b)
     monkeypatch.setattr(_parallel_kernels, "MIN_PER_THREAD", 4)

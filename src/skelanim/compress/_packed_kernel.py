@@ -8,6 +8,8 @@ import numba as nb
 import numpy as np
 
 from .._jit import njit
+from ..runtime import _scratch  # noqa: F401  (in the cache key)
+from ..runtime._scratch import stack_empty, stack_zeros
 from . import _dequantize, _intrinsics, _key_search, _per_track, _rotation_blocks  # noqa: F401
 from ._dequantize import SMALLEST_THREE
 from ._intrinsics import _copy4, _get, _set
@@ -22,7 +24,8 @@ from ._rotation_blocks import (LANES, _keys_vec, _keys_vec_cross, _read_keys, _r
 # skelanim._jit: cached in the user cache folder; error_model="numpy": no ZeroDivisionError branch
 # (the vector loops vectorize only without it)
 _inline = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy", inline="always")
-_jit = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy")
+# no reference counting (``njit(refcounts=False)``): the kernels allocate nothing (scratch on the stack)
+_jit = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy", refcounts=False)
 
 
 @_inline
@@ -75,12 +78,12 @@ def sample_packed(times, time_bits, loop, duration, cursor, rows, J, kt, fps, ev
     span = max(duration, 0.0)
     last = max(K - 2, 0)
     nr = r_anim.shape[0]
-    tmp = np.empty(4, np.float32)
+    tmp = stack_empty(4, np.float32)          # scratch on the stack (runtime._scratch)
     nb_ = r_clip_t.shape[0] // (6 * LANES)   # blocks of LANES rotation tracks (the last one padded)
-    Q = np.zeros(6 * LANES * nb_, np.int32)
-    INV = np.zeros(2 * LANES * nb_)
-    AB = np.zeros(9 * LANES * nb_, np.float32)
-    Rb = np.zeros(4 * LANES * nb_, np.float32)
+    Q = stack_zeros(6 * LANES * nb_, np.int32)
+    INV = stack_zeros(2 * LANES * nb_, np.float64)
+    AB = stack_zeros(9 * LANES * nb_, np.float32)
+    Rb = stack_zeros(4 * LANES * nb_, np.float32)
     for m in range(N):
         t = _get(times, m)
         if loop:
@@ -151,7 +154,7 @@ def sample_packed(times, time_bits, loop, duration, cursor, rows, J, kt, fps, ev
     return 0
 
 
-_par = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy", parallel=True)
+_par = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy", parallel=True, refcounts=False)
 
 
 @_par

@@ -20,7 +20,8 @@ import math
 import numpy as np
 
 from . import _world_kernels  # noqa: F401  (in the cache key: frame runs its helpers)
-from ._kernel_jit import ONE, ZERO, _inline, _jit, _vinline, _vjit  # noqa: F401
+from ._kernel_jit import ONE, ZERO, _inline, _jit, _jitn, _vinline, _vjit, _vjitn  # noqa: F401
+from ._scratch import stack_empty
 # the world-matrix kernels, still importable from here
 from ._world_kernels import (QUADS, WORLD_GROUP, _chain, _local3x4, _world_group, _world_rows,  # noqa: F401
                              affine_mul, empty64, local_to_world, pose_to_world, pose_to_world_f64,
@@ -129,7 +130,7 @@ def _slerp_rows(a, b, t, out):
 
 
 
-@_vjit
+@_vjitn
 def sample(T, R, S, f0, f1, alpha, oT, oR, oS):
     """Pose rows of N characters between key rows f0 -> f1 (N,) of T (F, J, 3), R (F, J, 4),
     S (F, J, 3) by alpha (N,): lerp T / S, slerp R; writes oT, oR, oS (N, J, ...)."""
@@ -178,35 +179,38 @@ def _blend2(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nlerp):
     return True
 
 
-@_vjit
+@_vjitn
 def blend(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
     """(1 - f) A + f B per character n (f (N,)): lerp T / S, slerp R; all arrays (N, J, ...).
     Returns False, writing nothing, when a factor is NaN or inf (the caller raises)."""
     return _blend2(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, False)
 
 
-@_vjit
+@_vjitn
 def blend_nlerp(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
     """As ``blend`` with normalized lerp for rotations (the shorter arc, then renormalized): no
     polynomial, a little cheaper; the angle error it adds is documented in docs/performance.md."""
     return _blend2(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, True)
 
 
-@_vjit
-def frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out):
+@_vjitn
+def frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out, q):
     """The fused frame of a two-clip crowd, one character at a time: sample key rows fa0 -> fa1 by
     aa and fb0 -> fb1 by ab (N,) of T (F, J, 3), R (F, J, 4), S (F, J, 3), blend the two by f (N,)
     into the pose oT, oR, oS (N, J, ...), and compose its world matrices out (N, J, 4, 4) while the
     character's rows are in L1. The pose is that of sample + blend bit for bit, and so are the world
     matrices of ``pose_to_world`` (the same float32 arithmetic, ``_world_rows``; grouping characters
     as ``pose_to_world`` does measured no faster here: the sampling of 8 characters pushes the
-    first one's matrices out of L1)."""
+    first one's matrices out of L1). ``q``: float32 scratch of at least 14 J floats from the caller
+    (the kernel allocates nothing: no reference counting; a heap buffer rather than the stack,
+    where LLVM, knowing it apart from the other arrays, compiled the rotation loops otherwise and
+    a 13-joint skeleton's last joints came out one ulp from ``sample`` + ``blend``)."""
     N = f.shape[0]
     J = T.shape[1]
     J3, J4, J16 = 3 * J, 4 * J, 16 * J
     T1, R1, S1 = T.reshape(-1), R.reshape(-1), S.reshape(-1)
     oT1, oR1, oS1, W1 = oT.reshape(-1), oR.reshape(-1), oS.reshape(-1), out.reshape(-1)
-    q = np.empty(14 * J, np.float32)         # the two sampled poses' rows (L1-resident)
+                                             # q: the two sampled poses' rows (L1-resident)
     lq = empty64(QUADS)                      # local rows of 16 joints (``_world_rows``)
     qa, qb = q[:J4], q[J4:2 * J4]
     pa, pb = q[2 * J4:2 * J4 + J3], q[2 * J4 + J3:]
@@ -315,7 +319,7 @@ def _threshold_factors(tot, threshold, fac, J):
     return low
 
 
-@_vjit
+@_vjitn
 def blend_layers(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS, threshold,
                  oT, oR, oS):
     """Layer stack of N characters (see ``blending.blend_layers``): per joint, override layers in slot
@@ -332,7 +336,7 @@ def blend_layers(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR
     LT1, LR1, LS1 = LT.reshape(-1), LR.reshape(-1), LS.reshape(-1)
     rT, rR, rS = restT.reshape(-1), restR.reshape(-1), restS.reshape(-1)
     oT1, oR1, oS1 = oT.reshape(-1), oR.reshape(-1), oS.reshape(-1)
-    scratch = np.empty(2 * J, np.float32)
+    scratch = stack_empty(2 * J, np.float32)
     tot = scratch[:J]
     fac = scratch[J:]
     for n in range(N):
@@ -433,7 +437,7 @@ def coord1(c, tt, frames, offsets, fps, uniform, key_times):
     return base + i0, base + min(i0 + 1, nf - 1), np.float32(a)
 
 
-@_jit
+@_jitn
 def frame_coords(clip_ids, t, frames, offsets, fps, uniform, key_times, f0, f1, alpha):
     """Global key rows f0, f1 (N,) and blend factors alpha (N,) float32 for clip-local times t (N,)
     already wrapped onto [0, duration] (``coord1`` per character)."""
@@ -441,7 +445,7 @@ def frame_coords(clip_ids, t, frames, offsets, fps, uniform, key_times, f0, f1, 
         f0[n], f1[n], alpha[n] = coord1(clip_ids[n], t[n], frames, offsets, fps, uniform, key_times)
 
 
-@_jit
+@_jitn
 def lerp_rows(W, f0, f1, alpha, out):
     """out[n] = W[f0[n]] + (W[f1[n]] - W[f0[n]]) · alpha[n]: morph weight tracks (F, M) -> (N, M)."""
     M = W.shape[1]

@@ -17,8 +17,13 @@ from numba.core.extending import intrinsic
 from . import _numba_kernels as _nk
 from .. import threads as _threads
 from .._jit import njit
+from . import _scratch  # noqa: F401  (in the cache key)
+from ._scratch import stack_zeros
 
-_par = njit(fastmath=True, nogil=True, boundscheck=False, parallel=True)   # skelanim._jit: cached in the user cache folder
+# skelanim._jit: cached in the user cache folder; no reference counting (``njit(refcounts=False)``):
+# with it, the slices handed to the one-thread kernel cost atomic increments and decrements of
+# the arrays' shared counters, which both threads write (one cache line per array)
+_par = njit(fastmath=True, nogil=True, boundscheck=False, parallel=True, refcounts=False)
 ONE = np.float32(1.0)
 MIN_PER_THREAD = 64          # characters per thread below which one thread is as fast (launch and wake-up
                              # cost ~10 µs idle, ms on an oversubscribed machine; 64 × 67 joints ≈ 70 µs)
@@ -101,7 +106,7 @@ def _blend_par(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nb_):
     N = f.shape[0]
     step = max(8, (N + CHUNKS_PER_THREAD * nb_ - 1) // (CHUNKS_PER_THREAD * nb_))
     chunks = (N + step - 1) // step
-    counter = np.zeros(1, np.int64)
+    counter = stack_zeros(1, np.int64)        # shared by the threads (this frame outlives the loop)
     for b in nb.prange(nb_):
         c = _claim(counter)
         while c < chunks:
@@ -120,7 +125,7 @@ def _blend_nlerp_par(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nb_):
     N = f.shape[0]
     step = max(8, (N + CHUNKS_PER_THREAD * nb_ - 1) // (CHUNKS_PER_THREAD * nb_))
     chunks = (N + step - 1) // step
-    counter = np.zeros(1, np.int64)
+    counter = stack_zeros(1, np.int64)        # shared by the threads (this frame outlives the loop)
     for b in nb.prange(nb_):
         c = _claim(counter)
         while c < chunks:
@@ -203,14 +208,14 @@ def pose_to_world_f64(T, R, S, parents, out):
 
 
 @_par
-def _frame_par(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out, nb_):
+def _frame_par(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out, q, nb_):
     N = f.shape[0]
     step = (N + nb_ - 1) // nb_
     for b in nb.prange(nb_):
         lo = b * step
         hi = min(lo + step, N)
         _nk.frame(T, R, S, fa0[lo:hi], fa1[lo:hi], aa[lo:hi], fb0[lo:hi], fb1[lo:hi], ab[lo:hi], f[lo:hi],
-                  parents, oT[lo:hi], oR[lo:hi], oS[lo:hi], out[lo:hi])
+                  parents, oT[lo:hi], oR[lo:hi], oS[lo:hi], out[lo:hi], q[b])
 
 
 def frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out):
@@ -218,9 +223,10 @@ def frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out):
     if _strided(oT, oR, oS, out):
         return _outs(lambda *o: frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, *o), (oT, oR, oS, out))
     k = _blocks(f.shape[0])
+    q = np.empty((max(k, 1), 14 * T.shape[1] + 16), np.float32)    # each block's scratch rows (own lines)
     if k == 0:
-        return _nk.frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out)
-    _frame_par(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out, k)
+        return _nk.frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out, q[0])
+    _frame_par(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out, q, k)
 
 
 @_par

@@ -24,9 +24,10 @@ from . import _simd  # noqa: F401  (in the cache key: an edit of the intrinsics 
 from ._simd import (zeros16, fma16, store_point, store_unit, blend_cols4, store_points4, store_units4, direction4,
                     store_units16)
 
-from ._kernel_jit import ONE, ZERO, _inline, _jit, empty64
+from ._kernel_jit import ONE, ZERO, _inline, _jit, _jitn, empty64
 
 _par = njit(fastmath=True, nogil=True, boundscheck=False, parallel=True)
+_parn = njit(fastmath=True, nogil=True, boundscheck=False, parallel=True, refcounts=False)
 
 TWO = np.float32(2.0)
 TINY = np.float32(1e-30)
@@ -80,7 +81,7 @@ def influence_runs(weights):
     return runs
 
 
-@_jit
+@_jitn
 def lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, iruns, lo, hi):
     """Linear blend skinning of the flattened (character, vertex) range [lo, hi).
 
@@ -174,7 +175,7 @@ def morph_runs(vinfo):
     return out[:R].copy()
 
 
-@_jit
+@_jitn
 def _morph_into(pos, nrm, dpos, dnrm, runs, mw, n, v0, v1, op, on, do_normals):
     """op[v0:v1] = pos + Σₖ mw[n, first + k] · Δp (on likewise, or a copy of nrm), (V, 3) arrays."""
     fp, fn, fo, fq = pos.reshape(-1), nrm.reshape(-1), op.reshape(-1), on.reshape(-1)
@@ -218,7 +219,7 @@ def morph_lbs(mats, pos, nrm, dpos, dnrm, runs, mw, joints, weights, opos, onrm,
         lbs(mats, sp, sn, joints, weights, opos, onrm, do_normals, iruns, n * V + v0, n * V + v1)
 
 
-@_jit
+@_jitn
 def morph(pos, nrm, dpos, dnrm, runs, weights, opos, onrm, do_normals, lo, hi):
     """Morphed vertices of the flattened (character, vertex) range [lo, hi):
     p + Σₖ w[first + k] · Δp[base + k · stride] (normals too when do_normals, else copied).
@@ -244,7 +245,7 @@ def _qrot(qx, qy, qz, qw, vx, vy, vz):
             vz + qw * tz + (qx * ty - qy * tx))
 
 
-@_jit
+@_jitn
 def dqs(dq, pos, nrm, joints, weights, opos, onrm, do_normals, lo, hi):
     """Dual-quaternion skinning (Kavan et al.) of the flattened (character, vertex) range [lo, hi).
 
@@ -301,7 +302,7 @@ def dqs(dq, pos, nrm, joints, weights, opos, onrm, do_normals, lo, hi):
 
 # -- threaded: blocks of the flattened range, one prange iteration each ----------------------------
 
-@_par
+@_parn
 def lbs_par(mats, pos, nrm, joints, weights, opos, onrm, do_normals, iruns, nblocks):
     total = opos.shape[0] * opos.shape[1]
     step = (total + nblocks - 1) // nblocks
@@ -319,7 +320,7 @@ def morph_lbs_par(mats, pos, nrm, dpos, dnrm, runs, mw, joints, weights, opos, o
                   iruns, b * step, min(b * step + step, total))
 
 
-@_par
+@_parn
 def morph_par(pos, nrm, dpos, dnrm, runs, weights, opos, onrm, do_normals, nblocks):
     total = opos.shape[0] * opos.shape[1]
     step = (total + nblocks - 1) // nblocks
@@ -327,7 +328,7 @@ def morph_par(pos, nrm, dpos, dnrm, runs, weights, opos, onrm, do_normals, nbloc
         morph(pos, nrm, dpos, dnrm, runs, weights, opos, onrm, do_normals, b * step, min(b * step + step, total))
 
 
-@_par
+@_parn
 def dqs_par(dq, pos, nrm, joints, weights, opos, onrm, do_normals, nblocks):
     total = opos.shape[0] * opos.shape[1]
     step = (total + nblocks - 1) // nblocks

@@ -17,10 +17,12 @@ import numpy as np
 
 from .._jit import njit
 from . import _numba_kernels as _nk
-from ._kernel_jit import ZERO, _vinline, _vjit
+from . import _scratch  # noqa: F401  (in the cache key)
+from ._kernel_jit import ZERO, _vinline, _vjitn as _vjit
+from ._scratch import stack_empty
 from ._parallel_kernels import _blocks as blocks      # noqa: F401  (how many blocks a call of N characters takes)
 
-_par = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy", parallel=True)
+_par = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy", parallel=True, refcounts=False)
 # the layer-stack row helpers, shared with ``blend_layers``
 _mix3, _rest, _override_factors, _threshold_factors = _nk._mix3, _nk._rest, _nk._override_factors, _nk._threshold_factors
 
@@ -56,7 +58,7 @@ def stack_frame(T, R, S, ids, times, weights, masks, mask_idx, modes, frames, of
     rT, rR, rS = restT.reshape(-1), restR.reshape(-1), restS.reshape(-1)
     IB = inv_bind.reshape(-1)
     oT1, oR1, oS1, W1, K1 = oT.reshape(-1), oR.reshape(-1), oS.reshape(-1), world.reshape(-1), skin.reshape(-1)
-    scratch = np.empty(12 * J, np.float32)     # one sampled layer's rows, the running totals and factors
+    scratch = stack_empty(12 * J, np.float32)  # one sampled layer's rows, the running totals and factors
     lt, ls, lr = scratch[:J3], scratch[J3:2 * J3], scratch[2 * J3:2 * J3 + J4]
     tot, fac = scratch[2 * J3 + J4:2 * J3 + J4 + J], scratch[2 * J3 + J4 + J:]
     lq = _nk.empty64(_nk.QUADS)                 # local rows of 16 joints (``_world_rows``)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _world_simd  # noqa: F401  (in the cache key: an edit of the intrinsics recompiles these kernels)
-from ._kernel_jit import ONE, _inline, _jit, _vinline, _vjit, empty64  # noqa: F401  (empty64: still importable here)
+from ._kernel_jit import ONE, _inline, _jit, _jitn, _vinline, _vjit, _vjitn, empty64  # noqa: F401  (empty64: still importable here)
 from ._world_simd import affine16, compose_rows, local_rows16, root_rows
 
 
@@ -76,7 +76,7 @@ def _local3x4(T, R, S, n, j):
     return m00, m01, m02, m10, m11, m12, m20, m21, m22, T[n, j, 0], T[n, j, 1], T[n, j, 2]
 
 
-@_vjit
+@_vjitn
 def pose_to_world(T, R, S, parents, out):
     """World matrices out (N, J, 4, 4) float32, C-contiguous, of TRS poses T (N, J, 3), R (N, J, 4),
     S (N, J, 3) float32, plain parent products, all float32. Characters go in groups
@@ -138,7 +138,7 @@ def store_world(src, dst, n, j, p, m00, m01, m02, m10, m11, m12, m20, m21, m22, 
     dst[n, j, 3, 3] = 1
 
 
-@_jit
+@_jitn
 def pose_to_world_inherit(T, R, S, parents, mode, src, out):
     """As pose_to_world, with ufbx's inheritance modes (Skeleton.inherit_mode): the walk keeps each
     joint's unscaled world U in out[n, j, :3] and its inherited scale s̃ in out[n, j, 3, :3], and a
@@ -179,7 +179,7 @@ def pose_to_world_inherit(T, R, S, parents, mode, src, out):
             out[n, j, 3, 2] = 0
 
 
-@_jit
+@_jitn
 def local_to_world(local, parents, out):
     N, J = local.shape[0], local.shape[1]
     for n in range(N):
@@ -198,7 +198,7 @@ def local_to_world(local, parents, out):
                         out[n, j, r, c] = acc
 
 
-@_vjit
+@_vjitn
 def affine_mul(world, inv_bind, out):
     """out[n, j] = world[n, j] @ inv_bind[j] for affine 4x4 matrices (skinning matrices), all
     C-contiguous float32, row 3 = 0 0 0 1: one 16-lane product per matrix (``affine16``)."""
