@@ -208,7 +208,7 @@ class Animator:
     def add_layer(self, clip, weight=1.0, mode="override", mask=None, time=0.0, time_scale=1.0, loop=None,
                   fade_in=0.0) -> int:
         """Add a user layer (see :meth:`LayerStack.add_layer`): ``clip`` by name or index, ``weight``
-        in [0, 1], ``mode`` "override" or "additive", ``mask`` (J,) joint weights, ``time`` and
+        in [0, 1] (else a DataError naming it), ``mode`` "override" or "additive", ``mask`` (J,) joint weights, ``time`` and
         ``fade_in`` in seconds. Returns the layer's slot."""
         return int(self.stack.add_layer(clip, [0], weight, mode, mask, time, time_scale, loop, fade_in)[0])
 
@@ -235,7 +235,7 @@ class Animator:
         return float(self.stack.curve(name)[0])
 
     def set_weight(self, slot: int, weight: float, duration: float = 0.0):
-        """Move layer ``slot``'s weight to ``weight`` over ``duration`` seconds."""
+        """Move layer ``slot``'s weight to ``weight`` (in [0, 1], else a DataError) over ``duration`` seconds."""
         self.stack.set_weight(slot, weight, [0], duration)
 
     def remove_layer(self, slot: int, fade_out: float = 0.0):

@@ -50,6 +50,20 @@ def _per_character(value, shape, what):
         raise DataError(f"{what}: one value or one per character ({shape[0]}), got shape {np.shape(value)}") from None
 
 
+def check_layer_weight(weight, what="layer weight"):
+    """``weight`` (a number or an array) as float64, or a DataError naming the value when it is not
+    a finite number in [0, 1] (NaN included) -- before anything of the stack is changed."""
+    try:
+        w = np.asarray(weight, np.float64)
+    except (TypeError, ValueError):
+        raise DataError(f"{what} {weight!r} is not a number in [0, 1]") from None
+    bad = ~(np.isfinite(w) & (w >= 0.0) & (w <= 1.0))
+    if bad.any():
+        v = w[bad].flat[0] if w.ndim else float(w)
+        raise DataError(f"{what} {float(v)!r} is not in [0, 1]" + (f" (one of {w.size} values)" if w.ndim and w.size > 1 else ""))
+    return w
+
+
 FREE, BASE, USER = 0, 1, 2          # slot roles: empty, a base clip (cross-faded), a user layer
 MODES = {"override": OVERRIDE, "additive": ADDITIVE}
 
@@ -194,7 +208,9 @@ class LayerSchedule:
                   loop=None, fade_in=0.0) -> np.ndarray:
         """Add a user layer to characters ``which`` (default all): ``clip`` (name or index), its
         start time (s), ``weight`` (reached over ``fade_in`` s), ``mode`` override / additive,
-        ``mask`` (per-joint weights (J,) or a mask id). Returns the slot of each character (k,)."""
+        ``mask`` (per-joint weights (J,) or a mask id). Returns the slot of each character (k,).
+        ``weight`` outside [0, 1] (or NaN) is a DataError, raised before any slot is taken."""
+        check_layer_weight(weight)
         idx = self._which(which)
         cid = np.broadcast_to(self._clip_id(clip), idx.shape)
         m = _mode(mode)
@@ -219,8 +235,8 @@ class LayerSchedule:
             raise TimeError("fade duration must be finite and >= 0")
         w0 = np.broadcast_to(np.asarray(w0, np.float64), np.shape(idx))
         w1 = np.broadcast_to(np.asarray(w1, np.float64), np.shape(idx))
-        if not (np.isfinite(w0).all() and np.isfinite(w1).all()) or (w0 < 0).any() or (w1 < 0).any():
-            raise DataError("layer weights must be finite and >= 0")
+        check_layer_weight(w1)
+        w0 = np.clip(w0, 0.0, 1.0)      # the current weight (rounding may leave it an ulp outside)
         self.w_from[idx, slots] = np.where(d > 0, w0, w1)
         self.w_to[idx, slots] = w1
         self.w_clock[idx, slots] = 0.0
@@ -228,7 +244,9 @@ class LayerSchedule:
 
     def set_weight(self, slots, weight, which=None, duration=0.0):
         """Schedule layer ``slots`` of characters ``which`` to reach ``weight`` in ``duration`` s
-        (from its current weight; the fade clock runs while the character plays)."""
+        (from its current weight; the fade clock runs while the character plays). ``weight`` in
+        [0, 1] (else a DataError naming it)."""
+        check_layer_weight(weight)
         idx = self._which(which)
         sl = np.broadcast_to(np.asarray(slots, np.int64), idx.shape)
         self._schedule(idx, sl, self.weights[idx, sl], weight, duration)
@@ -331,7 +349,9 @@ class LayerSchedule:
     def add_blend_space(self, space, param, which=None, weight=1.0, fade_in=0.0, mask=None, phase=0.0) -> int:
         """Add a :class:`~skelanim.playback.blend_space.BlendSpace` to characters ``which``: one slot
         per clip, weights from ``param`` ((k,) or (k, 2), see :meth:`set_blend_param`), times phase
-        synchronized (normalized ``phase`` in cycles). Returns the group id."""
+        synchronized (normalized ``phase`` in cycles). Returns the group id. ``weight`` in [0, 1]
+        (else a DataError naming it, before the group is added)."""
+        check_layer_weight(weight)
         idx = self._which(which)
         ids = np.array([self.bank.index(c) if isinstance(c, str) else int(c) for c in space.clips], np.int64)
         d = self.bank.durations[ids]
