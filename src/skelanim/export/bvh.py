@@ -6,7 +6,11 @@ as Euler angles in ``order`` (R = R_order[0] · R_order[1] · R_order[2], degree
 composes them), the root and every joint whose translation moves get position channels, and the
 OFFSET of the others is their (constant) clip translation: the world poses are the same, the rest
 pose becomes BVH's identity rest. Non-unit scales cannot be written (warning). BVH frames are
-uniform: a clip with explicit key times is resampled at its nominal ``fps`` (warning). Leaf joints
+uniform and the last one is the clip's end (so a looping clip closes): a clip with explicit key
+times (warning), or one written at another ``fps`` that is not whole frames long, is resampled at
+the rate nearest its (nominal) one whose frames end at the clip's end, ``(Frames - 1) · Frame
+Time = duration`` (1.05 s at 30 fps: 33 frames of 1.05 / 32 s; the Frame Time is then written with
+12 decimals). Leaf joints
 get an End Site (the importer's ``meta["end_sites"]`` where known).
 """
 from __future__ import annotations
@@ -49,10 +53,24 @@ def _name(n):
     return re.sub(r"\s+", "_", str(n)) or "joint"
 
 
+def _covering_rate(duration: float, fps: float):
+    """(rate, n): the frame rate nearest ``fps`` whose frames k / rate, k = 0..n, end exactly at
+    ``duration`` (n = the whole number of frame intervals nearest duration · fps, at least 1; ``fps``
+    itself when duration is whole frames of it); n = 0 for a clip of no duration."""
+    if duration <= 0:
+        return fps, 0
+    steps = duration * fps
+    n = max(1, int(round(steps)))
+    if abs(steps - n) <= 1e-6:
+        return fps, n
+    return n / duration, n
+
+
 def bvh_text(asset, clip=None, order: str = "ZXY", scale: float = 1.0, fps: float | None = None) -> str:
     """The BVH text of ``asset``'s skeleton and one clip (``clip``: a name, a clip, or None for the
     first; a static asset writes its rest pose as one frame). ``scale`` multiplies every length
-    (file units per asset unit); ``fps`` resamples (default: the clip's rate)."""
+    (file units per asset unit); ``fps`` resamples (default: the clip's rate; the frames always end
+    at the clip's end, see the module docstring)."""
     from ..clip import Clip
     from ..resample import resample_clip
     order = order.upper()
@@ -63,11 +81,19 @@ def bvh_text(asset, clip=None, order: str = "ZXY", scale: float = 1.0, fps: floa
     src = asset.with_rest_clip()
     c = clip if (clip is not None and not isinstance(clip, str)) else src.clip(clip)
     d = c.to_dense()
+    frame_time = f"{1.0 / d.fps:.8f}"
     if not d.uniform or fps is not None:
+        rate, n = _covering_rate(d.duration, float(fps or d.fps))
         if not d.uniform and fps is None:
             warnings.warn(f"clip {d.name!r} has explicit key times; BVH frames are uniform: resampled at "
-                          f"{d.fps:g} fps", stacklevel=2)
-        d = resample_clip(d, fps or d.fps, keep_end=False)     # BVH frames are 1/fps apart
+                          f"{rate:.6g} fps ({n + 1} frames, the last at the clip's end)", stacklevel=2)
+        # frames k / rate, k = 0..n: the last one is the clip's end (a looping clip closes)
+        d = resample_clip(d, rate) if n else resample_clip(d, rate, keep_end=False)
+        if n and rate != float(fps or c.fps):
+            # not a whole rate: enough digits that (Frames - 1) * Frame Time is the duration
+            frame_time = f"{1.0 / rate:.12f}"
+        else:
+            frame_time = f"{1.0 / rate:.8f}"
     if np.abs(d.scales - 1).max(initial=0) > 1e-5 or np.abs(sk.rest_scales - 1).max(initial=0) > 1e-5:
         warnings.warn(f"{asset.source}: BVH has no scale channels; joint scales are dropped", stacklevel=2)
     T = d.translations.astype(np.float64) * scale
@@ -120,7 +146,7 @@ def bvh_text(asset, clip=None, order: str = "ZXY", scale: float = 1.0, fps: floa
             cols.append(T[:, j])
         cols.append(euler[:, j])
     M = np.concatenate(cols, axis=1)
-    lines += ["MOTION", f"Frames: {len(M)}", f"Frame Time: {1.0 / d.fps:.8f}"]
+    lines += ["MOTION", f"Frames: {len(M)}", f"Frame Time: {frame_time}"]
     lines += [fmt(row) for row in M]
     return "\n".join(lines) + "\n"
 
