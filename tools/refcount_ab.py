@@ -16,6 +16,7 @@ import numpy as np
 sys.path.insert(0, sys.argv[1])
 STAGES = sys.argv[2:] or ["sample", "blend", "blend_nlerp", "local_to_world", "frame", "crowd_update", "skin",
                           "sample_compressed_clip"]
+THREADS = tuple(int(x) for x in os.environ.get('AB_THREADS', '1,2').split(','))
 OLD, NEW = importlib.import_module("skelanim_old"), importlib.import_module("skelanim")
 
 
@@ -90,11 +91,11 @@ def cases(P, stage):
     raise SystemExit(f"unknown stage {stage}")
 
 
-def measure(stage, rounds=25, block=4):
+def measure(stage, rounds=int(os.environ.get('AB_ROUNDS', 25)), block=4):
     fo, ro = cases(OLD, stage)
     fn, rn = cases(NEW, stage)
     res = {}
-    for threads in (1, 2):
+    for threads in THREADS:
         for P in (OLD, NEW):
             M(P, "threads").set_threads(threads)
         fo(); fn()
@@ -120,9 +121,10 @@ if __name__ == "__main__":
     summary = {}
     for s in STAGES:
         r = measure(s)
-        for th in (1, 2):
+        for th in THREADS:
             (oc, ow), (nc, nw) = r[th]["old"], r[th]["new"]
-            print(f"{s:24s} {th}  {oc:7.3f} {ow:7.3f}   {nc:7.3f} {nw:7.3f}   {nw / ow:5.2f}  {r[th]['same']}", flush=True)
-        print(f"{'':24s}    scaling(wall) old {r[1]['old'][1] / r[2]['old'][1]:.2f}x  new {r[1]['new'][1] / r[2]['new'][1]:.2f}x",
+            print(f"{s:24s} {th}  {oc:7.3f} {ow:7.3f}   {nc:7.3f} {nw:7.3f}   {nw / ow:5.2f} (cpu {nc / oc:4.2f})  {r[th]['same']}", flush=True)
+        if len(THREADS) > 1:
+            print(f"{'':24s}    scaling(wall) old {r[1]['old'][1] / r[2]['old'][1]:.2f}x  new {r[1]['new'][1] / r[2]['new'][1]:.2f}x",
               flush=True)
     print(f"load {os.getloadavg()[0]:.2f}")

@@ -1,9 +1,14 @@
 """Multi-threaded versions of the per-character kernels of ``_numba_kernels`` (see ``skelanim.threads``).
 
-Each wrapper splits the N characters of a call into contiguous blocks, one ``prange`` iteration per
-block, and runs the single-threaded kernel on each block's slices: the arithmetic per character is
-the very same code, so results match the one-thread path bit for bit. Skinning and morph
-targets have their own kernels (``_skin_kernels``), split over characters × vertices.
+Each wrapper runs one ``prange`` iteration per thread; each thread takes chunks of characters
+(``CHUNKS_PER_THREAD`` per thread, contiguous) from a shared atomic counter (``_claim``) and runs
+the single-threaded kernel on that chunk's slices, until none is left: a thread that wakes late or
+loses its core to another process takes fewer chunks instead of finishing last (a static split
+into one block per thread waited for it). The arithmetic per character is the very same code, so
+results match the one-thread path bit for bit. Every kernel here, as the one-thread kernels they
+run, is compiled without reference counting (``njit(refcounts=False)``: no atomic counter updates
+of the sliced arrays, which both threads would write). Skinning and morph targets have their own
+kernels (``_skin_kernels``), split over characters × vertices.
 """
 from __future__ import annotations
 
@@ -59,26 +64,6 @@ def _outs(fn, outs):
             o[...] = t
 
 
-@_par
-def _sample_par(T, R, S, f0, f1, alpha, oT, oR, oS, nb_):
-    N = f0.shape[0]
-    step = (N + nb_ - 1) // nb_
-    for b in nb.prange(nb_):
-        lo = b * step
-        hi = min(lo + step, N)
-        _nk.sample(T, R, S, f0[lo:hi], f1[lo:hi], alpha[lo:hi], oT[lo:hi], oR[lo:hi], oS[lo:hi])
-
-
-def sample(T, R, S, f0, f1, alpha, oT, oR, oS):
-    T, R, S = _c(T), _c(R), _c(S)
-    if _strided(oT, oR, oS):
-        return _outs(lambda *o: sample(T, R, S, f0, f1, alpha, *o), (oT, oR, oS))
-    k = _blocks(f0.shape[0])
-    if k == 0:
-        return _nk.sample(T, R, S, f0, f1, alpha, oT, oR, oS)
-    _sample_par(T, R, S, f0, f1, alpha, oT, oR, oS, k)
-
-
 @intrinsic
 def _claim(typingctx, counter):
     """Atomically ``counter[0] += 1`` (int64 (1,) array); returns the value before: the index of
@@ -97,6 +82,41 @@ def _claim(typingctx, counter):
 CHUNKS_PER_THREAD = 16       # dynamic chunks per thread (1000 characters x 67 joints: ~10 µs each)
 
 
+@njit(inline="always")
+def _chunking(N, nb_, quantum):
+    """(characters per chunk, chunks) for N characters over nb_ threads: CHUNKS_PER_THREAD chunks
+    per thread, at least 8 characters each, a multiple of ``quantum``."""
+    step = max(8, (N + CHUNKS_PER_THREAD * nb_ - 1) // (CHUNKS_PER_THREAD * nb_))
+    step = (step + quantum - 1) // quantum * quantum
+    return step, (N + step - 1) // step
+
+
+@_par
+def _sample_par(T, R, S, f0, f1, alpha, oT, oR, oS, nb_):
+    N = f0.shape[0]
+    step, chunks = _chunking(N, nb_, 1)
+    counter = stack_zeros(1, np.int64)          # the next chunk (dynamic: a late thread takes fewer)
+    for b in nb.prange(nb_):
+        c = _claim(counter)
+        while c < chunks:
+            lo = c * step
+            hi = min(lo + step, N)
+            _nk.sample(T, R, S, f0[lo:hi], f1[lo:hi], alpha[lo:hi], oT[lo:hi], oR[lo:hi], oS[lo:hi])
+            c = _claim(counter)
+
+
+def sample(T, R, S, f0, f1, alpha, oT, oR, oS):
+    T, R, S = _c(T), _c(R), _c(S)
+    if _strided(oT, oR, oS):
+        return _outs(lambda *o: sample(T, R, S, f0, f1, alpha, *o), (oT, oR, oS))
+    k = _blocks(f0.shape[0])
+    if k == 0:
+        return _nk.sample(T, R, S, f0, f1, alpha, oT, oR, oS)
+    _sample_par(T, R, S, f0, f1, alpha, oT, oR, oS, k)
+
+
+
+
 @_par
 def _blend_par(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nb_):
     """``_nk.blend`` over nb_ threads taking chunks of characters dynamically. False: a factor is
@@ -104,8 +124,7 @@ def _blend_par(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nb_):
     if not _nk.factors_ok(f):
         return False
     N = f.shape[0]
-    step = max(8, (N + CHUNKS_PER_THREAD * nb_ - 1) // (CHUNKS_PER_THREAD * nb_))
-    chunks = (N + step - 1) // step
+    step, chunks = _chunking(N, nb_, 1)
     counter = stack_zeros(1, np.int64)        # shared by the threads (this frame outlives the loop)
     for b in nb.prange(nb_):
         c = _claim(counter)
@@ -123,8 +142,7 @@ def _blend_nlerp_par(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nb_):
     if not _nk.factors_ok(f):
         return False
     N = f.shape[0]
-    step = max(8, (N + CHUNKS_PER_THREAD * nb_ - 1) // (CHUNKS_PER_THREAD * nb_))
-    chunks = (N + step - 1) // step
+    step, chunks = _chunking(N, nb_, 1)
     counter = stack_zeros(1, np.int64)        # shared by the threads (this frame outlives the loop)
     for b in nb.prange(nb_):
         c = _claim(counter)
@@ -170,11 +188,15 @@ def blend_nlerp(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
 @_par
 def _pose_to_world_par(T, R, S, parents, out, nb_):
     N = T.shape[0]
-    step = (N + nb_ - 1) // nb_
+    step, chunks = _chunking(N, nb_, _nk.WORLD_GROUP)
+    counter = stack_zeros(1, np.int64)          # the next chunk (dynamic: a late thread takes fewer)
     for b in nb.prange(nb_):
-        lo = b * step
-        hi = min(lo + step, N)
-        _nk.pose_to_world(T[lo:hi], R[lo:hi], S[lo:hi], parents, out[lo:hi])
+        c = _claim(counter)
+        while c < chunks:
+            lo = c * step
+            hi = min(lo + step, N)
+            _nk.pose_to_world(T[lo:hi], R[lo:hi], S[lo:hi], parents, out[lo:hi])
+            c = _claim(counter)
 
 
 def pose_to_world(T, R, S, parents, out):
@@ -210,12 +232,16 @@ def pose_to_world_f64(T, R, S, parents, out):
 @_par
 def _frame_par(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out, q, nb_):
     N = f.shape[0]
-    step = (N + nb_ - 1) // nb_
+    step, chunks = _chunking(N, nb_, 1)
+    counter = stack_zeros(1, np.int64)          # the next chunk (dynamic: a late thread takes fewer)
     for b in nb.prange(nb_):
-        lo = b * step
-        hi = min(lo + step, N)
-        _nk.frame(T, R, S, fa0[lo:hi], fa1[lo:hi], aa[lo:hi], fb0[lo:hi], fb1[lo:hi], ab[lo:hi], f[lo:hi],
-                  parents, oT[lo:hi], oR[lo:hi], oS[lo:hi], out[lo:hi], q[b])
+        c = _claim(counter)
+        while c < chunks:
+            lo = c * step
+            hi = min(lo + step, N)
+            _nk.frame(T, R, S, fa0[lo:hi], fa1[lo:hi], aa[lo:hi], fb0[lo:hi], fb1[lo:hi], ab[lo:hi], f[lo:hi],
+                      parents, oT[lo:hi], oR[lo:hi], oS[lo:hi], out[lo:hi], q[b])
+            c = _claim(counter)
 
 
 def frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out):
@@ -232,11 +258,15 @@ def frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out):
 @_par
 def _pose_to_world_inherit_par(T, R, S, parents, mode, src, out, nb_):
     N = T.shape[0]
-    step = (N + nb_ - 1) // nb_
+    step, chunks = _chunking(N, nb_, 1)
+    counter = stack_zeros(1, np.int64)          # the next chunk (dynamic: a late thread takes fewer)
     for b in nb.prange(nb_):
-        lo = b * step
-        hi = min(lo + step, N)
-        _nk.pose_to_world_inherit(T[lo:hi], R[lo:hi], S[lo:hi], parents, mode, src, out[lo:hi])
+        c = _claim(counter)
+        while c < chunks:
+            lo = c * step
+            hi = min(lo + step, N)
+            _nk.pose_to_world_inherit(T[lo:hi], R[lo:hi], S[lo:hi], parents, mode, src, out[lo:hi])
+            c = _claim(counter)
 
 
 def pose_to_world_inherit(T, R, S, parents, mode, src, out):
@@ -249,11 +279,15 @@ def pose_to_world_inherit(T, R, S, parents, mode, src, out):
 @_par
 def _affine_mul_par(world, inv_bind, out, nb_):
     N = world.shape[0]
-    step = (N + nb_ - 1) // nb_
+    step, chunks = _chunking(N, nb_, 1)
+    counter = stack_zeros(1, np.int64)          # the next chunk (dynamic: a late thread takes fewer)
     for b in nb.prange(nb_):
-        lo = b * step
-        hi = min(lo + step, N)
-        _nk.affine_mul(world[lo:hi], inv_bind, out[lo:hi])
+        c = _claim(counter)
+        while c < chunks:
+            lo = c * step
+            hi = min(lo + step, N)
+            _nk.affine_mul(world[lo:hi], inv_bind, out[lo:hi])
+            c = _claim(counter)
 
 
 def affine_mul(world, inv_bind, out):
@@ -273,12 +307,16 @@ def affine_mul(world, inv_bind, out):
 def _blend_layers_par(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS, threshold,
                       oT, oR, oS, nb_):
     N = rows.shape[0]
-    step = (N + nb_ - 1) // nb_
+    step, chunks = _chunking(N, nb_, 1)
+    counter = stack_zeros(1, np.int64)          # the next chunk (dynamic: a late thread takes fewer)
     for b in nb.prange(nb_):
-        lo = b * step
-        hi = min(lo + step, N)
-        _nk.blend_layers(LT, LR, LS, rows[lo:hi], weights[lo:hi], masks, mask_idx[lo:hi], modes[lo:hi],
-                         restT, restR, restS, threshold, oT[lo:hi], oR[lo:hi], oS[lo:hi])
+        c = _claim(counter)
+        while c < chunks:
+            lo = c * step
+            hi = min(lo + step, N)
+            _nk.blend_layers(LT, LR, LS, rows[lo:hi], weights[lo:hi], masks, mask_idx[lo:hi], modes[lo:hi],
+                             restT, restR, restS, threshold, oT[lo:hi], oR[lo:hi], oS[lo:hi])
+            c = _claim(counter)
 
 
 def blend_layers(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS, threshold, oT, oR, oS):
