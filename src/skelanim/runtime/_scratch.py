@@ -7,18 +7,16 @@ Kernels compiled without reference counting (``skelanim._jit.njit(refcounts=Fals
 count, each thread's scratch on its own stack (in a thread's own cache), and freed when the
 kernel returns. The array has no owner (a null meminfo): it must not outlive the kernel (never
 return it or store it) and must be allocated once at the kernel's top, not in a loop (each call
-grows the frame until the kernel returns). Sizes are a skeleton's joints times a small constant
-(the callers keep them far under the 8 MB of a thread's stack; see ``MAX_STACK_BYTES``).
+grows the frame until the kernel returns). The sizes taken are a skeleton's joints times a small
+constant (the most: a skinning palette, 64 bytes per joint; the layer stack's rows, 48): a
+thread's 8 MB stack (Linux's default, which OpenMP's workers get too) holds them up to ~100,000
+joints.
 """
 from __future__ import annotations
 
 from llvmlite import ir
 from numba.core import cgutils, types
 from numba.extending import intrinsic
-
-# the largest scratch a kernel takes from the stack (the callers check the sizes that depend on
-# the data, e.g. ``frame``'s 14 floats per joint: up to ~18,000 joints); Linux threads get 8 MB
-MAX_STACK_BYTES = 1 << 20
 
 
 def _codegen(zero):
@@ -58,9 +56,3 @@ def stack_zeros(typingctx, n, dtype):
     sig = _typer(n, dtype)
     return None if sig is None else (sig, _codegen(True))
 
-
-def check_stack(nbytes, what):
-    """Raise DataError when a kernel's stack scratch of ``nbytes`` would pass ``MAX_STACK_BYTES``."""
-    if nbytes > MAX_STACK_BYTES:
-        from ..errors import DataError
-        raise DataError(f"{what}: {nbytes} bytes of kernel scratch (over {MAX_STACK_BYTES}): too many joints")
