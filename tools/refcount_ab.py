@@ -47,6 +47,7 @@ def cases(P, stage):
         world = np.zeros((n, J, 4, 4), np.float32)
         arrs = (bank.translations, bank.rotations, bank.scales)
         res = lambda: (out.translations, out.rotations, out.scales, world)
+        UNITS[stage] = (n * J, "joint")
         if stage == "sample":
             return lambda: rt.sample_frames(*arrs, *ca, out=out), res
         if stage == "blend":
@@ -74,6 +75,7 @@ def cases(P, stage):
         pose = bank.sample(np.zeros(n, np.int64), ta)
         mats = rt.skinning_matrices(sk, rt.pose_to_world(sk, pose))
         V = mesh.num_vertices
+        UNITS[stage] = (n * V, "vertex")
         op, on = np.empty((n, V, 3), np.float32), np.empty((n, V, 3), np.float32)
         nrm = mesh.normals
         return (lambda: rt.skin_lbs(mats, mesh.positions, skin.joints, skin.weights, nrm, out=op, out_normals=on),
@@ -87,8 +89,12 @@ def cases(P, stage):
         J = sk.num_joints
         t = np.random.default_rng(n).uniform(0, c.duration, n)
         out = rt.Pose(np.zeros((n, J, 3), np.float32), np.zeros((n, J, 4), np.float32), np.zeros((n, J, 3), np.float32))
+        UNITS[stage] = (n * J, "joint")
         return lambda: full.sample(t, out=out), lambda: (out.translations, out.rotations, out.scales)
     raise SystemExit(f"unknown stage {stage}")
+
+
+UNITS = {}
 
 
 def measure(stage, rounds=int(os.environ.get('AB_ROUNDS', 25)), block=4):
@@ -123,7 +129,9 @@ if __name__ == "__main__":
         r = measure(s)
         for th in THREADS:
             (oc, ow), (nc, nw) = r[th]["old"], r[th]["new"]
-            print(f"{s:24s} {th}  {oc:7.3f} {ow:7.3f}   {nc:7.3f} {nw:7.3f}   {nw / ow:5.2f} (cpu {nc / oc:4.2f})  {r[th]['same']}", flush=True)
+            u, name = UNITS[s]
+            print(f"{s:24s} {th}  {oc:7.3f} {ow:7.3f}   {nc:7.3f} {nw:7.3f}   {nw / ow:5.2f} (cpu {nc / oc:4.2f})  {r[th]['same']}"
+                  f"   ns/{name} wall {ow * 1e6 / u:.2f} -> {nw * 1e6 / u:.2f}", flush=True)
         if len(THREADS) > 1:
             print(f"{'':24s}    scaling(wall) old {r[1]['old'][1] / r[2]['old'][1]:.2f}x  new {r[1]['new'][1] / r[2]['new'][1]:.2f}x",
               flush=True)

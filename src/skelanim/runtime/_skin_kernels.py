@@ -24,7 +24,10 @@ from . import _simd  # noqa: F401  (in the cache key: an edit of the intrinsics 
 from ._simd import (zeros16, fma16, store_point, store_unit, blend_cols4, store_points4, store_units4, direction4,
                     store_units16)
 
+from . import _scratch  # noqa: F401  (in the cache key)
 from ._kernel_jit import ONE, ZERO, _inline, _jit, _jitn, empty64
+from ._parallel_kernels import _claim
+from ._scratch import stack_zeros
 
 _par = njit(fastmath=True, nogil=True, boundscheck=False, parallel=True)
 _parn = njit(fastmath=True, nogil=True, boundscheck=False, parallel=True, refcounts=False)
@@ -300,14 +303,19 @@ def dqs(dq, pos, nrm, joints, weights, opos, onrm, do_normals, lo, hi):
         n += 1
 
 
-# -- threaded: blocks of the flattened range, one prange iteration each ----------------------------
+# -- threaded: blocks of the flattened range; lbs, morph and dqs: each thread takes the next block from
+#    an atomic counter (the same blocks as a static split, so the same results) ------------------------
 
 @_parn
 def lbs_par(mats, pos, nrm, joints, weights, opos, onrm, do_normals, iruns, nblocks):
     total = opos.shape[0] * opos.shape[1]
     step = (total + nblocks - 1) // nblocks
-    for b in nb.prange(nblocks):
-        lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, iruns, b * step, min(b * step + step, total))
+    counter = stack_zeros(1, np.int64)          # the next block (dynamic: a late thread takes fewer)
+    for _t in nb.prange(min(nb.get_num_threads(), nblocks)):
+        b = _claim(counter)
+        while b < nblocks:
+            lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, iruns, b * step, min(b * step + step, total))
+            b = _claim(counter)
 
 
 @_par
@@ -324,13 +332,21 @@ def morph_lbs_par(mats, pos, nrm, dpos, dnrm, runs, mw, joints, weights, opos, o
 def morph_par(pos, nrm, dpos, dnrm, runs, weights, opos, onrm, do_normals, nblocks):
     total = opos.shape[0] * opos.shape[1]
     step = (total + nblocks - 1) // nblocks
-    for b in nb.prange(nblocks):
-        morph(pos, nrm, dpos, dnrm, runs, weights, opos, onrm, do_normals, b * step, min(b * step + step, total))
+    counter = stack_zeros(1, np.int64)          # the next block (dynamic: a late thread takes fewer)
+    for _t in nb.prange(min(nb.get_num_threads(), nblocks)):
+        b = _claim(counter)
+        while b < nblocks:
+            morph(pos, nrm, dpos, dnrm, runs, weights, opos, onrm, do_normals, b * step, min(b * step + step, total))
+            b = _claim(counter)
 
 
 @_parn
 def dqs_par(dq, pos, nrm, joints, weights, opos, onrm, do_normals, nblocks):
     total = opos.shape[0] * opos.shape[1]
     step = (total + nblocks - 1) // nblocks
-    for b in nb.prange(nblocks):
-        dqs(dq, pos, nrm, joints, weights, opos, onrm, do_normals, b * step, min(b * step + step, total))
+    counter = stack_zeros(1, np.int64)          # the next block (dynamic: a late thread takes fewer)
+    for _t in nb.prange(min(nb.get_num_threads(), nblocks)):
+        b = _claim(counter)
+        while b < nblocks:
+            dqs(dq, pos, nrm, joints, weights, opos, onrm, do_normals, b * step, min(b * step + step, total))
+            b = _claim(counter)
