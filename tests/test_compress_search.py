@@ -440,3 +440,24 @@ def test_one_thread_and_two_give_the_same_chunk(builtin, clip_kw, st_kw):
     finally:
         set_threads(before)
     assert out[1] == out[2]
+
+
+def test_encoder_kernels_compile_without_reference_counting():
+    """The search's kernels and the error measure's forward kinematics run per joint and frame; with
+    Numba's reference counting each array handed to an inlined helper kept an atomic incref /
+    decref pair per call (pose_to_world_f64: 42 -> 17 ns per joint-frame without). They are
+    compiled with ``njit(refcounts=False)``; the machine code of one of them is checked too."""
+    import numba as nb
+    from skelanim.compress import _trial_kernels as tk, error
+    from skelanim.runtime import _world_kernels as wk
+    kernels = [tk.eval_all_one, tk.eval_inc_one, tk.eval_inc_par, tk.eval_subtree_one, tk.eval_subtree_par,
+               tk.commit_subtree_one, tk.decode_segments_one, tk.decode_segments_par, tk.decode_track_one,
+               tk.commit_keys, error._shell_error, error.joint_error, wk.pose_to_world_f64]
+    assert [k.__name__ for k in kernels if k.targetoptions.get("_nrt", True)] == []
+    opts = {k: v for k, v in wk.pose_to_world_f64.targetoptions.items() if k != "cache"}
+    fresh = nb.njit(**opts)(wk.pose_to_world_f64.py_func)
+    f32, f64 = nb.types.Array(nb.float32, 3, "C"), nb.types.Array(nb.float64, 4, "C")
+    sig = (f32, f32, f32, nb.types.Array(nb.int64, 1, "C"), f64)
+    fresh.compile(sig)
+    asm = fresh.inspect_asm(sig)
+    assert "NRT_incref" not in asm and "NRT_decref" not in asm

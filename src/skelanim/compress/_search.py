@@ -113,6 +113,7 @@ class Evaluator:
         self._key_new = np.zeros(K, np.bool_)        # commit_track's scratch: keys taken, keys not sent back
         self._key_same = np.zeros(K, np.bool_)
         self.complete = np.zeros(G, np.bool_)
+        self.dirty = np.zeros((G, J), np.bool_)      # _segment_inc's joints to recompute, per segment
         self.seg_pass = np.zeros(G, np.bool_)
         self.widths = None
         self._memo = {}
@@ -185,7 +186,7 @@ class Evaluator:
             run = _pick(eval_inc_par, eval_inc_one, self._work(todo, len(self.parents)))
             run(todo, *self._args(), keys["t"], keys["r"], keys["s"], self.parents, self.wr, self.Wt,
                 self.Pt, self.d, self.unit, self.budget, self.hot, rows, self.last, self.complete, self.dep_lo,
-                self.dep_hi, self.track_joint, res)
+                self.dep_hi, self.track_joint, self.dirty, res)
             for g in np.nonzero(todo)[0]:
                 self._memo[memo_keys[g]] = bool(res[g])
                 ok[g] = res[g]

@@ -14,9 +14,9 @@ from .._jit import njit
 from ..runtime._numba_kernels import _slerp, rot_scale3x3, store_world
 from .error import joint_error
 
-_exact = njit(fastmath=True, nogil=True, boundscheck=False)
-_fast = njit(fastmath=True, nogil=True, boundscheck=False, inline="always")
-_par = njit(fastmath=True, nogil=True, boundscheck=False, parallel=True)
+_exact = njit(fastmath=True, nogil=True, boundscheck=False, refcounts=False)
+_fast = njit(fastmath=True, nogil=True, boundscheck=False, inline="always", refcounts=False)
+_par = njit(fastmath=True, nogil=True, boundscheck=False, parallel=True, refcounts=False)
 
 INV255 = 1.0 / 255.0
 INV_LEVELS = np.array([0.0] + [1.0 / ((1 << w) - 1) for w in range(1, 25)])
@@ -217,7 +217,7 @@ def _segment_all(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d
 
 @_exact
 def _segment_inc(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d, unit, budget, hot,
-                 rows, last, complete, dep_lo, dep_hi, track_joint):
+                 rows, last, complete, dep_lo, dep_hi, track_joint, dirty):
     """As :func:`_segment_all` (stopping at the first failure), recomputing only the joints whose
     chain has a track whose width changed (in the segments g reads) since W and P were last
     computed for g's frames: ``rows`` (G, NT) the new widths per track, ``last`` (G, D, NT) the
@@ -225,7 +225,7 @@ def _segment_inc(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d
     J = parents.shape[0]
     NT = rows.shape[1]
     lo, hi = dep_lo[g], dep_hi[g]
-    dirty = np.ones(J, np.bool_)
+    dirty[:] = True
     if complete[g]:
         dirty[:] = False
         for s in range(lo, hi + 1):
@@ -258,20 +258,20 @@ def _segment_inc(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d
 
 @_par
 def eval_inc_par(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d, unit, budget, hot, rows, last,
-                 complete, dep_lo, dep_hi, track_joint, seg_ok):
+                 complete, dep_lo, dep_hi, track_joint, dirty, seg_ok):
     for g in nb.prange(todo.shape[0]):
         if todo[g]:
             seg_ok[g] = _segment_inc(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d, unit, budget,
-                                     hot, rows, last, complete, dep_lo, dep_hi, track_joint)
+                                     hot, rows, last, complete, dep_lo, dep_hi, track_joint, dirty[g])
 
 
 @_exact
 def eval_inc_one(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d, unit, budget, hot, rows, last,
-                 complete, dep_lo, dep_hi, track_joint, seg_ok):
+                 complete, dep_lo, dep_hi, track_joint, dirty, seg_ok):
     for g in range(todo.shape[0]):
         if todo[g]:
             seg_ok[g] = _segment_inc(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d, unit, budget,
-                                     hot, rows, last, complete, dep_lo, dep_hi, track_joint)
+                                     hot, rows, last, complete, dep_lo, dep_hi, track_joint, dirty[g])
 
 
 @_exact
@@ -382,7 +382,7 @@ def eval_subtree_one(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub,
                                      d, unit, budget, seg_pass, hot)
 
 
-@njit(nogil=True, boundscheck=False)
+@njit(nogil=True, boundscheck=False, refcounts=False)
 def max_reach(pos, parents, shell, reach):
     """reach[k] = max(reach[k], max over frames and over the joints j at or below k of |pos[f, j] -
     pos[f, k]| + shell), pos (F, J, 3) float64 (the encoder's lever arms; not fastmath: the same

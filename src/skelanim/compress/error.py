@@ -22,7 +22,7 @@ from .._jit import njit
 from ..runtime.local_to_world import pose_to_world_f64
 
 
-@njit(nogil=True, boundscheck=False)
+@njit(nogil=True, boundscheck=False, refcounts=False)
 def _largest_eig_sym3(a00, a01, a02, a11, a12, a22):
     """Largest eigenvalue of a symmetric 3x3 matrix (trigonometric closed form, Smith 1961)."""
     p1 = a01 * a01 + a02 * a02 + a12 * a12
@@ -43,7 +43,7 @@ def _largest_eig_sym3(a00, a01, a02, a11, a12, a22):
     return max(q + 2.0 * p * math.cos(phi), top)   # the largest eigenvalue is >= every diagonal entry
 
 
-@njit(nogil=True, boundscheck=False)
+@njit(nogil=True, boundscheck=False, refcounts=False)
 def joint_error(wr, wl, f, j, d):
     """(ball, acl) of joint j at frame f: ball = |Δt| + ‖ΔA‖₂·d, acl = max over the axes a of
     |ΔA[:, a]·d + Δt| (float64; wr, wl (F, J, 4, 4), Δ = wr − wl). The encoder's search calls it too."""
@@ -71,7 +71,7 @@ def joint_error(wr, wl, f, j, d):
     return max(math.sqrt(dt2) + sigma * d, acl), acl
 
 
-@njit(nogil=True, boundscheck=False)
+@njit(nogil=True, boundscheck=False, refcounts=False)
 def _shell_error(wr, wl, d, ball, acl):
     """ball[f, j] = |Δt| + ‖ΔA‖₂·d; acl[f, j] = max over the axes a of |ΔA[:, a]·d + Δt| (float64)."""
     F, J = ball.shape

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _world_simd  # noqa: F401  (in the cache key: an edit of the intrinsics recompiles these kernels)
+from .._jit import njit
 from ._kernel_jit import ONE, _inline, _jit, _vinline, _vjit, empty64  # noqa: F401  (empty64: still importable here)
 from ._world_simd import affine16, compose_rows, local_rows16, root_rows
 
@@ -104,7 +105,7 @@ def pose_to_world(T, R, S, parents, out):
             _chain(lq, wm, parents, j0, J, g)
 
 
-@_jit
+@njit(fastmath=True, nogil=True, boundscheck=False, refcounts=False)     # no atomics per joint: 42 -> 17 ns
 def pose_to_world_f64(T, R, S, parents, out):
     """World matrices out (N, J, 4, 4) of TRS poses (N, J, ...), plain parent products, one joint at
     a time: the local 3x3 and the products in float64 from float32 operands (``2 *`` promotes), the
