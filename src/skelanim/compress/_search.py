@@ -114,6 +114,7 @@ class Evaluator:
         self._key_same = np.zeros(K, np.bool_)
         self.complete = np.zeros(G, np.bool_)
         self.dirty = np.zeros((G, J), np.bool_)      # _segment_inc's joints to recompute, per segment
+        self.local = np.zeros((G, J, 16), np.float32)  # the kernels' sampled joints of one frame, per segment
         self.seg_pass = np.zeros(G, np.bool_)
         self.widths = None
         self._memo = {}
@@ -186,7 +187,7 @@ class Evaluator:
             run = _pick(eval_inc_par, eval_inc_one, self._work(todo, len(self.parents)))
             run(todo, *self._args(), keys["t"], keys["r"], keys["s"], self.parents, self.wr, self.Wt,
                 self.Pt, self.d, self.unit, self.budget, self.hot, rows, self.last, self.complete, self.dep_lo,
-                self.dep_hi, self.track_joint, self.dirty, res)
+                self.dep_hi, self.track_joint, self.dirty, self.local, res)
             for g in np.nonzero(todo)[0]:
                 self._memo[memo_keys[g]] = bool(res[g])
                 ok[g] = res[g]
@@ -226,7 +227,7 @@ class Evaluator:
         self.complete[:] = False
         self.seg_pass[:] = True
         eval_all_one(todo, *self._args(), self.keys["t"], self.keys["r"], self.keys["s"], self.parents, self.wr,
-                     self.W, self.P, self.d, self.unit, self.budget, True, self.hot, self.seg_pass)
+                     self.W, self.P, self.d, self.unit, self.budget, True, self.hot, self.local, self.seg_pass)
         return self.seg_pass.copy()
 
     def trial_track(self, kind, a, col):
@@ -247,7 +248,7 @@ class Evaluator:
         run = _pick(eval_subtree_par, eval_subtree_one, self._work(todo, len(sub)))
         hot = self.hot_track.setdefault((kind, a), np.zeros(self.G, np.int64))
         run(todo, *self._args(), keys["t"], keys["r"], keys["s"], self.parents, sub, insub, self.wr, self.W,
-            self.Wt, self.P, self.d, self.unit, self.budget, self.seg_pass, hot, res)
+            self.Wt, self.P, self.d, self.unit, self.budget, self.seg_pass, hot, self.local, res)
         ok[todo] = res[todo]
         self._trial = (todo, res)
         return ok, changed
@@ -270,4 +271,4 @@ class Evaluator:
             tried, res = self._trial
             commit_subtree_one(todo, tried & res, same, rows, *self._args(), self.keys["t"], self.keys["r"],
                                self.keys["s"], self.parents, sub, self.wr, self.Wt, self.W, self.P, self.d,
-                               self.unit, self.budget, self.seg_pass)
+                               self.unit, self.budget, self.local[0], self.seg_pass)
