@@ -311,7 +311,7 @@ def lbs_par(mats, pos, nrm, joints, weights, opos, onrm, do_normals, iruns, nblo
     total = opos.shape[0] * opos.shape[1]
     step = (total + nblocks - 1) // nblocks
     counter = stack_zeros(1, np.int64)          # the next block (dynamic: a late thread takes fewer)
-    for _t in nb.prange(min(nb.get_num_threads(), nblocks)):
+    for _t in nb.prange(nblocks):               # (an iteration that finds none left ends at once)
         b = _claim(counter)
         while b < nblocks:
             lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, iruns, b * step, min(b * step + step, total))
@@ -333,7 +333,7 @@ def morph_par(pos, nrm, dpos, dnrm, runs, weights, opos, onrm, do_normals, nbloc
     total = opos.shape[0] * opos.shape[1]
     step = (total + nblocks - 1) // nblocks
     counter = stack_zeros(1, np.int64)          # the next block (dynamic: a late thread takes fewer)
-    for _t in nb.prange(min(nb.get_num_threads(), nblocks)):
+    for _t in nb.prange(nblocks):               # (an iteration that finds none left ends at once)
         b = _claim(counter)
         while b < nblocks:
             morph(pos, nrm, dpos, dnrm, runs, weights, opos, onrm, do_normals, b * step, min(b * step + step, total))
@@ -345,7 +345,7 @@ def dqs_par(dq, pos, nrm, joints, weights, opos, onrm, do_normals, nblocks):
     total = opos.shape[0] * opos.shape[1]
     step = (total + nblocks - 1) // nblocks
     counter = stack_zeros(1, np.int64)          # the next block (dynamic: a late thread takes fewer)
-    for _t in nb.prange(min(nb.get_num_threads(), nblocks)):
+    for _t in nb.prange(nblocks):               # (an iteration that finds none left ends at once)
         b = _claim(counter)
         while b < nblocks:
             dqs(dq, pos, nrm, joints, weights, opos, onrm, do_normals, b * step, min(b * step + step, total))
