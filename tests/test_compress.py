@@ -304,3 +304,45 @@ def test_t_never_makes_a_tiny_clip_larger(tmp_path, capsys):
     dropped = [t for t in r180["tried"] if t["threshold_deg"] == 180 and t["bytes"]]
     assert dropped and min(t["bytes"] for t in dropped) > 156          # what -t 180 alone gave
     assert r180["max_cm"] <= 0.01 and r180["max_cm"] == r0["max_cm"]
+
+
+def _sym(m):
+    return m.T @ m
+
+
+@given(st.integers(0, 2 ** 32 - 1), st.floats(-12, 1), st.sampled_from(["generic", "rotation", "double", "diagonal"]))
+def test_largest_eigenvalue_closed_form_is_numpys(seed, log_scale, kind):
+    """The error bound's spectral norm: the closed form with its Newton-solved cosine
+    (compress.error._largest_eig_sym3) against numpy.linalg.eigvalsh, on Gram matrices ΔAᵀΔA of
+    generic errors, of small rotation errors (two equal largest eigenvalues: the closed form's
+    hardest case, r = -1), of nearly equal pairs and of diagonal ones; and _shell_error gives
+    joint_error's bits."""
+    from skelanim.compress.error import _largest_eig_sym3, _shell_error, joint_error
+    rng = np.random.default_rng(seed)
+    s = 10.0 ** log_scale
+    if kind == "generic":
+        m = rng.normal(size=(3, 3)) * s
+    elif kind == "rotation":
+        w = rng.normal(size=3) * s
+        m = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    elif kind == "double":
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        m = q @ np.diag([s, s * (1 + 1e-7 * rng.random()), s * rng.random()]) @ q.T
+    else:
+        m = np.diag(rng.normal(size=3) * s)
+    g = _sym(m)
+    ref = np.linalg.eigvalsh(g)[-1]
+    got = _largest_eig_sym3(g[0, 0], g[0, 1], g[0, 2], g[1, 1], g[1, 2], g[2, 2])
+    # a double eigenvalue (r = -1) is ill-conditioned in the closed form (acos's was too): 1 ulp in r
+    # is ~4e-9 in the result
+    assert abs(got - ref) <= 1e-7 * ref + 1e-300
+    wr = np.zeros((1, 1, 4, 4))
+    wr[0, 0, :3, :3] = m
+    wr[0, 0, :3, 3] = rng.normal(size=3) * s
+    wl = np.zeros((1, 1, 4, 4), np.float32)
+    ball, acl = np.empty((1, 1)), np.empty((1, 1))
+    _shell_error(wr, wl, 0.5, ball, acl, np.empty((7, 1)))
+    assert (ball[0, 0], acl[0, 0]) == joint_error(wr, wl, 0, 0, 0.5)
+    # unset, fastmath would be inherited from the search's fastmath callers (and cached as theirs)
+    assert joint_error.targetoptions.get("fastmath") is False and _shell_error.targetoptions.get("fastmath") is False
+    assert ball[0, 0] >= np.linalg.svd(m, compute_uv=False)[0] * 0.5 * (1 - 1e-9)

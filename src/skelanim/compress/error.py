@@ -5,9 +5,9 @@ difference Δ = Wr − Wl (linear part ΔA, translation Δt):
 
 * **The shell-ball bound** (``max_cm``, what ``--max-error`` guarantees): the error of a point p in
   the joint's local space is |ΔA·p + Δt|, so over the whole ball |p| ≤ r (r = ``shell_cm``, 3 cm)
-  it is at most |Δt| + ‖ΔA‖₂·r, with ‖ΔA‖₂ the spectral norm (largest singular value, exact, from
-  the 3x3 symmetric eigenproblem ΔAᵀΔA). This bounds the joint origin (|Δt|), the ACL points and
-  every skin vertex within r of the joint.
+  it is at most |Δt| + ‖ΔA‖₂·r, with ‖ΔA‖₂ the spectral norm (largest singular value, from the
+  closed form of the 3x3 symmetric eigenproblem ΔAᵀΔA, to ~3e-11 relative). This bounds the
+  joint origin (|Δt|), the ACL points and every skin vertex within r of the joint.
 * **ACL's figure** (``acl_max_cm``, comparable with ACL's published numbers): virtual vertices at
   r along the joint's local +X, +Y and +Z, max over the three. It can miss the error at the joint
   itself and between the axes, so it can be below the bound, never above it.
@@ -22,31 +22,43 @@ from .._jit import njit
 from ..runtime.local_to_world import pose_to_world_f64
 
 
-@njit(nogil=True, boundscheck=False, refcounts=False)
+# fastmath=False said explicitly: Numba gives a kernel that leaves an option unset its caller's
+# (the search's fastmath kernels call joint_error), and its cache keeps one machine code per
+# signature, whichever caller compiled it first; the error must be the same IEEE arithmetic wherever
+# it is computed (a fastmath joint_error differed from _shell_error by 7e-10 on a double eigenvalue)
+_scalar = njit(nogil=True, boundscheck=False, refcounts=False, error_model="numpy", fastmath=False, inline="always")
+_kernel = njit(nogil=True, boundscheck=False, refcounts=False, error_model="numpy", fastmath=False)
+
+
+@_scalar
 def _largest_eig_sym3(a00, a01, a02, a11, a12, a22):
-    """Largest eigenvalue of a symmetric 3x3 matrix (trigonometric closed form, Smith 1961)."""
+    """Largest eigenvalue of a symmetric 3x3 matrix: the trigonometric closed form (Smith 1961),
+    λ = q + 2p·cos(acos(r)/3), with c = cos(acos(r)/3) found as the largest root of 4c³ − 3c = r
+    by Newton's method from c₀ = 1/2 + √((1 + r)/6) (an upper bound of the root: the iterates
+    decrease to it; 5 steps reach the double's precision over all of r ∈ [−1, 1], within the
+    formula's own conditioning). No transcendental call and no branch: a loop of it vectorizes
+    (``_shell_error``). Agrees with ``numpy.linalg.eigvalsh`` to ~3e-11 relative, as acos/cos did."""
     p1 = a01 * a01 + a02 * a02 + a12 * a12
     top = max(a00, max(a11, a22))
-    if p1 == 0.0:
-        return top
     q = (a00 + a11 + a22) / 3.0
     b00, b11, b22 = a00 - q, a11 - q, a22 - q
     p2 = b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * p1
     p = math.sqrt(p2 / 6.0)
-    if p == 0.0:
-        return top
-    ip = 1.0 / p
+    ip = 1.0 / p if p > 0.0 else 0.0
     c00, c11, c22, c01, c02, c12 = b00 * ip, b11 * ip, b22 * ip, a01 * ip, a02 * ip, a12 * ip
     det = c00 * (c11 * c22 - c12 * c12) - c01 * (c01 * c22 - c12 * c02) + c02 * (c01 * c12 - c11 * c02)
     r = min(max(det / 2.0, -1.0), 1.0)
-    phi = math.acos(r) / 3.0
-    return max(q + 2.0 * p * math.cos(phi), top)   # the largest eigenvalue is >= every diagonal entry
+    c = 0.5 + math.sqrt((1.0 + r) / 6.0)
+    for _ in range(5):
+        c -= (4.0 * c * c * c - 3.0 * c - r) / max(12.0 * c * c - 3.0, 1e-300)
+    lam = max(q + 2.0 * p * c, top)     # the largest eigenvalue is >= every diagonal entry
+    return top if p1 == 0.0 or p == 0.0 else lam
 
 
-@njit(nogil=True, boundscheck=False, refcounts=False)
-def joint_error(wr, wl, f, j, d):
-    """(ball, acl) of joint j at frame f: ball = |Δt| + ‖ΔA‖₂·d, acl = max over the axes a of
-    |ΔA[:, a]·d + Δt| (float64; wr, wl (F, J, 4, 4), Δ = wr − wl). The encoder's search calls it too."""
+@_scalar
+def _gram(wr, wl, f, j, d):
+    """Δ = wr[f, j] − wl[f, j]: (|Δt|², the Gram matrix ΔAᵀΔA's six entries, ACL's figure
+    max over the axes a of |ΔA[:, a]·d + Δt|)."""
     worst = 0.0
     dt2 = 0.0
     for r in range(3):
@@ -65,19 +77,36 @@ def joint_error(wr, wl, f, j, d):
             x = (wr[f, j, r, a] - wl[f, j, r, a]) * d + (wr[f, j, r, 3] - wl[f, j, r, 3])
             s += x * x
         worst = max(worst, s)
-    acl = math.sqrt(worst)
+    return dt2, g00, g01, g02, g11, g12, g22, math.sqrt(worst)
+
+
+@_scalar
+def _ball(dt2, g00, g01, g02, g11, g12, g22, acl, d):
+    """|Δt| + ‖ΔA‖₂·d, never below a point it bounds (ACL's figure; rounding of the closed form)."""
     sigma = math.sqrt(max(_largest_eig_sym3(g00, g01, g02, g11, g12, g22), 0.0))
-    # the bound can never be below a point it bounds (rounding of the closed form)
-    return max(math.sqrt(dt2) + sigma * d, acl), acl
+    return max(math.sqrt(dt2) + sigma * d, acl)
 
 
-@njit(nogil=True, boundscheck=False, refcounts=False)
-def _shell_error(wr, wl, d, ball, acl):
-    """ball[f, j] = |Δt| + ‖ΔA‖₂·d; acl[f, j] = max over the axes a of |ΔA[:, a]·d + Δt| (float64)."""
+@_kernel
+def joint_error(wr, wl, f, j, d):
+    """(ball, acl) of joint j at frame f: ball = |Δt| + ‖ΔA‖₂·d, acl = max over the axes a of
+    |ΔA[:, a]·d + Δt| (float64; wr, wl (F, J, 4, 4), Δ = wr − wl). The encoder's search calls it
+    too; :func:`_shell_error` gives the same bits."""
+    dt2, g00, g01, g02, g11, g12, g22, acl = _gram(wr, wl, f, j, d)
+    return _ball(dt2, g00, g01, g02, g11, g12, g22, acl, d), acl
+
+
+@_kernel
+def _shell_error(wr, wl, d, ball, acl, g):
+    """ball[f, j] = |Δt| + ‖ΔA‖₂·d; acl[f, j] = max over the axes a of |ΔA[:, a]·d + Δt| (float64),
+    :func:`joint_error` at every frame and joint: per frame the joints' Gram matrices into the
+    scratch g (7, J) float64, then one loop of the eigenvalue over them (it vectorizes)."""
     F, J = ball.shape
     for f in range(F):
         for j in range(J):
-            ball[f, j], acl[f, j] = joint_error(wr, wl, f, j, d)
+            g[0, j], g[1, j], g[2, j], g[3, j], g[4, j], g[5, j], g[6, j], acl[f, j] = _gram(wr, wl, f, j, d)
+        for j in range(J):
+            ball[f, j] = _ball(g[0, j], g[1, j], g[2, j], g[3, j], g[4, j], g[5, j], g[6, j], acl[f, j], d)
 
 
 def object_space_errors(skeleton, raw_pose, lossy_pose, unit_cm=1.0, shell_cm=3.0, raw_world=None):
@@ -86,7 +115,8 @@ def object_space_errors(skeleton, raw_pose, lossy_pose, unit_cm=1.0, shell_cm=3.
     wl = pose_to_world_f64(skeleton, lossy_pose)
     ball = np.empty(wr.shape[:2])
     acl = np.empty(wr.shape[:2])
-    _shell_error(np.ascontiguousarray(wr, np.float64), np.ascontiguousarray(wl), float(shell_cm / unit_cm), ball, acl)
+    _shell_error(np.ascontiguousarray(wr, np.float64), np.ascontiguousarray(wl), float(shell_cm / unit_cm), ball, acl,
+                 np.empty((7, ball.shape[1])))
     return ball * unit_cm, acl * unit_cm
 
 
