@@ -61,20 +61,20 @@ def _gram(wr, wl, f, j, d):
     max over the axes a of |ΔA[:, a]·d + Δt|)."""
     worst = 0.0
     dt2 = 0.0
-    for r in range(3):
-        x = wr[f, j, r, 3] - wl[f, j, r, 3]
+    for r in range(3):          # wr float32 or float64: the differences in float64 either way
+        x = np.float64(wr[f, j, r, 3]) - wl[f, j, r, 3]
         dt2 += x * x
     g00 = g01 = g02 = g11 = g12 = g22 = 0.0
     for r in range(3):
-        e0 = wr[f, j, r, 0] - wl[f, j, r, 0]
-        e1 = wr[f, j, r, 1] - wl[f, j, r, 1]
-        e2 = wr[f, j, r, 2] - wl[f, j, r, 2]
+        e0 = np.float64(wr[f, j, r, 0]) - wl[f, j, r, 0]
+        e1 = np.float64(wr[f, j, r, 1]) - wl[f, j, r, 1]
+        e2 = np.float64(wr[f, j, r, 2]) - wl[f, j, r, 2]
         g00 += e0 * e0; g01 += e0 * e1; g02 += e0 * e2
         g11 += e1 * e1; g12 += e1 * e2; g22 += e2 * e2
     for a in range(3):
         s = 0.0
         for r in range(3):
-            x = (wr[f, j, r, a] - wl[f, j, r, a]) * d + (wr[f, j, r, 3] - wl[f, j, r, 3])
+            x = (np.float64(wr[f, j, r, a]) - wl[f, j, r, a]) * d + (np.float64(wr[f, j, r, 3]) - wl[f, j, r, 3])
             s += x * x
         worst = max(worst, s)
     return dt2, g00, g01, g02, g11, g12, g22, math.sqrt(worst)
@@ -110,14 +110,20 @@ def _shell_error(wr, wl, d, ball, acl, g):
 
 
 def object_space_errors(skeleton, raw_pose, lossy_pose, unit_cm=1.0, shell_cm=3.0, raw_world=None):
-    """Per frame and joint (cm): the shell-ball bound (F, J) and ACL's three-axis figure (F, J)."""
-    wr = pose_to_world_f64(skeleton, raw_pose).astype(np.float64) if raw_world is None else raw_world
+    """Per frame and joint (cm): the shell-ball bound (F, J) and ACL's three-axis figure (F, J).
+    ``raw_world`` (F, J, 4, 4), float64 or float32, skips recomputing the raw worlds."""
+    # the raw worlds as pose_to_world_f64 rounds them (float32), differences taken in float64
+    wr = pose_to_world_f64(skeleton, raw_pose) if raw_world is None else raw_world
+    if wr.dtype != np.float32:
+        wr = np.ascontiguousarray(wr, np.float64)
     wl = pose_to_world_f64(skeleton, lossy_pose)
     ball = np.empty(wr.shape[:2])
     acl = np.empty(wr.shape[:2])
-    _shell_error(np.ascontiguousarray(wr, np.float64), np.ascontiguousarray(wl), float(shell_cm / unit_cm), ball, acl,
+    _shell_error(np.ascontiguousarray(wr), np.ascontiguousarray(wl), float(shell_cm / unit_cm), ball, acl,
                  np.empty((7, ball.shape[1])))
-    return ball * unit_cm, acl * unit_cm
+    ball *= unit_cm
+    acl *= unit_cm
+    return ball, acl
 
 
 def object_space_error(skeleton, raw_pose, lossy_pose, unit_cm=1.0, shell_cm=3.0, raw_world=None):
