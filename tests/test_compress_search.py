@@ -124,6 +124,36 @@ def test_a_disagreeing_fast_answer_falls_back_to_the_reference(builtin, monkeypa
     assert measure_error(builtin.skeleton, c, cc, unit_cm=100.0)["max_cm"] <= 0.01
 
 
+def test_an_encoding_just_over_the_budget_is_repaired_through_the_real_path(builtin, monkeypatch):
+    """The fast evaluator is compiled apart from the real path, so at the budget's edge it can pass a
+    joint that the real path measures just over (cmu_01_01 at -t 1: 0.01002 cm, which sent the
+    encoder to the reference search, 5x slower). Such an encoding is repaired: the chains of the
+    joints over the budget get a bit more in those segments, measured through the real path until
+    it holds. Here the refined encoding is made short by 2 bits in the first segment."""
+    from skelanim.compress import budget_search
+    c = _wobbly(builtin)
+    st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
+    orig = budget_search._Search.refine
+
+    def short(self, passes):
+        orig(self, passes)
+        nbytes, scale, adjust = self.best
+        adjust = {k: (np.zeros((self.G, self.plan.tracks[k]["sens"].shape[1]), np.int64) if adjust is None
+                      else adjust[k].copy()) for k in self.kinds}
+        for k in adjust:
+            adjust[k][0] -= 2
+        self.best = (nbytes, scale, adjust)
+        return self.best
+
+    monkeypatch.setattr(budget_search._Search, "refine", short)
+    cc, rep = compress_clip(builtin.skeleton, c, st)
+    assert rep["search"] == "fast" and rep["repaired_segments"] >= 1
+    assert rep["max_cm"] <= 0.01
+    # an independent evaluator (float64 forward kinematics, NumPy's SVD) agrees within float32 rounding
+    from test_compress import reference_ball_bound
+    assert reference_ball_bound(builtin.skeleton, c, cc, 100.0)[0] == pytest.approx(rep["max_cm"], rel=1e-3, abs=1e-6)
+
+
 @pytest.mark.parametrize("thr", [0.3, 2.0, 8.0])
 def test_xiao_scan_equals_the_numpy_reference(builtin, thr):
     for clip in (builtin.clip("walk"), _wobbly(builtin, times=True), _wobbly(builtin, seed=5)):

@@ -196,6 +196,42 @@ class _Search:
         self._keep(passed, nbytes, final, adjust)
         return self.best
 
+    def repair(self, cc, err, rounds=4):
+        """(CompressedClip, measured error, segments given bits) of the best encoding made to hold the
+        budget through the real path, or None. The evaluator's arithmetic mirrors the real path's but
+        is compiled apart (fast-math contractions may differ by an ulp of a float32 world matrix,
+        ~0.2 % of a 0.01 cm budget), so a joint it passed at the budget's edge can measure just over
+        it: in each segment with a joint over the budget, the tracks of that joint and of its
+        ancestors get one more bit, and the encoding is measured again (the real path decides),
+        ``rounds`` times at most."""
+        if self.best is None:
+            return None
+        from .error import object_space_errors
+        _, scale, adjust = self.best
+        anim = {k: np.nonzero(np.asarray(self.plan.data[f"{k}_const_mask"]) == 0)[0] for k in self.kinds}
+        adjust = ({k: np.zeros((self.G, len(anim[k])), np.int64) for k in self.kinds}
+                  if adjust is None else {k: v.copy() for k, v in adjust.items()})
+        parents = self.skeleton.parents
+        s = self.settings
+        given = np.zeros(self.G, np.bool_)
+        t = self.clip.frame_times()
+        for _ in range(rounds):
+            if err["max_cm"] <= self.budget:
+                self.best = (cc.nbytes(), scale, adjust)
+                return cc, err, int(given.sum())
+            e, _ = object_space_errors(self.skeleton, None, cc.sample(t, loop=False), s.unit_cm, s.shell_cm,
+                                       self.analysis.raw_world)
+            over = np.maximum.reduceat(e > self.budget, self.first_frame, axis=0)      # (G, J)
+            for j in range(len(parents) - 1, -1, -1):       # children after parents: up the chains
+                if parents[j] >= 0:
+                    over[:, parents[j]] |= over[:, j]
+            given |= over.any(1)
+            for k in self.kinds:
+                adjust[k] += over[:, anim[k]]
+            cc = self.plan.encode(scale, adjust)
+            err = self.measure(cc)
+        return None
+
     def result(self):
         """(CompressedClip, measured error) of the best encoding found, or None."""
         if self.best is None:

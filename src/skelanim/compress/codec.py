@@ -124,6 +124,16 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
     # the error between keys (a report figure) beside the measurement that decides, when threads allow
     between = _beside(error_between_keys, skeleton, clip, cc, settings)
     err = search.measure(cc)
+    repaired = 0
+    if err["max_cm"] > settings.max_error_cm and search.ev is not None:
+        # the fast evaluator passed a frame the real path measures just over the budget (its edge):
+        # a bit more in those segments, measured through the real path
+        fixed = search.repair(cc, err)
+        if fixed is not None:
+            cc, err, repaired = fixed
+            cc.sample(np.zeros(1), loop=False, cursor=np.zeros(1, np.int64))
+            between.result()
+            between = _Done(error_between_keys(skeleton, clip, cc, settings))
     if err["max_cm"] > settings.max_error_cm and search.ev is not None:
         # the fast evaluator and the real sampler disagreed at the budget's edge: the reference search
         search = _Search(skeleton, target, keys, settings, an, packing, fast=False)
@@ -150,7 +160,8 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
               "mean_bits": _mean_bits(cc), "bytes": size, "raw_bytes": raw, "ratio": raw / size,
               **{k: v for k, v in err.items() if k != "per_frame"}, "per_frame_error": err["per_frame"],
               "max_cm_between_keys": between["max_cm"],
-              "tried": tried, "search": "fast" if fast else "reference", "trials": search.trials, **note}
+              "tried": tried, "search": "fast" if fast else "reference", "trials": search.trials,
+              "repaired_segments": repaired, **note}
     return cc, report
 
 
