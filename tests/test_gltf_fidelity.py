@@ -15,6 +15,7 @@ from skelanim.bake import bake
 from skelanim.clip import ClipBank
 from skelanim.errors import ImporterError, SkelanimError
 from skelanim.io import load
+from skelanim.offline.gltf import CURVE_TOLERANCE
 from skelanim.math import quat_from_axis_angle, trs_to_mat
 from skelanim.runtime import pose_to_world, skinning_matrices, skin_lbs
 
@@ -252,15 +253,17 @@ def _cubic_file(tmp_path):
 
 
 def test_cubicspline_tangents_resampled_within_tolerance(tmp_path):
-    """Hermite curves with tangents scaled by the key interval: rows are inserted until the
-    reconstruction is within 1e-5 of the skeleton size; measured at 120 random times."""
+    """Hermite curves with tangents scaled by the key interval: rows are placed until the
+    reconstruction is within 1e-4 of the length scale (the FBX importer's rule: joint positions, and
+    axes measured at a tenth of the length scale); measured at 120 random times."""
     p = _cubic_file(tmp_path)
     a, worst = compare(p, n_random=120, vertex_times=8)
     print(f"CUBICSPLINE: joints {worst['pos']:.2e} of size, orientation {worst['lin']:.2e}, "
           f"vertices {worst['vert']:.2e}, {a.clips[0].num_frames} rows")
-    _assert_faithful(worst)
-    assert worst["pos"] < 1e-5                  # the stated adaptive tolerance (docs/fidelity.md)
-    assert a.clips[0].num_frames < 2000
+    assert worst["pos"] < 1.05 * CURVE_TOLERANCE             # the stated tolerance (docs/fidelity.md)
+    assert 0.1 * worst["lin"] < 1.05 * CURVE_TOLERANCE       # a point at a tenth of the length scale
+    assert worst["vert"] < VERTEX_TOL
+    assert a.clips[0].num_frames < 400                       # 1413 with the old 1e-5 per-channel bound
 
 
 def test_cubicspline_tangents_matter(tmp_path):

@@ -98,7 +98,7 @@ MOVED = {
                                      "allowed_dirs", "read_accessor", "MAX_FILE_BYTES", "MAX_ZERO_ACCESSOR_BYTES",
                                      "ENV_ALLOW", "COMPONENT_DTYPE", "NUM_COMPONENTS", "ATTRIBUTE_FORMATS",
                                      "OUTPUT_FORMATS", "GLB_MAGIC", "_Fail", "_load_buffers", "_parse_json"],
-    "skelanim.offline.gltf": ["load_gltf", "CURVE_TOLERANCE", "_CurveTolerances", "_channels", "_hierarchy",
+    "skelanim.offline.gltf": ["load_gltf", "CURVE_TOLERANCE", "_channels", "_hierarchy",
                               "_node_trs", "_material", "_image", "_triangles", "_topo"],
     "skelanim.offline._fbx_worker": ["main", "do_import", "do_reference", "SceneInfo", "keep", "KEEP", "resample",
                                      "Evaluator", "user_curves", "mesh_parts", "fan_corners", "texture_entry",

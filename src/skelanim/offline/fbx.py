@@ -60,6 +60,7 @@ from ..clip import Clip
 from ..errors import ImporterError, MissingDependencyError
 from ..resample import resample_clip
 from ..skeleton import Skeleton
+from .key_placement import length_scale  # noqa: F401  (the length tolerances are relative to; shared with glTF)
 
 TIMEOUT_S = 300
 TOLERANCE = 1e-4        # of the length scale: 0.19 mm on a 1.86 m character (docs/fidelity.md)
@@ -88,21 +89,6 @@ def run_worker(mode, path, extra=(), timeout=TIMEOUT_S):
             raise ImporterError(f"the FBX parser failed (exit {r.returncode}): {tail}", path)
         with np.load(out, allow_pickle=False) as z:
             return {k: z[k] for k in z.files}
-
-
-def length_scale(skeleton, mesh_positions=()):
-    """The length FBX tolerances are relative to: the skeleton's size (``Skeleton.height``), or,
-    for a skeleton whose joints all sit at one point (one animated node), the diagonal of its
-    meshes' bounding box (1 when there is none)."""
-    p = skeleton.bind_world()[:, :3, 3].astype(np.float64)
-    d = float(np.linalg.norm(p.max(0) - p.min(0))) if len(p) else 0.0
-    if d > 0:
-        return d
-    pts = [np.asarray(m, np.float64) for m in mesh_positions if len(m)]
-    if pts:
-        q = np.concatenate(pts)
-        d = float(np.linalg.norm(q.max(0) - q.min(0)))
-    return d if d > 0 else 1.0
 
 
 METHODS = {0: "linear", 1: "linear", 2: "dual_quaternion", 3: "blended"}   # ufbx skinning_method

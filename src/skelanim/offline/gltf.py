@@ -14,8 +14,9 @@ matrices are scene-space, as glTF skinning defines them). Node ``matrix`` or TRS
 - **Clips** keep the source timing: one key row per distinct key time of any channel (shifted so
   the clip starts at 0 at its earliest key; a channel holds its first value before its first key
   and its last after its last), each channel evaluated exactly there; a row is doubled where a
-  channel steps. LINEAR and STEP are exact at every time; CUBICSPLINE is resampled adaptively to
-  within 1e-5 of the skeleton size (see :mod:`.gltf_sampling` and docs/fidelity.md). A clip whose
+  channel steps. LINEAR and STEP are exact at every time; CUBICSPLINE gets keys placed greedily
+  between those rows until lerp / slerp follows the curves within 1e-4 of the length scale in world
+  space, the FBX importer's rule (see :mod:`.gltf_curves` and docs/fidelity.md). A clip whose
   rows are uniform keeps the uniform fast path (``times=None``).
 - **Morph targets**: POSITION / NORMAL deltas (sparse too), default weights (node, then mesh),
   ``extras.targetNames``, and animated ``weights`` channels into ``Clip.morph_weights``.
@@ -30,7 +31,7 @@ joint names its joint's node) and ``source_meshes`` ([node, mesh, primitive] of 
 
 Its parts: :mod:`.gltf_document` (the checked file, accessors, Draco), :mod:`.gltf_hierarchy`
 (the node forest), :mod:`.gltf_meshes` (primitives, materials), :mod:`.gltf_channels` (animation
-channels and their tolerances), :mod:`.gltf_sampling` (evaluating them), :mod:`.gltf_tracks`
+channels), :mod:`.gltf_sampling` (evaluating them), :mod:`.gltf_curves` (keys for CUBICSPLINE), :mod:`.gltf_tracks`
 (events and user curves); :func:`load_gltf` puts them together.
 """
 from __future__ import annotations
@@ -45,7 +46,8 @@ from ..math import trs_to_mat, invert_affine
 from ..resample import resample_times, uniform_on
 from ..skeleton import Skeleton
 # the importer's parts, one idea each; their names stay importable from here
-from .gltf_channels import CURVE_TOLERANCE, _CurveTolerances, _TRS, _WIDTH, _channels, _nominal_rate  # noqa: F401
+from .gltf_channels import _TRS, _WIDTH, _channels, _nominal_rate  # noqa: F401
+from .gltf_curves import CURVE_TOLERANCE, curve_rows
 from .gltf_document import GltfDocument
 from .gltf_hierarchy import (_hierarchy, _node_trs, _targets_and_ancestors, _topo, _unique_names,
                              _with_ancestors)
@@ -289,18 +291,20 @@ def load_gltf(path, fps=None) -> Asset:
 
     # ---------------------------------------------------------------- clips
     asset_defaults = np.concatenate([m.morph_defaults for m in meshes] + [np.zeros(0, np.float32)]).astype(np.float64)
-    tols = _CurveTolerances(sk, meshes, node_cols, bind64)
     clips, starts, clip_anims, names_used = [], [], [], set()
     tracks = {}
     for ai, an in enumerate(anims):
         label = an.get("name") or f"animation_{ai}"
-        chans = _channels(d, an, label, node_joint, node_cols, tols)
+        chans = _channels(d, an, label, node_joint, node_cols)
         if not chans:
             continue
-        times, vals, ok = clip_rows(chans)
-        if not ok:
-            warnings.warn(f"{d.path}: clip {label!r}: a CUBICSPLINE curve did not reach the tolerance "
-                          f"{CURVE_TOLERANCE:g} of the skeleton size", stacklevel=2)
+        times, vals = clip_rows(chans)
+        if fps is None and any(c.interpolation == "CUBICSPLINE" and len(c.times) > 1 for c in chans):
+            times, vals, worst = curve_rows(sk, meshes, chans, node_cols, asset_defaults, times, vals)
+            if worst > CURVE_TOLERANCE:
+                warnings.warn(f"{d.path}: clip {label!r}: CUBICSPLINE curves are followed within {worst:.2g} "
+                              f"of the length scale, not {CURVE_TOLERANCE:g} (intervals too short to split)",
+                              stacklevel=2)
         t0 = float(times[0])
         if fps is not None:
             rate = float(fps)

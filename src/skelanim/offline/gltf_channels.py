@@ -1,72 +1,19 @@
 """Animation channels of a glTF file as :class:`~.gltf_sampling.Channel` curves on joints and morph
-weight columns, each with the tolerance that keeps every joint within :data:`CURVE_TOLERANCE` of
-the skeleton size when a CUBICSPLINE curve is resampled; and a clip's nominal frame rate."""
+weight columns (CUBICSPLINE ones are followed within :data:`.gltf_curves.CURVE_TOLERANCE` of the
+length scale by :func:`.gltf_curves.curve_rows`); and a clip's nominal frame rate."""
 from __future__ import annotations
 
 import numpy as np
 
+from .gltf_curves import CURVE_TOLERANCE  # noqa: F401  (importable from here, as before)
 from .gltf_sampling import Channel
 
 
-# CUBICSPLINE curves are resampled until the reconstruction is within this fraction of the
-# skeleton's size (joint positions, by a conservative local bound per channel)
-CURVE_TOLERANCE = 1e-5
 _TRS = ("translation", "rotation", "scale")
 _WIDTH = {"translation": 3, "rotation": 4, "scale": 3}
 
 
-class _CurveTolerances:
-    """Per-channel tolerances (value units) that keep joints within CURVE_TOLERANCE of the skeleton size.
-
-    Translation error e moves the joint by e * (parent's world scale); rotation error a (radians)
-    and scale error e move what hangs below the joint by about a * reach and e * reach, where reach
-    is the farthest descendant joint (at least a tenth of the skeleton size, for skinned vertices
-    around leaf joints). Morph weight error e moves vertices by e * |delta|.
-    """
-
-    def __init__(self, sk, meshes, node_cols, bind64):
-        self.sk, self.meshes, self.node_cols, self.bind64 = sk, meshes, node_cols, bind64
-        self._reach = None
-
-    def _setup(self):
-        sk = self.sk
-        self.size = sk.height()
-        w = self.bind64
-        p = w[:, :3, 3]
-        scale = np.linalg.norm(w[:, :3, :3], axis=-2).max(-1)
-        par = sk.parents
-        self.parent_scale = np.where(par >= 0, scale[np.maximum(par, 0)], 1.0)
-        reach = np.zeros(sk.num_joints)
-        for j in range(sk.num_joints - 1, 0, -1):    # children after parents: accumulate upwards
-            q = par[j]
-            if q >= 0:
-                reach[q] = max(reach[q], reach[j] + float(np.linalg.norm(p[j] - p[q])))
-        self._reach = np.maximum(reach, 0.1 * self.size)
-        self.morph_span = [float(np.abs(m.morph_targets).max()) if m.num_morphs else 0.0 for m in self.meshes]
-        self.diag = [m.bbox_diagonal() for m in self.meshes]
-
-    def joint(self, j, path):
-        if self._reach is None:
-            self._setup()
-        e = 0.5 * CURVE_TOLERANCE * self.size       # half each: errors of a chain's curves add up
-        if path == "translation":
-            return e / max(self.parent_scale[j], 1e-12)
-        return e / self._reach[j]
-
-    def weights(self, cols):
-        if self._reach is None:
-            self._setup()
-        tol = np.inf
-        by_col = np.concatenate([[0], np.cumsum([m.num_morphs for m in self.meshes])])
-        for c0, _ in cols:
-            mi = int(np.searchsorted(by_col, c0, side="right") - 1)
-            span = self.morph_span[mi]
-            if span > 0:
-                tol = min(tol, CURVE_TOLERANCE * self.diag[mi] / span)
-        return tol if np.isfinite(tol) else 1e-5
-
-
-def _channels(d, an, label, node_joint, node_cols, tols):
+def _channels(d, an, label, node_joint, node_cols):
     samplers = an.get("samplers") or []
     out = []
     for ci, ch in enumerate(an.get("channels") or []):
@@ -120,7 +67,6 @@ def _channels(d, an, label, node_joint, node_cols, tols):
         c = Channel(tk.copy(), np.ascontiguousarray(key), interp, rotation=rot, target=target)
         if per == 3:
             c.in_tangents, c.out_tangents = np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 2])
-            c.tol = tols.weights(node_cols[node]) if path == "weights" else tols.joint(target[1], path)
         out.append(c)
     return out
 

@@ -6,9 +6,8 @@ doubles a row where some channel jumps (STEP keys, or two keys at one time): ske
 are lerped / slerped, so LINEAR (lerp, and slerp for rotations: a slerp arc sampled at an inner
 point and re-slerped is the same arc) and STEP channels are reproduced exactly at every time.
 CUBICSPLINE channels (Hermite with tangents scaled by the key interval, glTF 2.0 Appendix C;
-rotations normalized) are approximated: rows are inserted, halving intervals, until the lerp /
-slerp between rows is within each channel's tolerance of the curve at five test points per
-interval.
+rotations normalized) are evaluated here; the rows that follow them within the tolerance are
+placed by :mod:`.gltf_curves`.
 """
 from __future__ import annotations
 
@@ -16,21 +15,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..math import slerp, qangle
+from ..math import slerp
 
 __all__ = ["Channel", "evaluate", "clip_rows", "snap_times"]
-
-_TEST_FRACTIONS = (1 / 6, 2 / 6, 3 / 6, 4 / 6, 5 / 6)
-_MAX_REFINE = 18
-
 
 @dataclass
 class Channel:
     """One sampler bound to one target: key ``times`` (n,), key ``values`` (n, C) (float64).
 
     ``in_tangents`` / ``out_tangents`` (n, C) for CUBICSPLINE. ``rotation``: values are
-    quaternions (slerp, normalized). ``tol``: the largest reconstruction error allowed for curves
-    (value units; radians for rotations). ``target`` is the importer's.
+    quaternions (slerp, normalized). ``target`` is the importer's.
     """
     times: np.ndarray
     values: np.ndarray
@@ -38,7 +32,6 @@ class Channel:
     rotation: bool = False
     in_tangents: np.ndarray | None = None
     out_tangents: np.ndarray | None = None
-    tol: float = 1e-6
     target: object = None
 
 
@@ -76,12 +69,15 @@ def evaluate(ch: Channel, u, left: bool = False) -> np.ndarray:
         out = ((2 * s3 - 3 * s2 + 1) * v0 + (s3 - 2 * s2 + s) * d * ch.out_tangents[k]
                + (-2 * s3 + 3 * s2) * v1 + (s3 - s2) * d * ch.in_tangents[k + 1])
         out = np.where(s <= 0.0, v0, np.where(s >= 1.0, v1, out))
-        if ch.rotation:
-            out = out / np.linalg.norm(out, axis=-1, keepdims=True)
     else:
         out = np.where(s <= 0.0, v0, np.where(s >= 1.0, v1, _lerp(v0, v1, s, ch.rotation)))
     out = np.where(before[:, None], v[0], out)
-    return np.where(after[:, None], v[-1], out)
+    out = np.where(after[:, None], v[-1], out)
+    if ch.rotation and ch.interpolation == "CUBICSPLINE":
+        # normalized after the spline (Appendix C), the held first / last keys too: a float32 key
+        # a few ulps off unit length must not read as a step at the curve's ends
+        out = out / np.linalg.norm(out, axis=-1, keepdims=True)
+    return out
 
 
 def snap_times(channels, tol=None):
@@ -103,41 +99,15 @@ def snap_times(channels, tol=None):
     return rep
 
 
-def _refine(rows, cubics):
-    """Insert rows until every curve channel's lerp / slerp reconstruction is within its ``tol``."""
-    for _ in range(_MAX_REFINE):
-        a, b = rows[:-1], rows[1:]
-        need = np.zeros(len(a), bool)
-        for ch in cubics:
-            inside = (b > a) & (b > ch.times[0]) & (a < ch.times[-1])
-            if not inside.any():
-                continue
-            ai, bi = a[inside], b[inside]
-            va, vb = evaluate(ch, ai), evaluate(ch, bi, left=True)
-            bad = np.zeros(len(ai), bool)
-            for f in _TEST_FRACTIONS:
-                c = evaluate(ch, ai + f * (bi - ai))
-                r = _lerp(va, vb, f, ch.rotation)
-                e = qangle(c, r) if ch.rotation else np.abs(c - r).max(-1)
-                bad |= e > ch.tol
-            need[np.nonzero(inside)[0][bad]] = True
-        if not need.any():
-            return rows, True
-        rows = np.sort(np.concatenate([rows, 0.5 * (a[need] + b[need])]))
-    return rows, False
-
-
 def clip_rows(channels):
-    """Key rows of one clip: (times (F,), [values (F, C) per channel], converged).
+    """Key rows of one clip: (times (F,), [values (F, C) per channel]), each channel evaluated exactly
+    at every key time of any channel.
 
     ``times`` are source times (not shifted); a row appears twice where a channel jumps there.
-    ``converged`` is False when a curve did not reach its tolerance in the refinement budget.
+    LINEAR and STEP channels are exact between these rows; CUBICSPLINE ones get more rows from
+    :func:`.gltf_curves.curve_rows`.
     """
     rows = snap_times(channels)
-    cubics = [c for c in channels if c.interpolation == "CUBICSPLINE" and len(c.times) > 1]
-    ok = True
-    if cubics:
-        rows, ok = _refine(rows, cubics)
     R = len(rows)
     rights, lefts = [], []
     jump = np.zeros(R, bool)
@@ -152,7 +122,7 @@ def clip_rows(channels):
         rights.append(right)
         lefts.append(left)
     if not jump.any():
-        return rows, [np.asarray(r, np.float64) for r in rights], ok
+        return rows, [np.asarray(r, np.float64) for r in rights]
     count = 1 + jump
     times = np.repeat(rows, count)
     first = np.cumsum(count) - count
@@ -162,7 +132,7 @@ def clip_rows(channels):
         v[first] = np.where(jump[:, None], left, right)
         v[first[jump] + 1] = right[jump]
         out.append(v)
-    return times, out, ok
+    return times, out
 
 
 def uniform_rate(times, t0=0.0):
