@@ -1,0 +1,231 @@
+"""A layered Crowd against a per-character reference written here in plain NumPy (float64, loops
+over characters, layers and joints; no skelanim sampling, blending or world code):
+
+- each layer's clip-local time from its start phase, dt, the character's speed and the layer's
+  time scale under its loop mode (repeat: modulo, once: clamped, ping-pong: mirrored);
+- each clip sampled at that time from its key arrays (key search, lerp T / S, shortest-arc slerp
+  R; two keys at one time are a step where the later key wins; clamped at the ends);
+- the layers blended as documented (``blend_layers``): override layers in slot order, T / S
+  lerped and R slerped by w / (total so far) with w = weight × mask; under the threshold the rest
+  pose fills in; then additive layers (t += w·Δt, s *= 1 + w·(Δs − 1), r = r · slerp(1, Δr, w));
+- world matrices by composing T · R · S down the hierarchy.
+
+Hypothesis draws the mix: characters, base clips, up to three user layers each (clip, weight from
+0 to 1 including values under the threshold, override / additive, a random or no mask, start
+time, loop mode, time scale), and the times: exactly a clip's end or start, exactly a key (a step
+too), between keys, anywhere; then updates of dt = 0 and a random dt.
+"""
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from skelanim import Crowd
+from skelanim.clip import Clip
+from skelanim.math import qnormalize
+from skelanim.playback.time_controller import LoopMode
+from skelanim.synthetic import synthetic_skeleton, synthetic_clips
+
+J = 7
+SK = synthetic_skeleton(J=J, seed=5)
+
+
+def _clips():
+    rng = np.random.default_rng(11)
+    out = list(synthetic_clips(SK, n_clips=2, frames=10, seed=4))           # uniform, 30 fps
+    for name, times in (("uneven", [0, .05, .2, .2, .31, .5, .52, .8, 1.1]),       # a step at 0.2
+                        ("step_end", [0, .13, .4, .4, .7, .7])):                      # steps, one at the end
+        F = len(times)
+        r = qnormalize(SK.rest_rotations[None] + rng.normal(0, .5, (F, J, 4))).astype(np.float32)
+        t = (SK.rest_translations[None] + rng.normal(0, .1, (F, J, 3))).astype(np.float32)
+        s = rng.uniform(.7, 1.3, (F, J, 3)).astype(np.float32)
+        out.append(Clip(name, 30.0, t, r, s, times=np.array(times, float)))
+    return out
+
+
+CLIPS = _clips()
+KEYS = [c.frame_times() for c in CLIPS]
+DUR = [float(k[-1]) for k in KEYS]
+
+
+# ------------------------------------------------------------------ the reference
+def qmul(a, b):
+    x1, y1, z1, w1 = a
+    x2, y2, z2, w2 = b
+    return np.array([w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2, w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+                     w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2, w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2])
+
+
+def slerp(a, b, f):
+    a = a / np.linalg.norm(a)
+    b = b / np.linalg.norm(b)
+    d = float(a @ b)
+    if d < 0:
+        b, d = -b, -d
+    if d > 1 - 1e-12:
+        q = a + (b - a) * f
+    else:
+        th = np.arccos(min(d, 1.0))
+        q = (np.sin((1 - f) * th) * a + np.sin(f * th) * b) / np.sin(th)
+    return q / np.linalg.norm(q)
+
+
+def sample(ci, t):
+    """(T (J, 3), R (J, 4), S (J, 3)) of clip ci at clip-local time t."""
+    c, kt = CLIPS[ci], KEYS[ci]
+    F = len(kt)
+    i = min(max(int(np.searchsorted(kt, t, side="right")) - 1, 0), F - 2)
+    span = kt[i + 1] - kt[i]
+    a = 1.0 if span <= 0 else min(max((t - kt[i]) / span, 0.0), 1.0)
+    T = c.translations.astype(np.float64)
+    R = c.rotations.astype(np.float64)
+    S = c.scales.astype(np.float64)
+    return (T[i] + (T[i + 1] - T[i]) * a, np.array([slerp(R[i, j], R[i + 1, j], a) for j in range(J)]),
+            S[i] + (S[i + 1] - S[i]) * a)
+
+
+def clip_time(phase, d, loop):
+    if loop == 0:
+        return phase % d
+    if loop == 1:
+        return min(max(phase, 0.0), d)
+    m = phase % (2 * d)
+    return m if m <= d else 2 * d - m
+
+
+def blend(layers, threshold):
+    """layers: [(pose, weight, mask (J,), additive)] in slot order -> (T, R, S) (J, ...)."""
+    rT, rR, rS = (x.astype(np.float64) for x in (SK.rest_translations, SK.rest_rotations, SK.rest_scales))
+    T, R, S = rT.copy(), rR.copy(), rS.copy()
+    for j in range(J):
+        tot = 0.0
+        for (lt, lr, ls), w, m, add in layers:
+            wj = w * m[j]
+            if add or wj <= 0:
+                continue
+            tot += wj
+            f = wj / tot
+            T[j] += (lt[j] - T[j]) * f
+            S[j] += (ls[j] - S[j]) * f
+            R[j] = slerp(R[j], lr[j], f)
+        if tot < threshold:
+            f = tot / threshold
+            T[j] = rT[j] + (T[j] - rT[j]) * f
+            S[j] = rS[j] + (S[j] - rS[j]) * f
+            R[j] = slerp(rR[j], R[j], f)
+        for (lt, lr, ls), w, m, add in layers:
+            wj = w * m[j]
+            if not add or wj <= 0:
+                continue
+            T[j] += lt[j] * wj
+            S[j] *= 1 + (ls[j] - 1) * wj
+            R[j] = qmul(R[j], slerp(np.array([0, 0, 0, 1.0]), lr[j], wj))
+    return T, R, S
+
+
+def world(T, R, S):
+    out = np.zeros((J, 4, 4))
+    for j in range(J):
+        x, y, z, w = R[j] / np.linalg.norm(R[j])
+        M = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+        L = np.eye(4)
+        L[:3, :3] = M * S[j][None, :]
+        L[:3, 3] = T[j]
+        p = SK.parents[j]
+        out[j] = L if p < 0 else out[p] @ L
+    return out
+
+
+def angle(a, b):
+    a = a / np.linalg.norm(a, axis=-1, keepdims=True)
+    b = b / np.linalg.norm(b, axis=-1, keepdims=True)
+    return 2 * np.arccos(np.clip(np.abs((a * b).sum(-1)), 0, 1))
+
+
+# ------------------------------------------------------------------ what hypothesis draws
+def a_time(ci):
+    """A clip-local start time of clip ci: its end / start exactly, a key exactly, between keys, a
+    phase beyond the clip (loops), or anywhere."""
+    kt, d = KEYS[ci], DUR[ci]
+    return st.one_of(st.sampled_from([0.0, d, -d, 2 * d]),
+                     st.sampled_from(list(kt)),
+                     st.tuples(st.integers(0, len(kt) - 2), st.floats(0.01, 0.99)).map(
+                         lambda p: float(kt[p[0]] + (kt[p[0] + 1] - kt[p[0]]) * p[1])),
+                     st.floats(-2.5 * d, 2.5 * d))
+
+
+layer = st.integers(0, len(CLIPS) - 1).flatmap(lambda ci: st.fixed_dictionaries({
+    "clip": st.just(ci), "time": a_time(ci),
+    "weight": st.one_of(st.sampled_from([0.0, 1.0, 0.05, 0.5]), st.floats(0.0, 1.0)),
+    "additive": st.booleans(), "mask": st.one_of(st.none(), st.integers(0, 2 ** 31 - 1)),
+    "loop": st.integers(0, 2), "scale": st.sampled_from([1.0, 0.5, 1.7, -1.0]),
+    "fade_in": st.sampled_from([0.0, 0.0, 0.3, 2.0]), "late": st.booleans()}))
+character = st.integers(0, len(CLIPS) - 1).flatmap(lambda ci: st.fixed_dictionaries({
+    "clip": st.just(ci), "time": a_time(ci), "speed": st.sampled_from([1.0, 0.0, -1.0, 1.3]),
+    "loop": st.integers(0, 2), "layers": st.lists(layer, max_size=3)}))
+
+
+def run_and_compare(chars, dt, threshold):
+    """Build the crowd, update it by 0 (layers with ``late`` are added after that) and by ``dt``, and
+    compare every character with the reference after each update."""
+    n = len(chars)
+    crowd = Crowd(SK, CLIPS, n, clip=np.array([c["clip"] for c in chars]), time=np.array([c["time"] for c in chars]),
+                  speed=np.array([c["speed"] for c in chars]), threshold=threshold)
+    crowd.loops[np.arange(n), crowd.primary] = [c["loop"] for c in chars]
+    # per character: {slot: [clip, phase, time scale, loop, weight, fade-in, fade clock, mask, additive]}
+    plan = [{int(crowd.primary[i]): [c["clip"], c["time"], 1.0, c["loop"], 1.0, 0.0, 0.0, np.ones(J), False]}
+            for i, c in enumerate(chars)]
+
+    def add(late):
+        for i, c in enumerate(chars):
+            for ly in c["layers"]:
+                if ly["late"] != late:
+                    continue
+                m = None if ly["mask"] is None else np.random.default_rng(ly["mask"]).uniform(0, 1, J) * \
+                    (np.random.default_rng(ly["mask"] + 1).uniform(size=J) < 0.7)
+                mid = None if m is None else crowd.add_mask(m)
+                slot = int(crowd.add_layer(ly["clip"], which=[i], weight=ly["weight"], fade_in=ly["fade_in"],
+                                           mode="additive" if ly["additive"] else "override", mask=mid,
+                                           time=ly["time"], time_scale=ly["scale"], loop=LoopMode(ly["loop"]))[0])
+                assert slot not in plan[i]
+                plan[i][slot] = [ly["clip"], ly["time"], ly["scale"], ly["loop"], ly["weight"], ly["fade_in"], 0.0,
+                                 np.ones(J) if m is None else m.astype(np.float32).astype(np.float64), ly["additive"]]
+
+    add(False)
+    for k, step in enumerate((0.0, dt)):
+        if k == 1:
+            add(True)
+        frame = crowd.update(step)
+        times, weights = crowd.layer_times(), crowd.weights
+        for i, c in enumerate(chars):
+            layers = []
+            for slot in sorted(plan[i]):                               # slot order
+                st_ = plan[i][slot]
+                ci, p, scale, loop, w, fade = st_[:6]
+                d = DUR[ci]
+                p = p + step * c["speed"] * scale
+                p = st_[1] = min(max(p, 0.0), d) if loop == 1 else p   # ONCE clamps the phase itself
+                st_[6] += step                                         # the fade clock runs while playing
+                w = w * min(st_[6] / fade, 1.0) if fade > 0 else w
+                t = clip_time(p, d, loop)
+                got = float(times[i, slot])
+                # the schedule's time, to float rounding (a wrap can land on either side of the seam)
+                close = abs(got - t) <= 1e-9 * max(1.0, abs(p)) or (
+                    loop != 1 and abs(abs(got - t) - d) <= 1e-9 * max(1.0, abs(p)))
+                assert close, (i, slot, got, t)
+                assert weights[i, slot] == pytest.approx(w, abs=1e-9), (i, slot)
+                layers.append((sample(ci, got), w, st_[7], st_[8]))
+            T, R, S = blend(layers, threshold)
+            where = f"character {i}, dt {step}, slots {sorted(plan[i])}, times {times[i]}, weights {weights[i]}"
+            np.testing.assert_allclose(frame.pose.translations[i], T, atol=2e-5, err_msg=where)
+            np.testing.assert_allclose(frame.pose.scales[i], S, atol=2e-5, err_msg=where)
+            assert angle(frame.pose.rotations[i].astype(np.float64), R).max() < 2e-4, where
+            np.testing.assert_allclose(frame.world[i].astype(np.float64), world(T, R, S), atol=1e-4, err_msg=where)
+    return crowd
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(chars=st.lists(character, min_size=1, max_size=5), dt=st.floats(0.0, 0.9), threshold=st.sampled_from([0.1, 0.3]))
+def test_layered_crowd_matches_a_per_character_reference(chars, dt, threshold):
+    run_and_compare(chars, dt, threshold)
