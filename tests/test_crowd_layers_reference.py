@@ -13,12 +13,17 @@ over characters, layers and joints; no skelanim sampling, blending or world code
 Hypothesis draws the mix: characters, base clips, up to three user layers each (clip, weight from
 0 to 1 including values under the threshold, override / additive, a random or no mask, start
 time, loop mode, time scale), and the times: exactly a clip's end or start, exactly a key (a step
-too), between keys, anywhere; then updates of dt = 0 and a random dt.
+too), between keys, anywhere; then updates of dt = 0 and a random dt. The GPU backend gets the
+same check (fewer examples): it found that a layer time a float64 ulp before a step (2.6 s × 0.5
+mod 1.1 s = 0.19999999999999996 s, the step at 0.2 s) took the later key on the GPU, whose float32
+time rounded onto the step, and the earlier one on the CPU; the upload now keeps the CPU's side
+(``skelanim.gpu.pipeline.shader_times``).
 """
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
+from conftest import gl_context
 from skelanim import Crowd
 from skelanim.clip import Clip
 from skelanim.math import qnormalize
@@ -166,12 +171,12 @@ character = st.integers(0, len(CLIPS) - 1).flatmap(lambda ci: st.fixed_dictionar
     "loop": st.integers(0, 2), "layers": st.lists(layer, max_size=3)}))
 
 
-def run_and_compare(chars, dt, threshold):
+def run_and_compare(chars, dt, threshold, **crowd_kw):
     """Build the crowd, update it by 0 (layers with ``late`` are added after that) and by ``dt``, and
     compare every character with the reference after each update."""
     n = len(chars)
     crowd = Crowd(SK, CLIPS, n, clip=np.array([c["clip"] for c in chars]), time=np.array([c["time"] for c in chars]),
-                  speed=np.array([c["speed"] for c in chars]), threshold=threshold)
+                  speed=np.array([c["speed"] for c in chars]), threshold=threshold, **crowd_kw)
     crowd.loops[np.arange(n), crowd.primary] = [c["loop"] for c in chars]
     # per character: {slot: [clip, phase, time scale, loop, weight, fade-in, fade clock, mask, additive]}
     plan = [{int(crowd.primary[i]): [c["clip"], c["time"], 1.0, c["loop"], 1.0, 0.0, 0.0, np.ones(J), False]}
@@ -229,3 +234,31 @@ def run_and_compare(chars, dt, threshold):
 @given(chars=st.lists(character, min_size=1, max_size=5), dt=st.floats(0.0, 0.9), threshold=st.sampled_from([0.1, 0.3]))
 def test_layered_crowd_matches_a_per_character_reference(chars, dt, threshold):
     run_and_compare(chars, dt, threshold)
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(chars=st.lists(character, min_size=1, max_size=5), dt=st.floats(0.0, 0.9), threshold=st.sampled_from([0.1, 0.3]))
+def test_layered_gpu_crowd_matches_the_reference(chars, dt, threshold):
+    gl_context()
+    run_and_compare(chars, dt, threshold, backend="gpu")
+
+
+@pytest.mark.parametrize("crossfade", [False, True])
+def test_gpu_reads_a_time_just_before_a_step_as_the_cpu_does(crossfade):
+    """A float64 ulp before a step (uneven's at 0.2 s, step_end's at its end, 0.7 s) is before it: the
+    earlier key's side, on the layer-stack shader and on the two-clip shaders (a cross-fade)."""
+    gl_context()
+    ids = [2, 3]
+    times = [np.nextafter(0.2, 0.0), np.nextafter(0.7, 0.0)]
+    for ci, t in zip(ids, times):           # the two sides of each step differ: the test can fail
+        assert np.abs(sample(ci, t)[0] - sample(ci, np.nextafter(t, 1.0))[0]).max() > 0.05
+    for backend in ("cpu", "gpu"):
+        crowd = Crowd(SK, CLIPS, 2, clip=np.array(ids), time=np.array(times), speed=0.0, backend=backend)
+        if crossfade:
+            crowd.crossfade_to([0, 1], clip=0, duration=1.0)     # at factor 0: the clips faded from
+        frame = crowd.update(0.0)
+        for i, (ci, t) in enumerate(zip(ids, times)):
+            T, R, S = sample(ci, t)
+            np.testing.assert_allclose(frame.pose.translations[i], T, atol=2e-5, err_msg=f"{backend} {i}")
+            assert angle(frame.pose.rotations[i].astype(np.float64), R).max() < 2e-4, (backend, i)
+            np.testing.assert_allclose(frame.world[i].astype(np.float64), world(T, R, S), atol=1e-4)

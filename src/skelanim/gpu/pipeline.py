@@ -25,6 +25,35 @@ def _vec4(a, fill=0.0):
     return out
 
 
+def shader_times(bank, clip_ids, times) -> np.ndarray:
+    """Clip-local times (any shape, s) as the float32 the shaders' key search reads, choosing the
+    same key interval as the CPU's float64 search (:meth:`ClipBank.frame_coords`): a time just
+    before a key of a non-uniform clip that float32 rounds onto the key is written as the float32
+    just below the key's. Without it, at a step (two keys at one time) a time a float64 ulp before
+    the instant took the later key on the GPU and the earlier one on the CPU (a layer of clip time
+    2.6 s mod 1.1 s = 0.19999999999999996 s, the step at 0.2 s: the whole pose jumped)."""
+    t = np.asarray(times, np.float64)
+    t32 = t.astype(np.float32)
+    ids = np.broadcast_to(np.asarray(clip_ids, np.int64), t.shape)
+    if bank.uniform.all() or not t.size:
+        return t32
+    on = ids >= 0
+    on[on] = ~bank.uniform[ids[on]]
+    if not on.any():
+        return t32
+    c = ids[on]
+    tt = np.minimum(np.maximum(t[on], 0.0), bank.durations[c])
+    _, f1, _ = bank.frame_coords(c, tt, loop=False)
+    key = bank.key_times[f1]
+    k32 = key.astype(np.float32)
+    cross = (tt < key) & (tt.astype(np.float32) >= k32)
+    if cross.any():
+        fix = t32[on]
+        fix[cross] = np.nextafter(k32[cross], np.float32(-np.inf))
+        t32[on] = fix
+    return t32
+
+
 class GpuPipeline:
     def __init__(self, skeleton, clips, mesh=None, skin=None, ctx=None, morphs=None, morph_defaults=None,
                  packed=True):
@@ -144,10 +173,11 @@ class GpuPipeline:
             blending = (np.asarray(clip_a) >= 0).astype(np.int32)
         sf = np.zeros((n, 4), np.float32)
         si = np.zeros((n, 4), np.int32)
-        sf[:, 1] = time_b
+        sf[:, 1] = shader_times(self.bank, clip_b, np.broadcast_to(np.asarray(time_b, np.float64), (n,)))
         si[:, 1] = clip_b
         if factor is not None:
-            sf[:, 0] = time_a
+            sf[:, 0] = shader_times(self.bank, np.maximum(np.asarray(clip_a), 0),
+                                    np.broadcast_to(np.asarray(time_a, np.float64), (n,)))
             sf[:, 2] = factor
             si[:, 0] = np.maximum(clip_a, 0)
             si[:, 2] = blending
@@ -172,7 +202,7 @@ class GpuPipeline:
             raise DataError(f"masks have shape {m.shape}, expected (M, {self.J})")
         self._ensure(n)
         lf = np.zeros((n, L, 4), np.float32)
-        lf[..., 0] = times
+        lf[..., 0] = shader_times(self.bank, np.where(on, ids, -1), np.broadcast_to(np.asarray(times, np.float64), (n, L)))
         lf[..., 1] = np.where(on, w, 0.0)
         li = np.zeros((n, L, 4), np.int32)
         li[..., 0] = np.where(on, ids, -1)
