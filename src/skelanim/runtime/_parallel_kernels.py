@@ -82,7 +82,7 @@ def _claim(typingctx, counter):
 CHUNKS_PER_THREAD = 16       # dynamic chunks per thread (1000 characters x 67 joints: ~10 µs each)
 
 
-@njit(inline="always")
+@njit(fastmath=True, nogil=True, boundscheck=False, inline="always")
 def _chunking(N, nb_, quantum):
     """(characters per chunk, chunks) for N characters over nb_ threads: CHUNKS_PER_THREAD chunks
     per thread, at least 8 characters each, a multiple of ``quantum``."""
