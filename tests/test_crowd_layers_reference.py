@@ -12,7 +12,8 @@ over characters, layers and joints; no skelanim sampling, blending or world code
 
 Hypothesis draws the mix: characters, base clips, up to three user layers each (clip, weight from
 0 to 1 including values under the threshold, override / additive, a random or no mask, start
-time, loop mode, time scale), and the times: exactly a clip's end or start, exactly a key (a step
+time, loop mode, time scale, fade-in, added before or after the first update), a cross-fade
+(frozen or not) to another clip, and the times: exactly a clip's end or start, exactly a key (a step
 too), between keys, anywhere; then updates of dt = 0 and a random dt. The GPU backend gets the
 same check (fewer examples): it found that a layer time a float64 ulp before a step (2.6 s × 0.5
 mod 1.1 s = 0.19999999999999996 s, the step at 0.2 s) took the later key on the GPU, whose float32
@@ -168,18 +169,21 @@ layer = st.integers(0, len(CLIPS) - 1).flatmap(lambda ci: st.fixed_dictionaries(
     "fade_in": st.sampled_from([0.0, 0.0, 0.3, 2.0]), "late": st.booleans()}))
 character = st.integers(0, len(CLIPS) - 1).flatmap(lambda ci: st.fixed_dictionaries({
     "clip": st.just(ci), "time": a_time(ci), "speed": st.sampled_from([1.0, 0.0, -1.0, 1.3]),
-    "loop": st.integers(0, 2), "layers": st.lists(layer, max_size=3)}))
+    "loop": st.integers(0, 2), "layers": st.lists(layer, max_size=3),
+    "fade": st.one_of(st.none(), st.tuples(st.integers(0, len(CLIPS) - 1), st.sampled_from([0.25, 1.0]),
+                                           st.booleans()))}))
 
 
 def run_and_compare(chars, dt, threshold, **crowd_kw):
-    """Build the crowd, update it by 0 (layers with ``late`` are added after that) and by ``dt``, and
-    compare every character with the reference after each update."""
+    """Build the crowd, update it by 0, start the cross-fades and add the ``late`` layers, update by
+    ``dt``, and compare every character with the reference after each update."""
     n = len(chars)
     crowd = Crowd(SK, CLIPS, n, clip=np.array([c["clip"] for c in chars]), time=np.array([c["time"] for c in chars]),
                   speed=np.array([c["speed"] for c in chars]), threshold=threshold, **crowd_kw)
     crowd.loops[np.arange(n), crowd.primary] = [c["loop"] for c in chars]
-    # per character: {slot: [clip, phase, time scale, loop, weight, fade-in, fade clock, mask, additive]}
-    plan = [{int(crowd.primary[i]): [c["clip"], c["time"], 1.0, c["loop"], 1.0, 0.0, 0.0, np.ones(J), False]}
+    # per character {slot: layer}; a layer's weight goes w_from -> w_to over span s of its fade clock
+    plan = [{int(crowd.primary[i]): dict(clip=c["clip"], phase=c["time"], scale=1.0, loop=c["loop"], w_from=1.0,
+                                          w_to=1.0, span=0.0, clock=0.0, mask=np.ones(J), additive=False, frozen=False)}
             for i, c in enumerate(chars)]
 
     def add(late):
@@ -194,33 +198,57 @@ def run_and_compare(chars, dt, threshold, **crowd_kw):
                                            mode="additive" if ly["additive"] else "override", mask=mid,
                                            time=ly["time"], time_scale=ly["scale"], loop=LoopMode(ly["loop"]))[0])
                 assert slot not in plan[i]
-                plan[i][slot] = [ly["clip"], ly["time"], ly["scale"], ly["loop"], ly["weight"], ly["fade_in"], 0.0,
-                                 np.ones(J) if m is None else m.astype(np.float32).astype(np.float64), ly["additive"]]
+                plan[i][slot] = dict(clip=ly["clip"], phase=ly["time"], scale=ly["scale"], loop=ly["loop"],
+                                     w_from=0.0 if ly["fade_in"] > 0 else ly["weight"], w_to=ly["weight"],
+                                     span=ly["fade_in"], clock=0.0, frozen=False, additive=ly["additive"],
+                                     mask=np.ones(J) if m is None else m.astype(np.float32).astype(np.float64))
+
+    def crossfade():
+        for i, c in enumerate(chars):
+            if c["fade"] is None:
+                continue
+            clip, span, frozen = c["fade"]
+            old = int(crowd.primary[i])
+            crowd.crossfade_to([i], clip=clip, duration=span, frozen=frozen)
+            new = int(crowd.primary[i])
+            assert new not in plan[i]
+            plan[i][old].update(w_from=1.0, w_to=0.0, span=span, clock=0.0, frozen=frozen, release=True)
+            plan[i][new] = dict(clip=clip, phase=0.0, scale=1.0, loop=plan[i][old]["loop"], w_from=0.0, w_to=1.0,
+                                span=span, clock=0.0, mask=np.ones(J), additive=False, frozen=False)
 
     add(False)
     for k, step in enumerate((0.0, dt)):
         if k == 1:
+            crossfade()
             add(True)
         frame = crowd.update(step)
         times, weights = crowd.layer_times(), crowd.weights
         for i, c in enumerate(chars):
             layers = []
             for slot in sorted(plan[i]):                               # slot order
-                st_ = plan[i][slot]
-                ci, p, scale, loop, w, fade = st_[:6]
-                d = DUR[ci]
-                p = p + step * c["speed"] * scale
-                p = st_[1] = min(max(p, 0.0), d) if loop == 1 else p   # ONCE clamps the phase itself
-                st_[6] += step                                         # the fade clock runs while playing
-                w = w * min(st_[6] / fade, 1.0) if fade > 0 else w
-                t = clip_time(p, d, loop)
+                ly = plan[i][slot]
+                d = DUR[ly["clip"]]
+                if not ly["frozen"]:
+                    ly["phase"] += step * c["speed"] * ly["scale"]
+                if ly["loop"] == 1:                                    # ONCE clamps the phase itself
+                    ly["phase"] = min(max(ly["phase"], 0.0), d)
+                ly["clock"] += step                                    # the fade clock runs while playing
+                u = min(ly["clock"] / ly["span"], 1.0) if ly["span"] > 0 else 1.0
+                w = ly["w_from"] + (ly["w_to"] - ly["w_from"]) * u
+                if ly.get("release") and u >= 1.0:                     # faded out: the slot is free
+                    assert crowd.clip_ids[i, slot] == -1 and weights[i, slot] == 0, (i, slot)
+                    del plan[i][slot]
+                    continue
+                p = ly["phase"]
+                t = clip_time(p, d, ly["loop"])
                 got = float(times[i, slot])
                 # the schedule's time, to float rounding (a wrap can land on either side of the seam)
                 close = abs(got - t) <= 1e-9 * max(1.0, abs(p)) or (
-                    loop != 1 and abs(abs(got - t) - d) <= 1e-9 * max(1.0, abs(p)))
+                    ly["loop"] != 1 and abs(abs(got - t) - d) <= 1e-9 * max(1.0, abs(p)))
                 assert close, (i, slot, got, t)
+                assert crowd.clip_ids[i, slot] == ly["clip"], (i, slot)
                 assert weights[i, slot] == pytest.approx(w, abs=1e-9), (i, slot)
-                layers.append((sample(ci, got), w, st_[7], st_[8]))
+                layers.append((sample(ly["clip"], got), w, ly["mask"], ly["additive"]))
             T, R, S = blend(layers, threshold)
             where = f"character {i}, dt {step}, slots {sorted(plan[i])}, times {times[i]}, weights {weights[i]}"
             np.testing.assert_allclose(frame.pose.translations[i], T, atol=2e-5, err_msg=where)
