@@ -194,7 +194,7 @@ def test_lever_arms_are_the_farthest_distance_to_every_descendant(builtin):
     c = _wobbly(builtin, F=23, seed=3)
     st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
     an = _Analysis(sk, c, st)
-    pos = an.raw_world[..., :3, 3]
+    pos = an.raw_world[..., :3, 3].astype(np.float64)    # float32 worlds, differences in float64
     shell = st.shell_cm / st.unit_cm
     want = np.full(sk.num_joints, shell)
     for j in range(sk.num_joints):

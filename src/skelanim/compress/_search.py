@@ -45,7 +45,7 @@ class Evaluator:
     """Pass / fail per segment of a plan's encodings, as the real path would measure them.
 
     ``plan`` is a ``codec._Plan``; ``times`` the frame times the error is measured at, ``raw_world``
-    (F, J, 4, 4) float64 the raw world matrices there, ``seg_of_frame`` (F,) the segment each frame
+    (F, J, 4, 4) float32 or float64 the raw world matrices there, ``seg_of_frame`` (F,) the segment each frame
     counts for (frames of a segment contiguous)."""
 
     def __init__(self, plan, skeleton, times, kt, fps, every_frame, raw_world, seg_of_frame, settings):
@@ -72,7 +72,7 @@ class Evaluator:
             np.minimum.at(lo, seg_of_frame, s)
             np.maximum.at(hi, seg_of_frame, s)
         self.dep_lo, self.dep_hi = lo, hi                  # segment g reads segments dep_lo[g]..dep_hi[g]
-        self.wr = np.ascontiguousarray(raw_world, np.float64)
+        self.wr = np.ascontiguousarray(raw_world)        # float32 (the analysis') or float64
         self.d = float(settings.shell_cm / settings.unit_cm)
         self.unit = float(settings.unit_cm)
         self.budget = float(settings.max_error_cm)

@@ -201,11 +201,11 @@ def _passes(wr, wl, f, j, d, unit, budget):
     spectral one and ≥ ACL's points, so under the budget it settles the question)."""
     dt2 = 0.0
     fr = 0.0
-    for r in range(3):
-        x = wr[f, j, r, 3] - wl[f, j, r, 3]
+    for r in range(3):          # wr float32 or float64: the differences in float64 either way
+        x = np.float64(wr[f, j, r, 3]) - wl[f, j, r, 3]
         dt2 += x * x
         for c in range(3):
-            e = wr[f, j, r, c] - wl[f, j, r, c]
+            e = np.float64(wr[f, j, r, c]) - wl[f, j, r, c]
             fr += e * e
     b2 = budget * budget / (unit * unit * (1.0 + 1e-9))
     if 2.0 * (dt2 + fr * d * d) <= b2:                 # (x + y)² ≤ 2(x² + y²): no square root

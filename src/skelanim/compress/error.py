@@ -135,7 +135,8 @@ def measure_error(skeleton, raw_clip, lossy_clip, unit_cm=1.0, shell_cm=3.0, raw
     """Stats over every raw frame of the shell-ball bound: max, mean, p99 (cm), share under 0.01 cm,
     the per-frame max; and ACL's three-axis figure beside it: ``acl_max_cm``, ``acl_mean_cm``.
 
-    ``raw_world`` (F, J, 4, 4) float64 skips recomputing the raw poses (the encoder's search)."""
+    ``raw_world`` (F, J, 4, 4) (float32 as ``pose_to_world_f64`` gives them, or float64) skips
+    recomputing the raw poses (the encoder's search)."""
     t = raw_clip.frame_times()
     raw_pose = None if raw_world is not None else raw_clip.sample(t, loop=False)
     e, acl = object_space_errors(skeleton, raw_pose, lossy_clip.sample(t, loop=False), unit_cm, shell_cm, raw_world)

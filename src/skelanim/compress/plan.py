@@ -27,15 +27,17 @@ class _Analysis:
         # sampled at them (right-continuous: at a step both keys' times give the later key's pose)
         pose = (Pose(clip.translations, clip.rotations, clip.scales) if clip.uniform
                 else clip.sample(clip.frame_times(), loop=False))
-        self.raw_world = pose_to_world_f64(skeleton, pose).astype(np.float64)
-        pos = self.raw_world[..., :3, 3]
+        # (F, J, 4, 4) float32 as pose_to_world_f64 rounds them; the error kernels take differences
+        # in float64 (a float64 copy would hold the same values in twice the memory traffic)
+        self.raw_world = pose_to_world_f64(skeleton, pose)
+        pos = self.raw_world[..., :3, 3].astype(np.float64)
         J = skeleton.num_joints
         p = skeleton.parents
         shell = settings.shell_cm / settings.unit_cm
         reach = np.full(J, shell)
         # the farthest each joint gets from each of its ancestors (and itself), plus the shell
         from ._trial_kernels import max_reach
-        max_reach(np.ascontiguousarray(pos), np.asarray(p, np.int64), float(shell), reach)
+        max_reach(pos, np.asarray(p, np.int64), float(shell), reach)
         self.reach = reach
         self.skeleton = skeleton
         self.plans = {}         # what _Plan computes once per kept-key set (every packing shares it)
