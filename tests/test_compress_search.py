@@ -400,6 +400,38 @@ def test_plan_range_kernels_are_the_numpy_expressions():
     np.testing.assert_array_equal(lo, np.minimum.reduceat(kL, seg[:-1], axis=0))
 
 
+
+@pytest.mark.parametrize("dt", [np.float32, np.float64])
+def test_stream_values_kernel_is_the_numpy_expression(dt):
+    """The encoder's stream values (``_ranges.stream_values``) against the NumPy expressions it
+    replaced (the values in ``clip.block_layout`` order, quantized with NumPy's rounding, half to
+    even): widths 0..24, zero extents, values on the rounding ties, a short last segment."""
+    from skelanim.compress import _ranges
+    from skelanim.compress.clip import block_layout
+    rng = np.random.default_rng(11)
+    K, na = 45, 5
+    seg = np.unique(np.concatenate([np.arange(0, K, 16), [K]])).astype(np.int64)
+    G = len(seg) - 1
+    X = rng.random((K, na, 3)).astype(dt)
+    lo3 = rng.random((G, na, 3)) * 0.1
+    ext3 = rng.random((G, na, 3)) + 0.5
+    ext3[0, 1] = 0.0                                    # a zero extent: divided by 1
+    bits = rng.integers(0, 25, (G, na)).astype(np.int64)
+    bits[1, 2], bits[2, 0] = 0, 24
+    X[:, 3] = (lo3[0, 3] + ext3[0, 3] * (np.arange(K)[:, None] + 0.5) / 7).astype(dt)   # ties at 3 bits
+    bits[0, 3] = 3
+    k, a, c, block = block_layout(seg, na)
+    g = block // na
+    e = ext3[g, a, c]
+    widths = bits.ravel()[block]
+    levels = (1 << widths) - 1
+    want = np.where(widths > 0, np.round((X[k, a, c] - lo3[g, a, c]) / np.where(e > 0, e, 1) * levels), 0)
+    want = np.clip(want, 0, levels).astype(np.int64)
+    q, w = np.empty(X.size, np.int64), np.empty(X.size, np.int64)
+    _ranges.stream_values(X, lo3, ext3, seg, bits, q, w)
+    np.testing.assert_array_equal(w, widths)
+    np.testing.assert_array_equal(q, want)
+
 @pytest.mark.parametrize("times", [False, True])
 def test_dropped_keyframes_gate_measures_a_sample_as_the_full_measurement(builtin, times):
     """The threshold gate (the kept keys alone over half the budget) first measures every 8th

@@ -105,3 +105,30 @@ def segment_min(x, seg_starts, out):
             for a in range(x.shape[1]):
                 if not out[g, a] < x[k, a]:
                     out[g, a] = x[k, a]
+
+
+@njit(nogil=True, boundscheck=False, fastmath=False, refcounts=False)
+def stream_values(X, lo3, ext3, seg_starts, bits, q, w):
+    """The quantized values of one track kind in stream order (``clip.block_layout``: segment,
+    track, the segment's keys, components) into q (n,) int64 and their widths into w (n,) int64:
+    with b = bits[g, a], levels = 2^b - 1 and e = ext3[g, a, c] (1 where 0),
+    ``clip(round((X[k, a, c] - lo3[g, a, c]) / e * levels), 0, levels)``, 0 where b = 0
+    (NumPy's ``np.where(widths > 0, np.round((val - lo) / ext_safe * levels), 0)``, round half to
+    even, in float64)."""
+    n = 0
+    for g in range(seg_starts.shape[0] - 1):
+        for a in range(X.shape[1]):
+            b = bits[g, a]
+            levels = (1 << b) - 1
+            for k in range(seg_starts[g], seg_starts[g + 1]):
+                for c in range(3):
+                    v = 0
+                    if b > 0:
+                        e = ext3[g, a, c]
+                        if not e > 0:
+                            e = 1.0
+                        x = np.rint((np.float64(X[k, a, c]) - lo3[g, a, c]) / e * levels)
+                        v = np.int64(min(max(x, 0.0), float(levels)))
+                    q[n] = v
+                    w[n] = b
+                    n += 1

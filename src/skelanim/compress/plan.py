@@ -10,9 +10,9 @@ from ..errors import CompressionError
 from ..runtime import Pose
 from ..runtime.local_to_world import pose_to_world_f64
 from .bits import write_bits, pack_bits, MAX_BITS
-from .clip import CompressedClip, block_layout
+from .clip import CompressedClip
 from .layout import SECTIONS, pack_header, pack_sections
-from ._ranges import clip_range, constant_within, rotation_values, segment_min, segment_range
+from ._ranges import clip_range, constant_within, rotation_values, segment_min, segment_range, stream_values
 
 SEGMENT = 16
 IDENTITY = {"t": np.zeros(3), "r": np.array([0, 0, 0, 1.0]), "s": np.ones(3)}
@@ -173,8 +173,6 @@ class _Plan:
             sens = np.full((G, na), SQRT3)
         else:
             sens = SQRT3 * reach * np.ones((G, 1))
-        # the stream order of the values (block, val, lo, ext_safe) is built by :meth:`_stream` when an
-        # encoding is written: most plans of a search are only evaluated, never written
         self.tracks[kind] = dict(sens=sens, e_need=ext.max(-1), seg_starts=seg_starts, na=na,
                                  # per (key, track, component) / (segment, track, component),
                                  # for the search's evaluator and the stream
@@ -228,28 +226,15 @@ class _Plan:
             b = np.clip(b + adj, 0, MAX_BITS)
         return b if track is None else b[:, 0]
 
-    @staticmethod
-    def _stream(tr):
-        """The values of a track kind in stream order (``block_layout``): their block (segment, track),
-        value, segment minimum and extent (1 where 0), into ``tr`` once."""
-        if "block" in tr:
-            return
-        na, X, lo, ext = tr["na"], tr["X"], tr["lo3"], tr["ext3"]
-        k, a, c, block = block_layout(tr["seg_starts"], na)
-        g = block // na
-        e = ext[g, a, c]
-        tr.update(block=block, val=X[k, a, c], lo=lo[g, a, c], ext_safe=np.where(e > 0, e, 1))
-
     def encode(self, scale, adjust=None):
         """The CompressedClip at a budget scale (per segment) and optional bit adjustments."""
         data = dict(self.data)
         for kind, tr in self.tracks.items():
             b = self.widths(kind, scale, adjust)
-            self._stream(tr)
-            widths = b.ravel()[tr["block"]]
-            levels = (1 << widths) - 1
-            qv = np.where(widths > 0, np.round((tr["val"] - tr["lo"]) / tr["ext_safe"] * levels), 0)
-            qv = np.clip(qv, 0, levels).astype(np.int64)
+            n = tr["X"].size
+            qv, widths = np.empty(n, np.int64), np.empty(n, np.int64)
+            stream_values(tr["X"], tr["lo3"], tr["ext3"], np.asarray(tr["seg_starts"], np.int64),
+                          np.ascontiguousarray(b, np.int64), qv, widths)
             data[f"{kind}_bits"] = pack_bits(b.ravel(), 5)
             data[f"{kind}_stream"] = write_bits(qv, widths)
         # key times and morph weight tracks of the source, raw (float64 / float32, every source key)
