@@ -129,7 +129,9 @@ def test_an_encoding_just_over_the_budget_is_repaired_through_the_real_path(buil
     joint that the real path measures just over (cmu_01_01 at -t 1: 0.01002 cm, which sent the
     encoder to the reference search, 5x slower). Such an encoding is repaired: the chains of the
     joints over the budget get a bit more in those segments, measured through the real path until
-    it holds. Here the refined encoding is made short by 2 bits in the first segment."""
+    it holds (on clips of at least ``codec.REPAIR_FROM`` joint-frames; smaller ones take the
+    reference search, whose answer is smaller there). Here the refined encoding is made short by 2
+    bits in the first segment."""
     from skelanim.compress import budget_search
     c = _wobbly(builtin)
     st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
@@ -146,6 +148,7 @@ def test_an_encoding_just_over_the_budget_is_repaired_through_the_real_path(buil
         return self.best
 
     monkeypatch.setattr(budget_search._Search, "refine", short)
+    monkeypatch.setattr(codec, "REPAIR_FROM", 0)      # a small clip: else the reference search answers
     cc, rep = compress_clip(builtin.skeleton, c, st)
     assert rep["search"] == "fast" and rep["repaired_segments"] >= 1
     assert rep["max_cm"] <= 0.01

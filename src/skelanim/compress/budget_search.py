@@ -215,16 +215,17 @@ class _Search:
         s = self.settings
         given = np.zeros(self.G, np.bool_)
         t = self.clip.frame_times()
-        for _ in range(rounds):
+        for rnd in range(rounds):
             if err["max_cm"] <= self.budget:
                 self.best = (cc.nbytes(), scale, adjust)
                 return cc, err, int(given.sum())
             e, _ = object_space_errors(self.skeleton, None, cc.sample(t, loop=False), s.unit_cm, s.shell_cm,
                                        self.analysis.raw_world)
             over = np.maximum.reduceat(e > self.budget, self.first_frame, axis=0)      # (G, J)
-            for j in range(len(parents) - 1, -1, -1):       # children after parents: up the chains
-                if parents[j] >= 0:
-                    over[:, parents[j]] |= over[:, j]
+            if rnd:                 # after the joints' own tracks: their whole chains
+                for j in range(len(parents) - 1, -1, -1):       # children after parents: up the chains
+                    if parents[j] >= 0:
+                        over[:, parents[j]] |= over[:, j]
             given |= over.any(1)
             for k in self.kinds:
                 adjust[k] += over[:, anim[k]]

@@ -33,6 +33,12 @@ from .budget_search import SEED_STEP, SEEDED, SEEDED_STEPS, SEEDED_TOL, _Search,
 
 AUTO_ORDER = ("drop_w", "segment_largest", "smallest_three")   # the packings ``auto`` tries, in order
 STOP_LOSERS = True      # stop a candidate's bisection once it cannot be the smallest (False: run each in full)
+# joint-frames of a clip from which an encoding the fast evaluator passed but the real path measures
+# just over the budget is repaired (a bit more where it is over, measured again) rather than searched
+# again by the reference search: the reference costs ~20 us per joint-frame and trial (cmu_01_01 at
+# -t 1: 85k joint-frames, 1.8 s; the repair 0.3 s, the same bytes), and on small clips its answer is
+# the smaller by 1-2 % (Fox.glb's clips, 430-2000 joint-frames, 0.06-0.09 s)
+REPAIR_FROM = 20_000
 
 
 def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSettings(), fast=True):
@@ -125,7 +131,8 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
     between = _beside(error_between_keys, skeleton, clip, cc, settings)
     err = search.measure(cc)
     repaired = 0
-    if err["max_cm"] > settings.max_error_cm and search.ev is not None:
+    if (err["max_cm"] > settings.max_error_cm and search.ev is not None
+            and target.num_frames * target.num_joints >= REPAIR_FROM):
         # the fast evaluator passed a frame the real path measures just over the budget (its edge):
         # a bit more in those segments, measured through the real path
         fixed = search.repair(cc, err)
