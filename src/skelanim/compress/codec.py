@@ -35,10 +35,11 @@ AUTO_ORDER = ("drop_w", "segment_largest", "smallest_three")   # the packings ``
 STOP_LOSERS = True      # stop a candidate's bisection once it cannot be the smallest (False: run each in full)
 # joint-frames of a clip from which an encoding the fast evaluator passed but the real path measures
 # just over the budget is repaired (a bit more where it is over, measured again) rather than searched
-# again by the reference search: the reference costs ~20 us per joint-frame and trial (cmu_01_01 at
-# -t 1: 85k joint-frames, 1.8 s; the repair 0.3 s, the same bytes), and on small clips its answer is
-# the smaller by 1-2 % (Fox.glb's clips, 430-2000 joint-frames, 0.06-0.09 s)
-REPAIR_FROM = 20_000
+# again by the reference search, which costs ~20 us per joint-frame and trial and whose answer is
+# the smaller: cmu_01_01 at -t 1 (85k joint-frames) repaired in 0.33 s, the same bytes (1.8 s);
+# ozz walk (14k) 0.07 s, 0.4 % larger (0.62 s); Fox.glb's clips (450-2075) take the reference
+# (0.06-0.09 s, 1-2 % smaller than repaired)
+REPAIR_FROM = 5_000
 
 
 def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSettings(), fast=True):
