@@ -8,6 +8,9 @@ import numba as nb
 import numpy as np
 
 from .._jit import njit
+from ..runtime import _scratch  # noqa: F401  (in the cache key)
+from ..runtime._scratch import stack_empty, stack_zeros
+from ..runtime._parallel_kernels import _chunking, _claim
 from . import _dequantize, _intrinsics, _key_search, _per_track, _rotation_blocks  # noqa: F401
 from ._dequantize import SMALLEST_THREE
 from ._intrinsics import _copy4, _get, _set
@@ -22,7 +25,8 @@ from ._rotation_blocks import (LANES, _keys_vec, _keys_vec_cross, _read_keys, _r
 # skelanim._jit: cached in the user cache folder; error_model="numpy": no ZeroDivisionError branch
 # (the vector loops vectorize only without it)
 _inline = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy", inline="always")
-_jit = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy")
+# no reference counting (``njit(refcounts=False)``): the kernels allocate nothing (scratch on the stack)
+_jit = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy", refcounts=False)
 
 
 @_inline
@@ -75,12 +79,12 @@ def sample_packed(times, time_bits, loop, duration, cursor, rows, J, kt, fps, ev
     span = max(duration, 0.0)
     last = max(K - 2, 0)
     nr = r_anim.shape[0]
-    tmp = np.empty(4, np.float32)
+    tmp = stack_empty(4, np.float32)          # scratch on the stack (runtime._scratch)
     nb_ = r_clip_t.shape[0] // (6 * LANES)   # blocks of LANES rotation tracks (the last one padded)
-    Q = np.zeros(6 * LANES * nb_, np.int32)
-    INV = np.zeros(2 * LANES * nb_)
-    AB = np.zeros(9 * LANES * nb_, np.float32)
-    Rb = np.zeros(4 * LANES * nb_, np.float32)
+    Q = stack_zeros(6 * LANES * nb_, np.int32)
+    INV = stack_zeros(2 * LANES * nb_, np.float64)
+    AB = stack_zeros(9 * LANES * nb_, np.float32)
+    Rb = stack_zeros(4 * LANES * nb_, np.float32)
     for m in range(N):
         t = _get(times, m)
         if loop:
@@ -151,7 +155,7 @@ def sample_packed(times, time_bits, loop, duration, cursor, rows, J, kt, fps, ev
     return 0
 
 
-_par = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy", parallel=True)
+_par = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy", parallel=True, refcounts=False)
 
 
 @_par
@@ -161,29 +165,33 @@ def sample_packed_par(nb_, times, time_bits, loop, duration, cursor, rows, J, kt
                       mode, largest_key, r_seg_t, r_clip_t,
                       s_fixed_j, s_fixed, s_anim, s_stream, s_seg_off, s_wl, s_range, s_cr, s_nf,
                       oT, oR, oS):
-    """:func:`sample_packed` over ``nb_`` blocks of the samples, one thread each (the same code per
-    sample, so the same results); the inputs are checked first, nothing is written on an error."""
+    """:func:`sample_packed` over ``nb_`` threads taking chunks of the samples from a shared counter
+    (the same code per sample, so the same results); the inputs are checked first, nothing is written on an error."""
     N = times.shape[0]
     M = oT.shape[0] // max(3 * J, 1)
     by_row = rows.shape[0] > 0
     bad = _bad_inputs(time_bits, rows, N, M)
     if bad:
         return bad
-    step = (N + nb_ - 1) // nb_
+    step, chunks = _chunking(N, nb_, 1)
+    counter = stack_zeros(1, np.int64)          # the next chunk (dynamic: a late thread takes fewer)
     for b in nb.prange(nb_):
-        lo = b * step
-        hi = min(lo + step, N)
-        if by_row:        # each block's rows of the whole output
-            sample_packed(times[lo:hi], time_bits[lo:hi], loop, duration, cursor[lo:hi], rows[lo:hi], J, kt, fps,
-                          every_frame, seg_starts, seg_shift, t_fixed_j, t_fixed, t_anim, t_stream, t_seg_off, t_wl,
-                          t_range, t_cr, t_nf, r_fixed_j, r_fixed, r_anim, r_stream, r_seg_off, r_wl, r_range, r_cr,
-                          r_nf, mode, largest_key, r_seg_t, r_clip_t, s_fixed_j, s_fixed, s_anim, s_stream, s_seg_off,
-                          s_wl, s_range, s_cr, s_nf, oT, oR, oS)
-        else:             # each block's slice of the output
-            sample_packed(times[lo:hi], time_bits[lo:hi], loop, duration, cursor[lo:hi], rows, J, kt, fps,
-                          every_frame, seg_starts, seg_shift, t_fixed_j, t_fixed, t_anim, t_stream, t_seg_off, t_wl,
-                          t_range, t_cr, t_nf, r_fixed_j, r_fixed, r_anim, r_stream, r_seg_off, r_wl, r_range, r_cr,
-                          r_nf, mode, largest_key, r_seg_t, r_clip_t, s_fixed_j, s_fixed, s_anim, s_stream, s_seg_off,
-                          s_wl, s_range, s_cr, s_nf, oT[lo * 3 * J:hi * 3 * J], oR[lo * 4 * J:hi * 4 * J],
-                          oS[lo * 3 * J:hi * 3 * J])
+        c = _claim(counter)
+        while c < chunks:
+            lo = c * step
+            hi = min(lo + step, N)
+            if by_row:        # each block's rows of the whole output
+                sample_packed(times[lo:hi], time_bits[lo:hi], loop, duration, cursor[lo:hi], rows[lo:hi], J, kt, fps,
+                              every_frame, seg_starts, seg_shift, t_fixed_j, t_fixed, t_anim, t_stream, t_seg_off, t_wl,
+                              t_range, t_cr, t_nf, r_fixed_j, r_fixed, r_anim, r_stream, r_seg_off, r_wl, r_range, r_cr,
+                              r_nf, mode, largest_key, r_seg_t, r_clip_t, s_fixed_j, s_fixed, s_anim, s_stream, s_seg_off,
+                              s_wl, s_range, s_cr, s_nf, oT, oR, oS)
+            else:             # each block's slice of the output
+                sample_packed(times[lo:hi], time_bits[lo:hi], loop, duration, cursor[lo:hi], rows, J, kt, fps,
+                              every_frame, seg_starts, seg_shift, t_fixed_j, t_fixed, t_anim, t_stream, t_seg_off, t_wl,
+                              t_range, t_cr, t_nf, r_fixed_j, r_fixed, r_anim, r_stream, r_seg_off, r_wl, r_range, r_cr,
+                              r_nf, mode, largest_key, r_seg_t, r_clip_t, s_fixed_j, s_fixed, s_anim, s_stream, s_seg_off,
+                              s_wl, s_range, s_cr, s_nf, oT[lo * 3 * J:hi * 3 * J], oR[lo * 4 * J:hi * 4 * J],
+                              oS[lo * 3 * J:hi * 3 * J])
+            c = _claim(counter)
     return 0
