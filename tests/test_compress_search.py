@@ -129,7 +129,9 @@ def test_an_encoding_just_over_the_budget_is_repaired_through_the_real_path(buil
     joint that the real path measures just over (cmu_01_01 at -t 1: 0.01002 cm, which sent the
     encoder to the reference search, 5x slower). Such an encoding is repaired: the chains of the
     joints over the budget get a bit more in those segments, measured through the real path until
-    it holds. Here the refined encoding is made short by 2 bits in the first segment."""
+    it holds (on clips of at least ``codec.REPAIR_FROM`` joint-frames; smaller ones take the
+    reference search, whose answer is smaller there). Here the refined encoding is made short by 2
+    bits in the first segment."""
     from skelanim.compress import budget_search
     c = _wobbly(builtin)
     st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
@@ -146,6 +148,7 @@ def test_an_encoding_just_over_the_budget_is_repaired_through_the_real_path(buil
         return self.best
 
     monkeypatch.setattr(budget_search._Search, "refine", short)
+    monkeypatch.setattr(codec, "REPAIR_FROM", 0)      # a small clip: else the reference search answers
     cc, rep = compress_clip(builtin.skeleton, c, st)
     assert rep["search"] == "fast" and rep["repaired_segments"] >= 1
     assert rep["max_cm"] <= 0.01
@@ -194,7 +197,7 @@ def test_lever_arms_are_the_farthest_distance_to_every_descendant(builtin):
     c = _wobbly(builtin, F=23, seed=3)
     st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
     an = _Analysis(sk, c, st)
-    pos = an.raw_world[..., :3, 3]
+    pos = an.raw_world[..., :3, 3].astype(np.float64)    # float32 worlds, differences in float64
     shell = st.shell_cm / st.unit_cm
     want = np.full(sk.num_joints, shell)
     for j in range(sk.num_joints):
@@ -399,6 +402,38 @@ def test_plan_range_kernels_are_the_numpy_expressions():
     _ranges.segment_min(kL, seg, lo)
     np.testing.assert_array_equal(lo, np.minimum.reduceat(kL, seg[:-1], axis=0))
 
+
+
+@pytest.mark.parametrize("dt", [np.float32, np.float64])
+def test_stream_values_kernel_is_the_numpy_expression(dt):
+    """The encoder's stream values (``_ranges.stream_values``) against the NumPy expressions it
+    replaced (the values in ``clip.block_layout`` order, quantized with NumPy's rounding, half to
+    even): widths 0..24, zero extents, values on the rounding ties, a short last segment."""
+    from skelanim.compress import _ranges
+    from skelanim.compress.clip import block_layout
+    rng = np.random.default_rng(11)
+    K, na = 45, 5
+    seg = np.unique(np.concatenate([np.arange(0, K, 16), [K]])).astype(np.int64)
+    G = len(seg) - 1
+    X = rng.random((K, na, 3)).astype(dt)
+    lo3 = rng.random((G, na, 3)) * 0.1
+    ext3 = rng.random((G, na, 3)) + 0.5
+    ext3[0, 1] = 0.0                                    # a zero extent: divided by 1
+    bits = rng.integers(0, 25, (G, na)).astype(np.int64)
+    bits[1, 2], bits[2, 0] = 0, 24
+    X[:, 3] = (lo3[0, 3] + ext3[0, 3] * (np.arange(K)[:, None] + 0.5) / 7).astype(dt)   # ties at 3 bits
+    bits[0, 3] = 3
+    k, a, c, block = block_layout(seg, na)
+    g = block // na
+    e = ext3[g, a, c]
+    widths = bits.ravel()[block]
+    levels = (1 << widths) - 1
+    want = np.where(widths > 0, np.round((X[k, a, c] - lo3[g, a, c]) / np.where(e > 0, e, 1) * levels), 0)
+    want = np.clip(want, 0, levels).astype(np.int64)
+    q, w = np.empty(X.size, np.int64), np.empty(X.size, np.int64)
+    _ranges.stream_values(X, lo3, ext3, seg, bits, q, w)
+    np.testing.assert_array_equal(w, widths)
+    np.testing.assert_array_equal(q, want)
 
 @pytest.mark.parametrize("times", [False, True])
 def test_dropped_keyframes_gate_measures_a_sample_as_the_full_measurement(builtin, times):
