@@ -79,3 +79,19 @@ def test_crowd_refuses_weights_outside_0_1(builtin, w):
         crowd.add_blend_space(BlendSpace(["walk", "run"], [1.0, 3.0]), 2.0, weight=w)
     assert _same(_state(crowd), before)
     np.testing.assert_allclose(crowd.weights[:, slots[0]], 0.5)
+
+
+@pytest.mark.parametrize("w", [2.0, math.nan, -0.25])
+def test_ik_job_weights_are_in_0_1_too(builtin, w):
+    """An IK job's weight blends its correction in (slerp(1, c, weight)): outside [0, 1] it would
+    extrapolate the rotation, NaN would reach every pose."""
+    crowd = Crowd(builtin.skeleton, builtin.clips, 3, clip="walk")
+    with pytest.raises(DataError, match=r"IK weight .* \[0, 1\]"):
+        crowd.ik.add_two_bone("thigh_l", "shin_l", "foot_l", weight=w)
+    with pytest.raises(DataError, match=r"IK weight .* \[0, 1\]"):
+        crowd.ik.add_aim(["spine2", "neck", "head"], weight=np.array([0.5, w, 1.0]))
+    assert crowd.ik.jobs == []
+    job = crowd.ik.add_two_bone("thigh_l", "shin_l", "foot_l", weight=0.5)
+    with pytest.raises(DataError, match=r"IK weight .* \[0, 1\]"):
+        crowd.ik.set(job, weight=w)
+    np.testing.assert_array_equal(crowd.ik.jobs[job]["weight"], 0.5)

@@ -13,6 +13,7 @@ import numpy as np
 from ..errors import DataError
 from ..runtime import Pose, pose_to_world
 from ..runtime.ik import two_bone_apply, aim_chain
+from .schedule import check_layer_weight
 
 
 def _joint(skeleton, j):
@@ -29,7 +30,9 @@ class IKRig:
 
     # -- jobs
     def add_two_bone(self, start, mid, end, target=None, pole=(0.0, 0.0, 1.0), weight=1.0, soft=1.0) -> int:
-        """A two-bone job (joint names or indices); target / pole (N, 3) or (3,) in world space."""
+        """A two-bone job (joint names or indices); target / pole (N, 3) or (3,) in world space;
+        ``weight`` (N,) or one, in [0, 1] (else a DataError naming it)."""
+        check_layer_weight(weight, "IK weight")
         sk = self.skeleton
         self.jobs.append({"kind": "two_bone", "joints": (_joint(sk, start), _joint(sk, mid), _joint(sk, end)),
                           "target": None if target is None else np.broadcast_to(np.asarray(target, np.float64), (self.n, 3)).copy(),
@@ -41,7 +44,8 @@ class IKRig:
     def add_aim(self, chain, weights=None, target=None, forward=(0.0, 0.0, 1.0), up=(0.0, 1.0, 0.0),
                 pole=(0.0, 1.0, 0.0), weight=1.0) -> int:
         """An aim (look-at) job over ``chain`` (base → tip joint names), per-joint ``weights`` (K,)
-        (default: rising to 1 at the tip); forward / up are the tip's local axes."""
+        (default: rising to 1 at the tip); forward / up are the tip's local axes; ``weight`` in [0, 1]."""
+        check_layer_weight(weight, "IK weight")
         sk = self.skeleton
         js = [_joint(sk, j) for j in chain]
         w = np.linspace(1.0 / len(js), 1.0, len(js)) if weights is None else np.asarray(weights, np.float64)
@@ -55,6 +59,9 @@ class IKRig:
         return len(self.jobs) - 1
 
     def set(self, job, target=None, weight=None, pole=None, on=None):
+        """Change job ``job``'s target / weight (in [0, 1]) / pole / on switch; None keeps it."""
+        if weight is not None:
+            check_layer_weight(weight, "IK weight")
         j = self.jobs[job]
         if target is not None:
             j["target"] = np.broadcast_to(np.asarray(target, np.float64), (self.n, 3)).copy()
