@@ -50,7 +50,7 @@ def memory_rows(asset):
 def compress_rows():
     """``compress``: seconds to compress cmu_01_01 with the README command's settings (0.01 cm, unit
     5.644 cm, the Xiao thresholds searched too, the three rotation packings tried), at one thread
-    and at all, interleaved, medians of 3 after a warm-up (compile time excluded: the kernels are
+    and at all, interleaved, medians of 5 after a warm-up (compile time excluded: the kernels are
     cached), when the shared assets are present (ACL 2.1: 0.17 s). ``cpu_seconds`` is the process
     CPU time of the median run. ``compress_acl_scope``: the same clip and budget within ACL's own
     scope, for an apples-to-apples figure: one rotation format (segment-largest: drop-w, ACL's, does
@@ -74,7 +74,7 @@ def compress_rows():
             cpu.setdefault(get_threads(), []).append(time.process_time() - c0)
             size[get_threads()] = rep["bytes"]
 
-        for c, sec in _interleaved(run, _thread_counts(), rounds=3, budget_s=0, block=1).items():
+        for c, sec in _interleaved(run, _thread_counts(), rounds=5, budget_s=0, block=1).items():
             r = _row(stage, "cpu", 1, a.skeleton.num_joints, 0, sec, c)
             r.update(skeleton=path.name, seconds=round(sec, 3), cpu_seconds=round(float(np.median(cpu[c][1:])), 3),
                      bytes=size[c], max_error_cm=st.max_error_cm, scope=scope)
