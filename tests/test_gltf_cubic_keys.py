@@ -157,6 +157,14 @@ def test_synthesized_cubic_clip_within_tolerance_at_any_time(tmp_path):
     keyed = np.array([[spec_world(NODES, ch, t)[n] for n in nodes] for t in keys])
     assert world_error(0.5 * (keyed[1:] + keyed[:-1]), between, size).max() > 30 * DOCUMENTED
     assert c.num_frames < 300                    # 230 (1290 with the old per-channel 1e-5 bound)
+    # the import's own report of it (meta["resampling"], as FBX's): the keys, the file's own, and
+    # the deviation it measured, within the tolerance and not above what the spec's evaluator finds
+    # at 300 random times (plus keys and midpoints) by more than the check points' share
+    r = a.meta["resampling"]
+    info = r["clips"][c.name]
+    assert r["tolerance"] == CURVE_TOLERANCE and info["method"] == "cubic"
+    assert info["keys"] == c.num_frames and info["curve_keys"] == len(keys)
+    assert 0 < info["max_error"] <= 1.05 * DOCUMENTED and info["max_error"] <= 1.5 * e.max()
     # no channel steps in this file: no doubled key (a float32 rotation key a few ulps off unit
     # length, held after its curve's last key, once read as a step there)
     assert (np.diff(c.frame_times()) > 0).all()
@@ -193,3 +201,16 @@ def test_one_curve_gets_the_keys_it_needs(tmp_path):
     tt = np.r_[c.frame_times(), np.random.default_rng(1).uniform(0, 1, 300), 0.0, 1.0]
     y = c.sample(tt, loop=False).translations[:, a.skeleton.names.index("bone"), 1].astype(np.float64)
     assert np.abs(y - closed_form(tt)).max() <= DOCUMENTED * size
+
+
+def test_linear_and_fps_clips_say_how_their_keys_relate_to_the_file(tmp_path):
+    """meta["resampling"] of LINEAR clips (CesiumMan): the file's own keys, exact (0); with --fps:
+    the file's values at the grid, the deviation between them not measured (None)."""
+    from conftest import asset
+    a = load(asset("gltf/CesiumMan.gltf"))
+    for c in a.clips:
+        info = a.meta["resampling"]["clips"][c.name]
+        assert info == {"keys": c.num_frames, "curve_keys": c.num_frames, "max_error": 0.0, "method": "exact"}
+    b = load(write_file(tmp_path / "cubic.glb", cubic_channels()), fps=30)
+    info = b.meta["resampling"]["clips"][b.clips[0].name]
+    assert info["method"] == "fps" and info["max_error"] is None and info["keys"] == b.clips[0].num_frames

@@ -293,14 +293,17 @@ def load_gltf(path, fps=None) -> Asset:
     asset_defaults = np.concatenate([m.morph_defaults for m in meshes] + [np.zeros(0, np.float32)]).astype(np.float64)
     clips, starts, clip_anims, names_used = [], [], [], set()
     tracks = {}
+    resampling = {}         # clip name -> how its keys relate to the file's (meta["resampling"])
     for ai, an in enumerate(anims):
         label = an.get("name") or f"animation_{ai}"
         chans = _channels(d, an, label, node_joint, node_cols)
         if not chans:
             continue
         times, vals = clip_rows(chans)
+        report = {"curve_keys": int(len(times)), "max_error": 0.0, "method": "exact"}
         if fps is None and any(c.interpolation == "CUBICSPLINE" and len(c.times) > 1 for c in chans):
             times, vals, worst = curve_rows(sk, meshes, chans, node_cols, asset_defaults, times, vals)
+            report.update(max_error=float(worst), method="cubic")
             if worst > CURVE_TOLERANCE:
                 warnings.warn(f"{d.path}: clip {label!r}: CUBICSPLINE curves are followed within {worst:.2g} "
                               f"of the length scale, not {CURVE_TOLERANCE:g} (intervals too short to split)",
@@ -315,6 +318,7 @@ def load_gltf(path, fps=None) -> Asset:
             local = resample_times(float(times[-1] - t0), rate, bytes_per_frame=2 * 32 * len(chans))
             vals = [evaluate(c, t0 + local) for c in chans]
             key_times = None if uniform_on(local, rate) else local
+            report.update(max_error=None, method="fps")       # the source's values at the grid only
         else:
             local_t = times - t0
             rate = uniform_rate(local_t, t0)
@@ -342,6 +346,7 @@ def load_gltf(path, fps=None) -> Asset:
             name = f"{label}#{k}"; k += 1
         names_used.add(name)
         clips.append(Clip(name, rate, T, R, S, times=key_times, morph_weights=W))
+        resampling[name] = {"keys": int(F), **report}
         tr = read_tracks(d, ai, label, name, t0, clips[-1].duration, _targets_and_ancestors(an, nodes, parent))
         if tr is not None:
             tracks[name] = tr
@@ -350,5 +355,10 @@ def load_gltf(path, fps=None) -> Asset:
     meta = {"format": "gltf", "unit_cm": 100.0, "up": "Y",
             "source_influences": int(max((len(s.weights[0]) for s in skinned if len(s.weights)), default=0)),
             "clip_starts": starts, "clip_animations": clip_anims, "source_nodes": [int(src_nodes[o]) for o in order],
-            "source_meshes": src_meshes}
+            "source_meshes": src_meshes,
+            # per clip: its key rows, the file's own key rows (every channel's, steps doubled), and the
+            # largest deviation from the file's curves in world space, in units of the length scale:
+            # 0 for LINEAR / STEP (the file's keys, exact), measured for CUBICSPLINE (within tolerance),
+            # None with --fps (the file's values at the grid; between them the runtime's lerp / slerp)
+            "resampling": {"tolerance": CURVE_TOLERANCE, "clips": resampling}}
     return Asset(sk, clips, meshes, skinned, source=str(path), meta=meta, tracks=tracks)
