@@ -75,9 +75,10 @@ def slerp(a, b, f):
     return q / np.linalg.norm(q)
 
 
-def sample(ci, t):
-    """(T (J, 3), R (J, 4), S (J, 3)) of clip ci at clip-local time t."""
-    c, kt = CLIPS[ci], KEYS[ci]
+def sample(ci, t, clips=None):
+    """(T (J, 3), R (J, 4), S (J, 3)) of clip ci (of ``clips``, else CLIPS) at clip-local time t."""
+    c = (CLIPS if clips is None else clips)[ci]
+    kt = c.frame_times()
     F = len(kt)
     i = min(max(int(np.searchsorted(kt, t, side="right")) - 1, 0), F - 2)
     span = kt[i + 1] - kt[i]
@@ -174,11 +175,12 @@ character = st.integers(0, len(CLIPS) - 1).flatmap(lambda ci: st.fixed_dictionar
                                            st.booleans()))}))
 
 
-def run_and_compare(chars, dt, threshold, **crowd_kw):
+def run_and_compare(chars, dt, threshold, crowd_clips=None, ref_clips=None, **crowd_kw):
     """Build the crowd, update it by 0, start the cross-fades and add the ``late`` layers, update by
-    ``dt``, and compare every character with the reference after each update."""
+    ``dt``, and compare every character with the reference after each update. ``crowd_clips``: the
+    clips the crowd plays (CLIPS); ``ref_clips``: the dense clips the reference samples (CLIPS)."""
     n = len(chars)
-    crowd = Crowd(SK, CLIPS, n, clip=np.array([c["clip"] for c in chars]), time=np.array([c["time"] for c in chars]),
+    crowd = Crowd(SK, CLIPS if crowd_clips is None else crowd_clips, n, clip=np.array([c["clip"] for c in chars]), time=np.array([c["time"] for c in chars]),
                   speed=np.array([c["speed"] for c in chars]), threshold=threshold, **crowd_kw)
     crowd.loops[np.arange(n), crowd.primary] = [c["loop"] for c in chars]
     # per character {slot: layer}; a layer's weight goes w_from -> w_to over span s of its fade clock
@@ -248,7 +250,7 @@ def run_and_compare(chars, dt, threshold, **crowd_kw):
                 assert close, (i, slot, got, t)
                 assert crowd.clip_ids[i, slot] == ly["clip"], (i, slot)
                 assert weights[i, slot] == pytest.approx(w, abs=1e-9), (i, slot)
-                layers.append((sample(ly["clip"], got), w, ly["mask"], ly["additive"]))
+                layers.append((sample(ly["clip"], got, ref_clips), w, ly["mask"], ly["additive"]))
             T, R, S = blend(layers, threshold)
             where = f"character {i}, dt {step}, slots {sorted(plan[i])}, times {times[i]}, weights {weights[i]}"
             np.testing.assert_allclose(frame.pose.translations[i], T, atol=2e-5, err_msg=where)
@@ -262,6 +264,27 @@ def run_and_compare(chars, dt, threshold, **crowd_kw):
 @given(chars=st.lists(character, min_size=1, max_size=5), dt=st.floats(0.0, 0.9), threshold=st.sampled_from([0.1, 0.3]))
 def test_layered_crowd_matches_a_per_character_reference(chars, dt, threshold):
     run_and_compare(chars, dt, threshold)
+
+
+def _packed():
+    """CLIPS compressed (0.05 cm at 1 unit = 1 cm; the steps and uneven key times kept) and the dense
+    clips their keys decode to, which the reference then samples."""
+    from skelanim.compress import CompressionSettings, compress_clip
+    packed = [compress_clip(SK, c, CompressionSettings(max_error_cm=0.05, unit_cm=1.0))[0] for c in CLIPS]
+    return packed, [p.to_dense() for p in packed]
+
+
+PACKED, DECODED = _packed()
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(chars=st.lists(character, min_size=1, max_size=5), dt=st.floats(0.0, 0.9), threshold=st.sampled_from([0.1, 0.3]))
+def test_layered_crowd_on_packed_streams_matches_the_reference(chars, dt, threshold):
+    """The same with compressed clips sampled from their packed streams (``streams=True``: a key
+    cursor per layer slot) against the reference on their decoded keys."""
+    assert all(np.array_equal(p.frame_times(), c.frame_times()) for p, c in zip(PACKED, CLIPS))
+    crowd = run_and_compare(chars, dt, threshold, crowd_clips=PACKED, ref_clips=DECODED, streams=True)
+    assert crowd.streams and crowd.bank.compressed.all()
 
 
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
