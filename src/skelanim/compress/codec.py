@@ -131,7 +131,7 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
     # the error between keys (a report figure) beside the measurement that decides, when threads allow
     between = _beside(error_between_keys, skeleton, clip, cc, settings)
     err = search.measure(cc)
-    repaired = 0
+    repaired, replaced = 0, False
     if (err["max_cm"] > settings.max_error_cm and search.ev is not None
             and target.num_frames * target.num_joints >= REPAIR_FROM):
         # the fast evaluator passed a frame the real path measures just over the budget (its edge):
@@ -139,16 +139,15 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
         fixed = search.repair(cc, err)
         if fixed is not None:
             cc, err, repaired = fixed
-            cc.sample(np.zeros(1), loop=False, cursor=np.zeros(1, np.int64))
-            between.result()
-            between = _Done(error_between_keys(skeleton, clip, cc, settings))
+            replaced = True
     if err["max_cm"] > settings.max_error_cm and search.ev is not None:
         # the fast evaluator and the real sampler disagreed at the budget's edge: the reference search
         search = _Search(skeleton, target, keys, settings, an, packing, fast=False)
         search.bisect()
         search.refine(settings.refine)
         cc, err = search.result()
-        fast = False
+        fast, replaced = False, True
+    if replaced:                    # another encoding than the one measured beside: its figure
         between.result()
         between = _Done(error_between_keys(skeleton, clip, cc, settings))
     cc.meta["threshold_deg"] = float(thr)
