@@ -140,8 +140,7 @@ def test_an_encoding_just_over_the_budget_is_repaired_through_the_real_path(buil
     def short(self, passes):
         orig(self, passes)
         nbytes, scale, adjust = self.best
-        adjust = {k: (np.zeros((self.G, self.plan.tracks[k]["sens"].shape[1]), np.int64) if adjust is None
-                      else adjust[k].copy()) for k in self.kinds}
+        adjust = self.no_adjust() if adjust is None else {k: v.copy() for k, v in adjust.items()}
         for k in adjust:
             adjust[k][0] -= 2
         self.best = (nbytes, scale, adjust)

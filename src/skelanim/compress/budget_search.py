@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .error import measure_error
+from .error import error_stats, measure_error, object_space_errors
 from .plan import SEGMENT, _Plan
 
 
@@ -159,13 +159,17 @@ class _Search:
         self._keep(passed, nbytes, final)
         return self.best
 
+    def no_adjust(self):
+        """Bit adjustments {kind: (G, animated tracks)} of zeros (the widths as the scales give them)."""
+        return {kind: np.zeros((self.G, int((self.plan.data[f"{kind}_const_mask"] == 0).sum())), np.int64)
+                for kind in ("t", "r", "s")}
+
     def refine(self, passes):
         """Greedy per track: take one bit off a track in every segment whose frames stay under budget."""
         if self.best is None or not passes:
             return self.best
-        final, G = self.final, self.G
-        adjust = {kind: np.zeros((G, int((self.plan.data[f"{kind}_const_mask"] == 0).sum())), np.int64)
-                  for kind in ("t", "r", "s")}
+        final = self.final
+        adjust = self.no_adjust()
         ev = self.ev
         if ev is not None:
             ev.set_state(self._widths(final, adjust))
@@ -198,39 +202,39 @@ class _Search:
 
     def repair(self, cc, err, rounds=4):
         """(CompressedClip, measured error, segments given bits) of the best encoding made to hold the
-        budget through the real path, or None. The evaluator's arithmetic mirrors the real path's but
-        is compiled apart (fast-math contractions may differ by an ulp of a float32 world matrix,
-        ~0.2 % of a 0.01 cm budget), so a joint it passed at the budget's edge can measure just over
-        it: in each segment with a joint over the budget, the tracks of that joint and of its
-        ancestors get one more bit, and the encoding is measured again (the real path decides),
-        ``rounds`` times at most."""
+        budget through the real path, or None (needs the fast evaluator). The evaluator mirrors the
+        real path's arithmetic but not its vectorized decode (the rebuilt rotation component's square
+        root in float32: an ulp of a key), so a joint it passed at the budget's edge can measure just
+        over it: in each segment with a joint over the budget, that joint's own tracks get one more
+        bit, in later rounds the tracks of its whole chain, and the encoding is measured again (the
+        real path decides), ``rounds`` times at most."""
         if self.best is None:
             return None
-        from .error import object_space_errors
         _, scale, adjust = self.best
-        anim = {k: np.nonzero(np.asarray(self.plan.data[f"{k}_const_mask"]) == 0)[0] for k in self.kinds}
-        adjust = ({k: np.zeros((self.G, len(anim[k])), np.int64) for k in self.kinds}
-                  if adjust is None else {k: v.copy() for k, v in adjust.items()})
-        parents = self.skeleton.parents
+        adjust = self.no_adjust() if adjust is None else {k: v.copy() for k, v in adjust.items()}
+        # (J, J): joint j is at or below joint k, so over @ below marks the chains of the joints over
+        below = np.stack([m for _, m in self.ev.subtree], axis=1).astype(np.int64)
         s = self.settings
         given = np.zeros(self.G, np.bool_)
         t = self.clip.frame_times()
+        e = None
         for rnd in range(rounds):
             if err["max_cm"] <= self.budget:
                 self.best = (cc.nbytes(), scale, adjust)
                 return cc, err, int(given.sum())
-            e, _ = object_space_errors(self.skeleton, None, cc.sample(t, loop=False), s.unit_cm, s.shell_cm,
-                                       self.analysis.raw_world)
+            if e is None:       # the caller's measurement: its per-joint figures once more
+                e, _ = object_space_errors(self.skeleton, None, cc.sample(t, loop=False), s.unit_cm, s.shell_cm,
+                                           self.analysis.raw_world)
             over = np.maximum.reduceat(e > self.budget, self.first_frame, axis=0)      # (G, J)
-            if rnd:                 # after the joints' own tracks: their whole chains
-                for j in range(len(parents) - 1, -1, -1):       # children after parents: up the chains
-                    if parents[j] >= 0:
-                        over[:, parents[j]] |= over[:, j]
+            if rnd:
+                over = over.astype(np.int64) @ below > 0
             given |= over.any(1)
             for k in self.kinds:
-                adjust[k] += over[:, anim[k]]
+                adjust[k] += over[:, self.plan.tracks[k]["joints"]]
             cc = self.plan.encode(scale, adjust)
-            err = self.measure(cc)
+            e, acl = object_space_errors(self.skeleton, None, cc.sample(t, loop=False), s.unit_cm, s.shell_cm,
+                                         self.analysis.raw_world)
+            err = error_stats(e, acl)
         return None
 
     def result(self):

@@ -114,13 +114,11 @@ def object_space_errors(skeleton, raw_pose, lossy_pose, unit_cm=1.0, shell_cm=3.
     ``raw_world`` (F, J, 4, 4), float64 or float32, skips recomputing the raw worlds."""
     # the raw worlds as pose_to_world_f64 rounds them (float32), differences taken in float64
     wr = pose_to_world_f64(skeleton, raw_pose) if raw_world is None else raw_world
-    if wr.dtype != np.float32:
-        wr = np.ascontiguousarray(wr, np.float64)
+    wr = np.ascontiguousarray(wr, None if wr.dtype == np.float32 else np.float64)
     wl = pose_to_world_f64(skeleton, lossy_pose)
     ball = np.empty(wr.shape[:2])
     acl = np.empty(wr.shape[:2])
-    _shell_error(np.ascontiguousarray(wr), np.ascontiguousarray(wl), float(shell_cm / unit_cm), ball, acl,
-                 np.empty((7, ball.shape[1])))
+    _shell_error(wr, np.ascontiguousarray(wl), float(shell_cm / unit_cm), ball, acl, np.empty((7, ball.shape[1])))
     ball *= unit_cm
     acl *= unit_cm
     return ball, acl
@@ -139,7 +137,13 @@ def measure_error(skeleton, raw_clip, lossy_clip, unit_cm=1.0, shell_cm=3.0, raw
     recomputing the raw poses (the encoder's search)."""
     t = raw_clip.frame_times()
     raw_pose = None if raw_world is not None else raw_clip.sample(t, loop=False)
-    e, acl = object_space_errors(skeleton, raw_pose, lossy_clip.sample(t, loop=False), unit_cm, shell_cm, raw_world)
+    return error_stats(*object_space_errors(skeleton, raw_pose, lossy_clip.sample(t, loop=False), unit_cm, shell_cm,
+                                            raw_world))
+
+
+def error_stats(e, acl):
+    """:func:`measure_error`'s figures from the per-frame, per-joint bound ``e`` and ACL's figure
+    ``acl`` (F, J) cm (:func:`object_space_errors`)."""
     return {"max_cm": float(e.max()), "mean_cm": float(e.mean()), "p99_cm": float(np.percentile(e, 99)),
             "under_0.01cm": float((e < 0.01).mean()), "acl_max_cm": float(acl.max()),
             "acl_mean_cm": float(acl.mean()), "per_frame": e.max(1)}

@@ -173,7 +173,7 @@ class _Plan:
             sens = np.full((G, na), SQRT3)
         else:
             sens = SQRT3 * reach * np.ones((G, 1))
-        self.tracks[kind] = dict(sens=sens, e_need=ext.max(-1), seg_starts=seg_starts, na=na,
+        self.tracks[kind] = dict(sens=sens, e_need=ext.max(-1), seg_starts=seg_starts, na=na, joints=joints,
                                  # per (key, track, component) / (segment, track, component),
                                  # for the search's evaluator and the stream
                                  X=X, lo3=lo, ext3=ext, es3=np.where(ext > 0, ext, 1),
