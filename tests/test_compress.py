@@ -306,10 +306,6 @@ def test_t_never_makes_a_tiny_clip_larger(tmp_path, capsys):
     assert r180["max_cm"] <= 0.01 and r180["max_cm"] == r0["max_cm"]
 
 
-def _sym(m):
-    return m.T @ m
-
-
 @given(st.integers(0, 2 ** 32 - 1), st.floats(-12, 1), st.sampled_from(["generic", "rotation", "double", "diagonal"]))
 def test_largest_eigenvalue_closed_form_is_numpys(seed, log_scale, kind):
     """The error bound's spectral norm: the closed form with its Newton-solved cosine
@@ -330,7 +326,7 @@ def test_largest_eigenvalue_closed_form_is_numpys(seed, log_scale, kind):
         m = q @ np.diag([s, s * (1 + 1e-7 * rng.random()), s * rng.random()]) @ q.T
     else:
         m = np.diag(rng.normal(size=3) * s)
-    g = _sym(m)
+    g = m.T @ m
     ref = np.linalg.eigvalsh(g)[-1]
     got = _largest_eig_sym3(g[0, 0], g[0, 1], g[0, 2], g[1, 1], g[1, 2], g[2, 2])
     # a double eigenvalue (r = -1) is ill-conditioned in the closed form (acos's was too): 1 ulp in r
