@@ -1,14 +1,19 @@
 """Multi-threaded versions of the per-character kernels of ``_numba_kernels`` (see ``skelanim.threads``).
 
-Each wrapper runs one ``prange`` iteration per thread; each thread takes chunks of characters
-(``CHUNKS_PER_THREAD`` per thread, contiguous) from a shared atomic counter (``_claim``) and runs
-the single-threaded kernel on that chunk's slices, until none is left: a thread that wakes late or
-loses its core to another process takes fewer chunks instead of finishing last (a static split
-into one block per thread waited for it). The arithmetic per character is the very same code, so
-results match the one-thread path bit for bit. Every kernel here, as the one-thread kernels they
-run, is compiled without reference counting (``njit(refcounts=False)``: no atomic counter updates
-of the sliced arrays, which both threads would write). Skinning and morph targets have their own
-kernels (``_skin_kernels``), split over characters × vertices.
+Each wrapper runs one ``prange`` iteration per thread. The characters are cut into chunks
+(``CHUNKS_PER_THREAD`` per thread, contiguous) and each thread has a home range of them, the same
+every call: it takes its own chunks first from its counter (``_next``), so a character's rows are
+read and written by the same core call after call and stay in that core's cache, and then the
+chunks of the other threads' ranges that they have not reached: a thread that wakes late or loses
+its core to another process gets its range finished for it instead of finishing last (a static
+split into one block per thread waited for it; one shared counter, where any thread took any
+chunk, moved the rows between the cores' caches every call: 1000 characters x 67 joints, quiet
+machine, 2-thread scaling of blend 1.62-1.65 -> 1.78-1.91, local_to_world 1.51-1.69 -> 1.89-1.92,
+frame 1.67-1.72 -> 1.84-1.89). The arithmetic per character is the very same code, so results
+match the one-thread path bit for bit. Every kernel here, as the one-thread kernels they run, is
+compiled without reference counting (``njit(refcounts=False)``: no atomic counter updates of the
+sliced arrays, which both threads would write). Skinning and morph targets have their own kernels
+(``_skin_kernels``), split over characters × vertices.
 """
 from __future__ import annotations
 
@@ -79,7 +84,52 @@ def _claim(typingctx, counter):
     return sig, codegen
 
 
-CHUNKS_PER_THREAD = 16       # dynamic chunks per thread (1000 characters x 67 joints: ~10 µs each)
+@intrinsic
+def _claim_at(typingctx, counters, i):
+    """Atomically ``counters[i] += 1`` (int64 array); returns the value before."""
+    if not (isinstance(counters, types.Array) and counters.dtype == types.int64 and counters.ndim == 1
+            and isinstance(i, types.Integer)):
+        return None
+    sig = types.int64(counters, i)
+
+    def codegen(context, builder, sig, args):
+        ary = context.make_array(sig.args[0])(context, builder, args[0])
+        idx = context.cast(builder, args[1], sig.args[1], types.intp)
+        ptr = builder.gep(ary.data, [idx])
+        return builder.atomic_rmw("add", ptr, context.get_constant(types.int64, 1), "monotonic")
+    return sig, codegen
+
+
+LINE = 8                     # int64 counters per 64-byte cache line: one line per thread's counter
+
+
+@njit(fastmath=True, nogil=True, boundscheck=False, inline="always")
+def _homes(counters, nb_, chunks):
+    """Thread b's counter (at b * LINE) starts at the first chunk of its home range, chunks
+    b * chunks // nb_ to (b + 1) * chunks // nb_ - 1."""
+    for b in range(nb_):
+        counters[b * LINE] = b * chunks // nb_
+
+
+@njit(fastmath=True, nogil=True, boundscheck=False, inline="always")
+def _next(counters, b, k, nb_, chunks):
+    """(the next chunk for thread b, k), or (-1, k) when none is left: thread b takes the chunks of
+    its own home range first (the same characters every call, so their rows stay in its core's
+    cache from one call to the next), then those the other threads have not reached (a thread that
+    wakes late or loses its core gets its range finished for it); ``k``: how many ranges past its
+    own it takes from now (0 at first, then as returned)."""
+    while k < nb_:
+        v = b + k
+        v = v - nb_ if v >= nb_ else v
+        c = _claim_at(counters, v * LINE)
+        if c < (v + 1) * chunks // nb_:
+            return c, k
+        k += 1
+    return -1, k
+
+
+CHUNKS_PER_THREAD = 4        # chunks per thread (1000 characters x 67 joints: ~40 µs each); 16 measured
+                             # slower with home ranges (blend 2-thread 1.49-1.86 against 1.78-1.91)
 
 
 @njit(fastmath=True, nogil=True, boundscheck=False, inline="always")
@@ -95,14 +145,15 @@ def _chunking(N, nb_, quantum):
 def _sample_par(T, R, S, f0, f1, alpha, oT, oR, oS, nb_):
     N = f0.shape[0]
     step, chunks = _chunking(N, nb_, 1)
-    counter = stack_zeros(1, np.int64)          # the next chunk (dynamic: a late thread takes fewer)
+    counters = stack_zeros(nb_ * LINE, np.int64)   # per thread, the next chunk of its home range
+    _homes(counters, nb_, chunks)
     for b in nb.prange(nb_):
-        c = _claim(counter)
-        while c < chunks:
+        c, k = _next(counters, b, 0, nb_, chunks)
+        while c >= 0:
             lo = c * step
             hi = min(lo + step, N)
             _nk.sample(T, R, S, f0[lo:hi], f1[lo:hi], alpha[lo:hi], oT[lo:hi], oR[lo:hi], oS[lo:hi])
-            c = _claim(counter)
+            c, k = _next(counters, b, k, nb_, chunks)
 
 
 def sample(T, R, S, f0, f1, alpha, oT, oR, oS):
@@ -125,15 +176,16 @@ def _blend_par(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nb_):
         return False
     N = f.shape[0]
     step, chunks = _chunking(N, nb_, 1)
-    counter = stack_zeros(1, np.int64)        # shared by the threads (this frame outlives the loop)
+    counters = stack_zeros(nb_ * LINE, np.int64)   # per thread, the next chunk of its home range
+    _homes(counters, nb_, chunks)
     for b in nb.prange(nb_):
-        c = _claim(counter)
-        while c < chunks:
+        c, k = _next(counters, b, 0, nb_, chunks)
+        while c >= 0:
             lo = c * step
             hi = min(lo + step, N)
             _nk.blend(aT[lo:hi], aR[lo:hi], aS[lo:hi], bT[lo:hi], bR[lo:hi], bS[lo:hi], f[lo:hi],
                       oT[lo:hi], oR[lo:hi], oS[lo:hi])
-            c = _claim(counter)
+            c, k = _next(counters, b, k, nb_, chunks)
     return True
 
 
@@ -143,15 +195,16 @@ def _blend_nlerp_par(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nb_):
         return False
     N = f.shape[0]
     step, chunks = _chunking(N, nb_, 1)
-    counter = stack_zeros(1, np.int64)        # shared by the threads (this frame outlives the loop)
+    counters = stack_zeros(nb_ * LINE, np.int64)   # per thread, the next chunk of its home range
+    _homes(counters, nb_, chunks)
     for b in nb.prange(nb_):
-        c = _claim(counter)
-        while c < chunks:
+        c, k = _next(counters, b, 0, nb_, chunks)
+        while c >= 0:
             lo = c * step
             hi = min(lo + step, N)
             _nk.blend_nlerp(aT[lo:hi], aR[lo:hi], aS[lo:hi], bT[lo:hi], bR[lo:hi], bS[lo:hi], f[lo:hi],
                             oT[lo:hi], oR[lo:hi], oS[lo:hi])
-            c = _claim(counter)
+            c, k = _next(counters, b, k, nb_, chunks)
     return True
 
 
@@ -189,14 +242,15 @@ def blend_nlerp(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
 def _pose_to_world_par(T, R, S, parents, out, nb_):
     N = T.shape[0]
     step, chunks = _chunking(N, nb_, _nk.WORLD_GROUP)
-    counter = stack_zeros(1, np.int64)          # the next chunk (dynamic: a late thread takes fewer)
+    counters = stack_zeros(nb_ * LINE, np.int64)   # per thread, the next chunk of its home range
+    _homes(counters, nb_, chunks)
     for b in nb.prange(nb_):
-        c = _claim(counter)
-        while c < chunks:
+        c, k = _next(counters, b, 0, nb_, chunks)
+        while c >= 0:
             lo = c * step
             hi = min(lo + step, N)
             _nk.pose_to_world(T[lo:hi], R[lo:hi], S[lo:hi], parents, out[lo:hi])
-            c = _claim(counter)
+            c, k = _next(counters, b, k, nb_, chunks)
 
 
 def pose_to_world(T, R, S, parents, out):
@@ -233,15 +287,16 @@ def pose_to_world_f64(T, R, S, parents, out):
 def _frame_par(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out, q, nb_):
     N = f.shape[0]
     step, chunks = _chunking(N, nb_, 1)
-    counter = stack_zeros(1, np.int64)          # the next chunk (dynamic: a late thread takes fewer)
+    counters = stack_zeros(nb_ * LINE, np.int64)   # per thread, the next chunk of its home range
+    _homes(counters, nb_, chunks)
     for b in nb.prange(nb_):
-        c = _claim(counter)
-        while c < chunks:
+        c, k = _next(counters, b, 0, nb_, chunks)
+        while c >= 0:
             lo = c * step
             hi = min(lo + step, N)
             _nk.frame(T, R, S, fa0[lo:hi], fa1[lo:hi], aa[lo:hi], fb0[lo:hi], fb1[lo:hi], ab[lo:hi], f[lo:hi],
                       parents, oT[lo:hi], oR[lo:hi], oS[lo:hi], out[lo:hi], q[b])
-            c = _claim(counter)
+            c, k = _next(counters, b, k, nb_, chunks)
 
 
 def frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out):
@@ -259,14 +314,15 @@ def frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out):
 def _pose_to_world_inherit_par(T, R, S, parents, mode, src, out, nb_):
     N = T.shape[0]
     step, chunks = _chunking(N, nb_, 1)
-    counter = stack_zeros(1, np.int64)          # the next chunk (dynamic: a late thread takes fewer)
+    counters = stack_zeros(nb_ * LINE, np.int64)   # per thread, the next chunk of its home range
+    _homes(counters, nb_, chunks)
     for b in nb.prange(nb_):
-        c = _claim(counter)
-        while c < chunks:
+        c, k = _next(counters, b, 0, nb_, chunks)
+        while c >= 0:
             lo = c * step
             hi = min(lo + step, N)
             _nk.pose_to_world_inherit(T[lo:hi], R[lo:hi], S[lo:hi], parents, mode, src, out[lo:hi])
-            c = _claim(counter)
+            c, k = _next(counters, b, k, nb_, chunks)
 
 
 def pose_to_world_inherit(T, R, S, parents, mode, src, out):
@@ -280,14 +336,15 @@ def pose_to_world_inherit(T, R, S, parents, mode, src, out):
 def _affine_mul_par(world, inv_bind, out, nb_):
     N = world.shape[0]
     step, chunks = _chunking(N, nb_, 1)
-    counter = stack_zeros(1, np.int64)          # the next chunk (dynamic: a late thread takes fewer)
+    counters = stack_zeros(nb_ * LINE, np.int64)   # per thread, the next chunk of its home range
+    _homes(counters, nb_, chunks)
     for b in nb.prange(nb_):
-        c = _claim(counter)
-        while c < chunks:
+        c, k = _next(counters, b, 0, nb_, chunks)
+        while c >= 0:
             lo = c * step
             hi = min(lo + step, N)
             _nk.affine_mul(world[lo:hi], inv_bind, out[lo:hi])
-            c = _claim(counter)
+            c, k = _next(counters, b, k, nb_, chunks)
 
 
 def affine_mul(world, inv_bind, out):
@@ -308,15 +365,16 @@ def _blend_layers_par(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, 
                       oT, oR, oS, nb_):
     N = rows.shape[0]
     step, chunks = _chunking(N, nb_, 1)
-    counter = stack_zeros(1, np.int64)          # the next chunk (dynamic: a late thread takes fewer)
+    counters = stack_zeros(nb_ * LINE, np.int64)   # per thread, the next chunk of its home range
+    _homes(counters, nb_, chunks)
     for b in nb.prange(nb_):
-        c = _claim(counter)
-        while c < chunks:
+        c, k = _next(counters, b, 0, nb_, chunks)
+        while c >= 0:
             lo = c * step
             hi = min(lo + step, N)
             _nk.blend_layers(LT, LR, LS, rows[lo:hi], weights[lo:hi], masks, mask_idx[lo:hi], modes[lo:hi],
                              restT, restR, restS, threshold, oT[lo:hi], oR[lo:hi], oS[lo:hi])
-            c = _claim(counter)
+            c, k = _next(counters, b, k, nb_, chunks)
 
 
 def blend_layers(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS, threshold, oT, oR, oS):

@@ -21,7 +21,7 @@ from . import _scratch  # noqa: F401  (in the cache key)
 from ._kernel_jit import ZERO, _vinline, _vjitn as _vjit
 from ._scratch import stack_empty, stack_zeros
 from ._parallel_kernels import _blocks as blocks      # noqa: F401  (how many blocks a call of N characters takes)
-from ._parallel_kernels import _chunking, _claim
+from ._parallel_kernels import LINE, _chunking, _homes, _next
 
 _par = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy", parallel=True, refcounts=False)
 # the layer-stack row helpers, shared with ``blend_layers``
@@ -155,16 +155,17 @@ def stack_frame_par(T, R, S, ids, times, weights, masks, mask_idx, modes, frames
     """``stack_frame`` over ``nb_`` threads taking chunks of characters from a shared counter."""
     N = ids.shape[0]
     step, chunks = _chunking(N, nb_, 1)
-    counter = stack_zeros(1, np.int64)          # the next chunk (dynamic: a late thread takes fewer)
+    counters = stack_zeros(nb_ * LINE, np.int64)   # per thread, the next chunk of its home range
+    _homes(counters, nb_, chunks)
     for b in nb.prange(nb_):
-        c = _claim(counter)
-        while c < chunks:
+        c, k = _next(counters, b, 0, nb_, chunks)
+        while c >= 0:
             lo = c * step
             hi = min(lo + step, N)
             stack_frame(T, R, S, ids[lo:hi], times[lo:hi], weights[lo:hi], masks, mask_idx[lo:hi], modes[lo:hi],
                         frames, offsets, fps, uniform, key_times, durations, restT, restR, restS, threshold, parents,
                         inv_bind, root[lo:hi], has_root, oT[lo:hi], oR[lo:hi], oS[lo:hi], world[lo:hi], skin[lo:hi])
-            c = _claim(counter)
+            c, k = _next(counters, b, k, nb_, chunks)
 
 
 # -- the layer schedule's per-frame formulas (float64, no fastmath: the bits of the NumPy formulas
