@@ -269,8 +269,8 @@ def _search_seg_of_frames(search, clip, keys):
 
 def test_seeded_bisection_brackets_every_segment_from_another_search(builtin):
     """A bisection seeded with another packing's answers ends with every segment's passing scale
-    within ``SEEDED_TOL`` (log2) of one that failed, in fewer trials than the unseeded schedule or a
-    start from scale 1 at the same tolerance, and
+    within ``SEEDED_TOL`` (log2) of one that failed, in fewer trials than the unseeded schedule at
+    the same tolerance, and
     its answer passes as the real path measures it (the reference search's trial of those scales)."""
     c = _wobbly(builtin, F=160, seed=9)
     st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
@@ -285,12 +285,45 @@ def test_seeded_bisection_brackets_every_segment_from_another_search(builtin):
     assert seeded.bisect(seed=seed, tol=codec.SEEDED_TOL) is not None
     lo, hi = seeded.bracket
     assert (hi - lo <= codec.SEEDED_TOL).all()
-    from_one = _Search(builtin.skeleton, c, keys, st, an, "segment_largest")
-    from_one.bisect(tol=codec.SEEDED_TOL)                          # the same tolerance from scale 1
-    assert seeded.trials < min(first.trials, from_one.trials)
+    unseeded = _Search(builtin.skeleton, c, keys, st, an, "segment_largest")
+    unseeded.bisect(tol=codec.SEEDED_TOL)                          # the same tolerance, unseeded
+    assert seeded.trials < min(first.trials, unseeded.trials)
     ok, passed, nbytes = ref.trial(seeded.final)
     assert passed and ok.all()
     assert seeded.best[0] <= nbytes
+
+
+@pytest.mark.parametrize("case", ["wobbly", "CesiumMan"])
+def test_unseeded_bisection_from_scale_4_ends_where_a_start_from_scale_1_does(builtin, monkeypatch, case):
+    """The unseeded bisection starts at log2 scale ``START`` (2) instead of 0: it reaches the same
+    passing scale in every segment (the same dyadic points, bracketed from the other side when a
+    segment ends under 2) and the same size; in fewer trials where the segments end above 2 (the
+    wobbly walk: 2.3-3.1; most clips, budget_search.START), in at most one more (a failing, early
+    ending trial) where they end under it (CesiumMan in drop-w: -1.7 to -0.2)."""
+    from skelanim.compress import budget_search
+    if case == "wobbly":
+        sk, c, unit, packing = builtin.skeleton, _wobbly(builtin, F=160, seed=9), 100.0, "segment_largest"
+    else:
+        from conftest import asset
+        from skelanim.io import load
+        a = load(asset("gltf/CesiumMan.gltf"))
+        sk, c, unit, packing = a.skeleton, a.clips[0].to_dense(), 100.0, "drop_w"
+    st = CompressionSettings(max_error_cm=0.01, unit_cm=unit)
+    an = _Analysis(sk, c, st)
+    keys = np.arange(c.num_frames)
+    runs = {}
+    for start in (0.0, budget_search.START):
+        monkeypatch.setattr(budget_search, "START", start)
+        s = _Search(sk, c, keys, st, an, packing)
+        runs[start] = (s.bisect(tol=codec.SEEDED_TOL), s)
+    (b0, s0), (b2, s2) = runs[0.0], runs[budget_search.START]
+    assert budget_search.START == 2.0
+    assert np.array_equal(s0.final, s2.final) and b0[0] == b2[0]
+    f = np.log2(s0.final)
+    if case == "wobbly":
+        assert (f >= 2).all() and s2.trials < s0.trials
+    else:
+        assert (f < 2).all() and s2.trials <= s0.trials + 1
 
 
 def test_single_track_trials_from_a_failing_state_see_the_other_joints(builtin):

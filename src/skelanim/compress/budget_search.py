@@ -16,6 +16,10 @@ def _segment_of_frames(keys, seg_starts, F):
 
 
 SEED_STEP = 0.125     # the first step from a seeded start (log2 scale)
+# where an unseeded bisection starts (log2 scale): the linear bound's shares are conservative, and
+# 95 % of the 453 segments of the shared clips' first searches end at 2.13 or above (median 2.88,
+# some at -2.4); from 0 every segment passed the first two trials (full evaluations of the clip)
+START = 2.0
 SEEDED, SEEDED_STEPS, SEEDED_TOL = True, 14, 1 / 64   # seeded bisection (False: the old schedule), its trials and bracket
 
 
@@ -91,8 +95,9 @@ class _Search:
         return self.plan.nbytes(self._widths(2.0 ** np.minimum(hi, 12.0)))
 
     def bisect(self, steps=14, seed=None, tol=None, bound=None):
-        """Per segment, the largest log2 scale found to pass. From 0 (scale 1: every track at its share
-        of the linear bound) by steps of +1 / -2 until bracketed, then halving, ``steps`` trials; or,
+        """Per segment, the largest log2 scale found to pass. From ``START`` (2: scale 4, four times
+        every track's share of the linear bound) by steps of +1 / -2 until bracketed, then halving,
+        ``steps`` trials; or,
         with ``seed`` (G,), from there by steps of ±``SEED_STEP`` doubling until bracketed, then halving
         until the bracket is under ``tol`` in every segment (a segment already there stays at its
         passing end, so it is still checked against its neighbours' new widths).
@@ -104,10 +109,9 @@ class _Search:
         self.stopped = None
         lo = np.full(G, -np.inf)          # log2 scale known to pass (or -inf)
         hi = np.full(G, np.inf)           # log2 scale known to fail
-        cur = np.zeros(G) if seed is None else np.clip(np.asarray(seed, float), -20, 12)
+        cur = np.full(G, START) if seed is None else np.clip(np.asarray(seed, float), -20, 12)
         up = np.full(G, 1.0 if seed is None else SEED_STEP)
         down = np.full(G, 2.0 if seed is None else SEED_STEP)
-        first = True
         for _ in range(steps):
             at_most = cur <= -20
             if self.ev is not None and self.best is None and at_most.any():
@@ -138,11 +142,10 @@ class _Search:
             if seed is not None:
                 up = np.where(np.isinf(hi), 2 * up, up)
                 down = np.where(np.isinf(lo), 2 * down, down)
-            elif tol is not None and first:
-                # failing at scale 1 (the linear bound's own widths) is a packing that cannot hold
-                # the budget there (drop-w near w = 0): try the most bits at once
-                nxt = np.where(ok, nxt, -20.0)
-            first = False
+            elif tol is not None:
+                # failing at scale 1 (the linear bound's own widths) before any pass is a packing
+                # that cannot hold the budget there (drop-w near w = 0): try the most bits at once
+                nxt = np.where(ok | (cur != 0) | ~np.isinf(lo), nxt, -20.0)
             if tol is not None:
                 done = hi - lo <= tol
                 if done.all():
