@@ -342,3 +342,29 @@ def test_largest_eigenvalue_closed_form_is_numpys(seed, log_scale, kind):
     # unset, fastmath would be inherited from the search's fastmath callers (and cached as theirs)
     assert joint_error.targetoptions.get("fastmath") is False and _shell_error.targetoptions.get("fastmath") is False
     assert ball[0, 0] >= np.linalg.svd(m, compute_uv=False)[0] * 0.5 * (1 - 1e-9)
+
+
+@given(st.integers(0, 2 ** 32 - 1), st.integers(1, 9), st.integers(1, 7), st.floats(-9, 0),
+       st.sampled_from(["generic", "rank1", "translation", "equal"]))
+def test_largest_ball_is_the_maximum_of_every_joints_error(seed, F, J, log_scale, kind):
+    """error._largest_ball (the between-keys figure: the spectral norm only where the Frobenius
+    bound can reach the largest so far) gives the same bits as the maximum of _shell_error's every
+    frame and joint: on generic differences, on rank-1 linear parts (the largest eigenvalue equals
+    the Gram matrix's trace: the bound is tight), on translation-only errors and on several joints
+    with the same error (ties)."""
+    from skelanim.compress.error import _largest_ball, _shell_error
+    rng = np.random.default_rng(seed)
+    s = 10.0 ** log_scale
+    wr = rng.normal(size=(F, J, 4, 4)).astype(np.float32)
+    d = rng.normal(size=(F, J, 4, 4)) * s
+    if kind == "rank1":
+        u, v = rng.normal(size=(F, J, 3, 1)), rng.normal(size=(F, J, 1, 3))
+        d[..., :3, :3] = (u @ v) * s
+    elif kind == "translation":
+        d[..., :3, :3] = 0
+    elif kind == "equal":
+        d[:] = d[0, 0]
+    wl = (wr - d).astype(np.float32)
+    ball, acl = np.empty((F, J)), np.empty((F, J))
+    _shell_error(wr, wl, 0.3, ball, acl, np.empty((7, J)))
+    assert _largest_ball(wr, wl, 0.3) == ball.max()

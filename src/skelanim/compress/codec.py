@@ -22,7 +22,7 @@ import numpy as np
 from ..asset import Asset
 from ..errors import CompressionError
 from ..threads import get_threads
-from .error import measure_error
+from .error import largest_error, measure_error
 from .settings import CompressionSettings
 from .clip import OTHERS, CompressedClip  # noqa: F401
 # the encoder's parts, importable from here as before the split
@@ -295,7 +295,8 @@ def error_between_keys(skeleton, raw_clip, lossy_clip, settings):
     t = probe_times(raw_clip)
     if not len(t):
         return {"max_cm": 0.0}
-    return measure_error(skeleton, _AtTimes(raw_clip, t), _AtTimes(lossy_clip, t), settings.unit_cm, settings.shell_cm)
+    return {"max_cm": largest_error(skeleton, _AtTimes(raw_clip, t).sample(t), _AtTimes(lossy_clip, t).sample(t),
+                                    settings.unit_cm, settings.shell_cm)}
 
 
 def _mean_bits(cc):

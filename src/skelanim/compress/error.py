@@ -109,6 +109,30 @@ def _shell_error(wr, wl, d, ball, acl, g):
             ball[f, j] = _ball(g[0, j], g[1, j], g[2, j], g[3, j], g[4, j], g[5, j], g[6, j], acl[f, j], d)
 
 
+@_kernel
+def _largest_ball(wr, wl, d):
+    """max over frames and joints of :func:`_shell_error`'s ``ball`` (the same bits): the spectral
+    norm is computed only where |Δt| + ‖ΔA‖_F·d (‖ΔA‖₂ ≤ ‖ΔA‖_F, ACL's figure under the ball)
+    could reach the largest so far (with a 1e-9 margin for the rounding of either form)."""
+    F, J = wr.shape[0], wr.shape[1]
+    best = 0.0
+    for f in range(F):
+        for j in range(J):
+            dt2, g00, g01, g02, g11, g12, g22, acl = _gram(wr, wl, f, j, d)
+            if (math.sqrt(dt2) + math.sqrt(g00 + g11 + g22) * d) * (1.0 + 1e-9) >= best:
+                best = max(best, _ball(dt2, g00, g01, g02, g11, g12, g22, acl, d))
+    return best
+
+
+def largest_error(skeleton, raw_pose, lossy_pose, unit_cm=1.0, shell_cm=3.0):
+    """``object_space_errors(...)[0].max()`` (cm), the same number, without the per-joint arrays."""
+    wr = pose_to_world_f64(skeleton, raw_pose)
+    wl = pose_to_world_f64(skeleton, lossy_pose)
+    if wr.shape[0] * wr.shape[1] == 0:
+        return 0.0
+    return float(_largest_ball(np.ascontiguousarray(wr), np.ascontiguousarray(wl), float(shell_cm / unit_cm))) * unit_cm
+
+
 def object_space_errors(skeleton, raw_pose, lossy_pose, unit_cm=1.0, shell_cm=3.0, raw_world=None):
     """Per frame and joint (cm): the shell-ball bound (F, J) and ACL's three-axis figure (F, J).
     ``raw_world`` (F, J, 4, 4), float64 or float32, skips recomputing the raw worlds."""
