@@ -140,3 +140,63 @@ def test_blend_weighted_masks():
 def test_clip_rejects_nan():
     with pytest.raises(DataError, match="NaN"):
         Clip("x", 30, np.full((2, 1, 3), np.nan), np.tile([0, 0, 0, 1.0], (2, 1, 1)), np.ones((2, 1, 3)))
+
+
+@pytest.mark.parametrize("case", ["plain", "unnormalized", "flipped", "nan_t", "inf_s", "nan_r", "zero_q", "huge_q",
+                                  "near_unit", "orthogonal"])
+def test_clip_checks_compiled_pass_agrees_with_numpy(case, monkeypatch):
+    """A large clip's rows go through one compiled pass (``clip._rows_plain``) that only says "no
+    change, all valid" when that is certain; everything else goes to the NumPy checks. Each case
+    builds the same clip with the compiled pass and with the NumPy checks alone: the same arrays
+    (bit for bit) or the same error."""
+    from skelanim import clip as clip_mod
+    from skelanim.errors import DataError
+    from skelanim.runtime import _kernels
+    if not _kernels.available():
+        pytest.skip("numba missing: only the NumPy checks exist")
+    rng = np.random.default_rng(3)
+    F, J = 120, 40
+    T = rng.normal(size=(F, J, 3)).astype(np.float32)
+    S = np.ones((F, J, 3), np.float32)
+    R = np.cumsum(rng.normal(0, 0.05, (F, J, 4)), 0) + [0, 0, 0, 4]
+    R = (R / np.linalg.norm(R, axis=-1, keepdims=True)).astype(np.float32)
+    if case == "unnormalized":
+        R[7, 3] *= 1.01
+    elif case == "flipped":
+        R[50:, 5] *= -1
+    elif case == "nan_t":
+        T[100, 2, 1] = np.nan
+    elif case == "inf_s":
+        S[3, 39, 2] = np.inf
+    elif case == "nan_r":
+        R[119, 0, 3] = np.nan
+    elif case == "zero_q":
+        R[10, 10] = 0
+    elif case == "huge_q":
+        R[10, 10] = 1e30
+    elif case == "near_unit":
+        R[20, 20] *= np.float32(1 + 9e-7)        # within the NumPy check's 1e-6, not the pass's 5e-7
+    elif case == "orthogonal":
+        R[30, 30] = [1, 0, 0, 0]
+        R[29, 30] = [0, 1, 0, 0]                 # dot 0 with the next frame: the NumPy sign rule
+    assert R.size >= 4096
+
+    def build():
+        try:
+            c = Clip("c", 30, T.copy(), R.copy(), S.copy())
+            return c.translations, c.rotations, c.scales
+        except DataError as e:
+            return str(e)
+
+    fast = build()
+    calls = []
+    real = _kernels.clip_rows_plain
+    monkeypatch.setattr(clip_mod, "_rows_plain", lambda t, r, s: False)
+    slow = build()
+    monkeypatch.setattr(clip_mod, "_rows_plain", lambda t, r, s: calls.append(1) or real(t, r, s))
+    assert build() is not None and calls          # the compiled pass did run for this size
+    if isinstance(slow, str):
+        assert fast == slow
+    else:
+        assert all(np.array_equal(a, b) for a, b in zip(fast, slow))
+    assert bool(real(T, R, S)) == (case == "plain")

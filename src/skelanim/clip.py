@@ -60,6 +60,13 @@ def wrap_time(t, duration, loop=True):
     return np.where(d > 0, np.mod(t, safe), 0.0)
 
 
+def _rows_plain(t, r, s):
+    """True when the rows certainly pass ``Clip``'s checks unchanged (one compiled pass); False: the
+    NumPy checks decide."""
+    from .runtime import _kernels
+    return r.size >= 4096 and _kernels.available() and _kernels.clip_rows_plain(t, r, s)
+
+
 @dataclass(frozen=True, eq=False)
 class Clip:
     """Dense clip: every joint's TRS at every frame."""
@@ -83,12 +90,24 @@ class Clip:
         F, J = t.shape[:2]
         if r.shape != (F, J, 4) or s.shape != (F, J, 3):
             raise DataError(f"clip {self.name!r}: rotations {r.shape} / scales {s.shape} do not match ({F}, {J})")
+        if not (np.isfinite(self.fps) and self.fps > 0):
+            raise DataError(f"clip {self.name!r}: frame rate {self.fps!r} is not a positive number")
+        if not _rows_plain(t, r, s):
+            r = self._checked_rotations(t, r, s)
+        object.__setattr__(self, "translations", t)
+        object.__setattr__(self, "rotations", np.ascontiguousarray(r, np.float32))
+        object.__setattr__(self, "scales", s)
+        object.__setattr__(self, "fps", float(self.fps))
+        self._check_times_and_weights(F)
+
+    def _checked_rotations(self, t, r, s):
+        """The checks of the clip's rows in NumPy (what ``_rows_plain`` could not pass at once): NaN
+        and inf refused, quaternions made unit and each frame moved into the hemisphere of the
+        previous one (no long-way slerps)."""
+        F = r.shape[0]
         for nm, a in (("translations", t), ("rotations", r), ("scales", s)):
             if not np.isfinite(a).all():
                 raise DataError(f"clip {self.name!r}: {nm} contain NaN or inf")
-        if not (np.isfinite(self.fps) and self.fps > 0):
-            raise DataError(f"clip {self.name!r}: frame rate {self.fps!r} is not a positive number")
-        # unit quaternions, each frame in the hemisphere of the previous one (no long-way slerps)
         with np.errstate(over="ignore"):
             n = np.linalg.norm(r, axis=-1, keepdims=True)
         if (n < 1e-6).any():
@@ -105,10 +124,9 @@ class Clip:
             if (flip < 0).any():
                 r = np.array(r)
                 r[1:] *= flip[..., None]
-        object.__setattr__(self, "translations", t)
-        object.__setattr__(self, "rotations", np.ascontiguousarray(r, np.float32))
-        object.__setattr__(self, "scales", s)
-        object.__setattr__(self, "fps", float(self.fps))
+        return r
+
+    def _check_times_and_weights(self, F):
         if self.times is not None:
             k = np.ascontiguousarray(self.times, np.float64)
             if k.shape != (F,):

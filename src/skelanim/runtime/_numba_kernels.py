@@ -19,6 +19,7 @@ import math
 
 import numpy as np
 
+from .._jit import njit
 from . import _world_kernels  # noqa: F401  (in the cache key: frame runs its helpers)
 from ._kernel_jit import ONE, ZERO, _inline, _jit, _jitn, _vinline, _vjit, _vjitn  # noqa: F401
 from ._scratch import stack_empty
@@ -456,3 +457,28 @@ def lerp_rows(W, f0, f1, alpha, out):
         for m in range(M):
             w0 = W[i0, m]
             out[n, m] = w0 + (W[i1, m] - w0) * a
+
+
+@njit(nogil=True, boundscheck=False, refcounts=False)      # not fastmath: it tests for NaN and inf
+def clip_rows_plain(T, R, S):
+    """True when ``Clip``'s checks pass and change nothing, for certain: every value finite, every
+    quaternion within 5e-7 of unit length and each one's dot with the previous frame's above 1e-6,
+    in float64 (the checks' float32 arithmetic is within 3e-7 of it: under their 1e-6 for the
+    normalization and above 0 for the hemisphere flip). False: the NumPy checks decide (and name
+    the problem). T, S (F, J, 3), R (F, J, 4) float32, C-contiguous."""
+    F, J = R.shape[0], R.shape[1]
+    for f in range(F):
+        for j in range(J):
+            for c in range(3):
+                if not (math.isfinite(T[f, j, c]) and math.isfinite(S[f, j, c])):
+                    return False
+            x, y, z, w = np.float64(R[f, j, 0]), np.float64(R[f, j, 1]), np.float64(R[f, j, 2]), np.float64(R[f, j, 3])
+            n2 = x * x + y * y + z * z + w * w
+            if not (abs(math.sqrt(n2) - 1.0) <= 5e-7):          # NaN and inf fail here too
+                return False
+            if f > 0:
+                d = (x * np.float64(R[f - 1, j, 0]) + y * np.float64(R[f - 1, j, 1])
+                     + z * np.float64(R[f - 1, j, 2]) + w * np.float64(R[f - 1, j, 3]))
+                if not d > 1e-6:
+                    return False
+    return True
