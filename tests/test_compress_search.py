@@ -558,3 +558,39 @@ def test_encoder_kernels_compile_without_reference_counting():
     fresh.compile(sig)
     asm = fresh.inspect_asm(sig)
     assert "NRT_incref" not in asm and "NRT_decref" not in asm
+
+
+@pytest.mark.parametrize("threshold", [0.0, 2.0])
+def test_refinement_memo_of_failures_takes_the_same_decisions(builtin, monkeypatch, threshold):
+    """A single-track trial that failed in a segment, where no key of its joint's chain changed since
+    in the segments it reads and every joint passed then and now, is answered from the memo
+    (``Evaluator.failed``, versions ``ver`` bumped by each commit): the refinement with it takes
+    the very decisions it takes without it (every trial evaluated), and answers some trials
+    from it. Every frame kept (segments read only their own keys: a frame on a key reads only
+    that key) and keys dropped (frames between keys read the next segment's first key)."""
+    from skelanim.compress import _search
+    from skelanim.compress.keyframes import xiao_keys
+    from skelanim.compress.keyframes import keyed_clip
+    c = _wobbly(builtin, F=160, seed=9)
+    st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
+    keys = xiao_keys(builtin.skeleton, c, threshold)
+    if threshold:
+        assert len(keys) < c.num_frames
+        c = keyed_clip(c, keys)         # the budget on top of the dropped keys (-t alone)
+    an = _Analysis(builtin.skeleton, c, st)
+    out = {}
+    for memo in (False, True):
+        monkeypatch.setattr(_search.Evaluator, "REMEMBER_FAILURES", memo)
+        s = _Search(builtin.skeleton, c, keys, st, an, "segment_largest")
+        s.bisect(tol=codec.SEEDED_TOL)
+        best = s.refine(3)
+        out[memo] = (best, s.ev.skipped, s.ev.dep_lo.copy(), s.ev.dep_hi.copy())
+    (b0, k0, lo, hi), (b1, k1, _, _) = out[False], out[True]
+    assert k0 == 0 and k1 > 0
+    assert b0[0] == b1[0] and np.array_equal(b0[1], b1[1])
+    assert all(np.array_equal(b0[2][k], b1[2][k]) for k in b0[2])
+    G = len(lo)
+    if threshold == 0:
+        assert np.array_equal(lo, np.arange(G)) and np.array_equal(hi, np.arange(G))
+    else:
+        assert (hi[:-1] > np.arange(G - 1)).any()        # some frames read the next segment's key

@@ -48,6 +48,8 @@ class Evaluator:
     (F, J, 4, 4) float32 or float64 the raw world matrices there, ``seg_of_frame`` (F,) the segment each frame
     counts for (frames of a segment contiguous)."""
 
+    REMEMBER_FAILURES = True      # trial_track answers a repeated failure from its memo (False: the tests' oracle)
+
     def __init__(self, plan, skeleton, times, kt, fps, every_frame, raw_world, seg_of_frame, settings):
         self.plan = plan
         self.parents = np.ascontiguousarray(skeleton.parents, np.int64)
@@ -63,14 +65,18 @@ class Evaluator:
                      bool(every_frame), self.i0, self.i1, self.alpha)
         self.first_frame = np.searchsorted(seg_of_frame, np.arange(G + 1)).astype(np.int64)
         self.frames_per_segment = max(1, F // max(G, 1))
-        # the segments whose keys each segment's frames read (itself and at most its neighbours)
+        # the segments whose keys each segment's frames read (itself and at most its neighbours); a
+        # frame on a key (alpha 0) reads only that key: the next one's weight is 0 exactly in the
+        # lerp (a + (b - a)·0) and in the slerp (Eberly's weight t·(...) at t = 0, the other 1), so
+        # its bits do not depend on the next key (signed zeros aside, which no error figure sees)
         key_seg = np.searchsorted(self.seg_starts, np.arange(K), side="right") - 1
         lo = np.full(G, G, np.int64)
         hi = np.full(G, -1, np.int64)
-        for arr in (self.i0, self.i1):
+        between = self.alpha != 0
+        for arr, seg in ((self.i0, seg_of_frame), (self.i1[between], np.asarray(seg_of_frame)[between])):
             s = key_seg[arr]
-            np.minimum.at(lo, seg_of_frame, s)
-            np.maximum.at(hi, seg_of_frame, s)
+            np.minimum.at(lo, seg, s)
+            np.maximum.at(hi, seg, s)
         self.dep_lo, self.dep_hi = lo, hi                  # segment g reads segments dep_lo[g]..dep_hi[g]
         self.wr = np.ascontiguousarray(raw_world)        # float32 (the analysis') or float64
         self.d = float(settings.shell_cm / settings.unit_cm)
@@ -131,6 +137,17 @@ class Evaluator:
                 m[k] = True
                 stack.extend(children[k])
             self.subtree.append((np.nonzero(m)[0].astype(np.int64), m))
+        # (J, J) int64: column j marks the joints whose keys a trial of joint j's track reads (its
+        # ancestors, itself and its descendants: ``trial_track``'s memo of failures)
+        self.chain = np.stack([m for _, m in self.subtree], axis=1).astype(np.int64)
+        for j in range(J):
+            p = self.parents[j]
+            while p >= 0:
+                self.chain[p, j] = 1
+                p = self.parents[p]
+        self.ver = np.zeros((G, J), np.int64)
+        self.failed = {}
+        self.skipped = 0                # segment trials answered from that memo
 
     def _reads(self, changed):
         """Segments whose frames read a segment in ``changed`` (G,) bool."""
@@ -226,6 +243,8 @@ class Evaluator:
         self.P, self.Pt = self.Pt, self.P
         self.complete[:] = False
         self.seg_pass[:] = True
+        self.ver[:] = 0
+        self.failed = {}
         eval_all_one(todo, *self._args(), self.keys["t"], self.keys["r"], self.keys["s"], self.parents, self.wr,
                      self.W, self.P, self.d, self.unit, self.budget, True, self.hot, self.local, self.seg_pass)
         return self.seg_pass.copy()
@@ -240,16 +259,26 @@ class Evaluator:
         ok = self.seg_pass.copy()
         if not changed.any():
             return ok, changed
-        keys = self.trial_keys
-        decode_track_one(changed, self.seg_starts, X, lo3, es3, cmin, cext, srange, L, col, a, keys[kind], j)
         todo = self._reads(changed)
-        sub, insub = self.subtree[j]
+        # a segment where this track's trial failed before, every joint then and now passing (the
+        # kernel then reads no other joint's flags) and no key of its chain changed since in the
+        # segments it reads (``ver``, bumped by each commit): the same inputs, so it fails again
+        fp = self.ver @ self.chain[:, j]
+        rec = self.failed.get((kind, a)) if self.REMEMBER_FAILURES else None
+        known = np.zeros(self.G, np.bool_) if rec is None else rec[1] & (rec[0] == fp) & self.seg_pass & todo
+        self.skipped += int(known.sum())
+        run_todo = todo & ~known
         res = np.zeros(self.G, np.bool_)
-        run = _pick(eval_subtree_par, eval_subtree_one, self._work(todo, len(sub)))
-        hot = self.hot_track.setdefault((kind, a), np.zeros(self.G, np.int64))
-        run(todo, *self._args(), keys["t"], keys["r"], keys["s"], self.parents, sub, insub, self.wr, self.W,
-            self.Wt, self.P, self.d, self.unit, self.budget, self.seg_pass, hot, self.local, res)
+        if run_todo.any():
+            keys = self.trial_keys
+            decode_track_one(changed, self.seg_starts, X, lo3, es3, cmin, cext, srange, L, col, a, keys[kind], j)
+            sub, insub = self.subtree[j]
+            run = _pick(eval_subtree_par, eval_subtree_one, self._work(run_todo, len(sub)))
+            hot = self.hot_track.setdefault((kind, a), np.zeros(self.G, np.int64))
+            run(run_todo, *self._args(), keys["t"], keys["r"], keys["s"], self.parents, sub, insub, self.wr, self.W,
+                self.Wt, self.P, self.d, self.unit, self.budget, self.seg_pass, hot, self.local, res)
         ok[todo] = res[todo]
+        self.failed[(kind, a)] = (fp, todo & ~res & self.seg_pass)
         self._trial = (todo, res)
         return ok, changed
 
@@ -265,6 +294,7 @@ class Evaluator:
         if take.any():
             self.widths[kind][take, a] = np.asarray(col, np.int64)[take]
             todo = self._reads(take)
+            self.ver[todo, j] += 1
             sub, _ = self.subtree[j]
             # segments that passed the trial reading only keys as now committed (none of a segment
             # whose change was refused) take the trial's matrices; the others are recomputed

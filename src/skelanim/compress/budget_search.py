@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from .error import error_stats, measure_error, object_space_errors
+from .bits import MAX_BITS
 from .plan import SEGMENT, _Plan
 
 
@@ -176,19 +177,22 @@ class _Search:
         ev = self.ev
         if ev is not None:
             ev.set_state(self._widths(final, adjust))
+            # the scales stay: a track's widths are its column of these plus its adjustment, clipped
+            # (``_Plan.widths``'s last step, the same integers)
+            base = {kind: self.plan.widths(kind, final) for kind in self.kinds}
         for _ in range(passes):
             changed = False
             for kind in ("r", "t", "s"):
                 for a in range(adjust[kind].shape[1]):
-                    trial_adj = dict(adjust)
-                    trial_adj[kind] = adjust[kind].copy()
-                    trial_adj[kind][:, a] -= 1
                     if ev is not None:
                         self.trials += 1
-                        col = self.plan.widths(kind, final, trial_adj, track=a)
+                        col = np.clip(base[kind][:, a] + (adjust[kind][:, a] - 1), 0, MAX_BITS)
                         ok, moved = ev.trial_track(kind, a, col)
                         ev.commit_track(kind, a, col, ok, moved)
                     else:
+                        trial_adj = dict(adjust)
+                        trial_adj[kind] = adjust[kind].copy()
+                        trial_adj[kind][:, a] -= 1
                         ok = self.trial(final, trial_adj)[0]
                     if ok.any():
                         adjust[kind][ok, a] -= 1
