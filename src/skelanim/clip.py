@@ -61,10 +61,10 @@ def wrap_time(t, duration, loop=True):
 
 
 def _rows_plain(t, r, s):
-    """True when the rows certainly pass ``Clip``'s checks unchanged (one compiled pass); False: the
-    NumPy checks decide."""
+    """True when the rows certainly pass ``Clip``'s checks unchanged (one compiled pass, when the
+    kernels are already loaded: building a clip never loads Numba); False: the NumPy checks decide."""
     from .runtime import _kernels
-    return r.size >= 4096 and _kernels.available() and _kernels.clip_rows_plain(t, r, s)
+    return r.size >= 4096 and _kernels.ready() and _kernels.clip_rows_plain(t, r, s)
 
 
 @dataclass(frozen=True, eq=False)

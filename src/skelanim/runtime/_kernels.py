@@ -58,6 +58,16 @@ def available() -> bool:
     return _load() is not None
 
 
+def ready() -> bool:
+    """:func:`available` without loading Numba: True once the kernels are loaded (and no background
+    warm-up is running). For optional fast paths that must not make a light program import Numba
+    (``Clip``'s checks)."""
+    t = _thread
+    if t is not None and t.is_alive() and not getattr(_here, "warming", False):
+        return False
+    return _mod is not None
+
+
 def warm_async(n: int = 2, exercise=None) -> None:
     """Load Numba and the kernels' cached machine code in a background thread (once per process);
     on a cold cache, compile there what ``exercise(n)`` runs (the update of a crowd of ``n``
