@@ -406,8 +406,9 @@ def test_plan_range_kernels_are_the_numpy_expressions():
         smin, smax = np.empty((len(seg) - 1, J, 3)), np.empty((len(seg) - 1, J, 3))
         _ranges.segment_range(X, lo, safe, seg, smin, smax)
         u = (X - lo) / safe
-        np.testing.assert_array_equal(smin, np.minimum.reduceat(u, seg[:-1], axis=0))
-        np.testing.assert_array_equal(smax, np.maximum.reduceat(u, seg[:-1], axis=0))
+        for got, want in ((smin, np.minimum.reduceat(u, seg[:-1], axis=0)), (smax, np.maximum.reduceat(u, seg[:-1], axis=0))):
+            np.testing.assert_array_equal(got, want)
+            np.testing.assert_array_equal(np.signbit(got), np.signbit(want))
         m = np.empty(J, np.bool_)
         v = X.astype(np.float64)
         v[:, 3] = 0.5 + 1e-7 * rng.random((K, 3))

@@ -75,23 +75,29 @@ def clip_range(X, lo, hi):
 @_k
 def segment_range(X, cmin, safe, seg_starts, smin, smax):
     """smin, smax (G, na, C) = ``np.minimum.reduceat(u, seg_starts[:-1], axis=0)`` and the maximum, of
-    u = (X - cmin) / safe (float64), X (K, na, C), segment g = keys seg_starts[g]..seg_starts[g+1]-1."""
+    u = (X - cmin) / safe (float64), X (K, na, C), segment g = keys seg_starts[g]..seg_starts[g+1]-1.
+    A key's na·C values are one contiguous row (the loop over them vectorizes: the same IEEE
+    subtraction and division per value, and a select for the minimum and maximum)."""
     K, na, C = X.shape
+    n = na * C
+    x = X.reshape(K, n)
+    lo = cmin.reshape(n)
+    sf = safe.reshape(n)
+    mn = smin.reshape(smin.shape[0], n)
+    mx = smax.reshape(smax.shape[0], n)
     for g in range(seg_starts.shape[0] - 1):
         k0 = seg_starts[g]
-        for a in range(na):
-            for c in range(C):
-                u = (X[k0, a, c] - cmin[a, c]) / safe[a, c]
-                smin[g, a, c] = u
-                smax[g, a, c] = u
+        for i in range(n):
+            u = (x[k0, i] - lo[i]) / sf[i]
+            mn[g, i] = u
+            mx[g, i] = u
         for k in range(k0 + 1, seg_starts[g + 1]):
-            for a in range(na):
-                for c in range(C):
-                    u = (X[k, a, c] - cmin[a, c]) / safe[a, c]
-                    if not smin[g, a, c] < u:
-                        smin[g, a, c] = u
-                    if not smax[g, a, c] > u:
-                        smax[g, a, c] = u
+            for i in range(n):
+                u = (x[k, i] - lo[i]) / sf[i]
+                a = mn[g, i]
+                b = mx[g, i]
+                mn[g, i] = a if a < u else u        # a tie takes the later value, as NumPy's reduction
+                mx[g, i] = b if b > u else u
 
 
 @_k
