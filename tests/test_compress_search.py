@@ -386,6 +386,35 @@ def test_a_packing_failing_at_scale_one_is_searched_as_the_reference_does(builti
     assert fast.trials == ref.trials
 
 
+def test_a_packing_failing_at_every_width_ends_before_its_second_full_trial(builtin):
+    """Drop-w with w near 0 on a joint near the root fails even at the most bits: the reference
+    search finds it after its second full trial (the failing segments at scale 1) and the most-bits
+    check; the fast search, whose segments here read only their own keys, takes the failing
+    segments' two steps first and stops there, sparing the other segments' second trial: the same
+    answer (none) and trial count, fewer segment evaluations (its memo: one per evaluation)."""
+    from skelanim.clip import Clip
+    c = _wobbly(builtin, F=160, seed=2)
+    R = c.rotations.copy()
+    f = np.arange(40, 56)                       # near 180 degrees in two segments of ten
+    w = 0.004 * np.cos(f / 3.0)
+    for j in (1, 5, 9):
+        R[f, j] = np.concatenate([np.sqrt(1 - w * w)[:, None] * [0.6, 0.0, 0.8], w[:, None]], 1)
+    c = Clip("flip", c.fps, c.translations, R.astype(np.float32), c.scales)
+    st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
+    an = _Analysis(builtin.skeleton, c, st)
+    keys = np.arange(c.num_frames)
+    fast = _Search(builtin.skeleton, c, keys, st, an, "drop_w")
+    ref = _Search(builtin.skeleton, c, keys, st, an, "drop_w", fast=False)
+    G = fast.G
+    assert (fast.ev.dep_lo == np.arange(G)).all() and (fast.ev.dep_hi == np.arange(G)).all()
+    assert fast.bisect(tol=codec.SEEDED_TOL) is None and ref.bisect(tol=codec.SEEDED_TOL) is None
+    assert fast.trials == ref.trials == 3
+    from skelanim.compress.budget_search import START
+    first = fast.ev.trial(fast._widths(np.full(G, 2.0 ** START)))     # from the memo
+    assert first.any() and not first.all()
+    assert len(fast.ev._memo) == G + 2 * int((~first).sum()) < 2 * G
+
+
 def test_plan_range_kernels_are_the_numpy_expressions():
     """The plan's Numba tables (``compress._ranges``) equal the NumPy expressions they replace, bit
     for bit, signs of zero included (a zero minimum is stored in the chunk): ties of 0.0 and -0.0,

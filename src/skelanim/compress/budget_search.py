@@ -113,15 +113,32 @@ class _Search:
         cur = np.full(G, START) if seed is None else np.clip(np.asarray(seed, float), -20, 12)
         up = np.full(G, 1.0 if seed is None else SEED_STEP)
         down = np.full(G, 2.0 if seed is None else SEED_STEP)
+        ev = self.ev
+        # segments whose answers depend on their own widths alone (their frames on keys): their
+        # steps can be taken ahead of the others'
+        alone = (ev.dep_lo == np.arange(G)) & (ev.dep_hi == np.arange(G)) if ev is not None else np.zeros(G, np.bool_)
         for _ in range(steps):
             at_most = cur <= -20
-            if self.ev is not None and self.best is None and at_most.any():
+            if ev is not None and self.best is None and at_most.any():
                 # a segment at the most bits that fails ends the search whatever the others do:
                 # evaluate those first (the trial's other segments only if they all pass)
                 self.trials += 1
-                if not self.ev.trial(self._widths(2.0 ** cur), only=at_most)[at_most].all():
+                if not ev.trial(self._widths(2.0 ** cur), only=at_most)[at_most].all():
                     return None
                 self.trials -= 1
+            first_down = (cur == 0) & np.isinf(lo) & np.isfinite(hi) & alone
+            if seed is None and tol is not None and self.best is None and first_down.any():
+                # segments that failed at START and now try scale 1: one that fails there goes to the
+                # most bits next, where a failure ends the search; with independent segments both of
+                # their steps are taken first (the answers kept in the evaluator's memo for the full
+                # trials), and the other segments' trial is spared when it ends (drop-w near w = 0)
+                w = self._widths(2.0 ** cur)
+                sent = first_down & ~ev.trial(w, only=first_down)
+                if sent.any():
+                    self.trials += 2
+                    if not ev.trial(self._widths(2.0 ** np.where(sent, -20.0, cur)), only=sent)[sent].all():
+                        return None
+                    self.trials -= 2
             ok, passed, nbytes = self.trial(2.0 ** cur)
             if tol is not None:
                 # a finished segment kept at its passing end that now fails (its neighbours' widths
