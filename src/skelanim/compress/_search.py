@@ -103,8 +103,10 @@ class Evaluator:
                                     np.ascontiguousarray(data[f"{kind}_clip_ext"], np.float64),
                                     np.ascontiguousarray(data[f"{kind}_seg_range"], np.uint8),
                                     np.ascontiguousarray(tr["L"], np.int64), anim)
-        self.trial_keys = {k: v.copy() for k, v in self.keys.items()}     # committed + one track's trial
-        self.scratch_keys = {k: v.copy() for k, v in self.keys.items()}   # the bisection's trials
+        # committed + one track's trial, and the bisection's trials: copies of the kinds with animated
+        # tracks (a kind without one is never written: the same array serves all three)
+        self.trial_keys = {k: v.copy() if k in self.kinds else v for k, v in self.keys.items()}
+        self.scratch_keys = {k: v.copy() if k in self.kinds else v for k, v in self.keys.items()}
         self.scratch_have = {k: np.full((G, len(v[-1])), -1, np.int64) for k, v in self.kinds.items()}
         self.W = np.zeros((F, J, 4, 4), np.float32)
         self.Wt = np.zeros((F, J, 4, 4), np.float32)
@@ -233,11 +235,11 @@ class Evaluator:
         arithmetic on the same keys), the rest computed; the scratch is then no longer current."""
         self.widths = {k: np.array(v, np.int64) for k, v in widths.items()}
         todo = ~self._current(self._rows(self.widths))
-        for k in self.keys:                 # keys already decoded at their width, then the others
+        for k in self.kinds:                # keys already decoded at their width, then the others
             self.keys[k][...] = self.scratch_keys[k]
         have = {k: v.copy() for k, v in self.scratch_have.items()}
         self._decode_all(self.keys, self.widths, np.ones(self.G, np.bool_), have)
-        for k in self.keys:
+        for k in self.kinds:
             self.trial_keys[k][...] = self.keys[k]
         self.W, self.Wt = self.Wt, self.W
         self.P, self.Pt = self.Pt, self.P
