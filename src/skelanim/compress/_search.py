@@ -108,8 +108,8 @@ class Evaluator:
         self.trial_keys = {k: v.copy() if k in self.kinds else v for k, v in self.keys.items()}
         self.scratch_keys = {k: v.copy() if k in self.kinds else v for k, v in self.keys.items()}
         self.scratch_have = {k: np.full((G, len(v[-1])), -1, np.int64) for k, v in self.kinds.items()}
-        self.W = np.zeros((F, J, 4, 4), np.float32)
-        self.Wt = np.zeros((F, J, 4, 4), np.float32)
+        self.W = np.zeros((F, J, 3, 4), np.float32)      # world matrices without their constant last row
+        self.Wt = np.zeros((F, J, 3, 4), np.float32)
         self.P = np.zeros((F, J), np.bool_)
         self.Pt = np.zeros((F, J), np.bool_)
         self.hot = np.zeros(G, np.int64)       # per segment, the frame (from its first) where it failed last

@@ -11,7 +11,7 @@ import numba as nb
 import numpy as np
 
 from .._jit import njit
-from ..runtime._numba_kernels import _slerp, rot_scale3x3, store_world
+from ..runtime._numba_kernels import _slerp, rot_scale3x3
 from .error import joint_error
 
 _exact = njit(fastmath=True, nogil=True, boundscheck=False, refcounts=False)
@@ -188,10 +188,30 @@ def _place(L, j, parent, psrc, f, dst):
 
 
 @_fast
+def store_rows3(src, dst, n, j, p, m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz):
+    """``runtime``'s ``store_world`` into matrices of three rows (F, J, 3, 4): dst[n, j] = src[n, p] @
+    local, or the local matrix itself for a root (p < 0), the same products; the constant last
+    row (0, 0, 0, 1) is neither stored nor read."""
+    if p < 0:
+        dst[n, j, 0, 0], dst[n, j, 0, 1], dst[n, j, 0, 2], dst[n, j, 0, 3] = m00, m01, m02, tx
+        dst[n, j, 1, 0], dst[n, j, 1, 1], dst[n, j, 1, 2], dst[n, j, 1, 3] = m10, m11, m12, ty
+        dst[n, j, 2, 0], dst[n, j, 2, 1], dst[n, j, 2, 2], dst[n, j, 2, 3] = m20, m21, m22, tz
+    else:
+        for r in range(3):
+            a0, a1, a2, a3 = src[n, p, r, 0], src[n, p, r, 1], src[n, p, r, 2], src[n, p, r, 3]
+            dst[n, j, r, 0] = a0 * m00 + a1 * m10 + a2 * m20
+            dst[n, j, r, 1] = a0 * m01 + a1 * m11 + a2 * m21
+            dst[n, j, r, 2] = a0 * m02 + a1 * m12 + a2 * m22
+            dst[n, j, r, 3] = a0 * tx + a1 * ty + a2 * tz + a3
+
+
+@_fast
 def compose(x, y, z, w, tx, ty, tz, sx, sy, sz, j, parent, psrc, f, dst):
-    """dst[f, j] = psrc[f, parent] @ T·R·S (``pose_to_world_f64``'s own arithmetic)."""
+    """dst[f, j] = psrc[f, parent] @ T·R·S (``pose_to_world_f64``'s own arithmetic), matrices of
+    three rows (F, J, 3, 4): the search's world matrices (a quarter less memory and traffic than
+    4 x 4; the error reads rows 0-2 only)."""
     m00, m01, m02, m10, m11, m12, m20, m21, m22 = rot_scale3x3(x, y, z, w, sx, sy, sz)
-    store_world(psrc, dst, f, j, parent, m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz)
+    store_rows3(psrc, dst, f, j, parent, m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz)
 
 
 @_fast
@@ -373,7 +393,7 @@ def commit_subtree_one(todo, passed, key_same, key_new, first_frame, i0, i1, alp
             if passed[g] and key_same[i0[f]] and key_same[i1[f]]:
                 for n in range(sub.shape[0]):
                     j = sub[n]
-                    for r in range(4):
+                    for r in range(3):
                         for c in range(4):
                             W[f, j, r, c] = Wt[f, j, r, c]
                     P[f, j] = True

@@ -73,7 +73,7 @@ def xiao_scan(T, R, S, parents, real, rn, kt, forced, cos_thr):
     forced (F,) the keys of steps."""
     F = T.shape[0]
     J = parents.shape[0]
-    W = np.empty((1, J, 4, 4), np.float32)
+    W = np.empty((1, J, 3, 4), np.float32)      # compose's three-row matrices
     bone = np.zeros(J, np.int64)          # joint -> its row in real / rn (joints with a parent, in order)
     n = 0
     for j in range(J):
