@@ -97,7 +97,9 @@ class Evaluator:
             anim = np.nonzero(state == 0)[0].astype(np.int64)
             if len(anim):
                 tr = plan.tracks[kind]
-                self.kinds[kind] = (np.ascontiguousarray(tr["X"], np.float64), np.ascontiguousarray(tr["lo3"], np.float64),
+                # X as the plan holds it (float32 rotations: the kernels widen each value to float64,
+                # exactly, as a float64 copy would hold it)
+                self.kinds[kind] = (np.ascontiguousarray(tr["X"]), np.ascontiguousarray(tr["lo3"], np.float64),
                                     np.ascontiguousarray(tr["es3"], np.float64),
                                     np.ascontiguousarray(data[f"{kind}_clip_min"], np.float64),
                                     np.ascontiguousarray(data[f"{kind}_clip_ext"], np.float64),
