@@ -45,7 +45,8 @@ class Evaluator:
     """Pass / fail per segment of a plan's encodings, as the real path would measure them.
 
     ``plan`` is a ``codec._Plan``; ``times`` the frame times the error is measured at, ``raw_world``
-    (F, J, 4, 4) float32 or float64 the raw world matrices there, ``seg_of_frame`` (F,) the segment each frame
+    (F, J, 3, 4) or (F, J, 4, 4), float32 or float64, the raw world matrices there (rows 0-2 are read),
+    ``seg_of_frame`` (F,) the segment each frame
     counts for (frames of a segment contiguous)."""
 
     REMEMBER_FAILURES = True      # trial_track answers a repeated failure from its memo (False: the tests' oracle)

@@ -135,7 +135,8 @@ def largest_error(skeleton, raw_pose, lossy_pose, unit_cm=1.0, shell_cm=3.0):
 
 def object_space_errors(skeleton, raw_pose, lossy_pose, unit_cm=1.0, shell_cm=3.0, raw_world=None):
     """Per frame and joint (cm): the shell-ball bound (F, J) and ACL's three-axis figure (F, J).
-    ``raw_world`` (F, J, 4, 4), float64 or float32, skips recomputing the raw worlds."""
+    ``raw_world`` (F, J, 4, 4) or without the last row (F, J, 3, 4), float64 or float32, skips
+    recomputing the raw worlds."""
     # the raw worlds as pose_to_world_f64 rounds them (float32), differences taken in float64
     wr = pose_to_world_f64(skeleton, raw_pose) if raw_world is None else raw_world
     wr = np.ascontiguousarray(wr, None if wr.dtype == np.float32 else np.float64)
@@ -157,7 +158,7 @@ def measure_error(skeleton, raw_clip, lossy_clip, unit_cm=1.0, shell_cm=3.0, raw
     """Stats over every raw frame of the shell-ball bound: max, mean, p99 (cm), share under 0.01 cm,
     the per-frame max; and ACL's three-axis figure beside it: ``acl_max_cm``, ``acl_mean_cm``.
 
-    ``raw_world`` (F, J, 4, 4) (float32 as ``pose_to_world_f64`` gives them, or float64) skips
+    ``raw_world`` (F, J, 4, 4) or (F, J, 3, 4) (float32 as ``pose_to_world_f64`` gives them, or float64) skips
     recomputing the raw poses (the encoder's search)."""
     t = raw_clip.frame_times()
     raw_pose = None if raw_world is not None else raw_clip.sample(t, loop=False)

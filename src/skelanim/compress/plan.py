@@ -27,9 +27,10 @@ class _Analysis:
         # sampled at them (right-continuous: at a step both keys' times give the later key's pose)
         pose = (Pose(clip.translations, clip.rotations, clip.scales) if clip.uniform
                 else clip.sample(clip.frame_times(), loop=False))
-        # (F, J, 4, 4) float32 as pose_to_world_f64 rounds them; the error kernels take differences
-        # in float64 (a float64 copy would hold the same values in twice the memory traffic)
-        self.raw_world = pose_to_world_f64(skeleton, pose)
+        # (F, J, 3, 4) float32 as pose_to_world_f64 rounds them, without the constant last row (the
+        # error kernels read rows 0-2: a quarter less memory traffic in every trial); they take the
+        # differences in float64 (a float64 copy would hold the same values in twice the traffic)
+        self.raw_world = np.ascontiguousarray(pose_to_world_f64(skeleton, pose)[:, :, :3, :])
         pos = self.raw_world[..., :3, 3].astype(np.float64)
         J = skeleton.num_joints
         p = skeleton.parents
