@@ -64,20 +64,22 @@ class Evaluator:
         self.alpha = np.empty(F, np.float32)
         frame_coords(np.ascontiguousarray(times, np.float64), np.ascontiguousarray(kt, np.float64), float(fps),
                      bool(every_frame), self.i0, self.i1, self.alpha)
+        # a frame on a key (alpha 0) reads only that key: the next one's weight is 0 exactly in the
+        # lerp (a + (b - a)·0) and in the slerp (Eberly's weights: t·(...) = 0 for it, and 1 for
+        # this key, whose outer factor u0·1 - v0 is 0), so reading this key twice gives the same
+        # bits (signed zeros aside, which no error figure sees) at half the key traffic
+        self.i1 = np.where(self.alpha == 0, self.i0, self.i1)
         self.first_frame = np.searchsorted(seg_of_frame, np.arange(G + 1)).astype(np.int64)
         self.frames_per_segment = max(1, F // max(G, 1))
-        # the segments whose keys each segment's frames read (itself and at most its neighbours); a
-        # frame on a key (alpha 0) reads only that key: the next one's weight is 0 exactly in the
-        # lerp (a + (b - a)·0) and in the slerp (Eberly's weight t·(...) at t = 0, the other 1), so
-        # its bits do not depend on the next key (signed zeros aside, which no error figure sees)
+        # the segments whose keys each segment's frames read (itself and at most its neighbours; a
+        # frame on a key, above, only its own)
         key_seg = np.searchsorted(self.seg_starts, np.arange(K), side="right") - 1
         lo = np.full(G, G, np.int64)
         hi = np.full(G, -1, np.int64)
-        between = self.alpha != 0
-        for arr, seg in ((self.i0, seg_of_frame), (self.i1[between], np.asarray(seg_of_frame)[between])):
+        for arr in (self.i0, self.i1):
             s = key_seg[arr]
-            np.minimum.at(lo, seg, s)
-            np.maximum.at(hi, seg, s)
+            np.minimum.at(lo, seg_of_frame, s)
+            np.maximum.at(hi, seg_of_frame, s)
         self.dep_lo, self.dep_hi = lo, hi                  # segment g reads segments dep_lo[g]..dep_hi[g]
         self.wr = np.ascontiguousarray(raw_world)        # float32 (the analysis') or float64
         self.d = float(settings.shell_cm / settings.unit_cm)
