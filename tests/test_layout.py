@@ -119,7 +119,7 @@ MOVED = {
     "skelanim.compress._search": ["Evaluator", "PARALLEL_WORK", "_pick", "INV255", "INV_LEVELS", "OTHERS", "ONE",
                                   "_quantize", "_dequant", "_decode_key", "_decode_segment", "_decode_track_segment",
                                   "decode_segments_par", "decode_segments_one", "decode_track_one", "frame_coords",
-                                  "_world", "compose", "_passes", "_segment_all", "_segment_inc", "eval_inc_par",
+                                  "compose", "_passes", "_segment_all", "_segment_inc", "eval_inc_par",
                                   "eval_inc_one", "_segment_sub", "commit_subtree_one", "eval_all_one",
                                   "eval_subtree_par", "eval_subtree_one", "max_reach"],
     "skelanim.runtime._numba_kernels": ["pose_to_world", "pose_to_world_f64", "pose_to_world_inherit", "local_to_world",

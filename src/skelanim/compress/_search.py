@@ -27,7 +27,7 @@ import numpy as np
 
 from ._trial_kernels import (  # noqa: F401  (importable from here as before the split)
     INV255, INV_LEVELS, OTHERS, ONE, _quantize, _dequant, _decode_key, _decode_segment, _decode_track_segment,
-    decode_segments_par, decode_segments_one, decode_track_one, commit_keys, frame_coords, _world, compose, _passes,
+    decode_segments_par, decode_segments_one, decode_track_one, commit_keys, frame_coords, compose, _passes,
     _segment_all, _segment_inc, eval_inc_par, eval_inc_one, _segment_sub, commit_subtree_one, eval_all_one,
     eval_subtree_par, eval_subtree_one, max_reach,
 )

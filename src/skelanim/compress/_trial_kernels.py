@@ -155,22 +155,11 @@ def _hot_first(m, f0, h):
 
 
 @_fast
-def _world(Tk, Rk, Sk, k0, k1, a32, j, parent, psrc, f, dst):
-    """dst[f, j] = psrc[f, parent] @ local (T, R, S of joint j sampled between keys k0 and k1 at a32,
-    as ``sample_packed`` interpolates; the product as ``pose_to_world_f64``'s kernel)."""
-    tx, ty, tz = lerp3(Tk, k0, k1, j, a32)
-    sx, sy, sz = lerp3(Sk, k0, k1, j, a32)
-    x, y, z, w = _slerp(Rk[k0, j, 0], Rk[k0, j, 1], Rk[k0, j, 2], Rk[k0, j, 3],
-                        Rk[k1, j, 0], Rk[k1, j, 1], Rk[k1, j, 2], Rk[k1, j, 3], a32)
-    compose(x, y, z, w, tx, ty, tz, sx, sy, sz, j, parent, psrc, f, dst)
-
-
-@_fast
 def _sample(Tk, Rk, Sk, k0, k1, a32, j, L):
     """L[j, :10] = joint j's rotation (x, y, z, w), translation and scale sampled between keys k0
-    and k1 at a32, as :func:`_world` samples them. A frame's joints are sampled first, then placed
-    (:func:`_place`) parent-first: the sampling then has no dependency on the parent chain, and
-    the two loops run 25 % faster than :func:`_world` joint by joint, bit for bit."""
+    and k1 at a32, as ``sample_packed`` interpolates. A frame's joints are sampled first, then
+    placed (:func:`_place`) parent-first: the sampling then has no dependency on the parent chain,
+    and the two loops ran 25 % faster than sampling and placing joint by joint, bit for bit."""
     tx, ty, tz = lerp3(Tk, k0, k1, j, a32)
     sx, sy, sz = lerp3(Sk, k0, k1, j, a32)
     x, y, z, w = _slerp(Rk[k0, j, 0], Rk[k0, j, 1], Rk[k0, j, 2], Rk[k0, j, 3],
