@@ -444,6 +444,21 @@ def test_plan_range_kernels_are_the_numpy_expressions():
         _ranges.constant_within(v, 1e-6, m)
         np.testing.assert_array_equal(m, np.all(np.abs(v - v[:1]) <= 1e-6, axis=(0, 2)))
         assert m[3] and not m.all()
+        v32 = v.astype(np.float32)                 # widened in the kernel: the float64 copy's answer
+        m32 = np.empty(J, np.bool_)
+        _ranges.constant_within(v32, 1e-6, m32)
+        np.testing.assert_array_equal(m32, np.all(np.abs(v32.astype(np.float64) - v32[:1]) <= 1e-6, axis=(0, 2)))
+    Q = rng.normal(size=(K, J, 4)).astype(np.float32)
+    Q /= np.linalg.norm(Q, axis=-1, keepdims=True)
+    Q[:, 1] = Q[0, 1] * np.where(rng.random(K) < 0.5, -1, 1)[:, None]      # constant up to sign
+    Q[:, 2] = Q[0, 2] + rng.normal(0, 1e-4, (K, 4)).astype(np.float32)     # nearly
+    q64 = Q.astype(np.float64)
+    dots = np.abs(np.sum(q64 * q64[:1], -1))
+    for thr in (1 - 0.5e-12 - 1e-12, 1 - 1e-8, float(np.median(dots))):
+        got = np.empty(J, np.bool_)
+        _ranges.rotation_constant(Q, thr, got)
+        np.testing.assert_array_equal(got, np.all(dots >= thr, axis=0))
+    assert got[1] and not got.all()
     R = rng.normal(size=(K, J, 4)).astype(np.float32)
     R[0, 2] = [0.0, -0.0, 0.6, -0.8]                               # zero rebuilt components
     R[1, 2] = [-0.0, 0.6, 0.0, -0.8]

@@ -19,16 +19,35 @@ OTHERS = np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]], np.int64)
 
 @_k
 def constant_within(v, eps, out):
-    """out[j] = ``np.all(np.abs(v - v[:1]) <= eps, axis=(0, 2))[j]``, v (F, J, C)."""
+    """out[j] = ``np.all(np.abs(v - v[:1]) <= eps, axis=(0, 2))[j]`` of v (F, J, C) as float64 (a
+    float32 v is widened value by value, exactly)."""
     F, J, C = v.shape
     for j in range(J):
         ok = True
         for f in range(F):
             for c in range(C):
-                if not abs(v[f, j, c] - v[0, j, c]) <= eps:
+                if not abs(np.float64(v[f, j, c]) - np.float64(v[0, j, c])) <= eps:
                     ok = False
                     break
             if not ok:
+                break
+        out[j] = ok
+
+
+@_k
+def rotation_constant(R, thr, out):
+    """out[j] = ``np.all(np.abs(np.sum(Q * Q[:1], -1)) >= thr, axis=0)[j]`` with Q = R as float64,
+    R (F, J, 4) (float32 widened value by value; the dot summed in order, as NumPy sums 4 values):
+    whether a rotation track stays within a threshold of its first key, q and -q alike."""
+    F, J = R.shape[0], R.shape[1]
+    for j in range(J):
+        ok = True
+        for f in range(F):
+            d = 0.0
+            for c in range(4):
+                d += np.float64(R[f, j, c]) * np.float64(R[0, j, c])
+            if not abs(d) >= thr:
+                ok = False
                 break
         out[j] = ok
 

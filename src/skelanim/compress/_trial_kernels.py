@@ -427,19 +427,20 @@ def eval_subtree_one(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub,
 
 
 @njit(nogil=True, boundscheck=False, refcounts=False)
-def max_reach(pos, parents, shell, reach):
-    """reach[k] = max(reach[k], max over frames and over the joints j at or below k of |pos[f, j] -
-    pos[f, k]| + shell), pos (F, J, 3) float64 (the encoder's lever arms; not fastmath: the same
-    rounding as NumPy's norm, x² + y² + z² in order, then the square root)."""
-    F, J = pos.shape[0], pos.shape[1]
+def max_reach(world, parents, shell, reach):
+    """reach[k] = max(reach[k], max over frames and over the joints j at or below k of |p[f, j] -
+    p[f, k]| + shell), p the translation column of the world matrices world (F, J, 3 or 4, 4),
+    each value widened to float64 (the encoder's lever arms; not fastmath: the same rounding as
+    NumPy's norm of the float64 differences, x² + y² + z² in order, then the square root)."""
+    F, J = world.shape[0], world.shape[1]
     for j in range(J):
         k = j
         while k >= 0:
             m = 0.0
             for f in range(F):
-                x = pos[f, j, 0] - pos[f, k, 0]
-                y = pos[f, j, 1] - pos[f, k, 1]
-                z = pos[f, j, 2] - pos[f, k, 2]
+                x = np.float64(world[f, j, 0, 3]) - np.float64(world[f, k, 0, 3])
+                y = np.float64(world[f, j, 1, 3]) - np.float64(world[f, k, 1, 3])
+                z = np.float64(world[f, j, 2, 3]) - np.float64(world[f, k, 2, 3])
                 m = max(m, math.sqrt(x * x + y * y + z * z))
             reach[k] = max(reach[k], m + shell)
             k = parents[k]

@@ -12,7 +12,7 @@ from ..runtime.local_to_world import pose_to_world_f64
 from .bits import write_bits, pack_bits, MAX_BITS
 from .clip import CompressedClip
 from .layout import SECTIONS, pack_header, pack_sections
-from ._ranges import clip_range, constant_within, rotation_values, segment_min, segment_range, stream_values
+from ._ranges import clip_range, constant_within, rotation_constant, rotation_values, segment_min, segment_range, stream_values
 
 SEGMENT = 16
 IDENTITY = {"t": np.zeros(3), "r": np.array([0, 0, 0, 1.0]), "s": np.ones(3)}
@@ -31,14 +31,13 @@ class _Analysis:
         # error kernels read rows 0-2: a quarter less memory traffic in every trial); they take the
         # differences in float64 (a float64 copy would hold the same values in twice the traffic)
         self.raw_world = np.ascontiguousarray(pose_to_world_f64(skeleton, pose)[:, :, :3, :])
-        pos = self.raw_world[..., :3, 3].astype(np.float64)
         J = skeleton.num_joints
         p = skeleton.parents
         shell = settings.shell_cm / settings.unit_cm
         reach = np.full(J, shell)
         # the farthest each joint gets from each of its ancestors (and itself), plus the shell
         from ._trial_kernels import max_reach
-        max_reach(pos, np.asarray(p, np.int64), float(shell), reach)
+        max_reach(self.raw_world, np.asarray(p, np.int64), float(shell), reach)
         self.reach = reach
         self.skeleton = skeleton
         self.plans = {}         # what _Plan computes once per kept-key set (every packing shares it)
@@ -91,15 +90,19 @@ class _Plan:
         eps = settings.constant_eps
         shared = analysis.plans.get(keys.tobytes())
         if shared is None:
-            full = {"t": clip.translations.astype(np.float64), "r": clip.rotations.astype(np.float64),
-                    "s": clip.scales.astype(np.float64)}
+            # float32 as the clip holds it: the kernels widen each value to float64 (the float64
+            # copies of the whole clip, 6.7 MB on cmu_01_01, are not needed)
+            full = {"t": clip.translations, "r": clip.rotations, "s": clip.scales}
             masks = {}
             for k in ("t", "s"):
                 masks[k] = np.empty(J, np.bool_)
                 constant_within(full[k], float(eps), masks[k])
             # a rotation is constant only up to sign; compare |dot| instead
-            dots = np.abs(np.sum(full["r"] * full["r"][:1], -1))
-            masks["r"] = np.all(dots >= 1 - eps * eps / 2 - 1e-12, axis=0) if eps > 0 else np.all(np.abs(full["r"] - full["r"][:1]) <= 0, axis=(0, 2))
+            masks["r"] = np.empty(J, np.bool_)
+            if eps > 0:
+                rotation_constant(full["r"], 1 - eps * eps / 2 - 1e-12, masks["r"])
+            else:
+                masks["r"] = np.all(np.abs(full["r"] - full["r"][:1]) <= 0, axis=(0, 2))
             animated = sum((~masks[k]).astype(int) for k in masks)
             shared = analysis.plans[keys.tobytes()] = {"full": full, "masks": masks, "animated": animated}
         full, masks = shared["full"], shared["masks"]
@@ -128,7 +131,8 @@ class _Plan:
         K, G = len(keys), self.G
         mask = masks[kind]
         # 0 animated, 1 constant (stored once), 2 identity (stored nowhere: ACL's default tracks)
-        first = np.abs(full[kind][0]) if kind == "r" else full[kind][0]     # q and -q are the same rotation
+        first = full[kind][0].astype(np.float64)
+        first = np.abs(first) if kind == "r" else first                    # q and -q are the same rotation
         ident = np.all(np.abs(first - IDENTITY[kind]) <= eps, -1) & mask
         state = mask.astype(np.uint8) + ident.astype(np.uint8)
         data[f"{kind}_const_mask"] = state
@@ -142,7 +146,7 @@ class _Plan:
             data["r_largest"] = (pack_bits(stored_L[:, ~mask].ravel(), 2) if stored_L is not None
                                  else np.zeros(0, np.uint8))
         else:
-            X = full[kind][keys][:, ~mask]
+            X = full[kind][keys][:, ~mask].astype(np.float64)
         if na == 0:
             for nm, shp in (("clip_min", (0, 3)), ("clip_ext", (0, 3))):
                 data[f"{kind}_{nm}"] = np.zeros(shp, np.float32)
