@@ -107,7 +107,7 @@ class Evaluator:
                                     np.ascontiguousarray(data[f"{kind}_clip_min"], np.float64),
                                     np.ascontiguousarray(data[f"{kind}_clip_ext"], np.float64),
                                     np.ascontiguousarray(data[f"{kind}_seg_range"], np.uint8),
-                                    np.ascontiguousarray(tr["L"], np.int64), anim)
+                                    np.ascontiguousarray(tr["L"], np.int8), anim)
         # committed + one track's trial, and the bisection's trials: copies of the kinds with animated
         # tracks (a kind without one is never written: the same array serves all three)
         self.trial_keys = {k: v.copy() if k in self.kinds else v for k, v in self.keys.items()}

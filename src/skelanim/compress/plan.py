@@ -54,8 +54,9 @@ class _Analysis:
 def _rotation_layout(R, keys, seg_starts, packing):
     """The kept keys' quaternions (K, J, 4), which component is rebuilt (K, J) and what is stored of
     that choice (per key, per segment or nothing); :func:`_ranges.rotation_values` flips each key's
-    sign so that its rebuilt component is >= 0."""
-    Rk = R[keys]
+    sign so that its rebuilt component is >= 0. Every frame kept: R itself (no copy); the
+    components as int8."""
+    Rk = R if len(keys) == len(R) else R[keys]          # keys are sorted and distinct
     if packing == "drop_w":
         L = np.full(Rk.shape[:2], 3)
         stored = None
@@ -72,7 +73,7 @@ def _rotation_layout(R, keys, seg_starts, packing):
         stored = Lg.astype(np.uint8)
     else:
         raise CompressionError(f"unknown quaternion packing {packing!r}")
-    return np.ascontiguousarray(Rk, np.float32), np.ascontiguousarray(L, np.int64), stored
+    return np.ascontiguousarray(Rk, np.float32), np.ascontiguousarray(L, np.int8), stored
 
 
 class _Plan:
@@ -182,7 +183,7 @@ class _Plan:
                                  # per (key, track, component) / (segment, track, component),
                                  # for the search's evaluator and the stream
                                  X=X, lo3=lo, ext3=ext, es3=np.where(ext > 0, ext, 1),
-                                 L=L[:, ~mask] if kind == "r" else np.full((K, na), -1))
+                                 L=L[:, ~mask] if kind == "r" else np.full((K, na), -1, np.int8))
         data[f"{kind}_clip_min"] = cmin.astype(np.float32)
         data[f"{kind}_clip_ext"] = cext.astype(np.float32)
         data[f"{kind}_seg_range"] = np.concatenate([q8min, q8max - q8min], -1).astype(np.uint8)
