@@ -108,10 +108,11 @@ class Evaluator:
                                     np.ascontiguousarray(data[f"{kind}_clip_ext"], np.float64),
                                     np.ascontiguousarray(data[f"{kind}_seg_range"], np.uint8),
                                     np.ascontiguousarray(tr["L"], np.int8), anim)
-        # committed + one track's trial, and the bisection's trials: copies of the kinds with animated
-        # tracks (a kind without one is never written: the same array serves all three)
-        self.trial_keys = {k: v.copy() if k in self.kinds else v for k, v in self.keys.items()}
+        # the bisection's trials, then (from set_state on) committed + one track's trial: one copy
+        # of the kinds with animated tracks (a kind without one is never written: the same array
+        # serves every state)
         self.scratch_keys = {k: v.copy() if k in self.kinds else v for k, v in self.keys.items()}
+        self.trial_keys = self.scratch_keys
         self.scratch_have = {k: np.full((G, len(v[-1])), -1, np.int64) for k, v in self.kinds.items()}
         self.W = np.zeros((F, J, 3, 4), np.float32)      # world matrices without their constant last row
         self.Wt = np.zeros((F, J, 3, 4), np.float32)
@@ -244,8 +245,9 @@ class Evaluator:
             self.keys[k][...] = self.scratch_keys[k]
         have = {k: v.copy() for k, v in self.scratch_have.items()}
         self._decode_all(self.keys, self.widths, np.ones(self.G, np.bool_), have)
-        for k in self.kinds:
+        for k in self.kinds:                # the scratch becomes the refinement's trial keys
             self.trial_keys[k][...] = self.keys[k]
+            self.scratch_have[k][...] = -1
         self.W, self.Wt = self.Wt, self.W
         self.P, self.Pt = self.Pt, self.P
         self.complete[:] = False
