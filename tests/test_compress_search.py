@@ -360,22 +360,28 @@ def test_single_track_trials_from_a_failing_state_see_the_other_joints(builtin):
     assert seen_other > 0
 
 
-def test_a_packing_failing_at_scale_one_is_searched_as_the_reference_does(builtin):
-    """Drop-w near w = 0 fails at scale 1 and is sent to the most bits, where the fast search first
-    evaluates only those segments (stopping the search if one fails) and then the rest of the
-    trial from its memo: the same answers and trial count as the reference search."""
+def _drop_w_searches(builtin, F, frames, joints):
+    """(fast, reference) drop-w searches of the wobbly walk of F frames whose joints ``joints`` turn
+    near 180 degrees at ``frames`` (w crosses 0 there)."""
     from skelanim.clip import Clip
-    c = _wobbly(builtin, F=64, seed=2)
+    c = _wobbly(builtin, F=F, seed=2)
     R = c.rotations.copy()
-    w = 0.004 * np.cos(np.arange(c.num_frames) / 3.0)                 # w crosses 0: near 180 degrees
-    for j in (5, 9):
-        R[:, j] = np.concatenate([np.sqrt(1 - w * w)[:, None] * [0.6, 0.0, 0.8], w[:, None]], 1)
+    w = 0.004 * np.cos(frames / 3.0)
+    for j in joints:
+        R[frames, j] = np.concatenate([np.sqrt(1 - w * w)[:, None] * [0.6, 0.0, 0.8], w[:, None]], 1)
     c = Clip("flip", c.fps, c.translations, R.astype(np.float32), c.scales)
     st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
     an = _Analysis(builtin.skeleton, c, st)
     keys = np.arange(c.num_frames)
-    fast = _Search(builtin.skeleton, c, keys, st, an, "drop_w")
-    ref = _Search(builtin.skeleton, c, keys, st, an, "drop_w", fast=False)
+    return (_Search(builtin.skeleton, c, keys, st, an, "drop_w"),
+            _Search(builtin.skeleton, c, keys, st, an, "drop_w", fast=False))
+
+
+def test_a_packing_failing_at_scale_one_is_searched_as_the_reference_does(builtin):
+    """Drop-w near w = 0 fails at scale 1 and is sent to the most bits, where the fast search first
+    evaluates only those segments (stopping the search if one fails) and then the rest of the
+    trial from its memo: the same answers and trial count as the reference search."""
+    fast, ref = _drop_w_searches(builtin, 64, np.arange(64), (5, 9))
     ok1 = ref.trial(np.ones(ref.G))[0]
     assert not ok1.all() and ok1.any()                                 # the case under test
     ref.trials = 0
@@ -392,19 +398,7 @@ def test_a_packing_failing_at_every_width_ends_before_its_second_full_trial(buil
     check; the fast search, whose segments here read only their own keys, takes the failing
     segments' two steps first and stops there, sparing the other segments' second trial: the same
     answer (none) and trial count, fewer segment evaluations (its memo: one per evaluation)."""
-    from skelanim.clip import Clip
-    c = _wobbly(builtin, F=160, seed=2)
-    R = c.rotations.copy()
-    f = np.arange(40, 56)                       # near 180 degrees in two segments of ten
-    w = 0.004 * np.cos(f / 3.0)
-    for j in (1, 5, 9):
-        R[f, j] = np.concatenate([np.sqrt(1 - w * w)[:, None] * [0.6, 0.0, 0.8], w[:, None]], 1)
-    c = Clip("flip", c.fps, c.translations, R.astype(np.float32), c.scales)
-    st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
-    an = _Analysis(builtin.skeleton, c, st)
-    keys = np.arange(c.num_frames)
-    fast = _Search(builtin.skeleton, c, keys, st, an, "drop_w")
-    ref = _Search(builtin.skeleton, c, keys, st, an, "drop_w", fast=False)
+    fast, ref = _drop_w_searches(builtin, 160, np.arange(40, 56), (1, 5, 9))   # two segments of ten
     G = fast.G
     assert (fast.ev.dep_lo == np.arange(G)).all() and (fast.ev.dep_hi == np.arange(G)).all()
     assert fast.bisect(tol=codec.SEEDED_TOL) is None and ref.bisect(tol=codec.SEEDED_TOL) is None

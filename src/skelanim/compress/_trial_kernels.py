@@ -12,6 +12,7 @@ import numpy as np
 
 from .._jit import njit
 from ..runtime._numba_kernels import _slerp, rot_scale3x3
+from ..runtime._world_kernels import store_rows3
 from .error import joint_error
 
 _exact = njit(fastmath=True, nogil=True, boundscheck=False, refcounts=False)
@@ -174,24 +175,6 @@ def _place(L, j, parent, psrc, f, dst):
     """dst[f, j] = psrc[f, parent] @ the local matrix of joint j sampled into L (:func:`_sample`)."""
     compose(L[j, 0], L[j, 1], L[j, 2], L[j, 3], L[j, 4], L[j, 5], L[j, 6], L[j, 7], L[j, 8], L[j, 9],
             j, parent, psrc, f, dst)
-
-
-@_fast
-def store_rows3(src, dst, n, j, p, m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz):
-    """``runtime``'s ``store_world`` into matrices of three rows (F, J, 3, 4): dst[n, j] = src[n, p] @
-    local, or the local matrix itself for a root (p < 0), the same products; the constant last
-    row (0, 0, 0, 1) is neither stored nor read."""
-    if p < 0:
-        dst[n, j, 0, 0], dst[n, j, 0, 1], dst[n, j, 0, 2], dst[n, j, 0, 3] = m00, m01, m02, tx
-        dst[n, j, 1, 0], dst[n, j, 1, 1], dst[n, j, 1, 2], dst[n, j, 1, 3] = m10, m11, m12, ty
-        dst[n, j, 2, 0], dst[n, j, 2, 1], dst[n, j, 2, 2], dst[n, j, 2, 3] = m20, m21, m22, tz
-    else:
-        for r in range(3):
-            a0, a1, a2, a3 = src[n, p, r, 0], src[n, p, r, 1], src[n, p, r, 2], src[n, p, r, 3]
-            dst[n, j, r, 0] = a0 * m00 + a1 * m10 + a2 * m20
-            dst[n, j, r, 1] = a0 * m01 + a1 * m11 + a2 * m21
-            dst[n, j, r, 2] = a0 * m02 + a1 * m12 + a2 * m22
-            dst[n, j, r, 3] = a0 * tx + a1 * ty + a2 * tz + a3
 
 
 @_fast

@@ -120,8 +120,9 @@ def pose_to_world_f64(T, R, S, parents, out):
 
 
 @_inline
-def store_world(src, dst, n, j, p, m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz):
-    """dst[n, j] = src[n, p] @ local (or the local matrix itself for a root, p < 0)."""
+def store_rows3(src, dst, n, j, p, m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz):
+    """Rows 0-2 of dst[n, j] = src[n, p] @ local (or the local matrix itself for a root, p < 0);
+    dst may hold three rows (F, J, 3, 4: the encoder's search, whose error reads rows 0-2 only)."""
     if p < 0:
         dst[n, j, 0, 0], dst[n, j, 0, 1], dst[n, j, 0, 2], dst[n, j, 0, 3] = m00, m01, m02, tx
         dst[n, j, 1, 0], dst[n, j, 1, 1], dst[n, j, 1, 2], dst[n, j, 1, 3] = m10, m11, m12, ty
@@ -133,6 +134,12 @@ def store_world(src, dst, n, j, p, m00, m01, m02, m10, m11, m12, m20, m21, m22, 
             dst[n, j, r, 1] = a0 * m01 + a1 * m11 + a2 * m21
             dst[n, j, r, 2] = a0 * m02 + a1 * m12 + a2 * m22
             dst[n, j, r, 3] = a0 * tx + a1 * ty + a2 * tz + a3
+
+
+@_inline
+def store_world(src, dst, n, j, p, m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz):
+    """dst[n, j] = src[n, p] @ local (or the local matrix itself for a root, p < 0)."""
+    store_rows3(src, dst, n, j, p, m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz)
     dst[n, j, 3, 0] = 0
     dst[n, j, 3, 1] = 0
     dst[n, j, 3, 2] = 0
