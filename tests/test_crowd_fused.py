@@ -120,6 +120,35 @@ def test_compiled_schedule_equals_numpy_formulas(seed, monkeypatch):
     assert fired > 0                    # events were crossed (and fired alike)
 
 
+@pytest.mark.parametrize("bad", [None, "clip", "phase"])
+def test_threaded_snapshot_is_the_one_thread_pass(bad):
+    """The schedule's snapshot over threads (``snapshot_par``: each thread on the characters the
+    fused frame gives it next) writes the one-thread pass's bits, and says a slot is unusable (a
+    clip id past the bank, a time that is not finite) wherever that slot falls: 3 to 5 blocks, a
+    few hundred characters, two layers fading."""
+    if not _kernels.available():
+        pytest.skip("numba missing: only the NumPy path exists")
+    from skelanim.runtime import _stack_kernels as K
+    sk = synthetic_skeleton(J=5, seed=2)
+    c = _crowd(sk, synthetic_clips(sk, n_clips=3, frames=7), 301, np.random.default_rng(4))
+    c.advance(0.37)
+    if bad == "clip":
+        c.clip_ids[287, 0] = 7
+    elif bad == "phase":
+        c.phases[150, 0] = np.nan
+    args = (c.phases, c.clip_ids, c.loops, c.bank.durations, c.w_from, c.w_to, c.w_clock, c.w_span, c.w_scale)
+    shape = c.phases.shape
+    outs = lambda: (np.full(shape, np.nan), np.full(shape, np.nan), np.full(shape, np.nan, np.float32))
+    ref = outs()
+    ok = K.snapshot(*args, *ref)
+    assert ok == (bad is None)
+    for blocks in (3, 4, 5):
+        got = outs()
+        assert K.snapshot_par(*args, *got, blocks) == ok
+        for x, y in zip(got, ref):
+            assert np.array_equal(x, y, equal_nan=True)
+
+
 def test_fused_frame_leaves_bad_slots_to_the_general_path_errors():
     """A clip id past the bank or a NaN phase written into the state directly: the general path's
     error (the fused kernel, which does not check bounds, must not read such a slot)."""

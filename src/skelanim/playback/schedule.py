@@ -464,8 +464,10 @@ class LayerSchedule:
             return w, self.layer_times(), w.astype(np.float32)
         shape = self.phases.shape
         w, t, w32 = np.empty(shape), np.empty(shape), np.empty(shape, np.float32)
-        self._snap_ok = K.snapshot(self.phases, self.clip_ids, self.loops, self.bank.durations, self.w_from, self.w_to,
-                                   self.w_clock, self.w_span, self.w_scale, w, t, w32)
+        args = (self.phases, self.clip_ids, self.loops, self.bank.durations, self.w_from, self.w_to, self.w_clock,
+                self.w_span, self.w_scale, w, t, w32)
+        k = K.blocks(shape[0])      # the fused frame's threads, each on its own characters' rows
+        self._snap_ok = K.snapshot_par(*args, k) if k else K.snapshot(*args)
         return w, t, w32
 
     def advance(self, dt: float):

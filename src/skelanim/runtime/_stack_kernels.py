@@ -173,6 +173,8 @@ def stack_frame_par(T, R, S, ids, times, weights, masks, mask_idx, modes, frames
 
 _exact = njit(nogil=True, boundscheck=False)
 _exact_inline = njit(nogil=True, boundscheck=False, inline="always")
+# the same formulas over threads (no fastmath either)
+_par_exact = njit(nogil=True, boundscheck=False, parallel=True, refcounts=False, fastmath=False)
 
 
 @_exact_inline
@@ -248,10 +250,43 @@ def snapshot(phases, clip_ids, loops, durations, w_from, w_to, w_clock, w_span, 
     """``LayerSchedule._snapshot``: layer weights (N, L) (float64 and float32) and clip-local times.
     Returns False where a slot holds a clip id past the bank or a time that is not finite (what
     the general path's sampling reports as an error; the fused frame must not read such a slot)."""
-    N, L = phases.shape[0], phases.shape[1]
+    return _snapshot_rows(0, phases.shape[0], phases, clip_ids, loops, durations, w_from, w_to, w_clock, w_span,
+                          w_scale, weights, times, w32)
+
+
+@_par_exact
+def snapshot_par(phases, clip_ids, loops, durations, w_from, w_to, w_clock, w_span, w_scale, weights, times, w32,
+                 nb_):
+    """:func:`snapshot` over ``nb_`` threads, each on the home range of characters that
+    :func:`stack_frame_par` gives it next (the same chunks: its rows of ``times`` and ``weights``
+    are written by the core that reads them), the same arithmetic per slot."""
+    N = phases.shape[0]
+    step, chunks = _chunking(N, nb_, 1)
+    counters = stack_zeros(nb_ * LINE, np.int64)   # per thread, the next chunk of its home range
+    _homes(counters, nb_, chunks)
+    oks = stack_zeros(nb_ * LINE, np.int64)        # per thread: 1 where a slot was not valid
+    for b in nb.prange(nb_):
+        c, k = _next(counters, b, 0, nb_, chunks)
+        while c >= 0:
+            lo = c * step
+            hi = min(lo + step, N)
+            if not _snapshot_rows(lo, hi, phases, clip_ids, loops, durations, w_from, w_to, w_clock, w_span, w_scale,
+                                  weights, times, w32):
+                oks[b * LINE] = 1
+            c, k = _next(counters, b, k, nb_, chunks)
+    bad = 0
+    for b in range(nb_):
+        bad += oks[b * LINE]
+    return bad == 0
+
+
+@_exact_inline
+def _snapshot_rows(n0, n1, phases, clip_ids, loops, durations, w_from, w_to, w_clock, w_span, w_scale, weights,
+                   times, w32):
+    L = phases.shape[1]
     C = durations.shape[0]
     ok = True
-    for n in range(N):
+    for n in range(n0, n1):
         for l in range(L):
             c = clip_ids[n, l]
             if c >= C:
