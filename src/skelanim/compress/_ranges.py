@@ -4,7 +4,7 @@ the rotation keys, and the clip and segment ranges of the animated tracks.
 Each kernel replaces a few NumPy passes over (keys, tracks, components) with one, with the same
 arithmetic in the same precision (no fastmath: minima, maxima, one subtraction and one division per
 value, rounded as NumPy rounds them), so the plans and the encodings are bit for bit those of the
-NumPy expressions quoted in each docstring (``tests/test_compress_search.py`` checks them).
+NumPy expressions quoted in each docstring (``tests/test_compress_plan.py`` checks them).
 """
 from __future__ import annotations
 
