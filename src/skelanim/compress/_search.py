@@ -145,14 +145,11 @@ class Evaluator:
                 m[k] = True
                 stack.extend(children[k])
             self.subtree.append((np.nonzero(m)[0].astype(np.int64), m))
-        # (J, J) int64: column j marks the joints whose keys a trial of joint j's track reads (its
-        # ancestors, itself and its descendants: ``trial_track``'s memo of failures)
-        self.chain = np.stack([m for _, m in self.subtree], axis=1).astype(np.int64)
-        for j in range(J):
-            p = self.parents[j]
-            while p >= 0:
-                self.chain[p, j] = 1
-                p = self.parents[p]
+        # (J, J) int64: column j marks the joints at or below joint j (``below``), and the joints
+        # whose keys a trial of joint j's track reads: its ancestors (below's rows), itself and its
+        # descendants (``chain``: ``trial_track``'s memo of failures)
+        self.below = np.stack([m for _, m in self.subtree], axis=1).astype(np.int64)
+        self.chain = self.below | self.below.T
         self.ver = np.zeros((G, J), np.int64)
         self.failed = {}
         self.skipped = 0                # segment trials answered from that memo

@@ -236,8 +236,7 @@ class _Search:
             return None
         _, scale, adjust = self.best
         adjust = self.no_adjust() if adjust is None else {k: v.copy() for k, v in adjust.items()}
-        # (J, J): joint j is at or below joint k, so over @ below marks the chains of the joints over
-        below = np.stack([m for _, m in self.ev.subtree], axis=1).astype(np.int64)
+        below = self.ev.below       # (J, J): joint j at or below joint k; over @ below marks the chains of the joints over
         s = self.settings
         given = np.zeros(self.G, np.bool_)
         t = self.clip.frame_times()

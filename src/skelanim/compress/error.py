@@ -90,7 +90,7 @@ def _ball(dt2, g00, g01, g02, g11, g12, g22, acl, d):
 @_kernel
 def joint_error(wr, wl, f, j, d):
     """(ball, acl) of joint j at frame f: ball = |Δt| + ‖ΔA‖₂·d, acl = max over the axes a of
-    |ΔA[:, a]·d + Δt| (float64; wr, wl (F, J, 4, 4), Δ = wr − wl). The encoder's search calls it
+    |ΔA[:, a]·d + Δt| (float64; wr, wl (F, J, 3 or 4, 4), Δ = wr − wl). The encoder's search calls it
     too; :func:`_shell_error` gives the same bits."""
     dt2, g00, g01, g02, g11, g12, g22, acl = _gram(wr, wl, f, j, d)
     return _ball(dt2, g00, g01, g02, g11, g12, g22, acl, d), acl

@@ -90,10 +90,10 @@ class _Plan:
         Rk, L, stored_L = _rotation_layout(clip.rotations, keys, seg_starts, packing)
         eps = settings.constant_eps
         shared = analysis.plans.get(keys.tobytes())
+        # float32 as the clip holds it: the kernels widen each value to float64 (no float64 copies of
+        # the whole clip, 6.7 MB on cmu_01_01)
+        full = {"t": clip.translations, "r": clip.rotations, "s": clip.scales}
         if shared is None:
-            # float32 as the clip holds it: the kernels widen each value to float64 (the float64
-            # copies of the whole clip, 6.7 MB on cmu_01_01, are not needed)
-            full = {"t": clip.translations, "r": clip.rotations, "s": clip.scales}
             masks = {}
             for k in ("t", "s"):
                 masks[k] = np.empty(J, np.bool_)
@@ -105,8 +105,8 @@ class _Plan:
             else:
                 masks["r"] = np.all(np.abs(full["r"] - full["r"][:1]) <= 0, axis=(0, 2))
             animated = sum((~masks[k]).astype(int) for k in masks)
-            shared = analysis.plans[keys.tobytes()] = {"full": full, "masks": masks, "animated": animated}
-        full, masks = shared["full"], shared["masks"]
+            shared = analysis.plans[keys.tobytes()] = {"masks": masks, "animated": animated}
+        masks = shared["masks"]
         self.share = (settings.max_error_cm / settings.unit_cm) / analysis.depth_share(shared["animated"])
         # all frames kept: no key list is stored (the decoder uses 0..F-1)
         data = {"keys": (keys if K != clip.num_frames else np.zeros(0)).astype(np.uint32),

@@ -152,7 +152,8 @@ def _skin_rows(wm, ib, out, J):
 def stack_frame_par(T, R, S, ids, times, weights, masks, mask_idx, modes, frames, offsets, fps, uniform, key_times,
                     durations, restT, restR, restS, threshold, parents, inv_bind, root, has_root,
                     oT, oR, oS, world, skin, nb_):
-    """``stack_frame`` over ``nb_`` threads taking chunks of characters from a shared counter."""
+    """``stack_frame`` over ``nb_`` threads, each taking the chunks of its home range of characters
+    first, then what the others have not reached (``_parallel_kernels._next``)."""
     N = ids.shape[0]
     step, chunks = _chunking(N, nb_, 1)
     counters = stack_zeros(nb_ * LINE, np.int64)   # per thread, the next chunk of its home range
