@@ -70,23 +70,9 @@ def _outs(fn, outs):
 
 
 @intrinsic
-def _claim(typingctx, counter):
-    """Atomically ``counter[0] += 1`` (int64 (1,) array); returns the value before: the index of
-    the next chunk of work for the calling thread (dynamic scheduling: a thread that starts late,
-    or loses its core to another process, takes fewer chunks instead of finishing last)."""
-    if not (isinstance(counter, types.Array) and counter.dtype == types.int64 and counter.ndim == 1):
-        return None
-    sig = types.int64(counter)
-
-    def codegen(context, builder, sig, args):
-        ary = context.make_array(sig.args[0])(context, builder, args[0])
-        return builder.atomic_rmw("add", ary.data, context.get_constant(types.int64, 1), "monotonic")
-    return sig, codegen
-
-
-@intrinsic
 def _claim_at(typingctx, counters, i):
-    """Atomically ``counters[i] += 1`` (int64 array); returns the value before."""
+    """Atomically ``counters[i] += 1`` (int64 array); returns the value before: the index of the next
+    chunk of work for the calling thread (``_next``; the skinning kernels' blocks: ``counters[0]``)."""
     if not (isinstance(counters, types.Array) and counters.dtype == types.int64 and counters.ndim == 1
             and isinstance(i, types.Integer)):
         return None

@@ -26,7 +26,7 @@ from ._simd import (zeros16, fma16, store_point, store_unit, blend_cols4, store_
 
 from . import _scratch  # noqa: F401  (in the cache key)
 from ._kernel_jit import ONE, ZERO, _inline, _jit, _jitn, empty64
-from ._parallel_kernels import _claim
+from ._parallel_kernels import _claim_at
 from ._scratch import stack_zeros
 
 _par = njit(fastmath=True, nogil=True, boundscheck=False, parallel=True)
@@ -312,10 +312,10 @@ def lbs_par(mats, pos, nrm, joints, weights, opos, onrm, do_normals, iruns, nblo
     step = (total + nblocks - 1) // nblocks
     counter = stack_zeros(1, np.int64)          # the next block (dynamic: a late thread takes fewer)
     for _t in nb.prange(nblocks):               # (an iteration that finds none left ends at once)
-        b = _claim(counter)
+        b = _claim_at(counter, 0)
         while b < nblocks:
             lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, iruns, b * step, min(b * step + step, total))
-            b = _claim(counter)
+            b = _claim_at(counter, 0)
 
 
 @_par
@@ -334,10 +334,10 @@ def morph_par(pos, nrm, dpos, dnrm, runs, weights, opos, onrm, do_normals, nbloc
     step = (total + nblocks - 1) // nblocks
     counter = stack_zeros(1, np.int64)          # the next block (dynamic: a late thread takes fewer)
     for _t in nb.prange(nblocks):               # (an iteration that finds none left ends at once)
-        b = _claim(counter)
+        b = _claim_at(counter, 0)
         while b < nblocks:
             morph(pos, nrm, dpos, dnrm, runs, weights, opos, onrm, do_normals, b * step, min(b * step + step, total))
-            b = _claim(counter)
+            b = _claim_at(counter, 0)
 
 
 @_parn
@@ -346,7 +346,7 @@ def dqs_par(dq, pos, nrm, joints, weights, opos, onrm, do_normals, nblocks):
     step = (total + nblocks - 1) // nblocks
     counter = stack_zeros(1, np.int64)          # the next block (dynamic: a late thread takes fewer)
     for _t in nb.prange(nblocks):               # (an iteration that finds none left ends at once)
-        b = _claim(counter)
+        b = _claim_at(counter, 0)
         while b < nblocks:
             dqs(dq, pos, nrm, joints, weights, opos, onrm, do_normals, b * step, min(b * step + step, total))
-            b = _claim(counter)
+            b = _claim_at(counter, 0)
