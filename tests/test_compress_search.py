@@ -427,3 +427,46 @@ def test_refinement_memo_of_failures_takes_the_same_decisions(builtin, monkeypat
         assert np.array_equal(lo, np.arange(G)) and np.array_equal(hi, np.arange(G))
     else:
         assert (hi[:-1] > np.arange(G - 1)).any()        # some frames read the next segment's key
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_segment_by_segment_refinement_takes_the_track_by_track_decisions(builtin, monkeypatch, threads):
+    """The refinement compiled whole, segment by segment (``_refine_kernels``, for segments that
+    read only their own keys), ends in the state the track-by-track loop over every segment at once
+    ends in: the same bit adjustments, widths, keys, world matrices, pass flags and trial count.
+    A frame rate at which t·fps rounds under a segment's first frame (that frame reads the previous
+    key at factor 1) couples some segments to their neighbour: those stay with the loop. Two
+    threads: the segments over a pool (``refine_par``, forced for this small clip)."""
+    from skelanim.clip import Clip
+    from skelanim.compress import _search, budget_search
+    from skelanim.threads import get_threads, set_threads
+    w = _wobbly(builtin, F=224, seed=4)
+    c = Clip("w", 1 / 0.041667, w.translations, w.rotations, w.scales)
+    st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
+    keys = np.arange(c.num_frames)
+    an = _Analysis(builtin.skeleton, c, st)
+    monkeypatch.setattr(_search, "PARALLEL_WORK", 0)
+    out = {}
+    prev = get_threads()
+    set_threads(threads)
+    try:
+        for fused in (False, True):
+            monkeypatch.setattr(budget_search, "FUSED_REFINE", fused)
+            s = _Search(builtin.skeleton, c, keys, st, an, "segment_largest")
+            s.bisect(tol=codec.SEEDED_TOL)
+            if fused:
+                solo = s.ev.solo()
+                assert solo.any() and not solo.all()     # both kinds of segment
+            best = s.refine(3)
+            ev = s.ev
+            out[fused] = (best, s.trials, ev.seg_pass.copy(), ev.W.copy(), ev.P.copy(),
+                          {k: v.copy() for k, v in ev.keys.items()}, {k: v.copy() for k, v in ev.widths.items()})
+    finally:
+        set_threads(prev)
+    (b0, n0, p0, W0, P0, K0, w0), (b1, n1, p1, W1, P1, K1, w1) = out[False], out[True]
+    assert b0[0] == b1[0] and np.array_equal(b0[1], b1[1])
+    assert all(np.array_equal(b0[2][k], b1[2][k]) for k in b0[2])
+    assert any((b0[2][k] < 0).any() for k in b0[2])             # the refinement took bits
+    assert n0 == n1
+    assert np.array_equal(p0, p1) and np.array_equal(P0, P1) and np.array_equal(W0, W1)
+    assert all(np.array_equal(K0[k], K1[k]) for k in K0) and all(np.array_equal(w0[k], w1[k]) for k in w0)

@@ -288,6 +288,69 @@ class Evaluator:
         self._trial = (todo, res)
         return ok, changed
 
+    def solo(self):
+        """(G,) bool: the segments whose frames read only their own keys and whose keys no other
+        segment's frames read (every frame kept; a frame just before a segment's start can read
+        the previous key when ``t·fps`` rounds under the frame: factor 1): their refinement
+        decisions depend on no other segment's widths (:meth:`refine_segments`)."""
+        G = self.G
+        own = (self.dep_lo == np.arange(G)) & (self.dep_hi == np.arange(G))
+        read = np.zeros(G + 1, np.int64)         # how many segments read each segment
+        np.add.at(read, self.dep_lo, 1)
+        np.add.at(read, self.dep_hi + 1, -1)
+        return own & (np.cumsum(read)[:G] == 1)
+
+    def refine_segments(self, todo, base, adjust, passes):
+        """The greedy refinement from the committed state (:meth:`set_state`) of the segments with
+        ``todo`` (:meth:`solo` ones), compiled whole (``_refine_kernels``): per segment, ``passes``
+        passes at most over the animated tracks (r, t, s), one bit off a track where the segment
+        stays under the budget, the same decisions as :meth:`trial_track` / :meth:`commit_track`
+        track by track. ``base`` {kind: (G, Ja)} the widths at the final scales, ``adjust`` {kind:
+        (G, Ja)} int64, updated in place. Returns the most passes a segment ran (the track-by-track
+        loop stops after a pass where no segment took a bit)."""
+        from ..threads import get_threads
+        from ._refine_kernels import refine_one, refine_par
+        G, J = self.G, len(self.parents)
+        if not hasattr(self, "_sub_csr"):
+            sizes = np.array([len(s) for s, _ in self.subtree], np.int64)
+            self._sub_csr = (np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64),
+                             np.concatenate([s for s, _ in self.subtree]).astype(np.int64),
+                             np.stack([m for _, m in self.subtree]))
+        sub_ptr, sub_idx, insub = self._sub_csr
+        K = self.seg_starts[-1]
+        kinds = []
+        for kind in ("r", "t", "s"):
+            if kind in self.kinds and adjust[kind].shape[1]:
+                X, lo3, es3, cmin, cext, srange, L, anim = self.kinds[kind]
+                na = len(anim)
+                kinds.append((X, lo3, es3, cmin, cext, srange, L, anim,
+                              np.ascontiguousarray(base[kind], np.int64), adjust[kind], self.widths[kind],
+                              self.keys[kind], self.trial_keys[kind], np.zeros((na, G), np.int64),
+                              np.full((G, na), -1, np.int64)))
+            else:       # no animated track of this kind: a kind of no tracks (its loop runs 0 times)
+                kinds.append(self._no_tracks(kind, G, K, J))
+        runs, skips = np.zeros(G, np.int64), np.zeros(G, np.int64)
+        ctx = (bool(self.REMEMBER_FAILURES), skips, self.seg_starts, *self._args(), self.trial_keys["t"],
+               self.trial_keys["r"], self.trial_keys["s"], self.parents, sub_ptr, sub_idx, insub, self.chain, self.wr,
+               self.W, self.Wt, self.P, self.d, self.unit, self.budget, self.seg_pass, self.ver)
+        args = (np.ascontiguousarray(todo, np.bool_), int(passes), tuple(kinds), ctx, self.local, runs)
+        t = get_threads()
+        if t > 1 and todo.sum() > 1 and self._work(todo, J) >= PARALLEL_WORK:
+            refine_par(*args, min(t, G))
+        else:
+            refine_one(*args)
+        self.skipped += int(skips.sum())
+        return int(runs.max(initial=0))
+
+    def _no_tracks(self, kind, G, K, J):
+        """The kernel's arguments of a kind without animated tracks (the dtypes of one with them)."""
+        C = 4 if kind == "r" else 3
+        z = np.zeros
+        return (z((K, 0, 3), np.float32 if kind == "r" else np.float64), z((G, 0, 3)), z((G, 0, 3)), z((0, 3)), z((0, 3)),
+                z((G, 0, 6), np.uint8), z((K, 0), np.int8), z(0, np.int64), z((G, 0), np.int64),
+                z((G, 0), np.int64), z((G, 0), np.int64), self.keys[kind], self.trial_keys[kind],
+                z((0, G), np.int64), z((G, 0), np.int64))
+
     def commit_track(self, kind, a, col, accept, changed):
         """Keep the trial's widths of track a in the segments ``accept`` (G,) bool; the rest go back."""
         X, lo3, es3, cmin, cext, srange, L, anim = self.kinds[kind]

@@ -21,6 +21,9 @@ SEED_STEP = 0.125     # the first step from a seeded start (log2 scale)
 # 95 % of the 453 segments of the shared clips' first searches end at 2.13 or above (median 2.88,
 # some at -2.4); from 0 every segment passed the first two trials (full evaluations of the clip)
 START = 2.0
+# the refinement of a plan whose segments read only their own keys (every frame kept) runs segment
+# by segment in one compiled kernel, over every core (False: track by track, the reference loop)
+FUSED_REFINE = True
 SEEDED, SEEDED_STEPS, SEEDED_TOL = True, 14, 1 / 64   # seeded bisection (False: the old schedule), its trials and bracket
 
 
@@ -197,14 +200,24 @@ class _Search:
             # the scales stay: a track's widths are its column of these plus its adjustment, clipped
             # (``_Plan.widths``'s last step, the same integers)
             base = {kind: self.plan.widths(kind, final) for kind in self.kinds}
-        for _ in range(passes):
+        todo = np.ones(self.G, np.bool_)       # the segments the track-by-track loop below refines
+        ran = 0
+        if ev is not None and FUSED_REFINE:
+            # segments that read only their own keys (and are read by no other): each refined alone,
+            # compiled whole; the loop below refines the rest, which read each other's keys
+            solo = ev.solo()
+            if solo.any():
+                ran = ev.refine_segments(solo, base, adjust, passes)
+                todo = ~solo
+        for p in range(passes if todo.any() else 0):
             changed = False
             for kind in ("r", "t", "s"):
                 for a in range(adjust[kind].shape[1]):
                     if ev is not None:
-                        self.trials += 1
                         col = np.clip(base[kind][:, a] + (adjust[kind][:, a] - 1), 0, MAX_BITS)
+                        col = np.where(todo, col, ev.widths[kind][:, a])    # the fused segments as they are
                         ok, moved = ev.trial_track(kind, a, col)
+                        ok &= todo
                         ev.commit_track(kind, a, col, ok, moved)
                     else:
                         trial_adj = dict(adjust)
@@ -214,10 +227,13 @@ class _Search:
                     if ok.any():
                         adjust[kind][ok, a] -= 1
                         changed = True
+            ran = max(ran, p + 1)
             if not changed:
                 break
+        # the evaluator's trials: those of the track-by-track loop over every segment at once, which
+        # stops after a pass where no segment took a bit (as many passes as any segment or group ran)
         if ev is not None:
-            self.trials += 1
+            self.trials += ran * sum(v.shape[1] for v in adjust.values()) + 1
             passed, nbytes = bool(ev.seg_pass.all()), self.plan.nbytes(self._widths(final, adjust))
         else:
             _, passed, nbytes = self.trial(final, adjust)
