@@ -105,6 +105,21 @@ def gl_context():
     return _gl["ctx"]
 
 
+def vertex_feedback(ctx, vao, n):
+    """(n, 6) float32: the v_pos and v_nrm a vertex shader writes for n vertices, read back with
+    transform feedback. A framebuffer is bound first: a surfaceless EGL context has no default
+    one, and Mesa skips a draw (transform feedback included) while none is complete, so the
+    output stayed zeros unless an earlier test had bound one."""
+    import moderngl
+    import numpy as np
+    if "fbo" not in _gl:
+        _gl["fbo"] = ctx.simple_framebuffer((1, 1))
+    _gl["fbo"].use()
+    out = ctx.buffer(reserve=n * 24)
+    vao.transform(out, mode=moderngl.POINTS, vertices=n)
+    return np.frombuffer(out.read(), np.float32).reshape(-1, 6)
+
+
 def toc_entries(data: bytes) -> dict:
     """{(type, name): (offset, length)} of a .spu package, read with plain struct from
     docs/format.md's layout (independent of skelanim's reader)."""

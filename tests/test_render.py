@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from conftest import gl_context, asset
+from conftest import gl_context, asset, vertex_feedback
 from skelanim.cli import main
 from skelanim.io import load
 from skelanim.runtime import skin_lbs, skin_dqs, skinning_matrices, pose_to_world
@@ -62,7 +62,6 @@ def test_render_gif_gpu_backend_and_file_inputs(ctx, tmp_path):
 
 def _vertex_shader_output(ctx, vs, mesh, skin, ssbo_data, binding):
     """Skinned positions written by a vertex shader, read back with transform feedback."""
-    import moderngl
     prog = ctx.program(vertex_shader=vs, varyings=["v_pos", "v_nrm"])
     vbo = [ctx.buffer(mesh.positions.tobytes()), ctx.buffer(mesh.normals.tobytes()),
            ctx.buffer(skin.joints.astype(np.int32).tobytes()), ctx.buffer(skin.weights.tobytes())]
@@ -70,9 +69,7 @@ def _vertex_shader_output(ctx, vs, mesh, skin, ssbo_data, binding):
                                   (vbo[3], "4f", "in_weights")])
     ctx.buffer(np.ascontiguousarray(ssbo_data).tobytes()).bind_to_storage_buffer(binding)
     prog["view_proj"].write(np.eye(4, dtype=np.float32).tobytes())
-    out = ctx.buffer(reserve=mesh.num_vertices * 24)
-    vao.transform(out, mode=moderngl.POINTS, vertices=mesh.num_vertices)
-    return np.frombuffer(out.read(), np.float32).reshape(-1, 6)[:, :3]
+    return vertex_feedback(ctx, vao, mesh.num_vertices)[:, :3]
 
 
 @pytest.mark.parametrize("src", ["builtin", "gltf/Fox.glb", "gltf/CesiumMan.gltf"])
@@ -123,7 +120,6 @@ def test_dqs_keeps_volume_at_a_twist():
 
 
 def test_dqs_vertex_shader_matches_cpu(ctx, builtin):
-    import moderngl
     from skelanim.render.renderer import DQS_VS
     from skelanim.runtime.skinning import dual_quaternions
     a = builtin
@@ -139,7 +135,6 @@ def test_blended_vertex_shader_matches_cpu(ctx, builtin):
     """A "blended" skin (Maya's weight-blended: (1 - b) linear + b dual quaternion per vertex): the
     renderer's vertex shader, read back with transform feedback, against the CPU's skin_mesh (itself
     checked against ufbx's DQ and blended skinning), with b = 0, 1 and values between."""
-    import moderngl
     from skelanim.asset import Skin
     from skelanim.render.renderer import BLEND_VS
     from skelanim.runtime.skinning import dual_quaternions, skin_mesh
@@ -157,9 +152,7 @@ def test_blended_vertex_shader_matches_cpu(ctx, builtin):
     ctx.buffer(np.ascontiguousarray(mats.transpose(0, 2, 1)).astype(np.float32).tobytes()).bind_to_storage_buffer(0)
     ctx.buffer(dual_quaternions(mats).astype(np.float32).tobytes()).bind_to_storage_buffer(2)
     prog["view_proj"].write(np.eye(4, dtype=np.float32).tobytes())
-    out = ctx.buffer(reserve=mesh.num_vertices * 24)
-    vao.transform(out, mode=moderngl.POINTS, vertices=mesh.num_vertices)
-    gpu = np.frombuffer(out.read(), np.float32).reshape(-1, 6)
+    gpu = vertex_feedback(ctx, vao, mesh.num_vertices)
     cpu_p, cpu_n = skin_mesh(mats[None], mesh.positions, blended, normals=mesh.normals)
     lin = skin_lbs(mats[None], mesh.positions, skin.joints, skin.weights)[0]
     assert np.abs(cpu_p[0] - lin).max() > 1e-3 * mesh.bbox_diagonal()      # the pose tells the methods apart
