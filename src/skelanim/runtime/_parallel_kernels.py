@@ -1,15 +1,18 @@
 """Multi-threaded versions of the per-character kernels of ``_numba_kernels`` (see ``skelanim.threads``).
 
-Each wrapper runs one ``prange`` iteration per thread. The characters are cut into chunks
-(``CHUNKS_PER_THREAD`` per thread, contiguous) and each thread has a home range of them, the same
-every call: it takes its own chunks first from its counter (``_next``), so a character's rows are
-read and written by the same core call after call and stay in that core's cache, and then the
-chunks of the other threads' ranges that they have not reached: a thread that wakes late or loses
-its core to another process gets its range finished for it instead of finishing last (a static
-split into one block per thread waited for it; one shared counter, where any thread took any
-chunk, moved the rows between the cores' caches every call: 1000 characters x 67 joints, quiet
-machine, 2-thread scaling of blend 1.62-1.65 -> 1.78-1.91, local_to_world 1.51-1.69 -> 1.89-1.92,
-frame 1.67-1.72 -> 1.84-1.89). The arithmetic per character is the very same code, so results
+Each wrapper runs one ``prange`` iteration per thread. Each thread has a home range of the
+characters, the same every call, and takes it in chunks from its own counter (``_span``), so a
+character's rows are read and written by the same core call after call and stay in that core's
+cache; then it takes the chunks of the other threads' ranges that they have not reached: a thread
+that wakes late or loses its core to another process gets its range finished for it instead of
+finishing last (a static split into one block per thread waited for it; one shared counter, where
+any thread took any chunk, moved the rows between the cores' caches every call: 1000 characters x
+67 joints, quiet machine, 2-thread scaling of blend 1.62-1.65 -> 1.78-1.91, local_to_world
+1.51-1.69 -> 1.89-1.92, frame 1.67-1.72 -> 1.84-1.89). A range's chunks shrink as they go (half of
+what is left, down to ``MIN_CHUNK`` characters: guided scheduling), so the thread that finishes
+first waits at most for the other's small last chunk; with four equal chunks per range it waited
+for up to a quarter of a range (blend, 1000 characters, 2 threads, interleaved: 1.78-1.91 ->
+1.85-1.98). The arithmetic per character is the very same code, so results
 match the one-thread path bit for bit. Every kernel here, as the one-thread kernels they run, is
 compiled without reference counting (``njit(refcounts=False)``: no atomic counter updates of the
 sliced arrays, which both threads would write). Skinning and morph targets have their own kernels
@@ -92,7 +95,8 @@ LINE = 8                     # int64 counters per 64-byte cache line: one line p
 @njit(fastmath=True, nogil=True, boundscheck=False, inline="always")
 def _homes(counters, nb_, chunks):
     """Thread b's counter (at b * LINE) starts at the first chunk of its home range, chunks
-    b * chunks // nb_ to (b + 1) * chunks // nb_ - 1."""
+    b * chunks // nb_ to (b + 1) * chunks // nb_ - 1 (``_next``: fixed chunks, the encoder's
+    segments)."""
     for b in range(nb_):
         counters[b * LINE] = b * chunks // nb_
 
@@ -100,10 +104,9 @@ def _homes(counters, nb_, chunks):
 @njit(fastmath=True, nogil=True, boundscheck=False, inline="always")
 def _next(counters, b, k, nb_, chunks):
     """(the next chunk for thread b, k), or (-1, k) when none is left: thread b takes the chunks of
-    its own home range first (the same characters every call, so their rows stay in its core's
-    cache from one call to the next), then those the other threads have not reached (a thread that
-    wakes late or loses its core gets its range finished for it); ``k``: how many ranges past its
-    own it takes from now (0 at first, then as returned)."""
+    its own home range first, then those the other threads have not reached (as :func:`_span`,
+    with chunks of one size set by ``_homes``); ``k``: how many ranges past its own it takes from
+    now (0 at first, then as returned)."""
     while k < nb_:
         v = b + k
         v = v - nb_ if v >= nb_ else v
@@ -114,32 +117,58 @@ def _next(counters, b, k, nb_, chunks):
     return -1, k
 
 
-CHUNKS_PER_THREAD = 4        # chunks per thread (1000 characters x 67 joints: ~40 µs each); 16 measured
-                             # slower with home ranges (blend 2-thread 1.49-1.86 against 1.78-1.91)
+MIN_CHUNK = 8                # characters: the smallest chunk, at the end of a home range
 
 
 @njit(fastmath=True, nogil=True, boundscheck=False, inline="always")
-def _chunking(N, nb_, quantum):
-    """(characters per chunk, chunks) for N characters over nb_ threads: CHUNKS_PER_THREAD chunks
-    per thread, at least 8 characters each, a multiple of ``quantum``."""
-    step = max(8, (N + CHUNKS_PER_THREAD * nb_ - 1) // (CHUNKS_PER_THREAD * nb_))
-    step = (step + quantum - 1) // quantum * quantum
-    return step, (N + step - 1) // step
+def _bounds(v, i, N, nb_, q):
+    """Characters [lo, hi) of chunk i of thread v's home range (lo == hi: past its last chunk).
+    The range is thread v's share of the N characters in whole groups of q (the last group may be
+    short); its chunks take half of what is left each (guided scheduling), at least MIN_CHUNK
+    characters: 1000 characters over 2 threads give chunks of 250, 125, 63, 31, 16, 8, 7."""
+    U = (N + q - 1) // q
+    u_lo, u_hi = v * U // nb_, (v + 1) * U // nb_
+    least = max(1, (MIN_CHUNK + q - 1) // q)
+    left = u_hi - u_lo
+    for _ in range(i):
+        left -= max((left + 1) // 2, least)
+        if left <= 0:
+            return 0, 0
+    a = u_hi - left
+    b = min(a + max((left + 1) // 2, least), u_hi)
+    return min(a * q, N), min(b * q, N)
+
+
+@njit(fastmath=True, nogil=True, boundscheck=False, inline="always")
+def _span(counters, b, k, nb_, N, q):
+    """(lo, hi, k): the next characters for thread b, or lo == hi when none are left. Thread b takes
+    the chunks of its own home range first (the same characters every call, so their rows stay in
+    its core's cache from one call to the next), then those of the other threads' ranges that they
+    have not reached (a thread that wakes late or loses its core gets its range finished for it).
+    The chunks of a range shrink as they go (:func:`_bounds`), so a thread that runs out of work
+    waits at most for the small chunk the other thread is on, instead of one of a fixed quarter
+    of its range. ``counters`` (nb_ * LINE) int64 zeros: per thread, its range's next chunk (its
+    own cache line); ``k``: how many ranges past its own thread b takes from now (0 at first, then
+    as returned); ``q``: characters per group (chunks are whole groups)."""
+    while k < nb_:
+        v = b + k
+        v = v - nb_ if v >= nb_ else v
+        lo, hi = _bounds(v, _claim_at(counters, v * LINE), N, nb_, q)
+        if lo < hi:
+            return lo, hi, k
+        k += 1
+    return 0, 0, k
 
 
 @_par
 def _sample_par(T, R, S, f0, f1, alpha, oT, oR, oS, nb_):
     N = f0.shape[0]
-    step, chunks = _chunking(N, nb_, 1)
     counters = stack_zeros(nb_ * LINE, np.int64)   # per thread, the next chunk of its home range
-    _homes(counters, nb_, chunks)
     for b in nb.prange(nb_):
-        c, k = _next(counters, b, 0, nb_, chunks)
-        while c >= 0:
-            lo = c * step
-            hi = min(lo + step, N)
+        lo, hi, k = _span(counters, b, 0, nb_, N, 1)
+        while lo < hi:
             _nk.sample(T, R, S, f0[lo:hi], f1[lo:hi], alpha[lo:hi], oT[lo:hi], oR[lo:hi], oS[lo:hi])
-            c, k = _next(counters, b, k, nb_, chunks)
+            lo, hi, k = _span(counters, b, k, nb_, N, 1)
 
 
 def sample(T, R, S, f0, f1, alpha, oT, oR, oS):
@@ -161,17 +190,13 @@ def _blend_par(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nb_):
     if not _nk.factors_ok(f):
         return False
     N = f.shape[0]
-    step, chunks = _chunking(N, nb_, 1)
     counters = stack_zeros(nb_ * LINE, np.int64)   # per thread, the next chunk of its home range
-    _homes(counters, nb_, chunks)
     for b in nb.prange(nb_):
-        c, k = _next(counters, b, 0, nb_, chunks)
-        while c >= 0:
-            lo = c * step
-            hi = min(lo + step, N)
+        lo, hi, k = _span(counters, b, 0, nb_, N, 1)
+        while lo < hi:
             _nk.blend(aT[lo:hi], aR[lo:hi], aS[lo:hi], bT[lo:hi], bR[lo:hi], bS[lo:hi], f[lo:hi],
                       oT[lo:hi], oR[lo:hi], oS[lo:hi])
-            c, k = _next(counters, b, k, nb_, chunks)
+            lo, hi, k = _span(counters, b, k, nb_, N, 1)
     return True
 
 
@@ -180,17 +205,13 @@ def _blend_nlerp_par(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nb_):
     if not _nk.factors_ok(f):
         return False
     N = f.shape[0]
-    step, chunks = _chunking(N, nb_, 1)
     counters = stack_zeros(nb_ * LINE, np.int64)   # per thread, the next chunk of its home range
-    _homes(counters, nb_, chunks)
     for b in nb.prange(nb_):
-        c, k = _next(counters, b, 0, nb_, chunks)
-        while c >= 0:
-            lo = c * step
-            hi = min(lo + step, N)
+        lo, hi, k = _span(counters, b, 0, nb_, N, 1)
+        while lo < hi:
             _nk.blend_nlerp(aT[lo:hi], aR[lo:hi], aS[lo:hi], bT[lo:hi], bR[lo:hi], bS[lo:hi], f[lo:hi],
                             oT[lo:hi], oR[lo:hi], oS[lo:hi])
-            c, k = _next(counters, b, k, nb_, chunks)
+            lo, hi, k = _span(counters, b, k, nb_, N, 1)
     return True
 
 
@@ -227,16 +248,12 @@ def blend_nlerp(aT, aR, aS, bT, bR, bS, f, oT, oR, oS):
 @_par
 def _pose_to_world_par(T, R, S, parents, out, nb_):
     N = T.shape[0]
-    step, chunks = _chunking(N, nb_, _nk.WORLD_GROUP)
     counters = stack_zeros(nb_ * LINE, np.int64)   # per thread, the next chunk of its home range
-    _homes(counters, nb_, chunks)
     for b in nb.prange(nb_):
-        c, k = _next(counters, b, 0, nb_, chunks)
-        while c >= 0:
-            lo = c * step
-            hi = min(lo + step, N)
+        lo, hi, k = _span(counters, b, 0, nb_, N, _nk.WORLD_GROUP)
+        while lo < hi:
             _nk.pose_to_world(T[lo:hi], R[lo:hi], S[lo:hi], parents, out[lo:hi])
-            c, k = _next(counters, b, k, nb_, chunks)
+            lo, hi, k = _span(counters, b, k, nb_, N, _nk.WORLD_GROUP)
 
 
 def pose_to_world(T, R, S, parents, out):
@@ -272,17 +289,13 @@ def pose_to_world_f64(T, R, S, parents, out):
 @_par
 def _frame_par(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out, q, nb_):
     N = f.shape[0]
-    step, chunks = _chunking(N, nb_, 1)
     counters = stack_zeros(nb_ * LINE, np.int64)   # per thread, the next chunk of its home range
-    _homes(counters, nb_, chunks)
     for b in nb.prange(nb_):
-        c, k = _next(counters, b, 0, nb_, chunks)
-        while c >= 0:
-            lo = c * step
-            hi = min(lo + step, N)
+        lo, hi, k = _span(counters, b, 0, nb_, N, 1)
+        while lo < hi:
             _nk.frame(T, R, S, fa0[lo:hi], fa1[lo:hi], aa[lo:hi], fb0[lo:hi], fb1[lo:hi], ab[lo:hi], f[lo:hi],
                       parents, oT[lo:hi], oR[lo:hi], oS[lo:hi], out[lo:hi], q[b])
-            c, k = _next(counters, b, k, nb_, chunks)
+            lo, hi, k = _span(counters, b, k, nb_, N, 1)
 
 
 def frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out):
@@ -299,16 +312,12 @@ def frame(T, R, S, fa0, fa1, aa, fb0, fb1, ab, f, parents, oT, oR, oS, out):
 @_par
 def _pose_to_world_inherit_par(T, R, S, parents, mode, src, out, nb_):
     N = T.shape[0]
-    step, chunks = _chunking(N, nb_, 1)
     counters = stack_zeros(nb_ * LINE, np.int64)   # per thread, the next chunk of its home range
-    _homes(counters, nb_, chunks)
     for b in nb.prange(nb_):
-        c, k = _next(counters, b, 0, nb_, chunks)
-        while c >= 0:
-            lo = c * step
-            hi = min(lo + step, N)
+        lo, hi, k = _span(counters, b, 0, nb_, N, 1)
+        while lo < hi:
             _nk.pose_to_world_inherit(T[lo:hi], R[lo:hi], S[lo:hi], parents, mode, src, out[lo:hi])
-            c, k = _next(counters, b, k, nb_, chunks)
+            lo, hi, k = _span(counters, b, k, nb_, N, 1)
 
 
 def pose_to_world_inherit(T, R, S, parents, mode, src, out):
@@ -321,16 +330,12 @@ def pose_to_world_inherit(T, R, S, parents, mode, src, out):
 @_par
 def _affine_mul_par(world, inv_bind, out, nb_):
     N = world.shape[0]
-    step, chunks = _chunking(N, nb_, 1)
     counters = stack_zeros(nb_ * LINE, np.int64)   # per thread, the next chunk of its home range
-    _homes(counters, nb_, chunks)
     for b in nb.prange(nb_):
-        c, k = _next(counters, b, 0, nb_, chunks)
-        while c >= 0:
-            lo = c * step
-            hi = min(lo + step, N)
+        lo, hi, k = _span(counters, b, 0, nb_, N, 1)
+        while lo < hi:
             _nk.affine_mul(world[lo:hi], inv_bind, out[lo:hi])
-            c, k = _next(counters, b, k, nb_, chunks)
+            lo, hi, k = _span(counters, b, k, nb_, N, 1)
 
 
 def affine_mul(world, inv_bind, out):
@@ -350,17 +355,13 @@ def affine_mul(world, inv_bind, out):
 def _blend_layers_par(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS, threshold,
                       oT, oR, oS, nb_):
     N = rows.shape[0]
-    step, chunks = _chunking(N, nb_, 1)
     counters = stack_zeros(nb_ * LINE, np.int64)   # per thread, the next chunk of its home range
-    _homes(counters, nb_, chunks)
     for b in nb.prange(nb_):
-        c, k = _next(counters, b, 0, nb_, chunks)
-        while c >= 0:
-            lo = c * step
-            hi = min(lo + step, N)
+        lo, hi, k = _span(counters, b, 0, nb_, N, 1)
+        while lo < hi:
             _nk.blend_layers(LT, LR, LS, rows[lo:hi], weights[lo:hi], masks, mask_idx[lo:hi], modes[lo:hi],
                              restT, restR, restS, threshold, oT[lo:hi], oR[lo:hi], oS[lo:hi])
-            c, k = _next(counters, b, k, nb_, chunks)
+            lo, hi, k = _span(counters, b, k, nb_, N, 1)
 
 
 def blend_layers(LT, LR, LS, rows, weights, masks, mask_idx, modes, restT, restR, restS, threshold, oT, oR, oS):

@@ -21,7 +21,7 @@ from . import _scratch  # noqa: F401  (in the cache key)
 from ._kernel_jit import ZERO, _vinline, _vjitn as _vjit
 from ._scratch import stack_empty, stack_zeros
 from ._parallel_kernels import _blocks as blocks      # noqa: F401  (how many blocks a call of N characters takes)
-from ._parallel_kernels import LINE, _chunking, _homes, _next
+from ._parallel_kernels import LINE, _span
 
 _par = njit(fastmath=True, nogil=True, boundscheck=False, error_model="numpy", parallel=True, refcounts=False)
 # the layer-stack row helpers, shared with ``blend_layers``
@@ -155,18 +155,14 @@ def stack_frame_par(T, R, S, ids, times, weights, masks, mask_idx, modes, frames
     """``stack_frame`` over ``nb_`` threads, each taking the chunks of its home range of characters
     first, then what the others have not reached (``_parallel_kernels._next``)."""
     N = ids.shape[0]
-    step, chunks = _chunking(N, nb_, 1)
     counters = stack_zeros(nb_ * LINE, np.int64)   # per thread, the next chunk of its home range
-    _homes(counters, nb_, chunks)
     for b in nb.prange(nb_):
-        c, k = _next(counters, b, 0, nb_, chunks)
-        while c >= 0:
-            lo = c * step
-            hi = min(lo + step, N)
+        lo, hi, k = _span(counters, b, 0, nb_, N, 1)
+        while lo < hi:
             stack_frame(T, R, S, ids[lo:hi], times[lo:hi], weights[lo:hi], masks, mask_idx[lo:hi], modes[lo:hi],
                         frames, offsets, fps, uniform, key_times, durations, restT, restR, restS, threshold, parents,
                         inv_bind, root[lo:hi], has_root, oT[lo:hi], oR[lo:hi], oS[lo:hi], world[lo:hi], skin[lo:hi])
-            c, k = _next(counters, b, k, nb_, chunks)
+            lo, hi, k = _span(counters, b, k, nb_, N, 1)
 
 
 # -- the layer schedule's per-frame formulas (float64, no fastmath: the bits of the NumPy formulas
@@ -262,19 +258,15 @@ def snapshot_par(phases, clip_ids, loops, durations, w_from, w_to, w_clock, w_sp
     :func:`stack_frame_par` gives it next (the same chunks: its rows of ``times`` and ``weights``
     are written by the core that reads them), the same arithmetic per slot."""
     N = phases.shape[0]
-    step, chunks = _chunking(N, nb_, 1)
     counters = stack_zeros(nb_ * LINE, np.int64)   # per thread, the next chunk of its home range
-    _homes(counters, nb_, chunks)
     oks = stack_zeros(nb_ * LINE, np.int64)        # per thread: 1 where a slot was not valid
     for b in nb.prange(nb_):
-        c, k = _next(counters, b, 0, nb_, chunks)
-        while c >= 0:
-            lo = c * step
-            hi = min(lo + step, N)
+        lo, hi, k = _span(counters, b, 0, nb_, N, 1)
+        while lo < hi:
             if not _snapshot_rows(lo, hi, phases, clip_ids, loops, durations, w_from, w_to, w_clock, w_span, w_scale,
                                   weights, times, w32):
                 oks[b * LINE] = 1
-            c, k = _next(counters, b, k, nb_, chunks)
+            lo, hi, k = _span(counters, b, k, nb_, N, 1)
     bad = 0
     for b in range(nb_):
         bad += oks[b * LINE]
