@@ -9,6 +9,7 @@ import numpy as np
 
 from .._jit import njit
 from ..runtime import _scratch  # noqa: F401  (in the cache key)
+from ..runtime._parallel_kernels import LINE, _span
 from ..runtime._scratch import stack_empty, stack_zeros
 from . import _dequantize, _intrinsics, _key_search, _per_track, _rotation_blocks  # noqa: F401
 from ._dequantize import SMALLEST_THREE
@@ -164,29 +165,35 @@ def sample_packed_par(nb_, times, time_bits, loop, duration, cursor, rows, J, kt
                       mode, largest_key, r_seg_t, r_clip_t,
                       s_fixed_j, s_fixed, s_anim, s_stream, s_seg_off, s_wl, s_range, s_cr, s_nf,
                       oT, oR, oS):
-    """:func:`sample_packed` over ``nb_`` blocks of the samples, one thread each (the same code per
-    sample, so the same results); the inputs are checked first, nothing is written on an error."""
+    """:func:`sample_packed` over ``nb_`` threads, each taking chunks of the samples from its own
+    home range first, then from the others' (``_parallel_kernels._span``: chunks that halve as they
+    go; the same code per sample, so the same results); the inputs are checked first, nothing is
+    written on an error. (One static block per thread was measured faster than chunks of one size
+    from a shared counter; the guided chunks of home ranges against that block, 1000 samples of
+    cmu_01_01, in-process A/B, seven rounds: 2-thread scaling as good or better in each, 1.21-1.24
+    -> 1.51-1.53 in two of them.)"""
     N = times.shape[0]
     M = oT.shape[0] // max(3 * J, 1)
     by_row = rows.shape[0] > 0
     bad = _bad_inputs(time_bits, rows, N, M)
     if bad:
         return bad
-    step = (N + nb_ - 1) // nb_                 # one block per thread: dynamic chunks measured slower here
+    counters = stack_zeros(nb_ * LINE, np.int64)   # per thread, the next chunk of its home range
     for b in nb.prange(nb_):
-        lo = b * step
-        hi = min(lo + step, N)
-        if by_row:        # each block's rows of the whole output
-            sample_packed(times[lo:hi], time_bits[lo:hi], loop, duration, cursor[lo:hi], rows[lo:hi], J, kt, fps,
-                          every_frame, seg_starts, seg_shift, t_fixed_j, t_fixed, t_anim, t_stream, t_seg_off, t_wl,
-                          t_range, t_cr, t_nf, r_fixed_j, r_fixed, r_anim, r_stream, r_seg_off, r_wl, r_range, r_cr,
-                          r_nf, mode, largest_key, r_seg_t, r_clip_t, s_fixed_j, s_fixed, s_anim, s_stream, s_seg_off,
-                          s_wl, s_range, s_cr, s_nf, oT, oR, oS)
-        else:             # each block's slice of the output
-            sample_packed(times[lo:hi], time_bits[lo:hi], loop, duration, cursor[lo:hi], rows, J, kt, fps,
-                          every_frame, seg_starts, seg_shift, t_fixed_j, t_fixed, t_anim, t_stream, t_seg_off, t_wl,
-                          t_range, t_cr, t_nf, r_fixed_j, r_fixed, r_anim, r_stream, r_seg_off, r_wl, r_range, r_cr,
-                          r_nf, mode, largest_key, r_seg_t, r_clip_t, s_fixed_j, s_fixed, s_anim, s_stream, s_seg_off,
-                          s_wl, s_range, s_cr, s_nf, oT[lo * 3 * J:hi * 3 * J], oR[lo * 4 * J:hi * 4 * J],
-                          oS[lo * 3 * J:hi * 3 * J])
+        lo, hi, k = _span(counters, b, 0, nb_, N, 1)
+        while lo < hi:
+            if by_row:        # each block's rows of the whole output
+                sample_packed(times[lo:hi], time_bits[lo:hi], loop, duration, cursor[lo:hi], rows[lo:hi], J, kt, fps,
+                              every_frame, seg_starts, seg_shift, t_fixed_j, t_fixed, t_anim, t_stream, t_seg_off, t_wl,
+                              t_range, t_cr, t_nf, r_fixed_j, r_fixed, r_anim, r_stream, r_seg_off, r_wl, r_range, r_cr,
+                              r_nf, mode, largest_key, r_seg_t, r_clip_t, s_fixed_j, s_fixed, s_anim, s_stream,
+                              s_seg_off, s_wl, s_range, s_cr, s_nf, oT, oR, oS)
+            else:             # each block's slice of the output
+                sample_packed(times[lo:hi], time_bits[lo:hi], loop, duration, cursor[lo:hi], rows, J, kt, fps,
+                              every_frame, seg_starts, seg_shift, t_fixed_j, t_fixed, t_anim, t_stream, t_seg_off, t_wl,
+                              t_range, t_cr, t_nf, r_fixed_j, r_fixed, r_anim, r_stream, r_seg_off, r_wl, r_range, r_cr,
+                              r_nf, mode, largest_key, r_seg_t, r_clip_t, s_fixed_j, s_fixed, s_anim, s_stream,
+                              s_seg_off, s_wl, s_range, s_cr, s_nf, oT[lo * 3 * J:hi * 3 * J],
+                              oR[lo * 4 * J:hi * 4 * J], oS[lo * 3 * J:hi * 3 * J])
+            lo, hi, k = _span(counters, b, k, nb_, N, 1)
     return 0
