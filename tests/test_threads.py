@@ -179,6 +179,77 @@ def test_home_ranges_hand_out_every_chunk_once_and_finish_a_late_threads_range()
                 assert home[b] - {max(home[b], default=-1)} <= mine
 
 
+
+def test_guided_home_ranges_cover_every_character_once_in_shrinking_chunks():
+    """The per-character kernels' scheduler (``_span`` / ``_bounds``): thread b's home range is its
+    share of the characters in whole groups of q; it is handed out in chunks that halve as they go,
+    down to MIN_CHUNK characters (bar a range's last). Replayed in one thread: a thread alone takes
+    its own range in order and then every other range in turn (the others, late, find nothing
+    left); threads taking turns take exactly their own ranges. Every character is handed out
+    exactly once, and every chunk but a range's last starts and ends on a group boundary."""
+    from numba import njit
+    from skelanim.runtime._parallel_kernels import LINE, MIN_CHUNK, _span
+
+    @njit
+    def alone(nb_, N, q, first):
+        counters = np.zeros(nb_ * LINE, np.int64)
+        got = []
+        for b in [first] + [x for x in range(nb_) if x != first]:
+            lo, hi, k = _span(counters, b, 0, nb_, N, q)
+            while lo < hi:
+                got.append((b, lo, hi))
+                lo, hi, k = _span(counters, b, k, nb_, N, q)
+        return got
+
+    @njit
+    def turns(nb_, N, q):
+        counters = np.zeros(nb_ * LINE, np.int64)
+        got = []
+        ks = np.zeros(nb_, np.int64)
+        done = np.zeros(nb_, np.bool_)
+        while not done.all():
+            for b in range(nb_):
+                if done[b]:
+                    continue
+                lo, hi, ks[b] = _span(counters, b, ks[b], nb_, N, q)
+                if lo >= hi:
+                    done[b] = True
+                else:
+                    got.append((b, lo, hi))
+        return got
+
+    for nb_, N, q in ((2, 1000, 1), (2, 1000, 4), (3, 1001, 4), (4, 130, 1), (2, 7, 4), (2, 1, 1)):
+        U = -(-N // q)
+        home = [(b * U // nb_ * q, min((b + 1) * U // nb_ * q, N)) for b in range(nb_)]
+        for first in range(nb_):
+            got = alone(nb_, N, q, first)
+            assert {b for b, _, _ in got} <= {first}
+            spans = [(lo, hi) for _, lo, hi in got]
+            owner = [next(v for v in range(nb_) if home[v][0] <= lo < home[v][1]) for lo, _ in spans]
+            ranges = [v for n, v in enumerate(owner) if n == 0 or owner[n - 1] != v]
+            assert ranges == [v for v in ((first + k) % nb_ for k in range(nb_)) if home[v][0] < home[v][1]]
+            for v in ranges:                         # each range in turn, tiled in order by its chunks
+                mine = [sp for sp, o in zip(spans, owner) if o == v]
+                assert mine[0][0] == home[v][0] and mine[-1][1] == home[v][1]
+                assert all(a[1] == c[0] for a, c in zip(mine, mine[1:]))
+                sizes = [hi - lo for lo, hi in mine]
+                assert all(x >= y for x, y in zip(sizes, sizes[1:-1]))      # halving, bar the last
+                assert all(x >= MIN_CHUNK for x in sizes[:-1])
+                assert all(lo % q == 0 for lo, _ in mine)
+            covered = np.zeros(N, np.int64)
+            for lo, hi in spans:
+                covered[lo:hi] += 1
+            assert (covered == 1).all()
+        got = turns(nb_, N, q)
+        covered = np.zeros(N, np.int64)
+        for _, lo, hi in got:
+            covered[lo:hi] += 1
+        assert (covered == 1).all()
+        if N % (nb_ * q) == 0:          # even ranges: each thread takes exactly its own (an uneven
+            for b in range(nb_):        # range's last chunk may go to a thread done first)
+                assert sorted((lo, hi) for x, lo, hi in got if x == b)[0][0] == home[b][0]
+                assert sum(hi - lo for x, lo, hi in got if x == b) == home[b][1] - home[b][0]
+
 @pytest.mark.parametrize("threads", [1, 2])
 def test_blend_rejects_non_finite_factors_and_writes_nothing(crowd, threads2, threads):
     """A NaN or inf factor raises DataError on the compiled path too (checked inside the kernel, as
