@@ -26,7 +26,7 @@ from ._simd import (zeros16, fma16, store_point, store_unit, blend_cols4, store_
 
 from . import _scratch  # noqa: F401  (in the cache key)
 from ._kernel_jit import ONE, ZERO, _inline, _jit, _jitn, empty64
-from ._parallel_kernels import _claim_at
+from ._parallel_kernels import LINE, _span
 from ._scratch import stack_zeros
 
 _par = njit(fastmath=True, nogil=True, boundscheck=False, parallel=True)
@@ -303,50 +303,55 @@ def dqs(dq, pos, nrm, joints, weights, opos, onrm, do_normals, lo, hi):
         n += 1
 
 
-# -- threaded: blocks of the flattened range; lbs, morph and dqs: each thread takes the next block from
-#    an atomic counter (the same blocks as a static split, so the same results) ------------------------
+# -- threaded: the flattened range over nb_ threads, each taking guided chunks of its own home range
+#    first, then of the others' (``_parallel_kernels._span``), in whole groups of SKIN_GROUP indices:
+#    a chunk's bounds depend only on the range and the thread count, so the results do too ----------
+
+SKIN_GROUP = 4096       # (character, vertex) indices per unit of a chunk: a character's palette is laid
+                        # out once per chunk it starts in, so chunks stay this large (~10 µs of work)
+
 
 @_parn
-def lbs_par(mats, pos, nrm, joints, weights, opos, onrm, do_normals, iruns, nblocks):
+def lbs_par(mats, pos, nrm, joints, weights, opos, onrm, do_normals, iruns, nb_):
     total = opos.shape[0] * opos.shape[1]
-    step = (total + nblocks - 1) // nblocks
-    counter = stack_zeros(1, np.int64)          # the next block (dynamic: a late thread takes fewer)
-    for _t in nb.prange(nblocks):               # (an iteration that finds none left ends at once)
-        b = _claim_at(counter, 0)
-        while b < nblocks:
-            lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, iruns, b * step, min(b * step + step, total))
-            b = _claim_at(counter, 0)
+    counters = stack_zeros(nb_ * LINE, np.int64)    # per thread, the next chunk of its home range
+    for b in nb.prange(nb_):
+        lo, hi, k = _span(counters, b, 0, nb_, total, SKIN_GROUP)
+        while lo < hi:
+            lbs(mats, pos, nrm, joints, weights, opos, onrm, do_normals, iruns, lo, hi)
+            lo, hi, k = _span(counters, b, k, nb_, total, SKIN_GROUP)
 
 
 @_par
 def morph_lbs_par(mats, pos, nrm, dpos, dnrm, runs, mw, joints, weights, opos, onrm, do_normals, morph_normals,
-                  iruns, nblocks):
+                  iruns, nb_):
     total = opos.shape[0] * opos.shape[1]
-    step = (total + nblocks - 1) // nblocks
-    for b in nb.prange(nblocks):
-        morph_lbs(mats, pos, nrm, dpos, dnrm, runs, mw, joints, weights, opos, onrm, do_normals, morph_normals,
-                  iruns, b * step, min(b * step + step, total))
+    counters = stack_zeros(nb_ * LINE, np.int64)    # per thread, the next chunk of its home range
+    for b in nb.prange(nb_):
+        lo, hi, k = _span(counters, b, 0, nb_, total, SKIN_GROUP)
+        while lo < hi:
+            morph_lbs(mats, pos, nrm, dpos, dnrm, runs, mw, joints, weights, opos, onrm, do_normals, morph_normals,
+                      iruns, lo, hi)
+            lo, hi, k = _span(counters, b, k, nb_, total, SKIN_GROUP)
 
 
 @_parn
-def morph_par(pos, nrm, dpos, dnrm, runs, weights, opos, onrm, do_normals, nblocks):
+def morph_par(pos, nrm, dpos, dnrm, runs, weights, opos, onrm, do_normals, nb_):
     total = opos.shape[0] * opos.shape[1]
-    step = (total + nblocks - 1) // nblocks
-    counter = stack_zeros(1, np.int64)          # the next block (dynamic: a late thread takes fewer)
-    for _t in nb.prange(nblocks):               # (an iteration that finds none left ends at once)
-        b = _claim_at(counter, 0)
-        while b < nblocks:
-            morph(pos, nrm, dpos, dnrm, runs, weights, opos, onrm, do_normals, b * step, min(b * step + step, total))
-            b = _claim_at(counter, 0)
+    counters = stack_zeros(nb_ * LINE, np.int64)    # per thread, the next chunk of its home range
+    for b in nb.prange(nb_):
+        lo, hi, k = _span(counters, b, 0, nb_, total, SKIN_GROUP)
+        while lo < hi:
+            morph(pos, nrm, dpos, dnrm, runs, weights, opos, onrm, do_normals, lo, hi)
+            lo, hi, k = _span(counters, b, k, nb_, total, SKIN_GROUP)
 
 
 @_parn
-def dqs_par(dq, pos, nrm, joints, weights, opos, onrm, do_normals, nblocks):
+def dqs_par(dq, pos, nrm, joints, weights, opos, onrm, do_normals, nb_):
     total = opos.shape[0] * opos.shape[1]
-    step = (total + nblocks - 1) // nblocks
-    counter = stack_zeros(1, np.int64)          # the next block (dynamic: a late thread takes fewer)
-    for _t in nb.prange(nblocks):               # (an iteration that finds none left ends at once)
-        b = _claim_at(counter, 0)
-        while b < nblocks:
-            dqs(dq, pos, nrm, joints, weights, opos, onrm, do_normals, b * step, min(b * step + step, total))
-            b = _claim_at(counter, 0)
+    counters = stack_zeros(nb_ * LINE, np.int64)    # per thread, the next chunk of its home range
+    for b in nb.prange(nb_):
+        lo, hi, k = _span(counters, b, 0, nb_, total, SKIN_GROUP)
+        while lo < hi:
+            dqs(dq, pos, nrm, joints, weights, opos, onrm, do_normals, lo, hi)
+            lo, hi, k = _span(counters, b, k, nb_, total, SKIN_GROUP)

@@ -55,20 +55,20 @@ MIN_SKIN_VERTICES = 32768     # characters × vertices per call below which one 
 
 
 def _skin_blocks(total):
-    """Blocks of the (character, vertex) range for the threaded kernel (0: one thread)."""
+    """Threads for the threaded kernel over the (character, vertex) range (0: one thread)."""
     from .. import threads
     t = threads.get_threads()
     if t <= 1 or total < MIN_SKIN_VERTICES:
         return 0
-    return min(4 * t, total // 4096)
+    return min(t, total // 4096)
 
 
 def _run_blocks(serial, par, args, total):
     """``serial(*args, 0, total)`` over the flattened (character, vertex) range, or ``par(*args,
-    blocks)`` splitting it over ``skelanim.threads`` (:func:`_skin_blocks`); nothing when it is empty."""
-    blocks = _skin_blocks(total)
-    if blocks:
-        par(*args, blocks)
+    threads)`` splitting it over ``skelanim.threads`` (:func:`_skin_blocks`); nothing when it is empty."""
+    threads = _skin_blocks(total)
+    if threads:
+        par(*args, threads)
     elif total:
         serial(*args, 0, total)
 
