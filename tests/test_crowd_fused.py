@@ -10,7 +10,7 @@ from skelanim import Crowd
 from skelanim.clip import Clip
 from skelanim.math import qnormalize, qangle
 from skelanim.playback import schedule
-from skelanim.runtime import _kernels, pose_to_world, skinning_matrices
+from skelanim.runtime import Pose, _kernels, pose_to_world, skinning_matrices
 from skelanim.synthetic import synthetic_skeleton, synthetic_clips
 from skelanim.threads import get_threads, set_threads
 
@@ -163,3 +163,58 @@ def test_fused_frame_leaves_bad_slots_to_the_general_path_errors():
             c.phases[2, 0] = np.nan
         with pytest.raises(SkelanimError, match="out of range|NaN"):
             c.update(0.1)
+
+
+@pytest.mark.parametrize("bad", [None, "clip", "phase"])
+def test_snapshot_and_frame_in_one_call_give_the_two_calls_bits(bad):
+    """``snapshot_frame_par`` (the schedule's snapshot and the fused frame in one parallel call, as
+    ``Crowd.update`` runs them over threads) writes the one-thread snapshot's bits and, where every
+    slot is valid, the one-thread fused frame's pose, world and skinning matrices bit for bit, at 2
+    to 5 threads' worth of home ranges; a bad slot anywhere makes it answer False. Then a crowd of
+    300 at 2 threads with such a slot raises the general path's error."""
+    if not _kernels.available():
+        pytest.skip("numba missing: only the NumPy path exists")
+    from skelanim.errors import SkelanimError
+    from skelanim.runtime import _stack_kernels as K
+    from skelanim.runtime import frame as F
+    sk = synthetic_skeleton(J=6, seed=2)
+    c = _crowd(sk, synthetic_clips(sk, n_clips=3, frames=7), 301, np.random.default_rng(5))
+    c.advance(0.41)
+    live = np.nonzero((c.clip_ids[:, 0] >= 0) & (c.weights[:, 0] > 0))[0]
+    if bad == "clip":
+        c.clip_ids[live[-1], 0] = 7                  # in the last thread's range
+    elif bad == "phase":
+        c.phases[live[len(live) // 2], 0] = np.nan
+    st = F.stack_static(sk, c.bank, c.masks, c._rest32)
+    shape, J, n = c.phases.shape, sk.num_joints, c.n
+    snap = lambda: (np.full(shape, np.nan), np.full(shape, np.nan), np.full(shape, np.nan, np.float32))
+    bufs = lambda: (Pose(*(np.full((n, J, k), np.nan, np.float32) for k in (3, 4, 3))),
+                    np.full((n, J, 4, 4), np.nan, np.float32), np.full((n, J, 4, 4), np.nan, np.float32))
+    sched = (c.phases, c.clip_ids, c.loops, c.bank.durations, c.w_from, c.w_to, c.w_clock, c.w_span, c.w_scale)
+    ref_snap = snap()
+    ok = K.snapshot(*sched, *ref_snap)
+    assert ok == (bad is None)
+    ref_pose, ref_world, ref_skin = bufs()
+    if ok:
+        F.stack_frame(st, c.clip_ids, ref_snap[1], ref_snap[2], c.mask_idx, c.modes, c.threshold, None,
+                      ref_pose, ref_world, ref_skin)
+    K_, head, masks, tables, parents, inv_bind = st
+    thr = np.float32(max(float(c.threshold), 1e-6))
+    for threads in (2, 3, 5):
+        got_snap = snap()
+        pose, world, skin = bufs()
+        assert K.snapshot_frame_par(*sched, *got_snap, *head, masks, c.mask_idx, c.modes, *tables, thr, parents,
+                                    inv_bind, F._NO_ROOT, False, *pose, world, skin, threads) == ok
+        for x, y in zip(got_snap, ref_snap):
+            assert np.array_equal(x, y, equal_nan=True)
+        if ok:
+            for x, y in zip((*pose, world, skin), (*ref_pose, ref_world, ref_skin)):
+                assert np.array_equal(x, y)
+    if bad is not None:
+        prev = get_threads()
+        set_threads(2)
+        try:
+            with pytest.raises(SkelanimError, match="out of range|NaN"):
+                c.update(0.0)
+        finally:
+            set_threads(prev)

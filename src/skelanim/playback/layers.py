@@ -16,7 +16,7 @@ from ..runtime import _kernels
 from ..runtime.buffers import empty_aligned
 from ..runtime import Pose, blend_layers, pose_to_world, orient_bones, skinning_matrices
 from ..runtime.blending import OVERRIDE
-from .schedule import LayerSchedule, FREE, BASE, USER, MODES   # noqa: F401  (re-exported)
+from .schedule import LayerSchedule, FREE, BASE, USER, MODES, _compiled   # noqa: F401  (re-exported)
 from .time_controller import LoopMode
 
 
@@ -202,10 +202,10 @@ class LayerStack(LayerSchedule):
         """Pose, world and skinning matrices (and bone pyramids with ``orient``) of every character."""
         from .frame import Frame
         buf = self._buffers()
-        w, times, w32 = self._snapshot3()
-        snap = w, times
         root = self.root_transform if self.root_motion == "apply" else None
-        if self._fused(times, w32, root, buf):       # one kernel: every slot sampled, blended, world, skinning
+        (w, times, _), fused = self._fused(root, buf)  # one kernel: every slot sampled, blended, world, skinning
+        snap = w, times
+        if fused:
             world = buf["world"]
             return Frame(buf["pose"], world, buf["skinning"], orient_bones(self.skeleton, world) if orient else None,
                          root, morph_weights=self.sample_morph_weights(snap))
@@ -223,23 +223,38 @@ class LayerStack(LayerSchedule):
                      orient_bones(self.skeleton, world) if orient else None, root,
                      morph_weights=self.sample_morph_weights(snap))
 
-    def _fused(self, times, w32, root, buf) -> bool:
-        """The fused frame (:func:`skelanim.runtime.frame.stack_frame`) where it gives what
+    def _fused(self, root, buf):
+        """(the schedule's snapshot (weights, times, weights as float32), whether the fused frame
+        (:func:`skelanim.runtime.frame.stack_frame`) wrote the buffers). It does where it gives what
         :meth:`sample_pose`, ``pose_to_world`` and ``skinning_matrices`` give (same pose, world and
         skinning matrices within float32 rounding): no IK, no compressed clip sampled from its
-        streams. False: nothing written, the general path runs."""
-        if ((self._rig is not None and self._rig.active()) or (self.streams and self.bank.compressed.any())
-                or not (self._snap_ok and _kernels.available())):      # (a bad clip id or time: the general
-            return False                                                # path reports it)
+        streams, every slot valid (a bad clip id or time: the general path reports it). Over the
+        threads, the snapshot and the frame run in one parallel call (``snapshot_stack_frame``)."""
+        if (self._rig is not None and self._rig.active()) or (self.streams and self.bank.compressed.any()):
+            return self._snapshot3(), False
+        K = _compiled()
+        if K is None or not _kernels.available():
+            return self._snapshot3(), False
         from ..runtime import frame as F
         st = self._static
         if st is None or st[0] is not self.bank or st[1] is not self.masks:
             st = self._static = (self.bank, self.masks, F.stack_static(self.skeleton, self.bank, self.masks, self._rest32))
         if st[2] is None:
-            return False
-        F.stack_frame(st[2], self.clip_ids, times, w32, self.mask_idx, self.modes, self.threshold, root,
-                      buf["pose"], buf["world"], buf["skinning"])
-        return True
+            return self._snapshot3(), False
+        if K.blocks(self.n) == 0:
+            snap = self._snapshot3()
+            if not self._snap_ok:
+                return snap, False
+            F.stack_frame(st[2], self.clip_ids, snap[1], snap[2], self.mask_idx, self.modes, self.threshold, root,
+                          buf["pose"], buf["world"], buf["skinning"])
+            return snap, True
+        shape = self.phases.shape
+        snap = np.empty(shape), np.empty(shape), np.empty(shape, np.float32)
+        sched = (self.phases, self.clip_ids, self.loops, self.bank.durations, self.w_from, self.w_to, self.w_clock,
+                 self.w_span, self.w_scale, *snap, self.mask_idx, self.modes)
+        self._snap_ok = ok = F.snapshot_stack_frame(st[2], sched, self.threshold, root, buf["pose"], buf["world"],
+                                                    buf["skinning"])
+        return snap, ok
 
     @property
     def ik(self):

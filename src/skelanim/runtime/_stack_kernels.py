@@ -176,12 +176,24 @@ _par_exact = njit(nogil=True, boundscheck=False, parallel=True, refcounts=False,
 
 @_exact_inline
 def _max(a, b):
-    return a if a >= b else b           # np.maximum's choice (-0.0 vs 0.0 included)
+    """np.maximum's choice, a NaN on either side included (a phase written as NaN must reach the
+    checks, not become 0 under a ``once`` clamp); of two equal zeros it keeps ``a`` where NumPy
+    keeps ``b`` (the same time either way)."""
+    if a != a:
+        return a
+    if b != b:
+        return b
+    return a if a >= b else b
 
 
 @_exact_inline
 def _min(a, b):
-    return a if a <= b else b           # np.minimum's
+    """np.minimum's choice (NaN and zeros as :func:`_max`)."""
+    if a != a:
+        return a
+    if b != b:
+        return b
+    return a if a <= b else b
 
 
 @_exact_inline
@@ -265,6 +277,41 @@ def snapshot_par(phases, clip_ids, loops, durations, w_from, w_to, w_clock, w_sp
         while lo < hi:
             if not _snapshot_rows(lo, hi, phases, clip_ids, loops, durations, w_from, w_to, w_clock, w_span, w_scale,
                                   weights, times, w32):
+                oks[b * LINE] = 1
+            lo, hi, k = _span(counters, b, k, nb_, N, 1)
+    bad = 0
+    for b in range(nb_):
+        bad += oks[b * LINE]
+    return bad == 0
+
+
+@_par_exact
+def snapshot_frame_par(phases, clip_ids, loops, sdur, w_from, w_to, w_clock, w_span, w_scale, weights, times, w32,
+                       T, R, S, masks, mask_idx, modes, frames, offsets, fps, uniform, key_times, durations, restT,
+                       restR, restS, threshold, parents, inv_bind, root, has_root, oT, oR, oS, world, skin, nb_):
+    """:func:`snapshot_par` and :func:`stack_frame_par` in one parallel call: per chunk of characters
+    (the same home ranges and chunks), its slots' weights and clip times, then the fused frame of
+    those characters, which reads them (``clip_ids``, ``times``, ``w32``) straight from the core that
+    wrote them. One call instead of two: a worker that was asleep (a game's frame after its 16 ms
+    wait: ~0.3 ms to wake on this VM) is waited for once, while the calling thread already works
+    through the chunks, instead of holding the first call's end while nothing is left to do. The
+    same arithmetic per slot (no fastmath here: the schedule's formulas are those of NumPy, bit for
+    bit; ``stack_frame`` keeps its own flags). False: a slot is not valid (a clip id past the bank, a
+    time not finite); the frames of the chunks holding one are not written, and the caller takes
+    the general path, which reports it."""
+    N = phases.shape[0]
+    counters = stack_zeros(nb_ * LINE, np.int64)   # per thread, the next chunk of its home range
+    oks = stack_zeros(nb_ * LINE, np.int64)        # per thread: 1 where a slot was not valid
+    for b in nb.prange(nb_):
+        lo, hi, k = _span(counters, b, 0, nb_, N, 1)
+        while lo < hi:
+            if _snapshot_rows(lo, hi, phases, clip_ids, loops, sdur, w_from, w_to, w_clock, w_span, w_scale,
+                              weights, times, w32):
+                stack_frame(T, R, S, clip_ids[lo:hi], times[lo:hi], w32[lo:hi], masks, mask_idx[lo:hi],
+                            modes[lo:hi], frames, offsets, fps, uniform, key_times, durations, restT, restR, restS,
+                            threshold, parents, inv_bind, root[lo:hi], has_root, oT[lo:hi], oR[lo:hi], oS[lo:hi],
+                            world[lo:hi], skin[lo:hi])
+            else:
                 oks[b * LINE] = 1
             lo, hi, k = _span(counters, b, k, nb_, N, 1)
     bad = 0
