@@ -144,17 +144,18 @@ def _set_homes(counters, nb_, G):
     _homes(counters, nb_, (G + SEGMENTS_PER_CHUNK - 1) // SEGMENTS_PER_CHUNK)
 
 
-_pool = None
+_pool, _pool_size = None, 0
 
 
 def refine_par(todo, passes, kinds, ctx, L, runs, nb_):
     """:func:`refine_one` over nb_ threads: the calling thread and nb_ - 1 of a pool, each running
     :func:`refine_share` (which releases the GIL). Python threads rather than a ``prange``: Numba's
-    parallel loops cannot take the tuples of arrays the kernel is given."""
-    global _pool
+    parallel loops cannot take the tuples of arrays the kernel is given. A pool thread that starts
+    late (or is busy with another call's share) finds its range taken and returns at once."""
+    global _pool, _pool_size
     from concurrent.futures import ThreadPoolExecutor
-    if _pool is None or _pool._max_workers < nb_ - 1:
-        _pool = ThreadPoolExecutor(nb_ - 1, thread_name_prefix="skelanim-refine")
+    if _pool is None or _pool_size < nb_ - 1:
+        _pool, _pool_size = ThreadPoolExecutor(nb_ - 1, thread_name_prefix="skelanim-refine"), nb_ - 1
     counters = np.zeros(nb_ * LINE, np.int64)
     _set_homes(counters, nb_, runs.shape[0])
     futs = [_pool.submit(refine_share, todo, passes, kinds, ctx, L, runs, counters, b, nb_) for b in range(1, nb_)]

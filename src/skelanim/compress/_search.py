@@ -311,12 +311,10 @@ class Evaluator:
         from ..threads import get_threads
         from ._refine_kernels import refine_one, refine_par
         G, J = self.G, len(self.parents)
-        if not hasattr(self, "_sub_csr"):
-            sizes = np.array([len(s) for s, _ in self.subtree], np.int64)
-            self._sub_csr = (np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64),
-                             np.concatenate([s for s, _ in self.subtree]).astype(np.int64),
-                             np.stack([m for _, m in self.subtree]))
-        sub_ptr, sub_idx, insub = self._sub_csr
+        sizes = np.array([len(s) for s, _ in self.subtree], np.int64)    # the subtrees as CSR rows
+        sub_ptr = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        sub_idx = np.concatenate([s for s, _ in self.subtree]).astype(np.int64)
+        insub = np.stack([m for _, m in self.subtree])
         K = self.seg_starts[-1]
         kinds = []
         for kind in ("r", "t", "s"):
@@ -328,7 +326,7 @@ class Evaluator:
                               self.keys[kind], self.trial_keys[kind], np.zeros((na, G), np.int64),
                               np.full((G, na), -1, np.int64)))
             else:       # no animated track of this kind: a kind of no tracks (its loop runs 0 times)
-                kinds.append(self._no_tracks(kind, G, K, J))
+                kinds.append(self._no_tracks(kind, G, K))
         runs, skips = np.zeros(G, np.int64), np.zeros(G, np.int64)
         ctx = (bool(self.REMEMBER_FAILURES), skips, self.seg_starts, *self._args(), self.trial_keys["t"],
                self.trial_keys["r"], self.trial_keys["s"], self.parents, sub_ptr, sub_idx, insub, self.chain, self.wr,
@@ -342,14 +340,14 @@ class Evaluator:
         self.skipped += int(skips.sum())
         return int(runs.max(initial=0))
 
-    def _no_tracks(self, kind, G, K, J):
-        """The kernel's arguments of a kind without animated tracks (the dtypes of one with them)."""
-        C = 4 if kind == "r" else 3
+    def _no_tracks(self, kind, G, K):
+        """The kernel's arguments of a kind without animated tracks (the dtypes of one with them:
+        the plan's values are float32 rotations and float64 vectors)."""
         z = np.zeros
-        return (z((K, 0, 3), np.float32 if kind == "r" else np.float64), z((G, 0, 3)), z((G, 0, 3)), z((0, 3)), z((0, 3)),
-                z((G, 0, 6), np.uint8), z((K, 0), np.int8), z(0, np.int64), z((G, 0), np.int64),
-                z((G, 0), np.int64), z((G, 0), np.int64), self.keys[kind], self.trial_keys[kind],
-                z((0, G), np.int64), z((G, 0), np.int64))
+        X = z((K, 0, 3), np.float32 if kind == "r" else np.float64)
+        return (X, z((G, 0, 3)), z((G, 0, 3)), z((0, 3)), z((0, 3)), z((G, 0, 6), np.uint8), z((K, 0), np.int8),
+                z(0, np.int64), z((G, 0), np.int64), z((G, 0), np.int64), z((G, 0), np.int64), self.keys[kind],
+                self.trial_keys[kind], z((0, G), np.int64), z((G, 0), np.int64))
 
     def commit_track(self, kind, a, col, accept, changed):
         """Keep the trial's widths of track a in the segments ``accept`` (G,) bool; the rest go back."""
