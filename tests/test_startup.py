@@ -164,3 +164,27 @@ print(n, 0.001, 0.002, 0.003, 0.004)
     for r in rows:
         assert r["ms_per_frame"] == 1.0 and r["numba_ready_ms"] == 3.0 and r["process_ms"] > 0
         assert r["process_cpu_ms"] > 0
+
+
+def test_first_compression_says_it_compiles(tmp_path, monkeypatch):
+    """``compress_asset`` with a progress callback says, before the first clip, that the encoder's
+    kernels compile now when the on-disk cache holds none for their current sources
+    (``_jit.cached``: the module's key folder with an index file), and says nothing once it does."""
+    from skelanim import _jit
+    from skelanim.builtin import character
+    from skelanim.compress import CompressionSettings, _refine_kernels, _trial_kernels, codec
+    monkeypatch.setenv("SKELANIM_CACHE_DIR", str(tmp_path))
+    assert not _jit.cached(_trial_kernels.__name__) and not codec._encoder_cached()
+    monkeypatch.setattr(codec, "compress_clip", lambda sk, c, st: (c, {}))       # the notice, not the work
+    said = []
+    codec.compress_asset(character(), CompressionSettings(), progress=said.append)
+    assert "compiling the encoder's kernels" in said[0] and "skelanim warmup" in said[0]
+    assert said[1].startswith("compressing clip 1/")
+    for mod in (_trial_kernels, _refine_kernels):
+        folder = _jit.cache_dir() / f"{mod.__name__}-{_jit._key(mod.__name__)}"
+        folder.mkdir(parents=True)
+        (folder / "kernel.nbi").write_bytes(b"")
+    assert codec._encoder_cached()
+    said.clear()
+    codec.compress_asset(character(), CompressionSettings(), progress=said.append)
+    assert said and all(s.startswith("compressing clip") for s in said)

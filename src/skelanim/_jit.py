@@ -91,6 +91,16 @@ def _key(mod_name):
     return key
 
 
+def cached(module_name) -> bool:
+    """Whether the on-disk cache holds kernels of ``module_name`` (imported) for its current sources
+    (:func:`_key`): False means its first call in this process compiles them (seconds each)."""
+    try:
+        folder = cache_dir() / f"{module_name}-{_key(module_name)}"
+        return folder.is_dir() and any(folder.glob("*.nbi"))
+    except OSError:
+        return False
+
+
 def _cache_classes():
     from numba.core import caching
 

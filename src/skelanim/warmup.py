@@ -40,6 +40,7 @@ def warmup(full: bool = True) -> dict:
     exercise_crowd(10 ** 6)
     if full:
         _exercise_rest()
+        _exercise_encoder()
     ds = _jit.registered("skelanim.")
     h1, m1 = _counts(ds)
     return {"loaded": h1 - h0, "compiled": m1 - m0, "seconds": round(time.perf_counter() - t0, 3),
@@ -78,3 +79,20 @@ def _exercise_rest():
         morph_skin_lbs(mats, pos, nrm, lay, mw, joints, weights)
     cc, _ = compress_clip(sk, c, CompressionSettings(refine=0))
     cc.sample(np.linspace(0, c.duration, 5))
+
+
+def _exercise_encoder():
+    """The encoder's search kernels (bisection, refinement, measurements), one-thread and threaded:
+    a synthetic clip of 24 joints x 400 frames (over ``_search.PARALLEL_WORK`` joint-frames, so the
+    threaded variants run too) compressed as ``skelanim compress --max-error 0.01`` does
+    (thresholds and packings searched, refined), with every frame kept (the refinement segment by
+    segment, which mocap at 0.01 cm takes; this smooth clip drops keys when allowed to) and with
+    ``-t 0.5`` (dropped keyframes: segments that read their neighbours' keys). Without it the
+    first compression on a machine compiled them (25 s after the rest of the warm-up)."""
+    from .compress import CompressionSettings, compress_clip
+    from .synthetic import synthetic_clips, synthetic_skeleton
+    sk = synthetic_skeleton(J=24, seed=3)
+    clip = synthetic_clips(sk, n_clips=1, frames=400, seed=3)[0]
+    compress_clip(sk, clip, CompressionSettings(max_error_cm=0.01, search_threshold=True))
+    compress_clip(sk, clip, CompressionSettings(max_error_cm=0.01, threshold_deg=0.0))
+    compress_clip(sk, clip, CompressionSettings(max_error_cm=0.1, threshold_deg=0.5, budget_includes_keys=False))

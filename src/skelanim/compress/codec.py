@@ -311,6 +311,9 @@ def _mean_bits(cc):
 
 def compress_asset(asset: Asset, settings: CompressionSettings, progress=None):
     clips, reports = [], []
+    if progress and asset.clips and not _encoder_cached():
+        progress("compiling the encoder's kernels: the first compression on this machine takes a minute or two "
+                 "(once; `skelanim warmup` compiles them ahead of time)")
     for i, c in enumerate(asset.clips):
         if progress:
             progress(f"compressing clip {i + 1}/{len(asset.clips)} {c.name!r} ({c.num_frames} frames)")
@@ -319,3 +322,17 @@ def compress_asset(asset: Asset, settings: CompressionSettings, progress=None):
         reports.append(rep)
     return Asset(asset.skeleton, clips, asset.meshes, asset.skins, asset.source, dict(asset.meta),
                  user_chunks=list(asset.user_chunks)), reports
+
+
+def _encoder_cached() -> bool:
+    """Whether the encoder's search kernels are in the on-disk cache (else the first compression
+    compiles them: ~1 minute on a 2-core machine; ``skelanim warmup`` does it ahead of time)."""
+    try:
+        from .. import _jit
+        from . import _refine_kernels, _trial_kernels  # noqa: F401  (imported: their cache keys)
+        from ..runtime import _kernels
+        if not _kernels.available():
+            return True                    # no Numba: nothing to compile
+        return _jit.cached(_trial_kernels.__name__) and _jit.cached(_refine_kernels.__name__)
+    except Exception:  # noqa: BLE001 - a notice only
+        return True
