@@ -109,7 +109,7 @@ class _Search:
         ``bound``: bytes another candidate already reached. Once neither a passing trial so far nor
         any later one (:meth:`size_floor`) can be at most that, the search stops and returns None
         (``self.stopped`` holds the floor): this packing cannot be the smallest."""
-        G, budget = self.G, self.budget
+        G = self.G
         self.stopped = None
         lo = np.full(G, -np.inf)          # log2 scale known to pass (or -inf)
         hi = np.full(G, np.inf)           # log2 scale known to fail
