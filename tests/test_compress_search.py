@@ -470,3 +470,17 @@ def test_segment_by_segment_refinement_takes_the_track_by_track_decisions(builti
     assert n0 == n1
     assert np.array_equal(p0, p1) and np.array_equal(P0, P1) and np.array_equal(W0, W1)
     assert all(np.array_equal(K0[k], K1[k]) for k in K0) and all(np.array_equal(w0[k], w1[k]) for k in w0)
+
+
+def test_refinement_pool_is_made_again_in_a_forked_child(monkeypatch):
+    """The refinement's thread pool (``_refine_kernels._workers``) is the same pool while the
+    process is, and a new one in a forked child (the parent's copy there has no threads: work
+    queued on it would never run and the refinement would wait forever)."""
+    import os
+    from skelanim.compress import _refine_kernels as rk
+    p1 = rk._workers(1)
+    assert rk._workers(1) is p1
+    pid = os.getpid()
+    monkeypatch.setattr(os, "getpid", lambda: pid + 1)          # as in a forked child
+    p2 = rk._workers(1)
+    assert p2 is not p1 and p2.submit(lambda: 7).result(timeout=10) == 7

@@ -144,7 +144,18 @@ def _set_homes(counters, nb_, G):
     _homes(counters, nb_, (G + SEGMENTS_PER_CHUNK - 1) // SEGMENTS_PER_CHUNK)
 
 
-_pool, _pool_size = None, 0
+_pool, _pool_size, _pool_pid = None, 0, None
+
+
+def _workers(n):
+    """A pool of at least n threads, made again in a forked child (whose copy of the parent's pool
+    has no threads: work queued there would never run)."""
+    global _pool, _pool_size, _pool_pid
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+    if _pool is None or _pool_size < n or _pool_pid != os.getpid():
+        _pool, _pool_size, _pool_pid = ThreadPoolExecutor(n, thread_name_prefix="skelanim-refine"), n, os.getpid()
+    return _pool
 
 
 def refine_par(todo, passes, kinds, ctx, L, runs, nb_):
@@ -152,13 +163,10 @@ def refine_par(todo, passes, kinds, ctx, L, runs, nb_):
     :func:`refine_share` (which releases the GIL). Python threads rather than a ``prange``: Numba's
     parallel loops cannot take the tuples of arrays the kernel is given. A pool thread that starts
     late (or is busy with another call's share) finds its range taken and returns at once."""
-    global _pool, _pool_size
-    from concurrent.futures import ThreadPoolExecutor
-    if _pool is None or _pool_size < nb_ - 1:
-        _pool, _pool_size = ThreadPoolExecutor(nb_ - 1, thread_name_prefix="skelanim-refine"), nb_ - 1
+    pool = _workers(nb_ - 1)
     counters = np.zeros(nb_ * LINE, np.int64)
     _set_homes(counters, nb_, runs.shape[0])
-    futs = [_pool.submit(refine_share, todo, passes, kinds, ctx, L, runs, counters, b, nb_) for b in range(1, nb_)]
+    futs = [pool.submit(refine_share, todo, passes, kinds, ctx, L, runs, counters, b, nb_) for b in range(1, nb_)]
     refine_share(todo, passes, kinds, ctx, L, runs, counters, 0, nb_)
     for f in futs:
         f.result()
