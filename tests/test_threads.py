@@ -422,8 +422,8 @@ kept = sorted(os.sched_getaffinity(0)) == mask and other[0] and late[0]
 def allowed(t):
     try:
         return open(f"/proc/self/task/{t}/status").read().split("Cpus_allowed_list:")[1].split()[0]
-    except FileNotFoundError:      # the thread ended meanwhile (e.g. the background warm-up)
-        return None
+    except OSError:                # the thread ended meanwhile (e.g. the background warm-up): ENOENT,
+        return None                # or ESRCH when it ends between the open and the read
 tasks = [a for a in map(allowed, os.listdir("/proc/self/task")) if a is not None]
 left = [k for k in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT", "OMP_PROC_BIND") if k in os.environ]
 print(skelanim.thread_wait(), kept, ",".join(tasks), ",".join(left))
