@@ -178,7 +178,9 @@ def test_dropped_keyframes_gate_measures_a_sample_as_the_full_measurement(builti
 
 
 def test_one_tracks_widths_are_its_column(builtin):
-    """``_Plan.widths(track=a)`` (the refinement's single-track trials) is column a of the widths."""
+    """Column a of the widths with adjustments is the unadjusted column plus its adjustment,
+    clipped (how the refinement's single-track trials take a track's widths)."""
+    from skelanim.compress.bits import MAX_BITS
     c = _wobbly(builtin)
     st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
     an = _Analysis(builtin.skeleton, c, st)
@@ -188,5 +190,7 @@ def test_one_tracks_widths_are_its_column(builtin):
         adj = {k: rng.integers(-3, 2, (plan.G, plan.tracks[k]["na"])) for k in plan.tracks}
         for kind in plan.tracks:
             for a in range(plan.tracks[kind]["na"]):
+                col = plan.widths(kind, scale)[:, a]
                 for ad in (None, adj):
-                    np.testing.assert_array_equal(plan.widths(kind, scale, ad, track=a), plan.widths(kind, scale, ad)[:, a])
+                    step = 0 if ad is None else ad[kind][:, a]
+                    np.testing.assert_array_equal(np.clip(col + step, 0, MAX_BITS), plan.widths(kind, scale, ad)[:, a])

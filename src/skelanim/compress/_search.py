@@ -288,13 +288,19 @@ class Evaluator:
         self._trial = (todo, res)
         return ok, changed
 
+    def own(self):
+        """(G,) bool: the segments whose frames read only their own keys (their answers depend on
+        their own widths alone)."""
+        g = np.arange(self.G)
+        return (self.dep_lo == g) & (self.dep_hi == g)
+
     def solo(self):
-        """(G,) bool: the segments whose frames read only their own keys and whose keys no other
-        segment's frames read (every frame kept; a frame just before a segment's start can read
-        the previous key when ``t·fps`` rounds under the frame: factor 1): their refinement
-        decisions depend on no other segment's widths (:meth:`refine_segments`)."""
+        """(G,) bool: the :meth:`own` segments whose keys no other segment's frames read (every frame
+        kept; a frame just before a segment's start can read the previous key when ``t·fps`` rounds
+        under the frame: factor 1): their refinement decisions depend on no other segment's widths
+        (:meth:`refine_segments`)."""
         G = self.G
-        own = (self.dep_lo == np.arange(G)) & (self.dep_hi == np.arange(G))
+        own = self.own()
         read = np.zeros(G + 1, np.int64)         # how many segments read each segment
         np.add.at(read, self.dep_lo, 1)
         np.add.at(read, self.dep_hi + 1, -1)

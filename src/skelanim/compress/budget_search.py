@@ -119,7 +119,7 @@ class _Search:
         ev = self.ev
         # segments whose answers depend on their own widths alone (their frames on keys): their
         # steps can be taken ahead of the others'
-        alone = (ev.dep_lo == np.arange(G)) & (ev.dep_hi == np.arange(G)) if ev is not None else np.zeros(G, np.bool_)
+        alone = ev.own() if ev is not None else np.zeros(G, np.bool_)
         for _ in range(steps):
             at_most = cur <= -20
             if ev is not None and self.best is None and at_most.any():

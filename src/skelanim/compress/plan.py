@@ -99,8 +99,8 @@ class _Plan:
                 masks[k] = np.empty(J, np.bool_)
                 constant_within(full[k], float(eps), masks[k])
             # a rotation is constant only up to sign; compare |dot| instead
-            masks["r"] = np.empty(J, np.bool_)
             if eps > 0:
+                masks["r"] = np.empty(J, np.bool_)
                 rotation_constant(full["r"], 1 - eps * eps / 2 - 1e-12, masks["r"])
             else:
                 masks["r"] = np.all(np.abs(full["r"] - full["r"][:1]) <= 0, axis=(0, 2))
@@ -214,23 +214,20 @@ class _Plan:
             n += nb_ + (-nb_) % 4
         return n + len(pack_header(self.clip.fps, self.clip.num_frames, self.clip.num_joints, self.meta, sizes))
 
-    def widths(self, kind, scale, adjust=None, track=None):
+    def widths(self, kind, scale, adjust=None):
         """Bits per (segment, animated track) (G, Ja): the fewest whose rounding error fits the scaled
-        share, plus ``adjust[kind]`` (G, Ja); with ``track``, only that track's column (G,) (the same
-        values, computed for it alone)."""
+        share, plus ``adjust[kind]`` (G, Ja), clipped to 0..MAX_BITS (the refinement takes a track's
+        column as the widths without adjustment plus its own, clipped: the same integers)."""
         tr = self.tracks[kind]
         sens, e_need = tr["sens"], tr["e_need"]
         adj = None if adjust is None else adjust.get(kind)
-        if track is not None:
-            sl = slice(track, track + 1)
-            sens, e_need, adj = sens[:, sl], e_need[:, sl], (None if adj is None else adj[:, sl])
         emax = self.share * np.broadcast_to(np.asarray(scale, float), (self.G,))[:, None] / sens
         with np.errstate(divide="ignore", invalid="ignore"):
             b = np.ceil(np.log2(e_need / (2 * emax) + 1))
         b = np.where(e_need / 2 <= emax, 0, np.clip(b, 1, MAX_BITS)).astype(np.int64)
         if adj is not None:
             b = np.clip(b + adj, 0, MAX_BITS)
-        return b if track is None else b[:, 0]
+        return b
 
     def encode(self, scale, adjust=None):
         """The CompressedClip at a budget scale (per segment) and optional bit adjustments."""
