@@ -248,12 +248,9 @@ class LayerStack(LayerSchedule):
             F.stack_frame(st[2], self.clip_ids, snap[1], snap[2], self.mask_idx, self.modes, self.threshold, root,
                           buf["pose"], buf["world"], buf["skinning"])
             return snap, True
-        shape = self.phases.shape
-        snap = np.empty(shape), np.empty(shape), np.empty(shape, np.float32)
-        sched = (self.phases, self.clip_ids, self.loops, self.bank.durations, self.w_from, self.w_to, self.w_clock,
-                 self.w_span, self.w_scale, *snap, self.mask_idx, self.modes)
-        self._snap_ok = ok = F.snapshot_stack_frame(st[2], sched, self.threshold, root, buf["pose"], buf["world"],
-                                                    buf["skinning"])
+        args, snap = self._snapshot_args()
+        self._snap_ok = ok = F.snapshot_stack_frame(st[2], args, self.mask_idx, self.modes, self.threshold, root,
+                                                    buf["pose"], buf["world"], buf["skinning"])
         return snap, ok
 
     @property

@@ -462,13 +462,19 @@ class LayerSchedule:
             self._snap_ok = False
             w = self.weights
             return w, self.layer_times(), w.astype(np.float32)
-        shape = self.phases.shape
-        w, t, w32 = np.empty(shape), np.empty(shape), np.empty(shape, np.float32)
-        args = (self.phases, self.clip_ids, self.loops, self.bank.durations, self.w_from, self.w_to, self.w_clock,
-                self.w_span, self.w_scale, w, t, w32)
-        k = K.blocks(shape[0])      # the fused frame's threads, each on its own characters' rows
+        args, out = self._snapshot_args()
+        k = K.blocks(self.phases.shape[0])
         self._snap_ok = K.snapshot_par(*args, k) if k else K.snapshot(*args)
-        return w, t, w32
+        return out
+
+    def _snapshot_args(self):
+        """(the compiled snapshot's arguments, its outputs (weights float64, times, weights float32)
+        (N, L), fresh arrays among those arguments): for ``_stack_kernels.snapshot`` and the kernels
+        that run it with more."""
+        shape = self.phases.shape
+        out = np.empty(shape), np.empty(shape), np.empty(shape, np.float32)
+        return (self.phases, self.clip_ids, self.loops, self.bank.durations, self.w_from, self.w_to, self.w_clock,
+                self.w_span, self.w_scale, *out), out
 
     def advance(self, dt: float):
         """Advance every layer's time and every weight schedule by ``dt`` seconds of wall time."""

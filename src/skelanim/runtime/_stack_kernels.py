@@ -263,12 +263,22 @@ def snapshot(phases, clip_ids, loops, durations, w_from, w_to, w_clock, w_span, 
                           w_scale, weights, times, w32)
 
 
+@_exact_inline
+def _none_set(flags, nb_):
+    """Whether no thread set its flag (flags[b * LINE]: one cache line per thread)."""
+    bad = 0
+    for b in range(nb_):
+        bad += flags[b * LINE]
+    return bad == 0
+
+
 @_par_exact
 def snapshot_par(phases, clip_ids, loops, durations, w_from, w_to, w_clock, w_span, w_scale, weights, times, w32,
                  nb_):
-    """:func:`snapshot` over ``nb_`` threads, each on the home range of characters that
-    :func:`stack_frame_par` gives it next (the same chunks: its rows of ``times`` and ``weights``
-    are written by the core that reads them), the same arithmetic per slot."""
+    """:func:`snapshot` over ``nb_`` threads (home ranges, guided chunks), the same arithmetic per
+    slot: for the paths that do not take the fused frame (IK, compressed clips sampled from their
+    streams, a caller of ``sample_pose``), which run the snapshot alone (the fused frame runs it
+    within its own call, :func:`snapshot_frame_par`)."""
     N = phases.shape[0]
     counters = stack_zeros(nb_ * LINE, np.int64)   # per thread, the next chunk of its home range
     oks = stack_zeros(nb_ * LINE, np.int64)        # per thread: 1 where a slot was not valid
@@ -279,10 +289,7 @@ def snapshot_par(phases, clip_ids, loops, durations, w_from, w_to, w_clock, w_sp
                                   weights, times, w32):
                 oks[b * LINE] = 1
             lo, hi, k = _span(counters, b, k, nb_, N, 1)
-    bad = 0
-    for b in range(nb_):
-        bad += oks[b * LINE]
-    return bad == 0
+    return _none_set(oks, nb_)
 
 
 @_par_exact
@@ -314,10 +321,7 @@ def snapshot_frame_par(phases, clip_ids, loops, sdur, w_from, w_to, w_clock, w_s
             else:
                 oks[b * LINE] = 1
             lo, hi, k = _span(counters, b, k, nb_, N, 1)
-    bad = 0
-    for b in range(nb_):
-        bad += oks[b * LINE]
-    return bad == 0
+    return _none_set(oks, nb_)
 
 
 @_exact_inline

@@ -91,20 +91,19 @@ def stack_frame(static, ids, times, weights, mask_idx, modes, threshold, root, o
         K.stack_frame_par(*args, k)
 
 
-def snapshot_stack_frame(static, schedule, threshold, root, out_pose, out_world, out_skinning):
+def snapshot_stack_frame(static, snapshot, mask_idx, modes, threshold, root, out_pose, out_world, out_skinning):
     """The layer schedule's snapshot and :func:`stack_frame` together, over the threads in one
-    parallel call (``_stack_kernels.snapshot_frame_par``): ``schedule`` is the snapshot's arguments
-    (phases, clip ids, loop modes, durations, fade tables (``w_from`` ... ``w_scale``), then the
-    weights (N, L) float64, times (N, L) and weights float32 it fills), ``mask_idx`` and ``modes``
-    follow it. Returns whether every slot was valid (else the frames of some characters are not
-    written: take the general path). Only for calls that :func:`blocks` splits (N > 0 blocks)."""
+    parallel call (``_stack_kernels.snapshot_frame_par``): ``snapshot`` is the snapshot kernel's
+    arguments (``LayerSchedule._snapshot_args``: the schedule's state, then the weights (N, L)
+    float64, times and weights float32 it fills). Returns whether every slot was valid (else the
+    frames of some characters are not written: take the general path). Only for calls that
+    :func:`blocks` splits (N > 0 blocks)."""
     K, head, masks, tables, parents, inv_bind = static
-    snap, (mask_idx, modes) = schedule[:12], schedule[12:]
     has_root = root is not None
-    return K.snapshot_frame_par(*snap, *head, masks, mask_idx, modes, *tables,
+    return K.snapshot_frame_par(*snapshot, *head, masks, mask_idx, modes, *tables,
                                 np.float32(max(float(threshold), 1e-6)), parents, inv_bind,
                                 root if has_root else _NO_ROOT, has_root, *out_pose, out_world, out_skinning,
-                                K.blocks(snap[0].shape[0]))
+                                K.blocks(snapshot[0].shape[0]))
 
 
 _NO_ROOT = np.zeros((1, 4, 4), np.float32)
