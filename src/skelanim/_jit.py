@@ -91,11 +91,16 @@ def _key(mod_name):
     return key
 
 
+def _module_folder(module_name) -> Path:
+    """The cache folder of an (imported) kernel module's kernels at its current sources."""
+    return cache_dir() / f"{module_name}-{_key(module_name)}"
+
+
 def cached(module_name) -> bool:
     """Whether the on-disk cache holds kernels of ``module_name`` (imported) for its current sources
     (:func:`_key`): False means its first call in this process compiles them (seconds each)."""
     try:
-        folder = cache_dir() / f"{module_name}-{_key(module_name)}"
+        folder = _module_folder(module_name)
         return folder.is_dir() and any(folder.glob("*.nbi"))
     except OSError:
         return False
@@ -109,7 +114,7 @@ def _cache_classes():
             self._py_file = py_file
             self._lineno = py_func.__code__.co_firstlineno
             self._key = _key(py_func.__module__)
-            self._path = str(cache_dir() / f"{py_func.__module__}-{self._key}")
+            self._path = str(_module_folder(py_func.__module__))
 
         def get_cache_path(self):
             return self._path
