@@ -119,67 +119,6 @@ def test_dynamic_chunks_cover_every_character_once(crowd, rotation):
             assert np.array_equal(x, y)
 
 
-def test_home_ranges_hand_out_every_chunk_once_and_finish_a_late_threads_range():
-    """The threaded kernels' scheduler (``_homes`` + ``_next``): each thread takes its own home
-    range first, in order, then what is left of the others'. Replayed in one thread, so the order
-    is known: thread ``first`` claims until none is left (it does its range, then takes over every
-    other range, as when the other threads never wake), then the others find nothing; and threads
-    taking turns get exactly their home ranges. Every chunk is handed out exactly once."""
-    from numba import njit
-    from skelanim.runtime._parallel_kernels import LINE, _homes, _next
-
-    @njit
-    def alone(nb_, chunks, first):
-        counters = np.zeros(nb_ * LINE, np.int64)
-        _homes(counters, nb_, chunks)
-        got = []
-        for b in [first] + [x for x in range(nb_) if x != first]:
-            c, k = _next(counters, b, 0, nb_, chunks)
-            while c >= 0:
-                got.append((b, c))
-                c, k = _next(counters, b, k, nb_, chunks)
-        return got
-
-    @njit
-    def turns(nb_, chunks):
-        counters = np.zeros(nb_ * LINE, np.int64)
-        _homes(counters, nb_, chunks)
-        got = []
-        ks = np.zeros(nb_, np.int64)
-        done = np.zeros(nb_, np.bool_)
-        while not done.all():
-            for b in range(nb_):
-                if done[b]:
-                    continue
-                c, ks[b] = _next(counters, b, ks[b], nb_, chunks)
-                if c < 0:
-                    done[b] = True
-                else:
-                    got.append((b, c))
-        return got
-
-    for nb_, chunks in ((2, 8), (3, 10), (4, 3), (2, 1)):
-        home = [set(range(b * chunks // nb_, (b + 1) * chunks // nb_)) for b in range(nb_)]
-        for first in range(nb_):
-            got = alone(nb_, chunks, first)
-            order = [c for _, c in got]
-            assert sorted(order) == list(range(chunks))                 # each chunk once
-            assert {b for b, _ in got} <= {first}                       # the others found nothing left
-            mine = sorted(home[first])
-            assert order[:len(mine)] == mine                            # its own range first, in order
-            later = [sorted(home[(first + k) % nb_]) for k in range(1, nb_)]
-            assert order[len(mine):] == [c for r in later for c in r]   # then the next ranges in turn
-        got = turns(nb_, chunks)
-        assert sorted(c for _, c in got) == list(range(chunks))
-        for b in range(nb_):
-            mine = {c for x, c in got if x == b}
-            if chunks % nb_ == 0:
-                assert mine == home[b]              # even ranges: no thread takes another's chunk
-            else:                                   # a longer range's last chunk may go to a thread done first
-                assert home[b] - {max(home[b], default=-1)} <= mine
-
-
-
 def test_guided_home_ranges_cover_every_character_once_in_shrinking_chunks():
     """The per-character kernels' scheduler (``_span`` / ``_bounds``): thread b's home range is its
     share of the characters in whole groups of q; it is handed out in chunks that halve as they go,

@@ -1,6 +1,6 @@
 """Where a 2-thread call's time goes: per thread, the chunks it took and when it started and
 finished (cycle counter, relative to the call's start), for copies of two kernels of
-runtime._parallel_kernels (sample, blend) with their scheduler (home ranges: ``_homes``, ``_next``)
+runtime._parallel_kernels (sample, blend) with their scheduler (guided chunks of home ranges: ``_span``)
 and timing added, on the bench's inputs (1000 synthetic-67 characters), plus an empty parallel
 call (the wake-up).
 
@@ -18,7 +18,7 @@ from numba.extending import intrinsic
 from skelanim import set_threads
 from skelanim.clip import ClipBank
 from skelanim.runtime import _numba_kernels as _nk
-from skelanim.runtime._parallel_kernels import LINE, _chunking, _homes, _next
+from skelanim.runtime._parallel_kernels import LINE, _span
 from skelanim.runtime._scratch import stack_zeros
 from skelanim.synthetic import synthetic_clips, synthetic_skeleton
 
@@ -34,21 +34,17 @@ def _rdtsc(typingctx):
 @nb.njit(parallel=True, _nrt=False, fastmath=True, nogil=True)
 def blend_diag(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nb_, log):
     N = f.shape[0]
-    step, chunks = _chunking(N, nb_, 1)
     counters = stack_zeros(nb_ * LINE, np.int64)
-    _homes(counters, nb_, chunks)
     t0 = _rdtsc()
     for b in nb.prange(nb_):
         log[b, 0] = _rdtsc() - t0
         k = 0
-        c, r = _next(counters, b, 0, nb_, chunks)
-        while c >= 0:
-            lo = c * step
-            hi = min(lo + step, N)
+        lo, hi, r = _span(counters, b, 0, nb_, N, 1)
+        while lo < hi:
             _nk.blend(aT[lo:hi], aR[lo:hi], aS[lo:hi], bT[lo:hi], bR[lo:hi], bS[lo:hi], f[lo:hi],
                       oT[lo:hi], oR[lo:hi], oS[lo:hi])
             k += 1
-            c, r = _next(counters, b, r, nb_, chunks)
+            lo, hi, r = _span(counters, b, r, nb_, N, 1)
         log[b, 1] = _rdtsc() - t0
         log[b, 2] = k
 
@@ -56,20 +52,16 @@ def blend_diag(aT, aR, aS, bT, bR, bS, f, oT, oR, oS, nb_, log):
 @nb.njit(parallel=True, _nrt=False, fastmath=True, nogil=True)
 def sample_diag(T, R, S, f0, f1, alpha, oT, oR, oS, nb_, log):
     N = f0.shape[0]
-    step, chunks = _chunking(N, nb_, 1)
     counters = stack_zeros(nb_ * LINE, np.int64)
-    _homes(counters, nb_, chunks)
     t0 = _rdtsc()
     for b in nb.prange(nb_):
         log[b, 0] = _rdtsc() - t0
         k = 0
-        c, r = _next(counters, b, 0, nb_, chunks)
-        while c >= 0:
-            lo = c * step
-            hi = min(lo + step, N)
+        lo, hi, r = _span(counters, b, 0, nb_, N, 1)
+        while lo < hi:
             _nk.sample(T, R, S, f0[lo:hi], f1[lo:hi], alpha[lo:hi], oT[lo:hi], oR[lo:hi], oS[lo:hi])
             k += 1
-            c, r = _next(counters, b, r, nb_, chunks)
+            lo, hi, r = _span(counters, b, r, nb_, N, 1)
         log[b, 1] = _rdtsc() - t0
         log[b, 2] = k
 

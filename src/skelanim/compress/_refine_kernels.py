@@ -10,7 +10,7 @@ the track-by-track loop over every segment at once gives (``_search.Evaluator.tr
 took nothing takes nothing in a later pass either (the same trials on the same state), so running
 each segment's passes until one takes nothing ends where the global loop, which stops after a pass
 where no segment took anything, ends. Segments run in parallel, in chunks of contiguous
-segments from per-thread home ranges (``refine_par``).
+segments from per-thread home ranges (``refine_par``, ``_parallel_kernels._span``).
 
 Per segment and track the kernel does what the reference does: the track's keys decoded at one bit
 less into the trial keys, its joint's subtree evaluated over the segment's frames
@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._jit import njit
-from ..runtime._parallel_kernels import LINE, _homes, _next
+from ..runtime._parallel_kernels import LINE, _span
 from .bits import MAX_BITS
 from ._trial_kernels import _decode_key, _segment_sub
 
@@ -120,28 +120,19 @@ def refine_one(todo, passes, kinds, ctx, L, runs):
             runs[g] = _refine_segment(g, passes, kinds, ctx, L[g])
 
 
-SEGMENTS_PER_CHUNK = 4       # segments a thread takes at a time (cmu_01_01: ~0.6 ms of work)
-
-
 @_exact
 def refine_share(todo, passes, kinds, ctx, L, runs, counters, b, nb_):
-    """Thread b's share of :func:`refine_one` over nb_ threads, in chunks of ``SEGMENTS_PER_CHUNK``
-    contiguous segments: those of its own home range first, then those of the others' ranges not
-    yet taken (``_next`` on ``counters``, set by ``_homes``); neighbouring segments, whose
+    """Thread b's share of :func:`refine_one` over nb_ threads: the chunks of contiguous segments
+    of its own home range first, then those of the others' ranges not yet taken
+    (``_parallel_kernels._span`` on ``counters``, nb_ * LINE zeros); neighbouring segments, whose
     per-segment entries (pass flags, memo rows) share cache lines, are then mostly in one thread."""
     G = runs.shape[0]
-    chunks = (G + SEGMENTS_PER_CHUNK - 1) // SEGMENTS_PER_CHUNK
-    c, k = _next(counters, b, 0, nb_, chunks)
-    while c >= 0:
-        for g in range(c * SEGMENTS_PER_CHUNK, min((c + 1) * SEGMENTS_PER_CHUNK, G)):
+    lo, hi, k = _span(counters, b, 0, nb_, G, 1)
+    while lo < hi:
+        for g in range(lo, hi):
             if todo[g]:
                 runs[g] = _refine_segment(g, passes, kinds, ctx, L[g])
-        c, k = _next(counters, b, k, nb_, chunks)
-
-
-@_exact
-def _set_homes(counters, nb_, G):
-    _homes(counters, nb_, (G + SEGMENTS_PER_CHUNK - 1) // SEGMENTS_PER_CHUNK)
+        lo, hi, k = _span(counters, b, k, nb_, G, 1)
 
 
 _pool, _pool_size, _pool_pid = None, 0, None
@@ -165,7 +156,6 @@ def refine_par(todo, passes, kinds, ctx, L, runs, nb_):
     late (or is busy with another call's share) finds its range taken and returns at once."""
     pool = _workers(nb_ - 1)
     counters = np.zeros(nb_ * LINE, np.int64)
-    _set_homes(counters, nb_, runs.shape[0])
     futs = [pool.submit(refine_share, todo, passes, kinds, ctx, L, runs, counters, b, nb_) for b in range(1, nb_)]
     refine_share(todo, passes, kinds, ctx, L, runs, counters, 0, nb_)
     for f in futs:

@@ -75,7 +75,7 @@ def _outs(fn, outs):
 @intrinsic
 def _claim_at(typingctx, counters, i):
     """Atomically ``counters[i] += 1`` (int64 array); returns the value before: the index of the next
-    chunk of work for the calling thread (``_next``; the skinning kernels' blocks: ``counters[0]``)."""
+    chunk of a thread's home range (``_span``)."""
     if not (isinstance(counters, types.Array) and counters.dtype == types.int64 and counters.ndim == 1
             and isinstance(i, types.Integer)):
         return None
@@ -90,31 +90,6 @@ def _claim_at(typingctx, counters, i):
 
 
 LINE = 8                     # int64 counters per 64-byte cache line: one line per thread's counter
-
-
-@njit(fastmath=True, nogil=True, boundscheck=False, inline="always")
-def _homes(counters, nb_, chunks):
-    """Thread b's counter (at b * LINE) starts at the first chunk of its home range, chunks
-    b * chunks // nb_ to (b + 1) * chunks // nb_ - 1 (``_next``: fixed chunks, the encoder's
-    segments)."""
-    for b in range(nb_):
-        counters[b * LINE] = b * chunks // nb_
-
-
-@njit(fastmath=True, nogil=True, boundscheck=False, inline="always")
-def _next(counters, b, k, nb_, chunks):
-    """(the next chunk for thread b, k), or (-1, k) when none is left: thread b takes the chunks of
-    its own home range first, then those the other threads have not reached (as :func:`_span`,
-    with chunks of one size set by ``_homes``); ``k``: how many ranges past its own it takes from
-    now (0 at first, then as returned)."""
-    while k < nb_:
-        v = b + k
-        v = v - nb_ if v >= nb_ else v
-        c = _claim_at(counters, v * LINE)
-        if c < (v + 1) * chunks // nb_:
-            return c, k
-        k += 1
-    return -1, k
 
 
 MIN_CHUNK = 8                # characters: the smallest chunk, at the end of a home range

@@ -153,7 +153,7 @@ def stack_frame_par(T, R, S, ids, times, weights, masks, mask_idx, modes, frames
                     durations, restT, restR, restS, threshold, parents, inv_bind, root, has_root,
                     oT, oR, oS, world, skin, nb_):
     """``stack_frame`` over ``nb_`` threads, each taking the chunks of its home range of characters
-    first, then what the others have not reached (``_parallel_kernels._next``)."""
+    first, then what the others have not reached (``_parallel_kernels._span``)."""
     N = ids.shape[0]
     counters = stack_zeros(nb_ * LINE, np.int64)   # per thread, the next chunk of its home range
     for b in nb.prange(nb_):
