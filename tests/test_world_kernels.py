@@ -84,6 +84,7 @@ def test_grouping_and_threads_do_not_change_the_result(monkeypatch):
     sk = synthetic_skeleton(J=67, seed=1)
     pose = _pose(21, 67, rng)
     w = pose_to_world(sk, pose)
+    w64 = pose_to_world_f64(sk, pose)
     for n in (0, 7, 8, 15, 20):
         one = pose_to_world(sk, Pose(*(x[n:n + 1] for x in pose)))
         assert np.array_equal(one[0], w[n])
@@ -92,9 +93,14 @@ def test_grouping_and_threads_do_not_change_the_result(monkeypatch):
     skelanim.set_threads(2)
     try:
         two = pose_to_world(sk, pose)
+        two64 = pose_to_world_f64(sk, pose)
     finally:
         skelanim.set_threads(prev)
-    assert np.array_equal(two, w)
+    assert np.array_equal(two, w) and np.array_equal(two64, w64)
+    for nb_ in (2, 3, 5):            # the float64 kernel's chunks of frames, over as many blocks as asked
+        out = np.full_like(w64, np.nan)
+        _parallel_kernels._pose_to_world_f64_par(*pose, sk.parents, out, nb_)
+        assert np.array_equal(out, w64)
 
 
 _GUARDED = textwrap.dedent("""

@@ -247,11 +247,12 @@ def pose_to_world(T, R, S, parents, out):
 @_par
 def _pose_to_world_f64_par(T, R, S, parents, out, nb_):
     N = T.shape[0]
-    step = (N + nb_ - 1) // nb_
+    counters = stack_zeros(nb_ * LINE, np.int64)   # per thread, the next chunk of its home range
     for b in nb.prange(nb_):
-        lo = b * step
-        hi = min(lo + step, N)
-        _nk.pose_to_world_f64(T[lo:hi], R[lo:hi], S[lo:hi], parents, out[lo:hi])
+        lo, hi, k = _span(counters, b, 0, nb_, N, 1)
+        while lo < hi:
+            _nk.pose_to_world_f64(T[lo:hi], R[lo:hi], S[lo:hi], parents, out[lo:hi])
+            lo, hi, k = _span(counters, b, k, nb_, N, 1)
 
 
 def pose_to_world_f64(T, R, S, parents, out):
