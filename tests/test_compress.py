@@ -2,7 +2,7 @@ import json
 
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given, settings as hsettings, strategies as st
 
 from conftest import asset
 from skelanim import Clip
@@ -368,3 +368,20 @@ def test_largest_ball_is_the_maximum_of_every_joints_error(seed, F, J, log_scale
     ball, acl = np.empty((F, J)), np.empty((F, J))
     _shell_error(wr, wl, 0.3, ball, acl, np.empty((7, J)))
     assert _largest_ball(wr, wl, 0.3) == ball.max()
+
+
+@given(st.integers(0, 2 ** 32 - 1), st.integers(1, 300), st.integers(1, 5), st.integers(1, 4))
+@hsettings(max_examples=25, deadline=None)
+def test_threaded_error_kernels_give_the_serial_bits(seed, F, J, nb_):
+    """The threaded shell-ball kernels (each thread takes chunks of frames) give the serial kernels'
+    bits: every frame's figures, and the largest (each thread's own largest, then theirs)."""
+    from skelanim.compress.error import _largest_ball, _largest_ball_par, _shell_error, _shell_error_par
+    rng = np.random.default_rng(seed)
+    wr = rng.normal(size=(F, J, 4, 4)).astype(np.float32)
+    wl = (wr - rng.normal(size=(F, J, 4, 4)) * 10.0 ** rng.uniform(-6, 0, size=(F, 1, 1, 1))).astype(np.float32)
+    ball, acl = np.empty((F, J)), np.empty((F, J))
+    _shell_error(wr, wl, 0.3, ball, acl, np.empty((7, J)))
+    ball2, acl2 = np.full((F, J), np.nan), np.full((F, J), np.nan)
+    _shell_error_par(wr, wl, 0.3, ball2, acl2, np.empty((nb_, 7, J)), nb_)
+    assert np.array_equal(ball, ball2) and np.array_equal(acl, acl2)
+    assert _largest_ball_par(wr, wl, 0.3, nb_) == _largest_ball(wr, wl, 0.3) == ball.max()

@@ -16,9 +16,12 @@ from __future__ import annotations
 
 import math
 
+import numba as nb
 import numpy as np
 
 from .._jit import njit
+from ..runtime._parallel_kernels import LINE, _blocks, _span
+from ..runtime._scratch import stack_zeros
 from ..runtime.local_to_world import pose_to_world_f64
 
 
@@ -110,12 +113,12 @@ def _shell_error(wr, wl, d, ball, acl, g):
 
 
 @_kernel
-def _largest_ball(wr, wl, d):
-    """max over frames and joints of :func:`_shell_error`'s ``ball`` (the same bits): the spectral
-    norm is computed only where |Δt| + ‖ΔA‖_F·d (‖ΔA‖₂ ≤ ‖ΔA‖_F, ACL's figure under the ball)
-    could reach the largest so far (with a 1e-9 margin for the rounding of either form)."""
+def _largest_ball(wr, wl, d, best=0.0):
+    """max over frames and joints of :func:`_shell_error`'s ``ball`` (the same bits), or ``best``
+    when that is larger: the spectral norm is computed only where |Δt| + ‖ΔA‖_F·d (‖ΔA‖₂ ≤ ‖ΔA‖_F,
+    ACL's figure under the ball) could reach the largest so far (with a 1e-9 margin for the
+    rounding of either form)."""
     F, J = wr.shape[0], wr.shape[1]
-    best = 0.0
     for f in range(F):
         for j in range(J):
             dt2, g00, g01, g02, g11, g12, g22, acl = _gram(wr, wl, f, j, d)
@@ -124,13 +127,50 @@ def _largest_ball(wr, wl, d):
     return best
 
 
+# the same kernels over the threads (``skelanim.threads``), each thread taking chunks of frames
+# (``_parallel_kernels._span``): every frame's figures come from the same code, so the same bits
+_kernel_par = njit(nogil=True, boundscheck=False, refcounts=False, error_model="numpy", fastmath=False, parallel=True)
+
+
+@_kernel_par
+def _shell_error_par(wr, wl, d, ball, acl, g, nb_):
+    """:func:`_shell_error` over ``nb_`` threads; g (nb_, 7, J): each thread's scratch."""
+    F = ball.shape[0]
+    counters = stack_zeros(nb_ * LINE, np.int64)
+    for b in nb.prange(nb_):
+        lo, hi, k = _span(counters, b, 0, nb_, F, 1)
+        while lo < hi:
+            _shell_error(wr[lo:hi], wl[lo:hi], d, ball[lo:hi], acl[lo:hi], g[b])
+            lo, hi, k = _span(counters, b, k, nb_, F, 1)
+
+
+@_kernel_par
+def _largest_ball_par(wr, wl, d, nb_):
+    """:func:`_largest_ball` over ``nb_`` threads: each keeps its own largest (its own cache line),
+    then the largest of those (a maximum of the same values: the same bits)."""
+    F = wr.shape[0]
+    counters = stack_zeros(nb_ * LINE, np.int64)
+    best = stack_zeros(nb_ * LINE, np.float64)
+    for b in nb.prange(nb_):
+        lo, hi, k = _span(counters, b, 0, nb_, F, 1)
+        while lo < hi:
+            best[b * LINE] = _largest_ball(wr[lo:hi], wl[lo:hi], d, best[b * LINE])
+            lo, hi, k = _span(counters, b, k, nb_, F, 1)
+    top = 0.0
+    for b in range(nb_):
+        top = max(top, best[b * LINE])
+    return top
+
+
 def largest_error(skeleton, raw_pose, lossy_pose, unit_cm=1.0, shell_cm=3.0):
     """``object_space_errors(...)[0].max()`` (cm), the same number, without the per-joint arrays."""
     wr = pose_to_world_f64(skeleton, raw_pose)
     wl = pose_to_world_f64(skeleton, lossy_pose)
     if wr.shape[0] * wr.shape[1] == 0:
         return 0.0
-    return float(_largest_ball(np.ascontiguousarray(wr), np.ascontiguousarray(wl), float(shell_cm / unit_cm))) * unit_cm
+    wr, wl, d = np.ascontiguousarray(wr), np.ascontiguousarray(wl), float(shell_cm / unit_cm)
+    k = _blocks(wr.shape[0])
+    return float(_largest_ball(wr, wl, d) if k == 0 else _largest_ball_par(wr, wl, d, k)) * unit_cm
 
 
 def object_space_errors(skeleton, raw_pose, lossy_pose, unit_cm=1.0, shell_cm=3.0, raw_world=None):
@@ -143,7 +183,11 @@ def object_space_errors(skeleton, raw_pose, lossy_pose, unit_cm=1.0, shell_cm=3.
     wl = pose_to_world_f64(skeleton, lossy_pose)
     ball = np.empty(wr.shape[:2])
     acl = np.empty(wr.shape[:2])
-    _shell_error(wr, np.ascontiguousarray(wl), float(shell_cm / unit_cm), ball, acl, np.empty((7, ball.shape[1])))
+    wl, d, k = np.ascontiguousarray(wl), float(shell_cm / unit_cm), _blocks(ball.shape[0])
+    if k == 0:
+        _shell_error(wr, wl, d, ball, acl, np.empty((7, ball.shape[1])))
+    else:
+        _shell_error_par(wr, wl, d, ball, acl, np.empty((k, 7, ball.shape[1])), k)
     ball *= unit_cm
     acl *= unit_cm
     return ball, acl
