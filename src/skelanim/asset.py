@@ -202,6 +202,14 @@ class Asset:
     user_chunks: list = field(default_factory=list)
     # timed events and float user curves per clip: {clip name: skelanim.tracks.ClipTracks} (TRAK chunks)
     tracks: dict = field(default_factory=dict)
+    # the file this asset was loaded from ("builtin", a .spu, a source file), not stored: what the
+    # errors about it name (a package's ``source`` is the file it was converted from)
+    origin: str = field(default="", repr=False)
+
+    @property
+    def where(self) -> str | None:
+        """The file errors about this asset name: the one it was loaded from, else its source."""
+        return self.origin or self.source or None
 
     def __post_init__(self):
         # clips are stamped with the skeleton they belong to; a clip stamped by another skeleton
@@ -212,7 +220,7 @@ class Asset:
             own = getattr(c, "skeleton_signature", None)
             why = signature_mismatch(own, sig)
             if why:
-                raise DataError(f"clip {c.name!r} belongs to another skeleton ({why})", self.source or None)
+                raise DataError(f"clip {c.name!r} belongs to another skeleton ({why})", self.where)
             if own is None:
                 object.__setattr__(c, "skeleton_signature", sig)
 
@@ -243,16 +251,16 @@ class Asset:
         w = self.morph_defaults()[None] if self.num_morphs else None
         rest = Clip("rest", 30.0, sk.rest_translations[None], sk.rest_rotations[None], sk.rest_scales[None],
                     morph_weights=w)
-        return Asset(sk, [rest], self.meshes, self.skins, self.source, dict(self.meta))
+        return Asset(sk, [rest], self.meshes, self.skins, self.source, dict(self.meta), origin=self.origin)
 
     def clip(self, name=None):
         """The clip chosen by name or index (``None``: the first); unknown names suggest close ones."""
         if not self.clips:
-            raise DataError("this asset has no clips", self.source or None)
+            raise DataError("this asset has no clips", self.where)
         if name is None:
             return self.clips[0]
         from .clip import clip_index
-        return self.clips[clip_index([c.name for c in self.clips], name, self.source or None)]
+        return self.clips[clip_index([c.name for c in self.clips], name, self.where)]
 
     def skinned_meshes(self):
         """Pairs (mesh, skin) in file order."""

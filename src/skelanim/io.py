@@ -79,10 +79,12 @@ def load(source=None, fps: float | None = None, clips=None, end_sites: bool = Fa
         from .asset import Asset
         from .resample import resample_clip
         asset = Asset(asset.skeleton, [resample_clip(c, fps) for c in asset.clips], asset.meshes, asset.skins,
-                      asset.source, dict(asset.meta))
+                      asset.source, dict(asset.meta), user_chunks=list(asset.user_chunks), tracks=dict(asset.tracks),
+                      origin=asset.origin)
     if clips:
         from .asset import Asset
         keep = [asset.clip(n) for n in clips]
         asset = Asset(asset.skeleton, keep, asset.meshes, asset.skins, asset.source, dict(asset.meta),
-                      user_chunks=list(asset.user_chunks))
+                      user_chunks=list(asset.user_chunks), origin=asset.origin,
+                      tracks={c.name: asset.tracks[c.name] for c in keep if c.name in asset.tracks})
     return asset

@@ -326,7 +326,7 @@ def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=Fals
         names = ", ".join(repr(n) for n in ss.names[:3]) + (", ..." if ss.num_joints > 3 else "")
         raise DataError(f"none of its {ss.num_joints} joints ({names}) matches a joint of "
                         f"{target.source or 'the target'} by name or rig convention; give a joint map: "
-                        "--map MAP.json, {\"target joint\": \"source joint\", ...}", source.source or None)
+                        "--map MAP.json, {\"target joint\": \"source joint\", ...}", source.where)
     # rest poses in world space
     one = lambda a: a[None].astype(np.float64)
     ps_rest, qs_rest = _world_rt(ss, one(ss.rest_translations), one(ss.rest_rotations), one(ss.rest_scales))
@@ -399,7 +399,7 @@ def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=Fals
             _fix_feet(ts, T, R, S, Wq, pairs, ps, hip_t, A, ratio)
         out_clips.append(Clip(d.name, d.fps, T, R, S, d.times))
     if not out_clips:
-        raise DataError(f"no clip named {', '.join(clips)} in the source", source.source or None)
+        raise DataError(f"no clip named {', '.join(clips)} in the source", source.where)
     meta = dict(tgt.meta)
     meta["retargeted_from"] = source.source
     names = {c.name for c in out_clips}          # timed events / user curves follow their clips

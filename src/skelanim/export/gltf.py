@@ -312,10 +312,10 @@ def gltf_document(asset, *, generator="skelanim"):
     for clip in asset.clips:
         d = clip.to_dense()
         if d.num_joints != J:
-            raise DataError(f"clip {d.name!r} has {d.num_joints} joints, the skeleton {J}", asset.source or None)
+            raise DataError(f"clip {d.name!r} has {d.num_joints} joints, the skeleton {J}", asset.where)
         times32 = _f32_times(d.frame_times())
         if len(times32) > 1 and (np.diff(times32) < 0).any():
-            raise DataError(f"clip {d.name!r}: key times decrease", asset.source or None)
+            raise DataError(f"clip {d.name!r}: key times decrease", asset.where)
         steps = np.nonzero(times32[1:] == times32[:-1])[0]
         samplers, channels = [], []
         shared_inputs = {}

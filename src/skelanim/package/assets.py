@@ -200,4 +200,4 @@ def asset_from_package(pkg: Package, summarize_compressed=False) -> Asset:
     from ..tracks import ClipTracks
     tracks = {n: ClipTracks.from_payload(n, pkg.extract("TRAK", n), where) for n in pkg.names("TRAK")}
     return Asset(sk, clips, meshes, skins, source=str(info.get("source", "")), meta=dict(info.get("meta") or {}),
-                 user_chunks=user, tracks=tracks)
+                 user_chunks=user, tracks=tracks, origin=str(where or ""))

@@ -1,0 +1,50 @@
+"""Errors about an asset name the file the user gave: a package converted from Fox.glb or from the
+built-in character is named by its own path, not by the source it was converted from (the source
+stays the asset's provenance)."""
+import numpy as np
+import pytest
+
+from skelanim.builtin import character
+from skelanim.cli import main
+from skelanim.errors import DataError
+from skelanim.io import load
+from skelanim.package.assets import save_package
+
+
+@pytest.fixture()
+def pkg(tmp_path):
+    p = tmp_path / "walker.spu"
+    save_package(character(), p)
+    return p
+
+
+def test_a_loaded_package_names_its_own_path(pkg):
+    a = load(pkg)
+    assert a.source == "builtin" and a.origin == str(pkg) and a.where == str(pkg)
+    with pytest.raises(DataError) as e:
+        a.clip("wlak")
+    assert e.value.path == str(pkg) and "did you mean 'walk'" in str(e.value)
+    for again in (a.with_rest_clip() if not a.clips else a, load(pkg, fps=10), load(pkg, clips=["walk"])):
+        assert again.where == str(pkg)
+    assert load("builtin").where == "builtin"
+
+
+def test_selecting_or_resampling_clips_keeps_their_events_and_chunks(tmp_path):
+    from skelanim.tracks import ClipTracks
+    a = character()
+    a.tracks = {"walk": ClipTracks("walk", events=[(0.25, "foot_l")]), "run": ClipTracks("run", events=[(0.1, "x")])}
+    a.user_chunks = [("NOTE", "n", b"hello")]
+    p = tmp_path / "t.spu"
+    save_package(a, p)
+    one = load(p, clips=["walk"])
+    assert one.user_chunks == [("NOTE", "n", b"hello")] and list(one.tracks) == ["walk"]
+    assert one.tracks["walk"].events == [(0.25, "foot_l")]
+    slow = load(p, fps=10)
+    assert slow.user_chunks == one.user_chunks and set(slow.tracks) == {"walk", "run"}
+
+
+def test_the_cli_names_the_package_given(pkg, tmp_path, capsys):
+    assert main(["render", str(pkg), "--clip", "wlak", "-o", str(tmp_path / "x.png")]) == 2
+    err = capsys.readouterr().err
+    assert f"{pkg}: no clip named 'wlak'" in err and "builtin:" not in err
+    assert not (tmp_path / "x.png").exists()
