@@ -188,3 +188,25 @@ def test_first_compression_says_it_compiles(tmp_path, monkeypatch):
     said.clear()
     codec.compress_asset(character(), CompressionSettings(), progress=said.append)
     assert said and all(s.startswith("compressing clip") for s in said)
+
+
+def test_a_warmup_still_compiling_at_exit_is_said_not_silent():
+    """At exit the interpreter waits for a background warm-up still compiling (never stopped
+    mid-compile); a wait longer than EXIT_NOTICE_S says why on stderr instead of looking like a hang;
+    a short one (or none) says nothing."""
+    import io
+    import threading
+    import time
+    from skelanim.runtime import _kernels
+    out = io.StringIO()
+    t = threading.Thread(target=time.sleep, args=(0.3,))
+    t.start()
+    _kernels._join_at_exit(t, out, notice_s=0.05)
+    assert not t.is_alive() and "finishing the one-time compilation" in out.getvalue()
+    quick = io.StringIO()
+    t = threading.Thread(target=time.sleep, args=(0.01,))
+    t.start()
+    _kernels._join_at_exit(t, quick, notice_s=1.0)
+    assert not t.is_alive() and quick.getvalue() == ""
+    _kernels._join_at_exit(t, quick)            # a finished thread: nothing
+    assert quick.getvalue() == ""

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import atexit
 import os
+import sys
 import threading
 
 _mod = None
@@ -78,7 +79,27 @@ def warm_async(n: int = 2, exercise=None) -> None:
     _warm_n, _exercise = int(n), exercise
     _thread = threading.Thread(target=_warm, name="skelanim-numba-warmup", daemon=True)
     _thread.start()
-    atexit.register(_thread.join, 600)  # never stop the interpreter while LLVM is mid-compile
+    atexit.register(_join_at_exit)      # never stop the interpreter while LLVM is mid-compile
+
+
+EXIT_NOTICE_S = 1.0     # a warm-up still running this long after the program's end is said on stderr
+
+
+def _join_at_exit(t=None, stream=None, notice_s=None):
+    """At exit, wait for a background warm-up still compiling (on a cold kernel cache a program of a
+    second can end while it runs: 15-40 s on 2 cores). Said on stderr when it takes longer than
+    ``EXIT_NOTICE_S``, so that the wait does not look like a hang."""
+    t = _thread if t is None else t
+    if t is None or not t.is_alive():
+        return
+    t.join(EXIT_NOTICE_S if notice_s is None else notice_s)
+    if t.is_alive():
+        try:
+            print("skelanim: finishing the one-time compilation of its kernels before exiting (cached for every "
+                  "later run; `skelanim warmup` does it ahead of time)", file=stream or sys.stderr, flush=True)
+        except (OSError, ValueError):
+            pass
+        t.join(600)
 
 
 def wait() -> bool:
