@@ -272,15 +272,21 @@ def build_parser():
     s.add_argument("--json", action="store_true", help="print what was loaded and compiled as JSON")
     s.set_defaults(fn=cmd_warmup)
 
-    def comp_opts(sp):
+    def comp_opts(sp, compress=False):
+        neither = ("; with neither -t nor --max-error every frame is kept and quantized within 0.01 cm"
+                   if compress else "; either one compresses the clips (neither: stored dense)")
         sp.add_argument("-t", type=_degrees, default=None, metavar="DEG",
-                        help="dropped-keyframe threshold in degrees, 0..180 (0 keeps every frame)")
+                        help="dropped-keyframe threshold in degrees, 0..180 (0 keeps every frame)" + neither)
         sp.add_argument("--max-error", type=_positive, default=None, metavar="CM",
-                        help="error budget in cm: pick settings so the measured error stays under it")
+                        help="error budget in cm: pick settings so the measured error stays under it"
+                             + (" (default 0.01, ACL's)" if compress else ""))
         sp.add_argument("--unit-cm", type=_positive, default=None, metavar="CM",
                         help="centimetres per unit of the input file (default: the file's own unit; BVH has none: "
                              "1 cm assumed, with a warning)")
-        sp.add_argument("--report", action="store_true", help="print a table per compressed clip and the package's bytes by chunk")
+        sp.add_argument("--report", action="store_true",
+                        help="accepted for symmetry with convert: compress always prints the table per clip and the "
+                             "package's bytes by chunk" if compress else
+                             "print a table per compressed clip and the package's bytes by chunk")
 
     def unit_opts(sp, default_units="m", unit_cm=False, default_up="y"):
         sp.add_argument("--units", choices=["m", "cm", "mm", "file"], default=default_units,
@@ -324,7 +330,7 @@ def build_parser():
     s = add("compress", help="compress clips into a package and measure the error (or a folder of files)")
     s.add_argument("input", nargs="?", default="builtin",
                    help="builtin (default), a .fbx, .gltf, .glb, .bvh or .spu file, or a folder / glob of them")
-    output(s, what="the .spu package to write (a folder for a folder or glob input)"); comp_opts(s); batch_opts(s)
+    output(s, what="the .spu package to write (a folder for a folder or glob input)"); comp_opts(s, compress=True); batch_opts(s)
     unit_opts(s)
     s.add_argument("--json", action="store_true", help="print the per-clip results (folders: the summary) as JSON on stdout")
     s.add_argument("--plot", metavar="PNG", type=_png,
