@@ -48,3 +48,16 @@ def test_the_cli_names_the_package_given(pkg, tmp_path, capsys):
     err = capsys.readouterr().err
     assert f"{pkg}: no clip named 'wlak'" in err and "builtin:" not in err
     assert not (tmp_path / "x.png").exists()
+
+
+def test_info_says_when_the_source_had_more_influences_than_the_four_kept(capsys):
+    """assimp's FBX has up to 6 influences per vertex: info says the 4 heaviest were kept and
+    renormalized; a skin within 4 says nothing more."""
+    from conftest import asset
+    fbx = asset("fbx/assimp_animation_with_skeleton.fbx")
+    assert main(["info", str(fbx)]) == 0
+    line = next(x for x in capsys.readouterr().out.splitlines() if "skin of" in x)
+    assert "up to 4 influences (the source has up to 6 per vertex: the 4 heaviest kept, renormalized" in line
+    assert main(["info", "builtin"]) == 0
+    line = next(x for x in capsys.readouterr().out.splitlines() if "skin of" in x)
+    assert "the source has" not in line

@@ -89,9 +89,13 @@ def info_command(a):
     for m in info["meshes"]:
         mt = f", {m['morph_targets']} morph targets" if m["morph_targets"] else ""
         print(f"  mesh {m['name']!r}: {m['vertices']} vertices, {m['triangles']} triangles{mt}")
+    src = int((info["meta"] or {}).get("source_influences") or 0)
     for s in info["skins"]:
+        # the source's own influences per vertex beyond the 4 kept: say so (the 4 heaviest, renormalized)
+        cut = (f" (the source has up to {src} per vertex: the 4 heaviest kept, renormalized to sum 1)"
+               if src > max(4, s["max_influences"]) else "")
         print(f"  skin of {s['mesh']!r}: {plural(s['vertices'], 'vertex', 'vertices')}, up to "
-              f"{plural(s['max_influences'], 'influence')}")
+              f"{plural(s['max_influences'], 'influence')}{cut}")
     if a.tree:
         depth = np.zeros(sk.num_joints, int)
         for j, p in enumerate(sk.parents):
