@@ -26,6 +26,10 @@ class Mesh:
     morph_normals: np.ndarray | None = None    # (M, V, 3) float32 or None
     morph_names: tuple = ()                     # (M,) str
     morph_defaults: np.ndarray | None = None   # (M,) float32, zeros when None
+    def __repr__(self):
+        m = f", {len(self.morph_names) or len(self.morph_targets)} morph targets" if self.morph_targets is not None else ""
+        return f"Mesh({self.name!r}, {self.num_vertices} vertices, {len(self.triangles)} triangles{m})"
+
     # material, for display: base colour factor (RGBA in 0..1, display/sRGB values), per-vertex
     # colours (V, 4) in 0..1, and a base colour texture (H, W, 4) uint8 RGBA sampled at ``uvs``
     # (row 0 = the image's top, UV (0, 0) = its top-left corner, as glTF stores it; the FBX importer
@@ -137,6 +141,9 @@ class Skin:
     method: str = "linear"
     dq_weights: np.ndarray | None = None   # (V,) float32, "blended" only
 
+    def __repr__(self):
+        return f"Skin({self.mesh!r}, {len(self.weights)} vertices, {np.shape(self.weights)[1]} influences, {self.method})"
+
     def __post_init__(self):
         j = np.ascontiguousarray(self.joints, np.uint16)
         w = np.ascontiguousarray(self.weights, np.float32)
@@ -205,6 +212,11 @@ class Asset:
     # the file this asset was loaded from ("builtin", a .spu, a source file), not stored: what the
     # errors about it name (a package's ``source`` is the file it was converted from)
     origin: str = field(default="", repr=False)
+
+    def __repr__(self):
+        clips = ", ".join(f"{c.name!r} {c.duration:.2f} s" for c in self.clips[:8]) + (", ..." if len(self.clips) > 8 else "")
+        return (f"Asset({self.where or ''!r}, {self.skeleton.num_joints} joints, {len(self.clips)} clips [{clips}], "
+                f"{len(self.meshes)} meshes, {len(self.skins)} skins)")
 
     @property
     def where(self) -> str | None:

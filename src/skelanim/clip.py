@@ -81,6 +81,12 @@ class Clip:
     # None when the clip does not animate them (the meshes' default weights hold)
     morph_weights: np.ndarray | None = None
 
+    def __repr__(self):
+        keys = (f"{self.num_frames} frames at {self.fps:g} fps" if self.times is None
+                else f"{self.num_frames} keys at the source's times")
+        mw = f", {self.morph_weights.shape[1]} morph weights" if self.morph_weights is not None else ""
+        return f"Clip({self.name!r}, {self.num_joints} joints, {self.duration:.3f} s, {keys}{mw})"
+
     def __post_init__(self):
         t = np.ascontiguousarray(self.translations, np.float32)
         r = np.ascontiguousarray(self.rotations, np.float32)

@@ -213,6 +213,10 @@ class Skeleton:
         return sk, order
 
     # ------------------------------------------------------------------ queries
+    def __repr__(self):
+        roots = [self.names[j] for j in np.nonzero(np.asarray(self.parents) < 0)[0][:4]]
+        return f"Skeleton({self.num_joints} joints, depth {self.depth}, roots {roots})"
+
     @property
     def num_joints(self) -> int:
         return len(self.names)

@@ -94,6 +94,11 @@ _NO_ROWS = np.zeros(0, np.int64)
 
 
 class CompressedClip:
+    def __repr__(self):
+        return (f"CompressedClip({self.name!r}, {self.num_joints} joints, {self.duration:.3f} s, "
+                f"{len(self.keys)} of {self.num_frames} keys kept, {self.nbytes():,} bytes, "
+                f"{self.meta.get('packing', '?')})")
+
     def __init__(self, name, fps, num_frames, num_joints, data: dict, meta=None):
         self.name = name
         self.fps = float(fps)

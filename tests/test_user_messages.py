@@ -1,6 +1,7 @@
-"""Errors about an asset name the file the user gave: a package converted from Fox.glb or from the
-built-in character is named by its own path, not by the source it was converted from (the source
-stays the asset's provenance)."""
+"""What a user reads (findings of a new user's trial): errors about an asset name the file the user
+gave (a package converted from Fox.glb or from the built-in character is named by its own path, not
+by the source it was converted from, which stays its provenance); info says when a skin lost
+influences; reprs are one short line."""
 import numpy as np
 import pytest
 
@@ -61,3 +62,17 @@ def test_info_says_when_the_source_had_more_influences_than_the_four_kept(capsys
     assert main(["info", "builtin"]) == 0
     line = next(x for x in capsys.readouterr().out.splitlines() if "skin of" in x)
     assert "the source has" not in line
+
+
+def test_reprs_are_one_short_line():
+    """repr of an asset and of its parts is a line a user can read (it dumped every array: 33 kB for
+    Fox.glb), naming what each holds."""
+    from skelanim.compress import CompressionSettings, compress_clip
+    a = character()
+    for x, want in ((a, "Asset('builtin', 22 joints, 4 clips ['idle' 2.00 s"), (a.clips[1], "Clip('walk', 22 joints, 1.000 s"),
+                    (a.skeleton, "Skeleton(22 joints"), (a.meshes[0], "Mesh("), (a.skins[0], "Skin(")):
+        r = repr(x)
+        assert r.startswith(want) and len(r) < 300 and "\n" not in r, r
+    cc, _ = compress_clip(a.skeleton, a.clips[1], CompressionSettings(max_error_cm=1.0, unit_cm=100.0))
+    r = repr(cc)
+    assert r.startswith("CompressedClip('walk', 22 joints, 1.000 s, ") and "bytes" in r and len(r) < 200, r
