@@ -32,9 +32,11 @@ def test_a_loaded_package_names_its_own_path(pkg):
 
 def test_selecting_or_resampling_clips_keeps_their_events_and_chunks(tmp_path):
     from skelanim.tracks import ClipTracks
-    a = character()
-    a.tracks = {"walk": ClipTracks("walk", events=[(0.25, "foot_l")]), "run": ClipTracks("run", events=[(0.1, "x")])}
-    a.user_chunks = [("NOTE", "n", b"hello")]
+    from skelanim.asset import Asset
+    b = character()                    # cached and shared: a new asset of its parts, not the same one edited
+    a = Asset(b.skeleton, list(b.clips), b.meshes, b.skins, b.source, dict(b.meta),
+              tracks={"walk": ClipTracks("walk", events=[(0.25, "foot_l")]), "run": ClipTracks("run", events=[(0.1, "x")])},
+              user_chunks=[("NOTE", "n", b"hello")])
     p = tmp_path / "t.spu"
     save_package(a, p)
     one = load(p, clips=["walk"])
