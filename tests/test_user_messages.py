@@ -78,3 +78,26 @@ def test_reprs_are_one_short_line():
     cc, _ = compress_clip(a.skeleton, a.clips[1], CompressionSettings(max_error_cm=1.0, unit_cm=100.0))
     r = repr(cc)
     assert r.startswith("CompressedClip('walk', 22 joints, 1.000 s, ") and "bytes" in r and len(r) < 200, r
+
+
+def test_info_gives_the_ratio_compress_printed(tmp_path, capsys):
+    """info's ratio of a compressed clip is compress's: the same dense size (key times and morph
+    weights included) and one rounding (Fox.glb at -t 0.5 printed Walk 5.15 / Run 5.45 and info
+    5.16 / 5.41), from the header summary and from the decoded clip alike."""
+    import json
+    from conftest import asset
+    glb = asset("gltf/Fox.glb")
+    out = tmp_path / "fox_c.spu"
+    assert main(["-q", "compress", str(glb), "-t", "0.5", "-o", str(out), "--json"]) == 0
+    rep = {c["clip"]: c for c in json.loads(capsys.readouterr().out)["clips"]}
+    assert main(["info", str(out), "--json"]) == 0
+    info = {c["name"]: c["compressed"] for c in json.loads(capsys.readouterr().out)["clips"]}
+    from skelanim.info import clip_info
+    decoded = {c.name: clip_info(c)["compressed"] for c in load(out).clips}
+    for name, r in rep.items():
+        assert info[name]["bytes"] == r["bytes"] and info[name]["raw_bytes"] == r["raw_bytes"], name
+        assert decoded[name]["raw_bytes"] == r["raw_bytes"]
+    assert main(["info", str(out)]) == 0
+    text = capsys.readouterr().out
+    for name, r in rep.items():
+        assert f"{r['raw_bytes'] / r['bytes']:.2f}:1" in next(x for x in text.splitlines() if f"'{name}'" in x)

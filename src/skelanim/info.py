@@ -25,8 +25,10 @@ def clip_info(c):
     mw = getattr(c, "morph_weights", None)
     d["morph_weights"] = 0 if mw is None else int(mw.shape[1])
     if hasattr(c, "keys") and hasattr(c, "nbytes"):          # a compressed clip: what it keeps and costs
+        from .compress.layout import dense_bytes
         size = c.nbytes()
-        d["compressed"] = {"keys": int(len(c.keys)), "bytes": size, "ratio": round(40 * c.num_joints * c.num_frames / size, 3),
+        raw = dense_bytes(c.num_joints, c.num_frames, times is not None, 0 if mw is None else mw.size)
+        d["compressed"] = {"keys": int(len(c.keys)), "bytes": size, "raw_bytes": raw, "ratio": round(raw / size, 3),
                            "packing": c.meta.get("packing"), "threshold_deg": c.meta.get("threshold_deg")}
     return d
 
@@ -74,7 +76,7 @@ def info_command(a):
     print(f"  units: {describe_units(info['units'])}")
     for c in info["clips"]:
         z = c.get("compressed")
-        extra = (f"compressed: {z['keys']} keys, {z['bytes']:,} bytes, {z['ratio']:.2f}:1, {z['packing']}"
+        extra = (f"compressed: {z['keys']} keys, {z['bytes']:,} bytes, {z['raw_bytes'] / z['bytes']:.2f}:1, {z['packing']}"
                  if z else "dense")
         # a clip with the source's own (non-uniform) key times has no frame rate worth printing
         if c["key_times"] == "uniform":

@@ -26,6 +26,7 @@ from .error import largest_error, measure_error
 from .settings import CompressionSettings
 from .clip import OTHERS, CompressedClip  # noqa: F401
 # the encoder's parts, importable from here as before the split
+from .layout import dense_bytes
 from .keyframes import _bone_vectors, keyed_clip, xiao_keys, xiao_keys_reference  # noqa: F401
 from .plan import IDENTITY, SEGMENT, SQRT3, _Analysis, _Plan, _rotation_layout  # noqa: F401
 from .budget_search import SEED_STEP, SEEDED, SEEDED_STEPS, SEEDED_TOL, _Search, _segment_of_frames  # noqa: F401
@@ -254,12 +255,9 @@ def _keys_alone_error(skeleton, clip, keyed, keys, settings, raw_world, limit):
 def raw_bytes(clip):
     """Bytes of the clip stored dense: 40 per joint and key (T, R, S as float32), plus its key times
     (float64) and morph weights (float32) when it has them."""
-    n = 40 * clip.num_joints * clip.num_frames
-    if getattr(clip, "times", None) is not None:
-        n += 8 * clip.num_frames
-    if getattr(clip, "morph_weights", None) is not None:
-        n += clip.morph_weights.nbytes
-    return n
+    mw = getattr(clip, "morph_weights", None)
+    return dense_bytes(clip.num_joints, clip.num_frames, getattr(clip, "times", None) is not None,
+                       0 if mw is None else np.size(mw))
 
 
 class _AtTimes:

@@ -26,6 +26,13 @@ for _k in ("t", "r", "s"):
 EXTRA_SECTIONS = [("frame_times_f4", "<f4", (-1,)), ("frame_times_f8", "<f8", (-1,)), ("morph_weights", "<f4", (-1,))]
 
 
+def dense_bytes(num_joints, num_frames, has_times=False, morph_values=0) -> int:
+    """Bytes of a clip stored dense, what a compression ratio is measured against: 40 per joint and
+    key (T, R, S as float32), plus its key times (float64) when they are not a uniform grid and its
+    morph weights (float32) when it has them."""
+    return 40 * int(num_joints) * int(num_frames) + (8 * int(num_frames) if has_times else 0) + 4 * int(morph_values)
+
+
 def pack_sections(data) -> tuple[np.ndarray, list[int]]:
     """The arrays of a compressed clip as one byte blob: every section in ``SECTIONS`` order, each
     starting at a multiple of 4 bytes (zero padding); returns the blob and the element counts.

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..compress.layout import MAGIC_V2, frame_table_problem, track_table_problem, unpack_header, unpack_sections
+from ..compress.layout import MAGIC_V2, dense_bytes, frame_table_problem, track_table_problem, unpack_header, unpack_sections
 from ..errors import CompressionError, FormatError
 from ..resample import key_times_kind
 
@@ -57,7 +57,8 @@ def summarize_compressed(name, payload) -> ClipSummary | None:
         d["steps"] = int((np.diff(times) == 0).sum())
     d["morph_weights"] = mw // nf
     size = len(buf)
-    d["compressed"] = {"keys": int(keys), "bytes": size, "ratio": round(40 * nj * nf / size, 3),
+    raw = dense_bytes(nj, nf, times is not None, mw)
+    d["compressed"] = {"keys": int(keys), "bytes": size, "raw_bytes": raw, "ratio": round(raw / size, 3),
                        "packing": packing, "threshold_deg": thr}
     return ClipSummary(name, nj, d)
 
