@@ -101,3 +101,25 @@ def test_info_gives_the_ratio_compress_printed(tmp_path, capsys):
     text = capsys.readouterr().out
     for name, r in rep.items():
         assert f"{r['raw_bytes'] / r['bytes']:.2f}:1" in next(x for x in text.splitlines() if f"'{name}'" in x)
+
+
+@pytest.mark.parametrize("cmd", ["ls", "info"])
+def test_a_short_file_of_another_kind_is_said_to_be_one(tmp_path, capsys, cmd):
+    """A file shorter than a package header is said to be empty, not a package, or a package cut
+    short, by its first bytes (19 bytes of text said 'truncated: 19 bytes, a package header needs
+    32'); a .glb that is neither binary glTF nor JSON says what a .glb begins with."""
+    text = tmp_path / "text.spu"
+    text.write_bytes(b"hello this is text\n")
+    empty = tmp_path / "empty.spu"
+    empty.write_bytes(b"")
+    cut = tmp_path / "cut.spu"
+    save_package(character(), tmp_path / "whole.spu")
+    cut.write_bytes((tmp_path / "whole.spu").read_bytes()[:10])
+    for p, want in ((text, "not a .spu package (it does not begin with SKELSPU)"), (empty, "empty file (0 bytes)"),
+                    (cut, "truncated: 10 bytes, a package header needs 32")):
+        assert main([cmd, str(p)]) == 2
+        assert capsys.readouterr().err.strip().endswith(f"{p}: {want}"), p
+    glb = tmp_path / "text.glb"
+    glb.write_bytes(b"hello this is text\n")
+    assert main(["info", str(glb)]) == 2
+    assert "not a GLB file (it does not begin with the binary glTF magic 'glTF'" in capsys.readouterr().err

@@ -61,6 +61,9 @@ def check_gltf(path, allow_dirs=(), max_bytes: int = MAX_FILE_BYTES) -> GltfFile
             glb = True
         else:
             json_bytes, bin_chunk, glb = data, None, False
+            if path.suffix.lower() == ".glb" and not data.lstrip(b"\xef\xbb\xbf \t\r\n")[:1] == b"{":
+                # neither binary glTF nor the JSON a .glb may hold instead: say what a .glb should begin with
+                raise _Fail("", "not a GLB file (it does not begin with the binary glTF magic 'glTF', nor is it glTF JSON)")
         doc = _parse_json(json_bytes)
         gf = GltfFile(path, doc, glb=glb, bin=bin_chunk)
         _check_top(doc)

@@ -135,7 +135,7 @@ class Package:
                 raise FormatError("is not a regular file: refused", p)
             size = st.st_size
             if size < _HEADER.size:
-                raise FormatError(f"truncated: {size} bytes, a package header needs {_HEADER.size}", p)
+                raise FormatError(_short(f.read(size), size), p)
             m = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
         return cls(p, memoryview(m), owner=m)
 
@@ -143,7 +143,7 @@ class Package:
     def from_bytes(cls, data: bytes, path="<bytes>") -> "Package":
         """A package over bytes already in memory (``path`` names it in errors)."""
         if len(data) < _HEADER.size:
-            raise FormatError(f"truncated: {len(data)} bytes, a package header needs {_HEADER.size}", path)
+            raise FormatError(_short(bytes(data), len(data)), path)
         return cls(path, memoryview(data))
 
     def close(self):
@@ -259,6 +259,16 @@ def make_chunk_file(type: str, name: str, payload: bytes) -> bytes:
     n = str(name).encode("utf-8")
     head = _CHUNK_HEADER.pack(CHUNK_MAGIC, VERSION, t, len(payload), crc32(payload), len(n))
     return head + n + b"\0" * _pad(len(head) + len(n), ALIGN) + bytes(payload)
+
+
+def _short(head, size):
+    """What a file shorter than a package header is: empty, another format (its first bytes are not
+    the package magic's), or a package cut short."""
+    if size == 0:
+        return "empty file (0 bytes)"
+    if not MAGIC.startswith(head[:len(MAGIC)]):
+        return _not_this(head[:64], "a .spu package", "SKELSPU")
+    return f"truncated: {size} bytes, a package header needs {_HEADER.size}"
 
 
 def _not_this(head, what, magic, more=""):
