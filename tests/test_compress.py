@@ -134,8 +134,9 @@ def test_drop_w_suffers_where_w_is_small():
 
 def _check_error_plot(path, reports):
     """The --plot PNG (skelanim.compress.report.plot): one line per clip in its colour inside the black
-    plot box, the first clip's across its whole duration, the largest error at the box's top (the
-    axis is scaled to it), and kept-key ticks in each clip's lane under the box."""
+    plot box, the first clip's across its whole duration, the largest error just under the legend
+    box (the axis is scaled to it, with the legend's height above it: no curve under the legend), and
+    kept-key ticks in each clip's lane under the box."""
     from PIL import Image
     from skelanim.compress.report import COLORS
     img = np.asarray(Image.open(path).convert("RGB")).astype(int)
@@ -146,8 +147,18 @@ def _check_error_plot(path, reports):
     top, bottom = rows.min(), rows.max()
     first = near(COLORS[0])
     assert first[top:bottom, left:right + 1].any(0).mean() > 0.95          # idle (the longest) spans the box
+    grey = (img == 120).all(-1)                                              # the legend box's grey frame:
+    gy = np.nonzero(grey.sum(1) > 60)[0]                                     # its top and bottom rows
+    gx = np.nonzero(grey[gy.min():gy.max() + 1].sum(0) > (gy.max() - gy.min()) // 2)[0]   # its sides
+    ly0, ly1, lx0, lx1 = gy.min(), gy.max(), gx.min(), gx.max()
     worst = int(np.argmax([r["max_cm"] for r in reports]))
-    assert np.nonzero(near(COLORS[worst])[top:bottom + 1].any(1))[0].min() <= 2    # its peak at the top
+    curve = near(COLORS[worst])
+    curve[ly0:ly1 + 1, lx0:lx1 + 1] = False                                  # its legend swatch aside
+    peak = top + np.nonzero(curve[top:bottom + 1].any(1))[0].min()
+    assert ly1 - 4 <= peak <= ly1 + 6, (peak, ly1)                          # the peak just under the legend
+    for i in range(len(reports)):                                           # inside the legend: swatches only
+        xs = np.nonzero(near(COLORS[i])[ly0:ly1 + 1, lx0:lx1 + 1].any(0))[0]
+        assert xs.size and xs.max() <= 30, (i, xs)
     for i in range(len(reports)):
         assert near(COLORS[i])[top:bottom, left:right].any()                 # every clip has its line
     ticks = (img[bottom + 30:, left:right + 1].sum(-1) < 600).any(0).sum()

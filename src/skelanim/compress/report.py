@@ -141,7 +141,11 @@ def plot(reports, path, size=(960, 420), durations=None):
     emax = max([float(e.max()) for e in errs if len(e)] + [1e-6])
     lanes = len(reports)
     box = (70, 34, W - 20, H - 50 - 8 * lanes)
-    ax = Axes(d, box, (0.0, tmax), (0.0, emax), "time in the clip (s)", "error (cm)",
+    # the error axis reaches above the largest error by the legend's height, so that no curve runs
+    # under the legend box in the top right corner (at most three times the largest error)
+    inner, legend_h = box[3] - box[1], 14 * (len(reports) + 1) + 18
+    top = emax * min(inner / max(inner - legend_h, 1), 3.0)
+    ax = Axes(d, box, (0.0, tmax), (0.0, top), "time in the clip (s)", "error (cm)",
               f"compression error per frame: {plural(len(reports), 'clip')}, max {emax:.4f} cm")
     for i, (r, e, dur) in enumerate(zip(reports, errs, durs)):
         col = COLORS[i % len(COLORS)]
