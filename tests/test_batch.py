@@ -109,3 +109,52 @@ def test_dask_local_cluster(library, tmp_path):
                            for r in s["results"] if r["status"] == "ok")
     assert key(s) == key(ref)                         # same packages as the local pool
     assert (tmp_path / "d" / "deep" / "b.spu").exists()
+
+
+def _tree(folder):
+    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*") if p.is_file())
+
+
+def test_outputs_in_the_input_folder_are_not_read_back(tmp_path, capsys):
+    """-o the input folder (or a folder inside it): re-runs, with or without --force, never take their
+    own (or an earlier run's) packages as inputs; a .spu outside the output folder is still an input."""
+    from skelanim.cli import main
+    sub = tmp_path / "mix" / "sub"
+    _bvh(sub / "x.bvh")
+    for argv in ([], [], ["--force"], []):
+        assert main(["convert", str(sub), "-o", str(sub), "--jobs", "1", *argv]) == 0
+        assert _tree(sub) == ["x.bvh", "x.spu"]
+    err = capsys.readouterr().err
+    assert "leaving out 1 .spu file in" in err and "x.spu.spu" not in err
+    assert main(["compress", str(sub), "-o", str(sub), "-t", "1", "--jobs", "1", "--force"]) == 0
+    assert main(["compress", str(sub), "-o", str(sub), "-t", "1", "--jobs", "1"]) == 0
+    assert _tree(sub) == ["x.bvh", "x.spu"]
+    # the output folder inside the input folder: left out as a whole (said once a run); mix/pkg.spu,
+    # a package outside it, is an input like any other
+    mix = tmp_path / "mix"
+    (mix / "pkg.spu").write_bytes((sub / "x.spu").read_bytes())
+    (sub / "x.spu").unlink()
+    out = mix / "sub" / "out"
+    capsys.readouterr()
+    for argv in ([], ["--force"]):
+        s = batch.run_batch(str(mix), out, jobs=1, progress=False, **({"force": True} if argv else {}))
+        assert sorted(os.path.basename(r["input"]) for r in s["results"]) == ["pkg.spu", "x.bvh"]
+    assert _tree(out) == ["pkg.spu", "sub/x.spu"]
+    capsys.readouterr()
+    s = batch.run_batch(str(mix), out, jobs=1, force=True)
+    assert s["left_out"] == [str(out / "pkg.spu"), str(out / "sub" / "x.spu")]
+    assert capsys.readouterr().err.count(f"leaving out the output folder {out} (2 model files)") == 1
+    # the same by another spelling of the folders (relative, with ..) and for a glob
+    s = batch.run_batch(str(sub / ".." / "sub"), os.path.relpath(sub), jobs=1, progress=False)
+    assert [os.path.basename(r["input"]) for r in s["results"]] == ["x.bvh"]
+    (sub / "x.spu").unlink()                  # (that run's output: outside `out`, it would be an input)
+    s = batch.run_batch(str(mix / "**" / "*"), out, jobs=1, progress=False)
+    assert sorted(os.path.basename(r["input"]) for r in s["results"]) == ["pkg.spu", "x.bvh"]
+    # a half-written package of a killed run (atomic_write's temp name) is never an input
+    (mix / ".pkg.99999-0.tmp.spu").write_bytes(b"SPU")
+    s = batch.run_batch(str(mix), out, jobs=1, force=True, progress=False)
+    assert sorted(os.path.basename(r["input"]) for r in s["results"]) == ["pkg.spu", "x.bvh"]
+    assert not s["failed"]
+    # nothing left to read: said, not an empty run
+    with pytest.raises(batch.UsageError, match="no input files: the 2 model files found are in the output folder"):
+        batch.run_batch(str(out), out, jobs=1)

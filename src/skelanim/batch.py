@@ -6,11 +6,16 @@ core) or on a ``dask.distributed`` cluster (``scheduler``: its address); a faile
 skipped, the others go on; an output newer than its input is kept (re-runs redo only what changed;
 ``force`` redoes everything). The summary counts files and clips, gives the clips' compression
 ratios and the worst errors, and the throughput in clips per second per core.
+
+Outputs are never read back as inputs: when OUTDIR is the input folder, its ``.spu`` files are left
+out of the scan (they are this or an earlier run's packages, each at its own output path); when OUTDIR
+is inside the input folder, all of it is left out; either is said once.
 """
 from __future__ import annotations
 
 import glob
 import os
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,7 +24,7 @@ from .console import plural
 from .errors import SkelanimError, UsageError
 from .io import SUFFIXES
 
-__all__ = ["BatchJob", "find_inputs", "plan", "process_one", "run_batch", "summarize", "plot_summary",
+__all__ = ["BatchJob", "Plan", "find_inputs", "plan", "make_plan", "process_one", "run_batch", "summarize", "plot_summary",
            "is_batch_input"]
 
 
@@ -65,13 +70,67 @@ class BatchJob:
     options: dict = field(default_factory=dict)
 
 
-def plan(spec, outdir, compress=False, t=None, max_error=None, unit_cm=None, fps=None, force=False,
-         units="m", up="y"):
-    """(jobs to run, outputs skipped because they are newer than their inputs)."""
+# skelanim.files.atomic_write's temp files (``.<stem>.<pid>[-n].tmp<suffix>``): half-written outputs
+_TEMP = re.compile(r"^\..+\.\d+(?:-\d+)?\.tmp\.[A-Za-z0-9]+$")
+
+
+def _where(p: Path) -> Path:
+    """``p`` with its folder resolved (symlinked folders, ``..``), the file's own name kept."""
+    return p.parent.resolve() / p.name
+
+
+def _check_outdir(outdir) -> Path:
+    """The output folder of a folder or glob input: a folder, or a name that can become one."""
+    out = Path(outdir)
+    if out.exists() and not out.is_dir():
+        raise UsageError("-o/--output must be a folder when the input is a folder or a glob", out)
+    return out
+
+
+def _leave_out_outputs(files, root, outdir):
+    """(files kept, files left out, why): outputs are never read back as inputs. When OUTDIR is the
+    input folder, its packages (``.spu``: outputs of this or an earlier run, each at its own output
+    path) are left out and its other model files are the inputs; when OUTDIR is inside the input
+    folder, everything in it is left out. skelanim's temp files (half-written outputs) are left out anywhere."""
+    files = [f for f in files if not _TEMP.match(f.name)]
+    out, top = Path(outdir).resolve(), Path(root).resolve()
+    if out != top and top not in out.parents:
+        return files, [], None
+    kept, left = [], []
+    for f in files:
+        folder = _where(f).parent
+        inside = folder == out or out in folder.parents
+        (left if inside and (out != top or f.suffix.lower() == ".spu") else kept).append(f)
+    if not left:
+        return kept, left, None
+    if out == top:
+        why = (f"leaving out {plural(len(left), '.spu file')} in {outdir}: it is the output folder too, and "
+               f"packages there are outputs (of this or an earlier run), not inputs")
+    else:
+        why = (f"leaving out the output folder {outdir} ({plural(len(left), 'model file')}), which is inside the "
+               f"input folder {root}: outputs are not read back as inputs")
+    return kept, left, why
+
+
+@dataclass
+class Plan:
+    """What a folder run does: the jobs, the outputs kept (newer than their inputs), the files left
+    out of the scan (outputs)."""
+    todo: list
+    skipped: list
+    left_out: list = field(default_factory=list)
+    notes: list = field(default_factory=list)          # one line each, said before the work
+
+
+def make_plan(spec, outdir, compress=False, t=None, max_error=None, unit_cm=None, fps=None, force=False,
+              units="m", up="y") -> Plan:
+    outdir = _check_outdir(outdir)
     files, root = find_inputs(spec)
-    outdir = Path(outdir)
-    if outdir.exists() and not outdir.is_dir():
-        raise UsageError("-o/--output must be a folder when the input is a folder or a glob", outdir)
+    files, left, why = _leave_out_outputs(files, root, outdir)
+    notes = [why] if why else []
+    if not files:
+        raise UsageError(f"no input files: the {plural(len(left), 'model file')} found {'is' if len(left) == 1 else 'are'} "
+                         f"in the output folder {outdir} (outputs are not read back as inputs)", str(spec))
     todo, skipped = [], []
     seen = {}
     for f in files:
@@ -88,7 +147,15 @@ def plan(spec, outdir, compress=False, t=None, max_error=None, unit_cm=None, fps
             continue
         todo.append(BatchJob(str(f), str(out), compress or t is not None or max_error is not None, t, max_error,
                              unit_cm, fps, units, up))
-    return todo, skipped
+    return Plan(todo, skipped, [str(f) for f in left], notes)
+
+
+def plan(spec, outdir, compress=False, t=None, max_error=None, unit_cm=None, fps=None, force=False,
+         units="m", up="y"):
+    """(jobs to run, outputs skipped because they are newer than their inputs); :func:`make_plan`
+    also gives the files left out of the scan."""
+    p = make_plan(spec, outdir, compress, t, max_error, unit_cm, fps, force, units, up)
+    return p.todo, p.skipped
 
 
 def process_one(job: BatchJob) -> dict:
@@ -181,11 +248,14 @@ def run_batch(spec, outdir, compress=False, t=None, max_error=None, unit_cm=None
     Each package is normalized to ``units`` / ``up`` (:func:`skelanim.units.normalize_asset`;
     "file" keeps the file's)."""
     from .console import Progress, say
-    todo, skipped = plan(spec, outdir, compress, t, max_error, unit_cm, fps, force, units, up)
+    p = make_plan(spec, outdir, compress, t, max_error, unit_cm, fps, force, units, up)
+    todo, skipped = p.todo, p.skipped
     n_jobs = int(jobs) if jobs else (os.cpu_count() or 1)
     if n_jobs < 1:
         raise UsageError(f"--jobs must be >= 1, got {jobs}")
     n_jobs = min(n_jobs, max(len(todo), 1))
+    for note in p.notes:
+        say(f"skelanim: note: {note}")
     if scheduler is None:
         say(f"{plural(len(todo), 'file')} to do, {len(skipped)} up to date, {plural(n_jobs, 'process', 'processes')}")
     else:
@@ -201,7 +271,9 @@ def run_batch(spec, outdir, compress=False, t=None, max_error=None, unit_cm=None
             bar.update()
     wall = time.perf_counter() - t0
     cores = _cluster_cores(scheduler) if scheduler else n_jobs
-    return summarize(results + skipped, wall, cores)
+    s = summarize(results + skipped, wall, cores)
+    s.update(left_out=p.left_out, notes=p.notes)
+    return s
 
 
 def _cluster_cores(address):
