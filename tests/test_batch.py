@@ -158,3 +158,22 @@ def test_outputs_in_the_input_folder_are_not_read_back(tmp_path, capsys):
     # nothing left to read: said, not an empty run
     with pytest.raises(batch.UsageError, match="no input files: the 2 model files found are in the output folder"):
         batch.run_batch(str(out), out, jobs=1)
+
+
+def test_folder_input_with_a_package_name_as_output_is_refused(tmp_path):
+    """convert DIR -o new.spu: refused (exit 2, one line, no folder made), not a folder named new.spu."""
+    library = tmp_path / "lib"
+    _bvh(library / "a.bvh")
+    _bvh(library / "deep" / "b.bvh", frames=40)
+    for name in ("new.spu", "new.glb"):
+        r = subprocess.run([sys.executable, "-m", "skelanim.cli", "convert", str(library), "-o", str(tmp_path / name)],
+                           capture_output=True, text=True)
+        assert r.returncode == 2, r.stderr
+        line, = r.stderr.strip().splitlines()
+        assert line.startswith(f"skelanim: error: {tmp_path / name}: ") and "output folder" in line, line
+        assert "Traceback" not in r.stderr and not (tmp_path / name).exists()
+    # a folder of that name that exists, or a name typed as a folder (trailing /), is a folder
+    (tmp_path / "old.spu").mkdir()
+    assert batch.run_batch(str(library), tmp_path / "old.spu", jobs=1, progress=False)["ok"] == 2
+    assert batch.run_batch(str(library), str(tmp_path / "new.spu") + os.sep, jobs=1, progress=False)["ok"] == 2
+    assert (tmp_path / "new.spu" / "a.spu").exists()

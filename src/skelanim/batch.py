@@ -84,6 +84,10 @@ def _check_outdir(outdir) -> Path:
     out = Path(outdir)
     if out.exists() and not out.is_dir():
         raise UsageError("-o/--output must be a folder when the input is a folder or a glob", out)
+    typed_as_folder = str(outdir).endswith(("/", os.sep))
+    if not out.exists() and not typed_as_folder and out.suffix.lower() in SUFFIXES:
+        raise UsageError(f"-o/--output names a {out.suffix} file, but a folder or glob input writes one package "
+                         f"per file into an output folder: give a folder name (e.g. -o {out.with_suffix('')})", out)
     return out
 
 
