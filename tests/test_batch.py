@@ -177,3 +177,24 @@ def test_folder_input_with_a_package_name_as_output_is_refused(tmp_path):
     assert batch.run_batch(str(library), tmp_path / "old.spu", jobs=1, progress=False)["ok"] == 2
     assert batch.run_batch(str(library), str(tmp_path / "new.spu") + os.sep, jobs=1, progress=False)["ok"] == 2
     assert (tmp_path / "new.spu" / "a.spu").exists()
+
+
+def test_inputs_that_share_a_name_are_said_and_mapped(tmp_path, capsys):
+    from skelanim.cli import main
+    coll, elsewhere = tmp_path / "coll", tmp_path / "pkg"
+    _bvh(coll / "walk.bvh")
+    assert batch.run_batch(str(coll), elsewhere, jobs=1, progress=False)["ok"] == 1
+    (elsewhere / "walk.spu").rename(coll / "walk.spu")              # a package as an input beside it
+    out = tmp_path / "out"
+    assert main(["convert", str(coll), "-o", str(out), "--jobs", "1", "--json"]) == 0
+    cap = capsys.readouterr()
+    s = json.loads(cap.out)
+    pair = {"inputs": [str(coll / "walk.bvh"), str(coll / "walk.spu")],
+            "outputs": [str(out / "walk.spu"), str(out / "walk.spu.spu")]}
+    assert s["same_name"] == [pair]
+    assert {r["input"]: r["output"] for r in s["results"]} == dict(zip(pair["inputs"], pair["outputs"]))
+    note = (f"skelanim: note: {coll / 'walk.bvh'} and {coll / 'walk.spu'} share a name: "
+            f"they become {out / 'walk.spu'} and {out / 'walk.spu.spu'}")
+    assert cap.err.count(note) == 1, cap.err
+    assert main(["-q", "convert", str(coll), "-o", str(out), "--jobs", "1"]) == 0
+    assert capsys.readouterr().err == ""                         # -q: no note

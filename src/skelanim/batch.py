@@ -9,7 +9,8 @@ ratios and the worst errors, and the throughput in clips per second per core.
 
 Outputs are never read back as inputs: when OUTDIR is the input folder, its ``.spu`` files are left
 out of the scan (they are this or an earlier run's packages, each at its own output path); when OUTDIR
-is inside the input folder, all of it is left out; either is said once.
+is inside the input folder, all of it is left out; either is said once. ``walk.bvh`` and ``walk.glb``
+side by side become ``walk.spu`` and ``walk.glb.spu``, said too (and in the summary's ``same_name``).
 """
 from __future__ import annotations
 
@@ -119,10 +120,11 @@ def _leave_out_outputs(files, root, outdir):
 @dataclass
 class Plan:
     """What a folder run does: the jobs, the outputs kept (newer than their inputs), the files left
-    out of the scan (outputs)."""
+    out of the scan (outputs) and the inputs that share a name (and the output names they got)."""
     todo: list
     skipped: list
     left_out: list = field(default_factory=list)
+    same_name: list = field(default_factory=list)      # [{"inputs": [...], "outputs": [...]}]
     notes: list = field(default_factory=list)          # one line each, said before the work
 
 
@@ -136,28 +138,36 @@ def make_plan(spec, outdir, compress=False, t=None, max_error=None, unit_cm=None
         raise UsageError(f"no input files: the {plural(len(left), 'model file')} found {'is' if len(left) == 1 else 'are'} "
                          f"in the output folder {outdir} (outputs are not read back as inputs)", str(spec))
     todo, skipped = [], []
-    seen = {}
+    seen, groups = {}, {}
     for f in files:
         try:
             rel = f.relative_to(root)
         except ValueError:
             rel = Path(f.name)
-        out = outdir / rel.with_suffix(".spu")
+        first = out = outdir / rel.with_suffix(".spu")
         if out in seen:                                  # walk.bvh and walk.fbx side by side
             out = outdir / rel.with_name(rel.name + ".spu")
+            groups.setdefault(first, [(seen[first], first)]).append((f, out))
         seen[out] = f
         if not force and out.exists() and out.stat().st_mtime >= f.stat().st_mtime:
             skipped.append({"input": str(f), "output": str(out), "status": "skipped"})
             continue
         todo.append(BatchJob(str(f), str(out), compress or t is not None or max_error is not None, t, max_error,
                              unit_cm, fps, units, up))
-    return Plan(todo, skipped, [str(f) for f in left], notes)
+    same = [{"inputs": [str(f) for f, _ in g], "outputs": [str(o) for _, o in g]} for g in groups.values()]
+    for g in same:
+        notes.append(f"{_and(g['inputs'])} share a name: they become {_and(g['outputs'])}")
+    return Plan(todo, skipped, [str(f) for f in left], same, notes)
+
+
+def _and(xs):
+    return xs[0] if len(xs) == 1 else ", ".join(xs[:-1]) + " and " + xs[-1]
 
 
 def plan(spec, outdir, compress=False, t=None, max_error=None, unit_cm=None, fps=None, force=False,
          units="m", up="y"):
     """(jobs to run, outputs skipped because they are newer than their inputs); :func:`make_plan`
-    also gives the files left out of the scan."""
+    also gives the files left out of the scan and the inputs that share a name."""
     p = make_plan(spec, outdir, compress, t, max_error, unit_cm, fps, force, units, up)
     return p.todo, p.skipped
 
@@ -276,7 +286,7 @@ def run_batch(spec, outdir, compress=False, t=None, max_error=None, unit_cm=None
     wall = time.perf_counter() - t0
     cores = _cluster_cores(scheduler) if scheduler else n_jobs
     s = summarize(results + skipped, wall, cores)
-    s.update(left_out=p.left_out, notes=p.notes)
+    s.update(left_out=p.left_out, same_name=p.same_name, notes=p.notes)
     return s
 
 
