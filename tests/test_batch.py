@@ -198,3 +198,29 @@ def test_inputs_that_share_a_name_are_said_and_mapped(tmp_path, capsys):
     assert cap.err.count(note) == 1, cap.err
     assert main(["-q", "convert", str(coll), "-o", str(out), "--jobs", "1"]) == 0
     assert capsys.readouterr().err == ""                         # -q: no note
+
+
+def test_compile_notice_and_each_files_warnings(library, tmp_path, capsys, monkeypatch):
+    """The workers' notices reach the user: the encoder's compile notice once before the work (when
+    its kernels are not cached), each file's warnings named by file; counted in the JSON; -q silent."""
+    from skelanim.cli import main
+    monkeypatch.setattr(batch, "_encoder_cached", lambda: False, raising=False)
+    assert main(["compress", str(library), "-o", str(tmp_path / "o"), "-t", "1", "--jobs", "1", "--json"]) == 2
+    cap = capsys.readouterr()
+    lines = cap.err.splitlines()
+    notice = [i for i, l in enumerate(lines) if l.startswith("compiling the encoder's kernels")]
+    assert len(notice) == 1 and lines[notice[0] - 1].startswith("3 files to do"), cap.err
+    for name in (library / "a.bvh", library / "deep" / "b.bvh"):
+        assert sum(l.startswith(f"skelanim: warning: {name}: BVH has no unit") for l in lines) == 1, cap.err
+    s = json.loads(cap.out)
+    assert s["warnings"] == 2
+    # convert needs no encoder: no notice; the kernels cached: no notice
+    assert main(["convert", str(library), "-o", str(tmp_path / "c"), "--jobs", "1"]) == 2
+    assert "compiling" not in capsys.readouterr().err
+    monkeypatch.setattr(batch, "_encoder_cached", lambda: True)
+    assert main(["compress", str(library), "-o", str(tmp_path / "o2"), "-t", "1", "--jobs", "1"]) == 2
+    assert "compiling" not in capsys.readouterr().err
+    monkeypatch.setattr(batch, "_encoder_cached", lambda: False)
+    assert main(["-q", "compress", str(library), "-o", str(tmp_path / "o3"), "-t", "1", "--jobs", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "compiling" not in err and "warning" not in err

@@ -11,6 +11,8 @@ Outputs are never read back as inputs: when OUTDIR is the input folder, its ``.s
 out of the scan (they are this or an earlier run's packages, each at its own output path); when OUTDIR
 is inside the input folder, all of it is left out; either is said once. ``walk.bvh`` and ``walk.glb``
 side by side become ``walk.spu`` and ``walk.glb.spu``, said too (and in the summary's ``same_name``).
+The workers' warnings reach the user, each naming its file, and the encoder's compile notice is said
+before the work when its kernels are not cached.
 """
 from __future__ import annotations
 
@@ -176,34 +178,34 @@ def process_one(job: BatchJob) -> dict:
     """Convert (and compress) one file; never raises: a failure is a result with ``status: failed``."""
     t0 = time.perf_counter()
     res = {"input": job.src, "output": job.out, "status": "ok"}
-    try:
-        from .io import load
-        from .package.assets import save_package
-        import warnings
-        from .units import normalize_asset
-        with warnings.catch_warnings(record=True) as seen:
-            warnings.simplefilter("always")
+    import warnings
+    with warnings.catch_warnings(record=True) as seen:    # said by the parent, with the file's name
+        warnings.simplefilter("always")
+        try:
+            from .io import load
+            from .package.assets import save_package
+            from .units import normalize_asset
             asset = normalize_asset(load(job.src, fps=job.fps), job.units, job.up, job.unit_cm)
-        if seen:
-            res["warnings"] = [str(w.message) for w in seen]
-        clips = []
-        if job.compress:
-            from .compress import CompressionSettings, compress_asset
-            # normalized above (--unit-cm told the file's unit): the asset knows its unit, errors in cm
-            settings = CompressionSettings.from_cli(job.t, job.max_error, None, asset)
-            asset, reports = compress_asset(asset, settings)
-            clips = [{"clip": r["clip"], "frames": r["frames"], "raw_bytes": int(r["raw_bytes"]), "bytes": int(r["bytes"]),
-                      "ratio": float(r["ratio"]), "max_cm": float(r["max_cm"]), "mean_cm": float(r["mean_cm"])}
-                     for r in reports]
-        else:
-            clips = [{"clip": c.name, "frames": c.num_frames} for c in asset.clips]
-        Path(job.out).parent.mkdir(parents=True, exist_ok=True)
-        save_package(asset, job.out)                      # atomic: never a half-written package
-        res.update(joints=asset.skeleton.num_joints, clips=clips, bytes=Path(job.out).stat().st_size)
-    except SkelanimError as e:
-        res.update(status="failed", error=str(e))
-    except Exception as e:                                # a bug or an unexpected file: this file only
-        res.update(status="failed", error=f"{job.src}: {type(e).__name__}: {e}")
+            clips = []
+            if job.compress:
+                from .compress import CompressionSettings, compress_asset
+                # normalized above (--unit-cm told the file's unit): the asset knows its unit, errors in cm
+                settings = CompressionSettings.from_cli(job.t, job.max_error, None, asset)
+                asset, reports = compress_asset(asset, settings)
+                clips = [{"clip": r["clip"], "frames": r["frames"], "raw_bytes": int(r["raw_bytes"]), "bytes": int(r["bytes"]),
+                          "ratio": float(r["ratio"]), "max_cm": float(r["max_cm"]), "mean_cm": float(r["mean_cm"])}
+                         for r in reports]
+            else:
+                clips = [{"clip": c.name, "frames": c.num_frames} for c in asset.clips]
+            Path(job.out).parent.mkdir(parents=True, exist_ok=True)
+            save_package(asset, job.out)                      # atomic: never a half-written package
+            res.update(joints=asset.skeleton.num_joints, clips=clips, bytes=Path(job.out).stat().st_size)
+        except SkelanimError as e:
+            res.update(status="failed", error=str(e))
+        except Exception as e:                                # a bug or an unexpected file: this file only
+            res.update(status="failed", error=f"{job.src}: {type(e).__name__}: {e}")
+    if seen:
+        res["warnings"] = [str(w.message) for w in seen]
     res["seconds"] = time.perf_counter() - t0
     return res
 
@@ -272,6 +274,10 @@ def run_batch(spec, outdir, compress=False, t=None, max_error=None, unit_cm=None
         say(f"skelanim: note: {note}")
     if scheduler is None:
         say(f"{plural(len(todo), 'file')} to do, {len(skipped)} up to date, {plural(n_jobs, 'process', 'processes')}")
+        if any(j.compress for j in todo) and not _encoder_cached():
+            # as the one-file compress says it (the workers' own notices do not reach the user)
+            say("compiling the encoder's kernels: the first compression on this machine takes a minute or two "
+                "(once; `skelanim warmup` compiles them ahead of time)")
     else:
         say(f"{plural(len(todo), 'file')} to do, {len(skipped)} up to date, on the dask cluster at {scheduler}")
     results = []
@@ -280,6 +286,8 @@ def run_batch(spec, outdir, compress=False, t=None, max_error=None, unit_cm=None
     with Progress(len(todo) if progress else 0, "files", unit="file") as bar:
         for r in it:
             results.append(r)
+            for w in r.get("warnings", []):
+                bar.write(f"skelanim: warning: {w if r['input'] in w else r['input'] + ': ' + w}")
             if r["status"] == "failed":
                 bar.write(f"skelanim: error: {r['error']} (skipped)")
             bar.update()
@@ -288,6 +296,11 @@ def run_batch(spec, outdir, compress=False, t=None, max_error=None, unit_cm=None
     s = summarize(results + skipped, wall, cores)
     s.update(left_out=p.left_out, same_name=p.same_name, notes=p.notes)
     return s
+
+
+def _encoder_cached() -> bool:
+    from .compress.codec import _encoder_cached as cached
+    return cached()
 
 
 def _cluster_cores(address):
@@ -313,6 +326,7 @@ def summarize(results, wall_s=0.0, cores=1) -> dict:
         "files": len(results), "ok": len(ok),
         "skipped": sum(r["status"] == "skipped" for r in results),
         "failed": [{"input": r["input"], "error": r["error"]} for r in results if r["status"] == "failed"],
+        "warnings": sum(len(r.get("warnings", [])) for r in results),
         "clips": len(clips),
         "wall_s": round(wall_s, 3), "cores": int(cores),
         "clips_per_s": round(len(clips) / wall_s, 3) if wall_s > 0 else None,
