@@ -224,3 +224,16 @@ def test_compile_notice_and_each_files_warnings(library, tmp_path, capsys, monke
     assert main(["-q", "compress", str(library), "-o", str(tmp_path / "o3"), "-t", "1", "--jobs", "1"]) == 2
     err = capsys.readouterr().err
     assert "compiling" not in err and "warning" not in err
+
+
+def test_quiet_failures_are_named(library, tmp_path, capfd):
+    """-q --json with a failed file: the closing 'each named above' is true (the failure is named on
+    stderr, as a one-file command names its error); stdout is the JSON alone."""
+    r = subprocess.run([sys.executable, "-m", "skelanim.cli", "-q", "convert", str(library), "-o", str(tmp_path / "o"),
+                        "--jobs", "1", "--json"], capture_output=True, text=True)
+    assert r.returncode == 2
+    assert json.loads(r.stdout)["failed"][0]["input"] == str(library / "deep" / "broken.bvh")
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 2, r.stderr
+    assert lines[0].startswith(f"skelanim: error: {library / 'deep' / 'broken.bvh'}: ") and lines[0].endswith("(skipped)")
+    assert lines[1] == f"skelanim: error: {library}: 1 of 3 files failed (each named above)"

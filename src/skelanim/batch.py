@@ -289,7 +289,7 @@ def run_batch(spec, outdir, compress=False, t=None, max_error=None, unit_cm=None
             for w in r.get("warnings", []):
                 bar.write(f"skelanim: warning: {w if r['input'] in w else r['input'] + ': ' + w}")
             if r["status"] == "failed":
-                bar.write(f"skelanim: error: {r['error']} (skipped)")
+                _error(bar, f"skelanim: error: {r['error']} (skipped)")
             bar.update()
     wall = time.perf_counter() - t0
     cores = _cluster_cores(scheduler) if scheduler else n_jobs
@@ -301,6 +301,17 @@ def run_batch(spec, outdir, compress=False, t=None, max_error=None, unit_cm=None
 def _encoder_cached() -> bool:
     from .compress.codec import _encoder_cached as cached
     return cached()
+
+
+def _error(bar, msg):
+    """A file's error: on stderr even with -q (status lines and warnings are not), as a one-file
+    command says its error, so that the closing "N of M files failed (each named above)" is true."""
+    from . import console
+    if console.level >= console.NORMAL:
+        bar.write(msg)
+    else:
+        import sys
+        print(msg, file=sys.stderr, flush=True)
 
 
 def _cluster_cores(address):
