@@ -130,3 +130,37 @@ def test_skin_on_a_file_without_a_mesh_says_it_draws_bones(ctx, tmp_path, capsys
     assert "no mesh to skin" in err and "drawing its bones" in err and _fg(img).mean() > 0.001, err
     _render(tmp_path, "b.png", "--skin", "--size", "160x120")          # the built-in character has a skin
     assert "no mesh" not in capsys.readouterr().err
+
+
+def _captions(monkeypatch):
+    """The caption of every frame drawn, in order (the text video.caption is given)."""
+    from skelanim.render import video
+    seen, real = [], video.caption
+    monkeypatch.setattr(video, "caption", lambda img, text: seen.append(text) or real(img, text))
+    return seen
+
+
+def test_beside_matches_clip_names_as_clip_does_and_says_a_fallback(ctx, tmp_path, capsys, monkeypatch):
+    """--beside draws TARGET's clip of the source clip's name, matched as --clip matches (the Fox's
+    'Walk' is the built-in 'walk'; it drew the first clip, 'idle'); a name TARGET does not have is
+    drawn as its first clip, said with a warning naming what is drawn instead."""
+    fox = str(asset("gltf/Fox.glb"))
+    seen = _captions(monkeypatch)
+    capsys.readouterr()
+    b = _png(_render(tmp_path, "b.png", fox, "--clip", "Walk", "--beside", "builtin", "--size", "160x120"))
+    assert "warning" not in capsys.readouterr().err
+    assert "walk  t=0.00s" in seen[1], seen
+    walk = _png(_render(tmp_path, "w.png", "--clip", "walk", "--size", "160x120"))
+    idle = _png(_render(tmp_path, "i.png", "--clip", "idle", "--size", "160x120"))
+    assert _diff(b[:, 160:], walk).mean() < 0.002 and _diff(walk, idle).mean() > 0.002
+    seen.clear()
+    _render(tmp_path, "s.png", fox, "--clip", "Survey", "--beside", "builtin", "--size", "64x48")
+    warn = [ln for ln in capsys.readouterr().err.splitlines() if "warning" in ln]
+    assert warn == ["skelanim: warning: --beside builtin: no clip named 'Survey' (have: 0:idle, 1:walk, 2:run, "
+                    "3:punch); drawing its first clip 'idle' instead"], warn
+    assert "idle  t=0.00s" in seen[1], seen
+    # a video: every clip (--clip and --then) is matched, each missing one said once
+    _render(tmp_path, "v.gif", "--clip", "walk", "--then", "punch", "--beside", fox, "--size", "32x24", "--fps", "5")
+    warn = [ln for ln in capsys.readouterr().err.splitlines() if "warning" in ln]
+    assert warn == [f"skelanim: warning: --beside {fox}: no clip named 'punch' (have: 0:Survey, 1:Walk, 2:Run); "
+                    "drawing its first clip 'Survey' instead"], warn

@@ -195,6 +195,11 @@ def render(a):
     if loops < 1:
         raise UsageError(f"--loops must be >= 1, got {loops}")
     root_motion = getattr(a, "root_motion", None) or "keep"
+    beside = None
+    if getattr(a, "beside", None):      # loaded and its clips matched before any drawing: said at once
+        beside = load(a.beside)
+        beside_names = beside_clips(beside, names[:1] if ext == ".png" else names, a.beside)
+        beside = beside.with_rest_clip()
     t0 = time.perf_counter()
     fps = a.fps
     if ext == ".png":
@@ -219,8 +224,8 @@ def render(a):
                           start_time=a.time, backend=a.backend, root_motion=root_motion)
     imgs = render_frames(asset, frames, a.size, show, a.skinning, follow=not getattr(a, "fixed_camera", False),
                          all_bones=getattr(a, "all_bones", False), names=names)
-    if getattr(a, "beside", None):
-        imgs = _beside(a, names, imgs, show, 30.0 if ext == ".png" else fps, durs, root_motion)
+    if beside is not None:
+        imgs = _beside(a, beside, beside_names, imgs, show, 30.0 if ext == ".png" else fps, durs, root_motion)
     video.write(out, imgs, fps)
     h, w = imgs[0].shape[:2] if imgs else (a.size[1], a.size[0])      # --beside: two side by side
     _say(f"wrote {out}: {plural(len(imgs), 'frame')} {w}x{h}"
@@ -228,14 +233,38 @@ def render(a):
          + f" in {time.perf_counter() - t0:.1f} s")
 
 
-def _beside(a, names, imgs, show, fps, durs, root_motion):
-    """``render SOURCE --beside TARGET``: TARGET's clips of the same names (else its first) drawn at
+def beside_clips(other, names, path):
+    """``render --beside``: the clips of ``other`` (the TARGET file ``path``) drawn beside the SOURCE
+    clips ``names``, matched as ``--clip`` matches a name (its exact name, else the one clip that
+    differs only in case); a name TARGET does not have is drawn as its first clip, with a warning
+    naming both (the two files may be different characters, with clips of other names). A static
+    model (no clips) shows its rest pose, as it does alone."""
+    from ..clip import clip_index, _listing
+    from ..errors import DataError
+    if not other.clips:
+        return [other.with_rest_clip().clips[0].name] * len(names)
+    have = [c.name for c in other.clips]
+    out = []
+    for n in names:
+        try:
+            i = clip_index(have, n)
+            problem = None if have[i].lower() == n.lower() else f"no clip named {n!r}"   # "2": an index
+        except DataError as e:
+            problem = e.problem
+        if problem is None:
+            out.append(have[i])
+            continue
+        if problem == f"no clip named {n!r}":
+            problem += f" (have: {_listing(have)})"
+        _say(f"skelanim: warning: --beside {path}: {problem}; drawing its first clip {have[0]!r} instead")
+        out.append(have[0])
+    return out
+
+
+def _beside(a, other, onames, imgs, show, fps, durs, root_motion):
+    """``render SOURCE --beside TARGET``: TARGET's clips ``onames`` (:func:`beside_clips`) drawn at
     the same times (the same frame rate and lengths), to the right of each SOURCE frame (e.g. a clip
     and its retargeted result)."""
-    from ..io import load
-    other = load(a.beside).with_rest_clip()
-    have = {c.name for c in other.clips}
-    onames = [n if n in have else other.clips[0].name for n in names]
     if Path(a.output).suffix.lower() == ".png":
         frames = simulate(other, onames[:1], durations=durs[:1], fps=fps, start_time=a.time, backend=a.backend,
                           root_motion=root_motion)[:1]
