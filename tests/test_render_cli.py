@@ -164,3 +164,18 @@ def test_beside_matches_clip_names_as_clip_does_and_says_a_fallback(ctx, tmp_pat
     warn = [ln for ln in capsys.readouterr().err.splitlines() if "warning" in ln]
     assert warn == [f"skelanim: warning: --beside {fox}: no clip named 'punch' (have: 0:Survey, 1:Walk, 2:Run); "
                     "drawing its first clip 'Survey' instead"], warn
+
+
+def test_beside_panels_are_titled_with_their_files(ctx, tmp_path, monkeypatch):
+    """With --beside each panel's caption begins with its file: 'source NAME' on the left, 'beside
+    NAME' on the right (both were the clip and time only); a single panel keeps its caption."""
+    seen = _captions(monkeypatch)
+    fox = asset("gltf/Fox.glb")
+    _render(tmp_path, "b.png", str(fox), "--clip", "Walk", "--beside", "builtin", "--size", "64x48")
+    assert seen == ["source Fox.glb: Walk  t=0.00s", "beside builtin: walk  t=0.00s"], seen
+    seen.clear()
+    _render(tmp_path, "v.gif", "--clip", "walk", "--beside", str(fox), "--size", "32x24", "--fps", "4")
+    assert len(seen) == 8 and seen[0] == "source builtin: walk  t=0.00s" and seen[4] == "beside Fox.glb: Walk  t=0.00s", seen
+    seen.clear()
+    _render(tmp_path, "a.png", "--clip", "walk", "--size", "64x48")
+    assert seen == ["walk  t=0.00s"], seen

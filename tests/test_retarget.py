@@ -203,7 +203,8 @@ def test_render_beside_draws_source_left_and_result_right(tmp_path):
     s = np.asarray(Image.open(tmp_path / "s.png").convert("RGB")).astype(int)
     r = np.asarray(Image.open(tmp_path / "r.png").convert("RGB")).astype(int)
     assert b.shape == (120, 320, 3)
-    assert np.abs(b[:, :160] - s).mean() < 1 and np.abs(b[:, 160:] - r).mean() < 1
+    # below the caption band (each panel is titled with its file: "source ...", "beside ...")
+    assert np.abs(b[19:, :160] - s[19:]).mean() < 1 and np.abs(b[19:, 160:] - r[19:]).mean() < 1
     assert np.abs(s - r).mean() > 3                              # two different pictures
 
 

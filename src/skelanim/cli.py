@@ -412,7 +412,10 @@ def build_parser():
                    help="length of the video (default: one cycle of each clip, times --loops)")
     s.add_argument("--loops", type=_jobs, default=1, metavar="N", help="cycles of a looping clip in a GIF/MP4 (default 1)")
     output(s, what="the image or video to write (.png, .gif or .mp4)"); render_opts(s)
-    s.add_argument("--beside", metavar="TARGET", help="draw TARGET (e.g. a retargeted result) to the right, same clip and times")
+    s.add_argument("--beside", metavar="TARGET",
+                   help="draw TARGET (e.g. a retargeted result) to the right, at the same times, of the clips of the same "
+                        "names (matched as --clip matches; one it lacks: its first clip, with a warning); each panel "
+                        "is titled with its file")
     s.add_argument("--max-memory", type=_bytes, metavar="SIZE",
                    help="refuse a GIF/MP4 estimated to need more memory than this (its frames are held until "
                         "written; e.g. 4G; none or 0: no limit; default $SKELANIM_MAX_MEMORY, else half of the available memory)")

@@ -110,10 +110,11 @@ def clip_worlds(asset, names, samples=32):
     return np.concatenate(out)
 
 
-def render_frames(asset, frames, size, show, skinning="auto", follow=True, all_bones=False, names=None):
+def render_frames(asset, frames, size, show, skinning="auto", follow=True, all_bones=False, names=None, title=None):
     """Draw the frames; with root motion the camera follows each frame's character transform (and
     the grid stays under the feet) unless ``follow`` is False (a fixed camera framing the whole path).
-    The grid lies at the lowest skinned vertex over the frames and the whole of the clips ``names``."""
+    The grid lies at the lowest skinned vertex over the frames and the whole of the clips ``names``.
+    ``title``: put before each frame's caption (``render --beside``: which panel is which file)."""
     from ..console import Progress
     from .renderer import Renderer
     from ..math import invert_affine
@@ -138,7 +139,7 @@ def render_frames(asset, frames, size, show, skinning="auto", follow=True, all_b
                 r.follow(f.root[0])
             r.draw(f.skinning[0], f.bones[0], show=show,
                    morph_weights=None if f.morph_weights is None else f.morph_weights[0])
-            imgs.append(video.caption(r.read(), cap))
+            imgs.append(video.caption(r.read(), f"{title}: {cap}" if title else cap))
             bar.update()
     return imgs
 
@@ -223,7 +224,8 @@ def render(a):
         frames = simulate(asset, names, a.crossfade, frozen=not a.smooth, fps=fps, durations=durs,
                           start_time=a.time, backend=a.backend, root_motion=root_motion)
     imgs = render_frames(asset, frames, a.size, show, a.skinning, follow=not getattr(a, "fixed_camera", False),
-                         all_bones=getattr(a, "all_bones", False), names=names)
+                         all_bones=getattr(a, "all_bones", False), names=names,
+                         title=f"source {_label(a.input)}" if beside is not None else None)
     if beside is not None:
         imgs = _beside(a, beside, beside_names, imgs, show, 30.0 if ext == ".png" else fps, durs, root_motion)
     video.write(out, imgs, fps)
@@ -231,6 +233,11 @@ def render(a):
     _say(f"wrote {out}: {plural(len(imgs), 'frame')} {w}x{h}"
          + ("" if ext == ".png" else f", {len(imgs) / fps:.3f} s at {fps:.4g} fps")
          + f" in {time.perf_counter() - t0:.1f} s")
+
+
+def _label(path):
+    """A panel's title: the file's name (``builtin`` for the built-in character)."""
+    return path if path in (None, "builtin") else Path(path).name
 
 
 def beside_clips(other, names, path):
@@ -272,7 +279,7 @@ def _beside(a, other, onames, imgs, show, fps, durs, root_motion):
         frames = simulate(other, onames, a.crossfade, frozen=not a.smooth, fps=fps, durations=durs,
                           start_time=a.time, backend=a.backend, root_motion=root_motion)
     right = render_frames(other, frames, a.size, show, a.skinning, follow=not getattr(a, "fixed_camera", False),
-                          all_bones=getattr(a, "all_bones", False), names=onames)
+                          all_bones=getattr(a, "all_bones", False), names=onames, title=f"beside {_label(a.beside)}")
     n = min(len(imgs), len(right))
     return [np.concatenate([imgs[i], right[i]], axis=1) for i in range(n)]
 
