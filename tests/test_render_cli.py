@@ -179,3 +179,31 @@ def test_beside_panels_are_titled_with_their_files(ctx, tmp_path, monkeypatch):
     seen.clear()
     _render(tmp_path, "a.png", "--clip", "walk", "--size", "64x48")
     assert seen == ["walk  t=0.00s"], seen
+
+
+def test_video_encoding_has_a_progress_bar_of_its_own(ctx, tmp_path, capsys, monkeypatch):
+    """After the drawing's bar, a GIF/MP4's encoding (as long again for a long video) showed nothing:
+    it is a bar of its own ('encode', a tick per frame encoded), on a terminal and not with -q."""
+    from skelanim import console
+    monkeypatch.setattr(console, "bar_enabled", lambda: console.level >= console.NORMAL)   # as on a terminal
+    ticks = []
+
+    class Counted(console.Progress):
+        def __init__(self, total, desc="", unit="it"):
+            super().__init__(total, desc, unit)
+            self.row = [desc, total, 0]
+            ticks.append(self.row)
+
+        def update(self, n=1):
+            self.row[2] += n
+            super().update(n)
+
+    monkeypatch.setattr(console, "Progress", Counted)
+    for ext in ("mp4", "gif"):
+        ticks.clear()
+        _render(tmp_path, f"v.{ext}", "--clip", "walk", "--size", "32x24", "--fps", "10")
+        assert ticks == [["render", 10, 10], ["encode", 10, 10]], (ext, ticks)
+        err = capsys.readouterr().err
+        assert "encode:" in err and f"wrote {tmp_path / ('v.' + ext)}" in err, err
+        assert main(["-q", "render", "--clip", "walk", "--size", "32x24", "--fps", "10", "-o", str(tmp_path / f"q.{ext}")]) == 0
+        assert "encode" not in capsys.readouterr().err

@@ -26,7 +26,25 @@ def caption(img: np.ndarray, text: str) -> np.ndarray:
     return np.asarray(im)
 
 
+class _Ticking(list):
+    """The frames, ticking ``bar`` as each is taken: PIL's GIF writer converts (quantizes) the frames
+    as it iterates over them, the bulk of its time."""
+
+    def __init__(self, items, bar):
+        super().__init__(items)
+        self._bar = bar
+
+    def __iter__(self):
+        for x in super().__iter__():
+            yield x
+            self._bar.update()
+
+
 def write(path, frames, fps):
+    """Write ``frames`` (H, W, 3) uint8 to a .png (the first), .gif or .mp4 at ``fps``, atomically. A
+    GIF/MP4's encoding is a progress bar of its own on a terminal (``encode``; not with ``-q``): it
+    takes about as long as the drawing, whose bar is gone by then."""
+    from ..console import Progress
     from ..files import atomic_write
     ext = check_output(path)
     frames = list(frames)
@@ -46,15 +64,19 @@ def write(path, frames, fps):
             # PIL itself (as imageio's pillow plugin calls it, the same bytes): imageio retries a
             # failed save (a full disk) when the plugin is collected, printing a second traceback
             ims = [Image.fromarray(f) for f in frames]
-            more = dict(save_all=True, append_images=ims[1:]) if len(ims) > 1 else {}
-            ims[0].save(tmp, format="GIF", duration=delays if len(ims) > 1 else delays[0], loop=0, **more)
+            with Progress(len(ims) if len(ims) > 1 else 0, "encode", unit="frame") as bar:
+                bar.update()                                # the first frame is PIL's own
+                more = dict(save_all=True, append_images=_Ticking(ims[1:], bar)) if len(ims) > 1 else {}
+                ims[0].save(tmp, format="GIF", duration=delays if len(ims) > 1 else delays[0], loop=0, **more)
         else:
             w = imageio.get_writer(tmp, format="FFMPEG", fps=fps, codec="libx264", quality=7,
                                    macro_block_size=8, pixelformat="yuv420p", ffmpeg_log_level="quiet")
             broken = False
             try:
-                for f in frames:
-                    w.append_data(f)
+                with Progress(len(frames), "encode", unit="frame") as bar:
+                    for f in frames:
+                        w.append_data(f)
+                        bar.update()
             except OSError:         # ffmpeg quit (its pipe broke): said below, in one line
                 broken = True
             finally:
