@@ -87,6 +87,25 @@ def test_bake_times_past_the_end_hold_the_last_pose_and_say_so(tmp_path, capsys,
     assert f"{n - walk.num_frames} of {n} times are past the end of clip 'walk'" in capsys.readouterr().err
 
 
+def test_bake_times_before_the_start_hold_the_first_pose_and_say_so(tmp_path, capsys):
+    """Under --loop once a negative time holds the clip's first pose, as one past the end holds its
+    last: said the same way (it was silent); repeat and pingpong wrap it into the clip, unsaid."""
+    out = tmp_path / "b.npz"
+    assert main(["bake", "--clip", "walk", "--times=-1,-0.25,0,0.75,2", "-o", str(out)]) == 0
+    warn = [ln for ln in capsys.readouterr().err.splitlines() if "warning" in ln]
+    assert warn == ["skelanim: warning: 2 of 5 times are before the start of clip 'walk' (0 s); they hold its "
+                    "first pose (--loop repeat or pingpong wraps them into the clip)",
+                    "skelanim: warning: 1 of 5 times are past the end of clip 'walk' (1.000 s); they hold its "
+                    "last pose (--loop repeat or pingpong plays on)"], warn
+    w = np.load(out)["world"]
+    np.testing.assert_array_equal(w[0], w[2])
+    np.testing.assert_array_equal(w[1], w[2])
+    assert main(["bake", "--clip", "walk", "--times=-0.25,0.75", "--loop", "repeat", "-o", str(out)]) == 0
+    assert "warning" not in capsys.readouterr().err
+    w = np.load(out)["world"]
+    np.testing.assert_allclose(w[0], w[1], atol=1e-6)        # -0.25 s is 0.75 s into a 1 s loop
+
+
 def test_a_bake_too_big_for_memory_is_refused_before_it_runs(tmp_path, capsys, monkeypatch):
     out = tmp_path / "b.npz"
     # 1e11 times: refused at once (nothing of that size is made), with the estimate and the way out

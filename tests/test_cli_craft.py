@@ -102,9 +102,6 @@ def test_every_option_has_help_and_one_output_spelling():
 
 def test_values_out_of_range_are_said(tmp_path, capsys):
     out = str(tmp_path / "x.png")
-    assert main(["render", "--time", "-1", "-o", out]) == 2
-    assert "--time -1 is before the start of clip 'idle'" in capsys.readouterr().err
-    assert not list(tmp_path.iterdir())
     for bad in (["--fps", "0"], ["--size", "0x10"], ["--crossfade", "-1"], ["--duration", "nan"], ["--loops", "0"]):
         assert main(["render", *bad, "-o", str(tmp_path / "x.gif")]) == 2, bad
     assert not list(tmp_path.iterdir())
@@ -115,6 +112,10 @@ def test_values_out_of_range_are_said(tmp_path, capsys):
     assert main(["render", "--clip", "walk", "--time", "99.25", "--size", "64x48", "-o", out]) == 0
     err = capsys.readouterr().err
     assert "warning: --time 99.25 is past the end of clip 'walk' (1.000 s); it loops, so that is 0.250 s into it" in err
+    # and before its start, the same (it was refused while a time past the end was wrapped)
+    assert main(["render", "--clip", "walk", "--time", "-0.25", "--size", "64x48", "-o", out]) == 0
+    err = capsys.readouterr().err
+    assert "warning: --time -0.25 is before the start of clip 'walk' (1.000 s); it loops, so that is 0.750 s into it" in err
 
 
 # ------------------------------------------------------------------ input checks in the wrappers

@@ -88,6 +88,7 @@ def test_time_option_and_loop(ctx, tmp_path):
                                 "--size", "200x150"))
     a, b, c = at(0.4), at(0.4 + dur), at(0.0)
     assert _diff(a, b).mean() < 0.002 and _diff(a, c).mean() > 0.01
+    assert _diff(at(0.4 - dur), a).mean() < 0.002        # before the start: wrapped as well (was refused)
 
 
 def test_render_and_bake_dqs(ctx, tmp_path, builtin):
@@ -207,3 +208,17 @@ def test_video_encoding_has_a_progress_bar_of_its_own(ctx, tmp_path, capsys, mon
         assert "encode:" in err and f"wrote {tmp_path / ('v.' + ext)}" in err, err
         assert main(["-q", "render", "--clip", "walk", "--size", "32x24", "--fps", "10", "-o", str(tmp_path / f"q.{ext}")]) == 0
         assert "encode" not in capsys.readouterr().err
+
+
+def test_png_says_the_video_options_it_ignores(ctx, tmp_path, capsys):
+    """--duration, --loops and --fps are options of a GIF/MP4: a .png (one frame) said nothing of them."""
+    capsys.readouterr()
+    _render(tmp_path, "d.png", "--duration", "0.5", "--size", "32x24")
+    warn = [ln for ln in capsys.readouterr().err.splitlines() if "warning" in ln]
+    assert warn == ["skelanim: warning: a .png is one frame (at --time); --duration 0.5 does not apply "
+                    "(only to a .gif or .mp4 output)"], warn
+    _render(tmp_path, "e.png", "--duration", "0.5", "--loops", "3", "--fps", "10", "--size", "32x24")
+    assert "--duration 0.5, --loops 3, --fps 10 do not apply" in capsys.readouterr().err
+    _render(tmp_path, "f.png", "--time", "0.5", "--size", "32x24")
+    _render(tmp_path, "g.gif", "--duration", "0.5", "--fps", "4", "--size", "32x24")
+    assert "warning" not in capsys.readouterr().err

@@ -74,6 +74,29 @@ def times_past_end(clip, t, loop) -> int:
     return int(np.count_nonzero(np.asarray(t, np.float64) > clip.duration + 1e-6))
 
 
+def times_before_start(clip, t, loop) -> int:
+    """How many of the bake times ``t`` (seconds) lie before the start of ``clip`` (0 s) when ``loop``
+    is once (they hold its first pose); 0 for repeat and pingpong, which wrap them into the clip."""
+    if loop_mode(loop) != loop_mode("once"):
+        return 0
+    return int(np.count_nonzero(np.asarray(t, np.float64) < -1e-6))
+
+
+def held_times_warnings(clip, t, loop) -> list:
+    """What ``skelanim bake`` says of times outside ``clip`` under ``--loop once`` (held, as documented,
+    but said, so that a typo in --times or a --duration past the end is not silent): one line for
+    the times before its start, one for those past its end; none for repeat and pingpong."""
+    n, out = len(t), []
+    early, late = times_before_start(clip, t, loop), times_past_end(clip, t, loop)
+    if early:
+        out.append(f"skelanim: warning: {early} of {n} times are before the start of clip {clip.name!r} (0 s); "
+                   f"they hold its first pose (--loop repeat or pingpong wraps them into the clip)")
+    if late:
+        out.append(f"skelanim: warning: {late} of {n} times are past the end of clip {clip.name!r} "
+                   f"({clip.duration:.3f} s); they hold its last pose (--loop repeat or pingpong plays on)")
+    return out
+
+
 def check_cli_times(fps, times):
     """What ``skelanim bake`` refuses of ``--fps`` / ``--times`` (the file it writes must keep the bake
     contract: times in increasing order); the Python :func:`bake` samples any times, in any order."""
@@ -109,7 +132,8 @@ def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", l
     (the GPU skin shader does linear, DQ and blended skins as ``Skin.method`` asks; a forced method
     other than the skin's is skinned on the CPU there). Morph targets are applied before
     skinning, with the clip's weights at each time (the meshes' defaults where it animates none).
-    ``loop``: once (the default: times past the end hold the last frame), repeat or pingpong.
+    ``loop``: once (the default: times before the start or past the end hold the first or last
+    frame), repeat or pingpong.
     ``root_motion``: keep (the clip as authored), extract (the root's horizontal travel and heading
     removed: in place) or apply (in place, then placed by the integrated root motion, so a
     repeating walk travels on without a snap back); ``root`` names the root-motion joint.

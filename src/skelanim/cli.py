@@ -241,13 +241,16 @@ def build_parser():
     inp(s); s.add_argument("--clip", metavar="NAME|INDEX", help=CLIP)
     s.add_argument("--fps", type=_positive, help="sample at this rate (default: the clip's own key times; with --duration, its key rate)")
     s.add_argument("--times", type=_floats, metavar="T1,T2,...",
-                   help="sample at these times in seconds, in increasing order (negative ones as --times=-1,0)")
-    s.add_argument("--duration", type=_nonneg, metavar="SECONDS", help="sample this long (default: the clip's duration)")
+                   help="sample at these times in seconds, in increasing order (negative ones as --times=-1,0); "
+                        "a time before 0 or past the clip's end is played as --loop says (once: held, with a warning)")
+    s.add_argument("--duration", type=_nonneg, metavar="SECONDS",
+                   help="sample this long (default: the clip's duration; past its end: as --loop says)")
     s.add_argument("--backend", choices=["cpu", "gpu"], default="cpu", help="where poses and vertices are computed")
     s.add_argument("--skinning", choices=["auto", "lbs", "dqs"], default="auto",
                    help="auto: as the source asks (linear, dual-quaternion or blended); or force linear blend / dual-quaternion")
     s.add_argument("--loop", choices=["once", "repeat", "pingpong"], default="once",
-                   help="past the clip's end: hold the last frame (once), play on (repeat) or back and forth")
+                   help="times outside the clip: hold its first or last frame (once; said with a warning), "
+                        "play on (repeat: they wrap around) or back and forth (pingpong)")
     s.add_argument("--root-motion", choices=["keep", "extract", "apply"], default="keep",
                    help="the root's horizontal travel and heading: as authored (keep), removed (extract: in "
                         "place), or integrated across loops (apply: walks on without snapping back)")
@@ -407,9 +410,11 @@ def build_parser():
                    help="cross-fade length between clips (default 0.5)")
     s.add_argument("--smooth", action="store_true", help="ordinary cross-fade (both clips play)")
     s.add_argument("--time", type=_number, default=0.0, metavar="SECONDS",
-                   help="start time in the first clip (a PNG shows this instant), within [0, duration]")
+                   help="start time in the first clip (a PNG shows this instant; default 0); the clip loops, so a "
+                        "time before 0 or past its end wraps into it (said with a warning)")
     s.add_argument("--duration", type=_positive, metavar="SECONDS",
-                   help="length of the video (default: one cycle of each clip, times --loops)")
+                   help="length of a GIF/MP4 (default: one cycle of each clip, times --loops); a PNG is one frame: "
+                        "--duration, --loops and --fps do not apply to it (a warning)")
     s.add_argument("--loops", type=_jobs, default=1, metavar="N", help="cycles of a looping clip in a GIF/MP4 (default 1)")
     output(s, what="the image or video to write (.png, .gif or .mp4)"); render_opts(s)
     s.add_argument("--beside", metavar="TARGET",

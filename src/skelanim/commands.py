@@ -15,7 +15,7 @@ from .errors import SkelanimError, UsageError
 def bake_command(a):
     from .io import load
     from .files import atomic_write
-    from .bake import bake, check_cli_times, times_past_end
+    from .bake import bake, check_cli_times, held_times_warnings
     out = Path(a.output)
     if out.suffix.lower() != ".npz":             # (as every writer: .NPZ too)
         raise UsageError("bake writes .npz files; the output must end in .npz", out)
@@ -24,10 +24,8 @@ def bake_command(a):
     d = bake(asset, clip=a.clip, fps=a.fps, times=a.times, duration=a.duration, backend=a.backend,
              skinning=a.skinning, loop=a.loop, root_motion=a.root_motion, root=a.root, max_memory=a.max_memory)
     clip = asset.with_rest_clip().clip(str(d["clip"]))
-    late = times_past_end(clip, d["times"], a.loop)
-    if late:            # held, as --loop once documents: said, so a typo in --times is not silent
-        say(f"skelanim: warning: {late} of {len(d['times'])} times are past the end of clip {clip.name!r} "
-            f"({clip.duration:.3f} s); they hold its last pose (--loop repeat or pingpong plays on)")
+    for line in held_times_warnings(clip, d["times"], a.loop):     # held, as --loop once documents: said
+        say(line)
     atomic_write(out, file_writer=lambda f: np.savez(f, **d))
     say(f"wrote {out}: {plural(len(d['times']), 'frame')} x {len(d['joint_names'])} joints"
          + (f", {d['skinned'].shape[1]} skinned vertices" if "skinned" in d else ""))

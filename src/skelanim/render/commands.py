@@ -185,12 +185,13 @@ def render(a):
     show = a.show or "both"
     if show == "skin" and not asset.meshes:     # nothing to draw but the bones: say so
         _say(f"skelanim: warning: {a.input}: no mesh to skin (a skeleton-only file); drawing its bones")
-    if a.time < 0:
-        raise UsageError(f"--time {a.time:g} is before the start of clip {first.name!r} "
-                         f"(give 0 .. {first.duration:.3f} s)", asset.source or None)
-    if a.time > first.duration + 1e-9:      # said, then used: the clip loops
+    start = a.time
+    if a.time < 0 or a.time > first.duration + 1e-9:      # said, then used: the clip loops (either way)
         wrapped = a.time % first.duration if first.duration > 0 else 0.0
-        _say(f"skelanim: warning: --time {a.time:g} is past the end of clip {first.name!r} "
+        if a.time < 0:                      # (past the end: as given, so that root motion travels the loops)
+            start = wrapped
+        where = "before the start" if a.time < 0 else "past the end"
+        _say(f"skelanim: warning: --time {a.time:g} is {where} of clip {first.name!r} "
              f"({first.duration:.3f} s); it loops, so that is {wrapped:.3f} s into it")
     loops = getattr(a, "loops", 1)
     if loops < 1:
@@ -207,8 +208,13 @@ def render(a):
         if a.then:                            # a still shows one pose: say what is left out
             _say(f"skelanim: warning: a .png is one frame of {first.name!r}; --then "
                  f"{', '.join(names[1:])} needs a .gif or .mp4 output")
+        unused = [f"{o} {v:g}" for o, v, unset in (("--duration", a.duration, None), ("--loops", loops, 1),
+                                                    ("--fps", a.fps, None)) if v != unset]
+        if unused:                            # options of a video, ignored by a still: said
+            _say(f"skelanim: warning: a .png is one frame (at --time); {', '.join(unused)} "
+                 f"{'does' if len(unused) == 1 else 'do'} not apply (only to a .gif or .mp4 output)")
         durs = [1.0 / 30]
-        frames = simulate(asset, names[:1], durations=durs, fps=30.0, start_time=a.time, backend=a.backend,
+        frames = simulate(asset, names[:1], durations=durs, fps=30.0, start_time=start, backend=a.backend,
                           root_motion=root_motion)[:1]
         fps = fps or 30.0
     else:
@@ -222,12 +228,12 @@ def render(a):
         check_video_fits(sum(max(int(round(d * fps)), 1) for d in durs), a.size, bool(getattr(a, "beside", None)),
                          asset.source or None, getattr(a, "max_memory", None))
         frames = simulate(asset, names, a.crossfade, frozen=not a.smooth, fps=fps, durations=durs,
-                          start_time=a.time, backend=a.backend, root_motion=root_motion)
+                          start_time=start, backend=a.backend, root_motion=root_motion)
     imgs = render_frames(asset, frames, a.size, show, a.skinning, follow=not getattr(a, "fixed_camera", False),
                          all_bones=getattr(a, "all_bones", False), names=names,
                          title=f"source {_label(a.input)}" if beside is not None else None)
     if beside is not None:
-        imgs = _beside(a, beside, beside_names, imgs, show, 30.0 if ext == ".png" else fps, durs, root_motion)
+        imgs = _beside(a, beside, beside_names, imgs, show, 30.0 if ext == ".png" else fps, durs, root_motion, start)
     video.write(out, imgs, fps)
     h, w = imgs[0].shape[:2] if imgs else (a.size[1], a.size[0])      # --beside: two side by side
     _say(f"wrote {out}: {plural(len(imgs), 'frame')} {w}x{h}"
@@ -268,16 +274,16 @@ def beside_clips(other, names, path):
     return out
 
 
-def _beside(a, other, onames, imgs, show, fps, durs, root_motion):
+def _beside(a, other, onames, imgs, show, fps, durs, root_motion, start):
     """``render SOURCE --beside TARGET``: TARGET's clips ``onames`` (:func:`beside_clips`) drawn at
     the same times (the same frame rate and lengths), to the right of each SOURCE frame (e.g. a clip
     and its retargeted result)."""
     if Path(a.output).suffix.lower() == ".png":
-        frames = simulate(other, onames[:1], durations=durs[:1], fps=fps, start_time=a.time, backend=a.backend,
+        frames = simulate(other, onames[:1], durations=durs[:1], fps=fps, start_time=start, backend=a.backend,
                           root_motion=root_motion)[:1]
     else:
         frames = simulate(other, onames, a.crossfade, frozen=not a.smooth, fps=fps, durations=durs,
-                          start_time=a.time, backend=a.backend, root_motion=root_motion)
+                          start_time=start, backend=a.backend, root_motion=root_motion)
     right = render_frames(other, frames, a.size, show, a.skinning, follow=not getattr(a, "fixed_camera", False),
                           all_bones=getattr(a, "all_bones", False), names=onames, title=f"beside {_label(a.beside)}")
     n = min(len(imgs), len(right))
