@@ -38,8 +38,8 @@ def _full_argv(name, sp):
     is wrong."""
     argv = [name]
     for act in sp._actions:
-        if act.required and act.option_strings:
-            argv += [act.option_strings[0], "x.spu"]
+        if act.required and act.option_strings:         # (chunk --type: 4 characters)
+            argv += [act.option_strings[0], "USER" if act.dest == "type" else "x.spu"]
         elif not act.option_strings and act.nargs in (None, "+"):
             argv.append("x.spu")
     return argv

@@ -234,6 +234,29 @@ def test_chunk_pack_extract_cli(tmp_path, capsys):
     assert not (tmp_path / "o2").exists()
 
 
+def test_chunk_type_is_four_printable_characters_and_a_bad_one_names_the_option(tmp_path, capsys):
+    """chunk --type: exactly 4 printable ASCII characters, as docs/format.md has it (a reader refuses
+    a space or NUL byte, so a short type is not padded; the help said 'up to 4'); a bad one is said
+    of --type, not of the input file (it said 'note.txt: chunk type must be ...'), before it is read."""
+    from skelanim.cli import build_parser, _subparsers_of
+    raw = tmp_path / "note.txt"
+    raw.write_bytes(b"hi")
+    for bad in ("AB", "USERS", "US R", "US\tR", "USÉR", ""):
+        assert main(["chunk", str(raw), "--type", bad, "--name", "n", "-o", str(tmp_path / "n.chunk")]) == 2, bad
+        err = capsys.readouterr().err
+        assert err.startswith(f"skelanim: error: argument --type: a chunk type is exactly 4 printable ASCII "
+                              f"characters, no spaces (e.g. USER, SKEL), got {bad!r}\n"), err
+        assert "note.txt" not in err and "Traceback" not in err
+    assert not (tmp_path / "n.chunk").exists()          # (USÉR was written as type 'US?R')
+    assert main(["chunk", str(tmp_path / "absent"), "--type", "AB", "--name", "n", "-o", str(tmp_path / "n.chunk")]) == 2
+    assert "argument --type" in capsys.readouterr().err
+    helps = {a.dest: a.help for a in _subparsers_of(build_parser())["chunk"]._actions}
+    assert "exactly 4 printable ASCII characters" in helps["type"] and "up to" not in helps["type"]
+    for ok in ("USER", "x_1!", "zz~~"):
+        assert main(["chunk", str(raw), "--type", ok, "--name", "n", "-o", str(tmp_path / "n.chunk")]) == 0
+        assert read_chunk_file(tmp_path / "n.chunk")[0] == ok
+
+
 def test_cli_exit_2_without_traceback(tmp_path):
     bad = tmp_path / "bad.spu"
     bad.write_bytes(b"nonsense")

@@ -129,6 +129,15 @@ def _order(s):
     return v
 
 
+def _chunk_type(s):
+    """``chunk --type``: exactly 4 printable ASCII characters, no space (docs/format.md: a reader
+    refuses a type byte outside 0x21-0x7E, so a shorter type cannot be padded)."""
+    if len(s) != 4 or not all("!" <= c <= "~" for c in s):
+        raise argparse.ArgumentTypeError(f"a chunk type is exactly 4 printable ASCII characters, no spaces "
+                                         f"(e.g. USER, SKEL), got {s!r}")
+    return s
+
+
 def _jobs(s):
     """A whole number >= 1 (`--jobs`, `--loops`)."""
     try:
@@ -355,7 +364,8 @@ def build_parser():
 
     s = add("chunk", help="wrap a raw file into a typed chunk (VODKA)")
     s.add_argument("rawfile", help="the file whose bytes become the payload")
-    s.add_argument("--type", required=True, help="chunk type, up to 4 characters (e.g. SKEL, USER)")
+    s.add_argument("--type", required=True, type=_chunk_type,
+                   help="chunk type: exactly 4 printable ASCII characters, no spaces (e.g. SKEL, USER)")
     s.add_argument("--name", required=True, help="chunk name")
     output(s, what="the .chunk file to write")
     s.set_defaults(fn=cmd_chunk)
