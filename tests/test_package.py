@@ -357,3 +357,20 @@ def test_package_bytes_do_not_depend_on_where_the_source_lies(tmp_path):
     assert outs[0] == outs[1]
     assert str(tmp_path).encode() not in outs[0]
     assert load_package(tmp_path / "a" / "out.spu").source == src.name
+
+
+def test_extract_to_dash_writes_the_payload_to_stdout(tmp_path):
+    """extract -o -: the payload's bytes on standard output, as Unix tools do (it wrote a file named
+    '-'); the status line stays on stderr, and no file is written."""
+    import os
+    payload = bytes(range(256)) + b"\r\n\x00end"
+    write_package(tmp_path / "p.spu", [("USER", "note", payload)])
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    r = subprocess.run([sys.executable, "-m", "skelanim.cli", "extract", "p.spu", "--type", "USER", "--name", "note",
+                        "-o", "-"], cwd=tmp_path, capture_output=True, env=env)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout == payload and r.stderr.decode() == f"wrote {len(payload)} bytes to standard output\n"
+    assert sorted(os.listdir(tmp_path)) == ["p.spu"]
+    r = subprocess.run([sys.executable, "-m", "skelanim.cli", "-q", "extract", "p.spu", "--type", "USER", "--name",
+                        "nope", "-o", "-"], cwd=tmp_path, capture_output=True, env=env)
+    assert r.returncode == 2 and r.stdout == b"" and b"no USER chunk named 'nope'" in r.stderr

@@ -138,6 +138,11 @@ def _chunk_type(s):
     return s
 
 
+def _file_or_stdout(s):
+    """``extract -o -``: standard output (None: not a file, so not checked or written as one)."""
+    return None if s == "-" else s
+
+
 def _jobs(s):
     """A whole number >= 1 (`--jobs`, `--loops`)."""
     try:
@@ -234,9 +239,11 @@ def build_parser():
         sp.add_argument("input", nargs="?", default="builtin",
                         help="builtin (default), or a .fbx, .gltf, .glb, .bvh or .spu file")
 
-    def output(sp, required=True, default=None, what="output file", alias=()):
+    def output(sp, required=True, default=None, what="output file", alias=(), stdout=False):
         sp.add_argument("-o", "--output", *alias, dest="output", required=required, default=default,
-                        metavar="FILE", help=what + (f" (default {default})" if default else ""))
+                        metavar="FILE", help=what + (f" (default {default})" if default else "")
+                        + ("; - writes them to standard output" if stdout else ""),
+                        **({"type": _file_or_stdout} if stdout else {}))
 
     CLIP = "a clip by name or index (0 = the first, -1 = the last; default: the first clip)"
 
@@ -379,7 +386,7 @@ def build_parser():
     s.add_argument("package", help="a .spu package")
     s.add_argument("--type", required=True, help="chunk type (e.g. SKEL, CLIP)")
     s.add_argument("--name", required=True, help="chunk name")
-    output(s, what="where to write the payload bytes")
+    output(s, what="where to write the payload bytes", stdout=True)
     s.set_defaults(fn=cmd_extract)
 
     s = add("ls", help="list the chunks of a package")

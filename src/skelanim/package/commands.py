@@ -29,11 +29,19 @@ def pack_command(a):
 
 
 def extract_command(a):
-    """Write the payload of chunk (``a.type``, ``a.name``) of ``a.package`` to ``a.output``."""
+    """Write the payload of chunk (``a.type``, ``a.name``) of ``a.package`` to ``a.output`` (``-`` or
+    None: to standard output, as its bytes)."""
+    import sys
     from .format import Package
     from ..files import atomic_write
     with Package.open(a.package) as pkg:
         data = bytes(pkg.extract(a.type, a.name))
+    if a.output in (None, "-"):
+        sys.stdout.flush()
+        sys.stdout.buffer.write(data)
+        sys.stdout.flush()
+        say(f"wrote {len(data)} bytes to standard output")
+        return
     atomic_write(a.output, data)
     say(f"wrote {a.output}: {len(data)} bytes")
 
