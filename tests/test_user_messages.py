@@ -123,3 +123,36 @@ def test_a_short_file_of_another_kind_is_said_to_be_one(tmp_path, capsys, cmd):
     glb.write_bytes(b"hello this is text\n")
     assert main(["info", str(glb)]) == 2
     assert "not a GLB file (it does not begin with the binary glTF magic 'glTF'" in capsys.readouterr().err
+
+
+def test_python_m_skelanim_is_the_command_line(tmp_path):
+    """``python -m skelanim`` runs the CLI (there was no __main__), its errors and exit codes too."""
+    import subprocess
+    import sys
+    ok = subprocess.run([sys.executable, "-m", "skelanim", "--version"], capture_output=True, text=True)
+    assert ok.returncode == 0 and ok.stdout.startswith("skelanim ")
+    bad = subprocess.run([sys.executable, "-m", "skelanim", "info", str(tmp_path / "none.bvh")], capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stderr.strip() == f"skelanim: error: {tmp_path / 'none.bvh'}: no such file"
+
+
+def test_a_chunk_type_that_is_not_ascii_is_refused():
+    """'USÉR' was encoded with replacement, 'US?R', and written under that type without a word."""
+    from skelanim.errors import UsageError
+    from skelanim.package.format import check_type
+    assert check_type("USER") == b"USER"
+    with pytest.raises(UsageError, match="4 printable ASCII"):
+        check_type("USÉR")
+
+
+def test_an_mp4_of_odd_sides_is_stored_even_and_says_so(tmp_path, capsys):
+    """yuv420p needs even sides: the last row / column is repeated (imageio resized every frame and
+    printed a warning even with -q), and the wrote line says the stored size."""
+    import imageio.v2 as iio
+    out = tmp_path / "odd.mp4"
+    assert main(["render", "--size", "101x81", "--clip", "walk", "-o", str(out)]) == 0
+    cap = capsys.readouterr()
+    assert "101x81 (stored 102x82: an MP4's sides are even)" in cap.err and "IMAGEIO" not in cap.err + cap.out
+    r = iio.get_reader(str(out))
+    assert r.get_meta_data()["size"] == (102, 82)
+    f = r.get_data(0)
+    assert np.abs(f[:, -1].astype(int) - f[:, -2]).mean() < 8          # the repeated column (lossy)

@@ -157,7 +157,7 @@ def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", l
     check_fits(bake_bytes(n, asset.skeleton.num_joints, nv, asset.num_morphs),
                f"baking {n:,} times x {asset.skeleton.num_joints} joints"
                + (f" x {nv:,} skinned vertices" if nv else "") + f" of clip {c.name!r}",
-               "sample fewer times (--fps, --duration, --times)", max_memory, asset.source or None)
+               "sample fewer times (--fps, --duration, --times)", max_memory, asset.where)
     t = bake_times(c, fps, times, duration)
     ct = phase_to_time(t, c.duration, int(mode))        # clip-local times under the loop mode
     sk = asset.skeleton

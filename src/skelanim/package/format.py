@@ -57,7 +57,10 @@ def _pad(n, a):
 
 
 def check_type(t: str) -> bytes:
-    b = t.encode("ascii", "replace") if isinstance(t, str) else bytes(t)
+    try:
+        b = t.encode("ascii") if isinstance(t, str) else bytes(t)
+    except UnicodeEncodeError:          # 'USÉR' was written as 'US?R'
+        raise UsageError(f"chunk type must be 4 printable ASCII characters, got {t!r}") from None
     if len(b) != 4 or not all(32 < c < 127 for c in b):
         raise UsageError(f"chunk type must be 4 printable ASCII characters, got {t!r}")
     return b

@@ -226,7 +226,7 @@ def render(a):
             n, fps = cycle_frames(first.duration, a.fps, first.fps, loops)
             durs = [n / fps] + [c.duration * loops for c in clips[1:]]
         check_video_fits(sum(max(int(round(d * fps)), 1) for d in durs), a.size, bool(getattr(a, "beside", None)),
-                         asset.source or None, getattr(a, "max_memory", None))
+                         asset.where, getattr(a, "max_memory", None))
         frames = simulate(asset, names, a.crossfade, frozen=not a.smooth, fps=fps, durations=durs,
                           start_time=start, backend=a.backend, root_motion=root_motion)
     imgs = render_frames(asset, frames, a.size, show, a.skinning, follow=not getattr(a, "fixed_camera", False),
@@ -236,7 +236,8 @@ def render(a):
         imgs = _beside(a, beside, beside_names, imgs, show, 30.0 if ext == ".png" else fps, durs, root_motion, start)
     video.write(out, imgs, fps)
     h, w = imgs[0].shape[:2] if imgs else (a.size[1], a.size[0])      # --beside: two side by side
-    _say(f"wrote {out}: {plural(len(imgs), 'frame')} {w}x{h}"
+    odd = f" (stored {w + w % 2}x{h + h % 2}: an MP4's sides are even)" if ext == ".mp4" and (w % 2 or h % 2) else ""
+    _say(f"wrote {out}: {plural(len(imgs), 'frame')} {w}x{h}{odd}"
          + ("" if ext == ".png" else f", {len(imgs) / fps:.3f} s at {fps:.4g} fps")
          + f" in {time.perf_counter() - t0:.1f} s")
 

@@ -69,13 +69,15 @@ def write(path, frames, fps):
                 more = dict(save_all=True, append_images=_Ticking(ims[1:], bar)) if len(ims) > 1 else {}
                 ims[0].save(tmp, format="GIF", duration=delays if len(ims) > 1 else delays[0], loop=0, **more)
         else:
+            # yuv420p needs even sides: an odd side gets its last row / column repeated here (imageio
+            # would resize every frame to a multiple of its macro block, printing a warning even with -q)
             w = imageio.get_writer(tmp, format="FFMPEG", fps=fps, codec="libx264", quality=7,
-                                   macro_block_size=8, pixelformat="yuv420p", ffmpeg_log_level="quiet")
+                                   macro_block_size=1, pixelformat="yuv420p", ffmpeg_log_level="quiet")
             broken = False
             try:
                 with Progress(len(frames), "encode", unit="frame") as bar:
                     for f in frames:
-                        w.append_data(f)
+                        w.append_data(_even(f))
                         bar.update()
             except OSError:         # ffmpeg quit (its pipe broke): said below, in one line
                 broken = True
@@ -83,6 +85,14 @@ def write(path, frames, fps):
                 w.close()
             _check_video(tmp, path, broken)
     atomic_write(path, writer=writer)
+
+
+def _even(frame):
+    """The frame with even sides (yuv420p): an odd side's last row or column repeated once."""
+    h, w = frame.shape[:2]
+    if h % 2 == 0 and w % 2 == 0:
+        return frame
+    return np.pad(frame, ((0, h % 2), (0, w % 2)) + ((0, 0),) * (frame.ndim - 2), mode="edge")
 
 
 def _check_video(tmp, path, broken=False):

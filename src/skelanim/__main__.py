@@ -1,0 +1,4 @@
+"""``python -m skelanim``: the ``skelanim`` command line."""
+from .cli import main
+
+raise SystemExit(main())
