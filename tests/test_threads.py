@@ -362,6 +362,11 @@ th = threading.Thread(target=run_other); th.start(); th.join()
 late = []                          # a thread started afterwards inherits the caller's mask
 th = threading.Thread(target=lambda: late.append(sorted(os.sched_getaffinity(0)) == mask)); th.start(); th.join()
 kept = sorted(os.sched_getaffinity(0)) == mask and other[0] and late[0]
+from skelanim.threads import beside          # a job beside runs its kernels at one thread: no team of its own
+n0 = len(os.listdir("/proc/self/task"))
+job = beside(lambda: (pose_to_world(sk, pose), sorted(os.sched_getaffinity(0)) == mask,
+                      len(os.listdir("/proc/self/task")))).result()
+lone = job[1] and job[2] <= n0 + 1           # its own thread only (no OpenMP workers started for it)
 def allowed(t):
     try:
         return open(f"/proc/self/task/{t}/status").read().split("Cpus_allowed_list:")[1].split()[0]
@@ -369,7 +374,7 @@ def allowed(t):
         return None                # or ESRCH when it ends between the open and the read
 tasks = [a for a in map(allowed, os.listdir("/proc/self/task")) if a is not None]
 left = [k for k in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT", "OMP_PROC_BIND") if k in os.environ]
-print(skelanim.thread_wait(), kept, ",".join(tasks), ",".join(left))
+print(skelanim.thread_wait(), kept, ",".join(tasks), ",".join(left) or "-", lone)
 np.save(sys.argv[1], w)
 """
 
@@ -381,8 +386,9 @@ def _probe(tmp_path, name, **env):
     out = tmp_path / f"{name}.npy"
     r = subprocess.run([sys.executable, "-c", _WAIT_PROBE, str(out)], env=e, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
-    mode, mask_kept, tasks, left = (r.stdout.strip().split(" ") + [""])[:4]
-    return mode, mask_kept == "True", tasks.split(","), left, np.load(out)
+    mode, mask_kept, tasks, left, lone = r.stdout.strip().split(" ")
+    assert lone == "True", "a job beside must keep its CPU mask and start no OpenMP team of its own"
+    return mode, mask_kept == "True", tasks.split(","), "" if left == "-" else left, np.load(out)
 
 
 def test_thread_wait_modes_bind_workers_only_and_leave_the_environment(tmp_path):

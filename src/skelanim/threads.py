@@ -172,7 +172,8 @@ def get_threads() -> int:
             if n < 1:
                 raise DataError(f"SKELANIM_THREADS={env!r}: expected a positive integer")
         _apply(n)
-    if _unbind_mask is not None and _threads > 1 and not getattr(_bound, "done", False):
+    if (_unbind_mask is not None and _threads > 1 and not getattr(_bound, "done", False)
+            and getattr(_mine, "n", None) is None):     # a job beside runs its kernels at one thread: no region to bind
         _unbind_this_thread()
     return _threads
 
