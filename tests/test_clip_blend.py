@@ -200,3 +200,36 @@ def test_clip_checks_compiled_pass_agrees_with_numpy(case, monkeypatch):
     else:
         assert all(np.array_equal(a, b) for a, b in zip(fast, slow))
     assert bool(real(T, R, S)) == (case == "plain")
+
+
+@pytest.mark.parametrize("backend", ["auto", "numpy"])
+def test_blend2_refuses_poses_of_other_shapes_and_takes_tuples_and_one_character(backend):
+    """Poses of different character or joint counts are a DataError on both backends (the compiled
+    one read past the smaller pose's end: uninitialised values, a character dropped); a wrong
+    number of factors too; 3-tuples, float64 and one character's (J, ...) arrays are taken
+    (float32 back)."""
+    from skelanim.builtin import character
+    from skelanim.errors import DataError
+    from skelanim.runtime import Pose, blend2
+    a = character()
+    walk, run = a.clips[1], a.clips[2]
+    pa, pb = Pose(*walk.sample([0.1, 0.2])), Pose(*run.sample([0.3]))
+    for x, y in ((pa, pb), (pb, pa), (pa, Pose(*(v[:, :10] for v in pa)))):
+        with pytest.raises(DataError, match="differ in shape"):
+            blend2(x, y, 0.5, backend=backend)
+    with pytest.raises(DataError, match="one per character"):
+        blend2(pa, pa, [0.1, 0.2, 0.3], backend=backend)
+    with pytest.raises(DataError, match="out must be a pose"):
+        blend2(pa, pa, 0.5, out=Pose(*(v[:1] for v in pa)), backend=backend)
+    pc = Pose(*walk.sample([0.5, 0.6]))
+    ref = blend2(pa, pc, np.float32([0.25, 0.75]), backend=backend)
+    tup = blend2(tuple(pa), tuple(pc), [0.25, 0.75], backend=backend)
+    f64 = blend2(Pose(*(v.astype(np.float64) for v in pa)), pc, [0.25, 0.75], backend=backend)
+    for got in (tup, f64):
+        assert isinstance(got, Pose) and all(g.dtype == np.float32 for g in got)
+        for g, r in zip(got, ref):
+            np.testing.assert_allclose(g, r, atol=1e-6)
+    one = blend2(Pose(*(v[1] for v in pa)), Pose(*(v[1] for v in pc)), 0.75, backend=backend)
+    assert one.translations.shape == (a.skeleton.num_joints, 3)
+    for g, r in zip(one, ref):
+        np.testing.assert_allclose(g, r[1], atol=1e-6)

@@ -10,18 +10,35 @@ from . import _kernels
 
 
 def blend2(a: Pose, b: Pose, factor, out=None, backend="auto", rotation="slerp") -> Pose:
-    """(1 - f) * A + f * B per character: lerp T and S (GLSL ``mix``), slerp R. factor: scalar or (N,).
-    ``a``, ``b``: poses of N characters, T (N, J, 3), R (N, J, 4), S (N, J, 3).
+    """(1 - f) * A + f * B per character: lerp T and S (GLSL ``mix``), slerp R. factor: scalar or (N,)
+    (outside [0, 1] it extrapolates, along the same arc for R).
+    ``a``, ``b``: poses of N characters, T (N, J, 3), R (N, J, 4), S (N, J, 3) (a Pose or a 3-tuple;
+    one character's (J, ...) arrays give one back), float32 (other dtypes are converted).
 
     ``rotation="nlerp"``: normalized lerp on the shorter arc instead of slerp (as ozz blends);
     faster, with an angle error of at most 0.03° for keys 30° apart, 0.27° at 60°, 0.92° at 90°
     (8.1° in the worst case, 180°): docs/performance.md."""
     if rotation not in ("slerp", "nlerp"):
         raise DataError(f"blend2: rotation must be 'slerp' or 'nlerp', got {rotation!r}")
+    if not _plain(a, b, out):
+        a, b, one = _poses2(a, b, out)
+        if one:                                  # one character's (J, ...) arrays: one back
+            res = blend2(a, b, np.reshape(np.asarray(factor, np.float32), (1,)) if np.ndim(factor) else factor,
+                         None, backend, rotation)
+            res = Pose(*(x[0] for x in res))
+            if out is not None:
+                for dst, src in zip(out, res):
+                    dst[...] = src
+                return out
+            return res
     N = a.translations.shape[0]
     f = factor
     if not (type(f) is np.ndarray and f.dtype == np.float32 and f.shape == (N,) and f.flags.c_contiguous):
-        f = np.ascontiguousarray(np.broadcast_to(np.asarray(factor, np.float32), (N,)))
+        try:
+            f = np.ascontiguousarray(np.broadcast_to(np.asarray(factor, np.float32), (N,)))
+        except (ValueError, TypeError):
+            raise DataError(f"blend2: factor must be a number or one per character ({N}), got shape "
+                            f"{np.shape(factor)}") from None
     if backend != "numpy" and _kernels.available():
         # the common case (a 1000-character crowd) takes one Python wrapper and one compiled call,
         # which checks the factors itself: this call's overhead is part of every frame
@@ -44,6 +61,55 @@ def blend2(a: Pose, b: Pose, factor, out=None, backend="auto", rotation="slerp")
             dst[...] = src
         return out
     return Pose(t, r, s)
+
+
+def _plain(a, b, out):
+    """The fast path's inputs: two Poses of float32 (N, J, ...) arrays of one shape, ``out`` None or the
+    same (checked in a few attribute reads: this call's overhead is part of every frame)."""
+    if type(a) is not Pose or type(b) is not Pose:
+        return False
+    t, r, s = a
+    sh = t.shape
+    if (len(sh) != 3 or sh[2] != 3 or r.shape != (sh[0], sh[1], 4) or s.shape != sh or t.dtype != np.float32
+            or r.dtype != np.float32 or s.dtype != np.float32):
+        return False
+    if b.translations.shape != sh or b.rotations.shape != r.shape or b.scales.shape != sh or (
+            b.translations.dtype != np.float32 or b.rotations.dtype != np.float32 or b.scales.dtype != np.float32):
+        return False
+    return out is None or (type(out) is Pose and out.translations.shape == sh and out.rotations.shape == r.shape
+                           and out.scales.shape == sh)
+
+
+def _poses2(a, b, out):
+    """(a, b, one character?) as float32 Poses of (N, J, ...) arrays, or DataError naming the mismatch."""
+    from ._batch import check_pose
+    poses = []
+    for name, p in (("a", a), ("b", b)):
+        try:
+            t, r, s = (np.asarray(x, np.float32) for x in p)
+        except (TypeError, ValueError):
+            raise DataError(f"blend2: {name} must be a pose (translations, rotations, scales), got "
+                            f"{type(p).__name__}") from None
+        J = t.shape[-2] if t.ndim >= 2 else -1
+        lead = check_pose((t, r, s), J, f"blend2: {name}")
+        if len(lead) > 1:
+            raise DataError(f"blend2: {name} has leading shape {lead}: expected (N, J, ...) or one character's (J, ...)")
+        poses.append(Pose(t, r, s))
+    pa, pb = poses
+    if pa.translations.shape != pb.translations.shape:
+        raise DataError(f"blend2: the poses differ in shape: a {pa.translations.shape[:-1]}, b "
+                        f"{pb.translations.shape[:-1]} (characters, joints)")
+    if out is not None:
+        try:
+            shapes = tuple(np.shape(x) for x in out)
+        except TypeError:
+            shapes = None
+        if shapes != (pa.translations.shape, pa.rotations.shape, pa.scales.shape):
+            raise DataError(f"blend2: out must be a pose of the inputs' shapes, got {shapes}")
+    one = pa.translations.ndim == 2
+    if one:
+        pa, pb = Pose(*(x[None] for x in pa)), Pose(*(x[None] for x in pb))
+    return pa, pb, one
 
 
 def blend_weighted(poses, weights, masks=None, rest: Pose | None = None) -> Pose:
