@@ -396,3 +396,22 @@ def test_threaded_error_kernels_give_the_serial_bits(seed, F, J, nb_):
     _shell_error_par(wr, wl, 0.3, ball2, acl2, np.empty((nb_, 7, J)), nb_)
     assert np.array_equal(ball, ball2) and np.array_equal(acl, acl2)
     assert _largest_ball_par(wr, wl, 0.3, nb_) == _largest_ball(wr, wl, 0.3) == ball.max()
+
+
+def test_compress_asset_reads_the_assets_unit():
+    """The budget is in centimetres of the asset's own unit: the built-in character is in metres,
+    and compress_asset with default settings measured its clips as if in centimetres (reported
+    0.0099 cm, true error 0.23-0.47 cm); compress_clip without a unit takes centimetres, and an
+    explicit unit_cm wins."""
+    from skelanim.builtin import character
+    from skelanim.compress import CompressionSettings, compress_asset
+    from skelanim.compress.error import measure_error
+    ch = character()
+    z, reps = compress_asset(ch, CompressionSettings())
+    for c, zc, r in zip(ch.clips, z.clips, reps):
+        true = measure_error(ch.skeleton, c, zc, unit_cm=100.0)["max_cm"]
+        assert true <= 0.01 * (1 + 1e-6) and abs(true - r["max_cm"]) < 1e-5, (c.name, true, r["max_cm"])
+    assert CompressionSettings().for_asset(ch).unit_cm == 100.0
+    assert CompressionSettings(unit_cm=2.5).for_asset(ch).unit_cm == 2.5
+    cc, rep = compress_clip(ch.skeleton, ch.clips[1], CompressionSettings(max_error_cm=1.0))
+    assert rep["max_cm"] <= 1.0 and abs(measure_error(ch.skeleton, ch.clips[1], cc, unit_cm=1.0)["max_cm"] - rep["max_cm"]) < 1e-6

@@ -45,7 +45,13 @@ REPAIR_FROM = 5_000
 
 def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSettings(), fast=True):
     """Returns (CompressedClip, report dict). ``fast=False`` runs the reference search (every trial
-    encoded and measured through the real sampler: the same result, many times slower)."""
+    encoded and measured through the real sampler: the same result, many times slower).
+    ``settings.unit_cm``: centimetres per unit of the clip, for the budget and the errors; None
+    (the default) is 1, a clip in centimetres: give a clip in metres ``unit_cm=100`` (or compress
+    its asset with :func:`compress_asset`, which reads the asset's unit)."""
+    if settings.unit_cm is None:
+        from dataclasses import replace
+        settings = replace(settings, unit_cm=1.0)
     clip = clip.to_dense()
     if fast:
         from ..runtime import _kernels
@@ -304,7 +310,12 @@ def _mean_bits(cc):
     return float(sum(bits) / sum(w)) if w else 0.0
 
 
-def compress_asset(asset: Asset, settings: CompressionSettings, progress=None):
+def compress_asset(asset: Asset, settings: CompressionSettings = CompressionSettings(), progress=None):
+    """(the asset with every clip compressed, a report per clip): :func:`compress_clip` of each clip,
+    the budget in centimetres of the asset's own unit (``settings.unit_cm`` None: ``asset.meta
+    ["unit_cm"]``, as the CLI reads it; the built-in character and glTF files are in metres).
+    ``progress``: a callable given a status line per clip."""
+    settings = settings.for_asset(asset)
     clips, reports = [], []
     if progress and asset.clips and not _encoder_cached():
         progress("compiling the encoder's kernels: the first compression on this machine takes a minute or two "
