@@ -156,3 +156,23 @@ def test_an_mp4_of_odd_sides_is_stored_even_and_says_so(tmp_path, capsys):
     assert r.get_meta_data()["size"] == (102, 82)
     f = r.get_data(0)
     assert np.abs(f[:, -1].astype(int) - f[:, -2]).mean() < 8          # the repeated column (lossy)
+
+
+def test_writers_refuse_another_suffix_and_a_retargeted_asset_names_its_clips_file(tmp_path):
+    """write_glb / write_bvh refuse a name of another format (GLB bytes were written under x.fbx);
+    errors about a retargeted asset's clips name the file the clips came from, not the target."""
+    from skelanim.errors import UsageError
+    from skelanim.export import write_bvh, write_glb
+    from skelanim.retarget import retarget
+    a = character()
+    for fn, name in ((write_glb, "x.fbx"), (write_glb, "x.gltf"), (write_bvh, "x.glb"), (write_glb, "noext")):
+        with pytest.raises(UsageError, match="writes"):
+            fn(a, tmp_path / name)
+        assert not (tmp_path / name).exists()
+    write_glb(a, tmp_path / "ok.GLB")
+    assert (tmp_path / "ok.GLB").read_bytes()[:4] == b"glTF"
+    src = load(tmp_path / "ok.GLB")
+    r = retarget(src, character())
+    with pytest.raises(DataError) as e:
+        r.clip("wlak")
+    assert e.value.path == str(tmp_path / "ok.GLB")

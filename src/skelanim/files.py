@@ -16,7 +16,7 @@ import stat
 import threading
 from pathlib import Path
 
-from .errors import SkelanimError, FormatError
+from .errors import SkelanimError, FormatError, UsageError
 
 # ---------------------------------------------------------------------------------------- inputs
 def _refuse_mode(mode, path, expected="file"):
@@ -117,6 +117,13 @@ def wrong_suffix(path, head: bytes | None = None, same=()) -> str | None:
 
 
 # ---------------------------------------------------------------------------------------- outputs
+def check_suffix(path, allowed, what) -> None:
+    """UsageError naming ``path`` unless its suffix is one of ``allowed`` (lower-case, with the dot)."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in allowed:
+        raise UsageError(f"{what} writes {' or '.join(allowed)} files, not {suffix or 'a name without a suffix'}", path)
+
+
 def check_output(path) -> Path:
     """Refuse ``path`` as an output unless it can be written atomically: its folder exists and is
     writable, and it is absent or a regular file (never a directory, device, FIFO or socket).

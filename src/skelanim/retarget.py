@@ -404,7 +404,8 @@ def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=Fals
     meta["retargeted_from"] = source.source
     names = {c.name for c in out_clips}          # timed events / user curves follow their clips
     tracks = {n: tr for n, tr in (getattr(source, "tracks", None) or {}).items() if n in names}
-    return Asset(ts, out_clips, tgt.meshes, tgt.skins, tgt.source, meta, tracks=tracks)
+    # errors about the result's clips name the file they came from (its mesh stays the target's source)
+    return Asset(ts, out_clips, tgt.meshes, tgt.skins, tgt.source, meta, tracks=tracks, origin=source.where or "")
 
 
 def _fix_feet(ts, T, R, S, Wq, pairs, ps, hip_t, A, ratio):

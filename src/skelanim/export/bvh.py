@@ -152,6 +152,7 @@ def bvh_text(asset, clip=None, order: str = "ZXY", scale: float = 1.0, fps: floa
 
 
 def write_bvh(asset, path, clip=None, order: str = "ZXY", scale: float = 1.0, fps: float | None = None):
-    """Write :func:`bvh_text` to ``path`` atomically."""
-    from ..files import atomic_write
+    """Write :func:`bvh_text` to ``path`` atomically; another suffix than .bvh is refused."""
+    from ..files import atomic_write, check_suffix
+    check_suffix(path, (".bvh",), "write_bvh")
     atomic_write(path, bvh_text(asset, clip, order, scale, fps).encode("utf-8"))

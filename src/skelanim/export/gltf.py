@@ -386,6 +386,8 @@ def glb_bytes(asset) -> bytes:
 
 
 def write_glb(asset, path):
-    """Write ``asset`` to ``path`` (.glb) atomically."""
-    from ..files import atomic_write
+    """Write ``asset`` to ``path`` (.glb) atomically; another suffix is refused (GLB bytes under a
+    .fbx or .gltf name would be read as that format)."""
+    from ..files import atomic_write, check_suffix
+    check_suffix(path, (".glb",), "write_glb")
     atomic_write(path, glb_bytes(asset))
