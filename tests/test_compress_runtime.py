@@ -161,6 +161,56 @@ def test_gpu_crowd_on_compressed_clips_equals_cpu(ctx, cases, builtin):
     assert gpu._gpu.packed.all()
 
 
+@pytest.mark.parametrize("bank", ["all-packed", "mixed"])
+def test_gpu_layer_stack_on_compressed_clips_equals_cpu(ctx, cases, builtin, bank):
+    """User layers over compressed clips on the GPU (layers.comp samples packed clips from their
+    streams, dense ones from the dense buffers past them) against the CPU, on the clips' streams
+    and on their decoded frames: an override at weight 0.5, a masked upper-body override, an
+    additive layer (compressed and raw), bases raw and compressed; steps of random length, so the
+    times fall between keys, and a cross-fade. "all-packed" is the report's bank (every clip
+    compressed: no dense frames at all); before the fix every character's world was NaN there."""
+    from skelanim import Crowd
+    from skelanim.builtin import lean_clip
+    from skelanim.runtime import masks
+    from skelanim.runtime.additive import make_additive
+    sk = builtin.skeleton
+    lean = make_additive(lean_clip(sk), name="lean")
+    lean_z = _stored(compress_clip(sk, lean, CompressionSettings(unit_cm=100.0, refine=0))[0])
+    packed = [c for _, c in cases]
+    if bank == "all-packed":
+        clips = packed + [lean_z]
+        bases, over, add = np.arange(len(packed)), [1, len(packed) - 1], [len(clips) - 1]
+    else:                         # raw and compressed bases, layer clips and additive clips
+        raw = [builtin.clip("run"), builtin.clip("punch")]
+        clips = packed + raw + [lean_z, lean]
+        P = len(packed)
+        bases, over, add = np.arange(P + 2), [P + 1, 1, P], [P + 2, P + 3]
+    n = 36
+    rng = np.random.default_rng(5)
+    kw = dict(clip=rng.choice(bases, n), time=rng.uniform(0, 1, n), speed=rng.uniform(0.5, 1.5, n))
+    crowds = [Crowd(sk, clips, n, streams=True, **kw), Crowd(sk, clips, n, **kw),
+              Crowd(sk, clips, n, backend="gpu", **kw)]
+    upper = masks.subtree(sk, "spine1")
+    r = np.arange(n)
+    for c in crowds:
+        c.add_layer(int(over[0]), which=r % 3 == 0, weight=0.5, time=0.2)
+        c.add_layer(int(over[1]), which=r % 3 == 1, mask=upper, weight=1.0, fade_in=0.2)
+        c.add_layer(int(over[-1]), which=r % 4 == 2, weight=0.3, time=0.45)
+        for i, a in enumerate(add):
+            c.add_layer(int(a), which=r % len(add) == i, mode="additive", weight=0.7, time=0.1 * i)
+    h = sk.height()
+    for k, dt in enumerate(rng.uniform(0.01, 0.13, 6)):
+        if k == 3:
+            for c in crowds:
+                c.crossfade_to(r % 5 == 0, int(bases[-1]), duration=0.3, frozen=False)
+        cs, cd, g = (c.update(float(dt)) for c in crowds)
+        assert np.isfinite(g.world).all()
+        assert np.abs(cs.world - g.world).max() < 1e-5 * h
+        assert np.abs(cd.world - g.world).max() < 1e-5 * h
+        np.testing.assert_allclose(g.pose.translations, cs.pose.translations, atol=1e-5 * h)
+    assert crowds[2]._gpu.layered and crowds[2]._gpu.packed.sum() == len(packed) + 1
+
+
 def test_sample_rows_and_bad_input(cases):
     """Two clips filling one pose buffer by rows (the crowd's several-clips case); NaN times, rows
     out of range and an out of the wrong size are refused before anything is written."""

@@ -15,18 +15,7 @@ layout(std430, binding = 8) writeonly buffer LocalB { Pose pose_b[]; };
 uniform int num_joints;
 uniform int num_chars;
 
-Pose sample_clip(int clip, float t, int j) {
-    if (pk_is_packed(clip)) return sample_packed(clip, t, clips[clip].w, j);   // compressed: its streams
-    int f0, f1;
-    float a;
-    clip_coords(clip, t, f0, f1, a);
-    int k0 = pk_dense_row(clip, f0) * num_joints + j, k1 = pk_dense_row(clip, f1) * num_joints + j;
-    Pose p;
-    p.t = mix(trans[k0], trans[k1], a);
-    p.s = mix(scl[k0], scl[k1], a);
-    p.r = quat_slerp(rot[k0], rot[k1], a);
-    return p;
-}
+// #include sample.glsl
 
 void main() {
     uint gid = flat_id();

@@ -1,4 +1,4 @@
-// Key search shared by animation.comp and morph_weights.comp (pasted where "// #include keys.glsl" stands).
+// Key search shared by animation.comp, layers.comp and morph_weights.comp (pasted where "// #include keys.glsl" stands).
 layout(std430, binding = 3) readonly buffer ClipSSBO { vec4 clips[]; };    // (first frame, frames, fps or -1, duration)
 layout(std430, binding = 24) readonly buffer KeyTimes { float key_times[]; };  // every clip's key times
 

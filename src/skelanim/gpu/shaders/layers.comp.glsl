@@ -3,11 +3,14 @@
 // running weighted mean (lerp T / S, slerp R by w / total so far; w = layer weight x mask weight),
 // the rest pose fills in where the total is under the threshold, then the additive layers apply
 // t += w·Δt, s *= 1 + w·(Δs − 1), r = r · slerp(identity, Δr, w). One invocation per (character, joint).
+// Clips are sampled as animation.comp samples them (sample.glsl): compressed ones from their packed
+// streams, the others from the dense buffers.
 layout(local_size_x = 64) in;
-layout(std430, binding = 0) readonly buffer TransSSBO { vec4 trans[]; };   // all frames of all clips
+layout(std430, binding = 0) readonly buffer TransSSBO { vec4 trans[]; };   // all frames of the dense clips
 layout(std430, binding = 1) readonly buffer RotSSBO { vec4 rot[]; };
 layout(std430, binding = 2) readonly buffer ScaleSSBO { vec4 scl[]; };
 // #include keys.glsl
+// #include packed.glsl
 layout(std430, binding = 6) writeonly buffer LocalSSBO { Pose local_pose[]; };
 layout(std430, binding = 40) readonly buffer LayerF { vec4 layer_f[]; };    // (n, l): (time, weight, -, -)
 layout(std430, binding = 41) readonly buffer LayerI { ivec4 layer_i[]; };   // (n, l): (clip or -1, mask, mode, -)
@@ -18,17 +21,7 @@ uniform int num_chars;
 uniform int num_layers;
 uniform float threshold;
 
-Pose sample_clip(int clip, float t, int j) {
-    int f0, f1;
-    float a;
-    clip_coords(clip, t, f0, f1, a);
-    int k0 = f0 * num_joints + j, k1 = f1 * num_joints + j;
-    Pose p;
-    p.t = mix(trans[k0], trans[k1], a);
-    p.s = mix(scl[k0], scl[k1], a);
-    p.r = quat_slerp(rot[k0], rot[k1], a);
-    return p;
-}
+// #include sample.glsl
 
 vec4 quat_mul(vec4 a, vec4 b) {
     return vec4(a.w * b.x + a.x * b.w + a.y * b.z - a.z * b.y, a.w * b.y - a.x * b.z + a.y * b.w + a.z * b.x,
