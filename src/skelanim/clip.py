@@ -41,6 +41,8 @@ class ClipLike(Protocol):
 
 def sample_times(times) -> np.ndarray:
     """``times`` (a number or (N,) numbers, seconds) as a float64 array, or a DataError saying what it is."""
+    if times is None:                  # np.asarray(None, float) is NaN: said as what it is
+        raise DataError("sample times must be numbers (a scalar or (N,) seconds), got None")
     try:
         t = np.asarray(times, np.float64)
     except (TypeError, ValueError):

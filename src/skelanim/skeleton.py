@@ -91,8 +91,11 @@ def depth_levels(parents) -> list[np.ndarray]:
 class Skeleton:
     """A joint hierarchy sorted parent-first (``parents[j] < j``; -1 for roots).
 
-    ``rest_*`` hold the bind pose as local TRS; ``inverse_bind`` (J, 4, 4) maps model space to
-    each joint's bind space (Mᵢ⁻¹ of the design's skinning equation).
+    ``rest_*`` hold the rest pose as local TRS: the pose the file gives the skeleton (a glTF node's
+    TRS, an FBX model's local transform, a BVH's offsets), which is often but not always the bind
+    pose; ``inverse_bind`` (J, 4, 4) maps model space to each joint's bind space (Mᵢ⁻¹ of the
+    design's skinning equation), the pose the skin was bound in (``bind_world()``). Skinning at the
+    rest pose gives the bind mesh only where the two agree (Fox.glb; not CesiumMan, max7 or Kenney).
 
     ``inherit_mode[j]`` (J,) uint8 says how joint j inherits its parent's transform, exactly as ufbx
     composes FBX hierarchies. Every joint keeps an unscaled world matrix U and an inherited scale
@@ -248,6 +251,8 @@ class Skeleton:
         return bool(self.inherit_mode.any())
 
     def rest_world(self) -> np.ndarray:
+        """World matrices (J, 4, 4) float32 of the rest pose (``rest_*``; see the class docstring
+        for how it may differ from the bind pose, ``bind_world()``)."""
         from .runtime import pose_to_world, Pose
         # one pose: the NumPy path (no Numba import, so `skelanim info` starts fast)
         return pose_to_world(self, Pose(self.rest_translations[None], self.rest_rotations[None],

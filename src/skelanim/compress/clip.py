@@ -94,6 +94,11 @@ _NO_ROWS = np.zeros(0, np.int64)
 
 
 class CompressedClip:
+    """A compressed clip (a CLPZ chunk's payload): kept keys, per-segment quantized T, R, S streams,
+    constant and identity tracks stored once. It samples as a :class:`~skelanim.clip.Clip` does
+    (``sample(t)``, lerp / slerp between its keys, decoded straight from the streams), and is what
+    :func:`compress_clip` returns and a package's CLPZ chunk holds (``to_chunk`` / ``from_payload``)."""
+
     def __repr__(self):
         return (f"CompressedClip({self.name!r}, {self.num_joints} joints, {self.duration:.3f} s, "
                 f"{len(self.keys)} of {self.num_frames} keys kept, {self.nbytes():,} bytes, "

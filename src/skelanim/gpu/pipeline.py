@@ -55,6 +55,14 @@ def shader_times(bank, clip_ids, times) -> np.ndarray:
 
 
 class GpuPipeline:
+    """The design's GPU path for N characters of one skeleton: clips (and compressed clips, as their
+    bit streams) and the skin uploaded once into storage buffers; per frame ``upload_state`` (two
+    clips and a blend factor per character) or ``upload_layers`` (a layer stack), then ``dispatch``
+    runs the compute shaders (animation or layers, local_to_world, orient_bones, skinning matrices,
+    optionally skin), and ``read_world`` / ``read_skinning`` / ``read_skinned`` read the results
+    back as NumPy arrays ((N, J, 4, 4) float32; skinned (N, V, 3)). The CPU kernels are the
+    reference: the tests hold the two together."""
+
     def __init__(self, skeleton, clips, mesh=None, skin=None, ctx=None, morphs=None, morph_defaults=None,
                  packed=True):
         """``morphs``: the mesh's :class:`~skelanim.runtime.morph.MorphLayout` (applied before skinning);
@@ -223,6 +231,9 @@ class GpuPipeline:
         self.layered = True
 
     def dispatch(self, orient=True, skin=False):
+        """Run the frame's compute shaders on the uploaded state: sampling and blending (or the
+        layer stack), local to world, the bones' orientations (``orient``) and the skinning
+        matrices; ``skin``: the skinned vertices too (``read_skinned``)."""
         n, J = self.N, self.J
         self._bind()
         u = dict(num_joints=J, num_chars=n)
@@ -255,6 +266,7 @@ class GpuPipeline:
         return a.transpose(0, 1, 3, 2)   # GLSL column-major -> (.., row, col)
 
     def read_world(self):
+        """World matrices (N, J, 4, 4) float32 of the last dispatch."""
         return self._mats(10)
 
     def read_skinning(self):
@@ -275,6 +287,7 @@ class GpuPipeline:
         return np.frombuffer(self.buf[26].read(), np.float32).reshape(self.N, self.W)
 
     def read_skinned(self):
+        """Skinned vertex positions (N, V, 3) float32 of the last ``dispatch(skin=True)``."""
         return np.frombuffer(self.buf[18].read(), np.float32).reshape(self.N, self.V, 4)[..., :3]
 
     def release(self):

@@ -70,7 +70,10 @@ def inherit_to_world(skeleton, pose, out=None):
 def pose_to_world(skeleton, pose, out=None, backend="auto"):
     """World matrices (..., J, 4, 4) float32 straight from a local TRS pose with any leading batch
     shape (translations (..., J, 3), rotations (..., J, 4), scales (..., J, 3); one kernel on the
-    fast path: TRS -> matrix -> parent product in float32, no local-matrix array)."""
+    fast path: TRS -> matrix -> parent product in float32, no local-matrix array). Rotations are
+    taken as unit quaternions, as clips, blends and layers give them: they are not normalized here
+    (a quaternion of length k scales its matrix by k²; ``skelanim.math.qnormalize`` first if a pose
+    is built by hand)."""
     return _pose_to_world(skeleton, pose, out, backend, "pose_to_world")
 
 
