@@ -75,7 +75,7 @@ class LayerController(PlaybackControls):
 
     @direction.setter
     def direction(self, v):
-        self._s.direction[self._n] = 1 if v >= 0 else -1
+        self._s.direction[self._n] = 1 if _finite(v, "direction") >= 0 else -1
 
     @property
     def playing(self) -> bool:
@@ -244,7 +244,7 @@ class Animator:
 
     def layer(self, slot: int) -> LayerController:
         """The time controls (seek, speed, play/pause, loop) of layer ``slot``."""
-        return LayerController(self.stack, 0, slot)
+        return LayerController(self.stack, 0, int(self.stack._slot_ids(slot, np.arange(1), "layer")[0]))
 
     def status(self) -> dict:
         """Clip name, time (s), speed, direction, playing, and the running cross-fade (factor, from clip)."""

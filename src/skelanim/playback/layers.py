@@ -209,7 +209,11 @@ class LayerStack(LayerSchedule):
             world = buf["world"]
             return Frame(buf["pose"], world, buf["skinning"], orient_bones(self.skeleton, world) if orient else None,
                          root, morph_weights=self.sample_morph_weights(snap))
-        pose = self.sample_pose(snap)
+        try:
+            pose = self.sample_pose(snap)
+        except DataError as e:
+            self._explain_times(times, e)
+            raise
         if self._rig is not None and self._rig.active():      # IK after the pose, before skinning
             world = buf["world"]
             w = self._rig.solve(pose, root, self.root_joint, out=world)
@@ -222,6 +226,23 @@ class LayerStack(LayerSchedule):
         return Frame(pose, world, skinning_matrices(self.skeleton, world, out=buf["skinning"]),
                      orient_bones(self.skeleton, world) if orient else None, root,
                      morph_weights=self.sample_morph_weights(snap))
+
+    def _explain_times(self, times, err):
+        """Where sampling failed on a time that is not finite: a DataError naming the layer slots,
+        the characters and the arrays that made it (what was written into the stack's arrays in
+        place; the layer API refuses such values when it receives them)."""
+        bad = (self.clip_ids >= 0) & ~np.isfinite(times)
+        if not bad.any():
+            return
+        from .schedule import _first
+        r, c = np.nonzero(bad)
+        l = int(c[0])
+        rows = r[c == l]
+        why = [nm for nm, a in (("phases", self.phases[rows, l]), ("time_scale", self.time_scale[rows, l]))
+               if not np.isfinite(a).all()]
+        raise DataError(f"{type(self).__name__}: layer {l} of characters {_first(rows)} has a time that is not finite "
+                        f"(NaN or inf in {' and '.join(why) or 'its phase'}, written there in place); set a finite "
+                        f"time there (or remove_layer({l}))") from err
 
     def _fused(self, root, buf):
         """(the schedule's snapshot (weights, times, weights as float32), whether the fused frame

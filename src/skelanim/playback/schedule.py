@@ -64,6 +64,32 @@ def check_layer_weight(weight, what="layer weight"):
     return w
 
 
+def check_finite_time(value, what, shape=None):
+    """``value`` as float64 (broadcast to ``shape`` when given), or a TimeError naming ``what`` when
+    it is not a number or not finite (NaN, inf) -- for the caller to check before it changes anything."""
+    if isinstance(value, (str, bytes)):
+        raise TimeError(f"{what} must be a number, got {value!r}")
+    try:
+        v = np.asarray(value, np.float64)
+    except (TypeError, ValueError):
+        raise TimeError(f"{what} must be a number, got {value!r}") from None
+    if not np.isfinite(v).all():
+        bad = v[~np.isfinite(v)].flat[0] if v.ndim else float(v)
+        raise TimeError(f"{what} must be finite, got {float(bad)}" + (f" (one of {v.size} values)" if v.size > 1 else ""))
+    if shape is not None:
+        try:
+            v = np.broadcast_to(v, shape)
+        except ValueError:
+            raise DataError(f"{what}: one value or one per character chosen ({shape[0]}), got shape {v.shape}") from None
+    return v
+
+
+def _first(idx, k=8):
+    """Indices (an int array) as a short list for a message."""
+    idx = [int(i) for i in np.asarray(idx).ravel()]
+    return ", ".join(map(str, idx[:k])) + (f", ... ({len(idx)} in all)" if len(idx) > k else "")
+
+
 FREE, BASE, USER = 0, 1, 2          # slot roles: empty, a base clip (cross-faded), a user layer
 MODES = {"override": OVERRIDE, "additive": ADDITIVE}
 
@@ -95,14 +121,12 @@ class LayerSchedule:
         self._loop = LoopMode.parse(loop)
         self.threshold = float(threshold)
         clip = _per_character(self._clip_id(clip), (n,), "clip")
-        speed = _per_character(np.asarray(speed, np.float64), (n,), "speed")
-        phase = _per_character(np.asarray(time, np.float64), (n,), "time")
-        if not (np.isfinite(speed).all() and np.isfinite(phase).all()):
-            raise TimeError("speed and time must be finite")
-        # per character: the Time Controller's controls, and which slot is the base clip
+        speed = _per_character(check_finite_time(speed, "speed"), (n,), "speed")
+        phase = _per_character(check_finite_time(time, "time"), (n,), "time")
+        # per character: the Time Controller's controls (validated properties), and which slot is the base clip
         self.speed = speed
-        self.direction = np.ones(n, np.float64)
-        self.playing = np.ones(n, bool)
+        self.direction = 1.0
+        self.playing = True
         self.primary = np.zeros(n, np.int64)
         # per layer slot
         L = 2
@@ -132,6 +156,80 @@ class LayerSchedule:
         self.masks = np.ones((1, skeleton.num_joints), np.float32)   # mask 0: every joint
         self._cursor = np.zeros((n, L), np.int64)
         self._buf = None
+
+    # ------------------------------------------------------------------ the Time Controller's controls
+    # speed / direction / playing are (N,) arrays, one value per character, read and written in
+    # place (``crowd.speed[3] = 2``, ``crowd.playing[:10] = False``, ``crowd.direction *= -1``) or
+    # assigned whole (``crowd.speed = 1.5``: one for all, or N values; the stack keeps a copy).
+    # A whole assignment is checked at once (length, finite speed, direction +1 / -1, playing
+    # booleans); an in-place write by the next ``advance`` before it changes anything (two NumPy
+    # reductions over N: no per-character Python), so a bad value names itself and the state stays good.
+    @property
+    def speed(self) -> np.ndarray:
+        """Playback speed per character (N,) float64: 1 = real time, 0 stands still, negative plays
+        backwards (as ``direction`` -1 does); finite."""
+        return self._speed
+
+    @speed.setter
+    def speed(self, value):
+        self._speed = self._control("speed", value)
+
+    @property
+    def direction(self) -> np.ndarray:
+        """Playback direction per character (N,) float64: +1 forward, -1 reversed."""
+        return self._direction
+
+    @direction.setter
+    def direction(self, value):
+        self._direction = self._control("direction", value)
+
+    @property
+    def playing(self) -> np.ndarray:
+        """Whether each character plays (N,) bool; a paused one keeps its speed, times and fades."""
+        return self._playing
+
+    @playing.setter
+    def playing(self, value):
+        self._playing = self._control("playing", value)
+
+    def _control(self, name, value):
+        """``value`` as the (N,) array of control ``name`` (a copy), or the error that says why not."""
+        what = f"{type(self).__name__}.{name}"
+        if name == "playing":
+            a = np.asarray(value)
+            if a.dtype != bool and not (a.dtype.kind in "iuf" and np.isin(a, (0, 1)).all()):
+                raise DataError(f"{what}: True / False per character, got {value!r}"[:300])
+            a = a.astype(bool)
+        elif name == "speed":
+            a = check_finite_time(value, what)
+        else:
+            try:
+                a = np.asarray(value, np.float64)
+            except (TypeError, ValueError):
+                raise DataError(f"{what}: +1 or -1 per character, got {value!r}"[:300]) from None
+        if a.ndim > 1 or (a.ndim == 1 and a.shape[0] != self.n):
+            got = f"{a.shape[0]} values" if a.ndim == 1 else f"shape {a.shape}"
+            raise DataError(f"{what}: one value for every character or one per character ({self.n}), got {got}")
+        a = np.array(np.broadcast_to(a, (self.n,)), a.dtype)         # a C-contiguous copy the stack owns
+        if name == "direction" and not (np.abs(a) == 1.0).all():
+            bad = np.nonzero(np.abs(a) != 1.0)[0]
+            raise DataError(f"{what}: +1 or -1 per character, got {float(a[bad[0]])} (characters {_first(bad)})")
+        return a
+
+    def _check_controls(self):
+        """Refuse (before anything changes) what an in-place write left in ``speed`` / ``direction``:
+        not finite, not ±1. Two reductions over N; the messages are built only on failure."""
+        s, d = self._speed, self._direction
+        if np.isfinite(s).all() and (np.abs(d) == 1.0).all():
+            return
+        name = type(self).__name__
+        bad = np.nonzero(~np.isfinite(s))[0]
+        if len(bad):
+            raise TimeError(f"{name}.speed must be finite: {s[bad[0]]} for characters {_first(bad)} (nothing was "
+                            f"advanced; set a finite speed there)")
+        bad = np.nonzero(np.abs(d) != 1.0)[0]
+        raise DataError(f"{name}.direction is +1 or -1 per character: {d[bad[0]]} for characters {_first(bad)} "
+                        f"(nothing was advanced)")
 
     # ------------------------------------------------------------------ slots
     @property
@@ -177,6 +275,30 @@ class LayerSchedule:
                             f"got {'indices out of range' if w.dtype.kind in 'iu' else f'an array of {w.dtype}'}")
         return np.arange(self.n)[w]
 
+    def _slot_ids(self, slots, idx, what):
+        """Layer slots (int64, one per character of ``idx``), or a DataError naming ``what`` and the slot
+        when one is not a slot of the stack."""
+        a = np.asarray(slots)
+        if a.dtype.kind not in "iu" or a.dtype == bool:
+            if a.dtype.kind == "f" and np.isfinite(a).all() and (a == np.round(a)).all():
+                a = a.astype(np.int64)
+            else:
+                raise DataError(f"{what}: a layer is chosen by its slot (the int add_layer returned), got {slots!r}"[:300])
+        try:
+            sl = np.broadcast_to(a.astype(np.int64), idx.shape)
+        except ValueError:
+            raise DataError(f"{what}: one layer slot or one per character chosen ({len(idx)}), got shape {a.shape}") from None
+        L = self.num_slots
+        if sl.size and (sl.min() < 0 or sl.max() >= L):
+            bad = int(sl.min() if sl.min() < 0 else sl.max())
+            raise DataError(f"{what}: no layer {bad}: the stack has {L} layer slots (0..{L - 1}), "
+                            f"{self._live_listing(idx)}")
+        return sl
+
+    def _live_listing(self, idx):
+        live = np.nonzero((self.clip_ids[idx] >= 0).any(0))[0]
+        return f"holding layers {', '.join(map(str, live))}" if len(live) else "none holding a layer"
+
     def add_mask(self, weights) -> int:
         """Register per-joint weights (J,) in [0, 1] (see :mod:`skelanim.runtime.masks`); returns its id."""
         w = np.asarray(weights, np.float32)
@@ -209,30 +331,38 @@ class LayerSchedule:
         """Add a user layer to characters ``which`` (default all): ``clip`` (name or index), its
         start time (s), ``weight`` (reached over ``fade_in`` s), ``mode`` override / additive,
         ``mask`` (per-joint weights (J,) or a mask id). Returns the slot of each character (k,).
-        ``weight`` outside [0, 1] (or NaN) is a DataError, raised before any slot is taken."""
+        ``time_scale`` (the layer's rate factor) and ``loop`` (default the stack's).
+        ``weight`` outside [0, 1] (or NaN) is a DataError; ``time``, ``time_scale`` or ``fade_in``
+        NaN or inf (or a negative ``fade_in``) a TimeError naming it; all raised before any slot is taken."""
         check_layer_weight(weight)
         idx = self._which(which)
-        cid = np.broadcast_to(self._clip_id(clip), idx.shape)
+        cid = _per_character(self._clip_id(clip), idx.shape, "add_layer clip")
         m = _mode(mode)
+        lm = int(self._loop if loop is None else LoopMode.parse(loop))
+        t0 = check_finite_time(time, "add_layer time", idx.shape)
+        ts = check_finite_time(time_scale, "add_layer time_scale", idx.shape)
+        fi = check_finite_time(fade_in, "add_layer fade_in", idx.shape)
+        if (fi < 0).any():
+            raise TimeError(f"add_layer fade_in must be >= 0, got {float(fi.min())}")
         mk = self._mask_id(mask)
         slots = self._free_slots(idx)
         self.clip_ids[idx, slots] = cid
-        self.phases[idx, slots] = np.broadcast_to(np.asarray(time, np.float64), idx.shape)
-        self.loops[idx, slots] = int(self._loop if loop is None else LoopMode.parse(loop))
-        self.time_scale[idx, slots] = time_scale
+        self.phases[idx, slots] = t0
+        self.loops[idx, slots] = lm
+        self.time_scale[idx, slots] = ts
         self.frozen[idx, slots] = False
         self.role[idx, slots] = USER
         self.modes[idx, slots] = m
         self.mask_idx[idx, slots] = mk
         self.release[idx, slots] = False
         self._cursor[idx, slots] = 0
-        self._schedule(idx, slots, 0.0 if fade_in > 0 else weight, weight, fade_in)
+        self._schedule(idx, slots, 0.0, weight, fi)     # (w_from is the target where there is no fade)
         return slots
 
-    def _schedule(self, idx, slots, w0, w1, duration):
-        d = np.broadcast_to(np.asarray(duration, np.float64), np.shape(idx))
-        if not np.isfinite(d).all() or (d < 0).any():
-            raise TimeError("fade duration must be finite and >= 0")
+    def _schedule(self, idx, slots, w0, w1, duration, what="fade duration"):
+        d = check_finite_time(duration, what, np.shape(idx))
+        if (d < 0).any():
+            raise TimeError(f"{what} must be >= 0, got {float(d.min())}")
         w0 = np.broadcast_to(np.asarray(w0, np.float64), np.shape(idx))
         w1 = np.broadcast_to(np.asarray(w1, np.float64), np.shape(idx))
         check_layer_weight(w1)
@@ -245,22 +375,36 @@ class LayerSchedule:
     def set_weight(self, slots, weight, which=None, duration=0.0):
         """Schedule layer ``slots`` of characters ``which`` to reach ``weight`` in ``duration`` s
         (from its current weight; the fade clock runs while the character plays). ``weight`` in
-        [0, 1] (else a DataError naming it)."""
+        [0, 1] (else a DataError naming it); a slot that is not one of the stack's, or holds no layer
+        for any character chosen, is a DataError too (characters whose slot is free are left alone)."""
         check_layer_weight(weight)
         idx = self._which(which)
-        sl = np.broadcast_to(np.asarray(slots, np.int64), idx.shape)
-        self._schedule(idx, sl, self.weights[idx, sl], weight, duration)
+        sl = self._slot_ids(slots, idx, "set_weight")
+        live = self.clip_ids[idx, sl] >= 0
+        if len(idx) and not live.any():
+            raise DataError(f"set_weight: layer {int(sl[0]) if (sl == sl[0]).all() else _first(sl)} holds no layer "
+                            f"(removed, or never added): {self._live_listing(idx)}")
+        w = np.broadcast_to(check_layer_weight(weight), idx.shape)
+        d = np.broadcast_to(check_finite_time(duration, "set_weight duration", idx.shape), idx.shape)
+        idx, sl, w, d = idx[live], sl[live], w[live], d[live]
+        self._schedule(idx, sl, self.weights[idx, sl], w, d, "set_weight duration")
 
     def remove_layer(self, slots, which=None, fade_out=0.0):
-        """Fade layer ``slots`` of ``which`` out over ``fade_out`` s and free it (at once for 0)."""
+        """Fade layer ``slots`` of ``which`` out over ``fade_out`` s and free it (at once for 0). A
+        slot that is not one of the stack's is a DataError; one already free is left as it is."""
         idx = self._which(which)
-        sl = np.broadcast_to(np.asarray(slots, np.int64), idx.shape)
-        if (self.role[idx, sl] == BASE).any() and (sl == self.primary[idx]).any():
-            raise DataError("the base layer is replaced with crossfade_to, not removed")
-        if np.all(np.asarray(fade_out) <= 0):
+        sl = self._slot_ids(slots, idx, "remove_layer")
+        fo = check_finite_time(fade_out, "remove_layer fade_out", idx.shape)
+        if (fo < 0).any():
+            raise TimeError(f"remove_layer fade_out must be >= 0, got {float(fo.min())}")
+        base = (self.role[idx, sl] == BASE) & (sl == self.primary[idx])
+        if base.any():
+            raise DataError(f"remove_layer: layer {int(sl[base][0])} is the base clip of characters "
+                            f"{_first(idx[base])}: the base layer is replaced with crossfade_to, not removed")
+        if np.all(fo <= 0):
             self._clear(idx, sl)
             return
-        self._schedule(idx, sl, self.weights[idx, sl], 0.0, fade_out)
+        self._schedule(idx, sl, self.weights[idx, sl], 0.0, fo, "remove_layer fade_out")
         self.release[idx, sl] = True
 
     def crossfade_to(self, which, clip=None, duration=1.0, frozen=True):
@@ -353,10 +497,20 @@ class LayerSchedule:
         (else a DataError naming it, before the group is added)."""
         check_layer_weight(weight)
         idx = self._which(which)
-        ids = np.array([self.bank.index(c) if isinstance(c, str) else int(c) for c in space.clips], np.int64)
+        ids = np.array([self._clip_id(c) for c in space.clips], np.int64)
         d = self.bank.durations[ids]
         if (d <= 0).any():
             raise DataError("blend space clips must have a duration > 0")
+        phase = check_finite_time(phase, "add_blend_space phase", idx.shape)
+        fi = check_finite_time(fade_in, "add_blend_space fade_in", idx.shape)
+        if (fi < 0).any():
+            raise TimeError(f"add_blend_space fade_in must be >= 0, got {float(fi.min())}")
+        mask = self._mask_id(mask)           # one mask for the space's slots (registered once)
+        dims = space.dims
+        p = np.asarray(param, np.float64)
+        if not np.isfinite(p).all() or p.size not in (dims, len(idx) * dims):
+            raise DataError(f"add_blend_space param: finite, {dims} value(s) for every character or per character "
+                            f"chosen ({len(idx)}), got {np.shape(param)}")
         g = len(self._groups)
         N = self.n
         grp = {"space": space, "clips": ids, "durations": d, "phase": np.zeros(N), "param": np.zeros((N, space.dims)),
@@ -375,22 +529,36 @@ class LayerSchedule:
     def remove_blend_space(self, group: int, which=None, fade_out=0.0):
         """Fade blend-space ``group`` out of characters ``which`` (its slots are released at 0)."""
         idx = self._which(which)
+        self._group(group, "remove_blend_space")
         r, c = np.nonzero((self.sync[idx] == group) & (self.clip_ids[idx] >= 0))
         if len(r):
             self.remove_layer(c, which=idx[r], fade_out=fade_out)
 
+    def _group(self, group, what):
+        """Blend-space group ``group``'s record, or a DataError naming it and the groups there are."""
+        import numbers
+        g = len(self._groups)
+        if isinstance(group, bool) or not isinstance(group, numbers.Integral) or not 0 <= int(group) < g:
+            raise DataError(f"{what}: no blend space {group!r}: the stack has {g} "
+                            f"({'0..' + str(g - 1) if g else 'add_blend_space returns their ids'})")
+        return self._groups[int(group)]
+
     def set_blend_param(self, group: int, param, which=None):
         """The blend parameter of characters ``which`` in blend-space ``group`` ((k,) or (k, 2))."""
         idx = self._which(which)
-        grp = self._groups[group]
-        p = np.asarray(param, np.float64).reshape(-1, grp["space"].dims)
+        grp = self._group(group, "set_blend_param")
+        dims = grp["space"].dims
+        p = np.asarray(param, np.float64)
         if not np.isfinite(p).all():
             raise DataError("blend parameter must be finite")
-        grp["param"][idx] = np.broadcast_to(p, (len(idx), grp["space"].dims))
+        if p.size not in (dims, len(idx) * dims):
+            raise DataError(f"set_blend_param: {dims} value(s) for every character or per character chosen "
+                            f"({len(idx)}), got shape {p.shape}")
+        grp["param"][idx] = np.broadcast_to(p.reshape(-1, dims), (len(idx), dims))
 
     def blend_phase(self, group: int) -> np.ndarray:
         """Normalized time (cycles) of blend-space ``group`` per character (N,)."""
-        return self._groups[group]["phase"].copy()
+        return self._group(group, "blend_phase")["phase"].copy()
 
     def _advance_group(self, g, dt):
         grp = self._groups[g]
@@ -486,6 +654,7 @@ class LayerSchedule:
             raise TimeError(f"time step dt must be a number, got {dt!r}") from None
         if not np.isfinite(dt):
             raise TimeError(f"time step dt must be finite, got {dt}")
+        self._check_controls()                   # what in-place writes left in speed / direction
         K = None if self._groups else _compiled()
         if K is not None:                        # one compiled pass: the formulas below, same bits
             old = self.phases.copy() if self._tracks else None

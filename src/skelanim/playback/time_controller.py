@@ -118,12 +118,20 @@ class TimeController(PlaybackControls):
         if self.duration < 0:
             raise TimeError(f"duration must be >= 0, got {self.duration}")
         self.loop = LoopMode.parse(loop)
-        self.speed = _finite(speed, "speed")
+        self.speed = speed
         self.direction = 1
         self.playing = bool(playing)
         self.phase = _finite(time, "time")
 
     # -- state
+    @property
+    def speed(self) -> float:
+        return self._speed
+
+    @speed.setter
+    def speed(self, v):
+        self._speed = _finite(v, "speed")
+
     @property
     def time(self) -> float:
         return float(phase_to_time(self.phase, self.duration, self.loop))
@@ -141,7 +149,7 @@ class TimeController(PlaybackControls):
 
     def set_speed(self, speed: float):
         """Set the speed (a finite factor: 1 = real time, 0 stands still)."""
-        self.speed = _finite(speed, "speed")
+        self.speed = speed
 
     def seek(self, t: float):
         """Jump to clip time ``t`` in seconds (mapped into the clip by the loop mode)."""
