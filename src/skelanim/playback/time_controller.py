@@ -21,12 +21,29 @@ class LoopMode(IntEnum):
 
     @classmethod
     def parse(cls, v):
+        """A loop mode from a member, its int (0 repeat, 1 once, 2 ping-pong) or a name in any case,
+        with or without a separator: "repeat", "once", "pingpong" (the CLI's and ``bake``'s spelling),
+        "ping_pong", "ping-pong", "PingPong", "ping pong"."""
         if isinstance(v, cls):
             return v
-        try:
-            return cls[str(v).upper().replace("-", "_")]
-        except KeyError:
-            raise DataError(f"unknown loop mode {v!r} (repeat, once, ping_pong)") from None
+        if isinstance(v, (bool, np.bool_)):
+            raise DataError(f"unknown loop mode {v!r} ({_LOOP_NAMES})")
+        if isinstance(v, (int, np.integer)):
+            try:
+                return cls(int(v))
+            except ValueError:
+                raise DataError(f"unknown loop mode {v!r} ({_LOOP_NAMES})") from None
+        if isinstance(v, str):
+            key = "".join(ch for ch in v.lower() if ch not in "-_ ")
+            mode = {"repeat": cls.REPEAT, "once": cls.ONCE, "pingpong": cls.PING_PONG}.get(key)
+            if mode is None and key.isdigit():
+                return cls.parse(int(key))
+            if mode is not None:
+                return mode
+        raise DataError(f"unknown loop mode {v!r} ({_LOOP_NAMES})")
+
+
+_LOOP_NAMES = "repeat, once, pingpong (also ping_pong, ping-pong), or a LoopMode / its int 0, 1, 2"
 
 
 _REPEAT, _ONCE, _PING_PONG = 0, 1, 2     # LoopMode values, as plain ints for the per-frame path
