@@ -229,10 +229,19 @@ class Skeleton:
         return len(self.levels)
 
     def index(self, name: str) -> int:
+        """Index of joint ``name``; an unknown name is a DataError naming the closest joint names
+        (case-insensitive, as :func:`skelanim.clip.clip_index` does for clips)."""
         try:
             return self.names.index(name)
         except ValueError:
-            raise DataError(f"no joint named {name!r}") from None
+            import difflib
+            s, low = str(name).strip().lower(), [x.lower() for x in self.names]
+            close = [x for x, lx in zip(self.names, low) if lx == s]       # the name but for case
+            if not close:
+                close = [self.names[low.index(m)] for m in difflib.get_close_matches(s, low, n=3, cutoff=0.6)]
+                close += [x for x in self.names if s and s in x.lower() and x not in close][:max(0, 3 - len(close))]
+            hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+            raise DataError(f"no joint named {name!r}{hint} ({self.num_joints} joints)") from None
 
     @property
     def signature(self) -> tuple:

@@ -150,11 +150,8 @@ class Animator:
         self.playlist = Playlist(playlist or self.bank.names)
         for nm in self.playlist.names:
             self.bank.index(nm)
-        if clip is not None:
-            if isinstance(clip, (int, np.integer)):
-                self.playlist.index = int(clip) % len(self.playlist.names)
-            else:
-                self.playlist.select(clip)
+        if clip is not None:     # a name or an index of the playlist (-1 = the last; out of range is said)
+            self.playlist.select(int(clip) if isinstance(clip, (int, np.integer)) else clip)
         self.stack.clip_ids[0, 0] = self.bank.index(self.playlist.current)
         self.controller = LayerController(self.stack, 0)
 
