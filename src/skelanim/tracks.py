@@ -17,8 +17,22 @@ __all__ = ["ClipTracks", "crossings"]
 
 
 class ClipTracks:
-    def __init__(self, clip: str, events=(), curves=None):
+    """Events and curves of the clip named ``clip`` (a name, or a Clip: its name and duration).
+    ``duration`` (s), known from a Clip or given, makes ``add_event`` refuse times past the clip's
+    end (such an event would never fire, or fire at a loop's wrap); without it the check comes when
+    a stack takes the tracks (``set_tracks``)."""
+
+    def __init__(self, clip, events=(), curves=None, duration=None):
+        if hasattr(clip, "duration") and hasattr(clip, "name"):
+            duration = clip.duration if duration is None else duration
+            clip = clip.name
         self.clip = str(clip)
+        self.duration = None
+        if duration is not None:
+            d = _number(duration, f"clip {self.clip!r}: duration")
+            if not np.isfinite(d) or d < 0:
+                raise DataError(f"clip {self.clip!r}: duration {duration!r} must be finite and >= 0")
+            self.duration = d
         self.event_times = np.zeros(0, np.float64)
         self.event_names: list[str] = []
         self.curves: dict[str, tuple[np.ndarray, np.ndarray]] = {}
@@ -29,9 +43,14 @@ class ClipTracks:
 
     # -- editing
     def add_event(self, time: float, name: str):
-        t = float(time)
+        """An event ``name`` at clip-local ``time`` (s): a number, finite, >= 0 and within the clip
+        (when its duration is known)."""
+        t = _number(time, f"clip {self.clip!r}: event {name!r}: time")
         if not np.isfinite(t) or t < 0:
             raise DataError(f"clip {self.clip!r}: event {name!r} at {time!r}: times are finite and >= 0")
+        if self.duration is not None and t > _end(self.duration):
+            raise DataError(f"clip {self.clip!r}: event {name!r} at {t:g} s is past the clip's end "
+                            f"({self.duration:g} s): event times lie in [0, duration]")
         k = int(np.searchsorted(self.event_times, t, side="right"))
         self.event_times = np.insert(self.event_times, k, t)
         self.event_names.insert(k, str(name))
@@ -99,6 +118,32 @@ class ClipTracks:
 
     def __repr__(self):
         return f"ClipTracks({self.clip!r}, {len(self.event_names)} events, curves {list(self.curves)})"
+
+
+def _number(x, what) -> float:
+    """``x`` as a float, or a DataError naming ``what`` (a string is not taken for a number)."""
+    if isinstance(x, (str, bytes)):
+        raise DataError(f"{what} {x!r} is not a number (seconds)")
+    try:
+        return float(x)
+    except (TypeError, ValueError):
+        raise DataError(f"{what} {x!r} is not a number (seconds)") from None
+
+
+def _end(duration):
+    """The last event time a clip of ``duration`` takes (float rounding of a stored time allowed)."""
+    return duration * (1 + 1e-9) + 1e-9
+
+
+def check_within(tracks, duration):
+    """A DataError naming the clip, the event and its time when an event of ``tracks`` lies past
+    ``duration`` (what a stack checks when it takes the tracks)."""
+    t = tracks.event_times
+    if len(t) and t[-1] > _end(duration):
+        k = int(np.nonzero(t > _end(duration))[0][0])
+        more = len(t) - k - 1
+        raise DataError(f"clip {tracks.clip!r}: event {tracks.event_names[k]!r} at {t[k]:g} s is past the clip's end "
+                        f"({duration:g} s){f' (and {more} more)' if more else ''}: event times lie in [0, duration]")
 
 
 def crossings(event_times, old, new, duration, loop):

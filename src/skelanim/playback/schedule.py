@@ -449,8 +449,25 @@ class LayerSchedule:
     # ------------------------------------------------------------------ events and user curves
     def set_tracks(self, tracks):
         """Events and user curves per clip: {clip name: :class:`~skelanim.tracks.ClipTracks`}
-        (e.g. ``asset.tracks``)."""
-        self._tracks = {self.bank.index(name): t for name, t in dict(tracks).items() if name in self.bank.names}
+        (e.g. ``asset.tracks``), replacing those set before. A name that is no clip of the stack (a
+        typo would leave its events silent) and an event past its clip's end are DataErrors, raised
+        before anything changes; to give a stack of some of an asset's clips their tracks, pass
+        ``{k: v for k, v in asset.tracks.items() if k in names}``."""
+        from ..clip import clip_index
+        from ..tracks import ClipTracks, check_within
+        out = {}
+        for name, t in dict(tracks).items():
+            try:
+                cid = clip_index(self.bank.names, name)
+            except DataError as e:
+                raise DataError(f"set_tracks: {e.problem}") from None
+            if not isinstance(t, ClipTracks):
+                raise DataError(f"set_tracks: clip {name!r} maps to a {type(t).__name__}, not a ClipTracks")
+            if cid in out:
+                raise DataError(f"set_tracks: clip {self.bank.names[cid]!r} is given twice")
+            check_within(t, float(self.bank.durations[cid]))
+            out[cid] = t
+        self._tracks = out
 
     def _fire(self, old):
         """Events crossed between ``old`` and the new phases, for every live layer of weight > 0:
