@@ -168,7 +168,8 @@ def test_docs_playback_example_runs():
     from pathlib import Path
     text = (Path(__file__).resolve().parents[1] / "docs" / "playback.md").read_text()
     ns = {}
-    exec(compile(re.findall(r"```python\n(.*?)```", text, re.S)[0], "playback.md", "exec"), ns)
+    block = next(b for b in re.findall(r"```python\n(.*?)```", text, re.S) if "make_additive" in b)
+    exec(compile(block, "playback.md", "exec"), ns)
     assert ns["frame"].world.shape == (1, 22, 4, 4) and ns["anim"].stack.modes[0, ns["sway"]] == 1
 
 

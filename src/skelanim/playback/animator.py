@@ -255,12 +255,15 @@ class Animator:
     # -- per frame
     def update(self, dt: float, orient: bool = True) -> Frame:
         """Advance by ``dt`` seconds (finite; negative plays back) and evaluate: a :class:`Frame`
-        with pose (1, J), world, skinning and (``orient``) bone matrices (1, J, 4, 4)."""
+        with pose (1, J), world, skinning and (``orient``) bone matrices (1, J, 4, 4). Unlike
+        :meth:`Crowd.update <skelanim.playback.Crowd.update>` (``orient=False``, the crowd's own
+        buffers), it computes the bone matrices by default and returns fresh arrays: frames kept
+        from earlier updates stay as they were."""
         self.stack.advance(dt)
         return self.evaluate(orient=orient)
 
     def evaluate(self, orient: bool = True) -> Frame:
-        """The :class:`Frame` of the current state, without advancing time."""
+        """The :class:`Frame` of the current state, without advancing time (fresh arrays)."""
         f = self.stack.evaluate(orient)
         return Frame(Pose(*(x.copy() for x in f.pose)), f.world.copy(), f.skinning.copy(), f.bones, f.root,
                      None if f.morph_weights is None else f.morph_weights.copy())

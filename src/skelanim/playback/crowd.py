@@ -3,13 +3,18 @@
 :class:`Crowd` is the batched :class:`~skelanim.playback.layers.LayerStack` (struct of arrays; no
 per-character Python in ``update``) plus the GPU backend. ``crowd.clip`` / ``times`` / ``fading`` /
 ``blend_factor`` describe each character's base clip and its running cross-fade.
+
+``crowd.speed`` / ``direction`` / ``playing`` are (N,) arrays, one per character, written in place
+(``crowd.playing[3] = False`` pauses character 3, ``crowd.direction[:] = -1`` reverses all,
+``crowd.speed[mask] *= 2``) or assigned whole (``crowd.speed = 0.5``); see docs/playback.md.
+``update`` returns the crowd's own buffers, reused by the next update: ``.copy()`` what you keep.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from ..errors import DataError, BackendError
-from .layers import LayerStack, BASE
+from .layers import LayerStack, BASE, USER
 from .time_controller import LoopMode
 
 
@@ -78,8 +83,21 @@ class Crowd(LayerStack):
         f, s, r = self._fade_slot()
         return np.where(f, self.progress[r, self.primary], 1.0)
 
+    def __repr__(self):
+        layers = int(((self.clip_ids >= 0) & (self.role == USER)).sum(1).max())
+        fading = int(self.fading.sum())
+        return (f"Crowd({self.n} characters, {self.skeleton.num_joints} joints, {len(self.bank)} clips "
+                f"[{', '.join(map(repr, self.bank.names[:6]))}{', ...' if len(self.bank) > 6 else ''}], "
+                f"{self.num_slots} layer slots (up to {layers} user layer{'' if layers == 1 else 's'}, {fading} cross-fading), "
+                f"backend={self.backend!r}, root_motion={self.root_motion!r})")
+
     def update(self, dt: float, orient: bool = False):
-        """Advance time by ``dt`` seconds and evaluate (see :meth:`evaluate`)."""
+        """Advance time by ``dt`` seconds and evaluate (see :meth:`evaluate`). The frame's pose,
+        world and skinning matrices are the crowd's own buffers, overwritten by the next update
+        (``frames.append(crowd.update(dt))`` would keep N views of the last frame): copy what you
+        keep. ``orient=False`` by default (the bone display matrices cost a pass over every
+        character); :meth:`Animator.update <skelanim.playback.Animator.update>` computes them
+        by default and returns fresh arrays."""
         self.advance(dt)
         return self.evaluate(orient)
 
