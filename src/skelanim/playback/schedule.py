@@ -671,7 +671,6 @@ class LayerSchedule:
             raise TimeError(f"time step dt must be a number, got {dt!r}") from None
         if not np.isfinite(dt):
             raise TimeError(f"time step dt must be finite, got {dt}")
-        self._check_controls()                   # what in-place writes left in speed / direction
         K = None if self._groups else _compiled()
         if K is not None:                        # one compiled pass: the formulas below, same bits
             old = self.phases.copy() if self._tracks else None
@@ -679,12 +678,16 @@ class LayerSchedule:
             gone = K.advance_slots(dt, self.phases, self.w_clock, self.clip_ids, self.frozen, self.playing, self.speed,
                                    self.direction, self.time_scale, self.loops, self.bank.durations, self.release,
                                    self.w_span, phases, clock)
+            if gone < 0:                         # an in-place write left a bad speed / direction: said
+                self._check_controls()           # (the kernel checks them as it goes; nothing changed)
+                raise TimeError("Crowd.speed / direction: a value is not finite or not +1 / -1")
             self.phases, self.w_clock = phases, clock
             self.fired = self._fire(old) if old is not None else []
             if gone:
                 r, c = np.nonzero(self.release & (self.progress >= 1.0))
                 self._clear(r, c)
             return
+        self._check_controls()                   # what in-place writes left in speed / direction
         live = self.clip_ids >= 0
         moving = live & ~self.frozen
         if self._groups:

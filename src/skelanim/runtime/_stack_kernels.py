@@ -232,12 +232,18 @@ def _progress(clock, span):
 def advance_slots(dt, phases, w_clock, clip_ids, frozen, playing, speed, direction, time_scale, loops, durations,
                   release, w_span, out_phases, out_clock):
     """``LayerSchedule.advance`` without blend spaces: new phases and fade clocks (N, L) into
-    ``out_phases`` / ``out_clock``; returns the number of ``release`` slots whose fade has ended."""
+    ``out_phases`` / ``out_clock``; returns the number of ``release`` slots whose fade has ended, or
+    -1 where a character's speed is not finite or its direction not ±1 (what an in-place write of
+    ``Crowd.speed`` / ``direction`` can leave: the caller says which; its state is unchanged, the
+    outputs are fresh arrays)."""
     N, L = phases.shape[0], phases.shape[1]
     C = durations.shape[0]
     gone = 0
     for n in range(N):
-        rate = speed[n] * direction[n] if playing[n] else 0.0
+        sp, di = speed[n], direction[n]
+        if not (sp - sp == 0.0) or not (di == 1.0 or di == -1.0):      # NaN or inf; not +1 / -1
+            return -1
+        rate = sp * di if playing[n] else 0.0
         dr = dt * rate
         for l in range(L):
             c = clip_ids[n, l]
