@@ -162,8 +162,9 @@ class LayerSchedule:
     # place (``crowd.speed[3] = 2``, ``crowd.playing[:10] = False``, ``crowd.direction *= -1``) or
     # assigned whole (``crowd.speed = 1.5``: one for all, or N values; the stack keeps a copy).
     # A whole assignment is checked at once (length, finite speed, direction +1 / -1, playing
-    # booleans); an in-place write by the next ``advance`` before it changes anything (two NumPy
-    # reductions over N: no per-character Python), so a bad value names itself and the state stays good.
+    # booleans); an in-place write by the next ``advance`` before it changes anything (the compiled
+    # advance checks each character as it goes; the NumPy path, two reductions over N), so a bad
+    # value names itself and the state stays good.
     @property
     def speed(self) -> np.ndarray:
         """Playback speed per character (N,) float64: 1 = real time, 0 stands still, negative plays
