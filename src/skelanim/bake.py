@@ -112,11 +112,14 @@ def check_cli_times(fps, times):
 
 
 def loop_mode(loop):
-    """``--loop``: once (hold the last frame; also False), repeat (also True), pingpong."""
+    """``--loop``: once (hold the last frame; also False), repeat (also True), pingpong (any case,
+    with or without a separator), or a :class:`~skelanim.playback.time_controller.LoopMode`."""
     from .playback.time_controller import LoopMode
+    if isinstance(loop, LoopMode):
+        return loop
     if isinstance(loop, (bool, np.bool_)):
         return LoopMode.REPEAT if loop else LoopMode.ONCE
-    key = str(loop).lower().replace("-", "").replace("_", "")
+    key = str(loop).lower().replace("-", "").replace("_", "").replace(" ", "")
     modes = {"once": LoopMode.ONCE, "repeat": LoopMode.REPEAT, "pingpong": LoopMode.PING_PONG}
     if key not in modes:
         raise UsageError(f"unknown loop mode {loop!r} (repeat, once, pingpong)")
