@@ -239,9 +239,19 @@ def test_bvh_of_non_uniform_clip_resamples_with_a_warning(tmp_path):
         write_bvh(a, tmp_path / "s.bvh", clip="steps")
     said = [str(w.message) for w in record]
     assert any("resampled" in m for m in said), said
-    assert any("no scale channels" in m for m in said), said     # the synthetic rig has scales: both are said
+    # the synthetic rig's animated scale is uniform: folded into the lengths below it, not dropped
+    assert not any("no scale channels" in m for m in said), said
     b = skelanim.load(tmp_path / "s.bvh")
     assert b.clips[0].uniform and b.clips[0].fps == 30.0
+    t = b.clips[0].frame_times()
+    err = np.abs(world_positions(a.skeleton, a.clip("steps"), t) - world_positions(b.skeleton, b.clips[0], t)).max()
+    assert err <= TOL * a.skeleton.height()
+    c = a.clip("steps")                               # a non-uniform scale cannot be written: said
+    S = c.scales.copy()
+    S[:, 1, 0] *= 1.5
+    odd = Clip("odd", c.fps, c.translations, c.rotations, S, times=c.times)
+    with pytest.warns(UserWarning, match="no scale channels"):
+        write_bvh(a, tmp_path / "o.bvh", clip=odd)
 
 
 # ------------------------------------------------------------------------------------------- CLI
@@ -311,3 +321,50 @@ def test_bvh_numbers_are_written_as_float32_holds_them(tmp_path):
     assert main(["export", "builtin", "--clip", "walk", "-o", str(out), "-q"]) == 0
     nums = out.read_text().split("MOTION", 1)[1].split()[5:]
     assert "-0" not in nums and not any("99999" in n or "00000" in n for n in nums)
+
+
+def test_bvh_euler_angles_keep_float32_precision_at_gimbal_lock():
+    """The middle angle from atan2 on the normalized quaternion: arcsin of a float32 -90 degree
+    quaternion (length 1 - 1.7e-8) came out 0.015 degrees off in ZXY; every order recomposes within
+    float32 precision, near-lock rotations included."""
+    from skelanim.export.bvh import quat_to_euler
+    from skelanim.math import quat_to_mat3
+
+    def rot(ax, a):
+        c, s = np.cos(np.radians(a)), np.sin(np.radians(a))
+        return {"X": np.array([[1, 0, 0], [0, c, -s], [0, s, c]]), "Y": np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]),
+                "Z": np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])}[ax]
+    rng = np.random.default_rng(3)
+    qs = [np.float32([-0.7071081, 0, 0, 0.70710546]), np.float32([0, 0.70710546, 0, 0.7071081])]
+    qs += [(v / np.linalg.norm(v)).astype(np.float32) for v in rng.normal(size=(100, 4))]
+    for order in ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"):
+        for q in qs:
+            e = quat_to_euler(q, order)
+            R = rot(order[0], e[0]) @ rot(order[1], e[1]) @ rot(order[2], e[2])
+            assert np.abs(R - quat_to_mat3(q.astype(np.float64) / np.linalg.norm(q))).max() < 1e-6, (order, q, e)
+
+
+@pytest.mark.parametrize("rel,order", [("fbx/maya_kenney_character_7700_binary.fbx", "ZXY"), ("gltf/Fox.glb", "ZXY"),
+                                       ("gltf/Fox.glb", "XYZ")])
+def test_bvh_export_keeps_world_positions_scales_folded(tmp_path, rel, order):
+    """BVH has no scale: Kenney's root scale of 100 (a Maya cm rig) is folded into the lengths below
+    it (the export was 100x too small below the root: 3.5 m off on a 3.8 m rig, with a warning);
+    Fox's -90 degree root kept its precision. World positions of every joint, re-imported, against
+    the source at the BVH's frames: within 1e-5 of the skeleton's height."""
+    import re
+    import warnings
+    from conftest import asset
+    from skelanim.export import write_bvh
+    from skelanim.runtime import pose_to_world
+    a = skelanim.load(asset(rel))
+    out = tmp_path / "x.bvh"
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        write_bvh(a, out, order=order)
+    assert not [x for x in w if "scale" in str(x.message)], [str(x.message) for x in w]
+    b = skelanim.load(out)
+    t = b.clips[0].frame_times()
+    W0 = pose_to_world(a.skeleton, a.clips[0].sample(t, loop=False))[..., :3, 3]
+    W1 = pose_to_world(b.skeleton, b.clips[0].sample(t, loop=False))[..., :3, 3]
+    idx = [b.skeleton.names.index(re.sub(r"\s+", "_", n) or "joint") for n in a.skeleton.names]
+    assert np.abs(W0 - W1[:, idx]).max() < 1e-5 * a.skeleton.height()

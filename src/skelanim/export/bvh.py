@@ -5,7 +5,9 @@ rotation and no scale. So each joint's local rotation (rest rotation included) i
 as Euler angles in ``order`` (R = R_order[0] · R_order[1] · R_order[2], degrees, as the reader
 composes them), the root and every joint whose translation moves get position channels, and the
 OFFSET of the others is their (constant) clip translation: the world poses are the same, the rest
-pose becomes BVH's identity rest. Non-unit scales cannot be written (warning). BVH frames are
+pose becomes BVH's identity rest. BVH has no scale: a uniform joint scale (a Maya rig's 100 on its
+root; a -1 mirror) is folded into the lengths below it, so the world positions are kept; a
+non-uniform one cannot be written (warning). BVH frames are
 uniform and the last one is the clip's end (so a looping clip closes): a clip with explicit key
 times (warning), or one written at another ``fps`` that is not whole frames long, is resampled at
 the rate nearest its (nominal) one whose frames end at the clip's end, ``(Frames - 1) · Frame
@@ -37,9 +39,13 @@ def quat_to_euler(q, order: str) -> np.ndarray:
         raise UsageError(f"rotation order {order!r} is not a permutation of XYZ")
     i, j, k = (_AX[c] for c in order)
     e = 1.0 if (i, j, k) in ((0, 1, 2), (1, 2, 0), (2, 0, 1)) else -1.0
-    R = quat_to_mat3(np.asarray(q, np.float64))
+    q = np.asarray(q, np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)    # float32 keys are unit to ~1e-7 only
+    R = quat_to_mat3(q)
     sj = np.clip(e * R[..., i, k], -1.0, 1.0)
-    aj = np.arcsin(sj)
+    # the middle angle from atan2 (its cosine is the length of the row's other two entries): arcsin
+    # alone turned a 1e-8 error in a -90 degree quaternion's length into 0.015 degrees
+    aj = np.arctan2(sj, np.hypot(R[..., i, i], R[..., i, j]))
     ai = np.arctan2(-e * R[..., j, k], R[..., k, k])
     ak = np.arctan2(-e * R[..., i, j], R[..., i, i])
     lock = np.abs(sj) > 1 - 1e-12                        # gimbal lock: put the freedom on the first axis
@@ -94,9 +100,21 @@ def bvh_text(asset, clip=None, order: str = "ZXY", scale: float = 1.0, fps: floa
             frame_time = f"{1.0 / rate:.12f}"
         else:
             frame_time = f"{1.0 / rate:.8f}"
-    if np.abs(d.scales - 1).max(initial=0) > 1e-5 or np.abs(sk.rest_scales - 1).max(initial=0) > 1e-5:
-        warnings.warn(f"{asset.source}: BVH has no scale channels; joint scales are dropped", stacklevel=2)
-    T = d.translations.astype(np.float64) * scale
+    # BVH has no scale: a uniform scale (constant or not, negative included) is folded into the
+    # lengths below its joint (the product of the ancestors' scales: the world positions are kept);
+    # a non-uniform one, or one under a scale-compensating joint, cannot be, and is dropped (said)
+    S = d.scales.astype(np.float64)
+    u = S.mean(-1)                                        # (F, J): each joint's uniform part
+    fold = np.ones_like(u)                                # (F, J): the product of the ancestors' scales
+    if np.abs(S - 1).max(initial=0) > 1e-5:
+        if np.abs(S - u[..., None]).max(initial=0) > 1e-5 * np.abs(u).max(initial=1) or sk.compensates_scale:
+            warnings.warn(f"{asset.where}: BVH has no scale channels; joint scales that are not uniform (or sit "
+                          f"under scale compensation) are dropped", stacklevel=2)
+        else:
+            for j, p in enumerate(sk.parents.tolist()):   # parents first (an exporter: once per joint)
+                if p >= 0:
+                    fold[:, j] = fold[:, p] * u[:, p]
+    T = d.translations.astype(np.float64) * fold[..., None] * scale
     tol = 1e-7 * max(sk.height() * scale, 1e-9)
     moving = (np.abs(T - T[:1]).max(axis=(0, 2)) > tol) | (sk.parents < 0)
     euler = quat_to_euler(d.rotations, order)            # (F, J, 3)
@@ -126,7 +144,8 @@ def bvh_text(asset, clip=None, order: str = "ZXY", scale: float = 1.0, fps: floa
             walk(k, depth + 1)
         if not children[j]:
             off = ends.get(sk.names[j])
-            off = np.asarray(off, np.float64) * scale if off is not None else T[0, j] * 0.25
+            off = (np.asarray(off, np.float64) * scale * fold[0, j] * u[0, j] if off is not None
+                   else T[0, j] * 0.25)
             lines.append(f"{ind}\tEnd Site")
             lines.append(f"{ind}\t{{")
             lines.append(f"{ind}\t\tOFFSET {fmt(off)}")
