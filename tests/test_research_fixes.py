@@ -162,3 +162,16 @@ def test_runtime_takes_any_leading_batch_shape(builtin):
         pose_to_world(sk, Pose(p.translations[..., :5, :], p.rotations, p.scales))
     with pytest.raises(DataError, match="expected"):
         skelanim.local_to_world(sk, np.zeros((3, 4, 4), np.float32))
+
+
+def test_load_dir_units_keep_the_inheritance_modes():
+    """A unit conversion rebuilt the skeleton without its inheritance modes (componentwise scale in
+    blender's sausage FBX became normal), which changes FK wherever a parent scales non-uniformly."""
+    import skelanim
+    import skelanim.data as sd
+    from conftest import asset
+    p = asset("fbx/blender_279_sausage_6100_ascii.fbx")
+    mode = skelanim.load(p).skeleton.inherit_mode
+    assert (mode != 0).any()
+    g = sd.load_dir(p.parent, p.name, units="m")
+    assert np.array_equal(g[0].skeleton.inherit_mode, mode)

@@ -239,7 +239,10 @@ def _scaled(asset, s):
     sk = asset.skeleton
     ib = sk.inverse_bind.copy()
     ib[:, :3, 3] *= s
-    sk2 = Skeleton(sk.names, sk.parents, sk.rest_translations * s, sk.rest_rotations, sk.rest_scales, ib, sk.scale_compensate)
+    # every field but the lengths kept: the inheritance modes too (a componentwise-scale rig lost them,
+    # and with them its FK, only when a unit conversion was asked for)
+    sk2 = Skeleton(sk.names, sk.parents, sk.rest_translations * s, sk.rest_rotations, sk.rest_scales, ib,
+                   sk.scale_compensate, sk.inherit_mode)
     clips = []
     for c in asset.clips:
         d = c.to_dense()
