@@ -120,7 +120,7 @@ def test_bad_inputs(tmp_path, pkg_bytes):
         pos += 32 + nlen + (-nlen) % 8
     import zlib
     struct.pack_into("<I", bad, 28, zlib.crc32(bytes(bad[32:32 + toc_len])))
-    with pytest.raises(FormatError, match="outside the file"):
+    with pytest.raises(FormatError, match="runs past the end of the file"):
         _open(tmp_path, bytes(bad))
 
 
@@ -374,3 +374,25 @@ def test_extract_to_dash_writes_the_payload_to_stdout(tmp_path):
     r = subprocess.run([sys.executable, "-m", "skelanim.cli", "-q", "extract", "p.spu", "--type", "USER", "--name",
                         "nope", "-o", "-"], cwd=tmp_path, capture_output=True, env=env)
     assert r.returncode == 2 and r.stdout == b"" and b"no USER chunk named 'nope'" in r.stderr
+
+
+@pytest.mark.parametrize("off,said", [(168, "is not 16-byte aligned"), (16, "overlaps the header or the table of contents"),
+                                      (1 << 20, "runs past the end of the file")])
+def test_a_bad_payload_offset_says_which_way_it_is_bad(tmp_path, builtin, off, said):
+    """A payload offset refused for alignment, for overlapping the header / TOC or for running past
+    the end says which (all three said 'lies outside the file'); version 0 is a damaged header, not
+    one a newer skelanim wrote."""
+    import zlib
+    from skelanim.package.assets import asset_chunks
+    p = tmp_path / "o.spu"
+    write_package(p, list(asset_chunks(builtin)))
+    b = bytearray(p.read_bytes())
+    toc_len = struct.unpack_from("<I", b, 24)[0]
+    struct.pack_into("<Q", b, 32 + 8, off)                       # the first entry's payload offset
+    struct.pack_into("<I", b, 28, zlib.crc32(bytes(b[32:32 + toc_len])) & 0xFFFFFFFF)
+    with pytest.raises(FormatError, match=said):
+        _open(tmp_path, bytes(b))
+    v0 = bytearray(p.read_bytes())
+    struct.pack_into("<I", v0, 8, 0)
+    with pytest.raises(FormatError, match="the header is damaged"):
+        _open(tmp_path, bytes(v0))

@@ -172,7 +172,10 @@ class Package:
         magic, version, count, total, toc_len, toc_crc = _HEADER.unpack_from(d, 0)
         if magic != MAGIC:              # the file's own bytes are not echoed (docs/reliability.md)
             self._fail(_not_this(bytes(d[:64]), "a .spu package", "SKELSPU"))
-        if version < 1 or version > VERSION:
+        if version < 1:
+            self._fail(f"unsupported .spu version {version} (this skelanim reads 1..{VERSION}; no version "
+                       "below 1 was ever written: the header is damaged)")
+        if version > VERSION:
             self._fail(f"unsupported .spu version {version} (this skelanim reads 1..{VERSION}; "
                        "a newer skelanim wrote it: upgrade, or re-convert the source file with this one)")
         if total != len(d):
@@ -205,7 +208,10 @@ class Package:
             if pos > toc_len or pad.strip(b"\0"):
                 self._fail(f"chunk {i}: name padding is missing or not zero")
             if off % ALIGN or off < _HEADER.size + toc_len or off + length > len(d):
-                self._fail(f"chunk {tname} {name!r}: payload [{off}, {off + length}) lies outside the file")
+                where = (f"is not {ALIGN}-byte aligned" if off % ALIGN else
+                         "overlaps the header or the table of contents" if off < _HEADER.size + toc_len else
+                         f"runs past the end of the file ({len(d)} bytes)")
+                self._fail(f"chunk {tname} {name!r}: payload [{off}, {off + length}) {where}")
             e = ChunkEntry(tname, name, off, length, crc, flags)
             if (tname, name) in index:
                 self._fail(f"chunk {i}: a second {tname} chunk named {name!r} (entries must be unique)")
