@@ -8,6 +8,7 @@
   world positions, in every rotation order.
 """
 import json
+import struct
 import os
 import shutil
 import subprocess
@@ -368,3 +369,21 @@ def test_bvh_export_keeps_world_positions_scales_folded(tmp_path, rel, order):
     W1 = pose_to_world(b.skeleton, b.clips[0].sample(t, loop=False))[..., :3, 3]
     idx = [b.skeleton.names.index(re.sub(r"\s+", "_", n) or "joint") for n in a.skeleton.names]
     assert np.abs(W0 - W1[:, idx]).max() < 1e-5 * a.skeleton.height()
+
+
+def test_glb_keeps_a_clips_nominal_frame_rate(tmp_path):
+    """A clip with its own key times keeps its nominal rate through a GLB (animation extras.fps): the
+    synthetic 'steps' clip of 30 fps came back at a rate estimated from its keys; a uniform clip
+    needs none (its keys give it); the file stays Khronos-validator clean."""
+    a = synthetic_asset()
+    p = tmp_path / "r.glb"
+    write_glb(a, p)
+    b = skelanim.load(p)
+    for c in a.clips:
+        assert b.clip(c.name).fps == c.fps, (c.name, b.clip(c.name).fps, c.fps)
+    raw = p.read_bytes()
+    doc = json.loads(raw[20:20 + struct.unpack_from("<I", raw, 12)[0]])        # the GLB's JSON chunk
+    extras = {an["name"]: an.get("extras") or {} for an in doc["animations"]}
+    assert extras["steps"]["fps"] == 30.0 and "fps" not in extras["uniform"]
+    report = validate(p)
+    assert report["issues"]["numErrors"] == 0

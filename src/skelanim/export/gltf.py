@@ -351,7 +351,7 @@ def gltf_document(asset, *, generator="skelanim"):
                     emit(ni, "weights", d.morph_weights[:, sl])
         if not channels:                    # a rest clip: glTF needs at least one channel
             emit(roots[0], "rotation", np.repeat(rest_r[roots[0]][None], max(len(times32), 1), 0))
-        animations.append({"name": d.name, "samplers": samplers, "channels": channels, **_track_extras(asset, d.name)})
+        animations.append({"name": d.name, "samplers": samplers, "channels": channels, **_track_extras(asset, d.name, d)})
     doc = {"asset": {"version": "2.0", "generator": f"{generator} {__version__}"},
            "scene": 0, "scenes": [{"nodes": roots + mesh_nodes}], "nodes": nodes, "skins": [skin]}
     if meshes:
@@ -367,11 +367,15 @@ def gltf_document(asset, *, generator="skelanim"):
     return doc, bytes(b.blob)
 
 
-def _track_extras(asset, clip_name):
-    """{"extras": ...} with the clip's events and user curves (see :mod:`skelanim.offline.gltf_tracks`), or {}."""
+def _track_extras(asset, clip_name, clip=None):
+    """{"extras": ...} with the clip's events and user curves (see :mod:`skelanim.offline.gltf_tracks`)
+    and, for a clip with its own key times, its nominal frame rate (``fps``: glTF has none, and a
+    re-import would estimate one from the key times: 465 fps for an FBX clip of 30), or {}."""
     from ..offline.gltf_tracks import tracks_extras
     tr = (getattr(asset, "tracks", None) or {}).get(clip_name)
     ex = tracks_extras(tr) if tr is not None else {}
+    if clip is not None and getattr(clip, "times", None) is not None:
+        ex = dict(ex, fps=float(clip.fps))
     return {"extras": ex} if ex else {}
 
 

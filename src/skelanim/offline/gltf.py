@@ -326,7 +326,10 @@ def load_gltf(path, fps=None) -> Asset:
                 key_times = None
             else:
                 key_times = local_t
-                rate = _nominal_rate(local_t)
+                # the nominal rate skelanim's export writes (extras.fps), else one estimated from the keys
+                given = (an.get("extras") or {}).get("fps") if isinstance(an.get("extras"), dict) else None
+                ok = isinstance(given, (int, float)) and not isinstance(given, bool) and np.isfinite(given) and given > 0
+                rate = float(given) if ok else _nominal_rate(local_t)
         F = len(vals[0])
         T = np.broadcast_to(sk.rest_translations, (F, J, 3)).copy()
         R = np.broadcast_to(sk.rest_rotations, (F, J, 4)).copy()
