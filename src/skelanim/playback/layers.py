@@ -234,7 +234,7 @@ class LayerStack(LayerSchedule):
         bad = (self.clip_ids >= 0) & ~np.isfinite(times)
         if not bad.any():
             return
-        from .schedule import _first
+        from .controls import _first
         r, c = np.nonzero(bad)
         l = int(c[0])
         rows = r[c == l]

@@ -13,7 +13,7 @@ import numpy as np
 from ..errors import DataError
 from ..runtime import Pose, pose_to_world
 from ..runtime.ik import two_bone_apply, aim_chain
-from .schedule import check_layer_weight
+from .controls import check_layer_weight
 
 
 def _joint(skeleton, j, what="IK"):

@@ -10,7 +10,8 @@ has the controls of the design's Time Controller, which act on all its layers at
 events / user curves of the layers' clips are scheduled here too.
 
 State is a struct of arrays, ``(N,)`` per character and ``(N, L)`` per layer slot; :meth:`advance`
-moves everything with array formulas. :class:`~skelanim.playback.layers.LayerStack` adds the pose
+moves everything with array formulas. The per-character controls and the checks of what callers
+give are :mod:`skelanim.playback.controls`. :class:`~skelanim.playback.layers.LayerStack` adds the pose
 evaluation (sampling, blending, root motion, IK) on top.
 
 Time semantics (compared with three.js r187 ``AnimationAction._updateTime`` / the mixer's fade
@@ -26,6 +27,8 @@ import numpy as np
 from ..errors import DataError, TimeError
 from ..runtime import _kernels
 from ..runtime.blending import OVERRIDE, ADDITIVE
+from .controls import (Controls, _first, _per_character, check_duration, check_finite_time,
+                       check_layer_weight)
 from .time_controller import LoopMode, advance_phase, phase_to_time
 
 def _compiled():
@@ -42,54 +45,6 @@ def _compiled():
 _stack_kernels = None
 
 
-def _per_character(value, shape, what):
-    """``value`` broadcast to ``shape`` (one per character), or a DataError naming ``what``."""
-    try:
-        return np.broadcast_to(value, shape).copy()
-    except ValueError:
-        raise DataError(f"{what}: one value or one per character ({shape[0]}), got shape {np.shape(value)}") from None
-
-
-def check_layer_weight(weight, what="layer weight"):
-    """``weight`` (a number or an array) as float64, or a DataError naming the value when it is not
-    a finite number in [0, 1] (NaN included) -- before anything of the stack is changed."""
-    try:
-        w = np.asarray(weight, np.float64)
-    except (TypeError, ValueError):
-        raise DataError(f"{what} {weight!r} is not a number in [0, 1]") from None
-    bad = ~(np.isfinite(w) & (w >= 0.0) & (w <= 1.0))
-    if bad.any():
-        v = w[bad].flat[0] if w.ndim else float(w)
-        raise DataError(f"{what} {float(v)!r} is not in [0, 1]" + (f" (one of {w.size} values)" if w.ndim and w.size > 1 else ""))
-    return w
-
-
-def check_finite_time(value, what, shape=None):
-    """``value`` as float64 (broadcast to ``shape`` when given), or a TimeError naming ``what`` when
-    it is not a number or not finite (NaN, inf) -- for the caller to check before it changes anything."""
-    if isinstance(value, (str, bytes)):
-        raise TimeError(f"{what} must be a number, got {value!r}")
-    try:
-        v = np.asarray(value, np.float64)
-    except (TypeError, ValueError):
-        raise TimeError(f"{what} must be a number, got {value!r}") from None
-    if not np.isfinite(v).all():
-        bad = v[~np.isfinite(v)].flat[0] if v.ndim else float(v)
-        raise TimeError(f"{what} must be finite, got {float(bad)}" + (f" (one of {v.size} values)" if v.size > 1 else ""))
-    if shape is not None:
-        try:
-            v = np.broadcast_to(v, shape)
-        except ValueError:
-            raise DataError(f"{what}: one value or one per character chosen ({shape[0]}), got shape {v.shape}") from None
-    return v
-
-
-def _first(idx, k=8):
-    """Indices (an int array) as a short list for a message."""
-    idx = [int(i) for i in np.asarray(idx).ravel()]
-    return ", ".join(map(str, idx[:k])) + (f", ... ({len(idx)} in all)" if len(idx) > k else "")
-
-
 FREE, BASE, USER = 0, 1, 2          # slot roles: empty, a base clip (cross-faded), a user layer
 MODES = {"override": OVERRIDE, "additive": ADDITIVE}
 
@@ -104,7 +59,7 @@ def _mode(m):
     return int(m)
 
 
-class LayerSchedule:
+class LayerSchedule(Controls):
     """The slots of N characters × L layers over ``self.bank`` (a :class:`~skelanim.clip.ClipBank`
     set by the subclass before :meth:`_init_slots`)."""
 
@@ -156,81 +111,6 @@ class LayerSchedule:
         self.masks = np.ones((1, skeleton.num_joints), np.float32)   # mask 0: every joint
         self._cursor = np.zeros((n, L), np.int64)
         self._buf = None
-
-    # ------------------------------------------------------------------ the Time Controller's controls
-    # speed / direction / playing are (N,) arrays, one value per character, read and written in
-    # place (``crowd.speed[3] = 2``, ``crowd.playing[:10] = False``, ``crowd.direction *= -1``) or
-    # assigned whole (``crowd.speed = 1.5``: one for all, or N values; the stack keeps a copy).
-    # A whole assignment is checked at once (length, finite speed, direction +1 / -1, playing
-    # booleans); an in-place write by the next ``advance`` before it changes anything (the compiled
-    # advance checks each character as it goes; the NumPy path, two reductions over N), so a bad
-    # value names itself and the state stays good.
-    @property
-    def speed(self) -> np.ndarray:
-        """Playback speed per character (N,) float64: 1 = real time, 0 stands still, negative plays
-        backwards (as ``direction`` -1 does); finite."""
-        return self._speed
-
-    @speed.setter
-    def speed(self, value):
-        self._speed = self._control("speed", value)
-
-    @property
-    def direction(self) -> np.ndarray:
-        """Playback direction per character (N,) float64: +1 forward, -1 reversed."""
-        return self._direction
-
-    @direction.setter
-    def direction(self, value):
-        self._direction = self._control("direction", value)
-
-    @property
-    def playing(self) -> np.ndarray:
-        """Whether each character plays (N,) bool; a paused one keeps its speed, times and fades."""
-        return self._playing
-
-    @playing.setter
-    def playing(self, value):
-        self._playing = self._control("playing", value)
-
-    def _control(self, name, value):
-        """``value`` as the (N,) array of control ``name`` (a copy), or the error that says why not."""
-        what = f"{type(self).__name__}.{name}"
-        if name == "playing":
-            a = np.asarray(value)
-            if a.dtype != bool and not (a.dtype.kind in "iuf" and np.isin(a, (0, 1)).all()):
-                raise DataError(f"{what}: True / False per character, got {value!r}"[:300])
-            a = a.astype(bool)
-        elif name == "speed":
-            a = check_finite_time(value, what)
-        else:
-            try:
-                a = np.asarray(value, np.float64)
-            except (TypeError, ValueError):
-                raise DataError(f"{what}: +1 or -1 per character, got {value!r}"[:300]) from None
-        if a.ndim > 1 or (a.ndim == 1 and a.shape[0] != self.n):
-            got = f"{a.shape[0]} values" if a.ndim == 1 else f"shape {a.shape}"
-            raise DataError(f"{what}: one value for every character or one per character ({self.n}), got {got}")
-        a = np.array(np.broadcast_to(a, (self.n,)), a.dtype)         # a C-contiguous copy the stack owns
-        if name == "direction" and not (np.abs(a) == 1.0).all():
-            bad = np.nonzero(np.abs(a) != 1.0)[0]
-            raise DataError(f"{what}: +1 or -1 per character, got {float(a[bad[0]])} (characters {_first(bad)})")
-        return a
-
-    def _check_controls(self):
-        """Refuse (before anything changes) what an in-place write left in ``speed`` / ``direction``:
-        not finite, not ±1. Two reductions over N; the messages are built only on failure."""
-        s, d = self._speed, self._direction
-        if np.isfinite(s).all() and (np.abs(d) == 1.0).all():
-            return
-        name = type(self).__name__
-        bad = np.nonzero(~np.isfinite(s))[0]
-        if len(bad):
-            raise TimeError(f"{name}.speed must be finite: {s[bad[0]]} for characters {_first(bad)} (nothing was "
-                            f"advanced; set a finite speed there)")
-        bad = np.nonzero(np.abs(d) != 1.0)[0]
-        raise DataError(f"{name}.direction is +1 or -1 per character: {d[bad[0]]} for characters {_first(bad)} "
-                        f"(nothing was advanced)")
 
     # ------------------------------------------------------------------ slots
     @property
@@ -342,9 +222,7 @@ class LayerSchedule:
         lm = int(self._loop if loop is None else LoopMode.parse(loop))
         t0 = check_finite_time(time, "add_layer time", idx.shape)
         ts = check_finite_time(time_scale, "add_layer time_scale", idx.shape)
-        fi = check_finite_time(fade_in, "add_layer fade_in", idx.shape)
-        if (fi < 0).any():
-            raise TimeError(f"add_layer fade_in must be >= 0, got {float(fi.min())}")
+        fi = check_duration(fade_in, "add_layer fade_in", idx.shape)
         mk = self._mask_id(mask)
         slots = self._free_slots(idx)
         self.clip_ids[idx, slots] = cid
@@ -361,9 +239,7 @@ class LayerSchedule:
         return slots
 
     def _schedule(self, idx, slots, w0, w1, duration, what="fade duration"):
-        d = check_finite_time(duration, what, np.shape(idx))
-        if (d < 0).any():
-            raise TimeError(f"{what} must be >= 0, got {float(d.min())}")
+        d = check_duration(duration, what, np.shape(idx))
         w0 = np.broadcast_to(np.asarray(w0, np.float64), np.shape(idx))
         w1 = np.broadcast_to(np.asarray(w1, np.float64), np.shape(idx))
         check_layer_weight(w1)
@@ -395,9 +271,7 @@ class LayerSchedule:
         slot that is not one of the stack's is a DataError; one already free is left as it is."""
         idx = self._which(which)
         sl = self._slot_ids(slots, idx, "remove_layer")
-        fo = check_finite_time(fade_out, "remove_layer fade_out", idx.shape)
-        if (fo < 0).any():
-            raise TimeError(f"remove_layer fade_out must be >= 0, got {float(fo.min())}")
+        fo = check_duration(fade_out, "remove_layer fade_out", idx.shape)
         base = (self.role[idx, sl] == BASE) & (sl == self.primary[idx])
         if base.any():
             raise DataError(f"remove_layer: layer {int(sl[base][0])} is the base clip of characters "
@@ -520,9 +394,7 @@ class LayerSchedule:
         if (d <= 0).any():
             raise DataError("blend space clips must have a duration > 0")
         phase = check_finite_time(phase, "add_blend_space phase", idx.shape)
-        fi = check_finite_time(fade_in, "add_blend_space fade_in", idx.shape)
-        if (fi < 0).any():
-            raise TimeError(f"add_blend_space fade_in must be >= 0, got {float(fi.min())}")
+        fi = check_duration(fade_in, "add_blend_space fade_in", idx.shape)
         mask = self._mask_id(mask)           # one mask for the space's slots (registered once)
         dims = space.dims
         p = np.asarray(param, np.float64)
@@ -537,7 +409,7 @@ class LayerSchedule:
         grp["members"][idx] = True
         grp["phase"][idx] = phase
         for k, cid in enumerate(ids):
-            sl = self.add_layer(int(cid), which=idx, weight=weight, mask=mask, fade_in=fade_in, loop=LoopMode.REPEAT)
+            sl = self.add_layer(int(cid), which=idx, weight=weight, mask=mask, fade_in=fi, loop=LoopMode.REPEAT)
             self.sync[idx, sl] = g
             self.sync_k[idx, sl] = k
         self.set_blend_param(g, param, which=idx)
