@@ -194,3 +194,17 @@ def test_time_controller_speed_attribute_is_checked():
     with pytest.raises(TimeError, match="speed must be finite, got nan"):
         c.speed = math.nan                      # was taken, and every update gave NaN times
     assert c.update(0.25) == pytest.approx(0.25)
+
+
+def test_time_controller_direction_attribute_is_checked():
+    from skelanim import TimeController
+    c = TimeController(1.0, time=0.5)
+    with pytest.raises(TimeError, match="direction must be finite, got nan"):
+        c.direction = math.nan                  # was taken: rate NaN, and every later time NaN
+    with pytest.raises(TimeError, match="direction must be a number"):
+        c.direction = "back"
+    c.direction = -2                             # by its sign, as the animator's layer controls take it
+    assert c.direction == -1
+    assert c.update(0.25) == pytest.approx(0.25)
+    c.reverse()
+    assert c.direction == 1 and c.update(0.25) == pytest.approx(0.5)

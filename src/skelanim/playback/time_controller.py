@@ -150,6 +150,15 @@ class TimeController(PlaybackControls):
         self._speed = _finite(v, "speed")
 
     @property
+    def direction(self) -> int:
+        """+1 forward, -1 reversed (any finite number is taken by its sign, as the animator does)."""
+        return self._direction
+
+    @direction.setter
+    def direction(self, v):
+        self._direction = 1 if _finite(v, "direction") >= 0 else -1
+
+    @property
     def time(self) -> float:
         return float(phase_to_time(self.phase, self.duration, self.loop))
 

@@ -12,7 +12,9 @@ from .buffers import empty_aligned
 def local_to_world(skeleton, local, out=None, root=None, backend="auto"):
     """World matrices (..., J, 4, 4) from local matrices (..., J, 4, 4), any leading batch shape;
     ``root`` (..., 4, 4) is optional. Plain parent products: a skeleton with other inheritance
-    modes needs its TRS pose (``pose_to_world``)."""
+    modes needs its TRS pose (``pose_to_world``). The dtype of ``local`` is kept: float32 (the
+    storage type) takes the compiled kernel; float64 gives float64 worlds by the NumPy path, for
+    a caller who built its matrices in double precision on purpose."""
     local = np.asarray(local)
     lead = check_mats(local, skeleton.num_joints, "local_to_world")
     if local.ndim != 4:
