@@ -514,6 +514,34 @@ def test_a_job_beside_holds_a_core_until_it_returns(threads2):
     assert inner[0] == inner[1]
 
 
+def test_jobs_beside_reuse_their_threads_and_a_forked_child_gets_its_own(threads2):
+    """threads.beside keeps its threads between jobs (a new thread per job made the caller wait for
+    it to take the interpreter: ~2 ms of each 2-thread compression); a thread back in the pool has
+    no core held and no one-thread mark left; a forked child, whose copy of the pool has no threads,
+    starts its own (else its first job would wait forever)."""
+    import threading
+    from skelanim import threads
+    n = threads.get_threads()
+    first = threads.beside(lambda: threading.current_thread().name).result(10)    # (idents are reused)
+    again = threads.beside(lambda: (threading.current_thread().name, threads.kernel_threads())).result(10)
+    assert again == (first, 1)
+    assert threads.kernel_threads() == n and threads._held == 0
+    assert getattr(threads._mine, "n", None) is None          # the caller's own mark untouched
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:                                              # the child: a job must run, and soon
+        try:
+            ok = threads.beside(lambda: 42).result(10) == 42
+        except BaseException:
+            ok = False
+        os.write(w, b"1" if ok else b"0")
+        os._exit(0)
+    os.close(w)
+    _, status = os.waitpid(pid, 0)
+    assert os.read(r, 1) == b"1" and status == 0, "a job beside in a forked child did not run"
+    os.close(r)
+
+
 def test_the_background_warm_up_prepares_the_unbinding_kernel(monkeypatch):
     """Where the workers are bound, a thread's first threaded call runs a tiny kernel to unbind the
     thread: the background warm-up compiles it (on a cold cache the main thread's first update

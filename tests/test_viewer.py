@@ -95,7 +95,9 @@ def test_viewer_reacts_to_keys(display, tmp_path):
                             cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
         wid = _wait_window(env, proc)
-        st = _wait(env, wid, lambda s: s["clip"] == "idle" and "playing" in s["title"], "the first clip playing")
+        # the first frame may wait for kernels to compile on a cold cache, on a busy machine: minutes
+        st = _wait(env, wid, lambda s: s["clip"] == "idle" and "playing" in s["title"], "the first clip playing",
+                   timeout=180)
         cam0 = st
         _key(env, wid, "c")
         _wait(env, wid, lambda s: s["clip"] == "walk", "C: next clip")

@@ -200,9 +200,10 @@ def kernel_threads() -> int:
 def beside(fn, *args):
     """Start ``fn(*args)`` in a thread of its own, holding one core until it returns: its kernels
     run at one thread, those of the other threads at one fewer (:func:`kernel_threads`). Returns
-    its ``concurrent.futures.Future``."""
+    its ``concurrent.futures.Future``. The threads are kept between jobs (:func:`_beside_pool`):
+    starting one per job made the caller wait for the new thread to take the interpreter, about
+    2 ms of each 2-thread compression."""
     global _held
-    from concurrent.futures import ThreadPoolExecutor
 
     def job():
         global _held
@@ -210,19 +211,34 @@ def beside(fn, *args):
         try:
             return fn(*args)
         finally:
+            _mine.n = None
             with _held_lock:
                 _held -= 1
     with _held_lock:
         _held += 1
-    pool = ThreadPoolExecutor(1)
     try:
-        fut = pool.submit(job)
+        return _beside_pool().submit(job)
     except BaseException:
         with _held_lock:
             _held -= 1
         raise
-    pool.shutdown(wait=False)
-    return fut
+
+
+_pool = None                       # (pid, executor) of the jobs beside
+_POOL_THREADS = 32                 # started only as jobs overlap: a job beside may start one of its own
+
+
+def _beside_pool():
+    """The threads of :func:`beside`, started as needed and kept idle between jobs; a new set in a
+    forked child (whose copy of the parent's executor has no threads behind it)."""
+    global _pool
+    pid = os.getpid()
+    if _pool is None or _pool[0] != pid:
+        from concurrent.futures import ThreadPoolExecutor
+        with _held_lock:
+            if _pool is None or _pool[0] != pid:
+                _pool = (pid, ThreadPoolExecutor(_POOL_THREADS, thread_name_prefix="skelanim-beside"))
+    return _pool[1]
 
 
 def _unbind_this_thread():

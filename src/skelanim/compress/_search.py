@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..threads import kernel_threads
 from ._trial_kernels import (  # noqa: F401  (importable from here as before the split)
     INV255, INV_LEVELS, OTHERS, ONE, _quantize, _dequant, _decode_key, _decode_segment, _decode_track_segment,
     decode_segments_par, decode_segments_one, decode_track_one, commit_keys, frame_coords, compose, _passes,
@@ -32,12 +33,10 @@ from ._trial_kernels import (  # noqa: F401  (importable from here as before the
     eval_subtree_par, eval_subtree_one, max_reach,
 )
 
-
 PARALLEL_WORK = 8192     # joint-frames (or track-keys) of a call below which one thread is faster
 
 
 def _pick(par, one, work):
-    from ..threads import kernel_threads
     return par if work >= PARALLEL_WORK and kernel_threads() > 1 else one
 
 
