@@ -110,8 +110,32 @@ def test_cmu_map_report_and_root_scaling(builtin):
     travel_s, travel_t = np.linalg.norm(hs[1] - hs[0]), np.linalg.norm(ht[1] - ht[0])
     sw = cmu.skeleton.rest_world()[:, :3, 3] / 100.0; bw = builtin.skeleton.rest_world()[:, :3, 3]
     mapped = [cmu.skeleton.index(s) for s in got.values()]
-    ratio = (bw[0, 1] - bw[:, 1].min()) / (sw[0, 1] - sw[mapped, 1].min())
+    ratio = _leg_ratio(cmu.skeleton, sw, builtin.skeleton, bw, mapped)
     np.testing.assert_allclose(travel_t, travel_s * ratio, rtol=1e-4)
+    # not the rest hips' heights: CMU's rest legs are splayed 20 degrees, which made the root's
+    # travel 6.5 % too long for the legs (the feet slid)
+    rest_ratio = (bw[0, 1] - bw[:, 1].min()) / (sw[0, 1] - sw[mapped, 1].min())
+    assert rest_ratio / ratio > 1.04
+
+
+LEGS_CMU = (("LeftUpLeg", "LeftLeg", "LeftFoot"), ("RightUpLeg", "RightLeg", "RightFoot"))
+LEGS_BUILTIN = (("thigh_l", "shin_l", "foot_l"), ("thigh_r", "shin_r", "foot_r"))
+
+
+def _straight_hips(names, p, hips, legs, ground):
+    """The hips' height over the floor with the legs straight and vertical (docs/retargeting.md,
+    Root): the drop hips -> upper leg, thigh and shin lengths (means over the legs), and the
+    lowest ankle's height over the lowest mapped rest joint."""
+    i = names.index
+    drop = np.mean([p[i(hips), 1] - p[i(u), 1] for u, _, _ in legs])
+    bones = np.mean([np.linalg.norm(p[i(k)] - p[i(u)]) + np.linalg.norm(p[i(a)] - p[i(k)]) for u, k, a in legs])
+    return drop + bones + max(min(p[i(a), 1] for _, _, a in legs) - ground, 0.0)
+
+
+def _leg_ratio(cmu_sk, sw, b_sk, bw, mapped):
+    hs = _straight_hips(list(cmu_sk.names), sw, "Hips", LEGS_CMU, sw[mapped, 1].min())
+    ht = _straight_hips(list(b_sk.names), bw, "hips", LEGS_BUILTIN, bw[:, 1].min())
+    return ht / hs
 
 
 def test_explicit_map_and_unmapped_rest(builtin, tmp_path):
@@ -170,7 +194,7 @@ def test_ik_feet_puts_ankles_on_the_scaled_source_ankles(builtin):
     names, sn = builtin.skeleton.names, src.skeleton.names
     sw = src.skeleton.rest_world()[:, :3, 3]; bw = builtin.skeleton.rest_world()[:, :3, 3]
     mapped = [sn.index(r["source"]) for r in match_joints(src.skeleton, builtin.skeleton)[1]]
-    ratio = (bw[0, 1] - bw[:, 1].min()) / (sw[0, 1] - sw[mapped, 1].min())
+    ratio = _leg_ratio(src.skeleton, sw, builtin.skeleton, bw, mapped)
     for tj, sj, th in (("foot_l", "LeftFoot", "thigh_l"), ("foot_r", "RightFoot", "thigh_r")):
         goal = P[:, names.index("hips")] + (Ps[:, sn.index(sj)] - Ps[:, sn.index("Hips")]) * ratio
         e_ik = np.linalg.norm(P[:, names.index(tj)] - goal, axis=-1)
@@ -317,3 +341,58 @@ def test_chain_of_other_length_spreads_the_rotation_and_keeps_the_end(builtin):
         d1 = _dirs(_pos(back, back.clip(c.name), t), sk.names, BONES + [("spine2", "spine3"), ("neck", "head")])
         ang = np.arccos(np.clip(np.sum(d0 * d1, -1), -1, 1))
         assert ang.max() <= 1e-3, (c.name, ang.max())
+
+
+def _ozz():
+    import warnings
+    from skelanim.units import normalize_asset
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return normalize_asset(skelanim.load(shared_asset("fbx/ozz_pab_locomotions.fbx")), "m", "y")
+
+
+def test_a_twisted_rest_pelvis_does_not_turn_the_motion(builtin):
+    """ozz's Biped rest pose has its pelvis turned 13.9 degrees about up (its shoulders 2 degrees, a
+    leg lifted): the facing is taken along the axis nearest, and the hips' own twist is aligned, so
+    its walk along +Z stays along +Z on the built-in character, and every one-to-one bone points
+    as the source's (it was off by 5-14 degrees, the travel by 13.9)."""
+    ozz = _ozz()
+    out = retarget(ozz, builtin)
+    src, dst = ozz.clip("walk"), out.clip("walk")
+    t = np.linspace(0, src.duration, 31)
+    Ps, Pt = _pos(ozz, src, t), _pos(out, dst, t)
+    si, ti = ozz.skeleton.index, builtin.skeleton.index
+    heading = lambda v: np.degrees(np.arctan2(v[0], v[2]))
+    travel_s = Ps[-1, si("Hips")] - Ps[0, si("Hips")]
+    travel_t = Pt[-1, ti("hips")] - Pt[0, ti("hips")]
+    assert abs(heading(travel_t) - heading(travel_s)) < 0.5
+    for (a, b), (sa, sb) in (((("thigh_r", "shin_r")), ("RightUpLeg", "RightLeg")),
+                             (("shin_l", "foot_l"), ("LeftLeg", "LeftFoot")),
+                             (("upperarm_l", "forearm_l"), ("LeftArm", "LeftForeArm")),
+                             (("forearm_r", "hand_r"), ("RightForeArm", "RightHand"))):
+        ds, dt = Ps[:, si(sb)] - Ps[:, si(sa)], Pt[:, ti(b)] - Pt[:, ti(a)]
+        cos = np.sum(ds * dt, -1) / np.linalg.norm(ds, axis=-1) / np.linalg.norm(dt, axis=-1)
+        assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 0.5, (a, b)
+
+
+def test_joints_below_the_feet_stand_on_the_floor(builtin):
+    """Built-in -> ozz's Biped: its toes (FootThumb1 -> Toe0Nub, 3ds Max names) are toes, and every
+    joint below a foot counts for the floor: the lowest joint of each clip is the source's lowest,
+    scaled (they went 8-10 cm under the floor: the toes were unmapped and left out)."""
+    from skelanim.retarget import joint_role
+    assert joint_role("LeftFootThumb1") == "l_toe" and joint_role("Bip01 R Toe0") == "r_toe"
+    assert joint_role("Bip01RToe0Nub") == "r_toe" and joint_role("mixamorig:LeftToe_End") == "l_toe"
+    ozz = _ozz()
+    out = retarget(builtin, ozz)
+    pairs, _ = match_joints(builtin.skeleton, ozz.skeleton)
+    bw, ow = builtin.skeleton.rest_world()[:, :3, 3], ozz.skeleton.rest_world()[:, :3, 3]
+    ratio = (_straight_hips(list(ozz.skeleton.names), ow, "Hips", LEGS_OZZ, ow[list(pairs), 1].min())
+             / _straight_hips(list(builtin.skeleton.names), bw, "hips", LEGS_BUILTIN, bw[list(pairs.values()), 1].min()))
+    for c_s, c_t in zip(builtin.clips, out.clips):
+        t = c_s.frame_times()                                   # the keys (the result keeps the source's)
+        low_s = _pos(builtin, c_s, t)[..., 1].min()
+        low_t = _pos(out, c_t, t)[..., 1].min()
+        assert abs(low_t - low_s * ratio) < 1e-3, (c_s.name, low_s * ratio, low_t)
+
+
+LEGS_OZZ = (("LeftUpLeg", "LeftLeg", "LeftFoot"), ("RightUpLeg", "RightLeg", "RightFoot"))

@@ -18,19 +18,20 @@ Method (see docs/retargeting.md):
 3. **Rest alignment**: both rigs are normalized to metres, +Y up. Per driven joint, the source's
    world rotation change from its rest, ``D = Q_src(t) · Q_src_rest⁻¹``, is applied to the target's
    rest world rotation after aligning it to the source's rest bone: ``Q_tgt(t) = A · D · A⁻¹ · C ·
-   Q_tgt_rest``, ``A`` turning the source's facing onto the target's about +Y. ``C`` (see
+   Q_tgt_rest``, ``A`` turning the source's facing onto the target's about +Y (each rig's facing
+   snapped to the nearest axis within 20 degrees: :func:`_facing`). ``C`` (see
    :func:`_alignments`) swings the target bone (joint -> its mapped child) onto the source's bone
    direction (so a T-pose source on an A-pose target drives the arms from where the source's are)
    and twists it about the bone so that the bend plane at the child (or at the joint) matches the
    source's, where both rests bend there by 15 degrees or more (rolled rest bones: arm twist); a
    joint with no mapped descendant (hand, head, toe) takes its parent's ``C``; hips and chest
-   (several mapped children) keep their rest orientation. Unmapped target joints keep their rest
-   local transform.
+   (several mapped children) turn about +Y only, from the target's facing there onto the source's.
+   Unmapped target joints keep their rest local transform.
 4. **Root**: the target hips' world position is its rest position plus the source hips'
    horizontal displacement, and its height over the floor (y = 0) the source's, both scaled by the
-   ratio of hip heights (rest hips height over the lowest mapped rest joint); then one height shift
-   per clip puts the target's lowest foot/toe over the clip where the source's is (scaled), so the
-   feet touch the floor whatever the leg proportions. ``ik_feet`` adds two-bone IK per leg
+   ratio of the hips' heights with straight legs (:func:`_leg_height`); then one height shift per
+   clip puts the target's lowest foot, toe or joint below a foot over the clip where the source's
+   is (scaled), so the feet touch the floor whatever the leg proportions. ``ik_feet`` adds two-bone IK per leg
    (:mod:`skelanim.runtime.ik`): the ankles where the source's are relative to the hips, scaled.
 
 Limits: a roll is only aligned where a bend shows it (straight limbs in both rests: swing only);
@@ -65,7 +66,9 @@ _ROLE_KEYS = {
     "upleg": ("upleg", "upperleg", "thigh", "leg01", "femur"),
     "leg": ("leg", "lowerleg", "calf", "shin", "knee", "leg02"),
     "foot": ("foot", "ankle", "foot01"),
-    "toe": ("toe", "toebase", "ball", "toes", "foot02"),
+    # 3ds Max Biped: Toe0, its end Toe0Nub (ozz's Biped: FootThumb1 -> Toe0Nub); Mixamo's Toe_End
+    "toe": ("toe", "toebase", "ball", "toes", "foot02", "toe0", "toe01", "toe1", "footthumb", "footthumb1",
+            "toe0nub", "toenub", "toeend"),
 }
 _SIDED = {"shoulder", "upperarm", "forearm", "hand", "upleg", "leg", "foot", "toe"}
 _KEY_ROLE = {k: r for r, ks in _ROLE_KEYS.items() for k in ks}
@@ -281,12 +284,67 @@ def _world_rt(sk, T, R, S):
 
 
 def _facing(sk, pos):
+    """The rig's forward direction (horizontal, unit) in a pose ``pos`` (J, 3): up x (left -> right)
+    from the upper legs, the upper arms and the shoulders (the mean of those present), taken as the
+    nearest of +-X, +-Z when within ``_SNAP_DEG`` of it (authoring tools face a character along an
+    axis; a rest pose with a twisted pelvis or a lifted leg does not turn the motion: ozz's Biped
+    rest has its pelvis 13.9 degrees off and its shoulders 2 degrees off); None without a left and
+    right pair."""
     r = _roles(sk)
+    acc = np.zeros(3)
     for a, b in (("l_upleg", "r_upleg"), ("l_upperarm", "r_upperarm"), ("l_shoulder", "r_shoulder")):
         if a in r and b in r:
-            right = pos[r[b]] - pos[r[a]]
-            return np.cross([0.0, 1.0, 0.0], right)
+            f = _horizontal(np.cross([0.0, 1.0, 0.0], pos[r[b]] - pos[r[a]]))
+            if f is not None:
+                acc += f
+    f = _horizontal(acc)
+    if f is None:
+        return None
+    k = int(np.argmax(np.abs(f)))
+    axis = np.zeros(3)
+    axis[k] = np.sign(f[k])
+    return axis if np.degrees(np.arccos(min(1.0, abs(f[k])))) <= _SNAP_DEG else f
+
+
+_SNAP_DEG = 20.0
+
+
+def _horizontal(v):
+    """``v`` with y = 0, as a unit vector, or None when it has no horizontal part."""
+    h = np.array([v[0], 0.0, v[2]], np.float64)
+    n = np.linalg.norm(h)
+    return h / n if n > 1e-9 else None
+
+
+def _sided_pair(sk, j, mapped):
+    """A left / right pair of joints of one role among the nearest mapped descendants of joint j
+    (the upper legs below the hips, the shoulders or upper arms below the chest), or None."""
+    kids = _kids(sk)
+    frontier, found = kids[j], []
+    while frontier and not found:
+        found = [k for k in frontier if k in mapped]
+        frontier = [c for f in frontier if f not in mapped for c in kids[f]]
+    by_role = {joint_role(sk.names[k]): k for k in found}
+    for role in ("upleg", "shoulder", "upperarm"):
+        if f"l_{role}" in by_role and f"r_{role}" in by_role:
+            return by_role[f"l_{role}"], by_role[f"r_{role}"]
     return None
+
+
+def _leg_height(sk, pos, legs, ground):
+    """The hips' height over the floor with straight vertical legs, from a rest pose ``pos`` (J, 3):
+    the drop from the hips to the upper leg, plus the thigh and the shin (bone lengths), plus the
+    ankle's height over ``ground``, each the mean (the ankle's the least) over the ``legs``
+    [(hips, upper leg, knee, ankle), ...]; None without a leg. A rest pose's own hip height is not
+    that where the legs are splayed (CMU's rest: 20 degrees; the root scale came out 6.5 % large
+    and the target's feet slid) or one is lifted (ozz's Biped)."""
+    if not legs:
+        return None
+    drop = np.mean([pos[h, 1] - pos[u, 1] for h, u, _, _ in legs])
+    bones = np.mean([np.linalg.norm(pos[k] - pos[u]) + np.linalg.norm(pos[a] - pos[k]) for _, u, k, a in legs])
+    ankle = min(pos[a, 1] - ground for *_, a in legs)
+    h = float(drop + bones + max(ankle, 0.0))
+    return h if h > 1e-9 else None
 
 
 def _chain_child(sk, j, mapped):
@@ -344,7 +402,15 @@ def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=Fals
     hip_s = pairs[hip_t]
     # ground: the lowest mapped rest joint (control rigs and end sites elsewhere do not count)
     ground_s = ps_rest[list(pairs.values()), 1].min(); ground_t = pt_rest[list(pairs), 1].min()
-    hs, ht = ps_rest[hip_s, 1] - ground_s, pt_rest[hip_t, 1] - ground_t
+    # the scale of the root's motion: the ratio of the hips' heights with straight legs (mapped legs
+    # only, the same legs in both rigs), else of the rest hips' heights, else of the rigs' heights
+    roles_t = _roles(ts)
+    legs_t = [js for js in ([hip_t] + [roles_t.get(f"{side}_{r}") for r in ("upleg", "leg", "foot")]
+                            for side in _SIDES) if all(j is not None and j in pairs for j in js)]
+    hs = _leg_height(ss, ps_rest, [tuple(pairs[j] for j in js) for js in legs_t], ground_s)
+    ht = _leg_height(ts, pt_rest, legs_t, ground_t)
+    if hs is None or ht is None:
+        hs, ht = ps_rest[hip_s, 1] - ground_s, pt_rest[hip_t, 1] - ground_t
     ratio = ht / hs if hs > 1e-9 and ht > 1e-9 else ts.height() / ss.height()
     # names or indices (``--clip 1``), as everywhere; an unknown name is refused, naming the closest
     wanted = {src.clip(n).name for n in clips} if clips else None
@@ -391,9 +457,13 @@ def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=Fals
                 Wm[:, j] = pm @ trs_to_mat(T[:, j], R[:, j], S[:, j])
         # floor contact: shift the hips (one height for the whole clip) so that the target's
         # lowest foot / toe height over the clip is the source's, scaled (leg proportions differ)
+        # (every joint below a mapped foot counts, mapped or not: a toe or a toe's end keeps its rest
+        # transform under a foot that moves, and went 8-10 cm under the floor on ozz's Biped)
         feet = [j for r, j in _roles(ts).items() if r.split("_")[-1] in ("foot", "toe") and j in pairs]
         if feet and hip_t is not None:
-            delta = ps[:, [pairs[j] for j in feet], 1].min() * ratio - Wm[:, feet, 1, 3].min()
+            low_t = sorted(set(feet) | {k for f in feet for k in _descendants(ts, f)})
+            low_s = sorted({pairs[j] for j in feet} | {k for f in feet for k in _descendants(ss, pairs[f])})
+            delta = ps[:, low_s, 1].min() * ratio - Wm[:, low_t, 1, 3].min()
             T[:, hip_t] += (hip_inv[..., :3, :3] @ np.array([0.0, delta, 0.0]))
         if ik_feet:
             _fix_feet(ts, T, R, S, Wq, pairs, ps, hip_t, A, ratio)
@@ -490,7 +560,8 @@ def _alignments(ss, ts, pairs, chain, ps_rest, pt_rest, A):
         dt = None if tc is None else pt_rest[tc] - pt_rest[j]
         ds = None if tc is None else sdir(j, tc)
         if tc is None or np.linalg.norm(dt) < 1e-7 * size or np.linalg.norm(ds) < 1e-7 * size:
-            C[j] = C[anc] if (not below[j] and anc is not None) else ident
+            C[j] = C[anc] if (not below[j] and anc is not None) else _yaw_between_sides(ts, j, pairs, ps_rest,
+                                                                                        pt_rest, A)
             continue
         q = _swing(dt, ds)
         nt = ns = None
@@ -509,12 +580,36 @@ def _alignments(ss, ts, pairs, chain, ps_rest, pt_rest, A):
     return C
 
 
+def _yaw_between_sides(ts, j, pairs, ps_rest, pt_rest, A):
+    """C of a joint with several mapped children (hips, chest): the turn about +Y that takes the
+    target's rest facing there (from the left / right pair below it: upper legs, shoulders or upper
+    arms) onto the source's (turned by ``A``), so that a rest pelvis twisted against the body's
+    facing (ozz's Biped: 13.9 degrees) is not carried into the motion; identity without a pair."""
+    lr = _sided_pair(ts, j, pairs)
+    if lr is None:
+        return np.array([0, 0, 0, 1.0])
+    l, r = lr
+    up = np.array([0.0, 1.0, 0.0])
+    ft = np.cross(up, pt_rest[r] - pt_rest[l])
+    fs = np.cross(up, _qrot(A, ps_rest[pairs[r]] - ps_rest[pairs[l]]))
+    return _yaw(ft, fs)
+
+
 def _toward(sk, a, d):
     """The child of joint a on the path to its descendant d (d itself if not a descendant)."""
     k = d
     while k >= 0 and int(sk.parents[k]) != a:
         k = int(sk.parents[k])
     return k if k >= 0 else d
+
+
+def _descendants(sk, j):
+    """Every joint below joint j (parents come first: one pass)."""
+    out, inside = [], {j}
+    for k in range(j + 1, sk.num_joints):
+        if int(sk.parents[k]) in inside:
+            inside.add(k); out.append(k)
+    return out
 
 
 def _ancestors(sk, j):
