@@ -180,8 +180,9 @@ def test_a_cubic_gets_the_keys_its_curve_needs(tmp_path):
 @pytest.mark.skipif(not FILES, reason="../shared/assets not found")
 @pytest.mark.parametrize("rel", FILES)
 def test_keys_ends_and_between_match_ufbx(rel):
-    """At every key (a step: 1 µs either side of its instant, where either value is right), at a
-    seeded random time in key intervals (at most 120 per clip) and at the clip's two ends."""
+    """At every key (a step: at its instant, where the key's own value holds as ufbx and Maya give
+    it, and 1 µs either side), at a seeded random time in key intervals (at most 120 per clip) and
+    at the clip's two ends."""
     a = imported(rel)
     size = a.meta["length_scale"]
     for ci, c in enumerate(a.clips):
@@ -189,8 +190,11 @@ def test_keys_ends_and_between_match_ufbx(rel):
         kt = np.unique(ft)
         step = np.isin(kt, ft[1:][np.diff(ft) == 0])
         rng = np.random.default_rng(zlib.crc32(f"{rel}/{c.name}".encode()))
-        keys = np.r_[kt[~step], kt[step] - 1e-6, kt[step] + 1e-6]
-        gaps = np.nonzero(np.diff(kt) > 0)[0]
+        # (a value that jumps right after its key: the new value a nanosecond later, not sampled
+        # there, where ufbx may still round to the key: 1 µs later instead)
+        after = np.r_[False, np.diff(kt) < 1e-8]
+        keys = np.r_[kt[~after], kt[step] - 1e-6, kt[step] + 1e-6, kt[after] + 1e-6]
+        gaps = np.nonzero(np.diff(kt) > 1e-8)[0]
         gaps = rng.choice(gaps, min(len(gaps), 120), replace=False) if len(gaps) else gaps
         between = kt[gaps] + (kt[gaps + 1] - kt[gaps]) * rng.uniform(0.02, 0.98, len(gaps))
         keys = keys if len(keys) <= 150 else rng.choice(keys, 150, replace=False)

@@ -80,9 +80,23 @@ def _f32_times(times):
     return np.asarray(times, np.float64).astype(np.float32)
 
 
+def _run_ends(times32):
+    """(F,) bool: the keys kept where three or more fall on one float32 time (a key's own value at
+    its instant between a jump into it and one right after it, as FBX constant keys give): the
+    first and the last of each run, a step; glTF's float32 times cannot hold the instant."""
+    same = times32[1:] == times32[:-1]
+    keep = np.ones(len(times32), bool)
+    keep[1:-1] = ~(same[:-1] & same[1:])
+    return keep
+
+
 def _channel_keys(times32, values, step_pairs):
     """Sampler (input, output, interpolation) for one channel: ``values`` (F, k) at ``times32`` (F,)
     float32 with ``step_pairs`` the key indices i where times32[i] == times32[i + 1]."""
+    keep = _run_ends(times32)
+    if not keep.all():
+        times32, values = times32[keep], values[keep]
+        step_pairs = np.nonzero(times32[1:] == times32[:-1])[0]
     F = len(times32)
     if not len(step_pairs):
         return times32, values, "LINEAR"
@@ -124,6 +138,8 @@ def _emit_inverse_scale(b, samplers, channels, node, times32, sp):
     """The helper's LINEAR scale channel 1 / s_p(t): s_p is lerped between keys, its inverse is not
     linear, so each interval where s_p changes gets _SUB - 1 interior keys (error ~ 1/_SUB² of the
     curvature); steps (two keys at one time) stay steps (the earlier key one float32 step back)."""
+    keep = _run_ends(times32)
+    times32, sp = times32[keep], sp[keep]
     t64 = times32.astype(np.float64)
     ts, vs = [], []
     F = len(t64)

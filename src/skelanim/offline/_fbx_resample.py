@@ -12,6 +12,9 @@ from .key_placement import (GRID, MAX_GRID, MAX_ROUNDS, MIN_SPAN, SAFETY, cat, i
 
 
 STEP_EPS = 1e-7          # seconds: the left limit of a key is read this far before it
+STEP_AFTER = 1e-9        # seconds: a curve that jumps right after a key takes its new value this much
+                         # later (far below key_placement.MIN_SPAN: no key is placed or checked inside;
+                         # far above the rounding of frame times k / fps)
 AXIS_REACH = 0.1         # joint axes are measured at this fraction of the length scale
 
 
@@ -140,13 +143,23 @@ def resample(ev, cand, tol):
     right = ev(np.r_[cand[:-1] + STEP_EPS, cand[-1]])
     jl = ev.error(left, mid) > tol                    # jumps into the key
     jr = ev.error(mid, right) > tol                   # jumps right after it (constant-next keys)
-    rows = np.r_[0, np.cumsum(1 + (jl | jr))[:-1]]   # each candidate's first key row
-    n = int(rows[-1] + 1 + (jl[-1] | jr[-1]))
-    t = np.repeat(cand, 1 + (jl | jr))
+    # a key's own value holds at its instant (ufbx, Maya: frame 25 of a constant-next curve shows key
+    # 25's value), and the sampler is right-continuous: the left limit and the key's value at the
+    # key's time, the right limit STEP_AFTER later (both or either; the key's value was lost where
+    # the curve jumped after it: 2 to 10 cm on the grid frames of the Maya interpolation and
+    # extrapolation samples)
+    gap = np.r_[np.diff(cand), np.inf]
+    after = np.minimum(STEP_AFTER, gap / 4)
+    per = 1 + jl + jr
+    first = np.r_[0, np.cumsum(per)[:-1]]             # each candidate's first key row
+    n = int(per.sum())
+    t = np.repeat(cand, per)
+    t[(first + per - 1)[jr]] += after[jr]
     v = tuple(np.empty((n,) + x.shape[1:]) for x in mid)
+    at = first + jl                                   # the key's own value
     for dst, a, b, c in zip(v, left, mid, right):
-        dst[rows] = np.where(jl.reshape((-1,) + (1,) * (b.ndim - 1)), a, b)
-        two = np.nonzero(jl | jr)[0]
-        dst[rows[two] + 1] = np.where(jr[two].reshape((-1,) + (1,) * (b.ndim - 1)), c[two], b[two])
+        dst[at] = b
+        dst[first[jl]] = a[jl]
+        dst[(at + 1)[jr]] = c[jr]
     t, v = place_keys(ev, t, v, SAFETY * tol)
     return refine(ev, t, v, tol)
