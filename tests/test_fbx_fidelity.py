@@ -133,6 +133,12 @@ def test_feature_files_keep_what_they_isolate():
     shapes = imported(f + "blender440_shape_weight_anim_7400_binary.fbx")
     w = shapes.clips[0].morph_weights
     assert w is not None and np.ptp(w, axis=0).max() > 0.5            # animated shape weights
+    # Blender's per-offset weights (a shape key's vertex group, in the channel's FullWeights: "Key"
+    # 0, 1, 0.25, 0.75 on four offsets of 2, "Side" 0.5, 1, 0.5, 1): offset x weight, as Blender
+    # reads them back (they were applied at full strength: vertices 2 m off)
+    m = shapes.meshes[0]
+    lengths = {n: set(np.round(np.linalg.norm(d, axis=1), 4)) for n, d in zip(m.morph_names, m.morph_targets)}
+    assert lengths == {"Key": {0.0, 0.5, 1.5, 2.0}, "Side": {0.0, 1.0, 2.0}}
     interp = imported(f + "maya_anim_interpolation_7700_binary.fbx").clips[0]
     assert (np.diff(interp.times) == 0).any()                          # constant keys became steps
     node = imported(f + "max2009_cube_anim_6100_binary.fbx")

@@ -135,6 +135,12 @@ def do_import(path, out, tol):
                     ov = np.array(keep(shape.offset_vertices), np.int64)
                     if len(ov):
                         d[ov] = np.array([v3(x) for x in keep(shape.position_offsets)]).reshape(-1, 3)
+                        # per-offset weights (Blender writes a shape key's vertex group in the
+                        # channel's FullWeights, and its importer reads them back so; not in the
+                        # FBX standard, and ufbx's own vertex offsets leave them out): offset x weight
+                        ow = np.array(list(keep(shape.offset_weights)), np.float64)
+                        if len(ow) == len(ov):
+                            d[ov] *= ow[:, None]
                     morphs.append((np.einsum("vij,vj->vi", A[:, :3, :3], d),
                                    ch.name if len(kfs) == 1 else f"{ch.name}@{kf.target_weight:g}",
                                    kf.effective_weight, (chan_index[ch.element_id], kk)))
@@ -248,11 +254,23 @@ def do_reference(path, out, stack, times):
             bds = keep(list(em.blend_deformers))
             if bds and sd is None:
                 # ufbx does not deform a mesh without a skin here: add its blend offsets as ufbx
-                # evaluates them (ufbx_get_blend_vertex_offset at the evaluated channel weights)
+                # evaluates them (ufbx_get_blend_vertex_offset: each keyframe's effective weight at
+                # the evaluated channel weights times its shape's offsets), each offset times its
+                # per-offset weight where the file has them (Blender's FullWeights, read back so
+                # by Blender's importer; ufbx's own sum leaves them out)
                 per_v = np.array([v3(v) for v in keep(em.vertices)]).reshape(-1, 3)
                 for bd in bds:
-                    keep(bd)
-                    per_v += np.array([v3(bd.get_vertex_offset(v)) for v in range(len(per_v))]).reshape(-1, 3)
+                    for ch in keep(list(keep(bd).channels)):
+                        for kf in keep(list(keep(ch).keyframes)):
+                            shape = keep(keep(kf).shape)
+                            ov = np.array(keep(shape.offset_vertices), np.int64)
+                            if not len(ov):
+                                continue
+                            off = np.array([v3(x) for x in keep(shape.position_offsets)]).reshape(-1, 3)
+                            ow = np.array(list(keep(shape.offset_weights)), np.float64)
+                            if len(ow) == len(ov):
+                                off = off * ow[:, None]
+                            np.add.at(per_v, ov, kf.effective_weight * off)
             if em.skinned_is_local:
                 g = mat(keep(en[ni].geometry_to_world))
                 per_v = per_v @ g[:3, :3].T + g[:3, 3]
