@@ -117,6 +117,14 @@ def bvh_text(asset, clip=None, order: str = "ZXY", scale: float = 1.0, fps: floa
     T = d.translations.astype(np.float64) * fold[..., None] * scale
     tol = 1e-7 * max(sk.height() * scale, 1e-9)
     moving = (np.abs(T - T[:1]).max(axis=(0, 2)) > tol) | (sk.parents < 0)
+    # a joint with position channels: its OFFSET is its first frame's translation, unless a reader
+    # would then take the channels as offsets from it (skelanim's rule, ``bvh._adds_to_offset``:
+    # their vertical median nearer 0 than the OFFSET): then 0, where both readings agree
+    from ..offline.bvh import _adds_to_offset
+    offset = T[0].copy()
+    for j in np.nonzero(moving)[0]:
+        if _adds_to_offset(offset[j], T[:, j], {0: 0, 1: 1, 2: 2}):
+            offset[j] = 0.0
     euler = quat_to_euler(d.rotations, order)            # (F, J, 3)
     euler = np.degrees(np.unwrap(np.radians(euler), axis=0))
     children = [[] for _ in range(J)]
@@ -135,7 +143,7 @@ def bvh_text(asset, clip=None, order: str = "ZXY", scale: float = 1.0, fps: floa
         kind = "ROOT" if sk.parents[j] < 0 else "JOINT"
         lines.append(f"{ind}{kind} {_name(sk.names[j])}")
         lines.append(f"{ind}{{")
-        lines.append(f"{ind}\tOFFSET {fmt(T[0, j])}")
+        lines.append(f"{ind}\tOFFSET {fmt(offset[j])}")
         if moving[j]:
             lines.append(f"{ind}\tCHANNELS 6 Xposition Yposition Zposition {rot_ch}")
         else:

@@ -2,7 +2,9 @@
 then MOTION with one row of channel values per frame.
 
 Any rotation order per joint (the order of its rotation channels: R = R_c1 · R_c2 · R_c3), 3 or
-6 channels (position channels replace the OFFSET). End Sites are not joints by default (their offsets
+6 channels. Position channels give the joint's position, or its offset from the OFFSET where the
+file was written so (:func:`_adds_to_offset`; ``meta["position_channels"]`` says which, per
+joint). End Sites are not joints by default (their offsets
 are kept in ``meta["end_sites"]``); ``end_sites=True`` adds each as a joint named ``<parent>_End``
 without channels (toe tips and head tops, for contact detection). A frame count that disagrees with
 the data rows is tolerated with a warning.
@@ -242,12 +244,16 @@ def parse_bvh(text: str, path="<bvh>", fps=None, end_sites=False) -> Asset:
     T = np.broadcast_to(np.asarray(offsets, np.float64), (F, J, 3)).copy()
     R = np.zeros((F, J, 4))
     col = 0
+    added = []                                       # joints whose position channels add to the OFFSET
     for j, ch in enumerate(channels):
         rot_cols = [col + k for k, c in enumerate(ch) if c in _ROT]
         order = "".join(_ROT[c] for c in ch if c in _ROT)
-        for k, c in enumerate(ch):
-            if c in _POS:
-                T[:, j, _POS[c]] = values[:, col + k]
+        pos = {_POS[c]: col + k for k, c in enumerate(ch) if c in _POS}
+        add = pos and _adds_to_offset(offsets[j], values, pos)
+        if add:
+            added.append(names[j])
+        for axis, c in pos.items():
+            T[:, j, axis] = values[:, c] + (offsets[j][axis] if add else 0.0)
         if order:
             R[:, j] = quat_from_euler(values[:, rot_cols], order)
         else:
@@ -264,7 +270,21 @@ def parse_bvh(text: str, path="<bvh>", fps=None, end_sites=False) -> Asset:
     return Asset(sk, [clip], [], [], source=str(path),
                  meta={"format": "bvh", "unit_cm": 1.0, "frame_time": frame_time,
                        "rotation_orders": sorted({"".join(_ROT[c] for c in ch if c in _ROT) for ch in channels} - {""}),
-                       "end_sites": end_sites_meta, "end_site_joints": bool(end_sites)})
+                       "end_sites": end_sites_meta, "end_site_joints": bool(end_sites),
+                       "position_channels": {n: ("offset + channels" if n in added else "channels")
+                                             for n, ch in zip(names, channels) if any(c in _POS for c in ch)}})
+
+
+def _adds_to_offset(offset, values, pos):
+    """Whether a joint's position channels are offsets from its OFFSET (position = OFFSET + channels,
+    the reading of Meredith & Maddock's BVH description: iClone's exports put the hips' height in
+    the OFFSET and its motion in the channels) rather than the position itself (OFFSET = the rest or
+    first frame's position, channels absolute, as most writers and readers take them). Told apart
+    on the vertical (Y, else the first position channel): the channels' median is nearer 0 than the
+    OFFSET. The same either way for an OFFSET of 0 (CMU's)."""
+    axis = 1 if 1 in pos else next(iter(pos))
+    m = float(np.median(values[:, pos[axis]]))
+    return offset[axis] != 0 and abs(m) < abs(m - offset[axis])
 
 
 def _add_end_sites(names, parents, offsets, channels, end_list):
