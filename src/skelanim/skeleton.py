@@ -46,6 +46,20 @@ def inherit_sources(parents, modes) -> np.ndarray:
     return src
 
 
+def _integers(values, what, path=None) -> np.ndarray:
+    """``values`` as int64, or a DataError where one is not a whole number (0.5 was taken as 0)."""
+    a = np.asarray(values)
+    if a.dtype.kind in "iu":
+        return a.astype(np.int64)
+    try:
+        f = a.astype(np.float64)
+    except (TypeError, ValueError):
+        raise DataError(f"{what} must be whole numbers, got {values!r:.60}", path) from None
+    if not (np.isfinite(f).all() and (f == np.round(f)).all()) or a.dtype == np.bool_:
+        raise DataError(f"{what} must be whole numbers, got {values!r:.60}", path)
+    return f.astype(np.int64)
+
+
 def sort_parent_first(parents, names=None, path=None) -> np.ndarray:
     """Return ``order`` (new index -> old index) listing every parent before its children.
 
@@ -128,7 +142,13 @@ class Skeleton:
 
     def __post_init__(self):
         J = len(self.names)
-        p = np.asarray(self.parents, np.int32)
+        if J == 0:        # (a package's empty skeleton was taken, then hung exports and bakes)
+            raise HierarchyError("a skeleton needs at least one joint, this one has none")
+        if not all(isinstance(n, str) for n in self.names):
+            bad = next(n for n in self.names if not isinstance(n, str))
+            raise DataError(f"joint names must be strings, got {bad!r}")
+        p = np.asarray(self.parents)
+        p = p.astype(np.int32, copy=False) if p.dtype == np.int32 else _integers(p, "parents").astype(np.int32)
         if p.shape != (J,):
             raise DataError(f"parents has shape {p.shape}, expected ({J},)")
         if not all(-1 <= pj < j for j, pj in enumerate(p.tolist())):
@@ -180,12 +200,14 @@ class Skeleton:
         older ``scale_compensate`` mask) in the input order.
         """
         names = [str(n) if n else f"joint_{i}" for i, n in enumerate(names)]
+        if not names:
+            raise HierarchyError("a skeleton needs at least one joint, this one has none", path)
         seen = {}
         for i, n in enumerate(names):
             if n in seen:
                 raise HierarchyError(f"duplicate joint name {n!r} (joints {seen[n]} and {i})", path)
             seen[n] = i
-        parents = np.asarray(parents, np.int64)
+        parents = _integers(parents, "parents", path)
         if parents.shape != (len(names),):               # (a shorter list silently dropped joints)
             raise DataError(f"{len(names)} joint names but parents of shape {parents.shape}; one parent per joint", path)
         for nm, a, tail in (("translations", translations, (3,)), ("rotations", rotations, (4,)),

@@ -202,9 +202,16 @@ def unpack_fixed(stream, width, count):
     return bits.reshape(count, width).astype(np.int64) @ (1 << np.arange(width, dtype=np.int64))
 
 
+MAX_FRAMES = 1 << 24     # frames of a compressed clip at most (38.8 hours at 120 fps): a clip whose
+                         # tracks are all constant needs no byte per frame, so a header's frame count
+                         # is not backed by the file's bytes (2^28 claimed frames took 4.4 GB to open)
+
+
 def frame_table_problem(d, F):
     """The first damage of the per-frame tables (kept keys, key times, morph weights) of a CLPZ
     payload ``d`` of ``F`` frames, as the words of a CompressionError, or None."""
+    if not 1 <= F <= MAX_FRAMES:
+        return f"its header claims {F} frames (1 to {MAX_FRAMES} allowed)"
     k = np.asarray(d["keys"], np.int64)
     if len(k) == 0:                                    # every frame kept
         k = np.arange(F)

@@ -74,9 +74,15 @@ def run_worker(mode, path, extra=(), timeout=TIMEOUT_S):
         raise MissingDependencyError("FBX import needs ufbx: pip install ufbx==0.0.5") from None
     with tempfile.TemporaryDirectory() as d:
         out = Path(d) / "out.npz"
-        cmd = [sys.executable, "-m", "skelanim.offline._fbx_worker", mode, os.fspath(path), os.fspath(out), *map(str, extra)]
+        # -P: the current folder is not put first on the worker's module path (a ufbx.py or numpy.py
+        # beside a downloaded model ran when it was opened there); this skelanim's folder is
+        # put first instead, so the worker is the same skelanim however it was found
+        cmd = [sys.executable, "-P", "-m", "skelanim.offline._fbx_worker", mode, os.fspath(path), os.fspath(out),
+               *map(str, extra)]
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+            [str(Path(__file__).resolve().parents[2])] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
         try:
-            r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+            r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
         except subprocess.TimeoutExpired:
             raise ImporterError(f"the FBX parser did not finish within {timeout} s", path) from None
         if r.returncode != 0 or not out.exists():
