@@ -42,3 +42,15 @@ def test_a_compressed_clip_claiming_more_frames_than_allowed_is_refused():
     for frames in (MAX_FRAMES + 1, 1 << 28, 0):
         with pytest.raises(CompressionError, match=f"claims {frames} frames"):
             CompressedClip(cc.name, cc.fps, frames, cc.num_joints, d)
+
+
+def test_extract_and_chunk_do_not_overwrite_their_input(tmp_path, capsys):
+    pkg = tmp_path / "p.spu"
+    assert main(["convert", "builtin", "-o", str(pkg)]) == 0
+    before = pkg.read_bytes()
+    assert main(["extract", str(pkg), "--type", "META", "--name", "asset", "-o", str(pkg)]) == 2
+    raw = tmp_path / "raw.bin"
+    raw.write_bytes(b"\x00\x01\x02")
+    assert main(["chunk", str(raw), "--type", "USER", "--name", "n", "-o", str(raw)]) == 2
+    assert pkg.read_bytes() == before and raw.read_bytes() == b"\x00\x01\x02"
+    assert capsys.readouterr().err.count("it would be overwritten") == 2

@@ -65,6 +65,12 @@ def _check_output(inp, out, suffixes, what, which="the input file"):
                   "'skelanim export')"}.get(what, "")
         raise UsageError(f"{what} writes {' or '.join(suffixes)} files; the output must end in "
                          f"{' or '.join(suffixes)}{others}", out)
+    refuse_overwriting(inp, out, which)
+
+
+def refuse_overwriting(inp, out, which="the input file"):
+    """A UsageError when ``out`` is the file ``inp`` (the same file by any path)."""
+    out = Path(out)
     if inp not in (None, "builtin") and Path(inp).exists() and out.exists() and out.resolve() == Path(inp).resolve():
         raise UsageError(f"the output is {which}; it would be overwritten", out)
 

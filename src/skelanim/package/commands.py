@@ -15,6 +15,8 @@ def chunk_command(a):
         from ..errors import UsageError
         raise UsageError("chunk writes one chunk file, not a package: name it .chunk, then "
                          "'skelanim pack X.chunk ... -o P.spu'", a.output)
+    from ..commands import refuse_overwriting
+    refuse_overwriting(a.rawfile, a.output)
     atomic_write(a.output, make_chunk_file(a.type, a.name, read_input(a.rawfile)))
     say(f"wrote {a.output}")
 
@@ -33,7 +35,10 @@ def extract_command(a):
     None: to standard output, as its bytes)."""
     import sys
     from .format import Package
+    from ..commands import refuse_overwriting
     from ..files import atomic_write
+    if a.output not in (None, "-"):
+        refuse_overwriting(a.package, a.output, "the package")
     with Package.open(a.package) as pkg:
         data = bytes(pkg.extract(a.type, a.name))
     if a.output in (None, "-"):
