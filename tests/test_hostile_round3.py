@@ -54,3 +54,62 @@ def test_extract_and_chunk_do_not_overwrite_their_input(tmp_path, capsys):
     assert main(["chunk", str(raw), "--type", "USER", "--name", "n", "-o", str(raw)]) == 2
     assert pkg.read_bytes() == before and raw.read_bytes() == b"\x00\x01\x02"
     assert capsys.readouterr().err.count("it would be overwritten") == 2
+
+
+def _payload(head: str) -> bytes:
+    import struct
+    h = head.encode()
+    return struct.pack("<I", len(h)) + h + b"\0" * 64
+
+
+@pytest.mark.parametrize("desc", ['["<f4", [1000000000000000000000000000000], 0]', '["<f4", [3], Infinity]'])
+def test_array_descriptions_out_of_any_range_are_format_errors(desc):
+    """A shape of 10^30 overflowed int64, an offset of Infinity overflowed int(): internal errors."""
+    from skelanim.errors import FormatError
+    from skelanim.package import arrays
+    with pytest.raises(FormatError):
+        arrays.decode(_payload('{"kind": "skeleton", "meta": {}, "arrays": {"x": %s}}' % desc), "skeleton")
+
+
+def test_json_nested_past_the_interpreter_and_numbers_past_4300_digits_are_format_errors(tmp_path):
+    from skelanim.errors import FormatError, SkelanimError
+    from skelanim.package import arrays
+    deep = "[" * 100000 + "]" * 100000
+    with pytest.raises(FormatError, match="not valid"):
+        arrays.decode(_payload('{"kind": "skeleton", "meta": {"x": %s}, "arrays": {}}' % deep))
+    g = tmp_path / "big.gltf"
+    g.write_text('{"asset": {"version": "2.0"}, "nodes": [], "accessors": [{"count": %s}]}' % ("9" * 5000))
+    with pytest.raises(SkelanimError, match="number too long"):
+        skelanim.load(g)
+
+
+def test_frame_rates_outside_a_millisecond_to_a_microsecond_grid_are_refused(tmp_path):
+    """BVH ``Frame Time: 1e300`` and a package's fps of 1e-300 loaded; a GLB written from them held
+    Infinity (which skelanim itself refuses to read) and a GIF's frame duration overflowed."""
+    from conftest import TWO_JOINT_BVH_HEAD
+    from skelanim import Clip
+    J = 2
+    z = np.zeros((2, J, 3), np.float32)
+    r = np.tile(np.array([0, 0, 0, 1], np.float32), (2, J, 1))
+    for fps in (1e-300, 1e30, 1e7):
+        with pytest.raises(DataError, match="outside"):
+            Clip("c", fps, z, r, z + 1)
+    Clip("c", 1e-3, z, r, z + 1), Clip("c", 1e6, z, r, z + 1)
+    for ft in ("1e300", "1e-44"):
+        p = tmp_path / f"ft{ft}.bvh"
+        p.write_text(TWO_JOINT_BVH_HEAD.replace("FRAMES", "1").replace("0.033333", ft) + "0 " * 9 + "\n")
+        with pytest.raises(SkelanimError, match="frame time .* is outside"):
+            skelanim.load(p)
+
+
+def test_bvh_export_of_a_chain_deeper_than_the_recursion_limit(tmp_path):
+    from skelanim import Asset, Clip, Skeleton
+    from skelanim.export import write_bvh
+    J = 3000
+    sk, _ = Skeleton.build([f"j{i}" for i in range(J)], np.arange(J) - 1, np.tile([0, 1.0, 0], (J, 1)),
+                           np.tile([0, 0, 0, 1.0], (J, 1)))
+    c = Clip("c", 30, np.tile(sk.rest_translations, (2, 1, 1)), np.tile(sk.rest_rotations, (2, 1, 1)),
+             np.ones((2, J, 3), np.float32))
+    write_bvh(Asset(sk, [c]), tmp_path / "deep.bvh")
+    b = skelanim.load(tmp_path / "deep.bvh")
+    assert b.skeleton.num_joints == J and list(b.skeleton.parents[:3]) == [-1, 0, 1]

@@ -69,6 +69,9 @@ def _rows_plain(t, r, s):
     return r.size >= 4096 and _kernels.ready() and _kernels.clip_rows_plain(t, r, s)
 
 
+MIN_FPS, MAX_FPS = 1e-3, 1e6       # frames per second a clip may have (a key every 1000 s .. 1 µs)
+
+
 @dataclass(frozen=True, eq=False)
 class Clip:
     """Dense clip: every joint's TRS at every frame."""
@@ -98,8 +101,14 @@ class Clip:
         F, J = t.shape[:2]
         if r.shape != (F, J, 4) or s.shape != (F, J, 3):
             raise DataError(f"clip {self.name!r}: rotations {r.shape} / scales {s.shape} do not match ({F}, {J})")
-        if not (np.isfinite(self.fps) and self.fps > 0):
+        try:
+            rate = float(self.fps)
+        except (TypeError, ValueError, OverflowError):
+            raise DataError(f"clip {self.name!r}: frame rate {str(self.fps)[:40]!r} is not a number") from None
+        if not (np.isfinite(rate) and rate > 0):
             raise DataError(f"clip {self.name!r}: frame rate {self.fps!r} is not a positive number")
+        if not MIN_FPS <= rate <= MAX_FPS:     # 1e-300 fps gave clips of 1e300 s, and GLBs with Infinity
+            raise DataError(f"clip {self.name!r}: frame rate {rate:g} fps is outside {MIN_FPS:g} to {MAX_FPS:g}")
         if not _rows_plain(t, r, s):
             r = self._checked_rotations(t, r, s)
         object.__setattr__(self, "translations", t)

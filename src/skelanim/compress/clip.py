@@ -114,6 +114,10 @@ class CompressedClip:
         self._decoded = None
         self._tables = None       # the packed sampler's tables, built on first sample
         self._cursor = None
+        from ..clip import MAX_FPS, MIN_FPS
+        if not MIN_FPS <= self.fps <= MAX_FPS:         # (NaN included)
+            raise CompressionError(f"compressed clip {name!r}: frame rate {self.fps:g} fps is outside "
+                                   f"{MIN_FPS:g} to {MAX_FPS:g}")
         problem = frame_table_problem(data, self._num_frames)
         if problem:
             raise CompressionError(f"compressed clip {name!r}: {problem}")

@@ -184,7 +184,7 @@ def unpack_header(name, payload, where=None):
         return fps, nf, nj, meta, sizes, buf[off:]
     except CompressionError as e:
         raise FormatError(f"compressed clip {name!r}: {e.problem if hasattr(e, 'problem') else e}", where) from None
-    except (ValueError, UnicodeDecodeError):
+    except (ValueError, UnicodeDecodeError, RecursionError):
         raise FormatError(f"compressed clip {name!r}: header meta is damaged", where) from None
 
 

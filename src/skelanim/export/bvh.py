@@ -138,7 +138,7 @@ def bvh_text(asset, clip=None, order: str = "ZXY", scale: float = 1.0, fps: floa
     # + 0.0 writes -0.0 as 0
     fmt = lambda v: " ".join(f"{x + 0.0:.7g}" for x in v)
 
-    def walk(j, depth):
+    def open_joint(j, depth):
         ind = "\t" * depth
         kind = "ROOT" if sk.parents[j] < 0 else "JOINT"
         lines.append(f"{ind}{kind} {_name(sk.names[j])}")
@@ -148,8 +148,9 @@ def bvh_text(asset, clip=None, order: str = "ZXY", scale: float = 1.0, fps: floa
             lines.append(f"{ind}\tCHANNELS 6 Xposition Yposition Zposition {rot_ch}")
         else:
             lines.append(f"{ind}\tCHANNELS 3 {rot_ch}")
-        for k in children[j]:
-            walk(k, depth + 1)
+
+    def close_joint(j, depth):
+        ind = "\t" * depth
         if not children[j]:
             off = ends.get(sk.names[j])
             off = (np.asarray(off, np.float64) * scale * fold[0, j] * u[0, j] if off is not None
@@ -160,8 +161,17 @@ def bvh_text(asset, clip=None, order: str = "ZXY", scale: float = 1.0, fps: floa
             lines.append(f"{ind}\t}}")
         lines.append(f"{ind}}}")
 
-    for r in np.nonzero(sk.parents < 0)[0]:
-        walk(int(r), 0)
+    # depth first with a stack of its own (a chain deeper than Python's recursion limit, ~1000 joints,
+    # was an internal error)
+    todo = [(int(r), 0, False) for r in np.nonzero(sk.parents < 0)[0]][::-1]
+    while todo:
+        j, depth, done = todo.pop()
+        if done:
+            close_joint(j, depth)
+            continue
+        open_joint(j, depth)
+        todo.append((j, depth, True))
+        todo.extend((k, depth + 1, False) for k in reversed(children[j]))
     # MOTION columns in the same depth-first order as the HIERARCHY
     dfs = []
     st = [int(r) for r in np.nonzero(sk.parents < 0)[0]][::-1]

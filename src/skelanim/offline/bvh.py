@@ -200,6 +200,9 @@ def parse_bvh(text: str, path="<bvh>", fps=None, end_sites=False) -> Asset:
         raise fail("MOTION lacks a valid 'Frames:' or 'Frame Time:' line") from None
     if not np.isfinite(frame_time) or frame_time <= 0:
         raise fail(f"frame time {frame_time} is not a positive number")
+    from ..clip import MAX_FPS, MIN_FPS
+    if not 1 / MAX_FPS <= frame_time <= 1 / MIN_FPS:
+        raise fail(f"frame time {frame_time:g} s is outside {1 / MAX_FPS:g} to {1 / MIN_FPS:g} s")
     n_ch = sum(len(c) for c in channels)
     if n_ch == 0:
         raise fail("HIERARCHY declares no CHANNELS: there is no motion to read")

@@ -79,6 +79,8 @@ def _parse_json(raw: bytes) -> dict:
         raise _Fail("", f"not a valid glTF file: JSON syntax error at line {e.lineno} column {e.colno} ({e.msg})") from None
     except (RecursionError, MemoryError):
         raise _Fail("", "JSON: too deeply nested or too large") from None
+    except ValueError as e:          # an integer of more than 4300 digits (Python's limit)
+        raise _Fail("", f"JSON: a number too long to read ({str(e)[:60]})") from None
     if not isinstance(doc, dict):
         raise _Fail("", f"JSON: the top level must be an object, got {type(doc).__name__}")
     if _too_deep(doc):

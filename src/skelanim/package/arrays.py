@@ -32,6 +32,16 @@ def encode(kind: str, arrays: dict, meta: dict | None = None) -> bytes:
     return bytes(out)
 
 
+def _nbytes(shape, itemsize):
+    """Bytes of an array of ``shape``, or None past 2^62 (a shape of 10^30 overflowed int64)."""
+    n = itemsize
+    for s in shape:
+        n *= s
+        if n > 1 << 62:
+            return None
+    return n
+
+
 def decode(payload, expect_kind: str | None = None, where=None):
     """Returns (meta, arrays) with arrays as read-only views of ``payload``."""
     buf = memoryview(payload).cast("B")
@@ -45,7 +55,7 @@ def decode(payload, expect_kind: str | None = None, where=None):
         kind, meta, desc = head["kind"], head["meta"], head["arrays"]
         if not isinstance(meta, dict) or not isinstance(desc, dict):
             raise TypeError
-    except (ValueError, KeyError, TypeError, UnicodeDecodeError):
+    except (ValueError, KeyError, TypeError, UnicodeDecodeError, RecursionError):
         raise FormatError("payload header is not valid", where) from None
     if expect_kind and kind != expect_kind:
         raise FormatError(f"payload is a {kind!r}, expected {expect_kind!r}", where)
@@ -57,11 +67,13 @@ def decode(payload, expect_kind: str | None = None, where=None):
             dt = str(dt)
             shape = tuple(int(s) for s in shape)
             off = base + int(off)
-        except (KeyError, TypeError, ValueError):
+        except (KeyError, TypeError, ValueError, OverflowError):      # (OverflowError: an offset Infinity)
             raise FormatError(f"array {k!r}: bad description", where) from None
         if dt not in _ALLOWED or any(s < 0 for s in shape) or off < 0:
             raise FormatError(f"array {k!r}: unsupported dtype {dt!r} or bad shape", where)
-        n = int(np.prod(shape, dtype=np.int64)) * np.dtype(dt).itemsize
+        n = _nbytes(shape, np.dtype(dt).itemsize)
+        if n is None:
+            raise FormatError(f"array {k!r} runs past the end of the payload", where)
         if off + n > len(buf):
             raise FormatError(f"array {k!r} runs past the end of the payload", where)
         arrays[k] = np.frombuffer(buf, dtype=dt, count=n // np.dtype(dt).itemsize, offset=off).reshape(shape)

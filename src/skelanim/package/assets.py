@@ -48,7 +48,7 @@ def clip_to_chunk(c):
 def clip_from_payload(name, payload, where=None) -> Clip:
     meta, a = arrays.decode(payload, "clip", where)
     try:
-        return Clip(name, float(meta["fps"]), a["translations"], a["rotations"], a["scales"], a.get("times"),
+        return Clip(name, meta["fps"], a["translations"], a["rotations"], a["scales"], a.get("times"),
                     a.get("morph_weights"))
     except KeyError as e:
         raise FormatError(f"clip chunk {name!r} lacks {e}", where) from None
@@ -164,7 +164,7 @@ def asset_from_package(pkg: Package, summarize_compressed=False) -> Asset:
         info = json.loads(bytes(pkg.extract("META", "asset")).decode("utf-8"))
         if not isinstance(info, dict):
             raise ValueError
-    except (ValueError, UnicodeDecodeError):
+    except (ValueError, UnicodeDecodeError, RecursionError):
         raise FormatError("META chunk is not valid JSON", where) from None
     sk = skeleton_from_payload(pkg.extract("SKEL", SKELETON_NAME), where)
     clips = []
