@@ -113,3 +113,27 @@ def test_bvh_export_of_a_chain_deeper_than_the_recursion_limit(tmp_path):
     write_bvh(Asset(sk, [c]), tmp_path / "deep.bvh")
     b = skelanim.load(tmp_path / "deep.bvh")
     assert b.skeleton.num_joints == J and list(b.skeleton.parents[:3]) == [-1, 0, 1]
+
+
+@pytest.mark.parametrize("backend", ["auto", "numpy"])
+def test_rows_out_of_range_are_data_errors_not_heap_reads(backend):
+    """sample_frames past the clip's frames, and blend_layers past its layer rows, returned memory
+    past the arrays (the compiled kernels skip bounds checks) or a bare IndexError."""
+    from skelanim.runtime import Pose, blend_layers, sample_frames
+    F, J = 12, 3
+    T = np.zeros((F, J, 3), np.float32); S = np.ones((F, J, 3), np.float32)
+    R = np.tile(np.array([0, 0, 0, 1], np.float32), (F, J, 1))
+    for f0 in ([20], [1 << 40], [-1]):
+        with pytest.raises(DataError, match="out of range"):
+            sample_frames(T, R, S, np.array(f0), np.array([0]), np.array([0.5], np.float32), backend=backend)
+    p = sample_frames(T, R, S, np.array([11]), np.array([0]), np.array([0.5], np.float32), backend=backend)
+    assert np.isfinite(p.rotations).all()
+    layers = Pose(np.zeros((1, 2, J, 3), np.float32), np.tile(np.array([0, 0, 0, 1], np.float32), (1, 2, J, 1)),
+                  np.ones((1, 2, J, 3), np.float32))
+    rest = Pose(T[0], R[0], S[0])
+    args = (np.ones((1, 1), np.float32), np.ones((1, J), np.float32), np.zeros((1, 1), np.int64),
+            np.zeros((1, 1), np.int8), rest)
+    for row in (2, 10 ** 10, -2):
+        with pytest.raises(DataError, match="layer row"):
+            blend_layers(layers, np.array([[row]]), *args, backend=backend)
+    assert np.isfinite(blend_layers(layers, np.array([[1]]), *args, backend=backend).rotations).all()

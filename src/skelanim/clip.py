@@ -448,4 +448,4 @@ class ClipBank:
     def sample(self, clip_ids, times, loop=True, out=None):
         from .runtime.sampling import sample_frames
         f0, f1, a = self.frame_coords(clip_ids, times, loop)
-        return sample_frames(self.translations, self.rotations, self.scales, f0, f1, a, out=out)
+        return sample_frames(self.translations, self.rotations, self.scales, f0, f1, a, out=out, check=False)

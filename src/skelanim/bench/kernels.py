@@ -35,7 +35,7 @@ def cpu_rows(sk, clips, ns, label, mesh=None, skin=None):
         arrs = (bank.translations, bank.rotations, bank.scales)
 
         def sample():
-            sample_frames(*arrs, *ca, out=out)
+            sample_frames(*arrs, *ca, out=out, check=False)
 
         def frame():
             sample_blend_world(sk, bank, ca, cb, f, out_pose=out, out_world=world)

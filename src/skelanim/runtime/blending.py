@@ -191,6 +191,12 @@ def blend_layers(layers: Pose, rows, weights, masks, mask_idx, modes, rest: Pose
             raise DataError(f"masks have shape {m.shape}, expected (M, {J})")
         if mi.size and (mi.min() < 0 or mi.max() >= len(m)):
             raise DataError(f"mask index out of range [0, {len(m)})")
+        R_ = np.shape(LT)[1] if np.ndim(LT) >= 2 else 0       # rows per layer slot
+        if np.shape(LT)[0] < L:
+            raise DataError(f"rows name {L} layer slots, the layers hold {np.shape(LT)[0]}")
+        if rows.size and (rows.min() < -1 or rows.max() >= R_):   # (read past the layers: heap garbage)
+            bad = int(rows.max() if rows.max() >= R_ else rows.min())
+            raise DataError(f"layer row {bad} out of range [-1, {R_}) (-1: the layer is off)")
     thr = np.float32(max(float(threshold), 1e-6))
     rT, rR, rS = (x if _ready(x, np.float32, x.shape) and x.ndim == 2 else
                   np.ascontiguousarray(np.reshape(x, (J, -1)), np.float32) for x in rest)

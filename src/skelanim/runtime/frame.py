@@ -33,8 +33,8 @@ def sample_blend_world(skeleton, bank, coords_a, coords_b, factor, out_pose=None
         cb = _coords(coords_b)
         _kernels.frame(*arrs, *ca, *cb, f, skeleton.parents, *out_pose, out_world)
         return out_pose, out_world
-    a = sample_frames(*arrs, *coords_a, out=_scratch(bank, N, 0))
-    b = sample_frames(*arrs, *coords_b, out=_scratch(bank, N, 1))
+    a = sample_frames(*arrs, *coords_a, out=_scratch(bank, N, 0), check=False)     # (the bank's own key search)
+    b = sample_frames(*arrs, *coords_b, out=_scratch(bank, N, 1), check=False)
     pose = blend2(a, b, f, out=out_pose)
     return pose, pose_to_world(skeleton, pose, out=out_world)
 

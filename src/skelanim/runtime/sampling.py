@@ -9,21 +9,31 @@ from . import _kernels
 from .pose import Pose
 
 
-def sample_frames(T, R, S, f0, f1, alpha, out=None, backend="auto") -> Pose:
+def sample_frames(T, R, S, f0, f1, alpha, out=None, backend="auto", check=True) -> Pose:
     """Interpolate frame rows f0 -> f1 of frame arrays (F, J, ...) by alpha; f0, f1, alpha of any
-    one shape (...) give a pose of T (..., J, 3), R (..., J, 4), S (..., J, 3)."""
+    one shape (...) give a pose of T (..., J, 3), R (..., J, 4), S (..., J, 3). Rows out of [0, F)
+    are a DataError (``check=False``: a caller whose rows come from its own key search)."""
     f0 = np.asarray(f0)
     if f0.ndim != 1:
         lead = f0.shape
         if np.shape(f1) != lead or np.shape(alpha) != lead:
             raise DataError(f"sample_frames: f0, f1 and alpha must share one shape, got {lead}, {np.shape(f1)}, {np.shape(alpha)}")
-        p = sample_frames(T, R, S, f0.reshape(-1), np.asarray(f1).reshape(-1), np.asarray(alpha).reshape(-1), None, backend)
+        p = sample_frames(T, R, S, f0.reshape(-1), np.asarray(f1).reshape(-1), np.asarray(alpha).reshape(-1), None,
+                          backend, check)
         p = Pose(*(x.reshape(lead + x.shape[1:]) for x in p))
         if out is not None:
             for dst, src in zip(out, p):
                 dst[...] = src
             return out
         return p
+    f1 = np.asarray(f1)
+    F = len(T)
+    if f0.shape != f1.shape:
+        raise DataError(f"sample_frames: f0 and f1 must share one shape, got {f0.shape} and {f1.shape}")
+    if check and f0.size and (min(f0.min(), f1.min()) < 0 or max(f0.max(), f1.max()) >= F):
+        # (the kernel reads past the frames, the NumPy path wraps negative rows)
+        bad = f0.max() if f0.max() >= F else f1.max() if f1.max() >= F else min(f0.min(), f1.min())
+        raise DataError(f"sample_frames: frame {int(bad)} out of range [0, {F})")
     if backend != "numpy" and _kernels.available():
         N, J = len(f0), T.shape[1]
         if out is None:
