@@ -137,3 +137,24 @@ def test_rows_out_of_range_are_data_errors_not_heap_reads(backend):
         with pytest.raises(DataError, match="layer row"):
             blend_layers(layers, np.array([[row]]), *args, backend=backend)
     assert np.isfinite(blend_layers(layers, np.array([[1]]), *args, backend=backend).rotations).all()
+
+
+def test_names_holding_terminal_escapes_are_printed_escaped(tmp_path, capsys):
+    """``info --tree``, ``ls`` and the clip listing of an error printed names raw: a name could clear
+    the screen, retitle the terminal or forge a second ``skelanim: error:`` line."""
+    from skelanim import Asset, Clip, Skeleton
+    from skelanim.package.assets import save_package
+    evil = "\x1b[2Jx\nskelanim: error: fake"
+    sk, _ = Skeleton.build(["root", evil], [-1, 0], np.zeros((2, 3)), np.tile([0, 0, 0, 1.0], (2, 1)))
+    c = Clip(evil, 30, np.zeros((2, 2, 3), np.float32), np.tile(np.array([0, 0, 0, 1], np.float32), (2, 2, 1)),
+             np.ones((2, 2, 3), np.float32))
+    p = tmp_path / "evil.spu"
+    save_package(Asset(sk, [c]), p)
+    capsys.readouterr()
+    assert main(["info", str(p), "--tree"]) == 0
+    assert main(["ls", str(p)]) == 0
+    assert main(["bake", str(p), "--clip", "nope", "-o", str(tmp_path / "x.npz")]) == 2
+    out = capsys.readouterr()
+    assert "\x1b" not in out.out + out.err
+    assert sum(ln.startswith("skelanim: error:") for ln in out.err.splitlines()) == 1
+    assert "\\x1b[2Jx\\nskelanim: error: fake" in out.err

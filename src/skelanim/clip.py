@@ -255,8 +255,9 @@ def clip_index(names, which, path=None) -> int:
 
 
 def _listing(names, k=12):
-    shown = ", ".join(f"{i}:{x}" for i, x in enumerate(names[:k]))
-    return shown + (f", ... {len(names) - k} more" if len(names) > k else "")
+    from .console import shown
+    out = ", ".join(f"{i}:{shown(x)}" for i, x in enumerate(names[:k]))
+    return out + (f", ... {len(names) - k} more" if len(names) > k else "")
 
 
 def clip_indices(names, which, path=None) -> np.ndarray:

@@ -28,6 +28,14 @@ def detail(msg: str) -> None:
         print(msg, file=sys.stderr, flush=True)
 
 
+def shown(name) -> str:
+    """A name from a file as it may be printed: itself when every character is printable, else
+    with control characters escaped as Python writes them (a joint or chunk name holding terminal
+    escapes cleared the screen, or a newline forged a second ``skelanim: error:`` line)."""
+    s = str(name)
+    return s if s.isprintable() else s.encode("unicode_escape").decode("ascii")
+
+
 def plural(n: int, word: str, words: str | None = None) -> str:
     """``1 clip``, ``2 clips`` (``words`` for an irregular plural: ``plural(2, "mesh", "meshes")``)."""
     return f"{n} {word if n == 1 else (words or word + 's')}"

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .console import plural
+from .console import plural, shown
 from .resample import key_times_kind
 
 
@@ -102,4 +102,4 @@ def info_command(a):
         depth = np.zeros(sk.num_joints, int)
         for j, p in enumerate(sk.parents):
             depth[j] = 0 if p < 0 else depth[p] + 1
-            print("  " + "  " * depth[j] + sk.names[j])
+            print("  " + "  " * depth[j] + shown(sk.names[j]))

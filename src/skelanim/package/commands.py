@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import json
 
-from ..console import plural, say
+from ..console import plural, say, shown
 
 
 def chunk_command(a):
@@ -65,4 +65,4 @@ def ls_command(a):
         return
     print(f"{a.package}: .spu version {ver}, {len(rows)} chunks" + (", checksums verified" if a.verify else ""))
     for r in rows:
-        print(f"  {r['type']:4}  {r['size']:>10}  {r['checksum']}  {r['name']}")
+        print(f"  {shown(r['type']):4}  {r['size']:>10}  {r['checksum']}  {shown(r['name'])}")
