@@ -158,3 +158,8 @@ def test_names_holding_terminal_escapes_are_printed_escaped(tmp_path, capsys):
     assert "\x1b" not in out.out + out.err
     assert sum(ln.startswith("skelanim: error:") for ln in out.err.splitlines()) == 1
     assert "\\x1b[2Jx\\nskelanim: error: fake" in out.err
+
+
+def test_a_crowd_larger_than_the_machine_is_a_data_error(builtin):
+    with pytest.raises(DataError, match="GiB; this machine has"):
+        skelanim.Crowd(builtin.skeleton, builtin.clips, 10 ** 12)
