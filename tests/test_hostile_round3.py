@@ -163,3 +163,17 @@ def test_names_holding_terminal_escapes_are_printed_escaped(tmp_path, capsys):
 def test_a_crowd_larger_than_the_machine_is_a_data_error(builtin):
     with pytest.raises(DataError, match="GiB; this machine has"):
         skelanim.Crowd(builtin.skeleton, builtin.clips, 10 ** 12)
+
+
+def test_compressing_a_skeleton_whose_search_tables_cannot_fit_is_refused_up_front():
+    """A 10,000-deep chain took 7 GB (the search's (J, J) tables); refused before any is built."""
+    from skelanim import Clip, Skeleton
+    from skelanim.compress import CompressionSettings, compress_clip
+    from skelanim.errors import CompressionError
+    J = 10000
+    sk, _ = Skeleton.build([f"j{i}" for i in range(J)], np.arange(J) - 1, np.tile([0, 1.0, 0], (J, 1)),
+                           np.tile([0, 0, 0, 1.0], (J, 1)))
+    c = Clip("c", 30, np.tile(sk.rest_translations, (2, 1, 1)), np.tile(sk.rest_rotations, (2, 1, 1)),
+             np.ones((2, J, 3), np.float32))
+    with pytest.raises(CompressionError, match="GiB to compress"):
+        compress_clip(sk, c, CompressionSettings(threshold_deg=0.5))

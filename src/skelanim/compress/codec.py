@@ -60,6 +60,7 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
         fast = _kernels.wait()
     if clip.num_joints != skeleton.num_joints:
         raise CompressionError(f"clip {clip.name!r} has {clip.num_joints} joints, skeleton {skeleton.num_joints}")
+    _check_search_memory(skeleton)
     analysis = _Analysis(skeleton, clip, settings)
     thresholds = [settings.threshold_deg] if not settings.search_threshold else \
         sorted({settings.threshold_deg, 0.0, 0.05, 0.2})
@@ -308,6 +309,26 @@ def _mean_bits(cc):
             nf = np.diff(np.asarray(cc.data["seg_starts"], np.int64))[:, None]
             bits.append((b * nf).sum()); w.append((np.ones_like(b) * nf).sum())
     return float(sum(bits) / sum(w)) if w else 0.0
+
+
+SEARCH_MEMORY = 2 << 30      # bytes the search's joint tables may take (the reliability contract's 2 GB)
+
+
+def _check_search_memory(skeleton):
+    """A CompressionError before the search when its joint tables would not fit: the search keeps
+    (J, J) tables (which joints lie below which, and what follows from them: 65-75 bytes per pair of
+    joints measured on chains of 2,000 and 4,000) and every joint's subtree (8 bytes per joint and
+    ancestor), so a 10,000-deep chain took 7 GB and 100,000 joints more than 8. Real rigs (a few
+    hundred joints) take a few MB."""
+    J = skeleton.num_joints
+    depth = np.zeros(J, np.int64)
+    p = np.asarray(skeleton.parents)
+    for lv in skeleton.levels[1:]:
+        depth[lv] = depth[p[lv]] + 1
+    need = 72 * J * J + 8 * int((depth + 1).sum())
+    if need > SEARCH_MEMORY:
+        raise CompressionError(f"a skeleton of {J} joints (depth {int(depth.max()) + 1}) needs about {need / 2**30:.1f} "
+                               f"GiB to compress; at most {SEARCH_MEMORY / 2**30:.0f} GiB (a few thousand joints)")
 
 
 def compress_asset(asset: Asset, settings: CompressionSettings = CompressionSettings(), progress=None):
