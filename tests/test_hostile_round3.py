@@ -177,3 +177,34 @@ def test_compressing_a_skeleton_whose_search_tables_cannot_fit_is_refused_up_fro
              np.ones((2, J, 3), np.float32))
     with pytest.raises(CompressionError, match="GiB to compress"):
         compress_clip(sk, c, CompressionSettings(threshold_deg=0.5))
+
+
+def _skinned_gltf(path, weights, material=None):
+    """Two joints and a triangle whose three vertices have ``weights`` (3, 4) on joints 0, 1."""
+    from gltf_build import GltfBuilder
+    g = GltfBuilder()
+    root = g.node(name="root")
+    g.node(parent=root, name="tip", translation=[0, 1, 0])
+    P = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32)
+    prim = {"attributes": {"POSITION": g.accessor(P),
+                           "JOINTS_0": g.accessor(np.tile([0, 1, 0, 0], (3, 1)), 5121),
+                           "WEIGHTS_0": g.accessor(np.asarray(weights, np.float32))}}
+    if material is not None:
+        prim["material"] = material
+    g.node(mesh=g.mesh([prim]), skin=g.skin([0, 1], np.tile(np.eye(4), (2, 1, 1))), name="body")
+    g.save(path)
+    return path
+
+
+def test_gltf_skin_weights_and_material_indices_keep_the_specs_rules(tmp_path):
+    """Negative weights and a material index past the file's materials were taken silently; a
+    vertex with every weight 0 is bound to its first joint, and now says so."""
+    from skelanim.errors import SkelanimError
+    ok = [[1, 0, 0, 0], [0.5, 0.5, 0, 0], [0, 1, 0, 0]]
+    assert skelanim.load(_skinned_gltf(tmp_path / "ok.gltf", ok)).skins
+    with pytest.raises(SkelanimError, match="skin weight -5 is negative"):
+        skelanim.load(_skinned_gltf(tmp_path / "neg.gltf", [[-5, 6, 0, 0]] + ok[1:]))
+    with pytest.raises(SkelanimError, match="material: index 3 out of range"):
+        skelanim.load(_skinned_gltf(tmp_path / "mat.gltf", ok, material=3))
+    with pytest.warns(UserWarning, match="1 of 3 vertices have all skin weights 0"):
+        skelanim.load(_skinned_gltf(tmp_path / "zero.gltf", [[0, 0, 0, 0]] + ok[1:]))

@@ -259,6 +259,15 @@ def load_gltf(path, fps=None) -> Asset:
                 if (jj < 0).any() or (jj >= len(js)).any():
                     bad = jj[(jj < 0) | (jj >= len(js))][0]
                     raise d.fail(f"mesh {mname!r}: joint index {int(bad)} out of range for {len(js)} skin joints")
+                neg = ww < -1e-6             # glTF 2.0 3.7.3.3: weights MUST be non-negative (rounding: 0)
+                if neg.any():
+                    raise d.fail(f"mesh {mname!r}: skin weight {float(ww[neg][0]):g} is negative "
+                                 f"(vertex {int(np.nonzero(neg.any(1))[0][0])}); glTF weights must be >= 0")
+                unbound = int((ww.sum(1) <= 0).sum())
+                if unbound:                  # (they MUST sum to 1: renormalized; all-zero cannot be)
+                    import warnings
+                    warnings.warn(f"{d.path}: mesh {mname!r}: {unbound} of {V} vertices have all skin weights 0; "
+                                  f"bound to their first listed joint", stacklevel=2)
                 jn, wn = top_k_influences(skin_to_new[si][jj], ww, 4)
                 Pm, Nm = P, N
             else:                                   # rigid: one influence on the node, in its bind space

@@ -183,6 +183,8 @@ def _check_mesh(doc, i, m, nacc):
                    "bufferViews", required=True)
             if not isinstance(dr.get("attributes"), dict):
                 raise _Fail(f"{q}/extensions/KHR_draco_mesh_compression/attributes", "is required (an object)")
+        mats = doc.get("materials", [])
+        _index(pr, "material", q, len(mats) if isinstance(mats, list) else 0, "materials")
         ind = _index(pr, "indices", q, nacc, "accessors")
         if ind is not None:
             a = doc["accessors"][ind]
