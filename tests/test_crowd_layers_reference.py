@@ -313,3 +313,23 @@ def test_gpu_reads_a_time_just_before_a_step_as_the_cpu_does(crossfade):
             np.testing.assert_allclose(frame.pose.translations[i], T, atol=2e-5, err_msg=f"{backend} {i}")
             assert angle(frame.pose.rotations[i].astype(np.float64), R).max() < 2e-4, (backend, i)
             np.testing.assert_allclose(frame.world[i].astype(np.float64), world(T, R, S), atol=1e-4)
+
+
+def test_a_fade_over_a_running_fade_on_the_gpu_equals_the_cpu():
+    """Three base layers on (a fade started over a running one): the GPU takes the layer-stack
+    shader, and its poses equal the CPU's, which continue from the pose on screen."""
+    gl_context()
+    frames = {}
+    for backend in ("cpu", "gpu"):
+        crowd = Crowd(SK, CLIPS, 3, clip=np.array([0, 1, 2]), time=np.array([0.1, 0.2, 0.3]), backend=backend)
+        crowd.update(0.05)
+        crowd.crossfade_to(None, clip=1, duration=0.4, frozen=True)
+        crowd.update(0.2)
+        before = crowd.update(0.0).world.copy()
+        crowd.crossfade_to(None, clip=3, duration=0.4, frozen=False)
+        assert crowd.crossfade_state() is None           # not the two-clip view
+        after = crowd.update(0.0).world.copy()
+        np.testing.assert_allclose(after, before, atol=1e-5)
+        frames[backend] = [after] + [crowd.update(0.07).world.copy() for _ in range(4)]
+    for c, g in zip(frames["cpu"], frames["gpu"]):
+        np.testing.assert_allclose(g, c, atol=2e-4)

@@ -235,3 +235,26 @@ def test_crowd_rejects_nan(builtin):
     with pytest.raises(TimeError):
         crowd.update(float("nan"))
     assert np.isfinite(crowd.update(0.1).world).all()
+
+
+@pytest.mark.parametrize("frozen", [True, False])
+def test_a_fade_over_a_running_fade_goes_on_from_the_pose_on_screen(builtin, frozen):
+    """Interrupting walk -> run halfway with a fade to punch: update(0) right after the new fade
+    gives the pose of update(0) right before it (the running fade used to jump to its target: a
+    0.17-0.24 m pop in one frame); the weights keep summing to 1, and once the new fade is done
+    only punch is on."""
+    a = Animator(builtin.skeleton, builtin.clips, clip="walk")
+    a.update(0.3)
+    a.crossfade_to("run", duration=0.5, frozen=frozen)
+    a.update(0.25)
+    before = a.update(0.0).world[0].copy()
+    a.crossfade_to("punch", duration=0.5, frozen=frozen)
+    after = a.update(0.0).world[0]
+    assert np.abs(after - before).max() < 1e-5
+    w = a.stack.weights[0]
+    assert w.sum() == pytest.approx(1.0) and (w > 0).sum() == 2         # walk, run on; punch at 0
+    for _ in range(11):                                                # 0.55 s: done
+        a.update(0.05)
+        assert a.stack.weights[0].sum() == pytest.approx(1.0)
+    assert a.clip_name == "punch" and a.fade is None
+    assert ((a.stack.clip_ids[0] >= 0) & (a.stack.role[0] != 0)).sum() == 1

@@ -289,6 +289,8 @@ class LayerStack(LayerSchedule):
         users = (self.role == USER) & (self.clip_ids >= 0)
         if users.any() or (self._rig is not None and self._rig.active()):
             return None
+        if (((self.role == BASE) & (self.clip_ids >= 0)).sum(1) > 2).any():   # a fade over a running one
+            return None
         r = np.arange(self.n)
         times = self.layer_times()
         p = self.primary

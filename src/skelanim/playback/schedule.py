@@ -305,7 +305,10 @@ class LayerSchedule(Controls):
         """Cross-fade characters ``which`` (mask or indices) from their base clip to ``clip``
         (index or name; default: the next clip): a new base layer 0 → 1 and the old one 1 → 0 over
         ``duration`` s; ``frozen`` holds the old clip's time (the design's frozen transition). A fade
-        still running jumps to its target first."""
+        still running is not cut: every base layer fades out from the weight it has now, together,
+        while the new one fades in, so the pose goes on from the blend on screen (Unity's
+        CrossFade; before, the running fade jumped to its target first: a 0.17-0.24 m pop of a
+        joint in one frame)."""
         idx = self._which(which)
         if idx.size == 0:
             return
@@ -315,10 +318,12 @@ class LayerSchedule(Controls):
         old = self.primary[idx]
         cur = self.clip_ids[idx, old]
         new = (cur + 1) % len(self.bank) if clip is None else _per_character(self._clip_id(clip), idx.shape, "clip")
-        # a running fade jumps to its target: drop every base layer but the primary
-        stale = (self.role[idx] == BASE) & (np.arange(self.num_slots)[None] != old[:, None])
+        # every base layer now on (the primary and those a running fade is taking out) fades out
+        # from its current weight: the weights go on summing to what they sum to now
+        w_now = self.weights[idx]
+        stale = ((self.role[idx] == BASE) & (self.clip_ids[idx] >= 0)
+                 & (np.arange(self.num_slots)[None] != old[:, None]))
         r, c = np.nonzero(stale)
-        self._clear(idx[r], c)
         slots = self._free_slots(idx)
         self.clip_ids[idx, slots] = new
         self.phases[idx, slots] = 0.0
@@ -332,13 +337,20 @@ class LayerSchedule(Controls):
         self._cursor[idx, slots] = 0
         self._schedule(idx, slots, 0.0, 1.0, d)
         fading = d > 0
-        self._schedule(idx, old, 1.0, 0.0, d)
+        scale = self.w_scale[idx, old]
+        self._schedule(idx, old, w_now[np.arange(len(idx)), old] / np.where(scale > 0, scale, 1.0), 0.0, d)
         self.release[idx, old] = True
         self.frozen[idx, old] = frozen
+        if len(r):
+            sc = self.w_scale[idx[r], c]
+            self._schedule(idx[r], c, w_now[r, c] / np.where(sc > 0, sc, 1.0), 0.0, d[r])
+            self.release[idx[r], c] = True
         self.primary[idx] = slots
         done = ~fading
         if done.any():
             self._clear(idx[done], old[done])
+            gone = done[r]
+            self._clear(idx[r][gone], c[gone])
 
     # ------------------------------------------------------------------ events and user curves
     def set_tracks(self, tracks):
