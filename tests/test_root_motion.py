@@ -159,10 +159,11 @@ def test_cross_fade_blends_the_deltas(frozen):
     for _ in range(K):
         anim.update(dt)
     z = anim.stack.root_transform[0, 2, 3] - z0
-    # step k moves dt·((1 - f_k)·v_A + f_k·v2) with f_k = k·dt / D; a frozen A moves nothing
+    # step k moves dt·((1 - f_k)·v_A + f_k·v2) with f_k = k·dt / D; a frozen A holds its pose but
+    # not its travel: it goes on at its clip's velocity (it moved nothing, and a walk braked to
+    # 0.2 m/s in one frame when a frozen fade to a run began)
     fsum = dt / D * K * (K + 1) / 2
-    va = 0.0 if frozen else v1
-    want = va * dt * (K - fsum) + v2 * dt * fsum
+    want = v1 * dt * (K - fsum) + v2 * dt * fsum
     assert z == pytest.approx(want, abs=1e-4)
 
 

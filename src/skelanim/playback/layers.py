@@ -17,7 +17,7 @@ from ..runtime.buffers import empty_aligned
 from ..runtime import Pose, blend_layers, pose_to_world, orient_bones, skinning_matrices
 from ..runtime.blending import OVERRIDE
 from .schedule import LayerSchedule, FREE, BASE, USER, MODES, _compiled   # noqa: F401  (re-exported)
-from .time_controller import LoopMode
+from .time_controller import LoopMode, advance_phase
 
 
 class LayerStack(LayerSchedule):
@@ -62,9 +62,33 @@ class LayerStack(LayerSchedule):
         """Advance every layer's time and weight schedule by ``dt`` seconds of wall time; with root
         motion applied, each character's world transform integrates the layers' root motion."""
         before = self._motion_phase() if self.root_motion == "apply" else None
+        ghost = self._frozen_motion(dt) if before is not None and self.frozen.any() else None
         super().advance(dt)
         if before is not None:
-            self._integrate(before, self._motion_phase())
+            after = self._motion_phase()
+            if ghost is not None:                # frozen layers move on as their clips would
+                sel, y, c = ghost
+                after[0][sel], after[1][sel] = y, c
+            self._integrate(before, after)
+
+    def _frozen_motion(self, dt):
+        """(slots, P) of the frozen layers a step of ``dt`` later, as if they still played: a frozen
+        transition holds the old clip's pose, not its travel, so the root keeps the old clip's
+        velocity while it fades out (with no motion from it, the weighted mean of the layers' motion
+        braked a walk to a run from 1.125 to 0.20 m/s in one frame)."""
+        sel = self.frozen & (self.clip_ids >= 0)
+        if not sel.any():
+            return None
+        dt = float(dt)
+        if not np.isfinite(dt):
+            return None                          # (advance refuses it, saying so)
+        r, c = np.nonzero(sel)
+        step = dt * self.rate[r] * self.time_scale[r, c]
+        ids = self.clip_ids[r, c]
+        loops = np.broadcast_to(self.loops, self.clip_ids.shape)[r, c]
+        ph = advance_phase(self.phases[r, c], step, self.bank.durations[ids], loops)
+        y, cc = self._rm.unwrapped(ids, ph, loops)
+        return (r, c), y, cc
 
     # ------------------------------------------------------------------ root motion
     def set_root_motion(self, mode):
