@@ -3,7 +3,7 @@
 Keys (also shown in the window with H):
 
 ====================  ==========================================================
-C / Shift+C           cross-fade to the next / previous clip (0.5 s)
+C / Shift+C           cross-fade to the next / previous clip (1 s, the design's t_start 0 to t_end 1)
 F                     frozen transition (the design's) or ordinary cross-fade
 Space                 play / pause
 R                     reverse
@@ -34,7 +34,7 @@ import numpy as np
 from ..errors import BackendError, MissingDependencyError
 
 SHOW = ("both", "skin", "bones")
-FADE_SECONDS = 0.5
+FADE_SECONDS = 1.0      # the design's transition: t_start = 0, t_end = 1 (one second)
 HELP = [   # key \t what it does
     "C / Shift+C\tnext / previous clip (cross-fade)",
     "F\tfrozen or ordinary cross-fade",
@@ -168,8 +168,12 @@ def view(a):
         def zoom(f):
             r.camera.zoom = float(np.clip(r.camera.zoom * f, 0.2, 8.0))
 
+        held = {glfw.KEY_LEFT, glfw.KEY_RIGHT, glfw.KEY_UP, glfw.KEY_DOWN, glfw.KEY_PAGE_UP, glfw.KEY_PAGE_DOWN}
+
         def on_key(win_, key, sc, action, mods):
-            if action not in (glfw.PRESS, glfw.REPEAT):
+            # a held key repeats the camera's moves only: held +, C or Space acted ~30 times a second
+            # (the speed x1.5^30 in a second, a fade restarted every frame)
+            if action != glfw.PRESS and not (action == glfw.REPEAT and key in held):
                 return
             c = anim.controller
             if key == glfw.KEY_C:
