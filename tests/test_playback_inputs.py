@@ -208,3 +208,10 @@ def test_time_controller_direction_attribute_is_checked():
     assert c.update(0.25) == pytest.approx(0.25)
     c.reverse()
     assert c.direction == 1 and c.update(0.25) == pytest.approx(0.5)
+
+
+def test_fade_clip_is_minus_one_where_no_character_fades(builtin):
+    c = Crowd(builtin.skeleton, builtin.clips, 3, clip=1)
+    assert c.fade_clip.tolist() == [-1, -1, -1]             # 0 is the idle clip: it said 0
+    c.crossfade_to([1], clip=2, duration=0.5)
+    assert c.fade_clip.tolist() == [-1, 1, -1]

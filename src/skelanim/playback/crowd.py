@@ -65,8 +65,10 @@ class Crowd(LayerStack):
 
     @property
     def fade_clip(self) -> np.ndarray:
+        """The clip each character fades from (N,), -1 where none is fading (0 is a clip), as
+        ``crossfade_state`` says it."""
         f, s, r = self._fade_slot()
-        return np.where(f, self.clip_ids[r, s], 0)
+        return np.where(f, self.clip_ids[r, s], -1)
 
     @property
     def fade_phase(self) -> np.ndarray:
