@@ -208,3 +208,15 @@ def test_gltf_skin_weights_and_material_indices_keep_the_specs_rules(tmp_path):
         skelanim.load(_skinned_gltf(tmp_path / "mat.gltf", ok, material=3))
     with pytest.warns(UserWarning, match="1 of 3 vertices have all skin weights 0"):
         skelanim.load(_skinned_gltf(tmp_path / "zero.gltf", [[0, 0, 0, 0]] + ok[1:]))
+
+
+def test_a_damaged_bvh_row_inside_the_motion_is_refused(tmp_path):
+    """Skipped with a warning, it moved every later frame one frame earlier (the last row alone may
+    still be dropped with a warning: test_hostile_input)."""
+    from conftest import TWO_JOINT_BVH_HEAD
+    from skelanim.errors import SkelanimError
+    rows = ["0 0 0 0 0 0 0 0 0", "1 0 0 0 0 0 0 0", "2 0 0 0 0 0 0 0 0", "3 0 0 0 0 0 0 0 0"]
+    p = tmp_path / "row.bvh"
+    p.write_text(TWO_JOINT_BVH_HEAD.replace("FRAMES", "4") + "\n".join(rows) + "\n")
+    with pytest.raises(SkelanimError, match="MOTION row 2 has 8 values, the HIERARCHY declares 9"):
+        skelanim.load(p)

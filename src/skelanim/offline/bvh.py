@@ -231,6 +231,10 @@ def parse_bvh(text: str, path="<bvh>", fps=None, end_sites=False) -> Asset:
         if len(good) == 0:
             raise fail(f"no MOTION row has the {n_ch} values the HIERARCHY declares")
         which = [k + 1 for k, r in enumerate(data) if len(r) != n_ch]
+        if which[0] < len(data):    # a damaged row inside: skipping it would move every later frame
+            k = which[0]
+            raise fail(f"MOTION row {k} has {len(data[k - 1])} values, the HIERARCHY declares {n_ch}: a damaged "
+                       f"row (skipping it would move the {len(data) - k} frames after it one frame earlier)")
         where = ", ".join(map(str, which[:5])) + (", ..." if len(which) > 5 else "")
         warnings.warn(f"{path}: {bad} MOTION row{'s do' if bad > 1 else ' does'} not have {n_ch} values "
                       f"(row{'s' if bad > 1 else ''} {where}); skipped", stacklevel=2)
