@@ -220,3 +220,16 @@ def test_a_damaged_bvh_row_inside_the_motion_is_refused(tmp_path):
     p.write_text(TWO_JOINT_BVH_HEAD.replace("FRAMES", "4") + "\n".join(rows) + "\n")
     with pytest.raises(SkelanimError, match="MOTION row 2 has 8 values, the HIERARCHY declares 9"):
         skelanim.load(p)
+
+
+def test_typed_arrays_of_the_wrong_kind_misaligned_or_shaped_by_a_dict_are_refused():
+    from skelanim.errors import FormatError
+    from skelanim.package import arrays
+    good = arrays.encode("clip", {"translations": np.zeros((2, 1, 3), np.float32)}, {"fps": 30})
+    assert arrays.decode(good, "clip", kinds={"translations": "f"})[1]["translations"].shape == (2, 1, 3)
+    ints = arrays.encode("clip", {"translations": np.zeros((2, 1, 3), np.int32)}, {"fps": 30})
+    with pytest.raises(FormatError, match="holds <i4, expected floats"):
+        arrays.decode(ints, "clip", kinds={"translations": "f"})
+    for desc in ('["<f4", [3], 1]', '["<f4", {"3": 0}, 0]'):
+        with pytest.raises(FormatError):
+            arrays.decode(_payload('{"kind": "clip", "meta": {}, "arrays": {"x": %s}}' % desc))

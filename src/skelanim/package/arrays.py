@@ -42,8 +42,10 @@ def _nbytes(shape, itemsize):
     return n
 
 
-def decode(payload, expect_kind: str | None = None, where=None):
-    """Returns (meta, arrays) with arrays as read-only views of ``payload``."""
+def decode(payload, expect_kind: str | None = None, where=None, kinds=None):
+    """Returns (meta, arrays) with arrays as read-only views of ``payload``. ``kinds`` {name: NumPy
+    dtype kinds, e.g. "f" or "iu"}: an array of another kind is a FormatError (translations stored
+    as ``<i4`` were read as integers)."""
     buf = memoryview(payload).cast("B")
     if len(buf) < 4:
         raise FormatError("payload truncated (no header)", where)
@@ -64,6 +66,8 @@ def decode(payload, expect_kind: str | None = None, where=None):
     for k, d in desc.items():
         try:
             dt, shape, off = d
+            if not isinstance(shape, list) or isinstance(off, bool):
+                raise TypeError
             dt = str(dt)
             shape = tuple(int(s) for s in shape)
             off = base + int(off)
@@ -71,6 +75,11 @@ def decode(payload, expect_kind: str | None = None, where=None):
             raise FormatError(f"array {k!r}: bad description", where) from None
         if dt not in _ALLOWED or any(s < 0 for s in shape) or off < 0:
             raise FormatError(f"array {k!r}: unsupported dtype {dt!r} or bad shape", where)
+        if (off - base) % 16:                        # the writer aligns every array to 16 bytes
+            raise FormatError(f"array {k!r}: offset {off - base} is not 16-byte aligned", where)
+        if kinds and k in kinds and np.dtype(dt).kind not in kinds[k]:
+            what = {"f": "floats", "iu": "integers", "u": "bytes"}.get(kinds[k], kinds[k])
+            raise FormatError(f"array {k!r} holds {dt}, expected {what}", where)
         n = _nbytes(shape, np.dtype(dt).itemsize)
         if n is None:
             raise FormatError(f"array {k!r} runs past the end of the payload", where)

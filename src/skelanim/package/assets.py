@@ -29,7 +29,9 @@ def skeleton_to_chunk(sk: Skeleton):
 
 
 def skeleton_from_payload(payload, where=None) -> Skeleton:
-    meta, a = arrays.decode(payload, "skeleton", where)
+    meta, a = arrays.decode(payload, "skeleton", where, kinds={
+        "parents": "iu", "rest_translations": "f", "rest_rotations": "f", "rest_scales": "f", "inverse_bind": "f",
+        "scale_compensate": "iub", "inherit_mode": "iu"})
     try:
         return Skeleton(tuple(meta["names"]), a["parents"], a["rest_translations"], a["rest_rotations"],
                         a["rest_scales"], a["inverse_bind"], a.get("scale_compensate"), a.get("inherit_mode"))
@@ -46,7 +48,8 @@ def clip_to_chunk(c):
 
 
 def clip_from_payload(name, payload, where=None) -> Clip:
-    meta, a = arrays.decode(payload, "clip", where)
+    meta, a = arrays.decode(payload, "clip", where, kinds={
+        "translations": "f", "rotations": "f", "scales": "f", "times": "f", "morph_weights": "f"})
     try:
         return Clip(name, meta["fps"], a["translations"], a["rotations"], a["scales"], a.get("times"),
                     a.get("morph_weights"))
@@ -86,7 +89,9 @@ def mesh_to_chunk(m: Mesh):
 
 
 def mesh_from_payload(name, payload, where=None) -> Mesh:
-    meta, a = arrays.decode(payload, "mesh", where)
+    meta, a = arrays.decode(payload, "mesh", where, kinds={
+        "positions": "f", "triangles": "iu", "normals": "f", "uvs": "f", "morph_targets": "f", "morph_normals": "f",
+        "morph_defaults": "f", "color": "f", "vertex_colors": "f", "texture_png": "u"})
     try:
         return Mesh(name, a["positions"], a["triangles"], a.get("normals"), a.get("uvs"), group=meta.get("group", ""),
                     morph_targets=a.get("morph_targets"), morph_normals=a.get("morph_normals"),
@@ -104,7 +109,7 @@ def skin_to_chunk(s: Skin):
 
 
 def skin_from_payload(name, payload, where=None) -> Skin:
-    meta, a = arrays.decode(payload, "skin", where)
+    meta, a = arrays.decode(payload, "skin", where, kinds={"joints": "iu", "weights": "f", "dq_weights": "f"})
     try:
         return Skin(name, a["joints"], a["weights"], meta.get("method", "linear"), a.get("dq_weights"))
     except KeyError as e:
