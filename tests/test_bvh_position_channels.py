@@ -37,7 +37,7 @@ def test_root_position_channels_are_read_as_the_file_was_written(rel, adds):
     a = _load(rel)
     off, pos = _root_numbers(asset(rel))
     root = a.skeleton.names[0]
-    assert a.meta["position_channels"][root] == ("offset + channels" if adds else "channels")
+    assert a.meta.get("offset_plus_channels", []) == ([root] if adds else [])
     want = off + pos if adds else pos
     np.testing.assert_allclose(a.clips[0].translations[0, 0], want, atol=1e-4)
     # where the figure stands: its lowest joint a few cm over the floor at the median frame (the

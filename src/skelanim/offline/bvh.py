@@ -3,8 +3,8 @@ then MOTION with one row of channel values per frame.
 
 Any rotation order per joint (the order of its rotation channels: R = R_c1 · R_c2 · R_c3), 3 or
 6 channels. Position channels give the joint's position, or its offset from the OFFSET where the
-file was written so (:func:`_adds_to_offset`; ``meta["position_channels"]`` says which, per
-joint). End Sites are not joints by default (their offsets
+file was written so (:func:`_adds_to_offset`; ``meta["offset_plus_channels"]`` names those
+joints). End Sites are not joints by default (their offsets
 are kept in ``meta["end_sites"]``); ``end_sites=True`` adds each as a joint named ``<parent>_End``
 without channels (toe tips and head tops, for contact detection). A frame count that disagrees with
 the data rows is tolerated with a warning.
@@ -278,8 +278,7 @@ def parse_bvh(text: str, path="<bvh>", fps=None, end_sites=False) -> Asset:
                  meta={"format": "bvh", "unit_cm": 1.0, "frame_time": frame_time,
                        "rotation_orders": sorted({"".join(_ROT[c] for c in ch if c in _ROT) for ch in channels} - {""}),
                        "end_sites": end_sites_meta, "end_site_joints": bool(end_sites),
-                       "position_channels": {n: ("offset + channels" if n in added else "channels")
-                                             for n, ch in zip(names, channels) if any(c in _POS for c in ch)}})
+                       **({"offset_plus_channels": added} if added else {})})
 
 
 def _adds_to_offset(offset, values, pos):

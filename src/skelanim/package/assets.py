@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -116,6 +117,18 @@ def skin_from_payload(name, payload, where=None) -> Skin:
         raise FormatError(f"skin chunk {name!r} lacks {e}", where) from None
 
 
+@contextmanager
+def _in_chunk(ctype, name, where):
+    """Errors about a chunk's payload name the chunk ("payload truncated (no header)" said not
+    which of a package's chunks), unless they name it already."""
+    try:
+        yield
+    except SkelanimError as e:
+        if repr(str(name)) in e.problem and ctype not in ("SKEL",):
+            raise
+        raise type(e)(f"{ctype} chunk {str(name)!r}: {e.problem}", e.path or where) from None
+
+
 def source_name(source: str) -> str:
     """What a package records of its source: the file name only, so that the same source converted
     on two machines (or from two folders) gives the same bytes, and no local path leaks into it."""
@@ -171,7 +184,8 @@ def asset_from_package(pkg: Package, summarize_compressed=False) -> Asset:
             raise ValueError
     except (ValueError, UnicodeDecodeError, RecursionError):
         raise FormatError("META chunk is not valid JSON", where) from None
-    sk = skeleton_from_payload(pkg.extract("SKEL", SKELETON_NAME), where)
+    with _in_chunk("SKEL", SKELETON_NAME, where):
+        sk = skeleton_from_payload(pkg.extract("SKEL", SKELETON_NAME), where)
     clips = []
     order = info.get("clips") or []
     kinds = {e.name: e.type for e in pkg.entries if e.type in ("CLIP", "CLPZ")}
@@ -179,7 +193,8 @@ def asset_from_package(pkg: Package, summarize_compressed=False) -> Asset:
         if name not in kinds:
             continue
         if kinds[name] == "CLIP":
-            clips.append(clip_from_payload(name, pkg.extract("CLIP", name), where))
+            with _in_chunk("CLIP", name, where):
+                clips.append(clip_from_payload(name, pkg.extract("CLIP", name), where))
         else:
             payload = pkg.extract("CLPZ", name)
             summary = None
@@ -188,13 +203,19 @@ def asset_from_package(pkg: Package, summarize_compressed=False) -> Asset:
                 summary = summarize(name, payload)
             if summary is None:
                 from ..compress.clip import CompressedClip
-                summary = CompressedClip.from_payload(name, payload, where)
+                with _in_chunk("CLPZ", name, where):
+                    summary = CompressedClip.from_payload(name, payload, where)
             clips.append(summary)
     for c in clips:
         if c.num_joints != sk.num_joints:
             raise FormatError(f"clip {c.name!r} has {c.num_joints} joints, skeleton has {sk.num_joints}", where)
-    meshes = [mesh_from_payload(n, pkg.extract("MESH", n), where) for n in pkg.names("MESH")]
-    skins = [skin_from_payload(n, pkg.extract("SKIN", n), where) for n in pkg.names("SKIN")]
+    meshes, skins = [], []
+    for n in pkg.names("MESH"):
+        with _in_chunk("MESH", n, where):
+            meshes.append(mesh_from_payload(n, pkg.extract("MESH", n), where))
+    for n in pkg.names("SKIN"):
+        with _in_chunk("SKIN", n, where):
+            skins.append(skin_from_payload(n, pkg.extract("SKIN", n), where))
     for s in skins:
         if s.joints.size and int(s.joints.max()) >= sk.num_joints:
             raise FormatError(f"skin {s.mesh!r} references joint {int(s.joints.max())} of {sk.num_joints}", where)
