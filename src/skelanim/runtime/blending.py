@@ -118,6 +118,12 @@ def blend_weighted(poses, weights, masks=None, rest: Pose | None = None) -> Pose
     Per joint, each layer contributes ``weight * mask``; T and S are weighted means, rotations a
     normalized weighted sum after aligning every layer to the first's hemisphere. Where the total
     weight of a joint is 0, the ``rest`` pose (or the first pose) is used.
+
+    This is ozz's nlerp rule, not the layer stack's (:func:`blend_layers`, the Animator and Crowd:
+    a running slerp by ``w / total so far``, exact for two poses like :func:`blend2`): for three
+    poses within 60 degrees of each other the two differ by up to 1.8 degrees, and by up to 180 for
+    unrelated rotations, where aligning to the first pose's hemisphere decides. Compare a stack
+    with :func:`blend_layers`, not with this.
     """
     K = len(poses)
     if K == 0:
