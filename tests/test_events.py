@@ -11,12 +11,14 @@ from skelanim.errors import DataError, FormatError
 
 
 def _ref_count(te, old, new, d, mode):
-    """Reference: enumerate the crossing phases one by one."""
+    """Reference: enumerate the crossing phases one by one; playback starting at the clip's start
+    (forward from phase 0) fires an event at 0."""
     lo, hi = min(old, new), max(old, new)
     fwd = new >= old
     inside = (lambda p: lo < p <= hi) if fwd else (lambda p: lo <= p < hi)
+    at_start = int(old == 0 and new > old and te == 0)
     if mode == 1:                                   # once: the phase is clamped to [0, d]
-        return int(inside(te))
+        return int(inside(te)) + at_start
     period = d if mode == 0 else 2 * d
     firsts = [te] if mode == 0 else ([te, 2 * d - te] if 0 < te < d else [te])
     n = 0
@@ -24,7 +26,7 @@ def _ref_count(te, old, new, d, mode):
         k0 = math.floor((lo - f) / period) - 1
         k1 = math.ceil((hi - f) / period) + 1
         n += sum(inside(f + k * period) for k in range(k0, k1 + 1))
-    return n
+    return n + at_start
 
 
 @settings(max_examples=300)
@@ -101,3 +103,24 @@ def test_tracks_round_trip_through_the_package(tmp_path, builtin):
                         {"events": ["one"], "curves": []})
     with pytest.raises(FormatError, match="counts"):
         ClipTracks.from_payload("walk", bad)
+
+
+def test_an_event_at_the_start_fires_when_playback_starts_there(builtin):
+    """An event at 0 never fired on a once clip played from 0, and on a repeating clip only at its
+    first wrap; an event at a once clip's end fires on arriving there, not again when it plays back."""
+    from skelanim.playback.time_controller import LoopMode
+    d = builtin.clip("walk").duration
+    tr = {"walk": ClipTracks("walk", [(0.0, "start"), (d, "end")])}
+    once = Animator(builtin.skeleton, builtin.clips, clip="walk", loop=LoopMode.ONCE)
+    once.set_tracks(tr)
+    once.update(0.1)
+    assert once.events == [("walk", "start", 1)]
+    once.update(d)                                    # to the end, held
+    assert once.events == [("walk", "end", 1)]
+    once.controller.reverse()
+    once.update(0.1)                                  # back from the end: not again
+    assert once.events == []
+    rep = Animator(builtin.skeleton, builtin.clips, clip="walk")
+    rep.set_tracks(tr)
+    rep.update(0.1)
+    assert rep.events == [("walk", "start", 1)]

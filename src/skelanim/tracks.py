@@ -150,14 +150,19 @@ def crossings(event_times, old, new, duration, loop):
     """How many times each event is crossed when a phase goes from ``old`` to ``new`` (arrays (n,)):
     (n, E) counts. Forward, an event at t is crossed at the phases t + k·d in (old, new]; in
     reverse at those in [new, old). Repeat counts every loop skipped; ping-pong crosses t going
-    out (t + 2kd) and coming back (2d − t + 2kd); once counts at most one crossing."""
+    out (t + 2kd) and coming back (2d − t + 2kd); once counts at most one crossing. Playback
+    that starts at the clip's start (forward from phase 0: a layer's first update, or after a seek
+    to 0) includes it, [0, new]: an event at 0 fired on no once clip, and on a repeating one only at
+    its first wrap. (A once clip played back from its end does not fire an event there again: it
+    fired on arriving.)"""
     from .playback.time_controller import LoopMode
     te = np.asarray(event_times, np.float64)[None, :]
     o = np.asarray(old, np.float64)[:, None]
     n = np.asarray(new, np.float64)[:, None]
     d = np.asarray(duration, np.float64).reshape(-1, 1) * np.ones_like(o)
-    lo, hi = np.minimum(o, n), np.maximum(o, n)
     fwd = n >= o
+    mode = int(loop)
+    lo, hi = np.minimum(o, n), np.maximum(o, n)
 
     def count(first, period):
         """#{first + k·period in the half-open interval}: (lo, hi] forward, [lo, hi) backward."""
@@ -166,7 +171,6 @@ def crossings(event_times, old, new, duration, loop):
                      np.ceil((hi - first) / p) - np.ceil((lo - first) / p))
         return np.where(period > 0, a, 0.0)
 
-    mode = int(loop)
     if mode == int(LoopMode.REPEAT):
         c = count(te, d)
     elif mode == int(LoopMode.PING_PONG):
@@ -174,4 +178,5 @@ def crossings(event_times, old, new, duration, loop):
     else:
         inside = np.where(fwd, (lo < te) & (te <= hi), (lo <= te) & (te < hi))
         c = inside.astype(np.float64)
+    c = c + ((o == 0) & (n > o) & (te == 0))     # playing from the clip's start: (0, new] leaves 0 out
     return np.maximum(c, 0).astype(np.int64)
