@@ -307,7 +307,7 @@ MUTATIONS = [   # (pointer, value or DELETE, expected pointer in the message)
     ("/animations/0/channels", [], "/animations/0/channels"),
     ("/asset/version", "1.0", "/asset/version"),
     ("/asset", "DELETE", "/asset"),
-    ("/extensionsRequired", ["EXT_meshopt_compression"], "/extensionsRequired/0"),
+    ("/extensionsRequired", ["KHR_animation_pointer"], "/extensionsRequired/0"),
     ("/scene", 4, "/scene"),
 ]
 

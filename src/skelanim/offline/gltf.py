@@ -21,8 +21,9 @@ matrices are scene-space, as glTF skinning defines them). Node ``matrix`` or TRS
 - **Morph targets**: POSITION / NORMAL deltas (sparse too), default weights (node, then mesh),
   ``extras.targetNames``, and animated ``weights`` channels into ``Clip.morph_weights``.
 - **Extensions**: KHR_draco_mesh_compression (DracoPy), KHR_mesh_quantization,
-  KHR_texture_transform (``Mesh.uvs`` = the base colour texture's UV set, transformed); any other
-  *required* extension is refused.
+  KHR_texture_transform (``Mesh.uvs`` = the base colour texture's UV set, transformed),
+  EXT_meshopt_compression (gltfpack ``-c``; :mod:`.gltf_meshopt`); any other *required* extension
+  is refused.
 A file without animations is a static asset (no clips: commands use the rest pose).
 
 ``asset.meta`` keeps the links to the source: ``clip_starts`` (source time of each clip's 0),

@@ -34,6 +34,7 @@ from .gltf_accessors import (ATTRIBUTE_FORMATS, COMPONENT_DTYPE, COMPONENT_SIZE,
 from .gltf_container import (CHUNK_BIN, CHUNK_JSON, GLB_MAGIC, MAX_JSON_DEPTH, GltfFile,  # noqa: F401
                              _parse_json, _too_deep, parse_glb)
 from .gltf_fields import _Fail, _arr, _index, _int, _is_int, _numbers, _short, _string  # noqa: F401
+from .gltf_meshopt import decode_views, is_fallback
 from .gltf_uris import ENV_ALLOW, MAX_FILE_BYTES, _data_uri, _load_buffers, allowed_dirs, resolve_uri  # noqa: F401
 
 __all__ = ["GltfFile", "check_gltf", "check_document", "parse_glb", "resolve_uri", "allowed_dirs",
@@ -43,7 +44,7 @@ INTERPOLATIONS = ("LINEAR", "STEP", "CUBICSPLINE")
 PATHS = ("translation", "rotation", "scale", "weights")
 # extensions that change how geometry, skins or animation must be read: skelanim cannot honour them
 # (the importer refuses any other required extension it does not implement)
-UNSUPPORTED_REQUIRED = ("EXT_meshopt_compression", "KHR_animation_pointer")
+UNSUPPORTED_REQUIRED = ("KHR_animation_pointer",)
 
 
 def check_gltf(path, allow_dirs=(), max_bytes: int = MAX_FILE_BYTES) -> GltfFile:
@@ -68,6 +69,7 @@ def check_gltf(path, allow_dirs=(), max_bytes: int = MAX_FILE_BYTES) -> GltfFile
         gf = GltfFile(path, doc, glb=glb, bin=bin_chunk)
         _check_top(doc)
         gf.buffers = _load_buffers(doc, gf, allowed_dirs(allow_dirs))
+        decode_views(doc, gf.buffers)       # EXT_meshopt_compression: views read their decoded bytes
         check_document(doc, gf.buffers)
     except _Fail as e:
         raise ImporterError(f"{e.pointer}: {e.problem}" if e.pointer else e.problem, path) from None
@@ -118,6 +120,9 @@ def check_document(doc: dict, buffers: list) -> None:
         blen = doc["buffers"][b]["byteLength"]
         if off + n > blen:
             raise _Fail(p, f"bytes [{off}, {off + n}) lie outside buffer {b} ({blen} bytes)")
+        if is_fallback(doc["buffers"][b]):
+            raise _Fail(f"{p}/buffer", f"buffer {b} is EXT_meshopt_compression's fallback, which holds no bytes: "
+                                       f"only a compressed view may name it")
         _int(v, "byteStride", p, minimum=4, maximum=252)
         if "byteStride" in v and v["byteStride"] % 4:
             raise _Fail(f"{p}/byteStride", f"must be a multiple of 4, got {v['byteStride']}")
@@ -307,8 +312,12 @@ def _check_skin(doc, i, s, nnodes, nacc, buffers):
         if not np.isfinite(m).all():
             raise _Fail(f"{p}/inverseBindMatrices", f"accessor {ibm} has NaN or infinite values")
         last = np.abs(m[:, 3] - [0, 0, 0, 1]).max(axis=1)
+        # singular relative to its own scale: gltfpack folds the dequantization of its integer
+        # positions into the inverse bind matrices (scale ~1e-4: a determinant of ~1e-12), which is
+        # a fine matrix; one whose axes collapse is not
         det = np.abs(np.linalg.det(m[:, :3, :3]))
-        bad = np.nonzero((last > 1e-3) | ~(det > 1e-12))[0]
+        norms = np.linalg.norm(m[:, :3, :3], axis=1).prod(axis=1)
+        bad = np.nonzero((last > 1e-3) | ~(det > 1e-9 * norms) | ~(norms > 1e-30))[0]
         if bad.size:
             raise _Fail(f"{p}/inverseBindMatrices", f"matrix {int(bad[0])} (joint {js[int(bad[0])]}) is not an "
                                                     f"invertible affine transform")

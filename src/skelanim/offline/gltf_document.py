@@ -28,7 +28,9 @@ _NORM = {np.int8: 127.0, np.uint8: 255.0, np.int16: 32767.0, np.uint16: 65535.0,
 #  - KHR_mesh_quantization only widens the accessor types allowed for attributes, which the
 #    accessor decoder reads generically (normalized or not) and node transforms dequantize;
 #  - KHR_texture_transform is applied to the UV set of the base colour texture (gltf._base_color_uv).
-SUPPORTED_REQUIRED_EXTENSIONS = ("KHR_draco_mesh_compression", "KHR_mesh_quantization", "KHR_texture_transform")
+#  - EXT_meshopt_compression's views are decoded before the document is checked (gltf_meshopt.py).
+SUPPORTED_REQUIRED_EXTENSIONS = ("KHR_draco_mesh_compression", "KHR_mesh_quantization", "KHR_texture_transform",
+                                 "EXT_meshopt_compression")
 
 
 

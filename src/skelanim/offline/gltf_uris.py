@@ -13,6 +13,7 @@ from pathlib import Path
 from ..errors import SkelanimError
 from .gltf_container import GltfFile
 from .gltf_fields import _Fail, _int, _short
+from .gltf_meshopt import is_fallback
 
 
 MAX_FILE_BYTES = 1 << 31               # the .gltf/.glb file and each external buffer (2 GiB)
@@ -77,6 +78,9 @@ def _load_buffers(doc, gf: GltfFile, allow) -> list:
         p = f"/buffers/{i}"
         n = _int(b, "byteLength", p, required=True, minimum=1)
         uri = b.get("uri")
+        if uri is None and is_fallback(b):
+            out.append(b"")              # EXT_meshopt_compression's fallback: no bytes, no view reads it
+            continue
         if uri is None:
             if not gf.glb or i != 0:
                 raise _Fail(f"{p}/uri", "is required (only buffer 0 of a GLB may use the BIN chunk)")
