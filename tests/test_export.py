@@ -387,3 +387,22 @@ def test_glb_keeps_a_clips_nominal_frame_rate(tmp_path):
     assert extras["steps"]["fps"] == 30.0 and "fps" not in extras["uniform"]
     report = validate(p)
     assert report["issues"]["numErrors"] == 0
+
+
+def test_glb_of_keys_holding_their_value_at_their_instant(tmp_path):
+    """FBX constant-next keys become the key's value at its instant and the next one a nanosecond
+    later (two keys on one float32 time, or three with the left limit): the GLB is validator-clean
+    and plays the same away from those instants (three keys on a float32 time once garbled the
+    ramps around them: 4 units off)."""
+    a = skelanim.load(shared_asset("features/fbx/maya_anim_interpolation_7700_binary.fbx"))
+    p = tmp_path / "interp.glb"
+    write_glb(a, p)
+    validate(p)
+    b = skelanim.load(p)
+    c0, c1 = a.clips[0], b.clips[0]
+    kt = c0.frame_times()
+    t = np.random.default_rng(5).uniform(0, c0.duration, 400)
+    t = t[np.abs(t[:, None] - kt[None]).min(1) > 1e-4]                  # away from the instants
+    ib = [b.skeleton.names.index(n) for n in a.skeleton.names]
+    err = np.abs(world_positions(a.skeleton, c0, t) - world_positions(b.skeleton, c1, t)[:, ib]).max()
+    assert err <= TOL * a.skeleton.height()
