@@ -396,3 +396,66 @@ def test_joints_below_the_feet_stand_on_the_floor(builtin):
 
 
 LEGS_OZZ = (("LeftUpLeg", "LeftLeg", "LeftFoot"), ("RightUpLeg", "RightLeg", "RightFoot"))
+
+
+def _robot():
+    return skelanim.load(shared_asset("gltf/RobotExpressive_raylib.glb"))
+
+
+def test_an_ik_rig_walks_with_its_legs_and_feet():
+    """RobotExpressive: its legs hang off Body (above Hips), its feet off the root (an IK rig). The
+    CMU walk's hips travelled 5.9 m while the thighs and feet stood still; now Body carries the
+    hips' motion and each foot is carried where its shin's end is: thighs and feet travel as the
+    hips do, and the lowest foot stays by the floor."""
+    cmu = skelanim.load(shared_asset("bvh/cmu_12_01_walk.bvh"))
+    robot = _robot()
+    rep = []
+    out = retarget(cmu, robot, report=rep)
+    assert {r["target"]: r["how"] for r in rep}["Body"] == "carrier"
+    c = out.clips[0]
+    t = np.linspace(0, c.duration, 60)
+    P = _pos(out, c, t)
+    n = robot.skeleton.names
+    travel = lambda j: np.linalg.norm(P[-1, n.index(j), [0, 2]] - P[0, n.index(j), [0, 2]])
+    hips = travel("Hips")
+    assert hips > 3.0
+    for j in ("UpperLeg.L", "UpperLeg.R", "Foot.L", "Foot.R"):
+        assert abs(travel(j) - hips) < 0.15 * hips, (j, travel(j), hips)
+    feet = P[:, [n.index("Foot.L"), n.index("Foot.R")], 1]
+    assert feet.min() > -0.05 and np.median(feet.min(1)) < 0.3
+
+
+def test_a_forearm_whose_hand_no_role_names_points_where_the_source_forearm_does():
+    """The robot's forearms end in three Palm joints and a thumb, no 'hand': the forearm kept its
+    own rest elbow bend, 107 degrees off ozz's forearm; it now points at its children's centre
+    (2.2 degrees off: the centre is not Palm2, the source hand's match)."""
+    import warnings
+    from skelanim.units import normalize_asset
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ozz = normalize_asset(skelanim.load(shared_asset("fbx/ozz_pab_locomotions.fbx")), "m", "y")
+    robot = _robot()
+    out = retarget(ozz, robot, clips=["walk"])
+    src, dst = ozz.clip("walk"), out.clip("walk")
+    t = np.linspace(0, src.duration, 20)
+    Ps, Pt = _pos(ozz, src, t), _pos(out, dst, t)
+    si, ti = ozz.skeleton.index, robot.skeleton.index
+    for side, s in (("L", "Left"), ("R", "Right")):
+        ds = Ps[:, si(f"{s}hand" if s == "Left" else f"{s}Hand")] - Ps[:, si(f"{s}ForeArm")]
+        dt = Pt[:, ti(f"Palm2.{side}")] - Pt[:, ti(f"LowerArm.{side}")]
+        cos = np.sum(ds * dt, -1) / np.linalg.norm(ds, axis=-1) / np.linalg.norm(dt, axis=-1)
+        assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 6.0, side
+
+
+def test_a_chain_joint_stays_continuous_when_its_ends_turn_past_half_a_turn():
+    """Robot dance onto CMU: the head turns past 180 degrees from the chest, and CMU's in-between
+    Neck1 (a chain joint, halfway) flipped 163 degrees from one key to the next (the shortest
+    halfway rotation switched sides): now it turns on, no more between keys than the head does."""
+    cmu = skelanim.load(shared_asset("bvh/cmu_12_01_walk.bvh"))
+    robot = _robot()
+    out = retarget(robot, cmu, clips=["Robot_Dance"])
+    c = out.clips[0]
+    R = c.rotations[:, cmu.skeleton.index("Neck1")].astype(np.float64)
+    H = robot.clip("Robot_Dance").rotations[:, robot.skeleton.index("Head")].astype(np.float64)
+    step = lambda q: np.degrees(2 * np.arccos(np.clip(np.abs(np.sum(q[1:] * q[:-1], -1)), 0, 1)))
+    assert step(R).max() <= 1.5 * max(step(H).max(), 30.0)

@@ -192,6 +192,53 @@ def match_joints(source, target, mapping=None, fuzzy=0.75):
     return pairs, report
 
 
+def _carrier(ts, pairs):
+    """(joint, hips) when the target's upper legs do not hang below its hips (RobotExpressive: Body
+    holds Hips and both upper legs): the lowest joint above the hips and the legs, unmapped and
+    not a root of more than the body, then carries the source hips' motion with the hips (the legs
+    stayed where they stood while the hips walked 5.9 m); else None."""
+    r = _roles(ts)
+    hips = r.get("hips")
+    legs = [r.get(f"{s}_upleg") for s in _SIDES]
+    if hips is None or hips not in pairs or any(j is None or j not in pairs for j in legs):
+        return None
+    if all(hips in _ancestors(ts, j) for j in legs):
+        return None
+    common = set(_ancestors(ts, hips))
+    for j in legs:
+        common &= set(_ancestors(ts, j))
+    if not common:
+        return None
+    c = max(common, key=lambda k: len(_ancestors(ts, k)))      # the lowest
+    return (c, hips) if c not in pairs else None
+
+
+def _detached(ss, ts, pairs):
+    """{target joint: the target joint its bone hangs from} for mapped joints under an undriven
+    parent whose source parent's match (the nearest mapped source ancestor, through any target joint
+    mapped to it) is not their ancestor in the target: an IK rig's foot under the root
+    (RobotExpressive's Foot.L), which otherwise stayed where it stood while the leg walked (a 1.4 m
+    gap to its shin). A joint under a driven parent keeps the target's own hierarchy. In level order."""
+    by_source = {}
+    for t, s in pairs.items():
+        by_source.setdefault(s, []).append(t)
+    chain = chain_joints(ss, ts, pairs)
+    out = {}
+    for j in sorted(pairs, key=lambda k: len(_ancestors(ts, k))):
+        p = int(ts.parents[j])
+        if p >= 0 and (p in pairs or p in chain):   # hangs from a driven joint: the target's own anatomy
+            continue
+        up = next((a for a in _ancestors(ss, pairs[j]) if a in by_source), None)
+        if up is None:
+            continue
+        anc = set(_ancestors(ts, j))
+        cands = by_source[up]
+        if any(c in anc for c in cands):
+            continue
+        out[j] = max(cands, key=lambda k: len(_ancestors(ts, k)))      # (the lowest, if several)
+    return out
+
+
 def _kids(sk):
     out = [[] for _ in range(sk.num_joints)]
     for j, p in enumerate(sk.parents.tolist()):
@@ -377,7 +424,15 @@ def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=Fals
         src = normalize_asset(source, "m", "y")
         tgt = normalize_asset(target, "m", "y")
     ss, ts = src.skeleton, tgt.skeleton
+    if report is not None and not callable(getattr(report, "extend", None)):
+        raise UsageError(f"retarget: report must be a list (it is filled with the joint map's rows), "
+                         f"got {type(report).__name__}")
     pairs, rows = match_joints(ss, ts, mapping)
+    carrier = _carrier(ts, pairs)
+    if carrier is not None:                        # the legs hang off a joint above the hips
+        c, h = carrier
+        pairs[c] = pairs[h]
+        rows[c].update(source=ss.names[pairs[h]], how="carrier")
     if report is not None:
         report.extend(rows)
     if not pairs:
@@ -396,7 +451,7 @@ def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=Fals
     corr = _alignments(ss, ts, pairs, chain, ps_rest, pt_rest, A)
     align = {j: _qmul(q, qt_rest[j]) for j, q in corr.items()}
     roots_t = [j for j in pairs if not any(p in pairs for p in _ancestors(ts, j))]
-    hip_t = _roles(ts).get("hips", roots_t[0] if roots_t else None)
+    hip_t = carrier[0] if carrier is not None else _roles(ts).get("hips", roots_t[0] if roots_t else None)
     if hip_t not in pairs:
         hip_t = min(pairs)
     hip_s = pairs[hip_t]
@@ -412,6 +467,9 @@ def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=Fals
     if hs is None or ht is None:
         hs, ht = ps_rest[hip_s, 1] - ground_s, pt_rest[hip_t, 1] - ground_t
     ratio = ht / hs if hs > 1e-9 and ht > 1e-9 else ts.height() / ss.height()
+    detached = _detached(ss, ts, pairs)
+    rest_w = ts.rest_world().astype(np.float64)
+    detached_offset = {j: np.linalg.inv(rest_w[a]) @ np.r_[rest_w[j, :3, 3], 1.0] for j, a in detached.items()}
     # names or indices (``--clip 1``), as everywhere; an unknown name is refused, naming the closest
     wanted = {src.clip(n).name for n in clips} if clips else None
     out_clips = []
@@ -426,7 +484,7 @@ def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=Fals
         R = np.broadcast_to(ts.rest_rotations, (F, J, 4)).astype(np.float64).copy()
         S = np.broadcast_to(ts.rest_scales, (F, J, 3)).astype(np.float64).copy()
         Wq = np.zeros((F, J, 4)); Wm = np.zeros((F, J, 4, 4))
-        from .math import trs_to_mat, slerp
+        from .math import trs_to_mat
         Ds = _qmul(qs, _qconj(qs_rest)[None])      # (F, Js, 4) each source joint's world change from rest
         for level in ts.levels:
             for j in level.tolist():
@@ -439,7 +497,7 @@ def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=Fals
                         D = Ds[:, sj]
                     else:                          # inside a chain: the rotation spread along it
                         path, i, f = chain[j]
-                        D = np.asarray(slerp(Ds[:, path[i]], Ds[:, path[i + 1]], np.full((F, 1), f)), np.float64)
+                        D = _chain_slerp(Ds[:, path[i]], Ds[:, path[i + 1]], f)
                     D = _qmul(_qmul(A, D), _qconj(A))
                     qw = _qmul(D, align[j])
                     R[:, j] = _qmul(_qconj(np.broadcast_to(pq, qw.shape)), qw)
@@ -455,6 +513,16 @@ def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=Fals
                 else:
                     Wq[:, j] = _qmul(np.broadcast_to(pq, (F, 4)), R[:, j])
                 Wm[:, j] = pm @ trs_to_mat(T[:, j], R[:, j], S[:, j])
+        # joints that hang elsewhere than their bone's parent (an IK rig's feet under the root):
+        # where their bone's end is in the rest pose, carried by it
+        for j, a in detached.items():
+            want = Wm[:, a] @ detached_offset[j]
+            p = int(ts.parents[j])
+            inv = np.linalg.inv(Wm[:, p]) if p >= 0 else np.broadcast_to(np.eye(4), (F, 4, 4))
+            T[:, j] = (inv @ want[..., None])[..., :3, 0]
+            for k in [j] + _descendants(ts, j):
+                pk = int(ts.parents[k])
+                Wm[:, k] = (Wm[:, pk] if pk >= 0 else np.eye(4)) @ trs_to_mat(T[:, k], R[:, k], S[:, k])
         # floor contact: shift the hips (one height for the whole clip) so that the target's
         # lowest foot / toe height over the clip is the source's, scaled (leg proportions differ)
         # (every joint below a mapped foot counts, mapped or not: a toe or a toe's end keeps its rest
@@ -465,6 +533,11 @@ def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=Fals
             low_s = sorted({pairs[j] for j in feet} | {k for f in feet for k in _descendants(ss, pairs[f])})
             delta = ps[:, low_s, 1].min() * ratio - Wm[:, low_t, 1, 3].min()
             T[:, hip_t] += (hip_inv[..., :3, :3] @ np.array([0.0, delta, 0.0]))
+            for j in detached:                     # (not below the hips: shifted with them)
+                if hip_t not in _ancestors(ts, j):
+                    p = int(ts.parents[j])
+                    rot = np.linalg.inv(Wm[:, p, :3, :3]) if p >= 0 else np.eye(3)
+                    T[:, j] += rot @ np.array([0.0, delta, 0.0])
         if ik_feet:
             _fix_feet(ts, T, R, S, Wq, pairs, ps, hip_t, A, ratio)
         out_clips.append(Clip(d.name, d.fps, T, R, S, d.times))
@@ -503,6 +576,23 @@ def _fix_feet(ts, T, R, S, Wq, pairs, ps, hip_t, A, ratio):
 
 
 _BENT = np.sin(np.radians(15.0))      # a bend defines a roll reference when it is at least 15 degrees
+
+
+def _chain_slerp(a, b, f):
+    """(F, 4): the rotation a fraction ``f`` of the way from ``a`` to ``b`` (F, 4) at every frame, the
+    turn between them kept continuous over the frames rather than the shortest at each: a head turned
+    past 180 degrees from the chest flipped a chain joint between them by 163 degrees from one key to
+    the next (RobotExpressive's dance onto CMU's Neck1)."""
+    rel = _qmul(_qconj(a), b)
+    rel = rel * np.where(rel[:1, 3:] < 0, -1.0, 1.0)            # the first frame: the short way
+    flip = np.sum(rel[1:] * rel[:-1], axis=-1) < 0               # then each frame nearest the one before
+    sign = np.r_[1.0, np.cumprod(np.where(flip, -1.0, 1.0))][:, None]
+    rel = rel * sign
+    v = np.linalg.norm(rel[:, :3], axis=-1)
+    th = 2.0 * np.arctan2(v, rel[:, 3])                          # in [0, 2 pi): past pi where it turned on
+    axis = np.where(v[:, None] > 1e-12, rel[:, :3] / np.where(v > 1e-12, v, 1.0)[:, None], 0.0)
+    part = np.concatenate([axis * np.sin(f * th / 2)[:, None], np.cos(f * th / 2)[:, None]], -1)
+    return _qmul(a, part)
 
 
 def _bent(u, v):
@@ -560,8 +650,18 @@ def _alignments(ss, ts, pairs, chain, ps_rest, pt_rest, A):
         dt = None if tc is None else pt_rest[tc] - pt_rest[j]
         ds = None if tc is None else sdir(j, tc)
         if tc is None or np.linalg.norm(dt) < 1e-7 * size or np.linalg.norm(ds) < 1e-7 * size:
-            C[j] = C[anc] if (not below[j] and anc is not None) else _yaw_between_sides(ts, j, pairs, ps_rest,
-                                                                                        pt_rest, A)
+            if not below[j]:
+                # no driven joint below (a hand, a head, a forearm whose hand no role names): its bone
+                # points at its children's centre, where both rigs' joints have children (RobotExpressive's
+                # forearms, whose Palm joints are no hand, kept their own rest elbow bend: 95-107
+                # degrees off), else it continues its parent's alignment
+                q = _to_children(ss, ts, kids, j, pairs, ps_rest, pt_rest, A, size)
+                C[j] = q if q is not None else (C[anc] if anc is not None else ident)
+            elif _sided_pair(ts, j, pairs) is not None:           # hips, chest: a turn about +Y
+                C[j] = _yaw_between_sides(ts, j, pairs, ps_rest, pt_rest, A)
+            else:                # several driven joints below, no left / right pair: a hand's fingers
+                q = _to_children(ss, ts, kids, j, pairs, ps_rest, pt_rest, A, size)
+                C[j] = q if q is not None else ident
             continue
         q = _swing(dt, ds)
         nt = ns = None
@@ -578,6 +678,22 @@ def _alignments(ss, ts, pairs, chain, ps_rest, pt_rest, A):
             q = _qmul(_twist(ds, _qrot(q, nt), ns), q)
         C[j] = q
     return C
+
+
+def _to_children(ss, ts, kids, j, pairs, ps_rest, pt_rest, A, size):
+    """The swing taking target joint j's direction to its children's centre onto the source's (its
+    joint to its children's centre), or None where either has no children or no such direction."""
+    if j not in pairs:
+        return None
+    kt = kids[j]
+    ks = [k for k in range(ss.num_joints) if int(ss.parents[k]) == pairs[j]]
+    if not kt or not ks:
+        return None
+    dt = pt_rest[kt].mean(0) - pt_rest[j]
+    ds = _qrot(A, ps_rest[ks].mean(0) - ps_rest[pairs[j]])
+    if np.linalg.norm(dt) < 1e-7 * size or np.linalg.norm(ds) < 1e-7 * size:
+        return None
+    return _swing(dt, ds)
 
 
 def _yaw_between_sides(ts, j, pairs, ps_rest, pt_rest, A):
