@@ -251,3 +251,18 @@ def test_extraction_axes_and_yaw_are_configurable():
     k = Animator(sk, [clip])
     for _ in range(10):
         np.testing.assert_allclose(a.update(0.05).world, k.update(0.05).world, atol=2e-4)
+
+
+def test_bake_of_the_built_in_walk_applies_its_own_travel(builtin):
+    """The built-in clips are authored in place, their travel a root-motion track of their own
+    (render and the demo play them so): ``bake builtin --root-motion apply`` stood still (extracting
+    found nothing to apply). It now moves at the walk's stance speed, the same as the Animator."""
+    from skelanim import Animator
+    from skelanim.bake import bake
+    from skelanim.builtin import root_motions
+    times = np.linspace(0, 3, 31)
+    w = bake(builtin, clip="walk", times=times, loop="repeat", root_motion="apply")["world"]
+    a = Animator(builtin.skeleton, builtin.clips, clip="walk", root_motion="apply", motions=root_motions(builtin))
+    z = [a.update(0.0 if k == 0 else 0.1).root[0][2, 3] for k in range(31)]
+    np.testing.assert_allclose(w[:, 0, 2, 3] - w[0, 0, 2, 3], np.array(z) - z[0], atol=1e-4)
+    assert w[-1, 0, 2, 3] - w[0, 0, 2, 3] > 3.0                          # 1.125 m/s for 3 s

@@ -170,7 +170,13 @@ def bake(asset, clip=None, fps=None, times=None, duration=None, backend="cpu", l
         from .clip import ClipBank
         from .runtime.root_motion import extract_root_motion, RootMotionBank, planar_matrix, asset_up
         up = asset_up(asset)
-        c_in, rm = extract_root_motion(sk, c, root=root, up=up)
+        if asset.source == "builtin" and root is None and any(x is c for x in asset.clips):
+            # the built-in clips are authored in place: their travel is their own root-motion track
+            # (as render and the demo play them; extracting found nothing to apply: the walk stood)
+            from .builtin import root_motions
+            c_in, rm = c, root_motions(asset)[next(i for i, x in enumerate(asset.clips) if x is c)]
+        else:
+            c_in, rm = extract_root_motion(sk, c, root=root, up=up)
         if root_motion == "apply":
             y, off = RootMotionBank(ClipBank([c_in]), [rm]).unwrapped(np.zeros(len(t), np.int64), t, int(mode))
             place = planar_matrix(y, off, up)                  # (T, 4, 4) each time's world transform
