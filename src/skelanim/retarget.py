@@ -448,7 +448,8 @@ def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=Fals
     fs, ft = _facing(ss, ps_rest), _facing(ts, pt_rest)
     A = _yaw(fs, ft) if fs is not None and ft is not None else np.array([0, 0, 0, 1.0])
     chain = chain_joints(ss, ts, pairs)           # unmapped joints inside a chain: interpolated
-    corr = _alignments(ss, ts, pairs, chain, ps_rest, pt_rest, A)
+    detached = _detached(ss, ts, pairs)
+    corr = _alignments(ss, ts, pairs, chain, ps_rest, pt_rest, A, {a: j for j, a in detached.items()})
     align = {j: _qmul(q, qt_rest[j]) for j, q in corr.items()}
     roots_t = [j for j in pairs if not any(p in pairs for p in _ancestors(ts, j))]
     hip_t = carrier[0] if carrier is not None else _roles(ts).get("hips", roots_t[0] if roots_t else None)
@@ -467,7 +468,6 @@ def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=Fals
     if hs is None or ht is None:
         hs, ht = ps_rest[hip_s, 1] - ground_s, pt_rest[hip_t, 1] - ground_t
     ratio = ht / hs if hs > 1e-9 and ht > 1e-9 else ts.height() / ss.height()
-    detached = _detached(ss, ts, pairs)
     rest_w = ts.rest_world().astype(np.float64)
     detached_offset = {j: np.linalg.inv(rest_w[a]) @ np.r_[rest_w[j, :3, 3], 1.0] for j, a in detached.items()}
     # names or indices (``--clip 1``), as everywhere; an unknown name is refused, naming the closest
@@ -608,7 +608,7 @@ def _twist(axis, a, b):
     return np.array([*(ax * np.sin(th / 2)), np.cos(th / 2)])
 
 
-def _alignments(ss, ts, pairs, chain, ps_rest, pt_rest, A):
+def _alignments(ss, ts, pairs, chain, ps_rest, pt_rest, A, ends=None):
     """Per driven target joint, the world rotation C that poses the target's rest bone as the
     source's rest bone (both rest poses in world space; the source's turned by the facing ``A``):
 
@@ -652,10 +652,18 @@ def _alignments(ss, ts, pairs, chain, ps_rest, pt_rest, A):
         if tc is None or np.linalg.norm(dt) < 1e-7 * size or np.linalg.norm(ds) < 1e-7 * size:
             if not below[j]:
                 # no driven joint below (a hand, a head, a forearm whose hand no role names): its bone
-                # points at its children's centre, where both rigs' joints have children (RobotExpressive's
-                # forearms, whose Palm joints are no hand, kept their own rest elbow bend: 95-107
-                # degrees off), else it continues its parent's alignment
-                q = _to_children(ss, ts, kids, j, pairs, ps_rest, pt_rest, A, size)
+                # points at the joint its bone ends in elsewhere in the hierarchy (an IK rig's shin at
+                # its foot, ``ends``), else at its children's centre where both rigs' joints have
+                # children (RobotExpressive's forearms, whose Palm joints are no hand, kept their own
+                # rest elbow bend: 95-107 degrees off), else it continues its parent's alignment
+                k = (ends or {}).get(j)
+                q = None
+                if k is not None and j in pairs:
+                    dt2, ds2 = pt_rest[k] - pt_rest[j], _qrot(A, ps_rest[pairs[k]] - ps_rest[pairs[j]])
+                    if np.linalg.norm(dt2) > 1e-7 * size and np.linalg.norm(ds2) > 1e-7 * size:
+                        q = _swing(dt2, ds2)
+                if q is None:
+                    q = _to_children(ss, ts, kids, j, pairs, ps_rest, pt_rest, A, size)
                 C[j] = q if q is not None else (C[anc] if anc is not None else ident)
             elif _sided_pair(ts, j, pairs) is not None:           # hips, chest: a turn about +Y
                 C[j] = _yaw_between_sides(ts, j, pairs, ps_rest, pt_rest, A)

@@ -126,7 +126,8 @@ def startup_rows(quick=False):
     ``startup_python`` (``python -c pass``) and ``startup_numpy`` (``import numpy``) are the floor
     under every command; ``startup_info`` is ``skelanim info`` on a small BVH (58 kB, 24 joints; the
     built-in character when the shared assets are missing), ``startup_info_glb`` on
-    RobotExpressive (1.6 MB GLB, 14 clips, morph targets). ``first_crowd_update``: the first
+    RobotExpressive (RobotExpressive_raylib.glb: 1.6 MB, 14 clips, 19 meshes; raylib's copy has no
+    morph targets). ``first_crowd_update``: the first
     ``Crowd.update`` of 1000 built-in characters after ``import skelanim`` and load (the kernels
     load from the cache in the background meanwhile: ``numba_ready_ms`` says when they were ready;
     ``process_ms`` / ``process_cpu_ms`` the whole process)."""
