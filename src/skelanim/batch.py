@@ -354,11 +354,11 @@ def summarize(results, wall_s=0.0, cores=1) -> dict:
     return s
 
 
-def print_summary(s, out=None):
+def print_summary(s, out=None, verb="converted"):
     import sys
     out = out or sys.stdout
     w = lambda m: print(m, file=out)
-    w(f"{plural(s['files'], 'file')}: {s['ok']} converted, {s['skipped']} up to date, {len(s['failed'])} failed; "
+    w(f"{plural(s['files'], 'file')}: {s['ok']} {verb}, {s['skipped']} up to date, {len(s['failed'])} failed; "
       f"{plural(s['clips'], 'clip')} in {s['wall_s']:.1f} s"
       + (f" ({s['clips_per_s']:.2f} clips/s, {s['clips_per_s_per_core']:.2f} per core on {s['cores']})"
          if s.get("clips_per_s") else ""))

@@ -28,7 +28,8 @@ def bake_command(a):
         say(line)
     atomic_write(out, file_writer=lambda f: np.savez(f, **d))
     say(f"wrote {out}: {plural(len(d['times']), 'frame')} x {len(d['joint_names'])} joints"
-         + (f", {d['skinned'].shape[1]} skinned vertices" if "skinned" in d else ""))
+         + (f", {d['skinned'].shape[1]} skinned vertices" if "skinned" in d else "")
+         + f" of clip {str(d['clip'])!r}" + (" (the first; --clip chooses)" if a.clip is None and len(asset.clips) > 1 else ""))
 
 
 def bench_command(a):
@@ -116,7 +117,7 @@ def batch_command(a, compress):
     if a.json:
         print(json.dumps(s, indent=1))
     else:
-        batch.print_summary(s)
+        batch.print_summary(s, verb="compressed" if compress else "converted")
     if a.plot:
         batch.plot_summary(s, a.plot)
         say(f"wrote plot {Path(a.plot).resolve()}")
@@ -205,6 +206,8 @@ def retarget_command(a):
         else:
             for r in rows:
                 print(f"  {r['target']:<24} <- {r['source'] or '-':<24} {r['how'] or 'unmapped (rest pose)'}")
+            print(f"  root scale {res.meta['retarget_root_scale']:g}: the target's travel per unit of the "
+                  f"source's (the hips' heights with straight legs)")
     n = sum(r["source"] is not None for r in rows)
     (write_glb if out.suffix.lower() == ".glb" else save_package)(res, out)
     say(f"wrote {out}: {plural(len(res.clips), 'clip')} on {res.skeleton.num_joints} joints "

@@ -239,6 +239,28 @@ def _detached(ss, ts, pairs):
     return out
 
 
+def _warn_body_plans(ss, ts, pairs, ps_rest, pt_rest, where):
+    """A warning when the two rigs' spines (hips to neck, in their rests) lean from up by more than
+    45 degrees apart: a biped onto a quadruped (the Fox: 79 degrees from up) stands it up on its
+    hind legs."""
+    import warnings
+    r = _roles(ts)
+    hips = r.get("hips")
+    top = next((r[k] for k in ("neck", "head", "chest") if r.get(k) in pairs), None)
+    if hips is None or hips not in pairs or top is None:
+        return
+    dt, ds = pt_rest[top] - pt_rest[hips], ps_rest[pairs[top]] - ps_rest[pairs[hips]]
+    nt, ns = np.linalg.norm(dt), np.linalg.norm(ds)
+    if nt < 1e-9 or ns < 1e-9:
+        return
+    ang = np.degrees(np.arccos(np.clip(abs(dt[1]) / nt, 0, 1))) - np.degrees(np.arccos(np.clip(abs(ds[1]) / ns, 0, 1)))
+    if abs(ang) > 45:
+        warnings.warn(f"{where}: the rigs' spines point {abs(ang):.0f} degrees apart from up in their rest "
+                      f"poses (a biped onto a quadruped?): the result takes the source's body plan (a "
+                      f"quadruped stands up on its hind legs); a --map of the legs alone keeps the target's",
+                      stacklevel=3)
+
+
 def _kids(sk):
     out = [[] for _ in range(sk.num_joints)]
     for j, p in enumerate(sk.parents.tolist()):
@@ -468,6 +490,7 @@ def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=Fals
     if hs is None or ht is None:
         hs, ht = ps_rest[hip_s, 1] - ground_s, pt_rest[hip_t, 1] - ground_t
     ratio = ht / hs if hs > 1e-9 and ht > 1e-9 else ts.height() / ss.height()
+    _warn_body_plans(ss, ts, pairs, ps_rest, pt_rest, source.where)
     rest_w = ts.rest_world().astype(np.float64)
     detached_offset = {j: np.linalg.inv(rest_w[a]) @ np.r_[rest_w[j, :3, 3], 1.0] for j, a in detached.items()}
     # names or indices (``--clip 1``), as everywhere; an unknown name is refused, naming the closest
@@ -545,6 +568,7 @@ def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=Fals
         raise DataError(f"no clip named {', '.join(clips)} in the source", source.where)
     meta = dict(tgt.meta)
     meta["retargeted_from"] = source.source
+    meta["retarget_root_scale"] = round(float(ratio), 6)     # the target's travel per unit of the source's
     names = {c.name for c in out_clips}          # timed events / user curves follow their clips
     tracks = {n: tr for n, tr in (getattr(source, "tracks", None) or {}).items() if n in names}
     # errors about the result's clips name the file they came from (its mesh stays the target's source)
