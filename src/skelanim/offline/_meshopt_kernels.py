@@ -169,6 +169,33 @@ def _varint(src, pos, limit):
 
 
 @_kernel
+def _next_index(src, pos, limit, last):
+    """(last + the zigzag varint delta at ``pos``, the position after it) as a 32-bit index, or
+    (last, -1 / -2) where the varint is truncated / longer than 5 bytes (as ``_varint``)."""
+    v, p = _varint(src, pos, limit)
+    if p < 0:
+        return last, p
+    return (last + ((v >> 1) ^ -(v & 1))) & 0xffffffff, p
+
+
+@_kernel
+def _corner(k, nxt, last, vfifo, voff, vcount, src, data, limit):
+    """The vertex a triangle code's nibble ``k`` names: 0 the next new one, 1-14 one from the vertex
+    FIFO, 15 one coded as a delta from ``last``. Returns (index, nxt, last, position after it,
+    error: 0, _VERTEX_FIFO (an entry never written), _TRUNCATED or _VARINT)."""
+    if k == 0:
+        return nxt, (nxt + 1) & 0xffffffff, last, data, 0
+    if k < 15:
+        if k - 1 >= vcount:
+            return np.int64(0), nxt, last, data, _VERTEX_FIFO
+        return vfifo[(voff - k) & 15], nxt, last, data, 0
+    last, p = _next_index(src, data, limit, last)
+    if p < 0:
+        return np.int64(0), nxt, last, data, (_TRUNCATED if p == -1 else _VARINT)
+    return last, nxt, last, p, 0
+
+
+@_kernel
 def _triangle_kernel(src, tri_count, out):
     """Decode ``tri_count`` triangles into ``out`` (uint32, 3 per triangle). Returns (code, offset)."""
     n = src.shape[0]
@@ -264,40 +291,18 @@ def _triangle_kernel(src, tri_count, out):
                     a = nxt
                     nxt = (nxt + 1) & 0xffffffff
                 else:
-                    v, p = _varint(src, data, limit)
+                    last, p = _next_index(src, data, limit, last)
                     if p < 0:
                         return (_TRUNCATED if p == -1 else _VARINT), data
-                    data = p
-                    last = (last + ((v >> 1) ^ -(v & 1))) & 0xffffffff
-                    a = last
-                if z == 0:
-                    b = nxt
-                    nxt = (nxt + 1) & 0xffffffff
-                elif z < 15:
-                    if z - 1 >= vcount:
-                        return _VERTEX_FIFO, code + t
-                    b = vfifo[(voff - z) & 15]
-                else:
-                    v, p = _varint(src, data, limit)
-                    if p < 0:
-                        return (_TRUNCATED if p == -1 else _VARINT), data
-                    data = p
-                    last = (last + ((v >> 1) ^ -(v & 1))) & 0xffffffff
-                    b = last
-                if w == 0:
-                    cc = nxt
-                    nxt = (nxt + 1) & 0xffffffff
-                elif w < 15:
-                    if w - 1 >= vcount:
-                        return _VERTEX_FIFO, code + t
-                    cc = vfifo[(voff - w) & 15]
-                else:
-                    v, p = _varint(src, data, limit)
-                    if p < 0:
-                        return (_TRUNCATED if p == -1 else _VARINT), data
-                    data = p
-                    last = (last + ((v >> 1) ^ -(v & 1))) & 0xffffffff
-                    cc = last
+                    data, a = p, last
+                b, nxt, last, at, err = _corner(z, nxt, last, vfifo, voff, vcount, src, data, limit)
+                if err:
+                    return err, (code + t if err == _VERTEX_FIFO else data)
+                data = at
+                cc, nxt, last, at, err = _corner(w, nxt, last, vfifo, voff, vcount, src, data, limit)
+                if err:
+                    return err, (code + t if err == _VERTEX_FIFO else data)
+                data = at
                 push_b = z == 0 or z == 15
                 push_c = w == 0 or w == 15
             vfifo[voff] = a
