@@ -233,3 +233,17 @@ def test_typed_arrays_of_the_wrong_kind_misaligned_or_shaped_by_a_dict_are_refus
     for desc in ('["<f4", [3], 1]', '["<f4", {"3": 0}, 0]'):
         with pytest.raises(FormatError):
             arrays.decode(_payload('{"kind": "clip", "meta": {}, "arrays": {"x": %s}}' % desc))
+
+
+def test_a_slow_fbx_import_says_what_it_does(monkeypatch, capsys):
+    """ozz's FBX took 4 s to open without a word (its cubic curves are evaluated and resampled):
+    a worker still running after SAY_AFTER_S says so on stderr, and -q keeps it quiet."""
+    from skelanim import console
+    from skelanim.offline import fbx
+    monkeypatch.setattr(fbx, "SAY_AFTER_S", 0.01)
+    a = skelanim.load(asset("fbx/max7_skin_5000_binary.fbx"))
+    assert a.skeleton.num_joints > 1
+    assert "ufbx evaluates its curves in a child process" in capsys.readouterr().err
+    monkeypatch.setattr(console, "level", console.QUIET)
+    skelanim.load(asset("fbx/max7_skin_5000_binary.fbx"))
+    assert capsys.readouterr().err == ""

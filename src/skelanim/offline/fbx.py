@@ -81,10 +81,7 @@ def run_worker(mode, path, extra=(), timeout=TIMEOUT_S):
                *map(str, extra)]
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(
             [str(Path(__file__).resolve().parents[2])] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
-        try:
-            r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
-        except subprocess.TimeoutExpired:
-            raise ImporterError(f"the FBX parser did not finish within {timeout} s", path) from None
+        r = _run_saying(cmd, env, timeout, path)
         if r.returncode != 0 or not out.exists():
             msg = (r.stderr or "").strip().splitlines()
             tail = msg[-1] if msg else ""
@@ -95,6 +92,30 @@ def run_worker(mode, path, extra=(), timeout=TIMEOUT_S):
             raise ImporterError(f"the FBX parser failed (exit {r.returncode}): {tail}", path)
         with np.load(out, allow_pickle=False) as z:
             return {k: z[k] for k in z.files}
+
+
+SAY_AFTER_S = 1.5       # a worker still running by then is said (ozz's cubic curves: ~4 s)
+
+
+def _run_saying(cmd, env, timeout, path):
+    """subprocess.run of the worker, saying on stderr what it does once it has taken SAY_AFTER_S
+    (a big FBX's curves are evaluated and resampled for seconds, and nothing was said)."""
+    import time
+    from ..console import say
+    t0 = time.perf_counter()
+    with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) as p:
+        try:
+            try:
+                out, err = p.communicate(timeout=min(SAY_AFTER_S, timeout))
+            except subprocess.TimeoutExpired:
+                say(f"skelanim: reading {Path(path).name}: ufbx evaluates its curves in a child process, and "
+                    f"skelanim keeps the keys they need (a few seconds for a large file)")
+                out, err = p.communicate(timeout=max(timeout - (time.perf_counter() - t0), 0.1))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.communicate()
+            raise ImporterError(f"the FBX parser did not finish within {timeout} s", path) from None
+        return subprocess.CompletedProcess(cmd, p.returncode, out, err)
 
 
 METHODS = {0: "linear", 1: "linear", 2: "dual_quaternion", 3: "blended"}   # ufbx skinning_method
