@@ -21,7 +21,9 @@ from .errors import SkelanimError, FormatError, UsageError
 # ---------------------------------------------------------------------------------------- inputs
 def _refuse_mode(mode, path, expected="file"):
     if stat.S_ISDIR(mode):
-        raise SkelanimError(f"is a directory, expected a {expected}", path)
+        hint = ("; 'skelanim convert' and 'compress' take a folder (or a glob) and write one package per file"
+                if expected == "file" else "")
+        raise SkelanimError(f"is a directory, expected a {expected}{hint}", path)
     if not stat.S_ISREG(mode):
         kind = ("a FIFO" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode)
                 else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "not a regular file")
