@@ -179,6 +179,21 @@ def _next_index(src, pos, limit, last):
 
 
 @_kernel
+def _push_vertex(vfifo, voff, vcount, v):
+    """Push vertex ``v`` onto the 16-entry vertex FIFO: (its next offset, its entry count)."""
+    vfifo[voff] = v
+    return (voff + 1) & 15, min(vcount + 1, 16)
+
+
+@_kernel
+def _push_edge(edge_a, edge_b, eoff, x, y):
+    """Push edge (x, y) onto the 16-entry edge FIFO: its next offset."""
+    edge_a[eoff] = x
+    edge_b[eoff] = y
+    return (eoff + 1) & 15
+
+
+@_kernel
 def _corner(k, nxt, last, vfifo, voff, vcount, src, data, limit):
     """The vertex a triangle code's nibble ``k`` names: 0 the next new one, 1-14 one from the vertex
     FIFO, 15 one coded as a delta from ``last``. Returns (index, nxt, last, position after it,
@@ -225,9 +240,7 @@ def _triangle_kernel(src, tri_count, out):
             if lo == 0:
                 cc = nxt
                 nxt = (nxt + 1) & 0xffffffff
-                vfifo[voff] = cc
-                voff = (voff + 1) & 15
-                vcount = min(vcount + 1, 16)
+                voff, vcount = _push_vertex(vfifo, voff, vcount, cc)
             elif lo < 13:
                 if lo >= vcount:
                     return _VERTEX_FIFO, code + t
@@ -238,22 +251,15 @@ def _triangle_kernel(src, tri_count, out):
                 elif lo == 14:
                     last = (last + 1) & 0xffffffff
                 else:
-                    v, p = _varint(src, data, limit)
+                    last, p = _next_index(src, data, limit, last)
                     if p < 0:
                         return (_TRUNCATED if p == -1 else _VARINT), data
                     data = p
-                    last = (last + ((v >> 1) ^ -(v & 1))) & 0xffffffff
                 cc = last
-                vfifo[voff] = cc
-                voff = (voff + 1) & 15
-                vcount = min(vcount + 1, 16)
+                voff, vcount = _push_vertex(vfifo, voff, vcount, cc)
             # edges (c, b) then (a, c)
-            edge_a[eoff] = cc
-            edge_b[eoff] = b
-            eoff = (eoff + 1) & 15
-            edge_a[eoff] = a
-            edge_b[eoff] = cc
-            eoff = (eoff + 1) & 15
+            eoff = _push_edge(edge_a, edge_b, eoff, cc, b)
+            eoff = _push_edge(edge_a, edge_b, eoff, a, cc)
             ecount = min(ecount + 2, 16)
         else:
             if lo < 14:
@@ -305,27 +311,15 @@ def _triangle_kernel(src, tri_count, out):
                 data = at
                 push_b = z == 0 or z == 15
                 push_c = w == 0 or w == 15
-            vfifo[voff] = a
-            voff = (voff + 1) & 15
-            vcount = min(vcount + 1, 16)
+            voff, vcount = _push_vertex(vfifo, voff, vcount, a)
             if push_b:
-                vfifo[voff] = b
-                voff = (voff + 1) & 15
-                vcount = min(vcount + 1, 16)
+                voff, vcount = _push_vertex(vfifo, voff, vcount, b)
             if push_c:
-                vfifo[voff] = cc
-                voff = (voff + 1) & 15
-                vcount = min(vcount + 1, 16)
+                voff, vcount = _push_vertex(vfifo, voff, vcount, cc)
             # edges (b, a), (c, b), (a, c)
-            edge_a[eoff] = b
-            edge_b[eoff] = a
-            eoff = (eoff + 1) & 15
-            edge_a[eoff] = cc
-            edge_b[eoff] = b
-            eoff = (eoff + 1) & 15
-            edge_a[eoff] = a
-            edge_b[eoff] = cc
-            eoff = (eoff + 1) & 15
+            eoff = _push_edge(edge_a, edge_b, eoff, b, a)
+            eoff = _push_edge(edge_a, edge_b, eoff, cc, b)
+            eoff = _push_edge(edge_a, edge_b, eoff, a, cc)
             ecount = min(ecount + 3, 16)
         out[3 * t] = a
         out[3 * t + 1] = b
