@@ -2,10 +2,13 @@
 
 Everything a caller hands the stack is checked where it is given, before anything changes: layer
 weights in [0, 1], times and time scales finite, fade durations finite and >= 0, one value or one per
-character. :class:`Controls` holds the design's Time Controller controls of N characters, ``speed``,
-``direction`` (+1 / -1) and ``playing``, as validated (N,) arrays (see its comment).
+character, and a crowd that fits the machine's memory. :class:`Controls` holds the design's Time
+Controller controls of N characters, ``speed``, ``direction`` (+1 / -1) and ``playing``, as
+validated (N,) arrays (see its comment).
 """
 from __future__ import annotations
+
+import os
 
 import numpy as np
 
@@ -18,6 +21,22 @@ def _per_character(value, shape, what):
         return np.broadcast_to(value, shape).copy()
     except ValueError:
         raise DataError(f"{what}: one value or one per character ({shape[0]}), got shape {np.shape(value)}") from None
+
+
+CROWD_BYTES_PER_JOINT = 192       # a character's pose, world and skinning matrices per joint, at least
+
+
+def check_crowd_memory(n, J):
+    """A DataError, before anything is allocated, when n characters of J joints cannot fit in this
+    machine's memory (``Crowd(n=10**12)`` was a bare MemoryError, or a machine swapping)."""
+    need = n * max(J, 1) * CROWD_BYTES_PER_JOINT
+    try:
+        have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        have = None
+    if have and need > have:
+        raise DataError(f"{n} characters of {J} joints need at least {need / 2**30:.1f} GiB; this machine has "
+                        f"{have / 2**30:.1f} GiB")
 
 
 def check_layer_weight(weight, what="layer weight"):

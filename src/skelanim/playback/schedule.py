@@ -22,14 +22,12 @@ time: a fade rewound to before its start is at its start weight).
 """
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
 from ..errors import DataError, TimeError
 from ..runtime import _kernels
 from ..runtime.blending import OVERRIDE, ADDITIVE
-from .controls import (Controls, _first, _per_character, check_duration, check_finite_time,
+from .controls import (Controls, _first, _per_character, check_crowd_memory, check_duration, check_finite_time,
                        check_layer_weight)
 from .time_controller import LoopMode, advance_phase, phase_to_time
 
@@ -61,22 +59,6 @@ def _mode(m):
     return int(m)
 
 
-CROWD_BYTES_PER_JOINT = 192       # a character's pose, world and skinning matrices per joint, at least
-
-
-def _check_memory(n, J):
-    """A DataError, before anything is allocated, when n characters of J joints cannot fit in this
-    machine's memory (``Crowd(n=10**12)`` was a bare MemoryError, or a machine swapping)."""
-    need = n * max(J, 1) * CROWD_BYTES_PER_JOINT
-    try:
-        have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-    except (ValueError, OSError, AttributeError):
-        have = None
-    if have and need > have:
-        raise DataError(f"{n} characters of {J} joints need at least {need / 2**30:.1f} GiB; this machine has "
-                        f"{have / 2**30:.1f} GiB")
-
-
 class LayerSchedule(Controls):
     """The slots of N characters × L layers over ``self.bank`` (a :class:`~skelanim.clip.ClipBank`
     set by the subclass before :meth:`_init_slots`)."""
@@ -90,7 +72,7 @@ class LayerSchedule(Controls):
             raise DataError(f"a crowd needs at least one character, got {n}")
         if self.bank.num_joints != skeleton.num_joints:
             raise DataError(f"clips have {self.bank.num_joints} joints, the skeleton {skeleton.num_joints}")
-        _check_memory(n, skeleton.num_joints)
+        check_crowd_memory(n, skeleton.num_joints)
         self.n = n
         self._loop = LoopMode.parse(loop)
         self.threshold = float(threshold)
