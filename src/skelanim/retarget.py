@@ -72,7 +72,7 @@ def _carrier(ts, pairs):
     return (c, hips) if c not in pairs else None
 
 
-def _detached(ss, ts, pairs):
+def _detached(ss, ts, pairs, chain):
     """{target joint: the target joint its bone hangs from} for mapped joints under an undriven
     parent whose source parent's match (the nearest mapped source ancestor, through any target joint
     mapped to it) is not their ancestor in the target: an IK rig's foot under the root
@@ -81,7 +81,6 @@ def _detached(ss, ts, pairs):
     by_source = {}
     for t, s in pairs.items():
         by_source.setdefault(s, []).append(t)
-    chain = chain_joints(ss, ts, pairs)
     out = {}
     for j in sorted(pairs, key=lambda k: len(_ancestors(ts, k))):
         p = int(ts.parents[j])
@@ -269,11 +268,12 @@ def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=Fals
     fs, ft = _facing(ss, ps_rest), _facing(ts, pt_rest)
     A = _yaw(fs, ft) if fs is not None and ft is not None else np.array([0, 0, 0, 1.0])
     chain = chain_joints(ss, ts, pairs)           # unmapped joints inside a chain: interpolated
-    detached = _detached(ss, ts, pairs)
+    detached = _detached(ss, ts, pairs, chain)
     corr = _alignments(ss, ts, pairs, chain, ps_rest, pt_rest, A, {a: j for j, a in detached.items()})
     align = {j: _qmul(q, qt_rest[j]) for j, q in corr.items()}
+    roles_t = _roles(ts)
     roots_t = [j for j in pairs if not any(p in pairs for p in _ancestors(ts, j))]
-    hip_t = carrier[0] if carrier is not None else _roles(ts).get("hips", roots_t[0] if roots_t else None)
+    hip_t = carrier[0] if carrier is not None else roles_t.get("hips", roots_t[0] if roots_t else None)
     if hip_t not in pairs:
         hip_t = min(pairs)
     hip_s = pairs[hip_t]
@@ -281,7 +281,6 @@ def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=Fals
     ground_s = ps_rest[list(pairs.values()), 1].min(); ground_t = pt_rest[list(pairs), 1].min()
     # the scale of the root's motion: the ratio of the hips' heights with straight legs (mapped legs
     # only, the same legs in both rigs), else of the rest hips' heights, else of the rigs' heights
-    roles_t = _roles(ts)
     legs_t = [js for js in ([hip_t] + [roles_t.get(f"{side}_{r}") for r in ("upleg", "leg", "foot")]
                             for side in _SIDES) if all(j is not None and j in pairs for j in js)]
     hs = _leg_height(ss, ps_rest, [tuple(pairs[j] for j in js) for js in legs_t], ground_s)
@@ -290,6 +289,13 @@ def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=Fals
         hs, ht = ps_rest[hip_s, 1] - ground_s, pt_rest[hip_t, 1] - ground_t
     ratio = ht / hs if hs > 1e-9 and ht > 1e-9 else ts.height() / ss.height()
     _warn_body_plans(ss, ts, pairs, ps_rest, pt_rest, source.where)
+    # the joints the floor contact measures (every joint below a mapped foot counts, mapped or not: a
+    # toe or a toe's end keeps its rest transform under a foot that moves, and went 8-10 cm under the
+    # floor on ozz's Biped), in the target and the source
+    feet = [j for r, j in roles_t.items() if r.split("_")[-1] in ("foot", "toe") and j in pairs]
+    low_t = sorted(set(feet) | {k for f in feet for k in _descendants(ts, f)})
+    low_s = sorted({pairs[j] for j in feet} | {k for f in feet for k in _descendants(ss, pairs[f])})
+    shifted = [j for j in detached if hip_t not in _ancestors(ts, j)]   # floor shift: not below the hips
     rest_w = ts.rest_world().astype(np.float64)
     detached_offset = {j: np.linalg.inv(rest_w[a]) @ np.r_[rest_w[j, :3, 3], 1.0] for j, a in detached.items()}
     # names or indices (``--clip 1``), as everywhere; an unknown name is refused, naming the closest
@@ -347,19 +353,13 @@ def retarget(source, target, mapping=None, clips=None, report=None, ik_feet=Fals
                 Wm[:, k] = (Wm[:, pk] if pk >= 0 else np.eye(4)) @ trs_to_mat(T[:, k], R[:, k], S[:, k])
         # floor contact: shift the hips (one height for the whole clip) so that the target's
         # lowest foot / toe height over the clip is the source's, scaled (leg proportions differ)
-        # (every joint below a mapped foot counts, mapped or not: a toe or a toe's end keeps its rest
-        # transform under a foot that moves, and went 8-10 cm under the floor on ozz's Biped)
-        feet = [j for r, j in _roles(ts).items() if r.split("_")[-1] in ("foot", "toe") and j in pairs]
         if feet and hip_t is not None:
-            low_t = sorted(set(feet) | {k for f in feet for k in _descendants(ts, f)})
-            low_s = sorted({pairs[j] for j in feet} | {k for f in feet for k in _descendants(ss, pairs[f])})
             delta = ps[:, low_s, 1].min() * ratio - Wm[:, low_t, 1, 3].min()
             T[:, hip_t] += (hip_inv[..., :3, :3] @ np.array([0.0, delta, 0.0]))
-            for j in detached:                     # (not below the hips: shifted with them)
-                if hip_t not in _ancestors(ts, j):
-                    p = int(ts.parents[j])
-                    rot = np.linalg.inv(Wm[:, p, :3, :3]) if p >= 0 else np.eye(3)
-                    T[:, j] += rot @ np.array([0.0, delta, 0.0])
+            for j in shifted:
+                p = int(ts.parents[j])
+                rot = np.linalg.inv(Wm[:, p, :3, :3]) if p >= 0 else np.eye(3)
+                T[:, j] += rot @ np.array([0.0, delta, 0.0])
         if ik_feet:
             _fix_feet(ts, T, R, S, Wq, pairs, ps, hip_t, A, ratio)
         out_clips.append(Clip(d.name, d.fps, T, R, S, d.times))
