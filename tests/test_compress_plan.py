@@ -30,14 +30,28 @@ def test_xiao_scan_equals_the_numpy_reference(builtin, thr):
                                       xiao_keys_reference(builtin.skeleton, clip, thr))
 
 
-def test_lever_arms_are_the_farthest_distance_to_every_descendant(builtin):
-    """_Analysis.reach (the Numba kernel) against a plain loop over every (joint, ancestor) pair and
-    frame: the farthest the joint's origin gets from the ancestor's, plus the shell; bit for bit, as
-    the NumPy norm rounds (the widths, so the bytes, are read from these)."""
+@pytest.mark.parametrize("F,threads", [(23, 1), (700, 1), (700, 2)])
+def test_lever_arms_are_the_farthest_distance_to_every_descendant(builtin, F, threads):
+    """_Analysis.reach (the Numba kernel; over ranges of frames in parallel on a long clip with two
+    threads) against a plain loop over every (joint, ancestor) pair and frame: the farthest the
+    joint's origin gets from the ancestor's, plus the shell; bit for bit, as the NumPy norm rounds
+    (the widths, so the bytes, are read from these)."""
+    from skelanim.compress import _reach
+    from skelanim.threads import get_threads, set_threads
     sk = builtin.skeleton
-    c = _wobbly(builtin, F=23, seed=3)
+    c = _wobbly(builtin, F=F, seed=3)
     st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
-    an = _Analysis(sk, c, st)
+    before = get_threads()
+    calls = []
+    par = _reach.max_reach_par
+    try:
+        set_threads(threads)
+        _reach.max_reach_par = lambda *a: calls.append(a[-1]) or par(*a)
+        an = _Analysis(sk, c, st)
+    finally:
+        _reach.max_reach_par = par
+        set_threads(before)
+    assert calls == ([2] if threads == 2 else [])
     pos = an.raw_world[..., :3, 3].astype(np.float64)    # float32 worlds, differences in float64
     shell = st.shell_cm / st.unit_cm
     want = np.full(sk.num_joints, shell)

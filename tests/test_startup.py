@@ -172,7 +172,7 @@ def test_first_compression_says_it_compiles(tmp_path, monkeypatch):
     (``_jit.cached``: the module's key folder with an index file), and says nothing once it does."""
     from skelanim import _jit
     from skelanim.builtin import character
-    from skelanim.compress import CompressionSettings, _refine_kernels, _trial_kernels, codec
+    from skelanim.compress import CompressionSettings, _reach, _refine_kernels, _trial_kernels, codec
     monkeypatch.setenv("SKELANIM_CACHE_DIR", str(tmp_path))
     assert not _jit.cached(_trial_kernels.__name__) and not codec._encoder_cached()
     monkeypatch.setattr(codec, "compress_clip", lambda sk, c, st: (c, {}))       # the notice, not the work
@@ -180,7 +180,7 @@ def test_first_compression_says_it_compiles(tmp_path, monkeypatch):
     codec.compress_asset(character(), CompressionSettings(), progress=said.append)
     assert "compiling the encoder's kernels" in said[0] and "skelanim warmup" in said[0]
     assert said[1].startswith("compressing clip 1/")
-    for mod in (_trial_kernels, _refine_kernels):
+    for mod in (_trial_kernels, _refine_kernels, _reach):
         folder = _jit.cache_dir() / f"{mod.__name__}-{_jit._key(mod.__name__)}"
         folder.mkdir(parents=True)
         (folder / "kernel.nbi").write_bytes(b"")
@@ -210,3 +210,47 @@ def test_a_warmup_still_compiling_at_exit_is_said_not_silent():
     assert not t.is_alive() and quick.getvalue() == ""
     _kernels._join_at_exit(t, quick)            # a finished thread: nothing
     assert quick.getvalue() == ""
+
+
+def test_warmup_compiles_the_meshopt_decoders(tmp_path):
+    """``skelanim warmup`` compiles the EXT_meshopt_compression kernels too: on an empty cache, after
+    its meshopt step, decoding other streams (8-byte vertices, 16-bit triangles, a longer index
+    sequence) compiles nothing more, and a new process loads them from the cache."""
+    code = r"""
+import json, sys
+from skelanim import _jit
+from skelanim.offline import _meshopt_kernels
+from skelanim.offline.meshopt import decode_buffer_view
+from skelanim.warmup import _exercise_meshopt
+ds = _jit.registered("skelanim.offline._meshopt_kernels")
+miss = lambda: sum(sum(d.stats.cache_misses.values()) for d in ds)
+hits = lambda: sum(sum(d.stats.cache_hits.values()) for d in ds)
+_exercise_meshopt()
+warm = miss()
+decode_buffer_view(bytes([0xa0]) + bytes(8) + bytes(24) + bytes(range(1, 9)), 2, 8, "ATTRIBUTES")
+decode_buffer_view(bytes([0xe1, 0xf0, 0x00, 0xf0, 0x00]) + bytes(16), 12, 2, "TRIANGLES")
+decode_buffer_view(bytes([0xd1]) + bytes(40) + bytes(4), 40, 2, "INDICES")
+print(json.dumps({"warm": warm, "more": miss() - warm, "hits": hits()}))
+"""
+    first = json.loads(_run(code, SRC, tmp_path / "cache"))
+    assert first["warm"] >= 3 and first["more"] == 0 and first["hits"] == 0, first
+    again = json.loads(_run(code, SRC, tmp_path / "cache"))
+    assert again["warm"] == 0 and again["more"] == 0 and again["hits"] >= 3, again
+
+
+def test_full_warmup_runs_every_exercise(monkeypatch):
+    """``warmup()`` runs the crowd, the rest (skinning, morphs, compressed clips), the encoder and
+    the meshopt decoders; ``warmup(full=False)`` the crowd only (each stood in for by a recorder)."""
+    from skelanim import warmup as w
+    from skelanim.playback import layers
+    calls = []
+    monkeypatch.setattr(layers, "exercise_crowd", lambda n: calls.append(f"crowd {n}"))
+    for name in ("_exercise_rest", "_exercise_encoder", "_exercise_meshopt"):
+        monkeypatch.setattr(w, name, lambda name=name: calls.append(name))
+    from skelanim import _jit
+    monkeypatch.setattr(_jit, "load_cached", lambda ds: None)
+    w.warmup()
+    assert calls == ["crowd 2", "crowd 1000000", "_exercise_rest", "_exercise_encoder", "_exercise_meshopt"]
+    calls.clear()
+    w.warmup(full=False)
+    assert calls == ["crowd 2", "crowd 1000000"]

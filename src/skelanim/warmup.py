@@ -21,8 +21,8 @@ def _counts(dispatchers):
 
 
 def warmup(full: bool = True) -> dict:
-    """Load every cached kernel and compile what playback, skinning, morph targets and compressed
-    clips need (``full=False``: a crowd's update only). Returns ``{"loaded", "compiled", "seconds",
+    """Load every cached kernel and compile what playback, skinning, morph targets, compressed
+    clips and gltfpack's compressed meshes (EXT_meshopt_compression) need (``full=False``: a crowd's update only). Returns ``{"loaded", "compiled", "seconds",
     "cache_dir"}``: overloads loaded from the cache, compiled now, wall seconds."""
     t0 = time.perf_counter()
     from .runtime import _kernels
@@ -32,6 +32,7 @@ def warmup(full: bool = True) -> dict:
     from .runtime import _parallel_kernels, _skin_kernels, _stack_kernels  # noqa: F401  (registers their kernels)
     if full:
         from .compress import _sampler, bits, error  # noqa: F401
+        from .offline import _meshopt_kernels  # noqa: F401
     ds = _jit.registered("skelanim.")
     h0, m0 = _counts(ds)
     _jit.load_cached(ds)
@@ -41,6 +42,7 @@ def warmup(full: bool = True) -> dict:
     if full:
         _exercise_rest()
         _exercise_encoder()
+        _exercise_meshopt()
     ds = _jit.registered("skelanim.")
     h1, m1 = _counts(ds)
     return {"loaded": h1 - h0, "compiled": m1 - m0, "seconds": round(time.perf_counter() - t0, 3),
@@ -96,3 +98,15 @@ def _exercise_encoder():
     compress_clip(sk, clip, CompressionSettings(max_error_cm=0.01, search_threshold=True))
     compress_clip(sk, clip, CompressionSettings(max_error_cm=0.01, threshold_deg=0.0))
     compress_clip(sk, clip, CompressionSettings(max_error_cm=0.1, threshold_deg=0.5, budget_includes_keys=False))
+
+
+def _exercise_meshopt():
+    """The EXT_meshopt_compression decoders (``gltfpack -c`` files; ~2.7 s to compile on first use):
+    one tiny stream of each codec, the extension's own examples (the vertex codec's sentinel example
+    of its appendix, 16 elements of 4 bytes; two triangles of three new vertices and an edge; three
+    index deltas)."""
+    from .offline.meshopt import decode_buffer_view
+    group = bytes([0x17, 0x5f, 0xf0, 0xbc, 0x77, 0xa9, 0x21, 0x00, 0x34, 0xb5])
+    decode_buffer_view(bytes([0xa0, 0b10]) + group + bytes(31) + bytes([100, 1, 2, 3]), 16, 4, "ATTRIBUTES")
+    decode_buffer_view(bytes([0xe1, 0xf0, 0x00]) + bytes(16), 6, 4, "TRIANGLES")
+    decode_buffer_view(bytes([0xd1, 20, 0xa1, 0x1f, 10]) + bytes(4), 3, 4, "INDICES")

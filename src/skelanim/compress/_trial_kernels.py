@@ -1,8 +1,7 @@
 """The Numba kernels of the encoder's incremental trial evaluator (``_search.Evaluator``, where the
 method is described): decoding the plan's keys at given widths, the sampler's interpolation and
 forward kinematics per joint and frame, the error bound, and the per-segment evaluations (all
-joints, the joints below changed tracks, one track's subtree, the refinement's commits); also the
-encoder's lever arms (``max_reach``)."""
+joints, the joints below changed tracks, one track's subtree, the refinement's commits). The encoder's lever arms (``max_reach``) are in ``_reach``."""
 from __future__ import annotations
 
 import math
@@ -14,6 +13,7 @@ from .._jit import njit
 from ..runtime._numba_kernels import _slerp, rot_scale3x3
 from ..runtime._world_kernels import store_rows3
 from .error import joint_error
+from ._reach import max_reach  # noqa: F401  (importable from here as before)
 
 _exact = njit(fastmath=True, nogil=True, boundscheck=False, refcounts=False)
 _fast = njit(fastmath=True, nogil=True, boundscheck=False, inline="always", refcounts=False)
@@ -407,23 +407,3 @@ def eval_subtree_one(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub,
         if todo[g]:
             seg_ok[g] = _segment_sub(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, insub, wr, W, Wt, P,
                                      d, unit, budget, seg_pass, hot, L[g])
-
-
-@njit(nogil=True, boundscheck=False, refcounts=False)
-def max_reach(world, parents, shell, reach):
-    """reach[k] = max(reach[k], max over frames and over the joints j at or below k of |p[f, j] -
-    p[f, k]| + shell), p the translation column of the world matrices world (F, J, 3 or 4, 4),
-    each value widened to float64 (the encoder's lever arms; not fastmath: the same rounding as
-    NumPy's norm of the float64 differences, x² + y² + z² in order, then the square root)."""
-    F, J = world.shape[0], world.shape[1]
-    for j in range(J):
-        k = j
-        while k >= 0:
-            m = 0.0
-            for f in range(F):
-                x = np.float64(world[f, j, 0, 3]) - np.float64(world[f, k, 0, 3])
-                y = np.float64(world[f, j, 1, 3]) - np.float64(world[f, k, 1, 3])
-                z = np.float64(world[f, j, 2, 3]) - np.float64(world[f, k, 2, 3])
-                m = max(m, math.sqrt(x * x + y * y + z * z))
-            reach[k] = max(reach[k], m + shell)
-            k = parents[k]

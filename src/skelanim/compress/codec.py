@@ -356,10 +356,10 @@ def _encoder_cached() -> bool:
     compiles them: ~1 minute on a 2-core machine; ``skelanim warmup`` does it ahead of time)."""
     try:
         from .. import _jit
-        from . import _refine_kernels, _trial_kernels  # noqa: F401  (imported: their cache keys)
+        from . import _reach, _refine_kernels, _trial_kernels  # noqa: F401  (imported: their cache keys)
         from ..runtime import _kernels
         if not _kernels.available():
             return True                    # no Numba: nothing to compile
-        return _jit.cached(_trial_kernels.__name__) and _jit.cached(_refine_kernels.__name__)
+        return all(_jit.cached(m.__name__) for m in (_trial_kernels, _refine_kernels, _reach))
     except Exception:  # noqa: BLE001 - a notice only
         return True

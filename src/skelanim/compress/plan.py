@@ -36,8 +36,13 @@ class _Analysis:
         shell = settings.shell_cm / settings.unit_cm
         reach = np.full(J, shell)
         # the farthest each joint gets from each of its ancestors (and itself), plus the shell
-        from ._trial_kernels import max_reach
-        max_reach(self.raw_world, np.asarray(p, np.int64), float(shell), reach)
+        from ._reach import max_reach, max_reach_par
+        from ..threads import kernel_threads
+        n = kernel_threads()
+        if n > 1 and self.raw_world.shape[0] * J >= 8192:
+            max_reach_par(self.raw_world, np.asarray(p, np.int64), float(shell), reach, n)
+        else:
+            max_reach(self.raw_world, np.asarray(p, np.int64), float(shell), reach)
         self.reach = reach
         self.skeleton = skeleton
         self.plans = {}         # what _Plan computes once per kept-key set (every packing shares it)
