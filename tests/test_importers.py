@@ -260,3 +260,27 @@ def test_unsupported_extension(tmp_path):
     p.write_text("v 0 0 0")
     with pytest.raises(SkelanimError, match="unsupported"):
         load(p)
+
+
+def test_fbx_clips_are_the_files_takes_not_ufbxs_internal_stack():
+    """3ds Max 7's FBX 5000 file lists one take ("Take 001"); ufbx adds a zero-length stack and layer
+    named "(internal)" beside it, which was imported and listed as a second, one-key clip."""
+    a = load(asset("fbx/max7_skin_5000_binary.fbx"))
+    assert [c.name for c in a.clips] == ["Take 001"]
+    assert a.clips[0].duration == pytest.approx(2 / 3, abs=1e-6)
+
+
+def test_an_internal_stack_alone_is_kept_and_a_named_one_always():
+    """Only ufbx's own zero-length "(internal)" stack (every layer "(internal)") beside another is left
+    out: alone it is the file's only animation, and a stack a user named so, or one with a length, stays."""
+    from types import SimpleNamespace as NS
+    from skelanim.offline._fbx_scene import authored_stacks
+    layer = NS(name="(internal)")
+    internal = NS(name="(internal)", time_begin=0.0, time_end=0.0, layers=[layer])
+    take = NS(name="Take 001", time_begin=0.0, time_end=0.5, layers=[NS(name="BaseLayer")])
+    long_internal = NS(name="(internal)", time_begin=0.0, time_end=1.0, layers=[layer])
+    user_layer = NS(name="(internal)", time_begin=0.0, time_end=0.0, layers=[NS(name="BaseLayer")])
+    assert authored_stacks([take, internal]) == [take]
+    assert authored_stacks([internal]) == [internal]
+    assert authored_stacks([take, long_internal]) == [take, long_internal]
+    assert authored_stacks([take, user_layer]) == [take, user_layer]

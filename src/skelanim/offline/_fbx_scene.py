@@ -69,6 +69,20 @@ def node_names(nodes):
     return names
 
 
+INTERNAL = "(internal)"       # the name ufbx gives the stack it makes for an old file's own curves
+
+
+def authored_stacks(stacks):
+    """The anim stacks a user made: without the zero-length ``(internal)`` stack (and layer) ufbx
+    adds beside the takes of an old file (3ds Max 7's FBX 5000 lists one take, "Take 001", and ufbx
+    reports a second stack, one key long, that no take of the file names); kept when it is the only one."""
+    for st in stacks:
+        keep(st)
+    own = [st for st in stacks if not (st.name == INTERNAL and float(st.time_end) <= float(st.time_begin)
+                                       and all(keep(L).name == INTERNAL for L in keep(list(st.layers))))]
+    return keep(own if own else stacks)
+
+
 class SceneInfo:
     """The scene's nodes, meshes, skins and which nodes become joints."""
 
@@ -84,7 +98,7 @@ class SceneInfo:
             self.parent.append(-1 if p is None else self.ids[p.element_id])
         self.root = self.ids[keep(scene.root_node).element_id]
         self.names = node_names(self.nodes)
-        self.stacks = keep(list(scene.anim_stacks))
+        self.stacks = authored_stacks(keep(list(scene.anim_stacks)))
         self.meshes = []          # (mesh index, mesh, instance node index, skin deformer or None)
         for mi, m in enumerate(keep(list(scene.meshes))):
             keep(m)
