@@ -247,3 +247,31 @@ def test_a_slow_fbx_import_says_what_it_does(monkeypatch, capsys):
     monkeypatch.setattr(console, "level", console.QUIET)
     skelanim.load(asset("fbx/max7_skin_5000_binary.fbx"))
     assert capsys.readouterr().err == ""
+
+
+@pytest.mark.parametrize("cap", ["1", "120000000"])
+def test_the_fbx_worker_runs_under_a_memory_cap(tmp_path, monkeypatch, capsys, cap):
+    """The FBX worker had no memory cap: a file that makes the parser allocate without end took the
+    machine's memory. It runs under RLIMIT_DATA (three quarters of the machine's memory, or
+    SKELANIM_FBX_MEMORY_BYTES): past it (ufbx's own allocations, Python's, the BLAS library's), the
+    import is refused naming the file, the cap and the variable; exit 2, no traceback."""
+    import os
+    from skelanim.offline import fbx
+    path = asset("fbx/ozz_pab_locomotions.fbx")
+    monkeypatch.setenv("SKELANIM_FBX_MEMORY_BYTES", cap)
+    before = dict(os.environ)
+    with pytest.raises(skelanim.errors.ImporterError, match="more memory than the parser's cap") as e:
+        fbx.load_fbx(path)
+    assert str(path) in str(e.value) and "SKELANIM_FBX_MEMORY_BYTES" in str(e.value)
+    assert dict(os.environ) == before
+    assert main(["info", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "parser's cap" in err and "Traceback" not in err
+    monkeypatch.delenv("SKELANIM_FBX_MEMORY_BYTES")
+    assert fbx.load_fbx(path).skeleton.num_joints == 67       # the default cap: 3/4 of this machine's
+
+
+def test_the_default_fbx_memory_cap_is_three_quarters_of_the_machine():
+    import os
+    from skelanim.offline import fbx
+    assert fbx.memory_cap() == os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") * 3 // 4 > 2**30

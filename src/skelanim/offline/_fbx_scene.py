@@ -40,8 +40,23 @@ def load(path):
     import ufbx
     try:
         return keep(ufbx.load_file(path))
+    except MemoryError:
+        fail(out_of_memory())
     except Exception as e:  # ufbx.Error and friends
+        if "out of memory" in str(e).lower():
+            fail(out_of_memory())
         fail(f"{_what_failed(path)} (ufbx: {e})")
+
+
+MEMORY_ENV = "SKELANIM_FBX_MEMORY_BYTES"     # the worker's memory cap (the parent sets it: fbx.memory_cap)
+
+
+def out_of_memory(cap=None):
+    """The message of a worker past its memory cap (``cap`` bytes; None: this process's ``MEMORY_ENV``)."""
+    cap = int(os.environ.get(MEMORY_ENV, "0") or 0) if cap is None else int(cap)
+    size = f"{cap / 2**30:.1f} GiB" if cap >= 2**30 else f"{cap / 2**20:.0f} MiB"
+    return (f"the FBX file needs more memory than the parser's cap of {size} ({MEMORY_ENV}; "
+            f"by default three quarters of this machine's memory)")
 
 
 def _what_failed(path):

@@ -30,7 +30,8 @@ from ._fbx_meshes import (_diffuse, compact, fan_corners, material_texture, mesh
                           mesh_parts, mesh_uvs, split_vertices, texture_entry)
 from ._fbx_resample import (AXIS_REACH, MAX_ROUNDS, MIN_SPAN, STEP_EPS, Evaluator, cat,  # noqa: F401
                             curve_times, eval_locals, eval_morphs, interpolate, resample, take)
-from ._fbx_scene import KEEP, SceneInfo, fail, keep, load, mat, node_names, v3  # noqa: F401
+from ._fbx_scene import (KEEP, MEMORY_ENV, SceneInfo, fail, keep, load, mat, node_names,  # noqa: F401
+                         out_of_memory, v3)
 
 
 def do_import(path, out, tol):
@@ -308,7 +309,34 @@ def do_joints(path, out, stack, times):
                  names=np.array(si.names))
 
 
+def _cap_memory():
+    """Cap this process's data memory (RLIMIT_DATA: heap and private mappings) at the parent's
+    ``MEMORY_ENV`` bytes, so a file that makes the parser allocate without end fails here, with a
+    message, instead of swapping the machine or meeting the kernel's out-of-memory killer."""
+    cap = int(os.environ.get(MEMORY_ENV, "0") or 0)
+    if cap > 0:
+        try:
+            import resource
+            soft, hard = resource.getrlimit(resource.RLIMIT_DATA)
+            if hard != resource.RLIM_INFINITY:
+                cap = min(cap, hard)
+            if soft == resource.RLIM_INFINITY or cap < soft:
+                resource.setrlimit(resource.RLIMIT_DATA, (cap, hard))
+        except (ImportError, ValueError, OSError):
+            pass
+    return cap
+
+
 def main(argv):
+    try:
+        import traceback          # what the work below imports: loaded before the cap
+        import ufbx  # noqa: F401
+        from skelanim.offline.fbx import length_scale  # noqa: F401
+        from skelanim.skeleton import Skeleton  # noqa: F401
+        np.ones((2, 2)) @ np.ones((2, 2))      # the BLAS library's buffers (allocated at first use)
+    except ImportError as e:
+        fail(f"import failed ({type(e).__name__}: {e})")
+    _cap_memory()
     try:
         mode, path, out = argv[:3]
         if mode == "import":
@@ -321,8 +349,9 @@ def main(argv):
             fail(f"unknown mode {mode}")
     except SystemExit:
         raise
+    except MemoryError:
+        fail(out_of_memory())
     except BaseException as e:  # report, never hang or dump a traceback to the user
-        import traceback
         traceback.print_exc()
         fail(f"import failed ({type(e).__name__}: {e})")
     sys.stdout.flush()

@@ -57,6 +57,7 @@ import numpy as np
 
 from ..asset import Asset, Mesh, Skin, top_k_influences
 from ..clip import Clip
+from ._fbx_scene import MEMORY_ENV
 from ..errors import ImporterError, MissingDependencyError
 from ..resample import resample_clip
 from ..skeleton import Skeleton
@@ -64,6 +65,15 @@ from .key_placement import length_scale  # noqa: F401  (the length tolerances ar
 
 TIMEOUT_S = 300
 TOLERANCE = 1e-4        # of the length scale: 0.19 mm on a 1.86 m character (docs/fidelity.md)
+
+
+def memory_cap() -> int:
+    """The FBX worker's memory cap: three quarters of this machine's memory (0: none known). A file
+    that makes ufbx allocate past it is refused with a message rather than swapping the machine."""
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") * 3 // 4)
+    except (AttributeError, ValueError, OSError):
+        return 0
 
 
 def run_worker(mode, path, extra=(), timeout=TIMEOUT_S):
@@ -81,6 +91,8 @@ def run_worker(mode, path, extra=(), timeout=TIMEOUT_S):
                *map(str, extra)]
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(
             [str(Path(__file__).resolve().parents[2])] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
+        env.setdefault(MEMORY_ENV, str(memory_cap()))
+        env.setdefault("OPENBLAS_NUM_THREADS", "1")     # one BLAS buffer, made before the cap (the work is small)
         r = _run_saying(cmd, env, timeout, path)
         if r.returncode != 0 or not out.exists():
             msg = (r.stderr or "").strip().splitlines()
@@ -89,6 +101,9 @@ def run_worker(mode, path, extra=(), timeout=TIMEOUT_S):
                 raise ImporterError(f"the FBX parser crashed (signal {-r.returncode}); the file may be corrupt", path)
             if tail.startswith("ERROR:"):
                 raise ImporterError(tail[6:].strip(), path)
+            if "memory allocation" in tail.lower() or "out of memory" in tail.lower():
+                from ._fbx_scene import out_of_memory
+                raise ImporterError(out_of_memory(env[MEMORY_ENV]), path)
             raise ImporterError(f"the FBX parser failed (exit {r.returncode}): {tail}", path)
         with np.load(out, allow_pickle=False) as z:
             return {k: z[k] for k in z.files}
