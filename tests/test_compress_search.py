@@ -381,7 +381,7 @@ def test_encoder_kernels_compile_without_reference_counting():
     from skelanim.compress import _trial_kernels as tk, error
     from skelanim.runtime import _world_kernels as wk
     kernels = [tk.eval_all_one, tk.eval_inc_one, tk.eval_inc_par, tk.eval_subtree_one, tk.eval_subtree_par,
-               tk.commit_subtree_one, tk.decode_segments_one, tk.decode_segments_par, tk.decode_track_one,
+               tk.commit_subtree_one, tk.eval_all_par, tk.decode_segments_one, tk.decode_segments_par, tk.decode_track_one,
                tk.commit_keys, error._shell_error, error.joint_error, wk.pose_to_world_f64]
     assert [k.__name__ for k in kernels if k.targetoptions.get("_nrt", True)] == []
     opts = {k: v for k, v in wk.pose_to_world_f64.targetoptions.items() if k != "cache"}
@@ -503,3 +503,34 @@ def test_segments_read_by_a_trial_are_the_union_of_their_ranges():
             for g in np.nonzero(todo)[0]:
                 want[ev.dep_lo[g]:ev.dep_hi[g] + 1] = True
             np.testing.assert_array_equal(ev._read_by(todo), want)
+
+
+def test_the_committed_state_is_the_same_over_every_core(builtin):
+    """The refinement's committed state (``Evaluator.set_state``: world matrices, pass flags, the
+    frame each segment failed at) is computed segment by segment over every core on a long clip
+    (``eval_all_par``): bit for bit what one thread computes."""
+    from skelanim.compress import _search
+    from skelanim.threads import get_threads, set_threads
+    c = _wobbly(builtin, F=900, seed=4)
+    st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
+    keys = np.arange(c.num_frames)
+    an = _Analysis(builtin.skeleton, c, st)
+    before = get_threads()
+    out, picked = {}, []
+    real = _search._pick
+    try:
+        _search._pick = lambda par, one, work: picked.append((par.__name__, get_threads())) or real(par, one, work)
+        for n in (1, 2):
+            set_threads(n)
+            s = _Search(builtin.skeleton, c, keys, st, an, "segment_largest")
+            s.bisect(tol=codec.SEEDED_TOL)
+            ev = s.ev
+            ok = ev.set_state(s._widths(s.final))
+            out[n] = (ok, ev.W.copy(), ev.P.copy(), ev.hot.copy())
+    finally:
+        _search._pick = real
+        set_threads(before)
+    assert ("eval_all_par", 2) in picked
+    assert ev._work(np.ones(ev.G, bool), len(ev.parents)) >= _search.PARALLEL_WORK
+    for a, b in zip(out[1], out[2]):
+        assert np.array_equal(a, b)

@@ -508,10 +508,54 @@ def test_a_job_beside_holds_a_core_until_it_returns(threads2):
     with pytest.raises(ValueError):
         threads.beside(bad).result(10)
     assert threads.kernel_threads() == n
-    # the encoder's helper runs a job inline where this thread has a single core to give
-    from skelanim.compress.codec import _beside
-    inner = threads.beside(lambda: (_beside(threading.get_ident).result(), threading.get_ident())).result(10)
+    # a Lane (the encoder's jobs beside) runs a job inline where this thread has a single core to give
+    inner = threads.beside(lambda: (threads.Lane().submit(threading.get_ident).result(),
+                                    threading.get_ident())).result(10)
     assert inner[0] == inner[1]
+
+
+def test_a_lane_runs_its_jobs_in_order_beside_and_the_caller_takes_those_not_begun(threads2):
+    """threads.Lane: jobs run one at a time beside the caller, in the order given, holding one core
+    while any runs; a job not begun when its result is wanted runs in the caller (not after the
+    jobs before it); cancel drops a job not begun; errors come back from .result(); with one
+    thread every job runs at once, in the caller."""
+    import threading
+    from skelanim import threads
+    n = threads.get_threads()
+    lane = threads.Lane()
+    gate, began = threading.Event(), threading.Event()
+    ran = []
+
+    def first():
+        began.set()
+        gate.wait(10)
+        ran.append(("first", threading.get_ident()))
+        return threads.kernel_threads()
+    a = lane.submit(first)
+    b = lane.submit(lambda: ran.append(("second", threading.get_ident())) or "b")
+    c = lane.submit(lambda: ran.append(("third", threading.get_ident())))
+    d = lane.submit(lambda: 1 / 0)
+    assert began.wait(10)
+    assert threads.kernel_threads() == n - 1             # the lane holds a core while it drains
+    assert c.cancel() and not a.cancel()
+    assert b.result(10) == "b" and ran == [("second", threading.get_ident())]   # taken by the caller
+    gate.set()
+    assert a.result() == 1 and ran[1][0] == "first" and ran[1][1] != threading.get_ident()
+    with pytest.raises(ZeroDivisionError):
+        d.result()
+    assert [r[0] for r in ran] == ["second", "first"]     # the cancelled job never ran
+    for _ in range(100):
+        if threads.kernel_threads() == n:
+            break
+        import time
+        time.sleep(0.01)
+    assert threads.kernel_threads() == n                 # the core is back once the lane is empty
+    threads.set_threads(1)
+    try:
+        t = threads.Lane().submit(threading.get_ident)
+        assert t.begun and t.result() == threading.get_ident()
+    finally:
+        threads.set_threads(n)
 
 
 def test_jobs_beside_reuse_their_threads_and_a_forked_child_gets_its_own(threads2):

@@ -224,6 +224,91 @@ def beside(fn, *args):
         raise
 
 
+class Lane:
+    """Jobs run one at a time beside the caller, in the order given, on one core held while any
+    runs (:func:`beside`); a job not begun when its result is wanted runs in the caller instead
+    (``.result()``), so work queued behind a long job never waits while the caller could do it,
+    and work is never run early in the caller just because the core beside was busy. With no core
+    to spare (:func:`kernel_threads` < 2 when a job is given) the job runs at once, in the caller."""
+
+    def __init__(self):
+        self._queue = []                 # tasks not begun, in order
+        self._lock = threading.Lock()
+        self._draining = False
+
+    def submit(self, fn, *args):
+        task = _Task(self, fn, args)
+        if kernel_threads() < 2 and not self._draining:
+            task.run()
+            return task
+        with self._lock:
+            self._queue.append(task)
+            start = not self._draining
+            self._draining = True
+        if start:
+            try:
+                beside(self._drain)
+            except BaseException:
+                with self._lock:
+                    self._draining = False
+                raise
+        return task
+
+    def _take(self, task=None):
+        """The next task to run (``task``: that one, if not begun), marked begun; None if none."""
+        with self._lock:
+            if task is not None:
+                if task in self._queue:
+                    self._queue.remove(task)
+                    task.begun = True
+                    return task
+                return None
+            if not self._queue:
+                self._draining = False
+                return None
+            task = self._queue.pop(0)
+            task.begun = True
+            return task
+
+    def _drain(self):
+        while True:
+            task = self._take()
+            if task is None:
+                return
+            task.run()
+
+
+class _Task:
+    def __init__(self, lane, fn, args):
+        self.lane, self.fn, self.args = lane, fn, args
+        self.begun = False
+        self._done = threading.Event()
+        self._value = self._error = None
+
+    def run(self):
+        self.begun = True
+        try:
+            self._value = self.fn(*self.args)
+        except BaseException as e:  # noqa: BLE001 - raised again in .result()
+            self._error = e
+        finally:
+            self._done.set()
+
+    def cancel(self) -> bool:
+        """Drop the task if it has not begun (True); a begun one runs to its end (False)."""
+        return self.lane._take(self) is self
+
+    def result(self, timeout=None):
+        """The job's value (its error raised again); a job not begun runs here, now."""
+        if not self._done.is_set() and self.lane._take(self) is self:
+            self.run()
+        if not self._done.wait(timeout):
+            raise TimeoutError(f"a job beside did not finish within {timeout} s")
+        if self._error is not None:
+            raise self._error
+        return self._value
+
+
 _pool = None                       # (pid, executor) of the jobs beside
 _POOL_THREADS = 32                 # started only as jobs overlap: a job beside may start one of its own
 

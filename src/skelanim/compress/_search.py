@@ -30,7 +30,7 @@ from ._trial_kernels import (  # noqa: F401  (importable from here as before the
     INV255, INV_LEVELS, OTHERS, ONE, _quantize, _dequant, _decode_key, _decode_segment, _decode_track_segment,
     decode_segments_par, decode_segments_one, decode_track_one, commit_keys, frame_coords, compose, _passes,
     _segment_all, _segment_inc, eval_inc_par, eval_inc_one, _segment_sub, commit_subtree_one, eval_all_one,
-    eval_subtree_par, eval_subtree_one, max_reach,
+    eval_all_par, eval_subtree_par, eval_subtree_one, max_reach,
 )
 
 PARALLEL_WORK = 8192     # joint-frames (or track-keys) of a call below which one thread is faster
@@ -261,8 +261,9 @@ class Evaluator:
         self.seg_pass[:] = True
         self.ver[:] = 0
         self.failed = {}
-        eval_all_one(todo, *self._args(), self.keys["t"], self.keys["r"], self.keys["s"], self.parents, self.wr,
-                     self.W, self.P, self.d, self.unit, self.budget, True, self.hot, self.local, self.seg_pass)
+        run = _pick(eval_all_par, eval_all_one, self._work(todo, len(self.parents)))
+        run(todo, *self._args(), self.keys["t"], self.keys["r"], self.keys["s"], self.parents, self.wr,
+            self.W, self.P, self.d, self.unit, self.budget, True, self.hot, self.local, self.seg_pass)
         return self.seg_pass.copy()
 
     def trial_track(self, kind, a, col):

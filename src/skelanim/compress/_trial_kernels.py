@@ -392,6 +392,14 @@ def eval_all_one(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P
 
 
 @_par
+def eval_all_par(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d, unit, budget, full, hot, L, seg_ok):
+    for g in nb.prange(todo.shape[0]):
+        if todo[g]:
+            seg_ok[g] = _segment_all(g, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, wr, W, P, d, unit, budget, full,
+                                     hot, L[g])
+
+
+@_par
 def eval_subtree_par(todo, first_frame, i0, i1, alpha, Tk, Rk, Sk, parents, sub, insub, wr, W, Wt, P, d, unit,
                      budget, seg_pass, hot, L, seg_ok):
     for g in nb.prange(todo.shape[0]):

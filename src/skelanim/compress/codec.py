@@ -21,7 +21,7 @@ import numpy as np
 
 from ..asset import Asset
 from ..errors import CompressionError
-from ..threads import beside, get_threads, kernel_threads
+from ..threads import Lane, get_threads
 from .error import largest_error, measure_error
 from .settings import CompressionSettings
 from .clip import OTHERS, CompressedClip  # noqa: F401
@@ -80,7 +80,12 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
     sets = _key_sets(skeleton, clip, thresholds, settings, analysis)
     # (threshold's index, its tried entry), or (index, thr, keys, target, analysis, packing)
     jobs = _jobs(0, next(sets), packings)
-    rest = _beside(lambda: [x for i, ks in enumerate(sets, 1) for x in _jobs(i, ks, packings)])
+    # the work beside: one job at a time in this order, each run here instead if not begun when
+    # wanted (threads.Lane); the other thresholds' key sets are queued behind the first plan built
+    # ahead, which the next bisection needs sooner
+    lane = Lane()
+    find_rest = lambda: [x for i, ks in enumerate(sets, 1) for x in _jobs(i, ks, packings)]   # noqa: E731
+    rest = None
     threads = get_threads() > 1
     results, tried = [], []
     prev = None             # the last finished search: its answers seed the next one's bisection
@@ -89,7 +94,9 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
     n = -1
     while True:
         n += 1
-        if rest is not None and all(len(j) == 2 for j in jobs[n + 1:]):     # is this the last? the rest says
+        if find_rest is not None and all(len(j) == 2 for j in jobs[n + 1:]):     # is this the last? the rest says
+            rest, find_rest = lane.submit(find_rest), None
+        if rest is not None and all(len(j) == 2 for j in jobs[n + 1:]):
             jobs += rest.result()
             rest = None
         if n == len(jobs):
@@ -106,9 +113,11 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
         nxt = next((m for m in range(n + 1, len(jobs)) if len(jobs[m]) > 2), None)
         if threads and nxt is not None:
             _, _, k2, t2, a2, p2 = jobs[nxt]
-            built[nxt] = _beside(_Search, skeleton, t2, k2, settings, a2, p2, fast)
+            built[nxt] = lane.submit(_Search, skeleton, t2, k2, settings, a2, p2, fast)
+        if find_rest is not None:
+            rest, find_rest = lane.submit(find_rest), None
         if results and settings.refine and threads and nxt is None and rest is None:
-            pending = _beside(_bisect, search, prev, bound)
+            pending = lane.submit(_bisect, search, prev, bound)
             refined = min(results, key=lambda x: x[0])[-1]
             refined.refine(settings.refine)
             r = pending.result()
@@ -122,8 +131,14 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
                              floor_bytes=int(search.stopped))
         if r is not None:
             results.append((r[0], thr, packing, keys, target, an, search))
-    for b in built.values():        # a plan built ahead for a candidate not searched: let it finish
-        getattr(b, "exception", lambda: None)()
+    for b in built.values():        # a plan built ahead for a candidate not searched: dropped, or let finish
+        if not b.cancel():
+            try:
+                b.result()
+            except Exception:  # noqa: BLE001 - not used
+                pass
+    if rest is not None and not rest.cancel():
+        rest.result()
     if not results:
         msg = f"clip {clip.name!r}: no setting meets the {settings.max_error_cm} cm budget"
         if settings.threshold_deg > 0 and not settings.search_threshold:
@@ -137,7 +152,7 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
     cc = search.plan.encode(search.best[1], search.best[2])
     cc.sample(np.zeros(1), loop=False, cursor=np.zeros(1, np.int64))    # its sampler's tables, built once here
     # the error between keys (a report figure) beside the measurement that decides, when threads allow
-    between = _beside(error_between_keys, skeleton, clip, cc, settings)
+    between = lane.submit(error_between_keys, skeleton, clip, cc, settings)
     err = search.measure(cc)
     repaired, replaced = 0, False
     if (err["max_cm"] > settings.max_error_cm and search.ev is not None
@@ -233,15 +248,6 @@ class _Done:
 
     def result(self):
         return self.value
-
-
-def _beside(fn, *args):
-    """fn(*args) in a thread of its own when this thread's kernels may use more than one core (its
-    Numba kernels release the GIL; ``threads.beside``: it holds a core while it runs), else now;
-    ``.result()`` gives its value."""
-    if kernel_threads() < 2:
-        return _Done(fn(*args))
-    return beside(fn, *args)
 
 
 def _keys_alone_error(skeleton, clip, keyed, keys, settings, raw_world, limit):
