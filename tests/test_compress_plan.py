@@ -208,3 +208,27 @@ def test_one_tracks_widths_are_its_column(builtin):
                 for ad in (None, adj):
                     step = 0 if ad is None else ad[kind][:, a]
                     np.testing.assert_array_equal(np.clip(col + step, 0, MAX_BITS), plan.widths(kind, scale, ad)[:, a])
+
+
+def test_every_kinds_widths_at_once_are_each_kinds_widths(builtin):
+    """``_Plan.widths_all`` (the kinds' columns side by side, one pass) gives the integers
+    ``_Plan.widths`` gives kind by kind, at random per-segment scales with and without bit
+    adjustments, for every packing; a plan without tracks has no widths."""
+    from skelanim.compress.plan import _Plan
+    c = _wobbly(builtin, F=200, seed=7)
+    st = CompressionSettings(max_error_cm=0.01, unit_cm=100.0)
+    an = _Analysis(builtin.skeleton, c, st)
+    keys = np.arange(c.num_frames)
+    rng = np.random.default_rng(3)
+    for packing in ("drop_w", "segment_largest", "smallest_three"):
+        plan = _Plan(builtin.skeleton, c, keys, st, an, packing)
+        assert len(plan.tracks) >= 2
+        for t in range(50):
+            scale = 2.0 ** rng.uniform(-20, 12, plan.G)
+            adj = None if t % 2 else {k: rng.integers(-3, 4, plan.tracks[k]["sens"].shape) for k in plan.tracks}
+            both = plan.widths_all(scale, adj)
+            assert list(both) == list(plan.tracks)
+            for k in plan.tracks:
+                assert both[k].flags.c_contiguous and np.array_equal(both[k], plan.widths(k, scale, adj))
+    plan.tracks = {}
+    assert plan.widths_all(np.ones(plan.G)) == {}

@@ -58,7 +58,7 @@ class _Search:
         self.trials = 0
 
     def _widths(self, scale, adjust=None):
-        return {kind: self.plan.widths(kind, scale, adjust) for kind in self.kinds}
+        return self.plan.widths_all(scale, adjust)
 
     def trial(self, scale, adjust=None):
         """(pass per segment (G,), every segment passes, nbytes) of the encoding at a scale per
@@ -199,7 +199,7 @@ class _Search:
             ev.set_state(self._widths(final, adjust))
             # the scales stay: a track's widths are its column of these plus its adjustment, clipped
             # (``_Plan.widths``'s last step, the same integers)
-            base = {kind: self.plan.widths(kind, final) for kind in self.kinds}
+            base = self.plan.widths_all(final)
         todo = np.ones(self.G, np.bool_)       # the segments the track-by-track loop below refines
         ran = 0
         if ev is not None and FUSED_REFINE:

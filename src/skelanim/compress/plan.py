@@ -131,6 +131,7 @@ class _Plan:
         self.data = data
         self.meta = {"packing": packing, "threshold_deg": float(settings.threshold_deg), "segment": SEGMENT}
         self._size = None
+        self._cat = None        # widths_all's tables: the kinds' sensitivities and needs side by side
 
     def _kind(self, kind, data, shared, masks, full, keys, seg_starts, starts, Rk, L, stored_L, analysis, eps):
         """The tables of one track kind into ``data`` and, when it has animated tracks, self.tracks."""
@@ -233,6 +234,27 @@ class _Plan:
         if adj is not None:
             b = np.clip(b + adj, 0, MAX_BITS)
         return b
+
+    def widths_all(self, scale, adjust=None):
+        """:meth:`widths` of every kind {kind: (G, Ja)}, in one pass over the kinds' columns side by
+        side (the same elementwise arithmetic: the same integers; a third of the NumPy calls)."""
+        if not self.tracks:
+            return {}
+        if self._cat is None:
+            kinds = tuple(self.tracks)
+            cols = np.cumsum([0] + [self.tracks[k]["sens"].shape[1] for k in kinds])
+            self._cat = (kinds, cols, np.concatenate([self.tracks[k]["sens"] for k in kinds], 1),
+                         np.concatenate([self.tracks[k]["e_need"] for k in kinds], 1))
+        kinds, cols, sens, e_need = self._cat
+        emax = self.share * np.broadcast_to(np.asarray(scale, float), (self.G,))[:, None] / sens
+        with np.errstate(divide="ignore", invalid="ignore"):
+            b = np.ceil(np.log2(e_need / (2 * emax) + 1))
+        b = np.where(e_need / 2 <= emax, 0, np.clip(b, 1, MAX_BITS)).astype(np.int64)
+        if adjust is not None and any(k in adjust for k in kinds):
+            adj = np.concatenate([adjust[k] if k in adjust else np.zeros((self.G, cols[i + 1] - cols[i]), np.int64)
+                                  for i, k in enumerate(kinds)], 1)
+            b = np.clip(b + adj, 0, MAX_BITS)
+        return {k: np.ascontiguousarray(b[:, cols[i]:cols[i + 1]]) for i, k in enumerate(kinds)}
 
     def encode(self, scale, adjust=None):
         """The CompressedClip at a budget scale (per segment) and optional bit adjustments."""
