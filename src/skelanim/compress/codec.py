@@ -109,13 +109,13 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
         if i and not settings.search_threshold and not results:
             break               # the requested -t has no encoding within the budget: say so below
         bound = min(x[0] for x in results) if results and STOP_LOSERS else None
-        search = built.pop(n).result() if n in built else _Search(skeleton, target, keys, settings, an, packing, fast)
         nxt = next((m for m in range(n + 1, len(jobs)) if len(jobs[m]) > 2), None)
-        if threads and nxt is not None:
+        if threads and nxt is not None and nxt not in built:      # queued before this one is built
             _, _, k2, t2, a2, p2 = jobs[nxt]
             built[nxt] = lane.submit(_Search, skeleton, t2, k2, settings, a2, p2, fast)
         if find_rest is not None:
             rest, find_rest = lane.submit(find_rest), None
+        search = built.pop(n).result() if n in built else _Search(skeleton, target, keys, settings, an, packing, fast)
         if results and settings.refine and threads and nxt is None and rest is None:
             pending = lane.submit(_bisect, search, prev, bound)
             refined = min(results, key=lambda x: x[0])[-1]
@@ -152,7 +152,7 @@ def compress_clip(skeleton, clip, settings: CompressionSettings = CompressionSet
     cc = search.plan.encode(search.best[1], search.best[2])
     cc.sample(np.zeros(1), loop=False, cursor=np.zeros(1, np.int64))    # its sampler's tables, built once here
     # the error between keys (a report figure) beside the measurement that decides, when threads allow
-    between = lane.submit(error_between_keys, skeleton, clip, cc, settings)
+    between = _Between(lane, skeleton, clip, cc, settings, BETWEEN_PARTS if threads else 1)
     err = search.measure(cc)
     repaired, replaced = 0, False
     if (err["max_cm"] > settings.max_error_cm and search.ev is not None
@@ -242,6 +242,24 @@ def _bisect(search, prev, bound):
     return search.bisect(tol=SEEDED_TOL if SEEDED else None, bound=bound)
 
 
+BETWEEN_PARTS = 4      # parts of the probe times the error between keys is measured in, with threads
+
+
+class _Between:
+    """:func:`error_between_keys` in ``parts`` runs over the probe times, queued in ``lane`` (beside
+    the measurement that decides); ``.result()`` takes the parts not begun from the last one (the
+    lane runs them from the first), so the caller, once its measurement ends, shares the rest. The
+    same figure: the largest of the parts' largest errors."""
+
+    def __init__(self, lane, skeleton, clip, cc, settings, parts):
+        t = probe_times(clip)
+        self.parts = [lane.submit(error_between_keys, skeleton, clip, cc, settings, p)
+                      for p in np.array_split(t, max(1, min(parts, len(t))))]
+
+    def result(self):
+        return {"max_cm": max(p.result()["max_cm"] for p in reversed(self.parts))}
+
+
 class _Done:
     def __init__(self, value):
         self.value = value
@@ -298,9 +316,10 @@ def probe_times(clip, n_random=64, seed=0):
     return np.sort(np.concatenate([mid, rnd]))
 
 
-def error_between_keys(skeleton, raw_clip, lossy_clip, settings):
-    """The error metric at :func:`probe_times` (between the source keys) instead of at them."""
-    t = probe_times(raw_clip)
+def error_between_keys(skeleton, raw_clip, lossy_clip, settings, times=None):
+    """The error metric at :func:`probe_times` (between the source keys) instead of at them
+    (``times``: at those of them only)."""
+    t = probe_times(raw_clip) if times is None else np.asarray(times, float)
     if not len(t):
         return {"max_cm": 0.0}
     return {"max_cm": largest_error(skeleton, _AtTimes(raw_clip, t).sample(t), _AtTimes(lossy_clip, t).sample(t),
