@@ -314,3 +314,24 @@ def test_info_of_a_non_uniform_clip_prints_keys_not_a_frame_rate(tmp_path, capsy
     assert main(["info", str(tmp_path / "k.spu")]) == 0
     line = next(l for l in capsys.readouterr().out.splitlines() if "clip 'keyed'" in l)
     assert f"{c.num_frames} keys at the source's own times (dense, 1 step)" in line and "fps" not in line
+
+
+def test_view_takes_skinning_as_render_and_bake_do(capsys):
+    """The README says ``--skinning lbs|dqs`` works in bake, render and view; view refused it
+    ('unrecognized argument'). The viewer's renderer reads ``a.skinning``."""
+    p = build_parser()
+    for cmd in ("view", "render", "bake"):
+        extra = ["-o", "x.png"] if cmd != "view" else []
+        assert p.parse_args([cmd, "builtin", "--skinning", "dqs", *extra]).skinning == "dqs"
+    assert p.parse_args(["view", "builtin"]).skinning == "auto"
+    import inspect
+    from skelanim.render import viewer
+    assert 'skinning=getattr(a, "skinning", None)' in inspect.getsource(viewer)
+
+
+def test_render_refuses_duration_with_loops(capsys, tmp_path):
+    """``--duration`` and ``--loops`` are two ways to say a video's length; with both, --loops was
+    silently ignored (a 0.5 s GIF for --duration 0.5 --loops 2)."""
+    out = tmp_path / "x.gif"
+    assert main(["render", "--duration", "0.5", "--loops", "2", "-o", str(out)]) == 2
+    assert "--loops: not allowed with argument --duration" in capsys.readouterr().err and not out.exists()

@@ -308,10 +308,12 @@ def build_parser():
     s.add_argument("--time", type=_number, default=0.0, metavar="SECONDS",
                    help="start time in the first clip (a PNG shows this instant; default 0); the clip loops, so a "
                         "time before 0 or past its end wraps into it (said with a warning)")
-    s.add_argument("--duration", type=_positive, metavar="SECONDS",
-                   help="length of a GIF/MP4 (default: one cycle of each clip, times --loops); a PNG is one frame: "
-                        "--duration, --loops and --fps do not apply to it (a warning)")
-    s.add_argument("--loops", type=_jobs, default=1, metavar="N", help="cycles of a looping clip in a GIF/MP4 (default 1)")
+    length = s.add_mutually_exclusive_group()
+    length.add_argument("--duration", type=_positive, metavar="SECONDS",
+                        help="length of a GIF/MP4 (default: one cycle of each clip, times --loops); a PNG is one "
+                             "frame: --duration, --loops and --fps do not apply to it (a warning)")
+    length.add_argument("--loops", type=_jobs, default=1, metavar="N",
+                        help="cycles of a looping clip in a GIF/MP4 (default 1; instead of --duration)")
     output(s, what="the image or video to write (.png, .gif or .mp4)"); render_opts(s)
     s.add_argument("--beside", metavar="TARGET",
                    help="draw TARGET (e.g. a retargeted result) to the right, at the same times, of the clips of the same "
@@ -326,6 +328,9 @@ def build_parser():
     inp(s); s.add_argument("--size", type=_size, default=(960, 720), metavar="WxH", help="window size in pixels (default 960x720)")
     s.add_argument("--root-motion", choices=["keep", "apply"], default="keep", help="start with root motion (M toggles)")
     s.add_argument("--fixed-camera", action="store_true", help="do not follow the character (root motion)")
+    s.add_argument("--skinning", choices=["auto", "lbs", "dqs"], default="auto",
+                   help="vertex shader: auto (the default) skins as each skin asks, as render and bake do; "
+                        "lbs / dqs force linear blend / dual-quaternion")
     s.set_defaults(fn=cmd_view)
     return p
 
