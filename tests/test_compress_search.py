@@ -534,3 +534,33 @@ def test_the_committed_state_is_the_same_over_every_core(builtin):
     assert ev._work(np.ones(ev.G, bool), len(ev.parents)) >= _search.PARALLEL_WORK
     for a, b in zip(out[1], out[2]):
         assert np.array_equal(a, b)
+
+
+def test_the_track_by_track_loop_beside_the_fused_refinement_takes_the_same_decisions():
+    """cmu_01_01 (every frame kept at 120 fps) has two segments that read each other's keys (a
+    frame just before a segment's start reads the previous key when t·fps rounds under it): with
+    threads they are refined track by track beside the fused kernel refining the 170 others, which
+    they share no segment, key or frame with. The chunk and the report are those of one thread, and
+    the concurrent path ran."""
+    from conftest import asset
+    from skelanim.compress import budget_search
+    from skelanim.offline.bvh import load_bvh
+    from skelanim.threads import get_threads, set_threads
+    a = load_bvh(asset("bvh/cmu_01_01_forward_jumps.bvh"))
+    st = CompressionSettings.from_cli(None, 0.01, 5.644, a)
+    st = CompressionSettings(**{**st.__dict__, "search_threshold": False, "quat_packing": "segment_largest"})
+    before = get_threads()
+    side = []
+    real = budget_search.beside
+    try:
+        budget_search.beside = lambda fn, *args: side.append(int(args[0].sum())) or real(fn, *args)
+        out = {}
+        for n in (1, 2):
+            set_threads(n)
+            cc, rep = compress_clip(a.skeleton, a.clips[0], st)
+            out[n] = (cc.to_chunk(), rep["trials"], rep["max_cm"], rep["bytes"])
+    finally:
+        budget_search.beside = real
+        set_threads(before)
+    assert side == [2]                  # once, at two threads: the two segments beside
+    assert out[1] == out[2]

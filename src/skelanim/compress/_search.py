@@ -23,6 +23,8 @@ so the answers agree with it; the encoder still measures its final choice throug
 """
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from ..threads import kernel_threads
@@ -154,6 +156,8 @@ class Evaluator:
         self.ver = np.zeros((G, J), np.int64)
         self.failed = {}
         self.skipped = 0                # segment trials answered from that memo
+        self._counting = threading.Lock()   # skipped is added to by the refinement's two parts at once
+        self._commit_local = np.zeros((J, 16), np.float32)   # commit_track's scratch (the fused kernel has local)
 
     def _reads(self, changed):
         """Segments whose frames read a segment in ``changed`` (G,) bool."""
@@ -266,13 +270,17 @@ class Evaluator:
             self.W, self.P, self.d, self.unit, self.budget, True, self.hot, self.local, self.seg_pass)
         return self.seg_pass.copy()
 
-    def trial_track(self, kind, a, col):
+    def trial_track(self, kind, a, col, only=None):
         """Pass per segment with animated track a of ``kind`` at widths ``col`` (G,), every other
-        track as committed. Leaves the trial's keys ready for :meth:`commit_track`."""
+        track as committed. Leaves the trial's keys ready for :meth:`commit_track`. ``only`` (G,)
+        bool: change no other segment (the refinement's segments refined by the fused kernel at the
+        same time: their widths are not read into the trial)."""
         X, lo3, es3, cmin, cext, srange, L, anim = self.kinds[kind]
         j = int(anim[a])
         col = np.asarray(col, np.int64)
         changed = col != self.widths[kind][:, a]
+        if only is not None:
+            changed &= only
         ok = self.seg_pass.copy()
         if not changed.any():
             return ok, changed
@@ -283,7 +291,8 @@ class Evaluator:
         fp = self.ver @ self.chain[:, j]
         rec = self.failed.get((kind, a)) if self.REMEMBER_FAILURES else None
         known = np.zeros(self.G, np.bool_) if rec is None else rec[1] & (rec[0] == fp) & self.seg_pass & todo
-        self.skipped += int(known.sum())
+        with self._counting:
+            self.skipped += int(known.sum())
         run_todo = todo & ~known
         res = np.zeros(self.G, np.bool_)
         if run_todo.any():
@@ -352,7 +361,8 @@ class Evaluator:
             refine_par(*args, min(t, G))
         else:
             refine_one(*args)
-        self.skipped += int(skips.sum())
+        with self._counting:
+            self.skipped += int(skips.sum())
         return int(runs.max(initial=0))
 
     def _no_tracks(self, kind, G, K):
@@ -383,4 +393,4 @@ class Evaluator:
             tried, res = self._trial
             commit_subtree_one(todo, tried & res, same, rows, *self._args(), self.keys["t"], self.keys["r"],
                                self.keys["s"], self.parents, sub, self.wr, self.Wt, self.W, self.P, self.d,
-                               self.unit, self.budget, self.local[0], self.seg_pass)
+                               self.unit, self.budget, self._commit_local, self.seg_pass)

@@ -9,6 +9,7 @@ import numpy as np
 from .error import error_stats, measure_error, object_space_errors
 from .bits import MAX_BITS
 from .plan import SEGMENT, _Plan
+from ..threads import beside, kernel_threads
 
 
 def _segment_of_frames(keys, seg_starts, F):
@@ -204,26 +205,31 @@ class _Search:
         ran = 0
         if ev is not None and FUSED_REFINE:
             # segments that read only their own keys (and are read by no other): each refined alone,
-            # compiled whole; the loop below refines the rest, which read each other's keys
+            # compiled whole; the loop below refines the rest, which read each other's keys. The
+            # two share no segment, key or frame: with threads, the loop runs beside the kernel
             solo = ev.solo()
             if solo.any():
-                ran = ev.refine_segments(solo, base, adjust, passes)
-                todo = ~solo
-        for p in range(passes if todo.any() else 0):
+                rest = ~solo
+                if rest.any() and kernel_threads() > 1:
+                    loop = beside(self._refine_track_by_track, rest, base, adjust, passes)
+                    try:
+                        ran = ev.refine_segments(solo, base, adjust, passes)
+                    finally:
+                        ran = max(ran, loop.result())
+                    rest[:] = False
+                else:
+                    ran = ev.refine_segments(solo, base, adjust, passes)
+                todo = rest
+        if ev is not None:
+            ran = max(ran, self._refine_track_by_track(todo, base, adjust, passes) if todo.any() else 0)
+        for p in range(passes if todo.any() and ev is None else 0):
             changed = False
             for kind in ("r", "t", "s"):
                 for a in range(adjust[kind].shape[1]):
-                    if ev is not None:
-                        col = np.clip(base[kind][:, a] + (adjust[kind][:, a] - 1), 0, MAX_BITS)
-                        col = np.where(todo, col, ev.widths[kind][:, a])    # the fused segments as they are
-                        ok, moved = ev.trial_track(kind, a, col)
-                        ok &= todo
-                        ev.commit_track(kind, a, col, ok, moved)
-                    else:
-                        trial_adj = dict(adjust)
-                        trial_adj[kind] = adjust[kind].copy()
-                        trial_adj[kind][:, a] -= 1
-                        ok = self.trial(final, trial_adj)[0]
+                    trial_adj = dict(adjust)
+                    trial_adj[kind] = adjust[kind].copy()
+                    trial_adj[kind][:, a] -= 1
+                    ok = self.trial(final, trial_adj)[0]
                     if ok.any():
                         adjust[kind][ok, a] -= 1
                         changed = True
@@ -239,6 +245,30 @@ class _Search:
             _, passed, nbytes = self.trial(final, adjust)
         self._keep(passed, nbytes, final, adjust)
         return self.best
+
+    def _refine_track_by_track(self, todo, base, adjust, passes):
+        """The evaluator's greedy passes over the segments ``todo`` (G,) bool, track by track (one
+        bit off a track in every such segment that stays under the budget; the other segments
+        neither read nor written); returns the passes run (it stops after one where no segment took
+        a bit)."""
+        ev = self.ev
+        ran = 0
+        for p in range(passes):
+            changed = False
+            for kind in ("r", "t", "s"):
+                for a in range(adjust[kind].shape[1]):
+                    col = np.clip(base[kind][:, a] + (adjust[kind][:, a] - 1), 0, MAX_BITS)
+                    col = np.where(todo, col, ev.widths[kind][:, a])    # the other segments as they are
+                    ok, moved = ev.trial_track(kind, a, col, only=todo)
+                    ok &= todo
+                    ev.commit_track(kind, a, col, ok, moved)
+                    if ok.any():
+                        adjust[kind][ok, a] -= 1
+                        changed = True
+            ran = p + 1
+            if not changed:
+                break
+        return ran
 
     def repair(self, cc, err, rounds=4):
         """(CompressedClip, measured error, segments given bits) of the best encoding made to hold the
