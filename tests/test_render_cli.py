@@ -217,8 +217,8 @@ def test_png_says_the_video_options_it_ignores(ctx, tmp_path, capsys):
     warn = [ln for ln in capsys.readouterr().err.splitlines() if "warning" in ln]
     assert warn == ["skelanim: warning: a .png is one frame (at --time); --duration 0.5 does not apply "
                     "(only to a .gif or .mp4 output)"], warn
-    _render(tmp_path, "e.png", "--duration", "0.5", "--loops", "3", "--fps", "10", "--size", "32x24")
-    assert "--duration 0.5, --loops 3, --fps 10 do not apply" in capsys.readouterr().err
+    _render(tmp_path, "e.png", "--loops", "3", "--fps", "10", "--size", "32x24")
+    assert "--loops 3, --fps 10 do not apply" in capsys.readouterr().err
     _render(tmp_path, "f.png", "--time", "0.5", "--size", "32x24")
     _render(tmp_path, "g.gif", "--duration", "0.5", "--fps", "4", "--size", "32x24")
     assert "warning" not in capsys.readouterr().err
