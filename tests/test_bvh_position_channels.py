@@ -68,3 +68,25 @@ def test_export_writes_what_every_reader_reads_the_same(tmp_path):
     wa = pose_to_world(a.skeleton, ca.sample(t, loop=False))[..., :3, 3]
     wb = pose_to_world(b.skeleton, cb.sample(t, loop=False))[..., :3, 3]
     assert np.abs(wa - wb).max() < 1e-3
+
+
+@pytest.mark.parametrize("rel", ["bvh/cmu_12_01_walk.bvh", "bvh/AV_8Walk_Meredith_HVHA_Rep1.bvh",
+                                 "bvh/cmu_05_03_dance_iclone.bvh"])
+def test_an_exported_root_has_offset_zero_so_every_reader_agrees(tmp_path, rel):
+    """The exporter wrote a root's OFFSET as its first frame's position beside absolute channels:
+    a reader that adds the channels to the OFFSET (Meredith & Maddock's) put the whole character
+    25.5 (cmu_12_01), 163 (AV_8Walk) or 101 (the dance) units off. The root's OFFSET is now 0, so
+    both readings give the file's root position at every frame (checked on the text's own numbers)."""
+    from skelanim.export import write_bvh
+    a = _load(rel)
+    out = tmp_path / "x.bvh"
+    write_bvh(a, out)
+    off, pos = _root_numbers(out)
+    assert not off.any()
+    w = pose_to_world(a.skeleton, a.clips[0].sample(np.zeros(1)))[0, 0, :3, 3]
+    np.testing.assert_allclose(pos, w, atol=1e-3 * a.skeleton.height())       # replace == add: the channels alone
+    b = load_bvh(out)
+    t = np.linspace(0, a.clips[0].duration, 17)
+    wa = pose_to_world(a.skeleton, a.clips[0].sample(t))[..., :3, 3]
+    wb = pose_to_world(b.skeleton, b.clips[0].sample(t))[..., :3, 3]
+    assert np.abs(wa - wb).max() < 1e-3 * a.skeleton.height()

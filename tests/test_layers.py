@@ -205,7 +205,7 @@ def test_walk_run_blend_is_phase_synchronized(builtin):
         f = anim.update(dt)
         t += dt
         phi = t / cycle
-        ref = blend2(walk.sample([phi * walk.duration]), run.sample([phi * run.duration]), 0.5)
+        ref = blend2(walk.sample([phi * walk.duration], loop=True), run.sample([phi * run.duration], loop=True), 0.5)
         if k % 9 == 0:
             np.testing.assert_allclose(f.pose.translations, ref.translations, atol=1e-5)
             assert qangle(f.pose.rotations, ref.rotations).max() < 1e-3

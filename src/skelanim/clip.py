@@ -35,7 +35,7 @@ class ClipLike(Protocol):
     def num_frames(self) -> int: ...
     @property
     def num_joints(self) -> int: ...
-    def sample(self, times, loop: bool = True): ...
+    def sample(self, times, loop: bool = False): ...
     def to_dense(self) -> "Clip": ...
 
 
@@ -192,8 +192,12 @@ class Clip:
             return self.times.copy()
         return np.arange(self.num_frames, dtype=np.float64) / self.fps
 
-    def sample(self, times, loop: bool = True):
-        """Sample at clip-local times (scalar or (N,)); returns T (N,J,3), R (N,J,4), S (N,J,3)."""
+    def sample(self, times, loop: bool = False):
+        """Sample at clip-local times (scalar or (N,)); returns T (N,J,3), R (N,J,4), S (N,J,3).
+        ``loop=False`` (the default, as ozz and ACL sample a clip): a time before 0 or past the end
+        holds the first or last key, so ``sample(frame_times())`` gives every key, the last one
+        at ``duration`` included; ``loop=True`` wraps the times into the clip (``duration`` is then
+        its start again)."""
         times = sample_times(times)
         bank = self.__dict__.get("_bank")
         if bank is None:                         # cached: a one-clip bank views this clip's arrays
@@ -201,7 +205,7 @@ class Clip:
             object.__setattr__(self, "_bank", bank)
         return bank.sample(np.zeros(np.size(times), np.int64), np.atleast_1d(times), loop)
 
-    def sample_morph_weights(self, times, loop: bool = True):
+    def sample_morph_weights(self, times, loop: bool = False):
         """Morph weights (N, W) at clip-local times (N,), lerped at the same keys as the joints; None
         when the clip animates none (the meshes' default weights hold)."""
         if self.morph_weights is None:

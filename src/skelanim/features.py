@@ -47,13 +47,56 @@ def world_rotations(skeleton, clip_or_pose) -> np.ndarray:
     return mat3_to_quat(a).astype(np.float32)
 
 
-def velocities(positions, fps, axis=-3) -> np.ndarray:
+def _lengths(lengths, batch, F, what):
+    """(batch..., F) bool: True on each sequence's real frames (its first ``lengths`` ones), or None."""
+    if lengths is None:
+        return None
+    L = np.asarray(lengths)
+    if L.dtype.kind not in "iu" or L.shape != tuple(batch):
+        raise DataError(f"{what}: lengths must be whole numbers of shape {tuple(batch)} (one per sequence of a "
+                        f"padded batch), got {L.dtype} {L.shape}")
+    if L.size and (L.min() < 0 or L.max() > F):
+        raise DataError(f"{what}: lengths must be in 0..{F} (the padded frame count), got {int(L.min())}..{int(L.max())}")
+    return np.arange(F) < L[..., None]
+
+
+def _fps(fps, batch, what):
+    """``fps`` as a float, or per sequence (batch...) for broadcasting after the frame axis."""
+    f = np.asarray(fps, np.float64)
+    if f.ndim and f.shape != tuple(batch):
+        raise DataError(f"{what}: fps must be a number or one per sequence {tuple(batch)}, got shape {f.shape}")
+    if not np.all(np.isfinite(f) & (f > 0)):
+        raise DataError(f"{what}: fps must be > 0, got {fps!r}")
+    return f
+
+
+def velocities(positions, fps, axis=-3, lengths=None) -> np.ndarray:
     """Time derivative (units/s) along the frame axis (default: (..., F, J, 3) -> the F axis):
-    central differences inside, one-sided at the ends (``np.gradient``)."""
+    central differences inside, one-sided at the ends (``np.gradient``).
+
+    A padded batch (``MotionGroup.arrays()``): ``lengths`` (the dims before the frame axis) says each
+    sequence's real frames; each is then differenced as if alone (one-sided at its own last frame,
+    never reading the padding) and padded frames are 0. ``fps`` may be one per sequence."""
     x = np.asarray(positions, np.float64)
-    if x.shape[axis] < 2:
+    if x.ndim == 0 or not -x.ndim <= axis < x.ndim:
+        raise DataError(f"velocities: positions of shape {x.shape} have no frame axis {axis}")
+    ax = axis % x.ndim
+    F = x.shape[ax]
+    mask = _lengths(lengths, x.shape[:ax], F, "velocities")
+    f = _fps(fps, x.shape[:ax], "velocities")
+    f = f.reshape(f.shape + (1,) * (x.ndim - f.ndim)) if f.ndim else float(f)
+    if F < 2:
         return np.zeros_like(x, dtype=np.float32)
-    return (np.gradient(x, axis=axis) * float(fps)).astype(np.float32)
+    v = np.gradient(x, axis=ax) * f
+    if mask is not None:
+        L = np.asarray(lengths, np.int64)
+        where = L.reshape(L.shape + (1,) * (x.ndim - ax))
+        last = np.take_along_axis(x, np.maximum(where - 1, 0), axis=ax)
+        prev = np.take_along_axis(x, np.maximum(where - 2, 0), axis=ax)
+        ff = f if np.ndim(f) == 0 else np.take_along_axis(np.broadcast_to(f, x.shape), np.maximum(where - 1, 0), axis=ax)
+        np.put_along_axis(v, np.maximum(where - 1, 0), np.where(where >= 2, (last - prev) * ff, 0.0), axis=ax)
+        v = np.where(mask.reshape(mask.shape + (1,) * (x.ndim - ax - 1)), v, 0.0)
+    return v.astype(np.float32)
 
 
 def _log(q):
@@ -66,24 +109,37 @@ def _log(q):
     return v * k[..., None]
 
 
-def angular_velocities(rotations, fps, frame="world") -> np.ndarray:
+def angular_velocities(rotations, fps, frame="world", lengths=None) -> np.ndarray:
     """Angular velocity (rad/s, a rotation vector per frame) of rotations (..., F, J, 4).
 
     ``frame="world"``: ω with q(t+h) ≈ exp(ω h) q(t) (for world rotations, the world-space angular
-    velocity); ``"local"``: q(t+h) ≈ q(t) exp(ω h) (in the rotating frame). Central differences
-    (over two frames) inside, one-sided at the ends."""
+    velocity); ``"local"``: q(t+h) ≈ q(t) exp(ω h), the body-frame angular velocity (in the
+    rotating frame). Central differences (over two frames) inside, one-sided at the ends.
+    ``lengths`` (...,): a padded batch's real frames per sequence, as :func:`velocities` (each
+    sequence one-sided at its own last frame, padded frames 0); ``fps`` may be one per sequence."""
     q = np.asarray(rotations, np.float64)
-    F = q.shape[-3]
-    if F < 2:
-        return np.zeros(q.shape[:-1] + (3,), np.float32)
-    i1 = np.minimum(np.arange(F) + 1, F - 1)
-    i0 = np.maximum(np.arange(F) - 1, 0)
-    a, b = q[..., i0, :, :], q[..., i1, :, :]
-    d = qmul(b, qconj(a)) if frame == "world" else qmul(qconj(a), b)
     if frame not in ("world", "local"):
         raise DataError(f"frame must be 'world' or 'local', got {frame!r}")
-    span = (i1 - i0).astype(np.float64)[:, None, None]
-    return (_log(d) * float(fps) / span).astype(np.float32)
+    if q.ndim < 3 or q.shape[-1] != 4:
+        raise DataError(f"angular_velocities: rotations must be (..., F, J, 4) quaternions, got shape {q.shape}")
+    F = q.shape[-3]
+    mask = _lengths(lengths, q.shape[:-3], F, "angular_velocities")
+    f = _fps(fps, q.shape[:-3], "angular_velocities")
+    f = f[..., None, None, None] if f.ndim else float(f)
+    if F < 2:
+        return np.zeros(q.shape[:-1] + (3,), np.float32)
+    n = np.arange(F)
+    last = np.full(q.shape[:-3], F - 1) if mask is None else np.maximum(np.asarray(lengths, np.int64) - 1, 0)
+    i1 = np.minimum(n + 1, last[..., None])            # (..., F): within each sequence
+    i0 = np.minimum(np.maximum(n - 1, 0), last[..., None])
+    take = lambda i: np.take_along_axis(q, np.broadcast_to(i[..., None, None], i.shape + (1, 1)), axis=-3)  # noqa: E731
+    a, b = take(i0), take(i1)
+    d = qmul(b, qconj(a)) if frame == "world" else qmul(qconj(a), b)
+    span = np.maximum(i1 - i0, 1).astype(np.float64)[..., None, None]
+    w = _log(d) * f / span
+    if mask is not None:
+        w = np.where(mask[..., None, None], w, 0.0)
+    return w.astype(np.float32)
 
 
 def root_relative(positions, root=0) -> np.ndarray:
@@ -199,10 +255,12 @@ def canonicalize_facing(positions, skeleton=None, joints=None, up="y", frame=0, 
 
 
 def foot_contacts(positions, fps, joints=None, skeleton=None, height=None, speed=None, up="y",
-                  ground=None) -> np.ndarray:
+                  ground=None, lengths=None) -> np.ndarray:
     """Contact flags (..., F, K) bool for the joints ``joints`` (names or indices; default: the
     left and right toes, else feet, found by name): height above ``ground`` (default: the lowest
-    of these joints over the frames) below ``height`` and speed below ``speed``.
+    of these joints over the frames) below ``height`` and speed below ``speed``. ``lengths``
+    (...,): a padded batch's real frames per sequence (the ground and speeds from those only;
+    padded frames are never in contact).
 
     Default thresholds scale with the skeleton: height = 2.5 % and speed = 15 % per second of the
     bind-pose size (``skeleton.height()``), about 4.5 cm and 27 cm/s for a 1.8 m body.
@@ -216,6 +274,9 @@ def foot_contacts(positions, fps, joints=None, skeleton=None, height=None, speed
                 break
         else:
             raise DataError("could not find the feet by name; give joints=")
+    if skeleton is None and any(isinstance(n, str) for n in joints):
+        raise DataError(f"foot_contacts: joints given by name ({', '.join(repr(n) for n in joints if isinstance(n, str))}) "
+                        "need skeleton= to find them; or give indices")
     idx = [skeleton.index(n) if isinstance(n, str) else int(n) for n in joints]
     size = skeleton.height() if skeleton is not None else None
     if height is None or speed is None:
@@ -224,8 +285,17 @@ def foot_contacts(positions, fps, joints=None, skeleton=None, height=None, speed
         height = 0.025 * size if height is None else height
         speed = 0.15 * size if speed is None else speed
     u = UP_AXES[up]
+    if p.ndim < 3 or p.shape[-1] != 3:
+        raise DataError(f"foot_contacts: positions must be (..., F, J, 3), got shape {p.shape}")
     f = p[..., idx, :]
     h = f[..., u]
-    g = h.min(axis=(-2, -1), keepdims=True) if ground is None else ground
-    v = np.linalg.norm(velocities(f, fps), axis=-1)
-    return (h - g < height) & (v < speed)
+    mask = _lengths(lengths, p.shape[:-3], p.shape[-3], "foot_contacts")
+    if ground is not None:
+        g = ground
+    elif mask is None:
+        g = h.min(axis=(-2, -1), keepdims=True)
+    else:
+        g = np.where(mask[..., None], h, np.inf).min(axis=(-2, -1), keepdims=True)
+    v = np.linalg.norm(velocities(f, fps, lengths=lengths), axis=-1)
+    out = (h - g < height) & (v < speed)
+    return out if mask is None else out & mask[..., None]

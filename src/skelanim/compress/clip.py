@@ -229,10 +229,10 @@ class CompressedClip:
         if problem:
             raise CompressionError(f"compressed clip {self.name!r}: {problem}")
 
-    def sample(self, times, loop=True, cursor=None, out=None, rows=None):
+    def sample(self, times, loop=False, cursor=None, out=None, rows=None):
         """Sample straight from the packed streams: key search from a cached cursor, two keys
         decoded per track, lerp T/S and slerp R (see ``_sampler``). ``times`` (N,) clip-local
-        seconds, wrapped into the clip (``loop``) or clamped in the kernel. ``cursor`` (N,) int64 may
+        seconds, clamped into the clip (the default, as ``Clip.sample``) or wrapped (``loop``) in the kernel. ``cursor`` (N,) int64 may
         carry each sample slot's key position between calls; by default the clip keeps one.
         ``out``: a Pose of C-contiguous float32 arrays (M, J, 3), (M, J, 4), (M, J, 3) to fill
         (no allocation per call; M = N unless ``rows``); returns it, or a new Pose. ``rows`` (N,)
@@ -273,7 +273,7 @@ class CompressedClip:
                                    f"compressed clip {self.name!r}: out has {out[0].shape[0]} rows, not {N}")
         return out
 
-    def sample_decoded(self, times, loop=True):
+    def sample_decoded(self, times, loop=False):
         """Reference path: decode every kept key (cached), then interpolate between them."""
         from ..runtime.sampling import sample_frames
         T, R, S = self.decode_keys()
@@ -285,7 +285,7 @@ class CompressedClip:
         a = np.where(span > 0, np.clip((t - kt[i0]) / np.where(span > 0, span, 1.0), 0, 1), 1.0)   # step: later key
         return sample_frames(T, R, S, i0, i1, a.astype(np.float32))
 
-    def sample_morph_weights(self, times, loop=True):
+    def sample_morph_weights(self, times, loop=False):
         """Morph weights (N, W) at clip-local times, lerped between the source keys (stored raw),
         or None when the clip animates none."""
         if self.morph_weights is None:

@@ -119,11 +119,14 @@ def bvh_text(asset, clip=None, order: str = "ZXY", scale: float = 1.0, fps: floa
     moving = (np.abs(T - T[:1]).max(axis=(0, 2)) > tol) | (sk.parents < 0)
     # a joint with position channels: its OFFSET is its first frame's translation, unless a reader
     # would then take the channels as offsets from it (skelanim's rule, ``bvh._adds_to_offset``:
-    # their vertical median nearer 0 than the OFFSET): then 0, where both readings agree
+    # their vertical median nearer 0 than the OFFSET): then 0, where both readings agree. A root's
+    # is always 0 (as CMU's files write it): readers that add a root's channels to its OFFSET and
+    # readers that replace it then agree (a first-frame OFFSET put the whole character 25-160
+    # units off in the adding readers), and a root's OFFSET moves no bone
     from ..offline.bvh import _adds_to_offset
     offset = T[0].copy()
     for j in np.nonzero(moving)[0]:
-        if _adds_to_offset(offset[j], T[:, j], {0: 0, 1: 1, 2: 2}):
+        if sk.parents[j] < 0 or _adds_to_offset(offset[j], T[:, j], {0: 0, 1: 1, 2: 2}):
             offset[j] = 0.0
     euler = quat_to_euler(d.rotations, order)            # (F, J, 3)
     euler = np.degrees(np.unwrap(np.radians(euler), axis=0))
