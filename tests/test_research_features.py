@@ -154,3 +154,45 @@ def test_topology_remaps_skin_influences(builtin):
     untouched = ~np.isin(skin.joints, list(gone)).any(1) | (skin.weights[:, 0] == 1) & ~np.isin(skin.joints[:, 0], list(gone))
     assert untouched.sum() > 0.5 * len(untouched)
     assert np.abs(v[:, untouched] - v2[:, untouched]).max() < 1e-4 * mesh.bbox_diagonal()
+
+
+def test_features_of_a_padded_batch_are_each_sequences_own():
+    """``MotionGroup.arrays()`` pads sequences with zeros; velocities, angular velocities and foot
+    contacts read the padding at each sequence's last real frame (26 m/s off on CMU at 20 fps) and
+    took the ground from the zeros (23 % of real frames' contacts wrong). With ``lengths`` each
+    sequence is computed as if alone (against the unpadded sequence, exactly), padding gives 0 /
+    no contact, and ``fps`` may be one per sequence."""
+    from skelanim.data import load_dir
+    g = load_dir(asset("bvh"), "cmu_*.bvh", fps=20, units="m", unit_cm=5.644, group_by="topology").groups[0]
+    arr = g.arrays(positions=True)
+    P, L, R = arr["positions"], arr["lengths"], arr["rotations"]
+    assert len(L) >= 2 and L.min() < P.shape[1]                 # a padded sequence
+    fps = np.full(len(L), 20.0)
+    V = velocities(P, 20.0, lengths=L)
+    V2 = velocities(P, fps, lengths=L)
+    W = angular_velocities(R, 20.0, lengths=L)
+    C = foot_contacts(P, 20.0, skeleton=g.skeleton, lengths=L)
+    for i, n in enumerate(L):
+        np.testing.assert_array_equal(V[i, :n], velocities(P[i, :n], 20.0))
+        np.testing.assert_array_equal(V2[i, :n], V[i, :n])
+        np.testing.assert_array_equal(W[i, :n], angular_velocities(R[i, :n], 20.0))
+        np.testing.assert_array_equal(C[i, :n], foot_contacts(P[i, :n], 20.0, skeleton=g.skeleton))
+        assert not V[i, n:].any() and not W[i, n:].any() and not C[i, n:].any()
+    short = int(np.argmin(L))
+    assert np.abs(velocities(P, 20.0)[short, L[short] - 1] - V[short, L[short] - 1]).max() > 1.0    # what padding did
+    with pytest.raises(skelanim.errors.DataError, match="lengths must be whole numbers of shape"):
+        velocities(P, 20.0, lengths=L[:1])
+    with pytest.raises(skelanim.errors.DataError, match="lengths must be in 0"):
+        velocities(P, 20.0, lengths=L + P.shape[1])
+
+
+def test_feature_errors_say_what_is_wrong():
+    p = np.zeros((10, 3, 3))
+    with pytest.raises(skelanim.errors.DataError, match="need skeleton= to find them"):
+        foot_contacts(p, 30.0, joints=["LeftFoot"], height=0.1, speed=0.1)
+    with pytest.raises(skelanim.errors.DataError, match="no frame axis"):
+        velocities(np.zeros(3), 30.0, axis=-3)
+    with pytest.raises(skelanim.errors.DataError, match=r"\(\.\.\., F, J, 4\) quaternions"):
+        angular_velocities(np.zeros((10, 3)), 30.0)
+    with pytest.raises(skelanim.errors.DataError, match="fps must be > 0"):
+        velocities(p, 0.0)
