@@ -196,3 +196,76 @@ def test_feature_errors_say_what_is_wrong():
         angular_velocities(np.zeros((10, 3)), 30.0)
     with pytest.raises(skelanim.errors.DataError, match="fps must be > 0"):
         velocities(p, 0.0)
+
+
+def test_velocities_at_a_clips_own_key_times():
+    """``load(fps=30)`` keeps the clip's end as its last key, so the last interval of cmu_12_01 is
+    0.025 s, not 1/30: ``velocities(P, c.fps)`` was 4.1 and 7.4 units/s off there (speeds ~12.9).
+    With ``times=clip.frame_times()`` the derivative is taken at the real spacing: exact for
+    quadratic motion on uneven times, and np.gradient's own on the clip."""
+    t = np.array([0.0, 0.1, 0.25, 0.3, 0.52])
+    a, b, c = np.array([1.0, 2, 3]), np.array([0.5, -1, 2]), np.array([3.0, 0, -1])
+    p = (a + b * t[:, None] + c * t[:, None] ** 2)[:, None, :]            # (F, 1, 3)
+    v = velocities(p, times=t)
+    np.testing.assert_allclose(v[1:-1, 0], b + 2 * c * t[1:-1, None], atol=1e-5)
+    clip_asset = skelanim.load(asset("bvh/cmu_12_01_walk.bvh"), fps=30)
+    cl = clip_asset.clips[0]
+    assert not cl.uniform and np.diff(cl.frame_times())[-1] < 1 / 30 - 1e-3
+    P = world_positions(clip_asset.skeleton, cl).astype(np.float64)
+    np.testing.assert_allclose(velocities(P, times=cl.frame_times()), np.gradient(P, cl.frame_times(), axis=0),
+                               atol=1e-3)
+    with pytest.raises(skelanim.errors.DataError, match="increasing seconds"):
+        velocities(P, times=cl.frame_times()[::-1])
+    with pytest.raises(skelanim.errors.DataError, match="give fps"):
+        velocities(P)
+
+
+def test_world_rotations_of_a_clip_are_continuous_along_its_frames():
+    """Per-frame conversion from matrices gives w >= 0, which flipped sign between 264 consecutive
+    frames of cmu_01_01 (the same rotations; a network target sees jumps). A clip's world rotations
+    now keep the sign nearer the previous frame's: the same rotations (as matrices), no flips; a
+    batch of poses is converted per pose, as before."""
+    from skelanim.math import quat_to_mat3
+    a = skelanim.load(asset("bvh/cmu_01_01_forward_jumps.bvh"))
+    c = a.clips[0]
+    q = world_rotations(a.skeleton, c)
+    raw = world_rotations(a.skeleton, c, continuous=False)
+    assert (np.sum(raw[1:] * raw[:-1], -1) < 0).sum() > 100
+    assert (np.sum(q[1:] * q[:-1], -1) < 0).sum() == 0
+    np.testing.assert_allclose(quat_to_mat3(q.astype(np.float64)), quat_to_mat3(raw.astype(np.float64)), atol=1e-6)
+    pose = Pose(*c.sample(c.frame_times()[:50]))
+    np.testing.assert_array_equal(world_rotations(a.skeleton, pose), raw[:50])
+
+
+def test_research_helpers_name_what_they_were_given():
+    """A clip's name where a clip is wanted gave 'Pose.__new__() takes 4 positional arguments but 24
+    were given'; a mirror axis 'w' a bare KeyError."""
+    from skelanim.builtin import character
+    b = character()
+    with pytest.raises(skelanim.errors.DataError, match="the string 'walk' \\(a clip's name"):
+        world_positions(b.skeleton, "walk")
+    with pytest.raises(skelanim.errors.DataError, match="mirror axis must be one of"):
+        mirror_clip(b.skeleton, b.clip("walk"), axis="w")
+
+
+def test_load_dir_says_when_it_assumes_a_bvh_unit_and_keeps_stated_units(tmp_path):
+    """``load_dir(units="m")`` without ``unit_cm`` assumed 1 cm per BVH unit silently (CMU's hips at
+    0.16 m); it now warns, naming the variable. ``unit_cm`` applies to files that state no unit
+    (BVH), not to a glTF in metres beside them."""
+    import shutil
+    import warnings
+    from skelanim.data import load_dir
+    shutil.copy(asset("bvh/cmu_12_01_walk.bvh"), tmp_path / "walk.bvh")
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        load_dir(tmp_path, "*.bvh", units="m")
+    assert any("state no unit" in str(w.message) and "unit_cm=" in str(w.message) for w in seen)
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        ds = load_dir(tmp_path, "*.bvh", units="m", unit_cm=5.644)
+    assert not any("state no unit" in str(w.message) for w in seen)
+    hips = ds.groups[0].arrays()["positions"][0, :, 0, 1]
+    assert 0.8 < np.median(hips) < 1.1                      # CMU's hips in metres
+    gl = skelanim.load(asset("gltf/RiggedSimple.gltf"))
+    ds2 = load_dir(asset("gltf"), "RiggedSimple.gltf", units="m", unit_cm=5.644)
+    assert ds2._scale(gl) == 1.0                             # metres stay metres: unit_cm is for BVH

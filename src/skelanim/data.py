@@ -203,7 +203,9 @@ class MotionDataset:
     def _scale(self, asset):
         if self.units is None:
             return 1.0
-        src = self.unit_cm if self.unit_cm is not None else float(asset.meta.get("unit_cm", 1.0) or 1.0)
+        from .units import asset_units
+        own = float(asset.meta.get("unit_cm", 1.0) or 1.0)
+        src = self.unit_cm if self.unit_cm is not None and asset_units(asset)["assumed"] else own
         return src / UNITS_CM[self.units]
 
     def _load(self, path):
@@ -260,10 +262,11 @@ def load_dir(path, pattern="*.bvh", fps=None, units=None, unit_cm=None, group_by
       a key at the end; None keeps each clip's rate, BVH rates snapped as
       :func:`skelanim.resample.snap_frame_rate` says).
     - ``units``: ``"m"``, ``"cm"``, ``"mm"``, ``"in"`` or ``"ft"`` to convert every length into;
-      None keeps the files' units. The source unit is ``unit_cm`` (centimetres per file unit, e.g.
-      5.644 for CMU's cgspeed BVH) or each file's own (``asset.meta["unit_cm"]``: BVH 1, glTF 100,
-      FBX from the file).
-    - ``group_by``: ``"skeleton"`` (joint names and parents), ``"topology"`` (parents) or None.
+      None keeps the files' units. The source unit is each file's own (``asset.meta["unit_cm"]``:
+      glTF 100, FBX from the file), and for files that state none (BVH) ``unit_cm`` (centimetres
+      per file unit, e.g. 5.644 for CMU's cgspeed BVH), else 1 cm assumed, with a warning.
+    - ``group_by``: ``"skeleton"`` (joint names and parents), ``"topology"`` (parents) or None
+      (one group: every file must have the same skeleton, else an error naming the first that differs).
     - ``end_sites``: BVH End Sites as joints (toe tips, head top).
     - ``cache``: keep loaded clips in memory; False streams (reloads a file when its clips are needed).
     - ``on_error``: ``"raise"`` or ``"skip"`` (unreadable files go to ``dataset.skipped``).
@@ -286,6 +289,7 @@ def load_dir(path, pattern="*.bvh", fps=None, units=None, unit_cm=None, group_by
         warnings.warn(f"{root}: no file matches {pattern!r}; the dataset is empty", stacklevel=2)
     ds = MotionDataset([], files, fps, units, unit_cm, end_sites, cache, [])
     by_key = {}
+    assumed = []            # files whose unit is assumed (BVH), when converting without unit_cm
     for f in files:
         try:
             a = ds._load(f)
@@ -306,6 +310,15 @@ def load_dir(path, pattern="*.bvh", fps=None, units=None, unit_cm=None, group_by
                             f"use group_by='skeleton'", f)
         for c in a.clips:
             g.items.append(_Item(f, c.name, int(c.num_frames), float(c.fps)))
+        if units is not None and unit_cm is None:
+            from .units import asset_units
+            if asset_units(a)["assumed"]:
+                assumed.append(f)
         if not cache:
             ds._lru.pop(f, None)
+    if assumed:
+        import warnings
+        warnings.warn(f"{root}: {len(assumed)} file(s) state no unit (BVH: {assumed[0].name}"
+                      f"{', ...' if len(assumed) > 1 else ''}); assuming 1 cm per unit (pass unit_cm= to say otherwise: "
+                      f"5.644 for CMU's cgspeed files)", stacklevel=2)
     return ds

@@ -30,6 +30,10 @@ def _pose_of(clip_or_pose):
     if hasattr(clip_or_pose, "frame_times"):
         c = clip_or_pose
         return Pose(*c.sample(c.frame_times(), loop=False))
+    if isinstance(clip_or_pose, (str, bytes)) or not hasattr(clip_or_pose, "__len__") or len(clip_or_pose) != 3:
+        what = f"the string {clip_or_pose!r} (a clip's name? asset.clip(name) or group.clip(i) gives the clip)" \
+            if isinstance(clip_or_pose, str) else type(clip_or_pose).__name__
+        raise DataError(f"expected a clip or a Pose (translations, rotations, scales), got {what}")
     return Pose(*clip_or_pose)
 
 
@@ -39,12 +43,22 @@ def world_positions(skeleton, clip_or_pose) -> np.ndarray:
     return pose_to_world(skeleton, _pose_of(clip_or_pose))[..., :3, 3]
 
 
-def world_rotations(skeleton, clip_or_pose) -> np.ndarray:
-    """World joint rotations (..., J, 4) (scale removed from the world matrices)."""
+def world_rotations(skeleton, clip_or_pose, continuous=None) -> np.ndarray:
+    """World joint rotations (..., J, 4) (scale removed from the world matrices). ``continuous``
+    (default: for a clip, not for a batch of poses): along the frames (..., F, J, 4) each
+    quaternion takes the sign nearer the previous frame's (the same rotations; a per-frame
+    conversion's w >= 0 flipped sign 264 times on cmu_01_01, which a network target would see)."""
     from .runtime import pose_to_world
     w = pose_to_world(skeleton, _pose_of(clip_or_pose)).astype(np.float64)
     a = w[..., :3, :3] / np.linalg.norm(w[..., :3, :3], axis=-2, keepdims=True)
-    return mat3_to_quat(a).astype(np.float32)
+    q = mat3_to_quat(a)
+    if continuous is None:
+        continuous = hasattr(clip_or_pose, "frame_times")
+    if continuous and q.ndim >= 3 and q.shape[-3] > 1:
+        flip = np.where(np.sum(q[..., 1:, :, :] * q[..., :-1, :, :], axis=-1) < 0, -1.0, 1.0)
+        sign = np.concatenate([np.ones_like(flip[..., :1, :]), np.cumprod(flip, axis=-2)], axis=-2)
+        q = q * sign[..., None]
+    return q.astype(np.float32)
 
 
 def _lengths(lengths, batch, F, what):
@@ -70,9 +84,11 @@ def _fps(fps, batch, what):
     return f
 
 
-def velocities(positions, fps, axis=-3, lengths=None) -> np.ndarray:
+def velocities(positions, fps=None, axis=-3, lengths=None, times=None) -> np.ndarray:
     """Time derivative (units/s) along the frame axis (default: (..., F, J, 3) -> the F axis):
-    central differences inside, one-sided at the ends (``np.gradient``).
+    central differences inside, one-sided at the ends (``np.gradient``). ``times`` (F,) seconds
+    instead of ``fps``: frames at those times (a clip with its own key times, or one resampled by
+    ``load(fps=)``, whose last interval ends at the clip's end: ``clip.frame_times()``).
 
     A padded batch (``MotionGroup.arrays()``): ``lengths`` (the dims before the frame axis) says each
     sequence's real frames; each is then differenced as if alone (one-sided at its own last frame,
@@ -82,6 +98,16 @@ def velocities(positions, fps, axis=-3, lengths=None) -> np.ndarray:
         raise DataError(f"velocities: positions of shape {x.shape} have no frame axis {axis}")
     ax = axis % x.ndim
     F = x.shape[ax]
+    if times is not None:
+        t = np.asarray(times, np.float64)
+        if lengths is not None or t.shape != (F,) or (F > 1 and not np.all(np.diff(t) > 0)):
+            raise DataError(f"velocities: times must be ({F},) increasing seconds, one per frame (not with lengths=), "
+                            f"got shape {t.shape}")
+        if F < 2:
+            return np.zeros_like(x, dtype=np.float32)
+        return np.gradient(x, t, axis=ax).astype(np.float32)
+    if fps is None:
+        raise DataError("velocities: give fps (frames per second) or times (seconds per frame)")
     mask = _lengths(lengths, x.shape[:ax], F, "velocities")
     f = _fps(fps, x.shape[:ax], "velocities")
     f = f.reshape(f.shape + (1,) * (x.ndim - f.ndim)) if f.ndim else float(f)

@@ -89,6 +89,8 @@ def _check(skeleton, pair):
 def mirror_pose(translations, rotations, scales, pairs, axis="x"):
     """Mirror local TRS arrays (..., J, 3/4/3) through the plane normal to ``axis``, swapping each
     joint with ``pairs[j]``. Returns new arrays (T, R, S)."""
+    if axis not in _FLIP:
+        raise DataError(f"mirror axis must be one of {', '.join(map(repr, _FLIP))}, got {axis!r}")
     a = _FLIP[axis]
     pairs = np.asarray(pairs, np.int64)
     T = np.array(np.asarray(translations)[..., pairs, :])

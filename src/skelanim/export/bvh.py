@@ -23,37 +23,9 @@ import warnings
 import numpy as np
 
 from ..errors import UsageError
+from ..math import quat_to_euler  # noqa: F401  (importable from here as before)
 
 __all__ = ["write_bvh", "bvh_text", "quat_to_euler"]
-
-_AX = {"X": 0, "Y": 1, "Z": 2}
-
-
-def quat_to_euler(q, order: str) -> np.ndarray:
-    """Unit quaternions (..., 4) -> Euler angles (..., 3) in degrees with
-    R = R[order[0]](a0) · R[order[1]](a1) · R[order[2]](a2) (the BVH convention,
-    inverse of :func:`skelanim.math.quat_from_euler`)."""
-    from ..math import quat_to_mat3
-    order = order.upper()
-    if sorted(order) != ["X", "Y", "Z"]:
-        raise UsageError(f"rotation order {order!r} is not a permutation of XYZ")
-    i, j, k = (_AX[c] for c in order)
-    e = 1.0 if (i, j, k) in ((0, 1, 2), (1, 2, 0), (2, 0, 1)) else -1.0
-    q = np.asarray(q, np.float64)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)    # float32 keys are unit to ~1e-7 only
-    R = quat_to_mat3(q)
-    sj = np.clip(e * R[..., i, k], -1.0, 1.0)
-    # the middle angle from atan2 (its cosine is the length of the row's other two entries): arcsin
-    # alone turned a 1e-8 error in a -90 degree quaternion's length into 0.015 degrees
-    aj = np.arctan2(sj, np.hypot(R[..., i, i], R[..., i, j]))
-    ai = np.arctan2(-e * R[..., j, k], R[..., k, k])
-    ak = np.arctan2(-e * R[..., i, j], R[..., i, i])
-    lock = np.abs(sj) > 1 - 1e-12                        # gimbal lock: put the freedom on the first axis
-    if lock.any():
-        ai = np.where(lock, np.arctan2(e * R[..., k, j], R[..., j, j]), ai)
-        ak = np.where(lock, 0.0, ak)
-    return np.degrees(np.stack([ai, aj, ak], -1))
-
 
 def _name(n):
     return re.sub(r"\s+", "_", str(n)) or "joint"

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import UsageError
+
 _SMALL_ANGLE_DOT = 0.9995  # above this cosine, slerp falls back to normalized lerp
 
 
@@ -139,6 +141,8 @@ def qangle(a, b):
 
 
 def quat_from_axis_angle(axis, angle):
+    """Unit quaternions (..., 4) of rotations by ``angle`` (..., **radians**) about ``axis`` (..., 3;
+    normalized here). (:func:`quat_from_euler` and :func:`quat_to_euler` take degrees, as BVH does.)"""
     axis = np.asarray(axis, np.float64)
     angle = np.asarray(angle, np.float64)
     axis = axis / np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), 1e-30)
@@ -150,7 +154,9 @@ _AXES = {"X": (1.0, 0.0, 0.0), "Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}
 
 
 def quat_from_euler(angles_deg, order: str):
-    """Euler angles (..., k) in degrees applied as R = R[order[0]] @ R[order[1]] @ ... (BVH convention)."""
+    """Euler angles (..., k) in **degrees** (BVH's unit; :func:`quat_from_axis_angle` and
+    ``skelanim.tensor`` take radians) applied as R = R[order[0]] @ R[order[1]] @ ... (BVH convention).
+    The inverse: :func:`quat_to_euler`."""
     angles = np.asarray(angles_deg, np.float64)
     q = None
     for i, ax in enumerate(order.upper()):
@@ -158,3 +164,28 @@ def quat_from_euler(angles_deg, order: str):
                                   np.radians(angles[..., i]))
         q = qi if q is None else qmul(q, qi)
     return q
+
+
+def quat_to_euler(q, order: str) -> np.ndarray:
+    """Unit quaternions (..., 4) -> Euler angles (..., 3) in degrees with
+    R = R[order[0]](a0) · R[order[1]](a1) · R[order[2]](a2) (the BVH convention,
+    inverse of :func:`skelanim.math.quat_from_euler`)."""
+    order = order.upper()
+    if sorted(order) != ["X", "Y", "Z"]:
+        raise UsageError(f"rotation order {order!r} is not a permutation of XYZ")
+    i, j, k = ("XYZ".index(c) for c in order)
+    e = 1.0 if (i, j, k) in ((0, 1, 2), (1, 2, 0), (2, 0, 1)) else -1.0
+    q = np.asarray(q, np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)    # float32 keys are unit to ~1e-7 only
+    R = quat_to_mat3(q)
+    sj = np.clip(e * R[..., i, k], -1.0, 1.0)
+    # the middle angle from atan2 (its cosine is the length of the row's other two entries): arcsin
+    # alone turned a 1e-8 error in a -90 degree quaternion's length into 0.015 degrees
+    aj = np.arctan2(sj, np.hypot(R[..., i, i], R[..., i, j]))
+    ai = np.arctan2(-e * R[..., j, k], R[..., k, k])
+    ak = np.arctan2(-e * R[..., i, j], R[..., i, i])
+    lock = np.abs(sj) > 1 - 1e-12                        # gimbal lock: put the freedom on the first axis
+    if lock.any():
+        ai = np.where(lock, np.arctan2(e * R[..., k, j], R[..., j, j]), ai)
+        ak = np.where(lock, 0.0, ak)
+    return np.degrees(np.stack([ai, aj, ak], -1))
