@@ -289,7 +289,9 @@ def foot_contacts(positions, fps, joints=None, skeleton=None, height=None, speed
     padded frames are never in contact).
 
     Default thresholds scale with the skeleton: height = 2.5 % and speed = 15 % per second of the
-    bind-pose size (``skeleton.height()``), about 4.5 cm and 27 cm/s for a 1.8 m body.
+    bind-pose size (``skeleton.height()``: the bind pose's bounding-box diagonal, so a rig bound in
+    a T-pose measures larger than one bound in an A-pose), about 4.5 cm and 27 cm/s for a 1.8 m
+    body; pass ``height=`` / ``speed=`` to compare rigs on one scale.
     """
     p = np.asarray(positions, np.float64)
     if joints is None:
