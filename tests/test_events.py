@@ -124,3 +124,49 @@ def test_an_event_at_the_start_fires_when_playback_starts_there(builtin):
     rep.set_tracks(tr)
     rep.update(0.1)
     assert rep.events == [("walk", "start", 1)]
+
+
+@pytest.mark.parametrize("loop", ["once", "repeat", "pingpong"])
+def test_an_event_at_0_fires_once_when_playback_arrives_there_and_leaves(builtin, loop):
+    """Playback that came back to 0 (in reverse, or forward at a repeating clip's seam) fired the
+    event at 0 on arriving, and again when it left 0 forward: the start rule (playback from the
+    clip's start includes it) took the arrival for a start. Now one firing per arrival; a seek (or
+    a new layer) at 0 starts playback there again, and fires it."""
+    from skelanim import Crowd
+    tr = {"walk": ClipTracks("walk", [(0.0, "start"), (0.5, "half")])}
+    cr = Crowd(builtin.skeleton, builtin.clips, 1, clip="walk", loop=loop)
+    cr.set_tracks(tr)
+    got = []
+    for speed, dt in [(1, .25), (-1, .25), (-1, .125), (1, .125), (1, .25), (-1, .25), (1, .0625)]:
+        cr.speed[0] = speed
+        cr.update(dt)
+        got.append([(r[3], r[4]) for r in cr.fired if r[3] == "start"])
+    arrive = [[("start", 1)]] if loop != "once" else [[]]
+    # first update starts at 0; back to 0; held at (or wrapped past) 0; forward from 0: once each
+    assert got[:2] == [[("start", 1)], [("start", 1)]]
+    assert got[2] == [] and got[4] == [] and got[6] == []
+    assert got[3] == (arrive[0] if loop != "once" else [])      # repeat / ping-pong cross 0 coming back
+    assert got[5] == ([("start", 1)] if loop != "once" else [])   # back to 0 again (once: stopped at 0.125)
+    a = Animator(builtin.skeleton, builtin.clips, clip="walk", loop=loop)
+    a.set_tracks(tr)
+    a.update(0.25)
+    a.controller.reverse()
+    a.update(0.25)                                   # arrives at 0: fires
+    assert ("walk", "start", 1) in a.events
+    a.controller.reverse()
+    a.layer(0).seek(0.0)
+    a.update(0.125)                                  # after a seek to 0: playback starts there again
+    assert ("walk", "start", 1) in a.events
+
+
+def test_a_time_step_beyond_any_clock_is_refused(builtin):
+    """``update(1e300)`` with root motion applied gave a root at infinity and NaN world matrices,
+    with only NumPy's overflow warnings; steps past 1e12 s are now a TimeError (1e9 s still plays)."""
+    import numpy as np
+    import skelanim
+    from skelanim.errors import TimeError
+    cr = skelanim.Crowd(builtin.skeleton, builtin.clips, 2, clip="walk", root_motion="apply")
+    with pytest.raises(TimeError, match="beyond 1e\\+12 s"):
+        cr.update(1e300)
+    cr.update(1e9)
+    assert np.isfinite(cr.evaluate().world).all()

@@ -254,3 +254,22 @@ def test_full_warmup_runs_every_exercise(monkeypatch):
     calls.clear()
     w.warmup(full=False)
     assert calls == ["crowd 2", "crowd 1000000"]
+
+
+def test_wait_for_kernels_blocks_until_the_compiled_path_serves():
+    """A game's first frames after making a crowd took the NumPy path for the ~0.3 s the cached
+    kernels load in the background (10-100 ms an update for 100 characters): ``wait_for_kernels``
+    blocks until they are in; the updates then run compiled."""
+    out = _run(r"""
+import json, skelanim
+from skelanim.builtin import character
+from skelanim.runtime import _kernels
+b = character()
+cr = skelanim.Crowd(b.skeleton, b.clips, 100, clip="walk")
+before = _kernels.ready()
+ok = skelanim.wait_for_kernels()
+print(json.dumps({"before": before, "ok": ok, "after": _kernels.ready()}))
+""", SRC)
+    d = json.loads(out)
+    assert d["ok"] is True and d["after"] is True, d
+    assert "wait_for_kernels" in __import__("skelanim").__all__

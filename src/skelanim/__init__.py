@@ -20,12 +20,12 @@ _LAZY = {
     "pose_to_world": ".runtime", "orient_bones": ".runtime", "skinning_matrices": ".runtime",
     "skin_lbs": ".runtime", "skin_dqs": ".runtime",
     "set_threads": ".threads", "get_threads": ".threads",
-    "set_thread_wait": ".threads", "thread_wait": ".threads",
+    "set_thread_wait": ".threads", "thread_wait": ".threads", "wait_for_kernels": ".warmup",
 }
 
 __all__ = ["SkelanimError", "Skeleton", "Clip", "ClipBank", "Asset", "Mesh", "Skin", "load",
            "Animator", "Crowd", "TimeController", "LoopMode", "Pose", "blend2", "blend_weighted",
            "local_to_world", "pose_to_world", "orient_bones", "skinning_matrices", "skin_lbs", "skin_dqs",
-           "set_threads", "get_threads", "set_thread_wait", "thread_wait"]
+           "set_threads", "get_threads", "set_thread_wait", "thread_wait", "wait_for_kernels"]
 
 __getattr__, __dir__ = lazy_names(__name__, _LAZY, __all__, subpackages=True)   # a subpackage too: skelanim.runtime

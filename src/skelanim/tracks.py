@@ -146,15 +146,16 @@ def check_within(tracks, duration):
                         f"({duration:g} s){f' (and {more} more)' if more else ''}: event times lie in [0, duration]")
 
 
-def crossings(event_times, old, new, duration, loop):
+def crossings(event_times, old, new, duration, loop, start=None):
     """How many times each event is crossed when a phase goes from ``old`` to ``new`` (arrays (n,)):
     (n, E) counts. Forward, an event at t is crossed at the phases t + k·d in (old, new]; in
     reverse at those in [new, old). Repeat counts every loop skipped; ping-pong crosses t going
     out (t + 2kd) and coming back (2d − t + 2kd); once counts at most one crossing. Playback
     that starts at the clip's start (forward from phase 0: a layer's first update, or after a seek
     to 0) includes it, [0, new]: an event at 0 fired on no once clip, and on a repeating one only at
-    its first wrap. (A once clip played back from its end does not fire an event there again: it
-    fired on arriving.)"""
+    its first wrap; not when the phase arrived at 0 on an earlier update (it fired then). (A once clip played back from its end does not fire an event there again: it
+    fired on arriving.) ``start`` (n,) bool: where False, a phase leaving 0 forward does not include
+    it (it arrived at 0 on an earlier update, firing the event at 0 then)."""
     from .playback.time_controller import LoopMode
     te = np.asarray(event_times, np.float64)[None, :]
     o = np.asarray(old, np.float64)[:, None]
@@ -178,5 +179,8 @@ def crossings(event_times, old, new, duration, loop):
     else:
         inside = np.where(fwd, (lo < te) & (te <= hi), (lo <= te) & (te < hi))
         c = inside.astype(np.float64)
-    c = c + ((o == 0) & (n > o) & (te == 0))     # playing from the clip's start: (0, new] leaves 0 out
+    begin = (o == 0) & (n > o) & (te == 0)         # playing from the clip's start: (0, new] leaves 0 out
+    if start is not None:
+        begin &= np.asarray(start, bool)[:, None]
+    c = c + begin
     return np.maximum(c, 0).astype(np.int64)

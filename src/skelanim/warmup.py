@@ -20,6 +20,16 @@ def _counts(dispatchers):
     return hits, misses
 
 
+def wait_for_kernels() -> bool:
+    """Block until the compiled kernels are in: a ``Crowd`` or ``Animator`` loads them in a background
+    thread at its first use in every process (~0.3 s from the on-disk cache; ~40 s of compiling on
+    an empty one), and the updates meanwhile take the NumPy path (10-100 ms an update for 100
+    characters instead of ~0.1 ms). A game calls it at load time, after making its crowds, so that
+    its first frames are not slow. True when the kernels are in; False without Numba."""
+    from .runtime import _kernels
+    return _kernels.wait()
+
+
 def warmup(full: bool = True) -> dict:
     """Load every cached kernel and compile what playback, skinning, morph targets, compressed
     clips and gltfpack's compressed meshes (EXT_meshopt_compression) need (``full=False``: a crowd's update only). Returns ``{"loaded", "compiled", "seconds",

@@ -54,6 +54,7 @@ class LayerController(PlaybackControls):
 
     def seek(self, t: float):
         self._s.phases[self._n, self.slot] = float(advance_phase(0.0, _finite(t, "seek time"), self.duration, int(self.loop)))
+        self._s._phase_set(self._n, self.slot)
 
     @property
     def finished(self) -> bool:
@@ -193,7 +194,8 @@ class Animator:
 
     # -- the design's keys
     def crossfade_to(self, clip: str | int | None = None, duration: float = 1.0, frozen: bool = True):
-        """Start a cross-fade to ``clip`` (default: the next clip of the playlist)."""
+        """Start a cross-fade to ``clip`` (default: the next clip of the playlist), which starts at its
+        time 0 (``LayerStack.crossfade_to``)."""
         if clip is None:
             self.playlist.next()
         else:              # a name or an index (out of range is said, as everywhere; -1 = the last)

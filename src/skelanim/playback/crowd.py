@@ -44,14 +44,19 @@ class Crowd(LayerStack):
     # -- the base clip and its cross-fade, per character
     @property
     def clip(self) -> np.ndarray:
+        """Each character's base clip (N,), the one it plays or fades to."""
         return self.clip_ids[np.arange(self.n), self.primary]
 
     @property
     def phase(self) -> np.ndarray:
+        """Each character's base clip's unwrapped time (N,) seconds: it keeps counting past the end of
+        a repeating clip (a ping-pong one: out and back); a once clip's is held in [0, duration]."""
         return self.phases[np.arange(self.n), self.primary]
 
     @property
     def times(self) -> np.ndarray:
+        """Each character's time in its base clip (N,) seconds, in [0, duration] (``phase`` wrapped as
+        its loop mode says)."""
         return self.layer_times()[np.arange(self.n), self.primary]
 
     def _fade_slot(self):

@@ -59,6 +59,9 @@ def _mode(m):
     return int(m)
 
 
+
+MAX_DT = 1e12     # seconds a step may take: float64 phases keep ~0.1 ms there; applied root motion stays finite
+
 class LayerSchedule(Controls):
     """The slots of N characters × L layers over ``self.bank`` (a :class:`~skelanim.clip.ClipBank`
     set by the subclass before :meth:`_init_slots`)."""
@@ -228,6 +231,7 @@ class LayerSchedule(Controls):
         slots = self._free_slots(idx)
         self.clip_ids[idx, slots] = cid
         self.phases[idx, slots] = t0
+        self._phase_set(idx, slots)
         self.loops[idx, slots] = lm
         self.time_scale[idx, slots] = ts
         self.frozen[idx, slots] = False
@@ -285,8 +289,9 @@ class LayerSchedule(Controls):
 
     def crossfade_to(self, which, clip=None, duration=1.0, frozen=True):
         """Cross-fade characters ``which`` (mask or indices) from their base clip to ``clip``
-        (index or name; default: the next clip): a new base layer 0 → 1 and the old one 1 → 0 over
-        ``duration`` s; ``frozen`` holds the old clip's time (the design's frozen transition). A fade
+        (index or name; default: the next clip): a new base layer 0 → 1, starting at the new clip's
+        time 0, and the old one 1 → 0 over ``duration`` s; ``frozen`` holds the old clip's time (the
+        design's frozen transition). A fade
         still running is not cut: every base layer fades out from the weight it has now, together,
         while the new one fades in, so the pose goes on from the blend on screen (Unity's
         CrossFade; before, the running fade jumped to its target first: a 0.17-0.24 m pop of a
@@ -309,6 +314,7 @@ class LayerSchedule(Controls):
         slots = self._free_slots(idx)
         self.clip_ids[idx, slots] = new
         self.phases[idx, slots] = 0.0
+        self._phase_set(idx, slots)
         self.loops[idx, slots] = self.loops[idx, old]
         self.time_scale[idx, slots] = 1.0
         self.frozen[idx, slots] = False
@@ -357,12 +363,29 @@ class LayerSchedule(Controls):
             out[cid] = t
         self._tracks = out
 
+    def _phase_set(self, rows, slots):
+        """Phases set by hand (a new layer, a cross-fade, a seek): playback from 0 there fires an
+        event at 0 again (:meth:`_fire`)."""
+        back = getattr(self, "_back_at_start", None)
+        if back is not None and back.shape == self.phases.shape:
+            back[rows, slots] = False
+
     def _fire(self, old):
         """Events crossed between ``old`` and the new phases, for every live layer of weight > 0:
         a list of (character, slot, clip name, event name, times crossed), in slot order."""
         from ..tracks import crossings
         out = []
         live = (self.clip_ids >= 0) & (self.weights > 0)
+        # a slot that arrived at 0 on an earlier update (in reverse, or forward at a repeating clip's
+        # seam) fired its event at 0 then: leaving 0 forward does not fire it again (unless the phase
+        # was set since: a seek, a new layer)
+        prev, back = getattr(self, "_fired_phases", None), getattr(self, "_back_at_start", None)
+        held = np.zeros(old.shape, bool)           # back at 0 since an update that fired it, not set since
+        if prev is not None and prev.shape == old.shape and back.shape == old.shape:
+            held = back & (old == prev)
+        again = ~held
+        self._fired_phases = self.phases.copy()
+        self._back_at_start = (self.phases == 0) & ((self.phases != old) | held)   # arriving at 0 fires it
         for cid, tr in self._tracks.items():       # a loop over clips with events
             if not len(tr.event_times):
                 continue
@@ -373,7 +396,7 @@ class LayerSchedule(Controls):
             for mode in np.unique(loops):
                 sel = loops == mode
                 cnt = crossings(tr.event_times, old[r[sel], c[sel]], self.phases[r[sel], c[sel]],
-                                self.bank.durations[cid], int(mode))
+                                self.bank.durations[cid], int(mode), start=again[r[sel], c[sel]])
                 for i, e in zip(*np.nonzero(cnt)):
                     out.append((int(r[sel][i]), int(c[sel][i]), self.bank.names[cid], tr.event_names[e], int(cnt[i, e])))
         out.sort(key=lambda x: (x[0], x[1]))
@@ -475,6 +498,7 @@ class LayerSchedule(Controls):
         r, c = np.nonzero(on)
         k = self.sync_k[r, c]
         self.phases[r, c] = grp["phase"][r] * grp["durations"][k]
+        self._phase_set(r, c)
         self.w_scale[r, c] = w[r, k]
 
     # ------------------------------------------------------------------ state
@@ -557,6 +581,9 @@ class LayerSchedule(Controls):
             raise TimeError(f"time step dt must be a number, got {dt!r}") from None
         if not np.isfinite(dt):
             raise TimeError(f"time step dt must be finite, got {dt}")
+        if abs(dt) > MAX_DT:
+            raise TimeError(f"time step dt={dt:g} s is beyond {MAX_DT:g} s (about 31,700 years): a clip's time "
+                            f"there has no precision left, and applied root motion overflows")
         K = None if self._groups else _compiled()
         if K is not None:                        # one compiled pass: the formulas below, same bits
             old = self.phases.copy() if self._tracks else None
