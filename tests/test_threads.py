@@ -538,6 +538,9 @@ def test_a_lane_runs_its_jobs_in_order_beside_and_the_caller_takes_those_not_beg
     assert began.wait(10)
     assert threads.kernel_threads() == n - 1             # the lane holds a core while it drains
     assert c.cancel() and not a.cancel()
+    from concurrent.futures import CancelledError
+    with pytest.raises(CancelledError):
+        c.result(1)
     assert b.result(10) == "b" and ran == [("second", threading.get_ident())]   # taken by the caller
     gate.set()
     assert a.result() == 1 and ran[1][0] == "first" and ran[1][1] != threading.get_ident()

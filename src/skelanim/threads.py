@@ -295,8 +295,14 @@ class _Task:
             self._done.set()
 
     def cancel(self) -> bool:
-        """Drop the task if it has not begun (True); a begun one runs to its end (False)."""
-        return self.lane._take(self) is self
+        """Drop the task if it has not begun (True: its ``result()`` then raises CancelledError);
+        a begun one runs to its end (False)."""
+        if self.lane._take(self) is not self:
+            return False
+        from concurrent.futures import CancelledError
+        self._error = CancelledError("the job was cancelled before it began")
+        self._done.set()
+        return True
 
     def result(self, timeout=None):
         """The job's value (its error raised again); a job not begun runs here, now."""
