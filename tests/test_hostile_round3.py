@@ -275,3 +275,19 @@ def test_the_default_fbx_memory_cap_is_three_quarters_of_the_machine():
     import os
     from skelanim.offline import fbx
     assert fbx.memory_cap() == os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") * 3 // 4 > 2**30
+
+
+@pytest.mark.parametrize("value, ok", [("abc", False), ("-5", False), ("1e3x", False), ("none", True), ("0", True),
+                                       ("8G", True), ("", True)])
+def test_the_fbx_memory_variable_is_read_as_a_size(monkeypatch, capsys, value, ok):
+    """``SKELANIM_FBX_MEMORY_BYTES=abc`` failed inside the worker ('the FBX parser failed (exit 1):
+    ValueError: invalid literal for int()'), and -5 silently meant no cap. It is read as
+    ``--max-memory`` sizes are (512M, 8G; none or 0: no cap), in the parent, and a bad one is said."""
+    monkeypatch.setenv("SKELANIM_FBX_MEMORY_BYTES", value)
+    path = asset("fbx/max7_skin_5000_binary.fbx")
+    rc = main(["info", str(path)])
+    err = capsys.readouterr().err
+    if ok:
+        assert rc == 0, err
+    else:
+        assert rc == 2 and f"$SKELANIM_FBX_MEMORY_BYTES: expected a size such as 512M, 8G or none, got {value!r}" in err

@@ -54,7 +54,7 @@ MEMORY_ENV = "SKELANIM_FBX_MEMORY_BYTES"     # the worker's memory cap (the pare
 def out_of_memory(cap=None):
     """The message of a worker past its memory cap (``cap`` bytes; None: this process's ``MEMORY_ENV``)."""
     cap = int(os.environ.get(MEMORY_ENV, "0") or 0) if cap is None else int(cap)
-    size = f"{cap / 2**30:.1f} GiB" if cap >= 2**30 else f"{cap / 2**20:.0f} MiB"
+    size = f"{cap / 2**30:.1f} GiB" if cap >= 2**30 else f"{cap / 2**20:.0f} MiB" if cap >= 2**20 else f"{cap} bytes"
     return (f"the FBX file needs more memory than the parser's cap of {size} ({MEMORY_ENV}; "
             f"by default three quarters of this machine's memory)")
 

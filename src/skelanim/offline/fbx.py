@@ -58,7 +58,7 @@ import numpy as np
 from ..asset import Asset, Mesh, Skin, top_k_influences
 from ..clip import Clip
 from ._fbx_scene import MEMORY_ENV
-from ..errors import ImporterError, MissingDependencyError
+from ..errors import ImporterError, MissingDependencyError, UsageError
 from ..resample import resample_clip
 from ..skeleton import Skeleton
 from .key_placement import length_scale  # noqa: F401  (the length tolerances are relative to; shared with glTF)
@@ -76,6 +76,20 @@ def memory_cap() -> int:
         return 0
 
 
+def _memory_env(path) -> int:
+    """The worker's cap in bytes: ``$SKELANIM_FBX_MEMORY_BYTES`` read as ``--max-memory`` sizes are
+    (``123456``, ``512M``, ``8G``; ``none`` / ``0``: no cap, sent as 0), else :func:`memory_cap`."""
+    text = os.environ.get(MEMORY_ENV, "").strip()
+    if not text:
+        return memory_cap()
+    from ..memory import parse_size
+    try:
+        v = parse_size(text)
+    except UsageError as e:
+        raise UsageError(f"${MEMORY_ENV}: {e.problem}", path) from None
+    return 0 if v == float("inf") else int(min(v, 2 ** 62))
+
+
 def run_worker(mode, path, extra=(), timeout=TIMEOUT_S):
     """Run the worker in a child process; returns the loaded npz dict."""
     try:
@@ -91,7 +105,7 @@ def run_worker(mode, path, extra=(), timeout=TIMEOUT_S):
                *map(str, extra)]
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(
             [str(Path(__file__).resolve().parents[2])] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
-        env.setdefault(MEMORY_ENV, str(memory_cap()))
+        env[MEMORY_ENV] = str(_memory_env(path))
         env.setdefault("OPENBLAS_NUM_THREADS", "1")     # one BLAS buffer, made before the cap (the work is small)
         r = _run_saying(cmd, env, timeout, path)
         if r.returncode != 0 or not out.exists():
