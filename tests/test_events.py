@@ -170,3 +170,31 @@ def test_a_time_step_beyond_any_clock_is_refused(builtin):
         cr.update(1e300)
     cr.update(1e9)
     assert np.isfinite(cr.evaluate().world).all()
+
+
+def test_an_update_that_moves_a_clip_beyond_any_clock_is_refused_before_it_changes_anything(builtin):
+    """speed 1e9 × dt 1e11 reported an event crossed -9,223,372,036,854,775,808 times; speed 1e300
+    stored an inf phase, after which every update failed ('NaN or inf in phases, written there in
+    place'). The clip time one update moves (|dt · speed · time_scale|) is checked first: a
+    TimeError, and the character plays on once the speed is sane again."""
+    import numpy as np
+    import skelanim
+    from skelanim.errors import TimeError
+    a = Animator(builtin.skeleton, builtin.clips, clip="walk")
+    a.set_tracks({"walk": ClipTracks("walk", [(0.5, "step")])})
+    for speed, dt in ((1e9, 1e11), (1e300, 1e11), (1e290, 1.0)):
+        a.controller.speed = speed
+        with pytest.raises(TimeError, match="one update moves a clip"):
+            a.update(dt)
+        assert a.events == [] or all(e[2] > 0 for e in a.events)
+    a.controller.speed = 1.0
+    a.update(0.6)
+    assert a.events == [("walk", "step", 1)]
+    cr = skelanim.Crowd(builtin.skeleton, builtin.clips, 3, clip="walk")
+    before = cr.phases.copy()
+    cr.speed[:] = 1e300
+    with pytest.raises(TimeError):
+        cr.update(1e11)
+    np.testing.assert_array_equal(cr.phases, before)
+    cr.speed[:] = 1.0
+    cr.update(0.1)

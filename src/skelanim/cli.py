@@ -8,7 +8,7 @@ import re
 import sys
 
 from .cli_args import (_BonesAction, _bytes, _chunk_type, _degrees, _file_or_stdout, _floats, _folder,
-                       _jobs, _nonneg, _number, _order, _png, _positive, _size)
+                       _jobs, _nonneg, _number, _order, _png, _positive, _size, _unit_cm)
 from .errors import SkelanimError
 
 
@@ -178,7 +178,7 @@ def build_parser():
         sp.add_argument("--max-error", type=_positive, default=None, metavar="CM",
                         help="error budget in cm: pick settings so the measured error stays under it"
                              + (" (default 0.01, ACL's)" if compress else ""))
-        sp.add_argument("--unit-cm", type=_positive, default=None, metavar="CM",
+        sp.add_argument("--unit-cm", type=_unit_cm, default=None, metavar="CM",
                         help="centimetres per unit of the input file (default: the file's own unit; BVH has none: "
                              "1 cm assumed, with a warning)")
         sp.add_argument("--report", action="store_true",
@@ -193,7 +193,7 @@ def build_parser():
         sp.add_argument("--up", choices=["y", "z", "file"], default=default_up,
                         help=f"up axis of the result (default {default_up})")
         if unit_cm:
-            sp.add_argument("--unit-cm", type=_positive, default=None, metavar="CM",
+            sp.add_argument("--unit-cm", type=_unit_cm, default=None, metavar="CM",
                             help="centimetres per unit of the input file (BVH has no unit field: 1 cm assumed, with a warning)")
 
     def batch_opts(sp):

@@ -57,6 +57,16 @@ def _positive(s):
     return v
 
 
+def _unit_cm(s):
+    """--unit-cm: centimetres per file unit, within units.MIN_UNIT_CM..MAX_UNIT_CM."""
+    from .units import MAX_UNIT_CM, MIN_UNIT_CM
+    v = _number(s)
+    if not MIN_UNIT_CM <= v <= MAX_UNIT_CM:
+        raise argparse.ArgumentTypeError(f"must be from {MIN_UNIT_CM:g} to {MAX_UNIT_CM:g} centimetres per file unit "
+                                         f"(a micrometre to 10,000 km), got {s}")
+    return v
+
+
 def _nonneg(s):
     v = _number(s)
     if not v >= 0:

@@ -98,10 +98,21 @@ class MotionGroup:
         idx = list(idx)
         if rotation not in ("quat", "6d"):
             raise DataError(f"rotation must be 'quat' or '6d', got {rotation!r}")
+        n = len(self.items)
+        for i in idx:
+            if not -n <= i < n:
+                raise DataError(f"arrays: clip index {i} is out of range: the group has {n} clips (0..{n - 1})")
         lens = np.array([self.items[i].num_frames for i in idx], np.int64)
+        if max_frames is not None and (isinstance(max_frames, bool) or not float(max_frames).is_integer()
+                                       or max_frames < 1):
+            raise DataError(f"arrays: max_frames must be a whole number >= 1 (frames per clip), got {max_frames!r}")
         F = int(lens.max(initial=0)) if max_frames is None else int(max_frames)
         lens = np.minimum(lens, F)
         C, J = len(idx), self.skeleton.num_joints
+        from .memory import check_fits
+        per = 4 * (3 + 4 + 3 + (3 if positions else 0)) + (24 if rotation == "6d" else 0)
+        check_fits(float(C) * F * J * per, f"{C} clips x {F:,} frames x {J} joints", "pass max_frames= or fewer indices",
+                   option=False)
         T = np.zeros((C, F, J, 3), np.float32)
         R = np.zeros((C, F, J, 4), np.float32)
         R[..., 3] = 1
@@ -276,8 +287,9 @@ def load_dir(path, pattern="*.bvh", fps=None, units=None, unit_cm=None, group_by
         raise SkelanimError("not a directory", root)
     if units is not None and units not in UNITS_CM:
         raise DataError(f"units must be one of {', '.join(UNITS_CM)} or None, got {units!r}")
-    if unit_cm is not None and not (math.isfinite(unit_cm) and unit_cm > 0):
-        raise DataError(f"unit_cm must be a positive number, got {unit_cm!r}")
+    if unit_cm is not None:
+        from .units import check_unit_cm
+        unit_cm = check_unit_cm(unit_cm, "load_dir: unit_cm")
     if group_by not in ("skeleton", "topology", None):
         raise DataError(f"group_by must be 'skeleton', 'topology' or None, got {group_by!r}")
     if fps is not None and (isinstance(fps, bool) or not isinstance(fps, numbers.Real)

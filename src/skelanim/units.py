@@ -25,6 +25,21 @@ from .errors import UsageError
 __all__ = ["asset_units", "describe_units", "transform_asset", "normalize_asset", "up_change", "UNITS"]
 
 UNITS = {"m": 100.0, "cm": 1.0, "mm": 0.1}       # centimetres per unit
+# centimetres per file unit a caller may state: a micrometre to 10,000 km (outside, float32 lengths
+# collapse to 0 or overflow: --unit-cm 1e-300 wrote a skeleton of zeros, 1e300 failed as "NaN or inf")
+MIN_UNIT_CM, MAX_UNIT_CM = 1e-4, 1e9
+
+
+def check_unit_cm(v, what="unit_cm", path=None) -> float:
+    """``v`` (centimetres per file unit) as a float within MIN_UNIT_CM..MAX_UNIT_CM, or a UsageError naming ``what``."""
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        raise UsageError(f"{what} must be a number of centimetres per file unit, got {v!r}", path) from None
+    if isinstance(v, bool) or not MIN_UNIT_CM <= f <= MAX_UNIT_CM:
+        raise UsageError(f"{what} must be from {MIN_UNIT_CM:g} to {MAX_UNIT_CM:g} centimetres per file unit "
+                         f"(a micrometre to 10,000 km), got {v!r}", path)
+    return f
 
 # rotation taking a Z-up frame to Y-up: (x, y, z) -> (x, z, -y)
 _Z_TO_Y = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]], np.float64)
@@ -160,6 +175,8 @@ def normalize_asset(asset, units: str = "m", up: str = "y", unit_cm: float | Non
     ``up`` ("y", "z" or "file"). ``unit_cm`` overrides the asset's own unit (centimetres per file
     unit). The result's meta has the new ``unit_cm`` / ``up`` and ``original_units`` (what the file
     had). An asset whose unit is unknown is kept in file units with a warning."""
+    if unit_cm is not None:
+        unit_cm = check_unit_cm(unit_cm, "unit_cm", getattr(asset, "where", None))
     info = asset_units(asset)
     if info["assumed"] and unit_cm is None and units != "file":
         warnings.warn(f"{asset.source}: BVH has no unit; assuming {info['unit_cm']:g} cm per unit "

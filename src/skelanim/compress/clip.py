@@ -238,7 +238,8 @@ class CompressedClip:
         (no allocation per call; M = N unless ``rows``); returns it, or a new Pose. ``rows`` (N,)
         int64: sample n goes to row ``rows[n]`` of ``out`` (several clips filling one pose buffer)."""
         from ..runtime import Pose
-        t = np.asarray(times, np.float64)
+        from ..clip import sample_times
+        t = sample_times(times)                   # a number or (N,) seconds, or a DataError saying what it is
         t = np.ascontiguousarray(t if t.ndim == 1 else np.atleast_1d(t))
         if self._tables is None:
             from ._sampler import PackedTables

@@ -32,6 +32,11 @@ class CompressionSettings:
                 raise CompressionError(f"{name} must be a finite number >= 0, got {v!r}")
         if self.unit_cm is not None and self.unit_cm <= 0:
             raise CompressionError(f"unit_cm must be > 0, got {self.unit_cm}")
+        if self.unit_cm is not None:
+            from ..units import MAX_UNIT_CM, MIN_UNIT_CM
+            if not MIN_UNIT_CM <= self.unit_cm <= MAX_UNIT_CM:
+                raise CompressionError(f"unit_cm must be from {MIN_UNIT_CM:g} to {MAX_UNIT_CM:g} centimetres per "
+                                       f"file unit, got {self.unit_cm}")
         if self.max_error_cm <= 0:
             raise CompressionError(f"max error must be > 0 cm, got {self.max_error_cm}")
         if self.quat_packing not in PACKINGS:

@@ -584,6 +584,14 @@ class LayerSchedule(Controls):
         if abs(dt) > MAX_DT:
             raise TimeError(f"time step dt={dt:g} s is beyond {MAX_DT:g} s (about 31,700 years): a clip's time "
                             f"there has no precision left, and applied root motion overflows")
+        if dt:
+            live = self.clip_ids >= 0
+            with np.errstate(over="ignore", invalid="ignore"):
+                clip_dt = np.abs(dt * np.asarray(self.speed, np.float64))[:, None] * np.abs(self.time_scale)
+            worst = float(np.max(np.where(live, clip_dt, 0.0), initial=0.0))
+            if not worst <= MAX_DT:           # checked before anything changes (NaN included)
+                raise TimeError(f"one update moves a clip {worst:g} s (dt {dt:g} s × speed × time_scale), beyond "
+                                f"{MAX_DT:g} s: a clip's time there has no precision left (nothing was changed)")
         K = None if self._groups else _compiled()
         if K is not None:                        # one compiled pass: the formulas below, same bits
             old = self.phases.copy() if self._tracks else None
