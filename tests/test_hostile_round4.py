@@ -59,3 +59,49 @@ def test_a_compressed_clip_names_bad_sample_times(builtin, bad):
     with pytest.raises(DataError, match="sample times must be"):
         cc.sample(bad)
 
+
+
+def test_features_name_bad_arguments(builtin):
+    """Bare KeyError / ValueError / IndexError / AttributeError from the features module: an up
+    axis 'w' (and 'Y' refused though Crowd takes it), a root past the joints, a joint name given as
+    one string (read letter by letter), no joints, indices past the joints, no skeleton, fps and
+    times both given."""
+    from skelanim.features import facing_yaw, foot_contacts, root_relative, velocities, world_positions
+    sk, c = builtin.skeleton, builtin.clip("walk")
+    P = world_positions(sk, c)
+    with pytest.raises(DataError, match="up must be one of"):
+        foot_contacts(P, 30.0, skeleton=sk, up="w")
+    assert foot_contacts(P, 30.0, skeleton=sk, up="Y").shape == foot_contacts(P, 30.0, skeleton=sk).shape
+    with pytest.raises(DataError, match="root must be a joint index"):
+        root_relative(P, root=99)
+    assert foot_contacts(P, 30.0, joints="foot_l", skeleton=sk).shape == (len(P), 1)
+    with pytest.raises(DataError, match="joints is empty"):
+        foot_contacts(P, 30.0, joints=[], skeleton=sk)
+    with pytest.raises(DataError, match="are not all in"):
+        foot_contacts(P, 30.0, joints=[999], skeleton=sk)
+    assert foot_contacts(P[:0], 30.0, skeleton=sk).shape == (0, 2)
+    with pytest.raises(DataError, match="expected a Skeleton"):
+        world_positions(None, c)
+    with pytest.raises(DataError, match="not both"):
+        velocities(P, 30.0, times=c.frame_times())
+    with pytest.raises(DataError, match="up must be one of"):
+        facing_yaw(P, sk, up="w")
+
+
+def test_quat_to_euler_clip_sample_and_set_threads_name_bad_arguments(builtin):
+    from skelanim.math import quat_to_euler
+    from skelanim.threads import get_threads, set_threads
+    for order in (None, 5, "XXY"):
+        with pytest.raises(UsageError, match="not a permutation of XYZ"):
+            quat_to_euler(np.array([0, 0, 0, 1.0]), order)
+    for q in (np.zeros(3), np.zeros((2, 5)), 1.0):
+        with pytest.raises(UsageError, match=r"must be \(\.\.\., 4\)"):
+            quat_to_euler(q, "XYZ")
+    c = builtin.clip("walk")
+    with pytest.raises(DataError, match="loop must be True"):
+        c.sample([0.1], loop="no")               # taken by truthiness before
+    before = get_threads()
+    try:
+        assert set_threads(np.int64(1)) == 1     # refused before
+    finally:
+        set_threads(before)

@@ -199,6 +199,8 @@ class Clip:
         at ``duration`` included; ``loop=True`` wraps the times into the clip (``duration`` is then
         its start again)."""
         times = sample_times(times)
+        if not (isinstance(loop, (bool, np.bool_)) or (isinstance(loop, (int, np.integer)) and loop in (0, 1))):
+            raise DataError(f"sample: loop must be True (wrap into the clip) or False (hold its ends), got {loop!r}")
         bank = self.__dict__.get("_bank")
         if bank is None:                         # cached: a one-clip bank views this clip's arrays
             bank = ClipBank([self])

@@ -25,6 +25,14 @@ __all__ = ["world_positions", "world_rotations", "velocities", "angular_velociti
 UP_AXES = {"x": 0, "y": 1, "z": 2}
 
 
+def _up(up) -> int:
+    """The index of the up axis ``up`` ("x", "y" or "z", any case), or a DataError."""
+    k = up.lower() if isinstance(up, str) else up
+    if k not in UP_AXES:
+        raise DataError(f"up must be one of 'x', 'y', 'z', got {up!r}")
+    return UP_AXES[k]
+
+
 def _pose_of(clip_or_pose):
     from .runtime import Pose
     if hasattr(clip_or_pose, "frame_times"):
@@ -37,9 +45,15 @@ def _pose_of(clip_or_pose):
     return Pose(*clip_or_pose)
 
 
+def _skeleton(skeleton, what):
+    if not hasattr(skeleton, "parents") or not hasattr(skeleton, "num_joints"):
+        raise DataError(f"{what}: expected a Skeleton (asset.skeleton), got {type(skeleton).__name__}")
+
+
 def world_positions(skeleton, clip_or_pose) -> np.ndarray:
     """World joint positions (..., J, 3) of a clip (at its keys: (F, J, 3)) or a pose (..., J, ...)."""
     from .runtime import pose_to_world
+    _skeleton(skeleton, "world_positions")
     return pose_to_world(skeleton, _pose_of(clip_or_pose))[..., :3, 3]
 
 
@@ -49,6 +63,7 @@ def world_rotations(skeleton, clip_or_pose, continuous=None) -> np.ndarray:
     quaternion takes the sign nearer the previous frame's (the same rotations; a per-frame
     conversion's w >= 0 flipped sign 264 times on cmu_01_01, which a network target would see)."""
     from .runtime import pose_to_world
+    _skeleton(skeleton, "world_rotations")
     w = pose_to_world(skeleton, _pose_of(clip_or_pose)).astype(np.float64)
     a = w[..., :3, :3] / np.linalg.norm(w[..., :3, :3], axis=-2, keepdims=True)
     q = mat3_to_quat(a)
@@ -98,6 +113,8 @@ def velocities(positions, fps=None, axis=-3, lengths=None, times=None) -> np.nda
         raise DataError(f"velocities: positions of shape {x.shape} have no frame axis {axis}")
     ax = axis % x.ndim
     F = x.shape[ax]
+    if times is not None and fps is not None:
+        raise DataError("velocities: give fps (frames per second) or times (seconds per frame), not both")
     if times is not None:
         t = np.asarray(times, np.float64)
         if lengths is not None or t.shape != (F,) or (F > 1 and not np.all(np.diff(t) > 0)):
@@ -171,6 +188,12 @@ def angular_velocities(rotations, fps, frame="world", lengths=None) -> np.ndarra
 def root_relative(positions, root=0) -> np.ndarray:
     """Positions (..., J, 3) minus the root joint's (index ``root``)."""
     p = np.asarray(positions)
+    if p.ndim < 2 or p.shape[-1] != 3:
+        raise DataError(f"root_relative: positions must be (..., J, 3), got shape {p.shape}")
+    J = p.shape[-2]
+    if isinstance(root, bool) or not isinstance(root, (int, np.integer)) or not -J <= root < J:
+        raise DataError(f"root_relative: root must be a joint index in 0..{J - 1}, got {root!r}")
+    root = int(root) % J
     return p - p[..., root:root + 1, :]
 
 
@@ -239,7 +262,7 @@ def facing_yaw(positions, skeleton=None, joints=None, up="y") -> np.ndarray:
     found by name from ``skeleton``."""
     lh, rh, ls, rs = _joints_or_find(skeleton, ("left_hip", "right_hip", "left_shoulder", "right_shoulder"), joints)
     p = np.asarray(positions, np.float64)
-    u = UP_AXES[up]
+    u = _up(up)
     across = (p[..., lh, :] - p[..., rh, :]) + (p[..., ls, :] - p[..., rs, :])
     e = np.zeros(3)
     e[u] = 1
@@ -261,7 +284,7 @@ def canonicalize_facing(positions, skeleton=None, joints=None, up="y", frame=0, 
     offset (..., 3) or (..., F, 3))."""
     p = np.asarray(positions, np.float64)
     yaw = facing_yaw(p, skeleton, joints, up)
-    u = UP_AXES[up]
+    u = _up(up)
     a, b = _ground_axes(u)
     if frame is None:
         y = yaw[..., None]                                      # (..., F, 1)
@@ -302,19 +325,28 @@ def foot_contacts(positions, fps, joints=None, skeleton=None, height=None, speed
                 break
         else:
             raise DataError("could not find the feet by name; give joints=")
+    if isinstance(joints, str):
+        joints = [joints]
     if skeleton is None and any(isinstance(n, str) for n in joints):
         raise DataError(f"foot_contacts: joints given by name ({', '.join(repr(n) for n in joints if isinstance(n, str))}) "
                         "need skeleton= to find them; or give indices")
     idx = [skeleton.index(n) if isinstance(n, str) else int(n) for n in joints]
+    if not idx:
+        raise DataError("foot_contacts: joints is empty: give the feet (names or indices)")
     size = skeleton.height() if skeleton is not None else None
     if height is None or speed is None:
         if size is None:
             raise DataError("give height= and speed= thresholds, or a skeleton to scale them")
         height = 0.025 * size if height is None else height
         speed = 0.15 * size if speed is None else speed
-    u = UP_AXES[up]
+    u = _up(up)
     if p.ndim < 3 or p.shape[-1] != 3:
         raise DataError(f"foot_contacts: positions must be (..., F, J, 3), got shape {p.shape}")
+    J = p.shape[-2]
+    if any(not -J <= i < J for i in idx):
+        raise DataError(f"foot_contacts: joint indices {idx} are not all in 0..{J - 1}")
+    if p.shape[-3] == 0:
+        return np.zeros(p.shape[:-2] + (len(idx),), bool)
     f = p[..., idx, :]
     h = f[..., u]
     mask = _lengths(lengths, p.shape[:-3], p.shape[-3], "foot_contacts")

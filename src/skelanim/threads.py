@@ -376,8 +376,10 @@ def set_threads(n: int | None = None) -> int:
     (``NUMBA_NUM_THREADS``, the core count unless set). Returns the count now in use."""
     if n is None:
         n = _cores()
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+    import numpy as np
+    if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or n < 1:
         raise DataError(f"set_threads: expected a positive integer, got {n!r}")
+    n = int(n)
     _apply(n)
     return _threads
 

@@ -170,9 +170,11 @@ def quat_to_euler(q, order: str) -> np.ndarray:
     """Unit quaternions (..., 4) -> Euler angles (..., 3) in degrees with
     R = R[order[0]](a0) · R[order[1]](a1) · R[order[2]](a2) (the BVH convention,
     inverse of :func:`skelanim.math.quat_from_euler`)."""
-    order = order.upper()
-    if sorted(order) != ["X", "Y", "Z"]:
+    if not isinstance(order, str) or sorted(order.upper()) != ["X", "Y", "Z"]:
         raise UsageError(f"rotation order {order!r} is not a permutation of XYZ")
+    order = order.upper()
+    if np.ndim(q) < 1 or np.shape(q)[-1] != 4:
+        raise UsageError(f"quat_to_euler: quaternions must be (..., 4) x, y, z, w, got shape {np.shape(q)}")
     i, j, k = ("XYZ".index(c) for c in order)
     e = 1.0 if (i, j, k) in ((0, 1, 2), (1, 2, 0), (2, 0, 1)) else -1.0
     q = np.asarray(q, np.float64)

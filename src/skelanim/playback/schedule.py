@@ -589,7 +589,10 @@ class LayerSchedule(Controls):
             with np.errstate(over="ignore", invalid="ignore"):
                 clip_dt = np.abs(dt * np.asarray(self.speed, np.float64))[:, None] * np.abs(self.time_scale)
             worst = float(np.max(np.where(live, clip_dt, 0.0), initial=0.0))
-            if not worst <= MAX_DT:           # checked before anything changes (NaN included)
+            inputs_finite = bool(np.isfinite(np.asarray(self.speed, np.float64)).all()
+                                 and np.isfinite(np.where(live, self.time_scale, 0.0)).all())
+            # (a speed or time_scale that is itself not finite is said by the checks below, by name)
+            if inputs_finite and not worst <= MAX_DT:     # checked before anything changes
                 raise TimeError(f"one update moves a clip {worst:g} s (dt {dt:g} s × speed × time_scale), beyond "
                                 f"{MAX_DT:g} s: a clip's time there has no precision left (nothing was changed)")
         K = None if self._groups else _compiled()
