@@ -62,6 +62,12 @@ def _mode(m):
 
 MAX_DT = 1e12     # seconds a step may take: float64 phases keep ~0.1 ms there; applied root motion stays finite
 
+
+def _largest(x) -> float:
+    """max |x| of an array (NaN if any is NaN), without a temporary array."""
+    x = np.asarray(x)
+    return max(abs(float(x.max())), abs(float(x.min()))) if x.size else 0.0
+
 class LayerSchedule(Controls):
     """The slots of N characters × L layers over ``self.bank`` (a :class:`~skelanim.clip.ClipBank`
     set by the subclass before :meth:`_init_slots`)."""
@@ -584,7 +590,7 @@ class LayerSchedule(Controls):
         if abs(dt) > MAX_DT:
             raise TimeError(f"time step dt={dt:g} s is beyond {MAX_DT:g} s (about 31,700 years): a clip's time "
                             f"there has no precision left, and applied root motion overflows")
-        if dt:
+        if dt and not abs(dt) * _largest(self.speed) * _largest(self.time_scale) <= MAX_DT:   # a bound first (~4 us)
             live = self.clip_ids >= 0
             with np.errstate(over="ignore", invalid="ignore"):
                 clip_dt = np.abs(dt * np.asarray(self.speed, np.float64))[:, None] * np.abs(self.time_scale)
