@@ -105,3 +105,18 @@ def test_quat_to_euler_clip_sample_and_set_threads_name_bad_arguments(builtin):
         assert set_threads(np.int64(1)) == 1     # refused before
     finally:
         set_threads(before)
+
+
+def test_contradictory_length_and_order_options_are_said(tmp_path, capsys):
+    """``bake --times`` with ``--duration`` ran (``--times`` with ``--fps`` was refused); ``export
+    --order`` for a .glb was taken silently (a .glb stores quaternions)."""
+    out = tmp_path / "b.npz"
+    assert main(["bake", "--times", "0,0.1", "--duration", "1", "-o", str(out)]) == 2
+    assert "give --duration or --times, not both" in capsys.readouterr().err and not out.exists()
+    glb = tmp_path / "e.glb"
+    assert main(["export", str(asset("bvh/cmu_12_01_walk.bvh")), "-o", str(glb), "--order", "XYZ"]) == 0
+    assert "--order XYZ applies to a .bvh output" in capsys.readouterr().err and glb.exists()
+    bvh = tmp_path / "e.bvh"
+    assert main(["export", str(asset("bvh/cmu_12_01_walk.bvh")), "-o", str(bvh)]) == 0
+    assert "CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation" in bvh.read_text()
+    assert "applies to a .bvh" not in capsys.readouterr().err

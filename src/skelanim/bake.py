@@ -97,13 +97,16 @@ def held_times_warnings(clip, t, loop) -> list:
     return out
 
 
-def check_cli_times(fps, times):
-    """What ``skelanim bake`` refuses of ``--fps`` / ``--times`` (the file it writes must keep the bake
-    contract: times in increasing order); the Python :func:`bake` samples any times, in any order."""
+def check_cli_times(fps, times, duration=None):
+    """What ``skelanim bake`` refuses of ``--fps`` / ``--times`` / ``--duration`` (the file it writes must
+    keep the bake contract: times in increasing order; ``--times`` says every time, so neither a rate
+    nor a length goes with it); the Python :func:`bake` samples any times, in any order."""
     if times is None:
         return
     if fps is not None:
         raise UsageError("give --fps or --times, not both")
+    if duration is not None:
+        raise UsageError("give --duration or --times, not both (--times says every time to sample)")
     t = np.asarray(times, np.float64)
     if len(t) > 1 and not np.all(np.diff(t) >= 0):
         k = int(np.argmax(np.diff(t) < 0))

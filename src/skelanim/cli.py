@@ -219,7 +219,8 @@ def build_parser():
     inp(s); output(s, what="the .glb or .bvh file to write")
     s.add_argument("--fps", type=_positive, help="resample every clip at this rate (frames per second): keys every 1/fps and a last key at the clip's end, so durations and loops are kept")
     s.add_argument("--clip", action="append", metavar="NAME|INDEX", help="keep only this clip (repeatable)")
-    s.add_argument("--order", type=_order, default="ZXY", help="BVH rotation order, a permutation of XYZ (default ZXY)")
+    s.add_argument("--order", type=_order, default=None, help="BVH rotation order, a permutation of XYZ (default ZXY; "
+                                                                 "a .bvh output only)")
     s.add_argument("--root-motion", choices=["keep", "extract"], default="keep",
                    help="the root's travel as authored (keep) or removed, in place (extract), for engines that drive it")
     unit_opts(s, None, unit_cm=True)

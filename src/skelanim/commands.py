@@ -19,7 +19,7 @@ def bake_command(a):
     out = Path(a.output)
     if out.suffix.lower() != ".npz":             # (as every writer: .NPZ too)
         raise UsageError("bake writes .npz files; the output must end in .npz", out)
-    check_cli_times(a.fps, a.times)
+    check_cli_times(a.fps, a.times, getattr(a, "duration", None))
     asset = load(a.input, fps=None)
     d = bake(asset, clip=a.clip, fps=a.fps, times=a.times, duration=a.duration, backend=a.backend,
              skinning=a.skinning, loop=a.loop, root_motion=a.root_motion, root=a.root, max_memory=a.max_memory)
@@ -175,8 +175,10 @@ def export_command(a):
         if not a.clip and len(asset.clips) > 1:      # said, not silently chosen
             say(f"skelanim: note: {a.input} has {len(asset.clips)} clips and a BVH file holds one: writing "
                 f"{asset.clips[0].name!r} (--clip NAME|INDEX to choose another)")
-        write_bvh(asset, out, clip=a.clip[0] if a.clip else None, order=a.order)
+        write_bvh(asset, out, clip=a.clip[0] if a.clip else None, order=a.order or "ZXY")
     else:
+        if a.order is not None:
+            say(f"skelanim: warning: --order {a.order} applies to a .bvh output (a .glb stores quaternions): not used")
         write_glb(asset, out)
     _wrote(out, asset.skeleton.num_joints, 1 if bvh else len(asset.clips), 0 if bvh else len(asset.meshes), t0)
 
