@@ -144,3 +144,16 @@ def patch_bench(monkeypatch, name, value):
     assert hit, f"skelanim.bench has no {name}"
     for m in hit:
         monkeypatch.setattr(m, name, value)
+
+
+@pytest.fixture
+def threads2(monkeypatch):
+    """Two threads, and the split taken even for these small calls."""
+    import skelanim
+    from skelanim.runtime import _parallel_kernels, skinning
+    monkeypatch.setattr(_parallel_kernels, "MIN_PER_THREAD", 4)
+    monkeypatch.setattr(skinning, "MIN_SKIN_VERTICES", 1024)
+    prev = skelanim.get_threads()
+    skelanim.set_threads(2)
+    yield
+    skelanim.set_threads(prev)
